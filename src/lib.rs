@@ -1,0 +1,15 @@
+//! grindmc: Monte Carlo tolerance analysis of robotic belt grinding.
+//!
+//! Data flows one way: [`study`] (TOML → validated study) → [`sampling`]
+//! (per-variant inputs) → [`engine`] (integration of [`model`]) →
+//! [`stats`] (per-segment statistics) → [`output`] (Parquet, terminal table).
+//! [`run`] ties the stages together for the command line in [`cli`].
+
+pub mod cli;
+pub mod engine;
+pub mod model;
+pub mod output;
+pub mod run;
+pub mod sampling;
+pub mod stats;
+pub mod study;

@@ -1,0 +1,5 @@
+//! Results leave the program here: Parquet tables with explicit schemas and
+//! run metadata ([`parquet`]), and the terminal summary ([`table`]).
+
+pub mod parquet;
+pub mod table;

@@ -1,0 +1,131 @@
+//! Statistics across variants, per segment (MODEL.md §10): exact quantiles
+//! with linear interpolation, Wilson score intervals, means and sample
+//! standard deviations. Failed variants are excluded and counted.
+
+use crate::engine::VariantOutcome;
+
+/// z for a two-sided 95 % interval.
+pub const Z95: f64 = 1.959964;
+
+/// Quantile `p` in [0, 1] of ascending `sorted` values, linear interpolation
+/// between closest ranks (NumPy's default, DuckDB's `quantile_cont`).
+/// `None` for no values.
+pub fn quantile_sorted(sorted: &[f64], p: f64) -> Option<f64> {
+    let n = sorted.len();
+    if n == 0 {
+        return None;
+    }
+    let h = (n - 1) as f64 * p.clamp(0.0, 1.0);
+    let lo = h.floor() as usize;
+    let hi = (lo + 1).min(n - 1);
+    Some(sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo]))
+}
+
+/// Wilson score interval for `k` successes in `n` trials at `z`;
+/// `None` for `n = 0`.
+pub fn wilson_interval(k: u64, n: u64, z: f64) -> Option<(f64, f64)> {
+    if n == 0 {
+        return None;
+    }
+    let n = n as f64;
+    let p = k as f64 / n;
+    let z2 = z * z;
+    let denom = 1.0 + z2 / n;
+    let centre = (p + z2 / (2.0 * n)) / denom;
+    let half = z / denom * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt();
+    Some(((centre - half).max(0.0), (centre + half).min(1.0)))
+}
+
+/// Mean and sample standard deviation (n − 1); the sd is `None` below two values.
+pub fn mean_sd(values: &[f64]) -> (Option<f64>, Option<f64>) {
+    let n = values.len();
+    if n == 0 {
+        return (None, None);
+    }
+    let mean = values.iter().sum::<f64>() / n as f64;
+    if n < 2 {
+        return (Some(mean), None);
+    }
+    let ss: f64 = values.iter().map(|x| (x - mean) * (x - mean)).sum();
+    (Some(mean), Some((ss / (n - 1) as f64).sqrt()))
+}
+
+fn sorted(mut values: Vec<f64>) -> Vec<f64> {
+    values.sort_by(f64::total_cmp);
+    values
+}
+
+/// The statistics of one segment across variants. `None` where no variant
+/// succeeded (or, for removal, where the study has no Preston coefficient).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SegmentStats {
+    pub n_variants: u64,
+    pub n_failed: u64,
+    pub p_loss: Option<f64>,
+    pub p_loss_lo: Option<f64>,
+    pub p_loss_hi: Option<f64>,
+    pub loss_time_mean: Option<f64>,
+    pub longest_loss_p95: Option<f64>,
+    pub fn_min: Option<f64>,
+    pub fn_max: Option<f64>,
+    pub fn_min_p01: Option<f64>,
+    pub fn_min_p05: Option<f64>,
+    pub fn_min_p50: Option<f64>,
+    pub fn_max_p50: Option<f64>,
+    pub fn_max_p95: Option<f64>,
+    pub fn_max_p99: Option<f64>,
+    pub fn_mean_mean: Option<f64>,
+    pub fn_mean_sd: Option<f64>,
+    pub impulse_mean: Option<f64>,
+    pub impulse_sd: Option<f64>,
+    pub removal_mean: Option<f64>,
+    pub removal_sd: Option<f64>,
+}
+
+/// Per-segment statistics of `n_segments` segments over all outcomes.
+pub fn segment_statistics(outcomes: &[VariantOutcome], n_segments: usize) -> Vec<SegmentStats> {
+    let n_variants = outcomes.len() as u64;
+    let ok: Vec<&VariantOutcome> = outcomes.iter().filter(|o| o.failure.is_none()).collect();
+    let n_failed = n_variants - ok.len() as u64;
+    (0..n_segments)
+        .map(|j| {
+            let column = |f: &dyn Fn(&crate::engine::SegmentMetrics) -> f64| -> Vec<f64> {
+                ok.iter().map(|o| f(&o.segments[j])).collect()
+            };
+            let n_ok = ok.len() as u64;
+            let lost = ok.iter().filter(|o| o.segments[j].lost).count() as u64;
+            let interval = wilson_interval(lost, n_ok, Z95);
+            let fn_min = sorted(column(&|m| m.fn_min));
+            let fn_max = sorted(column(&|m| m.fn_max));
+            let longest = sorted(column(&|m| m.longest_loss));
+            let (loss_time_mean, _) = mean_sd(&column(&|m| m.loss_time));
+            let (fn_mean_mean, fn_mean_sd) = mean_sd(&column(&|m| m.fn_mean));
+            let (impulse_mean, impulse_sd) = mean_sd(&column(&|m| m.impulse));
+            let removal: Option<Vec<f64>> = ok.iter().map(|o| o.segments[j].removal).collect();
+            let (removal_mean, removal_sd) = removal.map_or((None, None), |r| mean_sd(&r));
+            SegmentStats {
+                n_variants,
+                n_failed,
+                p_loss: (n_ok > 0).then(|| lost as f64 / n_ok as f64),
+                p_loss_lo: interval.map(|i| i.0),
+                p_loss_hi: interval.map(|i| i.1),
+                loss_time_mean,
+                longest_loss_p95: quantile_sorted(&longest, 0.95),
+                fn_min: fn_min.first().copied(),
+                fn_max: fn_max.last().copied(),
+                fn_min_p01: quantile_sorted(&fn_min, 0.01),
+                fn_min_p05: quantile_sorted(&fn_min, 0.05),
+                fn_min_p50: quantile_sorted(&fn_min, 0.50),
+                fn_max_p50: quantile_sorted(&fn_max, 0.50),
+                fn_max_p95: quantile_sorted(&fn_max, 0.95),
+                fn_max_p99: quantile_sorted(&fn_max, 0.99),
+                fn_mean_mean,
+                fn_mean_sd,
+                impulse_mean,
+                impulse_sd,
+                removal_mean,
+                removal_sd,
+            }
+        })
+        .collect()
+}

@@ -1,0 +1,365 @@
+//! Study files: TOML → raw structs ([`raw`]) → a validated [`Study`] with every
+//! unit converted to SI once, here. Also turns one variant's sampled inputs
+//! into the [`VariantModel`] the engines integrate.
+
+mod raw;
+mod validate;
+
+use std::path::{Path, PathBuf};
+
+use sha2::{Digest, Sha256};
+
+use crate::model::{self, Geometry, Harmonic, Machine, Robot, Segment, VariantModel};
+use crate::sampling::Distribution;
+
+pub use validate::StepSizeReport;
+
+/// An error in a study file, with the file, the key path and the value.
+#[derive(Debug, thiserror::Error)]
+pub enum StudyError {
+    #[error("{file}: cannot read the study file: {source}")]
+    Read {
+        file: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{file}:{line}:{column}: {message}")]
+    Syntax {
+        file: PathBuf,
+        line: usize,
+        column: usize,
+        message: String,
+    },
+    #[error("{file}:{line}:{column}: {table}: unknown key `{unknown}`{hint}")]
+    UnknownKey {
+        file: PathBuf,
+        line: usize,
+        column: usize,
+        table: String,
+        unknown: String,
+        hint: String,
+    },
+    #[error("{file}: {key} = {value}: {allowed}")]
+    Invalid {
+        file: PathBuf,
+        key: String,
+        value: String,
+        allowed: String,
+    },
+    #[error("{file}: {key}: missing: {allowed}")]
+    Missing {
+        file: PathBuf,
+        key: String,
+        allowed: String,
+    },
+}
+
+/// A model parameter: a fixed value or an index into [`Study::inputs`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Param {
+    Fixed(f64),
+    Input(usize),
+}
+
+impl Param {
+    /// Its value for one variant's sampled inputs.
+    #[inline]
+    pub fn value(&self, sample: &[f64]) -> f64 {
+        match *self {
+            Param::Fixed(v) => v,
+            Param::Input(i) => sample[i],
+        }
+    }
+}
+
+/// What kind of sampled input a column of the sample is.
+#[derive(Clone, Debug, PartialEq)]
+pub enum InputKind {
+    /// An uncertain scalar with its own marginal.
+    Scalar(Distribution),
+    /// One node of the casting-offset field (copula-correlated with its neighbours).
+    CastingNode(Distribution),
+    /// A phase, uniform on [0, 2π), rad.
+    Phase,
+}
+
+/// One sampled input: its key path in the study, its SI unit and its law.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Input {
+    pub key: String,
+    pub unit: &'static str,
+    pub kind: InputKind,
+}
+
+impl Input {
+    /// The value used for nominal (deterministic) evaluations; phases are 0.
+    pub fn nominal(&self) -> f64 {
+        match &self.kind {
+            InputKind::Scalar(d) | InputKind::CastingNode(d) => d.nominal(),
+            InputKind::Phase => 0.0,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RobotSpec {
+    pub m1: Param,
+    pub m2: Param,
+    pub k1: Param,
+    pub k2: Param,
+    pub d1: Param,
+    pub d2: Param,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct HarmonicSpec {
+    /// λi, N.
+    pub amplitude: Param,
+    /// fi, Hz.
+    pub frequency: Param,
+    /// ψi, rad (an input of kind Phase).
+    pub phase: Param,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct MachineSpec {
+    pub ms: Param,
+    pub ks: Param,
+    pub ds: Param,
+    pub kt: Param,
+    pub dt: Param,
+    pub contact_exponent: Param,
+    pub s0: Param,
+    pub eccentricity: Param,
+    /// φ0, rad (an input of kind Phase).
+    pub eccentricity_phase: Param,
+    pub kappa: Param,
+    /// cr, m/Hz².
+    pub radius_growth: Param,
+    pub mu: Param,
+    /// m/s.
+    pub belt_speed: Option<Param>,
+    /// Kp, m²/N.
+    pub preston: Option<Param>,
+    pub harmonics: Vec<HarmonicSpec>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct SegmentSpec {
+    pub name: String,
+    /// Integration steps nj = round(Tj/Δt) ≥ 1.
+    pub steps: usize,
+    /// m.
+    pub delta_start: Param,
+    /// m.
+    pub delta_end: Param,
+    /// rad.
+    pub alpha: Param,
+    pub theta1: Param,
+    pub theta2: Param,
+    /// f, Hz.
+    pub wheel_speed: Param,
+    pub expect_contact: bool,
+    pub robot: RobotSpec,
+}
+
+/// The casting offset field: one parameter per segment-boundary node (m),
+/// plus the global placement offset (m).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CastingSpec {
+    pub nodes: Vec<Param>,
+    /// Copula correlation between neighbouring nodes.
+    pub correlation: f64,
+    pub placement: Param,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Solver {
+    /// Δt, s.
+    pub time_step: f64,
+    /// Warm-up steps before segment 0.
+    pub warmup_steps: usize,
+    /// Divergence bound on |q|, m.
+    pub max_displacement: f64,
+}
+
+/// A validated study, SI units throughout.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Study {
+    pub file: PathBuf,
+    /// SHA-256 of the study file's bytes, hex.
+    pub hash: String,
+    pub name: String,
+    pub description: String,
+    pub seed: u64,
+    pub variants: u64,
+    pub solver: Solver,
+    pub machine: MachineSpec,
+    pub segments: Vec<SegmentSpec>,
+    pub casting: CastingSpec,
+    /// Every sampled input, in draw order.
+    pub inputs: Vec<Input>,
+    /// Warnings found at load (for example a step size close to the limit).
+    pub warnings: Vec<String>,
+}
+
+impl Study {
+    /// Reads and validates a study file.
+    pub fn load(path: &Path) -> Result<Study, StudyError> {
+        let bytes = std::fs::read(path).map_err(|source| StudyError::Read {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        let text = String::from_utf8(bytes.clone()).map_err(|e| StudyError::Syntax {
+            file: path.to_path_buf(),
+            line: 1,
+            column: 1,
+            message: format!("the file is not UTF-8 text: {e}"),
+        })?;
+        let hash = format!("{:x}", Sha256::digest(&bytes));
+        Self::from_str(path, &text, hash)
+    }
+
+    /// Validates study text; `file` is used in messages.
+    pub fn from_str(file: &Path, text: &str, hash: String) -> Result<Study, StudyError> {
+        validate::parse_and_validate(file, text, hash)
+    }
+
+    /// Integration steps per variant, warm-up included.
+    pub fn steps_per_variant(&self) -> u64 {
+        self.solver.warmup_steps as u64 + self.recorded_steps()
+    }
+
+    /// Recorded steps over the whole path.
+    pub fn recorded_steps(&self) -> u64 {
+        self.segments.iter().map(|s| s.steps as u64).sum()
+    }
+
+    /// The nominal inputs: every distribution at its nominal value, phases 0.
+    pub fn nominal_sample(&self) -> Vec<f64> {
+        self.inputs.iter().map(Input::nominal).collect()
+    }
+
+    /// Path time at the start of each segment and at the path's end, s.
+    pub fn segment_times(&self) -> Vec<f64> {
+        let mut steps = 0u64;
+        let mut times = vec![0.0];
+        for seg in &self.segments {
+            steps += seg.steps as u64;
+            times.push(steps as f64 * self.solver.time_step);
+        }
+        times
+    }
+
+    /// The robot parameters of segment `j` for one variant.
+    pub fn robot(&self, j: usize, sample: &[f64]) -> Robot {
+        let r = &self.segments[j].robot;
+        Robot {
+            m1: r.m1.value(sample),
+            m2: r.m2.value(sample),
+            k1: r.k1.value(sample),
+            k2: r.k2.value(sample),
+            d1: r.d1.value(sample),
+            d2: r.d2.value(sample),
+        }
+    }
+
+    /// The machine parameters of one variant.
+    pub fn machine(&self, sample: &[f64]) -> Machine {
+        let m = &self.machine;
+        Machine {
+            ms: m.ms.value(sample),
+            ks: m.ks.value(sample),
+            ds: m.ds.value(sample),
+            kt: m.kt.value(sample),
+            dt: m.dt.value(sample),
+            exponent: m.contact_exponent.value(sample),
+            s0: m.s0.value(sample),
+            eccentricity: m.eccentricity.value(sample),
+            kappa: m.kappa.value(sample),
+            mu: m.mu.value(sample),
+            harmonics: m
+                .harmonics
+                .iter()
+                .map(|h| Harmonic {
+                    amplitude: h.amplitude.value(sample),
+                    omega: std::f64::consts::TAU * h.frequency.value(sample),
+                    phase: h.phase.value(sample),
+                })
+                .collect(),
+            removal_rate: match (m.preston, m.belt_speed) {
+                (Some(kp), Some(v)) => Some(kp.value(sample) * v.value(sample)),
+                _ => None,
+            },
+        }
+    }
+
+    /// Contact geometry of segment `j` for one variant.
+    pub fn geometry(&self, j: usize, sample: &[f64]) -> Geometry {
+        let s = &self.segments[j];
+        model::contact_geometry(
+            s.alpha.value(sample),
+            s.theta1.value(sample),
+            s.theta2.value(sample),
+            self.machine.mu.value(sample),
+        )
+    }
+
+    /// Casting offset c at boundary node `k` including the placement offset, m.
+    fn casting_offset(&self, k: usize, sample: &[f64]) -> f64 {
+        self.casting.nodes[k].value(sample) + self.casting.placement.value(sample)
+    }
+
+    /// Static part of δeff at the start of segment `j`, and at its end, m.
+    pub fn delta_static(&self, j: usize, sample: &[f64]) -> (f64, f64) {
+        let s = &self.segments[j];
+        let f = s.wheel_speed.value(sample);
+        let growth = self.machine.radius_growth.value(sample) * f * f;
+        (
+            s.delta_start.value(sample) + self.casting_offset(j, sample) + growth,
+            s.delta_end.value(sample) + self.casting_offset(j + 1, sample) + growth,
+        )
+    }
+
+    /// Everything one variant needs for the integration, MODEL.md §5–7.
+    pub fn variant_model(&self, sample: &[f64]) -> VariantModel {
+        let dt = self.solver.time_step;
+        let machine = self.machine(sample);
+        let phi0 = self.machine.eccentricity_phase.value(sample);
+        let mut segments = Vec::with_capacity(self.segments.len());
+        let mut steps_done = 0u64;
+        let mut phase = phi0;
+        for (j, spec) in self.segments.iter().enumerate() {
+            let omega = std::f64::consts::TAU * spec.wheel_speed.value(sample);
+            let (d0, d1) = self.delta_static(j, sample);
+            let duration = spec.steps as f64 * dt;
+            segments.push(Segment {
+                steps: spec.steps,
+                t_start: steps_done as f64 * dt,
+                robot: self.robot(j, sample),
+                geometry: self.geometry(j, sample),
+                omega,
+                phase_start: phase,
+                delta_start: d0,
+                delta_rate: (d1 - d0) / duration,
+            });
+            // Accumulated modulo 2π so the angle stays small over long paths.
+            phase = (phase + omega * duration).rem_euclid(std::f64::consts::TAU);
+            steps_done += spec.steps as u64;
+        }
+        let first = &segments[0];
+        let warmup_time = self.solver.warmup_steps as f64 * dt;
+        let warmup = Segment {
+            steps: self.solver.warmup_steps,
+            t_start: -warmup_time,
+            phase_start: phi0 - first.omega * warmup_time,
+            delta_rate: 0.0,
+            ..first.clone()
+        };
+        VariantModel {
+            machine,
+            segments,
+            warmup,
+        }
+    }
+}

@@ -1,0 +1,168 @@
+//! The study file as it is written: serde structs that mirror the TOML, with
+//! unknown keys rejected. Nothing here is validated or converted yet.
+
+use std::fmt;
+
+use serde::de::{self, MapAccess, Visitor};
+use serde::{Deserialize, Deserializer};
+
+/// A scalar that is either a plain number or a distribution table.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RawParam {
+    Number(f64),
+    Dist(RawDist),
+}
+
+/// `{ dist = "...", ... }`: which keys are needed depends on `dist`.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawDist {
+    pub dist: String,
+    pub value: Option<f64>,
+    pub mean: Option<f64>,
+    pub sd: Option<f64>,
+    pub min: Option<f64>,
+    pub max: Option<f64>,
+    pub mode: Option<f64>,
+    pub median: Option<f64>,
+    pub sigma: Option<f64>,
+}
+
+impl<'de> Deserialize<'de> for RawParam {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct ParamVisitor;
+        impl<'de> Visitor<'de> for ParamVisitor {
+            type Value = RawParam;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a number or a distribution table such as { dist = \"normal\", mean = 1.0, sd = 0.1 }")
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<RawParam, E> {
+                Ok(RawParam::Number(v))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<RawParam, E> {
+                Ok(RawParam::Number(v as f64))
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<RawParam, E> {
+                Ok(RawParam::Number(v as f64))
+            }
+            fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<RawParam, A::Error> {
+                RawDist::deserialize(de::value::MapAccessDeserializer::new(map)).map(RawParam::Dist)
+            }
+        }
+        deserializer.deserialize_any(ParamVisitor)
+    }
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawStudy {
+    pub study: RawHeader,
+    pub solver: RawSolver,
+    pub robot: RawRobot,
+    pub machine: RawMachine,
+    pub path: RawPath,
+    #[serde(default)]
+    pub tolerances: RawTolerances,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawHeader {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    pub seed: Option<u64>,
+    pub variants: Option<u64>,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSolver {
+    pub time_step: f64,
+    pub warmup: Option<f64>,
+    pub max_displacement: Option<f64>,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawRobot {
+    pub m1: RawParam,
+    pub m2: RawParam,
+    pub k1: RawParam,
+    pub k2: RawParam,
+    pub d1: RawParam,
+    pub d2: RawParam,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawMachine {
+    pub ms: RawParam,
+    pub ks: RawParam,
+    pub ds: RawParam,
+    pub kt: RawParam,
+    pub dt: RawParam,
+    pub contact_exponent: Option<RawParam>,
+    pub s0: Option<RawParam>,
+    pub eccentricity: Option<RawParam>,
+    pub kappa: Option<RawParam>,
+    pub radius_growth: Option<RawParam>,
+    pub mu: RawParam,
+    pub belt_speed: Option<RawParam>,
+    pub preston: Option<RawParam>,
+    #[serde(default)]
+    pub harmonics: Vec<RawHarmonic>,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawHarmonic {
+    pub amplitude: RawParam,
+    pub frequency: RawParam,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawPath {
+    pub alpha: Option<RawParam>,
+    pub theta1: Option<RawParam>,
+    pub theta2: Option<RawParam>,
+    pub wheel_speed: Option<RawParam>,
+    #[serde(default)]
+    pub segment: Vec<RawSegment>,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawSegment {
+    pub name: String,
+    pub duration: f64,
+    pub delta_start: RawParam,
+    pub delta_end: Option<RawParam>,
+    pub alpha: Option<RawParam>,
+    pub theta1: Option<RawParam>,
+    pub theta2: Option<RawParam>,
+    pub wheel_speed: Option<RawParam>,
+    pub expect_contact: Option<bool>,
+    pub m1: Option<RawParam>,
+    pub m2: Option<RawParam>,
+    pub k1: Option<RawParam>,
+    pub k2: Option<RawParam>,
+    pub d1: Option<RawParam>,
+    pub d2: Option<RawParam>,
+}
+
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawTolerances {
+    pub placement: Option<RawParam>,
+    pub casting: Option<RawCasting>,
+}
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawCasting {
+    pub marginal: Option<RawParam>,
+    pub nodes: Option<Vec<RawParam>>,
+    pub correlation: Option<f64>,
+}

@@ -1,0 +1,967 @@
+//! Parsing and validation: every check names the file, the key path, the
+//! value and what is allowed. Units are converted to SI here and only here.
+
+use std::f64::consts::TAU;
+use std::path::{Path, PathBuf};
+
+use super::raw::{RawDist, RawParam, RawSegment, RawStudy};
+use super::{
+    CastingSpec, HarmonicSpec, Input, InputKind, MachineSpec, Param, RobotSpec, SegmentSpec,
+    Solver, Study, StudyError,
+};
+use crate::model;
+use crate::sampling::{normal_cdf, Distribution};
+
+const DEG: f64 = std::f64::consts::PI / 180.0;
+
+/// Bounds a parameter's every possible sample must respect.
+#[derive(Clone, Copy, Debug)]
+enum Rule {
+    Positive,
+    NonNegative,
+    Between(f64, f64),
+    Finite,
+}
+
+impl Rule {
+    fn admits(&self, lo: f64, hi: f64) -> bool {
+        match *self {
+            Rule::Positive => lo > 0.0 && hi.is_finite(),
+            Rule::NonNegative => lo >= 0.0 && hi.is_finite(),
+            Rule::Between(a, b) => lo >= a && hi <= b,
+            Rule::Finite => true,
+        }
+    }
+
+    fn describe(&self, unit: &str) -> String {
+        let unit = if unit.is_empty() {
+            String::new()
+        } else {
+            format!(" {unit}")
+        };
+        match *self {
+            Rule::Positive => format!("must be > 0{unit}"),
+            Rule::NonNegative => format!("must be >= 0{unit}"),
+            Rule::Between(a, b) => format!("must lie in [{a}, {b}]{unit}"),
+            Rule::Finite => "must be a finite number".to_string(),
+        }
+    }
+}
+
+/// The per-step limit of MODEL.md §8 as evaluated for a study.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepSizeReport {
+    /// ωmax, rad/s.
+    pub omega_max: f64,
+    /// What sets ωmax.
+    pub source: String,
+    /// ωmax·Δt.
+    pub product: f64,
+}
+
+fn format_number(x: f64) -> String {
+    format!("{x}")
+}
+
+fn format_raw(raw: &RawParam) -> String {
+    match raw {
+        RawParam::Number(x) => format_number(*x),
+        RawParam::Dist(d) => {
+            let mut parts = vec![format!("dist = \"{}\"", d.dist)];
+            for (name, v) in dist_fields(d) {
+                if let Some(v) = v {
+                    parts.push(format!("{name} = {v}"));
+                }
+            }
+            format!("{{ {} }}", parts.join(", "))
+        }
+    }
+}
+
+fn dist_fields(d: &RawDist) -> [(&'static str, Option<f64>); 8] {
+    [
+        ("value", d.value),
+        ("mean", d.mean),
+        ("sd", d.sd),
+        ("min", d.min),
+        ("max", d.max),
+        ("mode", d.mode),
+        ("median", d.median),
+        ("sigma", d.sigma),
+    ]
+}
+
+const DISTRIBUTIONS: [(&str, &[&str]); 6] = [
+    ("fixed", &["value"]),
+    ("normal", &["mean", "sd"]),
+    ("truncated_normal", &["mean", "sd", "min", "max"]),
+    ("uniform", &["min", "max"]),
+    ("triangular", &["min", "mode", "max"]),
+    ("lognormal", &["median", "sigma"]),
+];
+
+/// Nearest valid name by edit distance, for "did you mean" hints.
+fn nearest<'a>(word: &str, candidates: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
+    candidates
+        .into_iter()
+        .map(|c| (strsim::damerau_levenshtein(word, c), c))
+        .filter(|(d, c)| *d <= 3.max(c.len() / 2))
+        .min_by_key(|(d, _)| *d)
+        .map(|(_, c)| c)
+}
+
+fn line_column(text: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(text.len());
+    let before = &text[..offset];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, column)
+}
+
+/// Turns a serde error into a located, actionable study error.
+fn deserialize_error(
+    file: &Path,
+    text: &str,
+    err: serde_path_to_error::Error<toml::de::Error>,
+) -> StudyError {
+    let path = err.path().to_string();
+    let inner = err.into_inner();
+    let message = inner.message().trim().to_string();
+    let (line, column) = inner.span().map_or((1, 1), |s| line_column(text, s.start));
+    // The path may or may not end in the offending key itself.
+    let table_of = |path: &str, key: &str| -> String {
+        let table = match path.rsplit_once('.') {
+            Some((head, last)) if last == key => head.to_string(),
+            None if path == key => String::new(),
+            _ => path.to_string(),
+        };
+        if table.is_empty() || table == "." {
+            "(top level)".to_string()
+        } else {
+            table
+        }
+    };
+    if let Some(rest) = message.strip_prefix("unknown field `") {
+        let unknown = rest.split('`').next().unwrap_or_default().to_string();
+        let expected: Vec<&str> = rest.split('`').skip(2).step_by(2).collect();
+        let hint = match nearest(&unknown, expected.iter().copied()) {
+            Some(best) => format!(
+                " (did you mean `{best}`? valid keys here: {})",
+                expected.join(", ")
+            ),
+            None if expected.is_empty() => " (this table takes no keys)".to_string(),
+            None => format!(" (valid keys here: {})", expected.join(", ")),
+        };
+        return StudyError::UnknownKey {
+            file: file.to_path_buf(),
+            line,
+            column,
+            table: table_of(&path, &unknown),
+            unknown,
+            hint,
+        };
+    }
+    if let Some(rest) = message.strip_prefix("missing field `") {
+        let field = rest.split('`').next().unwrap_or_default();
+        let key = if path == "." {
+            field.to_string()
+        } else {
+            format!("{path}.{field}")
+        };
+        return StudyError::Missing {
+            file: file.to_path_buf(),
+            key,
+            allowed: "this key is required (see the study-file reference in README.md)".to_string(),
+        };
+    }
+    StudyError::Syntax {
+        file: file.to_path_buf(),
+        line,
+        column,
+        message: if path == "." {
+            message
+        } else {
+            format!("{path}: {message}")
+        },
+    }
+}
+
+struct Builder<'a> {
+    file: &'a Path,
+    inputs: Vec<Input>,
+}
+
+impl Builder<'_> {
+    fn invalid(&self, key: &str, value: String, allowed: String) -> StudyError {
+        StudyError::Invalid {
+            file: self.file.to_path_buf(),
+            key: key.to_string(),
+            value,
+            allowed,
+        }
+    }
+
+    /// Converts a raw scalar into a distribution in file units, checking its parameters.
+    fn distribution(&self, key: &str, raw: &RawParam) -> Result<Distribution, StudyError> {
+        let shown = format_raw(raw);
+        let d = match raw {
+            RawParam::Number(x) => {
+                if !x.is_finite() {
+                    return Err(self.invalid(key, shown, "must be a finite number".into()));
+                }
+                return Ok(Distribution::Fixed(*x));
+            }
+            RawParam::Dist(d) => d,
+        };
+        let names: Vec<&str> = DISTRIBUTIONS.iter().map(|(n, _)| *n).collect();
+        let Some((_, needed)) = DISTRIBUTIONS.iter().find(|(n, _)| *n == d.dist) else {
+            let hint = nearest(&d.dist, names.iter().copied())
+                .map(|n| format!(" (did you mean \"{n}\"?)"))
+                .unwrap_or_default();
+            return Err(self.invalid(
+                &format!("{key}.dist"),
+                format!("\"{}\"", d.dist),
+                format!("unknown distribution{hint}; allowed: {}", names.join(", ")),
+            ));
+        };
+        for (name, value) in dist_fields(d) {
+            match (needed.contains(&name), value) {
+                (true, None) => {
+                    return Err(self.invalid(
+                        key,
+                        shown,
+                        format!("a {} distribution needs {}", d.dist, needed.join(", ")),
+                    ))
+                }
+                (false, Some(_)) => {
+                    return Err(self.invalid(
+                        key,
+                        shown,
+                        format!(
+                            "`{name}` does not belong to a {} distribution, which takes {}",
+                            d.dist,
+                            needed.join(", ")
+                        ),
+                    ))
+                }
+                (_, Some(v)) if !v.is_finite() => {
+                    return Err(self.invalid(
+                        &format!("{key}.{name}"),
+                        format_number(v),
+                        "must be a finite number".into(),
+                    ))
+                }
+                _ => {}
+            }
+        }
+        let get = |v: Option<f64>| v.unwrap_or(f64::NAN);
+        let bad = |allowed: &str| Err(self.invalid(key, shown.clone(), allowed.to_string()));
+        match d.dist.as_str() {
+            "fixed" => Ok(Distribution::Fixed(get(d.value))),
+            "normal" => {
+                let (mean, sd) = (get(d.mean), get(d.sd));
+                if sd <= 0.0 {
+                    return bad("sd must be > 0");
+                }
+                Ok(Distribution::Normal { mean, sd })
+            }
+            "truncated_normal" => {
+                let (mean, sd, min, max) = (get(d.mean), get(d.sd), get(d.min), get(d.max));
+                if sd <= 0.0 {
+                    return bad("sd must be > 0");
+                }
+                if !(min < max) {
+                    return bad("min must be < max");
+                }
+                if !(min <= mean && mean <= max) {
+                    return bad("the limits must lie around the nominal: min <= mean <= max");
+                }
+                if normal_cdf((max - mean) / sd) - normal_cdf((min - mean) / sd) < 1e-9 {
+                    return bad("the limits leave almost no probability between them: widen them or raise sd");
+                }
+                Ok(Distribution::TruncatedNormal { mean, sd, min, max })
+            }
+            "uniform" => {
+                let (min, max) = (get(d.min), get(d.max));
+                if !(min < max) {
+                    return bad("min must be < max");
+                }
+                Ok(Distribution::Uniform { min, max })
+            }
+            "triangular" => {
+                let (min, mode, max) = (get(d.min), get(d.mode), get(d.max));
+                if !(min < max) {
+                    return bad("min must be < max");
+                }
+                if !(min <= mode && mode <= max) {
+                    return bad("the limits must lie around the nominal: min <= mode <= max");
+                }
+                Ok(Distribution::Triangular { min, mode, max })
+            }
+            "lognormal" => {
+                let (median, sigma) = (get(d.median), get(d.sigma));
+                if median <= 0.0 {
+                    return bad("median must be > 0");
+                }
+                if sigma <= 0.0 {
+                    return bad("sigma (the sd of ln x) must be > 0");
+                }
+                Ok(Distribution::LogNormal { median, sigma })
+            }
+            _ => unreachable!("checked against DISTRIBUTIONS above"),
+        }
+    }
+
+    /// Validates a scalar against `rule` (in file units), converts it by
+    /// `factor` to SI, and registers it as an input when it is uncertain.
+    fn param(
+        &mut self,
+        key: &str,
+        raw: &RawParam,
+        unit: &'static str,
+        si_unit: &'static str,
+        factor: f64,
+        rule: Rule,
+    ) -> Result<Param, StudyError> {
+        let dist = self.distribution(key, raw)?;
+        let (lo, hi) = dist.support();
+        if !rule.admits(lo, hi) {
+            let why = if dist.is_fixed() {
+                rule.describe(unit)
+            } else {
+                format!(
+                    "{} for every sample, and this distribution's support is [{lo}, {hi}]; use limits inside the allowed range (truncated_normal, uniform, triangular{})",
+                    rule.describe(unit),
+                    if matches!(rule, Rule::Positive) { ", lognormal" } else { "" }
+                )
+            };
+            return Err(self.invalid(key, format_raw(raw), why));
+        }
+        let dist = dist.scaled(factor);
+        Ok(match dist {
+            Distribution::Fixed(v) => Param::Fixed(v),
+            dist => self.push(key, si_unit, InputKind::Scalar(dist)),
+        })
+    }
+
+    fn optional(
+        &mut self,
+        key: &str,
+        raw: Option<&RawParam>,
+        default: f64,
+        unit: &'static str,
+        rule: Rule,
+    ) -> Result<Param, StudyError> {
+        match raw {
+            Some(raw) => self.param(key, raw, unit, unit, 1.0, rule),
+            None => Ok(Param::Fixed(default)),
+        }
+    }
+
+    fn push(&mut self, key: &str, unit: &'static str, kind: InputKind) -> Param {
+        self.inputs.push(Input {
+            key: key.to_string(),
+            unit,
+            kind,
+        });
+        Param::Input(self.inputs.len() - 1)
+    }
+}
+
+/// Parses TOML text into a validated study.
+pub(super) fn parse_and_validate(
+    file: &Path,
+    text: &str,
+    hash: String,
+) -> Result<Study, StudyError> {
+    let de = toml::Deserializer::parse(text).map_err(|e| {
+        let (line, column) = e.span().map_or((1, 1), |s| line_column(text, s.start));
+        StudyError::Syntax {
+            file: file.to_path_buf(),
+            line,
+            column,
+            message: e.message().trim().to_string(),
+        }
+    })?;
+    let raw: RawStudy =
+        serde_path_to_error::deserialize(de).map_err(|e| deserialize_error(file, text, e))?;
+    build(file, raw, hash)
+}
+
+fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> {
+    let mut b = Builder {
+        file,
+        inputs: Vec::new(),
+    };
+    let fixed = |x: f64| RawParam::Number(x);
+
+    // [study]
+    let name = raw.study.name.trim().to_string();
+    if name.is_empty()
+        || !name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+        || name.starts_with('.')
+    {
+        return Err(b.invalid(
+            "study.name",
+            format!("\"{}\"", raw.study.name),
+            "must be a non-empty name of letters, digits, '-', '_' or '.' (it names the default output folder)".into(),
+        ));
+    }
+    let variants = raw.study.variants.unwrap_or(10_000);
+    if variants == 0 {
+        return Err(b.invalid("study.variants", "0".into(), "must be >= 1".into()));
+    }
+
+    // [solver]
+    let time_step = raw.solver.time_step;
+    if !(time_step > 0.0 && time_step.is_finite()) {
+        return Err(b.invalid(
+            "solver.time_step",
+            format_number(time_step),
+            "must be > 0 s".into(),
+        ));
+    }
+    let warmup = raw.solver.warmup.unwrap_or(0.0);
+    if !(warmup >= 0.0 && warmup.is_finite()) {
+        return Err(b.invalid(
+            "solver.warmup",
+            format_number(warmup),
+            "must be >= 0 s".into(),
+        ));
+    }
+    let max_displacement = raw.solver.max_displacement.unwrap_or(0.01);
+    if !(max_displacement > 0.0 && max_displacement.is_finite()) {
+        return Err(b.invalid(
+            "solver.max_displacement",
+            format_number(max_displacement),
+            "must be > 0 m".into(),
+        ));
+    }
+    let solver = Solver {
+        time_step,
+        warmup_steps: (warmup / time_step).round() as usize,
+        max_displacement,
+    };
+
+    // [robot]
+    let r = &raw.robot;
+    let robot = RobotSpec {
+        m1: b.param("robot.m1", &r.m1, "kg", "kg", 1.0, Rule::Positive)?,
+        m2: b.param("robot.m2", &r.m2, "kg", "kg", 1.0, Rule::Positive)?,
+        k1: b.param("robot.k1", &r.k1, "N/m", "N/m", 1.0, Rule::Positive)?,
+        k2: b.param("robot.k2", &r.k2, "N/m", "N/m", 1.0, Rule::Positive)?,
+        d1: b.param("robot.d1", &r.d1, "N*s/m", "N*s/m", 1.0, Rule::NonNegative)?,
+        d2: b.param("robot.d2", &r.d2, "N*s/m", "N*s/m", 1.0, Rule::NonNegative)?,
+    };
+
+    // [machine]
+    let m = &raw.machine;
+    let ms = b.param("machine.ms", &m.ms, "kg", "kg", 1.0, Rule::Positive)?;
+    let ks = b.param("machine.ks", &m.ks, "N/m", "N/m", 1.0, Rule::Positive)?;
+    let ds = b.param(
+        "machine.ds",
+        &m.ds,
+        "N*s/m",
+        "N*s/m",
+        1.0,
+        Rule::NonNegative,
+    )?;
+    let kt = b.param("machine.kt", &m.kt, "N/m^n", "N/m^n", 1.0, Rule::Positive)?;
+    let dt = b.param(
+        "machine.dt",
+        &m.dt,
+        "N*s/m",
+        "N*s/m",
+        1.0,
+        Rule::NonNegative,
+    )?;
+    let contact_exponent = b.optional(
+        "machine.contact_exponent",
+        m.contact_exponent.as_ref(),
+        1.0,
+        "",
+        Rule::Between(1.0, 3.0),
+    )?;
+    let s0 = b.optional("machine.s0", m.s0.as_ref(), 0.0, "N", Rule::NonNegative)?;
+    let eccentricity = b.optional(
+        "machine.eccentricity",
+        m.eccentricity.as_ref(),
+        0.0,
+        "m",
+        Rule::NonNegative,
+    )?;
+    let kappa = b.optional(
+        "machine.kappa",
+        m.kappa.as_ref(),
+        0.0,
+        "",
+        Rule::Between(0.0, 1.0),
+    )?;
+    let radius_growth = b.optional(
+        "machine.radius_growth",
+        m.radius_growth.as_ref(),
+        0.0,
+        "m/Hz^2",
+        Rule::Finite,
+    )?;
+    let mu = b.param("machine.mu", &m.mu, "", "", 1.0, Rule::Between(0.0, 2.0))?;
+    let belt_speed = match &m.belt_speed {
+        Some(raw) => Some(b.param("machine.belt_speed", raw, "m/s", "m/s", 1.0, Rule::Positive)?),
+        None => None,
+    };
+    let preston = match &m.preston {
+        Some(raw) => {
+            if belt_speed.is_none() {
+                return Err(StudyError::Missing {
+                    file: file.to_path_buf(),
+                    key: "machine.belt_speed".into(),
+                    allowed:
+                        "removal by Preston's law (machine.preston) needs the belt speed in m/s"
+                            .into(),
+                });
+            }
+            Some(b.param(
+                "machine.preston",
+                raw,
+                "m^2/N",
+                "m^2/N",
+                1.0,
+                Rule::NonNegative,
+            )?)
+        }
+        None => None,
+    };
+    let mut harmonics = Vec::new();
+    for (i, h) in m.harmonics.iter().enumerate() {
+        let amplitude = b.param(
+            &format!("machine.harmonics[{i}].amplitude"),
+            &h.amplitude,
+            "N",
+            "N",
+            1.0,
+            Rule::NonNegative,
+        )?;
+        let frequency = b.param(
+            &format!("machine.harmonics[{i}].frequency"),
+            &h.frequency,
+            "Hz",
+            "Hz",
+            1.0,
+            Rule::Positive,
+        )?;
+        harmonics.push(HarmonicSpec {
+            amplitude,
+            frequency,
+            phase: Param::Fixed(0.0),
+        });
+    }
+
+    // [path]
+    let segments_raw: &[RawSegment] = &raw.path.segment;
+    if segments_raw.is_empty() {
+        return Err(StudyError::Missing {
+            file: file.to_path_buf(),
+            key: "path.segment".into(),
+            allowed: "a path needs at least one [[path.segment]]".into(),
+        });
+    }
+    let path_level = |b: &mut Builder,
+                      key: &str,
+                      raw: Option<&RawParam>,
+                      unit,
+                      si,
+                      factor,
+                      rule|
+     -> Result<Option<Param>, StudyError> {
+        raw.map(|r| b.param(key, r, unit, si, factor, rule))
+            .transpose()
+    };
+    let path_alpha = path_level(
+        &mut b,
+        "path.alpha",
+        raw.path.alpha.as_ref(),
+        "deg",
+        "rad",
+        DEG,
+        Rule::Finite,
+    )?;
+    let path_theta1 = path_level(
+        &mut b,
+        "path.theta1",
+        raw.path.theta1.as_ref(),
+        "deg",
+        "rad",
+        DEG,
+        Rule::Finite,
+    )?;
+    let path_theta2 = path_level(
+        &mut b,
+        "path.theta2",
+        raw.path.theta2.as_ref(),
+        "deg",
+        "rad",
+        DEG,
+        Rule::Finite,
+    )?;
+    let path_speed = path_level(
+        &mut b,
+        "path.wheel_speed",
+        raw.path.wheel_speed.as_ref(),
+        "Hz",
+        "Hz",
+        1.0,
+        Rule::NonNegative,
+    )?;
+
+    let mut segments = Vec::with_capacity(segments_raw.len());
+    let mut names: Vec<&str> = Vec::new();
+    for (j, s) in segments_raw.iter().enumerate() {
+        let key = |field: &str| format!("path.segment[{j}].{field}");
+        if s.name.trim().is_empty() {
+            return Err(b.invalid(
+                &key("name"),
+                "\"\"".into(),
+                "must be a non-empty name".into(),
+            ));
+        }
+        if names.contains(&s.name.as_str()) {
+            return Err(b.invalid(
+                &key("name"),
+                format!("\"{}\"", s.name),
+                "segment names must be unique along the path".into(),
+            ));
+        }
+        names.push(&s.name);
+        if !(s.duration > 0.0 && s.duration.is_finite()) {
+            return Err(b.invalid(
+                &key("duration"),
+                format_number(s.duration),
+                "must be > 0 s".into(),
+            ));
+        }
+        let steps = (s.duration / time_step).round();
+        if steps < 1.0 {
+            return Err(b.invalid(
+                &key("duration"),
+                format_number(s.duration),
+                format!("must be at least one time step (solver.time_step = {time_step} s)"),
+            ));
+        }
+        let delta_start = b.param(
+            &key("delta_start"),
+            &s.delta_start,
+            "m",
+            "m",
+            1.0,
+            Rule::Finite,
+        )?;
+        let delta_end = match &s.delta_end {
+            Some(raw) => b.param(&key("delta_end"), raw, "m", "m", 1.0, Rule::Finite)?,
+            None => delta_start,
+        };
+        let pose = |b: &mut Builder,
+                    field: &str,
+                    raw: Option<&RawParam>,
+                    shared: Option<Param>,
+                    unit,
+                    si,
+                    factor,
+                    rule|
+         -> Result<Param, StudyError> {
+            match (raw, shared) {
+                (Some(raw), _) => b.param(&key(field), raw, unit, si, factor, rule),
+                (None, Some(p)) => Ok(p),
+                (None, None) => Err(StudyError::Missing {
+                    file: file.to_path_buf(),
+                    key: key(field),
+                    allowed: format!(
+                        "set it in the segment or once for the whole path as path.{field}"
+                    ),
+                }),
+            }
+        };
+        let alpha = pose(
+            &mut b,
+            "alpha",
+            s.alpha.as_ref(),
+            path_alpha,
+            "deg",
+            "rad",
+            DEG,
+            Rule::Finite,
+        )?;
+        let theta1 = pose(
+            &mut b,
+            "theta1",
+            s.theta1.as_ref(),
+            path_theta1,
+            "deg",
+            "rad",
+            DEG,
+            Rule::Finite,
+        )?;
+        let theta2 = pose(
+            &mut b,
+            "theta2",
+            s.theta2.as_ref(),
+            path_theta2,
+            "deg",
+            "rad",
+            DEG,
+            Rule::Finite,
+        )?;
+        let wheel_speed = pose(
+            &mut b,
+            "wheel_speed",
+            s.wheel_speed.as_ref(),
+            path_speed,
+            "Hz",
+            "Hz",
+            1.0,
+            Rule::NonNegative,
+        )?;
+        let over = |b: &mut Builder,
+                    field: &str,
+                    raw: Option<&RawParam>,
+                    default: Param,
+                    unit,
+                    rule|
+         -> Result<Param, StudyError> {
+            match raw {
+                Some(raw) => b.param(&key(field), raw, unit, unit, 1.0, rule),
+                None => Ok(default),
+            }
+        };
+        let seg_robot = RobotSpec {
+            m1: over(&mut b, "m1", s.m1.as_ref(), robot.m1, "kg", Rule::Positive)?,
+            m2: over(&mut b, "m2", s.m2.as_ref(), robot.m2, "kg", Rule::Positive)?,
+            k1: over(&mut b, "k1", s.k1.as_ref(), robot.k1, "N/m", Rule::Positive)?,
+            k2: over(&mut b, "k2", s.k2.as_ref(), robot.k2, "N/m", Rule::Positive)?,
+            d1: over(
+                &mut b,
+                "d1",
+                s.d1.as_ref(),
+                robot.d1,
+                "N*s/m",
+                Rule::NonNegative,
+            )?,
+            d2: over(
+                &mut b,
+                "d2",
+                s.d2.as_ref(),
+                robot.d2,
+                "N*s/m",
+                Rule::NonNegative,
+            )?,
+        };
+        segments.push(SegmentSpec {
+            name: s.name.clone(),
+            steps: steps as usize,
+            delta_start,
+            delta_end,
+            alpha,
+            theta1,
+            theta2,
+            wheel_speed,
+            expect_contact: s.expect_contact.unwrap_or(true),
+            robot: seg_robot,
+        });
+    }
+
+    // [tolerances]
+    let n_nodes = segments.len() + 1;
+    let placement = b.optional(
+        "tolerances.placement",
+        raw.tolerances.placement.as_ref(),
+        0.0,
+        "m",
+        Rule::Finite,
+    )?;
+    let (nodes, correlation) = match &raw.tolerances.casting {
+        None => (vec![Param::Fixed(0.0); n_nodes], 0.0),
+        Some(c) => {
+            let correlation = c.correlation.unwrap_or(0.0);
+            if !(-1.0..=1.0).contains(&correlation) {
+                return Err(b.invalid(
+                    "tolerances.casting.correlation",
+                    format_number(correlation),
+                    "must lie in [-1, 1]".into(),
+                ));
+            }
+            let marginals: Vec<(String, RawParam)> = match (&c.nodes, &c.marginal) {
+                (Some(_), Some(_)) => {
+                    return Err(b.invalid(
+                        "tolerances.casting",
+                        "both `marginal` and `nodes`".into(),
+                        "give either one marginal for every node or a `nodes` list, not both"
+                            .into(),
+                    ))
+                }
+                (Some(list), None) => {
+                    if list.len() != n_nodes {
+                        return Err(b.invalid(
+                            "tolerances.casting.nodes",
+                            format!("a list of {}", list.len()),
+                            format!("needs one entry per segment boundary: {} segments, so {n_nodes} nodes", segments.len()),
+                        ));
+                    }
+                    list.iter()
+                        .enumerate()
+                        .map(|(k, r)| (format!("tolerances.casting.nodes[{k}]"), r.clone()))
+                        .collect()
+                }
+                (None, Some(m)) => (0..n_nodes)
+                    .map(|_| ("tolerances.casting.marginal".to_string(), m.clone()))
+                    .collect(),
+                (None, None) => (0..n_nodes)
+                    .map(|_| ("tolerances.casting.marginal".to_string(), fixed(0.0)))
+                    .collect(),
+            };
+            let mut dists = Vec::with_capacity(n_nodes);
+            for (key, raw) in &marginals {
+                dists.push(b.distribution(key, raw)?);
+            }
+            if dists.iter().all(Distribution::is_fixed) {
+                (
+                    dists.iter().map(|d| Param::Fixed(d.nominal())).collect(),
+                    correlation,
+                )
+            } else {
+                let nodes = dists
+                    .into_iter()
+                    .enumerate()
+                    .map(|(k, d)| {
+                        b.push(
+                            &format!("tolerances.casting.node[{k}]"),
+                            "m",
+                            InputKind::CastingNode(d),
+                        )
+                    })
+                    .collect();
+                (nodes, correlation)
+            }
+        }
+    };
+
+    // Phases last, so adding a harmonic leaves the draws of the other inputs alone.
+    let eccentricity_phase = b.push("machine.eccentricity_phase", "rad", InputKind::Phase);
+    for (i, h) in harmonics.iter_mut().enumerate() {
+        h.phase = b.push(
+            &format!("machine.harmonics[{i}].phase"),
+            "rad",
+            InputKind::Phase,
+        );
+    }
+
+    let mut study = Study {
+        file: file.to_path_buf(),
+        hash,
+        name,
+        description: raw.study.description,
+        seed: raw.study.seed.unwrap_or(1),
+        variants,
+        solver,
+        machine: MachineSpec {
+            ms,
+            ks,
+            ds,
+            kt,
+            dt,
+            contact_exponent,
+            s0,
+            eccentricity,
+            eccentricity_phase,
+            kappa,
+            radius_growth,
+            mu,
+            belt_speed,
+            preston,
+            harmonics,
+        },
+        segments,
+        casting: CastingSpec {
+            nodes,
+            correlation,
+            placement,
+        },
+        inputs: b.inputs,
+        warnings: Vec::new(),
+    };
+
+    let report = step_size(&study);
+    if report.product > 1.0 {
+        return Err(StudyError::Invalid {
+            file: PathBuf::from(file),
+            key: "solver.time_step".into(),
+            value: format_number(time_step),
+            allowed: format!(
+                "too large: ωmax·Δt = {:.3} > 1 ({}); RK4 is inaccurate there and unstable near 2.8: use Δt <= {:.3e} s (<= {:.3e} s keeps it under 0.3)",
+                report.product,
+                report.source,
+                1.0 / report.omega_max,
+                0.3 / report.omega_max
+            ),
+        });
+    }
+    if report.product > 0.3 {
+        study.warnings.push(format!(
+            "{}: solver.time_step = {time_step}: ωmax·Δt = {:.3} > 0.3 ({}); results may be inaccurate, consider Δt <= {:.3e} s",
+            file.display(),
+            report.product,
+            report.source,
+            0.3 / report.omega_max
+        ));
+    }
+    Ok(study)
+}
+
+/// MODEL.md §8's step-size rule at the nominal inputs.
+pub(super) fn step_size(study: &Study) -> StepSizeReport {
+    let sample = study.nominal_sample();
+    let machine = study.machine(&sample);
+    let mut omega_max = 0.0;
+    let mut source = String::new();
+    for (j, seg) in study.segments.iter().enumerate() {
+        let lin = model::linearise(
+            &machine,
+            &study.robot(j, &sample),
+            &study.geometry(j, &sample),
+            study.delta_static(j, &sample).0,
+        );
+        let top = lin.natural_omega[2];
+        if top > omega_max {
+            omega_max = top;
+            source = format!(
+                "in-contact mode of {:.1} Hz in segment '{}'",
+                top / TAU,
+                seg.name
+            );
+        }
+        let wheel = TAU * seg.wheel_speed.value(&sample);
+        if wheel > omega_max {
+            omega_max = wheel;
+            source = format!("wheel speed in segment '{}'", seg.name);
+        }
+    }
+    for (i, h) in study.machine.harmonics.iter().enumerate() {
+        let w = TAU * h.frequency.value(&sample);
+        if w > omega_max {
+            omega_max = w;
+            source = format!("machine.harmonics[{i}]");
+        }
+    }
+    StepSizeReport {
+        omega_max,
+        source,
+        product: omega_max * study.solver.time_step,
+    }
+}
+
+impl Study {
+    /// MODEL.md §8's step-size rule at the nominal inputs.
+    pub fn step_size(&self) -> StepSizeReport {
+        step_size(self)
+    }
+}
