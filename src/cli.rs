@@ -165,23 +165,14 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                 study.steps_per_variant(),
                 info.device
             );
-            let results = simulate(
-                &study,
-                &engine,
-                seed,
-                variants,
-                std::io::stderr().is_terminal(),
-            )
-            .map_err(runtime)?;
+            let results =
+                simulate(&study, &engine, seed, variants, std::io::stderr().is_terminal()).map_err(runtime)?;
             write_results(&study, &results, &out).map_err(runtime)?;
             print!("{}", summary_table(&study, &results.stats));
             let failures = results.failures();
             if !failures.is_empty() {
                 let list: Vec<String> = failures.iter().map(|(r, n)| format!("{n} {r}")).collect();
-                println!(
-                    "failed variants (excluded from the statistics): {}",
-                    list.join(", ")
-                );
+                println!("failed variants (excluded from the statistics): {}", list.join(", "));
             }
             println!(
                 "{} variants in {:.2} s ({:.3e} variant-steps/s) on {}; results in {}",
@@ -211,16 +202,12 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                 threads: threads_arg(threads)?,
             };
             let started = Instant::now();
-            let results =
-                simulate(&study, &engine, study.seed, variants, false).map_err(runtime)?;
+            let results = simulate(&study, &engine, study.seed, variants, false).map_err(runtime)?;
             let total = started.elapsed().as_secs_f64();
             println!("study            {}", study.file.display());
             println!("engine           {}", results.info.device);
             println!("variants         {variants}");
-            println!(
-                "steps/variant    {} (warm-up included)",
-                study.steps_per_variant()
-            );
+            println!("steps/variant    {} (warm-up included)", study.steps_per_variant());
             println!("integration      {:.3} s", results.seconds);
             println!(
                 "throughput       {:.4e} variant-steps/s",
@@ -281,8 +268,7 @@ pub fn check_report(study: &Study) -> String {
             .map(|w| format!("{:.2}", w / std::f64::consts::TAU))
             .collect();
         let growth = lin.max_growth_rate();
-        let seg_omega =
-            lin.natural_omega[2].max(std::f64::consts::TAU * seg.wheel_speed.value(&sample));
+        let seg_omega = lin.natural_omega[2].max(std::f64::consts::TAU * seg.wheel_speed.value(&sample));
         let _ = writeln!(
             out,
             "{:>3}  {:<16} {:>7}  {:>10.3}  {:>26}  {:>10.4}  {:>12.3}",
@@ -301,7 +287,10 @@ pub fn check_report(study: &Study) -> String {
             ));
         }
         if seg.expect_contact && lin.fn_static == 0.0 {
-            chatter.push(format!("warning: segment {j} '{}': expects contact but the nominal static point is out of contact", seg.name));
+            chatter.push(format!(
+                "warning: segment {j} '{}': expects contact but the nominal static point is out of contact",
+                seg.name
+            ));
         }
     }
     for w in &chatter {

@@ -61,11 +61,7 @@ impl RunResults {
 
 /// Draws the inputs of the given variant indices (in parallel; the values
 /// depend only on the seed and each index).
-pub fn sample_variants(
-    study: &Study,
-    seed: u64,
-    indices: impl IntoParallelIterator<Item = u64>,
-) -> Vec<Sample> {
+pub fn sample_variants(study: &Study, seed: u64, indices: impl IntoParallelIterator<Item = u64>) -> Vec<Sample> {
     indices
         .into_par_iter()
         .map(|i| sample_variant(study, seed, i))
@@ -119,11 +115,7 @@ pub fn simulate(
 }
 
 /// Writes the three result files into `dir` (created if needed).
-pub fn write_results(
-    study: &Study,
-    results: &RunResults,
-    dir: &Path,
-) -> Result<RunMetadata, RunError> {
+pub fn write_results(study: &Study, results: &RunResults, dir: &Path) -> Result<RunMetadata, RunError> {
     std::fs::create_dir_all(dir).map_err(|source| RunError::CreateDir {
         path: dir.to_path_buf(),
         source,

@@ -19,10 +19,7 @@ impl Engine for CpuEngine {
         let threads = self.threads.unwrap_or_else(rayon::current_num_threads);
         BackendInfo {
             backend: "cpu".into(),
-            device: format!(
-                "CPU, f64, {threads} thread{}",
-                if threads == 1 { "" } else { "s" }
-            ),
+            device: format!("CPU, f64, {threads} thread{}", if threads == 1 { "" } else { "s" }),
         }
     }
 
@@ -37,11 +34,7 @@ impl Engine for CpuEngine {
                 .par_iter()
                 .with_min_len(1)
                 .map(|sample| {
-                    let outcome = integrate_variant(
-                        study,
-                        sample.index,
-                        &study.variant_model(&sample.values),
-                    );
+                    let outcome = integrate_variant(study, sample.index, &study.variant_model(&sample.values));
                     progress(1);
                     outcome
                 })
@@ -142,12 +135,7 @@ fn check_state(q: &Vec3, v: &Vec3, bound: f64, time: f64) -> Option<Failure> {
 /// The static start of MODEL.md §7: equilibrium of segment 0, v = 0.
 pub fn initial_state(vm: &VariantModel) -> (Vec3, Vec3) {
     let first = &vm.segments[0];
-    let q = model::static_equilibrium(
-        &vm.machine,
-        &first.robot,
-        &first.geometry,
-        first.delta_start,
-    );
+    let q = model::static_equilibrium(&vm.machine, &first.robot, &first.geometry, first.delta_start);
     (q, [0.0; 3])
 }
 
@@ -187,9 +175,7 @@ pub fn integrate_variant(study: &Study, index: u64, vm: &VariantModel) -> Varian
         segments: Vec::new(),
         failure: Some(failure),
     };
-    if let Some(failure) =
-        integrate_segment(machine, &vm.warmup, dt, bound, &mut q, &mut v, |_, _, _| {})
-    {
+    if let Some(failure) = integrate_segment(machine, &vm.warmup, dt, bound, &mut q, &mut v, |_, _, _| {}) {
         return failed(failure);
     }
     let mut segments = Vec::with_capacity(vm.segments.len());

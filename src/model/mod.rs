@@ -83,11 +83,7 @@ pub fn contact_geometry(alpha: f64, theta1: f64, theta2: f64, mu: f64) -> Geomet
     let theta3 = alpha + mu.atan();
     Geometry {
         g: [(theta1 - alpha).sin(), (theta2 - alpha).sin(), alpha.cos()],
-        h: [
-            (theta1 - theta3).sin(),
-            (theta2 - theta3).sin(),
-            theta3.cos(),
-        ],
+        h: [(theta1 - theta3).sin(), (theta2 - theta3).sin(), theta3.cos()],
         s: (1.0 + mu * mu).sqrt(),
     }
 }
@@ -150,10 +146,7 @@ pub fn penetration(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3, v: &Vec
     let runout = machine.kappa * machine.eccentricity;
     let delta = seg.delta_start + seg.delta_rate * tau + runout * sin_phi;
     let delta_dot = seg.delta_rate + runout * seg.omega * cos_phi;
-    (
-        delta - dot(&seg.geometry.g, q),
-        delta_dot - dot(&seg.geometry.g, v),
-    )
+    (delta - dot(&seg.geometry.g, q), delta_dot - dot(&seg.geometry.g, v))
 }
 
 /// Normal force at local time `tau` for the state `(q, v)`.
@@ -169,8 +162,7 @@ pub fn segment_normal_force(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3
 pub fn wheel_excitation(machine: &Machine, seg: &Segment, tau: f64) -> f64 {
     let phi = seg.phase_start + seg.omega * tau;
     let t = seg.t_start + tau;
-    let mut force =
-        machine.ms * machine.eccentricity * seg.omega * seg.omega * phi.sin() + machine.s0;
+    let mut force = machine.ms * machine.eccentricity * seg.omega * seg.omega * phi.sin() + machine.s0;
     for harmonic in &machine.harmonics {
         force += harmonic.amplitude * (harmonic.omega * t + harmonic.phase).cos();
     }
@@ -186,8 +178,7 @@ pub fn acceleration(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3, v: &Ve
     let fn_ = segment_normal_force(machine, seg, tau, q, v);
     let resultant = geo.s * fn_;
     let wheel = wheel_excitation(machine, seg, tau);
-    let f1 = resultant * geo.h[0] - (r.d1 + r.d2) * v[0] + r.d2 * v[1] - (r.k1 + r.k2) * q[0]
-        + r.k2 * q[1];
+    let f1 = resultant * geo.h[0] - (r.d1 + r.d2) * v[0] + r.d2 * v[1] - (r.k1 + r.k2) * q[0] + r.k2 * q[1];
     let f2 = resultant * geo.h[1] + r.d2 * v[0] - r.d2 * v[1] + r.k2 * q[0] - r.k2 * q[1];
     let f3 = resultant * geo.h[2] + wheel - machine.ds * v[2] - machine.ks * q[2];
     [f1 / r.m1, f2 / r.m2, f3 / machine.ms]
@@ -270,10 +261,7 @@ pub fn static_equilibrium(machine: &Machine, robot: &Robot, geo: &Geometry, delt
     let h = Vector3::from(geo.h);
     let e3 = Vector3::new(0.0, 0.0, 1.0);
     let free = || {
-        let q = k
-            .lu()
-            .solve(&(machine.s0 * e3))
-            .unwrap_or_else(Vector3::zeros);
+        let q = k.lu().solve(&(machine.s0 * e3)).unwrap_or_else(Vector3::zeros);
         [q[0], q[1], q[2]]
     };
     let a = k + geo.s * machine.kt * outer(&geo.h, &geo.g);
@@ -288,8 +276,7 @@ pub fn static_equilibrium(machine: &Machine, robot: &Robot, geo: &Geometry, delt
         // Newton on K q − s·kt·pⁿ·h − S0·e3 = 0, halving steps that leave contact.
         for _ in 0..100 {
             let p = delta0 - g.dot(&q);
-            let residual =
-                k * q - geo.s * machine.kt * p.powf(machine.exponent) * h - machine.s0 * e3;
+            let residual = k * q - geo.s * machine.kt * p.powf(machine.exponent) * h - machine.s0 * e3;
             let tangent = machine.exponent * machine.kt * p.powf(machine.exponent - 1.0);
             let jac = k + geo.s * tangent * h * g.transpose();
             let Some(step) = jac.lu().solve(&residual) else {
@@ -354,11 +341,7 @@ pub fn linearise(machine: &Machine, robot: &Robot, geo: &Geometry, delta0: f64) 
         machine.kt
     };
     let m = mass_matrix(robot, machine.ms);
-    let m_inv = Matrix3::from_diagonal(&Vector3::new(
-        1.0 / robot.m1,
-        1.0 / robot.m2,
-        1.0 / machine.ms,
-    ));
+    let m_inv = Matrix3::from_diagonal(&Vector3::new(1.0 / robot.m1, 1.0 / robot.m2, 1.0 / machine.ms));
     let hg = outer(&geo.h, &geo.g);
     let stiff = stiffness_matrix(robot, machine.ks) + geo.s * tangent * hg;
     let damp = damping_matrix(robot, machine.ds) + geo.s * machine.dt * hg;
@@ -372,8 +355,7 @@ pub fn linearise(machine: &Machine, robot: &Robot, geo: &Geometry, delta0: f64) 
     }
     natural_omega.sort_by(f64::total_cmp);
     let mut a = Matrix6::<f64>::zeros();
-    a.fixed_view_mut::<3, 3>(0, 3)
-        .copy_from(&Matrix3::identity());
+    a.fixed_view_mut::<3, 3>(0, 3).copy_from(&Matrix3::identity());
     a.fixed_view_mut::<3, 3>(3, 0).copy_from(&(-m_inv * stiff));
     a.fixed_view_mut::<3, 3>(3, 3).copy_from(&(-m_inv * damp));
     let state_eigenvalues = a.complex_eigenvalues().iter().copied().collect();
@@ -388,12 +370,7 @@ pub fn linearise(machine: &Machine, robot: &Robot, geo: &Geometry, delta0: f64) 
 /// Steady-state normal-force amplitude per metre of eccentricity of the
 /// linear in-contact system at wheel speed `omega` (rad/s), MODEL.md §11
 /// case 1: `|(kt + iω dt)(κ − g·q̂)|` for `e = 1`.
-pub fn force_amplitude_per_eccentricity(
-    machine: &Machine,
-    robot: &Robot,
-    geo: &Geometry,
-    omega: f64,
-) -> f64 {
+pub fn force_amplitude_per_eccentricity(machine: &Machine, robot: &Robot, geo: &Geometry, omega: f64) -> f64 {
     let c = |x: f64| Complex::new(x, 0.0);
     let iw = Complex::new(0.0, omega);
     let hg = outer(&geo.h, &geo.g);
@@ -404,8 +381,7 @@ pub fn force_amplitude_per_eccentricity(
     let cover = c(machine.kt) + iw * machine.dt;
     let h = Vector3::from(geo.h).map(c);
     let g = Vector3::from(geo.g).map(c);
-    let rhs = h * (c(geo.s) * cover * c(machine.kappa))
-        + Vector3::new(c(0.0), c(0.0), c(machine.ms * omega * omega));
+    let rhs = h * (c(geo.s) * cover * c(machine.kappa)) + Vector3::new(c(0.0), c(0.0), c(machine.ms * omega * omega));
     let Some(q_hat) = z.lu().solve(&rhs) else {
         return f64::INFINITY;
     };
@@ -418,8 +394,7 @@ pub fn force_amplitude_per_eccentricity(
 pub fn mechanical_energy(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3, v: &Vec3) -> f64 {
     let r = &seg.robot;
     let kinetic = 0.5 * (r.m1 * v[0] * v[0] + r.m2 * v[1] * v[1] + machine.ms * v[2] * v[2]);
-    let springs =
-        0.5 * (r.k1 * q[0] * q[0] + r.k2 * (q[1] - q[0]).powi(2) + machine.ks * q[2] * q[2]);
+    let springs = 0.5 * (r.k1 * q[0] * q[0] + r.k2 * (q[1] - q[0]).powi(2) + machine.ks * q[2] * q[2]);
     let (p, _) = penetration(machine, seg, tau, q, v);
     let n = machine.exponent;
     let cover = if p > 0.0 {

@@ -11,9 +11,7 @@ use std::io;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use arrow_array::{
-    ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array,
-};
+use arrow_array::{ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
 use arrow_schema::{ArrowError, DataType, Field, Schema, SchemaRef};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
@@ -62,14 +60,7 @@ pub struct RunMetadata {
 
 impl RunMetadata {
     /// The metadata of a run of `study`.
-    pub fn new(
-        study: &Study,
-        seed: u64,
-        variants: u64,
-        backend: &str,
-        device: &str,
-        seconds: f64,
-    ) -> Self {
+    pub fn new(study: &Study, seed: u64, variants: u64, backend: &str, device: &str, seconds: f64) -> Self {
         let entries = [
             ("grindmc.version", env!("CARGO_PKG_VERSION").to_string()),
             ("grindmc.study_name", study.name.clone()),
@@ -79,33 +70,18 @@ impl RunMetadata {
             ("grindmc.variants", variants.to_string()),
             ("grindmc.backend", backend.to_string()),
             ("grindmc.device", device.to_string()),
-            (
-                "grindmc.time_step_s",
-                format!("{:e}", study.solver.time_step),
-            ),
-            (
-                "grindmc.warmup_steps",
-                study.solver.warmup_steps.to_string(),
-            ),
-            (
-                "grindmc.steps_per_variant",
-                study.steps_per_variant().to_string(),
-            ),
+            ("grindmc.time_step_s", format!("{:e}", study.solver.time_step)),
+            ("grindmc.warmup_steps", study.solver.warmup_steps.to_string()),
+            ("grindmc.steps_per_variant", study.steps_per_variant().to_string()),
             ("grindmc.integration_seconds", format!("{seconds:.6}")),
         ];
         RunMetadata {
-            entries: entries
-                .into_iter()
-                .map(|(k, v)| (k.to_string(), v))
-                .collect(),
+            entries: entries.into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
         }
     }
 
     pub fn get(&self, key: &str) -> Option<&str> {
-        self.entries
-            .iter()
-            .find(|(k, _)| k == key)
-            .map(|(_, v)| v.as_str())
+        self.entries.iter().find(|(k, _)| k == key).map(|(_, v)| v.as_str())
     }
 }
 
@@ -131,27 +107,9 @@ pub fn segments_schema() -> SchemaRef {
             "",
             "segment index along the path, from 0",
         ),
-        field(
-            "segment_name",
-            DataType::Utf8,
-            false,
-            "",
-            "segment name in the study",
-        ),
-        field(
-            "expect_contact",
-            DataType::Boolean,
-            false,
-            "",
-            "false for air moves",
-        ),
-        field(
-            "n_variants",
-            DataType::UInt64,
-            false,
-            "",
-            "variants integrated",
-        ),
+        field("segment_name", DataType::Utf8, false, "", "segment name in the study"),
+        field("expect_contact", DataType::Boolean, false, "", "false for air moves"),
+        field("n_variants", DataType::UInt64, false, "", "variants integrated"),
         field(
             "n_failed",
             DataType::UInt64,
@@ -159,11 +117,7 @@ pub fn segments_schema() -> SchemaRef {
             "",
             "variants that failed numerically (excluded)",
         ),
-        f64_field(
-            "p_loss",
-            "1",
-            "share of variants with contact loss in this segment",
-        ),
+        f64_field("p_loss", "1", "share of variants with contact loss in this segment"),
         f64_field("p_loss_lo", "1", "Wilson 95 % interval, lower end"),
         f64_field("p_loss_hi", "1", "Wilson 95 % interval, upper end"),
         f64_field("loss_time_mean", "s", "mean time without contact"),
@@ -201,13 +155,7 @@ pub fn variants_schema() -> SchemaRef {
             "",
             "the variant failed numerically; its metrics are null",
         ),
-        field(
-            "lost",
-            DataType::Boolean,
-            true,
-            "",
-            "any step end with Fn = 0",
-        ),
+        field("lost", DataType::Boolean, true, "", "any step end with Fn = 0"),
         f64_field("loss_time", "s", "time with Fn = 0"),
         f64_field("longest_loss", "s", "longest run of Fn = 0"),
         f64_field(
@@ -221,23 +169,13 @@ pub fn variants_schema() -> SchemaRef {
         f64_field("fn_rms", "N", "RMS normal force"),
         f64_field("ft_max", "N", "maximum tangential force mu*Fn"),
         f64_field("impulse", "N*s", "sum of Fn*dt"),
-        f64_field(
-            "removal",
-            "m^3",
-            "Preston removal Kp*v_belt*impulse (null without Kp)",
-        ),
+        f64_field("removal", "m^3", "Preston removal Kp*v_belt*impulse (null without Kp)"),
     ]))
 }
 
 /// Schema of `samples.parquet` for a study's inputs.
 pub fn samples_schema(study: &Study) -> SchemaRef {
-    let mut fields = vec![field(
-        "variant",
-        DataType::UInt64,
-        false,
-        "",
-        "variant index",
-    )];
+    let mut fields = vec![field("variant", DataType::UInt64, false, "", "variant index")];
     fields.extend(study.inputs.iter().map(|input| {
         field(
             &input.key,
@@ -263,18 +201,10 @@ pub fn segments_batch(study: &Study, stats: &[SegmentStats]) -> Result<RecordBat
             study.segments.iter().map(|s| s.name.as_str()),
         )),
         Arc::new(BooleanArray::from(
-            study
-                .segments
-                .iter()
-                .map(|s| s.expect_contact)
-                .collect::<Vec<_>>(),
+            study.segments.iter().map(|s| s.expect_contact).collect::<Vec<_>>(),
         )),
-        Arc::new(UInt64Array::from_iter_values(
-            stats.iter().map(|s| s.n_variants),
-        )),
-        Arc::new(UInt64Array::from_iter_values(
-            stats.iter().map(|s| s.n_failed),
-        )),
+        Arc::new(UInt64Array::from_iter_values(stats.iter().map(|s| s.n_variants))),
+        Arc::new(UInt64Array::from_iter_values(stats.iter().map(|s| s.n_failed))),
         col(|s| s.p_loss),
         col(|s| s.p_loss_lo),
         col(|s| s.p_loss_hi),
@@ -299,21 +229,11 @@ pub fn segments_batch(study: &Study, stats: &[SegmentStats]) -> Result<RecordBat
 }
 
 /// The `variants.parquet` batch: one row per variant and segment.
-pub fn variants_batch(
-    outcomes: &[VariantOutcome],
-    n_segments: usize,
-) -> Result<RecordBatch, ArrowError> {
+pub fn variants_batch(outcomes: &[VariantOutcome], n_segments: usize) -> Result<RecordBatch, ArrowError> {
     let rows = outcomes.len() * n_segments;
-    let metric =
-        |o: &VariantOutcome, j: usize| -> Option<SegmentMetrics> { o.segments.get(j).copied() };
-    let each = || {
-        outcomes
-            .iter()
-            .flat_map(move |o| (0..n_segments).map(move |j| (o, j)))
-    };
-    let col = |f: fn(&SegmentMetrics) -> Option<f64>| {
-        opt(each().map(|(o, j)| metric(o, j).and_then(|m| f(&m))))
-    };
+    let metric = |o: &VariantOutcome, j: usize| -> Option<SegmentMetrics> { o.segments.get(j).copied() };
+    let each = || outcomes.iter().flat_map(move |o| (0..n_segments).map(move |j| (o, j)));
+    let col = |f: fn(&SegmentMetrics) -> Option<f64>| opt(each().map(|(o, j)| metric(o, j).and_then(|m| f(&m))));
     let mut variant = Vec::with_capacity(rows);
     let mut segment = Vec::with_capacity(rows);
     let mut failed = Vec::with_capacity(rows);
@@ -345,9 +265,7 @@ pub fn variants_batch(
 
 /// The `samples.parquet` batch: one row per variant.
 pub fn samples_batch(study: &Study, samples: &[Sample]) -> Result<RecordBatch, ArrowError> {
-    let mut columns: Vec<ArrayRef> = vec![Arc::new(UInt64Array::from_iter_values(
-        samples.iter().map(|s| s.index),
-    ))];
+    let mut columns: Vec<ArrayRef> = vec![Arc::new(UInt64Array::from_iter_values(samples.iter().map(|s| s.index)))];
     for k in 0..study.inputs.len() {
         columns.push(Arc::new(Float64Array::from_iter_values(
             samples.iter().map(|s| s.values[k]),
@@ -357,12 +275,7 @@ pub fn samples_batch(study: &Study, samples: &[Sample]) -> Result<RecordBatch, A
 }
 
 /// Writes one batch to `dir/name` atomically: temporary file, fsync, rename.
-pub fn write_atomic(
-    dir: &Path,
-    name: &str,
-    batch: &RecordBatch,
-    meta: &RunMetadata,
-) -> Result<PathBuf, OutputError> {
+pub fn write_atomic(dir: &Path, name: &str, batch: &RecordBatch, meta: &RunMetadata) -> Result<PathBuf, OutputError> {
     let final_path = dir.join(name);
     let tmp_path = dir.join(format!(".{name}.{}.tmp", std::process::id()));
     let io_err = |path: &Path| {
@@ -372,12 +285,12 @@ pub fn write_atomic(
     let result = (|| {
         let file = File::create(&tmp_path).map_err(io_err(&tmp_path))?;
         let props = WriterProperties::builder()
-            .set_compression(Compression::ZSTD(ZstdLevel::try_new(3).map_err(
-                |source| OutputError::Parquet {
+            .set_compression(Compression::ZSTD(ZstdLevel::try_new(3).map_err(|source| {
+                OutputError::Parquet {
                     path: tmp_path.clone(),
                     source,
-                },
-            )?))
+                }
+            })?))
             .set_key_value_metadata(Some(
                 meta.entries
                     .iter()

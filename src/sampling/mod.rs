@@ -80,7 +80,8 @@ impl Distribution {
             Distribution::TruncatedNormal { min, max, .. }
             | Distribution::Uniform { min, max }
             | Distribution::Triangular { min, max, .. } => (min, max),
-            Distribution::LogNormal { .. } => (0.0, f64::INFINITY),
+            // Open at 0: every sample is > 0.
+            Distribution::LogNormal { .. } => (f64::MIN_POSITIVE, f64::INFINITY),
         }
     }
 
@@ -142,9 +143,7 @@ impl Distribution {
                     max - ((1.0 - u) * width * (max - mode)).sqrt()
                 }
             }
-            Distribution::LogNormal { median, sigma } => {
-                median * (sigma * normal_quantile(u)).exp()
-            }
+            Distribution::LogNormal { median, sigma } => median * (sigma * normal_quantile(u)).exp(),
         }
     }
 }

@@ -6,8 +6,7 @@ use std::path::{Path, PathBuf};
 
 use super::raw::{RawDist, RawParam, RawSegment, RawStudy};
 use super::{
-    CastingSpec, HarmonicSpec, Input, InputKind, MachineSpec, Param, RobotSpec, SegmentSpec,
-    Solver, Study, StudyError,
+    CastingSpec, HarmonicSpec, Input, InputKind, MachineSpec, Param, RobotSpec, SegmentSpec, Solver, Study, StudyError,
 };
 use crate::model;
 use crate::sampling::{normal_cdf, Distribution};
@@ -26,8 +25,8 @@ enum Rule {
 impl Rule {
     fn admits(&self, lo: f64, hi: f64) -> bool {
         match *self {
-            Rule::Positive => lo > 0.0 && hi.is_finite(),
-            Rule::NonNegative => lo >= 0.0 && hi.is_finite(),
+            Rule::Positive => lo > 0.0 && hi > 0.0,
+            Rule::NonNegative => lo >= 0.0 && hi >= 0.0,
             Rule::Between(a, b) => lo >= a && hi <= b,
             Rule::Finite => true,
         }
@@ -119,11 +118,7 @@ fn line_column(text: &str, offset: usize) -> (usize, usize) {
 }
 
 /// Turns a serde error into a located, actionable study error.
-fn deserialize_error(
-    file: &Path,
-    text: &str,
-    err: serde_path_to_error::Error<toml::de::Error>,
-) -> StudyError {
+fn deserialize_error(file: &Path, text: &str, err: serde_path_to_error::Error<toml::de::Error>) -> StudyError {
     let path = err.path().to_string();
     let inner = err.into_inner();
     let message = inner.message().trim().to_string();
@@ -145,10 +140,7 @@ fn deserialize_error(
         let unknown = rest.split('`').next().unwrap_or_default().to_string();
         let expected: Vec<&str> = rest.split('`').skip(2).step_by(2).collect();
         let hint = match nearest(&unknown, expected.iter().copied()) {
-            Some(best) => format!(
-                " (did you mean `{best}`? valid keys here: {})",
-                expected.join(", ")
-            ),
+            Some(best) => format!(" (did you mean `{best}`? valid keys here: {})", expected.join(", ")),
             None if expected.is_empty() => " (this table takes no keys)".to_string(),
             None => format!(" (valid keys here: {})", expected.join(", ")),
         };
@@ -369,11 +361,7 @@ impl Builder<'_> {
 }
 
 /// Parses TOML text into a validated study.
-pub(super) fn parse_and_validate(
-    file: &Path,
-    text: &str,
-    hash: String,
-) -> Result<Study, StudyError> {
+pub(super) fn parse_and_validate(file: &Path, text: &str, hash: String) -> Result<Study, StudyError> {
     let de = toml::Deserializer::parse(text).map_err(|e| {
         let (line, column) = e.span().map_or((1, 1), |s| line_column(text, s.start));
         StudyError::Syntax {
@@ -383,8 +371,7 @@ pub(super) fn parse_and_validate(
             message: e.message().trim().to_string(),
         }
     })?;
-    let raw: RawStudy =
-        serde_path_to_error::deserialize(de).map_err(|e| deserialize_error(file, text, e))?;
+    let raw: RawStudy = serde_path_to_error::deserialize(de).map_err(|e| deserialize_error(file, text, e))?;
     build(file, raw, hash)
 }
 
@@ -397,11 +384,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
 
     // [study]
     let name = raw.study.name.trim().to_string();
-    if name.is_empty()
-        || !name
-            .chars()
-            .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
-        || name.starts_with('.')
+    if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) || name.starts_with('.')
     {
         return Err(b.invalid(
             "study.name",
@@ -417,19 +400,11 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
     // [solver]
     let time_step = raw.solver.time_step;
     if !(time_step > 0.0 && time_step.is_finite()) {
-        return Err(b.invalid(
-            "solver.time_step",
-            format_number(time_step),
-            "must be > 0 s".into(),
-        ));
+        return Err(b.invalid("solver.time_step", format_number(time_step), "must be > 0 s".into()));
     }
     let warmup = raw.solver.warmup.unwrap_or(0.0);
     if !(warmup >= 0.0 && warmup.is_finite()) {
-        return Err(b.invalid(
-            "solver.warmup",
-            format_number(warmup),
-            "must be >= 0 s".into(),
-        ));
+        return Err(b.invalid("solver.warmup", format_number(warmup), "must be >= 0 s".into()));
     }
     let max_displacement = raw.solver.max_displacement.unwrap_or(0.01);
     if !(max_displacement > 0.0 && max_displacement.is_finite()) {
@@ -460,23 +435,9 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
     let m = &raw.machine;
     let ms = b.param("machine.ms", &m.ms, "kg", "kg", 1.0, Rule::Positive)?;
     let ks = b.param("machine.ks", &m.ks, "N/m", "N/m", 1.0, Rule::Positive)?;
-    let ds = b.param(
-        "machine.ds",
-        &m.ds,
-        "N*s/m",
-        "N*s/m",
-        1.0,
-        Rule::NonNegative,
-    )?;
+    let ds = b.param("machine.ds", &m.ds, "N*s/m", "N*s/m", 1.0, Rule::NonNegative)?;
     let kt = b.param("machine.kt", &m.kt, "N/m^n", "N/m^n", 1.0, Rule::Positive)?;
-    let dt = b.param(
-        "machine.dt",
-        &m.dt,
-        "N*s/m",
-        "N*s/m",
-        1.0,
-        Rule::NonNegative,
-    )?;
+    let dt = b.param("machine.dt", &m.dt, "N*s/m", "N*s/m", 1.0, Rule::NonNegative)?;
     let contact_exponent = b.optional(
         "machine.contact_exponent",
         m.contact_exponent.as_ref(),
@@ -492,13 +453,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
         "m",
         Rule::NonNegative,
     )?;
-    let kappa = b.optional(
-        "machine.kappa",
-        m.kappa.as_ref(),
-        0.0,
-        "",
-        Rule::Between(0.0, 1.0),
-    )?;
+    let kappa = b.optional("machine.kappa", m.kappa.as_ref(), 0.0, "", Rule::Between(0.0, 1.0))?;
     let radius_growth = b.optional(
         "machine.radius_growth",
         m.radius_growth.as_ref(),
@@ -517,19 +472,10 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
                 return Err(StudyError::Missing {
                     file: file.to_path_buf(),
                     key: "machine.belt_speed".into(),
-                    allowed:
-                        "removal by Preston's law (machine.preston) needs the belt speed in m/s"
-                            .into(),
+                    allowed: "removal by Preston's law (machine.preston) needs the belt speed in m/s".into(),
                 });
             }
-            Some(b.param(
-                "machine.preston",
-                raw,
-                "m^2/N",
-                "m^2/N",
-                1.0,
-                Rule::NonNegative,
-            )?)
+            Some(b.param("machine.preston", raw, "m^2/N", "m^2/N", 1.0, Rule::NonNegative)?)
         }
         None => None,
     };
@@ -575,8 +521,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
                       factor,
                       rule|
      -> Result<Option<Param>, StudyError> {
-        raw.map(|r| b.param(key, r, unit, si, factor, rule))
-            .transpose()
+        raw.map(|r| b.param(key, r, unit, si, factor, rule)).transpose()
     };
     let path_alpha = path_level(
         &mut b,
@@ -620,11 +565,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
     for (j, s) in segments_raw.iter().enumerate() {
         let key = |field: &str| format!("path.segment[{j}].{field}");
         if s.name.trim().is_empty() {
-            return Err(b.invalid(
-                &key("name"),
-                "\"\"".into(),
-                "must be a non-empty name".into(),
-            ));
+            return Err(b.invalid(&key("name"), "\"\"".into(), "must be a non-empty name".into()));
         }
         if names.contains(&s.name.as_str()) {
             return Err(b.invalid(
@@ -635,11 +576,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
         }
         names.push(&s.name);
         if !(s.duration > 0.0 && s.duration.is_finite()) {
-            return Err(b.invalid(
-                &key("duration"),
-                format_number(s.duration),
-                "must be > 0 s".into(),
-            ));
+            return Err(b.invalid(&key("duration"), format_number(s.duration), "must be > 0 s".into()));
         }
         let steps = (s.duration / time_step).round();
         if steps < 1.0 {
@@ -649,14 +586,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
                 format!("must be at least one time step (solver.time_step = {time_step} s)"),
             ));
         }
-        let delta_start = b.param(
-            &key("delta_start"),
-            &s.delta_start,
-            "m",
-            "m",
-            1.0,
-            Rule::Finite,
-        )?;
+        let delta_start = b.param(&key("delta_start"), &s.delta_start, "m", "m", 1.0, Rule::Finite)?;
         let delta_end = match &s.delta_end {
             Some(raw) => b.param(&key("delta_end"), raw, "m", "m", 1.0, Rule::Finite)?,
             None => delta_start,
@@ -676,9 +606,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
                 (None, None) => Err(StudyError::Missing {
                     file: file.to_path_buf(),
                     key: key(field),
-                    allowed: format!(
-                        "set it in the segment or once for the whole path as path.{field}"
-                    ),
+                    allowed: format!("set it in the segment or once for the whole path as path.{field}"),
                 }),
             }
         };
@@ -739,22 +667,8 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
             m2: over(&mut b, "m2", s.m2.as_ref(), robot.m2, "kg", Rule::Positive)?,
             k1: over(&mut b, "k1", s.k1.as_ref(), robot.k1, "N/m", Rule::Positive)?,
             k2: over(&mut b, "k2", s.k2.as_ref(), robot.k2, "N/m", Rule::Positive)?,
-            d1: over(
-                &mut b,
-                "d1",
-                s.d1.as_ref(),
-                robot.d1,
-                "N*s/m",
-                Rule::NonNegative,
-            )?,
-            d2: over(
-                &mut b,
-                "d2",
-                s.d2.as_ref(),
-                robot.d2,
-                "N*s/m",
-                Rule::NonNegative,
-            )?,
+            d1: over(&mut b, "d1", s.d1.as_ref(), robot.d1, "N*s/m", Rule::NonNegative)?,
+            d2: over(&mut b, "d2", s.d2.as_ref(), robot.d2, "N*s/m", Rule::NonNegative)?,
         };
         segments.push(SegmentSpec {
             name: s.name.clone(),
@@ -795,8 +709,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
                     return Err(b.invalid(
                         "tolerances.casting",
                         "both `marginal` and `nodes`".into(),
-                        "give either one marginal for every node or a `nodes` list, not both"
-                            .into(),
+                        "give either one marginal for every node or a `nodes` list, not both".into(),
                     ))
                 }
                 (Some(list), None) => {
@@ -804,7 +717,10 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
                         return Err(b.invalid(
                             "tolerances.casting.nodes",
                             format!("a list of {}", list.len()),
-                            format!("needs one entry per segment boundary: {} segments, so {n_nodes} nodes", segments.len()),
+                            format!(
+                                "needs one entry per segment boundary: {} segments, so {n_nodes} nodes",
+                                segments.len()
+                            ),
                         ));
                     }
                     list.iter()
@@ -824,21 +740,12 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
                 dists.push(b.distribution(key, raw)?);
             }
             if dists.iter().all(Distribution::is_fixed) {
-                (
-                    dists.iter().map(|d| Param::Fixed(d.nominal())).collect(),
-                    correlation,
-                )
+                (dists.iter().map(|d| Param::Fixed(d.nominal())).collect(), correlation)
             } else {
                 let nodes = dists
                     .into_iter()
                     .enumerate()
-                    .map(|(k, d)| {
-                        b.push(
-                            &format!("tolerances.casting.node[{k}]"),
-                            "m",
-                            InputKind::CastingNode(d),
-                        )
-                    })
+                    .map(|(k, d)| b.push(&format!("tolerances.casting.node[{k}]"), "m", InputKind::CastingNode(d)))
                     .collect();
                 (nodes, correlation)
             }
@@ -848,11 +755,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
     // Phases last, so adding a harmonic leaves the draws of the other inputs alone.
     let eccentricity_phase = b.push("machine.eccentricity_phase", "rad", InputKind::Phase);
     for (i, h) in harmonics.iter_mut().enumerate() {
-        h.phase = b.push(
-            &format!("machine.harmonics[{i}].phase"),
-            "rad",
-            InputKind::Phase,
-        );
+        h.phase = b.push(&format!("machine.harmonics[{i}].phase"), "rad", InputKind::Phase);
     }
 
     let mut study = Study {
@@ -933,11 +836,7 @@ pub(super) fn step_size(study: &Study) -> StepSizeReport {
         let top = lin.natural_omega[2];
         if top > omega_max {
             omega_max = top;
-            source = format!(
-                "in-contact mode of {:.1} Hz in segment '{}'",
-                top / TAU,
-                seg.name
-            );
+            source = format!("in-contact mode of {:.1} Hz in segment '{}'", top / TAU, seg.name);
         }
         let wheel = TAU * seg.wheel_speed.value(&sample);
         if wheel > omega_max {

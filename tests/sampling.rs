@@ -1,0 +1,113 @@
+//! Distributions, truncation limits and the Gaussian copula of the casting field.
+
+use grindmc::run::sample_variants;
+use grindmc::sampling::{normal_quantile, Distribution};
+use grindmc::study::InputKind;
+use proptest::prelude::*;
+
+use crate::common::load;
+
+proptest! {
+    #[test]
+    fn bounded_distributions_respect_their_limits(u in 1e-15f64..(1.0 - 1e-15), mean in -1.0f64..1.0, sd in 0.01f64..2.0, a in 0.01f64..3.0, b in 0.01f64..3.0) {
+        let (min, max) = (mean - a, mean + b);
+        for d in [
+            Distribution::TruncatedNormal { mean, sd, min, max },
+            Distribution::Uniform { min, max },
+            Distribution::Triangular { min, mode: mean, max },
+        ] {
+            let x = d.quantile(u);
+            prop_assert!(min <= x && x <= max, "{d:?} at {u}: {x}");
+        }
+        let x = Distribution::LogNormal { median: 2.0, sigma: sd }.quantile(u);
+        prop_assert!(x > 0.0 && x.is_finite());
+    }
+
+    #[test]
+    fn quantiles_are_monotone(u in 0.001f64..0.998, du in 0.0f64..0.001) {
+        let d = Distribution::TruncatedNormal { mean: 0.0, sd: 2.5e-4, min: -7.5e-4, max: 7.5e-4 };
+        prop_assert!(d.quantile(u) <= d.quantile(u + du));
+    }
+}
+
+#[test]
+fn inverse_cdfs_at_known_points() {
+    assert!((normal_quantile(0.975) - 1.959964).abs() < 1e-6);
+    let tri = Distribution::Triangular { min: 0.0, mode: 1.0, max: 2.0 };
+    assert!((tri.quantile(0.5) - 1.0).abs() < 1e-12);
+    assert!((tri.quantile(0.125) - 0.5).abs() < 1e-12);
+    let ln = Distribution::LogNormal { median: 3.0, sigma: 0.2 };
+    assert!((ln.quantile(0.5) - 3.0).abs() < 1e-12);
+    // Symmetric truncation keeps the median at the mean.
+    let tn = Distribution::TruncatedNormal { mean: 1.0, sd: 0.5, min: 0.0, max: 2.0 };
+    assert!((tn.quantile(0.5) - 1.0).abs() < 1e-12);
+}
+
+/// Every casting node keeps its stated marginal, and neighbouring nodes are
+/// correlated as the copula says (normal scores, correlation ρ).
+#[test]
+fn casting_copula_keeps_marginals_and_correlation() {
+    let study = load("kitchen-spout.toml");
+    let rho = study.casting.correlation;
+    let n = 4000u64;
+    let samples = sample_variants(&study, 99, 0..n);
+    let nodes: Vec<(usize, Distribution)> = study
+        .inputs
+        .iter()
+        .enumerate()
+        .filter_map(|(k, i)| match &i.kind {
+            InputKind::CastingNode(d) => Some((k, d.clone())),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(nodes.len(), study.segments.len() + 1);
+    // Marginal: the empirical CDF at the marginal's quartiles is 0.25, 0.5, 0.75.
+    let tolerance = 4.0 * (0.25f64 * 0.75 / n as f64).sqrt();
+    for (k, d) in &nodes {
+        let (lo, hi) = d.support();
+        for p in [0.25, 0.5, 0.75] {
+            let x = d.quantile(p);
+            let share = samples.iter().filter(|s| s.values[*k] <= x).count() as f64 / n as f64;
+            assert!((share - p).abs() < tolerance, "node {k}: F({x}) = {share}, expected {p}");
+        }
+        assert!(samples.iter().all(|s| lo <= s.values[*k] && s.values[*k] <= hi), "node {k} outside its limits");
+    }
+    // Neighbour correlation of the normal scores.
+    let score = |d: &Distribution, x: f64| -> f64 {
+        // Invert the marginal numerically by bisection on u.
+        let (mut a, mut b) = (1e-12, 1.0 - 1e-12);
+        for _ in 0..80 {
+            let m = 0.5 * (a + b);
+            if d.quantile(m) < x {
+                a = m
+            } else {
+                b = m
+            }
+        }
+        normal_quantile(0.5 * (a + b))
+    };
+    for pair in nodes.windows(2) {
+        let (ka, da) = &pair[0];
+        let (kb, db) = &pair[1];
+        let za: Vec<f64> = samples.iter().map(|s| score(da, s.values[*ka])).collect();
+        let zb: Vec<f64> = samples.iter().map(|s| score(db, s.values[*kb])).collect();
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+        let (ma, mb) = (mean(&za), mean(&zb));
+        let cov: f64 = za.iter().zip(&zb).map(|(a, b)| (a - ma) * (b - mb)).sum::<f64>();
+        let va: f64 = za.iter().map(|a| (a - ma) * (a - ma)).sum::<f64>();
+        let vb: f64 = zb.iter().map(|b| (b - mb) * (b - mb)).sum::<f64>();
+        let r = cov / (va * vb).sqrt();
+        assert!((r - rho).abs() < 0.04, "nodes {ka}-{kb}: correlation {r:.3}, expected {rho}");
+    }
+}
+
+#[test]
+fn phases_are_uniform_on_a_full_turn() {
+    let study = load("basin-mixer.toml");
+    let k = study.inputs.iter().position(|i| i.key == "machine.eccentricity_phase").expect("phase input");
+    let samples = sample_variants(&study, 5, 0..2000u64);
+    let tau = std::f64::consts::TAU;
+    assert!(samples.iter().all(|s| (0.0..tau).contains(&s.values[k])));
+    let mean = samples.iter().map(|s| s.values[k]).sum::<f64>() / 2000.0;
+    assert!((mean - std::f64::consts::PI).abs() < 0.15, "mean phase {mean}");
+}

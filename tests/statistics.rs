@@ -1,0 +1,104 @@
+//! Quantiles, Wilson intervals and per-segment reductions against hand-computed
+//! values, and their invariants as property tests.
+
+use grindmc::engine::{Failure, SegmentMetrics, VariantOutcome};
+use grindmc::stats::{mean_sd, quantile_sorted, segment_statistics, wilson_interval, Z95};
+use proptest::prelude::*;
+
+#[test]
+fn quantiles_match_numpy_linear_interpolation() {
+    // numpy.quantile([3, 1, 4, 1, 5, 9, 2, 6], p) with the default method.
+    let sorted = [1.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 9.0];
+    for (p, expected) in [(0.0, 1.0), (0.01, 1.0), (0.05, 1.0), (0.5, 3.5), (0.95, 7.95), (0.99, 8.79), (1.0, 9.0)] {
+        let q = quantile_sorted(&sorted, p).unwrap();
+        assert!((q - expected).abs() < 1e-12, "p = {p}: {q} vs {expected}");
+    }
+    assert_eq!(quantile_sorted(&[2.5], 0.37), Some(2.5));
+    assert_eq!(quantile_sorted(&[], 0.5), None);
+}
+
+#[test]
+fn wilson_interval_matches_hand_computed_values() {
+    // 5 of 20 at 95 %: the textbook [0.1119, 0.4687].
+    let (lo, hi) = wilson_interval(5, 20, Z95).unwrap();
+    assert!((lo - 0.11186170069997622).abs() < 1e-12 && (hi - 0.46870087939258864).abs() < 1e-12, "{lo} {hi}");
+    let (lo, hi) = wilson_interval(0, 10, Z95).unwrap();
+    assert!(lo == 0.0 && (hi - 0.2775328030260577).abs() < 1e-12, "{lo} {hi}");
+    let (lo, hi) = wilson_interval(10, 10, Z95).unwrap();
+    assert!((lo - 0.7224671969739421).abs() < 1e-12 && (hi - 1.0).abs() < 1e-12, "{lo} {hi}");
+    assert_eq!(wilson_interval(0, 0, Z95), None);
+}
+
+#[test]
+fn mean_and_sample_sd() {
+    let (m, s) = mean_sd(&[2.0, 4.0, 4.0, 4.0, 5.0, 5.0, 7.0, 9.0]);
+    assert_eq!(m, Some(5.0));
+    assert!((s.unwrap() - (32.0f64 / 7.0).sqrt()).abs() < 1e-12);
+    assert_eq!(mean_sd(&[1.0]), (Some(1.0), None));
+}
+
+fn metrics(fn_min: f64, fn_max: f64, lost: bool) -> SegmentMetrics {
+    SegmentMetrics {
+        lost,
+        loss_time: if lost { 0.002 } else { 0.0 },
+        longest_loss: if lost { 0.001 } else { 0.0 },
+        first_loss: lost.then_some(0.01),
+        fn_min,
+        fn_max,
+        fn_mean: 0.5 * (fn_min + fn_max),
+        fn_rms: 0.5 * (fn_min + fn_max),
+        ft_max: 0.4 * fn_max,
+        impulse: fn_max * 0.1,
+        removal: None,
+    }
+}
+
+#[test]
+fn failed_variants_are_excluded_and_counted() {
+    let ok = |i: u64, lost: bool| VariantOutcome {
+        index: i,
+        segments: vec![metrics(if lost { 0.0 } else { 10.0 + i as f64 }, 50.0 + i as f64, lost)],
+        failure: None,
+    };
+    let outcomes = vec![
+        ok(0, false),
+        ok(1, true),
+        VariantOutcome {
+            index: 2,
+            segments: vec![],
+            failure: Some(Failure::NonFinite { time: 0.1 }),
+        },
+        ok(3, false),
+        ok(4, false),
+    ];
+    let s = &segment_statistics(&outcomes, 1)[0];
+    assert_eq!((s.n_variants, s.n_failed), (5, 1));
+    assert_eq!(s.p_loss, Some(0.25));
+    let (lo, hi) = wilson_interval(1, 4, Z95).unwrap();
+    assert_eq!((s.p_loss_lo, s.p_loss_hi), (Some(lo), Some(hi)));
+    assert_eq!(s.fn_min, Some(0.0));
+    assert_eq!(s.fn_max, Some(54.0));
+    // fn_max of the kept variants: 50, 51, 53, 54 → median 52.
+    assert_eq!(s.fn_max_p50, Some(52.0));
+    assert_eq!(s.loss_time_mean, Some(0.0005));
+    assert_eq!(s.removal_mean, None);
+}
+
+proptest! {
+    #[test]
+    fn quantiles_are_monotone_and_bounded(mut values in prop::collection::vec(-1e6f64..1e6, 1..200), p in 0.0f64..1.0, dp in 0.0f64..1.0) {
+        values.sort_by(f64::total_cmp);
+        let q1 = quantile_sorted(&values, p).unwrap();
+        let q2 = quantile_sorted(&values, (p + dp).min(1.0)).unwrap();
+        prop_assert!(q1 <= q2);
+        prop_assert!(values[0] <= q1 && q2 <= values[values.len() - 1]);
+    }
+
+    #[test]
+    fn wilson_contains_the_estimate(n in 1u64..100_000, frac in 0.0f64..=1.0) {
+        let k = ((n as f64) * frac).floor() as u64;
+        let (lo, hi) = wilson_interval(k, n, Z95).unwrap();
+        let p = k as f64 / n as f64;
+        prop_assert!(0.0 <= lo && lo <= p + 1e-12 && p <= hi + 1e-12 && hi <= 1.0);
+    }
+}
