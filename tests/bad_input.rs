@@ -13,7 +13,10 @@ struct Outcome {
 }
 
 fn grindmc(args: &[&str]) -> Outcome {
-    let out = Command::new(env!("CARGO_BIN_EXE_grindmc")).args(args).output().expect("run grindmc");
+    let out = Command::new(env!("CARGO_BIN_EXE_grindmc"))
+        .args(args)
+        .output()
+        .expect("run grindmc");
     Outcome {
         code: out.status.code(),
         stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
@@ -27,9 +30,20 @@ fn rejects(text: &str, fragments: &[&str]) {
     let file = dir.path().join("bad.toml");
     std::fs::write(&file, text).expect("write study");
     let out_dir = dir.path().join("results");
-    let run = grindmc(&["run", file.to_str().unwrap(), "--variants", "2", "--out", out_dir.to_str().unwrap()]);
+    let run = grindmc(&[
+        "run",
+        file.to_str().unwrap(),
+        "--variants",
+        "2",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
     assert_eq!(run.code, Some(2), "exit code for {fragments:?}; stderr: {}", run.stderr);
-    assert!(run.stderr.contains("bad.toml"), "message must name the file: {}", run.stderr);
+    assert!(
+        run.stderr.contains("bad.toml"),
+        "message must name the file: {}",
+        run.stderr
+    );
     for f in fragments {
         assert!(run.stderr.contains(f), "message must contain `{f}`: {}", run.stderr);
     }
@@ -56,9 +70,18 @@ fn syntax_error_gives_line_and_column() {
 
 #[test]
 fn unknown_key_names_the_nearest_valid_key() {
-    rejects(&edited("kt = 8.0e4", "ktt = 8.0e4"), &["machine", "unknown key `ktt`", "did you mean `kt`"]);
-    rejects(&edited("[solver]", "[solvr]"), &["unknown key `solvr`", "did you mean `solver`"]);
-    rejects(&edited("name = \"hold\"", "name = \"hold\"\ndurration = 1.0"), &["path.segment[0]", "`durration`", "`duration`"]);
+    rejects(
+        &edited("kt = 8.0e4", "ktt = 8.0e4"),
+        &["machine", "unknown key `ktt`", "did you mean `kt`"],
+    );
+    rejects(
+        &edited("[solver]", "[solvr]"),
+        &["unknown key `solvr`", "did you mean `solver`"],
+    );
+    rejects(
+        &edited("name = \"hold\"", "name = \"hold\"\ndurration = 1.0"),
+        &["path.segment[0]", "`durration`", "`duration`"],
+    );
 }
 
 #[test]
@@ -69,38 +92,86 @@ fn missing_key_is_named() {
 
 #[test]
 fn wrong_type_is_reported() {
-    rejects(&edited("m1 = 60.0", "m1 = \"sixty\""), &["robot.m1", "a number or a distribution table"]);
+    rejects(
+        &edited("m1 = 60.0", "m1 = \"sixty\""),
+        &["robot.m1", "a number or a distribution table"],
+    );
 }
 
 #[test]
 fn physical_checks() {
-    rejects(&edited("m1 = 60.0", "m1 = -60.0"), &["robot.m1 = -60", "must be > 0 kg"]);
+    rejects(
+        &edited("m1 = 60.0", "m1 = -60.0"),
+        &["robot.m1 = -60", "must be > 0 kg"],
+    );
     rejects(&edited("k2 = 8.0e5", "k2 = 0.0"), &["robot.k2 = 0", "must be > 0 N/m"]);
     rejects(&edited("ds = 600.0", "ds = -1.0"), &["machine.ds = -1", "must be >= 0"]);
-    rejects(&edited("duration = 0.5", "duration = 1.0e-6"), &["path.segment[0].duration = 0.000001", "at least one time step"]);
-    rejects(&edited("duration = 0.5", "duration = -0.5"), &["path.segment[0].duration = -0.5", "must be > 0 s"]);
-    rejects(&edited("kappa = 1.0", "kappa = 1.5"), &["machine.kappa = 1.5", "[0, 1]"]);
+    rejects(
+        &edited("duration = 0.5", "duration = 1.0e-6"),
+        &["path.segment[0].duration = 0.000001", "at least one time step"],
+    );
+    rejects(
+        &edited("duration = 0.5", "duration = -0.5"),
+        &["path.segment[0].duration = -0.5", "must be > 0 s"],
+    );
+    rejects(
+        &edited("kappa = 1.0", "kappa = 1.5"),
+        &["machine.kappa = 1.5", "[0, 1]"],
+    );
 }
 
 #[test]
 fn distribution_checks() {
-    rejects(&edited("kt = 8.0e4", "kt = { dist = \"normal\", mean = 8.0e4, sd = 4.0e3 }"), &["machine.kt", "must be > 0", "support"]);
-    rejects(&edited("kt = 8.0e4", "kt = { dist = \"normel\", mean = 8.0e4, sd = 4.0e3 }"), &["machine.kt.dist", "did you mean \"normal\""]);
     rejects(
-        &edited("kt = 8.0e4", "kt = { dist = \"truncated_normal\", mean = 8.0e4, sd = 4.0e3, min = 8.5e4, max = 9.0e4 }"),
+        &edited("kt = 8.0e4", "kt = { dist = \"normal\", mean = 8.0e4, sd = 4.0e3 }"),
+        &["machine.kt", "must be > 0", "support"],
+    );
+    rejects(
+        &edited("kt = 8.0e4", "kt = { dist = \"normel\", mean = 8.0e4, sd = 4.0e3 }"),
+        &["machine.kt.dist", "did you mean \"normal\""],
+    );
+    rejects(
+        &edited(
+            "kt = 8.0e4",
+            "kt = { dist = \"truncated_normal\", mean = 8.0e4, sd = 4.0e3, min = 8.5e4, max = 9.0e4 }",
+        ),
         &["machine.kt", "min <= mean <= max"],
     );
-    rejects(&edited("kt = 8.0e4", "kt = { dist = \"uniform\", min = 9.0e4, max = 8.0e4 }"), &["machine.kt", "min must be < max"]);
-    rejects(&edited("kt = 8.0e4", "kt = { dist = \"lognormal\", median = 8.0e4, sigma = -0.1 }"), &["machine.kt", "sigma"]);
-    rejects(&edited("kt = 8.0e4", "kt = { dist = \"uniform\", min = 7.0e4 }"), &["machine.kt", "needs min, max"]);
-    rejects(&edited("kt = 8.0e4", "kt = { dist = \"uniform\", min = 7.0e4, max = 9.0e4, sd = 1.0 }"), &["machine.kt", "`sd` does not belong"]);
-    rejects(&edited("kt = 8.0e4", "kt = { dist = \"normal\", mean = 8.0e4, sdev = 1.0 }"), &["unknown key `sdev`", "did you mean `sd`"]);
+    rejects(
+        &edited("kt = 8.0e4", "kt = { dist = \"uniform\", min = 9.0e4, max = 8.0e4 }"),
+        &["machine.kt", "min must be < max"],
+    );
+    rejects(
+        &edited(
+            "kt = 8.0e4",
+            "kt = { dist = \"lognormal\", median = 8.0e4, sigma = -0.1 }",
+        ),
+        &["machine.kt", "sigma"],
+    );
+    rejects(
+        &edited("kt = 8.0e4", "kt = { dist = \"uniform\", min = 7.0e4 }"),
+        &["machine.kt", "needs min, max"],
+    );
+    rejects(
+        &edited(
+            "kt = 8.0e4",
+            "kt = { dist = \"uniform\", min = 7.0e4, max = 9.0e4, sd = 1.0 }",
+        ),
+        &["machine.kt", "`sd` does not belong"],
+    );
+    rejects(
+        &edited("kt = 8.0e4", "kt = { dist = \"normal\", mean = 8.0e4, sdev = 1.0 }"),
+        &["unknown key `sdev`", "did you mean `sd`"],
+    );
 }
 
 #[test]
 fn casting_field_checks() {
     let with_casting = |block: &str| format!("{}\n{block}\n", base());
-    rejects(&with_casting("[tolerances.casting]\ncorrelation = 1.5\n"), &["tolerances.casting.correlation = 1.5", "[-1, 1]"]);
+    rejects(
+        &with_casting("[tolerances.casting]\ncorrelation = 1.5\n"),
+        &["tolerances.casting.correlation = 1.5", "[-1, 1]"],
+    );
     rejects(
         &with_casting("[tolerances.casting]\nnodes = [0.0, 0.0, 0.0]\n"),
         &["tolerances.casting.nodes", "1 segments, so 2 nodes"],
@@ -109,7 +180,10 @@ fn casting_field_checks() {
 
 #[test]
 fn step_size_rule_rejects_a_large_time_step() {
-    rejects(&edited("time_step = 2.0e-5", "time_step = 5.0e-3"), &["solver.time_step = 0.005", "> 1", "use Δt <="]);
+    rejects(
+        &edited("time_step = 2.0e-5", "time_step = 5.0e-3"),
+        &["solver.time_step = 0.005", "> 1", "use Δt <="],
+    );
 }
 
 #[test]
@@ -119,14 +193,22 @@ fn warns_when_the_time_step_is_close_to_the_limit() {
     std::fs::write(&file, edited("time_step = 2.0e-5", "time_step = 1.5e-3")).unwrap();
     let check = grindmc(&["check", file.to_str().unwrap()]);
     assert_eq!(check.code, Some(0), "{}", check.stderr);
-    assert!(check.stderr.contains("warning") && check.stderr.contains("> 0.3"), "{}", check.stderr);
+    assert!(
+        check.stderr.contains("warning") && check.stderr.contains("> 0.3"),
+        "{}",
+        check.stderr
+    );
 }
 
 #[test]
 fn missing_file_and_bad_arguments() {
     let missing = grindmc(&["run", "does/not/exist.toml"]);
     assert_eq!(missing.code, Some(2));
-    assert!(missing.stderr.contains("does/not/exist.toml") && missing.stderr.contains("cannot read"), "{}", missing.stderr);
+    assert!(
+        missing.stderr.contains("does/not/exist.toml") && missing.stderr.contains("cannot read"),
+        "{}",
+        missing.stderr
+    );
     let path = study_path(BASE);
     let zero = grindmc(&["run", path.to_str().unwrap(), "--variants", "0"]);
     assert_eq!(zero.code, Some(2), "{}", zero.stderr);
@@ -140,12 +222,22 @@ fn a_valid_run_writes_the_three_files_and_the_summary() {
     let out_dir = dir.path().join("res");
     let path = study_path(BASE);
     let out = Command::new(env!("CARGO_BIN_EXE_grindmc"))
-        .args(["run", path.to_str().unwrap(), "--variants", "3", "--out", out_dir.to_str().unwrap()])
+        .args([
+            "run",
+            path.to_str().unwrap(),
+            "--variants",
+            "3",
+            "--out",
+            out_dir.to_str().unwrap(),
+        ])
         .output()
         .expect("run");
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("p_loss") && stdout.contains("hold") && stdout.contains("19.14"), "{stdout}");
+    assert!(
+        stdout.contains("p_loss") && stdout.contains("hold") && stdout.contains("19.14"),
+        "{stdout}"
+    );
     for f in ["segments.parquet", "variants.parquet", "samples.parquet"] {
         assert!(out_dir.join(f).is_file(), "{f} missing");
     }

@@ -23,7 +23,9 @@ fn a_subset_of_variants_reproduces_the_same_rows() {
     let full = run_cpu(&study, 20, None);
     let subset = [17u64, 3, 11];
     let samples = sample_variants(&study, study.seed, subset.to_vec());
-    let outcomes = CpuEngine::default().integrate(&study, &samples, &|_| {}).expect("CPU run");
+    let outcomes = CpuEngine::default()
+        .integrate(&study, &samples, &|_| {})
+        .expect("CPU run");
     for (k, &i) in subset.iter().enumerate() {
         assert_eq!(samples[k], full.samples[i as usize], "sample of variant {i}");
         assert_eq!(outcomes[k], full.outcomes[i as usize], "outcome of variant {i}");

@@ -5,15 +5,18 @@ use std::f64::consts::TAU;
 
 use grindmc::engine::cpu::{initial_state, integrate_segment, CpuEngine};
 use grindmc::engine::Engine;
-use grindmc::sampling::{sample_variant, Sample};
 use grindmc::model::{self, force_amplitude_per_eccentricity, linearise};
+use grindmc::sampling::{sample_variant, Sample};
 use grindmc::stats::{wilson_interval, Z95};
 
 use crate::common::{load, load_edited, run_cpu};
 
 fn assert_close(actual: f64, expected: f64, rel: f64, what: &str) {
     let err = (actual - expected).abs() / expected.abs().max(1e-300);
-    assert!(err <= rel, "{what}: {actual} vs expected {expected} (relative error {err:.3e} > {rel:.1e})");
+    assert!(
+        err <= rel,
+        "{what}: {actual} vs expected {expected} (relative error {err:.3e} > {rel:.1e})"
+    );
 }
 
 /// §12: geometry, static state and force, natural frequencies, amplitudes.
@@ -41,7 +44,15 @@ fn worked_example_matches_model_md() {
     let omega = TAU * 40.0;
     let kappa1 = force_amplitude_per_eccentricity(&machine, &robot, &geo, omega);
     assert_close(kappa1, 248_395.0, 1e-5, "amplitude per metre, kappa = 1");
-    let kappa0 = force_amplitude_per_eccentricity(&model::Machine { kappa: 0.0, ..machine.clone() }, &robot, &geo, omega);
+    let kappa0 = force_amplitude_per_eccentricity(
+        &model::Machine {
+            kappa: 0.0,
+            ..machine.clone()
+        },
+        &robot,
+        &geo,
+        omega,
+    );
     assert_close(kappa0, 170_852.0, 1e-5, "amplitude per metre, kappa = 0");
     assert_close(lin.fn_static / kappa1, 77.064e-6, 1e-4, "onset eccentricity, kappa = 1");
     assert_close(lin.fn_static / kappa0, 112.04e-6, 1e-4, "onset eccentricity, kappa = 0");
@@ -52,7 +63,11 @@ fn worked_example_matches_model_md() {
 #[test]
 fn case1_frequency_response_amplitude() {
     for kappa in ["1.0", "0.0"] {
-        let study = load_edited("validation/case1-frequency-response.toml", "kappa = 1.0", &format!("kappa = {kappa}"));
+        let study = load_edited(
+            "validation/case1-frequency-response.toml",
+            "kappa = 1.0",
+            &format!("kappa = {kappa}"),
+        );
         let sample = study.nominal_sample();
         let machine = study.machine(&sample);
         let robot = study.robot(0, &sample);
@@ -86,7 +101,11 @@ fn case2_onset_of_contact_loss() {
     assert!((e_crit - 77.064e-6).abs() < 0.01e-6);
 
     let results = run_cpu(&study, study.variants, None);
-    let e_column = study.inputs.iter().position(|i| i.key == "machine.eccentricity").expect("eccentricity is sampled");
+    let e_column = study
+        .inputs
+        .iter()
+        .position(|i| i.key == "machine.eccentricity")
+        .expect("eccentricity is sampled");
     let mut sweep: Vec<(f64, bool)> = results
         .samples
         .iter()
@@ -94,9 +113,20 @@ fn case2_onset_of_contact_loss() {
         .map(|(s, o)| (s.values[e_column], o.segments[0].lost))
         .collect();
     sweep.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let below = sweep.iter().filter(|(_, lost)| !lost).map(|(e, _)| *e).fold(f64::NEG_INFINITY, f64::max);
-    let above = sweep.iter().filter(|(_, lost)| *lost).map(|(e, _)| *e).fold(f64::INFINITY, f64::min);
-    assert!(below < above, "loss must be monotone in e: largest kept {below}, smallest lost {above}");
+    let below = sweep
+        .iter()
+        .filter(|(_, lost)| !lost)
+        .map(|(e, _)| *e)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let above = sweep
+        .iter()
+        .filter(|(_, lost)| *lost)
+        .map(|(e, _)| *e)
+        .fold(f64::INFINITY, f64::min);
+    assert!(
+        below < above,
+        "loss must be monotone in e: largest kept {below}, smallest lost {above}"
+    );
     assert!(
         below <= e_crit && e_crit <= above,
         "onset must lie between the neighbouring sampled e: {below:.6e} <= {e_crit:.6e} <= {above:.6e}"
@@ -116,10 +146,18 @@ fn case2_onset_of_contact_loss() {
             s
         })
         .collect();
-    let outcomes = CpuEngine::default().integrate(&study, &samples, &|_| {}).expect("CPU run");
-    let first_lost = outcomes.iter().position(|o| o.segments[0].lost).expect("the sweep must reach the onset");
+    let outcomes = CpuEngine::default()
+        .integrate(&study, &samples, &|_| {})
+        .expect("CPU run");
+    let first_lost = outcomes
+        .iter()
+        .position(|o| o.segments[0].lost)
+        .expect("the sweep must reach the onset");
     assert!(first_lost > 0, "the sweep must start below the onset");
-    assert!(outcomes[first_lost..].iter().all(|o| o.segments[0].lost), "loss must persist above the onset");
+    assert!(
+        outcomes[first_lost..].iter().all(|o| o.segments[0].lost),
+        "loss must persist above the onset"
+    );
     let (e_kept, e_lost) = (grid[first_lost - 1], grid[first_lost]);
     assert!(
         e_kept < e_crit && e_crit <= e_lost,
@@ -129,7 +167,10 @@ fn case2_onset_of_contact_loss() {
     let lost = sweep.iter().filter(|(_, l)| *l).count() as u64;
     let (lo, hi) = wilson_interval(lost, sweep.len() as u64, Z95).expect("n > 0");
     let expected = 1.0 - e_crit / 1.5e-4;
-    assert!(lo <= expected && expected <= hi, "p_loss interval [{lo}, {hi}] must contain {expected}");
+    assert!(
+        lo <= expected && expected <= hi,
+        "p_loss interval [{lo}, {hi}] must contain {expected}"
+    );
     assert_eq!(results.stats[0].p_loss, Some(lost as f64 / sweep.len() as f64));
 }
 
@@ -151,7 +192,10 @@ fn case3_static_equilibrium_holds() {
         let residual = k * q
             - geo.s * lin.fn_static * nalgebra::Vector3::from(geo.h)
             - machine.s0 * nalgebra::Vector3::new(0.0, 0.0, 1.0);
-        assert!(residual.norm() < 1e-9 * lin.fn_static, "{file}: static balance residual {residual:?}");
+        assert!(
+            residual.norm() < 1e-9 * lin.fn_static,
+            "{file}: static balance residual {residual:?}"
+        );
         let results = run_cpu(&study, 4, None);
         for o in &results.outcomes {
             let m = o.segments[0];
@@ -164,7 +208,11 @@ fn case3_static_equilibrium_holds() {
 
 /// Largest |E(t) − E(0)| over the free segment, relative to the peak kinetic energy.
 fn free_decay_drift(time_step: &str) -> f64 {
-    let study = load_edited("validation/case4-free-decay.toml", "time_step = 1.0e-3", &format!("time_step = {time_step}"));
+    let study = load_edited(
+        "validation/case4-free-decay.toml",
+        "time_step = 1.0e-3",
+        &format!("time_step = {time_step}"),
+    );
     let vm = study.variant_model(&study.nominal_sample());
     let (mut q, mut v) = initial_state(&vm);
     let rest = &vm.segments[0];
@@ -195,6 +243,14 @@ fn case4_free_decay_conserves_energy() {
     let fine = free_decay_drift("5.0e-4");
     let finer = free_decay_drift("2.5e-4");
     assert!(coarse < 1e-2, "drift at dt = 1e-3: {coarse:.3e}");
-    assert!(coarse / fine > 16.0, "order: drift ratio {:.2} (coarse {coarse:.3e}, fine {fine:.3e})", coarse / fine);
-    assert!(fine / finer > 16.0, "order: drift ratio {:.2} (fine {fine:.3e}, finer {finer:.3e})", fine / finer);
+    assert!(
+        coarse / fine > 16.0,
+        "order: drift ratio {:.2} (coarse {coarse:.3e}, fine {fine:.3e})",
+        coarse / fine
+    );
+    assert!(
+        fine / finer > 16.0,
+        "order: drift ratio {:.2} (fine {fine:.3e}, finer {finer:.3e})",
+        fine / finer
+    );
 }

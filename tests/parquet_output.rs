@@ -26,7 +26,10 @@ fn results_round_trip_through_parquet() {
 
     let segments = read_table(&out.join(SEGMENTS_FILE)).expect("read segments");
     assert_eq!(segments.metadata.get("grindmc.study_sha256"), Some(study.hash.as_str()));
-    assert_eq!(segments.metadata.get("grindmc.seed"), Some(study.seed.to_string().as_str()));
+    assert_eq!(
+        segments.metadata.get("grindmc.seed"),
+        Some(study.seed.to_string().as_str())
+    );
     assert_eq!(segments.metadata.get("grindmc.variants"), Some("12"));
     assert_eq!(segments.metadata.get("grindmc.backend"), Some("cpu"));
     assert_eq!(
@@ -39,7 +42,12 @@ fn results_round_trip_through_parquet() {
     assert_eq!(field.metadata().get("unit").map(String::as_str), Some("N"));
     let batch = &segments.batches[0];
     assert_eq!(batch.num_rows(), n_seg);
-    let names = batch.column_by_name("segment_name").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
+    let names = batch
+        .column_by_name("segment_name")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<StringArray>()
+        .unwrap();
     for (j, seg) in study.segments.iter().enumerate() {
         assert_eq!(names.value(j), seg.name);
         let s = &results.stats[j];
@@ -51,9 +59,24 @@ fn results_round_trip_through_parquet() {
     let variants = read_table(&out.join(VARIANTS_FILE)).expect("read variants");
     let batch = &variants.batches[0];
     assert_eq!(batch.num_rows(), 12 * n_seg);
-    let variant = batch.column_by_name("variant").unwrap().as_any().downcast_ref::<UInt64Array>().unwrap();
-    let segment = batch.column_by_name("segment").unwrap().as_any().downcast_ref::<UInt32Array>().unwrap();
-    let lost = batch.column_by_name("lost").unwrap().as_any().downcast_ref::<BooleanArray>().unwrap();
+    let variant = batch
+        .column_by_name("variant")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<UInt64Array>()
+        .unwrap();
+    let segment = batch
+        .column_by_name("segment")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<UInt32Array>()
+        .unwrap();
+    let lost = batch
+        .column_by_name("lost")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<BooleanArray>()
+        .unwrap();
     let first_loss = f64_column(batch, "first_loss");
     for row in 0..batch.num_rows() {
         let o = &results.outcomes[variant.value(row) as usize];
@@ -70,14 +93,23 @@ fn results_round_trip_through_parquet() {
     assert_eq!(batch.num_columns(), 1 + study.inputs.len());
     for (k, input) in study.inputs.iter().enumerate() {
         let column = f64_column(batch, &input.key);
-        let unit = samples.schema.field_with_name(&input.key).unwrap().metadata().get("unit").cloned();
+        let unit = samples
+            .schema
+            .field_with_name(&input.key)
+            .unwrap()
+            .metadata()
+            .get("unit")
+            .cloned();
         assert_eq!(unit.as_deref(), Some(input.unit).filter(|u| !u.is_empty()));
         for (row, sample) in results.samples.iter().enumerate() {
             assert_eq!(column.value(row), sample.values[k]);
         }
     }
     // Nothing but the three files: no temporary leftovers.
-    let mut names: Vec<String> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+    let mut names: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
     names.sort();
     assert_eq!(names, [SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE]);
 }
@@ -87,13 +119,24 @@ fn angles_are_sampled_in_radians() {
     let dir = tempfile::tempdir().expect("temp dir");
     let path = dir.path().join("angles.toml");
     let text = std::fs::read_to_string(crate::common::study_path("validation/case3-static.toml")).unwrap();
-    std::fs::write(&path, text.replace("alpha = 15.0", "alpha = { dist = \"uniform\", min = 10.0, max = 20.0 }")).unwrap();
+    std::fs::write(
+        &path,
+        text.replace("alpha = 15.0", "alpha = { dist = \"uniform\", min = 10.0, max = 20.0 }"),
+    )
+    .unwrap();
     let study = grindmc::study::Study::load(&path).expect("valid");
-    let input = study.inputs.iter().position(|i| i.key == "path.alpha").expect("alpha sampled");
+    let input = study
+        .inputs
+        .iter()
+        .position(|i| i.key == "path.alpha")
+        .expect("alpha sampled");
     assert_eq!(study.inputs[input].unit, "rad");
     let results = run_cpu(&study, 50, None);
     for s in &results.samples {
         let alpha = s.values[input];
-        assert!((10f64.to_radians()..=20f64.to_radians()).contains(&alpha), "alpha = {alpha} rad");
+        assert!(
+            (10f64.to_radians()..=20f64.to_radians()).contains(&alpha),
+            "alpha = {alpha} rad"
+        );
     }
 }

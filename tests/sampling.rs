@@ -33,13 +33,25 @@ proptest! {
 #[test]
 fn inverse_cdfs_at_known_points() {
     assert!((normal_quantile(0.975) - 1.959964).abs() < 1e-6);
-    let tri = Distribution::Triangular { min: 0.0, mode: 1.0, max: 2.0 };
+    let tri = Distribution::Triangular {
+        min: 0.0,
+        mode: 1.0,
+        max: 2.0,
+    };
     assert!((tri.quantile(0.5) - 1.0).abs() < 1e-12);
     assert!((tri.quantile(0.125) - 0.5).abs() < 1e-12);
-    let ln = Distribution::LogNormal { median: 3.0, sigma: 0.2 };
+    let ln = Distribution::LogNormal {
+        median: 3.0,
+        sigma: 0.2,
+    };
     assert!((ln.quantile(0.5) - 3.0).abs() < 1e-12);
     // Symmetric truncation keeps the median at the mean.
-    let tn = Distribution::TruncatedNormal { mean: 1.0, sd: 0.5, min: 0.0, max: 2.0 };
+    let tn = Distribution::TruncatedNormal {
+        mean: 1.0,
+        sd: 0.5,
+        min: 0.0,
+        max: 2.0,
+    };
     assert!((tn.quantile(0.5) - 1.0).abs() < 1e-12);
 }
 
@@ -68,9 +80,15 @@ fn casting_copula_keeps_marginals_and_correlation() {
         for p in [0.25, 0.5, 0.75] {
             let x = d.quantile(p);
             let share = samples.iter().filter(|s| s.values[*k] <= x).count() as f64 / n as f64;
-            assert!((share - p).abs() < tolerance, "node {k}: F({x}) = {share}, expected {p}");
+            assert!(
+                (share - p).abs() < tolerance,
+                "node {k}: F({x}) = {share}, expected {p}"
+            );
         }
-        assert!(samples.iter().all(|s| lo <= s.values[*k] && s.values[*k] <= hi), "node {k} outside its limits");
+        assert!(
+            samples.iter().all(|s| lo <= s.values[*k] && s.values[*k] <= hi),
+            "node {k} outside its limits"
+        );
     }
     // Neighbour correlation of the normal scores.
     let score = |d: &Distribution, x: f64| -> f64 {
@@ -97,14 +115,21 @@ fn casting_copula_keeps_marginals_and_correlation() {
         let va: f64 = za.iter().map(|a| (a - ma) * (a - ma)).sum::<f64>();
         let vb: f64 = zb.iter().map(|b| (b - mb) * (b - mb)).sum::<f64>();
         let r = cov / (va * vb).sqrt();
-        assert!((r - rho).abs() < 0.04, "nodes {ka}-{kb}: correlation {r:.3}, expected {rho}");
+        assert!(
+            (r - rho).abs() < 0.04,
+            "nodes {ka}-{kb}: correlation {r:.3}, expected {rho}"
+        );
     }
 }
 
 #[test]
 fn phases_are_uniform_on_a_full_turn() {
     let study = load("basin-mixer.toml");
-    let k = study.inputs.iter().position(|i| i.key == "machine.eccentricity_phase").expect("phase input");
+    let k = study
+        .inputs
+        .iter()
+        .position(|i| i.key == "machine.eccentricity_phase")
+        .expect("phase input");
     let samples = sample_variants(&study, 5, 0..2000u64);
     let tau = std::f64::consts::TAU;
     assert!(samples.iter().all(|s| (0.0..tau).contains(&s.values[k])));

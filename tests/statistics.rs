@@ -9,7 +9,15 @@ use proptest::prelude::*;
 fn quantiles_match_numpy_linear_interpolation() {
     // numpy.quantile([3, 1, 4, 1, 5, 9, 2, 6], p) with the default method.
     let sorted = [1.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 9.0];
-    for (p, expected) in [(0.0, 1.0), (0.01, 1.0), (0.05, 1.0), (0.5, 3.5), (0.95, 7.95), (0.99, 8.79), (1.0, 9.0)] {
+    for (p, expected) in [
+        (0.0, 1.0),
+        (0.01, 1.0),
+        (0.05, 1.0),
+        (0.5, 3.5),
+        (0.95, 7.95),
+        (0.99, 8.79),
+        (1.0, 9.0),
+    ] {
         let q = quantile_sorted(&sorted, p).unwrap();
         assert!((q - expected).abs() < 1e-12, "p = {p}: {q} vs {expected}");
     }
@@ -21,11 +29,17 @@ fn quantiles_match_numpy_linear_interpolation() {
 fn wilson_interval_matches_hand_computed_values() {
     // 5 of 20 at 95 %: the textbook [0.1119, 0.4687].
     let (lo, hi) = wilson_interval(5, 20, Z95).unwrap();
-    assert!((lo - 0.11186170069997622).abs() < 1e-12 && (hi - 0.46870087939258864).abs() < 1e-12, "{lo} {hi}");
+    assert!(
+        (lo - 0.11186170069997622).abs() < 1e-12 && (hi - 0.46870087939258864).abs() < 1e-12,
+        "{lo} {hi}"
+    );
     let (lo, hi) = wilson_interval(0, 10, Z95).unwrap();
     assert!(lo == 0.0 && (hi - 0.2775328030260577).abs() < 1e-12, "{lo} {hi}");
     let (lo, hi) = wilson_interval(10, 10, Z95).unwrap();
-    assert!((lo - 0.7224671969739421).abs() < 1e-12 && (hi - 1.0).abs() < 1e-12, "{lo} {hi}");
+    assert!(
+        (lo - 0.7224671969739421).abs() < 1e-12 && (hi - 1.0).abs() < 1e-12,
+        "{lo} {hi}"
+    );
     assert_eq!(wilson_interval(0, 0, Z95), None);
 }
 

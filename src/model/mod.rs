@@ -137,12 +137,17 @@ fn dot(a: &Vec3, b: &Vec3) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
-/// Penetration `p` and its rate `ṗ` at local time `tau` (s from the
-/// segment's start), MODEL.md §4–5.
+/// Sine and cosine of the wheel angle φ at local time `tau`, MODEL.md §6.
 #[inline]
-pub fn penetration(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3, v: &Vec3) -> (f64, f64) {
-    let phi = seg.phase_start + seg.omega * tau;
-    let (sin_phi, cos_phi) = phi.sin_cos();
+pub fn wheel_angle(seg: &Segment, tau: f64) -> (f64, f64) {
+    (seg.phase_start + seg.omega * tau).sin_cos()
+}
+
+/// Penetration `p` and its rate `ṗ` for the wheel angle `(sin φ, cos φ)` at
+/// local time `tau` (s from the segment's start), MODEL.md §4–5.
+#[inline]
+pub fn penetration(machine: &Machine, seg: &Segment, tau: f64, angle: (f64, f64), q: &Vec3, v: &Vec3) -> (f64, f64) {
+    let (sin_phi, cos_phi) = angle;
     let runout = machine.kappa * machine.eccentricity;
     let delta = seg.delta_start + seg.delta_rate * tau + runout * sin_phi;
     let delta_dot = seg.delta_rate + runout * seg.omega * cos_phi;
@@ -152,17 +157,17 @@ pub fn penetration(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3, v: &Vec
 /// Normal force at local time `tau` for the state `(q, v)`.
 #[inline]
 pub fn segment_normal_force(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3, v: &Vec3) -> f64 {
-    let (p, p_dot) = penetration(machine, seg, tau, q, v);
+    let (p, p_dot) = penetration(machine, seg, tau, wheel_angle(seg, tau), q, v);
     normal_force(machine, p, p_dot)
 }
 
 /// External force on the wheel DOF besides the contact: centrifugal force of
-/// the eccentricity, belt pretension and residual harmonics, MODEL.md §6.
+/// the eccentricity (for `sin φ`), belt pretension and residual harmonics at
+/// local time `tau`, MODEL.md §6.
 #[inline]
-pub fn wheel_excitation(machine: &Machine, seg: &Segment, tau: f64) -> f64 {
-    let phi = seg.phase_start + seg.omega * tau;
+pub fn wheel_excitation(machine: &Machine, seg: &Segment, tau: f64, sin_phi: f64) -> f64 {
     let t = seg.t_start + tau;
-    let mut force = machine.ms * machine.eccentricity * seg.omega * seg.omega * phi.sin() + machine.s0;
+    let mut force = machine.ms * machine.eccentricity * seg.omega * seg.omega * sin_phi + machine.s0;
     for harmonic in &machine.harmonics {
         force += harmonic.amplitude * (harmonic.omega * t + harmonic.phase).cos();
     }
@@ -175,9 +180,10 @@ pub fn wheel_excitation(machine: &Machine, seg: &Segment, tau: f64) -> f64 {
 pub fn acceleration(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3, v: &Vec3) -> Vec3 {
     let r = &seg.robot;
     let geo = &seg.geometry;
-    let fn_ = segment_normal_force(machine, seg, tau, q, v);
-    let resultant = geo.s * fn_;
-    let wheel = wheel_excitation(machine, seg, tau);
+    let angle = wheel_angle(seg, tau);
+    let (p, p_dot) = penetration(machine, seg, tau, angle, q, v);
+    let resultant = geo.s * normal_force(machine, p, p_dot);
+    let wheel = wheel_excitation(machine, seg, tau, angle.0);
     let f1 = resultant * geo.h[0] - (r.d1 + r.d2) * v[0] + r.d2 * v[1] - (r.k1 + r.k2) * q[0] + r.k2 * q[1];
     let f2 = resultant * geo.h[1] + r.d2 * v[0] - r.d2 * v[1] + r.k2 * q[0] - r.k2 * q[1];
     let f3 = resultant * geo.h[2] + wheel - machine.ds * v[2] - machine.ks * q[2];
@@ -395,7 +401,7 @@ pub fn mechanical_energy(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3, v
     let r = &seg.robot;
     let kinetic = 0.5 * (r.m1 * v[0] * v[0] + r.m2 * v[1] * v[1] + machine.ms * v[2] * v[2]);
     let springs = 0.5 * (r.k1 * q[0] * q[0] + r.k2 * (q[1] - q[0]).powi(2) + machine.ks * q[2] * q[2]);
-    let (p, _) = penetration(machine, seg, tau, q, v);
+    let (p, _) = penetration(machine, seg, tau, wheel_angle(seg, tau), q, v);
     let n = machine.exponent;
     let cover = if p > 0.0 {
         machine.kt * p.powf(n + 1.0) / (n + 1.0)

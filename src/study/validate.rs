@@ -345,7 +345,7 @@ impl Builder<'_> {
         rule: Rule,
     ) -> Result<Param, StudyError> {
         match raw {
-            Some(raw) => self.param(key, raw, unit, unit, 1.0, rule),
+            Some(raw) => self.param(key, raw, unit, if unit.is_empty() { "1" } else { unit }, 1.0, rule),
             None => Ok(Param::Fixed(default)),
         }
     }
@@ -461,7 +461,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
         "m/Hz^2",
         Rule::Finite,
     )?;
-    let mu = b.param("machine.mu", &m.mu, "", "", 1.0, Rule::Between(0.0, 2.0))?;
+    let mu = b.param("machine.mu", &m.mu, "", "1", 1.0, Rule::Between(0.0, 2.0))?;
     let belt_speed = match &m.belt_speed {
         Some(raw) => Some(b.param("machine.belt_speed", raw, "m/s", "m/s", 1.0, Rule::Positive)?),
         None => None,

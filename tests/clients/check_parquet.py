@@ -1,0 +1,114 @@
+"""Reads grindmc's Parquet output with real clients (pyarrow, DuckDB) and
+checks the schema, the units and that the tables agree with each other.
+
+Usage: python3 tests/clients/check_parquet.py RESULTS_DIR STUDY_FILE
+"""
+
+import hashlib
+import sys
+from pathlib import Path
+
+import duckdb
+import pyarrow.parquet as pq
+
+SEGMENT_COLUMNS = [
+    "segment", "segment_name", "expect_contact", "n_variants", "n_failed", "p_loss", "p_loss_lo",
+    "p_loss_hi", "loss_time_mean", "longest_loss_p95", "fn_min", "fn_max", "fn_min_p01", "fn_min_p05",
+    "fn_min_p50", "fn_max_p50", "fn_max_p95", "fn_max_p99", "fn_mean_mean", "fn_mean_sd", "impulse_mean",
+    "impulse_sd", "removal_mean", "removal_sd",
+]
+VARIANT_COLUMNS = [
+    "variant", "segment", "failed", "lost", "loss_time", "longest_loss", "first_loss", "fn_min", "fn_max",
+    "fn_mean", "fn_rms", "ft_max", "impulse", "removal",
+]
+
+
+def fail(message):
+    print(f"FAIL: {message}")
+    sys.exit(1)
+
+
+def close(a, b, tol=1e-9):
+    return abs(a - b) <= tol * max(1.0, abs(a), abs(b))
+
+
+def main():
+    out, study = Path(sys.argv[1]), Path(sys.argv[2])
+    checks = 0
+
+    segments = pq.read_table(out / "segments.parquet")
+    variants = pq.read_table(out / "variants.parquet")
+    samples = pq.read_table(out / "samples.parquet")
+    if segments.column_names != SEGMENT_COLUMNS:
+        fail(f"segments.parquet columns {segments.column_names}")
+    if variants.column_names != VARIANT_COLUMNS:
+        fail(f"variants.parquet columns {variants.column_names}")
+    if samples.column_names[0] != "variant" or len(samples.column_names) < 2:
+        fail(f"samples.parquet columns {samples.column_names}")
+    checks += 3
+
+    meta = {k.decode(): v.decode() for k, v in pq.read_metadata(out / "segments.parquet").metadata.items()}
+    digest = hashlib.sha256(study.read_bytes()).hexdigest()
+    if meta.get("grindmc.study_sha256") != digest:
+        fail(f"study hash {meta.get('grindmc.study_sha256')} != {digest}")
+    n = int(meta["grindmc.variants"])
+    if samples.num_rows != n or variants.num_rows != n * segments.num_rows:
+        fail("row counts do not match the variant count")
+    for key in ["grindmc.version", "grindmc.seed", "grindmc.backend", "grindmc.time_step_s",
+                "grindmc.steps_per_variant", "grindmc.integration_seconds"]:
+        if key not in meta:
+            fail(f"metadata {key} missing")
+    checks += 3
+
+    units = {f.name: (f.metadata or {}).get(b"unit", b"").decode() for f in segments.schema}
+    if units["fn_max_p99"] != "N" or units["loss_time_mean"] != "s" or units["removal_mean"] != "m^3":
+        fail(f"units {units}")
+    for f in samples.schema:
+        if f.name != "variant" and not (f.metadata or {}).get(b"unit"):
+            fail(f"samples column {f.name} has no unit")
+    checks += 2
+
+    con = duckdb.connect()
+    con.execute(f"CREATE VIEW seg AS SELECT * FROM read_parquet('{out / 'segments.parquet'}')")
+    con.execute(f"CREATE VIEW var AS SELECT * FROM read_parquet('{out / 'variants.parquet'}')")
+    con.execute(f"CREATE VIEW smp AS SELECT * FROM read_parquet('{out / 'samples.parquet'}')")
+    rows = con.execute("""
+        SELECT s.segment, s.p_loss, v.share, s.fn_min_p01, v.q01, s.fn_max_p99, v.q99, s.fn_min, v.mn,
+               s.fn_mean_mean, v.mean_fn, s.impulse_sd, v.sd_impulse, s.n_failed, v.failed
+        FROM seg s JOIN (
+            SELECT segment,
+                   avg(CASE WHEN lost THEN 1.0 ELSE 0.0 END) FILTER (WHERE NOT failed) AS share,
+                   quantile_cont(fn_min, 0.01) FILTER (WHERE NOT failed) AS q01,
+                   quantile_cont(fn_max, 0.99) FILTER (WHERE NOT failed) AS q99,
+                   min(fn_min) AS mn,
+                   avg(fn_mean) AS mean_fn,
+                   stddev_samp(impulse) AS sd_impulse,
+                   count(*) FILTER (WHERE failed) AS failed
+            FROM var GROUP BY segment) v USING (segment)
+        ORDER BY segment
+    """).fetchall()
+    if len(rows) != segments.num_rows:
+        fail("DuckDB join lost segments")
+    for r in rows:
+        seg = r[0]
+        for name, a, b in [("p_loss", r[1], r[2]), ("fn_min_p01", r[3], r[4]), ("fn_max_p99", r[5], r[6]),
+                           ("fn_min", r[7], r[8]), ("fn_mean_mean", r[9], r[10]), ("impulse_sd", r[11], r[12])]:
+            if not close(a, b):
+                fail(f"segment {seg}: {name} {a} in segments.parquet but {b} from variants.parquet")
+            checks += 1
+        if r[13] != r[14]:
+            fail(f"segment {seg}: n_failed {r[13]} vs {r[14]}")
+    # Inputs join to outcomes on the variant index.
+    joined = con.execute("SELECT count(*) FROM var JOIN smp USING (variant)").fetchone()[0]
+    if joined != variants.num_rows:
+        fail(f"samples join matched {joined} of {variants.num_rows} rows")
+    # Loss is never recorded without a zero minimum force.
+    bad = con.execute("SELECT count(*) FROM var WHERE lost AND fn_min <> 0").fetchone()[0]
+    if bad:
+        fail(f"{bad} rows lost with fn_min > 0")
+    checks += 2
+    print(f"{checks} passed, 0 failed")
+
+
+if __name__ == "__main__":
+    main()
