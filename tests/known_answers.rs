@@ -218,12 +218,12 @@ fn free_decay_drift(time_step: &str) -> f64 {
     let rest = &vm.segments[0];
     let free = &vm.segments[1];
     let dt = study.solver.time_step;
-    assert!(integrate_segment(&vm.machine, rest, dt, 1.0, &mut q, &mut v, |_, _, _| {}).is_none());
+    assert!(integrate_segment(&vm.machine, rest, dt, 1.0, &mut q, &mut v, |_, _, _, _| {}).is_none());
     let e0 = model::mechanical_energy(&vm.machine, free, 0.0, &q, &v);
     let mut drift: f64 = 0.0;
     let mut kinetic_peak: f64 = 0.0;
     let mut min_force = f64::INFINITY;
-    let failure = integrate_segment(&vm.machine, free, dt, 1.0, &mut q, &mut v, |tau, q, v| {
+    let failure = integrate_segment(&vm.machine, free, dt, 1.0, &mut q, &mut v, |tau, q, v, _| {
         drift = drift.max((model::mechanical_energy(&vm.machine, free, tau, q, v) - e0).abs());
         let r = &free.robot;
         kinetic_peak = kinetic_peak.max(0.5 * (r.m1 * v[0] * v[0] + r.m2 * v[1] * v[1] + vm.machine.ms * v[2] * v[2]));

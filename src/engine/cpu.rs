@@ -3,7 +3,7 @@
 use rayon::prelude::*;
 
 use super::{BackendInfo, Engine, EngineError, Failure, SegmentMetrics, VariantOutcome};
-use crate::model::{self, Machine, Segment, VariantModel, Vec3};
+use crate::model::{self, Excitation, Machine, Segment, VariantModel, Vec3};
 use crate::sampling::Sample;
 use crate::study::Study;
 
@@ -140,7 +140,8 @@ pub fn initial_state(vm: &VariantModel) -> (Vec3, Vec3) {
 }
 
 /// Integrates `steps` steps of `seg` from its start, calling `on_step` with
-/// the state and local time at each step end; stops at the first failure.
+/// the local time, the state and the excitation at each step end; stops at
+/// the first failure.
 #[inline]
 pub fn integrate_segment(
     machine: &Machine,
@@ -149,16 +150,20 @@ pub fn integrate_segment(
     bound: f64,
     q: &mut Vec3,
     v: &mut Vec3,
-    mut on_step: impl FnMut(f64, &Vec3, &Vec3),
+    mut on_step: impl FnMut(f64, &Vec3, &Vec3, &Excitation),
 ) -> Option<Failure> {
+    let mut start = model::excitation(machine, seg, 0.0);
     for k in 0..seg.steps {
         let tau = k as f64 * dt;
-        model::rk4_step(machine, seg, tau, dt, q, v);
         let tau_end = (k + 1) as f64 * dt;
+        let end = model::excitation(machine, seg, tau_end);
+        let ex = [start, model::excitation(machine, seg, tau + 0.5 * dt), end];
+        model::rk4_step(machine, seg, tau, dt, &ex, q, v);
         if let Some(failure) = check_state(q, v, bound, seg.t_start + tau_end) {
             return Some(failure);
         }
-        on_step(tau_end, q, v);
+        on_step(tau_end, q, v, &end);
+        start = end;
     }
     None
 }
@@ -175,14 +180,15 @@ pub fn integrate_variant(study: &Study, index: u64, vm: &VariantModel) -> Varian
         segments: Vec::new(),
         failure: Some(failure),
     };
-    if let Some(failure) = integrate_segment(machine, &vm.warmup, dt, bound, &mut q, &mut v, |_, _, _| {}) {
+    if let Some(failure) = integrate_segment(machine, &vm.warmup, dt, bound, &mut q, &mut v, |_, _, _, _| {}) {
         return failed(failure);
     }
     let mut segments = Vec::with_capacity(vm.segments.len());
     for seg in &vm.segments {
         let mut acc = Accumulator::new();
-        let failure = integrate_segment(machine, seg, dt, bound, &mut q, &mut v, |tau, q, v| {
-            acc.record(model::segment_normal_force(machine, seg, tau, q, v));
+        let failure = integrate_segment(machine, seg, dt, bound, &mut q, &mut v, |tau, q, v, ex| {
+            let (p, p_dot) = model::penetration(machine, seg, tau, ex, q, v);
+            acc.record(model::normal_force(machine, p, p_dot));
         });
         if let Some(failure) = failure {
             return failed(failure);

@@ -137,80 +137,100 @@ fn dot(a: &Vec3, b: &Vec3) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
-/// Sine and cosine of the wheel angle φ at local time `tau`, MODEL.md §6.
-#[inline]
-pub fn wheel_angle(seg: &Segment, tau: f64) -> (f64, f64) {
-    (seg.phase_start + seg.omega * tau).sin_cos()
+/// The time-dependent excitation at one instant: the wheel angle φ as
+/// `(sin φ, cos φ)` and the summed residual harmonics Σ λi cos(ωi t + ψi).
+///
+/// The CPU computes it from the time; the GPU kernel from fixed-point phase
+/// accumulators (kernels/integrate.wgsl). Everything after it is shared.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Excitation {
+    pub sin_phi: f64,
+    pub cos_phi: f64,
+    /// N.
+    pub harmonic: f64,
 }
 
-/// Penetration `p` and its rate `ṗ` for the wheel angle `(sin φ, cos φ)` at
-/// local time `tau` (s from the segment's start), MODEL.md §4–5.
+/// Σ λi cos(ωi t + ψi) at path time `t`, MODEL.md §6 (eq. 24).
 #[inline]
-pub fn penetration(machine: &Machine, seg: &Segment, tau: f64, angle: (f64, f64), q: &Vec3, v: &Vec3) -> (f64, f64) {
-    let (sin_phi, cos_phi) = angle;
+pub fn harmonic_force(machine: &Machine, t: f64) -> f64 {
+    machine
+        .harmonics
+        .iter()
+        .map(|h| h.amplitude * (h.omega * t + h.phase).cos())
+        .sum()
+}
+
+/// The excitation at local time `tau` (s from the segment's start).
+#[inline]
+pub fn excitation(machine: &Machine, seg: &Segment, tau: f64) -> Excitation {
+    let (sin_phi, cos_phi) = (seg.phase_start + seg.omega * tau).sin_cos();
+    Excitation {
+        sin_phi,
+        cos_phi,
+        harmonic: harmonic_force(machine, seg.t_start + tau),
+    }
+}
+
+/// Penetration `p` and its rate `ṗ` at local time `tau`, MODEL.md §4–5.
+#[inline]
+pub fn penetration(machine: &Machine, seg: &Segment, tau: f64, ex: &Excitation, q: &Vec3, v: &Vec3) -> (f64, f64) {
     let runout = machine.kappa * machine.eccentricity;
-    let delta = seg.delta_start + seg.delta_rate * tau + runout * sin_phi;
-    let delta_dot = seg.delta_rate + runout * seg.omega * cos_phi;
+    let delta = seg.delta_start + seg.delta_rate * tau + runout * ex.sin_phi;
+    let delta_dot = seg.delta_rate + runout * seg.omega * ex.cos_phi;
     (delta - dot(&seg.geometry.g, q), delta_dot - dot(&seg.geometry.g, v))
 }
 
 /// Normal force at local time `tau` for the state `(q, v)`.
 #[inline]
 pub fn segment_normal_force(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3, v: &Vec3) -> f64 {
-    let (p, p_dot) = penetration(machine, seg, tau, wheel_angle(seg, tau), q, v);
+    let (p, p_dot) = penetration(machine, seg, tau, &excitation(machine, seg, tau), q, v);
     normal_force(machine, p, p_dot)
 }
 
 /// External force on the wheel DOF besides the contact: centrifugal force of
-/// the eccentricity (for `sin φ`), belt pretension and residual harmonics at
-/// local time `tau`, MODEL.md §6.
+/// the eccentricity, belt pretension and residual harmonics, MODEL.md §6.
 #[inline]
-pub fn wheel_excitation(machine: &Machine, seg: &Segment, tau: f64, sin_phi: f64) -> f64 {
-    let t = seg.t_start + tau;
-    let mut force = machine.ms * machine.eccentricity * seg.omega * seg.omega * sin_phi + machine.s0;
-    for harmonic in &machine.harmonics {
-        force += harmonic.amplitude * (harmonic.omega * t + harmonic.phase).cos();
-    }
-    force
+pub fn wheel_excitation(machine: &Machine, seg: &Segment, ex: &Excitation) -> f64 {
+    machine.ms * machine.eccentricity * seg.omega * seg.omega * ex.sin_phi + machine.s0 + ex.harmonic
 }
 
 /// Right-hand side of the equations of motion, MODEL.md §3: returns the
-/// accelerations for the state `(q, v)` at local time `tau`.
+/// accelerations for the state `(q, v)` at local time `tau` with excitation `ex`.
 #[inline]
-pub fn acceleration(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3, v: &Vec3) -> Vec3 {
+pub fn acceleration(machine: &Machine, seg: &Segment, tau: f64, ex: &Excitation, q: &Vec3, v: &Vec3) -> Vec3 {
     let r = &seg.robot;
     let geo = &seg.geometry;
-    let angle = wheel_angle(seg, tau);
-    let (p, p_dot) = penetration(machine, seg, tau, angle, q, v);
+    let (p, p_dot) = penetration(machine, seg, tau, ex, q, v);
     let resultant = geo.s * normal_force(machine, p, p_dot);
-    let wheel = wheel_excitation(machine, seg, tau, angle.0);
+    let wheel = wheel_excitation(machine, seg, ex);
     let f1 = resultant * geo.h[0] - (r.d1 + r.d2) * v[0] + r.d2 * v[1] - (r.k1 + r.k2) * q[0] + r.k2 * q[1];
     let f2 = resultant * geo.h[1] + r.d2 * v[0] - r.d2 * v[1] + r.k2 * q[0] - r.k2 * q[1];
     let f3 = resultant * geo.h[2] + wheel - machine.ds * v[2] - machine.ks * q[2];
     [f1 / r.m1, f2 / r.m2, f3 / machine.ms]
 }
 
-/// One classic RK4 step of length `dt` from local time `tau`, MODEL.md §8.
-/// The segment's data holds for all four stages.
+/// One classic RK4 step of length `dt` from local time `tau`, MODEL.md §8,
+/// given the excitation at the step's start, middle and end (`ex`). The
+/// segment's data holds for all four stages.
 #[inline]
-pub fn rk4_step(machine: &Machine, seg: &Segment, tau: f64, dt: f64, q: &mut Vec3, v: &mut Vec3) {
+pub fn rk4_step(machine: &Machine, seg: &Segment, tau: f64, dt: f64, ex: &[Excitation; 3], q: &mut Vec3, v: &mut Vec3) {
     let half = 0.5 * dt;
     let axpy = |x: &Vec3, a: f64, y: &Vec3| [x[0] + a * y[0], x[1] + a * y[1], x[2] + a * y[2]];
 
     let k1q = *v;
-    let k1v = acceleration(machine, seg, tau, q, v);
+    let k1v = acceleration(machine, seg, tau, &ex[0], q, v);
     let q2 = axpy(q, half, &k1q);
     let v2 = axpy(v, half, &k1v);
     let k2q = v2;
-    let k2v = acceleration(machine, seg, tau + half, &q2, &v2);
+    let k2v = acceleration(machine, seg, tau + half, &ex[1], &q2, &v2);
     let q3 = axpy(q, half, &k2q);
     let v3 = axpy(v, half, &k2v);
     let k3q = v3;
-    let k3v = acceleration(machine, seg, tau + half, &q3, &v3);
+    let k3v = acceleration(machine, seg, tau + half, &ex[1], &q3, &v3);
     let q4 = axpy(q, dt, &k3q);
     let v4 = axpy(v, dt, &k3v);
     let k4q = v4;
-    let k4v = acceleration(machine, seg, tau + dt, &q4, &v4);
+    let k4v = acceleration(machine, seg, tau + dt, &ex[2], &q4, &v4);
 
     let sixth = dt / 6.0;
     for i in 0..3 {
@@ -401,7 +421,7 @@ pub fn mechanical_energy(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3, v
     let r = &seg.robot;
     let kinetic = 0.5 * (r.m1 * v[0] * v[0] + r.m2 * v[1] * v[1] + machine.ms * v[2] * v[2]);
     let springs = 0.5 * (r.k1 * q[0] * q[0] + r.k2 * (q[1] - q[0]).powi(2) + machine.ks * q[2] * q[2]);
-    let (p, _) = penetration(machine, seg, tau, wheel_angle(seg, tau), q, v);
+    let (p, _) = penetration(machine, seg, tau, &excitation(machine, seg, tau), q, v);
     let n = machine.exponent;
     let cover = if p > 0.0 {
         machine.kt * p.powf(n + 1.0) / (n + 1.0)
