@@ -9,10 +9,11 @@ use std::time::Instant;
 use clap::{Parser, Subcommand, ValueEnum};
 
 use crate::engine::cpu::CpuEngine;
-use crate::engine::Engine;
+use crate::engine::gpu::{list_adapters, pick_adapter, AdapterChoice, GpuEngine};
+use crate::engine::{Engine, EngineError, FallbackEngine};
 use crate::model;
 use crate::output::table::summary_table;
-use crate::run::{simulate, write_results};
+use crate::run::{simulate, write_results, RunError};
 use crate::study::{Study, StudyError};
 
 /// Exit code of a successful run.
@@ -21,6 +22,8 @@ pub const EXIT_OK: u8 = 0;
 pub const EXIT_FAILURE: u8 = 1;
 /// Exit code of bad input: an invalid study file or bad arguments.
 pub const EXIT_INPUT: u8 = 2;
+/// Exit code of `--backend gpu` without a usable GPU adapter, or a GPU failure.
+pub const EXIT_GPU: u8 = 3;
 
 #[derive(Debug, Parser)]
 #[command(name = "grindmc", version, about = "Monte Carlo tolerance analysis of robotic belt grinding paths", long_about = None)]
@@ -31,6 +34,11 @@ pub struct Cli {
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum Backend {
+    /// A hardware GPU (discrete or integrated) if there is one, else the CPU;
+    /// the CPU finishes the run if the GPU fails mid-way.
+    Auto,
+    /// The f32 GPU engine on any adapter, software ones (lavapipe) included; fails if there is none.
+    Gpu,
     /// The f64 CPU engine (rayon over variants).
     Cpu,
 }
@@ -54,9 +62,11 @@ pub enum Command {
         #[arg(long)]
         threads: Option<usize>,
         /// Engine that integrates the variants.
-        #[arg(long, value_enum, default_value = "cpu")]
+        #[arg(long, value_enum, default_value = "auto")]
         backend: Backend,
     },
+    /// List the GPU adapters wgpu sees and say which one `--backend auto` would pick.
+    Devices,
     /// Validate a study and print, per segment, the static normal force, the in-contact
     /// natural frequencies, the step-size margin and friction-chatter warnings.
     Check {
@@ -74,7 +84,17 @@ pub enum Command {
         /// Worker threads (default: one per core).
         #[arg(long)]
         threads: Option<usize>,
+        /// Engine to measure; `all` measures the CPU engine and, where an adapter exists, the GPU engine in one run.
+        #[arg(long, value_enum, default_value = "all")]
+        backend: BenchBackend,
     },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BenchBackend {
+    All,
+    Gpu,
+    Cpu,
 }
 
 /// Runs the command line and returns the process exit code.
@@ -100,6 +120,10 @@ pub fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::from(EXIT_FAILURE)
         }
+        Err(CliError::Gpu(e)) => {
+            eprintln!("error: {e}");
+            ExitCode::from(EXIT_GPU)
+        }
     }
 }
 
@@ -107,6 +131,36 @@ enum CliError {
     Input(StudyError),
     Usage(String),
     Runtime(anyhow::Error),
+    Gpu(String),
+}
+
+/// Maps an engine error: GPU failures get their own exit code.
+fn engine_error(e: RunError) -> CliError {
+    match e {
+        RunError::Engine(
+            e @ (EngineError::NoAdapter(_) | EngineError::Device { .. } | EngineError::Unsupported(_)),
+        ) => CliError::Gpu(e.to_string()),
+        e => runtime(e),
+    }
+}
+
+/// The engine for `--backend`.
+fn make_engine(backend: Backend, threads: Option<usize>) -> Result<Box<dyn Engine>, CliError> {
+    let cpu = CpuEngine { threads };
+    match backend {
+        Backend::Cpu => Ok(Box::new(cpu)),
+        Backend::Gpu => match GpuEngine::new(AdapterChoice::Any) {
+            Ok(gpu) => Ok(Box::new(gpu)),
+            Err(e) => Err(CliError::Gpu(format!("--backend gpu: {e}"))),
+        },
+        Backend::Auto => match GpuEngine::new(AdapterChoice::HardwareOnly) {
+            Ok(gpu) => Ok(Box::new(FallbackEngine::new(gpu, cpu))),
+            Err(e) => {
+                eprintln!("note: {e}; using the CPU engine (--backend gpu accepts software adapters)");
+                Ok(Box::new(cpu))
+            }
+        },
+    }
 }
 
 impl From<StudyError> for CliError {
@@ -150,11 +204,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                 return Err(CliError::Usage("--variants 0: must be at least 1".into()));
             }
             let seed = seed.unwrap_or(study.seed);
-            let engine = match backend {
-                Backend::Cpu => CpuEngine {
-                    threads: threads_arg(threads)?,
-                },
-            };
+            let engine = make_engine(backend, threads_arg(threads)?)?;
             let out = out.unwrap_or_else(|| PathBuf::from("results").join(&study.name));
             let info = engine.info();
             eprintln!(
@@ -165,8 +215,8 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                 study.steps_per_variant(),
                 info.device
             );
-            let results =
-                simulate(&study, &engine, seed, variants, std::io::stderr().is_terminal()).map_err(runtime)?;
+            let results = simulate(&study, engine.as_ref(), seed, variants, std::io::stderr().is_terminal())
+                .map_err(engine_error)?;
             write_results(&study, &results, &out).map_err(runtime)?;
             print!("{}", summary_table(&study, &results.stats));
             let failures = results.failures();
@@ -179,7 +229,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                 variants,
                 results.seconds,
                 results.variant_steps_per_second(&study),
-                info.device,
+                results.info.device,
                 out.display()
             );
             Ok(())
@@ -189,31 +239,74 @@ fn execute(cli: Cli) -> Result<(), CliError> {
             print!("{}", check_report(&study));
             Ok(())
         }
+        Command::Devices => {
+            let list = list_adapters();
+            if list.is_empty() {
+                println!("no GPU adapters found; --backend auto uses the CPU engine, --backend gpu fails");
+                return Ok(());
+            }
+            let hardware = pick_adapter(&list, AdapterChoice::HardwareOnly);
+            let any = pick_adapter(&list, AdapterChoice::Any);
+            for (k, a) in list.iter().enumerate() {
+                let mut marks = Vec::new();
+                if Some(k) == hardware {
+                    marks.push("auto");
+                }
+                if Some(k) == any {
+                    marks.push("gpu");
+                }
+                let marks = if marks.is_empty() {
+                    String::new()
+                } else {
+                    format!("  <- --backend {}", marks.join(", "))
+                };
+                println!("{k}: {}{marks}", a.describe());
+            }
+            if hardware.is_none() {
+                println!("no hardware GPU: --backend auto uses the CPU engine");
+            }
+            Ok(())
+        }
         Command::Bench {
             study,
             variants,
             threads,
+            backend,
         } => {
             let study = load(&study)?;
             if variants == 0 {
                 return Err(CliError::Usage("--variants 0: must be at least 1".into()));
             }
-            let engine = CpuEngine {
-                threads: threads_arg(threads)?,
-            };
-            let started = Instant::now();
-            let results = simulate(&study, &engine, study.seed, variants, false).map_err(runtime)?;
-            let total = started.elapsed().as_secs_f64();
+            let threads = threads_arg(threads)?;
             println!("study            {}", study.file.display());
-            println!("engine           {}", results.info.device);
             println!("variants         {variants}");
             println!("steps/variant    {} (warm-up included)", study.steps_per_variant());
-            println!("integration      {:.3} s", results.seconds);
-            println!(
-                "throughput       {:.4e} variant-steps/s",
-                results.variant_steps_per_second(&study)
-            );
-            println!("total wall time  {total:.3} s (sampling and statistics included)");
+            let mut engines: Vec<Box<dyn Engine>> = Vec::new();
+            if backend != BenchBackend::Cpu {
+                match GpuEngine::new(AdapterChoice::Any) {
+                    Ok(gpu) => engines.push(Box::new(gpu)),
+                    Err(e) if backend == BenchBackend::Gpu => return Err(CliError::Gpu(e.to_string())),
+                    Err(e) => println!("gpu              skipped: {e}"),
+                }
+            }
+            if backend != BenchBackend::Gpu {
+                engines.push(Box::new(CpuEngine { threads }));
+            }
+            let mut rates = Vec::new();
+            for engine in &engines {
+                let started = Instant::now();
+                let results = simulate(&study, engine.as_ref(), study.seed, variants, false).map_err(engine_error)?;
+                let total = started.elapsed().as_secs_f64();
+                let rate = results.variant_steps_per_second(&study);
+                println!("engine           {}", results.info.device);
+                println!("  integration    {:.3} s", results.seconds);
+                println!("  throughput     {rate:.4e} variant-steps/s");
+                println!("  wall time      {total:.3} s (sampling and statistics included)");
+                rates.push((results.info.backend.clone(), rate));
+            }
+            if let [(a, ra), (b, rb)] = rates.as_slice() {
+                println!("ratio            {a}/{b} = {:.2}", ra / rb);
+            }
             Ok(())
         }
     }

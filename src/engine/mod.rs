@@ -3,6 +3,7 @@
 //! [`Engine`]; [`cpu::CpuEngine`] is the f64 reference.
 
 pub mod cpu;
+pub mod gpu;
 
 use crate::sampling::Sample;
 use crate::study::Study;
@@ -80,6 +81,19 @@ pub struct BackendInfo {
 pub enum EngineError {
     #[error("cannot start the CPU thread pool: {0}")]
     ThreadPool(String),
+    /// No adapter that the requested backend may use.
+    #[error("{0}")]
+    NoAdapter(String),
+    /// The study needs something this engine does not support.
+    #[error("{0}")]
+    Unsupported(String),
+    /// The device failed (validation, out of memory, device lost); the
+    /// outcomes of the variants finished before it, in sample order.
+    #[error("GPU failure: {message}")]
+    Device {
+        message: String,
+        completed: Vec<VariantOutcome>,
+    },
 }
 
 /// One interface for every engine.
@@ -95,4 +109,70 @@ pub trait Engine {
         samples: &[Sample],
         progress: &(dyn Fn(u64) + Sync),
     ) -> Result<Vec<VariantOutcome>, EngineError>;
+}
+
+/// `--backend auto` once a hardware GPU was found: the GPU engine, with the
+/// CPU engine finishing whatever the GPU could not (device lost, out of
+/// memory, unsupported study), and saying so in its [`BackendInfo`].
+pub struct FallbackEngine {
+    pub gpu: gpu::GpuEngine,
+    pub cpu: cpu::CpuEngine,
+    fallback: std::sync::Mutex<Option<(usize, String)>>,
+}
+
+impl FallbackEngine {
+    pub fn new(gpu: gpu::GpuEngine, cpu: cpu::CpuEngine) -> Self {
+        FallbackEngine {
+            gpu,
+            cpu,
+            fallback: std::sync::Mutex::new(None),
+        }
+    }
+
+    /// Variants the GPU finished and why the CPU took over, if it did.
+    pub fn fallback(&self) -> Option<(usize, String)> {
+        self.fallback.lock().ok().and_then(|f| f.clone())
+    }
+}
+
+impl Engine for FallbackEngine {
+    fn info(&self) -> BackendInfo {
+        let gpu = self.gpu.info();
+        match self.fallback() {
+            None => gpu,
+            Some((done, why)) => BackendInfo {
+                backend: "gpu+cpu".into(),
+                device: format!(
+                    "{} for {done} variants, then {} ({why})",
+                    gpu.device,
+                    self.cpu.info().device
+                ),
+            },
+        }
+    }
+
+    fn integrate(
+        &self,
+        study: &Study,
+        samples: &[Sample],
+        progress: &(dyn Fn(u64) + Sync),
+    ) -> Result<Vec<VariantOutcome>, EngineError> {
+        let (mut done, why) = match self.gpu.integrate(study, samples, progress) {
+            Ok(all) => return Ok(all),
+            Err(EngineError::Device { message, completed }) => (completed, message),
+            Err(EngineError::Unsupported(message)) => (Vec::new(), message),
+            Err(e) => return Err(e),
+        };
+        eprintln!(
+            "warning: the GPU stopped after {} of {} variants ({why}); the CPU engine finishes the rest",
+            done.len(),
+            samples.len()
+        );
+        if let Ok(mut f) = self.fallback.lock() {
+            *f = Some((done.len(), why));
+        }
+        let rest = self.cpu.integrate(study, &samples[done.len()..], progress)?;
+        done.extend(rest);
+        Ok(done)
+    }
 }

@@ -1,0 +1,776 @@
+//! The GPU engine: the model of `kernels/*.wgsl` in f32 through wgpu.
+//!
+//! One invocation integrates one variant. Per-variant inputs are sampled by
+//! the same sampler as the CPU engine and turned into f32 records on the host
+//! (the static start is solved on the host in f64). The path runs as a
+//! sequence of short dispatches (a few tens of milliseconds each, sized from a
+//! timed first dispatch) so that no OS GPU watchdog fires; variant state and
+//! metrics stay in storage buffers between dispatches and are read back once
+//! per batch. Batches are sized from the adapter's real buffer limits.
+//!
+//! wgpu panics on uncaptured errors by default: every submission runs inside
+//! validation and out-of-memory error scopes, an uncaptured-error handler and
+//! a device-lost callback record what happened, and all of it becomes an
+//! [`EngineError::Device`] carrying the variants finished so far.
+
+pub mod layout;
+
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use wgpu::util::DeviceExt;
+
+use self::layout::{
+    fixed_phase, DispatchParams, HarmonicParams, MachineParams, SegmentAccum, SegmentParams, VariantState, NO_SLOT,
+};
+use super::cpu::initial_state;
+use super::{BackendInfo, Engine, EngineError, Failure, SegmentMetrics, VariantOutcome};
+use crate::model::VariantModel;
+use crate::sampling::Sample;
+use crate::study::Study;
+
+/// The WGSL source of the integration kernel: the model, then the kernel.
+pub const SHADER_SOURCE: &str = concat!(
+    include_str!("../../../kernels/model.wgsl"),
+    include_str!("../../../kernels/integrate.wgsl")
+);
+
+/// Workgroup size of the kernel (`WORKGROUP` in integrate.wgsl).
+const WORKGROUP: u32 = 64;
+/// Harmonics the kernel holds in registers (`MAX_HARMONICS` in integrate.wgsl).
+pub const MAX_HARMONICS: usize = 8;
+/// Target wall time of one dispatch, s: well under OS watchdog limits.
+const DISPATCH_TARGET_S: f64 = 0.02;
+/// Target wall time of one submission (several dispatches), s.
+const SUBMIT_TARGET_S: f64 = 0.25;
+/// Dispatch records one submission may hold.
+const MAX_DISPATCHES_PER_SUBMIT: usize = 256;
+/// Upper bound on the device memory one batch uses, bytes.
+const BATCH_MEMORY: u64 = 1 << 30;
+
+/// One adapter as wgpu reports it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AdapterSummary {
+    pub name: String,
+    pub device_type: wgpu::DeviceType,
+    pub backend: wgpu::Backend,
+    pub driver: String,
+    pub driver_info: String,
+}
+
+impl AdapterSummary {
+    fn from_info(info: &wgpu::AdapterInfo) -> Self {
+        AdapterSummary {
+            name: info.name.clone(),
+            device_type: info.device_type,
+            backend: info.backend,
+            driver: info.driver.clone(),
+            driver_info: info.driver_info.clone(),
+        }
+    }
+
+    /// A discrete or integrated GPU (not a software rasteriser or virtual device).
+    pub fn is_hardware(&self) -> bool {
+        matches!(
+            self.device_type,
+            wgpu::DeviceType::DiscreteGpu | wgpu::DeviceType::IntegratedGpu
+        )
+    }
+
+    /// Preference order: discrete, integrated, virtual, software, other.
+    fn rank(&self) -> u8 {
+        match self.device_type {
+            wgpu::DeviceType::DiscreteGpu => 0,
+            wgpu::DeviceType::IntegratedGpu => 1,
+            wgpu::DeviceType::VirtualGpu => 2,
+            wgpu::DeviceType::Cpu => 3,
+            wgpu::DeviceType::Other => 4,
+        }
+    }
+
+    /// "name (type, backend, driver …)".
+    pub fn describe(&self) -> String {
+        let driver = [self.driver.as_str(), self.driver_info.as_str()]
+            .iter()
+            .filter(|s| !s.is_empty())
+            .copied()
+            .collect::<Vec<_>>()
+            .join(" ");
+        format!(
+            "{} ({:?}, {:?}, driver {})",
+            self.name,
+            self.device_type,
+            self.backend,
+            if driver.is_empty() { "unknown" } else { &driver }
+        )
+    }
+}
+
+/// Which adapters a GPU engine may use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AdapterChoice {
+    /// Discrete or integrated GPUs only (`--backend auto`).
+    HardwareOnly,
+    /// Any adapter, software ones included (`--backend gpu`).
+    Any,
+}
+
+fn instance() -> wgpu::Instance {
+    wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env())
+}
+
+fn adapters(instance: &wgpu::Instance) -> Vec<wgpu::Adapter> {
+    let mut list = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
+    list.sort_by_key(|a| AdapterSummary::from_info(&a.get_info()).rank());
+    list
+}
+
+/// Every adapter wgpu sees, best first.
+pub fn list_adapters() -> Vec<AdapterSummary> {
+    adapters(&instance())
+        .iter()
+        .map(|a| AdapterSummary::from_info(&a.get_info()))
+        .collect()
+}
+
+/// The adapter `choice` would pick, if any.
+pub fn pick_adapter(list: &[AdapterSummary], choice: AdapterChoice) -> Option<usize> {
+    list.iter()
+        .position(|a| choice == AdapterChoice::Any || a.is_hardware())
+}
+
+/// Errors recorded by wgpu's callbacks, outside any error scope.
+#[derive(Default)]
+struct ErrorSink {
+    messages: Vec<String>,
+}
+
+/// The f32 engine on a wgpu device.
+pub struct GpuEngine {
+    adapter: AdapterSummary,
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    pipeline: wgpu::ComputePipeline,
+    layout: wgpu::BindGroupLayout,
+    limits: wgpu::Limits,
+    sink: Arc<Mutex<ErrorSink>>,
+}
+
+impl GpuEngine {
+    /// Opens the best adapter allowed by `choice` and compiles the kernel.
+    pub fn new(choice: AdapterChoice) -> Result<GpuEngine, EngineError> {
+        let instance = instance();
+        let list = adapters(&instance);
+        let Some(adapter) = list
+            .into_iter()
+            .find(|a| choice == AdapterChoice::Any || AdapterSummary::from_info(&a.get_info()).is_hardware())
+        else {
+            return Err(EngineError::NoAdapter(match choice {
+                AdapterChoice::HardwareOnly => "no hardware GPU adapter found".into(),
+                AdapterChoice::Any => "no GPU adapter found (install a Vulkan driver, e.g. mesa-vulkan-drivers)".into(),
+            }));
+        };
+        let summary = AdapterSummary::from_info(&adapter.get_info());
+        let limits = adapter.limits();
+        let fail = |what: &str, e: &dyn std::fmt::Display| EngineError::Device {
+            message: format!("{}: {what}: {e}", summary.describe()),
+            completed: Vec::new(),
+        };
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("grindmc device"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits.clone(),
+            ..Default::default()
+        }))
+        .map_err(|e| fail("cannot open the device", &e))?;
+        let sink = Arc::new(Mutex::new(ErrorSink::default()));
+        {
+            let sink = sink.clone();
+            device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+                if let Ok(mut s) = sink.lock() {
+                    s.messages.push(format!("uncaptured GPU error: {e}"));
+                }
+            }));
+        }
+        {
+            let sink = sink.clone();
+            device.set_device_lost_callback(move |reason, message| {
+                if let Ok(mut s) = sink.lock() {
+                    s.messages.push(format!("GPU device lost ({reason:?}): {message}"));
+                }
+            });
+        }
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("grindmc integrate.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(SHADER_SOURCE.into()),
+        });
+        let storage = |binding: u32, read_only: bool| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Storage { read_only },
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        };
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("grindmc integrate bindings"),
+            entries: &[
+                wgpu::BindGroupLayoutEntry {
+                    binding: 0,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Uniform,
+                        has_dynamic_offset: true,
+                        min_binding_size: wgpu::BufferSize::new(size_of::<DispatchParams>() as u64),
+                    },
+                    count: None,
+                },
+                storage(1, true),
+                storage(2, true),
+                storage(3, true),
+                storage(4, false),
+                storage(5, false),
+                storage(6, false),
+            ],
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("grindmc integrate pipeline layout"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some("grindmc integrate pipeline"),
+            layout: Some(&pipeline_layout),
+            module: &module,
+            entry_point: Some("integrate"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(fail("cannot compile the kernel", &e));
+        }
+        Ok(GpuEngine {
+            adapter: summary,
+            device,
+            queue,
+            pipeline,
+            layout,
+            limits,
+            sink,
+        })
+    }
+
+    /// The adapter this engine runs on.
+    pub fn adapter(&self) -> &AdapterSummary {
+        &self.adapter
+    }
+
+    fn take_errors(&self) -> Option<String> {
+        let mut sink = self.sink.lock().ok()?;
+        if sink.messages.is_empty() {
+            None
+        } else {
+            Some(std::mem::take(&mut sink.messages).join("; "))
+        }
+    }
+
+    /// Variants per batch for a study, from the adapter's buffer limits.
+    pub fn batch_size(&self, study: &Study) -> usize {
+        let per_variant = per_variant_bytes(study);
+        let largest = per_variant.iter().copied().max().unwrap_or(1).max(1);
+        let binding = self
+            .limits
+            .max_storage_buffer_binding_size
+            .min(self.limits.max_buffer_size);
+        let by_binding = binding / largest;
+        let by_memory = BATCH_MEMORY / per_variant.iter().sum::<u64>().max(1);
+        by_binding.min(by_memory).clamp(1, 1 << 22) as usize
+    }
+
+    /// Runs one blocking wait on the device and reports any recorded error.
+    fn wait(&self) -> Result<(), String> {
+        if let Err(e) = self.device.poll(wgpu::PollType::wait_indefinitely()) {
+            return Err(format!("waiting for the GPU failed: {e}"));
+        }
+        match self.take_errors() {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+
+    /// Integrates one batch; errors are messages for [`EngineError::Device`].
+    fn integrate_batch(&self, study: &Study, samples: &[Sample]) -> Result<Vec<VariantOutcome>, String> {
+        let n = samples.len();
+        let n_seg = study.segments.len();
+        let n_records = n_seg + 1;
+        let n_harm = study.machine.harmonics.len();
+        let dt = study.solver.time_step;
+        let models: Vec<VariantModel> = samples.iter().map(|s| study.variant_model(&s.values)).collect();
+        let inputs = BatchInputs::new(study, &models);
+
+        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let init = |label: &str, contents: &[u8], usage: wgpu::BufferUsages| {
+            self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents,
+                usage,
+            })
+        };
+        let read_only = wgpu::BufferUsages::STORAGE;
+        let read_write = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC;
+        let machines = init("grindmc machines", bytemuck::cast_slice(&inputs.machines), read_only);
+        let segments = init("grindmc segments", bytemuck::cast_slice(&inputs.segments), read_only);
+        let harmonics = init("grindmc harmonics", bytemuck::cast_slice(&inputs.harmonics), read_only);
+        let states = init("grindmc states", bytemuck::cast_slice(&inputs.states), read_write);
+        let phases = init(
+            "grindmc harmonic phases",
+            bytemuck::cast_slice(&inputs.harmonic_phases),
+            read_write,
+        );
+        let accums = init("grindmc accumulators", bytemuck::cast_slice(&inputs.accums), read_write);
+        let stride = (size_of::<DispatchParams>() as u64)
+            .next_multiple_of(self.limits.min_uniform_buffer_offset_alignment.max(16) as u64);
+        let uniforms = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("grindmc dispatch parameters"),
+            size: stride * MAX_DISPATCHES_PER_SUBMIT as u64,
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let states_read = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("grindmc states readback"),
+            size: states.size(),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let accums_read = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("grindmc accumulators readback"),
+            size: accums.size(),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("grindmc integrate bind group"),
+            layout: &self.layout,
+            entries: &[
+                wgpu::BindGroupEntry {
+                    binding: 0,
+                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                        buffer: &uniforms,
+                        offset: 0,
+                        size: wgpu::BufferSize::new(size_of::<DispatchParams>() as u64),
+                    }),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 1,
+                    resource: machines.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 2,
+                    resource: segments.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 3,
+                    resource: harmonics.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 4,
+                    resource: states.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 5,
+                    resource: phases.as_entire_binding(),
+                },
+                wgpu::BindGroupEntry {
+                    binding: 6,
+                    resource: accums.as_entire_binding(),
+                },
+            ],
+        });
+        if let Some(e) = pollster::block_on(validation.pop()) {
+            return Err(format!("cannot set up the batch: {e}"));
+        }
+        if let Some(e) = pollster::block_on(oom.pop()) {
+            return Err(format!("out of GPU memory for a batch of {n} variants: {e}"));
+        }
+
+        let groups = (n as u32).div_ceil(WORKGROUP);
+        let max_dim = self.limits.max_compute_workgroups_per_dimension.max(1);
+        let grid_width = groups.min(max_dim);
+        let grid_height = groups.div_ceil(grid_width);
+        if grid_height > max_dim {
+            return Err(format!("a batch of {n} variants exceeds the adapter's workgroup grid"));
+        }
+        let base = DispatchParams {
+            n_variants: n as u32,
+            n_records: n_records as u32,
+            n_harmonics: n_harm as u32,
+            n_slots: n_seg as u32,
+            grid_width,
+            dt: dt as f32,
+            bound: study.solver.max_displacement as f32,
+            one: 1.0,
+            ..Default::default()
+        };
+        // Records in path order: warm-up (not recorded), then each segment.
+        let mut work: Vec<(u32, u32, u32)> = Vec::new();
+        if study.solver.warmup_steps > 0 {
+            work.push((n_seg as u32, study.solver.warmup_steps as u32, NO_SLOT));
+        }
+        for (j, seg) in study.segments.iter().enumerate() {
+            work.push((j as u32, seg.steps as u32, j as u32));
+        }
+        let total_steps: u64 = work.iter().map(|w| w.1 as u64).sum();
+
+        // A short first dispatch measures the rate; later ones are sized from it.
+        let mut chunk: u32 = 16;
+        let mut per_step_s: Option<f64> = None;
+        let mut cursor = (0usize, 0u32); // (work item, local step)
+        let mut done_steps = 0u64;
+        while cursor.0 < work.len() {
+            let mut batch: Vec<DispatchParams> = Vec::new();
+            let per_submit = match per_step_s {
+                None => 1,
+                Some(t) => {
+                    ((SUBMIT_TARGET_S / (t * chunk as f64)).floor() as usize).clamp(1, MAX_DISPATCHES_PER_SUBMIT)
+                }
+            };
+            while batch.len() < per_submit && cursor.0 < work.len() {
+                let (record, steps, slot) = work[cursor.0];
+                let take = chunk.min(steps - cursor.1);
+                batch.push(DispatchParams {
+                    record,
+                    k_start: cursor.1,
+                    n_steps: take,
+                    metric_slot: slot,
+                    ..base
+                });
+                cursor.1 += take;
+                if cursor.1 == steps {
+                    cursor = (cursor.0 + 1, 0);
+                }
+            }
+            for (k, params) in batch.iter().enumerate() {
+                self.queue
+                    .write_buffer(&uniforms, k as u64 * stride, bytemuck::bytes_of(params));
+            }
+            let started = Instant::now();
+            let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+            let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("grindmc integrate commands"),
+            });
+            {
+                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("grindmc integrate pass"),
+                    timestamp_writes: None,
+                });
+                pass.set_pipeline(&self.pipeline);
+                for k in 0..batch.len() {
+                    pass.set_bind_group(0, &bind_group, &[(k as u64 * stride) as u32]);
+                    pass.dispatch_workgroups(grid_width, grid_height, 1);
+                }
+            }
+            self.queue.submit([encoder.finish()]);
+            if let Some(e) = pollster::block_on(validation.pop()) {
+                return Err(format!("dispatch failed: {e}"));
+            }
+            self.wait()?;
+            let steps_run: u64 = batch.iter().map(|b| b.n_steps as u64).sum();
+            done_steps += steps_run;
+            let elapsed = started.elapsed().as_secs_f64();
+            if per_step_s.is_none() {
+                let t = (elapsed / steps_run as f64).max(1e-9);
+                per_step_s = Some(t);
+                chunk = ((DISPATCH_TARGET_S / t).floor() as u64)
+                    .clamp(1, total_steps.max(1))
+                    .min(u32::MAX as u64) as u32;
+            }
+        }
+        debug_assert_eq!(done_steps, total_steps);
+
+        let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("grindmc readback commands"),
+        });
+        encoder.copy_buffer_to_buffer(&states, 0, &states_read, 0, states.size());
+        encoder.copy_buffer_to_buffer(&accums, 0, &accums_read, 0, accums.size());
+        self.queue.submit([encoder.finish()]);
+        let read_states: Vec<VariantState> = self.read_back(&states_read)?;
+        let read_accums: Vec<SegmentAccum> = self.read_back(&accums_read)?;
+        Ok(outcomes(
+            study,
+            samples,
+            &models,
+            &read_states[..n],
+            &read_accums[..n * n_seg],
+        ))
+    }
+
+    fn read_back<T: bytemuck::Pod>(&self, buffer: &wgpu::Buffer) -> Result<Vec<T>, String> {
+        let status = Arc::new(Mutex::new(None));
+        {
+            let status = status.clone();
+            buffer.map_async(wgpu::MapMode::Read, .., move |r| {
+                if let Ok(mut s) = status.lock() {
+                    *s = Some(r);
+                }
+            });
+        }
+        self.wait()?;
+        match status.lock().ok().and_then(|mut s| s.take()) {
+            Some(Ok(())) => {}
+            Some(Err(e)) => return Err(format!("cannot read results back: {e}")),
+            None => return Err("reading results back did not complete".into()),
+        }
+        let data = {
+            let view = buffer
+                .get_mapped_range(..)
+                .map_err(|e| format!("cannot read results back: {e}"))?;
+            bytemuck::pod_collect_to_vec(&view)
+        };
+        buffer.unmap();
+        Ok(data)
+    }
+}
+
+/// Bytes per variant of each storage buffer (machines, segments, harmonics,
+/// states, harmonic phases, accumulators).
+fn per_variant_bytes(study: &Study) -> [u64; 6] {
+    let n_seg = study.segments.len() as u64;
+    let n_harm = study.machine.harmonics.len().max(1) as u64;
+    [
+        size_of::<MachineParams>() as u64,
+        (n_seg + 1) * size_of::<SegmentParams>() as u64,
+        n_harm * size_of::<HarmonicParams>() as u64,
+        size_of::<VariantState>() as u64,
+        n_harm * 8,
+        n_seg * size_of::<SegmentAccum>() as u64,
+    ]
+}
+
+/// The f32 records of one batch, built from the f64 variant models.
+pub struct BatchInputs {
+    pub machines: Vec<MachineParams>,
+    pub segments: Vec<SegmentParams>,
+    pub harmonics: Vec<HarmonicParams>,
+    pub states: Vec<VariantState>,
+    pub harmonic_phases: Vec<[u32; 2]>,
+    pub accums: Vec<SegmentAccum>,
+}
+
+/// The f32 record of one segment (`Segment` in model.wgsl).
+pub fn segment_params(seg: &crate::model::Segment, dt: f64) -> SegmentParams {
+    let step = fixed_phase(seg.omega * dt);
+    let half = fixed_phase(seg.omega * 0.5 * dt);
+    let r = &seg.robot;
+    let g = &seg.geometry;
+    SegmentParams {
+        m1: r.m1 as f32,
+        m2: r.m2 as f32,
+        k1: r.k1 as f32,
+        k2: r.k2 as f32,
+        d1: r.d1 as f32,
+        d2: r.d2 as f32,
+        g0: g.g[0] as f32,
+        g1: g.g[1] as f32,
+        g2: g.g[2] as f32,
+        h0: g.h[0] as f32,
+        h1: g.h[1] as f32,
+        h2: g.h[2] as f32,
+        s: g.s as f32,
+        omega: seg.omega as f32,
+        delta_start: seg.delta_start as f32,
+        delta_rate: seg.delta_rate as f32,
+        phase_step_lo: step.0,
+        phase_step_hi: step.1,
+        phase_half_lo: half.0,
+        phase_half_hi: half.1,
+    }
+}
+
+/// The f32 record of a machine (`Machine` in model.wgsl).
+pub fn machine_params(m: &crate::model::Machine) -> MachineParams {
+    MachineParams {
+        ms: m.ms as f32,
+        ks: m.ks as f32,
+        ds: m.ds as f32,
+        kt: m.kt as f32,
+        dt: m.dt as f32,
+        exponent: m.exponent as f32,
+        s0: m.s0 as f32,
+        eccentricity: m.eccentricity as f32,
+        kappa: m.kappa as f32,
+        ..Default::default()
+    }
+}
+
+impl BatchInputs {
+    pub fn new(study: &Study, models: &[VariantModel]) -> BatchInputs {
+        let dt = study.solver.time_step;
+        let n_seg = study.segments.len();
+        let n_harm = study.machine.harmonics.len();
+        let warmup_time = study.solver.warmup_steps as f64 * dt;
+        let mut b = BatchInputs {
+            machines: Vec::with_capacity(models.len()),
+            segments: Vec::with_capacity(models.len() * (n_seg + 1)),
+            harmonics: Vec::with_capacity(models.len() * n_harm.max(1)),
+            states: Vec::with_capacity(models.len()),
+            harmonic_phases: Vec::with_capacity(models.len() * n_harm.max(1)),
+            accums: vec![SegmentAccum::empty(); models.len() * n_seg],
+        };
+        for vm in models {
+            b.machines.push(machine_params(&vm.machine));
+            b.segments.extend(vm.segments.iter().map(|s| segment_params(s, dt)));
+            b.segments.push(segment_params(&vm.warmup, dt));
+            for h in &vm.machine.harmonics {
+                let step = fixed_phase(h.omega * dt);
+                let half = fixed_phase(h.omega * 0.5 * dt);
+                b.harmonics.push(HarmonicParams {
+                    amplitude: h.amplitude as f32,
+                    step_lo: step.0,
+                    step_hi: step.1,
+                    half_lo: half.0,
+                    half_hi: half.1,
+                    ..Default::default()
+                });
+                let start = fixed_phase(h.phase - h.omega * warmup_time);
+                b.harmonic_phases.push([start.0, start.1]);
+            }
+            if n_harm == 0 {
+                b.harmonics.push(HarmonicParams::default());
+                b.harmonic_phases.push([0, 0]);
+            }
+            let (q, v) = initial_state(vm);
+            let first = if study.solver.warmup_steps > 0 {
+                &vm.warmup
+            } else {
+                &vm.segments[0]
+            };
+            let wheel = fixed_phase(first.phase_start);
+            b.states.push(VariantState {
+                q0: q[0] as f32,
+                q1: q[1] as f32,
+                q2: q[2] as f32,
+                v0: v[0] as f32,
+                v1: v[1] as f32,
+                v2: v[2] as f32,
+                wheel_lo: wheel.0,
+                wheel_hi: wheel.1,
+                ..Default::default()
+            });
+        }
+        b
+    }
+}
+
+/// Turns read-back state and accumulators into outcomes (f64 on the host).
+fn outcomes(
+    study: &Study,
+    samples: &[Sample],
+    models: &[VariantModel],
+    states: &[VariantState],
+    accums: &[SegmentAccum],
+) -> Vec<VariantOutcome> {
+    let n_seg = study.segments.len();
+    let dt = study.solver.time_step;
+    let times = study.segment_times();
+    samples
+        .iter()
+        .enumerate()
+        .map(|(i, sample)| {
+            let st = &states[i];
+            if st.failed != 0 {
+                let record = st.fail_record as usize;
+                let time = if record == n_seg {
+                    -(study.solver.warmup_steps as f64 * dt) + st.fail_step as f64 * dt
+                } else {
+                    times[record.min(n_seg)] + st.fail_step as f64 * dt
+                };
+                let failure = if st.failed == 1 {
+                    Failure::NonFinite { time }
+                } else {
+                    let q = [st.q0 as f64, st.q1 as f64, st.q2 as f64];
+                    Failure::Diverged {
+                        time,
+                        displacement: (q[0] * q[0] + q[1] * q[1] + q[2] * q[2]).sqrt(),
+                    }
+                };
+                return VariantOutcome {
+                    index: sample.index,
+                    segments: Vec::new(),
+                    failure: Some(failure),
+                };
+            }
+            let machine = &models[i].machine;
+            let segments = (0..n_seg)
+                .map(|j| {
+                    let a = &accums[i * n_seg + j];
+                    let steps = a.steps.max(1) as f64;
+                    let sum = a.sum as f64 - a.sum_c as f64;
+                    let sum_sq = a.sum_sq as f64 - a.sum_sq_c as f64;
+                    let impulse = sum * dt;
+                    SegmentMetrics {
+                        lost: a.zero_steps > 0,
+                        loss_time: a.zero_steps as f64 * dt,
+                        longest_loss: a.longest as f64 * dt,
+                        first_loss: (a.first > 0).then(|| a.first as f64 * dt),
+                        fn_min: a.fn_min as f64,
+                        fn_max: a.fn_max as f64,
+                        fn_mean: sum / steps,
+                        fn_rms: (sum_sq.max(0.0) / steps).sqrt(),
+                        ft_max: machine.mu * a.fn_max as f64,
+                        impulse,
+                        removal: machine.removal_rate.map(|r| r * impulse),
+                    }
+                })
+                .collect();
+            VariantOutcome {
+                index: sample.index,
+                segments,
+                failure: None,
+            }
+        })
+        .collect()
+}
+
+impl Engine for GpuEngine {
+    fn info(&self) -> BackendInfo {
+        BackendInfo {
+            backend: "gpu".into(),
+            device: format!("GPU {}, f32", self.adapter.describe()),
+        }
+    }
+
+    fn integrate(
+        &self,
+        study: &Study,
+        samples: &[Sample],
+        progress: &(dyn Fn(u64) + Sync),
+    ) -> Result<Vec<VariantOutcome>, EngineError> {
+        if study.machine.harmonics.len() > MAX_HARMONICS {
+            return Err(EngineError::Unsupported(format!(
+                "the GPU kernel holds at most {MAX_HARMONICS} residual harmonics; the study has {}",
+                study.machine.harmonics.len()
+            )));
+        }
+        let batch = self.batch_size(study);
+        let mut done = Vec::with_capacity(samples.len());
+        for chunk in samples.chunks(batch) {
+            match self.integrate_batch(study, chunk) {
+                Ok(outcomes) => {
+                    progress(outcomes.len() as u64);
+                    done.extend(outcomes);
+                }
+                Err(message) => {
+                    return Err(EngineError::Device {
+                        message: format!("{}: {message}", self.adapter.describe()),
+                        completed: done,
+                    })
+                }
+            }
+        }
+        Ok(done)
+    }
+}
