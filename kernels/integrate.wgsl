@@ -5,7 +5,7 @@
 // Prepended on the host: model.wgsl.
 
 const WORKGROUP: u32 = 64u;
-const MAX_HARMONICS: u32 = 8u;
+const MAX_HARMONICS: u32 = 4u;
 
 // Per-dispatch parameters (host: DispatchParams). 12 words.
 struct Dispatch {
@@ -45,7 +45,7 @@ struct VariantState {
     failed: u32,         // 0 running, 1 non-finite state, 2 displacement bound exceeded
     fail_record: u32,    // where it failed: record and local step (1-based)
     fail_step: u32,
-    _pad0: u32,
+    steps_done: u32,     // steps integrated so far, warm-up included (the host checks it)
     _pad1: u32,
     _pad2: u32,
     _pad3: u32,
@@ -78,6 +78,17 @@ struct SegmentAccum {
 fn excitation_at(wheel: vec2<u32>, harmonic: f32) -> Excitation {
     let phi = phase_radians(wheel);
     return Excitation(sin(phi), cos(phi), harmonic);
+}
+
+// Harmonic j over one step: its force at the half step and at the step's end;
+// advances its phase. Called once per harmonic with a constant index and no
+// loop: llvmpipe ends a shader after 65 535 loop iterations in all, so the
+// only loop that may run long is the step loop.
+fn harmonic_step(j: u32, phase: ptr<function, array<vec2<u32>, MAX_HARMONICS>>, step: array<vec2<u32>, MAX_HARMONICS>, half: array<vec2<u32>, MAX_HARMONICS>, amplitude: array<f32, MAX_HARMONICS>) -> vec2<f32> {
+    let at_half = amplitude[j] * cos(phase_radians(phase_add((*phase)[j], half[j])));
+    (*phase)[j] = phase_add((*phase)[j], step[j]);
+    let at_end = amplitude[j] * cos(phase_radians((*phase)[j]));
+    return vec2<f32>(at_half, at_end);
 }
 
 @compute @workgroup_size(64)
@@ -129,18 +140,27 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
     for (var s = 0u; s < params.n_steps; s++) {
         let k = params.k_start + s;
         let tau = f32(k) * dt;
-        var harmonic_half = 0.0;
-        var harmonic_end = 0.0;
-        for (var j = 0u; j < nh; j++) {
-            harmonic_half += amplitude[j] * cos(phase_radians(phase_add(h_phase[j], h_half[j])));
-            h_phase[j] = phase_add(h_phase[j], h_step[j]);
-            harmonic_end += amplitude[j] * cos(phase_radians(h_phase[j]));
+        var harmonic = vec2<f32>(0.0, 0.0);
+        if (nh > 0u) {
+            harmonic += harmonic_step(0u, &h_phase, h_step, h_half, amplitude);
         }
+        if (nh > 1u) {
+            harmonic += harmonic_step(1u, &h_phase, h_step, h_half, amplitude);
+        }
+        if (nh > 2u) {
+            harmonic += harmonic_step(2u, &h_phase, h_step, h_half, amplitude);
+        }
+        if (nh > 3u) {
+            harmonic += harmonic_step(3u, &h_phase, h_step, h_half, amplitude);
+        }
+        let harmonic_half = harmonic.x;
+        let harmonic_end = harmonic.y;
         let ex_half = excitation_at(phase_add(wheel, wheel_half), harmonic_half);
         wheel = phase_add(wheel, wheel_step);
         let ex1 = excitation_at(wheel, harmonic_end);
         motion = rk4_step(m, seg, tau, dt, ex0, ex_half, ex1, motion);
         ex0 = ex1;
+        st.steps_done += 1u;
 
         let q = motion.q;
         let v = motion.v;

@@ -1,9 +1,11 @@
 //! grindmc's integration tests: one binary, one module per concern.
 
 mod common;
+mod gpu_support;
 
 mod bad_input;
 mod determinism;
+mod gpu;
 mod known_answers;
 mod parquet_output;
 mod sampling;

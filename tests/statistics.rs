@@ -108,11 +108,12 @@ proptest! {
         prop_assert!(values[0] <= q1 && q2 <= values[values.len() - 1]);
     }
 
+    /// Regression: at k = n rounding put the upper end just below 1, outside p̂ = 1.
     #[test]
     fn wilson_contains_the_estimate(n in 1u64..100_000, frac in 0.0f64..=1.0) {
         let k = ((n as f64) * frac).floor() as u64;
         let (lo, hi) = wilson_interval(k, n, Z95).unwrap();
         let p = k as f64 / n as f64;
-        prop_assert!(0.0 <= lo && lo <= p + 1e-12 && p <= hi + 1e-12 && hi <= 1.0);
+        prop_assert!(0.0 <= lo && lo <= p && p <= hi && hi <= 1.0, "[{lo}, {hi}] for {k}/{n}");
     }
 }

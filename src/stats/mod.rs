@@ -33,7 +33,10 @@ pub fn wilson_interval(k: u64, n: u64, z: f64) -> Option<(f64, f64)> {
     let denom = 1.0 + z2 / n;
     let centre = (p + z2 / (2.0 * n)) / denom;
     let half = z / denom * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt();
-    Some(((centre - half).max(0.0), (centre + half).min(1.0)))
+    // At p̂ = 0 or 1 one end is exactly 0 or 1; rounding must not move it inside.
+    let lo = if k == 0 { 0.0 } else { (centre - half).max(0.0) };
+    let hi = if k as f64 == n { 1.0 } else { (centre + half).min(1.0) };
+    Some((lo, hi))
 }
 
 /// Mean and sample standard deviation (n − 1); the sd is `None` below two values.

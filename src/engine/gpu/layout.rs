@@ -78,7 +78,7 @@ pub struct VariantState {
     pub failed: u32,
     pub fail_record: u32,
     pub fail_step: u32,
-    pub _pad0: u32,
+    pub steps_done: u32,
     pub _pad1: u32,
     pub _pad2: u32,
     pub _pad3: u32,

@@ -38,13 +38,17 @@ pub const SHADER_SOURCE: &str = concat!(
 /// Workgroup size of the kernel (`WORKGROUP` in integrate.wgsl).
 const WORKGROUP: u32 = 64;
 /// Harmonics the kernel holds in registers (`MAX_HARMONICS` in integrate.wgsl).
-pub const MAX_HARMONICS: usize = 8;
+pub const MAX_HARMONICS: usize = 4;
 /// Target wall time of one dispatch, s: well under OS watchdog limits.
 const DISPATCH_TARGET_S: f64 = 0.02;
 /// Target wall time of one submission (several dispatches), s.
 const SUBMIT_TARGET_S: f64 = 0.25;
 /// Dispatch records one submission may hold.
 const MAX_DISPATCHES_PER_SUBMIT: usize = 256;
+/// Most steps in one dispatch. llvmpipe (lavapipe) ends a shader invocation
+/// after 65 535 loop iterations in all; the host also checks every variant's
+/// step count, so a driver that cuts a loop short is caught, not trusted.
+const MAX_STEPS_PER_DISPATCH: u64 = 60_000;
 /// Upper bound on the device memory one batch uses, bytes.
 const BATCH_MEMORY: u64 = 1 << 30;
 
@@ -147,6 +151,10 @@ struct ErrorSink {
 
 /// The f32 engine on a wgpu device.
 pub struct GpuEngine {
+    /// Caps the variants per batch below what the limits allow (tests, tuning).
+    pub max_batch: Option<usize>,
+    /// Fault injection for tests: fail as if the device were lost after this many batches.
+    pub fail_after_batches: Option<usize>,
     adapter: AdapterSummary,
     device: wgpu::Device,
     queue: wgpu::Queue,
@@ -253,6 +261,8 @@ impl GpuEngine {
             return Err(fail("cannot compile the kernel", &e));
         }
         Ok(GpuEngine {
+            max_batch: None,
+            fail_after_batches: None,
             adapter: summary,
             device,
             queue,
@@ -484,9 +494,7 @@ impl GpuEngine {
             if per_step_s.is_none() {
                 let t = (elapsed / steps_run as f64).max(1e-9);
                 per_step_s = Some(t);
-                chunk = ((DISPATCH_TARGET_S / t).floor() as u64)
-                    .clamp(1, total_steps.max(1))
-                    .min(u32::MAX as u64) as u32;
+                chunk = ((DISPATCH_TARGET_S / t).floor() as u64).clamp(1, MAX_STEPS_PER_DISPATCH) as u32;
             }
         }
         debug_assert_eq!(done_steps, total_steps);
@@ -499,6 +507,7 @@ impl GpuEngine {
         self.queue.submit([encoder.finish()]);
         let read_states: Vec<VariantState> = self.read_back(&states_read)?;
         let read_accums: Vec<SegmentAccum> = self.read_back(&accums_read)?;
+        check_step_counts(study, &read_states[..n], &read_accums[..n * n_seg], total_steps)?;
         Ok(outcomes(
             study,
             samples,
@@ -533,6 +542,31 @@ impl GpuEngine {
         buffer.unmap();
         Ok(data)
     }
+}
+
+/// Every variant that did not fail must have integrated every step: a driver
+/// that cuts a shader loop short must not pass for a result.
+fn check_step_counts(
+    study: &Study,
+    states: &[VariantState],
+    accums: &[SegmentAccum],
+    total_steps: u64,
+) -> Result<(), String> {
+    let n_seg = study.segments.len();
+    for (i, st) in states.iter().enumerate().filter(|(_, st)| st.failed == 0) {
+        let recorded_ok = study
+            .segments
+            .iter()
+            .enumerate()
+            .all(|(j, seg)| accums[i * n_seg + j].steps as usize == seg.steps);
+        if st.steps_done as u64 != total_steps || !recorded_ok {
+            return Err(format!(
+                "the GPU integrated {} of {total_steps} steps for a variant: the driver cut the kernel short",
+                st.steps_done
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// Bytes per variant of each storage buffer (machines, segments, harmonics,
@@ -755,10 +789,14 @@ impl Engine for GpuEngine {
                 study.machine.harmonics.len()
             )));
         }
-        let batch = self.batch_size(study);
+        let batch = self.batch_size(study).min(self.max_batch.unwrap_or(usize::MAX)).max(1);
         let mut done = Vec::with_capacity(samples.len());
-        for chunk in samples.chunks(batch) {
-            match self.integrate_batch(study, chunk) {
+        for (k, chunk) in samples.chunks(batch).enumerate() {
+            let result = match self.fail_after_batches {
+                Some(n) if k >= n => Err("injected device loss (test)".to_string()),
+                _ => self.integrate_batch(study, chunk),
+            };
+            match result {
                 Ok(outcomes) => {
                     progress(outcomes.len() as u64);
                     done.extend(outcomes);

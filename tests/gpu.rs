@@ -1,0 +1,772 @@
+//! The GPU engine against the CPU engine and against physics: struct layouts
+//! against naga's reflection, every WGSL model function against its f64 twin,
+//! MODEL.md §11 on the GPU, CPU/GPU agreement on every study, long-path
+//! accuracy of phases and sums, and the fault paths.
+
+use std::collections::HashMap;
+use std::f64::consts::TAU;
+use std::process::Command;
+
+use bytemuck::{Pod, Zeroable};
+use grindmc::engine::cpu::CpuEngine;
+use grindmc::engine::gpu::layout::{self, fixed_phase, MachineParams, SegmentParams};
+use grindmc::engine::gpu::{machine_params, segment_params, SHADER_SOURCE};
+use grindmc::engine::{Engine, FallbackEngine, VariantOutcome};
+use grindmc::model::{self, Excitation, Geometry, Machine, Robot, Segment};
+use grindmc::run::{sample_variants, simulate};
+use grindmc::sampling::{open_uniform, variant_stream};
+use grindmc::stats::{wilson_interval, Z95};
+use grindmc::study::Study;
+
+use crate::common::{load, load_edited, study_path};
+use crate::gpu_support;
+
+const MODEL_SOURCE: &str = include_str!("../kernels/model.wgsl");
+const TWINS_SOURCE: &str = include_str!("wgsl/model_twins.wgsl");
+
+/// Member offsets and sizes of every named struct naga reflects from `source`.
+fn reflect(source: &str) -> HashMap<String, (Vec<(String, u32)>, u32)> {
+    let module = naga::front::wgsl::parse_str(source).expect("WGSL parses");
+    let mut out = HashMap::new();
+    for (_, ty) in module.types.iter() {
+        if let (Some(name), naga::TypeInner::Struct { members, span }) = (&ty.name, &ty.inner) {
+            let members = members
+                .iter()
+                .map(|m| (m.name.clone().unwrap_or_default(), m.offset))
+                .collect();
+            out.insert(name.clone(), (members, *span));
+        }
+    }
+    out
+}
+
+macro_rules! assert_layout {
+    ($reflected:expr, $wgsl:literal, $host:ty, [$($field:ident),* $(,)?]) => {{
+        let (members, span) = $reflected.get($wgsl).unwrap_or_else(|| panic!("struct {} in WGSL", $wgsl));
+        assert_eq!(*span as usize, size_of::<$host>(), "size of {}", $wgsl);
+        let host: Vec<(String, u32)> = vec![$((stringify!($field).to_string(), core::mem::offset_of!($host, $field) as u32)),*];
+        assert_eq!(members, &host, "member offsets of {}", $wgsl);
+    }};
+}
+
+#[test]
+fn host_structs_match_naga_reflection() {
+    let r = reflect(SHADER_SOURCE);
+    assert_layout!(
+        r,
+        "Machine",
+        layout::MachineParams,
+        [
+            ms,
+            ks,
+            ds,
+            kt,
+            dt,
+            exponent,
+            s0,
+            eccentricity,
+            kappa,
+            _pad0,
+            _pad1,
+            _pad2
+        ]
+    );
+    assert_layout!(
+        r,
+        "Segment",
+        layout::SegmentParams,
+        [
+            m1,
+            m2,
+            k1,
+            k2,
+            d1,
+            d2,
+            g0,
+            g1,
+            g2,
+            h0,
+            h1,
+            h2,
+            s,
+            omega,
+            delta_start,
+            delta_rate,
+            phase_step_lo,
+            phase_step_hi,
+            phase_half_lo,
+            phase_half_hi
+        ]
+    );
+    assert_layout!(
+        r,
+        "Harmonic",
+        layout::HarmonicParams,
+        [amplitude, step_lo, step_hi, half_lo, half_hi, _pad0, _pad1, _pad2]
+    );
+    assert_layout!(
+        r,
+        "VariantState",
+        layout::VariantState,
+        [
+            q0,
+            q1,
+            q2,
+            v0,
+            v1,
+            v2,
+            wheel_lo,
+            wheel_hi,
+            run,
+            failed,
+            fail_record,
+            fail_step,
+            steps_done,
+            _pad1,
+            _pad2,
+            _pad3
+        ]
+    );
+    assert_layout!(
+        r,
+        "SegmentAccum",
+        layout::SegmentAccum,
+        [steps, zero_steps, longest, first, fn_min, fn_max, sum, sum_c, sum_sq, sum_sq_c, _pad0, _pad1]
+    );
+    assert_layout!(
+        r,
+        "Dispatch",
+        layout::DispatchParams,
+        [
+            n_variants,
+            n_records,
+            n_harmonics,
+            record,
+            k_start,
+            n_steps,
+            metric_slot,
+            n_slots,
+            grid_width,
+            dt,
+            bound,
+            one
+        ]
+    );
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct TwinCase {
+    machine: MachineParams,
+    seg: SegmentParams,
+    tau: f32,
+    dt: f32,
+    p: f32,
+    p_dot: f32,
+    q: [f32; 3],
+    v: [f32; 3],
+    ex: [[f32; 3]; 3],
+    _pad: f32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+struct TwinResult {
+    normal_force: f32,
+    pen: [f32; 2],
+    wheel: f32,
+    acc: [f32; 3],
+    q: [f32; 3],
+    v: [f32; 3],
+    _pad: [f32; 3],
+}
+
+/// A random value in [lo, hi], rounded to f32 so both twins see the same input.
+fn draw(rng: &mut impl rand::RngCore, lo: f64, hi: f64) -> f64 {
+    (lo + (hi - lo) * open_uniform(rng)) as f32 as f64
+}
+
+fn f32_exact(x: f64) -> f64 {
+    x as f32 as f64
+}
+
+#[test]
+fn wgsl_model_functions_match_their_f64_twins() {
+    let Some((device, queue)) = gpu_support::device("wgsl twins") else {
+        return;
+    };
+    let mut rng = variant_stream(2026, 0);
+    let n = 4096;
+    let mut cases = Vec::with_capacity(n);
+    let mut inputs = Vec::with_capacity(n);
+    for k in 0..n {
+        let mu = draw(&mut rng, 0.0, 0.6);
+        let geometry = model::contact_geometry(
+            draw(&mut rng, -1.5, 1.5),
+            draw(&mut rng, 0.5, 1.6),
+            draw(&mut rng, -0.8, 0.8),
+            mu,
+        );
+        let geometry = Geometry {
+            g: geometry.g.map(f32_exact),
+            h: geometry.h.map(f32_exact),
+            s: f32_exact(geometry.s),
+        };
+        let machine = Machine {
+            ms: draw(&mut rng, 4.0, 12.0),
+            ks: draw(&mut rng, 1e5, 5e5),
+            ds: draw(&mut rng, 0.0, 1000.0),
+            kt: draw(&mut rng, 1e4, 3e5),
+            dt: draw(&mut rng, 0.0, 200.0),
+            exponent: if k % 3 == 0 { 1.0 } else { draw(&mut rng, 1.0, 1.6) },
+            s0: draw(&mut rng, 0.0, 100.0),
+            eccentricity: draw(&mut rng, 0.0, 8e-5),
+            kappa: draw(&mut rng, 0.0, 1.0),
+            mu,
+            harmonics: Vec::new(),
+            removal_rate: None,
+        };
+        let seg = Segment {
+            steps: 1,
+            t_start: 0.0,
+            robot: Robot {
+                m1: draw(&mut rng, 30.0, 90.0),
+                m2: draw(&mut rng, 10.0, 30.0),
+                k1: draw(&mut rng, 3e5, 3e6),
+                k2: draw(&mut rng, 3e5, 3e6),
+                d1: draw(&mut rng, 0.0, 2000.0),
+                d2: draw(&mut rng, 0.0, 1000.0),
+            },
+            geometry,
+            omega: draw(&mut rng, 100.0, 300.0),
+            phase_start: 0.0,
+            delta_start: draw(&mut rng, -5e-4, 1.5e-3),
+            delta_rate: draw(&mut rng, -2e-3, 2e-3),
+        };
+        let ex: [Excitation; 3] = std::array::from_fn(|_| {
+            let phi = draw(&mut rng, -3.1, 3.1);
+            Excitation {
+                sin_phi: f32_exact(phi.sin()),
+                cos_phi: f32_exact(phi.cos()),
+                harmonic: draw(&mut rng, -3.0, 3.0),
+            }
+        });
+        let q = [
+            draw(&mut rng, -2e-4, 2e-4),
+            draw(&mut rng, -2e-4, 2e-4),
+            draw(&mut rng, -2e-4, 4e-4),
+        ];
+        let v = [
+            draw(&mut rng, -2e-2, 2e-2),
+            draw(&mut rng, -2e-2, 2e-2),
+            draw(&mut rng, -2e-2, 2e-2),
+        ];
+        let tau = draw(&mut rng, 0.0, 0.5);
+        let dt = draw(&mut rng, 2e-5, 2e-4);
+        let p = draw(&mut rng, -5e-4, 1.5e-3);
+        let p_dot = draw(&mut rng, -0.05, 0.05);
+        let mut record = segment_params(&seg, dt);
+        record.phase_step_lo = 0;
+        cases.push(TwinCase {
+            machine: machine_params(&machine),
+            seg: record,
+            tau: tau as f32,
+            dt: dt as f32,
+            p: p as f32,
+            p_dot: p_dot as f32,
+            q: q.map(|x| x as f32),
+            v: v.map(|x| x as f32),
+            ex: ex.map(|e| [e.sin_phi as f32, e.cos_phi as f32, e.harmonic as f32]),
+            _pad: 0.0,
+        });
+        inputs.push((machine, seg, tau, dt, p, p_dot, q, v, ex));
+    }
+    let source = format!("{MODEL_SOURCE}\n{TWINS_SOURCE}");
+    let out = gpu_support::run(
+        &device,
+        &queue,
+        &source,
+        "twins",
+        &[bytemuck::cast_slice(&cases)],
+        &vec![0u8; n * size_of::<TwinResult>()],
+        (n as u32).div_ceil(64),
+        1,
+    );
+    let results: Vec<TwinResult> = bytemuck::pod_collect_to_vec(&out);
+    let close = |gpu: f32, cpu: f64, scale: f64, what: &str, k: usize| {
+        let err = (gpu as f64 - cpu).abs();
+        assert!(
+            err <= 2e-5 * scale + 1e-30,
+            "case {k}: {what}: GPU {gpu} vs CPU {cpu} (error {err:.3e}, scale {scale:.3e})"
+        );
+    };
+    for (k, ((machine, seg, tau, dt, p, p_dot, q, v, ex), r)) in inputs.iter().zip(&results).enumerate() {
+        let fn_cpu = model::normal_force(machine, *p, *p_dot);
+        close(
+            r.normal_force,
+            fn_cpu,
+            machine.kt * p.abs().powf(machine.exponent) + machine.dt * p_dot.abs(),
+            "normal_force",
+            k,
+        );
+        let (pen, pen_dot) = model::penetration(machine, seg, *tau, &ex[0], q, v);
+        let g = &seg.geometry.g;
+        let delta_scale = seg.delta_start.abs()
+            + (seg.delta_rate * tau).abs()
+            + machine.kappa * machine.eccentricity
+            + g.iter().zip(q).map(|(a, b)| (a * b).abs()).sum::<f64>();
+        close(r.pen[0], pen, delta_scale, "penetration p", k);
+        close(
+            r.pen[1],
+            pen_dot,
+            seg.delta_rate.abs() + machine.kappa * machine.eccentricity * seg.omega + 0.06,
+            "penetration p_dot",
+            k,
+        );
+        let wheel = model::wheel_excitation(machine, seg, &ex[0]);
+        close(
+            r.wheel,
+            wheel,
+            machine.ms * machine.eccentricity * seg.omega * seg.omega + machine.s0 + 3.0,
+            "wheel_excitation",
+            k,
+        );
+        let acc = model::acceleration(machine, seg, *tau, &ex[0], q, v);
+        let rb = &seg.robot;
+        let force_scale =
+            seg.geometry.s * (machine.kt * pen.abs().powf(machine.exponent) + machine.dt * pen_dot.abs()) + wheel.abs();
+        let scales = [
+            (force_scale + (rb.d1 + 2.0 * rb.d2) * 0.02 + (rb.k1 + 2.0 * rb.k2) * 4e-4) / rb.m1,
+            (force_scale + 2.0 * rb.d2 * 0.02 + 2.0 * rb.k2 * 4e-4) / rb.m2,
+            (force_scale + machine.ds * 0.02 + machine.ks * 4e-4) / machine.ms,
+        ];
+        for i in 0..3 {
+            close(r.acc[i], acc[i], scales[i], "acceleration", k);
+        }
+        let (mut q1, mut v1) = (*q, *v);
+        model::rk4_step(machine, seg, *tau, *dt, ex, &mut q1, &mut v1);
+        for i in 0..3 {
+            close(
+                r.q[i],
+                q1[i],
+                q[i].abs() + dt * v[i].abs() + dt * dt * scales[i],
+                "rk4_step q",
+                k,
+            );
+            close(r.v[i], v1[i], v[i].abs() + dt * scales[i], "rk4_step v", k);
+        }
+    }
+}
+
+#[test]
+fn fixed_point_phases_stay_accurate_over_a_long_path() {
+    let Some((device, queue)) = gpu_support::device("phase accumulation") else {
+        return;
+    };
+    // 60 s at Δt = 5e-5 s: 1.2 million steps, for wheel and harmonic speeds.
+    let steps = 1_200_000u32;
+    let dt = 5e-5;
+    let omegas = [TAU * 31.8, TAU * 47.7, TAU * 11.2, TAU * 123.456];
+    let starts = [0.0, 1.0, 4.0, -2.5];
+    #[repr(C)]
+    #[derive(Clone, Copy, Pod, Zeroable)]
+    struct PhaseCase {
+        step: [u32; 2],
+        n: u32,
+        _pad: u32,
+    }
+    #[repr(C)]
+    #[derive(Clone, Copy, Pod, Zeroable)]
+    struct PhaseState {
+        phase: [u32; 2],
+        done: u32,
+        _pad: u32,
+        sin_cos: [f32; 2],
+        _pad1: [f32; 2],
+    }
+    let cases: Vec<PhaseCase> = omegas
+        .iter()
+        .map(|w| {
+            let (lo, hi) = fixed_phase(w * dt);
+            PhaseCase {
+                step: [lo, hi],
+                n: steps,
+                _pad: 0,
+            }
+        })
+        .collect();
+    let states: Vec<PhaseState> = starts
+        .iter()
+        .map(|&s| {
+            let (lo, hi) = fixed_phase(s);
+            PhaseState {
+                phase: [lo, hi],
+                done: 0,
+                _pad: 0,
+                sin_cos: [0.0; 2],
+                _pad1: [0.0; 2],
+            }
+        })
+        .collect();
+    let source = format!("{MODEL_SOURCE}\n{TWINS_SOURCE}");
+    let out = gpu_support::run(
+        &device,
+        &queue,
+        &source,
+        "phases",
+        &[bytemuck::cast_slice(&cases)],
+        bytemuck::cast_slice(&states),
+        1,
+        steps.div_ceil(60_000),
+    );
+    let got: Vec<PhaseState> = bytemuck::pod_collect_to_vec(&out);
+    for ((w, s), st) in omegas.iter().zip(starts).zip(got) {
+        assert_eq!(st.done, steps, "every step was taken");
+        let exact = s + w * dt * steps as f64;
+        let [sin, cos] = st.sin_cos;
+        let err = ((sin as f64 - exact.sin()).powi(2) + (cos as f64 - exact.cos()).powi(2)).sqrt();
+        assert!(err < 2e-6, "ω = {w}: angle error {err:.3e} rad after {steps} steps");
+        // What a plain f32 angle accumulator would do, for scale.
+        let mut naive = s as f32;
+        for _ in 0..steps {
+            naive += (w * dt) as f32;
+        }
+        let naive_err = ((naive as f64).sin() - exact.sin()).abs();
+        eprintln!("ω = {w:.1} rad/s: fixed-point error {err:.2e} rad, f32 accumulation error {naive_err:.2e}");
+    }
+}
+
+#[test]
+fn compensated_sum_survives_shader_compilation() {
+    let Some((device, queue)) = gpu_support::device("compensated sum") else {
+        return;
+    };
+    // A 60 s path at Δt = 5e-5 s: 1.2 million normal-force samples around 50 N.
+    let n = 1_200_000usize;
+    let terms: Vec<f32> = (0..n)
+        .map(|k| (50.0 + 20.0 * (k as f64 * 0.0013).sin() + 3.0 * (k as f64 * 0.17).cos()) as f32)
+        .collect();
+    let exact: f64 = terms.iter().map(|&x| x as f64).sum();
+    let params = [1.0f32, 0.0, 0.0, 0.0];
+    let source = format!("{MODEL_SOURCE}\n{TWINS_SOURCE}");
+    let state = [0u32; 4];
+    let out = gpu_support::run(
+        &device,
+        &queue,
+        &source,
+        "sum_terms",
+        &[bytemuck::cast_slice(&terms), bytemuck::cast_slice(&params)],
+        bytemuck::cast_slice(&state),
+        1,
+        (n as u32).div_ceil(60_000),
+    );
+    let sums: Vec<f32> = bytemuck::pod_collect_to_vec(&out);
+    assert_eq!(sums[3].to_bits() as usize, n, "every term was added");
+    let compensated = sums[0] as f64 - sums[1] as f64;
+    let naive = sums[2] as f64;
+    let rel = (compensated - exact).abs() / exact;
+    let naive_rel = (naive - exact).abs() / exact;
+    eprintln!("compensated relative error {rel:.3e}, naive f32 {naive_rel:.3e}");
+    assert!(rel < 1e-6, "compensated sum relative error {rel:.3e}");
+    // The compensation must actually have worked (a naive sum is far worse here).
+    assert!(
+        naive_rel > 10.0 * rel.max(1e-9),
+        "naive {naive_rel:.3e} vs compensated {rel:.3e}"
+    );
+}
+
+fn gpu_run(study: &Study, variants: u64) -> Option<Vec<VariantOutcome>> {
+    let engine = gpu_support::engine(&study.name)?;
+    let results = simulate(study, &engine, study.seed, variants, false).expect("GPU run");
+    Some(results.outcomes)
+}
+
+fn assert_rel(gpu: f64, expected: f64, rel: f64, what: &str) {
+    let err = (gpu - expected).abs() / expected.abs();
+    assert!(
+        err <= rel,
+        "{what}: GPU {gpu} vs {expected} (relative {err:.3e} > {rel:.1e})"
+    );
+}
+
+#[test]
+fn gpu_case1_frequency_response() {
+    let study = load("validation/case1-frequency-response.toml");
+    let Some(outcomes) = gpu_run(&study, study.variants) else {
+        return;
+    };
+    let s = study.nominal_sample();
+    let machine = study.machine(&s);
+    let amplitude =
+        model::force_amplitude_per_eccentricity(&machine, &study.robot(0, &s), &study.geometry(0, &s), TAU * 40.0)
+            * machine.eccentricity;
+    for o in &outcomes {
+        let m = o.segments[0];
+        assert!(!m.lost);
+        assert_rel(0.5 * (m.fn_max - m.fn_min), amplitude, 5e-3, "case 1 amplitude");
+    }
+}
+
+#[test]
+fn gpu_case2_onset_of_contact_loss() {
+    let study = load("validation/case2-onset.toml");
+    let Some(outcomes) = gpu_run(&study, study.variants) else {
+        return;
+    };
+    let s = study.nominal_sample();
+    let machine = study.machine(&s);
+    let (robot, geo) = (study.robot(0, &s), study.geometry(0, &s));
+    let e_crit = model::linearise(&machine, &robot, &geo, 3e-4).fn_static
+        / model::force_amplitude_per_eccentricity(&machine, &robot, &geo, TAU * 40.0);
+    let e_col = study
+        .inputs
+        .iter()
+        .position(|i| i.key == "machine.eccentricity")
+        .unwrap();
+    let samples = sample_variants(&study, study.seed, 0..study.variants);
+    let mut below = f64::NEG_INFINITY;
+    let mut above = f64::INFINITY;
+    for (sample, o) in samples.iter().zip(&outcomes) {
+        let e = sample.values[e_col];
+        if o.segments[0].lost {
+            above = above.min(e);
+        } else {
+            below = below.max(e);
+        }
+    }
+    assert!(below < above, "loss must be monotone in e");
+    // f32 shifts the onset by far less than the gap between sampled e.
+    assert!(
+        below <= e_crit * (1.0 + 1e-4) && e_crit * (1.0 - 1e-4) <= above,
+        "{below:e} <= {e_crit:e} <= {above:e}"
+    );
+    let lost = outcomes.iter().filter(|o| o.segments[0].lost).count() as u64;
+    let (lo, hi) = wilson_interval(lost, study.variants, Z95).unwrap();
+    let expected = 1.0 - e_crit / 1.5e-4;
+    assert!(lo <= expected && expected <= hi);
+}
+
+#[test]
+fn gpu_case3_static_equilibrium_holds() {
+    for file in ["validation/case3-static.toml", "validation/case3-static-nonlinear.toml"] {
+        let study = load(file);
+        let Some(outcomes) = gpu_run(&study, 4) else { return };
+        let s = study.nominal_sample();
+        let lin = model::linearise(
+            &study.machine(&s),
+            &study.robot(0, &s),
+            &study.geometry(0, &s),
+            study.delta_static(0, &s).0,
+        );
+        for o in &outcomes {
+            let m = o.segments[0];
+            assert_rel(m.fn_min, lin.fn_static, 2e-4, file);
+            assert_rel(m.fn_max, lin.fn_static, 2e-4, file);
+            assert_rel(m.fn_mean, lin.fn_static, 2e-4, file);
+        }
+    }
+}
+
+#[test]
+fn gpu_case4_free_decay_matches_the_cpu() {
+    let study = load("validation/case4-free-decay.toml");
+    let Some(gpu) = gpu_run(&study, 2) else { return };
+    let cpu = simulate(&study, &CpuEngine::default(), study.seed, 2, false)
+        .unwrap()
+        .outcomes;
+    for (g, c) in gpu.iter().zip(&cpu) {
+        let (g, c) = (g.segments[1], c.segments[1]);
+        // Undamped: any energy error of the f32 integration shows in the envelope.
+        assert_rel(g.fn_max, c.fn_max, 1e-3, "free decay fn_max");
+        assert_rel(g.fn_min, c.fn_min, 1e-3, "free decay fn_min");
+        assert_rel(g.impulse, c.impulse, 1e-4, "free decay impulse");
+    }
+}
+
+/// Per study: p_loss consistent, fn_min/fn_max within 0.5 % (or 0.01 N) for
+/// ≥ 99 % of rows, `lost` equal for ≥ 99 %, each exception at a tiny margin.
+fn agreement(file: &str, variants: u64) {
+    let study = load(file);
+    let Some(engine) = gpu_support::engine(file) else {
+        return;
+    };
+    let gpu = simulate(&study, &engine, study.seed, variants, false).expect("GPU run");
+    let cpu = simulate(&study, &CpuEngine::default(), study.seed, variants, false).expect("CPU run");
+    let mut rows = 0usize;
+    let mut force_ok = 0usize;
+    let mut lost_ok = 0usize;
+    for (g, c) in gpu.outcomes.iter().zip(&cpu.outcomes) {
+        assert_eq!(
+            g.failure.is_some(),
+            c.failure.is_some(),
+            "{file}: variant {} failed on one engine only",
+            g.index
+        );
+        for (j, (gm, cm)) in g.segments.iter().zip(&c.segments).enumerate() {
+            rows += 1;
+            let near = |a: f64, b: f64| (a - b).abs() <= (0.005 * b.abs()).max(0.01);
+            if near(gm.fn_min, cm.fn_min) && near(gm.fn_max, cm.fn_max) {
+                force_ok += 1;
+            }
+            if gm.lost == cm.lost {
+                lost_ok += 1;
+            } else {
+                // The engines disagree only where contact barely holds or barely breaks.
+                assert!(
+                    gm.fn_min.min(cm.fn_min) == 0.0 && gm.fn_min.max(cm.fn_min) < 0.05,
+                    "{file}: variant {} segment {j}: lost differs with fn_min {} (GPU) vs {} (CPU)",
+                    g.index,
+                    gm.fn_min,
+                    cm.fn_min
+                );
+            }
+        }
+    }
+    assert!(
+        force_ok as f64 >= 0.99 * rows as f64,
+        "{file}: fn_min/fn_max agree on {force_ok} of {rows} rows"
+    );
+    assert!(
+        lost_ok as f64 >= 0.99 * rows as f64,
+        "{file}: lost agrees on {lost_ok} of {rows} rows"
+    );
+    for (j, (gs, cs)) in gpu.stats.iter().zip(&cpu.stats).enumerate() {
+        let (glo, ghi) = (gs.p_loss_lo.unwrap(), gs.p_loss_hi.unwrap());
+        let (clo, chi) = (cs.p_loss_lo.unwrap(), cs.p_loss_hi.unwrap());
+        assert!(
+            glo <= cs.p_loss.unwrap()
+                && cs.p_loss.unwrap() <= ghi
+                && clo <= gs.p_loss.unwrap()
+                && gs.p_loss.unwrap() <= chi,
+            "{file}: segment {j}: p_loss GPU {:?} vs CPU {:?}",
+            gs.p_loss,
+            cs.p_loss
+        );
+    }
+    eprintln!("{file}: {rows} rows; forces agree on {force_ok}, lost on {lost_ok}");
+}
+
+#[test]
+fn gpu_agrees_with_cpu_on_basin_mixer() {
+    agreement("basin-mixer.toml", 512);
+}
+
+#[test]
+fn gpu_agrees_with_cpu_on_kitchen_spout() {
+    agreement("kitchen-spout.toml", 512);
+}
+
+/// impulse, fn_mean and fn_rms within 1e-4 relative of the f64 engine over a
+/// 60 s path at Δt = 5e-5 s (1.2 million steps), with wheel and harmonics running.
+#[test]
+fn gpu_sums_stay_accurate_over_a_60_s_path() {
+    let text = std::fs::read_to_string(study_path("validation/case1-frequency-response.toml")).unwrap();
+    let text = text
+        .replace("time_step = 1.0e-4", "time_step = 5.0e-5")
+        .replace("warmup = 3.0", "warmup = 1.0")
+        .replace("duration = 0.5", "duration = 60.0")
+        .replace(
+            "kappa = 1.0\n",
+            "kappa = 1.0\n\n[[machine.harmonics]]\namplitude = 2.0\nfrequency = 12.3\n",
+        );
+    let study = Study::from_str(&study_path("validation/long-path.toml"), &text, "long".into()).expect("valid");
+    assert_eq!(study.segments[0].steps, 1_200_000);
+    let Some(gpu) = gpu_run(&study, 4) else { return };
+    let cpu = simulate(&study, &CpuEngine::default(), study.seed, 4, false)
+        .unwrap()
+        .outcomes;
+    for (g, c) in gpu.iter().zip(&cpu) {
+        let (g, c) = (g.segments[0], c.segments[0]);
+        assert_rel(g.impulse, c.impulse, 1e-4, "impulse over 60 s");
+        assert_rel(g.fn_mean, c.fn_mean, 1e-4, "fn_mean over 60 s");
+        assert_rel(g.fn_rms, c.fn_rms, 1e-4, "fn_rms over 60 s");
+        // The phases kept their accuracy: the envelope matches too.
+        assert_rel(g.fn_max, c.fn_max, 1e-3, "fn_max over 60 s");
+        assert_rel(g.fn_min, c.fn_min, 1e-3, "fn_min over 60 s");
+    }
+}
+
+#[test]
+fn gpu_failures_are_detected_per_variant() {
+    // A bound below the static deflection fails every variant during warm-up
+    // or the first steps, without stopping the run.
+    let study = load_edited(
+        "validation/case3-static.toml",
+        "warmup = 0.0",
+        "warmup = 0.0\nmax_displacement = 1.0e-5",
+    );
+    let Some(gpu) = gpu_run(&study, 8) else { return };
+    let cpu = simulate(&study, &CpuEngine::default(), study.seed, 8, false)
+        .unwrap()
+        .outcomes;
+    for (g, c) in gpu.iter().zip(&cpu) {
+        assert!(g.failure.is_some() && c.failure.is_some());
+        assert_eq!(g.failure.unwrap().reason(), c.failure.unwrap().reason());
+        assert!((g.failure.unwrap().time() - c.failure.unwrap().time()).abs() < 1e-9);
+    }
+}
+
+#[test]
+fn fallback_finishes_on_the_cpu_when_the_gpu_fails() {
+    let Some(mut gpu) = gpu_support::engine("fallback") else {
+        return;
+    };
+    let study = load("kitchen-spout.toml");
+    gpu.max_batch = Some(8);
+    gpu.fail_after_batches = Some(1);
+    let engine = FallbackEngine::new(gpu, CpuEngine::default());
+    let results = simulate(&study, &engine, study.seed, 24, false).expect("the run completes");
+    assert_eq!(results.outcomes.len(), 24);
+    assert!(results.outcomes.iter().enumerate().all(|(k, o)| o.index == k as u64));
+    let info = engine.info();
+    assert_eq!(info.backend, "gpu+cpu");
+    assert!(info.device.contains("for 8 variants"), "{}", info.device);
+    let cpu = simulate(&study, &CpuEngine::default(), study.seed, 24, false).unwrap();
+    assert_eq!(
+        results.outcomes[8..],
+        cpu.outcomes[8..],
+        "the CPU part is the CPU engine's"
+    );
+}
+
+#[test]
+fn backend_gpu_without_an_adapter_fails_cleanly_and_auto_uses_the_cpu() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("res");
+    let study = study_path("validation/case3-static.toml");
+    // No adapter is visible when wgpu may only use a backend this platform lacks.
+    let run = |backend: &str| {
+        Command::new(env!("CARGO_BIN_EXE_grindmc"))
+            .args([
+                "run",
+                study.to_str().unwrap(),
+                "--variants",
+                "2",
+                "--backend",
+                backend,
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .env("WGPU_BACKEND", "metal")
+            .output()
+            .unwrap()
+    };
+    let gpu = run("gpu");
+    let stderr = String::from_utf8_lossy(&gpu.stderr);
+    assert_eq!(gpu.status.code(), Some(3), "{stderr}");
+    assert!(
+        stderr.contains("--backend gpu") && stderr.contains("no GPU adapter"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"));
+    assert!(!out.exists(), "no output after a GPU failure");
+    let auto = run("auto");
+    let stderr = String::from_utf8_lossy(&auto.stderr);
+    assert_eq!(auto.status.code(), Some(0), "{stderr}");
+    assert_eq!(
+        stderr.lines().filter(|l| l.contains("using the CPU engine")).count(),
+        1,
+        "{stderr}"
+    );
+    assert!(out.join("segments.parquet").exists());
+}
