@@ -80,15 +80,42 @@ fn excitation_at(wheel: vec2<u32>, harmonic: f32) -> Excitation {
     return Excitation(sin(phi), cos(phi), harmonic);
 }
 
-// Harmonic j over one step: its force at the half step and at the step's end;
-// advances its phase. Called once per harmonic with a constant index and no
-// loop: llvmpipe ends a shader after 65 535 loop iterations in all, so the
-// only loop that may run long is the step loop.
-fn harmonic_step(j: u32, phase: ptr<function, array<vec2<u32>, MAX_HARMONICS>>, step: array<vec2<u32>, MAX_HARMONICS>, half: array<vec2<u32>, MAX_HARMONICS>, amplitude: array<f32, MAX_HARMONICS>) -> vec2<f32> {
-    let at_half = amplitude[j] * cos(phase_radians(phase_add((*phase)[j], half[j])));
-    (*phase)[j] = phase_add((*phase)[j], step[j]);
-    let at_end = amplitude[j] * cos(phase_radians((*phase)[j]));
-    return vec2<f32>(at_half, at_end);
+// One residual harmonic held in registers during a dispatch.
+struct HarmonicRegs {
+    amplitude: f32,
+    phase: vec2<u32>,
+    step: vec2<u32>,
+    half: vec2<u32>,
+}
+
+// Harmonic `slot` of variant i (amplitude 0 past the study's harmonics).
+fn load_harmonic(i: u32, slot: u32) -> HarmonicRegs {
+    if (slot >= params.n_harmonics) {
+        return HarmonicRegs(0.0, vec2<u32>(0u), vec2<u32>(0u), vec2<u32>(0u));
+    }
+    let k = i * params.n_harmonics + slot;
+    let h = harmonics[k];
+    return HarmonicRegs(h.amplitude, harmonic_phases[k], vec2<u32>(h.step_lo, h.step_hi), vec2<u32>(h.half_lo, h.half_hi));
+}
+
+fn store_harmonic(i: u32, slot: u32, h: HarmonicRegs) {
+    if (slot < params.n_harmonics) {
+        harmonic_phases[i * params.n_harmonics + slot] = h.phase;
+    }
+}
+
+// Force of a harmonic at its current phase, N.
+fn harmonic_force(h: HarmonicRegs) -> f32 {
+    return h.amplitude * cos(phase_radians(h.phase));
+}
+
+// Force at the half step ahead, N.
+fn harmonic_force_half(h: HarmonicRegs) -> f32 {
+    return h.amplitude * cos(phase_radians(phase_add(h.phase, h.half)));
+}
+
+fn harmonic_advance(h: HarmonicRegs) -> HarmonicRegs {
+    return HarmonicRegs(h.amplitude, phase_add(h.phase, h.step), h.step, h.half);
 }
 
 @compute @workgroup_size(64)
@@ -106,24 +133,19 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     let m = machines[i];
     let seg = segments[i * params.n_records + params.record];
-    let nh = min(params.n_harmonics, MAX_HARMONICS);
+    let nh = params.n_harmonics;
     let dt = params.dt;
     let recording = params.metric_slot != 0xffffffffu;
     let slot = i * params.n_slots + min(params.metric_slot, params.n_slots - 1u);
 
-    var amplitude: array<f32, MAX_HARMONICS>;
-    var h_step: array<vec2<u32>, MAX_HARMONICS>;
-    var h_half: array<vec2<u32>, MAX_HARMONICS>;
-    var h_phase: array<vec2<u32>, MAX_HARMONICS>;
-    var harmonic_start = 0.0;
-    for (var j = 0u; j < nh; j++) {
-        let h = harmonics[i * params.n_harmonics + j];
-        amplitude[j] = h.amplitude;
-        h_step[j] = vec2<u32>(h.step_lo, h.step_hi);
-        h_half[j] = vec2<u32>(h.half_lo, h.half_hi);
-        h_phase[j] = harmonic_phases[i * params.n_harmonics + j];
-        harmonic_start += amplitude[j] * cos(phase_radians(h_phase[j]));
-    }
+    // Up to MAX_HARMONICS harmonics in registers, without loops: llvmpipe
+    // ends an invocation after 65 535 loop iterations in all, so the step
+    // loop is the only loop.
+    var h0 = load_harmonic(i, 0u);
+    var h1 = load_harmonic(i, 1u);
+    var h2 = load_harmonic(i, 2u);
+    var h3 = load_harmonic(i, 3u);
+    let harmonic_start = harmonic_force(h0) + harmonic_force(h1) + harmonic_force(h2) + harmonic_force(h3);
     var acc: SegmentAccum;
     if (recording) {
         acc = accums[slot];
@@ -140,21 +162,28 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
     for (var s = 0u; s < params.n_steps; s++) {
         let k = params.k_start + s;
         let tau = f32(k) * dt;
-        var harmonic = vec2<f32>(0.0, 0.0);
+        var harmonic_half = 0.0;
+        var harmonic_end = 0.0;
         if (nh > 0u) {
-            harmonic += harmonic_step(0u, &h_phase, h_step, h_half, amplitude);
+            harmonic_half += harmonic_force_half(h0);
+            h0 = harmonic_advance(h0);
+            harmonic_end += harmonic_force(h0);
         }
         if (nh > 1u) {
-            harmonic += harmonic_step(1u, &h_phase, h_step, h_half, amplitude);
+            harmonic_half += harmonic_force_half(h1);
+            h1 = harmonic_advance(h1);
+            harmonic_end += harmonic_force(h1);
         }
         if (nh > 2u) {
-            harmonic += harmonic_step(2u, &h_phase, h_step, h_half, amplitude);
+            harmonic_half += harmonic_force_half(h2);
+            h2 = harmonic_advance(h2);
+            harmonic_end += harmonic_force(h2);
         }
         if (nh > 3u) {
-            harmonic += harmonic_step(3u, &h_phase, h_step, h_half, amplitude);
+            harmonic_half += harmonic_force_half(h3);
+            h3 = harmonic_advance(h3);
+            harmonic_end += harmonic_force(h3);
         }
-        let harmonic_half = harmonic.x;
-        let harmonic_end = harmonic.y;
         let ex_half = excitation_at(phase_add(wheel, wheel_half), harmonic_half);
         wheel = phase_add(wheel, wheel_step);
         let ex1 = excitation_at(wheel, harmonic_end);
@@ -205,9 +234,10 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
     st.wheel_lo = wheel.x;
     st.wheel_hi = wheel.y;
     states[i] = st;
-    for (var j = 0u; j < nh; j++) {
-        harmonic_phases[i * params.n_harmonics + j] = h_phase[j];
-    }
+    store_harmonic(i, 0u, h0);
+    store_harmonic(i, 1u, h1);
+    store_harmonic(i, 2u, h2);
+    store_harmonic(i, 3u, h3);
     if (recording) {
         acc.sum = sum.x;
         acc.sum_c = sum.y;

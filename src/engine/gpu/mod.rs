@@ -435,7 +435,7 @@ impl GpuEngine {
         }
         let total_steps: u64 = work.iter().map(|w| w.1 as u64).sum();
 
-        // A short first dispatch measures the rate; later ones are sized from it.
+        // A short first dispatch measures the rate; later ones are sized from the last submission.
         let mut chunk: u32 = 16;
         let mut per_step_s: Option<f64> = None;
         let mut cursor = (0usize, 0u32); // (work item, local step)
@@ -490,12 +490,11 @@ impl GpuEngine {
             self.wait()?;
             let steps_run: u64 = batch.iter().map(|b| b.n_steps as u64).sum();
             done_steps += steps_run;
-            let elapsed = started.elapsed().as_secs_f64();
-            if per_step_s.is_none() {
-                let t = (elapsed / steps_run as f64).max(1e-9);
-                per_step_s = Some(t);
-                chunk = ((DISPATCH_TARGET_S / t).floor() as u64).clamp(1, MAX_STEPS_PER_DISPATCH) as u32;
-            }
+            // Re-sized after every submission: the first ones include the
+            // driver's shader compilation and would make the chunks too short.
+            let t = (started.elapsed().as_secs_f64() / steps_run as f64).max(1e-9);
+            per_step_s = Some(t);
+            chunk = ((DISPATCH_TARGET_S / t).floor() as u64).clamp(1, MAX_STEPS_PER_DISPATCH) as u32;
         }
         debug_assert_eq!(done_steps, total_steps);
 
