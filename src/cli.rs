@@ -12,8 +12,12 @@ use crate::engine::cpu::CpuEngine;
 use crate::engine::gpu::{list_adapters, pick_adapter, AdapterChoice, GpuEngine};
 use crate::engine::{Engine, EngineError, FallbackEngine};
 use crate::model;
+use crate::output::parquet::PathSegments;
+use crate::output::store::WORK_DIR;
 use crate::output::table::summary_table;
-use crate::run::{simulate, write_results, RunError};
+use crate::run::{
+    merge, run_durable, shard_range, simulate, DurableError, ProgressMode, RunError, RunOptions, StopReason,
+};
 use crate::study::{Study, StudyError};
 
 /// Exit code of a successful run.
@@ -24,6 +28,30 @@ pub const EXIT_FAILURE: u8 = 1;
 pub const EXIT_INPUT: u8 = 2;
 /// Exit code of `--backend gpu` without a usable GPU adapter, or a GPU failure.
 pub const EXIT_GPU: u8 = 3;
+/// Exit code when more variants failed than `--max-failed-fraction` allows.
+pub const EXIT_TOO_MANY_FAILED: u8 = 4;
+/// Exit code when the output folder holds another study's results or run.
+pub const EXIT_CONFLICT: u8 = 5;
+/// Exit code after Ctrl-C or SIGTERM (the run can be resumed).
+pub const EXIT_INTERRUPTED: u8 = 130;
+
+fn parse_shard(text: &str) -> Result<(u64, u64), String> {
+    let (k, n) = text
+        .split_once('/')
+        .ok_or_else(|| format!("`{text}`: expected K/N, for example 3/16"))?;
+    let k: u64 = k
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{text}`: K must be a whole number"))?;
+    let n: u64 = n
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{text}`: N must be a whole number"))?;
+    if n == 0 || k >= n {
+        return Err(format!("`{text}`: needs N >= 1 and 0 <= K < N (K counts from 0)"));
+    }
+    Ok((k, n))
+}
 
 #[derive(Debug, Parser)]
 #[command(name = "grindmc", version, about = "Monte Carlo tolerance analysis of robotic belt grinding paths", long_about = None)]
@@ -64,6 +92,34 @@ pub enum Command {
         /// Engine that integrates the variants.
         #[arg(long, value_enum, default_value = "auto")]
         backend: Backend,
+        /// Compute only shard K of N (K from 0), a contiguous share of the variant indices;
+        /// `grindmc merge` joins the shards. For Slurm arrays and Kubernetes Indexed Jobs.
+        #[arg(long, value_name = "K/N", value_parser = parse_shard, default_value = "0/1")]
+        shard: (u64, u64),
+        /// Variants per durable batch (default 16384 on the CPU, 262144 on a GPU).
+        #[arg(long)]
+        batch_size: Option<u64>,
+        /// Stop adding batches once the 95 % interval of p_loss of every expect_contact
+        /// segment is at most this wide (or --variants is reached).
+        #[arg(long, value_name = "W")]
+        target_ci: Option<f64>,
+        /// Fail (exit code 4, results still written) when a larger share of variants fails numerically.
+        #[arg(long, value_name = "F")]
+        max_failed_fraction: Option<f64>,
+        /// Replace another study's results or unfinished run in the output folder.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Merge the result folders of all shards of one run into OUT (same files as a single run).
+    Merge {
+        /// Output folder.
+        out: PathBuf,
+        /// Result folders of the shards (`grindmc run --shard K/N --out ...`), in any order.
+        #[arg(required = true)]
+        shards: Vec<PathBuf>,
+        /// Replace another study's results in OUT.
+        #[arg(long)]
+        force: bool,
     },
     /// List the GPU adapters wgpu sees and say which one `--backend auto` would pick.
     Devices,
@@ -124,6 +180,18 @@ pub fn main() -> ExitCode {
             eprintln!("error: {e}");
             ExitCode::from(EXIT_GPU)
         }
+        Err(CliError::TooManyFailed(e)) => {
+            eprintln!("error: {e}");
+            ExitCode::from(EXIT_TOO_MANY_FAILED)
+        }
+        Err(CliError::Conflict(e)) => {
+            eprintln!("error: {e}");
+            ExitCode::from(EXIT_CONFLICT)
+        }
+        Err(CliError::Interrupted(e)) => {
+            eprintln!("{e}");
+            ExitCode::from(EXIT_INTERRUPTED)
+        }
     }
 }
 
@@ -132,6 +200,19 @@ enum CliError {
     Usage(String),
     Runtime(anyhow::Error),
     Gpu(String),
+    TooManyFailed(String),
+    Conflict(String),
+    Interrupted(String),
+}
+
+/// Maps a batched run's error to its exit code.
+fn durable_error(e: DurableError) -> CliError {
+    match e {
+        DurableError::Run(e) => engine_error(e),
+        DurableError::Conflict(m) => CliError::Conflict(m),
+        DurableError::Merge(m) => CliError::Usage(m),
+        e @ DurableError::Interrupted { .. } => CliError::Interrupted(e.to_string()),
+    }
 }
 
 /// Maps an engine error: GPU failures get their own exit code.
@@ -197,39 +278,141 @@ fn execute(cli: Cli) -> Result<(), CliError> {
             out,
             threads,
             backend,
+            shard,
+            batch_size,
+            target_ci,
+            max_failed_fraction,
+            force,
         } => {
             let study = load(&study)?;
             let variants = variants.unwrap_or(study.variants);
             if variants == 0 {
                 return Err(CliError::Usage("--variants 0: must be at least 1".into()));
             }
+            let (k, n) = shard;
+            if target_ci.is_some() && n > 1 {
+                return Err(CliError::Usage(
+                    "--target-ci cannot be combined with --shard: each shard would stop at a different count".into(),
+                ));
+            }
+            if let Some(w) = target_ci {
+                if !(w > 0.0 && w < 1.0) {
+                    return Err(CliError::Usage(format!("--target-ci {w}: must lie in (0, 1)")));
+                }
+            }
+            if let Some(f) = max_failed_fraction {
+                if !(0.0..=1.0).contains(&f) {
+                    return Err(CliError::Usage(format!(
+                        "--max-failed-fraction {f}: must lie in [0, 1]"
+                    )));
+                }
+            }
+            if batch_size == Some(0) {
+                return Err(CliError::Usage("--batch-size 0: must be at least 1".into()));
+            }
             let seed = seed.unwrap_or(study.seed);
             let engine = make_engine(backend, threads_arg(threads)?)?;
+            let batch_size = batch_size.unwrap_or(if engine.info().backend == "cpu" {
+                16_384
+            } else {
+                262_144
+            });
             let out = out.unwrap_or_else(|| PathBuf::from("results").join(&study.name));
-            let info = engine.info();
+            let range = shard_range(variants, k, n);
             eprintln!(
-                "{}: {} variants, seed {}, {} steps each, on {}",
+                "{}: variants {}..{} of {variants}{}, seed {seed}, {} steps each, batches of {batch_size}, on {}",
                 study.name,
-                variants,
-                seed,
+                range.start,
+                range.end,
+                if n > 1 {
+                    format!(" (shard {k}/{n})")
+                } else {
+                    String::new()
+                },
                 study.steps_per_variant(),
-                info.device
+                engine.info().device
             );
-            let results = simulate(&study, engine.as_ref(), seed, variants, std::io::stderr().is_terminal())
-                .map_err(engine_error)?;
-            write_results(&study, &results, &out).map_err(runtime)?;
-            print!("{}", summary_table(&study, &results.stats));
-            let failures = results.failures();
-            if !failures.is_empty() {
-                let list: Vec<String> = failures.iter().map(|(r, n)| format!("{n} {r}")).collect();
-                println!("failed variants (excluded from the statistics): {}", list.join(", "));
+            crate::interrupt::install();
+            let progress = if std::io::stderr().is_terminal() {
+                ProgressMode::Bar
+            } else {
+                ProgressMode::Lines
+            };
+            let opts = RunOptions {
+                seed,
+                variants,
+                shard,
+                batch_size,
+                target_ci,
+                force,
+                progress,
+            };
+            let report = match run_durable(&study, engine.as_ref(), &out, &opts) {
+                Ok(r) => r,
+                Err(DurableError::Interrupted { done, total }) => {
+                    return Err(CliError::Interrupted(format!(
+                        "interrupted after {done} of {total} variants; completed batches are kept in {}: run the same command again to resume",
+                        out.join(WORK_DIR).display()
+                    )))
+                }
+                Err(e) => return Err(durable_error(e)),
+            };
+            print!("{}", summary_table(&PathSegments::of(&study), &report.stats));
+            let failed: u64 = report.failures.values().sum();
+            if failed > 0 {
+                let list: Vec<String> = report
+                    .failures
+                    .iter()
+                    .map(|((place, why), c)| format!("{c} in {place} ({why})"))
+                    .collect();
+                println!(
+                    "failed variants (excluded from the statistics): {failed}: {}",
+                    list.join(", ")
+                );
+            }
+            if report.batches_resumed > 0 {
+                println!(
+                    "resumed: {} completed batches were found on disk and reused",
+                    report.batches_resumed
+                );
+            }
+            let ended = match report.stop {
+                StopReason::AllVariants => "every requested variant was integrated".to_string(),
+                StopReason::TargetReached => format!(
+                    "--target-ci {} reached: every expect_contact segment's interval is at most that wide",
+                    target_ci.unwrap_or_default()
+                ),
+            };
+            if target_ci.is_some() {
+                println!("stopped because {ended}");
             }
             println!(
-                "{} variants in {:.2} s ({:.3e} variant-steps/s) on {}; results in {}",
-                variants,
-                results.seconds,
-                results.variant_steps_per_second(&study),
-                results.info.device,
+                "{} variants, {:.2} s of integration ({:.3e} variant-steps/s) on {}; results in {}",
+                report.variants_done,
+                report.seconds,
+                report.variants_done as f64 * study.steps_per_variant() as f64 / report.seconds.max(1e-9),
+                report.device,
+                out.display()
+            );
+            if let Some(limit) = max_failed_fraction {
+                let fraction = failed as f64 / report.variants_done.max(1) as f64;
+                if fraction > limit {
+                    return Err(CliError::TooManyFailed(format!(
+                        "{failed} of {} variants failed ({:.3} %), more than --max-failed-fraction {limit}; the results are written",
+                        report.variants_done,
+                        100.0 * fraction
+                    )));
+                }
+            }
+            Ok(())
+        }
+        Command::Merge { out, shards, force } => {
+            let report = merge(&out, &shards, force).map_err(durable_error)?;
+            print!("{}", summary_table(&report.path, &report.stats));
+            println!(
+                "merged {} shards, {} variants; results in {}",
+                report.shards,
+                report.variants,
                 out.display()
             );
             Ok(())

@@ -29,25 +29,33 @@ impl Engine for CpuEngine {
         samples: &[Sample],
         progress: &(dyn Fn(u64) + Sync),
     ) -> Result<Vec<VariantOutcome>, EngineError> {
-        let work = || {
+        let work = || -> Vec<Option<VariantOutcome>> {
             samples
                 .par_iter()
                 .with_min_len(1)
                 .map(|sample| {
+                    // After an interrupt the rest of the batch is skipped, not integrated.
+                    if crate::interrupt::requested() {
+                        return None;
+                    }
                     let outcome = integrate_variant(study, sample.index, &study.variant_model(&sample.values));
                     progress(1);
-                    outcome
+                    Some(outcome)
                 })
                 .collect()
         };
-        match self.threads {
-            None => Ok(work()),
+        let outcomes = match self.threads {
+            None => work(),
             Some(n) => rayon::ThreadPoolBuilder::new()
                 .num_threads(n)
                 .build()
-                .map_err(|e| EngineError::ThreadPool(e.to_string()))
-                .map(|pool| pool.install(work)),
-        }
+                .map_err(|e| EngineError::ThreadPool(e.to_string()))?
+                .install(work),
+        };
+        outcomes
+            .into_iter()
+            .collect::<Option<Vec<_>>>()
+            .ok_or(EngineError::Interrupted)
     }
 }
 

@@ -81,6 +81,9 @@ pub struct BackendInfo {
 pub enum EngineError {
     #[error("cannot start the CPU thread pool: {0}")]
     ThreadPool(String),
+    /// Ctrl-C or SIGTERM: the batch in flight was abandoned.
+    #[error("interrupted")]
+    Interrupted,
     /// No adapter that the requested backend may use.
     #[error("{0}")]
     NoAdapter(String),
@@ -163,6 +166,9 @@ impl Engine for FallbackEngine {
             Err(EngineError::Unsupported(message)) => (Vec::new(), message),
             Err(e) => return Err(e),
         };
+        if crate::interrupt::requested() {
+            return Err(EngineError::Interrupted);
+        }
         eprintln!(
             "warning: the GPU stopped after {} of {} variants ({why}); the CPU engine finishes the rest",
             done.len(),

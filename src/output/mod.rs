@@ -2,4 +2,5 @@
 //! run metadata ([`parquet`]), and the terminal summary ([`table`]).
 
 pub mod parquet;
+pub mod store;
 pub mod table;

@@ -44,6 +44,8 @@ pub enum OutputError {
         #[source]
         source: ParquetError,
     },
+    #[error("{path}: {message}")]
+    Invalid { path: PathBuf, message: String },
     #[error("{path}: {source}")]
     Arrow {
         path: PathBuf,
@@ -170,6 +172,14 @@ pub fn variants_schema() -> SchemaRef {
         f64_field("ft_max", "N", "maximum tangential force mu*Fn"),
         f64_field("impulse", "N*s", "sum of Fn*dt"),
         f64_field("removal", "m^3", "Preston removal Kp*v_belt*impulse (null without Kp)"),
+        field(
+            "failure",
+            DataType::Utf8,
+            true,
+            "",
+            "why the variant failed (null unless failed)",
+        ),
+        f64_field("failure_time", "s", "path time of the failure (negative: warm-up)"),
     ]))
 }
 
@@ -192,17 +202,40 @@ fn opt(values: impl Iterator<Item = Option<f64>>) -> ArrayRef {
     Arc::new(values.collect::<Float64Array>())
 }
 
+/// Names and `expect_contact` of a path's segments: all that the segment
+/// table needs besides the statistics (a merge has no study file).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PathSegments {
+    pub names: Vec<String>,
+    pub expect_contact: Vec<bool>,
+}
+
+impl PathSegments {
+    pub fn of(study: &Study) -> Self {
+        PathSegments {
+            names: study.segments.iter().map(|s| s.name.clone()).collect(),
+            expect_contact: study.segments.iter().map(|s| s.expect_contact).collect(),
+        }
+    }
+
+    /// Reads them back from a `segments.parquet` batch.
+    pub fn from_batch(batch: &RecordBatch) -> Result<Self, String> {
+        let names = column::<StringArray>(batch, "segment_name")?;
+        let expect = column::<BooleanArray>(batch, "expect_contact")?;
+        Ok(PathSegments {
+            names: (0..batch.num_rows()).map(|r| names.value(r).to_string()).collect(),
+            expect_contact: (0..batch.num_rows()).map(|r| expect.value(r)).collect(),
+        })
+    }
+}
+
 /// The `segments.parquet` batch.
-pub fn segments_batch(study: &Study, stats: &[SegmentStats]) -> Result<RecordBatch, ArrowError> {
+pub fn segments_batch(path: &PathSegments, stats: &[SegmentStats]) -> Result<RecordBatch, ArrowError> {
     let col = |f: fn(&SegmentStats) -> Option<f64>| opt(stats.iter().map(f));
     let columns: Vec<ArrayRef> = vec![
         Arc::new(UInt32Array::from_iter_values(0..stats.len() as u32)),
-        Arc::new(StringArray::from_iter_values(
-            study.segments.iter().map(|s| s.name.as_str()),
-        )),
-        Arc::new(BooleanArray::from(
-            study.segments.iter().map(|s| s.expect_contact).collect::<Vec<_>>(),
-        )),
+        Arc::new(StringArray::from_iter_values(path.names.iter())),
+        Arc::new(BooleanArray::from(path.expect_contact.clone())),
         Arc::new(UInt64Array::from_iter_values(stats.iter().map(|s| s.n_variants))),
         Arc::new(UInt64Array::from_iter_values(stats.iter().map(|s| s.n_failed))),
         col(|s| s.p_loss),
@@ -259,6 +292,12 @@ pub fn variants_batch(outcomes: &[VariantOutcome], n_segments: usize) -> Result<
         col(|m| Some(m.ft_max)),
         col(|m| Some(m.impulse)),
         col(|m| m.removal),
+        Arc::new(
+            each()
+                .map(|(o, _)| o.failure.map(|f| f.reason()))
+                .collect::<StringArray>(),
+        ),
+        opt(each().map(|(o, _)| o.failure.map(|f| f.time()))),
     ];
     RecordBatch::try_new(variants_schema(), columns)
 }
@@ -276,47 +315,7 @@ pub fn samples_batch(study: &Study, samples: &[Sample]) -> Result<RecordBatch, A
 
 /// Writes one batch to `dir/name` atomically: temporary file, fsync, rename.
 pub fn write_atomic(dir: &Path, name: &str, batch: &RecordBatch, meta: &RunMetadata) -> Result<PathBuf, OutputError> {
-    let final_path = dir.join(name);
-    let tmp_path = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let io_err = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| OutputError::Io { path, source }
-    };
-    let result = (|| {
-        let file = File::create(&tmp_path).map_err(io_err(&tmp_path))?;
-        let props = WriterProperties::builder()
-            .set_compression(Compression::ZSTD(ZstdLevel::try_new(3).map_err(|source| {
-                OutputError::Parquet {
-                    path: tmp_path.clone(),
-                    source,
-                }
-            })?))
-            .set_key_value_metadata(Some(
-                meta.entries
-                    .iter()
-                    .map(|(k, v)| KeyValue::new(k.clone(), v.clone()))
-                    .collect(),
-            ))
-            .build();
-        let pq = |source| OutputError::Parquet {
-            path: tmp_path.clone(),
-            source,
-        };
-        let mut writer = ArrowWriter::try_new(file, batch.schema(), Some(props)).map_err(pq)?;
-        writer.write(batch).map_err(pq)?;
-        let file = writer.into_inner().map_err(pq)?;
-        file.sync_all().map_err(io_err(&tmp_path))?;
-        std::fs::rename(&tmp_path, &final_path).map_err(io_err(&final_path))?;
-        if let Ok(d) = File::open(dir) {
-            // Makes the rename durable; not all platforms allow fsync on a folder.
-            let _ = d.sync_all();
-        }
-        Ok(final_path.clone())
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp_path);
-    }
-    result
+    write_stream_atomic(dir, name, batch.schema(), meta, &mut std::iter::once(Ok(batch.clone())))
 }
 
 /// A Parquet file read back whole: its batches and key-value metadata.
@@ -362,4 +361,181 @@ pub fn read_table(path: &Path) -> Result<ParquetTable, OutputError> {
         batches,
         metadata,
     })
+}
+
+fn column<'a, T: 'static>(batch: &'a RecordBatch, name: &str) -> Result<&'a T, String> {
+    batch
+        .column_by_name(name)
+        .ok_or_else(|| format!("column `{name}` is missing"))?
+        .as_any()
+        .downcast_ref::<T>()
+        .ok_or_else(|| format!("column `{name}` has the wrong type"))
+}
+
+/// One row of `variants.parquet`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VariantRow {
+    pub variant: u64,
+    pub segment: u32,
+    /// `None` for a failed variant.
+    pub metrics: Option<SegmentMetrics>,
+    /// Reason and path time (s) of a failure.
+    pub failure: Option<(String, f64)>,
+}
+
+/// Decodes a `variants.parquet` batch (as written by [`variants_batch`]).
+pub fn variant_rows(batch: &RecordBatch) -> Result<Vec<VariantRow>, String> {
+    use arrow_array::Array;
+    let variant = column::<UInt64Array>(batch, "variant")?;
+    let segment = column::<UInt32Array>(batch, "segment")?;
+    let failed = column::<BooleanArray>(batch, "failed")?;
+    let lost = column::<BooleanArray>(batch, "lost")?;
+    let names = [
+        "loss_time",
+        "longest_loss",
+        "first_loss",
+        "fn_min",
+        "fn_max",
+        "fn_mean",
+        "fn_rms",
+        "ft_max",
+        "impulse",
+        "removal",
+    ];
+    let f: Vec<&Float64Array> = names
+        .iter()
+        .map(|n| column::<Float64Array>(batch, n))
+        .collect::<Result<_, _>>()?;
+    let get = |c: &Float64Array, row: usize| (!c.is_null(row)).then(|| c.value(row));
+    let failure = column::<StringArray>(batch, "failure")?;
+    let failure_time = column::<Float64Array>(batch, "failure_time")?;
+    (0..batch.num_rows())
+        .map(|row| {
+            let metrics = if failed.value(row) {
+                None
+            } else {
+                let need = |k: usize| {
+                    get(f[k], row)
+                        .ok_or_else(|| format!("row {row}: `{}` is null for a variant that did not fail", names[k]))
+                };
+                Some(SegmentMetrics {
+                    lost: !lost.is_null(row) && lost.value(row),
+                    loss_time: need(0)?,
+                    longest_loss: need(1)?,
+                    first_loss: get(f[2], row),
+                    fn_min: need(3)?,
+                    fn_max: need(4)?,
+                    fn_mean: need(5)?,
+                    fn_rms: need(6)?,
+                    ft_max: need(7)?,
+                    impulse: need(8)?,
+                    removal: get(f[9], row),
+                })
+            };
+            Ok(VariantRow {
+                variant: variant.value(row),
+                segment: segment.value(row),
+                metrics,
+                failure: (!failure.is_null(row)).then(|| {
+                    (
+                        failure.value(row).to_string(),
+                        get(failure_time, row).unwrap_or(f64::NAN),
+                    )
+                }),
+            })
+        })
+        .collect()
+}
+
+/// Opens a Parquet file for streaming reads of its record batches.
+pub fn open_reader(
+    path: &Path,
+) -> Result<
+    (
+        RunMetadata,
+        SchemaRef,
+        parquet::arrow::arrow_reader::ParquetRecordBatchReader,
+    ),
+    OutputError,
+> {
+    let pq = |source| OutputError::Parquet {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file = File::open(path).map_err(|source| OutputError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(pq)?;
+    let metadata = RunMetadata {
+        entries: builder
+            .metadata()
+            .file_metadata()
+            .key_value_metadata()
+            .map(|kv| {
+                kv.iter()
+                    .map(|e| (e.key.clone(), e.value.clone().unwrap_or_default()))
+                    .collect()
+            })
+            .unwrap_or_default(),
+    };
+    let schema = builder.schema().clone();
+    let reader = builder.with_batch_size(65_536).build().map_err(pq)?;
+    Ok((metadata, schema, reader))
+}
+
+/// Writes record batches streamed from `batches` to `dir/name` atomically
+/// (temporary file, fsync, rename), one row group per input batch or more.
+pub fn write_stream_atomic(
+    dir: &Path,
+    name: &str,
+    schema: SchemaRef,
+    meta: &RunMetadata,
+    batches: &mut dyn Iterator<Item = Result<RecordBatch, OutputError>>,
+) -> Result<PathBuf, OutputError> {
+    let final_path = dir.join(name);
+    let tmp_path = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    let result = (|| {
+        let io = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| OutputError::Io { path, source }
+        };
+        let pq = |source| OutputError::Parquet {
+            path: tmp_path.clone(),
+            source,
+        };
+        let file = File::create(&tmp_path).map_err(io(&tmp_path))?;
+        let mut writer = ArrowWriter::try_new(file, schema, Some(writer_properties(meta))).map_err(pq)?;
+        for batch in batches {
+            writer.write(&batch?).map_err(pq)?;
+        }
+        let file = writer.into_inner().map_err(pq)?;
+        file.sync_all().map_err(io(&tmp_path))?;
+        std::fs::rename(&tmp_path, &final_path).map_err(io(&final_path))?;
+        sync_dir(dir);
+        Ok(final_path.clone())
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp_path);
+    }
+    result
+}
+
+/// Makes renames in `dir` durable; not every platform can fsync a folder.
+pub fn sync_dir(dir: &Path) {
+    if let Ok(d) = File::open(dir) {
+        let _ = d.sync_all();
+    }
+}
+
+fn writer_properties(meta: &RunMetadata) -> WriterProperties {
+    WriterProperties::builder()
+        .set_compression(Compression::ZSTD(ZstdLevel::try_new(3).unwrap_or_default()))
+        .set_key_value_metadata(Some(
+            meta.entries
+                .iter()
+                .map(|(k, v)| KeyValue::new(k.clone(), v.clone()))
+                .collect(),
+        ))
+        .build()
 }

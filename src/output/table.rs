@@ -2,16 +2,16 @@
 
 use std::fmt::Write;
 
+use crate::output::parquet::PathSegments;
 use crate::stats::SegmentStats;
-use crate::study::Study;
 
 fn cell(x: Option<f64>, digits: usize) -> String {
     x.map_or("-".to_string(), |v| format!("{v:.digits$}"))
 }
 
 /// The summary: segment, p_loss with its Wilson interval, fn_min_p01, fn_max_p99.
-pub fn summary_table(study: &Study, stats: &[SegmentStats]) -> String {
-    let name_width = study.segments.iter().map(|s| s.name.len()).max().unwrap_or(4).max(7);
+pub fn summary_table(path: &PathSegments, stats: &[SegmentStats]) -> String {
+    let name_width = path.names.iter().map(|n| n.len()).max().unwrap_or(4).max(7);
     let mut out = String::new();
     let _ = writeln!(
         out,
@@ -23,7 +23,7 @@ pub fn summary_table(study: &Study, stats: &[SegmentStats]) -> String {
         "{:>3}  {:<name_width$}  {:>7}  {:>8}  {:>19}  {:>11}  {:>11}  {:>6}",
         "", "", "", "", "", "N", "N", ""
     );
-    for (j, (seg, s)) in study.segments.iter().zip(stats).enumerate() {
+    for (j, ((name, expect), s)) in path.names.iter().zip(&path.expect_contact).zip(stats).enumerate() {
         let interval = match (s.p_loss_lo, s.p_loss_hi) {
             (Some(lo), Some(hi)) => format!("[{lo:.4}, {hi:.4}]"),
             _ => "-".to_string(),
@@ -32,8 +32,8 @@ pub fn summary_table(study: &Study, stats: &[SegmentStats]) -> String {
             out,
             "{:>3}  {:<name_width$}  {:>7}  {:>8}  {:>19}  {:>11}  {:>11}  {:>6}",
             j,
-            seg.name,
-            if seg.expect_contact { "yes" } else { "air" },
+            name,
+            if *expect { "yes" } else { "air" },
             cell(s.p_loss, 4),
             interval,
             cell(s.fn_min_p01, 2),

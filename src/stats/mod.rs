@@ -85,50 +85,100 @@ pub struct SegmentStats {
     pub removal_sd: Option<f64>,
 }
 
+/// One segment's metrics across variants, failed variants left out: what
+/// its statistics need, one column at a time.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SegmentColumns {
+    pub n_variants: u64,
+    pub n_failed: u64,
+    pub lost: u64,
+    pub loss_time: Vec<f64>,
+    pub longest_loss: Vec<f64>,
+    pub fn_min: Vec<f64>,
+    pub fn_max: Vec<f64>,
+    pub fn_mean: Vec<f64>,
+    pub impulse: Vec<f64>,
+    /// `None` once any variant has no removal (no Preston coefficient).
+    pub removal: Option<Vec<f64>>,
+}
+
+impl SegmentColumns {
+    pub fn new() -> Self {
+        SegmentColumns {
+            removal: Some(Vec::new()),
+            ..Default::default()
+        }
+    }
+
+    /// Adds one variant's metrics on this segment (`None`: the variant failed).
+    pub fn push(&mut self, metrics: Option<&crate::engine::SegmentMetrics>) {
+        self.n_variants += 1;
+        let Some(m) = metrics else {
+            self.n_failed += 1;
+            return;
+        };
+        self.lost += m.lost as u64;
+        self.loss_time.push(m.loss_time);
+        self.longest_loss.push(m.longest_loss);
+        self.fn_min.push(m.fn_min);
+        self.fn_max.push(m.fn_max);
+        self.fn_mean.push(m.fn_mean);
+        self.impulse.push(m.impulse);
+        match (&mut self.removal, m.removal) {
+            (Some(r), Some(x)) => r.push(x),
+            (r, _) => *r = None,
+        }
+    }
+
+    /// The statistics of MODEL.md §10 (consumes the columns: sorting in place).
+    pub fn statistics(self) -> SegmentStats {
+        let n_ok = self.n_variants - self.n_failed;
+        let interval = wilson_interval(self.lost, n_ok, Z95);
+        let fn_min = sorted(self.fn_min);
+        let fn_max = sorted(self.fn_max);
+        let longest = sorted(self.longest_loss);
+        let (loss_time_mean, _) = mean_sd(&self.loss_time);
+        let (fn_mean_mean, fn_mean_sd) = mean_sd(&self.fn_mean);
+        let (impulse_mean, impulse_sd) = mean_sd(&self.impulse);
+        let (removal_mean, removal_sd) = match &self.removal {
+            Some(r) if n_ok > 0 => mean_sd(r),
+            _ => (None, None),
+        };
+        SegmentStats {
+            n_variants: self.n_variants,
+            n_failed: self.n_failed,
+            p_loss: (n_ok > 0).then(|| self.lost as f64 / n_ok as f64),
+            p_loss_lo: interval.map(|i| i.0),
+            p_loss_hi: interval.map(|i| i.1),
+            loss_time_mean,
+            longest_loss_p95: quantile_sorted(&longest, 0.95),
+            fn_min: fn_min.first().copied(),
+            fn_max: fn_max.last().copied(),
+            fn_min_p01: quantile_sorted(&fn_min, 0.01),
+            fn_min_p05: quantile_sorted(&fn_min, 0.05),
+            fn_min_p50: quantile_sorted(&fn_min, 0.50),
+            fn_max_p50: quantile_sorted(&fn_max, 0.50),
+            fn_max_p95: quantile_sorted(&fn_max, 0.95),
+            fn_max_p99: quantile_sorted(&fn_max, 0.99),
+            fn_mean_mean,
+            fn_mean_sd,
+            impulse_mean,
+            impulse_sd,
+            removal_mean,
+            removal_sd,
+        }
+    }
+}
+
 /// Per-segment statistics of `n_segments` segments over all outcomes.
 pub fn segment_statistics(outcomes: &[VariantOutcome], n_segments: usize) -> Vec<SegmentStats> {
-    let n_variants = outcomes.len() as u64;
-    let ok: Vec<&VariantOutcome> = outcomes.iter().filter(|o| o.failure.is_none()).collect();
-    let n_failed = n_variants - ok.len() as u64;
     (0..n_segments)
         .map(|j| {
-            let column = |f: &dyn Fn(&crate::engine::SegmentMetrics) -> f64| -> Vec<f64> {
-                ok.iter().map(|o| f(&o.segments[j])).collect()
-            };
-            let n_ok = ok.len() as u64;
-            let lost = ok.iter().filter(|o| o.segments[j].lost).count() as u64;
-            let interval = wilson_interval(lost, n_ok, Z95);
-            let fn_min = sorted(column(&|m| m.fn_min));
-            let fn_max = sorted(column(&|m| m.fn_max));
-            let longest = sorted(column(&|m| m.longest_loss));
-            let (loss_time_mean, _) = mean_sd(&column(&|m| m.loss_time));
-            let (fn_mean_mean, fn_mean_sd) = mean_sd(&column(&|m| m.fn_mean));
-            let (impulse_mean, impulse_sd) = mean_sd(&column(&|m| m.impulse));
-            let removal: Option<Vec<f64>> = ok.iter().map(|o| o.segments[j].removal).collect();
-            let (removal_mean, removal_sd) = removal.map_or((None, None), |r| mean_sd(&r));
-            SegmentStats {
-                n_variants,
-                n_failed,
-                p_loss: (n_ok > 0).then(|| lost as f64 / n_ok as f64),
-                p_loss_lo: interval.map(|i| i.0),
-                p_loss_hi: interval.map(|i| i.1),
-                loss_time_mean,
-                longest_loss_p95: quantile_sorted(&longest, 0.95),
-                fn_min: fn_min.first().copied(),
-                fn_max: fn_max.last().copied(),
-                fn_min_p01: quantile_sorted(&fn_min, 0.01),
-                fn_min_p05: quantile_sorted(&fn_min, 0.05),
-                fn_min_p50: quantile_sorted(&fn_min, 0.50),
-                fn_max_p50: quantile_sorted(&fn_max, 0.50),
-                fn_max_p95: quantile_sorted(&fn_max, 0.95),
-                fn_max_p99: quantile_sorted(&fn_max, 0.99),
-                fn_mean_mean,
-                fn_mean_sd,
-                impulse_mean,
-                impulse_sd,
-                removal_mean,
-                removal_sd,
+            let mut columns = SegmentColumns::new();
+            for o in outcomes {
+                columns.push(if o.failure.is_some() { None } else { o.segments.get(j) });
             }
+            columns.statistics()
         })
         .collect()
 }

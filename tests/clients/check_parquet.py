@@ -19,7 +19,7 @@ SEGMENT_COLUMNS = [
 ]
 VARIANT_COLUMNS = [
     "variant", "segment", "failed", "lost", "loss_time", "longest_loss", "first_loss", "fn_min", "fn_max",
-    "fn_mean", "fn_rms", "ft_max", "impulse", "removal",
+    "fn_mean", "fn_rms", "ft_max", "impulse", "removal", "failure", "failure_time",
 ]
 
 

@@ -49,6 +49,8 @@ const MAX_DISPATCHES_PER_SUBMIT: usize = 256;
 /// after 65 535 loop iterations in all; the host also checks every variant's
 /// step count, so a driver that cuts a loop short is caught, not trusted.
 const MAX_STEPS_PER_DISPATCH: u64 = 60_000;
+/// Message of a batch abandoned after Ctrl-C or SIGTERM.
+const INTERRUPTED: &str = "interrupted";
 /// Upper bound on the device memory one batch uses, bytes.
 const BATCH_MEMORY: u64 = 1 << 30;
 
@@ -441,6 +443,9 @@ impl GpuEngine {
         let mut cursor = (0usize, 0u32); // (work item, local step)
         let mut done_steps = 0u64;
         while cursor.0 < work.len() {
+            if crate::interrupt::requested() {
+                return Err(INTERRUPTED.to_string());
+            }
             let mut batch: Vec<DispatchParams> = Vec::new();
             let per_submit = match per_step_s {
                 None => 1,
@@ -800,6 +805,7 @@ impl Engine for GpuEngine {
                     progress(outcomes.len() as u64);
                     done.extend(outcomes);
                 }
+                Err(message) if message == INTERRUPTED => return Err(EngineError::Interrupted),
                 Err(message) => {
                     return Err(EngineError::Device {
                         message: format!("{}: {message}", self.adapter.describe()),

@@ -1,0 +1,24 @@
+//! Ctrl-C and SIGTERM: the first one asks the run to stop at the next safe
+//! point (completed batches stay on disk and the run can be resumed); engines
+//! poll [`requested`] and abandon the batch in flight.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+
+static REQUESTED: AtomicBool = AtomicBool::new(false);
+
+/// Installs the handler for SIGINT and SIGTERM. Harmless to call twice.
+pub fn install() {
+    let _ = ctrlc::set_handler(|| {
+        if REQUESTED.swap(true, Ordering::SeqCst) {
+            // A second signal: the user insists; completed batches are durable.
+            std::process::exit(130);
+        }
+        eprintln!("\ninterrupt: stopping after cleaning up; completed batches are kept (signal again to quit at once)");
+    });
+}
+
+/// True once an interrupt was requested.
+#[inline]
+pub fn requested() -> bool {
+    REQUESTED.load(Ordering::Relaxed)
+}

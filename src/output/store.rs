@@ -1,0 +1,204 @@
+//! The durable state of a run in progress, in `DIR/.grindmc-run/`: a manifest
+//! that says which study, seed and variant range it belongs to, and one pair
+//! of Parquet files per completed batch with a SHA-256 checksum file that is
+//! written last and marks the batch complete. A batch whose files are
+//! missing, truncated or altered fails its checksum and is recomputed.
+
+use std::fs::File;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use super::parquet::{sync_dir, write_atomic, OutputError, RunMetadata};
+use arrow_array::RecordBatch;
+
+/// Folder of a run's working state inside the output folder.
+pub const WORK_DIR: &str = ".grindmc-run";
+const MANIFEST: &str = "manifest.toml";
+
+/// What a run is: everything that must match for a resume.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    pub grindmc_version: String,
+    pub study_name: String,
+    pub study_sha256: String,
+    pub seed: u64,
+    /// Variants of the whole study (all shards).
+    pub variants: u64,
+    /// This run's variant indices: `range_start..range_end`.
+    pub range_start: u64,
+    pub range_end: u64,
+    pub shard_index: u64,
+    pub shard_count: u64,
+    pub batch_size: u64,
+    /// `--target-ci`, if set.
+    pub target_ci: Option<f64>,
+}
+
+impl Manifest {
+    /// Number of batches covering the range.
+    pub fn batch_count(&self) -> u64 {
+        (self.range_end - self.range_start).div_ceil(self.batch_size)
+    }
+
+    /// Variant indices of batch `k`.
+    pub fn batch_range(&self, k: u64) -> std::ops::Range<u64> {
+        let start = self.range_start + k * self.batch_size;
+        start..(start + self.batch_size).min(self.range_end)
+    }
+
+    /// What differs from `other`, for messages; empty when they match.
+    pub fn differences(&self, other: &Manifest) -> Vec<String> {
+        let mut d = Vec::new();
+        let mut cmp = |what: &str, a: String, b: String| {
+            if a != b {
+                d.push(format!("{what} {a} (there) vs {b} (now)"));
+            }
+        };
+        cmp(
+            "study",
+            format!("{} sha256 {}", self.study_name, self.study_sha256),
+            format!("{} sha256 {}", other.study_name, other.study_sha256),
+        );
+        cmp("seed", self.seed.to_string(), other.seed.to_string());
+        cmp("variants", self.variants.to_string(), other.variants.to_string());
+        cmp(
+            "shard",
+            format!("{}/{}", self.shard_index, self.shard_count),
+            format!("{}/{}", other.shard_index, other.shard_count),
+        );
+        cmp("batch size", self.batch_size.to_string(), other.batch_size.to_string());
+        cmp(
+            "target CI",
+            format!("{:?}", self.target_ci),
+            format!("{:?}", other.target_ci),
+        );
+        d
+    }
+}
+
+/// The working folder of one run.
+pub struct Store {
+    pub dir: PathBuf,
+    pub manifest: Manifest,
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
+    move |source| OutputError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn sha256_file(path: &Path) -> Option<String> {
+    let mut file = File::open(path).ok()?;
+    let mut hasher = Sha256::new();
+    let mut buf = vec![0u8; 1 << 16];
+    loop {
+        let n = file.read(&mut buf).ok()?;
+        if n == 0 {
+            break;
+        }
+        hasher.update(&buf[..n]);
+    }
+    Some(format!("{:x}", hasher.finalize()))
+}
+
+/// Writes `text` to `path` atomically.
+fn write_text_atomic(path: &Path, text: &str) -> Result<(), OutputError> {
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    let mut f = File::create(&tmp).map_err(io_err(&tmp))?;
+    f.write_all(text.as_bytes()).map_err(io_err(&tmp))?;
+    f.sync_all().map_err(io_err(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io_err(path))?;
+    if let Some(parent) = path.parent() {
+        sync_dir(parent);
+    }
+    Ok(())
+}
+
+impl Store {
+    /// The manifest of an unfinished run in `out`, if there is one.
+    pub fn existing_manifest(out: &Path) -> Result<Option<Manifest>, String> {
+        let path = out.join(WORK_DIR).join(MANIFEST);
+        match std::fs::read_to_string(&path) {
+            Ok(text) => toml::from_str(&text)
+                .map(Some)
+                .map_err(|e| format!("{}: unreadable run manifest: {e}", path.display())),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
+            Err(e) => Err(format!("{}: {e}", path.display())),
+        }
+    }
+
+    /// Opens the working folder for `manifest`, creating it (and discarding
+    /// one of another run) as needed. The caller has checked for conflicts.
+    pub fn open(out: &Path, manifest: Manifest) -> Result<Store, OutputError> {
+        let dir = out.join(WORK_DIR);
+        if let Ok(Some(existing)) = Self::existing_manifest(out) {
+            if existing != manifest {
+                std::fs::remove_dir_all(&dir).map_err(io_err(&dir))?;
+            }
+        }
+        std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
+        let text = toml::to_string(&manifest).unwrap_or_default();
+        write_text_atomic(&dir.join(MANIFEST), &text)?;
+        Ok(Store { dir, manifest })
+    }
+
+    fn names(k: u64) -> (String, String, String) {
+        (
+            format!("batch-{k:06}.variants.parquet"),
+            format!("batch-{k:06}.samples.parquet"),
+            format!("batch-{k:06}.sha256"),
+        )
+    }
+
+    pub fn variants_path(&self, k: u64) -> PathBuf {
+        self.dir.join(Self::names(k).0)
+    }
+
+    pub fn samples_path(&self, k: u64) -> PathBuf {
+        self.dir.join(Self::names(k).1)
+    }
+
+    /// True when batch `k` is complete and both files match their checksums.
+    pub fn is_complete(&self, k: u64) -> bool {
+        let (_, _, sums) = Self::names(k);
+        let Ok(text) = std::fs::read_to_string(self.dir.join(sums)) else {
+            return false;
+        };
+        let mut lines = text.lines();
+        let (Some(v), Some(s)) = (lines.next(), lines.next()) else {
+            return false;
+        };
+        sha256_file(&self.variants_path(k)).as_deref() == Some(v)
+            && sha256_file(&self.samples_path(k)).as_deref() == Some(s)
+    }
+
+    /// Writes batch `k` durably: both files, then their checksums last.
+    pub fn write_batch(
+        &self,
+        k: u64,
+        variants: &RecordBatch,
+        samples: &RecordBatch,
+        meta: &RunMetadata,
+    ) -> Result<(), OutputError> {
+        let (v, s, sums) = Self::names(k);
+        let _ = std::fs::remove_file(self.dir.join(&sums));
+        write_atomic(&self.dir, &v, variants, meta)?;
+        write_atomic(&self.dir, &s, samples, meta)?;
+        let text = format!(
+            "{}\n{}\n",
+            sha256_file(&self.variants_path(k)).unwrap_or_default(),
+            sha256_file(&self.samples_path(k)).unwrap_or_default()
+        );
+        write_text_atomic(&self.dir.join(sums), &text)
+    }
+
+    /// Removes the working folder once the final files are in place.
+    pub fn finish(self) -> Result<(), OutputError> {
+        std::fs::remove_dir_all(&self.dir).map_err(io_err(&self.dir))
+    }
+}
