@@ -1,0 +1,491 @@
+//! Overnight robustness through the real binary: kill and resume, damaged
+//! batches, interrupts, protected output folders, shards and merge,
+//! --target-ci and --max-failed-fraction.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use arrow_array::{Array, Float64Array, RecordBatch};
+use grindmc::output::parquet::{read_table, SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
+use grindmc::output::store::WORK_DIR;
+
+use crate::common::study_path;
+
+const STUDY: &str = "kitchen-spout.toml";
+
+fn grindmc(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_grindmc"));
+    c.args(args).env("WGPU_BACKEND", "metal"); // no GPU adapter: auto runs the CPU engine
+    c
+}
+
+fn run(args: &[&str]) -> Output {
+    grindmc(args).output().expect("run grindmc")
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+fn study() -> String {
+    study_path(STUDY).to_string_lossy().into_owned()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// One table's rows as a single batch.
+fn table(path: &Path) -> RecordBatch {
+    let t = read_table(path).unwrap_or_else(|e| panic!("{e}"));
+    arrow_select::concat::concat_batches(&t.schema, &t.batches).expect("concat")
+}
+
+fn assert_same_results(a: &Path, b: &Path) {
+    for name in [SEGMENTS_FILE, VARIANTS_FILE, SAMPLES_FILE] {
+        let (x, y) = (table(&a.join(name)), table(&b.join(name)));
+        // Fields only: the metadata holds timings, which differ between runs.
+        assert_eq!(x.schema().fields(), y.schema().fields(), "{name}: schema");
+        assert_eq!(x.num_rows(), y.num_rows(), "{name}: rows");
+        for (k, (cx, cy)) in x.columns().iter().zip(y.columns()).enumerate() {
+            assert!(
+                cx.as_ref() == cy.as_ref(),
+                "{name}: column {} differs",
+                x.schema().field(k).name()
+            );
+        }
+    }
+}
+
+fn reference(dir: &Path, variants: &str) -> PathBuf {
+    let out = dir.join("reference");
+    let o = run(&[
+        "run",
+        &study(),
+        "--variants",
+        variants,
+        "--batch-size",
+        "1000",
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    out
+}
+
+fn complete_batches(out: &Path) -> usize {
+    std::fs::read_dir(out.join(WORK_DIR)).map_or(0, |d| {
+        d.filter(|e| {
+            e.as_ref()
+                .is_ok_and(|e| e.file_name().to_string_lossy().ends_with(".sha256"))
+        })
+        .count()
+    })
+}
+
+/// Starts a run and waits until at least `batches` batches are durable.
+fn start_and_wait(args: &[&str], out: &Path, batches: usize) -> Child {
+    let mut child = grindmc(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while complete_batches(out) < batches {
+        assert!(Instant::now() < deadline, "no progress");
+        if let Ok(Some(status)) = child.try_wait() {
+            panic!("the run ended before it could be interrupted: {status}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child
+}
+
+#[test]
+fn killed_run_resumes_to_identical_results() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference = reference(dir.path(), "800");
+    let out = dir.path().join("killed");
+    let args = [
+        "run",
+        &study(),
+        "--variants",
+        "800",
+        "--batch-size",
+        "40",
+        "--out",
+        s(&out),
+    ];
+    let mut child = start_and_wait(&args, &out, 3);
+    child.kill().expect("SIGKILL");
+    child.wait().unwrap();
+    assert!(
+        !out.join(SEGMENTS_FILE).exists(),
+        "killed before the end: no final files"
+    );
+    let done = complete_batches(&out);
+    let o = run(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(
+        text(&o).contains(&format!("resumed: {done} completed batches")),
+        "{}",
+        text(&o)
+    );
+    assert!(!out.join(WORK_DIR).exists(), "the working folder is removed at the end");
+    assert_same_results(&reference, &out);
+}
+
+#[test]
+fn damaged_batch_is_recomputed_not_used() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference = reference(dir.path(), "800");
+    let out = dir.path().join("damaged");
+    let args = [
+        "run",
+        &study(),
+        "--variants",
+        "800",
+        "--batch-size",
+        "40",
+        "--out",
+        s(&out),
+    ];
+    let mut child = start_and_wait(&args, &out, 3);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let done = complete_batches(&out);
+    // Truncate one finished batch file and flip a byte in another.
+    let first = out.join(WORK_DIR).join("batch-000000.variants.parquet");
+    let len = std::fs::metadata(&first).unwrap().len();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&first)
+        .unwrap()
+        .set_len(len / 2)
+        .unwrap();
+    let second = out.join(WORK_DIR).join("batch-000001.samples.parquet");
+    let mut bytes = std::fs::read(&second).unwrap();
+    bytes[100] ^= 0xff;
+    std::fs::write(&second, bytes).unwrap();
+    let o = run(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(
+        text(&o).contains(&format!("resumed: {} completed batches", done - 2)),
+        "{}",
+        text(&o)
+    );
+    assert_same_results(&reference, &out);
+}
+
+#[cfg(unix)]
+#[test]
+fn sigterm_stops_cleanly_and_the_run_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference = reference(dir.path(), "800");
+    let out = dir.path().join("term");
+    let args = [
+        "run",
+        &study(),
+        "--variants",
+        "800",
+        "--batch-size",
+        "40",
+        "--out",
+        s(&out),
+    ];
+    let child = start_and_wait(&args, &out, 2);
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let o = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(130), "{stderr}");
+    assert!(stderr.contains("run the same command again to resume"), "{stderr}");
+    assert!(!out.join(SEGMENTS_FILE).exists());
+    let o = run(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert_same_results(&reference, &out);
+}
+
+#[test]
+fn another_studys_results_are_protected() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("res");
+    let o = run(&["run", &study(), "--variants", "20", "--out", s(&out)]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let other = study_path("basin-mixer.toml");
+    let o = run(&["run", s(&other), "--variants", "20", "--out", s(&out)]);
+    assert_eq!(o.status.code(), Some(5), "{}", text(&o));
+    assert!(
+        text(&o).contains("kitchen-spout") && text(&o).contains("--force"),
+        "{}",
+        text(&o)
+    );
+    // The same study with another seed is another result too.
+    let o = run(&["run", &study(), "--variants", "20", "--seed", "9", "--out", s(&out)]);
+    assert_eq!(o.status.code(), Some(5), "{}", text(&o));
+    let before = table(&out.join(SEGMENTS_FILE));
+    assert_eq!(before.num_rows(), 10, "the old results are untouched");
+    let o = run(&["run", s(&other), "--variants", "20", "--out", s(&out), "--force"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert_eq!(table(&out.join(SEGMENTS_FILE)).num_rows(), 9);
+    // Re-running the same study and seed is allowed.
+    let o = run(&["run", s(&other), "--variants", "20", "--out", s(&out)]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+}
+
+fn shards(dir: &Path, n: u64, variants: &str) -> Vec<PathBuf> {
+    (0..n)
+        .map(|k| {
+            let out = dir.join(format!("shard-{k}"));
+            let o = run(&[
+                "run",
+                &study(),
+                "--variants",
+                variants,
+                "--shard",
+                &format!("{k}/{n}"),
+                "--batch-size",
+                "64",
+                "--out",
+                s(&out),
+            ]);
+            assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+            out
+        })
+        .collect()
+}
+
+#[test]
+fn shards_merge_to_the_single_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let reference = reference(dir.path(), "500");
+    let parts = shards(dir.path(), 3, "500");
+    let merged = dir.path().join("merged");
+    let o = run(&["merge", s(&merged), s(&parts[2]), s(&parts[0]), s(&parts[1])]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert_same_results(&reference, &merged);
+}
+
+#[test]
+fn merge_refuses_bad_shard_sets() {
+    let dir = tempfile::tempdir().unwrap();
+    let parts = shards(dir.path(), 3, "120");
+    let out = dir.path().join("merged");
+    let refuse = |args: Vec<&str>, needle: &str| {
+        let mut full = vec!["merge", s(&out)];
+        full.extend(args);
+        let o = run(&full);
+        assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+        assert!(text(&o).contains(needle), "expected `{needle}`: {}", text(&o));
+        assert!(!text(&o).contains("panicked"));
+        assert!(!out.join(SEGMENTS_FILE).exists(), "nothing written");
+    };
+    refuse(vec![s(&parts[0]), s(&parts[1])], "shards missing: 2/3");
+    refuse(vec![s(&parts[0]), s(&parts[1]), s(&parts[1]), s(&parts[2])], "overlap");
+    // A shard of another seed.
+    let foreign_seed = dir.path().join("seed");
+    let o = run(&[
+        "run",
+        &study(),
+        "--variants",
+        "120",
+        "--shard",
+        "2/3",
+        "--seed",
+        "5",
+        "--out",
+        s(&foreign_seed),
+    ]);
+    assert_eq!(o.status.code(), Some(0));
+    refuse(vec![s(&parts[0]), s(&parts[1]), s(&foreign_seed)], "seed");
+    // A shard split in another way.
+    let halves = dir.path().join("half");
+    let o = run(&[
+        "run",
+        &study(),
+        "--variants",
+        "120",
+        "--shard",
+        "1/2",
+        "--out",
+        s(&halves),
+    ]);
+    assert_eq!(o.status.code(), Some(0));
+    refuse(vec![s(&parts[0]), s(&halves)], "shard count");
+    // Corrupt and foreign Parquet files.
+    let corrupt = dir.path().join("corrupt");
+    std::fs::create_dir_all(&corrupt).unwrap();
+    for f in [SEGMENTS_FILE, VARIANTS_FILE, SAMPLES_FILE] {
+        std::fs::copy(parts[2].join(f), corrupt.join(f)).unwrap();
+    }
+    let seg = corrupt.join(SEGMENTS_FILE);
+    let len = std::fs::metadata(&seg).unwrap().len();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&seg)
+        .unwrap()
+        .set_len(len - 10)
+        .unwrap();
+    refuse(vec![s(&parts[0]), s(&parts[1]), s(&corrupt)], "corrupt");
+    let foreign = dir.path().join("foreign");
+    std::fs::create_dir_all(&foreign).unwrap();
+    let batch = RecordBatch::try_from_iter([(
+        "x",
+        std::sync::Arc::new(Float64Array::from(vec![1.0, 2.0])) as std::sync::Arc<dyn Array>,
+    )])
+    .unwrap();
+    let file = std::fs::File::create(foreign.join(SEGMENTS_FILE)).unwrap();
+    let mut w = parquet::arrow::ArrowWriter::try_new(file, batch.schema(), None).unwrap();
+    w.write(&batch).unwrap();
+    w.close().unwrap();
+    refuse(
+        vec![s(&parts[0]), s(&parts[1]), s(&foreign)],
+        "not written by grindmc run",
+    );
+    refuse(
+        vec![s(&parts[0]), s(&parts[1]), s(&dir.path().join("nowhere"))],
+        "not a complete grindmc result",
+    );
+}
+
+#[test]
+fn target_ci_stops_when_every_interval_is_narrow_enough() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("ci");
+    let o = run(&[
+        "run",
+        &study(),
+        "--variants",
+        "4000",
+        "--batch-size",
+        "100",
+        "--target-ci",
+        "0.05",
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(text(&o).contains("--target-ci 0.05 reached"), "{}", text(&o));
+    let seg = table(&out.join(SEGMENTS_FILE));
+    let n = seg
+        .column_by_name("n_variants")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<arrow_array::UInt64Array>()
+        .unwrap()
+        .value(0);
+    assert!(
+        n > 100 && n < 4000 && n % 100 == 0,
+        "stopped early at a batch boundary: {n}"
+    );
+    let lo = seg
+        .column_by_name("p_loss_lo")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<Float64Array>()
+        .unwrap()
+        .clone();
+    let hi = seg
+        .column_by_name("p_loss_hi")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<Float64Array>()
+        .unwrap()
+        .clone();
+    let expect = seg
+        .column_by_name("expect_contact")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<arrow_array::BooleanArray>()
+        .unwrap()
+        .clone();
+    for j in 0..seg.num_rows() {
+        if expect.value(j) {
+            assert!(hi.value(j) - lo.value(j) <= 0.05, "segment {j}");
+        }
+    }
+    // One batch fewer would not have met the target (else it would have stopped there).
+    let fewer = dir.path().join("fewer");
+    let o = run(&[
+        "run",
+        &study(),
+        "--variants",
+        &(n - 100).to_string(),
+        "--batch-size",
+        "100",
+        "--out",
+        s(&fewer),
+    ]);
+    assert_eq!(o.status.code(), Some(0));
+    let seg = table(&fewer.join(SEGMENTS_FILE));
+    let lo = seg
+        .column_by_name("p_loss_lo")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<Float64Array>()
+        .unwrap()
+        .clone();
+    let hi = seg
+        .column_by_name("p_loss_hi")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<Float64Array>()
+        .unwrap()
+        .clone();
+    assert!((0..seg.num_rows()).any(|j| expect.value(j) && hi.value(j) - lo.value(j) > 0.05));
+}
+
+#[test]
+fn too_many_failed_variants_fail_the_run_with_their_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("fragile.toml");
+    let text_in = std::fs::read_to_string(study_path("validation/case3-static.toml")).unwrap();
+    std::fs::write(
+        &file,
+        text_in.replace("warmup = 0.0", "warmup = 0.0\nmax_displacement = 1.0e-5"),
+    )
+    .unwrap();
+    let out = dir.path().join("res");
+    let o = run(&[
+        "run",
+        s(&file),
+        "--variants",
+        "10",
+        "--max-failed-fraction",
+        "0.5",
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(4), "{}", text(&o));
+    assert!(
+        text(&o).contains("10 in hold (displacement bound exceeded)"),
+        "{}",
+        text(&o)
+    );
+    assert!(out.join(SEGMENTS_FILE).exists(), "results are still written");
+    let o = run(&["run", s(&file), "--variants", "10", "--out", s(&out)]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "without the limit failures are reported, not fatal: {}",
+        text(&o)
+    );
+}
+
+#[test]
+fn bad_shard_arguments_are_rejected() {
+    for bad in ["3/3", "1", "a/4", "0/0"] {
+        let o = run(&["run", &study(), "--shard", bad]);
+        assert_eq!(o.status.code(), Some(2), "{bad}: {}", text(&o));
+    }
+    let o = run(&["run", &study(), "--shard", "0/2", "--target-ci", "0.1"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+}
