@@ -44,6 +44,18 @@ fn wilson_interval_matches_hand_computed_values() {
 }
 
 #[test]
+fn running_moments_match_the_two_pass_formula() {
+    let values: Vec<f64> = (0..1000).map(|k| 50.0 + (k as f64 * 0.37).sin() * 7.0).collect();
+    let mut m = grindmc::stats::Moments::default();
+    values.iter().for_each(|&x| m.push(x));
+    let (a, b) = (m.mean_sd(), mean_sd(&values));
+    assert!(
+        (a.0.unwrap() - b.0.unwrap()).abs() < 1e-12 && (a.1.unwrap() - b.1.unwrap()).abs() < 1e-12,
+        "{a:?} vs {b:?}"
+    );
+}
+
+#[test]
 fn mean_and_sample_sd() {
     let (m, s) = mean_sd(&[2.0, 4.0, 4.0, 4.0, 5.0, 5.0, 7.0, 9.0]);
     assert_eq!(m, Some(5.0));

@@ -528,8 +528,13 @@ pub fn sync_dir(dir: &Path) {
     }
 }
 
+/// Rows per row group: the writer buffers one row group, so this bounds the
+/// memory of writing a file of any size.
+const ROW_GROUP_ROWS: usize = 131_072;
+
 fn writer_properties(meta: &RunMetadata) -> WriterProperties {
     WriterProperties::builder()
+        .set_max_row_group_row_count(Some(ROW_GROUP_ROWS))
         .set_compression(Compression::ZSTD(ZstdLevel::try_new(3).unwrap_or_default()))
         .set_key_value_metadata(Some(
             meta.entries

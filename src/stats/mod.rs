@@ -85,27 +85,55 @@ pub struct SegmentStats {
     pub removal_sd: Option<f64>,
 }
 
-/// One segment's metrics across variants, failed variants left out: what
-/// its statistics need, one column at a time.
+/// Running mean and sum of squared deviations (Welford), so that means and
+/// standard deviations need no stored column.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Moments {
+    pub n: u64,
+    pub mean: f64,
+    pub m2: f64,
+}
+
+impl Moments {
+    pub fn push(&mut self, x: f64) {
+        self.n += 1;
+        let delta = x - self.mean;
+        self.mean += delta / self.n as f64;
+        self.m2 += delta * (x - self.mean);
+    }
+
+    /// Mean and sample standard deviation (n − 1), as [`mean_sd`].
+    pub fn mean_sd(&self) -> (Option<f64>, Option<f64>) {
+        match self.n {
+            0 => (None, None),
+            1 => (Some(self.mean), None),
+            n => (Some(self.mean), Some((self.m2.max(0.0) / (n - 1) as f64).sqrt())),
+        }
+    }
+}
+
+/// One segment's metrics across variants, failed variants left out: the
+/// three columns its exact quantiles need (8 bytes per variant each) and
+/// running moments for everything else.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct SegmentColumns {
     pub n_variants: u64,
     pub n_failed: u64,
     pub lost: u64,
-    pub loss_time: Vec<f64>,
+    pub loss_time: Moments,
     pub longest_loss: Vec<f64>,
     pub fn_min: Vec<f64>,
     pub fn_max: Vec<f64>,
-    pub fn_mean: Vec<f64>,
-    pub impulse: Vec<f64>,
+    pub fn_mean: Moments,
+    pub impulse: Moments,
     /// `None` once any variant has no removal (no Preston coefficient).
-    pub removal: Option<Vec<f64>>,
+    pub removal: Option<Moments>,
 }
 
 impl SegmentColumns {
     pub fn new() -> Self {
         SegmentColumns {
-            removal: Some(Vec::new()),
+            removal: Some(Moments::default()),
             ..Default::default()
         }
     }
@@ -137,11 +165,11 @@ impl SegmentColumns {
         let fn_min = sorted(self.fn_min);
         let fn_max = sorted(self.fn_max);
         let longest = sorted(self.longest_loss);
-        let (loss_time_mean, _) = mean_sd(&self.loss_time);
-        let (fn_mean_mean, fn_mean_sd) = mean_sd(&self.fn_mean);
-        let (impulse_mean, impulse_sd) = mean_sd(&self.impulse);
+        let (loss_time_mean, _) = self.loss_time.mean_sd();
+        let (fn_mean_mean, fn_mean_sd) = self.fn_mean.mean_sd();
+        let (impulse_mean, impulse_sd) = self.impulse.mean_sd();
         let (removal_mean, removal_sd) = match &self.removal {
-            Some(r) if n_ok > 0 => mean_sd(r),
+            Some(r) if n_ok > 0 => r.mean_sd(),
             _ => (None, None),
         };
         SegmentStats {
