@@ -123,6 +123,25 @@ pub enum Command {
     },
     /// List the GPU adapters wgpu sees and say which one `--backend auto` would pick.
     Devices,
+    /// Write the time series (t, segment, x1, x2, xs, p, Fn, Ft) of one variant at every
+    /// step end, for comparison with measured signals (f64 CPU engine).
+    Trace {
+        /// Study file (TOML).
+        study: PathBuf,
+        /// The variant to trace (its inputs as in `run` with the same seed).
+        #[arg(long, conflicts_with = "nominal", required_unless_present = "nominal")]
+        variant: Option<u64>,
+        /// Trace the nominal variant: every input at its nominal value, phases 0.
+        #[arg(long)]
+        nominal: bool,
+        /// Random seed (default: study.seed).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Output file; `.csv` writes CSV, anything else Parquet
+        /// (default: results/<study name>/trace-<variant|nominal>.parquet).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Validate a study and print, per segment, the static normal force, the in-contact
     /// natural frequencies, the step-size margin and friction-chatter warnings.
     Check {
@@ -415,6 +434,48 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                 report.variants,
                 out.display()
             );
+            Ok(())
+        }
+        Command::Trace {
+            study,
+            variant,
+            nominal,
+            seed,
+            out,
+        } => {
+            let study = load(&study)?;
+            let seed = seed.unwrap_or(study.seed);
+            let (label, values) = match variant {
+                Some(k) if !nominal => (
+                    format!("variant-{k}"),
+                    crate::sampling::sample_variant(&study, seed, k).values,
+                ),
+                _ => ("nominal".to_string(), study.nominal_sample()),
+            };
+            let vm = study.variant_model(&values);
+            let mut steps = Vec::with_capacity(study.recorded_steps() as usize);
+            let failure = crate::engine::cpu::walk_variant(&study, &vm, |s| steps.push(*s));
+            let out = out.unwrap_or_else(|| {
+                PathBuf::from("results")
+                    .join(&study.name)
+                    .join(format!("trace-{label}.parquet"))
+            });
+            let mut meta = crate::output::parquet::RunMetadata::new(&study, seed, 1, "cpu", "CPU, f64 (trace)", 0.0);
+            meta.entries.push(("grindmc.trace".into(), label.clone()));
+            crate::output::trace::write_trace(&out, &steps, vm.machine.mu, &meta).map_err(runtime)?;
+            println!(
+                "{}: {label}: {} step ends written to {}",
+                study.name,
+                steps.len(),
+                out.display()
+            );
+            if let Some(f) = failure {
+                println!(
+                    "the variant failed ({}) at t = {:.6} s; the trace ends there",
+                    f.reason(),
+                    f.time()
+                );
+            }
             Ok(())
         }
         Command::Check { study } => {

@@ -11,3 +11,4 @@ mod overnight;
 mod parquet_output;
 mod sampling;
 mod statistics;
+mod trace;

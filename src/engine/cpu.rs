@@ -176,36 +176,65 @@ pub fn integrate_segment(
     None
 }
 
-/// Integrates one variant: static start, warm-up, then every segment with
-/// its metrics taken at the step ends (MODEL.md §7–9).
-pub fn integrate_variant(study: &Study, index: u64, vm: &VariantModel) -> VariantOutcome {
+/// The state at one recorded step end, as [`walk_variant`] reports it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepEnd {
+    /// Segment index.
+    pub segment: usize,
+    /// Path time, s.
+    pub t: f64,
+    pub q: Vec3,
+    pub v: Vec3,
+    /// Penetration, m.
+    pub p: f64,
+    /// Normal force, N.
+    pub fn_: f64,
+}
+
+/// Integrates one variant (static start, warm-up, every segment; MODEL.md
+/// §7–8) and calls `visit` at every recorded step end. The one traversal
+/// behind both the metrics and `grindmc trace`.
+pub fn walk_variant(study: &Study, vm: &VariantModel, mut visit: impl FnMut(&StepEnd)) -> Option<Failure> {
     let dt = study.solver.time_step;
     let bound = study.solver.max_displacement;
     let machine = &vm.machine;
     let (mut q, mut v) = initial_state(vm);
-    let failed = |failure| VariantOutcome {
-        index,
-        segments: Vec::new(),
-        failure: Some(failure),
-    };
     if let Some(failure) = integrate_segment(machine, &vm.warmup, dt, bound, &mut q, &mut v, |_, _, _, _| {}) {
-        return failed(failure);
+        return Some(failure);
     }
-    let mut segments = Vec::with_capacity(vm.segments.len());
-    for seg in &vm.segments {
-        let mut acc = Accumulator::new();
+    for (j, seg) in vm.segments.iter().enumerate() {
         let failure = integrate_segment(machine, seg, dt, bound, &mut q, &mut v, |tau, q, v, ex| {
             let (p, p_dot) = model::penetration(machine, seg, tau, ex, q, v);
-            acc.record(model::normal_force(machine, p, p_dot));
+            visit(&StepEnd {
+                segment: j,
+                t: seg.t_start + tau,
+                q: *q,
+                v: *v,
+                p,
+                fn_: model::normal_force(machine, p, p_dot),
+            });
         });
-        if let Some(failure) = failure {
-            return failed(failure);
+        if failure.is_some() {
+            return failure;
         }
-        segments.push(acc.finish(machine, dt));
     }
-    VariantOutcome {
-        index,
-        segments,
-        failure: None,
+    None
+}
+
+/// Integrates one variant and reduces it to per-segment metrics (MODEL.md §9).
+pub fn integrate_variant(study: &Study, index: u64, vm: &VariantModel) -> VariantOutcome {
+    let dt = study.solver.time_step;
+    let mut accs: Vec<Accumulator> = vm.segments.iter().map(|_| Accumulator::new()).collect();
+    match walk_variant(study, vm, |step| accs[step.segment].record(step.fn_)) {
+        Some(failure) => VariantOutcome {
+            index,
+            segments: Vec::new(),
+            failure: Some(failure),
+        },
+        None => VariantOutcome {
+            index,
+            segments: accs.iter().map(|a| a.finish(&vm.machine, dt)).collect(),
+            failure: None,
+        },
     }
 }

@@ -4,3 +4,4 @@
 pub mod parquet;
 pub mod store;
 pub mod table;
+pub mod trace;

@@ -1,0 +1,104 @@
+//! `grindmc trace`: the time series of one variant at every recorded step
+//! end, as Parquet or CSV, for comparison with measured force and
+//! displacement signals.
+
+use std::io::Write;
+use std::path::Path;
+use std::sync::Arc;
+
+use arrow_array::{ArrayRef, Float64Array, RecordBatch, UInt32Array};
+use arrow_schema::{ArrowError, DataType, Field, Schema, SchemaRef};
+
+use super::parquet::{write_atomic, OutputError, RunMetadata};
+use crate::engine::cpu::StepEnd;
+
+fn field(name: &str, data_type: DataType, unit: &str) -> Field {
+    let mut f = Field::new(name, data_type, false);
+    if !unit.is_empty() {
+        f = f.with_metadata(std::collections::HashMap::from([(
+            "unit".to_string(),
+            unit.to_string(),
+        )]));
+    }
+    f
+}
+
+/// Schema of a trace: t, segment, x1, x2, xs, p, Fn, Ft.
+pub fn trace_schema() -> SchemaRef {
+    Arc::new(Schema::new(vec![
+        field("t", DataType::Float64, "s"),
+        field("segment", DataType::UInt32, ""),
+        field("x1", DataType::Float64, "m"),
+        field("x2", DataType::Float64, "m"),
+        field("xs", DataType::Float64, "m"),
+        field("p", DataType::Float64, "m"),
+        field("fn", DataType::Float64, "N"),
+        field("ft", DataType::Float64, "N"),
+    ]))
+}
+
+/// The trace as one record batch; `mu` gives Ft = μ·Fn.
+pub fn trace_batch(steps: &[StepEnd], mu: f64) -> Result<RecordBatch, ArrowError> {
+    let col = |f: &dyn Fn(&StepEnd) -> f64| -> ArrayRef { Arc::new(steps.iter().map(f).collect::<Float64Array>()) };
+    RecordBatch::try_new(
+        trace_schema(),
+        vec![
+            col(&|s| s.t),
+            Arc::new(steps.iter().map(|s| s.segment as u32).collect::<UInt32Array>()),
+            col(&|s| s.q[0]),
+            col(&|s| s.q[1]),
+            col(&|s| s.q[2]),
+            col(&|s| s.p),
+            col(&|s| s.fn_),
+            col(&|s| mu * s.fn_),
+        ],
+    )
+}
+
+/// Writes the trace to `path`: CSV when it ends in `.csv`, else Parquet.
+pub fn write_trace(path: &Path, steps: &[StepEnd], mu: f64, meta: &RunMetadata) -> Result<(), OutputError> {
+    let io = |source| OutputError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(io)?;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "trace.parquet".into());
+    if name.ends_with(".csv") {
+        let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+        let mut out = std::io::BufWriter::new(std::fs::File::create(&tmp).map_err(io)?);
+        writeln!(out, "t_s,segment,x1_m,x2_m,xs_m,p_m,fn_N,ft_N").map_err(io)?;
+        for s in steps {
+            // `{:e}` prints the shortest representation that reads back exactly.
+            writeln!(
+                out,
+                "{:e},{},{:e},{:e},{:e},{:e},{:e},{:e}",
+                s.t,
+                s.segment,
+                s.q[0],
+                s.q[1],
+                s.q[2],
+                s.p,
+                s.fn_,
+                mu * s.fn_
+            )
+            .map_err(io)?;
+        }
+        let file = out.into_inner().map_err(|e| io(e.into_error()))?;
+        file.sync_all().map_err(io)?;
+        std::fs::rename(&tmp, path).map_err(io)?;
+        Ok(())
+    } else {
+        let batch = trace_batch(steps, mu).map_err(|source| OutputError::Arrow {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        write_atomic(dir, &name, &batch, meta).map(|_| ())
+    }
+}

@@ -1,0 +1,105 @@
+//! `grindmc trace`: the time series of one variant agrees exactly with the
+//! engine's metrics for that variant.
+
+use std::process::Command;
+
+use arrow_array::{Array, Float64Array, UInt32Array};
+use grindmc::engine::cpu::{walk_variant, CpuEngine};
+use grindmc::engine::Engine;
+use grindmc::output::parquet::read_table;
+use grindmc::run::sample_variants;
+
+use crate::common::{load, study_path};
+
+#[test]
+fn trace_values_at_step_ends_match_the_engine_metrics_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = load("kitchen-spout.toml");
+    let k = 5u64;
+    let out = dir.path().join("trace.parquet");
+    let o = Command::new(env!("CARGO_BIN_EXE_grindmc"))
+        .args([
+            "trace",
+            study_path("kitchen-spout.toml").to_str().unwrap(),
+            "--variant",
+            &k.to_string(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    let t = read_table(&out).unwrap();
+    let samples = sample_variants(&study, study.seed, [k]);
+    let engine = CpuEngine::default().integrate(&study, &samples, &|_| {}).unwrap();
+    let metrics = &engine[0].segments;
+    let mut per_segment: Vec<Vec<f64>> = vec![Vec::new(); study.segments.len()];
+    for b in &t.batches {
+        let seg = b
+            .column_by_name("segment")
+            .unwrap()
+            .as_any()
+            .downcast_ref::<UInt32Array>()
+            .unwrap();
+        let fn_ = b
+            .column_by_name("fn")
+            .unwrap()
+            .as_any()
+            .downcast_ref::<Float64Array>()
+            .unwrap();
+        for r in 0..b.num_rows() {
+            per_segment[seg.value(r) as usize].push(fn_.value(r));
+        }
+    }
+    for (j, (values, m)) in per_segment.iter().zip(metrics).enumerate() {
+        assert_eq!(
+            values.len(),
+            study.segments[j].steps,
+            "segment {j}: one row per step end"
+        );
+        let min = values.iter().copied().fold(f64::INFINITY, f64::min);
+        let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let sum: f64 = values.iter().sum();
+        assert_eq!(min, m.fn_min, "segment {j}: fn_min");
+        assert_eq!(max, m.fn_max, "segment {j}: fn_max");
+        assert_eq!(sum * study.solver.time_step, m.impulse, "segment {j}: impulse");
+        assert_eq!(values.iter().any(|&f| f == 0.0), m.lost, "segment {j}: lost");
+    }
+}
+
+#[test]
+fn nominal_trace_is_the_static_solution_without_excitation() {
+    let study = load("validation/case3-static.toml");
+    let vm = study.variant_model(&study.nominal_sample());
+    let mut forces = Vec::new();
+    assert!(walk_variant(&study, &vm, |s| forces.push(s.fn_)).is_none());
+    assert_eq!(forces.len(), study.segments[0].steps);
+    assert!(forces.iter().all(|f| (f - 19.1422).abs() < 1e-3), "{:?}", &forces[..3]);
+}
+
+#[test]
+fn csv_trace_reads_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("nominal.csv");
+    let o = Command::new(env!("CARGO_BIN_EXE_grindmc"))
+        .args([
+            "trace",
+            study_path("validation/case3-static.toml").to_str().unwrap(),
+            "--nominal",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&out).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("t_s,segment,x1_m,x2_m,xs_m,p_m,fn_N,ft_N"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 25_000);
+    assert!(rows
+        .iter()
+        .all(|r| (r[6] - 19.1422).abs() < 1e-3 && (r[7] - 0.4 * r[6]).abs() < 1e-12));
+}
