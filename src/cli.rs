@@ -16,7 +16,8 @@ use crate::output::parquet::PathSegments;
 use crate::output::store::WORK_DIR;
 use crate::output::table::summary_table;
 use crate::run::{
-    merge, run_durable, shard_range, simulate, DurableError, ProgressMode, RunError, RunOptions, StopReason,
+    analyse_sensitivity, merge, run_durable, shard_range, simulate, top_drivers, DurableError, ProgressMode, RunError,
+    RunOptions, StopReason,
 };
 use crate::study::{Study, StudyError};
 
@@ -376,7 +377,10 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                 }
                 Err(e) => return Err(durable_error(e)),
             };
-            print!("{}", summary_table(&PathSegments::of(&study), &report.stats));
+            let path = PathSegments::of(&study);
+            print!("{}", summary_table(&path, &report.stats));
+            let sensitivity = analyse_sensitivity(&out, &path).map_err(durable_error)?;
+            print!("{}", drivers_text(&path, &sensitivity));
             let failed: u64 = report.failures.values().sum();
             if failed > 0 {
                 let list: Vec<String> = report
@@ -428,6 +432,8 @@ fn execute(cli: Cli) -> Result<(), CliError> {
         Command::Merge { out, shards, force } => {
             let report = merge(&out, &shards, force).map_err(durable_error)?;
             print!("{}", summary_table(&report.path, &report.stats));
+            let sensitivity = analyse_sensitivity(&out, &report.path).map_err(durable_error)?;
+            print!("{}", drivers_text(&report.path, &sensitivity));
             println!(
                 "merged {} shards, {} variants; results in {}",
                 report.shards,
@@ -554,6 +560,21 @@ fn execute(cli: Cli) -> Result<(), CliError> {
             Ok(())
         }
     }
+}
+
+/// The top input driver per `expect_contact` segment for `lost` and
+/// `fn_min` (largest significant |Spearman ρ|); all of them are in sensitivity.parquet.
+pub fn drivers_text(path: &PathSegments, rows: &[crate::stats::sensitivity::Sensitivity]) -> String {
+    use std::fmt::Write;
+    let mut out = String::from("top input drivers (Spearman rho, significant at 5 %; all in sensitivity.parquet):\n");
+    for (j, name) in path.names.iter().enumerate().filter(|(j, _)| path.expect_contact[*j]) {
+        let show = |outcome: &str| match top_drivers(rows, outcome, j) {
+            Some(r) => format!("{outcome}: {} ({:+.2})", r.input, r.rho.unwrap_or(0.0)),
+            None => format!("{outcome}: none significant"),
+        };
+        let _ = writeln!(out, "  {j:>2} {name}: {}; {}", show("lost"), show("fn_min"));
+    }
+    out
 }
 
 /// The text of `grindmc check`: per segment the static normal force, the

@@ -10,5 +10,6 @@ mod known_answers;
 mod overnight;
 mod parquet_output;
 mod sampling;
+mod sensitivity;
 mod statistics;
 mod trace;

@@ -2,6 +2,8 @@
 //! with linear interpolation, Wilson score intervals, means and sample
 //! standard deviations. Failed variants are excluded and counted.
 
+pub mod sensitivity;
+
 use crate::engine::VariantOutcome;
 
 /// z for a two-sided 95 % interval.
