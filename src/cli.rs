@@ -97,7 +97,7 @@ pub enum Command {
         /// `grindmc merge` joins the shards. For Slurm arrays and Kubernetes Indexed Jobs.
         #[arg(long, value_name = "K/N", value_parser = parse_shard, default_value = "0/1")]
         shard: (u64, u64),
-        /// Variants per durable batch (default 16384 on the CPU, 262144 on a GPU).
+        /// Variants per durable batch (default 16384 on the CPU, 131072 on a GPU).
         #[arg(long)]
         batch_size: Option<u64>,
         /// Stop adding batches once the 95 % interval of p_loss of every expect_contact
@@ -335,7 +335,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
             let batch_size = batch_size.unwrap_or(if engine.info().backend == "cpu" {
                 16_384
             } else {
-                262_144
+                131_072
             });
             let out = out.unwrap_or_else(|| PathBuf::from("results").join(&study.name));
             let range = shard_range(variants, k, n);

@@ -25,7 +25,6 @@ use self::layout::{
 };
 use super::cpu::initial_state;
 use super::{BackendInfo, Engine, EngineError, Failure, SegmentMetrics, VariantOutcome};
-use crate::model::VariantModel;
 use crate::sampling::Sample;
 use crate::study::Study;
 
@@ -320,8 +319,7 @@ impl GpuEngine {
         let n_records = n_seg + 1;
         let n_harm = study.machine.harmonics.len();
         let dt = study.solver.time_step;
-        let models: Vec<VariantModel> = samples.iter().map(|s| study.variant_model(&s.values)).collect();
-        let inputs = BatchInputs::new(study, &models);
+        let inputs = BatchInputs::new(study, samples);
 
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
@@ -515,7 +513,7 @@ impl GpuEngine {
         Ok(outcomes(
             study,
             samples,
-            &models,
+            &inputs.host,
             &read_states[..n],
             &read_accums[..n * n_seg],
         ))
@@ -588,7 +586,16 @@ fn per_variant_bytes(study: &Study) -> [u64; 6] {
     ]
 }
 
-/// The f32 records of one batch, built from the f64 variant models.
+/// What the host keeps of each variant to finish its metrics in f64:
+/// μ for `ft_max` and Kp·v_belt for `removal`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HostVariant {
+    pub mu: f64,
+    pub removal_rate: Option<f64>,
+}
+
+/// The f32 records of one batch, built from the f64 variant models (one at
+/// a time: the models themselves are not kept).
 pub struct BatchInputs {
     pub machines: Vec<MachineParams>,
     pub segments: Vec<SegmentParams>,
@@ -596,6 +603,7 @@ pub struct BatchInputs {
     pub states: Vec<VariantState>,
     pub harmonic_phases: Vec<[u32; 2]>,
     pub accums: Vec<SegmentAccum>,
+    pub host: Vec<HostVariant>,
 }
 
 /// The f32 record of one segment (`Segment` in model.wgsl).
@@ -645,20 +653,28 @@ pub fn machine_params(m: &crate::model::Machine) -> MachineParams {
 }
 
 impl BatchInputs {
-    pub fn new(study: &Study, models: &[VariantModel]) -> BatchInputs {
+    pub fn new(study: &Study, samples: &[Sample]) -> BatchInputs {
+        let n = samples.len();
         let dt = study.solver.time_step;
         let n_seg = study.segments.len();
         let n_harm = study.machine.harmonics.len();
         let warmup_time = study.solver.warmup_steps as f64 * dt;
         let mut b = BatchInputs {
-            machines: Vec::with_capacity(models.len()),
-            segments: Vec::with_capacity(models.len() * (n_seg + 1)),
-            harmonics: Vec::with_capacity(models.len() * n_harm.max(1)),
-            states: Vec::with_capacity(models.len()),
-            harmonic_phases: Vec::with_capacity(models.len() * n_harm.max(1)),
-            accums: vec![SegmentAccum::empty(); models.len() * n_seg],
+            machines: Vec::with_capacity(n),
+            segments: Vec::with_capacity(n * (n_seg + 1)),
+            harmonics: Vec::with_capacity(n * n_harm.max(1)),
+            states: Vec::with_capacity(n),
+            harmonic_phases: Vec::with_capacity(n * n_harm.max(1)),
+            accums: vec![SegmentAccum::empty(); n * n_seg],
+            host: Vec::with_capacity(n),
         };
-        for vm in models {
+        for sample in samples {
+            let vm = study.variant_model(&sample.values);
+            let vm = &vm;
+            b.host.push(HostVariant {
+                mu: vm.machine.mu,
+                removal_rate: vm.machine.removal_rate,
+            });
             b.machines.push(machine_params(&vm.machine));
             b.segments.extend(vm.segments.iter().map(|s| segment_params(s, dt)));
             b.segments.push(segment_params(&vm.warmup, dt));
@@ -707,7 +723,7 @@ impl BatchInputs {
 fn outcomes(
     study: &Study,
     samples: &[Sample],
-    models: &[VariantModel],
+    host: &[HostVariant],
     states: &[VariantState],
     accums: &[SegmentAccum],
 ) -> Vec<VariantOutcome> {
@@ -741,7 +757,7 @@ fn outcomes(
                     failure: Some(failure),
                 };
             }
-            let machine = &models[i].machine;
+            let machine = &host[i];
             let segments = (0..n_seg)
                 .map(|j| {
                     let a = &accums[i * n_seg + j];
