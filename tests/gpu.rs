@@ -770,3 +770,17 @@ fn backend_gpu_without_an_adapter_fails_cleanly_and_auto_uses_the_cpu() {
     );
     assert!(out.join("segments.parquet").exists());
 }
+
+#[test]
+fn two_dimensional_grid_gives_the_same_results() {
+    // Past 65 535 workgroups the kernel runs on a 2-D grid; force it here with
+    // a grid 2 workgroups wide (5 rows for 600 variants, the last one partial).
+    let Some(mut gpu) = gpu_support::engine("2-D grid") else {
+        return;
+    };
+    let study = load("basin-mixer.toml");
+    let flat = simulate(&study, &gpu, study.seed, 600, false).unwrap();
+    gpu.max_grid_width = Some(2);
+    let grid = simulate(&study, &gpu, study.seed, 600, false).unwrap();
+    assert_eq!(flat.outcomes, grid.outcomes);
+}

@@ -325,31 +325,9 @@ pub struct ParquetTable {
     pub metadata: RunMetadata,
 }
 
-/// Reads a Parquet file written by grindmc (or any Parquet file).
+/// Reads a Parquet file written by grindmc (or any Parquet file) whole.
 pub fn read_table(path: &Path) -> Result<ParquetTable, OutputError> {
-    let pq = |source| OutputError::Parquet {
-        path: path.to_path_buf(),
-        source,
-    };
-    let file = File::open(path).map_err(|source| OutputError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(pq)?;
-    let metadata = RunMetadata {
-        entries: builder
-            .metadata()
-            .file_metadata()
-            .key_value_metadata()
-            .map(|kv| {
-                kv.iter()
-                    .map(|e| (e.key.clone(), e.value.clone().unwrap_or_default()))
-                    .collect()
-            })
-            .unwrap_or_default(),
-    };
-    let schema = builder.schema().clone();
-    let reader = builder.build().map_err(pq)?;
+    let (metadata, schema, reader) = open_reader(path)?;
     let batches = reader
         .collect::<Result<Vec<_>, _>>()
         .map_err(|source| OutputError::Arrow {

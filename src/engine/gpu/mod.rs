@@ -156,6 +156,9 @@ pub struct GpuEngine {
     pub max_batch: Option<usize>,
     /// Fault injection for tests: fail as if the device were lost after this many batches.
     pub fail_after_batches: Option<usize>,
+    /// Caps the workgroups along x below the adapter's limit, so that the
+    /// 2-D grid used past 65 535 workgroups can be tested on small batches.
+    pub max_grid_width: Option<u32>,
     adapter: AdapterSummary,
     device: wgpu::Device,
     queue: wgpu::Queue,
@@ -264,6 +267,7 @@ impl GpuEngine {
         Ok(GpuEngine {
             max_batch: None,
             fail_after_batches: None,
+            max_grid_width: None,
             adapter: summary,
             device,
             queue,
@@ -409,7 +413,7 @@ impl GpuEngine {
 
         let groups = (n as u32).div_ceil(WORKGROUP);
         let max_dim = self.limits.max_compute_workgroups_per_dimension.max(1);
-        let grid_width = groups.min(max_dim);
+        let grid_width = groups.min(max_dim).min(self.max_grid_width.unwrap_or(u32::MAX)).max(1);
         let grid_height = groups.div_ceil(grid_width);
         if grid_height > max_dim {
             return Err(format!("a batch of {n} variants exceeds the adapter's workgroup grid"));
