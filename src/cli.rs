@@ -107,6 +107,10 @@ pub enum Command {
         /// Fail (exit code 4, results still written) when a larger share of variants fails numerically.
         #[arg(long, value_name = "F")]
         max_failed_fraction: Option<f64>,
+        /// Sampling design (default: study.sampling, else mc): plain Monte Carlo, Latin
+        /// hypercube over --variants, or Owen-scrambled Sobol' points.
+        #[arg(long, value_enum)]
+        sampling: Option<SamplingArg>,
         /// Replace another study's results or unfinished run in the output folder.
         #[arg(long)]
         force: bool,
@@ -164,6 +168,23 @@ pub enum Command {
         #[arg(long, value_enum, default_value = "all")]
         backend: BenchBackend,
     },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SamplingArg {
+    Mc,
+    Lhs,
+    Sobol,
+}
+
+impl From<SamplingArg> for crate::sampling::Design {
+    fn from(s: SamplingArg) -> Self {
+        match s {
+            SamplingArg::Mc => crate::sampling::Design::Mc,
+            SamplingArg::Lhs => crate::sampling::Design::Lhs,
+            SamplingArg::Sobol => crate::sampling::Design::Sobol,
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -302,6 +323,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
             batch_size,
             target_ci,
             max_failed_fraction,
+            sampling,
             force,
         } => {
             let study = load(&study)?;
@@ -331,6 +353,12 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                 return Err(CliError::Usage("--batch-size 0: must be at least 1".into()));
             }
             let seed = seed.unwrap_or(study.seed);
+            let design = sampling.map(crate::sampling::Design::from).unwrap_or(study.sampling);
+            if design == crate::sampling::Design::Lhs && target_ci.is_some() {
+                return Err(CliError::Usage(
+                    "--target-ci cannot be combined with Latin hypercube sampling: a stopped LHS is no LHS (use sobol or mc)".into(),
+                ));
+            }
             let engine = make_engine(backend, threads_arg(threads)?)?;
             let batch_size = batch_size.unwrap_or(if engine.info().backend == "cpu" {
                 16_384
@@ -340,7 +368,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
             let out = out.unwrap_or_else(|| PathBuf::from("results").join(&study.name));
             let range = shard_range(variants, k, n);
             eprintln!(
-                "{}: variants {}..{} of {variants}{}, seed {seed}, {} steps each, batches of {batch_size}, on {}",
+                "{}: variants {}..{} of {variants}{}, seed {seed}, {} sampling, {} steps each, batches of {batch_size}, on {}",
                 study.name,
                 range.start,
                 range.end,
@@ -349,6 +377,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                 } else {
                     String::new()
                 },
+                design.name(),
                 study.steps_per_variant(),
                 engine.info().device
             );
@@ -364,6 +393,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                 shard,
                 batch_size,
                 target_ci,
+                design,
                 force,
                 progress,
             };

@@ -176,6 +176,7 @@ pub struct RunOptions {
     pub shard: (u64, u64),
     pub batch_size: u64,
     pub target_ci: Option<f64>,
+    pub design: crate::sampling::Design,
     pub force: bool,
     pub progress: ProgressMode,
 }
@@ -457,6 +458,13 @@ pub fn run_durable(
         shard_count: n,
         batch_size: opts.batch_size.max(1),
         target_ci: opts.target_ci,
+        sampling: opts.design.name().to_string(),
+    };
+    let sampler = crate::sampling::Sampler {
+        study,
+        seed: opts.seed,
+        design: opts.design,
+        variants: opts.variants,
     };
     check_conflicts(out, &manifest, opts.force)?;
     std::fs::create_dir_all(out).map_err(|source| RunError::CreateDir {
@@ -494,7 +502,7 @@ pub fn run_durable(
                         total,
                     });
                 }
-                let samples = sample_variants(study, opts.seed, batch_range.clone());
+                let samples: Vec<Sample> = batch_range.clone().into_par_iter().map(|i| sampler.sample(i)).collect();
                 let started = Instant::now();
                 let outcomes = engine
                     .integrate(study, &samples, &|m| progress.add(m, 0))
@@ -550,6 +558,8 @@ pub fn run_durable(
     let backend = devices.iter().map(|d| d.0.clone()).collect::<Vec<_>>().join("+");
     let device = devices.iter().map(|d| d.1.clone()).collect::<Vec<_>>().join("; then ");
     let mut meta = RunMetadata::new(study, opts.seed, done, &backend, &device, seconds);
+    meta.entries
+        .push(("grindmc.sampling".into(), opts.design.name().into()));
     meta.entries.push(("grindmc.shard".into(), format!("{k}/{n}")));
     meta.entries
         .push(("grindmc.variant_start".into(), range.start.to_string()));
@@ -727,6 +737,7 @@ pub fn merge(out: &Path, dirs: &[PathBuf], force: bool) -> Result<MergeReport, D
             s.meta.get("grindmc.seed").unwrap_or_default().to_string(),
             s.meta.get("grindmc.study_variants").unwrap_or_default().to_string(),
             s.count,
+            s.meta.get("grindmc.sampling").unwrap_or_default().to_string(),
         )
     };
     let reference = key(first);
@@ -739,6 +750,7 @@ pub fn merge(out: &Path, dirs: &[PathBuf], force: bool) -> Result<MergeReport, D
                 ("seed", &reference.1, &other.1),
                 ("variants", &reference.2, &other.2),
                 ("shard count", &reference.3.to_string(), &other.3.to_string()),
+                ("sampling", &reference.4, &other.4),
             ] {
                 if a != b {
                     diff.push(format!("{what} {a} vs {b}"));

@@ -136,3 +136,91 @@ fn phases_are_uniform_on_a_full_turn() {
     let mean = samples.iter().map(|s| s.values[k]).sum::<f64>() / 2000.0;
     assert!((mean - std::f64::consts::PI).abs() < 0.15, "mean phase {mean}");
 }
+
+use grindmc::sampling::{permute, Design, Sampler};
+
+#[test]
+fn keyed_permutation_is_a_bijection() {
+    for n in [1u64, 2, 3, 7, 64, 1000, 4097] {
+        let mut seen = vec![false; n as usize];
+        for i in 0..n {
+            let j = permute(i, n, 0xfeed ^ n) as usize;
+            assert!(!seen[j], "n = {n}: {j} twice");
+            seen[j] = true;
+        }
+    }
+}
+
+/// Strata of an input uniform on [0, emax] for each variant: floor(n·e/emax).
+fn strata(design: Design, n: u64) -> Vec<u64> {
+    let study = load("validation/case2-onset.toml");
+    let k = study
+        .inputs
+        .iter()
+        .position(|i| i.key == "machine.eccentricity")
+        .unwrap();
+    let sampler = Sampler {
+        study: &study,
+        seed: 11,
+        design,
+        variants: n,
+    };
+    (0..n)
+        .map(|i| (sampler.sample(i).values[k] / 1.5e-4 * n as f64).floor() as u64)
+        .collect()
+}
+
+#[test]
+fn latin_hypercube_puts_one_variant_in_each_stratum() {
+    for n in [10u64, 64, 333] {
+        let mut s = strata(Design::Lhs, n);
+        s.sort();
+        assert_eq!(s, (0..n).collect::<Vec<_>>(), "n = {n}");
+    }
+}
+
+#[test]
+fn sobol_points_are_stratified_at_powers_of_two() {
+    for n in [16u64, 256, 1024] {
+        let mut s = strata(Design::Sobol, n);
+        s.sort();
+        assert_eq!(s, (0..n).collect::<Vec<_>>(), "n = {n}");
+    }
+    // Plain Monte Carlo is not: some stratum gets two of 256.
+    let mut s = strata(Design::Mc, 256);
+    s.sort();
+    s.dedup();
+    assert!(s.len() < 256);
+}
+
+#[test]
+fn every_design_keeps_truncation_limits_and_depends_only_on_the_index() {
+    let study = load("kitchen-spout.toml");
+    for design in [Design::Mc, Design::Lhs, Design::Sobol] {
+        let sampler = Sampler {
+            study: &study,
+            seed: 3,
+            design,
+            variants: 500,
+        };
+        let all: Vec<_> = (0..500).map(|i| sampler.sample(i)).collect();
+        assert_eq!(sampler.sample(321), all[321], "{design:?}: point 321 alone");
+        for s in &all {
+            for (input, x) in study.inputs.iter().zip(&s.values) {
+                let (lo, hi) = match &input.kind {
+                    InputKind::Scalar(d) | InputKind::CastingNode(d) => d.support(),
+                    InputKind::Phase => (0.0, std::f64::consts::TAU),
+                };
+                assert!(x.is_finite() && lo <= *x && *x <= hi, "{design:?}: {} = {x}", input.key);
+            }
+        }
+    }
+    // MC through the sampler is the plain per-variant stream.
+    let mc = Sampler {
+        study: &study,
+        seed: 3,
+        design: Design::Mc,
+        variants: 500,
+    };
+    assert_eq!(mc.sample(7), grindmc::sampling::sample_variant(&study, 3, 7));
+}

@@ -35,6 +35,8 @@ pub struct Manifest {
     pub batch_size: u64,
     /// `--target-ci`, if set.
     pub target_ci: Option<f64>,
+    /// Sampling design: mc, lhs or sobol.
+    pub sampling: String,
 }
 
 impl Manifest {
@@ -75,6 +77,7 @@ impl Manifest {
             format!("{:?}", self.target_ci),
             format!("{:?}", other.target_ci),
         );
+        cmp("sampling", self.sampling.clone(), other.sampling.clone());
         d
     }
 }

@@ -167,7 +167,7 @@ pub struct Sample {
     pub values: Vec<f64>,
 }
 
-/// Draws the inputs of variant `index`.
+/// Draws the inputs of variant `index` by plain Monte Carlo.
 ///
 /// Scalar inputs map one uniform each through their inverse CDF. The casting
 /// offset nodes share an AR(1) Gaussian field (neighbour correlation ρ); each
@@ -175,26 +175,129 @@ pub struct Sample {
 /// so every node keeps the marginal the study states (Gaussian copula).
 /// Phases are uniform on [0, 2π).
 pub fn sample_variant(study: &Study, seed: u64, index: u64) -> Sample {
-    let mut rng = variant_stream(seed, index);
-    let rho = study.casting.correlation;
-    let innovation = (1.0 - rho * rho).max(0.0).sqrt();
-    let mut field: Option<f64> = None;
-    let values = study
-        .inputs
-        .iter()
-        .map(|input| match &input.kind {
-            InputKind::Scalar(dist) => dist.quantile(open_uniform(&mut rng)),
-            InputKind::CastingNode(dist) => {
-                let n = normal_quantile(open_uniform(&mut rng));
-                let z = match field {
-                    None => n,
-                    Some(prev) => rho * prev + innovation * n,
-                };
-                field = Some(z);
-                dist.quantile(normal_cdf(z).clamp(f64::MIN_POSITIVE, 1.0 - f64::EPSILON / 2.0))
+    Sampler {
+        study,
+        seed,
+        design: Design::Mc,
+        variants: 1,
+    }
+    .sample(index)
+}
+
+/// How the variants' uniforms are laid out in the unit hypercube.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Design {
+    /// Plain Monte Carlo: independent uniforms per variant (the default).
+    #[default]
+    Mc,
+    /// Latin hypercube over the study's variant count: in every input, the
+    /// variants fall one in each of `n` equal-probability strata.
+    Lhs,
+    /// Owen-scrambled Sobol' points (Burley's hash-based scrambling), in
+    /// blocks of 65 536 points with independent scrambles.
+    Sobol,
+}
+
+impl Design {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Design::Mc => "mc",
+            Design::Lhs => "lhs",
+            Design::Sobol => "sobol",
+        }
+    }
+}
+
+/// Draws variants under a design. Point `i` depends only on the seed, `i`
+/// and (for LHS) the variant count, so shards and resumed runs agree.
+#[derive(Clone, Copy, Debug)]
+pub struct Sampler<'a> {
+    pub study: &'a Study,
+    pub seed: u64,
+    pub design: Design,
+    /// Variants of the whole study (the LHS strata).
+    pub variants: u64,
+}
+
+fn splitmix(mut x: u64) -> u64 {
+    x = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    x = (x ^ (x >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    x ^ (x >> 31)
+}
+
+/// A keyed bijection of `0..n` (rounds of invertible mixing on the next
+/// power of two, then cycle-walking back into range).
+pub fn permute(index: u64, n: u64, key: u64) -> u64 {
+    debug_assert!(index < n);
+    let bits = (64 - (n - 1).max(1).leading_zeros()).max(2);
+    let mask = if bits == 64 { u64::MAX } else { (1u64 << bits) - 1 };
+    let mut x = index;
+    loop {
+        for round in 0..4u64 {
+            let k = splitmix(key ^ round.wrapping_mul(0x2545_f491_4f6c_dd1d));
+            x = (x ^ k) & mask;
+            x = x.wrapping_mul(k | 1) & mask;
+            x ^= x >> (bits / 2 + 1);
+        }
+        if x < n {
+            return x;
+        }
+    }
+}
+
+impl Sampler<'_> {
+    /// The uniform of dimension `d` of variant `index`; `rng` is the
+    /// variant's own stream (MC draws, LHS jitter, Sobol' low bits).
+    fn uniform(&self, d: usize, index: u64, rng: &mut ChaCha12Rng) -> f64 {
+        match self.design {
+            Design::Mc => open_uniform(rng),
+            Design::Lhs => {
+                let n = self.variants.max(1);
+                let stratum = permute(index % n, n, splitmix(self.seed ^ splitmix(d as u64 + 1)));
+                (stratum as f64 + open_uniform(rng)) / n as f64
             }
-            InputKind::Phase => std::f64::consts::TAU * open_uniform(&mut rng),
-        })
-        .collect();
-    Sample { index, values }
+            Design::Sobol => {
+                let block = (index >> 16) as u32;
+                let scramble = (splitmix(self.seed) as u32) ^ block.wrapping_mul(0x9e37_79b9);
+                let (dim, seed) = if d < 256 {
+                    (d as u32, scramble)
+                } else {
+                    ((d % 4) as u32, scramble ^ (d / 4) as u32)
+                };
+                let u = sobol_burley::sample((index & 0xffff) as u32, dim, seed) as f64;
+                // Fill the bits below f32's resolution so that u stays inside (0, 1).
+                (u + open_uniform(rng) * (1.0 / 16_777_216.0)).min(1.0 - f64::EPSILON / 2.0)
+            }
+        }
+    }
+
+    /// Draws the inputs of variant `index`, as [`sample_variant`] for MC.
+    pub fn sample(&self, index: u64) -> Sample {
+        let study = self.study;
+        let mut rng = variant_stream(self.seed, index);
+        let rho = study.casting.correlation;
+        let innovation = (1.0 - rho * rho).max(0.0).sqrt();
+        let mut field: Option<f64> = None;
+        let values = study
+            .inputs
+            .iter()
+            .enumerate()
+            .map(|(d, input)| match &input.kind {
+                InputKind::Scalar(dist) => dist.quantile(self.uniform(d, index, &mut rng)),
+                InputKind::CastingNode(dist) => {
+                    let n = normal_quantile(self.uniform(d, index, &mut rng));
+                    let z = match field {
+                        None => n,
+                        Some(prev) => rho * prev + innovation * n,
+                    };
+                    field = Some(z);
+                    dist.quantile(normal_cdf(z).clamp(f64::MIN_POSITIVE, 1.0 - f64::EPSILON / 2.0))
+                }
+                InputKind::Phase => std::f64::consts::TAU * self.uniform(d, index, &mut rng),
+            })
+            .collect();
+        Sample { index, values }
+    }
 }

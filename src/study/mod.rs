@@ -193,6 +193,8 @@ pub struct Study {
     pub description: String,
     pub seed: u64,
     pub variants: u64,
+    /// Sampling design (`--sampling` overrides it).
+    pub sampling: crate::sampling::Design,
     pub solver: Solver,
     pub machine: MachineSpec,
     pub segments: Vec<SegmentSpec>,

@@ -765,6 +765,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
         description: raw.study.description,
         seed: raw.study.seed.unwrap_or(1),
         variants,
+        sampling: raw.study.sampling.unwrap_or_default(),
         solver,
         machine: MachineSpec {
             ms,
