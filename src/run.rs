@@ -106,7 +106,8 @@ pub fn simulate(
     })?;
     let seconds = started.elapsed().as_secs_f64();
     bar.finish_and_clear();
-    let stats = segment_statistics(&outcomes, study.segments.len());
+    let limits: Vec<Option<f64>> = study.segments.iter().map(|s| s.fn_max_limit).collect();
+    let stats = segment_statistics(&outcomes, &limits);
     Ok(RunResults {
         seed,
         samples,
@@ -628,7 +629,7 @@ pub fn assemble(
                 columns.push(row.metrics.as_ref());
             }
         }
-        stats.push(columns.statistics());
+        stats.push(columns.statistics(path.fn_max_limit[j]));
     }
     parquet::write_stream_atomic(
         out,

@@ -118,6 +118,10 @@ fn physical_checks() {
         &edited("kappa = 1.0", "kappa = 1.5"),
         &["machine.kappa = 1.5", "[0, 1]"],
     );
+    rejects(
+        &edited("wheel_speed = 40.0", "wheel_speed = 40.0\nfn_max_limit = -5.0"),
+        &["path.fn_max_limit = -5", "must be > 0 N"],
+    );
 }
 
 #[test]

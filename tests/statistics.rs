@@ -97,7 +97,7 @@ fn failed_variants_are_excluded_and_counted() {
         ok(3, false),
         ok(4, false),
     ];
-    let s = &segment_statistics(&outcomes, 1)[0];
+    let s = &segment_statistics(&outcomes, &[Some(52.5)])[0];
     assert_eq!((s.n_variants, s.n_failed), (5, 1));
     assert_eq!(s.p_loss, Some(0.25));
     let (lo, hi) = wilson_interval(1, 4, Z95).unwrap();
@@ -108,6 +108,13 @@ fn failed_variants_are_excluded_and_counted() {
     assert_eq!(s.fn_max_p50, Some(52.0));
     assert_eq!(s.loss_time_mean, Some(0.0005));
     assert_eq!(s.removal_mean, None);
+    // Above the 52.5 N limit: 53 and 54 of the four kept.
+    assert_eq!((s.fn_max_limit, s.p_over), (Some(52.5), Some(0.5)));
+    assert_eq!(
+        (s.p_over_lo, s.p_over_hi),
+        wilson_interval(2, 4, Z95).map(|(a, b)| (Some(a), Some(b))).unwrap()
+    );
+    assert_eq!(segment_statistics(&outcomes, &[None])[0].p_over, None);
 }
 
 proptest! {

@@ -142,6 +142,14 @@ pub fn segments_schema() -> SchemaRef {
             "mean of removal (null without a Preston coefficient)",
         ),
         f64_field("removal_sd", "m^3", "sample sd of removal"),
+        f64_field(
+            "fn_max_limit",
+            "N",
+            "the segment's fn_max_limit in the study (null if none)",
+        ),
+        f64_field("p_over", "1", "share of variants whose fn_max exceeds fn_max_limit"),
+        f64_field("p_over_lo", "1", "Wilson 95 % interval of p_over, lower end"),
+        f64_field("p_over_hi", "1", "Wilson 95 % interval of p_over, upper end"),
     ]))
 }
 
@@ -208,6 +216,8 @@ fn opt(values: impl Iterator<Item = Option<f64>>) -> ArrayRef {
 pub struct PathSegments {
     pub names: Vec<String>,
     pub expect_contact: Vec<bool>,
+    /// `fn_max_limit` per segment, N.
+    pub fn_max_limit: Vec<Option<f64>>,
 }
 
 impl PathSegments {
@@ -215,16 +225,22 @@ impl PathSegments {
         PathSegments {
             names: study.segments.iter().map(|s| s.name.clone()).collect(),
             expect_contact: study.segments.iter().map(|s| s.expect_contact).collect(),
+            fn_max_limit: study.segments.iter().map(|s| s.fn_max_limit).collect(),
         }
     }
 
     /// Reads them back from a `segments.parquet` batch.
     pub fn from_batch(batch: &RecordBatch) -> Result<Self, String> {
+        use arrow_array::Array;
         let names = column::<StringArray>(batch, "segment_name")?;
         let expect = column::<BooleanArray>(batch, "expect_contact")?;
+        let limit = column::<Float64Array>(batch, "fn_max_limit")?;
         Ok(PathSegments {
             names: (0..batch.num_rows()).map(|r| names.value(r).to_string()).collect(),
             expect_contact: (0..batch.num_rows()).map(|r| expect.value(r)).collect(),
+            fn_max_limit: (0..batch.num_rows())
+                .map(|r| (!limit.is_null(r)).then(|| limit.value(r)))
+                .collect(),
         })
     }
 }
@@ -257,6 +273,10 @@ pub fn segments_batch(path: &PathSegments, stats: &[SegmentStats]) -> Result<Rec
         col(|s| s.impulse_sd),
         col(|s| s.removal_mean),
         col(|s| s.removal_sd),
+        col(|s| s.fn_max_limit),
+        col(|s| s.p_over),
+        col(|s| s.p_over_lo),
+        col(|s| s.p_over_hi),
     ];
     RecordBatch::try_new(segments_schema(), columns)
 }

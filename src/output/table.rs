@@ -15,13 +15,13 @@ pub fn summary_table(path: &PathSegments, stats: &[SegmentStats]) -> String {
     let mut out = String::new();
     let _ = writeln!(
         out,
-        "{:>3}  {:<name_width$}  {:>7}  {:>8}  {:>19}  {:>11}  {:>11}  {:>6}",
-        "#", "segment", "contact", "p_loss", "95 % interval", "fn_min_p01", "fn_max_p99", "failed"
+        "{:>3}  {:<name_width$}  {:>7}  {:>8}  {:>19}  {:>11}  {:>11}  {:>8}  {:>6}",
+        "#", "segment", "contact", "p_loss", "95 % interval", "fn_min_p01", "fn_max_p99", "p_over", "failed"
     );
     let _ = writeln!(
         out,
-        "{:>3}  {:<name_width$}  {:>7}  {:>8}  {:>19}  {:>11}  {:>11}  {:>6}",
-        "", "", "", "", "", "N", "N", ""
+        "{:>3}  {:<name_width$}  {:>7}  {:>8}  {:>19}  {:>11}  {:>11}  {:>8}  {:>6}",
+        "", "", "", "", "", "N", "N", "limit", ""
     );
     for (j, ((name, expect), s)) in path.names.iter().zip(&path.expect_contact).zip(stats).enumerate() {
         let interval = match (s.p_loss_lo, s.p_loss_hi) {
@@ -30,7 +30,7 @@ pub fn summary_table(path: &PathSegments, stats: &[SegmentStats]) -> String {
         };
         let _ = writeln!(
             out,
-            "{:>3}  {:<name_width$}  {:>7}  {:>8}  {:>19}  {:>11}  {:>11}  {:>6}",
+            "{:>3}  {:<name_width$}  {:>7}  {:>8}  {:>19}  {:>11}  {:>11}  {:>8}  {:>6}",
             j,
             name,
             if *expect { "yes" } else { "air" },
@@ -38,6 +38,7 @@ pub fn summary_table(path: &PathSegments, stats: &[SegmentStats]) -> String {
             interval,
             cell(s.fn_min_p01, 2),
             cell(s.fn_max_p99, 2),
+            cell(s.p_over, 4),
             s.n_failed
         );
     }

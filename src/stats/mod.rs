@@ -85,6 +85,12 @@ pub struct SegmentStats {
     pub impulse_sd: Option<f64>,
     pub removal_mean: Option<f64>,
     pub removal_sd: Option<f64>,
+    /// The segment's `fn_max_limit`, N, and the share of variants whose
+    /// `fn_max` exceeds it, with its Wilson interval (`None` without a limit).
+    pub fn_max_limit: Option<f64>,
+    pub p_over: Option<f64>,
+    pub p_over_lo: Option<f64>,
+    pub p_over_hi: Option<f64>,
 }
 
 /// Running mean and sum of squared deviations (Welford), so that means and
@@ -160,9 +166,12 @@ impl SegmentColumns {
         }
     }
 
-    /// The statistics of MODEL.md §10 (consumes the columns: sorting in place).
-    pub fn statistics(self) -> SegmentStats {
+    /// The statistics of MODEL.md §10 (consumes the columns: sorting in
+    /// place), and the share above `fn_max_limit` (N) where one is set.
+    pub fn statistics(self, fn_max_limit: Option<f64>) -> SegmentStats {
         let n_ok = self.n_variants - self.n_failed;
+        let over = fn_max_limit.map(|limit| self.fn_max.iter().filter(|&&f| f > limit).count() as u64);
+        let over_interval = over.and_then(|k| wilson_interval(k, n_ok, Z95));
         let interval = wilson_interval(self.lost, n_ok, Z95);
         let fn_min = sorted(self.fn_min);
         let fn_max = sorted(self.fn_max);
@@ -196,19 +205,24 @@ impl SegmentColumns {
             impulse_sd,
             removal_mean,
             removal_sd,
+            fn_max_limit,
+            p_over: over.filter(|_| n_ok > 0).map(|k| k as f64 / n_ok as f64),
+            p_over_lo: over_interval.map(|i| i.0),
+            p_over_hi: over_interval.map(|i| i.1),
         }
     }
 }
 
-/// Per-segment statistics of `n_segments` segments over all outcomes.
-pub fn segment_statistics(outcomes: &[VariantOutcome], n_segments: usize) -> Vec<SegmentStats> {
-    (0..n_segments)
+/// Per-segment statistics over all outcomes; `limits` holds each segment's
+/// `fn_max_limit` (N), one per segment.
+pub fn segment_statistics(outcomes: &[VariantOutcome], limits: &[Option<f64>]) -> Vec<SegmentStats> {
+    (0..limits.len())
         .map(|j| {
             let mut columns = SegmentColumns::new();
             for o in outcomes {
                 columns.push(if o.failure.is_some() { None } else { o.segments.get(j) });
             }
-            columns.statistics()
+            columns.statistics(limits[j])
         })
         .collect()
 }

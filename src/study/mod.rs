@@ -160,6 +160,8 @@ pub struct SegmentSpec {
     /// f, Hz.
     pub wheel_speed: Param,
     pub expect_contact: bool,
+    /// Largest acceptable normal force, N (`p_over` is the share above it).
+    pub fn_max_limit: Option<f64>,
     pub robot: RobotSpec,
 }
 

@@ -129,6 +129,7 @@ pub struct RawPath {
     pub theta1: Option<RawParam>,
     pub theta2: Option<RawParam>,
     pub wheel_speed: Option<RawParam>,
+    pub fn_max_limit: Option<f64>,
     #[serde(default)]
     pub segment: Vec<RawSegment>,
 }
@@ -145,6 +146,7 @@ pub struct RawSegment {
     pub theta2: Option<RawParam>,
     pub wheel_speed: Option<RawParam>,
     pub expect_contact: Option<bool>,
+    pub fn_max_limit: Option<f64>,
     pub m1: Option<RawParam>,
     pub m2: Option<RawParam>,
     pub k1: Option<RawParam>,

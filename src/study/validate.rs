@@ -680,6 +680,17 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
             theta2,
             wheel_speed,
             expect_contact: s.expect_contact.unwrap_or(true),
+            fn_max_limit: match s.fn_max_limit.or(raw.path.fn_max_limit) {
+                Some(limit) if !(limit > 0.0 && limit.is_finite()) => {
+                    let key = if s.fn_max_limit.is_some() {
+                        key("fn_max_limit")
+                    } else {
+                        "path.fn_max_limit".to_string()
+                    };
+                    return Err(b.invalid(&key, format_number(limit), "must be > 0 N".into()));
+                }
+                limit => limit,
+            },
             robot: seg_robot,
         });
     }

@@ -15,7 +15,7 @@ SEGMENT_COLUMNS = [
     "segment", "segment_name", "expect_contact", "n_variants", "n_failed", "p_loss", "p_loss_lo",
     "p_loss_hi", "loss_time_mean", "longest_loss_p95", "fn_min", "fn_max", "fn_min_p01", "fn_min_p05",
     "fn_min_p50", "fn_max_p50", "fn_max_p95", "fn_max_p99", "fn_mean_mean", "fn_mean_sd", "impulse_mean",
-    "impulse_sd", "removal_mean", "removal_sd",
+    "impulse_sd", "removal_mean", "removal_sd", "fn_max_limit", "p_over", "p_over_lo", "p_over_hi",
 ]
 VARIANT_COLUMNS = [
     "variant", "segment", "failed", "lost", "loss_time", "longest_loss", "first_loss", "fn_min", "fn_max",
@@ -98,6 +98,16 @@ def main():
             checks += 1
         if r[13] != r[14]:
             fail(f"segment {seg}: n_failed {r[13]} vs {r[14]}")
+    # p_over is the share of fn_max above the segment's limit.
+    over = con.execute("""
+        SELECT s.segment, s.p_over, avg(CASE WHEN v.fn_max > s.fn_max_limit THEN 1.0 ELSE 0.0 END)
+        FROM seg s JOIN var v USING (segment)
+        WHERE s.fn_max_limit IS NOT NULL AND NOT v.failed GROUP BY s.segment, s.p_over
+    """).fetchall()
+    for seg, p_over, share in over:
+        if not close(p_over, share):
+            fail(f"segment {seg}: p_over {p_over} but {share} of fn_max exceed the limit")
+        checks += 1
     # Inputs join to outcomes on the variant index.
     joined = con.execute("SELECT count(*) FROM var JOIN smp USING (variant)").fetchone()[0]
     if joined != variants.num_rows:
