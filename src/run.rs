@@ -118,43 +118,6 @@ pub fn simulate(
     })
 }
 
-/// Writes the three result files into `dir` (created if needed).
-pub fn write_results(study: &Study, results: &RunResults, dir: &Path) -> Result<RunMetadata, RunError> {
-    std::fs::create_dir_all(dir).map_err(|source| RunError::CreateDir {
-        path: dir.to_path_buf(),
-        source,
-    })?;
-    let meta = RunMetadata::new(
-        study,
-        results.seed,
-        results.outcomes.len() as u64,
-        &results.info.backend,
-        &results.info.device,
-        results.seconds,
-    );
-    let n_segments = study.segments.len();
-    // segments.parquet last: its presence marks a complete set.
-    parquet::write_atomic(
-        dir,
-        parquet::SAMPLES_FILE,
-        &parquet::samples_batch(study, &results.samples)?,
-        &meta,
-    )?;
-    parquet::write_atomic(
-        dir,
-        parquet::VARIANTS_FILE,
-        &parquet::variants_batch(&results.outcomes, n_segments)?,
-        &meta,
-    )?;
-    parquet::write_atomic(
-        dir,
-        parquet::SEGMENTS_FILE,
-        &parquet::segments_batch(&parquet::PathSegments::of(study), &results.stats)?,
-        &meta,
-    )?;
-    Ok(meta)
-}
-
 // ---- Durable, batched runs (the `grindmc run` path) ----
 
 /// How a batched run reports progress on stderr.
@@ -378,19 +341,27 @@ impl RunningCounts {
     }
 }
 
-fn read_rows(path: &Path) -> Result<(RunMetadata, Vec<parquet::VariantRow>), OutputError> {
+/// Streams the rows of a `variants.parquet` (one record batch at a time) to
+/// `visit`; returns the file's metadata.
+fn for_each_row(path: &Path, mut visit: impl FnMut(&parquet::VariantRow)) -> Result<RunMetadata, OutputError> {
     let (meta, _, reader) = parquet::open_reader(path)?;
-    let mut rows = Vec::new();
     for batch in reader {
         let batch = batch.map_err(|source| OutputError::Arrow {
             path: path.to_path_buf(),
             source,
         })?;
-        rows.extend(parquet::variant_rows(&batch).map_err(|e| OutputError::Invalid {
+        let rows = parquet::variant_rows(&batch).map_err(|e| OutputError::Invalid {
             path: path.to_path_buf(),
             message: e,
-        })?);
+        })?;
+        rows.iter().for_each(&mut visit);
     }
+    Ok(meta)
+}
+
+fn read_rows(path: &Path) -> Result<(RunMetadata, Vec<parquet::VariantRow>), OutputError> {
+    let mut rows = Vec::new();
+    let meta = for_each_row(path, |r| rows.push(r.clone()))?;
     Ok((meta, rows))
 }
 
@@ -624,10 +595,11 @@ pub fn assemble(
     for j in 0..n_seg {
         let mut columns = crate::stats::SegmentColumns::new();
         for path in variant_files {
-            let (_, rows) = read_rows(path)?;
-            for row in rows.iter().filter(|r| r.segment as usize == j) {
-                columns.push(row.metrics.as_ref());
-            }
+            for_each_row(path, |row| {
+                if row.segment as usize == j {
+                    columns.push(row.metrics.as_ref());
+                }
+            })?;
         }
         stats.push(columns.statistics(path.fn_max_limit[j]));
     }
@@ -879,70 +851,6 @@ pub fn merge(out: &Path, dirs: &[PathBuf], force: bool) -> Result<MergeReport, D
     })
 }
 
-/// Calls `visit(variant, segment, failed, lost, loss_time, fn_min)` for every
-/// row of a `variants.parquet`, streaming.
-fn scan_variants(path: &Path, mut visit: impl FnMut(u64, u32, bool, bool, f64, f64)) -> Result<(), DurableError> {
-    use arrow_array::{Array, BooleanArray, Float64Array, UInt32Array, UInt64Array};
-    let (_, _, reader) = parquet::open_reader(path)?;
-    let invalid = |message: String| OutputError::Invalid {
-        path: path.to_path_buf(),
-        message,
-    };
-    for batch in reader {
-        let batch = batch.map_err(|source| OutputError::Arrow {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let get = |name: &str| {
-            batch
-                .column_by_name(name)
-                .ok_or_else(|| invalid(format!("column `{name}` is missing")))
-        };
-        let variant = get("variant")?
-            .as_any()
-            .downcast_ref::<UInt64Array>()
-            .ok_or_else(|| invalid("variant".into()))?
-            .clone();
-        let segment = get("segment")?
-            .as_any()
-            .downcast_ref::<UInt32Array>()
-            .ok_or_else(|| invalid("segment".into()))?
-            .clone();
-        let failed = get("failed")?
-            .as_any()
-            .downcast_ref::<BooleanArray>()
-            .ok_or_else(|| invalid("failed".into()))?
-            .clone();
-        let lost = get("lost")?
-            .as_any()
-            .downcast_ref::<BooleanArray>()
-            .ok_or_else(|| invalid("lost".into()))?
-            .clone();
-        let loss_time = get("loss_time")?
-            .as_any()
-            .downcast_ref::<Float64Array>()
-            .ok_or_else(|| invalid("loss_time".into()))?
-            .clone();
-        let fn_min = get("fn_min")?
-            .as_any()
-            .downcast_ref::<Float64Array>()
-            .ok_or_else(|| invalid("fn_min".into()))?
-            .clone();
-        for r in 0..batch.num_rows() {
-            let ok = !failed.value(r);
-            visit(
-                variant.value(r),
-                segment.value(r),
-                !ok,
-                ok && lost.value(r),
-                if ok { loss_time.value(r) } else { f64::NAN },
-                if ok { fn_min.value(r) } else { f64::NAN },
-            );
-        }
-    }
-    Ok(())
-}
-
 /// Spearman sensitivity of every sampled input, per segment, from the final
 /// files in `out`; writes `out/sensitivity.parquet`.
 pub fn analyse_sensitivity(
@@ -980,11 +888,11 @@ pub fn analyse_sensitivity(
     let mut failed = vec![false; variant_order.len()];
     let mut row = 0usize;
     let mut misaligned = false;
-    scan_variants(&variants_path, |variant, segment, is_failed, _, _, _| {
-        if segment == 0 {
-            misaligned |= variant_order.get(row) != Some(&variant);
+    for_each_row(&variants_path, |r| {
+        if r.segment == 0 {
+            misaligned |= variant_order.get(row) != Some(&r.variant);
             if let Some(f) = failed.get_mut(row) {
-                *f = is_failed;
+                *f = r.metrics.is_none();
             }
             row += 1;
         }
@@ -1011,11 +919,11 @@ pub fn analyse_sensitivity(
     let mut all = Vec::new();
     for j in 0..path.names.len() {
         let (mut lost, mut loss_time, mut fn_min) = (Vec::new(), Vec::new(), Vec::new());
-        scan_variants(&variants_path, |_, segment, is_failed, l, t, f| {
-            if segment as usize == j && !is_failed {
-                lost.push(l as u8 as f64);
-                loss_time.push(t);
-                fn_min.push(f);
+        for_each_row(&variants_path, |r| {
+            if let (true, Some(m)) = (r.segment as usize == j, &r.metrics) {
+                lost.push(m.lost as u8 as f64);
+                loss_time.push(m.loss_time);
+                fn_min.push(m.fn_min);
             }
         })?;
         all.extend(segment_sensitivity(

@@ -1,8 +1,10 @@
 //! Parquet write → read round trip: schemas, units, metadata and values.
 
 use arrow_array::{Array, BooleanArray, Float64Array, StringArray, UInt32Array, UInt64Array};
+use grindmc::engine::cpu::CpuEngine;
 use grindmc::output::parquet::{read_table, SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
-use grindmc::run::write_results;
+use grindmc::run::{run_durable, ProgressMode, RunOptions};
+use grindmc::sampling::Design;
 
 use crate::common::{load, run_cpu};
 
@@ -21,7 +23,18 @@ fn results_round_trip_through_parquet() {
     let results = run_cpu(&study, 12, None);
     let dir = tempfile::tempdir().expect("temp dir");
     let out = dir.path().join("out");
-    write_results(&study, &results, &out).expect("write");
+    // The files `grindmc run` writes, compared with the in-memory run of the same seed.
+    let opts = RunOptions {
+        seed: study.seed,
+        variants: 12,
+        shard: (0, 1),
+        batch_size: 5,
+        target_ci: None,
+        design: Design::Mc,
+        force: false,
+        progress: ProgressMode::Hidden,
+    };
+    run_durable(&study, &CpuEngine::default(), &out, &opts).expect("write");
     let n_seg = study.segments.len();
 
     let segments = read_table(&out.join(SEGMENTS_FILE)).expect("read segments");

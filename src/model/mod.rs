@@ -366,12 +366,10 @@ pub fn linearise(machine: &Machine, robot: &Robot, geo: &Geometry, delta0: f64) 
     } else {
         machine.kt
     };
-    let m = mass_matrix(robot, machine.ms);
     let m_inv = Matrix3::from_diagonal(&Vector3::new(1.0 / robot.m1, 1.0 / robot.m2, 1.0 / machine.ms));
     let hg = outer(&geo.h, &geo.g);
     let stiff = stiffness_matrix(robot, machine.ks) + geo.s * tangent * hg;
     let damp = damping_matrix(robot, machine.ds) + geo.s * machine.dt * hg;
-    debug_assert!((m * m_inv - Matrix3::identity()).norm() < 1e-12);
     let mut natural_omega = [0.0; 3];
     for (slot, lambda) in natural_omega
         .iter_mut()

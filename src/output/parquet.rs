@@ -87,7 +87,7 @@ impl RunMetadata {
     }
 }
 
-fn field(name: &str, data_type: DataType, nullable: bool, unit: &str, doc: &str) -> Field {
+pub(crate) fn field(name: &str, data_type: DataType, nullable: bool, unit: &str, doc: &str) -> Field {
     let mut meta = HashMap::from([("description".to_string(), doc.to_string())]);
     if !unit.is_empty() {
         meta.insert("unit".to_string(), unit.to_string());

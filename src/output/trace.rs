@@ -7,33 +7,22 @@ use std::path::Path;
 use std::sync::Arc;
 
 use arrow_array::{ArrayRef, Float64Array, RecordBatch, UInt32Array};
-use arrow_schema::{ArrowError, DataType, Field, Schema, SchemaRef};
+use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
-use super::parquet::{write_atomic, OutputError, RunMetadata};
+use super::parquet::{field, write_atomic, OutputError, RunMetadata};
 use crate::engine::cpu::StepEnd;
-
-fn field(name: &str, data_type: DataType, unit: &str) -> Field {
-    let mut f = Field::new(name, data_type, false);
-    if !unit.is_empty() {
-        f = f.with_metadata(std::collections::HashMap::from([(
-            "unit".to_string(),
-            unit.to_string(),
-        )]));
-    }
-    f
-}
 
 /// Schema of a trace: t, segment, x1, x2, xs, p, Fn, Ft.
 pub fn trace_schema() -> SchemaRef {
     Arc::new(Schema::new(vec![
-        field("t", DataType::Float64, "s"),
-        field("segment", DataType::UInt32, ""),
-        field("x1", DataType::Float64, "m"),
-        field("x2", DataType::Float64, "m"),
-        field("xs", DataType::Float64, "m"),
-        field("p", DataType::Float64, "m"),
-        field("fn", DataType::Float64, "N"),
-        field("ft", DataType::Float64, "N"),
+        field("t", DataType::Float64, false, "s", "path time"),
+        field("segment", DataType::UInt32, false, "", "segment index"),
+        field("x1", DataType::Float64, false, "m", "robot DOF 1"),
+        field("x2", DataType::Float64, false, "m", "robot DOF 2"),
+        field("xs", DataType::Float64, false, "m", "wheel suspension"),
+        field("p", DataType::Float64, false, "m", "penetration"),
+        field("fn", DataType::Float64, false, "N", "normal force"),
+        field("ft", DataType::Float64, false, "N", "tangential force mu*Fn"),
     ]))
 }
 

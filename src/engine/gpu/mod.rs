@@ -172,11 +172,9 @@ impl GpuEngine {
     /// Opens the best adapter allowed by `choice` and compiles the kernel.
     pub fn new(choice: AdapterChoice) -> Result<GpuEngine, EngineError> {
         let instance = instance();
-        let list = adapters(&instance);
-        let Some(adapter) = list
-            .into_iter()
-            .find(|a| choice == AdapterChoice::Any || AdapterSummary::from_info(&a.get_info()).is_hardware())
-        else {
+        let mut list = adapters(&instance);
+        let summaries: Vec<AdapterSummary> = list.iter().map(|a| AdapterSummary::from_info(&a.get_info())).collect();
+        let Some(adapter) = pick_adapter(&summaries, choice).map(|k| list.swap_remove(k)) else {
             return Err(EngineError::NoAdapter(match choice {
                 AdapterChoice::HardwareOnly => "no hardware GPU adapter found".into(),
                 AdapterChoice::Any => "no GPU adapter found (install a Vulkan driver, e.g. mesa-vulkan-drivers)".into(),
