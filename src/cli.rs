@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
-use crate::engine::cpu::CpuEngine;
+use crate::engine::cpu::{CpuEngine, CpuKernel};
 use crate::engine::gpu::{list_adapters, pick_adapter, AdapterChoice, GpuEngine};
 use crate::engine::{Engine, EngineError, FallbackEngine};
 use crate::model;
@@ -90,6 +90,10 @@ pub enum Command {
         /// Worker threads of the CPU engine (default: one per core). Results do not depend on it.
         #[arg(long)]
         threads: Option<usize>,
+        /// CPU engine kernel: auto (the widest this CPU runs), scalar, portable (4 lanes),
+        /// avx2 (8 lanes), avx512 (16 lanes). Results do not depend on it.
+        #[arg(long, default_value = "auto")]
+        cpu_kernel: CpuKernel,
         /// Engine that integrates the variants.
         #[arg(long, value_enum, default_value = "auto")]
         backend: Backend,
@@ -164,6 +168,9 @@ pub enum Command {
         /// Worker threads (default: one per core).
         #[arg(long)]
         threads: Option<usize>,
+        /// CPU kernel to compare with the scalar one (default: the widest this CPU runs).
+        #[arg(long, default_value = "auto")]
+        cpu_kernel: CpuKernel,
         /// Engine to measure; `all` measures the CPU engine and, where an adapter exists, the GPU engine in one run.
         #[arg(long, value_enum, default_value = "all")]
         backend: BenchBackend,
@@ -267,8 +274,8 @@ fn engine_error(e: RunError) -> CliError {
 }
 
 /// The engine for `--backend`.
-fn make_engine(backend: Backend, threads: Option<usize>) -> Result<Box<dyn Engine>, CliError> {
-    let cpu = CpuEngine { threads };
+fn make_engine(backend: Backend, threads: Option<usize>, kernel: CpuKernel) -> Result<Box<dyn Engine>, CliError> {
+    let cpu = cpu_engine(threads, kernel)?;
     match backend {
         Backend::Cpu => Ok(Box::new(cpu)),
         Backend::Gpu => match GpuEngine::new(AdapterChoice::Any) {
@@ -303,6 +310,23 @@ fn load(path: &std::path::Path) -> Result<Study, CliError> {
     Ok(study)
 }
 
+/// The CPU engine, refusing a kernel this CPU cannot run.
+fn cpu_engine(threads: Option<usize>, kernel: CpuKernel) -> Result<CpuEngine, CliError> {
+    if !kernel.available() {
+        return Err(CliError::Usage(format!(
+            "--cpu-kernel {}: this CPU cannot run it (available: {})",
+            kernel.name(),
+            CpuKernel::ALL
+                .iter()
+                .filter(|k| k.available())
+                .map(|k| k.name())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
+    }
+    Ok(CpuEngine { threads, kernel })
+}
+
 fn threads_arg(threads: Option<usize>) -> Result<Option<usize>, CliError> {
     match threads {
         Some(0) => Err(CliError::Usage("--threads 0: must be at least 1".into())),
@@ -318,6 +342,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
             seed,
             out,
             threads,
+            cpu_kernel,
             backend,
             shard,
             batch_size,
@@ -359,7 +384,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                     "--target-ci cannot be combined with Latin hypercube sampling: a stopped LHS is no LHS (use sobol or mc)".into(),
                 ));
             }
-            let engine = make_engine(backend, threads_arg(threads)?)?;
+            let engine = make_engine(backend, threads_arg(threads)?, cpu_kernel)?;
             let batch_size = batch_size.unwrap_or(if engine.info().backend == "cpu" {
                 16_384
             } else {
@@ -551,6 +576,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
             study,
             variants,
             threads,
+            cpu_kernel,
             backend,
         } => {
             let study = load(&study)?;
@@ -570,8 +596,18 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                 }
             }
             if backend != BenchBackend::Gpu {
-                engines.push(Box::new(CpuEngine { threads }));
+                // The scalar kernel as the baseline, then the lane kernel, in one run.
+                engines.push(Box::new(cpu_engine(threads, CpuKernel::Scalar)?));
+                if cpu_kernel.resolve() != CpuKernel::Scalar {
+                    engines.push(Box::new(cpu_engine(threads, cpu_kernel)?));
+                }
             }
+            let ops = crate::engine::cpu::ops_per_step(&study);
+            let flops = ops.flops();
+            println!(
+                "FLOP per step    {flops} ({} additions, {} multiplications; {} compares, {} selects, {} pow), counted by running one step",
+                ops.add, ops.mul, ops.compare, ops.select, ops.pow
+            );
             let mut rates = Vec::new();
             for engine in &engines {
                 let started = Instant::now();
@@ -581,11 +617,19 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                 println!("engine           {}", results.info.device);
                 println!("  integration    {:.3} s", results.seconds);
                 println!("  throughput     {rate:.4e} variant-steps/s");
+                if results.info.backend == "cpu" {
+                    println!(
+                        "  arithmetic     {:.2} GFLOP/s ({flops} FLOP per step)",
+                        rate * flops as f64 * 1e-9
+                    );
+                }
                 println!("  wall time      {total:.3} s (sampling and statistics included)");
-                rates.push((results.info.backend.clone(), rate));
+                rates.push((results.info.device.clone(), rate));
             }
-            if let [(a, ra), (b, rb)] = rates.as_slice() {
-                println!("ratio            {a}/{b} = {:.2}", ra / rb);
+            if let Some((base, rb)) = rates.iter().find(|(d, _)| d.contains("scalar kernel")) {
+                for (d, r) in rates.iter().filter(|(d, _)| d != base) {
+                    println!("ratio            {:.2} x the scalar kernel: {d}", r / rb);
+                }
             }
             Ok(())
         }

@@ -26,5 +26,15 @@ pub fn load_edited(relative: &str, from: &str, to: &str) -> Study {
 }
 
 pub fn run_cpu(study: &Study, variants: u64, threads: Option<usize>) -> RunResults {
-    simulate(study, &CpuEngine { threads }, study.seed, variants, false).expect("CPU run")
+    simulate(
+        study,
+        &CpuEngine {
+            threads,
+            ..Default::default()
+        },
+        study.seed,
+        variants,
+        false,
+    )
+    .expect("CPU run")
 }

@@ -1,25 +1,160 @@
-//! The CPU engine: f64 RK4 per variant (MODEL.md §7–9), rayon over variants.
+//! The CPU engine: f64 RK4 (MODEL.md §7–9) over packs of variants in
+//! vector lanes, rayon over packs.
+//!
+//! The physics is `crate::model`'s, written once over [`Real`]: a pack of
+//! `N` variants goes through the same RK4 steps together (structure of
+//! arrays, the contact switch as a lane select), with the phases advanced by
+//! exact rotations ([`PhaseClock`]). The scalar kernel is the same code on
+//! one `f64`, so every kernel gives bit-identical results. Which vector
+//! width the code is compiled for is chosen at run time from the CPU's
+//! features ([`CpuKernel`]), not assumed from the build machine.
 
 use rayon::prelude::*;
 
 use super::{BackendInfo, Engine, EngineError, Failure, SegmentMetrics, VariantOutcome};
-use crate::model::{self, Excitation, Machine, Segment, VariantModel, Vec3};
+use crate::model::{self, Coefficients, Excitation, Machine, Pack, PhaseClock, Real, Segment, VariantModel, Vec3};
 use crate::sampling::Sample;
 use crate::study::Study;
 
-/// The f64 reference engine.
+/// How the CPU engine's inner loop is compiled: one variant at a time, or
+/// packs of variants in vector lanes for an instruction set.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum CpuKernel {
+    /// The widest kernel this CPU supports.
+    #[default]
+    Auto,
+    /// One variant at a time (the same code on one f64).
+    Scalar,
+    /// 4 lanes, compiled for the build's baseline instruction set.
+    Portable,
+    /// 8 lanes (two 4-wide vectors per operation, for instruction-level
+    /// parallelism), compiled for AVX2 (x86-64-v3).
+    Avx2,
+    /// 16 lanes (two 8-wide vectors per operation), compiled for AVX-512F
+    /// (x86-64-v4).
+    Avx512,
+}
+
+impl CpuKernel {
+    /// Every kernel, in order of preference for `Auto` (widest first).
+    pub const ALL: [CpuKernel; 4] = [
+        CpuKernel::Avx512,
+        CpuKernel::Avx2,
+        CpuKernel::Portable,
+        CpuKernel::Scalar,
+    ];
+
+    /// The name used on the command line and in metadata.
+    pub fn name(self) -> &'static str {
+        match self {
+            CpuKernel::Auto => "auto",
+            CpuKernel::Scalar => "scalar",
+            CpuKernel::Portable => "portable",
+            CpuKernel::Avx2 => "avx2",
+            CpuKernel::Avx512 => "avx512",
+        }
+    }
+
+    /// Variants integrated together.
+    pub fn lanes(self) -> usize {
+        match self.resolve() {
+            CpuKernel::Scalar => 1,
+            CpuKernel::Avx512 => 16,
+            CpuKernel::Avx2 => 8,
+            _ => 4,
+        }
+    }
+
+    /// Whether this CPU can run the kernel.
+    pub fn available(self) -> bool {
+        match self {
+            CpuKernel::Auto | CpuKernel::Scalar | CpuKernel::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            CpuKernel::Avx2 => is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"),
+            #[cfg(target_arch = "x86_64")]
+            CpuKernel::Avx512 => is_x86_feature_detected!("avx512f"),
+            #[cfg(not(target_arch = "x86_64"))]
+            CpuKernel::Avx2 | CpuKernel::Avx512 => false,
+        }
+    }
+
+    /// `Auto` as the widest available kernel; others unchanged.
+    pub fn resolve(self) -> CpuKernel {
+        match self {
+            CpuKernel::Auto => *Self::ALL.iter().find(|k| k.available()).unwrap_or(&CpuKernel::Portable),
+            k => k,
+        }
+    }
+
+    /// Integrates one pack of samples (at most [`CpuKernel::lanes`]).
+    fn integrate_pack(self, study: &Study, samples: &[Sample]) -> Vec<VariantOutcome> {
+        match self.resolve() {
+            CpuKernel::Scalar => integrate_samples::<f64>(study, samples),
+            #[cfg(target_arch = "x86_64")]
+            CpuKernel::Avx512 if self.resolve().available() => {
+                // SAFETY: the CPU has AVX-512F (checked just above).
+                unsafe { x86::integrate_avx512(study, samples) }
+            }
+            #[cfg(target_arch = "x86_64")]
+            CpuKernel::Avx2 if self.resolve().available() => {
+                // SAFETY: the CPU has AVX2 and FMA (checked just above).
+                unsafe { x86::integrate_avx2(study, samples) }
+            }
+            _ => integrate_samples::<Pack<4>>(study, samples),
+        }
+    }
+}
+
+impl std::str::FromStr for CpuKernel {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        [CpuKernel::Auto]
+            .iter()
+            .chain(Self::ALL.iter())
+            .find(|k| k.name() == s)
+            .copied()
+            .ok_or_else(|| format!("unknown CPU kernel {s:?}: expected auto, scalar, portable, avx2 or avx512"))
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::*;
+
+    #[target_feature(enable = "avx512f")]
+    pub unsafe fn integrate_avx512(study: &Study, samples: &[Sample]) -> Vec<VariantOutcome> {
+        integrate_samples::<Pack<16>>(study, samples)
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn integrate_avx2(study: &Study, samples: &[Sample]) -> Vec<VariantOutcome> {
+        integrate_samples::<Pack<8>>(study, samples)
+    }
+}
+
+/// The f64 CPU engine.
 #[derive(Clone, Debug, Default)]
 pub struct CpuEngine {
     /// Worker threads; `None` uses rayon's default (one per core).
     pub threads: Option<usize>,
+    /// Inner-loop kernel; results do not depend on it.
+    pub kernel: CpuKernel,
 }
 
 impl Engine for CpuEngine {
     fn info(&self) -> BackendInfo {
         let threads = self.threads.unwrap_or_else(rayon::current_num_threads);
+        let kernel = self.kernel.resolve();
         BackendInfo {
             backend: "cpu".into(),
-            device: format!("CPU, f64, {threads} thread{}", if threads == 1 { "" } else { "s" }),
+            device: format!(
+                "CPU, f64, {} kernel ({} lane{}), {threads} thread{}",
+                kernel.name(),
+                kernel.lanes(),
+                if kernel.lanes() == 1 { "" } else { "s" },
+                if threads == 1 { "" } else { "s" }
+            ),
         }
     }
 
@@ -29,18 +164,25 @@ impl Engine for CpuEngine {
         samples: &[Sample],
         progress: &(dyn Fn(u64) + Sync),
     ) -> Result<Vec<VariantOutcome>, EngineError> {
-        let work = || -> Vec<Option<VariantOutcome>> {
+        let kernel = self.kernel.resolve();
+        if !kernel.available() {
+            return Err(EngineError::Unsupported(format!(
+                "this CPU cannot run the {} kernel",
+                kernel.name()
+            )));
+        }
+        let work = || -> Vec<Option<Vec<VariantOutcome>>> {
             samples
-                .par_iter()
+                .par_chunks(kernel.lanes())
                 .with_min_len(1)
-                .map(|sample| {
+                .map(|pack| {
                     // After an interrupt the rest of the batch is skipped, not integrated.
                     if crate::interrupt::requested() {
                         return None;
                     }
-                    let outcome = integrate_variant(study, sample.index, &study.variant_model(&sample.values));
-                    progress(1);
-                    Some(outcome)
+                    let outcomes = kernel.integrate_pack(study, pack);
+                    progress(pack.len() as u64);
+                    Some(outcomes)
                 })
                 .collect()
         };
@@ -52,71 +194,77 @@ impl Engine for CpuEngine {
                 .map_err(|e| EngineError::ThreadPool(e.to_string()))?
                 .install(work),
         };
-        outcomes
-            .into_iter()
-            .collect::<Option<Vec<_>>>()
-            .ok_or(EngineError::Interrupted)
+        let mut all = Vec::with_capacity(samples.len());
+        for pack in outcomes {
+            all.extend(pack.ok_or(EngineError::Interrupted)?);
+        }
+        Ok(all)
     }
 }
 
-/// Running reduction of Fn over one segment's step ends, MODEL.md §9.
-struct Accumulator {
-    steps: u64,
-    zero_steps: u64,
-    run: u64,
-    longest_run: u64,
-    first_zero: Option<u64>,
-    min: f64,
-    max: f64,
-    sum: f64,
-    sum_sq: f64,
+/// Running reduction of Fn over one segment's step ends, MODEL.md §9, lane
+/// by lane. Counts are kept as f64 (exact below 2⁵³ steps).
+struct Accumulator<L> {
+    steps: f64,
+    zero_steps: L,
+    run: L,
+    longest_run: L,
+    /// Step number of the first Fn = 0, or −1.
+    first_zero: L,
+    min: L,
+    max: L,
+    sum: L,
+    sum_sq: L,
 }
 
-impl Accumulator {
+impl<L: Real> Accumulator<L> {
     fn new() -> Self {
         Accumulator {
-            steps: 0,
-            zero_steps: 0,
-            run: 0,
-            longest_run: 0,
-            first_zero: None,
-            min: f64::INFINITY,
-            max: f64::NEG_INFINITY,
-            sum: 0.0,
-            sum_sq: 0.0,
+            steps: 0.0,
+            zero_steps: L::splat(0.0),
+            run: L::splat(0.0),
+            longest_run: L::splat(0.0),
+            first_zero: L::splat(-1.0),
+            min: L::splat(f64::INFINITY),
+            max: L::splat(f64::NEG_INFINITY),
+            sum: L::splat(0.0),
+            sum_sq: L::splat(0.0),
         }
     }
 
-    #[inline]
-    fn record(&mut self, fn_: f64) {
-        if fn_ == 0.0 {
-            self.zero_steps += 1;
-            self.run += 1;
-            self.longest_run = self.longest_run.max(self.run);
-            self.first_zero.get_or_insert(self.steps + 1);
-        } else {
-            self.run = 0;
-        }
-        self.steps += 1;
+    #[inline(always)]
+    fn record(&mut self, fn_: L) {
+        let zero = L::splat(0.0);
+        let one = L::splat(1.0);
+        let lost = fn_.eq(zero);
+        self.zero_steps += L::select(lost, one, zero);
+        self.run = L::select(lost, self.run + one, zero);
+        self.longest_run = self.longest_run.max(self.run);
+        let first = L::and(lost, self.first_zero.lt(zero));
+        self.first_zero = L::select(first, L::splat(self.steps + 1.0), self.first_zero);
+        self.steps += 1.0;
         self.min = self.min.min(fn_);
         self.max = self.max.max(fn_);
         self.sum += fn_;
         self.sum_sq += fn_ * fn_;
     }
 
-    fn finish(&self, machine: &Machine, dt: f64) -> SegmentMetrics {
-        let n = self.steps as f64;
-        let impulse = self.sum * dt;
+    fn finish(&self, lane: usize, machine: &Machine, dt: f64) -> SegmentMetrics {
+        let n = self.steps;
+        let sum = self.sum.lane(lane);
+        let impulse = sum * dt;
+        let max = self.max.lane(lane);
+        let first = self.first_zero.lane(lane);
         SegmentMetrics {
-            lost: self.zero_steps > 0,
-            loss_time: self.zero_steps as f64 * dt,
-            longest_loss: self.longest_run as f64 * dt,
-            first_loss: self.first_zero.map(|k| k as f64 * dt),
-            fn_min: self.min,
-            fn_max: self.max,
-            fn_mean: self.sum / n,
-            fn_rms: (self.sum_sq / n).sqrt(),
-            ft_max: machine.mu * self.max,
+            lost: self.zero_steps.lane(lane) > 0.0,
+            loss_time: self.zero_steps.lane(lane) * dt,
+            longest_loss: self.longest_run.lane(lane) * dt,
+            first_loss: (first >= 0.0).then(|| first * dt),
+            fn_min: self.min.lane(lane),
+            fn_max: max,
+            fn_mean: sum / n,
+            fn_rms: (self.sum_sq.lane(lane) / n).sqrt(),
+            ft_max: machine.mu * max,
             impulse,
             removal: machine.removal_rate.map(|rate| rate * impulse),
         }
@@ -147,7 +295,9 @@ pub fn initial_state(vm: &VariantModel) -> (Vec3, Vec3) {
     (q, [0.0; 3])
 }
 
-/// Integrates `steps` steps of `seg` from its start, calling `on_step` with
+/// The direct reference: integrates `steps` steps of `seg` from its start
+/// with the excitation from `sin`/`cos` of the angles at every stage (no
+/// rotations), calling `on_step` with
 /// the local time, the state and the excitation at each step end; stops at
 /// the first failure.
 #[inline]
@@ -191,50 +341,169 @@ pub struct StepEnd {
     pub fn_: f64,
 }
 
-/// Integrates one variant (static start, warm-up, every segment; MODEL.md
-/// §7–8) and calls `visit` at every recorded step end. The one traversal
-/// behind both the metrics and `grindmc trace`.
+/// Integrates one variant with the scalar kernel (the engine's arithmetic,
+/// bit for bit) and calls `visit` at every recorded step end; stops at the
+/// first failure. Behind `grindmc trace`.
 pub fn walk_variant(study: &Study, vm: &VariantModel, mut visit: impl FnMut(&StepEnd)) -> Option<Failure> {
-    let dt = study.solver.time_step;
-    let bound = study.solver.max_displacement;
-    let machine = &vm.machine;
-    let (mut q, mut v) = initial_state(vm);
-    if let Some(failure) = integrate_segment(machine, &vm.warmup, dt, bound, &mut q, &mut v, |_, _, _, _| {}) {
-        return Some(failure);
-    }
-    for (j, seg) in vm.segments.iter().enumerate() {
-        let failure = integrate_segment(machine, seg, dt, bound, &mut q, &mut v, |tau, q, v, ex| {
-            let (p, p_dot) = model::penetration(machine, seg, tau, ex, q, v);
-            visit(&StepEnd {
-                segment: j,
-                t: seg.t_start + tau,
-                q: *q,
-                v: *v,
-                p,
-                fn_: model::normal_force(machine, p, p_dot),
-            });
-        });
-        if failure.is_some() {
-            return failure;
-        }
-    }
-    None
+    let failures = walk_pack::<f64>(study, &[vm], |s| {
+        visit(&StepEnd {
+            segment: s.segment,
+            t: vm.segments[s.segment].t_start + s.tau,
+            q: *s.q,
+            v: *s.v,
+            p: s.p,
+            fn_: s.fn_,
+        })
+    });
+    failures[0]
 }
 
-/// Integrates one variant and reduces it to per-segment metrics (MODEL.md §9).
-pub fn integrate_variant(study: &Study, index: u64, vm: &VariantModel) -> VariantOutcome {
+/// Floating-point work of one RK4 step of the default kernel on the study's
+/// first segment, counted by running the step on [`model::Counted`] numbers
+/// (phase rotations, the four right-hand sides, the update, the step-end
+/// force and the reduction included; the periodic re-synchronisation left out).
+pub fn ops_per_step(study: &Study) -> model::OpCounts {
+    use model::Counted;
+    let vm = study.variant_model(&study.nominal_sample());
+    let parts = [(&vm.machine, &vm.segments[0])];
+    let c = Coefficients::<Counted>::gather(&parts);
+    let mut clock = PhaseClock::<Counted>::new(&parts, study.solver.time_step);
+    let mut q = [Counted(0.0); 3];
+    let mut v = [Counted(0.0); 3];
+    let mut acc = Accumulator::<Counted>::new();
+    Counted::reset();
+    let ex = clock.step(0);
+    model::rk4(&c, Counted(0.0), study.solver.time_step, &ex, &mut q, &mut v);
+    let screen = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + Counted(0.0) * (v[0] + v[1] + v[2]);
+    let _ = screen.le(Counted(1.0));
+    let (p, p_dot) = model::penetration_of(&c, Counted(study.solver.time_step), &ex[2], &q, &v);
+    acc.record(model::contact_law(&c, p, p_dot));
+    Counted::counts()
+}
+
+/// What [`walk_pack`] shows its visitor at every recorded step end of a
+/// segment, lane by lane.
+pub struct PackStep<'a, L> {
+    /// Segment index.
+    pub segment: usize,
+    /// Local time of the step end, s.
+    pub tau: f64,
+    pub q: &'a [L; 3],
+    pub v: &'a [L; 3],
+    /// Penetration, m.
+    pub p: L,
+    /// Normal force, N.
+    pub fn_: L,
+}
+
+/// Integrates a pack of variants (static start, warm-up, every segment;
+/// MODEL.md §7–8) in lanes and calls `visit` at every recorded step end.
+/// Lanes past `models.len()` repeat the last model. Returns each variant's
+/// failure; a failed lane is reset to rest and its later steps are
+/// meaningless. The one traversal behind the metrics, the trace and every
+/// kernel.
+#[inline(always)]
+pub fn walk_pack<L: Real>(
+    study: &Study,
+    models: &[&VariantModel],
+    mut visit: impl FnMut(&PackStep<'_, L>),
+) -> Vec<Option<Failure>> {
     let dt = study.solver.time_step;
-    let mut accs: Vec<Accumulator> = vm.segments.iter().map(|_| Accumulator::new()).collect();
-    match walk_variant(study, vm, |step| accs[step.segment].record(step.fn_)) {
-        Some(failure) => VariantOutcome {
-            index,
-            segments: Vec::new(),
-            failure: Some(failure),
-        },
-        None => VariantOutcome {
-            index,
-            segments: accs.iter().map(|a| a.finish(&vm.machine, dt)).collect(),
-            failure: None,
-        },
+    let bound = study.solver.max_displacement;
+    // |q|² at most this with finite v is inside the bound for certain; only
+    // lanes outside it get the exact check.
+    let screen_limit = L::splat(bound * bound * (1.0 - 1e-9));
+    let last = models.len() - 1;
+    let starts: Vec<(Vec3, Vec3)> = models.iter().map(|vm| initial_state(vm)).collect();
+    let start = |i: usize| L::from_fn(|lane| starts[lane.min(last)].0[i]);
+    let mut q = [start(0), start(1), start(2)];
+    let mut v = [L::splat(0.0); 3];
+    let mut failures: Vec<Option<Failure>> = vec![None; L::LANES];
+    let mut dead = vec![false; L::LANES];
+    let segments = std::iter::once(None).chain((0..models[0].segments.len()).map(Some));
+    for j in segments {
+        let parts: Vec<(&Machine, &Segment)> = models
+            .iter()
+            .map(|vm| (&vm.machine, j.map_or(&vm.warmup, |j| &vm.segments[j])))
+            .collect();
+        let steps = parts[0].1.steps;
+        let t_start = parts[0].1.t_start;
+        let c = Coefficients::<L>::gather(&parts);
+        let mut clock = PhaseClock::<L>::new(&parts, dt);
+        for k in 0..steps {
+            let tau = k as f64 * dt;
+            let tau_end = (k + 1) as f64 * dt;
+            let ex: [Excitation<L>; 3] = clock.step(k);
+            model::rk4(&c, L::splat(tau), dt, &ex, &mut q, &mut v);
+            let screen = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + L::splat(0.0) * (v[0] + v[1] + v[2]);
+            let inside = screen.le(screen_limit);
+            if (0..L::LANES).any(|i| !L::mask_lane(inside, i)) {
+                let mut reset = false;
+                for lane in 0..L::LANES {
+                    if L::mask_lane(inside, lane) || dead[lane] {
+                        continue;
+                    }
+                    let ql = [q[0].lane(lane), q[1].lane(lane), q[2].lane(lane)];
+                    let vl = [v[0].lane(lane), v[1].lane(lane), v[2].lane(lane)];
+                    if let Some(failure) = check_state(&ql, &vl, bound, t_start + tau_end) {
+                        failures[lane] = Some(failure);
+                        dead[lane] = true;
+                        reset = true;
+                    }
+                }
+                if reset {
+                    if dead.iter().take(models.len()).all(|&d| d) {
+                        failures.truncate(models.len());
+                        return failures;
+                    }
+                    let keep = |x: L| L::from_fn(|lane| if dead[lane] { 0.0 } else { x.lane(lane) });
+                    q = q.map(keep);
+                    v = v.map(keep);
+                }
+            }
+            if j.is_some() {
+                let (p, p_dot) = model::penetration_of(&c, L::splat(tau_end), &ex[2], &q, &v);
+                visit(&PackStep {
+                    segment: j.unwrap_or(0),
+                    tau: tau_end,
+                    q: &q,
+                    v: &v,
+                    p,
+                    fn_: model::contact_law(&c, p, p_dot),
+                });
+            }
+        }
     }
+    failures.truncate(models.len());
+    failures
+}
+
+/// Integrates samples (at most `L::LANES`) together and reduces each to
+/// per-segment metrics (MODEL.md §9).
+#[inline(always)]
+fn integrate_samples<L: Real>(study: &Study, samples: &[Sample]) -> Vec<VariantOutcome> {
+    let dt = study.solver.time_step;
+    let models: Vec<VariantModel> = samples.iter().map(|s| study.variant_model(&s.values)).collect();
+    let refs: Vec<&VariantModel> = models.iter().collect();
+    let mut accs: Vec<Accumulator<L>> = study.segments.iter().map(|_| Accumulator::new()).collect();
+    let failures = walk_pack::<L>(study, &refs, |step| accs[step.segment].record(step.fn_));
+    samples
+        .iter()
+        .zip(failures)
+        .enumerate()
+        .map(|(lane, (sample, failure))| VariantOutcome {
+            index: sample.index,
+            segments: match failure {
+                Some(_) => Vec::new(),
+                None => accs.iter().map(|a| a.finish(lane, &models[lane].machine, dt)).collect(),
+            },
+            failure,
+        })
+        .collect()
+}
+
+/// Integrates one variant with the scalar kernel and reduces it to
+/// per-segment metrics (MODEL.md §9).
+pub fn integrate_variant(study: &Study, sample: &Sample) -> VariantOutcome {
+    integrate_samples::<f64>(study, std::slice::from_ref(sample)).remove(0)
 }

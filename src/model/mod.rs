@@ -6,7 +6,11 @@
 //! resolved ([`VariantModel`]); the engines call these functions in their
 //! integration loops, and the GPU kernels mirror them function by function.
 
+pub mod real;
+
 use nalgebra::{Complex, Matrix3, Matrix6, Vector3};
+
+pub use real::{Counted, OpCounts, Pack, Real};
 
 /// Generalised coordinates or velocities `[x1, x2, xs]` (m or m/s).
 pub type Vec3 = [f64; 3];
@@ -117,37 +121,147 @@ pub struct VariantModel {
     pub warmup: Segment,
 }
 
-/// Normal force of the unilateral contact law, MODEL.md §4: zero when the
-/// part is not pressed in, never adhesive.
-#[inline]
-pub fn normal_force(machine: &Machine, p: f64, p_dot: f64) -> f64 {
-    if p <= 0.0 {
-        return 0.0;
-    }
-    let elastic = if machine.exponent == 1.0 {
-        machine.kt * p
-    } else {
-        machine.kt * p.powf(machine.exponent)
-    };
-    (elastic + machine.dt * p_dot).max(0.0)
+/// Everything the right-hand side needs of one segment of one variant (or of
+/// one lane of a pack of variants), precomputed once per segment: the
+/// robot's and the wheel's coefficients, the contact law, the geometry and
+/// the planned intersection, MODEL.md §3–6. The physics below is written
+/// once over [`Real`]; `f64` gives the scalar path, a [`Pack`] the lanes.
+#[derive(Clone, Copy, Debug)]
+pub struct Coefficients<L> {
+    /// 1/m1, 1/m2, 1/ms, 1/kg.
+    pub inv_mass: [L; 3],
+    /// k1 + k2, k2, d1 + d2, d2.
+    pub k12: L,
+    pub k2: L,
+    pub d12: L,
+    pub d2: L,
+    /// Suspension stiffness and damping.
+    pub ks: L,
+    pub ds: L,
+    /// Cover stiffness kt, damping dt and contact exponent n.
+    pub kt: L,
+    pub dt: L,
+    pub exponent: L,
+    /// Every lane has n = 1 (the linear law, no `pow`).
+    pub linear: bool,
+    pub g: [L; 3],
+    pub h: [L; 3],
+    pub s: L,
+    /// δ at the segment's start and its rate, m and m/s.
+    pub delta_start: L,
+    pub delta_rate: L,
+    /// κ·e and κ·e·ω.
+    pub runout: L,
+    pub runout_rate: L,
+    /// ms·e·ω², the centrifugal force amplitude, N.
+    pub centrifugal: L,
+    /// Belt pretension S0, N.
+    pub s0: L,
 }
 
-#[inline]
-fn dot(a: &Vec3, b: &Vec3) -> f64 {
+impl<L: Real> Coefficients<L> {
+    /// Lane `i` from `parts[i]`; lanes past the end repeat the last part.
+    pub fn gather(parts: &[(&Machine, &Segment)]) -> Self {
+        let last = parts.len() - 1;
+        let f = |get: &dyn Fn(&Machine, &Segment) -> f64| {
+            L::from_fn(|i| {
+                let (m, s) = parts[i.min(last)];
+                get(m, s)
+            })
+        };
+        Coefficients {
+            inv_mass: [
+                f(&|_, s| 1.0 / s.robot.m1),
+                f(&|_, s| 1.0 / s.robot.m2),
+                f(&|m, _| 1.0 / m.ms),
+            ],
+            k12: f(&|_, s| s.robot.k1 + s.robot.k2),
+            k2: f(&|_, s| s.robot.k2),
+            d12: f(&|_, s| s.robot.d1 + s.robot.d2),
+            d2: f(&|_, s| s.robot.d2),
+            ks: f(&|m, _| m.ks),
+            ds: f(&|m, _| m.ds),
+            kt: f(&|m, _| m.kt),
+            dt: f(&|m, _| m.dt),
+            exponent: f(&|m, _| m.exponent),
+            linear: parts.iter().all(|(m, _)| m.exponent == 1.0),
+            g: [
+                f(&|_, s| s.geometry.g[0]),
+                f(&|_, s| s.geometry.g[1]),
+                f(&|_, s| s.geometry.g[2]),
+            ],
+            h: [
+                f(&|_, s| s.geometry.h[0]),
+                f(&|_, s| s.geometry.h[1]),
+                f(&|_, s| s.geometry.h[2]),
+            ],
+            s: f(&|_, s| s.geometry.s),
+            delta_start: f(&|_, s| s.delta_start),
+            delta_rate: f(&|_, s| s.delta_rate),
+            runout: f(&|m, _| m.kappa * m.eccentricity),
+            runout_rate: f(&|m, s| m.kappa * m.eccentricity * s.omega),
+            centrifugal: f(&|m, s| m.ms * m.eccentricity * s.omega * s.omega),
+            s0: f(&|m, _| m.s0),
+        }
+    }
+}
+
+/// The coefficients of one variant's segment.
+pub fn coefficients(machine: &Machine, seg: &Segment) -> Coefficients<f64> {
+    Coefficients::gather(&[(machine, seg)])
+}
+
+/// The unilateral contact law, MODEL.md §4, for a segment's coefficients.
+#[inline(always)]
+pub fn contact_law<L: Real>(c: &Coefficients<L>, p: L, p_dot: L) -> L {
+    contact_force(c.kt, c.dt, c.exponent, c.linear, p, p_dot)
+}
+
+/// The unilateral contact law, MODEL.md §4: `kt·pⁿ + dt·ṗ`, clipped at zero
+/// (never adhesive) and zero when the part is not pressed in. `linear`: every
+/// lane has n = 1 (no `pow`).
+#[inline(always)]
+pub fn contact_force<L: Real>(kt: L, dt: L, exponent: L, linear: bool, p: L, p_dot: L) -> L {
+    let zero = L::splat(0.0);
+    let elastic = if linear {
+        kt * p
+    } else {
+        // Lanes with n = 1 keep the linear law exactly.
+        L::select(exponent.eq(L::splat(1.0)), kt * p, kt * p.powf(exponent))
+    };
+    L::select(p.le(zero), zero, (elastic + dt * p_dot).max(zero))
+}
+
+/// Normal force of one variant's contact, MODEL.md §4.
+pub fn normal_force(machine: &Machine, p: f64, p_dot: f64) -> f64 {
+    contact_force(
+        machine.kt,
+        machine.dt,
+        machine.exponent,
+        machine.exponent == 1.0,
+        p,
+        p_dot,
+    )
+}
+
+#[inline(always)]
+fn dot<L: Real>(a: &[L; 3], b: &[L; 3]) -> L {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
 /// The time-dependent excitation at one instant: the wheel angle φ as
 /// `(sin φ, cos φ)` and the summed residual harmonics Σ λi cos(ωi t + ψi).
 ///
-/// The CPU computes it from the time; the GPU kernel from fixed-point phase
-/// accumulators (kernels/integrate.wgsl). Everything after it is shared.
+/// The CPU engine advances it by exact rotations ([`PhaseClock`]), the
+/// direct reference computes it from the time ([`excitation`]), the GPU
+/// kernel from fixed-point phase accumulators (kernels/integrate.wgsl).
+/// Everything after it is shared.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Excitation {
-    pub sin_phi: f64,
-    pub cos_phi: f64,
+pub struct Excitation<L = f64> {
+    pub sin_phi: L,
+    pub cos_phi: L,
     /// N.
-    pub harmonic: f64,
+    pub harmonic: L,
 }
 
 /// Σ λi cos(ωi t + ψi) at path time `t`, MODEL.md §6 (eq. 24).
@@ -160,7 +274,8 @@ pub fn harmonic_force(machine: &Machine, t: f64) -> f64 {
         .sum()
 }
 
-/// The excitation at local time `tau` (s from the segment's start).
+/// The excitation at local time `tau` (s from the segment's start), from
+/// `sin`/`cos` of the angles themselves.
 #[inline]
 pub fn excitation(machine: &Machine, seg: &Segment, tau: f64) -> Excitation {
     let (sin_phi, cos_phi) = (seg.phase_start + seg.omega * tau).sin_cos();
@@ -171,72 +286,224 @@ pub fn excitation(machine: &Machine, seg: &Segment, tau: f64) -> Excitation {
     }
 }
 
+/// A rotation by a fixed angle: its cosine and sine.
+#[derive(Clone, Copy, Debug)]
+struct Rotation<L> {
+    cos: L,
+    sin: L,
+}
+
+impl<L: Real> Rotation<L> {
+    /// `(cos, sin)` of an angle advanced by this rotation: 4 multiplications
+    /// and 2 additions instead of a `sin`/`cos` pair.
+    #[inline(always)]
+    fn apply(&self, (c, s): (L, L)) -> (L, L) {
+        (c * self.cos - s * self.sin, s * self.cos + c * self.sin)
+    }
+}
+
+/// One residual harmonic in a [`PhaseClock`].
+#[derive(Clone, Debug)]
+struct HarmonicClock<L> {
+    amplitude: L,
+    /// `(cos, sin)` of ωi·t + ψi at the current step's start.
+    now: (L, L),
+    half_step: Rotation<L>,
+}
+
+/// The wheel angle and the harmonic phases of one segment, advanced by exact
+/// rotations per half step (MODEL.md §8 needs them at each step's start,
+/// middle and end) instead of `sin`/`cos` in every RK4 stage. Every
+/// [`PhaseClock::RESYNC`] steps the angles are recomputed from the time, so
+/// the rounding of the rotations cannot accumulate (and |(cos, sin)| = 1 is
+/// restored).
+#[derive(Clone, Debug)]
+pub struct PhaseClock<'a, L> {
+    parts: &'a [(&'a Machine, &'a Segment)],
+    dt: f64,
+    wheel: (L, L),
+    wheel_half_step: Rotation<L>,
+    harmonics: Vec<HarmonicClock<L>>,
+}
+
+impl<'a, L: Real> PhaseClock<'a, L> {
+    /// Steps between re-synchronisations with the exact angles.
+    pub const RESYNC: usize = 256;
+
+    /// The clock at the segment's start; lanes as in [`Coefficients::gather`].
+    pub fn new(parts: &'a [(&'a Machine, &'a Segment)], dt: f64) -> Self {
+        let last = parts.len() - 1;
+        let part = |i: usize| parts[i.min(last)];
+        let rotation = |omega: &dyn Fn(usize) -> f64| {
+            let half = |i: usize| (omega(i) * (0.5 * dt)).sin_cos();
+            Rotation {
+                cos: L::from_fn(|i| half(i).1),
+                sin: L::from_fn(|i| half(i).0),
+            }
+        };
+        let count = parts[0].0.harmonics.len();
+        debug_assert!(parts.iter().all(|(m, _)| m.harmonics.len() == count));
+        let harmonics = (0..count)
+            .map(|k| HarmonicClock {
+                amplitude: L::from_fn(|i| part(i).0.harmonics[k].amplitude),
+                now: (L::splat(1.0), L::splat(0.0)),
+                half_step: rotation(&|i| part(i).0.harmonics[k].omega),
+            })
+            .collect();
+        let mut clock = PhaseClock {
+            parts,
+            dt,
+            wheel: (L::splat(1.0), L::splat(0.0)),
+            wheel_half_step: rotation(&|i| part(i).1.omega),
+            harmonics,
+        };
+        clock.sync(0.0);
+        clock
+    }
+
+    /// Sets the angles from the local time `tau`, as [`excitation`] does.
+    fn sync(&mut self, tau: f64) {
+        let last = self.parts.len() - 1;
+        let parts = self.parts;
+        let part = |i: usize| parts[i.min(last)];
+        let wheel: Vec<(f64, f64)> = (0..L::LANES)
+            .map(|i| (part(i).1.phase_start + part(i).1.omega * tau).sin_cos())
+            .collect();
+        self.wheel = (L::from_fn(|i| wheel[i].1), L::from_fn(|i| wheel[i].0));
+        for (k, h) in self.harmonics.iter_mut().enumerate() {
+            let angle: Vec<(f64, f64)> = (0..L::LANES)
+                .map(|i| {
+                    let (m, seg) = part(i);
+                    let hk = &m.harmonics[k];
+                    (hk.omega * (seg.t_start + tau) + hk.phase).sin_cos()
+                })
+                .collect();
+            h.now = (L::from_fn(|i| angle[i].1), L::from_fn(|i| angle[i].0));
+        }
+    }
+
+    #[inline(always)]
+    fn current(&self) -> Excitation<L> {
+        let mut harmonic = L::splat(0.0);
+        for h in &self.harmonics {
+            harmonic += h.amplitude * h.now.0;
+        }
+        Excitation {
+            sin_phi: self.wheel.1,
+            cos_phi: self.wheel.0,
+            harmonic,
+        }
+    }
+
+    #[inline(always)]
+    fn rotate_half_step(&mut self) {
+        self.wheel = self.wheel_half_step.apply(self.wheel);
+        for h in &mut self.harmonics {
+            h.now = h.half_step.apply(h.now);
+        }
+    }
+
+    /// The excitation at the start, middle and end of step `k` (which must
+    /// follow step `k − 1`); the clock moves to the step's end.
+    #[inline(always)]
+    pub fn step(&mut self, k: usize) -> [Excitation<L>; 3] {
+        let start = self.current();
+        self.rotate_half_step();
+        let middle = self.current();
+        if (k + 1) % Self::RESYNC == 0 {
+            self.sync((k + 1) as f64 * self.dt);
+        } else {
+            self.rotate_half_step();
+        }
+        [start, middle, self.current()]
+    }
+}
+
 /// Penetration `p` and its rate `ṗ` at local time `tau`, MODEL.md §4–5.
-#[inline]
+#[inline(always)]
+pub fn penetration_of<L: Real>(c: &Coefficients<L>, tau: L, ex: &Excitation<L>, q: &[L; 3], v: &[L; 3]) -> (L, L) {
+    let delta = c.delta_start + c.delta_rate * tau + c.runout * ex.sin_phi;
+    let delta_dot = c.delta_rate + c.runout_rate * ex.cos_phi;
+    (delta - dot(&c.g, q), delta_dot - dot(&c.g, v))
+}
+
+/// Penetration `p` and its rate `ṗ` of one variant at local time `tau`.
 pub fn penetration(machine: &Machine, seg: &Segment, tau: f64, ex: &Excitation, q: &Vec3, v: &Vec3) -> (f64, f64) {
-    let runout = machine.kappa * machine.eccentricity;
-    let delta = seg.delta_start + seg.delta_rate * tau + runout * ex.sin_phi;
-    let delta_dot = seg.delta_rate + runout * seg.omega * ex.cos_phi;
-    (delta - dot(&seg.geometry.g, q), delta_dot - dot(&seg.geometry.g, v))
+    penetration_of(&coefficients(machine, seg), tau, ex, q, v)
 }
 
 /// Normal force at local time `tau` for the state `(q, v)`.
-#[inline]
 pub fn segment_normal_force(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3, v: &Vec3) -> f64 {
-    let (p, p_dot) = penetration(machine, seg, tau, &excitation(machine, seg, tau), q, v);
-    normal_force(machine, p, p_dot)
+    let c = coefficients(machine, seg);
+    let (p, p_dot) = penetration_of(&c, tau, &excitation(machine, seg, tau), q, v);
+    contact_law(&c, p, p_dot)
 }
 
 /// External force on the wheel DOF besides the contact: centrifugal force of
 /// the eccentricity, belt pretension and residual harmonics, MODEL.md §6.
-#[inline]
-pub fn wheel_excitation(machine: &Machine, seg: &Segment, ex: &Excitation) -> f64 {
-    machine.ms * machine.eccentricity * seg.omega * seg.omega * ex.sin_phi + machine.s0 + ex.harmonic
+#[inline(always)]
+pub fn wheel_force<L: Real>(c: &Coefficients<L>, ex: &Excitation<L>) -> L {
+    c.centrifugal * ex.sin_phi + c.s0 + ex.harmonic
 }
 
-/// Right-hand side of the equations of motion, MODEL.md §3: returns the
+/// [`wheel_force`] of one variant.
+pub fn wheel_excitation(machine: &Machine, seg: &Segment, ex: &Excitation) -> f64 {
+    wheel_force(&coefficients(machine, seg), ex)
+}
+
+/// Right-hand side of the equations of motion, MODEL.md §3: the
 /// accelerations for the state `(q, v)` at local time `tau` with excitation `ex`.
-#[inline]
+#[inline(always)]
+pub fn rhs<L: Real>(c: &Coefficients<L>, tau: L, ex: &Excitation<L>, q: &[L; 3], v: &[L; 3]) -> [L; 3] {
+    let (p, p_dot) = penetration_of(c, tau, ex, q, v);
+    let resultant = c.s * contact_law(c, p, p_dot);
+    let wheel = wheel_force(c, ex);
+    let f1 = resultant * c.h[0] - c.d12 * v[0] + c.d2 * v[1] - c.k12 * q[0] + c.k2 * q[1];
+    let f2 = resultant * c.h[1] + c.d2 * v[0] - c.d2 * v[1] + c.k2 * q[0] - c.k2 * q[1];
+    let f3 = resultant * c.h[2] + wheel - c.ds * v[2] - c.ks * q[2];
+    [f1 * c.inv_mass[0], f2 * c.inv_mass[1], f3 * c.inv_mass[2]]
+}
+
+/// [`rhs`] of one variant.
 pub fn acceleration(machine: &Machine, seg: &Segment, tau: f64, ex: &Excitation, q: &Vec3, v: &Vec3) -> Vec3 {
-    let r = &seg.robot;
-    let geo = &seg.geometry;
-    let (p, p_dot) = penetration(machine, seg, tau, ex, q, v);
-    let resultant = geo.s * normal_force(machine, p, p_dot);
-    let wheel = wheel_excitation(machine, seg, ex);
-    let f1 = resultant * geo.h[0] - (r.d1 + r.d2) * v[0] + r.d2 * v[1] - (r.k1 + r.k2) * q[0] + r.k2 * q[1];
-    let f2 = resultant * geo.h[1] + r.d2 * v[0] - r.d2 * v[1] + r.k2 * q[0] - r.k2 * q[1];
-    let f3 = resultant * geo.h[2] + wheel - machine.ds * v[2] - machine.ks * q[2];
-    [f1 / r.m1, f2 / r.m2, f3 / machine.ms]
+    rhs(&coefficients(machine, seg), tau, ex, q, v)
 }
 
 /// One classic RK4 step of length `dt` from local time `tau`, MODEL.md §8,
 /// given the excitation at the step's start, middle and end (`ex`). The
-/// segment's data holds for all four stages.
-#[inline]
-pub fn rk4_step(machine: &Machine, seg: &Segment, tau: f64, dt: f64, ex: &[Excitation; 3], q: &mut Vec3, v: &mut Vec3) {
-    let half = 0.5 * dt;
-    let axpy = |x: &Vec3, a: f64, y: &Vec3| [x[0] + a * y[0], x[1] + a * y[1], x[2] + a * y[2]];
+/// segment's coefficients hold for all four stages.
+#[inline(always)]
+pub fn rk4<L: Real>(c: &Coefficients<L>, tau: L, dt: f64, ex: &[Excitation<L>; 3], q: &mut [L; 3], v: &mut [L; 3]) {
+    let half = L::splat(0.5 * dt);
+    let full = L::splat(dt);
+    let axpy = |x: &[L; 3], a: L, y: &[L; 3]| [x[0] + a * y[0], x[1] + a * y[1], x[2] + a * y[2]];
 
     let k1q = *v;
-    let k1v = acceleration(machine, seg, tau, &ex[0], q, v);
+    let k1v = rhs(c, tau, &ex[0], q, v);
     let q2 = axpy(q, half, &k1q);
     let v2 = axpy(v, half, &k1v);
     let k2q = v2;
-    let k2v = acceleration(machine, seg, tau + half, &ex[1], &q2, &v2);
+    let k2v = rhs(c, tau + half, &ex[1], &q2, &v2);
     let q3 = axpy(q, half, &k2q);
     let v3 = axpy(v, half, &k2v);
     let k3q = v3;
-    let k3v = acceleration(machine, seg, tau + half, &ex[1], &q3, &v3);
-    let q4 = axpy(q, dt, &k3q);
-    let v4 = axpy(v, dt, &k3v);
+    let k3v = rhs(c, tau + half, &ex[1], &q3, &v3);
+    let q4 = axpy(q, full, &k3q);
+    let v4 = axpy(v, full, &k3v);
     let k4q = v4;
-    let k4v = acceleration(machine, seg, tau + dt, &ex[2], &q4, &v4);
+    let k4v = rhs(c, tau + full, &ex[2], &q4, &v4);
 
-    let sixth = dt / 6.0;
+    let sixth = L::splat(dt / 6.0);
+    let two = L::splat(2.0);
     for i in 0..3 {
-        q[i] += sixth * (k1q[i] + 2.0 * k2q[i] + 2.0 * k3q[i] + k4q[i]);
-        v[i] += sixth * (k1v[i] + 2.0 * k2v[i] + 2.0 * k3v[i] + k4v[i]);
+        q[i] += sixth * (k1q[i] + two * k2q[i] + two * k3q[i] + k4q[i]);
+        v[i] += sixth * (k1v[i] + two * k2v[i] + two * k3v[i] + k4v[i]);
     }
+}
+
+/// [`rk4`] of one variant.
+pub fn rk4_step(machine: &Machine, seg: &Segment, tau: f64, dt: f64, ex: &[Excitation; 3], q: &mut Vec3, v: &mut Vec3) {
+    rk4(&coefficients(machine, seg), tau, dt, ex, q, v);
 }
 
 /// Stiffness matrix K of MODEL.md §3.
