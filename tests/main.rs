@@ -7,6 +7,7 @@ mod bad_input;
 mod determinism;
 mod gpu;
 mod known_answers;
+mod lanes;
 mod overnight;
 mod parquet_output;
 mod sampling;
