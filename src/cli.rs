@@ -605,8 +605,8 @@ fn execute(cli: Cli) -> Result<(), CliError> {
             let ops = crate::engine::cpu::ops_per_step(&study);
             let flops = ops.flops();
             println!(
-                "FLOP per step    {flops} ({} additions, {} multiplications; {} compares, {} selects, {} pow), counted by running one step",
-                ops.add, ops.mul, ops.compare, ops.select, ops.pow
+                "FLOP per step    {flops} ({} FMA, {} additions, {} multiplications; {} compares, {} selects, {} pow), counted by running one step",
+                ops.fma, ops.add, ops.mul, ops.compare, ops.select, ops.pow
             );
             let mut rates = Vec::new();
             for engine in &engines {

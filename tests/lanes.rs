@@ -213,7 +213,7 @@ fn rotation_engine_matches_the_direct_reference_over_sixty_seconds() {
 }
 
 /// The operation counter counts what the code does: the linear contact law
-/// is two multiplications, one addition, two comparisons and two selects,
+/// is a multiplication, a fused multiply-add, two comparisons and two selects,
 /// and counted arithmetic gives the same bits as f64.
 #[test]
 fn operation_counts_follow_the_code() {
@@ -227,7 +227,8 @@ fn operation_counts_follow_the_code() {
         Counted(-0.1),
     );
     let c = Counted::counts();
-    assert_eq!((c.add, c.mul, c.compare, c.select, c.pow), (1, 2, 2, 2, 0), "{c:?}");
+    assert_eq!((c.add, c.mul, c.fma, c.compare, c.select, c.pow), (0, 1, 1, 2, 2, 0), "{c:?}");
+    assert_eq!(c.flops(), 3);
     assert_eq!(f.0, model::contact_force(2.0e5, 50.0, 1.0, true, 1e-4, -0.1));
 
     let study = load("basin-mixer.toml");

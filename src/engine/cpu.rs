@@ -89,6 +89,11 @@ impl CpuKernel {
     /// Integrates one pack of samples (at most [`CpuKernel::lanes`]).
     fn integrate_pack(self, study: &Study, samples: &[Sample]) -> Vec<VariantOutcome> {
         match self.resolve() {
+            #[cfg(target_arch = "x86_64")]
+            CpuKernel::Scalar if CpuKernel::Avx2.available() => {
+                // SAFETY: the CPU has AVX2 and FMA (checked just above).
+                unsafe { x86::integrate_scalar_fma(study, samples) }
+            }
             CpuKernel::Scalar => integrate_samples::<f64>(study, samples),
             #[cfg(target_arch = "x86_64")]
             CpuKernel::Avx512 if self.resolve().available() => {
@@ -125,6 +130,12 @@ mod x86 {
     #[target_feature(enable = "avx512f")]
     pub unsafe fn integrate_avx512(study: &Study, samples: &[Sample]) -> Vec<VariantOutcome> {
         integrate_samples::<Pack<16>>(study, samples)
+    }
+
+    /// The scalar kernel with FMA as one instruction (same bits as without).
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn integrate_scalar_fma(study: &Study, samples: &[Sample]) -> Vec<VariantOutcome> {
+        integrate_samples::<f64>(study, samples)
     }
 
     #[target_feature(enable = "avx2,fma")]

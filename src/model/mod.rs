@@ -229,7 +229,7 @@ pub fn contact_force<L: Real>(kt: L, dt: L, exponent: L, linear: bool, p: L, p_d
         // Lanes with n = 1 keep the linear law exactly.
         L::select(exponent.eq(L::splat(1.0)), kt * p, kt * p.powf(exponent))
     };
-    L::select(p.le(zero), zero, (elastic + dt * p_dot).max(zero))
+    L::select(p.le(zero), zero, dt.mul_add(p_dot, elastic).max(zero))
 }
 
 /// Normal force of one variant's contact, MODEL.md §4.
@@ -246,7 +246,7 @@ pub fn normal_force(machine: &Machine, p: f64, p_dot: f64) -> f64 {
 
 #[inline(always)]
 fn dot<L: Real>(a: &[L; 3], b: &[L; 3]) -> L {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    a[2].mul_add(b[2], a[1].mul_add(b[1], a[0] * b[0]))
 }
 
 /// The time-dependent excitation at one instant: the wheel angle φ as
@@ -298,7 +298,7 @@ impl<L: Real> Rotation<L> {
     /// and 2 additions instead of a `sin`/`cos` pair.
     #[inline(always)]
     fn apply(&self, (c, s): (L, L)) -> (L, L) {
-        (c * self.cos - s * self.sin, s * self.cos + c * self.sin)
+        (c.mul_add(self.cos, -(s * self.sin)), s.mul_add(self.cos, c * self.sin))
     }
 }
 
@@ -386,7 +386,7 @@ impl<'a, L: Real> PhaseClock<'a, L> {
     fn current(&self) -> Excitation<L> {
         let mut harmonic = L::splat(0.0);
         for h in &self.harmonics {
-            harmonic += h.amplitude * h.now.0;
+            harmonic = h.amplitude.mul_add(h.now.0, harmonic);
         }
         Excitation {
             sin_phi: self.wheel.1,
@@ -422,8 +422,8 @@ impl<'a, L: Real> PhaseClock<'a, L> {
 /// Penetration `p` and its rate `ṗ` at local time `tau`, MODEL.md §4–5.
 #[inline(always)]
 pub fn penetration_of<L: Real>(c: &Coefficients<L>, tau: L, ex: &Excitation<L>, q: &[L; 3], v: &[L; 3]) -> (L, L) {
-    let delta = c.delta_start + c.delta_rate * tau + c.runout * ex.sin_phi;
-    let delta_dot = c.delta_rate + c.runout_rate * ex.cos_phi;
+    let delta = c.runout.mul_add(ex.sin_phi, c.delta_rate.mul_add(tau, c.delta_start));
+    let delta_dot = c.runout_rate.mul_add(ex.cos_phi, c.delta_rate);
     (delta - dot(&c.g, q), delta_dot - dot(&c.g, v))
 }
 
@@ -443,7 +443,7 @@ pub fn segment_normal_force(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3
 /// the eccentricity, belt pretension and residual harmonics, MODEL.md §6.
 #[inline(always)]
 pub fn wheel_force<L: Real>(c: &Coefficients<L>, ex: &Excitation<L>) -> L {
-    c.centrifugal * ex.sin_phi + c.s0 + ex.harmonic
+    c.centrifugal.mul_add(ex.sin_phi, c.s0) + ex.harmonic
 }
 
 /// [`wheel_force`] of one variant.
@@ -458,9 +458,16 @@ pub fn rhs<L: Real>(c: &Coefficients<L>, tau: L, ex: &Excitation<L>, q: &[L; 3],
     let (p, p_dot) = penetration_of(c, tau, ex, q, v);
     let resultant = c.s * contact_law(c, p, p_dot);
     let wheel = wheel_force(c, ex);
-    let f1 = resultant * c.h[0] - c.d12 * v[0] + c.d2 * v[1] - c.k12 * q[0] + c.k2 * q[1];
-    let f2 = resultant * c.h[1] + c.d2 * v[0] - c.d2 * v[1] + c.k2 * q[0] - c.k2 * q[1];
-    let f3 = resultant * c.h[2] + wheel - c.ds * v[2] - c.ks * q[2];
+    // Each force as a chain of fused multiply-adds, term by term as in MODEL.md §3.
+    let f1 = c.k2.mul_add(
+        q[1],
+        (-c.k12).mul_add(q[0], c.d2.mul_add(v[1], (-c.d12).mul_add(v[0], resultant * c.h[0]))),
+    );
+    let f2 = (-c.k2).mul_add(
+        q[1],
+        c.k2.mul_add(q[0], (-c.d2).mul_add(v[1], c.d2.mul_add(v[0], resultant * c.h[1]))),
+    );
+    let f3 = (-c.ks).mul_add(q[2], (-c.ds).mul_add(v[2], resultant.mul_add(c.h[2], wheel)));
     [f1 * c.inv_mass[0], f2 * c.inv_mass[1], f3 * c.inv_mass[2]]
 }
 
@@ -476,7 +483,7 @@ pub fn acceleration(machine: &Machine, seg: &Segment, tau: f64, ex: &Excitation,
 pub fn rk4<L: Real>(c: &Coefficients<L>, tau: L, dt: f64, ex: &[Excitation<L>; 3], q: &mut [L; 3], v: &mut [L; 3]) {
     let half = L::splat(0.5 * dt);
     let full = L::splat(dt);
-    let axpy = |x: &[L; 3], a: L, y: &[L; 3]| [x[0] + a * y[0], x[1] + a * y[1], x[2] + a * y[2]];
+    let axpy = |x: &[L; 3], a: L, y: &[L; 3]| [a.mul_add(y[0], x[0]), a.mul_add(y[1], x[1]), a.mul_add(y[2], x[2])];
 
     let k1q = *v;
     let k1v = rhs(c, tau, &ex[0], q, v);
@@ -496,8 +503,8 @@ pub fn rk4<L: Real>(c: &Coefficients<L>, tau: L, dt: f64, ex: &[Excitation<L>; 3
     let sixth = L::splat(dt / 6.0);
     let two = L::splat(2.0);
     for i in 0..3 {
-        q[i] += sixth * (k1q[i] + two * k2q[i] + two * k3q[i] + k4q[i]);
-        v[i] += sixth * (k1v[i] + two * k2v[i] + two * k3v[i] + k4v[i]);
+        q[i] = sixth.mul_add(two.mul_add(k3q[i], two.mul_add(k2q[i], k1q[i])) + k4q[i], q[i]);
+        v[i] = sixth.mul_add(two.mul_add(k3v[i], two.mul_add(k2v[i], k1v[i])) + k4v[i], v[i]);
     }
 }
 

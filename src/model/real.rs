@@ -6,9 +6,10 @@
 //! A pack is a plain array with element-wise operations: after inlining,
 //! LLVM turns them into vector instructions of the width the enclosing
 //! function was compiled for (see `engine::cpu` for the run-time dispatch).
-//! Every operation is the same IEEE operation per lane as on one `f64`, and
-//! nothing is fused or reassociated, so lane `i` of a pack is bit-identical
-//! to the same computation on `f64`.
+//! Every operation is the same IEEE operation per lane as on one `f64`,
+//! nothing is reassociated, and fused multiply-adds are written out as
+//! [`Real::mul_add`] (correctly rounded on every path), so lane `i` of a
+//! pack is bit-identical to the same computation on `f64`.
 
 use std::cell::Cell;
 use std::ops::{Add, AddAssign, Mul, Neg, Sub};
@@ -51,6 +52,11 @@ pub trait Real:
 
     /// `self` to the power `n`, lane by lane (libm's `pow`).
     fn powf(self, n: Self) -> Self;
+
+    /// `self·a + b` with one rounding (IEEE fused multiply-add), lane by
+    /// lane: one instruction where the kernel is compiled with FMA, a
+    /// correctly rounded library call elsewhere, the same bits either way.
+    fn mul_add(self, a: Self, b: Self) -> Self;
 }
 
 impl Real for f64 {
@@ -104,6 +110,10 @@ impl Real for f64 {
     #[inline(always)]
     fn powf(self, n: Self) -> Self {
         f64::powf(self, n)
+    }
+    #[inline(always)]
+    fn mul_add(self, a: Self, b: Self) -> Self {
+        f64::mul_add(self, a, b)
     }
 }
 
@@ -197,6 +207,10 @@ impl<const N: usize> Real for Pack<N> {
     fn powf(self, n: Self) -> Self {
         Pack(std::array::from_fn(|i| self.0[i].powf(n.0[i])))
     }
+    #[inline(always)]
+    fn mul_add(self, a: Self, b: Self) -> Self {
+        Pack(std::array::from_fn(|i| self.0[i].mul_add(a.0[i], b.0[i])))
+    }
 }
 
 /// Operation counts of [`Counted`] arithmetic on this thread.
@@ -210,15 +224,17 @@ pub struct OpCounts {
     pub compare: u64,
     /// Lane selects (blends).
     pub select: u64,
+    /// Fused multiply-adds (two floating-point operations each).
+    pub fma: u64,
     /// Calls of `pow`.
     pub pow: u64,
 }
 
 impl OpCounts {
-    /// Floating-point operations in the usual sense: additions and
-    /// multiplications (the kernel has no division, square root or FMA).
+    /// Floating-point operations in the usual sense: additions,
+    /// multiplications and two per FMA (the kernel has no division or square root).
     pub fn flops(&self) -> u64 {
-        self.add + self.mul
+        self.add + self.mul + 2 * self.fma
     }
 }
 
@@ -334,5 +350,9 @@ impl Real for Counted {
     fn powf(self, n: Self) -> Self {
         count(|c| c.pow += 1);
         Counted(self.0.powf(n.0))
+    }
+    fn mul_add(self, a: Self, b: Self) -> Self {
+        count(|c| c.fma += 1);
+        Counted(self.0.mul_add(a.0, b.0))
     }
 }
