@@ -151,6 +151,51 @@ pub enum Command {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+    /// Write DIR/report.html: one self-contained HTML file (inline SVG, opens offline) with
+    /// contact-loss probability and force envelope along the path, fn_min histograms of the
+    /// riskiest segments, input drivers, the nominal trace, the sweep's process window and
+    /// the run's metadata; prints the summary table.
+    Report {
+        /// A result folder of `grindmc run` (or `merge`) and/or `grindmc sweep`.
+        dir: PathBuf,
+        /// Study file for the nominal trace (default: the one named in the results; it must be unchanged).
+        #[arg(long)]
+        study: Option<PathBuf>,
+    },
+    /// Run the study at every point of a grid of one or two parameters and write
+    /// DIR/sweep.parquet (grid point x segment); `grindmc report DIR` draws the process window.
+    Sweep {
+        /// Study file (TOML).
+        study: PathBuf,
+        /// KEY=START:STOP:COUNT with KEY in the study's key syntax, for example
+        /// path.wheel_speed=25:35:5 or path.segment[3].duration=0.3:0.6:4 (study units). Once or twice.
+        #[arg(long = "param", required = true, value_parser = clap::value_parser!(crate::sweep::ParamSpec))]
+        params: Vec<crate::sweep::ParamSpec>,
+        /// Variants per grid point (plain Monte Carlo, the same seed at every point).
+        #[arg(long, default_value_t = 1000)]
+        variants: u64,
+        /// Random seed (default: study.seed).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// The process window keeps p_loss of every contact segment at most this.
+        #[arg(long, default_value_t = 0.01)]
+        p_loss_target: f64,
+        /// Output folder (default: results/<study name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Worker threads of the CPU engine (default: one per core).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// CPU engine kernel (see `grindmc run --help`).
+        #[arg(long, default_value = "auto")]
+        cpu_kernel: CpuKernel,
+        /// Engine that integrates the variants.
+        #[arg(long, value_enum, default_value = "auto")]
+        backend: Backend,
+        /// Replace another study's sweep.parquet in the output folder.
+        #[arg(long)]
+        force: bool,
+    },
     /// Validate a study and print, per segment, the static normal force, the in-contact
     /// natural frequencies, the step-size margin and friction-chatter warnings.
     Check {
@@ -570,6 +615,120 @@ fn execute(cli: Cli) -> Result<(), CliError> {
             if hardware.is_none() {
                 println!("no hardware GPU: --backend auto uses the CPU engine");
             }
+            Ok(())
+        }
+        Command::Report { dir, study } => {
+            let report = crate::report::write_report(&dir, study.as_deref()).map_err(|e| match e {
+                e @ (crate::report::ReportError::NoResults { .. } | crate::report::ReportError::Content { .. }) => {
+                    CliError::Usage(e.to_string())
+                }
+                e => runtime(e),
+            })?;
+            for note in &report.notes {
+                eprintln!("note: {note}");
+            }
+            if let Some((path, stats)) = &report.run {
+                print!("{}", summary_table(path, stats));
+            }
+            println!("wrote {}", report.path.display());
+            Ok(())
+        }
+        Command::Sweep {
+            study,
+            params,
+            variants,
+            seed,
+            p_loss_target,
+            out,
+            threads,
+            cpu_kernel,
+            backend,
+            force,
+        } => {
+            if params.len() > 2 {
+                return Err(CliError::Usage(format!(
+                    "--param given {} times: a sweep has one or two parameters",
+                    params.len()
+                )));
+            }
+            if variants == 0 {
+                return Err(CliError::Usage("--variants 0: must be at least 1".into()));
+            }
+            if !(0.0..=1.0).contains(&p_loss_target) {
+                return Err(CliError::Usage(format!(
+                    "--p-loss-target {p_loss_target}: must lie in [0, 1]"
+                )));
+            }
+            let base = load(&study)?;
+            let out = out.unwrap_or_else(|| PathBuf::from("results").join(&base.name));
+            let existing = out.join(crate::sweep::SWEEP_FILE);
+            if existing.exists() && !force {
+                let other = crate::output::parquet::open_reader(&existing)
+                    .ok()
+                    .and_then(|(meta, _, _)| meta.get("grindmc.study_name").map(str::to_string));
+                if other.as_deref() != Some(base.name.as_str()) {
+                    return Err(CliError::Conflict(format!(
+                        "{} holds a sweep of {}; use another --out or --force",
+                        existing.display(),
+                        other.map_or("another study".to_string(), |o| format!("study `{o}`"))
+                    )));
+                }
+            }
+            let engine = make_engine(backend, threads_arg(threads)?, cpu_kernel)?;
+            crate::interrupt::install();
+            let result = crate::sweep::run_sweep(
+                &study,
+                &params,
+                variants,
+                seed,
+                p_loss_target,
+                engine.as_ref(),
+                &out,
+                std::io::stderr().is_terminal(),
+            )
+            .map_err(|e| match e {
+                e @ (crate::sweep::SweepError::Key { .. } | crate::sweep::SweepError::Point { .. }) => {
+                    CliError::Usage(e.to_string())
+                }
+                crate::sweep::SweepError::Run(RunError::Engine(EngineError::Interrupted)) => {
+                    CliError::Interrupted("interrupted: nothing written (a sweep is not resumable)".into())
+                }
+                crate::sweep::SweepError::Run(e) => engine_error(e),
+                e => runtime(e),
+            })?;
+            let t = &result.table;
+            println!(
+                "{:>5}  {}  {:>6}  {:>12}  {:<16}  {:>14}",
+                "point",
+                t.params
+                    .iter()
+                    .map(|p| format!("{p:>22}"))
+                    .collect::<Vec<_>>()
+                    .join("  "),
+                "window",
+                "max p_loss",
+                "at segment",
+                "p99/limit max"
+            );
+            for (k, p) in t.points.iter().enumerate() {
+                println!(
+                    "{k:>5}  {}  {:>6}  {:>12}  {:<16}  {:>14}",
+                    p.values
+                        .iter()
+                        .map(|v| format!("{v:>22}"))
+                        .collect::<Vec<_>>()
+                        .join("  "),
+                    if p.inside { "in" } else { "out" },
+                    p.worst_p_loss.map_or("-".into(), |x| format!("{x:.4}")),
+                    p.worst_segment.as_deref().unwrap_or("-"),
+                    p.worst_force_ratio.map_or("-".into(), |x| format!("{x:.3}"))
+                );
+            }
+            println!(
+                "wrote {} (grindmc report {} draws the process window)",
+                result.path.display(),
+                out.display()
+            );
             Ok(())
         }
         Command::Bench {

@@ -227,7 +227,11 @@ fn operation_counts_follow_the_code() {
         Counted(-0.1),
     );
     let c = Counted::counts();
-    assert_eq!((c.add, c.mul, c.fma, c.compare, c.select, c.pow), (0, 1, 1, 2, 2, 0), "{c:?}");
+    assert_eq!(
+        (c.add, c.mul, c.fma, c.compare, c.select, c.pow),
+        (0, 1, 1, 2, 2, 0),
+        "{c:?}"
+    );
     assert_eq!(c.flops(), 3);
     assert_eq!(f.0, model::contact_force(2.0e5, 50.0, 1.0, true, 1e-4, -0.1));
 

@@ -10,6 +10,7 @@ mod known_answers;
 mod lanes;
 mod overnight;
 mod parquet_output;
+mod report;
 mod sampling;
 mod sensitivity;
 mod statistics;

@@ -76,6 +76,7 @@ impl RunMetadata {
             ("grindmc.warmup_steps", study.solver.warmup_steps.to_string()),
             ("grindmc.steps_per_variant", study.steps_per_variant().to_string()),
             ("grindmc.integration_seconds", format!("{seconds:.6}")),
+            ("grindmc.date", utc_now()),
         ];
         RunMetadata {
             entries: entries.into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
@@ -85,6 +86,11 @@ impl RunMetadata {
     pub fn get(&self, key: &str) -> Option<&str> {
         self.entries.iter().find(|(k, _)| k == key).map(|(_, v)| v.as_str())
     }
+}
+
+/// The current time in UTC, RFC 3339, to the second.
+pub fn utc_now() -> String {
+    humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string()
 }
 
 pub(crate) fn field(name: &str, data_type: DataType, nullable: bool, unit: &str, doc: &str) -> Field {
@@ -245,6 +251,78 @@ impl PathSegments {
     }
 }
 
+/// Reads the statistics back from a `segments.parquet` batch (the inverse
+/// of [`segments_batch`]).
+pub fn segment_stats_from_batch(batch: &RecordBatch) -> Result<Vec<SegmentStats>, String> {
+    use arrow_array::Array;
+    let count = |name: &str| column::<UInt64Array>(batch, name);
+    let (n_variants, n_failed) = (count("n_variants")?, count("n_failed")?);
+    let f = |name: &str| -> Result<Vec<Option<f64>>, String> {
+        let c = column::<Float64Array>(batch, name)?;
+        Ok((0..batch.num_rows())
+            .map(|r| (!c.is_null(r)).then(|| c.value(r)))
+            .collect())
+    };
+    let names = [
+        "p_loss",
+        "p_loss_lo",
+        "p_loss_hi",
+        "loss_time_mean",
+        "longest_loss_p95",
+        "fn_min",
+        "fn_max",
+        "fn_min_p01",
+        "fn_min_p05",
+        "fn_min_p50",
+        "fn_max_p50",
+        "fn_max_p95",
+        "fn_max_p99",
+        "fn_mean_mean",
+        "fn_mean_sd",
+        "impulse_mean",
+        "impulse_sd",
+        "removal_mean",
+        "removal_sd",
+        "fn_max_limit",
+        "p_over",
+        "p_over_lo",
+        "p_over_hi",
+    ];
+    let cols: Vec<Vec<Option<f64>>> = names.iter().map(|n| f(n)).collect::<Result<_, _>>()?;
+    Ok((0..batch.num_rows())
+        .map(|r| {
+            let v = |k: usize| cols[k][r];
+            SegmentStats {
+                n_variants: n_variants.value(r),
+                n_failed: n_failed.value(r),
+                p_loss: v(0),
+                p_loss_lo: v(1),
+                p_loss_hi: v(2),
+                loss_time_mean: v(3),
+                longest_loss_p95: v(4),
+                fn_min: v(5),
+                fn_max: v(6),
+                fn_min_p01: v(7),
+                fn_min_p05: v(8),
+                fn_min_p50: v(9),
+                fn_max_p50: v(10),
+                fn_max_p95: v(11),
+                fn_max_p99: v(12),
+                fn_mean_mean: v(13),
+                fn_mean_sd: v(14),
+                impulse_mean: v(15),
+                impulse_sd: v(16),
+                removal_mean: v(17),
+                removal_sd: v(18),
+                fn_max_limit: v(19),
+                p_over: v(20),
+                p_over_lo: v(21),
+                p_over_hi: v(22),
+            }
+        })
+        .collect())
+}
+
 /// The `segments.parquet` batch.
 pub fn segments_batch(path: &PathSegments, stats: &[SegmentStats]) -> Result<RecordBatch, ArrowError> {
     let col = |f: fn(&SegmentStats) -> Option<f64>| opt(stats.iter().map(f));
@@ -361,7 +439,7 @@ pub fn read_table(path: &Path) -> Result<ParquetTable, OutputError> {
     })
 }
 
-fn column<'a, T: 'static>(batch: &'a RecordBatch, name: &str) -> Result<&'a T, String> {
+pub(crate) fn column<'a, T: 'static>(batch: &'a RecordBatch, name: &str) -> Result<&'a T, String> {
     batch
         .column_by_name(name)
         .ok_or_else(|| format!("column `{name}` is missing"))?

@@ -110,7 +110,7 @@ fn sha256_file(path: &Path) -> Option<String> {
 }
 
 /// Writes `text` to `path` atomically.
-fn write_text_atomic(path: &Path, text: &str) -> Result<(), OutputError> {
+pub(crate) fn write_text_atomic(path: &Path, text: &str) -> Result<(), OutputError> {
     let tmp = path.with_extension(format!("tmp{}", std::process::id()));
     let mut f = File::create(&tmp).map_err(io_err(&tmp))?;
     f.write_all(text.as_bytes()).map_err(io_err(&tmp))?;

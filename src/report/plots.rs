@@ -1,0 +1,404 @@
+//! The report's figures as SVG strings (plotters' SVG backend: text stays
+//! text, the browser renders it; no fonts are needed at build time).
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::output::parquet::PathSegments;
+use crate::stats::SegmentStats;
+
+/// A figure failed to draw (plotters' error, as text).
+#[derive(Debug, thiserror::Error)]
+#[error("drawing the {figure} figure failed: {message}")]
+pub struct PlotError {
+    figure: &'static str,
+    message: String,
+}
+
+fn err<E: std::fmt::Display>(figure: &'static str) -> impl Fn(E) -> PlotError {
+    move |e| PlotError {
+        figure,
+        message: e.to_string(),
+    }
+}
+
+const WIDTH: u32 = 1000;
+const HEIGHT: u32 = 380;
+const CONTACT: RGBColor = RGBColor(31, 102, 178);
+const AIR: RGBColor = RGBColor(150, 150, 150);
+const LIMIT: RGBColor = RGBColor(200, 30, 30);
+const FONT: &str = "sans-serif";
+
+fn svg(draw: impl FnOnce(&DrawingArea<SVGBackend<'_>, Shift>) -> Result<(), PlotError>) -> Result<String, PlotError> {
+    let mut out = String::new();
+    {
+        let root = SVGBackend::with_string(&mut out, (WIDTH, HEIGHT)).into_drawing_area();
+        root.fill(&WHITE).map_err(err("background"))?;
+        draw(&root)?;
+        root.present().map_err(err("output"))?;
+    }
+    Ok(out)
+}
+
+/// Tick labels of a segment axis: the segment index.
+fn segment_label(n: usize) -> impl Fn(&f64) -> String {
+    move |x: &f64| {
+        let j = x.round();
+        if (x - j).abs() < 1e-9 && j >= 0.0 && (j as usize) < n {
+            format!("{}", j as usize)
+        } else {
+            String::new()
+        }
+    }
+}
+
+/// Contact-loss probability per segment with its 95 % interval as whiskers;
+/// air moves hollow and grey.
+pub fn p_loss(path: &PathSegments, stats: &[SegmentStats]) -> Result<String, PlotError> {
+    const FIG: &str = "contact-loss";
+    let n = stats.len();
+    let top = stats
+        .iter()
+        .filter_map(|s| s.p_loss_hi)
+        .fold(0.0f64, f64::max)
+        .max(0.01)
+        .min(1.0)
+        * 1.1;
+    svg(|root| {
+        let mut chart = ChartBuilder::on(root)
+            .margin(12)
+            .x_label_area_size(42)
+            .y_label_area_size(64)
+            .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..top)
+            .map_err(err(FIG))?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(n + 1)
+            .x_label_formatter(&segment_label(n))
+            .x_desc("segment along the path (index, see the table)")
+            .y_desc("P(contact loss)  [1]")
+            .label_style((FONT, 14))
+            .draw()
+            .map_err(err(FIG))?;
+        for (j, s) in stats.iter().enumerate() {
+            let x = j as f64;
+            let color = if path.expect_contact[j] { CONTACT } else { AIR };
+            if let (Some(lo), Some(hi)) = (s.p_loss_lo, s.p_loss_hi) {
+                let whisker = [
+                    PathElement::new(vec![(x, lo), (x, hi)], color.stroke_width(2)),
+                    PathElement::new(vec![(x - 0.15, lo), (x + 0.15, lo)], color.stroke_width(2)),
+                    PathElement::new(vec![(x - 0.15, hi), (x + 0.15, hi)], color.stroke_width(2)),
+                ];
+                chart.draw_series(whisker).map_err(err(FIG))?;
+            }
+            if let Some(p) = s.p_loss {
+                let style = if path.expect_contact[j] {
+                    color.filled()
+                } else {
+                    color.stroke_width(2)
+                };
+                chart
+                    .draw_series(std::iter::once(Circle::new((x, p), 6, style)))
+                    .map_err(err(FIG))?;
+            }
+        }
+        Ok(())
+    })
+}
+
+/// The force envelope: per segment the band fn_min_p01 … fn_max_p99, the
+/// inner band of the medians of fn_min and fn_max, the mean force, the
+/// extremes over all variants, and the limit where the study sets one.
+pub fn force_envelope(path: &PathSegments, stats: &[SegmentStats]) -> Result<String, PlotError> {
+    const FIG: &str = "force-envelope";
+    let n = stats.len();
+    let limits = path.fn_max_limit.iter().flatten().copied();
+    let top = stats
+        .iter()
+        .filter_map(|s| s.fn_max)
+        .chain(limits)
+        .fold(1.0f64, f64::max)
+        * 1.08;
+    svg(|root| {
+        let mut chart = ChartBuilder::on(root)
+            .margin(12)
+            .x_label_area_size(42)
+            .y_label_area_size(64)
+            .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..top)
+            .map_err(err(FIG))?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(n + 1)
+            .x_label_formatter(&segment_label(n))
+            .x_desc("segment along the path (index, see the table)")
+            .y_desc("normal force Fn  [N]")
+            .label_style((FONT, 14))
+            .draw()
+            .map_err(err(FIG))?;
+        for (j, s) in stats.iter().enumerate() {
+            let x = j as f64;
+            let color = if path.expect_contact[j] { CONTACT } else { AIR };
+            if let (Some(lo), Some(hi)) = (s.fn_min_p01, s.fn_max_p99) {
+                chart
+                    .draw_series(std::iter::once(Rectangle::new(
+                        [(x - 0.35, lo), (x + 0.35, hi)],
+                        color.mix(0.25).filled(),
+                    )))
+                    .map_err(err(FIG))?;
+            }
+            if let (Some(lo), Some(hi)) = (s.fn_min_p50, s.fn_max_p50) {
+                chart
+                    .draw_series(std::iter::once(Rectangle::new(
+                        [(x - 0.35, lo), (x + 0.35, hi)],
+                        color.mix(0.55).filled(),
+                    )))
+                    .map_err(err(FIG))?;
+            }
+            if let Some(mean) = s.fn_mean_mean {
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![(x - 0.35, mean), (x + 0.35, mean)],
+                        BLACK.stroke_width(2),
+                    )))
+                    .map_err(err(FIG))?;
+            }
+            for extreme in [s.fn_min, s.fn_max].into_iter().flatten() {
+                chart
+                    .draw_series(std::iter::once(Cross::new((x, extreme), 5, BLACK.stroke_width(2))))
+                    .map_err(err(FIG))?;
+            }
+            if let Some(limit) = path.fn_max_limit[j] {
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![(x - 0.5, limit), (x + 0.5, limit)],
+                        LIMIT.stroke_width(3),
+                    )))
+                    .map_err(err(FIG))?;
+            }
+        }
+        Ok(())
+    })
+}
+
+/// Histogram of one segment's fn_min over the variants.
+pub fn histogram(title: &str, values: &[f64]) -> Result<String, PlotError> {
+    const FIG: &str = "fn_min histogram";
+    let (lo, hi) = values
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
+    let (lo, hi) = if values.is_empty() {
+        (0.0, 1.0)
+    } else if hi - lo < 1e-9 {
+        (lo - 0.5, hi + 0.5)
+    } else {
+        (lo, hi)
+    };
+    let bins = 40usize;
+    let width = (hi - lo) / bins as f64;
+    let mut counts = vec![0u64; bins];
+    for &x in values {
+        let k = (((x - lo) / width) as usize).min(bins - 1);
+        counts[k] += 1;
+    }
+    let top = counts.iter().copied().max().unwrap_or(1).max(1) as f64 * 1.1;
+    svg(|root| {
+        let mut chart = ChartBuilder::on(root)
+            .margin(12)
+            .caption(title, (FONT, 18))
+            .x_label_area_size(42)
+            .y_label_area_size(64)
+            .build_cartesian_2d(lo..hi, 0.0..top)
+            .map_err(err(FIG))?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_desc("fn_min of the segment  [N]  (0 = contact lost)")
+            .y_desc("variants")
+            .label_style((FONT, 14))
+            .draw()
+            .map_err(err(FIG))?;
+        chart
+            .draw_series(counts.iter().enumerate().map(|(k, &c)| {
+                let x0 = lo + k as f64 * width;
+                Rectangle::new([(x0, 0.0), (x0 + width, c as f64)], CONTACT.mix(0.8).filled())
+            }))
+            .map_err(err(FIG))?;
+        Ok(())
+    })
+}
+
+/// Horizontal bars of Spearman ρ per input, for one segment and outcome.
+pub fn drivers(title: &str, rows: &[(String, f64, bool)]) -> Result<String, PlotError> {
+    const FIG: &str = "drivers";
+    let n = rows.len().max(1);
+    svg(|root| {
+        let mut chart = ChartBuilder::on(root)
+            .margin(12)
+            .caption(title, (FONT, 18))
+            .x_label_area_size(42)
+            .y_label_area_size(220)
+            .build_cartesian_2d(-1.0..1.0, -0.5..(n as f64 - 0.5))
+            .map_err(err(FIG))?;
+        let names: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
+        chart
+            .configure_mesh()
+            .disable_y_mesh()
+            .y_labels(n + 1)
+            .y_label_formatter(&|y: &f64| {
+                let k = y.round();
+                if (y - k).abs() < 1e-9 && k >= 0.0 && (k as usize) < names.len() {
+                    names[names.len() - 1 - k as usize].clone()
+                } else {
+                    String::new()
+                }
+            })
+            .x_desc("Spearman rank correlation rho  [1]  (pale: not significant at 5 %)")
+            .label_style((FONT, 13))
+            .draw()
+            .map_err(err(FIG))?;
+        for (k, (_, rho, significant)) in rows.iter().enumerate() {
+            let y = (rows.len() - 1 - k) as f64;
+            let color = if *rho >= 0.0 { CONTACT } else { LIMIT };
+            let style = if *significant {
+                color.filled()
+            } else {
+                color.mix(0.3).filled()
+            };
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(0.0, y - 0.35), (*rho, y + 0.35)],
+                    style,
+                )))
+                .map_err(err(FIG))?;
+        }
+        Ok(())
+    })
+}
+
+/// The nominal variant's normal force over path time (min/max per pixel
+/// column, so no peak is lost), segment boundaries as vertical lines.
+pub fn trace(times: &[f64], forces: &[f64], boundaries: &[f64]) -> Result<String, PlotError> {
+    const FIG: &str = "nominal trace";
+    let (t0, t1) = (
+        times.first().copied().unwrap_or(0.0),
+        times.last().copied().unwrap_or(1.0).max(1e-9),
+    );
+    let top = forces.iter().copied().fold(1.0f64, f64::max) * 1.08;
+    let columns = 1200usize;
+    let mut lo = vec![f64::INFINITY; columns];
+    let mut hi = vec![f64::NEG_INFINITY; columns];
+    for (&t, &f) in times.iter().zip(forces) {
+        let k = (((t - t0) / (t1 - t0)) * (columns - 1) as f64) as usize;
+        let k = k.min(columns - 1);
+        lo[k] = lo[k].min(f);
+        hi[k] = hi[k].max(f);
+    }
+    svg(|root| {
+        let mut chart = ChartBuilder::on(root)
+            .margin(12)
+            .x_label_area_size(42)
+            .y_label_area_size(64)
+            .build_cartesian_2d(t0..t1, 0.0..top)
+            .map_err(err(FIG))?;
+        chart
+            .configure_mesh()
+            .x_desc("path time t  [s]")
+            .y_desc("normal force Fn  [N]")
+            .label_style((FONT, 14))
+            .draw()
+            .map_err(err(FIG))?;
+        chart
+            .draw_series(
+                boundaries
+                    .iter()
+                    .map(|&b| PathElement::new(vec![(b, 0.0), (b, top)], AIR.stroke_width(1))),
+            )
+            .map_err(err(FIG))?;
+        let points: Vec<(f64, f64)> = (0..columns)
+            .filter(|&k| lo[k].is_finite())
+            .flat_map(|k| {
+                let t = t0 + (t1 - t0) * k as f64 / (columns - 1) as f64;
+                [(t, lo[k]), (t, hi[k])]
+            })
+            .collect();
+        chart
+            .draw_series(LineSeries::new(points, CONTACT.stroke_width(1)))
+            .map_err(err(FIG))?;
+        Ok(())
+    })
+}
+
+/// One cell of a process-window heatmap.
+pub struct WindowCell {
+    pub x: f64,
+    pub y: f64,
+    pub p_loss: Option<f64>,
+    pub inside: bool,
+}
+
+/// The process window over a one- or two-parameter grid: green cells keep
+/// p_loss under the target and fn_max_p99 under the limit, red cells do not;
+/// each cell shows its p_loss.
+pub fn process_window(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    xs: &[f64],
+    ys: &[f64],
+    cells: &[WindowCell],
+) -> Result<String, PlotError> {
+    const FIG: &str = "process window";
+    let edges = |v: &[f64]| -> Vec<f64> {
+        if v.len() == 1 {
+            return vec![v[0] - 0.5, v[0] + 0.5];
+        }
+        let mut e = vec![v[0] - (v[1] - v[0]) / 2.0];
+        e.extend(v.windows(2).map(|w| (w[0] + w[1]) / 2.0));
+        e.push(v[v.len() - 1] + (v[v.len() - 1] - v[v.len() - 2]) / 2.0);
+        e
+    };
+    let (ex, ey) = (edges(xs), edges(ys));
+    let cell_of = |v: f64, values: &[f64]| values.iter().position(|&x| x == v).unwrap_or(0);
+    svg(|root| {
+        let mut chart = ChartBuilder::on(root)
+            .margin(12)
+            .caption(title, (FONT, 18))
+            .x_label_area_size(42)
+            .y_label_area_size(72)
+            .build_cartesian_2d(ex[0]..ex[ex.len() - 1], ey[0]..ey[ey.len() - 1])
+            .map_err(err(FIG))?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .label_style((FONT, 14))
+            .draw()
+            .map_err(err(FIG))?;
+        for c in cells {
+            let (i, k) = (cell_of(c.x, xs), cell_of(c.y, ys));
+            let color = match (c.inside, c.p_loss) {
+                (true, _) => RGBColor(70, 170, 90),
+                (false, Some(_)) => RGBColor(215, 80, 70),
+                (false, None) => AIR,
+            };
+            chart
+                .draw_series([
+                    Rectangle::new([(ex[i], ey[k]), (ex[i + 1], ey[k + 1])], color.filled()),
+                    Rectangle::new([(ex[i], ey[k]), (ex[i + 1], ey[k + 1])], WHITE.stroke_width(2)),
+                ])
+                .map_err(err(FIG))?;
+            let label = c.p_loss.map_or("-".to_string(), |p| format!("{p:.3}"));
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    label,
+                    ((ex[i] + ex[i + 1]) / 2.0, (ey[k] + ey[k + 1]) / 2.0),
+                    (FONT, 13).into_font().color(&WHITE),
+                )))
+                .map_err(err(FIG))?;
+        }
+        Ok(())
+    })
+}

@@ -1,0 +1,495 @@
+//! `grindmc sweep`: the study's statistics over a grid of one or two design
+//! parameters (wheel speed, a segment's duration or planned intersection,
+//! …), written to `DIR/sweep.parquet` (one row per grid point and segment).
+//! The question it answers: which settings keep every segment in contact
+//! and under its force limit.
+
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::sync::Arc;
+
+use arrow_array::{Array, ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
+use arrow_schema::{DataType, Schema};
+
+use crate::engine::Engine;
+use crate::output::parquet::{self, field, OutputError, RunMetadata};
+use crate::run::{simulate, RunError};
+use crate::stats::SegmentStats;
+use crate::study::{Study, StudyError};
+
+pub const SWEEP_FILE: &str = "sweep.parquet";
+
+/// One swept parameter: `KEY=START:STOP:COUNT`, COUNT values evenly spaced
+/// from START to STOP inclusive, in the study file's units.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ParamSpec {
+    pub key: String,
+    pub start: f64,
+    pub stop: f64,
+    pub count: usize,
+}
+
+impl ParamSpec {
+    /// The grid values of this parameter.
+    pub fn values(&self) -> Vec<f64> {
+        if self.count == 1 {
+            return vec![self.start];
+        }
+        (0..self.count)
+            .map(|k| {
+                let n = (self.count - 1) as f64;
+                let v = (self.start * (n - k as f64) + self.stop * k as f64) / n;
+                // To 12 significant digits, so 27.8:35.8:3 gives 31.8, not 31.799999999999997.
+                format!("{v:.11e}").parse().unwrap_or(v)
+            })
+            .collect()
+    }
+}
+
+impl FromStr for ParamSpec {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let form = "expected KEY=START:STOP:COUNT, for example path.wheel_speed=25:35:5";
+        let (key, range) = s.split_once('=').ok_or_else(|| format!("`{s}`: {form}"))?;
+        let parts: Vec<&str> = range.split(':').collect();
+        if key.trim().is_empty() || parts.len() != 3 {
+            return Err(format!("`{s}`: {form}"));
+        }
+        let number = |what: &str, v: &str| {
+            v.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| format!("`{s}`: {what} `{v}` is not a finite number ({form})"))
+        };
+        let start = number("START", parts[0])?;
+        let stop = number("STOP", parts[1])?;
+        let count: usize = parts[2]
+            .trim()
+            .parse()
+            .ok()
+            .filter(|&c| (1..=1000).contains(&c))
+            .ok_or_else(|| format!("`{s}`: COUNT `{}` must be a whole number from 1 to 1000", parts[2]))?;
+        if count > 1 && start == stop {
+            return Err(format!("`{s}`: START equals STOP, so COUNT must be 1"));
+        }
+        Ok(ParamSpec {
+            key: key.trim().to_string(),
+            start,
+            stop,
+            count,
+        })
+    }
+}
+
+/// A sweep failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SweepError {
+    /// The parameter does not name a value of the study file.
+    #[error("{file}: --param {key}: {message}")]
+    Key {
+        file: PathBuf,
+        key: String,
+        message: String,
+    },
+    /// The study with a grid point's values is not valid.
+    #[error("grid point {point} ({values}): {source}")]
+    Point {
+        point: usize,
+        values: String,
+        source: StudyError,
+    },
+    #[error(transparent)]
+    Run(#[from] RunError),
+    #[error(transparent)]
+    Output(#[from] OutputError),
+}
+
+/// Sets `key` (the study's key syntax, e.g. `path.segment[3].duration` or
+/// `machine.kt`) to `value` in the study's TOML document. The key's parent
+/// must exist; a distribution at the key is replaced by the fixed value.
+pub fn set_key(doc: &mut toml::Table, key: &str, value: f64) -> Result<(), String> {
+    let tokens: Vec<&str> = key.split('.').collect();
+    let mut table = doc;
+    for (n, token) in tokens.iter().enumerate() {
+        let last = n + 1 == tokens.len();
+        let (name, index) = match token.split_once('[') {
+            Some((name, rest)) => {
+                let idx = rest
+                    .strip_suffix(']')
+                    .and_then(|i| i.parse::<usize>().ok())
+                    .ok_or_else(|| format!("`{token}`: an index is written name[K] with K a whole number"))?;
+                (name, Some(idx))
+            }
+            None => (*token, None),
+        };
+        let done = tokens[..n].join(".");
+        let at = if done.is_empty() {
+            "the top level".to_string()
+        } else {
+            format!("`{done}`")
+        };
+        match (index, last) {
+            (None, true) => {
+                if let Some(existing) = table.get(name) {
+                    if !(existing.is_float() || existing.is_integer() || existing.is_table()) {
+                        return Err(format!("`{key}` is not a number or a distribution in the study"));
+                    }
+                }
+                table.insert(name.to_string(), toml::Value::Float(value));
+                return Ok(());
+            }
+            (None, false) => {
+                table = table
+                    .get_mut(name)
+                    .and_then(|v| v.as_table_mut())
+                    .ok_or_else(|| format!("there is no table `{name}` in {at}"))?;
+            }
+            (Some(i), _) => {
+                let array = table
+                    .get_mut(name)
+                    .and_then(|v| v.as_array_mut())
+                    .ok_or_else(|| format!("there is no array `{name}` in {at}"))?;
+                let len = array.len();
+                let item = array.get_mut(i).ok_or_else(|| {
+                    format!(
+                        "`{name}` has {len} entries (index 0 to {}), not {i}",
+                        len.saturating_sub(1)
+                    )
+                })?;
+                if last {
+                    return Err(format!("`{key}` names a whole entry, not a value"));
+                }
+                table = item
+                    .as_table_mut()
+                    .ok_or_else(|| format!("`{name}[{i}]` is not a table"))?;
+            }
+        }
+    }
+    Err(format!("`{key}` is empty"))
+}
+
+/// Every grid point: the values of the parameters, the first varying fastest.
+pub fn grid(params: &[ParamSpec]) -> Vec<Vec<f64>> {
+    let axes: Vec<Vec<f64>> = params.iter().map(ParamSpec::values).collect();
+    let total: usize = axes.iter().map(Vec::len).product();
+    (0..total)
+        .map(|mut n| {
+            axes.iter()
+                .map(|axis| {
+                    let v = axis[n % axis.len()];
+                    n /= axis.len();
+                    v
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// The studies of every grid point, validated before anything runs.
+pub fn point_studies(file: &Path, params: &[ParamSpec]) -> Result<(Study, Vec<(Vec<f64>, Study)>), SweepError> {
+    let base = Study::load(file).map_err(|source| SweepError::Point {
+        point: 0,
+        values: "the study as written".into(),
+        source,
+    })?;
+    let text = std::fs::read_to_string(file).map_err(|e| SweepError::Key {
+        file: file.to_path_buf(),
+        key: String::new(),
+        message: e.to_string(),
+    })?;
+    let doc: toml::Table = text.parse().map_err(|e: toml::de::Error| SweepError::Key {
+        file: file.to_path_buf(),
+        key: String::new(),
+        message: e.to_string(),
+    })?;
+    let mut studies = Vec::new();
+    for (point, values) in grid(params).into_iter().enumerate() {
+        let mut edited = doc.clone();
+        for (p, &v) in params.iter().zip(&values) {
+            set_key(&mut edited, &p.key, v).map_err(|message| SweepError::Key {
+                file: file.to_path_buf(),
+                key: p.key.clone(),
+                message,
+            })?;
+        }
+        let edited_text = toml::to_string(&edited).map_err(|e| SweepError::Key {
+            file: file.to_path_buf(),
+            key: String::new(),
+            message: e.to_string(),
+        })?;
+        let study = Study::from_str(file, &edited_text, base.hash.clone()).map_err(|source| SweepError::Point {
+            point,
+            values: describe(params, &values),
+            source,
+        })?;
+        studies.push((values, study));
+    }
+    Ok((base, studies))
+}
+
+fn describe(params: &[ParamSpec], values: &[f64]) -> String {
+    params
+        .iter()
+        .zip(values)
+        .map(|(p, v)| format!("{} = {v}", p.key))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// What a sweep produced.
+pub struct SweepResult {
+    pub path: PathBuf,
+    pub table: SweepTable,
+}
+
+/// Runs every grid point with `variants` variants (plain Monte Carlo, the
+/// same seed, so the points differ only in the swept values) and writes
+/// `out/sweep.parquet`.
+#[allow(clippy::too_many_arguments)]
+pub fn run_sweep(
+    file: &Path,
+    params: &[ParamSpec],
+    variants: u64,
+    seed: Option<u64>,
+    p_loss_target: f64,
+    engine: &dyn Engine,
+    out: &Path,
+    show_progress: bool,
+) -> Result<SweepResult, SweepError> {
+    let (base, studies) = point_studies(file, params)?;
+    let seed = seed.unwrap_or(base.seed);
+    let mut rows: Vec<(u32, Vec<f64>, usize, SegmentStats)> = Vec::new();
+    let mut seconds = 0.0;
+    let total = studies.len();
+    for (point, (values, study)) in studies.iter().enumerate() {
+        let results = simulate(study, engine, seed, variants, show_progress)?;
+        seconds += results.seconds;
+        eprintln!(
+            "point {}/{total} ({}): {:.1} s, largest p_loss {}",
+            point + 1,
+            describe(params, values),
+            results.seconds,
+            results
+                .stats
+                .iter()
+                .zip(&study.segments)
+                .filter(|(_, s)| s.expect_contact)
+                .filter_map(|(st, _)| st.p_loss)
+                .fold(0.0f64, f64::max)
+        );
+        for (j, st) in results.stats.into_iter().enumerate() {
+            rows.push((point as u32, values.clone(), j, st));
+        }
+    }
+    let info = engine.info();
+    let mut meta = RunMetadata::new(&base, seed, variants, &info.backend, &info.device, seconds);
+    meta.entries.push(("grindmc.sampling".into(), "mc".into()));
+    meta.entries.push((
+        "grindmc.sweep_params".into(),
+        params.iter().map(|p| p.key.as_str()).collect::<Vec<_>>().join(";"),
+    ));
+    meta.entries.push((
+        "grindmc.sweep_grid".into(),
+        params
+            .iter()
+            .map(|p| format!("{}={}:{}:{}", p.key, p.start, p.stop, p.count))
+            .collect::<Vec<_>>()
+            .join(" "),
+    ));
+    meta.entries
+        .push(("grindmc.p_loss_target".into(), format!("{p_loss_target}")));
+    let batch = sweep_batch(params, &base, &rows).map_err(|e| SweepError::Run(RunError::from(e)))?;
+    std::fs::create_dir_all(out).map_err(|source| {
+        SweepError::Output(OutputError::Io {
+            path: out.to_path_buf(),
+            source,
+        })
+    })?;
+    let path = parquet::write_atomic(out, SWEEP_FILE, &batch, &meta)?;
+    let table = read_sweep(&path)?;
+    Ok(SweepResult { path, table })
+}
+
+fn sweep_batch(
+    params: &[ParamSpec],
+    base: &Study,
+    rows: &[(u32, Vec<f64>, usize, SegmentStats)],
+) -> Result<RecordBatch, arrow_schema::ArrowError> {
+    let mut fields = vec![field("point", DataType::UInt32, false, "", "grid point index")];
+    let mut columns: Vec<ArrayRef> = vec![Arc::new(UInt32Array::from_iter_values(rows.iter().map(|r| r.0)))];
+    for (k, p) in params.iter().enumerate() {
+        fields.push(field(
+            &p.key,
+            DataType::Float64,
+            false,
+            "",
+            "swept parameter, in the study file's units",
+        ));
+        columns.push(Arc::new(Float64Array::from_iter_values(rows.iter().map(|r| r.1[k]))));
+    }
+    fields.push(field("segment", DataType::UInt32, false, "", "segment index"));
+    columns.push(Arc::new(UInt32Array::from_iter_values(rows.iter().map(|r| r.2 as u32))));
+    fields.push(field("segment_name", DataType::Utf8, false, "", "segment name"));
+    columns.push(Arc::new(StringArray::from_iter_values(
+        rows.iter().map(|r| base.segments[r.2].name.clone()),
+    )));
+    fields.push(field(
+        "expect_contact",
+        DataType::Boolean,
+        false,
+        "",
+        "false for air moves",
+    ));
+    columns.push(Arc::new(BooleanArray::from_iter(
+        rows.iter().map(|r| Some(base.segments[r.2].expect_contact)),
+    )));
+    fields.push(field("n_variants", DataType::UInt64, false, "", "variants integrated"));
+    columns.push(Arc::new(UInt64Array::from_iter_values(
+        rows.iter().map(|r| r.3.n_variants),
+    )));
+    fields.push(field(
+        "n_failed",
+        DataType::UInt64,
+        false,
+        "",
+        "variants that failed numerically",
+    ));
+    columns.push(Arc::new(UInt64Array::from_iter_values(
+        rows.iter().map(|r| r.3.n_failed),
+    )));
+    let stats: [(&str, &str, &str, fn(&SegmentStats) -> Option<f64>); 9] = [
+        ("p_loss", "1", "share of variants with contact loss", |s| s.p_loss),
+        ("p_loss_lo", "1", "Wilson 95 % interval, lower end", |s| s.p_loss_lo),
+        ("p_loss_hi", "1", "Wilson 95 % interval, upper end", |s| s.p_loss_hi),
+        ("fn_min_p01", "N", "1 % quantile of fn_min", |s| s.fn_min_p01),
+        ("fn_max_p99", "N", "99 % quantile of fn_max", |s| s.fn_max_p99),
+        ("fn_mean_mean", "N", "mean of fn_mean", |s| s.fn_mean_mean),
+        ("fn_max_limit", "N", "the segment's fn_max_limit (null if none)", |s| {
+            s.fn_max_limit
+        }),
+        ("p_over", "1", "share of variants over fn_max_limit", |s| s.p_over),
+        ("p_over_hi", "1", "Wilson 95 % interval of p_over, upper end", |s| {
+            s.p_over_hi
+        }),
+    ];
+    for (name, unit, doc, get) in stats {
+        fields.push(field(name, DataType::Float64, true, unit, doc));
+        columns.push(Arc::new(Float64Array::from_iter(rows.iter().map(|r| get(&r.3)))));
+    }
+    RecordBatch::try_new(Arc::new(Schema::new(fields)), columns)
+}
+
+/// One grid point of a sweep, reduced over the path.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SweepPoint {
+    pub values: Vec<f64>,
+    /// Largest p_loss over the contact segments, and where.
+    pub worst_p_loss: Option<f64>,
+    pub worst_segment: Option<String>,
+    /// Largest fn_max_p99 / fn_max_limit over segments with a limit.
+    pub worst_force_ratio: Option<f64>,
+    /// Every contact segment has p_loss ≤ the target and fn_max_p99 ≤ its limit.
+    pub inside: bool,
+}
+
+/// `sweep.parquet` read back and reduced per grid point.
+#[derive(Clone, Debug)]
+pub struct SweepTable {
+    pub params: Vec<String>,
+    pub variants: u64,
+    pub p_loss_target: f64,
+    pub points: Vec<SweepPoint>,
+    pub metadata: RunMetadata,
+}
+
+impl SweepTable {
+    /// The distinct values of parameter `k`, in grid order.
+    pub fn axis(&self, k: usize) -> Vec<f64> {
+        let mut out: Vec<f64> = Vec::new();
+        for p in &self.points {
+            if !out.contains(&p.values[k]) {
+                out.push(p.values[k]);
+            }
+        }
+        out
+    }
+}
+
+/// Reads `sweep.parquet` and reduces it per grid point.
+pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
+    let table = parquet::read_table(path)?;
+    let bad = |message: String| OutputError::Invalid {
+        path: path.to_path_buf(),
+        message,
+    };
+    let meta = table.metadata.clone();
+    let params: Vec<String> = meta
+        .get("grindmc.sweep_params")
+        .ok_or_else(|| bad("no grindmc.sweep_params in the metadata: not written by grindmc sweep".into()))?
+        .split(';')
+        .map(str::to_string)
+        .collect();
+    let target: f64 = meta
+        .get("grindmc.p_loss_target")
+        .and_then(|t| t.parse().ok())
+        .ok_or_else(|| bad("no grindmc.p_loss_target in the metadata".into()))?;
+    let variants = meta.get("grindmc.variants").and_then(|v| v.parse().ok()).unwrap_or(0);
+    let mut points: Vec<SweepPoint> = Vec::new();
+    for batch in &table.batches {
+        let point = parquet::column::<UInt32Array>(batch, "point").map_err(bad)?;
+        let values: Vec<&Float64Array> = params
+            .iter()
+            .map(|p| parquet::column::<Float64Array>(batch, p))
+            .collect::<Result<_, _>>()
+            .map_err(bad)?;
+        let name = parquet::column::<StringArray>(batch, "segment_name").map_err(bad)?;
+        let contact = parquet::column::<BooleanArray>(batch, "expect_contact").map_err(bad)?;
+        let f = |n: &str| parquet::column::<Float64Array>(batch, n).map_err(bad);
+        let (p_loss, p99, limit) = (f("p_loss")?, f("fn_max_p99")?, f("fn_max_limit")?);
+        let get = |c: &Float64Array, r: usize| (!c.is_null(r)).then(|| c.value(r));
+        for r in 0..batch.num_rows() {
+            let k = point.value(r) as usize;
+            while points.len() <= k {
+                points.push(SweepPoint {
+                    values: Vec::new(),
+                    worst_p_loss: None,
+                    worst_segment: None,
+                    worst_force_ratio: None,
+                    inside: true,
+                });
+            }
+            let pt = &mut points[k];
+            pt.values = values.iter().map(|c| c.value(r)).collect();
+            if contact.value(r) {
+                match get(p_loss, r) {
+                    Some(p) => {
+                        if pt.worst_p_loss.is_none_or(|w| p > w) {
+                            pt.worst_p_loss = Some(p);
+                            pt.worst_segment = Some(name.value(r).to_string());
+                        }
+                        if p > target {
+                            pt.inside = false;
+                        }
+                    }
+                    None => pt.inside = false,
+                }
+            }
+            if let (Some(p99), Some(limit)) = (get(p99, r), get(limit, r)) {
+                let ratio = p99 / limit;
+                pt.worst_force_ratio = Some(pt.worst_force_ratio.map_or(ratio, |w| w.max(ratio)));
+                if p99 > limit {
+                    pt.inside = false;
+                }
+            }
+        }
+    }
+    Ok(SweepTable {
+        params,
+        variants,
+        p_loss_target: target,
+        points,
+        metadata: meta,
+    })
+}

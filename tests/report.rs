@@ -1,0 +1,235 @@
+//! `grindmc report` and `grindmc sweep` through the real binary: the HTML is
+//! well formed, self-contained and has every figure; a sweep point at the
+//! study's own value reproduces a plain run; bad input is refused clearly.
+//! (CI also renders the report in headless Chromium: tests/clients/check_report.py.)
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use grindmc::run::simulate;
+use grindmc::sweep::{read_sweep, SWEEP_FILE};
+
+use crate::common::{load, study_path};
+
+fn grindmc(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_grindmc"))
+        .args(args)
+        .env("GRINDMC_NO_PROGRESS", "1")
+        .output()
+        .expect("grindmc runs")
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+/// Checks that every non-void element is closed in order; returns the tag counts.
+fn check_well_formed(html: &str) -> std::collections::HashMap<String, usize> {
+    let void = ["meta", "br", "hr", "img", "link", "input", "!doctype"];
+    let mut stack: Vec<String> = Vec::new();
+    let mut counts = std::collections::HashMap::new();
+    let mut rest = html;
+    while let Some(start) = rest.find('<') {
+        let end = rest[start..].find('>').expect("every tag is closed with >") + start;
+        let tag = &rest[start + 1..end];
+        rest = &rest[end + 1..];
+        let self_closing = tag.ends_with('/');
+        let name: String = tag
+            .trim_start_matches('/')
+            .split(|c: char| c.is_whitespace() || c == '/')
+            .next()
+            .unwrap_or("")
+            .to_ascii_lowercase();
+        if tag.starts_with('/') {
+            let open = stack.pop().unwrap_or_else(|| panic!("</{name}> closes nothing"));
+            assert_eq!(open, name, "<{open}> closed by </{name}>");
+        } else if !self_closing && !void.contains(&name.as_str()) {
+            *counts.entry(name.clone()).or_insert(0) += 1;
+            stack.push(name);
+        } else {
+            *counts.entry(name).or_insert(0) += 1;
+        }
+    }
+    assert!(stack.is_empty(), "unclosed elements: {stack:?}");
+    counts
+}
+
+#[test]
+fn report_is_self_contained_html_with_every_figure() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let study = study_path("bench/basin-mixer-short.toml");
+    let run = grindmc(&[
+        "run",
+        s(&study),
+        "--variants",
+        "400",
+        "--backend",
+        "cpu",
+        "--out",
+        s(&out),
+    ]);
+    assert!(run.status.success(), "{}", text(&run));
+    let report = grindmc(&["report", s(&out)]);
+    assert!(report.status.success(), "{}", text(&report));
+    assert!(text(&report).contains("p_loss"), "the summary table is printed");
+    let html = std::fs::read_to_string(out.join("report.html")).expect("report.html written");
+
+    assert!(html.starts_with("<!DOCTYPE html>"));
+    let counts = check_well_formed(&html);
+    // p_loss, force envelope, 3 histograms, drivers, nominal trace.
+    assert_eq!(counts.get("svg"), Some(&7), "{counts:?}");
+    assert_eq!(counts.get("figure"), Some(&7));
+    for id in [
+        "fig-p-loss",
+        "fig-force-envelope",
+        "fig-drivers",
+        "fig-trace",
+        "id=\"metadata\"",
+    ] {
+        assert!(html.contains(id), "missing {id}");
+    }
+    assert_eq!(html.matches("id=\"fig-fn-min-").count(), 3, "three fn_min histograms");
+    // Self-contained: no scripts, no external resources, no links.
+    assert!(!html.contains("<script"));
+    assert!(!html.contains("src="));
+    assert!(!html.contains("href="));
+    assert_eq!(
+        html.matches("http").count(),
+        html.matches("http://www.w3.org/2000/svg").count(),
+        "the only URLs are SVG namespaces"
+    );
+    // Axis labels carry units; metadata is there.
+    for label in [
+        "P(contact loss)  [1]",
+        "normal force Fn  [N]",
+        "path time t  [s]",
+        "[N]  (0 = contact lost)",
+    ] {
+        assert!(html.contains(label), "missing axis label {label}");
+    }
+    let short = load("bench/basin-mixer-short.toml");
+    assert!(html.contains(&short.hash), "study file hash");
+    assert!(html.contains("20261213"), "seed");
+    for seg in &short.segments {
+        assert!(html.contains(&seg.name), "segment {}", seg.name);
+    }
+    // The force limit is drawn where the study sets one.
+    assert!(short.segments.iter().any(|s| s.fn_max_limit.is_some()));
+    assert!(html.contains("stroke=\"#C81E1E\""), "limit line");
+}
+
+#[test]
+fn sweep_reproduces_the_plain_run_at_the_study_value_and_reports_the_window() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sweep");
+    let file = study_path("bench/basin-mixer-short.toml");
+    let study = load("bench/basin-mixer-short.toml");
+    let speed = 31.8; // path.wheel_speed in the file
+    let o = grindmc(&[
+        "sweep",
+        s(&file),
+        "--param",
+        "path.wheel_speed=27.8:35.8:3",
+        "--param",
+        "path.segment[2].duration=0.02:0.04:2",
+        "--variants",
+        "300",
+        "--backend",
+        "cpu",
+        "--out",
+        s(&out),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let table = read_sweep(&out.join(SWEEP_FILE)).expect("sweep.parquet readable");
+    assert_eq!(table.params, ["path.wheel_speed", "path.segment[2].duration"]);
+    assert_eq!(table.points.len(), 6);
+    assert_eq!(table.axis(0), [27.8, 31.8, 35.8]);
+    assert_eq!(table.axis(1), [0.02, 0.04]);
+
+    // Point (31.8, 0.02) is the study as written (segment 2 is 20 ms): same
+    // seed, so the same statistics as a plain run.
+    assert_eq!(study.segments[2].steps as f64 * study.solver.time_step, 0.02);
+    let plain = simulate(
+        &study,
+        &grindmc::engine::cpu::CpuEngine::default(),
+        study.seed,
+        300,
+        false,
+    )
+    .unwrap();
+    let worst = plain
+        .stats
+        .iter()
+        .zip(&study.segments)
+        .filter(|(_, seg)| seg.expect_contact)
+        .filter_map(|(st, _)| st.p_loss)
+        .fold(0.0f64, f64::max);
+    let at_study = table
+        .points
+        .iter()
+        .find(|p| p.values == [speed, 0.02])
+        .expect("the study's own point");
+    assert_eq!(at_study.worst_p_loss, Some(worst));
+    // The wheel speed changes the excitation, so the statistics change.
+    let other = table.points.iter().find(|p| p.values == [35.8, 0.02]).unwrap();
+    assert_ne!(other.worst_p_loss, at_study.worst_p_loss);
+
+    let report = grindmc(&["report", s(&out)]);
+    assert!(report.status.success(), "{}", text(&report));
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    check_well_formed(&html);
+    assert!(html.contains("fig-process-window"));
+    assert_eq!(
+        html.matches("<svg").count(),
+        1,
+        "a sweep-only folder has the window figure only"
+    );
+}
+
+#[test]
+fn sweep_and_report_refuse_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = study_path("bench/basin-mixer-short.toml");
+    let out = dir.path().join("x");
+    let cases: [(&[&str], &str); 4] = [
+        (&["--param", "machine.nope=1:2:2"], "machine.nope"),
+        (&["--param", "path.segment[40].duration=0.1:0.2:2"], "index 0 to"),
+        (&["--param", "path.wheel_speed=1:2"], "KEY=START:STOP:COUNT"),
+        (&["--param", "path.wheel_speed=-5:5:3"], "path.wheel_speed"),
+    ];
+    for (args, expect) in cases {
+        let mut all = vec![
+            "sweep",
+            s(&file),
+            "--variants",
+            "10",
+            "--backend",
+            "cpu",
+            "--out",
+            s(&out),
+        ];
+        all.extend_from_slice(args);
+        let o = grindmc(&all);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o));
+        assert!(
+            text(&o).contains(expect),
+            "{args:?}: message must name {expect}: {}",
+            text(&o)
+        );
+        assert!(!out.join(SWEEP_FILE).exists(), "nothing written");
+    }
+    let empty = dir.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let o = grindmc(&["report", s(&empty)]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("segments.parquet"), "{}", text(&o));
+}
