@@ -224,3 +224,99 @@ fn every_design_keeps_truncation_limits_and_depends_only_on_the_index() {
     };
     assert_eq!(mc.sample(7), grindmc::sampling::sample_variant(&study, 3, 7));
 }
+
+fn spearman(study: &grindmc::study::Study, samples: &[grindmc::sampling::Sample], a: &str, b: &str) -> f64 {
+    use grindmc::stats::sensitivity::{correlation, ranks};
+    let col = |name: &str| {
+        let d = study
+            .inputs
+            .iter()
+            .position(|i| i.key == name)
+            .expect("a sampled input");
+        ranks(&samples.iter().map(|s| s.values[d]).collect::<Vec<_>>())
+    };
+    correlation(&col(a), &col(b)).expect("defined")
+}
+
+/// `[[correlation]]`: the sampled inputs have the requested rank correlation
+/// under every design, the others stay uncorrelated, and each marginal is
+/// still the one the study states.
+#[test]
+fn named_inputs_get_their_rank_correlation_and_keep_their_marginals() {
+    let study = load("kitchen-spout.toml");
+    let copula = study.copula.as_ref().expect("kitchen-spout correlates kt and dt");
+    assert_eq!(copula.pairs.len(), 1);
+    let n = 20_000u64;
+    for design in [
+        grindmc::sampling::Design::Mc,
+        grindmc::sampling::Design::Lhs,
+        grindmc::sampling::Design::Sobol,
+    ] {
+        let sampler = grindmc::sampling::Sampler {
+            study: &study,
+            seed: 7,
+            design,
+            variants: n,
+        };
+        let samples: Vec<_> = (0..n).map(|i| sampler.sample(i)).collect();
+        let rho = spearman(&study, &samples, "machine.kt", "machine.dt");
+        // Standard error of ρs at n = 20 000 is ~0.005.
+        assert!((rho - 0.6).abs() < 0.02, "{design:?}: rank correlation {rho}");
+        let other = spearman(&study, &samples, "machine.kt", "machine.mu");
+        assert!(
+            other.abs() < 0.03,
+            "{design:?}: kt and mu must stay independent ({other})"
+        );
+        // dt's marginal: its quantiles at 10/50/90 % match the stated law.
+        let d = study.inputs.iter().position(|i| i.key == "machine.dt").unwrap();
+        let InputKind::Scalar(law) = &study.inputs[d].kind else {
+            panic!("dt is a scalar input")
+        };
+        let mut dt: Vec<f64> = samples.iter().map(|s| s.values[d]).collect();
+        dt.sort_by(f64::total_cmp);
+        for p in [0.1, 0.5, 0.9] {
+            let empirical = dt[(p * n as f64) as usize];
+            let expected = law.quantile(p);
+            // A quantile's standard error here is ~0.2 N*s/m.
+            assert!(
+                (empirical - expected).abs() < 1.0,
+                "{design:?}: dt quantile {p}: {empirical} vs {expected}"
+            );
+        }
+        assert!(dt[0] >= 60.0 && dt[dt.len() - 1] <= 120.0, "truncation kept");
+    }
+}
+
+#[test]
+fn inconsistent_or_unknown_correlations_are_refused() {
+    let path = crate::common::study_path("kitchen-spout.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let entry = "[[correlation]]\ninputs = [\"machine.kt\", \"machine.dt\"]\nrank = 0.6";
+    assert!(text.contains(entry));
+    let cases = [
+        (
+            "[[correlation]]\ninputs = [\"machine.kt\", \"machine.nope\"]\nrank = 0.6",
+            "correlation[0].inputs",
+            "machine.mu",
+        ),
+        ("[[correlation]]\ninputs = [\"machine.kt\", \"machine.dt\"]\nrank = 1.0", "correlation[0].rank", "between -1 and 1"),
+        (
+            "[[correlation]]\ninputs = [\"machine.kt\", \"machine.dt\"]\nrank = 0.9\n[[correlation]]\ninputs = [\"machine.dt\", \"machine.mu\"]\nrank = 0.9\n[[correlation]]\ninputs = [\"machine.kt\", \"machine.mu\"]\nrank = -0.9",
+            "correlation",
+            "not positive definite",
+        ),
+        (
+            "[[correlation]]\ninputs = [\"machine.kt\", \"tolerances.casting.node[1]\"]\nrank = 0.5",
+            "correlation[0].inputs",
+            "casting",
+        ),
+    ];
+    for (replacement, key, allowed) in cases {
+        let edited = text.replace(entry, replacement);
+        let err = grindmc::study::Study::from_str(&path, &edited, "x".into())
+            .expect_err("must be refused")
+            .to_string();
+        assert!(err.contains(key) && err.contains(allowed), "{err}");
+        assert!(err.contains("kitchen-spout.toml"), "names the file: {err}");
+    }
+}

@@ -280,14 +280,27 @@ impl Sampler<'_> {
         let rho = study.casting.correlation;
         let innovation = (1.0 - rho * rho).max(0.0).sqrt();
         let mut field: Option<f64> = None;
+        // One uniform per input, in input order (the stream's draw order).
+        let mut uniforms: Vec<f64> = (0..study.inputs.len())
+            .map(|d| self.uniform(d, index, &mut rng))
+            .collect();
+        if let Some(copula) = &study.copula {
+            // Gaussian copula: normal scores mixed by the Cholesky factor.
+            let z: Vec<f64> = copula.dims.iter().map(|&d| normal_quantile(uniforms[d])).collect();
+            let n = z.len();
+            for (i, &d) in copula.dims.iter().enumerate() {
+                let mixed: f64 = (0..=i).map(|j| copula.cholesky[i * n + j] * z[j]).sum();
+                uniforms[d] = normal_cdf(mixed).clamp(f64::MIN_POSITIVE, 1.0 - f64::EPSILON / 2.0);
+            }
+        }
         let values = study
             .inputs
             .iter()
             .enumerate()
             .map(|(d, input)| match &input.kind {
-                InputKind::Scalar(dist) => dist.quantile(self.uniform(d, index, &mut rng)),
+                InputKind::Scalar(dist) => dist.quantile(uniforms[d]),
                 InputKind::CastingNode(dist) => {
-                    let n = normal_quantile(self.uniform(d, index, &mut rng));
+                    let n = normal_quantile(uniforms[d]);
                     let z = match field {
                         None => n,
                         Some(prev) => rho * prev + innovation * n,
@@ -295,7 +308,7 @@ impl Sampler<'_> {
                     field = Some(z);
                     dist.quantile(normal_cdf(z).clamp(f64::MIN_POSITIVE, 1.0 - f64::EPSILON / 2.0))
                 }
-                InputKind::Phase => std::f64::consts::TAU * self.uniform(d, index, &mut rng),
+                InputKind::Phase => std::f64::consts::TAU * uniforms[d],
             })
             .collect();
         Sample { index, values }

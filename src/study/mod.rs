@@ -83,6 +83,21 @@ pub enum InputKind {
     Phase,
 }
 
+/// A Gaussian copula over some scalar inputs: their standard normal scores
+/// are mixed by the Cholesky factor of the normal correlation matrix that
+/// gives the requested Spearman rank correlations (r = 2·sin(π·ρs/6)), then
+/// mapped back through Φ and each input's own inverse CDF, so every
+/// marginal stays the one the study states.
+#[derive(Clone, Debug, PartialEq)]
+pub struct InputCopula {
+    /// Indices into `Study::inputs` of the correlated inputs.
+    pub dims: Vec<usize>,
+    /// Lower-triangular Cholesky factor, row-major, `dims.len()` squared.
+    pub cholesky: Vec<f64>,
+    /// The requested rank correlations: (input a, input b, ρs).
+    pub pairs: Vec<(usize, usize, f64)>,
+}
+
 /// One sampled input: its key path in the study, its SI unit and its law.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Input {
@@ -203,6 +218,8 @@ pub struct Study {
     pub casting: CastingSpec,
     /// Every sampled input, in draw order.
     pub inputs: Vec<Input>,
+    /// Rank correlations between named scalar inputs (Gaussian copula).
+    pub copula: Option<InputCopula>,
     /// Warnings found at load (for example a step size close to the limit).
     pub warnings: Vec<String>,
 }

@@ -63,6 +63,17 @@ pub struct RawStudy {
     pub path: RawPath,
     #[serde(default)]
     pub tolerances: RawTolerances,
+    /// `[[correlation]]`: rank correlations between named sampled inputs.
+    #[serde(default)]
+    pub correlation: Vec<RawCorrelation>,
+}
+
+/// One `[[correlation]]` entry: two sampled inputs and their Spearman rank correlation.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawCorrelation {
+    pub inputs: Vec<String>,
+    pub rank: f64,
 }
 
 #[derive(Clone, Debug, Deserialize)]

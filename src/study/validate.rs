@@ -4,9 +4,10 @@
 use std::f64::consts::TAU;
 use std::path::{Path, PathBuf};
 
-use super::raw::{RawDist, RawParam, RawSegment, RawStudy};
+use super::raw::{RawCorrelation, RawDist, RawParam, RawSegment, RawStudy};
 use super::{
-    CastingSpec, HarmonicSpec, Input, InputKind, MachineSpec, Param, RobotSpec, SegmentSpec, Solver, Study, StudyError,
+    CastingSpec, HarmonicSpec, Input, InputCopula, InputKind, MachineSpec, Param, RobotSpec, SegmentSpec, Solver,
+    Study, StudyError,
 };
 use crate::model;
 use crate::sampling::{normal_cdf, Distribution};
@@ -801,9 +802,12 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
             correlation,
             placement,
         },
-        inputs: b.inputs,
+        copula: None,
+        inputs: Vec::new(),
         warnings: Vec::new(),
     };
+    study.copula = input_copula(&b, &raw.correlation)?;
+    study.inputs = b.inputs;
 
     let report = step_size(&study);
     if report.product > 1.0 {
@@ -875,4 +879,97 @@ impl Study {
     pub fn step_size(&self) -> StepSizeReport {
         step_size(self)
     }
+}
+
+/// The `[[correlation]]` entries as a Gaussian copula over the named inputs.
+fn input_copula(b: &Builder<'_>, raw: &[RawCorrelation]) -> Result<Option<InputCopula>, StudyError> {
+    if raw.is_empty() {
+        return Ok(None);
+    }
+    let scalar_names = || {
+        b.inputs
+            .iter()
+            .filter(|i| matches!(i.kind, InputKind::Scalar(_)))
+            .map(|i| i.key.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let mut dims: Vec<usize> = Vec::new();
+    let mut pairs: Vec<(usize, usize, f64)> = Vec::new();
+    for (k, c) in raw.iter().enumerate() {
+        let key = format!("correlation[{k}]");
+        if c.inputs.len() != 2 || c.inputs[0] == c.inputs[1] {
+            return Err(b.invalid(
+                &format!("{key}.inputs"),
+                format!("{:?}", c.inputs),
+                "must name two different sampled inputs, for example [\"machine.kt\", \"machine.dt\"]".into(),
+            ));
+        }
+        let mut idx = [0usize; 2];
+        for (n, name) in c.inputs.iter().enumerate() {
+            let found = b.inputs.iter().position(|i| &i.key == name);
+            match found {
+                Some(i) if matches!(b.inputs[i].kind, InputKind::Scalar(_)) => idx[n] = i,
+                Some(_) => return Err(b.invalid(
+                    &format!("{key}.inputs"),
+                    format!("\"{name}\""),
+                    "casting nodes and phases cannot be correlated here (the casting field has its own correlation)"
+                        .into(),
+                )),
+                None => {
+                    return Err(b.invalid(
+                        &format!("{key}.inputs"),
+                        format!("\"{name}\""),
+                        format!(
+                            "must be an uncertain (sampled) scalar input of this study: {}",
+                            scalar_names()
+                        ),
+                    ))
+                }
+            }
+        }
+        if !(c.rank > -1.0 && c.rank < 1.0) {
+            return Err(b.invalid(
+                &format!("{key}.rank"),
+                format_number(c.rank),
+                "must lie strictly between -1 and 1 (Spearman rank correlation)".into(),
+            ));
+        }
+        let (a, z) = (idx[0].min(idx[1]), idx[0].max(idx[1]));
+        if pairs.iter().any(|&(p, q, _)| (p, q) == (a, z)) {
+            return Err(b.invalid(
+                &format!("{key}.inputs"),
+                format!("{:?}", c.inputs),
+                "this pair is already correlated by an earlier [[correlation]]".into(),
+            ));
+        }
+        pairs.push((a, z, c.rank));
+        for i in [a, z] {
+            if !dims.contains(&i) {
+                dims.push(i);
+            }
+        }
+    }
+    dims.sort_unstable();
+    let n = dims.len();
+    let pos = |i: usize| dims.iter().position(|&d| d == i).unwrap_or(0);
+    let mut r = nalgebra::DMatrix::<f64>::identity(n, n);
+    for &(a, z, rho) in &pairs {
+        let normal = 2.0 * (std::f64::consts::PI * rho / 6.0).sin();
+        r[(pos(a), pos(z))] = normal;
+        r[(pos(z), pos(a))] = normal;
+    }
+    let Some(chol) = r.clone().cholesky() else {
+        return Err(b.invalid(
+            "correlation",
+            format!("{} pairs over {n} inputs", pairs.len()),
+            "the rank correlations contradict each other: no joint distribution has them (the correlation matrix is not positive definite)".into(),
+        ));
+    };
+    let l = chol.l();
+    let cholesky = (0..n)
+        .flat_map(|i| (0..n).map(move |j| (i, j)))
+        .map(|(i, j)| l[(i, j)])
+        .collect();
+    Ok(Some(InputCopula { dims, cholesky, pairs }))
 }
