@@ -98,7 +98,7 @@ pub enum SweepError {
     Point {
         point: usize,
         values: String,
-        source: StudyError,
+        source: Box<StudyError>,
     },
     #[error(transparent)]
     Run(#[from] RunError),
@@ -187,12 +187,15 @@ pub fn grid(params: &[ParamSpec]) -> Vec<Vec<f64>> {
         .collect()
 }
 
+/// The study of each grid point with the point's parameter values.
+pub type PointStudies = Vec<(Vec<f64>, Study)>;
+
 /// The studies of every grid point, validated before anything runs.
-pub fn point_studies(file: &Path, params: &[ParamSpec]) -> Result<(Study, Vec<(Vec<f64>, Study)>), SweepError> {
+pub fn point_studies(file: &Path, params: &[ParamSpec]) -> Result<(Study, PointStudies), SweepError> {
     let base = Study::load(file).map_err(|source| SweepError::Point {
         point: 0,
         values: "the study as written".into(),
-        source,
+        source: Box::new(source),
     })?;
     let text = std::fs::read_to_string(file).map_err(|e| SweepError::Key {
         file: file.to_path_buf(),
@@ -222,7 +225,7 @@ pub fn point_studies(file: &Path, params: &[ParamSpec]) -> Result<(Study, Vec<(V
         let study = Study::from_str(file, &edited_text, base.hash.clone()).map_err(|source| SweepError::Point {
             point,
             values: describe(params, &values),
-            source,
+            source: Box::new(source),
         })?;
         studies.push((values, study));
     }
@@ -359,7 +362,13 @@ fn sweep_batch(
     columns.push(Arc::new(UInt64Array::from_iter_values(
         rows.iter().map(|r| r.3.n_failed),
     )));
-    let stats: [(&str, &str, &str, fn(&SegmentStats) -> Option<f64>); 9] = [
+    type Stat = (
+        &'static str,
+        &'static str,
+        &'static str,
+        fn(&SegmentStats) -> Option<f64>,
+    );
+    let stats: [Stat; 9] = [
         ("p_loss", "1", "share of variants with contact loss", |s| s.p_loss),
         ("p_loss_lo", "1", "Wilson 95 % interval, lower end", |s| s.p_loss_lo),
         ("p_loss_hi", "1", "Wilson 95 % interval, upper end", |s| s.p_loss_hi),

@@ -270,7 +270,7 @@ impl<L: Real> Accumulator<L> {
             lost: self.zero_steps.lane(lane) > 0.0,
             loss_time: self.zero_steps.lane(lane) * dt,
             longest_loss: self.longest_run.lane(lane) * dt,
-            first_loss: (first >= 0.0).then(|| first * dt),
+            first_loss: (first >= 0.0).then_some(first * dt),
             fn_min: self.min.lane(lane),
             fn_max: max,
             fn_mean: sum / n,
@@ -419,6 +419,9 @@ pub fn walk_pack<L: Real>(
     models: &[&VariantModel],
     mut visit: impl FnMut(&PackStep<'_, L>),
 ) -> Vec<Option<Failure>> {
+    if models.is_empty() {
+        return Vec::new();
+    }
     let dt = study.solver.time_step;
     let bound = study.solver.max_displacement;
     // |q|² at most this with finite v is inside the bound for certain; only

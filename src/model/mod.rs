@@ -410,7 +410,7 @@ impl<'a, L: Real> PhaseClock<'a, L> {
         let start = self.current();
         self.rotate_half_step();
         let middle = self.current();
-        if (k + 1) % Self::RESYNC == 0 {
+        if (k + 1).is_multiple_of(Self::RESYNC) {
             self.sync((k + 1) as f64 * self.dt);
         } else {
             self.rotate_half_step();

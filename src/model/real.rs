@@ -275,6 +275,7 @@ impl Add for Counted {
     }
 }
 
+#[allow(clippy::suspicious_arithmetic_impl)] // counting, not arithmetic
 impl Sub for Counted {
     type Output = Self;
     fn sub(self, o: Self) -> Self {
@@ -283,6 +284,7 @@ impl Sub for Counted {
     }
 }
 
+#[allow(clippy::suspicious_arithmetic_impl)] // counting, not arithmetic
 impl Mul for Counted {
     type Output = Self;
     fn mul(self, o: Self) -> Self {

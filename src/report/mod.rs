@@ -148,7 +148,7 @@ pub fn write_report(dir: &Path, study: Option<&Path>) -> Result<Report, ReportEr
 
     if segments_path.exists() {
         let table = parquet::read_table(&segments_path)?;
-        let batch = arrow_select_concat(&segments_path, &table)?;
+        let batch = single_batch(&segments_path, &table)?;
         let path = PathSegments::from_batch(&batch).map_err(content(&segments_path))?;
         let stats = segment_stats_from_batch(&batch).map_err(content(&segments_path))?;
         metadata = Some(table.metadata.clone());
@@ -187,7 +187,7 @@ pub fn write_report(dir: &Path, study: Option<&Path>) -> Result<Report, ReportEr
 }
 
 /// One batch of a small table (segments.parquet has one row per segment).
-fn arrow_select_concat(path: &Path, table: &parquet::ParquetTable) -> Result<arrow_array::RecordBatch, ReportError> {
+fn single_batch(path: &Path, table: &parquet::ParquetTable) -> Result<arrow_array::RecordBatch, ReportError> {
     arrow_select::concat::concat_batches(&table.schema, &table.batches).map_err(|e| content(path)(e.to_string()))
 }
 
@@ -313,7 +313,7 @@ fn run_sections(
     s.push_str("</section>\n");
 
     s.push_str(&drivers_section(dir, path, &risky, notes)?);
-    s.push_str(&trace_section(dir, meta, study_override, notes)?);
+    s.push_str(&trace_section(meta, study_override, notes)?);
     Ok(s)
 }
 
@@ -388,7 +388,6 @@ fn drivers_section(
 }
 
 fn trace_section(
-    _dir: &Path,
     meta: &RunMetadata,
     study_override: Option<&Path>,
     notes: &mut Vec<String>,

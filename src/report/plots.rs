@@ -61,8 +61,7 @@ pub fn p_loss(path: &PathSegments, stats: &[SegmentStats]) -> Result<String, Plo
         .iter()
         .filter_map(|s| s.p_loss_hi)
         .fold(0.0f64, f64::max)
-        .max(0.01)
-        .min(1.0)
+        .clamp(0.01, 1.0)
         * 1.1;
     svg(|root| {
         let mut chart = ChartBuilder::on(root)
