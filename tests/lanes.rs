@@ -261,3 +261,35 @@ fn operation_counts_follow_the_code() {
     // Four right-hand sides of ~30 operations each plus the update: hundreds.
     assert!((200..2000).contains(&per_step.flops()), "{per_step:?}");
 }
+
+/// The lane-friendly `pow` of the contact law agrees with libm's `pow` to a
+/// few ulp over penetrations and exponents far wider than any study's.
+#[test]
+fn lane_pow_matches_libm() {
+    use grindmc::model::real::pow_positive;
+    let mut worst = 0.0f64;
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let mut next = || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for _ in 0..200_000 {
+        let x = 10f64.powf(-15.0 + 18.0 * next());
+        let n = 1.0 + 1.5 * next();
+        let exact = x.powf(n);
+        let err = ((pow_positive(x, n) - exact) / exact).abs();
+        worst = worst.max(err);
+    }
+    for (x, n) in [(1.0, 1.3), (2.0, 1.5), (0.5, 2.0), (1e-3, 1.0), (4.0, 0.5)] {
+        let err = ((pow_positive(x, n) - x.powf(n)) / x.powf(n)).abs();
+        worst = worst.max(err);
+    }
+    eprintln!("pow_positive: worst relative error {worst:.3e}");
+    assert!(worst < 1e-14, "worst relative error {worst:.3e}");
+    // Non-positive and NaN arguments stay finite (the contact law masks them).
+    for x in [0.0, -1e-3, f64::NAN] {
+        assert!(pow_positive(x, 1.3).is_finite());
+    }
+}

@@ -50,7 +50,7 @@ pub trait Real:
         Self::select(self.lt(other), self, other)
     }
 
-    /// `self` to the power `n`, lane by lane (libm's `pow`).
+    /// `self` to the power `n` for `self > 0`, lane by lane ([`pow_positive`]).
     fn powf(self, n: Self) -> Self;
 
     /// `self·a + b` with one rounding (IEEE fused multiply-add), lane by
@@ -109,12 +109,94 @@ impl Real for f64 {
     }
     #[inline(always)]
     fn powf(self, n: Self) -> Self {
-        f64::powf(self, n)
+        pow_positive(self, n)
     }
     #[inline(always)]
     fn mul_add(self, a: Self, b: Self) -> Self {
         f64::mul_add(self, a, b)
     }
+}
+
+/// `x` to the power `n` for `x > 0` as exp(n·ln x), without branches, so
+/// that a loop over lanes becomes vector code (libm's `pow` is a call per
+/// lane). Relative error below 1e-14 against `f64::powf` (the rounding of
+/// n·ln x, ~|n·ln x|·2⁻⁵³, dominates; ~1e-15 at penetrations of 0.1–1 mm),
+/// for results above 1e-300 (tests/lanes.rs). `x ≤ 0` or NaN give
+/// a meaningless finite value: the contact law selects 0 there.
+#[inline(always)]
+pub fn pow_positive(x: f64, n: f64) -> f64 {
+    const LN2_HI: f64 = 6.931_471_803_691_238_16e-1;
+    const LN2_LO: f64 = 1.908_214_929_270_587_70e-10;
+    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5·2⁵², rounds to an integer in the low bits
+    let x = if x > f64::MIN_POSITIVE { x } else { f64::MIN_POSITIVE };
+    let bits = x.to_bits();
+    // x = m·2^e with m in [1, 2); then m in [√½, √2).
+    let exponent_bits = (bits >> 52) & 0x7ff;
+    let e = f64::from_bits(0x4330_0000_0000_0000 | exponent_bits) - (4_503_599_627_370_496.0 + 1023.0);
+    let m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+    let big = m > std::f64::consts::SQRT_2;
+    let m = if big { m * 0.5 } else { m };
+    let e = if big { e + 1.0 } else { e };
+    // ln m = 2·atanh(f), f = (m − 1)/(m + 1), |f| ≤ 0.172: odd series to f²¹.
+    let f = (m - 1.0) / (m + 1.0);
+    let f2 = f * f;
+    const ATANH: [f64; 12] = [
+        1.0,
+        1.0 / 3.0,
+        1.0 / 5.0,
+        1.0 / 7.0,
+        1.0 / 9.0,
+        1.0 / 11.0,
+        1.0 / 13.0,
+        1.0 / 15.0,
+        1.0 / 17.0,
+        1.0 / 19.0,
+        1.0 / 21.0,
+        1.0 / 23.0,
+    ];
+    let mut series = ATANH[11];
+    for c in ATANH[..11].iter().rev() {
+        series = series.mul_add(f2, *c);
+    }
+    let ln_hi = e * LN2_HI;
+    let ln_lo = (2.0 * f).mul_add(series, e * LN2_LO);
+    // exp(y) = 2^k·exp(r), |r| ≤ ln2/2: Taylor series to r¹⁴.
+    let y = n.mul_add(ln_hi, n * ln_lo);
+    let y = if y < -700.0 {
+        -700.0
+    } else if y > 700.0 {
+        700.0
+    } else {
+        y
+    };
+    let t = y.mul_add(std::f64::consts::LOG2_E, MAGIC);
+    let k = t - MAGIC;
+    let r = (-k).mul_add(LN2_HI, y);
+    let r = (-k).mul_add(LN2_LO, r);
+    const INV_FACTORIAL: [f64; 15] = [
+        1.0,
+        1.0,
+        1.0 / 2.0,
+        1.0 / 6.0,
+        1.0 / 24.0,
+        1.0 / 120.0,
+        1.0 / 720.0,
+        1.0 / 5_040.0,
+        1.0 / 40_320.0,
+        1.0 / 362_880.0,
+        1.0 / 3_628_800.0,
+        1.0 / 39_916_800.0,
+        1.0 / 479_001_600.0,
+        1.0 / 6_227_020_800.0,
+        1.0 / 87_178_291_200.0,
+    ];
+    let mut taylor = INV_FACTORIAL[14];
+    for c in INV_FACTORIAL[..14].iter().rev() {
+        taylor = taylor.mul_add(r, *c);
+    }
+    // 2^k from the integer in t's low bits.
+    let scale = f64::from_bits((t.to_bits().wrapping_add(1023)) << 52);
+    taylor * scale
 }
 
 /// `N` f64 lanes, structure of arrays.
@@ -205,7 +287,7 @@ impl<const N: usize> Real for Pack<N> {
     }
     #[inline(always)]
     fn powf(self, n: Self) -> Self {
-        Pack(std::array::from_fn(|i| self.0[i].powf(n.0[i])))
+        Pack(std::array::from_fn(|i| pow_positive(self.0[i], n.0[i])))
     }
     #[inline(always)]
     fn mul_add(self, a: Self, b: Self) -> Self {
@@ -351,7 +433,7 @@ impl Real for Counted {
     }
     fn powf(self, n: Self) -> Self {
         count(|c| c.pow += 1);
-        Counted(self.0.powf(n.0))
+        Counted(pow_positive(self.0, n.0))
     }
     fn mul_add(self, a: Self, b: Self) -> Self {
         count(|c| c.fma += 1);
