@@ -180,6 +180,9 @@ pub enum Command {
         /// The process window keeps p_loss of every contact segment at most this.
         #[arg(long, default_value_t = 0.01)]
         p_loss_target: f64,
+        /// Judge the process window on these segments only (by name; repeatable; default: every contact segment).
+        #[arg(long = "segment", value_name = "NAME")]
+        segments: Vec<String>,
         /// Output folder (default: results/<study name>).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -639,6 +642,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
             variants,
             seed,
             p_loss_target,
+            segments,
             out,
             threads,
             cpu_kernel,
@@ -660,6 +664,19 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                 )));
             }
             let base = load(&study)?;
+            for name in &segments {
+                if !base.segments.iter().any(|s| &s.name == name) {
+                    return Err(CliError::Usage(format!(
+                        "--segment {name}: {} has no such segment (segments: {})",
+                        study.display(),
+                        base.segments
+                            .iter()
+                            .map(|s| s.name.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", ")
+                    )));
+                }
+            }
             let out = out.unwrap_or_else(|| PathBuf::from("results").join(&base.name));
             let existing = out.join(crate::sweep::SWEEP_FILE);
             if existing.exists() && !force {
@@ -682,6 +699,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                 variants,
                 seed,
                 p_loss_target,
+                &segments,
                 engine.as_ref(),
                 &out,
                 std::io::stderr().is_terminal(),

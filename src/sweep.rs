@@ -257,6 +257,7 @@ pub fn run_sweep(
     variants: u64,
     seed: Option<u64>,
     p_loss_target: f64,
+    window_segments: &[String],
     engine: &dyn Engine,
     out: &Path,
     show_progress: bool,
@@ -303,6 +304,8 @@ pub fn run_sweep(
     ));
     meta.entries
         .push(("grindmc.p_loss_target".into(), format!("{p_loss_target}")));
+    meta.entries
+        .push(("grindmc.window_segments".into(), window_segments.join(";")));
     let batch = sweep_batch(params, &base, &rows).map_err(|e| SweepError::Run(RunError::from(e)))?;
     std::fs::create_dir_all(out).map_err(|source| {
         SweepError::Output(OutputError::Io {
@@ -394,12 +397,12 @@ fn sweep_batch(
 #[derive(Clone, Debug, PartialEq)]
 pub struct SweepPoint {
     pub values: Vec<f64>,
-    /// Largest p_loss over the contact segments, and where.
+    /// Largest p_loss over the judged segments, and where.
     pub worst_p_loss: Option<f64>,
     pub worst_segment: Option<String>,
     /// Largest fn_max_p99 / fn_max_limit over segments with a limit.
     pub worst_force_ratio: Option<f64>,
-    /// Every contact segment has p_loss ≤ the target and fn_max_p99 ≤ its limit.
+    /// Every judged segment has p_loss ≤ the target and fn_max_p99 ≤ its limit.
     pub inside: bool,
 }
 
@@ -407,6 +410,8 @@ pub struct SweepPoint {
 #[derive(Clone, Debug)]
 pub struct SweepTable {
     pub params: Vec<String>,
+    /// Segments the window is judged on (empty: every contact segment).
+    pub window_segments: Vec<String>,
     pub variants: u64,
     pub p_loss_target: f64,
     pub points: Vec<SweepPoint>,
@@ -445,6 +450,12 @@ pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
         .and_then(|t| t.parse().ok())
         .ok_or_else(|| bad("no grindmc.p_loss_target in the metadata".into()))?;
     let variants = meta.get("grindmc.variants").and_then(|v| v.parse().ok()).unwrap_or(0);
+    // Segments the window is judged on; empty: every contact segment.
+    let window: Vec<String> = meta
+        .get("grindmc.window_segments")
+        .filter(|w| !w.is_empty())
+        .map(|w| w.split(';').map(str::to_string).collect())
+        .unwrap_or_default();
     let mut points: Vec<SweepPoint> = Vec::new();
     for batch in &table.batches {
         let point = parquet::column::<UInt32Array>(batch, "point").map_err(bad)?;
@@ -471,7 +482,15 @@ pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
             }
             let pt = &mut points[k];
             pt.values = values.iter().map(|c| c.value(r)).collect();
-            if contact.value(r) {
+            let judged = if window.is_empty() {
+                contact.value(r)
+            } else {
+                window.iter().any(|w| w == name.value(r))
+            };
+            if !judged {
+                continue;
+            }
+            {
                 match get(p_loss, r) {
                     Some(p) => {
                         if pt.worst_p_loss.is_none_or(|w| p > w) {
@@ -496,6 +515,7 @@ pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
     }
     Ok(SweepTable {
         params,
+        window_segments: window,
         variants,
         p_loss_target: target,
         points,

@@ -183,6 +183,43 @@ fn sweep_reproduces_the_plain_run_at_the_study_value_and_reports_the_window() {
     let other = table.points.iter().find(|p| p.values == [35.8, 0.02]).unwrap();
     assert_ne!(other.worst_p_loss, at_study.worst_p_loss);
 
+    // The window judged on one named segment only.
+    let one = dir.path().join("one-segment");
+    let name = &study.segments.iter().find(|s| s.expect_contact).unwrap().name;
+    let o = grindmc(&[
+        "sweep",
+        s(&file),
+        "--param",
+        "path.wheel_speed=27.8:35.8:2",
+        "--segment",
+        name,
+        "--variants",
+        "100",
+        "--backend",
+        "cpu",
+        "--out",
+        s(&one),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let judged = read_sweep(&one.join(SWEEP_FILE)).unwrap();
+    assert_eq!(judged.window_segments, [name.clone()]);
+    assert!(judged
+        .points
+        .iter()
+        .all(|p| p.worst_segment.as_deref() == Some(name.as_str())));
+    let o = grindmc(&[
+        "sweep",
+        s(&file),
+        "--param",
+        "path.wheel_speed=28:30:2",
+        "--segment",
+        "nope",
+        "--out",
+        s(&one),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("--segment nope"), "{}", text(&o));
+
     let report = grindmc(&["report", s(&out)]);
     assert!(report.status.success(), "{}", text(&report));
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();

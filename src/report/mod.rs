@@ -443,12 +443,20 @@ fn trace_section(
 fn sweep_section(sweep: &SweepTable) -> Result<String, ReportError> {
     let mut s = String::from("<section id=\"sweep\">\n<h2>Process window</h2>\n");
     let target = sweep.p_loss_target;
+    let judged = if sweep.window_segments.is_empty() {
+        "every contact segment".to_string()
+    } else {
+        format!("segment {}", escape(&sweep.window_segments.join(", ")))
+    };
     let _ = writeln!(
         s,
-        "<p>{} grid points of {}; {} variants each. Green: every contact segment keeps p_loss ≤ {target} and fn_max_p99 under its force limit; red: not. Cells show the largest p_loss over the contact segments.</p>",
+        "<p>{} grid points of {}; {} variants each. Green: {} keep{} p_loss ≤ {target} and fn_max_p99 under the force limit; red: not. Cells show the largest p_loss over {}.</p>",
         sweep.points.len(),
         sweep.params.iter().map(|p| escape(p)).collect::<Vec<_>>().join(" × "),
-        sweep.variants
+        sweep.variants,
+        judged,
+        if sweep.window_segments.len() > 1 { "" } else { "s" },
+        judged
     );
     let xs = sweep.axis(0);
     let ys = if sweep.params.len() > 1 {
