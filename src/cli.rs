@@ -72,6 +72,27 @@ pub enum Backend {
     Cpu,
 }
 
+/// Which engine integrates the variants (`run` and `sweep`).
+#[derive(Debug, clap::Args)]
+pub struct EngineArgs {
+    /// Worker threads of the CPU engine (default: one per core). Results do not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// CPU engine kernel: auto (the widest this CPU runs), scalar, portable (4 lanes),
+    /// avx2 (8 lanes), avx512 (16 lanes). Results do not depend on it.
+    #[arg(long, default_value = "auto")]
+    cpu_kernel: CpuKernel,
+    /// Engine that integrates the variants.
+    #[arg(long, value_enum, default_value = "auto")]
+    backend: Backend,
+}
+
+impl EngineArgs {
+    fn engine(&self) -> Result<Box<dyn Engine>, CliError> {
+        make_engine(self.backend, threads_arg(self.threads)?, self.cpu_kernel)
+    }
+}
+
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Run a study: sample variants, integrate them, write Parquet results and print a summary.
@@ -87,16 +108,8 @@ pub enum Command {
         /// Output folder for segments.parquet, variants.parquet and samples.parquet (default: results/<study name>).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Worker threads of the CPU engine (default: one per core). Results do not depend on it.
-        #[arg(long)]
-        threads: Option<usize>,
-        /// CPU engine kernel: auto (the widest this CPU runs), scalar, portable (4 lanes),
-        /// avx2 (8 lanes), avx512 (16 lanes). Results do not depend on it.
-        #[arg(long, default_value = "auto")]
-        cpu_kernel: CpuKernel,
-        /// Engine that integrates the variants.
-        #[arg(long, value_enum, default_value = "auto")]
-        backend: Backend,
+        #[command(flatten)]
+        engine: EngineArgs,
         /// Compute only shard K of N (K from 0), a contiguous share of the variant indices;
         /// `grindmc merge` joins the shards. For Slurm arrays and Kubernetes Indexed Jobs.
         #[arg(long, value_name = "K/N", value_parser = parse_shard, default_value = "0/1")]
@@ -186,15 +199,8 @@ pub enum Command {
         /// Output folder (default: results/<study name>).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Worker threads of the CPU engine (default: one per core).
-        #[arg(long)]
-        threads: Option<usize>,
-        /// CPU engine kernel (see `grindmc run --help`).
-        #[arg(long, default_value = "auto")]
-        cpu_kernel: CpuKernel,
-        /// Engine that integrates the variants.
-        #[arg(long, value_enum, default_value = "auto")]
-        backend: Backend,
+        #[command(flatten)]
+        engine: EngineArgs,
         /// Replace another study's sweep.parquet in the output folder.
         #[arg(long)]
         force: bool,
@@ -389,9 +395,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
             variants,
             seed,
             out,
-            threads,
-            cpu_kernel,
-            backend,
+            engine,
             shard,
             batch_size,
             target_ci,
@@ -432,7 +436,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                     "--target-ci cannot be combined with Latin hypercube sampling: a stopped LHS is no LHS (use sobol or mc)".into(),
                 ));
             }
-            let engine = make_engine(backend, threads_arg(threads)?, cpu_kernel)?;
+            let engine = engine.engine()?;
             let batch_size = batch_size.unwrap_or(if engine.info().backend == "cpu" {
                 16_384
             } else {
@@ -644,9 +648,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
             p_loss_target,
             segments,
             out,
-            threads,
-            cpu_kernel,
-            backend,
+            engine,
             force,
         } => {
             if params.len() > 2 {
@@ -691,7 +693,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                     )));
                 }
             }
-            let engine = make_engine(backend, threads_arg(threads)?, cpu_kernel)?;
+            let engine = engine.engine()?;
             crate::interrupt::install();
             let result = crate::sweep::run_sweep(
                 &study,

@@ -1,6 +1,7 @@
 //! The report's figures as SVG strings (plotters' SVG backend: text stays
 //! text, the browser renders it; no fonts are needed at build time).
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -52,6 +53,32 @@ fn segment_label(n: usize) -> impl Fn(&f64) -> String {
     }
 }
 
+type SegmentChart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// A chart with one slot per segment on x (labelled by index) and `0..top` on y.
+fn segment_chart<'a, 'b>(
+    root: &'a DrawingArea<SVGBackend<'b>, Shift>,
+    n: usize,
+    top: f64,
+    y_desc: &str,
+) -> Result<SegmentChart<'a, 'b>, DrawingAreaErrorKind<std::io::Error>> {
+    let mut chart = ChartBuilder::on(root)
+        .margin(12)
+        .x_label_area_size(42)
+        .y_label_area_size(64)
+        .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..top)?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(n + 1)
+        .x_label_formatter(&segment_label(n))
+        .x_desc("segment along the path (index, see the table)")
+        .y_desc(y_desc)
+        .label_style((FONT, 14))
+        .draw()?;
+    Ok(chart)
+}
+
 /// Contact-loss probability per segment with its 95 % interval as whiskers;
 /// air moves hollow and grey.
 pub fn p_loss(path: &PathSegments, stats: &[SegmentStats]) -> Result<String, PlotError> {
@@ -64,22 +91,7 @@ pub fn p_loss(path: &PathSegments, stats: &[SegmentStats]) -> Result<String, Plo
         .clamp(0.01, 1.0)
         * 1.1;
     svg(|root| {
-        let mut chart = ChartBuilder::on(root)
-            .margin(12)
-            .x_label_area_size(42)
-            .y_label_area_size(64)
-            .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..top)
-            .map_err(err(FIG))?;
-        chart
-            .configure_mesh()
-            .disable_x_mesh()
-            .x_labels(n + 1)
-            .x_label_formatter(&segment_label(n))
-            .x_desc("segment along the path (index, see the table)")
-            .y_desc("P(contact loss)  [1]")
-            .label_style((FONT, 14))
-            .draw()
-            .map_err(err(FIG))?;
+        let mut chart = segment_chart(root, n, top, "P(contact loss)  [1]").map_err(err(FIG))?;
         for (j, s) in stats.iter().enumerate() {
             let x = j as f64;
             let color = if path.expect_contact[j] { CONTACT } else { AIR };
@@ -120,22 +132,7 @@ pub fn force_envelope(path: &PathSegments, stats: &[SegmentStats]) -> Result<Str
         .fold(1.0f64, f64::max)
         * 1.08;
     svg(|root| {
-        let mut chart = ChartBuilder::on(root)
-            .margin(12)
-            .x_label_area_size(42)
-            .y_label_area_size(64)
-            .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..top)
-            .map_err(err(FIG))?;
-        chart
-            .configure_mesh()
-            .disable_x_mesh()
-            .x_labels(n + 1)
-            .x_label_formatter(&segment_label(n))
-            .x_desc("segment along the path (index, see the table)")
-            .y_desc("normal force Fn  [N]")
-            .label_style((FONT, 14))
-            .draw()
-            .map_err(err(FIG))?;
+        let mut chart = segment_chart(root, n, top, "normal force Fn  [N]").map_err(err(FIG))?;
         for (j, s) in stats.iter().enumerate() {
             let x = j as f64;
             let color = if path.expect_contact[j] { CONTACT } else { AIR };
