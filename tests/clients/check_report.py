@@ -1,7 +1,7 @@
 """Renders a grindmc report in headless Chromium and checks the screenshot
 is not blank: the page's figures must have been drawn (the plot colours of
-the contact-loss and force-envelope figures, and the force-limit line, are
-on the page in quantity).
+the figures, in the upper and in the lower half of the page, and the
+force-limit line are on the page in quantity).
 
 usage: python3 tests/clients/check_report.py RESULT_DIR/report.html SCREENSHOT.png
 """
@@ -38,7 +38,7 @@ def main():
                 "--disable-sync",
                 f"--user-data-dir={profile}",
                 "--hide-scrollbars",
-                "--window-size=1100,3000",
+                "--window-size=1100,6000",
                 f"--screenshot={shot}",
                 report.as_uri(),
             ],
@@ -53,14 +53,18 @@ def main():
     pixels = [tuple(raw[i : i + 3]) for i in range(0, len(raw), 3)]
     non_white = sum(1 for p in pixels if p != (255, 255, 255))
     contact = sum(1 for p in pixels if near(p, CONTACT))
+    # The lower half holds the histograms, drivers and the nominal trace.
+    lower = pixels[len(pixels) // 2 :]
+    contact_lower = sum(1 for p in lower if near(p, CONTACT))
     limit = sum(1 for p in pixels if near(p, LIMIT))
     colours = len(set(pixels))
     print(
         f"screenshot {width}x{height}: {non_white / len(pixels):.1%} not white, "
-        f"{colours} colours, {contact} px of the contact colour, {limit} px of the limit line"
+        f"{colours} colours, {contact} px of the contact colour ({contact_lower} in the lower half), "
+        f"{limit} px of the limit line"
     )
     failures = []
-    if (width, height) != (1100, 3000):
+    if (width, height) != (1100, 6000):
         failures.append(f"unexpected size {width}x{height}")
     if non_white < 0.05 * len(pixels):
         failures.append("the page is (nearly) blank")
@@ -68,6 +72,8 @@ def main():
         failures.append("too few colours for rendered plots")
     if contact < 500:
         failures.append("the contact-loss / force-envelope figures did not render")
+    if contact_lower < 500:
+        failures.append("the histograms / drivers / trace figures did not render")
     if limit < 100:
         failures.append("the force-limit line did not render")
     for f in failures:
