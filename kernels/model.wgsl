@@ -1,6 +1,14 @@
 // The physics of shared/MODEL.md in f32: the mirror of src/model/mod.rs,
-// function by function, same names, same order. Host-side twins of the
-// structs live in src/engine/gpu/layout.rs (checked against naga's reflection).
+// function by function, same names, same order, same equations as its
+// one-variant f64 functions (normal_force, penetration, wheel_excitation,
+// acceleration, rk4_step, which call the generic CPU code there). Only the
+// rounding differs: here plain f32 operations and divisions by the masses,
+// there f64 with explicit fused multiply-adds, multiplications by 1/m, a
+// polynomial pow and (in the CPU engine) rotation-updated phases where this
+// kernel uses fixed-point phases. tests/gpu.rs checks every function against
+// its f64 twin at random inputs and the engines against each other.
+// Host-side twins of the structs live in src/engine/gpu/layout.rs (checked
+// against naga's reflection).
 
 // One variant's machine parameters (src/model: Machine). 12 words.
 struct Machine {

@@ -252,8 +252,11 @@ fn operation_counts_follow_the_code() {
     let (mut qc, mut vc) = (q.map(Counted), v.map(Counted));
     for k in 0..10 {
         let tau = k as f64 * dt;
-        model::rk4(&c64, tau, dt, &clock64.step(k), &mut q, &mut v);
-        model::rk4(&cc, Counted::splat(tau), dt, &clockc.step(k), &mut qc, &mut vc);
+        let (ex64, exc) = (clock64.step(k), clockc.step(k));
+        let f64_start = model::force_at(&c64, tau, &ex64[0], &q, &v);
+        let fc_start = model::force_at(&cc, Counted::splat(tau), &exc[0], &qc, &vc);
+        model::rk4(&c64, tau, dt, &ex64, f64_start, &mut q, &mut v);
+        model::rk4(&cc, Counted::splat(tau), dt, &exc, fc_start, &mut qc, &mut vc);
     }
     assert_eq!(qc.map(|x| x.0), q);
     assert_eq!(vc.map(|x| x.0), v);

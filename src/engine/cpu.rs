@@ -321,13 +321,15 @@ pub fn integrate_segment(
     v: &mut Vec3,
     mut on_step: impl FnMut(f64, &Vec3, &Vec3, &Excitation),
 ) -> Option<Failure> {
+    let c = model::coefficients(machine, seg);
     let mut start = model::excitation(machine, seg, 0.0);
     for k in 0..seg.steps {
         let tau = k as f64 * dt;
         let tau_end = (k + 1) as f64 * dt;
         let end = model::excitation(machine, seg, tau_end);
         let ex = [start, model::excitation(machine, seg, tau + 0.5 * dt), end];
-        model::rk4_step(machine, seg, tau, dt, &ex, q, v);
+        let fn_start = model::force_at(&c, tau, &ex[0], q, v);
+        model::rk4(&c, tau, dt, &ex, fn_start, q, v);
         if let Some(failure) = check_state(q, v, bound, seg.t_start + tau_end) {
             return Some(failure);
         }
@@ -371,8 +373,9 @@ pub fn walk_variant(study: &Study, vm: &VariantModel, mut visit: impl FnMut(&Ste
 
 /// Floating-point work of one RK4 step of the default kernel on the study's
 /// first segment, counted by running the step on [`model::Counted`] numbers
-/// (phase rotations, the four right-hand sides, the update, the step-end
-/// force and the reduction included; the periodic re-synchronisation left out).
+/// (phase rotations, the four right-hand sides — the first reuses the
+/// previous step's end force —, the update, the step-end force and the
+/// reduction included; the periodic re-synchronisation left out).
 pub fn ops_per_step(study: &Study) -> model::OpCounts {
     use model::Counted;
     let vm = study.variant_model(&study.nominal_sample());
@@ -384,7 +387,9 @@ pub fn ops_per_step(study: &Study) -> model::OpCounts {
     let mut acc = Accumulator::<Counted>::new();
     Counted::reset();
     let ex = clock.step(0);
-    model::rk4(&c, Counted(0.0), study.solver.time_step, &ex, &mut q, &mut v);
+    // The start force is the previous step's end force (carried, not recomputed).
+    let fn_start = Counted(0.0);
+    model::rk4(&c, Counted(0.0), study.solver.time_step, &ex, fn_start, &mut q, &mut v);
     let screen = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + Counted(0.0) * (v[0] + v[1] + v[2]);
     let _ = screen.le(Counted(1.0));
     let (p, p_dot) = model::penetration_of(&c, Counted(study.solver.time_step), &ex[2], &q, &v);
@@ -444,11 +449,14 @@ pub fn walk_pack<L: Real>(
         let t_start = parts[0].1.t_start;
         let c = Coefficients::<L>::gather(&parts);
         let mut clock = PhaseClock::<L>::new(&parts, dt);
+        // The normal force at the current step's start: computed once per
+        // segment here, then carried over from each step's end.
+        let mut fn_start = model::force_at(&c, L::splat(0.0), &clock.now(), &q, &v);
         for k in 0..steps {
             let tau = k as f64 * dt;
             let tau_end = (k + 1) as f64 * dt;
             let ex: [Excitation<L>; 3] = clock.step(k);
-            model::rk4(&c, L::splat(tau), dt, &ex, &mut q, &mut v);
+            model::rk4(&c, L::splat(tau), dt, &ex, fn_start, &mut q, &mut v);
             let screen = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + L::splat(0.0) * (v[0] + v[1] + v[2]);
             let inside = screen.le(screen_limit);
             if (0..L::LANES).any(|i| !L::mask_lane(inside, i)) {
@@ -475,15 +483,16 @@ pub fn walk_pack<L: Real>(
                     v = v.map(keep);
                 }
             }
-            if j.is_some() {
-                let (p, p_dot) = model::penetration_of(&c, L::splat(tau_end), &ex[2], &q, &v);
+            let (p, p_dot) = model::penetration_of(&c, L::splat(tau_end), &ex[2], &q, &v);
+            fn_start = model::contact_law(&c, p, p_dot);
+            if let Some(segment) = j {
                 visit(&PackStep {
-                    segment: j.unwrap_or(0),
+                    segment,
                     tau: tau_end,
                     q: &q,
                     v: &v,
                     p,
-                    fn_: model::contact_law(&c, p, p_dot),
+                    fn_: fn_start,
                 });
             }
         }

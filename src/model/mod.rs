@@ -2,9 +2,14 @@
 //! the unilateral contact law, the equations of motion, one RK4 step, the
 //! static equilibrium and the in-contact linearisation.
 //!
-//! Everything here works on one variant whose uncertain inputs are already
-//! resolved ([`VariantModel`]); the engines call these functions in their
-//! integration loops, and the GPU kernels mirror them function by function.
+//! Everything here works on variants whose uncertain inputs are already
+//! resolved ([`VariantModel`]). The equations are written once over
+//! [`Real`] (`contact_force`, `penetration_of`, `wheel_force`, `rhs`, `rk4`)
+//! on per-segment [`Coefficients`]; the CPU engine runs them on one `f64` or
+//! a pack of lanes. The one-variant functions `normal_force`, `penetration`,
+//! `wheel_excitation`, `acceleration` and `rk4_step` call them on `f64`:
+//! they are the twins that kernels/model.wgsl mirrors function by function
+//! (tests/gpu.rs compares the two at random inputs).
 
 pub mod real;
 
@@ -382,8 +387,9 @@ impl<'a, L: Real> PhaseClock<'a, L> {
         }
     }
 
+    /// The excitation at the current step's start.
     #[inline(always)]
-    fn current(&self) -> Excitation<L> {
+    pub fn now(&self) -> Excitation<L> {
         let mut harmonic = L::splat(0.0);
         for h in &self.harmonics {
             harmonic = h.amplitude.mul_add(h.now.0, harmonic);
@@ -407,15 +413,15 @@ impl<'a, L: Real> PhaseClock<'a, L> {
     /// follow step `k − 1`); the clock moves to the step's end.
     #[inline(always)]
     pub fn step(&mut self, k: usize) -> [Excitation<L>; 3] {
-        let start = self.current();
+        let start = self.now();
         self.rotate_half_step();
-        let middle = self.current();
+        let middle = self.now();
         if (k + 1).is_multiple_of(Self::RESYNC) {
             self.sync((k + 1) as f64 * self.dt);
         } else {
             self.rotate_half_step();
         }
-        [start, middle, self.current()]
+        [start, middle, self.now()]
     }
 }
 
@@ -434,9 +440,7 @@ pub fn penetration(machine: &Machine, seg: &Segment, tau: f64, ex: &Excitation, 
 
 /// Normal force at local time `tau` for the state `(q, v)`.
 pub fn segment_normal_force(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3, v: &Vec3) -> f64 {
-    let c = coefficients(machine, seg);
-    let (p, p_dot) = penetration_of(&c, tau, &excitation(machine, seg, tau), q, v);
-    contact_law(&c, p, p_dot)
+    force_at(&coefficients(machine, seg), tau, &excitation(machine, seg, tau), q, v)
 }
 
 /// External force on the wheel DOF besides the contact: centrifugal force of
@@ -455,8 +459,20 @@ pub fn wheel_excitation(machine: &Machine, seg: &Segment, ex: &Excitation) -> f6
 /// accelerations for the state `(q, v)` at local time `tau` with excitation `ex`.
 #[inline(always)]
 pub fn rhs<L: Real>(c: &Coefficients<L>, tau: L, ex: &Excitation<L>, q: &[L; 3], v: &[L; 3]) -> [L; 3] {
+    rhs_with_force(c, ex, force_at(c, tau, ex, q, v), q, v)
+}
+
+/// The normal force at local time `tau` for the state `(q, v)`.
+#[inline(always)]
+pub fn force_at<L: Real>(c: &Coefficients<L>, tau: L, ex: &Excitation<L>, q: &[L; 3], v: &[L; 3]) -> L {
     let (p, p_dot) = penetration_of(c, tau, ex, q, v);
-    let resultant = c.s * contact_law(c, p, p_dot);
+    contact_law(c, p, p_dot)
+}
+
+/// [`rhs`] given the normal force `fn_` of that state.
+#[inline(always)]
+pub fn rhs_with_force<L: Real>(c: &Coefficients<L>, ex: &Excitation<L>, fn_: L, q: &[L; 3], v: &[L; 3]) -> [L; 3] {
+    let resultant = c.s * fn_;
     let wheel = wheel_force(c, ex);
     // Each force as a chain of fused multiply-adds, term by term as in MODEL.md §3.
     let f1 = c.k2.mul_add(
@@ -477,16 +493,26 @@ pub fn acceleration(machine: &Machine, seg: &Segment, tau: f64, ex: &Excitation,
 }
 
 /// One classic RK4 step of length `dt` from local time `tau`, MODEL.md §8,
-/// given the excitation at the step's start, middle and end (`ex`). The
+/// given the excitation at the step's start, middle and end (`ex`) and the
+/// normal force at the step's start (`fn_start`, the previous step's end
+/// force, which the engines compute for their metrics anyway). The
 /// segment's coefficients hold for all four stages.
 #[inline(always)]
-pub fn rk4<L: Real>(c: &Coefficients<L>, tau: L, dt: f64, ex: &[Excitation<L>; 3], q: &mut [L; 3], v: &mut [L; 3]) {
+pub fn rk4<L: Real>(
+    c: &Coefficients<L>,
+    tau: L,
+    dt: f64,
+    ex: &[Excitation<L>; 3],
+    fn_start: L,
+    q: &mut [L; 3],
+    v: &mut [L; 3],
+) {
     let half = L::splat(0.5 * dt);
     let full = L::splat(dt);
     let axpy = |x: &[L; 3], a: L, y: &[L; 3]| [a.mul_add(y[0], x[0]), a.mul_add(y[1], x[1]), a.mul_add(y[2], x[2])];
 
     let k1q = *v;
-    let k1v = rhs(c, tau, &ex[0], q, v);
+    let k1v = rhs_with_force(c, &ex[0], fn_start, q, v);
     let q2 = axpy(q, half, &k1q);
     let v2 = axpy(v, half, &k1v);
     let k2q = v2;
@@ -510,7 +536,9 @@ pub fn rk4<L: Real>(c: &Coefficients<L>, tau: L, dt: f64, ex: &[Excitation<L>; 3
 
 /// [`rk4`] of one variant.
 pub fn rk4_step(machine: &Machine, seg: &Segment, tau: f64, dt: f64, ex: &[Excitation; 3], q: &mut Vec3, v: &mut Vec3) {
-    rk4(&coefficients(machine, seg), tau, dt, ex, q, v);
+    let c = coefficients(machine, seg);
+    let fn_start = force_at(&c, tau, &ex[0], q, v);
+    rk4(&c, tau, dt, ex, fn_start, q, v);
 }
 
 /// Stiffness matrix K of MODEL.md §3.
