@@ -329,6 +329,8 @@ pub struct PhaseClock<'a, L> {
     wheel: (L, L),
     wheel_half_step: Rotation<L>,
     harmonics: Vec<HarmonicClock<L>>,
+    /// The excitation at the current step's start (the previous step's end).
+    start: Excitation<L>,
 }
 
 impl<'a, L: Real> PhaseClock<'a, L> {
@@ -361,6 +363,11 @@ impl<'a, L: Real> PhaseClock<'a, L> {
             wheel: (L::splat(1.0), L::splat(0.0)),
             wheel_half_step: rotation(&|i| part(i).1.omega),
             harmonics,
+            start: Excitation {
+                sin_phi: L::splat(0.0),
+                cos_phi: L::splat(1.0),
+                harmonic: L::splat(0.0),
+            },
         };
         clock.sync(0.0);
         clock
@@ -385,11 +392,18 @@ impl<'a, L: Real> PhaseClock<'a, L> {
                 .collect();
             h.now = (L::from_fn(|i| angle[i].1), L::from_fn(|i| angle[i].0));
         }
+        self.start = self.evaluate();
     }
 
     /// The excitation at the current step's start.
     #[inline(always)]
     pub fn now(&self) -> Excitation<L> {
+        self.start
+    }
+
+    /// The excitation of the current angles.
+    #[inline(always)]
+    fn evaluate(&self) -> Excitation<L> {
         let mut harmonic = L::splat(0.0);
         for h in &self.harmonics {
             harmonic = h.amplitude.mul_add(h.now.0, harmonic);
@@ -413,15 +427,16 @@ impl<'a, L: Real> PhaseClock<'a, L> {
     /// follow step `k − 1`); the clock moves to the step's end.
     #[inline(always)]
     pub fn step(&mut self, k: usize) -> [Excitation<L>; 3] {
-        let start = self.now();
+        let start = self.start;
         self.rotate_half_step();
-        let middle = self.now();
+        let middle = self.evaluate();
         if (k + 1).is_multiple_of(Self::RESYNC) {
             self.sync((k + 1) as f64 * self.dt);
         } else {
             self.rotate_half_step();
+            self.start = self.evaluate();
         }
-        [start, middle, self.now()]
+        [start, middle, self.start]
     }
 }
 
