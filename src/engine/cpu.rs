@@ -524,9 +524,3 @@ fn integrate_samples<L: Real>(study: &Study, samples: &[Sample]) -> Vec<VariantO
         })
         .collect()
 }
-
-/// Integrates one variant with the scalar kernel and reduces it to
-/// per-segment metrics (MODEL.md §9).
-pub fn integrate_variant(study: &Study, sample: &Sample) -> VariantOutcome {
-    integrate_samples::<f64>(study, std::slice::from_ref(sample)).remove(0)
-}
