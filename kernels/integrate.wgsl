@@ -1,6 +1,6 @@
 // The integration kernel: one invocation integrates one variant through
 // `n_steps` RK4 steps of one segment record, reducing the per-segment
-// metrics of MODEL.md §9 in registers. State and metrics stay in storage
+// metrics of docs/model.md §9 in registers. State and metrics stay in storage
 // buffers between dispatches; the host splits a path into short dispatches.
 // Prepended on the host: model.wgsl.
 

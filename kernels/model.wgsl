@@ -1,4 +1,4 @@
-// The physics of shared/MODEL.md in f32: the mirror of src/model/mod.rs,
+// The physics of docs/model.md in f32: the mirror of src/model/mod.rs,
 // function by function, same names, same order, same equations as its
 // one-variant f64 functions (normal_force, penetration, wheel_excitation,
 // acceleration, rk4_step, which call the generic CPU code there). Only the
@@ -56,7 +56,7 @@ struct Motion {
     v: vec3<f32>,
 }
 
-// MODEL.md §4: unilateral contact, no adhesion.
+// docs/model.md §4: unilateral contact, no adhesion.
 fn normal_force(m: Machine, p: f32, p_dot: f32) -> f32 {
     if (p <= 0.0) {
         return 0.0;
@@ -70,7 +70,7 @@ fn normal_force(m: Machine, p: f32, p_dot: f32) -> f32 {
     return max(elastic + m.dt * p_dot, 0.0);
 }
 
-// MODEL.md §4-5: penetration p and its rate at local time tau.
+// docs/model.md §4-5: penetration p and its rate at local time tau.
 fn penetration(m: Machine, seg: Segment, tau: f32, ex: Excitation, q: vec3<f32>, v: vec3<f32>) -> vec2<f32> {
     let g = vec3<f32>(seg.g0, seg.g1, seg.g2);
     let runout = m.kappa * m.eccentricity;
@@ -79,12 +79,12 @@ fn penetration(m: Machine, seg: Segment, tau: f32, ex: Excitation, q: vec3<f32>,
     return vec2<f32>(delta - dot(g, q), delta_dot - dot(g, v));
 }
 
-// MODEL.md §6: centrifugal force, belt pretension and residual harmonics on the wheel.
+// docs/model.md §6: centrifugal force, belt pretension and residual harmonics on the wheel.
 fn wheel_excitation(m: Machine, seg: Segment, ex: Excitation) -> f32 {
     return m.ms * m.eccentricity * seg.omega * seg.omega * ex.sin_phi + m.s0 + ex.harmonic;
 }
 
-// MODEL.md §3: accelerations for the state (q, v).
+// docs/model.md §3: accelerations for the state (q, v).
 fn acceleration(m: Machine, seg: Segment, tau: f32, ex: Excitation, q: vec3<f32>, v: vec3<f32>) -> vec3<f32> {
     let pen = penetration(m, seg, tau, ex, q, v);
     let resultant = seg.s * normal_force(m, pen.x, pen.y);
@@ -95,7 +95,7 @@ fn acceleration(m: Machine, seg: Segment, tau: f32, ex: Excitation, q: vec3<f32>
     return vec3<f32>(f1 / seg.m1, f2 / seg.m2, f3 / m.ms);
 }
 
-// MODEL.md §8: one classic RK4 step, excitation at the start, middle and end.
+// docs/model.md §8: one classic RK4 step, excitation at the start, middle and end.
 fn rk4_step(m: Machine, seg: Segment, tau: f32, dt: f32, ex0: Excitation, ex_half: Excitation, ex1: Excitation, state: Motion) -> Motion {
     let half = 0.5 * dt;
     let q = state.q;

@@ -1,6 +1,6 @@
 //! The GPU engine against the CPU engine and against physics: struct layouts
 //! against naga's reflection, every WGSL model function against its f64 twin,
-//! MODEL.md §11 on the GPU, CPU/GPU agreement on every study, long-path
+//! docs/model.md §11 on the GPU, CPU/GPU agreement on every study, long-path
 //! accuracy of phases and sums, and the fault paths.
 
 use std::collections::HashMap;

@@ -1,4 +1,4 @@
-//! MODEL.md §11 known-answer cases on the CPU engine, and the §12 worked
+//! docs/model.md §11 known-answer cases on the CPU engine, and the §12 worked
 //! example on the model functions.
 
 use std::f64::consts::TAU;

@@ -5,6 +5,8 @@ mod gpu_support;
 
 mod bad_input;
 mod determinism;
+mod docs;
+mod golden;
 mod gpu;
 mod known_answers;
 mod lanes;

@@ -1,4 +1,4 @@
-//! The CPU engine: f64 RK4 (MODEL.md §7–9) over packs of variants in
+//! The CPU engine: f64 RK4 (docs/model.md §7–9) over packs of variants in
 //! vector lanes, rayon over packs.
 //!
 //! The physics is `crate::model`'s, written once over [`Real`]: a pack of
@@ -213,7 +213,7 @@ impl Engine for CpuEngine {
     }
 }
 
-/// Running reduction of Fn over one segment's step ends, MODEL.md §9, lane
+/// Running reduction of Fn over one segment's step ends, docs/model.md §9, lane
 /// by lane. Counts are kept as f64 (exact below 2⁵³ steps).
 struct Accumulator<L> {
     steps: f64,
@@ -299,7 +299,7 @@ fn check_state(q: &Vec3, v: &Vec3, bound: f64, time: f64) -> Option<Failure> {
     }
 }
 
-/// The static start of MODEL.md §7: equilibrium of segment 0, v = 0.
+/// The static start of docs/model.md §7: equilibrium of segment 0, v = 0.
 pub fn initial_state(vm: &VariantModel) -> (Vec3, Vec3) {
     let first = &vm.segments[0];
     let q = model::static_equilibrium(&vm.machine, &first.robot, &first.geometry, first.delta_start);
@@ -413,7 +413,7 @@ pub struct PackStep<'a, L> {
 }
 
 /// Integrates a pack of variants (static start, warm-up, every segment;
-/// MODEL.md §7–8) in lanes and calls `visit` at every recorded step end.
+/// docs/model.md §7–8) in lanes and calls `visit` at every recorded step end.
 /// Lanes past `models.len()` repeat the last model. Returns each variant's
 /// failure; a failed lane is reset to rest and its later steps are
 /// meaningless. The one traversal behind the metrics, the trace and every
@@ -502,7 +502,7 @@ pub fn walk_pack<L: Real>(
 }
 
 /// Integrates samples (at most `L::LANES`) together and reduces each to
-/// per-segment metrics (MODEL.md §9).
+/// per-segment metrics (docs/model.md §9).
 #[inline(always)]
 fn integrate_samples<L: Real>(study: &Study, samples: &[Sample]) -> Vec<VariantOutcome> {
     let dt = study.solver.time_step;

@@ -1,5 +1,5 @@
 //! Engines integrate sampled variants over the whole path and reduce each
-//! variant to per-segment metrics (MODEL.md §9). Every engine implements
+//! variant to per-segment metrics (docs/model.md §9). Every engine implements
 //! [`Engine`]; [`cpu::CpuEngine`] is the f64 reference.
 
 pub mod cpu;
@@ -8,7 +8,7 @@ pub mod gpu;
 use crate::sampling::Sample;
 use crate::study::Study;
 
-/// The metrics of one variant on one segment, MODEL.md §9. SI units.
+/// The metrics of one variant on one segment, docs/model.md §9. SI units.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SegmentMetrics {
     /// Any recorded step end with Fn = 0.

@@ -1,4 +1,4 @@
-//! The physics of `shared/MODEL.md` in f64, with no I/O: contact geometry,
+//! The physics of `docs/model.md` in f64, with no I/O: contact geometry,
 //! the unilateral contact law, the equations of motion, one RK4 step, the
 //! static equilibrium and the in-contact linearisation.
 //!
@@ -20,7 +20,7 @@ pub use real::{Counted, OpCounts, Pack, Real};
 /// Generalised coordinates or velocities `[x1, x2, xs]` (m or m/s).
 pub type Vec3 = [f64; 3];
 
-/// One residual harmonic of the wheel force, MODEL.md §6 (paper eq. 24).
+/// One residual harmonic of the wheel force, docs/model.md §6 (paper eq. 24).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Harmonic {
     /// Amplitude λi, N.
@@ -31,7 +31,7 @@ pub struct Harmonic {
     pub phase: f64,
 }
 
-/// Robot parameters that may change with the pose (per segment), MODEL.md §3.
+/// Robot parameters that may change with the pose (per segment), docs/model.md §3.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Robot {
     /// Reduced masses m1, m2, kg.
@@ -45,7 +45,7 @@ pub struct Robot {
     pub d2: f64,
 }
 
-/// Machine (contact wheel, cover, belt) parameters of one variant, MODEL.md §3–6.
+/// Machine (contact wheel, cover, belt) parameters of one variant, docs/model.md §3–6.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Machine {
     /// Wheel mass ms, kg.
@@ -75,7 +75,7 @@ pub struct Machine {
     pub removal_rate: Option<f64>,
 }
 
-/// Geometry of the contact for one pose and friction, MODEL.md §4.
+/// Geometry of the contact for one pose and friction, docs/model.md §4.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Geometry {
     /// Projection of `q` on the contact normal.
@@ -87,7 +87,7 @@ pub struct Geometry {
 }
 
 /// Contact geometry from the contact-normal angle `alpha`, the link angles
-/// `theta1`, `theta2` (rad) and the friction coefficient `mu`, MODEL.md §4.
+/// `theta1`, `theta2` (rad) and the friction coefficient `mu`, docs/model.md §4.
 pub fn contact_geometry(alpha: f64, theta1: f64, theta2: f64, mu: f64) -> Geometry {
     let theta3 = alpha + mu.atan();
     Geometry {
@@ -129,7 +129,7 @@ pub struct VariantModel {
 /// Everything the right-hand side needs of one segment of one variant (or of
 /// one lane of a pack of variants), precomputed once per segment: the
 /// robot's and the wheel's coefficients, the contact law, the geometry and
-/// the planned intersection, MODEL.md §3–6. The physics below is written
+/// the planned intersection, docs/model.md §3–6. The physics below is written
 /// once over [`Real`]; `f64` gives the scalar path, a [`Pack`] the lanes.
 #[derive(Clone, Copy, Debug)]
 pub struct Coefficients<L> {
@@ -216,13 +216,13 @@ pub fn coefficients(machine: &Machine, seg: &Segment) -> Coefficients<f64> {
     Coefficients::gather(&[(machine, seg)])
 }
 
-/// The unilateral contact law, MODEL.md §4, for a segment's coefficients.
+/// The unilateral contact law, docs/model.md §4, for a segment's coefficients.
 #[inline(always)]
 pub fn contact_law<L: Real>(c: &Coefficients<L>, p: L, p_dot: L) -> L {
     contact_force(c.kt, c.dt, c.exponent, c.linear, p, p_dot)
 }
 
-/// The unilateral contact law, MODEL.md §4: `kt·pⁿ + dt·ṗ`, clipped at zero
+/// The unilateral contact law, docs/model.md §4: `kt·pⁿ + dt·ṗ`, clipped at zero
 /// (never adhesive) and zero when the part is not pressed in. `linear`: every
 /// lane has n = 1 (no `pow`).
 #[inline(always)]
@@ -237,7 +237,7 @@ pub fn contact_force<L: Real>(kt: L, dt: L, exponent: L, linear: bool, p: L, p_d
     L::select(p.le(zero), zero, dt.mul_add(p_dot, elastic).max(zero))
 }
 
-/// Normal force of one variant's contact, MODEL.md §4.
+/// Normal force of one variant's contact, docs/model.md §4.
 pub fn normal_force(machine: &Machine, p: f64, p_dot: f64) -> f64 {
     contact_force(
         machine.kt,
@@ -269,7 +269,7 @@ pub struct Excitation<L = f64> {
     pub harmonic: L,
 }
 
-/// Σ λi cos(ωi t + ψi) at path time `t`, MODEL.md §6 (eq. 24).
+/// Σ λi cos(ωi t + ψi) at path time `t`, docs/model.md §6 (eq. 24).
 #[inline]
 pub fn harmonic_force(machine: &Machine, t: f64) -> f64 {
     machine
@@ -317,7 +317,7 @@ struct HarmonicClock<L> {
 }
 
 /// The wheel angle and the harmonic phases of one segment, advanced by exact
-/// rotations per half step (MODEL.md §8 needs them at each step's start,
+/// rotations per half step (docs/model.md §8 needs them at each step's start,
 /// middle and end) instead of `sin`/`cos` in every RK4 stage. Every
 /// [`PhaseClock::RESYNC`] steps the angles are recomputed from the time, so
 /// the rounding of the rotations cannot accumulate (and |(cos, sin)| = 1 is
@@ -440,7 +440,7 @@ impl<'a, L: Real> PhaseClock<'a, L> {
     }
 }
 
-/// Penetration `p` and its rate `ṗ` at local time `tau`, MODEL.md §4–5.
+/// Penetration `p` and its rate `ṗ` at local time `tau`, docs/model.md §4–5.
 #[inline(always)]
 pub fn penetration_of<L: Real>(c: &Coefficients<L>, tau: L, ex: &Excitation<L>, q: &[L; 3], v: &[L; 3]) -> (L, L) {
     let delta = c.runout.mul_add(ex.sin_phi, c.delta_rate.mul_add(tau, c.delta_start));
@@ -459,7 +459,7 @@ pub fn segment_normal_force(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3
 }
 
 /// External force on the wheel DOF besides the contact: centrifugal force of
-/// the eccentricity, belt pretension and residual harmonics, MODEL.md §6.
+/// the eccentricity, belt pretension and residual harmonics, docs/model.md §6.
 #[inline(always)]
 pub fn wheel_force<L: Real>(c: &Coefficients<L>, ex: &Excitation<L>) -> L {
     c.centrifugal.mul_add(ex.sin_phi, c.s0) + ex.harmonic
@@ -470,7 +470,7 @@ pub fn wheel_excitation(machine: &Machine, seg: &Segment, ex: &Excitation) -> f6
     wheel_force(&coefficients(machine, seg), ex)
 }
 
-/// Right-hand side of the equations of motion, MODEL.md §3: the
+/// Right-hand side of the equations of motion, docs/model.md §3: the
 /// accelerations for the state `(q, v)` at local time `tau` with excitation `ex`.
 #[inline(always)]
 pub fn rhs<L: Real>(c: &Coefficients<L>, tau: L, ex: &Excitation<L>, q: &[L; 3], v: &[L; 3]) -> [L; 3] {
@@ -489,7 +489,7 @@ pub fn force_at<L: Real>(c: &Coefficients<L>, tau: L, ex: &Excitation<L>, q: &[L
 pub fn rhs_with_force<L: Real>(c: &Coefficients<L>, ex: &Excitation<L>, fn_: L, q: &[L; 3], v: &[L; 3]) -> [L; 3] {
     let resultant = c.s * fn_;
     let wheel = wheel_force(c, ex);
-    // Each force as a chain of fused multiply-adds, term by term as in MODEL.md §3.
+    // Each force as a chain of fused multiply-adds, term by term as in docs/model.md §3.
     let f1 = c.k2.mul_add(
         q[1],
         (-c.k12).mul_add(q[0], c.d2.mul_add(v[1], (-c.d12).mul_add(v[0], resultant * c.h[0]))),
@@ -507,7 +507,7 @@ pub fn acceleration(machine: &Machine, seg: &Segment, tau: f64, ex: &Excitation,
     rhs(&coefficients(machine, seg), tau, ex, q, v)
 }
 
-/// One classic RK4 step of length `dt` from local time `tau`, MODEL.md §8,
+/// One classic RK4 step of length `dt` from local time `tau`, docs/model.md §8,
 /// given the excitation at the step's start, middle and end (`ex`) and the
 /// normal force at the step's start (`fn_start`, the previous step's end
 /// force, which the engines compute for their metrics anyway). The
@@ -556,7 +556,7 @@ pub fn rk4_step(machine: &Machine, seg: &Segment, tau: f64, dt: f64, ex: &[Excit
     rk4(&c, tau, dt, ex, fn_start, q, v);
 }
 
-/// Stiffness matrix K of MODEL.md §3.
+/// Stiffness matrix K of docs/model.md §3.
 pub fn stiffness_matrix(robot: &Robot, ks: f64) -> Matrix3<f64> {
     Matrix3::new(
         robot.k1 + robot.k2,
@@ -571,7 +571,7 @@ pub fn stiffness_matrix(robot: &Robot, ks: f64) -> Matrix3<f64> {
     )
 }
 
-/// Damping matrix D of MODEL.md §3.
+/// Damping matrix D of docs/model.md §3.
 pub fn damping_matrix(robot: &Robot, ds: f64) -> Matrix3<f64> {
     Matrix3::new(
         robot.d1 + robot.d2,
@@ -586,7 +586,7 @@ pub fn damping_matrix(robot: &Robot, ds: f64) -> Matrix3<f64> {
     )
 }
 
-/// Mass matrix M of MODEL.md §3.
+/// Mass matrix M of docs/model.md §3.
 pub fn mass_matrix(robot: &Robot, ms: f64) -> Matrix3<f64> {
     Matrix3::from_diagonal(&Vector3::new(robot.m1, robot.m2, ms))
 }
@@ -595,7 +595,7 @@ fn outer(a: &Vec3, b: &Vec3) -> Matrix3<f64> {
     Vector3::from(*a) * Vector3::from(*b).transpose()
 }
 
-/// Static equilibrium of MODEL.md §7 for a static intersection `delta0` (m):
+/// Static equilibrium of docs/model.md §7 for a static intersection `delta0` (m):
 /// returns `q` (m). Solves the linear balance, then Newton's method for a
 /// contact exponent `n ≠ 1`; without contact, `K q = S0·e3`.
 pub fn static_equilibrium(machine: &Machine, robot: &Robot, geo: &Geometry, delta0: f64) -> Vec3 {
@@ -673,7 +673,7 @@ impl Linearisation {
     }
 }
 
-/// Linearises one pose in contact about its static point, MODEL.md §8.
+/// Linearises one pose in contact about its static point, docs/model.md §13.
 pub fn linearise(machine: &Machine, robot: &Robot, geo: &Geometry, delta0: f64) -> Linearisation {
     let q_static = static_equilibrium(machine, robot, geo, delta0);
     let p = delta0 - dot(&geo.g, &q_static);
@@ -709,7 +709,7 @@ pub fn linearise(machine: &Machine, robot: &Robot, geo: &Geometry, delta0: f64) 
 }
 
 /// Steady-state normal-force amplitude per metre of eccentricity of the
-/// linear in-contact system at wheel speed `omega` (rad/s), MODEL.md §11
+/// linear in-contact system at wheel speed `omega` (rad/s), docs/model.md §11
 /// case 1: `|(kt + iω dt)(κ − g·q̂)|` for `e = 1`.
 pub fn force_amplitude_per_eccentricity(machine: &Machine, robot: &Robot, geo: &Geometry, omega: f64) -> f64 {
     let c = |x: f64| Complex::new(x, 0.0);
@@ -731,7 +731,7 @@ pub fn force_amplitude_per_eccentricity(machine: &Machine, robot: &Robot, geo: &
 
 /// Mechanical energy of the conservative system (D = 0, dt = 0, μ = 0):
 /// kinetic + springs + cover − work potential of S0, J. Used to check
-/// MODEL.md §11 case 4.
+/// docs/model.md §11 case 4.
 pub fn mechanical_energy(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3, v: &Vec3) -> f64 {
     let r = &seg.robot;
     let kinetic = 0.5 * (r.m1 * v[0] * v[0] + r.m2 * v[1] * v[1] + machine.ms * v[2] * v[2]);

@@ -1,4 +1,4 @@
-//! Statistics across variants, per segment (MODEL.md §10): exact quantiles
+//! Statistics across variants, per segment (docs/model.md §10): exact quantiles
 //! with linear interpolation, Wilson score intervals, means and sample
 //! standard deviations. Failed variants are excluded and counted.
 
@@ -166,7 +166,7 @@ impl SegmentColumns {
         }
     }
 
-    /// The statistics of MODEL.md §10 (consumes the columns: sorting in
+    /// The statistics of docs/model.md §10 (consumes the columns: sorting in
     /// place), and the share above `fn_max_limit` (N) where one is set.
     pub fn statistics(self, fn_max_limit: Option<f64>) -> SegmentStats {
         let n_ok = self.n_variants - self.n_failed;

@@ -342,7 +342,7 @@ impl Study {
         )
     }
 
-    /// Everything one variant needs for the integration, MODEL.md §5–7.
+    /// Everything one variant needs for the integration, docs/model.md §5–7.
     pub fn variant_model(&self, sample: &[f64]) -> VariantModel {
         let dt = self.solver.time_step;
         let machine = self.machine(sample);

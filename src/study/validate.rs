@@ -48,7 +48,7 @@ impl Rule {
     }
 }
 
-/// The per-step limit of MODEL.md §8 as evaluated for a study.
+/// The per-step limit of docs/model.md §8 as evaluated for a study.
 #[derive(Clone, Debug, PartialEq)]
 pub struct StepSizeReport {
     /// ωmax, rad/s.
@@ -836,7 +836,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
     Ok(study)
 }
 
-/// MODEL.md §8's step-size rule at the nominal inputs.
+/// docs/model.md §8's step-size rule at the nominal inputs.
 pub(super) fn step_size(study: &Study) -> StepSizeReport {
     let sample = study.nominal_sample();
     let machine = study.machine(&sample);
@@ -875,7 +875,7 @@ pub(super) fn step_size(study: &Study) -> StepSizeReport {
 }
 
 impl Study {
-    /// MODEL.md §8's step-size rule at the nominal inputs.
+    /// docs/model.md §8's step-size rule at the nominal inputs.
     pub fn step_size(&self) -> StepSizeReport {
         step_size(self)
     }

@@ -1,0 +1,180 @@
+//! Golden results: every study in `studies/` run through the real binary at a
+//! small variant count must give the same values, bit for bit, as the
+//! recorded digests in `tests/golden/results.tsv`.
+//!
+//! The digests were recorded from the code before a refactoring; a change
+//! that moves code without changing behaviour must leave every one of them
+//! intact. A deliberate change of results (a model fix, a new sampling
+//! stream) re-records them with `GRINDMC_BLESS_GOLDEN=1 cargo test golden`
+//! and says why in its commit.
+//!
+//! Each column is digested separately (SHA-256 over its values' bytes, a
+//! marker for nulls), so a failure names the file and column that changed.
+//! The files are read with the `parquet` crate directly, not with grindmc's
+//! own reader, so the check does not depend on the code it guards.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::path::Path;
+use std::process::Command;
+
+use arrow_array::cast::AsArray;
+use arrow_array::types::{Float64Type, UInt32Type, UInt64Type};
+use arrow_array::{Array, ArrayRef};
+use arrow_schema::DataType;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use sha2::{Digest, Sha256};
+
+use crate::common::study_path;
+
+/// The studies and the variant counts they are recorded at: enough variants
+/// that every segment sees contact loss and the sensitivity has ranks.
+const STUDIES: &[(&str, u64)] = &[
+    ("basin-mixer.toml", 48),
+    ("kitchen-spout.toml", 48),
+    ("bench/basin-mixer-short.toml", 64),
+    ("validation/case1-frequency-response.toml", 4),
+    ("validation/case2-onset.toml", 40),
+    ("validation/case3-static.toml", 8),
+    ("validation/case3-static-nonlinear.toml", 8),
+    ("validation/case4-free-decay.toml", 4),
+];
+
+const FILES: &[&str] = &[
+    "segments.parquet",
+    "variants.parquet",
+    "samples.parquet",
+    "sensitivity.parquet",
+];
+
+const SEED: &str = "7";
+
+fn golden_path() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/results.tsv")
+}
+
+/// Digest of one column's values: type-tagged bytes per row, 0xFF for null.
+fn column_digest(column: &ArrayRef) -> String {
+    let mut h = Sha256::new();
+    h.update(format!("{:?}", column.data_type()).as_bytes());
+    for row in 0..column.len() {
+        if column.is_null(row) {
+            h.update([0xFF]);
+            continue;
+        }
+        h.update([0x00]);
+        match column.data_type() {
+            DataType::Float64 => h.update(column.as_primitive::<Float64Type>().value(row).to_bits().to_le_bytes()),
+            DataType::UInt64 => h.update(column.as_primitive::<UInt64Type>().value(row).to_le_bytes()),
+            DataType::UInt32 => h.update(column.as_primitive::<UInt32Type>().value(row).to_le_bytes()),
+            DataType::Boolean => h.update([column.as_boolean().value(row) as u8]),
+            DataType::Utf8 => {
+                let s = column.as_string::<i32>().value(row);
+                h.update((s.len() as u64).to_le_bytes());
+                h.update(s.as_bytes());
+            }
+            other => panic!("golden digest: column type {other:?} not handled"),
+        }
+    }
+    h.finalize().iter().take(12).map(|b| format!("{b:02x}")).collect()
+}
+
+/// `file/column` → `rows digest` for every column of every result file.
+fn digests(dir: &Path) -> BTreeMap<String, String> {
+    let mut out = BTreeMap::new();
+    for file in FILES {
+        let path = dir.join(file);
+        let reader = ParquetRecordBatchReaderBuilder::try_new(File::open(&path).expect("result file"))
+            .expect("parquet footer")
+            .build()
+            .expect("reader");
+        let batches: Vec<_> = reader.collect::<Result<_, _>>().expect("batches");
+        let schema = batches[0].schema();
+        let all = arrow_select::concat::concat_batches(&schema, &batches).expect("concat");
+        for (field, column) in schema.fields().iter().zip(all.columns()) {
+            out.insert(
+                format!("{file}/{}", field.name()),
+                format!("{} {}", column.len(), column_digest(column)),
+            );
+        }
+    }
+    out
+}
+
+fn run_study(study: &str, variants: u64, out: &Path) {
+    let o = Command::new(env!("CARGO_BIN_EXE_grindmc"))
+        .arg("run")
+        .arg(study_path(study))
+        .args(["--variants", &variants.to_string(), "--seed", SEED, "--backend", "cpu", "--out"])
+        .arg(out)
+        .env("WGPU_BACKEND", "metal")
+        .output()
+        .expect("run grindmc");
+    assert!(
+        o.status.success(),
+        "{study}: {}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+fn current() -> BTreeMap<String, String> {
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let mut all = BTreeMap::new();
+    for (k, (study, variants)) in STUDIES.iter().enumerate() {
+        let out = tmp.path().join(k.to_string());
+        run_study(study, *variants, &out);
+        for (key, value) in digests(&out) {
+            all.insert(format!("{study}\t{key}"), value);
+        }
+    }
+    all
+}
+
+fn parse(text: &str) -> BTreeMap<String, String> {
+    text.lines()
+        .filter(|l| !l.starts_with('#') && !l.is_empty())
+        .map(|l| {
+            let mut parts = l.rsplitn(2, '\t');
+            let value = parts.next().expect("digest").to_string();
+            let key = parts.next().expect("key").to_string();
+            (key, value)
+        })
+        .collect()
+}
+
+#[test]
+fn every_study_gives_the_recorded_results_bit_for_bit() {
+    let now = current();
+    if std::env::var_os("GRINDMC_BLESS_GOLDEN").is_some() {
+        let mut text = String::from("# study\tfile/column\trows digest (tests/golden.rs; seed 7, CPU engine)\n");
+        for (k, v) in &now {
+            text.push_str(&format!("{k}\t{v}\n"));
+        }
+        std::fs::create_dir_all(golden_path().parent().unwrap()).unwrap();
+        std::fs::write(golden_path(), text).unwrap();
+        return;
+    }
+    let recorded = parse(&std::fs::read_to_string(golden_path()).expect("tests/golden/results.tsv"));
+    let mut problems = Vec::new();
+    for (key, want) in &recorded {
+        match now.get(key) {
+            None => problems.push(format!("{key}: column missing")),
+            Some(got) if got != want => problems.push(format!("{key}: {got} (recorded {want})")),
+            Some(_) => {}
+        }
+    }
+    for key in now.keys().filter(|k| !recorded.contains_key(*k)) {
+        problems.push(format!("{key}: new column, not recorded"));
+    }
+    assert!(problems.is_empty(), "results changed:\n{}", problems.join("\n"));
+}
+
+#[test]
+fn the_digest_sees_a_single_bit() {
+    let a: ArrayRef = std::sync::Arc::new(arrow_array::Float64Array::from(vec![1.0, 2.0]));
+    let b: ArrayRef = std::sync::Arc::new(arrow_array::Float64Array::from(vec![1.0, f64::from_bits(2.0f64.to_bits() ^ 1)]));
+    let c: ArrayRef = std::sync::Arc::new(arrow_array::Float64Array::from(vec![Some(1.0), None]));
+    assert_ne!(column_digest(&a), column_digest(&b));
+    assert_ne!(column_digest(&a), column_digest(&c));
+}
