@@ -100,7 +100,7 @@ pub fn simulate(
     let started = Instant::now();
     let outcomes = engine.integrate(study, &samples, &|n| {
         let now = done.fetch_add(n, Ordering::Relaxed) + n;
-        if now % 64 == 0 || now == variants {
+        if now.is_multiple_of(64) || now == variants {
             bar.set_position(now);
         }
     })?;
@@ -241,7 +241,7 @@ impl Progress {
     fn add(&self, n: u64, base: u64) {
         let now = self.done.fetch_add(n, Ordering::Relaxed) + n;
         if let Some(bar) = &self.bar {
-            if now % 64 == 0 || now == self.total {
+            if now.is_multiple_of(64) || now == self.total {
                 bar.set_position(now);
             }
         }

@@ -84,12 +84,19 @@ fn every_cited_model_section_exists() {
         }
     }
     assert!(cited > 40, "only {cited} citations found: the scan is broken");
-    assert!(missing.is_empty(), "cited sections missing from docs/model.md:\n{}", missing.join("\n"));
+    assert!(
+        missing.is_empty(),
+        "cited sections missing from docs/model.md:\n{}",
+        missing.join("\n")
+    );
 }
 
 #[test]
 fn the_citation_scanner_reads_single_sections_and_ranges() {
-    assert_eq!(citations("see docs/model.md §7, and docs/model.md §3–6 or docs/model.md §4-5."), vec![7, 3, 6, 4, 5]);
+    assert_eq!(
+        citations("see docs/model.md §7, and docs/model.md §3–6 or docs/model.md §4-5."),
+        vec![7, 3, 6, 4, 5]
+    );
     assert_eq!(citations("docs/model.md §12 worked example"), vec![12]);
 }
 
@@ -108,7 +115,11 @@ fn the_model_is_documented_inside_the_repository() {
             }
         }
     }
-    assert!(found.is_empty(), "references to a model outside the repository:\n{}", found.join("\n"));
+    assert!(
+        found.is_empty(),
+        "references to a model outside the repository:\n{}",
+        found.join("\n")
+    );
     let svg = std::fs::read_to_string(root().join("docs/geometry.svg")).expect("docs/geometry.svg");
     for label in ["θ1", "θ2", "α", "δ", "contact normal", "contact wheel"] {
         assert!(svg.contains(label), "the geometry figure lacks {label}");

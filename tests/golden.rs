@@ -105,7 +105,15 @@ fn run_study(study: &str, variants: u64, out: &Path) {
     let o = Command::new(env!("CARGO_BIN_EXE_grindmc"))
         .arg("run")
         .arg(study_path(study))
-        .args(["--variants", &variants.to_string(), "--seed", SEED, "--backend", "cpu", "--out"])
+        .args([
+            "--variants",
+            &variants.to_string(),
+            "--seed",
+            SEED,
+            "--backend",
+            "cpu",
+            "--out",
+        ])
         .arg(out)
         .env("WGPU_BACKEND", "metal")
         .output()
@@ -173,7 +181,10 @@ fn every_study_gives_the_recorded_results_bit_for_bit() {
 #[test]
 fn the_digest_sees_a_single_bit() {
     let a: ArrayRef = std::sync::Arc::new(arrow_array::Float64Array::from(vec![1.0, 2.0]));
-    let b: ArrayRef = std::sync::Arc::new(arrow_array::Float64Array::from(vec![1.0, f64::from_bits(2.0f64.to_bits() ^ 1)]));
+    let b: ArrayRef = std::sync::Arc::new(arrow_array::Float64Array::from(vec![
+        1.0,
+        f64::from_bits(2.0f64.to_bits() ^ 1),
+    ]));
     let c: ArrayRef = std::sync::Arc::new(arrow_array::Float64Array::from(vec![Some(1.0), None]));
     assert_ne!(column_digest(&a), column_digest(&b));
     assert_ne!(column_digest(&a), column_digest(&c));

@@ -46,6 +46,7 @@ pub fn device(test: &str) -> Option<(wgpu::Device, wgpu::Queue)> {
 /// Runs `entry` of `source` `repeats` times with read-only storage `inputs`
 /// (bindings 0..), then one read-write buffer initialised with `state` that
 /// carries over between the dispatches; `groups` workgroups. Returns the state.
+#[allow(clippy::too_many_arguments)] // a test helper mirroring one dispatch's parameters
 pub fn run(
     device: &wgpu::Device,
     queue: &wgpu::Queue,

@@ -202,7 +202,7 @@ fn sweep_reproduces_the_plain_run_at_the_study_value_and_reports_the_window() {
     ]);
     assert!(o.status.success(), "{}", text(&o));
     let judged = read_sweep(&one.join(SWEEP_FILE)).unwrap();
-    assert_eq!(judged.window_segments, [name.clone()]);
+    assert_eq!(judged.window_segments, [name.as_str()]);
     assert!(judged
         .points
         .iter()

@@ -58,7 +58,7 @@ fn eccentricity_is_the_top_driver_when_only_it_varies() {
     );
     let t = read_table(&out.join("sensitivity.parquet")).unwrap();
     let b = &t.batches[0];
-    assert_eq!(b.num_rows(), 1 * 2 * 3, "segments x inputs x outcomes");
+    assert_eq!(b.num_rows(), 2 * 3, "1 segment x 2 inputs x 3 outcomes");
     let input = b
         .column_by_name("input")
         .unwrap()

@@ -63,7 +63,7 @@ fn trace_values_at_step_ends_match_the_engine_metrics_exactly() {
         assert_eq!(min, m.fn_min, "segment {j}: fn_min");
         assert_eq!(max, m.fn_max, "segment {j}: fn_max");
         assert_eq!(sum * study.solver.time_step, m.impulse, "segment {j}: impulse");
-        assert_eq!(values.iter().any(|&f| f == 0.0), m.lost, "segment {j}: lost");
+        assert_eq!(values.contains(&0.0), m.lost, "segment {j}: lost");
     }
 }
 

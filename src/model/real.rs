@@ -124,6 +124,8 @@ impl Real for f64 {
 /// for results above 1e-300 (tests/lanes.rs). `x ≤ 0` or NaN give
 /// a meaningless finite value: the contact law selects 0 there.
 #[inline(always)]
+// The split ln 2 constants are written as fdlibm prints them.
+#[allow(clippy::excessive_precision)]
 pub fn pow_positive(x: f64, n: f64) -> f64 {
     const LN2_HI: f64 = 6.931_471_803_691_238_16e-1;
     const LN2_LO: f64 = 1.908_214_929_270_587_70e-10;
@@ -162,13 +164,7 @@ pub fn pow_positive(x: f64, n: f64) -> f64 {
     let ln_lo = (2.0 * f).mul_add(series, e * LN2_LO);
     // exp(y) = 2^k·exp(r), |r| ≤ ln2/2: Taylor series to r¹⁴.
     let y = n.mul_add(ln_hi, n * ln_lo);
-    let y = if y < -700.0 {
-        -700.0
-    } else if y > 700.0 {
-        700.0
-    } else {
-        y
-    };
+    let y = y.clamp(-700.0, 700.0);
     let t = y.mul_add(std::f64::consts::LOG2_E, MAGIC);
     let k = t - MAGIC;
     let r = (-k).mul_add(LN2_HI, y);

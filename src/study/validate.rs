@@ -195,6 +195,8 @@ impl Builder<'_> {
     }
 
     /// Converts a raw scalar into a distribution in file units, checking its parameters.
+    // `!(a < b)` on purpose: NaN limits must fail these checks too.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     fn distribution(&self, key: &str, raw: &RawParam) -> Result<Distribution, StudyError> {
         let shown = format_raw(raw);
         let d = match raw {

@@ -771,7 +771,7 @@ fn outcomes(
                         lost: a.zero_steps > 0,
                         loss_time: a.zero_steps as f64 * dt,
                         longest_loss: a.longest as f64 * dt,
-                        first_loss: (a.first > 0).then(|| a.first as f64 * dt),
+                        first_loss: (a.first > 0).then_some(a.first as f64 * dt),
                         fn_min: a.fn_min as f64,
                         fn_max: a.fn_max as f64,
                         fn_mean: sum / steps,
