@@ -8,6 +8,10 @@ use std::time::Instant;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
+use crate::app::{
+    analyse_sensitivity, merge, run_durable, shard_range, simulate, top_drivers, DurableError, ProgressMode, RunError,
+    RunOptions, StopReason,
+};
 use crate::engine::cpu::{CpuEngine, CpuKernel};
 use crate::engine::gpu::{list_adapters, pick_adapter, AdapterChoice, GpuEngine};
 use crate::engine::{Engine, EngineError, FallbackEngine};
@@ -15,10 +19,6 @@ use crate::model;
 use crate::output::parquet::PathSegments;
 use crate::output::store::WORK_DIR;
 use crate::output::table::summary_table;
-use crate::run::{
-    analyse_sensitivity, merge, run_durable, shard_range, simulate, top_drivers, DurableError, ProgressMode, RunError,
-    RunOptions, StopReason,
-};
 use crate::study::{Study, StudyError};
 
 /// Exit code of a successful run.
@@ -182,8 +182,8 @@ pub enum Command {
         study: PathBuf,
         /// KEY=START:STOP:COUNT with KEY in the study's key syntax, for example
         /// path.wheel_speed=25:35:5 or path.segment[3].duration=0.3:0.6:4 (study units). Once or twice.
-        #[arg(long = "param", required = true, value_parser = clap::value_parser!(crate::sweep::ParamSpec))]
-        params: Vec<crate::sweep::ParamSpec>,
+        #[arg(long = "param", required = true, value_parser = clap::value_parser!(crate::app::sweep::ParamSpec))]
+        params: Vec<crate::app::sweep::ParamSpec>,
         /// Variants per grid point (plain Monte Carlo, the same seed at every point).
         #[arg(long, default_value_t = 1000)]
         variants: u64,
@@ -238,12 +238,12 @@ pub enum SamplingArg {
     Sobol,
 }
 
-impl From<SamplingArg> for crate::sampling::Design {
+impl From<SamplingArg> for crate::study::Design {
     fn from(s: SamplingArg) -> Self {
         match s {
-            SamplingArg::Mc => crate::sampling::Design::Mc,
-            SamplingArg::Lhs => crate::sampling::Design::Lhs,
-            SamplingArg::Sobol => crate::sampling::Design::Sobol,
+            SamplingArg::Mc => crate::study::Design::Mc,
+            SamplingArg::Lhs => crate::study::Design::Lhs,
+            SamplingArg::Sobol => crate::study::Design::Sobol,
         }
     }
 }
@@ -430,8 +430,8 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                 return Err(CliError::Usage("--batch-size 0: must be at least 1".into()));
             }
             let seed = seed.unwrap_or(study.seed);
-            let design = sampling.map(crate::sampling::Design::from).unwrap_or(study.sampling);
-            if design == crate::sampling::Design::Lhs && target_ci.is_some() {
+            let design = sampling.map(crate::study::Design::from).unwrap_or(study.sampling);
+            if design == crate::study::Design::Lhs && target_ci.is_some() {
                 return Err(CliError::Usage(
                     "--target-ci cannot be combined with Latin hypercube sampling: a stopped LHS is no LHS (use sobol or mc)".into(),
                 ));
@@ -565,9 +565,11 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                 ),
                 _ => ("nominal".to_string(), study.nominal_sample()),
             };
-            let vm = study.variant_model(&values);
-            let mut steps = Vec::with_capacity(study.recorded_steps() as usize);
-            let failure = crate::engine::cpu::walk_variant(&study, &vm, |s| steps.push(*s));
+            let crate::app::trace::Trace {
+                model: vm,
+                steps,
+                failure,
+            } = crate::app::trace::trace_variant(&study, &values);
             let out = out.unwrap_or_else(|| {
                 PathBuf::from("results")
                     .join(&study.name)
@@ -680,7 +682,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                 }
             }
             let out = out.unwrap_or_else(|| PathBuf::from("results").join(&base.name));
-            let existing = out.join(crate::sweep::SWEEP_FILE);
+            let existing = out.join(crate::app::sweep::SWEEP_FILE);
             if existing.exists() && !force {
                 let other = crate::output::parquet::open_reader(&existing)
                     .ok()
@@ -695,7 +697,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
             }
             let engine = engine.engine()?;
             crate::interrupt::install();
-            let result = crate::sweep::run_sweep(
+            let result = crate::app::sweep::run_sweep(
                 &study,
                 &params,
                 variants,
@@ -707,13 +709,13 @@ fn execute(cli: Cli) -> Result<(), CliError> {
                 std::io::stderr().is_terminal(),
             )
             .map_err(|e| match e {
-                e @ (crate::sweep::SweepError::Key { .. } | crate::sweep::SweepError::Point { .. }) => {
+                e @ (crate::app::sweep::SweepError::Key { .. } | crate::app::sweep::SweepError::Point { .. }) => {
                     CliError::Usage(e.to_string())
                 }
-                crate::sweep::SweepError::Run(RunError::Engine(EngineError::Interrupted)) => {
+                crate::app::sweep::SweepError::Run(RunError::Engine(EngineError::Interrupted)) => {
                     CliError::Interrupted("interrupted: nothing written (a sweep is not resumable)".into())
                 }
-                crate::sweep::SweepError::Run(e) => engine_error(e),
+                crate::app::sweep::SweepError::Run(e) => engine_error(e),
                 e => runtime(e),
             })?;
             let t = &result.table;

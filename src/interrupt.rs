@@ -1,6 +1,7 @@
 //! Ctrl-C and SIGTERM: the first one asks the run to stop at the next safe
-//! point (completed batches stay on disk and the run can be resumed); engines
-//! poll [`requested`] and abandon the batch in flight.
+//! point (completed batches stay on disk and the run can be resumed). The
+//! application layer hands [`flag`] to the engines in their
+//! [`Control`](crate::engine::Control); they abandon the batch in flight.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -15,6 +16,11 @@ pub fn install() {
         }
         eprintln!("\ninterrupt: stopping after cleaning up; completed batches are kept (signal again to quit at once)");
     });
+}
+
+/// The flag the handler sets, for an engine's `Control`.
+pub fn flag() -> &'static AtomicBool {
+    &REQUESTED
 }
 
 /// True once an interrupt was requested.

@@ -5,14 +5,13 @@
 //! [`stats`] (per-segment statistics) → [`output`] (Parquet, terminal table).
 //! [`run`] ties the stages together for the command line in [`cli`].
 
+pub mod app;
 pub mod cli;
 pub mod engine;
 pub mod interrupt;
 pub mod model;
 pub mod output;
 pub mod report;
-pub mod run;
 pub mod sampling;
 pub mod stats;
 pub mod study;
-pub mod sweep;

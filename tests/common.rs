@@ -2,8 +2,8 @@
 
 use std::path::PathBuf;
 
+use grindmc::app::{simulate, RunResults};
 use grindmc::engine::cpu::CpuEngine;
-use grindmc::run::{simulate, RunResults};
 use grindmc::study::Study;
 
 pub fn study_path(relative: &str) -> PathBuf {

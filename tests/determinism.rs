@@ -1,9 +1,9 @@
 //! Same seed, same values: whatever the thread count, and for any subset of
 //! variant indices.
 
+use grindmc::app::sample_variants;
 use grindmc::engine::cpu::CpuEngine;
-use grindmc::engine::Engine;
-use grindmc::run::sample_variants;
+use grindmc::engine::{Control, Engine};
 
 use crate::common::{load, run_cpu};
 
@@ -24,7 +24,7 @@ fn a_subset_of_variants_reproduces_the_same_rows() {
     let subset = [17u64, 3, 11];
     let samples = sample_variants(&study, study.seed, subset.to_vec());
     let outcomes = CpuEngine::default()
-        .integrate(&study, &samples, &|_| {})
+        .integrate(&study, &samples, Control::unattended())
         .expect("CPU run");
     for (k, &i) in subset.iter().enumerate() {
         assert_eq!(samples[k], full.samples[i as usize], "sample of variant {i}");

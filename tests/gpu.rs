@@ -8,12 +8,13 @@ use std::f64::consts::TAU;
 use std::process::Command;
 
 use bytemuck::{Pod, Zeroable};
+use grindmc::app::{sample_variants, simulate};
 use grindmc::engine::cpu::CpuEngine;
 use grindmc::engine::gpu::layout::{self, fixed_phase, MachineParams, SegmentParams};
 use grindmc::engine::gpu::{machine_params, segment_params, SHADER_SOURCE};
-use grindmc::engine::{Engine, FallbackEngine, VariantOutcome};
+use grindmc::engine::{Engine, FallbackEngine};
+use grindmc::model::VariantOutcome;
 use grindmc::model::{self, Excitation, Geometry, Machine, Robot, Segment};
-use grindmc::run::{sample_variants, simulate};
 use grindmc::sampling::{open_uniform, variant_stream};
 use grindmc::stats::{wilson_interval, Z95};
 use grindmc::study::Study;

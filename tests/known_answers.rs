@@ -3,8 +3,8 @@
 
 use std::f64::consts::TAU;
 
-use grindmc::engine::cpu::{initial_state, integrate_segment, CpuEngine};
-use grindmc::engine::Engine;
+use grindmc::engine::cpu::{integrate_segment, CpuEngine};
+use grindmc::engine::{Control, Engine};
 use grindmc::model::{self, force_amplitude_per_eccentricity, linearise};
 use grindmc::sampling::{sample_variant, Sample};
 use grindmc::stats::{wilson_interval, Z95};
@@ -147,7 +147,7 @@ fn case2_onset_of_contact_loss() {
         })
         .collect();
     let outcomes = CpuEngine::default()
-        .integrate(&study, &samples, &|_| {})
+        .integrate(&study, &samples, Control::unattended())
         .expect("CPU run");
     let first_lost = outcomes
         .iter()
@@ -214,7 +214,7 @@ fn free_decay_drift(time_step: &str) -> f64 {
         &format!("time_step = {time_step}"),
     );
     let vm = study.variant_model(&study.nominal_sample());
-    let (mut q, mut v) = initial_state(&vm);
+    let (mut q, mut v) = vm.initial_state();
     let rest = &vm.segments[0];
     let free = &vm.segments[1];
     let dt = study.solver.time_step;

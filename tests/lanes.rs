@@ -2,8 +2,9 @@
 //! one, the rotation-updated phases against `sin`/`cos` over a 60 s path,
 //! and the operation counter behind the FLOP figure.
 
-use grindmc::engine::cpu::{initial_state, integrate_segment, walk_pack, CpuEngine, CpuKernel};
-use grindmc::engine::{Engine, VariantOutcome};
+use grindmc::engine::cpu::{integrate_segment, walk_pack, CpuEngine, CpuKernel};
+use grindmc::engine::{Control, Engine};
+use grindmc::model::VariantOutcome;
 use grindmc::model::{self, Coefficients, Counted, PhaseClock, Real, VariantModel};
 use grindmc::sampling::{sample_variant, Sample};
 use grindmc::study::Study;
@@ -15,7 +16,9 @@ fn outcomes(study: &Study, kernel: CpuKernel, samples: &[Sample]) -> Vec<Variant
         threads: Some(2),
         kernel,
     };
-    engine.integrate(study, samples, &|_| {}).expect("CPU run")
+    engine
+        .integrate(study, samples, Control::unattended())
+        .expect("CPU run")
 }
 
 fn samples(study: &Study, n: u64) -> Vec<Sample> {
@@ -186,7 +189,7 @@ fn rotation_engine_matches_the_direct_reference_over_sixty_seconds() {
     });
     assert!(failures[0].is_none());
 
-    let (mut q, mut v) = initial_state(&vm);
+    let (mut q, mut v) = vm.initial_state();
     let bound = study.solver.max_displacement;
     assert!(integrate_segment(&vm.machine, &vm.warmup, dt, bound, &mut q, &mut v, |_, _, _, _| {}).is_none());
     let (mut d_sum, mut d_min, mut d_max, mut d_zeros) = (0.0, f64::INFINITY, 0.0f64, 0u64);
@@ -247,7 +250,7 @@ fn operation_counts_follow_the_code() {
         PhaseClock::<f64>::new(&parts, dt),
         PhaseClock::<Counted>::new(&parts, dt),
     );
-    let (q0, _) = initial_state(&vm);
+    let (q0, _) = vm.initial_state();
     let (mut q, mut v) = (q0, [1e-3, -2e-3, 5e-4]);
     let (mut qc, mut vc) = (q.map(Counted), v.map(Counted));
     for k in 0..10 {

@@ -9,6 +9,7 @@ mod docs;
 mod golden;
 mod gpu;
 mod known_answers;
+mod layers;
 mod lanes;
 mod overnight;
 mod parquet_output;

@@ -1,10 +1,10 @@
 //! Parquet write → read round trip: schemas, units, metadata and values.
 
 use arrow_array::{Array, BooleanArray, Float64Array, StringArray, UInt32Array, UInt64Array};
+use grindmc::app::{run_durable, ProgressMode, RunOptions};
 use grindmc::engine::cpu::CpuEngine;
 use grindmc::output::parquet::{read_table, SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
-use grindmc::run::{run_durable, ProgressMode, RunOptions};
-use grindmc::sampling::Design;
+use grindmc::study::Design;
 
 use crate::common::{load, run_cpu};
 

@@ -6,8 +6,8 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-use grindmc::run::simulate;
-use grindmc::sweep::{read_sweep, SWEEP_FILE};
+use grindmc::app::simulate;
+use grindmc::app::sweep::{read_sweep, SWEEP_FILE};
 
 use crate::common::{load, study_path};
 

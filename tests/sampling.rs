@@ -1,8 +1,8 @@
 //! Distributions, truncation limits and the Gaussian copula of the casting field.
 
-use grindmc::run::sample_variants;
-use grindmc::sampling::{normal_quantile, Distribution};
+use grindmc::app::sample_variants;
 use grindmc::study::InputKind;
+use grindmc::study::{normal_quantile, Distribution};
 use proptest::prelude::*;
 
 use crate::common::load;
@@ -137,7 +137,8 @@ fn phases_are_uniform_on_a_full_turn() {
     assert!((mean - std::f64::consts::PI).abs() < 0.15, "mean phase {mean}");
 }
 
-use grindmc::sampling::{permute, Design, Sampler};
+use grindmc::sampling::{permute, Sampler};
+use grindmc::study::Design;
 
 #[test]
 fn keyed_permutation_is_a_bijection() {
@@ -248,9 +249,9 @@ fn named_inputs_get_their_rank_correlation_and_keep_their_marginals() {
     assert_eq!(copula.pairs.len(), 1);
     let n = 20_000u64;
     for design in [
-        grindmc::sampling::Design::Mc,
-        grindmc::sampling::Design::Lhs,
-        grindmc::sampling::Design::Sobol,
+        grindmc::study::Design::Mc,
+        grindmc::study::Design::Lhs,
+        grindmc::study::Design::Sobol,
     ] {
         let sampler = grindmc::sampling::Sampler {
             study: &study,

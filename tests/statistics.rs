@@ -1,7 +1,7 @@
 //! Quantiles, Wilson intervals and per-segment reductions against hand-computed
 //! values, and their invariants as property tests.
 
-use grindmc::engine::{Failure, SegmentMetrics, VariantOutcome};
+use grindmc::model::{Failure, SegmentMetrics, VariantOutcome};
 use grindmc::stats::{mean_sd, quantile_sorted, segment_statistics, wilson_interval, Z95};
 use proptest::prelude::*;
 

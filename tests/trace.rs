@@ -4,10 +4,10 @@
 use std::process::Command;
 
 use arrow_array::{Array, Float64Array, UInt32Array};
+use grindmc::app::sample_variants;
 use grindmc::engine::cpu::{walk_variant, CpuEngine};
-use grindmc::engine::Engine;
+use grindmc::engine::{Control, Engine};
 use grindmc::output::parquet::read_table;
-use grindmc::run::sample_variants;
 
 use crate::common::{load, study_path};
 
@@ -31,7 +31,9 @@ fn trace_values_at_step_ends_match_the_engine_metrics_exactly() {
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
     let t = read_table(&out).unwrap();
     let samples = sample_variants(&study, study.seed, [k]);
-    let engine = CpuEngine::default().integrate(&study, &samples, &|_| {}).unwrap();
+    let engine = CpuEngine::default()
+        .integrate(&study, &samples, Control::unattended())
+        .unwrap();
     let metrics = &engine[0].segments;
     let mut per_segment: Vec<Vec<f64>> = vec![Vec::new(); study.segments.len()];
     for b in &t.batches {

@@ -11,8 +11,11 @@
 
 use rayon::prelude::*;
 
-use super::{BackendInfo, Engine, EngineError, Failure, SegmentMetrics, VariantOutcome};
-use crate::model::{self, Coefficients, Excitation, Machine, Pack, PhaseClock, Real, Segment, VariantModel, Vec3};
+use super::{BackendInfo, Control, Engine, EngineError};
+use crate::model::{
+    self, Coefficients, Excitation, Failure, Machine, Pack, PhaseClock, Real, Segment, SegmentMetrics, StepEnd,
+    VariantModel, VariantOutcome, Vec3,
+};
 use crate::sampling::Sample;
 use crate::study::Study;
 
@@ -173,7 +176,7 @@ impl Engine for CpuEngine {
         &self,
         study: &Study,
         samples: &[Sample],
-        progress: &(dyn Fn(u64) + Sync),
+        control: Control<'_>,
     ) -> Result<Vec<VariantOutcome>, EngineError> {
         let kernel = self.kernel.resolve();
         if !kernel.available() {
@@ -188,11 +191,11 @@ impl Engine for CpuEngine {
                 .with_min_len(1)
                 .map(|pack| {
                     // After an interrupt the rest of the batch is skipped, not integrated.
-                    if crate::interrupt::requested() {
+                    if control.stop_requested() {
                         return None;
                     }
                     let outcomes = kernel.integrate_pack(study, pack);
-                    progress(pack.len() as u64);
+                    control.report(pack.len() as u64);
                     Some(outcomes)
                 })
                 .collect()
@@ -299,13 +302,6 @@ fn check_state(q: &Vec3, v: &Vec3, bound: f64, time: f64) -> Option<Failure> {
     }
 }
 
-/// The static start of docs/model.md §7: equilibrium of segment 0, v = 0.
-pub fn initial_state(vm: &VariantModel) -> (Vec3, Vec3) {
-    let first = &vm.segments[0];
-    let q = model::static_equilibrium(&vm.machine, &first.robot, &first.geometry, first.delta_start);
-    (q, [0.0; 3])
-}
-
 /// The direct reference: integrates `steps` steps of `seg` from its start
 /// with the excitation from `sin`/`cos` of the angles at every stage (no
 /// rotations), calling `on_step` with
@@ -337,21 +333,6 @@ pub fn integrate_segment(
         start = end;
     }
     None
-}
-
-/// The state at one recorded step end, as [`walk_variant`] reports it.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct StepEnd {
-    /// Segment index.
-    pub segment: usize,
-    /// Path time, s.
-    pub t: f64,
-    pub q: Vec3,
-    pub v: Vec3,
-    /// Penetration, m.
-    pub p: f64,
-    /// Normal force, N.
-    pub fn_: f64,
 }
 
 /// Integrates one variant with the scalar kernel (the engine's arithmetic,
@@ -433,7 +414,7 @@ pub fn walk_pack<L: Real>(
     // lanes outside it get the exact check.
     let screen_limit = L::splat(bound * bound * (1.0 - 1e-9));
     let last = models.len() - 1;
-    let starts: Vec<(Vec3, Vec3)> = models.iter().map(|vm| initial_state(vm)).collect();
+    let starts: Vec<(Vec3, Vec3)> = models.iter().map(|vm| vm.initial_state()).collect();
     let start = |i: usize| L::from_fn(|lane| starts[lane.min(last)].0[i]);
     let mut q = [start(0), start(1), start(2)];
     let mut v = [L::splat(0.0); 3];

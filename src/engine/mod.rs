@@ -1,71 +1,56 @@
 //! Engines integrate sampled variants over the whole path and reduce each
 //! variant to per-segment metrics (docs/model.md §9). Every engine implements
-//! [`Engine`]; [`cpu::CpuEngine`] is the f64 reference.
+//! [`Engine`]; [`cpu::CpuEngine`] is the f64 reference. Engines read no
+//! global state: progress reporting and the request to stop come with each
+//! call, in a [`Control`].
 
 pub mod cpu;
 pub mod gpu;
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
+use crate::model::VariantOutcome;
 use crate::sampling::Sample;
 use crate::study::Study;
 
-/// The metrics of one variant on one segment, docs/model.md §9. SI units.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct SegmentMetrics {
-    /// Any recorded step end with Fn = 0.
-    pub lost: bool,
-    /// Steps with Fn = 0 times Δt, s.
-    pub loss_time: f64,
-    /// Longest run of consecutive step ends with Fn = 0, times Δt, s.
-    pub longest_loss: f64,
-    /// Time from the segment's start to the first step end with Fn = 0, s.
-    pub first_loss: Option<f64>,
-    /// N.
-    pub fn_min: f64,
-    pub fn_max: f64,
-    pub fn_mean: f64,
-    pub fn_rms: f64,
-    /// Max of μ·Fn, N.
-    pub ft_max: f64,
-    /// Σ Fn·Δt, N·s.
-    pub impulse: f64,
-    /// Kp·v_belt·impulse, m³ (None without a Preston coefficient).
-    pub removal: Option<f64>,
+/// What the caller hands an engine along with the work: where to report
+/// progress, and a flag that asks the engine to abandon the batch in flight
+/// (set by Ctrl-C or SIGTERM in the command line).
+#[derive(Clone, Copy)]
+pub struct Control<'a> {
+    /// Called with the number of variants finished since its last call.
+    pub progress: &'a (dyn Fn(u64) + Sync),
+    /// True: stop at the next safe point and return [`EngineError::Interrupted`].
+    pub stop: &'a AtomicBool,
 }
 
-/// Why a variant's integration was abandoned.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Failure {
-    /// The state became NaN or infinite at path time `time` (s).
-    NonFinite { time: f64 },
-    /// |q| exceeded `solver.max_displacement` at path time `time` (s).
-    Diverged { time: f64, displacement: f64 },
-}
-
-impl Failure {
-    /// A short reason for summaries.
-    pub fn reason(&self) -> &'static str {
-        match self {
-            Failure::NonFinite { .. } => "non-finite state",
-            Failure::Diverged { .. } => "displacement bound exceeded",
-        }
+impl Control<'_> {
+    /// Reports `variants` more variants finished.
+    #[inline]
+    pub fn report(&self, variants: u64) {
+        (self.progress)(variants)
     }
 
-    /// Path time of the failure, s.
-    pub fn time(&self) -> f64 {
-        match *self {
-            Failure::NonFinite { time } | Failure::Diverged { time, .. } => time,
+    /// True once the caller asked the engine to stop.
+    #[inline]
+    pub fn stop_requested(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+}
+
+impl Control<'static> {
+    /// No progress display and no request to stop: tests and benchmarks.
+    pub fn unattended() -> Self {
+        Control {
+            progress: &ignore_progress,
+            stop: &NEVER_STOP,
         }
     }
 }
 
-/// The outcome of one variant: its metrics per segment, or its failure.
-#[derive(Clone, Debug, PartialEq)]
-pub struct VariantOutcome {
-    pub index: u64,
-    /// Metrics per segment; empty when the variant failed.
-    pub segments: Vec<SegmentMetrics>,
-    pub failure: Option<Failure>,
-}
+static NEVER_STOP: AtomicBool = AtomicBool::new(false);
+
+fn ignore_progress(_: u64) {}
 
 /// Which engine (and device) ran a study, for metadata and summaries.
 #[derive(Clone, Debug, PartialEq)]
@@ -104,13 +89,13 @@ pub trait Engine {
     /// Which backend and device this engine runs on.
     fn info(&self) -> BackendInfo;
 
-    /// Integrates each sample's variant; `progress` is called with the number
-    /// of variants finished since its last call. Outcomes are in sample order.
+    /// Integrates each sample's variant, reporting progress and watching for
+    /// a request to stop through `control`. Outcomes are in sample order.
     fn integrate(
         &self,
         study: &Study,
         samples: &[Sample],
-        progress: &(dyn Fn(u64) + Sync),
+        control: Control<'_>,
     ) -> Result<Vec<VariantOutcome>, EngineError>;
 }
 
@@ -158,15 +143,15 @@ impl Engine for FallbackEngine {
         &self,
         study: &Study,
         samples: &[Sample],
-        progress: &(dyn Fn(u64) + Sync),
+        control: Control<'_>,
     ) -> Result<Vec<VariantOutcome>, EngineError> {
-        let (mut done, why) = match self.gpu.integrate(study, samples, progress) {
+        let (mut done, why) = match self.gpu.integrate(study, samples, control) {
             Ok(all) => return Ok(all),
             Err(EngineError::Device { message, completed }) => (completed, message),
             Err(EngineError::Unsupported(message)) => (Vec::new(), message),
             Err(e) => return Err(e),
         };
-        if crate::interrupt::requested() {
+        if control.stop_requested() {
             return Err(EngineError::Interrupted);
         }
         eprintln!(
@@ -177,7 +162,7 @@ impl Engine for FallbackEngine {
         if let Ok(mut f) = self.fallback.lock() {
             *f = Some((done.len(), why));
         }
-        let rest = self.cpu.integrate(study, &samples[done.len()..], progress)?;
+        let rest = self.cpu.integrate(study, &samples[done.len()..], control)?;
         done.extend(rest);
         Ok(done)
     }

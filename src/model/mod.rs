@@ -11,10 +11,12 @@
 //! they are the twins that kernels/model.wgsl mirrors function by function
 //! (tests/gpu.rs compares the two at random inputs).
 
+pub mod metrics;
 pub mod real;
 
 use nalgebra::{Complex, Matrix3, Matrix6, Vector3};
 
+pub use metrics::{Failure, SegmentMetrics, StepEnd, VariantOutcome};
 pub use real::{Counted, OpCounts, Pack, Real};
 
 /// Generalised coordinates or velocities `[x1, x2, xs]` (m or m/s).
@@ -124,6 +126,16 @@ pub struct VariantModel {
     pub segments: Vec<Segment>,
     /// Warm-up segment: segment 0's conditions with δ frozen, ending at t = 0.
     pub warmup: Segment,
+}
+
+impl VariantModel {
+    /// The static start of docs/model.md §7: `(q, v)` at the equilibrium of
+    /// segment 0, at rest.
+    pub fn initial_state(&self) -> (Vec3, Vec3) {
+        let first = &self.segments[0];
+        let q = static_equilibrium(&self.machine, &first.robot, &first.geometry, first.delta_start);
+        (q, [0.0; 3])
+    }
 }
 
 /// Everything the right-hand side needs of one segment of one variant (or of

@@ -20,7 +20,7 @@ use parquet::errors::ParquetError;
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
 
-use crate::engine::{SegmentMetrics, VariantOutcome};
+use crate::model::{SegmentMetrics, VariantOutcome};
 use crate::sampling::Sample;
 use crate::stats::SegmentStats;
 use crate::study::Study;

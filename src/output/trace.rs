@@ -10,7 +10,7 @@ use arrow_array::{ArrayRef, Float64Array, RecordBatch, UInt32Array};
 use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
 use super::parquet::{field, write_atomic, OutputError, RunMetadata};
-use crate::engine::cpu::StepEnd;
+use crate::model::StepEnd;
 
 /// Schema of a trace: t, segment, x1, x2, xs, p, Fn, Ft.
 pub fn trace_schema() -> SchemaRef {

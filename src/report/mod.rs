@@ -9,12 +9,12 @@ use std::path::{Path, PathBuf};
 
 use arrow_array::{Array, BooleanArray, Float64Array, StringArray, UInt32Array};
 
+use crate::app::sweep::{self, SweepTable, SWEEP_FILE};
 use crate::output::parquet::{
     self, segment_stats_from_batch, OutputError, PathSegments, RunMetadata, SEGMENTS_FILE, VARIANTS_FILE,
 };
 use crate::stats::SegmentStats;
 use crate::study::Study;
-use crate::sweep::{self, SweepTable, SWEEP_FILE};
 
 pub const REPORT_FILE: &str = "report.html";
 pub const SENSITIVITY_FILE: &str = "sensitivity.parquet";
@@ -420,13 +420,10 @@ fn trace_section(
             return Ok(s);
         }
     }
-    let vm = study.variant_model(&study.nominal_sample());
-    let mut times = Vec::new();
-    let mut forces = Vec::new();
-    let failure = crate::engine::cpu::walk_variant(&study, &vm, |step| {
-        times.push(step.t);
-        forces.push(step.fn_);
-    });
+    let trace = crate::app::trace::trace_variant(&study, &study.nominal_sample());
+    let (vm, failure) = (&trace.model, trace.failure);
+    let times: Vec<f64> = trace.steps.iter().map(|s| s.t).collect();
+    let forces: Vec<f64> = trace.steps.iter().map(|s| s.fn_).collect();
     let boundaries: Vec<f64> = vm.segments.iter().map(|seg| seg.t_start).collect();
     s.push_str(&figure(
         "fig-trace",

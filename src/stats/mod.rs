@@ -4,7 +4,7 @@
 
 pub mod sensitivity;
 
-use crate::engine::VariantOutcome;
+use crate::model::VariantOutcome;
 
 /// z for a two-sided 95 % interval.
 pub const Z95: f64 = 1.959964;
@@ -147,7 +147,7 @@ impl SegmentColumns {
     }
 
     /// Adds one variant's metrics on this segment (`None`: the variant failed).
-    pub fn push(&mut self, metrics: Option<&crate::engine::SegmentMetrics>) {
+    pub fn push(&mut self, metrics: Option<&crate::model::SegmentMetrics>) {
         self.n_variants += 1;
         let Some(m) = metrics else {
             self.n_failed += 1;

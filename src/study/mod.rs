@@ -2,6 +2,7 @@
 //! unit converted to SI once, here. Also turns one variant's sampled inputs
 //! into the [`VariantModel`] the engines integrate.
 
+mod distribution;
 mod raw;
 mod validate;
 
@@ -10,8 +11,8 @@ use std::path::{Path, PathBuf};
 use sha2::{Digest, Sha256};
 
 use crate::model::{self, Geometry, Harmonic, Machine, Robot, Segment, VariantModel};
-use crate::sampling::Distribution;
 
+pub use distribution::{normal_cdf, normal_quantile, Design, Distribution};
 pub use validate::StepSizeReport;
 
 /// An error in a study file, with the file, the key path and the value.
@@ -211,7 +212,7 @@ pub struct Study {
     pub seed: u64,
     pub variants: u64,
     /// Sampling design (`--sampling` overrides it).
-    pub sampling: crate::sampling::Design,
+    pub sampling: Design,
     pub solver: Solver,
     pub machine: MachineSpec,
     pub segments: Vec<SegmentSpec>,

@@ -84,7 +84,7 @@ pub struct RawHeader {
     pub description: String,
     pub seed: Option<u64>,
     pub variants: Option<u64>,
-    pub sampling: Option<crate::sampling::Design>,
+    pub sampling: Option<super::Design>,
 }
 
 #[derive(Clone, Debug, Deserialize)]

@@ -5,12 +5,12 @@ use std::f64::consts::TAU;
 use std::path::{Path, PathBuf};
 
 use super::raw::{RawCorrelation, RawDist, RawParam, RawSegment, RawStudy};
+use super::{normal_cdf, Distribution};
 use super::{
     CastingSpec, HarmonicSpec, Input, InputCopula, InputKind, MachineSpec, Param, RobotSpec, SegmentSpec, Solver,
     Study, StudyError,
 };
 use crate::model;
-use crate::sampling::{normal_cdf, Distribution};
 
 const DEG: f64 = std::f64::consts::PI / 180.0;
 

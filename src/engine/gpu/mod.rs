@@ -23,8 +23,8 @@ use wgpu::util::DeviceExt;
 use self::layout::{
     fixed_phase, DispatchParams, HarmonicParams, MachineParams, SegmentAccum, SegmentParams, VariantState, NO_SLOT,
 };
-use super::cpu::initial_state;
-use super::{BackendInfo, Engine, EngineError, Failure, SegmentMetrics, VariantOutcome};
+use super::{BackendInfo, Control, Engine, EngineError};
+use crate::model::{Failure, SegmentMetrics, VariantOutcome};
 use crate::sampling::Sample;
 use crate::study::Study;
 
@@ -315,7 +315,12 @@ impl GpuEngine {
     }
 
     /// Integrates one batch; errors are messages for [`EngineError::Device`].
-    fn integrate_batch(&self, study: &Study, samples: &[Sample]) -> Result<Vec<VariantOutcome>, String> {
+    fn integrate_batch(
+        &self,
+        study: &Study,
+        samples: &[Sample],
+        control: Control<'_>,
+    ) -> Result<Vec<VariantOutcome>, String> {
         let n = samples.len();
         let n_seg = study.segments.len();
         let n_records = n_seg + 1;
@@ -443,7 +448,7 @@ impl GpuEngine {
         let mut cursor = (0usize, 0u32); // (work item, local step)
         let mut done_steps = 0u64;
         while cursor.0 < work.len() {
-            if crate::interrupt::requested() {
+            if control.stop_requested() {
                 return Err(INTERRUPTED.to_string());
             }
             let mut batch: Vec<DispatchParams> = Vec::new();
@@ -698,7 +703,7 @@ impl BatchInputs {
                 b.harmonics.push(HarmonicParams::default());
                 b.harmonic_phases.push([0, 0]);
             }
-            let (q, v) = initial_state(vm);
+            let (q, v) = vm.initial_state();
             let first = if study.solver.warmup_steps > 0 {
                 &vm.warmup
             } else {
@@ -803,7 +808,7 @@ impl Engine for GpuEngine {
         &self,
         study: &Study,
         samples: &[Sample],
-        progress: &(dyn Fn(u64) + Sync),
+        control: Control<'_>,
     ) -> Result<Vec<VariantOutcome>, EngineError> {
         if study.machine.harmonics.len() > MAX_HARMONICS {
             return Err(EngineError::Unsupported(format!(
@@ -816,11 +821,11 @@ impl Engine for GpuEngine {
         for (k, chunk) in samples.chunks(batch).enumerate() {
             let result = match self.fail_after_batches {
                 Some(n) if k >= n => Err("injected device loss (test)".to_string()),
-                _ => self.integrate_batch(study, chunk),
+                _ => self.integrate_batch(study, chunk, control),
             };
             match result {
                 Ok(outcomes) => {
-                    progress(outcomes.len() as u64);
+                    control.report(outcomes.len() as u64);
                     done.extend(outcomes);
                 }
                 Err(message) if message == INTERRUPTED => return Err(EngineError::Interrupted),

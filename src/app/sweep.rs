@@ -11,9 +11,9 @@ use std::sync::Arc;
 use arrow_array::{Array, ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
 use arrow_schema::{DataType, Schema};
 
+use super::{simulate, RunError};
 use crate::engine::Engine;
 use crate::output::parquet::{self, field, OutputError, RunMetadata};
-use crate::run::{simulate, RunError};
 use crate::stats::SegmentStats;
 use crate::study::{Study, StudyError};
 

@@ -1,0 +1,101 @@
+//! The final result files from per-batch (or per-shard) files: streamed in
+//! variant order, with the exact per-segment statistics.
+
+use std::path::{Path, PathBuf};
+
+use arrow_array::RecordBatch;
+
+use super::{DurableError, RunError};
+use crate::output::parquet::{self, OutputError, RunMetadata};
+use crate::stats::SegmentStats;
+
+/// Streams the rows of a `variants.parquet` (one record batch at a time) to
+/// `visit`; returns the file's metadata.
+pub(super) fn for_each_row(
+    path: &Path,
+    mut visit: impl FnMut(&parquet::VariantRow),
+) -> Result<RunMetadata, OutputError> {
+    let (meta, _, reader) = parquet::open_reader(path)?;
+    for batch in reader {
+        let batch = batch.map_err(|source| OutputError::Arrow {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let rows = parquet::variant_rows(&batch).map_err(|e| OutputError::Invalid {
+            path: path.to_path_buf(),
+            message: e,
+        })?;
+        rows.iter().for_each(&mut visit);
+    }
+    Ok(meta)
+}
+
+pub(super) fn read_rows(path: &Path) -> Result<(RunMetadata, Vec<parquet::VariantRow>), OutputError> {
+    let mut rows = Vec::new();
+    let meta = for_each_row(path, |r| rows.push(r.clone()))?;
+    Ok((meta, rows))
+}
+
+/// Streams `files` (Parquet, one schema) into one record-batch iterator.
+fn stream_files<'a>(files: &'a [PathBuf]) -> impl Iterator<Item = Result<RecordBatch, OutputError>> + 'a {
+    files.iter().flat_map(|path| {
+        let opened = parquet::open_reader(path);
+        let boxed: Box<dyn Iterator<Item = Result<RecordBatch, OutputError>>> = match opened {
+            Err(e) => Box::new(std::iter::once(Err(e))),
+            Ok((_, _, reader)) => Box::new(reader.map(move |b| {
+                b.map_err(|source| OutputError::Arrow {
+                    path: path.clone(),
+                    source,
+                })
+            })),
+        };
+        boxed
+    })
+}
+
+/// Writes the final three files from per-batch (or per-shard) files, in
+/// variant order, and computes the exact statistics one segment at a time.
+pub fn assemble(
+    path: &parquet::PathSegments,
+    samples_schema: arrow_schema::SchemaRef,
+    out: &Path,
+    variant_files: &[PathBuf],
+    sample_files: &[PathBuf],
+    meta: &RunMetadata,
+) -> Result<Vec<SegmentStats>, DurableError> {
+    let n_seg = path.names.len();
+    let mut stats = Vec::with_capacity(n_seg);
+    for j in 0..n_seg {
+        let mut columns = crate::stats::SegmentColumns::new();
+        for path in variant_files {
+            for_each_row(path, |row| {
+                if row.segment as usize == j {
+                    columns.push(row.metrics.as_ref());
+                }
+            })?;
+        }
+        stats.push(columns.statistics(path.fn_max_limit[j]));
+    }
+    parquet::write_stream_atomic(
+        out,
+        parquet::SAMPLES_FILE,
+        samples_schema,
+        meta,
+        &mut stream_files(sample_files),
+    )?;
+    parquet::write_stream_atomic(
+        out,
+        parquet::VARIANTS_FILE,
+        parquet::variants_schema(),
+        meta,
+        &mut stream_files(variant_files),
+    )?;
+    // segments.parquet last: its presence marks a complete set.
+    parquet::write_atomic(
+        out,
+        parquet::SEGMENTS_FILE,
+        &parquet::segments_batch(path, &stats).map_err(RunError::from)?,
+        meta,
+    )?;
+    Ok(stats)
+}

@@ -1,0 +1,81 @@
+//! The application layer: what the commands do, built from the layers below.
+//!
+//! ```text
+//! cli, report  →  app (simulate, durable runs, assembly, merge, sweep, sensitivity, trace)
+//!              →  output (results files), engine (CPU, GPU), stats
+//!              →  model, study, sampling
+//! ```
+//!
+//! [`simulate`] runs a study in memory (tests, `bench`); [`durable`] runs
+//! it in checksummed batches that survive interrupts, and [`assemble`]
+//! streams the batches into the final files; [`merge`] joins shards;
+//! [`sensitivity`] ranks the inputs; [`sweep`] runs parameter grids;
+//! [`trace`] follows one variant step by step.
+
+pub mod assemble;
+pub mod durable;
+pub mod merge;
+mod progress;
+pub mod sensitivity;
+pub mod simulate;
+pub mod sweep;
+pub mod trace;
+
+use std::path::PathBuf;
+
+use crate::engine::EngineError;
+use crate::output::parquet::OutputError;
+
+pub use durable::{run_durable, shard_range, RunOptions, RunReport, StopReason};
+pub use merge::{merge, MergeReport};
+pub use progress::ProgressMode;
+pub use sensitivity::{analyse_sensitivity, top_drivers};
+pub use simulate::{sample_variants, simulate, RunResults};
+
+/// Errors of a run after the study was validated.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Engine(#[from] EngineError),
+    #[error(transparent)]
+    Output(#[from] OutputError),
+    #[error("{path}: cannot create the output folder: {source}")]
+    CreateDir {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot assemble the results table: {0}")]
+    Arrow(#[from] arrow_schema::ArrowError),
+}
+
+/// Errors of a batched run that are not engine or I/O failures.
+#[derive(Debug, thiserror::Error)]
+pub enum DurableError {
+    #[error(transparent)]
+    Run(#[from] RunError),
+    /// The output folder holds another study's results or unfinished run.
+    #[error("{0}")]
+    Conflict(String),
+    /// `merge` was given folders that are not one run's complete, disjoint shards.
+    #[error("{0}")]
+    Merge(String),
+    /// Interrupted by Ctrl-C or SIGTERM; completed batches are kept.
+    #[error("interrupted after {done} of {total} variants; run the same command again to resume")]
+    Interrupted { done: u64, total: u64 },
+}
+
+impl From<OutputError> for DurableError {
+    fn from(e: OutputError) -> Self {
+        DurableError::Run(RunError::Output(e))
+    }
+}
+
+impl From<EngineError> for DurableError {
+    fn from(e: EngineError) -> Self {
+        match e {
+            EngineError::Interrupted => DurableError::Interrupted { done: 0, total: 0 },
+            e => DurableError::Run(RunError::Engine(e)),
+        }
+    }
+}

@@ -1,0 +1,106 @@
+//! Progress on stderr: a bar on a terminal, a line every few seconds in a
+//! scheduler's log.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+pub(super) fn progress_bar(total: u64, show: bool) -> ProgressBar {
+    let target = if show {
+        ProgressDrawTarget::stderr()
+    } else {
+        ProgressDrawTarget::hidden()
+    };
+    let bar = ProgressBar::with_draw_target(Some(total), target);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} variants  {per_sec}  ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar.enable_steady_tick(Duration::from_millis(200));
+    bar
+}
+
+/// How a batched run reports progress on stderr.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ProgressMode {
+    /// A bar with rate and ETA (stderr is a terminal).
+    Bar,
+    /// One line every few seconds (a scheduler's log).
+    Lines,
+    Hidden,
+}
+
+/// Progress reporting shared by the engine's worker threads.
+pub(super) struct Progress {
+    bar: Option<ProgressBar>,
+    lines: bool,
+    name: String,
+    total: u64,
+    done: AtomicU64,
+    started: Instant,
+    last_line: std::sync::Mutex<Instant>,
+}
+
+impl Progress {
+    pub(super) fn new(mode: ProgressMode, name: &str, total: u64, already: u64) -> Progress {
+        let bar = (mode == ProgressMode::Bar).then(|| {
+            let bar = progress_bar(total, true);
+            bar.set_position(already);
+            bar.reset_eta();
+            bar
+        });
+        Progress {
+            bar,
+            lines: mode == ProgressMode::Lines,
+            name: name.to_string(),
+            total,
+            done: AtomicU64::new(already),
+            started: Instant::now(),
+            last_line: std::sync::Mutex::new(Instant::now()),
+        }
+    }
+
+    pub(super) fn add(&self, n: u64, base: u64) {
+        let now = self.done.fetch_add(n, Ordering::Relaxed) + n;
+        if let Some(bar) = &self.bar {
+            if now.is_multiple_of(64) || now == self.total {
+                bar.set_position(now);
+            }
+        }
+        if self.lines {
+            let Ok(mut last) = self.last_line.try_lock() else {
+                return;
+            };
+            if last.elapsed() >= Duration::from_secs(5) {
+                *last = Instant::now();
+                let rate = (now - base) as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
+                let eta = (self.total - now) as f64 / rate.max(1e-9);
+                eprintln!(
+                    "{}: {now}/{} variants ({:.1} %), {rate:.0} variants/s, ETA {}",
+                    self.name,
+                    self.total,
+                    100.0 * now as f64 / self.total as f64,
+                    format_duration(eta)
+                );
+            }
+        }
+    }
+
+    pub(super) fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
+}
+
+fn format_duration(seconds: f64) -> String {
+    let s = seconds.round() as u64;
+    if s >= 3600 {
+        format!("{}h{:02}m", s / 3600, (s % 3600) / 60)
+    } else if s >= 60 {
+        format!("{}m{:02}s", s / 60, s % 60)
+    } else {
+        format!("{s}s")
+    }
+}

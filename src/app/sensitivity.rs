@@ -1,0 +1,151 @@
+//! Spearman sensitivity of every sampled input, per segment and outcome,
+//! from a results folder's final files.
+
+use std::path::Path;
+
+use arrow_array::RecordBatch;
+
+use super::assemble::for_each_row;
+use super::{DurableError, RunError};
+use crate::output::parquet::{self, read_table, OutputError, RunMetadata};
+
+/// Spearman sensitivity of every sampled input, per segment, from the final
+/// files in `out`; writes `out/sensitivity.parquet`.
+pub fn analyse_sensitivity(
+    out: &Path,
+    path: &parquet::PathSegments,
+) -> Result<Vec<crate::stats::sensitivity::Sensitivity>, DurableError> {
+    use crate::stats::sensitivity::{ranks, segment_sensitivity};
+    let samples_path = out.join(parquet::SAMPLES_FILE);
+    let (_, schema, reader) = parquet::open_reader(&samples_path)?;
+    let names: Vec<String> = schema.fields().iter().skip(1).map(|f| f.name().clone()).collect();
+    let mut inputs: Vec<Vec<f64>> = vec![Vec::new(); names.len()];
+    let mut variant_order: Vec<u64> = Vec::new();
+    for batch in reader {
+        let batch = batch.map_err(|source| OutputError::Arrow {
+            path: samples_path.clone(),
+            source,
+        })?;
+        use arrow_array::{Array, Float64Array, UInt64Array};
+        let bad = || OutputError::Invalid {
+            path: samples_path.clone(),
+            message: "unexpected column types".into(),
+        };
+        let v = batch.column(0).as_any().downcast_ref::<UInt64Array>().ok_or_else(bad)?;
+        variant_order.extend(v.values().iter());
+        for (k, col) in inputs.iter_mut().enumerate() {
+            let c = batch
+                .column(k + 1)
+                .as_any()
+                .downcast_ref::<Float64Array>()
+                .ok_or_else(bad)?;
+            col.extend(c.values().iter());
+        }
+    }
+    let variants_path = out.join(parquet::VARIANTS_FILE);
+    let mut failed = vec![false; variant_order.len()];
+    let mut row = 0usize;
+    let mut misaligned = false;
+    for_each_row(&variants_path, |r| {
+        if r.segment == 0 {
+            misaligned |= variant_order.get(row) != Some(&r.variant);
+            if let Some(f) = failed.get_mut(row) {
+                *f = r.metrics.is_none();
+            }
+            row += 1;
+        }
+    })?;
+    if misaligned || row != variant_order.len() {
+        return Err(DurableError::Merge(format!(
+            "{}: samples and variants do not list the same variants",
+            out.display()
+        )));
+    }
+    let ranked_inputs: Vec<(String, Vec<f64>)> = names
+        .into_iter()
+        .zip(inputs)
+        .map(|(name, values)| {
+            let kept: Vec<f64> = values
+                .iter()
+                .zip(&failed)
+                .filter(|(_, f)| !**f)
+                .map(|(x, _)| *x)
+                .collect();
+            (name, ranks(&kept))
+        })
+        .collect();
+    let mut all = Vec::new();
+    for j in 0..path.names.len() {
+        let (mut lost, mut loss_time, mut fn_min) = (Vec::new(), Vec::new(), Vec::new());
+        for_each_row(&variants_path, |r| {
+            if let (true, Some(m)) = (r.segment as usize == j, &r.metrics) {
+                lost.push(m.lost as u8 as f64);
+                loss_time.push(m.loss_time);
+                fn_min.push(m.fn_min);
+            }
+        })?;
+        all.extend(segment_sensitivity(
+            j,
+            &ranked_inputs,
+            &[("lost", lost), ("loss_time", loss_time), ("fn_min", fn_min)],
+        ));
+    }
+    write_sensitivity(out, path, &all)?;
+    Ok(all)
+}
+
+fn write_sensitivity(
+    out: &Path,
+    path: &parquet::PathSegments,
+    rows: &[crate::stats::sensitivity::Sensitivity],
+) -> Result<(), DurableError> {
+    use arrow_array::{ArrayRef, BooleanArray, Float64Array, StringArray, UInt32Array, UInt64Array};
+    use arrow_schema::{DataType, Field, Schema};
+    use std::sync::Arc;
+    let schema = Arc::new(Schema::new(vec![
+        Field::new("segment", DataType::UInt32, false),
+        Field::new("segment_name", DataType::Utf8, false),
+        Field::new("input", DataType::Utf8, false),
+        Field::new("outcome", DataType::Utf8, false),
+        Field::new("rho", DataType::Float64, true),
+        Field::new("p_value", DataType::Float64, true),
+        Field::new("significant", DataType::Boolean, false),
+        Field::new("n", DataType::UInt64, false),
+    ]));
+    let columns: Vec<ArrayRef> = vec![
+        Arc::new(rows.iter().map(|r| r.segment as u32).collect::<UInt32Array>()),
+        Arc::new(
+            rows.iter()
+                .map(|r| Some(path.names[r.segment].as_str()))
+                .collect::<StringArray>(),
+        ),
+        Arc::new(rows.iter().map(|r| Some(r.input.as_str())).collect::<StringArray>()),
+        Arc::new(rows.iter().map(|r| Some(r.outcome)).collect::<StringArray>()),
+        Arc::new(rows.iter().map(|r| r.rho).collect::<Float64Array>()),
+        Arc::new(rows.iter().map(|r| r.p_value).collect::<Float64Array>()),
+        Arc::new(BooleanArray::from(
+            rows.iter().map(|r| r.significant).collect::<Vec<_>>(),
+        )),
+        Arc::new(rows.iter().map(|r| r.n).collect::<UInt64Array>()),
+    ];
+    let batch = RecordBatch::try_new(schema, columns).map_err(RunError::from)?;
+    let meta = read_table(&out.join(parquet::SEGMENTS_FILE))
+        .map(|t| t.metadata)
+        .unwrap_or(RunMetadata { entries: Vec::new() });
+    parquet::write_atomic(out, SENSITIVITY_FILE, &batch, &meta)?;
+    Ok(())
+}
+
+/// Name of the sensitivity table in a result folder.
+pub const SENSITIVITY_FILE: &str = "sensitivity.parquet";
+
+/// The input with the largest significant |ρ| with `outcome` on each segment.
+pub fn top_drivers<'a>(
+    rows: &'a [crate::stats::sensitivity::Sensitivity],
+    outcome: &str,
+    segment: usize,
+) -> Option<&'a crate::stats::sensitivity::Sensitivity> {
+    rows.iter()
+        .filter(|r| r.segment == segment && r.outcome == outcome && r.significant && r.rho.is_some())
+        .max_by(|a, b| a.rho.unwrap_or(0.0).abs().total_cmp(&b.rho.unwrap_or(0.0).abs()))
+}

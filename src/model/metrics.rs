@@ -1,0 +1,79 @@
+//! What integration produces, docs/model.md §9: the metrics of one variant
+//! on one segment, why a variant failed, and the state at one step end.
+//! Engines produce these; statistics, results files and reports read them.
+
+use super::Vec3;
+
+/// The metrics of one variant on one segment, docs/model.md §9. SI units.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SegmentMetrics {
+    /// Any recorded step end with Fn = 0.
+    pub lost: bool,
+    /// Steps with Fn = 0 times Δt, s.
+    pub loss_time: f64,
+    /// Longest run of consecutive step ends with Fn = 0, times Δt, s.
+    pub longest_loss: f64,
+    /// Time from the segment's start to the first step end with Fn = 0, s.
+    pub first_loss: Option<f64>,
+    /// N.
+    pub fn_min: f64,
+    pub fn_max: f64,
+    pub fn_mean: f64,
+    pub fn_rms: f64,
+    /// Max of μ·Fn, N.
+    pub ft_max: f64,
+    /// Σ Fn·Δt, N·s.
+    pub impulse: f64,
+    /// Kp·v_belt·impulse, m³ (None without a Preston coefficient).
+    pub removal: Option<f64>,
+}
+
+/// Why a variant's integration was abandoned.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Failure {
+    /// The state became NaN or infinite at path time `time` (s).
+    NonFinite { time: f64 },
+    /// |q| exceeded `solver.max_displacement` at path time `time` (s).
+    Diverged { time: f64, displacement: f64 },
+}
+
+impl Failure {
+    /// A short reason for summaries.
+    pub fn reason(&self) -> &'static str {
+        match self {
+            Failure::NonFinite { .. } => "non-finite state",
+            Failure::Diverged { .. } => "displacement bound exceeded",
+        }
+    }
+
+    /// Path time of the failure, s.
+    pub fn time(&self) -> f64 {
+        match *self {
+            Failure::NonFinite { time } | Failure::Diverged { time, .. } => time,
+        }
+    }
+}
+
+/// The outcome of one variant: its metrics per segment, or its failure.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VariantOutcome {
+    pub index: u64,
+    /// Metrics per segment; empty when the variant failed.
+    pub segments: Vec<SegmentMetrics>,
+    pub failure: Option<Failure>,
+}
+
+/// The state at one recorded step end, as an engine's step-by-step walk reports it (`grindmc trace`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepEnd {
+    /// Segment index.
+    pub segment: usize,
+    /// Path time, s.
+    pub t: f64,
+    pub q: Vec3,
+    pub v: Vec3,
+    /// Penetration, m.
+    pub p: f64,
+    /// Normal force, N.
+    pub fn_: f64,
+}

@@ -1,0 +1,164 @@
+//! The marginal distributions of a study's uncertain inputs (with their
+//! inverse CDFs) and the sampling design a study asks for. Sampling draws
+//! from them; validation checks them.
+
+use statrs::distribution::{ContinuousCDF, Normal};
+
+/// A marginal distribution of one scalar input, in SI units.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Distribution {
+    Fixed(f64),
+    Normal {
+        mean: f64,
+        sd: f64,
+    },
+    /// Normal with mean and sd of the parent, truncated to `[min, max]`.
+    TruncatedNormal {
+        mean: f64,
+        sd: f64,
+        min: f64,
+        max: f64,
+    },
+    Uniform {
+        min: f64,
+        max: f64,
+    },
+    Triangular {
+        min: f64,
+        mode: f64,
+        max: f64,
+    },
+    /// `ln X ~ N(ln median, sigma²)`.
+    LogNormal {
+        median: f64,
+        sigma: f64,
+    },
+}
+
+fn standard_normal() -> Normal {
+    // Infallible: mean 0 and sd 1 are valid parameters.
+    Normal::new(0.0, 1.0).unwrap_or_else(|_| unreachable!())
+}
+
+/// Standard normal CDF Φ.
+pub fn normal_cdf(z: f64) -> f64 {
+    standard_normal().cdf(z)
+}
+
+/// Standard normal quantile Φ⁻¹ for `u` in (0, 1).
+pub fn normal_quantile(u: f64) -> f64 {
+    standard_normal().inverse_cdf(u)
+}
+
+impl Distribution {
+    /// The nominal value: the value, mean, midpoint, mode or median.
+    pub fn nominal(&self) -> f64 {
+        match *self {
+            Distribution::Fixed(v) => v,
+            Distribution::Normal { mean, .. } | Distribution::TruncatedNormal { mean, .. } => mean,
+            Distribution::Uniform { min, max } => 0.5 * (min + max),
+            Distribution::Triangular { mode, .. } => mode,
+            Distribution::LogNormal { median, .. } => median,
+        }
+    }
+
+    /// Closed support `[lo, hi]` (infinite ends for unbounded distributions).
+    pub fn support(&self) -> (f64, f64) {
+        match *self {
+            Distribution::Fixed(v) => (v, v),
+            Distribution::Normal { .. } => (f64::NEG_INFINITY, f64::INFINITY),
+            Distribution::TruncatedNormal { min, max, .. }
+            | Distribution::Uniform { min, max }
+            | Distribution::Triangular { min, max, .. } => (min, max),
+            // Open at 0: every sample is > 0.
+            Distribution::LogNormal { .. } => (f64::MIN_POSITIVE, f64::INFINITY),
+        }
+    }
+
+    /// True for a fixed value (nothing is sampled).
+    pub fn is_fixed(&self) -> bool {
+        matches!(self, Distribution::Fixed(_))
+    }
+
+    /// Multiplies every location and scale parameter by `factor > 0`
+    /// (unit conversion at load time).
+    pub fn scaled(&self, factor: f64) -> Distribution {
+        match *self {
+            Distribution::Fixed(v) => Distribution::Fixed(v * factor),
+            Distribution::Normal { mean, sd } => Distribution::Normal {
+                mean: mean * factor,
+                sd: sd * factor,
+            },
+            Distribution::TruncatedNormal { mean, sd, min, max } => Distribution::TruncatedNormal {
+                mean: mean * factor,
+                sd: sd * factor,
+                min: min * factor,
+                max: max * factor,
+            },
+            Distribution::Uniform { min, max } => Distribution::Uniform {
+                min: min * factor,
+                max: max * factor,
+            },
+            Distribution::Triangular { min, mode, max } => Distribution::Triangular {
+                min: min * factor,
+                mode: mode * factor,
+                max: max * factor,
+            },
+            Distribution::LogNormal { median, sigma } => Distribution::LogNormal {
+                median: median * factor,
+                sigma,
+            },
+        }
+    }
+
+    /// Inverse CDF at `u` in (0, 1).
+    pub fn quantile(&self, u: f64) -> f64 {
+        match *self {
+            Distribution::Fixed(v) => v,
+            Distribution::Normal { mean, sd } => mean + sd * normal_quantile(u),
+            Distribution::TruncatedNormal { mean, sd, min, max } => {
+                let lo = normal_cdf((min - mean) / sd);
+                let hi = normal_cdf((max - mean) / sd);
+                let x = mean + sd * normal_quantile(lo + u * (hi - lo));
+                // Far in a tail Φ saturates; the clamp keeps the limits exact.
+                x.clamp(min, max)
+            }
+            Distribution::Uniform { min, max } => min + u * (max - min),
+            Distribution::Triangular { min, mode, max } => {
+                let width = max - min;
+                let split = (mode - min) / width;
+                if u < split {
+                    min + (u * width * (mode - min)).sqrt()
+                } else {
+                    max - ((1.0 - u) * width * (max - mode)).sqrt()
+                }
+            }
+            Distribution::LogNormal { median, sigma } => median * (sigma * normal_quantile(u)).exp(),
+        }
+    }
+}
+
+/// How the variants' uniforms are laid out in the unit hypercube.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Design {
+    /// Plain Monte Carlo: independent uniforms per variant (the default).
+    #[default]
+    Mc,
+    /// Latin hypercube over the study's variant count: in every input, the
+    /// variants fall one in each of `n` equal-probability strata.
+    Lhs,
+    /// Owen-scrambled Sobol' points (Burley's hash-based scrambling), in
+    /// blocks of 65 536 points with independent scrambles.
+    Sobol,
+}
+
+impl Design {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Design::Mc => "mc",
+            Design::Lhs => "lhs",
+            Design::Sobol => "sobol",
+        }
+    }
+}

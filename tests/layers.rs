@@ -1,0 +1,104 @@
+//! The layers of README's Architecture section, checked on the source: every
+//! `crate::…` path in a module names a module of a lower layer (or its own).
+//! A new arrow upwards, or a cycle, fails here with the file and line.
+
+use std::path::{Path, PathBuf};
+
+/// Top-level modules of `src/` by layer, lowest first (README, Architecture).
+const LAYERS: &[&[&str]] = &[
+    &["model"],
+    &["study"],
+    &["sampling"],
+    &["engine", "stats"],
+    &["output"],
+    &["interrupt"],
+    &["app"],
+    &["report"],
+    &["cli"],
+];
+
+fn layer_of(module: &str) -> Option<usize> {
+    LAYERS.iter().position(|l| l.contains(&module))
+}
+
+fn sources(dir: &Path, out: &mut Vec<PathBuf>) {
+    for entry in std::fs::read_dir(dir).expect("read_dir").flatten() {
+        let p = entry.path();
+        if p.is_dir() {
+            sources(&p, out);
+        } else if p.extension().is_some_and(|e| e == "rs") {
+            out.push(p);
+        }
+    }
+}
+
+/// The top-level module a source file belongs to (`src/app/merge.rs` → app).
+fn module_of(src: &Path, file: &Path) -> String {
+    let rel = file.strip_prefix(src).expect("under src");
+    let first = rel.components().next().expect("component").as_os_str().to_string_lossy();
+    first.trim_end_matches(".rs").to_string()
+}
+
+/// Modules named by `crate::name` in `line`, inside `use crate::{a, b::c}` too.
+fn crate_paths(line: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    for (k, _) in line.match_indices("crate::") {
+        let rest = &line[k + "crate::".len()..];
+        if let Some(group) = rest.strip_prefix('{') {
+            for item in group.split([',', '}']) {
+                let name: String = item.trim().chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
+                if !name.is_empty() {
+                    out.push(name);
+                }
+            }
+        } else {
+            out.push(rest.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect());
+        }
+    }
+    out
+}
+
+#[test]
+fn every_import_points_down_the_layers() {
+    let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut files = Vec::new();
+    sources(&src, &mut files);
+    let mut wrong = Vec::new();
+    let mut checked = 0;
+    for file in &files {
+        let module = module_of(&src, file);
+        let Some(own) = layer_of(&module) else {
+            // lib.rs and main.rs sit above everything.
+            assert!(
+                matches!(module.as_str(), "lib" | "main"),
+                "{}: module `{module}` has no layer in tests/layers.rs",
+                file.display()
+            );
+            continue;
+        };
+        let text = std::fs::read_to_string(file).expect("source");
+        for (n, line) in text.lines().enumerate() {
+            if line.trim_start().starts_with("//") {
+                continue;
+            }
+            for target in crate_paths(line) {
+                checked += 1;
+                if target == module || target == "self" {
+                    continue;
+                }
+                match layer_of(&target) {
+                    Some(l) if l < own => {}
+                    _ => wrong.push(format!("{}:{}: {module} → {target}: {}", file.display(), n + 1, line.trim())),
+                }
+            }
+        }
+    }
+    assert!(checked > 50, "only {checked} crate paths found: the scan is broken");
+    assert!(wrong.is_empty(), "imports against the layers:\n{}", wrong.join("\n"));
+}
+
+#[test]
+fn the_scanner_reads_grouped_imports() {
+    assert_eq!(crate_paths("use crate::{model, study::Study};"), ["model", "study"]);
+    assert_eq!(crate_paths("let x = crate::stats::Z95 + crate::model::f();"), ["stats", "model"]);
+}
