@@ -35,7 +35,12 @@ fn sources(dir: &Path, out: &mut Vec<PathBuf>) {
 /// The top-level module a source file belongs to (`src/app/merge.rs` → app).
 fn module_of(src: &Path, file: &Path) -> String {
     let rel = file.strip_prefix(src).expect("under src");
-    let first = rel.components().next().expect("component").as_os_str().to_string_lossy();
+    let first = rel
+        .components()
+        .next()
+        .expect("component")
+        .as_os_str()
+        .to_string_lossy();
     first.trim_end_matches(".rs").to_string()
 }
 
@@ -46,7 +51,11 @@ fn crate_paths(line: &str) -> Vec<String> {
         let rest = &line[k + "crate::".len()..];
         if let Some(group) = rest.strip_prefix('{') {
             for item in group.split([',', '}']) {
-                let name: String = item.trim().chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
+                let name: String = item
+                    .trim()
+                    .chars()
+                    .take_while(|c| c.is_alphanumeric() || *c == '_')
+                    .collect();
                 if !name.is_empty() {
                     out.push(name);
                 }
@@ -88,7 +97,12 @@ fn every_import_points_down_the_layers() {
                 }
                 match layer_of(&target) {
                     Some(l) if l < own => {}
-                    _ => wrong.push(format!("{}:{}: {module} → {target}: {}", file.display(), n + 1, line.trim())),
+                    _ => wrong.push(format!(
+                        "{}:{}: {module} → {target}: {}",
+                        file.display(),
+                        n + 1,
+                        line.trim()
+                    )),
                 }
             }
         }
@@ -100,5 +114,8 @@ fn every_import_points_down_the_layers() {
 #[test]
 fn the_scanner_reads_grouped_imports() {
     assert_eq!(crate_paths("use crate::{model, study::Study};"), ["model", "study"]);
-    assert_eq!(crate_paths("let x = crate::stats::Z95 + crate::model::f();"), ["stats", "model"]);
+    assert_eq!(
+        crate_paths("let x = crate::stats::Z95 + crate::model::f();"),
+        ["stats", "model"]
+    );
 }

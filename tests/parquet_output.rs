@@ -27,7 +27,7 @@ fn results_round_trip_through_parquet() {
     let opts = RunOptions {
         seed: study.seed,
         variants: 12,
-        shard: (0, 1),
+        shard: grindmc::output::description::Shard::WHOLE,
         batch_size: 5,
         target_ci: None,
         design: Design::Mc,

@@ -9,10 +9,12 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use super::assemble::{assemble, read_rows};
+use super::folder::check_results_folder;
 use super::progress::{Progress, ProgressMode};
 use super::{DurableError, RunError};
 use crate::engine::{Control, Engine, EngineError};
-use crate::output::parquet::{self, read_table, OutputError, RunMetadata};
+use crate::output::description::{RunDescription, Shard};
+use crate::output::parquet::{self, OutputError};
 use crate::output::store::{Manifest, Store};
 use crate::sampling::Sample;
 use crate::stats::SegmentStats;
@@ -24,8 +26,8 @@ pub struct RunOptions {
     pub seed: u64,
     /// Variants of the whole study (all shards); the most `--target-ci` may use.
     pub variants: u64,
-    /// `(K, N)`: this run computes shard K of N.
-    pub shard: (u64, u64),
+    /// This run computes shard K of N.
+    pub shard: Shard,
     pub batch_size: u64,
     pub target_ci: Option<f64>,
     pub design: crate::study::Design,
@@ -56,13 +58,13 @@ pub struct RunReport {
     pub stop: StopReason,
     /// Failed variants by (segment name or "warm-up", reason).
     pub failures: BTreeMap<(String, String), u64>,
-    pub metadata: RunMetadata,
 }
 
-/// The variant range of shard `k` of `n` over `variants` variants.
-pub fn shard_range(variants: u64, k: u64, n: u64) -> std::ops::Range<u64> {
-    let bound = |i: u64| ((variants as u128 * i as u128) / n as u128) as u64;
-    bound(k)..bound(k + 1)
+/// The variant range of `shard` over `variants` variants: contiguous,
+/// disjoint, and covering `0..variants` over all shards.
+pub fn shard_range(variants: u64, shard: Shard) -> std::ops::Range<u64> {
+    let bound = |i: u64| ((variants as u128 * i as u128) / shard.count as u128) as u64;
+    bound(shard.index)..bound(shard.index + 1)
 }
 
 /// Counts kept across batches: enough for `--target-ci` and the failure
@@ -124,7 +126,8 @@ impl RunningCounts {
     }
 }
 
-/// Checks that `out` holds nothing of another study (unless `force`).
+/// Checks that `out` holds neither an unfinished run of another
+/// configuration nor results of another study or seed (unless `force`).
 fn check_conflicts(out: &Path, manifest: &Manifest, force: bool) -> Result<(), DurableError> {
     if force {
         return Ok(());
@@ -139,33 +142,152 @@ fn check_conflicts(out: &Path, manifest: &Manifest, force: bool) -> Result<(), D
             )));
         }
     }
-    let segments = out.join(parquet::SEGMENTS_FILE);
-    if segments.exists() {
-        let meta = read_table(&segments).map(|t| t.metadata).ok();
-        let same = meta.as_ref().is_some_and(|m| {
-            m.get("grindmc.study_sha256") == Some(manifest.study_sha256.as_str())
-                && m.get("grindmc.seed") == Some(manifest.seed.to_string().as_str())
-        });
-        if !same {
-            let what = match &meta {
-                Some(m) => format!(
-                    "results of study {} (sha256 {}), seed {}",
-                    m.get("grindmc.study_name").unwrap_or("?"),
-                    m.get("grindmc.study_sha256").unwrap_or("?"),
-                    m.get("grindmc.seed").unwrap_or("?")
-                ),
-                None => "a segments.parquet that grindmc cannot read".to_string(),
-            };
-            return Err(DurableError::Conflict(format!(
-                "{}: holds {what}, not of {} (sha256 {}) with seed {}; use --force to replace them, or another --out",
-                out.display(),
-                manifest.study_name,
-                manifest.study_sha256,
-                manifest.seed
-            )));
-        }
+    check_results_folder(
+        out,
+        parquet::SEGMENTS_FILE,
+        &manifest.study_name,
+        &manifest.study_sha256,
+        manifest.seed,
+    )
+}
+
+/// The working folder's manifest: what makes a batch file reusable.
+fn manifest_for(study: &Study, opts: &RunOptions) -> Manifest {
+    let range = shard_range(opts.variants, opts.shard);
+    Manifest {
+        grindmc_version: env!("CARGO_PKG_VERSION").to_string(),
+        study_name: study.name.clone(),
+        study_sha256: study.hash.clone(),
+        seed: opts.seed,
+        variants: opts.variants,
+        range_start: range.start,
+        range_end: range.end,
+        shard_index: opts.shard.index,
+        shard_count: opts.shard.count,
+        batch_size: opts.batch_size.max(1),
+        target_ci: opts.target_ci,
+        sampling: opts.design.name().to_string(),
     }
-    Ok(())
+}
+
+/// One batch's rows and the description of the run that integrated it.
+struct Batch {
+    description: RunDescription,
+    rows: Vec<parquet::VariantRow>,
+    resumed: bool,
+}
+
+/// A complete batch file on disk, if it is readable and described.
+fn resume_batch(store: &Store, b: u64) -> Option<Batch> {
+    if !store.is_complete(b) {
+        return None;
+    }
+    let (meta, rows) = read_rows(&store.variants_path(b)).ok()?;
+    let description = RunDescription::from_metadata(&meta).ok()?;
+    Some(Batch {
+        description,
+        rows,
+        resumed: true,
+    })
+}
+
+/// What the batch loop needs besides the batch index.
+struct BatchContext<'a> {
+    study: &'a Study,
+    engine: &'a dyn Engine,
+    store: &'a Store,
+    sampler: crate::sampling::Sampler<'a>,
+    progress: &'a Progress,
+    seed: u64,
+    /// The shard's first variant, and its variant count.
+    first: u64,
+    total: u64,
+}
+
+impl BatchContext<'_> {
+    /// Samples, integrates and writes batch `b`.
+    fn integrate(&self, b: u64) -> Result<Batch, DurableError> {
+        let range = self.store.manifest.batch_range(b);
+        let interrupted = || DurableError::Interrupted {
+            done: range.start - self.first,
+            total: self.total,
+        };
+        if crate::interrupt::requested() {
+            return Err(interrupted());
+        }
+        let sampler = self.sampler;
+        let samples: Vec<Sample> = range.clone().into_par_iter().map(|i| sampler.sample(i)).collect();
+        let started = Instant::now();
+        let control = Control {
+            progress: &|m| self.progress.add(m, 0),
+            stop: crate::interrupt::flag(),
+        };
+        let outcomes = self
+            .engine
+            .integrate(self.study, &samples, control)
+            .map_err(|e| match e {
+                EngineError::Interrupted => interrupted(),
+                e => DurableError::from(e),
+            })?;
+        let info = self.engine.info();
+        let description = RunDescription::new(
+            self.study,
+            self.seed,
+            range.end - range.start,
+            &info.backend,
+            &info.device,
+            started.elapsed().as_secs_f64(),
+        );
+        let n_seg = self.study.segments.len();
+        let variants = parquet::variants_batch(&outcomes, n_seg).map_err(RunError::from)?;
+        let samples_batch = parquet::samples_batch(self.study, &samples).map_err(RunError::from)?;
+        self.store
+            .write_batch(b, &variants, &samples_batch, &description.to_metadata())?;
+        let rows = parquet::variant_rows(&variants).map_err(|e| OutputError::Invalid {
+            path: self.store.variants_path(b),
+            message: e,
+        })?;
+        Ok(Batch {
+            description,
+            rows,
+            resumed: false,
+        })
+    }
+}
+
+/// What the batch loop gathers from every batch, resumed or new.
+struct Tally {
+    counts: RunningCounts,
+    seconds: f64,
+    /// (backend, device) in order of first use.
+    devices: Vec<(String, String)>,
+    resumed: u64,
+    batches: u64,
+}
+
+impl Tally {
+    fn add(&mut self, study: &Study, batch: &Batch) {
+        self.seconds += batch.description.integration_seconds;
+        let device = (batch.description.backend.clone(), batch.description.device.clone());
+        if !self.devices.contains(&device) {
+            self.devices.push(device);
+        }
+        self.counts.add_rows(study, &batch.rows);
+        self.resumed += batch.resumed as u64;
+        self.batches += 1;
+    }
+
+    fn backend(&self) -> String {
+        self.devices.iter().map(|d| d.0.clone()).collect::<Vec<_>>().join("+")
+    }
+
+    fn device(&self) -> String {
+        self.devices
+            .iter()
+            .map(|d| d.1.clone())
+            .collect::<Vec<_>>()
+            .join("; then ")
+    }
 }
 
 /// Runs a study in durable batches into `out`, resuming completed batches.
@@ -175,156 +297,83 @@ pub fn run_durable(
     out: &Path,
     opts: &RunOptions,
 ) -> Result<RunReport, DurableError> {
-    let (k, n) = opts.shard;
-    let range = shard_range(opts.variants, k, n);
-    let manifest = Manifest {
-        grindmc_version: env!("CARGO_PKG_VERSION").to_string(),
-        study_name: study.name.clone(),
-        study_sha256: study.hash.clone(),
-        seed: opts.seed,
-        variants: opts.variants,
-        range_start: range.start,
-        range_end: range.end,
-        shard_index: k,
-        shard_count: n,
-        batch_size: opts.batch_size.max(1),
-        target_ci: opts.target_ci,
-        sampling: opts.design.name().to_string(),
-    };
-    let sampler = crate::sampling::Sampler {
-        study,
-        seed: opts.seed,
-        design: opts.design,
-        variants: opts.variants,
-    };
+    let manifest = manifest_for(study, opts);
     check_conflicts(out, &manifest, opts.force)?;
     std::fs::create_dir_all(out).map_err(|source| RunError::CreateDir {
         path: out.to_path_buf(),
         source,
     })?;
     let store = Store::open(out, manifest.clone())?;
-    let n_seg = study.segments.len();
-    let mut counts = RunningCounts::new(n_seg);
-    let mut seconds = 0.0;
-    let mut devices: Vec<(String, String)> = Vec::new();
-    let mut resumed = 0u64;
-    let mut batches_done = 0u64;
-    let mut stop = StopReason::AllVariants;
-    let total = range.end - range.start;
+    let total = manifest.range_end - manifest.range_start;
     let progress = Progress::new(opts.progress, &study.name, total, 0);
+    let context = BatchContext {
+        study,
+        engine,
+        store: &store,
+        sampler: crate::sampling::Sampler {
+            study,
+            seed: opts.seed,
+            design: opts.design,
+            variants: opts.variants,
+        },
+        progress: &progress,
+        seed: opts.seed,
+        first: manifest.range_start,
+        total,
+    };
+    let mut tally = Tally {
+        counts: RunningCounts::new(study.segments.len()),
+        seconds: 0.0,
+        devices: Vec::new(),
+        resumed: 0,
+        batches: 0,
+    };
+    let mut stop = StopReason::AllVariants;
     for b in 0..manifest.batch_count() {
-        let batch_range = manifest.batch_range(b);
-        let rows_meta = if store.is_complete(b) {
-            read_rows(&store.variants_path(b)).ok()
-        } else {
-            None
-        };
-        let (meta, rows) = match rows_meta {
+        let batch = match resume_batch(&store, b) {
             Some(found) => {
-                resumed += 1;
-                progress.add(batch_range.end - batch_range.start, 0);
+                let range = manifest.batch_range(b);
+                progress.add(range.end - range.start, 0);
                 found
             }
-            None => {
-                if crate::interrupt::requested() {
-                    progress.finish();
-                    return Err(DurableError::Interrupted {
-                        done: batch_range.start - range.start,
-                        total,
-                    });
-                }
-                let samples: Vec<Sample> = batch_range.clone().into_par_iter().map(|i| sampler.sample(i)).collect();
-                let started = Instant::now();
-                let outcomes = engine
-                    .integrate(
-                        study,
-                        &samples,
-                        Control {
-                            progress: &|m| progress.add(m, 0),
-                            stop: crate::interrupt::flag(),
-                        },
-                    )
-                    .map_err(|e| match e {
-                        EngineError::Interrupted => DurableError::Interrupted {
-                            done: batch_range.start - range.start,
-                            total,
-                        },
-                        e => DurableError::from(e),
-                    })?;
-                let elapsed = started.elapsed().as_secs_f64();
-                let info = engine.info();
-                let meta = RunMetadata::new(
-                    study,
-                    opts.seed,
-                    batch_range.end - batch_range.start,
-                    &info.backend,
-                    &info.device,
-                    elapsed,
-                );
-                let variants = parquet::variants_batch(&outcomes, n_seg).map_err(RunError::from)?;
-                let samples_batch = parquet::samples_batch(study, &samples).map_err(RunError::from)?;
-                store.write_batch(b, &variants, &samples_batch, &meta)?;
-                let rows = parquet::variant_rows(&variants).map_err(|e| OutputError::Invalid {
-                    path: store.variants_path(b),
-                    message: e,
-                })?;
-                (meta, rows)
-            }
+            None => context.integrate(b).inspect_err(|_| progress.finish())?,
         };
-        seconds += meta
-            .get("grindmc.integration_seconds")
-            .and_then(|s| s.parse::<f64>().ok())
-            .unwrap_or(0.0);
-        let device = (
-            meta.get("grindmc.backend").unwrap_or("?").to_string(),
-            meta.get("grindmc.device").unwrap_or("?").to_string(),
-        );
-        if !devices.contains(&device) {
-            devices.push(device);
-        }
-        counts.add_rows(study, &rows);
-        batches_done = b + 1;
-        if let Some(w) = opts.target_ci {
-            if batches_done < manifest.batch_count() && counts.target_met(study, w) {
-                stop = StopReason::TargetReached;
-                break;
-            }
+        tally.add(study, &batch);
+        let more_to_come = tally.batches < manifest.batch_count();
+        if opts
+            .target_ci
+            .is_some_and(|w| more_to_come && tally.counts.target_met(study, w))
+        {
+            stop = StopReason::TargetReached;
+            break;
         }
     }
     progress.finish();
-    let done = manifest.batch_range(batches_done.saturating_sub(1)).end - range.start;
-    let backend = devices.iter().map(|d| d.0.clone()).collect::<Vec<_>>().join("+");
-    let device = devices.iter().map(|d| d.1.clone()).collect::<Vec<_>>().join("; then ");
-    let mut meta = RunMetadata::new(study, opts.seed, done, &backend, &device, seconds);
-    meta.entries
-        .push(("grindmc.sampling".into(), opts.design.name().into()));
-    meta.entries.push(("grindmc.shard".into(), format!("{k}/{n}")));
-    meta.entries
-        .push(("grindmc.variant_start".into(), range.start.to_string()));
-    meta.entries
-        .push(("grindmc.variant_end".into(), (range.start + done).to_string()));
-    meta.entries
-        .push(("grindmc.study_variants".into(), opts.variants.to_string()));
-    let variant_files: Vec<PathBuf> = (0..batches_done).map(|b| store.variants_path(b)).collect();
-    let sample_files: Vec<PathBuf> = (0..batches_done).map(|b| store.samples_path(b)).collect();
+    let done = manifest.batch_range(tally.batches.saturating_sub(1)).end - manifest.range_start;
+    let mut description = RunDescription::new(study, opts.seed, done, &tally.backend(), &tally.device(), tally.seconds);
+    description.sampling = Some(opts.design.name().into());
+    description.shard = Some(opts.shard);
+    description.variant_range = Some((manifest.range_start, manifest.range_start + done));
+    description.study_variants = Some(opts.variants);
+    let variant_files: Vec<PathBuf> = (0..tally.batches).map(|b| store.variants_path(b)).collect();
+    let sample_files: Vec<PathBuf> = (0..tally.batches).map(|b| store.samples_path(b)).collect();
     let stats = assemble(
         &parquet::PathSegments::of(study),
         parquet::samples_schema(study),
         out,
         &variant_files,
         &sample_files,
-        &meta,
+        &description.to_metadata(),
     )?;
     store.finish()?;
     Ok(RunReport {
         stats,
-        backend,
-        device,
+        backend: tally.backend(),
+        device: tally.device(),
         variants_done: done,
-        batches_resumed: resumed,
-        seconds,
+        batches_resumed: tally.resumed,
+        seconds: tally.seconds,
         stop,
-        failures: counts.failures,
-        metadata: meta,
+        failures: tally.counts.failures,
     })
 }

@@ -5,52 +5,57 @@ use std::path::{Path, PathBuf};
 
 use super::assemble::assemble;
 use super::durable::shard_range;
+use super::folder::check_results_folder;
 use super::{DurableError, RunError};
-use crate::output::parquet::{self, read_table, RunMetadata};
+use crate::output::description::{RunDescription, Shard};
+use crate::output::parquet::{self, read_table};
 use crate::stats::SegmentStats;
 
 /// A shard's result folder as `merge` sees it.
 struct ShardInfo {
     dir: PathBuf,
-    meta: RunMetadata,
-    index: u64,
-    count: u64,
+    description: RunDescription,
+    shard: Shard,
+    /// Variants `start..end` of the study in this shard.
     start: u64,
     end: u64,
+    /// Variants of the whole study, all shards.
+    study_variants: u64,
     path: parquet::PathSegments,
     samples_schema: arrow_schema::SchemaRef,
 }
 
+fn not_shards(message: String) -> DurableError {
+    DurableError::NotShards(message)
+}
+
+/// Reads and checks one shard folder: complete, described, and its three
+/// files from one run.
 fn read_shard(dir: &Path) -> Result<ShardInfo, DurableError> {
-    let bad = |what: String| DurableError::Merge(format!("{}: {what}", dir.display()));
+    let bad = |what: String| not_shards(format!("{}: {what}", dir.display()));
     let segments = read_table(&dir.join(parquet::SEGMENTS_FILE))
         .map_err(|e| bad(format!("not a complete grindmc result: {e}")))?;
-    let meta = segments.metadata;
-    let get = |key: &str| {
-        meta.get(key).map(str::to_string).ok_or_else(|| {
-            bad(format!(
-                "segments.parquet has no `{key}` metadata: not written by grindmc run"
-            ))
-        })
+    let description = RunDescription::from_metadata(&segments.metadata)
+        .map_err(|e| bad(format!("segments.parquet {e}: not written by grindmc run")))?;
+    let missing = |what: &str| {
+        bad(format!(
+            "segments.parquet has no {what} in its metadata: not written by grindmc run"
+        ))
     };
-    let (index, count) = get("grindmc.shard")?
-        .split_once('/')
-        .and_then(|(a, b)| Some((a.parse::<u64>().ok()?, b.parse::<u64>().ok()?)))
-        .ok_or_else(|| bad("unreadable grindmc.shard metadata".into()))?;
-    let number = |key: &str| -> Result<u64, DurableError> {
-        get(key)?.parse().map_err(|_| bad(format!("unreadable {key} metadata")))
-    };
-    let (start, end) = (number("grindmc.variant_start")?, number("grindmc.variant_end")?);
+    let shard = description.shard.ok_or_else(|| missing("shard"))?;
+    let (start, end) = description.variant_range.ok_or_else(|| missing("variant range"))?;
+    let study_variants = description
+        .study_variants
+        .ok_or_else(|| missing("study variant count"))?;
     let path = segments
         .batches
         .first()
         .ok_or_else(|| bad("segments.parquet is empty".into()))
         .and_then(|b| parquet::PathSegments::from_batch(b).map_err(|e| bad(format!("segments.parquet: {e}"))))?;
     for name in [parquet::VARIANTS_FILE, parquet::SAMPLES_FILE] {
-        let (other, _, _) = parquet::open_reader(&dir.join(name)).map_err(|e| bad(format!("{name}: {e}")))?;
-        if other.get("grindmc.study_sha256") != meta.get("grindmc.study_sha256")
-            || other.get("grindmc.variant_start") != meta.get("grindmc.variant_start")
-        {
+        let (meta, _, _) = parquet::open_reader(&dir.join(name)).map_err(|e| bad(format!("{name}: {e}")))?;
+        let other = RunDescription::from_metadata(&meta).map_err(|e| bad(format!("{name}: {e}")))?;
+        if other.study_sha256 != description.study_sha256 || other.variant_range != description.variant_range {
             return Err(bad(format!("{name} belongs to another run than segments.parquet")));
         }
     }
@@ -58,11 +63,11 @@ fn read_shard(dir: &Path) -> Result<ShardInfo, DurableError> {
         parquet::open_reader(&dir.join(parquet::SAMPLES_FILE)).map_err(|e| bad(e.to_string()))?;
     Ok(ShardInfo {
         dir: dir.to_path_buf(),
-        meta,
-        index,
-        count,
+        description,
+        shard,
         start,
         end,
+        study_variants,
         path,
         samples_schema,
     })
@@ -76,42 +81,35 @@ pub struct MergeReport {
     pub shards: usize,
 }
 
-/// Merges shard result folders into `out`: checks that they belong to one
-/// study and seed, are complete, disjoint and cover every variant, then
-/// writes the same three files a single run would.
-pub fn merge(out: &Path, dirs: &[PathBuf], force: bool) -> Result<MergeReport, DurableError> {
-    if dirs.is_empty() {
-        return Err(DurableError::Merge("no shard folders given".into()));
-    }
-    let mut shards = dirs.iter().map(|d| read_shard(d)).collect::<Result<Vec<_>, _>>()?;
-    shards.sort_by_key(|s| (s.index, s.start));
+/// Every shard comes from one run: study, seed, variant count, shard count,
+/// sampling, segments and sampled inputs agree with the first.
+fn check_one_run(shards: &[ShardInfo]) -> Result<(), DurableError> {
     let first = &shards[0];
-    let key = |s: &ShardInfo| {
-        (
-            s.meta.get("grindmc.study_sha256").unwrap_or_default().to_string(),
-            s.meta.get("grindmc.seed").unwrap_or_default().to_string(),
-            s.meta.get("grindmc.study_variants").unwrap_or_default().to_string(),
-            s.count,
-            s.meta.get("grindmc.sampling").unwrap_or_default().to_string(),
-        )
-    };
-    let reference = key(first);
     for s in &shards[1..] {
-        let other = key(s);
-        if other != reference {
-            let mut diff = Vec::new();
-            for (what, a, b) in [
-                ("study sha256", &reference.0, &other.0),
-                ("seed", &reference.1, &other.1),
-                ("variants", &reference.2, &other.2),
-                ("shard count", &reference.3.to_string(), &other.3.to_string()),
-                ("sampling", &reference.4, &other.4),
-            ] {
-                if a != b {
-                    diff.push(format!("{what} {a} vs {b}"));
-                }
+        let (a, b) = (&first.description, &s.description);
+        let mut diff = Vec::new();
+        let checks = [
+            ("study sha256", a.study_sha256.clone(), b.study_sha256.clone()),
+            ("seed", a.seed.to_string(), b.seed.to_string()),
+            (
+                "variants",
+                first.study_variants.to_string(),
+                s.study_variants.to_string(),
+            ),
+            ("shard count", first.shard.count.to_string(), s.shard.count.to_string()),
+            (
+                "sampling",
+                a.sampling.clone().unwrap_or_default(),
+                b.sampling.clone().unwrap_or_default(),
+            ),
+        ];
+        for (what, x, y) in checks {
+            if x != y {
+                diff.push(format!("{what} {x} vs {y}"));
             }
-            return Err(DurableError::Merge(format!(
+        }
+        if !diff.is_empty() {
+            return Err(not_shards(format!(
                 "{} and {} are not shards of one run: {}",
                 first.dir.display(),
                 s.dir.display(),
@@ -119,40 +117,43 @@ pub fn merge(out: &Path, dirs: &[PathBuf], force: bool) -> Result<MergeReport, D
             )));
         }
         if s.path != first.path || s.samples_schema.fields() != first.samples_schema.fields() {
-            return Err(DurableError::Merge(format!(
+            return Err(not_shards(format!(
                 "{} and {}: different segments or sampled inputs",
                 first.dir.display(),
                 s.dir.display()
             )));
         }
     }
-    let total: u64 = reference
-        .2
-        .parse()
-        .map_err(|_| DurableError::Merge("unreadable grindmc.study_variants metadata".into()))?;
-    let count = reference.3;
+    Ok(())
+}
+
+/// The shards (sorted) are disjoint, each complete, and none is missing.
+fn check_coverage(shards: &[ShardInfo]) -> Result<(), DurableError> {
+    let count = shards[0].shard.count;
+    let total = shards[0].study_variants;
     for pair in shards.windows(2) {
-        if pair[0].index == pair[1].index || pair[0].end > pair[1].start {
-            return Err(DurableError::Merge(format!(
-                "{} and {} overlap: shard {}/{count} (variants {}..{}) and shard {}/{count} (variants {}..{})",
-                pair[0].dir.display(),
-                pair[1].dir.display(),
-                pair[0].index,
-                pair[0].start,
-                pair[0].end,
-                pair[1].index,
-                pair[1].start,
-                pair[1].end
+        let (a, b) = (&pair[0], &pair[1]);
+        if a.shard.index == b.shard.index || a.end > b.start {
+            return Err(not_shards(format!(
+                "{} and {} overlap: shard {} (variants {}..{}) and shard {} (variants {}..{})",
+                a.dir.display(),
+                b.dir.display(),
+                a.shard,
+                a.start,
+                a.end,
+                b.shard,
+                b.start,
+                b.end
             )));
         }
     }
-    for s in &shards {
-        let expected = shard_range(total, s.index, count);
+    for s in shards {
+        let expected = shard_range(total, s.shard);
         if s.start != expected.start || s.end != expected.end {
-            return Err(DurableError::Merge(format!(
-                "{}: shard {}/{count} holds variants {}..{}, not all of {}..{}: it is incomplete (stopped by --target-ci?)",
+            return Err(not_shards(format!(
+                "{}: shard {} holds variants {}..{}, not all of {}..{}: it is incomplete (stopped by --target-ci?)",
                 s.dir.display(),
-                s.index,
+                s.shard,
                 s.start,
                 s.end,
                 expected.start,
@@ -160,75 +161,78 @@ pub fn merge(out: &Path, dirs: &[PathBuf], force: bool) -> Result<MergeReport, D
             )));
         }
     }
-    let present: Vec<u64> = shards.iter().map(|s| s.index).collect();
     let missing: Vec<String> = (0..count)
-        .filter(|k| !present.contains(k))
-        .map(|k| format!("{k}/{count}"))
+        .filter(|k| !shards.iter().any(|s| s.shard.index == *k))
+        .map(|k| Shard { index: k, count }.to_string())
         .collect();
     if !missing.is_empty() {
-        return Err(DurableError::Merge(format!("shards missing: {}", missing.join(", "))));
+        return Err(not_shards(format!("shards missing: {}", missing.join(", "))));
     }
-    if !force {
-        if let Ok(existing) = read_table(&out.join(parquet::SEGMENTS_FILE)) {
-            if existing.metadata.get("grindmc.study_sha256") != Some(reference.0.as_str())
-                || existing.metadata.get("grindmc.seed") != Some(reference.1.as_str())
-            {
-                return Err(DurableError::Conflict(format!(
-                    "{}: holds results of another study or seed; use --force to replace them, or another output folder",
-                    out.display()
-                )));
+    Ok(())
+}
+
+/// The description of the merged files: the first shard's, with the
+/// variants, devices and integration time of all of them.
+fn merged_description(shards: &[ShardInfo]) -> RunDescription {
+    let mut devices: Vec<String> = Vec::new();
+    let mut backends: Vec<String> = Vec::new();
+    for s in shards {
+        for (list, value) in [
+            (&mut devices, &s.description.device),
+            (&mut backends, &s.description.backend),
+        ] {
+            if !list.contains(value) {
+                list.push(value.clone());
             }
         }
+    }
+    let total = shards[0].study_variants;
+    let mut merged = shards[0].description.clone();
+    merged.variants = total;
+    merged.shard = Some(Shard::WHOLE);
+    merged.variant_range = Some((0, total));
+    merged.backend = backends.join("+");
+    merged.device = devices.join("; ");
+    merged.integration_seconds = shards.iter().map(|s| s.description.integration_seconds).sum();
+    merged.merged_shards = Some(shards[0].shard.count);
+    merged
+}
+
+/// Merges shard result folders into `out`: checks that they belong to one
+/// study and seed, are complete, disjoint and cover every variant, then
+/// writes the same files a single run would.
+pub fn merge(out: &Path, dirs: &[PathBuf], force: bool) -> Result<MergeReport, DurableError> {
+    if dirs.is_empty() {
+        return Err(not_shards("no shard folders given".into()));
+    }
+    let mut shards = dirs.iter().map(|d| read_shard(d)).collect::<Result<Vec<_>, _>>()?;
+    shards.sort_by_key(|s| (s.shard.index, s.start));
+    check_one_run(&shards)?;
+    check_coverage(&shards)?;
+    let first = &shards[0];
+    if !force {
+        let d = &first.description;
+        check_results_folder(out, parquet::SEGMENTS_FILE, &d.study_name, &d.study_sha256, d.seed)?;
     }
     std::fs::create_dir_all(out).map_err(|source| RunError::CreateDir {
         path: out.to_path_buf(),
         source,
     })?;
-    let seconds: f64 = shards
-        .iter()
-        .filter_map(|s| s.meta.get("grindmc.integration_seconds")?.parse::<f64>().ok())
-        .sum();
-    let mut devices: Vec<String> = Vec::new();
-    let mut backends: Vec<String> = Vec::new();
-    for s in &shards {
-        for (list, key) in [(&mut devices, "grindmc.device"), (&mut backends, "grindmc.backend")] {
-            let v = s.meta.get(key).unwrap_or("?").to_string();
-            if !list.contains(&v) {
-                list.push(v);
-            }
-        }
-    }
-    let mut meta = RunMetadata {
-        entries: first.meta.entries.clone(),
-    };
-    for (k, v) in [
-        ("grindmc.variants", total.to_string()),
-        ("grindmc.shard", "0/1".to_string()),
-        ("grindmc.variant_start", "0".to_string()),
-        ("grindmc.variant_end", total.to_string()),
-        ("grindmc.backend", backends.join("+")),
-        ("grindmc.device", devices.join("; ")),
-        ("grindmc.integration_seconds", format!("{seconds:.6}")),
-        ("grindmc.merged_shards", count.to_string()),
-    ] {
-        meta.entries.retain(|(key, _)| key != k);
-        meta.entries.push((k.to_string(), v));
-    }
+    let description = merged_description(&shards);
     let variant_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(parquet::VARIANTS_FILE)).collect();
     let sample_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(parquet::SAMPLES_FILE)).collect();
-    let path = first.path.clone();
     let stats = assemble(
-        &path,
+        &first.path,
         first.samples_schema.clone(),
         out,
         &variant_files,
         &sample_files,
-        &meta,
+        &description.to_metadata(),
     )?;
     Ok(MergeReport {
         stats,
-        path,
-        variants: total,
+        path: first.path.clone(),
+        variants: description.variants,
         shards: shards.len(),
     })
 }

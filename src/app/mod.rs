@@ -14,6 +14,7 @@
 
 pub mod assemble;
 pub mod durable;
+pub mod folder;
 pub mod merge;
 mod progress;
 pub mod sensitivity;
@@ -59,7 +60,10 @@ pub enum DurableError {
     Conflict(String),
     /// `merge` was given folders that are not one run's complete, disjoint shards.
     #[error("{0}")]
-    Merge(String),
+    NotShards(String),
+    /// A results folder's files contradict each other (damaged or edited).
+    #[error("{0}")]
+    CorruptResults(String),
     /// Interrupted by Ctrl-C or SIGTERM; completed batches are kept.
     #[error("interrupted after {done} of {total} variants; run the same command again to resume")]
     Interrupted { done: u64, total: u64 },

@@ -56,7 +56,7 @@ pub fn analyse_sensitivity(
         }
     })?;
     if misaligned || row != variant_order.len() {
-        return Err(DurableError::Merge(format!(
+        return Err(DurableError::CorruptResults(format!(
             "{}: samples and variants do not list the same variants",
             out.display()
         )));

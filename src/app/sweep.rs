@@ -13,9 +13,10 @@ use arrow_schema::{DataType, Schema};
 
 use super::{simulate, RunError};
 use crate::engine::Engine;
-use crate::output::parquet::{self, field, OutputError, RunMetadata};
+use crate::output::description::{RunDescription, SweepDescription};
+use crate::output::parquet::{self, field, OutputError};
 use crate::stats::SegmentStats;
-use crate::study::{Study, StudyError};
+use crate::study::{Design, Study, StudyError};
 
 pub const SWEEP_FILE: &str = "sweep.parquet";
 
@@ -288,24 +289,19 @@ pub fn run_sweep(
         }
     }
     let info = engine.info();
-    let mut meta = RunMetadata::new(&base, seed, variants, &info.backend, &info.device, seconds);
-    meta.entries.push(("grindmc.sampling".into(), "mc".into()));
-    meta.entries.push((
-        "grindmc.sweep_params".into(),
-        params.iter().map(|p| p.key.as_str()).collect::<Vec<_>>().join(";"),
-    ));
-    meta.entries.push((
-        "grindmc.sweep_grid".into(),
-        params
+    let mut description = RunDescription::new(&base, seed, variants, &info.backend, &info.device, seconds);
+    description.sampling = Some(Design::Mc.name().into());
+    description.sweep = Some(SweepDescription {
+        params: params.iter().map(|p| p.key.clone()).collect(),
+        grid: params
             .iter()
             .map(|p| format!("{}={}:{}:{}", p.key, p.start, p.stop, p.count))
             .collect::<Vec<_>>()
             .join(" "),
-    ));
-    meta.entries
-        .push(("grindmc.p_loss_target".into(), format!("{p_loss_target}")));
-    meta.entries
-        .push(("grindmc.window_segments".into(), window_segments.join(";")));
+        p_loss_target,
+        window_segments: window_segments.to_vec(),
+    });
+    let meta = description.to_metadata();
     let batch = sweep_batch(params, &base, &rows).map_err(|e| SweepError::Run(RunError::from(e)))?;
     std::fs::create_dir_all(out).map_err(|source| {
         SweepError::Output(OutputError::Io {
@@ -415,7 +411,7 @@ pub struct SweepTable {
     pub variants: u64,
     pub p_loss_target: f64,
     pub points: Vec<SweepPoint>,
-    pub metadata: RunMetadata,
+    pub description: RunDescription,
 }
 
 impl SweepTable {
@@ -438,24 +434,14 @@ pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
         path: path.to_path_buf(),
         message,
     };
-    let meta = table.metadata.clone();
-    let params: Vec<String> = meta
-        .get("grindmc.sweep_params")
-        .ok_or_else(|| bad("no grindmc.sweep_params in the metadata: not written by grindmc sweep".into()))?
-        .split(';')
-        .map(str::to_string)
-        .collect();
-    let target: f64 = meta
-        .get("grindmc.p_loss_target")
-        .and_then(|t| t.parse().ok())
-        .ok_or_else(|| bad("no grindmc.p_loss_target in the metadata".into()))?;
-    let variants = meta.get("grindmc.variants").and_then(|v| v.parse().ok()).unwrap_or(0);
+    let description = RunDescription::from_metadata(&table.metadata).map_err(|e| bad(e.to_string()))?;
+    let sweep = description
+        .sweep
+        .clone()
+        .ok_or_else(|| bad("no sweep parameters in the metadata: not written by grindmc sweep".into()))?;
+    let (params, target, variants) = (sweep.params, sweep.p_loss_target, description.variants);
     // Segments the window is judged on; empty: every contact segment.
-    let window: Vec<String> = meta
-        .get("grindmc.window_segments")
-        .filter(|w| !w.is_empty())
-        .map(|w| w.split(';').map(str::to_string).collect())
-        .unwrap_or_default();
+    let window = sweep.window_segments;
     let mut points: Vec<SweepPoint> = Vec::new();
     for batch in &table.batches {
         let point = parquet::column::<UInt32Array>(batch, "point").map_err(bad)?;
@@ -519,6 +505,6 @@ pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
         variants,
         p_loss_target: target,
         points,
-        metadata: meta,
+        description,
     })
 }

@@ -1,6 +1,7 @@
 //! Results leave the program here: Parquet tables with explicit schemas and
 //! run metadata ([`parquet`]), and the terminal summary ([`table`]).
 
+pub mod description;
 pub mod parquet;
 pub mod store;
 pub mod table;

@@ -54,43 +54,18 @@ pub enum OutputError {
     },
 }
 
-/// Run metadata stored in every output file's key-value metadata.
+/// A results file's key-value metadata as stored, in order. Typed by
+/// [`RunDescription`](super::description::RunDescription).
 #[derive(Clone, Debug, PartialEq)]
 pub struct RunMetadata {
     pub entries: Vec<(String, String)>,
 }
 
 impl RunMetadata {
-    /// The metadata of a run of `study`.
-    pub fn new(study: &Study, seed: u64, variants: u64, backend: &str, device: &str, seconds: f64) -> Self {
-        let entries = [
-            ("grindmc.version", env!("CARGO_PKG_VERSION").to_string()),
-            ("grindmc.study_name", study.name.clone()),
-            ("grindmc.study_file", study.file.display().to_string()),
-            ("grindmc.study_sha256", study.hash.clone()),
-            ("grindmc.seed", seed.to_string()),
-            ("grindmc.variants", variants.to_string()),
-            ("grindmc.backend", backend.to_string()),
-            ("grindmc.device", device.to_string()),
-            ("grindmc.time_step_s", format!("{:e}", study.solver.time_step)),
-            ("grindmc.warmup_steps", study.solver.warmup_steps.to_string()),
-            ("grindmc.steps_per_variant", study.steps_per_variant().to_string()),
-            ("grindmc.integration_seconds", format!("{seconds:.6}")),
-            ("grindmc.date", utc_now()),
-        ];
-        RunMetadata {
-            entries: entries.into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
-        }
-    }
-
+    /// The value of `key`; [`RunDescription`](super::description::RunDescription) reads them all.
     pub fn get(&self, key: &str) -> Option<&str> {
         self.entries.iter().find(|(k, _)| k == key).map(|(_, v)| v.as_str())
     }
-}
-
-/// The current time in UTC, RFC 3339, to the second.
-pub fn utc_now() -> String {
-    humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string()
 }
 
 pub(crate) fn field(name: &str, data_type: DataType, nullable: bool, unit: &str, doc: &str) -> Field {

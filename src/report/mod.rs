@@ -10,9 +10,8 @@ use std::path::{Path, PathBuf};
 use arrow_array::{Array, BooleanArray, Float64Array, StringArray, UInt32Array};
 
 use crate::app::sweep::{self, SweepTable, SWEEP_FILE};
-use crate::output::parquet::{
-    self, segment_stats_from_batch, OutputError, PathSegments, RunMetadata, SEGMENTS_FILE, VARIANTS_FILE,
-};
+use crate::output::description::RunDescription;
+use crate::output::parquet::{self, segment_stats_from_batch, OutputError, PathSegments, SEGMENTS_FILE, VARIANTS_FILE};
 use crate::stats::SegmentStats;
 use crate::study::Study;
 
@@ -143,7 +142,7 @@ pub fn write_report(dir: &Path, study: Option<&Path>) -> Result<Report, ReportEr
     let mut notes = Vec::new();
     let mut html = String::new();
     let mut body = String::new();
-    let mut metadata: Option<RunMetadata> = None;
+    let mut description: Option<RunDescription> = None;
     let mut run = None;
 
     if segments_path.exists() {
@@ -151,26 +150,27 @@ pub fn write_report(dir: &Path, study: Option<&Path>) -> Result<Report, ReportEr
         let batch = single_batch(&segments_path, &table)?;
         let path = PathSegments::from_batch(&batch).map_err(content(&segments_path))?;
         let stats = segment_stats_from_batch(&batch).map_err(content(&segments_path))?;
-        metadata = Some(table.metadata.clone());
-        body.push_str(&run_sections(dir, &path, &stats, &table.metadata, study, &mut notes)?);
+        let run_description =
+            RunDescription::from_metadata(&table.metadata).map_err(|e| content(&segments_path)(e.to_string()))?;
+        body.push_str(&run_sections(dir, &path, &stats, &run_description, study, &mut notes)?);
+        description = Some(run_description);
         run = Some((path, stats));
     }
     if sweep_path.exists() {
         let sweep = sweep::read_sweep(&sweep_path)?;
-        if metadata.is_none() {
-            metadata = Some(sweep.metadata.clone());
+        if description.is_none() {
+            description = Some(sweep.description.clone());
         }
         body.push_str(&sweep_section(&sweep)?);
     }
-    let meta = metadata.unwrap_or(RunMetadata { entries: Vec::new() });
-    let name = meta.get("grindmc.study_name").unwrap_or("unnamed study");
+    let name = description.as_ref().map_or("unnamed study", |d| d.study_name.as_str());
     let _ = write!(
         html,
         "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>grindmc report: {}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n",
         escape(name)
     );
     let _ = writeln!(html, "<h1>grindmc report: {}</h1>", escape(name));
-    html.push_str(&metadata_section(&meta));
+    html.push_str(&metadata_section(description.as_ref()));
     if !notes.is_empty() {
         html.push_str("<ul class=\"note\">");
         for n in &notes {
@@ -191,36 +191,19 @@ fn single_batch(path: &Path, table: &parquet::ParquetTable) -> Result<arrow_arra
     arrow_select::concat::concat_batches(&table.schema, &table.batches).map_err(|e| content(path)(e.to_string()))
 }
 
-fn metadata_section(meta: &RunMetadata) -> String {
+fn metadata_section(description: Option<&RunDescription>) -> String {
     let mut s = String::from("<section id=\"metadata\">\n<h2>Run</h2>\n<table>\n");
-    let rows = [
-        ("study", "grindmc.study_name"),
-        ("study file", "grindmc.study_file"),
-        ("study file SHA-256", "grindmc.study_sha256"),
-        ("seed", "grindmc.seed"),
-        ("variants", "grindmc.variants"),
-        ("sampling design", "grindmc.sampling"),
-        ("backend", "grindmc.backend"),
-        ("device / adapter", "grindmc.device"),
-        ("time step (s)", "grindmc.time_step_s"),
-        ("steps per variant", "grindmc.steps_per_variant"),
-        ("integration time (s)", "grindmc.integration_seconds"),
-        ("run date", "grindmc.date"),
-        ("grindmc version", "grindmc.version"),
-    ];
-    for (label, key) in rows {
-        if let Some(v) = meta.get(key) {
-            let _ = writeln!(
-                s,
-                "<tr><th class=\"l\">{label}</th><td class=\"l\">{}</td></tr>",
-                escape(v)
-            );
-        }
+    for (label, value) in description.map(RunDescription::display_rows).unwrap_or_default() {
+        let _ = writeln!(
+            s,
+            "<tr><th class=\"l\">{label}</th><td class=\"l\">{}</td></tr>",
+            escape(&value)
+        );
     }
     let _ = writeln!(
         s,
         "<tr><th class=\"l\">report written</th><td class=\"l\">{}</td></tr>",
-        crate::output::parquet::utc_now()
+        crate::output::description::utc_now()
     );
     s.push_str("</table>\n</section>\n");
     s
@@ -234,7 +217,7 @@ fn run_sections(
     dir: &Path,
     path: &PathSegments,
     stats: &[SegmentStats],
-    meta: &RunMetadata,
+    description: &RunDescription,
     study_override: Option<&Path>,
     notes: &mut Vec<String>,
 ) -> Result<String, ReportError> {
@@ -313,7 +296,7 @@ fn run_sections(
     s.push_str("</section>\n");
 
     s.push_str(&drivers_section(dir, path, &risky, notes)?);
-    s.push_str(&trace_section(meta, study_override, notes)?);
+    s.push_str(&trace_section(description, study_override, notes)?);
     Ok(s)
 }
 
@@ -388,19 +371,14 @@ fn drivers_section(
 }
 
 fn trace_section(
-    meta: &RunMetadata,
+    description: &RunDescription,
     study_override: Option<&Path>,
     notes: &mut Vec<String>,
 ) -> Result<String, ReportError> {
     let mut s = String::from("<section id=\"nominal-trace\">\n<h2>Nominal trace</h2>\n");
     let file = study_override
         .map(Path::to_path_buf)
-        .or_else(|| meta.get("grindmc.study_file").map(PathBuf::from));
-    let Some(file) = file else {
-        notes.push("the metadata names no study file: no nominal trace (give --study FILE)".into());
-        s.push_str("<p>No study file.</p>\n</section>\n");
-        return Ok(s);
-    };
+        .unwrap_or_else(|| PathBuf::from(&description.study_file));
     let study = match Study::load(&file) {
         Ok(study) => study,
         Err(e) => {
@@ -409,16 +387,15 @@ fn trace_section(
             return Ok(s);
         }
     };
-    if let Some(hash) = meta.get("grindmc.study_sha256") {
-        if hash != study.hash {
-            notes.push(format!(
-                "no nominal trace: {} changed since the run (SHA-256 {} now, {hash} in the results)",
-                file.display(),
-                study.hash
-            ));
-            s.push_str("<p>The study file changed since the run.</p>\n</section>\n");
-            return Ok(s);
-        }
+    let hash = &description.study_sha256;
+    if *hash != study.hash {
+        notes.push(format!(
+            "no nominal trace: {} changed since the run (SHA-256 {} now, {hash} in the results)",
+            file.display(),
+            study.hash
+        ));
+        s.push_str("<p>The study file changed since the run.</p>\n</section>\n");
+        return Ok(s);
     }
     let trace = crate::app::trace::trace_variant(&study, &study.nominal_sample());
     let (vm, failure) = (&trace.model, trace.failure);

@@ -1,0 +1,102 @@
+//! `grindmc check`: validate a study and print, per segment, the static normal force, the in-contact
+
+use std::path::PathBuf;
+
+use super::{load, CliError};
+use crate::model;
+use crate::study::Study;
+
+/// The arguments of `grindmc check`.
+#[derive(Debug, clap::Args)]
+pub struct CheckArgs {
+    /// Study file (TOML).
+    pub study: PathBuf,
+}
+
+pub(super) fn check(args: CheckArgs) -> Result<(), CliError> {
+    let CheckArgs { study } = args;
+
+    let study = load(&study)?;
+    print!("{}", check_report(&study));
+    Ok(())
+}
+
+/// The text of `grindmc check`: per segment the static normal force, the
+/// in-contact natural frequencies, the step-size margin and chatter warnings.
+pub fn check_report(study: &Study) -> String {
+    use std::fmt::Write;
+    let sample = study.nominal_sample();
+    let machine = study.machine(&sample);
+    let dt = study.solver.time_step;
+    let step = study.step_size();
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "{}: valid ({} segments, {} inputs sampled per variant)",
+        study.file.display(),
+        study.segments.len(),
+        study.inputs.len()
+    );
+    let _ = writeln!(
+        out,
+        "time step {dt:e} s; omega_max*dt = {:.4} (limit 1, warning above 0.3), set by the {}",
+        step.product, step.source
+    );
+    let _ = writeln!(
+        out,
+        "nominal values; frequencies are those of the in-contact linearisation\n"
+    );
+    let _ = writeln!(
+        out,
+        "{:>3}  {:<16} {:>7}  {:>10}  {:>26}  {:>10}  {:>12}",
+        "#", "segment", "contact", "Fn static", "natural frequencies", "omega*dt", "growth rate"
+    );
+    let _ = writeln!(
+        out,
+        "{:>3}  {:<16} {:>7}  {:>10}  {:>26}  {:>10}  {:>12}",
+        "", "", "", "N", "Hz", "", "1/s"
+    );
+    let mut chatter = Vec::new();
+    for (j, seg) in study.segments.iter().enumerate() {
+        let lin = model::linearise(
+            &machine,
+            &study.robot(j, &sample),
+            &study.geometry(j, &sample),
+            study.delta_static(j, &sample).0,
+        );
+        let freqs: Vec<String> = lin
+            .natural_omega
+            .iter()
+            .map(|w| format!("{:.2}", w / std::f64::consts::TAU))
+            .collect();
+        let growth = lin.max_growth_rate();
+        let seg_omega = lin.natural_omega[2].max(std::f64::consts::TAU * seg.wheel_speed.value(&sample));
+        let _ = writeln!(
+            out,
+            "{:>3}  {:<16} {:>7}  {:>10.3}  {:>26}  {:>10.4}  {:>12.3}",
+            j,
+            seg.name,
+            if seg.expect_contact { "yes" } else { "air" },
+            lin.fn_static,
+            freqs.join(", "),
+            seg_omega * dt,
+            growth
+        );
+        if growth > 1e-9 {
+            chatter.push(format!(
+                "warning: segment {j} '{}': the in-contact linearised system with friction has an eigenvalue with positive real part ({growth:.3} 1/s): friction-induced chatter is possible",
+                seg.name
+            ));
+        }
+        if seg.expect_contact && lin.fn_static == 0.0 {
+            chatter.push(format!(
+                "warning: segment {j} '{}': expects contact but the nominal static point is out of contact",
+                seg.name
+            ));
+        }
+    }
+    for w in &chatter {
+        let _ = writeln!(out, "{w}");
+    }
+    out
+}

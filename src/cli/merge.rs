@@ -1,0 +1,36 @@
+//! `grindmc merge`: merge the result folders of all shards of one run into OUT (same files as a single run).
+
+use std::path::PathBuf;
+
+use super::{drivers_text, durable_error, CliError};
+use crate::app::analyse_sensitivity;
+use crate::output::table::summary_table;
+
+/// The arguments of `grindmc merge`.
+#[derive(Debug, clap::Args)]
+pub struct MergeArgs {
+    /// Output folder.
+    pub out: PathBuf,
+    /// Result folders of the shards (`grindmc run --shard K/N --out ...`), in any order.
+    #[arg(required = true)]
+    pub shards: Vec<PathBuf>,
+    /// Replace another study's results in OUT.
+    #[arg(long)]
+    pub force: bool,
+}
+
+pub(super) fn merge(args: MergeArgs) -> Result<(), CliError> {
+    let MergeArgs { out, shards, force } = args;
+
+    let report = crate::app::merge(&out, &shards, force).map_err(durable_error)?;
+    print!("{}", summary_table(&report.path, &report.stats));
+    let sensitivity = analyse_sensitivity(&out, &report.path).map_err(durable_error)?;
+    print!("{}", drivers_text(&report.path, &sensitivity));
+    println!(
+        "merged {} shards, {} variants; results in {}",
+        report.shards,
+        report.variants,
+        out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,315 @@
+//! Command-line interface: clap definitions, the subcommands, and the mapping
+//! of errors to exit codes (0 success, 1 runtime failure, 2 bad input or usage).
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand, ValueEnum};
+
+use crate::app::{top_drivers, DurableError, RunError};
+use crate::engine::cpu::{CpuEngine, CpuKernel};
+use crate::engine::gpu::{AdapterChoice, GpuEngine};
+use crate::engine::{Engine, EngineError, FallbackEngine};
+use crate::output::parquet::PathSegments;
+use crate::study::{Study, StudyError};
+
+mod bench;
+mod check;
+mod devices;
+mod merge;
+mod report;
+mod run;
+mod sweep;
+mod trace;
+
+/// Exit code of a successful run.
+pub const EXIT_OK: u8 = 0;
+/// Exit code of a failure while running (I/O, engine).
+pub const EXIT_FAILURE: u8 = 1;
+/// Exit code of bad input: an invalid study file or bad arguments.
+pub const EXIT_INPUT: u8 = 2;
+/// Exit code of `--backend gpu` without a usable GPU adapter, or a GPU failure.
+pub const EXIT_GPU: u8 = 3;
+/// Exit code when more variants failed than `--max-failed-fraction` allows.
+pub const EXIT_TOO_MANY_FAILED: u8 = 4;
+/// Exit code when the output folder holds another study's results or run.
+pub const EXIT_CONFLICT: u8 = 5;
+/// Exit code after Ctrl-C or SIGTERM (the run can be resumed).
+pub const EXIT_INTERRUPTED: u8 = 130;
+
+#[derive(Debug, Parser)]
+#[command(name = "grindmc", version, about = "Monte Carlo tolerance analysis of robotic belt grinding paths", long_about = None)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Backend {
+    /// A hardware GPU (discrete or integrated) if there is one, else the CPU;
+    /// the CPU finishes the run if the GPU fails mid-way.
+    Auto,
+    /// The f32 GPU engine on any adapter, software ones (lavapipe) included; fails if there is none.
+    Gpu,
+    /// The f64 CPU engine (rayon over variants).
+    Cpu,
+}
+
+/// Which engine integrates the variants (`run` and `sweep`).
+#[derive(Debug, clap::Args)]
+pub struct EngineArgs {
+    /// Worker threads of the CPU engine (default: one per core). Results do not depend on it.
+    #[arg(long, value_parser = thread_count)]
+    threads: Option<usize>,
+    /// CPU engine kernel: auto (the widest this CPU runs), scalar, portable (4 lanes),
+    /// avx2 (8 lanes), avx512 (16 lanes). Results do not depend on it.
+    #[arg(long, default_value = "auto")]
+    cpu_kernel: CpuKernel,
+    /// Engine that integrates the variants.
+    #[arg(long, value_enum, default_value = "auto")]
+    backend: Backend,
+}
+
+impl EngineArgs {
+    fn engine(&self) -> Result<Box<dyn Engine>, CliError> {
+        make_engine(self.backend, self.threads, self.cpu_kernel)
+    }
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run a study: sample variants, integrate them, write Parquet results and print a summary.
+    Run(run::RunArgs),
+    /// Merge the result folders of all shards of one run into OUT (same files as a single run).
+    Merge(merge::MergeArgs),
+    /// List the GPU adapters wgpu sees and say which one `--backend auto` would pick.
+    Devices,
+    /// Write the time series (t, segment, x1, x2, xs, p, Fn, Ft) of one variant at every
+    /// step end, for comparison with measured signals (f64 CPU engine).
+    Trace(trace::TraceArgs),
+    /// Write DIR/report.html: one self-contained HTML file (inline SVG, opens offline) with
+    /// contact-loss probability and force envelope along the path, fn_min histograms of the
+    /// riskiest segments, input drivers, the nominal trace, the sweep's process window and
+    /// the run's metadata; prints the summary table.
+    Report(report::ReportArgs),
+    /// Run the study at every point of a grid of one or two parameters and write
+    /// DIR/sweep.parquet (grid point x segment); `grindmc report DIR` draws the process window.
+    Sweep(sweep::SweepArgs),
+    /// Validate a study and print, per segment, the static normal force, the in-contact
+    /// natural frequencies, the step-size margin and friction-chatter warnings.
+    Check(check::CheckArgs),
+    /// Measure the engine's throughput in variant-steps per second (writes no files).
+    Bench(bench::BenchArgs),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SamplingArg {
+    Mc,
+    Lhs,
+    Sobol,
+}
+
+impl From<SamplingArg> for crate::study::Design {
+    fn from(s: SamplingArg) -> Self {
+        match s {
+            SamplingArg::Mc => crate::study::Design::Mc,
+            SamplingArg::Lhs => crate::study::Design::Lhs,
+            SamplingArg::Sobol => crate::study::Design::Sobol,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BenchBackend {
+    All,
+    Gpu,
+    Cpu,
+}
+
+/// Runs the command line and returns the process exit code.
+pub fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            let _ = e.print();
+            return ExitCode::from(if e.use_stderr() { EXIT_INPUT } else { EXIT_OK });
+        }
+    };
+    match execute(cli) {
+        Ok(()) => ExitCode::from(EXIT_OK),
+        Err(CliError::Input(e)) => {
+            eprintln!("error: {e}");
+            ExitCode::from(EXIT_INPUT)
+        }
+        Err(CliError::Usage(message)) => {
+            eprintln!("error: {message}");
+            ExitCode::from(EXIT_INPUT)
+        }
+        Err(CliError::Runtime(e)) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(EXIT_FAILURE)
+        }
+        Err(CliError::Gpu(e)) => {
+            eprintln!("error: {e}");
+            ExitCode::from(EXIT_GPU)
+        }
+        Err(CliError::TooManyFailed(e)) => {
+            eprintln!("error: {e}");
+            ExitCode::from(EXIT_TOO_MANY_FAILED)
+        }
+        Err(CliError::Conflict(e)) => {
+            eprintln!("error: {e}");
+            ExitCode::from(EXIT_CONFLICT)
+        }
+        Err(CliError::Interrupted(e)) => {
+            eprintln!("{e}");
+            ExitCode::from(EXIT_INTERRUPTED)
+        }
+    }
+}
+
+enum CliError {
+    Input(StudyError),
+    Usage(String),
+    Runtime(anyhow::Error),
+    Gpu(String),
+    TooManyFailed(String),
+    Conflict(String),
+    Interrupted(String),
+}
+
+/// Maps a batched run's error to its exit code.
+fn durable_error(e: DurableError) -> CliError {
+    match e {
+        DurableError::Run(e) => engine_error(e),
+        DurableError::Conflict(m) => CliError::Conflict(m),
+        DurableError::NotShards(m) => CliError::Usage(m),
+        DurableError::CorruptResults(m) => runtime(anyhow::anyhow!(m)),
+        e @ DurableError::Interrupted { .. } => CliError::Interrupted(e.to_string()),
+    }
+}
+
+/// Maps an engine error: GPU failures get their own exit code.
+fn engine_error(e: RunError) -> CliError {
+    match e {
+        RunError::Engine(
+            e @ (EngineError::NoAdapter(_) | EngineError::Device { .. } | EngineError::Unsupported(_)),
+        ) => CliError::Gpu(e.to_string()),
+        e => runtime(e),
+    }
+}
+
+/// The engine for `--backend`.
+fn make_engine(backend: Backend, threads: Option<usize>, kernel: CpuKernel) -> Result<Box<dyn Engine>, CliError> {
+    let cpu = cpu_engine(threads, kernel)?;
+    match backend {
+        Backend::Cpu => Ok(Box::new(cpu)),
+        Backend::Gpu => match GpuEngine::new(AdapterChoice::Any) {
+            Ok(gpu) => Ok(Box::new(gpu)),
+            Err(e) => Err(CliError::Gpu(format!("--backend gpu: {e}"))),
+        },
+        Backend::Auto => match GpuEngine::new(AdapterChoice::HardwareOnly) {
+            Ok(gpu) => Ok(Box::new(FallbackEngine::new(gpu, cpu))),
+            Err(e) => {
+                eprintln!("note: {e}; using the CPU engine (--backend gpu accepts software adapters)");
+                Ok(Box::new(cpu))
+            }
+        },
+    }
+}
+
+impl From<StudyError> for CliError {
+    fn from(e: StudyError) -> Self {
+        CliError::Input(e)
+    }
+}
+
+fn runtime(e: impl Into<anyhow::Error>) -> CliError {
+    CliError::Runtime(e.into())
+}
+
+fn load(path: &std::path::Path) -> Result<Study, CliError> {
+    let study = Study::load(path)?;
+    for warning in &study.warnings {
+        eprintln!("warning: {warning}");
+    }
+    Ok(study)
+}
+
+/// The CPU engine, refusing a kernel this CPU cannot run.
+fn cpu_engine(threads: Option<usize>, kernel: CpuKernel) -> Result<CpuEngine, CliError> {
+    if !kernel.available() {
+        return Err(CliError::Usage(format!(
+            "--cpu-kernel {}: this CPU cannot run it (available: {})",
+            kernel.name(),
+            CpuKernel::ALL
+                .iter()
+                .filter(|k| k.available())
+                .map(|k| k.name())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )));
+    }
+    Ok(CpuEngine { threads, kernel })
+}
+
+/// clap value parser: a whole number of at least 1.
+fn at_least_one(text: &str) -> Result<u64, String> {
+    match text.parse::<u64>() {
+        Ok(0) => Err("must be at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(_) => Err("must be a whole number of at least 1".into()),
+    }
+}
+
+/// clap value parser: a number in [0, 1].
+fn unit_interval(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(x) if (0.0..=1.0).contains(&x) => Ok(x),
+        _ => Err("must be a number in [0, 1]".into()),
+    }
+}
+
+/// clap value parser: a number strictly between 0 and 1.
+fn open_unit_interval(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(x) if x > 0.0 && x < 1.0 => Ok(x),
+        _ => Err("must be a number strictly between 0 and 1".into()),
+    }
+}
+
+/// clap value parser: a thread count of at least 1.
+fn thread_count(text: &str) -> Result<usize, String> {
+    match text.parse::<usize>() {
+        Ok(0) => Err("must be at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(_) => Err("must be a whole number of at least 1".into()),
+    }
+}
+
+fn execute(cli: Cli) -> Result<(), CliError> {
+    match cli.command {
+        Command::Run(args) => run::run(args),
+        Command::Merge(args) => merge::merge(args),
+        Command::Devices => devices::devices(),
+        Command::Trace(args) => trace::trace(args),
+        Command::Report(args) => report::report(args),
+        Command::Sweep(args) => sweep::sweep(args),
+        Command::Check(args) => check::check(args),
+        Command::Bench(args) => bench::bench(args),
+    }
+}
+
+/// The top input driver per `expect_contact` segment for `lost` and
+/// `fn_min` (largest significant |Spearman ρ|); all of them are in sensitivity.parquet.
+pub fn drivers_text(path: &PathSegments, rows: &[crate::stats::sensitivity::Sensitivity]) -> String {
+    use std::fmt::Write;
+    let mut out = String::from("top input drivers (Spearman rho, significant at 5 %; all in sensitivity.parquet):\n");
+    for (j, name) in path.names.iter().enumerate().filter(|(j, _)| path.expect_contact[*j]) {
+        let show = |outcome: &str| match top_drivers(rows, outcome, j) {
+            Some(r) => format!("{outcome}: {} ({:+.2})", r.input, r.rho.unwrap_or(0.0)),
+            None => format!("{outcome}: none significant"),
+        };
+        let _ = writeln!(out, "  {j:>2} {name}: {}; {}", show("lost"), show("fn_min"));
+    }
+    out
+}

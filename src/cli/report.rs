@@ -1,0 +1,35 @@
+//! `grindmc report`: write DIR/report.html: one self-contained HTML file (inline SVG, opens offline) with
+
+use std::path::PathBuf;
+
+use super::{runtime, CliError};
+use crate::output::table::summary_table;
+
+/// The arguments of `grindmc report`.
+#[derive(Debug, clap::Args)]
+pub struct ReportArgs {
+    /// A result folder of `grindmc run` (or `merge`) and/or `grindmc sweep`.
+    pub dir: PathBuf,
+    /// Study file for the nominal trace (default: the one named in the results; it must be unchanged).
+    #[arg(long)]
+    pub study: Option<PathBuf>,
+}
+
+pub(super) fn report(args: ReportArgs) -> Result<(), CliError> {
+    let ReportArgs { dir, study } = args;
+
+    let report = crate::report::write_report(&dir, study.as_deref()).map_err(|e| match e {
+        e @ (crate::report::ReportError::NoResults { .. } | crate::report::ReportError::Content { .. }) => {
+            CliError::Usage(e.to_string())
+        }
+        e => runtime(e),
+    })?;
+    for note in &report.notes {
+        eprintln!("note: {note}");
+    }
+    if let Some((path, stats)) = &report.run {
+        print!("{}", summary_table(path, stats));
+    }
+    println!("wrote {}", report.path.display());
+    Ok(())
+}

@@ -1,0 +1,207 @@
+//! `grindmc run`: run a study: sample variants, integrate them, write Parquet results and print a summary.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+use super::{
+    at_least_one, drivers_text, durable_error, load, open_unit_interval, unit_interval, CliError, EngineArgs,
+    SamplingArg,
+};
+use crate::app::{
+    analyse_sensitivity, run_durable, shard_range, DurableError, ProgressMode, RunOptions, RunReport, StopReason,
+};
+use crate::output::description::Shard;
+use crate::output::parquet::PathSegments;
+use crate::output::store::WORK_DIR;
+use crate::output::table::summary_table;
+use crate::study::{Design, Study};
+
+/// The arguments of `grindmc run`.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    /// Study file (TOML), for example studies/basin-mixer.toml.
+    pub study: PathBuf,
+    /// Number of variants (default: study.variants in the file).
+    #[arg(long, value_parser = at_least_one)]
+    pub variants: Option<u64>,
+    /// Random seed (default: study.seed in the file). Variant i depends only on the seed and i.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Output folder for segments.parquet, variants.parquet and samples.parquet (default: results/<study name>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub engine: EngineArgs,
+    /// Compute only shard K of N (K from 0), a contiguous share of the variant indices;
+    /// `grindmc merge` joins the shards. For Slurm arrays and Kubernetes Indexed Jobs.
+    #[arg(long, value_name = "K/N", value_parser = Shard::parse, default_value = "0/1")]
+    pub shard: Shard,
+    /// Variants per durable batch (default 16384 on the CPU, 131072 on a GPU).
+    #[arg(long, value_parser = at_least_one)]
+    pub batch_size: Option<u64>,
+    /// Stop adding batches once the 95 % interval of p_loss of every expect_contact
+    /// segment is at most this wide (or --variants is reached).
+    #[arg(long, value_name = "W", value_parser = open_unit_interval)]
+    pub target_ci: Option<f64>,
+    /// Fail (exit code 4, results still written) when a larger share of variants fails numerically.
+    #[arg(long, value_name = "F", value_parser = unit_interval)]
+    pub max_failed_fraction: Option<f64>,
+    /// Sampling design (default: study.sampling, else mc): plain Monte Carlo, Latin
+    /// hypercube over --variants, or Owen-scrambled Sobol' points.
+    #[arg(long, value_enum)]
+    pub sampling: Option<SamplingArg>,
+    /// Replace another study's results or unfinished run in the output folder.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// Batch size when `--batch-size` is not given: the CPU engine checkpoints
+/// more often, a GPU needs large batches to fill the device.
+const CPU_BATCH: u64 = 16_384;
+const GPU_BATCH: u64 = 131_072;
+
+pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
+    let study = load(&args.study)?;
+    let variants = args.variants.unwrap_or(study.variants);
+    let design = args.sampling.map(Design::from).unwrap_or(study.sampling);
+    check_stop_rule(&args, design)?;
+    let engine = args.engine.engine()?;
+    let batch_size = args.batch_size.unwrap_or(if engine.info().backend == "cpu" {
+        CPU_BATCH
+    } else {
+        GPU_BATCH
+    });
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("results").join(&study.name));
+    let opts = RunOptions {
+        seed: args.seed.unwrap_or(study.seed),
+        variants,
+        shard: args.shard,
+        batch_size,
+        target_ci: args.target_ci,
+        design,
+        force: args.force,
+        progress: if std::io::stderr().is_terminal() {
+            ProgressMode::Bar
+        } else {
+            ProgressMode::Lines
+        },
+    };
+    announce(&study, &opts, &engine.info().device);
+    crate::interrupt::install();
+    let report = match run_durable(&study, engine.as_ref(), &out, &opts) {
+        Ok(r) => r,
+        Err(DurableError::Interrupted { done, total }) => {
+            return Err(CliError::Interrupted(format!(
+                "interrupted after {done} of {total} variants; completed batches are kept in {}: run the same command again to resume",
+                out.join(WORK_DIR).display()
+            )))
+        }
+        Err(e) => return Err(durable_error(e)),
+    };
+    let path = PathSegments::of(&study);
+    print!("{}", summary_table(&path, &report.stats));
+    let sensitivity = analyse_sensitivity(&out, &path).map_err(durable_error)?;
+    print!("{}", drivers_text(&path, &sensitivity));
+    print_outcome(&study, &report, args.target_ci, &out);
+    check_failed_share(&report, args.max_failed_fraction)
+}
+
+/// `--target-ci` needs one run over one sequence of variants.
+fn check_stop_rule(args: &RunArgs, design: Design) -> Result<(), CliError> {
+    if args.target_ci.is_none() {
+        return Ok(());
+    }
+    if args.shard.count > 1 {
+        return Err(CliError::Usage(
+            "--target-ci cannot be combined with --shard: each shard would stop at a different count".into(),
+        ));
+    }
+    if design == Design::Lhs {
+        return Err(CliError::Usage(
+            "--target-ci cannot be combined with Latin hypercube sampling: a stopped LHS is no LHS (use sobol or mc)"
+                .into(),
+        ));
+    }
+    Ok(())
+}
+
+/// One line on stderr: what is about to run, where.
+fn announce(study: &Study, opts: &RunOptions, device: &str) {
+    let range = shard_range(opts.variants, opts.shard);
+    let shard = opts.shard;
+    eprintln!(
+        "{}: variants {}..{} of {}{}, seed {}, {} sampling, {} steps each, batches of {}, on {device}",
+        study.name,
+        range.start,
+        range.end,
+        opts.variants,
+        if shard.count > 1 {
+            format!(" (shard {shard})")
+        } else {
+            String::new()
+        },
+        opts.seed,
+        opts.design.name(),
+        study.steps_per_variant(),
+        opts.batch_size,
+    );
+}
+
+/// Failures, resumed batches, the stop reason and the throughput, after the tables.
+fn print_outcome(study: &Study, report: &RunReport, target_ci: Option<f64>, out: &std::path::Path) {
+    let failed: u64 = report.failures.values().sum();
+    if failed > 0 {
+        let list: Vec<String> = report
+            .failures
+            .iter()
+            .map(|((place, why), c)| format!("{c} in {place} ({why})"))
+            .collect();
+        println!(
+            "failed variants (excluded from the statistics): {failed}: {}",
+            list.join(", ")
+        );
+    }
+    if report.batches_resumed > 0 {
+        println!(
+            "resumed: {} completed batches were found on disk and reused",
+            report.batches_resumed
+        );
+    }
+    if let Some(w) = target_ci {
+        let ended = match report.stop {
+            StopReason::AllVariants => "every requested variant was integrated".to_string(),
+            StopReason::TargetReached => {
+                format!("--target-ci {w} reached: every expect_contact segment's interval is at most that wide")
+            }
+        };
+        println!("stopped because {ended}");
+    }
+    println!(
+        "{} variants, {:.2} s of integration ({:.3e} variant-steps/s) on {}; results in {}",
+        report.variants_done,
+        report.seconds,
+        report.variants_done as f64 * study.steps_per_variant() as f64 / report.seconds.max(1e-9),
+        report.device,
+        out.display()
+    );
+}
+
+/// Exit code 4 when more variants failed than `--max-failed-fraction` allows.
+fn check_failed_share(report: &RunReport, limit: Option<f64>) -> Result<(), CliError> {
+    let Some(limit) = limit else {
+        return Ok(());
+    };
+    let failed: u64 = report.failures.values().sum();
+    let fraction = failed as f64 / report.variants_done.max(1) as f64;
+    if fraction > limit {
+        return Err(CliError::TooManyFailed(format!(
+            "{failed} of {} variants failed ({:.3} %), more than --max-failed-fraction {limit}; the results are written",
+            report.variants_done,
+            100.0 * fraction
+        )));
+    }
+    Ok(())
+}

@@ -1,0 +1,146 @@
+//! `grindmc sweep`: run the study at every point of a grid of one or two parameters and write
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+use super::{at_least_one, engine_error, load, runtime, unit_interval, CliError, EngineArgs};
+use crate::app::RunError;
+use crate::engine::EngineError;
+
+/// The arguments of `grindmc sweep`.
+#[derive(Debug, clap::Args)]
+pub struct SweepArgs {
+    /// Study file (TOML).
+    pub study: PathBuf,
+    /// KEY=START:STOP:COUNT with KEY in the study's key syntax, for example
+    /// path.wheel_speed=25:35:5 or path.segment[3].duration=0.3:0.6:4 (study units). Once or twice.
+    #[arg(long = "param", required = true, value_parser = clap::value_parser!(crate::app::sweep::ParamSpec))]
+    pub params: Vec<crate::app::sweep::ParamSpec>,
+    /// Variants per grid point (plain Monte Carlo, the same seed at every point).
+    #[arg(long, default_value_t = 1000, value_parser = at_least_one)]
+    pub variants: u64,
+    /// Random seed (default: study.seed).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// The process window keeps p_loss of every contact segment at most this.
+    #[arg(long, default_value_t = 0.01, value_parser = unit_interval)]
+    pub p_loss_target: f64,
+    /// Judge the process window on these segments only (by name; repeatable; default: every contact segment).
+    #[arg(long = "segment", value_name = "NAME")]
+    pub segments: Vec<String>,
+    /// Output folder (default: results/<study name>).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[command(flatten)]
+    pub engine: EngineArgs,
+    /// Replace a sweep.parquet of another study file or seed in the output folder.
+    #[arg(long)]
+    pub force: bool,
+}
+
+pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
+    let SweepArgs {
+        study,
+        params,
+        variants,
+        seed,
+        p_loss_target,
+        segments,
+        out,
+        engine,
+        force,
+    } = args;
+
+    if params.len() > 2 {
+        return Err(CliError::Usage(format!(
+            "--param given {} times: a sweep has one or two parameters",
+            params.len()
+        )));
+    }
+    let base = load(&study)?;
+    for name in &segments {
+        if !base.segments.iter().any(|s| &s.name == name) {
+            return Err(CliError::Usage(format!(
+                "--segment {name}: {} has no such segment (segments: {})",
+                study.display(),
+                base.segments
+                    .iter()
+                    .map(|s| s.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )));
+        }
+    }
+    let out = out.unwrap_or_else(|| PathBuf::from("results").join(&base.name));
+    if !force {
+        crate::app::folder::check_results_folder(
+            &out,
+            crate::app::sweep::SWEEP_FILE,
+            &base.name,
+            &base.hash,
+            seed.unwrap_or(base.seed),
+        )
+        .map_err(super::durable_error)?;
+    }
+    let engine = engine.engine()?;
+    crate::interrupt::install();
+    let result = crate::app::sweep::run_sweep(
+        &study,
+        &params,
+        variants,
+        seed,
+        p_loss_target,
+        &segments,
+        engine.as_ref(),
+        &out,
+        std::io::stderr().is_terminal(),
+    )
+    .map_err(|e| match e {
+        e @ (crate::app::sweep::SweepError::Key { .. } | crate::app::sweep::SweepError::Point { .. }) => {
+            CliError::Usage(e.to_string())
+        }
+        crate::app::sweep::SweepError::Run(RunError::Engine(EngineError::Interrupted)) => {
+            CliError::Interrupted("interrupted: nothing written (a sweep is not resumable)".into())
+        }
+        crate::app::sweep::SweepError::Run(e) => engine_error(e),
+        e => runtime(e),
+    })?;
+    print_sweep_table(&result.table);
+    println!(
+        "wrote {} (grindmc report {} draws the process window)",
+        result.path.display(),
+        out.display()
+    );
+    Ok(())
+}
+
+/// One line per grid point: inside the window or not, and why.
+fn print_sweep_table(t: &crate::app::sweep::SweepTable) {
+    println!(
+        "{:>5}  {}  {:>6}  {:>12}  {:<16}  {:>14}",
+        "point",
+        t.params
+            .iter()
+            .map(|p| format!("{p:>22}"))
+            .collect::<Vec<_>>()
+            .join("  "),
+        "window",
+        "max p_loss",
+        "at segment",
+        "p99/limit max"
+    );
+    for (k, p) in t.points.iter().enumerate() {
+        println!(
+            "{k:>5}  {}  {:>6}  {:>12}  {:<16}  {:>14}",
+            p.values
+                .iter()
+                .map(|v| format!("{v:>22}"))
+                .collect::<Vec<_>>()
+                .join("  "),
+            if p.inside { "in" } else { "out" },
+            p.worst_p_loss.map_or("-".into(), |x| format!("{x:.4}")),
+            p.worst_segment.as_deref().unwrap_or("-"),
+            p.worst_force_ratio.map_or("-".into(), |x| format!("{x:.3}"))
+        );
+    }
+}

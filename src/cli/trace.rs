@@ -1,0 +1,73 @@
+//! `grindmc trace`: write the time series (t, segment, x1, x2, xs, p, Fn, Ft) of one variant at every
+
+use std::path::PathBuf;
+
+use super::{load, runtime, CliError};
+use crate::output::description::RunDescription;
+
+/// The arguments of `grindmc trace`.
+#[derive(Debug, clap::Args)]
+pub struct TraceArgs {
+    /// Study file (TOML).
+    pub study: PathBuf,
+    /// The variant to trace (its inputs as in `run` with the same seed).
+    #[arg(long, conflicts_with = "nominal", required_unless_present = "nominal")]
+    pub variant: Option<u64>,
+    /// Trace the nominal variant: every input at its nominal value, phases 0.
+    #[arg(long)]
+    pub nominal: bool,
+    /// Random seed (default: study.seed).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Output file; `.csv` writes CSV, anything else Parquet
+    /// (default: results/<study name>/trace-<variant|nominal>.parquet).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+}
+
+pub(super) fn trace(args: TraceArgs) -> Result<(), CliError> {
+    let TraceArgs {
+        study,
+        variant,
+        nominal,
+        seed,
+        out,
+    } = args;
+
+    let study = load(&study)?;
+    let seed = seed.unwrap_or(study.seed);
+    let (label, values) = match variant {
+        Some(k) if !nominal => (
+            format!("variant-{k}"),
+            crate::sampling::sample_variant(&study, seed, k).values,
+        ),
+        _ => ("nominal".to_string(), study.nominal_sample()),
+    };
+    let crate::app::trace::Trace {
+        model: vm,
+        steps,
+        failure,
+    } = crate::app::trace::trace_variant(&study, &values);
+    let out = out.unwrap_or_else(|| {
+        PathBuf::from("results")
+            .join(&study.name)
+            .join(format!("trace-{label}.parquet"))
+    });
+    let mut description = RunDescription::new(&study, seed, 1, "cpu", "CPU, f64 (trace)", 0.0);
+    description.trace = Some(label.clone());
+    crate::output::trace::write_trace(&out, &steps, vm.machine.mu, &description.to_metadata()).map_err(runtime)?;
+    println!(
+        "{}: {label}: {} step ends written to {}",
+        study.name,
+        steps.len(),
+        out.display()
+    );
+    if let Some(f) = failure {
+        println!(
+            "the variant failed ({}) at t = {:.6} s; the trace ends there",
+            f.reason(),
+            f.time()
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,318 @@
+//! The run description: what every results file says about the run that
+//! wrote it, in its Parquet key-value metadata. Every `grindmc.*` key is
+//! named here and nowhere else; the rest of grindmc reads and writes the
+//! typed fields of [`RunDescription`].
+
+use std::fmt::Display;
+use std::str::FromStr;
+
+use super::parquet::RunMetadata;
+use crate::study::Study;
+
+const VERSION: &str = "grindmc.version";
+const STUDY_NAME: &str = "grindmc.study_name";
+const STUDY_FILE: &str = "grindmc.study_file";
+const STUDY_SHA256: &str = "grindmc.study_sha256";
+const SEED: &str = "grindmc.seed";
+const VARIANTS: &str = "grindmc.variants";
+const BACKEND: &str = "grindmc.backend";
+const DEVICE: &str = "grindmc.device";
+const TIME_STEP: &str = "grindmc.time_step_s";
+const WARMUP_STEPS: &str = "grindmc.warmup_steps";
+const STEPS_PER_VARIANT: &str = "grindmc.steps_per_variant";
+const INTEGRATION_SECONDS: &str = "grindmc.integration_seconds";
+const DATE: &str = "grindmc.date";
+const SAMPLING: &str = "grindmc.sampling";
+const SHARD: &str = "grindmc.shard";
+const VARIANT_START: &str = "grindmc.variant_start";
+const VARIANT_END: &str = "grindmc.variant_end";
+const STUDY_VARIANTS: &str = "grindmc.study_variants";
+const MERGED_SHARDS: &str = "grindmc.merged_shards";
+const TRACE: &str = "grindmc.trace";
+const SWEEP_PARAMS: &str = "grindmc.sweep_params";
+const SWEEP_GRID: &str = "grindmc.sweep_grid";
+const P_LOSS_TARGET: &str = "grindmc.p_loss_target";
+const WINDOW_SEGMENTS: &str = "grindmc.window_segments";
+
+/// Shard `index` of `count` (`K/N`, K from 0).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shard {
+    pub index: u64,
+    pub count: u64,
+}
+
+impl Shard {
+    /// The whole run: shard 0 of 1.
+    pub const WHOLE: Shard = Shard { index: 0, count: 1 };
+
+    /// Parses `K/N` with `N ≥ 1` and `K < N`.
+    pub fn parse(text: &str) -> Result<Shard, String> {
+        let (k, n) = text
+            .split_once('/')
+            .ok_or_else(|| format!("`{text}`: expected K/N, for example 3/16"))?;
+        let index: u64 = k
+            .trim()
+            .parse()
+            .map_err(|_| format!("`{text}`: K must be a whole number"))?;
+        let count: u64 = n
+            .trim()
+            .parse()
+            .map_err(|_| format!("`{text}`: N must be a whole number"))?;
+        if count == 0 || index >= count {
+            return Err(format!("`{text}`: needs N >= 1 and 0 <= K < N (K counts from 0)"));
+        }
+        Ok(Shard { index, count })
+    }
+}
+
+impl Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+/// What `grindmc sweep` adds to its file's description.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SweepDescription {
+    /// The swept keys, in grid order.
+    pub params: Vec<String>,
+    /// The grid as given: `KEY=START:STOP:COUNT` per parameter, space-separated.
+    pub grid: String,
+    pub p_loss_target: f64,
+    /// Segments the window is judged on (empty: every contact segment).
+    pub window_segments: Vec<String>,
+}
+
+/// The run that wrote a results file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunDescription {
+    pub version: String,
+    pub study_name: String,
+    pub study_file: String,
+    /// SHA-256 of the study file's bytes.
+    pub study_sha256: String,
+    pub seed: u64,
+    /// Variants in this file.
+    pub variants: u64,
+    pub backend: String,
+    pub device: String,
+    pub time_step_s: f64,
+    pub warmup_steps: u64,
+    /// Steps per variant, warm-up included.
+    pub steps_per_variant: u64,
+    /// Integration seconds, summed over batches.
+    pub integration_seconds: f64,
+    /// UTC, RFC 3339.
+    pub date: String,
+    /// The sampling design's name (final files and sweeps).
+    pub sampling: Option<String>,
+    pub shard: Option<Shard>,
+    /// The variant indices `start..end` in the file (final files).
+    pub variant_range: Option<(u64, u64)>,
+    /// Variants of the whole study over all shards (final files).
+    pub study_variants: Option<u64>,
+    /// Shards joined by `grindmc merge`.
+    pub merged_shards: Option<u64>,
+    /// `nominal` or `variant-K` for `grindmc trace` files.
+    pub trace: Option<String>,
+    pub sweep: Option<SweepDescription>,
+}
+
+/// A file's metadata lacks a key or holds a value grindmc cannot read.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("metadata `{key}`: {problem}")]
+pub struct DescriptionError {
+    pub key: &'static str,
+    pub problem: String,
+}
+
+impl RunDescription {
+    /// A run of `study` with `seed` over `variants` variants on `backend`/`device`.
+    pub fn new(study: &Study, seed: u64, variants: u64, backend: &str, device: &str, seconds: f64) -> Self {
+        RunDescription {
+            version: env!("CARGO_PKG_VERSION").to_string(),
+            study_name: study.name.clone(),
+            study_file: study.file.display().to_string(),
+            study_sha256: study.hash.clone(),
+            seed,
+            variants,
+            backend: backend.to_string(),
+            device: device.to_string(),
+            time_step_s: study.solver.time_step,
+            warmup_steps: study.solver.warmup_steps as u64,
+            steps_per_variant: study.steps_per_variant(),
+            integration_seconds: seconds,
+            date: utc_now(),
+            sampling: None,
+            shard: None,
+            variant_range: None,
+            study_variants: None,
+            merged_shards: None,
+            trace: None,
+            sweep: None,
+        }
+    }
+
+    /// True when `other` describes a run of the same study file with the same seed.
+    pub fn same_study_and_seed(&self, other: &RunDescription) -> bool {
+        self.study_sha256 == other.study_sha256 && self.seed == other.seed
+    }
+
+    /// "study NAME (sha256 HASH), seed SEED", for messages.
+    pub fn identity(&self) -> String {
+        format!(
+            "study {} (sha256 {}), seed {}",
+            self.study_name, self.study_sha256, self.seed
+        )
+    }
+
+    /// The key-value metadata written into a Parquet file.
+    pub fn to_metadata(&self) -> RunMetadata {
+        let mut entries: Vec<(&str, String)> = vec![
+            (VERSION, self.version.clone()),
+            (STUDY_NAME, self.study_name.clone()),
+            (STUDY_FILE, self.study_file.clone()),
+            (STUDY_SHA256, self.study_sha256.clone()),
+            (SEED, self.seed.to_string()),
+            (VARIANTS, self.variants.to_string()),
+            (BACKEND, self.backend.clone()),
+            (DEVICE, self.device.clone()),
+            (TIME_STEP, format!("{:e}", self.time_step_s)),
+            (WARMUP_STEPS, self.warmup_steps.to_string()),
+            (STEPS_PER_VARIANT, self.steps_per_variant.to_string()),
+            (INTEGRATION_SECONDS, format!("{:.6}", self.integration_seconds)),
+            (DATE, self.date.clone()),
+        ];
+        if let Some(s) = &self.sampling {
+            entries.push((SAMPLING, s.clone()));
+        }
+        if let Some(s) = self.shard {
+            entries.push((SHARD, s.to_string()));
+        }
+        if let Some((start, end)) = self.variant_range {
+            entries.push((VARIANT_START, start.to_string()));
+            entries.push((VARIANT_END, end.to_string()));
+        }
+        if let Some(n) = self.study_variants {
+            entries.push((STUDY_VARIANTS, n.to_string()));
+        }
+        if let Some(n) = self.merged_shards {
+            entries.push((MERGED_SHARDS, n.to_string()));
+        }
+        if let Some(t) = &self.trace {
+            entries.push((TRACE, t.clone()));
+        }
+        if let Some(s) = &self.sweep {
+            entries.push((SWEEP_PARAMS, s.params.join(";")));
+            entries.push((SWEEP_GRID, s.grid.clone()));
+            entries.push((P_LOSS_TARGET, format!("{}", s.p_loss_target)));
+            entries.push((WINDOW_SEGMENTS, s.window_segments.join(";")));
+        }
+        RunMetadata {
+            entries: entries.into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
+        }
+    }
+
+    /// Reads the description back from a file's key-value metadata.
+    pub fn from_metadata(meta: &RunMetadata) -> Result<Self, DescriptionError> {
+        let text = |key: &'static str| {
+            meta.get(key).map(str::to_string).ok_or(DescriptionError {
+                key,
+                problem: "missing: not written by grindmc".into(),
+            })
+        };
+        let optional = |key: &'static str| meta.get(key).map(str::to_string);
+        let sweep = match optional(SWEEP_PARAMS) {
+            None => None,
+            Some(params) => Some(SweepDescription {
+                params: params.split(';').map(str::to_string).collect(),
+                grid: optional(SWEEP_GRID).unwrap_or_default(),
+                p_loss_target: number(meta, P_LOSS_TARGET)?,
+                window_segments: optional(WINDOW_SEGMENTS)
+                    .filter(|w| !w.is_empty())
+                    .map(|w| w.split(';').map(str::to_string).collect())
+                    .unwrap_or_default(),
+            }),
+        };
+        let variant_range = match (
+            optional_number(meta, VARIANT_START)?,
+            optional_number(meta, VARIANT_END)?,
+        ) {
+            (Some(start), Some(end)) => Some((start, end)),
+            _ => None,
+        };
+        Ok(RunDescription {
+            version: text(VERSION)?,
+            study_name: text(STUDY_NAME)?,
+            study_file: text(STUDY_FILE)?,
+            study_sha256: text(STUDY_SHA256)?,
+            seed: number(meta, SEED)?,
+            variants: number(meta, VARIANTS)?,
+            backend: text(BACKEND)?,
+            device: text(DEVICE)?,
+            time_step_s: number(meta, TIME_STEP)?,
+            warmup_steps: number(meta, WARMUP_STEPS)?,
+            steps_per_variant: number(meta, STEPS_PER_VARIANT)?,
+            integration_seconds: number(meta, INTEGRATION_SECONDS)?,
+            date: text(DATE)?,
+            sampling: optional(SAMPLING),
+            shard: optional(SHARD)
+                .map(|s| Shard::parse(&s).map_err(|problem| DescriptionError { key: SHARD, problem }))
+                .transpose()?,
+            variant_range,
+            study_variants: optional_number(meta, STUDY_VARIANTS)?,
+            merged_shards: optional_number(meta, MERGED_SHARDS)?,
+            trace: optional(TRACE),
+            sweep,
+        })
+    }
+
+    /// Label and value of every field a reader of the report wants to see.
+    pub fn display_rows(&self) -> Vec<(&'static str, String)> {
+        let mut rows = vec![
+            ("study", self.study_name.clone()),
+            ("study file", self.study_file.clone()),
+            ("study file SHA-256", self.study_sha256.clone()),
+            ("seed", self.seed.to_string()),
+            ("variants", self.variants.to_string()),
+        ];
+        if let Some(s) = &self.sampling {
+            rows.push(("sampling design", s.clone()));
+        }
+        rows.extend([
+            ("backend", self.backend.clone()),
+            ("device / adapter", self.device.clone()),
+            ("time step (s)", format!("{:e}", self.time_step_s)),
+            ("steps per variant", self.steps_per_variant.to_string()),
+            ("integration time (s)", format!("{:.6}", self.integration_seconds)),
+            ("run date", self.date.clone()),
+            ("grindmc version", self.version.clone()),
+        ]);
+        rows
+    }
+}
+
+fn parse<T: FromStr>(meta: &RunMetadata, key: &'static str) -> Option<Result<T, DescriptionError>> {
+    meta.get(key).map(|v| {
+        v.parse().map_err(|_| DescriptionError {
+            key,
+            problem: format!("`{v}` is not a number"),
+        })
+    })
+}
+
+fn number<T: FromStr>(meta: &RunMetadata, key: &'static str) -> Result<T, DescriptionError> {
+    parse(meta, key).unwrap_or(Err(DescriptionError {
+        key,
+        problem: "missing: not written by grindmc".into(),
+    }))
+}
+
+fn optional_number<T: FromStr>(meta: &RunMetadata, key: &'static str) -> Result<Option<T>, DescriptionError> {
+    parse(meta, key).transpose()
+}
+
+/// The current time in UTC, RFC 3339, to the second.
+pub fn utc_now() -> String {
+    humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string()
+}
