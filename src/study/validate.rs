@@ -383,9 +383,38 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
         file,
         inputs: Vec::new(),
     };
-    let fixed = |x: f64| RawParam::Number(x);
+    // The order of the tables is the order of the sampled inputs: keep it.
+    let (name, variants) = study_table(&b, &raw)?;
+    let solver = solver_table(&b, &raw)?;
+    let robot = robot_table(&mut b, &raw)?;
+    let mut machine = machine_table(&mut b, &raw)?;
+    let segments = path_table(&mut b, &raw, solver.time_step, &robot)?;
+    let casting = tolerances_table(&mut b, &raw, segments.len())?;
+    push_phases(&mut b, &mut machine);
+    let mut study = Study {
+        file: file.to_path_buf(),
+        hash,
+        name,
+        description: raw.study.description.clone(),
+        seed: raw.study.seed.unwrap_or(1),
+        variants,
+        sampling: raw.study.sampling.unwrap_or_default(),
+        solver,
+        machine,
+        segments,
+        casting,
+        copula: None,
+        inputs: Vec::new(),
+        warnings: Vec::new(),
+    };
+    study.copula = input_copula(&b, &raw.correlation)?;
+    study.inputs = b.inputs;
+    check_step_size(&mut study)?;
+    Ok(study)
+}
 
-    // [study]
+/// `[study]`: the name (it names the default output folder) and the variant count.
+fn study_table(b: &Builder<'_>, raw: &RawStudy) -> Result<(String, u64), StudyError> {
     let name = raw.study.name.trim().to_string();
     if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) || name.starts_with('.')
     {
@@ -400,7 +429,11 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
         return Err(b.invalid("study.variants", "0".into(), "must be >= 1".into()));
     }
 
-    // [solver]
+    Ok((name, variants))
+}
+
+/// `[solver]`: time step, warm-up and the displacement bound.
+fn solver_table(b: &Builder<'_>, raw: &RawStudy) -> Result<Solver, StudyError> {
     let time_step = raw.solver.time_step;
     if !(time_step > 0.0 && time_step.is_finite()) {
         return Err(b.invalid("solver.time_step", format_number(time_step), "must be > 0 s".into()));
@@ -417,24 +450,30 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
             "must be > 0 m".into(),
         ));
     }
-    let solver = Solver {
+    Ok(Solver {
         time_step,
         warmup_steps: (warmup / time_step).round() as usize,
         max_displacement,
-    };
+    })
+}
 
-    // [robot]
+/// `[robot]`: the path-wide robot parameters.
+fn robot_table(b: &mut Builder<'_>, raw: &RawStudy) -> Result<RobotSpec, StudyError> {
     let r = &raw.robot;
-    let robot = RobotSpec {
+    Ok(RobotSpec {
         m1: b.param("robot.m1", &r.m1, "kg", "kg", 1.0, Rule::Positive)?,
         m2: b.param("robot.m2", &r.m2, "kg", "kg", 1.0, Rule::Positive)?,
         k1: b.param("robot.k1", &r.k1, "N/m", "N/m", 1.0, Rule::Positive)?,
         k2: b.param("robot.k2", &r.k2, "N/m", "N/m", 1.0, Rule::Positive)?,
         d1: b.param("robot.d1", &r.d1, "N*s/m", "N*s/m", 1.0, Rule::NonNegative)?,
         d2: b.param("robot.d2", &r.d2, "N*s/m", "N*s/m", 1.0, Rule::NonNegative)?,
-    };
+    })
+}
 
-    // [machine]
+/// `[machine]`: wheel, cover, belt and residual harmonics. The phases are
+/// pushed last of all inputs ([`push_phases`]), so they are fixed here.
+fn machine_table(b: &mut Builder<'_>, raw: &RawStudy) -> Result<MachineSpec, StudyError> {
+    let file = b.file;
     let m = &raw.machine;
     let ms = b.param("machine.ms", &m.ms, "kg", "kg", 1.0, Rule::Positive)?;
     let ks = b.param("machine.ks", &m.ks, "N/m", "N/m", 1.0, Rule::Positive)?;
@@ -507,7 +546,34 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
         });
     }
 
-    // [path]
+    Ok(MachineSpec {
+        ms,
+        ks,
+        ds,
+        kt,
+        dt,
+        contact_exponent,
+        s0,
+        eccentricity,
+        eccentricity_phase: Param::Fixed(0.0),
+        kappa,
+        radius_growth,
+        mu,
+        belt_speed,
+        preston,
+        harmonics,
+    })
+}
+
+/// `[path]` and its `[[path.segment]]`s: pose, speed and intersection per
+/// segment, with the path-wide values as defaults.
+fn path_table(
+    b: &mut Builder<'_>,
+    raw: &RawStudy,
+    time_step: f64,
+    robot: &RobotSpec,
+) -> Result<Vec<SegmentSpec>, StudyError> {
+    let file = b.file;
     let segments_raw: &[RawSegment] = &raw.path.segment;
     if segments_raw.is_empty() {
         return Err(StudyError::Missing {
@@ -527,7 +593,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
         raw.map(|r| b.param(key, r, unit, si, factor, rule)).transpose()
     };
     let path_alpha = path_level(
-        &mut b,
+        b,
         "path.alpha",
         raw.path.alpha.as_ref(),
         "deg",
@@ -536,7 +602,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
         Rule::Finite,
     )?;
     let path_theta1 = path_level(
-        &mut b,
+        b,
         "path.theta1",
         raw.path.theta1.as_ref(),
         "deg",
@@ -545,7 +611,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
         Rule::Finite,
     )?;
     let path_theta2 = path_level(
-        &mut b,
+        b,
         "path.theta2",
         raw.path.theta2.as_ref(),
         "deg",
@@ -554,7 +620,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
         Rule::Finite,
     )?;
     let path_speed = path_level(
-        &mut b,
+        b,
         "path.wheel_speed",
         raw.path.wheel_speed.as_ref(),
         "Hz",
@@ -563,143 +629,152 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
         Rule::NonNegative,
     )?;
 
+    let defaults = PathDefaults {
+        alpha: path_alpha,
+        theta1: path_theta1,
+        theta2: path_theta2,
+        wheel_speed: path_speed,
+    };
     let mut segments = Vec::with_capacity(segments_raw.len());
     let mut names: Vec<&str> = Vec::new();
     for (j, s) in segments_raw.iter().enumerate() {
-        let key = |field: &str| format!("path.segment[{j}].{field}");
-        if s.name.trim().is_empty() {
-            return Err(b.invalid(&key("name"), "\"\"".into(), "must be a non-empty name".into()));
-        }
         if names.contains(&s.name.as_str()) {
             return Err(b.invalid(
-                &key("name"),
+                &format!("path.segment[{j}].name"),
                 format!("\"{}\"", s.name),
                 "segment names must be unique along the path".into(),
             ));
         }
         names.push(&s.name);
-        if !(s.duration > 0.0 && s.duration.is_finite()) {
-            return Err(b.invalid(&key("duration"), format_number(s.duration), "must be > 0 s".into()));
-        }
-        let steps = (s.duration / time_step).round();
-        if steps < 1.0 {
-            return Err(b.invalid(
-                &key("duration"),
-                format_number(s.duration),
-                format!("must be at least one time step (solver.time_step = {time_step} s)"),
-            ));
-        }
-        let delta_start = b.param(&key("delta_start"), &s.delta_start, "m", "m", 1.0, Rule::Finite)?;
-        let delta_end = match &s.delta_end {
-            Some(raw) => b.param(&key("delta_end"), raw, "m", "m", 1.0, Rule::Finite)?,
-            None => delta_start,
-        };
-        let pose = |b: &mut Builder,
-                    field: &str,
-                    raw: Option<&RawParam>,
-                    shared: Option<Param>,
-                    unit,
-                    si,
-                    factor,
-                    rule|
-         -> Result<Param, StudyError> {
-            match (raw, shared) {
-                (Some(raw), _) => b.param(&key(field), raw, unit, si, factor, rule),
-                (None, Some(p)) => Ok(p),
-                (None, None) => Err(StudyError::Missing {
-                    file: file.to_path_buf(),
-                    key: key(field),
-                    allowed: format!("set it in the segment or once for the whole path as path.{field}"),
-                }),
-            }
-        };
-        let alpha = pose(
-            &mut b,
-            "alpha",
-            s.alpha.as_ref(),
-            path_alpha,
-            "deg",
-            "rad",
-            DEG,
-            Rule::Finite,
-        )?;
-        let theta1 = pose(
-            &mut b,
-            "theta1",
-            s.theta1.as_ref(),
-            path_theta1,
-            "deg",
-            "rad",
-            DEG,
-            Rule::Finite,
-        )?;
-        let theta2 = pose(
-            &mut b,
-            "theta2",
-            s.theta2.as_ref(),
-            path_theta2,
-            "deg",
-            "rad",
-            DEG,
-            Rule::Finite,
-        )?;
-        let wheel_speed = pose(
-            &mut b,
-            "wheel_speed",
-            s.wheel_speed.as_ref(),
-            path_speed,
-            "Hz",
-            "Hz",
-            1.0,
-            Rule::NonNegative,
-        )?;
-        let over = |b: &mut Builder,
-                    field: &str,
-                    raw: Option<&RawParam>,
-                    default: Param,
-                    unit,
-                    rule|
-         -> Result<Param, StudyError> {
-            match raw {
-                Some(raw) => b.param(&key(field), raw, unit, unit, 1.0, rule),
-                None => Ok(default),
-            }
-        };
-        let seg_robot = RobotSpec {
-            m1: over(&mut b, "m1", s.m1.as_ref(), robot.m1, "kg", Rule::Positive)?,
-            m2: over(&mut b, "m2", s.m2.as_ref(), robot.m2, "kg", Rule::Positive)?,
-            k1: over(&mut b, "k1", s.k1.as_ref(), robot.k1, "N/m", Rule::Positive)?,
-            k2: over(&mut b, "k2", s.k2.as_ref(), robot.k2, "N/m", Rule::Positive)?,
-            d1: over(&mut b, "d1", s.d1.as_ref(), robot.d1, "N*s/m", Rule::NonNegative)?,
-            d2: over(&mut b, "d2", s.d2.as_ref(), robot.d2, "N*s/m", Rule::NonNegative)?,
-        };
-        segments.push(SegmentSpec {
-            name: s.name.clone(),
-            steps: steps as usize,
-            delta_start,
-            delta_end,
-            alpha,
-            theta1,
-            theta2,
-            wheel_speed,
-            expect_contact: s.expect_contact.unwrap_or(true),
-            fn_max_limit: match s.fn_max_limit.or(raw.path.fn_max_limit) {
-                Some(limit) if !(limit > 0.0 && limit.is_finite()) => {
-                    let key = if s.fn_max_limit.is_some() {
-                        key("fn_max_limit")
-                    } else {
-                        "path.fn_max_limit".to_string()
-                    };
-                    return Err(b.invalid(&key, format_number(limit), "must be > 0 N".into()));
-                }
-                limit => limit,
-            },
-            robot: seg_robot,
-        });
+        segments.push(segment_spec(b, raw, j, s, time_step, robot, &defaults)?);
     }
+    Ok(segments)
+}
 
-    // [tolerances]
-    let n_nodes = segments.len() + 1;
+/// The path-wide pose and speed a segment falls back on.
+struct PathDefaults {
+    alpha: Option<Param>,
+    theta1: Option<Param>,
+    theta2: Option<Param>,
+    wheel_speed: Option<Param>,
+}
+
+/// One `[[path.segment]]`, index `j`.
+fn segment_spec(
+    b: &mut Builder<'_>,
+    raw: &RawStudy,
+    j: usize,
+    s: &RawSegment,
+    time_step: f64,
+    robot: &RobotSpec,
+    defaults: &PathDefaults,
+) -> Result<SegmentSpec, StudyError> {
+    let file = b.file;
+    let key = |field: &str| format!("path.segment[{j}].{field}");
+    if s.name.trim().is_empty() {
+        return Err(b.invalid(&key("name"), "\"\"".into(), "must be a non-empty name".into()));
+    }
+    if !(s.duration > 0.0 && s.duration.is_finite()) {
+        return Err(b.invalid(&key("duration"), format_number(s.duration), "must be > 0 s".into()));
+    }
+    let steps = (s.duration / time_step).round();
+    if steps < 1.0 {
+        return Err(b.invalid(
+            &key("duration"),
+            format_number(s.duration),
+            format!("must be at least one time step (solver.time_step = {time_step} s)"),
+        ));
+    }
+    let delta_start = b.param(&key("delta_start"), &s.delta_start, "m", "m", 1.0, Rule::Finite)?;
+    let delta_end = match &s.delta_end {
+        Some(raw) => b.param(&key("delta_end"), raw, "m", "m", 1.0, Rule::Finite)?,
+        None => delta_start,
+    };
+    let pose = |b: &mut Builder,
+                field: &str,
+                raw: Option<&RawParam>,
+                shared: Option<Param>,
+                unit,
+                si,
+                factor,
+                rule|
+     -> Result<Param, StudyError> {
+        match (raw, shared) {
+            (Some(raw), _) => b.param(&key(field), raw, unit, si, factor, rule),
+            (None, Some(p)) => Ok(p),
+            (None, None) => Err(StudyError::Missing {
+                file: file.to_path_buf(),
+                key: key(field),
+                allowed: format!("set it in the segment or once for the whole path as path.{field}"),
+            }),
+        }
+    };
+    let angle = |b: &mut Builder, field: &str, raw: Option<&RawParam>, shared: Option<Param>| {
+        pose(b, field, raw, shared, "deg", "rad", DEG, Rule::Finite)
+    };
+    let alpha = angle(b, "alpha", s.alpha.as_ref(), defaults.alpha)?;
+    let theta1 = angle(b, "theta1", s.theta1.as_ref(), defaults.theta1)?;
+    let theta2 = angle(b, "theta2", s.theta2.as_ref(), defaults.theta2)?;
+    let wheel_speed = pose(
+        b,
+        "wheel_speed",
+        s.wheel_speed.as_ref(),
+        defaults.wheel_speed,
+        "Hz",
+        "Hz",
+        1.0,
+        Rule::NonNegative,
+    )?;
+    let over = |b: &mut Builder,
+                field: &str,
+                raw: Option<&RawParam>,
+                default: Param,
+                unit,
+                rule|
+     -> Result<Param, StudyError> {
+        match raw {
+            Some(raw) => b.param(&key(field), raw, unit, unit, 1.0, rule),
+            None => Ok(default),
+        }
+    };
+    let seg_robot = RobotSpec {
+        m1: over(b, "m1", s.m1.as_ref(), robot.m1, "kg", Rule::Positive)?,
+        m2: over(b, "m2", s.m2.as_ref(), robot.m2, "kg", Rule::Positive)?,
+        k1: over(b, "k1", s.k1.as_ref(), robot.k1, "N/m", Rule::Positive)?,
+        k2: over(b, "k2", s.k2.as_ref(), robot.k2, "N/m", Rule::Positive)?,
+        d1: over(b, "d1", s.d1.as_ref(), robot.d1, "N*s/m", Rule::NonNegative)?,
+        d2: over(b, "d2", s.d2.as_ref(), robot.d2, "N*s/m", Rule::NonNegative)?,
+    };
+    Ok(SegmentSpec {
+        name: s.name.clone(),
+        steps: steps as usize,
+        delta_start,
+        delta_end,
+        alpha,
+        theta1,
+        theta2,
+        wheel_speed,
+        expect_contact: s.expect_contact.unwrap_or(true),
+        fn_max_limit: match s.fn_max_limit.or(raw.path.fn_max_limit) {
+            Some(limit) if !(limit > 0.0 && limit.is_finite()) => {
+                let key = if s.fn_max_limit.is_some() {
+                    key("fn_max_limit")
+                } else {
+                    "path.fn_max_limit".to_string()
+                };
+                return Err(b.invalid(&key, format_number(limit), "must be > 0 N".into()));
+            }
+            limit => limit,
+        },
+        robot: seg_robot,
+    })
+}
+
+/// `[tolerances]`: the placement offset and the casting-offset field at the
+/// `n_nodes` segment boundaries.
+fn tolerances_table(b: &mut Builder<'_>, raw: &RawStudy, n_segments: usize) -> Result<CastingSpec, StudyError> {
+    let fixed = |x: f64| RawParam::Number(x);
+    let n_nodes = n_segments + 1;
     let placement = b.optional(
         "tolerances.placement",
         raw.tolerances.placement.as_ref(),
@@ -733,7 +808,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
                             format!("a list of {}", list.len()),
                             format!(
                                 "needs one entry per segment boundary: {} segments, so {n_nodes} nodes",
-                                segments.len()
+                                n_segments
                             ),
                         ));
                     }
@@ -766,52 +841,29 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
         }
     };
 
-    // Phases last, so adding a harmonic leaves the draws of the other inputs alone.
-    let eccentricity_phase = b.push("machine.eccentricity_phase", "rad", InputKind::Phase);
-    for (i, h) in harmonics.iter_mut().enumerate() {
+    Ok(CastingSpec {
+        nodes,
+        correlation,
+        placement,
+    })
+}
+
+/// The uniform phases, pushed after every other input so that adding a
+/// harmonic leaves the draws of the other inputs alone.
+fn push_phases(b: &mut Builder<'_>, machine: &mut MachineSpec) {
+    machine.eccentricity_phase = b.push("machine.eccentricity_phase", "rad", InputKind::Phase);
+    for (i, h) in machine.harmonics.iter_mut().enumerate() {
         h.phase = b.push(&format!("machine.harmonics[{i}].phase"), "rad", InputKind::Phase);
     }
+}
 
-    let mut study = Study {
-        file: file.to_path_buf(),
-        hash,
-        name,
-        description: raw.study.description,
-        seed: raw.study.seed.unwrap_or(1),
-        variants,
-        sampling: raw.study.sampling.unwrap_or_default(),
-        solver,
-        machine: MachineSpec {
-            ms,
-            ks,
-            ds,
-            kt,
-            dt,
-            contact_exponent,
-            s0,
-            eccentricity,
-            eccentricity_phase,
-            kappa,
-            radius_growth,
-            mu,
-            belt_speed,
-            preston,
-            harmonics,
-        },
-        segments,
-        casting: CastingSpec {
-            nodes,
-            correlation,
-            placement,
-        },
-        copula: None,
-        inputs: Vec::new(),
-        warnings: Vec::new(),
-    };
-    study.copula = input_copula(&b, &raw.correlation)?;
-    study.inputs = b.inputs;
-
-    let report = step_size(&study);
+/// Refuses a time step beyond the stability rule of docs/model.md §8 and
+/// warns above 0.3.
+fn check_step_size(study: &mut Study) -> Result<(), StudyError> {
+    let file = study.file.clone();
+    let file = file.as_path();
+    let time_step = study.solver.time_step;
+    let report = step_size(study);
     if report.product > 1.0 {
         return Err(StudyError::Invalid {
             file: PathBuf::from(file),
@@ -835,7 +887,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
             0.3 / report.omega_max
         ));
     }
-    Ok(study)
+    Ok(())
 }
 
 /// docs/model.md §8's step-size rule at the nominal inputs.
