@@ -11,7 +11,8 @@ use bytemuck::{Pod, Zeroable};
 use grindmc::app::{sample_variants, simulate};
 use grindmc::engine::cpu::CpuEngine;
 use grindmc::engine::gpu::layout::{self, fixed_phase, MachineParams, SegmentParams};
-use grindmc::engine::gpu::{machine_params, segment_params, SHADER_SOURCE};
+use grindmc::engine::gpu::shared::{self, Access, BINDINGS};
+use grindmc::engine::gpu::{machine_params, segment_params};
 use grindmc::engine::{Engine, FallbackEngine};
 use grindmc::model::VariantOutcome;
 use grindmc::model::{self, Excitation, Geometry, Machine, Robot, Segment};
@@ -50,9 +51,49 @@ macro_rules! assert_layout {
     }};
 }
 
+/// The host's binding table (layout and bind group are built from it) and
+/// the workgroup size against the kernel's own declarations.
+#[test]
+fn bindings_and_workgroup_size_match_naga_reflection() {
+    let module = naga::front::wgsl::parse_str(&shared::shader_source()).expect("WGSL parses");
+    let mut declared: Vec<(String, u32, u32, Access)> = module
+        .global_variables
+        .iter()
+        .filter_map(|(_, g)| {
+            let binding = g.binding.as_ref()?;
+            let access = match g.space {
+                naga::AddressSpace::Uniform => Access::Uniform,
+                naga::AddressSpace::Storage { access } if access.contains(naga::StorageAccess::STORE) => {
+                    Access::ReadWrite
+                }
+                naga::AddressSpace::Storage { .. } => Access::ReadOnly,
+                other => panic!("unexpected address space {other:?}"),
+            };
+            Some((
+                g.name.clone().unwrap_or_default(),
+                binding.group,
+                binding.binding,
+                access,
+            ))
+        })
+        .collect();
+    declared.sort_by_key(|d| d.2);
+    let host: Vec<(String, u32, u32, Access)> = BINDINGS
+        .iter()
+        .map(|b| (b.name.to_string(), 0, b.binding, b.access))
+        .collect();
+    assert_eq!(declared, host, "WGSL bindings against shared::BINDINGS");
+    let entry = module
+        .entry_points
+        .iter()
+        .find(|e| e.name == "integrate")
+        .expect("entry point integrate");
+    assert_eq!(entry.workgroup_size, [shared::WORKGROUP, 1, 1]);
+}
+
 #[test]
 fn host_structs_match_naga_reflection() {
-    let r = reflect(SHADER_SOURCE);
+    let r = reflect(&shared::shader_source());
     assert_layout!(
         r,
         "Machine",

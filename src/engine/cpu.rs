@@ -223,7 +223,8 @@ struct Accumulator<L> {
     zero_steps: L,
     run: L,
     longest_run: L,
-    /// Step number of the first Fn = 0, or −1.
+    /// Step number (from 1) of the first Fn = 0, or 0 if none: the kernel's
+    /// convention (`NO_LOSS` in src/engine/gpu/shared.rs).
     first_zero: L,
     min: L,
     max: L,
@@ -238,7 +239,7 @@ impl<L: Real> Accumulator<L> {
             zero_steps: L::splat(0.0),
             run: L::splat(0.0),
             longest_run: L::splat(0.0),
-            first_zero: L::splat(-1.0),
+            first_zero: L::splat(0.0),
             min: L::splat(f64::INFINITY),
             max: L::splat(f64::NEG_INFINITY),
             sum: L::splat(0.0),
@@ -254,7 +255,7 @@ impl<L: Real> Accumulator<L> {
         self.zero_steps += L::select(lost, one, zero);
         self.run = L::select(lost, self.run + one, zero);
         self.longest_run = self.longest_run.max(self.run);
-        let first = L::and(lost, self.first_zero.lt(zero));
+        let first = L::and(lost, self.first_zero.eq(zero));
         self.first_zero = L::select(first, L::splat(self.steps + 1.0), self.first_zero);
         self.steps += 1.0;
         self.min = self.min.min(fn_);
@@ -273,7 +274,7 @@ impl<L: Real> Accumulator<L> {
             lost: self.zero_steps.lane(lane) > 0.0,
             loss_time: self.zero_steps.lane(lane) * dt,
             longest_loss: self.longest_run.lane(lane) * dt,
-            first_loss: (first >= 0.0).then_some(first * dt),
+            first_loss: (first > 0.0).then_some(first * dt),
             fn_min: self.min.lane(lane),
             fn_max: max,
             fn_mean: sum / n,

@@ -131,9 +131,6 @@ pub struct DispatchParams {
     pub one: f32,
 }
 
-/// `metric_slot` of a dispatch that is not recorded (warm-up).
-pub const NO_SLOT: u32 = u32::MAX;
-
 const _: () = assert!(size_of::<MachineParams>() == 48);
 const _: () = assert!(size_of::<SegmentParams>() == 80);
 const _: () = assert!(size_of::<HarmonicParams>() == 32);

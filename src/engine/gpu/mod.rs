@@ -14,6 +14,7 @@
 //! [`EngineError::Device`] carrying the variants finished so far.
 
 pub mod layout;
+pub mod shared;
 
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -21,23 +22,16 @@ use std::time::Instant;
 use wgpu::util::DeviceExt;
 
 use self::layout::{
-    fixed_phase, DispatchParams, HarmonicParams, MachineParams, SegmentAccum, SegmentParams, VariantState, NO_SLOT,
+    fixed_phase, DispatchParams, HarmonicParams, MachineParams, SegmentAccum, SegmentParams, VariantState,
+};
+use self::shared::{
+    Access, BindingSpec, BINDINGS, FAILED_NON_FINITE, MAX_HARMONICS, NO_LOSS, NO_SLOT, RUNNING, WORKGROUP,
 };
 use super::{BackendInfo, Control, Engine, EngineError};
 use crate::model::{Failure, SegmentMetrics, VariantOutcome};
 use crate::sampling::Sample;
 use crate::study::Study;
 
-/// The WGSL source of the integration kernel: the model, then the kernel.
-pub const SHADER_SOURCE: &str = concat!(
-    include_str!("../../../kernels/model.wgsl"),
-    include_str!("../../../kernels/integrate.wgsl")
-);
-
-/// Workgroup size of the kernel (`WORKGROUP` in integrate.wgsl).
-const WORKGROUP: u32 = 64;
-/// Harmonics the kernel holds in registers (`MAX_HARMONICS` in integrate.wgsl).
-pub const MAX_HARMONICS: usize = 4;
 /// Target wall time of one dispatch, s: well under OS watchdog limits.
 const DISPATCH_TARGET_S: f64 = 0.02;
 /// Target wall time of one submission (several dispatches), s.
@@ -213,38 +207,12 @@ impl GpuEngine {
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("grindmc integrate.wgsl"),
-            source: wgpu::ShaderSource::Wgsl(SHADER_SOURCE.into()),
+            source: wgpu::ShaderSource::Wgsl(shared::shader_source().into()),
         });
-        let storage = |binding: u32, read_only: bool| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Storage { read_only },
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        };
+        let entries: Vec<wgpu::BindGroupLayoutEntry> = BINDINGS.iter().map(layout_entry).collect();
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("grindmc integrate bindings"),
-            entries: &[
-                wgpu::BindGroupLayoutEntry {
-                    binding: 0,
-                    visibility: wgpu::ShaderStages::COMPUTE,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: true,
-                        min_binding_size: wgpu::BufferSize::new(size_of::<DispatchParams>() as u64),
-                    },
-                    count: None,
-                },
-                storage(1, true),
-                storage(2, true),
-                storage(3, true),
-                storage(4, false),
-                storage(5, false),
-                storage(6, false),
-            ],
+            entries: &entries,
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("grindmc integrate pipeline layout"),
@@ -323,11 +291,38 @@ impl GpuEngine {
     ) -> Result<Vec<VariantOutcome>, String> {
         let n = samples.len();
         let n_seg = study.segments.len();
-        let n_records = n_seg + 1;
-        let n_harm = study.machine.harmonics.len();
-        let dt = study.solver.time_step;
         let inputs = BatchInputs::new(study, samples);
+        let buffers = self.create_buffers(&inputs, n)?;
+        let (grid_width, grid_height) = self.dispatch_grid(n)?;
+        let base = DispatchParams {
+            n_variants: n as u32,
+            n_records: n_seg as u32 + 1,
+            n_harmonics: study.machine.harmonics.len() as u32,
+            n_slots: n_seg as u32,
+            grid_width,
+            dt: study.solver.time_step as f32,
+            bound: study.solver.max_displacement as f32,
+            one: 1.0,
+            ..Default::default()
+        };
+        let work = work_items(study);
+        let total_steps: u64 = work.iter().map(|w| w.steps as u64).sum();
+        let done_steps = self.run_dispatches(&buffers, base, &work, grid_height, control)?;
+        debug_assert_eq!(done_steps, total_steps);
+        let (states, accums) = self.read_results(&buffers)?;
+        check_step_counts(study, &states[..n], &accums[..n * n_seg], total_steps)?;
+        Ok(outcomes(
+            study,
+            samples,
+            &inputs.host,
+            &states[..n],
+            &accums[..n * n_seg],
+        ))
+    }
 
+    /// Uploads one batch's inputs and creates its state, metric and
+    /// read-back buffers and the bind group over them, in error scopes.
+    fn create_buffers(&self, inputs: &BatchInputs, n: usize) -> Result<BatchBuffers, String> {
         let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
         let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let init = |label: &str, contents: &[u8], usage: wgpu::BufferUsages| {
@@ -357,55 +352,42 @@ impl GpuEngine {
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let states_read = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("grindmc states readback"),
-            size: states.size(),
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let accums_read = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("grindmc accumulators readback"),
-            size: accums.size(),
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        let readback = |label: &str, of: &wgpu::Buffer| {
+            self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size: of.size(),
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            })
+        };
+        let states_read = readback("grindmc states readback", &states);
+        let accums_read = readback("grindmc accumulators readback", &accums);
+        // In the order of BINDINGS.
+        let resources = [
+            wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                buffer: &uniforms,
+                offset: 0,
+                size: wgpu::BufferSize::new(size_of::<DispatchParams>() as u64),
+            }),
+            machines.as_entire_binding(),
+            segments.as_entire_binding(),
+            harmonics.as_entire_binding(),
+            states.as_entire_binding(),
+            phases.as_entire_binding(),
+            accums.as_entire_binding(),
+        ];
+        let entries: Vec<wgpu::BindGroupEntry> = BINDINGS
+            .iter()
+            .zip(resources)
+            .map(|(spec, resource)| wgpu::BindGroupEntry {
+                binding: spec.binding,
+                resource,
+            })
+            .collect();
         let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("grindmc integrate bind group"),
             layout: &self.layout,
-            entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                        buffer: &uniforms,
-                        offset: 0,
-                        size: wgpu::BufferSize::new(size_of::<DispatchParams>() as u64),
-                    }),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: machines.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 2,
-                    resource: segments.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 3,
-                    resource: harmonics.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 4,
-                    resource: states.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 5,
-                    resource: phases.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 6,
-                    resource: accums.as_entire_binding(),
-                },
-            ],
+            entries: &entries,
         });
         if let Some(e) = pollster::block_on(validation.pop()) {
             return Err(format!("cannot set up the batch: {e}"));
@@ -413,7 +395,20 @@ impl GpuEngine {
         if let Some(e) = pollster::block_on(oom.pop()) {
             return Err(format!("out of GPU memory for a batch of {n} variants: {e}"));
         }
+        Ok(BatchBuffers {
+            uniforms,
+            stride,
+            states,
+            accums,
+            states_read,
+            accums_read,
+            bind_group,
+            _inputs: [machines, segments, harmonics, phases],
+        })
+    }
 
+    /// Workgroups per row and rows of the 2-D grid that covers `n` variants.
+    fn dispatch_grid(&self, n: usize) -> Result<(u32, u32), String> {
         let groups = (n as u32).div_ceil(WORKGROUP);
         let max_dim = self.limits.max_compute_workgroups_per_dimension.max(1);
         let grid_width = groups.min(max_dim).min(self.max_grid_width.unwrap_or(u32::MAX)).max(1);
@@ -421,28 +416,20 @@ impl GpuEngine {
         if grid_height > max_dim {
             return Err(format!("a batch of {n} variants exceeds the adapter's workgroup grid"));
         }
-        let base = DispatchParams {
-            n_variants: n as u32,
-            n_records: n_records as u32,
-            n_harmonics: n_harm as u32,
-            n_slots: n_seg as u32,
-            grid_width,
-            dt: dt as f32,
-            bound: study.solver.max_displacement as f32,
-            one: 1.0,
-            ..Default::default()
-        };
-        // Records in path order: warm-up (not recorded), then each segment.
-        let mut work: Vec<(u32, u32, u32)> = Vec::new();
-        if study.solver.warmup_steps > 0 {
-            work.push((n_seg as u32, study.solver.warmup_steps as u32, NO_SLOT));
-        }
-        for (j, seg) in study.segments.iter().enumerate() {
-            work.push((j as u32, seg.steps as u32, j as u32));
-        }
-        let total_steps: u64 = work.iter().map(|w| w.1 as u64).sum();
+        Ok((grid_width, grid_height))
+    }
 
-        // A short first dispatch measures the rate; later ones are sized from the last submission.
+    /// Runs every work item as a sequence of submissions of short
+    /// dispatches; returns the steps run. A short first dispatch measures
+    /// the rate; later ones are sized from the last submission.
+    fn run_dispatches(
+        &self,
+        buffers: &BatchBuffers,
+        base: DispatchParams,
+        work: &[WorkItem],
+        grid_height: u32,
+        control: Control<'_>,
+    ) -> Result<u64, String> {
         let mut chunk: u32 = 16;
         let mut per_step_s: Option<f64> = None;
         let mut cursor = (0usize, 0u32); // (work item, local step)
@@ -451,53 +438,15 @@ impl GpuEngine {
             if control.stop_requested() {
                 return Err(INTERRUPTED.to_string());
             }
-            let mut batch: Vec<DispatchParams> = Vec::new();
             let per_submit = match per_step_s {
                 None => 1,
                 Some(t) => {
                     ((SUBMIT_TARGET_S / (t * chunk as f64)).floor() as usize).clamp(1, MAX_DISPATCHES_PER_SUBMIT)
                 }
             };
-            while batch.len() < per_submit && cursor.0 < work.len() {
-                let (record, steps, slot) = work[cursor.0];
-                let take = chunk.min(steps - cursor.1);
-                batch.push(DispatchParams {
-                    record,
-                    k_start: cursor.1,
-                    n_steps: take,
-                    metric_slot: slot,
-                    ..base
-                });
-                cursor.1 += take;
-                if cursor.1 == steps {
-                    cursor = (cursor.0 + 1, 0);
-                }
-            }
-            for (k, params) in batch.iter().enumerate() {
-                self.queue
-                    .write_buffer(&uniforms, k as u64 * stride, bytemuck::bytes_of(params));
-            }
+            let batch = next_dispatches(work, &mut cursor, chunk, per_submit, base);
             let started = Instant::now();
-            let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
-            let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("grindmc integrate commands"),
-            });
-            {
-                let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some("grindmc integrate pass"),
-                    timestamp_writes: None,
-                });
-                pass.set_pipeline(&self.pipeline);
-                for k in 0..batch.len() {
-                    pass.set_bind_group(0, &bind_group, &[(k as u64 * stride) as u32]);
-                    pass.dispatch_workgroups(grid_width, grid_height, 1);
-                }
-            }
-            self.queue.submit([encoder.finish()]);
-            if let Some(e) = pollster::block_on(validation.pop()) {
-                return Err(format!("dispatch failed: {e}"));
-            }
-            self.wait()?;
+            self.submit(buffers, &batch, base.grid_width, grid_height)?;
             let steps_run: u64 = batch.iter().map(|b| b.n_steps as u64).sum();
             done_steps += steps_run;
             // Re-sized after every submission: the first ones include the
@@ -506,23 +455,49 @@ impl GpuEngine {
             per_step_s = Some(t);
             chunk = ((DISPATCH_TARGET_S / t).floor() as u64).clamp(1, MAX_STEPS_PER_DISPATCH) as u32;
         }
-        debug_assert_eq!(done_steps, total_steps);
+        Ok(done_steps)
+    }
 
+    /// One submission of `batch`'s dispatches, waited for.
+    fn submit(&self, buffers: &BatchBuffers, batch: &[DispatchParams], width: u32, height: u32) -> Result<(), String> {
+        for (k, params) in batch.iter().enumerate() {
+            self.queue
+                .write_buffer(&buffers.uniforms, k as u64 * buffers.stride, bytemuck::bytes_of(params));
+        }
+        let validation = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
+            label: Some("grindmc integrate commands"),
+        });
+        {
+            let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                label: Some("grindmc integrate pass"),
+                timestamp_writes: None,
+            });
+            pass.set_pipeline(&self.pipeline);
+            for k in 0..batch.len() {
+                pass.set_bind_group(0, &buffers.bind_group, &[(k as u64 * buffers.stride) as u32]);
+                pass.dispatch_workgroups(width, height, 1);
+            }
+        }
+        self.queue.submit([encoder.finish()]);
+        if let Some(e) = pollster::block_on(validation.pop()) {
+            return Err(format!("dispatch failed: {e}"));
+        }
+        self.wait()
+    }
+
+    /// Copies the states and metric accumulators back to the host.
+    fn read_results(&self, buffers: &BatchBuffers) -> Result<(Vec<VariantState>, Vec<SegmentAccum>), String> {
         let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("grindmc readback commands"),
         });
-        encoder.copy_buffer_to_buffer(&states, 0, &states_read, 0, states.size());
-        encoder.copy_buffer_to_buffer(&accums, 0, &accums_read, 0, accums.size());
+        let (states, accums) = (&buffers.states, &buffers.accums);
+        encoder.copy_buffer_to_buffer(states, 0, &buffers.states_read, 0, states.size());
+        encoder.copy_buffer_to_buffer(accums, 0, &buffers.accums_read, 0, accums.size());
         self.queue.submit([encoder.finish()]);
-        let read_states: Vec<VariantState> = self.read_back(&states_read)?;
-        let read_accums: Vec<SegmentAccum> = self.read_back(&accums_read)?;
-        check_step_counts(study, &read_states[..n], &read_accums[..n * n_seg], total_steps)?;
-        Ok(outcomes(
-            study,
-            samples,
-            &inputs.host,
-            &read_states[..n],
-            &read_accums[..n * n_seg],
+        Ok((
+            self.read_back(&buffers.states_read)?,
+            self.read_back(&buffers.accums_read)?,
         ))
     }
 
@@ -553,6 +528,103 @@ impl GpuEngine {
     }
 }
 
+/// The device buffers of one batch and the bind group over them.
+struct BatchBuffers {
+    uniforms: wgpu::Buffer,
+    /// Offset between dispatch records in `uniforms`, bytes.
+    stride: u64,
+    states: wgpu::Buffer,
+    accums: wgpu::Buffer,
+    states_read: wgpu::Buffer,
+    accums_read: wgpu::Buffer,
+    bind_group: wgpu::BindGroup,
+    /// Machines, segments, harmonics and harmonic phases: bound, never read back.
+    _inputs: [wgpu::Buffer; 4],
+}
+
+/// One record of the path as the kernel runs it.
+#[derive(Clone, Copy, Debug)]
+struct WorkItem {
+    /// Segment record (the warm-up is record `n_segments`).
+    record: u32,
+    steps: u32,
+    /// Metrics slot, or [`NO_SLOT`] for the unrecorded warm-up.
+    slot: u32,
+}
+
+/// Records in path order: the warm-up (not recorded), then each segment.
+fn work_items(study: &Study) -> Vec<WorkItem> {
+    let n_seg = study.segments.len() as u32;
+    let mut work = Vec::with_capacity(study.segments.len() + 1);
+    if study.solver.warmup_steps > 0 {
+        work.push(WorkItem {
+            record: n_seg,
+            steps: study.solver.warmup_steps as u32,
+            slot: NO_SLOT,
+        });
+    }
+    for (j, seg) in study.segments.iter().enumerate() {
+        work.push(WorkItem {
+            record: j as u32,
+            steps: seg.steps as u32,
+            slot: j as u32,
+        });
+    }
+    work
+}
+
+/// Up to `per_submit` dispatches of at most `chunk` steps each from `cursor`
+/// (work item, local step) on, advancing it.
+fn next_dispatches(
+    work: &[WorkItem],
+    cursor: &mut (usize, u32),
+    chunk: u32,
+    per_submit: usize,
+    base: DispatchParams,
+) -> Vec<DispatchParams> {
+    let mut batch = Vec::new();
+    while batch.len() < per_submit && cursor.0 < work.len() {
+        let item = work[cursor.0];
+        let take = chunk.min(item.steps - cursor.1);
+        batch.push(DispatchParams {
+            record: item.record,
+            k_start: cursor.1,
+            n_steps: take,
+            metric_slot: item.slot,
+            ..base
+        });
+        cursor.1 += take;
+        if cursor.1 == item.steps {
+            *cursor = (cursor.0 + 1, 0);
+        }
+    }
+    batch
+}
+
+/// The bind group layout entry of one binding.
+fn layout_entry(spec: &BindingSpec) -> wgpu::BindGroupLayoutEntry {
+    let ty = match spec.access {
+        Access::Uniform => wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Uniform,
+            has_dynamic_offset: true,
+            min_binding_size: wgpu::BufferSize::new(size_of::<DispatchParams>() as u64),
+        },
+        Access::ReadOnly | Access::ReadWrite => wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Storage {
+                read_only: spec.access == Access::ReadOnly,
+            },
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+    };
+    wgpu::BindGroupLayoutEntry {
+        binding: spec.binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty,
+        count: None,
+    }
+}
+
 /// Every variant that did not fail must have integrated every step: a driver
 /// that cuts a shader loop short must not pass for a result.
 fn check_step_counts(
@@ -562,7 +634,7 @@ fn check_step_counts(
     total_steps: u64,
 ) -> Result<(), String> {
     let n_seg = study.segments.len();
-    for (i, st) in states.iter().enumerate().filter(|(_, st)| st.failed == 0) {
+    for (i, st) in states.iter().enumerate().filter(|(_, st)| st.failed == RUNNING) {
         let recorded_ok = study
             .segments
             .iter()
@@ -742,14 +814,14 @@ fn outcomes(
         .enumerate()
         .map(|(i, sample)| {
             let st = &states[i];
-            if st.failed != 0 {
+            if st.failed != RUNNING {
                 let record = st.fail_record as usize;
                 let time = if record == n_seg {
                     -(study.solver.warmup_steps as f64 * dt) + st.fail_step as f64 * dt
                 } else {
                     times[record.min(n_seg)] + st.fail_step as f64 * dt
                 };
-                let failure = if st.failed == 1 {
+                let failure = if st.failed == FAILED_NON_FINITE {
                     Failure::NonFinite { time }
                 } else {
                     let q = [st.q0 as f64, st.q1 as f64, st.q2 as f64];
@@ -776,7 +848,7 @@ fn outcomes(
                         lost: a.zero_steps > 0,
                         loss_time: a.zero_steps as f64 * dt,
                         longest_loss: a.longest as f64 * dt,
-                        first_loss: (a.first > 0).then_some(a.first as f64 * dt),
+                        first_loss: (a.first != NO_LOSS).then_some(a.first as f64 * dt),
                         fn_min: a.fn_min as f64,
                         fn_max: a.fn_max as f64,
                         fn_mean: sum / steps,
@@ -810,7 +882,7 @@ impl Engine for GpuEngine {
         samples: &[Sample],
         control: Control<'_>,
     ) -> Result<Vec<VariantOutcome>, EngineError> {
-        if study.machine.harmonics.len() > MAX_HARMONICS {
+        if study.machine.harmonics.len() > MAX_HARMONICS as usize {
             return Err(EngineError::Unsupported(format!(
                 "the GPU kernel holds at most {MAX_HARMONICS} residual harmonics; the study has {}",
                 study.machine.harmonics.len()
