@@ -3,11 +3,10 @@
 
 use std::path::Path;
 
-use arrow_array::RecordBatch;
-
 use super::assemble::for_each_row;
 use super::{DurableError, RunError};
 use crate::output::parquet::{self, read_table, OutputError, RunMetadata};
+use crate::output::sensitivity::{sensitivity_batch, SENSITIVITY_FILE};
 
 /// Spearman sensitivity of every sampled input, per segment, from the final
 /// files in `out`; writes `out/sensitivity.parquet`.
@@ -99,53 +98,10 @@ fn write_sensitivity(
     path: &parquet::PathSegments,
     rows: &[crate::stats::sensitivity::Sensitivity],
 ) -> Result<(), DurableError> {
-    use arrow_array::{ArrayRef, BooleanArray, Float64Array, StringArray, UInt32Array, UInt64Array};
-    use arrow_schema::{DataType, Field, Schema};
-    use std::sync::Arc;
-    let schema = Arc::new(Schema::new(vec![
-        Field::new("segment", DataType::UInt32, false),
-        Field::new("segment_name", DataType::Utf8, false),
-        Field::new("input", DataType::Utf8, false),
-        Field::new("outcome", DataType::Utf8, false),
-        Field::new("rho", DataType::Float64, true),
-        Field::new("p_value", DataType::Float64, true),
-        Field::new("significant", DataType::Boolean, false),
-        Field::new("n", DataType::UInt64, false),
-    ]));
-    let columns: Vec<ArrayRef> = vec![
-        Arc::new(rows.iter().map(|r| r.segment as u32).collect::<UInt32Array>()),
-        Arc::new(
-            rows.iter()
-                .map(|r| Some(path.names[r.segment].as_str()))
-                .collect::<StringArray>(),
-        ),
-        Arc::new(rows.iter().map(|r| Some(r.input.as_str())).collect::<StringArray>()),
-        Arc::new(rows.iter().map(|r| Some(r.outcome)).collect::<StringArray>()),
-        Arc::new(rows.iter().map(|r| r.rho).collect::<Float64Array>()),
-        Arc::new(rows.iter().map(|r| r.p_value).collect::<Float64Array>()),
-        Arc::new(BooleanArray::from(
-            rows.iter().map(|r| r.significant).collect::<Vec<_>>(),
-        )),
-        Arc::new(rows.iter().map(|r| r.n).collect::<UInt64Array>()),
-    ];
-    let batch = RecordBatch::try_new(schema, columns).map_err(RunError::from)?;
+    let batch = sensitivity_batch(&path.names, rows).map_err(RunError::from)?;
     let meta = read_table(&out.join(parquet::SEGMENTS_FILE))
         .map(|t| t.metadata)
         .unwrap_or(RunMetadata { entries: Vec::new() });
     parquet::write_atomic(out, SENSITIVITY_FILE, &batch, &meta)?;
     Ok(())
-}
-
-/// Name of the sensitivity table in a result folder.
-pub const SENSITIVITY_FILE: &str = "sensitivity.parquet";
-
-/// The input with the largest significant |ρ| with `outcome` on each segment.
-pub fn top_drivers<'a>(
-    rows: &'a [crate::stats::sensitivity::Sensitivity],
-    outcome: &str,
-    segment: usize,
-) -> Option<&'a crate::stats::sensitivity::Sensitivity> {
-    rows.iter()
-        .filter(|r| r.segment == segment && r.outcome == outcome && r.significant && r.rho.is_some())
-        .max_by(|a, b| a.rho.unwrap_or(0.0).abs().total_cmp(&b.rho.unwrap_or(0.0).abs()))
 }

@@ -3,7 +3,6 @@
 use std::path::PathBuf;
 
 use super::{load, CliError};
-use crate::model;
 use crate::study::Study;
 
 /// The arguments of `grindmc check`.
@@ -25,8 +24,6 @@ pub(super) fn check(args: CheckArgs) -> Result<(), CliError> {
 /// in-contact natural frequencies, the step-size margin and chatter warnings.
 pub fn check_report(study: &Study) -> String {
     use std::fmt::Write;
-    let sample = study.nominal_sample();
-    let machine = study.machine(&sample);
     let dt = study.solver.time_step;
     let step = study.step_size();
     let mut out = String::new();
@@ -57,20 +54,14 @@ pub fn check_report(study: &Study) -> String {
         "", "", "", "N", "Hz", "", "1/s"
     );
     let mut chatter = Vec::new();
-    for (j, seg) in study.segments.iter().enumerate() {
-        let lin = model::linearise(
-            &machine,
-            &study.robot(j, &sample),
-            &study.geometry(j, &sample),
-            study.delta_static(j, &sample).0,
-        );
+    for (j, (seg, nominal)) in study.segments.iter().zip(study.segment_linearisations()).enumerate() {
+        let lin = &nominal.linearisation;
         let freqs: Vec<String> = lin
             .natural_omega
             .iter()
             .map(|w| format!("{:.2}", w / std::f64::consts::TAU))
             .collect();
         let growth = lin.max_growth_rate();
-        let seg_omega = lin.natural_omega[2].max(std::f64::consts::TAU * seg.wheel_speed.value(&sample));
         let _ = writeln!(
             out,
             "{:>3}  {:<16} {:>7}  {:>10.3}  {:>26}  {:>10.4}  {:>12.3}",
@@ -79,7 +70,7 @@ pub fn check_report(study: &Study) -> String {
             if seg.expect_contact { "yes" } else { "air" },
             lin.fn_static,
             freqs.join(", "),
-            seg_omega * dt,
+            nominal.omega_max * dt,
             growth
         );
         if growth > 1e-9 {

@@ -5,11 +5,12 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
-use crate::app::{top_drivers, DurableError, RunError};
+use crate::app::{DurableError, RunError};
 use crate::engine::cpu::{CpuEngine, CpuKernel};
 use crate::engine::gpu::{AdapterChoice, GpuEngine};
 use crate::engine::{Engine, EngineError, FallbackEngine};
 use crate::output::parquet::PathSegments;
+use crate::stats::sensitivity::top_driver;
 use crate::study::{Study, StudyError};
 
 mod bench;
@@ -305,7 +306,7 @@ pub fn drivers_text(path: &PathSegments, rows: &[crate::stats::sensitivity::Sens
     use std::fmt::Write;
     let mut out = String::from("top input drivers (Spearman rho, significant at 5 %; all in sensitivity.parquet):\n");
     for (j, name) in path.names.iter().enumerate().filter(|(j, _)| path.expect_contact[*j]) {
-        let show = |outcome: &str| match top_drivers(rows, outcome, j) {
+        let show = |outcome: &str| match top_driver(rows, outcome, j) {
             Some(r) => format!("{outcome}: {} ({:+.2})", r.input, r.rho.unwrap_or(0.0)),
             None => format!("{outcome}: none significant"),
         };

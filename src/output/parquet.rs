@@ -20,6 +20,7 @@ use parquet::errors::ParquetError;
 use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
 
+use super::atomic::write_atomically;
 use crate::model::{SegmentMetrics, VariantOutcome};
 use crate::sampling::Sample;
 use crate::stats::SegmentStats;
@@ -545,38 +546,19 @@ pub fn write_stream_atomic(
     batches: &mut dyn Iterator<Item = Result<RecordBatch, OutputError>>,
 ) -> Result<PathBuf, OutputError> {
     let final_path = dir.join(name);
-    let tmp_path = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let result = (|| {
-        let io = |path: &Path| {
-            let path = path.to_path_buf();
-            move |source| OutputError::Io { path, source }
-        };
+    write_atomically(&final_path, |file| {
         let pq = |source| OutputError::Parquet {
-            path: tmp_path.clone(),
+            path: final_path.clone(),
             source,
         };
-        let file = File::create(&tmp_path).map_err(io(&tmp_path))?;
         let mut writer = ArrowWriter::try_new(file, schema, Some(writer_properties(meta))).map_err(pq)?;
         for batch in batches {
             writer.write(&batch?).map_err(pq)?;
         }
-        let file = writer.into_inner().map_err(pq)?;
-        file.sync_all().map_err(io(&tmp_path))?;
-        std::fs::rename(&tmp_path, &final_path).map_err(io(&final_path))?;
-        sync_dir(dir);
-        Ok(final_path.clone())
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp_path);
-    }
-    result
-}
-
-/// Makes renames in `dir` durable; not every platform can fsync a folder.
-pub fn sync_dir(dir: &Path) {
-    if let Ok(d) = File::open(dir) {
-        let _ = d.sync_all();
-    }
+        writer.close().map_err(pq)?;
+        Ok(())
+    })?;
+    Ok(final_path)
 }
 
 /// Rows per row group: the writer buffers one row group, so this bounds the

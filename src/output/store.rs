@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use super::parquet::{sync_dir, write_atomic, OutputError, RunMetadata};
+use super::atomic::write_atomically;
+use super::parquet::{write_atomic, OutputError, RunMetadata};
 use arrow_array::RecordBatch;
 
 /// Folder of a run's working state inside the output folder.
@@ -111,15 +112,7 @@ fn sha256_file(path: &Path) -> Option<String> {
 
 /// Writes `text` to `path` atomically.
 pub(crate) fn write_text_atomic(path: &Path, text: &str) -> Result<(), OutputError> {
-    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-    let mut f = File::create(&tmp).map_err(io_err(&tmp))?;
-    f.write_all(text.as_bytes()).map_err(io_err(&tmp))?;
-    f.sync_all().map_err(io_err(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(io_err(path))?;
-    if let Some(parent) = path.parent() {
-        sync_dir(parent);
-    }
-    Ok(())
+    write_atomically(path, |f| f.write_all(text.as_bytes()).map_err(io_err(path)))
 }
 
 impl Store {

@@ -9,6 +9,7 @@ use std::sync::Arc;
 use arrow_array::{ArrayRef, Float64Array, RecordBatch, UInt32Array};
 use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
+use super::atomic::write_atomically;
 use super::parquet::{field, write_atomic, OutputError, RunMetadata};
 use crate::model::StepEnd;
 
@@ -60,29 +61,11 @@ pub fn write_trace(path: &Path, steps: &[StepEnd], mu: f64, meta: &RunMetadata) 
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "trace.parquet".into());
     if name.ends_with(".csv") {
-        let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-        let mut out = std::io::BufWriter::new(std::fs::File::create(&tmp).map_err(io)?);
-        writeln!(out, "t_s,segment,x1_m,x2_m,xs_m,p_m,fn_N,ft_N").map_err(io)?;
-        for s in steps {
-            // `{:e}` prints the shortest representation that reads back exactly.
-            writeln!(
-                out,
-                "{:e},{},{:e},{:e},{:e},{:e},{:e},{:e}",
-                s.t,
-                s.segment,
-                s.q[0],
-                s.q[1],
-                s.q[2],
-                s.p,
-                s.fn_,
-                mu * s.fn_
-            )
-            .map_err(io)?;
-        }
-        let file = out.into_inner().map_err(|e| io(e.into_error()))?;
-        file.sync_all().map_err(io)?;
-        std::fs::rename(&tmp, path).map_err(io)?;
-        Ok(())
+        write_atomically(path, |file| {
+            let mut out = std::io::BufWriter::new(file);
+            write_csv(&mut out, steps, mu).map_err(io)?;
+            out.flush().map_err(io)
+        })
     } else {
         let batch = trace_batch(steps, mu).map_err(|source| OutputError::Arrow {
             path: path.to_path_buf(),
@@ -90,4 +73,25 @@ pub fn write_trace(path: &Path, steps: &[StepEnd], mu: f64, meta: &RunMetadata) 
         })?;
         write_atomic(dir, &name, &batch, meta).map(|_| ())
     }
+}
+
+/// The trace as CSV with units in the header.
+fn write_csv(out: &mut impl Write, steps: &[StepEnd], mu: f64) -> std::io::Result<()> {
+    writeln!(out, "t_s,segment,x1_m,x2_m,xs_m,p_m,fn_N,ft_N")?;
+    for s in steps {
+        // `{:e}` prints the shortest representation that reads back exactly.
+        writeln!(
+            out,
+            "{:e},{},{:e},{:e},{:e},{:e},{:e},{:e}",
+            s.t,
+            s.segment,
+            s.q[0],
+            s.q[1],
+            s.q[2],
+            s.p,
+            s.fn_,
+            mu * s.fn_
+        )?;
+    }
+    Ok(())
 }

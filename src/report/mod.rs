@@ -7,16 +7,15 @@ pub mod plots;
 use std::fmt::Write;
 use std::path::{Path, PathBuf};
 
-use arrow_array::{Array, BooleanArray, Float64Array, StringArray, UInt32Array};
-
 use crate::app::sweep::{self, SweepTable, SWEEP_FILE};
 use crate::output::description::RunDescription;
 use crate::output::parquet::{self, segment_stats_from_batch, OutputError, PathSegments, SEGMENTS_FILE, VARIANTS_FILE};
+use crate::output::sensitivity::{read_sensitivity, SENSITIVITY_FILE};
+use crate::stats::sensitivity::strongest;
 use crate::stats::SegmentStats;
 use crate::study::Study;
 
 pub const REPORT_FILE: &str = "report.html";
-pub const SENSITIVITY_FILE: &str = "sensitivity.parquet";
 
 /// Building the report failed.
 #[derive(Debug, thiserror::Error)]
@@ -42,43 +41,11 @@ pub struct Report {
     pub notes: Vec<String>,
 }
 
-/// One row of `sensitivity.parquet`.
-struct Driver {
-    segment: usize,
-    input: String,
-    outcome: String,
-    rho: Option<f64>,
-    significant: bool,
-}
-
 fn content(path: &Path) -> impl Fn(String) -> ReportError + '_ {
     move |message| ReportError::Content {
         path: path.to_path_buf(),
         message,
     }
-}
-
-fn read_drivers(path: &Path) -> Result<Vec<Driver>, ReportError> {
-    let table = parquet::read_table(path)?;
-    let mut out = Vec::new();
-    for batch in &table.batches {
-        let bad = content(path);
-        let segment = parquet::column::<UInt32Array>(batch, "segment").map_err(&bad)?;
-        let input = parquet::column::<StringArray>(batch, "input").map_err(&bad)?;
-        let outcome = parquet::column::<StringArray>(batch, "outcome").map_err(&bad)?;
-        let rho = parquet::column::<Float64Array>(batch, "rho").map_err(&bad)?;
-        let significant = parquet::column::<BooleanArray>(batch, "significant").map_err(&bad)?;
-        for r in 0..batch.num_rows() {
-            out.push(Driver {
-                segment: segment.value(r) as usize,
-                input: input.value(r).to_string(),
-                outcome: outcome.value(r).to_string(),
-                rho: (!rho.is_null(r)).then(|| rho.value(r)),
-                significant: significant.value(r),
-            });
-        }
-    }
-    Ok(out)
 }
 
 /// fn_min of every successful variant, for the chosen segments.
@@ -313,13 +280,9 @@ fn drivers_section(
         s.push_str("<p>No sensitivity results.</p>\n</section>\n");
         return Ok(s);
     }
-    let drivers = read_drivers(&sens_path)?;
-    let top = |j: usize, outcome: &str, count: usize| -> Vec<&Driver> {
-        let mut rows: Vec<&Driver> = drivers
-            .iter()
-            .filter(|d| d.segment == j && d.outcome == outcome && d.rho.is_some())
-            .collect();
-        rows.sort_by(|a, b| b.rho.unwrap_or(0.0).abs().total_cmp(&a.rho.unwrap_or(0.0).abs()));
+    let drivers = read_sensitivity(&sens_path)?;
+    let top = |j: usize, outcome: &str, count: usize| {
+        let mut rows = strongest(&drivers, j, outcome, false);
         rows.truncate(count);
         rows
     };

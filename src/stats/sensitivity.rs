@@ -5,9 +5,6 @@
 
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
-/// Outcomes whose drivers are reported.
-pub const OUTCOMES: [&str; 3] = ["lost", "loss_time", "fn_min"];
-
 /// Mid-ranks (ties share the mean of their ranks), from 1.
 pub fn ranks(values: &[f64]) -> Vec<f64> {
     let mut order: Vec<usize> = (0..values.len()).collect();
@@ -67,7 +64,7 @@ pub fn p_value(rho: f64, n: usize) -> f64 {
 pub struct Sensitivity {
     pub segment: usize,
     pub input: String,
-    pub outcome: &'static str,
+    pub outcome: String,
     pub rho: Option<f64>,
     pub p_value: Option<f64>,
     pub significant: bool,
@@ -90,7 +87,7 @@ pub fn segment_sensitivity(
             out.push(Sensitivity {
                 segment,
                 input: name.clone(),
-                outcome,
+                outcome: outcome.to_string(),
                 rho,
                 p_value: p,
                 significant: p.is_some_and(|p| p < 0.05),
@@ -99,4 +96,26 @@ pub fn segment_sensitivity(
         }
     }
     out
+}
+
+/// The rows of `segment` and `outcome` with a correlation, strongest |ρ|
+/// first (the first of equals kept first); only significant ones if asked.
+pub fn strongest<'a>(
+    rows: &'a [Sensitivity],
+    segment: usize,
+    outcome: &str,
+    significant_only: bool,
+) -> Vec<&'a Sensitivity> {
+    let mut out: Vec<&Sensitivity> = rows
+        .iter()
+        .filter(|r| r.segment == segment && r.outcome == outcome && r.rho.is_some())
+        .filter(|r| r.significant || !significant_only)
+        .collect();
+    out.sort_by(|a, b| b.rho.unwrap_or(0.0).abs().total_cmp(&a.rho.unwrap_or(0.0).abs()));
+    out
+}
+
+/// The input with the largest significant |ρ| with `outcome` on `segment`.
+pub fn top_driver<'a>(rows: &'a [Sensitivity], outcome: &str, segment: usize) -> Option<&'a Sensitivity> {
+    strongest(rows, segment, outcome, true).into_iter().next()
 }

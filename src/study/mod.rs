@@ -13,7 +13,7 @@ use sha2::{Digest, Sha256};
 use crate::model::{self, Geometry, Harmonic, Machine, Robot, Segment, VariantModel};
 
 pub use distribution::{normal_cdf, normal_quantile, Design, Distribution};
-pub use validate::StepSizeReport;
+pub use validate::{SegmentLinearisation, StepSizeReport};
 
 /// An error in a study file, with the file, the key path and the value.
 #[derive(Debug, thiserror::Error)]

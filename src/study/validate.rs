@@ -892,35 +892,17 @@ fn check_step_size(study: &mut Study) -> Result<(), StudyError> {
 
 /// docs/model.md §8's step-size rule at the nominal inputs.
 pub(super) fn step_size(study: &Study) -> StepSizeReport {
-    let sample = study.nominal_sample();
-    let machine = study.machine(&sample);
-    let mut omega_max = 0.0;
-    let mut source = String::new();
-    for (j, seg) in study.segments.iter().enumerate() {
-        let lin = model::linearise(
-            &machine,
-            &study.robot(j, &sample),
-            &study.geometry(j, &sample),
-            study.delta_static(j, &sample).0,
-        );
-        let top = lin.natural_omega[2];
-        if top > omega_max {
-            omega_max = top;
-            source = format!("in-contact mode of {:.1} Hz in segment '{}'", top / TAU, seg.name);
-        }
-        let wheel = TAU * seg.wheel_speed.value(&sample);
-        if wheel > omega_max {
-            omega_max = wheel;
-            source = format!("wheel speed in segment '{}'", seg.name);
+    let segments = segment_linearisations(study);
+    // The first segment that reaches the maximum names its source, as the
+    // frequencies are compared in order: modes and wheel speed per segment,
+    // then the harmonics.
+    let mut best: Option<&SegmentLinearisation> = None;
+    for seg in &segments {
+        if best.is_none_or(|b| seg.omega_max > b.omega_max) {
+            best = Some(seg);
         }
     }
-    for (i, h) in study.machine.harmonics.iter().enumerate() {
-        let w = TAU * h.frequency.value(&sample);
-        if w > omega_max {
-            omega_max = w;
-            source = format!("machine.harmonics[{i}]");
-        }
-    }
+    let (omega_max, source) = best.map_or((0.0, String::new()), |b| (b.omega_max, b.source.clone()));
     StepSizeReport {
         omega_max,
         source,
@@ -928,10 +910,74 @@ pub(super) fn step_size(study: &Study) -> StepSizeReport {
     }
 }
 
+/// One segment's in-contact linearisation at the nominal inputs
+/// (docs/model.md §13) and the largest angular frequency the time step
+/// must resolve there (docs/model.md §8).
+#[derive(Clone, Debug)]
+pub struct SegmentLinearisation {
+    pub linearisation: model::Linearisation,
+    /// The largest of the top in-contact mode, the wheel speed and every
+    /// residual harmonic, rad/s.
+    pub omega_max: f64,
+    /// What sets `omega_max`.
+    pub source: String,
+}
+
+fn segment_linearisations(study: &Study) -> Vec<SegmentLinearisation> {
+    let sample = study.nominal_sample();
+    let machine = study.machine(&sample);
+    let harmonics: Vec<f64> = study
+        .machine
+        .harmonics
+        .iter()
+        .map(|h| TAU * h.frequency.value(&sample))
+        .collect();
+    study
+        .segments
+        .iter()
+        .enumerate()
+        .map(|(j, seg)| {
+            let linearisation = model::linearise(
+                &machine,
+                &study.robot(j, &sample),
+                &study.geometry(j, &sample),
+                study.delta_static(j, &sample).0,
+            );
+            let top = linearisation.natural_omega[2];
+            let (mut omega_max, mut source) = (0.0, String::new());
+            if top > omega_max {
+                omega_max = top;
+                source = format!("in-contact mode of {:.1} Hz in segment '{}'", top / TAU, seg.name);
+            }
+            let wheel = TAU * seg.wheel_speed.value(&sample);
+            if wheel > omega_max {
+                omega_max = wheel;
+                source = format!("wheel speed in segment '{}'", seg.name);
+            }
+            for (i, &w) in harmonics.iter().enumerate() {
+                if w > omega_max {
+                    omega_max = w;
+                    source = format!("machine.harmonics[{i}]");
+                }
+            }
+            SegmentLinearisation {
+                linearisation,
+                omega_max,
+                source,
+            }
+        })
+        .collect()
+}
+
 impl Study {
     /// docs/model.md §8's step-size rule at the nominal inputs.
     pub fn step_size(&self) -> StepSizeReport {
         step_size(self)
+    }
+
+    /// Every segment's linearisation and largest frequency at the nominal inputs.
+    pub fn segment_linearisations(&self) -> Vec<SegmentLinearisation> {
+        segment_linearisations(self)
     }
 }
 

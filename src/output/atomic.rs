@@ -1,0 +1,50 @@
+//! The one way grindmc writes a file: into a temporary file in the target's
+//! folder, fsynced, renamed over the target (`tempfile`'s `persist`), then
+//! the folder fsynced. A reader sees the old file or the new one, never part
+//! of one; after a failure or an interrupt the temporary file is removed
+//! (by the OS's cleanup of an unpersisted temporary file on drop).
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+use super::parquet::OutputError;
+
+/// Writes `path` atomically with `write`, which fills the open file.
+pub fn write_atomically<T>(
+    path: &Path,
+    write: impl FnOnce(&mut File) -> Result<T, OutputError>,
+) -> Result<T, OutputError> {
+    let dir = folder_of(path);
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| OutputError::Io { path, source }
+    };
+    let mut tmp = tempfile::Builder::new()
+        .prefix(".grindmc-")
+        .suffix(".tmp")
+        .tempfile_in(&dir)
+        .map_err(io(&dir))?;
+    let value = write(tmp.as_file_mut())?;
+    tmp.as_file().sync_all().map_err(io(tmp.path()))?;
+    tmp.persist(path).map_err(|e| OutputError::Io {
+        path: path.to_path_buf(),
+        source: e.error,
+    })?;
+    sync_dir(&dir);
+    Ok(value)
+}
+
+/// The folder a file lives in (`.` for a bare file name).
+fn folder_of(path: &Path) -> PathBuf {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
+}
+
+/// Makes renames in `dir` durable; not every platform can fsync a folder.
+pub fn sync_dir(dir: &Path) {
+    if let Ok(d) = File::open(dir) {
+        let _ = d.sync_all();
+    }
+}

@@ -1,0 +1,80 @@
+//! `sensitivity.parquet`: its schema, writer and reader, in one place.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use arrow_array::{Array, ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
+use arrow_schema::{ArrowError, DataType, Field, Schema, SchemaRef};
+
+use super::parquet::{self, OutputError};
+use crate::stats::sensitivity::Sensitivity;
+
+/// Name of the sensitivity table in a result folder.
+pub const SENSITIVITY_FILE: &str = "sensitivity.parquet";
+
+/// Schema of `sensitivity.parquet`.
+pub fn sensitivity_schema() -> SchemaRef {
+    Arc::new(Schema::new(vec![
+        Field::new("segment", DataType::UInt32, false),
+        Field::new("segment_name", DataType::Utf8, false),
+        Field::new("input", DataType::Utf8, false),
+        Field::new("outcome", DataType::Utf8, false),
+        Field::new("rho", DataType::Float64, true),
+        Field::new("p_value", DataType::Float64, true),
+        Field::new("significant", DataType::Boolean, false),
+        Field::new("n", DataType::UInt64, false),
+    ]))
+}
+
+/// The rows as one record batch; `names` are the segments' names.
+pub fn sensitivity_batch(names: &[String], rows: &[Sensitivity]) -> Result<RecordBatch, ArrowError> {
+    let columns: Vec<ArrayRef> = vec![
+        Arc::new(rows.iter().map(|r| r.segment as u32).collect::<UInt32Array>()),
+        Arc::new(
+            rows.iter()
+                .map(|r| Some(names[r.segment].as_str()))
+                .collect::<StringArray>(),
+        ),
+        Arc::new(rows.iter().map(|r| Some(r.input.as_str())).collect::<StringArray>()),
+        Arc::new(rows.iter().map(|r| Some(r.outcome.as_str())).collect::<StringArray>()),
+        Arc::new(rows.iter().map(|r| r.rho).collect::<Float64Array>()),
+        Arc::new(rows.iter().map(|r| r.p_value).collect::<Float64Array>()),
+        Arc::new(BooleanArray::from(
+            rows.iter().map(|r| r.significant).collect::<Vec<_>>(),
+        )),
+        Arc::new(rows.iter().map(|r| r.n).collect::<UInt64Array>()),
+    ];
+    RecordBatch::try_new(sensitivity_schema(), columns)
+}
+
+/// Every row of a `sensitivity.parquet`, columns read by name.
+pub fn read_sensitivity(path: &Path) -> Result<Vec<Sensitivity>, OutputError> {
+    let table = parquet::read_table(path)?;
+    let bad = |message: String| OutputError::Invalid {
+        path: path.to_path_buf(),
+        message,
+    };
+    let mut out = Vec::new();
+    for batch in &table.batches {
+        let segment = parquet::column::<UInt32Array>(batch, "segment").map_err(bad)?;
+        let input = parquet::column::<StringArray>(batch, "input").map_err(bad)?;
+        let outcome = parquet::column::<StringArray>(batch, "outcome").map_err(bad)?;
+        let rho = parquet::column::<Float64Array>(batch, "rho").map_err(bad)?;
+        let p_value = parquet::column::<Float64Array>(batch, "p_value").map_err(bad)?;
+        let significant = parquet::column::<BooleanArray>(batch, "significant").map_err(bad)?;
+        let n = parquet::column::<UInt64Array>(batch, "n").map_err(bad)?;
+        let optional = |c: &Float64Array, r: usize| (!c.is_null(r)).then(|| c.value(r));
+        for r in 0..batch.num_rows() {
+            out.push(Sensitivity {
+                segment: segment.value(r) as usize,
+                input: input.value(r).to_string(),
+                outcome: outcome.value(r).to_string(),
+                rho: optional(rho, r),
+                p_value: optional(p_value, r),
+                significant: significant.value(r),
+                n: n.value(r),
+            });
+        }
+    }
+    Ok(out)
+}
