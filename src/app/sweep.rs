@@ -314,6 +314,19 @@ pub fn run_sweep(
     Ok(SweepResult { path, table })
 }
 
+/// The `segments.parquet` statistics a sweep keeps per grid point and segment.
+const SWEEP_STATS: [&str; 9] = [
+    "p_loss",
+    "p_loss_lo",
+    "p_loss_hi",
+    "fn_min_p01",
+    "fn_max_p99",
+    "fn_mean_mean",
+    "fn_max_limit",
+    "p_over",
+    "p_over_hi",
+];
+
 fn sweep_batch(
     params: &[ParamSpec],
     base: &Study,
@@ -361,29 +374,8 @@ fn sweep_batch(
     columns.push(Arc::new(UInt64Array::from_iter_values(
         rows.iter().map(|r| r.3.n_failed),
     )));
-    type Stat = (
-        &'static str,
-        &'static str,
-        &'static str,
-        fn(&SegmentStats) -> Option<f64>,
-    );
-    let stats: [Stat; 9] = [
-        ("p_loss", "1", "share of variants with contact loss", |s| s.p_loss),
-        ("p_loss_lo", "1", "Wilson 95 % interval, lower end", |s| s.p_loss_lo),
-        ("p_loss_hi", "1", "Wilson 95 % interval, upper end", |s| s.p_loss_hi),
-        ("fn_min_p01", "N", "1 % quantile of fn_min", |s| s.fn_min_p01),
-        ("fn_max_p99", "N", "99 % quantile of fn_max", |s| s.fn_max_p99),
-        ("fn_mean_mean", "N", "mean of fn_mean", |s| s.fn_mean_mean),
-        ("fn_max_limit", "N", "the segment's fn_max_limit (null if none)", |s| {
-            s.fn_max_limit
-        }),
-        ("p_over", "1", "share of variants over fn_max_limit", |s| s.p_over),
-        ("p_over_hi", "1", "Wilson 95 % interval of p_over, upper end", |s| {
-            s.p_over_hi
-        }),
-    ];
-    for (name, unit, doc, get) in stats {
-        fields.push(field(name, DataType::Float64, true, unit, doc));
+    for (f, get) in parquet::segment_stat_columns(&SWEEP_STATS) {
+        fields.push(f);
         columns.push(Arc::new(Float64Array::from_iter(rows.iter().map(|r| get(&r.3)))));
     }
     RecordBatch::try_new(Arc::new(Schema::new(fields)), columns)

@@ -5,7 +5,7 @@
 use super::Vec3;
 
 /// The metrics of one variant on one segment, docs/model.md §9. SI units.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct SegmentMetrics {
     /// Any recorded step end with Fn = 0.
     pub lost: bool,

@@ -81,9 +81,81 @@ fn f64_field(name: &str, unit: &str, doc: &str) -> Field {
     field(name, DataType::Float64, true, unit, doc)
 }
 
+/// One statistic column of `segments.parquet`: its name, unit and meaning,
+/// and the field of [`SegmentStats`] it holds. The schema, the writer and
+/// the reader are all built from [`SEGMENT_STAT_COLUMNS`].
+struct StatColumn {
+    name: &'static str,
+    unit: &'static str,
+    doc: &'static str,
+    get: fn(&SegmentStats) -> Option<f64>,
+    set: fn(&mut SegmentStats, Option<f64>),
+}
+
+macro_rules! stat_column {
+    ($field:ident, $unit:literal, $doc:literal) => {
+        StatColumn {
+            name: stringify!($field),
+            unit: $unit,
+            doc: $doc,
+            get: |s| s.$field,
+            set: |s, v| s.$field = v,
+        }
+    };
+}
+
+/// The statistic columns of `segments.parquet`, in file order, after
+/// `segment`, `segment_name`, `expect_contact`, `n_variants` and `n_failed`.
+const SEGMENT_STAT_COLUMNS: [StatColumn; 23] = [
+    stat_column!(p_loss, "1", "share of variants with contact loss in this segment"),
+    stat_column!(p_loss_lo, "1", "Wilson 95 % interval, lower end"),
+    stat_column!(p_loss_hi, "1", "Wilson 95 % interval, upper end"),
+    stat_column!(loss_time_mean, "s", "mean time without contact"),
+    stat_column!(longest_loss_p95, "s", "95 % quantile of the longest loss"),
+    stat_column!(fn_min, "N", "minimum normal force over all variants"),
+    stat_column!(fn_max, "N", "maximum normal force over all variants"),
+    stat_column!(fn_min_p01, "N", "1 % quantile of fn_min"),
+    stat_column!(fn_min_p05, "N", "5 % quantile of fn_min"),
+    stat_column!(fn_min_p50, "N", "median of fn_min"),
+    stat_column!(fn_max_p50, "N", "median of fn_max"),
+    stat_column!(fn_max_p95, "N", "95 % quantile of fn_max"),
+    stat_column!(fn_max_p99, "N", "99 % quantile of fn_max"),
+    stat_column!(fn_mean_mean, "N", "mean of fn_mean"),
+    stat_column!(fn_mean_sd, "N", "sample sd of fn_mean"),
+    stat_column!(impulse_mean, "N*s", "mean of impulse"),
+    stat_column!(impulse_sd, "N*s", "sample sd of impulse"),
+    stat_column!(
+        removal_mean,
+        "m^3",
+        "mean of removal (null without a Preston coefficient)"
+    ),
+    stat_column!(removal_sd, "m^3", "sample sd of removal"),
+    stat_column!(
+        fn_max_limit,
+        "N",
+        "the segment's fn_max_limit in the study (null if none)"
+    ),
+    stat_column!(p_over, "1", "share of variants whose fn_max exceeds fn_max_limit"),
+    stat_column!(p_over_lo, "1", "Wilson 95 % interval of p_over, lower end"),
+    stat_column!(p_over_hi, "1", "Wilson 95 % interval of p_over, upper end"),
+];
+
+/// Reads one statistic of a segment.
+pub type StatGetter = fn(&SegmentStats) -> Option<f64>;
+
+/// The fields and getters of the named `segments.parquet` statistics, in
+/// the order given (for tables that keep some of them, like `sweep.parquet`).
+pub fn segment_stat_columns(names: &[&str]) -> Vec<(Field, StatGetter)> {
+    names
+        .iter()
+        .filter_map(|n| SEGMENT_STAT_COLUMNS.iter().find(|c| c.name == *n))
+        .map(|c| (f64_field(c.name, c.unit, c.doc), c.get))
+        .collect()
+}
+
 /// Schema of `segments.parquet`.
 pub fn segments_schema() -> SchemaRef {
-    Arc::new(Schema::new(vec![
+    let mut fields = vec![
         field(
             "segment",
             DataType::UInt32,
@@ -101,43 +173,75 @@ pub fn segments_schema() -> SchemaRef {
             "",
             "variants that failed numerically (excluded)",
         ),
-        f64_field("p_loss", "1", "share of variants with contact loss in this segment"),
-        f64_field("p_loss_lo", "1", "Wilson 95 % interval, lower end"),
-        f64_field("p_loss_hi", "1", "Wilson 95 % interval, upper end"),
-        f64_field("loss_time_mean", "s", "mean time without contact"),
-        f64_field("longest_loss_p95", "s", "95 % quantile of the longest loss"),
-        f64_field("fn_min", "N", "minimum normal force over all variants"),
-        f64_field("fn_max", "N", "maximum normal force over all variants"),
-        f64_field("fn_min_p01", "N", "1 % quantile of fn_min"),
-        f64_field("fn_min_p05", "N", "5 % quantile of fn_min"),
-        f64_field("fn_min_p50", "N", "median of fn_min"),
-        f64_field("fn_max_p50", "N", "median of fn_max"),
-        f64_field("fn_max_p95", "N", "95 % quantile of fn_max"),
-        f64_field("fn_max_p99", "N", "99 % quantile of fn_max"),
-        f64_field("fn_mean_mean", "N", "mean of fn_mean"),
-        f64_field("fn_mean_sd", "N", "sample sd of fn_mean"),
-        f64_field("impulse_mean", "N*s", "mean of impulse"),
-        f64_field("impulse_sd", "N*s", "sample sd of impulse"),
-        f64_field(
-            "removal_mean",
-            "m^3",
-            "mean of removal (null without a Preston coefficient)",
-        ),
-        f64_field("removal_sd", "m^3", "sample sd of removal"),
-        f64_field(
-            "fn_max_limit",
-            "N",
-            "the segment's fn_max_limit in the study (null if none)",
-        ),
-        f64_field("p_over", "1", "share of variants whose fn_max exceeds fn_max_limit"),
-        f64_field("p_over_lo", "1", "Wilson 95 % interval of p_over, lower end"),
-        f64_field("p_over_hi", "1", "Wilson 95 % interval of p_over, upper end"),
-    ]))
+    ];
+    fields.extend(SEGMENT_STAT_COLUMNS.iter().map(|c| f64_field(c.name, c.unit, c.doc)));
+    Arc::new(Schema::new(fields))
 }
+
+/// One f64 metric column of `variants.parquet` and the field of
+/// [`SegmentMetrics`] it holds; `optional` columns may be null for a
+/// variant that did not fail. Schema, writer and reader are built from
+/// [`METRIC_COLUMNS`].
+struct MetricColumn {
+    name: &'static str,
+    unit: &'static str,
+    doc: &'static str,
+    optional: bool,
+    get: fn(&SegmentMetrics) -> Option<f64>,
+    set: fn(&mut SegmentMetrics, Option<f64>),
+}
+
+macro_rules! metric_column {
+    ($field:ident, $unit:literal, $doc:literal) => {
+        MetricColumn {
+            name: stringify!($field),
+            unit: $unit,
+            doc: $doc,
+            optional: false,
+            get: |m| Some(m.$field),
+            set: |m, v| m.$field = v.unwrap_or(f64::NAN),
+        }
+    };
+    ($field:ident, $unit:literal, $doc:literal, optional) => {
+        MetricColumn {
+            name: stringify!($field),
+            unit: $unit,
+            doc: $doc,
+            optional: true,
+            get: |m| m.$field,
+            set: |m, v| m.$field = v,
+        }
+    };
+}
+
+/// The metric columns of `variants.parquet`, in file order, after
+/// `variant`, `segment`, `failed` and `lost`.
+const METRIC_COLUMNS: [MetricColumn; 10] = [
+    metric_column!(loss_time, "s", "time with Fn = 0"),
+    metric_column!(longest_loss, "s", "longest run of Fn = 0"),
+    metric_column!(
+        first_loss,
+        "s",
+        "time from segment start to the first Fn = 0 (null if none)",
+        optional
+    ),
+    metric_column!(fn_min, "N", "minimum normal force"),
+    metric_column!(fn_max, "N", "maximum normal force"),
+    metric_column!(fn_mean, "N", "mean normal force"),
+    metric_column!(fn_rms, "N", "RMS normal force"),
+    metric_column!(ft_max, "N", "maximum tangential force mu*Fn"),
+    metric_column!(impulse, "N*s", "sum of Fn*dt"),
+    metric_column!(
+        removal,
+        "m^3",
+        "Preston removal Kp*v_belt*impulse (null without Kp)",
+        optional
+    ),
+];
 
 /// Schema of `variants.parquet`.
 pub fn variants_schema() -> SchemaRef {
-    Arc::new(Schema::new(vec![
+    let mut fields = vec![
         field("variant", DataType::UInt64, false, "", "variant index"),
         field("segment", DataType::UInt32, false, "", "segment index"),
         field(
@@ -148,29 +252,21 @@ pub fn variants_schema() -> SchemaRef {
             "the variant failed numerically; its metrics are null",
         ),
         field("lost", DataType::Boolean, true, "", "any step end with Fn = 0"),
-        f64_field("loss_time", "s", "time with Fn = 0"),
-        f64_field("longest_loss", "s", "longest run of Fn = 0"),
-        f64_field(
-            "first_loss",
-            "s",
-            "time from segment start to the first Fn = 0 (null if none)",
-        ),
-        f64_field("fn_min", "N", "minimum normal force"),
-        f64_field("fn_max", "N", "maximum normal force"),
-        f64_field("fn_mean", "N", "mean normal force"),
-        f64_field("fn_rms", "N", "RMS normal force"),
-        f64_field("ft_max", "N", "maximum tangential force mu*Fn"),
-        f64_field("impulse", "N*s", "sum of Fn*dt"),
-        f64_field("removal", "m^3", "Preston removal Kp*v_belt*impulse (null without Kp)"),
-        field(
-            "failure",
-            DataType::Utf8,
-            true,
-            "",
-            "why the variant failed (null unless failed)",
-        ),
-        f64_field("failure_time", "s", "path time of the failure (negative: warm-up)"),
-    ]))
+    ];
+    fields.extend(METRIC_COLUMNS.iter().map(|c| f64_field(c.name, c.unit, c.doc)));
+    fields.push(field(
+        "failure",
+        DataType::Utf8,
+        true,
+        "",
+        "why the variant failed (null unless failed)",
+    ));
+    fields.push(f64_field(
+        "failure_time",
+        "s",
+        "path time of the failure (negative: warm-up)",
+    ));
+    Arc::new(Schema::new(fields))
 }
 
 /// Schema of `samples.parquet` for a study's inputs.
@@ -228,110 +324,40 @@ impl PathSegments {
 }
 
 /// Reads the statistics back from a `segments.parquet` batch (the inverse
-/// of [`segments_batch`]).
+/// of [`segments_batch`]), every column by name.
 pub fn segment_stats_from_batch(batch: &RecordBatch) -> Result<Vec<SegmentStats>, String> {
     use arrow_array::Array;
     let count = |name: &str| column::<UInt64Array>(batch, name);
     let (n_variants, n_failed) = (count("n_variants")?, count("n_failed")?);
-    let f = |name: &str| -> Result<Vec<Option<f64>>, String> {
-        let c = column::<Float64Array>(batch, name)?;
-        Ok((0..batch.num_rows())
-            .map(|r| (!c.is_null(r)).then(|| c.value(r)))
-            .collect())
-    };
-    let names = [
-        "p_loss",
-        "p_loss_lo",
-        "p_loss_hi",
-        "loss_time_mean",
-        "longest_loss_p95",
-        "fn_min",
-        "fn_max",
-        "fn_min_p01",
-        "fn_min_p05",
-        "fn_min_p50",
-        "fn_max_p50",
-        "fn_max_p95",
-        "fn_max_p99",
-        "fn_mean_mean",
-        "fn_mean_sd",
-        "impulse_mean",
-        "impulse_sd",
-        "removal_mean",
-        "removal_sd",
-        "fn_max_limit",
-        "p_over",
-        "p_over_lo",
-        "p_over_hi",
-    ];
-    let cols: Vec<Vec<Option<f64>>> = names.iter().map(|n| f(n)).collect::<Result<_, _>>()?;
+    let columns: Vec<&Float64Array> = SEGMENT_STAT_COLUMNS
+        .iter()
+        .map(|c| column::<Float64Array>(batch, c.name))
+        .collect::<Result<_, _>>()?;
     Ok((0..batch.num_rows())
         .map(|r| {
-            let v = |k: usize| cols[k][r];
-            SegmentStats {
+            let mut stats = SegmentStats {
                 n_variants: n_variants.value(r),
                 n_failed: n_failed.value(r),
-                p_loss: v(0),
-                p_loss_lo: v(1),
-                p_loss_hi: v(2),
-                loss_time_mean: v(3),
-                longest_loss_p95: v(4),
-                fn_min: v(5),
-                fn_max: v(6),
-                fn_min_p01: v(7),
-                fn_min_p05: v(8),
-                fn_min_p50: v(9),
-                fn_max_p50: v(10),
-                fn_max_p95: v(11),
-                fn_max_p99: v(12),
-                fn_mean_mean: v(13),
-                fn_mean_sd: v(14),
-                impulse_mean: v(15),
-                impulse_sd: v(16),
-                removal_mean: v(17),
-                removal_sd: v(18),
-                fn_max_limit: v(19),
-                p_over: v(20),
-                p_over_lo: v(21),
-                p_over_hi: v(22),
+                ..SegmentStats::default()
+            };
+            for (spec, c) in SEGMENT_STAT_COLUMNS.iter().zip(&columns) {
+                (spec.set)(&mut stats, (!c.is_null(r)).then(|| c.value(r)));
             }
+            stats
         })
         .collect())
 }
 
 /// The `segments.parquet` batch.
 pub fn segments_batch(path: &PathSegments, stats: &[SegmentStats]) -> Result<RecordBatch, ArrowError> {
-    let col = |f: fn(&SegmentStats) -> Option<f64>| opt(stats.iter().map(f));
-    let columns: Vec<ArrayRef> = vec![
+    let mut columns: Vec<ArrayRef> = vec![
         Arc::new(UInt32Array::from_iter_values(0..stats.len() as u32)),
         Arc::new(StringArray::from_iter_values(path.names.iter())),
         Arc::new(BooleanArray::from(path.expect_contact.clone())),
         Arc::new(UInt64Array::from_iter_values(stats.iter().map(|s| s.n_variants))),
         Arc::new(UInt64Array::from_iter_values(stats.iter().map(|s| s.n_failed))),
-        col(|s| s.p_loss),
-        col(|s| s.p_loss_lo),
-        col(|s| s.p_loss_hi),
-        col(|s| s.loss_time_mean),
-        col(|s| s.longest_loss_p95),
-        col(|s| s.fn_min),
-        col(|s| s.fn_max),
-        col(|s| s.fn_min_p01),
-        col(|s| s.fn_min_p05),
-        col(|s| s.fn_min_p50),
-        col(|s| s.fn_max_p50),
-        col(|s| s.fn_max_p95),
-        col(|s| s.fn_max_p99),
-        col(|s| s.fn_mean_mean),
-        col(|s| s.fn_mean_sd),
-        col(|s| s.impulse_mean),
-        col(|s| s.impulse_sd),
-        col(|s| s.removal_mean),
-        col(|s| s.removal_sd),
-        col(|s| s.fn_max_limit),
-        col(|s| s.p_over),
-        col(|s| s.p_over_lo),
-        col(|s| s.p_over_hi),
     ];
+    columns.extend(SEGMENT_STAT_COLUMNS.iter().map(|c| opt(stats.iter().map(c.get))));
     RecordBatch::try_new(segments_schema(), columns)
 }
 
@@ -340,7 +366,6 @@ pub fn variants_batch(outcomes: &[VariantOutcome], n_segments: usize) -> Result<
     let rows = outcomes.len() * n_segments;
     let metric = |o: &VariantOutcome, j: usize| -> Option<SegmentMetrics> { o.segments.get(j).copied() };
     let each = || outcomes.iter().flat_map(move |o| (0..n_segments).map(move |j| (o, j)));
-    let col = |f: fn(&SegmentMetrics) -> Option<f64>| opt(each().map(|(o, j)| metric(o, j).and_then(|m| f(&m))));
     let mut variant = Vec::with_capacity(rows);
     let mut segment = Vec::with_capacity(rows);
     let mut failed = Vec::with_capacity(rows);
@@ -351,28 +376,21 @@ pub fn variants_batch(outcomes: &[VariantOutcome], n_segments: usize) -> Result<
         failed.push(o.failure.is_some());
         lost.push(metric(o, j).map(|m| m.lost));
     }
-    let columns: Vec<ArrayRef> = vec![
+    let mut columns: Vec<ArrayRef> = vec![
         Arc::new(UInt64Array::from(variant)),
         Arc::new(UInt32Array::from(segment)),
         Arc::new(BooleanArray::from(failed)),
         Arc::new(BooleanArray::from(lost)),
-        col(|m| Some(m.loss_time)),
-        col(|m| Some(m.longest_loss)),
-        col(|m| m.first_loss),
-        col(|m| Some(m.fn_min)),
-        col(|m| Some(m.fn_max)),
-        col(|m| Some(m.fn_mean)),
-        col(|m| Some(m.fn_rms)),
-        col(|m| Some(m.ft_max)),
-        col(|m| Some(m.impulse)),
-        col(|m| m.removal),
-        Arc::new(
-            each()
-                .map(|(o, _)| o.failure.map(|f| f.reason()))
-                .collect::<StringArray>(),
-        ),
-        opt(each().map(|(o, _)| o.failure.map(|f| f.time()))),
     ];
+    for c in &METRIC_COLUMNS {
+        columns.push(opt(each().map(|(o, j)| metric(o, j).and_then(|m| (c.get)(&m)))));
+    }
+    columns.push(Arc::new(
+        each()
+            .map(|(o, _)| o.failure.map(|f| f.reason()))
+            .collect::<StringArray>(),
+    ));
+    columns.push(opt(each().map(|(o, _)| o.failure.map(|f| f.time()))));
     RecordBatch::try_new(variants_schema(), columns)
 }
 
@@ -442,21 +460,9 @@ pub fn variant_rows(batch: &RecordBatch) -> Result<Vec<VariantRow>, String> {
     let segment = column::<UInt32Array>(batch, "segment")?;
     let failed = column::<BooleanArray>(batch, "failed")?;
     let lost = column::<BooleanArray>(batch, "lost")?;
-    let names = [
-        "loss_time",
-        "longest_loss",
-        "first_loss",
-        "fn_min",
-        "fn_max",
-        "fn_mean",
-        "fn_rms",
-        "ft_max",
-        "impulse",
-        "removal",
-    ];
-    let f: Vec<&Float64Array> = names
+    let f: Vec<&Float64Array> = METRIC_COLUMNS
         .iter()
-        .map(|n| column::<Float64Array>(batch, n))
+        .map(|c| column::<Float64Array>(batch, c.name))
         .collect::<Result<_, _>>()?;
     let get = |c: &Float64Array, row: usize| (!c.is_null(row)).then(|| c.value(row));
     let failure = column::<StringArray>(batch, "failure")?;
@@ -466,23 +472,21 @@ pub fn variant_rows(batch: &RecordBatch) -> Result<Vec<VariantRow>, String> {
             let metrics = if failed.value(row) {
                 None
             } else {
-                let need = |k: usize| {
-                    get(f[k], row)
-                        .ok_or_else(|| format!("row {row}: `{}` is null for a variant that did not fail", names[k]))
-                };
-                Some(SegmentMetrics {
+                let mut m = SegmentMetrics {
                     lost: !lost.is_null(row) && lost.value(row),
-                    loss_time: need(0)?,
-                    longest_loss: need(1)?,
-                    first_loss: get(f[2], row),
-                    fn_min: need(3)?,
-                    fn_max: need(4)?,
-                    fn_mean: need(5)?,
-                    fn_rms: need(6)?,
-                    ft_max: need(7)?,
-                    impulse: need(8)?,
-                    removal: get(f[9], row),
-                })
+                    ..SegmentMetrics::default()
+                };
+                for (spec, c) in METRIC_COLUMNS.iter().zip(&f) {
+                    let value = get(c, row);
+                    if value.is_none() && !spec.optional {
+                        return Err(format!(
+                            "row {row}: `{}` is null for a variant that did not fail",
+                            spec.name
+                        ));
+                    }
+                    (spec.set)(&mut m, value);
+                }
+                Some(m)
             };
             Ok(VariantRow {
                 variant: variant.value(row),

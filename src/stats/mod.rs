@@ -62,7 +62,7 @@ fn sorted(mut values: Vec<f64>) -> Vec<f64> {
 
 /// The statistics of one segment across variants. `None` where no variant
 /// succeeded (or, for removal, where the study has no Preston coefficient).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct SegmentStats {
     pub n_variants: u64,
     pub n_failed: u64,
