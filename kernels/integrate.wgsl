@@ -17,7 +17,7 @@ struct Dispatch {
     metric_slot: u32,    // metrics slot of this segment; NO_SLOT: warm-up, not recorded
     n_slots: u32,        // metrics slots per variant (segments)
     grid_width: u32,     // workgroups along x (2-D grid past 65 535 workgroups)
-    dt: f32,             // time step, s
+    time_step: f32,      // s
     bound: f32,          // divergence bound on |q|, m
     one: f32,            // 1.0, opaque to the compiler (see kahan_add)
 }
@@ -133,7 +133,7 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
     let m = machines[i];
     let seg = segments[i * params.n_records + params.record];
     let nh = params.n_harmonics;
-    let dt = params.dt;
+    let time_step = params.time_step;
     let recording = params.metric_slot != NO_SLOT;
     let slot = i * params.n_slots + min(params.metric_slot, params.n_slots - 1u);
 
@@ -160,7 +160,7 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
 
     for (var s = 0u; s < params.n_steps; s++) {
         let k = params.k_start + s;
-        let tau = f32(k) * dt;
+        let tau = f32(k) * time_step;
         var harmonic_half = 0.0;
         var harmonic_end = 0.0;
         if (nh > 0u) {
@@ -186,7 +186,7 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
         let ex_half = excitation_at(phase_add(wheel, wheel_half), harmonic_half);
         wheel = phase_add(wheel, wheel_step);
         let ex1 = excitation_at(wheel, harmonic_end);
-        motion = rk4_step(m, seg, tau, dt, ex0, ex_half, ex1, motion);
+        motion = rk4_step(m, seg, tau, time_step, ex0, ex_half, ex1, motion);
         ex0 = ex1;
         st.steps_done += 1u;
 
@@ -203,7 +203,7 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
             break;
         }
         if (recording) {
-            let tau_end = f32(k + 1u) * dt;
+            let tau_end = f32(k + 1u) * time_step;
             let pen = penetration(m, seg, tau_end, ex1, q, v);
             let f = normal_force(m, pen.x, pen.y);
             acc.steps += 1u;

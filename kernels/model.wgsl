@@ -96,8 +96,8 @@ fn acceleration(m: Machine, seg: Segment, tau: f32, ex: Excitation, q: vec3<f32>
 }
 
 // docs/model.md §8: one classic RK4 step, excitation at the start, middle and end.
-fn rk4_step(m: Machine, seg: Segment, tau: f32, dt: f32, ex0: Excitation, ex_half: Excitation, ex1: Excitation, state: Motion) -> Motion {
-    let half = 0.5 * dt;
+fn rk4_step(m: Machine, seg: Segment, tau: f32, time_step: f32, ex0: Excitation, ex_half: Excitation, ex1: Excitation, state: Motion) -> Motion {
+    let half = 0.5 * time_step;
     let q = state.q;
     let v = state.v;
     let k1q = v;
@@ -110,11 +110,11 @@ fn rk4_step(m: Machine, seg: Segment, tau: f32, dt: f32, ex0: Excitation, ex_hal
     let v3 = v + half * k2v;
     let k3q = v3;
     let k3v = acceleration(m, seg, tau + half, ex_half, q3, v3);
-    let q4 = q + dt * k3q;
-    let v4 = v + dt * k3v;
+    let q4 = q + time_step * k3q;
+    let v4 = v + time_step * k3v;
     let k4q = v4;
-    let k4v = acceleration(m, seg, tau + dt, ex1, q4, v4);
-    let sixth = dt / 6.0;
+    let k4v = acceleration(m, seg, tau + time_step, ex1, q4, v4);
+    let sixth = time_step / 6.0;
     return Motion(q + sixth * (k1q + 2.0 * k2q + 2.0 * k3q + k4q), v + sixth * (k1v + 2.0 * k2v + 2.0 * k3v + k4v));
 }
 

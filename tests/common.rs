@@ -22,7 +22,7 @@ pub fn load_edited(relative: &str, from: &str, to: &str) -> Study {
     let path = study_path(relative);
     let text = std::fs::read_to_string(&path).expect("study file readable");
     assert!(text.contains(from), "{relative} must contain `{from}`");
-    Study::from_str(&path, &text.replacen(from, to, 1), "edited".into()).expect("edited study must be valid")
+    Study::parse(&path, &text.replacen(from, to, 1), "edited".into()).expect("edited study must be valid")
 }
 
 pub fn run_cpu(study: &Study, variants: u64, threads: Option<usize>) -> RunResults {

@@ -189,7 +189,7 @@ fn host_structs_match_naga_reflection() {
             metric_slot,
             n_slots,
             grid_width,
-            dt,
+            time_step,
             bound,
             one
         ]
@@ -711,7 +711,7 @@ fn gpu_sums_stay_accurate_over_a_60_s_path() {
             "kappa = 1.0\n",
             "kappa = 1.0\n\n[[machine.harmonics]]\namplitude = 2.0\nfrequency = 12.3\n",
         );
-    let study = Study::from_str(&study_path("validation/long-path.toml"), &text, "long".into()).expect("valid");
+    let study = Study::parse(&study_path("validation/long-path.toml"), &text, "long".into()).expect("valid");
     assert_eq!(study.segments[0].steps, 1_200_000);
     let Some(gpu) = gpu_run(&study, 4) else { return };
     let cpu = simulate(&study, &CpuEngine::default(), study.seed, 4, false)

@@ -221,7 +221,7 @@ fn rotation_engine_matches_the_direct_reference_over_sixty_seconds() {
 #[test]
 fn operation_counts_follow_the_code() {
     Counted::reset();
-    let f = model::contact_force(
+    let f = model::normal_force_law(
         Counted(2.0e5),
         Counted(50.0),
         Counted(1.0),
@@ -236,7 +236,7 @@ fn operation_counts_follow_the_code() {
         "{c:?}"
     );
     assert_eq!(c.flops(), 3);
-    assert_eq!(f.0, model::contact_force(2.0e5, 50.0, 1.0, true, 1e-4, -0.1));
+    assert_eq!(f.0, model::normal_force_law(2.0e5, 50.0, 1.0, true, 1e-4, -0.1));
 
     let study = load("basin-mixer.toml");
     let vm = study.variant_model(&study.nominal_sample());
@@ -256,8 +256,8 @@ fn operation_counts_follow_the_code() {
     for k in 0..10 {
         let tau = k as f64 * dt;
         let (ex64, exc) = (clock64.step(k), clockc.step(k));
-        let f64_start = model::force_at(&c64, tau, &ex64[0], &q, &v);
-        let fc_start = model::force_at(&cc, Counted::splat(tau), &exc[0], &qc, &vc);
+        let f64_start = model::normal_force_at(&c64, tau, &ex64[0], &q, &v);
+        let fc_start = model::normal_force_at(&cc, Counted::splat(tau), &exc[0], &qc, &vc);
         model::rk4(&c64, tau, dt, &ex64, f64_start, &mut q, &mut v);
         model::rk4(&cc, Counted::splat(tau), dt, &exc, fc_start, &mut qc, &mut vc);
     }

@@ -314,7 +314,7 @@ fn inconsistent_or_unknown_correlations_are_refused() {
     ];
     for (replacement, key, allowed) in cases {
         let edited = text.replace(entry, replacement);
-        let err = grindmc::study::Study::from_str(&path, &edited, "x".into())
+        let err = grindmc::study::Study::parse(&path, &edited, "x".into())
             .expect_err("must be refused")
             .to_string();
         assert!(err.contains(key) && err.contains(allowed), "{err}");

@@ -47,7 +47,7 @@ pub enum StopReason {
 /// What a completed batched run reports.
 pub struct RunReport {
     pub stats: Vec<SegmentStats>,
-    pub backend: String,
+    /// The devices that integrated the batches, in order of first use.
     pub device: String,
     /// Variants in the results.
     pub variants_done: u64,
@@ -219,7 +219,7 @@ impl BatchContext<'_> {
         let samples: Vec<Sample> = range.clone().into_par_iter().map(|i| sampler.sample(i)).collect();
         let started = Instant::now();
         let control = Control {
-            progress: &|m| self.progress.add(m, 0),
+            progress: &|m| self.progress.add(m),
             stop: crate::interrupt::flag(),
         };
         let outcomes = self
@@ -305,7 +305,7 @@ pub fn run_durable(
     })?;
     let store = Store::open(out, manifest.clone())?;
     let total = manifest.range_end - manifest.range_start;
-    let progress = Progress::new(opts.progress, &study.name, total, 0);
+    let progress = Progress::new(opts.progress, &study.name, total);
     let context = BatchContext {
         study,
         engine,
@@ -333,7 +333,7 @@ pub fn run_durable(
         let batch = match resume_batch(&store, b) {
             Some(found) => {
                 let range = manifest.batch_range(b);
-                progress.add(range.end - range.start, 0);
+                progress.add(range.end - range.start);
                 found
             }
             None => context.integrate(b).inspect_err(|_| progress.finish())?,
@@ -368,7 +368,6 @@ pub fn run_durable(
     store.finish()?;
     Ok(RunReport {
         stats,
-        backend: tally.backend(),
         device: tally.device(),
         variants_done: done,
         batches_resumed: tally.resumed,

@@ -43,25 +43,20 @@ pub(super) struct Progress {
 }
 
 impl Progress {
-    pub(super) fn new(mode: ProgressMode, name: &str, total: u64, already: u64) -> Progress {
-        let bar = (mode == ProgressMode::Bar).then(|| {
-            let bar = progress_bar(total, true);
-            bar.set_position(already);
-            bar.reset_eta();
-            bar
-        });
+    pub(super) fn new(mode: ProgressMode, name: &str, total: u64) -> Progress {
+        let bar = (mode == ProgressMode::Bar).then(|| progress_bar(total, true));
         Progress {
             bar,
             lines: mode == ProgressMode::Lines,
             name: name.to_string(),
             total,
-            done: AtomicU64::new(already),
+            done: AtomicU64::new(0),
             started: Instant::now(),
             last_line: std::sync::Mutex::new(Instant::now()),
         }
     }
 
-    pub(super) fn add(&self, n: u64, base: u64) {
+    pub(super) fn add(&self, n: u64) {
         let now = self.done.fetch_add(n, Ordering::Relaxed) + n;
         if let Some(bar) = &self.bar {
             if now.is_multiple_of(64) || now == self.total {
@@ -74,7 +69,7 @@ impl Progress {
             };
             if last.elapsed() >= Duration::from_secs(5) {
                 *last = Instant::now();
-                let rate = (now - base) as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
+                let rate = now as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
                 let eta = (self.total - now) as f64 / rate.max(1e-9);
                 eprintln!(
                     "{}: {now}/{} variants ({:.1} %), {rate:.0} variants/s, ETA {}",

@@ -1,7 +1,6 @@
 //! In-memory runs: every variant sampled, integrated and reduced at once
 //! (tests, `grindmc bench`, sweep points).
 
-use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
@@ -27,15 +26,6 @@ pub struct RunResults {
 }
 
 impl RunResults {
-    /// Failed variants counted by reason.
-    pub fn failures(&self) -> BTreeMap<&'static str, u64> {
-        let mut counts = BTreeMap::new();
-        for f in self.outcomes.iter().filter_map(|o| o.failure) {
-            *counts.entry(f.reason()).or_insert(0) += 1;
-        }
-        counts
-    }
-
     /// Integrated variant-steps per second of wall-clock time.
     pub fn variant_steps_per_second(&self, study: &Study) -> f64 {
         self.outcomes.len() as f64 * study.steps_per_variant() as f64 / self.seconds

@@ -94,6 +94,9 @@ pub enum SweepError {
         key: String,
         message: String,
     },
+    /// The study file could not be read or re-written as TOML for the grid points.
+    #[error("{file}: {message}")]
+    Read { file: PathBuf, message: String },
     /// The study with a grid point's values is not valid.
     #[error("grid point {point} ({values}): {source}")]
     Point {
@@ -198,14 +201,12 @@ pub fn point_studies(file: &Path, params: &[ParamSpec]) -> Result<(Study, PointS
         values: "the study as written".into(),
         source: Box::new(source),
     })?;
-    let text = std::fs::read_to_string(file).map_err(|e| SweepError::Key {
+    let text = std::fs::read_to_string(file).map_err(|e| SweepError::Read {
         file: file.to_path_buf(),
-        key: String::new(),
         message: e.to_string(),
     })?;
-    let doc: toml::Table = text.parse().map_err(|e: toml::de::Error| SweepError::Key {
+    let doc: toml::Table = text.parse().map_err(|e: toml::de::Error| SweepError::Read {
         file: file.to_path_buf(),
-        key: String::new(),
         message: e.to_string(),
     })?;
     let mut studies = Vec::new();
@@ -218,12 +219,11 @@ pub fn point_studies(file: &Path, params: &[ParamSpec]) -> Result<(Study, PointS
                 message,
             })?;
         }
-        let edited_text = toml::to_string(&edited).map_err(|e| SweepError::Key {
+        let edited_text = toml::to_string(&edited).map_err(|e| SweepError::Read {
             file: file.to_path_buf(),
-            key: String::new(),
             message: e.to_string(),
         })?;
-        let study = Study::from_str(file, &edited_text, base.hash.clone()).map_err(|source| SweepError::Point {
+        let study = Study::parse(file, &edited_text, base.hash.clone()).map_err(|source| SweepError::Point {
             point,
             values: describe(params, &values),
             source: Box::new(source),

@@ -24,7 +24,7 @@ pub(super) fn check(args: CheckArgs) -> Result<(), CliError> {
 /// in-contact natural frequencies, the step-size margin and chatter warnings.
 pub fn check_report(study: &Study) -> String {
     use std::fmt::Write;
-    let dt = study.solver.time_step;
+    let time_step = study.solver.time_step;
     let step = study.step_size();
     let mut out = String::new();
     let _ = writeln!(
@@ -36,7 +36,7 @@ pub fn check_report(study: &Study) -> String {
     );
     let _ = writeln!(
         out,
-        "time step {dt:e} s; omega_max*dt = {:.4} (limit 1, warning above 0.3), set by the {}",
+        "time step {time_step:e} s; omega_max*time_step = {:.4} (limit 1, warning above 0.3), set by the {}",
         step.product, step.source
     );
     let _ = writeln!(
@@ -46,7 +46,7 @@ pub fn check_report(study: &Study) -> String {
     let _ = writeln!(
         out,
         "{:>3}  {:<16} {:>7}  {:>10}  {:>26}  {:>10}  {:>12}",
-        "#", "segment", "contact", "Fn static", "natural frequencies", "omega*dt", "growth rate"
+        "#", "segment", "contact", "Fn static", "natural frequencies", "omega*time_step", "growth rate"
     );
     let _ = writeln!(
         out,
@@ -70,7 +70,7 @@ pub fn check_report(study: &Study) -> String {
             if seg.expect_contact { "yes" } else { "air" },
             lin.fn_static,
             freqs.join(", "),
-            nominal.omega_max * dt,
+            nominal.omega_max * time_step,
             growth
         );
         if growth > 1e-9 {

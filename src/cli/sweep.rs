@@ -96,9 +96,9 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         std::io::stderr().is_terminal(),
     )
     .map_err(|e| match e {
-        e @ (crate::app::sweep::SweepError::Key { .. } | crate::app::sweep::SweepError::Point { .. }) => {
-            CliError::Usage(e.to_string())
-        }
+        e @ (crate::app::sweep::SweepError::Key { .. }
+        | crate::app::sweep::SweepError::Read { .. }
+        | crate::app::sweep::SweepError::Point { .. }) => CliError::Usage(e.to_string()),
         crate::app::sweep::SweepError::Run(RunError::Engine(EngineError::Interrupted)) => {
             CliError::Interrupted("interrupted: nothing written (a sweep is not resumable)".into())
         }

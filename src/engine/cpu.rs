@@ -264,17 +264,17 @@ impl<L: Real> Accumulator<L> {
         self.sum_sq += fn_ * fn_;
     }
 
-    fn finish(&self, lane: usize, machine: &Machine, dt: f64) -> SegmentMetrics {
+    fn finish(&self, lane: usize, machine: &Machine, time_step: f64) -> SegmentMetrics {
         let n = self.steps;
         let sum = self.sum.lane(lane);
-        let impulse = sum * dt;
+        let impulse = sum * time_step;
         let max = self.max.lane(lane);
         let first = self.first_zero.lane(lane);
         SegmentMetrics {
             lost: self.zero_steps.lane(lane) > 0.0,
-            loss_time: self.zero_steps.lane(lane) * dt,
-            longest_loss: self.longest_run.lane(lane) * dt,
-            first_loss: (first > 0.0).then_some(first * dt),
+            loss_time: self.zero_steps.lane(lane) * time_step,
+            longest_loss: self.longest_run.lane(lane) * time_step,
+            first_loss: (first > 0.0).then_some(first * time_step),
             fn_min: self.min.lane(lane),
             fn_max: max,
             fn_mean: sum / n,
@@ -312,7 +312,7 @@ fn check_state(q: &Vec3, v: &Vec3, bound: f64, time: f64) -> Option<Failure> {
 pub fn integrate_segment(
     machine: &Machine,
     seg: &Segment,
-    dt: f64,
+    time_step: f64,
     bound: f64,
     q: &mut Vec3,
     v: &mut Vec3,
@@ -321,12 +321,12 @@ pub fn integrate_segment(
     let c = model::coefficients(machine, seg);
     let mut start = model::excitation(machine, seg, 0.0);
     for k in 0..seg.steps {
-        let tau = k as f64 * dt;
-        let tau_end = (k + 1) as f64 * dt;
+        let tau = k as f64 * time_step;
+        let tau_end = (k + 1) as f64 * time_step;
         let end = model::excitation(machine, seg, tau_end);
-        let ex = [start, model::excitation(machine, seg, tau + 0.5 * dt), end];
-        let fn_start = model::force_at(&c, tau, &ex[0], q, v);
-        model::rk4(&c, tau, dt, &ex, fn_start, q, v);
+        let ex = [start, model::excitation(machine, seg, tau + 0.5 * time_step), end];
+        let fn_start = model::normal_force_at(&c, tau, &ex[0], q, v);
+        model::rk4(&c, tau, time_step, &ex, fn_start, q, v);
         if let Some(failure) = check_state(q, v, bound, seg.t_start + tau_end) {
             return Some(failure);
         }
@@ -368,15 +368,43 @@ pub fn ops_per_step(study: &Study) -> model::OpCounts {
     let mut v = [Counted(0.0); 3];
     let mut acc = Accumulator::<Counted>::new();
     Counted::reset();
+    let time_step = study.solver.time_step;
     let ex = clock.step(0);
     // The start force is the previous step's end force (carried, not recomputed).
     let fn_start = Counted(0.0);
-    model::rk4(&c, Counted(0.0), study.solver.time_step, &ex, fn_start, &mut q, &mut v);
-    let screen = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + Counted(0.0) * (v[0] + v[1] + v[2]);
-    let _ = screen.le(Counted(1.0));
-    let (p, p_dot) = model::penetration_of(&c, Counted(study.solver.time_step), &ex[2], &q, &v);
-    acc.record(model::contact_law(&c, p, p_dot));
+    let _ = advance(&c, 0.0, time_step, &ex, fn_start, &mut q, &mut v, Counted(1.0));
+    let (_, fn_end) = step_end(&c, time_step, &ex[2], &q, &v);
+    acc.record(fn_end);
     Counted::counts()
+}
+
+/// One RK4 step of the lane kernel from the step's start force, then the
+/// cheap screen of |q|² against the displacement bound: lanes outside it
+/// (or with a non-finite velocity) need the exact check. [`walk_pack`] runs
+/// it for every step, [`ops_per_step`] counts it.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)] // the state and the step's inputs, as the kernel's registers
+fn advance<L: Real>(
+    c: &Coefficients<L>,
+    tau: f64,
+    time_step: f64,
+    ex: &[Excitation<L>; 3],
+    fn_start: L,
+    q: &mut [L; 3],
+    v: &mut [L; 3],
+    screen_limit: L,
+) -> L::Mask {
+    model::rk4(c, L::splat(tau), time_step, ex, fn_start, q, v);
+    let screen = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + L::splat(0.0) * (v[0] + v[1] + v[2]);
+    screen.le(screen_limit)
+}
+
+/// The penetration and normal force at a step's end (the next step's start
+/// force), docs/model.md §8.
+#[inline(always)]
+fn step_end<L: Real>(c: &Coefficients<L>, tau_end: f64, ex_end: &Excitation<L>, q: &[L; 3], v: &[L; 3]) -> (L, L) {
+    let (p, p_dot) = model::penetration_of(c, L::splat(tau_end), ex_end, q, v);
+    (p, model::normal_force_of(c, p, p_dot))
 }
 
 /// What [`walk_pack`] shows its visitor at every recorded step end of a
@@ -409,7 +437,7 @@ pub fn walk_pack<L: Real>(
     if models.is_empty() {
         return Vec::new();
     }
-    let dt = study.solver.time_step;
+    let time_step = study.solver.time_step;
     let bound = study.solver.max_displacement;
     // |q|² at most this with finite v is inside the bound for certain; only
     // lanes outside it get the exact check.
@@ -430,17 +458,15 @@ pub fn walk_pack<L: Real>(
         let steps = parts[0].1.steps;
         let t_start = parts[0].1.t_start;
         let c = Coefficients::<L>::gather(&parts);
-        let mut clock = PhaseClock::<L>::new(&parts, dt);
+        let mut clock = PhaseClock::<L>::new(&parts, time_step);
         // The normal force at the current step's start: computed once per
         // segment here, then carried over from each step's end.
-        let mut fn_start = model::force_at(&c, L::splat(0.0), &clock.now(), &q, &v);
+        let mut fn_start = model::normal_force_at(&c, L::splat(0.0), &clock.now(), &q, &v);
         for k in 0..steps {
-            let tau = k as f64 * dt;
-            let tau_end = (k + 1) as f64 * dt;
+            let tau = k as f64 * time_step;
+            let tau_end = (k + 1) as f64 * time_step;
             let ex: [Excitation<L>; 3] = clock.step(k);
-            model::rk4(&c, L::splat(tau), dt, &ex, fn_start, &mut q, &mut v);
-            let screen = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + L::splat(0.0) * (v[0] + v[1] + v[2]);
-            let inside = screen.le(screen_limit);
+            let inside = advance(&c, tau, time_step, &ex, fn_start, &mut q, &mut v, screen_limit);
             if (0..L::LANES).any(|i| !L::mask_lane(inside, i)) {
                 let mut reset = false;
                 for lane in 0..L::LANES {
@@ -465,8 +491,8 @@ pub fn walk_pack<L: Real>(
                     v = v.map(keep);
                 }
             }
-            let (p, p_dot) = model::penetration_of(&c, L::splat(tau_end), &ex[2], &q, &v);
-            fn_start = model::contact_law(&c, p, p_dot);
+            let (p, fn_end) = step_end(&c, tau_end, &ex[2], &q, &v);
+            fn_start = fn_end;
             if let Some(segment) = j {
                 visit(&PackStep {
                     segment,
@@ -487,7 +513,7 @@ pub fn walk_pack<L: Real>(
 /// per-segment metrics (docs/model.md §9).
 #[inline(always)]
 fn integrate_samples<L: Real>(study: &Study, samples: &[Sample]) -> Vec<VariantOutcome> {
-    let dt = study.solver.time_step;
+    let time_step = study.solver.time_step;
     let models: Vec<VariantModel> = samples.iter().map(|s| study.variant_model(&s.values)).collect();
     let refs: Vec<&VariantModel> = models.iter().collect();
     let mut accs: Vec<Accumulator<L>> = study.segments.iter().map(|_| Accumulator::new()).collect();
@@ -500,7 +526,10 @@ fn integrate_samples<L: Real>(study: &Study, samples: &[Sample]) -> Vec<VariantO
             index: sample.index,
             segments: match failure {
                 Some(_) => Vec::new(),
-                None => accs.iter().map(|a| a.finish(lane, &models[lane].machine, dt)).collect(),
+                None => accs
+                    .iter()
+                    .map(|a| a.finish(lane, &models[lane].machine, time_step))
+                    .collect(),
             },
             failure,
         })

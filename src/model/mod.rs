@@ -4,7 +4,7 @@
 //!
 //! Everything here works on variants whose uncertain inputs are already
 //! resolved ([`VariantModel`]). The equations are written once over
-//! [`Real`] (`contact_force`, `penetration_of`, `wheel_force`, `rhs`, `rk4`)
+//! [`Real`] (`normal_force_law`, `penetration_of`, `wheel_force`, `rhs`, `rk4`)
 //! on per-segment [`Coefficients`]; the CPU engine runs them on one `f64` or
 //! a pack of lanes. The one-variant functions `normal_force`, `penetration`,
 //! `wheel_excitation`, `acceleration` and `rk4_step` call them on `f64`:
@@ -230,15 +230,15 @@ pub fn coefficients(machine: &Machine, seg: &Segment) -> Coefficients<f64> {
 
 /// The unilateral contact law, docs/model.md §4, for a segment's coefficients.
 #[inline(always)]
-pub fn contact_law<L: Real>(c: &Coefficients<L>, p: L, p_dot: L) -> L {
-    contact_force(c.kt, c.dt, c.exponent, c.linear, p, p_dot)
+pub fn normal_force_of<L: Real>(c: &Coefficients<L>, p: L, p_dot: L) -> L {
+    normal_force_law(c.kt, c.dt, c.exponent, c.linear, p, p_dot)
 }
 
 /// The unilateral contact law, docs/model.md §4: `kt·pⁿ + dt·ṗ`, clipped at zero
 /// (never adhesive) and zero when the part is not pressed in. `linear`: every
 /// lane has n = 1 (no `pow`).
 #[inline(always)]
-pub fn contact_force<L: Real>(kt: L, dt: L, exponent: L, linear: bool, p: L, p_dot: L) -> L {
+pub fn normal_force_law<L: Real>(kt: L, dt: L, exponent: L, linear: bool, p: L, p_dot: L) -> L {
     let zero = L::splat(0.0);
     let elastic = if linear {
         kt * p
@@ -251,7 +251,7 @@ pub fn contact_force<L: Real>(kt: L, dt: L, exponent: L, linear: bool, p: L, p_d
 
 /// Normal force of one variant's contact, docs/model.md §4.
 pub fn normal_force(machine: &Machine, p: f64, p_dot: f64) -> f64 {
-    contact_force(
+    normal_force_law(
         machine.kt,
         machine.dt,
         machine.exponent,
@@ -337,7 +337,7 @@ struct HarmonicClock<L> {
 #[derive(Clone, Debug)]
 pub struct PhaseClock<'a, L> {
     parts: &'a [(&'a Machine, &'a Segment)],
-    dt: f64,
+    time_step: f64,
     wheel: (L, L),
     wheel_half_step: Rotation<L>,
     harmonics: Vec<HarmonicClock<L>>,
@@ -350,11 +350,11 @@ impl<'a, L: Real> PhaseClock<'a, L> {
     pub const RESYNC: usize = 256;
 
     /// The clock at the segment's start; lanes as in [`Coefficients::gather`].
-    pub fn new(parts: &'a [(&'a Machine, &'a Segment)], dt: f64) -> Self {
+    pub fn new(parts: &'a [(&'a Machine, &'a Segment)], time_step: f64) -> Self {
         let last = parts.len() - 1;
         let part = |i: usize| parts[i.min(last)];
         let rotation = |omega: &dyn Fn(usize) -> f64| {
-            let half = |i: usize| (omega(i) * (0.5 * dt)).sin_cos();
+            let half = |i: usize| (omega(i) * (0.5 * time_step)).sin_cos();
             Rotation {
                 cos: L::from_fn(|i| half(i).1),
                 sin: L::from_fn(|i| half(i).0),
@@ -371,7 +371,7 @@ impl<'a, L: Real> PhaseClock<'a, L> {
             .collect();
         let mut clock = PhaseClock {
             parts,
-            dt,
+            time_step,
             wheel: (L::splat(1.0), L::splat(0.0)),
             wheel_half_step: rotation(&|i| part(i).1.omega),
             harmonics,
@@ -443,7 +443,7 @@ impl<'a, L: Real> PhaseClock<'a, L> {
         self.rotate_half_step();
         let middle = self.evaluate();
         if (k + 1).is_multiple_of(Self::RESYNC) {
-            self.sync((k + 1) as f64 * self.dt);
+            self.sync((k + 1) as f64 * self.time_step);
         } else {
             self.rotate_half_step();
             self.start = self.evaluate();
@@ -467,7 +467,7 @@ pub fn penetration(machine: &Machine, seg: &Segment, tau: f64, ex: &Excitation, 
 
 /// Normal force at local time `tau` for the state `(q, v)`.
 pub fn segment_normal_force(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3, v: &Vec3) -> f64 {
-    force_at(&coefficients(machine, seg), tau, &excitation(machine, seg, tau), q, v)
+    normal_force_at(&coefficients(machine, seg), tau, &excitation(machine, seg, tau), q, v)
 }
 
 /// External force on the wheel DOF besides the contact: centrifugal force of
@@ -486,14 +486,14 @@ pub fn wheel_excitation(machine: &Machine, seg: &Segment, ex: &Excitation) -> f6
 /// accelerations for the state `(q, v)` at local time `tau` with excitation `ex`.
 #[inline(always)]
 pub fn rhs<L: Real>(c: &Coefficients<L>, tau: L, ex: &Excitation<L>, q: &[L; 3], v: &[L; 3]) -> [L; 3] {
-    rhs_with_force(c, ex, force_at(c, tau, ex, q, v), q, v)
+    rhs_with_force(c, ex, normal_force_at(c, tau, ex, q, v), q, v)
 }
 
 /// The normal force at local time `tau` for the state `(q, v)`.
 #[inline(always)]
-pub fn force_at<L: Real>(c: &Coefficients<L>, tau: L, ex: &Excitation<L>, q: &[L; 3], v: &[L; 3]) -> L {
+pub fn normal_force_at<L: Real>(c: &Coefficients<L>, tau: L, ex: &Excitation<L>, q: &[L; 3], v: &[L; 3]) -> L {
     let (p, p_dot) = penetration_of(c, tau, ex, q, v);
-    contact_law(c, p, p_dot)
+    normal_force_of(c, p, p_dot)
 }
 
 /// [`rhs`] given the normal force `fn_` of that state.
@@ -519,7 +519,7 @@ pub fn acceleration(machine: &Machine, seg: &Segment, tau: f64, ex: &Excitation,
     rhs(&coefficients(machine, seg), tau, ex, q, v)
 }
 
-/// One classic RK4 step of length `dt` from local time `tau`, docs/model.md §8,
+/// One classic RK4 step of length `time_step` from local time `tau`, docs/model.md §8,
 /// given the excitation at the step's start, middle and end (`ex`) and the
 /// normal force at the step's start (`fn_start`, the previous step's end
 /// force, which the engines compute for their metrics anyway). The
@@ -528,14 +528,14 @@ pub fn acceleration(machine: &Machine, seg: &Segment, tau: f64, ex: &Excitation,
 pub fn rk4<L: Real>(
     c: &Coefficients<L>,
     tau: L,
-    dt: f64,
+    time_step: f64,
     ex: &[Excitation<L>; 3],
     fn_start: L,
     q: &mut [L; 3],
     v: &mut [L; 3],
 ) {
-    let half = L::splat(0.5 * dt);
-    let full = L::splat(dt);
+    let half = L::splat(0.5 * time_step);
+    let full = L::splat(time_step);
     let axpy = |x: &[L; 3], a: L, y: &[L; 3]| [a.mul_add(y[0], x[0]), a.mul_add(y[1], x[1]), a.mul_add(y[2], x[2])];
 
     let k1q = *v;
@@ -553,7 +553,7 @@ pub fn rk4<L: Real>(
     let k4q = v4;
     let k4v = rhs(c, tau + full, &ex[2], &q4, &v4);
 
-    let sixth = L::splat(dt / 6.0);
+    let sixth = L::splat(time_step / 6.0);
     let two = L::splat(2.0);
     for i in 0..3 {
         q[i] = sixth.mul_add(two.mul_add(k3q[i], two.mul_add(k2q[i], k1q[i])) + k4q[i], q[i]);
@@ -562,10 +562,18 @@ pub fn rk4<L: Real>(
 }
 
 /// [`rk4`] of one variant.
-pub fn rk4_step(machine: &Machine, seg: &Segment, tau: f64, dt: f64, ex: &[Excitation; 3], q: &mut Vec3, v: &mut Vec3) {
+pub fn rk4_step(
+    machine: &Machine,
+    seg: &Segment,
+    tau: f64,
+    time_step: f64,
+    ex: &[Excitation; 3],
+    q: &mut Vec3,
+    v: &mut Vec3,
+) {
     let c = coefficients(machine, seg);
-    let fn_start = force_at(&c, tau, &ex[0], q, v);
-    rk4(&c, tau, dt, ex, fn_start, q, v);
+    let fn_start = normal_force_at(&c, tau, &ex[0], q, v);
+    rk4(&c, tau, time_step, ex, fn_start, q, v);
 }
 
 /// Stiffness matrix K of docs/model.md §3.

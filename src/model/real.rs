@@ -33,8 +33,6 @@ pub trait Real:
     fn eq(self, other: Self) -> Self::Mask;
     fn and(a: Self::Mask, b: Self::Mask) -> Self::Mask;
     fn mask_lane(m: Self::Mask, i: usize) -> bool;
-    /// Whether any lane is set.
-    fn any(m: Self::Mask) -> bool;
     /// `a` where the mask is set, `b` elsewhere, lane by lane.
     fn select(m: Self::Mask, a: Self, b: Self) -> Self;
 
@@ -93,10 +91,6 @@ impl Real for f64 {
     }
     #[inline(always)]
     fn mask_lane(m: bool, _: usize) -> bool {
-        m
-    }
-    #[inline(always)]
-    fn any(m: bool) -> bool {
         m
     }
     #[inline(always)]
@@ -268,10 +262,6 @@ impl<const N: usize> Real for Pack<N> {
         m[i]
     }
     #[inline(always)]
-    fn any(m: [bool; N]) -> bool {
-        m.iter().fold(false, |acc, &x| acc | x)
-    }
-    #[inline(always)]
     fn select(m: [bool; N], a: Self, b: Self) -> Self {
         let mut r = b.0;
         for i in 0..N {
@@ -414,9 +404,6 @@ impl Real for Counted {
         a & b
     }
     fn mask_lane(m: bool, _: usize) -> bool {
-        m
-    }
-    fn any(m: bool) -> bool {
         m
     }
     fn select(m: bool, a: Self, b: Self) -> Self {

@@ -239,11 +239,11 @@ impl Study {
             message: format!("the file is not UTF-8 text: {e}"),
         })?;
         let hash = format!("{:x}", Sha256::digest(&bytes));
-        Self::from_str(path, &text, hash)
+        Self::parse(path, &text, hash)
     }
 
     /// Validates study text; `file` is used in messages.
-    pub fn from_str(file: &Path, text: &str, hash: String) -> Result<Study, StudyError> {
+    pub fn parse(file: &Path, text: &str, hash: String) -> Result<Study, StudyError> {
         validate::parse_and_validate(file, text, hash)
     }
 
@@ -345,7 +345,7 @@ impl Study {
 
     /// Everything one variant needs for the integration, docs/model.md §5–7.
     pub fn variant_model(&self, sample: &[f64]) -> VariantModel {
-        let dt = self.solver.time_step;
+        let time_step = self.solver.time_step;
         let machine = self.machine(sample);
         let phi0 = self.machine.eccentricity_phase.value(sample);
         let mut segments = Vec::with_capacity(self.segments.len());
@@ -354,10 +354,10 @@ impl Study {
         for (j, spec) in self.segments.iter().enumerate() {
             let omega = std::f64::consts::TAU * spec.wheel_speed.value(sample);
             let (d0, d1) = self.delta_static(j, sample);
-            let duration = spec.steps as f64 * dt;
+            let duration = spec.steps as f64 * time_step;
             segments.push(Segment {
                 steps: spec.steps,
-                t_start: steps_done as f64 * dt,
+                t_start: steps_done as f64 * time_step,
                 robot: self.robot(j, sample),
                 geometry: self.geometry(j, sample),
                 omega,
@@ -370,7 +370,7 @@ impl Study {
             steps_done += spec.steps as u64;
         }
         let first = &segments[0];
-        let warmup_time = self.solver.warmup_steps as f64 * dt;
+        let warmup_time = self.solver.warmup_steps as f64 * time_step;
         let warmup = Segment {
             steps: self.solver.warmup_steps,
             t_start: -warmup_time,

@@ -126,7 +126,7 @@ pub struct DispatchParams {
     pub metric_slot: u32,
     pub n_slots: u32,
     pub grid_width: u32,
-    pub dt: f32,
+    pub time_step: f32,
     pub bound: f32,
     pub one: f32,
 }

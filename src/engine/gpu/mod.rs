@@ -244,11 +244,6 @@ impl GpuEngine {
         })
     }
 
-    /// The adapter this engine runs on.
-    pub fn adapter(&self) -> &AdapterSummary {
-        &self.adapter
-    }
-
     fn take_errors(&self) -> Option<String> {
         let mut sink = self.sink.lock().ok()?;
         if sink.messages.is_empty() {
@@ -300,7 +295,7 @@ impl GpuEngine {
             n_harmonics: study.machine.harmonics.len() as u32,
             n_slots: n_seg as u32,
             grid_width,
-            dt: study.solver.time_step as f32,
+            time_step: study.solver.time_step as f32,
             bound: study.solver.max_displacement as f32,
             one: 1.0,
             ..Default::default()
@@ -686,9 +681,9 @@ pub struct BatchInputs {
 }
 
 /// The f32 record of one segment (`Segment` in model.wgsl).
-pub fn segment_params(seg: &crate::model::Segment, dt: f64) -> SegmentParams {
-    let step = fixed_phase(seg.omega * dt);
-    let half = fixed_phase(seg.omega * 0.5 * dt);
+pub fn segment_params(seg: &crate::model::Segment, time_step: f64) -> SegmentParams {
+    let step = fixed_phase(seg.omega * time_step);
+    let half = fixed_phase(seg.omega * 0.5 * time_step);
     let r = &seg.robot;
     let g = &seg.geometry;
     SegmentParams {
@@ -734,10 +729,10 @@ pub fn machine_params(m: &crate::model::Machine) -> MachineParams {
 impl BatchInputs {
     pub fn new(study: &Study, samples: &[Sample]) -> BatchInputs {
         let n = samples.len();
-        let dt = study.solver.time_step;
+        let time_step = study.solver.time_step;
         let n_seg = study.segments.len();
         let n_harm = study.machine.harmonics.len();
-        let warmup_time = study.solver.warmup_steps as f64 * dt;
+        let warmup_time = study.solver.warmup_steps as f64 * time_step;
         let mut b = BatchInputs {
             machines: Vec::with_capacity(n),
             segments: Vec::with_capacity(n * (n_seg + 1)),
@@ -755,11 +750,12 @@ impl BatchInputs {
                 removal_rate: vm.machine.removal_rate,
             });
             b.machines.push(machine_params(&vm.machine));
-            b.segments.extend(vm.segments.iter().map(|s| segment_params(s, dt)));
-            b.segments.push(segment_params(&vm.warmup, dt));
+            b.segments
+                .extend(vm.segments.iter().map(|s| segment_params(s, time_step)));
+            b.segments.push(segment_params(&vm.warmup, time_step));
             for h in &vm.machine.harmonics {
-                let step = fixed_phase(h.omega * dt);
-                let half = fixed_phase(h.omega * 0.5 * dt);
+                let step = fixed_phase(h.omega * time_step);
+                let half = fixed_phase(h.omega * 0.5 * time_step);
                 b.harmonics.push(HarmonicParams {
                     amplitude: h.amplitude as f32,
                     step_lo: step.0,
@@ -807,7 +803,7 @@ fn outcomes(
     accums: &[SegmentAccum],
 ) -> Vec<VariantOutcome> {
     let n_seg = study.segments.len();
-    let dt = study.solver.time_step;
+    let time_step = study.solver.time_step;
     let times = study.segment_times();
     samples
         .iter()
@@ -817,9 +813,9 @@ fn outcomes(
             if st.failed != RUNNING {
                 let record = st.fail_record as usize;
                 let time = if record == n_seg {
-                    -(study.solver.warmup_steps as f64 * dt) + st.fail_step as f64 * dt
+                    -(study.solver.warmup_steps as f64 * time_step) + st.fail_step as f64 * time_step
                 } else {
-                    times[record.min(n_seg)] + st.fail_step as f64 * dt
+                    times[record.min(n_seg)] + st.fail_step as f64 * time_step
                 };
                 let failure = if st.failed == FAILED_NON_FINITE {
                     Failure::NonFinite { time }
@@ -843,12 +839,12 @@ fn outcomes(
                     let steps = a.steps.max(1) as f64;
                     let sum = a.sum as f64 - a.sum_c as f64;
                     let sum_sq = a.sum_sq as f64 - a.sum_sq_c as f64;
-                    let impulse = sum * dt;
+                    let impulse = sum * time_step;
                     SegmentMetrics {
                         lost: a.zero_steps > 0,
-                        loss_time: a.zero_steps as f64 * dt,
-                        longest_loss: a.longest as f64 * dt,
-                        first_loss: (a.first != NO_LOSS).then_some(a.first as f64 * dt),
+                        loss_time: a.zero_steps as f64 * time_step,
+                        longest_loss: a.longest as f64 * time_step,
+                        first_loss: (a.first != NO_LOSS).then_some(a.first as f64 * time_step),
                         fn_min: a.fn_min as f64,
                         fn_max: a.fn_max as f64,
                         fn_mean: sum / steps,
