@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 static REQUESTED: AtomicBool = AtomicBool::new(false);
 
 /// Installs the handler for SIGINT and SIGTERM. Harmless to call twice.
-pub fn install() {
+pub(crate) fn install() {
     let _ = ctrlc::set_handler(|| {
         if REQUESTED.swap(true, Ordering::SeqCst) {
             // A second signal: the user insists; completed batches are durable.
@@ -19,7 +19,7 @@ pub fn install() {
 }
 
 /// The flag the handler sets, for an engine's `Control`.
-pub fn flag() -> &'static AtomicBool {
+pub(crate) fn flag() -> &'static AtomicBool {
     &REQUESTED
 }
 

@@ -55,7 +55,7 @@ fn stream_files<'a>(files: &'a [PathBuf]) -> impl Iterator<Item = Result<RecordB
 
 /// Writes the final three files from per-batch (or per-shard) files, in
 /// variant order, and computes the exact statistics one segment at a time.
-pub fn assemble(
+pub(crate) fn assemble(
     path: &parquet::PathSegments,
     samples_schema: arrow_schema::SchemaRef,
     out: &Path,

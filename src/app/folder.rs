@@ -11,7 +11,7 @@ use crate::output::parquet::open_reader;
 /// Refuses when `dir/file` exists and holds results of another study file
 /// or seed than `study_sha256` and `seed`, or cannot be read as grindmc
 /// results at all.
-pub fn check_results_folder(
+pub(crate) fn check_results_folder(
     dir: &Path,
     file: &str,
     study_name: &str,

@@ -99,3 +99,19 @@ fn format_duration(seconds: f64) -> String {
         format!("{s}s")
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::format_duration;
+
+    #[test]
+    fn durations_read_as_hours_minutes_and_seconds() {
+        assert_eq!(format_duration(0.4), "0s");
+        assert_eq!(format_duration(59.4), "59s");
+        assert_eq!(format_duration(59.6), "1m00s");
+        assert_eq!(format_duration(61.0), "1m01s");
+        assert_eq!(format_duration(3599.0), "59m59s");
+        assert_eq!(format_duration(3600.0), "1h00m");
+        assert_eq!(format_duration(2.0 * 3600.0 + 5.0 * 60.0 + 59.0), "2h05m");
+    }
+}

@@ -27,7 +27,7 @@ pub struct RunResults {
 
 impl RunResults {
     /// Integrated variant-steps per second of wall-clock time.
-    pub fn variant_steps_per_second(&self, study: &Study) -> f64 {
+    pub(crate) fn variant_steps_per_second(&self, study: &Study) -> f64 {
         self.outcomes.len() as f64 * study.steps_per_variant() as f64 / self.seconds
     }
 }

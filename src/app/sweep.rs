@@ -86,7 +86,7 @@ impl FromStr for ParamSpec {
 
 /// A sweep failed.
 #[derive(Debug, thiserror::Error)]
-pub enum SweepError {
+pub(crate) enum SweepError {
     /// The parameter does not name a value of the study file.
     #[error("{file}: --param {key}: {message}")]
     Key {
@@ -113,7 +113,7 @@ pub enum SweepError {
 /// Sets `key` (the study's key syntax, e.g. `path.segment[3].duration` or
 /// `machine.kt`) to `value` in the study's TOML document. The key's parent
 /// must exist; a distribution at the key is replaced by the fixed value.
-pub fn set_key(doc: &mut toml::Table, key: &str, value: f64) -> Result<(), String> {
+pub(crate) fn set_key(doc: &mut toml::Table, key: &str, value: f64) -> Result<(), String> {
     let tokens: Vec<&str> = key.split('.').collect();
     let mut table = doc;
     for (n, token) in tokens.iter().enumerate() {
@@ -192,10 +192,10 @@ pub fn grid(params: &[ParamSpec]) -> Vec<Vec<f64>> {
 }
 
 /// The study of each grid point with the point's parameter values.
-pub type PointStudies = Vec<(Vec<f64>, Study)>;
+pub(crate) type PointStudies = Vec<(Vec<f64>, Study)>;
 
 /// The studies of every grid point, validated before anything runs.
-pub fn point_studies(file: &Path, params: &[ParamSpec]) -> Result<(Study, PointStudies), SweepError> {
+pub(crate) fn point_studies(file: &Path, params: &[ParamSpec]) -> Result<(Study, PointStudies), SweepError> {
     let base = Study::load(file).map_err(|source| SweepError::Point {
         point: 0,
         values: "the study as written".into(),
@@ -243,7 +243,7 @@ fn describe(params: &[ParamSpec], values: &[f64]) -> String {
 }
 
 /// What a sweep produced.
-pub struct SweepResult {
+pub(crate) struct SweepResult {
     pub path: PathBuf,
     pub table: SweepTable,
 }
@@ -252,7 +252,7 @@ pub struct SweepResult {
 /// same seed, so the points differ only in the swept values) and writes
 /// `out/sweep.parquet`.
 #[allow(clippy::too_many_arguments)]
-pub fn run_sweep(
+pub(crate) fn run_sweep(
     file: &Path,
     params: &[ParamSpec],
     variants: u64,

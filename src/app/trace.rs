@@ -8,14 +8,14 @@ use crate::study::Study;
 
 /// One variant's recorded step ends, and its failure if it failed (the
 /// trace ends there).
-pub struct Trace {
+pub(crate) struct Trace {
     pub model: VariantModel,
     pub steps: Vec<StepEnd>,
     pub failure: Option<Failure>,
 }
 
 /// Follows the variant with sampled inputs `values` over the whole path.
-pub fn trace_variant(study: &Study, values: &[f64]) -> Trace {
+pub(crate) fn trace_variant(study: &Study, values: &[f64]) -> Trace {
     let model = study.variant_model(values);
     let mut steps = Vec::with_capacity(study.recorded_steps() as usize);
     let failure = walk_variant(study, &model, |s| steps.push(*s));

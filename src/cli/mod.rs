@@ -23,29 +23,29 @@ mod sweep;
 mod trace;
 
 /// Exit code of a successful run.
-pub const EXIT_OK: u8 = 0;
+pub(crate) const EXIT_OK: u8 = 0;
 /// Exit code of a failure while running (I/O, engine).
-pub const EXIT_FAILURE: u8 = 1;
+pub(crate) const EXIT_FAILURE: u8 = 1;
 /// Exit code of bad input: an invalid study file or bad arguments.
-pub const EXIT_INPUT: u8 = 2;
+pub(crate) const EXIT_INPUT: u8 = 2;
 /// Exit code of `--backend gpu` without a usable GPU adapter, or a GPU failure.
-pub const EXIT_GPU: u8 = 3;
+pub(crate) const EXIT_GPU: u8 = 3;
 /// Exit code when more variants failed than `--max-failed-fraction` allows.
-pub const EXIT_TOO_MANY_FAILED: u8 = 4;
+pub(crate) const EXIT_TOO_MANY_FAILED: u8 = 4;
 /// Exit code when the output folder holds another study's results or run.
-pub const EXIT_CONFLICT: u8 = 5;
+pub(crate) const EXIT_CONFLICT: u8 = 5;
 /// Exit code after Ctrl-C or SIGTERM (the run can be resumed).
-pub const EXIT_INTERRUPTED: u8 = 130;
+pub(crate) const EXIT_INTERRUPTED: u8 = 130;
 
 #[derive(Debug, Parser)]
 #[command(name = "grindmc", version, about = "Monte Carlo tolerance analysis of robotic belt grinding paths", long_about = None)]
-pub struct Cli {
+pub(crate) struct Cli {
     #[command(subcommand)]
     pub command: Command,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum Backend {
+pub(crate) enum Backend {
     /// A hardware GPU (discrete or integrated) if there is one, else the CPU;
     /// the CPU finishes the run if the GPU fails mid-way.
     Auto,
@@ -302,7 +302,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
 
 /// The top input driver per `expect_contact` segment for `lost` and
 /// `fn_min` (largest significant |Spearman ρ|); all of them are in sensitivity.parquet.
-pub fn drivers_text(path: &PathSegments, rows: &[crate::stats::sensitivity::Sensitivity]) -> String {
+pub(crate) fn drivers_text(path: &PathSegments, rows: &[crate::stats::sensitivity::Sensitivity]) -> String {
     use std::fmt::Write;
     let mut out = String::from("top input drivers (Spearman rho, significant at 5 %; all in sensitivity.parquet):\n");
     for (j, name) in path.names.iter().enumerate().filter(|(j, _)| path.expect_contact[*j]) {
@@ -313,4 +313,32 @@ pub fn drivers_text(path: &PathSegments, rows: &[crate::stats::sensitivity::Sens
         let _ = writeln!(out, "  {j:>2} {name}: {}; {}", show("lost"), show("fn_min"));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{at_least_one, open_unit_interval, thread_count, unit_interval};
+
+    #[test]
+    fn counts_must_be_whole_and_positive() {
+        assert_eq!(at_least_one("1"), Ok(1));
+        assert_eq!(at_least_one("262144"), Ok(262_144));
+        assert!(at_least_one("0").is_err());
+        assert!(at_least_one("-3").is_err());
+        assert!(at_least_one("2.5").is_err());
+        assert_eq!(thread_count("2"), Ok(2));
+        assert!(thread_count("0").is_err());
+    }
+
+    #[test]
+    fn shares_lie_in_their_intervals() {
+        assert_eq!(unit_interval("0"), Ok(0.0));
+        assert_eq!(unit_interval("1"), Ok(1.0));
+        assert!(unit_interval("1.0001").is_err());
+        assert!(unit_interval("nan").is_err());
+        assert!(open_unit_interval("0").is_err());
+        assert!(open_unit_interval("1").is_err());
+        assert_eq!(open_unit_interval("0.05"), Ok(0.05));
+        assert!(open_unit_interval("NaN").is_err());
+    }
 }

@@ -82,7 +82,7 @@ impl CpuKernel {
     }
 
     /// `Auto` as the widest available kernel; others unchanged.
-    pub fn resolve(self) -> CpuKernel {
+    pub(crate) fn resolve(self) -> CpuKernel {
         match self {
             CpuKernel::Auto => *Self::ALL.iter().find(|k| k.available()).unwrap_or(&CpuKernel::Portable),
             k => k,

@@ -33,7 +33,7 @@ impl Control<'_> {
 
     /// True once the caller asked the engine to stop.
     #[inline]
-    pub fn stop_requested(&self) -> bool {
+    pub(crate) fn stop_requested(&self) -> bool {
         self.stop.load(Ordering::Relaxed)
     }
 }

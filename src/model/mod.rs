@@ -20,7 +20,7 @@ pub use metrics::{Failure, SegmentMetrics, StepEnd, VariantOutcome};
 pub use real::{Counted, OpCounts, Pack, Real};
 
 /// Generalised coordinates or velocities `[x1, x2, xs]` (m or m/s).
-pub type Vec3 = [f64; 3];
+pub(crate) type Vec3 = [f64; 3];
 
 /// One residual harmonic of the wheel force, docs/model.md §6 (paper eq. 24).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -224,13 +224,13 @@ impl<L: Real> Coefficients<L> {
 }
 
 /// The coefficients of one variant's segment.
-pub fn coefficients(machine: &Machine, seg: &Segment) -> Coefficients<f64> {
+pub(crate) fn coefficients(machine: &Machine, seg: &Segment) -> Coefficients<f64> {
     Coefficients::gather(&[(machine, seg)])
 }
 
 /// The unilateral contact law, docs/model.md §4, for a segment's coefficients.
 #[inline(always)]
-pub fn normal_force_of<L: Real>(c: &Coefficients<L>, p: L, p_dot: L) -> L {
+pub(crate) fn normal_force_of<L: Real>(c: &Coefficients<L>, p: L, p_dot: L) -> L {
     normal_force_law(c.kt, c.dt, c.exponent, c.linear, p, p_dot)
 }
 
@@ -283,7 +283,7 @@ pub struct Excitation<L = f64> {
 
 /// Σ λi cos(ωi t + ψi) at path time `t`, docs/model.md §6 (eq. 24).
 #[inline]
-pub fn harmonic_force(machine: &Machine, t: f64) -> f64 {
+pub(crate) fn harmonic_force(machine: &Machine, t: f64) -> f64 {
     machine
         .harmonics
         .iter()
@@ -347,7 +347,7 @@ pub struct PhaseClock<'a, L> {
 
 impl<'a, L: Real> PhaseClock<'a, L> {
     /// Steps between re-synchronisations with the exact angles.
-    pub const RESYNC: usize = 256;
+    pub(crate) const RESYNC: usize = 256;
 
     /// The clock at the segment's start; lanes as in [`Coefficients::gather`].
     pub fn new(parts: &'a [(&'a Machine, &'a Segment)], time_step: f64) -> Self {
@@ -454,7 +454,13 @@ impl<'a, L: Real> PhaseClock<'a, L> {
 
 /// Penetration `p` and its rate `ṗ` at local time `tau`, docs/model.md §4–5.
 #[inline(always)]
-pub fn penetration_of<L: Real>(c: &Coefficients<L>, tau: L, ex: &Excitation<L>, q: &[L; 3], v: &[L; 3]) -> (L, L) {
+pub(crate) fn penetration_of<L: Real>(
+    c: &Coefficients<L>,
+    tau: L,
+    ex: &Excitation<L>,
+    q: &[L; 3],
+    v: &[L; 3],
+) -> (L, L) {
     let delta = c.runout.mul_add(ex.sin_phi, c.delta_rate.mul_add(tau, c.delta_start));
     let delta_dot = c.runout_rate.mul_add(ex.cos_phi, c.delta_rate);
     (delta - dot(&c.g, q), delta_dot - dot(&c.g, v))
@@ -473,7 +479,7 @@ pub fn segment_normal_force(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3
 /// External force on the wheel DOF besides the contact: centrifugal force of
 /// the eccentricity, belt pretension and residual harmonics, docs/model.md §6.
 #[inline(always)]
-pub fn wheel_force<L: Real>(c: &Coefficients<L>, ex: &Excitation<L>) -> L {
+pub(crate) fn wheel_force<L: Real>(c: &Coefficients<L>, ex: &Excitation<L>) -> L {
     c.centrifugal.mul_add(ex.sin_phi, c.s0) + ex.harmonic
 }
 
@@ -485,7 +491,7 @@ pub fn wheel_excitation(machine: &Machine, seg: &Segment, ex: &Excitation) -> f6
 /// Right-hand side of the equations of motion, docs/model.md §3: the
 /// accelerations for the state `(q, v)` at local time `tau` with excitation `ex`.
 #[inline(always)]
-pub fn rhs<L: Real>(c: &Coefficients<L>, tau: L, ex: &Excitation<L>, q: &[L; 3], v: &[L; 3]) -> [L; 3] {
+pub(crate) fn rhs<L: Real>(c: &Coefficients<L>, tau: L, ex: &Excitation<L>, q: &[L; 3], v: &[L; 3]) -> [L; 3] {
     rhs_with_force(c, ex, normal_force_at(c, tau, ex, q, v), q, v)
 }
 
@@ -498,7 +504,13 @@ pub fn normal_force_at<L: Real>(c: &Coefficients<L>, tau: L, ex: &Excitation<L>,
 
 /// [`rhs`] given the normal force `fn_` of that state.
 #[inline(always)]
-pub fn rhs_with_force<L: Real>(c: &Coefficients<L>, ex: &Excitation<L>, fn_: L, q: &[L; 3], v: &[L; 3]) -> [L; 3] {
+pub(crate) fn rhs_with_force<L: Real>(
+    c: &Coefficients<L>,
+    ex: &Excitation<L>,
+    fn_: L,
+    q: &[L; 3],
+    v: &[L; 3],
+) -> [L; 3] {
     let resultant = c.s * fn_;
     let wheel = wheel_force(c, ex);
     // Each force as a chain of fused multiply-adds, term by term as in docs/model.md §3.
@@ -592,7 +604,7 @@ pub fn stiffness_matrix(robot: &Robot, ks: f64) -> Matrix3<f64> {
 }
 
 /// Damping matrix D of docs/model.md §3.
-pub fn damping_matrix(robot: &Robot, ds: f64) -> Matrix3<f64> {
+pub(crate) fn damping_matrix(robot: &Robot, ds: f64) -> Matrix3<f64> {
     Matrix3::new(
         robot.d1 + robot.d2,
         -robot.d2,
@@ -607,7 +619,7 @@ pub fn damping_matrix(robot: &Robot, ds: f64) -> Matrix3<f64> {
 }
 
 /// Mass matrix M of docs/model.md §3.
-pub fn mass_matrix(robot: &Robot, ms: f64) -> Matrix3<f64> {
+pub(crate) fn mass_matrix(robot: &Robot, ms: f64) -> Matrix3<f64> {
     Matrix3::from_diagonal(&Vector3::new(robot.m1, robot.m2, ms))
 }
 
@@ -618,7 +630,7 @@ fn outer(a: &Vec3, b: &Vec3) -> Matrix3<f64> {
 /// Static equilibrium of docs/model.md §7 for a static intersection `delta0` (m):
 /// returns `q` (m). Solves the linear balance, then Newton's method for a
 /// contact exponent `n ≠ 1`; without contact, `K q = S0·e3`.
-pub fn static_equilibrium(machine: &Machine, robot: &Robot, geo: &Geometry, delta0: f64) -> Vec3 {
+pub(crate) fn static_equilibrium(machine: &Machine, robot: &Robot, geo: &Geometry, delta0: f64) -> Vec3 {
     let k = stiffness_matrix(robot, machine.ks);
     let g = Vector3::from(geo.g);
     let h = Vector3::from(geo.h);
@@ -662,7 +674,7 @@ pub fn static_equilibrium(machine: &Machine, robot: &Robot, geo: &Geometry, delt
 }
 
 /// Tangent contact stiffness at penetration `p`: `n·kt·pⁿ⁻¹` (kt for n = 1).
-pub fn contact_tangent_stiffness(machine: &Machine, p: f64) -> f64 {
+pub(crate) fn contact_tangent_stiffness(machine: &Machine, p: f64) -> f64 {
     if machine.exponent == 1.0 {
         machine.kt
     } else {
@@ -685,7 +697,7 @@ pub struct Linearisation {
 
 impl Linearisation {
     /// Largest real part of the state eigenvalues, 1/s (> 0: friction-induced chatter).
-    pub fn max_growth_rate(&self) -> f64 {
+    pub(crate) fn max_growth_rate(&self) -> f64 {
         self.state_eigenvalues
             .iter()
             .map(|l| l.re)

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use super::parquet::OutputError;
 
 /// Writes `path` atomically with `write`, which fills the open file.
-pub fn write_atomically<T>(
+pub(crate) fn write_atomically<T>(
     path: &Path,
     write: impl FnOnce(&mut File) -> Result<T, OutputError>,
 ) -> Result<T, OutputError> {
@@ -43,7 +43,7 @@ fn folder_of(path: &Path) -> PathBuf {
 }
 
 /// Makes renames in `dir` durable; not every platform can fsync a folder.
-pub fn sync_dir(dir: &Path) {
+pub(crate) fn sync_dir(dir: &Path) {
     if let Ok(d) = File::open(dir) {
         let _ = d.sync_all();
     }

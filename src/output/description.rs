@@ -121,7 +121,7 @@ pub struct RunDescription {
 /// A file's metadata lacks a key or holds a value grindmc cannot read.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("metadata `{key}`: {problem}")]
-pub struct DescriptionError {
+pub(crate) struct DescriptionError {
     pub key: &'static str,
     pub problem: String,
 }
@@ -153,13 +153,8 @@ impl RunDescription {
         }
     }
 
-    /// True when `other` describes a run of the same study file with the same seed.
-    pub fn same_study_and_seed(&self, other: &RunDescription) -> bool {
-        self.study_sha256 == other.study_sha256 && self.seed == other.seed
-    }
-
     /// "study NAME (sha256 HASH), seed SEED", for messages.
-    pub fn identity(&self) -> String {
+    pub(crate) fn identity(&self) -> String {
         format!(
             "study {} (sha256 {}), seed {}",
             self.study_name, self.study_sha256, self.seed
@@ -167,7 +162,7 @@ impl RunDescription {
     }
 
     /// The key-value metadata written into a Parquet file.
-    pub fn to_metadata(&self) -> RunMetadata {
+    pub(crate) fn to_metadata(&self) -> RunMetadata {
         let mut entries: Vec<(&str, String)> = vec![
             (VERSION, self.version.clone()),
             (STUDY_NAME, self.study_name.clone()),
@@ -214,7 +209,7 @@ impl RunDescription {
     }
 
     /// Reads the description back from a file's key-value metadata.
-    pub fn from_metadata(meta: &RunMetadata) -> Result<Self, DescriptionError> {
+    pub(crate) fn from_metadata(meta: &RunMetadata) -> Result<Self, DescriptionError> {
         let text = |key: &'static str| {
             meta.get(key).map(str::to_string).ok_or(DescriptionError {
                 key,
@@ -268,7 +263,7 @@ impl RunDescription {
     }
 
     /// Label and value of every field a reader of the report wants to see.
-    pub fn display_rows(&self) -> Vec<(&'static str, String)> {
+    pub(crate) fn display_rows(&self) -> Vec<(&'static str, String)> {
         let mut rows = vec![
             ("study", self.study_name.clone()),
             ("study file", self.study_file.clone()),
@@ -313,6 +308,82 @@ fn optional_number<T: FromStr>(meta: &RunMetadata, key: &'static str) -> Result<
 }
 
 /// The current time in UTC, RFC 3339, to the second.
-pub fn utc_now() -> String {
+pub(crate) fn utc_now() -> String {
     humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn full() -> RunDescription {
+        RunDescription {
+            version: "0.1.0".into(),
+            study_name: "basin-mixer".into(),
+            study_file: "studies/basin-mixer.toml".into(),
+            study_sha256: "ab12".into(),
+            seed: 20261213,
+            variants: 4096,
+            backend: "gpu+cpu".into(),
+            device: "GPU x; then CPU".into(),
+            time_step_s: 1.0e-4,
+            warmup_steps: 4000,
+            steps_per_variant: 36_000,
+            integration_seconds: 12.5,
+            date: "2026-12-15T09:00:00Z".into(),
+            sampling: Some("sobol".into()),
+            shard: Some(Shard { index: 3, count: 16 }),
+            variant_range: Some((768, 1024)),
+            study_variants: Some(4096),
+            merged_shards: Some(16),
+            trace: Some("variant-7".into()),
+            sweep: Some(SweepDescription {
+                params: vec!["path.wheel_speed".into(), "path.segment[1].duration".into()],
+                grid: "path.wheel_speed=28:36:3 path.segment[1].duration=0.2:0.3:2".into(),
+                p_loss_target: 0.01,
+                window_segments: vec!["entry-ramp".into()],
+            }),
+        }
+    }
+
+    #[test]
+    fn every_field_survives_the_metadata_round_trip() {
+        let d = full();
+        assert_eq!(RunDescription::from_metadata(&d.to_metadata()), Ok(d));
+        let mut minimal = full();
+        (minimal.sampling, minimal.shard, minimal.variant_range) = (None, None, None);
+        (
+            minimal.study_variants,
+            minimal.merged_shards,
+            minimal.trace,
+            minimal.sweep,
+        ) = (None, None, None, None);
+        assert_eq!(RunDescription::from_metadata(&minimal.to_metadata()), Ok(minimal));
+    }
+
+    #[test]
+    fn missing_and_unreadable_keys_are_named() {
+        let mut meta = full().to_metadata();
+        meta.entries.retain(|(k, _)| k != SEED);
+        assert_eq!(RunDescription::from_metadata(&meta).unwrap_err().key, SEED);
+        let mut meta = full().to_metadata();
+        for (k, v) in &mut meta.entries {
+            if k == VARIANTS {
+                *v = "many".into();
+            }
+        }
+        let err = RunDescription::from_metadata(&meta).unwrap_err();
+        assert_eq!(err.key, VARIANTS);
+        assert!(err.problem.contains("many"), "{}", err.problem);
+    }
+
+    #[test]
+    fn shards_parse_as_k_of_n() {
+        assert_eq!(Shard::parse("0/1"), Ok(Shard::WHOLE));
+        assert_eq!(Shard::parse("15/16"), Ok(Shard { index: 15, count: 16 }));
+        for bad in ["16/16", "1/0", "a/2", "3", "-1/4"] {
+            assert!(Shard::parse(bad).is_err(), "{bad}");
+        }
+        assert_eq!(Shard { index: 2, count: 8 }.to_string(), "2/8");
+    }
 }

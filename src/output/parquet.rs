@@ -141,11 +141,11 @@ const SEGMENT_STAT_COLUMNS: [StatColumn; 23] = [
 ];
 
 /// Reads one statistic of a segment.
-pub type StatGetter = fn(&SegmentStats) -> Option<f64>;
+pub(crate) type StatGetter = fn(&SegmentStats) -> Option<f64>;
 
 /// The fields and getters of the named `segments.parquet` statistics, in
 /// the order given (for tables that keep some of them, like `sweep.parquet`).
-pub fn segment_stat_columns(names: &[&str]) -> Vec<(Field, StatGetter)> {
+pub(crate) fn segment_stat_columns(names: &[&str]) -> Vec<(Field, StatGetter)> {
     names
         .iter()
         .filter_map(|n| SEGMENT_STAT_COLUMNS.iter().find(|c| c.name == *n))
@@ -154,7 +154,7 @@ pub fn segment_stat_columns(names: &[&str]) -> Vec<(Field, StatGetter)> {
 }
 
 /// Schema of `segments.parquet`.
-pub fn segments_schema() -> SchemaRef {
+pub(crate) fn segments_schema() -> SchemaRef {
     let mut fields = vec![
         field(
             "segment",
@@ -240,7 +240,7 @@ const METRIC_COLUMNS: [MetricColumn; 10] = [
 ];
 
 /// Schema of `variants.parquet`.
-pub fn variants_schema() -> SchemaRef {
+pub(crate) fn variants_schema() -> SchemaRef {
     let mut fields = vec![
         field("variant", DataType::UInt64, false, "", "variant index"),
         field("segment", DataType::UInt32, false, "", "segment index"),
@@ -270,7 +270,7 @@ pub fn variants_schema() -> SchemaRef {
 }
 
 /// Schema of `samples.parquet` for a study's inputs.
-pub fn samples_schema(study: &Study) -> SchemaRef {
+pub(crate) fn samples_schema(study: &Study) -> SchemaRef {
     let mut fields = vec![field("variant", DataType::UInt64, false, "", "variant index")];
     fields.extend(study.inputs.iter().map(|input| {
         field(
@@ -308,7 +308,7 @@ impl PathSegments {
     }
 
     /// Reads them back from a `segments.parquet` batch.
-    pub fn from_batch(batch: &RecordBatch) -> Result<Self, String> {
+    pub(crate) fn from_batch(batch: &RecordBatch) -> Result<Self, String> {
         use arrow_array::Array;
         let names = column::<StringArray>(batch, "segment_name")?;
         let expect = column::<BooleanArray>(batch, "expect_contact")?;
@@ -325,7 +325,7 @@ impl PathSegments {
 
 /// Reads the statistics back from a `segments.parquet` batch (the inverse
 /// of [`segments_batch`]), every column by name.
-pub fn segment_stats_from_batch(batch: &RecordBatch) -> Result<Vec<SegmentStats>, String> {
+pub(crate) fn segment_stats_from_batch(batch: &RecordBatch) -> Result<Vec<SegmentStats>, String> {
     use arrow_array::Array;
     let count = |name: &str| column::<UInt64Array>(batch, name);
     let (n_variants, n_failed) = (count("n_variants")?, count("n_failed")?);
@@ -349,7 +349,7 @@ pub fn segment_stats_from_batch(batch: &RecordBatch) -> Result<Vec<SegmentStats>
 }
 
 /// The `segments.parquet` batch.
-pub fn segments_batch(path: &PathSegments, stats: &[SegmentStats]) -> Result<RecordBatch, ArrowError> {
+pub(crate) fn segments_batch(path: &PathSegments, stats: &[SegmentStats]) -> Result<RecordBatch, ArrowError> {
     let mut columns: Vec<ArrayRef> = vec![
         Arc::new(UInt32Array::from_iter_values(0..stats.len() as u32)),
         Arc::new(StringArray::from_iter_values(path.names.iter())),
@@ -362,7 +362,7 @@ pub fn segments_batch(path: &PathSegments, stats: &[SegmentStats]) -> Result<Rec
 }
 
 /// The `variants.parquet` batch: one row per variant and segment.
-pub fn variants_batch(outcomes: &[VariantOutcome], n_segments: usize) -> Result<RecordBatch, ArrowError> {
+pub(crate) fn variants_batch(outcomes: &[VariantOutcome], n_segments: usize) -> Result<RecordBatch, ArrowError> {
     let rows = outcomes.len() * n_segments;
     let metric = |o: &VariantOutcome, j: usize| -> Option<SegmentMetrics> { o.segments.get(j).copied() };
     let each = || outcomes.iter().flat_map(move |o| (0..n_segments).map(move |j| (o, j)));
@@ -395,7 +395,7 @@ pub fn variants_batch(outcomes: &[VariantOutcome], n_segments: usize) -> Result<
 }
 
 /// The `samples.parquet` batch: one row per variant.
-pub fn samples_batch(study: &Study, samples: &[Sample]) -> Result<RecordBatch, ArrowError> {
+pub(crate) fn samples_batch(study: &Study, samples: &[Sample]) -> Result<RecordBatch, ArrowError> {
     let mut columns: Vec<ArrayRef> = vec![Arc::new(UInt64Array::from_iter_values(samples.iter().map(|s| s.index)))];
     for k in 0..study.inputs.len() {
         columns.push(Arc::new(Float64Array::from_iter_values(
@@ -406,7 +406,12 @@ pub fn samples_batch(study: &Study, samples: &[Sample]) -> Result<RecordBatch, A
 }
 
 /// Writes one batch to `dir/name` atomically: temporary file, fsync, rename.
-pub fn write_atomic(dir: &Path, name: &str, batch: &RecordBatch, meta: &RunMetadata) -> Result<PathBuf, OutputError> {
+pub(crate) fn write_atomic(
+    dir: &Path,
+    name: &str,
+    batch: &RecordBatch,
+    meta: &RunMetadata,
+) -> Result<PathBuf, OutputError> {
     write_stream_atomic(dir, name, batch.schema(), meta, &mut std::iter::once(Ok(batch.clone())))
 }
 
@@ -444,7 +449,7 @@ pub(crate) fn column<'a, T: 'static>(batch: &'a RecordBatch, name: &str) -> Resu
 
 /// One row of `variants.parquet`.
 #[derive(Clone, Debug, PartialEq)]
-pub struct VariantRow {
+pub(crate) struct VariantRow {
     pub variant: u64,
     pub segment: u32,
     /// `None` for a failed variant.
@@ -454,7 +459,7 @@ pub struct VariantRow {
 }
 
 /// Decodes a `variants.parquet` batch (as written by [`variants_batch`]).
-pub fn variant_rows(batch: &RecordBatch) -> Result<Vec<VariantRow>, String> {
+pub(crate) fn variant_rows(batch: &RecordBatch) -> Result<Vec<VariantRow>, String> {
     use arrow_array::Array;
     let variant = column::<UInt64Array>(batch, "variant")?;
     let segment = column::<UInt32Array>(batch, "segment")?;
@@ -504,7 +509,7 @@ pub fn variant_rows(batch: &RecordBatch) -> Result<Vec<VariantRow>, String> {
 }
 
 /// Opens a Parquet file for streaming reads of its record batches.
-pub fn open_reader(
+pub(crate) fn open_reader(
     path: &Path,
 ) -> Result<
     (
@@ -542,7 +547,7 @@ pub fn open_reader(
 
 /// Writes record batches streamed from `batches` to `dir/name` atomically
 /// (temporary file, fsync, rename), one row group per input batch or more.
-pub fn write_stream_atomic(
+pub(crate) fn write_stream_atomic(
     dir: &Path,
     name: &str,
     schema: SchemaRef,

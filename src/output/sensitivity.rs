@@ -10,10 +10,10 @@ use super::parquet::{self, OutputError};
 use crate::stats::sensitivity::Sensitivity;
 
 /// Name of the sensitivity table in a result folder.
-pub const SENSITIVITY_FILE: &str = "sensitivity.parquet";
+pub(crate) const SENSITIVITY_FILE: &str = "sensitivity.parquet";
 
 /// Schema of `sensitivity.parquet`.
-pub fn sensitivity_schema() -> SchemaRef {
+pub(crate) fn sensitivity_schema() -> SchemaRef {
     Arc::new(Schema::new(vec![
         Field::new("segment", DataType::UInt32, false),
         Field::new("segment_name", DataType::Utf8, false),
@@ -27,7 +27,7 @@ pub fn sensitivity_schema() -> SchemaRef {
 }
 
 /// The rows as one record batch; `names` are the segments' names.
-pub fn sensitivity_batch(names: &[String], rows: &[Sensitivity]) -> Result<RecordBatch, ArrowError> {
+pub(crate) fn sensitivity_batch(names: &[String], rows: &[Sensitivity]) -> Result<RecordBatch, ArrowError> {
     let columns: Vec<ArrayRef> = vec![
         Arc::new(rows.iter().map(|r| r.segment as u32).collect::<UInt32Array>()),
         Arc::new(
@@ -48,7 +48,7 @@ pub fn sensitivity_batch(names: &[String], rows: &[Sensitivity]) -> Result<Recor
 }
 
 /// Every row of a `sensitivity.parquet`, columns read by name.
-pub fn read_sensitivity(path: &Path) -> Result<Vec<Sensitivity>, OutputError> {
+pub(crate) fn read_sensitivity(path: &Path) -> Result<Vec<Sensitivity>, OutputError> {
     let table = parquet::read_table(path)?;
     let bad = |message: String| OutputError::Invalid {
         path: path.to_path_buf(),

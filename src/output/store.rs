@@ -21,7 +21,7 @@ const MANIFEST: &str = "manifest.toml";
 
 /// What a run is: everything that must match for a resume.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Manifest {
+pub(crate) struct Manifest {
     pub grindmc_version: String,
     pub study_name: String,
     pub study_sha256: String,
@@ -42,18 +42,18 @@ pub struct Manifest {
 
 impl Manifest {
     /// Number of batches covering the range.
-    pub fn batch_count(&self) -> u64 {
+    pub(crate) fn batch_count(&self) -> u64 {
         (self.range_end - self.range_start).div_ceil(self.batch_size)
     }
 
     /// Variant indices of batch `k`.
-    pub fn batch_range(&self, k: u64) -> std::ops::Range<u64> {
+    pub(crate) fn batch_range(&self, k: u64) -> std::ops::Range<u64> {
         let start = self.range_start + k * self.batch_size;
         start..(start + self.batch_size).min(self.range_end)
     }
 
     /// What differs from `other`, for messages; empty when they match.
-    pub fn differences(&self, other: &Manifest) -> Vec<String> {
+    pub(crate) fn differences(&self, other: &Manifest) -> Vec<String> {
         let mut d = Vec::new();
         let mut cmp = |what: &str, a: String, b: String| {
             if a != b {
@@ -84,7 +84,7 @@ impl Manifest {
 }
 
 /// The working folder of one run.
-pub struct Store {
+pub(crate) struct Store {
     pub dir: PathBuf,
     pub manifest: Manifest,
 }
@@ -117,7 +117,7 @@ pub(crate) fn write_text_atomic(path: &Path, text: &str) -> Result<(), OutputErr
 
 impl Store {
     /// The manifest of an unfinished run in `out`, if there is one.
-    pub fn existing_manifest(out: &Path) -> Result<Option<Manifest>, String> {
+    pub(crate) fn existing_manifest(out: &Path) -> Result<Option<Manifest>, String> {
         let path = out.join(WORK_DIR).join(MANIFEST);
         match std::fs::read_to_string(&path) {
             Ok(text) => toml::from_str(&text)
@@ -151,16 +151,16 @@ impl Store {
         )
     }
 
-    pub fn variants_path(&self, k: u64) -> PathBuf {
+    pub(crate) fn variants_path(&self, k: u64) -> PathBuf {
         self.dir.join(Self::names(k).0)
     }
 
-    pub fn samples_path(&self, k: u64) -> PathBuf {
+    pub(crate) fn samples_path(&self, k: u64) -> PathBuf {
         self.dir.join(Self::names(k).1)
     }
 
     /// True when batch `k` is complete and both files match their checksums.
-    pub fn is_complete(&self, k: u64) -> bool {
+    pub(crate) fn is_complete(&self, k: u64) -> bool {
         let (_, _, sums) = Self::names(k);
         let Ok(text) = std::fs::read_to_string(self.dir.join(sums)) else {
             return false;
@@ -174,7 +174,7 @@ impl Store {
     }
 
     /// Writes batch `k` durably: both files, then their checksums last.
-    pub fn write_batch(
+    pub(crate) fn write_batch(
         &self,
         k: u64,
         variants: &RecordBatch,

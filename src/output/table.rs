@@ -10,7 +10,7 @@ fn cell(x: Option<f64>, digits: usize) -> String {
 }
 
 /// The summary: segment, p_loss with its Wilson interval, fn_min_p01, fn_max_p99.
-pub fn summary_table(path: &PathSegments, stats: &[SegmentStats]) -> String {
+pub(crate) fn summary_table(path: &PathSegments, stats: &[SegmentStats]) -> String {
     let name_width = path.names.iter().map(|n| n.len()).max().unwrap_or(4).max(7);
     let mut out = String::new();
     let _ = writeln!(

@@ -14,7 +14,7 @@ use super::parquet::{field, write_atomic, OutputError, RunMetadata};
 use crate::model::StepEnd;
 
 /// Schema of a trace: t, segment, x1, x2, xs, p, Fn, Ft.
-pub fn trace_schema() -> SchemaRef {
+pub(crate) fn trace_schema() -> SchemaRef {
     Arc::new(Schema::new(vec![
         field("t", DataType::Float64, false, "s", "path time"),
         field("segment", DataType::UInt32, false, "", "segment index"),
@@ -28,7 +28,7 @@ pub fn trace_schema() -> SchemaRef {
 }
 
 /// The trace as one record batch; `mu` gives Ft = μ·Fn.
-pub fn trace_batch(steps: &[StepEnd], mu: f64) -> Result<RecordBatch, ArrowError> {
+pub(crate) fn trace_batch(steps: &[StepEnd], mu: f64) -> Result<RecordBatch, ArrowError> {
     let col = |f: &dyn Fn(&StepEnd) -> f64| -> ArrayRef { Arc::new(steps.iter().map(f).collect::<Float64Array>()) };
     RecordBatch::try_new(
         trace_schema(),
@@ -46,7 +46,7 @@ pub fn trace_batch(steps: &[StepEnd], mu: f64) -> Result<RecordBatch, ArrowError
 }
 
 /// Writes the trace to `path`: CSV when it ends in `.csv`, else Parquet.
-pub fn write_trace(path: &Path, steps: &[StepEnd], mu: f64, meta: &RunMetadata) -> Result<(), OutputError> {
+pub(crate) fn write_trace(path: &Path, steps: &[StepEnd], mu: f64, meta: &RunMetadata) -> Result<(), OutputError> {
     let io = |source| OutputError::Io {
         path: path.to_path_buf(),
         source,

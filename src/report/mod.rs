@@ -15,11 +15,11 @@ use crate::stats::sensitivity::strongest;
 use crate::stats::SegmentStats;
 use crate::study::Study;
 
-pub const REPORT_FILE: &str = "report.html";
+pub(crate) const REPORT_FILE: &str = "report.html";
 
 /// Building the report failed.
 #[derive(Debug, thiserror::Error)]
-pub enum ReportError {
+pub(crate) enum ReportError {
     #[error(
         "{dir}: no results to report: neither {SEGMENTS_FILE} (grindmc run) nor {SWEEP_FILE} (grindmc sweep) is there"
     )]
@@ -33,7 +33,7 @@ pub enum ReportError {
 }
 
 /// What `grindmc report` prints after writing the file.
-pub struct Report {
+pub(crate) struct Report {
     pub path: PathBuf,
     /// The run's path and statistics, when the folder holds a run.
     pub run: Option<(PathSegments, Vec<SegmentStats>)>,
@@ -100,7 +100,7 @@ figure{margin:12px 0}figcaption{font-size:0.9em;color:#444}.note{color:#8a4b00}"
 
 /// Writes `DIR/report.html` from the run (and sweep) results in `dir`.
 /// `study` overrides the study file named in the metadata (for the nominal trace).
-pub fn write_report(dir: &Path, study: Option<&Path>) -> Result<Report, ReportError> {
+pub(crate) fn write_report(dir: &Path, study: Option<&Path>) -> Result<Report, ReportError> {
     let segments_path = dir.join(SEGMENTS_FILE);
     let sweep_path = dir.join(SWEEP_FILE);
     if !segments_path.exists() && !sweep_path.exists() {

@@ -121,7 +121,7 @@ pub fn p_loss(path: &PathSegments, stats: &[SegmentStats]) -> Result<String, Plo
 /// The force envelope: per segment the band fn_min_p01 … fn_max_p99, the
 /// inner band of the medians of fn_min and fn_max, the mean force, the
 /// extremes over all variants, and the limit where the study sets one.
-pub fn force_envelope(path: &PathSegments, stats: &[SegmentStats]) -> Result<String, PlotError> {
+pub(crate) fn force_envelope(path: &PathSegments, stats: &[SegmentStats]) -> Result<String, PlotError> {
     const FIG: &str = "force-envelope";
     let n = stats.len();
     let limits = path.fn_max_limit.iter().flatten().copied();
@@ -179,7 +179,7 @@ pub fn force_envelope(path: &PathSegments, stats: &[SegmentStats]) -> Result<Str
 }
 
 /// Histogram of one segment's fn_min over the variants.
-pub fn histogram(title: &str, values: &[f64]) -> Result<String, PlotError> {
+pub(crate) fn histogram(title: &str, values: &[f64]) -> Result<String, PlotError> {
     const FIG: &str = "fn_min histogram";
     let (lo, hi) = values
         .iter()
@@ -327,7 +327,7 @@ pub fn trace(times: &[f64], forces: &[f64], boundaries: &[f64]) -> Result<String
 }
 
 /// One cell of a process-window heatmap.
-pub struct WindowCell {
+pub(crate) struct WindowCell {
     pub x: f64,
     pub y: f64,
     pub p_loss: Option<f64>,
@@ -337,7 +337,7 @@ pub struct WindowCell {
 /// The process window over a one- or two-parameter grid: green cells keep
 /// p_loss under the target and fn_max_p99 under the limit, red cells do not;
 /// each cell shows its p_loss.
-pub fn process_window(
+pub(crate) fn process_window(
     title: &str,
     x_label: &str,
     y_label: &str,

@@ -124,7 +124,7 @@ impl Moments {
 /// three columns its exact quantiles need (8 bytes per variant each) and
 /// running moments for everything else.
 #[derive(Clone, Debug, Default, PartialEq)]
-pub struct SegmentColumns {
+pub(crate) struct SegmentColumns {
     pub n_variants: u64,
     pub n_failed: u64,
     pub lost: u64,

@@ -73,7 +73,7 @@ pub struct Sensitivity {
 
 /// Correlations of every input (already ranked) with each outcome column of
 /// one segment.
-pub fn segment_sensitivity(
+pub(crate) fn segment_sensitivity(
     segment: usize,
     inputs: &[(String, Vec<f64>)],
     outcomes: &[(&'static str, Vec<f64>)],
@@ -100,7 +100,7 @@ pub fn segment_sensitivity(
 
 /// The rows of `segment` and `outcome` with a correlation, strongest |ρ|
 /// first (the first of equals kept first); only significant ones if asked.
-pub fn strongest<'a>(
+pub(crate) fn strongest<'a>(
     rows: &'a [Sensitivity],
     segment: usize,
     outcome: &str,
@@ -116,6 +116,6 @@ pub fn strongest<'a>(
 }
 
 /// The input with the largest significant |ρ| with `outcome` on `segment`.
-pub fn top_driver<'a>(rows: &'a [Sensitivity], outcome: &str, segment: usize) -> Option<&'a Sensitivity> {
+pub(crate) fn top_driver<'a>(rows: &'a [Sensitivity], outcome: &str, segment: usize) -> Option<&'a Sensitivity> {
     strongest(rows, segment, outcome, true).into_iter().next()
 }

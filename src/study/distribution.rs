@@ -76,13 +76,13 @@ impl Distribution {
     }
 
     /// True for a fixed value (nothing is sampled).
-    pub fn is_fixed(&self) -> bool {
+    pub(crate) fn is_fixed(&self) -> bool {
         matches!(self, Distribution::Fixed(_))
     }
 
     /// Multiplies every location and scale parameter by `factor > 0`
     /// (unit conversion at load time).
-    pub fn scaled(&self, factor: f64) -> Distribution {
+    pub(crate) fn scaled(&self, factor: f64) -> Distribution {
         match *self {
             Distribution::Fixed(v) => Distribution::Fixed(v * factor),
             Distribution::Normal { mean, sd } => Distribution::Normal {

@@ -253,7 +253,7 @@ impl Study {
     }
 
     /// Recorded steps over the whole path.
-    pub fn recorded_steps(&self) -> u64 {
+    pub(crate) fn recorded_steps(&self) -> u64 {
         self.segments.iter().map(|s| s.steps as u64).sum()
     }
 
@@ -263,7 +263,7 @@ impl Study {
     }
 
     /// Path time at the start of each segment and at the path's end, s.
-    pub fn segment_times(&self) -> Vec<f64> {
+    pub(crate) fn segment_times(&self) -> Vec<f64> {
         let mut steps = 0u64;
         let mut times = vec![0.0];
         for seg in &self.segments {

@@ -8,7 +8,7 @@ use serde::{Deserialize, Deserializer};
 
 /// A scalar that is either a plain number or a distribution table.
 #[derive(Clone, Debug, PartialEq)]
-pub enum RawParam {
+pub(crate) enum RawParam {
     Number(f64),
     Dist(RawDist),
 }
@@ -16,7 +16,7 @@ pub enum RawParam {
 /// `{ dist = "...", ... }`: which keys are needed depends on `dist`.
 #[derive(Clone, Debug, Default, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RawDist {
+pub(crate) struct RawDist {
     pub dist: String,
     pub value: Option<f64>,
     pub mean: Option<f64>,
@@ -55,7 +55,7 @@ impl<'de> Deserialize<'de> for RawParam {
 
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RawStudy {
+pub(crate) struct RawStudy {
     pub study: RawHeader,
     pub solver: RawSolver,
     pub robot: RawRobot,
@@ -71,14 +71,14 @@ pub struct RawStudy {
 /// One `[[correlation]]` entry: two sampled inputs and their Spearman rank correlation.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RawCorrelation {
+pub(crate) struct RawCorrelation {
     pub inputs: Vec<String>,
     pub rank: f64,
 }
 
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RawHeader {
+pub(crate) struct RawHeader {
     pub name: String,
     #[serde(default)]
     pub description: String,
@@ -89,7 +89,7 @@ pub struct RawHeader {
 
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RawSolver {
+pub(crate) struct RawSolver {
     pub time_step: f64,
     pub warmup: Option<f64>,
     pub max_displacement: Option<f64>,
@@ -97,7 +97,7 @@ pub struct RawSolver {
 
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RawRobot {
+pub(crate) struct RawRobot {
     pub m1: RawParam,
     pub m2: RawParam,
     pub k1: RawParam,
@@ -108,7 +108,7 @@ pub struct RawRobot {
 
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RawMachine {
+pub(crate) struct RawMachine {
     pub ms: RawParam,
     pub ks: RawParam,
     pub ds: RawParam,
@@ -128,14 +128,14 @@ pub struct RawMachine {
 
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RawHarmonic {
+pub(crate) struct RawHarmonic {
     pub amplitude: RawParam,
     pub frequency: RawParam,
 }
 
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RawPath {
+pub(crate) struct RawPath {
     pub alpha: Option<RawParam>,
     pub theta1: Option<RawParam>,
     pub theta2: Option<RawParam>,
@@ -147,7 +147,7 @@ pub struct RawPath {
 
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RawSegment {
+pub(crate) struct RawSegment {
     pub name: String,
     pub duration: f64,
     pub delta_start: RawParam,
@@ -168,14 +168,14 @@ pub struct RawSegment {
 
 #[derive(Clone, Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RawTolerances {
+pub(crate) struct RawTolerances {
     pub placement: Option<RawParam>,
     pub casting: Option<RawCasting>,
 }
 
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RawCasting {
+pub(crate) struct RawCasting {
     pub marginal: Option<RawParam>,
     pub nodes: Option<Vec<RawParam>>,
     pub correlation: Option<f64>,

@@ -971,12 +971,12 @@ fn segment_linearisations(study: &Study) -> Vec<SegmentLinearisation> {
 
 impl Study {
     /// docs/model.md §8's step-size rule at the nominal inputs.
-    pub fn step_size(&self) -> StepSizeReport {
+    pub(crate) fn step_size(&self) -> StepSizeReport {
         step_size(self)
     }
 
     /// Every segment's linearisation and largest frequency at the nominal inputs.
-    pub fn segment_linearisations(&self) -> Vec<SegmentLinearisation> {
+    pub(crate) fn segment_linearisations(&self) -> Vec<SegmentLinearisation> {
         segment_linearisations(self)
     }
 }

@@ -49,7 +49,7 @@ const BATCH_MEMORY: u64 = 1 << 30;
 
 /// One adapter as wgpu reports it.
 #[derive(Clone, Debug, PartialEq)]
-pub struct AdapterSummary {
+pub(crate) struct AdapterSummary {
     pub name: String,
     pub device_type: wgpu::DeviceType,
     pub backend: wgpu::Backend,
@@ -69,7 +69,7 @@ impl AdapterSummary {
     }
 
     /// A discrete or integrated GPU (not a software rasteriser or virtual device).
-    pub fn is_hardware(&self) -> bool {
+    pub(crate) fn is_hardware(&self) -> bool {
         matches!(
             self.device_type,
             wgpu::DeviceType::DiscreteGpu | wgpu::DeviceType::IntegratedGpu
@@ -88,7 +88,7 @@ impl AdapterSummary {
     }
 
     /// "name (type, backend, driver …)".
-    pub fn describe(&self) -> String {
+    pub(crate) fn describe(&self) -> String {
         let driver = [self.driver.as_str(), self.driver_info.as_str()]
             .iter()
             .filter(|s| !s.is_empty())
@@ -125,7 +125,7 @@ fn adapters(instance: &wgpu::Instance) -> Vec<wgpu::Adapter> {
 }
 
 /// Every adapter wgpu sees, best first.
-pub fn list_adapters() -> Vec<AdapterSummary> {
+pub(crate) fn list_adapters() -> Vec<AdapterSummary> {
     adapters(&instance())
         .iter()
         .map(|a| AdapterSummary::from_info(&a.get_info()))
@@ -133,7 +133,7 @@ pub fn list_adapters() -> Vec<AdapterSummary> {
 }
 
 /// The adapter `choice` would pick, if any.
-pub fn pick_adapter(list: &[AdapterSummary], choice: AdapterChoice) -> Option<usize> {
+pub(crate) fn pick_adapter(list: &[AdapterSummary], choice: AdapterChoice) -> Option<usize> {
     list.iter()
         .position(|a| choice == AdapterChoice::Any || a.is_hardware())
 }
@@ -663,14 +663,14 @@ fn per_variant_bytes(study: &Study) -> [u64; 6] {
 /// What the host keeps of each variant to finish its metrics in f64:
 /// μ for `ft_max` and Kp·v_belt for `removal`.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct HostVariant {
+pub(crate) struct HostVariant {
     pub mu: f64,
     pub removal_rate: Option<f64>,
 }
 
 /// The f32 records of one batch, built from the f64 variant models (one at
 /// a time: the models themselves are not kept).
-pub struct BatchInputs {
+pub(crate) struct BatchInputs {
     pub machines: Vec<MachineParams>,
     pub segments: Vec<SegmentParams>,
     pub harmonics: Vec<HarmonicParams>,

@@ -8,17 +8,17 @@
 /// Invocations per workgroup (`@workgroup_size(WORKGROUP)`).
 pub const WORKGROUP: u32 = 64;
 /// Residual harmonics the kernel holds in registers.
-pub const MAX_HARMONICS: u32 = 4;
+pub(crate) const MAX_HARMONICS: u32 = 4;
 /// `metric_slot` of a record that is not recorded (the warm-up).
-pub const NO_SLOT: u32 = u32::MAX;
+pub(crate) const NO_SLOT: u32 = u32::MAX;
 /// `VariantState::failed`: still integrating.
-pub const RUNNING: u32 = 0;
+pub(crate) const RUNNING: u32 = 0;
 /// `VariantState::failed`: the state became NaN or infinite.
-pub const FAILED_NON_FINITE: u32 = 1;
+pub(crate) const FAILED_NON_FINITE: u32 = 1;
 /// `VariantState::failed`: |q| exceeded the displacement bound.
-pub const FAILED_BOUND: u32 = 2;
+pub(crate) const FAILED_BOUND: u32 = 2;
 /// `SegmentAccum::first` when no step end had Fn = 0 (steps count from 1).
-pub const NO_LOSS: u32 = 0;
+pub(crate) const NO_LOSS: u32 = 0;
 
 /// How the kernel uses a binding.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -77,7 +77,7 @@ pub const BINDINGS: [BindingSpec; 7] = [
 ];
 
 /// The WGSL declarations of the shared constants.
-pub fn wgsl_prelude() -> String {
+pub(crate) fn wgsl_prelude() -> String {
     let constants = [
         ("WORKGROUP", WORKGROUP),
         ("MAX_HARMONICS", MAX_HARMONICS),
