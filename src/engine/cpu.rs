@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use super::{BackendInfo, Control, Engine, EngineError};
 use crate::model::{
     self, Coefficients, Excitation, Failure, Machine, Pack, PhaseClock, Real, Segment, SegmentMetrics, StepEnd,
-    VariantModel, VariantOutcome, Vec3,
+    StepReduction, VariantModel, VariantOutcome, Vec3,
 };
 use crate::sampling::Sample;
 use crate::study::Study;
@@ -265,24 +265,17 @@ impl<L: Real> Accumulator<L> {
     }
 
     fn finish(&self, lane: usize, machine: &Machine, time_step: f64) -> SegmentMetrics {
-        let n = self.steps;
-        let sum = self.sum.lane(lane);
-        let impulse = sum * time_step;
-        let max = self.max.lane(lane);
-        let first = self.first_zero.lane(lane);
-        SegmentMetrics {
-            lost: self.zero_steps.lane(lane) > 0.0,
-            loss_time: self.zero_steps.lane(lane) * time_step,
-            longest_loss: self.longest_run.lane(lane) * time_step,
-            first_loss: (first > 0.0).then_some(first * time_step),
+        StepReduction {
+            steps: self.steps,
+            zero_steps: self.zero_steps.lane(lane),
+            longest_run: self.longest_run.lane(lane),
+            first_zero: self.first_zero.lane(lane),
             fn_min: self.min.lane(lane),
-            fn_max: max,
-            fn_mean: sum / n,
-            fn_rms: (self.sum_sq.lane(lane) / n).sqrt(),
-            ft_max: machine.mu * max,
-            impulse,
-            removal: machine.removal_rate.map(|rate| rate * impulse),
+            fn_max: self.max.lane(lane),
+            sum: self.sum.lane(lane),
+            sum_sq: self.sum_sq.lane(lane),
         }
+        .metrics(time_step, machine.mu, machine.removal_rate)
     }
 }
 

@@ -28,6 +28,46 @@ pub struct SegmentMetrics {
     pub removal: Option<f64>,
 }
 
+/// One segment's step ends reduced as every engine keeps them: counts of
+/// steps, the first step (from 1; 0 for none) and longest run with Fn = 0,
+/// the force extremes and sums. [`StepReduction::metrics`] turns it into
+/// the metrics of docs/model.md §9, the same way for every engine.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepReduction {
+    pub steps: f64,
+    pub zero_steps: f64,
+    pub longest_run: f64,
+    pub first_zero: f64,
+    /// N.
+    pub fn_min: f64,
+    pub fn_max: f64,
+    /// Σ Fn and Σ Fn², N and N².
+    pub sum: f64,
+    pub sum_sq: f64,
+}
+
+impl StepReduction {
+    /// The metrics with time step `time_step` (s), friction `mu` and the
+    /// Preston rate Kp·v_belt, if any.
+    pub fn metrics(&self, time_step: f64, mu: f64, removal_rate: Option<f64>) -> SegmentMetrics {
+        let steps = self.steps.max(1.0);
+        let impulse = self.sum * time_step;
+        SegmentMetrics {
+            lost: self.zero_steps > 0.0,
+            loss_time: self.zero_steps * time_step,
+            longest_loss: self.longest_run * time_step,
+            first_loss: (self.first_zero > 0.0).then_some(self.first_zero * time_step),
+            fn_min: self.fn_min,
+            fn_max: self.fn_max,
+            fn_mean: self.sum / steps,
+            fn_rms: (self.sum_sq.max(0.0) / steps).sqrt(),
+            ft_max: mu * self.fn_max,
+            impulse,
+            removal: removal_rate.map(|rate| rate * impulse),
+        }
+    }
+}
+
 /// Why a variant's integration was abandoned.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Failure {

@@ -16,7 +16,7 @@ pub mod real;
 
 use nalgebra::{Complex, Matrix3, Matrix6, Vector3};
 
-pub use metrics::{Failure, SegmentMetrics, StepEnd, VariantOutcome};
+pub use metrics::{Failure, SegmentMetrics, StepEnd, StepReduction, VariantOutcome};
 pub use real::{Counted, OpCounts, Pack, Real};
 
 /// Generalised coordinates or velocities `[x1, x2, xs]` (m or m/s).

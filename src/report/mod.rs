@@ -11,6 +11,7 @@ use crate::app::sweep::{self, SweepTable, SWEEP_FILE};
 use crate::output::description::RunDescription;
 use crate::output::parquet::{self, segment_stats_from_batch, OutputError, PathSegments, SEGMENTS_FILE, VARIANTS_FILE};
 use crate::output::sensitivity::{read_sensitivity, SENSITIVITY_FILE};
+use crate::output::table::summary_rows;
 use crate::stats::sensitivity::strongest;
 use crate::stats::SegmentStats;
 use crate::study::Study;
@@ -193,29 +194,27 @@ fn run_sections(
 
     // Summary table.
     s.push_str("<section id=\"summary\">\n<h2>Segments</h2>\n<table>\n<tr><th>#</th><th class=\"l\">segment</th><th>contact</th><th>p_loss</th><th>95 % interval</th><th>fn_min p01 (N)</th><th>fn_max p99 (N)</th><th>limit (N)</th><th>p_over</th><th>failed</th></tr>\n");
-    for (j, st) in stats.iter().enumerate() {
-        let class = if !path.expect_contact[j] {
+    for r in summary_rows(path, stats, "–") {
+        let class = if r.contact == "air" {
             " class=\"air\""
-        } else if st.p_loss.unwrap_or(0.0) > 0.0 || st.p_over.unwrap_or(0.0) > 0.0 {
+        } else if r.at_risk {
             " class=\"risk\""
         } else {
             ""
         };
-        let interval = match (st.p_loss_lo, st.p_loss_hi) {
-            (Some(lo), Some(hi)) => format!("[{lo:.4}, {hi:.4}]"),
-            _ => "–".into(),
-        };
         let _ = writeln!(
             s,
-            "<tr{class}><td>{j}</td><td class=\"l\">{}</td><td>{}</td><td>{}</td><td>{interval}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-            escape(&path.names[j]),
-            if path.expect_contact[j] { "yes" } else { "air" },
-            cell(st.p_loss, 4),
-            cell(st.fn_min_p01, 2),
-            cell(st.fn_max_p99, 2),
-            cell(path.fn_max_limit[j], 0),
-            cell(st.p_over, 4),
-            st.n_failed
+            "<tr{class}><td>{}</td><td class=\"l\">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            r.index,
+            escape(&r.name),
+            r.contact,
+            r.p_loss,
+            r.interval,
+            r.fn_min_p01,
+            r.fn_max_p99,
+            r.limit,
+            r.p_over,
+            r.failed
         );
     }
     s.push_str("</table>\n<p>Red rows: contact segments with contact loss or force above the limit in some variant. Grey: air moves (contact not expected).</p>\n</section>\n");

@@ -28,7 +28,7 @@ use self::shared::{
     Access, BindingSpec, BINDINGS, FAILED_NON_FINITE, MAX_HARMONICS, NO_LOSS, NO_SLOT, RUNNING, WORKGROUP,
 };
 use super::{BackendInfo, Control, Engine, EngineError};
-use crate::model::{Failure, SegmentMetrics, VariantOutcome};
+use crate::model::{Failure, StepReduction, VariantOutcome};
 use crate::sampling::Sample;
 use crate::study::Study;
 
@@ -836,23 +836,17 @@ fn outcomes(
             let segments = (0..n_seg)
                 .map(|j| {
                     let a = &accums[i * n_seg + j];
-                    let steps = a.steps.max(1) as f64;
-                    let sum = a.sum as f64 - a.sum_c as f64;
-                    let sum_sq = a.sum_sq as f64 - a.sum_sq_c as f64;
-                    let impulse = sum * time_step;
-                    SegmentMetrics {
-                        lost: a.zero_steps > 0,
-                        loss_time: a.zero_steps as f64 * time_step,
-                        longest_loss: a.longest as f64 * time_step,
-                        first_loss: (a.first != NO_LOSS).then_some(a.first as f64 * time_step),
+                    StepReduction {
+                        steps: a.steps as f64,
+                        zero_steps: a.zero_steps as f64,
+                        longest_run: a.longest as f64,
+                        first_zero: if a.first == NO_LOSS { 0.0 } else { a.first as f64 },
                         fn_min: a.fn_min as f64,
                         fn_max: a.fn_max as f64,
-                        fn_mean: sum / steps,
-                        fn_rms: (sum_sq.max(0.0) / steps).sqrt(),
-                        ft_max: machine.mu * a.fn_max as f64,
-                        impulse,
-                        removal: machine.removal_rate.map(|r| r * impulse),
+                        sum: a.sum as f64 - a.sum_c as f64,
+                        sum_sq: a.sum_sq as f64 - a.sum_sq_c as f64,
                     }
+                    .metrics(time_step, machine.mu, machine.removal_rate)
                 })
                 .collect();
             VariantOutcome {
