@@ -625,8 +625,40 @@ fn gpu_case4_free_decay_matches_the_cpu() {
     }
 }
 
-/// Per study: p_loss consistent, fn_min/fn_max within 0.5 % (or 0.01 N) for
-/// ≥ 99 % of rows, `lost` equal for ≥ 99 %, each exception at a tiny margin.
+/// The largest GPU/CPU difference over the rows compared, in units of the
+/// rows' scales.
+#[derive(Default)]
+struct Worst {
+    abs_over_scale: f64,
+}
+
+impl Worst {
+    fn add(&mut self, gpu: f64, cpu: f64, scale: f64) {
+        self.abs_over_scale = self.abs_over_scale.max((gpu - cpu).abs() / scale);
+    }
+}
+
+/// Per row (variant × segment), every metric of the GPU engine against the
+/// CPU engine, at the tolerances the f32 kernel achieves. Why these:
+///
+/// * The kernel's state is f32 (unit roundoff 6e-8) integrated over up to
+///   4·10⁴ steps with f64-exact phases and compensated sums; the penetration
+///   `p = δ − g·q` is a difference of two numbers of ~0.3 mm whose f32 error
+///   is ~1e-7 of δ, i.e. ~3e-11 m, which is ~3e-6 N at kt = 8e4 N/m. So
+///   `fn_min` and `fn_max` are compared with 1e-4 of the row's force scale
+///   (`max(fn_max, 1 N)` on the CPU), 30× what f32 arithmetic explains and
+///   14× what the engines show (measured on lavapipe, both faucet studies,
+///   512 variants: 7.0e-6 of the scale; the test prints it).
+/// * `fn_mean` and `impulse` average the same errors over the segment: 2e-5
+///   of the scale (measured 3.8e-7).
+/// * Where the smallest force of both engines stays above 1e-3 of the
+///   scale, neither may lose contact and the loss metrics are exact
+///   (`lost` false, zero times, no `first_loss`). Where contact is lost, a
+///   step end next to a switch between contact and loss may fall on the
+///   other side in f32: `loss_time` may differ by a few steps, and
+///   `first_loss` and `longest_loss` by at most 2 steps, unless a force
+///   within the margin makes the whole row ambiguous (then only `lost` is
+///   checked against the margin).
 fn agreement(file: &str, variants: u64) {
     let study = load(file);
     let Some(engine) = gpu_support::engine(file) else {
@@ -634,9 +666,11 @@ fn agreement(file: &str, variants: u64) {
     };
     let gpu = simulate(&study, &engine, study.seed, variants, false).expect("GPU run");
     let cpu = simulate(&study, &CpuEngine::default(), study.seed, variants, false).expect("CPU run");
+    let dt = study.solver.time_step;
+    let steps = |x: f64| (x / dt).round();
+    let (mut force, mut average) = (Worst::default(), Worst::default());
     let mut rows = 0usize;
-    let mut force_ok = 0usize;
-    let mut lost_ok = 0usize;
+    let mut lossy = 0usize;
     for (g, c) in gpu.outcomes.iter().zip(&cpu.outcomes) {
         assert_eq!(
             g.failure.is_some(),
@@ -646,32 +680,50 @@ fn agreement(file: &str, variants: u64) {
         );
         for (j, (gm, cm)) in g.segments.iter().zip(&c.segments).enumerate() {
             rows += 1;
-            let near = |a: f64, b: f64| (a - b).abs() <= (0.005 * b.abs()).max(0.01);
-            if near(gm.fn_min, cm.fn_min) && near(gm.fn_max, cm.fn_max) {
-                force_ok += 1;
+            let row = format!("{file}: variant {} segment {j}", g.index);
+            let scale = cm.fn_max.max(1.0);
+            // Impulse is Σ Fn·Δt: its scale is the force scale times the segment's duration.
+            let duration = study.segments[j].steps as f64 * dt;
+            for (what, a, b, tol, unit) in [
+                ("fn_min", gm.fn_min, cm.fn_min, 1e-4, scale),
+                ("fn_max", gm.fn_max, cm.fn_max, 1e-4, scale),
+                ("fn_mean", gm.fn_mean, cm.fn_mean, 2e-5, scale),
+                ("impulse", gm.impulse, cm.impulse, 2e-5, scale * duration),
+            ] {
+                let worst = if tol == 1e-4 { &mut force } else { &mut average };
+                worst.add(a, b, unit);
+                assert!((a - b).abs() <= tol * unit, "{row}: {what} {a} (GPU) vs {b} (CPU)");
             }
-            if gm.lost == cm.lost {
-                lost_ok += 1;
-            } else {
-                // The engines disagree only where contact barely holds or barely breaks.
-                assert!(
-                    gm.fn_min.min(cm.fn_min) == 0.0 && gm.fn_min.max(cm.fn_min) < 0.05,
-                    "{file}: variant {} segment {j}: lost differs with fn_min {} (GPU) vs {} (CPU)",
-                    g.index,
-                    gm.fn_min,
-                    cm.fn_min
+            let margin = 1e-3 * scale;
+            if gm.fn_min > margin && cm.fn_min > margin {
+                assert!(!gm.lost && !cm.lost, "{row}: lost with fn_min above the margin");
+                assert_eq!(
+                    (gm.loss_time, gm.longest_loss, gm.first_loss),
+                    (0.0, 0.0, None),
+                    "{row}"
                 );
+                continue;
             }
+            lossy += 1;
+            if gm.fn_min.max(cm.fn_min) > 0.0 {
+                // One engine barely holds contact: only the margin is checked.
+                assert!(gm.fn_min.max(cm.fn_min) <= margin, "{row}: lost differs");
+                continue;
+            }
+            let d_first = match (gm.first_loss, cm.first_loss) {
+                (Some(a), Some(b)) => (steps(a) - steps(b)).abs(),
+                other => panic!("{row}: first_loss {other:?}"),
+            };
+            assert!(d_first <= 2.0, "{row}: first_loss off by {d_first} steps");
+            let d_longest = (steps(gm.longest_loss) - steps(cm.longest_loss)).abs();
+            assert!(d_longest <= 2.0, "{row}: longest_loss off by {d_longest} steps");
+            let d_time = (steps(gm.loss_time) - steps(cm.loss_time)).abs();
+            assert!(
+                d_time <= 2.0 + 0.01 * steps(cm.loss_time),
+                "{row}: loss_time off by {d_time} steps"
+            );
         }
     }
-    assert!(
-        force_ok as f64 >= 0.99 * rows as f64,
-        "{file}: fn_min/fn_max agree on {force_ok} of {rows} rows"
-    );
-    assert!(
-        lost_ok as f64 >= 0.99 * rows as f64,
-        "{file}: lost agrees on {lost_ok} of {rows} rows"
-    );
     for (j, (gs, cs)) in gpu.stats.iter().zip(&cpu.stats).enumerate() {
         let (glo, ghi) = (gs.p_loss_lo.unwrap(), gs.p_loss_hi.unwrap());
         let (clo, chi) = (cs.p_loss_lo.unwrap(), cs.p_loss_hi.unwrap());
@@ -685,7 +737,10 @@ fn agreement(file: &str, variants: u64) {
             cs.p_loss
         );
     }
-    eprintln!("{file}: {rows} rows; forces agree on {force_ok}, lost on {lost_ok}");
+    eprintln!(
+        "{file}: {rows} rows ({lossy} with contact loss); worst fn_min/fn_max difference {:.2e} of the force scale, fn_mean/impulse {:.2e}",
+        force.abs_over_scale, average.abs_over_scale
+    );
 }
 
 #[test]

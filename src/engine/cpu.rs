@@ -528,3 +528,82 @@ fn integrate_samples<L: Real>(study: &Study, samples: &[Sample]) -> Vec<VariantO
         })
         .collect()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::Accumulator;
+    use crate::model::{Machine, Pack, Real};
+
+    fn machine() -> Machine {
+        Machine {
+            ms: 1.0,
+            ks: 1.0,
+            ds: 0.0,
+            kt: 1.0,
+            dt: 0.0,
+            exponent: 1.0,
+            s0: 0.0,
+            eccentricity: 0.0,
+            kappa: 0.0,
+            mu: 0.5,
+            harmonics: Vec::new(),
+            removal_rate: Some(2.0),
+        }
+    }
+
+    /// (forces at the step ends, loss steps, longest run, first loss step from 1)
+    type Case = (&'static [f64], f64, f64, Option<f64>);
+
+    const CASES: [Case; 5] = [
+        (&[0.0, 2.0, 2.0, 2.0], 1.0, 1.0, Some(1.0)),
+        (&[2.0, 2.0, 2.0, 0.0], 1.0, 1.0, Some(4.0)),
+        (&[2.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 2.0], 5.0, 3.0, Some(2.0)),
+        (&[0.0, 0.0, 0.0], 3.0, 3.0, Some(1.0)),
+        (&[1.0, 3.0], 0.0, 0.0, None),
+    ];
+
+    #[test]
+    fn known_runs_give_known_loss_metrics() {
+        let dt = 0.5;
+        for (forces, loss, longest, first) in CASES {
+            let mut acc = Accumulator::<f64>::new();
+            forces.iter().for_each(|&f| acc.record(f));
+            let m = acc.finish(0, &machine(), dt);
+            assert_eq!(m.lost, loss > 0.0, "{forces:?}");
+            assert_eq!(m.loss_time, loss * dt, "{forces:?}: loss_time");
+            assert_eq!(m.longest_loss, longest * dt, "{forces:?}: longest_loss");
+            assert_eq!(m.first_loss, first.map(|k| k * dt), "{forces:?}: first_loss");
+        }
+    }
+
+    #[test]
+    fn lanes_keep_their_own_runs() {
+        // Lane i sees case i (the last case repeated in lanes past the end).
+        let dt = 0.25;
+        let len = CASES.iter().map(|c| c.0.len()).max().unwrap();
+        let mut acc = Accumulator::<Pack<8>>::new();
+        // Pad every case with positive forces, which end runs and add no loss.
+        for k in 0..len {
+            acc.record(Pack::from_fn(|i| CASES[i.min(4)].0.get(k).copied().unwrap_or(9.0)));
+        }
+        for (i, (forces, loss, longest, first)) in CASES.iter().enumerate() {
+            let m = acc.finish(i, &machine(), dt);
+            assert_eq!(m.loss_time, loss * dt, "lane {i} {forces:?}");
+            assert_eq!(m.longest_loss, longest * dt, "lane {i} {forces:?}");
+            assert_eq!(m.first_loss, first.map(|k| k * dt), "lane {i} {forces:?}");
+        }
+    }
+
+    #[test]
+    fn force_sums_give_mean_rms_impulse_and_removal() {
+        // Forces 1 and 3 over two steps of 0.5 s: mean 2, rms √5, impulse 2 N·s,
+        // ft_max = μ·3, removal = Kp·v·impulse = 2·2.
+        let mut acc = Accumulator::<f64>::new();
+        acc.record(1.0);
+        acc.record(3.0);
+        let m = acc.finish(0, &machine(), 0.5);
+        assert_eq!((m.fn_min, m.fn_max, m.fn_mean), (1.0, 3.0, 2.0));
+        assert!((m.fn_rms - 5f64.sqrt()).abs() < 1e-15);
+        assert_eq!((m.ft_max, m.impulse, m.removal), (1.5, 2.0, Some(4.0)));
+    }
+}

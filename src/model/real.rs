@@ -158,7 +158,16 @@ pub fn pow_positive(x: f64, n: f64) -> f64 {
     let ln_lo = (2.0 * f).mul_add(series, e * LN2_LO);
     // exp(y) = 2^k·exp(r), |r| ≤ ln2/2: Taylor series to r¹⁴.
     let y = n.mul_add(ln_hi, n * ln_lo);
-    let y = y.clamp(-700.0, 700.0);
+    // Written out rather than `clamp`: the scalar kernel of the nonlinear
+    // cover law ran 16 % slower with `f64::clamp` (BENCHMARKS.md).
+    #[allow(clippy::manual_clamp)]
+    let y = if y < -700.0 {
+        -700.0
+    } else if y > 700.0 {
+        700.0
+    } else {
+        y
+    };
     let t = y.mul_add(std::f64::consts::LOG2_E, MAGIC);
     let k = t - MAGIC;
     let r = (-k).mul_add(LN2_HI, y);
