@@ -135,6 +135,76 @@ fn phases_are_uniform_on_a_full_turn() {
     assert!(samples.iter().all(|s| (0.0..tau).contains(&s.values[k])));
     let mean = samples.iter().map(|s| s.values[k]).sum::<f64>() / 2000.0;
     assert!((mean - std::f64::consts::PI).abs() < 0.15, "mean phase {mean}");
+    // Kolmogorov–Smirnov against the uniform CDF x/2π: the largest gap of
+    // the empirical CDF must stay below the 1 % critical value 1.628/√n
+    // (asymptotic Kolmogorov distribution), 0.0364 for n = 2000.
+    let mut phases: Vec<f64> = samples.iter().map(|s| s.values[k] / tau).collect();
+    phases.sort_by(f64::total_cmp);
+    let n = phases.len() as f64;
+    let d = phases
+        .iter()
+        .enumerate()
+        .map(|(i, &x)| (x - i as f64 / n).abs().max(((i + 1) as f64 / n - x).abs()))
+        .fold(0.0, f64::max);
+    assert!(d < 1.628 / n.sqrt(), "KS distance {d:.4} of the phases from uniform");
+}
+
+/// Marginals at several quantiles against closed forms evaluated with
+/// Python's `statistics.NormalDist` (independent of statrs):
+/// lognormal `m·exp(σ·Φ⁻¹(u))`, truncated normal
+/// `μ + σ·Φ⁻¹(Φ(a') + u·(Φ(b') − Φ(a')))` with `a' = (a − μ)/σ`, `b'` likewise.
+#[test]
+fn marginals_match_independent_quantiles() {
+    let us = [0.01, 0.05, 0.5, 0.9, 0.99];
+    let cases: [(Distribution, [f64; 5]); 3] = [
+        (
+            Distribution::LogNormal {
+                median: 3.0,
+                sigma: 0.2,
+            },
+            [
+                1.8838973958317258,
+                2.1589922529716667,
+                3.0,
+                3.876460913835795,
+                4.777330240974494,
+            ],
+        ),
+        (
+            Distribution::TruncatedNormal {
+                mean: 1.0,
+                sd: 0.5,
+                min: 0.2,
+                max: 2.5,
+            },
+            [
+                0.2399296146090334,
+                0.36485825136822336,
+                1.0335195308866831,
+                1.653121464724789,
+                2.148868061653647,
+            ],
+        ),
+        (
+            Distribution::Normal { mean: -2.0, sd: 3.0 },
+            [
+                -8.979043622122521,
+                -6.934560880854418,
+                -2.0,
+                1.8446546966338024,
+                4.979043622122522,
+            ],
+        ),
+    ];
+    for (d, want) in cases {
+        for (u, w) in us.iter().zip(want) {
+            let got = d.quantile(*u);
+            assert!(
+                (got - w).abs() <= 1e-9 * w.abs().max(1.0),
+                "{d:?} at u = {u}: {got}, expected {w}"
+            );
+        }
+    }
 }
 
 use grindmc::sampling::{permute, Sampler};

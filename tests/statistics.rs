@@ -41,6 +41,15 @@ fn wilson_interval_matches_hand_computed_values() {
         "{lo} {hi}"
     );
     assert_eq!(wilson_interval(0, 0, Z95), None);
+    // 10 of 100: [0.0552, 0.1744] (Newcombe 1998, table I); the digits from
+    // the closed form evaluated in Python.
+    let (lo, hi) = wilson_interval(10, 100, Z95).unwrap();
+    assert!(
+        (lo - 0.0552291368050726).abs() < 1e-12 && (hi - 0.17436566221012445).abs() < 1e-12,
+        "{lo} {hi}"
+    );
+    // The 95 % quantile of the normal distribution, not another level.
+    assert!((Z95 - 1.959963984540054).abs() < 1e-6);
 }
 
 #[test]

@@ -4,7 +4,8 @@
 
 pub mod plots;
 
-use std::fmt::Write;
+use maud::{html, Markup, PreEscaped, DOCTYPE};
+
 use std::path::{Path, PathBuf};
 
 use crate::app::sweep::{self, SweepTable, SWEEP_FILE};
@@ -82,17 +83,6 @@ fn riskiest(path: &PathSegments, stats: &[SegmentStats], count: usize) -> Vec<us
     order
 }
 
-pub(crate) fn escape(s: &str) -> String {
-    s.replace('&', "&amp;")
-        .replace('<', "&lt;")
-        .replace('>', "&gt;")
-        .replace('"', "&quot;")
-}
-
-fn cell(x: Option<f64>, digits: usize) -> String {
-    x.map_or("–".to_string(), |v| format!("{v:.digits$}"))
-}
-
 const STYLE: &str = "body{font-family:sans-serif;max-width:1060px;margin:24px auto;color:#222;line-height:1.4}\
 h1{font-size:1.6em;margin-bottom:0}h2{margin-top:1.8em;border-bottom:1px solid #ccc}\
 table{border-collapse:collapse;font-size:0.9em}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}\
@@ -108,8 +98,7 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>) -> Result<Report, R
         return Err(ReportError::NoResults { dir: dir.to_path_buf() });
     }
     let mut notes = Vec::new();
-    let mut html = String::new();
-    let mut body = String::new();
+    let mut sections: Vec<Markup> = Vec::new();
     let mut description: Option<RunDescription> = None;
     let mut run = None;
 
@@ -120,7 +109,7 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>) -> Result<Report, R
         let stats = segment_stats_from_batch(&batch).map_err(content(&segments_path))?;
         let run_description =
             RunDescription::from_metadata(&table.metadata).map_err(|e| content(&segments_path)(e.to_string()))?;
-        body.push_str(&run_sections(dir, &path, &stats, &run_description, study, &mut notes)?);
+        sections.extend(run_sections(dir, &path, &stats, &run_description, study, &mut notes)?);
         description = Some(run_description);
         run = Some((path, stats));
     }
@@ -129,28 +118,29 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>) -> Result<Report, R
         if description.is_none() {
             description = Some(sweep.description.clone());
         }
-        body.push_str(&sweep_section(&sweep)?);
+        sections.push(sweep_section(&sweep)?);
     }
     let name = description.as_ref().map_or("unnamed study", |d| d.study_name.as_str());
-    let _ = write!(
-        html,
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>grindmc report: {}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n",
-        escape(name)
-    );
-    let _ = writeln!(html, "<h1>grindmc report: {}</h1>", escape(name));
-    html.push_str(&metadata_section(description.as_ref()));
-    if !notes.is_empty() {
-        html.push_str("<ul class=\"note\">");
-        for n in &notes {
-            let _ = write!(html, "<li>{}</li>", escape(n));
+    let page = html! {
+        (DOCTYPE)
+        html lang="en" {
+            head {
+                meta charset="utf-8";
+                title { "grindmc report: " (name) }
+                style { (PreEscaped(STYLE)) }
+            }
+            body {
+                h1 { "grindmc report: " (name) }
+                (metadata_section(description.as_ref()))
+                @if !notes.is_empty() {
+                    ul.note { @for n in &notes { li { (n) } } }
+                }
+                @for s in &sections { (s) }
+            }
         }
-        html.push_str("</ul>\n");
-    }
-    html.push_str(&body);
-    html.push_str("</body>\n</html>\n");
-
+    };
     let out = dir.join(REPORT_FILE);
-    crate::output::store::write_text_atomic(&out, &html)?;
+    crate::output::store::write_text_atomic(&out, &page.into_string())?;
     Ok(Report { path: out, run, notes })
 }
 
@@ -159,26 +149,32 @@ fn single_batch(path: &Path, table: &parquet::ParquetTable) -> Result<arrow_arra
     arrow_select::concat::concat_batches(&table.schema, &table.batches).map_err(|e| content(path)(e.to_string()))
 }
 
-fn metadata_section(description: Option<&RunDescription>) -> String {
-    let mut s = String::from("<section id=\"metadata\">\n<h2>Run</h2>\n<table>\n");
-    for (label, value) in description.map(RunDescription::display_rows).unwrap_or_default() {
-        let _ = writeln!(
-            s,
-            "<tr><th class=\"l\">{label}</th><td class=\"l\">{}</td></tr>",
-            escape(&value)
-        );
-    }
-    let _ = writeln!(
-        s,
-        "<tr><th class=\"l\">report written</th><td class=\"l\">{}</td></tr>",
-        crate::output::description::utc_now()
-    );
-    s.push_str("</table>\n</section>\n");
-    s
+fn cell(x: Option<f64>, digits: usize) -> String {
+    x.map_or("–".to_string(), |v| format!("{v:.digits$}"))
 }
 
-fn figure(id: &str, svg: &str, caption: &str) -> String {
-    format!("<figure id=\"{id}\">\n{svg}\n<figcaption>{caption}</figcaption>\n</figure>\n")
+fn metadata_section(description: Option<&RunDescription>) -> Markup {
+    html! {
+        section #metadata {
+            h2 { "Run" }
+            table {
+                @for (label, value) in description.map(RunDescription::display_rows).unwrap_or_default() {
+                    tr { th.l { (label) } td.l { (value) } }
+                }
+                tr { th.l { "report written" } td.l { (crate::output::description::utc_now()) } }
+            }
+        }
+    }
+}
+
+/// A figure: the SVG plotters drew (its text escaped by plotters) and a caption.
+fn figure(id: &str, svg: &str, caption: &str) -> Markup {
+    html! {
+        figure id=(id) {
+            (PreEscaped(svg))
+            figcaption { (caption) }
+        }
+    }
 }
 
 fn run_sections(
@@ -188,82 +184,102 @@ fn run_sections(
     description: &RunDescription,
     study_override: Option<&Path>,
     notes: &mut Vec<String>,
-) -> Result<String, ReportError> {
-    let mut s = String::new();
+) -> Result<Vec<Markup>, ReportError> {
     let risky = riskiest(path, stats, 3);
+    Ok(vec![
+        summary_section(path, stats),
+        html! {
+            section #contact-loss {
+                h2 { "Contact-loss probability along the path" }
+                (figure(
+                    "fig-p-loss",
+                    &plots::p_loss(path, stats)?,
+                    "Share of variants that lose contact at least once in each segment, with its Wilson 95 % interval. Filled blue: segments that should be in contact; hollow grey: air moves (contact not expected, p_loss near 1 is normal there).",
+                ))
+            }
+            section #force-envelope {
+                h2 { "Force envelope" }
+                (figure(
+                    "fig-force-envelope",
+                    &plots::force_envelope(path, stats)?,
+                    "Per segment: the band from the 1 % quantile of fn_min to the 99 % quantile of fn_max over the variants, the medians of both as the inner band, the mean force, the mean force (black line), the extremes over all variants (x) and the study's force limit fn_max_limit (red line). Grey: air moves.",
+                ))
+            }
+        },
+        histograms_section(dir, path, stats, &risky, notes)?,
+        drivers_section(dir, path, &risky, notes)?,
+        trace_section(description, study_override, notes)?,
+    ])
+}
 
-    // Summary table.
-    s.push_str("<section id=\"summary\">\n<h2>Segments</h2>\n<table>\n<tr><th>#</th><th class=\"l\">segment</th><th>contact</th><th>p_loss</th><th>95 % interval</th><th>fn_min p01 (N)</th><th>fn_max p99 (N)</th><th>limit (N)</th><th>p_over</th><th>failed</th></tr>\n");
-    for r in summary_rows(path, stats, "–") {
-        let class = if r.contact == "air" {
-            " class=\"air\""
-        } else if r.at_risk {
-            " class=\"risk\""
-        } else {
-            ""
-        };
-        let _ = writeln!(
-            s,
-            "<tr{class}><td>{}</td><td class=\"l\">{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-            r.index,
-            escape(&r.name),
-            r.contact,
-            r.p_loss,
-            r.interval,
-            r.fn_min_p01,
-            r.fn_max_p99,
-            r.limit,
-            r.p_over,
-            r.failed
-        );
+fn summary_section(path: &PathSegments, stats: &[SegmentStats]) -> Markup {
+    html! {
+        section #summary {
+            h2 { "Segments" }
+            table {
+                tr {
+                    th { "#" } th.l { "segment" } th { "contact" } th { "p_loss" } th { "95 % interval" }
+                    th { "fn_min p01 (N)" } th { "fn_max p99 (N)" } th { "limit (N)" } th { "p_over" } th { "failed" }
+                }
+                @for r in summary_rows(path, stats, "–") {
+                    tr class=[row_class(r.contact == "air", r.at_risk)] {
+                        td { (r.index) } td.l { (r.name) } td { (r.contact) } td { (r.p_loss) } td { (r.interval) }
+                        td { (r.fn_min_p01) } td { (r.fn_max_p99) } td { (r.limit) } td { (r.p_over) } td { (r.failed) }
+                    }
+                }
+            }
+            p { "Red rows: contact segments with contact loss or force above the limit in some variant. Grey: air moves (contact not expected)." }
+        }
     }
-    s.push_str("</table>\n<p>Red rows: contact segments with contact loss or force above the limit in some variant. Grey: air moves (contact not expected).</p>\n</section>\n");
+}
 
-    s.push_str("<section id=\"contact-loss\">\n<h2>Contact-loss probability along the path</h2>\n");
-    s.push_str(&figure(
-        "fig-p-loss",
-        &plots::p_loss(path, stats)?,
-        "Share of variants that lose contact at least once in each segment, with its Wilson 95 % interval. Filled blue: segments that should be in contact; hollow grey: air moves (contact not expected, p_loss near 1 is normal there).",
-    ));
-    s.push_str("</section>\n<section id=\"force-envelope\">\n<h2>Force envelope</h2>\n");
-    s.push_str(&figure(
-        "fig-force-envelope",
-        &plots::force_envelope(path, stats)?,
-        "Per segment: the band from the 1 % quantile of fn_min to the 99 % quantile of fn_max over the variants, the medians of both as the inner band, the mean force, the mean force (black line), the extremes over all variants (x) and the study's force limit fn_max_limit (red line). Grey: air moves.",
-    ));
-    s.push_str("</section>\n");
+fn row_class(air: bool, at_risk: bool) -> Option<&'static str> {
+    if air {
+        Some("air")
+    } else if at_risk {
+        Some("risk")
+    } else {
+        None
+    }
+}
 
-    // Histograms of fn_min.
-    s.push_str("<section id=\"fn-min-histograms\">\n<h2>Minimum force in the riskiest segments</h2>\n");
+fn histograms_section(
+    dir: &Path,
+    path: &PathSegments,
+    stats: &[SegmentStats],
+    risky: &[usize],
+    notes: &mut Vec<String>,
+) -> Result<Markup, ReportError> {
     let variants_path = dir.join(VARIANTS_FILE);
-    if risky.is_empty() {
-        s.push_str("<p>No contact segments.</p>\n");
-    } else if variants_path.exists() {
-        let values = read_fn_min(&variants_path, &risky)?;
+    let mut figures = Vec::new();
+    if !risky.is_empty() && variants_path.exists() {
+        let values = read_fn_min(&variants_path, risky)?;
         for (k, &j) in risky.iter().enumerate() {
             let title = format!(
                 "segment {j} {}: fn_min over {} variants",
                 path.names[j],
                 values[k].len()
             );
-            s.push_str(&figure(
+            figures.push(figure(
                 &format!("fig-fn-min-{j}"),
                 &plots::histogram(&title, &values[k])?,
                 &format!(
                     "Distribution of the smallest normal force in segment {j} ({}); p_loss {}.",
-                    escape(&path.names[j]),
+                    path.names[j],
                     cell(stats[j].p_loss, 4)
                 ),
             ));
         }
-    } else {
+    } else if !risky.is_empty() {
         notes.push(format!("{} is missing: no fn_min histograms", variants_path.display()));
     }
-    s.push_str("</section>\n");
-
-    s.push_str(&drivers_section(dir, path, &risky, notes)?);
-    s.push_str(&trace_section(description, study_override, notes)?);
-    Ok(s)
+    Ok(html! {
+        section #fn-min-histograms {
+            h2 { "Minimum force in the riskiest segments" }
+            @if risky.is_empty() { p { "No contact segments." } }
+            @for f in &figures { (f) }
+        }
+    })
 }
 
 fn drivers_section(
@@ -271,13 +287,11 @@ fn drivers_section(
     path: &PathSegments,
     risky: &[usize],
     notes: &mut Vec<String>,
-) -> Result<String, ReportError> {
-    let mut s = String::from("<section id=\"drivers\">\n<h2>Input drivers</h2>\n");
+) -> Result<Markup, ReportError> {
     let sens_path = dir.join(SENSITIVITY_FILE);
     if !sens_path.exists() {
         notes.push(format!("{} is missing: no input drivers", sens_path.display()));
-        s.push_str("<p>No sensitivity results.</p>\n</section>\n");
-        return Ok(s);
+        return Ok(html! { section #drivers { h2 { "Input drivers" } p { "No sensitivity results." } } });
     }
     let drivers = read_sensitivity(&sens_path)?;
     let top = |j: usize, outcome: &str, count: usize| {
@@ -285,35 +299,18 @@ fn drivers_section(
         rows.truncate(count);
         rows
     };
-    s.push_str("<p>Spearman rank correlation of each sampled input with the segment's outcome; the three strongest per segment (significant at 5 % in bold). All of them are in sensitivity.parquet.</p>\n");
-    s.push_str("<table>\n<tr><th>#</th><th class=\"l\">segment</th><th class=\"l\">drivers of contact loss (lost)</th><th class=\"l\">drivers of fn_min</th></tr>\n");
-    for j in (0..path.names.len()).filter(|&j| path.expect_contact[j]) {
-        let list = |outcome: &str| {
-            let rows = top(j, outcome, 3);
-            if rows.is_empty() {
-                return "–".to_string();
+    let list = |j: usize, outcome: &str| {
+        let rows = top(j, outcome, 3);
+        html! {
+            @if rows.is_empty() { "–" }
+            @for (k, d) in rows.iter().enumerate() {
+                @if k > 0 { ", " }
+                @let text = format!("{} ({:+.2})", d.input, d.rho.unwrap_or(0.0));
+                @if d.significant { b { (text) } } @else { (text) }
             }
-            rows.iter()
-                .map(|d| {
-                    let text = format!("{} ({:+.2})", escape(&d.input), d.rho.unwrap_or(0.0));
-                    if d.significant {
-                        format!("<b>{text}</b>")
-                    } else {
-                        text
-                    }
-                })
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
-        let _ = writeln!(
-            s,
-            "<tr><td>{j}</td><td class=\"l\">{}</td><td class=\"l\">{}</td><td class=\"l\">{}</td></tr>",
-            escape(&path.names[j]),
-            list("lost"),
-            list("fn_min")
-        );
-    }
-    s.push_str("</table>\n");
+        }
+    };
+    let mut chart = None;
     if let Some(&j) = risky.first() {
         let rows: Vec<(String, f64, bool)> = top(j, "fn_min", 8)
             .iter()
@@ -321,23 +318,34 @@ fn drivers_section(
             .collect();
         if !rows.is_empty() {
             let title = format!("segment {j} {}: what drives fn_min", path.names[j]);
-            s.push_str(&figure(
+            chart = Some(figure(
                 "fig-drivers",
                 &plots::drivers(&title, &rows)?,
                 "Rank correlation of the inputs with fn_min in the riskiest segment: negative bars lower the minimum force (towards contact loss).",
             ));
         }
     }
-    s.push_str("</section>\n");
-    Ok(s)
+    Ok(html! {
+        section #drivers {
+            h2 { "Input drivers" }
+            p { "Spearman rank correlation of each sampled input with the segment's outcome; the three strongest per segment (significant at 5 % in bold). All of them are in sensitivity.parquet." }
+            table {
+                tr { th { "#" } th.l { "segment" } th.l { "drivers of contact loss (lost)" } th.l { "drivers of fn_min" } }
+                @for j in (0..path.names.len()).filter(|&j| path.expect_contact[j]) {
+                    tr { td { (j) } td.l { (path.names[j]) } td.l { (list(j, "lost")) } td.l { (list(j, "fn_min")) } }
+                }
+            }
+            @if let Some(c) = &chart { (c) }
+        }
+    })
 }
 
 fn trace_section(
     description: &RunDescription,
     study_override: Option<&Path>,
     notes: &mut Vec<String>,
-) -> Result<String, ReportError> {
-    let mut s = String::from("<section id=\"nominal-trace\">\n<h2>Nominal trace</h2>\n");
+) -> Result<Markup, ReportError> {
+    let section = |content: Markup| html! { section #nominal-trace { h2 { "Nominal trace" } (content) } };
     let file = study_override
         .map(Path::to_path_buf)
         .unwrap_or_else(|| PathBuf::from(&description.study_file));
@@ -345,8 +353,7 @@ fn trace_section(
         Ok(study) => study,
         Err(e) => {
             notes.push(format!("no nominal trace: {e}"));
-            s.push_str("<p>The study file could not be read.</p>\n</section>\n");
-            return Ok(s);
+            return Ok(section(html! { p { "The study file could not be read." } }));
         }
     };
     let hash = &description.study_sha256;
@@ -356,44 +363,36 @@ fn trace_section(
             file.display(),
             study.hash
         ));
-        s.push_str("<p>The study file changed since the run.</p>\n</section>\n");
-        return Ok(s);
+        return Ok(section(html! { p { "The study file changed since the run." } }));
     }
     let trace = crate::app::trace::trace_variant(&study, &study.nominal_sample());
-    let (vm, failure) = (&trace.model, trace.failure);
     let times: Vec<f64> = trace.steps.iter().map(|s| s.t).collect();
     let forces: Vec<f64> = trace.steps.iter().map(|s| s.fn_).collect();
-    let boundaries: Vec<f64> = vm.segments.iter().map(|seg| seg.t_start).collect();
-    s.push_str(&figure(
+    let boundaries: Vec<f64> = trace.model.segments.iter().map(|seg| seg.t_start).collect();
+    let failed = trace.failure.map_or(String::new(), |f| {
+        format!(" The nominal variant failed: {} at t = {:.4} s.", f.reason(), f.time())
+    });
+    Ok(section(figure(
         "fig-trace",
         &plots::trace(&times, &forces, &boundaries)?,
         &format!(
-            "Normal force of the nominal variant (every input at its nominal value, phases 0) over the path, from the f64 CPU engine; grey lines: segment starts.{}",
-            failure.map_or(String::new(), |f| format!(" The nominal variant failed: {} at t = {:.4} s.", f.reason(), f.time()))
+            "Normal force of the nominal variant (every input at its nominal value, phases 0) over the path, from the f64 CPU engine; grey lines: segment starts.{failed}"
         ),
-    ));
-    s.push_str("</section>\n");
-    Ok(s)
+    )))
 }
 
-fn sweep_section(sweep: &SweepTable) -> Result<String, ReportError> {
-    let mut s = String::from("<section id=\"sweep\">\n<h2>Process window</h2>\n");
+fn sweep_section(sweep: &SweepTable) -> Result<Markup, ReportError> {
     let target = sweep.p_loss_target;
     let judged = if sweep.window_segments.is_empty() {
         "every contact segment".to_string()
     } else {
-        format!("segment {}", escape(&sweep.window_segments.join(", ")))
+        format!("segment {}", sweep.window_segments.join(", "))
     };
-    let _ = writeln!(
-        s,
-        "<p>{} grid points of {}; {} variants each. Green: {} keep{} p_loss ≤ {target} and fn_max_p99 under the force limit; red: not. Cells show the largest p_loss over {}.</p>",
-        sweep.points.len(),
-        sweep.params.iter().map(|p| escape(p)).collect::<Vec<_>>().join(" × "),
-        sweep.variants,
-        judged,
-        if sweep.window_segments.len() > 1 { "" } else { "s" },
-        judged
-    );
+    let keeps = if sweep.window_segments.len() > 1 {
+        "keep"
+    } else {
+        "keeps"
+    };
     let xs = sweep.axis(0);
     let ys = if sweep.params.len() > 1 {
         sweep.axis(1)
@@ -415,30 +414,35 @@ fn sweep_section(sweep: &SweepTable) -> Result<String, ReportError> {
         .params
         .get(1)
         .map_or_else(|| "(one parameter)".to_string(), |p| format!("{p}  (study file units)"));
-    s.push_str(&figure(
+    let window = figure(
         "fig-process-window",
         &plots::process_window("process window", &x_label, &y_label, &xs, &ys, &cells)?,
         "Each cell is one grid point of grindmc sweep; values per segment are in sweep.parquet.",
-    ));
-    s.push_str("<table>\n<tr>");
-    for p in &sweep.params {
-        let _ = write!(s, "<th>{}</th>", escape(p));
-    }
-    s.push_str("<th>in window</th><th>largest p_loss</th><th class=\"l\">at segment</th><th>largest fn_max p99 / limit</th></tr>\n");
-    for p in &sweep.points {
-        s.push_str("<tr>");
-        for v in &p.values {
-            let _ = write!(s, "<td>{v}</td>");
+    );
+    Ok(html! {
+        section #sweep {
+            h2 { "Process window" }
+            p {
+                (sweep.points.len()) " grid points of " (sweep.params.join(" × ")) "; " (sweep.variants)
+                " variants each. Green: " (judged) " " (keeps) " p_loss ≤ " (target)
+                " and fn_max_p99 under the force limit; red: not. Cells show the largest p_loss over " (judged) "."
+            }
+            (window)
+            table {
+                tr {
+                    @for p in &sweep.params { th { (p) } }
+                    th { "in window" } th { "largest p_loss" } th.l { "at segment" } th { "largest fn_max p99 / limit" }
+                }
+                @for p in &sweep.points {
+                    tr {
+                        @for v in &p.values { td { (v) } }
+                        td { (if p.inside { "yes" } else { "no" }) }
+                        td { (cell(p.worst_p_loss, 4)) }
+                        td.l { (p.worst_segment.as_deref().unwrap_or("–")) }
+                        td { (cell(p.worst_force_ratio, 3)) }
+                    }
+                }
+            }
         }
-        let _ = writeln!(
-            s,
-            "<td>{}</td><td>{}</td><td class=\"l\">{}</td><td>{}</td></tr>",
-            if p.inside { "yes" } else { "no" },
-            cell(p.worst_p_loss, 4),
-            escape(p.worst_segment.as_deref().unwrap_or("–")),
-            cell(p.worst_force_ratio, 3)
-        );
-    }
-    s.push_str("</table>\n</section>\n");
-    Ok(s)
+    })
 }

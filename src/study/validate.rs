@@ -755,19 +755,24 @@ fn segment_spec(
         theta2,
         wheel_speed,
         expect_contact: s.expect_contact.unwrap_or(true),
-        fn_max_limit: match s.fn_max_limit.or(raw.path.fn_max_limit) {
-            Some(limit) if !(limit > 0.0 && limit.is_finite()) => {
-                let key = if s.fn_max_limit.is_some() {
-                    key("fn_max_limit")
-                } else {
-                    "path.fn_max_limit".to_string()
-                };
-                return Err(b.invalid(&key, format_number(limit), "must be > 0 N".into()));
-            }
-            limit => limit,
-        },
+        fn_max_limit: force_limit(b, raw, j, s)?,
         robot: seg_robot,
     })
+}
+
+/// The segment's `fn_max_limit`, else the path's, checked to be > 0 N.
+fn force_limit(b: &Builder<'_>, raw: &RawStudy, j: usize, s: &RawSegment) -> Result<Option<f64>, StudyError> {
+    match s.fn_max_limit.or(raw.path.fn_max_limit) {
+        Some(limit) if !(limit > 0.0 && limit.is_finite()) => {
+            let key = if s.fn_max_limit.is_some() {
+                format!("path.segment[{j}].fn_max_limit")
+            } else {
+                "path.fn_max_limit".to_string()
+            };
+            Err(b.invalid(&key, format_number(limit), "must be > 0 N".into()))
+        }
+        limit => Ok(limit),
+    }
 }
 
 /// `[tolerances]`: the placement offset and the casting-offset field at the

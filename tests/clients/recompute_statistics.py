@@ -1,0 +1,173 @@
+"""Recomputes every statistic grindmc publishes from its own per-variant rows,
+with NumPy and SciPy as the independent reference, and compares two runs of
+the same study and seed made by different engines.
+
+Usage:
+  python3 tests/clients/recompute_statistics.py RESULTS_DIR [OTHER_RESULTS_DIR]
+
+* segments.parquet: every column from variants.parquet: p_loss and p_over
+  with their Wilson 95 % bounds (z = 1.959964, checked against SciPy), every quantile
+  (numpy.quantile, linear), means and sample standard deviations (ddof 1),
+  loss_time_mean, longest_loss_p95, the force extremes, removal.
+* sensitivity.parquet: scipy.stats.spearmanr of every sampled input with
+  lost, loss_time and fn_min (failed variants left out), rho and p-value.
+* With OTHER_RESULTS_DIR (the same study and seed, another engine): every
+  segment's p_loss lies inside the other run's Wilson interval and the force
+  quantiles agree within 1e-3 of the segment's force scale.
+"""
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+from scipy import stats
+
+# The documented z of grindmc's Wilson intervals (README, docs/model.md §10):
+# the 97.5 % normal quantile rounded to 1.959964, checked against SciPy's.
+Z = 1.959964
+assert abs(Z - stats.norm.ppf(0.975)) < 1e-6
+
+
+def fail(message):
+    print(f"FAIL: {message}")
+    sys.exit(1)
+
+
+def close(a, b, rel=1e-9, abs_=1e-12):
+    if a is None or b is None:
+        return a is None and b is None
+    return abs(a - b) <= max(abs_, rel * max(abs(a), abs(b)))
+
+
+def wilson(k, n):
+    if n == 0:
+        return None, None
+    p = k / n
+    centre = (p + Z * Z / (2 * n)) / (1 + Z * Z / n)
+    half = Z * math.sqrt(p * (1 - p) / n + Z * Z / (4 * n * n)) / (1 + Z * Z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def column(table, name):
+    return table.column(name).to_pylist()
+
+
+def expected_segment(rows, limit):
+    """The statistics of one segment from its rows (dicts of variants.parquet)."""
+    ok = [r for r in rows if not r["failed"]]
+    n = len(ok)
+    out = {"n_variants": len(rows), "n_failed": len(rows) - n, "fn_max_limit": limit}
+    if n == 0:
+        return out
+    arr = lambda key: np.array([r[key] for r in ok], dtype=float)
+    fn_min, fn_max = arr("fn_min"), arr("fn_max")
+    lost = sum(1 for r in ok if r["lost"])
+    out["p_loss"] = lost / n
+    out["p_loss_lo"], out["p_loss_hi"] = wilson(lost, n)
+    out["loss_time_mean"] = float(np.mean(arr("loss_time")))
+    out["longest_loss_p95"] = float(np.quantile(arr("longest_loss"), 0.95))
+    out["fn_min"], out["fn_max"] = float(fn_min.min()), float(fn_max.max())
+    for q, key in [(0.01, "fn_min_p01"), (0.05, "fn_min_p05"), (0.5, "fn_min_p50")]:
+        out[key] = float(np.quantile(fn_min, q))
+    for q, key in [(0.5, "fn_max_p50"), (0.95, "fn_max_p95"), (0.99, "fn_max_p99")]:
+        out[key] = float(np.quantile(fn_max, q))
+    for key in ["fn_mean", "impulse"]:
+        values = arr(key)
+        out[f"{key}_mean"] = float(np.mean(values))
+        out[f"{key}_sd"] = float(np.std(values, ddof=1)) if n > 1 else None
+    if ok[0]["removal"] is not None:
+        removal = arr("removal")
+        out["removal_mean"] = float(np.mean(removal))
+        out["removal_sd"] = float(np.std(removal, ddof=1)) if n > 1 else None
+    if limit is not None:
+        over = int(np.sum(fn_max > limit))
+        out["p_over"] = over / n
+        out["p_over_lo"], out["p_over_hi"] = wilson(over, n)
+    return out
+
+
+def check_segments(out):
+    segments = pq.read_table(out / "segments.parquet")
+    variants = pq.read_table(out / "variants.parquet").to_pylist()
+    by_segment = {}
+    for r in variants:
+        by_segment.setdefault(r["segment"], []).append(r)
+    checks = 0
+    for row in segments.to_pylist():
+        j = row["segment"]
+        want = expected_segment(by_segment[j], row["fn_max_limit"])
+        for key, value in row.items():
+            if key in ("segment", "segment_name", "expect_contact"):
+                continue
+            expected = want.get(key)
+            # Quantiles and sums: NumPy's summation order differs from grindmc's.
+            if not close(value, expected, rel=1e-9, abs_=1e-12 * max(1.0, abs(want.get("fn_max") or 1.0))):
+                fail(f"{out}: segment {j}: {key} = {value}, recomputed {expected}")
+            checks += 1
+    return checks
+
+
+def check_sensitivity(out):
+    sens = pq.read_table(out / "sensitivity.parquet").to_pylist()
+    samples = pq.read_table(out / "samples.parquet")
+    inputs = {name: np.array(column(samples, name), dtype=float) for name in samples.column_names[1:]}
+    order = column(samples, "variant")
+    variants = pq.read_table(out / "variants.parquet").to_pylist()
+    outcome = {}
+    for r in variants:
+        outcome[(r["segment"], r["variant"])] = r
+    checks = 0
+    for s in sens:
+        rows = [outcome[(s["segment"], v)] for v in order]
+        keep = [i for i, r in enumerate(rows) if not r["failed"]]
+        y = np.array([float(rows[i][s["outcome"]]) for i in keep])
+        x = inputs[s["input"]][keep]
+        if s["n"] != len(keep):
+            fail(f"{out}: sensitivity n {s['n']} vs {len(keep)} variants kept")
+        if np.ptp(x) == 0 or np.ptp(y) == 0:
+            if s["rho"] is not None:
+                fail(f"{out}: {s['input']} vs {s['outcome']} on segment {s['segment']}: rho of a constant")
+            continue
+        rho, p = stats.spearmanr(x, y)
+        if not close(s["rho"], float(rho), rel=1e-9, abs_=1e-12):
+            fail(f"{out}: segment {s['segment']} {s['input']} vs {s['outcome']}: rho {s['rho']}, SciPy {rho}")
+        if not close(s["p_value"], float(p), rel=1e-6, abs_=1e-12):
+            fail(f"{out}: segment {s['segment']} {s['input']} vs {s['outcome']}: p {s['p_value']}, SciPy {p}")
+        if s["significant"] != (float(p) < 0.05) and abs(float(p) - 0.05) > 1e-9:
+            fail(f"{out}: significance of {s['input']} vs {s['outcome']}")
+        checks += 1
+    return checks
+
+
+def compare_runs(a, b):
+    sa = pq.read_table(a / "segments.parquet").to_pylist()
+    sb = pq.read_table(b / "segments.parquet").to_pylist()
+    checks = 0
+    for x, y in zip(sa, sb):
+        j = x["segment"]
+        if x["n_variants"] != y["n_variants"]:
+            fail(f"segment {j}: {x['n_variants']} vs {y['n_variants']} variants")
+        for p, lo, hi in [(x["p_loss"], y["p_loss_lo"], y["p_loss_hi"]), (y["p_loss"], x["p_loss_lo"], x["p_loss_hi"])]:
+            if not lo - 1e-12 <= p <= hi + 1e-12:
+                fail(f"segment {j}: p_loss {p} outside the other engine's interval [{lo}, {hi}]")
+        scale = max(1.0, abs(x["fn_max"]))
+        for key in ["fn_min_p01", "fn_min_p05", "fn_min_p50", "fn_max_p50", "fn_max_p95", "fn_max_p99",
+                    "fn_mean_mean"]:
+            if abs(x[key] - y[key]) > 1e-3 * scale:
+                fail(f"segment {j}: {key} {x[key]} vs {y[key]} between the engines")
+        checks += 1
+    return checks
+
+
+def main():
+    out = Path(sys.argv[1])
+    checks = check_segments(out) + check_sensitivity(out)
+    if len(sys.argv) > 2:
+        checks += compare_runs(out, Path(sys.argv[2]))
+    print(f"{out}: {checks} statistics recomputed and agreeing")
+
+
+if __name__ == "__main__":
+    main()
