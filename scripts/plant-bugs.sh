@@ -16,24 +16,26 @@ export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$root/target/plant-bugs}"
 export GRINDMC_REQUIRE_GPU=1
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
 
-# name | file | perl substitution (applied with -0pe) | test filter
+# name @@ file @@ perl substitution (applied with -0pe) @@ test filter
 bugs=(
-  "friction-tilt-sign|src/model/mod.rs|s/let theta3 = alpha \+ mu.atan\(\);/let theta3 = alpha - mu.atan();/|known_answers"
-  "cpu-penetration-without-ramp-term|src/model/mod.rs|s/c.delta_rate.mul_add\(tau, c.delta_start\)/c.delta_start/|ramp"
-  "ramp-dropped|src/study/mod.rs|s/delta_rate: \(d1 - d0\) \/ duration,/delta_rate: 0.0,/|ramp"
-  "quantile-off-by-one|src/stats/mod.rs|s/let lo = h.floor\(\) as usize;/let lo = (h.floor() as usize).saturating_sub(1);/|statistics"
-  "wilson-z-1645|src/stats/mod.rs|s/pub const Z95: f64 = 1.959964;/pub const Z95: f64 = 1.645;/|statistics"
-  "runout-dropped|src/model/mod.rs|s/runout: f\(&\|m, _\| m.kappa \* m.eccentricity\),/runout: f(\&|_, _| 0.0),/|known_answers"
-  "wgsl-damping-swapped|kernels/model.wgsl|s/resultant \* seg.h0 - \(seg.d1 \+ seg.d2\) \* v.x \+ seg.d2 \* v.y/resultant * seg.h0 - (seg.d1 + seg.d2) * v.x + seg.d1 * v.y/|gpu"
-  "wgsl-loss-run-never-reset|kernels/integrate.wgsl|s/\} else \{\n                st.run = 0u;\n            \}/}/|metrics"
-  "cpu-first-loss-one-step-early|src/engine/cpu.rs|s/L::splat\(self.steps \+ 1.0\)/L::splat(self.steps.max(1.0))/|metrics"
-  "wgsl-harmonic-half-step|kernels/integrate.wgsl|s/harmonic_half \+= harmonic_force_half\(h0\);/harmonic_half += harmonic_force(h0);/|gpu_agrees"
+  "friction-tilt-sign@@src/model/mod.rs@@s/let theta3 = alpha \+ mu.atan\(\);/let theta3 = alpha - mu.atan();/@@known_answers"
+  "cpu-penetration-without-ramp-term@@src/model/mod.rs@@s/c.delta_rate.mul_add\(tau, c.delta_start\)/c.delta_start/@@ramp"
+  "ramp-dropped@@src/study/mod.rs@@s/delta_rate: \(d1 - d0\) \/ duration,/delta_rate: 0.0,/@@ramp"
+  "quantile-off-by-one@@src/stats/mod.rs@@s/let lo = h.floor\(\) as usize;/let lo = (h.floor() as usize).saturating_sub(1);/@@statistics"
+  "wilson-z-1645@@src/stats/mod.rs@@s/pub const Z95: f64 = 1.959964;/pub const Z95: f64 = 1.645;/@@statistics"
+  "runout-dropped@@src/model/mod.rs@@s/runout: f\(&\|m, _\| m.kappa \* m.eccentricity\),/runout: f(\&|_, _| 0.0),/@@known_answers"
+  "wgsl-damping-swapped@@kernels/model.wgsl@@s/resultant \* seg.h0 - \(seg.d1 \+ seg.d2\) \* v.x \+ seg.d2 \* v.y/resultant * seg.h0 - (seg.d1 + seg.d2) * v.x + seg.d1 * v.y/@@gpu"
+  "wgsl-loss-run-never-reset@@kernels/integrate.wgsl@@s/\} else \{\n                st.run = 0u;\n            \}/}/@@metrics"
+  "cpu-first-loss-one-step-early@@src/engine/cpu.rs@@s/L::splat\(self.steps \+ 1.0\)/L::splat(self.steps.max(1.0))/@@metrics"
+  "wgsl-harmonic-half-step@@kernels/integrate.wgsl@@s/harmonic_half \+= harmonic_force_half\(h0\);/harmonic_half += harmonic_force(h0);/@@gpu_agrees"
 )
 
 want=("$@")
 printf '%-36s %-8s %s\n' "bug" "result" "tests"
 for entry in "${bugs[@]}"; do
-  IFS='|' read -r name file subst filter <<<"$entry"
+  name=${entry%%@@*}; rest=${entry#*@@}
+  file=${rest%%@@*}; rest=${rest#*@@}
+  subst=${rest%@@*}; filter=${rest##*@@}
   if [ ${#want[@]} -gt 0 ] && [[ ! " ${want[*]} " == *" $name "* ]]; then
     continue
   fi

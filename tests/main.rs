@@ -6,6 +6,7 @@ mod gpu_support;
 mod bad_input;
 mod determinism;
 mod docs;
+mod frequency_response;
 mod golden;
 mod gpu;
 mod known_answers;
