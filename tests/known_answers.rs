@@ -3,7 +3,7 @@
 
 use std::f64::consts::TAU;
 
-use grindmc::engine::cpu::{integrate_segment, CpuEngine};
+use grindmc::engine::cpu::{walk_variant, CpuEngine};
 use grindmc::engine::{Control, Engine};
 use grindmc::model::{self, force_amplitude_per_eccentricity, linearise};
 use grindmc::sampling::{sample_variant, Sample};
@@ -207,6 +207,9 @@ fn case3_static_equilibrium_holds() {
 }
 
 /// Largest |E(t) − E(0)| over the free segment, relative to the peak kinetic energy.
+/// The largest energy drift over the free segment relative to the peak
+/// kinetic energy, through the engine's own loop (`walk_variant`: the static
+/// start, the phase clock and the lane kernel's step functions, as in a run).
 fn free_decay_drift(time_step: &str) -> f64 {
     let study = load_edited(
         "validation/case4-free-decay.toml",
@@ -214,20 +217,24 @@ fn free_decay_drift(time_step: &str) -> f64 {
         &format!("time_step = {time_step}"),
     );
     let vm = study.variant_model(&study.nominal_sample());
-    let (mut q, mut v) = vm.initial_state();
-    let rest = &vm.segments[0];
     let free = &vm.segments[1];
-    let dt = study.solver.time_step;
-    assert!(integrate_segment(&vm.machine, rest, dt, 1.0, &mut q, &mut v, |_, _, _, _| {}).is_none());
-    let e0 = model::mechanical_energy(&vm.machine, free, 0.0, &q, &v);
+    let mut e0 = None;
     let mut drift: f64 = 0.0;
     let mut kinetic_peak: f64 = 0.0;
     let mut min_force = f64::INFINITY;
-    let failure = integrate_segment(&vm.machine, free, dt, 1.0, &mut q, &mut v, |tau, q, v, _| {
-        drift = drift.max((model::mechanical_energy(&vm.machine, free, tau, q, v) - e0).abs());
+    let failure = walk_variant(&study, &vm, |s| {
+        let tau = s.t - free.t_start;
+        if s.segment == 0 {
+            // The rest segment's last step end is the free segment's start.
+            e0 = Some(model::mechanical_energy(&vm.machine, free, 0.0, &s.q, &s.v));
+            return;
+        }
+        let e0 = e0.expect("the rest segment comes first");
+        drift = drift.max((model::mechanical_energy(&vm.machine, free, tau, &s.q, &s.v) - e0).abs());
         let r = &free.robot;
+        let v = s.v;
         kinetic_peak = kinetic_peak.max(0.5 * (r.m1 * v[0] * v[0] + r.m2 * v[1] * v[1] + vm.machine.ms * v[2] * v[2]));
-        min_force = min_force.min(model::segment_normal_force(&vm.machine, free, tau, q, v));
+        min_force = min_force.min(s.fn_);
     });
     assert!(failure.is_none());
     assert!(min_force > 0.0, "case 4 must stay in contact (min Fn {min_force})");
