@@ -91,6 +91,19 @@ fn bindings_and_workgroup_size_match_naga_reflection() {
     assert_eq!(entry.workgroup_size, [shared::WORKGROUP, 1, 1]);
 }
 
+/// The kernel holds the harmonics in unrolled registers (llvmpipe ends an
+/// invocation after 65 535 loop iterations, so the step loop is the only
+/// loop): one `load_harmonic` and one `if (nh > k)` block per harmonic, as
+/// many as `shared::MAX_HARMONICS` says, or a harmonic would be dropped.
+#[test]
+fn the_unrolled_harmonics_are_as_many_as_max_harmonics() {
+    let kernel = include_str!("../kernels/integrate.wgsl");
+    let loads = kernel.matches("load_harmonic(i, ").count() as u32;
+    let blocks = (0..8).filter(|k| kernel.contains(&format!("if (nh > {k}u)"))).count() as u32;
+    assert_eq!(loads, shared::MAX_HARMONICS, "harmonic registers loaded");
+    assert_eq!(blocks, shared::MAX_HARMONICS, "harmonic blocks in the step loop");
+}
+
 #[test]
 fn host_structs_match_naga_reflection() {
     let r = reflect(&shared::shader_source());

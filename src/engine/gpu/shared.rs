@@ -8,7 +8,7 @@
 /// Invocations per workgroup (`@workgroup_size(WORKGROUP)`).
 pub const WORKGROUP: u32 = 64;
 /// Residual harmonics the kernel holds in registers.
-pub(crate) const MAX_HARMONICS: u32 = 4;
+pub const MAX_HARMONICS: u32 = 4;
 /// `metric_slot` of a record that is not recorded (the warm-up).
 pub(crate) const NO_SLOT: u32 = u32::MAX;
 /// `VariantState::failed`: still integrating.
