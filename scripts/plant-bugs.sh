@@ -13,6 +13,8 @@ root=$(pwd)
 scratch=$(mktemp -d)
 trap 'rm -rf "$scratch"' EXIT
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$root/target/plant-bugs}"
+logs="$CARGO_TARGET_DIR/plant-bugs-logs"
+mkdir -p "$logs"
 export GRINDMC_REQUIRE_GPU=1
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
 
@@ -48,9 +50,10 @@ for entry in "${bugs[@]}"; do
     printf '%-36s %-8s %s\n' "$name" "NOT-APPLIED" "$file"
     continue
   fi
-  if (cd "$scratch/tree" && cargo test -q --test main "$filter" >"$scratch/$name.log" 2>&1); then
+  if (cd "$scratch/tree" && cargo test -q --test main "$filter" >"$logs/$name.log" 2>&1); then
     printf '%-36s %-8s %s\n' "$name" "missed" "$filter"
   else
-    printf '%-36s %-8s %s\n' "$name" "caught" "$filter"
+    failed=$(grep -oE '^    [a-z_:0-9]+$' "$logs/$name.log" | tr -d ' ' | paste -sd, -)
+    printf '%-36s %-8s %s: %s\n' "$name" "caught" "$filter" "${failed:-see $logs/$name.log}"
   fi
 done
