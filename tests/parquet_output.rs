@@ -61,12 +61,44 @@ fn results_round_trip_through_parquet() {
         .as_any()
         .downcast_ref::<StringArray>()
         .unwrap();
+    // Every statistic column by its documented name (README's table), against
+    // the in-memory field it must hold: two columns swapped in the writer, or
+    // a name given to the wrong field, fail here.
+    type Stat = fn(&grindmc::stats::SegmentStats) -> Option<f64>;
+    let stat_columns: [(&str, Stat); 23] = [
+        ("p_loss", |s| s.p_loss),
+        ("p_loss_lo", |s| s.p_loss_lo),
+        ("p_loss_hi", |s| s.p_loss_hi),
+        ("loss_time_mean", |s| s.loss_time_mean),
+        ("longest_loss_p95", |s| s.longest_loss_p95),
+        ("fn_min", |s| s.fn_min),
+        ("fn_max", |s| s.fn_max),
+        ("fn_min_p01", |s| s.fn_min_p01),
+        ("fn_min_p05", |s| s.fn_min_p05),
+        ("fn_min_p50", |s| s.fn_min_p50),
+        ("fn_max_p50", |s| s.fn_max_p50),
+        ("fn_max_p95", |s| s.fn_max_p95),
+        ("fn_max_p99", |s| s.fn_max_p99),
+        ("fn_mean_mean", |s| s.fn_mean_mean),
+        ("fn_mean_sd", |s| s.fn_mean_sd),
+        ("impulse_mean", |s| s.impulse_mean),
+        ("impulse_sd", |s| s.impulse_sd),
+        ("removal_mean", |s| s.removal_mean),
+        ("removal_sd", |s| s.removal_sd),
+        ("fn_max_limit", |s| s.fn_max_limit),
+        ("p_over", |s| s.p_over),
+        ("p_over_lo", |s| s.p_over_lo),
+        ("p_over_hi", |s| s.p_over_hi),
+    ];
+    assert_eq!(batch.num_columns(), 5 + stat_columns.len(), "segments.parquet columns");
     for (j, seg) in study.segments.iter().enumerate() {
         assert_eq!(names.value(j), seg.name);
         let s = &results.stats[j];
-        assert_eq!(f64_column(batch, "p_loss").value(j), s.p_loss.unwrap());
-        assert_eq!(f64_column(batch, "fn_min_p01").value(j), s.fn_min_p01.unwrap());
-        assert_eq!(f64_column(batch, "removal_sd").value(j), s.removal_sd.unwrap());
+        for (name, get) in stat_columns {
+            let c = f64_column(batch, name);
+            let value = (!c.is_null(j)).then(|| c.value(j));
+            assert_eq!(value, get(s), "segment {j}: {name}");
+        }
     }
 
     let variants = read_table(&out.join(VARIANTS_FILE)).expect("read variants");
@@ -90,15 +122,41 @@ fn results_round_trip_through_parquet() {
         .as_any()
         .downcast_ref::<BooleanArray>()
         .unwrap();
-    let first_loss = f64_column(batch, "first_loss");
+    type Metric = fn(&grindmc::model::SegmentMetrics) -> Option<f64>;
+    let metric_columns: [(&str, Metric); 10] = [
+        ("loss_time", |m| Some(m.loss_time)),
+        ("longest_loss", |m| Some(m.longest_loss)),
+        ("first_loss", |m| m.first_loss),
+        ("fn_min", |m| Some(m.fn_min)),
+        ("fn_max", |m| Some(m.fn_max)),
+        ("fn_mean", |m| Some(m.fn_mean)),
+        ("fn_rms", |m| Some(m.fn_rms)),
+        ("ft_max", |m| Some(m.ft_max)),
+        ("impulse", |m| Some(m.impulse)),
+        ("removal", |m| m.removal),
+    ];
+    // variant, segment, failed, lost, the metrics, failure, failure_time.
+    assert_eq!(
+        batch.num_columns(),
+        4 + metric_columns.len() + 2,
+        "variants.parquet columns"
+    );
+    let mut lost_rows = 0;
     for row in 0..batch.num_rows() {
         let o = &results.outcomes[variant.value(row) as usize];
         let m = o.segments[segment.value(row) as usize];
         assert_eq!(lost.value(row), m.lost);
-        assert_eq!(f64_column(batch, "fn_rms").value(row), m.fn_rms);
-        assert_eq!(f64_column(batch, "impulse").value(row), m.impulse);
-        assert_eq!(first_loss.is_null(row), m.first_loss.is_none());
+        lost_rows += m.lost as usize;
+        for (name, get) in metric_columns {
+            let c = f64_column(batch, name);
+            let value = (!c.is_null(row)).then(|| c.value(row));
+            assert_eq!(value, get(&m), "row {row}: {name}");
+        }
     }
+    assert!(
+        lost_rows > 0,
+        "the rows must include contact loss, so first_loss is tested with values"
+    );
 
     let samples = read_table(&out.join(SAMPLES_FILE)).expect("read samples");
     let batch = &samples.batches[0];
