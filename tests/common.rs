@@ -1,9 +1,12 @@
 //! Shared fixtures: the studies in `studies/` and a helper to run them.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+use arrow_array::{Array, Float64Array, UInt32Array};
 
 use grindmc::app::{simulate, RunResults};
 use grindmc::engine::cpu::CpuEngine;
+use grindmc::output::parquet::read_table;
 use grindmc::study::Study;
 
 pub fn study_path(relative: &str) -> PathBuf {
@@ -37,4 +40,42 @@ pub fn run_cpu(study: &Study, variants: u64, threads: Option<usize>) -> RunResul
         false,
     )
     .expect("CPU run")
+}
+
+/// One segment of a trace: path times, Fn and Ft at its step ends.
+#[derive(Default)]
+pub struct SegmentTrace {
+    pub t: Vec<f64>,
+    pub fn_: Vec<f64>,
+    pub ft: Vec<f64>,
+}
+
+/// A `grindmc trace` file's rows, per segment.
+pub fn read_trace(path: &Path, n_seg: usize) -> Vec<SegmentTrace> {
+    let table = read_table(path).expect("trace file");
+    let mut out: Vec<SegmentTrace> = (0..n_seg).map(|_| SegmentTrace::default()).collect();
+    let f64_col = |b: &arrow_array::RecordBatch, name: &str| {
+        b.column_by_name(name)
+            .unwrap()
+            .as_any()
+            .downcast_ref::<Float64Array>()
+            .unwrap()
+            .clone()
+    };
+    for b in &table.batches {
+        let seg = b
+            .column_by_name("segment")
+            .unwrap()
+            .as_any()
+            .downcast_ref::<UInt32Array>()
+            .unwrap();
+        let (t, fn_, ft) = (f64_col(b, "t"), f64_col(b, "fn"), f64_col(b, "ft"));
+        for r in 0..b.num_rows() {
+            let s = &mut out[seg.value(r) as usize];
+            s.t.push(t.value(r));
+            s.fn_.push(fn_.value(r));
+            s.ft.push(ft.value(r));
+        }
+    }
+    out
 }

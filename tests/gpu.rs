@@ -697,15 +697,19 @@ fn agreement(file: &str, variants: u64) {
             let scale = cm.fn_max.max(1.0);
             // Impulse is Σ Fn·Δt: its scale is the force scale times the segment's duration.
             let duration = study.segments[j].steps as f64 * dt;
-            for (what, a, b, tol, unit) in [
-                ("fn_min", gm.fn_min, cm.fn_min, 1e-4, scale),
-                ("fn_max", gm.fn_max, cm.fn_max, 1e-4, scale),
-                ("fn_mean", gm.fn_mean, cm.fn_mean, 2e-5, scale),
-                ("impulse", gm.impulse, cm.impulse, 2e-5, scale * duration),
-            ] {
-                let worst = if tol == 1e-4 { &mut force } else { &mut average };
-                worst.add(a, b, unit);
-                assert!((a - b).abs() <= tol * unit, "{row}: {what} {a} (GPU) vs {b} (CPU)");
+            let extremes = [
+                ("fn_min", gm.fn_min, cm.fn_min, scale),
+                ("fn_max", gm.fn_max, cm.fn_max, scale),
+            ];
+            let averages = [
+                ("fn_mean", gm.fn_mean, cm.fn_mean, scale),
+                ("impulse", gm.impulse, cm.impulse, scale * duration),
+            ];
+            for (group, tol, worst) in [(extremes, 1e-4, &mut force), (averages, 2e-5, &mut average)] {
+                for (what, a, b, unit) in group {
+                    worst.add(a, b, unit);
+                    assert!((a - b).abs() <= tol * unit, "{row}: {what} {a} (GPU) vs {b} (CPU)");
+                }
             }
             let margin = 1e-3 * scale;
             if gm.fn_min > margin && cm.fn_min > margin {

@@ -12,53 +12,14 @@
 use std::path::Path;
 use std::process::Command;
 
-use arrow_array::{Array, Float64Array, UInt32Array};
 use grindmc::app::{sample_variants, simulate};
 use grindmc::engine::cpu::CpuEngine;
 use grindmc::engine::{Control, Engine};
 use grindmc::model::SegmentMetrics;
-use grindmc::output::parquet::read_table;
 use grindmc::study::Study;
 
-use crate::common::{load, study_path};
+use crate::common::{load, read_trace, study_path, SegmentTrace};
 use crate::gpu_support;
-
-/// One segment of a trace: path times, Fn and Ft at its step ends.
-#[derive(Default)]
-struct SegmentTrace {
-    t: Vec<f64>,
-    fn_: Vec<f64>,
-    ft: Vec<f64>,
-}
-
-fn read_trace(path: &Path, n_seg: usize) -> Vec<SegmentTrace> {
-    let table = read_table(path).expect("trace file");
-    let mut out: Vec<SegmentTrace> = (0..n_seg).map(|_| SegmentTrace::default()).collect();
-    let f64_col = |b: &arrow_array::RecordBatch, name: &str| {
-        b.column_by_name(name)
-            .unwrap()
-            .as_any()
-            .downcast_ref::<Float64Array>()
-            .unwrap()
-            .clone()
-    };
-    for b in &table.batches {
-        let seg = b
-            .column_by_name("segment")
-            .unwrap()
-            .as_any()
-            .downcast_ref::<UInt32Array>()
-            .unwrap();
-        let (t, fn_, ft) = (f64_col(b, "t"), f64_col(b, "fn"), f64_col(b, "ft"));
-        for r in 0..b.num_rows() {
-            let s = &mut out[seg.value(r) as usize];
-            s.t.push(t.value(r));
-            s.fn_.push(fn_.value(r));
-            s.ft.push(ft.value(r));
-        }
-    }
-    out
-}
 
 /// The metrics of one segment from its step-end rows.
 fn reference(s: &SegmentTrace, time_step: f64, removal_rate: Option<f64>) -> SegmentMetrics {

@@ -3,13 +3,11 @@
 
 use std::process::Command;
 
-use arrow_array::{Array, Float64Array, UInt32Array};
 use grindmc::app::sample_variants;
 use grindmc::engine::cpu::{walk_variant, CpuEngine};
 use grindmc::engine::{Control, Engine};
-use grindmc::output::parquet::read_table;
 
-use crate::common::{load, study_path};
+use crate::common::{load, read_trace, study_path};
 
 #[test]
 fn trace_values_at_step_ends_match_the_engine_metrics_exactly() {
@@ -29,30 +27,15 @@ fn trace_values_at_step_ends_match_the_engine_metrics_exactly() {
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
-    let t = read_table(&out).unwrap();
     let samples = sample_variants(&study, study.seed, [k]);
     let engine = CpuEngine::default()
         .integrate(&study, &samples, Control::unattended())
         .unwrap();
     let metrics = &engine[0].segments;
-    let mut per_segment: Vec<Vec<f64>> = vec![Vec::new(); study.segments.len()];
-    for b in &t.batches {
-        let seg = b
-            .column_by_name("segment")
-            .unwrap()
-            .as_any()
-            .downcast_ref::<UInt32Array>()
-            .unwrap();
-        let fn_ = b
-            .column_by_name("fn")
-            .unwrap()
-            .as_any()
-            .downcast_ref::<Float64Array>()
-            .unwrap();
-        for r in 0..b.num_rows() {
-            per_segment[seg.value(r) as usize].push(fn_.value(r));
-        }
-    }
+    let per_segment: Vec<Vec<f64>> = read_trace(&out, study.segments.len())
+        .into_iter()
+        .map(|s| s.fn_)
+        .collect();
     for (j, (values, m)) in per_segment.iter().zip(metrics).enumerate() {
         assert_eq!(
             values.len(),

@@ -198,19 +198,16 @@ struct BatchContext<'a> {
     store: &'a Store,
     sampler: crate::sampling::Sampler<'a>,
     progress: &'a Progress,
-    seed: u64,
-    /// The shard's first variant, and its variant count.
-    first: u64,
-    total: u64,
 }
 
 impl BatchContext<'_> {
     /// Samples, integrates and writes batch `b`.
     fn integrate(&self, b: u64) -> Result<Batch, DurableError> {
-        let range = self.store.manifest.batch_range(b);
+        let manifest = &self.store.manifest;
+        let range = manifest.batch_range(b);
         let interrupted = || DurableError::Interrupted {
-            done: range.start - self.first,
-            total: self.total,
+            done: range.start - manifest.range_start,
+            total: manifest.range_end - manifest.range_start,
         };
         if crate::interrupt::requested() {
             return Err(interrupted());
@@ -232,7 +229,7 @@ impl BatchContext<'_> {
         let info = self.engine.info();
         let description = RunDescription::new(
             self.study,
-            self.seed,
+            self.sampler.seed,
             range.end - range.start,
             &info.backend,
             &info.device,
@@ -303,9 +300,9 @@ pub fn run_durable(
         path: out.to_path_buf(),
         source,
     })?;
-    let store = Store::open(out, manifest.clone())?;
-    let total = manifest.range_end - manifest.range_start;
-    let progress = Progress::new(opts.progress, &study.name, total);
+    let store = Store::open(out, manifest)?;
+    let manifest = &store.manifest;
+    let progress = Progress::new(opts.progress, &study.name, manifest.range_end - manifest.range_start);
     let context = BatchContext {
         study,
         engine,
@@ -317,9 +314,6 @@ pub fn run_durable(
             variants: opts.variants,
         },
         progress: &progress,
-        seed: opts.seed,
-        first: manifest.range_start,
-        total,
     };
     let mut tally = Tally {
         counts: RunningCounts::new(study.segments.len()),
@@ -350,7 +344,8 @@ pub fn run_durable(
     }
     progress.finish();
     let done = manifest.batch_range(tally.batches.saturating_sub(1)).end - manifest.range_start;
-    let mut description = RunDescription::new(study, opts.seed, done, &tally.backend(), &tally.device(), tally.seconds);
+    let device = tally.device();
+    let mut description = RunDescription::new(study, opts.seed, done, &tally.backend(), &device, tally.seconds);
     description.sampling = Some(opts.design.name().into());
     description.shard = Some(opts.shard);
     description.variant_range = Some((manifest.range_start, manifest.range_start + done));
@@ -368,7 +363,7 @@ pub fn run_durable(
     store.finish()?;
     Ok(RunReport {
         stats,
-        device: tally.device(),
+        device,
         variants_done: done,
         batches_resumed: tally.resumed,
         seconds: tally.seconds,

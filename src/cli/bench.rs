@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use super::{at_least_one, cpu_engine, engine_error, load, thread_count, BenchBackend, CliError};
+use super::{at_least_one, cpu_engine, engine_error, load, BenchBackend, CliError};
 use crate::app::simulate;
 use crate::engine::cpu::CpuKernel;
 use crate::engine::gpu::{AdapterChoice, GpuEngine};
@@ -16,10 +16,10 @@ pub struct BenchArgs {
     #[arg(default_value = "studies/basin-mixer.toml")]
     pub study: PathBuf,
     /// Number of variants to integrate.
-    #[arg(long, default_value_t = 2000, value_parser = at_least_one)]
+    #[arg(long, default_value_t = 2000, value_parser = at_least_one::<u64>)]
     pub variants: u64,
     /// Worker threads (default: one per core).
-    #[arg(long, value_parser = thread_count)]
+    #[arg(long, value_parser = at_least_one::<usize>)]
     pub threads: Option<usize>,
     /// CPU kernel to compare with the scalar one (default: the widest this CPU runs).
     #[arg(long, default_value = "auto")]

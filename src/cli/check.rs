@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use super::{load, CliError};
-use crate::study::Study;
+use crate::study::{StepSizeReport, Study};
 
 /// The arguments of `grindmc check`.
 #[derive(Debug, clap::Args)]
@@ -25,7 +25,9 @@ pub(super) fn check(args: CheckArgs) -> Result<(), CliError> {
 pub fn check_report(study: &Study) -> String {
     use std::fmt::Write;
     let time_step = study.solver.time_step;
-    let step = study.step_size();
+    // Linearised once: the table and the step-size rule read the same segments.
+    let segments = study.segment_linearisations();
+    let step = StepSizeReport::of(&segments, time_step);
     let mut out = String::new();
     let _ = writeln!(
         out,
@@ -36,7 +38,7 @@ pub fn check_report(study: &Study) -> String {
     );
     let _ = writeln!(
         out,
-        "time step {time_step:e} s; omega_max*time_step = {:.4} (limit 1, warning above 0.3), set by the {}",
+        "time step {time_step:e} s; omega_max*dt = {:.4} (limit 1, warning above 0.3), set by the {}",
         step.product, step.source
     );
     let _ = writeln!(
@@ -46,7 +48,7 @@ pub fn check_report(study: &Study) -> String {
     let _ = writeln!(
         out,
         "{:>3}  {:<16} {:>7}  {:>10}  {:>26}  {:>10}  {:>12}",
-        "#", "segment", "contact", "Fn static", "natural frequencies", "omega*time_step", "growth rate"
+        "#", "segment", "contact", "Fn static", "natural frequencies", "omega*dt", "growth rate"
     );
     let _ = writeln!(
         out,
@@ -54,7 +56,7 @@ pub fn check_report(study: &Study) -> String {
         "", "", "", "N", "Hz", "", "1/s"
     );
     let mut chatter = Vec::new();
-    for (j, (seg, nominal)) in study.segments.iter().zip(study.segment_linearisations()).enumerate() {
+    for (j, (seg, nominal)) in study.segments.iter().zip(&segments).enumerate() {
         let lin = &nominal.linearisation;
         let freqs: Vec<String> = lin
             .natural_omega

@@ -59,7 +59,7 @@ pub(crate) enum Backend {
 #[derive(Debug, clap::Args)]
 pub struct EngineArgs {
     /// Worker threads of the CPU engine (default: one per core). Results do not depend on it.
-    #[arg(long, value_parser = thread_count)]
+    #[arg(long, value_parser = at_least_one::<usize>)]
     threads: Option<usize>,
     /// CPU engine kernel: auto (the widest this CPU runs), scalar, portable (4 lanes),
     /// avx2 (8 lanes), avx512 (16 lanes). Results do not depend on it.
@@ -254,9 +254,9 @@ fn cpu_engine(threads: Option<usize>, kernel: CpuKernel) -> Result<CpuEngine, Cl
 }
 
 /// clap value parser: a whole number of at least 1.
-fn at_least_one(text: &str) -> Result<u64, String> {
-    match text.parse::<u64>() {
-        Ok(0) => Err("must be at least 1".into()),
+fn at_least_one<T: std::str::FromStr + Default + PartialEq>(text: &str) -> Result<T, String> {
+    match text.parse::<T>() {
+        Ok(n) if n == T::default() => Err("must be at least 1".into()),
         Ok(n) => Ok(n),
         Err(_) => Err("must be a whole number of at least 1".into()),
     }
@@ -275,15 +275,6 @@ fn open_unit_interval(text: &str) -> Result<f64, String> {
     match text.parse::<f64>() {
         Ok(x) if x > 0.0 && x < 1.0 => Ok(x),
         _ => Err("must be a number strictly between 0 and 1".into()),
-    }
-}
-
-/// clap value parser: a thread count of at least 1.
-fn thread_count(text: &str) -> Result<usize, String> {
-    match text.parse::<usize>() {
-        Ok(0) => Err("must be at least 1".into()),
-        Ok(n) => Ok(n),
-        Err(_) => Err("must be a whole number of at least 1".into()),
     }
 }
 
@@ -317,17 +308,17 @@ pub(crate) fn drivers_text(path: &PathSegments, rows: &[crate::stats::sensitivit
 
 #[cfg(test)]
 mod tests {
-    use super::{at_least_one, open_unit_interval, thread_count, unit_interval};
+    use super::{at_least_one, open_unit_interval, unit_interval};
 
     #[test]
     fn counts_must_be_whole_and_positive() {
-        assert_eq!(at_least_one("1"), Ok(1));
-        assert_eq!(at_least_one("262144"), Ok(262_144));
-        assert!(at_least_one("0").is_err());
-        assert!(at_least_one("-3").is_err());
-        assert!(at_least_one("2.5").is_err());
-        assert_eq!(thread_count("2"), Ok(2));
-        assert!(thread_count("0").is_err());
+        assert_eq!(at_least_one::<u64>("1"), Ok(1));
+        assert_eq!(at_least_one::<u64>("262144"), Ok(262_144));
+        assert!(at_least_one::<u64>("0").is_err());
+        assert!(at_least_one::<u64>("-3").is_err());
+        assert!(at_least_one::<u64>("2.5").is_err());
+        assert_eq!(at_least_one::<usize>("2"), Ok(2));
+        assert!(at_least_one::<usize>("0").is_err());
     }
 
     #[test]

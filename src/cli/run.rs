@@ -22,7 +22,7 @@ pub struct RunArgs {
     /// Study file (TOML), for example studies/basin-mixer.toml.
     pub study: PathBuf,
     /// Number of variants (default: study.variants in the file).
-    #[arg(long, value_parser = at_least_one)]
+    #[arg(long, value_parser = at_least_one::<u64>)]
     pub variants: Option<u64>,
     /// Random seed (default: study.seed in the file). Variant i depends only on the seed and i.
     #[arg(long)]
@@ -37,7 +37,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "K/N", value_parser = Shard::parse, default_value = "0/1")]
     pub shard: Shard,
     /// Variants per durable batch (default 16384 on the CPU, 131072 on a GPU).
-    #[arg(long, value_parser = at_least_one)]
+    #[arg(long, value_parser = at_least_one::<u64>)]
     pub batch_size: Option<u64>,
     /// Stop adding batches once the 95 % interval of p_loss of every expect_contact
     /// segment is at most this wide (or --variants is reached).

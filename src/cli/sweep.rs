@@ -17,7 +17,7 @@ pub struct SweepArgs {
     #[arg(long = "param", required = true, value_parser = clap::value_parser!(crate::app::sweep::ParamSpec))]
     pub params: Vec<crate::app::sweep::ParamSpec>,
     /// Variants per grid point (plain Monte Carlo, the same seed at every point).
-    #[arg(long, default_value_t = 1000, value_parser = at_least_one)]
+    #[arg(long, default_value_t = 1000, value_parser = at_least_one::<u64>)]
     pub variants: u64,
     /// Random seed (default: study.seed).
     #[arg(long)]

@@ -172,10 +172,10 @@ impl RunDescription {
             (VARIANTS, self.variants.to_string()),
             (BACKEND, self.backend.clone()),
             (DEVICE, self.device.clone()),
-            (TIME_STEP, format!("{:e}", self.time_step_s)),
+            (TIME_STEP, self.time_step_text()),
             (WARMUP_STEPS, self.warmup_steps.to_string()),
             (STEPS_PER_VARIANT, self.steps_per_variant.to_string()),
-            (INTEGRATION_SECONDS, format!("{:.6}", self.integration_seconds)),
+            (INTEGRATION_SECONDS, self.integration_seconds_text()),
             (DATE, self.date.clone()),
         ];
         if let Some(s) = &self.sampling {
@@ -262,6 +262,16 @@ impl RunDescription {
         })
     }
 
+    /// The time step as written: shortest exponent form, reads back exactly.
+    fn time_step_text(&self) -> String {
+        format!("{:e}", self.time_step_s)
+    }
+
+    /// Integration seconds as written, to the microsecond.
+    fn integration_seconds_text(&self) -> String {
+        format!("{:.6}", self.integration_seconds)
+    }
+
     /// Label and value of every field a reader of the report wants to see.
     pub(crate) fn display_rows(&self) -> Vec<(&'static str, String)> {
         let mut rows = vec![
@@ -277,9 +287,9 @@ impl RunDescription {
         rows.extend([
             ("backend", self.backend.clone()),
             ("device / adapter", self.device.clone()),
-            ("time step (s)", format!("{:e}", self.time_step_s)),
+            ("time step (s)", self.time_step_text()),
             ("steps per variant", self.steps_per_variant.to_string()),
-            ("integration time (s)", format!("{:.6}", self.integration_seconds)),
+            ("integration time (s)", self.integration_seconds_text()),
             ("run date", self.date.clone()),
             ("grindmc version", self.version.clone()),
         ]);

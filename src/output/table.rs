@@ -26,7 +26,8 @@ pub(crate) struct SummaryRow {
     pub at_risk: bool,
 }
 
-fn cell(x: Option<f64>, digits: usize, missing: &str) -> String {
+/// `x` with `digits` decimals, or `missing` where the statistic is null.
+pub(crate) fn cell(x: Option<f64>, digits: usize, missing: &str) -> String {
     x.map_or(missing.to_string(), |v| format!("{v:.digits$}"))
 }
 

@@ -149,9 +149,13 @@ fn single_batch(path: &Path, table: &parquet::ParquetTable) -> Result<arrow_arra
     arrow_select::concat::concat_batches(&table.schema, &table.batches).map_err(|e| content(path)(e.to_string()))
 }
 
+/// A statistic for the page: en dash where it is null.
 fn cell(x: Option<f64>, digits: usize) -> String {
-    x.map_or("–".to_string(), |v| format!("{v:.digits$}"))
+    crate::output::table::cell(x, digits, MISSING)
 }
+
+/// What the page shows for a null statistic.
+const MISSING: &str = "–";
 
 fn metadata_section(description: Option<&RunDescription>) -> Markup {
     html! {
@@ -221,7 +225,7 @@ fn summary_section(path: &PathSegments, stats: &[SegmentStats]) -> Markup {
                     th { "#" } th.l { "segment" } th { "contact" } th { "p_loss" } th { "95 % interval" }
                     th { "fn_min p01 (N)" } th { "fn_max p99 (N)" } th { "limit (N)" } th { "p_over" } th { "failed" }
                 }
-                @for r in summary_rows(path, stats, "–") {
+                @for r in summary_rows(path, stats, MISSING) {
                     tr class=[row_class(r.contact == "air", r.at_risk)] {
                         td { (r.index) } td.l { (r.name) } td { (r.contact) } td { (r.p_loss) } td { (r.interval) }
                         td { (r.fn_min_p01) } td { (r.fn_max_p99) } td { (r.limit) } td { (r.p_over) } td { (r.failed) }
@@ -302,7 +306,7 @@ fn drivers_section(
     let list = |j: usize, outcome: &str| {
         let rows = top(j, outcome, 3);
         html! {
-            @if rows.is_empty() { "–" }
+            @if rows.is_empty() { (MISSING) }
             @for (k, d) in rows.iter().enumerate() {
                 @if k > 0 { ", " }
                 @let text = format!("{} ({:+.2})", d.input, d.rho.unwrap_or(0.0));
@@ -438,7 +442,7 @@ fn sweep_section(sweep: &SweepTable) -> Result<Markup, ReportError> {
                         @for v in &p.values { td { (v) } }
                         td { (if p.inside { "yes" } else { "no" }) }
                         td { (cell(p.worst_p_loss, 4)) }
-                        td.l { (p.worst_segment.as_deref().unwrap_or("–")) }
+                        td.l { (p.worst_segment.as_deref().unwrap_or(MISSING)) }
                         td { (cell(p.worst_force_ratio, 3)) }
                     }
                 }

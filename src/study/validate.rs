@@ -897,21 +897,27 @@ fn check_step_size(study: &mut Study) -> Result<(), StudyError> {
 
 /// docs/model.md §8's step-size rule at the nominal inputs.
 pub(super) fn step_size(study: &Study) -> StepSizeReport {
-    let segments = segment_linearisations(study);
-    // The first segment that reaches the maximum names its source, as the
-    // frequencies are compared in order: modes and wheel speed per segment,
-    // then the harmonics.
-    let mut best: Option<&SegmentLinearisation> = None;
-    for seg in &segments {
-        if best.is_none_or(|b| seg.omega_max > b.omega_max) {
-            best = Some(seg);
+    StepSizeReport::of(&segment_linearisations(study), study.solver.time_step)
+}
+
+impl StepSizeReport {
+    /// The rule over segments already linearised, for the time step `time_step`.
+    pub fn of(segments: &[SegmentLinearisation], time_step: f64) -> StepSizeReport {
+        // The first segment that reaches the maximum names its source, as the
+        // frequencies are compared in order: modes and wheel speed per segment,
+        // then the harmonics.
+        let mut best: Option<&SegmentLinearisation> = None;
+        for seg in segments {
+            if best.is_none_or(|b| seg.omega_max > b.omega_max) {
+                best = Some(seg);
+            }
         }
-    }
-    let (omega_max, source) = best.map_or((0.0, String::new()), |b| (b.omega_max, b.source.clone()));
-    StepSizeReport {
-        omega_max,
-        source,
-        product: omega_max * study.solver.time_step,
+        let (omega_max, source) = best.map_or((0.0, String::new()), |b| (b.omega_max, b.source.clone()));
+        StepSizeReport {
+            omega_max,
+            source,
+            product: omega_max * time_step,
+        }
     }
 }
 
@@ -975,11 +981,6 @@ fn segment_linearisations(study: &Study) -> Vec<SegmentLinearisation> {
 }
 
 impl Study {
-    /// docs/model.md §8's step-size rule at the nominal inputs.
-    pub(crate) fn step_size(&self) -> StepSizeReport {
-        step_size(self)
-    }
-
     /// Every segment's linearisation and largest frequency at the nominal inputs.
     pub(crate) fn segment_linearisations(&self) -> Vec<SegmentLinearisation> {
         segment_linearisations(self)

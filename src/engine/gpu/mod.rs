@@ -620,6 +620,9 @@ fn layout_entry(spec: &BindingSpec) -> wgpu::BindGroupLayoutEntry {
     }
 }
 
+/// The kernel's first-loss convention is the host's: step from 1, 0 for none.
+const _: () = assert!(NO_LOSS == 0);
+
 /// Every variant that did not fail must have integrated every step: a driver
 /// that cuts a shader loop short must not pass for a result.
 fn check_step_counts(
@@ -840,7 +843,8 @@ fn outcomes(
                         steps: a.steps as f64,
                         zero_steps: a.zero_steps as f64,
                         longest_run: a.longest as f64,
-                        first_zero: if a.first == NO_LOSS { 0.0 } else { a.first as f64 },
+                        // NO_LOSS is StepReduction's "no loss" (0) too.
+                        first_zero: a.first as f64,
                         fn_min: a.fn_min as f64,
                         fn_max: a.fn_max as f64,
                         sum: a.sum as f64 - a.sum_c as f64,
