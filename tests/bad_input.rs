@@ -1,7 +1,8 @@
 //! Every class of bad input: a clear message naming file, key and value,
 //! exit code 2, and no output written.
 
-use std::process::Command;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
 
 use crate::common::study_path;
 
@@ -12,14 +13,33 @@ struct Outcome {
     stderr: String,
 }
 
+/// How long bad input may take to be refused: validation is milliseconds, so
+/// anything near this is a hang (killed, and the test fails).
+const REFUSAL_DEADLINE: Duration = Duration::from_secs(30);
+
 fn grindmc(args: &[&str]) -> Outcome {
-    let out = Command::new(env!("CARGO_BIN_EXE_grindmc"))
+    let stderr_file = tempfile::NamedTempFile::new().expect("stderr file");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_grindmc"))
         .args(args)
-        .output()
+        .stdout(Stdio::null())
+        .stderr(stderr_file.reopen().expect("reopen stderr file"))
+        .spawn()
         .expect("run grindmc");
+    let started = Instant::now();
+    let status = loop {
+        if let Some(status) = child.try_wait().expect("wait for grindmc") {
+            break status;
+        }
+        if started.elapsed() > REFUSAL_DEADLINE {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("grindmc {args:?} still ran after {REFUSAL_DEADLINE:?}: a hang");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
     Outcome {
-        code: out.status.code(),
-        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+        code: status.code(),
+        stderr: std::fs::read_to_string(stderr_file.path()).unwrap_or_default(),
     }
 }
 
@@ -102,17 +122,23 @@ fn wrong_type_is_reported() {
 fn physical_checks() {
     rejects(
         &edited("m1 = 60.0", "m1 = -60.0"),
-        &["robot.m1 = -60", "must be > 0 kg"],
+        &["robot.m1 = -60", "must lie in [1e-3, 10000] kg"],
     );
-    rejects(&edited("k2 = 8.0e5", "k2 = 0.0"), &["robot.k2 = 0", "must be > 0 N/m"]);
-    rejects(&edited("ds = 600.0", "ds = -1.0"), &["machine.ds = -1", "must be >= 0"]);
+    rejects(
+        &edited("k2 = 8.0e5", "k2 = 0.0"),
+        &["robot.k2 = 0", "must lie in [1, 1e10] N/m"],
+    );
+    rejects(
+        &edited("ds = 600.0", "ds = -1.0"),
+        &["machine.ds = -1", "must lie in [0, 1e7] N*s/m"],
+    );
     rejects(
         &edited("duration = 0.5", "duration = 1.0e-6"),
         &["path.segment[0].duration = 0.000001", "at least one time step"],
     );
     rejects(
         &edited("duration = 0.5", "duration = -0.5"),
-        &["path.segment[0].duration = -0.5", "must be > 0 s"],
+        &["path.segment[0].duration = -0.5", "must be > 0 and <= 3600 s"],
     );
     rejects(
         &edited("kappa = 1.0", "kappa = 1.5"),
@@ -125,10 +151,94 @@ fn physical_checks() {
 }
 
 #[test]
+fn subnormal_and_huge_values_are_refused_at_once() {
+    // Subnormal masses once made the eigenvalue iteration of the step-size
+    // rule spin for ever; every one must now be refused (a hang fails the
+    // test through REFUSAL_DEADLINE).
+    for (from, to, key) in [
+        ("ms = 8.0", "ms = 1e-320", "machine.ms"),
+        ("m1 = 60.0", "m1 = 5e-324", "robot.m1"),
+        ("m2 = 20.0", "m2 = 1e-308", "robot.m2"),
+        ("m2 = 20.0", "m2 = 1e-300", "robot.m2"),
+        ("k1 = 1.2e6", "k1 = 1e300", "robot.k1"),
+        ("kt = 8.0e4", "kt = 1e-310", "machine.kt"),
+        ("ds = 600.0", "ds = 1e308", "machine.ds"),
+    ] {
+        rejects(&edited(from, to), &[key, "must lie in"]);
+    }
+    rejects(&edited("m1 = 60.0", "m1 = 0.0"), &["robot.m1 = 0", "[1e-3, 10000] kg"]);
+}
+
+#[test]
+fn step_counts_that_do_not_fit_are_refused() {
+    rejects(
+        &edited("warmup = 0.0", "warmup = 1e308"),
+        &["solver.warmup = 1e308", "[0, 600] s"],
+    );
+    rejects(
+        &edited("time_step = 2.0e-5", "time_step = 1e-320"),
+        &["solver.time_step", "must lie in [1e-9, 0.1] s"],
+    );
+    rejects(
+        &edited("duration = 0.5", "duration = 1e6"),
+        &["path.segment[0].duration = 1000000", "<= 3600 s"],
+    );
+    // Each value allowed, the product not: 3600 s at 1e-6 s is 3.6e9 steps.
+    rejects(
+        &edited("time_step = 2.0e-5", "time_step = 1.0e-6").replace("duration = 0.5", "duration = 3600.0"),
+        &["solver.time_step", "steps per variant", "more than the 1e9 allowed"],
+    );
+}
+
+#[test]
+fn lengths_in_millimetres_get_a_hint() {
+    rejects(
+        &edited("delta_start = 3.0e-4", "delta_start = 0.3"),
+        &[
+            "path.segment[0].delta_start = 0.3",
+            "[-0.05, 0.05] m",
+            "looks like millimetres",
+        ],
+    );
+    rejects(
+        &edited("eccentricity = 0.0", "eccentricity = 0.05"),
+        &["machine.eccentricity = 0.05", "looks like millimetres"],
+    );
+    // Out of range but not a factor 1000 off: no hint.
+    let far = edited("delta_start = 3.0e-4", "delta_start = 300.0");
+    rejects(&far, &["path.segment[0].delta_start = 300"]);
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("bad.toml");
+    std::fs::write(&file, far).unwrap();
+    let check = grindmc(&["check", file.to_str().unwrap()]);
+    assert!(!check.stderr.contains("millimetres"), "{}", check.stderr);
+}
+
+#[test]
+fn names_and_segment_counts_are_bounded() {
+    let long = "x".repeat(65_536);
+    rejects(
+        &edited("name = \"hold\"", &format!("name = \"{long}\"")),
+        &["path.segment[0].name", "(65536 bytes)", "at most 64 bytes"],
+    );
+    let long = "s".repeat(5_000);
+    rejects(
+        &edited("name = \"case3-static\"", &format!("name = \"{long}\"")),
+        &["study.name", "(5000 bytes)", "at most 64"],
+    );
+    let segment = |j: usize| format!("[[path.segment]]\nname = \"s{j}\"\nduration = 0.001\ndelta_start = 3.0e-4\n");
+    let many: String = (1..=1000).map(segment).collect();
+    rejects(
+        &format!("{}\n{many}", base()),
+        &["path.segment = 1001 segments", "at most 1000"],
+    );
+}
+
+#[test]
 fn distribution_checks() {
     rejects(
         &edited("kt = 8.0e4", "kt = { dist = \"normal\", mean = 8.0e4, sd = 4.0e3 }"),
-        &["machine.kt", "must be > 0", "support"],
+        &["machine.kt", "must lie in [1, 1e16] N/m^n", "support"],
     );
     rejects(
         &edited("kt = 8.0e4", "kt = { dist = \"normel\", mean = 8.0e4, sd = 4.0e3 }"),

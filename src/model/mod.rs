@@ -689,9 +689,11 @@ pub struct Linearisation {
     pub q_static: Vec3,
     /// Static normal force, N (0 when the static point is out of contact).
     pub fn_static: f64,
-    /// √|λ| of the eigenvalues of `M⁻¹(K + s·k·h gᵀ)`, rad/s, ascending.
+    /// √|λ| of the eigenvalues of `M⁻¹(K + s·k·h gᵀ)`, rad/s, ascending;
+    /// NaN where they could not be computed (non-finite or degenerate input).
     pub natural_omega: [f64; 3],
-    /// Eigenvalues of the 6×6 first-order system with damping and friction.
+    /// Eigenvalues of the 6×6 first-order system with damping and friction
+    /// (empty where they could not be computed).
     pub state_eigenvalues: Vec<Complex<f64>>,
 }
 
@@ -719,10 +721,10 @@ pub fn linearise(machine: &Machine, robot: &Robot, geo: &Geometry, delta0: f64) 
     let hg = outer(&geo.h, &geo.g);
     let stiff = stiffness_matrix(robot, machine.ks) + geo.s * tangent * hg;
     let damp = damping_matrix(robot, machine.ds) + geo.s * machine.dt * hg;
-    let mut natural_omega = [0.0; 3];
+    let mut natural_omega = [f64::NAN; 3];
     for (slot, lambda) in natural_omega
         .iter_mut()
-        .zip((m_inv * stiff).complex_eigenvalues().iter())
+        .zip(bounded_eigenvalues(dynamic(&(m_inv * stiff))))
     {
         *slot = lambda.norm().sqrt();
     }
@@ -731,13 +733,33 @@ pub fn linearise(machine: &Machine, robot: &Robot, geo: &Geometry, delta0: f64) 
     a.fixed_view_mut::<3, 3>(0, 3).copy_from(&Matrix3::identity());
     a.fixed_view_mut::<3, 3>(3, 0).copy_from(&(-m_inv * stiff));
     a.fixed_view_mut::<3, 3>(3, 3).copy_from(&(-m_inv * damp));
-    let state_eigenvalues = a.complex_eigenvalues().iter().copied().collect();
+    let state_eigenvalues = bounded_eigenvalues(dynamic(&a));
     Linearisation {
         q_static,
         fn_static,
         natural_omega,
         state_eigenvalues,
     }
+}
+
+/// A fixed-size square matrix as a dynamic one (for the bounded Schur form).
+fn dynamic<const N: usize>(m: &nalgebra::SMatrix<f64, N, N>) -> nalgebra::DMatrix<f64> {
+    nalgebra::DMatrix::from_column_slice(N, N, m.as_slice())
+}
+
+/// The most QR iterations of an eigenvalue computation: a 6×6 matrix needs
+/// a few dozen; subnormal or non-finite entries may never converge.
+const MAX_EIGEN_ITERATIONS: usize = 10_000;
+
+/// The eigenvalues of `m`, or none when its entries are not finite or the
+/// iteration does not converge within [`MAX_EIGEN_ITERATIONS`]: always ends.
+fn bounded_eigenvalues(m: nalgebra::DMatrix<f64>) -> Vec<Complex<f64>> {
+    if !m.iter().all(|x| x.is_finite()) {
+        return Vec::new();
+    }
+    m.try_schur(f64::EPSILON, MAX_EIGEN_ITERATIONS)
+        .map(|schur| schur.complex_eigenvalues().iter().copied().collect())
+        .unwrap_or_default()
 }
 
 /// Steady-state normal-force amplitude per metre of eccentricity of the

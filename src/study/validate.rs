@@ -14,23 +14,70 @@ use crate::model;
 
 const DEG: f64 = std::f64::consts::PI / 180.0;
 
-/// Bounds a parameter's every possible sample must respect.
+/// Bounds a parameter's every possible sample must respect: a sign rule that
+/// the model needs, and a plausible range (`lo ..= hi`, in the file's unit)
+/// outside of which a value is a typo or a unit mistake, not a machine.
 #[derive(Clone, Copy, Debug)]
 enum Rule {
-    Positive,
-    NonNegative,
+    /// `0 < x <= hi`.
+    Positive(f64),
+    /// `lo <= x <= hi` (lo >= 0 for quantities that cannot be negative).
     Between(f64, f64),
-    Finite,
+}
+
+/// The plausible ranges of docs/model.md's quantities, in the study file's
+/// units (README, "Value ranges").
+mod range {
+    use super::Rule;
+    /// kg: a reduced robot mass or the wheel's.
+    pub const MASS: Rule = Rule::Between(1e-3, 1e4);
+    /// N/m: a link's or the suspension's stiffness.
+    pub const STIFFNESS: Rule = Rule::Between(1.0, 1e10);
+    /// N/m^n: the cover law's stiffness (an exponent up to 3 makes it large).
+    pub const COVER_STIFFNESS: Rule = Rule::Between(1.0, 1e16);
+    /// N*s/m.
+    pub const DAMPING: Rule = Rule::Between(0.0, 1e7);
+    /// N: pretension and harmonic amplitudes.
+    pub const FORCE: Rule = Rule::Between(0.0, 1e5);
+    /// m: the wheel's eccentricity.
+    pub const ECCENTRICITY: Rule = Rule::Between(0.0, 0.01);
+    /// m: planned intersections and the placement offset, either sign.
+    pub const OFFSET: Rule = Rule::Between(-0.05, 0.05);
+    /// m/Hz^2: the cover's radius growth, either sign.
+    pub const RADIUS_GROWTH: Rule = Rule::Between(-1e-5, 1e-5);
+    /// Hz: wheel speed.
+    pub const WHEEL_SPEED: Rule = Rule::Between(0.0, 1e3);
+    /// Hz: a residual harmonic.
+    pub const FREQUENCY: Rule = Rule::Positive(1e4);
+    /// m/s.
+    pub const BELT_SPEED: Rule = Rule::Positive(200.0);
+    /// m^2/N.
+    pub const PRESTON: Rule = Rule::Between(0.0, 1e-6);
+    /// deg: pose angles, either sign.
+    pub const ANGLE: Rule = Rule::Between(-360.0, 360.0);
 }
 
 impl Rule {
-    fn admits(&self, lo: f64, hi: f64) -> bool {
+    fn bounds(&self) -> (f64, f64) {
         match *self {
-            Rule::Positive => lo > 0.0 && hi > 0.0,
-            Rule::NonNegative => lo >= 0.0 && hi >= 0.0,
-            Rule::Between(a, b) => lo >= a && hi <= b,
-            Rule::Finite => true,
+            Rule::Positive(hi) => (0.0, hi),
+            Rule::Between(lo, hi) => (lo, hi),
         }
+    }
+
+    /// True when every sample of a distribution reaching `support` (and,
+    /// short of one in a billion, `reach`) respects the rule: the sign of a
+    /// quantity that cannot be negative holds over the whole support, the
+    /// plausible range over the reach.
+    fn admits(&self, support: (f64, f64), reach: (f64, f64)) -> bool {
+        let (a, b) = self.bounds();
+        let sign = match *self {
+            Rule::Positive(_) => support.0 > 0.0,
+            Rule::Between(lo, _) if lo > 0.0 => support.0 > 0.0,
+            Rule::Between(lo, _) if lo == 0.0 => support.0 >= 0.0,
+            Rule::Between(..) => true,
+        };
+        sign && reach.0 >= a && reach.1 <= b
     }
 
     fn describe(&self, unit: &str) -> String {
@@ -40,10 +87,19 @@ impl Rule {
             format!(" {unit}")
         };
         match *self {
-            Rule::Positive => format!("must be > 0{unit}"),
-            Rule::NonNegative => format!("must be >= 0{unit}"),
-            Rule::Between(a, b) => format!("must lie in [{a}, {b}]{unit}"),
-            Rule::Finite => "must be a finite number".to_string(),
+            Rule::Positive(hi) => format!("must be > 0 and <= {}{unit}", format_bound(hi)),
+            Rule::Between(a, b) => format!("must lie in [{}, {}]{unit}", format_bound(a), format_bound(b)),
+        }
+    }
+
+    /// A hint when the values would be allowed in metres after dividing by
+    /// 1000: they were probably written in millimetres.
+    fn unit_hint(&self, unit: &str, support: (f64, f64), reach: (f64, f64)) -> &'static str {
+        let milli = |(lo, hi): (f64, f64)| (lo / 1000.0, hi / 1000.0);
+        if unit == "m" && self.admits(milli(support), milli(reach)) {
+            "; this looks like millimetres: lengths in a study file are in metres"
+        } else {
+            ""
         }
     }
 }
@@ -59,8 +115,36 @@ pub struct StepSizeReport {
     pub product: f64,
 }
 
+/// A range bound as people write it: 0.05, 360, 1e-3, 1e10.
+fn format_bound(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() || (1e-2..=1e4).contains(&x.abs()) {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
+    }
+}
+
+/// A name as the error message shows it: quoted, and cut after 40 characters.
+fn quoted_name(name: &str) -> String {
+    const SHOWN: usize = 40;
+    let count = name.chars().count();
+    if count <= SHOWN {
+        format!("\"{name}\"")
+    } else {
+        let head: String = name.chars().take(SHOWN).collect();
+        format!("\"{head}…\" ({} bytes)", name.len())
+    }
+}
+
+/// A value as the study file could have written it: plain, or in
+/// scientific notation where plain would be long (1e308, 5e-324).
 fn format_number(x: f64) -> String {
-    format!("{x}")
+    let plain = format!("{x}");
+    if plain.len() <= 12 {
+        plain
+    } else {
+        format!("{x:e}")
+    }
 }
 
 fn format_raw(raw: &RawParam) -> String {
@@ -176,6 +260,21 @@ fn deserialize_error(file: &Path, text: &str, err: serde_path_to_error::Error<to
         } else {
             format!("{path}: {message}")
         },
+    }
+}
+
+/// The range a parameter's samples reach: the support of a bounded
+/// distribution; of a normal or lognormal (unbounded) the quantiles
+/// 1e-9 and 1 - 1e-9 (one sample in a billion lies outside), with a
+/// lognormal's support kept open at 0.
+fn plausible_range(dist: &Distribution) -> (f64, f64) {
+    const TAIL: f64 = 1e-9;
+    let (lo, hi) = dist.support();
+    match dist {
+        Distribution::Normal { .. } | Distribution::LogNormal { .. } => {
+            (lo.max(dist.quantile(TAIL)), hi.min(dist.quantile(1.0 - TAIL)))
+        }
+        _ => (lo, hi),
     }
 }
 
@@ -319,18 +418,23 @@ impl Builder<'_> {
         rule: Rule,
     ) -> Result<Param, StudyError> {
         let dist = self.distribution(key, raw)?;
-        let (lo, hi) = dist.support();
-        if !rule.admits(lo, hi) {
+        let (support, reach) = (dist.support(), plausible_range(&dist));
+        if !rule.admits(support, reach) {
             let why = if dist.is_fixed() {
                 rule.describe(unit)
             } else {
                 format!(
-                    "{} for every sample, and this distribution's support is [{lo}, {hi}]; use limits inside the allowed range (truncated_normal, uniform, triangular{})",
+                    "{} for every sample, and this distribution's support is [{}, {}] (reaching [{}, {}] short of one sample in a billion); use limits inside the allowed range (truncated_normal, uniform, triangular{})",
                     rule.describe(unit),
-                    if matches!(rule, Rule::Positive) { ", lognormal" } else { "" }
+                    format_bound(support.0),
+                    format_bound(support.1),
+                    format_bound(reach.0),
+                    format_bound(reach.1),
+                    if rule.bounds().0 > 0.0 || matches!(rule, Rule::Positive(_)) { ", lognormal" } else { "" }
                 )
             };
-            return Err(self.invalid(key, format_raw(raw), why));
+            let hint = rule.unit_hint(unit, support, reach);
+            return Err(self.invalid(key, format_raw(raw), format!("{why}{hint}")));
         }
         let dist = dist.scaled(factor);
         Ok(match dist {
@@ -409,6 +513,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
     };
     study.copula = input_copula(&b, &raw.correlation)?;
     study.inputs = b.inputs;
+    check_step_count(&study)?;
     check_step_size(&mut study)?;
     Ok(study)
 }
@@ -416,12 +521,15 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
 /// `[study]`: the name (it names the default output folder) and the variant count.
 fn study_table(b: &Builder<'_>, raw: &RawStudy) -> Result<(String, u64), StudyError> {
     let name = raw.study.name.trim().to_string();
-    if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) || name.starts_with('.')
+    if name.is_empty()
+        || name.len() > MAX_NAME_BYTES
+        || !name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
+        || name.starts_with('.')
     {
         return Err(b.invalid(
             "study.name",
-            format!("\"{}\"", raw.study.name),
-            "must be a non-empty name of letters, digits, '-', '_' or '.' (it names the default output folder)".into(),
+            quoted_name(&raw.study.name),
+            format!("must be a non-empty name of at most {MAX_NAME_BYTES} letters, digits, '-', '_' or '.' (it names the default output folder)"),
         ));
     }
     let variants = raw.study.variants.unwrap_or(10_000);
@@ -432,15 +540,41 @@ fn study_table(b: &Builder<'_>, raw: &RawStudy) -> Result<(String, u64), StudyEr
     Ok((name, variants))
 }
 
+/// The time steps a study may use, s: below the smallest, a variant of a
+/// one-second path is a billion steps; above the largest, no contact mode of a
+/// grinding machine is resolved.
+const MIN_TIME_STEP: f64 = 1e-9;
+const MAX_TIME_STEP: f64 = 0.1;
+/// The longest warm-up and segment, s.
+const MAX_WARMUP: f64 = 600.0;
+const MAX_SEGMENT_DURATION: f64 = 3600.0;
+/// The most integration steps of one variant (warm-up and path): 1e9 steps
+/// are about a minute of one core per variant.
+pub(crate) const MAX_STEPS_PER_VARIANT: f64 = 1e9;
+/// The longest segment and study name, bytes: names are table cells, folder
+/// names and Parquet values.
+const MAX_NAME_BYTES: usize = 64;
+/// The most segments of one path: memory and the result tables grow with
+/// the segment count (one row per variant and segment).
+const MAX_SEGMENTS: usize = 1000;
+
 /// `[solver]`: time step, warm-up and the displacement bound.
 fn solver_table(b: &Builder<'_>, raw: &RawStudy) -> Result<Solver, StudyError> {
     let time_step = raw.solver.time_step;
-    if !(time_step > 0.0 && time_step.is_finite()) {
-        return Err(b.invalid("solver.time_step", format_number(time_step), "must be > 0 s".into()));
+    if !(MIN_TIME_STEP..=MAX_TIME_STEP).contains(&time_step) {
+        return Err(b.invalid(
+            "solver.time_step",
+            format_number(time_step),
+            format!("must lie in [{MIN_TIME_STEP:e}, {MAX_TIME_STEP}] s"),
+        ));
     }
     let warmup = raw.solver.warmup.unwrap_or(0.0);
-    if !(warmup >= 0.0 && warmup.is_finite()) {
-        return Err(b.invalid("solver.warmup", format_number(warmup), "must be >= 0 s".into()));
+    if !(0.0..=MAX_WARMUP).contains(&warmup) {
+        return Err(b.invalid(
+            "solver.warmup",
+            format_number(warmup),
+            format!("must lie in [0, {MAX_WARMUP}] s"),
+        ));
     }
     let max_displacement = raw.solver.max_displacement.unwrap_or(0.01);
     if !(max_displacement > 0.0 && max_displacement.is_finite()) {
@@ -461,12 +595,12 @@ fn solver_table(b: &Builder<'_>, raw: &RawStudy) -> Result<Solver, StudyError> {
 fn robot_table(b: &mut Builder<'_>, raw: &RawStudy) -> Result<RobotSpec, StudyError> {
     let r = &raw.robot;
     Ok(RobotSpec {
-        m1: b.param("robot.m1", &r.m1, "kg", "kg", 1.0, Rule::Positive)?,
-        m2: b.param("robot.m2", &r.m2, "kg", "kg", 1.0, Rule::Positive)?,
-        k1: b.param("robot.k1", &r.k1, "N/m", "N/m", 1.0, Rule::Positive)?,
-        k2: b.param("robot.k2", &r.k2, "N/m", "N/m", 1.0, Rule::Positive)?,
-        d1: b.param("robot.d1", &r.d1, "N*s/m", "N*s/m", 1.0, Rule::NonNegative)?,
-        d2: b.param("robot.d2", &r.d2, "N*s/m", "N*s/m", 1.0, Rule::NonNegative)?,
+        m1: b.param("robot.m1", &r.m1, "kg", "kg", 1.0, range::MASS)?,
+        m2: b.param("robot.m2", &r.m2, "kg", "kg", 1.0, range::MASS)?,
+        k1: b.param("robot.k1", &r.k1, "N/m", "N/m", 1.0, range::STIFFNESS)?,
+        k2: b.param("robot.k2", &r.k2, "N/m", "N/m", 1.0, range::STIFFNESS)?,
+        d1: b.param("robot.d1", &r.d1, "N*s/m", "N*s/m", 1.0, range::DAMPING)?,
+        d2: b.param("robot.d2", &r.d2, "N*s/m", "N*s/m", 1.0, range::DAMPING)?,
     })
 }
 
@@ -475,11 +609,11 @@ fn robot_table(b: &mut Builder<'_>, raw: &RawStudy) -> Result<RobotSpec, StudyEr
 fn machine_table(b: &mut Builder<'_>, raw: &RawStudy) -> Result<MachineSpec, StudyError> {
     let file = b.file;
     let m = &raw.machine;
-    let ms = b.param("machine.ms", &m.ms, "kg", "kg", 1.0, Rule::Positive)?;
-    let ks = b.param("machine.ks", &m.ks, "N/m", "N/m", 1.0, Rule::Positive)?;
-    let ds = b.param("machine.ds", &m.ds, "N*s/m", "N*s/m", 1.0, Rule::NonNegative)?;
-    let kt = b.param("machine.kt", &m.kt, "N/m^n", "N/m^n", 1.0, Rule::Positive)?;
-    let dt = b.param("machine.dt", &m.dt, "N*s/m", "N*s/m", 1.0, Rule::NonNegative)?;
+    let ms = b.param("machine.ms", &m.ms, "kg", "kg", 1.0, range::MASS)?;
+    let ks = b.param("machine.ks", &m.ks, "N/m", "N/m", 1.0, range::STIFFNESS)?;
+    let ds = b.param("machine.ds", &m.ds, "N*s/m", "N*s/m", 1.0, range::DAMPING)?;
+    let kt = b.param("machine.kt", &m.kt, "N/m^n", "N/m^n", 1.0, range::COVER_STIFFNESS)?;
+    let dt = b.param("machine.dt", &m.dt, "N*s/m", "N*s/m", 1.0, range::DAMPING)?;
     let contact_exponent = b.optional(
         "machine.contact_exponent",
         m.contact_exponent.as_ref(),
@@ -487,13 +621,13 @@ fn machine_table(b: &mut Builder<'_>, raw: &RawStudy) -> Result<MachineSpec, Stu
         "",
         Rule::Between(1.0, 3.0),
     )?;
-    let s0 = b.optional("machine.s0", m.s0.as_ref(), 0.0, "N", Rule::NonNegative)?;
+    let s0 = b.optional("machine.s0", m.s0.as_ref(), 0.0, "N", range::FORCE)?;
     let eccentricity = b.optional(
         "machine.eccentricity",
         m.eccentricity.as_ref(),
         0.0,
         "m",
-        Rule::NonNegative,
+        range::ECCENTRICITY,
     )?;
     let kappa = b.optional("machine.kappa", m.kappa.as_ref(), 0.0, "", Rule::Between(0.0, 1.0))?;
     let radius_growth = b.optional(
@@ -501,11 +635,11 @@ fn machine_table(b: &mut Builder<'_>, raw: &RawStudy) -> Result<MachineSpec, Stu
         m.radius_growth.as_ref(),
         0.0,
         "m/Hz^2",
-        Rule::Finite,
+        range::RADIUS_GROWTH,
     )?;
     let mu = b.param("machine.mu", &m.mu, "", "1", 1.0, Rule::Between(0.0, 2.0))?;
     let belt_speed = match &m.belt_speed {
-        Some(raw) => Some(b.param("machine.belt_speed", raw, "m/s", "m/s", 1.0, Rule::Positive)?),
+        Some(raw) => Some(b.param("machine.belt_speed", raw, "m/s", "m/s", 1.0, range::BELT_SPEED)?),
         None => None,
     };
     let preston = match &m.preston {
@@ -517,7 +651,7 @@ fn machine_table(b: &mut Builder<'_>, raw: &RawStudy) -> Result<MachineSpec, Stu
                     allowed: "removal by Preston's law (machine.preston) needs the belt speed in m/s".into(),
                 });
             }
-            Some(b.param("machine.preston", raw, "m^2/N", "m^2/N", 1.0, Rule::NonNegative)?)
+            Some(b.param("machine.preston", raw, "m^2/N", "m^2/N", 1.0, range::PRESTON)?)
         }
         None => None,
     };
@@ -529,7 +663,7 @@ fn machine_table(b: &mut Builder<'_>, raw: &RawStudy) -> Result<MachineSpec, Stu
             "N",
             "N",
             1.0,
-            Rule::NonNegative,
+            range::FORCE,
         )?;
         let frequency = b.param(
             &format!("machine.harmonics[{i}].frequency"),
@@ -537,7 +671,7 @@ fn machine_table(b: &mut Builder<'_>, raw: &RawStudy) -> Result<MachineSpec, Stu
             "Hz",
             "Hz",
             1.0,
-            Rule::Positive,
+            range::FREQUENCY,
         )?;
         harmonics.push(HarmonicSpec {
             amplitude,
@@ -599,7 +733,7 @@ fn path_table(
         "deg",
         "rad",
         DEG,
-        Rule::Finite,
+        range::ANGLE,
     )?;
     let path_theta1 = path_level(
         b,
@@ -608,7 +742,7 @@ fn path_table(
         "deg",
         "rad",
         DEG,
-        Rule::Finite,
+        range::ANGLE,
     )?;
     let path_theta2 = path_level(
         b,
@@ -617,7 +751,7 @@ fn path_table(
         "deg",
         "rad",
         DEG,
-        Rule::Finite,
+        range::ANGLE,
     )?;
     let path_speed = path_level(
         b,
@@ -626,7 +760,7 @@ fn path_table(
         "Hz",
         "Hz",
         1.0,
-        Rule::NonNegative,
+        range::WHEEL_SPEED,
     )?;
 
     let defaults = PathDefaults {
@@ -635,6 +769,13 @@ fn path_table(
         theta2: path_theta2,
         wheel_speed: path_speed,
     };
+    if segments_raw.len() > MAX_SEGMENTS {
+        return Err(b.invalid(
+            "path.segment",
+            format!("{} segments", segments_raw.len()),
+            format!("at most {MAX_SEGMENTS}: every variant keeps one result row per segment, so memory and the result files grow with the segment count"),
+        ));
+    }
     let mut segments = Vec::with_capacity(segments_raw.len());
     let mut names: Vec<&str> = Vec::new();
     for (j, s) in segments_raw.iter().enumerate() {
@@ -671,11 +812,19 @@ fn segment_spec(
 ) -> Result<SegmentSpec, StudyError> {
     let file = b.file;
     let key = |field: &str| format!("path.segment[{j}].{field}");
-    if s.name.trim().is_empty() {
-        return Err(b.invalid(&key("name"), "\"\"".into(), "must be a non-empty name".into()));
+    if s.name.trim().is_empty() || s.name.len() > MAX_NAME_BYTES {
+        return Err(b.invalid(
+            &key("name"),
+            quoted_name(&s.name),
+            format!("must be a non-empty name of at most {MAX_NAME_BYTES} bytes"),
+        ));
     }
-    if !(s.duration > 0.0 && s.duration.is_finite()) {
-        return Err(b.invalid(&key("duration"), format_number(s.duration), "must be > 0 s".into()));
+    if !(s.duration > 0.0 && s.duration <= MAX_SEGMENT_DURATION) {
+        return Err(b.invalid(
+            &key("duration"),
+            format_number(s.duration),
+            format!("must be > 0 and <= {MAX_SEGMENT_DURATION} s"),
+        ));
     }
     let steps = (s.duration / time_step).round();
     if steps < 1.0 {
@@ -685,9 +834,9 @@ fn segment_spec(
             format!("must be at least one time step (solver.time_step = {time_step} s)"),
         ));
     }
-    let delta_start = b.param(&key("delta_start"), &s.delta_start, "m", "m", 1.0, Rule::Finite)?;
+    let delta_start = b.param(&key("delta_start"), &s.delta_start, "m", "m", 1.0, range::OFFSET)?;
     let delta_end = match &s.delta_end {
-        Some(raw) => b.param(&key("delta_end"), raw, "m", "m", 1.0, Rule::Finite)?,
+        Some(raw) => b.param(&key("delta_end"), raw, "m", "m", 1.0, range::OFFSET)?,
         None => delta_start,
     };
     let pose = |b: &mut Builder,
@@ -710,7 +859,7 @@ fn segment_spec(
         }
     };
     let angle = |b: &mut Builder, field: &str, raw: Option<&RawParam>, shared: Option<Param>| {
-        pose(b, field, raw, shared, "deg", "rad", DEG, Rule::Finite)
+        pose(b, field, raw, shared, "deg", "rad", DEG, range::ANGLE)
     };
     let alpha = angle(b, "alpha", s.alpha.as_ref(), defaults.alpha)?;
     let theta1 = angle(b, "theta1", s.theta1.as_ref(), defaults.theta1)?;
@@ -723,7 +872,7 @@ fn segment_spec(
         "Hz",
         "Hz",
         1.0,
-        Rule::NonNegative,
+        range::WHEEL_SPEED,
     )?;
     let over = |b: &mut Builder,
                 field: &str,
@@ -738,12 +887,12 @@ fn segment_spec(
         }
     };
     let seg_robot = RobotSpec {
-        m1: over(b, "m1", s.m1.as_ref(), robot.m1, "kg", Rule::Positive)?,
-        m2: over(b, "m2", s.m2.as_ref(), robot.m2, "kg", Rule::Positive)?,
-        k1: over(b, "k1", s.k1.as_ref(), robot.k1, "N/m", Rule::Positive)?,
-        k2: over(b, "k2", s.k2.as_ref(), robot.k2, "N/m", Rule::Positive)?,
-        d1: over(b, "d1", s.d1.as_ref(), robot.d1, "N*s/m", Rule::NonNegative)?,
-        d2: over(b, "d2", s.d2.as_ref(), robot.d2, "N*s/m", Rule::NonNegative)?,
+        m1: over(b, "m1", s.m1.as_ref(), robot.m1, "kg", range::MASS)?,
+        m2: over(b, "m2", s.m2.as_ref(), robot.m2, "kg", range::MASS)?,
+        k1: over(b, "k1", s.k1.as_ref(), robot.k1, "N/m", range::STIFFNESS)?,
+        k2: over(b, "k2", s.k2.as_ref(), robot.k2, "N/m", range::STIFFNESS)?,
+        d1: over(b, "d1", s.d1.as_ref(), robot.d1, "N*s/m", range::DAMPING)?,
+        d2: over(b, "d2", s.d2.as_ref(), robot.d2, "N*s/m", range::DAMPING)?,
     };
     Ok(SegmentSpec {
         name: s.name.clone(),
@@ -785,7 +934,7 @@ fn tolerances_table(b: &mut Builder<'_>, raw: &RawStudy, n_segments: usize) -> R
         raw.tolerances.placement.as_ref(),
         0.0,
         "m",
-        Rule::Finite,
+        range::OFFSET,
     )?;
     let (nodes, correlation) = match &raw.tolerances.casting {
         None => (vec![Param::Fixed(0.0); n_nodes], 0.0),
@@ -862,6 +1011,23 @@ fn push_phases(b: &mut Builder<'_>, machine: &mut MachineSpec) {
     }
 }
 
+/// Refuses a study whose variants each take more than
+/// [`MAX_STEPS_PER_VARIANT`] steps.
+fn check_step_count(study: &Study) -> Result<(), StudyError> {
+    let steps = study.steps_per_variant() as f64;
+    if steps <= MAX_STEPS_PER_VARIANT {
+        return Ok(());
+    }
+    Err(StudyError::Invalid {
+        file: study.file.clone(),
+        key: "solver.time_step".into(),
+        value: format_number(study.solver.time_step),
+        allowed: format!(
+            "gives {steps:.3e} steps per variant (warm-up and path), more than the {MAX_STEPS_PER_VARIANT:e} allowed; use a larger time step or shorter segments"
+        ),
+    })
+}
+
 /// Refuses a time step beyond the stability rule of docs/model.md §8 and
 /// warns above 0.3.
 fn check_step_size(study: &mut Study) -> Result<(), StudyError> {
@@ -869,6 +1035,17 @@ fn check_step_size(study: &mut Study) -> Result<(), StudyError> {
     let file = file.as_path();
     let time_step = study.solver.time_step;
     let report = step_size(study);
+    if !report.product.is_finite() {
+        return Err(StudyError::Invalid {
+            file: PathBuf::from(file),
+            key: "solver.time_step".into(),
+            value: format_number(time_step),
+            allowed: format!(
+                "cannot be checked: the in-contact frequencies of the nominal inputs are not finite ({}); check the masses, stiffnesses and damping",
+                report.source
+            ),
+        });
+    }
     if report.product > 1.0 {
         return Err(StudyError::Invalid {
             file: PathBuf::from(file),
