@@ -15,7 +15,6 @@ trap 'rm -rf "$scratch"' EXIT
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$root/target/plant-bugs}"
 logs="$CARGO_TARGET_DIR/plant-bugs-logs"
 mkdir -p "$logs"
-export GRINDMC_REQUIRE_GPU=1
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
 
 # name @@ file @@ perl substitution (applied with -0pe) @@ test filter

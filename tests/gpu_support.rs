@@ -1,17 +1,23 @@
-//! Access to a GPU adapter for the tests: skipped with a printed reason where
-//! there is none, a failure where `GRINDMC_REQUIRE_GPU=1` (CI on lavapipe).
+//! Access to a GPU adapter for the tests. Without one a GPU test fails, so
+//! that "ok" always means the test ran; `GRINDMC_SKIP_GPU=1` turns the failure
+//! into a printed skip for a machine that knowingly has no adapter (not even
+//! Mesa's lavapipe, `apt-get install mesa-vulkan-drivers`).
 
 use grindmc::engine::gpu::{AdapterChoice, GpuEngine};
 use grindmc::engine::EngineError;
 use wgpu::util::DeviceExt;
 
-fn required() -> bool {
-    std::env::var("GRINDMC_REQUIRE_GPU").is_ok_and(|v| v == "1")
+fn skip_allowed() -> bool {
+    std::env::var("GRINDMC_SKIP_GPU").is_ok_and(|v| v == "1")
 }
 
 fn skip(what: &str, why: &str) {
-    assert!(!required(), "GRINDMC_REQUIRE_GPU=1 but {what}: {why}");
-    eprintln!("skipped: {what}: {why} (set GRINDMC_REQUIRE_GPU=1 to make this a failure)");
+    assert!(
+        skip_allowed(),
+        "{what}: {why}. Install a Vulkan driver (Mesa's lavapipe: apt-get install \
+         mesa-vulkan-drivers) or set GRINDMC_SKIP_GPU=1 to skip the GPU tests knowingly"
+    );
+    eprintln!("SKIPPED (GRINDMC_SKIP_GPU=1, the test did not run): {what}: {why}");
 }
 
 /// The GPU engine on any adapter, or `None` (skipped) without one.
