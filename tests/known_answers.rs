@@ -261,3 +261,28 @@ fn case4_free_decay_conserves_energy() {
         fine / finer
     );
 }
+
+#[test]
+fn a_bound_below_the_static_deflection_fails_every_variant_at_the_first_step() {
+    // The state starts at the static equilibrium (docs/model.md §7), whose
+    // deflection at δ = 0.3 mm is about 1e-4 m; a displacement bound of 1e-9 m
+    // is exceeded at the first checked point, the first step end, so every
+    // variant fails there: path time Δt (no warm-up), with the bound's reason.
+    let study = crate::common::load_edited(
+        "validation/case3-static.toml",
+        "warmup = 0.0",
+        "warmup = 0.0\nmax_displacement = 1.0e-9",
+    );
+    let results = crate::common::run_cpu(&study, 4, Some(1));
+    for outcome in &results.outcomes {
+        let failure = outcome.failure.expect("every variant fails");
+        assert_eq!(failure.reason(), "displacement bound exceeded");
+        assert!(
+            (failure.time() - study.solver.time_step).abs() < 1e-15,
+            "failed at {} s, expected the first step end {} s",
+            failure.time(),
+            study.solver.time_step
+        );
+        assert!(outcome.segments.is_empty(), "a failed variant has no metrics");
+    }
+}

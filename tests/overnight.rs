@@ -334,7 +334,10 @@ fn merge_refuses_bad_shard_sets() {
         .unwrap()
         .set_len(len - 10)
         .unwrap();
-    refuse(vec![s(&parts[0]), s(&parts[1]), s(&corrupt)], "corrupt");
+    // Copied without its results.sha256: refused as unverified; with
+    // --no-verify, the Parquet reader still finds the damage.
+    refuse(vec![s(&parts[0]), s(&parts[1]), s(&corrupt)], "no results.sha256");
+    refuse(vec!["--no-verify", s(&parts[0]), s(&parts[1]), s(&corrupt)], "corrupt");
     let foreign = dir.path().join("foreign");
     std::fs::create_dir_all(&foreign).unwrap();
     let batch = RecordBatch::try_from_iter([(
@@ -347,11 +350,16 @@ fn merge_refuses_bad_shard_sets() {
     w.write(&batch).unwrap();
     w.close().unwrap();
     refuse(
-        vec![s(&parts[0]), s(&parts[1]), s(&foreign)],
+        vec!["--no-verify", s(&parts[0]), s(&parts[1]), s(&foreign)],
         "not written by grindmc run",
     );
     refuse(
-        vec![s(&parts[0]), s(&parts[1]), s(&dir.path().join("nowhere"))],
+        vec![
+            "--no-verify",
+            s(&parts[0]),
+            s(&parts[1]),
+            s(&dir.path().join("nowhere")),
+        ],
         "not a complete grindmc result",
     );
 }

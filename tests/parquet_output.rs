@@ -1,9 +1,12 @@
 //! Parquet write → read round trip: schemas, units, metadata and values.
 
 use arrow_array::{Array, BooleanArray, Float64Array, StringArray, UInt32Array, UInt64Array};
+use grindmc::app::folder::LOCK_FILE;
 use grindmc::app::{run_durable, ProgressMode, RunOptions};
 use grindmc::engine::cpu::CpuEngine;
+use grindmc::output::checksums::RESULTS_MANIFEST;
 use grindmc::output::parquet::{read_table, SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
+use grindmc::output::sensitivity::SENSITIVITY_FILE;
 use grindmc::study::Design;
 
 use crate::common::{load, run_cpu};
@@ -176,13 +179,24 @@ fn results_round_trip_through_parquet() {
             assert_eq!(column.value(row), sample.values[k]);
         }
     }
-    // Nothing but the three files: no temporary leftovers.
+    // Nothing but the four files, their manifest and the folder's lock: no
+    // temporary leftovers, no working folder.
     let mut names: Vec<String> = std::fs::read_dir(&out)
         .unwrap()
         .map(|e| e.unwrap().file_name().into_string().unwrap())
         .collect();
     names.sort();
-    assert_eq!(names, [SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE]);
+    assert_eq!(
+        names,
+        [
+            LOCK_FILE,
+            RESULTS_MANIFEST,
+            SAMPLES_FILE,
+            SEGMENTS_FILE,
+            SENSITIVITY_FILE,
+            VARIANTS_FILE
+        ]
+    );
 }
 
 #[test]

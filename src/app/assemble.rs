@@ -5,8 +5,12 @@ use std::path::{Path, PathBuf};
 
 use arrow_array::RecordBatch;
 
+use super::sensitivity::analyse_sensitivity;
 use super::{DurableError, RunError};
+use crate::output::checksums::{forget_in_manifest, record_in_manifest};
 use crate::output::parquet::{self, OutputError, RunMetadata};
+use crate::output::sensitivity::SENSITIVITY_FILE;
+use crate::stats::sensitivity::Sensitivity;
 use crate::stats::SegmentStats;
 
 /// Streams the rows of a `variants.parquet` (one record batch at a time) to
@@ -63,6 +67,8 @@ pub(crate) fn assemble(
     sample_files: &[PathBuf],
     meta: &RunMetadata,
 ) -> Result<Vec<SegmentStats>, DurableError> {
+    // The files are about to be replaced: the manifest must not vouch for them.
+    forget_in_manifest(out, &RESULT_FILES)?;
     let n_seg = path.names.len();
     let mut stats = Vec::with_capacity(n_seg);
     for j in 0..n_seg {
@@ -99,3 +105,20 @@ pub(crate) fn assemble(
     )?;
     Ok(stats)
 }
+
+/// The final step of `run` and `merge` after [`assemble`]: the sensitivity
+/// file from the assembled files, then the results manifest over all four
+/// (written last: its presence marks complete, verified results).
+pub(crate) fn publish(out: &Path, path: &parquet::PathSegments) -> Result<Vec<Sensitivity>, DurableError> {
+    let sensitivity = analyse_sensitivity(out, path)?;
+    record_in_manifest(out, &RESULT_FILES)?;
+    Ok(sensitivity)
+}
+
+/// The final files of a run or merge, as the results manifest lists them.
+pub const RESULT_FILES: [&str; 4] = [
+    parquet::SEGMENTS_FILE,
+    parquet::VARIANTS_FILE,
+    parquet::SAMPLES_FILE,
+    SENSITIVITY_FILE,
+];

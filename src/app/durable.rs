@@ -8,8 +8,8 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use super::assemble::{assemble, read_rows};
-use super::folder::check_results_folder;
+use super::assemble::{assemble, publish, read_rows};
+use super::folder::{check_results_folder, lock_results_folder};
 use super::progress::{Progress, ProgressMode};
 use super::{DurableError, RunError};
 use crate::engine::{Control, Engine, EngineError};
@@ -17,6 +17,7 @@ use crate::output::description::{RunDescription, Shard};
 use crate::output::parquet::{self, OutputError};
 use crate::output::store::{Manifest, Store};
 use crate::sampling::Sample;
+use crate::stats::sensitivity::Sensitivity;
 use crate::stats::SegmentStats;
 use crate::study::Study;
 
@@ -47,6 +48,8 @@ pub enum StopReason {
 /// What a completed batched run reports.
 pub struct RunReport {
     pub stats: Vec<SegmentStats>,
+    /// Spearman sensitivity of every sampled input (sensitivity.parquet).
+    pub sensitivity: Vec<Sensitivity>,
     /// The devices that integrated the batches, in order of first use.
     pub device: String,
     /// Variants in the results.
@@ -295,11 +298,8 @@ pub fn run_durable(
     opts: &RunOptions,
 ) -> Result<RunReport, DurableError> {
     let manifest = manifest_for(study, opts);
+    let _lock = lock_results_folder(out)?;
     check_conflicts(out, &manifest, opts.force)?;
-    std::fs::create_dir_all(out).map_err(|source| RunError::CreateDir {
-        path: out.to_path_buf(),
-        source,
-    })?;
     let store = Store::open(out, manifest)?;
     let manifest = &store.manifest;
     let progress = Progress::new(opts.progress, &study.name, manifest.range_end - manifest.range_start);
@@ -352,17 +352,21 @@ pub fn run_durable(
     description.study_variants = Some(opts.variants);
     let variant_files: Vec<PathBuf> = (0..tally.batches).map(|b| store.variants_path(b)).collect();
     let sample_files: Vec<PathBuf> = (0..tally.batches).map(|b| store.samples_path(b)).collect();
+    let path = parquet::PathSegments::of(study);
     let stats = assemble(
-        &parquet::PathSegments::of(study),
+        &path,
         parquet::samples_schema(study),
         out,
         &variant_files,
         &sample_files,
         &description.to_metadata(),
     )?;
+    let sensitivity = publish(out, &path)?;
+    // The batches go only once every final file and the manifest are durable.
     store.finish()?;
     Ok(RunReport {
         stats,
+        sensitivity,
         device,
         variants_done: done,
         batches_resumed: tally.resumed,

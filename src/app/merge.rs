@@ -3,10 +3,11 @@
 
 use std::path::{Path, PathBuf};
 
-use super::assemble::assemble;
+use super::assemble::{assemble, publish, RESULT_FILES};
 use super::durable::shard_range;
-use super::folder::check_results_folder;
-use super::{DurableError, RunError};
+use super::folder::{check_results_folder, lock_results_folder};
+use super::DurableError;
+use crate::output::checksums::verify_results;
 use crate::output::description::{RunDescription, Shard};
 use crate::output::parquet::{self, read_table};
 use crate::stats::SegmentStats;
@@ -73,9 +74,50 @@ fn read_shard(dir: &Path) -> Result<ShardInfo, DurableError> {
     })
 }
 
+/// Refuses an output folder that is one of the inputs, inside one, or holds one.
+fn check_out_apart(out: &Path, dirs: &[PathBuf]) -> Result<(), DurableError> {
+    let resolved = |p: &Path| absolute_resolved(p);
+    let out_abs = resolved(out);
+    for dir in dirs {
+        let dir_abs = resolved(dir);
+        if out_abs.starts_with(&dir_abs) || dir_abs.starts_with(&out_abs) {
+            return Err(DurableError::BadFolder(format!(
+                "{}: the output folder is, holds or lies inside the shard folder {}; merge into a folder of its own",
+                out.display(),
+                dir.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// `path` made absolute with links resolved as far as it exists (the rest
+/// of it, not yet created, appended as written).
+fn absolute_resolved(path: &Path) -> PathBuf {
+    let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+    let mut existing = absolute.clone();
+    let mut rest = Vec::new();
+    while !existing.exists() {
+        match (existing.file_name().map(|n| n.to_os_string()), existing.parent()) {
+            (Some(name), Some(parent)) => {
+                rest.push(name);
+                existing = parent.to_path_buf();
+            }
+            _ => break,
+        }
+    }
+    let mut resolved = existing.canonicalize().unwrap_or(existing);
+    for name in rest.into_iter().rev() {
+        resolved.push(name);
+    }
+    resolved
+}
+
 /// What a merge produced.
 pub struct MergeReport {
     pub stats: Vec<SegmentStats>,
+    /// Spearman sensitivity of every sampled input (sensitivity.parquet).
+    pub sensitivity: Vec<crate::stats::sensitivity::Sensitivity>,
     pub path: parquet::PathSegments,
     pub variants: u64,
     pub shards: usize,
@@ -201,23 +243,28 @@ fn merged_description(shards: &[ShardInfo]) -> RunDescription {
 /// Merges shard result folders into `out`: checks that they belong to one
 /// study and seed, are complete, disjoint and cover every variant, then
 /// writes the same files a single run would.
-pub fn merge(out: &Path, dirs: &[PathBuf], force: bool) -> Result<MergeReport, DurableError> {
+/// Unless `verify` is false, every shard's files must match its results
+/// manifest; `out` may not be, contain or lie inside a shard folder.
+pub fn merge(out: &Path, dirs: &[PathBuf], force: bool, verify: bool) -> Result<MergeReport, DurableError> {
     if dirs.is_empty() {
         return Err(not_shards("no shard folders given".into()));
+    }
+    check_out_apart(out, dirs)?;
+    if verify {
+        for dir in dirs {
+            verify_results(dir, &RESULT_FILES).map_err(|e| DurableError::Unverified(e.to_string()))?;
+        }
     }
     let mut shards = dirs.iter().map(|d| read_shard(d)).collect::<Result<Vec<_>, _>>()?;
     shards.sort_by_key(|s| (s.shard.index, s.start));
     check_one_run(&shards)?;
     check_coverage(&shards)?;
     let first = &shards[0];
+    let _lock = lock_results_folder(out)?;
     if !force {
         let d = &first.description;
         check_results_folder(out, parquet::SEGMENTS_FILE, &d.study_name, &d.study_sha256, d.seed)?;
     }
-    std::fs::create_dir_all(out).map_err(|source| RunError::CreateDir {
-        path: out.to_path_buf(),
-        source,
-    })?;
     let description = merged_description(&shards);
     let variant_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(parquet::VARIANTS_FILE)).collect();
     let sample_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(parquet::SAMPLES_FILE)).collect();
@@ -229,8 +276,10 @@ pub fn merge(out: &Path, dirs: &[PathBuf], force: bool) -> Result<MergeReport, D
         &sample_files,
         &description.to_metadata(),
     )?;
+    let sensitivity = publish(out, &first.path)?;
     Ok(MergeReport {
         stats,
+        sensitivity,
         path: first.path.clone(),
         variants: description.variants,
         shards: shards.len(),

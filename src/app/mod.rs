@@ -14,6 +14,7 @@
 
 pub mod assemble;
 pub mod durable;
+pub mod estimate;
 pub mod folder;
 pub mod merge;
 mod progress;
@@ -61,6 +62,15 @@ pub enum DurableError {
     /// `merge` was given folders that are not one run's complete, disjoint shards.
     #[error("{0}")]
     NotShards(String),
+    /// Another process holds the results folder's lock.
+    #[error("{0}")]
+    Locked(String),
+    /// A results folder's files do not match its results manifest.
+    #[error("{0}")]
+    Unverified(String),
+    /// The output folder cannot be one (a file, an input of the merge).
+    #[error("{0}")]
+    BadFolder(String),
     /// A results folder's files contradict each other (damaged or edited).
     #[error("{0}")]
     CorruptResults(String),

@@ -13,6 +13,7 @@ use arrow_schema::{DataType, Schema};
 
 use super::{simulate, RunError};
 use crate::engine::Engine;
+use crate::output::checksums::{forget_in_manifest, record_in_manifest};
 use crate::output::description::{RunDescription, SweepDescription};
 use crate::output::parquet::{self, field, OutputError};
 use crate::stats::SegmentStats;
@@ -309,7 +310,9 @@ pub(crate) fn run_sweep(
             source,
         })
     })?;
+    forget_in_manifest(out, &[SWEEP_FILE])?;
     let path = parquet::write_atomic(out, SWEEP_FILE, &batch, &meta)?;
+    record_in_manifest(out, &[SWEEP_FILE])?;
     let table = read_sweep(&path)?;
     Ok(SweepResult { path, table })
 }

@@ -3,7 +3,6 @@
 use std::path::PathBuf;
 
 use super::{drivers_text, durable_error, CliError};
-use crate::app::analyse_sensitivity;
 use crate::output::table::summary_table;
 
 /// The arguments of `grindmc merge`.
@@ -17,15 +16,22 @@ pub struct MergeArgs {
     /// Replace another study's results in OUT.
     #[arg(long)]
     pub force: bool,
+    /// Merge shards even where their files no longer match their results.sha256.
+    #[arg(long)]
+    pub no_verify: bool,
 }
 
 pub(super) fn merge(args: MergeArgs) -> Result<(), CliError> {
-    let MergeArgs { out, shards, force } = args;
+    let MergeArgs {
+        out,
+        shards,
+        force,
+        no_verify,
+    } = args;
 
-    let report = crate::app::merge(&out, &shards, force).map_err(durable_error)?;
+    let report = crate::app::merge(&out, &shards, force, !no_verify).map_err(durable_error)?;
     print!("{}", summary_table(&report.path, &report.stats));
-    let sensitivity = analyse_sensitivity(&out, &report.path).map_err(durable_error)?;
-    print!("{}", drivers_text(&report.path, &sensitivity));
+    print!("{}", drivers_text(&report.path, &report.sensitivity));
     println!(
         "merged {} shards, {} variants; results in {}",
         report.shards,

@@ -32,7 +32,8 @@ pub(crate) const EXIT_INPUT: u8 = 2;
 pub(crate) const EXIT_GPU: u8 = 3;
 /// Exit code when more variants failed than `--max-failed-fraction` allows.
 pub(crate) const EXIT_TOO_MANY_FAILED: u8 = 4;
-/// Exit code when the output folder holds another study's results or run.
+/// Exit code when the output folder holds another study's results or run,
+/// or another grindmc process is writing into it.
 pub(crate) const EXIT_CONFLICT: u8 = 5;
 /// Exit code after Ctrl-C or SIGTERM (the run can be resumed).
 pub(crate) const EXIT_INTERRUPTED: u8 = 130;
@@ -146,7 +147,7 @@ pub fn main() -> ExitCode {
             ExitCode::from(EXIT_INPUT)
         }
         Err(CliError::Runtime(e)) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_chain(&e));
             ExitCode::from(EXIT_FAILURE)
         }
         Err(CliError::Gpu(e)) => {
@@ -168,6 +169,20 @@ pub fn main() -> ExitCode {
     }
 }
 
+/// The error and its causes, each cause once: most messages already name
+/// their source ("PATH: Read-only file system"), which is then not repeated.
+fn error_chain(e: &anyhow::Error) -> String {
+    let mut text = e.to_string();
+    for cause in e.chain().skip(1) {
+        let cause = cause.to_string();
+        if !text.contains(&cause) {
+            text.push_str(": ");
+            text.push_str(&cause);
+        }
+    }
+    text
+}
+
 enum CliError {
     Input(StudyError),
     Usage(String),
@@ -182,7 +197,8 @@ enum CliError {
 fn durable_error(e: DurableError) -> CliError {
     match e {
         DurableError::Run(e) => engine_error(e),
-        DurableError::Conflict(m) => CliError::Conflict(m),
+        DurableError::Conflict(m) | DurableError::Locked(m) => CliError::Conflict(m),
+        DurableError::BadFolder(m) | DurableError::Unverified(m) => CliError::Usage(m),
         DurableError::NotShards(m) => CliError::Usage(m),
         DurableError::CorruptResults(m) => runtime(anyhow::anyhow!(m)),
         e @ DurableError::Interrupted { .. } => CliError::Interrupted(e.to_string()),
@@ -250,7 +266,25 @@ fn cpu_engine(threads: Option<usize>, kernel: CpuKernel) -> Result<CpuEngine, Cl
                 .join(", ")
         )));
     }
-    Ok(CpuEngine { threads, kernel })
+    Ok(CpuEngine {
+        threads: threads.map(capped_threads),
+        kernel,
+    })
+}
+
+/// At most [`THREADS_PER_CORE`] threads per core: more only add scheduling
+/// and memory, never speed.
+const THREADS_PER_CORE: usize = 4;
+
+fn capped_threads(requested: usize) -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let cap = THREADS_PER_CORE * cores;
+    if requested > cap {
+        eprintln!("note: --threads {requested}: using {cap} ({THREADS_PER_CORE} per core on this machine's {cores}); more threads would not run faster");
+        cap
+    } else {
+        requested
+    }
 }
 
 /// clap value parser: a whole number of at least 1.
@@ -319,6 +353,32 @@ mod tests {
         assert!(at_least_one::<u64>("2.5").is_err());
         assert_eq!(at_least_one::<usize>("2"), Ok(2));
         assert!(at_least_one::<usize>("0").is_err());
+    }
+
+    #[test]
+    fn an_error_names_each_cause_once() {
+        let io = std::io::Error::new(
+            std::io::ErrorKind::ReadOnlyFilesystem,
+            "Read-only file system (os error 30)",
+        );
+        let repeated = anyhow::Error::new(io).context("/r/segments.parquet: Read-only file system (os error 30)");
+        assert_eq!(
+            super::error_chain(&repeated),
+            "/r/segments.parquet: Read-only file system (os error 30)"
+        );
+        let io = std::io::Error::other("disk quota exceeded");
+        let separate = anyhow::Error::new(io).context("cannot write the batch");
+        assert_eq!(
+            super::error_chain(&separate),
+            "cannot write the batch: disk quota exceeded"
+        );
+    }
+
+    #[test]
+    fn thread_counts_are_capped_at_a_multiple_of_the_cores() {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        assert_eq!(super::capped_threads(1), 1);
+        assert_eq!(super::capped_threads(10_000), super::THREADS_PER_CORE * cores);
     }
 
     #[test]

@@ -13,15 +13,19 @@ pub struct ReportArgs {
     /// Study file for the nominal trace (default: the one named in the results; it must be unchanged).
     #[arg(long)]
     pub study: Option<PathBuf>,
+    /// Read the results even where their files no longer match the folder's
+    /// results.sha256 (files changed on purpose, or written before manifests).
+    #[arg(long)]
+    pub no_verify: bool,
 }
 
 pub(super) fn report(args: ReportArgs) -> Result<(), CliError> {
-    let ReportArgs { dir, study } = args;
+    let ReportArgs { dir, study, no_verify } = args;
 
-    let report = crate::report::write_report(&dir, study.as_deref()).map_err(|e| match e {
-        e @ (crate::report::ReportError::NoResults { .. } | crate::report::ReportError::Content { .. }) => {
-            CliError::Usage(e.to_string())
-        }
+    let report = crate::report::write_report(&dir, study.as_deref(), !no_verify).map_err(|e| match e {
+        e @ (crate::report::ReportError::NoResults { .. }
+        | crate::report::ReportError::Content { .. }
+        | crate::report::ReportError::Verify(_)) => CliError::Usage(e.to_string()),
         e => runtime(e),
     })?;
     for note in &report.notes {

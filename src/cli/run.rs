@@ -7,9 +7,8 @@ use super::{
     at_least_one, drivers_text, durable_error, load, open_unit_interval, unit_interval, CliError, EngineArgs,
     SamplingArg,
 };
-use crate::app::{
-    analyse_sensitivity, run_durable, shard_range, DurableError, ProgressMode, RunOptions, RunReport, StopReason,
-};
+use crate::app::estimate::estimate_work;
+use crate::app::{run_durable, shard_range, DurableError, ProgressMode, RunOptions, RunReport, StopReason};
 use crate::output::description::Shard;
 use crate::output::parquet::PathSegments;
 use crate::output::store::WORK_DIR;
@@ -53,6 +52,10 @@ pub struct RunArgs {
     /// Replace another study's results or unfinished run in the output folder.
     #[arg(long)]
     pub force: bool,
+    /// Run even when the work estimate printed before the start exceeds 24 h
+    /// on this machine or 200 GB of disk.
+    #[arg(long)]
+    pub yes: bool,
 }
 
 /// Batch size when `--batch-size` is not given: the CPU engine checkpoints
@@ -91,6 +94,7 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
     };
     announce(&study, &opts, &engine.info().device);
     crate::interrupt::install();
+    check_work(&study, engine.as_ref(), &opts, args.yes)?;
     let report = match run_durable(&study, engine.as_ref(), &out, &opts) {
         Ok(r) => r,
         Err(DurableError::Interrupted { done, total }) => {
@@ -103,8 +107,7 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
     };
     let path = PathSegments::of(&study);
     print!("{}", summary_table(&path, &report.stats));
-    let sensitivity = analyse_sensitivity(&out, &path).map_err(durable_error)?;
-    print!("{}", drivers_text(&path, &sensitivity));
+    print!("{}", drivers_text(&path, &report.sensitivity));
     print_outcome(&study, &report, args.target_ci, &out);
     check_failed_share(&report, args.max_failed_fraction)
 }
@@ -126,6 +129,20 @@ fn check_stop_rule(args: &RunArgs, design: Design) -> Result<(), CliError> {
         ));
     }
     Ok(())
+}
+
+/// Prints the work estimate and refuses (bad input) a run above the limits
+/// of [`crate::app::estimate`] unless `--yes`.
+fn check_work(study: &Study, engine: &dyn crate::engine::Engine, opts: &RunOptions, yes: bool) -> Result<(), CliError> {
+    let range = shard_range(opts.variants, opts.shard);
+    let estimate = estimate_work(study, engine, opts.seed, range.end - range.start).map_err(super::engine_error)?;
+    eprintln!("{}", estimate.describe());
+    match estimate.excess() {
+        Some(why) if !yes => Err(CliError::Usage(format!(
+            "this run needs {why}: pass --yes to start it anyway, or use fewer --variants, a larger solver.time_step or --shard"
+        ))),
+        _ => Ok(()),
+    }
 }
 
 /// One line on stderr: what is about to run, where.

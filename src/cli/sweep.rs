@@ -72,6 +72,7 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         }
     }
     let out = out.unwrap_or_else(|| PathBuf::from("results").join(&base.name));
+    let _lock = crate::app::folder::lock_results_folder(&out).map_err(super::durable_error)?;
     if !force {
         crate::app::folder::check_results_folder(
             &out,

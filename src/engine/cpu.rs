@@ -9,6 +9,8 @@
 //! width the code is compiled for is chosen at run time from the CPU's
 //! features ([`CpuKernel`]), not assumed from the build machine.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use rayon::prelude::*;
 
 use super::{BackendInfo, Control, Engine, EngineError};
@@ -90,25 +92,26 @@ impl CpuKernel {
     }
 
     /// Integrates one pack of samples (at most [`CpuKernel::lanes`]).
-    fn integrate_pack(self, study: &Study, samples: &[Sample]) -> Vec<VariantOutcome> {
+    /// `None` when `stop` was set before the pack ended.
+    fn integrate_pack(self, study: &Study, samples: &[Sample], stop: &AtomicBool) -> Option<Vec<VariantOutcome>> {
         match self.resolve() {
             #[cfg(target_arch = "x86_64")]
             CpuKernel::Scalar if CpuKernel::Avx2.available() => {
                 // SAFETY: the CPU has AVX2 and FMA (checked just above).
-                unsafe { x86::integrate_scalar_fma(study, samples) }
+                unsafe { x86::integrate_scalar_fma(study, samples, stop) }
             }
-            CpuKernel::Scalar => integrate_samples::<f64>(study, samples),
+            CpuKernel::Scalar => integrate_samples::<f64>(study, samples, stop),
             #[cfg(target_arch = "x86_64")]
             CpuKernel::Avx512 if self.resolve().available() => {
                 // SAFETY: the CPU has AVX-512F (checked just above).
-                unsafe { x86::integrate_avx512(study, samples) }
+                unsafe { x86::integrate_avx512(study, samples, stop) }
             }
             #[cfg(target_arch = "x86_64")]
             CpuKernel::Avx2 if self.resolve().available() => {
                 // SAFETY: the CPU has AVX2 and FMA (checked just above).
-                unsafe { x86::integrate_avx2(study, samples) }
+                unsafe { x86::integrate_avx2(study, samples, stop) }
             }
-            _ => integrate_samples::<Pack<4>>(study, samples),
+            _ => integrate_samples::<Pack<4>>(study, samples, stop),
         }
     }
 }
@@ -131,19 +134,27 @@ mod x86 {
     use super::*;
 
     #[target_feature(enable = "avx512f")]
-    pub unsafe fn integrate_avx512(study: &Study, samples: &[Sample]) -> Vec<VariantOutcome> {
-        integrate_samples::<Pack<16>>(study, samples)
+    pub unsafe fn integrate_avx512(
+        study: &Study,
+        samples: &[Sample],
+        stop: &AtomicBool,
+    ) -> Option<Vec<VariantOutcome>> {
+        integrate_samples::<Pack<16>>(study, samples, stop)
     }
 
     /// The scalar kernel with FMA as one instruction (same bits as without).
     #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn integrate_scalar_fma(study: &Study, samples: &[Sample]) -> Vec<VariantOutcome> {
-        integrate_samples::<f64>(study, samples)
+    pub unsafe fn integrate_scalar_fma(
+        study: &Study,
+        samples: &[Sample],
+        stop: &AtomicBool,
+    ) -> Option<Vec<VariantOutcome>> {
+        integrate_samples::<f64>(study, samples, stop)
     }
 
     #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn integrate_avx2(study: &Study, samples: &[Sample]) -> Vec<VariantOutcome> {
-        integrate_samples::<Pack<8>>(study, samples)
+    pub unsafe fn integrate_avx2(study: &Study, samples: &[Sample], stop: &AtomicBool) -> Option<Vec<VariantOutcome>> {
+        integrate_samples::<Pack<8>>(study, samples, stop)
     }
 }
 
@@ -194,7 +205,8 @@ impl Engine for CpuEngine {
                     if control.stop_requested() {
                         return None;
                     }
-                    let outcomes = kernel.integrate_pack(study, pack);
+                    // None also when the stop came inside the pack: it is discarded.
+                    let outcomes = kernel.integrate_pack(study, pack, control.stop)?;
                     control.report(pack.len() as u64);
                     Some(outcomes)
                 })
@@ -425,10 +437,27 @@ pub struct PackStep<'a, L> {
 pub fn walk_pack<L: Real>(
     study: &Study,
     models: &[&VariantModel],
-    mut visit: impl FnMut(&PackStep<'_, L>),
+    visit: impl FnMut(&PackStep<'_, L>),
 ) -> Vec<Option<Failure>> {
+    static NEVER: AtomicBool = AtomicBool::new(false);
+    walk_pack_until(study, models, &NEVER, visit).unwrap_or_default()
+}
+
+/// Steps between two looks at the stop flag inside a pack: a few
+/// microseconds of work, so that an interrupt ends even a pack of a
+/// billion steps within milliseconds.
+const STOP_CHECK_STEPS: usize = 4096;
+
+/// [`walk_pack`] that gives up (`None`) once `stop` is set, looking at it
+/// every [`STOP_CHECK_STEPS`] steps.
+pub(crate) fn walk_pack_until<L: Real>(
+    study: &Study,
+    models: &[&VariantModel],
+    stop: &AtomicBool,
+    mut visit: impl FnMut(&PackStep<'_, L>),
+) -> Option<Vec<Option<Failure>>> {
     if models.is_empty() {
-        return Vec::new();
+        return Some(Vec::new());
     }
     let time_step = study.solver.time_step;
     let bound = study.solver.max_displacement;
@@ -456,6 +485,9 @@ pub fn walk_pack<L: Real>(
         // segment here, then carried over from each step's end.
         let mut fn_start = model::normal_force_at(&c, L::splat(0.0), &clock.now(), &q, &v);
         for k in 0..steps {
+            if k % STOP_CHECK_STEPS == 0 && stop.load(Ordering::Relaxed) {
+                return None;
+            }
             let tau = k as f64 * time_step;
             let tau_end = (k + 1) as f64 * time_step;
             let ex: [Excitation<L>; 3] = clock.step(k);
@@ -477,7 +509,7 @@ pub fn walk_pack<L: Real>(
                 if reset {
                     if dead.iter().take(models.len()).all(|&d| d) {
                         failures.truncate(models.len());
-                        return failures;
+                        return Some(failures);
                     }
                     let keep = |x: L| L::from_fn(|lane| if dead[lane] { 0.0 } else { x.lane(lane) });
                     q = q.map(keep);
@@ -499,19 +531,19 @@ pub fn walk_pack<L: Real>(
         }
     }
     failures.truncate(models.len());
-    failures
+    Some(failures)
 }
 
 /// Integrates samples (at most `L::LANES`) together and reduces each to
 /// per-segment metrics (docs/model.md §9).
 #[inline(always)]
-fn integrate_samples<L: Real>(study: &Study, samples: &[Sample]) -> Vec<VariantOutcome> {
+fn integrate_samples<L: Real>(study: &Study, samples: &[Sample], stop: &AtomicBool) -> Option<Vec<VariantOutcome>> {
     let time_step = study.solver.time_step;
     let models: Vec<VariantModel> = samples.iter().map(|s| study.variant_model(&s.values)).collect();
     let refs: Vec<&VariantModel> = models.iter().collect();
     let mut accs: Vec<Accumulator<L>> = study.segments.iter().map(|_| Accumulator::new()).collect();
-    let failures = walk_pack::<L>(study, &refs, |step| accs[step.segment].record(step.fn_));
-    samples
+    let failures = walk_pack_until::<L>(study, &refs, stop, |step| accs[step.segment].record(step.fn_))?;
+    let outcomes = samples
         .iter()
         .zip(failures)
         .enumerate()
@@ -526,7 +558,8 @@ fn integrate_samples<L: Real>(study: &Study, samples: &[Sample]) -> Vec<VariantO
             },
             failure,
         })
-        .collect()
+        .collect();
+    Some(outcomes)
 }
 
 #[cfg(test)]

@@ -2,6 +2,7 @@
 //! run metadata ([`parquet`]), and the terminal summary ([`table`]).
 
 pub mod atomic;
+pub mod checksums;
 pub mod description;
 pub mod parquet;
 pub mod sensitivity;

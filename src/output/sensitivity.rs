@@ -10,7 +10,7 @@ use super::parquet::{self, OutputError};
 use crate::stats::sensitivity::Sensitivity;
 
 /// Name of the sensitivity table in a result folder.
-pub(crate) const SENSITIVITY_FILE: &str = "sensitivity.parquet";
+pub const SENSITIVITY_FILE: &str = "sensitivity.parquet";
 
 /// Schema of `sensitivity.parquet`.
 pub(crate) fn sensitivity_schema() -> SchemaRef {

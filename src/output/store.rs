@@ -4,14 +4,13 @@
 //! written last and marks the batch complete. A batch whose files are
 //! missing, truncated or altered fails its checksum and is recomputed.
 
-use std::fs::File;
-use std::io::{Read, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 
 use super::atomic::write_atomically;
+use super::checksums::sha256_file;
 use super::parquet::{write_atomic, OutputError, RunMetadata};
 use arrow_array::RecordBatch;
 
@@ -96,20 +95,6 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
     }
 }
 
-fn sha256_file(path: &Path) -> Option<String> {
-    let mut file = File::open(path).ok()?;
-    let mut hasher = Sha256::new();
-    let mut buf = vec![0u8; 1 << 16];
-    loop {
-        let n = file.read(&mut buf).ok()?;
-        if n == 0 {
-            break;
-        }
-        hasher.update(&buf[..n]);
-    }
-    Some(format!("{:x}", hasher.finalize()))
-}
-
 /// Writes `text` to `path` atomically.
 pub(crate) fn write_text_atomic(path: &Path, text: &str) -> Result<(), OutputError> {
     write_atomically(path, |f| f.write_all(text.as_bytes()).map_err(io_err(path)))
@@ -169,8 +154,8 @@ impl Store {
         let (Some(v), Some(s)) = (lines.next(), lines.next()) else {
             return false;
         };
-        sha256_file(&self.variants_path(k)).as_deref() == Some(v)
-            && sha256_file(&self.samples_path(k)).as_deref() == Some(s)
+        sha256_file(&self.variants_path(k)).ok().as_deref() == Some(v)
+            && sha256_file(&self.samples_path(k)).ok().as_deref() == Some(s)
     }
 
     /// Writes batch `k` durably: both files, then their checksums last.

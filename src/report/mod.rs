@@ -8,14 +8,16 @@ use maud::{html, Markup, PreEscaped, DOCTYPE};
 
 use std::path::{Path, PathBuf};
 
+use crate::app::assemble::RESULT_FILES;
 use crate::app::sweep::{self, SweepTable, SWEEP_FILE};
+use crate::output::checksums::{verify_results, VerifyError};
 use crate::output::description::RunDescription;
 use crate::output::parquet::{self, segment_stats_from_batch, OutputError, PathSegments, SEGMENTS_FILE, VARIANTS_FILE};
 use crate::output::sensitivity::{read_sensitivity, SENSITIVITY_FILE};
 use crate::output::table::summary_rows;
 use crate::stats::sensitivity::strongest;
 use crate::stats::SegmentStats;
-use crate::study::Study;
+use crate::study::{Study, StudyError};
 
 pub(crate) const REPORT_FILE: &str = "report.html";
 
@@ -32,6 +34,8 @@ pub(crate) enum ReportError {
     Content { path: PathBuf, message: String },
     #[error(transparent)]
     Plot(#[from] plots::PlotError),
+    #[error(transparent)]
+    Verify(#[from] VerifyError),
 }
 
 /// What `grindmc report` prints after writing the file.
@@ -91,11 +95,23 @@ figure{margin:12px 0}figcaption{font-size:0.9em;color:#444}.note{color:#8a4b00}"
 
 /// Writes `DIR/report.html` from the run (and sweep) results in `dir`.
 /// `study` overrides the study file named in the metadata (for the nominal trace).
-pub(crate) fn write_report(dir: &Path, study: Option<&Path>) -> Result<Report, ReportError> {
+/// Unless `verify` is false, every file read must match the folder's
+/// results manifest.
+pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Result<Report, ReportError> {
     let segments_path = dir.join(SEGMENTS_FILE);
     let sweep_path = dir.join(SWEEP_FILE);
     if !segments_path.exists() && !sweep_path.exists() {
         return Err(ReportError::NoResults { dir: dir.to_path_buf() });
+    }
+    if verify {
+        let mut required: Vec<&str> = Vec::new();
+        if segments_path.exists() {
+            required.extend(RESULT_FILES);
+        }
+        if sweep_path.exists() {
+            required.push(SWEEP_FILE);
+        }
+        verify_results(dir, &required)?;
     }
     let mut notes = Vec::new();
     let mut sections: Vec<Markup> = Vec::new();
@@ -353,22 +369,17 @@ fn trace_section(
     let file = study_override
         .map(Path::to_path_buf)
         .unwrap_or_else(|| PathBuf::from(&description.study_file));
-    let study = match Study::load(&file) {
+    let study = match Study::load_recorded(&file, &description.study_sha256) {
         Ok(study) => study,
+        Err(e @ StudyError::Changed { .. }) => {
+            notes.push(format!("no nominal trace: {e}"));
+            return Ok(section(html! { p { "The study file changed since the run." } }));
+        }
         Err(e) => {
             notes.push(format!("no nominal trace: {e}"));
             return Ok(section(html! { p { "The study file could not be read." } }));
         }
     };
-    let hash = &description.study_sha256;
-    if *hash != study.hash {
-        notes.push(format!(
-            "no nominal trace: {} changed since the run (SHA-256 {} now, {hash} in the results)",
-            file.display(),
-            study.hash
-        ));
-        return Ok(section(html! { p { "The study file changed since the run." } }));
-    }
     let trace = crate::app::trace::trace_variant(&study, &study.nominal_sample());
     let times: Vec<f64> = trace.steps.iter().map(|s| s.t).collect();
     let forces: Vec<f64> = trace.steps.iter().map(|s| s.fn_).collect();

@@ -15,6 +15,38 @@ use crate::model::{self, Geometry, Harmonic, Machine, Robot, Segment, VariantMod
 pub use distribution::{normal_cdf, normal_quantile, Design, Distribution};
 pub use validate::{SegmentLinearisation, StepSizeReport};
 
+/// The largest study file read, bytes: a study is a few kilobytes of TOML.
+pub const MAX_STUDY_BYTES: u64 = 1 << 20;
+
+/// The bytes of a study file: a regular file of at most [`MAX_STUDY_BYTES`]
+/// (never a device, a FIFO or a folder; never more than that limit read).
+fn read_study_bytes(path: &Path) -> Result<Vec<u8>, StudyError> {
+    use std::io::Read;
+    let read_err = |source| StudyError::Read {
+        file: path.to_path_buf(),
+        source,
+    };
+    let refuse = |why: String| read_err(std::io::Error::new(std::io::ErrorKind::InvalidInput, why));
+    let meta = std::fs::metadata(path).map_err(read_err)?;
+    if !meta.is_file() {
+        return Err(refuse("not a regular file".into()));
+    }
+    if meta.len() > MAX_STUDY_BYTES {
+        return Err(refuse(format!(
+            "{} bytes, more than the {MAX_STUDY_BYTES} a study file may have",
+            meta.len()
+        )));
+    }
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(MAX_STUDY_BYTES + 1).read_to_end(&mut bytes))
+        .map_err(read_err)?;
+    if bytes.len() as u64 > MAX_STUDY_BYTES {
+        return Err(refuse(format!("grew past {MAX_STUDY_BYTES} bytes while read")));
+    }
+    Ok(bytes)
+}
+
 /// An error in a study file, with the file, the key path and the value.
 #[derive(Debug, thiserror::Error)]
 pub enum StudyError {
@@ -23,6 +55,12 @@ pub enum StudyError {
         file: PathBuf,
         #[source]
         source: std::io::Error,
+    },
+    #[error("{file}: changed since the run (SHA-256 {now} now, {recorded} in the results): not read")]
+    Changed {
+        file: PathBuf,
+        now: String,
+        recorded: String,
     },
     #[error("{file}:{line}:{column}: {message}")]
     Syntax {
@@ -228,10 +266,27 @@ pub struct Study {
 impl Study {
     /// Reads and validates a study file.
     pub fn load(path: &Path) -> Result<Study, StudyError> {
-        let bytes = std::fs::read(path).map_err(|source| StudyError::Read {
-            file: path.to_path_buf(),
-            source,
-        })?;
+        let bytes = read_study_bytes(path)?;
+        Self::from_bytes(path, bytes)
+    }
+
+    /// Loads `path` only if its SHA-256 is `sha256`, checked before the
+    /// text is parsed (a results folder names its study file; whatever that
+    /// names, nothing but the recorded study is read as one).
+    pub fn load_recorded(path: &Path, sha256: &str) -> Result<Study, StudyError> {
+        let bytes = read_study_bytes(path)?;
+        let hash = format!("{:x}", Sha256::digest(&bytes));
+        if hash != sha256 {
+            return Err(StudyError::Changed {
+                file: path.to_path_buf(),
+                now: hash,
+                recorded: sha256.to_string(),
+            });
+        }
+        Self::from_bytes(path, bytes)
+    }
+
+    fn from_bytes(path: &Path, bytes: Vec<u8>) -> Result<Study, StudyError> {
         let text = String::from_utf8(bytes.clone()).map_err(|e| StudyError::Syntax {
             file: path.to_path_buf(),
             line: 1,

@@ -74,7 +74,7 @@ impl Rule {
         let sign = match *self {
             Rule::Positive(_) => support.0 > 0.0,
             Rule::Between(lo, _) if lo > 0.0 => support.0 > 0.0,
-            Rule::Between(lo, _) if lo == 0.0 => support.0 >= 0.0,
+            Rule::Between(0.0, _) => support.0 >= 0.0,
             Rule::Between(..) => true,
         };
         sign && reach.0 >= a && reach.1 <= b

@@ -1,0 +1,135 @@
+//! The work of a run before it starts: variant-steps, the time this machine
+//! needs for them (from a short calibration on the run's own engine), and
+//! the disk the results take, so that a night that cannot finish is refused
+//! at 18:00, not found out at 06:00.
+
+use std::time::Instant;
+
+use super::{simulate, RunError};
+use crate::engine::Engine;
+use crate::study::Study;
+
+/// Steps of each calibration variant: long enough to time, short enough to
+/// cost well under a second.
+const CALIBRATION_STEPS: usize = 2_000;
+/// Variants of the calibration: enough to fill the CPU engine's lanes and threads.
+const CALIBRATION_VARIANTS: u64 = 256;
+/// Above these a run needs `--yes`.
+pub const MAX_HOURS: f64 = 24.0;
+pub const MAX_BYTES: f64 = 200e9;
+
+/// What a run will cost.
+#[derive(Clone, Debug)]
+pub struct WorkEstimate {
+    pub variants: u64,
+    pub variant_steps: f64,
+    /// Measured on the run's engine, variant-steps/s.
+    pub rate: f64,
+    pub seconds: f64,
+    /// Peak disk use: the batches and the final files side by side.
+    pub bytes: f64,
+    /// Seconds the calibration took.
+    pub calibration_seconds: f64,
+}
+
+impl WorkEstimate {
+    /// One line for the terminal.
+    pub fn describe(&self) -> String {
+        format!(
+            "work: {} variants, {:.3e} variant-steps, about {} on this machine ({:.3e} variant-steps/s measured), about {} of disk at the peak",
+            self.variants,
+            self.variant_steps,
+            duration_text(self.seconds),
+            self.rate,
+            bytes_text(self.bytes)
+        )
+    }
+
+    /// Why the run needs `--yes`, if it does.
+    pub fn excess(&self) -> Option<String> {
+        let mut why = Vec::new();
+        if self.seconds > MAX_HOURS * 3600.0 {
+            why.push(format!("more than {MAX_HOURS} h"));
+        }
+        if self.bytes > MAX_BYTES {
+            why.push(format!("more than {} of disk", bytes_text(MAX_BYTES)));
+        }
+        (!why.is_empty()).then(|| why.join(" and "))
+    }
+}
+
+/// Bytes per variant of the result files, uncompressed (an upper bound):
+/// a row of 8-byte values per segment in variants.parquet, one per input in
+/// samples.parquet.
+fn bytes_per_variant(study: &Study) -> f64 {
+    const VARIANT_COLUMNS: f64 = 16.0;
+    let rows = study.segments.len() as f64 * VARIANT_COLUMNS * 8.0;
+    let samples = (study.inputs.len() as f64 + 1.0) * 8.0;
+    rows + samples
+}
+
+/// The study shortened to about [`CALIBRATION_STEPS`] steps per variant,
+/// every segment kept (each one step at least), so that the calibration
+/// exercises the same model as the run.
+fn calibration_study(study: &Study) -> Study {
+    let mut short = study.clone();
+    let total = study.steps_per_variant().max(1) as f64;
+    let scale = (CALIBRATION_STEPS as f64 / total).min(1.0);
+    short.solver.warmup_steps = (study.solver.warmup_steps as f64 * scale) as usize;
+    for seg in &mut short.segments {
+        seg.steps = ((seg.steps as f64 * scale) as usize).max(1);
+    }
+    short
+}
+
+/// Measures the engine on a shortened copy of the study and scales to
+/// `variants` variants.
+pub fn estimate_work(study: &Study, engine: &dyn Engine, seed: u64, variants: u64) -> Result<WorkEstimate, RunError> {
+    let short = calibration_study(study);
+    let started = Instant::now();
+    let results = simulate(&short, engine, seed, CALIBRATION_VARIANTS.min(variants.max(1)), false)?;
+    let calibration_seconds = started.elapsed().as_secs_f64();
+    let rate = results.variant_steps_per_second(&short);
+    let variant_steps = variants as f64 * study.steps_per_variant() as f64;
+    Ok(WorkEstimate {
+        variants,
+        variant_steps,
+        rate,
+        seconds: variant_steps / rate.max(1e-9),
+        bytes: 2.0 * variants as f64 * bytes_per_variant(study),
+        calibration_seconds,
+    })
+}
+
+fn duration_text(seconds: f64) -> String {
+    match seconds {
+        s if s < 90.0 => format!("{s:.0} s"),
+        s if s < 5400.0 => format!("{:.0} min", s / 60.0),
+        s if s < 172_800.0 => format!("{:.1} h", s / 3600.0),
+        s => format!("{:.3e} days", s / 86_400.0),
+    }
+}
+
+fn bytes_text(bytes: f64) -> String {
+    match bytes {
+        b if b < 1e6 => format!("{:.0} kB", b / 1e3),
+        b if b < 1e9 => format!("{:.0} MB", b / 1e6),
+        b if b < 1e12 => format!("{:.1} GB", b / 1e9),
+        b => format!("{:.3e} TB", b / 1e12),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{bytes_text, duration_text};
+
+    #[test]
+    fn durations_and_sizes_read_as_people_write_them() {
+        assert_eq!(duration_text(3.2), "3 s");
+        assert_eq!(duration_text(600.0), "10 min");
+        assert_eq!(duration_text(7200.0), "2.0 h");
+        assert_eq!(duration_text(86_400.0 * 1e6), "1.000e6 days");
+        assert_eq!(bytes_text(2.5e8), "250 MB");
+        assert_eq!(bytes_text(3e10), "30.0 GB");
+    }
+}

@@ -1,0 +1,328 @@
+//! Hostile use of results folders through the real binary: two processes
+//! on one folder, results changed after they were written, outputs that
+//! cannot be folders, merges into their own inputs, and a failure after the
+//! batches were assembled.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use grindmc::app::folder::LOCK_FILE;
+use grindmc::output::checksums::RESULTS_MANIFEST;
+use grindmc::output::parquet::{SEGMENTS_FILE, VARIANTS_FILE};
+use grindmc::output::store::WORK_DIR;
+
+use crate::common::study_path;
+
+const STUDY: &str = "kitchen-spout.toml";
+
+fn grindmc(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_grindmc"));
+    c.args(args).env("WGPU_BACKEND", "metal"); // no GPU adapter: auto runs the CPU engine
+    c
+}
+
+fn run(args: &[&str]) -> Output {
+    grindmc(args).output().expect("run grindmc")
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+fn study() -> String {
+    study_path(STUDY).to_string_lossy().into_owned()
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A run of `variants` variants into `out`, with `extra` arguments.
+fn complete_run(out: &Path, variants: &str, extra: &[&str]) -> Output {
+    let path = study();
+    let mut args = vec!["run", path.as_str(), "--variants", variants, "--out", s(out)];
+    args.extend_from_slice(extra);
+    run(&args)
+}
+
+/// Flips one byte in the middle of `path`'s data pages, keeping the file's
+/// length (a changed value; the footer stays valid Parquet).
+fn alter(path: &Path) {
+    let mut bytes = std::fs::read(path).unwrap();
+    let k = bytes.len() / 3;
+    bytes[k] ^= 0x01;
+    std::fs::write(path, bytes).unwrap();
+}
+
+#[test]
+fn a_second_run_into_a_locked_folder_refuses_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("shared");
+    let path = study();
+    let long = [
+        "run",
+        &path,
+        "--variants",
+        "400000",
+        "--batch-size",
+        "2000",
+        "--seed",
+        "1",
+        "--out",
+        s(&out),
+    ];
+    let mut first = grindmc(&long)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while std::fs::read_to_string(out.join(LOCK_FILE))
+        .unwrap_or_default()
+        .is_empty()
+    {
+        assert!(Instant::now() < deadline, "the first run never took the lock");
+        assert!(first.try_wait().unwrap().is_none(), "the first run ended too early");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let second = complete_run(&out, "100", &["--seed", "2"]);
+    let still_running = first.try_wait().unwrap().is_none();
+    first.kill().unwrap();
+    first.wait().unwrap();
+    assert!(
+        still_running,
+        "the first run must still hold the folder during the test"
+    );
+    assert_eq!(second.status.code(), Some(5), "{}", text(&second));
+    assert!(
+        text(&second).contains("another grindmc process") && text(&second).contains(&format!("pid {}", first.id())),
+        "the refusal names the other process: {}",
+        text(&second)
+    );
+}
+
+#[test]
+fn a_killed_holder_releases_the_lock() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("res");
+    let path = study();
+    let args = [
+        "run",
+        &path,
+        "--variants",
+        "200000",
+        "--batch-size",
+        "2000",
+        "--out",
+        s(&out),
+    ];
+    let mut first = grindmc(&args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while std::fs::read_to_string(out.join(LOCK_FILE))
+        .unwrap_or_default()
+        .is_empty()
+    {
+        assert!(Instant::now() < deadline, "the run never took the lock");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    first.kill().unwrap();
+    first.wait().unwrap();
+    // --force: the killed run's batches are of another configuration.
+    let o = complete_run(&out, "300", &["--force"]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "a SIGKILLed holder must not block the folder: {}",
+        text(&o)
+    );
+}
+
+#[test]
+fn results_carry_a_manifest_and_changed_files_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("res");
+    let o = complete_run(&out, "200", &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let manifest = std::fs::read_to_string(out.join(RESULTS_MANIFEST)).expect("results.sha256 written");
+    for name in [
+        "segments.parquet",
+        "variants.parquet",
+        "samples.parquet",
+        "sensitivity.parquet",
+    ] {
+        assert!(manifest.contains(&format!("  {name}\n")), "{name} listed: {manifest}");
+    }
+    // sha256sum's format: every line is 64 hex digits, two spaces, a name.
+    for line in manifest.lines() {
+        let (sum, _) = line.split_once("  ").unwrap();
+        assert!(sum.len() == 64 && sum.chars().all(|c| c.is_ascii_hexdigit()), "{line}");
+    }
+    let report = run(&["report", s(&out)]);
+    assert_eq!(report.status.code(), Some(0), "{}", text(&report));
+
+    alter(&out.join(SEGMENTS_FILE));
+    let report = run(&["report", s(&out)]);
+    assert_eq!(report.status.code(), Some(2), "{}", text(&report));
+    assert!(
+        text(&report).contains("segments.parquet") && text(&report).contains("changed after grindmc wrote it"),
+        "{}",
+        text(&report)
+    );
+    // --no-verify reads it anyway (it may then fail on the altered bytes, but not on the manifest).
+    let forced = run(&["report", s(&out), "--no-verify"]);
+    assert!(
+        !text(&forced).contains("changed after grindmc wrote it"),
+        "{}",
+        text(&forced)
+    );
+
+    std::fs::remove_file(out.join(RESULTS_MANIFEST)).unwrap();
+    let report = run(&["report", s(&out)]);
+    assert_eq!(report.status.code(), Some(2), "{}", text(&report));
+    assert!(text(&report).contains("no results.sha256"), "{}", text(&report));
+}
+
+fn shards(dir: &Path) -> Vec<PathBuf> {
+    (0..2)
+        .map(|k| {
+            let out = dir.join(format!("shard-{k}"));
+            let shard = format!("{k}/2");
+            let o = complete_run(&out, "120", &["--shard", &shard]);
+            assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+            out
+        })
+        .collect()
+}
+
+#[test]
+fn merge_refuses_altered_shards_and_its_own_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let parts = shards(dir.path());
+    // OUT equal to, inside, or holding an input: refused before anything is written.
+    let inside = parts[0].join("merged");
+    for out in [parts[0].clone(), inside.clone(), dir.path().to_path_buf()] {
+        let o = run(&["merge", s(&out), s(&parts[0]), s(&parts[1])]);
+        assert_eq!(o.status.code(), Some(2), "merge into {}: {}", out.display(), text(&o));
+        assert!(text(&o).contains("shard folder"), "{}", text(&o));
+    }
+    assert!(!inside.exists(), "nothing written for a refused merge");
+    let merged = dir.path().join("merged");
+    let o = run(&["merge", s(&merged), s(&parts[0]), s(&parts[1])]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(merged.join(RESULTS_MANIFEST).exists(), "a merge writes its manifest");
+
+    alter(&parts[1].join(VARIANTS_FILE));
+    let again = dir.path().join("merged-again");
+    let o = run(&["merge", s(&again), s(&parts[0]), s(&parts[1])]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("shard-1/variants.parquet") && text(&o).contains("changed after grindmc wrote it"),
+        "{}",
+        text(&o)
+    );
+    assert!(!again.join(SEGMENTS_FILE).exists());
+}
+
+#[test]
+fn an_output_that_is_a_file_is_bad_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("not-a-folder");
+    std::fs::write(&file, "x").unwrap();
+    let o = complete_run(&file, "10", &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains("is a file, not a folder"), "{}", text(&o));
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "x", "the file is left alone");
+}
+
+#[test]
+fn a_failure_after_assembly_keeps_the_batches() {
+    // sensitivity.parquet cannot be written (a folder is in its place): the
+    // run fails after the three assembled files, and its batches must still
+    // be there for the next run to resume from.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("res");
+    std::fs::create_dir_all(out.join("sensitivity.parquet").join("blocker")).unwrap();
+    let o = complete_run(&out, "200", &["--batch-size", "50"]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+    assert!(out.join(WORK_DIR).exists(), "the batches are kept: {}", text(&o));
+    assert!(
+        !out.join(RESULTS_MANIFEST).exists(),
+        "incomplete results have no manifest"
+    );
+    std::fs::remove_dir_all(out.join("sensitivity.parquet")).unwrap();
+    let o = complete_run(&out, "200", &["--batch-size", "50"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(text(&o).contains("resumed: 4 completed batches"), "{}", text(&o));
+    assert!(!out.join(WORK_DIR).exists());
+}
+
+#[test]
+fn sigterm_ends_a_long_pack_within_a_second() {
+    // Δt = 1e-7 s: one pack of 16 variants is about a minute of integration,
+    // so the interrupt arrives inside it; it must end the run at once with
+    // exit 130 and nothing reported as complete.
+    let dir = tempfile::tempdir().unwrap();
+    let text_of = std::fs::read_to_string(study_path(STUDY)).unwrap();
+    let fine = text_of.replacen("time_step = 1.0e-4", "time_step = 1.0e-7", 1);
+    assert_ne!(fine, text_of, "the study's time step line");
+    let file = dir.path().join("fine.toml");
+    std::fs::write(&file, fine).unwrap();
+    let out = dir.path().join("res");
+    let mut child = grindmc(&[
+        "run",
+        s(&file),
+        "--variants",
+        "16",
+        "--backend",
+        "cpu",
+        "--out",
+        s(&out),
+    ])
+    .stdout(Stdio::null())
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap();
+    // The work estimate is printed just before the integration starts.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !out.join(WORK_DIR).exists() {
+        assert!(Instant::now() < deadline, "the run never started");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before the interrupt"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    let sent = Instant::now();
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let mut exited = None;
+    while sent.elapsed() < Duration::from_secs(10) {
+        if let Some(status) = child.try_wait().unwrap() {
+            exited = Some((status, sent.elapsed()));
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let Some((status, after)) = exited else {
+        child.kill().unwrap();
+        panic!("SIGTERM did not end the run within 10 s");
+    };
+    let o = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(status.code(), Some(130), "{stderr}");
+    assert!(after < Duration::from_secs(2), "ended {after:?} after SIGTERM");
+    assert!(!out.join(SEGMENTS_FILE).exists(), "an interrupted pack is not complete");
+}
