@@ -326,3 +326,45 @@ fn sigterm_ends_a_long_pack_within_a_second() {
     assert!(after < Duration::from_secs(2), "ended {after:?} after SIGTERM");
     assert!(!out.join(SEGMENTS_FILE).exists(), "an interrupted pack is not complete");
 }
+
+#[test]
+fn a_run_beyond_a_night_is_refused_before_it_starts() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("res");
+    let o = complete_run(&out, "18446744073709551615", &["--backend", "cpu"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("work: 18446744073709551615 variants") && text(&o).contains("pass --yes"),
+        "{}",
+        text(&o)
+    );
+    assert!(!out.exists(), "nothing is written before the refusal");
+}
+
+#[test]
+fn report_reads_no_device_or_foreign_file_as_the_study() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("res");
+    let o = complete_run(&out, "50", &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let other = dir.path().join("other.toml");
+    std::fs::write(&other, "[study]\nname = \"x\"\n").unwrap();
+    for (study, why) in [
+        ("/dev/zero", "not a regular file"),
+        (s(&other), "changed since the run"),
+    ] {
+        let started = Instant::now();
+        let o = run(&["report", s(&out), "--study", study]);
+        assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+        assert!(
+            started.elapsed() < Duration::from_secs(30),
+            "report took {:?}",
+            started.elapsed()
+        );
+        assert!(
+            text(&o).contains("no nominal trace") && text(&o).contains(why),
+            "{}",
+            text(&o)
+        );
+    }
+}
