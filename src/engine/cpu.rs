@@ -449,7 +449,10 @@ pub fn walk_pack<L: Real>(
 const STOP_CHECK_STEPS: usize = 4096;
 
 /// [`walk_pack`] that gives up (`None`) once `stop` is set, looking at it
-/// every [`STOP_CHECK_STEPS`] steps.
+/// every [`STOP_CHECK_STEPS`] steps. Always inlined, as `walk_pack` was: the
+/// lane kernels are compiled inside `#[target_feature]` functions and only
+/// get AVX2/AVX-512 code for what is inlined into them.
+#[inline(always)]
 pub(crate) fn walk_pack_until<L: Real>(
     study: &Study,
     models: &[&VariantModel],
