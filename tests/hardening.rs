@@ -339,6 +339,27 @@ fn a_run_beyond_a_night_is_refused_before_it_starts() {
         text(&o)
     );
     assert!(!out.exists(), "nothing is written before the refusal");
+    // A sweep's work is every grid point's.
+    let path = study();
+    let o = run(&[
+        "sweep",
+        &path,
+        "--param",
+        "path.wheel_speed=28:36:3",
+        "--variants",
+        "100000000000000",
+        "--backend",
+        "cpu",
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("work: 300000000000000 variants") && text(&o).contains("pass --yes"),
+        "{}",
+        text(&o)
+    );
+    assert!(!out.exists(), "nothing is written before the refusal");
 }
 
 #[test]

@@ -244,6 +244,19 @@ fn runtime(e: impl Into<anyhow::Error>) -> CliError {
     CliError::Runtime(e.into())
 }
 
+/// Prints the work estimate of `variants` variants of `study` and refuses
+/// (bad input) a run above the limits of [`crate::app::estimate`] unless `yes`.
+fn check_work(study: &Study, engine: &dyn Engine, seed: u64, variants: u64, yes: bool) -> Result<(), CliError> {
+    let estimate = crate::app::estimate::estimate_work(study, engine, seed, variants).map_err(engine_error)?;
+    eprintln!("{}", estimate.describe());
+    match estimate.excess() {
+        Some(why) if !yes => Err(CliError::Usage(format!(
+            "this run needs {why}: pass --yes to start it anyway, or use fewer --variants, a larger solver.time_step or --shard"
+        ))),
+        _ => Ok(()),
+    }
+}
+
 fn load(path: &std::path::Path) -> Result<Study, CliError> {
     let study = Study::load(path)?;
     for warning in &study.warnings {

@@ -4,10 +4,9 @@ use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use super::{
-    at_least_one, drivers_text, durable_error, load, open_unit_interval, unit_interval, CliError, EngineArgs,
-    SamplingArg,
+    at_least_one, check_work, drivers_text, durable_error, load, open_unit_interval, unit_interval, CliError,
+    EngineArgs, SamplingArg,
 };
-use crate::app::estimate::estimate_work;
 use crate::app::{run_durable, shard_range, DurableError, ProgressMode, RunOptions, RunReport, StopReason};
 use crate::output::description::Shard;
 use crate::output::parquet::PathSegments;
@@ -94,7 +93,8 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
     };
     announce(&study, &opts, &engine.info().device);
     crate::interrupt::install();
-    check_work(&study, engine.as_ref(), &opts, args.yes)?;
+    let range = shard_range(opts.variants, opts.shard);
+    check_work(&study, engine.as_ref(), opts.seed, range.end - range.start, args.yes)?;
     let report = match run_durable(&study, engine.as_ref(), &out, &opts) {
         Ok(r) => r,
         Err(DurableError::Interrupted { done, total }) => {
@@ -129,20 +129,6 @@ fn check_stop_rule(args: &RunArgs, design: Design) -> Result<(), CliError> {
         ));
     }
     Ok(())
-}
-
-/// Prints the work estimate and refuses (bad input) a run above the limits
-/// of [`crate::app::estimate`] unless `--yes`.
-fn check_work(study: &Study, engine: &dyn crate::engine::Engine, opts: &RunOptions, yes: bool) -> Result<(), CliError> {
-    let range = shard_range(opts.variants, opts.shard);
-    let estimate = estimate_work(study, engine, opts.seed, range.end - range.start).map_err(super::engine_error)?;
-    eprintln!("{}", estimate.describe());
-    match estimate.excess() {
-        Some(why) if !yes => Err(CliError::Usage(format!(
-            "this run needs {why}: pass --yes to start it anyway, or use fewer --variants, a larger solver.time_step or --shard"
-        ))),
-        _ => Ok(()),
-    }
 }
 
 /// One line on stderr: what is about to run, where.

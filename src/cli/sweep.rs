@@ -3,7 +3,7 @@
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
-use super::{at_least_one, engine_error, load, runtime, unit_interval, CliError, EngineArgs};
+use super::{at_least_one, check_work, engine_error, load, runtime, unit_interval, CliError, EngineArgs};
 use crate::app::RunError;
 use crate::engine::EngineError;
 
@@ -36,6 +36,10 @@ pub struct SweepArgs {
     /// Replace a sweep.parquet of another study file or seed in the output folder.
     #[arg(long)]
     pub force: bool,
+    /// Run even when the work estimate (every grid point) exceeds 24 h on this
+    /// machine or 200 GB.
+    #[arg(long)]
+    pub yes: bool,
 }
 
 pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
@@ -49,6 +53,7 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         out,
         engine,
         force,
+        yes,
     } = args;
 
     if params.len() > 2 {
@@ -72,6 +77,15 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         }
     }
     let out = out.unwrap_or_else(|| PathBuf::from("results").join(&base.name));
+    let engine = engine.engine()?;
+    let points = crate::app::sweep::grid(&params).len() as u64;
+    check_work(
+        &base,
+        engine.as_ref(),
+        seed.unwrap_or(base.seed),
+        variants.saturating_mul(points),
+        yes,
+    )?;
     let _lock = crate::app::folder::lock_results_folder(&out).map_err(super::durable_error)?;
     if !force {
         crate::app::folder::check_results_folder(
@@ -83,7 +97,6 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         )
         .map_err(super::durable_error)?;
     }
-    let engine = engine.engine()?;
     crate::interrupt::install();
     let result = crate::app::sweep::run_sweep(
         &study,
