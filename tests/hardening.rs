@@ -266,7 +266,19 @@ fn a_failure_after_assembly_keeps_the_batches() {
 }
 
 #[test]
-fn sigterm_ends_a_long_pack_within_a_second() {
+fn sigterm_ends_a_long_cpu_pack_within_a_second() {
+    sigterm_ends_a_long_pack("cpu");
+}
+
+#[test]
+fn sigterm_ends_a_long_gpu_batch_within_a_second() {
+    if crate::gpu_support::engine("sigterm_ends_a_long_gpu_batch_within_a_second").is_none() {
+        return;
+    }
+    sigterm_ends_a_long_pack("gpu");
+}
+
+fn sigterm_ends_a_long_pack(backend: &str) {
     // Δt = 1e-7 s: one pack of 16 variants is about a minute of integration,
     // so the interrupt arrives inside it; it must end the run at once with
     // exit 130 and nothing reported as complete.
@@ -277,20 +289,20 @@ fn sigterm_ends_a_long_pack_within_a_second() {
     let file = dir.path().join("fine.toml");
     std::fs::write(&file, fine).unwrap();
     let out = dir.path().join("res");
-    let mut child = grindmc(&[
+    let mut command = grindmc(&[
         "run",
         s(&file),
         "--variants",
         "16",
         "--backend",
-        "cpu",
+        backend,
         "--out",
         s(&out),
-    ])
-    .stdout(Stdio::null())
-    .stderr(Stdio::piped())
-    .spawn()
-    .unwrap();
+    ]);
+    if backend == "gpu" {
+        command.env_remove("WGPU_BACKEND"); // any adapter, lavapipe included
+    }
+    let mut child = command.stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
     // The work estimate is printed just before the integration starts.
     let deadline = Instant::now() + Duration::from_secs(60);
     while !out.join(WORK_DIR).exists() {
