@@ -79,3 +79,30 @@ pub fn read_trace(path: &Path, n_seg: usize) -> Vec<SegmentTrace> {
     }
     out
 }
+
+/// The grindmc binary with `args`, without a GPU adapter (`--backend auto`
+/// then runs the CPU engine).
+pub fn grindmc_cpu(args: &[&str]) -> std::process::Command {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_grindmc"));
+    c.args(args).env("WGPU_BACKEND", "metal");
+    c
+}
+
+/// Runs [`grindmc_cpu`] to the end.
+pub fn run_cli(args: &[&str]) -> std::process::Output {
+    grindmc_cpu(args).output().expect("run grindmc")
+}
+
+/// A finished command's stdout and stderr, for assertion messages.
+pub fn output_text(o: &std::process::Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+/// A path as a command-line argument.
+pub fn path_arg(p: &Path) -> &str {
+    p.to_str().expect("UTF-8 path")
+}

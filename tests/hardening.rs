@@ -12,34 +12,12 @@ use grindmc::output::checksums::RESULTS_MANIFEST;
 use grindmc::output::parquet::{SEGMENTS_FILE, VARIANTS_FILE};
 use grindmc::output::store::WORK_DIR;
 
-use crate::common::study_path;
+use crate::common::{grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run, study_path};
 
 const STUDY: &str = "kitchen-spout.toml";
 
-fn grindmc(args: &[&str]) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_grindmc"));
-    c.args(args).env("WGPU_BACKEND", "metal"); // no GPU adapter: auto runs the CPU engine
-    c
-}
-
-fn run(args: &[&str]) -> Output {
-    grindmc(args).output().expect("run grindmc")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
 fn study() -> String {
     study_path(STUDY).to_string_lossy().into_owned()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// A run of `variants` variants into `out`, with `extra` arguments.
@@ -60,7 +38,7 @@ fn alter(path: &Path) {
 }
 
 #[test]
-fn a_second_run_into_a_locked_folder_refuses_at_once() {
+fn a_locked_folder_refuses_a_second_run_until_its_holder_dies() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("shared");
     let path = study();
@@ -104,39 +82,8 @@ fn a_second_run_into_a_locked_folder_refuses_at_once() {
         "the refusal names the other process: {}",
         text(&second)
     );
-}
-
-#[test]
-fn a_killed_holder_releases_the_lock() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("res");
-    let path = study();
-    let args = [
-        "run",
-        &path,
-        "--variants",
-        "200000",
-        "--batch-size",
-        "2000",
-        "--out",
-        s(&out),
-    ];
-    let mut first = grindmc(&args)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while std::fs::read_to_string(out.join(LOCK_FILE))
-        .unwrap_or_default()
-        .is_empty()
-    {
-        assert!(Instant::now() < deadline, "the run never took the lock");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    first.kill().unwrap();
-    first.wait().unwrap();
-    // --force: the killed run's batches are of another configuration.
+    // SIGKILL released the lock: the folder is free at once (--force: the
+    // killed run's batches are of another configuration).
     let o = complete_run(&out, "300", &["--force"]);
     assert_eq!(
         o.status.code(),

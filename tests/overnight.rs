@@ -3,41 +3,19 @@
 //! --target-ci and --max-failed-fraction.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use arrow_array::{Array, Float64Array, RecordBatch};
 use grindmc::output::parquet::{read_table, SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
 use grindmc::output::store::WORK_DIR;
 
-use crate::common::study_path;
+use crate::common::{grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run, study_path};
 
 const STUDY: &str = "kitchen-spout.toml";
 
-fn grindmc(args: &[&str]) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_grindmc"));
-    c.args(args).env("WGPU_BACKEND", "metal"); // no GPU adapter: auto runs the CPU engine
-    c
-}
-
-fn run(args: &[&str]) -> Output {
-    grindmc(args).output().expect("run grindmc")
-}
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
-
 fn study() -> String {
     study_path(STUDY).to_string_lossy().into_owned()
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// One table's rows as a single batch.

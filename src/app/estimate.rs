@@ -5,6 +5,7 @@
 
 use std::time::Instant;
 
+use super::progress::format_duration;
 use super::{simulate, RunError};
 use crate::engine::Engine;
 use crate::study::Study;
@@ -39,7 +40,7 @@ impl WorkEstimate {
             "work: {} variants, {:.3e} variant-steps, about {} on this machine ({:.3e} variant-steps/s measured), about {} of disk at the peak",
             self.variants,
             self.variant_steps,
-            duration_text(self.seconds),
+            format_duration(self.seconds),
             self.rate,
             bytes_text(self.bytes)
         )
@@ -101,15 +102,6 @@ pub fn estimate_work(study: &Study, engine: &dyn Engine, seed: u64, variants: u6
     })
 }
 
-fn duration_text(seconds: f64) -> String {
-    match seconds {
-        s if s < 90.0 => format!("{s:.0} s"),
-        s if s < 5400.0 => format!("{:.0} min", s / 60.0),
-        s if s < 172_800.0 => format!("{:.1} h", s / 3600.0),
-        s => format!("{:.3e} days", s / 86_400.0),
-    }
-}
-
 fn bytes_text(bytes: f64) -> String {
     match bytes {
         b if b < 1e6 => format!("{:.0} kB", b / 1e3),
@@ -121,14 +113,10 @@ fn bytes_text(bytes: f64) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::{bytes_text, duration_text};
+    use super::bytes_text;
 
     #[test]
-    fn durations_and_sizes_read_as_people_write_them() {
-        assert_eq!(duration_text(3.2), "3 s");
-        assert_eq!(duration_text(600.0), "10 min");
-        assert_eq!(duration_text(7200.0), "2.0 h");
-        assert_eq!(duration_text(86_400.0 * 1e6), "1.000e6 days");
+    fn sizes_read_as_people_write_them() {
         assert_eq!(bytes_text(2.5e8), "250 MB");
         assert_eq!(bytes_text(3e10), "30.0 GB");
     }

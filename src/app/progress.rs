@@ -89,9 +89,13 @@ impl Progress {
     }
 }
 
-fn format_duration(seconds: f64) -> String {
+/// A duration as people read it: 42s, 3m07s, 2h05m, 3d04h (a run's ETA or
+/// work estimate).
+pub(super) fn format_duration(seconds: f64) -> String {
     let s = seconds.round() as u64;
-    if s >= 3600 {
+    if s >= 86_400 {
+        format!("{}d{:02}h", s / 86_400, (s % 86_400) / 3600)
+    } else if s >= 3600 {
         format!("{}h{:02}m", s / 3600, (s % 3600) / 60)
     } else if s >= 60 {
         format!("{}m{:02}s", s / 60, s % 60)
@@ -113,5 +117,6 @@ mod tests {
         assert_eq!(format_duration(3599.0), "59m59s");
         assert_eq!(format_duration(3600.0), "1h00m");
         assert_eq!(format_duration(2.0 * 3600.0 + 5.0 * 60.0 + 59.0), "2h05m");
+        assert_eq!(format_duration(86_400.0 * 3.0 + 4.0 * 3600.0), "3d04h");
     }
 }

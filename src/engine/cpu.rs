@@ -439,8 +439,7 @@ pub fn walk_pack<L: Real>(
     models: &[&VariantModel],
     visit: impl FnMut(&PackStep<'_, L>),
 ) -> Vec<Option<Failure>> {
-    static NEVER: AtomicBool = AtomicBool::new(false);
-    walk_pack_until(study, models, &NEVER, visit).unwrap_or_default()
+    walk_pack_until(study, models, &super::NEVER_STOP, visit).unwrap_or_default()
 }
 
 /// Steps between two looks at the stop flag inside a pack: a few

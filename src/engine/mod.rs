@@ -48,7 +48,7 @@ impl Control<'static> {
     }
 }
 
-static NEVER_STOP: AtomicBool = AtomicBool::new(false);
+pub(crate) static NEVER_STOP: AtomicBool = AtomicBool::new(false);
 
 fn ignore_progress(_: u64) {}
 

@@ -267,7 +267,8 @@ impl Study {
     /// Reads and validates a study file.
     pub fn load(path: &Path) -> Result<Study, StudyError> {
         let bytes = read_study_bytes(path)?;
-        Self::from_bytes(path, bytes)
+        let hash = format!("{:x}", Sha256::digest(&bytes));
+        Self::from_bytes(path, bytes, hash)
     }
 
     /// Loads `path` only if its SHA-256 is `sha256`, checked before the
@@ -283,17 +284,17 @@ impl Study {
                 recorded: sha256.to_string(),
             });
         }
-        Self::from_bytes(path, bytes)
+        Self::from_bytes(path, bytes, hash)
     }
 
-    fn from_bytes(path: &Path, bytes: Vec<u8>) -> Result<Study, StudyError> {
-        let text = String::from_utf8(bytes.clone()).map_err(|e| StudyError::Syntax {
+    /// Validates a study file's bytes whose SHA-256 is `hash`.
+    fn from_bytes(path: &Path, bytes: Vec<u8>, hash: String) -> Result<Study, StudyError> {
+        let text = String::from_utf8(bytes).map_err(|e| StudyError::Syntax {
             file: path.to_path_buf(),
             line: 1,
             column: 1,
             message: format!("the file is not UTF-8 text: {e}"),
         })?;
-        let hash = format!("{:x}", Sha256::digest(&bytes));
         Self::parse(path, &text, hash)
     }
 
