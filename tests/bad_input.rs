@@ -151,6 +151,29 @@ fn physical_checks() {
 }
 
 #[test]
+fn a_force_window_must_be_a_window() {
+    rejects(
+        &edited("wheel_speed = 40.0", "wheel_speed = 40.0\nfn_min_limit = -1.0"),
+        &["path.fn_min_limit = -1", "must be > 0 N"],
+    );
+    rejects(
+        &edited(
+            "wheel_speed = 40.0",
+            "wheel_speed = 40.0\nfn_max_limit = 50.0\nfn_min_limit = 60.0",
+        ),
+        &["path.fn_min_limit = 60", "below the segment's fn_max_limit = 50 N"],
+    );
+    rejects(
+        &edited("duration = 0.5", "duration = 0.5\nfn_max_limit = 50.0\nfn_min_limit = 50.0"),
+        &["path.segment[0].fn_min_limit = 50", "below the segment's fn_max_limit = 50 N"],
+    );
+    rejects(
+        &edited("duration = 0.5", "duration = 0.5\nexpect_contact = false\nfn_min_limit = 5.0"),
+        &["path.segment[0].fn_min_limit = 5", "an air move (expect_contact = false)"],
+    );
+}
+
+#[test]
 fn subnormal_and_huge_values_are_refused_at_once() {
     // Subnormal masses once made the eigenvalue iteration of the step-size
     // rule spin for ever; every one must now be refused (a hang fails the

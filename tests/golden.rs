@@ -42,6 +42,7 @@ const STUDIES: &[(&str, u64)] = &[
 
 const FILES: &[&str] = &[
     "segments.parquet",
+    "part.parquet",
     "variants.parquet",
     "samples.parquet",
     "sensitivity.parquet",

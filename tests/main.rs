@@ -17,6 +17,7 @@ mod layers;
 mod metrics;
 mod overnight;
 mod parquet_output;
+mod part;
 mod ramp;
 mod report;
 mod sampling;

@@ -8,6 +8,7 @@ use std::time::{Duration, Instant};
 
 use arrow_array::{Array, Float64Array, RecordBatch};
 use grindmc::output::parquet::{read_table, SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
+use grindmc::output::part::PART_FILE;
 use grindmc::output::store::WORK_DIR;
 
 use crate::common::{grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run, study_path};
@@ -25,7 +26,7 @@ fn table(path: &Path) -> RecordBatch {
 }
 
 fn assert_same_results(a: &Path, b: &Path) {
-    for name in [SEGMENTS_FILE, VARIANTS_FILE, SAMPLES_FILE] {
+    for name in [SEGMENTS_FILE, PART_FILE, VARIANTS_FILE, SAMPLES_FILE] {
         let (x, y) = (table(&a.join(name)), table(&b.join(name)));
         // Fields only: the metadata holds timings, which differ between runs.
         assert_eq!(x.schema().fields(), y.schema().fields(), "{name}: schema");

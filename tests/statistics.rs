@@ -2,7 +2,7 @@
 //! values, and their invariants as property tests.
 
 use grindmc::model::{Failure, SegmentMetrics, VariantOutcome};
-use grindmc::stats::{mean_sd, quantile_sorted, segment_statistics, wilson_interval, Z95};
+use grindmc::stats::{mean_sd, quantile_sorted, segment_statistics, wilson_interval, ForceWindow, Z95};
 use proptest::prelude::*;
 
 #[test]
@@ -106,7 +106,11 @@ fn failed_variants_are_excluded_and_counted() {
         ok(3, false),
         ok(4, false),
     ];
-    let s = &segment_statistics(&outcomes, &[Some(52.5)])[0];
+    let window = ForceWindow {
+        min: Some(13.0),
+        max: Some(52.5),
+    };
+    let s = &segment_statistics(&outcomes, &[window])[0];
     assert_eq!((s.n_variants, s.n_failed), (5, 1));
     assert_eq!(s.p_loss, Some(0.25));
     let (lo, hi) = wilson_interval(1, 4, Z95).unwrap();
@@ -123,7 +127,23 @@ fn failed_variants_are_excluded_and_counted() {
         (s.p_over_lo, s.p_over_hi),
         wilson_interval(2, 4, Z95).map(|(a, b)| (Some(a), Some(b))).unwrap()
     );
-    assert_eq!(segment_statistics(&outcomes, &[None])[0].p_over, None);
+    // Below the 13 N lower limit: 10 and the lost variant's 0 of the four
+    // kept; 13 itself is inside the window.
+    assert_eq!((s.fn_min_limit, s.p_under), (Some(13.0), Some(0.5)));
+    assert_eq!(
+        (s.p_under_lo, s.p_under_hi),
+        wilson_interval(2, 4, Z95).map(|(a, b)| (Some(a), Some(b))).unwrap()
+    );
+    let none = &segment_statistics(&outcomes, &[ForceWindow::default()])[0];
+    assert_eq!((none.p_over, none.p_over_lo, none.fn_max_limit), (None, None, None));
+    assert_eq!((none.p_under, none.p_under_hi, none.fn_min_limit), (None, None, None));
+    // A limit equal to a value keeps that value inside: above 53 N only 54.
+    let at = ForceWindow {
+        min: Some(0.0),
+        max: Some(53.0),
+    };
+    let s = &segment_statistics(&outcomes, &[at])[0];
+    assert_eq!((s.p_over, s.p_under), (Some(0.25), Some(0.0)));
 }
 
 proptest! {

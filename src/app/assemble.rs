@@ -9,9 +9,10 @@ use super::sensitivity::analyse_sensitivity;
 use super::{DurableError, RunError};
 use crate::output::checksums::{forget_in_manifest, record_in_manifest};
 use crate::output::parquet::{self, OutputError, RunMetadata};
+use crate::output::part::{part_batch, PART_FILE};
 use crate::output::sensitivity::SENSITIVITY_FILE;
 use crate::stats::sensitivity::Sensitivity;
-use crate::stats::SegmentStats;
+use crate::stats::{PartColumns, PartStats, SegmentStats};
 
 /// Streams the rows of a `variants.parquet` (one record batch at a time) to
 /// `visit`; returns the file's metadata.
@@ -57,8 +58,9 @@ fn stream_files<'a>(files: &'a [PathBuf]) -> impl Iterator<Item = Result<RecordB
     })
 }
 
-/// Writes the final three files from per-batch (or per-shard) files, in
-/// variant order, and computes the exact statistics one segment at a time.
+/// Writes the final files but the sensitivity from per-batch (or
+/// per-shard) files, in variant order: the exact statistics one segment at
+/// a time, the part's in the first of those passes.
 pub(crate) fn assemble(
     path: &parquet::PathSegments,
     samples_schema: arrow_schema::SchemaRef,
@@ -66,22 +68,31 @@ pub(crate) fn assemble(
     variant_files: &[PathBuf],
     sample_files: &[PathBuf],
     meta: &RunMetadata,
-) -> Result<Vec<SegmentStats>, DurableError> {
+) -> Result<(Vec<SegmentStats>, PartStats), DurableError> {
     // The files are about to be replaced: the manifest must not vouch for them.
     forget_in_manifest(out, &RESULT_FILES)?;
     let n_seg = path.names.len();
     let mut stats = Vec::with_capacity(n_seg);
+    let mut part = PartColumns::new(path.part_rules());
     for j in 0..n_seg {
         let mut columns = crate::stats::SegmentColumns::new();
-        for path in variant_files {
-            for_each_row(path, |row| {
+        for file in variant_files {
+            let mut order = Ok(());
+            for_each_row(file, |row| {
+                if j == 0 && order.is_ok() {
+                    order = part.push_row(row.variant, row.segment as usize, row.metrics.as_ref());
+                }
                 if row.segment as usize == j {
                     columns.push(row.metrics.as_ref());
                 }
             })?;
+            order.map_err(|e| corrupt(file, &e))?;
         }
-        stats.push(columns.statistics(path.fn_max_limit[j]));
+        stats.push(columns.statistics(path.window(j)));
     }
+    let part = part
+        .statistics()
+        .map_err(|e| corrupt(variant_files.last().map_or(out, PathBuf::as_path), &e))?;
     parquet::write_stream_atomic(
         out,
         parquet::SAMPLES_FILE,
@@ -96,6 +107,7 @@ pub(crate) fn assemble(
         meta,
         &mut stream_files(variant_files),
     )?;
+    parquet::write_atomic(out, PART_FILE, &part_batch(&part).map_err(RunError::from)?, meta)?;
     // segments.parquet last: its presence marks a complete set.
     parquet::write_atomic(
         out,
@@ -103,7 +115,11 @@ pub(crate) fn assemble(
         &parquet::segments_batch(path, &stats).map_err(RunError::from)?,
         meta,
     )?;
-    Ok(stats)
+    Ok((stats, part))
+}
+
+fn corrupt(file: &Path, why: &str) -> DurableError {
+    DurableError::CorruptResults(format!("{}: {why}", file.display()))
 }
 
 /// The final step of `run` and `merge` after [`assemble`]: the sensitivity
@@ -116,8 +132,9 @@ pub(crate) fn publish(out: &Path, path: &parquet::PathSegments) -> Result<Vec<Se
 }
 
 /// The final files of a run or merge, as the results manifest lists them.
-pub const RESULT_FILES: [&str; 4] = [
+pub const RESULT_FILES: [&str; 5] = [
     parquet::SEGMENTS_FILE,
+    PART_FILE,
     parquet::VARIANTS_FILE,
     parquet::SAMPLES_FILE,
     SENSITIVITY_FILE,

@@ -18,7 +18,7 @@ use crate::output::parquet::{self, OutputError};
 use crate::output::store::{Manifest, Store};
 use crate::sampling::Sample;
 use crate::stats::sensitivity::Sensitivity;
-use crate::stats::SegmentStats;
+use crate::stats::{PartStats, SegmentStats};
 use crate::study::Study;
 
 /// Options of a batched run.
@@ -48,6 +48,8 @@ pub enum StopReason {
 /// What a completed batched run reports.
 pub struct RunReport {
     pub stats: Vec<SegmentStats>,
+    /// The part: a variant is one part (part.parquet).
+    pub part: PartStats,
     /// Spearman sensitivity of every sampled input (sensitivity.parquet).
     pub sensitivity: Vec<Sensitivity>,
     /// The devices that integrated the batches, in order of first use.
@@ -353,7 +355,7 @@ pub fn run_durable(
     let variant_files: Vec<PathBuf> = (0..tally.batches).map(|b| store.variants_path(b)).collect();
     let sample_files: Vec<PathBuf> = (0..tally.batches).map(|b| store.samples_path(b)).collect();
     let path = parquet::PathSegments::of(study);
-    let stats = assemble(
+    let (stats, part) = assemble(
         &path,
         parquet::samples_schema(study),
         out,
@@ -366,6 +368,7 @@ pub fn run_durable(
     store.finish()?;
     Ok(RunReport {
         stats,
+        part,
         sensitivity,
         device,
         variants_done: done,

@@ -10,7 +10,7 @@ use super::DurableError;
 use crate::output::checksums::verify_results;
 use crate::output::description::{RunDescription, Shard};
 use crate::output::parquet::{self, read_table};
-use crate::stats::SegmentStats;
+use crate::stats::{PartStats, SegmentStats};
 
 /// A shard's result folder as `merge` sees it.
 struct ShardInfo {
@@ -116,6 +116,8 @@ fn absolute_resolved(path: &Path) -> PathBuf {
 /// What a merge produced.
 pub struct MergeReport {
     pub stats: Vec<SegmentStats>,
+    /// The part (part.parquet).
+    pub part: PartStats,
     /// Spearman sensitivity of every sampled input (sensitivity.parquet).
     pub sensitivity: Vec<crate::stats::sensitivity::Sensitivity>,
     pub path: parquet::PathSegments,
@@ -268,7 +270,7 @@ pub fn merge(out: &Path, dirs: &[PathBuf], force: bool, verify: bool) -> Result<
     let description = merged_description(&shards);
     let variant_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(parquet::VARIANTS_FILE)).collect();
     let sample_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(parquet::SAMPLES_FILE)).collect();
-    let stats = assemble(
+    let (stats, part) = assemble(
         &first.path,
         first.samples_schema.clone(),
         out,
@@ -279,6 +281,7 @@ pub fn merge(out: &Path, dirs: &[PathBuf], force: bool, verify: bool) -> Result<
     let sensitivity = publish(out, &first.path)?;
     Ok(MergeReport {
         stats,
+        part,
         sensitivity,
         path: first.path.clone(),
         variants: description.variants,

@@ -10,8 +10,9 @@ use super::progress::progress_bar;
 use super::RunError;
 use crate::engine::{BackendInfo, Control, Engine};
 use crate::model::VariantOutcome;
+use crate::output::parquet::PathSegments;
 use crate::sampling::{sample_variant, Sample};
-use crate::stats::{segment_statistics, SegmentStats};
+use crate::stats::{part_statistics, segment_statistics, PartStats, SegmentStats};
 use crate::study::Study;
 
 /// Everything a run produced, in memory.
@@ -20,6 +21,8 @@ pub struct RunResults {
     pub samples: Vec<Sample>,
     pub outcomes: Vec<VariantOutcome>,
     pub stats: Vec<SegmentStats>,
+    /// The part: a variant is one part.
+    pub part: PartStats,
     pub info: BackendInfo,
     /// Wall-clock seconds of the integration.
     pub seconds: f64,
@@ -66,13 +69,15 @@ pub fn simulate(
     let outcomes = engine.integrate(study, &samples, control)?;
     let seconds = started.elapsed().as_secs_f64();
     bar.finish_and_clear();
-    let limits: Vec<Option<f64>> = study.segments.iter().map(|s| s.fn_max_limit).collect();
-    let stats = segment_statistics(&outcomes, &limits);
+    let path = PathSegments::of(study);
+    let stats = segment_statistics(&outcomes, &path.windows());
+    let part = part_statistics(&outcomes, &path.part_rules());
     Ok(RunResults {
         seed,
         samples,
         outcomes,
         stats,
+        part,
         info: engine.info(),
         seconds,
     })

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use super::{drivers_text, durable_error, CliError};
-use crate::output::table::summary_table;
+use crate::output::table::{part_summary, summary_table};
 
 /// The arguments of `grindmc merge`.
 #[derive(Debug, clap::Args)]
@@ -31,6 +31,7 @@ pub(super) fn merge(args: MergeArgs) -> Result<(), CliError> {
 
     let report = crate::app::merge(&out, &shards, force, !no_verify).map_err(durable_error)?;
     print!("{}", summary_table(&report.path, &report.stats));
+    print!("{}", part_summary(&report.part));
     print!("{}", drivers_text(&report.path, &report.sensitivity));
     println!(
         "merged {} shards, {} variants; results in {}",

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use super::{runtime, CliError};
-use crate::output::table::summary_table;
+use crate::output::table::{part_summary, summary_table};
 
 /// The arguments of `grindmc report`.
 #[derive(Debug, clap::Args)]
@@ -33,6 +33,9 @@ pub(super) fn report(args: ReportArgs) -> Result<(), CliError> {
     }
     if let Some((path, stats)) = &report.run {
         print!("{}", summary_table(path, stats));
+    }
+    if let Some(part) = &report.part {
+        print!("{}", part_summary(part));
     }
     println!("wrote {}", report.path.display());
     Ok(())

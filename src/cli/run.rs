@@ -11,7 +11,7 @@ use crate::app::{run_durable, shard_range, DurableError, ProgressMode, RunOption
 use crate::output::description::Shard;
 use crate::output::parquet::PathSegments;
 use crate::output::store::WORK_DIR;
-use crate::output::table::summary_table;
+use crate::output::table::{part_summary, summary_table};
 use crate::study::{Design, Study};
 
 /// The arguments of `grindmc run`.
@@ -107,6 +107,7 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
     };
     let path = PathSegments::of(&study);
     print!("{}", summary_table(&path, &report.stats));
+    print!("{}", part_summary(&report.part));
     print!("{}", drivers_text(&path, &report.sensitivity));
     print_outcome(&study, &report, args.target_ci, &out);
     check_failed_share(&report, args.max_failed_fraction)

@@ -5,6 +5,7 @@ pub mod atomic;
 pub mod checksums;
 pub mod description;
 pub mod parquet;
+pub mod part;
 pub mod sensitivity;
 pub mod store;
 pub mod table;

@@ -23,7 +23,7 @@ use parquet::file::properties::WriterProperties;
 use super::atomic::write_atomically;
 use crate::model::{SegmentMetrics, VariantOutcome};
 use crate::sampling::Sample;
-use crate::stats::SegmentStats;
+use crate::stats::{ForceWindow, SegmentRule, SegmentStats};
 use crate::study::Study;
 
 pub const SEGMENTS_FILE: &str = "segments.parquet";
@@ -81,20 +81,27 @@ fn f64_field(name: &str, unit: &str, doc: &str) -> Field {
     field(name, DataType::Float64, true, unit, doc)
 }
 
-/// One statistic column of `segments.parquet`: its name, unit and meaning,
-/// and the field of [`SegmentStats`] it holds. The schema, the writer and
-/// the reader are all built from [`SEGMENT_STAT_COLUMNS`].
-struct StatColumn {
-    name: &'static str,
-    unit: &'static str,
-    doc: &'static str,
-    get: fn(&SegmentStats) -> Option<f64>,
-    set: fn(&mut SegmentStats, Option<f64>),
+/// One statistic column of a statistics file (`segments.parquet`,
+/// `part.parquet`): its name, unit and meaning, and the field of the
+/// statistics struct `T` it holds. Each file's schema, writer and reader are
+/// all built from its one list of these.
+pub(crate) struct StatColumn<T> {
+    pub name: &'static str,
+    pub unit: &'static str,
+    pub doc: &'static str,
+    pub get: fn(&T) -> Option<f64>,
+    pub set: fn(&mut T, Option<f64>),
+}
+
+impl<T> StatColumn<T> {
+    pub fn field(&self) -> Field {
+        f64_field(self.name, self.unit, self.doc)
+    }
 }
 
 macro_rules! stat_column {
     ($field:ident, $unit:literal, $doc:literal) => {
-        StatColumn {
+        $crate::output::parquet::StatColumn {
             name: stringify!($field),
             unit: $unit,
             doc: $doc,
@@ -103,10 +110,11 @@ macro_rules! stat_column {
         }
     };
 }
+pub(crate) use stat_column;
 
 /// The statistic columns of `segments.parquet`, in file order, after
 /// `segment`, `segment_name`, `expect_contact`, `n_variants` and `n_failed`.
-const SEGMENT_STAT_COLUMNS: [StatColumn; 23] = [
+const SEGMENT_STAT_COLUMNS: [StatColumn<SegmentStats>; 27] = [
     stat_column!(p_loss, "1", "share of variants with contact loss in this segment"),
     stat_column!(p_loss_lo, "1", "Wilson 95 % interval, lower end"),
     stat_column!(p_loss_hi, "1", "Wilson 95 % interval, upper end"),
@@ -138,6 +146,18 @@ const SEGMENT_STAT_COLUMNS: [StatColumn; 23] = [
     stat_column!(p_over, "1", "share of variants whose fn_max exceeds fn_max_limit"),
     stat_column!(p_over_lo, "1", "Wilson 95 % interval of p_over, lower end"),
     stat_column!(p_over_hi, "1", "Wilson 95 % interval of p_over, upper end"),
+    stat_column!(
+        fn_min_limit,
+        "N",
+        "the segment's fn_min_limit in the study (null if none)"
+    ),
+    stat_column!(
+        p_under,
+        "1",
+        "share of variants whose fn_min falls below fn_min_limit (contact loss included)"
+    ),
+    stat_column!(p_under_lo, "1", "Wilson 95 % interval of p_under, lower end"),
+    stat_column!(p_under_hi, "1", "Wilson 95 % interval of p_under, upper end"),
 ];
 
 /// Reads one statistic of a segment.
@@ -149,7 +169,7 @@ pub(crate) fn segment_stat_columns(names: &[&str]) -> Vec<(Field, StatGetter)> {
     names
         .iter()
         .filter_map(|n| SEGMENT_STAT_COLUMNS.iter().find(|c| c.name == *n))
-        .map(|c| (f64_field(c.name, c.unit, c.doc), c.get))
+        .map(|c| (c.field(), c.get))
         .collect()
 }
 
@@ -174,7 +194,7 @@ pub(crate) fn segments_schema() -> SchemaRef {
             "variants that failed numerically (excluded)",
         ),
     ];
-    fields.extend(SEGMENT_STAT_COLUMNS.iter().map(|c| f64_field(c.name, c.unit, c.doc)));
+    fields.extend(SEGMENT_STAT_COLUMNS.iter().map(StatColumn::field));
     Arc::new(Schema::new(fields))
 }
 
@@ -288,14 +308,17 @@ fn opt(values: impl Iterator<Item = Option<f64>>) -> ArrayRef {
     Arc::new(values.collect::<Float64Array>())
 }
 
-/// Names and `expect_contact` of a path's segments: all that the segment
-/// table needs besides the statistics (a merge has no study file).
+/// Names, `expect_contact` and force limits of a path's segments: all that
+/// the segment and part tables need besides the variants (a merge has no
+/// study file).
 #[derive(Clone, Debug, PartialEq)]
 pub struct PathSegments {
     pub names: Vec<String>,
     pub expect_contact: Vec<bool>,
     /// `fn_max_limit` per segment, N.
     pub fn_max_limit: Vec<Option<f64>>,
+    /// `fn_min_limit` per segment, N.
+    pub fn_min_limit: Vec<Option<f64>>,
 }
 
 impl PathSegments {
@@ -304,7 +327,31 @@ impl PathSegments {
             names: study.segments.iter().map(|s| s.name.clone()).collect(),
             expect_contact: study.segments.iter().map(|s| s.expect_contact).collect(),
             fn_max_limit: study.segments.iter().map(|s| s.fn_max_limit).collect(),
+            fn_min_limit: study.segments.iter().map(|s| s.fn_min_limit).collect(),
         }
+    }
+
+    /// Segment `j`'s force window.
+    pub fn window(&self, j: usize) -> ForceWindow {
+        ForceWindow {
+            min: self.fn_min_limit[j],
+            max: self.fn_max_limit[j],
+        }
+    }
+
+    /// Every segment's force window, in path order.
+    pub fn windows(&self) -> Vec<ForceWindow> {
+        (0..self.names.len()).map(|j| self.window(j)).collect()
+    }
+
+    /// What judging a part needs of every segment, in path order.
+    pub fn part_rules(&self) -> Vec<SegmentRule> {
+        (0..self.names.len())
+            .map(|j| SegmentRule {
+                expect_contact: self.expect_contact[j],
+                window: self.window(j),
+            })
+            .collect()
     }
 
     /// Reads them back from a `segments.parquet` batch.
@@ -312,13 +359,17 @@ impl PathSegments {
         use arrow_array::Array;
         let names = column::<StringArray>(batch, "segment_name")?;
         let expect = column::<BooleanArray>(batch, "expect_contact")?;
-        let limit = column::<Float64Array>(batch, "fn_max_limit")?;
+        let limit = |name: &str| -> Result<Vec<Option<f64>>, String> {
+            let c = column::<Float64Array>(batch, name)?;
+            Ok((0..batch.num_rows())
+                .map(|r| (!c.is_null(r)).then(|| c.value(r)))
+                .collect())
+        };
         Ok(PathSegments {
             names: (0..batch.num_rows()).map(|r| names.value(r).to_string()).collect(),
             expect_contact: (0..batch.num_rows()).map(|r| expect.value(r)).collect(),
-            fn_max_limit: (0..batch.num_rows())
-                .map(|r| (!limit.is_null(r)).then(|| limit.value(r)))
-                .collect(),
+            fn_max_limit: limit("fn_max_limit")?,
+            fn_min_limit: limit("fn_min_limit")?,
         })
     }
 }

@@ -4,7 +4,7 @@
 use std::fmt::Write;
 
 use crate::output::parquet::PathSegments;
-use crate::stats::SegmentStats;
+use crate::stats::{PartStats, SegmentStats};
 
 /// One segment's summary, every cell formatted; `missing` stands where a
 /// statistic is null.
@@ -21,8 +21,11 @@ pub(crate) struct SummaryRow {
     /// The segment's fn_max_limit, N.
     pub limit: String,
     pub p_over: String,
+    /// The segment's fn_min_limit, N.
+    pub min_limit: String,
+    pub p_under: String,
     pub failed: u64,
-    /// A contact segment where some variant lost contact or exceeded the limit.
+    /// A contact segment where some variant lost contact or left the force window.
     pub at_risk: bool,
 }
 
@@ -51,34 +54,158 @@ pub(crate) fn summary_rows(path: &PathSegments, stats: &[SegmentStats], missing:
                 fn_max_p99: cell(s.fn_max_p99, 2, missing),
                 limit: cell(path.fn_max_limit[j], 0, missing),
                 p_over: cell(s.p_over, 4, missing),
+                min_limit: cell(path.fn_min_limit[j], 0, missing),
+                p_under: cell(s.p_under, 4, missing),
                 failed: s.n_failed,
-                at_risk: contact && (s.p_loss.unwrap_or(0.0) > 0.0 || s.p_over.unwrap_or(0.0) > 0.0),
+                at_risk: contact && [s.p_loss, s.p_over, s.p_under].iter().any(|p| p.unwrap_or(0.0) > 0.0),
             }
         })
         .collect()
 }
 
 /// The terminal summary: segment, p_loss with its Wilson interval,
-/// fn_min_p01, fn_max_p99, p_over, failed variants.
+/// fn_min_p01, fn_max_p99, p_over, p_under, failed variants.
 pub(crate) fn summary_table(path: &PathSegments, stats: &[SegmentStats]) -> String {
     let name_width = path.names.iter().map(|n| n.len()).max().unwrap_or(4).max(7);
     let mut out = String::new();
-    let _ = writeln!(
-        out,
-        "{:>3}  {:<name_width$}  {:>7}  {:>8}  {:>19}  {:>11}  {:>11}  {:>8}  {:>6}",
-        "#", "segment", "contact", "p_loss", "95 % interval", "fn_min_p01", "fn_max_p99", "p_over", "failed"
-    );
-    let _ = writeln!(
-        out,
-        "{:>3}  {:<name_width$}  {:>7}  {:>8}  {:>19}  {:>11}  {:>11}  {:>8}  {:>6}",
-        "", "", "", "", "", "N", "N", "limit", ""
-    );
-    for r in summary_rows(path, stats, "-") {
+    let line = |out: &mut String, cells: [&str; 10]| {
+        let [i, name, contact, p_loss, interval, p01, p99, over, under, failed] = cells;
         let _ = writeln!(
             out,
-            "{:>3}  {:<name_width$}  {:>7}  {:>8}  {:>19}  {:>11}  {:>11}  {:>8}  {:>6}",
-            r.index, r.name, r.contact, r.p_loss, r.interval, r.fn_min_p01, r.fn_max_p99, r.p_over, r.failed
+            "{i:>3}  {name:<name_width$}  {contact:>7}  {p_loss:>8}  {interval:>19}  {p01:>11}  {p99:>11}  {over:>8}  {under:>8}  {failed:>6}"
         );
+    };
+    line(
+        &mut out,
+        [
+            "#",
+            "segment",
+            "contact",
+            "p_loss",
+            "95 % interval",
+            "fn_min_p01",
+            "fn_max_p99",
+            "p_over",
+            "p_under",
+            "failed",
+        ],
+    );
+    line(&mut out, ["", "", "", "", "", "N", "N", "> max", "< min", ""]);
+    for r in summary_rows(path, stats, "-") {
+        let (index, failed) = (r.index.to_string(), r.failed.to_string());
+        line(
+            &mut out,
+            [
+                &index,
+                &r.name,
+                r.contact,
+                &r.p_loss,
+                &r.interval,
+                &r.fn_min_p01,
+                &r.fn_max_p99,
+                &r.p_over,
+                &r.p_under,
+                &failed,
+            ],
+        );
+    }
+    out
+}
+
+/// The unit a probability and its interval are printed in: percent from
+/// 1 % up, parts per million below (where percent would read 0.00 %).
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum ProbabilityUnit {
+    Percent,
+    Ppm,
+}
+
+impl ProbabilityUnit {
+    fn of(p: f64) -> Self {
+        if p >= 0.01 {
+            ProbabilityUnit::Percent
+        } else {
+            ProbabilityUnit::Ppm
+        }
+    }
+}
+
+fn probability_in(p: f64, unit: ProbabilityUnit) -> String {
+    match unit {
+        _ if p == 0.0 => "0".to_string(),
+        ProbabilityUnit::Percent => format!("{:.2} %", 100.0 * p),
+        ProbabilityUnit::Ppm => format!("{:.0} ppm", 1e6 * p),
+    }
+}
+
+/// A share with its Wilson interval, both in the share's unit:
+/// `41.20 % [40.24 %, 42.17 %]`; `missing` where it is undefined.
+pub(crate) fn share_text(p: Option<f64>, lo: Option<f64>, hi: Option<f64>, missing: &str) -> String {
+    match (p, lo, hi) {
+        (Some(p), Some(lo), Some(hi)) => {
+            let unit = ProbabilityUnit::of(p);
+            format!(
+                "{} [{}, {}]",
+                probability_in(p, unit),
+                probability_in(lo, unit),
+                probability_in(hi, unit)
+            )
+        }
+        _ => missing.to_string(),
+    }
+}
+
+/// The part's lines: a variant is one part.
+pub(crate) fn part_lines(part: &PartStats) -> Vec<(&'static str, String)> {
+    let line = |p, lo, hi, why: &str| share_text(p, lo, hi, why);
+    vec![
+        (
+            "contact loss on any contact segment",
+            line(
+                part.p_part_loss,
+                part.p_part_loss_lo,
+                part.p_part_loss_hi,
+                "- (no contact segment)",
+            ),
+        ),
+        (
+            "above fn_max_limit on any segment",
+            line(
+                part.p_part_over,
+                part.p_part_over_lo,
+                part.p_part_over_hi,
+                "- (no fn_max_limit)",
+            ),
+        ),
+        (
+            "below fn_min_limit on any segment",
+            line(
+                part.p_part_under,
+                part.p_part_under_lo,
+                part.p_part_under_hi,
+                "- (no fn_min_limit)",
+            ),
+        ),
+        (
+            "scrap (any of these)",
+            line(part.p_scrap, part.p_scrap_lo, part.p_scrap_hi, "-"),
+        ),
+    ]
+}
+
+/// The terminal summary of the part, under the segment table.
+pub(crate) fn part_summary(part: &PartStats) -> String {
+    let mut out = String::new();
+    let n_ok = part.n_variants - part.n_failed;
+    let _ = writeln!(
+        out,
+        "part (a variant is one part; {n_ok} of {} variants, {} failed), share with its 95 % interval:",
+        part.n_variants, part.n_failed
+    );
+    let lines = part_lines(part);
+    let width = lines.iter().map(|(label, _)| label.len()).max().unwrap_or(0);
+    for (label, text) in lines {
+        let _ = writeln!(out, "  {label:<width$}  {text}");
     }
     out
 }

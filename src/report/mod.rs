@@ -13,10 +13,11 @@ use crate::app::sweep::{self, SweepTable, SWEEP_FILE};
 use crate::output::checksums::{verify_results, VerifyError};
 use crate::output::description::RunDescription;
 use crate::output::parquet::{self, segment_stats_from_batch, OutputError, PathSegments, SEGMENTS_FILE, VARIANTS_FILE};
+use crate::output::part::{read_part, PART_FILE};
 use crate::output::sensitivity::{read_sensitivity, SENSITIVITY_FILE};
-use crate::output::table::summary_rows;
+use crate::output::table::{part_lines, summary_rows};
 use crate::stats::sensitivity::strongest;
-use crate::stats::SegmentStats;
+use crate::stats::{PartStats, SegmentStats};
 use crate::study::{Study, StudyError};
 
 pub(crate) const REPORT_FILE: &str = "report.html";
@@ -43,6 +44,8 @@ pub(crate) struct Report {
     pub path: PathBuf,
     /// The run's path and statistics, when the folder holds a run.
     pub run: Option<(PathSegments, Vec<SegmentStats>)>,
+    /// The part's statistics, when the folder holds a run.
+    pub part: Option<PartStats>,
     /// Notes on what the report could not show, and why.
     pub notes: Vec<String>,
 }
@@ -117,6 +120,7 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
     let mut sections: Vec<Markup> = Vec::new();
     let mut description: Option<RunDescription> = None;
     let mut run = None;
+    let mut part = None;
 
     if segments_path.exists() {
         let table = parquet::read_table(&segments_path)?;
@@ -125,7 +129,10 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
         let stats = segment_stats_from_batch(&batch).map_err(content(&segments_path))?;
         let run_description =
             RunDescription::from_metadata(&table.metadata).map_err(|e| content(&segments_path)(e.to_string()))?;
+        let part_stats = read_part(&dir.join(PART_FILE))?;
+        sections.push(part_section(&part_stats));
         sections.extend(run_sections(dir, &path, &stats, &run_description, study, &mut notes)?);
+        part = Some(part_stats);
         description = Some(run_description);
         run = Some((path, stats));
     }
@@ -157,7 +164,12 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
     };
     let out = dir.join(REPORT_FILE);
     crate::output::store::write_text_atomic(&out, &page.into_string())?;
-    Ok(Report { path: out, run, notes })
+    Ok(Report {
+        path: out,
+        run,
+        part,
+        notes,
+    })
 }
 
 /// One batch of a small table (segments.parquet has one row per segment).
@@ -232,6 +244,22 @@ fn run_sections(
     ])
 }
 
+/// The part: a variant is one part; its shares with their intervals.
+fn part_section(part: &PartStats) -> Markup {
+    html! {
+        section #part {
+            h2 { "Part" }
+            table {
+                tr { th.l { "a part (variant) is" } th { "share, 95 % interval" } }
+                @for (label, text) in part_lines(part) {
+                    tr { td.l { (label) } td { (text) } }
+                }
+            }
+            p { (part.n_variants - part.n_failed) " of " (part.n_variants) " variants; " (part.n_failed) " failed numerically and are left out." }
+        }
+    }
+}
+
 fn summary_section(path: &PathSegments, stats: &[SegmentStats]) -> Markup {
     html! {
         section #summary {
@@ -239,16 +267,18 @@ fn summary_section(path: &PathSegments, stats: &[SegmentStats]) -> Markup {
             table {
                 tr {
                     th { "#" } th.l { "segment" } th { "contact" } th { "p_loss" } th { "95 % interval" }
-                    th { "fn_min p01 (N)" } th { "fn_max p99 (N)" } th { "limit (N)" } th { "p_over" } th { "failed" }
+                    th { "fn_min p01 (N)" } th { "fn_max p99 (N)" } th { "fn_max_limit (N)" } th { "p_over" }
+                    th { "fn_min_limit (N)" } th { "p_under" } th { "failed" }
                 }
                 @for r in summary_rows(path, stats, MISSING) {
                     tr class=[row_class(r.contact == "air", r.at_risk)] {
                         td { (r.index) } td.l { (r.name) } td { (r.contact) } td { (r.p_loss) } td { (r.interval) }
-                        td { (r.fn_min_p01) } td { (r.fn_max_p99) } td { (r.limit) } td { (r.p_over) } td { (r.failed) }
+                        td { (r.fn_min_p01) } td { (r.fn_max_p99) } td { (r.limit) } td { (r.p_over) }
+                        td { (r.min_limit) } td { (r.p_under) } td { (r.failed) }
                     }
                 }
             }
-            p { "Red rows: contact segments with contact loss or force above the limit in some variant. Grey: air moves (contact not expected)." }
+            p { "Red rows: contact segments where some variant lost contact or left the force window (fn_min_limit < Fn ≤ fn_max_limit). Grey: air moves (contact not expected)." }
         }
     }
 }

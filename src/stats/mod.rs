@@ -2,9 +2,11 @@
 //! with linear interpolation, Wilson score intervals, means and sample
 //! standard deviations. Failed variants are excluded and counted.
 
+pub mod part;
 pub mod sensitivity;
 
 use crate::model::VariantOutcome;
+pub use part::{PartColumns, PartStats, SegmentRule};
 
 /// z for a two-sided 95 % interval.
 pub const Z95: f64 = 1.959964;
@@ -91,6 +93,46 @@ pub struct SegmentStats {
     pub p_over: Option<f64>,
     pub p_over_lo: Option<f64>,
     pub p_over_hi: Option<f64>,
+    /// The segment's `fn_min_limit`, N, and the share of variants whose
+    /// `fn_min` falls below it (a variant that loses contact has
+    /// `fn_min = 0`, so it counts), with its Wilson interval (`None`
+    /// without a limit).
+    pub fn_min_limit: Option<f64>,
+    pub p_under: Option<f64>,
+    pub p_under_lo: Option<f64>,
+    pub p_under_hi: Option<f64>,
+}
+
+/// A segment's acceptable normal force: above `min` (enough removal) and at
+/// most `max` (not pressed too hard), N; either end may be absent.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ForceWindow {
+    pub min: Option<f64>,
+    pub max: Option<f64>,
+}
+
+impl ForceWindow {
+    /// True when `fn_max` exceeds the upper limit.
+    #[inline]
+    pub fn over(&self, fn_max: f64) -> bool {
+        self.max.is_some_and(|limit| fn_max > limit)
+    }
+
+    /// True when `fn_min` falls below the lower limit.
+    #[inline]
+    pub fn under(&self, fn_min: f64) -> bool {
+        self.min.is_some_and(|limit| fn_min < limit)
+    }
+}
+
+/// A share `k / n` with its Wilson 95 % interval; all `None` for `n = 0`.
+fn share(k: u64, n: u64) -> (Option<f64>, Option<f64>, Option<f64>) {
+    let interval = wilson_interval(k, n, Z95);
+    (
+        (n > 0).then(|| k as f64 / n as f64),
+        interval.map(|i| i.0),
+        interval.map(|i| i.1),
+    )
 }
 
 /// Running mean and sum of squared deviations (Welford), so that means and
@@ -167,12 +209,19 @@ impl SegmentColumns {
     }
 
     /// The statistics of docs/model.md §10 (consumes the columns: sorting in
-    /// place), and the share above `fn_max_limit` (N) where one is set.
-    pub fn statistics(self, fn_max_limit: Option<f64>) -> SegmentStats {
+    /// place), and the shares outside the segment's force window where it
+    /// has limits.
+    pub fn statistics(self, window: ForceWindow) -> SegmentStats {
         let n_ok = self.n_variants - self.n_failed;
-        let over = fn_max_limit.map(|limit| self.fn_max.iter().filter(|&&f| f > limit).count() as u64);
-        let over_interval = over.and_then(|k| wilson_interval(k, n_ok, Z95));
-        let interval = wilson_interval(self.lost, n_ok, Z95);
+        let count =
+            |values: &[f64], outside: &dyn Fn(f64) -> bool| values.iter().filter(|&&f| outside(f)).count() as u64;
+        let over = window
+            .max
+            .map(|_| share(count(&self.fn_max, &|f| window.over(f)), n_ok));
+        let under = window
+            .min
+            .map(|_| share(count(&self.fn_min, &|f| window.under(f)), n_ok));
+        let (p_loss, p_loss_lo, p_loss_hi) = share(self.lost, n_ok);
         let fn_min = sorted(self.fn_min);
         let fn_max = sorted(self.fn_max);
         let longest = sorted(self.longest_loss);
@@ -186,9 +235,9 @@ impl SegmentColumns {
         SegmentStats {
             n_variants: self.n_variants,
             n_failed: self.n_failed,
-            p_loss: (n_ok > 0).then(|| self.lost as f64 / n_ok as f64),
-            p_loss_lo: interval.map(|i| i.0),
-            p_loss_hi: interval.map(|i| i.1),
+            p_loss,
+            p_loss_lo,
+            p_loss_hi,
             loss_time_mean,
             longest_loss_p95: quantile_sorted(&longest, 0.95),
             fn_min: fn_min.first().copied(),
@@ -205,24 +254,38 @@ impl SegmentColumns {
             impulse_sd,
             removal_mean,
             removal_sd,
-            fn_max_limit,
-            p_over: over.filter(|_| n_ok > 0).map(|k| k as f64 / n_ok as f64),
-            p_over_lo: over_interval.map(|i| i.0),
-            p_over_hi: over_interval.map(|i| i.1),
+            fn_max_limit: window.max,
+            p_over: over.and_then(|o| o.0),
+            p_over_lo: over.and_then(|o| o.1),
+            p_over_hi: over.and_then(|o| o.2),
+            fn_min_limit: window.min,
+            p_under: under.and_then(|u| u.0),
+            p_under_lo: under.and_then(|u| u.1),
+            p_under_hi: under.and_then(|u| u.2),
         }
     }
 }
 
-/// Per-segment statistics over all outcomes; `limits` holds each segment's
-/// `fn_max_limit` (N), one per segment.
-pub fn segment_statistics(outcomes: &[VariantOutcome], limits: &[Option<f64>]) -> Vec<SegmentStats> {
-    (0..limits.len())
+/// Per-segment statistics over all outcomes; `windows` holds each
+/// segment's force window, one per segment.
+pub fn segment_statistics(outcomes: &[VariantOutcome], windows: &[ForceWindow]) -> Vec<SegmentStats> {
+    (0..windows.len())
         .map(|j| {
             let mut columns = SegmentColumns::new();
             for o in outcomes {
                 columns.push(if o.failure.is_some() { None } else { o.segments.get(j) });
             }
-            columns.statistics(limits[j])
+            columns.statistics(windows[j])
         })
         .collect()
+}
+
+/// The part's statistics over all outcomes, one rule per segment.
+pub fn part_statistics(outcomes: &[VariantOutcome], rules: &[SegmentRule]) -> PartStats {
+    PartColumns::of_variants(
+        rules.to_vec(),
+        outcomes
+            .iter()
+            .map(|o| o.failure.is_none().then_some(o.segments.as_slice())),
+    )
 }

@@ -216,6 +216,9 @@ pub struct SegmentSpec {
     pub expect_contact: bool,
     /// Largest acceptable normal force, N (`p_over` is the share above it).
     pub fn_max_limit: Option<f64>,
+    /// Smallest acceptable normal force, N (`p_under` is the share below
+    /// it); only on contact segments.
+    pub fn_min_limit: Option<f64>,
     pub robot: RobotSpec,
 }
 

@@ -141,6 +141,7 @@ pub(crate) struct RawPath {
     pub theta2: Option<RawParam>,
     pub wheel_speed: Option<RawParam>,
     pub fn_max_limit: Option<f64>,
+    pub fn_min_limit: Option<f64>,
     #[serde(default)]
     pub segment: Vec<RawSegment>,
 }
@@ -158,6 +159,7 @@ pub(crate) struct RawSegment {
     pub wheel_speed: Option<RawParam>,
     pub expect_contact: Option<bool>,
     pub fn_max_limit: Option<f64>,
+    pub fn_min_limit: Option<f64>,
     pub m1: Option<RawParam>,
     pub m2: Option<RawParam>,
     pub k1: Option<RawParam>,

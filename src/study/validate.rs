@@ -894,6 +894,9 @@ fn segment_spec(
         d1: over(b, "d1", s.d1.as_ref(), robot.d1, "N*s/m", range::DAMPING)?,
         d2: over(b, "d2", s.d2.as_ref(), robot.d2, "N*s/m", range::DAMPING)?,
     };
+    let expect_contact = s.expect_contact.unwrap_or(true);
+    let fn_max_limit = force_limit(b, raw, j, s)?;
+    let fn_min_limit = lower_force_limit(b, raw, j, s, expect_contact, fn_max_limit)?;
     Ok(SegmentSpec {
         name: s.name.clone(),
         steps: steps as usize,
@@ -903,8 +906,9 @@ fn segment_spec(
         theta1,
         theta2,
         wheel_speed,
-        expect_contact: s.expect_contact.unwrap_or(true),
-        fn_max_limit: force_limit(b, raw, j, s)?,
+        expect_contact,
+        fn_max_limit,
+        fn_min_limit,
         robot: seg_robot,
     })
 }
@@ -922,6 +926,49 @@ fn force_limit(b: &Builder<'_>, raw: &RawStudy, j: usize, s: &RawSegment) -> Res
         }
         limit => Ok(limit),
     }
+}
+
+/// The segment's `fn_min_limit`, else the path's on a contact segment:
+/// positive and below the segment's `fn_max_limit`. An air move has none
+/// (its force is zero by design); a segment that sets one on an air move
+/// is refused.
+fn lower_force_limit(
+    b: &Builder<'_>,
+    raw: &RawStudy,
+    j: usize,
+    s: &RawSegment,
+    expect_contact: bool,
+    fn_max_limit: Option<f64>,
+) -> Result<Option<f64>, StudyError> {
+    let (key, limit) = match (s.fn_min_limit, raw.path.fn_min_limit) {
+        (Some(limit), _) => (format!("path.segment[{j}].fn_min_limit"), limit),
+        (None, Some(limit)) => ("path.fn_min_limit".to_string(), limit),
+        (None, None) => return Ok(None),
+    };
+    if !(limit > 0.0 && limit.is_finite()) {
+        return Err(b.invalid(&key, format_number(limit), "must be > 0 N".into()));
+    }
+    if !expect_contact {
+        if s.fn_min_limit.is_some() {
+            return Err(b.invalid(
+                &key,
+                format_number(limit),
+                "an air move (expect_contact = false) has no force to keep above a limit; remove it or set expect_contact = true".into(),
+            ));
+        }
+        return Ok(None);
+    }
+    if let Some(max) = fn_max_limit.filter(|&max| limit >= max) {
+        return Err(b.invalid(
+            &key,
+            format_number(limit),
+            format!(
+                "must be below the segment's fn_max_limit = {} N (the force window is fn_min_limit < Fn <= fn_max_limit)",
+                format_number(max)
+            ),
+        ));
+    }
+    Ok(Some(limit))
 }
 
 /// `[tolerances]`: the placement offset and the casting-offset field at the

@@ -16,6 +16,10 @@ SEGMENT_COLUMNS = [
     "p_loss_hi", "loss_time_mean", "longest_loss_p95", "fn_min", "fn_max", "fn_min_p01", "fn_min_p05",
     "fn_min_p50", "fn_max_p50", "fn_max_p95", "fn_max_p99", "fn_mean_mean", "fn_mean_sd", "impulse_mean",
     "impulse_sd", "removal_mean", "removal_sd", "fn_max_limit", "p_over", "p_over_lo", "p_over_hi",
+    "fn_min_limit", "p_under", "p_under_lo", "p_under_hi",
+]
+PART_COLUMNS = ["n_variants", "n_failed"] + [
+    f"{name}{end}" for name in ["p_part_loss", "p_part_over", "p_part_under", "p_scrap"] for end in ["", "_lo", "_hi"]
 ]
 VARIANT_COLUMNS = [
     "variant", "segment", "failed", "lost", "loss_time", "longest_loss", "first_loss", "fn_min", "fn_max",
@@ -108,6 +112,38 @@ def main():
         if not close(p_over, share):
             fail(f"segment {seg}: p_over {p_over} but {share} of fn_max exceed the limit")
         checks += 1
+    # p_under is the share of fn_min below the segment's lower limit.
+    under = con.execute("""
+        SELECT s.segment, s.p_under, avg(CASE WHEN v.fn_min < s.fn_min_limit THEN 1.0 ELSE 0.0 END)
+        FROM seg s JOIN var v USING (segment)
+        WHERE s.fn_min_limit IS NOT NULL AND NOT v.failed GROUP BY s.segment, s.p_under
+    """).fetchall()
+    for seg, p_under, share in under:
+        if not close(p_under, share):
+            fail(f"segment {seg}: p_under {p_under} but {share} of fn_min fall below the limit")
+        checks += 1
+    # The part in SQL: a variant is scrap when any segment loses contact
+    # (contact segments), exceeds fn_max_limit or falls below fn_min_limit.
+    part = pq.read_table(out / "part.parquet")
+    if part.column_names != PART_COLUMNS or part.num_rows != 1:
+        fail(f"part.parquet columns {part.column_names}, {part.num_rows} rows")
+    con.execute(f"CREATE VIEW part AS SELECT * FROM read_parquet('{out / 'part.parquet'}')")
+    got = con.execute("SELECT n_variants, n_failed, p_part_loss, p_scrap FROM part").fetchone()
+    want = con.execute("""
+        WITH per_part AS (
+            SELECT v.variant, bool_or(v.failed) AS failed,
+                   bool_or(s.expect_contact AND coalesce(v.lost, false)) AS loss,
+                   bool_or(coalesce(v.fn_max > s.fn_max_limit, false)) AS over,
+                   bool_or(coalesce(v.fn_min < s.fn_min_limit, false)) AS under
+            FROM var v JOIN seg s USING (segment) GROUP BY v.variant)
+        SELECT count(*), count(*) FILTER (WHERE failed),
+               avg(CASE WHEN loss THEN 1.0 ELSE 0.0 END) FILTER (WHERE NOT failed),
+               avg(CASE WHEN loss OR over OR under THEN 1.0 ELSE 0.0 END) FILTER (WHERE NOT failed)
+        FROM per_part
+    """).fetchone()
+    if got[:2] != want[:2] or not close(got[2], want[2]) or not close(got[3], want[3]):
+        fail(f"part.parquet (n, failed, p_part_loss, p_scrap) = {got}, DuckDB from variants.parquet {want}")
+    checks += 1
     # Inputs join to outcomes on the variant index.
     joined = con.execute("SELECT count(*) FROM var JOIN smp USING (variant)").fetchone()[0]
     if joined != variants.num_rows:

@@ -5,10 +5,12 @@ the same study and seed made by different engines.
 Usage:
   python3 tests/clients/recompute_statistics.py RESULTS_DIR [OTHER_RESULTS_DIR]
 
-* segments.parquet: every column from variants.parquet: p_loss and p_over
-  with their Wilson 95 % bounds (z = 1.959964, checked against SciPy), every quantile
+* segments.parquet: every column from variants.parquet: p_loss, p_over and
+  p_under with their Wilson 95 % bounds (z = 1.959964, checked against SciPy), every quantile
   (numpy.quantile, linear), means and sample standard deviations (ddof 1),
   loss_time_mean, longest_loss_p95, the force extremes, removal.
+* part.parquet: every column from variants.parquet and the limits and
+  contact flags of segments.parquet (a variant is one part).
 * sensitivity.parquet: scipy.stats.spearmanr of every sampled input with
   lost, loss_time and fn_min (failed variants left out), rho and p-value.
 * With OTHER_RESULTS_DIR (the same study and seed, another engine): every
@@ -54,11 +56,11 @@ def column(table, name):
     return table.column(name).to_pylist()
 
 
-def expected_segment(rows, limit):
+def expected_segment(rows, limit, min_limit):
     """The statistics of one segment from its rows (dicts of variants.parquet)."""
     ok = [r for r in rows if not r["failed"]]
     n = len(ok)
-    out = {"n_variants": len(rows), "n_failed": len(rows) - n, "fn_max_limit": limit}
+    out = {"n_variants": len(rows), "n_failed": len(rows) - n, "fn_max_limit": limit, "fn_min_limit": min_limit}
     if n == 0:
         return out
     arr = lambda key: np.array([r[key] for r in ok], dtype=float)
@@ -85,6 +87,10 @@ def expected_segment(rows, limit):
         over = int(np.sum(fn_max > limit))
         out["p_over"] = over / n
         out["p_over_lo"], out["p_over_hi"] = wilson(over, n)
+    if min_limit is not None:
+        under = int(np.sum(fn_min < min_limit))
+        out["p_under"] = under / n
+        out["p_under_lo"], out["p_under_hi"] = wilson(under, n)
     return out
 
 
@@ -97,7 +103,7 @@ def check_segments(out):
     checks = 0
     for row in segments.to_pylist():
         j = row["segment"]
-        want = expected_segment(by_segment[j], row["fn_max_limit"])
+        want = expected_segment(by_segment[j], row["fn_max_limit"], row["fn_min_limit"])
         for key, value in row.items():
             if key in ("segment", "segment_name", "expect_contact"):
                 continue
@@ -106,6 +112,58 @@ def check_segments(out):
             if not close(value, expected, rel=1e-9, abs_=1e-12 * max(1.0, abs(want.get("fn_max") or 1.0))):
                 fail(f"{out}: segment {j}: {key} = {value}, recomputed {expected}")
             checks += 1
+    return checks
+
+
+def expected_part(segments, variants):
+    """part.parquet from the rows: a part is scrap when it loses contact on a
+    contact segment, exceeds fn_max_limit or falls below fn_min_limit on a
+    segment that has one."""
+    seg = {r["segment"]: r for r in segments}
+    parts = {}
+    for r in variants:
+        p = parts.setdefault(r["variant"], {"failed": False, "loss": False, "over": False, "under": False})
+        if r["failed"]:
+            p["failed"] = True
+            continue
+        s = seg[r["segment"]]
+        p["loss"] |= s["expect_contact"] and r["lost"]
+        p["over"] |= s["fn_max_limit"] is not None and r["fn_max"] > s["fn_max_limit"]
+        p["under"] |= s["fn_min_limit"] is not None and r["fn_min"] < s["fn_min_limit"]
+    ok = [p for p in parts.values() if not p["failed"]]
+    n = len(ok)
+    applies = {
+        "p_part_loss": any(s["expect_contact"] for s in segments),
+        "p_part_over": any(s["fn_max_limit"] is not None for s in segments),
+        "p_part_under": any(s["fn_min_limit"] is not None for s in segments),
+    }
+    applies["p_scrap"] = any(applies.values())
+    counts = {
+        "p_part_loss": sum(p["loss"] for p in ok),
+        "p_part_over": sum(p["over"] for p in ok),
+        "p_part_under": sum(p["under"] for p in ok),
+        "p_scrap": sum(p["loss"] or p["over"] or p["under"] for p in ok),
+    }
+    out = {"n_variants": len(parts), "n_failed": len(parts) - n}
+    for name, k in counts.items():
+        if applies[name] and n > 0:
+            out[name] = k / n
+            out[f"{name}_lo"], out[f"{name}_hi"] = wilson(k, n)
+    return out
+
+
+def check_part(out):
+    segments = pq.read_table(out / "segments.parquet").to_pylist()
+    variants = pq.read_table(out / "variants.parquet").to_pylist()
+    part = pq.read_table(out / "part.parquet").to_pylist()
+    if len(part) != 1:
+        fail(f"{out}: part.parquet has {len(part)} rows, not one")
+    want = expected_part(segments, variants)
+    checks = 0
+    for key, value in part[0].items():
+        if not close(value, want.get(key)):
+            fail(f"{out}: part.parquet {key} = {value}, recomputed {want.get(key)}")
+        checks += 1
     return checks
 
 
@@ -158,12 +216,23 @@ def compare_runs(a, b):
             if abs(x[key] - y[key]) > 1e-3 * scale:
                 fail(f"segment {j}: {key} {x[key]} vs {y[key]} between the engines")
         checks += 1
+    pa = pq.read_table(a / "part.parquet").to_pylist()[0]
+    pb = pq.read_table(b / "part.parquet").to_pylist()[0]
+    for name in ["p_part_loss", "p_part_over", "p_part_under", "p_scrap"]:
+        if (pa[name] is None) != (pb[name] is None):
+            fail(f"part: {name} defined in one run only")
+        if pa[name] is None:
+            continue
+        for p, lo, hi in [(pa[name], pb[f"{name}_lo"], pb[f"{name}_hi"]), (pb[name], pa[f"{name}_lo"], pa[f"{name}_hi"])]:
+            if not lo - 1e-12 <= p <= hi + 1e-12:
+                fail(f"part: {name} {p} outside the other engine's interval [{lo}, {hi}]")
+        checks += 1
     return checks
 
 
 def main():
     out = Path(sys.argv[1])
-    checks = check_segments(out) + check_sensitivity(out)
+    checks = check_segments(out) + check_part(out) + check_sensitivity(out)
     if len(sys.argv) > 2:
         checks += compare_runs(out, Path(sys.argv[2]))
     print(f"{out}: {checks} statistics recomputed and agreeing")

@@ -1,0 +1,102 @@
+//! `part.parquet`: one row per run, the part's shares (docs/model.md §10);
+//! its schema, writer and reader, in one place.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use arrow_array::{Array, ArrayRef, Float64Array, RecordBatch, UInt64Array};
+use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
+
+use super::parquet::{self, stat_column, OutputError, StatColumn};
+use crate::stats::PartStats;
+
+/// Name of the part table in a result folder.
+pub const PART_FILE: &str = "part.parquet";
+
+/// The share columns of `part.parquet`, in file order, after `n_variants`
+/// and `n_failed`.
+const PART_COLUMNS: [StatColumn<PartStats>; 12] = [
+    stat_column!(
+        p_part_loss,
+        "1",
+        "share of parts (variants) that lose contact on any contact segment"
+    ),
+    stat_column!(p_part_loss_lo, "1", "Wilson 95 % interval of p_part_loss, lower end"),
+    stat_column!(p_part_loss_hi, "1", "Wilson 95 % interval of p_part_loss, upper end"),
+    stat_column!(
+        p_part_over,
+        "1",
+        "share of parts whose fn_max exceeds fn_max_limit on any segment with one (null if none has)"
+    ),
+    stat_column!(p_part_over_lo, "1", "Wilson 95 % interval of p_part_over, lower end"),
+    stat_column!(p_part_over_hi, "1", "Wilson 95 % interval of p_part_over, upper end"),
+    stat_column!(
+        p_part_under,
+        "1",
+        "share of parts whose fn_min falls below fn_min_limit on any segment with one (null if none has)"
+    ),
+    stat_column!(p_part_under_lo, "1", "Wilson 95 % interval of p_part_under, lower end"),
+    stat_column!(p_part_under_hi, "1", "Wilson 95 % interval of p_part_under, upper end"),
+    stat_column!(
+        p_scrap,
+        "1",
+        "share of parts with any of the three: contact loss, over-force, under-force"
+    ),
+    stat_column!(p_scrap_lo, "1", "Wilson 95 % interval of p_scrap, lower end"),
+    stat_column!(p_scrap_hi, "1", "Wilson 95 % interval of p_scrap, upper end"),
+];
+
+/// Schema of `part.parquet`.
+pub(crate) fn part_schema() -> SchemaRef {
+    let mut fields = vec![
+        parquet::field("n_variants", DataType::UInt64, false, "", "variants (parts) integrated"),
+        parquet::field(
+            "n_failed",
+            DataType::UInt64,
+            false,
+            "",
+            "variants that failed numerically (excluded from every share)",
+        ),
+    ];
+    fields.extend(PART_COLUMNS.iter().map(StatColumn::field));
+    Arc::new(Schema::new(fields))
+}
+
+/// The one-row `part.parquet` batch.
+pub(crate) fn part_batch(part: &PartStats) -> Result<RecordBatch, ArrowError> {
+    let mut columns: Vec<ArrayRef> = vec![
+        Arc::new(UInt64Array::from(vec![part.n_variants])),
+        Arc::new(UInt64Array::from(vec![part.n_failed])),
+    ];
+    columns.extend(
+        PART_COLUMNS
+            .iter()
+            .map(|c| Arc::new(Float64Array::from(vec![(c.get)(part)])) as ArrayRef),
+    );
+    RecordBatch::try_new(part_schema(), columns)
+}
+
+/// Reads a `part.parquet` back, every column by name.
+pub(crate) fn read_part(path: &Path) -> Result<PartStats, OutputError> {
+    let table = parquet::read_table(path)?;
+    let bad = |message: String| OutputError::Invalid {
+        path: path.to_path_buf(),
+        message,
+    };
+    let rows: usize = table.batches.iter().map(RecordBatch::num_rows).sum();
+    let batch = match (table.batches.iter().find(|b| b.num_rows() > 0), rows) {
+        (Some(batch), 1) => batch,
+        _ => return Err(bad(format!("{rows} rows; a part table has one"))),
+    };
+    let count = |name: &str| parquet::column::<UInt64Array>(batch, name).map(|c| c.value(0));
+    let mut part = PartStats {
+        n_variants: count("n_variants").map_err(bad)?,
+        n_failed: count("n_failed").map_err(bad)?,
+        ..PartStats::default()
+    };
+    for spec in &PART_COLUMNS {
+        let c = parquet::column::<Float64Array>(batch, spec.name).map_err(bad)?;
+        (spec.set)(&mut part, (!c.is_null(0)).then(|| c.value(0)));
+    }
+    Ok(part)
+}
