@@ -164,12 +164,24 @@ fn a_force_window_must_be_a_window() {
         &["path.fn_min_limit = 60", "below the segment's fn_max_limit = 50 N"],
     );
     rejects(
-        &edited("duration = 0.5", "duration = 0.5\nfn_max_limit = 50.0\nfn_min_limit = 50.0"),
-        &["path.segment[0].fn_min_limit = 50", "below the segment's fn_max_limit = 50 N"],
+        &edited(
+            "duration = 0.5",
+            "duration = 0.5\nfn_max_limit = 50.0\nfn_min_limit = 50.0",
+        ),
+        &[
+            "path.segment[0].fn_min_limit = 50",
+            "below the segment's fn_max_limit = 50 N",
+        ],
     );
     rejects(
-        &edited("duration = 0.5", "duration = 0.5\nexpect_contact = false\nfn_min_limit = 5.0"),
-        &["path.segment[0].fn_min_limit = 5", "an air move (expect_contact = false)"],
+        &edited(
+            "duration = 0.5",
+            "duration = 0.5\nexpect_contact = false\nfn_min_limit = 5.0",
+        ),
+        &[
+            "path.segment[0].fn_min_limit = 5",
+            "an air move (expect_contact = false)",
+        ],
     );
 }
 

@@ -6,6 +6,7 @@ use grindmc::app::{run_durable, ProgressMode, RunOptions};
 use grindmc::engine::cpu::CpuEngine;
 use grindmc::output::checksums::RESULTS_MANIFEST;
 use grindmc::output::parquet::{read_table, SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
+use grindmc::output::part::PART_FILE;
 use grindmc::output::sensitivity::SENSITIVITY_FILE;
 use grindmc::study::Design;
 
@@ -68,7 +69,7 @@ fn results_round_trip_through_parquet() {
     // the in-memory field it must hold: two columns swapped in the writer, or
     // a name given to the wrong field, fail here.
     type Stat = fn(&grindmc::stats::SegmentStats) -> Option<f64>;
-    let stat_columns: [(&str, Stat); 23] = [
+    let stat_columns: [(&str, Stat); 27] = [
         ("p_loss", |s| s.p_loss),
         ("p_loss_lo", |s| s.p_loss_lo),
         ("p_loss_hi", |s| s.p_loss_hi),
@@ -92,6 +93,10 @@ fn results_round_trip_through_parquet() {
         ("p_over", |s| s.p_over),
         ("p_over_lo", |s| s.p_over_lo),
         ("p_over_hi", |s| s.p_over_hi),
+        ("fn_min_limit", |s| s.fn_min_limit),
+        ("p_under", |s| s.p_under),
+        ("p_under_lo", |s| s.p_under_lo),
+        ("p_under_hi", |s| s.p_under_hi),
     ];
     assert_eq!(batch.num_columns(), 5 + stat_columns.len(), "segments.parquet columns");
     for (j, seg) in study.segments.iter().enumerate() {
@@ -102,6 +107,39 @@ fn results_round_trip_through_parquet() {
             let value = (!c.is_null(j)).then(|| c.value(j));
             assert_eq!(value, get(s), "segment {j}: {name}");
         }
+    }
+
+    // part.parquet: one row, every column by its documented name.
+    let part = read_table(&out.join(PART_FILE)).expect("read part");
+    let batch = &part.batches[0];
+    assert_eq!(batch.num_rows(), 1);
+    let count = |name: &str| {
+        let c = batch.column_by_name(name).unwrap_or_else(|| panic!("column {name}"));
+        c.as_any().downcast_ref::<UInt64Array>().unwrap().value(0)
+    };
+    assert_eq!(count("n_variants"), results.part.n_variants);
+    assert_eq!(count("n_failed"), results.part.n_failed);
+    type Part = fn(&grindmc::stats::PartStats) -> Option<f64>;
+    let part_columns: [(&str, Part); 12] = [
+        ("p_part_loss", |p| p.p_part_loss),
+        ("p_part_loss_lo", |p| p.p_part_loss_lo),
+        ("p_part_loss_hi", |p| p.p_part_loss_hi),
+        ("p_part_over", |p| p.p_part_over),
+        ("p_part_over_lo", |p| p.p_part_over_lo),
+        ("p_part_over_hi", |p| p.p_part_over_hi),
+        ("p_part_under", |p| p.p_part_under),
+        ("p_part_under_lo", |p| p.p_part_under_lo),
+        ("p_part_under_hi", |p| p.p_part_under_hi),
+        ("p_scrap", |p| p.p_scrap),
+        ("p_scrap_lo", |p| p.p_scrap_lo),
+        ("p_scrap_hi", |p| p.p_scrap_hi),
+    ];
+    assert_eq!(batch.num_columns(), 2 + part_columns.len(), "part.parquet columns");
+    for (name, get) in part_columns {
+        let c = f64_column(batch, name);
+        let value = (!c.is_null(0)).then(|| c.value(0));
+        assert_eq!(value, get(&results.part), "part: {name}");
+        assert!(value.is_some(), "part: {name} is defined for the basin mixer");
     }
 
     let variants = read_table(&out.join(VARIANTS_FILE)).expect("read variants");
@@ -179,7 +217,7 @@ fn results_round_trip_through_parquet() {
             assert_eq!(column.value(row), sample.values[k]);
         }
     }
-    // Nothing but the four files, their manifest and the folder's lock: no
+    // Nothing but the five files, their manifest and the folder's lock: no
     // temporary leftovers, no working folder.
     let mut names: Vec<String> = std::fs::read_dir(&out)
         .unwrap()
@@ -190,6 +228,7 @@ fn results_round_trip_through_parquet() {
         names,
         [
             LOCK_FILE,
+            PART_FILE,
             RESULTS_MANIFEST,
             SAMPLES_FILE,
             SEGMENTS_FILE,

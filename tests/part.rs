@@ -282,7 +282,11 @@ fn part_file_of_both_faucet_studies_matches_a_recount_of_the_variants() {
         let contact = segments.column_by_name("expect_contact").unwrap().as_boolean().clone();
         for j in 0..segments.num_rows() {
             let limit = optional_f64(&segments, "fn_min_limit", j);
-            assert_eq!(limit.is_some(), contact.value(j), "{study}: segment {j}: fn_min_limit {limit:?}");
+            assert_eq!(
+                limit.is_some(),
+                contact.value(j),
+                "{study}: segment {j}: fn_min_limit {limit:?}"
+            );
         }
         let printed = String::from_utf8_lossy(&o.stdout);
         assert!(printed.contains("scrap (any of these)"), "{printed}");

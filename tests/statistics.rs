@@ -70,6 +70,26 @@ fn mean_and_sample_sd() {
     assert_eq!(m, Some(5.0));
     assert!((s.unwrap() - (32.0f64 / 7.0).sqrt()).abs() < 1e-12);
     assert_eq!(mean_sd(&[1.0]), (Some(1.0), None));
+    // Two values are enough for a sample sd: |a − b| / √2.
+    assert_eq!(mean_sd(&[1.0, 3.0]), (Some(2.0), Some(2f64.sqrt())));
+    assert_eq!(mean_sd(&[]), (None, None));
+}
+
+#[test]
+fn sample_sd_stays_exact_far_from_zero() {
+    // Forces or impulses with a large common offset: the deviations from the
+    // mean are summed, not Σx² − n·mean² (which loses every digit here:
+    // 1e9² is 1e18, where one unit in the last place is 128).
+    let values = [1e9 + 1.0, 1e9 + 2.0, 1e9 + 3.0, 1e9 + 4.0];
+    let sd = (5.0f64 / 3.0).sqrt(); // deviations ±0.5, ±1.5: (0.25+2.25)·2/3
+    let (m, s) = mean_sd(&values);
+    assert_eq!(m, Some(1e9 + 2.5));
+    assert!((s.unwrap() - sd).abs() < 1e-12, "{s:?} vs {sd}");
+    let mut moments = grindmc::stats::Moments::default();
+    values.iter().for_each(|&x| moments.push(x));
+    let (m, s) = moments.mean_sd();
+    assert_eq!(m, Some(1e9 + 2.5));
+    assert!((s.unwrap() - sd).abs() < 1e-9, "{s:?} vs {sd}");
 }
 
 fn metrics(fn_min: f64, fn_max: f64, lost: bool) -> SegmentMetrics {
