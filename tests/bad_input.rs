@@ -151,6 +151,32 @@ fn physical_checks() {
 }
 
 #[test]
+fn targets_are_shares_the_segment_can_produce() {
+    rejects(
+        &format!("{}\n[targets]\nsegment_p_loss = 5.0\n", base()),
+        &["targets.segment_p_loss = 5", "a target is a share in (0, 1)"],
+    );
+    rejects(
+        &format!("{}\n[targets]\npart_scrap = 0.0\n", base()),
+        &["targets.part_scrap = 0", "a target is a share in (0, 1)"],
+    );
+    rejects(
+        &edited("duration = 0.5", "duration = 0.5\ntarget_p_over = 0.01"),
+        &[
+            "path.segment[0].target_p_over = 0.01",
+            "needs the segment's fn_max_limit",
+        ],
+    );
+    rejects(
+        &edited(
+            "duration = 0.5",
+            "duration = 0.5\nexpect_contact = false\ntarget_p_loss = 0.01",
+        ),
+        &["path.segment[0].target_p_loss = 0.01", "loses contact by design"],
+    );
+}
+
+#[test]
 fn a_force_window_must_be_a_window() {
     rejects(
         &edited("wheel_speed = 40.0", "wheel_speed = 40.0\nfn_min_limit = -1.0"),

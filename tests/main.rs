@@ -23,4 +23,5 @@ mod report;
 mod sampling;
 mod sensitivity;
 mod statistics;
+mod targets;
 mod trace;

@@ -107,7 +107,8 @@ pub(crate) fn assemble(
         meta,
         &mut stream_files(variant_files),
     )?;
-    parquet::write_atomic(out, PART_FILE, &part_batch(&part).map_err(RunError::from)?, meta)?;
+    let part_table = part_batch(&part, path.part_scrap_target).map_err(RunError::from)?;
+    parquet::write_atomic(out, PART_FILE, &part_table, meta)?;
     // segments.parquet last: its presence marks a complete set.
     parquet::write_atomic(
         out,

@@ -10,6 +10,7 @@ use super::DurableError;
 use crate::output::checksums::verify_results;
 use crate::output::description::{RunDescription, Shard};
 use crate::output::parquet::{self, read_table};
+use crate::output::part::{read_part, PART_FILE};
 use crate::stats::{PartStats, SegmentStats};
 
 /// A shard's result folder as `merge` sees it.
@@ -48,11 +49,14 @@ fn read_shard(dir: &Path) -> Result<ShardInfo, DurableError> {
     let study_variants = description
         .study_variants
         .ok_or_else(|| missing("study variant count"))?;
-    let path = segments
+    let mut path = segments
         .batches
         .first()
         .ok_or_else(|| bad("segments.parquet is empty".into()))
         .and_then(|b| parquet::PathSegments::from_batch(b).map_err(|e| bad(format!("segments.parquet: {e}"))))?;
+    path.part_scrap_target = read_part(&dir.join(PART_FILE))
+        .map_err(|e| bad(format!("not a complete grindmc result: {e}")))?
+        .1;
     for name in [parquet::VARIANTS_FILE, parquet::SAMPLES_FILE] {
         let (meta, _, _) = parquet::open_reader(&dir.join(name)).map_err(|e| bad(format!("{name}: {e}")))?;
         let other = RunDescription::from_metadata(&meta).map_err(|e| bad(format!("{name}: {e}")))?;

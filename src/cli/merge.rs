@@ -2,8 +2,8 @@
 
 use std::path::PathBuf;
 
-use super::{drivers_text, durable_error, CliError};
-use crate::output::table::{part_summary, summary_table};
+use super::{check_targets, drivers_text, durable_error, CliError};
+use crate::output::table::{judgements, part_summary, summary_table, verdict_summary};
 
 /// The arguments of `grindmc merge`.
 #[derive(Debug, clap::Args)]
@@ -32,6 +32,8 @@ pub(super) fn merge(args: MergeArgs) -> Result<(), CliError> {
     let report = crate::app::merge(&out, &shards, force, !no_verify).map_err(durable_error)?;
     print!("{}", summary_table(&report.path, &report.stats));
     print!("{}", part_summary(&report.part));
+    let judged = judgements(&report.path, &report.stats, &report.part);
+    print!("{}", verdict_summary(&judged));
     print!("{}", drivers_text(&report.path, &report.sensitivity));
     println!(
         "merged {} shards, {} variants; results in {}",
@@ -39,5 +41,5 @@ pub(super) fn merge(args: MergeArgs) -> Result<(), CliError> {
         report.variants,
         out.display()
     );
-    Ok(())
+    check_targets(&judged)
 }

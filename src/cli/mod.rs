@@ -1,6 +1,7 @@
 //! Command-line interface: clap definitions, the subcommands, and the mapping
 //! of errors to exit codes (0 success, 1 runtime failure, 2 bad input or usage).
 
+use crate::stats::verdict::Verdict;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
@@ -35,6 +36,12 @@ pub(crate) const EXIT_TOO_MANY_FAILED: u8 = 4;
 /// Exit code when the output folder holds another study's results or run,
 /// or another grindmc process is writing into it.
 pub(crate) const EXIT_CONFLICT: u8 = 5;
+/// Exit code when the study has targets and some target fails (its 95 %
+/// interval lies above it); the results are written.
+pub(crate) const EXIT_TARGET_FAILED: u8 = 6;
+/// Exit code when no target fails but some are undecided (more variants
+/// needed); the results are written.
+pub(crate) const EXIT_TARGET_UNDECIDED: u8 = 7;
 /// Exit code after Ctrl-C or SIGTERM (the run can be resumed).
 pub(crate) const EXIT_INTERRUPTED: u8 = 130;
 
@@ -166,6 +173,11 @@ pub fn main() -> ExitCode {
             eprintln!("{e}");
             ExitCode::from(EXIT_INTERRUPTED)
         }
+        Err(CliError::Targets(verdict)) => ExitCode::from(match verdict {
+            Verdict::Fail => EXIT_TARGET_FAILED,
+            Verdict::Undecided => EXIT_TARGET_UNDECIDED,
+            Verdict::Pass => EXIT_OK,
+        }),
     }
 }
 
@@ -191,6 +203,8 @@ enum CliError {
     TooManyFailed(String),
     Conflict(String),
     Interrupted(String),
+    /// The run finished and some target failed or is undecided; the summary said which.
+    Targets(Verdict),
 }
 
 /// Maps a batched run's error to its exit code.
@@ -409,5 +423,13 @@ mod tests {
         assert!(open_unit_interval("1").is_err());
         assert_eq!(open_unit_interval("0.05"), Ok(0.05));
         assert!(open_unit_interval("NaN").is_err());
+    }
+}
+
+/// Exit 6 when a target fails, 7 when none fails but some are undecided.
+fn check_targets(judgements: &[crate::output::table::Judgement]) -> Result<(), CliError> {
+    match crate::output::table::overall(judgements) {
+        Some(v @ (Verdict::Fail | Verdict::Undecided)) => Err(CliError::Targets(v)),
+        _ => Ok(()),
     }
 }

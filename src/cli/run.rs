@@ -4,14 +4,14 @@ use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use super::{
-    at_least_one, check_work, drivers_text, durable_error, load, open_unit_interval, unit_interval, CliError,
-    EngineArgs, SamplingArg,
+    at_least_one, check_targets, check_work, drivers_text, durable_error, load, open_unit_interval, unit_interval,
+    CliError, EngineArgs, SamplingArg,
 };
 use crate::app::{run_durable, shard_range, DurableError, ProgressMode, RunOptions, RunReport, StopReason};
 use crate::output::description::Shard;
 use crate::output::parquet::PathSegments;
 use crate::output::store::WORK_DIR;
-use crate::output::table::{part_summary, summary_table};
+use crate::output::table::{judgements, part_summary, summary_table, verdict_summary};
 use crate::study::{Design, Study};
 
 /// The arguments of `grindmc run`.
@@ -108,9 +108,12 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
     let path = PathSegments::of(&study);
     print!("{}", summary_table(&path, &report.stats));
     print!("{}", part_summary(&report.part));
+    let judged = judgements(&path, &report.stats, &report.part);
+    print!("{}", verdict_summary(&judged));
     print!("{}", drivers_text(&path, &report.sensitivity));
     print_outcome(&study, &report, args.target_ci, &out);
-    check_failed_share(&report, args.max_failed_fraction)
+    check_failed_share(&report, args.max_failed_fraction)?;
+    check_targets(&judged)
 }
 
 /// `--target-ci` needs one run over one sequence of variants.

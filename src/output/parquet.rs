@@ -23,8 +23,9 @@ use parquet::file::properties::WriterProperties;
 use super::atomic::write_atomically;
 use crate::model::{SegmentMetrics, VariantOutcome};
 use crate::sampling::Sample;
+use crate::stats::verdict::{judge, Verdict};
 use crate::stats::{ForceWindow, SegmentRule, SegmentStats};
-use crate::study::Study;
+use crate::study::{SegmentTargets, Study};
 
 pub const SEGMENTS_FILE: &str = "segments.parquet";
 pub const VARIANTS_FILE: &str = "variants.parquet";
@@ -160,6 +161,65 @@ const SEGMENT_STAT_COLUMNS: [StatColumn<SegmentStats>; 27] = [
     stat_column!(p_under_hi, "1", "Wilson 95 % interval of p_under, upper end"),
 ];
 
+/// A share of `segments.parquet` that a target can bound: its column, the
+/// target in [`SegmentTargets`] and the share with its interval in
+/// [`SegmentStats`]. Each gets a `target_<share>` and a `verdict_<share>`
+/// column after the statistics.
+pub(crate) struct TargetedShare {
+    pub share: &'static str,
+    pub target: fn(&SegmentTargets) -> Option<f64>,
+    pub set_target: fn(&mut SegmentTargets, Option<f64>),
+    /// The share, its interval's lower and upper end.
+    pub value: fn(&SegmentStats) -> [Option<f64>; 3],
+}
+
+pub(crate) const TARGETED_SHARES: [TargetedShare; 3] = [
+    TargetedShare {
+        share: "p_loss",
+        target: |t| t.p_loss,
+        set_target: |t, v| t.p_loss = v,
+        value: |s| [s.p_loss, s.p_loss_lo, s.p_loss_hi],
+    },
+    TargetedShare {
+        share: "p_over",
+        target: |t| t.p_over,
+        set_target: |t, v| t.p_over = v,
+        value: |s| [s.p_over, s.p_over_lo, s.p_over_hi],
+    },
+    TargetedShare {
+        share: "p_under",
+        target: |t| t.p_under,
+        set_target: |t, v| t.p_under = v,
+        value: |s| [s.p_under, s.p_under_lo, s.p_under_hi],
+    },
+];
+
+impl TargetedShare {
+    /// The verdict on this share of `stats` against the segment's target.
+    pub fn verdict(&self, targets: &SegmentTargets, stats: &SegmentStats) -> Option<Verdict> {
+        let [_, lo, hi] = (self.value)(stats);
+        judge(lo, hi, (self.target)(targets))
+    }
+
+    fn target_field(&self) -> Field {
+        f64_field(
+            &format!("target_{}", self.share),
+            "1",
+            "the segment's target for this share (null if none)",
+        )
+    }
+
+    fn verdict_field(&self) -> Field {
+        field(
+            &format!("verdict_{}", self.share),
+            DataType::Utf8,
+            true,
+            "",
+            "pass (95 % interval at or below the target), fail (above it) or undecided; null without a target",
+        )
+    }
+}
+
 /// Reads one statistic of a segment.
 pub(crate) type StatGetter = fn(&SegmentStats) -> Option<f64>;
 
@@ -195,6 +255,10 @@ pub(crate) fn segments_schema() -> SchemaRef {
         ),
     ];
     fields.extend(SEGMENT_STAT_COLUMNS.iter().map(StatColumn::field));
+    for t in &TARGETED_SHARES {
+        fields.push(t.target_field());
+        fields.push(t.verdict_field());
+    }
     Arc::new(Schema::new(fields))
 }
 
@@ -319,6 +383,10 @@ pub struct PathSegments {
     pub fn_max_limit: Vec<Option<f64>>,
     /// `fn_min_limit` per segment, N.
     pub fn_min_limit: Vec<Option<f64>>,
+    /// The targets of every segment.
+    pub targets: Vec<SegmentTargets>,
+    /// The target of the part's scrap share (`part.parquet`).
+    pub part_scrap_target: Option<f64>,
 }
 
 impl PathSegments {
@@ -328,6 +396,8 @@ impl PathSegments {
             expect_contact: study.segments.iter().map(|s| s.expect_contact).collect(),
             fn_max_limit: study.segments.iter().map(|s| s.fn_max_limit).collect(),
             fn_min_limit: study.segments.iter().map(|s| s.fn_min_limit).collect(),
+            targets: study.segments.iter().map(|s| s.targets).collect(),
+            part_scrap_target: study.part_scrap_target,
         }
     }
 
@@ -354,7 +424,8 @@ impl PathSegments {
             .collect()
     }
 
-    /// Reads them back from a `segments.parquet` batch.
+    /// Reads them back from a `segments.parquet` batch; the part's target
+    /// is in `part.parquet` and left `None` here.
     pub(crate) fn from_batch(batch: &RecordBatch) -> Result<Self, String> {
         use arrow_array::Array;
         let names = column::<StringArray>(batch, "segment_name")?;
@@ -365,11 +436,19 @@ impl PathSegments {
                 .map(|r| (!c.is_null(r)).then(|| c.value(r)))
                 .collect())
         };
+        let mut targets = vec![SegmentTargets::default(); batch.num_rows()];
+        for t in &TARGETED_SHARES {
+            for (row, value) in limit(&format!("target_{}", t.share))?.into_iter().enumerate() {
+                (t.set_target)(&mut targets[row], value);
+            }
+        }
         Ok(PathSegments {
             names: (0..batch.num_rows()).map(|r| names.value(r).to_string()).collect(),
             expect_contact: (0..batch.num_rows()).map(|r| expect.value(r)).collect(),
             fn_max_limit: limit("fn_max_limit")?,
             fn_min_limit: limit("fn_min_limit")?,
+            targets,
+            part_scrap_target: None,
         })
     }
 }
@@ -409,6 +488,15 @@ pub(crate) fn segments_batch(path: &PathSegments, stats: &[SegmentStats]) -> Res
         Arc::new(UInt64Array::from_iter_values(stats.iter().map(|s| s.n_failed))),
     ];
     columns.extend(SEGMENT_STAT_COLUMNS.iter().map(|c| opt(stats.iter().map(c.get))));
+    for t in &TARGETED_SHARES {
+        columns.push(opt(path.targets.iter().map(t.target)));
+        let verdicts = path
+            .targets
+            .iter()
+            .zip(stats)
+            .map(|(g, s)| t.verdict(g, s).map(Verdict::name));
+        columns.push(Arc::new(verdicts.collect::<StringArray>()));
+    }
     RecordBatch::try_new(segments_schema(), columns)
 }
 

@@ -4,10 +4,11 @@
 use std::path::Path;
 use std::sync::Arc;
 
-use arrow_array::{Array, ArrayRef, Float64Array, RecordBatch, UInt64Array};
+use arrow_array::{Array, ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
 use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
 use super::parquet::{self, stat_column, OutputError, StatColumn};
+use crate::stats::verdict::{judge, Verdict};
 use crate::stats::PartStats;
 
 /// Name of the part table in a result folder.
@@ -59,11 +60,33 @@ pub(crate) fn part_schema() -> SchemaRef {
         ),
     ];
     fields.extend(PART_COLUMNS.iter().map(StatColumn::field));
+    fields.push(parquet::field(
+        TARGET_COLUMN,
+        DataType::Float64,
+        true,
+        "1",
+        "the study's targets.part_scrap (null if none)",
+    ));
+    fields.push(parquet::field(
+        VERDICT_COLUMN,
+        DataType::Utf8,
+        true,
+        "",
+        "pass (p_scrap's 95 % interval at or below the target), fail (above it) or undecided; null without a target",
+    ));
     Arc::new(Schema::new(fields))
 }
 
-/// The one-row `part.parquet` batch.
-pub(crate) fn part_batch(part: &PartStats) -> Result<RecordBatch, ArrowError> {
+const TARGET_COLUMN: &str = "target_scrap";
+const VERDICT_COLUMN: &str = "verdict_scrap";
+
+/// The verdict on the part's scrap share against `target`.
+pub(crate) fn scrap_verdict(part: &PartStats, target: Option<f64>) -> Option<Verdict> {
+    judge(part.p_scrap_lo, part.p_scrap_hi, target)
+}
+
+/// The one-row `part.parquet` batch, with the scrap target and its verdict.
+pub(crate) fn part_batch(part: &PartStats, target: Option<f64>) -> Result<RecordBatch, ArrowError> {
     let mut columns: Vec<ArrayRef> = vec![
         Arc::new(UInt64Array::from(vec![part.n_variants])),
         Arc::new(UInt64Array::from(vec![part.n_failed])),
@@ -73,11 +96,16 @@ pub(crate) fn part_batch(part: &PartStats) -> Result<RecordBatch, ArrowError> {
             .iter()
             .map(|c| Arc::new(Float64Array::from(vec![(c.get)(part)])) as ArrayRef),
     );
+    columns.push(Arc::new(Float64Array::from(vec![target])));
+    columns.push(Arc::new(StringArray::from(vec![
+        scrap_verdict(part, target).map(Verdict::name)
+    ])));
     RecordBatch::try_new(part_schema(), columns)
 }
 
-/// Reads a `part.parquet` back, every column by name.
-pub(crate) fn read_part(path: &Path) -> Result<PartStats, OutputError> {
+/// Reads a `part.parquet` back, every column by name: the part's
+/// statistics and the scrap target.
+pub(crate) fn read_part(path: &Path) -> Result<(PartStats, Option<f64>), OutputError> {
     let table = parquet::read_table(path)?;
     let bad = |message: String| OutputError::Invalid {
         path: path.to_path_buf(),
@@ -98,5 +126,6 @@ pub(crate) fn read_part(path: &Path) -> Result<PartStats, OutputError> {
         let c = parquet::column::<Float64Array>(batch, spec.name).map_err(bad)?;
         (spec.set)(&mut part, (!c.is_null(0)).then(|| c.value(0)));
     }
-    Ok(part)
+    let target = parquet::column::<Float64Array>(batch, TARGET_COLUMN).map_err(bad)?;
+    Ok((part, (!target.is_null(0)).then(|| target.value(0))))
 }

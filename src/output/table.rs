@@ -3,7 +3,9 @@
 
 use std::fmt::Write;
 
-use crate::output::parquet::PathSegments;
+use crate::output::parquet::{PathSegments, TARGETED_SHARES};
+use crate::output::part::scrap_verdict;
+use crate::stats::verdict::{variants_to_decide, Verdict};
 use crate::stats::{PartStats, SegmentStats};
 
 /// One segment's summary, every cell formatted; `missing` stands where a
@@ -206,6 +208,121 @@ pub(crate) fn part_summary(part: &PartStats) -> String {
     let width = lines.iter().map(|(label, _)| label.len()).max().unwrap_or(0);
     for (label, text) in lines {
         let _ = writeln!(out, "  {label:<width$}  {text}");
+    }
+    out
+}
+
+/// One target judged: what it bounds, the share with its interval, the
+/// target and the verdict.
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) struct Judgement {
+    /// A segment's name, or `part`.
+    pub subject: String,
+    /// `p_loss`, `p_over`, `p_under` or `p_scrap`.
+    pub share: &'static str,
+    /// The share, its interval's lower and upper end.
+    pub value: [Option<f64>; 3],
+    pub target: f64,
+    pub verdict: Verdict,
+    /// Variants the share is over.
+    pub n: u64,
+}
+
+impl Judgement {
+    /// `entry-ramp p_loss 18.20 % [15.06 %, 21.82 %], target 5.00 %`.
+    fn describe(&self) -> String {
+        let [p, lo, hi] = self.value;
+        format!(
+            "{} {} {}, target {}",
+            self.subject,
+            self.share,
+            share_text(p, lo, hi, "-"),
+            probability_in(self.target, ProbabilityUnit::of(self.target))
+        )
+    }
+
+    /// For an undecided target: roughly how many variants would decide it.
+    fn to_decide(&self) -> String {
+        match self.value[0].and_then(|p| variants_to_decide(p, self.n, self.target)) {
+            Some(m) => format!("about {m} variants would decide it at this share"),
+            None => "the share sits on the target: no variant count decides it".into(),
+        }
+    }
+}
+
+/// Every target of the run judged, segments in path order, then the part.
+pub(crate) fn judgements(path: &PathSegments, stats: &[SegmentStats], part: &PartStats) -> Vec<Judgement> {
+    let mut out = Vec::new();
+    for (j, s) in stats.iter().enumerate() {
+        for t in &TARGETED_SHARES {
+            let targets = &path.targets[j];
+            if let (Some(target), Some(verdict)) = ((t.target)(targets), t.verdict(targets, s)) {
+                out.push(Judgement {
+                    subject: path.names[j].clone(),
+                    share: t.share,
+                    value: (t.value)(s),
+                    target,
+                    verdict,
+                    n: s.n_variants - s.n_failed,
+                });
+            }
+        }
+    }
+    if let (Some(target), Some(verdict)) = (path.part_scrap_target, scrap_verdict(part, path.part_scrap_target)) {
+        out.push(Judgement {
+            subject: "part".into(),
+            share: "p_scrap",
+            value: [part.p_scrap, part.p_scrap_lo, part.p_scrap_hi],
+            target,
+            verdict,
+            n: part.n_variants - part.n_failed,
+        });
+    }
+    out
+}
+
+/// The worst verdict: any fail, else any undecided, else pass (`None`
+/// without targets).
+pub(crate) fn overall(judgements: &[Judgement]) -> Option<Verdict> {
+    judgements.iter().map(|j| j.verdict).max()
+}
+
+/// One line to decide from: `program fails 2 of 9 targets: entry-ramp
+/// p_loss, part p_scrap`.
+pub(crate) fn verdict_headline(judgements: &[Judgement]) -> Option<String> {
+    let n = judgements.len();
+    let named = |v: Verdict| -> Vec<String> {
+        judgements
+            .iter()
+            .filter(|j| j.verdict == v)
+            .map(|j| format!("{} {}", j.subject, j.share))
+            .collect()
+    };
+    let (failed, undecided) = (named(Verdict::Fail), named(Verdict::Undecided));
+    Some(match overall(judgements)? {
+        Verdict::Pass => format!("program meets all {n} targets (demonstrated at 95 %)"),
+        Verdict::Fail => format!("program fails {} of {n} targets: {}", failed.len(), failed.join(", ")),
+        Verdict::Undecided => format!(
+            "undecided: {} of {n} targets need more variants: {}; none fails",
+            undecided.len(),
+            undecided.join(", ")
+        ),
+    })
+}
+
+/// The terminal block of targets: the headline, then every target that did
+/// not pass.
+pub(crate) fn verdict_summary(judgements: &[Judgement]) -> String {
+    let Some(headline) = verdict_headline(judgements) else {
+        return String::new();
+    };
+    let mut out = format!("targets (each judged on its 95 % interval): {headline}\n");
+    for j in judgements.iter().filter(|j| j.verdict != Verdict::Pass) {
+        let _ = write!(out, "  {:<9}  {}", j.verdict.name(), j.describe());
+        if j.verdict == Verdict::Undecided {
+            let _ = write!(out, "; {}", j.to_decide());
+        }
+        out.push('\n');
     }
     out
 }

@@ -129,7 +129,7 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
         let stats = segment_stats_from_batch(&batch).map_err(content(&segments_path))?;
         let run_description =
             RunDescription::from_metadata(&table.metadata).map_err(|e| content(&segments_path)(e.to_string()))?;
-        let part_stats = read_part(&dir.join(PART_FILE))?;
+        let (part_stats, _) = read_part(&dir.join(PART_FILE))?;
         sections.push(part_section(&part_stats));
         sections.extend(run_sections(dir, &path, &stats, &run_description, study, &mut notes)?);
         part = Some(part_stats);

@@ -4,6 +4,7 @@
 
 pub mod part;
 pub mod sensitivity;
+pub mod verdict;
 
 use crate::model::VariantOutcome;
 pub use part::{PartColumns, PartStats, SegmentRule};

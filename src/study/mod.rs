@@ -219,7 +219,19 @@ pub struct SegmentSpec {
     /// Smallest acceptable normal force, N (`p_under` is the share below
     /// it); only on contact segments.
     pub fn_min_limit: Option<f64>,
+    /// The plant's largest acceptable shares on this segment.
+    pub targets: SegmentTargets,
     pub robot: RobotSpec,
+}
+
+/// A segment's targets: the largest acceptable share of variants that lose
+/// contact, exceed `fn_max_limit` or fall below `fn_min_limit` there
+/// (`None`: no target).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SegmentTargets {
+    pub p_loss: Option<f64>,
+    pub p_over: Option<f64>,
+    pub p_under: Option<f64>,
 }
 
 /// The casting offset field: one parameter per segment-boundary node (m),
@@ -262,6 +274,8 @@ pub struct Study {
     pub inputs: Vec<Input>,
     /// Rank correlations between named scalar inputs (Gaussian copula).
     pub copula: Option<InputCopula>,
+    /// The plant's largest acceptable share of scrap parts (`[targets]`).
+    pub part_scrap_target: Option<f64>,
     /// Warnings found at load (for example a step size close to the limit).
     pub warnings: Vec<String>,
 }

@@ -63,6 +63,9 @@ pub(crate) struct RawStudy {
     pub path: RawPath,
     #[serde(default)]
     pub tolerances: RawTolerances,
+    /// `[targets]`: the plant's targets, judged at 95 %.
+    #[serde(default)]
+    pub targets: RawTargets,
     /// `[[correlation]]`: rank correlations between named sampled inputs.
     #[serde(default)]
     pub correlation: Vec<RawCorrelation>,
@@ -160,12 +163,24 @@ pub(crate) struct RawSegment {
     pub expect_contact: Option<bool>,
     pub fn_max_limit: Option<f64>,
     pub fn_min_limit: Option<f64>,
+    pub target_p_loss: Option<f64>,
+    pub target_p_over: Option<f64>,
+    pub target_p_under: Option<f64>,
     pub m1: Option<RawParam>,
     pub m2: Option<RawParam>,
     pub k1: Option<RawParam>,
     pub k2: Option<RawParam>,
     pub d1: Option<RawParam>,
     pub d2: Option<RawParam>,
+}
+
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawTargets {
+    pub segment_p_loss: Option<f64>,
+    pub segment_p_over: Option<f64>,
+    pub segment_p_under: Option<f64>,
+    pub part_scrap: Option<f64>,
 }
 
 #[derive(Clone, Debug, Default, Deserialize)]

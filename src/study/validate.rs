@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use super::raw::{RawCorrelation, RawDist, RawParam, RawSegment, RawStudy};
 use super::{normal_cdf, Distribution};
 use super::{
-    CastingSpec, HarmonicSpec, Input, InputCopula, InputKind, MachineSpec, Param, RobotSpec, SegmentSpec, Solver,
-    Study, StudyError,
+    CastingSpec, HarmonicSpec, Input, InputCopula, InputKind, MachineSpec, Param, RobotSpec, SegmentSpec,
+    SegmentTargets, Solver, Study, StudyError,
 };
 use crate::model;
 
@@ -509,6 +509,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
         casting,
         copula: None,
         inputs: Vec::new(),
+        part_scrap_target: share_target(&b, "targets.part_scrap", raw.targets.part_scrap)?,
         warnings: Vec::new(),
     };
     study.copula = input_copula(&b, &raw.correlation)?;
@@ -897,6 +898,7 @@ fn segment_spec(
     let expect_contact = s.expect_contact.unwrap_or(true);
     let fn_max_limit = force_limit(b, raw, j, s)?;
     let fn_min_limit = lower_force_limit(b, raw, j, s, expect_contact, fn_max_limit)?;
+    let targets = segment_targets(b, raw, j, s, expect_contact, fn_max_limit, fn_min_limit)?;
     Ok(SegmentSpec {
         name: s.name.clone(),
         steps: steps as usize,
@@ -909,6 +911,7 @@ fn segment_spec(
         expect_contact,
         fn_max_limit,
         fn_min_limit,
+        targets,
         robot: seg_robot,
     })
 }
@@ -969,6 +972,71 @@ fn lower_force_limit(
         ));
     }
     Ok(Some(limit))
+}
+
+/// A target share: in (0, 1).
+fn share_target(b: &Builder<'_>, key: &str, value: Option<f64>) -> Result<Option<f64>, StudyError> {
+    match value {
+        Some(t) if !(t > 0.0 && t < 1.0) => Err(b.invalid(
+            key,
+            format_number(t),
+            "a target is a share in (0, 1): 0.01 for 1 %, 1e-4 for 100 ppm".into(),
+        )),
+        t => Ok(t),
+    }
+}
+
+/// Segment `j`'s targets: its own (`target_p_*`), else `[targets]`'s
+/// `segment_p_*` on a contact segment that can produce the share (over- and
+/// under-force need the segment's limit).
+/// A segment's own target for a share it cannot produce is refused.
+fn segment_targets(
+    b: &Builder<'_>,
+    raw: &RawStudy,
+    j: usize,
+    s: &RawSegment,
+    expect_contact: bool,
+    fn_max_limit: Option<f64>,
+    fn_min_limit: Option<f64>,
+) -> Result<SegmentTargets, StudyError> {
+    let t = &raw.targets;
+    let pick = |field: &str, own: Option<f64>, path: Option<f64>, applies: bool, needs: &str| {
+        let own_key = format!("path.segment[{j}].{field}");
+        if let Some(value) = own {
+            share_target(b, &own_key, Some(value))?;
+            if !applies {
+                return Err(b.invalid(&own_key, format_number(value), needs.into()));
+            }
+            return Ok(Some(value));
+        }
+        // The path's targets hold on contact segments: an air move is
+        // neither pressed nor ground.
+        let path_key = format!("targets.segment_{}", &field["target_".len()..]);
+        Ok(share_target(b, &path_key, path)?.filter(|_| applies && expect_contact))
+    };
+    Ok(SegmentTargets {
+        p_loss: pick(
+            "target_p_loss",
+            s.target_p_loss,
+            t.segment_p_loss,
+            expect_contact,
+            "an air move (expect_contact = false) loses contact by design: no p_loss target there",
+        )?,
+        p_over: pick(
+            "target_p_over",
+            s.target_p_over,
+            t.segment_p_over,
+            fn_max_limit.is_some(),
+            "p_over needs the segment's fn_max_limit (or path.fn_max_limit)",
+        )?,
+        p_under: pick(
+            "target_p_under",
+            s.target_p_under,
+            t.segment_p_under,
+            fn_min_limit.is_some(),
+            "p_under needs the segment's fn_min_limit (or path.fn_min_limit)",
+        )?,
+    })
 }
 
 /// `[tolerances]`: the placement offset and the casting-offset field at the
