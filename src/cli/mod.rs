@@ -372,6 +372,14 @@ pub(crate) fn drivers_text(path: &PathSegments, rows: &[crate::stats::sensitivit
     out
 }
 
+/// Exit 6 when a target fails, 7 when none fails but some are undecided.
+fn check_targets(judgements: &[crate::output::table::Judgement]) -> Result<(), CliError> {
+    match crate::output::table::overall(judgements) {
+        Some(v @ (Verdict::Fail | Verdict::Undecided)) => Err(CliError::Targets(v)),
+        _ => Ok(()),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::{at_least_one, open_unit_interval, unit_interval};
@@ -423,13 +431,5 @@ mod tests {
         assert!(open_unit_interval("1").is_err());
         assert_eq!(open_unit_interval("0.05"), Ok(0.05));
         assert!(open_unit_interval("NaN").is_err());
-    }
-}
-
-/// Exit 6 when a target fails, 7 when none fails but some are undecided.
-fn check_targets(judgements: &[crate::output::table::Judgement]) -> Result<(), CliError> {
-    match crate::output::table::overall(judgements) {
-        Some(v @ (Verdict::Fail | Verdict::Undecided)) => Err(CliError::Targets(v)),
-        _ => Ok(()),
     }
 }
