@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use super::{runtime, CliError};
-use crate::output::table::{part_summary, summary_table};
+use crate::output::table::{judgements, part_summary, summary_table, verdict_summary};
 
 /// The arguments of `grindmc report`.
 #[derive(Debug, clap::Args)]
@@ -36,6 +36,9 @@ pub(super) fn report(args: ReportArgs) -> Result<(), CliError> {
     }
     if let Some(part) = &report.part {
         print!("{}", part_summary(part));
+        if let Some((path, stats)) = &report.run {
+            print!("{}", verdict_summary(&judgements(path, stats, part)));
+        }
     }
     println!("wrote {}", report.path.display());
     Ok(())

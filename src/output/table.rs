@@ -317,12 +317,18 @@ pub(crate) fn verdict_summary(judgements: &[Judgement]) -> String {
         return String::new();
     };
     let mut out = format!("targets (each judged on its 95 % interval): {headline}\n");
-    for j in judgements.iter().filter(|j| j.verdict != Verdict::Pass) {
-        let _ = write!(out, "  {:<9}  {}", j.verdict.name(), j.describe());
-        if j.verdict == Verdict::Undecided {
-            let _ = write!(out, "; {}", j.to_decide());
-        }
-        out.push('\n');
+    for line in verdict_lines(judgements) {
+        let _ = writeln!(out, "  {line}");
     }
     out
+}
+
+/// One line for every target that did not pass: verdict, share, interval,
+/// target, and for an undecided one the variants that would decide it.
+pub(crate) fn verdict_lines(judgements: &[Judgement]) -> Vec<String> {
+    let line = |j: &Judgement| match j.verdict {
+        Verdict::Undecided => format!("{:<9}  {}; {}", j.verdict.name(), j.describe(), j.to_decide()),
+        _ => format!("{:<9}  {}", j.verdict.name(), j.describe()),
+    };
+    judgements.iter().filter(|j| j.verdict != Verdict::Pass).map(line).collect()
 }

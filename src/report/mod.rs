@@ -15,7 +15,8 @@ use crate::output::description::RunDescription;
 use crate::output::parquet::{self, segment_stats_from_batch, OutputError, PathSegments, SEGMENTS_FILE, VARIANTS_FILE};
 use crate::output::part::{read_part, PART_FILE};
 use crate::output::sensitivity::{read_sensitivity, SENSITIVITY_FILE};
-use crate::output::table::{part_lines, summary_rows};
+use crate::output::table::{judgements, overall, part_lines, share_text, summary_rows, verdict_headline, verdict_lines};
+use crate::stats::verdict::Verdict;
 use crate::stats::sensitivity::strongest;
 use crate::stats::{PartStats, SegmentStats};
 use crate::study::{Study, StudyError};
@@ -94,7 +95,9 @@ const STYLE: &str = "body{font-family:sans-serif;max-width:1060px;margin:24px au
 h1{font-size:1.6em;margin-bottom:0}h2{margin-top:1.8em;border-bottom:1px solid #ccc}\
 table{border-collapse:collapse;font-size:0.9em}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}\
 td.l,th.l{text-align:left}tr.risk td{background:#fde2df}tr.air td{color:#888}\
-figure{margin:12px 0}figcaption{font-size:0.9em;color:#444}.note{color:#8a4b00}";
+figure{margin:12px 0}figcaption{font-size:0.9em;color:#444}.note{color:#8a4b00}\
+p.verdict{font-size:1.25em;font-weight:bold;padding:8px 12px;border-left:6px solid #888}\
+p.verdict.pass{border-color:#2a7d2a}p.verdict.fail{border-color:#c0392b}p.verdict.undecided{border-color:#d4a017}";
 
 /// Writes `DIR/report.html` from the run (and sweep) results in `dir`.
 /// `study` overrides the study file named in the metadata (for the nominal trace).
@@ -121,6 +124,7 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
     let mut description: Option<RunDescription> = None;
     let mut run = None;
     let mut part = None;
+    let mut verdict = None;
 
     if segments_path.exists() {
         let table = parquet::read_table(&segments_path)?;
@@ -129,7 +133,10 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
         let stats = segment_stats_from_batch(&batch).map_err(content(&segments_path))?;
         let run_description =
             RunDescription::from_metadata(&table.metadata).map_err(|e| content(&segments_path)(e.to_string()))?;
-        let (part_stats, _) = read_part(&dir.join(PART_FILE))?;
+        let (part_stats, scrap_target) = read_part(&dir.join(PART_FILE))?;
+        let mut path = path;
+        path.part_scrap_target = scrap_target;
+        verdict = Some(verdict_section(&path, &stats, &part_stats));
         sections.push(part_section(&part_stats));
         sections.extend(run_sections(dir, &path, &stats, &run_description, study, &mut notes)?);
         part = Some(part_stats);
@@ -154,6 +161,7 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
             }
             body {
                 h1 { "grindmc report: " (name) }
+                @if let Some(v) = &verdict { (v) }
                 (metadata_section(description.as_ref()))
                 @if !notes.is_empty() {
                     ul.note { @for n in &notes { li { (n) } } }
@@ -242,6 +250,29 @@ fn run_sections(
         drivers_section(dir, path, &risky, notes)?,
         trace_section(description, study_override, notes)?,
     ])
+}
+
+/// The page's first line: the verdict on the study's targets, or without
+/// targets the part's scrap share; then every target that did not pass.
+fn verdict_section(path: &PathSegments, stats: &[SegmentStats], part: &PartStats) -> Markup {
+    let judged = judgements(path, stats, part);
+    let headline = verdict_headline(&judged).unwrap_or_else(|| {
+        format!(
+            "no targets in the study; scrap: {} of the parts",
+            share_text(part.p_scrap, part.p_scrap_lo, part.p_scrap_hi, MISSING)
+        )
+    });
+    let class = match overall(&judged) {
+        Some(Verdict::Pass) => "pass",
+        Some(Verdict::Fail) => "fail",
+        _ => "undecided",
+    };
+    html! {
+        section #verdict {
+            p class=(format!("verdict {class}")) { (headline) }
+            ul { @for line in verdict_lines(&judged) { li { (line) } } }
+        }
+    }
 }
 
 /// The part: a variant is one part; its shares with their intervals.
