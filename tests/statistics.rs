@@ -76,20 +76,22 @@ fn mean_and_sample_sd() {
 }
 
 #[test]
-fn sample_sd_stays_exact_far_from_zero() {
-    // Forces or impulses with a large common offset: the deviations from the
-    // mean are summed, not Σx² − n·mean² (which loses every digit here:
-    // 1e9² is 1e18, where one unit in the last place is 128).
-    let values = [1e9 + 1.0, 1e9 + 2.0, 1e9 + 3.0, 1e9 + 4.0];
-    let sd = (5.0f64 / 3.0).sqrt(); // deviations ±0.5, ±1.5: (0.25+2.25)·2/3
+fn sample_sd_stays_accurate_far_from_zero() {
+    // Forces or impulses with a large common offset and a mean that f64
+    // cannot hold exactly (1e9 + 7/3): the squared deviations from the mean
+    // are summed, not (x + mean)(x − mean), whose terms are 2e9 times the
+    // rounding of x − mean (about 1e-7) and so off by hundreds.
+    let values = [1e9 + 1.0, 1e9 + 2.0, 1e9 + 4.0];
+    // Deviations −4/3, −1/3, 5/3: (16 + 1 + 25)/9 / 2 = 7/3.
+    let sd = (7.0f64 / 3.0).sqrt();
     let (m, s) = mean_sd(&values);
-    assert_eq!(m, Some(1e9 + 2.5));
-    assert!((s.unwrap() - sd).abs() < 1e-12, "{s:?} vs {sd}");
+    assert!((m.unwrap() - (1e9 + 7.0 / 3.0)).abs() < 1e-6, "{m:?}");
+    assert!((s.unwrap() - sd).abs() < 1e-6, "{s:?} vs {sd}");
     let mut moments = grindmc::stats::Moments::default();
     values.iter().for_each(|&x| moments.push(x));
     let (m, s) = moments.mean_sd();
-    assert_eq!(m, Some(1e9 + 2.5));
-    assert!((s.unwrap() - sd).abs() < 1e-9, "{s:?} vs {sd}");
+    assert!((m.unwrap() - (1e9 + 7.0 / 3.0)).abs() < 1e-6, "{m:?}");
+    assert!((s.unwrap() - sd).abs() < 1e-6, "{s:?} vs {sd}");
 }
 
 fn metrics(fn_min: f64, fn_max: f64, lost: bool) -> SegmentMetrics {

@@ -330,5 +330,9 @@ pub(crate) fn verdict_lines(judgements: &[Judgement]) -> Vec<String> {
         Verdict::Undecided => format!("{:<9}  {}; {}", j.verdict.name(), j.describe(), j.to_decide()),
         _ => format!("{:<9}  {}", j.verdict.name(), j.describe()),
     };
-    judgements.iter().filter(|j| j.verdict != Verdict::Pass).map(line).collect()
+    judgements
+        .iter()
+        .filter(|j| j.verdict != Verdict::Pass)
+        .map(line)
+        .collect()
 }

@@ -15,9 +15,11 @@ use crate::output::description::RunDescription;
 use crate::output::parquet::{self, segment_stats_from_batch, OutputError, PathSegments, SEGMENTS_FILE, VARIANTS_FILE};
 use crate::output::part::{read_part, PART_FILE};
 use crate::output::sensitivity::{read_sensitivity, SENSITIVITY_FILE};
-use crate::output::table::{judgements, overall, part_lines, share_text, summary_rows, verdict_headline, verdict_lines};
-use crate::stats::verdict::Verdict;
+use crate::output::table::{
+    judgements, overall, part_lines, share_text, summary_rows, verdict_headline, verdict_lines,
+};
 use crate::stats::sensitivity::strongest;
+use crate::stats::verdict::Verdict;
 use crate::stats::{PartStats, SegmentStats};
 use crate::study::{Study, StudyError};
 
