@@ -98,7 +98,20 @@ fn results_round_trip_through_parquet() {
         ("p_under_lo", |s| s.p_under_lo),
         ("p_under_hi", |s| s.p_under_hi),
     ];
-    assert_eq!(batch.num_columns(), 5 + stat_columns.len(), "segments.parquet columns");
+    // Then a target and a verdict per targeted share: null here, as the
+    // basin mixer has no [targets] (tests/targets.rs checks their values).
+    let targeted = ["p_loss", "p_over", "p_under"];
+    assert_eq!(
+        batch.num_columns(),
+        5 + stat_columns.len() + 2 * targeted.len(),
+        "segments.parquet columns"
+    );
+    for share in targeted {
+        for name in [format!("target_{share}"), format!("verdict_{share}")] {
+            let c = batch.column_by_name(&name).unwrap_or_else(|| panic!("column {name}"));
+            assert_eq!(c.null_count(), n_seg, "{name}");
+        }
+    }
     for (j, seg) in study.segments.iter().enumerate() {
         assert_eq!(names.value(j), seg.name);
         let s = &results.stats[j];
@@ -134,7 +147,11 @@ fn results_round_trip_through_parquet() {
         ("p_scrap_lo", |p| p.p_scrap_lo),
         ("p_scrap_hi", |p| p.p_scrap_hi),
     ];
-    assert_eq!(batch.num_columns(), 2 + part_columns.len(), "part.parquet columns");
+    assert_eq!(batch.num_columns(), 2 + part_columns.len() + 2, "part.parquet columns");
+    for name in ["target_scrap", "verdict_scrap"] {
+        let c = batch.column_by_name(name).unwrap_or_else(|| panic!("column {name}"));
+        assert_eq!(c.null_count(), 1, "{name}");
+    }
     for (name, get) in part_columns {
         let c = f64_column(batch, name);
         let value = (!c.is_null(0)).then(|| c.value(0));

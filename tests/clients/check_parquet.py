@@ -17,10 +17,11 @@ SEGMENT_COLUMNS = [
     "fn_min_p50", "fn_max_p50", "fn_max_p95", "fn_max_p99", "fn_mean_mean", "fn_mean_sd", "impulse_mean",
     "impulse_sd", "removal_mean", "removal_sd", "fn_max_limit", "p_over", "p_over_lo", "p_over_hi",
     "fn_min_limit", "p_under", "p_under_lo", "p_under_hi",
+    "target_p_loss", "verdict_p_loss", "target_p_over", "verdict_p_over", "target_p_under", "verdict_p_under",
 ]
 PART_COLUMNS = ["n_variants", "n_failed"] + [
     f"{name}{end}" for name in ["p_part_loss", "p_part_over", "p_part_under", "p_scrap"] for end in ["", "_lo", "_hi"]
-]
+] + ["target_scrap", "verdict_scrap"]
 VARIANT_COLUMNS = [
     "variant", "segment", "failed", "lost", "loss_time", "longest_loss", "first_loss", "fn_min", "fn_max",
     "fn_mean", "fn_rms", "ft_max", "impulse", "removal", "failure", "failure_time",

@@ -40,6 +40,8 @@ def fail(message):
 def close(a, b, rel=1e-9, abs_=1e-12):
     if a is None or b is None:
         return a is None and b is None
+    if isinstance(a, str) or isinstance(b, str):
+        return a == b
     return abs(a - b) <= max(abs_, rel * max(abs(a), abs(b)))
 
 
@@ -50,6 +52,13 @@ def wilson(k, n):
     centre = (p + Z * Z / (2 * n)) / (1 + Z * Z / n)
     half = Z * math.sqrt(p * (1 - p) / n + Z * Z / (4 * n * n)) / (1 + Z * Z / n)
     return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def verdict(lo, hi, target):
+    """pass when the interval lies at or below the target, fail above it."""
+    if target is None or lo is None:
+        return None
+    return "pass" if hi <= target else ("fail" if lo > target else "undecided")
 
 
 def column(table, name):
@@ -104,6 +113,9 @@ def check_segments(out):
     for row in segments.to_pylist():
         j = row["segment"]
         want = expected_segment(by_segment[j], row["fn_max_limit"], row["fn_min_limit"])
+        for share in ["p_loss", "p_over", "p_under"]:
+            want[f"target_{share}"] = row[f"target_{share}"]
+            want[f"verdict_{share}"] = verdict(want.get(f"{share}_lo"), want.get(f"{share}_hi"), row[f"target_{share}"])
         for key, value in row.items():
             if key in ("segment", "segment_name", "expect_contact"):
                 continue
@@ -159,6 +171,8 @@ def check_part(out):
     if len(part) != 1:
         fail(f"{out}: part.parquet has {len(part)} rows, not one")
     want = expected_part(segments, variants)
+    want["target_scrap"] = part[0]["target_scrap"]
+    want["verdict_scrap"] = verdict(want.get("p_scrap_lo"), want.get("p_scrap_hi"), part[0]["target_scrap"])
     checks = 0
     for key, value in part[0].items():
         if not close(value, want.get(key)):
