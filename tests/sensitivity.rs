@@ -58,7 +58,11 @@ fn eccentricity_is_the_top_driver_when_only_it_varies() {
     );
     let t = read_table(&out.join("sensitivity.parquet")).unwrap();
     let b = &t.batches[0];
-    assert_eq!(b.num_rows(), 2 * 3, "1 segment x 2 inputs x 3 outcomes");
+    assert_eq!(
+        b.num_rows(),
+        2 * 4 + 2 * 2,
+        "1 segment x 2 inputs x 4 outcomes, and the part: 2 inputs x 2 outcomes"
+    );
     let input = b
         .column_by_name("input")
         .unwrap()
@@ -83,7 +87,29 @@ fn eccentricity_is_the_top_driver_when_only_it_varies() {
         .as_any()
         .downcast_ref::<BooleanArray>()
         .unwrap();
+    let first_order = b
+        .column_by_name("first_order")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<Float64Array>()
+        .unwrap();
+    let name = b
+        .column_by_name("segment_name")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<StringArray>()
+        .unwrap();
     for r in 0..b.num_rows() {
+        // Contact loss is a function of the eccentricity alone (in steady
+        // state), so its first-order index is 1 and the phase's 0, up to the
+        // binning of a threshold (one bin of 15 straddles it) and noise.
+        if outcome.value(r) == "lost" {
+            let s = first_order.value(r);
+            match input.value(r) {
+                "machine.eccentricity" => assert!(s > 0.8, "{}: S(eccentricity) = {s}", name.value(r)),
+                _ => assert!(s.abs() < 0.1, "{}: S(phase) = {s}", name.value(r)),
+            }
+        }
         if input.value(r) == "machine.eccentricity" && outcome.value(r) == "lost" {
             // lost = (e > e_crit): the rank correlation of a threshold indicator, ~0.87 for p = 0.49.
             assert!(rho.value(r) > 0.8 && significant.value(r), "rho {}", rho.value(r));
@@ -96,4 +122,93 @@ fn eccentricity_is_the_top_driver_when_only_it_varies() {
             );
         }
     }
+}
+
+/// Independent uniform inputs from a seeded generator, one column each.
+fn uniform_columns(n: usize, dims: usize, lo: f64, hi: f64, seed: u64) -> Vec<Vec<f64>> {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut cols = vec![Vec::with_capacity(n); dims];
+    for _ in 0..n {
+        for c in cols.iter_mut() {
+            c.push(rng.random_range(lo..hi));
+        }
+    }
+    cols
+}
+
+/// The Ishigami function's first-order indices in closed form (Saltelli et
+/// al., Global Sensitivity Analysis: The Primer, 2008, §4.3, with a = 7,
+/// b = 0.1, inputs uniform on [−π, π]): V1 = (1 + bπ⁴/5)²/2, V2 = a²/8,
+/// V3 = 0, V = V1 + V2 + b²π⁸(1/18 − 1/50)·... written out below.
+fn ishigami_indices() -> [f64; 3] {
+    use std::f64::consts::PI;
+    let (a, b) = (7.0, 0.1);
+    let v1 = 0.5 * (1.0 + b * PI.powi(4) / 5.0).powi(2);
+    let v2 = a * a / 8.0;
+    let v13 = b * b * PI.powi(8) * (1.0 / 18.0 - 1.0 / 50.0);
+    let v = v1 + v2 + v13;
+    [v1 / v, v2 / v, 0.0]
+}
+
+#[test]
+fn first_order_indices_match_the_ishigami_and_linear_closed_forms() {
+    use grindmc::stats::sensitivity::first_order_index;
+    // The closed form itself: S1 = 0.3139, S2 = 0.4424 (the Primer's values).
+    let known = ishigami_indices();
+    assert!(
+        (known[0] - 0.3139).abs() < 1e-4 && (known[1] - 0.4424).abs() < 1e-4,
+        "{known:?}"
+    );
+    let n = 20_000;
+    let x = uniform_columns(n, 3, -std::f64::consts::PI, std::f64::consts::PI, 11);
+    let y: Vec<f64> = (0..n)
+        .map(|i| x[0][i].sin() + 7.0 * x[1][i].sin().powi(2) + 0.1 * x[2][i].powi(4) * x[0][i].sin())
+        .collect();
+    // One draw: the estimate within twice the interval's half-width (about
+    // four standard errors; the interval's own 95 % is checked by
+    // simulation in the next test).
+    let near = |f: grindmc::stats::sensitivity::FirstOrder, expected: f64| (f.index - expected).abs() <= f.hi - f.lo;
+    for (k, expected) in known.iter().enumerate() {
+        let f = first_order_index(&ranks(&x[k]), &y).expect("an index");
+        assert!(near(f, *expected), "S{}: {f:?} vs {expected}", k + 1);
+        assert!(
+            f.hi - f.lo < 0.05,
+            "S{}: interval {f:?} too wide to mean anything",
+            k + 1
+        );
+    }
+    // Linear: y = x1 + 2 x2 + 3 x3 with iid inputs: Si = ai² / Σ aj².
+    let x = uniform_columns(n, 3, 0.0, 1.0, 12);
+    let y: Vec<f64> = (0..n).map(|i| x[0][i] + 2.0 * x[1][i] + 3.0 * x[2][i]).collect();
+    for (k, expected) in [1.0 / 14.0, 4.0 / 14.0, 9.0 / 14.0].iter().enumerate() {
+        let f = first_order_index(&ranks(&x[k]), &y).expect("an index");
+        assert!(near(f, *expected), "linear S{}: {f:?} vs {expected}", k + 1);
+    }
+    // Too few values, or a constant outcome: no index.
+    assert_eq!(first_order_index(&ranks(&x[0][..50]), &y[..50]), None);
+    assert_eq!(first_order_index(&ranks(&x[0]), &vec![1.0; n]), None);
+}
+
+#[test]
+fn first_order_intervals_cover_at_their_stated_rate() {
+    // 200 replications of the linear model at n = 2000 (45 bins of 44): the
+    // 95 % interval must hold the known index in at least 90 % of them (the
+    // binomial 1 % quantile for a true 95 % coverage is 0.91), and an input
+    // that does nothing must be estimated near zero on average (the bias
+    // correction at work: without it the mean would be (M − 1)/(n − 1) = 0.022).
+    use grindmc::stats::sensitivity::first_order_index;
+    let (n, reps) = (2000, 200);
+    let (mut covered, mut null_sum) = (0, 0.0);
+    for r in 0..reps {
+        let x = uniform_columns(n, 3, 0.0, 1.0, 1000 + r);
+        let y: Vec<f64> = (0..n).map(|i| x[0][i] + 2.0 * x[1][i]).collect();
+        let f = first_order_index(&ranks(&x[1]), &y).expect("an index");
+        covered += (f.lo <= 0.8 && 0.8 <= f.hi) as u32;
+        null_sum += first_order_index(&ranks(&x[2]), &y).expect("an index").index;
+    }
+    let coverage = covered as f64 / reps as f64;
+    assert!(coverage >= 0.90, "coverage {coverage}");
+    let null_mean = null_sum / reps as f64;
+    assert!(null_mean.abs() < 0.005, "mean index of an inert input {null_mean}");
 }

@@ -73,22 +73,43 @@ pub fn analyse_sensitivity(
             (name, ranks(&kept))
         })
         .collect();
+    let n_kept = failed.iter().filter(|f| !**f).count();
+    let rules = path.part_rules();
+    let (mut part_lost, mut part_scrap) = (vec![false; n_kept], vec![false; n_kept]);
     let mut all = Vec::new();
-    for j in 0..path.names.len() {
-        let (mut lost, mut loss_time, mut fn_min) = (Vec::new(), Vec::new(), Vec::new());
+    for (j, rule) in rules.iter().enumerate() {
+        let (mut lost, mut loss_time, mut fn_min, mut fn_max) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for_each_row(&variants_path, |r| {
             if let (true, Some(m)) = (r.segment as usize == j, &r.metrics) {
+                let k = lost.len();
+                let lost_here = rule.expect_contact && m.lost;
+                if let (Some(l), Some(s)) = (part_lost.get_mut(k), part_scrap.get_mut(k)) {
+                    *l |= lost_here;
+                    *s |= lost_here || rule.window.over(m.fn_max) || rule.window.under(m.fn_min);
+                }
                 lost.push(m.lost as u8 as f64);
                 loss_time.push(m.loss_time);
                 fn_min.push(m.fn_min);
+                fn_max.push(m.fn_max);
             }
         })?;
         all.extend(segment_sensitivity(
-            j,
+            Some(j),
             &ranked_inputs,
-            &[("lost", lost), ("loss_time", loss_time), ("fn_min", fn_min)],
+            &[
+                ("lost", lost),
+                ("loss_time", loss_time),
+                ("fn_min", fn_min),
+                ("fn_max", fn_max),
+            ],
         ));
     }
+    let indicator = |flags: Vec<bool>| flags.into_iter().map(|f| f as u8 as f64).collect::<Vec<f64>>();
+    all.extend(segment_sensitivity(
+        None,
+        &ranked_inputs,
+        &[("lost", indicator(part_lost)), ("scrap", indicator(part_scrap))],
+    ));
     write_sensitivity(out, path, &all)?;
     Ok(all)
 }

@@ -1,6 +1,7 @@
 //! Command-line interface: clap definitions, the subcommands, and the mapping
 //! of errors to exit codes (0 success, 1 runtime failure, 2 bad input or usage).
 
+use crate::stats::sensitivity::largest_contributions;
 use crate::stats::verdict::Verdict;
 use std::process::ExitCode;
 
@@ -369,6 +370,30 @@ pub(crate) fn drivers_text(path: &PathSegments, rows: &[crate::stats::sensitivit
         };
         let _ = writeln!(out, "  {j:>2} {name}: {}; {}", show("lost"), show("fn_min"));
     }
+    out.push_str(
+        "contributions (first-order index: share of the variance an input explains alone; top three; correlated inputs overlap, so the sum can pass 100 %):\n",
+    );
+    let top_three = |segment: Option<usize>, outcome: &str| -> String {
+        let all = largest_contributions(rows, segment, outcome);
+        let list: Vec<String> = all
+            .iter()
+            .take(3)
+            .filter_map(|r| {
+                r.first_order
+                    .map(|f| format!("{} {:.0} %", r.input, 100.0 * f.index.max(0.0)))
+            })
+            .collect();
+        let sum: f64 = all.iter().filter_map(|r| r.first_order).map(|f| f.index.max(0.0)).sum();
+        if list.is_empty() {
+            "-".into()
+        } else {
+            format!("{} (all inputs {:.0} %)", list.join(", "), 100.0 * sum)
+        }
+    };
+    for (j, name) in path.names.iter().enumerate().filter(|(j, _)| path.expect_contact[*j]) {
+        let _ = writeln!(out, "  {j:>2} {name}: fn_min: {}", top_three(Some(j), "fn_min"));
+    }
+    let _ = writeln!(out, "     part: scrap: {}", top_three(None, "scrap"));
     out
 }
 

@@ -7,7 +7,10 @@ use arrow_array::{Array, ArrayRef, BooleanArray, Float64Array, RecordBatch, Stri
 use arrow_schema::{ArrowError, DataType, Field, Schema, SchemaRef};
 
 use super::parquet::{self, OutputError};
-use crate::stats::sensitivity::Sensitivity;
+use crate::stats::sensitivity::{FirstOrder, Sensitivity};
+
+/// `segment_name` of the part's rows.
+pub const PART_NAME: &str = "part";
 
 /// Name of the sensitivity table in a result folder.
 pub const SENSITIVITY_FILE: &str = "sensitivity.parquet";
@@ -15,7 +18,13 @@ pub const SENSITIVITY_FILE: &str = "sensitivity.parquet";
 /// Schema of `sensitivity.parquet`.
 pub(crate) fn sensitivity_schema() -> SchemaRef {
     Arc::new(Schema::new(vec![
-        Field::new("segment", DataType::UInt32, false),
+        parquet::field(
+            "segment",
+            DataType::UInt32,
+            true,
+            "",
+            "segment index; null for the part (segment_name = part)",
+        ),
         Field::new("segment_name", DataType::Utf8, false),
         Field::new("input", DataType::Utf8, false),
         Field::new("outcome", DataType::Utf8, false),
@@ -23,16 +32,41 @@ pub(crate) fn sensitivity_schema() -> SchemaRef {
         Field::new("p_value", DataType::Float64, true),
         Field::new("significant", DataType::Boolean, false),
         Field::new("n", DataType::UInt64, false),
+        parquet::field(
+            "first_order",
+            DataType::Float64,
+            true,
+            "1",
+            "first-order (Sobol') index: share of the outcome's variance the input explains alone, bias-corrected (may be slightly below 0)",
+        ),
+        parquet::field(
+            "first_order_lo",
+            DataType::Float64,
+            true,
+            "1",
+            "95 % interval of first_order (delete-a-group jackknife), lower end",
+        ),
+        parquet::field(
+            "first_order_hi",
+            DataType::Float64,
+            true,
+            "1",
+            "95 % interval of first_order, upper end",
+        ),
     ]))
 }
 
 /// The rows as one record batch; `names` are the segments' names.
 pub(crate) fn sensitivity_batch(names: &[String], rows: &[Sensitivity]) -> Result<RecordBatch, ArrowError> {
     let columns: Vec<ArrayRef> = vec![
-        Arc::new(rows.iter().map(|r| r.segment as u32).collect::<UInt32Array>()),
         Arc::new(
             rows.iter()
-                .map(|r| Some(names[r.segment].as_str()))
+                .map(|r| r.segment.map(|j| j as u32))
+                .collect::<UInt32Array>(),
+        ),
+        Arc::new(
+            rows.iter()
+                .map(|r| Some(r.segment.map_or(PART_NAME, |j| names[j].as_str())))
                 .collect::<StringArray>(),
         ),
         Arc::new(rows.iter().map(|r| Some(r.input.as_str())).collect::<StringArray>()),
@@ -43,6 +77,21 @@ pub(crate) fn sensitivity_batch(names: &[String], rows: &[Sensitivity]) -> Resul
             rows.iter().map(|r| r.significant).collect::<Vec<_>>(),
         )),
         Arc::new(rows.iter().map(|r| r.n).collect::<UInt64Array>()),
+        Arc::new(
+            rows.iter()
+                .map(|r| r.first_order.map(|f| f.index))
+                .collect::<Float64Array>(),
+        ),
+        Arc::new(
+            rows.iter()
+                .map(|r| r.first_order.map(|f| f.lo))
+                .collect::<Float64Array>(),
+        ),
+        Arc::new(
+            rows.iter()
+                .map(|r| r.first_order.map(|f| f.hi))
+                .collect::<Float64Array>(),
+        ),
     ];
     RecordBatch::try_new(sensitivity_schema(), columns)
 }
@@ -63,16 +112,24 @@ pub(crate) fn read_sensitivity(path: &Path) -> Result<Vec<Sensitivity>, OutputEr
         let p_value = parquet::column::<Float64Array>(batch, "p_value").map_err(bad)?;
         let significant = parquet::column::<BooleanArray>(batch, "significant").map_err(bad)?;
         let n = parquet::column::<UInt64Array>(batch, "n").map_err(bad)?;
+        let first = ["first_order", "first_order_lo", "first_order_hi"]
+            .map(|name| parquet::column::<Float64Array>(batch, name).map_err(bad));
+        let [index, lo, hi] = first;
+        let (index, lo, hi) = (index?, lo?, hi?);
         let optional = |c: &Float64Array, r: usize| (!c.is_null(r)).then(|| c.value(r));
         for r in 0..batch.num_rows() {
             out.push(Sensitivity {
-                segment: segment.value(r) as usize,
+                segment: (!segment.is_null(r)).then(|| segment.value(r) as usize),
                 input: input.value(r).to_string(),
                 outcome: outcome.value(r).to_string(),
                 rho: optional(rho, r),
                 p_value: optional(p_value, r),
                 significant: significant.value(r),
                 n: n.value(r),
+                first_order: match (optional(index, r), optional(lo, r), optional(hi, r)) {
+                    (Some(index), Some(lo), Some(hi)) => Some(FirstOrder { index, lo, hi }),
+                    _ => None,
+                },
             });
         }
     }

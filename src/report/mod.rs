@@ -378,7 +378,7 @@ fn drivers_section(
     }
     let drivers = read_sensitivity(&sens_path)?;
     let top = |j: usize, outcome: &str, count: usize| {
-        let mut rows = strongest(&drivers, j, outcome, false);
+        let mut rows = strongest(&drivers, Some(j), outcome, false);
         rows.truncate(count);
         rows
     };

@@ -12,7 +12,9 @@ Usage:
 * part.parquet: every column from variants.parquet and the limits and
   contact flags of segments.parquet (a variant is one part).
 * sensitivity.parquet: scipy.stats.spearmanr of every sampled input with
-  lost, loss_time and fn_min (failed variants left out), rho and p-value.
+  lost, loss_time, fn_min and fn_max per segment and with the part's lost
+  and scrap (failed variants left out), rho and p-value, and the
+  first-order index with its interval recomputed with NumPy.
 * With OTHER_RESULTS_DIR (the same study and seed, another engine): every
   segment's p_loss lies inside the other run's Wilson interval and the force
   quantiles agree within 1e-3 of the segment's force scale.
@@ -181,17 +183,77 @@ def check_part(out):
     return checks
 
 
+def first_order(x, y, groups=20):
+    """The first-order index as docs/model.md §10 defines it: ω² of y over
+    ceil(√n) (at most 200) equal-count bins of x's mid-ranks, and the 95 %
+    delete-a-group jackknife interval over groups i mod 20."""
+    n = len(y)
+    if n < 100:
+        return None
+    bins = min(200, max(2, math.ceil(math.sqrt(n))))
+    r = stats.rankdata(x)
+    b = np.minimum(((r - 1.0) * bins / n).astype(int), bins - 1)
+    yc = y - y.mean()
+    g = np.arange(n) % groups
+
+    def omega(mask):
+        yy, bb = yc[mask], b[mask]
+        cnt = np.bincount(bb, minlength=bins).astype(float)
+        s1 = np.bincount(bb, weights=yy, minlength=bins)
+        occupied = cnt > 0
+        m, nn, total = occupied.sum(), cnt.sum(), s1.sum()
+        sst = float(np.sum(yy * yy) - total * total / nn)
+        ssb = float(np.sum(s1[occupied] ** 2 / cnt[occupied]) - total * total / nn)
+        if not sst > 1e-9 * float(np.sum(yy * yy)) or nn <= m:
+            return None
+        msw = max(sst - ssb, 0.0) / (nn - m)
+        return (ssb - (m - 1) * msw) / (sst + msw)
+
+    index = omega(np.ones(n, dtype=bool))
+    if index is None:
+        return None
+    leave = [omega(g != k) for k in range(groups)]
+    if any(v is None for v in leave):
+        return None
+    leave = np.array(leave)
+    half = Z * math.sqrt((groups - 1) / groups * np.sum((leave - leave.mean()) ** 2))
+    return index, index - half, index + half
+
+
+def part_outcomes(segments, variants):
+    """Per variant (by index): failed, lost on a contact segment, scrap."""
+    seg = {r["segment"]: r for r in segments}
+    parts = {}
+    for r in variants:
+        p = parts.setdefault(r["variant"], {"failed": False, "lost": False, "scrap": False})
+        if r["failed"]:
+            p["failed"] = True
+            continue
+        s = seg[r["segment"]]
+        lost = s["expect_contact"] and r["lost"]
+        over = s["fn_max_limit"] is not None and r["fn_max"] > s["fn_max_limit"]
+        under = s["fn_min_limit"] is not None and r["fn_min"] < s["fn_min_limit"]
+        p["lost"] |= lost
+        p["scrap"] |= lost or over or under
+    return parts
+
+
 def check_sensitivity(out):
     sens = pq.read_table(out / "sensitivity.parquet").to_pylist()
     samples = pq.read_table(out / "samples.parquet")
     inputs = {name: np.array(column(samples, name), dtype=float) for name in samples.column_names[1:]}
     order = column(samples, "variant")
     variants = pq.read_table(out / "variants.parquet").to_pylist()
+    segments = pq.read_table(out / "segments.parquet").to_pylist()
     outcome = {}
     for r in variants:
         outcome[(r["segment"], r["variant"])] = r
+    for v, p in part_outcomes(segments, variants).items():
+        outcome[(None, v)] = p
     checks = 0
     for s in sens:
+        if (s["segment"] is None) != (s["segment_name"] == "part"):
+            fail(f"{out}: sensitivity row of segment {s['segment']} named {s['segment_name']}")
         rows = [outcome[(s["segment"], v)] for v in order]
         keep = [i for i, r in enumerate(rows) if not r["failed"]]
         y = np.array([float(rows[i][s["outcome"]]) for i in keep])
@@ -199,7 +261,7 @@ def check_sensitivity(out):
         if s["n"] != len(keep):
             fail(f"{out}: sensitivity n {s['n']} vs {len(keep)} variants kept")
         if np.ptp(x) == 0 or np.ptp(y) == 0:
-            if s["rho"] is not None:
+            if s["rho"] is not None or s["first_order"] is not None:
                 fail(f"{out}: {s['input']} vs {s['outcome']} on segment {s['segment']}: rho of a constant")
             continue
         rho, p = stats.spearmanr(x, y)
@@ -209,7 +271,13 @@ def check_sensitivity(out):
             fail(f"{out}: segment {s['segment']} {s['input']} vs {s['outcome']}: p {s['p_value']}, SciPy {p}")
         if s["significant"] != (float(p) < 0.05) and abs(float(p) - 0.05) > 1e-9:
             fail(f"{out}: significance of {s['input']} vs {s['outcome']}")
-        checks += 1
+        want = first_order(x, y)
+        got = None if s["first_order"] is None else (s["first_order"], s["first_order_lo"], s["first_order_hi"])
+        if (want is None) != (got is None) or (
+            want is not None and not all(close(a, b, rel=1e-6, abs_=1e-9) for a, b in zip(got, want))
+        ):
+            fail(f"{out}: segment {s['segment']} {s['input']} vs {s['outcome']}: first order {got}, NumPy {want}")
+        checks += 2
     return checks
 
 
