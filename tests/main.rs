@@ -4,6 +4,7 @@ mod common;
 mod gpu_support;
 
 mod bad_input;
+mod compare;
 mod determinism;
 mod docs;
 mod frequency_response;

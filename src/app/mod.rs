@@ -13,6 +13,7 @@
 //! [`trace`] follows one variant step by step.
 
 pub mod assemble;
+pub mod compare;
 pub mod durable;
 pub mod estimate;
 pub mod folder;

@@ -17,6 +17,7 @@ use crate::study::{Study, StudyError};
 
 mod bench;
 mod check;
+mod compare;
 mod devices;
 mod merge;
 mod report;
@@ -109,6 +110,10 @@ pub enum Command {
     Check(check::CheckArgs),
     /// Measure the engine's throughput in variant-steps per second (writes no files).
     Bench(bench::BenchArgs),
+    /// Compare two runs (e.g. yesterday's program and today's): per segment and for the part,
+    /// both estimates, the difference B − A with its 95 % interval and whether it is
+    /// significant; writes compare.parquet and compare.html.
+    Compare(compare::CompareArgs),
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -352,6 +357,7 @@ fn execute(cli: Cli) -> Result<(), CliError> {
         Command::Devices => devices::devices(),
         Command::Trace(args) => trace::trace(args),
         Command::Report(args) => report::report(args),
+        Command::Compare(args) => compare::compare(args),
         Command::Sweep(args) => sweep::sweep(args),
         Command::Check(args) => check::check(args),
         Command::Bench(args) => bench::bench(args),

@@ -4,6 +4,7 @@
 //! typed fields of [`RunDescription`].
 
 use std::fmt::Display;
+use std::path::Path;
 use std::str::FromStr;
 
 use super::parquet::RunMetadata;
@@ -320,6 +321,23 @@ fn optional_number<T: FromStr>(meta: &RunMetadata, key: &'static str) -> Result<
 /// The current time in UTC, RFC 3339, to the second.
 pub(crate) fn utc_now() -> String {
     humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string()
+}
+
+const COMPARE_A: &str = "grindmc.compare_a";
+const COMPARE_B: &str = "grindmc.compare_b";
+
+/// The metadata of `compare.parquet`: grindmc's version, the date, and each
+/// run's folder with its study name and SHA-256 (`DIR (study, sha256)`).
+pub fn compare_metadata(a: (&Path, &RunDescription), b: (&Path, &RunDescription)) -> RunMetadata {
+    let side = |(dir, d): (&Path, &RunDescription)| format!("{} ({}, {})", dir.display(), d.study_name, d.study_sha256);
+    RunMetadata {
+        entries: vec![
+            (VERSION.to_string(), env!("CARGO_PKG_VERSION").to_string()),
+            (DATE.to_string(), utc_now()),
+            (COMPARE_A.to_string(), side(a)),
+            (COMPARE_B.to_string(), side(b)),
+        ],
+    }
 }
 
 #[cfg(test)]

@@ -3,6 +3,7 @@
 
 pub mod atomic;
 pub mod checksums;
+pub mod compare;
 pub mod description;
 pub mod parquet;
 pub mod part;

@@ -2,6 +2,7 @@
 //! CSS, no script, no network) from a finished run's Parquet files, for the
 //! process engineer who wants to see where the path is at risk and why.
 
+pub(crate) mod compare;
 pub mod plots;
 
 use maud::{html, Markup, PreEscaped, DOCTYPE};
@@ -93,7 +94,8 @@ fn riskiest(path: &PathSegments, stats: &[SegmentStats], count: usize) -> Vec<us
     order
 }
 
-const STYLE: &str = "body{font-family:sans-serif;max-width:1060px;margin:24px auto;color:#222;line-height:1.4}\
+pub(crate) const STYLE: &str =
+    "body{font-family:sans-serif;max-width:1060px;margin:24px auto;color:#222;line-height:1.4}\
 h1{font-size:1.6em;margin-bottom:0}h2{margin-top:1.8em;border-bottom:1px solid #ccc}\
 table{border-collapse:collapse;font-size:0.9em}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}\
 td.l,th.l{text-align:left}tr.risk td{background:#fde2df}tr.air td{color:#888}\
@@ -210,7 +212,7 @@ fn metadata_section(description: Option<&RunDescription>) -> Markup {
 }
 
 /// A figure: the SVG plotters drew (its text escaped by plotters) and a caption.
-fn figure(id: &str, svg: &str, caption: &str) -> Markup {
+pub(crate) fn figure(id: &str, svg: &str, caption: &str) -> Markup {
     html! {
         figure id=(id) {
             (PreEscaped(svg))

@@ -398,3 +398,69 @@ pub(crate) fn process_window(
         Ok(())
     })
 }
+
+/// Differences b − a with their 95 % intervals, one row each, labelled:
+/// a dot and whiskers, filled where significant, a line at 0.
+pub(crate) fn differences(
+    title: &str,
+    x_desc: &str,
+    rows: &[(String, f64, f64, f64, bool)],
+) -> Result<String, PlotError> {
+    const FIG: &str = "differences";
+    let n = rows.len().max(1);
+    let reach = rows
+        .iter()
+        .flat_map(|r| [r.2.abs(), r.3.abs()])
+        .fold(0.0f64, f64::max)
+        .max(1e-9)
+        * 1.1;
+    svg(|root| {
+        let mut chart = ChartBuilder::on(root)
+            .margin(12)
+            .caption(title, (FONT, 18))
+            .x_label_area_size(42)
+            .y_label_area_size(220)
+            .build_cartesian_2d(-reach..reach, -0.5..(n as f64 - 0.5))
+            .map_err(err(FIG))?;
+        let names: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
+        chart
+            .configure_mesh()
+            .disable_y_mesh()
+            .y_labels(n + 1)
+            .y_label_formatter(&|y: &f64| {
+                let k = y.round();
+                if (y - k).abs() < 1e-9 && k >= 0.0 && (k as usize) < names.len() {
+                    names[names.len() - 1 - k as usize].clone()
+                } else {
+                    String::new()
+                }
+            })
+            .x_desc(x_desc)
+            .label_style((FONT, 13))
+            .draw()
+            .map_err(err(FIG))?;
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(0.0, -0.5), (0.0, n as f64 - 0.5)],
+                BLACK.stroke_width(1),
+            )))
+            .map_err(err(FIG))?;
+        for (k, (_, d, lo, hi, significant)) in rows.iter().enumerate() {
+            let y = (rows.len() - 1 - k) as f64;
+            let color = if *significant { LIMIT } else { AIR };
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![(*lo, y), (*hi, y)],
+                    color.stroke_width(2),
+                )))
+                .map_err(err(FIG))?;
+            let dot = if *significant {
+                Circle::new((*d, y), 5, color.filled())
+            } else {
+                Circle::new((*d, y), 5, color.stroke_width(2))
+            };
+            chart.draw_series(std::iter::once(dot)).map_err(err(FIG))?;
+        }
+        Ok(())
+    })
+}

@@ -2,6 +2,7 @@
 //! with linear interpolation, Wilson score intervals, means and sample
 //! standard deviations. Failed variants are excluded and counted.
 
+pub mod compare;
 pub mod part;
 pub mod sensitivity;
 pub mod verdict;

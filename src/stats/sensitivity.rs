@@ -197,22 +197,28 @@ pub(crate) fn segment_sensitivity(
     outcomes: &[(&'static str, Vec<f64>)],
 ) -> Vec<Sensitivity> {
     let mut out = Vec::new();
+    use rayon::prelude::*;
     for (outcome, values) in outcomes {
         let ranked = ranks(values);
-        for (name, input_ranks) in inputs {
-            let rho = correlation(input_ranks, &ranked);
-            let p = rho.map(|r| p_value(r, values.len()));
-            out.push(Sensitivity {
-                segment,
-                input: name.clone(),
-                outcome: outcome.to_string(),
-                rho,
-                p_value: p,
-                significant: p.is_some_and(|p| p < 0.05),
-                n: values.len() as u64,
-                first_order: first_order_index(input_ranks, values),
-            });
-        }
+        // Inputs in parallel; collect keeps their order.
+        let rows: Vec<Sensitivity> = inputs
+            .par_iter()
+            .map(|(name, input_ranks)| {
+                let rho = correlation(input_ranks, &ranked);
+                let p = rho.map(|r| p_value(r, values.len()));
+                Sensitivity {
+                    segment,
+                    input: name.clone(),
+                    outcome: outcome.to_string(),
+                    rho,
+                    p_value: p,
+                    significant: p.is_some_and(|p| p < 0.05),
+                    n: values.len() as u64,
+                    first_order: first_order_index(input_ranks, values),
+                }
+            })
+            .collect();
+        out.extend(rows);
     }
     out
 }

@@ -1,0 +1,238 @@
+//! `grindmc compare`: two runs' results side by side (yesterday's program
+//! and today's, the CPU and the GPU run): per segment and for the part,
+//! both estimates, the difference with its 95 % interval and whether it is
+//! significant (docs/model.md §10).
+
+use std::path::{Path, PathBuf};
+
+use super::assemble::{for_each_row, RESULT_FILES};
+use crate::output::checksums::{verify_results, VerifyError};
+use crate::output::compare::{compare_batch, ComparedStatistic};
+use crate::output::description::{compare_metadata, RunDescription};
+use crate::output::parquet::{self, segment_stats_from_batch, OutputError, PathSegments};
+use crate::output::part::{read_part, PART_FILE};
+use crate::stats::compare::{quantile_difference, share_difference, Difference};
+use crate::stats::{PartStats, SegmentStats};
+
+/// Comparing failed.
+#[derive(Debug, thiserror::Error)]
+pub enum CompareError {
+    /// The folders cannot be compared (segment lists differ, not results).
+    #[error("{0}")]
+    Mismatch(String),
+    #[error(transparent)]
+    Output(#[from] OutputError),
+    #[error(transparent)]
+    Verify(#[from] VerifyError),
+    #[error("{path}: {message}")]
+    Content { path: PathBuf, message: String },
+}
+
+/// One run as `compare` reads it.
+pub struct ComparedRun {
+    pub dir: PathBuf,
+    pub description: RunDescription,
+    pub path: PathSegments,
+    pub stats: Vec<SegmentStats>,
+    pub part: PartStats,
+    /// fn_min and fn_max of every successful variant, per segment, ascending.
+    fn_min: Vec<Vec<f64>>,
+    fn_max: Vec<Vec<f64>>,
+}
+
+/// The comparison: the rows of `compare.parquet`, and the segments of
+/// either run that found no partner (with `--by-name`).
+pub struct Comparison {
+    pub a: ComparedRun,
+    pub b: ComparedRun,
+    pub rows: Vec<ComparedStatistic>,
+    pub unpaired: Vec<String>,
+}
+
+const SHARE_METHOD: &str = "two-proportion z-test (pooled); Newcombe hybrid score interval";
+const QUANTILE_METHOD: &str = "order-statistic intervals combined by MOVER; significant when the interval excludes 0";
+
+fn read_run(dir: &Path, verify: bool) -> Result<ComparedRun, CompareError> {
+    if verify {
+        verify_results(dir, &RESULT_FILES)?;
+    }
+    let segments_path = dir.join(parquet::SEGMENTS_FILE);
+    let table = parquet::read_table(&segments_path)?;
+    let content = |message: String| CompareError::Content {
+        path: segments_path.clone(),
+        message,
+    };
+    let batch =
+        arrow_select::concat::concat_batches(&table.schema, &table.batches).map_err(|e| content(e.to_string()))?;
+    let path = PathSegments::from_batch(&batch).map_err(content)?;
+    let stats = segment_stats_from_batch(&batch).map_err(content)?;
+    let description = RunDescription::from_metadata(&table.metadata).map_err(|e| content(e.to_string()))?;
+    let (part, _) = read_part(&dir.join(PART_FILE))?;
+    let n_seg = path.names.len();
+    let (mut fn_min, mut fn_max) = (vec![Vec::new(); n_seg], vec![Vec::new(); n_seg]);
+    let mut stray = None;
+    for_each_row(&dir.join(parquet::VARIANTS_FILE), |row| {
+        let j = row.segment as usize;
+        match (row.metrics, fn_min.get_mut(j), fn_max.get_mut(j)) {
+            (Some(m), Some(lo), Some(hi)) => {
+                lo.push(m.fn_min);
+                hi.push(m.fn_max);
+            }
+            (_, None, _) => stray = Some(j),
+            _ => {}
+        }
+    })?;
+    if let Some(j) = stray {
+        return Err(CompareError::Content {
+            path: dir.join(parquet::VARIANTS_FILE),
+            message: format!("a row of segment {j}, but segments.parquet has {n_seg} segments"),
+        });
+    }
+    for v in fn_min.iter_mut().chain(fn_max.iter_mut()) {
+        v.sort_by(f64::total_cmp);
+    }
+    Ok(ComparedRun {
+        dir: dir.to_path_buf(),
+        description,
+        path,
+        stats,
+        part,
+        fn_min,
+        fn_max,
+    })
+}
+
+/// Successes behind a share `p` of `n` (the share is k/n exactly).
+fn count(p: f64, n: u64) -> u64 {
+    (p * n as f64).round() as u64
+}
+
+/// The difference of one share of segment `ja` in A and `jb` in B, where
+/// both runs have it.
+fn segment_share(
+    a: &ComparedRun,
+    b: &ComparedRun,
+    ja: usize,
+    jb: usize,
+    get: fn(&SegmentStats) -> Option<f64>,
+) -> Option<Difference> {
+    let (sa, sb) = (&a.stats[ja], &b.stats[jb]);
+    let (na, nb) = (sa.n_variants - sa.n_failed, sb.n_variants - sb.n_failed);
+    share_difference(count(get(sa)?, na), na, count(get(sb)?, nb), nb)
+}
+
+/// Pairs of segment indices (in A, in B), and the names found in one run only.
+type Pairing = (Vec<(usize, usize)>, Vec<String>);
+
+/// Pairs A's segments with B's: by position when the two lists of names are
+/// equal; by name with `by_name` (the names found in one run only are
+/// returned); refused otherwise.
+fn pair_segments(a: &PathSegments, b: &PathSegments, by_name: bool) -> Result<Pairing, CompareError> {
+    if a.names == b.names {
+        return Ok(((0..a.names.len()).map(|j| (j, j)).collect(), Vec::new()));
+    }
+    if !by_name {
+        return Err(CompareError::Mismatch(format!(
+            "the runs have different segment lists (A: {}; B: {}); --by-name pairs the segments by name",
+            a.names.join(", "),
+            b.names.join(", ")
+        )));
+    }
+    let pairs: Vec<(usize, usize)> = a
+        .names
+        .iter()
+        .enumerate()
+        .filter_map(|(ja, name)| b.names.iter().position(|n| n == name).map(|jb| (ja, jb)))
+        .collect();
+    let unpaired = a
+        .names
+        .iter()
+        .filter(|n| !b.names.contains(n))
+        .map(|n| format!("{n} (A only)"))
+        .chain(
+            b.names
+                .iter()
+                .filter(|n| !a.names.contains(n))
+                .map(|n| format!("{n} (B only)")),
+        )
+        .collect();
+    Ok((pairs, unpaired))
+}
+
+/// Compares the runs in folders `a` and `b` (each verified against its
+/// results manifest unless `verify` is false) and writes the rows to `out`
+/// (Parquet).
+pub fn compare(a: &Path, b: &Path, by_name: bool, verify: bool, out: &Path) -> Result<Comparison, CompareError> {
+    let (a, b) = (read_run(a, verify)?, read_run(b, verify)?);
+    let (pairs, unpaired) = pair_segments(&a.path, &b.path, by_name)?;
+    let mut rows = Vec::new();
+    type Share = (&'static str, fn(&SegmentStats) -> Option<f64>);
+    const SHARES: [Share; 3] = [
+        ("p_loss", |s| s.p_loss),
+        ("p_over", |s| s.p_over),
+        ("p_under", |s| s.p_under),
+    ];
+    for &(ja, jb) in &pairs {
+        let name = &a.path.names[ja];
+        let mut push = |statistic, difference: Option<Difference>, method| {
+            if let Some(difference) = difference {
+                rows.push(ComparedStatistic {
+                    segment: Some(ja),
+                    segment_name: name.clone(),
+                    statistic,
+                    difference,
+                    method,
+                });
+            }
+        };
+        for (statistic, get) in SHARES {
+            push(statistic, segment_share(&a, &b, ja, jb, get), SHARE_METHOD);
+        }
+        push(
+            "fn_min_p01",
+            quantile_difference(&a.fn_min[ja], &b.fn_min[jb], 0.01),
+            QUANTILE_METHOD,
+        );
+        push(
+            "fn_max_p99",
+            quantile_difference(&a.fn_max[ja], &b.fn_max[jb], 0.99),
+            QUANTILE_METHOD,
+        );
+    }
+    type PartShare = (&'static str, fn(&PartStats) -> Option<f64>);
+    const PART_SHARES: [PartShare; 4] = [
+        ("p_part_loss", |p| p.p_part_loss),
+        ("p_part_over", |p| p.p_part_over),
+        ("p_part_under", |p| p.p_part_under),
+        ("p_scrap", |p| p.p_scrap),
+    ];
+    let (na, nb) = (a.part.n_variants - a.part.n_failed, b.part.n_variants - b.part.n_failed);
+    for (statistic, get) in PART_SHARES {
+        if let (Some(pa), Some(pb)) = (get(&a.part), get(&b.part)) {
+            if let Some(difference) = share_difference(count(pa, na), na, count(pb, nb), nb) {
+                rows.push(ComparedStatistic {
+                    segment: None,
+                    segment_name: "part".into(),
+                    statistic,
+                    difference,
+                    method: SHARE_METHOD,
+                });
+            }
+        }
+    }
+    let batch = compare_batch(&rows).map_err(|e| CompareError::Content {
+        path: out.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let meta = compare_metadata((&a.dir, &a.description), (&b.dir, &b.description));
+    let dir = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = out
+        .file_name()
+        .and_then(|n| n.to_str())
+        .ok_or_else(|| CompareError::Mismatch(format!("{}: --out must name a file", out.display())))?;
+    parquet::write_atomic(dir, name, &batch, &meta)?;
+    Ok(Comparison { a, b, rows, unpaired })
+}

@@ -1,0 +1,47 @@
+//! `grindmc compare DIR_A DIR_B`: two runs side by side.
+
+use std::path::PathBuf;
+
+use super::{runtime, CliError};
+use crate::app::compare::{compare as compare_runs, CompareError};
+use crate::output::table::compare_table;
+
+/// The arguments of `grindmc compare`.
+#[derive(Debug, clap::Args)]
+pub struct CompareArgs {
+    /// Run A: a result folder of `grindmc run` or `merge` (e.g. yesterday's program).
+    pub a: PathBuf,
+    /// Run B, compared with A (differences are B − A).
+    pub b: PathBuf,
+    /// The Parquet file of the comparison; the HTML page is written next to it (.html).
+    #[arg(long, default_value = "compare.parquet")]
+    pub out: PathBuf,
+    /// Pair segments by name when the runs' segment lists differ (the unpaired ones are listed).
+    #[arg(long)]
+    pub by_name: bool,
+    /// Read the results even where their files no longer match their results.sha256.
+    #[arg(long)]
+    pub no_verify: bool,
+}
+
+pub(super) fn compare(args: CompareArgs) -> Result<(), CliError> {
+    let cmp = compare_runs(&args.a, &args.b, args.by_name, !args.no_verify, &args.out).map_err(|e| match e {
+        e @ (CompareError::Mismatch(_) | CompareError::Verify(_) | CompareError::Content { .. }) => {
+            CliError::Usage(e.to_string())
+        }
+        e => runtime(e),
+    })?;
+    let page = crate::report::compare::write_compare_page(&cmp, &args.out).map_err(runtime)?;
+    print!("{}", compare_table(&cmp.rows));
+    if !cmp.unpaired.is_empty() {
+        println!("not compared (in one run only): {}", cmp.unpaired.join(", "));
+    }
+    let significant = cmp.rows.iter().filter(|r| r.difference.significant).count();
+    println!(
+        "{significant} of {} statistics differ significantly at 5 % (B − A); wrote {} and {}",
+        cmp.rows.len(),
+        args.out.display(),
+        page.display()
+    );
+    Ok(())
+}

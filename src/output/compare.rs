@@ -1,0 +1,92 @@
+//! `compare.parquet`: one row per compared statistic of two runs; its
+//! schema and writer, in one place.
+
+use std::sync::Arc;
+
+use arrow_array::{ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array};
+use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
+
+use super::parquet::field;
+use crate::stats::compare::Difference;
+
+/// One compared statistic: where, what, both estimates and the difference.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ComparedStatistic {
+    /// The segment's index in run A; `None` for the part.
+    pub segment: Option<usize>,
+    /// The segment's name (`part` for the part).
+    pub segment_name: String,
+    /// `p_loss`, `p_over`, `p_under`, `fn_min_p01`, `fn_max_p99`, or the
+    /// part's `p_part_loss`, `p_part_over`, `p_part_under`, `p_scrap`.
+    pub statistic: &'static str,
+    pub difference: Difference,
+    /// The interval and test used.
+    pub method: &'static str,
+}
+
+pub(crate) fn compare_schema() -> SchemaRef {
+    let f = |name: &str, unit: &str, doc: &str| field(name, DataType::Float64, true, unit, doc);
+    Arc::new(Schema::new(vec![
+        field(
+            "segment",
+            DataType::UInt32,
+            true,
+            "",
+            "segment index in run A; null for the part",
+        ),
+        field("segment_name", DataType::Utf8, false, "", "segment name, or part"),
+        field("statistic", DataType::Utf8, false, "", "the statistic compared"),
+        f(
+            "a",
+            "",
+            "its value in run A (the first folder); N for forces, 1 for shares",
+        ),
+        f("b", "", "its value in run B"),
+        f("difference", "", "b - a"),
+        f("difference_lo", "", "95 % interval of the difference, lower end"),
+        f("difference_hi", "", "95 % interval of the difference, upper end"),
+        f(
+            "p_value",
+            "1",
+            "two-sided p-value of the two-proportion z-test (null for quantiles)",
+        ),
+        field(
+            "significant",
+            DataType::Boolean,
+            false,
+            "",
+            "different at 5 %: p_value < 0.05 for shares, the interval excludes 0 for quantiles",
+        ),
+        field("method", DataType::Utf8, false, "", "the interval and test used"),
+    ]))
+}
+
+pub(crate) fn compare_batch(rows: &[ComparedStatistic]) -> Result<RecordBatch, ArrowError> {
+    let num = |get: fn(&Difference) -> Option<f64>| -> ArrayRef {
+        Arc::new(rows.iter().map(|r| get(&r.difference)).collect::<Float64Array>())
+    };
+    let columns: Vec<ArrayRef> = vec![
+        Arc::new(
+            rows.iter()
+                .map(|r| r.segment.map(|j| j as u32))
+                .collect::<UInt32Array>(),
+        ),
+        Arc::new(
+            rows.iter()
+                .map(|r| Some(r.segment_name.as_str()))
+                .collect::<StringArray>(),
+        ),
+        Arc::new(rows.iter().map(|r| Some(r.statistic)).collect::<StringArray>()),
+        num(|d| Some(d.a)),
+        num(|d| Some(d.b)),
+        num(|d| Some(d.difference)),
+        num(|d| Some(d.lo)),
+        num(|d| Some(d.hi)),
+        num(|d| d.p_value),
+        Arc::new(BooleanArray::from(
+            rows.iter().map(|r| r.difference.significant).collect::<Vec<_>>(),
+        )),
+        Arc::new(rows.iter().map(|r| Some(r.method)).collect::<StringArray>()),
+    ];
+    RecordBatch::try_new(compare_schema(), columns)
+}

@@ -1,0 +1,84 @@
+//! Comparing two runs (docs/model.md §10): the difference of two shares with
+//! Newcombe's hybrid score interval and the two-proportion z-test, and the
+//! difference of two quantiles with distribution-free order-statistic
+//! intervals combined by MOVER.
+
+use statrs::distribution::{ContinuousCDF, Normal};
+
+use super::{quantile_sorted, wilson_interval, Z95};
+
+/// A difference `b − a` with its 95 % interval, and whether it is
+/// significant at 5 % (with the test's p-value where there is one).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Difference {
+    pub a: f64,
+    pub b: f64,
+    pub difference: f64,
+    pub lo: f64,
+    pub hi: f64,
+    pub p_value: Option<f64>,
+    pub significant: bool,
+}
+
+/// Two shares `ka/na` (run A) and `kb/nb` (run B) of independent samples:
+/// the difference `pb − pa` with Newcombe's hybrid score interval (method 10
+/// of Newcombe 1998, built from the two Wilson intervals), and the pooled
+/// two-proportion z-test. `None` when either run has no variant.
+pub fn share_difference(ka: u64, na: u64, kb: u64, nb: u64) -> Option<Difference> {
+    let (la, ua) = wilson_interval(ka, na, Z95)?;
+    let (lb, ub) = wilson_interval(kb, nb, Z95)?;
+    let (pa, pb) = (ka as f64 / na as f64, kb as f64 / nb as f64);
+    let d = pb - pa;
+    let lo = d - ((pb - lb).powi(2) + (ua - pa).powi(2)).sqrt();
+    let hi = d + ((ub - pb).powi(2) + (pa - la).powi(2)).sqrt();
+    let pooled = (ka + kb) as f64 / (na + nb) as f64;
+    let se = (pooled * (1.0 - pooled) * (1.0 / na as f64 + 1.0 / nb as f64)).sqrt();
+    let p_value = if se > 0.0 {
+        let z = d / se;
+        Normal::new(0.0, 1.0).ok().map(|n| 2.0 * (1.0 - n.cdf(z.abs())))
+    } else {
+        // Both runs all 0 or all 1: no difference to test.
+        Some(1.0)
+    };
+    Some(Difference {
+        a: pa,
+        b: pb,
+        difference: d,
+        lo,
+        hi,
+        significant: p_value.is_some_and(|p| p < 0.05),
+        p_value,
+    })
+}
+
+/// The distribution-free 95 % interval of quantile `q` of ascending
+/// `sorted`: the order statistics at ranks `n·q ∓ z·√(n·q·(1 − q))`,
+/// clamped to the sample.
+pub fn quantile_interval(sorted: &[f64], q: f64) -> Option<(f64, f64, f64)> {
+    let n = sorted.len();
+    let estimate = quantile_sorted(sorted, q)?;
+    let centre = n as f64 * q;
+    let half = Z95 * (n as f64 * q * (1.0 - q)).sqrt();
+    let rank = |r: f64| sorted[(r.max(1.0) as usize).clamp(1, n) - 1];
+    Some((rank((centre - half).floor()), estimate, rank((centre + half).ceil())))
+}
+
+/// Quantile `q` of two independent samples (each ascending): the difference
+/// `b − a` with the MOVER interval (Zou and Donner 2008) from the two
+/// order-statistic intervals; significant when it excludes 0.
+pub fn quantile_difference(a: &[f64], b: &[f64], q: f64) -> Option<Difference> {
+    let (la, qa, ua) = quantile_interval(a, q)?;
+    let (lb, qb, ub) = quantile_interval(b, q)?;
+    let d = qb - qa;
+    let lo = d - ((qb - lb).powi(2) + (ua - qa).powi(2)).sqrt();
+    let hi = d + ((ub - qb).powi(2) + (qa - la).powi(2)).sqrt();
+    Some(Difference {
+        a: qa,
+        b: qb,
+        difference: d,
+        lo,
+        hi,
+        p_value: None,
+        significant: lo > 0.0 || hi < 0.0,
+    })
+}
