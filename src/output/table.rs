@@ -37,6 +37,12 @@ pub(crate) fn cell(x: Option<f64>, digits: usize, missing: &str) -> String {
     x.map_or(missing.to_string(), |v| format!("{v:.digits$}"))
 }
 
+/// A share for a table: percent from 1 % up, ppm below; `missing` where
+/// it is undefined.
+fn share_cell(p: Option<f64>, missing: &str) -> String {
+    p.map_or(missing.to_string(), |p| probability_in(p, ProbabilityUnit::of(p)))
+}
+
 /// The rows of every segment.
 pub(crate) fn summary_rows(path: &PathSegments, stats: &[SegmentStats], missing: &str) -> Vec<SummaryRow> {
     stats
@@ -48,17 +54,20 @@ pub(crate) fn summary_rows(path: &PathSegments, stats: &[SegmentStats], missing:
                 index: j,
                 name: path.names[j].clone(),
                 contact: if contact { "yes" } else { "air" },
-                p_loss: cell(s.p_loss, 4, missing),
-                interval: match (s.p_loss_lo, s.p_loss_hi) {
-                    (Some(lo), Some(hi)) => format!("[{lo:.4}, {hi:.4}]"),
+                p_loss: share_cell(s.p_loss, missing),
+                interval: match (s.p_loss, s.p_loss_lo, s.p_loss_hi) {
+                    (Some(p), Some(lo), Some(hi)) => {
+                        let unit = ProbabilityUnit::of(p);
+                        format!("[{}, {}]", probability_in(lo, unit), probability_in(hi, unit))
+                    }
                     _ => missing.to_string(),
                 },
                 fn_min_p01: cell(s.fn_min_p01, 2, missing),
                 fn_max_p99: cell(s.fn_max_p99, 2, missing),
                 limit: cell(path.fn_max_limit[j], 0, missing),
-                p_over: cell(s.p_over, 4, missing),
+                p_over: share_cell(s.p_over, missing),
                 min_limit: cell(path.fn_min_limit[j], 0, missing),
-                p_under: cell(s.p_under, 4, missing),
+                p_under: share_cell(s.p_under, missing),
                 failed: s.n_failed,
                 at_risk: contact && [s.p_loss, s.p_over, s.p_under].iter().any(|p| p.unwrap_or(0.0) > 0.0),
             }
@@ -75,7 +84,7 @@ pub(crate) fn summary_table(path: &PathSegments, stats: &[SegmentStats]) -> Stri
         let [i, name, contact, p_loss, interval, p01, p99, over, under, failed] = cells;
         let _ = writeln!(
             out,
-            "{i:>3}  {name:<name_width$}  {contact:>7}  {p_loss:>8}  {interval:>19}  {p01:>11}  {p99:>11}  {over:>8}  {under:>8}  {failed:>6}"
+            "{i:>3}  {name:<name_width$}  {contact:>7}  {p_loss:>9}  {interval:>22}  {p01:>11}  {p99:>11}  {over:>9}  {under:>9}  {failed:>6}"
         );
     };
     line(
