@@ -43,6 +43,12 @@ fn the_count_that_would_decide_follows_the_wilson_bound() {
     let hi_at = |n: u64| wilson_interval((0.04 * n as f64).round() as u64, n, Z95).unwrap().1;
     assert!(hi_at(m) <= 0.05, "{m}: {}", hi_at(m));
     assert!(hi_at(m * 9 / 10) > 0.05, "{m}: decided already at {}", m * 9 / 10);
+    // 20 % observed against 10 %: at the count given the lower bound has
+    // risen above the target, at a tenth fewer it had not.
+    let m = variants_to_decide(0.2, 40, 0.1).expect("decidable");
+    let lo_at = |n: u64| wilson_interval((0.2 * n as f64).round() as u64, n, Z95).unwrap().0;
+    assert!(lo_at(m) > 0.1, "{m}: {}", lo_at(m));
+    assert!(lo_at(m * 9 / 10) <= 0.1, "{m}: decided already at {}", m * 9 / 10);
     // A share on its target is never decided.
     assert_eq!(variants_to_decide(0.05, 400, 0.05), None);
 }
