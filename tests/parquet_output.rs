@@ -34,6 +34,7 @@ fn results_round_trip_through_parquet() {
         shard: grindmc::output::description::Shard::WHOLE,
         batch_size: 5,
         target_ci: None,
+        until_decided: false,
         design: Design::Mc,
         force: false,
         progress: ProgressMode::Hidden,

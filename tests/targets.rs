@@ -151,3 +151,120 @@ fn demonstrated_targets_exit_0_undecided_7_and_failed_6() {
     let part = read(&out.join("part.parquet"));
     assert_eq!(strings(&part, "verdict_scrap"), [Some("fail".to_string())]);
 }
+
+/// The sequential rule against the naive one by simulation: a true share
+/// just above its target (5.2 % against 5 %), looked at after each of 50
+/// batches of 100. Looking at the plain 95 % interval every time passes the
+/// target wrongly in about 7 % of runs (a NumPy simulation of the same
+/// set-up gives 7.1 %), far above the 2.5 % a single look allows; the
+/// widened interval of `sequential_z(50)` stays at or below 2.5 %.
+#[test]
+fn the_sequential_rule_keeps_its_false_pass_rate_where_repeated_looks_do_not() {
+    use grindmc::stats::verdict::{judge_counts, sequential_z};
+    use rand::{Rng, SeedableRng};
+    let (target, p, batch, looks, runs) = (0.05, 0.052, 100u64, 50u64, 4000);
+    let false_pass_rate = |z: f64, seed: u64| {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut passed = 0;
+        for _ in 0..runs {
+            let mut k = 0;
+            for look in 1..=looks {
+                k += (0..batch).filter(|_| rng.random::<f64>() < p).count() as u64;
+                match judge_counts(k, look * batch, target, z) {
+                    Some(Verdict::Pass) => {
+                        passed += 1;
+                        break;
+                    }
+                    Some(Verdict::Fail) => break,
+                    _ => {}
+                }
+            }
+        }
+        passed as f64 / runs as f64
+    };
+    let naive = false_pass_rate(Z95, 1);
+    let sequential = false_pass_rate(sequential_z(looks), 2);
+    // The naive rate's standard error over 4000 runs is 0.004: 7 % is far
+    // from 2.5 %, so this part shows the problem is real.
+    assert!(naive > 0.045, "naive repeated looks: {naive}");
+    assert!(sequential <= 0.025, "sequential rule: {sequential}");
+    // z for 50 looks: Φ⁻¹(1 − 0.05/100) = 3.2905.
+    assert!((sequential_z(50) - 3.2905).abs() < 1e-3);
+    assert!((sequential_z(1) - Z95).abs() < 1e-5);
+}
+
+#[test]
+fn until_decided_stops_once_every_target_is_decided() {
+    let dir = tempfile::tempdir().unwrap();
+    // No loss ever: with 20 looks z = 3.02, and the upper bound z²/(n + z²)
+    // is below 20 % from n = 37 on: the first batch of 100 decides.
+    let file = with_targets(dir.path(), "validation/case3-static.toml", "segment_p_loss = 0.2");
+    let out = dir.path().join("decided");
+    let args = |out: &Path, extra: &[&str]| {
+        let mut a = vec![
+            "run".to_string(),
+            file.clone(),
+            "--variants".into(),
+            "2000".into(),
+            "--batch-size".into(),
+            "100".into(),
+            "--backend".into(),
+            "cpu".into(),
+            "--out".into(),
+            path_arg(out).to_string(),
+        ];
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    let run = |a: Vec<String>| run_cli(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let o = run(args(&out, &["--until-decided"]));
+    assert_eq!(o.status.code(), Some(0), "{}", output_text(&o));
+    let text = output_text(&o);
+    assert!(text.contains("stopped because --until-decided"), "{text}");
+    let segments = read(&out.join("segments.parquet"));
+    let n = segments
+        .column_by_name("n_variants")
+        .unwrap()
+        .as_primitive::<arrow_array::types::UInt64Type>()
+        .value(0);
+    assert_eq!(n, 100, "one batch decides");
+    // Against 0.5 % with at most 500 variants (5 looks, z = 2.576) the rule
+    // needs n ≥ z²/0.005 = 1327: never decided, every variant integrated,
+    // and the final 95 % interval [0, 0.76 %] still straddles it: exit 7.
+    let file2 = with_targets(dir.path(), "validation/case3-static.toml", "segment_p_loss = 0.005");
+    let out2 = dir.path().join("undecided");
+    let o = run_cli(&[
+        "run",
+        &file2,
+        "--variants",
+        "500",
+        "--batch-size",
+        "100",
+        "--backend",
+        "cpu",
+        "--until-decided",
+        "--out",
+        path_arg(&out2),
+    ]);
+    assert_eq!(o.status.code(), Some(7), "{}", output_text(&o));
+    assert!(
+        output_text(&o).contains("every requested variant was integrated"),
+        "{}",
+        output_text(&o)
+    );
+    // Without targets the flag is refused before anything runs.
+    let plain = study_path("validation/case3-static.toml");
+    let o = run_cli(&[
+        "run",
+        path_arg(&plain),
+        "--until-decided",
+        "--out",
+        path_arg(&dir.path().join("none")),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", output_text(&o));
+    assert!(
+        output_text(&o).contains("--until-decided needs targets"),
+        "{}",
+        output_text(&o)
+    );
+}

@@ -31,6 +31,9 @@ pub struct RunOptions {
     pub shard: Shard,
     pub batch_size: u64,
     pub target_ci: Option<f64>,
+    /// `--until-decided`: stop once every target is decided (the sequential
+    /// rule of [`crate::stats::verdict::sequential_z`]).
+    pub until_decided: bool,
     pub design: crate::study::Design,
     pub force: bool,
     pub progress: ProgressMode,
@@ -43,6 +46,8 @@ pub enum StopReason {
     AllVariants,
     /// `--target-ci` was met before `--variants`.
     TargetReached,
+    /// `--until-decided`: every target passed or failed before `--variants`.
+    Decided,
 }
 
 /// What a completed batched run reports.
@@ -77,26 +82,85 @@ pub fn shard_range(variants: u64, shard: Shard) -> std::ops::Range<u64> {
 struct RunningCounts {
     ok: Vec<u64>,
     lost: Vec<u64>,
+    over: Vec<u64>,
+    under: Vec<u64>,
+    windows: Vec<crate::stats::ForceWindow>,
+    /// The part, for `--until-decided`'s scrap target.
+    part: crate::stats::PartColumns,
+    /// Rows out of order for the part count (a damaged batch): the part is
+    /// then not judged before the final assembly, which reports it.
+    part_broken: bool,
     failures: BTreeMap<(String, String), u64>,
 }
 
 impl RunningCounts {
-    fn new(n_seg: usize) -> Self {
+    fn new(study: &Study) -> Self {
+        let n_seg = study.segments.len();
+        let path = parquet::PathSegments::of(study);
         RunningCounts {
             ok: vec![0; n_seg],
             lost: vec![0; n_seg],
+            over: vec![0; n_seg],
+            under: vec![0; n_seg],
+            windows: path.windows(),
+            part: crate::stats::PartColumns::new(path.part_rules()),
+            part_broken: false,
             failures: BTreeMap::new(),
         }
+    }
+
+    /// True when every target of the study is decided on its Wilson
+    /// interval at `z` (and the study has a target).
+    fn all_decided(&self, study: &Study, z: f64) -> bool {
+        use crate::stats::verdict::{judge_counts, Verdict};
+        let decided =
+            |k: u64, n: u64, target: f64| judge_counts(k, n, target, z).is_some_and(|v| v != Verdict::Undecided);
+        let mut any = false;
+        for (j, seg) in study.segments.iter().enumerate() {
+            let t = &seg.targets;
+            for (target, k) in [
+                (t.p_loss, self.lost[j]),
+                (t.p_over, self.over[j]),
+                (t.p_under, self.under[j]),
+            ] {
+                if let Some(target) = target {
+                    any = true;
+                    if !decided(k, self.ok[j], target) {
+                        return false;
+                    }
+                }
+            }
+        }
+        if let Some(target) = study.part_scrap_target {
+            any = true;
+            let Some(part) = (!self.part_broken)
+                .then(|| self.part.clone().statistics().ok())
+                .flatten()
+            else {
+                return false;
+            };
+            let n = part.n_variants - part.n_failed;
+            let k = part.p_scrap.map_or(0, |p| (p * n as f64).round() as u64);
+            if !decided(k, n, target) {
+                return false;
+            }
+        }
+        any
     }
 
     fn add_rows(&mut self, study: &Study, rows: &[parquet::VariantRow]) {
         let times = study.segment_times();
         for row in rows {
             let j = row.segment as usize;
+            if !self.part_broken {
+                self.part_broken = self.part.push_row(row.variant, j, row.metrics.as_ref()).is_err();
+            }
             match (&row.metrics, &row.failure) {
                 (Some(m), _) => {
                     self.ok[j] += 1;
                     self.lost[j] += m.lost as u64;
+                    self.over[j] += self.windows[j].over(m.fn_max) as u64;
+                    self.under[j] += self.windows[j].under(m.fn_min) as u64;
                 }
                 (None, Some((reason, time))) if j == 0 => {
                     // Count a failure once, in the segment (or warm-up) where it happened.
@@ -171,6 +235,7 @@ fn manifest_for(study: &Study, opts: &RunOptions) -> Manifest {
         shard_count: opts.shard.count,
         batch_size: opts.batch_size.max(1),
         target_ci: opts.target_ci,
+        until_decided: opts.until_decided,
         sampling: opts.design.name().to_string(),
     }
 }
@@ -318,7 +383,7 @@ pub fn run_durable(
         progress: &progress,
     };
     let mut tally = Tally {
-        counts: RunningCounts::new(study.segments.len()),
+        counts: RunningCounts::new(study),
         seconds: 0.0,
         devices: Vec::new(),
         resumed: 0,
@@ -341,6 +406,11 @@ pub fn run_durable(
             .is_some_and(|w| more_to_come && tally.counts.target_met(study, w))
         {
             stop = StopReason::TargetReached;
+            break;
+        }
+        let z = crate::stats::verdict::sequential_z(manifest.batch_count());
+        if opts.until_decided && more_to_come && tally.counts.all_decided(study, z) {
+            stop = StopReason::Decided;
             break;
         }
     }

@@ -41,6 +41,11 @@ pub struct RunArgs {
     /// segment is at most this wide (or --variants is reached).
     #[arg(long, value_name = "W", value_parser = open_unit_interval)]
     pub target_ci: Option<f64>,
+    /// Add batches until every target of the study's [targets] is decided (pass or fail)
+    /// or --variants is reached; each look uses a widened interval so that a wrong
+    /// verdict stays below 2.5 % per target however many looks are taken.
+    #[arg(long)]
+    pub until_decided: bool,
     /// Fail (exit code 4, results still written) when a larger share of variants fails numerically.
     #[arg(long, value_name = "F", value_parser = unit_interval)]
     pub max_failed_fraction: Option<f64>,
@@ -66,7 +71,7 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
     let study = load(&args.study)?;
     let variants = args.variants.unwrap_or(study.variants);
     let design = args.sampling.map(Design::from).unwrap_or(study.sampling);
-    check_stop_rule(&args, design)?;
+    check_stop_rule(&args, design, &study)?;
     let engine = args.engine.engine()?;
     let batch_size = args.batch_size.unwrap_or(if engine.info().backend == "cpu" {
         CPU_BATCH
@@ -83,6 +88,7 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
         shard: args.shard,
         batch_size,
         target_ci: args.target_ci,
+        until_decided: args.until_decided,
         design,
         force: args.force,
         progress: if std::io::stderr().is_terminal() {
@@ -111,26 +117,45 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
     let judged = judgements(&path, &report.stats, &report.part);
     print!("{}", verdict_summary(&judged));
     print!("{}", drivers_text(&path, &report.sensitivity));
-    print_outcome(&study, &report, args.target_ci, &out);
+    print_outcome(
+        &study,
+        &report,
+        args.target_ci,
+        args.target_ci.is_some() || args.until_decided,
+        &out,
+    );
     check_failed_share(&report, args.max_failed_fraction)?;
     check_targets(&judged)
 }
 
-/// `--target-ci` needs one run over one sequence of variants.
-fn check_stop_rule(args: &RunArgs, design: Design) -> Result<(), CliError> {
-    if args.target_ci.is_none() {
-        return Ok(());
+/// `--target-ci` and `--until-decided` need one run over one sequence of
+/// variants; `--until-decided` needs targets, and the two do not combine.
+fn check_stop_rule(args: &RunArgs, design: Design, study: &Study) -> Result<(), CliError> {
+    let flag = match (args.target_ci.is_some(), args.until_decided) {
+        (false, false) => return Ok(()),
+        (true, true) => {
+            return Err(CliError::Usage(
+                "--target-ci and --until-decided are two stop rules: give one".into(),
+            ))
+        }
+        (true, false) => "--target-ci",
+        (false, true) => "--until-decided",
+    };
+    if args.until_decided && !study.has_targets() {
+        return Err(CliError::Usage(format!(
+            "{}: --until-decided needs targets: add a [targets] table (segment_p_loss, part_scrap, ...)",
+            study.file.display()
+        )));
     }
     if args.shard.count > 1 {
-        return Err(CliError::Usage(
-            "--target-ci cannot be combined with --shard: each shard would stop at a different count".into(),
-        ));
+        return Err(CliError::Usage(format!(
+            "{flag} cannot be combined with --shard: each shard would stop at a different count"
+        )));
     }
     if design == Design::Lhs {
-        return Err(CliError::Usage(
-            "--target-ci cannot be combined with Latin hypercube sampling: a stopped LHS is no LHS (use sobol or mc)"
-                .into(),
-        ));
+        return Err(CliError::Usage(format!(
+            "{flag} cannot be combined with Latin hypercube sampling: a stopped LHS is no LHS (use sobol or mc)"
+        )));
     }
     Ok(())
 }
@@ -158,7 +183,7 @@ fn announce(study: &Study, opts: &RunOptions, device: &str) {
 }
 
 /// Failures, resumed batches, the stop reason and the throughput, after the tables.
-fn print_outcome(study: &Study, report: &RunReport, target_ci: Option<f64>, out: &std::path::Path) {
+fn print_outcome(study: &Study, report: &RunReport, target_ci: Option<f64>, stop_rule: bool, out: &std::path::Path) {
     let failed: u64 = report.failures.values().sum();
     if failed > 0 {
         let list: Vec<String> = report
@@ -177,13 +202,18 @@ fn print_outcome(study: &Study, report: &RunReport, target_ci: Option<f64>, out:
             report.batches_resumed
         );
     }
-    if let Some(w) = target_ci {
-        let ended = match report.stop {
-            StopReason::AllVariants => "every requested variant was integrated".to_string(),
-            StopReason::TargetReached => {
-                format!("--target-ci {w} reached: every expect_contact segment's interval is at most that wide")
-            }
-        };
+    let ended = match (report.stop, target_ci) {
+        (StopReason::TargetReached, Some(w)) => Some(format!(
+            "--target-ci {w} reached: every expect_contact segment's interval is at most that wide"
+        )),
+        (StopReason::Decided, _) => Some(
+            "--until-decided: every target is decided (each look on an interval widened for the number of looks)"
+                .to_string(),
+        ),
+        _ if stop_rule => Some("every requested variant was integrated".to_string()),
+        _ => None,
+    };
+    if let Some(ended) = ended {
         println!("stopped because {ended}");
     }
     println!(

@@ -35,6 +35,9 @@ pub(crate) struct Manifest {
     pub batch_size: u64,
     /// `--target-ci`, if set.
     pub target_ci: Option<f64>,
+    /// `--until-decided`.
+    #[serde(default)]
+    pub until_decided: bool,
     /// Sampling design: mc, lhs or sobol.
     pub sampling: String,
 }
@@ -76,6 +79,11 @@ impl Manifest {
             "target CI",
             format!("{:?}", self.target_ci),
             format!("{:?}", other.target_ci),
+        );
+        cmp(
+            "--until-decided",
+            self.until_decided.to_string(),
+            other.until_decided.to_string(),
         );
         cmp("sampling", self.sampling.clone(), other.sampling.clone());
         d

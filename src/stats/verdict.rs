@@ -2,6 +2,8 @@
 //! Wilson interval lies at or below the target (demonstrated), fails when
 //! the interval lies above it, and is undecided otherwise.
 
+use statrs::distribution::{ContinuousCDF, Normal};
+
 use super::{wilson_interval, Z95};
 
 /// The outcome of judging one share against its target.
@@ -34,6 +36,24 @@ pub fn judge(lo: Option<f64>, hi: Option<f64>, target: Option<f64>) -> Option<Ve
     } else {
         Verdict::Undecided
     })
+}
+
+/// The z of the sequential rule (`--until-decided`) for at most `looks`
+/// looks: Φ⁻¹(1 − 0.05/(2·looks)). Each look judges every target on its
+/// Wilson interval at this z and the run stops once all are decided; by
+/// the union bound over the looks, the chance that a target ends in a
+/// wrong pass (or a wrong fail) is at most 2.5 %, however many looks are
+/// taken. A decided interval at this z is decided at 95 % as well (the 95 %
+/// interval lies inside it), so the published verdicts agree with the stop.
+pub fn sequential_z(looks: u64) -> f64 {
+    let alpha = 0.05 / (2.0 * looks.max(1) as f64);
+    Normal::new(0.0, 1.0).map_or(Z95, |n| n.inverse_cdf(1.0 - alpha))
+}
+
+/// The verdict on `k` of `n` against `target`, on the Wilson interval at `z`.
+pub fn judge_counts(k: u64, n: u64, target: f64, z: f64) -> Option<Verdict> {
+    let (lo, hi) = wilson_interval(k, n, z)?;
+    judge(Some(lo), Some(hi), Some(target))
 }
 
 /// Roughly how many variants in all would decide an undecided share: the

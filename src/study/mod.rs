@@ -320,6 +320,15 @@ impl Study {
         validate::parse_and_validate(file, text, hash)
     }
 
+    /// True when the study sets any target (`[targets]` or a segment's own).
+    pub fn has_targets(&self) -> bool {
+        self.part_scrap_target.is_some()
+            || self
+                .segments
+                .iter()
+                .any(|s| s.targets.p_loss.or(s.targets.p_over).or(s.targets.p_under).is_some())
+    }
+
     /// Integration steps per variant, warm-up included.
     pub fn steps_per_variant(&self) -> u64 {
         self.solver.warmup_steps as u64 + self.recorded_steps()
