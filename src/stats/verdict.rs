@@ -65,9 +65,7 @@ pub fn variants_to_decide(p: f64, n: u64, target: f64) -> Option<u64> {
         let k = (p * m as f64).round() as u64;
         wilson_interval(k, m, Z95).is_some_and(|(lo, hi)| hi <= target || lo > target)
     };
-    if (p - target).abs() < 1e-15 {
-        return None;
-    }
+    // A share on the target is never decided: the doubling runs out.
     let mut hi = n.max(1);
     while !decided(hi) {
         hi = hi.checked_mul(2).filter(|&m| m <= 1_000_000_000_000)?;
