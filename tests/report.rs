@@ -85,19 +85,27 @@ fn report_is_self_contained_html_with_every_figure() {
 
     assert!(html.starts_with("<!DOCTYPE html>"));
     let counts = check_well_formed(&html);
-    // p_loss, force envelope, 3 histograms, drivers, nominal trace.
-    assert_eq!(counts.get("svg"), Some(&7), "{counts:?}");
-    assert_eq!(counts.get("figure"), Some(&7));
+    // p_loss, force envelope, fn_min and fn_max histograms of 3 segments,
+    // drivers, the contributions of the riskiest segment and of the part,
+    // the nominal and the worst variant's trace.
+    assert_eq!(counts.get("svg"), Some(&13), "{counts:?}");
+    assert_eq!(counts.get("figure"), Some(&13));
     for id in [
         "fig-p-loss",
         "fig-force-envelope",
         "fig-drivers",
         "fig-trace",
+        "fig-trace-worst",
+        "fig-pareto-part",
+        "id=\"verdict\"",
+        "id=\"part\"",
         "id=\"metadata\"",
     ] {
         assert!(html.contains(id), "missing {id}");
     }
     assert_eq!(html.matches("id=\"fig-fn-min-").count(), 3, "three fn_min histograms");
+    assert_eq!(html.matches("id=\"fig-fn-max-").count(), 3, "three fn_max histograms");
+    assert_eq!(html.matches("id=\"fig-pareto-").count(), 2, "two Pareto charts");
     // Self-contained: no scripts, no external resources, no links.
     assert!(!html.contains("<script"));
     assert!(!html.contains("src="));
@@ -109,10 +117,12 @@ fn report_is_self_contained_html_with_every_figure() {
     );
     // Axis labels carry units; metadata is there.
     for label in [
-        "P(contact loss)  [1]",
+        "P(contact loss)  (log axis",
         "normal force Fn  [N]",
         "path time t  [s]",
-        "[N]  (0 = contact lost)",
+        "fn_min of the segment  [N]  (0 = contact lost",
+        "fn_max of the segment  [N]",
+        "first-order index",
     ] {
         assert!(html.contains(label), "missing axis label {label}");
     }

@@ -19,7 +19,7 @@ use crate::output::sensitivity::{read_sensitivity, SENSITIVITY_FILE};
 use crate::output::table::{
     judgements, overall, part_lines, share_text, summary_rows, verdict_headline, verdict_lines,
 };
-use crate::stats::sensitivity::strongest;
+use crate::stats::sensitivity::{largest_contributions, strongest};
 use crate::stats::verdict::Verdict;
 use crate::stats::{PartStats, SegmentStats};
 use crate::study::{Study, StudyError};
@@ -61,15 +61,19 @@ fn content(path: &Path) -> impl Fn(String) -> ReportError + '_ {
     }
 }
 
-/// fn_min of every successful variant, for the chosen segments.
-fn read_fn_min(path: &Path, segments: &[usize]) -> Result<Vec<Vec<f64>>, ReportError> {
+/// One segment's fn_min and fn_max over the successful variants.
+type SegmentForces = (Vec<f64>, Vec<f64>);
+
+/// fn_min and fn_max of every successful variant, for the chosen segments.
+fn read_forces(path: &Path, segments: &[usize]) -> Result<Vec<SegmentForces>, ReportError> {
     let (_, _, reader) = parquet::open_reader(path)?;
-    let mut out = vec![Vec::new(); segments.len()];
+    let mut out = vec![(Vec::new(), Vec::new()); segments.len()];
     for batch in reader {
         let batch = batch.map_err(|e| content(path)(e.to_string()))?;
         for row in parquet::variant_rows(&batch).map_err(content(path))? {
             if let (Some(k), Some(m)) = (segments.iter().position(|&j| j == row.segment as usize), row.metrics) {
-                out[k].push(m.fn_min);
+                out[k].0.push(m.fn_min);
+                out[k].1.push(m.fn_max);
             }
         }
     }
@@ -98,7 +102,7 @@ pub(crate) const STYLE: &str =
     "body{font-family:sans-serif;max-width:1060px;margin:24px auto;color:#222;line-height:1.4}\
 h1{font-size:1.6em;margin-bottom:0}h2{margin-top:1.8em;border-bottom:1px solid #ccc}\
 table{border-collapse:collapse;font-size:0.9em}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}\
-td.l,th.l{text-align:left}tr.risk td{background:#fde2df}tr.air td{color:#888}\
+td.l,th.l{text-align:left}td:not(.l){white-space:nowrap}tr.risk td{background:#fde2df}tr.air td{color:#888}\
 figure{margin:12px 0}figcaption{font-size:0.9em;color:#444}.note{color:#8a4b00}\
 p.verdict{font-size:1.25em;font-weight:bold;padding:8px 12px;border-left:6px solid #888}\
 p.verdict.pass{border-color:#2a7d2a}p.verdict.fail{border-color:#c0392b}p.verdict.undecided{border-color:#d4a017}";
@@ -238,7 +242,7 @@ fn run_sections(
                 (figure(
                     "fig-p-loss",
                     &plots::p_loss(path, stats)?,
-                    "Share of variants that lose contact at least once in each segment, with its Wilson 95 % interval. Filled blue: segments that should be in contact; hollow grey: air moves (contact not expected, p_loss near 1 is normal there).",
+                    "Share of variants that lose contact at least once in each segment, with its Wilson 95 % interval, on a log axis from 1 ppm (a share of 0 sits on the axis, hollow). Filled blue: segments that should be in contact; hollow grey: air moves (contact not expected, p_loss near 1 is normal there); red dashes: the segment's p_loss target.",
                 ))
             }
             section #force-envelope {
@@ -246,13 +250,13 @@ fn run_sections(
                 (figure(
                     "fig-force-envelope",
                     &plots::force_envelope(path, stats)?,
-                    "Per segment: the band from the 1 % quantile of fn_min to the 99 % quantile of fn_max over the variants, the medians of both as the inner band, the mean force, the mean force (black line), the extremes over all variants (x) and the study's force limit fn_max_limit (red line). Grey: air moves.",
+                    "Per segment: the band from the 1 % quantile of fn_min to the 99 % quantile of fn_max over the variants, the medians of both as the inner band, the mean force (black line), the extremes over all variants (x), and the study's force window: fn_max_limit (red line) and fn_min_limit (orange line). Grey: air moves.",
                 ))
             }
         },
         histograms_section(dir, path, stats, &risky, notes)?,
         drivers_section(dir, path, &risky, notes)?,
-        trace_section(description, study_override, notes)?,
+        trace_section(dir, path, &risky, description, study_override, notes)?,
     ])
 }
 
@@ -338,29 +342,46 @@ fn histograms_section(
     let variants_path = dir.join(VARIANTS_FILE);
     let mut figures = Vec::new();
     if !risky.is_empty() && variants_path.exists() {
-        let values = read_fn_min(&variants_path, risky)?;
+        let values = read_forces(&variants_path, risky)?;
         for (k, &j) in risky.iter().enumerate() {
-            let title = format!(
-                "segment {j} {}: fn_min over {} variants",
-                path.names[j],
-                values[k].len()
-            );
+            let name = &path.names[j];
+            let (fn_min, fn_max) = &values[k];
+            let lower: Vec<(f64, bool)> = path.fn_min_limit[j].map(|l| (l, false)).into_iter().collect();
+            let upper: Vec<(f64, bool)> = path.fn_max_limit[j].map(|l| (l, true)).into_iter().collect();
             figures.push(figure(
                 &format!("fig-fn-min-{j}"),
-                &plots::histogram(&title, &values[k])?,
+                &plots::histogram(
+                    &format!("{name}: fn_min over {} variants", fn_min.len()),
+                    "fn_min of the segment  [N]  (0 = contact lost; orange: fn_min_limit)",
+                    fn_min,
+                    &lower,
+                )?,
                 &format!(
-                    "Distribution of the smallest normal force in segment {j} ({}); p_loss {}.",
-                    path.names[j],
-                    cell(stats[j].p_loss, 4)
+                    "Smallest normal force in segment {j} ({name}); p_loss {}, p_under {}.",
+                    cell(stats[j].p_loss, 4),
+                    cell(stats[j].p_under, 4)
+                ),
+            ));
+            figures.push(figure(
+                &format!("fig-fn-max-{j}"),
+                &plots::histogram(
+                    &format!("{name}: fn_max over {} variants", fn_max.len()),
+                    "fn_max of the segment  [N]  (red: fn_max_limit)",
+                    fn_max,
+                    &upper,
+                )?,
+                &format!(
+                    "Largest normal force in segment {j} ({name}); p_over {}.",
+                    cell(stats[j].p_over, 4)
                 ),
             ));
         }
     } else if !risky.is_empty() {
-        notes.push(format!("{} is missing: no fn_min histograms", variants_path.display()));
+        notes.push(format!("{} is missing: no force histograms", variants_path.display()));
     }
     Ok(html! {
         section #fn-min-histograms {
-            h2 { "Minimum force in the riskiest segments" }
+            h2 { "Smallest and largest force in the riskiest segments" }
             @if risky.is_empty() { p { "No contact segments." } }
             @for f in &figures { (f) }
         }
@@ -410,6 +431,41 @@ fn drivers_section(
             ));
         }
     }
+    let mut paretos = Vec::new();
+    let pareto_rows = |segment: Option<usize>, outcome: &str| -> Vec<(String, f64, f64, f64)> {
+        largest_contributions(&drivers, segment, outcome)
+            .iter()
+            .take(10)
+            .filter_map(|r| r.first_order.map(|f| (r.input.clone(), f.index, f.lo, f.hi)))
+            .collect()
+    };
+    let subjects = risky
+        .first()
+        .map(|&j| {
+            (
+                Some(j),
+                "fn_min",
+                format!("{}: what makes fn_min vary", path.names[j]),
+                format!("fig-pareto-{j}"),
+            )
+        })
+        .into_iter()
+        .chain(std::iter::once((
+            None,
+            "scrap",
+            "the part: what makes it scrap".to_string(),
+            "fig-pareto-part".to_string(),
+        )));
+    for (segment, outcome, title, id) in subjects {
+        let rows = pareto_rows(segment, outcome);
+        if !rows.is_empty() {
+            paretos.push(figure(
+                &id,
+                &plots::contributions(&title, &rows)?,
+                "First-order (Sobol') index of each input, largest first, with its 95 % interval: the share of the outcome's variance the input explains alone — what to tighten first. Correlated inputs (neighbouring casting nodes) share variance, so their indices overlap and can sum above 100 %.",
+            ));
+        }
+    }
     Ok(html! {
         section #drivers {
             h2 { "Input drivers" }
@@ -421,44 +477,118 @@ fn drivers_section(
                 }
             }
             @if let Some(c) = &chart { (c) }
+            h2 { "Contributions" }
+            @for p in &paretos { (p) }
         }
     })
 }
 
 fn trace_section(
+    dir: &Path,
+    path: &PathSegments,
+    risky: &[usize],
     description: &RunDescription,
     study_override: Option<&Path>,
     notes: &mut Vec<String>,
 ) -> Result<Markup, ReportError> {
-    let section = |content: Markup| html! { section #nominal-trace { h2 { "Nominal trace" } (content) } };
+    let section = |content: Markup| html! { section #nominal-trace { h2 { "Traces" } (content) } };
     let file = study_override
         .map(Path::to_path_buf)
         .unwrap_or_else(|| PathBuf::from(&description.study_file));
     let study = match Study::load_recorded(&file, &description.study_sha256) {
         Ok(study) => study,
         Err(e @ StudyError::Changed { .. }) => {
-            notes.push(format!("no nominal trace: {e}"));
+            notes.push(format!("no traces: {e}"));
             return Ok(section(html! { p { "The study file changed since the run." } }));
         }
         Err(e) => {
-            notes.push(format!("no nominal trace: {e}"));
+            notes.push(format!("no traces: {e}"));
             return Ok(section(html! { p { "The study file could not be read." } }));
         }
     };
-    let trace = crate::app::trace::trace_variant(&study, &study.nominal_sample());
-    let times: Vec<f64> = trace.steps.iter().map(|s| s.t).collect();
-    let forces: Vec<f64> = trace.steps.iter().map(|s| s.fn_).collect();
-    let boundaries: Vec<f64> = trace.model.segments.iter().map(|seg| seg.t_start).collect();
-    let failed = trace.failure.map_or(String::new(), |f| {
-        format!(" The nominal variant failed: {} at t = {:.4} s.", f.reason(), f.time())
-    });
-    Ok(section(figure(
+    let draw = |sample: &[f64], id: &str, who: &str| -> Result<Markup, ReportError> {
+        let trace = crate::app::trace::trace_variant(&study, sample);
+        let times: Vec<f64> = trace.steps.iter().map(|s| s.t).collect();
+        let forces: Vec<f64> = trace.steps.iter().map(|s| s.fn_).collect();
+        let boundaries: Vec<f64> = trace.model.segments.iter().map(|seg| seg.t_start).collect();
+        let failed = trace.failure.map_or(String::new(), |f| {
+            format!(" The variant failed: {} at t = {:.4} s.", f.reason(), f.time())
+        });
+        Ok(figure(
+            id,
+            &plots::trace(&times, &forces, &boundaries, &path.names)?,
+            &format!("Normal force of {who} over the path, from the f64 CPU engine; grey lines: segment starts, labelled.{failed}"),
+        ))
+    };
+    let nominal = draw(
+        &study.nominal_sample(),
         "fig-trace",
-        &plots::trace(&times, &forces, &boundaries)?,
-        &format!(
-            "Normal force of the nominal variant (every input at its nominal value, phases 0) over the path, from the f64 CPU engine; grey lines: segment starts.{failed}"
-        ),
-    )))
+        "the nominal variant (every input at its nominal value, phases 0)",
+    )?;
+    let worst = match risky.first() {
+        Some(&j) => match worst_variant(dir, j, &study) {
+            Ok(Some((variant, fn_min, sample))) => Some(draw(
+                &sample,
+                "fig-trace-worst",
+                &format!(
+                    "the worst variant: number {variant}, the smallest fn_min ({fn_min:.2} N) on the riskiest segment, {}",
+                    path.names[j]
+                ),
+            )?),
+            Ok(None) => None,
+            Err(e) => {
+                notes.push(format!("no worst-variant trace: {e}"));
+                None
+            }
+        },
+        None => None,
+    };
+    Ok(section(html! { (nominal) @if let Some(w) = &worst { (w) } }))
+}
+
+/// The variant with the smallest fn_min on segment `j` (the first of
+/// equals), that value, and its sampled inputs read from samples.parquet in
+/// the study's input order.
+fn worst_variant(dir: &Path, j: usize, study: &Study) -> Result<Option<(u64, f64, Vec<f64>)>, ReportError> {
+    let variants_path = dir.join(VARIANTS_FILE);
+    let (_, _, reader) = parquet::open_reader(&variants_path)?;
+    let mut worst: Option<(u64, f64)> = None;
+    for batch in reader {
+        let batch = batch.map_err(|e| content(&variants_path)(e.to_string()))?;
+        for row in parquet::variant_rows(&batch).map_err(content(&variants_path))? {
+            if let (true, Some(m)) = (row.segment as usize == j, row.metrics) {
+                if worst.is_none_or(|(_, f)| m.fn_min < f) {
+                    worst = Some((row.variant, m.fn_min));
+                }
+            }
+        }
+    }
+    let Some((variant, fn_min)) = worst else {
+        return Ok(None);
+    };
+    let samples_path = dir.join(parquet::SAMPLES_FILE);
+    let (_, schema, reader) = parquet::open_reader(&samples_path)?;
+    let names: Vec<&str> = schema.fields().iter().skip(1).map(|f| f.name().as_str()).collect();
+    if names != study.inputs.iter().map(|i| i.key.as_str()).collect::<Vec<_>>() {
+        return Err(content(&samples_path)("its inputs are not the study's".into()));
+    }
+    for batch in reader {
+        let batch = batch.map_err(|e| content(&samples_path)(e.to_string()))?;
+        let index = parquet::column::<arrow_array::UInt64Array>(&batch, "variant").map_err(content(&samples_path))?;
+        if let Some(row) = (0..batch.num_rows()).find(|&r| index.value(r) == variant) {
+            let values = names
+                .iter()
+                .map(|name| {
+                    parquet::column::<arrow_array::Float64Array>(&batch, name)
+                        .map(|c| c.value(row))
+                        .map_err(content(&samples_path))
+                })
+                .collect::<Result<Vec<f64>, _>>()?;
+            return Ok(Some((variant, fn_min, values)));
+        }
+    }
+    let missing = content(&samples_path)(format!("variant {variant} is missing"));
+    Err(missing)
 }
 
 fn sweep_section(sweep: &SweepTable) -> Result<Markup, ReportError> {

@@ -28,6 +28,8 @@ const HEIGHT: u32 = 380;
 const CONTACT: RGBColor = RGBColor(31, 102, 178);
 const AIR: RGBColor = RGBColor(150, 150, 150);
 const LIMIT: RGBColor = RGBColor(200, 30, 30);
+/// The lower force limit: orange, told apart from the upper one.
+const LOWER: RGBColor = RGBColor(230, 140, 0);
 const FONT: &str = "sans-serif";
 
 fn svg(draw: impl FnOnce(&DrawingArea<SVGBackend<'_>, Shift>) -> Result<(), PlotError>) -> Result<String, PlotError> {
@@ -41,61 +43,98 @@ fn svg(draw: impl FnOnce(&DrawingArea<SVGBackend<'_>, Shift>) -> Result<(), Plot
     Ok(out)
 }
 
-/// Tick labels of a segment axis: the segment index.
-fn segment_label(n: usize) -> impl Fn(&f64) -> String {
+/// Tick labels of a segment axis: the segment's name (its index when the
+/// path has too many segments for names to fit).
+fn segment_label(names: &[String]) -> impl Fn(&f64) -> String + '_ {
+    let by_name = names.len() <= MAX_NAMED_SEGMENTS;
     move |x: &f64| {
         let j = x.round();
-        if (x - j).abs() < 1e-9 && j >= 0.0 && (j as usize) < n {
-            format!("{}", j as usize)
+        if (x - j).abs() < 1e-9 && j >= 0.0 && (j as usize) < names.len() {
+            let j = j as usize;
+            if by_name {
+                names[j].clone()
+            } else {
+                j.to_string()
+            }
         } else {
             String::new()
         }
     }
 }
 
+/// Up to this many segments the per-segment axes are labelled by name.
+const MAX_NAMED_SEGMENTS: usize = 14;
+
 type SegmentChart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
-/// A chart with one slot per segment on x (labelled by index) and `0..top` on y.
+/// A chart with one slot per segment on x (labelled by name) and `0..top` on y.
 fn segment_chart<'a, 'b>(
     root: &'a DrawingArea<SVGBackend<'b>, Shift>,
-    n: usize,
+    names: &[String],
     top: f64,
     y_desc: &str,
 ) -> Result<SegmentChart<'a, 'b>, DrawingAreaErrorKind<std::io::Error>> {
+    let n = names.len();
     let mut chart = ChartBuilder::on(root)
         .margin(12)
         .x_label_area_size(42)
         .y_label_area_size(64)
         .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..top)?;
+    let by_name = n <= MAX_NAMED_SEGMENTS;
     chart
         .configure_mesh()
+        .max_light_lines(0)
         .disable_x_mesh()
+        .y_max_light_lines(0)
         .x_labels(n + 1)
-        .x_label_formatter(&segment_label(n))
-        .x_desc("segment along the path (index, see the table)")
+        .x_label_formatter(&segment_label(names))
+        .x_desc(if by_name {
+            "segment along the path"
+        } else {
+            "segment along the path (index, see the table)"
+        })
         .y_desc(y_desc)
-        .label_style((FONT, 14))
+        .label_style((FONT, 13))
         .draw()?;
     Ok(chart)
 }
 
-/// Contact-loss probability per segment with its 95 % interval as whiskers;
-/// air moves hollow and grey.
+/// The smallest probability the log axis of `p_loss` shows: 1 ppm. Shares
+/// below it (zero included) sit on the axis.
+const P_FLOOR: f64 = 1e-6;
+
+/// Contact-loss probability per segment with its 95 % interval as whiskers
+/// on a log axis from 1 ppm to 1 (a share of 0 on the axis, hollow); air
+/// moves grey; each segment's `p_loss` target as a red dash.
 pub fn p_loss(path: &PathSegments, stats: &[SegmentStats]) -> Result<String, PlotError> {
     const FIG: &str = "contact-loss";
     let n = stats.len();
-    let top = stats
-        .iter()
-        .filter_map(|s| s.p_loss_hi)
-        .fold(0.0f64, f64::max)
-        .clamp(0.01, 1.0)
-        * 1.1;
+    let floor = |p: f64| p.max(P_FLOOR);
     svg(|root| {
-        let mut chart = segment_chart(root, n, top, "P(contact loss)  [1]").map_err(err(FIG))?;
+        let mut chart = ChartBuilder::on(root)
+            .margin(12)
+            .x_label_area_size(42)
+            .y_label_area_size(72)
+            .build_cartesian_2d(-0.5..(n as f64 - 0.5), (P_FLOOR..1.0).log_scale())
+            .map_err(err(FIG))?;
+        chart
+            .configure_mesh()
+            .max_light_lines(0)
+            .disable_x_mesh()
+            .x_labels(n + 1)
+            .x_label_formatter(&segment_label(&path.names))
+            .y_labels(7)
+            .y_label_formatter(&|p: &f64| probability_tick(*p))
+            .x_desc("segment along the path")
+            .y_desc("P(contact loss)  (log axis; red dash: target)")
+            .label_style((FONT, 13))
+            .draw()
+            .map_err(err(FIG))?;
         for (j, s) in stats.iter().enumerate() {
             let x = j as f64;
             let color = if path.expect_contact[j] { CONTACT } else { AIR };
             if let (Some(lo), Some(hi)) = (s.p_loss_lo, s.p_loss_hi) {
+                let (lo, hi) = (floor(lo), floor(hi));
                 let whisker = [
                     PathElement::new(vec![(x, lo), (x, hi)], color.stroke_width(2)),
                     PathElement::new(vec![(x - 0.15, lo), (x + 0.15, lo)], color.stroke_width(2)),
@@ -104,71 +143,19 @@ pub fn p_loss(path: &PathSegments, stats: &[SegmentStats]) -> Result<String, Plo
                 chart.draw_series(whisker).map_err(err(FIG))?;
             }
             if let Some(p) = s.p_loss {
-                let style = if path.expect_contact[j] {
+                let style = if path.expect_contact[j] && p > 0.0 {
                     color.filled()
                 } else {
                     color.stroke_width(2)
                 };
                 chart
-                    .draw_series(std::iter::once(Circle::new((x, p), 6, style)))
+                    .draw_series(std::iter::once(Circle::new((x, floor(p)), 6, style)))
                     .map_err(err(FIG))?;
             }
-        }
-        Ok(())
-    })
-}
-
-/// The force envelope: per segment the band fn_min_p01 … fn_max_p99, the
-/// inner band of the medians of fn_min and fn_max, the mean force, the
-/// extremes over all variants, and the limit where the study sets one.
-pub(crate) fn force_envelope(path: &PathSegments, stats: &[SegmentStats]) -> Result<String, PlotError> {
-    const FIG: &str = "force-envelope";
-    let n = stats.len();
-    let limits = path.fn_max_limit.iter().flatten().copied();
-    let top = stats
-        .iter()
-        .filter_map(|s| s.fn_max)
-        .chain(limits)
-        .fold(1.0f64, f64::max)
-        * 1.08;
-    svg(|root| {
-        let mut chart = segment_chart(root, n, top, "normal force Fn  [N]").map_err(err(FIG))?;
-        for (j, s) in stats.iter().enumerate() {
-            let x = j as f64;
-            let color = if path.expect_contact[j] { CONTACT } else { AIR };
-            if let (Some(lo), Some(hi)) = (s.fn_min_p01, s.fn_max_p99) {
-                chart
-                    .draw_series(std::iter::once(Rectangle::new(
-                        [(x - 0.35, lo), (x + 0.35, hi)],
-                        color.mix(0.25).filled(),
-                    )))
-                    .map_err(err(FIG))?;
-            }
-            if let (Some(lo), Some(hi)) = (s.fn_min_p50, s.fn_max_p50) {
-                chart
-                    .draw_series(std::iter::once(Rectangle::new(
-                        [(x - 0.35, lo), (x + 0.35, hi)],
-                        color.mix(0.55).filled(),
-                    )))
-                    .map_err(err(FIG))?;
-            }
-            if let Some(mean) = s.fn_mean_mean {
+            if let Some(target) = path.targets.get(j).and_then(|t| t.p_loss) {
                 chart
                     .draw_series(std::iter::once(PathElement::new(
-                        vec![(x - 0.35, mean), (x + 0.35, mean)],
-                        BLACK.stroke_width(2),
-                    )))
-                    .map_err(err(FIG))?;
-            }
-            for extreme in [s.fn_min, s.fn_max].into_iter().flatten() {
-                chart
-                    .draw_series(std::iter::once(Cross::new((x, extreme), 5, BLACK.stroke_width(2))))
-                    .map_err(err(FIG))?;
-            }
-            if let Some(limit) = path.fn_max_limit[j] {
-                chart
-                    .draw_series(std::iter::once(PathElement::new(
-                        vec![(x - 0.5, limit), (x + 0.5, limit)],
+                        vec![(x - 0.4, floor(target)), (x + 0.4, floor(target))],
                         LIMIT.stroke_width(3),
                     )))
                     .map_err(err(FIG))?;
@@ -178,11 +165,110 @@ pub(crate) fn force_envelope(path: &PathSegments, stats: &[SegmentStats]) -> Res
     })
 }
 
-/// Histogram of one segment's fn_min over the variants.
-pub(crate) fn histogram(title: &str, values: &[f64]) -> Result<String, PlotError> {
-    const FIG: &str = "fn_min histogram";
+/// A probability tick: percent from 1 %, ppm below.
+fn probability_tick(p: f64) -> String {
+    if p >= 0.01 {
+        format!("{} %", 100.0 * p)
+    } else {
+        format!("{} ppm", (1e6 * p).round())
+    }
+}
+
+/// The force envelope: per segment the band fn_min_p01 … fn_max_p99, the
+/// inner band of the medians of fn_min and fn_max, the mean force, the
+/// extremes over all variants, and the force window's limits where the
+/// study sets them; with a legend.
+pub(crate) fn force_envelope(path: &PathSegments, stats: &[SegmentStats]) -> Result<String, PlotError> {
+    const FIG: &str = "force-envelope";
+    let limits = path.fn_max_limit.iter().flatten().copied();
+    let top = stats
+        .iter()
+        .filter_map(|s| s.fn_max)
+        .chain(limits)
+        .fold(1.0f64, f64::max)
+        // Room above the data for the legend.
+        * 1.45;
+    svg(|root| {
+        let mut chart = segment_chart(root, &path.names, top, "normal force Fn  [N]").map_err(err(FIG))?;
+        let band =
+            |x: f64, lo: f64, hi: f64, style: ShapeStyle| Rectangle::new([(x - 0.35, lo), (x + 0.35, hi)], style);
+        let level = |x: f64, y: f64, style: ShapeStyle| PathElement::new(vec![(x - 0.45, y), (x + 0.45, y)], style);
+        for (j, s) in stats.iter().enumerate() {
+            let x = j as f64;
+            let color = if path.expect_contact[j] { CONTACT } else { AIR };
+            if let (Some(lo), Some(hi)) = (s.fn_min_p01, s.fn_max_p99) {
+                chart
+                    .draw_series(std::iter::once(band(x, lo, hi, color.mix(0.25).filled())))
+                    .map_err(err(FIG))?;
+            }
+            if let (Some(lo), Some(hi)) = (s.fn_min_p50, s.fn_max_p50) {
+                chart
+                    .draw_series(std::iter::once(band(x, lo, hi, color.mix(0.55).filled())))
+                    .map_err(err(FIG))?;
+            }
+            if let Some(mean) = s.fn_mean_mean {
+                chart
+                    .draw_series(std::iter::once(level(x, mean, BLACK.stroke_width(2))))
+                    .map_err(err(FIG))?;
+            }
+            for extreme in [s.fn_min, s.fn_max].into_iter().flatten() {
+                chart
+                    .draw_series(std::iter::once(Cross::new((x, extreme), 5, BLACK.stroke_width(2))))
+                    .map_err(err(FIG))?;
+            }
+            if let Some(limit) = path.fn_max_limit[j] {
+                chart
+                    .draw_series(std::iter::once(level(x, limit, LIMIT.stroke_width(3))))
+                    .map_err(err(FIG))?;
+            }
+            if let Some(limit) = path.fn_min_limit[j] {
+                chart
+                    .draw_series(std::iter::once(level(x, limit, LOWER.stroke_width(3))))
+                    .map_err(err(FIG))?;
+            }
+        }
+        // The legend: one entry per mark, drawn off the data.
+        let off = -10.0;
+        let entries: [(&str, ShapeStyle); 6] = [
+            ("1 % fn_min to 99 % fn_max", CONTACT.mix(0.25).filled()),
+            ("medians of fn_min and fn_max", CONTACT.mix(0.55).filled()),
+            ("mean force", BLACK.stroke_width(2)),
+            ("extremes (x)", BLACK.stroke_width(2)),
+            ("fn_max_limit", LIMIT.stroke_width(3)),
+            ("fn_min_limit", LOWER.stroke_width(3)),
+        ];
+        for (label, style) in entries {
+            chart
+                .draw_series(std::iter::once(PathElement::new(vec![(off, off), (off, off)], style)))
+                .map_err(err(FIG))?
+                .label(label)
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 18, y + 5)], style));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK.mix(0.3))
+            .label_font((FONT, 12))
+            .draw()
+            .map_err(err(FIG))?;
+        Ok(())
+    })
+}
+
+/// Histogram of one segment's fn_min or fn_max over the variants, counts as
+/// integers, with the force limits that apply drawn as vertical lines
+/// (red: fn_max_limit, orange: fn_min_limit).
+pub(crate) fn histogram(
+    title: &str,
+    x_desc: &str,
+    values: &[f64],
+    limits: &[(f64, bool)],
+) -> Result<String, PlotError> {
+    const FIG: &str = "force histogram";
     let (lo, hi) = values
         .iter()
+        .chain(limits.iter().map(|(l, _)| l))
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| (a.min(x), b.max(x)));
     let (lo, hi) = if values.is_empty() {
         (0.0, 1.0)
@@ -209,9 +295,17 @@ pub(crate) fn histogram(title: &str, values: &[f64]) -> Result<String, PlotError
             .map_err(err(FIG))?;
         chart
             .configure_mesh()
+            .max_light_lines(0)
             .disable_x_mesh()
-            .x_desc("fn_min of the segment  [N]  (0 = contact lost)")
+            .x_desc(x_desc)
             .y_desc("variants")
+            .y_label_formatter(&|c: &f64| {
+                if c.fract().abs() < 1e-9 {
+                    format!("{c:.0}")
+                } else {
+                    String::new()
+                }
+            })
             .label_style((FONT, 14))
             .draw()
             .map_err(err(FIG))?;
@@ -221,6 +315,15 @@ pub(crate) fn histogram(title: &str, values: &[f64]) -> Result<String, PlotError
                 Rectangle::new([(x0, 0.0), (x0 + width, c as f64)], CONTACT.mix(0.8).filled())
             }))
             .map_err(err(FIG))?;
+        for &(limit, upper) in limits {
+            let color = if upper { LIMIT } else { LOWER };
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![(limit, 0.0), (limit, top)],
+                    color.stroke_width(3),
+                )))
+                .map_err(err(FIG))?;
+        }
         Ok(())
     })
 }
@@ -240,6 +343,7 @@ pub fn drivers(title: &str, rows: &[(String, f64, bool)]) -> Result<String, Plot
         let names: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
         chart
             .configure_mesh()
+            .max_light_lines(0)
             .disable_y_mesh()
             .y_labels(n + 1)
             .y_label_formatter(&|y: &f64| {
@@ -275,13 +379,14 @@ pub fn drivers(title: &str, rows: &[(String, f64, bool)]) -> Result<String, Plot
 
 /// The nominal variant's normal force over path time (min/max per pixel
 /// column, so no peak is lost), segment boundaries as vertical lines.
-pub fn trace(times: &[f64], forces: &[f64], boundaries: &[f64]) -> Result<String, PlotError> {
-    const FIG: &str = "nominal trace";
+pub fn trace(times: &[f64], forces: &[f64], boundaries: &[f64], names: &[String]) -> Result<String, PlotError> {
+    const FIG: &str = "trace";
     let (t0, t1) = (
         times.first().copied().unwrap_or(0.0),
         times.last().copied().unwrap_or(1.0).max(1e-9),
     );
-    let top = forces.iter().copied().fold(1.0f64, f64::max) * 1.08;
+    // Room above the force for the segment names.
+    let top = forces.iter().copied().fold(1.0f64, f64::max) * 1.2;
     let columns = 1200usize;
     let mut lo = vec![f64::INFINITY; columns];
     let mut hi = vec![f64::NEG_INFINITY; columns];
@@ -300,6 +405,7 @@ pub fn trace(times: &[f64], forces: &[f64], boundaries: &[f64]) -> Result<String
             .map_err(err(FIG))?;
         chart
             .configure_mesh()
+            .max_light_lines(0)
             .x_desc("path time t  [s]")
             .y_desc("normal force Fn  [N]")
             .label_style((FONT, 14))
@@ -312,6 +418,16 @@ pub fn trace(times: &[f64], forces: &[f64], boundaries: &[f64]) -> Result<String
                     .map(|&b| PathElement::new(vec![(b, 0.0), (b, top)], AIR.stroke_width(1))),
             )
             .map_err(err(FIG))?;
+        // Each segment's name at its start, when the names fit.
+        if names.len() <= MAX_NAMED_SEGMENTS {
+            chart
+                .draw_series(
+                    boundaries.iter().zip(names).map(|(&b, name)| {
+                        Text::new(name.clone(), (b, top * 0.97), (FONT, 12).into_font().color(&BLACK))
+                    }),
+                )
+                .map_err(err(FIG))?;
+        }
         let points: Vec<(f64, f64)> = (0..columns)
             .filter(|&k| lo[k].is_finite())
             .flat_map(|k| {
@@ -367,6 +483,7 @@ pub(crate) fn process_window(
             .map_err(err(FIG))?;
         chart
             .configure_mesh()
+            .max_light_lines(0)
             .disable_mesh()
             .x_desc(x_label)
             .y_desc(y_label)
@@ -425,6 +542,7 @@ pub(crate) fn differences(
         let names: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
         chart
             .configure_mesh()
+            .max_light_lines(0)
             .disable_y_mesh()
             .y_labels(n + 1)
             .y_label_formatter(&|y: &f64| {
@@ -460,6 +578,58 @@ pub(crate) fn differences(
                 Circle::new((*d, y), 5, color.stroke_width(2))
             };
             chart.draw_series(std::iter::once(dot)).map_err(err(FIG))?;
+        }
+        Ok(())
+    })
+}
+
+/// The Pareto of contributions: horizontal bars of first-order indices,
+/// largest first, with their 95 % intervals as whiskers.
+pub(crate) fn contributions(title: &str, rows: &[(String, f64, f64, f64)]) -> Result<String, PlotError> {
+    const FIG: &str = "contributions";
+    let n = rows.len().max(1);
+    let right = rows.iter().map(|r| r.3).fold(0.1f64, f64::max).min(1.2) * 1.05;
+    svg(|root| {
+        let mut chart = ChartBuilder::on(root)
+            .margin(12)
+            .caption(title, (FONT, 18))
+            .x_label_area_size(42)
+            .y_label_area_size(220)
+            .build_cartesian_2d(0.0..right, -0.5..(n as f64 - 0.5))
+            .map_err(err(FIG))?;
+        let names: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
+        chart
+            .configure_mesh()
+            .max_light_lines(0)
+            .disable_y_mesh()
+            .y_labels(n + 1)
+            .y_label_formatter(&|y: &f64| {
+                let k = y.round();
+                if (y - k).abs() < 1e-9 && k >= 0.0 && (k as usize) < names.len() {
+                    names[names.len() - 1 - k as usize].clone()
+                } else {
+                    String::new()
+                }
+            })
+            .x_label_formatter(&|x: &f64| format!("{:.0} %", 100.0 * x))
+            .x_desc("first-order index: share of the variance explained alone")
+            .label_style((FONT, 13))
+            .draw()
+            .map_err(err(FIG))?;
+        for (k, (_, index, lo, hi)) in rows.iter().enumerate() {
+            let y = (rows.len() - 1 - k) as f64;
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(0.0, y - 0.35), (index.max(0.0), y + 0.35)],
+                    CONTACT.filled(),
+                )))
+                .map_err(err(FIG))?;
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![(lo.max(0.0), y), (hi.max(0.0), y)],
+                    BLACK.stroke_width(2),
+                )))
+                .map_err(err(FIG))?;
         }
         Ok(())
     })

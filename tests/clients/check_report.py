@@ -15,6 +15,8 @@ from PIL import Image
 
 CONTACT = (31, 102, 178)  # src/report/plots.rs CONTACT
 LIMIT = (200, 30, 30)  # src/report/plots.rs LIMIT
+LOWER = (230, 140, 0)  # src/report/plots.rs LOWER, the fn_min_limit line
+HEIGHT = 10000  # the page: verdict, tables, 13 figures
 
 
 def near(pixel, colour, tol=12):
@@ -38,7 +40,7 @@ def main():
                 "--disable-sync",
                 f"--user-data-dir={profile}",
                 "--hide-scrollbars",
-                "--window-size=1100,6000",
+                f"--window-size=1100,{HEIGHT}",
                 f"--screenshot={shot}",
                 report.as_uri(),
             ],
@@ -57,14 +59,15 @@ def main():
     lower = pixels[len(pixels) // 2 :]
     contact_lower = sum(1 for p in lower if near(p, CONTACT))
     limit = sum(1 for p in pixels if near(p, LIMIT))
+    lower_limit = sum(1 for p in pixels if near(p, LOWER))
     colours = len(set(pixels))
     print(
         f"screenshot {width}x{height}: {non_white / len(pixels):.1%} not white, "
         f"{colours} colours, {contact} px of the contact colour ({contact_lower} in the lower half), "
-        f"{limit} px of the limit line"
+        f"{limit} px of the limit line, {lower_limit} px of the lower limit"
     )
     failures = []
-    if (width, height) != (1100, 6000):
+    if (width, height) != (1100, HEIGHT):
         failures.append(f"unexpected size {width}x{height}")
     if non_white < 0.05 * len(pixels):
         failures.append("the page is (nearly) blank")
@@ -76,6 +79,8 @@ def main():
         failures.append("the histograms / drivers / trace figures did not render")
     if limit < 100:
         failures.append("the force-limit line did not render")
+    if lower_limit < 100:
+        failures.append("the fn_min_limit lines (envelope, fn_min histograms) did not render")
     for f in failures:
         print("FAIL:", f)
     sys.exit(1 if failures else 0)
