@@ -99,6 +99,8 @@ fn report_is_self_contained_html_with_every_figure() {
         "fig-pareto-part",
         "id=\"verdict\"",
         "id=\"part\"",
+        "id=\"varied\"",
+        "truncated_normal(mean",
         "id=\"metadata\"",
     ] {
         assert!(html.contains(id), "missing {id}");

@@ -234,6 +234,7 @@ fn run_sections(
     notes: &mut Vec<String>,
 ) -> Result<Vec<Markup>, ReportError> {
     let risky = riskiest(path, stats, 3);
+    let study = recorded_study(description, study_override, notes);
     Ok(vec![
         summary_section(path, stats),
         html! {
@@ -256,7 +257,8 @@ fn run_sections(
         },
         histograms_section(dir, path, stats, &risky, notes)?,
         drivers_section(dir, path, &risky, notes)?,
-        trace_section(dir, path, &risky, description, study_override, notes)?,
+        varied_section(study.as_ref()),
+        trace_section(dir, path, &risky, study.as_ref())?,
     ])
 }
 
@@ -483,31 +485,78 @@ fn drivers_section(
     })
 }
 
+/// The study the run recorded, read only if its file is unchanged (or
+/// `--study`); a note says why not otherwise.
+fn recorded_study(
+    description: &RunDescription,
+    study_override: Option<&Path>,
+    notes: &mut Vec<String>,
+) -> Option<Study> {
+    let file = study_override
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from(&description.study_file));
+    match Study::load_recorded(&file, &description.study_sha256) {
+        Ok(study) => Some(study),
+        Err(e @ StudyError::Changed { .. }) => {
+            notes.push(format!("no traces and no table of inputs: {e}"));
+            None
+        }
+        Err(e) => {
+            notes.push(format!("no traces and no table of inputs: {e}"));
+            None
+        }
+    }
+}
+
+/// What was varied: every sampled input with its law as the study states it.
+fn varied_section(study: Option<&Study>) -> Markup {
+    html! {
+        section #varied {
+            h2 { "What was varied" }
+            @match study {
+                None => p { "The study file could not be read (see the notes above)." },
+                Some(study) => {
+                    p { "Every sampled input, with its distribution as the study file states it (its units); phases are uniform on [0, 360) deg." }
+                    table {
+                        tr { th.l { "input" } th.l { "distribution" } th.l { "unit" } }
+                        @for input in &study.inputs {
+                            tr {
+                                td.l { (input.key) }
+                                @match &input.stated {
+                                    Some((law, unit)) => { td.l { (law.describe()) } td.l { (unit) } }
+                                    None => { td.l { "uniform(min 0, max 360)" } td.l { "deg" } }
+                                }
+                            }
+                        }
+                    }
+                    @if let Some(c) = &study.copula {
+                        p { "Rank correlations between inputs: " (c.pairs.len()) " pairs (study's [[correlation]])." }
+                    }
+                    @if study.casting.correlation != 0.0 {
+                        p { "Neighbouring casting nodes are correlated: ρ = " (study.casting.correlation) " (AR(1))." }
+                    }
+                }
+            }
+        }
+    }
+}
+
 fn trace_section(
     dir: &Path,
     path: &PathSegments,
     risky: &[usize],
-    description: &RunDescription,
-    study_override: Option<&Path>,
-    notes: &mut Vec<String>,
+    study: Option<&Study>,
 ) -> Result<Markup, ReportError> {
     let section = |content: Markup| html! { section #nominal-trace { h2 { "Traces" } (content) } };
-    let file = study_override
-        .map(Path::to_path_buf)
-        .unwrap_or_else(|| PathBuf::from(&description.study_file));
-    let study = match Study::load_recorded(&file, &description.study_sha256) {
-        Ok(study) => study,
-        Err(e @ StudyError::Changed { .. }) => {
-            notes.push(format!("no traces: {e}"));
-            return Ok(section(html! { p { "The study file changed since the run." } }));
-        }
-        Err(e) => {
-            notes.push(format!("no traces: {e}"));
-            return Ok(section(html! { p { "The study file could not be read." } }));
-        }
+    let Some(study) = study else {
+        return Ok(section(
+            html! { p { "The study file could not be read (see the notes above)." } },
+        ));
     };
+    let mut notes = Vec::new();
+    let notes = &mut notes;
     let draw = |sample: &[f64], id: &str, who: &str| -> Result<Markup, ReportError> {
-        let trace = crate::app::trace::trace_variant(&study, sample);
+        let trace = crate::app::trace::trace_variant(study, sample);
         let times: Vec<f64> = trace.steps.iter().map(|s| s.t).collect();
         let forces: Vec<f64> = trace.steps.iter().map(|s| s.fn_).collect();
         let boundaries: Vec<f64> = trace.model.segments.iter().map(|seg| seg.t_start).collect();
@@ -526,7 +575,7 @@ fn trace_section(
         "the nominal variant (every input at its nominal value, phases 0)",
     )?;
     let worst = match risky.first() {
-        Some(&j) => match worst_variant(dir, j, &study) {
+        Some(&j) => match worst_variant(dir, j, study) {
             Ok(Some((variant, fn_min, sample))) => Some(draw(
                 &sample,
                 "fig-trace-worst",
@@ -543,7 +592,11 @@ fn trace_section(
         },
         None => None,
     };
-    Ok(section(html! { (nominal) @if let Some(w) = &worst { (w) } }))
+    Ok(section(html! {
+        (nominal)
+        @if let Some(w) = &worst { (w) }
+        @for n in notes.iter() { p.note { (n) } }
+    }))
 }
 
 /// The variant with the smallest fn_min on segment `j` (the first of

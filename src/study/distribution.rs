@@ -153,6 +153,30 @@ pub enum Design {
     Sobol,
 }
 
+impl Distribution {
+    /// The law with its parameters, as a study file would state it:
+    /// `normal(mean 0, sd 4e-5)`.
+    pub fn describe(&self) -> String {
+        let g = |x: f64| format!("{x}");
+        match *self {
+            Distribution::Fixed(v) => g(v),
+            Distribution::Normal { mean, sd } => format!("normal(mean {}, sd {})", g(mean), g(sd)),
+            Distribution::TruncatedNormal { mean, sd, min, max } => format!(
+                "truncated_normal(mean {}, sd {}, min {}, max {})",
+                g(mean),
+                g(sd),
+                g(min),
+                g(max)
+            ),
+            Distribution::Uniform { min, max } => format!("uniform(min {}, max {})", g(min), g(max)),
+            Distribution::Triangular { min, mode, max } => {
+                format!("triangular(min {}, mode {}, max {})", g(min), g(mode), g(max))
+            }
+            Distribution::LogNormal { median, sigma } => format!("lognormal(median {}, sigma {})", g(median), g(sigma)),
+        }
+    }
+}
+
 impl Design {
     pub fn name(&self) -> &'static str {
         match self {

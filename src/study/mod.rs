@@ -143,6 +143,9 @@ pub struct Input {
     pub key: String,
     pub unit: &'static str,
     pub kind: InputKind,
+    /// The law as the study file states it, in the file's unit (deg, Hz,
+    /// m, ...), for reports; `None` for phases.
+    pub stated: Option<(Distribution, &'static str)>,
 }
 
 impl Input {

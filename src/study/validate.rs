@@ -436,10 +436,17 @@ impl Builder<'_> {
             let hint = rule.unit_hint(unit, support, reach);
             return Err(self.invalid(key, format_raw(raw), format!("{why}{hint}")));
         }
+        let stated = (dist.clone(), unit);
         let dist = dist.scaled(factor);
         Ok(match dist {
             Distribution::Fixed(v) => Param::Fixed(v),
-            dist => self.push(key, si_unit, InputKind::Scalar(dist)),
+            dist => {
+                let param = self.push(key, si_unit, InputKind::Scalar(dist));
+                if let Some(input) = self.inputs.last_mut() {
+                    input.stated = Some(stated);
+                }
+                param
+            }
         })
     }
 
@@ -458,10 +465,15 @@ impl Builder<'_> {
     }
 
     fn push(&mut self, key: &str, unit: &'static str, kind: InputKind) -> Param {
+        let stated = match &kind {
+            InputKind::Scalar(d) | InputKind::CastingNode(d) => Some((d.clone(), unit)),
+            InputKind::Phase => None,
+        };
         self.inputs.push(Input {
             key: key.to_string(),
             unit,
             kind,
+            stated,
         });
         Param::Input(self.inputs.len() - 1)
     }
