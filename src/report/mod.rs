@@ -156,7 +156,8 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
         if description.is_none() {
             description = Some(sweep.description.clone());
         }
-        sections.push(sweep_section(&sweep)?);
+        let study = recorded_study(&sweep.description, study, &mut notes);
+        sections.push(sweep_section(&sweep, study.as_ref())?);
     }
     let name = description.as_ref().map_or("unnamed study", |d| d.study_name.as_str());
     let page = html! {
@@ -498,11 +499,15 @@ fn recorded_study(
     match Study::load_recorded(&file, &description.study_sha256) {
         Ok(study) => Some(study),
         Err(e @ StudyError::Changed { .. }) => {
-            notes.push(format!("no traces and no table of inputs: {e}"));
+            notes.push(format!(
+                "the study file is not read (no traces, inputs table or axis units): {e}"
+            ));
             None
         }
         Err(e) => {
-            notes.push(format!("no traces and no table of inputs: {e}"));
+            notes.push(format!(
+                "the study file is not read (no traces, inputs table or axis units): {e}"
+            ));
             None
         }
     }
@@ -644,7 +649,7 @@ fn worst_variant(dir: &Path, j: usize, study: &Study) -> Result<Option<(u64, f64
     Err(missing)
 }
 
-fn sweep_section(sweep: &SweepTable) -> Result<Markup, ReportError> {
+fn sweep_section(sweep: &SweepTable, study: Option<&Study>) -> Result<Markup, ReportError> {
     let target = sweep.p_loss_target;
     let judged = if sweep.window_segments.is_empty() {
         "every contact segment".to_string()
@@ -672,15 +677,20 @@ fn sweep_section(sweep: &SweepTable) -> Result<Markup, ReportError> {
             inside: p.inside,
         })
         .collect();
-    let x_label = format!("{}  (study file units)", sweep.params[0]);
+    let with_unit = |key: &str| match study.and_then(|s| s.unit_of(key)) {
+        Some("") => format!("{key}  [1]"),
+        Some(unit) => format!("{key}  [{unit}]"),
+        None => format!("{key}  (unit as in the study file)"),
+    };
+    let x_label = with_unit(&sweep.params[0]);
     let y_label = sweep
         .params
         .get(1)
-        .map_or_else(|| "(one parameter)".to_string(), |p| format!("{p}  (study file units)"));
+        .map_or_else(|| "(one parameter)".to_string(), |p| with_unit(p));
     let window = figure(
         "fig-process-window",
-        &plots::process_window("process window", &x_label, &y_label, &xs, &ys, &cells)?,
-        "Each cell is one grid point of grindmc sweep; values per segment are in sweep.parquet.",
+        &plots::process_window("process window", &x_label, &y_label, &xs, &ys, &cells, target)?,
+        "Each cell is one grid point of grindmc sweep, labelled with its largest p_loss; green inside the window, red outside, darker the further from the target (log scale, two decades); the black line is the window's contour. Values per segment are in sweep.parquet.",
     );
     Ok(html! {
         section #sweep {

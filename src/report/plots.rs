@@ -460,6 +460,7 @@ pub(crate) fn process_window(
     xs: &[f64],
     ys: &[f64],
     cells: &[WindowCell],
+    target: f64,
 ) -> Result<String, PlotError> {
     const FIG: &str = "process window";
     let edges = |v: &[f64]| -> Vec<f64> {
@@ -493,9 +494,8 @@ pub(crate) fn process_window(
         for c in cells {
             let (i, k) = (cell_of(c.x, xs), cell_of(c.y, ys));
             let color = match (c.inside, c.p_loss) {
-                (true, _) => RGBColor(70, 170, 90),
-                (false, Some(_)) => RGBColor(215, 80, 70),
-                (false, None) => AIR,
+                (inside, Some(p)) => window_colour(inside, p, target),
+                (_, None) => AIR,
             };
             chart
                 .draw_series([
@@ -503,7 +503,7 @@ pub(crate) fn process_window(
                     Rectangle::new([(ex[i], ey[k]), (ex[i + 1], ey[k + 1])], WHITE.stroke_width(2)),
                 ])
                 .map_err(err(FIG))?;
-            let label = c.p_loss.map_or("-".to_string(), |p| format!("{p:.3}"));
+            let label = c.p_loss.map_or("-".to_string(), probability_tick_text);
             chart
                 .draw_series(std::iter::once(Text::new(
                     label,
@@ -512,8 +512,59 @@ pub(crate) fn process_window(
                 )))
                 .map_err(err(FIG))?;
         }
+        // The window's contour: a thick line between neighbouring cells on
+        // either side of the target.
+        let inside = |i: usize, k: usize| {
+            cells
+                .iter()
+                .find(|c| cell_of(c.x, xs) == i && cell_of(c.y, ys) == k)
+                .map(|c| c.inside)
+        };
+        let mut contour = Vec::new();
+        for i in 0..xs.len() {
+            for k in 0..ys.len() {
+                if i + 1 < xs.len() && inside(i, k).is_some() && inside(i, k) != inside(i + 1, k) {
+                    contour.push(vec![(ex[i + 1], ey[k]), (ex[i + 1], ey[k + 1])]);
+                }
+                if k + 1 < ys.len() && inside(i, k).is_some() && inside(i, k) != inside(i, k + 1) {
+                    contour.push(vec![(ex[i], ey[k + 1]), (ex[i + 1], ey[k + 1])]);
+                }
+            }
+        }
+        chart
+            .draw_series(
+                contour
+                    .into_iter()
+                    .map(|line| PathElement::new(line, BLACK.stroke_width(4))),
+            )
+            .map_err(err(FIG))?;
         Ok(())
     })
+}
+
+/// A cell's colour by how far its worst p_loss is from the target: green
+/// inside the window (darker the further below), red outside (darker the
+/// further above), on a log scale of p_loss / target over two decades.
+fn window_colour(inside: bool, p_loss: f64, target: f64) -> RGBColor {
+    let ratio = (p_loss.max(1e-9) / target).log10().clamp(-2.0, 2.0).abs() / 2.0;
+    let shade = |light: (f64, f64, f64), dark: (f64, f64, f64)| {
+        let mix = |a: f64, b: f64| (a + (b - a) * (0.35 + 0.65 * ratio)) as u8;
+        RGBColor(mix(light.0, dark.0), mix(light.1, dark.1), mix(light.2, dark.2))
+    };
+    if inside {
+        shade((150.0, 210.0, 160.0), (20.0, 110.0, 50.0))
+    } else {
+        shade((240.0, 160.0, 150.0), (160.0, 20.0, 20.0))
+    }
+}
+
+/// A probability as a cell label: percent from 1 %, ppm below.
+fn probability_tick_text(p: f64) -> String {
+    if p >= 0.01 {
+        format!("{:.1} %", 100.0 * p)
+    } else {
+        format!("{:.0} ppm", 1e6 * p)
+    }
 }
 
 /// Differences b − a with their 95 % intervals, one row each, labelled:

@@ -279,6 +279,9 @@ pub struct Study {
     pub copula: Option<InputCopula>,
     /// The plant's largest acceptable share of scrap parts (`[targets]`).
     pub part_scrap_target: Option<f64>,
+    /// Every key the file gave with a unit, and that unit as the file
+    /// states it (deg, Hz, m, s, ...): for axes and tables in those units.
+    pub key_units: Vec<(String, &'static str)>,
     /// Warnings found at load (for example a step size close to the limit).
     pub warnings: Vec<String>,
 }
@@ -321,6 +324,11 @@ impl Study {
     /// Validates study text; `file` is used in messages.
     pub fn parse(file: &Path, text: &str, hash: String) -> Result<Study, StudyError> {
         validate::parse_and_validate(file, text, hash)
+    }
+
+    /// The unit of `key` as the study file states it, where the key was read.
+    pub fn unit_of(&self, key: &str) -> Option<&'static str> {
+        self.key_units.iter().find(|(k, _)| k == key).map(|(_, u)| *u)
     }
 
     /// True when the study sets any target (`[targets]` or a segment's own).

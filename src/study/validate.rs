@@ -281,6 +281,8 @@ fn plausible_range(dist: &Distribution) -> (f64, f64) {
 struct Builder<'a> {
     file: &'a Path,
     inputs: Vec<Input>,
+    /// Every key read with a unit, and that unit as the file states it.
+    units: Vec<(String, &'static str)>,
 }
 
 impl Builder<'_> {
@@ -418,6 +420,7 @@ impl Builder<'_> {
         rule: Rule,
     ) -> Result<Param, StudyError> {
         let dist = self.distribution(key, raw)?;
+        self.units.push((key.to_string(), unit));
         let (support, reach) = (dist.support(), plausible_range(&dist));
         if !rule.admits(support, reach) {
             let why = if dist.is_fixed() {
@@ -498,6 +501,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
     let mut b = Builder {
         file,
         inputs: Vec::new(),
+        units: Vec::new(),
     };
     // The order of the tables is the order of the sampled inputs: keep it.
     let (name, variants) = study_table(&b, &raw)?;
@@ -522,10 +526,12 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
         copula: None,
         inputs: Vec::new(),
         part_scrap_target: share_target(&b, "targets.part_scrap", raw.targets.part_scrap)?,
+        key_units: Vec::new(),
         warnings: Vec::new(),
     };
     study.copula = input_copula(&b, &raw.correlation)?;
     study.inputs = b.inputs;
+    study.key_units = b.units;
     check_step_count(&study)?;
     check_step_size(&mut study)?;
     Ok(study)
@@ -839,6 +845,7 @@ fn segment_spec(
             format!("must be > 0 and <= {MAX_SEGMENT_DURATION} s"),
         ));
     }
+    b.units.push((key("duration"), "s"));
     let steps = (s.duration / time_step).round();
     if steps < 1.0 {
         return Err(b.invalid(
