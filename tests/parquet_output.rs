@@ -104,7 +104,7 @@ fn results_round_trip_through_parquet() {
     let targeted = ["p_loss", "p_over", "p_under"];
     assert_eq!(
         batch.num_columns(),
-        5 + stat_columns.len() + 2 * targeted.len(),
+        6 + stat_columns.len() + 2 * targeted.len(),
         "segments.parquet columns"
     );
     for share in targeted {
@@ -113,8 +113,14 @@ fn results_round_trip_through_parquet() {
             assert_eq!(c.null_count(), n_seg, "{name}");
         }
     }
+    let durations = f64_column(batch, "duration");
     for (j, seg) in study.segments.iter().enumerate() {
         assert_eq!(names.value(j), seg.name);
+        assert_eq!(
+            durations.value(j),
+            seg.steps as f64 * study.solver.time_step,
+            "segment {j}: duration"
+        );
         let s = &results.stats[j];
         for (name, get) in stat_columns {
             let c = f64_column(batch, name);

@@ -114,7 +114,8 @@ macro_rules! stat_column {
 pub(crate) use stat_column;
 
 /// The statistic columns of `segments.parquet`, in file order, after
-/// `segment`, `segment_name`, `expect_contact`, `n_variants` and `n_failed`.
+/// `segment`, `segment_name`, `expect_contact`, `duration`, `n_variants`
+/// and `n_failed`.
 const SEGMENT_STAT_COLUMNS: [StatColumn<SegmentStats>; 27] = [
     stat_column!(p_loss, "1", "share of variants with contact loss in this segment"),
     stat_column!(p_loss_lo, "1", "Wilson 95 % interval, lower end"),
@@ -245,6 +246,13 @@ pub(crate) fn segments_schema() -> SchemaRef {
         ),
         field("segment_name", DataType::Utf8, false, "", "segment name in the study"),
         field("expect_contact", DataType::Boolean, false, "", "false for air moves"),
+        field(
+            "duration",
+            DataType::Float64,
+            false,
+            "s",
+            "the segment's duration as integrated: its steps times the time step",
+        ),
         field("n_variants", DataType::UInt64, false, "", "variants integrated"),
         field(
             "n_failed",
@@ -385,6 +393,8 @@ pub struct PathSegments {
     pub fn_min_limit: Vec<Option<f64>>,
     /// The targets of every segment.
     pub targets: Vec<SegmentTargets>,
+    /// Every segment's duration as integrated (steps · Δt), s.
+    pub durations: Vec<f64>,
     /// The target of the part's scrap share (`part.parquet`).
     pub part_scrap_target: Option<f64>,
 }
@@ -398,6 +408,11 @@ impl PathSegments {
             fn_min_limit: study.segments.iter().map(|s| s.fn_min_limit).collect(),
             targets: study.segments.iter().map(|s| s.targets).collect(),
             part_scrap_target: study.part_scrap_target,
+            durations: study
+                .segments
+                .iter()
+                .map(|s| s.steps as f64 * study.solver.time_step)
+                .collect(),
         }
     }
 
@@ -449,6 +464,7 @@ impl PathSegments {
             fn_min_limit: limit("fn_min_limit")?,
             targets,
             part_scrap_target: None,
+            durations: limit("duration")?.into_iter().map(|d| d.unwrap_or(f64::NAN)).collect(),
         })
     }
 }
@@ -484,6 +500,7 @@ pub(crate) fn segments_batch(path: &PathSegments, stats: &[SegmentStats]) -> Res
         Arc::new(UInt32Array::from_iter_values(0..stats.len() as u32)),
         Arc::new(StringArray::from_iter_values(path.names.iter())),
         Arc::new(BooleanArray::from(path.expect_contact.clone())),
+        Arc::new(Float64Array::from(path.durations.clone())),
         Arc::new(UInt64Array::from_iter_values(stats.iter().map(|s| s.n_variants))),
         Arc::new(UInt64Array::from_iter_values(stats.iter().map(|s| s.n_failed))),
     ];

@@ -104,6 +104,8 @@ h1{font-size:1.6em;margin-bottom:0}h2{margin-top:1.8em;border-bottom:1px solid #
 table{border-collapse:collapse;font-size:0.9em}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}\
 td.l,th.l{text-align:left}td:not(.l){white-space:nowrap}tr.risk td{background:#fde2df}tr.air td{color:#888}\
 figure{margin:12px 0}figcaption{font-size:0.9em;color:#444}.note{color:#8a4b00}\
+ul.legend{list-style:none;padding:0;display:flex;flex-wrap:wrap;gap:6px 18px;font-size:0.9em}\
+span.swatch{display:inline-block;width:18px;height:10px;margin-right:6px;border:1px solid #999}\
 p.verdict{font-size:1.25em;font-weight:bold;padding:8px 12px;border-left:6px solid #888}\
 p.verdict.pass{border-color:#2a7d2a}p.verdict.fail{border-color:#c0392b}p.verdict.undecided{border-color:#d4a017}";
 
@@ -254,6 +256,11 @@ fn run_sections(
                     &plots::force_envelope(path, stats)?,
                     "Per segment: the band from the 1 % quantile of fn_min to the 99 % quantile of fn_max over the variants, the medians of both as the inner band, the mean force (black line), the extremes over all variants (x), and the study's force window: fn_max_limit (red line) and fn_min_limit (orange line). Grey: air moves.",
                 ))
+                ul.legend {
+                    @for (label, colour) in plots::envelope_legend() {
+                        li { span.swatch style=(format!("background:{colour}")) {} (label) }
+                    }
+                }
             }
         },
         histograms_section(dir, path, stats, &risky, notes)?,

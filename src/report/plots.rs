@@ -4,6 +4,7 @@
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::output::parquet::PathSegments;
 use crate::stats::SegmentStats;
@@ -43,60 +44,96 @@ fn svg(draw: impl FnOnce(&DrawingArea<SVGBackend<'_>, Shift>) -> Result<(), Plot
     Ok(out)
 }
 
-/// Tick labels of a segment axis: the segment's name (its index when the
-/// path has too many segments for names to fit).
-fn segment_label(names: &[String]) -> impl Fn(&f64) -> String + '_ {
-    let by_name = names.len() <= MAX_NAMED_SEGMENTS;
-    move |x: &f64| {
-        let j = x.round();
-        if (x - j).abs() < 1e-9 && j >= 0.0 && (j as usize) < names.len() {
-            let j = j as usize;
-            if by_name {
-                names[j].clone()
-            } else {
-                j.to_string()
-            }
-        } else {
-            String::new()
+/// The path as a timeline: segment `j` spans `[start(j), end(j)]` s, its
+/// width its duration.
+struct Timeline {
+    bounds: Vec<f64>,
+}
+
+impl Timeline {
+    fn of(path: &PathSegments) -> Self {
+        let mut bounds = vec![0.0];
+        for (j, d) in path.durations.iter().enumerate() {
+            // A results file without durations: one second per segment.
+            let d = if d.is_finite() && *d > 0.0 { *d } else { 1.0 };
+            bounds.push(bounds[j] + d);
         }
+        Timeline { bounds }
+    }
+
+    fn total(&self) -> f64 {
+        self.bounds.last().copied().unwrap_or(1.0).max(1e-9)
+    }
+
+    /// `[a, b]` of segment `j` shrunk by `margin` of its width on each side.
+    fn slot(&self, j: usize, margin: f64) -> (f64, f64) {
+        let (a, b) = (self.bounds[j], self.bounds[j + 1]);
+        (a + margin * (b - a), b - margin * (b - a))
+    }
+
+    fn centre(&self, j: usize) -> f64 {
+        0.5 * (self.bounds[j] + self.bounds[j + 1])
     }
 }
 
-/// Up to this many segments the per-segment axes are labelled by name.
+/// Up to this many segments the timeline names them.
 const MAX_NAMED_SEGMENTS: usize = 14;
 
 type SegmentChart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
-/// A chart with one slot per segment on x (labelled by name) and `0..top` on y.
+/// A chart over path time on x, `0..top` on y.
 fn segment_chart<'a, 'b>(
     root: &'a DrawingArea<SVGBackend<'b>, Shift>,
-    names: &[String],
+    timeline: &Timeline,
     top: f64,
     y_desc: &str,
 ) -> Result<SegmentChart<'a, 'b>, DrawingAreaErrorKind<std::io::Error>> {
-    let n = names.len();
     let mut chart = ChartBuilder::on(root)
         .margin(12)
         .x_label_area_size(42)
         .y_label_area_size(64)
-        .build_cartesian_2d(-0.5..(n as f64 - 0.5), 0.0..top)?;
-    let by_name = n <= MAX_NAMED_SEGMENTS;
+        .build_cartesian_2d(0.0..timeline.total(), 0.0..top)?;
     chart
         .configure_mesh()
         .max_light_lines(0)
         .disable_x_mesh()
-        .y_max_light_lines(0)
-        .x_labels(n + 1)
-        .x_label_formatter(&segment_label(names))
-        .x_desc(if by_name {
-            "segment along the path"
-        } else {
-            "segment along the path (index, see the table)"
-        })
+        .x_desc("path time t  [s]  (each segment as wide as it lasts)")
         .y_desc(y_desc)
         .label_style((FONT, 13))
         .draw()?;
     Ok(chart)
+}
+
+/// Grey lines at the segment boundaries and the names in two alternating
+/// rows at `rows` (y values, top first), when the names fit.
+fn draw_timeline<DB: DrawingBackend, Y: Ranged<ValueType = f64>>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, Y>>,
+    timeline: &Timeline,
+    names: &[String],
+    span: (f64, f64),
+    rows: (f64, f64),
+) -> Result<(), PlotError> {
+    const FIG: &str = "timeline";
+    chart
+        .draw_series(
+            timeline.bounds[1..timeline.bounds.len() - 1]
+                .iter()
+                .map(|&b| PathElement::new(vec![(b, span.0), (b, span.1)], AIR.mix(0.6).stroke_width(1))),
+        )
+        .map_err(err(FIG))?;
+    if names.len() <= MAX_NAMED_SEGMENTS {
+        let style = (FONT, 12)
+            .into_font()
+            .color(&BLACK)
+            .pos(Pos::new(HPos::Center, VPos::Center));
+        chart
+            .draw_series(names.iter().enumerate().map(|(j, name)| {
+                let y = if j % 2 == 0 { rows.0 } else { rows.1 };
+                Text::new(name.clone(), (timeline.centre(j), y), style.clone())
+            }))
+            .map_err(err(FIG))?;
+    }
+    Ok(())
 }
 
 /// The smallest probability the log axis of `p_loss` shows: 1 ppm. Shares
@@ -108,37 +145,38 @@ const P_FLOOR: f64 = 1e-6;
 /// moves grey; each segment's `p_loss` target as a red dash.
 pub fn p_loss(path: &PathSegments, stats: &[SegmentStats]) -> Result<String, PlotError> {
     const FIG: &str = "contact-loss";
-    let n = stats.len();
+    let timeline = Timeline::of(path);
     let floor = |p: f64| p.max(P_FLOOR);
     svg(|root| {
         let mut chart = ChartBuilder::on(root)
             .margin(12)
             .x_label_area_size(42)
             .y_label_area_size(72)
-            .build_cartesian_2d(-0.5..(n as f64 - 0.5), (P_FLOOR..1.0).log_scale())
+            .build_cartesian_2d(0.0..timeline.total(), (P_FLOOR..10.0).log_scale())
             .map_err(err(FIG))?;
         chart
             .configure_mesh()
             .max_light_lines(0)
             .disable_x_mesh()
-            .x_labels(n + 1)
-            .x_label_formatter(&segment_label(&path.names))
-            .y_labels(7)
-            .y_label_formatter(&|p: &f64| probability_tick(*p))
-            .x_desc("segment along the path")
+            .y_labels(8)
+            .y_label_formatter(&|p: &f64| if *p <= 1.0 { probability_tick(*p) } else { String::new() })
+            .x_desc("path time t  [s]  (each segment as wide as it lasts)")
             .y_desc("P(contact loss)  (log axis; red dash: target)")
             .label_style((FONT, 13))
             .draw()
             .map_err(err(FIG))?;
+        draw_timeline(&mut chart, &timeline, &path.names, (P_FLOOR, 1.0), (6.0, 2.5))?;
         for (j, s) in stats.iter().enumerate() {
-            let x = j as f64;
+            let x = timeline.centre(j);
+            let (a, b) = timeline.slot(j, 0.1);
+            let tick = 0.15 * (b - a);
             let color = if path.expect_contact[j] { CONTACT } else { AIR };
             if let (Some(lo), Some(hi)) = (s.p_loss_lo, s.p_loss_hi) {
                 let (lo, hi) = (floor(lo), floor(hi));
                 let whisker = [
                     PathElement::new(vec![(x, lo), (x, hi)], color.stroke_width(2)),
-                    PathElement::new(vec![(x - 0.15, lo), (x + 0.15, lo)], color.stroke_width(2)),
-                    PathElement::new(vec![(x - 0.15, hi), (x + 0.15, hi)], color.stroke_width(2)),
+                    PathElement::new(vec![(x - tick, lo), (x + tick, lo)], color.stroke_width(2)),
+                    PathElement::new(vec![(x - tick, hi), (x + tick, hi)], color.stroke_width(2)),
                 ];
                 chart.draw_series(whisker).map_err(err(FIG))?;
             }
@@ -155,7 +193,7 @@ pub fn p_loss(path: &PathSegments, stats: &[SegmentStats]) -> Result<String, Plo
             if let Some(target) = path.targets.get(j).and_then(|t| t.p_loss) {
                 chart
                     .draw_series(std::iter::once(PathElement::new(
-                        vec![(x - 0.4, floor(target)), (x + 0.4, floor(target))],
+                        vec![(a, floor(target)), (b, floor(target))],
                         LIMIT.stroke_width(3),
                     )))
                     .map_err(err(FIG))?;
@@ -186,74 +224,73 @@ pub(crate) fn force_envelope(path: &PathSegments, stats: &[SegmentStats]) -> Res
         .filter_map(|s| s.fn_max)
         .chain(limits)
         .fold(1.0f64, f64::max)
-        // Room above the data for the legend.
-        * 1.45;
+        // Room above the data for the segment names.
+        * 1.25;
     svg(|root| {
-        let mut chart = segment_chart(root, &path.names, top, "normal force Fn  [N]").map_err(err(FIG))?;
-        let band =
-            |x: f64, lo: f64, hi: f64, style: ShapeStyle| Rectangle::new([(x - 0.35, lo), (x + 0.35, hi)], style);
-        let level = |x: f64, y: f64, style: ShapeStyle| PathElement::new(vec![(x - 0.45, y), (x + 0.45, y)], style);
+        let timeline = Timeline::of(path);
+        let mut chart = segment_chart(root, &timeline, top, "normal force Fn  [N]").map_err(err(FIG))?;
+        draw_timeline(&mut chart, &timeline, &path.names, (0.0, top), (top * 0.96, top * 0.9))?;
+        let band = |j: usize, lo: f64, hi: f64, style: ShapeStyle| {
+            let (a, b) = timeline.slot(j, 0.12);
+            Rectangle::new([(a, lo), (b, hi)], style)
+        };
+        let level = |j: usize, y: f64, style: ShapeStyle| {
+            let (a, b) = timeline.slot(j, 0.03);
+            PathElement::new(vec![(a, y), (b, y)], style)
+        };
         for (j, s) in stats.iter().enumerate() {
-            let x = j as f64;
+            let centre = timeline.centre(j);
             let color = if path.expect_contact[j] { CONTACT } else { AIR };
             if let (Some(lo), Some(hi)) = (s.fn_min_p01, s.fn_max_p99) {
                 chart
-                    .draw_series(std::iter::once(band(x, lo, hi, color.mix(0.25).filled())))
+                    .draw_series(std::iter::once(band(j, lo, hi, color.mix(0.25).filled())))
                     .map_err(err(FIG))?;
             }
             if let (Some(lo), Some(hi)) = (s.fn_min_p50, s.fn_max_p50) {
                 chart
-                    .draw_series(std::iter::once(band(x, lo, hi, color.mix(0.55).filled())))
+                    .draw_series(std::iter::once(band(j, lo, hi, color.mix(0.55).filled())))
                     .map_err(err(FIG))?;
             }
             if let Some(mean) = s.fn_mean_mean {
                 chart
-                    .draw_series(std::iter::once(level(x, mean, BLACK.stroke_width(2))))
+                    .draw_series(std::iter::once(level(j, mean, BLACK.stroke_width(2))))
                     .map_err(err(FIG))?;
             }
             for extreme in [s.fn_min, s.fn_max].into_iter().flatten() {
                 chart
-                    .draw_series(std::iter::once(Cross::new((x, extreme), 5, BLACK.stroke_width(2))))
+                    .draw_series(std::iter::once(Cross::new((centre, extreme), 5, BLACK.stroke_width(2))))
                     .map_err(err(FIG))?;
             }
             if let Some(limit) = path.fn_max_limit[j] {
                 chart
-                    .draw_series(std::iter::once(level(x, limit, LIMIT.stroke_width(3))))
+                    .draw_series(std::iter::once(level(j, limit, LIMIT.stroke_width(3))))
                     .map_err(err(FIG))?;
             }
             if let Some(limit) = path.fn_min_limit[j] {
                 chart
-                    .draw_series(std::iter::once(level(x, limit, LOWER.stroke_width(3))))
+                    .draw_series(std::iter::once(level(j, limit, LOWER.stroke_width(3))))
                     .map_err(err(FIG))?;
             }
         }
-        // The legend: one entry per mark, drawn off the data.
-        let off = -10.0;
-        let entries: [(&str, ShapeStyle); 6] = [
-            ("1 % fn_min to 99 % fn_max", CONTACT.mix(0.25).filled()),
-            ("medians of fn_min and fn_max", CONTACT.mix(0.55).filled()),
-            ("mean force", BLACK.stroke_width(2)),
-            ("extremes (x)", BLACK.stroke_width(2)),
-            ("fn_max_limit", LIMIT.stroke_width(3)),
-            ("fn_min_limit", LOWER.stroke_width(3)),
-        ];
-        for (label, style) in entries {
-            chart
-                .draw_series(std::iter::once(PathElement::new(vec![(off, off), (off, off)], style)))
-                .map_err(err(FIG))?
-                .label(label)
-                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 18, y + 5)], style));
-        }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK.mix(0.3))
-            .label_font((FONT, 12))
-            .draw()
-            .map_err(err(FIG))?;
         Ok(())
     })
+}
+
+/// The force envelope's legend, for the page under the figure: each mark's
+/// meaning and its colour as CSS, from the colours the figure draws with.
+pub(crate) fn envelope_legend() -> Vec<(&'static str, String)> {
+    let css = |c: RGBColor, alpha: f64| {
+        let mix = |v: u8| (255.0 - (255.0 - v as f64) * alpha).round() as u8;
+        format!("rgb({},{},{})", mix(c.0), mix(c.1), mix(c.2))
+    };
+    vec![
+        ("1 % quantile of fn_min to 99 % of fn_max", css(CONTACT, 0.25)),
+        ("medians of fn_min and fn_max", css(CONTACT, 0.55)),
+        ("mean force (line), extremes over all variants (x)", css(BLACK, 1.0)),
+        ("fn_max_limit", css(LIMIT, 1.0)),
+        ("fn_min_limit", css(LOWER, 1.0)),
+        ("air move (contact not expected)", css(AIR, 0.55)),
+    ]
 }
 
 /// Histogram of one segment's fn_min or fn_max over the variants, counts as

@@ -12,7 +12,7 @@ import duckdb
 import pyarrow.parquet as pq
 
 SEGMENT_COLUMNS = [
-    "segment", "segment_name", "expect_contact", "n_variants", "n_failed", "p_loss", "p_loss_lo",
+    "segment", "segment_name", "expect_contact", "duration", "n_variants", "n_failed", "p_loss", "p_loss_lo",
     "p_loss_hi", "loss_time_mean", "longest_loss_p95", "fn_min", "fn_max", "fn_min_p01", "fn_min_p05",
     "fn_min_p50", "fn_max_p50", "fn_max_p95", "fn_max_p99", "fn_mean_mean", "fn_mean_sd", "impulse_mean",
     "impulse_sd", "removal_mean", "removal_sd", "fn_max_limit", "p_over", "p_over_lo", "p_over_hi",
@@ -144,6 +144,12 @@ def main():
     """).fetchone()
     if got[:2] != want[:2] or not close(got[2], want[2]) or not close(got[3], want[3]):
         fail(f"part.parquet (n, failed, p_part_loss, p_scrap) = {got}, DuckDB from variants.parquet {want}")
+    checks += 1
+    # The segments' durations add up to the recorded steps after the warm-up.
+    path_steps = int(meta["grindmc.steps_per_variant"]) - int(meta["grindmc.warmup_steps"])
+    total = sum(segments.column("duration").to_pylist())
+    if not close(total, path_steps * float(meta["grindmc.time_step_s"])):
+        fail(f"durations add up to {total} s, {path_steps} steps of {meta['grindmc.time_step_s']} s recorded")
     checks += 1
     # Inputs join to outcomes on the variant index.
     joined = con.execute("SELECT count(*) FROM var JOIN smp USING (variant)").fetchone()[0]

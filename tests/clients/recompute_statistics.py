@@ -119,7 +119,7 @@ def check_segments(out):
             want[f"target_{share}"] = row[f"target_{share}"]
             want[f"verdict_{share}"] = verdict(want.get(f"{share}_lo"), want.get(f"{share}_hi"), row[f"target_{share}"])
         for key, value in row.items():
-            if key in ("segment", "segment_name", "expect_contact"):
+            if key in ("segment", "segment_name", "expect_contact", "duration"):
                 continue
             expected = want.get(key)
             # Quantiles and sums: NumPy's summation order differs from grindmc's.
