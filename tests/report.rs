@@ -86,10 +86,10 @@ fn report_is_self_contained_html_with_every_figure() {
     assert!(html.starts_with("<!DOCTYPE html>"));
     let counts = check_well_formed(&html);
     // p_loss, force envelope, fn_min and fn_max histograms of 3 segments,
-    // drivers, the contributions of the riskiest segment and of the part,
-    // the nominal and the worst variant's trace.
-    assert_eq!(counts.get("svg"), Some(&13), "{counts:?}");
-    assert_eq!(counts.get("figure"), Some(&13));
+    // drivers, the contributions of the 3 riskiest segments and of the
+    // part, the nominal and the worst variant's trace.
+    assert_eq!(counts.get("svg"), Some(&15), "{counts:?}");
+    assert_eq!(counts.get("figure"), Some(&15));
     for id in [
         "fig-p-loss",
         "fig-force-envelope",
@@ -107,7 +107,7 @@ fn report_is_self_contained_html_with_every_figure() {
     }
     assert_eq!(html.matches("id=\"fig-fn-min-").count(), 3, "three fn_min histograms");
     assert_eq!(html.matches("id=\"fig-fn-max-").count(), 3, "three fn_max histograms");
-    assert_eq!(html.matches("id=\"fig-pareto-").count(), 2, "two Pareto charts");
+    assert_eq!(html.matches("id=\"fig-pareto-").count(), 4, "four Pareto charts");
     // Self-contained: no scripts, no external resources, no links.
     assert!(!html.contains("<script"));
     assert!(!html.contains("src="));
@@ -281,4 +281,48 @@ fn sweep_and_report_refuse_bad_input() {
     let o = grindmc(&["report", s(&empty)]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(text(&o).contains("segments.parquet"), "{}", text(&o));
+}
+
+#[test]
+fn a_report_with_targets_opens_with_the_verdict_and_draws_the_targets() {
+    let dir = tempfile::tempdir().unwrap();
+    let text_of = std::fs::read_to_string(study_path("bench/basin-mixer-short.toml")).unwrap();
+    let file = dir.path().join("targets.toml");
+    std::fs::write(
+        &file,
+        format!("{text_of}\n[targets]\nsegment_p_loss = 1e-6\npart_scrap = 0.01\n"),
+    )
+    .unwrap();
+    let out = dir.path().join("run");
+    let run = grindmc(&[
+        "run",
+        s(&file),
+        "--variants",
+        "200",
+        "--backend",
+        "cpu",
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(run.status.code(), Some(6), "{}", text(&run));
+    let report = grindmc(&["report", s(&out)]);
+    assert!(report.status.success(), "{}", text(&report));
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    // The verdict comes before anything else on the page.
+    let verdict = html.find("class=\"verdict fail\"").expect("a failing verdict line");
+    assert!(
+        verdict < html.find("id=\"metadata\"").unwrap(),
+        "the verdict is the first line"
+    );
+    assert!(html[verdict..].starts_with("class=\"verdict fail\">program fails"));
+    // One red target dash per contact segment in the p_loss figure.
+    let figure = &html[html.find("id=\"fig-p-loss\"").unwrap()..];
+    let figure = &figure[..figure.find("</figure>").unwrap()];
+    let contact = load("bench/basin-mixer-short.toml")
+        .segments
+        .iter()
+        .filter(|s| s.expect_contact)
+        .count();
+    let dashes = figure.matches("stroke=\"#C81E1E\" stroke-width=\"3\"").count();
+    assert_eq!(dashes, contact, "target dashes in the p_loss figure");
 }

@@ -450,7 +450,7 @@ fn drivers_section(
             .collect()
     };
     let subjects = risky
-        .first()
+        .iter()
         .map(|&j| {
             (
                 Some(j),
@@ -459,7 +459,6 @@ fn drivers_section(
                 format!("fig-pareto-{j}"),
             )
         })
-        .into_iter()
         .chain(std::iter::once((
             None,
             "scrap",
