@@ -342,7 +342,7 @@ fn report_reads_no_device_or_foreign_file_as_the_study() {
             started.elapsed()
         );
         assert!(
-            text(&o).contains("no nominal trace") && text(&o).contains(why),
+            text(&o).contains("the study file is not read") && text(&o).contains(why),
             "{}",
             text(&o)
         );
