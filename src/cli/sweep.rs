@@ -152,7 +152,7 @@ fn print_sweep_table(t: &crate::app::sweep::SweepTable) {
                 .collect::<Vec<_>>()
                 .join("  "),
             if p.inside { "in" } else { "out" },
-            p.worst_p_loss.map_or("-".into(), |x| format!("{x:.4}")),
+            crate::output::table::share_cell(p.worst_p_loss, "-"),
             p.worst_segment.as_deref().unwrap_or("-"),
             p.worst_force_ratio.map_or("-".into(), |x| format!("{x:.3}"))
         );

@@ -39,7 +39,7 @@ pub(crate) fn cell(x: Option<f64>, digits: usize, missing: &str) -> String {
 
 /// A share for a table: percent from 1 % up, ppm below; `missing` where
 /// it is undefined.
-fn share_cell(p: Option<f64>, missing: &str) -> String {
+pub(crate) fn share_cell(p: Option<f64>, missing: &str) -> String {
     p.map_or(missing.to_string(), |p| probability_in(p, ProbabilityUnit::of(p)))
 }
 

@@ -17,7 +17,7 @@ use crate::output::parquet::{self, segment_stats_from_batch, OutputError, PathSe
 use crate::output::part::{read_part, PART_FILE};
 use crate::output::sensitivity::{read_sensitivity, SENSITIVITY_FILE};
 use crate::output::table::{
-    judgements, overall, part_lines, share_text, summary_rows, verdict_headline, verdict_lines,
+    judgements, overall, part_lines, share_cell, share_text, summary_rows, verdict_headline, verdict_lines,
 };
 use crate::stats::sensitivity::{largest_contributions, strongest};
 use crate::stats::verdict::Verdict;
@@ -368,8 +368,8 @@ fn histograms_section(
                 )?,
                 &format!(
                     "Smallest normal force in segment {j} ({name}); p_loss {}, p_under {}.",
-                    cell(stats[j].p_loss, 4),
-                    cell(stats[j].p_under, 4)
+                    share_cell(stats[j].p_loss, MISSING),
+                    share_cell(stats[j].p_under, MISSING)
                 ),
             ));
             figures.push(figure(
@@ -382,7 +382,7 @@ fn histograms_section(
                 )?,
                 &format!(
                     "Largest normal force in segment {j} ({name}); p_over {}.",
-                    cell(stats[j].p_over, 4)
+                    share_cell(stats[j].p_over, MISSING)
                 ),
             ));
         }
