@@ -106,3 +106,15 @@ pub fn output_text(o: &std::process::Output) -> String {
 pub fn path_arg(p: &Path) -> &str {
     p.to_str().expect("UTF-8 path")
 }
+
+/// Every row of a Parquet file as one batch, read with the `parquet` crate
+/// directly (not with grindmc's own reader).
+pub fn read_batch(path: &Path) -> arrow_array::RecordBatch {
+    let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
+        .expect("a Parquet file")
+        .build()
+        .expect("reader");
+    let batches: Vec<arrow_array::RecordBatch> = reader.map(|b| b.expect("batch")).collect();
+    arrow_select::concat::concat_batches(&batches[0].schema(), &batches).expect("concat")
+}

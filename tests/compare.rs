@@ -8,12 +8,10 @@ use std::path::{Path, PathBuf};
 
 use arrow_array::cast::AsArray;
 use arrow_array::types::Float64Type;
-use arrow_array::RecordBatch;
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
 use grindmc::stats::compare::{quantile_interval, share_difference};
 
-use crate::common::{output_text, path_arg, run_cli, study_path};
+use crate::common::{output_text, path_arg, read_batch, run_cli, study_path};
 
 #[test]
 fn share_differences_match_hand_values() {
@@ -57,16 +55,9 @@ fn run_study(dir: &Path, name: &str, text: &str) -> PathBuf {
     out
 }
 
-fn read(path: &Path) -> RecordBatch {
-    let file = std::fs::File::open(path).expect("file");
-    let reader = ParquetRecordBatchReaderBuilder::try_new(file).unwrap().build().unwrap();
-    let batches: Vec<RecordBatch> = reader.map(|b| b.unwrap()).collect();
-    arrow_select::concat::concat_batches(&batches[0].schema(), &batches).unwrap()
-}
-
 /// (segment name, statistic) → (difference, significant).
 fn rows(path: &Path) -> Vec<(String, String, f64, bool)> {
-    let b = read(path);
+    let b = read_batch(path);
     let s = |n: &str| b.column_by_name(n).unwrap().as_string::<i32>().clone();
     let (name, stat) = (s("segment_name"), s("statistic"));
     let diff = b

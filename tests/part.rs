@@ -4,18 +4,16 @@
 //! and `segments.parquet` read with the `parquet` crate directly.
 
 use std::collections::BTreeMap;
-use std::fs::File;
 use std::path::Path;
 
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float64Type, UInt32Type, UInt64Type};
 use arrow_array::{Array, RecordBatch};
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
 use grindmc::model::{Failure, SegmentMetrics, VariantOutcome};
 use grindmc::stats::{part_statistics, wilson_interval, ForceWindow, PartColumns, PartStats, SegmentRule, Z95};
 
-use crate::common::{output_text, path_arg, run_cli, study_path};
+use crate::common::{output_text, path_arg, read_batch, run_cli, study_path};
 
 fn m(fn_min: f64, fn_max: f64) -> SegmentMetrics {
     SegmentMetrics {
@@ -170,17 +168,6 @@ fn rows_in_file_order_give_the_whole_variant_count_and_others_are_refused() {
     assert!(refused(&beyond));
 }
 
-/// Every row of a Parquet file as one batch, read with the `parquet` crate.
-fn read(path: &Path) -> RecordBatch {
-    let file = File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let reader = ParquetRecordBatchReaderBuilder::try_new(file)
-        .expect("a Parquet file")
-        .build()
-        .expect("reader");
-    let batches: Vec<RecordBatch> = reader.map(|b| b.expect("batch")).collect();
-    arrow_select::concat::concat_batches(&batches[0].schema(), &batches).expect("concat")
-}
-
 fn optional_f64(batch: &RecordBatch, name: &str, row: usize) -> Option<f64> {
     let c = batch.column_by_name(name).unwrap_or_else(|| panic!("column {name}"));
     (!c.is_null(row)).then(|| c.as_primitive::<Float64Type>().value(row))
@@ -190,12 +177,12 @@ fn optional_f64(batch: &RecordBatch, name: &str, row: usize) -> Option<f64> {
 /// contact flags of `segments.parquet`: the any-segment rules written out
 /// here, over the raw columns.
 fn recount(dir: &Path) -> (u64, u64, [u64; 4], [bool; 3]) {
-    let segments = read(&dir.join("segments.parquet"));
+    let segments = read_batch(&dir.join("segments.parquet"));
     let n_seg = segments.num_rows();
     let contact = segments.column_by_name("expect_contact").unwrap().as_boolean().clone();
     let max: Vec<Option<f64>> = (0..n_seg).map(|j| optional_f64(&segments, "fn_max_limit", j)).collect();
     let min: Vec<Option<f64>> = (0..n_seg).map(|j| optional_f64(&segments, "fn_min_limit", j)).collect();
-    let variants = read(&dir.join("variants.parquet"));
+    let variants = read_batch(&dir.join("variants.parquet"));
     let variant = variants.column_by_name("variant").unwrap().as_primitive::<UInt64Type>();
     let segment = variants.column_by_name("segment").unwrap().as_primitive::<UInt32Type>();
     let failed = variants.column_by_name("failed").unwrap().as_boolean();
@@ -238,7 +225,7 @@ fn recount(dir: &Path) -> (u64, u64, [u64; 4], [bool; 3]) {
 
 fn assert_part_file_matches_the_variants(dir: &Path) {
     let (n, failed, counts, applies) = recount(dir);
-    let part = read(&dir.join("part.parquet"));
+    let part = read_batch(&dir.join("part.parquet"));
     assert_eq!(part.num_rows(), 1);
     let count = |name: &str| part.column_by_name(name).unwrap().as_primitive::<UInt64Type>().value(0);
     assert_eq!((count("n_variants"), count("n_failed")), (n, failed));
@@ -278,7 +265,7 @@ fn part_file_of_both_faucet_studies_matches_a_recount_of_the_variants() {
         assert_part_file_matches_the_variants(&out);
         // The path's fn_min_limit holds on its contact segments only: an
         // air move has no force to keep up.
-        let segments = read(&out.join("segments.parquet"));
+        let segments = read_batch(&out.join("segments.parquet"));
         let contact = segments.column_by_name("expect_contact").unwrap().as_boolean().clone();
         for j in 0..segments.num_rows() {
             let limit = optional_f64(&segments, "fn_min_limit", j);

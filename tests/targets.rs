@@ -6,12 +6,11 @@ use std::path::Path;
 
 use arrow_array::cast::AsArray;
 use arrow_array::RecordBatch;
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
 use grindmc::stats::verdict::{judge, variants_to_decide, Verdict};
 use grindmc::stats::{wilson_interval, Z95};
 
-use crate::common::{output_text, path_arg, run_cli, study_path};
+use crate::common::{output_text, path_arg, read_batch, run_cli, study_path};
 
 #[test]
 fn a_target_passes_at_or_above_the_upper_bound_and_fails_below_the_lower() {
@@ -60,13 +59,6 @@ fn with_targets(dir: &Path, study: &str, targets: &str) -> String {
     file.to_string_lossy().into_owned()
 }
 
-fn read(path: &Path) -> RecordBatch {
-    let file = std::fs::File::open(path).expect("file");
-    let reader = ParquetRecordBatchReaderBuilder::try_new(file).unwrap().build().unwrap();
-    let batches: Vec<RecordBatch> = reader.map(|b| b.unwrap()).collect();
-    arrow_select::concat::concat_batches(&batches[0].schema(), &batches).unwrap()
-}
-
 fn strings(batch: &RecordBatch, name: &str) -> Vec<Option<String>> {
     let c = batch.column_by_name(name).unwrap_or_else(|| panic!("column {name}"));
     c.as_string::<i32>().iter().map(|v| v.map(str::to_string)).collect()
@@ -103,7 +95,7 @@ fn demonstrated_targets_exit_0_undecided_7_and_failed_6() {
     let (code, stdout, out) = run(dir.path(), "validation/case3-static.toml", "segment_p_loss = 0.2", "20");
     assert_eq!(code, Some(0), "{stdout}");
     assert!(stdout.contains("program meets all 1 targets"), "{stdout}");
-    let segments = read(&out.join("segments.parquet"));
+    let segments = read_batch(&out.join("segments.parquet"));
     assert_eq!(strings(&segments, "verdict_p_loss"), [Some("pass".to_string())]);
     assert_eq!(strings(&segments, "verdict_p_over"), [None]);
 
@@ -127,7 +119,7 @@ fn demonstrated_targets_exit_0_undecided_7_and_failed_6() {
         .and_then(|n| n.parse().ok())
         .unwrap_or_else(|| panic!("a variant count in {stdout}"));
     assert!((73..=78).contains(&about), "{about}");
-    let segments = read(&out.join("segments.parquet"));
+    let segments = read_batch(&out.join("segments.parquet"));
     assert_eq!(strings(&segments, "verdict_p_loss"), [Some("undecided".to_string())]);
 
     // The kitchen spout loses contact on its ramps in a fifth of the parts:
@@ -141,14 +133,14 @@ fn demonstrated_targets_exit_0_undecided_7_and_failed_6() {
     assert_eq!(code, Some(6), "{stdout}");
     assert!(stdout.contains("program fails"), "{stdout}");
     assert!(stdout.contains("fail       part p_scrap"), "{stdout}");
-    let segments = read(&out.join("segments.parquet"));
+    let segments = read_batch(&out.join("segments.parquet"));
     let contact = segments.column_by_name("expect_contact").unwrap().as_boolean().clone();
     for (j, v) in strings(&segments, "verdict_p_loss").iter().enumerate() {
         // Air moves have no p_loss target; contact segments fail or stay undecided.
         assert_eq!(v.is_some(), contact.value(j), "segment {j}: {v:?}");
         assert_ne!(v.as_deref(), Some("pass"), "segment {j}");
     }
-    let part = read(&out.join("part.parquet"));
+    let part = read_batch(&out.join("part.parquet"));
     assert_eq!(strings(&part, "verdict_scrap"), [Some("fail".to_string())]);
 }
 
@@ -221,7 +213,7 @@ fn until_decided_stops_once_every_target_is_decided() {
     assert_eq!(o.status.code(), Some(0), "{}", output_text(&o));
     let text = output_text(&o);
     assert!(text.contains("stopped because --until-decided"), "{text}");
-    let segments = read(&out.join("segments.parquet"));
+    let segments = read_batch(&out.join("segments.parquet"));
     let n = segments
         .column_by_name("n_variants")
         .unwrap()

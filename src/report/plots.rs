@@ -365,6 +365,19 @@ pub(crate) fn histogram(
     })
 }
 
+/// Tick labels of a chart with one row per name, the first name on top
+/// (row `k` from the bottom is name `len − 1 − k`).
+fn row_label(names: &[String]) -> impl Fn(&f64) -> String + '_ {
+    move |y: &f64| {
+        let k = y.round();
+        if (y - k).abs() < 1e-9 && k >= 0.0 && (k as usize) < names.len() {
+            names[names.len() - 1 - k as usize].clone()
+        } else {
+            String::new()
+        }
+    }
+}
+
 /// Horizontal bars of Spearman ρ per input, for one segment and outcome.
 pub fn drivers(title: &str, rows: &[(String, f64, bool)]) -> Result<String, PlotError> {
     const FIG: &str = "drivers";
@@ -383,14 +396,7 @@ pub fn drivers(title: &str, rows: &[(String, f64, bool)]) -> Result<String, Plot
             .max_light_lines(0)
             .disable_y_mesh()
             .y_labels(n + 1)
-            .y_label_formatter(&|y: &f64| {
-                let k = y.round();
-                if (y - k).abs() < 1e-9 && k >= 0.0 && (k as usize) < names.len() {
-                    names[names.len() - 1 - k as usize].clone()
-                } else {
-                    String::new()
-                }
-            })
+            .y_label_formatter(&row_label(&names))
             .x_desc("Spearman rank correlation rho  [1]  (pale: not significant at 5 %)")
             .label_style((FONT, 13))
             .draw()
@@ -633,14 +639,7 @@ pub(crate) fn differences(
             .max_light_lines(0)
             .disable_y_mesh()
             .y_labels(n + 1)
-            .y_label_formatter(&|y: &f64| {
-                let k = y.round();
-                if (y - k).abs() < 1e-9 && k >= 0.0 && (k as usize) < names.len() {
-                    names[names.len() - 1 - k as usize].clone()
-                } else {
-                    String::new()
-                }
-            })
+            .y_label_formatter(&row_label(&names))
             .x_desc(x_desc)
             .label_style((FONT, 13))
             .draw()
@@ -691,14 +690,7 @@ pub(crate) fn contributions(title: &str, rows: &[(String, f64, f64, f64)]) -> Re
             .max_light_lines(0)
             .disable_y_mesh()
             .y_labels(n + 1)
-            .y_label_formatter(&|y: &f64| {
-                let k = y.round();
-                if (y - k).abs() < 1e-9 && k >= 0.0 && (k as usize) < names.len() {
-                    names[names.len() - 1 - k as usize].clone()
-                } else {
-                    String::new()
-                }
-            })
+            .y_label_formatter(&row_label(&names))
             .x_label_formatter(&|x: &f64| format!("{:.0} %", 100.0 * x))
             .x_desc("first-order index: share of the variance explained alone")
             .label_style((FONT, 13))
