@@ -146,6 +146,8 @@ fn rows_in_file_order_give_the_whole_variant_count_and_others_are_refused() {
     for (v, j, metrics) in &all {
         columns.push_row(*v, *j, metrics.as_ref()).expect("rows in order");
     }
+    // A look during a run counts the last variant once its rows are complete.
+    assert_eq!(columns.scrap_count(), (4, 6));
     assert_eq!(columns.statistics(), Ok(part_statistics(&outcomes(), &rules)));
 
     let refused = |rows: &[(u64, usize, Option<SegmentMetrics>)]| {

@@ -133,15 +133,8 @@ impl RunningCounts {
         }
         if let Some(target) = study.part_scrap_target {
             any = true;
-            let Some(part) = (!self.part_broken)
-                .then(|| self.part.clone().statistics().ok())
-                .flatten()
-            else {
-                return false;
-            };
-            let n = part.n_variants - part.n_failed;
-            let k = part.p_scrap.map_or(0, |p| (p * n as f64).round() as u64);
-            if !decided(k, n, target) {
+            let (k, n) = self.part.scrap_count();
+            if self.part_broken || !decided(k, n, target) {
                 return false;
             }
         }
@@ -390,6 +383,8 @@ pub fn run_durable(
         batches: 0,
     };
     let mut stop = StopReason::AllVariants;
+    // --until-decided's widened interval, for as many looks as batches.
+    let sequential_z = crate::stats::verdict::sequential_z(manifest.batch_count());
     for b in 0..manifest.batch_count() {
         let batch = match resume_batch(&store, b) {
             Some(found) => {
@@ -408,8 +403,7 @@ pub fn run_durable(
             stop = StopReason::TargetReached;
             break;
         }
-        let z = crate::stats::verdict::sequential_z(manifest.batch_count());
-        if opts.until_decided && more_to_come && tally.counts.all_decided(study, z) {
+        if opts.until_decided && more_to_come && tally.counts.all_decided(study, sequential_z) {
             stop = StopReason::Decided;
             break;
         }

@@ -157,6 +157,17 @@ impl PartColumns {
         Ok(())
     }
 
+    /// Scrap parts and parts that did not fail, over the rows so far (a
+    /// complete last variant included): what a look during a run judges.
+    pub fn scrap_count(&self) -> (u64, u64) {
+        let (mut k, mut n) = (self.scrap, self.n_variants - self.n_failed);
+        if let Some(o) = self.open.filter(|o| o.seen == self.rules.len() && !o.failed) {
+            k += o.defects.scrap() as u64;
+            n += 1;
+        }
+        (k, n)
+    }
+
     fn close(&mut self, open: Open) {
         self.n_variants += 1;
         if open.failed {
