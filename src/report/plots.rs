@@ -378,29 +378,52 @@ fn row_label(names: &[String]) -> impl Fn(&f64) -> String + '_ {
     }
 }
 
+/// A chart with one row per name (the first on top) over `x` on the
+/// horizontal axis: the frame of the bar and whisker charts.
+fn row_chart<'a, 'b>(
+    root: &'a DrawingArea<SVGBackend<'b>, Shift>,
+    title: &str,
+    x: std::ops::Range<f64>,
+    names: &[String],
+    x_desc: &str,
+    x_format: &dyn Fn(&f64) -> String,
+) -> Result<SegmentChart<'a, 'b>, PlotError> {
+    const FIG: &str = "row chart";
+    let n = names.len().max(1);
+    let mut chart = ChartBuilder::on(root)
+        .margin(12)
+        .caption(title, (FONT, 18))
+        .x_label_area_size(42)
+        .y_label_area_size(220)
+        .build_cartesian_2d(x, -0.5..(n as f64 - 0.5))
+        .map_err(err(FIG))?;
+    chart
+        .configure_mesh()
+        .max_light_lines(0)
+        .disable_y_mesh()
+        .y_labels(n + 1)
+        .y_label_formatter(&row_label(names))
+        .x_label_formatter(x_format)
+        .x_desc(x_desc)
+        .label_style((FONT, 13))
+        .draw()
+        .map_err(err(FIG))?;
+    Ok(chart)
+}
+
 /// Horizontal bars of Spearman ρ per input, for one segment and outcome.
 pub fn drivers(title: &str, rows: &[(String, f64, bool)]) -> Result<String, PlotError> {
     const FIG: &str = "drivers";
-    let n = rows.len().max(1);
     svg(|root| {
-        let mut chart = ChartBuilder::on(root)
-            .margin(12)
-            .caption(title, (FONT, 18))
-            .x_label_area_size(42)
-            .y_label_area_size(220)
-            .build_cartesian_2d(-1.0..1.0, -0.5..(n as f64 - 0.5))
-            .map_err(err(FIG))?;
         let names: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
-        chart
-            .configure_mesh()
-            .max_light_lines(0)
-            .disable_y_mesh()
-            .y_labels(n + 1)
-            .y_label_formatter(&row_label(&names))
-            .x_desc("Spearman rank correlation rho  [1]  (pale: not significant at 5 %)")
-            .label_style((FONT, 13))
-            .draw()
-            .map_err(err(FIG))?;
+        let mut chart = row_chart(
+            root,
+            title,
+            -1.0..1.0,
+            &names,
+            "Spearman rank correlation rho  [1]  (pale: not significant at 5 %)",
+            &|x: &f64| format!("{x:.1}"),
+        )?;
         for (k, (_, rho, significant)) in rows.iter().enumerate() {
             let y = (rows.len() - 1 - k) as f64;
             let color = if *rho >= 0.0 { CONTACT } else { LIMIT };
@@ -626,24 +649,8 @@ pub(crate) fn differences(
         .max(1e-9)
         * 1.1;
     svg(|root| {
-        let mut chart = ChartBuilder::on(root)
-            .margin(12)
-            .caption(title, (FONT, 18))
-            .x_label_area_size(42)
-            .y_label_area_size(220)
-            .build_cartesian_2d(-reach..reach, -0.5..(n as f64 - 0.5))
-            .map_err(err(FIG))?;
         let names: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
-        chart
-            .configure_mesh()
-            .max_light_lines(0)
-            .disable_y_mesh()
-            .y_labels(n + 1)
-            .y_label_formatter(&row_label(&names))
-            .x_desc(x_desc)
-            .label_style((FONT, 13))
-            .draw()
-            .map_err(err(FIG))?;
+        let mut chart = row_chart(root, title, -reach..reach, &names, x_desc, &|x: &f64| format!("{x:.1}"))?;
         chart
             .draw_series(std::iter::once(PathElement::new(
                 vec![(0.0, -0.5), (0.0, n as f64 - 0.5)],
@@ -674,28 +681,17 @@ pub(crate) fn differences(
 /// largest first, with their 95 % intervals as whiskers.
 pub(crate) fn contributions(title: &str, rows: &[(String, f64, f64, f64)]) -> Result<String, PlotError> {
     const FIG: &str = "contributions";
-    let n = rows.len().max(1);
     let right = rows.iter().map(|r| r.3).fold(0.1f64, f64::max).min(1.2) * 1.05;
     svg(|root| {
-        let mut chart = ChartBuilder::on(root)
-            .margin(12)
-            .caption(title, (FONT, 18))
-            .x_label_area_size(42)
-            .y_label_area_size(220)
-            .build_cartesian_2d(0.0..right, -0.5..(n as f64 - 0.5))
-            .map_err(err(FIG))?;
         let names: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
-        chart
-            .configure_mesh()
-            .max_light_lines(0)
-            .disable_y_mesh()
-            .y_labels(n + 1)
-            .y_label_formatter(&row_label(&names))
-            .x_label_formatter(&|x: &f64| format!("{:.0} %", 100.0 * x))
-            .x_desc("first-order index: share of the variance explained alone")
-            .label_style((FONT, 13))
-            .draw()
-            .map_err(err(FIG))?;
+        let mut chart = row_chart(
+            root,
+            title,
+            0.0..right,
+            &names,
+            "first-order index: share of the variance explained alone",
+            &|x: &f64| format!("{:.0} %", 100.0 * x),
+        )?;
         for (k, (_, index, lo, hi)) in rows.iter().enumerate() {
             let y = (rows.len() - 1 - k) as f64;
             chart
