@@ -230,6 +230,7 @@ fn manifest_for(study: &Study, opts: &RunOptions) -> Manifest {
         target_ci: opts.target_ci,
         until_decided: opts.until_decided,
         sampling: opts.design.name().to_string(),
+        time_step_s: Some(study.solver.time_step),
     }
 }
 

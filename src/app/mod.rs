@@ -10,9 +10,11 @@
 //! it in checksummed batches that survive interrupts, and [`assemble`]
 //! streams the batches into the final files; [`merge`] joins shards;
 //! [`sensitivity`] ranks the inputs; [`sweep`] runs parameter grids;
-//! [`trace`] follows one variant step by step.
+//! [`trace`] follows one variant step by step; [`auto_step`] chooses the
+//! time step of `time_step = "auto"`.
 
 pub mod assemble;
+pub mod auto_step;
 pub mod compare;
 pub mod durable;
 pub mod estimate;
@@ -51,6 +53,9 @@ pub enum RunError {
     },
     #[error("cannot assemble the results table: {0}")]
     Arrow(#[from] arrow_schema::ArrowError),
+    /// The study at another time step is invalid (`time_step = "auto"`).
+    #[error(transparent)]
+    Study(#[from] crate::study::StudyError),
 }
 
 /// Errors of a batched run that are not engine or I/O failures.

@@ -13,7 +13,8 @@ use crate::engine::gpu::{AdapterChoice, GpuEngine};
 use crate::engine::{Engine, EngineError, FallbackEngine};
 use crate::output::parquet::PathSegments;
 use crate::stats::sensitivity::top_driver;
-use crate::study::{Study, StudyError};
+use crate::app::auto_step::{choice_line, choose_time_step, PilotPlan};
+use crate::study::{StepRule, Study, StudyError};
 
 mod bench;
 mod check;
@@ -85,6 +86,93 @@ impl EngineArgs {
     fn engine(&self) -> Result<Box<dyn Engine>, CliError> {
         make_engine(self.backend, self.threads, self.cpu_kernel)
     }
+}
+
+/// `--time-step` and `--accuracy` (`run`, `sweep`, `tune`, `bench`).
+#[derive(Debug, clap::Args)]
+pub struct StepArgs {
+    /// Time step: SECONDS, or `auto` (the largest step whose estimated discretisation
+    /// error of every reported statistic is at most --accuracy times its Monte Carlo
+    /// half-width, chosen by a pilot run). Default: the study's solver.time_step.
+    #[arg(long, value_name = "auto|SECONDS", value_parser = parse_time_step)]
+    time_step: Option<TimeStepArg>,
+    /// With `auto`: the largest discretisation error as a share of the 95 % half-width
+    /// (default: the study's solver.accuracy, else 0.1).
+    #[arg(long, value_name = "A", value_parser = open_unit_interval_inclusive)]
+    accuracy: Option<f64>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum TimeStepArg {
+    Auto,
+    Seconds(f64),
+}
+
+fn parse_time_step(text: &str) -> Result<TimeStepArg, String> {
+    if text == "auto" {
+        return Ok(TimeStepArg::Auto);
+    }
+    match text.parse::<f64>() {
+        Ok(dt) if dt > 0.0 && dt.is_finite() => Ok(TimeStepArg::Seconds(dt)),
+        _ => Err(format!("`{text}`: expected `auto` or a time step in seconds > 0, e.g. 2.5e-4")),
+    }
+}
+
+fn open_unit_interval_inclusive(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(x) if x > 0.0 && x <= 1.0 => Ok(x),
+        _ => Err(format!("`{text}`: expected a number in (0, 1]")),
+    }
+}
+
+impl StepArgs {
+    /// `study` with `--time-step` applied and, where its step is `auto`,
+    /// the step the pilot chooses for `plan` (one line on stderr about it).
+    fn apply(&self, study: Study, engine: &EngineArgs, plan: PilotPlan) -> Result<Study, CliError> {
+        let study = match (self.time_step, self.accuracy) {
+            (Some(TimeStepArg::Seconds(dt)), None) => study.with_fixed_time_step(dt)?,
+            (Some(TimeStepArg::Seconds(_)), Some(_)) => {
+                return Err(CliError::Usage("--accuracy applies only with --time-step auto".into()))
+            }
+            (Some(TimeStepArg::Auto), accuracy) => study.with_auto_time_step(accuracy)?,
+            (None, Some(a)) => match study.solver.step_rule {
+                StepRule::Auto { .. } => study.with_auto_time_step(Some(a))?,
+                StepRule::Fixed => {
+                    return Err(CliError::Usage(format!(
+                        "--accuracy applies only with a time step `auto`: {} sets solver.time_step = {:e} s (add --time-step auto)",
+                        study.file.display(),
+                        study.solver.time_step
+                    )))
+                }
+            },
+            (None, None) => study,
+        };
+        for warning in &study.warnings {
+            if warning.contains("ωmax·Δt") && self.time_step.is_some() {
+                eprintln!("warning: {warning}");
+            }
+        }
+        choose_step(study, engine, plan)
+    }
+}
+
+/// The study at the step its `auto` pilot chooses for `plan`, the choice on stderr.
+fn choose_step(study: Study, engine: &EngineArgs, plan: PilotPlan) -> Result<Study, CliError> {
+    if !matches!(study.solver.step_rule, StepRule::Auto { chosen: None, .. }) {
+        return Ok(study);
+    }
+    let cpu = cpu_engine(engine.threads, engine.cpu_kernel)?;
+    let (chosen, _) = choose_time_step(&study, &cpu, &plan).map_err(|e| match e {
+        RunError::Engine(EngineError::Interrupted) => {
+            CliError::Interrupted("interrupted during the time-step pilot: nothing written".into())
+        }
+        RunError::Study(e) => CliError::Input(e),
+        e => engine_error(e),
+    })?;
+    if let Some(line) = choice_line(&chosen) {
+        eprintln!("{line}");
+    }
+    Ok(chosen)
 }
 
 #[derive(Debug, Subcommand)]

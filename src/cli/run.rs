@@ -5,8 +5,9 @@ use std::path::PathBuf;
 
 use super::{
     at_least_one, check_targets, check_work, drivers_text, durable_error, load, open_unit_interval, unit_interval,
-    CliError, EngineArgs, SamplingArg,
+    CliError, EngineArgs, SamplingArg, StepArgs,
 };
+use crate::app::auto_step::PilotPlan;
 use crate::app::{run_durable, shard_range, DurableError, ProgressMode, RunOptions, RunReport, StopReason};
 use crate::output::description::Shard;
 use crate::output::parquet::PathSegments;
@@ -30,6 +31,8 @@ pub struct RunArgs {
     pub out: Option<PathBuf>,
     #[command(flatten)]
     pub engine: EngineArgs,
+    #[command(flatten)]
+    pub step: StepArgs,
     /// Compute only shard K of N (K from 0), a contiguous share of the variant indices;
     /// `grindmc merge` joins the shards. For Slurm arrays and Kubernetes Indexed Jobs.
     #[arg(long, value_name = "K/N", value_parser = Shard::parse, default_value = "0/1")]
@@ -72,6 +75,14 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
     let variants = args.variants.unwrap_or(study.variants);
     let design = args.sampling.map(Design::from).unwrap_or(study.sampling);
     check_stop_rule(&args, design, &study)?;
+    let seed = args.seed.unwrap_or(study.seed);
+    crate::interrupt::install();
+    let plan = PilotPlan {
+        seed,
+        run_variants: variants,
+        design,
+    };
+    let study = args.step.apply(study, &args.engine, plan)?;
     let engine = args.engine.engine()?;
     let batch_size = args.batch_size.unwrap_or(if engine.info().backend == "cpu" {
         CPU_BATCH
@@ -83,7 +94,7 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
         .clone()
         .unwrap_or_else(|| PathBuf::from("results").join(&study.name));
     let opts = RunOptions {
-        seed: args.seed.unwrap_or(study.seed),
+        seed,
         variants,
         shard: args.shard,
         batch_size,
@@ -98,7 +109,6 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
         },
     };
     announce(&study, &opts, &engine.info().device);
-    crate::interrupt::install();
     let range = shard_range(opts.variants, opts.shard);
     check_work(
         &study,

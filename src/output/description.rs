@@ -8,7 +8,7 @@ use std::path::Path;
 use std::str::FromStr;
 
 use super::parquet::RunMetadata;
-use crate::study::Study;
+use crate::study::{ChosenStep, StepLevel, StepRule, Study};
 
 const VERSION: &str = "grindmc.version";
 const STUDY_NAME: &str = "grindmc.study_name";
@@ -43,6 +43,14 @@ const TUNE_MEETS_TARGETS: &str = "grindmc.tune_meets_targets";
 const TUNE_SEARCH_Z: &str = "grindmc.tune_search_z";
 const TUNE_VERIFY_P_SCRAP: &str = "grindmc.tune_verify_p_scrap";
 const TUNE_PART_SCRAP_TARGET: &str = "grindmc.tune_part_scrap_target";
+const TIME_STEP_RULE: &str = "grindmc.time_step_rule";
+const TIME_STEP_ACCURACY: &str = "grindmc.time_step_accuracy";
+const TIME_STEP_REACHED: &str = "grindmc.time_step_reached";
+const PILOT_VARIANTS: &str = "grindmc.time_step_pilot_variants";
+const PILOT_RUN_VARIANTS: &str = "grindmc.time_step_pilot_run_variants";
+const PILOT_VARIANT_STEPS: &str = "grindmc.time_step_pilot_variant_steps";
+const PILOT_SECONDS: &str = "grindmc.time_step_pilot_seconds";
+const PILOT_LEVELS: &str = "grindmc.time_step_pilot_levels";
 
 /// Shard `index` of `count` (`K/N`, K from 0).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -146,6 +154,93 @@ pub struct RunDescription {
     pub trace: Option<String>,
     pub sweep: Option<SweepDescription>,
     pub tune: Option<TuneDescription>,
+    /// `time_step = "auto"`: the accuracy asked for and what the pilot chose
+    /// (`None`: the step was fixed).
+    pub auto_step: Option<AutoStepDescription>,
+}
+
+/// What `time_step = "auto"` asked for and what its pilot measured.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AutoStepDescription {
+    pub accuracy: f64,
+    pub chosen: ChosenStep,
+}
+
+impl AutoStepDescription {
+    fn of(study: &Study) -> Option<Self> {
+        match &study.solver.step_rule {
+            StepRule::Auto {
+                accuracy,
+                chosen: Some(chosen),
+            } => Some(AutoStepDescription {
+                accuracy: *accuracy,
+                chosen: chosen.clone(),
+            }),
+            _ => None,
+        }
+    }
+
+    /// One line per level judged: `Δt<TAB>worst ratio<TAB>statistic`.
+    fn levels_text(&self) -> String {
+        self.chosen
+            .levels
+            .iter()
+            .map(|l| format!("{:e}\t{:e}\t{}", l.time_step, l.worst_ratio, l.worst))
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+
+    fn parse_levels(text: &str) -> Result<Vec<StepLevel>, DescriptionError> {
+        let bad = |line: &str| DescriptionError {
+            key: PILOT_LEVELS,
+            problem: format!("`{line}`: expected time step, ratio and statistic separated by tabs"),
+        };
+        text.lines()
+            .filter(|l| !l.is_empty())
+            .map(|line| {
+                let mut parts = line.splitn(3, '\t');
+                let mut next_number = || parts.next().and_then(|x| x.parse::<f64>().ok()).ok_or_else(|| bad(line));
+                let time_step = next_number()?;
+                let worst_ratio = next_number()?;
+                let worst = line.splitn(3, '\t').nth(2).ok_or_else(|| bad(line))?.to_string();
+                Ok(StepLevel {
+                    time_step,
+                    worst_ratio,
+                    worst,
+                })
+            })
+            .collect()
+    }
+
+    fn entries(&self) -> Vec<(&'static str, String)> {
+        let c = &self.chosen;
+        vec![
+            (TIME_STEP_ACCURACY, format!("{:e}", self.accuracy)),
+            (TIME_STEP_REACHED, c.reached.to_string()),
+            (PILOT_VARIANTS, c.pilot_variants.to_string()),
+            (PILOT_RUN_VARIANTS, c.run_variants.to_string()),
+            (PILOT_VARIANT_STEPS, c.pilot_variant_steps.to_string()),
+            (PILOT_SECONDS, format!("{:.6}", c.pilot_seconds)),
+            (PILOT_LEVELS, self.levels_text()),
+        ]
+    }
+
+    fn from_metadata(meta: &RunMetadata) -> Result<Option<Self>, DescriptionError> {
+        if meta.get(TIME_STEP_RULE) != Some("auto") {
+            return Ok(None);
+        }
+        Ok(Some(AutoStepDescription {
+            accuracy: number(meta, TIME_STEP_ACCURACY)?,
+            chosen: ChosenStep {
+                pilot_variants: number(meta, PILOT_VARIANTS)?,
+                pilot_variant_steps: number(meta, PILOT_VARIANT_STEPS)?,
+                pilot_seconds: number(meta, PILOT_SECONDS)?,
+                run_variants: number(meta, PILOT_RUN_VARIANTS)?,
+                levels: Self::parse_levels(meta.get(PILOT_LEVELS).unwrap_or_default())?,
+                reached: number(meta, TIME_STEP_REACHED)?,
+            },
+        }))
+    }
 }
 
 /// A file's metadata lacks a key or holds a value grindmc cannot read.
@@ -181,6 +276,7 @@ impl RunDescription {
             trace: None,
             sweep: None,
             tune: None,
+            auto_step: AutoStepDescription::of(study),
         }
     }
 
@@ -209,6 +305,13 @@ impl RunDescription {
             (INTEGRATION_SECONDS, self.integration_seconds_text()),
             (DATE, self.date.clone()),
         ];
+        entries.push((
+            TIME_STEP_RULE,
+            if self.auto_step.is_some() { "auto" } else { "fixed" }.into(),
+        ));
+        if let Some(a) = &self.auto_step {
+            entries.extend(a.entries());
+        }
         if let Some(s) = &self.sampling {
             entries.push((SAMPLING, s.clone()));
         }
@@ -320,12 +423,34 @@ impl RunDescription {
             trace: optional(TRACE),
             sweep,
             tune,
+            auto_step: AutoStepDescription::from_metadata(meta)?,
         })
     }
 
     /// The time step as written: shortest exponent form, reads back exactly.
     fn time_step_text(&self) -> String {
         format!("{:e}", self.time_step_s)
+    }
+
+    /// "fixed", or "auto: accuracy A, pilot of N variants judged Δt …".
+    fn time_step_rule_text(&self) -> String {
+        let Some(a) = &self.auto_step else {
+            return "fixed".into();
+        };
+        let levels: Vec<String> = a
+            .chosen
+            .levels
+            .iter()
+            .map(|l| format!("{:e} s: {:.2} ({})", l.time_step, l.worst_ratio, l.worst))
+            .collect();
+        format!(
+            "auto, accuracy {}: pilot of {} variants{}; worst error per step as a share of the half-width at {} variants: {}",
+            a.accuracy,
+            a.chosen.pilot_variants,
+            if a.chosen.reached { "" } else { " (accuracy not reached)" },
+            a.chosen.run_variants,
+            levels.join("; ")
+        )
     }
 
     /// Integration seconds as written, to the microsecond.
@@ -349,6 +474,7 @@ impl RunDescription {
             ("backend", self.backend.clone()),
             ("device / adapter", self.device.clone()),
             ("time step (s)", self.time_step_text()),
+            ("time step rule", self.time_step_rule_text()),
             ("steps per variant", self.steps_per_variant.to_string()),
             ("integration time (s)", self.integration_seconds_text()),
             ("run date", self.date.clone()),
@@ -442,6 +568,28 @@ mod tests {
                 verify_p_scrap: Some(0.0125),
                 part_scrap_target: Some(0.05),
             }),
+            auto_step: Some(AutoStepDescription {
+                accuracy: 0.1,
+                chosen: ChosenStep {
+                    pilot_variants: 256,
+                    pilot_variant_steps: 11_520_000,
+                    pilot_seconds: 1.25,
+                    run_variants: 10_000,
+                    levels: vec![
+                        StepLevel {
+                            time_step: 1.0e-3,
+                            worst_ratio: 1.75,
+                            worst: "p_loss of 'left\tside'".into(),
+                        },
+                        StepLevel {
+                            time_step: 5.0e-4,
+                            worst_ratio: 0.0,
+                            worst: "p_scrap of the part".into(),
+                        },
+                    ],
+                    reached: true,
+                },
+            }),
         }
     }
 
@@ -457,6 +605,7 @@ mod tests {
             minimal.trace,
             minimal.sweep,
         ) = (None, None, None, None);
+        (minimal.tune, minimal.auto_step) = (None, None);
         assert_eq!(RunDescription::from_metadata(&minimal.to_metadata()), Ok(minimal));
     }
 

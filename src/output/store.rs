@@ -40,6 +40,10 @@ pub(crate) struct Manifest {
     pub until_decided: bool,
     /// Sampling design: mc, lhs or sobol.
     pub sampling: String,
+    /// The time step the batches are integrated with, s (`None` in
+    /// manifests older than `--time-step`: the study's fixed step).
+    #[serde(default)]
+    pub time_step_s: Option<f64>,
 }
 
 impl Manifest {
@@ -68,6 +72,9 @@ impl Manifest {
             format!("{} sha256 {}", other.study_name, other.study_sha256),
         );
         cmp("seed", self.seed.to_string(), other.seed.to_string());
+        if let (Some(a), Some(b)) = (self.time_step_s, other.time_step_s) {
+            cmp("time step", format!("{a:e} s"), format!("{b:e} s"));
+        }
         cmp("variants", self.variants.to_string(), other.variants.to_string());
         cmp(
             "shard",

@@ -5,6 +5,7 @@
 pub mod compare;
 pub mod part;
 pub mod sensitivity;
+pub mod step_error;
 pub mod verdict;
 
 use crate::model::VariantOutcome;

@@ -42,20 +42,29 @@ pub struct PartStats {
 
 /// Which of the three ways to scrap one part took.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-struct Defects {
-    loss: bool,
-    over: bool,
-    under: bool,
+pub(crate) struct Defects {
+    pub loss: bool,
+    pub over: bool,
+    pub under: bool,
 }
 
 impl Defects {
+    /// The defects of one part from its metrics on every segment.
+    pub(crate) fn of(rules: &[SegmentRule], metrics: &[SegmentMetrics]) -> Defects {
+        let mut defects = Defects::default();
+        for (rule, m) in rules.iter().zip(metrics) {
+            defects.add(rule, m);
+        }
+        defects
+    }
+
     fn add(&mut self, rule: &SegmentRule, m: &SegmentMetrics) {
         self.loss |= rule.expect_contact && m.lost;
         self.over |= rule.window.over(m.fn_max);
         self.under |= rule.window.under(m.fn_min);
     }
 
-    fn scrap(&self) -> bool {
+    pub(crate) fn scrap(&self) -> bool {
         self.loss || self.over || self.under
     }
 }
@@ -105,11 +114,7 @@ impl PartColumns {
             self.n_failed += 1;
             return;
         };
-        let mut defects = Defects::default();
-        for (rule, m) in self.rules.iter().zip(metrics) {
-            defects.add(rule, m);
-        }
-        self.count(defects);
+        self.count(Defects::of(&self.rules, metrics));
     }
 
     fn count(&mut self, d: Defects) {

@@ -14,7 +14,7 @@ use sha2::{Digest, Sha256};
 use crate::model::{self, Geometry, Harmonic, Machine, Robot, Segment, VariantModel};
 
 pub use distribution::{normal_cdf, normal_quantile, Design, Distribution};
-pub use validate::{SegmentLinearisation, StepSizeReport};
+pub use validate::{SegmentLinearisation, StepSizeReport, AUTO_STEP_LIMIT};
 
 /// The largest study file read, bytes: a study is a few kilobytes of TOML.
 pub const MAX_STUDY_BYTES: u64 = 1 << 20;
@@ -205,6 +205,8 @@ pub struct MachineSpec {
 #[derive(Clone, Debug, PartialEq)]
 pub struct SegmentSpec {
     pub name: String,
+    /// The file's duration Tj, s.
+    pub duration: f64,
     /// Integration steps nj = round(Tj/Δt) ≥ 1.
     pub steps: usize,
     /// m.
@@ -248,15 +250,64 @@ pub struct CastingSpec {
     pub placement: Param,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Solver {
     /// Δt, s.
     pub time_step: f64,
     /// Warm-up steps before segment 0.
     pub warmup_steps: usize,
+    /// The file's warm-up time, s (its steps follow from the time step).
+    pub warmup: f64,
     /// Divergence bound on |q|, m.
     pub max_displacement: f64,
+    /// How the time step is set.
+    pub step_rule: StepRule,
 }
+
+/// How a study's time step is set, docs/model.md §8.
+#[derive(Clone, Debug, PartialEq)]
+pub enum StepRule {
+    /// By the study file or the command line.
+    Fixed,
+    /// `time_step = "auto"`: the largest step of [`Study::auto_ladder`]
+    /// whose estimated discretisation error of every reported statistic is
+    /// at most `accuracy` times its Monte Carlo half-width. Until a pilot
+    /// has chosen (`chosen`), `time_step` holds the ladder's top.
+    Auto { accuracy: f64, chosen: Option<ChosenStep> },
+}
+
+/// What the pilot of `time_step = "auto"` measured and chose.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChosenStep {
+    /// Variants of the pilot (the run's first ones, same seed).
+    pub pilot_variants: u64,
+    /// Variant-steps the pilot integrated, and its wall-clock seconds.
+    pub pilot_variant_steps: u64,
+    pub pilot_seconds: f64,
+    /// The variant count the half-widths were computed for.
+    pub run_variants: u64,
+    /// Every time step the pilot judged, coarsest first, with its worst
+    /// error as a share of the half-width.
+    pub levels: Vec<StepLevel>,
+    /// False when no step of the ladder met the accuracy (the finest judged
+    /// is used).
+    pub reached: bool,
+}
+
+/// One time step judged by the pilot (against its half).
+#[derive(Clone, Debug, PartialEq)]
+pub struct StepLevel {
+    /// s.
+    pub time_step: f64,
+    /// The largest estimated error over the statistics, as a share of its
+    /// expected Monte Carlo half-width.
+    pub worst_ratio: f64,
+    /// The statistic with that error, for example "p_loss of 'front-face'".
+    pub worst: String,
+}
+
+/// `solver.accuracy` when `time_step = "auto"` does not give it.
+pub const DEFAULT_ACCURACY: f64 = 0.1;
 
 /// A validated study, SI units throughout.
 #[derive(Clone, Debug, PartialEq)]
@@ -339,6 +390,42 @@ impl Study {
                 .segments
                 .iter()
                 .any(|s| s.targets.p_loss.or(s.targets.p_over).or(s.targets.p_under).is_some())
+    }
+
+    /// The same study integrated with time step `time_step` (s): every
+    /// segment's steps and the warm-up's follow, and the step is checked as
+    /// the file's would be. The step rule is kept.
+    pub fn at_time_step(&self, time_step: f64) -> Result<Study, StudyError> {
+        validate::restep(self, time_step)
+    }
+
+    /// The study with a fixed time step (`--time-step SECONDS`).
+    pub fn with_fixed_time_step(&self, time_step: f64) -> Result<Study, StudyError> {
+        let mut fixed = self.at_time_step(time_step)?;
+        fixed.solver.step_rule = StepRule::Fixed;
+        Ok(fixed)
+    }
+
+    /// The study with `time_step = "auto"` at `accuracy` (`--time-step auto`),
+    /// at the top of its ladder until a pilot chooses.
+    pub fn with_auto_time_step(&self, accuracy: Option<f64>) -> Result<Study, StudyError> {
+        let accuracy = match (&self.solver.step_rule, accuracy) {
+            (_, Some(a)) => a,
+            (StepRule::Auto { accuracy, .. }, None) => *accuracy,
+            (StepRule::Fixed, None) => DEFAULT_ACCURACY,
+        };
+        let mut auto = self.at_time_step(self.auto_ladder()[0])?;
+        auto.solver.step_rule = StepRule::Auto { accuracy, chosen: None };
+        Ok(auto)
+    }
+
+    /// The time steps `time_step = "auto"` chooses from, coarsest first:
+    /// `Δt0 / 2^k`, where `Δt0 = g/m` is the largest whole fraction of `g`,
+    /// the greatest common divisor of the segment durations (to 1 µs), that
+    /// keeps `ωmax·Δt0 <= 0.3` (docs/model.md §8). Every step divides every
+    /// segment's duration.
+    pub fn auto_ladder(&self) -> Vec<f64> {
+        validate::auto_ladder(self)
     }
 
     /// Integration steps per variant, warm-up included.

@@ -93,7 +93,10 @@ pub(crate) struct RawHeader {
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct RawSolver {
-    pub time_step: f64,
+    pub time_step: RawTimeStep,
+    /// The largest discretisation error of `time_step = "auto"`, as a share
+    /// of the Monte Carlo half-width.
+    pub accuracy: Option<f64>,
     pub warmup: Option<f64>,
     pub max_displacement: Option<f64>,
 }
@@ -196,4 +199,37 @@ pub(crate) struct RawCasting {
     pub marginal: Option<RawParam>,
     pub nodes: Option<Vec<RawParam>>,
     pub correlation: Option<f64>,
+}
+
+/// `solver.time_step`: seconds, or a word (only `"auto"` is valid; the
+/// validation says so with the file and key).
+#[derive(Clone, Debug, PartialEq)]
+pub(crate) enum RawTimeStep {
+    Seconds(f64),
+    Word(String),
+}
+
+impl<'de> Deserialize<'de> for RawTimeStep {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct TimeStepVisitor;
+        impl Visitor<'_> for TimeStepVisitor {
+            type Value = RawTimeStep;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a time step in seconds (for example 1.0e-4) or \"auto\"")
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<RawTimeStep, E> {
+                Ok(RawTimeStep::Seconds(v))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<RawTimeStep, E> {
+                Ok(RawTimeStep::Seconds(v as f64))
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<RawTimeStep, E> {
+                Ok(RawTimeStep::Seconds(v as f64))
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<RawTimeStep, E> {
+                Ok(RawTimeStep::Word(v.to_string()))
+            }
+        }
+        d.deserialize_any(TimeStepVisitor)
+    }
 }

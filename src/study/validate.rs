@@ -4,11 +4,11 @@
 use std::f64::consts::TAU;
 use std::path::{Path, PathBuf};
 
-use super::raw::{RawCorrelation, RawDist, RawParam, RawSegment, RawStudy};
+use super::raw::{RawCorrelation, RawDist, RawParam, RawSegment, RawStudy, RawTimeStep};
 use super::{normal_cdf, Distribution};
 use super::{
     CastingSpec, HarmonicSpec, Input, InputCopula, InputKind, MachineSpec, Param, RobotSpec, SegmentSpec,
-    SegmentTargets, Solver, Study, StudyError,
+    SegmentTargets, Solver, StepRule, Study, StudyError, DEFAULT_ACCURACY,
 };
 use crate::model;
 
@@ -532,6 +532,10 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
     study.copula = input_copula(&b, &raw.correlation)?;
     study.inputs = b.inputs;
     study.key_units = b.units;
+    if matches!(study.solver.step_rule, StepRule::Auto { .. }) {
+        let top = auto_ladder(&study)[0];
+        return restep(&study, top);
+    }
     check_step_count(&study)?;
     check_step_size(&mut study)?;
     Ok(study)
@@ -579,14 +583,20 @@ const MAX_SEGMENTS: usize = 1000;
 
 /// `[solver]`: time step, warm-up and the displacement bound.
 fn solver_table(b: &Builder<'_>, raw: &RawStudy) -> Result<Solver, StudyError> {
-    let time_step = raw.solver.time_step;
-    if !(MIN_TIME_STEP..=MAX_TIME_STEP).contains(&time_step) {
-        return Err(b.invalid(
-            "solver.time_step",
-            format_number(time_step),
-            format!("must lie in [{MIN_TIME_STEP:e}, {MAX_TIME_STEP}] s"),
-        ));
-    }
+    let step_rule = step_rule(b, raw)?;
+    let time_step = match (&raw.solver.time_step, &step_rule) {
+        (RawTimeStep::Seconds(dt), StepRule::Fixed) => *dt,
+        // Until the ladder is known (it needs the path): a step that gives
+        // every valid segment at least one step.
+        _ => raw
+            .path
+            .segment
+            .iter()
+            .map(|s| s.duration)
+            .filter(|d| *d > 0.0)
+            .fold(MAX_TIME_STEP, f64::min),
+    };
+    check_time_step_range(b.file, time_step)?;
     let warmup = raw.solver.warmup.unwrap_or(0.0);
     if !(0.0..=MAX_WARMUP).contains(&warmup) {
         return Err(b.invalid(
@@ -606,8 +616,116 @@ fn solver_table(b: &Builder<'_>, raw: &RawStudy) -> Result<Solver, StudyError> {
     Ok(Solver {
         time_step,
         warmup_steps: (warmup / time_step).round() as usize,
+        warmup,
         max_displacement,
+        step_rule,
     })
+}
+
+/// `solver.time_step` as a rule: seconds, or `"auto"` with `solver.accuracy`.
+fn step_rule(b: &Builder<'_>, raw: &RawStudy) -> Result<StepRule, StudyError> {
+    let accuracy = raw.solver.accuracy;
+    match &raw.solver.time_step {
+        RawTimeStep::Word(w) if w == "auto" => {
+            let accuracy = accuracy.unwrap_or(DEFAULT_ACCURACY);
+            if !(accuracy > 0.0 && accuracy <= 1.0) {
+                return Err(b.invalid(
+                    "solver.accuracy",
+                    format_number(accuracy),
+                    "must lie in (0, 1]: the largest discretisation error as a share of the Monte Carlo half-width".into(),
+                ));
+            }
+            Ok(StepRule::Auto { accuracy, chosen: None })
+        }
+        RawTimeStep::Word(w) => Err(b.invalid(
+            "solver.time_step",
+            format!("\"{w}\""),
+            format!("must be a time step in seconds in [{MIN_TIME_STEP:e}, {MAX_TIME_STEP}] or \"auto\""),
+        )),
+        RawTimeStep::Seconds(_) if accuracy.is_some() => Err(b.invalid(
+            "solver.accuracy",
+            format_number(accuracy.unwrap_or_default()),
+            "applies only with time_step = \"auto\"; remove it or set time_step = \"auto\"".into(),
+        )),
+        RawTimeStep::Seconds(_) => Ok(StepRule::Fixed),
+    }
+}
+
+fn check_time_step_range(file: &Path, time_step: f64) -> Result<(), StudyError> {
+    if (MIN_TIME_STEP..=MAX_TIME_STEP).contains(&time_step) {
+        return Ok(());
+    }
+    Err(StudyError::Invalid {
+        file: file.to_path_buf(),
+        key: "solver.time_step".into(),
+        value: format_number(time_step),
+        allowed: format!("must lie in [{MIN_TIME_STEP:e}, {MAX_TIME_STEP}] s"),
+    })
+}
+
+/// The largest `ωmax·Δt` without a warning (docs/model.md §8), and the top
+/// of the ladder of `time_step = "auto"`.
+pub const AUTO_STEP_LIMIT: f64 = 0.3;
+/// Halvings below the ladder's top that `time_step = "auto"` may judge.
+const AUTO_LADDER_HALVINGS: u32 = 8;
+/// Resolution of the segment durations for the ladder's base, s.
+const DURATION_RESOLUTION: f64 = 1e-6;
+
+/// See [`Study::auto_ladder`].
+pub(super) fn auto_ladder(study: &Study) -> Vec<f64> {
+    let base = duration_gcd(study.segments.iter().map(|s| s.duration));
+    let omega = step_size(study).omega_max;
+    let limit = if omega > 0.0 { AUTO_STEP_LIMIT / omega } else { f64::INFINITY }.min(MAX_TIME_STEP);
+    let mut parts = (base / limit).ceil().max(1.0);
+    while base / parts * omega > AUTO_STEP_LIMIT {
+        parts += 1.0;
+    }
+    let top = base / parts;
+    let path_time: f64 = study.solver.warmup + study.segments.iter().map(|s| s.duration).sum::<f64>();
+    (0..=AUTO_LADDER_HALVINGS)
+        .map(|k| top / f64::from(1u32 << k))
+        .take_while(|dt| *dt >= MIN_TIME_STEP && path_time / dt <= MAX_STEPS_PER_VARIANT)
+        .collect()
+}
+
+/// The greatest common divisor of durations (s), each rounded to
+/// [`DURATION_RESOLUTION`].
+fn duration_gcd(durations: impl Iterator<Item = f64>) -> f64 {
+    fn gcd(a: u64, b: u64) -> u64 {
+        if b == 0 {
+            a
+        } else {
+            gcd(b, a % b)
+        }
+    }
+    let ticks = durations
+        .map(|d| ((d / DURATION_RESOLUTION).round() as u64).max(1))
+        .fold(0, gcd);
+    ticks.max(1) as f64 * DURATION_RESOLUTION
+}
+
+/// See [`Study::at_time_step`].
+pub(super) fn restep(study: &Study, time_step: f64) -> Result<Study, StudyError> {
+    check_time_step_range(&study.file, time_step)?;
+    let mut s = study.clone();
+    for (j, seg) in s.segments.iter_mut().enumerate() {
+        let steps = (seg.duration / time_step).round();
+        if steps < 1.0 {
+            return Err(StudyError::Invalid {
+                file: study.file.clone(),
+                key: format!("path.segment[{j}].duration"),
+                value: format_number(seg.duration),
+                allowed: format!("must be at least one time step (time step {time_step} s)"),
+            });
+        }
+        seg.steps = steps as usize;
+    }
+    s.solver.time_step = time_step;
+    s.solver.warmup_steps = (s.solver.warmup / time_step).round() as usize;
+    s.warnings.retain(|w| !w.contains(STEP_WARNING_MARK));
+    check_step_count(&s)?;
+    check_step_size(&mut s)?;
+    Ok(s)
 }
 
 /// `[robot]`: the path-wide robot parameters.
@@ -920,6 +1038,7 @@ fn segment_spec(
     let targets = segment_targets(b, raw, j, s, expect_contact, fn_max_limit, fn_min_limit)?;
     Ok(SegmentSpec {
         name: s.name.clone(),
+        duration: s.duration,
         steps: steps as usize,
         delta_start,
         delta_end,
@@ -1162,6 +1281,9 @@ fn check_step_count(study: &Study) -> Result<(), StudyError> {
     })
 }
 
+/// What marks the step-size warning among a study's warnings.
+const STEP_WARNING_MARK: &str = "ωmax·Δt = ";
+
 /// Refuses a time step beyond the stability rule of docs/model.md §8 and
 /// warns above 0.3.
 fn check_step_size(study: &mut Study) -> Result<(), StudyError> {
@@ -1186,21 +1308,21 @@ fn check_step_size(study: &mut Study) -> Result<(), StudyError> {
             key: "solver.time_step".into(),
             value: format_number(time_step),
             allowed: format!(
-                "too large: ωmax·Δt = {:.3} > 1 ({}); RK4 is inaccurate there and unstable near 2.8: use Δt <= {:.3e} s (<= {:.3e} s keeps it under 0.3)",
+                "too large: ωmax·Δt = {:.3} > 1 ({}); RK4 is inaccurate there and unstable near 2.8: use Δt <= {:.3e} s (<= {:.3e} s keeps it under {AUTO_STEP_LIMIT}), or time_step = \"auto\"",
                 report.product,
                 report.source,
                 1.0 / report.omega_max,
-                0.3 / report.omega_max
+                AUTO_STEP_LIMIT / report.omega_max
             ),
         });
     }
-    if report.product > 0.3 {
+    if report.product > AUTO_STEP_LIMIT {
         study.warnings.push(format!(
-            "{}: solver.time_step = {time_step}: ωmax·Δt = {:.3} > 0.3 ({}); results may be inaccurate, consider Δt <= {:.3e} s",
+            "{}: solver.time_step = {time_step}: {STEP_WARNING_MARK}{:.3} > {AUTO_STEP_LIMIT} ({}); results may be inaccurate, consider Δt <= {:.3e} s",
             file.display(),
             report.product,
             report.source,
-            0.3 / report.omega_max
+            AUTO_STEP_LIMIT / report.omega_max
         ));
     }
     Ok(())
