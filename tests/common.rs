@@ -48,6 +48,9 @@ pub struct SegmentTrace {
     pub t: Vec<f64>,
     pub fn_: Vec<f64>,
     pub ft: Vec<f64>,
+    /// Penetration (m) and its rate (m/s).
+    pub p: Vec<f64>,
+    pub p_dot: Vec<f64>,
 }
 
 /// A `grindmc trace` file's rows, per segment.
@@ -70,11 +73,14 @@ pub fn read_trace(path: &Path, n_seg: usize) -> Vec<SegmentTrace> {
             .downcast_ref::<UInt32Array>()
             .unwrap();
         let (t, fn_, ft) = (f64_col(b, "t"), f64_col(b, "fn"), f64_col(b, "ft"));
+        let (p, p_dot) = (f64_col(b, "p"), f64_col(b, "p_dot"));
         for r in 0..b.num_rows() {
             let s = &mut out[seg.value(r) as usize];
             s.t.push(t.value(r));
             s.fn_.push(fn_.value(r));
             s.ft.push(ft.value(r));
+            s.p.push(p.value(r));
+            s.p_dot.push(p_dot.value(r));
         }
     }
     out

@@ -1,46 +1,112 @@
 //! Every per-variant metric of docs/model.md §9 recomputed from first
 //! principles: from `grindmc trace` rows of sampled variants that lose
-//! contact (both engines). Hand-built force sequences with known runs go
-//! through the CPU engine's accumulator in its unit tests (src/engine/cpu.rs).
+//! contact (both engines). Hand-built sequences with known runs go through
+//! the CPU engine's accumulator in its unit tests (src/engine/cpu.rs) and
+//! the loss measure's own (src/model/loss.rs).
 //!
-//! The reference below reads only the trace's columns (`t`, `segment`,
-//! `fn`, `ft`) and the study's Preston rate: `first_loss` is measured from
-//! the path times of the rows (`t` of the first zero row minus the
-//! segment's start, which is the first row's `t` minus one step), not from
-//! the engine's step counter.
+//! The reference below reads the trace's columns (`t`, `segment`, `p`,
+//! `p_dot`, `fn`, `ft`) and the variant's contact law. The loss measures
+//! come from an independent dense evaluation: over each step the
+//! penetration is the cubic through the step ends' values and rates
+//! (written here in Bézier form, not the engine's Hermite basis), the force
+//! law of §4 is applied to it at 256 points per step, and a stretch counts
+//! as lost where the force is zero at its midpoint. The penetration at a
+//! segment's first step start (with that segment's geometry, which the
+//! trace rows of the previous segment do not carry) is the walk's.
 
 use std::path::Path;
 use std::process::Command;
 
 use grindmc::app::{sample_variants, simulate};
-use grindmc::engine::cpu::CpuEngine;
+use grindmc::engine::cpu::{walk_variant, CpuEngine};
 use grindmc::engine::{Control, Engine};
-use grindmc::model::SegmentMetrics;
+use grindmc::model::{Machine, SegmentMetrics};
 use grindmc::study::Study;
 
 use crate::common::{load, read_trace, study_path, SegmentTrace};
 use crate::gpu_support;
 
-/// The metrics of one segment from its step-end rows.
+/// Points per step of the dense reference.
+const DENSE: usize = 256;
+
+/// The force law of docs/model.md §4.
+fn force(m: &Machine, p: f64, p_dot: f64) -> f64 {
+    if p <= 0.0 {
+        0.0
+    } else {
+        (m.kt * p.powf(m.exponent) + m.dt * p_dot).max(0.0)
+    }
+}
+
+/// The cubic through (p0, v0) and (p1, v1) over a step of `h` s in Bézier
+/// form, and its rate, at s in [0, 1].
+fn bezier(p0: f64, v0: f64, p1: f64, v1: f64, h: f64, s: f64) -> (f64, f64) {
+    let (c0, c1, c2, c3) = (p0, p0 + h * v0 / 3.0, p1 - h * v1 / 3.0, p1);
+    let r = 1.0 - s;
+    let p = r * r * r * c0 + 3.0 * r * r * s * c1 + 3.0 * r * s * s * c2 + s * s * s * c3;
+    let rate = 3.0 * (r * r * (c1 - c0) + 2.0 * r * s * (c2 - c1) + s * s * (c3 - c2)) / h;
+    (p, rate)
+}
+
+/// The dense reference's loss measures of one segment (in steps): total,
+/// longest, start of the first, the number of switches between contact
+/// and loss, and the shortest lost stretch.
+#[derive(Debug, Default)]
+struct DenseLoss {
+    loss: f64,
+    longest: f64,
+    first: Option<f64>,
+    switches: usize,
+    shortest: f64,
+}
+
+fn dense_loss(s: &SegmentTrace, start: (f64, f64), m: &Machine, h: f64) -> DenseLoss {
+    let mut out = DenseLoss {
+        shortest: f64::INFINITY,
+        ..Default::default()
+    };
+    let (mut run, mut was_lost) = (0.0, false);
+    let (mut p0, mut v0) = start;
+    let piece = 1.0 / DENSE as f64;
+    let close = |run: f64, out: &mut DenseLoss| {
+        out.longest = out.longest.max(run);
+        out.shortest = out.shortest.min(run);
+    };
+    for k in 0..s.p.len() {
+        let (p1, v1) = (s.p[k], s.p_dot[k]);
+        for i in 0..DENSE {
+            let mid = (i as f64 + 0.5) * piece;
+            let (p, v) = bezier(p0, v0, p1, v1, h, mid);
+            let lost = force(m, p, v) == 0.0;
+            if lost {
+                if !was_lost {
+                    out.first.get_or_insert(k as f64 + i as f64 * piece);
+                }
+                run += piece;
+                out.loss += piece;
+            } else if was_lost {
+                close(run, &mut out);
+                run = 0.0;
+            }
+            out.switches += (lost != was_lost && (k, i) != (0, 0)) as usize;
+            was_lost = lost;
+        }
+        (p0, v0) = (p1, v1);
+    }
+    if was_lost {
+        close(run, &mut out);
+    }
+    out
+}
+
+/// The step-end metrics of one segment from its rows (the loss measures
+/// are compared with [`dense_loss`] separately).
 fn reference(s: &SegmentTrace, time_step: f64, removal_rate: Option<f64>) -> SegmentMetrics {
     let n = s.fn_.len() as f64;
-    let zero: Vec<bool> = s.fn_.iter().map(|&f| f == 0.0).collect();
-    let mut longest = 0usize;
-    let mut run = 0usize;
-    for &z in &zero {
-        run = if z { run + 1 } else { 0 };
-        longest = longest.max(run);
-    }
-    let segment_start = s.t[0] - time_step;
-    let first_loss = zero.iter().position(|&z| z).map(|k| s.t[k] - segment_start);
     let sum: f64 = s.fn_.iter().sum();
     let sum_sq: f64 = s.fn_.iter().map(|f| f * f).sum();
     let impulse = sum * time_step;
     SegmentMetrics {
-        lost: zero.iter().any(|&z| z),
-        loss_time: zero.iter().filter(|&&z| z).count() as f64 * time_step,
-        longest_loss: longest as f64 * time_step,
-        first_loss,
         fn_min: s.fn_.iter().copied().fold(f64::INFINITY, f64::min),
         fn_max: s.fn_.iter().copied().fold(f64::NEG_INFINITY, f64::max),
         fn_mean: sum / n,
@@ -48,23 +114,48 @@ fn reference(s: &SegmentTrace, time_step: f64, removal_rate: Option<f64>) -> Seg
         ft_max: s.ft.iter().copied().fold(f64::NEG_INFINITY, f64::max),
         impulse,
         removal: removal_rate.map(|r| r * impulse),
+        ..Default::default()
     }
 }
 
-/// Times equal up to the rounding of `k·Δt` against `t − t_start`.
-fn same_time(a: f64, b: f64) -> bool {
-    (a - b).abs() <= 1e-9
+/// The engine's loss measures against the dense reference, in steps. The
+/// engine takes the margin as linear on eighths of a step: a crossing moves
+/// by at most curvature·(1/8)²/(8·slope), and the reference's by 1/256, so
+/// each switch may shift the totals by `per_switch` steps; a loss shorter
+/// than an eighth of a step may be missed altogether (then not compared).
+fn assert_loss_matches(label: &str, got: &SegmentMetrics, want: &DenseLoss, dt: f64, per_switch: f64) -> bool {
+    let steps = |x: f64| x / dt;
+    if want.shortest < 0.125 {
+        return false;
+    }
+    assert_eq!(got.lost, want.first.is_some(), "{label}: lost");
+    let tolerance = per_switch * want.switches.max(1) as f64;
+    let d_loss = (steps(got.loss_time) - want.loss).abs();
+    assert!(
+        d_loss <= tolerance,
+        "{label}: loss_time off by {d_loss} steps ({} switches)",
+        want.switches
+    );
+    let d_longest = (steps(got.longest_loss) - want.longest).abs();
+    assert!(
+        d_longest <= 2.0 * per_switch,
+        "{label}: longest_loss off by {d_longest} steps"
+    );
+    match (got.first_loss, want.first) {
+        (None, None) => {}
+        (Some(a), Some(b)) => {
+            let d = (steps(a) - b).abs();
+            assert!(
+                d <= per_switch,
+                "{label}: first_loss off by {d} steps ({a} s vs {b} steps)"
+            )
+        }
+        (a, b) => panic!("{label}: first_loss {a:?} vs {b:?} from the trace"),
+    }
+    want.switches > 0
 }
 
 fn assert_cpu_matches(j: usize, got: &SegmentMetrics, want: &SegmentMetrics) {
-    assert_eq!(got.lost, want.lost, "segment {j}: lost");
-    assert_eq!(got.loss_time, want.loss_time, "segment {j}: loss_time");
-    assert_eq!(got.longest_loss, want.longest_loss, "segment {j}: longest_loss");
-    match (got.first_loss, want.first_loss) {
-        (None, None) => {}
-        (Some(a), Some(b)) => assert!(same_time(a, b), "segment {j}: first_loss {a} vs {b} from the trace"),
-        (a, b) => panic!("segment {j}: first_loss {a:?} vs {b:?} from the trace"),
-    }
     assert_eq!(got.fn_min, want.fn_min, "segment {j}: fn_min");
     assert_eq!(got.fn_max, want.fn_max, "segment {j}: fn_max");
     let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * b.abs().max(1e-300);
@@ -90,44 +181,6 @@ fn assert_cpu_matches(j: usize, got: &SegmentMetrics, want: &SegmentMetrics) {
     match (got.removal, want.removal) {
         (Some(a), Some(b)) => assert!(close(a, b), "segment {j}: removal {a} vs {b}"),
         (a, b) => assert_eq!(a.is_some(), b.is_some(), "segment {j}: removal"),
-    }
-}
-
-/// Step ends where Fn switches between zero and positive.
-fn transitions(s: &SegmentTrace) -> usize {
-    s.fn_.windows(2).filter(|w| (w[0] == 0.0) != (w[1] == 0.0)).count()
-}
-
-/// The GPU's count metrics against the CPU trace. In f32 a step end next to
-/// a switch between contact and loss can fall on the other side, so each
-/// switch may move the counts by one step; a segment whose CPU forces come
-/// within `margin` of zero without reaching it is not compared (f32 may
-/// lose contact there). Everything else must agree.
-fn assert_gpu_matches(j: usize, got: &SegmentMetrics, want: &SegmentMetrics, s: &SegmentTrace, dt: f64) {
-    let margin = 1e-3 * want.fn_max.max(1.0);
-    if s.fn_.iter().any(|&f| f > 0.0 && f < margin) {
-        return;
-    }
-    let switches = transitions(s) as f64;
-    let steps = |x: f64| (x / dt).round();
-    assert_eq!(got.lost, want.lost, "GPU segment {j}: lost");
-    let d_loss = (steps(got.loss_time) - steps(want.loss_time)).abs();
-    assert!(
-        d_loss <= switches,
-        "GPU segment {j}: loss_time off by {d_loss} steps, {switches} switches"
-    );
-    let d_longest = (steps(got.longest_loss) - steps(want.longest_loss)).abs();
-    assert!(
-        d_longest <= 2.0,
-        "GPU segment {j}: longest_loss off by {d_longest} steps"
-    );
-    match (got.first_loss, want.first_loss) {
-        (None, None) => {}
-        (Some(a), Some(b)) => {
-            let d = (steps(a) - steps(b)).abs();
-            assert!(d <= 1.0, "GPU segment {j}: first_loss off by {d} steps")
-        }
-        (a, b) => panic!("GPU segment {j}: first_loss {a:?} vs {b:?} from the trace"),
     }
 }
 
@@ -173,19 +226,39 @@ fn metrics_from_traces(study_file: &str) {
             .expect("GPU engine")
     });
     let dir = tempfile::tempdir().unwrap();
+    let (mut switches, mut compared) = (0, 0);
     for (i, &k) in variants.iter().enumerate() {
         let path = dir.path().join(format!("trace-{k}.parquet"));
         trace_variant(study_file, k, &path);
         let traces = read_trace(&path, study.segments.len());
-        let removal_rate = study.machine(&samples[i].values).removal_rate;
+        let vm = study.variant_model(&samples[i].values);
+        let mut starts = vec![None; study.segments.len()];
+        walk_variant(&study, &vm, |s| {
+            starts[s.segment].get_or_insert((s.p_start, s.p_dot_start));
+        });
         for (j, s) in traces.iter().enumerate() {
-            let want = reference(s, dt, removal_rate);
+            let want = reference(s, dt, vm.machine.removal_rate);
             assert_cpu_matches(j, &cpu[i].segments[j], &want);
+            let dense = dense_loss(s, starts[j].unwrap(), &vm.machine, dt);
+            switches += dense.switches;
+            let label = format!("{study_file} variant {k} segment {j}");
+            compared += assert_loss_matches(&label, &cpu[i].segments[j], &dense, dt, 0.02) as usize;
             if let Some(gpu) = &gpu {
-                assert_gpu_matches(j, &gpu[i].segments[j], &want, s, dt);
+                // f32: the margin's sign near a switch may differ over a
+                // few hundredths of a step more.
+                assert_loss_matches(&format!("GPU {label}"), &gpu[i].segments[j], &dense, dt, 0.1);
             }
         }
     }
+    assert!(
+        switches > 0,
+        "{study_file}: the traces must switch between contact and loss"
+    );
+    assert!(
+        compared > 0,
+        "{study_file}: some segment with switches must be compared"
+    );
+    eprintln!("{study_file}: {switches} switches; {compared} segments with switches compared");
 }
 
 #[test]

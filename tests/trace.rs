@@ -79,12 +79,12 @@ fn csv_trace_reads_back() {
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
     let text = std::fs::read_to_string(&out).unwrap();
     let mut lines = text.lines();
-    assert_eq!(lines.next(), Some("t_s,segment,x1_m,x2_m,xs_m,p_m,fn_N,ft_N"));
+    assert_eq!(lines.next(), Some("t_s,segment,x1_m,x2_m,xs_m,p_m,p_dot_m/s,fn_N,ft_N"));
     let rows: Vec<Vec<f64>> = lines
         .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
         .collect();
     assert_eq!(rows.len(), 25_000);
     assert!(rows
         .iter()
-        .all(|r| (r[6] - 19.1422).abs() < 1e-3 && (r[7] - 0.4 * r[6]).abs() < 1e-12));
+        .all(|r| (r[7] - 19.1422).abs() < 1e-3 && (r[8] - 0.4 * r[7]).abs() < 1e-12));
 }

@@ -151,7 +151,13 @@ pub fn choose_time_step(
             let path = PathSegments::of(study);
             for e in &level.errors {
                 if e.ratio() > 0.02 {
-                    eprintln!("dt {time_step:e} {} err {:e} half {:e} ratio {:.3}", statistic_label(e, &path), e.error, e.half_width, e.ratio());
+                    eprintln!(
+                        "dt {time_step:e} {} err {:e} half {:e} ratio {:.3}",
+                        statistic_label(e, &path),
+                        e.error,
+                        e.half_width,
+                        e.ratio()
+                    );
                 }
             }
         }

@@ -139,7 +139,11 @@ fn check_one_run(shards: &[ShardInfo]) -> Result<(), DurableError> {
         let checks = [
             ("study sha256", a.study_sha256.clone(), b.study_sha256.clone()),
             ("seed", a.seed.to_string(), b.seed.to_string()),
-            ("time step", format!("{:e} s", a.time_step_s), format!("{:e} s", b.time_step_s)),
+            (
+                "time step",
+                format!("{:e} s", a.time_step_s),
+                format!("{:e} s", b.time_step_s),
+            ),
             (
                 "variants",
                 first.study_variants.to_string(),

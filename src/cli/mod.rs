@@ -7,13 +7,13 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
+use crate::app::auto_step::{choice_line, choose_time_step, PilotPlan};
 use crate::app::{DurableError, RunError};
 use crate::engine::cpu::{CpuEngine, CpuKernel};
 use crate::engine::gpu::{AdapterChoice, GpuEngine};
 use crate::engine::{Engine, EngineError, FallbackEngine};
 use crate::output::parquet::PathSegments;
 use crate::stats::sensitivity::top_driver;
-use crate::app::auto_step::{choice_line, choose_time_step, PilotPlan};
 use crate::study::{StepRule, Study, StudyError};
 
 mod bench;
@@ -114,7 +114,9 @@ fn parse_time_step(text: &str) -> Result<TimeStepArg, String> {
     }
     match text.parse::<f64>() {
         Ok(dt) if dt > 0.0 && dt.is_finite() => Ok(TimeStepArg::Seconds(dt)),
-        _ => Err(format!("`{text}`: expected `auto` or a time step in seconds > 0, e.g. 2.5e-4")),
+        _ => Err(format!(
+            "`{text}`: expected `auto` or a time step in seconds > 0, e.g. 2.5e-4"
+        )),
     }
 }
 

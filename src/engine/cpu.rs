@@ -14,6 +14,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use rayon::prelude::*;
 
 use super::{BackendInfo, Control, Engine, EngineError};
+use crate::model::loss::{ContactLaw, LossRuns, StepEnds};
 use crate::model::{
     self, Coefficients, Excitation, Failure, Machine, Pack, PhaseClock, Real, Segment, SegmentMetrics, StepEnd,
     StepReduction, VariantModel, VariantOutcome, Vec3,
@@ -228,16 +229,17 @@ impl Engine for CpuEngine {
     }
 }
 
-/// Running reduction of Fn over one segment's step ends, docs/model.md §9, lane
-/// by lane. Counts are kept as f64 (exact below 2⁵³ steps).
+/// Running reduction of one segment's steps, docs/model.md §9, lane by
+/// lane: the loss measures in steps ([`LossRuns`], between step ends
+/// included) and the step-end force extremes and sums. Counts are kept as
+/// f64 (exact below 2⁵³ steps).
 struct Accumulator<L> {
     steps: f64,
-    zero_steps: L,
+    loss: L,
     run: L,
-    longest_run: L,
-    /// Step number (from 1) of the first Fn = 0, or 0 if none: the kernel's
-    /// convention (`NO_LOSS` in src/engine/gpu/shared.rs).
-    first_zero: L,
+    longest: L,
+    /// Where the first loss began, in steps; [`LossRuns::NONE`] if none.
+    first: L,
     min: L,
     max: L,
     sum: L,
@@ -248,10 +250,10 @@ impl<L: Real> Accumulator<L> {
     fn new() -> Self {
         Accumulator {
             steps: 0.0,
-            zero_steps: L::splat(0.0),
+            loss: L::splat(0.0),
             run: L::splat(0.0),
-            longest_run: L::splat(0.0),
-            first_zero: L::splat(0.0),
+            longest: L::splat(0.0),
+            first: L::splat(LossRuns::NONE),
             min: L::splat(f64::INFINITY),
             max: L::splat(f64::NEG_INFINITY),
             sum: L::splat(0.0),
@@ -259,16 +261,10 @@ impl<L: Real> Accumulator<L> {
         }
     }
 
+    /// Adds one step: its ends' penetration and rate, and the force at its end.
     #[inline(always)]
-    fn record(&mut self, fn_: L) {
-        let zero = L::splat(0.0);
-        let one = L::splat(1.0);
-        let lost = fn_.eq(zero);
-        self.zero_steps += L::select(lost, one, zero);
-        self.run = L::select(lost, self.run + one, zero);
-        self.longest_run = self.longest_run.max(self.run);
-        let first = L::and(lost, self.first_zero.eq(zero));
-        self.first_zero = L::select(first, L::splat(self.steps + 1.0), self.first_zero);
+    fn record(&mut self, ends: &StepEnds<L>, fn_: L, law: &ContactLaw<L>, time_step: f64) {
+        self.record_loss(ends, law, time_step);
         self.steps += 1.0;
         self.min = self.min.min(fn_);
         self.max = self.max.max(fn_);
@@ -276,12 +272,69 @@ impl<L: Real> Accumulator<L> {
         self.sum_sq += fn_ * fn_;
     }
 
+    /// The loss measures of one step: lanes whose margin provably keeps one
+    /// sign over the step at once, the others on pieces ([`LossRuns::step`]).
+    #[inline(always)]
+    fn record_loss(&mut self, ends: &StepEnds<L>, law: &ContactLaw<L>, time_step: f64) {
+        let zero = L::splat(0.0);
+        let one = L::splat(1.0);
+        let (lo, hi) = ends.margin_bounds(law, time_step);
+        let unresolved = L::and(zero.lt(hi), lo.le(zero));
+        let pieces: Vec<(usize, LossRuns)> = if (0..L::LANES).any(|i| L::mask_lane(unresolved, i)) {
+            (0..L::LANES)
+                .filter(|&i| L::mask_lane(unresolved, i))
+                .map(|i| {
+                    let mut runs = self.lane_runs(i);
+                    let lane_ends = StepEnds {
+                        p0: ends.p0.lane(i),
+                        p_dot0: ends.p_dot0.lane(i),
+                        p1: ends.p1.lane(i),
+                        p_dot1: ends.p_dot1.lane(i),
+                    };
+                    runs.step(self.steps, &lane_ends, &law.lane(i), time_step);
+                    (i, runs)
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        // Whole steps: in loss throughout (hi <= 0), or in contact (the run ends).
+        let lost = hi.le(zero);
+        let begins = L::and(lost, self.first.lt(zero));
+        self.first = L::select(begins, L::splat(self.steps), self.first);
+        self.loss += L::select(lost, one, zero);
+        self.run = L::select(lost, self.run + one, zero);
+        self.longest = self.longest.max(self.run);
+        if !pieces.is_empty() {
+            self.set_lanes(&pieces);
+        }
+    }
+
+    fn lane_runs(&self, i: usize) -> LossRuns {
+        LossRuns {
+            loss: self.loss.lane(i),
+            run: self.run.lane(i),
+            longest: self.longest.lane(i),
+            first: self.first.lane(i),
+        }
+    }
+
+    /// Overwrites the loss measures of the lanes resolved on pieces.
+    #[cold]
+    fn set_lanes(&mut self, pieces: &[(usize, LossRuns)]) {
+        let pick = |v: L, f: fn(&LossRuns) -> f64| {
+            L::from_fn(|i| pieces.iter().find(|(j, _)| *j == i).map_or(v.lane(i), |(_, r)| f(r)))
+        };
+        self.loss = pick(self.loss, |r| r.loss);
+        self.run = pick(self.run, |r| r.run);
+        self.longest = pick(self.longest, |r| r.longest);
+        self.first = pick(self.first, |r| r.first);
+    }
+
     fn finish(&self, lane: usize, machine: &Machine, time_step: f64) -> SegmentMetrics {
         StepReduction {
             steps: self.steps,
-            zero_steps: self.zero_steps.lane(lane),
-            longest_run: self.longest_run.lane(lane),
-            first_zero: self.first_zero.lane(lane),
+            loss: self.lane_runs(lane),
             fn_min: self.min.lane(lane),
             fn_max: self.max.lane(lane),
             sum: self.sum.lane(lane),
@@ -351,7 +404,10 @@ pub fn walk_variant(study: &Study, vm: &VariantModel, mut visit: impl FnMut(&Ste
             t: vm.segments[s.segment].t_start + s.tau,
             q: *s.q,
             v: *s.v,
-            p: s.p,
+            p: s.ends.p1,
+            p_dot: s.ends.p_dot1,
+            p_start: s.ends.p0,
+            p_dot_start: s.ends.p_dot0,
             fn_: s.fn_,
         })
     });
@@ -375,11 +431,17 @@ pub fn ops_per_step(study: &Study) -> model::OpCounts {
     Counted::reset();
     let time_step = study.solver.time_step;
     let ex = clock.step(0);
-    // The start force is the previous step's end force (carried, not recomputed).
+    // The start force and penetration are the previous step's end values (carried, not recomputed).
     let fn_start = Counted(0.0);
     let _ = advance(&c, 0.0, time_step, &ex, fn_start, &mut q, &mut v, Counted(1.0));
-    let (_, fn_end) = step_end(&c, time_step, &ex[2], &q, &v);
-    acc.record(fn_end);
+    let (p, p_dot, fn_end) = step_end(&c, time_step, &ex[2], &q, &v);
+    let ends = StepEnds {
+        p0: Counted(0.0),
+        p_dot0: Counted(0.0),
+        p1: p,
+        p_dot1: p_dot,
+    };
+    acc.record(&ends, fn_end, &c.contact_law(), time_step);
     Counted::counts()
 }
 
@@ -404,12 +466,12 @@ fn advance<L: Real>(
     screen.le(screen_limit)
 }
 
-/// The penetration and normal force at a step's end (the next step's start
-/// force), docs/model.md §8.
+/// The penetration, its rate and the normal force at a step's end (the
+/// next step's start values), docs/model.md §8.
 #[inline(always)]
-fn step_end<L: Real>(c: &Coefficients<L>, tau_end: f64, ex_end: &Excitation<L>, q: &[L; 3], v: &[L; 3]) -> (L, L) {
+fn step_end<L: Real>(c: &Coefficients<L>, tau_end: f64, ex_end: &Excitation<L>, q: &[L; 3], v: &[L; 3]) -> (L, L, L) {
     let (p, p_dot) = model::penetration_of(c, L::splat(tau_end), ex_end, q, v);
-    (p, model::normal_force_of(c, p, p_dot))
+    (p, p_dot, model::normal_force_of(c, p, p_dot))
 }
 
 /// What [`walk_pack`] shows its visitor at every recorded step end of a
@@ -421,10 +483,12 @@ pub struct PackStep<'a, L> {
     pub tau: f64,
     pub q: &'a [L; 3],
     pub v: &'a [L; 3],
-    /// Penetration, m.
-    pub p: L,
-    /// Normal force, N.
+    /// Penetration (m) and its rate (m/s) at the step's start and end.
+    pub ends: StepEnds<L>,
+    /// Normal force at the end, N.
     pub fn_: L,
+    /// The segment's contact law.
+    pub law: &'a ContactLaw<L>,
 }
 
 /// Integrates a pack of variants (static start, warm-up, every segment;
@@ -485,7 +549,9 @@ pub(crate) fn walk_pack_until<L: Real>(
         let mut clock = PhaseClock::<L>::new(&parts, time_step);
         // The normal force at the current step's start: computed once per
         // segment here, then carried over from each step's end.
-        let mut fn_start = model::normal_force_at(&c, L::splat(0.0), &clock.now(), &q, &v);
+        let law = c.contact_law();
+        let (mut p_start, mut p_dot_start) = model::penetration_of(&c, L::splat(0.0), &clock.now(), &q, &v);
+        let mut fn_start = model::normal_force_of(&c, p_start, p_dot_start);
         for k in 0..steps {
             if k % STOP_CHECK_STEPS == 0 && stop.load(Ordering::Relaxed) {
                 return None;
@@ -518,18 +584,24 @@ pub(crate) fn walk_pack_until<L: Real>(
                     v = v.map(keep);
                 }
             }
-            let (p, fn_end) = step_end(&c, tau_end, &ex[2], &q, &v);
-            fn_start = fn_end;
+            let (p, p_dot, fn_end) = step_end(&c, tau_end, &ex[2], &q, &v);
             if let Some(segment) = j {
                 visit(&PackStep {
                     segment,
                     tau: tau_end,
                     q: &q,
                     v: &v,
-                    p,
-                    fn_: fn_start,
+                    ends: StepEnds {
+                        p0: p_start,
+                        p_dot0: p_dot_start,
+                        p1: p,
+                        p_dot1: p_dot,
+                    },
+                    fn_: fn_end,
+                    law: &law,
                 });
             }
+            (fn_start, p_start, p_dot_start) = (fn_end, p, p_dot);
         }
     }
     failures.truncate(models.len());
@@ -544,7 +616,9 @@ fn integrate_samples<L: Real>(study: &Study, samples: &[Sample], stop: &AtomicBo
     let models: Vec<VariantModel> = samples.iter().map(|s| study.variant_model(&s.values)).collect();
     let refs: Vec<&VariantModel> = models.iter().collect();
     let mut accs: Vec<Accumulator<L>> = study.segments.iter().map(|_| Accumulator::new()).collect();
-    let failures = walk_pack_until::<L>(study, &refs, stop, |step| accs[step.segment].record(step.fn_))?;
+    let failures = walk_pack_until::<L>(study, &refs, stop, |step| {
+        accs[step.segment].record(&step.ends, step.fn_, step.law, time_step)
+    })?;
     let outcomes = samples
         .iter()
         .zip(failures)
@@ -567,6 +641,7 @@ fn integrate_samples<L: Real>(study: &Study, samples: &[Sample], stop: &AtomicBo
 #[cfg(test)]
 mod tests {
     use super::Accumulator;
+    use crate::model::loss::{ContactLaw, StepEnds};
     use crate::model::{Machine, Pack, Real};
 
     fn machine() -> Machine {
@@ -586,47 +661,116 @@ mod tests {
         }
     }
 
-    /// (forces at the step ends, loss steps, longest run, first loss step from 1)
+    /// A contact law whose margin is the penetration (kt = 1, no damping).
+    fn law<L: Real>() -> ContactLaw<L> {
+        ContactLaw {
+            kt: L::splat(1.0),
+            dt: L::splat(0.0),
+            exponent: L::splat(1.0),
+            linear: true,
+        }
+    }
+
+    /// Steps between step ends with penetrations `p` (the first is the
+    /// segment's start) and zero rates: the interpolant is a smoothstep
+    /// between the ends, which crosses zero halfway when the ends are ±1.
+    fn record_all(acc: &mut Accumulator<f64>, p: &[f64], time_step: f64) {
+        for w in p.windows(2) {
+            let ends = StepEnds {
+                p0: w[0],
+                p_dot0: 0.0,
+                p1: w[1],
+                p_dot1: 0.0,
+            };
+            acc.record(&ends, w[1].max(0.0), &law(), time_step);
+        }
+    }
+
+    /// (penetrations at the segment's start and step ends, loss steps,
+    /// longest run, start of the first loss in steps)
     type Case = (&'static [f64], f64, f64, Option<f64>);
 
-    const CASES: [Case; 5] = [
-        (&[0.0, 2.0, 2.0, 2.0], 1.0, 1.0, Some(1.0)),
-        (&[2.0, 2.0, 2.0, 0.0], 1.0, 1.0, Some(4.0)),
-        (&[2.0, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 2.0], 5.0, 3.0, Some(2.0)),
-        (&[0.0, 0.0, 0.0], 3.0, 3.0, Some(1.0)),
-        (&[1.0, 3.0], 0.0, 0.0, None),
+    const CASES: [Case; 6] = [
+        // In loss from the start for one and a half steps.
+        (&[-1.0, -1.0, 1.0, 1.0], 1.5, 1.5, Some(0.0)),
+        // Out at 1.5, back at 4.5; out again at 6.5 for one step.
+        (&[1.0, 1.0, -1.0, -1.0, -1.0, 1.0, 1.0, -1.0, 1.0], 4.0, 3.0, Some(1.5)),
+        // A crossing into loss in the last step: the run is cut at the end.
+        (&[1.0, 1.0, 1.0, -1.0], 0.5, 0.5, Some(2.5)),
+        // In loss throughout.
+        (&[-1.0, -1.0, -1.0, -1.0], 3.0, 3.0, Some(0.0)),
+        // Always in contact.
+        (&[1.0, 3.0, 2.0], 0.0, 0.0, None),
+        // A zero penetration at a step end is a loss of no length.
+        (&[1.0, 0.0, 1.0], 0.0, 0.0, Some(1.0)),
     ];
 
     #[test]
     fn known_runs_give_known_loss_metrics() {
         let dt = 0.5;
-        for (forces, loss, longest, first) in CASES {
+        for (p, loss, longest, first) in CASES {
             let mut acc = Accumulator::<f64>::new();
-            forces.iter().for_each(|&f| acc.record(f));
+            record_all(&mut acc, p, dt);
             let m = acc.finish(0, &machine(), dt);
-            assert_eq!(m.lost, loss > 0.0, "{forces:?}");
-            assert_eq!(m.loss_time, loss * dt, "{forces:?}: loss_time");
-            assert_eq!(m.longest_loss, longest * dt, "{forces:?}: longest_loss");
-            assert_eq!(m.first_loss, first.map(|k| k * dt), "{forces:?}: first_loss");
+            assert_eq!(m.lost, first.is_some(), "{p:?}");
+            assert_eq!(m.loss_time, loss * dt, "{p:?}: loss_time");
+            assert_eq!(m.longest_loss, longest * dt, "{p:?}: longest_loss");
+            assert_eq!(m.first_loss, first.map(|k| k * dt), "{p:?}: first_loss");
         }
     }
 
     #[test]
+    fn a_crossing_inside_a_piece_is_placed_by_the_chord() {
+        // Smoothstep from 3 to -1: p(s) = 3 - 4(3s² - 2s³) is 0 at s = 0.6736
+        // (3s² - 2s³ = 3/4). The chord over the piece [0.625, 0.75] crosses at
+        // 0.625 + 0.125·p(0.625)/(p(0.625) - p(0.75)).
+        let p = |s: f64| 3.0 - 4.0 * (3.0 * s * s - 2.0 * s * s * s);
+        let chord = 0.625 + 0.125 * p(0.625) / (p(0.625) - p(0.75));
+        let mut acc = Accumulator::<f64>::new();
+        record_all(&mut acc, &[3.0, -1.0, -1.0], 1.0);
+        let m = acc.finish(0, &machine(), 1.0);
+        assert!(
+            (m.first_loss.unwrap() - chord).abs() < 1e-12,
+            "{:?} vs {chord}",
+            m.first_loss
+        );
+        assert!((chord - 0.6736).abs() < 0.005, "the chord is near the root");
+        assert!((m.loss_time - (2.0 - chord)).abs() < 1e-12);
+    }
+
+    #[test]
     fn lanes_keep_their_own_runs() {
-        // Lane i sees case i (the last case repeated in lanes past the end).
+        // Lane i sees case i (the last case repeated in lanes past the end),
+        // padded with contact; each lane must equal the scalar accumulator
+        // on the same sequence.
         let dt = 0.25;
         let len = CASES.iter().map(|c| c.0.len()).max().unwrap();
+        let padded = |i: usize| -> Vec<f64> {
+            let case = CASES[i.min(CASES.len() - 1)].0;
+            (0..len).map(|k| case.get(k).copied().unwrap_or(9.0)).collect()
+        };
         let mut acc = Accumulator::<Pack<8>>::new();
-        // Pad every case with positive forces, which end runs and add no loss.
-        for k in 0..len {
-            acc.record(Pack::from_fn(|i| CASES[i.min(4)].0.get(k).copied().unwrap_or(9.0)));
+        for k in 1..len {
+            let ends = StepEnds {
+                p0: Pack::from_fn(|i| padded(i)[k - 1]),
+                p_dot0: Pack::splat(0.0),
+                p1: Pack::from_fn(|i| padded(i)[k]),
+                p_dot1: Pack::splat(0.0),
+            };
+            acc.record(&ends, Pack::from_fn(|i| padded(i)[k].max(0.0)), &law(), dt);
         }
-        for (i, (forces, loss, longest, first)) in CASES.iter().enumerate() {
-            let m = acc.finish(i, &machine(), dt);
-            assert_eq!(m.loss_time, loss * dt, "lane {i} {forces:?}");
-            assert_eq!(m.longest_loss, longest * dt, "lane {i} {forces:?}");
-            assert_eq!(m.first_loss, first.map(|k| k * dt), "lane {i} {forces:?}");
+        for i in 0..8 {
+            let mut scalar = Accumulator::<f64>::new();
+            record_all(&mut scalar, &padded(i), dt);
+            assert_eq!(
+                acc.finish(i, &machine(), dt),
+                scalar.finish(0, &machine(), dt),
+                "lane {i}"
+            );
         }
+        // The padding of case 1 (longest) is none: its known answer holds in its lane.
+        let m = acc.finish(1, &machine(), dt);
+        assert_eq!((m.loss_time, m.longest_loss), (4.0 * dt, 3.0 * dt));
     }
 
     #[test]
@@ -634,8 +778,7 @@ mod tests {
         // Forces 1 and 3 over two steps of 0.5 s: mean 2, rms √5, impulse 2 N·s,
         // ft_max = μ·3, removal = Kp·v·impulse = 2·2.
         let mut acc = Accumulator::<f64>::new();
-        acc.record(1.0);
-        acc.record(3.0);
+        record_all(&mut acc, &[1.0, 1.0, 3.0], 0.5);
         let m = acc.finish(0, &machine(), 0.5);
         assert_eq!((m.fn_min, m.fn_max, m.fn_mean), (1.0, 3.0, 2.0));
         assert!((m.fn_rms - 5f64.sqrt()).abs() < 1e-15);

@@ -2,18 +2,20 @@
 //! on one segment, why a variant failed, and the state at one step end.
 //! Engines produce these; statistics, results files and reports read them.
 
+use super::loss::LossRuns;
 use super::Vec3;
 
 /// The metrics of one variant on one segment, docs/model.md §9. SI units.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct SegmentMetrics {
-    /// Any recorded step end with Fn = 0.
+    /// The normal force was zero somewhere in the segment (between step
+    /// ends included, §9).
     pub lost: bool,
-    /// Steps with Fn = 0 times Δt, s.
+    /// Time with Fn = 0, s.
     pub loss_time: f64,
-    /// Longest run of consecutive step ends with Fn = 0, times Δt, s.
+    /// Longest stretch with Fn = 0, s; cut at the segment's ends.
     pub longest_loss: f64,
-    /// Time from the segment's start to the first step end with Fn = 0, s.
+    /// Time from the segment's start to the first instant with Fn = 0, s.
     pub first_loss: Option<f64>,
     /// N.
     pub fn_min: f64,
@@ -28,16 +30,14 @@ pub struct SegmentMetrics {
     pub removal: Option<f64>,
 }
 
-/// One segment's step ends reduced as every engine keeps them: counts of
-/// steps, the first step (from 1; 0 for none) and longest run with Fn = 0,
-/// the force extremes and sums. [`StepReduction::metrics`] turns it into
-/// the metrics of docs/model.md §9, the same way for every engine.
+/// One segment's steps reduced as every engine keeps them: the step count,
+/// the loss measures in steps ([`LossRuns`]), the step-end force extremes
+/// and sums. [`StepReduction::metrics`] turns it into the metrics of
+/// docs/model.md §9, the same way for every engine.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepReduction {
     pub steps: f64,
-    pub zero_steps: f64,
-    pub longest_run: f64,
-    pub first_zero: f64,
+    pub loss: LossRuns,
     /// N.
     pub fn_min: f64,
     pub fn_max: f64,
@@ -52,11 +52,12 @@ impl StepReduction {
     pub fn metrics(&self, time_step: f64, mu: f64, removal_rate: Option<f64>) -> SegmentMetrics {
         let steps = self.steps.max(1.0);
         let impulse = self.sum * time_step;
+        let lost = self.loss.first >= 0.0;
         SegmentMetrics {
-            lost: self.zero_steps > 0.0,
-            loss_time: self.zero_steps * time_step,
-            longest_loss: self.longest_run * time_step,
-            first_loss: (self.first_zero > 0.0).then_some(self.first_zero * time_step),
+            lost,
+            loss_time: self.loss.loss * time_step,
+            longest_loss: self.loss.longest * time_step,
+            first_loss: lost.then_some(self.loss.first * time_step),
             fn_min: self.fn_min,
             fn_max: self.fn_max,
             fn_mean: self.sum / steps,
@@ -112,8 +113,13 @@ pub struct StepEnd {
     pub t: f64,
     pub q: Vec3,
     pub v: Vec3,
-    /// Penetration, m.
+    /// Penetration, m, and its rate, m/s.
     pub p: f64,
+    pub p_dot: f64,
+    /// Both at the step's start (with this segment's coefficients: at a
+    /// segment's first step they differ from the last step end's).
+    pub p_start: f64,
+    pub p_dot_start: f64,
     /// Normal force, N.
     pub fn_: f64,
 }

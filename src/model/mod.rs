@@ -11,6 +11,7 @@
 //! they are the twins that kernels/model.wgsl mirrors function by function
 //! (tests/gpu.rs compares the two at random inputs).
 
+pub mod loss;
 pub mod metrics;
 pub mod real;
 
@@ -177,6 +178,17 @@ pub struct Coefficients<L> {
 }
 
 impl<L: Real> Coefficients<L> {
+    /// The contact law of these lanes (docs/model.md §4).
+    #[inline(always)]
+    pub fn contact_law(&self) -> loss::ContactLaw<L> {
+        loss::ContactLaw {
+            kt: self.kt,
+            dt: self.dt,
+            exponent: self.exponent,
+            linear: self.linear,
+        }
+    }
+
     /// Lane `i` from `parts[i]`; lanes past the end repeat the last part.
     pub fn gather(parts: &[(&Machine, &Segment)]) -> Self {
         let last = parts.len() - 1;

@@ -199,7 +199,12 @@ impl AutoStepDescription {
             .filter(|l| !l.is_empty())
             .map(|line| {
                 let mut parts = line.splitn(3, '\t');
-                let mut next_number = || parts.next().and_then(|x| x.parse::<f64>().ok()).ok_or_else(|| bad(line));
+                let mut next_number = || {
+                    parts
+                        .next()
+                        .and_then(|x| x.parse::<f64>().ok())
+                        .ok_or_else(|| bad(line))
+                };
                 let time_step = next_number()?;
                 let worst_ratio = next_number()?;
                 let worst = line.splitn(3, '\t').nth(2).ok_or_else(|| bad(line))?.to_string();

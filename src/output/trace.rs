@@ -13,7 +13,7 @@ use super::atomic::write_atomically;
 use super::parquet::{field, write_atomic, OutputError, RunMetadata};
 use crate::model::StepEnd;
 
-/// Schema of a trace: t, segment, x1, x2, xs, p, Fn, Ft.
+/// Schema of a trace: t, segment, x1, x2, xs, p, ṗ, Fn, Ft.
 pub(crate) fn trace_schema() -> SchemaRef {
     Arc::new(Schema::new(vec![
         field("t", DataType::Float64, false, "s", "path time"),
@@ -22,6 +22,7 @@ pub(crate) fn trace_schema() -> SchemaRef {
         field("x2", DataType::Float64, false, "m", "robot DOF 2"),
         field("xs", DataType::Float64, false, "m", "wheel suspension"),
         field("p", DataType::Float64, false, "m", "penetration"),
+        field("p_dot", DataType::Float64, false, "m/s", "penetration rate"),
         field("fn", DataType::Float64, false, "N", "normal force"),
         field("ft", DataType::Float64, false, "N", "tangential force mu*Fn"),
     ]))
@@ -39,6 +40,7 @@ pub(crate) fn trace_batch(steps: &[StepEnd], mu: f64) -> Result<RecordBatch, Arr
             col(&|s| s.q[1]),
             col(&|s| s.q[2]),
             col(&|s| s.p),
+            col(&|s| s.p_dot),
             col(&|s| s.fn_),
             col(&|s| mu * s.fn_),
         ],
@@ -77,18 +79,19 @@ pub(crate) fn write_trace(path: &Path, steps: &[StepEnd], mu: f64, meta: &RunMet
 
 /// The trace as CSV with units in the header.
 fn write_csv(out: &mut impl Write, steps: &[StepEnd], mu: f64) -> std::io::Result<()> {
-    writeln!(out, "t_s,segment,x1_m,x2_m,xs_m,p_m,fn_N,ft_N")?;
+    writeln!(out, "t_s,segment,x1_m,x2_m,xs_m,p_m,p_dot_m/s,fn_N,ft_N")?;
     for s in steps {
         // `{:e}` prints the shortest representation that reads back exactly.
         writeln!(
             out,
-            "{:e},{},{:e},{:e},{:e},{:e},{:e},{:e}",
+            "{:e},{},{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
             s.t,
             s.segment,
             s.q[0],
             s.q[1],
             s.q[2],
             s.p,
+            s.p_dot,
             s.fn_,
             mu * s.fn_
         )?;

@@ -44,7 +44,10 @@ impl StatError {
 
 /// The variants that succeeded at both steps, paired: (coarse, fine)
 /// metrics on every segment.
-fn pairs<'a>(coarse: &'a [VariantOutcome], fine: &'a [VariantOutcome]) -> Vec<(&'a [SegmentMetrics], &'a [SegmentMetrics])> {
+fn pairs<'a>(
+    coarse: &'a [VariantOutcome],
+    fine: &'a [VariantOutcome],
+) -> Vec<(&'a [SegmentMetrics], &'a [SegmentMetrics])> {
     coarse
         .iter()
         .zip(fine)
@@ -61,7 +64,12 @@ fn share_half_width(p: f64, n: u64) -> f64 {
 
 /// A share's error from the variants whose flag flips between the steps:
 /// |p(Δt) − p(Δt/2)| is at most the flipped share.
-fn share_error(statistic: &'static str, segment: Option<usize>, flags: &[(bool, bool)], run_variants: u64) -> StatError {
+fn share_error(
+    statistic: &'static str,
+    segment: Option<usize>,
+    flags: &[(bool, bool)],
+    run_variants: u64,
+) -> StatError {
     let n = flags.len().max(1) as f64;
     let flips = flags.iter().filter(|(c, f)| c != f).count() as f64;
     let p_fine = flags.iter().filter(|(_, f)| *f).count() as f64 / n;
@@ -158,13 +166,35 @@ pub fn step_errors(
             errors.push(share_error("p_loss", Some(j), &flags(&|m| m.lost), run_variants));
         }
         if w.max.is_some() {
-            errors.push(share_error("p_over", Some(j), &flags(&|m| w.over(m.fn_max)), run_variants));
+            errors.push(share_error(
+                "p_over",
+                Some(j),
+                &flags(&|m| w.over(m.fn_max)),
+                run_variants,
+            ));
         }
         if w.min.is_some() {
-            errors.push(share_error("p_under", Some(j), &flags(&|m| w.under(m.fn_min)), run_variants));
+            errors.push(share_error(
+                "p_under",
+                Some(j),
+                &flags(&|m| w.under(m.fn_min)),
+                run_variants,
+            ));
         }
-        errors.push(quantile_error("fn_min_p01", j, &values(&|m| m.fn_min), 0.01, run_variants));
-        errors.push(quantile_error("fn_max_p99", j, &values(&|m| m.fn_max), 0.99, run_variants));
+        errors.push(quantile_error(
+            "fn_min_p01",
+            j,
+            &values(&|m| m.fn_min),
+            0.01,
+            run_variants,
+        ));
+        errors.push(quantile_error(
+            "fn_max_p99",
+            j,
+            &values(&|m| m.fn_max),
+            0.99,
+            run_variants,
+        ));
         errors.push(mean_error("fn_mean_mean", j, &values(&|m| m.fn_mean), run_variants));
     }
     let defects: Vec<(Defects, Defects)> = pairs
@@ -227,8 +257,12 @@ mod tests {
     #[test]
     fn flipped_variants_give_the_share_error() {
         // 200 variants; 3 lose contact only at the coarse step, 1 only at the fine one.
-        let coarse: Vec<_> = (0..200).map(|i| outcome(i, i < 10 || (20..23).contains(&i), 10.0, 40.0, 20.0)).collect();
-        let fine: Vec<_> = (0..200).map(|i| outcome(i, i < 10 || i == 30, 10.0, 40.0, 20.0)).collect();
+        let coarse: Vec<_> = (0..200)
+            .map(|i| outcome(i, i < 10 || (20..23).contains(&i), 10.0, 40.0, 20.0))
+            .collect();
+        let fine: Vec<_> = (0..200)
+            .map(|i| outcome(i, i < 10 || i == 30, 10.0, 40.0, 20.0))
+            .collect();
         let errors = step_errors(&coarse, &fine, &rule(), 10_000);
         let e = find(&errors, "p_loss");
         assert!((e.error - 2.0 * 4.0 / 200.0).abs() < 1e-15);
@@ -245,7 +279,9 @@ mod tests {
     #[test]
     fn quantile_and_mean_errors_follow_the_paired_shift() {
         // Fine values 0..999 (uniform spacing 1 N); coarse shifted by 0.25 N.
-        let fine: Vec<_> = (0..1000).map(|i| outcome(i, false, i as f64, i as f64, i as f64)).collect();
+        let fine: Vec<_> = (0..1000)
+            .map(|i| outcome(i, false, i as f64, i as f64, i as f64))
+            .collect();
         let coarse: Vec<_> = (0..1000)
             .map(|i| outcome(i, false, i as f64 + 0.25, i as f64 + 0.25, i as f64 + 0.25))
             .collect();
@@ -255,7 +291,11 @@ mod tests {
         // Slope of the quantile function 999 N per unit probability;
         // w = 1.96·√(0.99·0.01/1e6).
         let expected = 999.0 * Z95 * (0.99f64 * 0.01 / 1e6).sqrt();
-        assert!((q.half_width - expected).abs() < 1e-9 * expected, "{} vs {expected}", q.half_width);
+        assert!(
+            (q.half_width - expected).abs() < 1e-9 * expected,
+            "{} vs {expected}",
+            q.half_width
+        );
         let m = find(&errors, "fn_mean_mean");
         assert!((m.error - 0.5).abs() < 1e-12);
         // sd of 0..999 is √(1000·1001/12) ≈ 288.82.

@@ -632,7 +632,8 @@ fn step_rule(b: &Builder<'_>, raw: &RawStudy) -> Result<StepRule, StudyError> {
                 return Err(b.invalid(
                     "solver.accuracy",
                     format_number(accuracy),
-                    "must lie in (0, 1]: the largest discretisation error as a share of the Monte Carlo half-width".into(),
+                    "must lie in (0, 1]: the largest discretisation error as a share of the Monte Carlo half-width"
+                        .into(),
                 ));
             }
             Ok(StepRule::Auto { accuracy, chosen: None })
@@ -675,7 +676,12 @@ const DURATION_RESOLUTION: f64 = 1e-6;
 pub(super) fn auto_ladder(study: &Study) -> Vec<f64> {
     let base = duration_gcd(study.segments.iter().map(|s| s.duration));
     let omega = step_size(study).omega_max;
-    let limit = if omega > 0.0 { AUTO_STEP_LIMIT / omega } else { f64::INFINITY }.min(MAX_TIME_STEP);
+    let limit = if omega > 0.0 {
+        AUTO_STEP_LIMIT / omega
+    } else {
+        f64::INFINITY
+    }
+    .min(MAX_TIME_STEP);
     let mut parts = (base / limit).ceil().max(1.0);
     while base / parts * omega > AUTO_STEP_LIMIT {
         parts += 1.0;

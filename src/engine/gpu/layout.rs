@@ -74,7 +74,8 @@ pub struct VariantState {
     pub v2: f32,
     pub wheel_lo: u32,
     pub wheel_hi: u32,
-    pub run: u32,
+    /// The loss run now open, steps.
+    pub run: f32,
     pub failed: u32,
     pub fail_record: u32,
     pub fail_step: u32,
@@ -89,9 +90,10 @@ pub struct VariantState {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
 pub struct SegmentAccum {
     pub steps: u32,
-    pub zero_steps: u32,
-    pub longest: u32,
-    pub first: u32,
+    /// Loss measures in steps (docs/model.md §9; `NO_LOSS` before a loss).
+    pub loss: f32,
+    pub longest: f32,
+    pub first: f32,
     pub fn_min: f32,
     pub fn_max: f32,
     pub sum: f32,
@@ -106,6 +108,7 @@ impl SegmentAccum {
     /// An empty accumulator (min/max at the f32 extremes, not infinities).
     pub fn empty() -> Self {
         SegmentAccum {
+            first: super::shared::NO_LOSS,
             fn_min: f32::MAX,
             fn_max: -f32::MAX,
             ..Self::default()

@@ -24,10 +24,9 @@ use wgpu::util::DeviceExt;
 use self::layout::{
     fixed_phase, DispatchParams, HarmonicParams, MachineParams, SegmentAccum, SegmentParams, VariantState,
 };
-use self::shared::{
-    Access, BindingSpec, BINDINGS, FAILED_NON_FINITE, MAX_HARMONICS, NO_LOSS, NO_SLOT, RUNNING, WORKGROUP,
-};
+use self::shared::{Access, BindingSpec, BINDINGS, FAILED_NON_FINITE, MAX_HARMONICS, NO_SLOT, RUNNING, WORKGROUP};
 use super::{BackendInfo, Control, Engine, EngineError};
+use crate::model::loss::LossRuns;
 use crate::model::{Failure, StepReduction, VariantOutcome};
 use crate::sampling::Sample;
 use crate::study::Study;
@@ -620,9 +619,6 @@ fn layout_entry(spec: &BindingSpec) -> wgpu::BindGroupLayoutEntry {
     }
 }
 
-/// The kernel's first-loss convention is the host's: step from 1, 0 for none.
-const _: () = assert!(NO_LOSS == 0);
-
 /// Every variant that did not fail must have integrated every step: a driver
 /// that cuts a shader loop short must not pass for a result.
 fn check_step_counts(
@@ -841,10 +837,13 @@ fn outcomes(
                     let a = &accums[i * n_seg + j];
                     StepReduction {
                         steps: a.steps as f64,
-                        zero_steps: a.zero_steps as f64,
-                        longest_run: a.longest as f64,
-                        // NO_LOSS is StepReduction's "no loss" (0) too.
-                        first_zero: a.first as f64,
+                        loss: LossRuns {
+                            loss: a.loss as f64,
+                            run: 0.0,
+                            longest: a.longest as f64,
+                            // NO_LOSS is LossRuns::NONE in f32.
+                            first: a.first as f64,
+                        },
                         fn_min: a.fn_min as f64,
                         fn_max: a.fn_max as f64,
                         sum: a.sum as f64 - a.sum_c as f64,
