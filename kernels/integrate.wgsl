@@ -62,8 +62,8 @@ struct SegmentAccum {
     sum_c: f32,
     sum_sq: f32,         // Kahan sum of Fn^2 and its compensation
     sum_sq_c: f32,
-    _pad0: u32,
-    _pad1: u32,
+    fn_start: f32,       // Fn at the segment's start
+    fn_end: f32,         // Fn at the last step end so far
 }
 
 @group(0) @binding(0) var<uniform> params: Dispatch;
@@ -272,6 +272,9 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
     // Penetration and rate at the current step's start.
     var pen0 = penetration(m, seg, f32(params.k_start) * time_step, ex0, motion.q, motion.v);
     var runs = LossRuns(acc.loss, st.run, acc.longest, acc.first);
+    if (recording && params.k_start == 0u) {
+        acc.fn_start = normal_force(m, pen0.x, pen0.y);
+    }
 
     for (var s = 0u; s < params.n_steps; s++) {
         let k = params.k_start + s;
@@ -323,6 +326,7 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
             let f = normal_force(m, pen.x, pen.y);
             runs = loss_step(runs, m, f32(acc.steps), pen0, pen, time_step);
             pen0 = pen;
+            acc.fn_end = f;
             acc.steps += 1u;
             acc.fn_min = min(acc.fn_min, f);
             acc.fn_max = max(acc.fn_max, f);

@@ -186,7 +186,7 @@ fn host_structs_match_naga_reflection() {
         r,
         "SegmentAccum",
         layout::SegmentAccum,
-        [steps, loss, longest, first, fn_min, fn_max, sum, sum_c, sum_sq, sum_sq_c, _pad0, _pad1]
+        [steps, loss, longest, first, fn_min, fn_max, sum, sum_c, sum_sq, sum_sq_c, fn_start, fn_end]
     );
     assert_layout!(
         r,

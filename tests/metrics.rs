@@ -5,7 +5,9 @@
 //! the loss measure's own (src/model/loss.rs).
 //!
 //! The reference below reads the trace's columns (`t`, `segment`, `p`,
-//! `p_dot`, `fn`, `ft`) and the variant's contact law. The loss measures
+//! `p_dot`, `fn`, `ft`) and the variant's contact law. The force metrics
+//! take the extremes over the segment's start and step ends and the time
+//! integrals by the trapezoidal rule over the same points. The loss measures
 //! come from an independent dense evaluation: over each step the
 //! penetration is the cubic through the step ends' values and rates
 //! (written here in Bézier form, not the engine's Hermite basis), the force
@@ -99,21 +101,25 @@ fn dense_loss(s: &SegmentTrace, start: (f64, f64), m: &Machine, h: f64) -> Dense
     out
 }
 
-/// The step-end metrics of one segment from its rows (the loss measures
-/// are compared with [`dense_loss`] separately).
-fn reference(s: &SegmentTrace, time_step: f64, removal_rate: Option<f64>) -> SegmentMetrics {
-    let n = s.fn_.len() as f64;
-    let sum: f64 = s.fn_.iter().sum();
-    let sum_sq: f64 = s.fn_.iter().map(|f| f * f).sum();
-    let impulse = sum * time_step;
+/// The force metrics of one segment from its rows and the force at its
+/// start, `f0` (the loss measures are compared with [`dense_loss`]
+/// separately): extremes over the start and the step ends, time means and
+/// the impulse by the trapezoidal rule.
+fn reference(s: &SegmentTrace, f0: f64, time_step: f64, machine: &Machine) -> SegmentMetrics {
+    let forces: Vec<f64> = std::iter::once(f0).chain(s.fn_.iter().copied()).collect();
+    let duration = s.fn_.len() as f64 * time_step;
+    let trapezoid =
+        |g: &dyn Fn(f64) -> f64| -> f64 { forces.windows(2).map(|w| 0.5 * (g(w[0]) + g(w[1])) * time_step).sum() };
+    let impulse = trapezoid(&|f| f);
+    let fn_max = forces.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     SegmentMetrics {
-        fn_min: s.fn_.iter().copied().fold(f64::INFINITY, f64::min),
-        fn_max: s.fn_.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-        fn_mean: sum / n,
-        fn_rms: (sum_sq / n).sqrt(),
-        ft_max: s.ft.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        fn_min: forces.iter().copied().fold(f64::INFINITY, f64::min),
+        fn_max,
+        fn_mean: impulse / duration,
+        fn_rms: (trapezoid(&|f| f * f) / duration).sqrt(),
+        ft_max: machine.mu * fn_max,
         impulse,
-        removal: removal_rate.map(|r| r * impulse),
+        removal: machine.removal_rate.map(|r| r * impulse),
         ..Default::default()
     }
 }
@@ -156,9 +162,22 @@ fn assert_loss_matches(label: &str, got: &SegmentMetrics, want: &DenseLoss, dt: 
 }
 
 fn assert_cpu_matches(j: usize, got: &SegmentMetrics, want: &SegmentMetrics) {
-    assert_eq!(got.fn_min, want.fn_min, "segment {j}: fn_min");
-    assert_eq!(got.fn_max, want.fn_max, "segment {j}: fn_max");
+    // The start force comes from this file's force law, which rounds
+    // differently from the engine's fused multiply-add: extremes agree to
+    // rounding, not bit for bit.
     let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * b.abs().max(1e-300);
+    assert!(
+        close(got.fn_min, want.fn_min),
+        "segment {j}: fn_min {} vs {}",
+        got.fn_min,
+        want.fn_min
+    );
+    assert!(
+        close(got.fn_max, want.fn_max),
+        "segment {j}: fn_max {} vs {}",
+        got.fn_max,
+        want.fn_max
+    );
     assert!(
         close(got.fn_mean, want.fn_mean),
         "segment {j}: fn_mean {} vs {}",
@@ -237,7 +256,8 @@ fn metrics_from_traces(study_file: &str) {
             starts[s.segment].get_or_insert((s.p_start, s.p_dot_start));
         });
         for (j, s) in traces.iter().enumerate() {
-            let want = reference(s, dt, vm.machine.removal_rate);
+            let (p0, p_dot0) = starts[j].unwrap();
+            let want = reference(s, force(&vm.machine, p0, p_dot0), dt, &vm.machine);
             assert_cpu_matches(j, &cpu[i].segments[j], &want);
             let dense = dense_loss(s, starts[j].unwrap(), &vm.machine, dt);
             switches += dense.switches;

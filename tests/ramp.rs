@@ -156,14 +156,14 @@ fn cpu_force_follows_the_static_solution_along_the_ramp() {
     );
 }
 
-/// fn_min at the first step end, fn_max at the last, fn_mean at the mean
-/// intersection over the step ends, for an engine's metrics.
+/// fn_min at the segment's start, fn_max at its end, fn_mean (the time
+/// mean) at the mean intersection over the ramp, (δ(0) + δ(T))/2, for an
+/// engine's metrics.
 fn check_envelope(engine: &str, m: &grindmc::model::SegmentMetrics) {
     let f1 = force_per_metre();
-    let n = (DURATION / TIME_STEP).round();
-    let mean_delta = (1..=n as usize).map(|k| delta_eff(k as f64 * TIME_STEP)).sum::<f64>() / n;
+    let mean_delta = 0.5 * (delta_eff(0.0) + delta_eff(DURATION));
     for (what, got, want) in [
-        ("fn_min", m.fn_min, f1 * delta_eff(TIME_STEP)),
+        ("fn_min", m.fn_min, f1 * delta_eff(0.0)),
         ("fn_max", m.fn_max, f1 * delta_eff(DURATION)),
         ("fn_mean", m.fn_mean, f1 * mean_delta),
     ] {

@@ -6,6 +6,7 @@ use std::process::Command;
 use grindmc::app::sample_variants;
 use grindmc::engine::cpu::{walk_variant, CpuEngine};
 use grindmc::engine::{Control, Engine};
+use grindmc::model;
 
 use crate::common::{load, read_trace, study_path};
 
@@ -36,19 +37,33 @@ fn trace_values_at_step_ends_match_the_engine_metrics_exactly() {
         .into_iter()
         .map(|s| s.fn_)
         .collect();
+    // Fn at each segment's start, from the walk's penetration there.
+    let vm = study.variant_model(&samples[0].values);
+    let mut starts = vec![None; study.segments.len()];
+    walk_variant(&study, &vm, |s| {
+        starts[s.segment].get_or_insert(model::normal_force(&vm.machine, s.p_start, s.p_dot_start));
+    });
+    let dt = study.solver.time_step;
     for (j, (values, m)) in per_segment.iter().zip(metrics).enumerate() {
         assert_eq!(
             values.len(),
             study.segments[j].steps,
             "segment {j}: one row per step end"
         );
-        let min = values.iter().copied().fold(f64::INFINITY, f64::min);
-        let max = values.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let f0 = starts[j].unwrap();
+        let min = values.iter().copied().fold(f0, f64::min);
+        let max = values.iter().copied().fold(f0, f64::max);
         let sum: f64 = values.iter().sum();
+        let trapezoid = (sum + 0.5 * (f0 - values[values.len() - 1])) * dt;
         assert_eq!(min, m.fn_min, "segment {j}: fn_min");
         assert_eq!(max, m.fn_max, "segment {j}: fn_max");
-        assert_eq!(sum * study.solver.time_step, m.impulse, "segment {j}: impulse");
-        assert_eq!(values.contains(&0.0), m.lost, "segment {j}: lost");
+        assert!(
+            (trapezoid - m.impulse).abs() <= 1e-12 * trapezoid.abs(),
+            "segment {j}: impulse"
+        );
+        if values.contains(&0.0) {
+            assert!(m.lost, "segment {j}: a step end with Fn = 0 is a loss");
+        }
     }
 }
 

@@ -244,6 +244,9 @@ struct Accumulator<L> {
     max: L,
     sum: L,
     sum_sq: L,
+    /// Fn at the segment's start and at the last step end.
+    start: L,
+    last: L,
 }
 
 impl<L: Real> Accumulator<L> {
@@ -258,13 +261,20 @@ impl<L: Real> Accumulator<L> {
             max: L::splat(f64::NEG_INFINITY),
             sum: L::splat(0.0),
             sum_sq: L::splat(0.0),
+            start: L::splat(0.0),
+            last: L::splat(0.0),
         }
     }
 
-    /// Adds one step: its ends' penetration and rate, and the force at its end.
+    /// Adds one step: its ends' penetration and rate, and the force at its
+    /// start and end.
     #[inline(always)]
-    fn record(&mut self, ends: &StepEnds<L>, fn_: L, law: &ContactLaw<L>, time_step: f64) {
+    fn record(&mut self, ends: &StepEnds<L>, fn_start: L, fn_: L, law: &ContactLaw<L>, time_step: f64) {
         self.record_loss(ends, law, time_step);
+        if self.steps == 0.0 {
+            self.start = fn_start;
+        }
+        self.last = fn_;
         self.steps += 1.0;
         self.min = self.min.min(fn_);
         self.max = self.max.max(fn_);
@@ -339,6 +349,8 @@ impl<L: Real> Accumulator<L> {
             fn_max: self.max.lane(lane),
             sum: self.sum.lane(lane),
             sum_sq: self.sum_sq.lane(lane),
+            fn_start: self.start.lane(lane),
+            fn_end: self.last.lane(lane),
         }
         .metrics(time_step, machine.mu, machine.removal_rate)
     }
@@ -441,7 +453,7 @@ pub fn ops_per_step(study: &Study) -> model::OpCounts {
         p1: p,
         p_dot1: p_dot,
     };
-    acc.record(&ends, fn_end, &c.contact_law(), time_step);
+    acc.record(&ends, fn_start, fn_end, &c.contact_law(), time_step);
     Counted::counts()
 }
 
@@ -485,7 +497,8 @@ pub struct PackStep<'a, L> {
     pub v: &'a [L; 3],
     /// Penetration (m) and its rate (m/s) at the step's start and end.
     pub ends: StepEnds<L>,
-    /// Normal force at the end, N.
+    /// Normal force at the start and the end, N.
+    pub fn_start: L,
     pub fn_: L,
     /// The segment's contact law.
     pub law: &'a ContactLaw<L>,
@@ -597,6 +610,7 @@ pub(crate) fn walk_pack_until<L: Real>(
                         p1: p,
                         p_dot1: p_dot,
                     },
+                    fn_start,
                     fn_: fn_end,
                     law: &law,
                 });
@@ -617,7 +631,7 @@ fn integrate_samples<L: Real>(study: &Study, samples: &[Sample], stop: &AtomicBo
     let refs: Vec<&VariantModel> = models.iter().collect();
     let mut accs: Vec<Accumulator<L>> = study.segments.iter().map(|_| Accumulator::new()).collect();
     let failures = walk_pack_until::<L>(study, &refs, stop, |step| {
-        accs[step.segment].record(&step.ends, step.fn_, step.law, time_step)
+        accs[step.segment].record(&step.ends, step.fn_start, step.fn_, step.law, time_step)
     })?;
     let outcomes = samples
         .iter()
@@ -682,7 +696,7 @@ mod tests {
                 p1: w[1],
                 p_dot1: 0.0,
             };
-            acc.record(&ends, w[1].max(0.0), &law(), time_step);
+            acc.record(&ends, w[0].max(0.0), w[1].max(0.0), &law(), time_step);
         }
     }
 
@@ -757,7 +771,8 @@ mod tests {
                 p1: Pack::from_fn(|i| padded(i)[k]),
                 p_dot1: Pack::splat(0.0),
             };
-            acc.record(&ends, Pack::from_fn(|i| padded(i)[k].max(0.0)), &law(), dt);
+            let force = |k: usize| Pack::from_fn(|i| padded(i)[k].max(0.0));
+            acc.record(&ends, force(k - 1), force(k), &law(), dt);
         }
         for i in 0..8 {
             let mut scalar = Accumulator::<f64>::new();
@@ -775,13 +790,28 @@ mod tests {
 
     #[test]
     fn force_sums_give_mean_rms_impulse_and_removal() {
-        // Forces 1 and 3 over two steps of 0.5 s: mean 2, rms √5, impulse 2 N·s,
-        // ft_max = μ·3, removal = Kp·v·impulse = 2·2.
+        // Fn = 1 at the start, 1 and 3 at the two step ends of 0.5 s. The
+        // trapezoidal rule: impulse 0.5·(1/2 + 1 + 3/2) = 1.5 N·s over 1 s,
+        // mean 1.5 N; mean square 0.5·(1/2 + 1 + 9/2) = 3 N², rms √3;
+        // ft_max = μ·3, removal = Kp·v·impulse = 2·1.5.
         let mut acc = Accumulator::<f64>::new();
         record_all(&mut acc, &[1.0, 1.0, 3.0], 0.5);
         let m = acc.finish(0, &machine(), 0.5);
-        assert_eq!((m.fn_min, m.fn_max, m.fn_mean), (1.0, 3.0, 2.0));
-        assert!((m.fn_rms - 5f64.sqrt()).abs() < 1e-15);
-        assert_eq!((m.ft_max, m.impulse, m.removal), (1.5, 2.0, Some(4.0)));
+        assert_eq!((m.fn_min, m.fn_max, m.fn_mean), (1.0, 3.0, 1.5));
+        assert!((m.fn_rms - 3f64.sqrt()).abs() < 1e-15);
+        assert_eq!((m.ft_max, m.impulse, m.removal), (1.5, 1.5, Some(3.0)));
+    }
+
+    #[test]
+    fn the_force_at_the_segments_start_counts_for_the_extremes() {
+        // Fn = 5 at the start, then 2 and 4: the largest is the start's,
+        // the smallest a step end's; a start below every step end is the minimum.
+        let mut acc = Accumulator::<f64>::new();
+        record_all(&mut acc, &[5.0, 2.0, 4.0], 0.1);
+        let m = acc.finish(0, &machine(), 0.1);
+        assert_eq!((m.fn_min, m.fn_max, m.ft_max), (2.0, 5.0, 2.5));
+        let mut acc = Accumulator::<f64>::new();
+        record_all(&mut acc, &[0.5, 2.0, 4.0], 0.1);
+        assert_eq!(acc.finish(0, &machine(), 0.1).fn_min, 0.5);
     }
 }

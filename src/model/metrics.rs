@@ -17,14 +17,15 @@ pub struct SegmentMetrics {
     pub longest_loss: f64,
     /// Time from the segment's start to the first instant with Fn = 0, s.
     pub first_loss: Option<f64>,
-    /// N.
+    /// Smallest and largest Fn at the segment's start and step ends, N.
     pub fn_min: f64,
     pub fn_max: f64,
+    /// Time mean and root mean square of Fn (trapezoidal rule), N.
     pub fn_mean: f64,
     pub fn_rms: f64,
     /// Max of μ·Fn, N.
     pub ft_max: f64,
-    /// Σ Fn·Δt, N·s.
+    /// ∫ Fn dt (trapezoidal rule), N·s.
     pub impulse: f64,
     /// Kp·v_belt·impulse, m³ (None without a Preston coefficient).
     pub removal: Option<f64>,
@@ -32,18 +33,21 @@ pub struct SegmentMetrics {
 
 /// One segment's steps reduced as every engine keeps them: the step count,
 /// the loss measures in steps ([`LossRuns`]), the step-end force extremes
-/// and sums. [`StepReduction::metrics`] turns it into the metrics of
+/// and sums, and the forces at the segment's start and end. [`StepReduction::metrics`] turns it into the metrics of
 /// docs/model.md §9, the same way for every engine.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepReduction {
     pub steps: f64,
     pub loss: LossRuns,
-    /// N.
+    /// Over the step ends, N.
     pub fn_min: f64,
     pub fn_max: f64,
-    /// Σ Fn and Σ Fn², N and N².
+    /// Σ Fn and Σ Fn² over the step ends, N and N².
     pub sum: f64,
     pub sum_sq: f64,
+    /// Fn at the segment's start and at its last step end, N.
+    pub fn_start: f64,
+    pub fn_end: f64,
 }
 
 impl StepReduction {
@@ -51,18 +55,23 @@ impl StepReduction {
     /// Preston rate Kp·v_belt, if any.
     pub fn metrics(&self, time_step: f64, mu: f64, removal_rate: Option<f64>) -> SegmentMetrics {
         let steps = self.steps.max(1.0);
-        let impulse = self.sum * time_step;
+        // The trapezoidal rule over the segment's start and step ends.
+        let (start, end) = (self.fn_start, self.fn_end);
+        let sum = self.sum + 0.5 * (start - end);
+        let sum_sq = self.sum_sq + 0.5 * (start * start - end * end);
+        let impulse = sum * time_step;
         let lost = self.loss.first >= 0.0;
+        let fn_max = self.fn_max.max(start);
         SegmentMetrics {
             lost,
             loss_time: self.loss.loss * time_step,
             longest_loss: self.loss.longest * time_step,
             first_loss: lost.then_some(self.loss.first * time_step),
-            fn_min: self.fn_min,
-            fn_max: self.fn_max,
-            fn_mean: self.sum / steps,
-            fn_rms: (self.sum_sq.max(0.0) / steps).sqrt(),
-            ft_max: mu * self.fn_max,
+            fn_min: self.fn_min.min(start),
+            fn_max,
+            fn_mean: sum / steps,
+            fn_rms: (sum_sq.max(0.0) / steps).sqrt(),
+            ft_max: mu * fn_max,
             impulse,
             removal: removal_rate.map(|rate| rate * impulse),
         }

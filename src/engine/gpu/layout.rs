@@ -100,8 +100,9 @@ pub struct SegmentAccum {
     pub sum_c: f32,
     pub sum_sq: f32,
     pub sum_sq_c: f32,
-    pub _pad0: u32,
-    pub _pad1: u32,
+    /// Fn at the segment's start and at the last step end so far.
+    pub fn_start: f32,
+    pub fn_end: f32,
 }
 
 impl SegmentAccum {

@@ -848,6 +848,8 @@ fn outcomes(
                         fn_max: a.fn_max as f64,
                         sum: a.sum as f64 - a.sum_c as f64,
                         sum_sq: a.sum_sq as f64 - a.sum_sq_c as f64,
+                        fn_start: a.fn_start as f64,
+                        fn_end: a.fn_end as f64,
                     }
                     .metrics(time_step, machine.mu, machine.removal_rate)
                 })
