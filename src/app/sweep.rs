@@ -17,7 +17,7 @@ use crate::output::checksums::{forget_in_manifest, record_in_manifest};
 use crate::output::description::{RunDescription, SweepDescription};
 use crate::output::parquet::{self, field, OutputError};
 use crate::stats::SegmentStats;
-use crate::study::{Design, Study, StudyError};
+use crate::study::{Design, Solver, Study, StudyError};
 
 pub const SWEEP_FILE: &str = "sweep.parquet";
 
@@ -261,10 +261,24 @@ pub(crate) fn run_sweep(
     p_loss_target: f64,
     window_segments: &[String],
     engine: &dyn Engine,
+    solver: &Solver,
     out: &Path,
     show_progress: bool,
 ) -> Result<SweepResult, SweepError> {
-    let (base, studies) = point_studies(file, params)?;
+    let (mut base, studies) = point_studies(file, params)?;
+    // Every point at the step the command chose for the study as written.
+    let stepped = |study: &Study| -> Result<Study, SweepError> {
+        let mut s = study
+            .at_time_step(solver.time_step)
+            .map_err(|e| SweepError::Run(e.into()))?;
+        s.solver.step_rule = solver.step_rule.clone();
+        Ok(s)
+    };
+    base = stepped(&base)?;
+    let studies = studies
+        .into_iter()
+        .map(|(values, study)| Ok((values, stepped(&study)?)))
+        .collect::<Result<PointStudies, SweepError>>()?;
     let seed = seed.unwrap_or(base.seed);
     let mut rows: Vec<(u32, Vec<f64>, usize, SegmentStats)> = Vec::new();
     let mut seconds = 0.0;

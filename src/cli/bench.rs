@@ -3,11 +3,13 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use super::{at_least_one, cpu_engine, engine_error, load, BenchBackend, CliError};
+use super::{at_least_one, cpu_engine, engine_error, load, BenchBackend, CliError, StepArgs};
+use crate::app::auto_step::PilotPlan;
 use crate::app::simulate;
 use crate::engine::cpu::CpuKernel;
 use crate::engine::gpu::{AdapterChoice, GpuEngine};
 use crate::engine::Engine;
+use crate::study::Design;
 
 /// The arguments of `grindmc bench`.
 #[derive(Debug, clap::Args)]
@@ -27,6 +29,8 @@ pub struct BenchArgs {
     /// Engine to measure; `all` measures the CPU engine and, where an adapter exists, the GPU engine in one run.
     #[arg(long, value_enum, default_value = "all")]
     pub backend: BenchBackend,
+    #[command(flatten)]
+    pub step: StepArgs,
 }
 
 pub(super) fn bench(args: BenchArgs) -> Result<(), CliError> {
@@ -36,9 +40,17 @@ pub(super) fn bench(args: BenchArgs) -> Result<(), CliError> {
         threads,
         cpu_kernel,
         backend,
+        step,
     } = args;
 
     let study = load(&study)?;
+    let plan = PilotPlan {
+        seed: study.seed,
+        run_variants: variants,
+        design: Design::Mc,
+    };
+    let study = step.apply_with(study, threads, cpu_kernel, plan)?;
+    println!("time step        {:e} s", study.solver.time_step);
     println!("study            {}", study.file.display());
     println!("variants         {variants}");
     println!("steps/variant    {} (warm-up included)", study.steps_per_variant());

@@ -3,21 +3,160 @@
 use std::path::PathBuf;
 
 use super::{load, CliError};
-use crate::study::{StepSizeReport, Study};
+use crate::app::auto_step::{choice_line, choose_time_step, errors_at_own_step, LevelErrors, PilotPlan};
+use crate::app::RunError;
+use crate::engine::cpu::{CpuEngine, CpuKernel};
+use crate::engine::EngineError;
+use crate::output::parquet::PathSegments;
+use crate::stats::step_error::StatError;
+use crate::study::{StepRule, StepSizeReport, Study};
 
 /// The arguments of `grindmc check`.
 #[derive(Debug, clap::Args)]
 pub struct CheckArgs {
     /// Study file (TOML).
     pub study: PathBuf,
+    /// Also estimate the discretisation error of every reported statistic at the study's
+    /// time step and at the step `time_step = "auto"` would choose (pilot runs on the CPU),
+    /// against the Monte Carlo half-width at --variants; A is the accuracy `auto` meets
+    /// (default: the study's solver.accuracy, else 0.1).
+    #[arg(long, value_name = "A", num_args = 0..=1, value_parser = super::open_unit_interval_inclusive)]
+    pub accuracy: Option<Option<f64>>,
+    /// With --accuracy: the run's variant count the half-widths are for (default: study.variants).
+    #[arg(long, value_parser = super::at_least_one::<u64>)]
+    pub variants: Option<u64>,
+    /// With --accuracy: the seed of the pilot's variants (default: study.seed).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// With --accuracy: worker threads of the CPU engine (default: one per core).
+    #[arg(long, value_parser = super::at_least_one::<usize>)]
+    pub threads: Option<usize>,
 }
 
 pub(super) fn check(args: CheckArgs) -> Result<(), CliError> {
-    let CheckArgs { study } = args;
-
-    let study = load(&study)?;
+    let study = load(&args.study)?;
     print!("{}", check_report(&study));
+    let Some(accuracy) = args.accuracy else {
+        if args.variants.is_some() || args.seed.is_some() {
+            return Err(CliError::Usage(
+                "--variants and --seed apply only with --accuracy".into(),
+            ));
+        }
+        return Ok(());
+    };
+    crate::interrupt::install();
+    let plan = PilotPlan {
+        seed: args.seed.unwrap_or(study.seed),
+        run_variants: args.variants.unwrap_or(study.variants),
+        design: study.sampling,
+    };
+    let cpu = super::cpu_engine(args.threads, CpuKernel::Auto)?;
+    print!(
+        "{}",
+        accuracy_report(&study, &cpu, &plan, accuracy).map_err(pilot_error)?
+    );
     Ok(())
+}
+
+fn pilot_error(e: RunError) -> CliError {
+    match e {
+        RunError::Engine(EngineError::Interrupted) => {
+            CliError::Interrupted("interrupted during the accuracy pilot: nothing written".into())
+        }
+        RunError::Study(e) => CliError::Input(e),
+        e => super::engine_error(e),
+    }
+}
+
+/// `check --accuracy`: every statistic's estimated error at the study's own
+/// step (a fixed one) and at the step `auto` chooses, and the speed-up.
+fn accuracy_report(
+    study: &Study,
+    cpu: &CpuEngine,
+    plan: &PilotPlan,
+    accuracy: Option<f64>,
+) -> Result<String, RunError> {
+    use std::fmt::Write;
+    let path = PathSegments::of(study);
+    let auto = study.with_auto_time_step(accuracy)?;
+    let StepRule::Auto { accuracy, .. } = auto.solver.step_rule else {
+        unreachable!("with_auto_time_step gives an auto rule")
+    };
+    let own = match study.solver.step_rule {
+        StepRule::Fixed => Some(errors_at_own_step(study, cpu, plan)?),
+        StepRule::Auto { .. } => None,
+    };
+    let (chosen, levels) = choose_time_step(&auto, cpu, plan)?;
+    let at_chosen = levels.iter().find(|l| l.time_step == chosen.solver.time_step);
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "\ndiscretisation error against the 95 % Monte Carlo half-width at {} variants (pilot: the first {} variants of seed {}, each step against its half; error = 2 x the difference):",
+        plan.run_variants,
+        plan.pilot_variants(),
+        plan.seed
+    );
+    let own_label = own.as_ref().map(|o| format!("dt = {:e} s", o.time_step));
+    let auto_label = format!("auto: dt = {:e} s", chosen.solver.time_step);
+    let _ = writeln!(
+        out,
+        "{:<16} {:<13} {:>26}  {:>26}",
+        "segment",
+        "statistic",
+        own_label.as_deref().unwrap_or("(study step is auto)"),
+        auto_label
+    );
+    let _ = writeln!(
+        out,
+        "{:<16} {:<13} {:>26}  {:>26}",
+        "", "", "error (x half-width)", "error (x half-width)"
+    );
+    let cell =
+        |e: Option<&StatError>| e.map_or_else(|| "-".to_string(), |e| format!("{:.3e} ({:.2})", e.error, e.ratio()));
+    let reference = own.as_ref().or(at_chosen).map(|l| l.errors.clone()).unwrap_or_default();
+    fn find<'a>(l: Option<&'a LevelErrors>, e: &StatError) -> Option<&'a StatError> {
+        l.and_then(|l| {
+            l.errors
+                .iter()
+                .find(|x| x.statistic == e.statistic && x.segment == e.segment)
+        })
+    }
+    for e in &reference {
+        let segment = e.segment.map_or("(part)", |j| path.names[j].as_str());
+        let _ = writeln!(
+            out,
+            "{:<16} {:<13} {:>26}  {:>26}",
+            segment,
+            e.statistic,
+            cell(find(own.as_ref(), e)),
+            cell(find(at_chosen, e))
+        );
+    }
+    if let Some(own) = &own {
+        let worst = own.worst_ratio();
+        let _ = writeln!(
+            out,
+            "study step {:e} s: worst error {worst:.2} of the half-width ({})",
+            own.time_step,
+            if worst <= accuracy {
+                "within the accuracy"
+            } else {
+                "above the accuracy"
+            }
+        );
+    }
+    if let Some(line) = choice_line(&chosen) {
+        let _ = writeln!(out, "{line}");
+    }
+    let speedup = study.steps_per_variant() as f64 / chosen.steps_per_variant() as f64;
+    let _ = writeln!(
+        out,
+        "time_step = \"auto\" (accuracy {accuracy}) would take {:e} s: {speedup:.2} x {} steps than the study's {:e} s",
+        chosen.solver.time_step,
+        if speedup >= 1.0 { "fewer" } else { "more" },
+        study.solver.time_step
+    );
+    Ok(out)
 }
 
 /// The text of `grindmc check`: per segment the static normal force, the

@@ -131,6 +131,17 @@ impl StepArgs {
     /// `study` with `--time-step` applied and, where its step is `auto`,
     /// the step the pilot chooses for `plan` (one line on stderr about it).
     fn apply(&self, study: Study, engine: &EngineArgs, plan: PilotPlan) -> Result<Study, CliError> {
+        self.apply_with(study, engine.threads, engine.cpu_kernel, plan)
+    }
+
+    /// [`StepArgs::apply`] with the pilot's CPU threads and kernel.
+    fn apply_with(
+        &self,
+        study: Study,
+        threads: Option<usize>,
+        kernel: CpuKernel,
+        plan: PilotPlan,
+    ) -> Result<Study, CliError> {
         let study = match (self.time_step, self.accuracy) {
             (Some(TimeStepArg::Seconds(dt)), None) => study.with_fixed_time_step(dt)?,
             (Some(TimeStepArg::Seconds(_)), Some(_)) => {
@@ -154,16 +165,16 @@ impl StepArgs {
                 eprintln!("warning: {warning}");
             }
         }
-        choose_step(study, engine, plan)
+        choose_step(study, threads, kernel, plan)
     }
 }
 
 /// The study at the step its `auto` pilot chooses for `plan`, the choice on stderr.
-fn choose_step(study: Study, engine: &EngineArgs, plan: PilotPlan) -> Result<Study, CliError> {
+fn choose_step(study: Study, threads: Option<usize>, kernel: CpuKernel, plan: PilotPlan) -> Result<Study, CliError> {
     if !matches!(study.solver.step_rule, StepRule::Auto { chosen: None, .. }) {
         return Ok(study);
     }
-    let cpu = cpu_engine(engine.threads, engine.cpu_kernel)?;
+    let cpu = cpu_engine(threads, kernel)?;
     let (chosen, _) = choose_time_step(&study, &cpu, &plan).map_err(|e| match e {
         RunError::Engine(EngineError::Interrupted) => {
             CliError::Interrupted("interrupted during the time-step pilot: nothing written".into())

@@ -3,9 +3,11 @@
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
-use super::{at_least_one, check_work, engine_error, load, runtime, unit_interval, CliError, EngineArgs};
+use super::{at_least_one, check_work, engine_error, load, runtime, unit_interval, CliError, EngineArgs, StepArgs};
+use crate::app::auto_step::PilotPlan;
 use crate::app::RunError;
 use crate::engine::EngineError;
+use crate::study::Design;
 
 /// The arguments of `grindmc sweep`.
 #[derive(Debug, clap::Args)]
@@ -33,6 +35,8 @@ pub struct SweepArgs {
     pub out: Option<PathBuf>,
     #[command(flatten)]
     pub engine: EngineArgs,
+    #[command(flatten)]
+    pub step: StepArgs,
     /// Replace a sweep.parquet of another study file or seed in the output folder.
     #[arg(long)]
     pub force: bool,
@@ -52,6 +56,7 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         segments,
         out,
         engine,
+        step,
         force,
         yes,
     } = args;
@@ -64,6 +69,14 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
     }
     let base = load(&study)?;
     super::segment_indices(&base, &segments)?;
+    // One step for every grid point, chosen on the study as written.
+    crate::interrupt::install();
+    let plan = PilotPlan {
+        seed: seed.unwrap_or(base.seed),
+        run_variants: variants,
+        design: Design::Mc,
+    };
+    let base = step.apply(base, &engine, plan)?;
     let out = out.unwrap_or_else(|| PathBuf::from("results").join(&base.name));
     let engine = engine.engine()?;
     let points = crate::app::sweep::grid(&params).len() as u64;
@@ -95,6 +108,7 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         p_loss_target,
         &segments,
         engine.as_ref(),
+        &base.solver,
         &out,
         std::io::stderr().is_terminal(),
     )

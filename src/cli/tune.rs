@@ -3,13 +3,17 @@
 
 use std::path::PathBuf;
 
-use super::{at_least_one, check_work, engine_error, load, open_unit_interval, runtime, CliError, EngineArgs};
+use super::{
+    at_least_one, check_work, engine_error, load, open_unit_interval, runtime, CliError, EngineArgs, StepArgs,
+};
+use crate::app::auto_step::PilotPlan;
 use crate::app::tune::tolerance::{describe_needed, Spread};
 use crate::app::tune::{TuneError, TuneOptions, TuneOutcome};
 use crate::app::RunError;
 use crate::engine::EngineError;
 use crate::output::table::share_cell;
 use crate::stats::verdict::Verdict;
+use crate::study::Design;
 use crate::study::Study;
 
 /// The arguments of `grindmc tune`.
@@ -69,6 +73,8 @@ pub struct TuneArgs {
     pub write_study: Option<PathBuf>,
     #[command(flatten)]
     pub engine: EngineArgs,
+    #[command(flatten)]
+    pub step: StepArgs,
     /// Replace a tune.parquet of another study file or seed in the output folder.
     #[arg(long)]
     pub force: bool,
@@ -161,6 +167,14 @@ pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
             options.resolution, options.max_shift
         )));
     }
+    // The verification's claims are the finest: the step is chosen for its variant count.
+    crate::interrupt::install();
+    let plan = PilotPlan {
+        seed,
+        run_variants: options.verify_variants.max(options.variants),
+        design: Design::Mc,
+    };
+    let study = args.step.apply(study, &args.engine, plan)?;
     let out = args
         .out
         .clone()
@@ -179,7 +193,6 @@ pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
         crate::app::folder::check_results_folder(&out, crate::output::tune::TUNE_FILE, &study.name, &study.hash, seed)
             .map_err(super::durable_error)?;
     }
-    crate::interrupt::install();
     let outcome = crate::app::tune::tune(&study, engine.as_ref(), options).map_err(tune_error)?;
     let files = crate::app::tune::write_results(&study, &outcome, &engine.info(), &out, args.write_study.as_deref())
         .map_err(tune_error)?;

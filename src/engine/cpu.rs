@@ -298,8 +298,10 @@ impl<L: Real> Accumulator<L> {
                     let lane_ends = StepEnds {
                         p0: ends.p0.lane(i),
                         p_dot0: ends.p_dot0.lane(i),
+                        elastic0: ends.elastic0.lane(i),
                         p1: ends.p1.lane(i),
                         p_dot1: ends.p_dot1.lane(i),
+                        elastic1: ends.elastic1.lane(i),
                     };
                     runs.step(self.steps, &lane_ends, &law.lane(i), time_step);
                     (i, runs)
@@ -446,12 +448,14 @@ pub fn ops_per_step(study: &Study) -> model::OpCounts {
     // The start force and penetration are the previous step's end values (carried, not recomputed).
     let fn_start = Counted(0.0);
     let _ = advance(&c, 0.0, time_step, &ex, fn_start, &mut q, &mut v, Counted(1.0));
-    let (p, p_dot, fn_end) = step_end(&c, time_step, &ex[2], &q, &v);
+    let (p, p_dot, elastic, fn_end) = step_end(&c, time_step, &ex[2], &q, &v);
     let ends = StepEnds {
         p0: Counted(0.0),
         p_dot0: Counted(0.0),
+        elastic0: Counted(0.0),
         p1: p,
         p_dot1: p_dot,
+        elastic1: elastic,
     };
     acc.record(&ends, fn_start, fn_end, &c.contact_law(), time_step);
     Counted::counts()
@@ -478,12 +482,19 @@ fn advance<L: Real>(
     screen.le(screen_limit)
 }
 
-/// The penetration, its rate and the normal force at a step's end (the
-/// next step's start values), docs/model.md §8.
+/// The penetration, its rate, the elastic term and the normal force at a
+/// step's end (the next step's start values), docs/model.md §8.
 #[inline(always)]
-fn step_end<L: Real>(c: &Coefficients<L>, tau_end: f64, ex_end: &Excitation<L>, q: &[L; 3], v: &[L; 3]) -> (L, L, L) {
+fn step_end<L: Real>(
+    c: &Coefficients<L>,
+    tau_end: f64,
+    ex_end: &Excitation<L>,
+    q: &[L; 3],
+    v: &[L; 3],
+) -> (L, L, L, L) {
     let (p, p_dot) = model::penetration_of(c, L::splat(tau_end), ex_end, q, v);
-    (p, p_dot, model::normal_force_of(c, p, p_dot))
+    let (elastic, force) = model::contact_terms_of(c, p, p_dot);
+    (p, p_dot, elastic, force)
 }
 
 /// What [`walk_pack`] shows its visitor at every recorded step end of a
@@ -564,7 +575,7 @@ pub(crate) fn walk_pack_until<L: Real>(
         // segment here, then carried over from each step's end.
         let law = c.contact_law();
         let (mut p_start, mut p_dot_start) = model::penetration_of(&c, L::splat(0.0), &clock.now(), &q, &v);
-        let mut fn_start = model::normal_force_of(&c, p_start, p_dot_start);
+        let (mut elastic_start, mut fn_start) = model::contact_terms_of(&c, p_start, p_dot_start);
         for k in 0..steps {
             if k % STOP_CHECK_STEPS == 0 && stop.load(Ordering::Relaxed) {
                 return None;
@@ -597,7 +608,7 @@ pub(crate) fn walk_pack_until<L: Real>(
                     v = v.map(keep);
                 }
             }
-            let (p, p_dot, fn_end) = step_end(&c, tau_end, &ex[2], &q, &v);
+            let (p, p_dot, elastic, fn_end) = step_end(&c, tau_end, &ex[2], &q, &v);
             if let Some(segment) = j {
                 visit(&PackStep {
                     segment,
@@ -607,15 +618,17 @@ pub(crate) fn walk_pack_until<L: Real>(
                     ends: StepEnds {
                         p0: p_start,
                         p_dot0: p_dot_start,
+                        elastic0: elastic_start,
                         p1: p,
                         p_dot1: p_dot,
+                        elastic1: elastic,
                     },
                     fn_start,
                     fn_: fn_end,
                     law: &law,
                 });
             }
-            (fn_start, p_start, p_dot_start) = (fn_end, p, p_dot);
+            (fn_start, p_start, p_dot_start, elastic_start) = (fn_end, p, p_dot, elastic);
         }
     }
     failures.truncate(models.len());
@@ -690,12 +703,7 @@ mod tests {
     /// between the ends, which crosses zero halfway when the ends are ±1.
     fn record_all(acc: &mut Accumulator<f64>, p: &[f64], time_step: f64) {
         for w in p.windows(2) {
-            let ends = StepEnds {
-                p0: w[0],
-                p_dot0: 0.0,
-                p1: w[1],
-                p_dot1: 0.0,
-            };
+            let ends = StepEnds::of(&law(), (w[0], 0.0), (w[1], 0.0));
             acc.record(&ends, w[0].max(0.0), w[1].max(0.0), &law(), time_step);
         }
     }
@@ -765,11 +773,14 @@ mod tests {
         };
         let mut acc = Accumulator::<Pack<8>>::new();
         for k in 1..len {
+            // kt = 1, n = 1: the elastic term is the pressed penetration.
             let ends = StepEnds {
                 p0: Pack::from_fn(|i| padded(i)[k - 1]),
                 p_dot0: Pack::splat(0.0),
+                elastic0: Pack::from_fn(|i| padded(i)[k - 1].max(0.0)),
                 p1: Pack::from_fn(|i| padded(i)[k]),
                 p_dot1: Pack::splat(0.0),
+                elastic1: Pack::from_fn(|i| padded(i)[k].max(0.0)),
             };
             let force = |k: usize| Pack::from_fn(|i| padded(i)[k].max(0.0));
             acc.record(&ends, force(k - 1), force(k), &law(), dt);

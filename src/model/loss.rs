@@ -29,40 +29,77 @@ pub fn contact_margin<L: Real>(kt: L, dt: L, exponent: L, linear: bool, p: L, p_
     (kt * p).min(dt.mul_add(p_dot, elastic))
 }
 
-/// The penetration and its rate at the start (`0`) and end (`1`) of one step.
+/// The penetration, its rate and the elastic term `kt·max(p, 0)ⁿ` at the
+/// start (`0`) and end (`1`) of one step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepEnds<L> {
     pub p0: L,
     pub p_dot0: L,
+    pub elastic0: L,
     pub p1: L,
     pub p_dot1: L,
+    pub elastic1: L,
 }
 
 impl<L: Real> StepEnds<L> {
     /// Bounds `(lo, hi)` of the contact margin of the step's interpolant.
     /// With `A = h·ṗ0 − Δp` and `B = h·ṗ1 − Δp` the interpolant differs
-    /// from the chord by `s(1−s)·((1−s)A − sB)`, at most `max(|A|, |B|)/4`,
+    /// from the chord by `s(1−s)·((1−s)A − sB)`, at most `d = max(|A|, |B|)/4`,
     /// and its rate from the chord of the rates by `−(6/h)·s(1−s)·(A+B)/2`,
-    /// at most `0.75·|A+B|/h`; the margin is monotone in both.
+    /// at most `0.75·|A+B|/h`; the margin is monotone in both. For n ≠ 1
+    /// the elastic term is bounded without `pow`: below by the tangent at
+    /// the smaller end y, `kt·y^n − n·d·kt·y^(n−1) >= kt·y^n − n·d·kt`
+    /// (t^n is convex for n >= 1, and y^(n−1) <= 1 for y < 1 m), above by
+    /// `kt·P` (t^n <= t for 0 < t < 1 m).
     #[inline(always)]
     pub fn margin_bounds(&self, law: &ContactLaw<L>, h: f64) -> (L, L) {
-        let quarter = L::splat(0.25);
+        let zero = L::splat(0.0);
         let hh = L::splat(h);
         let dp = self.p1 - self.p0;
         let a = hh * self.p_dot0 - dp;
         let b = hh * self.p_dot1 - dp;
-        let abs = |x: L| x.max(L::splat(0.0) - x);
-        let p_dev = quarter * abs(a).max(abs(b));
+        let abs = |x: L| x.max(zero - x);
+        let p_dev = L::splat(0.25) * abs(a).max(abs(b));
         let v_dev = L::splat(0.75 / h) * abs(a + b);
-        let p_lo = self.p0.min(self.p1) - p_dev;
+        let y = self.p0.min(self.p1);
+        let p_lo = y - p_dev;
         let p_hi = self.p0.max(self.p1) + p_dev;
         let v_lo = self.p_dot0.min(self.p_dot1) - v_dev;
         let v_hi = self.p_dot0.max(self.p_dot1) + v_dev;
-        (law.margin(p_lo, v_lo), law.margin(p_hi, v_hi))
+        if law.linear {
+            return (law.margin(p_lo, v_lo), law.margin(p_hi, v_hi));
+        }
+        let pressed_hi = p_hi.max(zero);
+        // The tangent at y, with kt·y^(n−1) <= kt for y < 1 m (0 where it
+        // would go below zero, where p_lo <= 0 or y >= 1 m).
+        let one = L::splat(1.0);
+        let tangent = (law.exponent * p_dev).mul_add(zero - law.kt, self.elastic0.min(self.elastic1));
+        let elastic_lo = L::select(L::and(zero.lt(p_lo), y.lt(one)), tangent.max(zero), zero);
+        let elastic_hi = L::select(
+            pressed_hi.lt(L::splat(1.0)),
+            law.kt * pressed_hi,
+            L::splat(f64::INFINITY),
+        );
+        let lo = (law.kt * p_lo).min(law.dt.mul_add(v_lo, elastic_lo));
+        let hi = (law.kt * p_hi).min(law.dt.mul_add(v_hi, elastic_hi));
+        (lo, hi)
     }
 }
 
 impl StepEnds<f64> {
+    /// The ends of a step from penetrations and rates, the elastic terms by `law`.
+    pub fn of(law: &ContactLaw<f64>, (p0, p_dot0): (f64, f64), (p1, p_dot1): (f64, f64)) -> Self {
+        let elastic = |p: f64| super::contact_terms(law.kt, law.dt, law.exponent, law.linear, p, 0.0).0;
+        StepEnds {
+            p0,
+            p_dot0,
+            elastic0: elastic(p0),
+            p1,
+            p_dot1,
+            elastic1: elastic(p1),
+        }
+    }
+
     /// The interpolant's penetration and rate at `s` in [0, 1] of a step of `h` s.
     pub fn at(&self, h: f64, s: f64) -> (f64, f64) {
         let s2 = s * s;
@@ -216,12 +253,7 @@ mod tests {
         let p = |t: f64| 1.0 - 3.0 * t + t * t * t;
         let v = |t: f64| -3.0 + 3.0 * t * t;
         let (t0, h) = (0.2, 0.5);
-        let ends = StepEnds {
-            p0: p(t0),
-            p_dot0: v(t0),
-            p1: p(t0 + h),
-            p_dot1: v(t0 + h),
-        };
+        let ends = StepEnds::of(&linear_law(), (p(t0), v(t0)), (p(t0 + h), v(t0 + h)));
         for s in [0.0, 0.1, 0.37, 0.5, 0.9, 1.0] {
             let (pi, vi) = ends.at(h, s);
             assert!((pi - p(t0 + s * h)).abs() < 1e-14, "p at {s}");
@@ -264,12 +296,7 @@ mod tests {
         let c = a * half * half;
         let p = |t: f64| a * (t - t0) * (t - t0) - c + 1e-12;
         let v = |t: f64| 2.0 * a * (t - t0);
-        let ends = StepEnds {
-            p0: p(0.0),
-            p_dot0: v(0.0),
-            p1: p(h),
-            p_dot1: v(h),
-        };
+        let ends = StepEnds::of(&linear_law(), (p(0.0), v(0.0)), (p(h), v(h)));
         assert!(ends.p0 > 0.0 && ends.p1 > 0.0);
         let mut runs = LossRuns::default();
         runs.step(3.0, &ends, &linear_law(), h);
@@ -305,19 +332,45 @@ mod tests {
 
     #[test]
     fn bounds_hold_the_interpolants_margin() {
-        let law = linear_law();
-        let ends = StepEnds {
-            p0: 2e-6,
-            p_dot0: -0.05,
-            p1: 1e-6,
-            p_dot1: 0.04,
+        // Linear and nonlinear laws (n = 1.3 and 3, with damping), ends drawn
+        // around contact: every margin of the interpolant lies in the bounds.
+        let laws = [
+            linear_law(),
+            ContactLaw {
+                kt: 2e5,
+                dt: 300.0,
+                exponent: 1.3,
+                linear: false,
+            },
+            ContactLaw {
+                kt: 1e9,
+                dt: 50.0,
+                exponent: 3.0,
+                linear: false,
+            },
+        ];
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut draw = |scale: f64| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            scale * ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5)
         };
         let h = 1e-4;
-        let (lo, hi) = ends.margin_bounds(&law, h);
-        for i in 0..=1000 {
-            let (p, v) = ends.at(h, i as f64 / 1000.0);
-            let m = law.margin(p, v);
-            assert!(lo <= m && m <= hi, "{lo} <= {m} <= {hi}");
+        for law in &laws {
+            for _ in 0..2000 {
+                let ends = StepEnds::of(law, (draw(4e-5), draw(0.4)), (draw(4e-5), draw(0.4)));
+                let (lo, hi) = ends.margin_bounds(law, h);
+                for i in 0..=200 {
+                    let (p, v) = ends.at(h, i as f64 / 200.0);
+                    let m = law.margin(p, v);
+                    let slack = 1e-9 * m.abs().max(1e-12);
+                    assert!(
+                        lo <= m + slack && m <= hi + slack,
+                        "{law:?} {ends:?}: {lo} <= {m} <= {hi}"
+                    );
+                }
+            }
         }
     }
 }

@@ -246,19 +246,37 @@ pub(crate) fn normal_force_of<L: Real>(c: &Coefficients<L>, p: L, p_dot: L) -> L
     normal_force_law(c.kt, c.dt, c.exponent, c.linear, p, p_dot)
 }
 
+/// [`contact_terms`] with a segment's coefficients.
+#[inline(always)]
+pub(crate) fn contact_terms_of<L: Real>(c: &Coefficients<L>, p: L, p_dot: L) -> (L, L) {
+    contact_terms(c.kt, c.dt, c.exponent, c.linear, p, p_dot)
+}
+
 /// The unilateral contact law, docs/model.md §4: `kt·pⁿ + dt·ṗ`, clipped at zero
 /// (never adhesive) and zero when the part is not pressed in. `linear`: every
 /// lane has n = 1 (no `pow`).
 #[inline(always)]
 pub fn normal_force_law<L: Real>(kt: L, dt: L, exponent: L, linear: bool, p: L, p_dot: L) -> L {
+    contact_terms(kt, dt, exponent, linear, p, p_dot).1
+}
+
+/// The elastic term `kt·max(p, 0)ⁿ` and the normal force of
+/// [`normal_force_law`], the elastic term computed once for both (the loss
+/// measure of docs/model.md §9 bounds the contact margin with it).
+#[inline(always)]
+pub fn contact_terms<L: Real>(kt: L, dt: L, exponent: L, linear: bool, p: L, p_dot: L) -> (L, L) {
     let zero = L::splat(0.0);
+    let pressed = p.max(zero);
     let elastic = if linear {
-        kt * p
+        kt * pressed
     } else {
         // Lanes with n = 1 keep the linear law exactly.
-        L::select(exponent.eq(L::splat(1.0)), kt * p, kt * p.powf(exponent))
+        L::select(exponent.eq(L::splat(1.0)), kt * pressed, kt * pressed.powf(exponent))
     };
-    L::select(p.le(zero), zero, dt.mul_add(p_dot, elastic).max(zero))
+    (
+        elastic,
+        L::select(p.le(zero), zero, dt.mul_add(p_dot, elastic).max(zero)),
+    )
 }
 
 /// Normal force of one variant's contact, docs/model.md §4.

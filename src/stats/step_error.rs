@@ -2,11 +2,16 @@
 //! same variants integrated at a time step and at its half (common random
 //! numbers), against the Monte Carlo half-width those statistics will have
 //! at a run's variant count: what `time_step = "auto"` and `check
-//! --accuracy` judge a time step by (docs/model.md §8).
+//! --accuracy` judge a time step by (docs/model.md §8). Shares are judged
+//! by the shift of a kernel-smoothed indicator of a continuous margin
+//! (`fn_max − limit`, `limit − fn_min`, `−fn_min` for contact), quantiles
+//! by the difference of the paired samples' quantiles, means by the mean
+//! paired difference.
 
 use super::part::{Defects, SegmentRule};
 use super::{quantile_sorted, wilson_interval, ForceWindow, Z95};
 use crate::model::{SegmentMetrics, VariantOutcome};
+use crate::study::normal_cdf;
 
 /// The error at Δt per difference between Δt and Δt/2. For a method of
 /// order r the difference is (1 − 2⁻ʳ) of the error at Δt; 2 is the
@@ -62,21 +67,100 @@ fn share_half_width(p: f64, n: u64) -> f64 {
     wilson_interval(k.min(n), n, Z95).map_or(0.0, |(lo, hi)| 0.5 * (hi - lo))
 }
 
-/// A share's error from the variants whose flag flips between the steps:
-/// |p(Δt) − p(Δt/2)| is at most the flipped share.
-fn share_error(
-    statistic: &'static str,
-    segment: Option<usize>,
-    flags: &[(bool, bool)],
-    run_variants: u64,
-) -> StatError {
-    let n = flags.len().max(1) as f64;
-    let flips = flags.iter().filter(|(c, f)| c != f).count() as f64;
-    let p_fine = flags.iter().filter(|(_, f)| *f).count() as f64 / n;
+/// One share's paired view of a variant at the two steps: whether the
+/// event happened (coarse, fine) and its margin, a continuous quantity that
+/// is `>= 0` where the event happens (for `p_over`, `fn_max − limit`).
+#[derive(Clone, Copy, Debug)]
+struct Paired {
+    flag: (bool, bool),
+    margin: (f64, f64),
+    indicator: Indicator,
+}
+
+/// How a margin's event is smoothed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Indicator {
+    /// `Φ(m/b)`: the margin crosses its threshold (`p_over`, `p_under`).
+    Threshold,
+    /// `min(1, 2·Φ(m/b))` for `m = −fn_min <= 0`, 1 for a lost variant
+    /// (margin 0): contact loss, where the lost side has no depth.
+    OneSided,
+}
+
+/// Silverman's bandwidth of `values`: `0.9·min(sd, IQR/1.34)·n^(−1/5)`.
+fn bandwidth(values: &[f64]) -> f64 {
+    let n = values.len();
+    if n < 2 {
+        return 0.0;
+    }
+    let mean = values.iter().sum::<f64>() / n as f64;
+    let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
+    let s = sorted(values.iter().copied());
+    let iqr = quantile_sorted(&s, 0.75).unwrap_or(0.0) - quantile_sorted(&s, 0.25).unwrap_or(0.0);
+    let scale = if iqr > 0.0 { sd.min(iqr / 1.34) } else { sd };
+    0.9 * scale * (n as f64).powf(-0.2)
+}
+
+/// The smoothed event indicator (the step indicator where `b` is 0).
+fn smooth(indicator: Indicator, margin: f64, b: f64) -> f64 {
+    if b.is_nan() || b <= 0.0 {
+        return f64::from(u8::from(margin >= 0.0));
+    }
+    match indicator {
+        Indicator::Threshold => normal_cdf(margin / b),
+        Indicator::OneSided => (2.0 * normal_cdf(margin / b)).min(1.0),
+    }
+}
+
+/// A share's error from the paired margins: the shift of the share is the
+/// mean shift of the kernel-smoothed indicator, `Σ [Φ(m_c/b) − Φ(m_f/b)]/n`
+/// with Silverman's bandwidth of the fine margins: the density at the
+/// threshold times the mean shift there. A variant that sits on the
+/// threshold and flips for a shift far below the margins' spread moves it
+/// by that shift, not by one whole variant; a variant whose margin moves
+/// across the spread still counts in full.
+fn share_error(statistic: &'static str, segment: Option<usize>, paired: &[Paired], run_variants: u64) -> StatError {
+    let n = paired.len().max(1) as f64;
+    let fine: Vec<f64> = paired.iter().map(|v| v.margin.1).collect();
+    let b = bandwidth(&fine);
+    let shift = paired
+        .iter()
+        .map(|v| smooth(v.indicator, v.margin.0, b) - smooth(v.indicator, v.margin.1, b))
+        .sum::<f64>()
+        / n;
+    let p_fine = paired.iter().filter(|v| v.flag.1).count() as f64 / n;
     StatError {
         statistic,
         segment,
-        error: ERROR_PER_DIFFERENCE * flips / n,
+        error: ERROR_PER_DIFFERENCE * shift.abs(),
+        half_width: share_half_width(p_fine, run_variants),
+    }
+}
+
+/// The part's scrap share from its three smoothed components, each with
+/// its own bandwidth: `1 − Π(1 − Φ(m_k/b_k))`.
+fn scrap_error(components: &[Vec<Paired>], flags: &[(bool, bool)], run_variants: u64) -> StatError {
+    let n = flags.len().max(1) as f64;
+    let bands: Vec<f64> = components
+        .iter()
+        .map(|c| bandwidth(&c.iter().map(|v| v.margin.1).collect::<Vec<_>>()))
+        .collect();
+    let scrap = |i: usize, coarse: bool| {
+        1.0 - components
+            .iter()
+            .zip(&bands)
+            .map(|(c, &b)| {
+                let v = c[i];
+                1.0 - smooth(v.indicator, if coarse { v.margin.0 } else { v.margin.1 }, b)
+            })
+            .product::<f64>()
+    };
+    let shift = (0..flags.len()).map(|i| scrap(i, true) - scrap(i, false)).sum::<f64>() / n;
+    let p_fine = flags.iter().filter(|f| f.1).count() as f64 / n;
+    StatError {
+        statistic: "p_scrap",
+        segment: None,
+        error: ERROR_PER_DIFFERENCE * shift.abs(),
         half_width: share_half_width(p_fine, run_variants),
     }
 }
@@ -153,33 +237,48 @@ pub fn step_errors(
 ) -> Vec<StatError> {
     let pairs = pairs(coarse, fine);
     let mut errors = Vec::new();
+    // Per variant, the part's margins (the largest over segments) and flags.
+    let mut part: [Vec<Paired>; 3] = Default::default();
     for (j, rule) in rules.iter().enumerate() {
         let at = |m: &[SegmentMetrics]| m[j];
-        let flags = |flag: &dyn Fn(&SegmentMetrics) -> bool| -> Vec<(bool, bool)> {
-            pairs.iter().map(|(c, f)| (flag(&at(c)), flag(&at(f)))).collect()
+        let paired = |flag: &dyn Fn(&SegmentMetrics) -> bool,
+                      margin: &dyn Fn(&SegmentMetrics) -> f64,
+                      indicator: Indicator|
+         -> Vec<Paired> {
+            pairs
+                .iter()
+                .map(|(c, f)| Paired {
+                    flag: (flag(&at(c)), flag(&at(f))),
+                    margin: (margin(&at(c)), margin(&at(f))),
+                    indicator,
+                })
+                .collect()
         };
         let values = |value: &dyn Fn(&SegmentMetrics) -> f64| -> Vec<(f64, f64)> {
             pairs.iter().map(|(c, f)| (value(&at(c)), value(&at(f)))).collect()
         };
         let w: ForceWindow = rule.window;
+        let mut shares = Vec::new();
         if rule.expect_contact {
-            errors.push(share_error("p_loss", Some(j), &flags(&|m| m.lost), run_variants));
+            // A lost variant's margin is 0; one in contact, −fn_min.
+            let loss = paired(
+                &|m| m.lost,
+                &|m| if m.lost { 0.0 } else { -m.fn_min },
+                Indicator::OneSided,
+            );
+            shares.push((0, "p_loss", loss));
         }
-        if w.max.is_some() {
-            errors.push(share_error(
-                "p_over",
-                Some(j),
-                &flags(&|m| w.over(m.fn_max)),
-                run_variants,
-            ));
+        if let Some(limit) = w.max {
+            let over = paired(&|m| w.over(m.fn_max), &|m| m.fn_max - limit, Indicator::Threshold);
+            shares.push((1, "p_over", over));
         }
-        if w.min.is_some() {
-            errors.push(share_error(
-                "p_under",
-                Some(j),
-                &flags(&|m| w.under(m.fn_min)),
-                run_variants,
-            ));
+        if let Some(limit) = w.min {
+            let under = paired(&|m| w.under(m.fn_min), &|m| limit - m.fn_min, Indicator::Threshold);
+            shares.push((2, "p_under", under));
+        }
+        for (k, statistic, v) in shares {
+            errors.push(share_error(statistic, Some(j), &v, run_variants));
+            merge_into_part(&mut part[k], &v);
         }
         errors.push(quantile_error(
             "fn_min_p01",
@@ -201,20 +300,39 @@ pub fn step_errors(
         .iter()
         .map(|(c, f)| (Defects::of(rules, c), Defects::of(rules, f)))
         .collect();
-    let part = |statistic, exists: bool, flag: &dyn Fn(&Defects) -> bool| {
-        exists.then(|| {
-            let flags: Vec<(bool, bool)> = defects.iter().map(|(c, f)| (flag(c), flag(f))).collect();
-            share_error(statistic, None, &flags, run_variants)
-        })
+    let flags = |flag: &dyn Fn(&Defects) -> bool| -> Vec<(bool, bool)> {
+        defects.iter().map(|(c, f)| (flag(c), flag(f))).collect()
     };
-    let any_contact = rules.iter().any(|r| r.expect_contact);
-    let any_max = rules.iter().any(|r| r.window.max.is_some());
-    let any_min = rules.iter().any(|r| r.window.min.is_some());
-    errors.extend(part("p_part_loss", any_contact, &|d| d.loss));
-    errors.extend(part("p_part_over", any_max, &|d| d.over));
-    errors.extend(part("p_part_under", any_min, &|d| d.under));
-    errors.extend(part("p_scrap", any_contact || any_max || any_min, &|d| d.scrap()));
+    let names = ["p_part_loss", "p_part_over", "p_part_under"];
+    let parts: [&dyn Fn(&Defects) -> bool; 3] = [&|d| d.loss, &|d| d.over, &|d| d.under];
+    let mut present = Vec::new();
+    for ((component, name), flag) in part.iter().zip(names).zip(parts) {
+        if component.is_empty() {
+            continue;
+        }
+        let with_flags: Vec<Paired> = component
+            .iter()
+            .zip(flags(flag))
+            .map(|(v, flag)| Paired { flag, ..*v })
+            .collect();
+        errors.push(share_error(name, None, &with_flags, run_variants));
+        present.push(with_flags);
+    }
+    if !present.is_empty() {
+        errors.push(scrap_error(&present, &flags(&|d| d.scrap()), run_variants));
+    }
     errors
+}
+
+/// The part's margin for one defect: the largest over the segments.
+fn merge_into_part(part: &mut Vec<Paired>, segment: &[Paired]) {
+    if part.is_empty() {
+        part.extend_from_slice(segment);
+        return;
+    }
+    for (p, s) in part.iter_mut().zip(segment) {
+        p.margin = (p.margin.0.max(s.margin.0), p.margin.1.max(s.margin.1));
+    }
 }
 
 /// The statistic with the largest error as a share of its half-width.
@@ -255,25 +373,61 @@ mod tests {
     }
 
     #[test]
-    fn flipped_variants_give_the_share_error() {
-        // 200 variants; 3 lose contact only at the coarse step, 1 only at the fine one.
-        let coarse: Vec<_> = (0..200)
-            .map(|i| outcome(i, i < 10 || (20..23).contains(&i), 10.0, 40.0, 20.0))
+    fn a_shift_of_the_margins_moves_the_share_by_density_times_shift() {
+        // fn_max uniform on [40, 60) N (density 1/20 per N at the limit
+        // 50 N), every coarse value 0.1 N higher: p_over moves by
+        // 0.1/20 = 0.005, the error is twice that. The kernel (bandwidth
+        // about 1.3 N) sees a flat density there.
+        let fine: Vec<_> = (0..1000)
+            .map(|i| outcome(i, false, 10.0, 40.0 + 0.02 * i as f64, 20.0))
             .collect();
-        let fine: Vec<_> = (0..200)
-            .map(|i| outcome(i, i < 10 || i == 30, 10.0, 40.0, 20.0))
+        let coarse: Vec<_> = (0..1000)
+            .map(|i| outcome(i, false, 10.0, 40.1 + 0.02 * i as f64, 20.0))
             .collect();
         let errors = step_errors(&coarse, &fine, &rule(), 10_000);
-        let e = find(&errors, "p_loss");
-        assert!((e.error - 2.0 * 4.0 / 200.0).abs() < 1e-15);
-        // Wilson 95 % at 55 of 10 000 (p = 11/200): half-width by hand.
-        let (lo, hi) = wilson_interval(550, 10_000, Z95).unwrap();
+        let e = find(&errors, "p_over");
+        assert!((e.error - 0.01).abs() < 2e-4, "{}", e.error);
+        // The half-width is Wilson's at the fine share (about half) for 10 000 variants.
+        let over = fine.iter().filter(|o| o.segments[0].fn_max > 50.0).count() as u64;
+        assert!((499..=500).contains(&over));
+        let (lo, hi) = wilson_interval(over * 10, 10_000, Z95).unwrap();
         assert!((e.half_width - 0.5 * (hi - lo)).abs() < 1e-15);
-        assert!((e.half_width - 0.00447).abs() < 1e-4, "{}", e.half_width);
-        let part = find(&errors, "p_part_loss");
-        assert_eq!(part.error, e.error);
-        assert_eq!(find(&errors, "p_over").error, 0.0);
-        assert_eq!(find(&errors, "p_over").ratio(), 0.0);
+        assert_eq!(find(&errors, "p_part_over").error, e.error);
+        assert_eq!(find(&errors, "p_loss").error, 0.0, "fn_min did not move");
+    }
+
+    #[test]
+    fn a_variant_on_the_threshold_counts_by_its_shift_not_as_a_whole_flip() {
+        // 200 variants spread over [40, 60) N; one sits on the limit and
+        // crosses it by 1e-4 N: a raw flip count would say 2/200 = 0.01.
+        let fmax = |i: u64| 40.0 + 0.1 * i as f64;
+        let fine: Vec<_> = (0..200).map(|i| outcome(i, false, 10.0, fmax(i), 20.0)).collect();
+        let mut coarse = fine.clone();
+        coarse[100].segments[0].fn_max = 50.0 + 1e-4;
+        assert!(!ForceWindow {
+            min: None,
+            max: Some(50.0)
+        }
+        .over(fine[100].segments[0].fn_max));
+        let e = find(&step_errors(&coarse, &fine, &rule(), 10_000), "p_over").clone();
+        assert!(e.error > 0.0 && e.error < 1e-5, "{}", e.error);
+    }
+
+    #[test]
+    fn a_loss_the_coarse_step_invents_counts_in_full() {
+        // 100 variants with fn_min spread over [10, 20) N; 3 of them lose
+        // contact only at the coarse step (fn_min 0 there): their one-sided
+        // indicator goes from 2Φ(−fn_min/b) ≈ 0 to 1.
+        let fine: Vec<_> = (0..100)
+            .map(|i| outcome(i, false, 10.0 + 0.1 * i as f64, 40.0, 20.0))
+            .collect();
+        let mut coarse = fine.clone();
+        for i in [10, 50, 90] {
+            coarse[i].segments[0].lost = true;
+            coarse[i].segments[0].fn_min = 0.0;
+        }
+        let e = find(&step_errors(&coarse, &fine, &rule(), 10_000), "p_loss").clone();
+        assert!((e.error - 2.0 * 3.0 / 100.0).abs() < 1e-6, "{}", e.error);
     }
 
     #[test]
