@@ -29,8 +29,8 @@ pub fn contact_margin<L: Real>(kt: L, dt: L, exponent: L, linear: bool, p: L, p_
     (kt * p).min(dt.mul_add(p_dot, elastic))
 }
 
-/// The penetration, its rate and the elastic term `kt·max(p, 0)ⁿ` at the
-/// start (`0`) and end (`1`) of one step.
+/// The penetration, its rate and the elastic term `kt·pⁿ` (used only
+/// where `p > 0`) at the start (`0`) and end (`1`) of one step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StepEnds<L> {
     pub p0: L,

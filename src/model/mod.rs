@@ -260,18 +260,18 @@ pub fn normal_force_law<L: Real>(kt: L, dt: L, exponent: L, linear: bool, p: L, 
     contact_terms(kt, dt, exponent, linear, p, p_dot).1
 }
 
-/// The elastic term `kt·max(p, 0)ⁿ` and the normal force of
-/// [`normal_force_law`], the elastic term computed once for both (the loss
-/// measure of docs/model.md §9 bounds the contact margin with it).
+/// The elastic term `kt·pⁿ` (meaningful only where `p > 0`) and the
+/// normal force of [`normal_force_law`], the elastic term computed once for
+/// both (the loss measure of docs/model.md §9 bounds the contact margin
+/// with it).
 #[inline(always)]
 pub fn contact_terms<L: Real>(kt: L, dt: L, exponent: L, linear: bool, p: L, p_dot: L) -> (L, L) {
     let zero = L::splat(0.0);
-    let pressed = p.max(zero);
     let elastic = if linear {
-        kt * pressed
+        kt * p
     } else {
         // Lanes with n = 1 keep the linear law exactly.
-        L::select(exponent.eq(L::splat(1.0)), kt * pressed, kt * pressed.powf(exponent))
+        L::select(exponent.eq(L::splat(1.0)), kt * p, kt * p.powf(exponent))
     };
     (
         elastic,
