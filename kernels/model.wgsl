@@ -150,3 +150,115 @@ fn kahan_add(acc: vec2<f32>, x: f32, one: f32) -> vec2<f32> {
 fn not_finite(x: f32) -> bool {
     return (bitcast<u32>(x) & 0x7f800000u) == 0x7f800000u;
 }
+
+// Contact loss between step ends (docs/model.md §9; the host's twin is
+// src/model/loss.rs): the loss measures of one segment, in steps.
+struct LossRuns {
+    loss: f32,
+    run: f32,
+    longest: f32,
+    first: f32,
+}
+
+// min(kt·p, kt·max(p, 0)^n + dt·p_dot): Fn = 0 exactly where it is <= 0.
+fn contact_margin(m: Machine, p: f32, p_dot: f32) -> f32 {
+    let pressed = max(p, 0.0);
+    var elastic: f32;
+    if (m.exponent == 1.0) {
+        elastic = m.kt * pressed;
+    } else {
+        elastic = m.kt * pow(pressed, m.exponent);
+    }
+    return min(m.kt * p, elastic + m.dt * p_dot);
+}
+
+// Bounds (lo, hi) of the margin of the step's cubic Hermite interpolant of
+// the penetration from its ends e0, e1 = (p, p_dot).
+fn margin_bounds(m: Machine, e0: vec2<f32>, e1: vec2<f32>, h: f32) -> vec2<f32> {
+    let dp = e1.x - e0.x;
+    let a = h * e0.y - dp;
+    let b = h * e1.y - dp;
+    let p_dev = 0.25 * max(abs(a), abs(b));
+    let v_dev = (0.75 / h) * abs(a + b);
+    let lo = contact_margin(m, min(e0.x, e1.x) - p_dev, min(e0.y, e1.y) - v_dev);
+    let hi = contact_margin(m, max(e0.x, e1.x) + p_dev, max(e0.y, e1.y) + v_dev);
+    return vec2<f32>(lo, hi);
+}
+
+// The margin of the interpolant at s in [0, 1] of the step.
+fn margin_at(m: Machine, e0: vec2<f32>, e1: vec2<f32>, h: f32, s: f32) -> f32 {
+    let s2 = s * s;
+    let s3 = s2 * s;
+    let p = (2.0 * s3 - 3.0 * s2 + 1.0) * e0.x + (s3 - 2.0 * s2 + s) * h * e0.y
+        + (3.0 * s2 - 2.0 * s3) * e1.x + (s3 - s2) * h * e1.y;
+    let p_dot = (6.0 * s2 - 6.0 * s) * (e0.x - e1.x) / h + (3.0 * s2 - 4.0 * s + 1.0) * e0.y
+        + (3.0 * s2 - 2.0 * s) * e1.y;
+    return contact_margin(m, p, p_dot);
+}
+
+// Loss of length len that began at start (or earlier, when a run is open).
+fn loss_lose(r: LossRuns, start: f32, len: f32) -> LossRuns {
+    var o = r;
+    if (o.first < 0.0) {
+        o.first = start;
+    }
+    o.loss += len;
+    o.run += len;
+    o.longest = max(o.longest, o.run);
+    return o;
+}
+
+// The stretch from k + a to k + b whose margin goes linearly from ma to mb.
+fn loss_piece(r: LossRuns, k: f32, a: f32, b: f32, ma: f32, mb: f32) -> LossRuns {
+    let lost_a = ma <= 0.0;
+    let lost_b = mb <= 0.0;
+    if (lost_a && lost_b) {
+        return loss_lose(r, k + a, b - a);
+    }
+    if (!lost_a && !lost_b) {
+        var o = r;
+        o.run = 0.0;
+        return o;
+    }
+    let x = a + (b - a) * (ma / (ma - mb));
+    if (lost_a) {
+        var o = loss_lose(r, k + a, x - a);
+        o.run = 0.0;
+        return o;
+    }
+    return loss_lose(r, k + x, b - x);
+}
+
+// Step k on SUB_STEPS = 8 pieces, unrolled: llvmpipe counts loop iterations.
+fn loss_pieces(r: LossRuns, m: Machine, k: f32, e0: vec2<f32>, e1: vec2<f32>, h: f32, m0: f32, m8: f32) -> LossRuns {
+    let m1 = margin_at(m, e0, e1, h, 0.125);
+    let m2 = margin_at(m, e0, e1, h, 0.25);
+    let m3 = margin_at(m, e0, e1, h, 0.375);
+    let m4 = margin_at(m, e0, e1, h, 0.5);
+    let m5 = margin_at(m, e0, e1, h, 0.625);
+    let m6 = margin_at(m, e0, e1, h, 0.75);
+    let m7 = margin_at(m, e0, e1, h, 0.875);
+    var o = loss_piece(r, k, 0.0, 0.125, m0, m1);
+    o = loss_piece(o, k, 0.125, 0.25, m1, m2);
+    o = loss_piece(o, k, 0.25, 0.375, m2, m3);
+    o = loss_piece(o, k, 0.375, 0.5, m3, m4);
+    o = loss_piece(o, k, 0.5, 0.625, m4, m5);
+    o = loss_piece(o, k, 0.625, 0.75, m5, m6);
+    o = loss_piece(o, k, 0.75, 0.875, m6, m7);
+    return loss_piece(o, k, 0.875, 1.0, m7, m8);
+}
+
+// One recorded step k from its ends e0, e1: whole where the margin keeps
+// one sign, else on pieces.
+fn loss_step(r: LossRuns, m: Machine, k: f32, e0: vec2<f32>, e1: vec2<f32>, h: f32) -> LossRuns {
+    let bounds = margin_bounds(m, e0, e1, h);
+    if (bounds.x > 0.0) {
+        var o = r;
+        o.run = 0.0;
+        return o;
+    }
+    if (bounds.y <= 0.0) {
+        return loss_lose(r, k, 1.0);
+    }
+    return loss_pieces(r, m, k, e0, e1, h, contact_margin(m, e0.x, e0.y), contact_margin(m, e1.x, e1.y));
+}

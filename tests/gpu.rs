@@ -14,6 +14,7 @@ use grindmc::engine::gpu::layout::{self, fixed_phase, MachineParams, SegmentPara
 use grindmc::engine::gpu::shared::{self, Access, BINDINGS};
 use grindmc::engine::gpu::{machine_params, segment_params};
 use grindmc::engine::{Engine, FallbackEngine};
+use grindmc::model::loss::{ContactLaw, LossRuns, StepEnds};
 use grindmc::model::VariantOutcome;
 use grindmc::model::{self, Excitation, Geometry, Machine, Robot, Segment};
 use grindmc::sampling::{open_uniform, variant_stream};
@@ -243,6 +244,176 @@ fn draw(rng: &mut impl rand::RngCore, lo: f64, hi: f64) -> f64 {
 
 fn f32_exact(x: f64) -> f64 {
     x as f32 as f64
+}
+
+const LOSS_TWINS_SOURCE: &str = include_str!("wgsl/loss_twins.wgsl");
+
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+struct LossCase {
+    machine: MachineParams,
+    k: f32,
+    h: f32,
+    ends: [f32; 4],
+    runs: [f32; 4],
+    _pad: [f32; 2],
+}
+
+/// The contact law of a machine (kt, dt, n) as the loss measure takes it.
+fn law_of(m: &Machine) -> ContactLaw<f64> {
+    ContactLaw {
+        kt: m.kt,
+        dt: m.dt,
+        exponent: m.exponent,
+        linear: m.exponent == 1.0,
+    }
+}
+
+/// The kernel's loss measure of one step (`loss_step`, kernels/model.wgsl)
+/// against the host's (`LossRuns::step`, src/model/loss.rs): a loss that
+/// starts and ends inside one step whose ends are in contact (0.4 steps, by
+/// a parabola the interpolant reproduces), a crossing into loss, a step in
+/// loss throughout, and random steps around contact with linear and
+/// nonlinear laws and open runs. f32 against f64: where a margin at one of
+/// the eighths lies within 1e-3 of its scale from zero, the two may put it
+/// on different sides, and the case is not compared.
+#[test]
+fn wgsl_loss_between_step_ends_matches_its_f64_twin() {
+    let Some((device, queue)) = gpu_support::device("wgsl loss twins") else {
+        return;
+    };
+    let base = Machine {
+        ms: 8.0,
+        ks: 3e5,
+        ds: 500.0,
+        kt: 1e5,
+        dt: 0.0,
+        exponent: 1.0,
+        s0: 0.0,
+        eccentricity: 0.0,
+        kappa: 0.0,
+        mu: 0.3,
+        harmonics: Vec::new(),
+        removal_rate: None,
+    };
+    let h = 1e-4;
+    // p(t) = (t − h/2)² − (0.2h)²: negative for 0.4 of the step around its middle.
+    let dip = |t: f64| (t - 0.5 * h).powi(2) - (0.2 * h).powi(2);
+    let dip_rate = |t: f64| 2.0 * (t - 0.5 * h);
+    let mut inputs: Vec<(Machine, f64, [f64; 4], LossRuns)> = vec![
+        (
+            base.clone(),
+            3.0,
+            [dip(0.0), dip_rate(0.0), dip(h), dip_rate(h)],
+            LossRuns::default(),
+        ),
+        (base.clone(), 0.0, [2e-6, 0.0, -2e-6, 0.0], LossRuns::default()),
+        (
+            base.clone(),
+            5.0,
+            [-1e-5, 0.0, -1e-5, 0.0],
+            LossRuns {
+                loss: 1.5,
+                run: 1.5,
+                longest: 1.5,
+                first: 3.5,
+            },
+        ),
+    ];
+    let mut rng = variant_stream(2027, 0);
+    while inputs.len() < 4096 {
+        let mut m = base.clone();
+        m.kt = draw(&mut rng, 1e4, 3e5);
+        m.dt = draw(&mut rng, 0.0, 300.0);
+        m.exponent = if inputs.len() % 3 == 0 {
+            1.0
+        } else {
+            draw(&mut rng, 1.0, 1.6)
+        };
+        let ends = [
+            draw(&mut rng, -4e-6, 4e-6),
+            draw(&mut rng, -0.1, 0.1),
+            draw(&mut rng, -4e-6, 4e-6),
+            draw(&mut rng, -0.1, 0.1),
+        ];
+        let open = draw(&mut rng, 0.0, 1.0) < 0.5;
+        let runs = LossRuns {
+            loss: if open { 2.25 } else { 0.0 },
+            run: if open { 0.75 } else { 0.0 },
+            longest: if open { 1.5 } else { 0.0 },
+            first: if open { 1.0 } else { LossRuns::NONE },
+        };
+        let law = law_of(&m);
+        let e = StepEnds::of(&law, (ends[0], ends[1]), (ends[2], ends[3]));
+        let margins: Vec<f64> = (0..=8)
+            .map(|i| {
+                let (p, v) = e.at(h, i as f64 / 8.0);
+                law.margin(p, v)
+            })
+            .collect();
+        let scale = margins.iter().fold(0.0f64, |a, m| a.max(m.abs()));
+        if margins.iter().any(|m| m.abs() < 1e-3 * scale) {
+            continue;
+        }
+        inputs.push((m, draw(&mut rng, 0.0, 50.0).floor(), ends, runs));
+    }
+    let cases: Vec<LossCase> = inputs
+        .iter()
+        .map(|(m, k, e, r)| LossCase {
+            machine: machine_params(m),
+            k: *k as f32,
+            h: h as f32,
+            ends: e.map(|x| x as f32),
+            runs: [r.loss as f32, r.run as f32, r.longest as f32, r.first as f32],
+            _pad: [0.0; 2],
+        })
+        .collect();
+    let source = format!("{MODEL_SOURCE}\n{LOSS_TWINS_SOURCE}");
+    let n = cases.len();
+    let out = gpu_support::run(
+        &device,
+        &queue,
+        &source,
+        "loss_twins",
+        &[bytemuck::cast_slice(&cases)],
+        &vec![0u8; n * 16],
+        (n as u32).div_ceil(64),
+        1,
+    );
+    let results: Vec<[f32; 4]> = bytemuck::pod_collect_to_vec(&out);
+    let mut crossings = 0;
+    for (i, ((m, k, e, r), g)) in inputs.iter().zip(&results).enumerate() {
+        let law = law_of(m);
+        let mut cpu = *r;
+        cpu.step(*k, &StepEnds::of(&law, (e[0], e[1]), (e[2], e[3])), &law, h);
+        let gpu = [g[0] as f64, g[1] as f64, g[2] as f64, g[3] as f64];
+        for (what, a, b) in [
+            ("loss", gpu[0], cpu.loss),
+            ("run", gpu[1], cpu.run),
+            ("longest", gpu[2], cpu.longest),
+            ("first", gpu[3], cpu.first),
+        ] {
+            assert!(
+                (a - b).abs() <= 2e-3,
+                "case {i}: {what}: GPU {a} vs CPU {b} ({m:?}, k {k}, ends {e:?}, runs {r:?})"
+            );
+        }
+        crossings += (cpu.loss != r.loss && cpu.loss - r.loss < 1.0) as usize;
+    }
+    // The analytic cases, on both engines: the dip's 0.4 steps from 3.3
+    // (a chord moves each root by at most 0.0098 of a step here); the
+    // crossing of ±2e-6 with flat ends at the step's middle; a whole step
+    // added to an open run.
+    let dip_gpu = results[0];
+    assert!((dip_gpu[0] as f64 - 0.4).abs() < 0.021, "GPU dip loss {}", dip_gpu[0]);
+    assert!((dip_gpu[3] as f64 - 3.3).abs() < 0.011, "GPU dip start {}", dip_gpu[3]);
+    assert_eq!(dip_gpu[1], 0.0, "the dip's run closes inside the step");
+    assert_eq!(results[1], [0.5, 0.5, 0.5, 0.5]);
+    assert_eq!(results[2], [2.5, 2.5, 2.5, 3.5]);
+    assert!(
+        crossings > 100,
+        "only {crossings} random steps cross into or out of loss"
+    );
 }
 
 #[test]
