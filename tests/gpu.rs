@@ -325,7 +325,7 @@ fn wgsl_loss_between_step_ends_matches_its_f64_twin() {
         let mut m = base.clone();
         m.kt = draw(&mut rng, 1e4, 3e5);
         m.dt = draw(&mut rng, 0.0, 300.0);
-        m.exponent = if inputs.len() % 3 == 0 {
+        m.exponent = if inputs.len().is_multiple_of(3) {
             1.0
         } else {
             draw(&mut rng, 1.0, 1.6)
