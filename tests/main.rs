@@ -3,6 +3,7 @@
 mod common;
 mod gpu_support;
 
+mod auto_step;
 mod bad_input;
 mod compare;
 mod determinism;
