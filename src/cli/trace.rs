@@ -2,7 +2,9 @@
 
 use std::path::PathBuf;
 
-use super::{load, runtime, CliError};
+use super::{load, runtime, CliError, StepArgs};
+use crate::app::auto_step::PilotPlan;
+use crate::engine::cpu::CpuKernel;
 use crate::output::description::RunDescription;
 
 /// The arguments of `grindmc trace`.
@@ -23,6 +25,10 @@ pub struct TraceArgs {
     /// (default: results/<study name>/trace-<variant|nominal>.parquet).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// With `auto`, the step a `run` of study.variants variants would choose; to trace a
+    /// run's variant at its step, give that run's grindmc.time_step_s.
+    #[command(flatten)]
+    pub step: StepArgs,
 }
 
 pub(super) fn trace(args: TraceArgs) -> Result<(), CliError> {
@@ -32,10 +38,18 @@ pub(super) fn trace(args: TraceArgs) -> Result<(), CliError> {
         nominal,
         seed,
         out,
+        step,
     } = args;
 
     let study = load(&study)?;
     let seed = seed.unwrap_or(study.seed);
+    crate::interrupt::install();
+    let plan = PilotPlan {
+        seed,
+        run_variants: study.variants,
+        design: study.sampling,
+    };
+    let study = step.apply_with(study, None, CpuKernel::Auto, plan)?;
     let (label, values) = match variant {
         Some(k) if !nominal => (
             format!("variant-{k}"),

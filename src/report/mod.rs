@@ -515,7 +515,9 @@ fn recorded_study(
     let file = study_override
         .map(Path::to_path_buf)
         .unwrap_or_else(|| PathBuf::from(&description.study_file));
-    match Study::load_recorded(&file, &description.study_sha256) {
+    // The traces at the step the run integrated with (a `--time-step` or
+    // the step `time_step = "auto"` chose), not the file's.
+    match Study::load_recorded(&file, &description.study_sha256).and_then(|s| s.at_time_step(description.time_step_s)) {
         Ok(study) => Some(study),
         Err(e @ StudyError::Changed { .. }) => {
             notes.push(format!(
