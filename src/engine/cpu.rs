@@ -817,10 +817,14 @@ mod tests {
     fn the_force_at_the_segments_start_counts_for_the_extremes() {
         // Fn = 5 at the start, then 2 and 4: the largest is the start's,
         // the smallest a step end's; a start below every step end is the minimum.
+        // Its weight in the time means is half a step: mean (5/2 + 2 + 4/2)/2
+        // = 3.25 N, mean square (25/2 + 4 + 16/2)/2 = 12.25 N², rms 3.5 N.
         let mut acc = Accumulator::<f64>::new();
         record_all(&mut acc, &[5.0, 2.0, 4.0], 0.1);
         let m = acc.finish(0, &machine(), 0.1);
         assert_eq!((m.fn_min, m.fn_max, m.ft_max), (2.0, 5.0, 2.5));
+        assert_eq!((m.fn_mean, m.fn_rms), (3.25, 3.5));
+        assert!((m.impulse - 0.65).abs() < 1e-15, "{}", m.impulse);
         let mut acc = Accumulator::<f64>::new();
         record_all(&mut acc, &[0.5, 2.0, 4.0], 0.1);
         assert_eq!(acc.finish(0, &machine(), 0.1).fn_min, 0.5);
