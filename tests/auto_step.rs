@@ -214,6 +214,23 @@ fn auto_and_accuracy_are_read_from_the_solver_table_and_checked() {
     assert!(ladder.windows(2).all(|w| w[1] == 0.5 * w[0]));
     let default = with("time_step = \"auto\"").unwrap();
     assert!(matches!(default.solver.step_rule, StepRule::Auto { accuracy, .. } if accuracy == 0.1));
+    // A cover so stiff that the coarsest stable step, over an hour-long
+    // move, is more than 1e9 steps per variant: refused, not a panic.
+    let stiff = text
+        .replacen(fixed, "time_step = \"auto\" #", 1)
+        .replacen(
+            "kt = { dist = \"truncated_normal\", mean = 1.2e5, sd = 1.2e4, min = 0.85e5, max = 1.55e5 }",
+            "kt = 1e12",
+            1,
+        )
+        .replacen("duration = 0.25           # s", "duration = 3600.0", 1);
+    let message = Study::parse(std::path::Path::new("stiff.toml"), &stiff, "x".into())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        message.contains("solver.time_step") && message.contains("cannot choose a step"),
+        "{message}"
+    );
     for (bad, words) in [
         ("time_step = \"fast\"", vec!["solver.time_step", "\"fast\"", "\"auto\""]),
         (

@@ -128,6 +128,7 @@ pub fn choose_time_step(
         _ => return Ok((study.clone(), Vec::new())),
     };
     let started = Instant::now();
+    study.auto_top()?;
     let ladder = study.auto_ladder();
     let rules = PathSegments::of(study).part_rules();
     let mut pilot = PilotEngine {

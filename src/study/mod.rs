@@ -414,7 +414,7 @@ impl Study {
             (StepRule::Auto { accuracy, .. }, None) => *accuracy,
             (StepRule::Fixed, None) => DEFAULT_ACCURACY,
         };
-        let mut auto = self.at_time_step(self.auto_ladder()[0])?;
+        let mut auto = self.at_time_step(self.auto_top()?)?;
         auto.solver.step_rule = StepRule::Auto { accuracy, chosen: None };
         Ok(auto)
     }
@@ -426,6 +426,12 @@ impl Study {
     /// segment's duration.
     pub fn auto_ladder(&self) -> Vec<f64> {
         validate::auto_ladder(self)
+    }
+
+    /// The ladder's top, or the error that there is none (the coarsest
+    /// stable step gives more steps per variant than allowed).
+    pub fn auto_top(&self) -> Result<f64, StudyError> {
+        validate::auto_top(self)
     }
 
     /// Integration steps per variant, warm-up included.

@@ -533,7 +533,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
     study.inputs = b.inputs;
     study.key_units = b.units;
     if matches!(study.solver.step_rule, StepRule::Auto { .. }) {
-        let top = auto_ladder(&study)[0];
+        let top = auto_top(&study)?;
         return restep(&study, top);
     }
     check_step_count(&study)?;
@@ -692,6 +692,20 @@ pub(super) fn auto_ladder(study: &Study) -> Vec<f64> {
         .map(|k| top / f64::from(1u32 << k))
         .take_while(|dt| *dt >= MIN_TIME_STEP && path_time / dt <= MAX_STEPS_PER_VARIANT)
         .collect()
+}
+
+/// The top of [`auto_ladder`], or why there is none: the coarsest stable
+/// step already gives more steps per variant than allowed.
+pub(super) fn auto_top(study: &Study) -> Result<f64, StudyError> {
+    auto_ladder(study).first().copied().ok_or_else(|| StudyError::Invalid {
+        file: study.file.clone(),
+        key: "solver.time_step".into(),
+        value: "\"auto\"".into(),
+        allowed: format!(
+            "cannot choose a step: the largest that keeps ωmax·Δt <= {AUTO_STEP_LIMIT} ({}) gives more than the {MAX_STEPS_PER_VARIANT:e} steps per variant allowed; use shorter segments or softer contact",
+            step_size(study).source
+        ),
+    })
 }
 
 /// The greatest common divisor of durations (s), each rounded to
