@@ -61,13 +61,15 @@ fn normal_force(m: Machine, p: f32, p_dot: f32) -> f32 {
     if (p <= 0.0) {
         return 0.0;
     }
-    var elastic: f32;
+    return max(elastic_term(m, p) + m.dt * p_dot, 0.0);
+}
+
+// The cover's elastic force kt·p^n for p >= 0.
+fn elastic_term(m: Machine, p: f32) -> f32 {
     if (m.exponent == 1.0) {
-        elastic = m.kt * p;
-    } else {
-        elastic = m.kt * pow(p, m.exponent);
+        return m.kt * p;
     }
-    return max(elastic + m.dt * p_dot, 0.0);
+    return m.kt * pow(p, m.exponent);
 }
 
 // docs/model.md §4-5: penetration p and its rate at local time tau.
@@ -162,14 +164,7 @@ struct LossRuns {
 
 // min(kt·p, kt·max(p, 0)^n + dt·p_dot): Fn = 0 exactly where it is <= 0.
 fn contact_margin(m: Machine, p: f32, p_dot: f32) -> f32 {
-    let pressed = max(p, 0.0);
-    var elastic: f32;
-    if (m.exponent == 1.0) {
-        elastic = m.kt * pressed;
-    } else {
-        elastic = m.kt * pow(pressed, m.exponent);
-    }
-    return min(m.kt * p, elastic + m.dt * p_dot);
+    return min(m.kt * p, elastic_term(m, max(p, 0.0)) + m.dt * p_dot);
 }
 
 // Bounds (lo, hi) of the margin of the step's cubic Hermite interpolant of

@@ -166,37 +166,16 @@ fn assert_cpu_matches(j: usize, got: &SegmentMetrics, want: &SegmentMetrics) {
     // differently from the engine's fused multiply-add: extremes agree to
     // rounding, not bit for bit.
     let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * b.abs().max(1e-300);
-    assert!(
-        close(got.fn_min, want.fn_min),
-        "segment {j}: fn_min {} vs {}",
-        got.fn_min,
-        want.fn_min
-    );
-    assert!(
-        close(got.fn_max, want.fn_max),
-        "segment {j}: fn_max {} vs {}",
-        got.fn_max,
-        want.fn_max
-    );
-    assert!(
-        close(got.fn_mean, want.fn_mean),
-        "segment {j}: fn_mean {} vs {}",
-        got.fn_mean,
-        want.fn_mean
-    );
-    assert!(
-        close(got.fn_rms, want.fn_rms),
-        "segment {j}: fn_rms {} vs {}",
-        got.fn_rms,
-        want.fn_rms
-    );
-    assert!(
-        close(got.ft_max, want.ft_max),
-        "segment {j}: ft_max {} vs {}",
-        got.ft_max,
-        want.ft_max
-    );
-    assert!(close(got.impulse, want.impulse), "segment {j}: impulse");
+    for (what, a, b) in [
+        ("fn_min", got.fn_min, want.fn_min),
+        ("fn_max", got.fn_max, want.fn_max),
+        ("fn_mean", got.fn_mean, want.fn_mean),
+        ("fn_rms", got.fn_rms, want.fn_rms),
+        ("ft_max", got.ft_max, want.ft_max),
+        ("impulse", got.impulse, want.impulse),
+    ] {
+        assert!(close(a, b), "segment {j}: {what} {a} vs {b}");
+    }
     match (got.removal, want.removal) {
         (Some(a), Some(b)) => assert!(close(a, b), "segment {j}: removal {a} vs {b}"),
         (a, b) => assert_eq!(a.is_some(), b.is_some(), "segment {j}: removal"),

@@ -161,7 +161,7 @@ impl StepArgs {
             (None, None) => study,
         };
         for warning in &study.warnings {
-            if warning.contains("ωmax·Δt") && self.time_step.is_some() {
+            if warning.contains(crate::study::STEP_WARNING_MARK) && self.time_step.is_some() {
                 eprintln!("warning: {warning}");
             }
         }

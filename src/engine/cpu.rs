@@ -303,7 +303,8 @@ impl<L: Real> Accumulator<L> {
                         p_dot1: ends.p_dot1.lane(i),
                         elastic1: ends.elastic1.lane(i),
                     };
-                    runs.step(self.steps, &lane_ends, &law.lane(i), time_step);
+                    // The lanes' bounds already said the margin may change sign.
+                    runs.sub_stepped(self.steps, &lane_ends, &law.lane(i), time_step);
                     (i, runs)
                 })
                 .collect()

@@ -20,12 +20,7 @@ pub const SUB_STEPS: usize = 8;
 /// n = 1.
 #[inline(always)]
 pub fn contact_margin<L: Real>(kt: L, dt: L, exponent: L, linear: bool, p: L, p_dot: L) -> L {
-    let pressed = p.max(L::splat(0.0));
-    let elastic = if linear {
-        kt * pressed
-    } else {
-        L::select(exponent.eq(L::splat(1.0)), kt * pressed, kt * pressed.powf(exponent))
-    };
+    let elastic = super::elastic_term(kt, exponent, linear, p.max(L::splat(0.0)));
     (kt * p).min(dt.mul_add(p_dot, elastic))
 }
 
@@ -89,7 +84,7 @@ impl<L: Real> StepEnds<L> {
 impl StepEnds<f64> {
     /// The ends of a step from penetrations and rates, the elastic terms by `law`.
     pub fn of(law: &ContactLaw<f64>, (p0, p_dot0): (f64, f64), (p1, p_dot1): (f64, f64)) -> Self {
-        let elastic = |p: f64| super::contact_terms(law.kt, law.dt, law.exponent, law.linear, p, 0.0).0;
+        let elastic = |p: f64| super::elastic_term(law.kt, law.exponent, law.linear, p);
         StepEnds {
             p0,
             p_dot0,
@@ -201,10 +196,10 @@ impl LossRuns {
         self.longest = self.longest.max(self.run);
     }
 
-    /// Step `k` (from 0) resolved on [`SUB_STEPS`] pieces of its
-    /// interpolant; `m0` and `m1` are the margins at its ends.
-    pub fn sub_stepped(&mut self, k: f64, ends: &StepEnds<f64>, law: &ContactLaw<f64>, h: f64, m0: f64, m1: f64) {
-        let mut ma = m0;
+    /// Step `k` (from 0) resolved on [`SUB_STEPS`] pieces of its interpolant.
+    pub fn sub_stepped(&mut self, k: f64, ends: &StepEnds<f64>, law: &ContactLaw<f64>, h: f64) {
+        let m1 = law.margin(ends.p1, ends.p_dot1);
+        let mut ma = law.margin(ends.p0, ends.p_dot0);
         for i in 1..=SUB_STEPS {
             let s = i as f64 / SUB_STEPS as f64;
             let mb = if i == SUB_STEPS {
@@ -221,15 +216,13 @@ impl LossRuns {
 
     /// Step `k` (from 0): whole when its margin keeps one sign, else on pieces.
     pub fn step(&mut self, k: f64, ends: &StepEnds<f64>, law: &ContactLaw<f64>, h: f64) {
-        let m0 = law.margin(ends.p0, ends.p_dot0);
-        let m1 = law.margin(ends.p1, ends.p_dot1);
         let (lo, hi) = ends.margin_bounds(law, h);
         if lo > 0.0 {
             self.run = 0.0;
         } else if hi <= 0.0 {
-            self.piece(k, k + 1.0, m0, m1);
+            self.lose(k, k, k + 1.0);
         } else {
-            self.sub_stepped(k, ends, law, h, m0, m1);
+            self.sub_stepped(k, ends, law, h);
         }
     }
 }

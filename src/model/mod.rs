@@ -267,16 +267,23 @@ pub fn normal_force_law<L: Real>(kt: L, dt: L, exponent: L, linear: bool, p: L, 
 #[inline(always)]
 pub fn contact_terms<L: Real>(kt: L, dt: L, exponent: L, linear: bool, p: L, p_dot: L) -> (L, L) {
     let zero = L::splat(0.0);
-    let elastic = if linear {
-        kt * p
-    } else {
-        // Lanes with n = 1 keep the linear law exactly.
-        L::select(exponent.eq(L::splat(1.0)), kt * p, kt * p.powf(exponent))
-    };
+    let elastic = elastic_term(kt, exponent, linear, p);
     (
         elastic,
         L::select(p.le(zero), zero, dt.mul_add(p_dot, elastic).max(zero)),
     )
+}
+
+/// The cover's elastic force `kt·pⁿ` for `p >= 0` (docs/model.md §4).
+/// `linear`: every lane has n = 1 (no `pow`); lanes with n = 1 keep the
+/// linear law exactly.
+#[inline(always)]
+pub fn elastic_term<L: Real>(kt: L, exponent: L, linear: bool, p: L) -> L {
+    if linear {
+        kt * p
+    } else {
+        L::select(exponent.eq(L::splat(1.0)), kt * p, kt * p.powf(exponent))
+    }
 }
 
 /// Normal force of one variant's contact, docs/model.md §4.

@@ -60,7 +60,7 @@ pub fn mean_sd(values: &[f64]) -> (Option<f64>, Option<f64>) {
     (Some(mean), Some((ss / (n - 1) as f64).sqrt()))
 }
 
-fn sorted(mut values: Vec<f64>) -> Vec<f64> {
+pub(crate) fn sorted(mut values: Vec<f64>) -> Vec<f64> {
     values.sort_by(f64::total_cmp);
     values
 }

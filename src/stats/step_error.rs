@@ -9,7 +9,7 @@
 //! paired difference.
 
 use super::part::{Defects, SegmentRule};
-use super::{quantile_sorted, wilson_interval, ForceWindow, Z95};
+use super::{mean_sd, quantile_sorted, sorted, wilson_interval, ForceWindow, Z95};
 use crate::model::{SegmentMetrics, VariantOutcome};
 use crate::study::normal_cdf;
 
@@ -90,12 +90,10 @@ enum Indicator {
 /// Silverman's bandwidth of `values`: `0.9·min(sd, IQR/1.34)·n^(−1/5)`.
 fn bandwidth(values: &[f64]) -> f64 {
     let n = values.len();
-    if n < 2 {
+    let Some(sd) = mean_sd(values).1 else {
         return 0.0;
-    }
-    let mean = values.iter().sum::<f64>() / n as f64;
-    let sd = (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64).sqrt();
-    let s = sorted(values.iter().copied());
+    };
+    let s = sorted(values.to_vec());
     let iqr = quantile_sorted(&s, 0.75).unwrap_or(0.0) - quantile_sorted(&s, 0.25).unwrap_or(0.0);
     let scale = if iqr > 0.0 { sd.min(iqr / 1.34) } else { sd };
     0.9 * scale * (n as f64).powf(-0.2)
@@ -180,12 +178,6 @@ fn quantile_half_width(sorted: &[f64], p: f64, run_variants: u64) -> f64 {
     }
 }
 
-fn sorted(values: impl Iterator<Item = f64>) -> Vec<f64> {
-    let mut v: Vec<f64> = values.collect();
-    v.sort_by(f64::total_cmp);
-    v
-}
-
 /// A quantile's error from the difference of the paired samples' quantiles.
 fn quantile_error(
     statistic: &'static str,
@@ -194,8 +186,8 @@ fn quantile_error(
     p: f64,
     run_variants: u64,
 ) -> StatError {
-    let coarse = sorted(values.iter().map(|v| v.0));
-    let fine = sorted(values.iter().map(|v| v.1));
+    let coarse = sorted(values.iter().map(|v| v.0).collect());
+    let fine = sorted(values.iter().map(|v| v.1).collect());
     let difference = match (quantile_sorted(&coarse, p), quantile_sorted(&fine, p)) {
         (Some(a), Some(b)) => (a - b).abs(),
         _ => 0.0,
@@ -210,15 +202,13 @@ fn quantile_error(
 
 /// A mean's error from the mean paired difference.
 fn mean_error(statistic: &'static str, segment: usize, values: &[(f64, f64)], run_variants: u64) -> StatError {
-    let n = values.len().max(1) as f64;
-    let difference = values.iter().map(|(c, f)| c - f).sum::<f64>() / n;
-    let mean = values.iter().map(|v| v.1).sum::<f64>() / n;
-    let var = values.iter().map(|v| (v.1 - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    let differences: Vec<f64> = values.iter().map(|(c, f)| c - f).collect();
+    let fine: Vec<f64> = values.iter().map(|v| v.1).collect();
     StatError {
         statistic,
         segment: Some(segment),
-        error: ERROR_PER_DIFFERENCE * difference.abs(),
-        half_width: Z95 * (var / run_variants.max(1) as f64).sqrt(),
+        error: ERROR_PER_DIFFERENCE * mean_sd(&differences).0.unwrap_or(0.0).abs(),
+        half_width: Z95 * mean_sd(&fine).1.unwrap_or(0.0) / (run_variants.max(1) as f64).sqrt(),
     }
 }
 

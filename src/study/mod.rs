@@ -14,7 +14,7 @@ use sha2::{Digest, Sha256};
 use crate::model::{self, Geometry, Harmonic, Machine, Robot, Segment, VariantModel};
 
 pub use distribution::{normal_cdf, normal_quantile, Design, Distribution};
-pub use validate::{SegmentLinearisation, StepSizeReport, AUTO_STEP_LIMIT};
+pub use validate::{SegmentLinearisation, StepSizeReport, AUTO_STEP_LIMIT, STEP_WARNING_MARK};
 
 /// The largest study file read, bytes: a study is a few kilobytes of TOML.
 pub const MAX_STUDY_BYTES: u64 = 1 << 20;

@@ -1302,7 +1302,7 @@ fn check_step_count(study: &Study) -> Result<(), StudyError> {
 }
 
 /// What marks the step-size warning among a study's warnings.
-const STEP_WARNING_MARK: &str = "ωmax·Δt = ";
+pub const STEP_WARNING_MARK: &str = "ωmax·Δt = ";
 
 /// Refuses a time step beyond the stability rule of docs/model.md §8 and
 /// warns above 0.3.
