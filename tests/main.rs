@@ -8,6 +8,7 @@ mod bad_input;
 mod compare;
 mod determinism;
 mod docs;
+mod first_study;
 mod frequency_response;
 mod fuzz_study;
 mod golden;

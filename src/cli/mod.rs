@@ -249,6 +249,7 @@ pub enum BenchBackend {
 
 /// Runs the command line and returns the process exit code.
 pub fn main() -> ExitCode {
+    crate::engine::gpu::quiet_vulkan_without_runtime_dir();
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => {

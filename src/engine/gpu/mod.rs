@@ -113,6 +113,25 @@ pub enum AdapterChoice {
     Any,
 }
 
+/// Keeps the Vulkan loader from printing `error: XDG_RUNTIME_DIR is invalid
+/// or not set in the environment.` on machines without a runtime folder
+/// (cron, Slurm, containers): Mesa's implicit device-select layer connects to
+/// a Wayland display to order the devices, and libwayland prints that line
+/// when it cannot. Without a runtime folder there is no display to ask, and
+/// grindmc ranks the adapters itself, so the layer is disabled through its
+/// documented switch (`NODEVICE_SELECT=1`) unless the user set it. Call it
+/// before any thread starts: it sets an environment variable.
+pub fn quiet_vulkan_without_runtime_dir() {
+    let runtime_dir = std::env::var_os("XDG_RUNTIME_DIR");
+    let usable = runtime_dir.is_some_and(|d| std::path::Path::new(&d).is_dir());
+    if !usable && std::env::var_os(DEVICE_SELECT_SWITCH).is_none() {
+        std::env::set_var(DEVICE_SELECT_SWITCH, "1");
+    }
+}
+
+/// The environment variable that disables Mesa's Vulkan device-select layer.
+const DEVICE_SELECT_SWITCH: &str = "NODEVICE_SELECT";
+
 fn instance() -> wgpu::Instance {
     wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env())
 }
