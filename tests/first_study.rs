@@ -44,3 +44,143 @@ fn no_line_starts_with_error_on_a_machine_without_a_runtime_folder() {
         );
     }
 }
+
+/// `relative` (under studies/) with `from` replaced by `to`, written to `dir`.
+fn edited_study(dir: &std::path::Path, relative: &str, edits: &[(&str, &str)]) -> std::path::PathBuf {
+    let mut text = std::fs::read_to_string(study_path(relative)).unwrap();
+    for (from, to) in edits {
+        assert!(text.contains(from), "{relative} has no `{from}`");
+        text = text.replacen(from, to, 1);
+    }
+    let path = dir.join(relative.replace('/', "-"));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn a_length_typed_in_millimetres_and_its_absurd_force_are_warned_about() {
+    let dir = tempfile::tempdir().unwrap();
+    // 0.04 m meant as 0.04 mm: within the refused range (|delta| <= 50 mm),
+    // but 40 mm of intersection and about 3.5 kN of static force.
+    let file = edited_study(
+        dir.path(),
+        "basin-mixer.toml",
+        &[("delta_start = 0.9e-3\n", "delta_start = 0.04\n")],
+    );
+    let o = crate::common::run_cli(&["check", s(&file)]);
+    assert!(o.status.success(), "{}", text(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("path.segment[2].delta_start = 0.04: 40.0 mm") && err.contains("did you mean 0.04e-3?"),
+        "{err}"
+    );
+    assert!(
+        err.contains("segment 2 'front-face': the nominal static normal force is")
+            && err.contains("above fn_max_limit = 120 N")
+            && err.contains("implausible for belt grinding"),
+        "{err}"
+    );
+    // The shipped studies are plausible: none of these warnings.
+    for study in ["basin-mixer.toml", "kitchen-spout.toml"] {
+        let o = crate::common::run_cli(&["check", s(&study_path(study))]);
+        assert!(!stderr(&o).contains("warning:"), "{study}: {}", text(&o));
+    }
+}
+
+#[test]
+fn an_out_of_contact_warning_gives_the_gap_and_its_causes() {
+    let dir = tempfile::tempdir().unwrap();
+    // Entry ramp from 0.1 mm: the pretension pushes the wheel back by
+    // s0/ks = 60 N / 3e5 N/m = 0.2 mm, along the normal at alpha = 15 deg
+    // cos(15 deg)*0.2 mm = 0.19319 mm, so the gap is 0.09319 mm.
+    let file = edited_study(
+        dir.path(),
+        "basin-mixer.toml",
+        &[("delta_start = 0.5e-3\n", "delta_start = 0.1e-3\n")],
+    );
+    let o = crate::common::run_cli(&["check", s(&file)]);
+    let err = stderr(&o);
+    assert!(
+        err.contains(
+            "segment 1 'entry-ramp': expects contact but the nominal static point is out of contact: gap 0.093 mm"
+        ) && err.contains("= 0.193 mm")
+            && err.contains("planned delta_start 0.100 mm")
+            && err.contains("raise delta_start above 0.193 mm"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_warmup_too_short_for_the_start_transient_is_warned_about_with_the_cure() {
+    let dir = tempfile::tempdir().unwrap();
+    let short = edited_study(
+        dir.path(),
+        "validation/case1-frequency-response.toml",
+        &[("warmup = 3.0 ", "warmup = 0.05 ")],
+    );
+    let err = stderr(&crate::common::run_cli(&["check", s(&short)]));
+    let line = err
+        .lines()
+        .find(|l| l.contains("solver.warmup = 0.05 s"))
+        .unwrap_or_else(|| panic!("no warm-up warning:\n{err}"));
+    // "... decays at S 1/s, so P % of the start transient is left ...; warmup >= W s ..."
+    let number_before = |marker: &str| -> f64 {
+        let head = &line[..line.find(marker).unwrap()];
+        head.rsplit(' ').next().unwrap().parse().unwrap()
+    };
+    let sigma = number_before(" 1/s");
+    let left = number_before(" % of the start");
+    let cure: f64 = line
+        .split("warmup >= ")
+        .nth(1)
+        .unwrap()
+        .split(' ')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!((left - 100.0 * (-sigma * 0.05f64).exp()).abs() < 1.0, "{line}");
+    assert!((cure - 100f64.ln() / sigma).abs() < 2e-3, "{line}");
+    // The cure silences it; the file's own 3 s never warned.
+    let cured = edited_study(
+        dir.path(),
+        "validation/case1-frequency-response.toml",
+        &[("warmup = 3.0 ", &format!("warmup = {} ", cure + 0.001))],
+    );
+    assert!(!stderr(&crate::common::run_cli(&["check", s(&cured)])).contains("solver.warmup"));
+}
+
+#[test]
+fn a_run_in_which_most_variants_failed_exits_4_by_default() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = edited_study(
+        dir.path(),
+        "bench/basin-mixer-short.toml",
+        &[("max_displacement = 0.01 ", "max_displacement = 1.0e-5 ")],
+    );
+    let out = dir.path().join("r");
+    let o = crate::common::run_cli(&["run", s(&file), "--variants", "20", "--out", s(&out)]);
+    assert_eq!(o.status.code(), Some(4), "{}", text(&o));
+    assert!(
+        text(&o).contains("more than --max-failed-fraction 0.01"),
+        "{}",
+        text(&o)
+    );
+    assert!(out.join(grindmc::output::parquet::SEGMENTS_FILE).exists());
+    let o = crate::common::run_cli(&[
+        "run",
+        s(&file),
+        "--variants",
+        "20",
+        "--out",
+        s(&out),
+        "--max-failed-fraction",
+        "1",
+        "--force",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+}

@@ -458,11 +458,21 @@ fn too_many_failed_variants_fail_the_run_with_their_reason() {
         text(&o)
     );
     assert!(out.join(SEGMENTS_FILE).exists(), "results are still written");
-    let o = run(&["run", s(&file), "--variants", "10", "--out", s(&out)]);
+    let o = run(&[
+        "run",
+        s(&file),
+        "--variants",
+        "10",
+        "--out",
+        s(&out),
+        "--force",
+        "--max-failed-fraction",
+        "1",
+    ]);
     assert_eq!(
         o.status.code(),
         Some(0),
-        "without the limit failures are reported, not fatal: {}",
+        "with the limit at 1 failures are reported, not fatal: {}",
         text(&o)
     );
 }

@@ -220,12 +220,6 @@ pub fn check_report(study: &Study) -> String {
                 seg.name
             ));
         }
-        if seg.expect_contact && lin.fn_static == 0.0 {
-            chatter.push(format!(
-                "warning: segment {j} '{}': expects contact but the nominal static point is out of contact",
-                seg.name
-            ));
-        }
     }
     for w in &chatter {
         let _ = writeln!(out, "{w}");

@@ -49,9 +49,10 @@ pub struct RunArgs {
     /// verdict stays below 2.5 % per target however many looks are taken.
     #[arg(long)]
     pub until_decided: bool,
-    /// Fail (exit code 4, results still written) when a larger share of variants fails numerically.
-    #[arg(long, value_name = "F", value_parser = unit_interval)]
-    pub max_failed_fraction: Option<f64>,
+    /// Fail (exit code 4, results still written) when a larger share of variants fails
+    /// numerically (leaves the model's range); 1 accepts any share.
+    #[arg(long, value_name = "F", value_parser = unit_interval, default_value_t = DEFAULT_MAX_FAILED_FRACTION)]
+    pub max_failed_fraction: f64,
     /// Sampling design (default: study.sampling, else mc): plain Monte Carlo, Latin
     /// hypercube over --variants, or Owen-scrambled Sobol' points.
     #[arg(long, value_enum)]
@@ -64,6 +65,11 @@ pub struct RunArgs {
     #[arg(long)]
     pub yes: bool,
 }
+
+/// `--max-failed-fraction` by default: statistics over the variants that did
+/// not fail describe a population that is no longer the study's once more
+/// than 1 % of it is missing.
+const DEFAULT_MAX_FAILED_FRACTION: f64 = 0.01;
 
 /// Batch size when `--batch-size` is not given: the CPU engine checkpoints
 /// more often, a GPU needs large batches to fill the device.
@@ -244,10 +250,7 @@ fn print_outcome(study: &Study, report: &RunReport, target_ci: Option<f64>, stop
 }
 
 /// Exit code 4 when more variants failed than `--max-failed-fraction` allows.
-fn check_failed_share(report: &RunReport, limit: Option<f64>) -> Result<(), CliError> {
-    let Some(limit) = limit else {
-        return Ok(());
-    };
+fn check_failed_share(report: &RunReport, limit: f64) -> Result<(), CliError> {
     let failed: u64 = report.failures.values().sum();
     let fraction = failed as f64 / report.variants_done.max(1) as f64;
     if fraction > limit {

@@ -4,6 +4,7 @@
 
 mod distribution;
 pub mod edit;
+mod plausibility;
 mod raw;
 mod validate;
 

@@ -532,6 +532,7 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
     study.copula = input_copula(&b, &raw.correlation)?;
     study.inputs = b.inputs;
     study.key_units = b.units;
+    study.warnings.extend(super::plausibility::warnings(&study));
     if matches!(study.solver.step_rule, StepRule::Auto { .. }) {
         let top = auto_top(&study)?;
         return restep(&study, top);
