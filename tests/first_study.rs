@@ -184,3 +184,78 @@ fn a_run_in_which_most_variants_failed_exits_4_by_default() {
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
 }
+
+/// The bytes and modification time of a results file: unchanged means not rewritten.
+fn fingerprint(path: &std::path::Path) -> (Vec<u8>, std::time::SystemTime) {
+    (
+        std::fs::read(path).unwrap(),
+        std::fs::metadata(path).unwrap().modified().unwrap(),
+    )
+}
+
+#[test]
+fn finished_results_are_protected_by_what_determines_them() {
+    use grindmc::output::parquet::SEGMENTS_FILE;
+    let dir = tempfile::tempdir().unwrap();
+    let file = edited_study(dir.path(), "bench/basin-mixer-short.toml", &[]);
+    let out = dir.path().join("r");
+    let run = |file: &std::path::Path, extra: &[&str]| {
+        let variants = if extra.contains(&"--variants") {
+            &[][..]
+        } else {
+            &["--variants", "60"][..]
+        };
+        let mut args = vec!["run", s(file), "--out", s(&out)];
+        args.extend_from_slice(variants);
+        args.extend_from_slice(extra);
+        crate::common::run_cli(&args)
+    };
+    let o = run(&file, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let before = fingerprint(&out.join(SEGMENTS_FILE));
+
+    // The same command again: nothing recomputed, exit 0.
+    let o = run(&file, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(text(&o).contains("already complete"), "{}", text(&o));
+    assert_eq!(
+        fingerprint(&out.join(SEGMENTS_FILE)),
+        before,
+        "identical re-run rewrote the results"
+    );
+
+    // Only comments and layout edited: the same study, still complete.
+    let mut edited = std::fs::read_to_string(&file).unwrap();
+    edited = edited.replace("# BENCHMARK ONLY", "# An edited comment. BENCHMARK ONLY");
+    edited = edited.replace("time_step = 1.0e-4 ", "time_step   = 0.0001 ");
+    std::fs::write(&file, &edited).unwrap();
+    let o = run(&file, &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(text(&o).contains("already complete"), "{}", text(&o));
+    assert_eq!(fingerprint(&out.join(SEGMENTS_FILE)), before);
+
+    // More variants, another sampling design: refused without --force.
+    for (extra, difference) in [
+        (&["--variants", "90"][..], "variants 60 (there) vs 90 (now)"),
+        (&["--sampling", "sobol"][..], "sampling mc (there) vs sobol (now)"),
+    ] {
+        let o = run(&file, extra);
+        assert_eq!(o.status.code(), Some(5), "{extra:?}: {}", text(&o));
+        assert!(
+            text(&o).contains(difference) && text(&o).contains("--force"),
+            "{}",
+            text(&o)
+        );
+        assert_eq!(fingerprint(&out.join(SEGMENTS_FILE)), before);
+    }
+    // A change of the model is another study: refused as before.
+    std::fs::write(&file, edited.replace("s0 = 60.0 ", "s0 = 55.0 ")).unwrap();
+    let o = run(&file, &[]);
+    assert_eq!(o.status.code(), Some(5), "{}", text(&o));
+    std::fs::write(&file, &edited).unwrap();
+    // --force recomputes.
+    let o = run(&file, &["--variants", "90", "--force"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(!text(&o).contains("already complete"));
+    assert_ne!(fingerprint(&out.join(SEGMENTS_FILE)).0, before.0);
+}

@@ -115,6 +115,11 @@ fn killed_run_resumes_to_identical_results() {
         "{}",
         text(&o)
     );
+    assert!(
+        text(&o).contains(&format!("resuming: {} of 800 variants done", 40 * done)),
+        "{}",
+        text(&o)
+    );
     assert!(!out.join(WORK_DIR).exists(), "the working folder is removed at the end");
     assert_same_results(&reference, &out);
 }

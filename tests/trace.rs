@@ -93,13 +93,34 @@ fn csv_trace_reads_back() {
         .unwrap();
     assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
     let text = std::fs::read_to_string(&out).unwrap();
-    let mut lines = text.lines();
-    assert_eq!(lines.next(), Some("t_s,segment,x1_m,x2_m,xs_m,p_m,p_dot_m/s,fn_N,ft_N"));
-    let rows: Vec<Vec<f64>> = lines
-        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+    // Comment lines first: the study, the seed and what was traced.
+    let comments: Vec<&str> = text.lines().take_while(|l| l.starts_with('#')).collect();
+    for expected in [
+        "# grindmc.study_name = case3-static",
+        "# grindmc.trace = nominal",
+        "# grindmc.time_step_s = 2e-5",
+        "# units: t s, x1 m, x2 m, xs m, p m, p_dot m/s, fn N, ft N",
+    ] {
+        assert!(comments.contains(&expected), "{expected} not in {comments:?}");
+    }
+    assert!(
+        comments.iter().any(|l| l.starts_with("# grindmc.seed = ")),
+        "{comments:?}"
+    );
+    let mut lines = text.lines().skip(comments.len());
+    // The Parquet file's column names (the same list builds both).
+    let parquet_names: Vec<String> = grindmc::output::trace::trace_schema()
+        .fields()
+        .iter()
+        .map(|f| f.name().clone())
         .collect();
+    assert_eq!(lines.next(), Some("t,segment,segment_name,x1,x2,xs,p,p_dot,fn,ft"));
+    assert_eq!(parquet_names.join(","), "t,segment,segment_name,x1,x2,xs,p,p_dot,fn,ft");
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), 25_000);
+    assert!(rows.iter().all(|r| r[2] == "hold"), "{:?}", &rows[0]);
+    let value = |r: &Vec<&str>, k: usize| -> f64 { r[k].parse().unwrap() };
     assert!(rows
         .iter()
-        .all(|r| (r[7] - 19.1422).abs() < 1e-3 && (r[8] - 0.4 * r[7]).abs() < 1e-12));
+        .all(|r| (value(r, 8) - 19.1422).abs() < 1e-3 && (value(r, 9) - 0.4 * value(r, 8)).abs() < 1e-12));
 }

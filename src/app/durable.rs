@@ -9,8 +9,8 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use super::assemble::{assemble, publish, read_rows};
-use super::folder::{check_results_folder, lock_results_folder};
-use super::progress::{Progress, ProgressMode};
+use super::folder::{check_results_folder, existing_results, lock_results_folder, ResultsIdentity};
+use super::progress::{group_thousands, Progress, ProgressMode};
 use super::{DurableError, RunError};
 use crate::engine::{Control, Engine, EngineError};
 use crate::output::description::{RunDescription, Shard};
@@ -204,13 +204,76 @@ fn check_conflicts(out: &Path, manifest: &Manifest, force: bool) -> Result<(), D
             )));
         }
     }
-    check_results_folder(
-        out,
-        parquet::SEGMENTS_FILE,
-        &manifest.study_name,
-        &manifest.study_sha256,
-        manifest.seed,
-    )
+    let unfinished = Store::existing_manifest(out).map_err(DurableError::Conflict)?.is_some();
+    let identity = ResultsIdentity {
+        study_name: &manifest.study_name,
+        study_sha256: &manifest.study_sha256,
+        content_sha256: manifest.study_content_sha256.as_deref(),
+        seed: manifest.seed,
+    };
+    check_results_folder(out, parquet::SEGMENTS_FILE, identity)?;
+    if unfinished {
+        // Resuming this run: the results there are replaced when it ends.
+        return Ok(());
+    }
+    let Ok(Some(finished)) = existing_results(out, parquet::SEGMENTS_FILE) else {
+        return Ok(());
+    };
+    let diff = finished_differences(&finished, manifest);
+    if diff.is_empty() {
+        return Err(DurableError::AlreadyComplete(Box::new(finished)));
+    }
+    Err(DurableError::Conflict(format!(
+        "{}: holds the finished results of another run of this study ({}); use --force to replace them, or another --out",
+        out.display(),
+        diff.join("; ")
+    )))
+}
+
+/// What differs between finished results and the run `manifest` would
+/// make (empty: the same run). What a run's results depend on: the study's
+/// content and seed (checked before), the variant range of the whole study,
+/// the shard, the sampling design and the time step; a stop rule may have
+/// ended the run before its range's end. The engine and batch size are not
+/// compared: the results do not depend on them beyond rounding.
+fn finished_differences(d: &RunDescription, manifest: &Manifest) -> Vec<String> {
+    let mut diff = Vec::new();
+    let mut cmp = |what: &str, there: String, now: String| {
+        if there != now {
+            diff.push(format!("{what} {there} (there) vs {now} (now)"));
+        }
+    };
+    let or_none = |x: Option<String>| x.unwrap_or_else(|| "(not recorded)".into());
+    cmp(
+        "variants",
+        or_none(d.study_variants.map(|n| n.to_string())),
+        manifest.variants.to_string(),
+    );
+    let shard = Shard {
+        index: manifest.shard_index,
+        count: manifest.shard_count,
+    };
+    cmp("shard", or_none(d.shard.map(|s| s.to_string())), shard.to_string());
+    cmp("sampling", or_none(d.sampling.clone()), manifest.sampling.clone());
+    if let Some(dt) = manifest.time_step_s {
+        cmp("time step", format!("{:e} s", d.time_step_s), format!("{dt:e} s"));
+    }
+    let stop_rule = manifest.target_ci.is_some() || manifest.until_decided;
+    let range_ok = d.variant_range.is_some_and(|(start, end)| {
+        start == manifest.range_start && (end == manifest.range_end || (stop_rule && end < manifest.range_end))
+    });
+    if !range_ok {
+        let there = d.variant_range.map(|(a, b)| format!("{a}..{b}"));
+        cmp(
+            "variant range",
+            or_none(there),
+            format!("{}..{}", manifest.range_start, manifest.range_end),
+        );
+    }
+    if let Some(n) = d.merged_shards {
+        diff.push(format!("merged results of {n} shards (there) vs one run (now)"));
+    }
+    diff
 }
 
 /// The working folder's manifest: what makes a batch file reusable.
@@ -220,6 +283,7 @@ fn manifest_for(study: &Study, opts: &RunOptions) -> Manifest {
         grindmc_version: env!("CARGO_PKG_VERSION").to_string(),
         study_name: study.name.clone(),
         study_sha256: study.hash.clone(),
+        study_content_sha256: Some(study.content_hash.clone()),
         seed: opts.seed,
         variants: opts.variants,
         range_start: range.start,
@@ -351,6 +415,18 @@ impl Tally {
     }
 }
 
+/// Variants in the batches complete on disk (a resumed run's done work).
+fn variants_on_disk(store: &Store) -> u64 {
+    let manifest = &store.manifest;
+    (0..manifest.batch_count())
+        .filter(|&b| store.is_complete(b))
+        .map(|b| {
+            let r = manifest.batch_range(b);
+            r.end - r.start
+        })
+        .sum()
+}
+
 /// Runs a study in durable batches into `out`, resuming completed batches.
 pub fn run_durable(
     study: &Study,
@@ -363,7 +439,20 @@ pub fn run_durable(
     check_conflicts(out, &manifest, opts.force)?;
     let store = Store::open(out, manifest)?;
     let manifest = &store.manifest;
-    let progress = Progress::new(opts.progress, &study.name, manifest.range_end - manifest.range_start);
+    let total = manifest.range_end - manifest.range_start;
+    let progress = Progress::new(opts.progress, &study.name, total);
+    let on_disk = variants_on_disk(&store);
+    if on_disk > 0 {
+        if opts.progress != ProgressMode::Hidden {
+            eprintln!(
+                "{}: resuming: {} of {} variants done",
+                study.name,
+                group_thousands(on_disk),
+                group_thousands(total)
+            );
+        }
+        progress.resume(on_disk);
+    }
     let context = BatchContext {
         study,
         engine,
@@ -388,11 +477,7 @@ pub fn run_durable(
     let sequential_z = crate::stats::verdict::sequential_z(manifest.batch_count());
     for b in 0..manifest.batch_count() {
         let batch = match resume_batch(&store, b) {
-            Some(found) => {
-                let range = manifest.batch_range(b);
-                progress.add(range.end - range.start);
-                found
-            }
+            Some(found) => found,
             None => context.integrate(b).inspect_err(|_| progress.finish())?,
         };
         tally.add(study, &batch);

@@ -8,31 +8,77 @@ use super::DurableError;
 use crate::output::description::RunDescription;
 use crate::output::parquet::open_reader;
 
-/// Refuses when `dir/file` exists and holds results of another study file
-/// or seed than `study_sha256` and `seed`, or cannot be read as grindmc
-/// results at all.
-pub(crate) fn check_results_folder(
-    dir: &Path,
-    file: &str,
-    study_name: &str,
-    study_sha256: &str,
-    seed: u64,
-) -> Result<(), DurableError> {
+/// Which study and seed results are of: the study's content hash where
+/// both sides have one (a comment edited since does not matter), else the
+/// file's bytes.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct ResultsIdentity<'a> {
+    pub study_name: &'a str,
+    pub study_sha256: &'a str,
+    pub content_sha256: Option<&'a str>,
+    pub seed: u64,
+}
+
+impl<'a> ResultsIdentity<'a> {
+    /// The identity of results of `study` with `seed`.
+    pub(crate) fn of(study: &'a crate::study::Study, seed: u64) -> Self {
+        ResultsIdentity {
+            study_name: &study.name,
+            study_sha256: &study.hash,
+            content_sha256: Some(&study.content_hash),
+            seed,
+        }
+    }
+
+    /// The identity recorded in a results file's description.
+    pub(crate) fn recorded(d: &'a RunDescription) -> Self {
+        ResultsIdentity {
+            study_name: &d.study_name,
+            study_sha256: &d.study_sha256,
+            content_sha256: d.study_content_sha256.as_deref(),
+            seed: d.seed,
+        }
+    }
+
+    /// True when `d` holds results of this study and seed.
+    pub(crate) fn matches(&self, d: &RunDescription) -> bool {
+        let same_study = match (self.content_sha256, d.study_content_sha256.as_deref()) {
+            (Some(a), Some(b)) => a == b,
+            _ => self.study_sha256 == d.study_sha256,
+        };
+        same_study && self.seed == d.seed
+    }
+}
+
+/// The grindmc description of the results file `dir/file`: `None` when
+/// there is none, an error naming the file when it cannot be read as one.
+pub(crate) fn existing_results(dir: &Path, file: &str) -> Result<Option<RunDescription>, String> {
     let path = dir.join(file);
     if !path.exists() {
-        return Ok(());
+        return Ok(None);
     }
-    let existing = open_reader(&path)
+    open_reader(&path)
         .ok()
-        .and_then(|(meta, _, _)| RunDescription::from_metadata(&meta).ok());
-    let what = match &existing {
-        Some(d) if d.study_sha256 == study_sha256 && d.seed == seed => return Ok(()),
-        Some(d) => format!("results of {}", d.identity()),
-        None => format!("a {file} that grindmc cannot read"),
+        .and_then(|(meta, _, _)| RunDescription::from_metadata(&meta).ok())
+        .map(Some)
+        .ok_or_else(|| format!("a {file} that grindmc cannot read"))
+}
+
+/// Refuses when `dir/file` exists and holds results of another study or
+/// seed than `identity`, or cannot be read as grindmc results at all.
+pub(crate) fn check_results_folder(dir: &Path, file: &str, identity: ResultsIdentity<'_>) -> Result<(), DurableError> {
+    let what = match existing_results(dir, file) {
+        Ok(None) => return Ok(()),
+        Ok(Some(d)) if identity.matches(&d) => return Ok(()),
+        Ok(Some(d)) => format!("results of {}", d.identity()),
+        Err(what) => what,
     };
     Err(DurableError::Conflict(format!(
-        "{}: holds {what}, not of {study_name} (sha256 {study_sha256}) with seed {seed}; use --force to replace them, or another --out",
-        dir.display()
+        "{}: holds {what}, not of {} (sha256 {}) with seed {}; use --force to replace them, or another --out",
+        dir.display(),
+        identity.study_name,
+        identity.study_sha256,
+        identity.seed
     )))
 }
 

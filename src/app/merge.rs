@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use super::assemble::{assemble, publish, RESULT_FILES};
 use super::durable::shard_range;
-use super::folder::{check_results_folder, lock_results_folder};
+use super::folder::{check_results_folder, lock_results_folder, ResultsIdentity};
 use super::DurableError;
 use crate::output::checksums::verify_results;
 use crate::output::description::{RunDescription, Shard};
@@ -274,7 +274,7 @@ pub fn merge(out: &Path, dirs: &[PathBuf], force: bool, verify: bool) -> Result<
     let _lock = lock_results_folder(out)?;
     if !force {
         let d = &first.description;
-        check_results_folder(out, parquet::SEGMENTS_FILE, &d.study_name, &d.study_sha256, d.seed)?;
+        check_results_folder(out, parquet::SEGMENTS_FILE, ResultsIdentity::recorded(d))?;
     }
     let description = merged_description(&shards);
     let variant_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(parquet::VARIANTS_FILE)).collect();

@@ -81,6 +81,10 @@ pub enum DurableError {
     /// A results folder's files contradict each other (damaged or edited).
     #[error("{0}")]
     CorruptResults(String),
+    /// The output folder already holds the finished results of exactly this
+    /// run (not a failure: nothing is recomputed; `--force` recomputes).
+    #[error("already complete")]
+    AlreadyComplete(Box<crate::output::description::RunDescription>),
     /// Interrupted by Ctrl-C or SIGTERM; completed batches are kept.
     #[error("interrupted after {done} of {total} variants; run the same command again to resume")]
     Interrupted { done: u64, total: u64 },

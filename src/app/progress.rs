@@ -6,19 +6,57 @@ use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-pub(super) fn progress_bar(total: u64, show: bool) -> ProgressBar {
+/// A bar over `total` items of `unit` (variants, grid points): position,
+/// whole-number rate, elapsed time and ETA.
+pub(super) fn progress_bar(total: u64, show: bool, unit: &'static str) -> ProgressBar {
     let target = if show {
         ProgressDrawTarget::stderr()
     } else {
         ProgressDrawTarget::hidden()
     };
     let bar = ProgressBar::with_draw_target(Some(total), target);
+    let template = format!("{{bar:40}} {{pos}}/{{len}} {unit}  {{rate}}  elapsed {{elapsed}}  ETA {{eta}}");
     bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} variants  {per_sec}  ETA {eta}")
+        ProgressStyle::with_template(&template)
+            .map(|style| {
+                style.with_key(
+                    "rate",
+                    move |state: &indicatif::ProgressState, w: &mut dyn std::fmt::Write| {
+                        let _ = write!(w, "{}", format_rate(state.per_sec(), unit));
+                    },
+                )
+            })
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     bar.enable_steady_tick(Duration::from_millis(200));
     bar
+}
+
+/// A rate as people read it: `1 237 variants/s`, `0.42 points/s`.
+pub(super) fn format_rate(per_second: f64, unit: &str) -> String {
+    if per_second >= 10.0 {
+        format!("{} {unit}/s", group_thousands(per_second.round() as u64))
+    } else {
+        format!("{per_second:.2} {unit}/s")
+    }
+}
+
+/// A count with thin groups of three digits: `24 576`, `1 000 000`.
+pub(crate) fn group_thousands(n: u64) -> String {
+    let digits = n.to_string();
+    let mut out = String::new();
+    for (k, c) in digits.chars().enumerate() {
+        if k > 0 && (digits.len() - k).is_multiple_of(3) {
+            out.push(' ');
+        }
+        out.push(c);
+    }
+    out
+}
+
+/// The time now, UTC to the second, for the lines of a scheduler's log.
+fn timestamp() -> String {
+    humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string()
 }
 
 /// How a batched run reports progress on stderr.
@@ -38,21 +76,35 @@ pub(super) struct Progress {
     name: String,
     total: u64,
     done: AtomicU64,
+    /// Done before this process started (a resumed run): not in the rate.
+    resumed: AtomicU64,
     started: Instant,
     last_line: std::sync::Mutex<Instant>,
 }
 
 impl Progress {
     pub(super) fn new(mode: ProgressMode, name: &str, total: u64) -> Progress {
-        let bar = (mode == ProgressMode::Bar).then(|| progress_bar(total, true));
+        let bar = (mode == ProgressMode::Bar).then(|| progress_bar(total, true, "variants"));
         Progress {
             bar,
             lines: mode == ProgressMode::Lines,
             name: name.to_string(),
             total,
             done: AtomicU64::new(0),
+            resumed: AtomicU64::new(0),
             started: Instant::now(),
             last_line: std::sync::Mutex::new(Instant::now()),
+        }
+    }
+
+    /// Counts `n` items done before this process (a resumed run's batches
+    /// on disk): the position moves, the rate and ETA count only new work.
+    pub(super) fn resume(&self, n: u64) {
+        self.done.fetch_add(n, Ordering::Relaxed);
+        self.resumed.fetch_add(n, Ordering::Relaxed);
+        if let Some(bar) = &self.bar {
+            bar.set_position(self.done.load(Ordering::Relaxed));
+            bar.reset_eta();
         }
     }
 
@@ -69,13 +121,19 @@ impl Progress {
             };
             if last.elapsed() >= Duration::from_secs(5) {
                 *last = Instant::now();
-                let rate = now as f64 / self.started.elapsed().as_secs_f64().max(1e-9);
+                let elapsed = self.started.elapsed().as_secs_f64();
+                let new_work = now - self.resumed.load(Ordering::Relaxed).min(now);
+                let rate = new_work as f64 / elapsed.max(1e-9);
                 let eta = (self.total - now) as f64 / rate.max(1e-9);
                 eprintln!(
-                    "{}: {now}/{} variants ({:.1} %), {rate:.0} variants/s, ETA {}",
+                    "{} {}: {}/{} variants ({:.1} %), {}, elapsed {}, ETA {}",
+                    timestamp(),
                     self.name,
-                    self.total,
+                    group_thousands(now),
+                    group_thousands(self.total),
                     100.0 * now as f64 / self.total as f64,
+                    format_rate(rate, "variants"),
+                    format_duration(elapsed),
                     format_duration(eta)
                 );
             }
@@ -106,7 +164,18 @@ pub(super) fn format_duration(seconds: f64) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::format_duration;
+    use super::{format_duration, format_rate, group_thousands};
+
+    #[test]
+    fn counts_and_rates_read_without_decimals_they_do_not_need() {
+        assert_eq!(group_thousands(0), "0");
+        assert_eq!(group_thousands(999), "999");
+        assert_eq!(group_thousands(1000), "1 000");
+        assert_eq!(group_thousands(24_576), "24 576");
+        assert_eq!(group_thousands(1_000_000), "1 000 000");
+        assert_eq!(format_rate(1236.5703, "variants"), "1 237 variants/s");
+        assert_eq!(format_rate(0.4242, "points"), "0.42 points/s");
+    }
 
     #[test]
     fn durations_read_as_hours_minutes_and_seconds() {

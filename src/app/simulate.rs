@@ -53,7 +53,7 @@ pub fn simulate(
     show_progress: bool,
 ) -> Result<RunResults, RunError> {
     let samples = sample_variants(study, seed, 0..variants);
-    let bar = progress_bar(variants, show_progress);
+    let bar = progress_bar(variants, show_progress, "variants");
     let done = AtomicU64::new(0);
     let started = Instant::now();
     let progress = |n| {

@@ -11,6 +11,7 @@ use std::sync::Arc;
 use arrow_array::{Array, ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
 use arrow_schema::{DataType, Schema};
 
+use super::progress::format_duration;
 use super::{simulate, RunError};
 use crate::engine::Engine;
 use crate::output::checksums::{forget_in_manifest, record_in_manifest};
@@ -283,12 +284,22 @@ pub(crate) fn run_sweep(
     let mut rows: Vec<(u32, Vec<f64>, usize, SegmentStats)> = Vec::new();
     let mut seconds = 0.0;
     let total = studies.len();
+    let started = std::time::Instant::now();
     for (point, (values, study)) in studies.iter().enumerate() {
         let results = simulate(study, engine, seed, variants, show_progress)?;
         seconds += results.seconds;
+        let elapsed = started.elapsed().as_secs_f64();
+        let eta = elapsed / (point + 1) as f64 * (total - point - 1) as f64;
         eprintln!(
-            "point {}/{total} ({}): {:.1} s, largest p_loss {}",
+            "{}point {point} done ({} of {total}; elapsed {}, ETA {}): {}: {:.1} s, largest p_loss {}",
+            if show_progress {
+                String::new()
+            } else {
+                format!("{} ", crate::output::description::utc_now())
+            },
             point + 1,
+            format_duration(elapsed),
+            format_duration(eta),
             describe(params, values),
             results.seconds,
             results

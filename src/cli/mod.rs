@@ -330,6 +330,9 @@ fn durable_error(e: DurableError) -> CliError {
         DurableError::NotShards(m) => CliError::Usage(m),
         DurableError::CorruptResults(m) => runtime(anyhow::anyhow!(m)),
         e @ DurableError::Interrupted { .. } => CliError::Interrupted(e.to_string()),
+        DurableError::AlreadyComplete(d) => {
+            CliError::Conflict(format!("the folder already holds these results ({})", d.identity()))
+        }
     }
 }
 

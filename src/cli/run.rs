@@ -132,6 +132,10 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
                 out.join(WORK_DIR).display()
             )))
         }
+        Err(DurableError::AlreadyComplete(finished)) => {
+            println!("{}", already_complete(&out, &finished));
+            return Ok(());
+        }
         Err(e) => return Err(durable_error(e)),
     };
     let path = PathSegments::of(&study);
@@ -149,6 +153,23 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
     );
     check_failed_share(&report, args.max_failed_fraction)?;
     check_targets(&judged)
+}
+
+/// What `run` says over the finished results of the same run.
+fn already_complete(out: &std::path::Path, d: &crate::output::description::RunDescription) -> String {
+    let range = d
+        .variant_range
+        .map(|(a, b)| format!("variants {a}..{b}"))
+        .unwrap_or_else(|| format!("{} variants", d.variants));
+    format!(
+        "already complete: {} holds the finished results of this run ({range} of {}, seed {}, written {} on {}); nothing recomputed. `grindmc report {}` shows them; --force recomputes",
+        out.display(),
+        d.study_variants.unwrap_or(d.variants),
+        d.seed,
+        d.date,
+        d.device,
+        out.display()
+    )
 }
 
 /// `--target-ci` and `--until-decided` need one run over one sequence of

@@ -93,9 +93,7 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         crate::app::folder::check_results_folder(
             &out,
             crate::app::sweep::SWEEP_FILE,
-            &base.name,
-            &base.hash,
-            seed.unwrap_or(base.seed),
+            crate::app::folder::ResultsIdentity::of(&base, seed.unwrap_or(base.seed)),
         )
         .map_err(super::durable_error)?;
     }

@@ -69,7 +69,9 @@ pub(super) fn trace(args: TraceArgs) -> Result<(), CliError> {
     });
     let mut description = RunDescription::new(&study, seed, 1, "cpu", "CPU, f64 (trace)", 0.0);
     description.trace = Some(label.clone());
-    crate::output::trace::write_trace(&out, &steps, vm.machine.mu, &description.to_metadata()).map_err(runtime)?;
+    let names: Vec<String> = study.segments.iter().map(|s| s.name.clone()).collect();
+    crate::output::trace::write_trace(&out, &steps, vm.machine.mu, &names, &description.to_metadata())
+        .map_err(runtime)?;
     println!(
         "{}: {label}: {} step ends written to {}",
         study.name,

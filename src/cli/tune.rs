@@ -190,8 +190,12 @@ pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
     )?;
     let _lock = crate::app::folder::lock_results_folder(&out).map_err(super::durable_error)?;
     if !args.force {
-        crate::app::folder::check_results_folder(&out, crate::output::tune::TUNE_FILE, &study.name, &study.hash, seed)
-            .map_err(super::durable_error)?;
+        crate::app::folder::check_results_folder(
+            &out,
+            crate::output::tune::TUNE_FILE,
+            crate::app::folder::ResultsIdentity::of(&study, seed),
+        )
+        .map_err(super::durable_error)?;
     }
     let outcome = crate::app::tune::tune(&study, engine.as_ref(), options).map_err(tune_error)?;
     let files = crate::app::tune::write_results(&study, &outcome, &engine.info(), &out, args.write_study.as_deref())

@@ -14,6 +14,9 @@ const VERSION: &str = "grindmc.version";
 const STUDY_NAME: &str = "grindmc.study_name";
 const STUDY_FILE: &str = "grindmc.study_file";
 const STUDY_SHA256: &str = "grindmc.study_sha256";
+const STUDY_CONTENT_SHA256: &str = "grindmc.study_content_sha256";
+const STUDY_TOML: &str = "grindmc.study_toml";
+const SCHEMA_VERSION: &str = "grindmc.schema_version";
 const SEED: &str = "grindmc.seed";
 const VARIANTS: &str = "grindmc.variants";
 const BACKEND: &str = "grindmc.backend";
@@ -51,6 +54,12 @@ const PILOT_RUN_VARIANTS: &str = "grindmc.time_step_pilot_run_variants";
 const PILOT_VARIANT_STEPS: &str = "grindmc.time_step_pilot_variant_steps";
 const PILOT_SECONDS: &str = "grindmc.time_step_pilot_seconds";
 const PILOT_LEVELS: &str = "grindmc.time_step_pilot_levels";
+
+/// The version of the results files' layout (`grindmc.schema_version`):
+/// raised whenever a column or a metadata key changes meaning or goes. 1 was
+/// every file before the key existed; 2 added the study's text and content
+/// hash and put the keys into the Arrow schema too.
+pub const RESULTS_SCHEMA_VERSION: u32 = 2;
 
 /// Shard `index` of `count` (`K/N`, K from 0).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -128,6 +137,14 @@ pub struct RunDescription {
     pub study_file: String,
     /// SHA-256 of the study file's bytes.
     pub study_sha256: String,
+    /// SHA-256 of the study's content, comments and layout aside
+    /// ([`crate::study::content_sha256`]); `None` in older files.
+    pub study_content_sha256: Option<String>,
+    /// The study file's text (`None` in older files): the results can be
+    /// understood, re-run and reported on without the original file.
+    pub study_toml: Option<String>,
+    /// [`RESULTS_SCHEMA_VERSION`] of the writer (`None`: version 1).
+    pub schema_version: Option<u32>,
     pub seed: u64,
     /// Variants in this file.
     pub variants: u64,
@@ -264,6 +281,9 @@ impl RunDescription {
             study_name: study.name.clone(),
             study_file: study.file.display().to_string(),
             study_sha256: study.hash.clone(),
+            study_content_sha256: Some(study.content_hash.clone()),
+            study_toml: Some(study.text.clone()),
+            schema_version: Some(RESULTS_SCHEMA_VERSION),
             seed,
             variants,
             backend: backend.to_string(),
@@ -310,6 +330,15 @@ impl RunDescription {
             (INTEGRATION_SECONDS, self.integration_seconds_text()),
             (DATE, self.date.clone()),
         ];
+        if let Some(h) = &self.study_content_sha256 {
+            entries.push((STUDY_CONTENT_SHA256, h.clone()));
+        }
+        if let Some(t) = &self.study_toml {
+            entries.push((STUDY_TOML, t.clone()));
+        }
+        if let Some(v) = self.schema_version {
+            entries.push((SCHEMA_VERSION, v.to_string()));
+        }
         entries.push((
             TIME_STEP_RULE,
             if self.auto_step.is_some() { "auto" } else { "fixed" }.into(),
@@ -409,6 +438,9 @@ impl RunDescription {
             study_name: text(STUDY_NAME)?,
             study_file: text(STUDY_FILE)?,
             study_sha256: text(STUDY_SHA256)?,
+            study_content_sha256: optional(STUDY_CONTENT_SHA256),
+            study_toml: optional(STUDY_TOML),
+            schema_version: optional_number(meta, SCHEMA_VERSION)?,
             seed: number(meta, SEED)?,
             variants: number(meta, VARIANTS)?,
             backend: text(BACKEND)?,
@@ -541,6 +573,9 @@ mod tests {
             study_name: "basin-mixer".into(),
             study_file: "studies/basin-mixer.toml".into(),
             study_sha256: "ab12".into(),
+            study_content_sha256: Some("cd34".into()),
+            study_toml: Some("[study]\nname = \"basin-mixer\" # a comment\n".into()),
+            schema_version: Some(RESULTS_SCHEMA_VERSION),
             seed: 20261213,
             variants: 4096,
             backend: "gpu+cpu".into(),

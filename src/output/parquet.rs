@@ -716,6 +716,7 @@ pub(crate) fn write_stream_atomic(
             path: final_path.clone(),
             source,
         };
+        let schema = Arc::new(schema_with_run_metadata(&schema, meta));
         let mut writer = ArrowWriter::try_new(file, schema, Some(writer_properties(meta))).map_err(pq)?;
         for batch in batches {
             writer.write(&batch?).map_err(pq)?;
@@ -724,6 +725,27 @@ pub(crate) fn write_stream_atomic(
         Ok(())
     })?;
     Ok(final_path)
+}
+
+/// The key pandas (2.1 and later) reads `DataFrame.attrs` from, as JSON,
+/// in a Parquet file's Arrow schema metadata.
+const PANDAS_ATTRS: &str = "PANDAS_ATTRS";
+
+/// `schema` carrying the run's key-value metadata too: the Parquet footer
+/// alone is read only by footer-level APIs (`pyarrow.parquet.read_metadata`),
+/// while the Arrow schema's metadata is what pyarrow's `read_table`, polars
+/// and Spark show, and `PANDAS_ATTRS` fills pandas' `DataFrame.attrs`.
+fn schema_with_run_metadata(schema: &Schema, meta: &RunMetadata) -> Schema {
+    let mut metadata = schema.metadata().clone();
+    let mut attrs = serde_json::Map::new();
+    for (k, v) in &meta.entries {
+        metadata.insert(k.clone(), v.clone());
+        attrs.insert(k.clone(), serde_json::Value::String(v.clone()));
+    }
+    if !attrs.is_empty() {
+        metadata.insert(PANDAS_ATTRS.to_string(), serde_json::Value::Object(attrs).to_string());
+    }
+    schema.clone().with_metadata(metadata)
 }
 
 /// Rows per row group: the writer buffers one row group, so this bounds the

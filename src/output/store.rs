@@ -24,6 +24,10 @@ pub(crate) struct Manifest {
     pub grindmc_version: String,
     pub study_name: String,
     pub study_sha256: String,
+    /// SHA-256 of the study's content (comments and layout aside); `None` in
+    /// manifests older than it, which then compare by `study_sha256`.
+    #[serde(default)]
+    pub study_content_sha256: Option<String>,
     pub seed: u64,
     /// Variants of the whole study (all shards).
     pub variants: u64,
@@ -66,10 +70,17 @@ impl Manifest {
                 d.push(format!("{what} {a} (there) vs {b} (now)"));
             }
         };
+        let (a, b) = match (&self.study_content_sha256, &other.study_content_sha256) {
+            (Some(a), Some(b)) => (format!("content sha256 {a}"), format!("content sha256 {b}")),
+            _ => (
+                format!("sha256 {}", self.study_sha256),
+                format!("sha256 {}", other.study_sha256),
+            ),
+        };
         cmp(
             "study",
-            format!("{} sha256 {}", self.study_name, self.study_sha256),
-            format!("{} sha256 {}", other.study_name, other.study_sha256),
+            format!("{} {a}", self.study_name),
+            format!("{} {b}", other.study_name),
         );
         cmp("seed", self.seed.to_string(), other.seed.to_string());
         if let (Some(a), Some(b)) = (self.time_step_s, other.time_step_s) {
@@ -133,7 +144,7 @@ impl Store {
     pub fn open(out: &Path, manifest: Manifest) -> Result<Store, OutputError> {
         let dir = out.join(WORK_DIR);
         if let Ok(Some(existing)) = Self::existing_manifest(out) {
-            if existing != manifest {
+            if !existing.differences(&manifest).is_empty() {
                 std::fs::remove_dir_all(&dir).map_err(io_err(&dir))?;
             }
         }

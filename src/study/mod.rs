@@ -307,6 +307,49 @@ pub struct StepLevel {
     pub worst: String,
 }
 
+/// SHA-256 of a canonical rendering of TOML text's values: tables with
+/// their keys sorted, every value typed and exact (floats by their bits), so
+/// that comments, blank lines, key order and number spelling (`1e-3`,
+/// `0.001`) do not change it. `None` when the text is not TOML.
+pub fn content_sha256(text: &str) -> Option<String> {
+    let value: toml::Table = toml::from_str(text).ok()?;
+    let mut canonical = String::new();
+    canonical_table(&value, &mut canonical);
+    Some(format!("{:x}", Sha256::digest(canonical.as_bytes())))
+}
+
+fn canonical_table(table: &toml::Table, out: &mut String) {
+    let mut keys: Vec<&String> = table.keys().collect();
+    keys.sort();
+    out.push('{');
+    for key in keys {
+        out.push_str(&format!("{key:?}="));
+        canonical_value(&table[key.as_str()], out);
+        out.push(',');
+    }
+    out.push('}');
+}
+
+fn canonical_value(value: &toml::Value, out: &mut String) {
+    use toml::Value;
+    match value {
+        Value::String(s) => out.push_str(&format!("s{s:?}")),
+        Value::Integer(i) => out.push_str(&format!("i{i}")),
+        Value::Float(f) => out.push_str(&format!("f{:016x}", f.to_bits())),
+        Value::Boolean(b) => out.push_str(&format!("b{b}")),
+        Value::Datetime(d) => out.push_str(&format!("d{d}")),
+        Value::Array(items) => {
+            out.push('[');
+            for item in items {
+                canonical_value(item, out);
+                out.push(',');
+            }
+            out.push(']');
+        }
+        Value::Table(t) => canonical_table(t, out),
+    }
+}
+
 /// `solver.accuracy` when `time_step = "auto"` does not give it.
 pub const DEFAULT_ACCURACY: f64 = 0.1;
 
@@ -316,6 +359,11 @@ pub struct Study {
     pub file: PathBuf,
     /// SHA-256 of the study file's bytes, hex.
     pub hash: String,
+    /// SHA-256 of the study's content: every key and value, comments and
+    /// layout aside ([`content_sha256`]). What protects finished results.
+    pub content_hash: String,
+    /// The study file's text, embedded in every results file.
+    pub text: String,
     pub name: String,
     pub description: String,
     pub seed: u64,

@@ -494,10 +494,11 @@ pub(super) fn parse_and_validate(file: &Path, text: &str, hash: String) -> Resul
         }
     })?;
     let raw: RawStudy = serde_path_to_error::deserialize(de).map_err(|e| deserialize_error(file, text, e))?;
-    build(file, raw, hash)
+    let content_hash = super::content_sha256(text).unwrap_or_else(|| hash.clone());
+    build(file, raw, hash, content_hash, text)
 }
 
-fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> {
+fn build(file: &Path, raw: RawStudy, hash: String, content_hash: String, text: &str) -> Result<Study, StudyError> {
     let mut b = Builder {
         file,
         inputs: Vec::new(),
@@ -514,6 +515,8 @@ fn build(file: &Path, raw: RawStudy, hash: String) -> Result<Study, StudyError> 
     let mut study = Study {
         file: file.to_path_buf(),
         hash,
+        content_hash,
+        text: text.to_string(),
         name,
         description: raw.study.description.clone(),
         seed: raw.study.seed.unwrap_or(1),
