@@ -259,3 +259,58 @@ fn finished_results_are_protected_by_what_determines_them() {
     assert!(!text(&o).contains("already complete"));
     assert_ne!(fingerprint(&out.join(SEGMENTS_FILE)).0, before.0);
 }
+
+#[test]
+fn results_describe_themselves_without_the_study_file() {
+    use grindmc::output::parquet::SEGMENTS_FILE;
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    let dir = tempfile::tempdir().unwrap();
+    let file = edited_study(dir.path(), "bench/basin-mixer-short.toml", &[]);
+    let out = dir.path().join("r");
+    let o = crate::common::run_cli(&["run", s(&file), "--variants", "40", "--out", s(&out)]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    for name in ["segments", "part", "variants", "samples", "sensitivity"] {
+        let path = out.join(format!("{name}.parquet"));
+        let reader = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(&path).unwrap()).unwrap();
+        // The Arrow schema's metadata: what pyarrow's read_table, polars and
+        // Spark show (not only the footer's key-value list).
+        let meta = reader.schema().metadata().clone();
+        assert_eq!(
+            meta.get("grindmc.schema_version").map(String::as_str),
+            Some("2"),
+            "{name}"
+        );
+        assert_eq!(
+            meta.get("grindmc.study_name").map(String::as_str),
+            Some("basin-mixer-short")
+        );
+        let attrs: serde_json::Value = serde_json::from_str(&meta["PANDAS_ATTRS"]).unwrap();
+        assert_eq!(attrs["grindmc.seed"], meta["grindmc.seed"].as_str(), "{name}");
+        // The embedded text is the file, byte for byte, and the same study.
+        let embedded = &meta["grindmc.study_toml"];
+        assert_eq!(embedded, &std::fs::read_to_string(&file).unwrap(), "{name}");
+        let hash = meta["grindmc.study_sha256"].clone();
+        let again = grindmc::study::Study::from_recorded_text(&file, embedded, &hash).unwrap();
+        assert_eq!(again, grindmc::study::Study::load(&file).unwrap());
+        assert!(
+            reader
+                .schema()
+                .fields()
+                .iter()
+                .all(|f| f.metadata().get("description").is_some_and(|d| !d.is_empty())),
+            "{name}: a column without a description"
+        );
+    }
+    assert!(out.join(SEGMENTS_FILE).exists());
+    // The report needs no study file: the text the results embed is read.
+    std::fs::remove_file(&file).unwrap();
+    let o = crate::common::run_cli(&["report", s(&out)]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(!text(&o).contains("not read"), "{}", text(&o));
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(
+        html.contains("id=\"nominal-trace\"") && html.contains("<svg"),
+        "no trace"
+    );
+    assert!(!html.contains("could not be read"), "the inputs table is missing");
+}

@@ -24,7 +24,7 @@ use crate::output::tune::{TUNE_CURVES_FILE, TUNE_FILE};
 use crate::stats::sensitivity::{largest_contributions, strongest};
 use crate::stats::verdict::Verdict;
 use crate::stats::{PartStats, SegmentStats};
-use crate::study::{Study, StudyError};
+use crate::study::Study;
 
 pub(crate) const REPORT_FILE: &str = "report.html";
 
@@ -517,14 +517,14 @@ fn recorded_study(
         .unwrap_or_else(|| PathBuf::from(&description.study_file));
     // The traces at the step the run integrated with (a `--time-step` or
     // the step `time_step = "auto"` chose), not the file's.
-    match Study::load_recorded(&file, &description.study_sha256).and_then(|s| s.at_time_step(description.time_step_s)) {
+    // The text the results embed is the study exactly as it ran: no file
+    // needs to be there or unchanged (older results name only the file).
+    let recorded = match (&description.study_toml, study_override) {
+        (Some(text), None) => Study::from_recorded_text(&file, text, &description.study_sha256),
+        _ => Study::load_recorded(&file, &description.study_sha256),
+    };
+    match recorded.and_then(|s| s.at_time_step(description.time_step_s)) {
         Ok(study) => Some(study),
-        Err(e @ StudyError::Changed { .. }) => {
-            notes.push(format!(
-                "the study file is not read (no traces, inputs table or axis units): {e}"
-            ));
-            None
-        }
         Err(e) => {
             notes.push(format!(
                 "the study file is not read (no traces, inputs table or axis units): {e}"

@@ -411,6 +411,20 @@ impl Study {
         Self::from_bytes(path, bytes, hash)
     }
 
+    /// The study a results file embeds (`grindmc.study_toml`), only if its
+    /// SHA-256 is the recorded `sha256`; `file` names it in messages.
+    pub fn from_recorded_text(file: &Path, text: &str, sha256: &str) -> Result<Study, StudyError> {
+        let hash = format!("{:x}", Sha256::digest(text.as_bytes()));
+        if hash != sha256 {
+            return Err(StudyError::Changed {
+                file: file.to_path_buf(),
+                now: hash,
+                recorded: sha256.to_string(),
+            });
+        }
+        Self::parse(file, text, hash)
+    }
+
     /// Validates a study file's bytes whose SHA-256 is `hash`.
     fn from_bytes(path: &Path, bytes: Vec<u8>, hash: String) -> Result<Study, StudyError> {
         let text = String::from_utf8(bytes).map_err(|e| StudyError::Syntax {

@@ -65,6 +65,18 @@ def main():
             fail(f"metadata {key} missing")
     checks += 3
 
+    # The same keys in the Arrow schema that read_table returns (not only the
+    # footer), and the embedded study text is the study file.
+    for name in ["segments", "part", "variants", "samples", "sensitivity"]:
+        schema_meta = pq.read_table(out / f"{name}.parquet").schema.metadata or {}
+        if schema_meta.get(b"grindmc.seed", b"").decode() != meta["grindmc.seed"]:
+            fail(f"{name}.parquet: read_table's schema has no grindmc.seed")
+        if schema_meta.get(b"grindmc.study_toml", b"") != study.read_bytes():
+            fail(f"{name}.parquet: grindmc.study_toml is not the study file")
+        if schema_meta.get(b"grindmc.schema_version") != b"2":
+            fail(f"{name}.parquet: grindmc.schema_version {schema_meta.get(b'grindmc.schema_version')}")
+    checks += 3
+
     units = {f.name: (f.metadata or {}).get(b"unit", b"").decode() for f in segments.schema}
     if units["fn_max_p99"] != "N" or units["loss_time_mean"] != "s" or units["removal_mean"] != "m^3":
         fail(f"units {units}")
