@@ -314,3 +314,79 @@ fn results_describe_themselves_without_the_study_file() {
     );
     assert!(!html.contains("could not be read"), "the inputs table is missing");
 }
+
+#[test]
+fn help_and_messages_guide_a_new_user() {
+    let help = crate::common::run_cli(&["--help"]);
+    let help_text = String::from_utf8_lossy(&help.stdout);
+    let position = |name: &str| help_text.find(&format!("\n  {name} ")).unwrap_or(usize::MAX);
+    assert!(
+        position("check") < position("run") && position("run") < position("report"),
+        "{help_text}"
+    );
+    assert!(
+        help_text.contains("Order of work: `grindmc check STUDY`"),
+        "{help_text}"
+    );
+    let run_help = String::from_utf8_lossy(&crate::common::run_cli(&["run", "--help"]).stdout).into_owned();
+    for file in ["segments", "part", "variants", "samples", "sensitivity"] {
+        assert!(
+            run_help.contains(&format!("{file}.parquet")),
+            "--out help misses {file}: {run_help}"
+        );
+    }
+
+    let dir = tempfile::tempdir().unwrap();
+    let file = edited_study(
+        dir.path(),
+        "basin-mixer.toml",
+        &[("alpha = 15.0              # deg\n", "alpha = 0.2618rad\n")],
+    );
+    let o = crate::common::run_cli(&["check", s(&file)]);
+    assert_eq!(o.status.code(), Some(2));
+    // 0.2618 rad = 0.2618 * 180 / pi = 15.00002 deg.
+    assert!(
+        stderr(&o).contains("`0.2618rad` is not a number")
+            && stderr(&o).contains("angles in degrees")
+            && stderr(&o).contains("write `15.0000`"),
+        "{}",
+        text(&o)
+    );
+
+    let one = crate::common::run_cli(&["check", s(&study_path("validation/case1-frequency-response.toml"))]);
+    assert!(
+        String::from_utf8_lossy(&one.stdout).contains("valid (1 segment, 1 input sampled per variant)"),
+        "{}",
+        text(&one)
+    );
+}
+
+#[test]
+fn check_speaks_json_for_scripts() {
+    let study = study_path("basin-mixer.toml");
+    let o = crate::common::run_cli(&["check", "--json", s(&study)]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON document");
+    assert_eq!(doc["valid"], true);
+    assert_eq!(doc["segment_count"], 9);
+    let segments = doc["segments"].as_array().unwrap();
+    assert_eq!(segments.len(), 9);
+    assert_eq!(segments[2]["name"], "front-face");
+    // The text table prints the same static force (to 3 decimals).
+    let table = String::from_utf8_lossy(&crate::common::run_cli(&["check", s(&study)]).stdout).into_owned();
+    let front = table.lines().find(|l| l.contains(" front-face ")).unwrap();
+    let printed: f64 = front.split_whitespace().nth(3).unwrap().parse().unwrap();
+    assert!(
+        (segments[2]["fn_static_N"].as_f64().unwrap() - printed).abs() < 1e-3,
+        "{front}"
+    );
+    assert_eq!(segments[2]["natural_frequencies_Hz"].as_array().unwrap().len(), 3);
+
+    let dir = tempfile::tempdir().unwrap();
+    let bad = edited_study(dir.path(), "basin-mixer.toml", &[("kappa = 1.0 ", "kappa = -1.0 ")]);
+    let o = crate::common::run_cli(&["check", "--json", s(&bad)]);
+    assert_eq!(o.status.code(), Some(2));
+    let doc: serde_json::Value = serde_json::from_slice(&o.stdout).expect("the error as JSON");
+    assert_eq!(doc["valid"], false);
+    assert!(doc["error"].as_str().unwrap().contains("machine.kappa"), "{doc}");
+}

@@ -50,7 +50,17 @@ pub(crate) const EXIT_TARGET_UNDECIDED: u8 = 7;
 pub(crate) const EXIT_INTERRUPTED: u8 = 130;
 
 #[derive(Debug, Parser)]
-#[command(name = "grindmc", version, about = "Monte Carlo tolerance analysis of robotic belt grinding paths", long_about = None)]
+#[command(
+    name = "grindmc",
+    version,
+    about = "Monte Carlo tolerance analysis of robotic belt grinding paths",
+    long_about = None,
+    after_help = "Order of work: `grindmc check STUDY` (is the study what you meant?), then \
+`grindmc run STUDY` (the Monte Carlo run, results/<study name>), then `grindmc report DIR` \
+(report.html to decide from). Then, as needed: `sweep` (a process window over one or two \
+parameters), `tune` (the infeed that meets the targets, the tolerance the foundry must hold), \
+`compare` (two runs: did the change help?), `trace` (one variant's time series)."
+)]
 pub(crate) struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -190,15 +200,11 @@ fn choose_step(study: Study, threads: Option<usize>, kernel: CpuKernel, plan: Pi
 
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Validate a study and print, per segment, the static normal force, the in-contact
+    /// natural frequencies, the step-size margin and friction-chatter warnings.
+    Check(check::CheckArgs),
     /// Run a study: sample variants, integrate them, write Parquet results and print a summary.
     Run(run::RunArgs),
-    /// Merge the result folders of all shards of one run into OUT (same files as a single run).
-    Merge(merge::MergeArgs),
-    /// List the GPU adapters wgpu sees and say which one `--backend auto` would pick.
-    Devices,
-    /// Write the time series (t, segment, x1, x2, xs, p, Fn, Ft) of one variant at every
-    /// step end, for comparison with measured signals (f64 CPU engine).
-    Trace(trace::TraceArgs),
     /// Write DIR/report.html: one self-contained HTML file (inline SVG, opens offline) with
     /// contact-loss probability and force envelope along the path, fn_min histograms of the
     /// riskiest segments, input drivers, the nominal trace, the sweep's process window and
@@ -207,20 +213,24 @@ pub enum Command {
     /// Run the study at every point of a grid of one or two parameters and write
     /// DIR/sweep.parquet (grid point x segment); `grindmc report DIR` draws the process window.
     Sweep(sweep::SweepArgs),
-    /// Validate a study and print, per segment, the static normal force, the in-contact
-    /// natural frequencies, the step-size margin and friction-chatter warnings.
-    Check(check::CheckArgs),
     /// Find the infeed shift per contact segment that meets the study's targets with the
     /// largest margin (common random numbers, bisection per segment, rounds until stable),
     /// the tolerance an infeasible segment needs, and verify the tuned program with another
     /// seed; writes tune.parquet, tune_curves.parquet and tuned.toml.
     Tune(tune::TuneArgs),
-    /// Measure the engine's throughput in variant-steps per second (writes no files).
-    Bench(bench::BenchArgs),
     /// Compare two runs (e.g. yesterday's program and today's): per segment and for the part,
     /// both estimates, the difference B − A with its 95 % interval and whether it is
     /// significant; writes compare.parquet and compare.html.
     Compare(compare::CompareArgs),
+    /// Write the time series (t, segment, x1, x2, xs, p, Fn, Ft) of one variant at every
+    /// step end, for comparison with measured signals (f64 CPU engine).
+    Trace(trace::TraceArgs),
+    /// Merge the result folders of all shards of one run into OUT (same files as a single run).
+    Merge(merge::MergeArgs),
+    /// Measure the engine's throughput in variant-steps per second (writes no files).
+    Bench(bench::BenchArgs),
+    /// List the GPU adapters wgpu sees and say which one `--backend auto` would pick.
+    Devices,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]

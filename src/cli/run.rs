@@ -26,7 +26,8 @@ pub struct RunArgs {
     /// Random seed (default: study.seed in the file). Variant i depends only on the seed and i.
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Output folder for segments.parquet, variants.parquet and samples.parquet (default: results/<study name>).
+    /// Output folder for segments.parquet, part.parquet, variants.parquet, samples.parquet,
+    /// sensitivity.parquet and results.sha256 (default: results/<study name>).
     #[arg(long)]
     pub out: Option<PathBuf>,
     #[command(flatten)]

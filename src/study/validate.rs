@@ -194,6 +194,32 @@ fn nearest<'a>(word: &str, candidates: impl IntoIterator<Item = &'a str>) -> Opt
         .map(|(_, c)| c)
 }
 
+/// The hint for a value written with its unit (`0.2rad`, `15deg`, `0.4mm`,
+/// `120N`): the value at or just before `offset` is a number followed by
+/// letters. Values are plain numbers in the units of README's tables.
+fn unit_suffix_hint(text: &str, offset: usize) -> Option<String> {
+    let line_start = text[..offset.min(text.len())].rfind('\n').map_or(0, |k| k + 1);
+    let line = text[line_start..].lines().next().unwrap_or("");
+    let value = line.split_once('=')?.1.split('#').next()?.trim();
+    let split = value.find(|c: char| !(c.is_ascii_digit() || "+-.eE_".contains(c)))?;
+    let (number, unit) = value.split_at(split);
+    let number: f64 = number.replace('_', "").parse().ok()?;
+    let unit = unit.trim();
+    if unit.is_empty() || !unit.chars().all(|c| c.is_alphabetic() || "°/%^*".contains(c)) {
+        return None;
+    }
+    let plain = match unit {
+        "rad" => format!("{:.4}", number.to_degrees()),
+        "deg" | "°" => format_number(number),
+        "mm" => format!("{}", number * 1e-3),
+        "um" | "µm" => format!("{}", number * 1e-6),
+        _ => format_number(number),
+    };
+    Some(format!(
+        "`{value}` is not a number: values are plain numbers without units, angles in degrees, lengths in metres, forces in N, times in s (README's tables give each key's unit); write `{plain}`"
+    ))
+}
+
 fn line_column(text: &str, offset: usize) -> (usize, usize) {
     let offset = offset.min(text.len());
     let before = &text[..offset];
@@ -486,11 +512,15 @@ impl Builder<'_> {
 pub(super) fn parse_and_validate(file: &Path, text: &str, hash: String) -> Result<Study, StudyError> {
     let de = toml::Deserializer::parse(text).map_err(|e| {
         let (line, column) = e.span().map_or((1, 1), |s| line_column(text, s.start));
+        let mut message = e.message().trim().to_string();
+        if let Some(hint) = e.span().and_then(|s| unit_suffix_hint(text, s.start)) {
+            message = hint;
+        }
         StudyError::Syntax {
             file: file.to_path_buf(),
             line,
             column,
-            message: e.message().trim().to_string(),
+            message,
         }
     })?;
     let raw: RawStudy = serde_path_to_error::deserialize(de).map_err(|e| deserialize_error(file, text, e))?;
