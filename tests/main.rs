@@ -29,3 +29,4 @@ mod statistics;
 mod targets;
 mod trace;
 mod tune;
+mod tutorial;
