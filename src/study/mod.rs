@@ -307,6 +307,20 @@ pub struct StepLevel {
     pub worst: String,
 }
 
+/// The SHA-256 of `bytes` if it is the `recorded` one, else the error that
+/// the study `file` changed since the run.
+fn recorded_hash(file: &Path, bytes: &[u8], recorded: &str) -> Result<String, StudyError> {
+    let hash = format!("{:x}", Sha256::digest(bytes));
+    if hash != recorded {
+        return Err(StudyError::Changed {
+            file: file.to_path_buf(),
+            now: hash,
+            recorded: recorded.to_string(),
+        });
+    }
+    Ok(hash)
+}
+
 /// SHA-256 of a canonical rendering of TOML text's values: tables with
 /// their keys sorted, every value typed and exact (floats by their bits), so
 /// that comments, blank lines, key order and number spelling (`1e-3`,
@@ -400,28 +414,14 @@ impl Study {
     /// names, nothing but the recorded study is read as one).
     pub fn load_recorded(path: &Path, sha256: &str) -> Result<Study, StudyError> {
         let bytes = read_study_bytes(path)?;
-        let hash = format!("{:x}", Sha256::digest(&bytes));
-        if hash != sha256 {
-            return Err(StudyError::Changed {
-                file: path.to_path_buf(),
-                now: hash,
-                recorded: sha256.to_string(),
-            });
-        }
+        let hash = recorded_hash(path, &bytes, sha256)?;
         Self::from_bytes(path, bytes, hash)
     }
 
     /// The study a results file embeds (`grindmc.study_toml`), only if its
     /// SHA-256 is the recorded `sha256`; `file` names it in messages.
     pub fn from_recorded_text(file: &Path, text: &str, sha256: &str) -> Result<Study, StudyError> {
-        let hash = format!("{:x}", Sha256::digest(text.as_bytes()));
-        if hash != sha256 {
-            return Err(StudyError::Changed {
-                file: file.to_path_buf(),
-                now: hash,
-                recorded: sha256.to_string(),
-            });
-        }
+        let hash = recorded_hash(file, text.as_bytes(), sha256)?;
         Self::parse(file, text, hash)
     }
 
@@ -633,5 +633,33 @@ impl Study {
             segments,
             warmup,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::content_sha256;
+
+    #[test]
+    fn the_content_hash_ignores_comments_layout_order_and_number_spelling() {
+        let a = content_sha256("[study]\nname = \"x\"\nseed = 1\n[solver]\ntime_step = 1e-4\n").unwrap();
+        let same = "# a comment\n[solver]\ntime_step   = 0.0001 # s\n\n[study]\nseed = 1\nname = 'x'\n";
+        assert_eq!(content_sha256(same).unwrap(), a);
+        for changed in [
+            "[study]\nname = \"x\"\nseed = 2\n[solver]\ntime_step = 1e-4\n",
+            "[study]\nname = \"x\"\nseed = 1\n[solver]\ntime_step = 2e-4\n",
+            "[study]\nname = \"y\"\nseed = 1\n[solver]\ntime_step = 1e-4\n",
+            "[study]\nname = \"x\"\nseed = 1\n[solver]\ntime_step = 1e-4\nwarmup = 0.0\n",
+            // A string is not the number it spells.
+            "[study]\nname = \"x\"\nseed = \"1\"\n[solver]\ntime_step = 1e-4\n",
+        ] {
+            assert_ne!(content_sha256(changed).unwrap(), a, "{changed}");
+        }
+        // Arrays keep their order: the segments are a sequence.
+        assert_ne!(
+            content_sha256("a = [1, 2]").unwrap(),
+            content_sha256("a = [2, 1]").unwrap()
+        );
+        assert!(content_sha256("not = = toml").is_none());
     }
 }
