@@ -84,6 +84,27 @@ fn a_length_typed_in_millimetres_and_its_absurd_force_are_warned_about() {
             && err.contains("implausible for belt grinding"),
         "{err}"
     );
+    // Over the limit but not absurd: 2 mm on the front face (about 157 N).
+    let hard = edited_study(
+        dir.path(),
+        "basin-mixer.toml",
+        &[("delta_start = 0.9e-3\n", "delta_start = 2.0e-3\n")],
+    );
+    let err = stderr(&crate::common::run_cli(&["check", s(&hard)]));
+    assert!(
+        err.contains("segment 2 'front-face': the nominal static normal force is")
+            && err.contains("above fn_max_limit = 120 N")
+            && !err.contains("implausible"),
+        "{err}"
+    );
+    // 5 mm is still plausible (the limit itself).
+    let limit = edited_study(
+        dir.path(),
+        "basin-mixer.toml",
+        &[("delta_start = 0.9e-3\n", "delta_start = 5.0e-3\n")],
+    );
+    let err = stderr(&crate::common::run_cli(&["check", s(&limit)]));
+    assert!(!err.contains("mm of intersection is implausible"), "{err}");
     // The shipped studies are plausible: none of these warnings.
     for study in ["basin-mixer.toml", "kitchen-spout.toml"] {
         let o = crate::common::run_cli(&["check", s(&study_path(study))]);
@@ -109,7 +130,26 @@ fn an_out_of_contact_warning_gives_the_gap_and_its_causes() {
             "segment 1 'entry-ramp': expects contact but the nominal static point is out of contact: gap 0.093 mm"
         ) && err.contains("= 0.193 mm")
             && err.contains("planned delta_start 0.100 mm")
+            && err.contains("radius growth 0.000 mm")
             && err.contains("raise delta_start above 0.193 mm"),
+        "{err}"
+    );
+    // With radius growth 5e-8 m/Hz^2 at 31.8 Hz: 5e-8 * 31.8^2 = 0.05056 mm
+    // more intersection, gap 0.19319 - 0.15056 = 0.04263 mm, and the
+    // infeed that closes it 0.19319 - 0.05056 = 0.14263 mm.
+    let grown = edited_study(
+        dir.path(),
+        "basin-mixer.toml",
+        &[
+            ("delta_start = 0.5e-3\n", "delta_start = 0.1e-3\n"),
+            ("radius_growth = 0.0 ", "radius_growth = 5.0e-8 "),
+        ],
+    );
+    let err = stderr(&crate::common::run_cli(&["check", s(&grown)]));
+    assert!(
+        err.contains("gap 0.043 mm")
+            && err.contains("radius growth 0.051 mm")
+            && err.contains("raise delta_start above 0.143 mm"),
         "{err}"
     );
 }
