@@ -134,22 +134,28 @@ fn an_out_of_contact_warning_gives_the_gap_and_its_causes() {
             && err.contains("raise delta_start above 0.193 mm"),
         "{err}"
     );
-    // With radius growth 5e-8 m/Hz^2 at 31.8 Hz: 5e-8 * 31.8^2 = 0.05056 mm
-    // more intersection, gap 0.19319 - 0.15056 = 0.04263 mm, and the
-    // infeed that closes it 0.19319 - 0.05056 = 0.14263 mm.
+    // With radius growth 5e-8 m/Hz^2 at 31.8 Hz (5e-8 * 31.8^2 = 0.05056 mm)
+    // and a nominal placement offset of 0.02 mm, the static intersection is
+    // 0.1 + 0.02 + 0.05056 = 0.17056 mm: gap 0.19319 - 0.17056 = 0.02263 mm,
+    // closed by an infeed above 0.19319 - 0.02 - 0.05056 = 0.12263 mm.
     let grown = edited_study(
         dir.path(),
         "basin-mixer.toml",
         &[
             ("delta_start = 0.5e-3\n", "delta_start = 0.1e-3\n"),
             ("radius_growth = 0.0 ", "radius_growth = 5.0e-8 "),
+            (
+                "placement = { dist = \"truncated_normal\", mean = 0.0,",
+                "placement = { dist = \"truncated_normal\", mean = 2.0e-5,",
+            ),
         ],
     );
     let err = stderr(&crate::common::run_cli(&["check", s(&grown)]));
     assert!(
-        err.contains("gap 0.043 mm")
+        err.contains("gap 0.023 mm")
+            && err.contains("casting offset 0.020 mm")
             && err.contains("radius growth 0.051 mm")
-            && err.contains("raise delta_start above 0.143 mm"),
+            && err.contains("raise delta_start above 0.123 mm"),
         "{err}"
     );
 }
@@ -192,6 +198,10 @@ fn a_warmup_too_short_for_the_start_transient_is_warned_about_with_the_cure() {
         &[("warmup = 3.0 ", &format!("warmup = {} ", cure + 0.001))],
     );
     assert!(!stderr(&crate::common::run_cli(&["check", s(&cured)])).contains("solver.warmup"));
+    // Without eccentricity or harmonics the static start is the motion: a
+    // study that starts in contact with no warm-up needs none.
+    let still = study_path("validation/case3-static.toml");
+    assert!(!stderr(&crate::common::run_cli(&["check", s(&still)])).contains("solver.warmup"));
 }
 
 #[test]
