@@ -198,6 +198,21 @@ fn a_warmup_too_short_for_the_start_transient_is_warned_about_with_the_cure() {
         &[("warmup = 3.0 ", &format!("warmup = {} ", cure + 0.001))],
     );
     assert!(!stderr(&crate::common::run_cli(&["check", s(&cured)])).contains("solver.warmup"));
+    // A residual harmonic alone drives the start as well.
+    let harmonic = edited_study(
+        dir.path(),
+        "validation/case1-frequency-response.toml",
+        &[
+            ("warmup = 3.0 ", "warmup = 0.05 "),
+            ("eccentricity = 2.0e-5\n", "eccentricity = 0.0\n"),
+            (
+                "\n[path]\n",
+                "\n[[machine.harmonics]]\namplitude = 2.0\nfrequency = 12.0\n\n[path]\n",
+            ),
+        ],
+    );
+    let err = stderr(&crate::common::run_cli(&["check", s(&harmonic)]));
+    assert!(err.contains("solver.warmup = 0.05 s"), "{err}");
     // Without eccentricity or harmonics the static start is the motion: a
     // study that starts in contact with no warm-up needs none.
     let still = study_path("validation/case3-static.toml");
