@@ -194,7 +194,8 @@ fn check_conflicts(out: &Path, manifest: &Manifest, force: bool) -> Result<(), D
     if force {
         return Ok(());
     }
-    if let Some(existing) = Store::existing_manifest(out).map_err(DurableError::Conflict)? {
+    let unfinished = Store::existing_manifest(out).map_err(DurableError::Conflict)?;
+    if let Some(existing) = &unfinished {
         let diff = existing.differences(manifest);
         if !diff.is_empty() {
             return Err(DurableError::Conflict(format!(
@@ -204,7 +205,6 @@ fn check_conflicts(out: &Path, manifest: &Manifest, force: bool) -> Result<(), D
             )));
         }
     }
-    let unfinished = Store::existing_manifest(out).map_err(DurableError::Conflict)?.is_some();
     let identity = ResultsIdentity {
         study_name: &manifest.study_name,
         study_sha256: &manifest.study_sha256,
@@ -212,7 +212,7 @@ fn check_conflicts(out: &Path, manifest: &Manifest, force: bool) -> Result<(), D
         seed: manifest.seed,
     };
     check_results_folder(out, parquet::SEGMENTS_FILE, identity)?;
-    if unfinished {
+    if unfinished.is_some() {
         // Resuming this run: the results there are replaced when it ends.
         return Ok(());
     }
@@ -305,11 +305,9 @@ struct Batch {
     resumed: bool,
 }
 
-/// A complete batch file on disk, if it is readable and described.
+/// Batch `b`'s file on disk, if it is readable and described; `b` is one of
+/// the batches [`complete_batches`] found.
 fn resume_batch(store: &Store, b: u64) -> Option<Batch> {
-    if !store.is_complete(b) {
-        return None;
-    }
     let (meta, rows) = read_rows(&store.variants_path(b)).ok()?;
     let description = RunDescription::from_metadata(&meta).ok()?;
     Some(Batch {
@@ -415,16 +413,19 @@ impl Tally {
     }
 }
 
-/// Variants in the batches complete on disk (a resumed run's done work).
-fn variants_on_disk(store: &Store) -> u64 {
+/// Which batches are complete on disk (their checksums verified once,
+/// here), and the variants they hold: a resumed run's done work.
+fn complete_batches(store: &Store) -> (Vec<bool>, u64) {
     let manifest = &store.manifest;
-    (0..manifest.batch_count())
-        .filter(|&b| store.is_complete(b))
+    let complete: Vec<bool> = (0..manifest.batch_count()).map(|b| store.is_complete(b)).collect();
+    let variants = (0..manifest.batch_count())
+        .filter(|&b| complete[b as usize])
         .map(|b| {
             let r = manifest.batch_range(b);
             r.end - r.start
         })
-        .sum()
+        .sum();
+    (complete, variants)
 }
 
 /// Runs a study in durable batches into `out`, resuming completed batches.
@@ -441,7 +442,7 @@ pub fn run_durable(
     let manifest = &store.manifest;
     let total = manifest.range_end - manifest.range_start;
     let progress = Progress::new(opts.progress, &study.name, total);
-    let on_disk = variants_on_disk(&store);
+    let (complete, on_disk) = complete_batches(&store);
     if on_disk > 0 {
         if opts.progress != ProgressMode::Hidden {
             eprintln!(
@@ -476,7 +477,8 @@ pub fn run_durable(
     // --until-decided's widened interval, for as many looks as batches.
     let sequential_z = crate::stats::verdict::sequential_z(manifest.batch_count());
     for b in 0..manifest.batch_count() {
-        let batch = match resume_batch(&store, b) {
+        let on_disk = complete[b as usize].then(|| resume_batch(&store, b)).flatten();
+        let batch = match on_disk {
             Some(found) => found,
             None => context.integrate(b).inspect_err(|_| progress.finish())?,
         };

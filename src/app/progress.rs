@@ -54,11 +54,6 @@ pub(crate) fn group_thousands(n: u64) -> String {
     out
 }
 
-/// The time now, UTC to the second, for the lines of a scheduler's log.
-fn timestamp() -> String {
-    humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string()
-}
-
 /// How a batched run reports progress on stderr.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ProgressMode {
@@ -127,7 +122,7 @@ impl Progress {
                 let eta = (self.total - now) as f64 / rate.max(1e-9);
                 eprintln!(
                     "{} {}: {}/{} variants ({:.1} %), {}, elapsed {}, ETA {}",
-                    timestamp(),
+                    crate::output::description::utc_now(),
                     self.name,
                     group_thousands(now),
                     group_thousands(self.total),
