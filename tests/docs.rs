@@ -125,3 +125,45 @@ fn the_model_is_documented_inside_the_repository() {
         assert!(svg.contains(label), "the geometry figure lacks {label}");
     }
 }
+
+/// README's cluster recipe is the deployment files themselves, shown whole,
+/// and the commands CI submits on its one-node Slurm are README's (with
+/// only the array size and CPUs overridden), so that the three cannot drift.
+#[test]
+fn readme_shows_the_deployment_files_ci_submits() {
+    let readme = std::fs::read_to_string(root().join("README.md")).expect("README.md");
+    for (file, fence) in [
+        ("deploy/slurm/grindmc-array.sbatch", "```sh\n"),
+        ("deploy/slurm/grindmc-merge.sbatch", "```sh\n"),
+        ("deploy/k8s/grindmc-shards.yaml", "```yaml\n"),
+    ] {
+        let text = std::fs::read_to_string(root().join(file)).expect(file);
+        assert!(
+            readme.contains(&format!("{fence}{text}```\n")),
+            "README does not show {file} as it is"
+        );
+    }
+    let ci = std::fs::read_to_string(root().join("tests/slurm/array_and_merge.sh")).expect("CI's Slurm script");
+    for (readme_line, ci_line) in [
+        (
+            "array=$(sbatch --parsable deploy/slurm/grindmc-array.sbatch)",
+            "array=$(sbatch --parsable --array=0-3 --cpus-per-task=1 --output=\"$work/array-%a.log\" deploy/slurm/grindmc-array.sbatch)",
+        ),
+        (
+            "sbatch --dependency=afterok:\"$array\" deploy/slurm/grindmc-merge.sbatch",
+            "merge=$(sbatch --parsable --dependency=afterok:\"$array\" --cpus-per-task=1 --output=\"$work/merge.log\" deploy/slurm/grindmc-merge.sbatch)",
+        ),
+    ] {
+        assert!(readme.contains(readme_line), "README lacks `{readme_line}`");
+        assert!(ci.contains(ci_line), "tests/slurm/array_and_merge.sh lacks `{ci_line}`");
+    }
+    let ci_run = std::fs::read_to_string(root().join(".ci/run")).expect(".ci/run");
+    assert!(
+        ci_run.contains("tests/slurm/array_and_merge.sh"),
+        ".ci/run does not run the Slurm recipe"
+    );
+    assert!(
+        ci_run.contains("tests/clients/check_k8s.py deploy/k8s"),
+        ".ci/run does not check the manifests"
+    );
+}

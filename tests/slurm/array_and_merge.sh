@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# README's cluster recipe on a real one-node Slurm (run by .ci/run, as root):
+# the job array of deploy/slurm/grindmc-array.sbatch over 4 shards of the
+# short study, the merge job of deploy/slurm/grindmc-merge.sbatch after it
+# with --dependency=afterok, both submitted exactly as README shows (only the
+# study, its size and the CPUs per task are overridden for a 2-core machine),
+# then the merged results compared value for value with one single run.
+# Needs grindmc on PATH, Debian's slurm-wlm and munge, pyarrow.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+work=$(mktemp -d)
+cluster="$work/cluster"
+deploy/slurm/one-node-cluster.sh "$cluster"
+export SLURM_CONF="$cluster/slurm.conf"
+stop_cluster() { scancel "${array:-0}" "${merge:-0}" >/dev/null 2>&1 || true; scontrol shutdown >/dev/null 2>&1 || true; rm -rf "$work"; }
+trap stop_cluster EXIT
+
+export STUDY=studies/bench/basin-mixer-short.toml VARIANTS=6000
+export SHARDS="$work/shards" RESULTS="$work/merged"
+# README, "Shards on a cluster": the array, then the merge once it is done.
+array=$(sbatch --parsable --array=0-3 --cpus-per-task=1 --output="$work/array-%a.log" deploy/slurm/grindmc-array.sbatch)
+merge=$(sbatch --parsable --dependency=afterok:"$array" --cpus-per-task=1 --output="$work/merge.log" deploy/slurm/grindmc-merge.sbatch)
+echo "submitted array job $array (4 shards) and merge job $merge"
+
+# Wait for both (squeue lists pending and running jobs; it must answer).
+# A failed shard leaves the merge pending for ever: stop waiting then.
+pending() { squeue -h -j "$array,$merge" -o %i; }
+for _ in $(seq 1 300); do
+  [ -z "$(pending)" ] && break
+  squeue -h -j "$merge" -o %r | grep -q DependencyNeverSatisfied && break
+  sleep 1
+done
+states=$(for job in "$array" "$merge"; do scontrol -o show job "$job"; done | grep -o 'JobState=[A-Z_]*' | sort | uniq -c)
+echo "$states"
+if [ -n "$(pending)" ] || echo "$states" | grep -v -q 'JobState=COMPLETED'; then
+  echo "array_and_merge.sh: the jobs did not all complete" >&2
+  tail -n 30 "$work"/*.log >&2 || true
+  exit 1
+fi
+[ "$(echo "$states" | awk '{print $1}')" -eq 5 ] || { echo "expected 4 array tasks and 1 merge" >&2; exit 1; }
+
+grindmc run "$STUDY" --variants "$VARIANTS" --out "$work/single"
+python3 tests/clients/same_results.py "$work/single" "$RESULTS"
+echo "Slurm array of 4 shards + merge job = one single run"
