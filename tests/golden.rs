@@ -80,6 +80,27 @@ fn column_digest(column: &ArrayRef) -> String {
     h.finalize().iter().take(12).map(|b| format!("{b:02x}")).collect()
 }
 
+/// `variants.parquet`'s rows by variant, then segment: the digests were
+/// recorded in that order, and the file's own order (by segment, then
+/// variant) is checked by `parquet_output`; the digests guard the values.
+fn in_variant_order(batch: &arrow_array::RecordBatch) -> arrow_array::RecordBatch {
+    let column = |name: &str| batch.column_by_name(name).expect(name).clone();
+    let (variant, segment) = (column("variant"), column("segment"));
+    let (variant, segment) = (
+        variant.as_primitive::<UInt64Type>(),
+        segment.as_primitive::<UInt32Type>(),
+    );
+    let mut order: Vec<u32> = (0..batch.num_rows() as u32).collect();
+    order.sort_by_key(|&r| (variant.value(r as usize), segment.value(r as usize)));
+    let indices = arrow_array::UInt32Array::from(order);
+    let columns = batch
+        .columns()
+        .iter()
+        .map(|c| arrow_select::take::take(c.as_ref(), &indices, None).expect("take"))
+        .collect();
+    arrow_array::RecordBatch::try_new(batch.schema(), columns).expect("batch")
+}
+
 /// `file/column` → `rows digest` for every column of every result file.
 fn digests(dir: &Path) -> BTreeMap<String, String> {
     let mut out = BTreeMap::new();
@@ -92,6 +113,11 @@ fn digests(dir: &Path) -> BTreeMap<String, String> {
         let batches: Vec<_> = reader.collect::<Result<_, _>>().expect("batches");
         let schema = batches[0].schema();
         let all = arrow_select::concat::concat_batches(&schema, &batches).expect("concat");
+        let all = if *file == "variants.parquet" {
+            in_variant_order(&all)
+        } else {
+            all
+        };
         for (field, column) in schema.fields().iter().zip(all.columns()) {
             out.insert(
                 format!("{file}/{}", field.name()),

@@ -36,6 +36,7 @@ fn results_round_trip_through_parquet() {
         target_ci: None,
         until_decided: false,
         design: Design::Mc,
+        keep: grindmc::output::description::VariantRows::All,
         force: false,
         progress: ProgressMode::Hidden,
     };
@@ -287,4 +288,243 @@ fn angles_are_sampled_in_radians() {
             "alpha = {alpha} rad"
         );
     }
+}
+
+/// `variants.parquet` is ordered by segment, then variant, says so in
+/// every row group's sorting columns, keeps each segment in row groups of
+/// its own (so a reader filtering on `segment` skips the others by their
+/// statistics), and stores its floats byte-stream-split and the variant
+/// index delta-encoded. Read with the `parquet` crate, not grindmc's reader.
+#[test]
+fn variants_file_is_sorted_by_segment_then_variant_with_row_groups_per_segment() {
+    use parquet::basic::Encoding;
+    use parquet::file::reader::{FileReader, SerializedFileReader};
+    use parquet::file::statistics::Statistics;
+
+    let study = load("bench/basin-mixer-short.toml");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("out");
+    let opts = RunOptions {
+        seed: study.seed,
+        variants: 700,
+        shard: grindmc::output::description::Shard::WHOLE,
+        batch_size: 128,
+        target_ci: None,
+        until_decided: false,
+        design: Design::Mc,
+        keep: grindmc::output::description::VariantRows::All,
+        force: false,
+        progress: ProgressMode::Hidden,
+    };
+    run_durable(&study, &CpuEngine::default(), &out, &opts).expect("run");
+    let n_seg = study.segments.len();
+    let file = std::fs::File::open(out.join(VARIANTS_FILE)).expect("variants.parquet");
+    let reader = SerializedFileReader::new(file).expect("footer");
+    let meta = reader.metadata();
+    let schema = meta.file_metadata().schema_descr();
+    let index = |name: &str| schema.columns().iter().position(|c| c.name() == name).expect(name);
+    let (segment, variant) = (index("segment"), index("variant"));
+    // Six batch files of 128 variants and one of 60: one row group per segment.
+    assert_eq!(meta.num_row_groups(), n_seg, "one row group per segment");
+    for (k, rg) in meta.row_groups().iter().enumerate() {
+        let sorting = rg.sorting_columns().expect("sorting columns declared");
+        let declared: Vec<(i32, bool)> = sorting.iter().map(|c| (c.column_idx, c.descending)).collect();
+        assert_eq!(
+            declared,
+            [(segment as i32, false), (variant as i32, false)],
+            "row group {k}"
+        );
+        match rg.column(segment).statistics() {
+            Some(Statistics::Int32(s)) => {
+                assert_eq!(
+                    (s.min_opt(), s.max_opt()),
+                    (Some(&(k as i32)), Some(&(k as i32))),
+                    "row group {k}"
+                )
+            }
+            other => panic!("row group {k}: segment statistics {other:?}"),
+        }
+        assert_eq!(rg.num_rows(), 700, "row group {k}: every variant once");
+        for c in rg.columns() {
+            let name = c.column_descr().name();
+            let want = match c.column_type() {
+                parquet::basic::Type::DOUBLE => Some(Encoding::BYTE_STREAM_SPLIT),
+                _ if name == "variant" => Some(Encoding::DELTA_BINARY_PACKED),
+                _ => None,
+            };
+            if let Some(want) = want {
+                assert!(
+                    c.encodings().any(|e| e == want),
+                    "{name}: encodings {:?}, want {want:?}",
+                    c.encodings().collect::<Vec<_>>()
+                );
+            }
+        }
+    }
+    // The rows themselves: segment by segment, each in variant order 0..700.
+    let batch = crate::common::read_batch(&out.join(VARIANTS_FILE));
+    let v = batch
+        .column_by_name("variant")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<UInt64Array>()
+        .unwrap();
+    let s = batch
+        .column_by_name("segment")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<UInt32Array>()
+        .unwrap();
+    let rows: Vec<(u32, u64)> = (0..batch.num_rows()).map(|r| (s.value(r), v.value(r))).collect();
+    let want: Vec<(u32, u64)> = (0..n_seg as u32).flat_map(|j| (0..700).map(move |i| (j, i))).collect();
+    assert_eq!(rows, want);
+}
+
+/// `run --keep`: flagged keeps exactly the rows of the variants that lost
+/// contact on a contact segment, left a force window or failed (all their
+/// segments), none keeps no rows; the statistics, the part, the samples and
+/// the sensitivity are those of `--keep all` value for value. The flagged
+/// set is derived here from the `--keep all` rows and the limits in
+/// segments.parquet. `merge` refuses a shard that did not keep every row,
+/// and a finished run is not taken for one with another `--keep`.
+#[test]
+fn keep_flagged_and_none_write_fewer_rows_and_the_same_statistics() {
+    use crate::common::{output_text, path_arg, read_batch, run_cli};
+    use std::collections::BTreeSet;
+
+    let dir = tempfile::tempdir().expect("temp dir");
+    let study = crate::common::study_path("bench/basin-mixer-short.toml");
+    let run = |keep: &str| {
+        let out = dir.path().join(keep);
+        let o = run_cli(&[
+            "run",
+            path_arg(&study),
+            "--variants",
+            "900",
+            "--batch-size",
+            "256",
+            "--keep",
+            keep,
+            "--out",
+            path_arg(&out),
+        ]);
+        assert!(o.status.success(), "--keep {keep}: {}", output_text(&o));
+        out
+    };
+    let (all, flagged, none) = (run("all"), run("flagged"), run("none"));
+    for file in [SEGMENTS_FILE, PART_FILE, SAMPLES_FILE, SENSITIVITY_FILE] {
+        let want = read_batch(&all.join(file));
+        for other in [&flagged, &none] {
+            let got = read_batch(&other.join(file));
+            assert_eq!(got.columns(), want.columns(), "{file} of {}", other.display());
+        }
+    }
+    // The flagged variants, from every row and the limits.
+    let rows = read_batch(&all.join(VARIANTS_FILE));
+    let segments = read_batch(&all.join(SEGMENTS_FILE));
+    let expect = segments
+        .column_by_name("expect_contact")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<BooleanArray>()
+        .unwrap();
+    let (max_limit, min_limit) = (
+        f64_column(&segments, "fn_max_limit"),
+        f64_column(&segments, "fn_min_limit"),
+    );
+    let limit = |c: &Float64Array, j: usize| (!c.is_null(j)).then(|| c.value(j));
+    let variant = rows
+        .column_by_name("variant")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<UInt64Array>()
+        .unwrap();
+    let segment = rows
+        .column_by_name("segment")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<UInt32Array>()
+        .unwrap();
+    let failed = rows
+        .column_by_name("failed")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<BooleanArray>()
+        .unwrap();
+    let lost = rows
+        .column_by_name("lost")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<BooleanArray>()
+        .unwrap();
+    let (fn_min, fn_max) = (f64_column(&rows, "fn_min"), f64_column(&rows, "fn_max"));
+    let mut want: BTreeSet<u64> = BTreeSet::new();
+    let (mut by_loss, mut by_window) = (0, 0);
+    for r in 0..rows.num_rows() {
+        let j = segment.value(r) as usize;
+        let loss = !failed.value(r) && expect.value(j) && lost.value(r);
+        let window = !failed.value(r)
+            && (limit(max_limit, j).is_some_and(|l| fn_max.value(r) > l)
+                || limit(min_limit, j).is_some_and(|l| fn_min.value(r) < l));
+        by_loss += loss as usize;
+        by_window += window as usize;
+        if failed.value(r) || loss || window {
+            want.insert(variant.value(r));
+        }
+    }
+    assert!(
+        by_loss > 0 && by_window > 0,
+        "the case flags by loss ({by_loss}) and by window ({by_window})"
+    );
+    assert!(want.len() < 900, "some variants are not flagged");
+    let kept = read_batch(&flagged.join(VARIANTS_FILE));
+    let kept_variant = kept
+        .column_by_name("variant")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<UInt64Array>()
+        .unwrap();
+    let got: BTreeSet<u64> = kept_variant.values().iter().copied().collect();
+    assert_eq!(got, want, "the flagged variants");
+    assert_eq!(
+        kept.num_rows(),
+        want.len() * segments.num_rows(),
+        "every segment of each"
+    );
+    // The kept rows are the --keep all rows of those variants, in the file's order.
+    let mask: BooleanArray = variant.values().iter().map(|v| Some(want.contains(v))).collect();
+    let expected = arrow_select::filter::filter_record_batch(&rows, &mask).unwrap();
+    assert_eq!(kept.columns(), expected.columns());
+    let nothing =
+        grindmc::output::parquet::read_table(&none.join(VARIANTS_FILE)).expect("variants.parquet of --keep none");
+    assert_eq!(nothing.batches.iter().map(|b| b.num_rows()).sum::<usize>(), 0);
+    assert_eq!(nothing.schema.fields().len(), rows.num_columns(), "the schema stays");
+    assert_eq!(nothing.metadata.get("grindmc.variant_rows"), Some("none"));
+
+    // A merge needs every row.
+    let merged = dir.path().join("merged");
+    let o = run_cli(&["merge", path_arg(&merged), path_arg(&flagged)]);
+    assert!(!o.status.success());
+    assert!(
+        output_text(&o).contains("only the flagged variants' rows (--keep flagged)"),
+        "{}",
+        output_text(&o)
+    );
+    // The same run with another --keep is another run's results.
+    let o = run_cli(&[
+        "run",
+        path_arg(&study),
+        "--variants",
+        "900",
+        "--keep",
+        "all",
+        "--out",
+        path_arg(&flagged),
+    ]);
+    assert_eq!(o.status.code(), Some(5), "{}", output_text(&o));
+    assert!(
+        output_text(&o).contains("--keep flagged (there) vs all (now)"),
+        "{}",
+        output_text(&o)
+    );
 }

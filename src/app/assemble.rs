@@ -8,6 +8,7 @@ use arrow_array::RecordBatch;
 use super::sensitivity::analyse_sensitivity;
 use super::{DurableError, RunError};
 use crate::output::checksums::{forget_in_manifest, record_in_manifest};
+use crate::output::description::VariantRows;
 use crate::output::parquet::{self, OutputError, RunMetadata};
 use crate::output::part::{part_batch, PART_FILE};
 use crate::output::sensitivity::SENSITIVITY_FILE;
@@ -15,24 +16,125 @@ use crate::stats::sensitivity::Sensitivity;
 use crate::stats::{PartColumns, PartStats, SegmentStats};
 
 /// Streams the rows of a `variants.parquet` (one record batch at a time) to
-/// `visit`; returns the file's metadata.
+/// `visit`, in the file's order; returns the file's metadata.
 pub(super) fn for_each_row(
     path: &Path,
     mut visit: impl FnMut(&parquet::VariantRow),
 ) -> Result<RunMetadata, OutputError> {
     let (meta, _, reader) = parquet::open_reader(path)?;
     for batch in reader {
+        decode_rows(path, batch)?.iter().for_each(&mut visit);
+    }
+    Ok(meta)
+}
+
+fn decode_rows(
+    path: &Path,
+    batch: Result<RecordBatch, arrow_schema::ArrowError>,
+) -> Result<Vec<parquet::VariantRow>, OutputError> {
+    let batch = batch.map_err(|source| OutputError::Arrow {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parquet::variant_rows(&batch).map_err(|message| OutputError::Invalid {
+        path: path.to_path_buf(),
+        message,
+    })
+}
+
+/// Streams segment `j`'s record batches of a `variants.parquet` (or batch
+/// file), reading only the row groups that hold it, each batch cut to that
+/// segment's rows (in variant order).
+pub(super) fn for_each_segment_batch(
+    path: &Path,
+    j: usize,
+    mut visit: impl FnMut(RecordBatch) -> Result<(), OutputError>,
+) -> Result<(), OutputError> {
+    for batch in parquet::segment_reader(path, j, 65_536)? {
         let batch = batch.map_err(|source| OutputError::Arrow {
             path: path.to_path_buf(),
             source,
         })?;
-        let rows = parquet::variant_rows(&batch).map_err(|e| OutputError::Invalid {
+        let batch = parquet::only_segment(&batch, j).map_err(|message| OutputError::Invalid {
             path: path.to_path_buf(),
-            message: e,
+            message,
         })?;
-        rows.iter().for_each(&mut visit);
+        visit(batch)?;
     }
-    Ok(meta)
+    Ok(())
+}
+
+/// Streams segment `j`'s rows of a `variants.parquet`, in variant order.
+pub(super) fn for_each_segment_row(
+    path: &Path,
+    j: usize,
+    mut visit: impl FnMut(&parquet::VariantRow),
+) -> Result<(), OutputError> {
+    for_each_segment_batch(path, j, |batch| {
+        decode_rows(path, Ok(batch))?.iter().for_each(&mut visit);
+        Ok(())
+    })
+}
+
+/// One segment's rows of a file, decoded a batch at a time: the cursor
+/// [`rows_in_variant_order`] advances for each segment.
+struct SegmentCursor {
+    path: PathBuf,
+    j: usize,
+    reader: parquet::BatchReader,
+    rows: std::collections::VecDeque<parquet::VariantRow>,
+}
+
+impl SegmentCursor {
+    fn open(path: &Path, j: usize) -> Result<Self, OutputError> {
+        Ok(SegmentCursor {
+            path: path.to_path_buf(),
+            j,
+            reader: parquet::segment_reader(path, j, 8_192)?,
+            rows: Default::default(),
+        })
+    }
+
+    fn next_row(&mut self) -> Result<Option<parquet::VariantRow>, OutputError> {
+        while self.rows.is_empty() {
+            let Some(batch) = self.reader.next() else {
+                return Ok(None);
+            };
+            let rows = decode_rows(&self.path, batch)?;
+            self.rows
+                .extend(rows.into_iter().filter(|r| r.segment as usize == self.j));
+        }
+        Ok(self.rows.pop_front())
+    }
+}
+
+/// Streams the rows of a `variants.parquet` (or batch file) of `n_seg`
+/// segments to `visit` in variant order, then segment order, whatever the
+/// file's order: one cursor per segment, advanced together (memory: one
+/// small batch per segment). A segment with fewer rows than another is an error.
+pub(super) fn rows_in_variant_order(
+    path: &Path,
+    n_seg: usize,
+    mut visit: impl FnMut(&parquet::VariantRow) -> Result<(), String>,
+) -> Result<(), DurableError> {
+    let mut cursors: Vec<SegmentCursor> = (0..n_seg)
+        .map(|j| SegmentCursor::open(path, j))
+        .collect::<Result<_, _>>()?;
+    loop {
+        let mut ended = 0;
+        for (j, cursor) in cursors.iter_mut().enumerate() {
+            match cursor.next_row()? {
+                Some(row) => visit(&row).map_err(|e| corrupt(path, &e))?,
+                None if j == ended => ended += 1,
+                None => return Err(corrupt(path, &format!("segment {j} has fewer rows than segment 0"))),
+            }
+        }
+        match ended {
+            0 => {}
+            e if e == n_seg => return Ok(()),
+            e => return Err(corrupt(path, &format!("segment {e} has more rows than segment 0"))),
+        }
+    }
 }
 
 pub(super) fn read_rows(path: &Path) -> Result<(RunMetadata, Vec<parquet::VariantRow>), OutputError> {
@@ -59,8 +161,11 @@ fn stream_files<'a>(files: &'a [PathBuf]) -> impl Iterator<Item = Result<RecordB
 }
 
 /// Writes the final files but the sensitivity from per-batch (or
-/// per-shard) files, in variant order: the exact statistics one segment at
-/// a time, the part's in the first of those passes.
+/// per-shard) files: the part's statistics in one pass over them in variant
+/// order, then `variants.parquet` one segment at a time (reading only that
+/// segment's row groups of each file) with that segment's exact statistics
+/// from the same rows. `keep` chooses the variants whose rows are written;
+/// the statistics are over all of them.
 pub(crate) fn assemble(
     path: &parquet::PathSegments,
     samples_schema: arrow_schema::SchemaRef,
@@ -68,28 +173,36 @@ pub(crate) fn assemble(
     variant_files: &[PathBuf],
     sample_files: &[PathBuf],
     meta: &RunMetadata,
+    keep: VariantRows,
 ) -> Result<(Vec<SegmentStats>, PartStats), DurableError> {
     // The files are about to be replaced: the manifest must not vouch for them.
     forget_in_manifest(out, &RESULT_FILES)?;
     let n_seg = path.names.len();
-    let mut stats = Vec::with_capacity(n_seg);
-    let mut part = PartColumns::new(path.part_rules());
-    for j in 0..n_seg {
-        let mut columns = crate::stats::SegmentColumns::new();
-        for file in variant_files {
-            let mut order = Ok(());
-            for_each_row(file, |row| {
-                if j == 0 && order.is_ok() {
-                    order = part.push_row(row.variant, row.segment as usize, row.metrics.as_ref());
-                }
-                if row.segment as usize == j {
-                    columns.push(row.metrics.as_ref());
-                }
-            })?;
-            order.map_err(|e| corrupt(file, &e))?;
-        }
-        stats.push(columns.statistics(path.window(j)));
+    let rules = path.part_rules();
+    let mut part = PartColumns::new(rules.clone());
+    // The flagged variants, ascending (only for --keep flagged).
+    let mut flagged: Vec<u64> = Vec::new();
+    for file in variant_files {
+        rows_in_variant_order(file, n_seg, |row| {
+            let j = row.segment as usize;
+            if keep == VariantRows::Flagged
+                && flagged.last() != Some(&row.variant)
+                && rules.get(j).is_some_and(|r| r.flags(row.metrics.as_ref()))
+            {
+                flagged.push(row.variant);
+            }
+            part.push_row(row.variant, j, row.metrics.as_ref())
+        })?;
     }
+    flagged.sort_unstable();
+    flagged.dedup();
+    let kept = |batch: &RecordBatch| -> Result<Option<RecordBatch>, String> {
+        match keep {
+            VariantRows::All => Ok(Some(batch.clone())),
+            VariantRows::None => Ok(None),
+            VariantRows::Flagged => parquet::only_variants(batch, &flagged).map(Some),
+        }
+    };
     let part = part
         .statistics()
         .map_err(|e| corrupt(variant_files.last().map_or(out, PathBuf::as_path), &e))?;
@@ -100,13 +213,28 @@ pub(crate) fn assemble(
         meta,
         &mut stream_files(sample_files),
     )?;
-    parquet::write_stream_atomic(
-        out,
-        parquet::VARIANTS_FILE,
-        parquet::variants_schema(),
-        meta,
-        &mut stream_files(variant_files),
-    )?;
+    let stats = parquet::write_variants_atomic(out, parquet::VARIANTS_FILE, meta, |sink| {
+        (0..n_seg)
+            .map(|j| {
+                let mut columns = crate::stats::SegmentColumns::new();
+                for file in variant_files {
+                    for_each_segment_batch(file, j, |batch| {
+                        for row in decode_rows(file, Ok(batch.clone()))? {
+                            columns.push(row.metrics.as_ref());
+                        }
+                        match kept(&batch).map_err(|message| OutputError::Invalid {
+                            path: file.clone(),
+                            message,
+                        })? {
+                            Some(rows) if rows.num_rows() > 0 => sink.write(&rows),
+                            _ => Ok(()),
+                        }
+                    })?;
+                }
+                Ok(columns.statistics(path.window(j)))
+            })
+            .collect::<Result<Vec<_>, OutputError>>()
+    })?;
     let part_table = part_batch(&part, path.part_scrap_target).map_err(RunError::from)?;
     parquet::write_atomic(out, PART_FILE, &part_table, meta)?;
     // segments.parquet last: its presence marks a complete set.
@@ -124,10 +252,15 @@ fn corrupt(file: &Path, why: &str) -> DurableError {
 }
 
 /// The final step of `run` and `merge` after [`assemble`]: the sensitivity
-/// file from the assembled files, then the results manifest over all four
+/// file from `samples.parquet` and the same per-batch (or per-shard) files
+/// of variant rows (which hold every variant, whatever `--keep` wrote), then the results manifest over all four
 /// (written last: its presence marks complete, verified results).
-pub(crate) fn publish(out: &Path, path: &parquet::PathSegments) -> Result<Vec<Sensitivity>, DurableError> {
-    let sensitivity = analyse_sensitivity(out, path)?;
+pub(crate) fn publish(
+    out: &Path,
+    path: &parquet::PathSegments,
+    variant_files: &[PathBuf],
+) -> Result<Vec<Sensitivity>, DurableError> {
+    let sensitivity = analyse_sensitivity(out, path, variant_files)?;
     record_in_manifest(out, &RESULT_FILES)?;
     Ok(sensitivity)
 }

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use super::assemble::{for_each_row, RESULT_FILES};
 use crate::output::checksums::{verify_results, VerifyError};
 use crate::output::compare::{compare_batch, ComparedStatistic};
-use crate::output::description::{compare_metadata, RunDescription};
+use crate::output::description::{compare_metadata, RunDescription, VariantRows};
 use crate::output::parquet::{self, segment_stats_from_batch, OutputError, PathSegments};
 use crate::output::part::{read_part, PART_FILE};
 use crate::stats::compare::{quantile_difference, share_difference, Difference};
@@ -67,6 +67,13 @@ fn read_run(dir: &Path, verify: bool) -> Result<ComparedRun, CompareError> {
     let path = PathSegments::from_batch(&batch).map_err(content)?;
     let stats = segment_stats_from_batch(&batch).map_err(content)?;
     let description = RunDescription::from_metadata(&table.metadata).map_err(|e| content(e.to_string()))?;
+    if let Some(rows @ (VariantRows::Flagged | VariantRows::None)) = description.variant_rows {
+        return Err(CompareError::Mismatch(format!(
+            "{}: its variants.parquet holds {}; compare tests the force quantiles on every variant's rows: rerun it with --keep all",
+            dir.display(),
+            rows.held()
+        )));
+    }
     let (part, _) = read_part(&dir.join(PART_FILE))?;
     let n_seg = path.names.len();
     let (mut fn_min, mut fn_max) = (vec![Vec::new(); n_seg], vec![Vec::new(); n_seg]);

@@ -13,7 +13,7 @@ use super::folder::{check_results_folder, existing_results, lock_results_folder,
 use super::progress::{group_thousands, Progress, ProgressMode};
 use super::{DurableError, RunError};
 use crate::engine::{Control, Engine, EngineError};
-use crate::output::description::{RunDescription, Shard};
+use crate::output::description::{RunDescription, Shard, VariantRows};
 use crate::output::parquet::{self, OutputError};
 use crate::output::store::{Manifest, Store};
 use crate::sampling::Sample;
@@ -35,6 +35,8 @@ pub struct RunOptions {
     /// rule of [`crate::stats::verdict::sequential_z`]).
     pub until_decided: bool,
     pub design: crate::study::Design,
+    /// Which variants' rows `variants.parquet` keeps (`--keep`).
+    pub keep: VariantRows,
     pub force: bool,
     pub progress: ProgressMode,
 }
@@ -142,12 +144,21 @@ impl RunningCounts {
     }
 
     fn add_rows(&mut self, study: &Study, rows: &[parquet::VariantRow]) {
+        // The part counts a variant over all its segments: the batch's rows
+        // (by segment, then variant) in variant order.
+        let mut by_variant: Vec<&parquet::VariantRow> = rows.iter().collect();
+        by_variant.sort_by_key(|r| (r.variant, r.segment));
+        for row in by_variant {
+            if !self.part_broken {
+                self.part_broken = self
+                    .part
+                    .push_row(row.variant, row.segment as usize, row.metrics.as_ref())
+                    .is_err();
+            }
+        }
         let times = study.segment_times();
         for row in rows {
             let j = row.segment as usize;
-            if !self.part_broken {
-                self.part_broken = self.part.push_row(row.variant, j, row.metrics.as_ref()).is_err();
-            }
             match (&row.metrics, &row.failure) {
                 (Some(m), _) => {
                     self.ok[j] += 1;
@@ -190,7 +201,7 @@ impl RunningCounts {
 
 /// Checks that `out` holds neither an unfinished run of another
 /// configuration nor results of another study or seed (unless `force`).
-fn check_conflicts(out: &Path, manifest: &Manifest, force: bool) -> Result<(), DurableError> {
+fn check_conflicts(out: &Path, manifest: &Manifest, keep: VariantRows, force: bool) -> Result<(), DurableError> {
     if force {
         return Ok(());
     }
@@ -219,7 +230,7 @@ fn check_conflicts(out: &Path, manifest: &Manifest, force: bool) -> Result<(), D
     let Ok(Some(finished)) = existing_results(out, parquet::SEGMENTS_FILE) else {
         return Ok(());
     };
-    let diff = finished_differences(&finished, manifest);
+    let diff = finished_differences(&finished, manifest, keep);
     if diff.is_empty() {
         return Err(DurableError::AlreadyComplete(Box::new(finished)));
     }
@@ -233,10 +244,11 @@ fn check_conflicts(out: &Path, manifest: &Manifest, force: bool) -> Result<(), D
 /// What differs between finished results and the run `manifest` would
 /// make (empty: the same run). What a run's results depend on: the study's
 /// content and seed (checked before), the variant range of the whole study,
-/// the shard, the sampling design and the time step; a stop rule may have
+/// the shard, the sampling design, the time step and the rows kept
+/// (`--keep`); a stop rule may have
 /// ended the run before its range's end. The engine and batch size are not
 /// compared: the results do not depend on them beyond rounding.
-fn finished_differences(d: &RunDescription, manifest: &Manifest) -> Vec<String> {
+fn finished_differences(d: &RunDescription, manifest: &Manifest, keep: VariantRows) -> Vec<String> {
     let mut diff = Vec::new();
     let mut cmp = |what: &str, there: String, now: String| {
         if there != now {
@@ -255,6 +267,11 @@ fn finished_differences(d: &RunDescription, manifest: &Manifest) -> Vec<String> 
     };
     cmp("shard", or_none(d.shard.map(|s| s.to_string())), shard.to_string());
     cmp("sampling", or_none(d.sampling.clone()), manifest.sampling.clone());
+    cmp(
+        "--keep",
+        d.variant_rows.unwrap_or_default().name().to_string(),
+        keep.name().to_string(),
+    );
     if let Some(dt) = manifest.time_step_s {
         cmp("time step", format!("{:e} s", d.time_step_s), format!("{dt:e} s"));
     }
@@ -437,7 +454,7 @@ pub fn run_durable(
 ) -> Result<RunReport, DurableError> {
     let manifest = manifest_for(study, opts);
     let _lock = lock_results_folder(out)?;
-    check_conflicts(out, &manifest, opts.force)?;
+    check_conflicts(out, &manifest, opts.keep, opts.force)?;
     let store = Store::open(out, manifest)?;
     let manifest = &store.manifest;
     let total = manifest.range_end - manifest.range_start;
@@ -504,6 +521,7 @@ pub fn run_durable(
     description.shard = Some(opts.shard);
     description.variant_range = Some((manifest.range_start, manifest.range_start + done));
     description.study_variants = Some(opts.variants);
+    description.variant_rows = Some(opts.keep);
     let variant_files: Vec<PathBuf> = (0..tally.batches).map(|b| store.variants_path(b)).collect();
     let sample_files: Vec<PathBuf> = (0..tally.batches).map(|b| store.samples_path(b)).collect();
     let path = parquet::PathSegments::of(study);
@@ -514,8 +532,9 @@ pub fn run_durable(
         &variant_files,
         &sample_files,
         &description.to_metadata(),
+        opts.keep,
     )?;
-    let sensitivity = publish(out, &path)?;
+    let sensitivity = publish(out, &path, &variant_files)?;
     // The batches go only once every final file and the manifest are durable.
     store.finish()?;
     Ok(RunReport {

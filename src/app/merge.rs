@@ -8,7 +8,7 @@ use super::durable::shard_range;
 use super::folder::{check_results_folder, lock_results_folder, ResultsIdentity};
 use super::DurableError;
 use crate::output::checksums::verify_results;
-use crate::output::description::{RunDescription, Shard};
+use crate::output::description::{RunDescription, Shard, VariantRows};
 use crate::output::parquet::{self, read_table};
 use crate::output::part::{read_part, PART_FILE};
 use crate::stats::{PartStats, SegmentStats};
@@ -44,6 +44,12 @@ fn read_shard(dir: &Path) -> Result<ShardInfo, DurableError> {
             "segments.parquet has no {what} in its metadata: not written by grindmc run"
         ))
     };
+    if let Some(rows @ (VariantRows::Flagged | VariantRows::None)) = description.variant_rows {
+        return Err(bad(format!(
+            "its variants.parquet holds {}: a merge recomputes the statistics from every row; rerun the shard with --keep all",
+            rows.held()
+        )));
+    }
     let shard = description.shard.ok_or_else(|| missing("shard"))?;
     let (start, end) = description.variant_range.ok_or_else(|| missing("variant range"))?;
     let study_variants = description
@@ -248,6 +254,7 @@ fn merged_description(shards: &[ShardInfo]) -> RunDescription {
     merged.device = devices.join("; ");
     merged.integration_seconds = shards.iter().map(|s| s.description.integration_seconds).sum();
     merged.merged_shards = Some(shards[0].shard.count);
+    merged.variant_rows = Some(VariantRows::All);
     merged
 }
 
@@ -286,8 +293,9 @@ pub fn merge(out: &Path, dirs: &[PathBuf], force: bool, verify: bool) -> Result<
         &variant_files,
         &sample_files,
         &description.to_metadata(),
+        VariantRows::All,
     )?;
-    let sensitivity = publish(out, &first.path)?;
+    let sensitivity = publish(out, &first.path, &variant_files)?;
     Ok(MergeReport {
         stats,
         part,

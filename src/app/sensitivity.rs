@@ -1,18 +1,21 @@
 //! Spearman sensitivity of every sampled input, per segment and outcome,
-//! from a results folder's final files.
+//! from a results folder's samples and the variant rows it was assembled from.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use super::assemble::for_each_row;
+use super::assemble::for_each_segment_row;
 use super::{DurableError, RunError};
 use crate::output::parquet::{self, read_table, OutputError, RunMetadata};
 use crate::output::sensitivity::{sensitivity_batch, SENSITIVITY_FILE};
 
-/// Spearman sensitivity of every sampled input, per segment, from the final
-/// files in `out`; writes `out/sensitivity.parquet`.
+/// Spearman sensitivity of every sampled input, per segment, from
+/// `out/samples.parquet` and `variant_files` (the per-batch or per-shard
+/// files `variants.parquet` was assembled from, in variant order: every
+/// variant's rows, whatever `--keep` wrote); writes `out/sensitivity.parquet`.
 pub fn analyse_sensitivity(
     out: &Path,
     path: &parquet::PathSegments,
+    variant_files: &[PathBuf],
 ) -> Result<Vec<crate::stats::sensitivity::Sensitivity>, DurableError> {
     use crate::stats::sensitivity::{ranks, segment_sensitivity};
     let samples_path = out.join(parquet::SAMPLES_FILE);
@@ -41,19 +44,18 @@ pub fn analyse_sensitivity(
             col.extend(c.values().iter());
         }
     }
-    let variants_path = out.join(parquet::VARIANTS_FILE);
     let mut failed = vec![false; variant_order.len()];
     let mut row = 0usize;
     let mut misaligned = false;
-    for_each_row(&variants_path, |r| {
-        if r.segment == 0 {
+    for file in variant_files {
+        for_each_segment_row(file, 0, |r| {
             misaligned |= variant_order.get(row) != Some(&r.variant);
             if let Some(f) = failed.get_mut(row) {
                 *f = r.metrics.is_none();
             }
             row += 1;
-        }
-    })?;
+        })?;
+    }
     if misaligned || row != variant_order.len() {
         return Err(DurableError::CorruptResults(format!(
             "{}: samples and variants do not list the same variants",
@@ -79,8 +81,8 @@ pub fn analyse_sensitivity(
     let mut all = Vec::new();
     for (j, rule) in rules.iter().enumerate() {
         let (mut lost, mut loss_time, mut fn_min, mut fn_max) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        for_each_row(&variants_path, |r| {
-            if let (true, Some(m)) = (r.segment as usize == j, &r.metrics) {
+        let mut visit = |r: &parquet::VariantRow| {
+            if let Some(m) = &r.metrics {
                 let k = lost.len();
                 let lost_here = rule.expect_contact && m.lost;
                 if let (Some(l), Some(s)) = (part_lost.get_mut(k), part_scrap.get_mut(k)) {
@@ -92,7 +94,10 @@ pub fn analyse_sensitivity(
                 fn_min.push(m.fn_min);
                 fn_max.push(m.fn_max);
             }
-        })?;
+        };
+        for file in variant_files {
+            for_each_segment_row(file, j, &mut visit)?;
+        }
         all.extend(segment_sensitivity(
             Some(j),
             &ranked_inputs,

@@ -250,6 +250,29 @@ impl From<SamplingArg> for crate::study::Design {
     }
 }
 
+/// `run --keep`: which variants' rows `variants.parquet` holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum KeepArg {
+    /// Every variant's rows.
+    All,
+    /// Only variants that lost contact on a contact segment, left a force
+    /// window or failed (all their segments).
+    Flagged,
+    /// No rows: the statistics files only.
+    None,
+}
+
+impl From<KeepArg> for crate::output::description::VariantRows {
+    fn from(k: KeepArg) -> Self {
+        use crate::output::description::VariantRows;
+        match k {
+            KeepArg::All => VariantRows::All,
+            KeepArg::Flagged => VariantRows::Flagged,
+            KeepArg::None => VariantRows::None,
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum BenchBackend {
     All,

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use super::{
     at_least_one, check_targets, check_work, drivers_text, durable_error, load, open_unit_interval, unit_interval,
-    CliError, EngineArgs, SamplingArg, StepArgs,
+    CliError, EngineArgs, KeepArg, SamplingArg, StepArgs,
 };
 use crate::app::auto_step::PilotPlan;
 use crate::app::{run_durable, shard_range, DurableError, ProgressMode, RunOptions, RunReport, StopReason};
@@ -58,6 +58,12 @@ pub struct RunArgs {
     /// hypercube over --variants, or Owen-scrambled Sobol' points.
     #[arg(long, value_enum)]
     pub sampling: Option<SamplingArg>,
+    /// Which variants' rows variants.parquet keeps: all, flagged (variants
+    /// that lost contact, left a force window or failed, every segment of
+    /// them) or none. Every statistic and sensitivity is computed over all
+    /// variants whatever is kept; `merge` needs shards run with all.
+    #[arg(long, value_enum, default_value = "all")]
+    pub keep: KeepArg,
     /// Replace another study's results or unfinished run in the output folder.
     #[arg(long)]
     pub force: bool,
@@ -108,6 +114,7 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
         target_ci: args.target_ci,
         until_decided: args.until_decided,
         design,
+        keep: args.keep.into(),
         force: args.force,
         progress: if std::io::stderr().is_terminal() {
             ProgressMode::Bar

@@ -32,6 +32,7 @@ const VARIANT_START: &str = "grindmc.variant_start";
 const VARIANT_END: &str = "grindmc.variant_end";
 const STUDY_VARIANTS: &str = "grindmc.study_variants";
 const MERGED_SHARDS: &str = "grindmc.merged_shards";
+const VARIANT_ROWS: &str = "grindmc.variant_rows";
 const TRACE: &str = "grindmc.trace";
 const SWEEP_PARAMS: &str = "grindmc.sweep_params";
 const SWEEP_GRID: &str = "grindmc.sweep_grid";
@@ -95,6 +96,53 @@ impl Shard {
 impl Display for Shard {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "{}/{}", self.index, self.count)
+    }
+}
+
+/// Which variants' rows a `variants.parquet` holds (`grindmc run --keep`).
+/// Every statistic is computed over all variants whatever is kept.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum VariantRows {
+    /// Every variant's rows.
+    #[default]
+    All,
+    /// The rows of every variant that lost contact on a contact segment,
+    /// exceeded a segment's fn_max_limit, fell below its fn_min_limit, or
+    /// failed: all of its segments.
+    Flagged,
+    /// None: the file holds the schema and no rows.
+    None,
+}
+
+impl VariantRows {
+    pub const NAMES: [&'static str; 3] = ["all", "flagged", "none"];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            VariantRows::All => "all",
+            VariantRows::Flagged => "flagged",
+            VariantRows::None => "none",
+        }
+    }
+
+    /// What a file of these rows holds, for messages: "only the flagged
+    /// variants' rows (--keep flagged)".
+    pub fn held(self) -> String {
+        let what = match self {
+            VariantRows::All => "every variant's rows",
+            VariantRows::Flagged => "only the flagged variants' rows",
+            VariantRows::None => "no variant rows",
+        };
+        format!("{what} (--keep {})", self.name())
+    }
+
+    pub fn parse(text: &str) -> Result<VariantRows, String> {
+        match text {
+            "all" => Ok(VariantRows::All),
+            "flagged" => Ok(VariantRows::Flagged),
+            "none" => Ok(VariantRows::None),
+            _ => Err(format!("`{text}`: expected one of {}", VariantRows::NAMES.join(", "))),
+        }
     }
 }
 
@@ -167,6 +215,9 @@ pub struct RunDescription {
     pub study_variants: Option<u64>,
     /// Shards joined by `grindmc merge`.
     pub merged_shards: Option<u64>,
+    /// Which variants' rows `variants.parquet` holds (`--keep`); `None`
+    /// in files older than it, which hold every row.
+    pub variant_rows: Option<VariantRows>,
     /// `nominal` or `variant-K` for `grindmc trace` files.
     pub trace: Option<String>,
     pub sweep: Option<SweepDescription>,
@@ -298,6 +349,7 @@ impl RunDescription {
             variant_range: None,
             study_variants: None,
             merged_shards: None,
+            variant_rows: None,
             trace: None,
             sweep: None,
             tune: None,
@@ -361,6 +413,9 @@ impl RunDescription {
         }
         if let Some(n) = self.merged_shards {
             entries.push((MERGED_SHARDS, n.to_string()));
+        }
+        if let Some(rows) = self.variant_rows {
+            entries.push((VARIANT_ROWS, rows.name().to_string()));
         }
         if let Some(t) = &self.trace {
             entries.push((TRACE, t.clone()));
@@ -457,6 +512,14 @@ impl RunDescription {
             variant_range,
             study_variants: optional_number(meta, STUDY_VARIANTS)?,
             merged_shards: optional_number(meta, MERGED_SHARDS)?,
+            variant_rows: optional(VARIANT_ROWS)
+                .map(|s| {
+                    VariantRows::parse(&s).map_err(|problem| DescriptionError {
+                        key: VARIANT_ROWS,
+                        problem,
+                    })
+                })
+                .transpose()?,
             trace: optional(TRACE),
             sweep,
             tune,
@@ -590,6 +653,7 @@ mod tests {
             variant_range: Some((768, 1024)),
             study_variants: Some(4096),
             merged_shards: Some(16),
+            variant_rows: Some(VariantRows::Flagged),
             trace: Some("variant-7".into()),
             sweep: Some(SweepDescription {
                 params: vec!["path.wheel_speed".into(), "path.segment[1].duration".into()],

@@ -15,10 +15,12 @@ use arrow_array::{ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray
 use arrow_schema::{ArrowError, DataType, Field, Schema, SchemaRef};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
-use parquet::basic::{Compression, ZstdLevel};
+use parquet::basic::{Compression, Encoding, ZstdLevel};
 use parquet::errors::ParquetError;
-use parquet::file::metadata::KeyValue;
+use parquet::file::metadata::{KeyValue, RowGroupMetaData, SortingColumn};
 use parquet::file::properties::WriterProperties;
+use parquet::file::statistics::Statistics;
+use parquet::schema::types::ColumnPath;
 
 use super::atomic::write_atomically;
 use crate::model::{SegmentMetrics, VariantOutcome};
@@ -517,11 +519,13 @@ pub(crate) fn segments_batch(path: &PathSegments, stats: &[SegmentStats]) -> Res
     RecordBatch::try_new(segments_schema(), columns)
 }
 
-/// The `variants.parquet` batch: one row per variant and segment.
+/// The `variants.parquet` batch: one row per variant and segment, in the
+/// file's order ([`VARIANTS_SORTED_BY`]: by segment, then variant;
+/// `outcomes` are in variant order).
 pub(crate) fn variants_batch(outcomes: &[VariantOutcome], n_segments: usize) -> Result<RecordBatch, ArrowError> {
     let rows = outcomes.len() * n_segments;
     let metric = |o: &VariantOutcome, j: usize| -> Option<SegmentMetrics> { o.segments.get(j).copied() };
-    let each = || outcomes.iter().flat_map(move |o| (0..n_segments).map(move |j| (o, j)));
+    let each = || (0..n_segments).flat_map(move |j| outcomes.iter().map(move |o| (o, j)));
     let mut variant = Vec::with_capacity(rows);
     let mut segment = Vec::with_capacity(rows);
     let mut failed = Vec::with_capacity(rows);
@@ -675,16 +679,30 @@ pub(crate) fn open_reader(
     ),
     OutputError,
 > {
-    let pq = |source| OutputError::Parquet {
+    let builder = open_builder(path)?;
+    let metadata = run_metadata(&builder);
+    let schema = builder.schema().clone();
+    let reader = builder.with_batch_size(65_536).build().map_err(parquet_error(path))?;
+    Ok((metadata, schema, reader))
+}
+
+fn parquet_error(path: &Path) -> impl Fn(ParquetError) -> OutputError + '_ {
+    move |source| OutputError::Parquet {
         path: path.to_path_buf(),
         source,
-    };
+    }
+}
+
+fn open_builder(path: &Path) -> Result<ParquetRecordBatchReaderBuilder<File>, OutputError> {
     let file = File::open(path).map_err(|source| OutputError::Io {
         path: path.to_path_buf(),
         source,
     })?;
-    let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(pq)?;
-    let metadata = RunMetadata {
+    ParquetRecordBatchReaderBuilder::try_new(file).map_err(parquet_error(path))
+}
+
+fn run_metadata(builder: &ParquetRecordBatchReaderBuilder<File>) -> RunMetadata {
+    RunMetadata {
         entries: builder
             .metadata()
             .file_metadata()
@@ -695,10 +713,81 @@ pub(crate) fn open_reader(
                     .collect()
             })
             .unwrap_or_default(),
-    };
-    let schema = builder.schema().clone();
-    let reader = builder.with_batch_size(65_536).build().map_err(pq)?;
-    Ok((metadata, schema, reader))
+    }
+}
+
+/// The rows of `batch` (a `variants.parquet` batch) of the variants in
+/// `variants` (ascending).
+pub(crate) fn only_variants(batch: &RecordBatch, variants: &[u64]) -> Result<RecordBatch, String> {
+    let variant = column::<UInt64Array>(batch, "variant")?;
+    let keep: BooleanArray = variant
+        .values()
+        .iter()
+        .map(|v| Some(variants.binary_search(v).is_ok()))
+        .collect();
+    arrow_select::filter::filter_record_batch(batch, &keep).map_err(|e| e.to_string())
+}
+
+/// A streaming reader of a Parquet file's record batches.
+pub(crate) type BatchReader = parquet::arrow::arrow_reader::ParquetRecordBatchReader;
+
+/// The columns `variants.parquet` (and each batch's share of it) is sorted
+/// by, declared in the file's sorting columns: all rows of segment 0 in
+/// variant order, then segment 1, and so on. Its row groups never span two
+/// segments, so that a reader filtering on `segment` skips the others by
+/// their row-group statistics.
+pub const VARIANTS_SORTED_BY: [&str; 2] = ["segment", "variant"];
+
+/// True when row group `rg` may hold rows of segment `j`: its `segment`
+/// column's statistics span `j`, or it has none.
+fn may_hold_segment(rg: &RowGroupMetaData, segment_column: usize, j: u32) -> bool {
+    match rg.column(segment_column).statistics() {
+        Some(Statistics::Int32(s)) => match (s.min_opt(), s.max_opt()) {
+            (Some(&lo), Some(&hi)) => (lo as u32) <= j && j <= (hi as u32),
+            _ => true,
+        },
+        _ => true,
+    }
+}
+
+/// Streams the record batches of a `variants.parquet` (or a batch file)
+/// that hold segment `j`, reading only the row groups that may hold it
+/// (all of them in files written before the segment-major order). The
+/// batches may still hold other segments' rows: [`only_segment`] drops them.
+pub(crate) fn segment_reader(path: &Path, j: usize, batch_rows: usize) -> Result<BatchReader, OutputError> {
+    let builder = open_builder(path)?;
+    let segment_column = builder
+        .parquet_schema()
+        .columns()
+        .iter()
+        .position(|c| c.name() == "segment")
+        .ok_or_else(|| OutputError::Invalid {
+            path: path.to_path_buf(),
+            message: "column `segment` is missing".into(),
+        })?;
+    let groups: Vec<usize> = builder
+        .metadata()
+        .row_groups()
+        .iter()
+        .enumerate()
+        .filter(|(_, rg)| may_hold_segment(rg, segment_column, j as u32))
+        .map(|(k, _)| k)
+        .collect();
+    builder
+        .with_row_groups(groups)
+        .with_batch_size(batch_rows)
+        .build()
+        .map_err(parquet_error(path))
+}
+
+/// The rows of `batch` (a `variants.parquet` batch) on segment `j`.
+pub(crate) fn only_segment(batch: &RecordBatch, j: usize) -> Result<RecordBatch, String> {
+    let segment = column::<UInt32Array>(batch, "segment")?;
+    if segment.values().iter().all(|&s| s as usize == j) {
+        return Ok(batch.clone());
+    }
+    let keep: BooleanArray = segment.values().iter().map(|&s| Some(s as usize == j)).collect();
+    arrow_select::filter::filter_record_batch(batch, &keep).map_err(|e| e.to_string())
 }
 
 /// Writes record batches streamed from `batches` to `dir/name` atomically
@@ -710,21 +799,98 @@ pub(crate) fn write_stream_atomic(
     meta: &RunMetadata,
     batches: &mut dyn Iterator<Item = Result<RecordBatch, OutputError>>,
 ) -> Result<PathBuf, OutputError> {
-    let final_path = dir.join(name);
-    write_atomically(&final_path, |file| {
-        let pq = |source| OutputError::Parquet {
-            path: final_path.clone(),
-            source,
-        };
-        let schema = Arc::new(schema_with_run_metadata(&schema, meta));
-        let mut writer = ArrowWriter::try_new(file, schema, Some(writer_properties(meta))).map_err(pq)?;
+    write_file_atomic(dir, name, schema, meta, &[], |sink| {
         for batch in batches {
-            writer.write(&batch?).map_err(pq)?;
+            sink.write(&batch?)?;
         }
-        writer.close().map_err(pq)?;
         Ok(())
     })?;
-    Ok(final_path)
+    Ok(dir.join(name))
+}
+
+/// Writes a `variants.parquet` (or a batch's share of it) to `dir/name`
+/// atomically with `fill`, which writes its rows in [`VARIANTS_SORTED_BY`]
+/// order through the sink: one row group per segment at least.
+pub(crate) fn write_variants_atomic<T>(
+    dir: &Path,
+    name: &str,
+    meta: &RunMetadata,
+    fill: impl FnOnce(&mut RowGroupSink<'_>) -> Result<T, OutputError>,
+) -> Result<T, OutputError> {
+    write_file_atomic(dir, name, variants_schema(), meta, &VARIANTS_SORTED_BY, fill)
+}
+
+/// Where the rows of a file being written go: row groups of at most
+/// [`ROW_GROUP_ROWS`] rows and, in a file sorted by some columns, never
+/// spanning two values of the first of them.
+pub(crate) struct RowGroupSink<'a> {
+    writer: ArrowWriter<&'a mut File>,
+    path: &'a Path,
+    /// The index of the column row groups are split on, and its value in
+    /// the row group being written.
+    group_by: Option<(usize, Option<u32>)>,
+}
+
+impl RowGroupSink<'_> {
+    /// Appends `batch`'s rows, starting a row group where the group column's value changes.
+    pub fn write(&mut self, batch: &RecordBatch) -> Result<(), OutputError> {
+        let Some((g, current)) = self.group_by else {
+            return self.writer.write(batch).map_err(parquet_error(self.path));
+        };
+        let keys =
+            column::<UInt32Array>(batch, batch.schema().field(g).name()).map_err(|message| OutputError::Invalid {
+                path: self.path.to_path_buf(),
+                message,
+            })?;
+        let keys = keys.values();
+        let mut current = current;
+        let mut start = 0;
+        while start < keys.len() {
+            let key = keys[start];
+            let end = start + keys[start..].iter().take_while(|&&k| k == key).count();
+            if current != Some(key) {
+                if self.writer.in_progress_rows() > 0 {
+                    self.writer.flush().map_err(parquet_error(self.path))?;
+                }
+                current = Some(key);
+            }
+            self.writer
+                .write(&batch.slice(start, end - start))
+                .map_err(parquet_error(self.path))?;
+            start = end;
+        }
+        self.group_by = Some((g, current));
+        Ok(())
+    }
+}
+
+fn write_file_atomic<T>(
+    dir: &Path,
+    name: &str,
+    schema: SchemaRef,
+    meta: &RunMetadata,
+    sorted_by: &[&str],
+    fill: impl FnOnce(&mut RowGroupSink<'_>) -> Result<T, OutputError>,
+) -> Result<T, OutputError> {
+    let final_path = dir.join(name);
+    let schema = Arc::new(schema_with_run_metadata(&schema, meta));
+    write_atomically(&final_path, |file| {
+        let properties = writer_properties(&schema, meta, sorted_by);
+        let writer =
+            ArrowWriter::try_new(file, schema.clone(), Some(properties)).map_err(parquet_error(&final_path))?;
+        let group_by = sorted_by
+            .first()
+            .and_then(|name| schema.index_of(name).ok())
+            .map(|g| (g, None));
+        let mut sink = RowGroupSink {
+            writer,
+            path: &final_path,
+            group_by,
+        };
+        let value = fill(&mut sink)?;
+        sink.writer.close().map_err(parquet_error(&final_path))?;
+        Ok(value)
+    })
 }
 
 /// The key pandas (2.1 and later) reads `DataFrame.attrs` from, as JSON,
@@ -752,8 +918,14 @@ fn schema_with_run_metadata(schema: &Schema, meta: &RunMetadata) -> Schema {
 /// memory of writing a file of any size.
 const ROW_GROUP_ROWS: usize = 131_072;
 
-fn writer_properties(meta: &RunMetadata) -> WriterProperties {
-    WriterProperties::builder()
+/// zstd, the run's metadata, and per column the encoding that suits it:
+/// every f64 byte-stream-split (its bytes regrouped by significance, which
+/// zstd then compresses; dictionaries do nothing for measured values), the
+/// `variant` index delta-encoded (it counts up), the rest dictionary/RLE
+/// (flags, segment numbers, failure reasons). `sorted_by` is declared in
+/// the row groups' sorting columns.
+fn writer_properties(schema: &Schema, meta: &RunMetadata, sorted_by: &[&str]) -> WriterProperties {
+    let mut builder = WriterProperties::builder()
         .set_max_row_group_row_count(Some(ROW_GROUP_ROWS))
         .set_compression(Compression::ZSTD(ZstdLevel::try_new(3).unwrap_or_default()))
         .set_key_value_metadata(Some(
@@ -761,6 +933,29 @@ fn writer_properties(meta: &RunMetadata) -> WriterProperties {
                 .iter()
                 .map(|(k, v)| KeyValue::new(k.clone(), v.clone()))
                 .collect(),
-        ))
-        .build()
+        ));
+    for field in schema.fields() {
+        let encoding = match field.data_type() {
+            DataType::Float64 => Encoding::BYTE_STREAM_SPLIT,
+            DataType::UInt64 if field.name() == "variant" => Encoding::DELTA_BINARY_PACKED,
+            _ => continue,
+        };
+        let column = ColumnPath::from(field.name().as_str());
+        builder = builder
+            .set_column_dictionary_enabled(column.clone(), false)
+            .set_column_encoding(column, encoding);
+    }
+    let sorting: Vec<SortingColumn> = sorted_by
+        .iter()
+        .filter_map(|name| schema.index_of(name).ok())
+        .map(|k| SortingColumn {
+            column_idx: k as i32,
+            descending: false,
+            nulls_first: false,
+        })
+        .collect();
+    if !sorting.is_empty() {
+        builder = builder.set_sorting_columns(Some(sorting));
+    }
+    builder.build()
 }

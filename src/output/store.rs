@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use super::atomic::write_atomically;
 use super::checksums::sha256_file;
-use super::parquet::{write_atomic, OutputError, RunMetadata};
+use super::parquet::{write_atomic, write_variants_atomic, OutputError, RunMetadata};
 use arrow_array::RecordBatch;
 
 /// Folder of a run's working state inside the output folder.
@@ -194,7 +194,7 @@ impl Store {
     ) -> Result<(), OutputError> {
         let (v, s, sums) = Self::names(k);
         let _ = std::fs::remove_file(self.dir.join(&sums));
-        write_atomic(&self.dir, &v, variants, meta)?;
+        write_variants_atomic(&self.dir, &v, meta, |sink| sink.write(variants))?;
         write_atomic(&self.dir, &s, samples, meta)?;
         let text = format!(
             "{}\n{}\n",

@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use crate::app::assemble::RESULT_FILES;
 use crate::app::sweep::{self, SweepTable, SWEEP_FILE};
 use crate::output::checksums::{verify_results, VerifyError};
-use crate::output::description::RunDescription;
+use crate::output::description::{RunDescription, VariantRows};
 use crate::output::parquet::{self, segment_stats_from_batch, OutputError, PathSegments, SEGMENTS_FILE, VARIANTS_FILE};
 use crate::output::part::{read_part, PART_FILE};
 use crate::output::sensitivity::{read_sensitivity, SENSITIVITY_FILE};
@@ -251,6 +251,13 @@ fn run_sections(
 ) -> Result<Vec<Markup>, ReportError> {
     let risky = riskiest(path, stats, 3);
     let study = recorded_study(description, study_override, notes);
+    let rows = description.variant_rows.unwrap_or_default();
+    if rows != VariantRows::All {
+        notes.push(format!(
+            "variants.parquet holds {}: no histograms and no worst-variant trace, which need every variant; the statistics are over all variants",
+            rows.held()
+        ));
+    }
     Ok(vec![
         summary_section(path, stats),
         html! {
@@ -276,10 +283,10 @@ fn run_sections(
                 }
             }
         },
-        histograms_section(dir, path, stats, &risky, notes)?,
+        histograms_section(dir, path, stats, &risky, rows, notes)?,
         drivers_section(dir, path, &risky, notes)?,
         varied_section(study.as_ref()),
-        trace_section(dir, path, &risky, study.as_ref())?,
+        trace_section(dir, path, &risky, rows, study.as_ref())?,
     ])
 }
 
@@ -360,11 +367,12 @@ fn histograms_section(
     path: &PathSegments,
     stats: &[SegmentStats],
     risky: &[usize],
+    rows: VariantRows,
     notes: &mut Vec<String>,
 ) -> Result<Markup, ReportError> {
     let variants_path = dir.join(VARIANTS_FILE);
     let mut figures = Vec::new();
-    if !risky.is_empty() && variants_path.exists() {
+    if !risky.is_empty() && variants_path.exists() && rows == VariantRows::All {
         let values = read_forces(&variants_path, risky)?;
         for (k, &j) in risky.iter().enumerate() {
             let name = &path.names[j];
@@ -571,6 +579,7 @@ fn trace_section(
     dir: &Path,
     path: &PathSegments,
     risky: &[usize],
+    rows: VariantRows,
     study: Option<&Study>,
 ) -> Result<Markup, ReportError> {
     let section = |content: Markup| html! { section #nominal-trace { h2 { "Traces" } (content) } };
@@ -600,7 +609,7 @@ fn trace_section(
         "fig-trace",
         "the nominal variant (every input at its nominal value, phases 0)",
     )?;
-    let worst = match risky.first() {
+    let worst = match risky.first().filter(|_| rows == VariantRows::All) {
         Some(&j) => match worst_variant(dir, j, study) {
             Ok(Some((variant, fn_min, sample))) => Some(draw(
                 &sample,

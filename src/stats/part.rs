@@ -15,6 +15,19 @@ pub struct SegmentRule {
     pub window: ForceWindow,
 }
 
+impl SegmentRule {
+    /// True when a variant's metrics on this segment make it a flagged
+    /// variant (`--keep flagged`): a scrap defect here (contact loss where
+    /// contact is expected, over- or under-force), or a failure (`None`).
+    pub fn flags(&self, metrics: Option<&SegmentMetrics>) -> bool {
+        metrics.is_none_or(|m| {
+            let mut defects = Defects::default();
+            defects.add(self, m);
+            defects.scrap()
+        })
+    }
+}
+
 /// The part's shares with their Wilson 95 % intervals; a share is `None`
 /// where no segment can produce it (no contact segment, no upper or no
 /// lower limit) or no variant succeeded.

@@ -167,11 +167,41 @@ def main():
     joined = con.execute("SELECT count(*) FROM var JOIN smp USING (variant)").fetchone()[0]
     if joined != variants.num_rows:
         fail(f"samples join matched {joined} of {variants.num_rows} rows")
-    # Loss is never recorded without a zero minimum force.
-    bad = con.execute("SELECT count(*) FROM var WHERE lost AND fn_min <> 0").fetchone()[0]
+    # fn_min is over the step ends, lost also between them (docs/model.md §9):
+    # a loss with a positive fn_min lies between two step ends, shorter than a step.
+    dt = float(meta["grindmc.time_step_s"])
+    bad = con.execute(f"SELECT count(*) FROM var WHERE lost AND fn_min <> 0 AND loss_time >= {dt}").fetchone()[0]
     if bad:
-        fail(f"{bad} rows lost with fn_min > 0")
+        fail(f"{bad} rows lost for a step or more with fn_min > 0")
     checks += 2
+    # Sorted by segment, then variant, declared so, one segment per row group:
+    # DuckDB's own view of the row groups' statistics, and pyarrow's dataset
+    # keeping only segment 3's row groups for a filter on it.
+    var_file = out / "variants.parquet"
+    groups = con.execute(f"""
+        SELECT row_group_id, min(stats_min_value::INT), max(stats_max_value::INT)
+        FROM parquet_metadata('{var_file}') WHERE path_in_schema = 'segment'
+        GROUP BY row_group_id ORDER BY row_group_id""").fetchall()
+    if any(lo != hi for _, lo, hi in groups):
+        fail(f"variants.parquet: a row group spans segments: {groups}")
+    if [lo for _, lo, _ in groups] != sorted(lo for _, lo, _ in groups):
+        fail(f"variants.parquet: row groups not in segment order: {groups}")
+    md = pq.ParquetFile(var_file).metadata
+    for k in range(md.num_row_groups):
+        sc = md.row_group(k).sorting_columns
+        names = [md.schema.column(c.column_index).name for c in sc]
+        if names != ["segment", "variant"] or any(c.descending for c in sc):
+            fail(f"variants.parquet row group {k}: sorting columns {sc}")
+    pairs = list(zip(variants.column("segment").to_pylist(), variants.column("variant").to_pylist()))
+    if pairs != sorted(pairs):
+        fail("variants.parquet rows are not ordered by segment, then variant")
+    import pyarrow.dataset as ds
+    fragment = next(iter(ds.dataset(var_file, format="parquet").get_fragments()))
+    kept = fragment.split_by_row_group(ds.field("segment") == 3)
+    want = sum(1 for _, lo, _ in groups if lo == 3)
+    if len(kept) != want or want == 0:
+        fail(f"a filter on segment 3 keeps {len(kept)} row groups, want {want}")
+    checks += 4
     print(f"{checks} passed, 0 failed")
 
 
