@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use arrow_array::RecordBatch;
+use rayon::prelude::*;
 
 use super::sensitivity::analyse_sensitivity;
 use super::{DurableError, RunError};
@@ -179,20 +180,31 @@ pub(crate) fn assemble(
     forget_in_manifest(out, &RESULT_FILES)?;
     let n_seg = path.names.len();
     let rules = path.part_rules();
+    // The part's counts and the flagged variants (only for --keep
+    // flagged), each file on its own in parallel, then combined in order.
+    let per_file: Vec<(PartColumns, Vec<u64>)> = variant_files
+        .par_iter()
+        .map(|file| {
+            let mut part = PartColumns::new(rules.clone());
+            let mut flagged: Vec<u64> = Vec::new();
+            rows_in_variant_order(file, n_seg, |row| {
+                let j = row.segment as usize;
+                if keep == VariantRows::Flagged
+                    && flagged.last() != Some(&row.variant)
+                    && rules.get(j).is_some_and(|r| r.flags(row.metrics.as_ref()))
+                {
+                    flagged.push(row.variant);
+                }
+                part.push_row(row.variant, j, row.metrics.as_ref())
+            })?;
+            Ok((part, flagged))
+        })
+        .collect::<Result<_, DurableError>>()?;
     let mut part = PartColumns::new(rules.clone());
-    // The flagged variants, ascending (only for --keep flagged).
     let mut flagged: Vec<u64> = Vec::new();
-    for file in variant_files {
-        rows_in_variant_order(file, n_seg, |row| {
-            let j = row.segment as usize;
-            if keep == VariantRows::Flagged
-                && flagged.last() != Some(&row.variant)
-                && rules.get(j).is_some_and(|r| r.flags(row.metrics.as_ref()))
-            {
-                flagged.push(row.variant);
-            }
-            part.push_row(row.variant, j, row.metrics.as_ref())
-        })?;
+    for ((counts, flags), file) in per_file.into_iter().zip(variant_files) {
+        part = part.combine(counts).map_err(|e| corrupt(file, &e))?;
+        flagged.extend(flags);
     }
     flagged.sort_unstable();
     flagged.dedup();

@@ -14,7 +14,7 @@ use super::progress::{group_thousands, Progress, ProgressMode};
 use super::{DurableError, RunError};
 use crate::engine::{Control, Engine, EngineError};
 use crate::output::description::{RunDescription, Shard, VariantRows};
-use crate::output::parquet::{self, OutputError};
+use crate::output::parquet;
 use crate::output::store::{Manifest, Store};
 use crate::sampling::Sample;
 use crate::stats::sensitivity::Sensitivity;
@@ -344,8 +344,10 @@ struct BatchContext<'a> {
 }
 
 impl BatchContext<'_> {
-    /// Samples, integrates and writes batch `b`.
-    fn integrate(&self, b: u64) -> Result<Batch, DurableError> {
+    /// Samples and integrates batch `b`: its rows for the running counts,
+    /// and the write that makes it durable (done by the writer thread while
+    /// the next batch integrates).
+    fn integrate(&self, b: u64) -> Result<(Batch, BatchWrite), DurableError> {
         let manifest = &self.store.manifest;
         let range = manifest.batch_range(b);
         let interrupted = || DurableError::Interrupted {
@@ -378,20 +380,37 @@ impl BatchContext<'_> {
             &info.device,
             started.elapsed().as_secs_f64(),
         );
-        let n_seg = self.study.segments.len();
-        let variants = parquet::variants_batch(&outcomes, n_seg).map_err(RunError::from)?;
-        let samples_batch = parquet::samples_batch(self.study, &samples).map_err(RunError::from)?;
-        self.store
-            .write_batch(b, &variants, &samples_batch, &description.to_metadata())?;
-        let rows = parquet::variant_rows(&variants).map_err(|e| OutputError::Invalid {
-            path: self.store.variants_path(b),
-            message: e,
-        })?;
-        Ok(Batch {
+        let rows = parquet::variant_rows_of(&outcomes, self.study.segments.len());
+        let write = BatchWrite {
+            b,
+            meta: description.to_metadata(),
+            outcomes,
+            samples,
+        };
+        let batch = Batch {
             description,
             rows,
             resumed: false,
-        })
+        };
+        Ok((batch, write))
+    }
+}
+
+/// A batch integrated but not yet on disk.
+struct BatchWrite {
+    b: u64,
+    meta: parquet::RunMetadata,
+    outcomes: Vec<crate::model::VariantOutcome>,
+    samples: Vec<Sample>,
+}
+
+impl BatchWrite {
+    /// Writes the batch's two files and then its checksums (which mark it complete).
+    fn write(self, study: &Study, store: &Store) -> Result<(), DurableError> {
+        let variants = parquet::variants_batch(&self.outcomes, study.segments.len()).map_err(RunError::from)?;
+        let samples = parquet::samples_batch(study, &self.samples).map_err(RunError::from)?;
+        store.write_batch(self.b, &variants, &samples, &self.meta)?;
+        Ok(())
     }
 }
 
@@ -428,6 +447,47 @@ impl Tally {
             .collect::<Vec<_>>()
             .join("; then ")
     }
+}
+
+/// Integrates (or reads back) the batches in order, hands each new one to
+/// the writer, and applies the stop rules after each.
+fn batch_loop(
+    context: &BatchContext<'_>,
+    complete: &[bool],
+    opts: &RunOptions,
+    tally: &mut Tally,
+    writer: &std::sync::mpsc::SyncSender<BatchWrite>,
+) -> Result<StopReason, DurableError> {
+    let (study, store) = (context.study, context.store);
+    let manifest = &store.manifest;
+    // --until-decided's widened interval, for as many looks as batches.
+    let sequential_z = crate::stats::verdict::sequential_z(manifest.batch_count());
+    for b in 0..manifest.batch_count() {
+        let on_disk = complete[b as usize].then(|| resume_batch(store, b)).flatten();
+        let batch = match on_disk {
+            Some(found) => found,
+            None => {
+                let (batch, write) = context.integrate(b)?;
+                // A closed queue means the writer stopped on an error, which the caller reports.
+                if writer.send(write).is_err() {
+                    return Ok(StopReason::AllVariants);
+                }
+                batch
+            }
+        };
+        tally.add(study, &batch);
+        let more_to_come = tally.batches < manifest.batch_count();
+        if opts
+            .target_ci
+            .is_some_and(|w| more_to_come && tally.counts.target_met(study, w))
+        {
+            return Ok(StopReason::TargetReached);
+        }
+        if opts.until_decided && more_to_come && tally.counts.all_decided(study, sequential_z) {
+            return Ok(StopReason::Decided);
+        }
+    }
+    Ok(StopReason::AllVariants)
 }
 
 /// Which batches are complete on disk (their checksums verified once,
@@ -490,29 +550,20 @@ pub fn run_durable(
         resumed: 0,
         batches: 0,
     };
-    let mut stop = StopReason::AllVariants;
-    // --until-decided's widened interval, for as many looks as batches.
-    let sequential_z = crate::stats::verdict::sequential_z(manifest.batch_count());
-    for b in 0..manifest.batch_count() {
-        let on_disk = complete[b as usize].then(|| resume_batch(&store, b)).flatten();
-        let batch = match on_disk {
-            Some(found) => found,
-            None => context.integrate(b).inspect_err(|_| progress.finish())?,
-        };
-        tally.add(study, &batch);
-        let more_to_come = tally.batches < manifest.batch_count();
-        if opts
-            .target_ci
-            .is_some_and(|w| more_to_come && tally.counts.target_met(study, w))
-        {
-            stop = StopReason::TargetReached;
-            break;
-        }
-        if opts.until_decided && more_to_come && tally.counts.all_decided(study, sequential_z) {
-            stop = StopReason::Decided;
-            break;
-        }
-    }
+    // The batch loop and, beside it, the writer of the batches it
+    // integrated: batch k is encoded, written and checksummed while batch
+    // k + 1 integrates. The writer finishes every batch it was handed
+    // before the loop's result counts (an interrupted run keeps them all).
+    let stop = std::thread::scope(|scope| {
+        let (handoff, queue) = std::sync::mpsc::sync_channel::<BatchWrite>(1);
+        let store = &store;
+        let writer = scope.spawn(move || queue.into_iter().try_for_each(|job| job.write(study, store)));
+        let looped = batch_loop(&context, &complete, opts, &mut tally, &handoff);
+        drop(handoff);
+        let written = writer.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+        written.and(looped)
+    })
+    .inspect_err(|_| progress.finish())?;
     progress.finish();
     let done = manifest.batch_range(tally.batches.saturating_sub(1)).end - manifest.range_start;
     let device = tally.device();

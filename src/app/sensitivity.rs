@@ -3,10 +3,13 @@
 
 use std::path::{Path, PathBuf};
 
+use rayon::prelude::*;
+
 use super::assemble::for_each_segment_row;
 use super::{DurableError, RunError};
 use crate::output::parquet::{self, read_table, OutputError, RunMetadata};
 use crate::output::sensitivity::{sensitivity_batch, SENSITIVITY_FILE};
+use crate::stats::sensitivity::Sensitivity;
 
 /// Spearman sensitivity of every sampled input, per segment, from
 /// `out/samples.parquet` and `variant_files` (the per-batch or per-shard
@@ -77,37 +80,51 @@ pub fn analyse_sensitivity(
         .collect();
     let n_kept = failed.iter().filter(|f| !**f).count();
     let rules = path.part_rules();
+    // The segments in parallel, each from its own row groups; the part's
+    // flags are the OR of the segments'.
+    let per_segment: Vec<(Vec<Sensitivity>, Vec<bool>, Vec<bool>)> = rules
+        .par_iter()
+        .enumerate()
+        .map(|(j, rule)| {
+            let (mut lost, mut loss_time, mut fn_min, mut fn_max) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+            let (mut lost_here, mut scrap_here) = (Vec::new(), Vec::new());
+            let mut visit = |r: &parquet::VariantRow| {
+                if let Some(m) = &r.metrics {
+                    let loss = rule.expect_contact && m.lost;
+                    lost_here.push(loss);
+                    scrap_here.push(loss || rule.window.over(m.fn_max) || rule.window.under(m.fn_min));
+                    lost.push(m.lost as u8 as f64);
+                    loss_time.push(m.loss_time);
+                    fn_min.push(m.fn_min);
+                    fn_max.push(m.fn_max);
+                }
+            };
+            for file in variant_files {
+                for_each_segment_row(file, j, &mut visit)?;
+            }
+            let rows = segment_sensitivity(
+                Some(j),
+                &ranked_inputs,
+                &[
+                    ("lost", lost),
+                    ("loss_time", loss_time),
+                    ("fn_min", fn_min),
+                    ("fn_max", fn_max),
+                ],
+            );
+            Ok((rows, lost_here, scrap_here))
+        })
+        .collect::<Result<_, OutputError>>()?;
     let (mut part_lost, mut part_scrap) = (vec![false; n_kept], vec![false; n_kept]);
     let mut all = Vec::new();
-    for (j, rule) in rules.iter().enumerate() {
-        let (mut lost, mut loss_time, mut fn_min, mut fn_max) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        let mut visit = |r: &parquet::VariantRow| {
-            if let Some(m) = &r.metrics {
-                let k = lost.len();
-                let lost_here = rule.expect_contact && m.lost;
-                if let (Some(l), Some(s)) = (part_lost.get_mut(k), part_scrap.get_mut(k)) {
-                    *l |= lost_here;
-                    *s |= lost_here || rule.window.over(m.fn_max) || rule.window.under(m.fn_min);
-                }
-                lost.push(m.lost as u8 as f64);
-                loss_time.push(m.loss_time);
-                fn_min.push(m.fn_min);
-                fn_max.push(m.fn_max);
+    for (rows, lost_here, scrap_here) in per_segment {
+        all.extend(rows);
+        for (k, (l, s)) in lost_here.into_iter().zip(scrap_here).enumerate() {
+            if let (Some(pl), Some(ps)) = (part_lost.get_mut(k), part_scrap.get_mut(k)) {
+                *pl |= l;
+                *ps |= s;
             }
-        };
-        for file in variant_files {
-            for_each_segment_row(file, j, &mut visit)?;
         }
-        all.extend(segment_sensitivity(
-            Some(j),
-            &ranked_inputs,
-            &[
-                ("lost", lost),
-                ("loss_time", loss_time),
-                ("fn_min", fn_min),
-                ("fn_max", fn_max),
-            ],
-        ));
     }
     let indicator = |flags: Vec<bool>| flags.into_iter().map(|f| f as u8 as f64).collect::<Vec<f64>>();
     all.extend(segment_sensitivity(

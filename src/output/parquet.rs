@@ -554,6 +554,26 @@ pub(crate) fn variants_batch(outcomes: &[VariantOutcome], n_segments: usize) -> 
     RecordBatch::try_new(variants_schema(), columns)
 }
 
+/// The rows [`variant_rows`] decodes from [`variants_batch`]`(outcomes,
+/// n_segments)`, built directly (a new batch's rows for the running counts
+/// while its file is written).
+pub(crate) fn variant_rows_of(outcomes: &[VariantOutcome], n_segments: usize) -> Vec<VariantRow> {
+    (0..n_segments)
+        .flat_map(|j| {
+            outcomes.iter().map(move |o| VariantRow {
+                variant: o.index,
+                segment: j as u32,
+                metrics: if o.failure.is_some() {
+                    None
+                } else {
+                    o.segments.get(j).copied()
+                },
+                failure: o.failure.map(|f| (f.reason().to_string(), f.time())),
+            })
+        })
+        .collect()
+}
+
 /// The `samples.parquet` batch: one row per variant.
 pub(crate) fn samples_batch(study: &Study, samples: &[Sample]) -> Result<RecordBatch, ArrowError> {
     let mut columns: Vec<ArrayRef> = vec![Arc::new(UInt64Array::from_iter_values(samples.iter().map(|s| s.index)))];

@@ -195,9 +195,8 @@ impl PartColumns {
         }
     }
 
-    /// The part's statistics after the last row; an error if the last
-    /// variant's rows were incomplete.
-    pub fn statistics(mut self) -> Result<PartStats, String> {
+    /// Counts the last variant; an error if its rows were incomplete.
+    fn close_last(&mut self) -> Result<(), String> {
         if let Some(open) = self.open.take() {
             if open.seen != self.rules.len() {
                 return Err(format!(
@@ -209,6 +208,27 @@ impl PartColumns {
             }
             self.close(open);
         }
+        Ok(())
+    }
+
+    /// The counts of `self` and of `later`, which read the rows after
+    /// `self`'s (another batch or shard file, counted in parallel).
+    pub fn combine(mut self, mut later: PartColumns) -> Result<PartColumns, String> {
+        self.close_last()?;
+        later.close_last()?;
+        self.n_variants += later.n_variants;
+        self.n_failed += later.n_failed;
+        self.loss += later.loss;
+        self.over += later.over;
+        self.under += later.under;
+        self.scrap += later.scrap;
+        Ok(self)
+    }
+
+    /// The part's statistics after the last row; an error if the last
+    /// variant's rows were incomplete.
+    pub fn statistics(mut self) -> Result<PartStats, String> {
+        self.close_last()?;
         Ok(self.shares())
     }
 
