@@ -187,3 +187,117 @@ proptest! {
         prop_assert!(0.0 <= lo && lo <= p && p <= hi && hi <= 1.0, "[{lo}, {hi}] for {k}/{n}");
     }
 }
+
+/// The values at `ranks` of `column` by a full sort (total order): the
+/// reference for the bounded-memory search.
+fn ranked_by_sort(column: &[f64], ranks: &[u64]) -> Vec<u64> {
+    let mut sorted = column.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    ranks.iter().map(|&r| sorted[r as usize].to_bits()).collect()
+}
+
+/// `order_statistics` finds exactly the values a full sort puts at each
+/// rank, whatever the memory budget (0 forces all four narrowing passes,
+/// 1 and 7 a collecting pass after one or more, a large one the collecting
+/// pass alone): ties (many exact zeros, as a segment's fn_min where contact
+/// is lost), both zeros, negative values, infinities, a constant column.
+#[test]
+fn order_statistics_equal_a_full_sort_at_any_memory_budget() {
+    use grindmc::stats::order::order_statistics;
+    let n = 2000usize;
+    let spread: Vec<f64> = (0..n).map(|i| ((i * 7919) % n) as f64 * 0.37 - 300.0).collect();
+    let tied: Vec<f64> = (0..n)
+        .map(|i| match i % 5 {
+            0 | 1 => 0.0,
+            2 => -0.0,
+            3 => 1e-300 * (i as f64),
+            _ => 40.0 + (i % 13) as f64,
+        })
+        .collect();
+    let wild: Vec<f64> = (0..n)
+        .map(|i| match i % 97 {
+            0 => f64::INFINITY,
+            1 => f64::NEG_INFINITY,
+            k => (k as f64 - 48.0).powi(7),
+        })
+        .collect();
+    let constant = vec![12.5; n];
+    let last = n as u64 - 1;
+    let ranks = [
+        vec![0, 1, 19, 20, 999, 1000, last - 1, last],
+        vec![0, 399, 400, 1199, 1200, 1999],
+        vec![0, 20, 21, last],
+        vec![0, 1000, last],
+    ];
+    for budget in [0usize, 1, 7, 50, 1 << 20] {
+        let mut passes = 0;
+        let got = order_statistics(n as u64, &ranks, budget, &mut |visit| {
+            passes += 1;
+            for i in 0..n {
+                visit([spread[i], tied[i], wild[i], constant[i]]);
+            }
+            Ok(())
+        })
+        .expect("search");
+        for (c, column) in [&spread, &tied, &wild, &constant].into_iter().enumerate() {
+            let bits: Vec<u64> = got[c].iter().map(|x| x.to_bits()).collect();
+            assert_eq!(bits, ranked_by_sort(column, &ranks[c]), "column {c}, budget {budget}");
+        }
+        assert!(
+            passes <= 5,
+            "budget {budget}: {passes} passes (at most four narrowing, one collecting)"
+        );
+        if budget >= n {
+            assert_eq!(passes, 1, "within the budget one collecting pass suffices");
+        }
+    }
+    // Passes that see other values than counted are an error, not a wrong answer.
+    let miscounted = order_statistics(n as u64 + 1, &[vec![5]], 10, &mut |visit| {
+        spread.iter().for_each(|&x| visit([x]));
+        Ok(())
+    });
+    assert!(miscounted.is_err(), "{miscounted:?}");
+}
+
+/// Past the quantile budget `run` computes the quantiles by passes over the
+/// batch files: a budget of 3 values gives the same `segments.parquet`, bit
+/// for bit, as the default one that holds every value.
+#[test]
+fn bounded_memory_quantiles_equal_the_in_memory_ones() {
+    use crate::common::{grindmc_cpu, output_text, path_arg, read_batch};
+    let dir = tempfile::tempdir().expect("temp dir");
+    let study = crate::common::study_path("bench/basin-mixer-short.toml");
+    let run = |name: &str, budget: Option<&str>| {
+        let out = dir.path().join(name);
+        let mut c = grindmc_cpu(&[
+            "run",
+            path_arg(&study),
+            "--variants",
+            "1500",
+            "--batch-size",
+            "400",
+            "--out",
+            path_arg(&out),
+        ]);
+        match budget {
+            Some(b) => c.env("GRINDMC_QUANTILE_BUDGET", b),
+            None => c.env_remove("GRINDMC_QUANTILE_BUDGET"),
+        };
+        let o = c.output().expect("run grindmc");
+        assert!(o.status.success(), "{}", output_text(&o));
+        read_batch(&out.join("segments.parquet"))
+    };
+    let held = run("held", None);
+    let bounded = run("bounded", Some("3"));
+    assert_eq!(bounded.columns(), held.columns());
+    let p01 = held
+        .column_by_name("fn_min_p01")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<arrow_array::Float64Array>()
+        .unwrap();
+    assert!(
+        p01.iter().flatten().any(|x| x > 0.0),
+        "some quantile is not a tie at zero"
+    );
+}

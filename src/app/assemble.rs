@@ -161,6 +161,16 @@ fn stream_files<'a>(files: &'a [PathBuf]) -> impl Iterator<Item = Result<RecordB
     })
 }
 
+/// The quantile columns' memory budget per segment, in values:
+/// `GRINDMC_QUANTILE_BUDGET` if set (README, "Memory"), else
+/// [`crate::stats::QUANTILE_BUDGET`].
+fn quantile_budget() -> usize {
+    std::env::var("GRINDMC_QUANTILE_BUDGET")
+        .ok()
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or(crate::stats::QUANTILE_BUDGET)
+}
+
 /// Writes the final files but the sensitivity from per-batch (or
 /// per-shard) files: the part's statistics in one pass over them in variant
 /// order, then `variants.parquet` one segment at a time (reading only that
@@ -228,7 +238,7 @@ pub(crate) fn assemble(
     let stats = parquet::write_variants_atomic(out, parquet::VARIANTS_FILE, meta, |sink| {
         (0..n_seg)
             .map(|j| {
-                let mut columns = crate::stats::SegmentColumns::new();
+                let mut columns = crate::stats::SegmentColumns::new(path.window(j), quantile_budget());
                 for file in variant_files {
                     for_each_segment_batch(file, j, |batch| {
                         for row in decode_rows(file, Ok(batch.clone()))? {
@@ -243,7 +253,21 @@ pub(crate) fn assemble(
                         }
                     })?;
                 }
-                Ok(columns.statistics(path.window(j)))
+                // Past the budget the quantiles come from further passes over the same rows.
+                let mut reread = |visit: &mut dyn FnMut(&crate::model::SegmentMetrics)| {
+                    variant_files.iter().try_for_each(|file| {
+                        for_each_segment_row(file, j, |row| {
+                            if let Some(m) = &row.metrics {
+                                visit(m);
+                            }
+                        })
+                        .map_err(|e| e.to_string())
+                    })
+                };
+                columns.statistics(&mut reread).map_err(|message| OutputError::Invalid {
+                    path: out.join(parquet::VARIANTS_FILE),
+                    message,
+                })
             })
             .collect::<Result<Vec<_>, OutputError>>()
     })?;

@@ -3,6 +3,7 @@
 //! standard deviations. Failed variants are excluded and counted.
 
 pub mod compare;
+pub mod order;
 pub mod part;
 pub mod sensitivity;
 pub mod step_error;
@@ -18,14 +19,25 @@ pub const Z95: f64 = 1.959964;
 /// between closest ranks (NumPy's default, DuckDB's `quantile_cont`).
 /// `None` for no values.
 pub fn quantile_sorted(sorted: &[f64], p: f64) -> Option<f64> {
-    let n = sorted.len();
+    quantile_at(sorted.len() as u64, p, |rank| sorted[rank as usize])
+}
+
+/// The two ranks (from 0) whose values [`quantile_sorted`] interpolates
+/// between for quantile `p` of `n` values.
+pub(crate) fn quantile_ranks(n: u64, p: f64) -> [u64; 2] {
+    let h = (n - 1) as f64 * p.clamp(0.0, 1.0);
+    let lo = h.floor() as u64;
+    [lo, (lo + 1).min(n - 1)]
+}
+
+/// Quantile `p` of `n` values, the value at each rank given by `at`.
+fn quantile_at(n: u64, p: f64, at: impl Fn(u64) -> f64) -> Option<f64> {
     if n == 0 {
         return None;
     }
     let h = (n - 1) as f64 * p.clamp(0.0, 1.0);
-    let lo = h.floor() as usize;
-    let hi = (lo + 1).min(n - 1);
-    Some(sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo]))
+    let [lo, hi] = quantile_ranks(n, p);
+    Some(at(lo) + (h - lo as f64) * (at(hi) - at(lo)))
 }
 
 /// Wilson score interval for `k` successes in `n` trials at `z`;
@@ -165,29 +177,73 @@ impl Moments {
     }
 }
 
-/// One segment's metrics across variants, failed variants left out: the
-/// three columns its exact quantiles need (8 bytes per variant each) and
-/// running moments for everything else.
-#[derive(Clone, Debug, Default, PartialEq)]
+/// Values of the three quantile columns held in memory per segment by
+/// default (8 bytes each, about 100 MB in all): past it the quantiles come
+/// from passes over the files ([`order::order_statistics`]).
+pub const QUANTILE_BUDGET: usize = 4 << 20;
+
+/// The quantiles of `segments.parquet`: (column, p), the columns being
+/// `longest_loss`, `fn_min`, `fn_max` in [`SegmentColumns`]' order.
+const QUANTILES: [(usize, f64); 7] = [
+    (0, 0.95),
+    (1, 0.01),
+    (1, 0.05),
+    (1, 0.50),
+    (2, 0.50),
+    (2, 0.95),
+    (2, 0.99),
+];
+
+/// The three quantile columns of a segment's successful rows.
+fn quantile_columns(m: &crate::model::SegmentMetrics) -> [f64; 3] {
+    [m.longest_loss, m.fn_min, m.fn_max]
+}
+
+/// A pass over a segment's successful rows again (the files still hold
+/// them), for quantiles past the memory budget.
+pub(crate) type Reread<'a> = &'a mut dyn FnMut(&mut dyn FnMut(&crate::model::SegmentMetrics)) -> Result<(), String>;
+
+/// One segment's metrics across variants, failed variants left out:
+/// counts, extremes and running moments, and the three columns its exact
+/// quantiles need while they fit the budget (8 bytes per variant each).
+#[derive(Clone, Debug, PartialEq)]
 pub(crate) struct SegmentColumns {
     pub n_variants: u64,
     pub n_failed: u64,
     pub lost: u64,
+    window: ForceWindow,
+    over: u64,
+    under: u64,
+    /// The smallest fn_min and largest fn_max (total order).
+    lowest: Option<f64>,
+    highest: Option<f64>,
     pub loss_time: Moments,
-    pub longest_loss: Vec<f64>,
-    pub fn_min: Vec<f64>,
-    pub fn_max: Vec<f64>,
     pub fn_mean: Moments,
     pub impulse: Moments,
     /// `None` once any variant has no removal (no Preston coefficient).
     pub removal: Option<Moments>,
+    /// `longest_loss`, `fn_min`, `fn_max`; `None` past `budget` values.
+    held: Option<[Vec<f64>; 3]>,
+    budget: usize,
 }
 
 impl SegmentColumns {
-    pub fn new() -> Self {
+    pub fn new(window: ForceWindow, budget: usize) -> Self {
         SegmentColumns {
+            n_variants: 0,
+            n_failed: 0,
+            lost: 0,
+            window,
+            over: 0,
+            under: 0,
+            lowest: None,
+            highest: None,
+            loss_time: Moments::default(),
+            fn_mean: Moments::default(),
+            impulse: Moments::default(),
             removal: Some(Moments::default()),
-            ..Default::default()
+            held: Some(Default::default()),
+            budget,
         }
     }
 
@@ -199,35 +255,65 @@ impl SegmentColumns {
             return;
         };
         self.lost += m.lost as u64;
+        self.over += self.window.over(m.fn_max) as u64;
+        self.under += self.window.under(m.fn_min) as u64;
+        self.lowest = Some(self.lowest.map_or(m.fn_min, |x| x.min_by_total(m.fn_min)));
+        self.highest = Some(self.highest.map_or(m.fn_max, |x| x.max_by_total(m.fn_max)));
         self.loss_time.push(m.loss_time);
-        self.longest_loss.push(m.longest_loss);
-        self.fn_min.push(m.fn_min);
-        self.fn_max.push(m.fn_max);
         self.fn_mean.push(m.fn_mean);
         self.impulse.push(m.impulse);
         match (&mut self.removal, m.removal) {
             (Some(r), Some(x)) => r.push(x),
             (r, _) => *r = None,
         }
+        if let Some(held) = &mut self.held {
+            if held[0].len() < self.budget {
+                for (column, x) in held.iter_mut().zip(quantile_columns(m)) {
+                    column.push(x);
+                }
+            } else {
+                self.held = None;
+            }
+        }
     }
 
-    /// The statistics of docs/model.md §10 (consumes the columns: sorting in
-    /// place), and the shares outside the segment's force window where it
-    /// has limits.
-    pub fn statistics(self, window: ForceWindow) -> SegmentStats {
+    /// The quantiles of [`QUANTILES`] over the successful rows: from the
+    /// held columns, or past the budget by passes of `reread`.
+    fn quantiles(&mut self, n_ok: u64, reread: Reread<'_>) -> Result<[Option<f64>; 7], String> {
+        if let Some(held) = self.held.take() {
+            let sorted = held.map(sorted);
+            return Ok(QUANTILES.map(|(c, p)| quantile_sorted(&sorted[c], p)));
+        }
+        let mut ranks: [Vec<u64>; 3] = Default::default();
+        for (c, p) in QUANTILES {
+            ranks[c].extend(quantile_ranks(n_ok, p));
+        }
+        let values = order::order_statistics(n_ok, &ranks, self.budget, &mut |visit| {
+            reread(&mut |m| visit(quantile_columns(m)))
+        })?;
+        let mut next = [0usize; 3];
+        Ok(QUANTILES.map(|(c, p)| {
+            let [lo, hi] = [values[c][next[c]], values[c][next[c] + 1]];
+            next[c] += 2;
+            let [rank_lo, _] = quantile_ranks(n_ok, p);
+            quantile_at(n_ok, p, |rank| if rank == rank_lo { lo } else { hi })
+        }))
+    }
+
+    /// The statistics of docs/model.md §10, and the shares outside the
+    /// segment's force window where it has limits. `reread` is called only
+    /// past the budget.
+    pub fn statistics(mut self, reread: Reread<'_>) -> Result<SegmentStats, String> {
         let n_ok = self.n_variants - self.n_failed;
-        let count =
-            |values: &[f64], outside: &dyn Fn(f64) -> bool| values.iter().filter(|&&f| outside(f)).count() as u64;
-        let over = window
-            .max
-            .map(|_| share(count(&self.fn_max, &|f| window.over(f)), n_ok));
-        let under = window
-            .min
-            .map(|_| share(count(&self.fn_min, &|f| window.under(f)), n_ok));
+        let window = self.window;
+        let over = window.max.map(|_| share(self.over, n_ok));
+        let under = window.min.map(|_| share(self.under, n_ok));
         let (p_loss, p_loss_lo, p_loss_hi) = share(self.lost, n_ok);
-        let fn_min = sorted(self.fn_min);
-        let fn_max = sorted(self.fn_max);
-        let longest = sorted(self.longest_loss);
+        let q = if n_ok == 0 {
+            [None; 7]
+        } else {
+            self.quantiles(n_ok, reread)?
+        };
         let (loss_time_mean, _) = self.loss_time.mean_sd();
         let (fn_mean_mean, fn_mean_sd) = self.fn_mean.mean_sd();
         let (impulse_mean, impulse_sd) = self.impulse.mean_sd();
@@ -235,22 +321,22 @@ impl SegmentColumns {
             Some(r) if n_ok > 0 => r.mean_sd(),
             _ => (None, None),
         };
-        SegmentStats {
+        Ok(SegmentStats {
             n_variants: self.n_variants,
             n_failed: self.n_failed,
             p_loss,
             p_loss_lo,
             p_loss_hi,
             loss_time_mean,
-            longest_loss_p95: quantile_sorted(&longest, 0.95),
-            fn_min: fn_min.first().copied(),
-            fn_max: fn_max.last().copied(),
-            fn_min_p01: quantile_sorted(&fn_min, 0.01),
-            fn_min_p05: quantile_sorted(&fn_min, 0.05),
-            fn_min_p50: quantile_sorted(&fn_min, 0.50),
-            fn_max_p50: quantile_sorted(&fn_max, 0.50),
-            fn_max_p95: quantile_sorted(&fn_max, 0.95),
-            fn_max_p99: quantile_sorted(&fn_max, 0.99),
+            longest_loss_p95: q[0],
+            fn_min: self.lowest,
+            fn_max: self.highest,
+            fn_min_p01: q[1],
+            fn_min_p05: q[2],
+            fn_min_p50: q[3],
+            fn_max_p50: q[4],
+            fn_max_p95: q[5],
+            fn_max_p99: q[6],
             fn_mean_mean,
             fn_mean_sd,
             impulse_mean,
@@ -265,6 +351,30 @@ impl SegmentColumns {
             p_under: under.and_then(|u| u.0),
             p_under_lo: under.and_then(|u| u.1),
             p_under_hi: under.and_then(|u| u.2),
+        })
+    }
+}
+
+/// `f64::min`/`max` by total order (as sorting with `total_cmp` picks the ends).
+trait TotalExtremes {
+    fn min_by_total(self, other: f64) -> f64;
+    fn max_by_total(self, other: f64) -> f64;
+}
+
+impl TotalExtremes for f64 {
+    fn min_by_total(self, other: f64) -> f64 {
+        if other.total_cmp(&self).is_lt() {
+            other
+        } else {
+            self
+        }
+    }
+
+    fn max_by_total(self, other: f64) -> f64 {
+        if other.total_cmp(&self).is_gt() {
+            other
+        } else {
+            self
         }
     }
 }
@@ -274,11 +384,22 @@ impl SegmentColumns {
 pub fn segment_statistics(outcomes: &[VariantOutcome], windows: &[ForceWindow]) -> Vec<SegmentStats> {
     (0..windows.len())
         .map(|j| {
-            let mut columns = SegmentColumns::new();
+            let successful = || {
+                outcomes
+                    .iter()
+                    .filter(|o| o.failure.is_none())
+                    .filter_map(|o| o.segments.get(j))
+            };
+            let mut columns = SegmentColumns::new(windows[j], QUANTILE_BUDGET);
             for o in outcomes {
                 columns.push(if o.failure.is_some() { None } else { o.segments.get(j) });
             }
-            columns.statistics(windows[j])
+            columns
+                .statistics(&mut |visit| {
+                    successful().for_each(&mut *visit);
+                    Ok(())
+                })
+                .expect("the outcomes in memory are the same on every pass")
         })
         .collect()
 }
