@@ -21,6 +21,22 @@ fn f64_column<'a>(batch: &'a arrow_array::RecordBatch, name: &str) -> &'a Float6
         .unwrap_or_else(|| panic!("{name} is Float64"))
 }
 
+/// A plain durable run of `variants` in batches of `batch_size`, every row kept.
+fn options(study: &grindmc::study::Study, variants: u64, batch_size: u64) -> RunOptions {
+    RunOptions {
+        seed: study.seed,
+        variants,
+        shard: grindmc::output::description::Shard::WHOLE,
+        batch_size,
+        target_ci: None,
+        until_decided: false,
+        design: Design::Mc,
+        keep: grindmc::output::description::VariantRows::All,
+        force: false,
+        progress: ProgressMode::Hidden,
+    }
+}
+
 #[test]
 fn results_round_trip_through_parquet() {
     let study = load("basin-mixer.toml");
@@ -28,19 +44,7 @@ fn results_round_trip_through_parquet() {
     let dir = tempfile::tempdir().expect("temp dir");
     let out = dir.path().join("out");
     // The files `grindmc run` writes, compared with the in-memory run of the same seed.
-    let opts = RunOptions {
-        seed: study.seed,
-        variants: 12,
-        shard: grindmc::output::description::Shard::WHOLE,
-        batch_size: 5,
-        target_ci: None,
-        until_decided: false,
-        design: Design::Mc,
-        keep: grindmc::output::description::VariantRows::All,
-        force: false,
-        progress: ProgressMode::Hidden,
-    };
-    run_durable(&study, &CpuEngine::default(), &out, &opts).expect("write");
+    run_durable(&study, &CpuEngine::default(), &out, &options(&study, 12, 5)).expect("write");
     let n_seg = study.segments.len();
 
     let segments = read_table(&out.join(SEGMENTS_FILE)).expect("read segments");
@@ -304,19 +308,7 @@ fn variants_file_is_sorted_by_segment_then_variant_with_row_groups_per_segment()
     let study = load("bench/basin-mixer-short.toml");
     let dir = tempfile::tempdir().expect("temp dir");
     let out = dir.path().join("out");
-    let opts = RunOptions {
-        seed: study.seed,
-        variants: 700,
-        shard: grindmc::output::description::Shard::WHOLE,
-        batch_size: 128,
-        target_ci: None,
-        until_decided: false,
-        design: Design::Mc,
-        keep: grindmc::output::description::VariantRows::All,
-        force: false,
-        progress: ProgressMode::Hidden,
-    };
-    run_durable(&study, &CpuEngine::default(), &out, &opts).expect("run");
+    run_durable(&study, &CpuEngine::default(), &out, &options(&study, 700, 128)).expect("run");
     let n_seg = study.segments.len();
     let file = std::fs::File::open(out.join(VARIANTS_FILE)).expect("variants.parquet");
     let reader = SerializedFileReader::new(file).expect("footer");
