@@ -243,12 +243,14 @@ fn order_statistics_equal_a_full_sort_at_any_memory_budget() {
             let bits: Vec<u64> = got[c].iter().map(|x| x.to_bits()).collect();
             assert_eq!(bits, ranked_by_sort(column, &ranks[c]), "column {c}, budget {budget}");
         }
-        assert!(
-            passes <= 5,
-            "budget {budget}: {passes} passes (at most four narrowing, one collecting)"
-        );
-        if budget >= n {
-            assert_eq!(passes, 1, "within the budget one collecting pass suffices");
+        // The passes show the memory bound at work: within the budget one
+        // collecting pass; past it at least one narrowing pass first; with no
+        // budget at all every rank narrowed to a single key (four passes of
+        // 16 bits) and nothing collected.
+        match budget {
+            0 => assert_eq!(passes, 4, "budget 0: {passes} passes"),
+            b if b >= n => assert_eq!(passes, 1, "within the budget one collecting pass suffices"),
+            _ => assert!((2..=5).contains(&passes), "budget {budget}: {passes} passes"),
         }
     }
     // Passes that see other values than counted are an error, not a wrong answer.
