@@ -299,25 +299,50 @@ fn angles_are_sampled_in_radians() {
 /// its own (so a reader filtering on `segment` skips the others by their
 /// statistics), and stores its floats byte-stream-split and the variant
 /// index delta-encoded. Read with the `parquet` crate, not grindmc's reader.
+/// Both ways of writing it: batches of 1 050 variants (past
+/// `MIN_COPIED_ROW_GROUP_ROWS`) are copied as encoded, two row groups per
+/// segment; batches of 700 are re-encoded, one row group per segment; the
+/// two files hold the same rows, column for column.
 #[test]
 fn variants_file_is_sorted_by_segment_then_variant_with_row_groups_per_segment() {
+    use grindmc::output::parquet::MIN_COPIED_ROW_GROUP_ROWS;
+    const { assert!(700 < MIN_COPIED_ROW_GROUP_ROWS && MIN_COPIED_ROW_GROUP_ROWS <= 1050) };
+    let study = load("bench/basin-mixer-short.toml");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut tables = Vec::new();
+    for (batch_size, groups_per_segment) in [(1050, 2), (700, 1)] {
+        let out = dir.path().join(format!("batches-of-{batch_size}"));
+        run_durable(&study, &CpuEngine::default(), &out, &options(&study, 2100, batch_size)).expect("run");
+        check_variants_layout(&out.join(VARIANTS_FILE), study.segments.len(), 2100, groups_per_segment);
+        tables.push(crate::common::read_batch(&out.join(VARIANTS_FILE)));
+    }
+    assert_eq!(tables[0].schema(), tables[1].schema());
+    for (name, (a, b)) in tables[0]
+        .schema()
+        .fields()
+        .iter()
+        .map(|f| f.name())
+        .zip(tables[0].columns().iter().zip(tables[1].columns()))
+    {
+        assert_eq!(a.to_data(), b.to_data(), "column {name}");
+    }
+}
+
+/// The layout [`variants_file_is_sorted_by_segment_then_variant_with_row_groups_per_segment`]
+/// checks, of a file of `n_variants` variants on `n_seg` segments written
+/// in `groups_per_segment` equal row groups per segment.
+fn check_variants_layout(path: &std::path::Path, n_seg: usize, n_variants: u64, groups_per_segment: usize) {
     use parquet::basic::Encoding;
     use parquet::file::reader::{FileReader, SerializedFileReader};
     use parquet::file::statistics::Statistics;
 
-    let study = load("bench/basin-mixer-short.toml");
-    let dir = tempfile::tempdir().expect("temp dir");
-    let out = dir.path().join("out");
-    run_durable(&study, &CpuEngine::default(), &out, &options(&study, 700, 128)).expect("run");
-    let n_seg = study.segments.len();
-    let file = std::fs::File::open(out.join(VARIANTS_FILE)).expect("variants.parquet");
+    let file = std::fs::File::open(path).expect("variants.parquet");
     let reader = SerializedFileReader::new(file).expect("footer");
     let meta = reader.metadata();
     let schema = meta.file_metadata().schema_descr();
     let index = |name: &str| schema.columns().iter().position(|c| c.name() == name).expect(name);
     let (segment, variant) = (index("segment"), index("variant"));
-    // Six batch files of 128 variants and one of 60: one row group per segment.
-    assert_eq!(meta.num_row_groups(), n_seg, "one row group per segment");
+    assert_eq!(meta.num_row_groups(), n_seg * groups_per_segment, "row groups");
     for (k, rg) in meta.row_groups().iter().enumerate() {
         let sorting = rg.sorting_columns().expect("sorting columns declared");
         let declared: Vec<(i32, bool)> = sorting.iter().map(|c| (c.column_idx, c.descending)).collect();
@@ -326,17 +351,18 @@ fn variants_file_is_sorted_by_segment_then_variant_with_row_groups_per_segment()
             [(segment as i32, false), (variant as i32, false)],
             "row group {k}"
         );
+        let j = (k / groups_per_segment) as i32;
         match rg.column(segment).statistics() {
             Some(Statistics::Int32(s)) => {
-                assert_eq!(
-                    (s.min_opt(), s.max_opt()),
-                    (Some(&(k as i32)), Some(&(k as i32))),
-                    "row group {k}"
-                )
+                assert_eq!((s.min_opt(), s.max_opt()), (Some(&j), Some(&j)), "row group {k}")
             }
             other => panic!("row group {k}: segment statistics {other:?}"),
         }
-        assert_eq!(rg.num_rows(), 700, "row group {k}: every variant once");
+        assert_eq!(
+            rg.num_rows() as u64,
+            n_variants / groups_per_segment as u64,
+            "row group {k}: its share of the variants"
+        );
         for c in rg.columns() {
             let name = c.column_descr().name();
             let want = match c.column_type() {
@@ -353,8 +379,8 @@ fn variants_file_is_sorted_by_segment_then_variant_with_row_groups_per_segment()
             }
         }
     }
-    // The rows themselves: segment by segment, each in variant order 0..700.
-    let batch = crate::common::read_batch(&out.join(VARIANTS_FILE));
+    // The rows themselves: segment by segment, each in variant order.
+    let batch = crate::common::read_batch(path);
     let v = batch
         .column_by_name("variant")
         .unwrap()
@@ -368,7 +394,9 @@ fn variants_file_is_sorted_by_segment_then_variant_with_row_groups_per_segment()
         .downcast_ref::<UInt32Array>()
         .unwrap();
     let rows: Vec<(u32, u64)> = (0..batch.num_rows()).map(|r| (s.value(r), v.value(r))).collect();
-    let want: Vec<(u32, u64)> = (0..n_seg as u32).flat_map(|j| (0..700).map(move |i| (j, i))).collect();
+    let want: Vec<(u32, u64)> = (0..n_seg as u32)
+        .flat_map(|j| (0..n_variants).map(move |i| (j, i)))
+        .collect();
     assert_eq!(rows, want);
 }
 

@@ -26,6 +26,48 @@ fn ranks_and_rank_correlation_match_hand_values() {
     assert!((r + 1.0).abs() < 1e-12);
 }
 
+/// Mid-ranks by their definition (O(n²)): one more than the count of
+/// smaller values, plus half the count of the other equal ones.
+fn mid_ranks_by_counting(values: &[f64]) -> Vec<f64> {
+    values
+        .iter()
+        .map(|x| {
+            let below = values.iter().filter(|y| *y < x).count() as f64;
+            let equal = values.iter().filter(|y| *y == x).count() as f64;
+            below + (equal + 1.0) / 2.0
+        })
+        .collect()
+}
+
+/// `ranks` against the definition on columns with many ties: indicators
+/// (0/1, counted, not sorted), all zeros, all ones, signed zeros, and a
+/// column of 0, 1 and 2 (not an indicator).
+#[test]
+fn ranks_are_mid_ranks_on_ties_and_indicators() {
+    let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    let indicator: Vec<f64> = (0..301).map(|_| (next() % 3 == 0) as u8 as f64).collect();
+    let three: Vec<f64> = (0..200).map(|_| (next() % 3) as f64).collect();
+    let zeros: Vec<f64> = (0..50).map(|k| if k % 2 == 0 { 0.0 } else { -0.0 }).collect();
+    let mixed: Vec<f64> = (0..257).map(|_| (next() % 40) as f64 / 4.0 - 5.0).collect();
+    for column in [
+        indicator,
+        three,
+        zeros,
+        mixed,
+        vec![1.0; 7],
+        vec![0.0; 7],
+        vec![1.0, 0.0],
+    ] {
+        assert_eq!(ranks(&column), mid_ranks_by_counting(&column), "{column:?}");
+    }
+}
+
 /// Only the eccentricity varies in case 2 (and the phases, which do not
 /// matter in steady state): it must be the top driver of contact loss.
 #[test]

@@ -6,15 +6,17 @@ use std::path::{Path, PathBuf};
 use arrow_array::RecordBatch;
 use rayon::prelude::*;
 
-use super::sensitivity::analyse_sensitivity;
+use super::sensitivity::{
+    with_part_sensitivity, write_sensitivity, SampledInputs, SegmentOutcomes, SegmentSensitivity,
+};
 use super::{DurableError, RunError};
 use crate::output::checksums::{forget_in_manifest, record_in_manifest};
 use crate::output::description::VariantRows;
 use crate::output::parquet::{self, OutputError, RunMetadata};
 use crate::output::part::{part_batch, PART_FILE};
 use crate::output::sensitivity::SENSITIVITY_FILE;
-use crate::stats::sensitivity::Sensitivity;
-use crate::stats::{PartColumns, PartStats, SegmentStats};
+use crate::stats::sensitivity::{RankedInput, Sensitivity};
+use crate::stats::{PartColumns, PartStats, SegmentRule, SegmentStats};
 
 /// Streams the rows of a `variants.parquet` (one record batch at a time) to
 /// `visit`, in the file's order; returns the file's metadata.
@@ -171,12 +173,182 @@ fn quantile_budget() -> usize {
         .unwrap_or(crate::stats::QUANTILE_BUDGET)
 }
 
-/// Writes the final files but the sensitivity from per-batch (or
-/// per-shard) files: the part's statistics in one pass over them in variant
-/// order, then `variants.parquet` one segment at a time (reading only that
-/// segment's row groups of each file) with that segment's exact statistics
-/// from the same rows. `keep` chooses the variants whose rows are written;
-/// the statistics are over all of them.
+/// What the part pass finds over every file, in variant order.
+struct PartScan {
+    part: PartStats,
+    /// The variants with a flagged row (only for `--keep flagged`), ascending.
+    flagged: Vec<u64>,
+    /// Every variant, and whether it failed.
+    variants: Vec<u64>,
+    failed: Vec<bool>,
+}
+
+/// The part's counts, the flagged variants and which variants failed: each
+/// file on its own in parallel (rows in variant order), then combined in
+/// file order.
+fn scan_parts(
+    out: &Path,
+    variant_files: &[PathBuf],
+    n_seg: usize,
+    rules: &[SegmentRule],
+    keep: VariantRows,
+) -> Result<PartScan, DurableError> {
+    struct FileScan {
+        part: PartColumns,
+        flagged: Vec<u64>,
+        variants: Vec<u64>,
+        failed: Vec<bool>,
+    }
+    let per_file: Vec<FileScan> = variant_files
+        .par_iter()
+        .map(|file| {
+            let mut scan = FileScan {
+                part: PartColumns::new(rules.to_vec()),
+                flagged: Vec::new(),
+                variants: Vec::new(),
+                failed: Vec::new(),
+            };
+            rows_in_variant_order(file, n_seg, |row| {
+                let j = row.segment as usize;
+                if j == 0 {
+                    scan.variants.push(row.variant);
+                    scan.failed.push(row.metrics.is_none());
+                }
+                if keep == VariantRows::Flagged
+                    && scan.flagged.last() != Some(&row.variant)
+                    && rules.get(j).is_some_and(|r| r.flags(row.metrics.as_ref()))
+                {
+                    scan.flagged.push(row.variant);
+                }
+                scan.part.push_row(row.variant, j, row.metrics.as_ref())
+            })?;
+            Ok(scan)
+        })
+        .collect::<Result<_, DurableError>>()?;
+    let mut part = PartColumns::new(rules.to_vec());
+    let (mut flagged, mut variants, mut failed) = (Vec::new(), Vec::new(), Vec::new());
+    for (scan, file) in per_file.into_iter().zip(variant_files) {
+        part = part.combine(scan.part).map_err(|e| corrupt(file, &e))?;
+        flagged.extend(scan.flagged);
+        variants.extend(scan.variants);
+        failed.extend(scan.failed);
+    }
+    flagged.sort_unstable();
+    flagged.dedup();
+    let part = part
+        .statistics()
+        .map_err(|e| corrupt(variant_files.last().map_or(out, PathBuf::as_path), &e))?;
+    Ok(PartScan {
+        part,
+        flagged,
+        variants,
+        failed,
+    })
+}
+
+/// Writes `samples.parquet` from the per-batch (or per-shard) sample files,
+/// keeping their inputs for the sensitivity.
+fn write_samples(
+    out: &Path,
+    schema: arrow_schema::SchemaRef,
+    meta: &RunMetadata,
+    sample_files: &[PathBuf],
+) -> Result<SampledInputs, DurableError> {
+    let mut inputs = SampledInputs::new(&schema);
+    let samples_path = out.join(parquet::SAMPLES_FILE);
+    let mut batches = stream_files(sample_files).map(|batch| {
+        let batch = batch?;
+        inputs.push(&samples_path, &batch)?;
+        Ok(batch)
+    });
+    parquet::write_stream_atomic(out, parquet::SAMPLES_FILE, schema.clone(), meta, &mut batches)?;
+    drop(batches);
+    Ok(inputs)
+}
+
+/// Writes `variants.parquet`: every variant's rows copied from the files as
+/// encoded (`--keep all`, files of one segment per row group), else
+/// segment by segment through a decode, the `--keep` filter and an encode.
+fn write_variants(
+    out: &Path,
+    meta: &RunMetadata,
+    variant_files: &[PathBuf],
+    n_seg: usize,
+    keep: VariantRows,
+    flagged: &[u64],
+) -> Result<(), OutputError> {
+    if keep == VariantRows::All
+        && parquet::concatenate_variants_atomic(out, parquet::VARIANTS_FILE, meta, variant_files, n_seg)?
+    {
+        return Ok(());
+    }
+    parquet::write_variants_atomic(out, parquet::VARIANTS_FILE, meta, |sink| {
+        for j in 0..n_seg {
+            for file in variant_files {
+                for_each_segment_batch(file, j, |batch| {
+                    let rows = match keep {
+                        VariantRows::All => batch,
+                        VariantRows::None => return Ok(()),
+                        VariantRows::Flagged => {
+                            parquet::only_variants(&batch, flagged).map_err(|message| OutputError::Invalid {
+                                path: file.clone(),
+                                message,
+                            })?
+                        }
+                    };
+                    match rows.num_rows() {
+                        0 => Ok(()),
+                        _ => sink.write(&rows),
+                    }
+                })?;
+            }
+        }
+        Ok(())
+    })
+}
+
+/// Segment `j`'s exact statistics and sensitivity, from its rows in every
+/// file (one decode; past the quantile budget, further passes over them).
+fn analyse_segment(
+    path: &parquet::PathSegments,
+    j: usize,
+    variant_files: &[PathBuf],
+    inputs: &[RankedInput],
+    out: &Path,
+) -> Result<(SegmentStats, SegmentSensitivity), OutputError> {
+    let mut columns = crate::stats::SegmentColumns::new(path.window(j), quantile_budget());
+    let mut outcomes = SegmentOutcomes::new(path.part_rules()[j]);
+    for file in variant_files {
+        for_each_segment_row(file, j, |row| {
+            columns.push(row.metrics.as_ref());
+            outcomes.push(row.metrics.as_ref());
+        })?;
+    }
+    let mut reread = |visit: &mut dyn FnMut(&crate::model::SegmentMetrics)| {
+        variant_files.iter().try_for_each(|file| {
+            for_each_segment_row(file, j, |row| {
+                if let Some(m) = &row.metrics {
+                    visit(m);
+                }
+            })
+            .map_err(|e| e.to_string())
+        })
+    };
+    let stats = columns
+        .statistics(&mut reread)
+        .map_err(|message| OutputError::Invalid {
+            path: out.join(parquet::VARIANTS_FILE),
+            message,
+        })?;
+    Ok((stats, outcomes.analyse(j, inputs)))
+}
+
+/// The final files from per-batch (or per-shard) files: the part's
+/// statistics in one pass over them in variant order; `samples.parquet`,
+/// whose inputs the sensitivity keeps; then `variants.parquet` (`keep`
+/// chooses the variants whose rows are written) beside the segments' exact
+/// statistics and sensitivity (over all variants), which read each
+/// segment's row groups once, segments in parallel.
 pub(crate) fn assemble(
     path: &parquet::PathSegments,
     samples_schema: arrow_schema::SchemaRef,
@@ -185,94 +357,50 @@ pub(crate) fn assemble(
     sample_files: &[PathBuf],
     meta: &RunMetadata,
     keep: VariantRows,
-) -> Result<(Vec<SegmentStats>, PartStats), DurableError> {
+) -> Result<Assembled, DurableError> {
     // The files are about to be replaced: the manifest must not vouch for them.
     forget_in_manifest(out, &RESULT_FILES)?;
     let n_seg = path.names.len();
     let rules = path.part_rules();
-    // The part's counts and the flagged variants (only for --keep
-    // flagged), each file on its own in parallel, then combined in order.
-    let per_file: Vec<(PartColumns, Vec<u64>)> = variant_files
-        .par_iter()
-        .map(|file| {
-            let mut part = PartColumns::new(rules.clone());
-            let mut flagged: Vec<u64> = Vec::new();
-            rows_in_variant_order(file, n_seg, |row| {
-                let j = row.segment as usize;
-                if keep == VariantRows::Flagged
-                    && flagged.last() != Some(&row.variant)
-                    && rules.get(j).is_some_and(|r| r.flags(row.metrics.as_ref()))
-                {
-                    flagged.push(row.variant);
-                }
-                part.push_row(row.variant, j, row.metrics.as_ref())
-            })?;
-            Ok((part, flagged))
-        })
-        .collect::<Result<_, DurableError>>()?;
-    let mut part = PartColumns::new(rules.clone());
-    let mut flagged: Vec<u64> = Vec::new();
-    for ((counts, flags), file) in per_file.into_iter().zip(variant_files) {
-        part = part.combine(counts).map_err(|e| corrupt(file, &e))?;
-        flagged.extend(flags);
-    }
-    flagged.sort_unstable();
-    flagged.dedup();
-    let kept = |batch: &RecordBatch| -> Result<Option<RecordBatch>, String> {
-        match keep {
-            VariantRows::All => Ok(Some(batch.clone())),
-            VariantRows::None => Ok(None),
-            VariantRows::Flagged => parquet::only_variants(batch, &flagged).map(Some),
-        }
-    };
-    let part = part
-        .statistics()
-        .map_err(|e| corrupt(variant_files.last().map_or(out, PathBuf::as_path), &e))?;
-    parquet::write_stream_atomic(
-        out,
-        parquet::SAMPLES_FILE,
-        samples_schema,
-        meta,
-        &mut stream_files(sample_files),
-    )?;
-    let stats = parquet::write_variants_atomic(out, parquet::VARIANTS_FILE, meta, |sink| {
-        (0..n_seg)
-            .map(|j| {
-                let mut columns = crate::stats::SegmentColumns::new(path.window(j), quantile_budget());
-                for file in variant_files {
-                    for_each_segment_batch(file, j, |batch| {
-                        for row in decode_rows(file, Ok(batch.clone()))? {
-                            columns.push(row.metrics.as_ref());
-                        }
-                        match kept(&batch).map_err(|message| OutputError::Invalid {
-                            path: file.clone(),
-                            message,
-                        })? {
-                            Some(rows) if rows.num_rows() > 0 => sink.write(&rows),
-                            _ => Ok(()),
-                        }
-                    })?;
-                }
-                // Past the budget the quantiles come from further passes over the same rows.
-                let mut reread = |visit: &mut dyn FnMut(&crate::model::SegmentMetrics)| {
-                    variant_files.iter().try_for_each(|file| {
-                        for_each_segment_row(file, j, |row| {
-                            if let Some(m) = &row.metrics {
-                                visit(m);
-                            }
-                        })
-                        .map_err(|e| e.to_string())
-                    })
-                };
-                columns.statistics(&mut reread).map_err(|message| OutputError::Invalid {
-                    path: out.join(parquet::VARIANTS_FILE),
-                    message,
-                })
-            })
-            .collect::<Result<Vec<_>, OutputError>>()
-    })?;
-    let part_table = part_batch(&part, path.part_scrap_target).map_err(RunError::from)?;
+    // With every row kept, variants.parquet is a copy of the files' row
+    // groups: written beside everything else. Otherwise it waits for the
+    // flagged variants and goes beside the segments' analysis.
+    let (copied, analysed) = rayon::join(
+        || match keep {
+            VariantRows::All => write_variants(out, meta, variant_files, n_seg, keep, &[]).map(Some),
+            _ => Ok(None),
+        },
+        || -> Result<_, DurableError> {
+            let (scan, samples) = rayon::join(
+                || scan_parts(out, variant_files, n_seg, &rules, keep),
+                || write_samples(out, samples_schema, meta, sample_files),
+            );
+            let scan = scan?;
+            let inputs = samples?.ranked(out, &scan.variants, &scan.failed)?;
+            let (written, analysed) = rayon::join(
+                || match keep {
+                    VariantRows::All => Ok(()),
+                    _ => write_variants(out, meta, variant_files, n_seg, keep, &scan.flagged),
+                },
+                || {
+                    (0..n_seg)
+                        .into_par_iter()
+                        .map(|j| analyse_segment(path, j, variant_files, &inputs, out))
+                        .collect::<Result<Vec<_>, OutputError>>()
+                },
+            );
+            written?;
+            Ok((scan, inputs, analysed?))
+        },
+    );
+    copied?;
+    let (scan, inputs, analysed) = analysed?;
+    let n_kept = scan.failed.iter().filter(|f| !**f).count();
+    let (stats, per_segment): (Vec<SegmentStats>, Vec<SegmentSensitivity>) = analysed.into_iter().unzip();
+    let sensitivity = with_part_sensitivity(per_segment, &inputs, n_kept);
+    let part_table = part_batch(&scan.part, path.part_scrap_target).map_err(RunError::from)?;
     parquet::write_atomic(out, PART_FILE, &part_table, meta)?;
+    write_sensitivity(out, path, &sensitivity, meta)?;
     // segments.parquet last: its presence marks a complete set.
     parquet::write_atomic(
         out,
@@ -280,25 +408,30 @@ pub(crate) fn assemble(
         &parquet::segments_batch(path, &stats).map_err(RunError::from)?,
         meta,
     )?;
-    Ok((stats, part))
+    Ok(Assembled {
+        stats,
+        part: scan.part,
+        sensitivity,
+    })
+}
+
+/// What [`assemble`] found: each segment's statistics, the part's and the sensitivity.
+pub(crate) struct Assembled {
+    pub stats: Vec<SegmentStats>,
+    pub part: PartStats,
+    pub sensitivity: Vec<Sensitivity>,
 }
 
 fn corrupt(file: &Path, why: &str) -> DurableError {
     DurableError::CorruptResults(format!("{}: {why}", file.display()))
 }
 
-/// The final step of `run` and `merge` after [`assemble`]: the sensitivity
-/// file from `samples.parquet` and the same per-batch (or per-shard) files
-/// of variant rows (which hold every variant, whatever `--keep` wrote), then the results manifest over all four
-/// (written last: its presence marks complete, verified results).
-pub(crate) fn publish(
-    out: &Path,
-    path: &parquet::PathSegments,
-    variant_files: &[PathBuf],
-) -> Result<Vec<Sensitivity>, DurableError> {
-    let sensitivity = analyse_sensitivity(out, path, variant_files)?;
+/// The final step of `run` and `merge` after [`assemble`]: the results
+/// manifest over the final files (written last: its presence marks
+/// complete, verified results).
+pub(crate) fn publish(out: &Path) -> Result<(), DurableError> {
     record_in_manifest(out, &RESULT_FILES)?;
-    Ok(sensitivity)
+    Ok(())
 }
 
 /// The final files of a run or merge, as the results manifest lists them.

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use super::assemble::{assemble, publish, read_rows};
+use super::assemble::{assemble, publish, read_rows, Assembled};
 use super::folder::{check_results_folder, existing_results, lock_results_folder, ResultsIdentity};
 use super::progress::{group_thousands, Progress, ProgressMode};
 use super::{DurableError, RunError};
@@ -576,7 +576,11 @@ pub fn run_durable(
     let variant_files: Vec<PathBuf> = (0..tally.batches).map(|b| store.variants_path(b)).collect();
     let sample_files: Vec<PathBuf> = (0..tally.batches).map(|b| store.samples_path(b)).collect();
     let path = parquet::PathSegments::of(study);
-    let (stats, part) = assemble(
+    let Assembled {
+        stats,
+        part,
+        sensitivity,
+    } = assemble(
         &path,
         parquet::samples_schema(study),
         out,
@@ -585,7 +589,7 @@ pub fn run_durable(
         &description.to_metadata(),
         opts.keep,
     )?;
-    let sensitivity = publish(out, &path, &variant_files)?;
+    publish(out)?;
     // The batches go only once every final file and the manifest are durable.
     store.finish()?;
     Ok(RunReport {

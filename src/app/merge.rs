@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::assemble::{assemble, publish, RESULT_FILES};
+use super::assemble::{assemble, publish, Assembled, RESULT_FILES};
 use super::durable::shard_range;
 use super::folder::{check_results_folder, lock_results_folder, ResultsIdentity};
 use super::DurableError;
@@ -286,7 +286,11 @@ pub fn merge(out: &Path, dirs: &[PathBuf], force: bool, verify: bool) -> Result<
     let description = merged_description(&shards);
     let variant_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(parquet::VARIANTS_FILE)).collect();
     let sample_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(parquet::SAMPLES_FILE)).collect();
-    let (stats, part) = assemble(
+    let Assembled {
+        stats,
+        part,
+        sensitivity,
+    } = assemble(
         &first.path,
         first.samples_schema.clone(),
         out,
@@ -295,7 +299,7 @@ pub fn merge(out: &Path, dirs: &[PathBuf], force: bool, verify: bool) -> Result<
         &description.to_metadata(),
         VariantRows::All,
     )?;
-    let sensitivity = publish(out, &first.path, &variant_files)?;
+    publish(out)?;
     Ok(MergeReport {
         stats,
         part,

@@ -35,7 +35,6 @@ use crate::output::parquet::OutputError;
 pub use durable::{run_durable, shard_range, RunOptions, RunReport, StopReason};
 pub use merge::{merge, MergeReport};
 pub use progress::ProgressMode;
-pub use sensitivity::analyse_sensitivity;
 pub use simulate::{sample_variants, simulate, RunResults};
 
 /// Errors of a run after the study was validated.

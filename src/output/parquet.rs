@@ -20,6 +20,7 @@ use parquet::errors::ParquetError;
 use parquet::file::metadata::{KeyValue, RowGroupMetaData, SortingColumn};
 use parquet::file::properties::WriterProperties;
 use parquet::file::statistics::Statistics;
+use parquet::file::writer::SerializedFileWriter;
 use parquet::schema::types::ColumnPath;
 
 use super::atomic::write_atomically;
@@ -838,6 +839,146 @@ pub(crate) fn write_variants_atomic<T>(
     fill: impl FnOnce(&mut RowGroupSink<'_>) -> Result<T, OutputError>,
 ) -> Result<T, OutputError> {
     write_file_atomic(dir, name, variants_schema(), meta, &VARIANTS_SORTED_BY, fill)
+}
+
+/// Writes `variants.parquet` from `files` (batch or shard files with its
+/// schema and one segment per row group) without decoding them: the row
+/// groups that hold segment 0 in every file, in the files' order, then
+/// those of segment 1, and so on, each column chunk copied as encoded, with
+/// its statistics and page index. Returns `false` (and writes nothing)
+/// where some file's row groups are not all of one segment, as in files
+/// written before the segment-major order, or where they are smaller than
+/// [`MIN_COPIED_ROW_GROUP_ROWS`] rows on average (small batches): the
+/// caller then re-encodes.
+pub(crate) fn concatenate_variants_atomic(
+    dir: &Path,
+    name: &str,
+    meta: &RunMetadata,
+    files: &[PathBuf],
+    n_seg: usize,
+) -> Result<bool, OutputError> {
+    let sources = files
+        .iter()
+        .map(|path| SegmentGroups::open(path))
+        .collect::<Result<Vec<_>, _>>()?;
+    let groups: usize = sources.iter().map(|s| s.metadata.num_row_groups()).sum();
+    let rows: i64 = sources.iter().map(|s| s.metadata.file_metadata().num_rows()).sum();
+    if sources.iter().any(|s| s.by_segment.is_none()) || rows < (groups * MIN_COPIED_ROW_GROUP_ROWS) as i64 {
+        return Ok(false);
+    }
+    let final_path = dir.join(name);
+    let schema = Arc::new(schema_with_run_metadata(&variants_schema(), meta));
+    write_atomically(&final_path, |file| {
+        let properties = writer_properties(&schema, meta, &VARIANTS_SORTED_BY);
+        let writer =
+            ArrowWriter::try_new(file, schema.clone(), Some(properties)).map_err(parquet_error(&final_path))?;
+        let (mut writer, _) = writer.into_serialized_writer().map_err(parquet_error(&final_path))?;
+        if let Some(other) = sources
+            .iter()
+            .find(|s| s.metadata.file_metadata().schema_descr().root_schema() != writer.schema_descr().root_schema())
+        {
+            return Err(OutputError::Invalid {
+                path: other.path.clone(),
+                message: format!("its columns are not those of {VARIANTS_FILE}"),
+            });
+        }
+        for j in 0..n_seg {
+            for source in &sources {
+                source.copy_segment(j, &mut writer)?;
+            }
+        }
+        writer.close().map_err(parquet_error(&final_path))?;
+        Ok(())
+    })?;
+    Ok(true)
+}
+
+/// The fewest rows per row group, on average, that `variants.parquet` is
+/// copied with from its batch or shard files; smaller row groups (batches
+/// of fewer variants) are re-encoded into row groups of up to
+/// [`ROW_GROUP_ROWS`].
+pub const MIN_COPIED_ROW_GROUP_ROWS: usize = 1024;
+
+/// A `variants.parquet` (or batch file) opened for copying its row groups
+/// segment by segment.
+struct SegmentGroups {
+    path: PathBuf,
+    file: File,
+    metadata: parquet::file::metadata::ParquetMetaData,
+    /// The file's row groups of each segment, in file order; `None` when
+    /// some row group holds more than one segment.
+    by_segment: Option<HashMap<u32, Vec<usize>>>,
+}
+
+impl SegmentGroups {
+    fn open(path: &Path) -> Result<Self, OutputError> {
+        use parquet::file::metadata::{PageIndexPolicy, ParquetMetaDataReader};
+        let file = File::open(path).map_err(|source| OutputError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let metadata = ParquetMetaDataReader::new()
+            .with_page_index_policy(PageIndexPolicy::Optional)
+            .parse_and_finish(&file)
+            .map_err(parquet_error(path))?;
+        let segment_column = metadata
+            .file_metadata()
+            .schema_descr()
+            .columns()
+            .iter()
+            .position(|c| c.name() == "segment");
+        let mut by_segment: Option<HashMap<u32, Vec<usize>>> = Some(HashMap::new());
+        for (k, rg) in metadata.row_groups().iter().enumerate() {
+            let one = segment_column.and_then(|c| only_segment_of(rg, c));
+            match (one, by_segment.as_mut()) {
+                (Some(j), Some(map)) => map.entry(j).or_default().push(k),
+                _ => by_segment = None,
+            }
+        }
+        Ok(SegmentGroups {
+            path: path.to_path_buf(),
+            file,
+            metadata,
+            by_segment,
+        })
+    }
+
+    /// Appends this file's row groups of segment `j` to `writer`, as encoded.
+    fn copy_segment(&self, j: usize, writer: &mut SerializedFileWriter<&mut File>) -> Result<(), OutputError> {
+        use parquet::column::writer::ColumnCloseResult;
+        let groups = self.by_segment.as_ref().and_then(|m| m.get(&(j as u32)));
+        let page_index = self.metadata.page_index();
+        for &k in groups.into_iter().flatten() {
+            let rg = self.metadata.row_group(k);
+            let mut out = writer.next_row_group().map_err(parquet_error(&self.path))?;
+            for (c, column) in rg.columns().iter().enumerate() {
+                let close = ColumnCloseResult {
+                    bytes_written: column.compressed_size() as _,
+                    rows_written: rg.num_rows() as _,
+                    metadata: column.clone(),
+                    bloom_filter: None,
+                    column_index: page_index.and_then(|pi| pi.column_index(k, c)).cloned(),
+                    offset_index: page_index.and_then(|pi| pi.offset_index(k, c)).cloned(),
+                };
+                out.append_column(&self.file, close)
+                    .map_err(parquet_error(&self.path))?;
+            }
+            out.close().map_err(parquet_error(&self.path))?;
+        }
+        Ok(())
+    }
+}
+
+/// The one segment a row group holds, by its statistics (`None`: several,
+/// or no statistics).
+fn only_segment_of(rg: &RowGroupMetaData, segment_column: usize) -> Option<u32> {
+    match rg.column(segment_column).statistics() {
+        Some(Statistics::Int32(s)) => match (s.min_opt(), s.max_opt()) {
+            (Some(&lo), Some(&hi)) if lo == hi => Some(lo as u32),
+            _ => None,
+        },
+        _ => None,
+    }
 }
 
 /// Where the rows of a file being written go: row groups of at most

@@ -280,17 +280,22 @@ impl SegmentColumns {
     /// The quantiles of [`QUANTILES`] over the successful rows: from the
     /// held columns, or past the budget by passes of `reread`.
     fn quantiles(&mut self, n_ok: u64, reread: Reread<'_>) -> Result<[Option<f64>; 7], String> {
-        if let Some(held) = self.held.take() {
-            let sorted = held.map(sorted);
-            return Ok(QUANTILES.map(|(c, p)| quantile_sorted(&sorted[c], p)));
-        }
         let mut ranks: [Vec<u64>; 3] = Default::default();
         for (c, p) in QUANTILES {
             ranks[c].extend(quantile_ranks(n_ok, p));
         }
-        let values = order::order_statistics(n_ok, &ranks, self.budget, &mut |visit| {
-            reread(&mut |m| visit(quantile_columns(m)))
-        })?;
+        let values = match self.held.take() {
+            Some(mut held) => {
+                let mut values: [Vec<f64>; 3] = Default::default();
+                for ((column, ranks), values) in held.iter_mut().zip(&ranks).zip(&mut values) {
+                    *values = order::select_ranks(column, ranks);
+                }
+                values
+            }
+            None => order::order_statistics(n_ok, &ranks, self.budget, &mut |visit| {
+                reread(&mut |m| visit(quantile_columns(m)))
+            })?,
+        };
         let mut next = [0usize; 3];
         Ok(QUANTILES.map(|(c, p)| {
             let [lo, hi] = [values[c][next[c]], values[c][next[c] + 1]];

@@ -8,7 +8,7 @@
 const BIN_BITS: u32 = 16;
 
 /// An order-preserving key: `a.total_cmp(&b)` is `key(a).cmp(&key(b))`.
-fn key(x: f64) -> u64 {
+pub(crate) fn key(x: f64) -> u64 {
     let bits = x.to_bits();
     if bits >> 63 == 1 {
         !bits
@@ -174,6 +174,29 @@ fn collect<const K: usize>(brackets: &mut [Bracket], pass: Pass<'_, K>) -> Resul
     Ok(())
 }
 
+/// The values at `ranks` (from 0, in any order, repeats allowed) of
+/// `values` in `f64::total_cmp` order, in the order of `ranks`: what a full
+/// sort would put there, found by successive selections (linear time);
+/// `values` is left reordered.
+pub(crate) fn select_ranks(values: &mut [f64], ranks: &[u64]) -> Vec<f64> {
+    let mut wanted: Vec<u64> = ranks.to_vec();
+    wanted.sort_unstable();
+    wanted.dedup();
+    let mut found = Vec::with_capacity(wanted.len());
+    let mut start = 0usize;
+    for &rank in &wanted {
+        let rank = rank as usize;
+        let (_, value, _) = values[start..].select_nth_unstable_by(rank - start, f64::total_cmp);
+        found.push(*value);
+        // Everything before `rank` now orders at or below it.
+        start = rank;
+    }
+    ranks
+        .iter()
+        .map(|r| found[wanted.binary_search(r).unwrap_or_default()])
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -196,6 +219,40 @@ mod tests {
         }
         for x in xs {
             assert_eq!(from_key(key(x)).to_bits(), x.to_bits());
+        }
+    }
+
+    /// Selection gives a full sort's values bit for bit, at ranks in any
+    /// order and repeated, on ties, signed zeros and infinities.
+    #[test]
+    fn selected_ranks_are_those_of_a_full_sort() {
+        let mut state = 0x2545_f491_4f6c_dd1d_u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for n in [1usize, 2, 3, 10, 101, 1000] {
+            let values: Vec<f64> = (0..n)
+                .map(|_| match next() % 6 {
+                    0 => 0.0,
+                    1 => -0.0,
+                    2 => f64::INFINITY,
+                    3 => (next() % 5) as f64,
+                    _ => (next() % 1_000_000) as f64 / 7.0 - 70_000.0,
+                })
+                .collect();
+            let mut full = values.clone();
+            full.sort_by(f64::total_cmp);
+            let ranks: Vec<u64> = [n - 1, 0, n / 2, n / 2, n / 3, n - 1, (n * 9) / 10]
+                .iter()
+                .map(|&r| r as u64)
+                .collect();
+            let mut work = values.clone();
+            let got = select_ranks(&mut work, &ranks);
+            let want: Vec<u64> = ranks.iter().map(|&r| full[r as usize].to_bits()).collect();
+            assert_eq!(got.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), want, "n = {n}");
         }
     }
 }

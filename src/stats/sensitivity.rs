@@ -9,40 +9,99 @@ use statrs::distribution::{ContinuousCDF, StudentsT};
 
 /// Mid-ranks (ties share the mean of their ranks), from 1.
 pub fn ranks(values: &[f64]) -> Vec<f64> {
-    let mut order: Vec<usize> = (0..values.len()).collect();
-    order.sort_by(|&a, &b| values[a].total_cmp(&values[b]));
+    if let Some(ranks) = indicator_ranks(values) {
+        return ranks;
+    }
+    // (order key, index) pairs sort faster than indices compared through
+    // the values; the total order's key puts -0 just before +0, so equal
+    // values (by `==`) stay adjacent and the mid-ranks are those of a sort
+    // by `total_cmp`.
+    let mut order: Vec<(u64, u32)> = values
+        .iter()
+        .enumerate()
+        .map(|(i, v)| (super::order::key(*v), i as u32))
+        .collect();
+    order.sort_unstable();
     let mut ranks = vec![0.0; values.len()];
     let mut i = 0;
     while i < order.len() {
+        let first = values[order[i].1 as usize];
         let mut j = i;
-        while j + 1 < order.len() && values[order[j + 1]] == values[order[i]] {
+        while j + 1 < order.len() && values[order[j + 1].1 as usize] == first {
             j += 1;
         }
         let rank = (i + j) as f64 / 2.0 + 1.0;
-        for &k in &order[i..=j] {
-            ranks[k] = rank;
+        for &(_, k) in &order[i..=j] {
+            ranks[k as usize] = rank;
         }
         i = j + 1;
     }
     ranks
 }
 
+/// The mid-ranks of a column of only 0 and 1 (an indicator such as `lost`)
+/// by counting: the zeros share the mean of ranks 1 ..= n₀, the ones that
+/// of n₀ + 1 ..= n. `None` for any other column.
+fn indicator_ranks(values: &[f64]) -> Option<Vec<f64>> {
+    let (zero, one) = (0f64.to_bits(), 1f64.to_bits());
+    let mut ones = 0usize;
+    for v in values {
+        match v.to_bits() {
+            b if b == one => ones += 1,
+            b if b == zero => {}
+            _ => return None,
+        }
+    }
+    let n = values.len();
+    let zeros = n - ones;
+    // As the sort's ties give them: (first + last index) / 2 + 1.
+    let zero_rank = zeros.saturating_sub(1) as f64 / 2.0 + 1.0;
+    let one_rank = (zeros + n.saturating_sub(1)) as f64 / 2.0 + 1.0;
+    Some(
+        values
+            .iter()
+            .map(|v| if v.to_bits() == one { one_rank } else { zero_rank })
+            .collect(),
+    )
+}
+
 /// Pearson correlation of two rank vectors: Spearman's ρ. `None` when either
 /// is constant or there are fewer than 3 values.
 pub fn correlation(a: &[f64], b: &[f64]) -> Option<f64> {
-    let n = a.len();
-    if n < 3 || b.len() != n {
+    if a.len() < 3 || b.len() != a.len() {
         return None;
     }
-    let mean = |v: &[f64]| v.iter().sum::<f64>() / n as f64;
-    let (ma, mb) = (mean(a), mean(b));
-    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
-    for (x, y) in a.iter().zip(b) {
-        sab += (x - ma) * (y - mb);
-        saa += (x - ma) * (x - ma);
-        sbb += (y - mb) * (y - mb);
+    Centred::of(a).correlation(&Centred::of(b))
+}
+
+/// A column with its mean and sum of squared deviations, kept to correlate
+/// it with many others: each pair then costs one pass.
+#[derive(Clone, Debug)]
+struct Centred<'a> {
+    values: &'a [f64],
+    mean: f64,
+    squares: f64,
+}
+
+impl<'a> Centred<'a> {
+    fn of(values: &'a [f64]) -> Self {
+        let mean = values.iter().sum::<f64>() / values.len() as f64;
+        let squares = values.iter().map(|x| (x - mean) * (x - mean)).fold(0.0, |s, d| s + d);
+        Centred { values, mean, squares }
     }
-    (saa > 0.0 && sbb > 0.0).then(|| (sab / (saa * sbb).sqrt()).clamp(-1.0, 1.0))
+
+    /// Pearson's correlation with `other` (same length, at least 3 values).
+    fn correlation(&self, other: &Centred<'_>) -> Option<f64> {
+        let (ma, mb) = (self.mean, other.mean);
+        let products = self
+            .values
+            .iter()
+            .zip(other.values)
+            .map(|(x, y)| (x - ma) * (y - mb))
+            .fold(0.0, |s, d| s + d);
+        (self.squares > 0.0 && other.squares > 0.0)
+            .then(|| (products / (self.squares * other.squares).sqrt()).clamp(-1.0, 1.0))
+    }
 }
 
 /// Two-sided p-value of a rank correlation `rho` over `n` values.
@@ -148,79 +207,146 @@ fn omega_squared(bins: &[Sums]) -> Option<f64> {
 /// ANOVA's bias correction, and a 95 % interval from a delete-a-group
 /// jackknife over 20 groups (value `i` in group `i mod 20`).
 pub fn first_order_index(input_ranks: &[f64], y: &[f64]) -> Option<FirstOrder> {
-    let n = y.len();
-    if n < MIN_FIRST_ORDER_VALUES || input_ranks.len() != n {
+    if input_ranks.len() != y.len() {
         return None;
     }
-    let bins = bin_count(n);
-    let mean = y.iter().sum::<f64>() / n as f64;
-    // Sums per group and bin; the full sample's per bin.
-    let mut cells = vec![Sums::default(); JACKKNIFE_GROUPS * bins];
-    for (i, (&r, &v)) in input_ranks.iter().zip(y).enumerate() {
-        let bin = (((r - 1.0) * bins as f64 / n as f64) as usize).min(bins - 1);
-        cells[(i % JACKKNIFE_GROUPS) * bins + bin].add(v - mean);
+    Cells::of(input_ranks).first_order_index(y)
+}
+
+/// Each value's cell of the first-order estimate (its jackknife group and
+/// its bin over the input's ranks), found once per input and reused for
+/// every outcome and segment.
+#[derive(Clone, Debug)]
+pub(crate) struct Cells {
+    bins: usize,
+    cell: Vec<u16>,
+}
+
+impl Cells {
+    pub(crate) fn of(input_ranks: &[f64]) -> Cells {
+        let n = input_ranks.len();
+        let bins = bin_count(n);
+        let cell = input_ranks
+            .iter()
+            .enumerate()
+            .map(|(i, &r)| {
+                let bin = (((r - 1.0) * bins as f64 / n as f64) as usize).min(bins - 1);
+                ((i % JACKKNIFE_GROUPS) * bins + bin) as u16
+            })
+            .collect();
+        Cells { bins, cell }
     }
-    let mut total = vec![Sums::default(); bins];
-    for group in cells.chunks(bins) {
-        for (t, c) in total.iter_mut().zip(group) {
-            *t = Sums {
-                n: t.n + c.n,
-                s: t.s + c.s,
-                q: t.q + c.q,
-            };
+
+    /// [`first_order_index`] of outcome `y` (one value per cell entry).
+    pub(crate) fn first_order_index(&self, y: &[f64]) -> Option<FirstOrder> {
+        self.first_order_index_about(y, y.iter().sum::<f64>() / y.len() as f64)
+    }
+
+    /// [`Self::first_order_index`] of `y` whose mean is `mean`.
+    fn first_order_index_about(&self, y: &[f64], mean: f64) -> Option<FirstOrder> {
+        let (n, bins) = (y.len(), self.bins);
+        if n < MIN_FIRST_ORDER_VALUES || self.cell.len() != n {
+            return None;
         }
-    }
-    let index = omega_squared(&total)?;
-    let leave_out: Vec<f64> = cells
-        .chunks(bins)
-        .map(|group| {
-            let rest: Vec<Sums> = total.iter().zip(group).map(|(t, g)| t.minus(*g)).collect();
-            omega_squared(&rest)
+        // Sums per group and bin; the full sample's per bin.
+        let mut cells = vec![Sums::default(); JACKKNIFE_GROUPS * bins];
+        for (&c, &v) in self.cell.iter().zip(y) {
+            cells[c as usize].add(v - mean);
+        }
+        let mut total = vec![Sums::default(); bins];
+        for group in cells.chunks(bins) {
+            for (t, c) in total.iter_mut().zip(group) {
+                *t = Sums {
+                    n: t.n + c.n,
+                    s: t.s + c.s,
+                    q: t.q + c.q,
+                };
+            }
+        }
+        let index = omega_squared(&total)?;
+        let leave_out: Vec<f64> = cells
+            .chunks(bins)
+            .map(|group| {
+                let rest: Vec<Sums> = total.iter().zip(group).map(|(t, g)| t.minus(*g)).collect();
+                omega_squared(&rest)
+            })
+            .collect::<Option<_>>()?;
+        let k = JACKKNIFE_GROUPS as f64;
+        let centre = leave_out.iter().sum::<f64>() / k;
+        let variance = (k - 1.0) / k * leave_out.iter().map(|x| (x - centre).powi(2)).sum::<f64>();
+        let half = super::Z95 * variance.sqrt();
+        Some(FirstOrder {
+            index,
+            lo: index - half,
+            hi: index + half,
         })
-        .collect::<Option<_>>()?;
-    let k = JACKKNIFE_GROUPS as f64;
-    let centre = leave_out.iter().sum::<f64>() / k;
-    let variance = (k - 1.0) / k * leave_out.iter().map(|x| (x - centre).powi(2)).sum::<f64>();
-    let half = super::Z95 * variance.sqrt();
-    Some(FirstOrder {
-        index,
-        lo: index - half,
-        hi: index + half,
-    })
+    }
+}
+
+/// A sampled input ready for the sensitivity: its name, its ranks over the
+/// variants that did not fail and their first-order cells.
+#[derive(Clone, Debug)]
+pub(crate) struct RankedInput {
+    pub name: String,
+    ranks: Vec<f64>,
+    cells: Cells,
+}
+
+impl RankedInput {
+    pub(crate) fn new(name: String, values: &[f64]) -> RankedInput {
+        let ranks = ranks(values);
+        let cells = Cells::of(&ranks);
+        RankedInput { name, ranks, cells }
+    }
 }
 
 /// Correlations and first-order indices of every input (already ranked)
-/// with each outcome column of one segment (`None`: of the part).
+/// with each outcome column of one segment (`None`: of the part); the rows
+/// outcome by outcome, each in the inputs' order.
 pub(crate) fn segment_sensitivity(
     segment: Option<usize>,
-    inputs: &[(String, Vec<f64>)],
+    inputs: &[RankedInput],
     outcomes: &[(&'static str, Vec<f64>)],
 ) -> Vec<Sensitivity> {
-    let mut out = Vec::new();
     use rayon::prelude::*;
-    for (outcome, values) in outcomes {
-        let ranked = ranks(values);
-        // Inputs in parallel; collect keeps their order.
-        let rows: Vec<Sensitivity> = inputs
-            .par_iter()
-            .map(|(name, input_ranks)| {
-                let rho = correlation(input_ranks, &ranked);
-                let p = rho.map(|r| p_value(r, values.len()));
-                Sensitivity {
-                    segment,
-                    input: name.clone(),
-                    outcome: outcome.to_string(),
-                    rho,
-                    p_value: p,
-                    significant: p.is_some_and(|p| p < 0.05),
-                    n: values.len() as u64,
-                    first_order: first_order_index(input_ranks, values),
-                }
-            })
-            .collect();
-        out.extend(rows);
-    }
-    out
+    let ranked: Vec<Vec<f64>> = outcomes.par_iter().map(|(_, values)| ranks(values)).collect();
+    let centred: Vec<Centred<'_>> = ranked.iter().map(|r| Centred::of(r)).collect();
+    let means: Vec<f64> = outcomes
+        .iter()
+        .map(|(_, y)| y.iter().sum::<f64>() / y.len() as f64)
+        .collect();
+    // Inputs in parallel, every outcome of each; collect keeps their order.
+    let per_input: Vec<Vec<Sensitivity>> = inputs
+        .par_iter()
+        .map(|input| {
+            let input_ranks = Centred::of(&input.ranks);
+            outcomes
+                .iter()
+                .zip(&centred)
+                .zip(&means)
+                .map(|(((outcome, values), ranked), &mean)| {
+                    let n = values.len();
+                    let rho = (n >= 3 && input.ranks.len() == n)
+                        .then(|| input_ranks.correlation(ranked))
+                        .flatten();
+                    let p = rho.map(|r| p_value(r, n));
+                    Sensitivity {
+                        segment,
+                        input: input.name.clone(),
+                        outcome: outcome.to_string(),
+                        rho,
+                        p_value: p,
+                        significant: p.is_some_and(|p| p < 0.05),
+                        n: n as u64,
+                        first_order: input.cells.first_order_index_about(values, mean),
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    (0..outcomes.len())
+        .flat_map(|k| per_input.iter().map(move |rows| rows[k].clone()))
+        .collect()
 }
 
 /// The rows of `segment` and `outcome` with a correlation, strongest |ρ|
