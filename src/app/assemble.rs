@@ -79,7 +79,8 @@ pub(super) fn for_each_segment_row(
     })
 }
 
-/// One segment's rows of a file, decoded a batch at a time: the cursor
+/// One segment's rows of a file, the part's columns only
+/// ([`parquet::part_rows`]), decoded a batch at a time: the cursor
 /// [`rows_in_variant_order`] advances for each segment.
 struct SegmentCursor {
     path: PathBuf,
@@ -93,7 +94,7 @@ impl SegmentCursor {
         Ok(SegmentCursor {
             path: path.to_path_buf(),
             j,
-            reader: parquet::segment_reader(path, j, 8_192)?,
+            reader: parquet::segment_columns_reader(path, j, 8_192, Some(&parquet::PART_COLUMNS))?,
             rows: Default::default(),
         })
     }
@@ -103,7 +104,14 @@ impl SegmentCursor {
             let Some(batch) = self.reader.next() else {
                 return Ok(None);
             };
-            let rows = decode_rows(&self.path, batch)?;
+            let batch = batch.map_err(|source| OutputError::Arrow {
+                path: self.path.clone(),
+                source,
+            })?;
+            let rows = parquet::part_rows(&batch).map_err(|message| OutputError::Invalid {
+                path: self.path.clone(),
+                message,
+            })?;
             self.rows
                 .extend(rows.into_iter().filter(|r| r.segment as usize == self.j));
         }
@@ -114,8 +122,9 @@ impl SegmentCursor {
 /// Streams the rows of a `variants.parquet` (or batch file) of `n_seg`
 /// segments to `visit` in variant order, then segment order, whatever the
 /// file's order: one cursor per segment, advanced together (memory: one
-/// small batch per segment). A segment with fewer rows than another is an error.
-pub(super) fn rows_in_variant_order(
+/// small batch per segment). The rows hold what judging a part needs only
+/// ([`parquet::part_rows`]). A segment with fewer rows than another is an error.
+fn rows_in_variant_order(
     path: &Path,
     n_seg: usize,
     mut visit: impl FnMut(&parquet::VariantRow) -> Result<(), String>,

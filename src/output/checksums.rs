@@ -62,11 +62,17 @@ pub(crate) fn record_in_manifest(dir: &Path, files: &[&str]) -> Result<(), Outpu
         .into_iter()
         .filter(|(name, _)| !files.contains(&name.as_str()))
         .collect();
-    for name in files {
-        let path = dir.join(name);
-        let sum = sha256_file(&path).map_err(|source| OutputError::Io { path, source })?;
-        kept.push((name.to_string(), sum));
-    }
+    // The files in parallel: hashing is most of the time a run's last step takes.
+    use rayon::prelude::*;
+    let sums: Vec<(String, String)> = files
+        .par_iter()
+        .map(|name| {
+            let path = dir.join(name);
+            let sum = sha256_file(&path).map_err(|source| OutputError::Io { path, source })?;
+            Ok((name.to_string(), sum))
+        })
+        .collect::<Result<_, OutputError>>()?;
+    kept.extend(sums);
     write_entries(dir, &kept)
 }
 

@@ -639,6 +639,46 @@ pub(crate) struct VariantRow {
     pub failure: Option<(String, f64)>,
 }
 
+/// The columns of `variants.parquet` that judging a part (and the
+/// `--keep flagged` rule) needs: [`part_rows`] decodes a batch read with
+/// only these.
+pub(crate) const PART_COLUMNS: [&str; 6] = ["variant", "segment", "failed", "lost", "fn_min", "fn_max"];
+
+/// Decodes a batch of the [`PART_COLUMNS`] only: each row's metrics hold
+/// `lost`, `fn_min` and `fn_max` (the other metrics zero), and no failure
+/// reason — enough for [`crate::stats::PartColumns`], not for more.
+pub(crate) fn part_rows(batch: &RecordBatch) -> Result<Vec<VariantRow>, String> {
+    use arrow_array::Array;
+    let variant = column::<UInt64Array>(batch, "variant")?;
+    let segment = column::<UInt32Array>(batch, "segment")?;
+    let failed = column::<BooleanArray>(batch, "failed")?;
+    let lost = column::<BooleanArray>(batch, "lost")?;
+    let fn_min = column::<Float64Array>(batch, "fn_min")?;
+    let fn_max = column::<Float64Array>(batch, "fn_max")?;
+    (0..batch.num_rows())
+        .map(|row| {
+            let metrics = if failed.value(row) {
+                None
+            } else if fn_min.is_null(row) || fn_max.is_null(row) {
+                return Err(format!("row {row}: a force is null for a variant that did not fail"));
+            } else {
+                Some(SegmentMetrics {
+                    lost: !lost.is_null(row) && lost.value(row),
+                    fn_min: fn_min.value(row),
+                    fn_max: fn_max.value(row),
+                    ..SegmentMetrics::default()
+                })
+            };
+            Ok(VariantRow {
+                variant: variant.value(row),
+                segment: segment.value(row),
+                metrics,
+                failure: None,
+            })
+        })
+        .collect()
+}
+
 /// Decodes a `variants.parquet` batch (as written by [`variants_batch`]).
 pub(crate) fn variant_rows(batch: &RecordBatch) -> Result<Vec<VariantRow>, String> {
     use arrow_array::Array;
@@ -776,7 +816,28 @@ fn may_hold_segment(rg: &RowGroupMetaData, segment_column: usize, j: u32) -> boo
 /// (all of them in files written before the segment-major order). The
 /// batches may still hold other segments' rows: [`only_segment`] drops them.
 pub(crate) fn segment_reader(path: &Path, j: usize, batch_rows: usize) -> Result<BatchReader, OutputError> {
-    let builder = open_builder(path)?;
+    segment_columns_reader(path, j, batch_rows, None)
+}
+
+/// [`segment_reader`] of the named columns only (`None`: all of them).
+pub(crate) fn segment_columns_reader(
+    path: &Path,
+    j: usize,
+    batch_rows: usize,
+    columns: Option<&[&str]>,
+) -> Result<BatchReader, OutputError> {
+    let mut builder = open_builder(path)?;
+    if let Some(names) = columns {
+        let schema = builder.parquet_schema();
+        if let Some(missing) = names.iter().find(|n| !schema.columns().iter().any(|c| c.name() == **n)) {
+            return Err(OutputError::Invalid {
+                path: path.to_path_buf(),
+                message: format!("column `{missing}` is missing"),
+            });
+        }
+        let mask = parquet::arrow::ProjectionMask::columns(schema, names.iter().copied());
+        builder = builder.with_projection(mask);
+    }
     let segment_column = builder
         .parquet_schema()
         .columns()
