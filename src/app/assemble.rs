@@ -1,5 +1,7 @@
-//! The final result files from per-batch (or per-shard) files: streamed in
-//! variant order, with the exact per-segment statistics.
+//! The final result files from per-batch (or per-shard) files: the part's
+//! counts from the rows in variant order, `variants.parquet` copied segment
+//! by segment, and each segment's exact statistics and sensitivity from one
+//! read of its row groups.
 
 use std::path::{Path, PathBuf};
 
