@@ -400,6 +400,56 @@ fn check_variants_layout(path: &std::path::Path, n_seg: usize, n_variants: u64, 
     assert_eq!(rows, want);
 }
 
+/// `merge --keep flagged` and `none` over shards that kept every row write
+/// the files a single run with that `--keep` writes, column for column
+/// (so the flagged rows and every statistic over all variants).
+#[test]
+fn merge_keep_writes_what_a_single_run_with_that_keep_writes() {
+    use crate::common::{output_text, path_arg, read_batch, run_cli};
+
+    let dir = tempfile::tempdir().expect("temp dir");
+    let study = crate::common::study_path("bench/basin-mixer-short.toml");
+    let run = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec!["run", path_arg(&study), "--variants", "900", "--batch-size", "256"];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--out", path_arg(&out)]);
+        let o = run_cli(&args);
+        assert!(o.status.success(), "{name}: {}", output_text(&o));
+        out
+    };
+    let shards = [run("shard0", &["--shard", "0/2"]), run("shard1", &["--shard", "1/2"])];
+    for keep in ["flagged", "none"] {
+        let single = run(&format!("single-{keep}"), &["--keep", keep]);
+        let merged = dir.path().join(format!("merged-{keep}"));
+        let o = run_cli(&[
+            "merge",
+            path_arg(&merged),
+            path_arg(&shards[1]),
+            path_arg(&shards[0]),
+            "--keep",
+            keep,
+        ]);
+        assert!(o.status.success(), "merge --keep {keep}: {}", output_text(&o));
+        let table = grindmc::output::parquet::read_table(&merged.join(VARIANTS_FILE)).expect("merged variants");
+        assert_eq!(table.metadata.get("grindmc.variant_rows"), Some(keep));
+        let rows = table.batches.iter().map(|b| b.num_rows()).sum::<usize>();
+        let mut files = vec![SEGMENTS_FILE, PART_FILE, SAMPLES_FILE, SENSITIVITY_FILE];
+        match keep {
+            "flagged" => {
+                assert!(rows > 0 && rows < 900 * 9, "{rows} flagged rows");
+                files.push(VARIANTS_FILE);
+            }
+            _ => assert_eq!(rows, 0, "--keep none"),
+        }
+        for file in files {
+            let (got, want) = (read_batch(&merged.join(file)), read_batch(&single.join(file)));
+            assert_eq!(got.schema().fields(), want.schema().fields(), "--keep {keep}: {file}");
+            assert_eq!(got.columns(), want.columns(), "--keep {keep}: {file}");
+        }
+    }
+}
+
 /// `run --keep`: flagged keeps exactly the rows of the variants that lost
 /// contact on a contact segment, left a force window or failed (all their
 /// segments), none keeps no rows; the statistics, the part, the samples and

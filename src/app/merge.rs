@@ -232,7 +232,7 @@ fn check_coverage(shards: &[ShardInfo]) -> Result<(), DurableError> {
 
 /// The description of the merged files: the first shard's, with the
 /// variants, devices and integration time of all of them.
-fn merged_description(shards: &[ShardInfo]) -> RunDescription {
+fn merged_description(shards: &[ShardInfo], keep: VariantRows) -> RunDescription {
     let mut devices: Vec<String> = Vec::new();
     let mut backends: Vec<String> = Vec::new();
     for s in shards {
@@ -254,16 +254,22 @@ fn merged_description(shards: &[ShardInfo]) -> RunDescription {
     merged.device = devices.join("; ");
     merged.integration_seconds = shards.iter().map(|s| s.description.integration_seconds).sum();
     merged.merged_shards = Some(shards[0].shard.count);
-    merged.variant_rows = Some(VariantRows::All);
+    merged.variant_rows = Some(keep);
     merged
 }
 
 /// Merges shard result folders into `out`: checks that they belong to one
 /// study and seed, are complete, disjoint and cover every variant, then
-/// writes the same files a single run would.
+/// writes the same files a single run with `--keep keep` would.
 /// Unless `verify` is false, every shard's files must match its results
 /// manifest; `out` may not be, contain or lie inside a shard folder.
-pub fn merge(out: &Path, dirs: &[PathBuf], force: bool, verify: bool) -> Result<MergeReport, DurableError> {
+pub fn merge(
+    out: &Path,
+    dirs: &[PathBuf],
+    force: bool,
+    verify: bool,
+    keep: VariantRows,
+) -> Result<MergeReport, DurableError> {
     if dirs.is_empty() {
         return Err(not_shards("no shard folders given".into()));
     }
@@ -283,7 +289,7 @@ pub fn merge(out: &Path, dirs: &[PathBuf], force: bool, verify: bool) -> Result<
         let d = &first.description;
         check_results_folder(out, parquet::SEGMENTS_FILE, ResultsIdentity::recorded(d))?;
     }
-    let description = merged_description(&shards);
+    let description = merged_description(&shards, keep);
     let variant_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(parquet::VARIANTS_FILE)).collect();
     let sample_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(parquet::SAMPLES_FILE)).collect();
     let Assembled {
@@ -297,7 +303,7 @@ pub fn merge(out: &Path, dirs: &[PathBuf], force: bool, verify: bool) -> Result<
         &variant_files,
         &sample_files,
         &description.to_metadata(),
-        VariantRows::All,
+        keep,
     )?;
     publish(out)?;
     Ok(MergeReport {

@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use super::{check_targets, drivers_text, durable_error, CliError};
+use super::{check_targets, drivers_text, durable_error, CliError, KeepArg};
 use crate::output::table::{judgements, part_summary, summary_table, verdict_summary};
 
 /// The arguments of `grindmc merge`.
@@ -19,6 +19,12 @@ pub struct MergeArgs {
     /// Merge shards even where their files no longer match their results.sha256.
     #[arg(long)]
     pub no_verify: bool,
+    /// Which variants' rows the merged variants.parquet keeps: all, flagged
+    /// (variants that lost contact, left a force window or failed, every
+    /// segment of them) or none. The shards must have kept all; every
+    /// statistic and sensitivity is computed over all variants.
+    #[arg(long, value_enum, default_value = "all")]
+    pub keep: KeepArg,
 }
 
 pub(super) fn merge(args: MergeArgs) -> Result<(), CliError> {
@@ -27,9 +33,10 @@ pub(super) fn merge(args: MergeArgs) -> Result<(), CliError> {
         shards,
         force,
         no_verify,
+        keep,
     } = args;
 
-    let report = crate::app::merge(&out, &shards, force, !no_verify).map_err(durable_error)?;
+    let report = crate::app::merge(&out, &shards, force, !no_verify, keep.into()).map_err(durable_error)?;
     print!("{}", summary_table(&report.path, &report.stats));
     print!("{}", part_summary(&report.part));
     let judged = judgements(&report.path, &report.stats, &report.part);

@@ -250,7 +250,7 @@ impl From<SamplingArg> for crate::study::Design {
     }
 }
 
-/// `run --keep`: which variants' rows `variants.parquet` holds.
+/// `run --keep` and `merge --keep`: which variants' rows `variants.parquet` holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum KeepArg {
     /// Every variant's rows.
