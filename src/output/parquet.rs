@@ -1181,3 +1181,61 @@ fn writer_properties(schema: &Schema, meta: &RunMetadata, sorted_by: &[&str]) ->
     }
     builder.build()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two variants on two segments, with made-up metrics.
+    fn two_by_two() -> RecordBatch {
+        let outcome = |index: u64| VariantOutcome {
+            index,
+            segments: (0..2)
+                .map(|j| SegmentMetrics {
+                    fn_min: 10.0 * j as f64 + index as f64,
+                    fn_max: 100.0 + index as f64,
+                    ..SegmentMetrics::default()
+                })
+                .collect(),
+            failure: None,
+        };
+        variants_batch(&[outcome(0), outcome(1)], 2).expect("batch")
+    }
+
+    /// A file whose row groups hold one segment each (the segment-major
+    /// writer) is copied as it is; one whose single row group holds both
+    /// segments (a file sorted by variant only, as before the segment-major
+    /// order) is not: `concatenate_variants_atomic` leaves the re-encoding to
+    /// the caller and writes nothing.
+    #[test]
+    fn only_files_of_one_segment_per_row_group_are_copied() {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let meta = RunMetadata { entries: Vec::new() };
+        let rows = two_by_two().num_rows();
+        let big = vec![two_by_two(); MIN_COPIED_ROW_GROUP_ROWS];
+        // Variant indices need not be distinct for the copy; the row count must pass the bound.
+        let sorted = dir.path().join("sorted.parquet");
+        write_variants_atomic(dir.path(), "sorted.parquet", &meta, |sink| {
+            for j in 0..2 {
+                for b in &big {
+                    sink.write(&only_segment(b, j).expect("segment"))?;
+                }
+            }
+            Ok(())
+        })
+        .expect("segment-major file");
+        let mixed = dir.path().join("mixed.parquet");
+        write_file_atomic(dir.path(), "mixed.parquet", variants_schema(), &meta, &[], |sink| {
+            big.iter().try_for_each(|b| sink.write(b))
+        })
+        .expect("mixed file");
+        assert!(concatenate_variants_atomic(dir.path(), "copy.parquet", &meta, &[sorted.clone()], 2).expect("copy"));
+        let copied = read_table(&dir.path().join("copy.parquet")).expect("copied file");
+        assert_eq!(
+            copied.batches.iter().map(|b| b.num_rows()).sum::<usize>(),
+            rows * big.len()
+        );
+        assert!(!concatenate_variants_atomic(dir.path(), "not.parquet", &meta, &[sorted, mixed], 2).expect("checked"));
+        assert!(!dir.path().join("not.parquet").exists(), "nothing written");
+    }
+}
