@@ -1229,7 +1229,10 @@ mod tests {
             big.iter().try_for_each(|b| sink.write(b))
         })
         .expect("mixed file");
-        assert!(concatenate_variants_atomic(dir.path(), "copy.parquet", &meta, &[sorted.clone()], 2).expect("copy"));
+        assert!(
+            concatenate_variants_atomic(dir.path(), "copy.parquet", &meta, std::slice::from_ref(&sorted), 2)
+                .expect("copy")
+        );
         let copied = read_table(&dir.path().join("copy.parquet")).expect("copied file");
         assert_eq!(
             copied.batches.iter().map(|b| b.num_rows()).sum::<usize>(),
