@@ -12,7 +12,17 @@ work=$(mktemp -d)
 cluster="$work/cluster"
 deploy/slurm/one-node-cluster.sh "$cluster"
 export SLURM_CONF="$cluster/slurm.conf"
-stop_cluster() { scancel "${array:-0}" "${merge:-0}" >/dev/null 2>&1 || true; scontrol shutdown >/dev/null 2>&1 || true; rm -rf "$work"; }
+stop_cluster() {
+  scancel "${array:-0}" "${merge:-0}" >/dev/null 2>&1 || true
+  scontrol shutdown >/dev/null 2>&1 || true
+  # The daemons write their state files as they stop: wait for them to exit
+  # before removing the folder (else rm races them and fails).
+  for _ in $(seq 1 40); do
+    pgrep -x slurmctld >/dev/null || pgrep -x slurmd >/dev/null || break
+    sleep 0.5
+  done
+  rm -rf "$work" || { sleep 2; rm -rf "$work"; }
+}
 trap stop_cluster EXIT
 
 export STUDY=studies/bench/basin-mixer-short.toml VARIANTS=6000
