@@ -37,11 +37,21 @@ fn decode_rows(
     path: &Path,
     batch: Result<RecordBatch, arrow_schema::ArrowError>,
 ) -> Result<Vec<parquet::VariantRow>, OutputError> {
+    decode_rows_with(path, batch, parquet::variant_rows)
+}
+
+/// A batch read from `path`, decoded into rows by `decode`; either
+/// failure names the file.
+fn decode_rows_with(
+    path: &Path,
+    batch: Result<RecordBatch, arrow_schema::ArrowError>,
+    decode: fn(&RecordBatch) -> Result<Vec<parquet::VariantRow>, String>,
+) -> Result<Vec<parquet::VariantRow>, OutputError> {
     let batch = batch.map_err(|source| OutputError::Arrow {
         path: path.to_path_buf(),
         source,
     })?;
-    parquet::variant_rows(&batch).map_err(|message| OutputError::Invalid {
+    decode(&batch).map_err(|message| OutputError::Invalid {
         path: path.to_path_buf(),
         message,
     })
@@ -106,14 +116,7 @@ impl SegmentCursor {
             let Some(batch) = self.reader.next() else {
                 return Ok(None);
             };
-            let batch = batch.map_err(|source| OutputError::Arrow {
-                path: self.path.clone(),
-                source,
-            })?;
-            let rows = parquet::part_rows(&batch).map_err(|message| OutputError::Invalid {
-                path: self.path.clone(),
-                message,
-            })?;
+            let rows = decode_rows_with(&self.path, batch, parquet::part_rows)?;
             self.rows
                 .extend(rows.into_iter().filter(|r| r.segment as usize == self.j));
         }
@@ -323,12 +326,13 @@ fn write_variants(
 fn analyse_segment(
     path: &parquet::PathSegments,
     j: usize,
+    rule: SegmentRule,
     variant_files: &[PathBuf],
     inputs: &[RankedInput],
     out: &Path,
 ) -> Result<(SegmentStats, SegmentSensitivity), OutputError> {
     let mut columns = crate::stats::SegmentColumns::new(path.window(j), quantile_budget());
-    let mut outcomes = SegmentOutcomes::new(path.part_rules()[j]);
+    let mut outcomes = SegmentOutcomes::new(rule);
     for file in variant_files {
         for_each_segment_row(file, j, |row| {
             columns.push(row.metrics.as_ref());
@@ -396,7 +400,7 @@ pub(crate) fn assemble(
                 || {
                     (0..n_seg)
                         .into_par_iter()
-                        .map(|j| analyse_segment(path, j, variant_files, &inputs, out))
+                        .map(|j| analyse_segment(path, j, rules[j], variant_files, &inputs, out))
                         .collect::<Result<Vec<_>, OutputError>>()
                 },
             );

@@ -123,8 +123,8 @@ impl SegmentOutcomes {
         let Some(m) = metrics else { return };
         let loss = self.rule.expect_contact && m.lost;
         self.lost_here.push(loss);
-        self.scrap_here
-            .push(loss || self.rule.window.over(m.fn_max) || self.rule.window.under(m.fn_min));
+        // A scrap defect here: the part's own rule (loss, over- or under-force).
+        self.scrap_here.push(self.rule.flags(Some(m)));
         self.lost.push(m.lost as u8 as f64);
         self.loss_time.push(m.loss_time);
         self.fn_min.push(m.fn_min);

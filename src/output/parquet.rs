@@ -802,12 +802,17 @@ pub const VARIANTS_SORTED_BY: [&str; 2] = ["segment", "variant"];
 /// True when row group `rg` may hold rows of segment `j`: its `segment`
 /// column's statistics span `j`, or it has none.
 fn may_hold_segment(rg: &RowGroupMetaData, segment_column: usize, j: u32) -> bool {
+    segment_bounds(rg, segment_column).is_none_or(|(lo, hi)| lo <= j && j <= hi)
+}
+
+/// The smallest and largest segment in row group `rg`, by its statistics.
+fn segment_bounds(rg: &RowGroupMetaData, segment_column: usize) -> Option<(u32, u32)> {
     match rg.column(segment_column).statistics() {
         Some(Statistics::Int32(s)) => match (s.min_opt(), s.max_opt()) {
-            (Some(&lo), Some(&hi)) => (lo as u32) <= j && j <= (hi as u32),
-            _ => true,
+            (Some(&lo), Some(&hi)) => Some((lo as u32, hi as u32)),
+            _ => None,
         },
-        _ => true,
+        _ => None,
     }
 }
 
@@ -1033,13 +1038,7 @@ impl SegmentGroups {
 /// The one segment a row group holds, by its statistics (`None`: several,
 /// or no statistics).
 fn only_segment_of(rg: &RowGroupMetaData, segment_column: usize) -> Option<u32> {
-    match rg.column(segment_column).statistics() {
-        Some(Statistics::Int32(s)) => match (s.min_opt(), s.max_opt()) {
-            (Some(&lo), Some(&hi)) if lo == hi => Some(lo as u32),
-            _ => None,
-        },
-        _ => None,
-    }
+    segment_bounds(rg, segment_column).and_then(|(lo, hi)| (lo == hi).then_some(lo))
 }
 
 /// Where the rows of a file being written go: row groups of at most
