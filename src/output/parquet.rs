@@ -965,11 +965,12 @@ pub(crate) fn concatenate_variants_atomic(
 /// [`ROW_GROUP_ROWS`].
 pub const MIN_COPIED_ROW_GROUP_ROWS: usize = 1024;
 
-/// A `variants.parquet` (or batch file) opened for copying its row groups
-/// segment by segment.
+/// A `variants.parquet` (or batch file) whose metadata is read for copying
+/// its row groups segment by segment. The file itself is opened for each
+/// copy: a run of 10⁸ variants assembles thousands of batch files, more
+/// than a process may usually hold open.
 struct SegmentGroups {
     path: PathBuf,
-    file: File,
     metadata: parquet::file::metadata::ParquetMetaData,
     /// The file's row groups of each segment, in file order; `None` when
     /// some row group holds more than one segment.
@@ -1003,7 +1004,6 @@ impl SegmentGroups {
         }
         Ok(SegmentGroups {
             path: path.to_path_buf(),
-            file,
             metadata,
             by_segment,
         })
@@ -1013,8 +1013,15 @@ impl SegmentGroups {
     fn copy_segment(&self, j: usize, writer: &mut SerializedFileWriter<&mut File>) -> Result<(), OutputError> {
         use parquet::column::writer::ColumnCloseResult;
         let groups = self.by_segment.as_ref().and_then(|m| m.get(&(j as u32)));
+        let Some(groups) = groups.filter(|g| !g.is_empty()) else {
+            return Ok(());
+        };
+        let file = File::open(&self.path).map_err(|source| OutputError::Io {
+            path: self.path.clone(),
+            source,
+        })?;
         let page_index = self.metadata.page_index();
-        for &k in groups.into_iter().flatten() {
+        for &k in groups {
             let rg = self.metadata.row_group(k);
             let mut out = writer.next_row_group().map_err(parquet_error(&self.path))?;
             for (c, column) in rg.columns().iter().enumerate() {
@@ -1026,8 +1033,7 @@ impl SegmentGroups {
                     column_index: page_index.and_then(|pi| pi.column_index(k, c)).cloned(),
                     offset_index: page_index.and_then(|pi| pi.offset_index(k, c)).cloned(),
                 };
-                out.append_column(&self.file, close)
-                    .map_err(parquet_error(&self.path))?;
+                out.append_column(&file, close).map_err(parquet_error(&self.path))?;
             }
             out.close().map_err(parquet_error(&self.path))?;
         }
