@@ -254,3 +254,74 @@ fn first_order_intervals_cover_at_their_stated_rate() {
     let null_mean = null_sum / reps as f64;
     assert!(null_mean.abs() < 0.005, "mean index of an inert input {null_mean}");
 }
+
+/// A run of more variants than `GRINDMC_SENSITIVITY_VARIANTS` estimates the
+/// sensitivity from its first ones: the same `sensitivity.parquet`, column
+/// for column, as a run of only those variants (plain Monte Carlo samples
+/// variant by variant), while `segments.parquet` and `part.parquet` stay
+/// those of every variant. The cap of 1 010 cuts a batch of 50 in the
+/// middle, in the second group of files the part pass reads at once; a
+/// merge of two shards, the cap reaching into the second, gives the same.
+#[test]
+fn sensitivity_past_its_variant_cap_is_that_of_the_first_variants() {
+    use crate::common::{grindmc_cpu, output_text, path_arg, read_batch};
+    use grindmc::output::parquet::SEGMENTS_FILE;
+    use grindmc::output::part::PART_FILE;
+    use grindmc::output::sensitivity::SENSITIVITY_FILE;
+
+    let dir = tempfile::tempdir().expect("temp dir");
+    let study = crate::common::study_path("bench/basin-mixer-short.toml");
+    let cap = "1010";
+    let command = |cap: Option<&str>, args: &[&str]| {
+        let mut c = grindmc_cpu(args);
+        match cap {
+            Some(n) => c.env("GRINDMC_SENSITIVITY_VARIANTS", n),
+            None => c.env_remove("GRINDMC_SENSITIVITY_VARIANTS"),
+        };
+        let o = c.output().expect("run grindmc");
+        assert!(o.status.success(), "{args:?}: {}", output_text(&o));
+    };
+    let run = |name: &str, variants: &str, cap: Option<&str>, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec!["run", path_arg(&study), "--variants", variants, "--batch-size", "50"];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--out", path_arg(&out)]);
+        command(cap, &args);
+        out
+    };
+    let capped = run("capped", "1500", Some(cap), &[]);
+    let first = run("first", cap, None, &[]);
+    let whole = run("whole", "1500", None, &[]);
+    let same = |a: &std::path::Path, b: &std::path::Path, file: &str| {
+        let (a, b) = (read_batch(&a.join(file)), read_batch(&b.join(file)));
+        assert_eq!(a.columns(), b.columns(), "{file}");
+    };
+    same(&capped, &first, SENSITIVITY_FILE);
+    same(&capped, &whole, SEGMENTS_FILE);
+    same(&capped, &whole, PART_FILE);
+    let column = |dir: &std::path::Path, name: &str| {
+        read_batch(&dir.join(SENSITIVITY_FILE))
+            .column_by_name(name)
+            .cloned()
+            .expect(name)
+    };
+    let n = column(&capped, "n");
+    let n = n.as_any().downcast_ref::<arrow_array::UInt64Array>().expect("u64");
+    assert!(n.values().iter().all(|n| *n <= 1010), "{n:?}");
+    assert!(n.values().contains(&1010), "{n:?}");
+    let (capped_rho, whole_rho) = (column(&capped, "rho"), column(&whole, "rho"));
+    assert_ne!(&capped_rho, &whole_rho, "the cap changes the estimate");
+
+    let shards = [
+        run("shard0", "1500", Some(cap), &["--shard", "0/2"]),
+        run("shard1", "1500", Some(cap), &["--shard", "1/2"]),
+    ];
+    let merged = dir.path().join("merged");
+    command(
+        Some(cap),
+        &["merge", path_arg(&merged), path_arg(&shards[0]), path_arg(&shards[1])],
+    );
+    for file in [SENSITIVITY_FILE, SEGMENTS_FILE, PART_FILE] {
+        same(&merged, &capped, file);
+    }
+}

@@ -178,13 +178,29 @@ fn stream_files<'a>(files: &'a [PathBuf]) -> impl Iterator<Item = Result<RecordB
 }
 
 /// The quantile columns' memory budget per segment, in values:
-/// `GRINDMC_QUANTILE_BUDGET` if set (README, "Memory"), else
+/// `GRINDMC_QUANTILE_BUDGET` if set (README, "Overnight studies"), else
 /// [`crate::stats::QUANTILE_BUDGET`].
 fn quantile_budget() -> usize {
-    std::env::var("GRINDMC_QUANTILE_BUDGET")
+    count_from_env("GRINDMC_QUANTILE_BUDGET", crate::stats::QUANTILE_BUDGET)
+}
+
+/// How many of the first variants the sensitivity is estimated from:
+/// `GRINDMC_SENSITIVITY_VARIANTS` if set (README, "Overnight studies"),
+/// else [`crate::stats::sensitivity::SENSITIVITY_VARIANTS`].
+fn sensitivity_variants() -> usize {
+    count_from_env(
+        "GRINDMC_SENSITIVITY_VARIANTS",
+        crate::stats::sensitivity::SENSITIVITY_VARIANTS,
+    )
+}
+
+/// A positive count from the environment variable `name`, else `default`.
+fn count_from_env(name: &str, default: usize) -> usize {
+    std::env::var(name)
         .ok()
         .and_then(|v| v.trim().parse().ok())
-        .unwrap_or(crate::stats::QUANTILE_BUDGET)
+        .filter(|n| *n > 0)
+        .unwrap_or(default)
 }
 
 /// What the part pass finds over every file, in variant order.
@@ -192,20 +208,26 @@ struct PartScan {
     part: PartStats,
     /// The variants with a flagged row (only for `--keep flagged`), ascending.
     flagged: Vec<u64>,
-    /// Every variant, and whether it failed.
+    /// The first variants (the sensitivity's), and whether each failed.
     variants: Vec<u64>,
     failed: Vec<bool>,
 }
 
-/// The part's counts, the flagged variants and which variants failed: each
-/// file on its own in parallel (rows in variant order), then combined in
-/// file order.
+/// Files scanned at once by the part pass: their per-file findings are
+/// combined, in file order, before the next files are read, so that what
+/// the pass holds is bounded by these files and the sensitivity's variants.
+const PART_SCAN_FILES: usize = 16;
+
+/// The part's counts, the flagged variants and which of the first
+/// `sensitivity_variants` variants failed: [`PART_SCAN_FILES`] files at a
+/// time in parallel (rows in variant order), combined in file order.
 fn scan_parts(
     out: &Path,
     variant_files: &[PathBuf],
     n_seg: usize,
     rules: &[SegmentRule],
     keep: VariantRows,
+    sensitivity_variants: usize,
 ) -> Result<PartScan, DurableError> {
     struct FileScan {
         part: PartColumns,
@@ -213,39 +235,44 @@ fn scan_parts(
         variants: Vec<u64>,
         failed: Vec<bool>,
     }
-    let per_file: Vec<FileScan> = variant_files
-        .par_iter()
-        .map(|file| {
-            let mut scan = FileScan {
-                part: PartColumns::new(rules.to_vec()),
-                flagged: Vec::new(),
-                variants: Vec::new(),
-                failed: Vec::new(),
-            };
-            rows_in_variant_order(file, n_seg, |row| {
-                let j = row.segment as usize;
-                if j == 0 {
-                    scan.variants.push(row.variant);
-                    scan.failed.push(row.metrics.is_none());
-                }
-                if keep == VariantRows::Flagged
-                    && scan.flagged.last() != Some(&row.variant)
-                    && rules.get(j).is_some_and(|r| r.flags(row.metrics.as_ref()))
-                {
-                    scan.flagged.push(row.variant);
-                }
-                scan.part.push_row(row.variant, j, row.metrics.as_ref())
-            })?;
-            Ok(scan)
-        })
-        .collect::<Result<_, DurableError>>()?;
+    let scan_file = |file: &PathBuf, wanted: usize| -> Result<FileScan, DurableError> {
+        let mut scan = FileScan {
+            part: PartColumns::new(rules.to_vec()),
+            flagged: Vec::new(),
+            variants: Vec::new(),
+            failed: Vec::new(),
+        };
+        rows_in_variant_order(file, n_seg, |row| {
+            let j = row.segment as usize;
+            if j == 0 && scan.variants.len() < wanted {
+                scan.variants.push(row.variant);
+                scan.failed.push(row.metrics.is_none());
+            }
+            if keep == VariantRows::Flagged
+                && scan.flagged.last() != Some(&row.variant)
+                && rules.get(j).is_some_and(|r| r.flags(row.metrics.as_ref()))
+            {
+                scan.flagged.push(row.variant);
+            }
+            scan.part.push_row(row.variant, j, row.metrics.as_ref())
+        })?;
+        Ok(scan)
+    };
     let mut part = PartColumns::new(rules.to_vec());
-    let (mut flagged, mut variants, mut failed) = (Vec::new(), Vec::new(), Vec::new());
-    for (scan, file) in per_file.into_iter().zip(variant_files) {
-        part = part.combine(scan.part).map_err(|e| corrupt(file, &e))?;
-        flagged.extend(scan.flagged);
-        variants.extend(scan.variants);
-        failed.extend(scan.failed);
+    let (mut flagged, mut variants, mut failed) = (Vec::new(), Vec::new(), Vec::<bool>::new());
+    for files in variant_files.chunks(PART_SCAN_FILES) {
+        let wanted = sensitivity_variants - variants.len();
+        let per_file: Vec<FileScan> = files
+            .par_iter()
+            .map(|file| scan_file(file, wanted))
+            .collect::<Result<_, DurableError>>()?;
+        for (scan, file) in per_file.into_iter().zip(files) {
+            part = part.combine(scan.part).map_err(|e| corrupt(file, &e))?;
+            flagged.extend(scan.flagged);
+            let wanted = sensitivity_variants - variants.len();
+            variants.extend(scan.variants.into_iter().take(wanted));
+            failed.extend(scan.failed.into_iter().take(wanted));
+        }
     }
     flagged.sort_unstable();
     flagged.dedup();
@@ -267,8 +294,9 @@ fn write_samples(
     schema: arrow_schema::SchemaRef,
     meta: &RunMetadata,
     sample_files: &[PathBuf],
+    sensitivity_variants: usize,
 ) -> Result<SampledInputs, DurableError> {
-    let mut inputs = SampledInputs::new(&schema);
+    let mut inputs = SampledInputs::new(&schema, sensitivity_variants);
     let samples_path = out.join(parquet::SAMPLES_FILE);
     let mut batches = stream_files(sample_files).map(|batch| {
         let batch = batch?;
@@ -329,10 +357,11 @@ fn analyse_segment(
     rule: SegmentRule,
     variant_files: &[PathBuf],
     inputs: &[RankedInput],
+    sensitivity_variants: usize,
     out: &Path,
 ) -> Result<(SegmentStats, SegmentSensitivity), OutputError> {
     let mut columns = crate::stats::SegmentColumns::new(path.window(j), quantile_budget());
-    let mut outcomes = SegmentOutcomes::new(rule);
+    let mut outcomes = SegmentOutcomes::new(rule, sensitivity_variants);
     for file in variant_files {
         for_each_segment_row(file, j, |row| {
             columns.push(row.metrics.as_ref());
@@ -377,6 +406,7 @@ pub(crate) fn assemble(
     forget_in_manifest(out, &RESULT_FILES)?;
     let n_seg = path.names.len();
     let rules = path.part_rules();
+    let sensitivity_variants = sensitivity_variants();
     // With every row kept, variants.parquet is a copy of the files' row
     // groups: written beside everything else. Otherwise it waits for the
     // flagged variants and goes beside the segments' analysis.
@@ -387,8 +417,8 @@ pub(crate) fn assemble(
         },
         || -> Result<_, DurableError> {
             let (scan, samples) = rayon::join(
-                || scan_parts(out, variant_files, n_seg, &rules, keep),
-                || write_samples(out, samples_schema, meta, sample_files),
+                || scan_parts(out, variant_files, n_seg, &rules, keep, sensitivity_variants),
+                || write_samples(out, samples_schema, meta, sample_files, sensitivity_variants),
             );
             let scan = scan?;
             let inputs = samples?.ranked(out, &scan.variants, &scan.failed)?;
@@ -400,7 +430,10 @@ pub(crate) fn assemble(
                 || {
                     (0..n_seg)
                         .into_par_iter()
-                        .map(|j| analyse_segment(path, j, rules[j], variant_files, &inputs, out))
+                        .map(|j| {
+                            let rule = rules[j];
+                            analyse_segment(path, j, rule, variant_files, &inputs, sensitivity_variants, out)
+                        })
                         .collect::<Result<Vec<_>, OutputError>>()
                 },
             );

@@ -14,22 +14,24 @@ use crate::output::sensitivity::{sensitivity_batch, SENSITIVITY_FILE};
 use crate::stats::sensitivity::{segment_sensitivity, RankedInput, Sensitivity};
 use crate::stats::SegmentRule;
 
-/// Every variant's sampled inputs, in variant order, taken from the
-/// `samples.parquet` batches as they are written.
+/// The sampled inputs of the first `limit` variants, in variant order,
+/// taken from the `samples.parquet` batches as they are written.
 pub(super) struct SampledInputs {
     names: Vec<String>,
     values: Vec<Vec<f64>>,
     variants: Vec<u64>,
+    limit: usize,
 }
 
 impl SampledInputs {
     /// For the samples schema: the variant column, then one per input.
-    pub(super) fn new(schema: &arrow_schema::Schema) -> Self {
+    pub(super) fn new(schema: &arrow_schema::Schema, limit: usize) -> Self {
         let names: Vec<String> = schema.fields().iter().skip(1).map(|f| f.name().clone()).collect();
         SampledInputs {
             values: vec![Vec::new(); names.len()],
             names,
             variants: Vec::new(),
+            limit,
         }
     }
 
@@ -41,22 +43,24 @@ impl SampledInputs {
         if batch.num_columns() != self.names.len() + 1 {
             return Err(bad());
         }
+        let wanted = self.limit - self.variants.len();
         let v = batch.column(0).as_any().downcast_ref::<UInt64Array>().ok_or_else(bad)?;
-        self.variants.extend(v.values().iter());
+        self.variants.extend(v.values().iter().take(wanted));
         for (k, col) in self.values.iter_mut().enumerate() {
             let c = batch
                 .column(k + 1)
                 .as_any()
                 .downcast_ref::<Float64Array>()
                 .ok_or_else(bad)?;
-            col.extend(c.values().iter());
+            col.extend(c.values().iter().take(wanted));
         }
         Ok(())
     }
 
     /// The inputs ranked over the variants that did not fail. `variants`
-    /// and `failed` list the variant rows' variants in order and whether
-    /// each failed; the samples must list the same variants in the same order.
+    /// and `failed` list the first variants of the variant rows in order
+    /// and whether each failed; the samples must list the same variants
+    /// in the same order.
     pub(super) fn ranked(
         self,
         out: &Path,
@@ -86,11 +90,13 @@ impl SampledInputs {
     }
 }
 
-/// One segment's outcomes for the sensitivity (of the variants that did
-/// not fail), gathered as the assembly reads the segment's rows, and what
-/// the part's sensitivity needs of them.
+/// One segment's outcomes for the sensitivity (of those of its first
+/// `limit` rows whose variant did not fail), gathered as the assembly reads
+/// the segment's rows, and what the part's sensitivity needs of them.
 pub(super) struct SegmentOutcomes {
     rule: SegmentRule,
+    limit: usize,
+    rows: usize,
     lost: Vec<f64>,
     loss_time: Vec<f64>,
     fn_min: Vec<f64>,
@@ -107,9 +113,11 @@ pub(super) struct SegmentSensitivity {
 }
 
 impl SegmentOutcomes {
-    pub(super) fn new(rule: SegmentRule) -> Self {
+    pub(super) fn new(rule: SegmentRule, limit: usize) -> Self {
         SegmentOutcomes {
             rule,
+            limit,
+            rows: 0,
             lost: Vec::new(),
             loss_time: Vec::new(),
             fn_min: Vec::new(),
@@ -120,6 +128,10 @@ impl SegmentOutcomes {
     }
 
     pub(super) fn push(&mut self, metrics: Option<&SegmentMetrics>) {
+        if self.rows == self.limit {
+            return;
+        }
+        self.rows += 1;
         let Some(m) = metrics else { return };
         let loss = self.rule.expect_contact && m.lost;
         self.lost_here.push(loss);
@@ -153,7 +165,7 @@ impl SegmentOutcomes {
 
 /// Every segment's rows, in path order, then the part's (`lost` and
 /// `scrap` on any segment: the OR of the segments' flags).
-/// `n_kept` counts the variants that did not fail.
+/// `n_kept` counts the sensitivity's variants that did not fail.
 pub(super) fn with_part_sensitivity(
     per_segment: Vec<SegmentSensitivity>,
     inputs: &[RankedInput],

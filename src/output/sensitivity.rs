@@ -61,7 +61,17 @@ pub(crate) fn sensitivity_schema() -> SchemaRef {
             "",
             "p_value < 0.05 (each test alone, no correction for the number of inputs)",
         ),
-        parquet::field("n", DataType::UInt64, false, "", "variants in the correlation (failed ones left out)"),
+        parquet::field(
+            "n",
+            DataType::UInt64,
+            false,
+            "",
+            &format!(
+                "variants in the correlation: of the run's (or shard's) first {} \
+                 (GRINDMC_SENSITIVITY_VARIANTS), those that did not fail",
+                crate::stats::sensitivity::SENSITIVITY_VARIANTS
+            ),
+        ),
         parquet::field(
             "first_order",
             DataType::Float64,

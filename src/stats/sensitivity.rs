@@ -3,9 +3,18 @@
 //! two-sided significance test at 5 % (t-test of the rank correlation,
 //! n − 2 degrees of freedom), and the first-order variance-based (Sobol')
 //! index of each input from the same samples (docs/model.md §10). Failed
-//! variants are left out.
+//! variants are left out; a run (or shard) of more than
+//! [`SENSITIVITY_VARIANTS`] variants estimates them from its first ones.
 
 use statrs::distribution::{ContinuousCDF, StudentsT};
+
+/// The variants a run's (or shard's) sensitivity is estimated from by
+/// default: its first 1 048 576. The estimates' sampling error is then
+/// about 1/√n ≈ 0.001 on ρ, far below what sets an input's importance,
+/// and what the sensitivity holds (10 bytes per input and variant) stays
+/// bounded for runs of 10⁸ variants. The statistics of `segments.parquet`
+/// and `part.parquet` are over every variant.
+pub const SENSITIVITY_VARIANTS: usize = 1 << 20;
 
 /// Mid-ranks (ties share the mean of their ranks), from 1.
 pub fn ranks(values: &[f64]) -> Vec<f64> {
