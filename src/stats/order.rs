@@ -51,14 +51,34 @@ pub type Pass<'a, const K: usize> = &'a mut dyn FnMut(&mut dyn FnMut([f64; K])) 
 
 /// The values at ascending-order ranks `ranks[c]` (from 0) of column `c` of
 /// the `n` rows `pass` visits, exact, holding at most about `budget`
-/// values at a time (and one 65 536-bin histogram per wanted rank): at most
-/// four narrowing passes (16 key bits each) and one collecting pass.
+/// values at a time, all wanted ranks together (and one 65 536-bin
+/// histogram per wanted rank): narrowing passes (16 key bits each, at
+/// most four per rank) and one collecting pass.
 pub fn order_statistics<const K: usize>(
     n: u64,
     ranks: &[Vec<u64>; K],
     budget: usize,
     pass: Pass<'_, K>,
 ) -> Result<[Vec<f64>; K], String> {
+    let mut brackets = narrowed(n, ranks, budget, pass)?;
+    collect(&mut brackets, pass)?;
+    let mut out: [Vec<f64>; K] = std::array::from_fn(|_| Vec::new());
+    for b in brackets {
+        out[b.column].push(b.value.expect("every bracket is resolved"));
+    }
+    Ok(out)
+}
+
+/// The brackets of the wanted ranks, narrowed by histogram passes until
+/// the values inside the unresolved ones number at most `budget` in all:
+/// each unresolved bracket holds at most its share, `budget` divided by
+/// their number.
+fn narrowed<const K: usize>(
+    n: u64,
+    ranks: &[Vec<u64>; K],
+    budget: usize,
+    pass: Pass<'_, K>,
+) -> Result<Vec<Bracket>, String> {
     let mut brackets: Vec<Bracket> = ranks
         .iter()
         .enumerate()
@@ -77,20 +97,16 @@ pub fn order_statistics<const K: usize>(
         return Err(format!("rank {} of {n} values", b.rank));
     }
     loop {
+        let open = brackets.iter().filter(|b| b.value.is_none()).count();
+        let share = (budget / open.max(1)) as u64;
         let narrowing: Vec<usize> = (0..brackets.len())
-            .filter(|&i| brackets[i].value.is_none() && brackets[i].count > budget as u64)
+            .filter(|&i| brackets[i].value.is_none() && brackets[i].count > share)
             .collect();
         if narrowing.is_empty() {
-            break;
+            return Ok(brackets);
         }
         narrow(&mut brackets, &narrowing, pass)?;
     }
-    collect(&mut brackets, pass)?;
-    let mut out: [Vec<f64>; K] = std::array::from_fn(|_| Vec::new());
-    for b in brackets {
-        out[b.column].push(b.value.expect("every bracket is resolved"));
-    }
-    Ok(out)
 }
 
 /// One histogram pass: each bracket in `which` shrinks to the bin that holds its rank.
@@ -200,6 +216,34 @@ pub(crate) fn select_ranks(values: &mut [f64], ranks: &[u64]) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// 20 000 values spread over [1, 2) fall into 16 bins of the first
+    /// histogram (the keys' top 16 bits: sign, exponent and 4 mantissa
+    /// bits), 1 250 in each: under a budget of 5 000 each of 14 wanted
+    /// ranks' brackets fits alone, but together they would hold 17 500. The
+    /// brackets left to the collecting pass must hold at most the budget in
+    /// all, and the values found must be those of a full sort.
+    #[test]
+    fn the_collecting_pass_holds_at_most_the_budget_in_all() {
+        let values: Vec<f64> = (0..20_000u64)
+            .map(|i| 1.0 + ((i * 7_919) % 20_000) as f64 / 20_000.0)
+            .collect();
+        let wanted: Vec<u64> = (0..14).map(|k| 700 + k * 1_350).collect();
+        let ranks = [wanted.clone()];
+        let budget = 5_000;
+        let mut pass = |visit: &mut dyn FnMut([f64; 1])| {
+            values.iter().for_each(|x| visit([*x]));
+            Ok(())
+        };
+        let brackets = narrowed(values.len() as u64, &ranks, budget, &mut pass).expect("narrowed");
+        let held: u64 = brackets.iter().filter(|b| b.value.is_none()).map(|b| b.count).sum();
+        assert!(held <= budget as u64, "{held} values to collect, budget {budget}");
+        let found = order_statistics(values.len() as u64, &ranks, budget, &mut pass).expect("found");
+        let mut sorted = values.clone();
+        sorted.sort_by(f64::total_cmp);
+        let expected: Vec<f64> = wanted.iter().map(|&r| sorted[r as usize]).collect();
+        assert_eq!(found[0], expected);
+    }
 
     #[test]
     fn the_order_key_follows_total_order() {
