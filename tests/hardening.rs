@@ -350,19 +350,22 @@ fn report_reads_no_device_or_foreign_file_as_the_study() {
 }
 
 /// A run assembled from more batch files than the process may hold open
-/// (`ulimit -n 24`; 24 batches of 1 024 variants, so that
+/// (`ulimit -n 48`; 64 batches of 1 024 variants, so that
 /// `variants.parquet` is copied from their row groups) completes: the
 /// assembly opens a batch file only while it reads or copies it. Holding
 /// every batch file open for the copy stopped such a run (10⁸ variants
-/// are 6 104 batches) with "Too many open files".
+/// are 6 104 batches) with "Too many open files". What it does hold open
+/// grows with the threads (each part-pass thread reads one file's
+/// segments together), hence `--threads 2`; the coarse time step only
+/// makes the run short.
 #[cfg(unix)]
 #[test]
 fn assembly_of_more_batches_than_open_files_allowed_completes() {
     let dir = tempfile::tempdir().expect("temp dir");
     let out = dir.path().join("many-batches");
     let study = study_path("bench/basin-mixer-short.toml");
-    let script = "ulimit -n 24 && exec \"$0\" run \"$1\" --variants 24576 --batch-size 1024 \
-                  --time-step 4e-4 --out \"$2\" --yes";
+    let script = "ulimit -n 48 && exec \"$0\" run \"$1\" --variants 65536 --batch-size 1024 \
+                  --threads 2 --time-step 1e-3 --out \"$2\" --yes";
     let o = Command::new("sh")
         .args(["-c", script, env!("CARGO_BIN_EXE_grindmc"), s(&study), s(&out)])
         .env("WGPU_BACKEND", "metal")
@@ -375,7 +378,7 @@ fn assembly_of_more_batches_than_open_files_allowed_completes() {
     use parquet::file::reader::FileReader;
     assert_eq!(
         reader.metadata().num_row_groups(),
-        24 * segments,
+        64 * segments,
         "copied: one row group per batch and segment"
     );
 }
