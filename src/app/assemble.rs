@@ -58,14 +58,16 @@ fn decode_rows_with(
 }
 
 /// Streams segment `j`'s record batches of a `variants.parquet` (or batch
-/// file), reading only the row groups that hold it, each batch cut to that
-/// segment's rows (in variant order).
+/// file), reading only the row groups that hold it and only the named
+/// columns (`None`: all), each batch cut to that segment's rows (in
+/// variant order).
 pub(super) fn for_each_segment_batch(
     path: &Path,
     j: usize,
+    columns: Option<&[&str]>,
     mut visit: impl FnMut(RecordBatch) -> Result<(), OutputError>,
 ) -> Result<(), OutputError> {
-    for batch in parquet::segment_reader(path, j, 65_536)? {
+    for batch in parquet::segment_columns_reader(path, j, 65_536, columns)? {
         let batch = batch.map_err(|source| OutputError::Arrow {
             path: path.to_path_buf(),
             source,
@@ -79,14 +81,14 @@ pub(super) fn for_each_segment_batch(
     Ok(())
 }
 
-/// Streams segment `j`'s rows of a `variants.parquet`, in variant order.
-pub(super) fn for_each_segment_row(
-    path: &Path,
-    j: usize,
-    mut visit: impl FnMut(&parquet::VariantRow),
-) -> Result<(), OutputError> {
-    for_each_segment_batch(path, j, |batch| {
-        decode_rows(path, Ok(batch))?.iter().for_each(&mut visit);
+/// Streams segment `j`'s rows of a `variants.parquet`, in variant order,
+/// with what its statistics and sensitivity read only
+/// ([`parquet::statistics_rows`]).
+fn for_each_segment_row(path: &Path, j: usize, mut visit: impl FnMut(&parquet::VariantRow)) -> Result<(), OutputError> {
+    for_each_segment_batch(path, j, Some(&parquet::STATISTICS_COLUMNS), |batch| {
+        decode_rows_with(path, Ok(batch), parquet::statistics_rows)?
+            .iter()
+            .for_each(&mut visit);
         Ok(())
     })
 }
@@ -327,7 +329,7 @@ fn write_variants(
     parquet::write_variants_atomic(out, parquet::VARIANTS_FILE, meta, |sink| {
         for j in 0..n_seg {
             for file in variant_files {
-                for_each_segment_batch(file, j, |batch| {
+                for_each_segment_batch(file, j, None, |batch| {
                     let rows = match keep {
                         VariantRows::All => batch,
                         VariantRows::None => return Ok(()),

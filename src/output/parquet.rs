@@ -644,55 +644,67 @@ pub(crate) struct VariantRow {
 /// only these.
 pub(crate) const PART_COLUMNS: [&str; 6] = ["variant", "segment", "failed", "lost", "fn_min", "fn_max"];
 
+/// The columns of `variants.parquet` that a segment's statistics
+/// ([`crate::stats::SegmentColumns`]) and sensitivity read: [`statistics_rows`]
+/// decodes a batch read with only these.
+pub(crate) const STATISTICS_COLUMNS: [&str; 11] = [
+    "variant",
+    "segment",
+    "failed",
+    "lost",
+    "loss_time",
+    "longest_loss",
+    "fn_min",
+    "fn_max",
+    "fn_mean",
+    "impulse",
+    "removal",
+];
+
 /// Decodes a batch of the [`PART_COLUMNS`] only: each row's metrics hold
 /// `lost`, `fn_min` and `fn_max` (the other metrics zero), and no failure
 /// reason — enough for [`crate::stats::PartColumns`], not for more.
 pub(crate) fn part_rows(batch: &RecordBatch) -> Result<Vec<VariantRow>, String> {
-    use arrow_array::Array;
-    let variant = column::<UInt64Array>(batch, "variant")?;
-    let segment = column::<UInt32Array>(batch, "segment")?;
-    let failed = column::<BooleanArray>(batch, "failed")?;
-    let lost = column::<BooleanArray>(batch, "lost")?;
-    let fn_min = column::<Float64Array>(batch, "fn_min")?;
-    let fn_max = column::<Float64Array>(batch, "fn_max")?;
-    (0..batch.num_rows())
-        .map(|row| {
-            let metrics = if failed.value(row) {
-                None
-            } else if fn_min.is_null(row) || fn_max.is_null(row) {
-                return Err(format!("row {row}: a force is null for a variant that did not fail"));
-            } else {
-                Some(SegmentMetrics {
-                    lost: !lost.is_null(row) && lost.value(row),
-                    fn_min: fn_min.value(row),
-                    fn_max: fn_max.value(row),
-                    ..SegmentMetrics::default()
-                })
-            };
-            Ok(VariantRow {
-                variant: variant.value(row),
-                segment: segment.value(row),
-                metrics,
-                failure: None,
-            })
-        })
-        .collect()
+    rows_of_columns(batch, &PART_COLUMNS)
+}
+
+/// Decodes a batch of the [`STATISTICS_COLUMNS`] only: the metrics the
+/// statistics do not read are zero (`first_loss` none), and there is no
+/// failure reason.
+pub(crate) fn statistics_rows(batch: &RecordBatch) -> Result<Vec<VariantRow>, String> {
+    rows_of_columns(batch, &STATISTICS_COLUMNS)
 }
 
 /// Decodes a `variants.parquet` batch (as written by [`variants_batch`]).
 pub(crate) fn variant_rows(batch: &RecordBatch) -> Result<Vec<VariantRow>, String> {
+    let schema = variants_schema();
+    let names: Vec<&str> = schema.fields().iter().map(|f| f.name().as_str()).collect();
+    rows_of_columns(batch, &names)
+}
+
+/// Decodes a batch read with the named columns of `variants.parquet`
+/// (`variant`, `segment`, `failed` and `lost` among them): each metric
+/// column named is required and set, the others stay at their default;
+/// the failure reason only if `failure` is named.
+fn rows_of_columns(batch: &RecordBatch, names: &[&str]) -> Result<Vec<VariantRow>, String> {
     use arrow_array::Array;
     let variant = column::<UInt64Array>(batch, "variant")?;
     let segment = column::<UInt32Array>(batch, "segment")?;
     let failed = column::<BooleanArray>(batch, "failed")?;
     let lost = column::<BooleanArray>(batch, "lost")?;
-    let f: Vec<&Float64Array> = METRIC_COLUMNS
+    let metrics: Vec<(&MetricColumn, &Float64Array)> = METRIC_COLUMNS
         .iter()
-        .map(|c| column::<Float64Array>(batch, c.name))
+        .filter(|c| names.contains(&c.name))
+        .map(|c| column::<Float64Array>(batch, c.name).map(|a| (c, a)))
         .collect::<Result<_, _>>()?;
     let get = |c: &Float64Array, row: usize| (!c.is_null(row)).then(|| c.value(row));
-    let failure = column::<StringArray>(batch, "failure")?;
-    let failure_time = column::<Float64Array>(batch, "failure_time")?;
+    let failure = names
+        .contains(&"failure")
+        .then(|| {
+            let reason = column::<StringArray>(batch, "failure")?;
+            Ok::<_, String>((reason, column::<Float64Array>(batch, "failure_time")?))
+        })
+        .transpose()?;
     (0..batch.num_rows())
         .map(|row| {
             let metrics = if failed.value(row) {
@@ -702,7 +714,7 @@ pub(crate) fn variant_rows(batch: &RecordBatch) -> Result<Vec<VariantRow>, Strin
                     lost: !lost.is_null(row) && lost.value(row),
                     ..SegmentMetrics::default()
                 };
-                for (spec, c) in METRIC_COLUMNS.iter().zip(&f) {
+                for (spec, c) in &metrics {
                     let value = get(c, row);
                     if value.is_none() && !spec.optional {
                         return Err(format!(
@@ -718,11 +730,8 @@ pub(crate) fn variant_rows(batch: &RecordBatch) -> Result<Vec<VariantRow>, Strin
                 variant: variant.value(row),
                 segment: segment.value(row),
                 metrics,
-                failure: (!failure.is_null(row)).then(|| {
-                    (
-                        failure.value(row).to_string(),
-                        get(failure_time, row).unwrap_or(f64::NAN),
-                    )
+                failure: failure.and_then(|(reason, time)| {
+                    (!reason.is_null(row)).then(|| (reason.value(row).to_string(), get(time, row).unwrap_or(f64::NAN)))
                 }),
             })
         })
@@ -817,14 +826,10 @@ fn segment_bounds(rg: &RowGroupMetaData, segment_column: usize) -> Option<(u32, 
 }
 
 /// Streams the record batches of a `variants.parquet` (or a batch file)
-/// that hold segment `j`, reading only the row groups that may hold it
-/// (all of them in files written before the segment-major order). The
-/// batches may still hold other segments' rows: [`only_segment`] drops them.
-pub(crate) fn segment_reader(path: &Path, j: usize, batch_rows: usize) -> Result<BatchReader, OutputError> {
-    segment_columns_reader(path, j, batch_rows, None)
-}
-
-/// [`segment_reader`] of the named columns only (`None`: all of them).
+/// that hold segment `j`, of the named columns only (`None`: all of them),
+/// reading only the row groups that may hold it (all of them in files
+/// written before the segment-major order). The batches may still hold
+/// other segments' rows: [`only_segment`] drops them.
 pub(crate) fn segment_columns_reader(
     path: &Path,
     j: usize,
