@@ -170,6 +170,51 @@ fn rows_in_file_order_give_the_whole_variant_count_and_others_are_refused() {
     assert!(refused(&beyond));
 }
 
+/// A look during a run (`scrap_count`) counts the last variant when its rows
+/// are complete and it did not fail, and not before; counts kept apart
+/// (two batch files read in parallel) combine into those of one pass.
+#[test]
+fn a_look_during_a_run_counts_the_last_variant_once_complete() {
+    let rules = rules();
+    let n_seg = rules.len();
+    let all = rows(&outcomes(), n_seg);
+    let push = |columns: &mut PartColumns, rows: &[(u64, usize, Option<SegmentMetrics>)]| {
+        for (v, j, metrics) in rows {
+            columns.push_row(*v, *j, metrics.as_ref()).expect("rows in order");
+        }
+    };
+    // Variants 0 to 4, the last (4: loss, over and under) complete: of the
+    // five parts, 1 to 4 are scrap.
+    let mut columns = PartColumns::new(rules.clone());
+    push(&mut columns, &all[..5 * n_seg]);
+    assert_eq!(columns.scrap_count(), (4, 5));
+    // Variant 4 without its last segment is not yet a part: 1 to 3 of four.
+    let mut columns = PartColumns::new(rules.clone());
+    push(&mut columns, &all[..5 * n_seg - 1]);
+    assert_eq!(columns.scrap_count(), (3, 4));
+    // Variant 0 alone, a good part: none of one; no rows: none of none.
+    let mut columns = PartColumns::new(rules.clone());
+    push(&mut columns, &all[..n_seg]);
+    assert_eq!(columns.scrap_count(), (0, 1));
+    assert_eq!(PartColumns::new(rules.clone()).scrap_count(), (0, 0));
+
+    // Variants 0 to 2 and 3 to 6 counted apart, then combined.
+    let (mut first, mut later) = (PartColumns::new(rules.clone()), PartColumns::new(rules.clone()));
+    push(&mut first, &all[..3 * n_seg]);
+    push(&mut later, &all[3 * n_seg..]);
+    let combined = first.combine(later).expect("whole variants");
+    assert_eq!(combined.statistics(), Ok(part_statistics(&outcomes(), &rules)));
+    // A half whose last variant is cut short does not combine.
+    let (mut first, mut later) = (PartColumns::new(rules.clone()), PartColumns::new(rules.clone()));
+    push(&mut first, &all[..3 * n_seg - 1]);
+    push(&mut later, &all[3 * n_seg..]);
+    assert!(first.combine(later).is_err());
+    let (mut first, mut later) = (PartColumns::new(rules.clone()), PartColumns::new(rules.clone()));
+    push(&mut first, &all[..3 * n_seg]);
+    push(&mut later, &all[3 * n_seg..all.len() - 1]);
+    assert!(first.combine(later).is_err());
+}
+
 fn optional_f64(batch: &RecordBatch, name: &str, row: usize) -> Option<f64> {
     let c = batch.column_by_name(name).unwrap_or_else(|| panic!("column {name}"));
     (!c.is_null(row)).then(|| c.as_primitive::<Float64Type>().value(row))
