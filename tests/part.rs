@@ -164,6 +164,11 @@ fn rows_in_file_order_give_the_whole_variant_count_and_others_are_refused() {
     assert!(refused(&[all[1], all[0], all[2]]));
     assert!(refused(&[all[0], all[1], all[2], all[0], all[1], all[2]]));
     assert!(refused(&[all[3], all[4], all[5], all[0], all[1], all[2]]));
+    // A variant's middle row taken from the next variant (the segment index
+    // right, the variant wrong), and a first variant whose first row is
+    // missing, a later one repeated in its place (the row count right).
+    assert!(refused(&[all[0], all[4], all[2]]));
+    assert!(refused(&[all[1], all[1], all[2]]));
     // A segment beyond the path.
     let mut beyond = all[..3].to_vec();
     beyond.push((0, 3, beyond[2].2));
