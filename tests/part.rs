@@ -202,6 +202,12 @@ fn a_look_during_a_run_counts_the_last_variant_once_complete() {
     push(&mut columns, &all[..n_seg]);
     assert_eq!(columns.scrap_count(), (0, 1));
     assert_eq!(PartColumns::new(rules.clone()).scrap_count(), (0, 0));
+    // A failed variant, then part 1 (loss): the failed one is no part.
+    let (mut failed, mut lossy) = (outcomes()[6].clone(), outcomes()[1].clone());
+    (failed.index, lossy.index) = (0, 1);
+    let mut columns = PartColumns::new(rules.clone());
+    push(&mut columns, &rows(&[failed, lossy], n_seg));
+    assert_eq!(columns.scrap_count(), (1, 1));
 
     // Variants 0 to 2 and 3 to 6 counted apart, then combined.
     let (mut first, mut later) = (PartColumns::new(rules.clone()), PartColumns::new(rules.clone()));
