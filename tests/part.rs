@@ -118,6 +118,29 @@ fn a_share_no_segment_can_produce_is_null() {
     let p = part_statistics(&outcomes, &contact_only);
     let none = (None, None, None);
     assert_eq!(triples(&p), [share(1, 1), none, none, share(1, 1)]);
+    // One limit alone, on a segment without contact: its share and scrap.
+    let alone = |window| {
+        vec![SegmentRule {
+            expect_contact: false,
+            window,
+        }]
+    };
+    let max_only = alone(ForceWindow {
+        min: None,
+        max: Some(40.0),
+    });
+    assert_eq!(
+        triples(&part_statistics(&outcomes, &max_only)),
+        [none, share(1, 1), none, share(1, 1)]
+    );
+    let min_only = alone(ForceWindow {
+        min: Some(10.0),
+        max: None,
+    });
+    assert_eq!(
+        triples(&part_statistics(&outcomes, &min_only)),
+        [none, none, share(1, 1), share(1, 1)]
+    );
     let air_only = vec![SegmentRule::default()];
     assert_eq!(triples(&part_statistics(&outcomes, &air_only)), [none; 4]);
     // No variant succeeded: every share undefined, the counts kept.
