@@ -1,15 +1,15 @@
 //! `grindmc compare` through the binary: the same run against itself shows
 //! no difference; a program with more infeed loses contact less often,
 //! significantly, and presses harder; different segment lists are refused
-//! unless paired by name. The two-proportion test and the Newcombe interval
-//! against hand values.
+//! unless paired by name. The two-proportion test, the Newcombe interval and
+//! the MOVER interval of a quantile difference against hand values.
 
 use std::path::{Path, PathBuf};
 
 use arrow_array::cast::AsArray;
 use arrow_array::types::Float64Type;
 
-use grindmc::stats::compare::{quantile_interval, share_difference};
+use grindmc::stats::compare::{quantile_difference, quantile_interval, share_difference};
 
 use crate::common::{output_text, path_arg, read_batch, run_cli, study_path};
 
@@ -35,6 +35,35 @@ fn share_differences_match_hand_values() {
     let values: Vec<f64> = (1..=100).map(f64::from).collect();
     let (lo, q, hi) = quantile_interval(&values, 0.5).unwrap();
     assert_eq!((lo, q, hi), (40.0, 50.5, 60.0));
+}
+
+#[test]
+fn quantile_differences_match_hand_values() {
+    // MOVER (Zou and Donner 2008) from the two order-statistic intervals:
+    // lo = d − √((qb − lb)² + (ua − qa)²), hi = d + √((ub − qb)² + (qa − la)²).
+    // a = 1..=100: (40, 50.5, 60) as above; b = 2a: (80, 101, 120).
+    let a: Vec<f64> = (1..=100).map(f64::from).collect();
+    let b: Vec<f64> = a.iter().map(|x| 2.0 * x).collect();
+    let d = quantile_difference(&a, &b, 0.5).unwrap();
+    assert_eq!((d.a, d.b, d.difference), (50.5, 101.0, 50.5));
+    // lo = 50.5 − √(21² + 9.5²) = 50.5 − √531.25, hi = 50.5 + √(19² + 10.5²)
+    // = 50.5 + √471.25: 27.451 and 72.208, so significant.
+    assert!((d.lo - (50.5 - 531.25f64.sqrt())).abs() < 1e-12, "{d:?}");
+    assert!((d.hi - (50.5 + 471.25f64.sqrt())).abs() < 1e-12, "{d:?}");
+    assert!(d.significant && d.p_value.is_none());
+    // b − a the other way round: the interval mirrored.
+    let r = quantile_difference(&b, &a, 0.5).unwrap();
+    assert!((r.lo + d.hi).abs() < 1e-12 && (r.hi + d.lo).abs() < 1e-12, "{r:?}");
+    assert!(r.significant);
+    // The same sample: d = 0 within ±√(10.5² + 9.5²) = ±√200.5.
+    let s = quantile_difference(&a, &a, 0.5).unwrap();
+    assert_eq!(s.difference, 0.0);
+    assert!((s.lo + 200.5f64.sqrt()).abs() < 1e-12 && (s.hi - 200.5f64.sqrt()).abs() < 1e-12);
+    assert!(!s.significant);
+    // A shift inside the interval is not significant: b = a + 5.
+    let shifted: Vec<f64> = a.iter().map(|x| x + 5.0).collect();
+    assert!(!quantile_difference(&a, &shifted, 0.5).unwrap().significant);
+    assert!(quantile_difference(&[], &a, 0.5).is_none());
 }
 
 fn run_study(dir: &Path, name: &str, text: &str) -> PathBuf {
