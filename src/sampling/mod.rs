@@ -22,9 +22,22 @@ pub fn variant_stream(seed: u64, index: u64) -> ChaCha12Rng {
     rng
 }
 
-/// A uniform in the open interval (0, 1), 53 random bits.
+/// The largest double below 1: every uniform is held at most there, so
+/// that an inverse CDF never sees u = 1 (a normal's would be infinite).
+const BELOW_ONE: f64 = 1.0 - f64::EPSILON / 2.0;
+
+/// A uniform in the open interval (0, 1), 53 random bits: (k + ½)/2⁵³ for
+/// the top 53 bits k of the next word. For the largest k, 2⁵³ − ½ rounds
+/// to 2⁵³ (ties to even), which would give exactly 1; it is held below.
 pub fn open_uniform(rng: &mut impl RngCore) -> f64 {
-    ((rng.next_u64() >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)
+    (((rng.next_u64() >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64)).min(BELOW_ONE)
+}
+
+/// The uniform `u` in (0, 1) placed in stratum `stratum` of `n` equal
+/// strata. In the top stratum `n − 1 + u` rounds to `n` for `u` within an
+/// ulp of `n` of 1, which would give exactly 1; it is held below.
+fn in_stratum(stratum: u64, n: u64, u: f64) -> f64 {
+    ((stratum as f64 + u) / n as f64).min(BELOW_ONE)
 }
 
 /// The sampled inputs of one variant, in the order of `Study::inputs`, SI units.
@@ -98,7 +111,7 @@ impl Sampler<'_> {
             Design::Lhs => {
                 let n = self.variants.max(1);
                 let stratum = permute(index % n, n, splitmix(self.seed ^ splitmix(d as u64 + 1)));
-                (stratum as f64 + open_uniform(rng)) / n as f64
+                in_stratum(stratum, n, open_uniform(rng))
             }
             Design::Sobol => {
                 let block = (index >> 16) as u32;
@@ -110,7 +123,7 @@ impl Sampler<'_> {
                 };
                 let u = sobol_burley::sample((index & 0xffff) as u32, dim, seed) as f64;
                 // Fill the bits below f32's resolution so that u stays inside (0, 1).
-                (u + open_uniform(rng) * (1.0 / 16_777_216.0)).min(1.0 - f64::EPSILON / 2.0)
+                (u + open_uniform(rng) * (1.0 / 16_777_216.0)).min(BELOW_ONE)
             }
         }
     }
@@ -132,7 +145,7 @@ impl Sampler<'_> {
             let n = z.len();
             for (i, &d) in copula.dims.iter().enumerate() {
                 let mixed: f64 = (0..=i).map(|j| copula.cholesky[i * n + j] * z[j]).sum();
-                uniforms[d] = normal_cdf(mixed).clamp(f64::MIN_POSITIVE, 1.0 - f64::EPSILON / 2.0);
+                uniforms[d] = normal_cdf(mixed).clamp(f64::MIN_POSITIVE, BELOW_ONE);
             }
         }
         let values = study
@@ -148,11 +161,54 @@ impl Sampler<'_> {
                         Some(prev) => rho * prev + innovation * n,
                     };
                     field = Some(z);
-                    dist.quantile(normal_cdf(z).clamp(f64::MIN_POSITIVE, 1.0 - f64::EPSILON / 2.0))
+                    dist.quantile(normal_cdf(z).clamp(f64::MIN_POSITIVE, BELOW_ONE))
                 }
                 InputKind::Phase => std::f64::consts::TAU * uniforms[d],
             })
             .collect();
         Sample { index, values }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A stream that returns one fixed word.
+    struct Constant(u64);
+
+    impl RngCore for Constant {
+        fn next_u32(&mut self) -> u32 {
+            self.0 as u32
+        }
+        fn next_u64(&mut self) -> u64 {
+            self.0
+        }
+        fn fill_bytes(&mut self, dst: &mut [u8]) {
+            dst.fill(self.0 as u8);
+        }
+    }
+
+    /// The extreme words: k = 0 gives ½·2⁻⁵³ = 2⁻⁵⁴; the largest k,
+    /// 2⁵³ − 1, would give (2⁵³ − ½)/2⁵³, which rounds to 1, and is held
+    /// at 1 − 2⁻⁵³, the largest double below 1. The low 11 bits are dropped.
+    #[test]
+    fn open_uniforms_stay_inside_the_open_interval_at_the_extreme_words() {
+        assert_eq!(open_uniform(&mut Constant(0)), 2f64.powi(-54));
+        assert_eq!(open_uniform(&mut Constant(0x7ff)), 2f64.powi(-54));
+        assert_eq!(open_uniform(&mut Constant(1 << 11)), 1.5 * 2f64.powi(-53));
+        assert_eq!(open_uniform(&mut Constant(u64::MAX)), 1.0 - 2f64.powi(-53));
+    }
+
+    /// A stratum's uniforms stay inside it, and the top stratum's largest
+    /// below 1: (n − 1 + (1 − 2⁻⁵³))/n rounds to 1 in f64 for n ≥ 2.
+    #[test]
+    fn stratified_uniforms_stay_below_one_in_the_top_stratum() {
+        let top = 1.0 - 2f64.powi(-53);
+        for n in [2u64, 3, 1000, 1 << 40] {
+            assert_eq!(in_stratum(n - 1, n, top), top, "n = {n}");
+            assert_eq!(in_stratum(0, n, 0.5), 0.5 / n as f64, "n = {n}");
+        }
+        assert_eq!(in_stratum(3, 8, 0.5), 3.5 / 8.0);
     }
 }
