@@ -296,6 +296,69 @@ fn every_design_keeps_truncation_limits_and_depends_only_on_the_index() {
     assert_eq!(mc.sample(7), grindmc::sampling::sample_variant(&study, 3, 7));
 }
 
+/// The seed matters under every design: two seeds give other values of
+/// every sampled input (a scramble or key that ignored the seed would give
+/// every seed the same points, apart from the jitter below a Sobol' point's
+/// resolution, 2⁻²³: hence "the same" within a relative 1e-6).
+#[test]
+fn every_design_depends_on_the_seed() {
+    let study = load("kitchen-spout.toml");
+    for design in [Design::Mc, Design::Lhs, Design::Sobol] {
+        let sampler = |seed| Sampler {
+            study: &study,
+            seed,
+            design,
+            variants: 64,
+        };
+        let (a, b) = (sampler(3), sampler(4));
+        for i in 0..64 {
+            let (x, y) = (a.sample(i), b.sample(i));
+            let same = x
+                .values
+                .iter()
+                .zip(&y.values)
+                .filter(|(p, q)| (*p - *q).abs() <= 1e-6 * p.abs().max(q.abs()))
+                .count();
+            assert_eq!(
+                same, 0,
+                "{design:?}, variant {i}: {same} inputs the same under seeds 3 and 4"
+            );
+        }
+    }
+}
+
+/// Sobol' points come in blocks of 65 536 with their own scramble: the
+/// first 256 points of the second block are stratified like those of the
+/// first, and are other points.
+#[test]
+fn the_second_sobol_block_is_stratified_and_scrambled_anew() {
+    let study = load("validation/case2-onset.toml");
+    let k = study
+        .inputs
+        .iter()
+        .position(|i| i.key == "machine.eccentricity")
+        .unwrap();
+    let sampler = Sampler {
+        study: &study,
+        seed: 11,
+        design: Design::Sobol,
+        variants: 1 << 17,
+    };
+    let n = 256u64;
+    let mut strata: Vec<u64> = (0..n)
+        .map(|i| (sampler.sample(65_536 + i).values[k] / 1.5e-4 * n as f64).floor() as u64)
+        .collect();
+    strata.sort();
+    assert_eq!(strata, (0..n).collect::<Vec<_>>());
+    for i in 0..n {
+        assert_ne!(
+            sampler.sample(i).values[k],
+            sampler.sample(65_536 + i).values[k],
+            "point {i}"
+        );
+    }
+}
+
 fn spearman(study: &grindmc::study::Study, samples: &[grindmc::sampling::Sample], a: &str, b: &str) -> f64 {
     use grindmc::stats::sensitivity::{correlation, ranks};
     let col = |name: &str| {

@@ -102,6 +102,29 @@ pub fn permute(index: u64, n: u64, key: u64) -> u64 {
     }
 }
 
+/// The spacing of `sobol_burley`'s points: an f32 in [1, 2) less 1 has 23
+/// bits below the point, so every point is a multiple of 2⁻²³.
+const SOBOL_RESOLUTION: f64 = 1.0 / (1u64 << 23) as f64;
+
+/// Sobol' point `u` with the bits below its resolution filled from
+/// `jitter` in (0, 1): uniform inside its cell of width 2⁻²³, and so inside
+/// (0, 1) (a point at 0 would give a normal input of −∞).
+fn below_resolution(u: f32, jitter: f64) -> f64 {
+    (f64::from(u) + jitter * SOBOL_RESOLUTION).min(BELOW_ONE)
+}
+
+/// The Sobol' dimension and seed of input dimension `d` under `scramble`:
+/// its own dimension while `sobol_burley` has one; past them, the first
+/// four again with the seed changed by `d / 4`, so that no two inputs share
+/// both (their points are then independently scrambled, not one net).
+fn sobol_coordinates(d: usize, scramble: u32) -> (u32, u32) {
+    if d < sobol_burley::NUM_DIMENSIONS as usize {
+        (d as u32, scramble)
+    } else {
+        ((d % 4) as u32, scramble ^ (d / 4) as u32)
+    }
+}
+
 impl Sampler<'_> {
     /// The uniform of dimension `d` of variant `index`; `rng` is the
     /// variant's own stream (MC draws, LHS jitter, Sobol' low bits).
@@ -116,14 +139,9 @@ impl Sampler<'_> {
             Design::Sobol => {
                 let block = (index >> 16) as u32;
                 let scramble = (splitmix(self.seed) as u32) ^ block.wrapping_mul(0x9e37_79b9);
-                let (dim, seed) = if d < 256 {
-                    (d as u32, scramble)
-                } else {
-                    ((d % 4) as u32, scramble ^ (d / 4) as u32)
-                };
-                let u = sobol_burley::sample((index & 0xffff) as u32, dim, seed) as f64;
-                // Fill the bits below f32's resolution so that u stays inside (0, 1).
-                (u + open_uniform(rng) * (1.0 / 16_777_216.0)).min(BELOW_ONE)
+                let (dim, seed) = sobol_coordinates(d, scramble);
+                let u = sobol_burley::sample((index & 0xffff) as u32, dim, seed);
+                below_resolution(u, open_uniform(rng))
             }
         }
     }
@@ -210,5 +228,35 @@ mod tests {
             assert_eq!(in_stratum(0, n, 0.5), 0.5 / n as f64, "n = {n}");
         }
         assert_eq!(in_stratum(3, 8, 0.5), 3.5 / 8.0);
+    }
+
+    /// A Sobol' point k·2⁻²³ filled with jitter j lies at (k + j)·2⁻²³:
+    /// the whole cell, and above 0 at the point 0; the top cell's largest
+    /// below 1.
+    #[test]
+    fn sobol_points_are_filled_across_their_cell() {
+        let cell = 2f64.powi(-23);
+        assert_eq!(below_resolution(0.0, 0.5), 0.5 * cell);
+        assert_eq!(below_resolution(0.0, 2f64.powi(-54)), 2f64.powi(-77));
+        assert_eq!(below_resolution(0.25, 0.75), 0.25 + 0.75 * cell);
+        let top = (1.0 - cell) as f32;
+        assert_eq!(below_resolution(top, 1.0 - 2f64.powi(-53)), 1.0 - 2f64.powi(-53));
+        assert_eq!(below_resolution(top, 0.5), 1.0 - 0.5 * cell);
+    }
+
+    /// Every input gets a Sobol' dimension that `sobol_burley` has (256), its
+    /// own below 256, and no two inputs the same dimension and seed.
+    #[test]
+    fn every_input_gets_its_own_sobol_dimension_and_seed() {
+        let scramble = 0x1234_5678;
+        let mut seen = std::collections::HashSet::new();
+        for d in 0..2048usize {
+            let (dim, seed) = sobol_coordinates(d, scramble);
+            assert!(dim < 256, "input {d}: dimension {dim}");
+            assert!(seen.insert((dim, seed)), "input {d} repeats ({dim}, {seed:#x})");
+            if d < 256 {
+                assert_eq!((dim, seed), (d as u32, scramble), "input {d}");
+            }
+        }
     }
 }
