@@ -207,6 +207,32 @@ fn marginals_match_independent_quantiles() {
     }
 }
 
+/// An asymmetric triangular law off zero, min 1, mode 2, max 5, on both
+/// sides of its mode: the closed-form quantiles 1 + 2√u below u = 1/4
+/// (the mode's share, (2 − 1)/(5 − 1)) and 5 − √(12(1 − u)) above, each
+/// checked by the CDF F(x) = (x − 1)²/4 below the mode and
+/// 1 − (5 − x)²/12 above it.
+#[test]
+fn an_asymmetric_triangular_law_has_its_closed_form_quantiles() {
+    let tri = Distribution::Triangular {
+        min: 1.0,
+        mode: 2.0,
+        max: 5.0,
+    };
+    let cases = [
+        (0.01, 1.2),
+        (0.2, 1.8944271909999157),
+        (0.25, 2.0),
+        (0.3, 2.1017246507621126),
+        (0.5, 2.550510257216822),
+        (0.99, 4.653589838486225),
+    ];
+    for (u, want) in cases {
+        let got = tri.quantile(u);
+        assert!((got - want).abs() < 1e-12, "at u = {u}: {got}, expected {want}");
+    }
+}
+
 use grindmc::sampling::{permute, Sampler};
 use grindmc::study::Design;
 
