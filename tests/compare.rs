@@ -37,6 +37,23 @@ fn share_differences_match_hand_values() {
     assert_eq!((lo, q, hi), (40.0, 50.5, 60.0));
 }
 
+/// Two runs with no lossy variant, or every variant lossy: the pooled
+/// variance is 0, there is nothing to test (p = 1), and the interval is
+/// still Newcombe's, from the Wilson bounds z²/(n + z²) of 0/n and
+/// n/(n + z²) of n/n (z = 1.959964): 0/10 against 0/20 gives
+/// [−z²/(10 + z²), z²/(20 + z²)] = [−0.2775328, 0.1611252], 10/10 against
+/// 20/20 its mirror image.
+#[test]
+fn shares_without_variance_have_p_one_and_newcombe_bounds() {
+    let (below, above) = (0.2775328, 0.1611252);
+    let d = share_difference(0, 10, 0, 20).unwrap();
+    assert_eq!((d.difference, d.p_value, d.significant), (0.0, Some(1.0), false));
+    assert!((d.lo + below).abs() < 1e-6 && (d.hi - above).abs() < 1e-6, "{d:?}");
+    let d = share_difference(10, 10, 20, 20).unwrap();
+    assert_eq!((d.difference, d.p_value, d.significant), (0.0, Some(1.0), false));
+    assert!((d.lo + above).abs() < 1e-6 && (d.hi - below).abs() < 1e-6, "{d:?}");
+}
+
 #[test]
 fn quantile_differences_match_hand_values() {
     // MOVER (Zou and Donner 2008) from the two order-statistic intervals:
