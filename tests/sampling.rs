@@ -248,8 +248,9 @@ fn keyed_permutation_is_a_bijection() {
     }
 }
 
-/// Strata of an input uniform on [0, emax] for each variant: floor(n·e/emax).
-fn strata(design: Design, n: u64) -> Vec<u64> {
+/// The eccentricity (uniform on [0, emax]) of variants `indices` of a run of
+/// `variants` under `design`.
+fn eccentricities(design: Design, variants: u64, indices: std::ops::Range<u64>) -> Vec<f64> {
     let study = load("validation/case2-onset.toml");
     let k = study
         .inputs
@@ -260,11 +261,20 @@ fn strata(design: Design, n: u64) -> Vec<u64> {
         study: &study,
         seed: 11,
         design,
-        variants: n,
+        variants,
     };
-    (0..n)
-        .map(|i| (sampler.sample(i).values[k] / 1.5e-4 * n as f64).floor() as u64)
-        .collect()
+    indices.map(|i| sampler.sample(i).values[k]).collect()
+}
+
+/// The strata floor(n·e/emax) of `n` eccentricities.
+fn strata_of(e: &[f64]) -> Vec<u64> {
+    let n = e.len() as f64;
+    e.iter().map(|x| (x / 1.5e-4 * n).floor() as u64).collect()
+}
+
+/// Strata of the eccentricity for each variant of a run of `n`.
+fn strata(design: Design, n: u64) -> Vec<u64> {
+    strata_of(&eccentricities(design, n, 0..n))
 }
 
 #[test]
@@ -358,30 +368,14 @@ fn every_design_depends_on_the_seed() {
 /// first, and are other points.
 #[test]
 fn the_second_sobol_block_is_stratified_and_scrambled_anew() {
-    let study = load("validation/case2-onset.toml");
-    let k = study
-        .inputs
-        .iter()
-        .position(|i| i.key == "machine.eccentricity")
-        .unwrap();
-    let sampler = Sampler {
-        study: &study,
-        seed: 11,
-        design: Design::Sobol,
-        variants: 1 << 17,
-    };
     let n = 256u64;
-    let mut strata: Vec<u64> = (0..n)
-        .map(|i| (sampler.sample(65_536 + i).values[k] / 1.5e-4 * n as f64).floor() as u64)
-        .collect();
-    strata.sort();
-    assert_eq!(strata, (0..n).collect::<Vec<_>>());
-    for i in 0..n {
-        assert_ne!(
-            sampler.sample(i).values[k],
-            sampler.sample(65_536 + i).values[k],
-            "point {i}"
-        );
+    let first = eccentricities(Design::Sobol, 1 << 17, 0..n);
+    let second = eccentricities(Design::Sobol, 1 << 17, 65_536..65_536 + n);
+    let mut s = strata_of(&second);
+    s.sort();
+    assert_eq!(s, (0..n).collect::<Vec<_>>());
+    for (i, (a, b)) in first.iter().zip(&second).enumerate() {
+        assert_ne!(a, b, "point {i}");
     }
 }
 
