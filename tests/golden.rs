@@ -6,7 +6,11 @@
 //! that moves code without changing behaviour must leave every one of them
 //! intact. A deliberate change of results (a model fix, a new sampling
 //! stream) re-records them with `GRINDMC_BLESS_GOLDEN=1 cargo test golden`
-//! and says why in its commit.
+//! and says why in its commit. Such a change also raises `RESULTS_REVISION`
+//! (`src/output/description.rs`), so that batches and shards of the old
+//! numbers are neither resumed nor merged with the new: the file records
+//! the revision its digests were made under, and re-recording changed
+//! digests under the same revision is refused.
 //!
 //! Each column is digested separately (SHA-256 over its values' bytes, a
 //! marker for nulls), so a failure names the file and column that changed.
@@ -153,17 +157,43 @@ fn run_study(study: &str, variants: u64, out: &Path) {
     );
 }
 
-fn current() -> BTreeMap<String, String> {
+/// The results revision a run's files say they were computed under
+/// (`grindmc.results_revision` in `segments.parquet`'s key-value metadata).
+fn results_revision(dir: &Path) -> String {
+    let path = dir.join("segments.parquet");
+    let builder =
+        ParquetRecordBatchReaderBuilder::try_new(File::open(&path).expect("segments.parquet")).expect("parquet footer");
+    let metadata = builder.metadata().file_metadata().key_value_metadata();
+    let entry = metadata
+        .into_iter()
+        .flatten()
+        .find(|kv| kv.key == "grindmc.results_revision");
+    entry.and_then(|kv| kv.value.clone()).expect("grindmc.results_revision")
+}
+
+/// Every study's digests, and the one results revision all their files carry.
+fn current() -> (BTreeMap<String, String>, String) {
     let tmp = tempfile::tempdir().expect("tempdir");
     let mut all = BTreeMap::new();
+    let mut revisions = std::collections::BTreeSet::new();
     for (k, (study, variants)) in STUDIES.iter().enumerate() {
         let out = tmp.path().join(k.to_string());
         run_study(study, *variants, &out);
         for (key, value) in digests(&out) {
             all.insert(format!("{study}\t{key}"), value);
         }
+        revisions.insert(results_revision(&out));
     }
-    all
+    assert_eq!(revisions.len(), 1, "one binary, one results revision: {revisions:?}");
+    (all, revisions.pop_first().unwrap())
+}
+
+const REVISION_LINE: &str = "# results revision ";
+
+/// The results revision recorded in the file's header, if any.
+fn recorded_revision(text: &str) -> Option<&str> {
+    text.lines()
+        .find_map(|l| l.strip_prefix(REVISION_LINE)?.split_whitespace().next())
 }
 
 fn parse(text: &str) -> BTreeMap<String, String> {
@@ -180,9 +210,22 @@ fn parse(text: &str) -> BTreeMap<String, String> {
 
 #[test]
 fn every_study_gives_the_recorded_results_bit_for_bit() {
-    let now = current();
+    let (now, revision) = current();
+    let recorded_text = std::fs::read_to_string(golden_path()).unwrap_or_default();
+    let recorded = parse(&recorded_text);
     if std::env::var_os("GRINDMC_BLESS_GOLDEN").is_some() {
+        // New columns or studies are not a change of results; a digest that
+        // differs or goes is.
+        let changed = recorded.iter().any(|(k, v)| now.get(k) != Some(v));
+        assert!(
+            !changed || recorded_revision(&recorded_text) != Some(revision.as_str()),
+            "the results changed under results revision {revision}, the one their digests were recorded \
+             with: raise RESULTS_REVISION in src/output/description.rs, then re-record"
+        );
         let mut text = String::from("# study\tfile/column\trows digest (tests/golden.rs; seed 7, CPU engine)\n");
+        text.push_str(&format!(
+            "{REVISION_LINE}{revision} (grindmc.results_revision of the files: raised whenever these digests change)\n"
+        ));
         for (k, v) in &now {
             text.push_str(&format!("{k}\t{v}\n"));
         }
@@ -190,8 +233,14 @@ fn every_study_gives_the_recorded_results_bit_for_bit() {
         std::fs::write(golden_path(), text).unwrap();
         return;
     }
-    let recorded = parse(&std::fs::read_to_string(golden_path()).expect("tests/golden/results.tsv"));
+    assert!(!recorded.is_empty(), "tests/golden/results.tsv: no digests");
     let mut problems = Vec::new();
+    if recorded_revision(&recorded_text) != Some(revision.as_str()) {
+        problems.push(format!(
+            "results revision {revision} (recorded {}): re-record with GRINDMC_BLESS_GOLDEN=1",
+            recorded_revision(&recorded_text).unwrap_or("none")
+        ));
+    }
     for (key, want) in &recorded {
         match now.get(key) {
             None => problems.push(format!("{key}: column missing")),

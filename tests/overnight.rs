@@ -225,6 +225,112 @@ fn another_studys_results_are_protected() {
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
 }
 
+const REVISION_KEY: &str = "grindmc.results_revision";
+
+/// Rewrites the results file `path` as if another grindmc had written it:
+/// its `grindmc.results_revision` set to `revision`, or gone (`None`, a
+/// file older than the key), in the key-value and Arrow schema metadata
+/// alike. The values are kept.
+fn with_results_revision(path: &Path, revision: Option<&str>) {
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    use parquet::file::metadata::KeyValue;
+    let builder = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).unwrap()).unwrap();
+    let mut kv = builder
+        .metadata()
+        .file_metadata()
+        .key_value_metadata()
+        .cloned()
+        .unwrap_or_default();
+    kv.retain(|e| e.key != REVISION_KEY && e.key != "ARROW:schema");
+    let mut schema_meta = builder.schema().metadata().clone();
+    schema_meta.remove(REVISION_KEY);
+    if let Some(r) = revision {
+        kv.push(KeyValue::new(REVISION_KEY.to_string(), r.to_string()));
+        schema_meta.insert(REVISION_KEY.to_string(), r.to_string());
+    }
+    let schema = std::sync::Arc::new(builder.schema().as_ref().clone().with_metadata(schema_meta));
+    let batches: Vec<RecordBatch> = builder.build().unwrap().collect::<Result<_, _>>().unwrap();
+    let props = parquet::file::properties::WriterProperties::builder()
+        .set_key_value_metadata(Some(kv))
+        .build();
+    let file = std::fs::File::create(path).unwrap();
+    let mut w = parquet::arrow::ArrowWriter::try_new(file, schema.clone(), Some(props)).unwrap();
+    for b in batches {
+        w.write(&RecordBatch::try_new(schema.clone(), b.columns().to_vec()).unwrap())
+            .unwrap();
+    }
+    w.close().unwrap();
+}
+
+/// Batches integrated by a grindmc whose numbers differ (another results
+/// revision, or one from before the revision was recorded) do not resume a
+/// run: the result would be neither the old run nor the new. The refusal
+/// names the revisions; `--force` starts over.
+#[test]
+fn batches_of_another_results_revision_do_not_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("old");
+    let args = [
+        "run",
+        &study(),
+        "--variants",
+        "400",
+        "--batch-size",
+        "20",
+        "--out",
+        s(&out),
+    ];
+    let mut child = start_and_wait(&args, &out, 1);
+    child.kill().expect("SIGKILL");
+    child.wait().unwrap();
+    let manifest = out.join(WORK_DIR).join("manifest.toml");
+    let text_now = std::fs::read_to_string(&manifest).unwrap();
+    let line = "results_revision = 1\n";
+    assert!(text_now.contains(line), "{text_now}");
+    for (edited, there) in [
+        (text_now.replace(line, "results_revision = 7\n"), "7"),
+        (text_now.replace(line, ""), "0"),
+    ] {
+        std::fs::write(&manifest, edited).unwrap();
+        let o = run(&args);
+        assert_eq!(o.status.code(), Some(5), "{}", text(&o));
+        let want = format!("results revision {there} (there) vs 1 (now)");
+        assert!(
+            text(&o).contains(&want) && text(&o).contains("--force"),
+            "{want}: {}",
+            text(&o)
+        );
+        assert!(complete_batches(&out) >= 1, "the refused run's batches are kept");
+    }
+    let mut forced = args.to_vec();
+    forced.push("--force");
+    let o = run(&forced);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(!text(&o).contains("resum"), "--force starts over: {}", text(&o));
+}
+
+/// Finished results of another results revision are another run: the same
+/// command refuses to call them complete (exit 5, naming the revisions), so
+/// that a newer grindmc does not report the old numbers as its own.
+#[test]
+fn finished_results_of_another_results_revision_are_not_already_complete() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("res");
+    let args = ["run", &study(), "--variants", "20", "--out", s(&out)];
+    let o = run(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let o = run(&args);
+    assert!(text(&o).contains("already complete"), "{}", text(&o));
+    with_results_revision(&out.join(SEGMENTS_FILE), None);
+    let o = run(&args);
+    assert_eq!(o.status.code(), Some(5), "{}", text(&o));
+    assert!(
+        text(&o).contains("results revision 0 (there) vs 1 (now)"),
+        "{}",
+        text(&o)
+    );
+}
+
 fn shards(dir: &Path, n: u64, variants: &str) -> Vec<PathBuf> {
     (0..n)
         .map(|k| {
@@ -290,6 +396,20 @@ fn merge_refuses_bad_shard_sets() {
     ]);
     assert_eq!(o.status.code(), Some(0));
     refuse(vec![s(&parts[0]), s(&parts[1]), s(&foreign_seed)], "seed");
+    // A shard computed by a grindmc of another results revision.
+    let other_revision = dir.path().join("revision");
+    std::fs::create_dir_all(&other_revision).unwrap();
+    for e in std::fs::read_dir(&parts[2]).unwrap() {
+        let e = e.unwrap();
+        if e.file_type().unwrap().is_file() {
+            std::fs::copy(e.path(), other_revision.join(e.file_name())).unwrap();
+        }
+    }
+    with_results_revision(&other_revision.join(SEGMENTS_FILE), Some("7"));
+    refuse(
+        vec!["--no-verify", s(&parts[0]), s(&parts[1]), s(&other_revision)],
+        "results revision 1 vs 7",
+    );
     // A shard split in another way.
     let halves = dir.path().join("half");
     let o = run(&[

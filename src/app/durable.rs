@@ -13,7 +13,7 @@ use super::folder::{check_results_folder, existing_results, lock_results_folder,
 use super::progress::{group_thousands, Progress, ProgressMode};
 use super::{DurableError, RunError};
 use crate::engine::{Control, Engine, EngineError};
-use crate::output::description::{RunDescription, Shard, VariantRows};
+use crate::output::description::{RunDescription, Shard, VariantRows, RESULTS_REVISION};
 use crate::output::parquet;
 use crate::output::store::{Manifest, Store};
 use crate::sampling::Sample;
@@ -244,8 +244,9 @@ fn check_conflicts(out: &Path, manifest: &Manifest, keep: VariantRows, force: bo
 /// What differs between finished results and the run `manifest` would
 /// make (empty: the same run). What a run's results depend on: the study's
 /// content and seed (checked before), the variant range of the whole study,
-/// the shard, the sampling design, the time step and the rows kept
-/// (`--keep`); a stop rule may have
+/// the shard, the sampling design, the time step, the rows kept
+/// (`--keep`) and the results revision of the grindmc that made them (a
+/// newer one may compute other values); a stop rule may have
 /// ended the run before its range's end. The engine and batch size are not
 /// compared: the results do not depend on them beyond rounding.
 fn finished_differences(d: &RunDescription, manifest: &Manifest, keep: VariantRows) -> Vec<String> {
@@ -267,6 +268,11 @@ fn finished_differences(d: &RunDescription, manifest: &Manifest, keep: VariantRo
     };
     cmp("shard", or_none(d.shard.map(|s| s.to_string())), shard.to_string());
     cmp("sampling", or_none(d.sampling.clone()), manifest.sampling.clone());
+    cmp(
+        "results revision",
+        d.results_revision.unwrap_or(0).to_string(),
+        manifest.results_revision.unwrap_or(0).to_string(),
+    );
     cmp(
         "--keep",
         d.variant_rows.unwrap_or_default().name().to_string(),
@@ -298,6 +304,7 @@ fn manifest_for(study: &Study, opts: &RunOptions) -> Manifest {
     let range = shard_range(opts.variants, opts.shard);
     Manifest {
         grindmc_version: env!("CARGO_PKG_VERSION").to_string(),
+        results_revision: Some(RESULTS_REVISION),
         study_name: study.name.clone(),
         study_sha256: study.hash.clone(),
         study_content_sha256: Some(study.content_hash.clone()),

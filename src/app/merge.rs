@@ -135,8 +135,9 @@ pub struct MergeReport {
     pub shards: usize,
 }
 
-/// Every shard comes from one run: study, seed, variant count, shard count,
-/// sampling, segments and sampled inputs agree with the first.
+/// Every shard comes from one run: study, seed, results revision, variant
+/// count, shard count, sampling, segments and sampled inputs agree with the
+/// first.
 fn check_one_run(shards: &[ShardInfo]) -> Result<(), DurableError> {
     let first = &shards[0];
     for s in &shards[1..] {
@@ -145,6 +146,11 @@ fn check_one_run(shards: &[ShardInfo]) -> Result<(), DurableError> {
         let checks = [
             ("study sha256", a.study_sha256.clone(), b.study_sha256.clone()),
             ("seed", a.seed.to_string(), b.seed.to_string()),
+            (
+                "results revision",
+                a.results_revision.unwrap_or(0).to_string(),
+                b.results_revision.unwrap_or(0).to_string(),
+            ),
             (
                 "time step",
                 format!("{:e} s", a.time_step_s),

@@ -17,6 +17,7 @@ const STUDY_SHA256: &str = "grindmc.study_sha256";
 const STUDY_CONTENT_SHA256: &str = "grindmc.study_content_sha256";
 const STUDY_TOML: &str = "grindmc.study_toml";
 const SCHEMA_VERSION: &str = "grindmc.schema_version";
+const RESULTS_REVISION_KEY: &str = "grindmc.results_revision";
 const SEED: &str = "grindmc.seed";
 const VARIANTS: &str = "grindmc.variants";
 const BACKEND: &str = "grindmc.backend";
@@ -61,6 +62,16 @@ const PILOT_LEVELS: &str = "grindmc.time_step_pilot_levels";
 /// every file before the key existed; 2 added the study's text and content
 /// hash and put the keys into the Arrow schema too.
 pub const RESULTS_SCHEMA_VERSION: u32 = 2;
+
+/// The revision of the numbers (`grindmc.results_revision`): raised by any
+/// change that makes the same study, seed and options give other values,
+/// even in the last bit (a model fix, a new sampling stream). Batches of
+/// another revision do not resume a run and shards of another revision do
+/// not merge: the result would be neither the old run nor the new one.
+/// `tests/golden.rs` refuses to re-record changed digests under the
+/// revision they were recorded with. Files without the key (`None`) were
+/// written before it, by revision 0.
+pub const RESULTS_REVISION: u32 = 1;
 
 /// Shard `index` of `count` (`K/N`, K from 0).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -193,6 +204,8 @@ pub struct RunDescription {
     pub study_toml: Option<String>,
     /// [`RESULTS_SCHEMA_VERSION`] of the writer (`None`: version 1).
     pub schema_version: Option<u32>,
+    /// [`RESULTS_REVISION`] of the writer (`None`: revision 0).
+    pub results_revision: Option<u32>,
     pub seed: u64,
     /// Variants in this file.
     pub variants: u64,
@@ -335,6 +348,7 @@ impl RunDescription {
             study_content_sha256: Some(study.content_hash.clone()),
             study_toml: Some(study.text.clone()),
             schema_version: Some(RESULTS_SCHEMA_VERSION),
+            results_revision: Some(RESULTS_REVISION),
             seed,
             variants,
             backend: backend.to_string(),
@@ -390,6 +404,9 @@ impl RunDescription {
         }
         if let Some(v) = self.schema_version {
             entries.push((SCHEMA_VERSION, v.to_string()));
+        }
+        if let Some(r) = self.results_revision {
+            entries.push((RESULTS_REVISION_KEY, r.to_string()));
         }
         entries.push((
             TIME_STEP_RULE,
@@ -496,6 +513,7 @@ impl RunDescription {
             study_content_sha256: optional(STUDY_CONTENT_SHA256),
             study_toml: optional(STUDY_TOML),
             schema_version: optional_number(meta, SCHEMA_VERSION)?,
+            results_revision: optional_number(meta, RESULTS_REVISION_KEY)?,
             seed: number(meta, SEED)?,
             variants: number(meta, VARIANTS)?,
             backend: text(BACKEND)?,
@@ -639,6 +657,7 @@ mod tests {
             study_content_sha256: Some("cd34".into()),
             study_toml: Some("[study]\nname = \"basin-mixer\" # a comment\n".into()),
             schema_version: Some(RESULTS_SCHEMA_VERSION),
+            results_revision: Some(RESULTS_REVISION),
             seed: 20261213,
             variants: 4096,
             backend: "gpu+cpu".into(),

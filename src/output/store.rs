@@ -22,6 +22,10 @@ const MANIFEST: &str = "manifest.toml";
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub(crate) struct Manifest {
     pub grindmc_version: String,
+    /// [`crate::output::description::RESULTS_REVISION`] of the grindmc that
+    /// integrated the batches; `None` in manifests older than it (revision 0).
+    #[serde(default)]
+    pub results_revision: Option<u32>,
     pub study_name: String,
     pub study_sha256: String,
     /// SHA-256 of the study's content (comments and layout aside); `None` in
@@ -83,6 +87,11 @@ impl Manifest {
             format!("{} {b}", other.study_name),
         );
         cmp("seed", self.seed.to_string(), other.seed.to_string());
+        cmp(
+            "results revision",
+            self.results_revision.unwrap_or(0).to_string(),
+            other.results_revision.unwrap_or(0).to_string(),
+        );
         if let (Some(a), Some(b)) = (self.time_step_s, other.time_step_s) {
             cmp("time step", format!("{a:e} s"), format!("{b:e} s"));
         }
