@@ -322,10 +322,7 @@ impl SegmentColumns {
         let (loss_time_mean, _) = self.loss_time.mean_sd();
         let (fn_mean_mean, fn_mean_sd) = self.fn_mean.mean_sd();
         let (impulse_mean, impulse_sd) = self.impulse.mean_sd();
-        let (removal_mean, removal_sd) = match &self.removal {
-            Some(r) if n_ok > 0 => r.mean_sd(),
-            _ => (None, None),
-        };
+        let (removal_mean, removal_sd) = self.removal.map_or((None, None), |r| r.mean_sd());
         Ok(SegmentStats {
             n_variants: self.n_variants,
             n_failed: self.n_failed,
@@ -417,4 +414,98 @@ pub fn part_statistics(outcomes: &[VariantOutcome], rules: &[SegmentRule]) -> Pa
             .iter()
             .map(|o| o.failure.is_none().then_some(o.segments.as_slice())),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::SegmentMetrics;
+
+    /// A row whose quantile columns are `x`, `10 + x` and `20 + x`, whose
+    /// removal is `x` (`None`: no Preston coefficient) and which keeps
+    /// contact.
+    fn row(x: f64, removal: Option<f64>) -> SegmentMetrics {
+        SegmentMetrics {
+            longest_loss: x,
+            fn_min: 10.0 + x,
+            fn_max: 20.0 + x,
+            removal,
+            ..SegmentMetrics::default()
+        }
+    }
+
+    /// The statistics of rows `x = 0, 1, …, n − 1` by hand: the linear
+    /// quantile at p of consecutive integers is (n − 1)·p above the first,
+    /// the extremes are the first and last rows, and their mean and sample
+    /// variance are (n − 1)/2 and n(n + 1)/12. Within the budget the
+    /// quantile columns are held and the batch files never read again; one
+    /// value past it they are, and every statistic is the same.
+    #[test]
+    fn consecutive_rows_give_the_statistics_by_hand_within_and_past_the_budget() {
+        for (n, budget, reread) in [(5, 5, false), (5, 64, false), (6, 5, true), (6, 0, true)] {
+            let rows: Vec<SegmentMetrics> = (0..n).map(|i| row(i as f64, Some(i as f64))).collect();
+            let mut columns = SegmentColumns::new(ForceWindow::default(), budget);
+            for r in &rows {
+                columns.push(Some(r));
+            }
+            let mut passes = 0;
+            let stats = columns
+                .statistics(&mut |visit| {
+                    passes += 1;
+                    rows.iter().for_each(&mut *visit);
+                    Ok(())
+                })
+                .expect("statistics");
+            let case = format!("{n} rows, budget {budget}");
+            assert_eq!(passes > 0, reread, "{case}: {passes} passes");
+            let last = (n - 1) as f64;
+            let quantiles = [
+                (stats.longest_loss_p95, 0.0, 0.95),
+                (stats.fn_min_p01, 10.0, 0.01),
+                (stats.fn_min_p05, 10.0, 0.05),
+                (stats.fn_min_p50, 10.0, 0.50),
+                (stats.fn_max_p50, 20.0, 0.50),
+                (stats.fn_max_p95, 20.0, 0.95),
+                (stats.fn_max_p99, 20.0, 0.99),
+            ];
+            for (k, (got, first, p)) in quantiles.into_iter().enumerate() {
+                let want = first + last * p;
+                assert!(
+                    got.is_some_and(|q| (q - want).abs() < 1e-12),
+                    "{case}: quantile {k}: {got:?}, want {want}"
+                );
+            }
+            assert_eq!((stats.fn_min, stats.fn_max), (Some(10.0), Some(20.0 + last)), "{case}");
+            let sd = (n as f64 * (n + 1) as f64 / 12.0).sqrt();
+            assert_eq!(stats.removal_mean, Some(last / 2.0), "{case}");
+            assert!(
+                stats.removal_sd.is_some_and(|s| (s - sd).abs() < 1e-12),
+                "{case}: {:?}",
+                stats.removal_sd
+            );
+        }
+    }
+
+    /// One row without a removal (no Preston coefficient) leaves the
+    /// segment's removal statistics empty; no rows at all leave every
+    /// statistic empty but the counts.
+    #[test]
+    fn removal_needs_every_row_and_no_rows_give_no_statistics() {
+        let mut columns = SegmentColumns::new(ForceWindow::default(), 8);
+        columns.push(Some(&row(1.0, Some(1.0))));
+        columns.push(Some(&row(2.0, None)));
+        let stats = columns
+            .statistics(&mut |_| unreachable!("within the budget"))
+            .expect("statistics");
+        assert_eq!((stats.removal_mean, stats.removal_sd), (None, None));
+        assert_eq!(stats.fn_min_p50, Some(11.5));
+        let mut failed = SegmentColumns::new(ForceWindow::default(), 8);
+        failed.push(None);
+        let stats = failed.statistics(&mut |_| unreachable!("no rows")).expect("statistics");
+        assert_eq!((stats.n_variants, stats.n_failed), (1, 1));
+        assert_eq!(
+            (stats.p_loss, stats.fn_min, stats.fn_min_p50, stats.removal_mean),
+            (None, None, None, None)
+        );
+    }
 }
