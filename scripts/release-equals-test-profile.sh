@@ -7,7 +7,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build -q --release
-cargo build -q --profile test --bin grindmc
+# target/debug/grindmc as `cargo test` builds it (with the dev-dependencies' features).
+cargo test -q --no-run
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 kernels="scalar portable avx2"
