@@ -3,7 +3,7 @@
 # suite: opt-level 1, overflow checks) equal a release build's bit for bit:
 # every study, every CPU kernel this machine runs, every result file and
 # column (TESTING.md, "The binary CI runs"). Builds both profiles; a release
-# build with fat LTO takes about 9 minutes on two cores. Needs pyarrow.
+# build with fat LTO takes about 7 minutes on two cores. Needs pyarrow.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build -q --release
