@@ -13,7 +13,7 @@ use super::folder::{check_results_folder, existing_results, lock_results_folder,
 use super::progress::{group_thousands, Progress, ProgressMode};
 use super::{DurableError, RunError};
 use crate::engine::{Control, Engine, EngineError};
-use crate::output::description::{RunDescription, Shard, VariantRows, RESULTS_REVISION};
+use crate::output::description::{results_revision_of, RunDescription, Shard, VariantRows, RESULTS_REVISION};
 use crate::output::parquet;
 use crate::output::store::{Manifest, Store};
 use crate::sampling::Sample;
@@ -270,8 +270,8 @@ fn finished_differences(d: &RunDescription, manifest: &Manifest, keep: VariantRo
     cmp("sampling", or_none(d.sampling.clone()), manifest.sampling.clone());
     cmp(
         "results revision",
-        d.results_revision.unwrap_or(0).to_string(),
-        manifest.results_revision.unwrap_or(0).to_string(),
+        results_revision_of(d.results_revision).to_string(),
+        results_revision_of(manifest.results_revision).to_string(),
     );
     cmp(
         "--keep",

@@ -8,7 +8,7 @@ use super::durable::shard_range;
 use super::folder::{check_results_folder, lock_results_folder, ResultsIdentity};
 use super::DurableError;
 use crate::output::checksums::verify_results;
-use crate::output::description::{RunDescription, Shard, VariantRows};
+use crate::output::description::{results_revision_of, RunDescription, Shard, VariantRows};
 use crate::output::parquet::{self, read_table};
 use crate::output::part::{read_part, PART_FILE};
 use crate::stats::{PartStats, SegmentStats};
@@ -148,8 +148,8 @@ fn check_one_run(shards: &[ShardInfo]) -> Result<(), DurableError> {
             ("seed", a.seed.to_string(), b.seed.to_string()),
             (
                 "results revision",
-                a.results_revision.unwrap_or(0).to_string(),
-                b.results_revision.unwrap_or(0).to_string(),
+                results_revision_of(a.results_revision).to_string(),
+                results_revision_of(b.results_revision).to_string(),
             ),
             (
                 "time step",

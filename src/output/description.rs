@@ -73,6 +73,12 @@ pub const RESULTS_SCHEMA_VERSION: u32 = 2;
 /// written before it, by revision 0.
 pub const RESULTS_REVISION: u32 = 1;
 
+/// The revision that wrote numbers recorded with `recorded`: files and
+/// manifests from before the key existed (`None`) are revision 0.
+pub fn results_revision_of(recorded: Option<u32>) -> u32 {
+    recorded.unwrap_or(0)
+}
+
 /// Shard `index` of `count` (`K/N`, K from 0).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Shard {

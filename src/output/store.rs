@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use super::atomic::write_atomically;
 use super::checksums::sha256_file;
+use super::description::results_revision_of;
 use super::parquet::{write_atomic, write_variants_atomic, OutputError, RunMetadata};
 use arrow_array::RecordBatch;
 
@@ -89,8 +90,8 @@ impl Manifest {
         cmp("seed", self.seed.to_string(), other.seed.to_string());
         cmp(
             "results revision",
-            self.results_revision.unwrap_or(0).to_string(),
-            other.results_revision.unwrap_or(0).to_string(),
+            results_revision_of(self.results_revision).to_string(),
+            results_revision_of(other.results_revision).to_string(),
         );
         if let (Some(a), Some(b)) = (self.time_step_s, other.time_step_s) {
             cmp("time step", format!("{a:e} s"), format!("{b:e} s"));
