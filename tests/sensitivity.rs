@@ -325,3 +325,113 @@ fn sensitivity_past_its_variant_cap_is_that_of_the_first_variants() {
         same(&merged, &capped, file);
     }
 }
+
+/// p-values of the rank correlation's t-test where Student's t has a
+/// closed form. With 1 degree of freedom (n = 3) it is Cauchy:
+/// p = 1 − (2/π)·atan|t|, and ρ = ½ gives t = ½·√(1/¾) = 1/√3, atan = π/6,
+/// p = 2/3. With 2 (n = 4): p = 1 − |t|/√(2 + t²), and ρ = ½ gives
+/// t = √(2/3), p = 1 − √(2/3)/√(8/3) = ½. Fewer than 3 values test
+/// nothing (p = 1); a perfect correlation is certain (p = 0).
+#[test]
+fn p_values_match_students_t_in_closed_form() {
+    let close = |got: f64, want: f64| (got - want).abs() < 1e-12;
+    for rho in [0.5, -0.5] {
+        assert!(
+            close(p_value(rho, 3), 2.0 / 3.0),
+            "n = 3, rho {rho}: {}",
+            p_value(rho, 3)
+        );
+        assert!(close(p_value(rho, 4), 0.5), "n = 4, rho {rho}: {}", p_value(rho, 4));
+    }
+    // n = 3, ρ = 0.9: t = 0.9·√(1/0.19).
+    let t = 0.9 / 0.19f64.sqrt();
+    let cauchy = 1.0 - 2.0 / std::f64::consts::PI * t.atan();
+    assert!(close(p_value(0.9, 3), cauchy), "{} vs {cauchy}", p_value(0.9, 3));
+    assert_eq!(p_value(0.5, 2), 1.0);
+    assert_eq!(p_value(0.0, 0), 1.0);
+    assert_eq!(p_value(1.0, 10), 0.0);
+    assert_eq!(p_value(-1.0, 10), 0.0);
+    assert!(close(p_value(0.0, 10), 1.0), "no correlation: p = 1");
+}
+
+/// The first-order index by its definition, written out without the
+/// engine's running sums: each value's bin is ⌊(rank − 1)·B/n⌋ over
+/// B = ⌈√n⌉ bins (at least 2, at most 200); with the occupied bins' means,
+/// SSB = Σ n_b (ȳ_b − ȳ)², SSW = Σ (y − ȳ_b)², SST = SSB + SSW and
+/// MSW = SSW/(n − M), the index is (SSB − (M − 1)·MSW)/(SST + MSW).
+fn omega_squared_by_definition(y: &[f64], bin: &[usize]) -> f64 {
+    let n = y.len() as f64;
+    let mean = y.iter().sum::<f64>() / n;
+    let bins = bin.iter().max().map_or(0, |b| b + 1);
+    let (mut count, mut sum) = (vec![0.0; bins], vec![0.0; bins]);
+    for (&b, &v) in bin.iter().zip(y) {
+        count[b] += 1.0;
+        sum[b] += v;
+    }
+    let bin_mean: Vec<f64> = sum.iter().zip(&count).map(|(s, c)| s / c).collect();
+    let occupied = count.iter().filter(|c| **c > 0.0).count() as f64;
+    let ssb: f64 = (0..bins)
+        .filter(|&b| count[b] > 0.0)
+        .map(|b| count[b] * (bin_mean[b] - mean).powi(2))
+        .sum();
+    let ssw: f64 = bin.iter().zip(y).map(|(&b, &v)| (v - bin_mean[b]).powi(2)).sum();
+    let msw = ssw / (n - occupied);
+    (ssb - (occupied - 1.0) * msw) / (ssb + ssw + msw)
+}
+
+/// `first_order_index` against the definition above and a delete-a-group
+/// jackknife done by deleting: for each of the 20 groups (value i in group
+/// i mod 20) the index of the other values, in the bins of the whole
+/// sample; the variance (k − 1)/k · Σ (θ₋g − θ̄)², the interval the index
+/// ± z₀.₉₇₅·√variance with z₀.₉₇₅ = 1.959963984540054. At n = 100 (the
+/// fewest values an index is estimated from: 10 bins of 10) and n = 437
+/// (21 bins, the last one short), on an outcome with a trend, a bump and
+/// noise, over an input given in shuffled order.
+#[test]
+fn first_order_index_and_its_jackknife_interval_match_the_definition() {
+    use grindmc::stats::sensitivity::first_order_index;
+    for n in [100usize, 437] {
+        let x = uniform_columns(n, 2, 0.0, 1.0, 40 + n as u64);
+        let y: Vec<f64> = (0..n)
+            .map(|i| 3.0 * x[0][i] + (6.0 * x[0][i]).sin() + 2.0 * x[1][i] - 5.0)
+            .collect();
+        let rank = ranks(&x[0]);
+        let bins = ((n as f64).sqrt().ceil()) as usize;
+        let bin: Vec<usize> = rank
+            .iter()
+            .map(|r| ((r - 1.0) * bins as f64 / n as f64) as usize)
+            .collect();
+        let index = omega_squared_by_definition(&y, &bin);
+        let leave_out: Vec<f64> = (0..20)
+            .map(|g| {
+                let keep = |i: &usize| i % 20 != g;
+                let y: Vec<f64> = (0..n).filter(keep).map(|i| y[i]).collect();
+                let bin: Vec<usize> = (0..n).filter(keep).map(|i| bin[i]).collect();
+                omega_squared_by_definition(&y, &bin)
+            })
+            .collect();
+        let centre = leave_out.iter().sum::<f64>() / 20.0;
+        let variance = 19.0 / 20.0 * leave_out.iter().map(|t| (t - centre).powi(2)).sum::<f64>();
+        let half = 1.959963984540054 * variance.sqrt();
+        let f = first_order_index(&rank, &y).expect("an index");
+        assert!((f.index - index).abs() < 1e-12, "n = {n}: {} vs {index}", f.index);
+        let got_half = (f.hi - f.lo) / 2.0;
+        assert!(
+            (got_half - half).abs() < 1e-6 * half && half > 0.0,
+            "n = {n}: half-width {got_half} vs {half}"
+        );
+        assert!(((f.hi + f.lo) / 2.0 - index).abs() < 1e-12, "centred on the index");
+        // The inert input, through the same definition.
+        let rank = ranks(&x[1]);
+        let bin: Vec<usize> = rank
+            .iter()
+            .map(|r| ((r - 1.0) * bins as f64 / n as f64) as usize)
+            .collect();
+        let f = first_order_index(&rank, &y).expect("an index");
+        let index = omega_squared_by_definition(&y, &bin);
+        assert!((f.index - index).abs() < 1e-12, "n = {n}, x2: {} vs {index}", f.index);
+    }
+    // One value short of the minimum: no index.
+    let x = uniform_columns(99, 1, 0.0, 1.0, 7);
+    assert_eq!(first_order_index(&ranks(&x[0]), &x[0]), None);
+}
