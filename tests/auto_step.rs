@@ -72,6 +72,9 @@ fn differences(
         ];
         for (name, a, b, values, q) in quantiles {
             let (lo, _, hi) = quantile_interval(&values, q).unwrap();
+            // 400 variants bound the 1 % and 99 % quantiles on both sides
+            // (0.99⁴⁰⁰ = 0.018 ≤ 2.5 %); an open end would pass anything.
+            assert!(lo.is_finite() && hi.is_finite(), "{name} of segment {j}: [{lo}, {hi}]");
             out.push((
                 format!("{name} of segment {j}"),
                 (a.unwrap() - b.unwrap()).abs(),

@@ -30,11 +30,13 @@ fn share_differences_match_hand_values() {
     assert_eq!((d.difference, d.significant), (0.0, false));
     assert!(d.lo < 0.0 && d.hi > 0.0);
     assert_eq!(share_difference(0, 0, 1, 10), None);
-    // The order-statistic interval of the median of 1..=100: ranks
-    // 50 ∓ 1.96·5 → 40 and 60.
+    // The order-statistic interval of the median of 1..=100: with
+    // B ~ Binomial(100, ½), P(B < 40) = 0.0176 ≤ 2.5 % < P(B < 41) = 0.0284
+    // and P(B ≥ 61) = 0.0176 ≤ 2.5 % < P(B ≥ 60) (scipy.stats.binom): ranks
+    // 40 and 61, the 40th value from each end.
     let values: Vec<f64> = (1..=100).map(f64::from).collect();
     let (lo, q, hi) = quantile_interval(&values, 0.5).unwrap();
-    assert_eq!((lo, q, hi), (40.0, 50.5, 60.0));
+    assert_eq!((lo, q, hi), (40.0, 50.5, 61.0));
 }
 
 /// Two runs with no lossy variant, or every variant lossy: the pooled
@@ -58,29 +60,135 @@ fn shares_without_variance_have_p_one_and_newcombe_bounds() {
 fn quantile_differences_match_hand_values() {
     // MOVER (Zou and Donner 2008) from the two order-statistic intervals:
     // lo = d − √((qb − lb)² + (ua − qa)²), hi = d + √((ub − qb)² + (qa − la)²).
-    // a = 1..=100: (40, 50.5, 60) as above; b = 2a: (80, 101, 120).
+    // a = 1..=100: (40, 50.5, 61) as above; b = 2a: (80, 101, 122).
     let a: Vec<f64> = (1..=100).map(f64::from).collect();
     let b: Vec<f64> = a.iter().map(|x| 2.0 * x).collect();
     let d = quantile_difference(&a, &b, 0.5).unwrap();
     assert_eq!((d.a, d.b, d.difference), (50.5, 101.0, 50.5));
-    // lo = 50.5 − √(21² + 9.5²) = 50.5 − √531.25, hi = 50.5 + √(19² + 10.5²)
-    // = 50.5 + √471.25: 27.451 and 72.208, so significant.
-    assert!((d.lo - (50.5 - 531.25f64.sqrt())).abs() < 1e-12, "{d:?}");
-    assert!((d.hi - (50.5 + 471.25f64.sqrt())).abs() < 1e-12, "{d:?}");
+    // lo = 50.5 − √(21² + 10.5²) = 50.5 − √551.25, hi = 50.5 + √(21² +
+    // 10.5²) = 50.5 + √551.25: 27.021 and 73.979, so significant.
+    assert!((d.lo - (50.5 - 551.25f64.sqrt())).abs() < 1e-12, "{d:?}");
+    assert!((d.hi - (50.5 + 551.25f64.sqrt())).abs() < 1e-12, "{d:?}");
     assert!(d.significant && d.p_value.is_none());
     // b − a the other way round: the interval mirrored.
     let r = quantile_difference(&b, &a, 0.5).unwrap();
     assert!((r.lo + d.hi).abs() < 1e-12 && (r.hi + d.lo).abs() < 1e-12, "{r:?}");
     assert!(r.significant);
-    // The same sample: d = 0 within ±√(10.5² + 9.5²) = ±√200.5.
+    // The same sample: d = 0 within ±√(10.5² + 10.5²) = ±√220.5.
     let s = quantile_difference(&a, &a, 0.5).unwrap();
     assert_eq!(s.difference, 0.0);
-    assert!((s.lo + 200.5f64.sqrt()).abs() < 1e-12 && (s.hi - 200.5f64.sqrt()).abs() < 1e-12);
+    assert!((s.lo + 220.5f64.sqrt()).abs() < 1e-12 && (s.hi - 220.5f64.sqrt()).abs() < 1e-12);
     assert!(!s.significant);
     // A shift inside the interval is not significant: b = a + 5.
     let shifted: Vec<f64> = a.iter().map(|x| x + 5.0).collect();
     assert!(!quantile_difference(&a, &shifted, 0.5).unwrap().significant);
     assert!(quantile_difference(&[], &a, 0.5).is_none());
+    // 100 values do not bound their 1 % quantile below: a shift of 1 000
+    // is not significant, the interval open on both sides (b's open lower
+    // end sets the difference's lower one, a's the upper).
+    let far: Vec<f64> = a.iter().map(|x| x + 1000.0).collect();
+    let d = quantile_difference(&a, &far, 0.01).unwrap();
+    assert_eq!(
+        (d.lo, d.hi, d.significant),
+        (f64::NEG_INFINITY, f64::INFINITY, false),
+        "{d:?}"
+    );
+    assert!((d.difference - 1000.0).abs() < 1e-9, "{d:?}");
+}
+
+/// The order-statistic interval in the tails (ranks by scipy.stats.binom,
+/// B ~ Binomial(n, q) the count below the quantile; l the largest rank with
+/// P(B < l) ≤ 2.5 %, u the smallest with P(B ≥ u) ≤ 2.5 %). On 1..=100,
+/// where rank r is the value r: q = 0.1 has ranks 5 and 17 around the
+/// interpolated 1 + 99·0.1 = 10.9; q = 0.01 has no lower rank (P(B = 0) =
+/// 0.99¹⁰⁰ = 0.366) and 4 above, q = 0.99 its mirror image, 97 and no upper
+/// rank; one value bounds its median on neither side. On squares, so that a
+/// rank off by one shows: q = 0.25 of 1..=40 has ranks 5 and 17, 25 and 289.
+#[test]
+fn quantile_intervals_in_the_tails_are_the_binomial_order_statistics_by_hand() {
+    let values: Vec<f64> = (1..=100).map(f64::from).collect();
+    let got = quantile_interval(&values, 0.1).unwrap();
+    assert_eq!((got.0, got.2), (5.0, 17.0), "{got:?}");
+    assert!((got.1 - 10.9).abs() < 1e-12, "{got:?}");
+    let got = quantile_interval(&values, 0.01).unwrap();
+    assert_eq!((got.0, got.2), (f64::NEG_INFINITY, 4.0), "{got:?}");
+    let got = quantile_interval(&values, 0.99).unwrap();
+    assert_eq!((got.0, got.2), (97.0, f64::INFINITY), "{got:?}");
+    assert_eq!(
+        quantile_interval(&[7.0], 0.5),
+        Some((f64::NEG_INFINITY, 7.0, f64::INFINITY))
+    );
+    assert_eq!(quantile_interval(&[], 0.5), None);
+    assert_eq!(quantile_interval(&values, 1.5), None, "q outside [0, 1]");
+    let squares: Vec<f64> = (1..=40).map(|i| f64::from(i * i)).collect();
+    let got = quantile_interval(&squares, 0.25).unwrap();
+    assert_eq!((got.0, got.2), (25.0, 289.0), "{got:?}");
+    // The 1 % quantile is bounded below from 368 values on (0.99³⁶⁸ =
+    // 0.0247 ≤ 2.5 % < 0.99³⁶⁷ = 0.0250), by the smallest; above by rank 9.
+    for (n, lo) in [(367, f64::NEG_INFINITY), (368, 1.0)] {
+        let values: Vec<f64> = (1..=n).map(f64::from).collect();
+        let got = quantile_interval(&values, 0.01).unwrap();
+        assert_eq!((got.0, got.2), (lo, 9.0), "n = {n}: {got:?}");
+    }
+}
+
+/// The binomial probabilities P(B = k), k = 0..=n, of B ~ Binomial(n, q), by
+/// the ratio P(k + 1)/P(k) = (n − k)/(k + 1) · q/(1 − q) in logarithms (so
+/// that 0.01²⁰⁰ does not underflow), for 0 < q < 1.
+fn binomial_probabilities(n: usize, q: f64) -> Vec<f64> {
+    let mut log_p = n as f64 * (1.0 - q).ln();
+    let odds = (q / (1.0 - q)).ln();
+    let mut out = Vec::with_capacity(n + 1);
+    for k in 0..=n {
+        out.push(log_p.exp());
+        log_p += ((n - k) as f64 / (k + 1) as f64).ln() + odds;
+    }
+    out
+}
+
+/// The interval's coverage by simulation against its exact rate. With B
+/// the number of a continuous sample's n values below the quantile
+/// (Binomial(n, q)), the quantile lies in [x₍ₗ₎, x₍ᵤ₎] exactly when
+/// l ≤ B ≤ u − 1 (an infinite end: no condition on that side). The ranks
+/// found here from the probabilities above (each sample's interval must be
+/// at exactly those ranks), the exact coverage is the probabilities' sum
+/// over l..u, and it must be at least the stated 95 %. 4 000
+/// uniform samples of 200 values, at q = 0.05, 0.5 and 0.99 (the last with
+/// no upper end): the share that covers q must lie within four binomial
+/// standard errors of the exact rate.
+#[test]
+fn quantile_intervals_cover_at_their_exact_binomial_rate() {
+    use rand::{Rng, SeedableRng};
+    let (n, reps) = (200usize, 4000usize);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2008);
+    for q in [0.05, 0.5, 0.99] {
+        let p = binomial_probabilities(n, q);
+        let below = |k: usize| p[..k].iter().sum::<f64>();
+        // l: the largest rank in 1..=n with P(B < l) ≤ 2.5 % (0: none);
+        // u: the smallest in 1..=n with P(B ≥ u) ≤ 2.5 % (n + 1: none).
+        let l = (1..=n).rev().find(|&l| below(l) <= 0.025).unwrap_or(0);
+        let u = (1..=n).find(|&u| 1.0 - below(u) <= 0.025).unwrap_or(n + 1);
+        // P(l ≤ B ≤ u − 1); l = 0 and u = n + 1 leave that side open.
+        let exact: f64 = p[l..u].iter().sum();
+        assert!(exact >= 0.95, "q = {q}: exact coverage {exact}");
+        let covered = (0..reps)
+            .filter(|_| {
+                let mut x: Vec<f64> = (0..n).map(|_| rng.random::<f64>()).collect();
+                x.sort_by(f64::total_cmp);
+                let (lo, _, hi) = quantile_interval(&x, q).unwrap();
+                let want = |rank: usize| x.get(rank.wrapping_sub(1)).copied();
+                assert_eq!(want(l).unwrap_or(f64::NEG_INFINITY), lo, "q = {q}: lower end");
+                assert_eq!(want(u).unwrap_or(f64::INFINITY), hi, "q = {q}: upper end");
+                lo <= q && q <= hi
+            })
+            .count() as f64
+            / reps as f64;
+        let se = (exact * (1.0 - exact) / reps as f64).sqrt();
+        assert!(
+            (covered - exact).abs() < 4.0 * se,
+            "q = {q}: covered {covered}, exact {exact} (se {se})"
+        );
+    }
 }
 
 fn run_study(dir: &Path, name: &str, text: &str) -> PathBuf {

@@ -24,6 +24,12 @@ fn ranks_and_rank_correlation_match_hand_values() {
     );
     let r = correlation(&ranks(&[3.0, 2.0, 1.0, 0.0]), &ranks(&[0.0, 1.0, 2.0, 3.0])).unwrap();
     assert!((r + 1.0).abs() < 1e-12);
+    // Three values are enough: deviations (−1, 0, 1) and (−1, 1, 0), Σ
+    // products 1 over √(2·2), ρ = ½. Two are not, nor columns of two lengths.
+    assert_eq!(correlation(&[1.0, 2.0, 3.0], &[1.0, 3.0, 2.0]), Some(0.5));
+    assert_eq!(correlation(&[1.0, 2.0], &[2.0, 1.0]), None);
+    assert_eq!(correlation(&[1.0, 2.0, 3.0, 4.0], &[1.0, 3.0, 2.0]), None);
+    assert_eq!(correlation(&[1.0, 3.0, 2.0], &[1.0, 2.0, 3.0, 4.0]), None);
 }
 
 /// Mid-ranks by their definition (O(n²)): one more than the count of

@@ -3,7 +3,7 @@
 //! difference of two quantiles with distribution-free order-statistic
 //! intervals combined by MOVER.
 
-use statrs::distribution::{ContinuousCDF, Normal};
+use statrs::distribution::{Binomial, ContinuousCDF, DiscreteCDF, Normal};
 
 use super::{quantile_sorted, wilson_interval, Z95};
 
@@ -51,16 +51,56 @@ pub fn share_difference(ka: u64, na: u64, kb: u64, nb: u64) -> Option<Difference
     })
 }
 
+/// The share of the interval's miss on each side: 2.5 %, for 95 %.
+const TAIL: f64 = 0.025;
+
 /// The distribution-free 95 % interval of quantile `q` of ascending
-/// `sorted`: the order statistics at ranks `n·q ∓ z·√(n·q·(1 − q))`,
-/// clamped to the sample.
+/// `sorted` (with the quantile itself): the order statistics x₍ₗ₎ and x₍ᵤ₎
+/// (ranks from 1) where, with B ~ Binomial(n, q) the count of values below
+/// the quantile, l is the largest rank with P(B < l) ≤ 2.5 % and u the
+/// smallest with P(B ≥ u) ≤ 2.5 %. The quantile lies in [x₍ₗ₎, x₍ᵤ₎] exactly
+/// when l ≤ B < u, so the interval covers it with probability at least 95 %
+/// for every n and q, not only where the normal approximation holds. Where
+/// no rank qualifies (too few values beyond the quantile, as for the 1 %
+/// quantile of fewer than 368 values: P(B = 0) = 0.99ⁿ > 2.5 %), the
+/// sample does not bound the quantile on that side and the end is −∞ or
+/// +∞. `None` for no values or `q` outside [0, 1].
 pub fn quantile_interval(sorted: &[f64], q: f64) -> Option<(f64, f64, f64)> {
-    let n = sorted.len();
+    let n = sorted.len() as u64;
     let estimate = quantile_sorted(sorted, q)?;
-    let centre = n as f64 * q;
-    let half = Z95 * (n as f64 * q * (1.0 - q)).sqrt();
-    let rank = |r: f64| sorted[(r.max(1.0) as usize).clamp(1, n) - 1];
-    Some((rank((centre - half).floor()), estimate, rank((centre + half).ceil())))
+    let below = Binomial::new(q, n).ok()?;
+    // F(k) = P(B ≤ k) rises with k: l is the first k with F(k) > 2.5 %
+    // (then P(B < l) = F(l − 1) ≤ 2.5 %), u − 1 the first with
+    // F(k) ≥ 97.5 % among 0..n − 1.
+    let first = |k_max: u64, holds: &dyn Fn(f64) -> bool| first_count(k_max, |k| holds(below.cdf(k)));
+    let lo = match first(n, &|f| f > TAIL) {
+        Some(l) if l >= 1 => sorted[l as usize - 1],
+        _ => f64::NEG_INFINITY,
+    };
+    let hi = match first(n - 1, &|f| f >= 1.0 - TAIL) {
+        Some(k) => sorted[k as usize],
+        None => f64::INFINITY,
+    };
+    Some((lo, estimate, hi))
+}
+
+/// The smallest `k` in `0..=k_max` for which `holds(k)`, given that it
+/// holds from some `k` on (a monotone predicate), by bisection; `None` if it
+/// holds for none.
+fn first_count(k_max: u64, holds: impl Fn(u64) -> bool) -> Option<u64> {
+    if !holds(k_max) {
+        return None;
+    }
+    let (mut lo, mut hi) = (0, k_max);
+    while lo < hi {
+        let mid = lo + (hi - lo) / 2;
+        if holds(mid) {
+            hi = mid;
+        } else {
+            lo = mid + 1;
+        }
+    }
+    Some(lo)
 }
 
 /// Quantile `q` of two independent samples (each ascending): the difference

@@ -395,3 +395,84 @@ pub(crate) fn largest_contributions<'a>(
     out.sort_by(|a, b| index(b).total_cmp(&index(a)));
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A row of segment `segment` and outcome `outcome`; `index` its
+    /// first-order index (interval ± 0.01).
+    fn row(
+        input: &str,
+        segment: Option<usize>,
+        outcome: &str,
+        rho: Option<f64>,
+        significant: bool,
+        index: Option<f64>,
+    ) -> Sensitivity {
+        Sensitivity {
+            segment,
+            input: input.to_string(),
+            outcome: outcome.to_string(),
+            rho,
+            p_value: rho.map(|_| if significant { 0.01 } else { 0.5 }),
+            significant,
+            n: 1000,
+            first_order: index.map(|index| FirstOrder {
+                index,
+                lo: index - 0.01,
+                hi: index + 0.01,
+            }),
+        }
+    }
+
+    fn rows() -> Vec<Sensitivity> {
+        vec![
+            row("a", Some(1), "lost", Some(0.3), true, Some(0.05)),
+            row("b", Some(1), "lost", Some(-0.7), true, Some(0.40)),
+            row("c", Some(1), "lost", Some(0.9), false, None),
+            row("other segment", Some(2), "lost", Some(0.95), true, Some(0.9)),
+            row("other outcome", Some(1), "fn_min", Some(0.99), true, Some(0.8)),
+            row("no rho", Some(1), "lost", None, false, Some(0.6)),
+            row("g", Some(1), "lost", Some(-0.3), true, Some(0.05)),
+            row("part", None, "lost", Some(0.5), true, Some(0.2)),
+        ]
+    }
+
+    fn inputs(rows: Vec<&Sensitivity>) -> Vec<&str> {
+        rows.into_iter().map(|r| r.input.as_str()).collect()
+    }
+
+    /// Strongest |ρ| first, equal |ρ| in their order, only the segment's and
+    /// outcome's rows with a correlation; only significant ones if asked.
+    #[test]
+    fn strongest_orders_by_absolute_correlation_within_one_segment_and_outcome() {
+        let rows = rows();
+        assert_eq!(inputs(strongest(&rows, Some(1), "lost", false)), ["c", "b", "a", "g"]);
+        assert_eq!(inputs(strongest(&rows, Some(1), "lost", true)), ["b", "a", "g"]);
+        assert_eq!(inputs(strongest(&rows, None, "lost", false)), ["part"]);
+        assert_eq!(inputs(strongest(&rows, Some(3), "lost", false)), Vec::<&str>::new());
+        assert_eq!(top_driver(&rows, "lost", 1).map(|r| r.input.as_str()), Some("b"));
+        assert_eq!(
+            top_driver(&rows, "fn_min", 1).map(|r| r.input.as_str()),
+            Some("other outcome")
+        );
+        assert_eq!(top_driver(&rows, "fn_min", 2), None);
+    }
+
+    /// Largest first-order index first, equals in their order, rows without
+    /// an index left out, whether or not they have a correlation.
+    #[test]
+    fn largest_contributions_orders_by_first_order_index() {
+        let rows = rows();
+        assert_eq!(
+            inputs(largest_contributions(&rows, Some(1), "lost")),
+            ["no rho", "b", "a", "g"]
+        );
+        assert_eq!(inputs(largest_contributions(&rows, None, "lost")), ["part"]);
+        assert_eq!(
+            inputs(largest_contributions(&rows, Some(2), "fn_min")),
+            Vec::<&str>::new()
+        );
+    }
+}
