@@ -186,3 +186,106 @@ impl Design {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One law of each kind, with parameters that are all different, so
+    /// that a parameter taken for another shows.
+    fn laws() -> [Distribution; 6] {
+        [
+            Distribution::Fixed(2.0),
+            Distribution::Normal { mean: 3.0, sd: 0.5 },
+            Distribution::TruncatedNormal {
+                mean: 3.0,
+                sd: 0.5,
+                min: 2.5,
+                max: 4.0,
+            },
+            Distribution::Uniform { min: 1.0, max: 4.0 },
+            Distribution::Triangular {
+                min: 1.0,
+                mode: 1.5,
+                max: 4.0,
+            },
+            Distribution::LogNormal {
+                median: 2.0,
+                sigma: 0.25,
+            },
+        ]
+    }
+
+    #[test]
+    fn nominal_values_and_supports_are_each_laws_own() {
+        let nominal: Vec<f64> = laws().iter().map(Distribution::nominal).collect();
+        assert_eq!(nominal, [2.0, 3.0, 3.0, 2.5, 1.5, 2.0]);
+        let support: Vec<(f64, f64)> = laws().iter().map(Distribution::support).collect();
+        let inf = f64::INFINITY;
+        assert_eq!(
+            support,
+            [
+                (2.0, 2.0),
+                (-inf, inf),
+                (2.5, 4.0),
+                (1.0, 4.0),
+                (1.0, 4.0),
+                (f64::MIN_POSITIVE, inf)
+            ]
+        );
+        let fixed: Vec<bool> = laws().iter().map(Distribution::is_fixed).collect();
+        assert_eq!(fixed, [true, false, false, false, false, false]);
+    }
+
+    /// A unit factor scales locations and scales (so the quantile at every
+    /// u scales with it) and leaves the lognormal's σ (a ratio) alone.
+    #[test]
+    fn scaling_multiplies_locations_and_scales_but_not_the_lognormal_sigma() {
+        let scaled: Vec<Distribution> = laws().iter().map(|d| d.scaled(1e-3)).collect();
+        assert_eq!(
+            scaled,
+            [
+                Distribution::Fixed(2e-3),
+                Distribution::Normal { mean: 3e-3, sd: 5e-4 },
+                Distribution::TruncatedNormal {
+                    mean: 3e-3,
+                    sd: 5e-4,
+                    min: 2.5e-3,
+                    max: 4e-3,
+                },
+                Distribution::Uniform { min: 1e-3, max: 4e-3 },
+                Distribution::Triangular {
+                    min: 1e-3,
+                    mode: 1.5e-3,
+                    max: 4e-3,
+                },
+                Distribution::LogNormal {
+                    median: 2e-3,
+                    sigma: 0.25,
+                },
+            ]
+        );
+        for (law, scaled) in laws().iter().zip(&scaled) {
+            for u in [0.01, 0.3, 0.9] {
+                let (a, b) = (law.quantile(u) * 1e-3, scaled.quantile(u));
+                assert!((a - b).abs() <= 1e-15 * a.abs(), "{law:?} at {u}: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn descriptions_name_the_law_and_its_parameters_as_a_study_states_them() {
+        let described: Vec<String> = laws().iter().map(Distribution::describe).collect();
+        assert_eq!(
+            described,
+            [
+                "2",
+                "normal(mean 3, sd 0.5)",
+                "truncated_normal(mean 3, sd 0.5, min 2.5, max 4)",
+                "uniform(min 1, max 4)",
+                "triangular(min 1, mode 1.5, max 4)",
+                "lognormal(median 2, sigma 0.25)",
+            ]
+        );
+    }
+}
