@@ -33,15 +33,20 @@ use crate::common::study_path;
 
 /// The studies and the variant counts they are recorded at: enough variants
 /// that every segment sees contact loss and the sensitivity has ranks.
-const STUDIES: &[(&str, u64)] = &[
-    ("basin-mixer.toml", 48),
-    ("kitchen-spout.toml", 48),
-    ("bench/basin-mixer-short.toml", 64),
-    ("validation/case1-frequency-response.toml", 4),
-    ("validation/case2-onset.toml", 40),
-    ("validation/case3-static.toml", 8),
-    ("validation/case3-static-nonlinear.toml", 8),
-    ("validation/case4-free-decay.toml", 4),
+/// (study, variants, `--sampling`; "" for the study's own design). No
+/// study in `studies/` asks for Latin hypercube or Sobol' points, so the
+/// short study runs once under each as well.
+const STUDIES: &[(&str, u64, &str)] = &[
+    ("basin-mixer.toml", 48, ""),
+    ("kitchen-spout.toml", 48, ""),
+    ("bench/basin-mixer-short.toml", 64, ""),
+    ("bench/basin-mixer-short.toml", 64, "lhs"),
+    ("bench/basin-mixer-short.toml", 64, "sobol"),
+    ("validation/case1-frequency-response.toml", 4, ""),
+    ("validation/case2-onset.toml", 40, ""),
+    ("validation/case3-static.toml", 8, ""),
+    ("validation/case3-static-nonlinear.toml", 8, ""),
+    ("validation/case4-free-decay.toml", 4, ""),
 ];
 
 const FILES: &[&str] = &[
@@ -132,19 +137,21 @@ fn digests(dir: &Path) -> BTreeMap<String, String> {
     out
 }
 
-fn run_study(study: &str, variants: u64, out: &Path) {
-    let o = Command::new(env!("CARGO_BIN_EXE_grindmc"))
-        .arg("run")
-        .arg(study_path(study))
-        .args([
-            "--variants",
-            &variants.to_string(),
-            "--seed",
-            SEED,
-            "--backend",
-            "cpu",
-            "--out",
-        ])
+fn run_study(study: &str, variants: u64, sampling: &str, out: &Path) {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_grindmc"));
+    command.arg("run").arg(study_path(study)).args([
+        "--variants",
+        &variants.to_string(),
+        "--seed",
+        SEED,
+        "--backend",
+        "cpu",
+    ]);
+    if !sampling.is_empty() {
+        command.args(["--sampling", sampling]);
+    }
+    let o = command
+        .arg("--out")
         .arg(out)
         .env("WGPU_BACKEND", "metal")
         .output()
@@ -176,11 +183,15 @@ fn current() -> (BTreeMap<String, String>, String) {
     let tmp = tempfile::tempdir().expect("tempdir");
     let mut all = BTreeMap::new();
     let mut revisions = std::collections::BTreeSet::new();
-    for (k, (study, variants)) in STUDIES.iter().enumerate() {
+    for (k, (study, variants, sampling)) in STUDIES.iter().enumerate() {
         let out = tmp.path().join(k.to_string());
-        run_study(study, *variants, &out);
+        run_study(study, *variants, sampling, &out);
+        let label = match *sampling {
+            "" => study.to_string(),
+            s => format!("{study} --sampling {s}"),
+        };
         for (key, value) in digests(&out) {
-            all.insert(format!("{study}\t{key}"), value);
+            all.insert(format!("{label}\t{key}"), value);
         }
         revisions.insert(results_revision(&out));
     }

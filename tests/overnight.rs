@@ -7,6 +7,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use arrow_array::{Array, Float64Array, RecordBatch};
+use grindmc::output::description::RESULTS_REVISION;
 use grindmc::output::parquet::{read_table, SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
 use grindmc::output::part::PART_FILE;
 use grindmc::output::store::WORK_DIR;
@@ -285,16 +286,16 @@ fn batches_of_another_results_revision_do_not_resume() {
     child.wait().unwrap();
     let manifest = out.join(WORK_DIR).join("manifest.toml");
     let text_now = std::fs::read_to_string(&manifest).unwrap();
-    let line = "results_revision = 1\n";
-    assert!(text_now.contains(line), "{text_now}");
+    let line = format!("results_revision = {RESULTS_REVISION}\n");
+    assert!(text_now.contains(&line), "{text_now}");
     for (edited, there) in [
-        (text_now.replace(line, "results_revision = 7\n"), "7"),
-        (text_now.replace(line, ""), "0"),
+        (text_now.replace(&line, "results_revision = 7\n"), "7"),
+        (text_now.replace(&line, ""), "0"),
     ] {
         std::fs::write(&manifest, edited).unwrap();
         let o = run(&args);
         assert_eq!(o.status.code(), Some(5), "{}", text(&o));
-        let want = format!("results revision {there} (there) vs 1 (now)");
+        let want = format!("results revision {there} (there) vs {RESULTS_REVISION} (now)");
         assert!(
             text(&o).contains(&want) && text(&o).contains("--force"),
             "{want}: {}",
@@ -325,7 +326,7 @@ fn finished_results_of_another_results_revision_are_not_already_complete() {
     let o = run(&args);
     assert_eq!(o.status.code(), Some(5), "{}", text(&o));
     assert!(
-        text(&o).contains("results revision 0 (there) vs 1 (now)"),
+        text(&o).contains(&format!("results revision 0 (there) vs {RESULTS_REVISION} (now)")),
         "{}",
         text(&o)
     );
@@ -408,7 +409,7 @@ fn merge_refuses_bad_shard_sets() {
     with_results_revision(&other_revision.join(SEGMENTS_FILE), Some("7"));
     refuse(
         vec!["--no-verify", s(&parts[0]), s(&parts[1]), s(&other_revision)],
-        "results revision 1 vs 7",
+        &format!("results revision {RESULTS_REVISION} vs 7"),
     );
     // A shard split in another way.
     let halves = dir.path().join("half");

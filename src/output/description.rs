@@ -70,8 +70,9 @@ pub const RESULTS_SCHEMA_VERSION: u32 = 2;
 /// not merge: the result would be neither the old run nor the new one.
 /// `tests/golden.rs` refuses to re-record changed digests under the
 /// revision they were recorded with. Files without the key (`None`) were
-/// written before it, by revision 0.
-pub const RESULTS_REVISION: u32 = 1;
+/// written before it, by revision 0. 1: Sobol' points filled across their
+/// whole cell. 2: Latin hypercube strata permuted by a Feistel network.
+pub const RESULTS_REVISION: u32 = 2;
 
 /// The revision that wrote numbers recorded with `recorded`: files and
 /// manifests from before the key existed (`None`) are revision 0.

@@ -82,20 +82,35 @@ fn splitmix(mut x: u64) -> u64 {
     x ^ (x >> 31)
 }
 
-/// A keyed bijection of `0..n` (rounds of invertible mixing on the next
-/// power of two, then cycle-walking back into range).
+/// Rounds of the Feistel network behind [`permute`]: ten, as NIST's FF1
+/// format-preserving encryption uses on small domains. Four (of an
+/// xor-multiply-shift mix before) left where index 0 lands far from
+/// uniform over keys for n below about 100 (TESTING.md).
+const PERMUTE_ROUNDS: usize = 10;
+
+/// A keyed bijection of `0..n`, close to a uniformly random permutation for
+/// every n: a balanced Feistel network on the smallest even number of bits
+/// that covers `0..n` (at least 2; the domain is then less than 4n), with
+/// [`splitmix`] of the round key and the right half as round function, and
+/// cycle-walking back into `0..n`.
 pub fn permute(index: u64, n: u64, key: u64) -> u64 {
     debug_assert!(index < n);
-    let bits = (64 - (n - 1).max(1).leading_zeros()).max(2);
-    let mask = if bits == 64 { u64::MAX } else { (1u64 << bits) - 1 };
+    let needed = 64 - n.saturating_sub(1).leading_zeros();
+    let half = needed.max(2).div_ceil(2);
+    let half_mask = if half == 32 {
+        u32::MAX as u64
+    } else {
+        (1u64 << half) - 1
+    };
+    let round_keys: [u64; PERMUTE_ROUNDS] =
+        std::array::from_fn(|round| splitmix(key ^ (round as u64).wrapping_mul(0x2545_f491_4f6c_dd1d)));
     let mut x = index;
     loop {
-        for round in 0..4u64 {
-            let k = splitmix(key ^ round.wrapping_mul(0x2545_f491_4f6c_dd1d));
-            x = (x ^ k) & mask;
-            x = x.wrapping_mul(k | 1) & mask;
-            x ^= x >> (bits / 2 + 1);
+        let (mut left, mut right) = (x >> half, x & half_mask);
+        for k in &round_keys {
+            (left, right) = (right, left ^ (splitmix(k ^ right) & half_mask));
         }
+        x = (left << half) | right;
         if x < n {
             return x;
         }
@@ -256,6 +271,71 @@ mod tests {
             assert!(seen.insert((dim, seed)), "input {d} repeats ({dim}, {seed:#x})");
             if d < 256 {
                 assert_eq!((dim, seed), (d as u32, scramble), "input {d}");
+            }
+        }
+    }
+
+    /// `splitmix` is SplitMix64's output for state x (the state advanced by
+    /// the golden gamma, then finalised): its published first outputs for
+    /// seed 0 (Vigna, splitmix64.c) are those of states 0, γ and 2γ.
+    #[test]
+    fn splitmix_gives_splitmix64s_published_outputs() {
+        let gamma = 0x9e37_79b9_7f4a_7c15u64;
+        assert_eq!(
+            [splitmix(0), splitmix(gamma), splitmix(gamma.wrapping_mul(2))],
+            [0xe220_a839_7b1d_cdaf, 0x6e78_9e6a_a1b9_65f4, 0x06c4_5d18_8009_454f]
+        );
+        assert_eq!(splitmix(gamma.wrapping_mul(3)), 0xf88b_b8a8_724c_81ec);
+    }
+
+    /// Pearson's χ² of `counts` against equal expected counts.
+    fn chi_square(counts: &[u64]) -> f64 {
+        let total: u64 = counts.iter().sum();
+        let expected = total as f64 / counts.len() as f64;
+        counts.iter().map(|&c| (c as f64 - expected).powi(2) / expected).sum()
+    }
+
+    /// Over 20 000 consecutive keys (as a study's dimensions give them: one
+    /// key per input), where `permute` sends index 0 and index 1 must be
+    /// uniform over the n(n − 1) ordered pairs of places, by a χ² test at
+    /// 0.1 %: one key's permutation tells nothing about the next's, and a
+    /// rotation or any map that ties two indices' places fails. n = 5 (20
+    /// cells) and 12 (132 cells), the cycle-walking back from 8 and 16.
+    #[test]
+    fn keyed_permutations_place_two_indices_uniformly_over_keys() {
+        use statrs::distribution::{ChiSquared, ContinuousCDF};
+        for n in [5u64, 12] {
+            let cells = (n * (n - 1)) as usize;
+            let mut counts = vec![0u64; cells];
+            for key in 0..20_000u64 {
+                let (a, b) = (permute(0, n, key), permute(1, n, key));
+                assert_ne!(a, b, "n = {n}, key {key}");
+                let b_among_rest = if b > a { b - 1 } else { b };
+                counts[(a * (n - 1) + b_among_rest) as usize] += 1;
+            }
+            let critical = ChiSquared::new((cells - 1) as f64).unwrap().inverse_cdf(0.999);
+            let x2 = chi_square(&counts);
+            assert!(x2 < critical, "n = {n}: χ² {x2} ≥ {critical}");
+        }
+    }
+
+    /// The place of the first and the last index over 20 000 consecutive
+    /// keys is uniform over `0..n`, by a χ² test at 0.1 %, for small n
+    /// (where a mix of few bits is weakest), powers of two and n just past
+    /// one (the most cycle-walking). Before the Feistel network the first
+    /// index of n = 5 gave χ² = 167 against a critical 18.5.
+    #[test]
+    fn keyed_permutations_place_each_index_uniformly_over_keys() {
+        use statrs::distribution::{ChiSquared, ContinuousCDF};
+        for n in [2u64, 3, 5, 8, 12, 17, 64, 100, 1025] {
+            let critical = ChiSquared::new((n - 1) as f64).unwrap().inverse_cdf(0.999);
+            for index in [0, n - 1] {
+                let mut counts = vec![0u64; n as usize];
+                for key in 0..20_000u64 {
+                    counts[permute(index, n, key) as usize] += 1;
+                }
+                let x2 = chi_square(&counts);
+                assert!(x2 < critical, "n = {n}, index {index}: χ² {x2} ≥ {critical}");
             }
         }
     }
