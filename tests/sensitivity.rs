@@ -30,6 +30,13 @@ fn ranks_and_rank_correlation_match_hand_values() {
     assert_eq!(correlation(&[1.0, 2.0], &[2.0, 1.0]), None);
     assert_eq!(correlation(&[1.0, 2.0, 3.0, 4.0], &[1.0, 3.0, 2.0]), None);
     assert_eq!(correlation(&[1.0, 3.0, 2.0], &[1.0, 2.0, 3.0, 4.0]), None);
+    // Far from zero, about means that are not exact in f64 (10⁹ + 7/3):
+    // deviations (−4, −1, 5)/3 and (5, −4, −1)/3, Σ products −21/9 over
+    // √(42/9 · 42/9), ρ = −½. Sums of raw products and squares lose every
+    // digit here (Σ x² ≈ 3·10¹⁸, its ulp 512).
+    let far = |d: [f64; 3]| d.map(|d| 1e9 + d);
+    let rho = correlation(&far([1.0, 2.0, 4.0]), &far([4.0, 1.0, 2.0])).unwrap();
+    assert!((rho + 0.5).abs() < 1e-6, "{rho}");
 }
 
 /// Mid-ranks by their definition (O(n²)): one more than the count of
