@@ -124,3 +124,17 @@ pub fn read_batch(path: &Path) -> arrow_array::RecordBatch {
     let batches: Vec<arrow_array::RecordBatch> = reader.map(|b| b.expect("batch")).collect();
     arrow_select::concat::concat_batches(&batches[0].schema(), &batches).expect("concat")
 }
+
+/// The binomial probabilities P(B = k), k = 0..=n, of B ~ Binomial(n, q), by
+/// the ratio P(k + 1)/P(k) = (n − k)/(k + 1) · q/(1 − q) in logarithms (so
+/// that 0.01²⁰⁰ does not underflow), for 0 < q < 1.
+pub fn binomial_probabilities(n: usize, q: f64) -> Vec<f64> {
+    let mut log_p = n as f64 * (1.0 - q).ln();
+    let odds = (q / (1.0 - q)).ln();
+    let mut out = Vec::with_capacity(n + 1);
+    for k in 0..=n {
+        out.push(log_p.exp());
+        log_p += ((n - k) as f64 / (k + 1) as f64).ln() + odds;
+    }
+    out
+}

@@ -11,7 +11,7 @@ use arrow_array::types::Float64Type;
 
 use grindmc::stats::compare::{quantile_difference, quantile_interval, share_difference};
 
-use crate::common::{output_text, path_arg, read_batch, run_cli, study_path};
+use crate::common::{binomial_probabilities, output_text, path_arg, read_batch, run_cli, study_path};
 
 #[test]
 fn share_differences_match_hand_values() {
@@ -130,20 +130,6 @@ fn quantile_intervals_in_the_tails_are_the_binomial_order_statistics_by_hand() {
         let got = quantile_interval(&values, 0.01).unwrap();
         assert_eq!((got.0, got.2), (lo, 9.0), "n = {n}: {got:?}");
     }
-}
-
-/// The binomial probabilities P(B = k), k = 0..=n, of B ~ Binomial(n, q), by
-/// the ratio P(k + 1)/P(k) = (n − k)/(k + 1) · q/(1 − q) in logarithms (so
-/// that 0.01²⁰⁰ does not underflow), for 0 < q < 1.
-fn binomial_probabilities(n: usize, q: f64) -> Vec<f64> {
-    let mut log_p = n as f64 * (1.0 - q).ln();
-    let odds = (q / (1.0 - q)).ln();
-    let mut out = Vec::with_capacity(n + 1);
-    for k in 0..=n {
-        out.push(log_p.exp());
-        log_p += ((n - k) as f64 / (k + 1) as f64).ln() + odds;
-    }
-    out
 }
 
 /// The interval's coverage by simulation against its exact rate. With B

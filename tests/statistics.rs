@@ -52,6 +52,50 @@ fn wilson_interval_matches_hand_computed_values() {
     assert!((Z95 - 1.959963984540054).abs() < 1e-6);
 }
 
+/// The Wilson interval's coverage, exactly: Σₖ P(B = k) over the k whose
+/// interval holds p, B ~ Binomial(n, p) (probabilities written out in
+/// `common`), over 400 values of p with n·p ≥ 5 and over those below, at
+/// n = 400 and 2 000. Wilson's coverage oscillates about its nominal 95 %
+/// (Brown, Cai and DasGupta 2001, Statistical Science 16, fig. 4): on
+/// average 0.950 where n·p ≥ 5, at least 0.93 there. Below, it has the
+/// known dips of that paper's §4.1.1, just below the lower bound of k
+/// counts (n·p = 0.177, 0.549, 1.02, 1.56 for k = 1 … 4): below 0.177 only
+/// k = 0 covers, so the coverage falls to e^(−0.177) = 0.838 there, and the
+/// next dip reaches 0.895 (docs/model.md §10 says so). A z of 1.645 would
+/// average 0.90.
+#[test]
+fn wilson_intervals_cover_at_their_nominal_rate_on_average() {
+    use crate::common::binomial_probabilities;
+    for n in [400u64, 2000] {
+        let intervals: Vec<(f64, f64)> = (0..=n).map(|k| wilson_interval(k, n, Z95).unwrap()).collect();
+        let coverage = |p: f64| -> f64 {
+            let probabilities = binomial_probabilities(n as usize, p);
+            intervals
+                .iter()
+                .zip(&probabilities)
+                .filter(|((lo, hi), _)| *lo <= p && p <= *hi)
+                .map(|(_, pk)| pk)
+                .sum()
+        };
+        let grid = |from: f64, to: f64| (0..400).map(move |i| from + (to - from) * (i as f64 + 0.5) / 400.0);
+        let large: Vec<f64> = grid(5.0 / n as f64, 0.5).map(coverage).collect();
+        let mean = large.iter().sum::<f64>() / large.len() as f64;
+        let min = large.iter().copied().fold(1.0, f64::min);
+        assert!((mean - 0.95).abs() < 0.003, "n = {n}, n·p ≥ 5: mean coverage {mean}");
+        assert!(min >= 0.93, "n = {n}, n·p ≥ 5: coverage down to {min}");
+        let (worst, at) = grid(0.05 / n as f64, 5.0 / n as f64)
+            .map(|p| (coverage(p), p * n as f64))
+            .fold((1.0, 0.0), |a, b| if b.0 < a.0 { b } else { a });
+        assert!(
+            worst >= 0.838 && (0.16..0.178).contains(&at),
+            "n = {n}, n·p < 5: coverage down to {worst} at n·p = {at}"
+        );
+        // Past the first dip it holds 0.89.
+        let small = grid(0.18 / n as f64, 5.0 / n as f64).map(coverage).fold(1.0, f64::min);
+        assert!(small >= 0.89, "n = {n}, 0.18 ≤ n·p < 5: coverage down to {small}");
+    }
+}
+
 #[test]
 fn running_moments_match_the_two_pass_formula() {
     let values: Vec<f64> = (0..1000).map(|k| 50.0 + (k as f64 * 0.37).sin() * 7.0).collect();
