@@ -179,6 +179,40 @@ fn eccentricity_is_the_top_driver_when_only_it_varies() {
     }
 }
 
+/// Two variants give no rank correlation (fewer than 3 values) and no
+/// first-order index: every row of `sensitivity.parquet` has n = 2 and null
+/// `rho`, `p_value` and `first_order`, and none is significant.
+#[test]
+fn two_variants_give_no_correlation_and_no_index() {
+    use crate::common::{output_text, path_arg, read_batch, run_cli};
+    use arrow_array::UInt64Array;
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("res");
+    let study = study_path("validation/case2-onset.toml");
+    let o = run_cli(&["run", path_arg(&study), "--variants", "2", "--out", path_arg(&out)]);
+    assert_eq!(o.status.code(), Some(0), "{}", output_text(&o));
+    let b = read_batch(&out.join("sensitivity.parquet"));
+    assert!(b.num_rows() > 0);
+    for name in ["rho", "p_value", "first_order"] {
+        let c = b.column_by_name(name).expect(name);
+        assert_eq!(c.null_count(), b.num_rows(), "{name}: {c:?}");
+    }
+    let n = b
+        .column_by_name("n")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<UInt64Array>()
+        .unwrap();
+    assert!(n.values().iter().all(|n| *n == 2), "{n:?}");
+    let significant = b
+        .column_by_name("significant")
+        .unwrap()
+        .as_any()
+        .downcast_ref::<BooleanArray>()
+        .unwrap();
+    assert_eq!(significant.true_count(), 0);
+}
+
 /// Independent uniform inputs from a seeded generator, one column each.
 fn uniform_columns(n: usize, dims: usize, lo: f64, hi: f64, seed: u64) -> Vec<Vec<f64>> {
     use rand::{Rng, SeedableRng};
@@ -447,4 +481,52 @@ fn first_order_index_and_its_jackknife_interval_match_the_definition() {
     // One value short of the minimum: no index.
     let x = uniform_columns(99, 1, 0.0, 1.0, 7);
     assert_eq!(first_order_index(&ranks(&x[0]), &x[0]), None);
+}
+
+/// An input of two values (a flag, or a law clamped at its bounds) puts
+/// its tied mid-ranks into two of the ⌈√n⌉ bins and leaves the others
+/// empty: the index is that of the two groups, by the definition above
+/// (which counts only occupied bins). The index of an outcome does not
+/// depend on its unit or origin: y and 10⁻⁶·y + 5 (a force in MN about an
+/// offset) give the same index and interval; so does one of mean 0.
+#[test]
+fn first_order_index_of_a_tied_input_and_of_an_outcome_in_other_units() {
+    use grindmc::stats::sensitivity::first_order_index;
+    let n = 400;
+    let x = uniform_columns(n, 2, 0.0, 1.0, 99);
+    let flag: Vec<f64> = x[0].iter().map(|v| (*v < 0.3) as u8 as f64).collect();
+    let y: Vec<f64> = (0..n).map(|i| 2.0 * flag[i] + x[1][i]).collect();
+    let rank = ranks(&flag);
+    let bins = 20;
+    let bin: Vec<usize> = rank
+        .iter()
+        .map(|r| ((r - 1.0) * bins as f64 / n as f64) as usize)
+        .collect();
+    let occupied: std::collections::BTreeSet<usize> = bin.iter().copied().collect();
+    assert_eq!(occupied.len(), 2, "{occupied:?}");
+    let f = first_order_index(&rank, &y).expect("an index");
+    let index = omega_squared_by_definition(&y, &bin);
+    assert!((f.index - index).abs() < 1e-12, "{} vs {index}", f.index);
+    assert!(f.index > 0.5 && f.lo < f.index && f.index < f.hi, "{f:?}");
+
+    let rank = ranks(&x[1]);
+    let f = first_order_index(&rank, &y).expect("an index");
+    let small: Vec<f64> = y.iter().map(|v| 1e-6 * v + 5.0).collect();
+    let g = first_order_index(&rank, &small).expect("an index in other units");
+    let close = |a: f64, b: f64| (a - b).abs() < 1e-7 * a.abs().max(1e-3);
+    assert!(
+        close(f.index, g.index) && close(f.lo, g.lo) && close(f.hi, g.hi),
+        "{f:?} vs {g:?}"
+    );
+    // An outcome whose mean is exactly 0 (values in ± pairs, summed in
+    // order): the index of the definition all the same.
+    let paired: Vec<f64> = (0..n).map(|i| if i % 2 == 0 { y[i] } else { -y[i - 1] }).collect();
+    assert_eq!(paired.iter().sum::<f64>(), 0.0);
+    let bin: Vec<usize> = rank
+        .iter()
+        .map(|r| ((r - 1.0) * bins as f64 / n as f64) as usize)
+        .collect();
+    let index = omega_squared_by_definition(&paired, &bin);
+    let f = first_order_index(&rank, &paired).expect("an index of a zero-mean outcome");
+    assert!((f.index - index).abs() < 1e-12, "zero mean: {} vs {index}", f.index);
 }
