@@ -185,7 +185,8 @@ fn eccentricity_is_the_top_driver_when_only_it_varies() {
 #[test]
 fn two_variants_give_no_correlation_and_no_index() {
     use crate::common::{output_text, path_arg, read_batch, run_cli};
-    use arrow_array::UInt64Array;
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::UInt64Type;
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("res");
     let study = study_path("validation/case2-onset.toml");
@@ -197,20 +198,9 @@ fn two_variants_give_no_correlation_and_no_index() {
         let c = b.column_by_name(name).expect(name);
         assert_eq!(c.null_count(), b.num_rows(), "{name}: {c:?}");
     }
-    let n = b
-        .column_by_name("n")
-        .unwrap()
-        .as_any()
-        .downcast_ref::<UInt64Array>()
-        .unwrap();
+    let n = b.column_by_name("n").unwrap().as_primitive::<UInt64Type>();
     assert!(n.values().iter().all(|n| *n == 2), "{n:?}");
-    let significant = b
-        .column_by_name("significant")
-        .unwrap()
-        .as_any()
-        .downcast_ref::<BooleanArray>()
-        .unwrap();
-    assert_eq!(significant.true_count(), 0);
+    assert_eq!(b.column_by_name("significant").unwrap().as_boolean().true_count(), 0);
 }
 
 /// Independent uniform inputs from a seeded generator, one column each.

@@ -97,11 +97,8 @@ pub fn permute(index: u64, n: u64, key: u64) -> u64 {
     debug_assert!(index < n);
     let needed = 64 - n.saturating_sub(1).leading_zeros();
     let half = needed.max(2).div_ceil(2);
-    let half_mask = if half == 32 {
-        u32::MAX as u64
-    } else {
-        (1u64 << half) - 1
-    };
+    // At most 32 bits a half, so the shift stays inside a u64.
+    let half_mask = (1u64 << half) - 1;
     let round_keys: [u64; PERMUTE_ROUNDS] =
         std::array::from_fn(|round| splitmix(key ^ (round as u64).wrapping_mul(0x2545_f491_4f6c_dd1d)));
     let mut x = index;

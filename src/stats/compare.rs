@@ -72,12 +72,11 @@ pub fn quantile_interval(sorted: &[f64], q: f64) -> Option<(f64, f64, f64)> {
     // F(k) = P(B ≤ k) rises with k: l is the first k with F(k) > 2.5 %
     // (then P(B < l) = F(l − 1) ≤ 2.5 %), u − 1 the first with
     // F(k) ≥ 97.5 % among 0..n − 1.
-    let first = |k_max: u64, holds: &dyn Fn(f64) -> bool| first_count(k_max, |k| holds(below.cdf(k)));
-    let lo = match first(n, &|f| f > TAIL) {
+    let lo = match first_count(n, |k| below.cdf(k) > TAIL) {
         Some(l) if l >= 1 => sorted[l as usize - 1],
         _ => f64::NEG_INFINITY,
     };
-    let hi = match first(n - 1, &|f| f >= 1.0 - TAIL) {
+    let hi = match first_count(n - 1, |k| below.cdf(k) >= 1.0 - TAIL) {
         Some(k) => sorted[k as usize],
         None => f64::INFINITY,
     };
