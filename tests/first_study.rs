@@ -5,6 +5,7 @@
 use std::process::Command;
 
 use crate::common::{output_text as text, path_arg as s, study_path};
+use grindmc::output::description::RESULTS_SCHEMA_VERSION;
 
 /// The binary with the machine's real GPU probe (no backend override) and no
 /// runtime folder, as under cron, Slurm or in a container.
@@ -341,8 +342,8 @@ fn results_describe_themselves_without_the_study_file() {
         // Spark show (not only the footer's key-value list).
         let meta = reader.schema().metadata().clone();
         assert_eq!(
-            meta.get("grindmc.schema_version").map(String::as_str),
-            Some("2"),
+            meta.get("grindmc.schema_version").cloned(),
+            Some(RESULTS_SCHEMA_VERSION.to_string()),
             "{name}"
         );
         assert_eq!(

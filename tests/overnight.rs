@@ -409,7 +409,7 @@ fn merge_refuses_bad_shard_sets() {
     with_results_revision(&other_revision.join(SEGMENTS_FILE), Some("7"));
     refuse(
         vec!["--no-verify", s(&parts[0]), s(&parts[1]), s(&other_revision)],
-        &format!("results revision {RESULTS_REVISION} vs 7"),
+        &format!("written by results revision 7, this grindmc writes revision {RESULTS_REVISION}"),
     );
     // A shard split in another way.
     let halves = dir.path().join("half");

@@ -8,7 +8,7 @@ use grindmc::output::checksums::RESULTS_MANIFEST;
 use grindmc::output::parquet::{read_table, SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
 use grindmc::output::part::PART_FILE;
 use grindmc::output::sensitivity::SENSITIVITY_FILE;
-use grindmc::study::Design;
+use grindmc::study::{Design, Param};
 
 use crate::common::{load, run_cpu};
 
@@ -193,17 +193,14 @@ fn results_round_trip_through_parquet() {
         .downcast_ref::<BooleanArray>()
         .unwrap();
     type Metric = fn(&grindmc::model::SegmentMetrics) -> Option<f64>;
-    let metric_columns: [(&str, Metric); 10] = [
+    let metric_columns: [(&str, Metric); 7] = [
         ("loss_time", |m| Some(m.loss_time)),
         ("longest_loss", |m| Some(m.longest_loss)),
         ("first_loss", |m| m.first_loss),
         ("fn_min", |m| Some(m.fn_min)),
         ("fn_max", |m| Some(m.fn_max)),
-        ("fn_mean", |m| Some(m.fn_mean)),
         ("fn_rms", |m| Some(m.fn_rms)),
-        ("ft_max", |m| Some(m.ft_max)),
         ("impulse", |m| Some(m.impulse)),
-        ("removal", |m| m.removal),
     ];
     // variant, segment, failed, lost, the metrics, failure, failure_time.
     assert_eq!(
@@ -211,10 +208,32 @@ fn results_round_trip_through_parquet() {
         4 + metric_columns.len() + 2,
         "variants.parquet columns"
     );
+    // The three metrics the file leaves out, derived from what the results
+    // hold by the rules its schema states (README), equal the engine's bit
+    // for bit: fn_mean from the segment's duration, ft_max from the
+    // variant's sampled mu, removal from the study's fixed Kp and v_belt.
+    let derived = variants
+        .schema
+        .metadata()
+        .get("grindmc.derived_metrics")
+        .expect("derived metrics key");
+    for name in [
+        "fn_mean = impulse / duration",
+        "ft_max = mu * fn_max",
+        "removal = (preston * belt_speed) * impulse",
+    ] {
+        assert!(derived.contains(name), "{name} in {derived}");
+    }
+    let samples = read_table(&out.join(SAMPLES_FILE)).expect("read samples");
+    let mu = f64_column(&samples.batches[0], "machine.mu");
+    let (Some(Param::Fixed(kp)), Some(Param::Fixed(belt))) = (study.machine.preston, study.machine.belt_speed) else {
+        panic!("the basin mixer fixes preston and belt_speed");
+    };
     let mut lost_rows = 0;
     for row in 0..batch.num_rows() {
-        let o = &results.outcomes[variant.value(row) as usize];
-        let m = o.segments[segment.value(row) as usize];
+        let (v, j) = (variant.value(row) as usize, segment.value(row) as usize);
+        let o = &results.outcomes[v];
+        let m = o.segments[j];
         assert_eq!(lost.value(row), m.lost);
         lost_rows += m.lost as usize;
         for (name, get) in metric_columns {
@@ -222,13 +241,17 @@ fn results_round_trip_through_parquet() {
             let value = (!c.is_null(row)).then(|| c.value(row));
             assert_eq!(value, get(&m), "row {row}: {name}");
         }
+        let impulse = f64_column(batch, "impulse").value(row);
+        let fn_max = f64_column(batch, "fn_max").value(row);
+        assert_eq!(impulse / durations.value(j), m.fn_mean, "row {row}: fn_mean");
+        assert_eq!(mu.value(v) * fn_max, m.ft_max, "row {row}: ft_max");
+        assert_eq!(Some(kp * belt * impulse), m.removal, "row {row}: removal");
     }
     assert!(
         lost_rows > 0,
         "the rows must include contact loss, so first_loss is tested with values"
     );
 
-    let samples = read_table(&out.join(SAMPLES_FILE)).expect("read samples");
     let batch = &samples.batches[0];
     assert_eq!(batch.num_rows(), 12);
     assert_eq!(batch.num_columns(), 1 + study.inputs.len());
@@ -597,4 +620,46 @@ fn keep_flagged_and_none_write_fewer_rows_and_the_same_statistics() {
         "{}",
         output_text(&o)
     );
+}
+
+/// `removal` is not stored: the statistics derive it from `impulse` and
+/// each variant's Preston rate. With Kp and v_belt both sampled, the rate
+/// comes from the samples files, read beside the rows of three batch
+/// files; the statistics equal the in-memory run's (which has the
+/// engine's `removal`) bit for bit, so a rate taken from another variant,
+/// or a fixed rate, fails here.
+#[test]
+fn removal_statistics_with_a_sampled_preston_rate_equal_the_engines() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let path = dir.path().join("sampled-preston.toml");
+    let text = std::fs::read_to_string(crate::common::study_path("basin-mixer.toml")).unwrap();
+    let text = text
+        .replace(
+            "belt_speed = 30.0",
+            "belt_speed = { dist = \"uniform\", min = 25.0, max = 35.0 }",
+        )
+        .replace(
+            "preston = 1.0e-11",
+            "preston = { dist = \"uniform\", min = 0.5e-11, max = 1.5e-11 }",
+        );
+    std::fs::write(&path, text).unwrap();
+    let study = grindmc::study::Study::load(&path).expect("valid");
+    let sampled = |key: &str| study.inputs.iter().any(|i| i.key == key);
+    assert!(sampled("machine.preston") && sampled("machine.belt_speed"));
+    let results = run_cpu(&study, 12, None);
+    let out = dir.path().join("out");
+    run_durable(&study, &CpuEngine::default(), &out, &options(&study, 12, 5)).expect("write");
+    let segments = read_table(&out.join(SEGMENTS_FILE)).expect("read segments");
+    let batch = &segments.batches[0];
+    for (j, s) in results.stats.iter().enumerate() {
+        for (name, want) in [
+            ("removal_mean", s.removal_mean),
+            ("removal_sd", s.removal_sd),
+            ("fn_mean_mean", s.fn_mean_mean),
+            ("fn_mean_sd", s.fn_mean_sd),
+        ] {
+            assert!(want.is_some(), "segment {j}: {name}");
+            assert_eq!(Some(f64_column(batch, name).value(j)), want, "segment {j}: {name}");
+        }
+    }
 }

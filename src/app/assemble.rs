@@ -19,6 +19,7 @@ use crate::output::part::{part_batch, PART_FILE};
 use crate::output::sensitivity::SENSITIVITY_FILE;
 use crate::stats::sensitivity::{RankedInput, Sensitivity};
 use crate::stats::{PartColumns, PartStats, SegmentRule, SegmentStats};
+use crate::study::MachineSpec;
 
 /// Streams the rows of a `variants.parquet` (one record batch at a time) to
 /// `visit`, in the file's order; returns the file's metadata.
@@ -84,13 +85,144 @@ pub(super) fn for_each_segment_batch(
 /// Streams segment `j`'s rows of a `variants.parquet`, in variant order,
 /// with what its statistics and sensitivity read only
 /// ([`parquet::statistics_rows`]).
-fn for_each_segment_row(path: &Path, j: usize, mut visit: impl FnMut(&parquet::VariantRow)) -> Result<(), OutputError> {
+fn for_each_segment_row(
+    path: &Path,
+    j: usize,
+    mut visit: impl FnMut(&parquet::VariantRow) -> Result<(), OutputError>,
+) -> Result<(), OutputError> {
     for_each_segment_batch(path, j, Some(&parquet::STATISTICS_COLUMNS), |batch| {
         decode_rows_with(path, Ok(batch), parquet::statistics_rows)?
             .iter()
-            .for_each(&mut visit);
-        Ok(())
+            .try_for_each(&mut visit)
     })
+}
+
+/// Each variant's Preston rate Kp·v_belt (`removal` is it times `impulse`,
+/// docs/model.md §9), for the rows of one variants file in variant order:
+/// from the study where neither factor is sampled, else from the matching
+/// samples file's columns of the sampled factors, read alongside the rows.
+struct RemovalRates<'a> {
+    machine: &'a MachineSpec,
+    /// A sample whose rate inputs are those of the current variant (the
+    /// other inputs are not read: NaN).
+    sample: Vec<f64>,
+    inputs: Vec<usize>,
+    samples: Option<SampleCursor>,
+}
+
+impl<'a> RemovalRates<'a> {
+    fn open(
+        machine: &'a MachineSpec,
+        samples_schema: &arrow_schema::Schema,
+        samples_file: &Path,
+    ) -> Result<Self, OutputError> {
+        let inputs = machine.removal_rate_inputs();
+        let n_inputs = samples_schema.fields().len().saturating_sub(1);
+        let samples = match inputs.is_empty() {
+            true => None,
+            false => {
+                let keys = inputs
+                    .iter()
+                    .map(|&i| {
+                        samples_schema
+                            .fields()
+                            .get(i + 1)
+                            .map(|f| f.name().as_str())
+                            .ok_or_else(|| OutputError::Invalid {
+                                path: samples_file.to_path_buf(),
+                                message: format!(
+                                    "the study's removal rate reads input {i}, but the file has {n_inputs} inputs"
+                                ),
+                            })
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
+                Some(SampleCursor::open(samples_file, &keys)?)
+            }
+        };
+        Ok(RemovalRates {
+            machine,
+            sample: vec![f64::NAN; n_inputs],
+            inputs,
+            samples,
+        })
+    }
+
+    fn of(&mut self, variant: u64) -> Result<Option<f64>, OutputError> {
+        if let Some(cursor) = &mut self.samples {
+            cursor.fill(variant, &mut self.sample, &self.inputs)?;
+        }
+        Ok(self.machine.removal_rate(&self.sample))
+    }
+}
+
+/// A samples file's named input columns, advanced in variant order.
+struct SampleCursor {
+    path: PathBuf,
+    reader: parquet::BatchReader,
+    batch: Option<RecordBatch>,
+    row: usize,
+}
+
+impl SampleCursor {
+    fn open(path: &Path, inputs: &[&str]) -> Result<Self, OutputError> {
+        let columns: Vec<&str> = std::iter::once("variant").chain(inputs.iter().copied()).collect();
+        Ok(SampleCursor {
+            path: path.to_path_buf(),
+            reader: parquet::columns_reader(path, 8_192, &columns)?,
+            batch: None,
+            row: 0,
+        })
+    }
+
+    /// Sets `sample[at[k]]` to the k-th input's value for `variant`,
+    /// skipping the variants before it; an error if the file has no row
+    /// for it.
+    fn fill(&mut self, variant: u64, sample: &mut [f64], at: &[usize]) -> Result<(), OutputError> {
+        use arrow_array::cast::AsArray;
+        use arrow_array::types::{Float64Type, UInt64Type};
+        let invalid = |path: &Path, message: String| OutputError::Invalid {
+            path: path.to_path_buf(),
+            message,
+        };
+        loop {
+            if self.batch.as_ref().is_none_or(|b| self.row >= b.num_rows()) {
+                let next = self.reader.next().ok_or_else(|| {
+                    invalid(
+                        &self.path,
+                        format!("no sampled inputs for variant {variant}: the file ends before it"),
+                    )
+                })?;
+                self.batch = Some(next.map_err(|source| OutputError::Arrow {
+                    path: self.path.clone(),
+                    source,
+                })?);
+                self.row = 0;
+                continue;
+            }
+            let Some(batch) = &self.batch else { continue };
+            let here = batch
+                .column(0)
+                .as_primitive_opt::<UInt64Type>()
+                .map(|c| c.value(self.row));
+            match here {
+                Some(v) if v < variant => self.row += 1,
+                Some(v) if v == variant => {
+                    for (&i, column) in at.iter().zip(&batch.columns()[1..]) {
+                        sample[i] = column
+                            .as_primitive_opt::<Float64Type>()
+                            .map_or(f64::NAN, |c| c.value(self.row));
+                    }
+                    return Ok(());
+                }
+                _ => {
+                    return Err(invalid(
+                        &self.path,
+                        format!("no sampled inputs for variant {variant}, or a column of the wrong type"),
+                    ))
+                }
+            }
+        }
+    }
 }
 
 /// One segment's rows of a file, the part's columns only
@@ -357,25 +489,35 @@ fn analyse_segment(
     path: &parquet::PathSegments,
     j: usize,
     rule: SegmentRule,
-    variant_files: &[PathBuf],
+    files: &ResultFiles<'_>,
     inputs: &[RankedInput],
     sensitivity_variants: usize,
     out: &Path,
 ) -> Result<(SegmentStats, SegmentSensitivity), OutputError> {
     let mut columns = crate::stats::SegmentColumns::new(path.window(j), quantile_budget());
     let mut outcomes = SegmentOutcomes::new(rule, sensitivity_variants);
-    for file in variant_files {
+    let duration = path.durations[j];
+    for (file, samples_file) in files.variants.iter().zip(files.samples) {
+        let mut rates = RemovalRates::open(files.machine, &files.samples_schema, samples_file)?;
         for_each_segment_row(file, j, |row| {
-            columns.push(row.metrics.as_ref());
-            outcomes.push(row.metrics.as_ref());
+            let metrics = match row.metrics {
+                Some(m) => Some(m.with_derived_from_impulse(duration, rates.of(row.variant)?)),
+                None => None,
+            };
+            columns.push(metrics.as_ref());
+            outcomes.push(metrics.as_ref());
+            Ok(())
         })?;
     }
+    // Past the quantile budget: the quantiles' columns (`lost`, `fn_min`,
+    // `fn_max`) again, as stored.
     let mut reread = |visit: &mut dyn FnMut(&crate::model::SegmentMetrics)| {
-        variant_files.iter().try_for_each(|file| {
+        files.variants.iter().try_for_each(|file| {
             for_each_segment_row(file, j, |row| {
                 if let Some(m) = &row.metrics {
                     visit(m);
                 }
+                Ok(())
             })
             .map_err(|e| e.to_string())
         })
@@ -397,13 +539,12 @@ fn analyse_segment(
 /// segment's row groups once, segments in parallel.
 pub(crate) fn assemble(
     path: &parquet::PathSegments,
-    samples_schema: arrow_schema::SchemaRef,
+    files: &ResultFiles<'_>,
     out: &Path,
-    variant_files: &[PathBuf],
-    sample_files: &[PathBuf],
     meta: &RunMetadata,
     keep: VariantRows,
 ) -> Result<Assembled, DurableError> {
+    let (variant_files, sample_files) = (files.variants, files.samples);
     // The files are about to be replaced: the manifest must not vouch for them.
     forget_in_manifest(out, &RESULT_FILES)?;
     let n_seg = path.names.len();
@@ -420,7 +561,15 @@ pub(crate) fn assemble(
         || -> Result<_, DurableError> {
             let (scan, samples) = rayon::join(
                 || scan_parts(out, variant_files, n_seg, &rules, keep, sensitivity_variants),
-                || write_samples(out, samples_schema, meta, sample_files, sensitivity_variants),
+                || {
+                    write_samples(
+                        out,
+                        files.samples_schema.clone(),
+                        meta,
+                        sample_files,
+                        sensitivity_variants,
+                    )
+                },
             );
             let scan = scan?;
             let inputs = samples?.ranked(out, &scan.variants, &scan.failed)?;
@@ -434,7 +583,7 @@ pub(crate) fn assemble(
                         .into_par_iter()
                         .map(|j| {
                             let rule = rules[j];
-                            analyse_segment(path, j, rule, variant_files, &inputs, sensitivity_variants, out)
+                            analyse_segment(path, j, rule, files, &inputs, sensitivity_variants, out)
                         })
                         .collect::<Result<Vec<_>, OutputError>>()
                 },
@@ -463,6 +612,16 @@ pub(crate) fn assemble(
         part: scan.part,
         sensitivity,
     })
+}
+
+/// The per-batch (or per-shard) files [`assemble`] reads, pairwise of the
+/// same variants, and what reading them needs: the samples' schema (the
+/// study's inputs) and the machine, whose Preston rate `removal` needs.
+pub(crate) struct ResultFiles<'a> {
+    pub variants: &'a [PathBuf],
+    pub samples: &'a [PathBuf],
+    pub samples_schema: arrow_schema::SchemaRef,
+    pub machine: &'a MachineSpec,
 }
 
 /// What [`assemble`] found: each segment's statistics, the part's and the sensitivity.

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use super::assemble::{assemble, publish, read_rows, Assembled};
+use super::assemble::{assemble, publish, read_rows, Assembled, ResultFiles};
 use super::folder::{check_results_folder, existing_results, lock_results_folder, ResultsIdentity};
 use super::progress::{group_thousands, Progress, ProgressMode};
 use super::{DurableError, RunError};
@@ -589,10 +589,13 @@ pub fn run_durable(
         sensitivity,
     } = assemble(
         &path,
-        parquet::samples_schema(study),
+        &ResultFiles {
+            variants: &variant_files,
+            samples: &sample_files,
+            samples_schema: parquet::samples_schema(study),
+            machine: &study.machine,
+        },
         out,
-        &variant_files,
-        &sample_files,
         &description.to_metadata(),
         opts.keep,
     )?;

@@ -3,12 +3,12 @@
 
 use std::path::{Path, PathBuf};
 
-use super::assemble::{assemble, publish, Assembled, RESULT_FILES};
+use super::assemble::{assemble, publish, Assembled, ResultFiles, RESULT_FILES};
 use super::durable::shard_range;
 use super::folder::{check_results_folder, lock_results_folder, ResultsIdentity};
 use super::DurableError;
 use crate::output::checksums::verify_results;
-use crate::output::description::{results_revision_of, RunDescription, Shard, VariantRows};
+use crate::output::description::{results_revision_of, RunDescription, Shard, VariantRows, RESULTS_REVISION};
 use crate::output::parquet::{self, read_table};
 use crate::output::part::{read_part, PART_FILE};
 use crate::stats::{PartStats, SegmentStats};
@@ -50,6 +50,12 @@ fn read_shard(dir: &Path) -> Result<ShardInfo, DurableError> {
             rows.held()
         )));
     }
+    let revision = results_revision_of(description.results_revision);
+    if revision != RESULTS_REVISION {
+        return Err(bad(format!(
+            "written by results revision {revision}, this grindmc writes revision {RESULTS_REVISION}: its numbers would be neither the old run's nor a new one's; rerun the shards with this grindmc, or merge them with the grindmc that wrote them"
+        )));
+    }
     let shard = description.shard.ok_or_else(|| missing("shard"))?;
     let (start, end) = description.variant_range.ok_or_else(|| missing("variant range"))?;
     let study_variants = description
@@ -82,6 +88,21 @@ fn read_shard(dir: &Path) -> Result<ShardInfo, DurableError> {
         path,
         samples_schema,
     })
+}
+
+/// The study a shard ran, as its results embed it: the machine's Preston
+/// rate, which `removal` is derived with (docs/model.md §9).
+fn recorded_study(shard: &ShardInfo) -> Result<crate::study::Study, DurableError> {
+    let d = &shard.description;
+    let segments = shard.dir.join(parquet::SEGMENTS_FILE);
+    let text = d.study_toml.as_deref().ok_or_else(|| {
+        not_shards(format!(
+            "{}: its metadata does not hold the study it ran: not written by this grindmc",
+            segments.display()
+        ))
+    })?;
+    crate::study::Study::from_recorded_text(&segments, text, &d.study_sha256)
+        .map_err(|e| not_shards(format!("{}: the study it embeds: {e}", segments.display())))
 }
 
 /// Refuses an output folder that is one of the inputs, inside one, or holds one.
@@ -135,9 +156,9 @@ pub struct MergeReport {
     pub shards: usize,
 }
 
-/// Every shard comes from one run: study, seed, results revision, variant
-/// count, shard count, sampling, segments and sampled inputs agree with the
-/// first.
+/// Every shard comes from one run: study, seed, variant count, shard
+/// count, sampling, segments and sampled inputs agree with the first (each
+/// shard's results revision is this grindmc's: [`read_shard`]).
 fn check_one_run(shards: &[ShardInfo]) -> Result<(), DurableError> {
     let first = &shards[0];
     for s in &shards[1..] {
@@ -146,11 +167,6 @@ fn check_one_run(shards: &[ShardInfo]) -> Result<(), DurableError> {
         let checks = [
             ("study sha256", a.study_sha256.clone(), b.study_sha256.clone()),
             ("seed", a.seed.to_string(), b.seed.to_string()),
-            (
-                "results revision",
-                results_revision_of(a.results_revision).to_string(),
-                results_revision_of(b.results_revision).to_string(),
-            ),
             (
                 "time step",
                 format!("{:e} s", a.time_step_s),
@@ -298,16 +314,20 @@ pub fn merge(
     let description = merged_description(&shards, keep);
     let variant_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(parquet::VARIANTS_FILE)).collect();
     let sample_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(parquet::SAMPLES_FILE)).collect();
+    let study = recorded_study(first)?;
     let Assembled {
         stats,
         part,
         sensitivity,
     } = assemble(
         &first.path,
-        first.samples_schema.clone(),
+        &ResultFiles {
+            variants: &variant_files,
+            samples: &sample_files,
+            samples_schema: first.samples_schema.clone(),
+            machine: &study.machine,
+        },
         out,
-        &variant_files,
-        &sample_files,
         &description.to_metadata(),
         keep,
     )?;

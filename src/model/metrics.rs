@@ -20,8 +20,11 @@ pub struct SegmentMetrics {
     /// Smallest and largest Fn at the segment's start and step ends, N.
     pub fn_min: f64,
     pub fn_max: f64,
-    /// Time mean and root mean square of Fn (trapezoidal rule), N.
+    /// Time mean of Fn, N: `impulse` over the segment's integrated
+    /// duration (steps · Δt), so that it is derivable exactly from
+    /// `impulse` (docs/model.md §9).
     pub fn_mean: f64,
+    /// Root mean square of Fn (trapezoidal rule), N.
     pub fn_rms: f64,
     /// Max of μ·Fn, N.
     pub ft_max: f64,
@@ -60,6 +63,7 @@ impl StepReduction {
         let sum = self.sum + 0.5 * (start - end);
         let sum_sq = self.sum_sq + 0.5 * (start * start - end * end);
         let impulse = sum * time_step;
+        let duration = steps * time_step;
         let lost = self.loss.first >= 0.0;
         let fn_max = self.fn_max.max(start);
         SegmentMetrics {
@@ -69,12 +73,25 @@ impl StepReduction {
             first_loss: lost.then_some(self.loss.first * time_step),
             fn_min: self.fn_min.min(start),
             fn_max,
-            fn_mean: sum / steps,
             fn_rms: (sum_sq.max(0.0) / steps).sqrt(),
             ft_max: mu * fn_max,
             impulse,
-            removal: removal_rate.map(|rate| rate * impulse),
+            ..SegmentMetrics::default()
         }
+        .with_derived_from_impulse(duration, removal_rate)
+    }
+}
+
+impl SegmentMetrics {
+    /// `fn_mean` (`impulse` over the segment's integrated `duration`, s)
+    /// and `removal` (Preston's rate Kp·v_belt times `impulse`) from
+    /// `impulse`: the one definition of both, which engines and the
+    /// readers of `variants.parquet` (which does not store them) share,
+    /// docs/model.md §9.
+    pub fn with_derived_from_impulse(mut self, duration: f64, removal_rate: Option<f64>) -> Self {
+        self.fn_mean = self.impulse / duration;
+        self.removal = removal_rate.map(|rate| rate * self.impulse);
+        self
     }
 }
 

@@ -60,8 +60,10 @@ const PILOT_LEVELS: &str = "grindmc.time_step_pilot_levels";
 /// The version of the results files' layout (`grindmc.schema_version`):
 /// raised whenever a column or a metadata key changes meaning or goes. 1 was
 /// every file before the key existed; 2 added the study's text and content
-/// hash and put the keys into the Arrow schema too.
-pub const RESULTS_SCHEMA_VERSION: u32 = 2;
+/// hash and put the keys into the Arrow schema too; 3 left out of
+/// `variants.parquet` the metrics derived exactly from others (`fn_mean`,
+/// `ft_max`, `removal`: `parquet::DERIVED_METRICS`).
+pub const RESULTS_SCHEMA_VERSION: u32 = 3;
 
 /// The revision of the numbers (`grindmc.results_revision`): raised by any
 /// change that makes the same study, seed and options give other values,
@@ -72,7 +74,10 @@ pub const RESULTS_SCHEMA_VERSION: u32 = 2;
 /// revision they were recorded with. Files without the key (`None`) were
 /// written before it, by revision 0. 1: Sobol' points filled across their
 /// whole cell. 2: Latin hypercube strata permuted by a Feistel network.
-pub const RESULTS_REVISION: u32 = 2;
+/// 3: `fn_mean` defined as `impulse` over the integrated duration (so that
+/// it is derivable from `impulse` exactly; before, the same mean to within
+/// a rounding).
+pub const RESULTS_REVISION: u32 = 3;
 
 /// The revision that wrote numbers recorded with `recorded`: files and
 /// manifests from before the key existed (`None`) are revision 0.

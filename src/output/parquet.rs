@@ -310,8 +310,9 @@ macro_rules! metric_column {
 }
 
 /// The metric columns of `variants.parquet`, in file order, after
-/// `variant`, `segment`, `failed` and `lost`.
-const METRIC_COLUMNS: [MetricColumn; 10] = [
+/// `variant`, `segment`, `failed` and `lost`. The metrics derived exactly
+/// from these ([`DERIVED_METRICS`]) are not stored.
+const METRIC_COLUMNS: [MetricColumn; 7] = [
     metric_column!(loss_time, "s", "time with Fn = 0"),
     metric_column!(longest_loss, "s", "longest run of Fn = 0"),
     metric_column!(
@@ -322,15 +323,28 @@ const METRIC_COLUMNS: [MetricColumn; 10] = [
     ),
     metric_column!(fn_min, "N", "minimum normal force"),
     metric_column!(fn_max, "N", "maximum normal force"),
-    metric_column!(fn_mean, "N", "mean normal force"),
     metric_column!(fn_rms, "N", "RMS normal force"),
-    metric_column!(ft_max, "N", "maximum tangential force mu*Fn"),
-    metric_column!(impulse, "N*s", "sum of Fn*dt"),
-    metric_column!(
-        removal,
-        "m^3",
-        "Preston removal Kp*v_belt*impulse (null without Kp)",
-        optional
+    metric_column!(impulse, "N*s", "integral of Fn dt (trapezoidal rule)"),
+];
+
+/// The metrics of [`SegmentMetrics`] that `variants.parquet` does not
+/// store, each with how a reader derives it exactly (bit for bit) from
+/// what the results hold (docs/model.md §9); the file's Arrow schema
+/// carries this list ([`DERIVED_METRICS_KEY`]). A reader of the file gets them NaN (`removal`:
+/// none) until [`SegmentMetrics::with_derived_from_impulse`] fills in the
+/// two that the statistics read.
+pub const DERIVED_METRICS: [(&str, &str); 3] = [
+    (
+        "fn_mean",
+        "impulse / duration (N; duration of segments.parquet, the segment's steps * time step)",
+    ),
+    (
+        "ft_max",
+        "mu * fn_max (N; mu: samples.parquet's machine.mu, or the study's machine.mu where it is fixed)",
+    ),
+    (
+        "removal",
+        "(preston * belt_speed) * impulse (m^3; each from samples.parquet or the study where fixed; none without preston)",
     ),
 ];
 
@@ -361,8 +375,18 @@ pub(crate) fn variants_schema() -> SchemaRef {
         "s",
         "path time of the failure (negative: warm-up)",
     ));
-    Arc::new(Schema::new(fields))
+    let derived = DERIVED_METRICS
+        .iter()
+        .map(|(name, rule)| format!("{name} = {rule}"))
+        .collect::<Vec<_>>()
+        .join("\n");
+    let metadata = std::collections::HashMap::from([(DERIVED_METRICS_KEY.to_string(), derived)]);
+    Arc::new(Schema::new(fields).with_metadata(metadata))
 }
+
+/// The key of `variants.parquet`'s schema metadata that lists
+/// [`DERIVED_METRICS`], one `name = rule` per line.
+pub const DERIVED_METRICS_KEY: &str = "grindmc.derived_metrics";
 
 /// Schema of `samples.parquet` for a study's inputs.
 pub(crate) fn samples_schema(study: &Study) -> SchemaRef {
@@ -647,7 +671,7 @@ pub(crate) const PART_COLUMNS: [&str; 6] = ["variant", "segment", "failed", "los
 /// The columns of `variants.parquet` that a segment's statistics
 /// ([`crate::stats::SegmentColumns`]) and sensitivity read: [`statistics_rows`]
 /// decodes a batch read with only these.
-pub(crate) const STATISTICS_COLUMNS: [&str; 11] = [
+pub(crate) const STATISTICS_COLUMNS: [&str; 9] = [
     "variant",
     "segment",
     "failed",
@@ -656,9 +680,7 @@ pub(crate) const STATISTICS_COLUMNS: [&str; 11] = [
     "longest_loss",
     "fn_min",
     "fn_max",
-    "fn_mean",
     "impulse",
-    "removal",
 ];
 
 /// Decodes a batch of the [`PART_COLUMNS`] only: each row's metrics hold
@@ -712,6 +734,8 @@ fn rows_of_columns(batch: &RecordBatch, names: &[&str]) -> Result<Vec<VariantRow
             } else {
                 let mut m = SegmentMetrics {
                     lost: !lost.is_null(row) && lost.value(row),
+                    fn_mean: f64::NAN,
+                    ft_max: f64::NAN,
                     ..SegmentMetrics::default()
                 };
                 for (spec, c) in &metrics {
@@ -836,18 +860,7 @@ pub(crate) fn segment_columns_reader(
     batch_rows: usize,
     columns: Option<&[&str]>,
 ) -> Result<BatchReader, OutputError> {
-    let mut builder = open_builder(path)?;
-    if let Some(names) = columns {
-        let schema = builder.parquet_schema();
-        if let Some(missing) = names.iter().find(|n| !schema.columns().iter().any(|c| c.name() == **n)) {
-            return Err(OutputError::Invalid {
-                path: path.to_path_buf(),
-                message: format!("column `{missing}` is missing"),
-            });
-        }
-        let mask = parquet::arrow::ProjectionMask::columns(schema, names.iter().copied());
-        builder = builder.with_projection(mask);
-    }
+    let builder = projected_builder(path, columns)?;
     let segment_column = builder
         .parquet_schema()
         .columns()
@@ -867,6 +880,45 @@ pub(crate) fn segment_columns_reader(
         .collect();
     builder
         .with_row_groups(groups)
+        .with_batch_size(batch_rows)
+        .build()
+        .map_err(parquet_error(path))
+}
+
+/// A reader of `path` that reads only the named columns (`None`: all),
+/// each of which must be there.
+fn projected_builder(
+    path: &Path,
+    columns: Option<&[&str]>,
+) -> Result<ParquetRecordBatchReaderBuilder<File>, OutputError> {
+    let builder = open_builder(path)?;
+    let Some(names) = columns else {
+        return Ok(builder);
+    };
+    // Leaves by exact name: a column's name may hold dots (`machine.mu`),
+    // which a path-based projection would read as nesting.
+    let schema = builder.parquet_schema();
+    let leaves = names
+        .iter()
+        .map(|n| {
+            schema
+                .columns()
+                .iter()
+                .position(|c| c.name() == *n)
+                .ok_or_else(|| OutputError::Invalid {
+                    path: path.to_path_buf(),
+                    message: format!("column `{n}` is missing"),
+                })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let mask = parquet::arrow::ProjectionMask::leaves(schema, leaves);
+    Ok(builder.with_projection(mask))
+}
+
+/// Streams the record batches of `path`, of the named columns only, in
+/// the file's order.
+pub(crate) fn columns_reader(path: &Path, batch_rows: usize, columns: &[&str]) -> Result<BatchReader, OutputError> {
+    projected_builder(path, Some(columns))?
         .with_batch_size(batch_rows)
         .build()
         .map_err(parquet_error(path))

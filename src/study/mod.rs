@@ -203,6 +203,31 @@ pub struct MachineSpec {
     pub harmonics: Vec<HarmonicSpec>,
 }
 
+impl MachineSpec {
+    /// Preston's rate Kp·v_belt for one variant's sampled inputs (m²/N ·
+    /// m/s), `None` without a Preston coefficient: `removal` is it times
+    /// `impulse` (docs/model.md §9).
+    pub fn removal_rate(&self, sample: &[f64]) -> Option<f64> {
+        match (self.preston, self.belt_speed) {
+            (Some(kp), Some(v)) => Some(kp.value(sample) * v.value(sample)),
+            _ => None,
+        }
+    }
+
+    /// The sampled inputs (indices into a sample) that
+    /// [`MachineSpec::removal_rate`] reads.
+    pub fn removal_rate_inputs(&self) -> Vec<usize> {
+        [self.preston, self.belt_speed]
+            .into_iter()
+            .flatten()
+            .filter_map(|p| match p {
+                Param::Input(i) => Some(i),
+                Param::Fixed(_) => None,
+            })
+            .collect()
+    }
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct SegmentSpec {
     pub name: String,
@@ -559,10 +584,7 @@ impl Study {
                     phase: h.phase.value(sample),
                 })
                 .collect(),
-            removal_rate: match (m.preston, m.belt_speed) {
-                (Some(kp), Some(v)) => Some(kp.value(sample) * v.value(sample)),
-                _ => None,
-            },
+            removal_rate: m.removal_rate(sample),
         }
     }
 

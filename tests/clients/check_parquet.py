@@ -24,8 +24,10 @@ PART_COLUMNS = ["n_variants", "n_failed"] + [
 ] + ["target_scrap", "verdict_scrap"]
 VARIANT_COLUMNS = [
     "variant", "segment", "failed", "lost", "loss_time", "longest_loss", "first_loss", "fn_min", "fn_max",
-    "fn_mean", "fn_rms", "ft_max", "impulse", "removal", "failure", "failure_time",
+    "fn_rms", "impulse", "failure", "failure_time",
 ]
+# Left out of variants.parquet, derivable exactly (README, "variants.parquet").
+DERIVED_METRICS = ["fn_mean", "ft_max", "removal"]
 
 
 def fail(message):
@@ -73,9 +75,13 @@ def main():
             fail(f"{name}.parquet: read_table's schema has no grindmc.seed")
         if schema_meta.get(b"grindmc.study_toml", b"") != study.read_bytes():
             fail(f"{name}.parquet: grindmc.study_toml is not the study file")
-        if schema_meta.get(b"grindmc.schema_version") != b"2":
+        if schema_meta.get(b"grindmc.schema_version") != b"3":
             fail(f"{name}.parquet: grindmc.schema_version {schema_meta.get(b'grindmc.schema_version')}")
     checks += 3
+    derived = (variants.schema.metadata or {}).get(b"grindmc.derived_metrics", b"").decode()
+    if [line.split(" = ")[0] for line in derived.splitlines()] != DERIVED_METRICS:
+        fail(f"variants.parquet: grindmc.derived_metrics {derived!r}")
+    checks += 1
 
     units = {f.name: (f.metadata or {}).get(b"unit", b"").decode() for f in segments.schema}
     if units["fn_max_p99"] != "N" or units["loss_time_mean"] != "s" or units["removal_mean"] != "m^3":
@@ -91,14 +97,14 @@ def main():
     con.execute(f"CREATE VIEW smp AS SELECT * FROM read_parquet('{out / 'samples.parquet'}')")
     rows = con.execute("""
         SELECT s.segment, s.p_loss, v.share, s.fn_min_p01, v.q01, s.fn_max_p99, v.q99, s.fn_min, v.mn,
-               s.fn_mean_mean, v.mean_fn, s.impulse_sd, v.sd_impulse, s.n_failed, v.failed
+               s.fn_mean_mean, v.mean_impulse / s.duration, s.impulse_sd, v.sd_impulse, s.n_failed, v.failed
         FROM seg s JOIN (
             SELECT segment,
                    avg(CASE WHEN lost THEN 1.0 ELSE 0.0 END) FILTER (WHERE NOT failed) AS share,
                    quantile_cont(fn_min, 0.01) FILTER (WHERE NOT failed) AS q01,
                    quantile_cont(fn_max, 0.99) FILTER (WHERE NOT failed) AS q99,
                    min(fn_min) AS mn,
-                   avg(fn_mean) AS mean_fn,
+                   avg(impulse) FILTER (WHERE NOT failed) AS mean_impulse,
                    stddev_samp(impulse) AS sd_impulse,
                    count(*) FILTER (WHERE failed) AS failed
             FROM var GROUP BY segment) v USING (segment)

@@ -5,6 +5,10 @@ the same study and seed made by different engines.
 Usage:
   python3 tests/clients/recompute_statistics.py RESULTS_DIR [OTHER_RESULTS_DIR]
 
+* The metrics variants.parquet leaves out (its grindmc.derived_metrics),
+  derived per row as README states: fn_mean = impulse / duration, removal
+  = (preston * belt_speed) * impulse with each factor from samples.parquet
+  where sampled, else from the study the results embed.
 * segments.parquet: every column from variants.parquet: p_loss, p_over and
   p_under with their Wilson 95 % bounds (z = 1.959964, checked against SciPy), every quantile
   (numpy.quantile, linear), means and sample standard deviations (ddof 1),
@@ -22,6 +26,7 @@ Usage:
 
 import math
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -105,9 +110,42 @@ def expected_segment(rows, limit, min_limit):
     return out
 
 
+def machine_factor(study, samples, key):
+    """One factor of the Preston rate per variant: the samples.parquet
+    column `machine.<key>` where sampled, else the study's fixed value (SI,
+    as the study file states it); None where the study has none."""
+    column_name = f"machine.{key}"
+    if column_name in samples.column_names:
+        return dict(zip(column(samples, "variant"), column(samples, column_name)))
+    value = study.get("machine", {}).get(key)
+    if value is None:
+        return None
+    if not isinstance(value, (int, float)):
+        fail(f"machine.{key} = {value!r}: neither sampled nor a number")
+    return float(value)
+
+
+def with_derived_metrics(out, segments, variants):
+    """fn_mean and removal added to each row of variants.parquet."""
+    meta = pq.read_table(out / "variants.parquet").schema.metadata or {}
+    study = tomllib.loads(meta[b"grindmc.study_toml"].decode())
+    samples = pq.read_table(out / "samples.parquet")
+    duration = {r["segment"]: r["duration"] for r in segments.to_pylist()}
+    kp, belt = machine_factor(study, samples, "preston"), machine_factor(study, samples, "belt_speed")
+    at = lambda factor, v: factor[v] if isinstance(factor, dict) else factor
+    for r in variants:
+        impulse = r["impulse"]
+        r["fn_mean"] = None if impulse is None else impulse / duration[r["segment"]]
+        if impulse is None or kp is None or belt is None:
+            r["removal"] = None
+        else:
+            r["removal"] = (at(kp, r["variant"]) * at(belt, r["variant"])) * impulse
+    return variants
+
+
 def check_segments(out):
     segments = pq.read_table(out / "segments.parquet")
-    variants = pq.read_table(out / "variants.parquet").to_pylist()
+    variants = with_derived_metrics(out, segments, pq.read_table(out / "variants.parquet").to_pylist())
     by_segment = {}
     for r in variants:
         by_segment.setdefault(r["segment"], []).append(r)
