@@ -622,16 +622,9 @@ fn keep_flagged_and_none_write_fewer_rows_and_the_same_statistics() {
     );
 }
 
-/// `removal` is not stored: the statistics derive it from `impulse` and
-/// each variant's Preston rate. With Kp and v_belt both sampled, the rate
-/// comes from the samples files, read beside the rows of three batch
-/// files; the statistics equal the in-memory run's (which has the
-/// engine's `removal`) bit for bit, so a rate taken from another variant,
-/// or a fixed rate, fails here.
-#[test]
-fn removal_statistics_with_a_sampled_preston_rate_equal_the_engines() {
-    let dir = tempfile::tempdir().expect("temp dir");
-    let path = dir.path().join("sampled-preston.toml");
+/// The basin mixer with Kp and v_belt sampled, written to `dir`.
+fn sampled_preston_study(dir: &std::path::Path) -> std::path::PathBuf {
+    let path = dir.join("sampled-preston.toml");
     let text = std::fs::read_to_string(crate::common::study_path("basin-mixer.toml")).unwrap();
     let text = text
         .replace(
@@ -643,7 +636,53 @@ fn removal_statistics_with_a_sampled_preston_rate_equal_the_engines() {
             "preston = { dist = \"uniform\", min = 0.5e-11, max = 1.5e-11 }",
         );
     std::fs::write(&path, text).unwrap();
-    let study = grindmc::study::Study::load(&path).expect("valid");
+    path
+}
+
+/// A merge derives `removal` as a run does: from the shards' samples files
+/// where the Preston rate is sampled, with the machine of the study the
+/// shards embed. The merged statistics equal a single run's.
+#[test]
+fn merged_shards_derive_a_sampled_removal_as_a_single_run_does() {
+    use crate::common::{output_text, path_arg, read_batch, run_cli};
+
+    let dir = tempfile::tempdir().expect("temp dir");
+    let study = sampled_preston_study(dir.path());
+    let run = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec!["run", path_arg(&study), "--variants", "40", "--batch-size", "16"];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--out", path_arg(&out)]);
+        let o = run_cli(&args);
+        assert!(o.status.success(), "{name}: {}", output_text(&o));
+        out
+    };
+    let single = run("single", &[]);
+    let shards = [run("shard0", &["--shard", "0/2"]), run("shard1", &["--shard", "1/2"])];
+    let merged = dir.path().join("merged");
+    let o = run_cli(&["merge", path_arg(&merged), path_arg(&shards[0]), path_arg(&shards[1])]);
+    assert!(o.status.success(), "merge: {}", output_text(&o));
+    let (got, want) = (
+        read_batch(&merged.join(SEGMENTS_FILE)),
+        read_batch(&single.join(SEGMENTS_FILE)),
+    );
+    let removal = f64_column(&want, "removal_mean");
+    assert_eq!(removal.null_count(), 0, "removal_mean on every segment");
+    for name in ["removal_mean", "removal_sd", "fn_mean_mean", "fn_mean_sd"] {
+        assert_eq!(f64_column(&got, name), f64_column(&want, name), "{name}");
+    }
+}
+
+/// `removal` is not stored: the statistics derive it from `impulse` and
+/// each variant's Preston rate. With Kp and v_belt both sampled, the rate
+/// comes from the samples files, read beside the rows of three batch
+/// files; the statistics equal the in-memory run's (which has the
+/// engine's `removal`) bit for bit, so a rate taken from another variant,
+/// or a fixed rate, fails here.
+#[test]
+fn removal_statistics_with_a_sampled_preston_rate_equal_the_engines() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let study = grindmc::study::Study::load(&sampled_preston_study(dir.path())).expect("valid");
     let sampled = |key: &str| study.inputs.iter().any(|i| i.key == key);
     assert!(sampled("machine.preston") && sampled("machine.belt_speed"));
     let results = run_cpu(&study, 12, None);

@@ -13,6 +13,7 @@ use super::folder::{check_results_folder, existing_results, lock_results_folder,
 use super::progress::{group_thousands, Progress, ProgressMode};
 use super::{DurableError, RunError};
 use crate::engine::{Control, Engine, EngineError};
+use crate::model::{SegmentMetrics, VariantOutcome};
 use crate::output::description::{results_revision_of, RunDescription, Shard, VariantRows, RESULTS_REVISION};
 use crate::output::parquet;
 use crate::output::store::{Manifest, Store};
@@ -143,45 +144,74 @@ impl RunningCounts {
         any
     }
 
+    /// Counts rows read back from a batch file (by segment, then variant).
     fn add_rows(&mut self, study: &Study, rows: &[parquet::VariantRow]) {
-        // The part counts a variant over all its segments: the batch's rows
-        // (by segment, then variant) in variant order.
+        // The part counts a variant over all its segments: in variant order.
         let mut by_variant: Vec<&parquet::VariantRow> = rows.iter().collect();
         by_variant.sort_by_key(|r| (r.variant, r.segment));
+        let times = study.segment_times();
         for row in by_variant {
-            if !self.part_broken {
-                self.part_broken = self
-                    .part
-                    .push_row(row.variant, row.segment as usize, row.metrics.as_ref())
-                    .is_err();
+            let failure = row.failure.as_ref().map(|(reason, time)| (reason.as_str(), *time));
+            self.count_row(
+                study,
+                &times,
+                row.variant,
+                row.segment as usize,
+                row.metrics.as_ref(),
+                failure,
+            );
+        }
+    }
+
+    /// Counts a batch just integrated from its outcomes (in variant order),
+    /// as [`RunningCounts::add_rows`] counts the rows its file holds.
+    fn add_outcomes(&mut self, study: &Study, outcomes: &[VariantOutcome]) {
+        let times = study.segment_times();
+        for o in outcomes {
+            let failure = o.failure.map(|f| (f.reason(), f.time()));
+            for j in 0..study.segments.len() {
+                let metrics = if failure.is_some() { None } else { o.segments.get(j) };
+                self.count_row(study, &times, o.index, j, metrics, failure);
             }
         }
-        let times = study.segment_times();
-        for row in rows {
-            let j = row.segment as usize;
-            match (&row.metrics, &row.failure) {
-                (Some(m), _) => {
-                    self.ok[j] += 1;
-                    self.lost[j] += m.lost as u64;
-                    self.over[j] += self.windows[j].over(m.fn_max) as u64;
-                    self.under[j] += self.windows[j].under(m.fn_min) as u64;
-                }
-                (None, Some((reason, time))) if j == 0 => {
-                    // Count a failure once, in the segment (or warm-up) where it happened.
-                    let place = if *time <= 0.0 {
-                        "warm-up".to_string()
-                    } else {
-                        let k = times
-                            .iter()
-                            .rposition(|t| t < time)
-                            .unwrap_or(0)
-                            .min(study.segments.len() - 1);
-                        study.segments[k].name.clone()
-                    };
-                    *self.failures.entry((place, reason.clone())).or_insert(0) += 1;
-                }
-                _ => {}
+    }
+
+    /// Counts one variant's row on segment `j`; the rows of each variant
+    /// come in segment order, variants in ascending order.
+    fn count_row(
+        &mut self,
+        study: &Study,
+        times: &[f64],
+        variant: u64,
+        j: usize,
+        metrics: Option<&SegmentMetrics>,
+        failure: Option<(&str, f64)>,
+    ) {
+        if !self.part_broken {
+            self.part_broken = self.part.push_row(variant, j, metrics).is_err();
+        }
+        match (metrics, failure) {
+            (Some(m), _) => {
+                self.ok[j] += 1;
+                self.lost[j] += m.lost as u64;
+                self.over[j] += self.windows[j].over(m.fn_max) as u64;
+                self.under[j] += self.windows[j].under(m.fn_min) as u64;
             }
+            (None, Some((reason, time))) if j == 0 => {
+                // Count a failure once, in the segment (or warm-up) where it happened.
+                let place = if time <= 0.0 {
+                    "warm-up".to_string()
+                } else {
+                    let k = times
+                        .iter()
+                        .rposition(|t| *t < time)
+                        .unwrap_or(0)
+                        .min(study.segments.len() - 1);
+                    study.segments[k].name.clone()
+                };
+                *self.failures.entry((place, reason.to_string())).or_insert(0) += 1;
+            }
+            _ => {}
         }
     }
 
@@ -322,23 +352,29 @@ fn manifest_for(study: &Study, opts: &RunOptions) -> Manifest {
     }
 }
 
-/// One batch's rows and the description of the run that integrated it.
+/// The description of the run that integrated a batch.
 struct Batch {
     description: RunDescription,
-    rows: Vec<parquet::VariantRow>,
     resumed: bool,
+}
+
+/// What the running counts read of a batch: the rows of its file (a
+/// resumed batch), or the outcomes just integrated.
+enum BatchRows<'a> {
+    Read(&'a [parquet::VariantRow]),
+    Integrated(&'a [VariantOutcome]),
 }
 
 /// Batch `b`'s file on disk, if it is readable and described; `b` is one of
 /// the batches [`complete_batches`] found.
-fn resume_batch(store: &Store, b: u64) -> Option<Batch> {
+fn resume_batch(store: &Store, b: u64) -> Option<(Batch, Vec<parquet::VariantRow>)> {
     let (meta, rows) = read_rows(&store.variants_path(b)).ok()?;
     let description = RunDescription::from_metadata(&meta).ok()?;
-    Some(Batch {
+    let batch = Batch {
         description,
-        rows,
         resumed: true,
-    })
+    };
+    Some((batch, rows))
 }
 
 /// What the batch loop needs besides the batch index.
@@ -387,7 +423,6 @@ impl BatchContext<'_> {
             &info.device,
             started.elapsed().as_secs_f64(),
         );
-        let rows = parquet::variant_rows_of(&outcomes, self.study.segments.len());
         let write = BatchWrite {
             b,
             meta: description.to_metadata(),
@@ -396,7 +431,6 @@ impl BatchContext<'_> {
         };
         let batch = Batch {
             description,
-            rows,
             resumed: false,
         };
         Ok((batch, write))
@@ -432,13 +466,16 @@ struct Tally {
 }
 
 impl Tally {
-    fn add(&mut self, study: &Study, batch: &Batch) {
+    fn add(&mut self, study: &Study, batch: &Batch, rows: BatchRows<'_>) {
         self.seconds += batch.description.integration_seconds;
         let device = (batch.description.backend.clone(), batch.description.device.clone());
         if !self.devices.contains(&device) {
             self.devices.push(device);
         }
-        self.counts.add_rows(study, &batch.rows);
+        match rows {
+            BatchRows::Read(rows) => self.counts.add_rows(study, rows),
+            BatchRows::Integrated(outcomes) => self.counts.add_outcomes(study, outcomes),
+        }
         self.resumed += batch.resumed as u64;
         self.batches += 1;
     }
@@ -470,19 +507,17 @@ fn batch_loop(
     // --until-decided's widened interval, for as many looks as batches.
     let sequential_z = crate::stats::verdict::sequential_z(manifest.batch_count());
     for b in 0..manifest.batch_count() {
-        let on_disk = complete[b as usize].then(|| resume_batch(store, b)).flatten();
-        let batch = match on_disk {
-            Some(found) => found,
+        match complete[b as usize].then(|| resume_batch(store, b)).flatten() {
+            Some((batch, rows)) => tally.add(study, &batch, BatchRows::Read(&rows)),
             None => {
                 let (batch, write) = context.integrate(b)?;
+                tally.add(study, &batch, BatchRows::Integrated(&write.outcomes));
                 // A closed queue means the writer stopped on an error, which the caller reports.
                 if writer.send(write).is_err() {
                     return Ok(StopReason::AllVariants);
                 }
-                batch
             }
-        };
-        tally.add(study, &batch);
+        }
         let more_to_come = tally.batches < manifest.batch_count();
         if opts
             .target_ci

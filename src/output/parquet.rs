@@ -11,6 +11,7 @@ use std::io;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+use arrow_array::builder::Float64Builder;
 use arrow_array::{ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
 use arrow_schema::{ArrowError, DataType, Field, Schema, SchemaRef};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
@@ -549,54 +550,39 @@ pub(crate) fn segments_batch(path: &PathSegments, stats: &[SegmentStats]) -> Res
 /// `outcomes` are in variant order).
 pub(crate) fn variants_batch(outcomes: &[VariantOutcome], n_segments: usize) -> Result<RecordBatch, ArrowError> {
     let rows = outcomes.len() * n_segments;
-    let metric = |o: &VariantOutcome, j: usize| -> Option<SegmentMetrics> { o.segments.get(j).copied() };
+    // Each column is written segment by segment, each segment's values in
+    // variant order, reading the metrics in place (a column at a time: no
+    // copy of a row's metrics).
     let each = || (0..n_segments).flat_map(move |j| outcomes.iter().map(move |o| (o, j)));
-    let mut variant = Vec::with_capacity(rows);
-    let mut segment = Vec::with_capacity(rows);
-    let mut failed = Vec::with_capacity(rows);
-    let mut lost = Vec::with_capacity(rows);
-    for (o, j) in each() {
-        variant.push(o.index);
-        segment.push(j as u32);
-        failed.push(o.failure.is_some());
-        lost.push(metric(o, j).map(|m| m.lost));
-    }
+    let f64_column = |value: &dyn Fn(&VariantOutcome, usize) -> Option<f64>| -> ArrayRef {
+        let mut column = Float64Builder::with_capacity(rows);
+        for j in 0..n_segments {
+            for o in outcomes {
+                column.append_option(value(o, j));
+            }
+        }
+        Arc::new(column.finish())
+    };
     let mut columns: Vec<ArrayRef> = vec![
-        Arc::new(UInt64Array::from(variant)),
-        Arc::new(UInt32Array::from(segment)),
-        Arc::new(BooleanArray::from(failed)),
-        Arc::new(BooleanArray::from(lost)),
+        Arc::new(UInt64Array::from_iter_values(each().map(|(o, _)| o.index))),
+        Arc::new(UInt32Array::from_iter_values(each().map(|(_, j)| j as u32))),
+        Arc::new(BooleanArray::from(
+            each().map(|(o, _)| o.failure.is_some()).collect::<Vec<_>>(),
+        )),
+        Arc::new(BooleanArray::from_iter(
+            each().map(|(o, j)| o.segments.get(j).map(|m| m.lost)),
+        )),
     ];
     for c in &METRIC_COLUMNS {
-        columns.push(opt(each().map(|(o, j)| metric(o, j).and_then(|m| (c.get)(&m)))));
+        columns.push(f64_column(&|o, j| o.segments.get(j).and_then(c.get)));
     }
     columns.push(Arc::new(
         each()
             .map(|(o, _)| o.failure.map(|f| f.reason()))
             .collect::<StringArray>(),
     ));
-    columns.push(opt(each().map(|(o, _)| o.failure.map(|f| f.time()))));
+    columns.push(f64_column(&|o, _| o.failure.map(|f| f.time())));
     RecordBatch::try_new(variants_schema(), columns)
-}
-
-/// The rows [`variant_rows`] decodes from [`variants_batch`]`(outcomes,
-/// n_segments)`, built directly (a new batch's rows for the running counts
-/// while its file is written).
-pub(crate) fn variant_rows_of(outcomes: &[VariantOutcome], n_segments: usize) -> Vec<VariantRow> {
-    (0..n_segments)
-        .flat_map(|j| {
-            outcomes.iter().map(move |o| VariantRow {
-                variant: o.index,
-                segment: j as u32,
-                metrics: if o.failure.is_some() {
-                    None
-                } else {
-                    o.segments.get(j).copied()
-                },
-                failure: o.failure.map(|f| (f.reason().to_string(), f.time())),
-            })
-        })
-        .collect()
 }
 
 /// The `samples.parquet` batch: one row per variant.
