@@ -208,9 +208,13 @@ impl SampleCursor {
                 Some(v) if v < variant => self.row += 1,
                 Some(v) if v == variant => {
                     for (&i, column) in at.iter().zip(&batch.columns()[1..]) {
-                        sample[i] = column
-                            .as_primitive_opt::<Float64Type>()
-                            .map_or(f64::NAN, |c| c.value(self.row));
+                        let values = column.as_primitive_opt::<Float64Type>().ok_or_else(|| {
+                            invalid(
+                                &self.path,
+                                format!("an input column is {}, not Float64", column.data_type()),
+                            )
+                        })?;
+                        sample[i] = values.value(self.row);
                     }
                     return Ok(());
                 }
@@ -236,11 +240,11 @@ struct SegmentCursor {
 }
 
 impl SegmentCursor {
-    fn open(path: &Path, j: usize) -> Result<Self, OutputError> {
+    fn open(footer: &parquet::Footer, path: &Path, j: usize) -> Result<Self, OutputError> {
         Ok(SegmentCursor {
             path: path.to_path_buf(),
             j,
-            reader: parquet::segment_columns_reader(path, j, 8_192, Some(&parquet::PART_COLUMNS))?,
+            reader: parquet::segment_columns_reader_with(footer, path, j, 8_192, Some(&parquet::PART_COLUMNS))?,
             rows: Default::default(),
         })
     }
@@ -268,8 +272,10 @@ fn rows_in_variant_order(
     n_seg: usize,
     mut visit: impl FnMut(&parquet::VariantRow) -> Result<(), String>,
 ) -> Result<(), DurableError> {
+    // One footer for the segments' cursors: a shard's grows with its size.
+    let footer = parquet::read_footer(path)?;
     let mut cursors: Vec<SegmentCursor> = (0..n_seg)
-        .map(|j| SegmentCursor::open(path, j))
+        .map(|j| SegmentCursor::open(&footer, path, j))
         .collect::<Result<_, _>>()?;
     loop {
         let mut ended = 0;

@@ -14,7 +14,7 @@ use std::sync::Arc;
 use arrow_array::builder::Float64Builder;
 use arrow_array::{ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
 use arrow_schema::{ArrowError, DataType, Field, Schema, SchemaRef};
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use parquet::arrow::arrow_reader::{ArrowReaderMetadata, ParquetRecordBatchReaderBuilder};
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, Encoding, ZstdLevel};
 use parquet::errors::ParquetError;
@@ -773,6 +773,22 @@ fn parquet_error(path: &Path) -> impl Fn(ParquetError) -> OutputError + '_ {
     }
 }
 
+/// A Parquet file's parsed footer (its metadata and Arrow schema), shared
+/// by the readers that [`segment_columns_reader_with`] opens on it.
+#[derive(Clone)]
+pub(crate) struct Footer(ArrowReaderMetadata);
+
+/// Reads and parses `path`'s footer.
+pub(crate) fn read_footer(path: &Path) -> Result<Footer, OutputError> {
+    let file = File::open(path).map_err(|source| OutputError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    ArrowReaderMetadata::load(&file, Default::default())
+        .map(Footer)
+        .map_err(parquet_error(path))
+}
+
 fn open_builder(path: &Path) -> Result<ParquetRecordBatchReaderBuilder<File>, OutputError> {
     let file = File::open(path).map_err(|source| OutputError::Io {
         path: path.to_path_buf(),
@@ -846,7 +862,20 @@ pub(crate) fn segment_columns_reader(
     batch_rows: usize,
     columns: Option<&[&str]>,
 ) -> Result<BatchReader, OutputError> {
-    let builder = projected_builder(path, columns)?;
+    segment_columns_reader_with(&read_footer(path)?, path, j, batch_rows, columns)
+}
+
+/// [`segment_columns_reader`] over a footer already read ([`read_footer`]):
+/// several readers of one file share it instead of each holding a copy
+/// (a merged shard's footer grows with its row groups).
+pub(crate) fn segment_columns_reader_with(
+    footer: &Footer,
+    path: &Path,
+    j: usize,
+    batch_rows: usize,
+    columns: Option<&[&str]>,
+) -> Result<BatchReader, OutputError> {
+    let builder = projected_builder(footer, path, columns)?;
     let segment_column = builder
         .parquet_schema()
         .columns()
@@ -874,10 +903,15 @@ pub(crate) fn segment_columns_reader(
 /// A reader of `path` that reads only the named columns (`None`: all),
 /// each of which must be there.
 fn projected_builder(
+    footer: &Footer,
     path: &Path,
     columns: Option<&[&str]>,
 ) -> Result<ParquetRecordBatchReaderBuilder<File>, OutputError> {
-    let builder = open_builder(path)?;
+    let file = File::open(path).map_err(|source| OutputError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let builder = ParquetRecordBatchReaderBuilder::new_with_metadata(file, footer.0.clone());
     let Some(names) = columns else {
         return Ok(builder);
     };
@@ -904,7 +938,7 @@ fn projected_builder(
 /// Streams the record batches of `path`, of the named columns only, in
 /// the file's order.
 pub(crate) fn columns_reader(path: &Path, batch_rows: usize, columns: &[&str]) -> Result<BatchReader, OutputError> {
-    projected_builder(path, Some(columns))?
+    projected_builder(&read_footer(path)?, path, Some(columns))?
         .with_batch_size(batch_rows)
         .build()
         .map_err(parquet_error(path))
