@@ -299,3 +299,34 @@ fn lane_pow_matches_libm() {
         assert!(pow_positive(x, 1.3).is_finite());
     }
 }
+
+/// A pack whose lanes mix contact exponents (`linear` false) keeps the
+/// linear law exactly, `kt·p`, on its lanes with n = 1, and `kt·pⁿ` on the
+/// others: the scalar law (`linear` true for n = 1) lane for lane. No
+/// study gives such a pack by sampling (a sampled exponent is 1 with
+/// probability 0), so it is built here.
+#[test]
+fn a_pack_of_mixed_exponents_keeps_the_linear_law_on_its_n_one_lanes() {
+    use grindmc::model::real::Pack;
+    let (kt, p) = (2.0e5, 3.0e-4);
+    let exponents = [1.0, 1.5, 1.0, 2.0];
+    let force = model::elastic_term(Pack([kt; 4]), Pack(exponents), false, Pack([p; 4]));
+    for (lane, n) in exponents.into_iter().enumerate() {
+        let got = force.0[lane];
+        assert_eq!(
+            got,
+            model::elastic_term(kt, n, n == 1.0, p),
+            "lane {lane}: the scalar law"
+        );
+        if n == 1.0 {
+            assert_eq!(got, kt * p, "lane {lane}: n = 1 exactly");
+        } else {
+            // The kernels' own pow: within a few ulp of the library's.
+            let want = kt * p.powf(n);
+            assert!(
+                (got - want).abs() <= 4.0 * f64::EPSILON * want,
+                "lane {lane}: {got} vs {want}"
+            );
+        }
+    }
+}
