@@ -432,15 +432,7 @@ fn merge_keep_writes_what_a_single_run_with_that_keep_writes() {
 
     let dir = tempfile::tempdir().expect("temp dir");
     let study = crate::common::study_path("bench/basin-mixer-short.toml");
-    let run = |name: &str, extra: &[&str]| {
-        let out = dir.path().join(name);
-        let mut args = vec!["run", path_arg(&study), "--variants", "900", "--batch-size", "256"];
-        args.extend_from_slice(extra);
-        args.extend_from_slice(&["--out", path_arg(&out)]);
-        let o = run_cli(&args);
-        assert!(o.status.success(), "{name}: {}", output_text(&o));
-        out
-    };
+    let run = |name: &str, extra: &[&str]| run_into(dir.path(), &study, name, "900", "256", extra);
     let shards = [run("shard0", &["--shard", "0/2"]), run("shard1", &["--shard", "1/2"])];
     for keep in ["flagged", "none"] {
         let single = run(&format!("single-{keep}"), &["--keep", keep]);
@@ -622,6 +614,26 @@ fn keep_flagged_and_none_write_fewer_rows_and_the_same_statistics() {
     );
 }
 
+/// `grindmc run STUDY --variants VARIANTS --batch-size BATCH EXTRA` into
+/// `dir/name`, which it returns; the run must succeed.
+fn run_into(
+    dir: &std::path::Path,
+    study: &std::path::Path,
+    name: &str,
+    variants: &str,
+    batch: &str,
+    extra: &[&str],
+) -> std::path::PathBuf {
+    use crate::common::{output_text, path_arg, run_cli};
+    let out = dir.join(name);
+    let mut args = vec!["run", path_arg(study), "--variants", variants, "--batch-size", batch];
+    args.extend_from_slice(extra);
+    args.extend_from_slice(&["--out", path_arg(&out)]);
+    let o = run_cli(&args);
+    assert!(o.status.success(), "{name}: {}", output_text(&o));
+    out
+}
+
 /// The basin mixer with Kp and v_belt sampled, written to `dir`.
 fn sampled_preston_study(dir: &std::path::Path) -> std::path::PathBuf {
     let path = dir.join("sampled-preston.toml");
@@ -648,15 +660,7 @@ fn merged_shards_derive_a_sampled_removal_as_a_single_run_does() {
 
     let dir = tempfile::tempdir().expect("temp dir");
     let study = sampled_preston_study(dir.path());
-    let run = |name: &str, extra: &[&str]| {
-        let out = dir.path().join(name);
-        let mut args = vec!["run", path_arg(&study), "--variants", "40", "--batch-size", "16"];
-        args.extend_from_slice(extra);
-        args.extend_from_slice(&["--out", path_arg(&out)]);
-        let o = run_cli(&args);
-        assert!(o.status.success(), "{name}: {}", output_text(&o));
-        out
-    };
+    let run = |name: &str, extra: &[&str]| run_into(dir.path(), &study, name, "40", "16", extra);
     let single = run("single", &[]);
     let shards = [run("shard0", &["--shard", "0/2"]), run("shard1", &["--shard", "1/2"])];
     let merged = dir.path().join("merged");

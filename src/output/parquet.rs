@@ -773,6 +773,14 @@ fn parquet_error(path: &Path) -> impl Fn(ParquetError) -> OutputError + '_ {
     }
 }
 
+/// Opens `path` for reading; the error names it.
+fn open_file(path: &Path) -> Result<File, OutputError> {
+    File::open(path).map_err(|source| OutputError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
 /// A Parquet file's parsed footer (its metadata and Arrow schema), shared
 /// by the readers that [`segment_columns_reader_with`] opens on it.
 #[derive(Clone)]
@@ -780,20 +788,14 @@ pub(crate) struct Footer(ArrowReaderMetadata);
 
 /// Reads and parses `path`'s footer.
 pub(crate) fn read_footer(path: &Path) -> Result<Footer, OutputError> {
-    let file = File::open(path).map_err(|source| OutputError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let file = open_file(path)?;
     ArrowReaderMetadata::load(&file, Default::default())
         .map(Footer)
         .map_err(parquet_error(path))
 }
 
 fn open_builder(path: &Path) -> Result<ParquetRecordBatchReaderBuilder<File>, OutputError> {
-    let file = File::open(path).map_err(|source| OutputError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let file = open_file(path)?;
     ParquetRecordBatchReaderBuilder::try_new(file).map_err(parquet_error(path))
 }
 
@@ -907,10 +909,7 @@ fn projected_builder(
     path: &Path,
     columns: Option<&[&str]>,
 ) -> Result<ParquetRecordBatchReaderBuilder<File>, OutputError> {
-    let file = File::open(path).map_err(|source| OutputError::Io {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let file = open_file(path)?;
     let builder = ParquetRecordBatchReaderBuilder::new_with_metadata(file, footer.0.clone());
     let Some(names) = columns else {
         return Ok(builder);
