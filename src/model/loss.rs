@@ -323,6 +323,71 @@ mod tests {
         assert_eq!(r.first, 1.25);
     }
 
+    /// The bounds are as tight as the interpolant's ranges of `p` and `ṗ`
+    /// allow, up to slack of second order in the step: without that, a
+    /// step in steady contact would be split into pieces (the same result,
+    /// eight times the work) or a step in clear loss measured piece by piece.
+    #[test]
+    fn bounds_are_as_tight_as_the_interpolants_ranges() {
+        // p(t) = p̄ + a·sin(ωt) at 200 Hz, 50 steps a period: the margin
+        // kt·p + dt·ṗ swings through zero, so the path has steps in
+        // contact, in loss and across. Over one step the interpolant's p
+        // departs from its ends by at most h²·max|p̈|/8 and its ṗ by a term
+        // of the same order, h²·max|p⃛|/8 (docs/model.md §9); the slack
+        // allowed, h²·a·ω²/4 and h²·a·ω³/4, is twice that, and the range
+        // of p over a step is of first order, h·a·ω.
+        let (p_mean, a, omega, h) = (5e-5, 2e-5, 2.0 * std::f64::consts::PI * 200.0, 1e-4);
+        let p = |t: f64| p_mean + a * (omega * t).sin();
+        let v = |t: f64| a * omega * (omega * t).cos();
+        let (eps_p, eps_v) = (0.25 * h * h * a * omega * omega, 0.25 * h * h * a * omega.powi(3));
+        let laws = [
+            ContactLaw {
+                kt: 1e5,
+                dt: 300.0,
+                exponent: 1.0,
+                linear: true,
+            },
+            ContactLaw {
+                kt: 1e7,
+                dt: 3000.0,
+                exponent: 1.5,
+                linear: false,
+            },
+        ];
+        let mut sign_kept = [0, 0];
+        for law in &laws {
+            for k in 0..200 {
+                let t0 = k as f64 * h;
+                let ends = StepEnds::of(law, (p(t0), v(t0)), (p(t0 + h), v(t0 + h)));
+                let (lo, hi) = ends.margin_bounds(law, h);
+                let samples: Vec<(f64, f64)> = (0..=100).map(|i| ends.at(h, i as f64 / 100.0)).collect();
+                let (p_min, p_max, v_min, v_max) = samples.iter().fold(
+                    (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY),
+                    |(a, b, c, d), &(p, v)| (a.min(p), b.max(p), c.min(v), d.max(v)),
+                );
+                // Below: the margin at the smallest p and ṗ; for n ≠ 1 the
+                // elastic term is bounded by its tangent with slope n·kt
+                // (y^(n−1) <= 1), loose by at most n·kt·eps_p more.
+                let lo_allowed = law.margin(p_min - eps_p, v_min - eps_v) - law.exponent * law.kt * eps_p;
+                // Above: for n ≠ 1 the elastic term is bounded by kt·p
+                // (p^n <= p below 1 m), so the linear law's margin there.
+                let linear = ContactLaw {
+                    exponent: 1.0,
+                    linear: true,
+                    ..*law
+                };
+                let hi_allowed = linear.margin(p_max + eps_p, v_max + eps_v);
+                let slack = 1e-9 * lo_allowed.abs().max(hi_allowed.abs());
+                assert!(lo >= lo_allowed - slack, "{law:?} step {k}: lo {lo} below {lo_allowed}");
+                assert!(hi <= hi_allowed + slack, "{law:?} step {k}: hi {hi} above {hi_allowed}");
+                sign_kept[0] += (lo > 0.0) as usize;
+                sign_kept[1] += (hi <= 0.0) as usize;
+            }
+        }
+        // The path has steps resolved whole both ways.
+        assert!(sign_kept[0] > 100 && sign_kept[1] > 20, "{sign_kept:?}");
+    }
+
     #[test]
     fn bounds_hold_the_interpolants_margin() {
         // Linear and nonlinear laws (n = 1.3 and 3, with damping), ends drawn
