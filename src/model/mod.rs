@@ -508,11 +508,6 @@ pub fn penetration(machine: &Machine, seg: &Segment, tau: f64, ex: &Excitation, 
     penetration_of(&coefficients(machine, seg), tau, ex, q, v)
 }
 
-/// Normal force at local time `tau` for the state `(q, v)`.
-pub fn segment_normal_force(machine: &Machine, seg: &Segment, tau: f64, q: &Vec3, v: &Vec3) -> f64 {
-    normal_force_at(&coefficients(machine, seg), tau, &excitation(machine, seg, tau), q, v)
-}
-
 /// External force on the wheel DOF besides the contact: centrifugal force of
 /// the eccentricity, belt pretension and residual harmonics, docs/model.md §6.
 #[inline(always)]
