@@ -18,6 +18,9 @@
 //! while dropping the ramp (14.7 N at the end), the casting offsets
 //! (1.3 N at the start, 3.2 N at the end) or the radius growth (1.0 N) is
 //! far outside.
+//!
+//! A held intersection with a belt pretension checks the static start
+//! itself, in and out of contact, where the state is not proportional to δ.
 
 use grindmc::app::simulate;
 use grindmc::engine::cpu::{walk_variant, CpuEngine};
@@ -92,9 +95,13 @@ fn det3(m: [[f64; 3]; 3]) -> f64 {
         + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
 }
 
-/// Static normal force per metre of intersection for the worked example's
-/// robot, wheel, cover and pose (linear cover, S0 = 0).
-fn force_per_metre() -> f64 {
+/// The static state of docs/model.md §7 for the worked example's robot,
+/// wheel, cover and pose with a linear cover: in contact, the balance
+/// `K q = s·kt·p·h + S0·e3` with `p = δ − g·q` is the linear system
+/// `(K + s·kt·h·gᵀ)·q = s·kt·δ·h + S0·e3`; where its solution has `p <= 0`
+/// the part is out of contact and `K q = S0·e3`. Solved by Cramer's rule.
+/// Returns `q` and the normal force `kt·p` (0 out of contact).
+fn static_state(kt: f64, s0: f64, delta: f64) -> ([f64; 3], f64) {
     let (alpha, theta1, theta2, mu) = (15f64.to_radians(), 80f64.to_radians(), (-10f64).to_radians(), 0.4f64);
     let theta3 = alpha + mu.atan();
     let g = [(theta1 - alpha).sin(), (theta2 - alpha).sin(), alpha.cos()];
@@ -102,24 +109,36 @@ fn force_per_metre() -> f64 {
     let s = (1.0 + mu * mu).sqrt();
     let (k1, k2, ks) = (1.2e6, 8.0e5, 3.0e5);
     let k = [[k1 + k2, -k2, 0.0], [-k2, k2, 0.0], [0.0, 0.0, ks]];
-    let mut a = k;
-    for (i, row) in a.iter_mut().enumerate() {
-        for (j, x) in row.iter_mut().enumerate() {
-            *x += s * KT * h[i] * g[j];
-        }
-    }
-    let rhs = [s * KT * h[0], s * KT * h[1], s * KT * h[2]];
-    let d = det3(a);
-    let q1: Vec<f64> = (0..3)
-        .map(|col| {
+    let solve = |a: [[f64; 3]; 3], rhs: [f64; 3]| -> [f64; 3] {
+        let d = det3(a);
+        std::array::from_fn(|col| {
             let mut m = a;
             for row in 0..3 {
                 m[row][col] = rhs[row];
             }
             det3(m) / d
         })
-        .collect();
-    KT * (1.0 - (g[0] * q1[0] + g[1] * q1[1] + g[2] * q1[2]))
+    };
+    let mut a = k;
+    for (i, row) in a.iter_mut().enumerate() {
+        for (j, x) in row.iter_mut().enumerate() {
+            *x += s * kt * h[i] * g[j];
+        }
+    }
+    let pretension = [0.0, 0.0, s0];
+    let q = solve(a, std::array::from_fn(|i| s * kt * delta * h[i] + pretension[i]));
+    let p = delta - (g[0] * q[0] + g[1] * q[1] + g[2] * q[2]);
+    if p > 0.0 {
+        (q, kt * p)
+    } else {
+        (solve(k, pretension), 0.0)
+    }
+}
+
+/// Static normal force per metre of intersection (linear cover, S0 = 0,
+/// where the force is proportional to δ).
+fn force_per_metre() -> f64 {
+    static_state(KT, 0.0, 1.0).1
 }
 
 /// δeff at local time `t` of the ramp (no runout: e = 0).
@@ -185,4 +204,92 @@ fn both_engines_give_the_static_envelope_of_the_ramp() {
     };
     let gpu = simulate(&study, &gpu, study.seed, 2, false).expect("GPU run");
     check_envelope("GPU", &gpu.outcomes[0].segments[0]);
+}
+
+/// A study held at a constant intersection with a belt pretension, no
+/// eccentricity, no harmonics and no warm-up: it starts at its static
+/// state and stays there.
+fn held_study(s0: f64, delta: f64) -> Study {
+    let text = format!(
+        r#"
+[study]
+name = "held"
+seed = 1
+variants = 1
+
+[solver]
+time_step = {TIME_STEP:e}
+warmup = 0.0
+
+[robot]
+m1 = 60.0
+m2 = 20.0
+k1 = 1.2e6
+k2 = 8.0e5
+d1 = 900.0
+d2 = 500.0
+
+[machine]
+ms = 8.0
+ks = 3.0e5
+ds = 600.0
+kt = {KT:e}
+dt = 80.0
+mu = 0.4
+s0 = {s0:e}
+eccentricity = 0.0
+kappa = 1.0
+
+[path]
+alpha = 15.0
+theta1 = 80.0
+theta2 = -10.0
+wheel_speed = {WHEEL_HZ}
+
+[[path.segment]]
+name = "held"
+duration = 0.05
+delta_start = {delta:e}
+delta_end = {delta:e}
+"#
+    );
+    Study::parse(std::path::Path::new("held.toml"), &text, "held".into()).expect("valid held study")
+}
+
+/// With a belt pretension of 150 N the static start of docs/model.md §7
+/// is not proportional to δ: in contact (δ = 0.3 mm) the state and the
+/// force are those of the linear balance with `S0·e3`; out of contact
+/// (δ = −0.03 mm, where that balance would give p < 0) the wheel rests at
+/// `K q = S0·e3` and the force is zero. Every step end of the trace holds
+/// that state.
+#[test]
+fn the_static_start_with_belt_pretension_holds_in_and_out_of_contact() {
+    let s0 = 150.0;
+    for delta in [3.0e-4, -3.0e-5] {
+        let (q_static, fn_static) = static_state(KT, s0, delta);
+        let study = held_study(s0, delta);
+        let vm = study.variant_model(&study.nominal_sample());
+        let scale = q_static.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        let (mut worst_q, mut worst_fn, mut steps) = (0.0f64, 0.0f64, 0);
+        let failure = walk_variant(&study, &vm, |s| {
+            steps += 1;
+            for i in 0..3 {
+                worst_q = worst_q.max((s.q[i] - q_static[i]).abs());
+            }
+            worst_fn = worst_fn.max((s.fn_ - fn_static).abs());
+        });
+        assert!(failure.is_none());
+        assert_eq!(steps, 500);
+        assert!(
+            worst_q <= 1e-9 * scale,
+            "δ = {delta}: state off the static {q_static:?} by {worst_q} m"
+        );
+        assert!(
+            worst_fn <= 1e-6 * fn_static.max(1.0),
+            "δ = {delta}: force off the static {fn_static} N by {worst_fn} N"
+        );
+        if delta < 0.0 {
+            assert_eq!(fn_static, 0.0, "out of contact");
+        }
+    }
 }
