@@ -273,8 +273,8 @@ fn the_static_start_with_belt_pretension_holds_in_and_out_of_contact() {
         let (mut worst_q, mut worst_fn, mut steps) = (0.0f64, 0.0f64, 0);
         let failure = walk_variant(&study, &vm, |s| {
             steps += 1;
-            for i in 0..3 {
-                worst_q = worst_q.max((s.q[i] - q_static[i]).abs());
+            for (x, x_static) in s.q.iter().zip(&q_static) {
+                worst_q = worst_q.max((x - x_static).abs());
             }
             worst_fn = worst_fn.max((s.fn_ - fn_static).abs());
         });
