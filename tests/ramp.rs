@@ -210,6 +210,10 @@ fn both_engines_give_the_static_envelope_of_the_ramp() {
 /// eccentricity, no harmonics and no warm-up: it starts at its static
 /// state and stays there.
 fn held_study(s0: f64, delta: f64) -> Study {
+    held_study_with(s0, delta, KT, 1.0)
+}
+
+fn held_study_with(s0: f64, delta: f64, kt: f64, exponent: f64) -> Study {
     let text = format!(
         r#"
 [study]
@@ -233,7 +237,8 @@ d2 = 500.0
 ms = 8.0
 ks = 3.0e5
 ds = 600.0
-kt = {KT:e}
+kt = {kt:e}
+contact_exponent = {exponent}
 dt = 80.0
 mu = 0.4
 s0 = {s0:e}
@@ -256,7 +261,7 @@ delta_end = {delta:e}
     Study::parse(std::path::Path::new("held.toml"), &text, "held".into()).expect("valid held study")
 }
 
-/// With a belt pretension of 150 N the static start of docs/model.md §7
+/// With a belt pretension of 30 N the static start of docs/model.md §7
 /// is not proportional to δ: in contact (δ = 0.3 mm) the state and the
 /// force are those of the linear balance with `S0·e3`; out of contact
 /// (δ = −0.03 mm, where that balance would give p < 0) the wheel rests at
@@ -264,7 +269,7 @@ delta_end = {delta:e}
 /// that state.
 #[test]
 fn the_static_start_with_belt_pretension_holds_in_and_out_of_contact() {
-    let s0 = 150.0;
+    let s0 = 30.0;
     for delta in [3.0e-4, -3.0e-5] {
         let (q_static, fn_static) = static_state(KT, s0, delta);
         let study = held_study(s0, delta);
@@ -288,8 +293,70 @@ fn the_static_start_with_belt_pretension_holds_in_and_out_of_contact() {
             worst_fn <= 1e-6 * fn_static.max(1.0),
             "δ = {delta}: force off the static {fn_static} N by {worst_fn} N"
         );
-        if delta < 0.0 {
-            assert_eq!(fn_static, 0.0, "out of contact");
+        assert_eq!(fn_static > 0.0, delta > 0.0, "in contact at δ = {delta}: {fn_static} N");
+    }
+}
+
+/// The nonlinear cover (n = 1.5) at a held intersection with a belt
+/// pretension: the static start solves `K q = s·kt·pⁿ·h + S0·e3` with
+/// `p = δ − g·q` (docs/model.md §7). The map is rank one in the contact, so
+/// the penetration alone decides it: `q(p) = K⁻¹·(s·kt·pⁿ·h + S0·e3)`, and
+/// `p − δ + g·q(p)` rises strictly with p; bisection finds its root, here
+/// to the last bits of p. The trace must hold that state at every step.
+#[test]
+fn the_static_start_of_a_nonlinear_cover_is_the_root_of_its_balance() {
+    let (s0, delta, n) = (30.0, 3.0e-4, 1.5);
+    let kt = 8.0e6; // N/m^1.5
+    let (q_s0, _) = static_state(0.0, s0, -1.0); // K⁻¹·S0·e3: no cover, out of contact
+    let (alpha, theta1, theta2, mu) = (15f64.to_radians(), 80f64.to_radians(), (-10f64).to_radians(), 0.4f64);
+    let theta3 = alpha + mu.atan();
+    let g = [(theta1 - alpha).sin(), (theta2 - alpha).sin(), alpha.cos()];
+    let h = [(theta1 - theta3).sin(), (theta2 - theta3).sin(), theta3.cos()];
+    let s = (1.0 + mu * mu).sqrt();
+    let (k1, k2, ks) = (1.2e6, 8.0e5, 3.0e5);
+    // K⁻¹ of K = [[k1 + k2, −k2, 0], [−k2, k2, 0], [0, 0, ks]] in closed form.
+    let k_inv_sh = [
+        s * (h[0] + h[1]) / k1,
+        s * (h[0] / k1 + h[1] * (k1 + k2) / (k1 * k2)),
+        s * h[2] / ks,
+    ];
+    let q_of = |p: f64| -> [f64; 3] { std::array::from_fn(|i| kt * p.powf(n) * k_inv_sh[i] + q_s0[i]) };
+    let balance = |p: f64| {
+        let q = q_of(p);
+        p - delta + g[0] * q[0] + g[1] * q[1] + g[2] * q[2]
+    };
+    let (mut lo, mut hi) = (0.0, delta.max(1e-3));
+    assert!(balance(lo) < 0.0 && balance(hi) > 0.0);
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if balance(mid) > 0.0 {
+            hi = mid;
+        } else {
+            lo = mid;
         }
     }
+    let p_static = 0.5 * (lo + hi);
+    let q_static = q_of(p_static);
+    let fn_static = kt * p_static.powf(n);
+    assert!(fn_static > 10.0, "in contact: {fn_static} N");
+
+    let study = held_study_with(s0, delta, kt, n);
+    let vm = study.variant_model(&study.nominal_sample());
+    let scale = q_static.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let (mut worst_q, mut worst_fn) = (0.0f64, 0.0f64);
+    let failure = walk_variant(&study, &vm, |s| {
+        for (x, x_static) in s.q.iter().zip(&q_static) {
+            worst_q = worst_q.max((x - x_static).abs());
+        }
+        worst_fn = worst_fn.max((s.fn_ - fn_static).abs());
+    });
+    assert!(failure.is_none());
+    assert!(
+        worst_q <= 1e-9 * scale,
+        "state off the static {q_static:?} by {worst_q} m"
+    );
+    assert!(
+        worst_fn <= 1e-6 * fn_static,
+        "force off the static {fn_static} N by {worst_fn} N"
+    );
 }
