@@ -39,13 +39,17 @@ const DURATION: f64 = 2.0;
 const TIME_STEP: f64 = 1.0e-4;
 const TOLERANCE_N: f64 = 0.05;
 
-fn ramp_study() -> Study {
+/// A study of the worked example's robot, wheel and pose (docs/model.md
+/// §12) with no eccentricity, no harmonics and no warm-up; `kt`, `n`, `S0`
+/// and the radius growth as given, then `path` (its segments and any
+/// tolerances).
+fn example_study(name: &str, variants: u64, (kt, exponent, s0, growth): (f64, f64, f64, f64), path: &str) -> Study {
     let text = format!(
         r#"
 [study]
-name = "quasi-static-ramp"
+name = "{name}"
 seed = 1
-variants = 2
+variants = {variants}
 
 [solver]
 time_step = {TIME_STEP:e}
@@ -63,20 +67,28 @@ d2 = 500.0
 ms = 8.0
 ks = 3.0e5
 ds = 600.0
-kt = {KT:e}
+kt = {kt:e}
+contact_exponent = {exponent}
 dt = 80.0
 mu = 0.4
-s0 = 0.0
+s0 = {s0:e}
 eccentricity = 0.0
 kappa = 1.0
-radius_growth = {GROWTH:e}
+radius_growth = {growth:e}
 
 [path]
 alpha = 15.0
 theta1 = 80.0
 theta2 = -10.0
 wheel_speed = {WHEEL_HZ}
+{path}"#
+    );
+    Study::parse(std::path::Path::new(&format!("{name}.toml")), &text, name.into()).expect("valid study")
+}
 
+fn ramp_study() -> Study {
+    let path = format!(
+        r#"
 [[path.segment]]
 name = "ramp"
 duration = {DURATION}
@@ -87,12 +99,22 @@ delta_end = {DELTA_END:e}
 nodes = [{NODE_START:e}, {NODE_END:e}]
 "#
     );
-    Study::parse(std::path::Path::new("quasi-static-ramp.toml"), &text, "ramp".into()).expect("valid ramp study")
+    example_study("quasi-static-ramp", 2, (KT, 1.0, 0.0, GROWTH), &path)
 }
 
 fn det3(m: [[f64; 3]; 3]) -> f64 {
     m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
         + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+}
+
+/// The worked example's contact geometry from its angles and μ
+/// (docs/model.md §4): `g`, `h` and `s = √(1 + μ²)`.
+fn pose() -> ([f64; 3], [f64; 3], f64) {
+    let (alpha, theta1, theta2, mu) = (15f64.to_radians(), 80f64.to_radians(), (-10f64).to_radians(), 0.4f64);
+    let theta3 = alpha + mu.atan();
+    let g = [(theta1 - alpha).sin(), (theta2 - alpha).sin(), alpha.cos()];
+    let h = [(theta1 - theta3).sin(), (theta2 - theta3).sin(), theta3.cos()];
+    (g, h, (1.0 + mu * mu).sqrt())
 }
 
 /// The static state of docs/model.md §7 for the worked example's robot,
@@ -102,11 +124,7 @@ fn det3(m: [[f64; 3]; 3]) -> f64 {
 /// the part is out of contact and `K q = S0·e3`. Solved by Cramer's rule.
 /// Returns `q` and the normal force `kt·p` (0 out of contact).
 fn static_state(kt: f64, s0: f64, delta: f64) -> ([f64; 3], f64) {
-    let (alpha, theta1, theta2, mu) = (15f64.to_radians(), 80f64.to_radians(), (-10f64).to_radians(), 0.4f64);
-    let theta3 = alpha + mu.atan();
-    let g = [(theta1 - alpha).sin(), (theta2 - alpha).sin(), alpha.cos()];
-    let h = [(theta1 - theta3).sin(), (theta2 - theta3).sin(), theta3.cos()];
-    let s = (1.0 + mu * mu).sqrt();
+    let (g, h, s) = pose();
     let (k1, k2, ks) = (1.2e6, 8.0e5, 3.0e5);
     let k = [[k1 + k2, -k2, 0.0], [-k2, k2, 0.0], [0.0, 0.0, ks]];
     let solve = |a: [[f64; 3]; 3], rhs: [f64; 3]| -> [f64; 3] {
@@ -214,43 +232,8 @@ fn held_study(s0: f64, delta: f64) -> Study {
 }
 
 fn held_study_with(s0: f64, delta: f64, kt: f64, exponent: f64) -> Study {
-    let text = format!(
+    let path = format!(
         r#"
-[study]
-name = "held"
-seed = 1
-variants = 1
-
-[solver]
-time_step = {TIME_STEP:e}
-warmup = 0.0
-
-[robot]
-m1 = 60.0
-m2 = 20.0
-k1 = 1.2e6
-k2 = 8.0e5
-d1 = 900.0
-d2 = 500.0
-
-[machine]
-ms = 8.0
-ks = 3.0e5
-ds = 600.0
-kt = {kt:e}
-contact_exponent = {exponent}
-dt = 80.0
-mu = 0.4
-s0 = {s0:e}
-eccentricity = 0.0
-kappa = 1.0
-
-[path]
-alpha = 15.0
-theta1 = 80.0
-theta2 = -10.0
-wheel_speed = {WHEEL_HZ}
-
 [[path.segment]]
 name = "held"
 duration = 0.05
@@ -258,7 +241,7 @@ delta_start = {delta:e}
 delta_end = {delta:e}
 "#
     );
-    Study::parse(std::path::Path::new("held.toml"), &text, "held".into()).expect("valid held study")
+    example_study("held", 1, (kt, exponent, s0, 0.0), &path)
 }
 
 /// With a belt pretension of 30 N the static start of docs/model.md §7
@@ -308,11 +291,7 @@ fn the_static_start_of_a_nonlinear_cover_is_the_root_of_its_balance() {
     let (s0, delta, n) = (30.0, 3.0e-4, 1.5);
     let kt = 8.0e6; // N/m^1.5
     let (q_s0, _) = static_state(0.0, s0, -1.0); // K⁻¹·S0·e3: no cover, out of contact
-    let (alpha, theta1, theta2, mu) = (15f64.to_radians(), 80f64.to_radians(), (-10f64).to_radians(), 0.4f64);
-    let theta3 = alpha + mu.atan();
-    let g = [(theta1 - alpha).sin(), (theta2 - alpha).sin(), alpha.cos()];
-    let h = [(theta1 - theta3).sin(), (theta2 - theta3).sin(), theta3.cos()];
-    let s = (1.0 + mu * mu).sqrt();
+    let (g, h, s) = pose();
     let (k1, k2, ks) = (1.2e6, 8.0e5, 3.0e5);
     // K⁻¹ of K = [[k1 + k2, −k2, 0], [−k2, k2, 0], [0, 0, ks]] in closed form.
     let k_inv_sh = [
