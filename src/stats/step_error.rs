@@ -461,6 +461,194 @@ mod tests {
     }
 
     #[test]
+    fn the_ratio_is_the_error_over_the_half_width_and_worst_is_its_largest() {
+        let e = |statistic, error, half_width| StatError {
+            statistic,
+            segment: Some(0),
+            error,
+            half_width,
+        };
+        assert_eq!(e("p_loss", 0.1, 0.4).ratio(), 0.25);
+        assert_eq!(e("p_loss", 0.0, 0.0).ratio(), 0.0);
+        let errors = [
+            e("p_loss", 0.1, 0.2),
+            e("fn_max_p99", 3.0, 1.5),
+            e("fn_mean_mean", 1.0, 1.0),
+        ];
+        assert_eq!(worst(&errors).map(|w| w.statistic), Some("fn_max_p99"));
+        assert_eq!(worst(&[]), None);
+    }
+
+    #[test]
+    fn the_bandwidth_is_silvermans_rule() {
+        // Expected values from NumPy: 0.9·min(std(ddof=1), IQR/1.34)·n^(−1/5)
+        // with np.percentile's linear quantiles.
+        // 1..=100: sd 29.0115 < IQR/1.34 = 49.5/1.34 = 36.94, the sd rules.
+        let a: Vec<f64> = (1..=100).map(f64::from).collect();
+        assert!(
+            (bandwidth(&a) - 10.394_714_685_648_49).abs() < 1e-9,
+            "{}",
+            bandwidth(&a)
+        );
+        // The same with its two ends pulled out to −1000 and 1100: the sd
+        // (151.87) grows, the IQR (49.5) does not and rules.
+        let mut b = a.clone();
+        b[0] = -1000.0;
+        b[99] = 1100.0;
+        assert!(
+            (bandwidth(&b) - 13.235_577_946_386_79).abs() < 1e-9,
+            "{}",
+            bandwidth(&b)
+        );
+        // 90 values of 5 and 10 of 6: the IQR is 0, so the sd (0.30151) is used.
+        let c: Vec<f64> = [5.0; 90].into_iter().chain([6.0; 10]).collect();
+        assert!(
+            (bandwidth(&c) - 0.108_030_445_451_670_6).abs() < 1e-12,
+            "{}",
+            bandwidth(&c)
+        );
+        assert_eq!(bandwidth(&[3.0]), 0.0, "one value has no spread");
+    }
+
+    #[test]
+    fn the_smoothed_indicators_are_the_normal_cdf_of_margin_over_bandwidth() {
+        // Φ(0.5) = 0.691462461274013, 2Φ(−0.5) = 0.617075077451974 (SciPy).
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-12;
+        assert!(close(smooth(Indicator::Threshold, 1.0, 2.0), 0.691_462_461_274_013_1));
+        assert!(close(smooth(Indicator::OneSided, -1.0, 2.0), 0.617_075_077_451_973_8));
+        assert_eq!(smooth(Indicator::OneSided, 1.0, 2.0), 1.0, "capped at 1");
+        // Without a bandwidth (0 or NaN) the step indicator, 1 from margin 0 on.
+        for b in [0.0, f64::NAN] {
+            for indicator in [Indicator::Threshold, Indicator::OneSided] {
+                assert_eq!(smooth(indicator, 0.0, b), 1.0);
+                assert_eq!(smooth(indicator, -1e-9, b), 0.0);
+                assert_eq!(smooth(indicator, 1e-9, b), 1.0);
+            }
+        }
+    }
+
+    #[test]
+    fn a_quantiles_half_width_takes_the_slope_over_the_pilots_resolution() {
+        // Values i³ for i = 0..=100 at p = 0.5 for 10⁶ run variants:
+        // w = z·√(0.25/10⁶), the slope over p ± z·√(0.25/101) (the pilot's
+        // resolution, wider than w), where a cubic's secant is steeper than
+        // its tangent (w·750 000 = 734.99). From NumPy's percentile:
+        // w·(Q(p + h) − Q(p − h))/(2h) = 744.358724887883.
+        let cubes: Vec<f64> = (0..=100).map(|i| f64::from(i).powi(3)).collect();
+        let h = quantile_half_width(&cubes, 0.5, 1_000_000);
+        assert!((h - 744.358_724_887_883).abs() < 1e-9, "{h}");
+        // At p = 0 or 1 the interval has no width: 0, not 0/0.
+        assert_eq!(quantile_half_width(&cubes, 1.0, 1_000_000), 0.0);
+        assert_eq!(quantile_half_width(&cubes, 0.0, 1_000_000), 0.0);
+    }
+
+    #[test]
+    fn the_scrap_share_moves_by_the_variants_that_become_scrap_once() {
+        // 100 variants in contact, fn_min in [10, 20) N and fn_max in
+        // [40, 45) N, inside the window [5, 50] N, except ten that are over
+        // at both steps (70 N). The coarse step makes three lose contact
+        // (fn_min 0, so under too) and two others go over (60 N): five
+        // variants become scrap, each margin far beyond the bandwidths
+        // (about 1 N), so p_scrap moves by 5/100 and its error is twice
+        // that. The three components move by 3, 2 and 3 variants: scrap
+        // is their union, not their sum.
+        let fine: Vec<_> = (0..100)
+            .map(|i| {
+                let fn_max = if (80..90).contains(&i) {
+                    70.0
+                } else {
+                    40.0 + 0.05 * i as f64
+                };
+                outcome(i, false, 10.0 + 0.1 * i as f64, fn_max, 20.0)
+            })
+            .collect();
+        let mut coarse = fine.clone();
+        for i in [10, 50, 95] {
+            coarse[i].segments[0].lost = true;
+            coarse[i].segments[0].fn_min = 0.0;
+        }
+        for i in [20, 21] {
+            coarse[i].segments[0].fn_max = 60.0;
+        }
+        let errors = step_errors(&coarse, &fine, &rule(), 10_000);
+        for (statistic, moved) in [
+            ("p_part_loss", 3.0),
+            ("p_under", 3.0),
+            ("p_part_under", 3.0),
+            ("p_part_over", 2.0),
+            ("p_scrap", 5.0),
+        ] {
+            let e = find(&errors, statistic);
+            assert!((e.error - 2.0 * moved / 100.0).abs() < 1e-4, "{statistic}: {}", e.error);
+        }
+        // Its half-width is Wilson's at the fine scrap share, 10/100.
+        let (lo, hi) = wilson_interval(1000, 10_000, Z95).unwrap();
+        assert!((find(&errors, "p_scrap").half_width - 0.5 * (hi - lo)).abs() < 1e-15);
+    }
+
+    #[test]
+    fn the_parts_share_counts_a_variant_over_on_any_segment() {
+        // Two segments with an upper limit of 50 N: segment 0 is over in
+        // variants 0..10, segment 1 in 50..60. The part is over in 20 of
+        // 100, so p_part_over's half-width is Wilson's at 0.2, not at
+        // segment 0's 0.1.
+        let rules = vec![
+            SegmentRule {
+                expect_contact: false,
+                window: ForceWindow {
+                    min: None,
+                    max: Some(50.0),
+                },
+            };
+            2
+        ];
+        let fn_max = |over: bool, i: u64| if over { 60.0 } else { 30.0 + 0.1 * i as f64 };
+        let fine: Vec<_> = (0..100)
+            .map(|i| VariantOutcome {
+                index: i,
+                segments: vec![
+                    SegmentMetrics {
+                        fn_max: fn_max(i < 10, i),
+                        ..Default::default()
+                    },
+                    SegmentMetrics {
+                        fn_max: fn_max((50..60).contains(&i), i),
+                        ..Default::default()
+                    },
+                ],
+                failure: None,
+            })
+            .collect();
+        let errors = step_errors(&fine, &fine, &rules, 10_000);
+        let half = |k| {
+            let (lo, hi) = wilson_interval(k, 10_000, Z95).unwrap();
+            0.5 * (hi - lo)
+        };
+        let segment0 = errors
+            .iter()
+            .find(|e| e.statistic == "p_over" && e.segment == Some(0))
+            .unwrap();
+        assert!((segment0.half_width - half(1000)).abs() < 1e-15);
+        assert!((find(&errors, "p_part_over").half_width - half(2000)).abs() < 1e-15);
+        assert!((find(&errors, "p_scrap").half_width - half(2000)).abs() < 1e-15);
+        assert!(errors.iter().all(|e| e.error == 0.0), "{errors:?}");
+    }
+
+    #[test]
+    fn a_study_without_contact_or_limits_has_no_part_shares() {
+        let rules = vec![SegmentRule {
+            expect_contact: false,
+            window: ForceWindow { min: None, max: None },
+        }];
+        let fine: Vec<_> = (0..10).map(|i| outcome(i, false, 10.0, 40.0, 20.0)).collect();
+        let names: Vec<_> = step_errors(&fine, &fine, &rules, 1000)
+            .iter()
+            .map(|e| e.statistic)
+            .collect();
+        assert_eq!(names, ["fn_min_p01", "fn_max_p99", "fn_mean_mean"]);
+    }
+
+    #[test]
     fn an_error_where_nothing_varies_is_infinitely_large() {
         let e = StatError {
             statistic: "fn_min_p01",
