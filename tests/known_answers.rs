@@ -58,6 +58,29 @@ fn worked_example_matches_model_md() {
     assert_close(lin.fn_static / kappa0, 112.04e-6, 1e-4, "onset eccentricity, kappa = 0");
 }
 
+/// docs/model.md §13: where the static point is out of contact (p ≤ 0) the
+/// linearisation uses `kt` itself as the cover's stiffness, whatever `n`:
+/// the worked example with n = 1.5 and the same number for kt then has
+/// §12's in-contact frequencies, at p = 0 (δ0 = 0, S0 = 0: the free static
+/// point is q = 0) as below it.
+#[test]
+fn the_linearisation_out_of_contact_uses_kt_for_every_exponent() {
+    let study = load("validation/case3-static.toml");
+    let sample = study.nominal_sample();
+    let machine = model::Machine {
+        exponent: 1.5,
+        ..study.machine(&sample)
+    };
+    let (robot, geo) = (study.robot(0, &sample), study.geometry(0, &sample));
+    for delta0 in [0.0, -1.0e-4] {
+        let lin = linearise(&machine, &robot, &geo, delta0);
+        assert_eq!(lin.fn_static, 0.0);
+        for (w, f) in lin.natural_omega.iter().zip([18.332, 33.656, 40.073]) {
+            assert_close(w / TAU, f, 1e-4, &format!("natural frequency (Hz) at δ0 = {delta0}"));
+        }
+    }
+}
+
 /// Case 1: steady-state amplitude within 0.5 % of the analytic one, for
 /// κ = 1 and κ = 0.
 #[test]
