@@ -268,6 +268,79 @@ fn operation_counts_follow_the_code() {
     assert!((200..2000).contains(&per_step.flops()), "{per_step:?}");
 }
 
+/// Each counted operation adds one to its own count, nothing else does, and
+/// the result is f64's: `(a + b − c·d)`, `+=`, a sign flip, each comparison
+/// (with equal operands, where `<` and `<=` differ), a select, `pow` and a
+/// fused multiply-add; `flops` weighs an FMA as two.
+#[test]
+fn counted_numbers_count_each_operation_once_and_compute_as_f64() {
+    use grindmc::model::OpCounts;
+    let (a, b, c, d) = (Counted(1.5), Counted(2.25), Counted(0.5), Counted(3.0));
+    Counted::reset();
+    let mut x = a + b - c * d;
+    assert_eq!(x.0, 1.5 + 2.25 - 0.5 * 3.0);
+    x += Counted(0.25);
+    let y = -x;
+    assert_eq!(y.0, -(1.5 + 2.25 - 0.5 * 3.0 + 0.25));
+    assert_eq!(
+        Counted::counts(),
+        OpCounts {
+            add: 3,
+            mul: 1,
+            ..Default::default()
+        },
+        "a sign flip is not an operation"
+    );
+    Counted::reset();
+    let (one, two) = (Counted(1.0), Counted(2.0));
+    let masks = [
+        one.lt(two),
+        two.lt(one),
+        one.lt(one),
+        one.le(one),
+        two.le(one),
+        one.eq(one),
+        one.eq(two),
+    ];
+    assert_eq!(masks, [true, false, false, true, false, true, false]);
+    assert!(Counted::and(true, true) && !Counted::and(true, false) && !Counted::and(false, true));
+    assert_eq!(Counted::select(true, one, two), one);
+    assert_eq!(Counted::select(false, one, two), two);
+    assert_eq!(Counted(4.0).powf(Counted(1.5)).0, model::real::pow_positive(4.0, 1.5));
+    assert_eq!(
+        Counted(3.0).mul_add(Counted(0.1), Counted(0.2)).0,
+        3.0f64.mul_add(0.1, 0.2)
+    );
+    let counts = Counted::counts();
+    assert_eq!(
+        counts,
+        OpCounts {
+            add: 0,
+            mul: 0,
+            compare: 7,
+            select: 2,
+            fma: 1,
+            pow: 1,
+        }
+    );
+    assert_eq!(counts.flops(), 2, "an FMA is two operations");
+    let mixed = OpCounts {
+        add: 3,
+        mul: 5,
+        fma: 7,
+        compare: 11,
+        select: 13,
+        pow: 17,
+    };
+    assert_eq!(
+        mixed.flops(),
+        3 + 5 + 2 * 7,
+        "comparisons, selects and pow are not flops"
+    );
+    Counted::reset();
+    assert_eq!(Counted::counts(), OpCounts::default());
+}
+
 /// The lane-friendly `pow` of the contact law agrees with libm's `pow` to a
 /// few ulp over penetrations and exponents far wider than any study's.
 #[test]
