@@ -115,7 +115,7 @@ impl Real for f64 {
 /// that a loop over lanes becomes vector code (libm's `pow` is a call per
 /// lane). Relative error below 1e-14 against `f64::powf` (the rounding of
 /// n·ln x, ~|n·ln x|·2⁻⁵³, dominates; ~1e-15 at penetrations of 0.1–1 mm),
-/// for results above 1e-300 (tests/lanes.rs). `x ≤ 0` or NaN give
+/// for results above 1e-300 (the tests below). `x ≤ 0` or NaN give
 /// a meaningless finite value: the contact law selects 0 there.
 #[inline(always)]
 // The split ln 2 constants are written as fdlibm prints them.
@@ -430,5 +430,179 @@ impl Real for Counted {
     fn mul_add(self, a: Self, b: Self) -> Self {
         count(|c| c.fma += 1);
         Counted(self.0.mul_add(a.0, b.0))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Operand pairs whose comparisons differ: smaller, equal, larger.
+    const PAIRS: [(f64, f64); 3] = [(1.0, 2.0), (1.5, 1.5), (3.0, -1.0)];
+
+    /// The lane-friendly `pow` of the contact law agrees with libm's `pow`
+    /// to a few ulp over penetrations and exponents far wider than any
+    /// study's.
+    #[test]
+    fn pow_positive_matches_libm() {
+        let mut worst = 0.0f64;
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for _ in 0..200_000 {
+            let x = 10f64.powf(-15.0 + 18.0 * next());
+            let n = 1.0 + 1.5 * next();
+            let exact = x.powf(n);
+            let err = ((pow_positive(x, n) - exact) / exact).abs();
+            worst = worst.max(err);
+        }
+        for (x, n) in [(1.0, 1.3), (2.0, 1.5), (0.5, 2.0), (1e-3, 1.0), (4.0, 0.5)] {
+            let err = ((pow_positive(x, n) - x.powf(n)) / x.powf(n)).abs();
+            worst = worst.max(err);
+        }
+        assert!(worst < 1e-14, "worst relative error {worst:.3e}");
+        // Non-positive and NaN arguments stay finite (the contact law masks them).
+        for x in [0.0, -1e-3, f64::NAN] {
+            assert!(pow_positive(x, 1.3).is_finite());
+        }
+    }
+
+    /// Every operation of `f64` as a [`Real`] is the plain IEEE operation:
+    /// the comparisons on smaller, equal and larger operands, the masks'
+    /// `and` over its truth table, `select`, `max`/`min` (the x86 rule),
+    /// `powf` as [`pow_positive`] and the fused multiply-add.
+    #[test]
+    fn f64_is_a_real_of_one_lane() {
+        for (a, b) in PAIRS {
+            assert_eq!(Real::lt(a, b), a < b, "{a} < {b}");
+            assert_eq!(Real::le(a, b), a <= b, "{a} <= {b}");
+            assert_eq!(Real::eq(a, b), a == b, "{a} == {b}");
+            assert_eq!(Real::max(a, b), if a > b { a } else { b });
+            assert_eq!(Real::min(a, b), if a < b { a } else { b });
+            assert_eq!(<f64 as Real>::select(true, a, b), a);
+            assert_eq!(<f64 as Real>::select(false, a, b), b);
+        }
+        for (m, n) in [(false, false), (false, true), (true, false), (true, true)] {
+            assert_eq!(<f64 as Real>::and(m, n), m && n);
+            assert_eq!(<f64 as Real>::mask_lane(m, 0), m);
+        }
+        assert_eq!(<f64 as Real>::splat(2.5), 2.5);
+        assert_eq!(<f64 as Real>::from_fn(|i| 7.0 + i as f64), 7.0);
+        assert_eq!(Real::lane(-3.25, 0), -3.25);
+        assert_eq!(Real::powf(4.0, 1.5), pow_positive(4.0, 1.5));
+        assert_eq!(Real::mul_add(3.0, 0.1, 0.2), 3.0f64.mul_add(0.1, 0.2));
+    }
+
+    /// A pack is `f64` lane by lane: each lane of each operation on packs of
+    /// different values equals the operation on that lane's values.
+    #[test]
+    fn a_pack_is_f64_lane_by_lane() {
+        let a = Pack([PAIRS[0].0, PAIRS[1].0, PAIRS[2].0, 0.25]);
+        let b = Pack([PAIRS[0].1, PAIRS[1].1, PAIRS[2].1, 0.5]);
+        let c = Pack([0.1, 0.2, 0.3, 0.4]);
+        let mut sum = a;
+        sum += b;
+        let mask = [true, false, true, false];
+        let other = [true, true, false, false];
+        for i in 0..4 {
+            let (x, y, z) = (a.0[i], b.0[i], c.0[i]);
+            assert_eq!((a + b).0[i], x + y);
+            assert_eq!(sum.0[i], x + y);
+            assert_eq!((a - b).0[i], x - y);
+            assert_eq!((a * b).0[i], x * y);
+            assert_eq!((-a).0[i], -x);
+            assert_eq!(a.mul_add(b, c).0[i], x.mul_add(y, z));
+            assert_eq!(c.powf(a).0[i], pow_positive(z, x));
+            assert_eq!(a.lane(i), x);
+            assert_eq!(Pack::<4>::mask_lane(a.lt(b), i), x < y);
+            assert_eq!(Pack::<4>::mask_lane(a.le(b), i), x <= y);
+            assert_eq!(Pack::<4>::mask_lane(a.eq(b), i), x == y);
+            assert_eq!(
+                Pack::<4>::mask_lane(Pack::<4>::and(mask, other), i),
+                mask[i] && other[i]
+            );
+            assert_eq!(Pack::select(mask, a, b).0[i], if mask[i] { x } else { y });
+            assert_eq!(a.max(b).0[i], Real::max(x, y));
+            assert_eq!(a.min(b).0[i], Real::min(x, y));
+            assert_eq!(Pack::<4>::splat(x).0, [x; 4]);
+            assert_eq!(Pack::<4>::from_fn(|j| j as f64 * x).0[i], i as f64 * x);
+        }
+    }
+
+    /// Each counted operation adds one to its own count, nothing else does,
+    /// and the result is f64's: `(a + b − c·d)`, `+=`, a sign flip, each
+    /// comparison (with equal operands, where `<` and `<=` differ), a
+    /// select, `pow` and a fused multiply-add; `flops` weighs an FMA as two.
+    #[test]
+    fn counted_numbers_count_each_operation_once_and_compute_as_f64() {
+        let (a, b, c, d) = (Counted(1.5), Counted(2.25), Counted(0.5), Counted(3.0));
+        Counted::reset();
+        let mut x = a + b - c * d;
+        assert_eq!(x.0, 1.5 + 2.25 - 0.5 * 3.0);
+        x += Counted(0.25);
+        let y = -x;
+        assert_eq!(y.0, -(1.5 + 2.25 - 0.5 * 3.0 + 0.25));
+        assert_eq!(
+            Counted::counts(),
+            OpCounts {
+                add: 3,
+                mul: 1,
+                ..Default::default()
+            },
+            "a sign flip is not an operation"
+        );
+        Counted::reset();
+        let masks: Vec<bool> = PAIRS
+            .iter()
+            .flat_map(|&(p, q)| {
+                let (p, q) = (Counted(p), Counted(q));
+                [p.lt(q), p.le(q), p.eq(q)]
+            })
+            .collect();
+        let expected: Vec<bool> = PAIRS.iter().flat_map(|&(p, q)| [p < q, p <= q, p == q]).collect();
+        assert_eq!(masks, expected);
+        for (m, n) in [(false, false), (false, true), (true, false), (true, true)] {
+            assert_eq!(Counted::and(m, n), m && n);
+        }
+        let (one, two) = (Counted(1.0), Counted(2.0));
+        assert_eq!(Counted::select(true, one, two), one);
+        assert_eq!(Counted::select(false, one, two), two);
+        assert_eq!(Counted(4.0).powf(Counted(1.5)).0, pow_positive(4.0, 1.5));
+        assert_eq!(
+            Counted(3.0).mul_add(Counted(0.1), Counted(0.2)).0,
+            3.0f64.mul_add(0.1, 0.2)
+        );
+        let counts = Counted::counts();
+        assert_eq!(
+            counts,
+            OpCounts {
+                add: 0,
+                mul: 0,
+                compare: 9,
+                select: 2,
+                fma: 1,
+                pow: 1,
+            }
+        );
+        assert_eq!(counts.flops(), 2, "an FMA is two operations");
+        let mixed = OpCounts {
+            add: 3,
+            mul: 5,
+            fma: 7,
+            compare: 11,
+            select: 13,
+            pow: 17,
+        };
+        assert_eq!(
+            mixed.flops(),
+            3 + 5 + 2 * 7,
+            "comparisons, selects and pow are not flops"
+        );
+        Counted::reset();
+        assert_eq!(Counted::counts(), OpCounts::default());
     }
 }
