@@ -115,8 +115,11 @@ impl Real for f64 {
 /// that a loop over lanes becomes vector code (libm's `pow` is a call per
 /// lane). Relative error below 1e-14 against `f64::powf` (the rounding of
 /// n·ln x, ~|n·ln x|·2⁻⁵³, dominates; ~1e-15 at penetrations of 0.1–1 mm),
-/// for results above 1e-300 (the tests below). `x ≤ 0` or NaN give
-/// a meaningless finite value: the contact law selects 0 there.
+/// for results above 1e-300 (the tests below). Results saturate at
+/// e^−700 and e^700 (n·ln x is clamped to ±700, so the power of two stays a
+/// normal number), and `x` below the smallest normal number, `x ≤ 0` and
+/// NaN are taken as that number: finite values the contact law discards
+/// (it selects 0 there).
 #[inline(always)]
 // The split ln 2 constants are written as fdlibm prints them.
 #[allow(clippy::excessive_precision)]
@@ -468,6 +471,25 @@ mod tests {
         // Non-positive and NaN arguments stay finite (the contact law masks them).
         for x in [0.0, -1e-3, f64::NAN] {
             assert!(pow_positive(x, 1.3).is_finite());
+        }
+    }
+
+    /// Past n·ln x = ±700 the result saturates at e^±700 (libm's values of
+    /// them), and arguments the contact law discards (below the smallest
+    /// normal number, zero, negative, NaN) are that smallest number, so
+    /// their powers saturate too: finite, never a wrapped exponent.
+    #[test]
+    fn pow_positive_saturates_at_e_to_the_700() {
+        let (low, high) = ((-700.0f64).exp(), 700.0f64.exp());
+        let close = |a: f64, b: f64| ((a - b) / b).abs() < 1e-14;
+        for (x, n) in [(1e-300, 2.5), (1e-200, 4.0), (f64::MIN_POSITIVE, 1.3)] {
+            assert!(close(pow_positive(x, n), low), "{x}^{n} = {}", pow_positive(x, n));
+        }
+        for (x, n) in [(1e300, 2.5), (1e200, 4.0), (f64::MAX, 1.3)] {
+            assert!(close(pow_positive(x, n), high), "{x}^{n} = {}", pow_positive(x, n));
+        }
+        for x in [0.0, -1e-3, f64::NAN, f64::MIN_POSITIVE / 4.0] {
+            assert_eq!(pow_positive(x, 1.3), pow_positive(f64::MIN_POSITIVE, 1.3), "x = {x}");
         }
     }
 
