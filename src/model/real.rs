@@ -589,7 +589,11 @@ mod tests {
         assert_eq!(masks, expected);
         for (m, n) in [(false, false), (false, true), (true, false), (true, true)] {
             assert_eq!(Counted::and(m, n), m && n);
+            assert_eq!(Counted::mask_lane(m, 0), m);
         }
+        assert_eq!(Counted::splat(2.5), Counted(2.5));
+        assert_eq!(Counted::from_fn(|i| 7.0 + i as f64), Counted(7.0));
+        assert_eq!(Counted(-3.25).lane(0), -3.25);
         let (one, two) = (Counted(1.0), Counted(2.0));
         assert_eq!(Counted::select(true, one, two), one);
         assert_eq!(Counted::select(false, one, two), two);
