@@ -134,6 +134,21 @@ fn measured_rate(text: &str, omega: f64, from: f64, to: f64) -> f64 {
     (swing(later) / swing(from)).ln() / (later - from)
 }
 
+/// Asserts that `check` reports the growth rate `expected` (from NumPy, to
+/// 1e-6) and that the engine's free motion changes at it (to 0.5 %,
+/// measured from `window.0` to near `window.1` s); returns `check`'s warnings.
+fn assert_growth_rate(name: &str, text: &str, expected: f64, omega: f64, window: (f64, f64)) -> Vec<String> {
+    let dir = tempfile::tempdir().unwrap();
+    let (growth, warnings) = checked(dir.path(), name, text);
+    assert!((growth - expected).abs() < 1e-6 * expected.abs(), "check: {growth}");
+    let sigma = measured_rate(text, omega, window.0, window.1);
+    assert!(
+        (sigma - growth).abs() < 0.005 * growth.abs(),
+        "engine {sigma} vs check {growth}"
+    );
+    warnings
+}
+
 #[test]
 fn the_growth_rate_of_the_worked_example_is_the_rate_its_free_motion_decays_at() {
     // NumPy: the eigenvalues of §13's A for the worked example are
@@ -148,20 +163,13 @@ fn the_growth_rate_of_the_worked_example_is_the_rate_its_free_motion_decays_at()
         [80.0, -10.0],
         1.0e-5,
     );
-    let dir = tempfile::tempdir().unwrap();
-    let (growth, warnings) = checked(dir.path(), "worked-example-step", &text);
-    assert!((growth - GROWTH).abs() < 1e-6 * GROWTH.abs(), "check: {growth}");
-    assert!(
-        !warnings.iter().any(|w| w.contains("chatter")),
-        "a decaying system is not warned about: {warnings:?}"
-    );
     // From 0.45 s the next mode has fallen by e^(−17.2·0.45) ≈ 4e-4
     // relative to the slowest one (from 0.3 s its rest moved the measured
     // rate by 0.75 %; from 0.45 s the rate agrees to 0.05 %).
-    let sigma = measured_rate(&text, OMEGA, 0.45, 1.05);
+    let warnings = assert_growth_rate("worked-example-step", &text, GROWTH, OMEGA, (0.45, 1.05));
     assert!(
-        (sigma - growth).abs() < 0.005 * growth.abs(),
-        "engine {sigma} vs check {growth}"
+        !warnings.iter().any(|w| w.contains("chatter")),
+        "a decaying system is not warned about: {warnings:?}"
     );
 }
 
@@ -183,21 +191,14 @@ fn a_positive_growth_rate_is_the_rate_the_free_motion_grows_at_and_is_warned_abo
         [170.0, 50.0],
         1.0e-11,
     );
-    let dir = tempfile::tempdir().unwrap();
-    let (growth, warnings) = checked(dir.path(), "chatter-step", &text);
-    assert!((growth - GROWTH).abs() < 1e-6 * GROWTH, "check: {growth}");
+    // From 0.4 s the decaying mode has fallen by e^(−11.8·0.4) ≈ 1 %
+    // relative to the growing one (the rate agrees to 0.01 %).
+    let warnings = assert_growth_rate("chatter-step", &text, GROWTH, OMEGA, (0.4, 1.0));
     assert!(
         warnings
             .iter()
             .any(|w| w.contains("segment 1 'free'") && w.contains("friction-induced chatter")),
         "{warnings:?}"
-    );
-    // From 0.4 s the decaying mode has fallen by e^(−11.8·0.4) ≈ 1 %
-    // relative to the growing one (the rate agrees to 0.01 %).
-    let sigma = measured_rate(&text, OMEGA, 0.4, 1.0);
-    assert!(
-        (sigma - growth).abs() < 0.005 * growth,
-        "engine {sigma} vs check {growth}"
     );
 }
 
@@ -218,12 +219,5 @@ fn a_nonlinear_cover_is_linearised_with_its_tangent_stiffness() {
         [170.0, 50.0],
         1.0e-12,
     );
-    let dir = tempfile::tempdir().unwrap();
-    let (growth, _) = checked(dir.path(), "nonlinear-chatter-step", &text);
-    assert!((growth - GROWTH).abs() < 1e-6 * GROWTH, "check: {growth}");
-    let sigma = measured_rate(&text, OMEGA, 0.4, 1.0);
-    assert!(
-        (sigma - growth).abs() < 0.005 * growth,
-        "engine {sigma} vs check {growth}"
-    );
+    assert_growth_rate("nonlinear-chatter-step", &text, GROWTH, OMEGA, (0.4, 1.0));
 }
