@@ -3,7 +3,9 @@
 //! Data flows one way: [`study`] (TOML → validated study) → [`sampling`]
 //! (per-variant inputs) → [`engine`] (integration of [`model`]) →
 //! [`stats`] (per-segment statistics) → [`output`] (Parquet, terminal table).
-//! [`run`] ties the stages together for the command line in [`cli`].
+//! [`app`] ties the stages together for the commands, [`report`] draws the
+//! results, [`cli`] parses the command line. docs/architecture.md names
+//! every module with its job.
 
 pub mod app;
 pub mod cli;

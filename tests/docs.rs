@@ -126,12 +126,13 @@ fn the_model_is_documented_inside_the_repository() {
     }
 }
 
-/// README's cluster recipe is the deployment files themselves, shown whole,
-/// and the commands CI submits on its one-node Slurm are README's (with
-/// only the array size and CPUs overridden), so that the three cannot drift.
+/// The cluster recipe (docs/overnight.md) is the deployment files
+/// themselves, shown whole, and the commands CI submits on its one-node
+/// Slurm are the page's (with only the array size and CPUs overridden), so
+/// that the three cannot drift.
 #[test]
-fn readme_shows_the_deployment_files_ci_submits() {
-    let readme = std::fs::read_to_string(root().join("README.md")).expect("README.md");
+fn the_cluster_recipe_shows_the_deployment_files_ci_submits() {
+    let readme = std::fs::read_to_string(root().join("docs/overnight.md")).expect("docs/overnight.md");
     for (file, fence) in [
         ("deploy/slurm/grindmc-array.sbatch", "```sh\n"),
         ("deploy/slurm/grindmc-merge.sbatch", "```sh\n"),
@@ -140,7 +141,7 @@ fn readme_shows_the_deployment_files_ci_submits() {
         let text = std::fs::read_to_string(root().join(file)).expect(file);
         assert!(
             readme.contains(&format!("{fence}{text}```\n")),
-            "README does not show {file} as it is"
+            "docs/overnight.md does not show {file} as it is"
         );
     }
     let ci = std::fs::read_to_string(root().join("tests/slurm/array_and_merge.sh")).expect("CI's Slurm script");
@@ -154,7 +155,7 @@ fn readme_shows_the_deployment_files_ci_submits() {
             "merge=$(sbatch --parsable --dependency=afterok:\"$array\" --cpus-per-task=1 --output=\"$work/merge.log\" deploy/slurm/grindmc-merge.sbatch)",
         ),
     ] {
-        assert!(readme.contains(readme_line), "README lacks `{readme_line}`");
+        assert!(readme.contains(readme_line), "docs/overnight.md lacks `{readme_line}`");
         assert!(ci.contains(ci_line), "tests/slurm/array_and_merge.sh lacks `{ci_line}`");
     }
     let ci_run = std::fs::read_to_string(root().join(".ci/run")).expect(".ci/run");
@@ -166,4 +167,182 @@ fn readme_shows_the_deployment_files_ci_submits() {
         ci_run.contains("tests/clients/check_k8s.py deploy/k8s"),
         ".ci/run does not check the manifests"
     );
+}
+
+/// README and the pages it links to: the manual in docs/, TESTING.md and
+/// BENCHMARKS.md.
+fn manual_pages() -> Vec<PathBuf> {
+    let mut pages: Vec<PathBuf> = std::fs::read_dir(root().join("docs"))
+        .expect("docs/")
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "md"))
+        .collect();
+    pages.sort();
+    for file in ["README.md", "TESTING.md", "BENCHMARKS.md"] {
+        pages.push(root().join(file));
+    }
+    pages
+}
+
+/// GitHub's anchor of a heading: lower case, punctuation dropped, spaces as dashes.
+fn anchor_of(heading: &str) -> String {
+    heading
+        .trim()
+        .to_lowercase()
+        .chars()
+        .filter(|c| c.is_alphanumeric() || *c == '-' || *c == '_' || *c == ' ')
+        .map(|c| if c == ' ' { '-' } else { c })
+        .collect()
+}
+
+/// The anchors of a Markdown page's headings (outside fenced blocks).
+fn anchors(text: &str) -> Vec<String> {
+    let mut fenced = false;
+    let mut out = Vec::new();
+    for line in text.lines() {
+        if line.starts_with("```") {
+            fenced = !fenced;
+        } else if !fenced && line.starts_with('#') {
+            out.push(anchor_of(line.trim_start_matches('#')));
+        }
+    }
+    out
+}
+
+/// The targets of the Markdown links `[text](target)` in `text`.
+fn link_targets(text: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    for (k, _) in text.match_indices("](") {
+        let rest = &text[k + 2..];
+        if let Some(end) = rest.find(')') {
+            out.push(rest[..end].to_string());
+        }
+    }
+    out
+}
+
+#[test]
+fn every_link_of_the_manual_resolves() {
+    let mut checked = 0;
+    let mut broken = Vec::new();
+    for page in manual_pages() {
+        let text = std::fs::read_to_string(&page).expect("page");
+        for target in link_targets(&text) {
+            if target.starts_with("http") || target.contains(' ') {
+                continue;
+            }
+            checked += 1;
+            let (file, anchor) = target.split_once('#').unwrap_or((&target, ""));
+            let linked = match file {
+                "" => page.clone(),
+                f => page.parent().expect("folder").join(f),
+            };
+            let Ok(linked_text) = std::fs::read_to_string(&linked) else {
+                broken.push(format!("{}: {target}: no such file", page.display()));
+                continue;
+            };
+            if !anchor.is_empty() && !anchors(&linked_text).iter().any(|a| a == anchor) {
+                broken.push(format!("{}: {target}: no such heading", page.display()));
+            }
+        }
+    }
+    assert!(checked > 20, "only {checked} links found: the scan is broken");
+    assert!(broken.is_empty(), "broken links:\n{}", broken.join("\n"));
+}
+
+#[test]
+fn the_anchor_rule_is_githubs() {
+    assert_eq!(
+        anchor_of(" `[targets]` (the plant's targets, judged at 95 %)"),
+        "targets-the-plants-targets-judged-at-95-"
+    );
+    assert_eq!(anchor_of("Exit codes"), "exit-codes");
+    assert_eq!(
+        link_targets("see [a](b.md#c) and [d](#e)."),
+        ["b.md#c".to_string(), "#e".to_string()]
+    );
+}
+
+/// README is the front door: short, with the one command that runs the
+/// default study and the one that runs the tests, and links to the manual.
+#[test]
+fn readme_is_a_front_door() {
+    let readme = std::fs::read_to_string(root().join("README.md")).expect("README.md");
+    let lines = readme.lines().count();
+    assert!(lines <= 250, "README.md has {lines} lines; the manual belongs in docs/");
+    assert!(readme.contains("\ncargo run --release -- run studies/basin-mixer.toml\n"));
+    assert!(readme.contains("\ncargo test\n"));
+    let ci = std::fs::read_to_string(root().join(".ci/run")).expect(".ci/run");
+    assert!(
+        ci.lines().any(|l| l.trim() == "cargo test"),
+        ".ci/run does not run README's test command"
+    );
+    for page in [
+        "docs/tutorial.md",
+        "docs/commands.md",
+        "docs/study-file.md",
+        "docs/output.md",
+        "docs/architecture.md",
+    ] {
+        assert!(readme.contains(&format!("]({page})")), "README does not link {page}");
+    }
+}
+
+/// Every source file under `src/` is named, with its job, on the
+/// architecture page.
+#[test]
+fn the_architecture_page_names_every_module() {
+    let page = std::fs::read_to_string(root().join("docs/architecture.md")).expect("docs/architecture.md");
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
+        for entry in std::fs::read_dir(dir).expect("read_dir").flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                walk(&path, out);
+            } else if path.extension().is_some_and(|e| e == "rs") {
+                out.push(path);
+            }
+        }
+    }
+    let mut files = Vec::new();
+    walk(&root().join("src"), &mut files);
+    assert!(files.len() > 60, "only {} sources found", files.len());
+    let missing: Vec<String> = files
+        .iter()
+        .map(|f| f.strip_prefix(root()).expect("under the root").display().to_string())
+        .filter(|rel| !page.contains(&format!("| `{rel}` | ")))
+        .collect();
+    assert!(
+        missing.is_empty(),
+        "docs/architecture.md does not name (as a table row `| `path` | job |`):\n{}",
+        missing.join("\n")
+    );
+    let stale: Vec<&str> = page
+        .lines()
+        .filter_map(|l| l.strip_prefix("| `")?.split('`').next())
+        .filter(|rel| rel.starts_with("src/") && !root().join(rel).exists())
+        .collect();
+    assert!(
+        stale.is_empty(),
+        "docs/architecture.md names files that do not exist: {stale:?}"
+    );
+}
+
+/// docs/columns.md is what the schemas say (`GRINDMC_BLESS_DOCS=1`
+/// rewrites it).
+#[test]
+fn the_column_reference_is_generated_from_the_schemas() {
+    let path = root().join("docs/columns.md");
+    let generated = grindmc::output::reference::columns_markdown();
+    if std::env::var_os("GRINDMC_BLESS_DOCS").is_some() {
+        std::fs::write(&path, &generated).expect("write docs/columns.md");
+    }
+    let committed = std::fs::read_to_string(&path).unwrap_or_default();
+    assert!(
+        committed == generated,
+        "docs/columns.md is stale: regenerate it with GRINDMC_BLESS_DOCS=1 cargo test docs"
+    );
+    for column in ["`p_loss`", "`fn_max_p99`", "`p_scrap`", "`needed_casting_dctg`"] {
+        assert!(generated.contains(column), "the reference lacks {column}");
+    }
 }

@@ -236,7 +236,7 @@ fn a_run_in_which_most_variants_failed_exits_4_by_default() {
         "{}",
         text(&o)
     );
-    assert!(out.join(grindmc::output::parquet::SEGMENTS_FILE).exists());
+    assert!(out.join(grindmc::output::files::SEGMENTS_FILE).exists());
     let o = crate::common::run_cli(&[
         "run",
         s(&file),
@@ -261,7 +261,7 @@ fn fingerprint(path: &std::path::Path) -> (Vec<u8>, std::time::SystemTime) {
 
 #[test]
 fn finished_results_are_protected_by_what_determines_them() {
-    use grindmc::output::parquet::SEGMENTS_FILE;
+    use grindmc::output::files::SEGMENTS_FILE;
     let dir = tempfile::tempdir().unwrap();
     let file = edited_study(dir.path(), "bench/basin-mixer-short.toml", &[]);
     let out = dir.path().join("r");
@@ -328,7 +328,7 @@ fn finished_results_are_protected_by_what_determines_them() {
 
 #[test]
 fn results_describe_themselves_without_the_study_file() {
-    use grindmc::output::parquet::SEGMENTS_FILE;
+    use grindmc::output::files::SEGMENTS_FILE;
     use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
     let dir = tempfile::tempdir().unwrap();
     let file = edited_study(dir.path(), "bench/basin-mixer-short.toml", &[]);

@@ -4,7 +4,7 @@
 //! strings, arrays and nested tables where a number belongs), a key removed
 //! or duplicated, or the text cut short. Every case must give a study or a
 //! clear error within a time bound, never a panic; an accepted study must
-//! respect the documented ranges (README, "Value ranges"). Runs
+//! respect the documented ranges (docs/study-file.md, "Value ranges"). Runs
 //! `GRINDMC_FUZZ_CASES` cases (default 3000, a few seconds); the inputs that
 //! found defects are kept in `tests/fuzz/` as regression cases.
 
@@ -204,7 +204,7 @@ fn parse_bounded(text: String) -> Result<Result<Study, String>, String> {
 }
 
 /// The documented ranges an accepted study must respect, checked on its
-/// nominal values (README, "Value ranges"; written out here, not read from
+/// nominal values (docs/study-file.md, "Value ranges"; written out here, not read from
 /// the validator).
 fn check_documented_ranges(study: &Study) -> Result<(), String> {
     let nominal = study.nominal_sample();

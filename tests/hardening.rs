@@ -7,10 +7,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use grindmc::app::folder::LOCK_FILE;
-use grindmc::output::checksums::RESULTS_MANIFEST;
-use grindmc::output::parquet::{SEGMENTS_FILE, VARIANTS_FILE};
-use grindmc::output::store::WORK_DIR;
+use grindmc::output::files::LOCK_FILE;
+use grindmc::output::files::RESULTS_MANIFEST;
+use grindmc::output::files::WORK_DIR;
+use grindmc::output::files::{SEGMENTS_FILE, VARIANTS_FILE};
 
 use crate::common::{grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run, study_path};
 

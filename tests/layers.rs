@@ -1,10 +1,10 @@
-//! The layers of README's Architecture section, checked on the source: every
+//! The layers of docs/architecture.md, checked on the source: every
 //! `crate::…` path in a module names a module of a lower layer (or its own).
 //! A new arrow upwards, or a cycle, fails here with the file and line.
 
 use std::path::{Path, PathBuf};
 
-/// Top-level modules of `src/` by layer, lowest first (README, Architecture).
+/// Top-level modules of `src/` by layer, lowest first (docs/architecture.md).
 const LAYERS: &[&[&str]] = &[
     &["model"],
     &["study"],
@@ -117,5 +117,113 @@ fn the_scanner_reads_grouped_imports() {
     assert_eq!(
         crate_paths("let x = crate::stats::Z95 + crate::model::f();"),
         ["stats", "model"]
+    );
+}
+
+/// The external crates of the results files: only `output` (and the
+/// layers below it that never touch files) may name them.
+const FILE_FORMAT_CRATES: [&str; 5] = ["arrow_array", "arrow_schema", "arrow_select", "arrow", "parquet"];
+
+/// Layers above `output` that read and write results only through it.
+const THROUGH_OUTPUT: [&str; 4] = ["interrupt", "app", "report", "cli"];
+
+/// The external crate a path in `line` starts at, if it is one of
+/// [`FILE_FORMAT_CRATES`]: `arrow_array::RecordBatch` or `parquet::file`,
+/// not `crate::output::parquet::RunMetadata` (a module of `output`).
+fn file_format_paths(line: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    for name in FILE_FORMAT_CRATES {
+        for (k, _) in line.match_indices(&format!("{name}::")) {
+            let before = line[..k].chars().next_back();
+            let at_root = !before.is_some_and(|c| c.is_alphanumeric() || c == '_' || c == ':');
+            if at_root {
+                out.push(name.to_string());
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn only_output_names_the_file_format_crates() {
+    let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut files = Vec::new();
+    sources(&src, &mut files);
+    let mut wrong = Vec::new();
+    let mut scanned = 0;
+    for file in &files {
+        let module = module_of(&src, file);
+        if !THROUGH_OUTPUT.contains(&module.as_str()) {
+            continue;
+        }
+        scanned += 1;
+        let text = std::fs::read_to_string(file).expect("source");
+        for (n, line) in text.lines().enumerate() {
+            if line.trim_start().starts_with("//") {
+                continue;
+            }
+            for name in file_format_paths(line) {
+                wrong.push(format!(
+                    "{}:{}: {module} names {name}: {}",
+                    file.display(),
+                    n + 1,
+                    line.trim()
+                ));
+            }
+        }
+    }
+    assert!(
+        scanned > 20,
+        "only {scanned} files of app, report and cli found: the scan is broken"
+    );
+    assert!(
+        wrong.is_empty(),
+        "Arrow or Parquet named outside output/ (add a typed reader or writer to the table's module instead):\n{}",
+        wrong.join("\n")
+    );
+}
+
+/// What `report` may use of `app`: computations on results it has read
+/// through `output` (a comparison, a variant's trace), never file names or
+/// readers.
+const REPORT_USES_OF_APP: [&str; 2] = ["compare", "trace"];
+
+#[test]
+fn report_reads_results_only_through_output() {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("src/report");
+    let mut files = Vec::new();
+    sources(&dir, &mut files);
+    let mut wrong = Vec::new();
+    for file in &files {
+        let text = std::fs::read_to_string(file).expect("source");
+        for (n, line) in text.lines().enumerate() {
+            for (k, _) in line.match_indices("crate::app::") {
+                let module: String = line[k + "crate::app::".len()..]
+                    .chars()
+                    .take_while(|c| c.is_alphanumeric() || *c == '_')
+                    .collect();
+                if !REPORT_USES_OF_APP.contains(&module.as_str()) {
+                    wrong.push(format!("{}:{}: app::{module}: {}", file.display(), n + 1, line.trim()));
+                }
+            }
+        }
+    }
+    assert!(files.len() >= 3, "the report's sources were not found");
+    assert!(
+        wrong.is_empty(),
+        "report uses app beyond its computations:\n{}",
+        wrong.join("\n")
+    );
+}
+
+#[test]
+fn the_scanner_tells_a_crate_from_a_module() {
+    assert_eq!(file_format_paths("use arrow_array::RecordBatch;"), ["arrow_array"]);
+    assert_eq!(file_format_paths("let m = parquet::file::metadata::x();"), ["parquet"]);
+    assert!(file_format_paths("use crate::output::parquet::RunMetadata;").is_empty());
+    assert!(file_format_paths("use super::parquet::{read_table};").is_empty());
+    assert_eq!(
+        file_format_paths("f(&x, arrow_schema::ArrowError::X)"),
+        ["arrow_schema"]
     );
 }

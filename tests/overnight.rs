@@ -8,9 +8,10 @@ use std::time::{Duration, Instant};
 
 use arrow_array::{Array, Float64Array, RecordBatch};
 use grindmc::output::description::RESULTS_REVISION;
-use grindmc::output::parquet::{read_table, SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
-use grindmc::output::part::PART_FILE;
-use grindmc::output::store::WORK_DIR;
+use grindmc::output::files::PART_FILE;
+use grindmc::output::files::WORK_DIR;
+use grindmc::output::files::{SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
+use grindmc::output::parquet::read_table;
 
 use crate::common::{grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run, study_path};
 

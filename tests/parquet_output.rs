@@ -1,13 +1,14 @@
 //! Parquet write → read round trip: schemas, units, metadata and values.
 
 use arrow_array::{Array, BooleanArray, Float64Array, StringArray, UInt32Array, UInt64Array};
-use grindmc::app::folder::LOCK_FILE;
 use grindmc::app::{run_durable, ProgressMode, RunOptions};
 use grindmc::engine::cpu::CpuEngine;
-use grindmc::output::checksums::RESULTS_MANIFEST;
-use grindmc::output::parquet::{read_table, SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
-use grindmc::output::part::PART_FILE;
-use grindmc::output::sensitivity::SENSITIVITY_FILE;
+use grindmc::output::files::LOCK_FILE;
+use grindmc::output::files::PART_FILE;
+use grindmc::output::files::RESULTS_MANIFEST;
+use grindmc::output::files::SENSITIVITY_FILE;
+use grindmc::output::files::{SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
+use grindmc::output::parquet::read_table;
 use grindmc::study::{Design, Param};
 
 use crate::common::{load, run_cpu};
@@ -71,7 +72,7 @@ fn results_round_trip_through_parquet() {
         .as_any()
         .downcast_ref::<StringArray>()
         .unwrap();
-    // Every statistic column by its documented name (README's table), against
+    // Every statistic column by its documented name (docs/output.md), against
     // the in-memory field it must hold: two columns swapped in the writer, or
     // a name given to the wrong field, fail here.
     type Stat = fn(&grindmc::stats::SegmentStats) -> Option<f64>;
@@ -209,7 +210,7 @@ fn results_round_trip_through_parquet() {
         "variants.parquet columns"
     );
     // The three metrics the file leaves out, derived from what the results
-    // hold by the rules its schema states (README), equal the engine's bit
+    // hold by the rules its schema states (docs/output.md), equal the engine's bit
     // for bit: fn_mean from the segment's duration, ft_max from the
     // variant's sampled mu, removal from the study's fixed Kp and v_belt.
     let derived = variants
@@ -328,7 +329,7 @@ fn angles_are_sampled_in_radians() {
 /// two files hold the same rows, column for column.
 #[test]
 fn variants_file_is_sorted_by_segment_then_variant_with_row_groups_per_segment() {
-    use grindmc::output::parquet::MIN_COPIED_ROW_GROUP_ROWS;
+    use grindmc::output::variants::MIN_COPIED_ROW_GROUP_ROWS;
     const { assert!(700 < MIN_COPIED_ROW_GROUP_ROWS && MIN_COPIED_ROW_GROUP_ROWS <= 1050) };
     let study = load("bench/basin-mixer-short.toml");
     let dir = tempfile::tempdir().expect("temp dir");

@@ -7,7 +7,8 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 use grindmc::app::simulate;
-use grindmc::app::sweep::{read_sweep, SWEEP_FILE};
+use grindmc::output::files::SWEEP_FILE;
+use grindmc::output::sweep::read_sweep;
 
 use crate::common::{load, study_path};
 

@@ -302,9 +302,9 @@ fn first_order_intervals_cover_at_their_stated_rate() {
 #[test]
 fn sensitivity_past_its_variant_cap_is_that_of_the_first_variants() {
     use crate::common::{grindmc_cpu, output_text, path_arg, read_batch};
-    use grindmc::output::parquet::SEGMENTS_FILE;
-    use grindmc::output::part::PART_FILE;
-    use grindmc::output::sensitivity::SENSITIVITY_FILE;
+    use grindmc::output::files::PART_FILE;
+    use grindmc::output::files::SEGMENTS_FILE;
+    use grindmc::output::files::SENSITIVITY_FILE;
 
     let dir = tempfile::tempdir().expect("temp dir");
     let study = crate::common::study_path("bench/basin-mixer-short.toml");

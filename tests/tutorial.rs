@@ -1,21 +1,20 @@
-//! README's "Your first study", followed literally: its study file, its
-//! commands (run by the real binary in a fresh folder) and the outputs it
-//! shows must be what grindmc prints.
+//! docs/tutorial.md ("Your first study"), followed literally: its study
+//! file, its commands (run by the real binary in a fresh folder) and the
+//! outputs it shows must be what grindmc prints.
 
 use std::path::Path;
 use std::process::{Command, Output};
 
 use crate::common::output_text as text;
 
-/// README's tutorial section.
+/// The tutorial page.
 fn tutorial() -> String {
-    let readme = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("README.md")).unwrap();
-    let start = readme.find("## Your first study").expect("README has the tutorial");
-    let end = start
-        + readme[start..]
-            .find("\n## Commands")
-            .expect("the tutorial ends before Commands");
-    readme[start..end].to_string()
+    let page = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/tutorial.md")).unwrap();
+    assert!(
+        page.starts_with("# Your first study"),
+        "docs/tutorial.md is the tutorial"
+    );
+    page
 }
 
 /// The fenced block right after `<!-- tutorial:NAME -->`.
@@ -41,7 +40,7 @@ fn shell_lines(tutorial: &str) -> Vec<String> {
     lines
 }
 
-/// `grindmc ARGS` in `dir`, the words of a README command line.
+/// `grindmc ARGS` in `dir`, the words of a tutorial command line.
 fn grindmc(dir: &Path, line: &str) -> Output {
     let words: Vec<&str> = line.split_whitespace().collect();
     assert_eq!(words[0], "grindmc", "{line}");
@@ -69,7 +68,7 @@ fn readme_tutorial_runs_as_written_and_prints_what_it_shows() {
     assert_eq!(
         stdout(&check),
         block(&tutorial, "check"),
-        "check's output differs from README's"
+        "check's output differs from the tutorial's"
     );
     assert!(
         !String::from_utf8_lossy(&check.stderr).contains("warning"),
@@ -78,11 +77,16 @@ fn readme_tutorial_runs_as_written_and_prints_what_it_shows() {
     );
 
     let run = grindmc(dir.path(), "grindmc run lever.toml");
-    assert_eq!(run.status.code(), Some(6), "README says exit status 6: {}", text(&run));
+    assert_eq!(
+        run.status.code(),
+        Some(6),
+        "the tutorial says exit status 6: {}",
+        text(&run)
+    );
     let before = block(&tutorial, "verdict-before");
     assert!(
         stdout(&run).contains(&before),
-        "README's verdict {before} not in\n{}",
+        "the tutorial's verdict {before} not in\n{}",
         stdout(&run)
     );
 
@@ -96,7 +100,7 @@ fn readme_tutorial_runs_as_written_and_prints_what_it_shows() {
             let claim = format!("marks {inside} of the 21 points `in`");
             assert!(
                 tutorial.contains(&claim),
-                "README's count of window points: want `{claim}`"
+                "the tutorial's count of window points: want `{claim}`"
             );
         }
     }
@@ -111,7 +115,7 @@ fn readme_tutorial_runs_as_written_and_prints_what_it_shows() {
         if line.starts_with("grindmc run") {
             assert!(
                 stdout(&o).contains(&after),
-                "README's verdict {after} not in\n{}",
+                "the tutorial's verdict {after} not in\n{}",
                 stdout(&o)
             );
         }

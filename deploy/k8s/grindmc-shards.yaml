@@ -1,4 +1,4 @@
-# One shard of a grindmc study per pod (README, "Shards on a cluster"):
+# One shard of a grindmc study per pod (docs/overnight.md, "Shards on a cluster"):
 # JOB_COMPLETION_INDEX is set by Kubernetes; completions is the shard count.
 apiVersion: batch/v1
 kind: Job

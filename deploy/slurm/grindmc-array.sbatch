@@ -1,5 +1,5 @@
 #!/bin/bash
-# One shard of a grindmc study per array task (README, "Shards on a cluster").
+# One shard of a grindmc study per array task (docs/overnight.md, "Shards on a cluster").
 # Submit from the folder that holds studies/; edit the three values below or
 # override them at submission (sbatch --export=ALL,STUDY=...,VARIANTS=...).
 #SBATCH --job-name=grindmc --array=0-31 --cpus-per-task=8 --time=08:00:00

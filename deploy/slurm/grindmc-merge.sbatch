@@ -1,6 +1,6 @@
 #!/bin/bash
 # The merge of a finished job array's shards into one set of results
-# (README, "Shards on a cluster"): submit it with --dependency=afterok:<array id>.
+# (docs/overnight.md, "Shards on a cluster"): submit it with --dependency=afterok:<array id>.
 #SBATCH --job-name=grindmc-merge --cpus-per-task=2 --time=01:00:00
 #SBATCH --output=grindmc-merge-%j.log
 set -euo pipefail

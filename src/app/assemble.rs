@@ -5,97 +5,24 @@
 
 use std::path::{Path, PathBuf};
 
-use arrow_array::RecordBatch;
 use rayon::prelude::*;
 
-use super::sensitivity::{
-    with_part_sensitivity, write_sensitivity, SampledInputs, SegmentOutcomes, SegmentSensitivity,
-};
-use super::{DurableError, RunError};
+use super::sensitivity::{with_part_sensitivity, SampledInputs, SegmentOutcomes, SegmentSensitivity};
+use super::DurableError;
 use crate::output::checksums::{forget_in_manifest, record_in_manifest};
 use crate::output::description::VariantRows;
-use crate::output::parquet::{self, OutputError, RunMetadata};
-use crate::output::part::{part_batch, PART_FILE};
-use crate::output::sensitivity::SENSITIVITY_FILE;
+use crate::output::files::{RESULT_FILES, VARIANTS_FILE};
+use crate::output::parquet::RunMetadata;
+use crate::output::part::write_part;
+use crate::output::path_segments::PathSegments;
+use crate::output::samples::{self, SampleCursor, SamplesSchema};
+use crate::output::segments::write_segments;
+use crate::output::sensitivity::write_sensitivity;
+use crate::output::variants::{for_each_segment_row, rows_in_variant_order, write_variants};
+use crate::output::OutputError;
 use crate::stats::sensitivity::{RankedInput, Sensitivity};
 use crate::stats::{PartColumns, PartStats, SegmentRule, SegmentStats};
 use crate::study::MachineSpec;
-
-/// Streams the rows of a `variants.parquet` (one record batch at a time) to
-/// `visit`, in the file's order; returns the file's metadata.
-pub(super) fn for_each_row(
-    path: &Path,
-    mut visit: impl FnMut(&parquet::VariantRow),
-) -> Result<RunMetadata, OutputError> {
-    let (meta, _, reader) = parquet::open_reader(path)?;
-    for batch in reader {
-        decode_rows(path, batch)?.iter().for_each(&mut visit);
-    }
-    Ok(meta)
-}
-
-fn decode_rows(
-    path: &Path,
-    batch: Result<RecordBatch, arrow_schema::ArrowError>,
-) -> Result<Vec<parquet::VariantRow>, OutputError> {
-    decode_rows_with(path, batch, parquet::variant_rows)
-}
-
-/// A batch read from `path`, decoded into rows by `decode`; either
-/// failure names the file.
-fn decode_rows_with(
-    path: &Path,
-    batch: Result<RecordBatch, arrow_schema::ArrowError>,
-    decode: fn(&RecordBatch) -> Result<Vec<parquet::VariantRow>, String>,
-) -> Result<Vec<parquet::VariantRow>, OutputError> {
-    let batch = batch.map_err(|source| OutputError::Arrow {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    decode(&batch).map_err(|message| OutputError::Invalid {
-        path: path.to_path_buf(),
-        message,
-    })
-}
-
-/// Streams segment `j`'s record batches of a `variants.parquet` (or batch
-/// file), reading only the row groups that hold it and only the named
-/// columns (`None`: all), each batch cut to that segment's rows (in
-/// variant order).
-pub(super) fn for_each_segment_batch(
-    path: &Path,
-    j: usize,
-    columns: Option<&[&str]>,
-    mut visit: impl FnMut(RecordBatch) -> Result<(), OutputError>,
-) -> Result<(), OutputError> {
-    for batch in parquet::segment_columns_reader(path, j, 65_536, columns)? {
-        let batch = batch.map_err(|source| OutputError::Arrow {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let batch = parquet::only_segment(&batch, j).map_err(|message| OutputError::Invalid {
-            path: path.to_path_buf(),
-            message,
-        })?;
-        visit(batch)?;
-    }
-    Ok(())
-}
-
-/// Streams segment `j`'s rows of a `variants.parquet`, in variant order,
-/// with what its statistics and sensitivity read only
-/// ([`parquet::statistics_rows`]).
-fn for_each_segment_row(
-    path: &Path,
-    j: usize,
-    mut visit: impl FnMut(&parquet::VariantRow) -> Result<(), OutputError>,
-) -> Result<(), OutputError> {
-    for_each_segment_batch(path, j, Some(&parquet::STATISTICS_COLUMNS), |batch| {
-        decode_rows_with(path, Ok(batch), parquet::statistics_rows)?
-            .iter()
-            .try_for_each(&mut visit)
-    })
-}
 
 /// Each variant's Preston rate Kp·v_belt (`removal` is it times `impulse`,
 /// docs/model.md §9), for the rows of one variants file in variant order:
@@ -113,27 +40,24 @@ struct RemovalRates<'a> {
 impl<'a> RemovalRates<'a> {
     fn open(
         machine: &'a MachineSpec,
-        samples_schema: &arrow_schema::Schema,
+        samples_schema: &SamplesSchema,
         samples_file: &Path,
     ) -> Result<Self, OutputError> {
         let inputs = machine.removal_rate_inputs();
-        let n_inputs = samples_schema.fields().len().saturating_sub(1);
+        let names = samples_schema.input_names();
+        let n_inputs = names.len();
         let samples = match inputs.is_empty() {
             true => None,
             false => {
                 let keys = inputs
                     .iter()
                     .map(|&i| {
-                        samples_schema
-                            .fields()
-                            .get(i + 1)
-                            .map(|f| f.name().as_str())
-                            .ok_or_else(|| OutputError::Invalid {
-                                path: samples_file.to_path_buf(),
-                                message: format!(
-                                    "the study's removal rate reads input {i}, but the file has {n_inputs} inputs"
-                                ),
-                            })
+                        names.get(i).map(String::as_str).ok_or_else(|| OutputError::Invalid {
+                            path: samples_file.to_path_buf(),
+                            message: format!(
+                                "the study's removal rate reads input {i}, but the file has {n_inputs} inputs"
+                            ),
+                        })
                     })
                     .collect::<Result<Vec<_>, _>>()?;
                 Some(SampleCursor::open(samples_file, &keys)?)
@@ -155,177 +79,15 @@ impl<'a> RemovalRates<'a> {
     }
 }
 
-/// A samples file's named input columns, advanced in variant order.
-struct SampleCursor {
-    path: PathBuf,
-    reader: parquet::BatchReader,
-    batch: Option<RecordBatch>,
-    row: usize,
-}
-
-impl SampleCursor {
-    fn open(path: &Path, inputs: &[&str]) -> Result<Self, OutputError> {
-        let columns: Vec<&str> = std::iter::once("variant").chain(inputs.iter().copied()).collect();
-        Ok(SampleCursor {
-            path: path.to_path_buf(),
-            reader: parquet::columns_reader(path, 8_192, &columns)?,
-            batch: None,
-            row: 0,
-        })
-    }
-
-    /// Sets `sample[at[k]]` to the k-th input's value for `variant`,
-    /// skipping the variants before it; an error if the file has no row
-    /// for it.
-    fn fill(&mut self, variant: u64, sample: &mut [f64], at: &[usize]) -> Result<(), OutputError> {
-        use arrow_array::cast::AsArray;
-        use arrow_array::types::{Float64Type, UInt64Type};
-        let invalid = |path: &Path, message: String| OutputError::Invalid {
-            path: path.to_path_buf(),
-            message,
-        };
-        loop {
-            if self.batch.as_ref().is_none_or(|b| self.row >= b.num_rows()) {
-                let next = self.reader.next().ok_or_else(|| {
-                    invalid(
-                        &self.path,
-                        format!("no sampled inputs for variant {variant}: the file ends before it"),
-                    )
-                })?;
-                self.batch = Some(next.map_err(|source| OutputError::Arrow {
-                    path: self.path.clone(),
-                    source,
-                })?);
-                self.row = 0;
-                continue;
-            }
-            let Some(batch) = &self.batch else { continue };
-            let here = batch
-                .column(0)
-                .as_primitive_opt::<UInt64Type>()
-                .map(|c| c.value(self.row));
-            match here {
-                Some(v) if v < variant => self.row += 1,
-                Some(v) if v == variant => {
-                    for (&i, column) in at.iter().zip(&batch.columns()[1..]) {
-                        let values = column.as_primitive_opt::<Float64Type>().ok_or_else(|| {
-                            invalid(
-                                &self.path,
-                                format!("an input column is {}, not Float64", column.data_type()),
-                            )
-                        })?;
-                        sample[i] = values.value(self.row);
-                    }
-                    return Ok(());
-                }
-                _ => {
-                    return Err(invalid(
-                        &self.path,
-                        format!("no sampled inputs for variant {variant}, or a column of the wrong type"),
-                    ))
-                }
-            }
-        }
-    }
-}
-
-/// One segment's rows of a file, the part's columns only
-/// ([`parquet::part_rows`]), decoded a batch at a time: the cursor
-/// [`rows_in_variant_order`] advances for each segment.
-struct SegmentCursor {
-    path: PathBuf,
-    j: usize,
-    reader: parquet::BatchReader,
-    rows: std::collections::VecDeque<parquet::VariantRow>,
-}
-
-impl SegmentCursor {
-    fn open(footer: &parquet::Footer, path: &Path, j: usize) -> Result<Self, OutputError> {
-        Ok(SegmentCursor {
-            path: path.to_path_buf(),
-            j,
-            reader: parquet::segment_columns_reader_with(footer, path, j, 8_192, Some(&parquet::PART_COLUMNS))?,
-            rows: Default::default(),
-        })
-    }
-
-    fn next_row(&mut self) -> Result<Option<parquet::VariantRow>, OutputError> {
-        while self.rows.is_empty() {
-            let Some(batch) = self.reader.next() else {
-                return Ok(None);
-            };
-            let rows = decode_rows_with(&self.path, batch, parquet::part_rows)?;
-            self.rows
-                .extend(rows.into_iter().filter(|r| r.segment as usize == self.j));
-        }
-        Ok(self.rows.pop_front())
-    }
-}
-
-/// Streams the rows of a `variants.parquet` (or batch file) of `n_seg`
-/// segments to `visit` in variant order, then segment order, whatever the
-/// file's order: one cursor per segment, advanced together (memory: one
-/// small batch per segment). The rows hold what judging a part needs only
-/// ([`parquet::part_rows`]). A segment with fewer rows than another is an error.
-fn rows_in_variant_order(
-    path: &Path,
-    n_seg: usize,
-    mut visit: impl FnMut(&parquet::VariantRow) -> Result<(), String>,
-) -> Result<(), DurableError> {
-    // One footer for the segments' cursors: a shard's grows with its size.
-    let footer = parquet::read_footer(path)?;
-    let mut cursors: Vec<SegmentCursor> = (0..n_seg)
-        .map(|j| SegmentCursor::open(&footer, path, j))
-        .collect::<Result<_, _>>()?;
-    loop {
-        let mut ended = 0;
-        for (j, cursor) in cursors.iter_mut().enumerate() {
-            match cursor.next_row()? {
-                Some(row) => visit(&row).map_err(|e| corrupt(path, &e))?,
-                None if j == ended => ended += 1,
-                None => return Err(corrupt(path, &format!("segment {j} has fewer rows than segment 0"))),
-            }
-        }
-        match ended {
-            0 => {}
-            e if e == n_seg => return Ok(()),
-            e => return Err(corrupt(path, &format!("segment {e} has more rows than segment 0"))),
-        }
-    }
-}
-
-pub(super) fn read_rows(path: &Path) -> Result<(RunMetadata, Vec<parquet::VariantRow>), OutputError> {
-    let mut rows = Vec::new();
-    let meta = for_each_row(path, |r| rows.push(r.clone()))?;
-    Ok((meta, rows))
-}
-
-/// Streams `files` (Parquet, one schema) into one record-batch iterator.
-fn stream_files<'a>(files: &'a [PathBuf]) -> impl Iterator<Item = Result<RecordBatch, OutputError>> + 'a {
-    files.iter().flat_map(|path| {
-        let opened = parquet::open_reader(path);
-        let boxed: Box<dyn Iterator<Item = Result<RecordBatch, OutputError>>> = match opened {
-            Err(e) => Box::new(std::iter::once(Err(e))),
-            Ok((_, _, reader)) => Box::new(reader.map(move |b| {
-                b.map_err(|source| OutputError::Arrow {
-                    path: path.clone(),
-                    source,
-                })
-            })),
-        };
-        boxed
-    })
-}
-
 /// The quantile columns' memory budget per segment, in values:
-/// `GRINDMC_QUANTILE_BUDGET` if set (README, "Overnight studies"), else
+/// `GRINDMC_QUANTILE_BUDGET` if set (docs/overnight.md), else
 /// [`crate::stats::QUANTILE_BUDGET`].
 fn quantile_budget() -> usize {
     count_from_env("GRINDMC_QUANTILE_BUDGET", crate::stats::QUANTILE_BUDGET)
 }
 
 /// How many of the first variants the sensitivity is estimated from:
-/// `GRINDMC_SENSITIVITY_VARIANTS` if set (README, "Overnight studies"),
+/// `GRINDMC_SENSITIVITY_VARIANTS` if set (docs/overnight.md),
 /// else [`crate::stats::sensitivity::SENSITIVITY_VARIANTS`].
 fn sensitivity_variants() -> usize {
     count_from_env(
@@ -382,20 +144,25 @@ fn scan_parts(
             variants: Vec::new(),
             failed: Vec::new(),
         };
-        rows_in_variant_order(file, n_seg, |row| {
-            let j = row.segment as usize;
-            if j == 0 && scan.variants.len() < wanted {
-                scan.variants.push(row.variant);
-                scan.failed.push(row.metrics.is_none());
-            }
-            if keep == VariantRows::Flagged
-                && scan.flagged.last() != Some(&row.variant)
-                && rules.get(j).is_some_and(|r| r.flags(row.metrics.as_ref()))
-            {
-                scan.flagged.push(row.variant);
-            }
-            scan.part.push_row(row.variant, j, row.metrics.as_ref())
-        })?;
+        rows_in_variant_order(
+            file,
+            n_seg,
+            |row| {
+                let j = row.segment as usize;
+                if j == 0 && scan.variants.len() < wanted {
+                    scan.variants.push(row.variant);
+                    scan.failed.push(row.metrics.is_none());
+                }
+                if keep == VariantRows::Flagged
+                    && scan.flagged.last() != Some(&row.variant)
+                    && rules.get(j).is_some_and(|r| r.flags(row.metrics.as_ref()))
+                {
+                    scan.flagged.push(row.variant);
+                }
+                scan.part.push_row(row.variant, j, row.metrics.as_ref())
+            },
+            corrupt,
+        )?;
         Ok(scan)
     };
     let mut part = PartColumns::new(rules.to_vec());
@@ -431,68 +198,20 @@ fn scan_parts(
 /// keeping their inputs for the sensitivity.
 fn write_samples(
     out: &Path,
-    schema: arrow_schema::SchemaRef,
+    schema: &SamplesSchema,
     meta: &RunMetadata,
     sample_files: &[PathBuf],
     sensitivity_variants: usize,
 ) -> Result<SampledInputs, DurableError> {
-    let mut inputs = SampledInputs::new(&schema, sensitivity_variants);
-    let samples_path = out.join(parquet::SAMPLES_FILE);
-    let mut batches = stream_files(sample_files).map(|batch| {
-        let batch = batch?;
-        inputs.push(&samples_path, &batch)?;
-        Ok(batch)
-    });
-    parquet::write_stream_atomic(out, parquet::SAMPLES_FILE, schema.clone(), meta, &mut batches)?;
-    drop(batches);
+    let mut inputs = SampledInputs::new(schema, sensitivity_variants);
+    samples::write_samples(out, schema, meta, sample_files, |columns| inputs.push(columns))?;
     Ok(inputs)
-}
-
-/// Writes `variants.parquet`: every variant's rows copied from the files as
-/// encoded (`--keep all`, files of one segment per row group), else
-/// segment by segment through a decode, the `--keep` filter and an encode.
-fn write_variants(
-    out: &Path,
-    meta: &RunMetadata,
-    variant_files: &[PathBuf],
-    n_seg: usize,
-    keep: VariantRows,
-    flagged: &[u64],
-) -> Result<(), OutputError> {
-    if keep == VariantRows::All
-        && parquet::concatenate_variants_atomic(out, parquet::VARIANTS_FILE, meta, variant_files, n_seg)?
-    {
-        return Ok(());
-    }
-    parquet::write_variants_atomic(out, parquet::VARIANTS_FILE, meta, |sink| {
-        for j in 0..n_seg {
-            for file in variant_files {
-                for_each_segment_batch(file, j, None, |batch| {
-                    let rows = match keep {
-                        VariantRows::All => batch,
-                        VariantRows::None => return Ok(()),
-                        VariantRows::Flagged => {
-                            parquet::only_variants(&batch, flagged).map_err(|message| OutputError::Invalid {
-                                path: file.clone(),
-                                message,
-                            })?
-                        }
-                    };
-                    match rows.num_rows() {
-                        0 => Ok(()),
-                        _ => sink.write(&rows),
-                    }
-                })?;
-            }
-        }
-        Ok(())
-    })
 }
 
 /// Segment `j`'s exact statistics and sensitivity, from its rows in every
 /// file (one decode; past the quantile budget, further passes over them).
 fn analyse_segment(
-    path: &parquet::PathSegments,
+    path: &PathSegments,
     j: usize,
     rule: SegmentRule,
     files: &ResultFiles<'_>,
@@ -531,7 +250,7 @@ fn analyse_segment(
     let stats = columns
         .statistics(&mut reread)
         .map_err(|message| OutputError::Invalid {
-            path: out.join(parquet::VARIANTS_FILE),
+            path: out.join(VARIANTS_FILE),
             message,
         })?;
     Ok((stats, outcomes.analyse(j, inputs)))
@@ -544,7 +263,7 @@ fn analyse_segment(
 /// statistics and sensitivity (over all variants), which read each
 /// segment's row groups once, segments in parallel.
 pub(crate) fn assemble(
-    path: &parquet::PathSegments,
+    path: &PathSegments,
     files: &ResultFiles<'_>,
     out: &Path,
     meta: &RunMetadata,
@@ -567,15 +286,7 @@ pub(crate) fn assemble(
         || -> Result<_, DurableError> {
             let (scan, samples) = rayon::join(
                 || scan_parts(out, variant_files, n_seg, &rules, keep, sensitivity_variants),
-                || {
-                    write_samples(
-                        out,
-                        files.samples_schema.clone(),
-                        meta,
-                        sample_files,
-                        sensitivity_variants,
-                    )
-                },
+                || write_samples(out, &files.samples_schema, meta, sample_files, sensitivity_variants),
             );
             let scan = scan?;
             let inputs = samples?.ranked(out, &scan.variants, &scan.failed)?;
@@ -603,16 +314,10 @@ pub(crate) fn assemble(
     let n_kept = scan.failed.iter().filter(|f| !**f).count();
     let (stats, per_segment): (Vec<SegmentStats>, Vec<SegmentSensitivity>) = analysed.into_iter().unzip();
     let sensitivity = with_part_sensitivity(per_segment, &inputs, n_kept);
-    let part_table = part_batch(&scan.part, path.part_scrap_target).map_err(RunError::from)?;
-    parquet::write_atomic(out, PART_FILE, &part_table, meta)?;
-    write_sensitivity(out, path, &sensitivity, meta)?;
+    write_part(out, &scan.part, path.part_scrap_target, meta)?;
+    write_sensitivity(out, &path.names, &sensitivity, meta)?;
     // segments.parquet last: its presence marks a complete set.
-    parquet::write_atomic(
-        out,
-        parquet::SEGMENTS_FILE,
-        &parquet::segments_batch(path, &stats).map_err(RunError::from)?,
-        meta,
-    )?;
+    write_segments(out, path, &stats, meta)?;
     Ok(Assembled {
         stats,
         part: scan.part,
@@ -626,7 +331,7 @@ pub(crate) fn assemble(
 pub(crate) struct ResultFiles<'a> {
     pub variants: &'a [PathBuf],
     pub samples: &'a [PathBuf],
-    pub samples_schema: arrow_schema::SchemaRef,
+    pub samples_schema: SamplesSchema,
     pub machine: &'a MachineSpec,
 }
 
@@ -648,12 +353,3 @@ pub(crate) fn publish(out: &Path) -> Result<(), DurableError> {
     record_in_manifest(out, &RESULT_FILES)?;
     Ok(())
 }
-
-/// The final files of a run or merge, as the results manifest lists them.
-pub const RESULT_FILES: [&str; 5] = [
-    parquet::SEGMENTS_FILE,
-    PART_FILE,
-    parquet::VARIANTS_FILE,
-    parquet::SAMPLES_FILE,
-    SENSITIVITY_FILE,
-];

@@ -12,7 +12,7 @@ use super::RunError;
 use crate::engine::cpu::CpuEngine;
 use crate::engine::{Control, Engine};
 use crate::model::VariantOutcome;
-use crate::output::parquet::PathSegments;
+use crate::output::path_segments::PathSegments;
 use crate::sampling::{Sample, Sampler};
 use crate::stats::step_error::{step_errors, worst, StatError};
 use crate::study::{ChosenStep, Design, StepLevel, StepRule, Study};

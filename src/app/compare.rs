@@ -5,12 +5,15 @@
 
 use std::path::{Path, PathBuf};
 
-use super::assemble::{for_each_row, RESULT_FILES};
 use crate::output::checksums::{verify_results, VerifyError};
-use crate::output::compare::{compare_batch, ComparedStatistic};
+use crate::output::compare::{write_compare, ComparedStatistic};
 use crate::output::description::{compare_metadata, RunDescription, VariantRows};
-use crate::output::parquet::{self, segment_stats_from_batch, OutputError, PathSegments};
-use crate::output::part::{read_part, PART_FILE};
+use crate::output::files::{PART_FILE, RESULT_FILES, SEGMENTS_FILE, VARIANTS_FILE};
+use crate::output::part::read_part;
+use crate::output::path_segments::PathSegments;
+use crate::output::segments::{read_segments, SegmentsTable};
+use crate::output::variants::for_each_row;
+use crate::output::OutputError;
 use crate::stats::compare::{quantile_difference, share_difference, Difference};
 use crate::stats::{PartStats, SegmentStats};
 
@@ -56,17 +59,13 @@ fn read_run(dir: &Path, verify: bool) -> Result<ComparedRun, CompareError> {
     if verify {
         verify_results(dir, &RESULT_FILES)?;
     }
-    let segments_path = dir.join(parquet::SEGMENTS_FILE);
-    let table = parquet::read_table(&segments_path)?;
+    let segments_path = dir.join(SEGMENTS_FILE);
+    let SegmentsTable { metadata, path, stats } = read_segments(&segments_path)?;
     let content = |message: String| CompareError::Content {
         path: segments_path.clone(),
         message,
     };
-    let batch =
-        arrow_select::concat::concat_batches(&table.schema, &table.batches).map_err(|e| content(e.to_string()))?;
-    let path = PathSegments::from_batch(&batch).map_err(content)?;
-    let stats = segment_stats_from_batch(&batch).map_err(content)?;
-    let description = RunDescription::from_metadata(&table.metadata).map_err(|e| content(e.to_string()))?;
+    let description = RunDescription::from_metadata(&metadata).map_err(|e| content(e.to_string()))?;
     if let Some(rows @ (VariantRows::Flagged | VariantRows::None)) = description.variant_rows {
         return Err(CompareError::Mismatch(format!(
             "{}: its variants.parquet holds {}; compare tests the force quantiles on every variant's rows: rerun it with --keep all",
@@ -78,7 +77,7 @@ fn read_run(dir: &Path, verify: bool) -> Result<ComparedRun, CompareError> {
     let n_seg = path.names.len();
     let (mut fn_min, mut fn_max) = (vec![Vec::new(); n_seg], vec![Vec::new(); n_seg]);
     let mut stray = None;
-    for_each_row(&dir.join(parquet::VARIANTS_FILE), |row| {
+    for_each_row(&dir.join(VARIANTS_FILE), |row| {
         let j = row.segment as usize;
         match (row.metrics, fn_min.get_mut(j), fn_max.get_mut(j)) {
             (Some(m), Some(lo), Some(hi)) => {
@@ -91,7 +90,7 @@ fn read_run(dir: &Path, verify: bool) -> Result<ComparedRun, CompareError> {
     })?;
     if let Some(j) = stray {
         return Err(CompareError::Content {
-            path: dir.join(parquet::VARIANTS_FILE),
+            path: dir.join(VARIANTS_FILE),
             message: format!("a row of segment {j}, but segments.parquet has {n_seg} segments"),
         });
     }
@@ -227,10 +226,6 @@ pub fn compare(a: &Path, b: &Path, by_name: bool, verify: bool, out: &Path) -> R
             }
         }
     }
-    let batch = compare_batch(&rows).map_err(|e| CompareError::Content {
-        path: out.to_path_buf(),
-        message: e.to_string(),
-    })?;
     let meta = compare_metadata((&a.dir, &a.description), (&b.dir, &b.description));
     let dir = out
         .parent()
@@ -240,6 +235,6 @@ pub fn compare(a: &Path, b: &Path, by_name: bool, verify: bool, out: &Path) -> R
         .file_name()
         .and_then(|n| n.to_str())
         .ok_or_else(|| CompareError::Mismatch(format!("{}: --out must name a file", out.display())))?;
-    parquet::write_atomic(dir, name, &batch, &meta)?;
+    write_compare(dir, name, &rows, &meta)?;
     Ok(Comparison { a, b, rows, unpaired })
 }

@@ -8,15 +8,19 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use super::assemble::{assemble, publish, read_rows, Assembled, ResultFiles};
+use super::assemble::{assemble, publish, Assembled, ResultFiles};
 use super::folder::{check_results_folder, existing_results, lock_results_folder, ResultsIdentity};
 use super::progress::{group_thousands, Progress, ProgressMode};
-use super::{DurableError, RunError};
+use super::DurableError;
 use crate::engine::{Control, Engine, EngineError};
 use crate::model::{SegmentMetrics, VariantOutcome};
 use crate::output::description::{results_revision_of, RunDescription, Shard, VariantRows, RESULTS_REVISION};
-use crate::output::parquet;
+use crate::output::files::SEGMENTS_FILE;
+use crate::output::parquet::RunMetadata;
+use crate::output::path_segments::PathSegments;
+use crate::output::samples::SamplesSchema;
 use crate::output::store::{Manifest, Store};
+use crate::output::variants::{read_rows, VariantRow};
 use crate::sampling::Sample;
 use crate::stats::sensitivity::Sensitivity;
 use crate::stats::{PartStats, SegmentStats};
@@ -99,7 +103,7 @@ struct RunningCounts {
 impl RunningCounts {
     fn new(study: &Study) -> Self {
         let n_seg = study.segments.len();
-        let path = parquet::PathSegments::of(study);
+        let path = PathSegments::of(study);
         RunningCounts {
             ok: vec![0; n_seg],
             lost: vec![0; n_seg],
@@ -145,9 +149,9 @@ impl RunningCounts {
     }
 
     /// Counts rows read back from a batch file (by segment, then variant).
-    fn add_rows(&mut self, study: &Study, rows: &[parquet::VariantRow]) {
+    fn add_rows(&mut self, study: &Study, rows: &[VariantRow]) {
         // The part counts a variant over all its segments: in variant order.
-        let mut by_variant: Vec<&parquet::VariantRow> = rows.iter().collect();
+        let mut by_variant: Vec<&VariantRow> = rows.iter().collect();
         by_variant.sort_by_key(|r| (r.variant, r.segment));
         let times = study.segment_times();
         for row in by_variant {
@@ -252,12 +256,12 @@ fn check_conflicts(out: &Path, manifest: &Manifest, keep: VariantRows, force: bo
         content_sha256: manifest.study_content_sha256.as_deref(),
         seed: manifest.seed,
     };
-    check_results_folder(out, parquet::SEGMENTS_FILE, identity)?;
+    check_results_folder(out, SEGMENTS_FILE, identity)?;
     if unfinished.is_some() {
         // Resuming this run: the results there are replaced when it ends.
         return Ok(());
     }
-    let Ok(Some(finished)) = existing_results(out, parquet::SEGMENTS_FILE) else {
+    let Ok(Some(finished)) = existing_results(out, SEGMENTS_FILE) else {
         return Ok(());
     };
     let diff = finished_differences(&finished, manifest, keep);
@@ -361,13 +365,13 @@ struct Batch {
 /// What the running counts read of a batch: the rows of its file (a
 /// resumed batch), or the outcomes just integrated.
 enum BatchRows<'a> {
-    Read(&'a [parquet::VariantRow]),
+    Read(&'a [VariantRow]),
     Integrated(&'a [VariantOutcome]),
 }
 
 /// Batch `b`'s file on disk, if it is readable and described; `b` is one of
 /// the batches [`complete_batches`] found.
-fn resume_batch(store: &Store, b: u64) -> Option<(Batch, Vec<parquet::VariantRow>)> {
+fn resume_batch(store: &Store, b: u64) -> Option<(Batch, Vec<VariantRow>)> {
     let (meta, rows) = read_rows(&store.variants_path(b)).ok()?;
     let description = RunDescription::from_metadata(&meta).ok()?;
     let batch = Batch {
@@ -440,7 +444,7 @@ impl BatchContext<'_> {
 /// A batch integrated but not yet on disk.
 struct BatchWrite {
     b: u64,
-    meta: parquet::RunMetadata,
+    meta: RunMetadata,
     outcomes: Vec<crate::model::VariantOutcome>,
     samples: Vec<Sample>,
 }
@@ -448,9 +452,7 @@ struct BatchWrite {
 impl BatchWrite {
     /// Writes the batch's two files and then its checksums (which mark it complete).
     fn write(self, study: &Study, store: &Store) -> Result<(), DurableError> {
-        let variants = parquet::variants_batch(&self.outcomes, study.segments.len()).map_err(RunError::from)?;
-        let samples = parquet::samples_batch(study, &self.samples).map_err(RunError::from)?;
-        store.write_batch(self.b, &variants, &samples, &self.meta)?;
+        store.write_batch(self.b, study, &self.outcomes, &self.samples, &self.meta)?;
         Ok(())
     }
 }
@@ -617,7 +619,7 @@ pub fn run_durable(
     description.variant_rows = Some(opts.keep);
     let variant_files: Vec<PathBuf> = (0..tally.batches).map(|b| store.variants_path(b)).collect();
     let sample_files: Vec<PathBuf> = (0..tally.batches).map(|b| store.samples_path(b)).collect();
-    let path = parquet::PathSegments::of(study);
+    let path = PathSegments::of(study);
     let Assembled {
         stats,
         part,
@@ -627,7 +629,7 @@ pub fn run_durable(
         &ResultFiles {
             variants: &variant_files,
             samples: &sample_files,
-            samples_schema: parquet::samples_schema(study),
+            samples_schema: SamplesSchema::of(study),
             machine: &study.machine,
         },
         out,

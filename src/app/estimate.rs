@@ -72,7 +72,7 @@ impl WorkEstimate {
 /// a row of 8-byte values per segment in variants.parquet, one per input in
 /// samples.parquet.
 fn bytes_per_variant(study: &Study) -> f64 {
-    let columns = crate::output::parquet::variants_schema().fields().len() as f64;
+    let columns = crate::output::variants::variants_schema().fields().len() as f64;
     let rows = study.segments.len() as f64 * columns * 8.0;
     let samples = (study.inputs.len() as f64 + 1.0) * 8.0;
     rows + samples

@@ -6,7 +6,8 @@ use std::path::Path;
 
 use super::DurableError;
 use crate::output::description::RunDescription;
-use crate::output::parquet::open_reader;
+use crate::output::files::LOCK_FILE;
+use crate::output::parquet::read_metadata;
 
 /// Which study and seed results are of: the study's content hash where
 /// both sides have one (a comment edited since does not matter), else the
@@ -57,9 +58,9 @@ pub(crate) fn existing_results(dir: &Path, file: &str) -> Result<Option<RunDescr
     if !path.exists() {
         return Ok(None);
     }
-    open_reader(&path)
+    read_metadata(&path)
         .ok()
-        .and_then(|(meta, _, _)| RunDescription::from_metadata(&meta).ok())
+        .and_then(|meta| RunDescription::from_metadata(&meta).ok())
         .map(Some)
         .ok_or_else(|| format!("a {file} that grindmc cannot read"))
 }
@@ -81,11 +82,6 @@ pub(crate) fn check_results_folder(dir: &Path, file: &str, identity: ResultsIden
         identity.seed
     )))
 }
-
-/// The lock file of a results folder. It is never deleted: the lock is the
-/// OS's advisory lock on it, released when the holder exits or dies, so a
-/// SIGKILLed run can be resumed at once.
-pub const LOCK_FILE: &str = ".grindmc.lock";
 
 /// An exclusive lock on a results folder, held while a command writes into
 /// it; dropped (unlocked) with the value.
@@ -111,7 +107,7 @@ pub fn lock_results_folder(dir: &Path) -> Result<FolderLock, DurableError> {
     })?;
     let path = dir.join(LOCK_FILE);
     let io = |source| {
-        crate::app::RunError::Output(crate::output::parquet::OutputError::Io {
+        crate::app::RunError::Output(crate::output::OutputError::Io {
             path: path.clone(),
             source,
         })

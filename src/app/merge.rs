@@ -3,14 +3,18 @@
 
 use std::path::{Path, PathBuf};
 
-use super::assemble::{assemble, publish, Assembled, ResultFiles, RESULT_FILES};
+use super::assemble::{assemble, publish, Assembled, ResultFiles};
 use super::durable::shard_range;
 use super::folder::{check_results_folder, lock_results_folder, ResultsIdentity};
 use super::DurableError;
 use crate::output::checksums::verify_results;
 use crate::output::description::{results_revision_of, RunDescription, Shard, VariantRows, RESULTS_REVISION};
-use crate::output::parquet::{self, read_table};
-use crate::output::part::{read_part, PART_FILE};
+use crate::output::files::{PART_FILE, RESULT_FILES, SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
+use crate::output::parquet::read_metadata;
+use crate::output::part::read_part;
+use crate::output::path_segments::PathSegments;
+use crate::output::samples::SamplesSchema;
+use crate::output::segments::read_segments;
 use crate::stats::{PartStats, SegmentStats};
 
 /// A shard's result folder as `merge` sees it.
@@ -23,8 +27,8 @@ struct ShardInfo {
     end: u64,
     /// Variants of the whole study, all shards.
     study_variants: u64,
-    path: parquet::PathSegments,
-    samples_schema: arrow_schema::SchemaRef,
+    path: PathSegments,
+    samples_schema: SamplesSchema,
 }
 
 fn not_shards(message: String) -> DurableError {
@@ -35,8 +39,8 @@ fn not_shards(message: String) -> DurableError {
 /// files from one run.
 fn read_shard(dir: &Path) -> Result<ShardInfo, DurableError> {
     let bad = |what: String| not_shards(format!("{}: {what}", dir.display()));
-    let segments = read_table(&dir.join(parquet::SEGMENTS_FILE))
-        .map_err(|e| bad(format!("not a complete grindmc result: {e}")))?;
+    let segments =
+        read_segments(&dir.join(SEGMENTS_FILE)).map_err(|e| bad(format!("not a complete grindmc result: {e}")))?;
     let description = RunDescription::from_metadata(&segments.metadata)
         .map_err(|e| bad(format!("segments.parquet {e}: not written by grindmc run")))?;
     let missing = |what: &str| {
@@ -61,23 +65,18 @@ fn read_shard(dir: &Path) -> Result<ShardInfo, DurableError> {
     let study_variants = description
         .study_variants
         .ok_or_else(|| missing("study variant count"))?;
-    let mut path = segments
-        .batches
-        .first()
-        .ok_or_else(|| bad("segments.parquet is empty".into()))
-        .and_then(|b| parquet::PathSegments::from_batch(b).map_err(|e| bad(format!("segments.parquet: {e}"))))?;
+    let mut path = segments.path;
     path.part_scrap_target = read_part(&dir.join(PART_FILE))
         .map_err(|e| bad(format!("not a complete grindmc result: {e}")))?
         .1;
-    for name in [parquet::VARIANTS_FILE, parquet::SAMPLES_FILE] {
-        let (meta, _, _) = parquet::open_reader(&dir.join(name)).map_err(|e| bad(format!("{name}: {e}")))?;
+    for name in [VARIANTS_FILE, SAMPLES_FILE] {
+        let meta = read_metadata(&dir.join(name)).map_err(|e| bad(format!("{name}: {e}")))?;
         let other = RunDescription::from_metadata(&meta).map_err(|e| bad(format!("{name}: {e}")))?;
         if other.study_sha256 != description.study_sha256 || other.variant_range != description.variant_range {
             return Err(bad(format!("{name} belongs to another run than segments.parquet")));
         }
     }
-    let (_, samples_schema, _) =
-        parquet::open_reader(&dir.join(parquet::SAMPLES_FILE)).map_err(|e| bad(e.to_string()))?;
+    let samples_schema = SamplesSchema::read(&dir.join(SAMPLES_FILE)).map_err(|e| bad(e.to_string()))?;
     Ok(ShardInfo {
         dir: dir.to_path_buf(),
         description,
@@ -94,7 +93,7 @@ fn read_shard(dir: &Path) -> Result<ShardInfo, DurableError> {
 /// rate, which `removal` is derived with (docs/model.md §9).
 fn recorded_study(shard: &ShardInfo) -> Result<crate::study::Study, DurableError> {
     let d = &shard.description;
-    let segments = shard.dir.join(parquet::SEGMENTS_FILE);
+    let segments = shard.dir.join(SEGMENTS_FILE);
     let text = d.study_toml.as_deref().ok_or_else(|| {
         not_shards(format!(
             "{}: its metadata does not hold the study it ran: not written by this grindmc",
@@ -151,7 +150,7 @@ pub struct MergeReport {
     pub part: PartStats,
     /// Spearman sensitivity of every sampled input (sensitivity.parquet).
     pub sensitivity: Vec<crate::stats::sensitivity::Sensitivity>,
-    pub path: parquet::PathSegments,
+    pub path: PathSegments,
     pub variants: u64,
     pub shards: usize,
 }
@@ -197,7 +196,7 @@ fn check_one_run(shards: &[ShardInfo]) -> Result<(), DurableError> {
                 diff.join(", ")
             )));
         }
-        if s.path != first.path || s.samples_schema.fields() != first.samples_schema.fields() {
+        if s.path != first.path || !s.samples_schema.same_columns(&first.samples_schema) {
             return Err(not_shards(format!(
                 "{} and {}: different segments or sampled inputs",
                 first.dir.display(),
@@ -309,11 +308,11 @@ pub fn merge(
     let _lock = lock_results_folder(out)?;
     if !force {
         let d = &first.description;
-        check_results_folder(out, parquet::SEGMENTS_FILE, ResultsIdentity::recorded(d))?;
+        check_results_folder(out, SEGMENTS_FILE, ResultsIdentity::recorded(d))?;
     }
     let description = merged_description(&shards, keep);
-    let variant_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(parquet::VARIANTS_FILE)).collect();
-    let sample_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(parquet::SAMPLES_FILE)).collect();
+    let variant_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(VARIANTS_FILE)).collect();
+    let sample_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(SAMPLES_FILE)).collect();
     let study = recorded_study(first)?;
     let Assembled {
         stats,

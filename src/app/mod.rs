@@ -30,7 +30,7 @@ pub mod tune;
 use std::path::PathBuf;
 
 use crate::engine::EngineError;
-use crate::output::parquet::OutputError;
+use crate::output::OutputError;
 
 pub use durable::{run_durable, shard_range, RunOptions, RunReport, StopReason};
 pub use merge::{merge, MergeReport};
@@ -50,8 +50,6 @@ pub enum RunError {
         #[source]
         source: std::io::Error,
     },
-    #[error("cannot assemble the results table: {0}")]
-    Arrow(#[from] arrow_schema::ArrowError),
     /// The study at another time step is invalid (`time_step = "auto"`).
     #[error(transparent)]
     Study(#[from] crate::study::StudyError),

@@ -4,13 +4,11 @@
 
 use std::path::Path;
 
-use arrow_array::{Array, Float64Array, RecordBatch, UInt64Array};
 use rayon::prelude::*;
 
-use super::{DurableError, RunError};
+use super::DurableError;
 use crate::model::SegmentMetrics;
-use crate::output::parquet::{self, OutputError, RunMetadata};
-use crate::output::sensitivity::{sensitivity_batch, SENSITIVITY_FILE};
+use crate::output::samples::{SampleColumns, SamplesSchema};
 use crate::stats::sensitivity::{segment_sensitivity, RankedInput, Sensitivity};
 use crate::stats::SegmentRule;
 
@@ -25,8 +23,8 @@ pub(super) struct SampledInputs {
 
 impl SampledInputs {
     /// For the samples schema: the variant column, then one per input.
-    pub(super) fn new(schema: &arrow_schema::Schema, limit: usize) -> Self {
-        let names: Vec<String> = schema.fields().iter().skip(1).map(|f| f.name().clone()).collect();
+    pub(super) fn new(schema: &SamplesSchema, limit: usize) -> Self {
+        let names = schema.input_names();
         SampledInputs {
             values: vec![Vec::new(); names.len()],
             names,
@@ -35,26 +33,13 @@ impl SampledInputs {
         }
     }
 
-    pub(super) fn push(&mut self, path: &Path, batch: &RecordBatch) -> Result<(), OutputError> {
-        let bad = || OutputError::Invalid {
-            path: path.to_path_buf(),
-            message: "unexpected column types in the samples".into(),
-        };
-        if batch.num_columns() != self.names.len() + 1 {
-            return Err(bad());
-        }
+    /// Keeps the inputs of the batch's variants up to the limit.
+    pub(super) fn push(&mut self, batch: &SampleColumns<'_>) {
         let wanted = self.limit - self.variants.len();
-        let v = batch.column(0).as_any().downcast_ref::<UInt64Array>().ok_or_else(bad)?;
-        self.variants.extend(v.values().iter().take(wanted));
-        for (k, col) in self.values.iter_mut().enumerate() {
-            let c = batch
-                .column(k + 1)
-                .as_any()
-                .downcast_ref::<Float64Array>()
-                .ok_or_else(bad)?;
-            col.extend(c.values().iter().take(wanted));
+        self.variants.extend(batch.variants.iter().take(wanted));
+        for (col, values) in self.values.iter_mut().zip(&batch.inputs) {
+            col.extend(values.iter().take(wanted));
         }
-        Ok(())
     }
 
     /// The inputs ranked over the variants that did not fail. `variants`
@@ -189,15 +174,4 @@ pub(super) fn with_part_sensitivity(
         &[("lost", indicator(part_lost)), ("scrap", indicator(part_scrap))],
     ));
     all
-}
-
-pub(super) fn write_sensitivity(
-    out: &Path,
-    path: &parquet::PathSegments,
-    rows: &[Sensitivity],
-    meta: &RunMetadata,
-) -> Result<(), DurableError> {
-    let batch = sensitivity_batch(&path.names, rows).map_err(RunError::from)?;
-    parquet::write_atomic(out, SENSITIVITY_FILE, &batch, meta)?;
-    Ok(())
 }

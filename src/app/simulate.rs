@@ -10,7 +10,7 @@ use super::progress::progress_bar;
 use super::RunError;
 use crate::engine::{BackendInfo, Control, Engine};
 use crate::model::VariantOutcome;
-use crate::output::parquet::PathSegments;
+use crate::output::path_segments::PathSegments;
 use crate::sampling::{sample_variant, Sample};
 use crate::stats::{part_statistics, segment_statistics, PartStats, SegmentStats};
 use crate::study::Study;

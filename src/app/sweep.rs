@@ -6,21 +6,17 @@
 
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
-use std::sync::Arc;
-
-use arrow_array::{Array, ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
-use arrow_schema::{DataType, Schema};
 
 use super::progress::format_duration;
 use super::{simulate, RunError};
 use crate::engine::Engine;
 use crate::output::checksums::{forget_in_manifest, record_in_manifest};
 use crate::output::description::{RunDescription, SweepDescription};
-use crate::output::parquet::{self, field, OutputError};
+use crate::output::files::SWEEP_FILE;
+use crate::output::sweep::{read_sweep, write_sweep, SweepTable};
+use crate::output::OutputError;
 use crate::stats::SegmentStats;
 use crate::study::{Design, Solver, Study, StudyError};
-
-pub const SWEEP_FILE: &str = "sweep.parquet";
 
 /// One swept parameter: `KEY=START:STOP:COUNT`, COUNT values evenly spaced
 /// from START to STOP inclusive, in the study file's units.
@@ -328,7 +324,6 @@ pub(crate) fn run_sweep(
         window_segments: window_segments.to_vec(),
     });
     let meta = description.to_metadata();
-    let batch = sweep_batch(params, &base, &rows).map_err(|e| SweepError::Run(RunError::from(e)))?;
     std::fs::create_dir_all(out).map_err(|source| {
         SweepError::Output(OutputError::Io {
             path: out.to_path_buf(),
@@ -336,195 +331,9 @@ pub(crate) fn run_sweep(
         })
     })?;
     forget_in_manifest(out, &[SWEEP_FILE])?;
-    let path = parquet::write_atomic(out, SWEEP_FILE, &batch, &meta)?;
+    let keys: Vec<String> = params.iter().map(|p| p.key.clone()).collect();
+    let path = write_sweep(out, &keys, &base, &rows, &meta)?;
     record_in_manifest(out, &[SWEEP_FILE])?;
     let table = read_sweep(&path)?;
     Ok(SweepResult { path, table })
-}
-
-/// The `segments.parquet` statistics a sweep keeps per grid point and segment.
-const SWEEP_STATS: [&str; 9] = [
-    "p_loss",
-    "p_loss_lo",
-    "p_loss_hi",
-    "fn_min_p01",
-    "fn_max_p99",
-    "fn_mean_mean",
-    "fn_max_limit",
-    "p_over",
-    "p_over_hi",
-];
-
-fn sweep_batch(
-    params: &[ParamSpec],
-    base: &Study,
-    rows: &[(u32, Vec<f64>, usize, SegmentStats)],
-) -> Result<RecordBatch, arrow_schema::ArrowError> {
-    let mut fields = vec![field("point", DataType::UInt32, false, "", "grid point index")];
-    let mut columns: Vec<ArrayRef> = vec![Arc::new(UInt32Array::from_iter_values(rows.iter().map(|r| r.0)))];
-    for (k, p) in params.iter().enumerate() {
-        fields.push(field(
-            &p.key,
-            DataType::Float64,
-            false,
-            "",
-            "swept parameter, in the study file's units",
-        ));
-        columns.push(Arc::new(Float64Array::from_iter_values(rows.iter().map(|r| r.1[k]))));
-    }
-    fields.push(field("segment", DataType::UInt32, false, "", "segment index"));
-    columns.push(Arc::new(UInt32Array::from_iter_values(rows.iter().map(|r| r.2 as u32))));
-    fields.push(field("segment_name", DataType::Utf8, false, "", "segment name"));
-    columns.push(Arc::new(StringArray::from_iter_values(
-        rows.iter().map(|r| base.segments[r.2].name.clone()),
-    )));
-    fields.push(field(
-        "expect_contact",
-        DataType::Boolean,
-        false,
-        "",
-        "false for air moves",
-    ));
-    columns.push(Arc::new(BooleanArray::from_iter(
-        rows.iter().map(|r| Some(base.segments[r.2].expect_contact)),
-    )));
-    fields.push(field("n_variants", DataType::UInt64, false, "", "variants integrated"));
-    columns.push(Arc::new(UInt64Array::from_iter_values(
-        rows.iter().map(|r| r.3.n_variants),
-    )));
-    fields.push(field(
-        "n_failed",
-        DataType::UInt64,
-        false,
-        "",
-        "variants that failed numerically",
-    ));
-    columns.push(Arc::new(UInt64Array::from_iter_values(
-        rows.iter().map(|r| r.3.n_failed),
-    )));
-    for (f, get) in parquet::segment_stat_columns(&SWEEP_STATS) {
-        fields.push(f);
-        columns.push(Arc::new(Float64Array::from_iter(rows.iter().map(|r| get(&r.3)))));
-    }
-    RecordBatch::try_new(Arc::new(Schema::new(fields)), columns)
-}
-
-/// One grid point of a sweep, reduced over the path.
-#[derive(Clone, Debug, PartialEq)]
-pub struct SweepPoint {
-    pub values: Vec<f64>,
-    /// Largest p_loss over the judged segments, and where.
-    pub worst_p_loss: Option<f64>,
-    pub worst_segment: Option<String>,
-    /// Largest fn_max_p99 / fn_max_limit over segments with a limit.
-    pub worst_force_ratio: Option<f64>,
-    /// Every judged segment has p_loss ≤ the target and fn_max_p99 ≤ its limit.
-    pub inside: bool,
-}
-
-/// `sweep.parquet` read back and reduced per grid point.
-#[derive(Clone, Debug)]
-pub struct SweepTable {
-    pub params: Vec<String>,
-    /// Segments the window is judged on (empty: every contact segment).
-    pub window_segments: Vec<String>,
-    pub variants: u64,
-    pub p_loss_target: f64,
-    pub points: Vec<SweepPoint>,
-    pub description: RunDescription,
-}
-
-impl SweepTable {
-    /// The distinct values of parameter `k`, in grid order.
-    pub fn axis(&self, k: usize) -> Vec<f64> {
-        let mut out: Vec<f64> = Vec::new();
-        for p in &self.points {
-            if !out.contains(&p.values[k]) {
-                out.push(p.values[k]);
-            }
-        }
-        out
-    }
-}
-
-/// Reads `sweep.parquet` and reduces it per grid point.
-pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
-    let table = parquet::read_table(path)?;
-    let bad = |message: String| OutputError::Invalid {
-        path: path.to_path_buf(),
-        message,
-    };
-    let description = RunDescription::from_metadata(&table.metadata).map_err(|e| bad(e.to_string()))?;
-    let sweep = description
-        .sweep
-        .clone()
-        .ok_or_else(|| bad("no sweep parameters in the metadata: not written by grindmc sweep".into()))?;
-    let (params, target, variants) = (sweep.params, sweep.p_loss_target, description.variants);
-    // Segments the window is judged on; empty: every contact segment.
-    let window = sweep.window_segments;
-    let mut points: Vec<SweepPoint> = Vec::new();
-    for batch in &table.batches {
-        let point = parquet::column::<UInt32Array>(batch, "point").map_err(bad)?;
-        let values: Vec<&Float64Array> = params
-            .iter()
-            .map(|p| parquet::column::<Float64Array>(batch, p))
-            .collect::<Result<_, _>>()
-            .map_err(bad)?;
-        let name = parquet::column::<StringArray>(batch, "segment_name").map_err(bad)?;
-        let contact = parquet::column::<BooleanArray>(batch, "expect_contact").map_err(bad)?;
-        let f = |n: &str| parquet::column::<Float64Array>(batch, n).map_err(bad);
-        let (p_loss, p99, limit) = (f("p_loss")?, f("fn_max_p99")?, f("fn_max_limit")?);
-        let get = |c: &Float64Array, r: usize| (!c.is_null(r)).then(|| c.value(r));
-        for r in 0..batch.num_rows() {
-            let k = point.value(r) as usize;
-            while points.len() <= k {
-                points.push(SweepPoint {
-                    values: Vec::new(),
-                    worst_p_loss: None,
-                    worst_segment: None,
-                    worst_force_ratio: None,
-                    inside: true,
-                });
-            }
-            let pt = &mut points[k];
-            pt.values = values.iter().map(|c| c.value(r)).collect();
-            let judged = if window.is_empty() {
-                contact.value(r)
-            } else {
-                window.iter().any(|w| w == name.value(r))
-            };
-            if !judged {
-                continue;
-            }
-            {
-                match get(p_loss, r) {
-                    Some(p) => {
-                        if pt.worst_p_loss.is_none_or(|w| p > w) {
-                            pt.worst_p_loss = Some(p);
-                            pt.worst_segment = Some(name.value(r).to_string());
-                        }
-                        if p > target {
-                            pt.inside = false;
-                        }
-                    }
-                    None => pt.inside = false,
-                }
-            }
-            if let (Some(p99), Some(limit)) = (get(p99, r), get(limit, r)) {
-                let ratio = p99 / limit;
-                pt.worst_force_ratio = Some(pt.worst_force_ratio.map_or(ratio, |w| w.max(ratio)));
-                if p99 > limit {
-                    pt.inside = false;
-                }
-            }
-        }
-    }
-    Ok(SweepTable {
-        params,
-        window_segments: window,
-        variants,
-        p_loss_target: target,
-        points,
-        description,
-    })
 }

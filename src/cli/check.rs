@@ -7,7 +7,7 @@ use crate::app::auto_step::{choice_line, choose_time_step, errors_at_own_step, L
 use crate::app::RunError;
 use crate::engine::cpu::{CpuEngine, CpuKernel};
 use crate::engine::EngineError;
-use crate::output::parquet::PathSegments;
+use crate::output::path_segments::PathSegments;
 use crate::stats::step_error::StatError;
 use crate::study::{StepRule, StepSizeReport, Study};
 

@@ -14,7 +14,7 @@ pub struct CompareArgs {
     /// Run B, compared with A (differences are B − A).
     pub b: PathBuf,
     /// The Parquet file of the comparison; the HTML page is written next to it (.html).
-    #[arg(long, default_value = "compare.parquet")]
+    #[arg(long, default_value = crate::output::files::COMPARE_FILE)]
     pub out: PathBuf,
     /// Pair segments by name when the runs' segment lists differ (the unpaired ones are listed).
     #[arg(long)]

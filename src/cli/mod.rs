@@ -12,7 +12,7 @@ use crate::app::{DurableError, RunError};
 use crate::engine::cpu::{CpuEngine, CpuKernel};
 use crate::engine::gpu::{AdapterChoice, GpuEngine};
 use crate::engine::{Engine, EngineError, FallbackEngine};
-use crate::output::parquet::PathSegments;
+use crate::output::path_segments::PathSegments;
 use crate::stats::sensitivity::top_driver;
 use crate::study::{StepRule, Study, StudyError};
 

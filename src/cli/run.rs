@@ -10,8 +10,8 @@ use super::{
 use crate::app::auto_step::PilotPlan;
 use crate::app::{run_durable, shard_range, DurableError, ProgressMode, RunOptions, RunReport, StopReason};
 use crate::output::description::Shard;
-use crate::output::parquet::PathSegments;
-use crate::output::store::WORK_DIR;
+use crate::output::files::WORK_DIR;
+use crate::output::path_segments::PathSegments;
 use crate::output::table::{judgements, part_summary, summary_table, verdict_summary};
 use crate::study::{Design, Study};
 
@@ -105,7 +105,7 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
     let out = args
         .out
         .clone()
-        .unwrap_or_else(|| PathBuf::from("results").join(&study.name));
+        .unwrap_or_else(|| crate::output::files::default_results_dir(&study.name));
     let opts = RunOptions {
         seed,
         variants,

@@ -77,7 +77,7 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         design: Design::Mc,
     };
     let base = step.apply(base, &engine, plan)?;
-    let out = out.unwrap_or_else(|| PathBuf::from("results").join(&base.name));
+    let out = out.unwrap_or_else(|| crate::output::files::default_results_dir(&base.name));
     let engine = engine.engine()?;
     let points = crate::app::sweep::grid(&params).len() as u64;
     check_work(
@@ -92,7 +92,7 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
     if !force {
         crate::app::folder::check_results_folder(
             &out,
-            crate::app::sweep::SWEEP_FILE,
+            crate::output::files::SWEEP_FILE,
             crate::app::folder::ResultsIdentity::of(&base, seed.unwrap_or(base.seed)),
         )
         .map_err(super::durable_error)?;
@@ -130,7 +130,7 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
 }
 
 /// One line per grid point: inside the window or not, and why.
-fn print_sweep_table(t: &crate::app::sweep::SweepTable) {
+fn print_sweep_table(t: &crate::output::sweep::SweepTable) {
     println!(
         "{:>5}  {}  {:>6}  {:>12}  {:<16}  {:>14}",
         "point",

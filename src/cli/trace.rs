@@ -62,11 +62,7 @@ pub(super) fn trace(args: TraceArgs) -> Result<(), CliError> {
         steps,
         failure,
     } = crate::app::trace::trace_variant(&study, &values);
-    let out = out.unwrap_or_else(|| {
-        PathBuf::from("results")
-            .join(&study.name)
-            .join(format!("trace-{label}.parquet"))
-    });
+    let out = out.unwrap_or_else(|| crate::output::files::default_trace_file(&study.name, &label));
     let mut description = RunDescription::new(&study, seed, 1, "cpu", "CPU, f64 (trace)", 0.0);
     description.trace = Some(label.clone());
     let names: Vec<String> = study.segments.iter().map(|s| s.name.clone()).collect();

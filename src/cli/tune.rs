@@ -178,7 +178,7 @@ pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
     let out = args
         .out
         .clone()
-        .unwrap_or_else(|| PathBuf::from("results").join(&study.name));
+        .unwrap_or_else(|| crate::output::files::default_results_dir(&study.name));
     let engine = args.engine.engine()?;
     check_work(
         &study,
@@ -192,7 +192,7 @@ pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
     if !args.force {
         crate::app::folder::check_results_folder(
             &out,
-            crate::output::tune::TUNE_FILE,
+            crate::output::files::TUNE_FILE,
             crate::app::folder::ResultsIdentity::of(&study, seed),
         )
         .map_err(super::durable_error)?;

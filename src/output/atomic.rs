@@ -7,7 +7,7 @@
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-use super::parquet::OutputError;
+use super::OutputError;
 
 /// Writes `path` atomically with `write`, which fills the open file.
 pub(crate) fn write_atomically<T>(
@@ -32,6 +32,17 @@ pub(crate) fn write_atomically<T>(
     })?;
     sync_dir(&dir);
     Ok(value)
+}
+
+/// Writes `text` to `path` atomically.
+pub(crate) fn write_text_atomic(path: &Path, text: &str) -> Result<(), OutputError> {
+    use std::io::Write;
+    write_atomically(path, |f| {
+        f.write_all(text.as_bytes()).map_err(|source| OutputError::Io {
+            path: path.to_path_buf(),
+            source,
+        })
+    })
 }
 
 /// The folder a file lives in (`.` for a bare file name).

@@ -10,11 +10,9 @@ use std::path::Path;
 
 use sha2::{Digest, Sha256};
 
-use super::parquet::OutputError;
-use super::store::write_text_atomic;
-
-/// The manifest's file name in a results folder.
-pub const RESULTS_MANIFEST: &str = "results.sha256";
+use super::atomic::write_text_atomic;
+use super::files::RESULTS_MANIFEST;
+use super::OutputError;
 
 /// The SHA-256 of a file's contents, lower-case hex.
 pub(crate) fn sha256_file(path: &Path) -> std::io::Result<String> {

@@ -1,12 +1,15 @@
 //! `compare.parquet`: one row per compared statistic of two runs; its
 //! schema and writer, in one place.
 
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use arrow_array::{ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array};
 use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
-use super::parquet::field;
+use super::columns::field;
+use super::parquet::{write_atomic, RunMetadata};
+use super::OutputError;
 use crate::stats::compare::Difference;
 
 /// One compared statistic: where, what, both estimates and the difference.
@@ -61,7 +64,7 @@ pub(crate) fn compare_schema() -> SchemaRef {
     ]))
 }
 
-pub(crate) fn compare_batch(rows: &[ComparedStatistic]) -> Result<RecordBatch, ArrowError> {
+fn compare_batch(rows: &[ComparedStatistic]) -> Result<RecordBatch, ArrowError> {
     let num = |get: fn(&Difference) -> Option<f64>| -> ArrayRef {
         Arc::new(rows.iter().map(|r| get(&r.difference)).collect::<Float64Array>())
     };
@@ -89,4 +92,18 @@ pub(crate) fn compare_batch(rows: &[ComparedStatistic]) -> Result<RecordBatch, A
         Arc::new(rows.iter().map(|r| Some(r.method)).collect::<StringArray>()),
     ];
     RecordBatch::try_new(compare_schema(), columns)
+}
+
+/// Writes the comparison's rows to `dir/name` atomically.
+pub(crate) fn write_compare(
+    dir: &Path,
+    name: &str,
+    rows: &[ComparedStatistic],
+    meta: &RunMetadata,
+) -> Result<PathBuf, OutputError> {
+    let batch = compare_batch(rows).map_err(|source| OutputError::Arrow {
+        path: dir.join(name),
+        source,
+    })?;
+    write_atomic(dir, name, &batch, meta)
 }

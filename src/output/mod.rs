@@ -1,14 +1,40 @@
-//! Results leave the program here: Parquet tables with explicit schemas and
-//! run metadata ([`parquet`]), and the terminal summary ([`table`]).
+//! Results leave the program here, and are read back only through here.
+//!
+//! * [`files`]: the name of every file and folder grindmc writes.
+//! * One module per table, each owning its schema, its writer and a typed
+//!   reader: [`segments`], [`variants`], [`samples`], [`part`],
+//!   [`sensitivity`], [`sweep`], [`tune`], [`compare`], [`trace`].
+//! * [`columns`]: a field with its unit and description, statistic columns
+//!   bound to a statistics struct; [`parquet`]: the Parquet file layer they
+//!   all write and read through (run metadata, encodings, atomic writes).
+//! * [`path_segments`]: what the tables need of a path (segment names,
+//!   windows, targets) and the shares a target bounds.
+//! * [`description`]: the run's metadata, typed; [`checksums`]: the
+//!   results manifest; [`store`]: the working state of a run in progress;
+//!   [`atomic`]: write-to-temporary, fsync, rename.
+//! * [`table`]: the terminal summary of a run; [`reference`]: the column
+//!   reference (docs/columns.md) generated from the schemas.
+//! * [`error`]: [`OutputError`], the layer's one error.
 
 pub mod atomic;
 pub mod checksums;
+pub mod columns;
 pub mod compare;
 pub mod description;
+pub mod error;
+pub mod files;
 pub mod parquet;
 pub mod part;
+pub mod path_segments;
+pub mod reference;
+pub mod samples;
+pub mod segments;
 pub mod sensitivity;
 pub mod store;
+pub mod sweep;
 pub mod table;
 pub mod trace;
 pub mod tune;
+pub mod variants;
+
+pub use error::OutputError;

@@ -1,18 +1,18 @@
 //! `part.parquet`: one row per run, the part's shares (docs/model.md §10);
 //! its schema, writer and reader, in one place.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use arrow_array::{Array, ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
 use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
-use super::parquet::{self, stat_column, OutputError, StatColumn};
+use super::columns::{self as parquet, stat_column, StatColumn};
+use super::files::PART_FILE;
+use super::parquet::{read_table, write_atomic, RunMetadata};
+use super::OutputError;
 use crate::stats::verdict::{judge, Verdict};
 use crate::stats::PartStats;
-
-/// Name of the part table in a result folder.
-pub const PART_FILE: &str = "part.parquet";
 
 /// The share columns of `part.parquet`, in file order, after `n_variants`
 /// and `n_failed`.
@@ -106,7 +106,7 @@ pub(crate) fn part_batch(part: &PartStats, target: Option<f64>) -> Result<Record
 /// Reads a `part.parquet` back, every column by name: the part's
 /// statistics and the scrap target.
 pub(crate) fn read_part(path: &Path) -> Result<(PartStats, Option<f64>), OutputError> {
-    let table = parquet::read_table(path)?;
+    let table = read_table(path)?;
     let bad = |message: String| OutputError::Invalid {
         path: path.to_path_buf(),
         message,
@@ -128,4 +128,18 @@ pub(crate) fn read_part(path: &Path) -> Result<(PartStats, Option<f64>), OutputE
     }
     let target = parquet::column::<Float64Array>(batch, TARGET_COLUMN).map_err(bad)?;
     Ok((part, (!target.is_null(0)).then(|| target.value(0))))
+}
+
+/// Writes `dir/part.parquet` atomically.
+pub(crate) fn write_part(
+    dir: &Path,
+    part: &PartStats,
+    target: Option<f64>,
+    meta: &RunMetadata,
+) -> Result<PathBuf, OutputError> {
+    let batch = part_batch(part, target).map_err(|source| OutputError::Arrow {
+        path: dir.join(PART_FILE),
+        source,
+    })?;
+    write_atomic(dir, PART_FILE, &batch, meta)
 }

@@ -1,19 +1,19 @@
 //! `sensitivity.parquet`: its schema, writer and reader, in one place.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use arrow_array::{Array, ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
 use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
-use super::parquet::{self, OutputError};
+use super::columns::{self as parquet};
+use super::files::SENSITIVITY_FILE;
+use super::parquet::{read_table, write_atomic, RunMetadata};
+use super::OutputError;
 use crate::stats::sensitivity::{FirstOrder, Sensitivity};
 
 /// `segment_name` of the part's rows.
 pub const PART_NAME: &str = "part";
-
-/// Name of the sensitivity table in a result folder.
-pub const SENSITIVITY_FILE: &str = "sensitivity.parquet";
 
 /// Schema of `sensitivity.parquet`.
 pub(crate) fn sensitivity_schema() -> SchemaRef {
@@ -138,7 +138,7 @@ pub(crate) fn sensitivity_batch(names: &[String], rows: &[Sensitivity]) -> Resul
 
 /// Every row of a `sensitivity.parquet`, columns read by name.
 pub(crate) fn read_sensitivity(path: &Path) -> Result<Vec<Sensitivity>, OutputError> {
-    let table = parquet::read_table(path)?;
+    let table = read_table(path)?;
     let bad = |message: String| OutputError::Invalid {
         path: path.to_path_buf(),
         message,
@@ -174,4 +174,19 @@ pub(crate) fn read_sensitivity(path: &Path) -> Result<Vec<Sensitivity>, OutputEr
         }
     }
     Ok(out)
+}
+
+/// Writes `dir/sensitivity.parquet` atomically; `segment_names` name the
+/// segments the rows' indices refer to.
+pub(crate) fn write_sensitivity(
+    dir: &Path,
+    segment_names: &[String],
+    rows: &[Sensitivity],
+    meta: &RunMetadata,
+) -> Result<PathBuf, OutputError> {
+    let batch = sensitivity_batch(segment_names, rows).map_err(|source| OutputError::Arrow {
+        path: dir.join(SENSITIVITY_FILE),
+        source,
+    })?;
+    write_atomic(dir, SENSITIVITY_FILE, &batch, meta)
 }

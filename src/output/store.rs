@@ -4,19 +4,22 @@
 //! written last and marks the batch complete. A batch whose files are
 //! missing, truncated or altered fails its checksum and is recomputed.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use super::atomic::write_atomically;
+use super::atomic::write_text_atomic;
 use super::checksums::sha256_file;
 use super::description::results_revision_of;
-use super::parquet::{write_atomic, write_variants_atomic, OutputError, RunMetadata};
-use arrow_array::RecordBatch;
+use super::files::WORK_DIR;
+use super::parquet::{write_atomic, RunMetadata};
+use super::samples::samples_batch;
+use super::variants::{variants_batch, write_variants_atomic};
+use super::OutputError;
+use crate::model::VariantOutcome;
+use crate::sampling::Sample;
+use crate::study::Study;
 
-/// Folder of a run's working state inside the output folder.
-pub const WORK_DIR: &str = ".grindmc-run";
 const MANIFEST: &str = "manifest.toml";
 
 /// What a run is: everything that must match for a resume.
@@ -131,11 +134,6 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
     }
 }
 
-/// Writes `text` to `path` atomically.
-pub(crate) fn write_text_atomic(path: &Path, text: &str) -> Result<(), OutputError> {
-    write_atomically(path, |f| f.write_all(text.as_bytes()).map_err(io_err(path)))
-}
-
 impl Store {
     /// The manifest of an unfinished run in `out`, if there is one.
     pub(crate) fn existing_manifest(out: &Path) -> Result<Option<Manifest>, String> {
@@ -198,14 +196,21 @@ impl Store {
     pub(crate) fn write_batch(
         &self,
         k: u64,
-        variants: &RecordBatch,
-        samples: &RecordBatch,
+        study: &Study,
+        outcomes: &[VariantOutcome],
+        samples: &[Sample],
         meta: &RunMetadata,
     ) -> Result<(), OutputError> {
         let (v, s, sums) = Self::names(k);
+        let arrow = |name: &str| {
+            let path = self.dir.join(name);
+            move |source| OutputError::Arrow { path, source }
+        };
+        let variants = variants_batch(outcomes, study.segments.len()).map_err(arrow(&v))?;
+        let samples = samples_batch(study, samples).map_err(arrow(&s))?;
         let _ = std::fs::remove_file(self.dir.join(&sums));
-        write_variants_atomic(&self.dir, &v, meta, |sink| sink.write(variants))?;
-        write_atomic(&self.dir, &s, samples, meta)?;
+        write_variants_atomic(&self.dir, &v, meta, |sink| sink.write(&variants))?;
+        write_atomic(&self.dir, &s, &samples, meta)?;
         let text = format!(
             "{}\n{}\n",
             sha256_file(&self.variants_path(k)).unwrap_or_default(),

@@ -4,8 +4,8 @@
 use std::fmt::Write;
 
 use crate::output::compare::ComparedStatistic;
-use crate::output::parquet::{PathSegments, TARGETED_SHARES};
 use crate::output::part::scrap_verdict;
+use crate::output::path_segments::{PathSegments, TARGETED_SHARES};
 use crate::stats::verdict::{variants_to_decide, Verdict};
 use crate::stats::{PartStats, SegmentStats};
 

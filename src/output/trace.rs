@@ -10,7 +10,9 @@ use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt32Array}
 use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
 use super::atomic::write_atomically;
-use super::parquet::{field, write_atomic, OutputError, RunMetadata};
+use super::columns::field;
+use super::parquet::{write_atomic, RunMetadata};
+use super::OutputError;
 use crate::model::StepEnd;
 
 /// One numeric column of a trace: name, unit, meaning and value at a step

@@ -3,20 +3,16 @@
 //! the verification run) and `tune_curves.parquet` (every candidate the
 //! search evaluated): schemas, writers and readers, in one place.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use arrow_array::{Array, ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
 use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
-use super::parquet::{self, field, stat_column, OutputError, StatColumn};
-
-/// Name of the per-segment tune table in a results folder.
-pub const TUNE_FILE: &str = "tune.parquet";
-/// Name of the table of every evaluated candidate.
-pub const TUNE_CURVES_FILE: &str = "tune_curves.parquet";
-/// The tuned program, as a study file, in the results folder.
-pub const TUNED_STUDY_FILE: &str = "tuned.toml";
+use super::columns::{self as parquet, field, stat_column, StatColumn};
+use super::files::{TUNE_CURVES_FILE, TUNE_FILE};
+use super::parquet::{read_table, write_atomic, RunMetadata};
+use super::OutputError;
 
 /// One row of `tune.parquet`.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -159,7 +155,7 @@ pub(crate) fn tune_schema() -> SchemaRef {
 }
 
 /// The `tune.parquet` batch.
-pub(crate) fn tune_batch(rows: &[TuneRow]) -> Result<RecordBatch, ArrowError> {
+fn tune_batch(rows: &[TuneRow]) -> Result<RecordBatch, ArrowError> {
     let mut columns: Vec<ArrayRef> = vec![
         Arc::new(UInt32Array::from_iter_values(rows.iter().map(|r| r.segment))),
         Arc::new(StringArray::from_iter_values(
@@ -180,8 +176,8 @@ pub(crate) fn tune_batch(rows: &[TuneRow]) -> Result<RecordBatch, ArrowError> {
 }
 
 /// Reads `tune.parquet` back, every column by name.
-pub fn read_tune(path: &Path) -> Result<(Vec<TuneRow>, parquet::RunMetadata), OutputError> {
-    let table = parquet::read_table(path)?;
+pub fn read_tune(path: &Path) -> Result<(Vec<TuneRow>, RunMetadata), OutputError> {
+    let table = read_table(path)?;
     let bad = |message: String| OutputError::Invalid {
         path: path.to_path_buf(),
         message,
@@ -237,7 +233,7 @@ pub struct CurvePoint {
     pub under: u64,
 }
 
-fn curve_schema() -> SchemaRef {
+pub(crate) fn curve_schema() -> SchemaRef {
     let count = |name: &str, doc: &str| field(name, DataType::UInt64, false, "", doc);
     Arc::new(Schema::new(vec![
         field(
@@ -271,7 +267,7 @@ fn curve_schema() -> SchemaRef {
     ]))
 }
 
-pub(crate) fn curve_batch(points: &[CurvePoint]) -> Result<RecordBatch, ArrowError> {
+fn curve_batch(points: &[CurvePoint]) -> Result<RecordBatch, ArrowError> {
     let u64s =
         |get: fn(&CurvePoint) -> u64| Arc::new(UInt64Array::from_iter_values(points.iter().map(get))) as ArrayRef;
     RecordBatch::try_new(
@@ -295,7 +291,7 @@ pub(crate) fn curve_batch(points: &[CurvePoint]) -> Result<RecordBatch, ArrowErr
 
 /// Reads `tune_curves.parquet` back.
 pub fn read_curves(path: &Path) -> Result<Vec<CurvePoint>, OutputError> {
-    let table = parquet::read_table(path)?;
+    let table = read_table(path)?;
     let bad = |message: String| OutputError::Invalid {
         path: path.to_path_buf(),
         message,
@@ -326,4 +322,22 @@ pub fn read_curves(path: &Path) -> Result<Vec<CurvePoint>, OutputError> {
         }
     }
     Ok(points)
+}
+
+/// Writes `dir/tune.parquet` atomically.
+pub(crate) fn write_tune(dir: &Path, rows: &[TuneRow], meta: &RunMetadata) -> Result<PathBuf, OutputError> {
+    let batch = tune_batch(rows).map_err(|source| OutputError::Arrow {
+        path: dir.join(TUNE_FILE),
+        source,
+    })?;
+    write_atomic(dir, TUNE_FILE, &batch, meta)
+}
+
+/// Writes `dir/tune_curves.parquet` atomically.
+pub(crate) fn write_curves(dir: &Path, points: &[CurvePoint], meta: &RunMetadata) -> Result<PathBuf, OutputError> {
+    let batch = curve_batch(points).map_err(|source| OutputError::Arrow {
+        path: dir.join(TUNE_CURVES_FILE),
+        source,
+    })?;
+    write_atomic(dir, TUNE_CURVES_FILE, &batch, meta)
 }

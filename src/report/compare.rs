@@ -79,7 +79,7 @@ pub(crate) fn write_compare_page(cmp: &Comparison, parquet_out: &Path) -> Result
             }
         }
     };
-    let out = parquet_out.with_extension("html");
-    crate::output::store::write_text_atomic(&out, &page.into_string())?;
+    let out = crate::output::files::compare_page(parquet_out);
+    crate::output::atomic::write_text_atomic(&out, &page.into_string())?;
     Ok(out)
 }

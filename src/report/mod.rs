@@ -10,23 +10,27 @@ use maud::{html, Markup, PreEscaped, DOCTYPE};
 
 use std::path::{Path, PathBuf};
 
-use crate::app::assemble::RESULT_FILES;
-use crate::app::sweep::{self, SweepTable, SWEEP_FILE};
 use crate::output::checksums::{verify_results, VerifyError};
 use crate::output::description::{RunDescription, VariantRows};
-use crate::output::parquet::{self, segment_stats_from_batch, OutputError, PathSegments, SEGMENTS_FILE, VARIANTS_FILE};
-use crate::output::part::{read_part, PART_FILE};
-use crate::output::sensitivity::{read_sensitivity, SENSITIVITY_FILE};
+use crate::output::files::{
+    PART_FILE, REPORT_FILE, RESULT_FILES, SAMPLES_FILE, SEGMENTS_FILE, SENSITIVITY_FILE, SWEEP_FILE, TUNE_CURVES_FILE,
+    TUNE_FILE, VARIANTS_FILE,
+};
+use crate::output::part::read_part;
+use crate::output::path_segments::PathSegments;
+use crate::output::samples::read_sample;
+use crate::output::segments::{read_segments, SegmentsTable};
+use crate::output::sensitivity::read_sensitivity;
+use crate::output::sweep::{read_sweep, SweepTable};
 use crate::output::table::{
     judgements, overall, part_lines, share_cell, share_text, summary_rows, verdict_headline, verdict_lines,
 };
-use crate::output::tune::{TUNE_CURVES_FILE, TUNE_FILE};
+use crate::output::variants::for_each_row;
+use crate::output::OutputError;
 use crate::stats::sensitivity::{largest_contributions, strongest};
 use crate::stats::verdict::Verdict;
 use crate::stats::{PartStats, SegmentStats};
 use crate::study::Study;
-
-pub(crate) const REPORT_FILE: &str = "report.html";
 
 /// Building the report failed.
 #[derive(Debug, thiserror::Error)]
@@ -68,17 +72,13 @@ type SegmentForces = (Vec<f64>, Vec<f64>);
 
 /// fn_min and fn_max of every successful variant, for the chosen segments.
 fn read_forces(path: &Path, segments: &[usize]) -> Result<Vec<SegmentForces>, ReportError> {
-    let (_, _, reader) = parquet::open_reader(path)?;
     let mut out = vec![(Vec::new(), Vec::new()); segments.len()];
-    for batch in reader {
-        let batch = batch.map_err(|e| content(path)(e.to_string()))?;
-        for row in parquet::variant_rows(&batch).map_err(content(path))? {
-            if let (Some(k), Some(m)) = (segments.iter().position(|&j| j == row.segment as usize), row.metrics) {
-                out[k].0.push(m.fn_min);
-                out[k].1.push(m.fn_max);
-            }
+    for_each_row(path, |row| {
+        if let (Some(k), Some(m)) = (segments.iter().position(|&j| j == row.segment as usize), row.metrics) {
+            out[k].0.push(m.fn_min);
+            out[k].1.push(m.fn_max);
         }
-    }
+    })?;
     Ok(out)
 }
 
@@ -143,12 +143,9 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
     let mut verdict = None;
 
     if segments_path.exists() {
-        let table = parquet::read_table(&segments_path)?;
-        let batch = single_batch(&segments_path, &table)?;
-        let path = PathSegments::from_batch(&batch).map_err(content(&segments_path))?;
-        let stats = segment_stats_from_batch(&batch).map_err(content(&segments_path))?;
+        let SegmentsTable { metadata, path, stats } = read_segments(&segments_path)?;
         let run_description =
-            RunDescription::from_metadata(&table.metadata).map_err(|e| content(&segments_path)(e.to_string()))?;
+            RunDescription::from_metadata(&metadata).map_err(|e| content(&segments_path)(e.to_string()))?;
         let (part_stats, scrap_target) = read_part(&dir.join(PART_FILE))?;
         let mut path = path;
         path.part_scrap_target = scrap_target;
@@ -160,7 +157,7 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
         run = Some((path, stats));
     }
     if sweep_path.exists() {
-        let sweep = sweep::read_sweep(&sweep_path)?;
+        let sweep = read_sweep(&sweep_path)?;
         if description.is_none() {
             description = Some(sweep.description.clone());
         }
@@ -195,18 +192,13 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
         }
     };
     let out = dir.join(REPORT_FILE);
-    crate::output::store::write_text_atomic(&out, &page.into_string())?;
+    crate::output::atomic::write_text_atomic(&out, &page.into_string())?;
     Ok(Report {
         path: out,
         run,
         part,
         notes,
     })
-}
-
-/// One batch of a small table (segments.parquet has one row per segment).
-fn single_batch(path: &Path, table: &parquet::ParquetTable) -> Result<arrow_array::RecordBatch, ReportError> {
-    arrow_select::concat::concat_batches(&table.schema, &table.batches).map_err(|e| content(path)(e.to_string()))
 }
 
 /// A statistic for the page: en dash where it is null.
@@ -639,44 +631,26 @@ fn trace_section(
 /// the study's input order.
 fn worst_variant(dir: &Path, j: usize, study: &Study) -> Result<Option<(u64, f64, Vec<f64>)>, ReportError> {
     let variants_path = dir.join(VARIANTS_FILE);
-    let (_, _, reader) = parquet::open_reader(&variants_path)?;
     let mut worst: Option<(u64, f64)> = None;
-    for batch in reader {
-        let batch = batch.map_err(|e| content(&variants_path)(e.to_string()))?;
-        for row in parquet::variant_rows(&batch).map_err(content(&variants_path))? {
-            if let (true, Some(m)) = (row.segment as usize == j, row.metrics) {
-                if worst.is_none_or(|(_, f)| m.fn_min < f) {
-                    worst = Some((row.variant, m.fn_min));
-                }
+    for_each_row(&variants_path, |row| {
+        if let (true, Some(m)) = (row.segment as usize == j, row.metrics) {
+            if worst.is_none_or(|(_, f)| m.fn_min < f) {
+                worst = Some((row.variant, m.fn_min));
             }
         }
-    }
+    })?;
     let Some((variant, fn_min)) = worst else {
         return Ok(None);
     };
-    let samples_path = dir.join(parquet::SAMPLES_FILE);
-    let (_, schema, reader) = parquet::open_reader(&samples_path)?;
-    let names: Vec<&str> = schema.fields().iter().skip(1).map(|f| f.name().as_str()).collect();
+    let samples_path = dir.join(SAMPLES_FILE);
+    let (names, values) = read_sample(&samples_path, variant)?;
     if names != study.inputs.iter().map(|i| i.key.as_str()).collect::<Vec<_>>() {
         return Err(content(&samples_path)("its inputs are not the study's".into()));
     }
-    for batch in reader {
-        let batch = batch.map_err(|e| content(&samples_path)(e.to_string()))?;
-        let index = parquet::column::<arrow_array::UInt64Array>(&batch, "variant").map_err(content(&samples_path))?;
-        if let Some(row) = (0..batch.num_rows()).find(|&r| index.value(r) == variant) {
-            let values = names
-                .iter()
-                .map(|name| {
-                    parquet::column::<arrow_array::Float64Array>(&batch, name)
-                        .map(|c| c.value(row))
-                        .map_err(content(&samples_path))
-                })
-                .collect::<Result<Vec<f64>, _>>()?;
-            return Ok(Some((variant, fn_min, values)));
-        }
+    match values {
+        Some(values) => Ok(Some((variant, fn_min, values))),
+        None => Err(content(&samples_path)(format!("variant {variant} is missing"))),
     }
-    let missing = content(&samples_path)(format!("variant {variant} is missing"));
-    Err(missing)
 }
 
 fn sweep_section(sweep: &SweepTable, study: Option<&Study>) -> Result<Markup, ReportError> {

@@ -6,7 +6,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
-use crate::output::parquet::PathSegments;
+use crate::output::path_segments::PathSegments;
 use crate::stats::SegmentStats;
 
 /// A figure failed to draw (plotters' error, as text).

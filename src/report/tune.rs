@@ -9,7 +9,8 @@ use maud::{html, Markup};
 use super::plots::{self, ShareCurve, TUNE_COLORS};
 use super::{cell, figure, ReportError};
 use crate::output::description::RunDescription;
-use crate::output::tune::{read_curves, read_tune, CurvePoint, TuneRow, TUNE_CURVES_FILE};
+use crate::output::files::TUNE_CURVES_FILE;
+use crate::output::tune::{read_curves, read_tune, CurvePoint, TuneRow};
 
 /// µm of a shift in metres.
 fn um(m: Option<f64>) -> String {

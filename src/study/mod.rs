@@ -2,10 +2,12 @@
 //! unit converted to SI once, here. Also turns one variant's sampled inputs
 //! into the [`VariantModel`] the engines integrate.
 
+mod diagnose;
 mod distribution;
 pub mod edit;
 mod plausibility;
 mod raw;
+mod time_step;
 mod validate;
 
 use std::path::{Path, PathBuf};
@@ -15,7 +17,7 @@ use sha2::{Digest, Sha256};
 use crate::model::{self, Geometry, Harmonic, Machine, Robot, Segment, VariantModel};
 
 pub use distribution::{normal_cdf, normal_quantile, Design, Distribution};
-pub use validate::{SegmentLinearisation, StepSizeReport, AUTO_STEP_LIMIT, STEP_WARNING_MARK};
+pub use time_step::{SegmentLinearisation, StepSizeReport, AUTO_STEP_LIMIT, STEP_WARNING_MARK};
 
 /// The largest study file read, bytes: a study is a few kilobytes of TOML.
 pub const MAX_STUDY_BYTES: u64 = 1 << 20;
@@ -484,7 +486,7 @@ impl Study {
     /// segment's steps and the warm-up's follow, and the step is checked as
     /// the file's would be. The step rule is kept.
     pub fn at_time_step(&self, time_step: f64) -> Result<Study, StudyError> {
-        validate::restep(self, time_step)
+        time_step::restep(self, time_step)
     }
 
     /// The study with a fixed time step (`--time-step SECONDS`).
@@ -513,13 +515,13 @@ impl Study {
     /// keeps `ωmax·Δt0 <= 0.3` (docs/model.md §8). Every step divides every
     /// segment's duration.
     pub fn auto_ladder(&self) -> Vec<f64> {
-        validate::auto_ladder(self)
+        time_step::auto_ladder(self)
     }
 
     /// The ladder's top, or the error that there is none (the coarsest
     /// stable step gives more steps per variant than allowed).
     pub fn auto_top(&self) -> Result<f64, StudyError> {
-        validate::auto_top(self)
+        time_step::auto_top(self)
     }
 
     /// Integration steps per variant, warm-up included.

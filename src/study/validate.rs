@@ -1,16 +1,20 @@
-//! Parsing and validation: every check names the file, the key path, the
-//! value and what is allowed. Units are converted to SI here and only here.
+//! Validation of a parsed study file, table by table: every check names the
+//! file, the key path, the value and what is allowed. Units are converted
+//! to SI here and only here. TOML errors are explained in `diagnose`, the
+//! time-step rules live in `time_step`.
 
-use std::f64::consts::TAU;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
+use super::diagnose::{deserialize_error, format_number, line_column, nearest, unit_suffix_hint};
 use super::raw::{RawCorrelation, RawDist, RawParam, RawSegment, RawStudy, RawTimeStep};
+use super::time_step::{
+    auto_top, check_step_count, check_step_size, check_time_step_range, restep, MAX_TIME_STEP, MIN_TIME_STEP,
+};
 use super::{normal_cdf, Distribution};
 use super::{
     CastingSpec, HarmonicSpec, Input, InputCopula, InputKind, MachineSpec, Param, RobotSpec, SegmentSpec,
     SegmentTargets, Solver, StepRule, Study, StudyError, DEFAULT_ACCURACY,
 };
-use crate::model;
 
 const DEG: f64 = std::f64::consts::PI / 180.0;
 
@@ -26,7 +30,7 @@ enum Rule {
 }
 
 /// The plausible ranges of docs/model.md's quantities, in the study file's
-/// units (README, "Value ranges").
+/// units (docs/study-file.md, "Value ranges").
 mod range {
     use super::Rule;
     /// kg: a reduced robot mass or the wheel's.
@@ -104,17 +108,6 @@ impl Rule {
     }
 }
 
-/// The per-step limit of docs/model.md §8 as evaluated for a study.
-#[derive(Clone, Debug, PartialEq)]
-pub struct StepSizeReport {
-    /// ωmax, rad/s.
-    pub omega_max: f64,
-    /// What sets ωmax.
-    pub source: String,
-    /// ωmax·Δt.
-    pub product: f64,
-}
-
 /// A range bound as people write it: 0.05, 360, 1e-3, 1e10.
 fn format_bound(x: f64) -> String {
     if x == 0.0 || !x.is_finite() || (1e-2..=1e4).contains(&x.abs()) {
@@ -133,17 +126,6 @@ fn quoted_name(name: &str) -> String {
     } else {
         let head: String = name.chars().take(SHOWN).collect();
         format!("\"{head}…\" ({} bytes)", name.len())
-    }
-}
-
-/// A value as the study file could have written it: plain, or in
-/// scientific notation where plain would be long (1e308, 5e-324).
-fn format_number(x: f64) -> String {
-    let plain = format!("{x}");
-    if plain.len() <= 12 {
-        plain
-    } else {
-        format!("{x:e}")
     }
 }
 
@@ -183,111 +165,6 @@ const DISTRIBUTIONS: [(&str, &[&str]); 6] = [
     ("triangular", &["min", "mode", "max"]),
     ("lognormal", &["median", "sigma"]),
 ];
-
-/// Nearest valid name by edit distance, for "did you mean" hints.
-fn nearest<'a>(word: &str, candidates: impl IntoIterator<Item = &'a str>) -> Option<&'a str> {
-    candidates
-        .into_iter()
-        .map(|c| (strsim::damerau_levenshtein(word, c), c))
-        .filter(|(d, c)| *d <= 3.max(c.len() / 2))
-        .min_by_key(|(d, _)| *d)
-        .map(|(_, c)| c)
-}
-
-/// The hint for a value written with its unit (`0.2rad`, `15deg`, `0.4mm`,
-/// `120N`): the value at or just before `offset` is a number followed by
-/// letters. Values are plain numbers in the units of README's tables.
-fn unit_suffix_hint(text: &str, offset: usize) -> Option<String> {
-    let line_start = text[..offset.min(text.len())].rfind('\n').map_or(0, |k| k + 1);
-    let line = text[line_start..].lines().next().unwrap_or("");
-    let value = line.split_once('=')?.1.split('#').next()?.trim();
-    let split = value.find(|c: char| !(c.is_ascii_digit() || "+-.eE_".contains(c)))?;
-    let (number, unit) = value.split_at(split);
-    let number: f64 = number.replace('_', "").parse().ok()?;
-    let unit = unit.trim();
-    if unit.is_empty() || !unit.chars().all(|c| c.is_alphabetic() || "°/%^*".contains(c)) {
-        return None;
-    }
-    let plain = match unit {
-        "rad" => format!("{:.4}", number.to_degrees()),
-        "deg" | "°" => format_number(number),
-        "mm" => format!("{}", number * 1e-3),
-        "um" | "µm" => format!("{}", number * 1e-6),
-        _ => format_number(number),
-    };
-    Some(format!(
-        "`{value}` is not a number: values are plain numbers without units, angles in degrees, lengths in metres, forces in N, times in s (README's tables give each key's unit); write `{plain}`"
-    ))
-}
-
-fn line_column(text: &str, offset: usize) -> (usize, usize) {
-    let offset = offset.min(text.len());
-    let before = &text[..offset];
-    let line = before.matches('\n').count() + 1;
-    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
-    (line, column)
-}
-
-/// Turns a serde error into a located, actionable study error.
-fn deserialize_error(file: &Path, text: &str, err: serde_path_to_error::Error<toml::de::Error>) -> StudyError {
-    let path = err.path().to_string();
-    let inner = err.into_inner();
-    let message = inner.message().trim().to_string();
-    let (line, column) = inner.span().map_or((1, 1), |s| line_column(text, s.start));
-    // The path may or may not end in the offending key itself.
-    let table_of = |path: &str, key: &str| -> String {
-        let table = match path.rsplit_once('.') {
-            Some((head, last)) if last == key => head.to_string(),
-            None if path == key => String::new(),
-            _ => path.to_string(),
-        };
-        if table.is_empty() || table == "." {
-            "(top level)".to_string()
-        } else {
-            table
-        }
-    };
-    if let Some(rest) = message.strip_prefix("unknown field `") {
-        let unknown = rest.split('`').next().unwrap_or_default().to_string();
-        let expected: Vec<&str> = rest.split('`').skip(2).step_by(2).collect();
-        let hint = match nearest(&unknown, expected.iter().copied()) {
-            Some(best) => format!(" (did you mean `{best}`? valid keys here: {})", expected.join(", ")),
-            None if expected.is_empty() => " (this table takes no keys)".to_string(),
-            None => format!(" (valid keys here: {})", expected.join(", ")),
-        };
-        return StudyError::UnknownKey {
-            file: file.to_path_buf(),
-            line,
-            column,
-            table: table_of(&path, &unknown),
-            unknown,
-            hint,
-        };
-    }
-    if let Some(rest) = message.strip_prefix("missing field `") {
-        let field = rest.split('`').next().unwrap_or_default();
-        let key = if path == "." {
-            field.to_string()
-        } else {
-            format!("{path}.{field}")
-        };
-        return StudyError::Missing {
-            file: file.to_path_buf(),
-            key,
-            allowed: "this key is required (see the study-file reference in README.md)".to_string(),
-        };
-    }
-    StudyError::Syntax {
-        file: file.to_path_buf(),
-        line,
-        column,
-        message: if path == "." {
-            message
-        } else {
-            format!("{path}: {message}")
-        },
-    }
-}
 
 /// The range a parameter's samples reach: the support of a bounded
 /// distribution; of a normal or lognormal (unbounded) the quantiles
@@ -597,17 +474,9 @@ fn study_table(b: &Builder<'_>, raw: &RawStudy) -> Result<(String, u64), StudyEr
     Ok((name, variants))
 }
 
-/// The time steps a study may use, s: below the smallest, a variant of a
-/// one-second path is a billion steps; above the largest, no contact mode of a
-/// grinding machine is resolved.
-const MIN_TIME_STEP: f64 = 1e-9;
-const MAX_TIME_STEP: f64 = 0.1;
 /// The longest warm-up and segment, s.
 const MAX_WARMUP: f64 = 600.0;
 const MAX_SEGMENT_DURATION: f64 = 3600.0;
-/// The most integration steps of one variant (warm-up and path): 1e9 steps
-/// are about a minute of one core per variant.
-pub(crate) const MAX_STEPS_PER_VARIANT: f64 = 1e9;
 /// The longest segment and study name, bytes: names are table cells, folder
 /// names and Parquet values.
 const MAX_NAME_BYTES: usize = 64;
@@ -684,102 +553,6 @@ fn step_rule(b: &Builder<'_>, raw: &RawStudy) -> Result<StepRule, StudyError> {
         )),
         RawTimeStep::Seconds(_) => Ok(StepRule::Fixed),
     }
-}
-
-fn check_time_step_range(file: &Path, time_step: f64) -> Result<(), StudyError> {
-    if (MIN_TIME_STEP..=MAX_TIME_STEP).contains(&time_step) {
-        return Ok(());
-    }
-    Err(StudyError::Invalid {
-        file: file.to_path_buf(),
-        key: "solver.time_step".into(),
-        value: format_number(time_step),
-        allowed: format!("must lie in [{MIN_TIME_STEP:e}, {MAX_TIME_STEP}] s"),
-    })
-}
-
-/// The largest `ωmax·Δt` without a warning (docs/model.md §8), and the top
-/// of the ladder of `time_step = "auto"`.
-pub const AUTO_STEP_LIMIT: f64 = 0.3;
-/// Halvings below the ladder's top that `time_step = "auto"` may judge.
-const AUTO_LADDER_HALVINGS: u32 = 8;
-/// Resolution of the segment durations for the ladder's base, s.
-const DURATION_RESOLUTION: f64 = 1e-6;
-
-/// See [`Study::auto_ladder`].
-pub(super) fn auto_ladder(study: &Study) -> Vec<f64> {
-    let base = duration_gcd(study.segments.iter().map(|s| s.duration));
-    let omega = step_size(study).omega_max;
-    let limit = if omega > 0.0 {
-        AUTO_STEP_LIMIT / omega
-    } else {
-        f64::INFINITY
-    }
-    .min(MAX_TIME_STEP);
-    let mut parts = (base / limit).ceil().max(1.0);
-    while base / parts * omega > AUTO_STEP_LIMIT {
-        parts += 1.0;
-    }
-    let top = base / parts;
-    let path_time: f64 = study.solver.warmup + study.segments.iter().map(|s| s.duration).sum::<f64>();
-    (0..=AUTO_LADDER_HALVINGS)
-        .map(|k| top / f64::from(1u32 << k))
-        .take_while(|dt| *dt >= MIN_TIME_STEP && path_time / dt <= MAX_STEPS_PER_VARIANT)
-        .collect()
-}
-
-/// The top of [`auto_ladder`], or why there is none: the coarsest stable
-/// step already gives more steps per variant than allowed.
-pub(super) fn auto_top(study: &Study) -> Result<f64, StudyError> {
-    auto_ladder(study).first().copied().ok_or_else(|| StudyError::Invalid {
-        file: study.file.clone(),
-        key: "solver.time_step".into(),
-        value: "\"auto\"".into(),
-        allowed: format!(
-            "cannot choose a step: the largest that keeps ωmax·Δt <= {AUTO_STEP_LIMIT} ({}) gives more than the {MAX_STEPS_PER_VARIANT:e} steps per variant allowed; use shorter segments or softer contact",
-            step_size(study).source
-        ),
-    })
-}
-
-/// The greatest common divisor of durations (s), each rounded to
-/// [`DURATION_RESOLUTION`].
-fn duration_gcd(durations: impl Iterator<Item = f64>) -> f64 {
-    fn gcd(a: u64, b: u64) -> u64 {
-        if b == 0 {
-            a
-        } else {
-            gcd(b, a % b)
-        }
-    }
-    let ticks = durations
-        .map(|d| ((d / DURATION_RESOLUTION).round() as u64).max(1))
-        .fold(0, gcd);
-    ticks.max(1) as f64 * DURATION_RESOLUTION
-}
-
-/// See [`Study::at_time_step`].
-pub(super) fn restep(study: &Study, time_step: f64) -> Result<Study, StudyError> {
-    check_time_step_range(&study.file, time_step)?;
-    let mut s = study.clone();
-    for (j, seg) in s.segments.iter_mut().enumerate() {
-        let steps = (seg.duration / time_step).round();
-        if steps < 1.0 {
-            return Err(StudyError::Invalid {
-                file: study.file.clone(),
-                key: format!("path.segment[{j}].duration"),
-                value: format_number(seg.duration),
-                allowed: format!("must be at least one time step (time step {time_step} s)"),
-            });
-        }
-        seg.steps = steps as usize;
-    }
-    s.solver.time_step = time_step;
-    s.solver.warmup_steps = (s.solver.warmup / time_step).round() as usize;
-    s.warnings.retain(|w| !w.contains(STEP_WARNING_MARK));
-    check_step_count(&s)?;
-    check_step_size(&mut s)?;
-    Ok(s)
 }
 
 /// `[robot]`: the path-wide robot parameters.
@@ -1315,162 +1088,6 @@ fn push_phases(b: &mut Builder<'_>, machine: &mut MachineSpec) {
     machine.eccentricity_phase = b.push("machine.eccentricity_phase", "rad", InputKind::Phase);
     for (i, h) in machine.harmonics.iter_mut().enumerate() {
         h.phase = b.push(&format!("machine.harmonics[{i}].phase"), "rad", InputKind::Phase);
-    }
-}
-
-/// Refuses a study whose variants each take more than
-/// [`MAX_STEPS_PER_VARIANT`] steps.
-fn check_step_count(study: &Study) -> Result<(), StudyError> {
-    let steps = study.steps_per_variant() as f64;
-    if steps <= MAX_STEPS_PER_VARIANT {
-        return Ok(());
-    }
-    Err(StudyError::Invalid {
-        file: study.file.clone(),
-        key: "solver.time_step".into(),
-        value: format_number(study.solver.time_step),
-        allowed: format!(
-            "gives {steps:.3e} steps per variant (warm-up and path), more than the {MAX_STEPS_PER_VARIANT:e} allowed; use a larger time step or shorter segments"
-        ),
-    })
-}
-
-/// What marks the step-size warning among a study's warnings.
-pub const STEP_WARNING_MARK: &str = "ωmax·Δt = ";
-
-/// Refuses a time step beyond the stability rule of docs/model.md §8 and
-/// warns above 0.3.
-fn check_step_size(study: &mut Study) -> Result<(), StudyError> {
-    let file = study.file.clone();
-    let file = file.as_path();
-    let time_step = study.solver.time_step;
-    let report = step_size(study);
-    if !report.product.is_finite() {
-        return Err(StudyError::Invalid {
-            file: PathBuf::from(file),
-            key: "solver.time_step".into(),
-            value: format_number(time_step),
-            allowed: format!(
-                "cannot be checked: the in-contact frequencies of the nominal inputs are not finite ({}); check the masses, stiffnesses and damping",
-                report.source
-            ),
-        });
-    }
-    if report.product > 1.0 {
-        return Err(StudyError::Invalid {
-            file: PathBuf::from(file),
-            key: "solver.time_step".into(),
-            value: format_number(time_step),
-            allowed: format!(
-                "too large: ωmax·Δt = {:.3} > 1 ({}); RK4 is inaccurate there and unstable near 2.8: use Δt <= {:.3e} s (<= {:.3e} s keeps it under {AUTO_STEP_LIMIT}), or time_step = \"auto\"",
-                report.product,
-                report.source,
-                1.0 / report.omega_max,
-                AUTO_STEP_LIMIT / report.omega_max
-            ),
-        });
-    }
-    if report.product > AUTO_STEP_LIMIT {
-        study.warnings.push(format!(
-            "{}: solver.time_step = {time_step}: {STEP_WARNING_MARK}{:.3} > {AUTO_STEP_LIMIT} ({}); results may be inaccurate, consider Δt <= {:.3e} s",
-            file.display(),
-            report.product,
-            report.source,
-            AUTO_STEP_LIMIT / report.omega_max
-        ));
-    }
-    Ok(())
-}
-
-/// docs/model.md §8's step-size rule at the nominal inputs.
-pub(super) fn step_size(study: &Study) -> StepSizeReport {
-    StepSizeReport::of(&segment_linearisations(study), study.solver.time_step)
-}
-
-impl StepSizeReport {
-    /// The rule over segments already linearised, for the time step `time_step`.
-    pub fn of(segments: &[SegmentLinearisation], time_step: f64) -> StepSizeReport {
-        // The first segment that reaches the maximum names its source, as the
-        // frequencies are compared in order: modes and wheel speed per segment,
-        // then the harmonics.
-        let mut best: Option<&SegmentLinearisation> = None;
-        for seg in segments {
-            if best.is_none_or(|b| seg.omega_max > b.omega_max) {
-                best = Some(seg);
-            }
-        }
-        let (omega_max, source) = best.map_or((0.0, String::new()), |b| (b.omega_max, b.source.clone()));
-        StepSizeReport {
-            omega_max,
-            source,
-            product: omega_max * time_step,
-        }
-    }
-}
-
-/// One segment's in-contact linearisation at the nominal inputs
-/// (docs/model.md §13) and the largest angular frequency the time step
-/// must resolve there (docs/model.md §8).
-#[derive(Clone, Debug)]
-pub struct SegmentLinearisation {
-    pub linearisation: model::Linearisation,
-    /// The largest of the top in-contact mode, the wheel speed and every
-    /// residual harmonic, rad/s.
-    pub omega_max: f64,
-    /// What sets `omega_max`.
-    pub source: String,
-}
-
-fn segment_linearisations(study: &Study) -> Vec<SegmentLinearisation> {
-    let sample = study.nominal_sample();
-    let machine = study.machine(&sample);
-    let harmonics: Vec<f64> = study
-        .machine
-        .harmonics
-        .iter()
-        .map(|h| TAU * h.frequency.value(&sample))
-        .collect();
-    study
-        .segments
-        .iter()
-        .enumerate()
-        .map(|(j, seg)| {
-            let linearisation = model::linearise(
-                &machine,
-                &study.robot(j, &sample),
-                &study.geometry(j, &sample),
-                study.delta_static(j, &sample).0,
-            );
-            let top = linearisation.natural_omega[2];
-            let (mut omega_max, mut source) = (0.0, String::new());
-            if top > omega_max {
-                omega_max = top;
-                source = format!("in-contact mode of {:.1} Hz in segment '{}'", top / TAU, seg.name);
-            }
-            let wheel = TAU * seg.wheel_speed.value(&sample);
-            if wheel > omega_max {
-                omega_max = wheel;
-                source = format!("wheel speed in segment '{}'", seg.name);
-            }
-            for (i, &w) in harmonics.iter().enumerate() {
-                if w > omega_max {
-                    omega_max = w;
-                    source = format!("machine.harmonics[{i}]");
-                }
-            }
-            SegmentLinearisation {
-                linearisation,
-                omega_max,
-                source,
-            }
-        })
-        .collect()
-}
-
-impl Study {
-    /// Every segment's linearisation and largest frequency at the nominal inputs.
-    pub(crate) fn segment_linearisations(&self) -> Vec<SegmentLinearisation> {
-        segment_linearisations(self)
     }
 }
 

@@ -1,4 +1,4 @@
-"""The Kubernetes manifests of deploy/k8s/ (README, "Shards on a cluster"),
+"""The Kubernetes manifests of deploy/k8s/ (docs/overnight.md, "Shards on a cluster"),
 checked without a cluster: valid YAML, batch/v1 Jobs with what the API
 requires, an Indexed shard Job whose --shard count is its completions and
 whose shard folders are the ones the merge Job reads, and a study that

@@ -26,7 +26,7 @@ VARIANT_COLUMNS = [
     "variant", "segment", "failed", "lost", "loss_time", "longest_loss", "first_loss", "fn_min", "fn_max",
     "fn_rms", "impulse", "failure", "failure_time",
 ]
-# Left out of variants.parquet, derivable exactly (README, "variants.parquet").
+# Left out of variants.parquet, derivable exactly (docs/output.md, "variants.parquet").
 DERIVED_METRICS = ["fn_mean", "ft_max", "removal"]
 
 

@@ -6,7 +6,7 @@ Usage:
   python3 tests/clients/recompute_statistics.py RESULTS_DIR [OTHER_RESULTS_DIR]
 
 * The metrics variants.parquet leaves out (its grindmc.derived_metrics),
-  derived per row as README states: fn_mean = impulse / duration, removal
+  derived per row as docs/output.md states: fn_mean = impulse / duration, removal
   = (preston * belt_speed) * impulse with each factor from samples.parquet
   where sampled, else from the study the results embed.
 * segments.parquet: every column from variants.parquet: p_loss, p_over and
@@ -33,7 +33,7 @@ import numpy as np
 import pyarrow.parquet as pq
 from scipy import stats
 
-# The documented z of grindmc's Wilson intervals (README, docs/model.md §10):
+# The documented z of grindmc's Wilson intervals (docs/model.md §10):
 # the 97.5 % normal quantile rounded to 1.959964, checked against SciPy's.
 Z = 1.959964
 assert abs(Z - stats.norm.ppf(0.975)) < 1e-6

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# README's cluster recipe on a real one-node Slurm (run by .ci/run, as root):
+# the cluster recipe (docs/overnight.md) on a real one-node Slurm (run by .ci/run, as root):
 # the job array of deploy/slurm/grindmc-array.sbatch over 4 shards of the
 # short study, the merge job of deploy/slurm/grindmc-merge.sbatch after it
-# with --dependency=afterok, both submitted exactly as README shows (only the
+# with --dependency=afterok, both submitted exactly as docs/overnight.md shows (only the
 # study, its size and the CPUs per task are overridden for a 2-core machine),
 # then the merged results compared value for value with one single run.
 # Needs grindmc on PATH, Debian's slurm-wlm and munge, pyarrow.
@@ -27,7 +27,7 @@ trap stop_cluster EXIT
 
 export STUDY=studies/bench/basin-mixer-short.toml VARIANTS=6000
 export SHARDS="$work/shards" RESULTS="$work/merged"
-# README, "Shards on a cluster": the array, then the merge once it is done.
+# docs/overnight.md, "Shards on a cluster": the array, then the merge once it is done.
 array=$(sbatch --parsable --array=0-3 --cpus-per-task=1 --output="$work/array-%a.log" deploy/slurm/grindmc-array.sbatch)
 merge=$(sbatch --parsable --dependency=afterok:"$array" --cpus-per-task=1 --output="$work/merge.log" deploy/slurm/grindmc-merge.sbatch)
 echo "submitted array job $array (4 shards) and merge job $merge"

@@ -20,7 +20,7 @@ use std::time::Instant;
 use super::{simulate, RunError};
 use crate::engine::{Control, Engine};
 use crate::model::VariantOutcome;
-use crate::output::parquet::{PathSegments, TARGETED_SHARES};
+use crate::output::path_segments::{PathSegments, TARGETED_SHARES};
 use crate::output::tune::{CurvePoint, TuneRow};
 use crate::sampling::Sample;
 use crate::stats::verdict::{judge, Verdict};
@@ -678,10 +678,10 @@ pub fn write_results(
 ) -> Result<TuneFiles, TuneError> {
     use crate::output::checksums::{forget_in_manifest, record_in_manifest};
     use crate::output::description::{RunDescription, TuneDescription};
-    use crate::output::tune::{curve_batch, tune_batch, TUNED_STUDY_FILE, TUNE_CURVES_FILE, TUNE_FILE};
+    use crate::output::files::{TUNED_STUDY_FILE, TUNE_CURVES_FILE, TUNE_FILE};
+    use crate::output::tune::{write_curves, write_tune};
     let text = tuned_study_text(study, outcome)?;
-    let output = |e: crate::output::parquet::OutputError| TuneError::Run(RunError::Output(e));
-    let arrow = |e: arrow_schema::ArrowError| TuneError::Run(RunError::Arrow(e));
+    let output = |e: crate::output::OutputError| TuneError::Run(RunError::Output(e));
     std::fs::create_dir_all(out).map_err(|source| {
         TuneError::Run(RunError::CreateDir {
             path: out.to_path_buf(),
@@ -704,22 +704,14 @@ pub fn write_results(
     let meta = description.to_metadata();
     let files = [TUNE_FILE, TUNE_CURVES_FILE, TUNED_STUDY_FILE];
     forget_in_manifest(out, &files).map_err(output)?;
-    let tune =
-        crate::output::parquet::write_atomic(out, TUNE_FILE, &tune_batch(&tune_rows(outcome)).map_err(arrow)?, &meta)
-            .map_err(output)?;
-    let curves = crate::output::parquet::write_atomic(
-        out,
-        TUNE_CURVES_FILE,
-        &curve_batch(&curve_points(outcome)).map_err(arrow)?,
-        &meta,
-    )
-    .map_err(output)?;
+    let tune = write_tune(out, &tune_rows(outcome), &meta).map_err(output)?;
+    let curves = write_curves(out, &curve_points(outcome), &meta).map_err(output)?;
     let tuned_study = out.join(TUNED_STUDY_FILE);
-    crate::output::store::write_text_atomic(&tuned_study, &text).map_err(output)?;
+    crate::output::atomic::write_text_atomic(&tuned_study, &text).map_err(output)?;
     record_in_manifest(out, &files).map_err(output)?;
     let written_study = match write_study {
         Some(path) => {
-            crate::output::store::write_text_atomic(path, &text).map_err(output)?;
+            crate::output::atomic::write_text_atomic(path, &text).map_err(output)?;
             Some(path.to_path_buf())
         }
         None => None,

@@ -1,0 +1,66 @@
+//! The building blocks every table's schema, writer and reader share: a
+//! field with its unit and description, a statistic column bound to the
+//! field of a statistics struct, a typed column of a record batch, and the
+//! share-with-interval triple (`p`, `p_lo`, `p_hi`).
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use arrow_array::{ArrayRef, Float64Array, RecordBatch};
+use arrow_schema::{DataType, Field};
+
+pub(crate) fn field(name: &str, data_type: DataType, nullable: bool, unit: &str, doc: &str) -> Field {
+    let mut meta = HashMap::from([("description".to_string(), doc.to_string())]);
+    if !unit.is_empty() {
+        meta.insert("unit".to_string(), unit.to_string());
+    }
+    Field::new(name, data_type, nullable).with_metadata(meta)
+}
+
+pub(crate) fn f64_field(name: &str, unit: &str, doc: &str) -> Field {
+    field(name, DataType::Float64, true, unit, doc)
+}
+
+/// One statistic column of a statistics file (`segments.parquet`,
+/// `part.parquet`): its name, unit and meaning, and the field of the
+/// statistics struct `T` it holds. Each file's schema, writer and reader are
+/// all built from its one list of these.
+pub(crate) struct StatColumn<T> {
+    pub name: &'static str,
+    pub unit: &'static str,
+    pub doc: &'static str,
+    pub get: fn(&T) -> Option<f64>,
+    pub set: fn(&mut T, Option<f64>),
+}
+
+impl<T> StatColumn<T> {
+    pub fn field(&self) -> Field {
+        f64_field(self.name, self.unit, self.doc)
+    }
+}
+
+macro_rules! stat_column {
+    ($field:ident, $unit:literal, $doc:literal) => {
+        $crate::output::columns::StatColumn {
+            name: stringify!($field),
+            unit: $unit,
+            doc: $doc,
+            get: |s| s.$field,
+            set: |s, v| s.$field = v,
+        }
+    };
+}
+pub(crate) use stat_column;
+
+pub(crate) fn opt(values: impl Iterator<Item = Option<f64>>) -> ArrayRef {
+    Arc::new(values.collect::<Float64Array>())
+}
+
+pub(crate) fn column<'a, T: 'static>(batch: &'a RecordBatch, name: &str) -> Result<&'a T, String> {
+    batch
+        .column_by_name(name)
+        .ok_or_else(|| format!("column `{name}` is missing"))?
+        .as_any()
+        .downcast_ref::<T>()
+        .ok_or_else(|| format!("column `{name}` has the wrong type"))
+}

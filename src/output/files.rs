@@ -1,0 +1,59 @@
+//! The name of every file and folder grindmc writes, in one place: the
+//! results of `run` and `merge`, of `sweep`, `tune`, `compare`, `trace` and
+//! `report`, the working state of a run in progress, and the default
+//! results folder. Tables own their schemas ([`super::segments`],
+//! [`super::variants`], …); this module owns where they go.
+
+use std::path::{Path, PathBuf};
+
+/// The folder results go to when no `--out` is given: `results/STUDY`.
+pub const DEFAULT_RESULTS_DIR: &str = "results";
+
+/// One row per path segment: the statistics, targets and verdicts.
+pub const SEGMENTS_FILE: &str = "segments.parquet";
+/// One row per variant and segment: the metrics of each variant (`--keep`).
+pub const VARIANTS_FILE: &str = "variants.parquet";
+/// One row per variant: its sampled inputs.
+pub const SAMPLES_FILE: &str = "samples.parquet";
+/// One row: the part's shares over all segments.
+pub const PART_FILE: &str = "part.parquet";
+/// One row per segment (and the part), input and outcome: Spearman sensitivity.
+pub const SENSITIVITY_FILE: &str = "sensitivity.parquet";
+/// One row per grid point and segment of `grindmc sweep`.
+pub const SWEEP_FILE: &str = "sweep.parquet";
+/// One row per segment of `grindmc tune`: the tuned infeed and its window.
+pub const TUNE_FILE: &str = "tune.parquet";
+/// Every candidate `grindmc tune` evaluated.
+pub const TUNE_CURVES_FILE: &str = "tune_curves.parquet";
+/// The tuned program, as a study file.
+pub const TUNED_STUDY_FILE: &str = "tuned.toml";
+/// The HTML report of a results folder.
+pub const REPORT_FILE: &str = "report.html";
+/// `grindmc compare`'s table when no `--out` is given; its page is [`compare_page`].
+pub const COMPARE_FILE: &str = "compare.parquet";
+/// SHA-256 of every final file of a results folder, written last.
+pub const RESULTS_MANIFEST: &str = "results.sha256";
+/// A results folder's lock file; never deleted (the lock is the OS's
+/// advisory lock on it).
+pub const LOCK_FILE: &str = ".grindmc.lock";
+/// Folder of a run's working state inside the results folder.
+pub const WORK_DIR: &str = ".grindmc-run";
+
+/// The final files of a run or merge, as the results manifest lists them.
+pub const RESULT_FILES: [&str; 5] = [SEGMENTS_FILE, PART_FILE, VARIANTS_FILE, SAMPLES_FILE, SENSITIVITY_FILE];
+
+/// The default results folder of a study: `results/NAME`.
+pub fn default_results_dir(study_name: &str) -> PathBuf {
+    Path::new(DEFAULT_RESULTS_DIR).join(study_name)
+}
+
+/// The default file of `grindmc trace`'s variant `label`, in the study's
+/// default results folder.
+pub fn default_trace_file(study_name: &str, label: &str) -> PathBuf {
+    default_results_dir(study_name).join(format!("trace-{label}.parquet"))
+}
+
+/// The HTML page written next to the comparison table `table` (`.html`).
+pub fn compare_page(table: &Path) -> PathBuf {
+    table.with_extension("html")
+}

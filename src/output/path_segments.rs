@@ -1,0 +1,110 @@
+//! What the results tables need of a path besides its variants: each
+//! segment's name, contact flag, force window, targets and integrated
+//! duration ([`PathSegments`]; a merge has no study file and reads them back
+//! from `segments.parquet`), and the shares a target can bound
+//! ([`TARGETED_SHARES`]) with their verdicts.
+
+use crate::stats::verdict::{judge, Verdict};
+use crate::stats::{ForceWindow, SegmentRule, SegmentStats};
+use crate::study::{SegmentTargets, Study};
+
+/// A share of `segments.parquet` that a target can bound: its column, the
+/// target in [`SegmentTargets`] and the share with its interval in
+/// [`SegmentStats`]. Each gets a `target_<share>` and a `verdict_<share>`
+/// column after the statistics.
+pub(crate) struct TargetedShare {
+    pub share: &'static str,
+    pub target: fn(&SegmentTargets) -> Option<f64>,
+    pub set_target: fn(&mut SegmentTargets, Option<f64>),
+    /// The share, its interval's lower and upper end.
+    pub value: fn(&SegmentStats) -> [Option<f64>; 3],
+}
+
+pub(crate) const TARGETED_SHARES: [TargetedShare; 3] = [
+    TargetedShare {
+        share: "p_loss",
+        target: |t| t.p_loss,
+        set_target: |t, v| t.p_loss = v,
+        value: |s| [s.p_loss, s.p_loss_lo, s.p_loss_hi],
+    },
+    TargetedShare {
+        share: "p_over",
+        target: |t| t.p_over,
+        set_target: |t, v| t.p_over = v,
+        value: |s| [s.p_over, s.p_over_lo, s.p_over_hi],
+    },
+    TargetedShare {
+        share: "p_under",
+        target: |t| t.p_under,
+        set_target: |t, v| t.p_under = v,
+        value: |s| [s.p_under, s.p_under_lo, s.p_under_hi],
+    },
+];
+
+impl TargetedShare {
+    /// The verdict on this share of `stats` against the segment's target.
+    pub fn verdict(&self, targets: &SegmentTargets, stats: &SegmentStats) -> Option<Verdict> {
+        let [_, lo, hi] = (self.value)(stats);
+        judge(lo, hi, (self.target)(targets))
+    }
+}
+
+/// Names, `expect_contact` and force limits of a path's segments: all that
+/// the segment and part tables need besides the variants (a merge has no
+/// study file).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PathSegments {
+    pub names: Vec<String>,
+    pub expect_contact: Vec<bool>,
+    /// `fn_max_limit` per segment, N.
+    pub fn_max_limit: Vec<Option<f64>>,
+    /// `fn_min_limit` per segment, N.
+    pub fn_min_limit: Vec<Option<f64>>,
+    /// The targets of every segment.
+    pub targets: Vec<SegmentTargets>,
+    /// Every segment's duration as integrated (steps · Δt), s.
+    pub durations: Vec<f64>,
+    /// The target of the part's scrap share (`part.parquet`).
+    pub part_scrap_target: Option<f64>,
+}
+
+impl PathSegments {
+    pub fn of(study: &Study) -> Self {
+        PathSegments {
+            names: study.segments.iter().map(|s| s.name.clone()).collect(),
+            expect_contact: study.segments.iter().map(|s| s.expect_contact).collect(),
+            fn_max_limit: study.segments.iter().map(|s| s.fn_max_limit).collect(),
+            fn_min_limit: study.segments.iter().map(|s| s.fn_min_limit).collect(),
+            targets: study.segments.iter().map(|s| s.targets).collect(),
+            part_scrap_target: study.part_scrap_target,
+            durations: study
+                .segments
+                .iter()
+                .map(|s| s.steps as f64 * study.solver.time_step)
+                .collect(),
+        }
+    }
+
+    /// Segment `j`'s force window.
+    pub fn window(&self, j: usize) -> ForceWindow {
+        ForceWindow {
+            min: self.fn_min_limit[j],
+            max: self.fn_max_limit[j],
+        }
+    }
+
+    /// Every segment's force window, in path order.
+    pub fn windows(&self) -> Vec<ForceWindow> {
+        (0..self.names.len()).map(|j| self.window(j)).collect()
+    }
+
+    /// What judging a part needs of every segment, in path order.
+    pub fn part_rules(&self) -> Vec<SegmentRule> {
+        (0..self.names.len())
+            .map(|j| SegmentRule {
+                expect_contact: self.expect_contact[j],
+                window: self.window(j),
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,129 @@
+//! The Parquet column reference (`docs/columns.md`), generated from the
+//! tables' own schemas: every column's name, type, unit and description as
+//! the files carry them in their field metadata. `tests/docs.rs` fails when
+//! the committed page is not what this produces.
+
+use arrow_schema::{DataType, SchemaRef};
+
+use super::files::{
+    COMPARE_FILE, PART_FILE, SAMPLES_FILE, SEGMENTS_FILE, SENSITIVITY_FILE, SWEEP_FILE, TUNE_CURVES_FILE, TUNE_FILE,
+    VARIANTS_FILE,
+};
+
+/// One table of the reference: its file, what a row is, and its columns.
+struct TableReference {
+    file: &'static str,
+    row: &'static str,
+    schema: SchemaRef,
+}
+
+fn tables() -> Vec<TableReference> {
+    let sweep_keys = ["path.wheel_speed".to_string()];
+    let mut tables = vec![
+        TableReference {
+            file: SEGMENTS_FILE,
+            row: "One row per path segment",
+            schema: super::segments::segments_schema(),
+        },
+        TableReference {
+            file: PART_FILE,
+            row: "One row: the part (a variant is one part)",
+            schema: super::part::part_schema(),
+        },
+        TableReference {
+            file: VARIANTS_FILE,
+            row: "One row per variant and segment, sorted by segment then variant",
+            schema: super::variants::variants_schema(),
+        },
+        TableReference {
+            file: SAMPLES_FILE,
+            row: "One row per variant; after `variant`, one column per sampled input, named by its study key \
+                  (here `machine.mu`, for example)",
+            schema: super::samples::example_schema("machine.mu", "1"),
+        },
+        TableReference {
+            file: SENSITIVITY_FILE,
+            row: "One row per segment (or the part), input and outcome",
+            schema: super::sensitivity::sensitivity_schema(),
+        },
+        TableReference {
+            file: TUNE_FILE,
+            row: "One row per segment (`grindmc tune`)",
+            schema: super::tune::tune_schema(),
+        },
+        TableReference {
+            file: TUNE_CURVES_FILE,
+            row: "One row per candidate `grindmc tune` evaluated",
+            schema: super::tune::curve_schema(),
+        },
+        TableReference {
+            file: COMPARE_FILE,
+            row: "One row per compared statistic (`grindmc compare`)",
+            schema: super::compare::compare_schema(),
+        },
+        TableReference {
+            file: "trace-LABEL.parquet",
+            row: "One row per recorded step of one variant (`grindmc trace`)",
+            schema: super::trace::trace_schema(),
+        },
+    ];
+    if let Ok(schema) = super::sweep::example_schema(&sweep_keys) {
+        tables.insert(
+            5,
+            TableReference {
+                file: SWEEP_FILE,
+                row: "One row per grid point and segment (`grindmc sweep`); after `point`, one column per swept \
+                      parameter, named by its key (here `path.wheel_speed`)",
+                schema,
+            },
+        );
+    }
+    tables
+}
+
+/// A column's type as a reader sees it.
+fn type_name(data_type: &DataType) -> String {
+    match data_type {
+        DataType::Float64 => "f64".into(),
+        DataType::UInt64 => "u64".into(),
+        DataType::UInt32 => "u32".into(),
+        DataType::Boolean => "bool".into(),
+        DataType::Utf8 => "string".into(),
+        other => other.to_string(),
+    }
+}
+
+/// A table cell: `|` escaped.
+fn cell(text: &str) -> String {
+    text.replace('|', "\\|")
+}
+
+/// `docs/columns.md` as the code defines it.
+pub fn columns_markdown() -> String {
+    let mut out = String::from(
+        "# Parquet column reference\n\n\
+         Generated from the schemas in `src/output/` (each table's module owns its columns); \
+         `tests/docs.rs` fails when this page is stale, and `GRINDMC_BLESS_DOCS=1 cargo test docs` \
+         rewrites it. Units and descriptions are also in every file's field metadata \
+         (`unit`, `description`). What the files mean, and how to read them, is in \
+         [output.md](output.md).\n",
+    );
+    for table in tables() {
+        out.push_str(&format!("\n## `{}`\n\n{}.\n\n", table.file, table.row));
+        out.push_str("| column | type | null | unit | description |\n| --- | --- | --- | --- | --- |\n");
+        for field in table.schema.fields() {
+            let meta = field.metadata();
+            let unit = meta.get("unit").map_or("", String::as_str);
+            let doc = meta.get("description").map_or("", String::as_str);
+            out.push_str(&format!(
+                "| `{}` | {} | {} | {} | {} |\n",
+                cell(field.name()),
+                type_name(field.data_type()),
+                if field.is_nullable() { "yes" } else { "no" },
+                cell(unit),
+                cell(doc)
+            ));
+        }
+    }
+    out
+}
