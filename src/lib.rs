@@ -13,6 +13,7 @@ pub mod engine;
 pub mod interrupt;
 pub mod model;
 pub mod output;
+pub mod present;
 pub mod report;
 pub mod sampling;
 pub mod stats;

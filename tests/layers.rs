@@ -13,6 +13,7 @@ const LAYERS: &[&[&str]] = &[
     &["output"],
     &["interrupt"],
     &["app"],
+    &["present"],
     &["report"],
     &["cli"],
 ];
@@ -125,7 +126,7 @@ fn the_scanner_reads_grouped_imports() {
 const FILE_FORMAT_CRATES: [&str; 5] = ["arrow_array", "arrow_schema", "arrow_select", "arrow", "parquet"];
 
 /// Layers above `output` that read and write results only through it.
-const THROUGH_OUTPUT: [&str; 4] = ["interrupt", "app", "report", "cli"];
+const THROUGH_OUTPUT: [&str; 5] = ["interrupt", "app", "present", "report", "cli"];
 
 /// The external crate a path in `line` starts at, if it is one of
 /// [`FILE_FORMAT_CRATES`]: `arrow_array::RecordBatch` or `parquet::file`,
@@ -226,4 +227,127 @@ fn the_scanner_tells_a_crate_from_a_module() {
         file_format_paths("f(&x, arrow_schema::ArrowError::X)"),
         ["arrow_schema"]
     );
+}
+
+/// The submodule of its layer a source file is part of: `src/output/segments.rs`
+/// → `segments`, `src/app/tune/search.rs` → `tune`; `None` for a layer's
+/// root (`mod.rs`, which declares and re-exports the others) and for
+/// single-file layers.
+fn submodule_of(src: &Path, file: &Path) -> Option<String> {
+    let rel = file.strip_prefix(src).expect("under src");
+    let parts: Vec<String> = rel
+        .components()
+        .map(|c| c.as_os_str().to_string_lossy().into_owned())
+        .collect();
+    match parts.as_slice() {
+        [_, f] if f == "mod.rs" => None,
+        [_, f] => Some(f.trim_end_matches(".rs").to_string()),
+        [_, sub, ..] => Some(sub.clone()),
+        _ => None,
+    }
+}
+
+/// The sibling submodules `line` of a file in layer `layer` names:
+/// `super::x` (from a file directly in the layer's folder) and
+/// `crate::layer::x`, grouped imports included.
+fn sibling_paths(line: &str, layer: &str, depth: usize) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut prefixes = vec![format!("crate::{layer}::")];
+    if depth == 2 {
+        prefixes.push("super::".to_string());
+    }
+    for prefix in &prefixes {
+        for (k, _) in line.match_indices(prefix.as_str()) {
+            let before = line[..k].chars().next_back();
+            if prefix == "super::" && before.is_some_and(|c| c == ':' || c.is_alphanumeric()) {
+                continue;
+            }
+            let rest = &line[k + prefix.len()..];
+            let names: Vec<&str> = match rest.strip_prefix('{') {
+                Some(group) => group.split([',', '}']).collect(),
+                None => vec![rest],
+            };
+            for item in names {
+                let name: String = item
+                    .trim()
+                    .chars()
+                    .take_while(|c| c.is_alphanumeric() || *c == '_')
+                    .collect();
+                if !name.is_empty() && name != "self" {
+                    out.push(name);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// No two submodules of one layer import each other, directly or round a
+/// longer loop (a layer's root, `mod.rs`, aside): a cycle means the two
+/// share a fact that belongs in a module of its own.
+#[test]
+fn no_layer_has_a_cycle_between_its_modules() {
+    use std::collections::{BTreeMap, BTreeSet};
+    let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut files = Vec::new();
+    sources(&src, &mut files);
+    // layer → submodule → the siblings it imports
+    let mut graph: BTreeMap<String, BTreeMap<String, BTreeSet<String>>> = BTreeMap::new();
+    for file in &files {
+        let layer = module_of(&src, file);
+        let Some(own) = submodule_of(&src, file) else { continue };
+        let depth = file.strip_prefix(&src).expect("under src").components().count();
+        let text = std::fs::read_to_string(file).expect("source");
+        let edges = graph.entry(layer.clone()).or_default().entry(own.clone()).or_default();
+        for line in text.lines().filter(|l| !l.trim_start().starts_with("//")) {
+            for target in sibling_paths(line, &layer, depth) {
+                if target != own {
+                    edges.insert(target);
+                }
+            }
+        }
+    }
+    let mut cycles = Vec::new();
+    for (layer, modules) in &graph {
+        for start in modules.keys() {
+            // Depth-first from `start`: a path back to it is a cycle.
+            let mut stack = vec![(start.clone(), vec![start.clone()])];
+            let mut seen = BTreeSet::new();
+            while let Some((at, path)) = stack.pop() {
+                for next in modules.get(&at).into_iter().flatten() {
+                    if next == start {
+                        let mut cycle = path.clone();
+                        cycle.push(start.clone());
+                        cycles.push(format!("{layer}: {}", cycle.join(" → ")));
+                    } else if modules.contains_key(next) && seen.insert(next.clone()) {
+                        let mut longer = path.clone();
+                        longer.push(next.clone());
+                        stack.push((next.clone(), longer));
+                    }
+                }
+            }
+        }
+    }
+    assert!(
+        graph.get("output").is_some_and(|m| m.len() > 10),
+        "the scan found too few modules of output"
+    );
+    assert!(
+        cycles.is_empty(),
+        "modules that import each other:\n{}",
+        cycles.join("\n")
+    );
+}
+
+#[test]
+fn the_sibling_scanner_reads_super_and_crate_paths() {
+    assert_eq!(
+        sibling_paths("use super::{atomic::write_text_atomic, files::X};", "output", 2),
+        ["atomic", "files"]
+    );
+    assert_eq!(
+        sibling_paths("use crate::output::parquet::RunMetadata;", "output", 3),
+        ["parquet"]
+    );
+    assert!(sibling_paths("use super::search::Window;", "app", 3).is_empty());
 }

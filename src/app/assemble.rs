@@ -343,7 +343,10 @@ pub(crate) struct Assembled {
 }
 
 fn corrupt(file: &Path, why: &str) -> DurableError {
-    DurableError::CorruptResults(format!("{}: {why}", file.display()))
+    DurableError::CorruptResults {
+        path: file.to_path_buf(),
+        why: why.to_string(),
+    }
 }
 
 /// The final step of `run` and `merge` after [`assemble`]: the results

@@ -186,39 +186,47 @@ pub fn choose_time_step(
     Ok((result, levels))
 }
 
-/// One line about the choice, for the run's stderr: the step, the worst
-/// estimated error, the pilot's size and cost.
-pub fn choice_line(study: &Study) -> Option<String> {
-    let StepRule::Auto {
-        accuracy,
-        chosen: Some(c),
-    } = &study.solver.step_rule
-    else {
-        return None;
+/// What `grindmc check --accuracy` measures: the errors at the study's own
+/// step (a fixed one; `None` when the study's step is `auto`) and the step
+/// a `time_step = "auto"` pilot with `accuracy` chooses, with every level
+/// it judged.
+pub struct StepAccuracy {
+    /// The accuracy the `auto` pilot met or tried to meet.
+    pub accuracy: f64,
+    pub own: Option<LevelErrors>,
+    /// The study at the chosen step, the choice in its `solver.step_rule`.
+    pub chosen: Study,
+    pub levels: Vec<LevelErrors>,
+}
+
+impl StepAccuracy {
+    /// The errors at the chosen step, if the pilot judged it.
+    pub fn at_chosen(&self) -> Option<&LevelErrors> {
+        self.levels.iter().find(|l| l.time_step == self.chosen.solver.time_step)
+    }
+}
+
+/// Both pilots of `grindmc check --accuracy` (`accuracy`: the study's
+/// `solver.accuracy` unless given).
+pub fn step_accuracy(
+    study: &Study,
+    cpu: &CpuEngine,
+    plan: &PilotPlan,
+    accuracy: Option<f64>,
+) -> Result<StepAccuracy, RunError> {
+    let auto = study.with_auto_time_step(accuracy)?;
+    let StepRule::Auto { accuracy, .. } = auto.solver.step_rule else {
+        unreachable!("with_auto_time_step gives an auto rule")
     };
-    let dt = study.solver.time_step;
-    let judged = c.levels.iter().find(|l| l.time_step == dt).or(c.levels.last());
-    let worst = judged.map_or_else(String::new, |l| {
-        format!(
-            "worst estimated error {:.2} of the 95 % half-width at {} variants ({})",
-            l.worst_ratio, c.run_variants, l.worst
-        )
-    });
-    let run_steps = c.run_variants as f64 * study.steps_per_variant() as f64;
-    let cost = format!(
-        "pilot {} variants at {} step{}, {:.1} s, {:.0} % of the run's steps",
-        c.pilot_variants,
-        c.levels.len() + 1,
-        if c.levels.is_empty() { "" } else { "s" },
-        c.pilot_seconds,
-        100.0 * c.pilot_variant_steps as f64 / run_steps.max(1.0)
-    );
-    Some(if c.reached {
-        format!("time step auto: {dt:e} s (accuracy {accuracy}): {worst}; {cost}")
-    } else {
-        format!(
-            "warning: time step auto: no step of the ladder met accuracy {accuracy} down to {:e} s; using {dt:e} s, the finest the pilot integrated ({worst}); {cost}",
-            c.levels.last().map_or(dt, |l| l.time_step)
-        )
+    let own = match study.solver.step_rule {
+        StepRule::Fixed => Some(errors_at_own_step(study, cpu, plan)?),
+        StepRule::Auto { .. } => None,
+    };
+    let (chosen, levels) = choose_time_step(&auto, cpu, plan)?;
+    Ok(StepAccuracy {
+        accuracy,
+        own,
+        chosen,
+        levels,
     })
 }

@@ -239,15 +239,17 @@ fn check_conflicts(out: &Path, manifest: &Manifest, keep: VariantRows, force: bo
     if force {
         return Ok(());
     }
-    let unfinished = Store::existing_manifest(out).map_err(DurableError::Conflict)?;
+    let unfinished = Store::existing_manifest(out).map_err(|(dir, why)| DurableError::Conflict { dir, why })?;
     if let Some(existing) = &unfinished {
         let diff = existing.differences(manifest);
         if !diff.is_empty() {
-            return Err(DurableError::Conflict(format!(
-                "{}: holds an unfinished run of another configuration ({}); use --force to discard it, or another --out",
-                out.display(),
-                diff.join("; ")
-            )));
+            return Err(DurableError::Conflict {
+                dir: out.to_path_buf(),
+                why: format!(
+                    "holds an unfinished run of another configuration ({}); use --force to discard it, or another --out",
+                    diff.join("; ")
+                ),
+            });
         }
     }
     let identity = ResultsIdentity {
@@ -268,11 +270,13 @@ fn check_conflicts(out: &Path, manifest: &Manifest, keep: VariantRows, force: bo
     if diff.is_empty() {
         return Err(DurableError::AlreadyComplete(Box::new(finished)));
     }
-    Err(DurableError::Conflict(format!(
-        "{}: holds the finished results of another run of this study ({}); use --force to replace them, or another --out",
-        out.display(),
-        diff.join("; ")
-    )))
+    Err(DurableError::Conflict {
+        dir: out.to_path_buf(),
+        why: format!(
+            "holds the finished results of another run of this study ({}); use --force to replace them, or another --out",
+            diff.join("; ")
+        ),
+    })
 }
 
 /// What differs between finished results and the run `manifest` would

@@ -74,13 +74,13 @@ pub(crate) fn check_results_folder(dir: &Path, file: &str, identity: ResultsIden
         Ok(Some(d)) => format!("results of {}", d.identity()),
         Err(what) => what,
     };
-    Err(DurableError::Conflict(format!(
-        "{}: holds {what}, not of {} (sha256 {}) with seed {}; use --force to replace them, or another --out",
-        dir.display(),
-        identity.study_name,
-        identity.study_sha256,
-        identity.seed
-    )))
+    Err(DurableError::Conflict {
+        dir: dir.to_path_buf(),
+        why: format!(
+            "holds {what}, not of {} (sha256 {}) with seed {}; use --force to replace them, or another --out",
+            identity.study_name, identity.study_sha256, identity.seed
+        ),
+    })
 }
 
 /// An exclusive lock on a results folder, held while a command writes into
@@ -96,10 +96,10 @@ pub struct FolderLock {
 pub fn lock_results_folder(dir: &Path) -> Result<FolderLock, DurableError> {
     use std::io::{Read, Seek, Write};
     if dir.exists() && !dir.is_dir() {
-        return Err(DurableError::BadFolder(format!(
-            "{}: is a file, not a folder; give --out a folder (it is created if missing)",
-            dir.display()
-        )));
+        return Err(DurableError::BadFolder {
+            path: dir.to_path_buf(),
+            why: "is a file, not a folder; give --out a folder (it is created if missing)".into(),
+        });
     }
     std::fs::create_dir_all(dir).map_err(|source| crate::app::RunError::CreateDir {
         path: dir.to_path_buf(),
@@ -125,11 +125,10 @@ pub fn lock_results_folder(dir: &Path) -> Result<FolderLock, DurableError> {
             let mut holder = String::new();
             let _ = file.read_to_string(&mut holder);
             let holder = holder.trim();
-            return Err(DurableError::Locked(format!(
-                "{}: another grindmc process ({}) is writing into this folder; wait for it to end, or use another --out",
-                dir.display(),
-                if holder.is_empty() { "pid unknown".to_string() } else { holder.to_string() }
-            )));
+            return Err(DurableError::Locked {
+                dir: dir.to_path_buf(),
+                holder: (!holder.is_empty()).then(|| holder.to_string()),
+            });
         }
         Err(std::fs::TryLockError::Error(e)) => return Err(io(e).into()),
     }

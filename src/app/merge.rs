@@ -31,17 +31,24 @@ struct ShardInfo {
     samples_schema: SamplesSchema,
 }
 
-fn not_shards(message: String) -> DurableError {
-    DurableError::NotShards(message)
+/// The refusal of a set of folders as one run's shards; `dirs` are the
+/// folders (or files) it is about.
+fn not_shards(dirs: &[&Path], why: String) -> DurableError {
+    DurableError::NotShards {
+        dirs: dirs.iter().map(|d| d.to_path_buf()).collect(),
+        why,
+    }
 }
 
 /// Reads and checks one shard folder: complete, described, and its three
 /// files from one run.
 fn read_shard(dir: &Path) -> Result<ShardInfo, DurableError> {
-    let bad = |what: String| not_shards(format!("{}: {what}", dir.display()));
-    let segments =
-        read_segments(&dir.join(SEGMENTS_FILE)).map_err(|e| bad(format!("not a complete grindmc result: {e}")))?;
-    let description = RunDescription::from_metadata(&segments.metadata)
+    let bad = |what: String| not_shards(&[dir], what);
+    let incomplete = |e: crate::output::OutputError| bad(format!("not a complete grindmc result: {e}"));
+    // The metadata first: a file that grindmc did not write is refused as
+    // such before its columns are read.
+    let metadata = read_metadata(&dir.join(SEGMENTS_FILE)).map_err(incomplete)?;
+    let description = RunDescription::from_metadata(&metadata)
         .map_err(|e| bad(format!("segments.parquet {e}: not written by grindmc run")))?;
     let missing = |what: &str| {
         bad(format!(
@@ -65,7 +72,7 @@ fn read_shard(dir: &Path) -> Result<ShardInfo, DurableError> {
     let study_variants = description
         .study_variants
         .ok_or_else(|| missing("study variant count"))?;
-    let mut path = segments.path;
+    let mut path = read_segments(&dir.join(SEGMENTS_FILE)).map_err(incomplete)?.path;
     path.part_scrap_target = read_part(&dir.join(PART_FILE))
         .map_err(|e| bad(format!("not a complete grindmc result: {e}")))?
         .1;
@@ -95,13 +102,13 @@ fn recorded_study(shard: &ShardInfo) -> Result<crate::study::Study, DurableError
     let d = &shard.description;
     let segments = shard.dir.join(SEGMENTS_FILE);
     let text = d.study_toml.as_deref().ok_or_else(|| {
-        not_shards(format!(
-            "{}: its metadata does not hold the study it ran: not written by this grindmc",
-            segments.display()
-        ))
+        not_shards(
+            &[&segments],
+            "its metadata does not hold the study it ran: not written by this grindmc".into(),
+        )
     })?;
     crate::study::Study::from_recorded_text(&segments, text, &d.study_sha256)
-        .map_err(|e| not_shards(format!("{}: the study it embeds: {e}", segments.display())))
+        .map_err(|e| not_shards(&[&segments], format!("the study it embeds: {e}")))
 }
 
 /// Refuses an output folder that is one of the inputs, inside one, or holds one.
@@ -111,11 +118,13 @@ fn check_out_apart(out: &Path, dirs: &[PathBuf]) -> Result<(), DurableError> {
     for dir in dirs {
         let dir_abs = resolved(dir);
         if out_abs.starts_with(&dir_abs) || dir_abs.starts_with(&out_abs) {
-            return Err(DurableError::BadFolder(format!(
-                "{}: the output folder is, holds or lies inside the shard folder {}; merge into a folder of its own",
-                out.display(),
-                dir.display()
-            )));
+            return Err(DurableError::BadFolder {
+                path: out.to_path_buf(),
+                why: format!(
+                    "the output folder is, holds or lies inside the shard folder {}; merge into a folder of its own",
+                    dir.display()
+                ),
+            });
         }
     }
     Ok(())
@@ -189,19 +198,16 @@ fn check_one_run(shards: &[ShardInfo]) -> Result<(), DurableError> {
             }
         }
         if !diff.is_empty() {
-            return Err(not_shards(format!(
-                "{} and {} are not shards of one run: {}",
-                first.dir.display(),
-                s.dir.display(),
-                diff.join(", ")
-            )));
+            return Err(not_shards(
+                &[&first.dir, &s.dir],
+                format!("not shards of one run: {}", diff.join(", ")),
+            ));
         }
         if s.path != first.path || !s.samples_schema.same_columns(&first.samples_schema) {
-            return Err(not_shards(format!(
-                "{} and {}: different segments or sampled inputs",
-                first.dir.display(),
-                s.dir.display()
-            )));
+            return Err(not_shards(
+                &[&first.dir, &s.dir],
+                "different segments or sampled inputs".into(),
+            ));
         }
     }
     Ok(())
@@ -214,31 +220,25 @@ fn check_coverage(shards: &[ShardInfo]) -> Result<(), DurableError> {
     for pair in shards.windows(2) {
         let (a, b) = (&pair[0], &pair[1]);
         if a.shard.index == b.shard.index || a.end > b.start {
-            return Err(not_shards(format!(
-                "{} and {} overlap: shard {} (variants {}..{}) and shard {} (variants {}..{})",
-                a.dir.display(),
-                b.dir.display(),
-                a.shard,
-                a.start,
-                a.end,
-                b.shard,
-                b.start,
-                b.end
-            )));
+            return Err(not_shards(
+                &[&a.dir, &b.dir],
+                format!(
+                    "overlap: shard {} (variants {}..{}) and shard {} (variants {}..{})",
+                    a.shard, a.start, a.end, b.shard, b.start, b.end
+                ),
+            ));
         }
     }
     for s in shards {
         let expected = shard_range(total, s.shard);
         if s.start != expected.start || s.end != expected.end {
-            return Err(not_shards(format!(
-                "{}: shard {} holds variants {}..{}, not all of {}..{}: it is incomplete (stopped by --target-ci?)",
-                s.dir.display(),
-                s.shard,
-                s.start,
-                s.end,
-                expected.start,
-                expected.end
-            )));
+            return Err(not_shards(
+                &[&s.dir],
+                format!(
+                    "shard {} holds variants {}..{}, not all of {}..{}: it is incomplete (stopped by --target-ci?)",
+                    s.shard, s.start, s.end, expected.start, expected.end
+                ),
+            ));
         }
     }
     let missing: Vec<String> = (0..count)
@@ -246,7 +246,7 @@ fn check_coverage(shards: &[ShardInfo]) -> Result<(), DurableError> {
         .map(|k| Shard { index: k, count }.to_string())
         .collect();
     if !missing.is_empty() {
-        return Err(not_shards(format!("shards missing: {}", missing.join(", "))));
+        return Err(not_shards(&[], format!("shards missing: {}", missing.join(", "))));
     }
     Ok(())
 }
@@ -292,12 +292,12 @@ pub fn merge(
     keep: VariantRows,
 ) -> Result<MergeReport, DurableError> {
     if dirs.is_empty() {
-        return Err(not_shards("no shard folders given".into()));
+        return Err(not_shards(&[], "no shard folders given".into()));
     }
     check_out_apart(out, dirs)?;
     if verify {
         for dir in dirs {
-            verify_results(dir, &RESULT_FILES).map_err(|e| DurableError::Unverified(e.to_string()))?;
+            verify_results(dir, &RESULT_FILES)?;
         }
     }
     let mut shards = dirs.iter().map(|d| read_shard(d)).collect::<Result<Vec<_>, _>>()?;

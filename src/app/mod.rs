@@ -60,24 +60,31 @@ pub enum RunError {
 pub enum DurableError {
     #[error(transparent)]
     Run(#[from] RunError),
-    /// The output folder holds another study's results or unfinished run.
-    #[error("{0}")]
-    Conflict(String),
-    /// `merge` was given folders that are not one run's complete, disjoint shards.
-    #[error("{0}")]
-    NotShards(String),
-    /// Another process holds the results folder's lock.
-    #[error("{0}")]
-    Locked(String),
+    /// The output folder (or its run manifest at `dir`) holds another
+    /// study's results or unfinished run.
+    #[error("{}: {why}", dir.display())]
+    Conflict { dir: PathBuf, why: String },
+    /// `merge` was given folders that are not one run's complete, disjoint
+    /// shards; `dirs` are the folders concerned (none: the set as a whole).
+    #[error("{}{why}", folders_prefix(dirs))]
+    NotShards { dirs: Vec<PathBuf>, why: String },
+    /// Another process (`holder`: its pid and command line, as its lock
+    /// file says) holds the results folder's lock.
+    #[error(
+        "{}: another grindmc process ({}) is writing into this folder; wait for it to end, or use another --out",
+        dir.display(),
+        holder.as_deref().unwrap_or("pid unknown")
+    )]
+    Locked { dir: PathBuf, holder: Option<String> },
     /// A results folder's files do not match its results manifest.
-    #[error("{0}")]
-    Unverified(String),
+    #[error(transparent)]
+    Unverified(#[from] crate::output::checksums::VerifyError),
     /// The output folder cannot be one (a file, an input of the merge).
-    #[error("{0}")]
-    BadFolder(String),
+    #[error("{}: {why}", path.display())]
+    BadFolder { path: PathBuf, why: String },
     /// A results folder's files contradict each other (damaged or edited).
-    #[error("{0}")]
-    CorruptResults(String),
+    #[error("{}: {why}", path.display())]
+    CorruptResults { path: PathBuf, why: String },
     /// The output folder already holds the finished results of exactly this
     /// run (not a failure: nothing is recomputed; `--force` recomputes).
     #[error("already complete")]
@@ -85,6 +92,17 @@ pub enum DurableError {
     /// Interrupted by Ctrl-C or SIGTERM; completed batches are kept.
     #[error("interrupted after {done} of {total} variants; run the same command again to resume")]
     Interrupted { done: u64, total: u64 },
+}
+
+/// `A: ` or `A and B: ` before a message about folders.
+fn folders_prefix(dirs: &[PathBuf]) -> String {
+    match dirs {
+        [] => String::new(),
+        dirs => {
+            let names: Vec<String> = dirs.iter().map(|d| d.display().to_string()).collect();
+            format!("{}: ", names.join(" and "))
+        }
+    }
 }
 
 impl From<OutputError> for DurableError {

@@ -53,10 +53,10 @@ impl SampledInputs {
         failed: &[bool],
     ) -> Result<Vec<RankedInput>, DurableError> {
         if self.variants != variants || failed.len() != variants.len() {
-            return Err(DurableError::CorruptResults(format!(
-                "{}: samples and variants do not list the same variants",
-                out.display()
-            )));
+            return Err(DurableError::CorruptResults {
+                path: out.to_path_buf(),
+                why: "samples and variants do not list the same variants".into(),
+            });
         }
         Ok(self
             .names

@@ -3,13 +3,12 @@
 use std::path::PathBuf;
 
 use super::{load, CliError};
-use crate::app::auto_step::{choice_line, choose_time_step, errors_at_own_step, LevelErrors, PilotPlan};
+use crate::app::auto_step::{step_accuracy, PilotPlan};
 use crate::app::RunError;
-use crate::engine::cpu::{CpuEngine, CpuKernel};
+use crate::engine::cpu::CpuKernel;
 use crate::engine::EngineError;
-use crate::output::path_segments::PathSegments;
-use crate::stats::step_error::StatError;
-use crate::study::{StepRule, StepSizeReport, Study};
+use crate::present::accuracy::accuracy_text;
+use crate::study::{StepSizeReport, Study};
 
 /// The arguments of `grindmc check`.
 #[derive(Debug, clap::Args)]
@@ -80,10 +79,8 @@ pub(super) fn check(args: CheckArgs) -> Result<(), CliError> {
         design: study.sampling,
     };
     let cpu = super::cpu_engine(args.threads, CpuKernel::Auto)?;
-    print!(
-        "{}",
-        accuracy_report(&study, &cpu, &plan, accuracy).map_err(pilot_error)?
-    );
+    let measured = step_accuracy(&study, &cpu, &plan, accuracy).map_err(pilot_error)?;
+    print!("{}", accuracy_text(&study, &measured, &plan));
     Ok(())
 }
 
@@ -95,97 +92,6 @@ fn pilot_error(e: RunError) -> CliError {
         RunError::Study(e) => CliError::Input(e),
         e => super::engine_error(e),
     }
-}
-
-/// `check --accuracy`: every statistic's estimated error at the study's own
-/// step (a fixed one) and at the step `auto` chooses, and the speed-up.
-fn accuracy_report(
-    study: &Study,
-    cpu: &CpuEngine,
-    plan: &PilotPlan,
-    accuracy: Option<f64>,
-) -> Result<String, RunError> {
-    use std::fmt::Write;
-    let path = PathSegments::of(study);
-    let auto = study.with_auto_time_step(accuracy)?;
-    let StepRule::Auto { accuracy, .. } = auto.solver.step_rule else {
-        unreachable!("with_auto_time_step gives an auto rule")
-    };
-    let own = match study.solver.step_rule {
-        StepRule::Fixed => Some(errors_at_own_step(study, cpu, plan)?),
-        StepRule::Auto { .. } => None,
-    };
-    let (chosen, levels) = choose_time_step(&auto, cpu, plan)?;
-    let at_chosen = levels.iter().find(|l| l.time_step == chosen.solver.time_step);
-    let mut out = String::new();
-    let _ = writeln!(
-        out,
-        "\ndiscretisation error against the 95 % Monte Carlo half-width at {} variants (pilot: the first {} variants of seed {}, each step against its half; error = 2 x the difference):",
-        plan.run_variants,
-        plan.pilot_variants(),
-        plan.seed
-    );
-    let own_label = own.as_ref().map(|o| format!("dt = {:e} s", o.time_step));
-    let auto_label = format!("auto: dt = {:e} s", chosen.solver.time_step);
-    let _ = writeln!(
-        out,
-        "{:<16} {:<13} {:>26}  {:>26}",
-        "segment",
-        "statistic",
-        own_label.as_deref().unwrap_or("(study step is auto)"),
-        auto_label
-    );
-    let _ = writeln!(
-        out,
-        "{:<16} {:<13} {:>26}  {:>26}",
-        "", "", "error (x half-width)", "error (x half-width)"
-    );
-    let cell =
-        |e: Option<&StatError>| e.map_or_else(|| "-".to_string(), |e| format!("{:.3e} ({:.2})", e.error, e.ratio()));
-    let reference = own.as_ref().or(at_chosen).map(|l| l.errors.clone()).unwrap_or_default();
-    fn find<'a>(l: Option<&'a LevelErrors>, e: &StatError) -> Option<&'a StatError> {
-        l.and_then(|l| {
-            l.errors
-                .iter()
-                .find(|x| x.statistic == e.statistic && x.segment == e.segment)
-        })
-    }
-    for e in &reference {
-        let segment = e.segment.map_or("(part)", |j| path.names[j].as_str());
-        let _ = writeln!(
-            out,
-            "{:<16} {:<13} {:>26}  {:>26}",
-            segment,
-            e.statistic,
-            cell(find(own.as_ref(), e)),
-            cell(find(at_chosen, e))
-        );
-    }
-    if let Some(own) = &own {
-        let worst = own.worst_ratio();
-        let _ = writeln!(
-            out,
-            "study step {:e} s: worst error {worst:.2} of the half-width ({})",
-            own.time_step,
-            if worst <= accuracy {
-                "within the accuracy"
-            } else {
-                "above the accuracy"
-            }
-        );
-    }
-    if let Some(line) = choice_line(&chosen) {
-        let _ = writeln!(out, "{line}");
-    }
-    let speedup = study.steps_per_variant() as f64 / chosen.steps_per_variant() as f64;
-    let _ = writeln!(
-        out,
-        "time_step = \"auto\" (accuracy {accuracy}) would take {:e} s: {speedup:.2} x {} steps than the study's {:e} s",
-        chosen.solver.time_step,
-        if speedup >= 1.0 { "fewer" } else { "more" },
-        study.solver.time_step
-    );
-    Ok(out)
 }
 
 /// What `grindmc check` reports about a valid study, for the text and the

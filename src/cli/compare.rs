@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use super::{runtime, CliError};
 use crate::app::compare::{compare as compare_runs, CompareError};
-use crate::output::table::compare_table;
+use crate::present::summary::compare_table;
 
 /// The arguments of `grindmc compare`.
 #[derive(Debug, clap::Args)]

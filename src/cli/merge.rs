@@ -2,8 +2,9 @@
 
 use std::path::PathBuf;
 
-use super::{check_targets, drivers_text, durable_error, CliError, KeepArg};
-use crate::output::table::{judgements, part_summary, summary_table, verdict_summary};
+use super::{check_targets, durable_error, CliError, KeepArg};
+use crate::present::drivers::drivers_text;
+use crate::present::summary::{judgements, part_summary, summary_table, verdict_summary};
 
 /// The arguments of `grindmc merge`.
 #[derive(Debug, clap::Args)]

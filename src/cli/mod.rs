@@ -1,19 +1,17 @@
 //! Command-line interface: clap definitions, the subcommands, and the mapping
 //! of errors to exit codes (0 success, 1 runtime failure, 2 bad input or usage).
 
-use crate::stats::sensitivity::largest_contributions;
 use crate::stats::verdict::Verdict;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
 
-use crate::app::auto_step::{choice_line, choose_time_step, PilotPlan};
+use crate::app::auto_step::{choose_time_step, PilotPlan};
 use crate::app::{DurableError, RunError};
 use crate::engine::cpu::{CpuEngine, CpuKernel};
 use crate::engine::gpu::{AdapterChoice, GpuEngine};
 use crate::engine::{Engine, EngineError, FallbackEngine};
-use crate::output::path_segments::PathSegments;
-use crate::stats::sensitivity::top_driver;
+use crate::present::accuracy::choice_line;
 use crate::study::{StepRule, Study, StudyError};
 
 mod bench;
@@ -358,10 +356,11 @@ enum CliError {
 fn durable_error(e: DurableError) -> CliError {
     match e {
         DurableError::Run(e) => engine_error(e),
-        DurableError::Conflict(m) | DurableError::Locked(m) => CliError::Conflict(m),
-        DurableError::BadFolder(m) | DurableError::Unverified(m) => CliError::Usage(m),
-        DurableError::NotShards(m) => CliError::Usage(m),
-        DurableError::CorruptResults(m) => runtime(anyhow::anyhow!(m)),
+        e @ (DurableError::Conflict { .. } | DurableError::Locked { .. }) => CliError::Conflict(e.to_string()),
+        e @ (DurableError::BadFolder { .. } | DurableError::Unverified(_) | DurableError::NotShards { .. }) => {
+            CliError::Usage(e.to_string())
+        }
+        e @ DurableError::CorruptResults { .. } => runtime(anyhow::anyhow!(e.to_string())),
         e @ DurableError::Interrupted { .. } => CliError::Interrupted(e.to_string()),
         DurableError::AlreadyComplete(d) => {
             CliError::Conflict(format!("the folder already holds these results ({})", d.identity()))
@@ -541,48 +540,9 @@ fn execute(cli: Cli) -> Result<(), CliError> {
     }
 }
 
-/// The top input driver per `expect_contact` segment for `lost` and
-/// `fn_min` (largest significant |Spearman ρ|); all of them are in sensitivity.parquet.
-pub(crate) fn drivers_text(path: &PathSegments, rows: &[crate::stats::sensitivity::Sensitivity]) -> String {
-    use std::fmt::Write;
-    let mut out = String::from("top input drivers (Spearman rho, significant at 5 %; all in sensitivity.parquet):\n");
-    for (j, name) in path.names.iter().enumerate().filter(|(j, _)| path.expect_contact[*j]) {
-        let show = |outcome: &str| match top_driver(rows, outcome, j) {
-            Some(r) => format!("{outcome}: {} ({:+.2})", r.input, r.rho.unwrap_or(0.0)),
-            None => format!("{outcome}: none significant"),
-        };
-        let _ = writeln!(out, "  {j:>2} {name}: {}; {}", show("lost"), show("fn_min"));
-    }
-    out.push_str(
-        "contributions (first-order index: share of the variance an input explains alone; top three; correlated inputs overlap, so the sum can pass 100 %):\n",
-    );
-    let top_three = |segment: Option<usize>, outcome: &str| -> String {
-        let all = largest_contributions(rows, segment, outcome);
-        let list: Vec<String> = all
-            .iter()
-            .take(3)
-            .filter_map(|r| {
-                r.first_order
-                    .map(|f| format!("{} {:.0} %", r.input, 100.0 * f.index.max(0.0)))
-            })
-            .collect();
-        let sum: f64 = all.iter().filter_map(|r| r.first_order).map(|f| f.index.max(0.0)).sum();
-        if list.is_empty() {
-            "-".into()
-        } else {
-            format!("{} (all inputs {:.0} %)", list.join(", "), 100.0 * sum)
-        }
-    };
-    for (j, name) in path.names.iter().enumerate().filter(|(j, _)| path.expect_contact[*j]) {
-        let _ = writeln!(out, "  {j:>2} {name}: fn_min: {}", top_three(Some(j), "fn_min"));
-    }
-    let _ = writeln!(out, "     part: scrap: {}", top_three(None, "scrap"));
-    out
-}
-
 /// Exit 6 when a target fails, 7 when none fails but some are undecided.
-fn check_targets(judgements: &[crate::output::table::Judgement]) -> Result<(), CliError> {
-    match crate::output::table::overall(judgements) {
+fn check_targets(judgements: &[crate::present::summary::Judgement]) -> Result<(), CliError> {
+    match crate::present::summary::overall(judgements) {
         Some(v @ (Verdict::Fail | Verdict::Undecided)) => Err(CliError::Targets(v)),
         _ => Ok(()),
     }

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use super::{runtime, CliError};
-use crate::output::table::{judgements, part_summary, summary_table, verdict_summary};
+use crate::present::summary::{judgements, part_summary, summary_table, verdict_summary};
 
 /// The arguments of `grindmc report`.
 #[derive(Debug, clap::Args)]

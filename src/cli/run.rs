@@ -4,15 +4,16 @@ use std::io::IsTerminal;
 use std::path::PathBuf;
 
 use super::{
-    at_least_one, check_targets, check_work, drivers_text, durable_error, load, open_unit_interval, unit_interval,
-    CliError, EngineArgs, KeepArg, SamplingArg, StepArgs,
+    at_least_one, check_targets, check_work, durable_error, load, open_unit_interval, unit_interval, CliError,
+    EngineArgs, KeepArg, SamplingArg, StepArgs,
 };
 use crate::app::auto_step::PilotPlan;
 use crate::app::{run_durable, shard_range, DurableError, ProgressMode, RunOptions, RunReport, StopReason};
 use crate::output::description::Shard;
 use crate::output::files::WORK_DIR;
 use crate::output::path_segments::PathSegments;
-use crate::output::table::{judgements, part_summary, summary_table, verdict_summary};
+use crate::present::drivers::drivers_text;
+use crate::present::summary::{judgements, part_summary, summary_table, verdict_summary};
 use crate::study::{Design, Study};
 
 /// The arguments of `grindmc run`.

@@ -120,42 +120,11 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         crate::app::sweep::SweepError::Run(e) => engine_error(e),
         e => runtime(e),
     })?;
-    print_sweep_table(&result.table);
+    print!("{}", crate::present::sweep::sweep_table(&result.table));
     println!(
         "wrote {} (grindmc report {} draws the process window)",
         result.path.display(),
         out.display()
     );
     Ok(())
-}
-
-/// One line per grid point: inside the window or not, and why.
-fn print_sweep_table(t: &crate::output::sweep::SweepTable) {
-    println!(
-        "{:>5}  {}  {:>6}  {:>12}  {:<16}  {:>14}",
-        "point",
-        t.params
-            .iter()
-            .map(|p| format!("{p:>22}"))
-            .collect::<Vec<_>>()
-            .join("  "),
-        "window",
-        "max p_loss",
-        "at segment",
-        "p99/limit max"
-    );
-    for (k, p) in t.points.iter().enumerate() {
-        println!(
-            "{k:>5}  {}  {:>6}  {:>12}  {:<16}  {:>14}",
-            p.values
-                .iter()
-                .map(|v| format!("{v:>22}"))
-                .collect::<Vec<_>>()
-                .join("  "),
-            if p.inside { "in" } else { "out" },
-            crate::output::table::share_cell(p.worst_p_loss, "-"),
-            p.worst_segment.as_deref().unwrap_or("-"),
-            p.worst_force_ratio.map_or("-".into(), |x| format!("{x:.3}"))
-        );
-    }
 }

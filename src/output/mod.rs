@@ -12,8 +12,8 @@
 //! * [`description`]: the run's metadata, typed; [`checksums`]: the
 //!   results manifest; [`store`]: the working state of a run in progress;
 //!   [`atomic`]: write-to-temporary, fsync, rename.
-//! * [`table`]: the terminal summary of a run; [`reference`]: the column
-//!   reference (docs/columns.md) generated from the schemas.
+//! * [`reference`]: the column reference (docs/columns.md) generated from
+//!   the schemas. Terminal text is `present`'s.
 //! * [`error`]: [`OutputError`], the layer's one error.
 
 pub mod atomic;
@@ -32,7 +32,6 @@ pub mod segments;
 pub mod sensitivity;
 pub mod store;
 pub mod sweep;
-pub mod table;
 pub mod trace;
 pub mod tune;
 pub mod variants;

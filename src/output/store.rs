@@ -136,14 +136,15 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
 
 impl Store {
     /// The manifest of an unfinished run in `out`, if there is one.
-    pub(crate) fn existing_manifest(out: &Path) -> Result<Option<Manifest>, String> {
+    /// An error names the manifest and says why it cannot be read.
+    pub(crate) fn existing_manifest(out: &Path) -> Result<Option<Manifest>, (PathBuf, String)> {
         let path = out.join(WORK_DIR).join(MANIFEST);
         match std::fs::read_to_string(&path) {
             Ok(text) => toml::from_str(&text)
                 .map(Some)
-                .map_err(|e| format!("{}: unreadable run manifest: {e}", path.display())),
+                .map_err(|e| (path.clone(), format!("unreadable run manifest: {e}"))),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-            Err(e) => Err(format!("{}: {e}", path.display())),
+            Err(e) => Err((path, e.to_string())),
         }
     }
 

@@ -8,7 +8,7 @@ use maud::{html, PreEscaped, DOCTYPE};
 
 use super::{figure, plots, ReportError, STYLE};
 use crate::app::compare::{ComparedRun, Comparison};
-use crate::output::table::compared_cells;
+use crate::present::summary::compared_cells;
 
 fn run_table(label: &str, run: &ComparedRun) -> maud::Markup {
     let d = &run.description;

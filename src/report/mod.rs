@@ -22,11 +22,11 @@ use crate::output::samples::read_sample;
 use crate::output::segments::{read_segments, SegmentsTable};
 use crate::output::sensitivity::read_sensitivity;
 use crate::output::sweep::{read_sweep, SweepTable};
-use crate::output::table::{
-    judgements, overall, part_lines, share_cell, share_text, summary_rows, verdict_headline, verdict_lines,
-};
 use crate::output::variants::for_each_row;
 use crate::output::OutputError;
+use crate::present::summary::{
+    judgements, overall, part_lines, share_cell, share_text, summary_rows, verdict_headline, verdict_lines,
+};
 use crate::stats::sensitivity::{largest_contributions, strongest};
 use crate::stats::verdict::Verdict;
 use crate::stats::{PartStats, SegmentStats};
@@ -203,7 +203,7 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
 
 /// A statistic for the page: en dash where it is null.
 fn cell(x: Option<f64>, digits: usize) -> String {
-    crate::output::table::cell(x, digits, MISSING)
+    crate::present::summary::cell(x, digits, MISSING)
 }
 
 /// What the page shows for a null statistic.

@@ -117,9 +117,9 @@ pub(crate) fn tune_section(dir: &Path, tune_path: &Path) -> Result<(Markup, RunD
                         }
                         td { (cell(r.delta_start.map(|v| v * 1e3), 4)) }
                         td { (cell(r.delta_end.map(|v| v * 1e3), 4)) }
-                        td { (crate::output::table::share_cell(r.p_loss, "–")) }
-                        td { (crate::output::table::share_cell(r.p_over, "–")) }
-                        td { (crate::output::table::share_cell(r.p_under, "–")) }
+                        td { (crate::present::summary::share_cell(r.p_loss, "–")) }
+                        td { (crate::present::summary::share_cell(r.p_over, "–")) }
+                        td { (crate::present::summary::share_cell(r.p_under, "–")) }
                         td.l { (r.verify_verdict.as_deref().unwrap_or("–")) }
                     }
                 }

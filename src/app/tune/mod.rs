@@ -146,6 +146,20 @@ pub struct TuneOutcome {
 }
 
 impl TuneOutcome {
+    /// The tune's verdict (and exit status): pass when the tuned program
+    /// meets its targets; fail when a segment is infeasible or a verified
+    /// target fails; else undecided.
+    pub fn verdict(&self) -> crate::stats::verdict::Verdict {
+        use crate::stats::verdict::Verdict;
+        if self.meets_targets() {
+            return Verdict::Pass;
+        }
+        if self.segments.iter().any(|s| s.feasible == Some(false)) {
+            return Verdict::Fail;
+        }
+        self.verify_verdict().unwrap_or(Verdict::Pass)
+    }
+
     /// The tuned program meets its targets: every searched segment is
     /// feasible and the verification run passes every target.
     pub fn meets_targets(&self) -> bool {

@@ -1,0 +1,45 @@
+//! The input drivers a run prints under its table: per contact segment the
+//! strongest significant Spearman correlation for `lost` and `fn_min`, and
+//! the largest first-order contributions.
+
+use crate::output::path_segments::PathSegments;
+use crate::stats::sensitivity::{largest_contributions, top_driver, Sensitivity};
+
+/// The top input driver per `expect_contact` segment for `lost` and
+/// `fn_min` (largest significant |Spearman ρ|); all of them are in sensitivity.parquet.
+pub fn drivers_text(path: &PathSegments, rows: &[Sensitivity]) -> String {
+    use std::fmt::Write;
+    let mut out = String::from("top input drivers (Spearman rho, significant at 5 %; all in sensitivity.parquet):\n");
+    for (j, name) in path.names.iter().enumerate().filter(|(j, _)| path.expect_contact[*j]) {
+        let show = |outcome: &str| match top_driver(rows, outcome, j) {
+            Some(r) => format!("{outcome}: {} ({:+.2})", r.input, r.rho.unwrap_or(0.0)),
+            None => format!("{outcome}: none significant"),
+        };
+        let _ = writeln!(out, "  {j:>2} {name}: {}; {}", show("lost"), show("fn_min"));
+    }
+    out.push_str(
+        "contributions (first-order index: share of the variance an input explains alone; top three; correlated inputs overlap, so the sum can pass 100 %):\n",
+    );
+    let top_three = |segment: Option<usize>, outcome: &str| -> String {
+        let all = largest_contributions(rows, segment, outcome);
+        let list: Vec<String> = all
+            .iter()
+            .take(3)
+            .filter_map(|r| {
+                r.first_order
+                    .map(|f| format!("{} {:.0} %", r.input, 100.0 * f.index.max(0.0)))
+            })
+            .collect();
+        let sum: f64 = all.iter().filter_map(|r| r.first_order).map(|f| f.index.max(0.0)).sum();
+        if list.is_empty() {
+            "-".into()
+        } else {
+            format!("{} (all inputs {:.0} %)", list.join(", "), 100.0 * sum)
+        }
+    };
+    for (j, name) in path.names.iter().enumerate().filter(|(j, _)| path.expect_contact[*j]) {
+        let _ = writeln!(out, "  {j:>2} {name}: fn_min: {}", top_three(Some(j), "fn_min"));
+    }
+    let _ = writeln!(out, "     part: scrap: {}", top_three(None, "scrap"));
+    out
+}

@@ -1,0 +1,13 @@
+//! Terminal text, in one place: the run summary and verdicts, the part's
+//! shares, the comparison table ([`summary`]), the input drivers
+//! ([`drivers`]), the sweep's grid ([`sweep`]), the tune's summary
+//! ([`tune`]) and the time-step pilot's choice and accuracy table
+//! ([`accuracy`]). The CLI prints what these return; the report's tables use
+//! the same cells. A change of how a share or a force is printed is made
+//! here.
+
+pub mod accuracy;
+pub mod drivers;
+pub mod summary;
+pub mod sweep;
+pub mod tune;

@@ -1,0 +1,119 @@
+//! What `grindmc tune` prints: per segment the infeed before and after,
+//! the window, the risks and the verification verdict; the tolerances an
+//! infeasible segment needs; the headline.
+
+use crate::app::tune::tolerance::describe_needed;
+use crate::app::tune::TuneOutcome;
+use crate::present::summary::share_cell;
+use crate::stats::verdict::Verdict;
+use crate::study::Study;
+
+/// Shift in µm with sign.
+fn um(m: f64) -> String {
+    format!("{:+.1} µm", m * 1e6)
+}
+
+/// The summary `tune` prints: per segment the infeed before and after, the
+/// window, the risks on the search's variants and the verification verdict;
+/// the tolerances infeasible segments need; the headline.
+pub fn tune_summary(study: &Study, outcome: &TuneOutcome) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let o = &outcome.options;
+    let _ = writeln!(
+        out,
+        "tune: {} variants per candidate (seed {}), {} engine evaluations in {} round{}{}, {:.1} s",
+        o.variants,
+        o.seed,
+        outcome.evaluations,
+        outcome.rounds,
+        if outcome.rounds == 1 { "" } else { "s" },
+        if outcome.converged {
+            ", converged".to_string()
+        } else {
+            format!(
+                ", NOT converged: the chosen shifts still changed in round {}",
+                outcome.rounds
+            )
+        },
+        outcome.seconds
+    );
+    let _ = writeln!(
+        out,
+        "{:>3}  {:<16} {:>10} {:>13}  {:<31} {:>9} {:>9} {:>9}  {:<9}",
+        "#", "segment", "shift", "infeed mm", "feasible window", "p_loss", "p_over", "p_under", "verified"
+    );
+    for s in &outcome.segments {
+        let j = s.segment;
+        let name = &study.segments[j].name;
+        let window = match (s.skipped.as_deref(), s.feasible, s.window) {
+            (Some(why), _, _) => format!("not tuned: {why}"),
+            (None, _, Some((lo, hi))) => format!("{} … {}", um(lo), um(hi)),
+            (None, _, None) => "none: infeasible".to_string(),
+        };
+        let infeed = outcome.tuned_infeed[j];
+        let _ = writeln!(
+            out,
+            "{j:>3}  {name:<16} {:>10} {:>13}  {:<31} {:>9} {:>9} {:>9}  {:<9}",
+            if s.skipped.is_some() {
+                "-".to_string()
+            } else {
+                um(s.shift)
+            },
+            if infeed.0 == infeed.1 {
+                format!("{:.4}", infeed.0 * 1e3)
+            } else {
+                format!("{:.3}→{:.3}", infeed.0 * 1e3, infeed.1 * 1e3)
+            },
+            window,
+            share_cell(s.search.p_loss, "-"),
+            share_cell(s.search.p_over, "-"),
+            share_cell(s.search.p_under, "-"),
+            s.verify_verdict.map_or("-", Verdict::name)
+        );
+    }
+    for s in outcome.segments.iter().filter(|s| s.feasible == Some(false)) {
+        let name = &study.segments[s.segment].name;
+        let _ = writeln!(out, "segment '{name}': no infeed meets its targets;");
+        if o.spreads.is_empty() {
+            let _ = writeln!(out, "  (tolerance search skipped: --no-tolerances)");
+            continue;
+        }
+        for &spread in &o.spreads {
+            if spread.inputs(study).is_empty() {
+                continue;
+            }
+            let _ = match s.needed.get(spread) {
+                Some(f) => writeln!(out, "  feasible with {}", describe_needed(study, spread, f)),
+                None => writeln!(out, "  no {} spread alone makes it feasible", spread.name()),
+            };
+        }
+    }
+    let scrap = match (outcome.verify_part.p_scrap, outcome.verify_part_verdict) {
+        (Some(p), Some(v)) => format!("; part scrap {} ({})", share_cell(Some(p), "-"), v.name()),
+        (Some(p), None) => format!("; part scrap {}", share_cell(Some(p), "-")),
+        _ => String::new(),
+    };
+    let _ = writeln!(
+        out,
+        "verification run: seed {}, {} variants{scrap}",
+        o.verify_seed, o.verify_variants
+    );
+    let _ = writeln!(
+        out,
+        "{}",
+        if outcome.meets_targets() {
+            "TUNED PROGRAM MEETS TARGETS: every tuned segment feasible, every target passes in the verification run"
+                .to_string()
+        } else {
+            format!(
+                "TUNED PROGRAM DOES NOT MEET TARGETS: {}",
+                match outcome.verdict() {
+                    Verdict::Fail => "a segment is infeasible or a target fails in the verification run",
+                    _ => "some target is undecided in the verification run (more --verify-variants would decide it)",
+                }
+            )
+        }
+    );
+    out
+}
