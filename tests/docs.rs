@@ -346,3 +346,27 @@ fn the_column_reference_is_generated_from_the_schemas() {
         assert!(generated.contains(column), "the reference lacks {column}");
     }
 }
+
+/// docs/study-keys.md is what the study's quantity list says
+/// (`GRINDMC_BLESS_DOCS=1` rewrites it).
+#[test]
+fn the_study_key_reference_is_generated_from_the_validated_keys() {
+    let path = root().join("docs/study-keys.md");
+    let generated = grindmc::study::keys::reference_markdown();
+    if std::env::var_os("GRINDMC_BLESS_DOCS").is_some() {
+        std::fs::write(&path, &generated).expect("write docs/study-keys.md");
+    }
+    let committed = std::fs::read_to_string(&path).unwrap_or_default();
+    assert!(
+        committed == generated,
+        "docs/study-keys.md is stale: regenerate it with GRINDMC_BLESS_DOCS=1 cargo test docs"
+    );
+    for key in [
+        "`robot.m1`",
+        "`machine.kt`",
+        "`path.segment[].delta_start`",
+        "`tolerances.placement`",
+    ] {
+        assert!(generated.contains(key), "the reference lacks {key}");
+    }
+}

@@ -5,6 +5,7 @@
 
 use arrow_schema::{DataType, SchemaRef};
 
+use super::description::{RESULTS_REVISION, RESULTS_SCHEMA_VERSION};
 use super::files::{
     COMPARE_FILE, PART_FILE, SAMPLES_FILE, SEGMENTS_FILE, SENSITIVITY_FILE, SWEEP_FILE, TUNE_CURVES_FILE, TUNE_FILE,
     VARIANTS_FILE,
@@ -108,6 +109,10 @@ pub fn columns_markdown() -> String {
          (`unit`, `description`). What the files mean, and how to read them, is in \
          [output.md](output.md).\n",
     );
+    out.push_str(&format!(
+        "\nFiles written by this grindmc carry `grindmc.schema_version` = {RESULTS_SCHEMA_VERSION} \
+         (the layout) and `grindmc.results_revision` = {RESULTS_REVISION} (the numbers).\n"
+    ));
     for table in tables() {
         out.push_str(&format!("\n## `{}`\n\n{}.\n\n", table.file, table.row));
         out.push_str("| column | type | null | unit | description |\n| --- | --- | --- | --- | --- |\n");

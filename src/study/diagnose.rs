@@ -126,3 +126,12 @@ pub(super) fn deserialize_error(
         },
     }
 }
+
+/// A range bound as people write it: 0.05, 360, 1e-3, 1e10.
+pub(super) fn format_bound(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() || (1e-2..=1e4).contains(&x.abs()) {
+        format!("{x}")
+    } else {
+        format!("{x:e}")
+    }
+}

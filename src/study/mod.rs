@@ -5,6 +5,7 @@
 mod diagnose;
 mod distribution;
 pub mod edit;
+pub mod keys;
 mod plausibility;
 mod raw;
 mod time_step;

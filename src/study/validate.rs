@@ -5,7 +5,8 @@
 
 use std::path::Path;
 
-use super::diagnose::{deserialize_error, format_number, line_column, nearest, unit_suffix_hint};
+use super::diagnose::{deserialize_error, format_bound, format_number, line_column, nearest, unit_suffix_hint};
+use super::keys::{self, Fallback, Quantity, Rule};
 use super::raw::{RawCorrelation, RawDist, RawParam, RawSegment, RawStudy, RawTimeStep};
 use super::time_step::{
     auto_top, check_step_count, check_step_size, check_time_step_range, restep, MAX_TIME_STEP, MIN_TIME_STEP,
@@ -15,107 +16,6 @@ use super::{
     CastingSpec, HarmonicSpec, Input, InputCopula, InputKind, MachineSpec, Param, RobotSpec, SegmentSpec,
     SegmentTargets, Solver, StepRule, Study, StudyError, DEFAULT_ACCURACY,
 };
-
-const DEG: f64 = std::f64::consts::PI / 180.0;
-
-/// Bounds a parameter's every possible sample must respect: a sign rule that
-/// the model needs, and a plausible range (`lo ..= hi`, in the file's unit)
-/// outside of which a value is a typo or a unit mistake, not a machine.
-#[derive(Clone, Copy, Debug)]
-enum Rule {
-    /// `0 < x <= hi`.
-    Positive(f64),
-    /// `lo <= x <= hi` (lo >= 0 for quantities that cannot be negative).
-    Between(f64, f64),
-}
-
-/// The plausible ranges of docs/model.md's quantities, in the study file's
-/// units (docs/study-file.md, "Value ranges").
-mod range {
-    use super::Rule;
-    /// kg: a reduced robot mass or the wheel's.
-    pub const MASS: Rule = Rule::Between(1e-3, 1e4);
-    /// N/m: a link's or the suspension's stiffness.
-    pub const STIFFNESS: Rule = Rule::Between(1.0, 1e10);
-    /// N/m^n: the cover law's stiffness (an exponent up to 3 makes it large).
-    pub const COVER_STIFFNESS: Rule = Rule::Between(1.0, 1e16);
-    /// N*s/m.
-    pub const DAMPING: Rule = Rule::Between(0.0, 1e7);
-    /// N: pretension and harmonic amplitudes.
-    pub const FORCE: Rule = Rule::Between(0.0, 1e5);
-    /// m: the wheel's eccentricity.
-    pub const ECCENTRICITY: Rule = Rule::Between(0.0, 0.01);
-    /// m: planned intersections and the placement offset, either sign.
-    pub const OFFSET: Rule = Rule::Between(-0.05, 0.05);
-    /// m/Hz^2: the cover's radius growth, either sign.
-    pub const RADIUS_GROWTH: Rule = Rule::Between(-1e-5, 1e-5);
-    /// Hz: wheel speed.
-    pub const WHEEL_SPEED: Rule = Rule::Between(0.0, 1e3);
-    /// Hz: a residual harmonic.
-    pub const FREQUENCY: Rule = Rule::Positive(1e4);
-    /// m/s.
-    pub const BELT_SPEED: Rule = Rule::Positive(200.0);
-    /// m^2/N.
-    pub const PRESTON: Rule = Rule::Between(0.0, 1e-6);
-    /// deg: pose angles, either sign.
-    pub const ANGLE: Rule = Rule::Between(-360.0, 360.0);
-}
-
-impl Rule {
-    fn bounds(&self) -> (f64, f64) {
-        match *self {
-            Rule::Positive(hi) => (0.0, hi),
-            Rule::Between(lo, hi) => (lo, hi),
-        }
-    }
-
-    /// True when every sample of a distribution reaching `support` (and,
-    /// short of one in a billion, `reach`) respects the rule: the sign of a
-    /// quantity that cannot be negative holds over the whole support, the
-    /// plausible range over the reach.
-    fn admits(&self, support: (f64, f64), reach: (f64, f64)) -> bool {
-        let (a, b) = self.bounds();
-        let sign = match *self {
-            Rule::Positive(_) => support.0 > 0.0,
-            Rule::Between(lo, _) if lo > 0.0 => support.0 > 0.0,
-            Rule::Between(0.0, _) => support.0 >= 0.0,
-            Rule::Between(..) => true,
-        };
-        sign && reach.0 >= a && reach.1 <= b
-    }
-
-    fn describe(&self, unit: &str) -> String {
-        let unit = if unit.is_empty() {
-            String::new()
-        } else {
-            format!(" {unit}")
-        };
-        match *self {
-            Rule::Positive(hi) => format!("must be > 0 and <= {}{unit}", format_bound(hi)),
-            Rule::Between(a, b) => format!("must lie in [{}, {}]{unit}", format_bound(a), format_bound(b)),
-        }
-    }
-
-    /// A hint when the values would be allowed in metres after dividing by
-    /// 1000: they were probably written in millimetres.
-    fn unit_hint(&self, unit: &str, support: (f64, f64), reach: (f64, f64)) -> &'static str {
-        let milli = |(lo, hi): (f64, f64)| (lo / 1000.0, hi / 1000.0);
-        if unit == "m" && self.admits(milli(support), milli(reach)) {
-            "; this looks like millimetres: lengths in a study file are in metres"
-        } else {
-            ""
-        }
-    }
-}
-
-/// A range bound as people write it: 0.05, 360, 1e-3, 1e10.
-fn format_bound(x: f64) -> String {
-    if x == 0.0 || !x.is_finite() || (1e-2..=1e4).contains(&x.abs()) {
-        format!("{x}")
-    } else {
-        format!("{x:e}")
-    }
-}
 
 /// A name as the error message shows it: quoted, and cut after 40 characters.
 fn quoted_name(name: &str) -> String {
@@ -311,17 +211,11 @@ impl Builder<'_> {
         }
     }
 
-    /// Validates a scalar against `rule` (in file units), converts it by
-    /// `factor` to SI, and registers it as an input when it is uncertain.
-    fn param(
-        &mut self,
-        key: &str,
-        raw: &RawParam,
-        unit: &'static str,
-        si_unit: &'static str,
-        factor: f64,
-        rule: Rule,
-    ) -> Result<Param, StudyError> {
+    /// Validates the quantity `q` (at `key`: `q.key` with its index) against
+    /// its rule (in file units), converts it to SI, and registers it as an
+    /// input when it is uncertain.
+    fn param_at(&mut self, q: &Quantity, key: &str, raw: &RawParam) -> Result<Param, StudyError> {
+        let (unit, si_unit, factor, rule) = (q.unit, q.si, q.factor, q.rule);
         let dist = self.distribution(key, raw)?;
         self.units.push((key.to_string(), unit));
         let (support, reach) = (dist.support(), plausible_range(&dist));
@@ -356,17 +250,21 @@ impl Builder<'_> {
         })
     }
 
-    fn optional(
-        &mut self,
-        key: &str,
-        raw: Option<&RawParam>,
-        default: f64,
-        unit: &'static str,
-        rule: Rule,
-    ) -> Result<Param, StudyError> {
-        match raw {
-            Some(raw) => self.param(key, raw, unit, if unit.is_empty() { "1" } else { unit }, 1.0, rule),
-            None => Ok(Param::Fixed(default)),
+    /// [`Builder::param_at`] of a key without an index.
+    fn param(&mut self, q: &Quantity, raw: &RawParam) -> Result<Param, StudyError> {
+        self.param_at(q, q.key, raw)
+    }
+
+    /// A quantity with a default value, where the file leaves it out.
+    fn optional(&mut self, q: &Quantity, raw: Option<&RawParam>) -> Result<Param, StudyError> {
+        match (raw, q.fallback) {
+            (Some(raw), _) => self.param(q, raw),
+            (None, Fallback::Value(default)) => Ok(Param::Fixed(default)),
+            (None, _) => Err(StudyError::Missing {
+                file: self.file.to_path_buf(),
+                key: q.key.to_string(),
+                allowed: "this key is required (docs/study-keys.md)".to_string(),
+            }),
         }
     }
 
@@ -559,12 +457,12 @@ fn step_rule(b: &Builder<'_>, raw: &RawStudy) -> Result<StepRule, StudyError> {
 fn robot_table(b: &mut Builder<'_>, raw: &RawStudy) -> Result<RobotSpec, StudyError> {
     let r = &raw.robot;
     Ok(RobotSpec {
-        m1: b.param("robot.m1", &r.m1, "kg", "kg", 1.0, range::MASS)?,
-        m2: b.param("robot.m2", &r.m2, "kg", "kg", 1.0, range::MASS)?,
-        k1: b.param("robot.k1", &r.k1, "N/m", "N/m", 1.0, range::STIFFNESS)?,
-        k2: b.param("robot.k2", &r.k2, "N/m", "N/m", 1.0, range::STIFFNESS)?,
-        d1: b.param("robot.d1", &r.d1, "N*s/m", "N*s/m", 1.0, range::DAMPING)?,
-        d2: b.param("robot.d2", &r.d2, "N*s/m", "N*s/m", 1.0, range::DAMPING)?,
+        m1: b.param(&keys::ROBOT_M1, &r.m1)?,
+        m2: b.param(&keys::ROBOT_M2, &r.m2)?,
+        k1: b.param(&keys::ROBOT_K1, &r.k1)?,
+        k2: b.param(&keys::ROBOT_K2, &r.k2)?,
+        d1: b.param(&keys::ROBOT_D1, &r.d1)?,
+        d2: b.param(&keys::ROBOT_D2, &r.d2)?,
     })
 }
 
@@ -573,37 +471,19 @@ fn robot_table(b: &mut Builder<'_>, raw: &RawStudy) -> Result<RobotSpec, StudyEr
 fn machine_table(b: &mut Builder<'_>, raw: &RawStudy) -> Result<MachineSpec, StudyError> {
     let file = b.file;
     let m = &raw.machine;
-    let ms = b.param("machine.ms", &m.ms, "kg", "kg", 1.0, range::MASS)?;
-    let ks = b.param("machine.ks", &m.ks, "N/m", "N/m", 1.0, range::STIFFNESS)?;
-    let ds = b.param("machine.ds", &m.ds, "N*s/m", "N*s/m", 1.0, range::DAMPING)?;
-    let kt = b.param("machine.kt", &m.kt, "N/m^n", "N/m^n", 1.0, range::COVER_STIFFNESS)?;
-    let dt = b.param("machine.dt", &m.dt, "N*s/m", "N*s/m", 1.0, range::DAMPING)?;
-    let contact_exponent = b.optional(
-        "machine.contact_exponent",
-        m.contact_exponent.as_ref(),
-        1.0,
-        "",
-        Rule::Between(1.0, 3.0),
-    )?;
-    let s0 = b.optional("machine.s0", m.s0.as_ref(), 0.0, "N", range::FORCE)?;
-    let eccentricity = b.optional(
-        "machine.eccentricity",
-        m.eccentricity.as_ref(),
-        0.0,
-        "m",
-        range::ECCENTRICITY,
-    )?;
-    let kappa = b.optional("machine.kappa", m.kappa.as_ref(), 0.0, "", Rule::Between(0.0, 1.0))?;
-    let radius_growth = b.optional(
-        "machine.radius_growth",
-        m.radius_growth.as_ref(),
-        0.0,
-        "m/Hz^2",
-        range::RADIUS_GROWTH,
-    )?;
-    let mu = b.param("machine.mu", &m.mu, "", "1", 1.0, Rule::Between(0.0, 2.0))?;
+    let ms = b.param(&keys::MACHINE_MS, &m.ms)?;
+    let ks = b.param(&keys::MACHINE_KS, &m.ks)?;
+    let ds = b.param(&keys::MACHINE_DS, &m.ds)?;
+    let kt = b.param(&keys::MACHINE_KT, &m.kt)?;
+    let dt = b.param(&keys::MACHINE_DT, &m.dt)?;
+    let contact_exponent = b.optional(&keys::MACHINE_CONTACT_EXPONENT, m.contact_exponent.as_ref())?;
+    let s0 = b.optional(&keys::MACHINE_S0, m.s0.as_ref())?;
+    let eccentricity = b.optional(&keys::MACHINE_ECCENTRICITY, m.eccentricity.as_ref())?;
+    let kappa = b.optional(&keys::MACHINE_KAPPA, m.kappa.as_ref())?;
+    let radius_growth = b.optional(&keys::MACHINE_RADIUS_GROWTH, m.radius_growth.as_ref())?;
+    let mu = b.param(&keys::MACHINE_MU, &m.mu)?;
     let belt_speed = match &m.belt_speed {
-        Some(raw) => Some(b.param("machine.belt_speed", raw, "m/s", "m/s", 1.0, range::BELT_SPEED)?),
+        Some(raw) => Some(b.param(&keys::MACHINE_BELT_SPEED, raw)?),
         None => None,
     };
     let preston = match &m.preston {
@@ -615,27 +495,21 @@ fn machine_table(b: &mut Builder<'_>, raw: &RawStudy) -> Result<MachineSpec, Stu
                     allowed: "removal by Preston's law (machine.preston) needs the belt speed in m/s".into(),
                 });
             }
-            Some(b.param("machine.preston", raw, "m^2/N", "m^2/N", 1.0, range::PRESTON)?)
+            Some(b.param(&keys::MACHINE_PRESTON, raw)?)
         }
         None => None,
     };
     let mut harmonics = Vec::new();
     for (i, h) in m.harmonics.iter().enumerate() {
-        let amplitude = b.param(
+        let amplitude = b.param_at(
+            &keys::HARMONIC_AMPLITUDE,
             &format!("machine.harmonics[{i}].amplitude"),
             &h.amplitude,
-            "N",
-            "N",
-            1.0,
-            range::FORCE,
         )?;
-        let frequency = b.param(
+        let frequency = b.param_at(
+            &keys::HARMONIC_FREQUENCY,
             &format!("machine.harmonics[{i}].frequency"),
             &h.frequency,
-            "Hz",
-            "Hz",
-            1.0,
-            range::FREQUENCY,
         )?;
         harmonics.push(HarmonicSpec {
             amplitude,
@@ -680,52 +554,13 @@ fn path_table(
             allowed: "a path needs at least one [[path.segment]]".into(),
         });
     }
-    let path_level = |b: &mut Builder,
-                      key: &str,
-                      raw: Option<&RawParam>,
-                      unit,
-                      si,
-                      factor,
-                      rule|
-     -> Result<Option<Param>, StudyError> {
-        raw.map(|r| b.param(key, r, unit, si, factor, rule)).transpose()
+    let path_level = |b: &mut Builder, q: &Quantity, raw: Option<&RawParam>| -> Result<Option<Param>, StudyError> {
+        raw.map(|r| b.param(q, r)).transpose()
     };
-    let path_alpha = path_level(
-        b,
-        "path.alpha",
-        raw.path.alpha.as_ref(),
-        "deg",
-        "rad",
-        DEG,
-        range::ANGLE,
-    )?;
-    let path_theta1 = path_level(
-        b,
-        "path.theta1",
-        raw.path.theta1.as_ref(),
-        "deg",
-        "rad",
-        DEG,
-        range::ANGLE,
-    )?;
-    let path_theta2 = path_level(
-        b,
-        "path.theta2",
-        raw.path.theta2.as_ref(),
-        "deg",
-        "rad",
-        DEG,
-        range::ANGLE,
-    )?;
-    let path_speed = path_level(
-        b,
-        "path.wheel_speed",
-        raw.path.wheel_speed.as_ref(),
-        "Hz",
-        "Hz",
-        1.0,
-        range::WHEEL_SPEED,
-    )?;
+    let path_alpha = path_level(b, &keys::PATH_ALPHA, raw.path.alpha.as_ref())?;
+    let path_theta1 = path_level(b, &keys::PATH_THETA1, raw.path.theta1.as_ref())?;
+    let path_theta2 = path_level(b, &keys::PATH_THETA2, raw.path.theta2.as_ref())?;
+    let path_speed = path_level(b, &keys::PATH_WHEEL_SPEED, raw.path.wheel_speed.as_ref())?;
 
     let defaults = PathDefaults {
         alpha: path_alpha,
@@ -799,22 +634,19 @@ fn segment_spec(
             format!("must be at least one time step (solver.time_step = {time_step} s)"),
         ));
     }
-    let delta_start = b.param(&key("delta_start"), &s.delta_start, "m", "m", 1.0, range::OFFSET)?;
+    let delta_start = b.param_at(&keys::SEGMENT_DELTA_START, &key("delta_start"), &s.delta_start)?;
     let delta_end = match &s.delta_end {
-        Some(raw) => b.param(&key("delta_end"), raw, "m", "m", 1.0, range::OFFSET)?,
+        Some(raw) => b.param_at(&keys::SEGMENT_DELTA_END, &key("delta_end"), raw)?,
         None => delta_start,
     };
     let pose = |b: &mut Builder,
+                q: &Quantity,
                 field: &str,
                 raw: Option<&RawParam>,
-                shared: Option<Param>,
-                unit,
-                si,
-                factor,
-                rule|
+                shared: Option<Param>|
      -> Result<Param, StudyError> {
         match (raw, shared) {
-            (Some(raw), _) => b.param(&key(field), raw, unit, si, factor, rule),
+            (Some(raw), _) => b.param_at(q, &key(field), raw),
             (None, Some(p)) => Ok(p),
             (None, None) => Err(StudyError::Missing {
                 file: file.to_path_buf(),
@@ -823,41 +655,27 @@ fn segment_spec(
             }),
         }
     };
-    let angle = |b: &mut Builder, field: &str, raw: Option<&RawParam>, shared: Option<Param>| {
-        pose(b, field, raw, shared, "deg", "rad", DEG, range::ANGLE)
-    };
-    let alpha = angle(b, "alpha", s.alpha.as_ref(), defaults.alpha)?;
-    let theta1 = angle(b, "theta1", s.theta1.as_ref(), defaults.theta1)?;
-    let theta2 = angle(b, "theta2", s.theta2.as_ref(), defaults.theta2)?;
+    let alpha = pose(b, &keys::SEGMENT_ALPHA, "alpha", s.alpha.as_ref(), defaults.alpha)?;
+    let theta1 = pose(b, &keys::SEGMENT_THETA1, "theta1", s.theta1.as_ref(), defaults.theta1)?;
+    let theta2 = pose(b, &keys::SEGMENT_THETA2, "theta2", s.theta2.as_ref(), defaults.theta2)?;
     let wheel_speed = pose(
         b,
+        &keys::SEGMENT_WHEEL_SPEED,
         "wheel_speed",
         s.wheel_speed.as_ref(),
         defaults.wheel_speed,
-        "Hz",
-        "Hz",
-        1.0,
-        range::WHEEL_SPEED,
     )?;
-    let over = |b: &mut Builder,
-                field: &str,
-                raw: Option<&RawParam>,
-                default: Param,
-                unit,
-                rule|
-     -> Result<Param, StudyError> {
-        match raw {
-            Some(raw) => b.param(&key(field), raw, unit, unit, 1.0, rule),
-            None => Ok(default),
-        }
+    let over = |b: &mut Builder, q: &Quantity, field: &str, raw: Option<&RawParam>, default: Param| match raw {
+        Some(raw) => b.param_at(q, &key(field), raw),
+        None => Ok(default),
     };
     let seg_robot = RobotSpec {
-        m1: over(b, "m1", s.m1.as_ref(), robot.m1, "kg", range::MASS)?,
-        m2: over(b, "m2", s.m2.as_ref(), robot.m2, "kg", range::MASS)?,
-        k1: over(b, "k1", s.k1.as_ref(), robot.k1, "N/m", range::STIFFNESS)?,
-        k2: over(b, "k2", s.k2.as_ref(), robot.k2, "N/m", range::STIFFNESS)?,
-        d1: over(b, "d1", s.d1.as_ref(), robot.d1, "N*s/m", range::DAMPING)?,
-        d2: over(b, "d2", s.d2.as_ref(), robot.d2, "N*s/m", range::DAMPING)?,
+        m1: over(b, &keys::SEGMENT_M1, "m1", s.m1.as_ref(), robot.m1)?,
+        m2: over(b, &keys::SEGMENT_M2, "m2", s.m2.as_ref(), robot.m2)?,
+        k1: over(b, &keys::SEGMENT_K1, "k1", s.k1.as_ref(), robot.k1)?,
+        k2: over(b, &keys::SEGMENT_K2, "k2", s.k2.as_ref(), robot.k2)?,
+        d1: over(b, &keys::SEGMENT_D1, "d1", s.d1.as_ref(), robot.d1)?,
+        d2: over(b, &keys::SEGMENT_D2, "d2", s.d2.as_ref(), robot.d2)?,
     };
     let expect_contact = s.expect_contact.unwrap_or(true);
     let fn_max_limit = force_limit(b, raw, j, s)?;
@@ -1009,13 +827,7 @@ fn segment_targets(
 fn tolerances_table(b: &mut Builder<'_>, raw: &RawStudy, n_segments: usize) -> Result<CastingSpec, StudyError> {
     let fixed = |x: f64| RawParam::Number(x);
     let n_nodes = n_segments + 1;
-    let placement = b.optional(
-        "tolerances.placement",
-        raw.tolerances.placement.as_ref(),
-        0.0,
-        "m",
-        range::OFFSET,
-    )?;
+    let placement = b.optional(&keys::TOLERANCES_PLACEMENT, raw.tolerances.placement.as_ref())?;
     let (nodes, correlation) = match &raw.tolerances.casting {
         None => (vec![Param::Fixed(0.0); n_nodes], 0.0),
         Some(c) => {
