@@ -370,3 +370,48 @@ fn the_study_key_reference_is_generated_from_the_validated_keys() {
         assert!(generated.contains(key), "the reference lacks {key}");
     }
 }
+
+/// The output block of README's Quick start is what the default study
+/// prints: every line shown, in order (`...` stands for lines left out),
+/// the last (the machine's speed and the results folder) by its start.
+#[test]
+fn readme_shows_what_the_default_study_prints() {
+    let readme = std::fs::read_to_string(root().join("README.md")).expect("README.md");
+    let start = readme.find("```text\n").expect("README shows the run's output") + "```text\n".len();
+    let end = start + readme[start..].find("```").expect("the block ends");
+    let shown: Vec<&str> = readme[start..end].lines().collect();
+    let dir = tempfile::tempdir().expect("temp dir");
+    let run = std::process::Command::new(env!("CARGO_BIN_EXE_grindmc"))
+        .args(["run", "studies/basin-mixer.toml", "--out"])
+        .arg(dir.path().join("basin-mixer"))
+        .current_dir(root())
+        .output()
+        .expect("grindmc runs");
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let printed = String::from_utf8_lossy(&run.stdout).into_owned();
+    let printed: Vec<&str> = printed.lines().map(str::trim_end).collect();
+    let (last_shown, body) = shown.split_last().expect("lines shown");
+    let mut at = 0;
+    for line in body.iter().map(|l| l.trim_end()).filter(|l| l.trim() != "...") {
+        match printed[at..].iter().position(|p| *p == line) {
+            Some(k) => at += k + 1,
+            None => panic!(
+                "README shows `{line}`, which the run does not print (in this order):\n{}",
+                printed.join("\n")
+            ),
+        }
+    }
+    // "10000 variants, 2.15 s of integration (…) on CPU, …; results in …":
+    // the count is the study's, the rest the machine's.
+    let count = |l: &str| l.split(", ").next().unwrap_or_default().to_string();
+    let last_printed = printed.last().expect("the run prints");
+    assert!(
+        last_shown.contains(" s of integration ("),
+        "README's last line is the timing line"
+    );
+    assert_eq!(
+        count(last_shown),
+        count(last_printed),
+        "README's last line `{last_shown}` and the run's `{last_printed}` differ before the timing"
+    );
+}
