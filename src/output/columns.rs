@@ -40,7 +40,7 @@ impl<T> StatColumn<T> {
 }
 
 macro_rules! stat_column {
-    ($field:ident, $unit:literal, $doc:literal) => {
+    ($field:ident, $unit:literal, $doc:expr) => {
         $crate::output::columns::StatColumn {
             name: stringify!($field),
             unit: $unit,
@@ -51,6 +51,35 @@ macro_rules! stat_column {
     };
 }
 pub(crate) use stat_column;
+
+/// A list of [`StatColumn`]s, in file order: `name(unit, doc)` for one
+/// column, `share(p, p_lo, p_hi, doc)` for a share with its Wilson 95 %
+/// interval (three columns, the interval's descriptions written here once).
+macro_rules! stat_columns {
+    (@ [$($out:tt)*]) => { [$($out)*] };
+    (@ [$($out:tt)*] share($p:ident, $lo:ident, $hi:ident, $doc:literal) $(, $($rest:tt)*)?) => {
+        $crate::output::columns::stat_columns!(@ [$($out)*
+            $crate::output::columns::stat_column!($p, "1", $doc),
+            $crate::output::columns::stat_column!(
+                $lo,
+                "1",
+                concat!("Wilson 95 % interval of ", stringify!($p), ", lower end")
+            ),
+            $crate::output::columns::stat_column!(
+                $hi,
+                "1",
+                concat!("Wilson 95 % interval of ", stringify!($p), ", upper end")
+            ),
+        ] $($($rest)*)?)
+    };
+    (@ [$($out:tt)*] $field:ident($unit:literal, $doc:literal) $(, $($rest:tt)*)?) => {
+        $crate::output::columns::stat_columns!(@ [$($out)*
+            $crate::output::columns::stat_column!($field, $unit, $doc),
+        ] $($($rest)*)?)
+    };
+    ($($body:tt)*) => { $crate::output::columns::stat_columns!(@ [] $($body)*) };
+}
+pub(crate) use stat_columns;
 
 pub(crate) fn opt(values: impl Iterator<Item = Option<f64>>) -> ArrayRef {
     Arc::new(values.collect::<Float64Array>())

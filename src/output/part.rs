@@ -7,7 +7,7 @@ use std::sync::Arc;
 use arrow_array::{Array, ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
 use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
-use super::columns::{self as parquet, stat_column, StatColumn};
+use super::columns::{self as parquet, stat_columns, StatColumn};
 use super::files::PART_FILE;
 use super::parquet::{read_table, write_atomic, RunMetadata};
 use super::OutputError;
@@ -16,35 +16,31 @@ use crate::stats::PartStats;
 
 /// The share columns of `part.parquet`, in file order, after `n_variants`
 /// and `n_failed`.
-const PART_COLUMNS: [StatColumn<PartStats>; 12] = [
-    stat_column!(
+const PART_COLUMNS: [StatColumn<PartStats>; 12] = stat_columns![
+    share(
         p_part_loss,
-        "1",
+        p_part_loss_lo,
+        p_part_loss_hi,
         "share of parts (variants) that lose contact on any contact segment"
     ),
-    stat_column!(p_part_loss_lo, "1", "Wilson 95 % interval of p_part_loss, lower end"),
-    stat_column!(p_part_loss_hi, "1", "Wilson 95 % interval of p_part_loss, upper end"),
-    stat_column!(
+    share(
         p_part_over,
-        "1",
+        p_part_over_lo,
+        p_part_over_hi,
         "share of parts whose fn_max exceeds fn_max_limit on any segment with one (null if none has)"
     ),
-    stat_column!(p_part_over_lo, "1", "Wilson 95 % interval of p_part_over, lower end"),
-    stat_column!(p_part_over_hi, "1", "Wilson 95 % interval of p_part_over, upper end"),
-    stat_column!(
+    share(
         p_part_under,
-        "1",
+        p_part_under_lo,
+        p_part_under_hi,
         "share of parts whose fn_min falls below fn_min_limit on any segment with one (null if none has)"
     ),
-    stat_column!(p_part_under_lo, "1", "Wilson 95 % interval of p_part_under, lower end"),
-    stat_column!(p_part_under_hi, "1", "Wilson 95 % interval of p_part_under, upper end"),
-    stat_column!(
+    share(
         p_scrap,
-        "1",
+        p_scrap_lo,
+        p_scrap_hi,
         "share of parts with any of the three: contact loss, over-force, under-force"
     ),
-    stat_column!(p_scrap_lo, "1", "Wilson 95 % interval of p_scrap, lower end"),
-    stat_column!(p_scrap_hi, "1", "Wilson 95 % interval of p_scrap, upper end"),
 ];
 
 /// Schema of `part.parquet`.

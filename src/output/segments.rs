@@ -9,7 +9,7 @@ use std::sync::Arc;
 use arrow_array::{Array, ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
 use arrow_schema::{ArrowError, DataType, Field, Schema, SchemaRef};
 
-use super::columns::{column, f64_field, field, opt, stat_column, StatColumn};
+use super::columns::{column, f64_field, field, opt, stat_columns, StatColumn};
 use super::files::SEGMENTS_FILE;
 use super::parquet::{read_table, write_atomic, RunMetadata};
 use super::path_segments::{PathSegments, TargetedShare, TARGETED_SHARES};
@@ -21,50 +21,43 @@ use crate::study::SegmentTargets;
 /// The statistic columns of `segments.parquet`, in file order, after
 /// `segment`, `segment_name`, `expect_contact`, `duration`, `n_variants`
 /// and `n_failed`.
-const SEGMENT_STAT_COLUMNS: [StatColumn<SegmentStats>; 27] = [
-    stat_column!(p_loss, "1", "share of variants with contact loss in this segment"),
-    stat_column!(p_loss_lo, "1", "Wilson 95 % interval, lower end"),
-    stat_column!(p_loss_hi, "1", "Wilson 95 % interval, upper end"),
-    stat_column!(loss_time_mean, "s", "mean time without contact"),
-    stat_column!(longest_loss_p95, "s", "95 % quantile of the longest loss"),
-    stat_column!(fn_min, "N", "minimum normal force over all variants"),
-    stat_column!(fn_max, "N", "maximum normal force over all variants"),
-    stat_column!(fn_min_p01, "N", "1 % quantile of fn_min"),
-    stat_column!(fn_min_p05, "N", "5 % quantile of fn_min"),
-    stat_column!(fn_min_p50, "N", "median of fn_min"),
-    stat_column!(fn_max_p50, "N", "median of fn_max"),
-    stat_column!(fn_max_p95, "N", "95 % quantile of fn_max"),
-    stat_column!(fn_max_p99, "N", "99 % quantile of fn_max"),
-    stat_column!(fn_mean_mean, "N", "mean of fn_mean"),
-    stat_column!(fn_mean_sd, "N", "sample sd of fn_mean"),
-    stat_column!(impulse_mean, "N*s", "mean of impulse"),
-    stat_column!(impulse_sd, "N*s", "sample sd of impulse"),
-    stat_column!(
-        removal_mean,
-        "m^3",
-        "mean of removal (null without a Preston coefficient)"
+const SEGMENT_STAT_COLUMNS: [StatColumn<SegmentStats>; 27] = stat_columns![
+    share(
+        p_loss,
+        p_loss_lo,
+        p_loss_hi,
+        "share of variants with contact loss in this segment"
     ),
-    stat_column!(removal_sd, "m^3", "sample sd of removal"),
-    stat_column!(
-        fn_max_limit,
-        "N",
-        "the segment's fn_max_limit in the study (null if none)"
+    loss_time_mean("s", "mean time without contact"),
+    longest_loss_p95("s", "95 % quantile of the longest loss"),
+    fn_min("N", "minimum normal force over all variants"),
+    fn_max("N", "maximum normal force over all variants"),
+    fn_min_p01("N", "1 % quantile of fn_min"),
+    fn_min_p05("N", "5 % quantile of fn_min"),
+    fn_min_p50("N", "median of fn_min"),
+    fn_max_p50("N", "median of fn_max"),
+    fn_max_p95("N", "95 % quantile of fn_max"),
+    fn_max_p99("N", "99 % quantile of fn_max"),
+    fn_mean_mean("N", "mean of fn_mean"),
+    fn_mean_sd("N", "sample sd of fn_mean"),
+    impulse_mean("N*s", "mean of impulse"),
+    impulse_sd("N*s", "sample sd of impulse"),
+    removal_mean("m^3", "mean of removal (null without a Preston coefficient)"),
+    removal_sd("m^3", "sample sd of removal"),
+    fn_max_limit("N", "the segment's fn_max_limit in the study (null if none)"),
+    share(
+        p_over,
+        p_over_lo,
+        p_over_hi,
+        "share of variants whose fn_max exceeds fn_max_limit"
     ),
-    stat_column!(p_over, "1", "share of variants whose fn_max exceeds fn_max_limit"),
-    stat_column!(p_over_lo, "1", "Wilson 95 % interval of p_over, lower end"),
-    stat_column!(p_over_hi, "1", "Wilson 95 % interval of p_over, upper end"),
-    stat_column!(
-        fn_min_limit,
-        "N",
-        "the segment's fn_min_limit in the study (null if none)"
-    ),
-    stat_column!(
+    fn_min_limit("N", "the segment's fn_min_limit in the study (null if none)"),
+    share(
         p_under,
-        "1",
+        p_under_lo,
+        p_under_hi,
         "share of variants whose fn_min falls below fn_min_limit (contact loss included)"
     ),
-    stat_column!(p_under_lo, "1", "Wilson 95 % interval of p_under, lower end"),
-    stat_column!(p_under_hi, "1", "Wilson 95 % interval of p_under, upper end"),
 ];
 
 /// Reads one statistic of a segment.

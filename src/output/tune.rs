@@ -9,7 +9,7 @@ use std::sync::Arc;
 use arrow_array::{Array, ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
 use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
-use super::columns::{self as parquet, field, stat_column, StatColumn};
+use super::columns::{self as parquet, field, stat_columns, StatColumn};
 use super::files::{TUNE_CURVES_FILE, TUNE_FILE};
 use super::parquet::{read_table, write_atomic, RunMetadata};
 use super::OutputError;
@@ -61,64 +61,30 @@ pub struct TuneRow {
 /// The number columns of `tune.parquet`, in file order, after `segment`,
 /// `segment_name`, `tuned`, `note`, `feasible`, `verify_verdict` and
 /// `needed_casting_dctg`.
-const TUNE_COLUMNS: [StatColumn<TuneRow>; 29] = [
-    stat_column!(delta_start_before, "m", "delta_start in the study as written"),
-    stat_column!(delta_end_before, "m", "delta_end in the study as written"),
-    stat_column!(delta_start, "m", "delta_start of the tuned program"),
-    stat_column!(delta_end, "m", "delta_end of the tuned program"),
-    stat_column!(
-        delta_shift,
-        "m",
-        "the shift chosen for this segment (moves both ends; a continuous joint moves by both neighbours' shifts)"
-    ),
-    stat_column!(
-        delta_shift_lo,
-        "m",
-        "smallest shift where p_loss and p_under are demonstrated under their targets (95 % Wilson upper bound), the others as tuned; null when the window is empty"
-    ),
-    stat_column!(
-        delta_shift_hi,
-        "m",
-        "largest shift where p_over is demonstrated under its target; null when the window is empty"
-    ),
-    stat_column!(target_p_loss, "1", "the segment's p_loss target (null if none)"),
-    stat_column!(target_p_over, "1", "the segment's p_over target (null if none)"),
-    stat_column!(target_p_under, "1", "the segment's p_under target (null if none)"),
-    stat_column!(p_loss, "1", "p_loss of the tuned program on the search's variants (whole path)"),
-    stat_column!(p_loss_lo, "1", "Wilson 95 % interval of p_loss, lower end"),
-    stat_column!(p_loss_hi, "1", "Wilson 95 % interval of p_loss, upper end"),
-    stat_column!(p_over, "1", "p_over of the tuned program on the search's variants"),
-    stat_column!(p_over_lo, "1", "Wilson 95 % interval of p_over, lower end"),
-    stat_column!(p_over_hi, "1", "Wilson 95 % interval of p_over, upper end"),
-    stat_column!(p_under, "1", "p_under of the tuned program on the search's variants"),
-    stat_column!(p_under_lo, "1", "Wilson 95 % interval of p_under, lower end"),
-    stat_column!(p_under_hi, "1", "Wilson 95 % interval of p_under, upper end"),
-    stat_column!(
-        needed_casting_scale,
-        "1",
-        "infeasible segment: largest factor on the casting-offset spread with a feasible shift (null if feasible, fixed, or none in [0, 1])"
-    ),
-    stat_column!(
-        needed_placement_scale,
-        "1",
-        "infeasible segment: largest factor on the placement spread with a feasible shift"
-    ),
-    stat_column!(
-        needed_eccentricity_scale,
-        "1",
-        "infeasible segment: largest factor on the wheel eccentricity with a feasible shift"
-    ),
-    stat_column!(verify_p_loss, "1", "p_loss in the verification run (independent seed)"),
-    stat_column!(verify_p_loss_hi, "1", "its Wilson 95 % upper bound"),
-    stat_column!(verify_p_over, "1", "p_over in the verification run"),
-    stat_column!(verify_p_over_hi, "1", "its Wilson 95 % upper bound"),
-    stat_column!(verify_p_under, "1", "p_under in the verification run"),
-    stat_column!(verify_p_under_hi, "1", "its Wilson 95 % upper bound"),
-    stat_column!(
-        delta_shift_resolution,
-        "m",
-        "the grid of the search's shifts"
-    ),
+const TUNE_COLUMNS: [StatColumn<TuneRow>; 29] = stat_columns![
+    delta_start_before("m", "delta_start in the study as written"),
+    delta_end_before("m", "delta_end in the study as written"),
+    delta_start("m", "delta_start of the tuned program"),
+    delta_end("m", "delta_end of the tuned program"),
+    delta_shift("m", "the shift chosen for this segment (moves both ends; a continuous joint moves by both neighbours' shifts)"),
+    delta_shift_lo("m", "smallest shift where p_loss and p_under are demonstrated under their targets (95 % Wilson upper bound), the others as tuned; null when the window is empty"),
+    delta_shift_hi("m", "largest shift where p_over is demonstrated under its target; null when the window is empty"),
+    target_p_loss("1", "the segment's p_loss target (null if none)"),
+    target_p_over("1", "the segment's p_over target (null if none)"),
+    target_p_under("1", "the segment's p_under target (null if none)"),
+    share(p_loss, p_loss_lo, p_loss_hi, "p_loss of the tuned program on the search's variants (whole path)"),
+    share(p_over, p_over_lo, p_over_hi, "p_over of the tuned program on the search's variants"),
+    share(p_under, p_under_lo, p_under_hi, "p_under of the tuned program on the search's variants"),
+    needed_casting_scale("1", "infeasible segment: largest factor on the casting-offset spread with a feasible shift (null if feasible, fixed, or none in [0, 1])"),
+    needed_placement_scale("1", "infeasible segment: largest factor on the placement spread with a feasible shift"),
+    needed_eccentricity_scale("1", "infeasible segment: largest factor on the wheel eccentricity with a feasible shift"),
+    verify_p_loss("1", "p_loss in the verification run (independent seed)"),
+    verify_p_loss_hi("1", "its Wilson 95 % upper bound"),
+    verify_p_over("1", "p_over in the verification run"),
+    verify_p_over_hi("1", "its Wilson 95 % upper bound"),
+    verify_p_under("1", "p_under in the verification run"),
+    verify_p_under_hi("1", "its Wilson 95 % upper bound"),
+    delta_shift_resolution("m", "the grid of the search's shifts"),
 ];
 
 /// Schema of `tune.parquet`.
