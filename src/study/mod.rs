@@ -5,6 +5,7 @@
 mod diagnose;
 mod distribution;
 pub mod edit;
+mod error;
 pub mod keys;
 mod plausibility;
 mod raw;
@@ -18,6 +19,7 @@ use sha2::{Digest, Sha256};
 use crate::model::{self, Geometry, Harmonic, Machine, Robot, Segment, VariantModel};
 
 pub use distribution::{normal_cdf, normal_quantile, Design, Distribution};
+pub use error::StudyError;
 pub use time_step::{SegmentLinearisation, StepSizeReport, AUTO_STEP_LIMIT, STEP_WARNING_MARK};
 
 /// The largest study file read, bytes: a study is a few kilobytes of TOML.
@@ -50,52 +52,6 @@ fn read_study_bytes(path: &Path) -> Result<Vec<u8>, StudyError> {
         return Err(refuse(format!("grew past {MAX_STUDY_BYTES} bytes while read")));
     }
     Ok(bytes)
-}
-
-/// An error in a study file, with the file, the key path and the value.
-#[derive(Debug, thiserror::Error)]
-pub enum StudyError {
-    #[error("{file}: cannot read the study file: {source}")]
-    Read {
-        file: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
-    #[error("{file}: changed since the run (SHA-256 {now} now, {recorded} in the results): not read")]
-    Changed {
-        file: PathBuf,
-        now: String,
-        recorded: String,
-    },
-    #[error("{file}:{line}:{column}: {message}")]
-    Syntax {
-        file: PathBuf,
-        line: usize,
-        column: usize,
-        message: String,
-    },
-    #[error("{file}:{line}:{column}: {table}: unknown key `{unknown}`{hint}")]
-    UnknownKey {
-        file: PathBuf,
-        line: usize,
-        column: usize,
-        table: String,
-        unknown: String,
-        hint: String,
-    },
-    #[error("{file}: {key} = {value}: {allowed}")]
-    Invalid {
-        file: PathBuf,
-        key: String,
-        value: String,
-        allowed: String,
-    },
-    #[error("{file}: {key}: missing: {allowed}")]
-    Missing {
-        file: PathBuf,
-        key: String,
-        allowed: String,
-    },
 }
 
 /// A model parameter: a fixed value or an index into [`Study::inputs`].
