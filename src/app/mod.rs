@@ -17,6 +17,7 @@
 
 pub mod assemble;
 pub mod auto_step;
+pub mod check;
 pub mod compare;
 pub mod durable;
 pub mod estimate;

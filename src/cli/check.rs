@@ -4,11 +4,13 @@ use std::path::PathBuf;
 
 use super::{load, CliError};
 use crate::app::auto_step::{step_accuracy, PilotPlan};
+use crate::app::check::CheckSummary;
 use crate::app::RunError;
 use crate::engine::cpu::CpuKernel;
 use crate::engine::EngineError;
 use crate::present::accuracy::accuracy_text;
-use crate::study::{StepSizeReport, Study};
+use crate::present::check::check_report;
+use crate::study::Study;
 
 /// The arguments of `grindmc check`.
 #[derive(Debug, clap::Args)]
@@ -92,142 +94,4 @@ fn pilot_error(e: RunError) -> CliError {
         RunError::Study(e) => CliError::Input(e),
         e => super::engine_error(e),
     }
-}
-
-/// What `grindmc check` reports about a valid study, for the text and the
-/// `--json` output alike.
-#[derive(Debug, serde::Serialize)]
-pub struct CheckSummary {
-    pub file: String,
-    pub valid: bool,
-    pub study: String,
-    pub segment_count: usize,
-    pub inputs_sampled: usize,
-    pub time_step_s: f64,
-    pub omega_max_dt: f64,
-    pub omega_max_source: String,
-    pub segments: Vec<SegmentCheck>,
-    /// Every warning, the study's (units, contact, warm-up, step size) and
-    /// the in-contact linearisation's (friction chatter).
-    pub warnings: Vec<String>,
-}
-
-/// One segment's line of `grindmc check`.
-#[derive(Debug, serde::Serialize)]
-pub struct SegmentCheck {
-    pub index: usize,
-    pub name: String,
-    pub expect_contact: bool,
-    #[serde(rename = "fn_static_N")]
-    pub fn_static: f64,
-    #[serde(rename = "natural_frequencies_Hz")]
-    pub natural_frequencies: Vec<f64>,
-    pub omega_dt: f64,
-    pub growth_rate_per_s: f64,
-}
-
-impl CheckSummary {
-    /// The nominal static point, in-contact frequencies and warnings of `study`.
-    pub fn of(study: &Study) -> CheckSummary {
-        let time_step = study.solver.time_step;
-        // Linearised once: the table and the step-size rule read the same segments.
-        let segments = study.segment_linearisations();
-        let step = StepSizeReport::of(&segments, time_step);
-        let mut warnings = study.warnings.clone();
-        let rows = study
-            .segments
-            .iter()
-            .zip(&segments)
-            .enumerate()
-            .map(|(j, (seg, nominal))| {
-                let lin = &nominal.linearisation;
-                let growth = lin.max_growth_rate();
-                if growth > 1e-9 {
-                    warnings.push(format!(
-                        "segment {j} '{}': the in-contact linearised system with friction has an eigenvalue with positive real part ({growth:.3} 1/s): friction-induced chatter is possible",
-                        seg.name
-                    ));
-                }
-                SegmentCheck {
-                    index: j,
-                    name: seg.name.clone(),
-                    expect_contact: seg.expect_contact,
-                    fn_static: lin.fn_static,
-                    natural_frequencies: lin.natural_omega.iter().map(|w| w / std::f64::consts::TAU).collect(),
-                    omega_dt: nominal.omega_max * time_step,
-                    growth_rate_per_s: growth,
-                }
-            })
-            .collect();
-        CheckSummary {
-            file: study.file.display().to_string(),
-            valid: true,
-            study: study.name.clone(),
-            segment_count: study.segments.len(),
-            inputs_sampled: study.inputs.len(),
-            time_step_s: time_step,
-            omega_max_dt: step.product,
-            omega_max_source: step.source,
-            segments: rows,
-            warnings,
-        }
-    }
-}
-
-/// "1 segment", "9 segments".
-fn counted(n: usize, singular: &str, plural: &str) -> String {
-    format!("{n} {}", if n == 1 { singular } else { plural })
-}
-
-/// The text of `grindmc check`: per segment the static normal force, the
-/// in-contact natural frequencies, the step-size margin; then the
-/// linearisation's chatter warnings (the study's own went to stderr at load).
-pub fn check_report(study: &Study) -> String {
-    use std::fmt::Write;
-    let summary = CheckSummary::of(study);
-    let mut out = String::new();
-    let _ = writeln!(
-        out,
-        "{}: valid ({}, {} sampled per variant)",
-        summary.file,
-        counted(summary.segment_count, "segment", "segments"),
-        counted(summary.inputs_sampled, "input", "inputs")
-    );
-    let _ = writeln!(
-        out,
-        "time step {:e} s; omega_max*dt = {:.4} (limit 1, warning above 0.3), set by the {}",
-        summary.time_step_s, summary.omega_max_dt, summary.omega_max_source
-    );
-    let _ = writeln!(
-        out,
-        "nominal values; frequencies are those of the in-contact linearisation\n"
-    );
-    let _ = writeln!(
-        out,
-        "{:>3}  {:<16} {:>7}  {:>10}  {:>26}  {:>10}  {:>12}",
-        "#", "segment", "contact", "Fn static", "natural frequencies", "omega*dt", "growth rate"
-    );
-    let _ = writeln!(
-        out,
-        "{:>3}  {:<16} {:>7}  {:>10}  {:>26}  {:>10}  {:>12}",
-        "", "", "", "N", "Hz", "", "1/s"
-    );
-    for row in &summary.segments {
-        let freqs: Vec<String> = row.natural_frequencies.iter().map(|f| format!("{f:.2}")).collect();
-        let _ = writeln!(
-            out,
-            "{:>3}  {:<16} {:>7}  {:>10.3}  {:>26}  {:>10.4}  {:>12.3}",
-            row.index,
-            row.name,
-            if row.expect_contact { "yes" } else { "air" },
-            row.fn_static,
-            freqs.join(", "),
-            row.omega_dt,
-            row.growth_rate_per_s
-        );
-    }
-    for w in &summary.warnings[study.warnings.len()..] {
-        let _ = writeln!(out, "warning: {w}");
-    }
-    out
 }

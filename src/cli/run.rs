@@ -8,11 +8,12 @@ use super::{
     EngineArgs, KeepArg, SamplingArg, StepArgs,
 };
 use crate::app::auto_step::PilotPlan;
-use crate::app::{run_durable, shard_range, DurableError, ProgressMode, RunOptions, RunReport, StopReason};
+use crate::app::{run_durable, shard_range, DurableError, ProgressMode, RunOptions, RunReport};
 use crate::output::description::Shard;
 use crate::output::files::WORK_DIR;
 use crate::output::path_segments::PathSegments;
 use crate::present::drivers::drivers_text;
+use crate::present::run::{already_complete, outcome_text, start_line};
 use crate::present::summary::{judgements, part_summary, summary_table, verdict_summary};
 use crate::study::{Design, Study};
 
@@ -123,7 +124,7 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
             ProgressMode::Lines
         },
     };
-    announce(&study, &opts, &engine.info().device);
+    eprintln!("{}", start_line(&study, &opts, &engine.info().device));
     let range = shard_range(opts.variants, opts.shard);
     check_work(
         &study,
@@ -153,32 +154,18 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
     let judged = judgements(&path, &report.stats, &report.part);
     print!("{}", verdict_summary(&judged));
     print!("{}", drivers_text(&path, &report.sensitivity));
-    print_outcome(
-        &study,
-        &report,
-        args.target_ci,
-        args.target_ci.is_some() || args.until_decided,
-        &out,
+    print!(
+        "{}",
+        outcome_text(
+            &study,
+            &report,
+            args.target_ci,
+            args.target_ci.is_some() || args.until_decided,
+            &out,
+        )
     );
     check_failed_share(&report, args.max_failed_fraction)?;
     check_targets(&judged)
-}
-
-/// What `run` says over the finished results of the same run.
-fn already_complete(out: &std::path::Path, d: &crate::output::description::RunDescription) -> String {
-    let range = d
-        .variant_range
-        .map(|(a, b)| format!("variants {a}..{b}"))
-        .unwrap_or_else(|| format!("{} variants", d.variants));
-    format!(
-        "already complete: {} holds the finished results of this run ({range} of {}, seed {}, written {} on {}); nothing recomputed. `grindmc report {}` shows them; --force recomputes",
-        out.display(),
-        d.study_variants.unwrap_or(d.variants),
-        d.seed,
-        d.date,
-        d.device,
-        out.display()
-    )
 }
 
 /// `--target-ci` and `--until-decided` need one run over one sequence of
@@ -211,72 +198,6 @@ fn check_stop_rule(args: &RunArgs, design: Design, study: &Study) -> Result<(), 
         )));
     }
     Ok(())
-}
-
-/// One line on stderr: what is about to run, where.
-fn announce(study: &Study, opts: &RunOptions, device: &str) {
-    let range = shard_range(opts.variants, opts.shard);
-    let shard = opts.shard;
-    eprintln!(
-        "{}: variants {}..{} of {}{}, seed {}, {} sampling, {} steps each, batches of {}, on {device}",
-        study.name,
-        range.start,
-        range.end,
-        opts.variants,
-        if shard.count > 1 {
-            format!(" (shard {shard})")
-        } else {
-            String::new()
-        },
-        opts.seed,
-        opts.design.name(),
-        study.steps_per_variant(),
-        opts.batch_size,
-    );
-}
-
-/// Failures, resumed batches, the stop reason and the throughput, after the tables.
-fn print_outcome(study: &Study, report: &RunReport, target_ci: Option<f64>, stop_rule: bool, out: &std::path::Path) {
-    let failed: u64 = report.failures.values().sum();
-    if failed > 0 {
-        let list: Vec<String> = report
-            .failures
-            .iter()
-            .map(|((place, why), c)| format!("{c} in {place} ({why})"))
-            .collect();
-        println!(
-            "failed variants (excluded from the statistics): {failed}: {}",
-            list.join(", ")
-        );
-    }
-    if report.batches_resumed > 0 {
-        println!(
-            "resumed: {} completed batches were found on disk and reused",
-            report.batches_resumed
-        );
-    }
-    let ended = match (report.stop, target_ci) {
-        (StopReason::TargetReached, Some(w)) => Some(format!(
-            "--target-ci {w} reached: every expect_contact segment's interval is at most that wide"
-        )),
-        (StopReason::Decided, _) => Some(
-            "--until-decided: every target is decided (each look on an interval widened for the number of looks)"
-                .to_string(),
-        ),
-        _ if stop_rule => Some("every requested variant was integrated".to_string()),
-        _ => None,
-    };
-    if let Some(ended) = ended {
-        println!("stopped because {ended}");
-    }
-    println!(
-        "{} variants, {:.2} s of integration ({:.3e} variant-steps/s) on {}; results in {}",
-        report.variants_done,
-        report.seconds,
-        report.variants_done as f64 * study.steps_per_variant() as f64 / report.seconds.max(1e-9),
-        report.device,
-        out.display()
-    );
 }
 
 /// Exit code 4 when more variants failed than `--max-failed-fraction` allows.

@@ -2,12 +2,15 @@
 //! shares, the comparison table ([`summary`]), the input drivers
 //! ([`drivers`]), the sweep's grid ([`sweep`]), the tune's summary
 //! ([`tune`]) and the time-step pilot's choice and accuracy table
-//! ([`accuracy`]). The CLI prints what these return; the report's tables use
+//! ([`accuracy`]), `grindmc check`'s table ([`check`]) and the lines around a run's
+//! tables ([`run`]). The CLI prints what these return; the report's tables use
 //! the same cells. A change of how a share or a force is printed is made
 //! here.
 
 pub mod accuracy;
+pub mod check;
 pub mod drivers;
+pub mod run;
 pub mod summary;
 pub mod sweep;
 pub mod tune;
