@@ -62,7 +62,7 @@ const PILOT_LEVELS: &str = "grindmc.time_step_pilot_levels";
 /// every file before the key existed; 2 added the study's text and content
 /// hash and put the keys into the Arrow schema too; 3 left out of
 /// `variants.parquet` the metrics derived exactly from others (`fn_mean`,
-/// `ft_max`, `removal`: `parquet::DERIVED_METRICS`).
+/// `ft_max`, `removal`: `variants::DERIVED_METRICS`).
 pub const RESULTS_SCHEMA_VERSION: u32 = 3;
 
 /// The revision of the numbers (`grindmc.results_revision`): raised by any

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use arrow_array::{Array, ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
 use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
-use super::columns::{self as parquet, stat_columns, StatColumn};
+use super::columns::{self, stat_columns, StatColumn};
 use super::files::PART_FILE;
 use super::parquet::{read_table, write_atomic, RunMetadata};
 use super::OutputError;
@@ -46,8 +46,8 @@ const PART_COLUMNS: [StatColumn<PartStats>; 12] = stat_columns![
 /// Schema of `part.parquet`.
 pub(crate) fn part_schema() -> SchemaRef {
     let mut fields = vec![
-        parquet::field("n_variants", DataType::UInt64, false, "", "variants (parts) integrated"),
-        parquet::field(
+        columns::field("n_variants", DataType::UInt64, false, "", "variants (parts) integrated"),
+        columns::field(
             "n_failed",
             DataType::UInt64,
             false,
@@ -56,14 +56,14 @@ pub(crate) fn part_schema() -> SchemaRef {
         ),
     ];
     fields.extend(PART_COLUMNS.iter().map(StatColumn::field));
-    fields.push(parquet::field(
+    fields.push(columns::field(
         TARGET_COLUMN,
         DataType::Float64,
         true,
         "1",
         "the study's targets.part_scrap (null if none)",
     ));
-    fields.push(parquet::field(
+    fields.push(columns::field(
         VERDICT_COLUMN,
         DataType::Utf8,
         true,
@@ -112,17 +112,17 @@ pub(crate) fn read_part(path: &Path) -> Result<(PartStats, Option<f64>), OutputE
         (Some(batch), 1) => batch,
         _ => return Err(bad(format!("{rows} rows; a part table has one"))),
     };
-    let count = |name: &str| parquet::column::<UInt64Array>(batch, name).map(|c| c.value(0));
+    let count = |name: &str| columns::column::<UInt64Array>(batch, name).map(|c| c.value(0));
     let mut part = PartStats {
         n_variants: count("n_variants").map_err(bad)?,
         n_failed: count("n_failed").map_err(bad)?,
         ..PartStats::default()
     };
     for spec in &PART_COLUMNS {
-        let c = parquet::column::<Float64Array>(batch, spec.name).map_err(bad)?;
+        let c = columns::column::<Float64Array>(batch, spec.name).map_err(bad)?;
         (spec.set)(&mut part, (!c.is_null(0)).then(|| c.value(0)));
     }
-    let target = parquet::column::<Float64Array>(batch, TARGET_COLUMN).map_err(bad)?;
+    let target = columns::column::<Float64Array>(batch, TARGET_COLUMN).map_err(bad)?;
     Ok((part, (!target.is_null(0)).then(|| target.value(0))))
 }
 

@@ -6,7 +6,7 @@ use std::sync::Arc;
 use arrow_array::{Array, ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
 use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
-use super::columns::{self as parquet};
+use super::columns;
 use super::files::SENSITIVITY_FILE;
 use super::parquet::{read_table, write_atomic, RunMetadata};
 use super::OutputError;
@@ -18,50 +18,50 @@ pub const PART_NAME: &str = "part";
 /// Schema of `sensitivity.parquet`.
 pub(crate) fn sensitivity_schema() -> SchemaRef {
     Arc::new(Schema::new(vec![
-        parquet::field(
+        columns::field(
             "segment",
             DataType::UInt32,
             true,
             "",
             "segment index; null for the part (segment_name = part)",
         ),
-        parquet::field("segment_name", DataType::Utf8, false, "", "segment name, or part"),
-        parquet::field(
+        columns::field("segment_name", DataType::Utf8, false, "", "segment name, or part"),
+        columns::field(
             "input",
             DataType::Utf8,
             false,
             "",
             "the sampled input, by its study key (samples.parquet column)",
         ),
-        parquet::field(
+        columns::field(
             "outcome",
             DataType::Utf8,
             false,
             "",
             "the outcome: a variants.parquet metric (lost, fn_min, fn_max, ...) or scrap for the part",
         ),
-        parquet::field(
+        columns::field(
             "rho",
             DataType::Float64,
             true,
             "1",
             "Spearman rank correlation of the input with the outcome; null when either is constant",
         ),
-        parquet::field(
+        columns::field(
             "p_value",
             DataType::Float64,
             true,
             "1",
             "two-sided p-value of rho = 0 (Student t with n - 2 degrees of freedom)",
         ),
-        parquet::field(
+        columns::field(
             "significant",
             DataType::Boolean,
             false,
             "",
             "p_value < 0.05 (each test alone, no correction for the number of inputs)",
         ),
-        parquet::field(
+        columns::field(
             "n",
             DataType::UInt64,
             false,
@@ -72,21 +72,21 @@ pub(crate) fn sensitivity_schema() -> SchemaRef {
                 crate::stats::sensitivity::SENSITIVITY_VARIANTS
             ),
         ),
-        parquet::field(
+        columns::field(
             "first_order",
             DataType::Float64,
             true,
             "1",
             "first-order (Sobol') index: share of the outcome's variance the input explains alone, bias-corrected (may be slightly below 0)",
         ),
-        parquet::field(
+        columns::field(
             "first_order_lo",
             DataType::Float64,
             true,
             "1",
             "95 % interval of first_order (delete-a-group jackknife), lower end",
         ),
-        parquet::field(
+        columns::field(
             "first_order_hi",
             DataType::Float64,
             true,
@@ -145,15 +145,15 @@ pub(crate) fn read_sensitivity(path: &Path) -> Result<Vec<Sensitivity>, OutputEr
     };
     let mut out = Vec::new();
     for batch in &table.batches {
-        let segment = parquet::column::<UInt32Array>(batch, "segment").map_err(bad)?;
-        let input = parquet::column::<StringArray>(batch, "input").map_err(bad)?;
-        let outcome = parquet::column::<StringArray>(batch, "outcome").map_err(bad)?;
-        let rho = parquet::column::<Float64Array>(batch, "rho").map_err(bad)?;
-        let p_value = parquet::column::<Float64Array>(batch, "p_value").map_err(bad)?;
-        let significant = parquet::column::<BooleanArray>(batch, "significant").map_err(bad)?;
-        let n = parquet::column::<UInt64Array>(batch, "n").map_err(bad)?;
+        let segment = columns::column::<UInt32Array>(batch, "segment").map_err(bad)?;
+        let input = columns::column::<StringArray>(batch, "input").map_err(bad)?;
+        let outcome = columns::column::<StringArray>(batch, "outcome").map_err(bad)?;
+        let rho = columns::column::<Float64Array>(batch, "rho").map_err(bad)?;
+        let p_value = columns::column::<Float64Array>(batch, "p_value").map_err(bad)?;
+        let significant = columns::column::<BooleanArray>(batch, "significant").map_err(bad)?;
+        let n = columns::column::<UInt64Array>(batch, "n").map_err(bad)?;
         let first = ["first_order", "first_order_lo", "first_order_hi"]
-            .map(|name| parquet::column::<Float64Array>(batch, name).map_err(bad));
+            .map(|name| columns::column::<Float64Array>(batch, name).map_err(bad));
         let [index, lo, hi] = first;
         let (index, lo, hi) = (index?, lo?, hi?);
         let optional = |c: &Float64Array, r: usize| (!c.is_null(r)).then(|| c.value(r));

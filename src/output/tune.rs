@@ -9,7 +9,7 @@ use std::sync::Arc;
 use arrow_array::{Array, ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
 use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
-use super::columns::{self as parquet, field, stat_columns, StatColumn};
+use super::columns::{self, field, stat_columns, StatColumn};
 use super::files::{TUNE_CURVES_FILE, TUNE_FILE};
 use super::parquet::{read_table, write_atomic, RunMetadata};
 use super::OutputError;
@@ -150,16 +150,16 @@ pub fn read_tune(path: &Path) -> Result<(Vec<TuneRow>, RunMetadata), OutputError
     };
     let mut rows = Vec::new();
     for batch in &table.batches {
-        let segment = parquet::column::<UInt32Array>(batch, "segment").map_err(bad)?;
-        let name = parquet::column::<StringArray>(batch, "segment_name").map_err(bad)?;
-        let tuned = parquet::column::<BooleanArray>(batch, "tuned").map_err(bad)?;
-        let note = parquet::column::<StringArray>(batch, "note").map_err(bad)?;
-        let feasible = parquet::column::<BooleanArray>(batch, "feasible").map_err(bad)?;
-        let verdict = parquet::column::<StringArray>(batch, "verify_verdict").map_err(bad)?;
-        let dctg = parquet::column::<UInt32Array>(batch, "needed_casting_dctg").map_err(bad)?;
+        let segment = columns::column::<UInt32Array>(batch, "segment").map_err(bad)?;
+        let name = columns::column::<StringArray>(batch, "segment_name").map_err(bad)?;
+        let tuned = columns::column::<BooleanArray>(batch, "tuned").map_err(bad)?;
+        let note = columns::column::<StringArray>(batch, "note").map_err(bad)?;
+        let feasible = columns::column::<BooleanArray>(batch, "feasible").map_err(bad)?;
+        let verdict = columns::column::<StringArray>(batch, "verify_verdict").map_err(bad)?;
+        let dctg = columns::column::<UInt32Array>(batch, "needed_casting_dctg").map_err(bad)?;
         let numbers: Vec<&Float64Array> = TUNE_COLUMNS
             .iter()
-            .map(|c| parquet::column::<Float64Array>(batch, c.name))
+            .map(|c| columns::column::<Float64Array>(batch, c.name))
             .collect::<Result<_, _>>()
             .map_err(bad)?;
         for r in 0..batch.num_rows() {
@@ -264,13 +264,13 @@ pub fn read_curves(path: &Path) -> Result<Vec<CurvePoint>, OutputError> {
     };
     let mut points = Vec::new();
     for batch in &table.batches {
-        let u32s = |n: &str| parquet::column::<UInt32Array>(batch, n).map_err(bad);
-        let u64s = |n: &str| parquet::column::<UInt64Array>(batch, n).map_err(bad);
+        let u32s = |n: &str| columns::column::<UInt32Array>(batch, n).map_err(bad);
+        let u64s = |n: &str| columns::column::<UInt64Array>(batch, n).map_err(bad);
         let (round, segment) = (u32s("round")?, u32s("segment")?);
-        let name = parquet::column::<StringArray>(batch, "segment_name").map_err(bad)?;
-        let spread = parquet::column::<StringArray>(batch, "spread").map_err(bad)?;
-        let factor = parquet::column::<Float64Array>(batch, "factor").map_err(bad)?;
-        let shift = parquet::column::<Float64Array>(batch, "delta_shift").map_err(bad)?;
+        let name = columns::column::<StringArray>(batch, "segment_name").map_err(bad)?;
+        let spread = columns::column::<StringArray>(batch, "spread").map_err(bad)?;
+        let factor = columns::column::<Float64Array>(batch, "factor").map_err(bad)?;
+        let shift = columns::column::<Float64Array>(batch, "delta_shift").map_err(bad)?;
         let (n, lost, over, under) = (u64s("n")?, u64s("lost")?, u64s("over")?, u64s("under")?);
         for r in 0..batch.num_rows() {
             points.push(CurvePoint {
