@@ -415,3 +415,52 @@ fn readme_shows_what_the_default_study_prints() {
         "README's last line `{last_shown}` and the run's `{last_printed}` differ before the timing"
     );
 }
+
+/// The error messages docs/commands.md shows are what grindmc prints: each
+/// from the kitchen spout (its comment header left out) with one mistake,
+/// as `studies/spout.toml`; a shown line that ends in `…` is a prefix.
+#[test]
+fn the_error_messages_the_commands_page_shows_are_printed() {
+    let page = std::fs::read_to_string(root().join("docs/commands.md")).expect("docs/commands.md");
+    let at = page
+        .find("Error messages name the file")
+        .expect("the commands page shows error messages");
+    let start = at + page[at..].find("```text\n").expect("a text block") + "```text\n".len();
+    let end = start + page[start..].find("```").expect("the block ends");
+    let shown: Vec<&str> = page[start..end].lines().collect();
+    let spout = std::fs::read_to_string(root().join("studies/kitchen-spout.toml")).expect("kitchen spout");
+    let base: Vec<&str> = spout
+        .lines()
+        .skip_while(|l| l.starts_with('#') || l.is_empty())
+        .collect();
+    let edited = |edit: &dyn Fn(&mut toml_edit::DocumentMut)| {
+        let mut doc: toml_edit::DocumentMut = base.join("\n").parse().expect("the spout parses");
+        edit(&mut doc);
+        doc.to_string()
+    };
+    let mut with_typo = base.clone();
+    with_typo.insert(26, "ktt = 5.3e5");
+    let studies = [
+        edited(&|d| d["path"]["segment"][3]["duration"] = toml_edit::value(-0.5)),
+        edited(&|d| d["path"]["segment"][0]["delta_start"] = toml_edit::value(0.9)),
+        with_typo.join("\n"),
+    ];
+    assert_eq!(shown.len(), studies.len(), "one study per message shown");
+    let dir = tempfile::tempdir().expect("temp dir");
+    std::fs::create_dir(dir.path().join("studies")).expect("studies/");
+    for (line, study) in shown.iter().zip(&studies) {
+        std::fs::write(dir.path().join("studies/spout.toml"), study).expect("write the study");
+        let check = std::process::Command::new(env!("CARGO_BIN_EXE_grindmc"))
+            .args(["check", "studies/spout.toml"])
+            .current_dir(dir.path())
+            .output()
+            .expect("grindmc runs");
+        assert_eq!(check.status.code(), Some(2), "a bad study exits 2");
+        let stderr = String::from_utf8_lossy(&check.stderr);
+        let printed = stderr.lines().find(|l| l.starts_with("error:")).unwrap_or_default();
+        match line.strip_suffix("…)") {
+            Some(prefix) => assert!(printed.starts_with(prefix), "shown `{line}`, printed `{printed}`"),
+            None => assert_eq!(printed, *line, "shown and printed differ"),
+        }
+    }
+}
