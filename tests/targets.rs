@@ -260,3 +260,98 @@ fn until_decided_stops_once_every_target_is_decided() {
         output_text(&o)
     );
 }
+
+/// The one rule for verdicts and exit codes (docs/commands.md, "Exit
+/// codes"): a shard computes and exits 0, saying the merge judges; the
+/// merge judges and exits with the verdict; the re-run of a finished run
+/// prints the same summary and verdict and exits with the same code; with
+/// `--no-verdict-exit` every command that succeeded exits 0, its verdict
+/// still printed.
+#[test]
+fn shards_exit_0_the_merge_and_a_rerun_exit_with_the_verdict() {
+    let dir = tempfile::tempdir().unwrap();
+    // The kitchen spout fails a 1 ppm p_loss target on every contact segment.
+    let study = with_targets(dir.path(), "kitchen-spout.toml", "segment_p_loss = 1e-6");
+    let cli = |args: &[&str]| {
+        let o = run_cli(args);
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stdout).into_owned(),
+            output_text(&o),
+        )
+    };
+    let shard = |k: usize| dir.path().join(format!("shard-{k}"));
+    for k in 0..2 {
+        let (code, stdout, all) = cli(&[
+            "run",
+            &study,
+            "--variants",
+            "60",
+            "--backend",
+            "cpu",
+            "--shard",
+            &format!("{k}/2"),
+            "--out",
+            path_arg(&shard(k)),
+        ]);
+        assert_eq!(code, Some(0), "a shard exits 0 whatever its share says: {all}");
+        assert!(stdout.contains("judged by grindmc merge over all 2 shards"), "{stdout}");
+        assert!(!stdout.contains("program fails"), "a shard gives no verdict: {stdout}");
+    }
+    let merged = dir.path().join("merged");
+    let (shard0, shard1) = (shard(0), shard(1));
+    let merge = |extra: &[&str]| {
+        let mut args = vec![
+            "merge",
+            "--force",
+            path_arg(&merged),
+            path_arg(&shard0),
+            path_arg(&shard1),
+        ];
+        args.extend_from_slice(extra);
+        cli(&args)
+    };
+    let (code, stdout, all) = merge(&[]);
+    assert_eq!(code, Some(6), "the merge judges: {all}");
+    assert!(stdout.contains("program fails"), "{stdout}");
+    let (code, stdout, all) = merge(&["--no-verdict-exit"]);
+    assert_eq!(code, Some(0), "--no-verdict-exit: {all}");
+    assert!(
+        stdout.contains("program fails"),
+        "the verdict is still printed: {stdout}"
+    );
+
+    // A whole run, then its identical re-run over the finished results.
+    let whole = dir.path().join("whole");
+    let run_whole = |extra: &[&str]| {
+        let mut args = vec![
+            "run",
+            &study,
+            "--variants",
+            "60",
+            "--backend",
+            "cpu",
+            "--out",
+            path_arg(&whole),
+        ];
+        args.extend_from_slice(extra);
+        cli(&args)
+    };
+    let (first_code, first, all) = run_whole(&[]);
+    assert_eq!(first_code, Some(6), "{all}");
+    let (code, again, all) = run_whole(&[]);
+    assert!(again.contains("already complete"), "{all}");
+    assert_eq!(code, first_code, "the re-run exits as the first run did: {all}");
+    let verdict = |text: &str| text.lines().find(|l| l.starts_with("targets")).map(str::to_string);
+    assert!(verdict(&first).is_some(), "{first}");
+    assert_eq!(verdict(&again), verdict(&first), "the re-run prints the same verdict");
+    let table = |text: &str| {
+        text.lines()
+            .filter(|l| l.contains("entry"))
+            .map(str::to_string)
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(table(&again), table(&first), "and the same table");
+    let (code, _, all) = run_whole(&["--no-verdict-exit"]);
+    assert_eq!(code, Some(0), "{all}");
+}

@@ -655,3 +655,30 @@ pub fn run_durable(
         failures: tally.counts.failures,
     })
 }
+
+/// The finished results in a folder, as a run's tables show them: read
+/// back through `output` (the path's targets from `segments.parquet`, the
+/// part's from `part.parquet`).
+pub struct FinishedResults {
+    pub path: PathSegments,
+    pub stats: Vec<crate::stats::SegmentStats>,
+    pub part: crate::stats::PartStats,
+    pub sensitivity: Vec<Sensitivity>,
+}
+
+/// Reads the finished results in `out` (for a re-run that finds them
+/// complete: it shows and judges them as the first run did).
+pub fn read_finished(out: &Path) -> Result<FinishedResults, DurableError> {
+    use crate::output::files::{PART_FILE, SENSITIVITY_FILE};
+    let segments = crate::output::segments::read_segments(&out.join(SEGMENTS_FILE))?;
+    let (part, scrap_target) = crate::output::part::read_part(&out.join(PART_FILE))?;
+    let sensitivity = crate::output::sensitivity::read_sensitivity(&out.join(SENSITIVITY_FILE))?;
+    let mut path = segments.path;
+    path.part_scrap_target = scrap_target;
+    Ok(FinishedResults {
+        path,
+        stats: segments.stats,
+        part,
+        sensitivity,
+    })
+}

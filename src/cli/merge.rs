@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use super::{check_targets, durable_error, CliError, KeepArg};
+use super::{check_targets, durable_error, CliError, KeepArg, VerdictArgs};
 use crate::present::drivers::drivers_text;
 use crate::present::summary::{judgements, part_summary, summary_table, verdict_summary};
 
@@ -26,6 +26,8 @@ pub struct MergeArgs {
     /// statistic and sensitivity is computed over all variants.
     #[arg(long, value_enum, default_value = "all")]
     pub keep: KeepArg,
+    #[command(flatten)]
+    pub verdict: VerdictArgs,
 }
 
 pub(super) fn merge(args: MergeArgs) -> Result<(), CliError> {
@@ -35,6 +37,7 @@ pub(super) fn merge(args: MergeArgs) -> Result<(), CliError> {
         force,
         no_verify,
         keep,
+        verdict,
     } = args;
 
     let report = crate::app::merge(&out, &shards, force, !no_verify, keep.into()).map_err(durable_error)?;
@@ -49,5 +52,5 @@ pub(super) fn merge(args: MergeArgs) -> Result<(), CliError> {
         report.variants,
         out.display()
     );
-    check_targets(&judged)
+    check_targets(&judged, verdict.exit())
 }

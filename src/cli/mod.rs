@@ -541,10 +541,34 @@ fn execute(cli: Cli) -> Result<(), CliError> {
 }
 
 /// Exit 6 when a target fails, 7 when none fails but some are undecided.
-fn check_targets(judgements: &[crate::present::summary::Judgement]) -> Result<(), CliError> {
+fn check_targets(judgements: &[crate::present::summary::Judgement], verdict_exit: VerdictExit) -> Result<(), CliError> {
+    if !verdict_exit.0 {
+        return Ok(());
+    }
     match crate::present::summary::overall(judgements) {
         Some(v @ (Verdict::Fail | Verdict::Undecided)) => Err(CliError::Targets(v)),
         _ => Ok(()),
+    }
+}
+
+/// Whether a command's exit code carries its verdict (6 fail, 7 undecided)
+/// or only whether the computation succeeded (`--no-verdict-exit`).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct VerdictExit(pub bool);
+
+/// `--no-verdict-exit`, shared by the commands that judge targets.
+#[derive(Debug, clap::Args)]
+pub struct VerdictArgs {
+    /// Exit 0 whenever the computation succeeded, whatever the verdict
+    /// (the verdict is still printed and written): for scripts and
+    /// schedulers that treat any other exit code as a failed job.
+    #[arg(long)]
+    pub no_verdict_exit: bool,
+}
+
+impl VerdictArgs {
+    fn exit(&self) -> VerdictExit {
+        VerdictExit(!self.no_verdict_exit)
     }
 }
 

@@ -5,16 +5,19 @@ use std::path::PathBuf;
 
 use super::{
     at_least_one, check_targets, check_work, durable_error, load, open_unit_interval, unit_interval, CliError,
-    EngineArgs, KeepArg, SamplingArg, StepArgs,
+    EngineArgs, KeepArg, SamplingArg, StepArgs, VerdictArgs, VerdictExit,
 };
 use crate::app::auto_step::PilotPlan;
+use crate::app::durable::read_finished;
 use crate::app::{run_durable, shard_range, DurableError, ProgressMode, RunOptions, RunReport};
 use crate::output::description::Shard;
 use crate::output::files::WORK_DIR;
 use crate::output::path_segments::PathSegments;
 use crate::present::drivers::drivers_text;
 use crate::present::run::{already_complete, outcome_text, start_line};
-use crate::present::summary::{judgements, part_summary, summary_table, verdict_summary};
+use crate::present::summary::{judgements, part_summary, shard_verdict_note, summary_table, verdict_summary};
+use crate::stats::sensitivity::Sensitivity;
+use crate::stats::{PartStats, SegmentStats};
 use crate::study::{Design, Study};
 
 /// The arguments of `grindmc run`.
@@ -73,6 +76,8 @@ pub struct RunArgs {
     /// on this machine or 200 GB of disk.
     #[arg(long)]
     pub yes: bool,
+    #[command(flatten)]
+    pub verdict: VerdictArgs,
 }
 
 /// `--max-failed-fraction` by default: statistics over the variants that did
@@ -144,16 +149,26 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
         }
         Err(DurableError::AlreadyComplete(finished)) => {
             println!("{}", already_complete(&out, &finished));
-            return Ok(());
+            let results = read_finished(&out).map_err(durable_error)?;
+            let tables = Tables {
+                path: &results.path,
+                stats: &results.stats,
+                part: &results.part,
+                sensitivity: &results.sensitivity,
+            };
+            print_tables(&tables, args.shard);
+            return judge(&tables, args.shard, args.verdict.exit());
         }
         Err(e) => return Err(durable_error(e)),
     };
     let path = PathSegments::of(&study);
-    print!("{}", summary_table(&path, &report.stats));
-    print!("{}", part_summary(&report.part));
-    let judged = judgements(&path, &report.stats, &report.part);
-    print!("{}", verdict_summary(&judged));
-    print!("{}", drivers_text(&path, &report.sensitivity));
+    let tables = Tables {
+        path: &path,
+        stats: &report.stats,
+        part: &report.part,
+        sensitivity: &report.sensitivity,
+    };
+    print_tables(&tables, args.shard);
     print!(
         "{}",
         outcome_text(
@@ -165,7 +180,45 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
         )
     );
     check_failed_share(&report, args.max_failed_fraction)?;
-    check_targets(&judged)
+    judge(&tables, args.shard, args.verdict.exit())
+}
+
+/// The tables of a run: the segments, the part, the verdict (a shard's
+/// says the merge judges), the input drivers.
+fn print_tables(results: &Tables<'_>, shard: Shard) {
+    let Tables {
+        path,
+        stats,
+        part,
+        sensitivity,
+    } = *results;
+    print!("{}", summary_table(path, stats));
+    print!("{}", part_summary(part));
+    let judged = judgements(path, stats, part);
+    match shard.count {
+        1 => print!("{}", verdict_summary(&judged)),
+        n => print!("{}", shard_verdict_note(&judged, n)),
+    }
+    print!("{}", drivers_text(path, sensitivity));
+}
+
+/// What the tables of a run show.
+#[derive(Clone, Copy)]
+struct Tables<'a> {
+    path: &'a PathSegments,
+    stats: &'a [SegmentStats],
+    part: &'a PartStats,
+    sensitivity: &'a [Sensitivity],
+}
+
+/// The exit of a run by its verdict: a shard's is always 0 (the merge
+/// judges), a whole run's 6 or 7 when a target fails or is undecided
+/// (unless `--no-verdict-exit`).
+fn judge(tables: &Tables<'_>, shard: Shard, exit: VerdictExit) -> Result<(), CliError> {
+    if shard.count > 1 {
+        return Ok(());
+    }
+    check_targets(&judgements(tables.path, tables.stats, tables.part), exit)
 }
 
 /// `--target-ci` and `--until-decided` need one run over one sequence of

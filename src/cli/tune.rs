@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use super::{
     at_least_one, check_work, engine_error, load, open_unit_interval, runtime, CliError, EngineArgs, StepArgs,
+    VerdictArgs,
 };
 use crate::app::auto_step::PilotPlan;
 use crate::app::tune::tolerance::Spread;
@@ -81,6 +82,8 @@ pub struct TuneArgs {
     /// Run even when the work estimate exceeds 24 h on this machine.
     #[arg(long)]
     pub yes: bool,
+    #[command(flatten)]
+    pub verdict: VerdictArgs,
 }
 
 /// The verification run's variants per variant of the search, by default.
@@ -212,6 +215,7 @@ pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
     }
     println!("grindmc report {} draws the search", out.display());
     match outcome.verdict() {
+        _ if !args.verdict.exit().0 => Ok(()),
         Verdict::Pass => Ok(()),
         v => Err(CliError::Targets(v)),
     }

@@ -333,6 +333,17 @@ pub(crate) fn verdict_summary(judgements: &[Judgement]) -> String {
     out
 }
 
+/// What a shard run says instead of a verdict: the targets are judged by
+/// `grindmc merge` over every shard's variants (empty without targets).
+pub(crate) fn shard_verdict_note(judgements: &[Judgement], shards: u64) -> String {
+    match judgements.is_empty() {
+        true => String::new(),
+        false => format!(
+            "targets: judged by grindmc merge over all {shards} shards; one shard's share of the variants decides nothing (this shard exits 0)\n"
+        ),
+    }
+}
+
 /// One line for every target that did not pass: verdict, share, interval,
 /// target, and for an undecided one the variants that would decide it.
 pub(crate) fn verdict_lines(judgements: &[Judgement]) -> Vec<String> {

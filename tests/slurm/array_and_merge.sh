@@ -35,11 +35,14 @@ echo "submitted array job $array (4 shards) and merge job $merge"
 # Wait for both (squeue lists pending and running jobs; it must answer).
 # A failed shard leaves the merge pending for ever: stop waiting then.
 pending() { squeue -h -j "$array,$merge" -o %i; }
-for _ in $(seq 1 300); do
-  [ -z "$(pending)" ] && break
-  squeue -h -j "$merge" -o %r | grep -q DependencyNeverSatisfied && break
-  sleep 1
-done
+wait_for_jobs() {
+  for _ in $(seq 1 300); do
+    [ -z "$(pending)" ] && break
+    squeue -h -j "$merge" -o %r | grep -q DependencyNeverSatisfied && break
+    sleep 1
+  done
+}
+wait_for_jobs
 states=$(for job in "$array" "$merge"; do scontrol -o show job "$job"; done | grep -o 'JobState=[A-Z_]*' | sort | uniq -c)
 echo "$states"
 if [ -n "$(pending)" ] || echo "$states" | grep -v -q 'JobState=COMPLETED'; then
@@ -52,3 +55,34 @@ fi
 grindmc run "$STUDY" --variants "$VARIANTS" --out "$work/single"
 python3 tests/clients/same_results.py "$work/single" "$RESULTS"
 echo "Slurm array of 4 shards + merge job = one single run"
+
+# A study whose targets fail, through the same array and merge
+# (docs/commands.md, "Exit codes"): every shard exits 0, so the array
+# completes and the dependent merge starts; the merge judges all shards'
+# variants and exits 6 with the verdict in its log.
+targets="$work/failing-targets.toml"
+{ cat "$STUDY"; printf '\n[targets]\nsegment_p_loss = 1e-6\n'; } > "$targets"
+export STUDY="$targets" SHARDS="$work/shards-targets" RESULTS="$work/merged-targets"
+array=$(sbatch --parsable --array=0-3 --cpus-per-task=1 --output="$work/targets-array-%a.log" deploy/slurm/grindmc-array.sbatch)
+merge=$(sbatch --parsable --dependency=afterok:"$array" --cpus-per-task=1 --output="$work/targets-merge.log" deploy/slurm/grindmc-merge.sbatch)
+echo "submitted array job $array and merge job $merge of a study with failing targets"
+wait_for_jobs
+array_states=$(scontrol -o show job "$array" | grep -o 'JobState=[A-Z_]*' | sort | uniq -c)
+merge_line=$(scontrol -o show job "$merge")
+echo "$array_states"
+if [ -n "$(pending)" ] || [ "$(echo "$array_states" | awk '$2 == "JobState=COMPLETED" {print $1}')" != 4 ]; then
+  echo "array_and_merge.sh: the shards of a study with failing targets did not all complete (exit 0)" >&2
+  tail -n 30 "$work"/targets-*.log >&2 || true
+  exit 1
+fi
+echo "$merge_line" | grep -q 'ExitCode=6:0' || {
+  echo "array_and_merge.sh: the merge did not exit 6 for failing targets: $merge_line" >&2
+  tail -n 30 "$work/targets-merge.log" >&2 || true
+  exit 1
+}
+grep -q 'program fails' "$work/targets-merge.log" || { echo "array_and_merge.sh: no verdict in the merge's log" >&2; exit 1; }
+grep -q 'judged by grindmc merge over all 4 shards' "$work"/targets-array-0.log || {
+  echo "array_and_merge.sh: a shard's log does not say the merge judges" >&2
+  exit 1
+}
+echo "failing targets: 4 shards exited 0, the merge exited 6 with the verdict"
