@@ -382,3 +382,47 @@ fn assembly_of_more_batches_than_open_files_allowed_completes() {
         "copied: one row group per batch and segment"
     );
 }
+
+/// Results and the report are created as any file the user makes, 0666
+/// less the umask (0644 by default), so that colleagues on a shared drive
+/// can read them; not 0600.
+#[cfg(unix)]
+#[test]
+fn results_are_created_with_the_users_umask() {
+    use grindmc::output::files::{PART_FILE, REPORT_FILE, RESULT_FILES};
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let with_umask = |umask: &str, args: &[&str]| {
+        let o = Command::new("sh")
+            .arg("-c")
+            .arg(format!("umask {umask} && exec \"$0\" \"$@\""))
+            .arg(env!("CARGO_BIN_EXE_grindmc"))
+            .args(args)
+            .env("WGPU_BACKEND", "metal")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", text(&o));
+    };
+    for (umask, mode) in [("022", 0o644), ("027", 0o640)] {
+        let out = dir.path().join(umask);
+        with_umask(
+            umask,
+            &[
+                "run",
+                &study(),
+                "--variants",
+                "20",
+                "--backend",
+                "cpu",
+                "--out",
+                s(&out),
+            ],
+        );
+        with_umask(umask, &["report", s(&out)]);
+        let files = RESULT_FILES.iter().chain([&RESULTS_MANIFEST, &REPORT_FILE, &PART_FILE]);
+        for file in files {
+            let got = std::fs::metadata(out.join(file)).unwrap().permissions().mode() & 0o777;
+            assert_eq!(got, mode, "{file} under umask {umask}: {got:o}");
+        }
+    }
+}

@@ -502,11 +502,34 @@ fn capped_threads(requested: usize) -> usize {
 
 /// clap value parser: a whole number of at least 1.
 fn at_least_one<T: std::str::FromStr + Default + PartialEq>(text: &str) -> Result<T, String> {
-    match text.parse::<T>() {
+    let whole = "must be a whole number of at least 1 (1000000, 1_000_000 and 1e6 are the same)";
+    match whole_number_text(text).ok_or(whole)?.parse::<T>() {
         Ok(n) if n == T::default() => Err("must be at least 1".into()),
         Ok(n) => Ok(n),
-        Err(_) => Err("must be a whole number of at least 1".into()),
+        Err(_) => Err(whole.into()),
     }
+}
+
+/// A count as people write it, as plain digits: `1_000_000` without its
+/// separators (each between digits), `1e6` or `2.5e5` where the value is a
+/// whole number that f64 holds exactly (up to 2^53); `None` for anything
+/// else (`1.5`, `1e-3`, `1__0`, `_1`).
+fn whole_number_text(text: &str) -> Option<String> {
+    let text = text.trim();
+    let bytes = text.as_bytes();
+    let separators_between_digits = bytes.iter().enumerate().all(|(k, &b)| {
+        b != b'_' || (k > 0 && k + 1 < bytes.len() && bytes[k - 1].is_ascii_digit() && bytes[k + 1].is_ascii_digit())
+    });
+    if !separators_between_digits {
+        return None;
+    }
+    let digits = text.replace('_', "");
+    if !digits.contains(['e', 'E']) {
+        return Some(digits);
+    }
+    let x: f64 = digits.parse().ok()?;
+    let exact = x.is_finite() && x >= 0.0 && x.fract() == 0.0 && x <= 2f64.powi(53);
+    exact.then(|| format!("{x:.0}"))
 }
 
 /// clap value parser: a number in [0, 1].
@@ -585,6 +608,20 @@ mod tests {
         assert!(at_least_one::<u64>("2.5").is_err());
         assert_eq!(at_least_one::<usize>("2"), Ok(2));
         assert!(at_least_one::<usize>("0").is_err());
+        // As people write large counts: separators and powers of ten.
+        assert_eq!(at_least_one::<u64>("1e6"), Ok(1_000_000));
+        assert_eq!(at_least_one::<u64>("1E6"), Ok(1_000_000));
+        assert_eq!(at_least_one::<u64>("2.5e5"), Ok(250_000));
+        assert_eq!(at_least_one::<u64>("1_000_000"), Ok(1_000_000));
+        assert_eq!(at_least_one::<u64>("1e8"), Ok(100_000_000));
+        assert_eq!(at_least_one::<u64>("9007199254740992"), Ok(1 << 53));
+        for bad in [
+            "1.5e0", "1e-3", "2.5", "1__000", "_1", "1_", "1e400", "0e0", "-1e3", "1e", "e6", "1e16.5",
+        ] {
+            assert!(at_least_one::<u64>(bad).is_err(), "{bad}");
+        }
+        // Past 2^53 a power of ten is no longer an exact count.
+        assert!(at_least_one::<u64>("1e17").is_err());
     }
 
     #[test]

@@ -19,11 +19,17 @@ pub(crate) fn write_atomically<T>(
         let path = path.to_path_buf();
         move |source| OutputError::Io { path, source }
     };
-    let mut tmp = tempfile::Builder::new()
-        .prefix(".grindmc-")
-        .suffix(".tmp")
-        .tempfile_in(&dir)
-        .map_err(io(&dir))?;
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(".grindmc-").suffix(".tmp");
+    // Created as any file the user makes (0666 less the umask: 0644 by
+    // default), so that colleagues on a shared drive can read the results;
+    // tempfile's own default, 0600, would keep them to their owner.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        builder.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    let mut tmp = builder.tempfile_in(&dir).map_err(io(&dir))?;
     let value = write(tmp.as_file_mut())?;
     tmp.as_file().sync_all().map_err(io(tmp.path()))?;
     tmp.persist(path).map_err(|e| OutputError::Io {
