@@ -426,3 +426,50 @@ fn results_are_created_with_the_users_umask() {
         }
     }
 }
+
+/// Refusals come before any work: a results folder of another seed (run,
+/// sweep, tune), a swept key the study does not have, and a tune with no
+/// segment to tune are refused before the time-step pilot of
+/// `--time-step auto` and before the work estimate.
+#[test]
+fn refusals_come_before_the_pilot_and_the_estimate() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = study();
+    let out = dir.path().join("seed-1");
+    let first = complete_run(&out, "20", &["--backend", "cpu", "--seed", "1"]);
+    assert!(first.status.success(), "{}", text(&first));
+    let before_work = |o: &Output, code: i32, needle: &str| {
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(code), "{}", text(o));
+        assert!(stderr.contains(needle), "expected `{needle}`: {stderr}");
+        assert!(!stderr.contains("time step auto"), "the pilot ran first: {stderr}");
+        assert!(!stderr.contains("work: "), "the estimate came first: {stderr}");
+    };
+    let auto = ["--time-step", "auto", "--backend", "cpu"];
+    let o = complete_run(&out, "20", &[&auto[..], &["--seed", "2"]].concat());
+    before_work(&o, 5, "with seed 2");
+    let sweep = |extra: &[&str]| {
+        let mut args = vec!["sweep", study.as_str(), "--variants", "20"];
+        args.extend_from_slice(&auto);
+        args.extend_from_slice(extra);
+        run(&args)
+    };
+    before_work(
+        &sweep(&["--param", "path.wheel_sped=30:34:2", "--out", s(&dir.path().join("sw"))]),
+        2,
+        "wheel_sped",
+    );
+    let swept = dir.path().join("swept");
+    let grid = ["--param", "path.wheel_speed=30:34:2", "--out", s(&swept)];
+    let o = sweep(&[&grid[..], &["--seed", "1"]].concat());
+    assert!(o.status.success(), "{}", text(&o));
+    before_work(&sweep(&[&grid[..], &["--seed", "2"]].concat()), 5, "with seed 2");
+    // The kitchen spout has no targets: nothing to tune, and the message
+    // names the options that give them.
+    let tune = run(&[
+        &["tune", study.as_str(), "--out", s(&dir.path().join("tune"))][..],
+        &auto,
+    ]
+    .concat());
+    before_work(&tune, 2, "--p-over-target");
+}

@@ -102,6 +102,11 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
         run_variants: variants,
         design,
     };
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| crate::output::files::default_results_dir(&study.name));
+    refuse_other_results(&out, &study, seed, args.force)?;
     let study = args.step.apply(study, &args.engine, plan)?;
     let engine = args.engine.engine()?;
     let batch_size = args.batch_size.unwrap_or(if engine.info().backend == "cpu" {
@@ -109,10 +114,6 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
     } else {
         GPU_BATCH
     });
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| crate::output::files::default_results_dir(&study.name));
     let opts = RunOptions {
         seed,
         variants,
@@ -219,6 +220,21 @@ fn judge(tables: &Tables<'_>, shard: Shard, exit: VerdictExit) -> Result<(), Cli
         return Ok(());
     }
     check_targets(&judgements(tables.path, tables.stats, tables.part), exit)
+}
+
+/// Refuses, before the time-step pilot and the work estimate, an output
+/// folder that holds another study's or seed's results (the run checks it
+/// again, with its unfinished batches, once it holds the folder's lock).
+fn refuse_other_results(out: &std::path::Path, study: &Study, seed: u64, force: bool) -> Result<(), CliError> {
+    if force {
+        return Ok(());
+    }
+    crate::app::folder::check_results_folder(
+        out,
+        crate::output::files::SEGMENTS_FILE,
+        crate::app::folder::ResultsIdentity::of(study, seed),
+    )
+    .map_err(durable_error)
 }
 
 /// `--target-ci` and `--until-decided` need one run over one sequence of

@@ -69,6 +69,18 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
     }
     let base = load(&study)?;
     super::segment_indices(&base, &segments)?;
+    // Refusals before any work: every grid point's study, and the folder.
+    crate::app::sweep::point_studies(&study, &params).map_err(sweep_error)?;
+    let out = out.unwrap_or_else(|| crate::output::files::default_results_dir(&base.name));
+    let _lock = crate::app::folder::lock_results_folder(&out).map_err(super::durable_error)?;
+    if !force {
+        crate::app::folder::check_results_folder(
+            &out,
+            crate::output::files::SWEEP_FILE,
+            crate::app::folder::ResultsIdentity::of(&base, seed.unwrap_or(base.seed)),
+        )
+        .map_err(super::durable_error)?;
+    }
     // One step for every grid point, chosen on the study as written.
     crate::interrupt::install();
     let plan = PilotPlan {
@@ -77,7 +89,6 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         design: Design::Mc,
     };
     let base = step.apply(base, &engine, plan)?;
-    let out = out.unwrap_or_else(|| crate::output::files::default_results_dir(&base.name));
     let engine = engine.engine()?;
     let points = crate::app::sweep::grid(&params).len() as u64;
     check_work(
@@ -88,15 +99,6 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         true,
         yes,
     )?;
-    let _lock = crate::app::folder::lock_results_folder(&out).map_err(super::durable_error)?;
-    if !force {
-        crate::app::folder::check_results_folder(
-            &out,
-            crate::output::files::SWEEP_FILE,
-            crate::app::folder::ResultsIdentity::of(&base, seed.unwrap_or(base.seed)),
-        )
-        .map_err(super::durable_error)?;
-    }
     crate::interrupt::install();
     let result = crate::app::sweep::run_sweep(
         &study,
@@ -110,7 +112,18 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         &out,
         std::io::stderr().is_terminal(),
     )
-    .map_err(|e| match e {
+    .map_err(sweep_error)?;
+    print!("{}", crate::present::sweep::sweep_table(&result.table));
+    println!(
+        "wrote {} (grindmc report {} draws the process window)",
+        result.path.display(),
+        out.display()
+    );
+    Ok(())
+}
+
+fn sweep_error(e: crate::app::sweep::SweepError) -> CliError {
+    match e {
         e @ (crate::app::sweep::SweepError::Key { .. }
         | crate::app::sweep::SweepError::Read { .. }
         | crate::app::sweep::SweepError::Point { .. }) => CliError::Usage(e.to_string()),
@@ -119,12 +132,5 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         }
         crate::app::sweep::SweepError::Run(e) => engine_error(e),
         e => runtime(e),
-    })?;
-    print!("{}", crate::present::sweep::sweep_table(&result.table));
-    println!(
-        "wrote {} (grindmc report {} draws the process window)",
-        result.path.display(),
-        out.display()
-    );
-    Ok(())
+    }
 }

@@ -170,27 +170,12 @@ pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
             options.resolution, options.max_shift
         )));
     }
-    // The verification's claims are the finest: the step is chosen for its variant count.
-    crate::interrupt::install();
-    let plan = PilotPlan {
-        seed,
-        run_variants: options.verify_variants.max(options.variants),
-        design: Design::Mc,
-    };
-    let study = args.step.apply(study, &args.engine, plan)?;
+    crate::app::tune::check_tunable(&study, &options).map_err(tune_error)?;
+    // Refusals before any work: the results folder too.
     let out = args
         .out
         .clone()
         .unwrap_or_else(|| crate::output::files::default_results_dir(&study.name));
-    let engine = args.engine.engine()?;
-    check_work(
-        &study,
-        engine.as_ref(),
-        seed,
-        args.variants.saturating_mul(estimated_runs(&study, args.max_rounds)),
-        true,
-        args.yes,
-    )?;
     let _lock = crate::app::folder::lock_results_folder(&out).map_err(super::durable_error)?;
     if !args.force {
         crate::app::folder::check_results_folder(
@@ -200,6 +185,23 @@ pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
         )
         .map_err(super::durable_error)?;
     }
+    // The verification's claims are the finest: the step is chosen for its variant count.
+    crate::interrupt::install();
+    let plan = PilotPlan {
+        seed,
+        run_variants: options.verify_variants.max(options.variants),
+        design: Design::Mc,
+    };
+    let study = args.step.apply(study, &args.engine, plan)?;
+    let engine = args.engine.engine()?;
+    check_work(
+        &study,
+        engine.as_ref(),
+        seed,
+        args.variants.saturating_mul(estimated_runs(&study, args.max_rounds)),
+        true,
+        args.yes,
+    )?;
     let outcome = crate::app::tune::tune(&study, engine.as_ref(), options).map_err(tune_error)?;
     let files = crate::app::tune::write_results(&study, &outcome, &engine.info(), &out, args.write_study.as_deref())
         .map_err(tune_error)?;

@@ -404,16 +404,26 @@ fn on_segment<T>(
     }
 }
 
+/// Refuses a study `tune` has nothing to tune in (its targets already
+/// set), before any work: no program it can shift, or no contact segment
+/// with targets on both sides.
+pub fn check_tunable(study: &Study, options: &TuneOptions) -> Result<(), TuneError> {
+    let program = program::Program::of(study).map_err(TuneError::Study)?;
+    let (searched, _) = searched_segments(study, &options.segments, &|j| program.moves(j));
+    match searched.is_empty() {
+        true => Err(TuneError::Study(
+            "no segment to tune: a contact segment needs targets on both sides (segment_p_loss or segment_p_under, and segment_p_over, in [targets] or on the segment, or --p-loss-target or --p-under-target with --p-over-target) and the force limits they judge".into(),
+        )),
+        false => Ok(()),
+    }
+}
+
 /// Tunes `study` (its targets already set) with `engine`.
 pub fn tune(study: &Study, engine: &dyn Engine, options: TuneOptions) -> Result<TuneOutcome, TuneError> {
     let started = Instant::now();
+    check_tunable(study, &options)?;
     let program = program::Program::of(study).map_err(TuneError::Study)?;
     let (searched, skipped) = searched_segments(study, &options.segments, &|j| program.moves(j));
-    if searched.is_empty() {
-        return Err(TuneError::Study(
-            "no segment to tune: a contact segment needs targets on both sides (segment_p_loss or segment_p_under, and segment_p_over, in [targets] or on the segment) and the force limits they judge".into(),
-        ));
-    }
     let k_max = (options.max_shift / options.resolution).round() as i64;
     let z = search::search_z(2 * searched.len() as u64);
     let n = study.segments.len();
