@@ -72,7 +72,6 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
     // Refusals before any work: every grid point's study, and the folder.
     crate::app::sweep::point_studies(&study, &params).map_err(sweep_error)?;
     let out = out.unwrap_or_else(|| crate::output::files::default_results_dir(&base.name));
-    let _lock = crate::app::folder::lock_results_folder(&out).map_err(super::durable_error)?;
     if !force {
         crate::app::folder::check_results_folder(
             &out,
@@ -99,6 +98,17 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         true,
         yes,
     )?;
+    // Nothing is written before the estimate: the folder and its lock come
+    // now, and its check again under the lock.
+    let _lock = crate::app::folder::lock_results_folder(&out).map_err(super::durable_error)?;
+    if !force {
+        crate::app::folder::check_results_folder(
+            &out,
+            crate::output::files::SWEEP_FILE,
+            crate::app::folder::ResultsIdentity::of(&base, seed.unwrap_or(base.seed)),
+        )
+        .map_err(super::durable_error)?;
+    }
     crate::interrupt::install();
     let result = crate::app::sweep::run_sweep(
         &study,

@@ -176,7 +176,6 @@ pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
         .out
         .clone()
         .unwrap_or_else(|| crate::output::files::default_results_dir(&study.name));
-    let _lock = crate::app::folder::lock_results_folder(&out).map_err(super::durable_error)?;
     if !args.force {
         crate::app::folder::check_results_folder(
             &out,
@@ -202,6 +201,17 @@ pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
         true,
         args.yes,
     )?;
+    // Nothing is written before the estimate: the folder and its lock come
+    // now, and its check again under the lock.
+    let _lock = crate::app::folder::lock_results_folder(&out).map_err(super::durable_error)?;
+    if !args.force {
+        crate::app::folder::check_results_folder(
+            &out,
+            crate::output::files::TUNE_FILE,
+            crate::app::folder::ResultsIdentity::of(&study, seed),
+        )
+        .map_err(super::durable_error)?;
+    }
     let outcome = crate::app::tune::tune(&study, engine.as_ref(), options).map_err(tune_error)?;
     let files = crate::app::tune::write_results(&study, &outcome, &engine.info(), &out, args.write_study.as_deref())
         .map_err(tune_error)?;
