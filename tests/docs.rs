@@ -328,20 +328,26 @@ fn the_architecture_page_names_every_module() {
     );
 }
 
-/// docs/columns.md is what the schemas say (`GRINDMC_BLESS_DOCS=1`
-/// rewrites it).
-#[test]
-fn the_column_reference_is_generated_from_the_schemas() {
-    let path = root().join("docs/columns.md");
-    let generated = grindmc::output::reference::columns_markdown();
+/// A generated page is committed as generated (`GRINDMC_BLESS_DOCS=1`
+/// rewrites it first).
+fn assert_committed_as_generated(page: &str, generated: &str) {
+    let path = root().join(page);
     if std::env::var_os("GRINDMC_BLESS_DOCS").is_some() {
-        std::fs::write(&path, &generated).expect("write docs/columns.md");
+        std::fs::write(&path, generated).unwrap_or_else(|e| panic!("write {page}: {e}"));
     }
     let committed = std::fs::read_to_string(&path).unwrap_or_default();
     assert!(
         committed == generated,
-        "docs/columns.md is stale: regenerate it with GRINDMC_BLESS_DOCS=1 cargo test docs"
+        "{page} is stale: regenerate it with GRINDMC_BLESS_DOCS=1 cargo test docs"
     );
+}
+
+/// docs/columns.md is what the schemas say (`GRINDMC_BLESS_DOCS=1`
+/// rewrites it).
+#[test]
+fn the_column_reference_is_generated_from_the_schemas() {
+    let generated = grindmc::output::reference::columns_markdown();
+    assert_committed_as_generated("docs/columns.md", &generated);
     for column in ["`p_loss`", "`fn_max_p99`", "`p_scrap`", "`needed_casting_dctg`"] {
         assert!(generated.contains(column), "the reference lacks {column}");
     }
@@ -351,16 +357,8 @@ fn the_column_reference_is_generated_from_the_schemas() {
 /// (`GRINDMC_BLESS_DOCS=1` rewrites it).
 #[test]
 fn the_study_key_reference_is_generated_from_the_validated_keys() {
-    let path = root().join("docs/study-keys.md");
     let generated = grindmc::study::keys::reference_markdown();
-    if std::env::var_os("GRINDMC_BLESS_DOCS").is_some() {
-        std::fs::write(&path, &generated).expect("write docs/study-keys.md");
-    }
-    let committed = std::fs::read_to_string(&path).unwrap_or_default();
-    assert!(
-        committed == generated,
-        "docs/study-keys.md is stale: regenerate it with GRINDMC_BLESS_DOCS=1 cargo test docs"
-    );
+    assert_committed_as_generated("docs/study-keys.md", &generated);
     for key in [
         "`robot.m1`",
         "`machine.kt`",

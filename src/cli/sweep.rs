@@ -72,14 +72,7 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
     // Refusals before any work: every grid point's study, and the folder.
     crate::app::sweep::point_studies(&study, &params).map_err(sweep_error)?;
     let out = out.unwrap_or_else(|| crate::output::files::default_results_dir(&base.name));
-    if !force {
-        crate::app::folder::check_results_folder(
-            &out,
-            crate::output::files::SWEEP_FILE,
-            crate::app::folder::ResultsIdentity::of(&base, seed.unwrap_or(base.seed)),
-        )
-        .map_err(super::durable_error)?;
-    }
+    refuse_other_results(&out, &base, seed.unwrap_or(base.seed), force)?;
     // One step for every grid point, chosen on the study as written.
     crate::interrupt::install();
     let plan = PilotPlan {
@@ -101,14 +94,7 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
     // Nothing is written before the estimate: the folder and its lock come
     // now, and its check again under the lock.
     let _lock = crate::app::folder::lock_results_folder(&out).map_err(super::durable_error)?;
-    if !force {
-        crate::app::folder::check_results_folder(
-            &out,
-            crate::output::files::SWEEP_FILE,
-            crate::app::folder::ResultsIdentity::of(&base, seed.unwrap_or(base.seed)),
-        )
-        .map_err(super::durable_error)?;
-    }
+    refuse_other_results(&out, &base, seed.unwrap_or(base.seed), force)?;
     crate::interrupt::install();
     let result = crate::app::sweep::run_sweep(
         &study,
@@ -143,4 +129,22 @@ fn sweep_error(e: crate::app::sweep::SweepError) -> CliError {
         crate::app::sweep::SweepError::Run(e) => engine_error(e),
         e => runtime(e),
     }
+}
+
+/// Refuses an output folder holding another study's or seed's sweep.
+fn refuse_other_results(
+    out: &std::path::Path,
+    base: &crate::study::Study,
+    seed: u64,
+    force: bool,
+) -> Result<(), CliError> {
+    if force {
+        return Ok(());
+    }
+    crate::app::folder::check_results_folder(
+        out,
+        crate::output::files::SWEEP_FILE,
+        crate::app::folder::ResultsIdentity::of(base, seed),
+    )
+    .map_err(super::durable_error)
 }

@@ -8,7 +8,7 @@ use arrow_array::{ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray
 use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
 use super::columns::field;
-use super::parquet::{write_atomic, RunMetadata};
+use super::parquet::{write_built, RunMetadata};
 use super::OutputError;
 use crate::stats::compare::Difference;
 
@@ -101,9 +101,5 @@ pub(crate) fn write_compare(
     rows: &[ComparedStatistic],
     meta: &RunMetadata,
 ) -> Result<PathBuf, OutputError> {
-    let batch = compare_batch(rows).map_err(|source| OutputError::Arrow {
-        path: dir.join(name),
-        source,
-    })?;
-    write_atomic(dir, name, &batch, meta)
+    write_built(dir, name, compare_batch(rows), meta)
 }

@@ -47,6 +47,21 @@ pub(crate) fn write_atomic(
     write_stream_atomic(dir, name, batch.schema(), meta, &mut std::iter::once(Ok(batch.clone())))
 }
 
+/// Writes a table's batch, as its builder returned it, to `dir/name`
+/// atomically; a batch that could not be built is an error naming the file.
+pub(crate) fn write_built(
+    dir: &Path,
+    name: &str,
+    batch: Result<RecordBatch, arrow_schema::ArrowError>,
+    meta: &RunMetadata,
+) -> Result<PathBuf, OutputError> {
+    let batch = batch.map_err(|source| OutputError::Arrow {
+        path: dir.join(name),
+        source,
+    })?;
+    write_atomic(dir, name, &batch, meta)
+}
+
 /// A Parquet file read back whole: its batches and key-value metadata.
 pub struct ParquetTable {
     pub schema: SchemaRef,

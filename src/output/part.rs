@@ -9,7 +9,7 @@ use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
 use super::columns::{self, stat_columns, StatColumn};
 use super::files::PART_FILE;
-use super::parquet::{read_table, write_atomic, RunMetadata};
+use super::parquet::{read_table, write_built, RunMetadata};
 use super::OutputError;
 use crate::stats::verdict::{judge, Verdict};
 use crate::stats::PartStats;
@@ -133,9 +133,5 @@ pub(crate) fn write_part(
     target: Option<f64>,
     meta: &RunMetadata,
 ) -> Result<PathBuf, OutputError> {
-    let batch = part_batch(part, target).map_err(|source| OutputError::Arrow {
-        path: dir.join(PART_FILE),
-        source,
-    })?;
-    write_atomic(dir, PART_FILE, &batch, meta)
+    write_built(dir, PART_FILE, part_batch(part, target), meta)
 }

@@ -11,7 +11,7 @@ use arrow_schema::{ArrowError, DataType, Field, Schema, SchemaRef};
 
 use super::columns::{column, f64_field, field, opt, stat_columns, StatColumn};
 use super::files::SEGMENTS_FILE;
-use super::parquet::{read_table, write_atomic, RunMetadata};
+use super::parquet::{read_table, write_built, RunMetadata};
 use super::path_segments::{PathSegments, TargetedShare, TARGETED_SHARES};
 use super::OutputError;
 use crate::stats::verdict::Verdict;
@@ -241,9 +241,5 @@ pub(crate) fn write_segments(
     stats: &[SegmentStats],
     meta: &RunMetadata,
 ) -> Result<PathBuf, OutputError> {
-    let batch = segments_batch(path, stats).map_err(|source| OutputError::Arrow {
-        path: dir.join(SEGMENTS_FILE),
-        source,
-    })?;
-    write_atomic(dir, SEGMENTS_FILE, &batch, meta)
+    write_built(dir, SEGMENTS_FILE, segments_batch(path, stats), meta)
 }

@@ -8,7 +8,7 @@ use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
 use super::columns;
 use super::files::SENSITIVITY_FILE;
-use super::parquet::{read_table, write_atomic, RunMetadata};
+use super::parquet::{read_table, write_built, RunMetadata};
 use super::OutputError;
 use crate::stats::sensitivity::{FirstOrder, Sensitivity};
 
@@ -184,9 +184,5 @@ pub(crate) fn write_sensitivity(
     rows: &[Sensitivity],
     meta: &RunMetadata,
 ) -> Result<PathBuf, OutputError> {
-    let batch = sensitivity_batch(segment_names, rows).map_err(|source| OutputError::Arrow {
-        path: dir.join(SENSITIVITY_FILE),
-        source,
-    })?;
-    write_atomic(dir, SENSITIVITY_FILE, &batch, meta)
+    write_built(dir, SENSITIVITY_FILE, sensitivity_batch(segment_names, rows), meta)
 }

@@ -12,7 +12,7 @@ use arrow_schema::{ArrowError, DataType, Schema};
 use super::columns::{column, field};
 use super::description::RunDescription;
 use super::files::SWEEP_FILE;
-use super::parquet::{read_table, write_atomic, RunMetadata};
+use super::parquet::{read_table, write_built, RunMetadata};
 use super::path_segments::PathSegments;
 use super::segments::segment_stat_columns;
 use super::OutputError;
@@ -229,9 +229,5 @@ pub(crate) fn write_sweep(
     rows: &[SweepRow],
     meta: &RunMetadata,
 ) -> Result<PathBuf, OutputError> {
-    let batch = sweep_batch(keys, &PathSegments::of(base), rows).map_err(|source| OutputError::Arrow {
-        path: dir.join(SWEEP_FILE),
-        source,
-    })?;
-    write_atomic(dir, SWEEP_FILE, &batch, meta)
+    write_built(dir, SWEEP_FILE, sweep_batch(keys, &PathSegments::of(base), rows), meta)
 }

@@ -11,7 +11,7 @@ use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
 use super::columns::{self, field, stat_columns, StatColumn};
 use super::files::{TUNE_CURVES_FILE, TUNE_FILE};
-use super::parquet::{read_table, write_atomic, RunMetadata};
+use super::parquet::{read_table, write_built, RunMetadata};
 use super::OutputError;
 
 /// One row of `tune.parquet`.
@@ -292,18 +292,10 @@ pub fn read_curves(path: &Path) -> Result<Vec<CurvePoint>, OutputError> {
 
 /// Writes `dir/tune.parquet` atomically.
 pub(crate) fn write_tune(dir: &Path, rows: &[TuneRow], meta: &RunMetadata) -> Result<PathBuf, OutputError> {
-    let batch = tune_batch(rows).map_err(|source| OutputError::Arrow {
-        path: dir.join(TUNE_FILE),
-        source,
-    })?;
-    write_atomic(dir, TUNE_FILE, &batch, meta)
+    write_built(dir, TUNE_FILE, tune_batch(rows), meta)
 }
 
 /// Writes `dir/tune_curves.parquet` atomically.
 pub(crate) fn write_curves(dir: &Path, points: &[CurvePoint], meta: &RunMetadata) -> Result<PathBuf, OutputError> {
-    let batch = curve_batch(points).map_err(|source| OutputError::Arrow {
-        path: dir.join(TUNE_CURVES_FILE),
-        source,
-    })?;
-    write_atomic(dir, TUNE_CURVES_FILE, &batch, meta)
+    write_built(dir, TUNE_CURVES_FILE, curve_batch(points), meta)
 }
