@@ -122,7 +122,8 @@ fn the_scanner_reads_grouped_imports() {
 }
 
 /// The external crates of the results files: only `output` (and the
-/// layers below it that never touch files) may name them.
+/// layers below it that never touch files) may name them, and only
+/// `output` may name its own Parquet file layer, `output::parquet`.
 const FILE_FORMAT_CRATES: [&str; 5] = ["arrow_array", "arrow_schema", "arrow_select", "arrow", "parquet"];
 
 /// Layers above `output` that read and write results only through it.
@@ -163,7 +164,8 @@ fn only_output_names_the_file_format_crates() {
             if line.trim_start().starts_with("//") {
                 continue;
             }
-            for name in file_format_paths(line) {
+            let own_layer = line.contains("output::parquet").then(|| "output::parquet".to_string());
+            for name in file_format_paths(line).into_iter().chain(own_layer) {
                 wrong.push(format!(
                     "{}:{}: {module} names {name}: {}",
                     file.display(),
@@ -179,7 +181,7 @@ fn only_output_names_the_file_format_crates() {
     );
     assert!(
         wrong.is_empty(),
-        "Arrow or Parquet named outside output/ (add a typed reader or writer to the table's module instead):\n{}",
+        "Arrow or Parquet, or output's Parquet layer, named outside output/ (add a typed reader or writer to the table's module instead):\n{}",
         wrong.join("\n")
     );
 }

@@ -12,7 +12,7 @@ use super::DurableError;
 use crate::output::checksums::{forget_in_manifest, record_in_manifest};
 use crate::output::description::VariantRows;
 use crate::output::files::{RESULT_FILES, VARIANTS_FILE};
-use crate::output::parquet::RunMetadata;
+use crate::output::metadata::RunMetadata;
 use crate::output::part::write_part;
 use crate::output::path_segments::PathSegments;
 use crate::output::samples::{self, SampleCursor, SamplesSchema};

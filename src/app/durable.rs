@@ -16,7 +16,7 @@ use crate::engine::{Control, Engine, EngineError};
 use crate::model::{SegmentMetrics, VariantOutcome};
 use crate::output::description::{results_revision_of, RunDescription, Shard, VariantRows, RESULTS_REVISION};
 use crate::output::files::SEGMENTS_FILE;
-use crate::output::parquet::RunMetadata;
+use crate::output::metadata::RunMetadata;
 use crate::output::path_segments::PathSegments;
 use crate::output::samples::SamplesSchema;
 use crate::output::store::{Manifest, Store};

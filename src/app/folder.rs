@@ -7,7 +7,6 @@ use std::path::Path;
 use super::DurableError;
 use crate::output::description::RunDescription;
 use crate::output::files::LOCK_FILE;
-use crate::output::parquet::read_metadata;
 
 /// Which study and seed results are of: the study's content hash where
 /// both sides have one (a comment edited since does not matter), else the
@@ -58,9 +57,8 @@ pub(crate) fn existing_results(dir: &Path, file: &str) -> Result<Option<RunDescr
     if !path.exists() {
         return Ok(None);
     }
-    read_metadata(&path)
+    RunDescription::read(&path)
         .ok()
-        .and_then(|meta| RunDescription::from_metadata(&meta).ok())
         .map(Some)
         .ok_or_else(|| format!("a {file} that grindmc cannot read"))
 }

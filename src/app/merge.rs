@@ -8,9 +8,10 @@ use super::durable::shard_range;
 use super::folder::{check_results_folder, lock_results_folder, ResultsIdentity};
 use super::DurableError;
 use crate::output::checksums::verify_results;
-use crate::output::description::{results_revision_of, RunDescription, Shard, VariantRows, RESULTS_REVISION};
+use crate::output::description::{
+    results_revision_of, ReadDescriptionError, RunDescription, Shard, VariantRows, RESULTS_REVISION,
+};
 use crate::output::files::{PART_FILE, RESULT_FILES, SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
-use crate::output::parquet::read_metadata;
 use crate::output::part::read_part;
 use crate::output::path_segments::PathSegments;
 use crate::output::samples::SamplesSchema;
@@ -45,11 +46,12 @@ fn not_shards(dirs: &[&Path], why: String) -> DurableError {
 fn read_shard(dir: &Path) -> Result<ShardInfo, DurableError> {
     let bad = |what: String| not_shards(&[dir], what);
     let incomplete = |e: crate::output::OutputError| bad(format!("not a complete grindmc result: {e}"));
-    // The metadata first: a file that grindmc did not write is refused as
-    // such before its columns are read.
-    let metadata = read_metadata(&dir.join(SEGMENTS_FILE)).map_err(incomplete)?;
-    let description = RunDescription::from_metadata(&metadata)
-        .map_err(|e| bad(format!("segments.parquet {e}: not written by grindmc run")))?;
+    // The description first: a file that grindmc did not write is refused
+    // as such before its columns are read.
+    let description = RunDescription::read(&dir.join(SEGMENTS_FILE)).map_err(|e| match e {
+        ReadDescriptionError::Unreadable(e) => incomplete(e),
+        ReadDescriptionError::NotGrindmc(e) => bad(format!("segments.parquet {e}: not written by grindmc run")),
+    })?;
     let missing = |what: &str| {
         bad(format!(
             "segments.parquet has no {what} in its metadata: not written by grindmc run"
@@ -77,8 +79,7 @@ fn read_shard(dir: &Path) -> Result<ShardInfo, DurableError> {
         .map_err(|e| bad(format!("not a complete grindmc result: {e}")))?
         .1;
     for name in [VARIANTS_FILE, SAMPLES_FILE] {
-        let meta = read_metadata(&dir.join(name)).map_err(|e| bad(format!("{name}: {e}")))?;
-        let other = RunDescription::from_metadata(&meta).map_err(|e| bad(format!("{name}: {e}")))?;
+        let other = RunDescription::read(&dir.join(name)).map_err(|e| bad(format!("{name}: {e}")))?;
         if other.study_sha256 != description.study_sha256 || other.variant_range != description.variant_range {
             return Err(bad(format!("{name} belongs to another run than segments.parquet")));
         }

@@ -8,7 +8,8 @@ use arrow_array::{ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray
 use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
 use super::columns::field;
-use super::parquet::{write_built, RunMetadata};
+use super::metadata::RunMetadata;
+use super::parquet::write_built;
 use super::OutputError;
 use crate::stats::compare::Difference;
 

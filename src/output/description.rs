@@ -7,7 +7,7 @@ use std::fmt::Display;
 use std::path::Path;
 use std::str::FromStr;
 
-use super::parquet::RunMetadata;
+use super::metadata::RunMetadata;
 use crate::study::{ChosenStep, StepLevel, StepRule, Study};
 
 const VERSION: &str = "grindmc.version";
@@ -349,7 +349,23 @@ pub(crate) struct DescriptionError {
     pub problem: String,
 }
 
+/// Why the description of a results file could not be read: the file is
+/// not readable Parquet, or its metadata is not a grindmc run's.
+#[derive(Debug, thiserror::Error)]
+pub(crate) enum ReadDescriptionError {
+    #[error(transparent)]
+    Unreadable(#[from] super::OutputError),
+    #[error(transparent)]
+    NotGrindmc(#[from] DescriptionError),
+}
+
 impl RunDescription {
+    /// The description a results file carries, from its footer alone.
+    pub(crate) fn read(path: &Path) -> Result<Self, ReadDescriptionError> {
+        let metadata = super::parquet::read_metadata(path)?;
+        Ok(Self::from_metadata(&metadata)?)
+    }
+
     /// A run of `study` with `seed` over `variants` variants on `backend`/`device`.
     pub fn new(study: &Study, seed: u64, variants: u64, backend: &str, device: &str, seconds: f64) -> Self {
         RunDescription {

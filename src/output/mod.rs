@@ -9,7 +9,8 @@
 //!   all write and read through (run metadata, encodings, atomic writes).
 //! * [`path_segments`]: what the tables need of a path (segment names,
 //!   windows, targets) and the shares a target bounds.
-//! * [`description`]: the run's metadata, typed; [`checksums`]: the
+//! * [`metadata`]: a file's key-value metadata as stored; [`description`]:
+//!   the run's metadata, typed; [`checksums`]: the
 //!   results manifest; [`store`]: the working state of a run in progress;
 //!   [`atomic`]: write-to-temporary, fsync, rename.
 //! * [`reference`]: the column reference (docs/columns.md) generated from
@@ -23,6 +24,7 @@ pub mod compare;
 pub mod description;
 pub mod error;
 pub mod files;
+pub mod metadata;
 pub mod parquet;
 pub mod part;
 pub mod path_segments;

@@ -21,21 +21,8 @@ use parquet::schema::types::ColumnPath;
 
 use super::atomic::write_atomically;
 use super::columns::column;
+use super::metadata::RunMetadata;
 use super::OutputError;
-
-/// A results file's key-value metadata as stored, in order. Typed by
-/// [`RunDescription`](super::description::RunDescription).
-#[derive(Clone, Debug, PartialEq)]
-pub struct RunMetadata {
-    pub entries: Vec<(String, String)>,
-}
-
-impl RunMetadata {
-    /// The value of `key`; [`RunDescription`](super::description::RunDescription) reads them all.
-    pub fn get(&self, key: &str) -> Option<&str> {
-        self.entries.iter().find(|(k, _)| k == key).map(|(_, v)| v.as_str())
-    }
-}
 
 /// Writes one batch to `dir/name` atomically: temporary file, fsync, rename.
 pub(crate) fn write_atomic(
@@ -86,7 +73,7 @@ pub fn read_table(path: &Path) -> Result<ParquetTable, OutputError> {
 }
 
 /// A Parquet file's key-value metadata, from its footer alone.
-pub fn read_metadata(path: &Path) -> Result<RunMetadata, OutputError> {
+pub(crate) fn read_metadata(path: &Path) -> Result<RunMetadata, OutputError> {
     Ok(run_metadata(&open_builder(path)?))
 }
 

@@ -9,7 +9,8 @@ use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
 use super::columns::{self, stat_columns, StatColumn};
 use super::files::PART_FILE;
-use super::parquet::{read_table, write_built, RunMetadata};
+use super::metadata::RunMetadata;
+use super::parquet::{read_table, write_built};
 use super::OutputError;
 use crate::stats::verdict::{judge, Verdict};
 use crate::stats::PartStats;

@@ -14,7 +14,8 @@ use arrow_schema::{ArrowError, DataType, Field, Schema, SchemaRef};
 
 use super::columns::{column, field};
 use super::files::SAMPLES_FILE;
-use super::parquet::{columns_reader, open_reader, stream_files, write_stream_atomic, BatchReader, RunMetadata};
+use super::metadata::RunMetadata;
+use super::parquet::{columns_reader, open_reader, stream_files, write_stream_atomic, BatchReader};
 use super::OutputError;
 use crate::sampling::Sample;
 use crate::study::Study;

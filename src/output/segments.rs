@@ -11,7 +11,8 @@ use arrow_schema::{ArrowError, DataType, Field, Schema, SchemaRef};
 
 use super::columns::{column, f64_field, field, opt, stat_columns, StatColumn};
 use super::files::SEGMENTS_FILE;
-use super::parquet::{read_table, write_built, RunMetadata};
+use super::metadata::RunMetadata;
+use super::parquet::{read_table, write_built};
 use super::path_segments::{PathSegments, TargetedShare, TARGETED_SHARES};
 use super::OutputError;
 use crate::stats::verdict::Verdict;

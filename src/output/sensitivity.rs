@@ -8,7 +8,8 @@ use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
 use super::columns;
 use super::files::SENSITIVITY_FILE;
-use super::parquet::{read_table, write_built, RunMetadata};
+use super::metadata::RunMetadata;
+use super::parquet::{read_table, write_built};
 use super::OutputError;
 use crate::stats::sensitivity::{FirstOrder, Sensitivity};
 

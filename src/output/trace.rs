@@ -11,7 +11,8 @@ use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
 use super::atomic::write_atomically;
 use super::columns::field;
-use super::parquet::{write_atomic, RunMetadata};
+use super::metadata::RunMetadata;
+use super::parquet::write_atomic;
 use super::OutputError;
 use crate::model::StepEnd;
 

@@ -11,7 +11,8 @@ use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
 use super::columns::{self, field, stat_columns, StatColumn};
 use super::files::{TUNE_CURVES_FILE, TUNE_FILE};
-use super::parquet::{read_table, write_built, RunMetadata};
+use super::metadata::RunMetadata;
+use super::parquet::{read_table, write_built};
 use super::OutputError;
 
 /// One row of `tune.parquet`.

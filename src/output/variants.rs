@@ -22,9 +22,10 @@ use super::atomic::write_atomically;
 use super::columns::{column, f64_field, field};
 use super::description::VariantRows;
 use super::files::VARIANTS_FILE;
+use super::metadata::RunMetadata;
 use super::parquet::{
     open_reader, parquet_error, projected_builder, read_footer, schema_with_run_metadata, write_file_atomic,
-    writer_properties, BatchReader, Footer, RowGroupSink, RunMetadata,
+    writer_properties, BatchReader, Footer, RowGroupSink,
 };
 use super::OutputError;
 use crate::model::{SegmentMetrics, VariantOutcome};
