@@ -280,20 +280,11 @@ fn shards_exit_0_the_merge_and_a_rerun_exit_with_the_verdict() {
             output_text(&o),
         )
     };
+    let run = ["run", study.as_str(), "--variants", "60", "--backend", "cpu"];
     let shard = |k: usize| dir.path().join(format!("shard-{k}"));
     for k in 0..2 {
-        let (code, stdout, all) = cli(&[
-            "run",
-            &study,
-            "--variants",
-            "60",
-            "--backend",
-            "cpu",
-            "--shard",
-            &format!("{k}/2"),
-            "--out",
-            path_arg(&shard(k)),
-        ]);
+        let (code, stdout, all) =
+            cli(&[&run[..], &["--shard", &format!("{k}/2"), "--out", path_arg(&shard(k))]].concat());
         assert_eq!(code, Some(0), "a shard exits 0 whatever its share says: {all}");
         assert!(stdout.contains("judged by grindmc merge over all 2 shards"), "{stdout}");
         assert!(!stdout.contains("program fails"), "a shard gives no verdict: {stdout}");
@@ -323,20 +314,7 @@ fn shards_exit_0_the_merge_and_a_rerun_exit_with_the_verdict() {
 
     // A whole run, then its identical re-run over the finished results.
     let whole = dir.path().join("whole");
-    let run_whole = |extra: &[&str]| {
-        let mut args = vec![
-            "run",
-            &study,
-            "--variants",
-            "60",
-            "--backend",
-            "cpu",
-            "--out",
-            path_arg(&whole),
-        ];
-        args.extend_from_slice(extra);
-        cli(&args)
-    };
+    let run_whole = |extra: &[&str]| cli(&[&run[..], &["--out", path_arg(&whole)], extra].concat());
     let (first_code, first, all) = run_whole(&[]);
     assert_eq!(first_code, Some(6), "{all}");
     let (code, again, all) = run_whole(&[]);

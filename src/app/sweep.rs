@@ -246,12 +246,12 @@ pub(crate) struct SweepResult {
     pub table: SweepTable,
 }
 
-/// Runs every grid point with `variants` variants (plain Monte Carlo, the
-/// same seed, so the points differ only in the swept values) and writes
-/// `out/sweep.parquet`.
+/// Runs every grid point of `points` ([`point_studies`]) with `variants`
+/// variants (plain Monte Carlo, the same seed, so the points differ only
+/// in the swept values) and writes `out/sweep.parquet`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn run_sweep(
-    file: &Path,
+    points: (Study, PointStudies),
     params: &[ParamSpec],
     variants: u64,
     seed: Option<u64>,
@@ -262,7 +262,7 @@ pub(crate) fn run_sweep(
     out: &Path,
     show_progress: bool,
 ) -> Result<SweepResult, SweepError> {
-    let (mut base, studies) = point_studies(file, params)?;
+    let (mut base, studies) = points;
     // Every point at the step the command chose for the study as written.
     let stepped = |study: &Study| -> Result<Study, SweepError> {
         let mut s = study

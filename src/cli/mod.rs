@@ -574,6 +574,23 @@ fn check_targets(judgements: &[crate::present::summary::Judgement], verdict_exit
     }
 }
 
+/// Refuses, unless `force`, an output folder whose `file` holds another
+/// study's or seed's results: the commands check it before any work, and
+/// again under the folder's lock.
+fn refuse_other_results(
+    out: &std::path::Path,
+    file: &str,
+    study: &Study,
+    seed: u64,
+    force: bool,
+) -> Result<(), CliError> {
+    if force {
+        return Ok(());
+    }
+    crate::app::folder::check_results_folder(out, file, crate::app::folder::ResultsIdentity::of(study, seed))
+        .map_err(durable_error)
+}
+
 /// Whether a command's exit code carries its verdict (6 fail, 7 undecided)
 /// or only whether the computation succeeded (`--no-verdict-exit`).
 #[derive(Clone, Copy, Debug)]

@@ -15,7 +15,9 @@ use crate::output::files::WORK_DIR;
 use crate::output::path_segments::PathSegments;
 use crate::present::drivers::drivers_text;
 use crate::present::run::{already_complete, outcome_text, start_line};
-use crate::present::summary::{judgements, part_summary, shard_verdict_note, summary_table, verdict_summary};
+use crate::present::summary::{
+    judgements, part_summary, shard_verdict_note, summary_table, verdict_summary, Judgement,
+};
 use crate::stats::sensitivity::Sensitivity;
 use crate::stats::{PartStats, SegmentStats};
 use crate::study::{Design, Study};
@@ -106,7 +108,8 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
         .out
         .clone()
         .unwrap_or_else(|| crate::output::files::default_results_dir(&study.name));
-    refuse_other_results(&out, &study, seed, args.force)?;
+    // Before the pilot and the estimate; the run checks again under the lock.
+    super::refuse_other_results(&out, crate::output::files::SEGMENTS_FILE, &study, seed, args.force)?;
     let study = args.step.apply(study, &args.engine, plan)?;
     let engine = args.engine.engine()?;
     let batch_size = args.batch_size.unwrap_or(if engine.info().backend == "cpu" {
@@ -157,8 +160,8 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
                 part: &results.part,
                 sensitivity: &results.sensitivity,
             };
-            print_tables(&tables, args.shard);
-            return judge(&tables, args.shard, args.verdict.exit());
+            let judged = print_tables(&tables, args.shard);
+            return judge(&judged, args.shard, args.verdict.exit());
         }
         Err(e) => return Err(durable_error(e)),
     };
@@ -169,7 +172,7 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
         part: &report.part,
         sensitivity: &report.sensitivity,
     };
-    print_tables(&tables, args.shard);
+    let judged = print_tables(&tables, args.shard);
     print!(
         "{}",
         outcome_text(
@@ -181,12 +184,12 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
         )
     );
     check_failed_share(&report, args.max_failed_fraction)?;
-    judge(&tables, args.shard, args.verdict.exit())
+    judge(&judged, args.shard, args.verdict.exit())
 }
 
 /// The tables of a run: the segments, the part, the verdict (a shard's
-/// says the merge judges), the input drivers.
-fn print_tables(results: &Tables<'_>, shard: Shard) {
+/// says the merge judges), the input drivers; returns the targets' judgements.
+fn print_tables(results: &Tables<'_>, shard: Shard) -> Vec<Judgement> {
     let Tables {
         path,
         stats,
@@ -201,6 +204,7 @@ fn print_tables(results: &Tables<'_>, shard: Shard) {
         n => print!("{}", shard_verdict_note(&judged, n)),
     }
     print!("{}", drivers_text(path, sensitivity));
+    judged
 }
 
 /// What the tables of a run show.
@@ -215,26 +219,11 @@ struct Tables<'a> {
 /// The exit of a run by its verdict: a shard's is always 0 (the merge
 /// judges), a whole run's 6 or 7 when a target fails or is undecided
 /// (unless `--no-verdict-exit`).
-fn judge(tables: &Tables<'_>, shard: Shard, exit: VerdictExit) -> Result<(), CliError> {
+fn judge(judged: &[Judgement], shard: Shard, exit: VerdictExit) -> Result<(), CliError> {
     if shard.count > 1 {
         return Ok(());
     }
-    check_targets(&judgements(tables.path, tables.stats, tables.part), exit)
-}
-
-/// Refuses, before the time-step pilot and the work estimate, an output
-/// folder that holds another study's or seed's results (the run checks it
-/// again, with its unfinished batches, once it holds the folder's lock).
-fn refuse_other_results(out: &std::path::Path, study: &Study, seed: u64, force: bool) -> Result<(), CliError> {
-    if force {
-        return Ok(());
-    }
-    crate::app::folder::check_results_folder(
-        out,
-        crate::output::files::SEGMENTS_FILE,
-        crate::app::folder::ResultsIdentity::of(study, seed),
-    )
-    .map_err(durable_error)
+    check_targets(judged, exit)
 }
 
 /// `--target-ci` and `--until-decided` need one run over one sequence of

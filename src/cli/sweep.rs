@@ -70,9 +70,15 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
     let base = load(&study)?;
     super::segment_indices(&base, &segments)?;
     // Refusals before any work: every grid point's study, and the folder.
-    crate::app::sweep::point_studies(&study, &params).map_err(sweep_error)?;
+    let grid_studies = crate::app::sweep::point_studies(&study, &params).map_err(sweep_error)?;
     let out = out.unwrap_or_else(|| crate::output::files::default_results_dir(&base.name));
-    refuse_other_results(&out, &base, seed.unwrap_or(base.seed), force)?;
+    super::refuse_other_results(
+        &out,
+        crate::output::files::SWEEP_FILE,
+        &base,
+        seed.unwrap_or(base.seed),
+        force,
+    )?;
     // One step for every grid point, chosen on the study as written.
     crate::interrupt::install();
     let plan = PilotPlan {
@@ -82,7 +88,7 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
     };
     let base = step.apply(base, &engine, plan)?;
     let engine = engine.engine()?;
-    let points = crate::app::sweep::grid(&params).len() as u64;
+    let points = grid_studies.1.len() as u64;
     check_work(
         &base,
         engine.as_ref(),
@@ -94,10 +100,16 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
     // Nothing is written before the estimate: the folder and its lock come
     // now, and its check again under the lock.
     let _lock = crate::app::folder::lock_results_folder(&out).map_err(super::durable_error)?;
-    refuse_other_results(&out, &base, seed.unwrap_or(base.seed), force)?;
+    super::refuse_other_results(
+        &out,
+        crate::output::files::SWEEP_FILE,
+        &base,
+        seed.unwrap_or(base.seed),
+        force,
+    )?;
     crate::interrupt::install();
     let result = crate::app::sweep::run_sweep(
-        &study,
+        grid_studies,
         &params,
         variants,
         seed,
@@ -129,22 +141,4 @@ fn sweep_error(e: crate::app::sweep::SweepError) -> CliError {
         crate::app::sweep::SweepError::Run(e) => engine_error(e),
         e => runtime(e),
     }
-}
-
-/// Refuses an output folder holding another study's or seed's sweep.
-fn refuse_other_results(
-    out: &std::path::Path,
-    base: &crate::study::Study,
-    seed: u64,
-    force: bool,
-) -> Result<(), CliError> {
-    if force {
-        return Ok(());
-    }
-    crate::app::folder::check_results_folder(
-        out,
-        crate::output::files::SWEEP_FILE,
-        crate::app::folder::ResultsIdentity::of(base, seed),
-    )
-    .map_err(super::durable_error)
 }

@@ -176,7 +176,7 @@ pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
         .out
         .clone()
         .unwrap_or_else(|| crate::output::files::default_results_dir(&study.name));
-    refuse_other_results(&out, &study, seed, args.force)?;
+    super::refuse_other_results(&out, crate::output::files::TUNE_FILE, &study, seed, args.force)?;
     // The verification's claims are the finest: the step is chosen for its variant count.
     crate::interrupt::install();
     let plan = PilotPlan {
@@ -197,7 +197,7 @@ pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
     // Nothing is written before the estimate: the folder and its lock come
     // now, and its check again under the lock.
     let _lock = crate::app::folder::lock_results_folder(&out).map_err(super::durable_error)?;
-    refuse_other_results(&out, &study, seed, args.force)?;
+    super::refuse_other_results(&out, crate::output::files::TUNE_FILE, &study, seed, args.force)?;
     let outcome = crate::app::tune::tune(&study, engine.as_ref(), options).map_err(tune_error)?;
     let files = crate::app::tune::write_results(&study, &outcome, &engine.info(), &out, args.write_study.as_deref())
         .map_err(tune_error)?;
@@ -228,17 +228,4 @@ fn tune_error(e: TuneError) -> CliError {
         TuneError::Run(e @ RunError::Engine(_)) => engine_error(e),
         TuneError::Run(e) => runtime(e),
     }
-}
-
-/// Refuses an output folder holding another study's or seed's tune.
-fn refuse_other_results(out: &std::path::Path, study: &Study, seed: u64, force: bool) -> Result<(), CliError> {
-    if force {
-        return Ok(());
-    }
-    crate::app::folder::check_results_folder(
-        out,
-        crate::output::files::TUNE_FILE,
-        crate::app::folder::ResultsIdentity::of(study, seed),
-    )
-    .map_err(super::durable_error)
 }

@@ -19,8 +19,7 @@ struct TableReference {
 }
 
 fn tables() -> Vec<TableReference> {
-    let sweep_keys = ["path.wheel_speed".to_string()];
-    let mut tables = vec![
+    vec![
         TableReference {
             file: SEGMENTS_FILE,
             row: "One row per path segment",
@@ -48,6 +47,12 @@ fn tables() -> Vec<TableReference> {
             schema: super::sensitivity::sensitivity_schema(),
         },
         TableReference {
+            file: SWEEP_FILE,
+            row: "One row per grid point and segment (`grindmc sweep`); after `point`, one column per swept \
+                  parameter, named by its key (here `path.wheel_speed`)",
+            schema: super::sweep::sweep_schema(&["path.wheel_speed".to_string()]),
+        },
+        TableReference {
             file: TUNE_FILE,
             row: "One row per segment (`grindmc tune`)",
             schema: super::tune::tune_schema(),
@@ -67,19 +72,7 @@ fn tables() -> Vec<TableReference> {
             row: "One row per recorded step of one variant (`grindmc trace`)",
             schema: super::trace::trace_schema(),
         },
-    ];
-    if let Ok(schema) = super::sweep::example_schema(&sweep_keys) {
-        tables.insert(
-            5,
-            TableReference {
-                file: SWEEP_FILE,
-                row: "One row per grid point and segment (`grindmc sweep`); after `point`, one column per swept \
-                      parameter, named by its key (here `path.wheel_speed`)",
-                schema,
-            },
-        );
-    }
-    tables
+    ]
 }
 
 /// A column's type as a reader sees it.

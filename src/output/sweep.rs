@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use arrow_array::{Array, ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
-use arrow_schema::{ArrowError, DataType, Schema};
+use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
 use super::columns::{column, field};
 use super::description::RunDescription;
@@ -37,54 +37,58 @@ const SWEEP_STATS: [&str; 9] = [
     "p_over_hi",
 ];
 
-fn sweep_batch(keys: &[String], path: &PathSegments, rows: &[SweepRow]) -> Result<RecordBatch, ArrowError> {
+/// Schema of `sweep.parquet` over the swept parameters `keys`.
+pub(crate) fn sweep_schema(keys: &[String]) -> SchemaRef {
     let mut fields = vec![field("point", DataType::UInt32, false, "", "grid point index")];
-    let mut columns: Vec<ArrayRef> = vec![Arc::new(UInt32Array::from_iter_values(rows.iter().map(|r| r.0)))];
-    for (k, key) in keys.iter().enumerate() {
-        fields.push(field(
+    fields.extend(keys.iter().map(|key| {
+        field(
             key,
             DataType::Float64,
             false,
             "",
             "swept parameter, in the study file's units",
-        ));
+        )
+    }));
+    fields.extend([
+        field("segment", DataType::UInt32, false, "", "segment index"),
+        field("segment_name", DataType::Utf8, false, "", "segment name"),
+        field("expect_contact", DataType::Boolean, false, "", "false for air moves"),
+        field("n_variants", DataType::UInt64, false, "", "variants integrated"),
+        field(
+            "n_failed",
+            DataType::UInt64,
+            false,
+            "",
+            "variants that failed numerically",
+        ),
+    ]);
+    fields.extend(segment_stat_columns(&SWEEP_STATS).into_iter().map(|(f, _)| f));
+    Arc::new(Schema::new(fields))
+}
+
+/// The `sweep.parquet` batch, in [`sweep_schema`]'s column order.
+fn sweep_batch(keys: &[String], path: &PathSegments, rows: &[SweepRow]) -> Result<RecordBatch, ArrowError> {
+    let mut columns: Vec<ArrayRef> = vec![Arc::new(UInt32Array::from_iter_values(rows.iter().map(|r| r.0)))];
+    for k in 0..keys.len() {
         columns.push(Arc::new(Float64Array::from_iter_values(rows.iter().map(|r| r.1[k]))));
     }
-    fields.push(field("segment", DataType::UInt32, false, "", "segment index"));
     columns.push(Arc::new(UInt32Array::from_iter_values(rows.iter().map(|r| r.2 as u32))));
-    fields.push(field("segment_name", DataType::Utf8, false, "", "segment name"));
     columns.push(Arc::new(StringArray::from_iter_values(
         rows.iter().map(|r| path.names[r.2].clone()),
     )));
-    fields.push(field(
-        "expect_contact",
-        DataType::Boolean,
-        false,
-        "",
-        "false for air moves",
-    ));
     columns.push(Arc::new(BooleanArray::from_iter(
         rows.iter().map(|r| Some(path.expect_contact[r.2])),
     )));
-    fields.push(field("n_variants", DataType::UInt64, false, "", "variants integrated"));
     columns.push(Arc::new(UInt64Array::from_iter_values(
         rows.iter().map(|r| r.3.n_variants),
     )));
-    fields.push(field(
-        "n_failed",
-        DataType::UInt64,
-        false,
-        "",
-        "variants that failed numerically",
-    ));
     columns.push(Arc::new(UInt64Array::from_iter_values(
         rows.iter().map(|r| r.3.n_failed),
     )));
-    for (f, get) in segment_stat_columns(&SWEEP_STATS) {
-        fields.push(f);
+    for (_, get) in segment_stat_columns(&SWEEP_STATS) {
         columns.push(Arc::new(Float64Array::from_iter(rows.iter().map(|r| get(&r.3)))));
     }
-    RecordBatch::try_new(Arc::new(Schema::new(fields)), columns)
+    RecordBatch::try_new(sweep_schema(keys), columns)
 }
 
 /// One grid point of a sweep, reduced over the path.
@@ -205,20 +209,6 @@ pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
         points,
         description,
     })
-}
-
-/// The columns of a sweep over the parameters `keys`, for the column reference.
-pub(crate) fn example_schema(keys: &[String]) -> Result<arrow_schema::SchemaRef, ArrowError> {
-    let path = PathSegments {
-        names: Vec::new(),
-        expect_contact: Vec::new(),
-        fn_max_limit: Vec::new(),
-        fn_min_limit: Vec::new(),
-        targets: Vec::new(),
-        durations: Vec::new(),
-        part_scrap_target: None,
-    };
-    Ok(sweep_batch(keys, &path, &[])?.schema())
 }
 
 /// Writes `dir/sweep.parquet` atomically: the swept parameters `keys` (in

@@ -404,26 +404,33 @@ fn on_segment<T>(
     }
 }
 
-/// Refuses a study `tune` has nothing to tune in (its targets already
-/// set), before any work: no program it can shift, or no contact segment
-/// with targets on both sides.
-pub fn check_tunable(study: &Study, options: &TuneOptions) -> Result<(), TuneError> {
+/// What `tune` works on: the program it changes, the segments it
+/// searches, and why each other segment is skipped.
+type Tunable = (program::Program, Vec<usize>, HashMap<usize, String>);
+
+/// [`Tunable`] of `study`; a study with nothing to tune (no program it can
+/// shift, or no contact segment with targets on both sides) is refused.
+fn tunable(study: &Study, options: &TuneOptions) -> Result<Tunable, TuneError> {
     let program = program::Program::of(study).map_err(TuneError::Study)?;
-    let (searched, _) = searched_segments(study, &options.segments, &|j| program.moves(j));
-    match searched.is_empty() {
-        true => Err(TuneError::Study(
+    let (searched, skipped) = searched_segments(study, &options.segments, &|j| program.moves(j));
+    if searched.is_empty() {
+        return Err(TuneError::Study(
             "no segment to tune: a contact segment needs targets on both sides (segment_p_loss or segment_p_under, and segment_p_over, in [targets] or on the segment, or --p-loss-target or --p-under-target with --p-over-target) and the force limits they judge".into(),
-        )),
-        false => Ok(()),
+        ));
     }
+    Ok((program, searched, skipped))
+}
+
+/// Refuses, before any work, a study `tune` has nothing to tune in (its
+/// targets already set).
+pub fn check_tunable(study: &Study, options: &TuneOptions) -> Result<(), TuneError> {
+    tunable(study, options).map(|_| ())
 }
 
 /// Tunes `study` (its targets already set) with `engine`.
 pub fn tune(study: &Study, engine: &dyn Engine, options: TuneOptions) -> Result<TuneOutcome, TuneError> {
     let started = Instant::now();
-    check_tunable(study, &options)?;
-    let program = program::Program::of(study).map_err(TuneError::Study)?;
-    let (searched, skipped) = searched_segments(study, &options.segments, &|j| program.moves(j));
+    let (program, searched, skipped) = tunable(study, &options)?;
     let k_max = (options.max_shift / options.resolution).round() as i64;
     let z = search::search_z(2 * searched.len() as u64);
     let n = study.segments.len();
