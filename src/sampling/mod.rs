@@ -160,44 +160,69 @@ impl Sampler<'_> {
 
     /// Draws the inputs of variant `index`, as [`sample_variant`] for MC.
     pub fn sample(&self, index: u64) -> Sample {
-        let study = self.study;
         let mut rng = variant_stream(self.seed, index);
-        let rho = study.casting.correlation;
-        let innovation = (1.0 - rho * rho).max(0.0).sqrt();
-        let mut field: Option<f64> = None;
         // One uniform per input, in input order (the stream's draw order).
-        let mut uniforms: Vec<f64> = (0..study.inputs.len())
+        let uniforms: Vec<f64> = (0..self.study.inputs.len())
             .map(|d| self.uniform(d, index, &mut rng))
             .collect();
-        if let Some(copula) = &study.copula {
-            // Gaussian copula: normal scores mixed by the Cholesky factor.
-            let z: Vec<f64> = copula.dims.iter().map(|&d| normal_quantile(uniforms[d])).collect();
-            let n = z.len();
-            for (i, &d) in copula.dims.iter().enumerate() {
-                let mixed: f64 = (0..=i).map(|j| copula.cholesky[i * n + j] * z[j]).sum();
-                uniforms[d] = normal_cdf(mixed).clamp(f64::MIN_POSITIVE, BELOW_ONE);
-            }
+        Sample {
+            index,
+            values: values_from_uniforms(self.study, uniforms),
         }
-        let values = study
-            .inputs
-            .iter()
-            .enumerate()
-            .map(|(d, input)| match &input.kind {
-                InputKind::Scalar(dist) => dist.quantile(uniforms[d]),
-                InputKind::CastingNode(dist) => {
-                    let n = normal_quantile(uniforms[d]);
-                    let z = match field {
-                        None => n,
-                        Some(prev) => rho * prev + innovation * n,
-                    };
-                    field = Some(z);
-                    dist.quantile(normal_cdf(z).clamp(f64::MIN_POSITIVE, BELOW_ONE))
-                }
-                InputKind::Phase => std::f64::consts::TAU * uniforms[d],
-            })
-            .collect();
-        Sample { index, values }
     }
+}
+
+/// The inputs of a variant given as a point `z` of the inputs' standard
+/// normal space (one coordinate per input, in the order of
+/// `Study::inputs`): every coordinate goes through Φ to the uniform that
+/// plain Monte Carlo would have drawn, and from there as in
+/// [`Sampler::sample`]. Standard normal `z` gives the study's own
+/// distribution; the rare-event estimators draw `z` elsewhere and weigh.
+pub fn sample_from_normals(study: &Study, index: u64, z: &[f64]) -> Sample {
+    debug_assert_eq!(z.len(), study.inputs.len());
+    let uniforms = z
+        .iter()
+        .map(|&x| normal_cdf(x).clamp(f64::MIN_POSITIVE, BELOW_ONE))
+        .collect();
+    Sample {
+        index,
+        values: values_from_uniforms(study, uniforms),
+    }
+}
+
+/// The inputs from one uniform per input (in input order): the copula's
+/// mixing, the casting field's AR(1) and every inverse CDF.
+fn values_from_uniforms(study: &Study, mut uniforms: Vec<f64>) -> Vec<f64> {
+    let rho = study.casting.correlation;
+    let innovation = (1.0 - rho * rho).max(0.0).sqrt();
+    let mut field: Option<f64> = None;
+    if let Some(copula) = &study.copula {
+        // Gaussian copula: normal scores mixed by the Cholesky factor.
+        let z: Vec<f64> = copula.dims.iter().map(|&d| normal_quantile(uniforms[d])).collect();
+        let n = z.len();
+        for (i, &d) in copula.dims.iter().enumerate() {
+            let mixed: f64 = (0..=i).map(|j| copula.cholesky[i * n + j] * z[j]).sum();
+            uniforms[d] = normal_cdf(mixed).clamp(f64::MIN_POSITIVE, BELOW_ONE);
+        }
+    }
+    study
+        .inputs
+        .iter()
+        .enumerate()
+        .map(|(d, input)| match &input.kind {
+            InputKind::Scalar(dist) => dist.quantile(uniforms[d]),
+            InputKind::CastingNode(dist) => {
+                let n = normal_quantile(uniforms[d]);
+                let z = match field {
+                    None => n,
+                    Some(prev) => rho * prev + innovation * n,
+                };
+                field = Some(z);
+                dist.quantile(normal_cdf(z).clamp(f64::MIN_POSITIVE, BELOW_ONE))
+            }
+            InputKind::Phase => std::f64::consts::TAU * uniforms[d],
+        })
+        .collect()
 }
 
 #[cfg(test)]
