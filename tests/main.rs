@@ -23,6 +23,7 @@ mod overnight;
 mod parquet_output;
 mod part;
 mod ramp;
+mod rare_events;
 mod report;
 mod sampling;
 mod sensitivity;

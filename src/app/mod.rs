@@ -24,6 +24,7 @@ pub mod estimate;
 pub mod folder;
 pub mod merge;
 mod progress;
+pub mod rare;
 pub mod sensitivity;
 pub mod simulate;
 pub mod sweep;

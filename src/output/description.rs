@@ -28,6 +28,7 @@ const STEPS_PER_VARIANT: &str = "grindmc.steps_per_variant";
 const INTEGRATION_SECONDS: &str = "grindmc.integration_seconds";
 const DATE: &str = "grindmc.date";
 const SAMPLING: &str = "grindmc.sampling";
+const ESTIMATOR: &str = "grindmc.estimator";
 const SHARD: &str = "grindmc.shard";
 const VARIANT_START: &str = "grindmc.variant_start";
 const VARIANT_END: &str = "grindmc.variant_end";
@@ -233,6 +234,9 @@ pub struct RunDescription {
     pub date: String,
     /// The sampling design's name (final files and sweeps).
     pub sampling: Option<String>,
+    /// The rare-event estimator (`importance`, `subset`) of
+    /// `estimates.parquet`; `None` for plain Monte Carlo.
+    pub estimator: Option<String>,
     pub shard: Option<Shard>,
     /// The variant indices `start..end` in the file (final files).
     pub variant_range: Option<(u64, u64)>,
@@ -387,6 +391,7 @@ impl RunDescription {
             integration_seconds: seconds,
             date: utc_now(),
             sampling: None,
+            estimator: None,
             shard: None,
             variant_range: None,
             study_variants: None,
@@ -445,6 +450,9 @@ impl RunDescription {
         }
         if let Some(s) = &self.sampling {
             entries.push((SAMPLING, s.clone()));
+        }
+        if let Some(s) = &self.estimator {
+            entries.push((ESTIMATOR, s.clone()));
         }
         if let Some(s) = self.shard {
             entries.push((SHARD, s.to_string()));
@@ -552,6 +560,7 @@ impl RunDescription {
             integration_seconds: number(meta, INTEGRATION_SECONDS)?,
             date: text(DATE)?,
             sampling: optional(SAMPLING),
+            estimator: optional(ESTIMATOR),
             shard: optional(SHARD)
                 .map(|s| Shard::parse(&s).map_err(|problem| DescriptionError { key: SHARD, problem }))
                 .transpose()?,
@@ -615,6 +624,9 @@ impl RunDescription {
         ];
         if let Some(s) = &self.sampling {
             rows.push(("sampling design", s.clone()));
+        }
+        if let Some(s) = &self.estimator {
+            rows.push(("estimator", s.clone()));
         }
         rows.extend([
             ("backend", self.backend.clone()),
@@ -696,6 +708,7 @@ mod tests {
             integration_seconds: 12.5,
             date: "2026-12-15T09:00:00Z".into(),
             sampling: Some("sobol".into()),
+            estimator: Some("importance".into()),
             shard: Some(Shard { index: 3, count: 16 }),
             variant_range: Some((768, 1024)),
             study_variants: Some(4096),
@@ -749,7 +762,12 @@ mod tests {
         let d = full();
         assert_eq!(RunDescription::from_metadata(&d.to_metadata()), Ok(d));
         let mut minimal = full();
-        (minimal.sampling, minimal.shard, minimal.variant_range) = (None, None, None);
+        (
+            minimal.sampling,
+            minimal.estimator,
+            minimal.shard,
+            minimal.variant_range,
+        ) = (None, None, None, None);
         (
             minimal.study_variants,
             minimal.merged_shards,

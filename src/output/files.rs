@@ -19,6 +19,10 @@ pub const SAMPLES_FILE: &str = "samples.parquet";
 pub const PART_FILE: &str = "part.parquet";
 /// One row per segment (and the part), input and outcome: Spearman sensitivity.
 pub const SENSITIVITY_FILE: &str = "sensitivity.parquet";
+/// One row per share of a rare-event run (`--estimator importance|subset`).
+pub const ESTIMATES_FILE: &str = "estimates.parquet";
+/// One row per failure region and input of a rare-event run: the design points.
+pub const DESIGN_POINTS_FILE: &str = "design_points.parquet";
 /// One row per grid point and segment of `grindmc sweep`.
 pub const SWEEP_FILE: &str = "sweep.parquet";
 /// One row per segment of `grindmc tune`: the tuned infeed and its window.

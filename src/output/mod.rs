@@ -23,6 +23,7 @@ pub mod columns;
 pub mod compare;
 pub mod description;
 pub mod error;
+pub mod estimates;
 pub mod files;
 pub mod metadata;
 pub mod parquet;

@@ -177,6 +177,30 @@ impl Distribution {
     }
 }
 
+/// Which estimator turns the variants into shares (docs/model.md §13).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Estimator {
+    /// Plain Monte Carlo: every variant drawn from the study's
+    /// distributions, shares as counts with Wilson intervals (the default).
+    #[default]
+    Mc,
+    /// Importance sampling from a cross-entropy mixture proposal, weighted.
+    Importance,
+    /// Subset simulation: nested failure levels, modified Metropolis chains.
+    Subset,
+}
+
+impl Estimator {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Estimator::Mc => "mc",
+            Estimator::Importance => "importance",
+            Estimator::Subset => "subset",
+        }
+    }
+}
+
 impl Design {
     pub fn name(&self) -> &'static str {
         match self {

@@ -18,7 +18,7 @@ use sha2::{Digest, Sha256};
 
 use crate::model::{self, Geometry, Harmonic, Machine, Robot, Segment, VariantModel};
 
-pub use distribution::{normal_cdf, normal_quantile, Design, Distribution};
+pub use distribution::{normal_cdf, normal_quantile, Design, Distribution, Estimator};
 pub use error::StudyError;
 pub use time_step::{SegmentLinearisation, StepSizeReport, AUTO_STEP_LIMIT, STEP_WARNING_MARK};
 
@@ -368,6 +368,8 @@ pub struct Study {
     pub variants: u64,
     /// Sampling design (`--sampling` overrides it).
     pub sampling: Design,
+    /// Estimator of the shares (`--estimator` overrides it).
+    pub estimator: Estimator,
     pub solver: Solver,
     pub machine: MachineSpec,
     pub segments: Vec<SegmentSpec>,

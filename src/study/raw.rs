@@ -88,6 +88,7 @@ pub(crate) struct RawHeader {
     pub seed: Option<u64>,
     pub variants: Option<u64>,
     pub sampling: Option<super::Design>,
+    pub estimator: Option<super::Estimator>,
 }
 
 #[derive(Clone, Debug, Deserialize)]

@@ -327,6 +327,7 @@ fn build(file: &Path, raw: RawStudy, hash: String, content_hash: String, text: &
         seed: raw.study.seed.unwrap_or(1),
         variants,
         sampling: raw.study.sampling.unwrap_or_default(),
+        estimator: raw.study.estimator.unwrap_or_default(),
         solver,
         machine,
         segments,

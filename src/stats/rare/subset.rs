@@ -28,6 +28,8 @@ pub struct SubsetSettings {
     pub max_levels: usize,
     /// The modified Metropolis proposal's spread per coordinate.
     pub spread: f64,
+    /// Variants in all at most: a level that would pass it is not run.
+    pub budget: usize,
 }
 
 impl SubsetSettings {
@@ -38,6 +40,17 @@ impl SubsetSettings {
             p0: 0.1,
             max_levels: 12,
             spread: 1.0,
+            budget: usize::MAX,
+        }
+    }
+
+    /// For `variants` in all: N an eighth of them (at least 500), so that
+    /// seven levels, down to about 1e-7, fit.
+    pub fn for_budget(variants: u64) -> SubsetSettings {
+        SubsetSettings {
+            level_size: (variants as usize / 8).max(500),
+            budget: variants as usize,
+            ..SubsetSettings::standard()
         }
     }
 }
@@ -188,7 +201,8 @@ pub fn subset_simulation<L: LimitStates>(
             reached = true;
             break;
         }
-        if thresholds.len() >= settings.max_levels {
+        let next_cost = (seeds_per_level * (chain_length - 1)) as u64;
+        if thresholds.len() >= settings.max_levels || evaluations + next_cost > settings.budget as u64 {
             break;
         }
         let b = 0.5 * (ranked[seeds_per_level - 1].m + ranked[seeds_per_level].m);

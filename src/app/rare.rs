@@ -1,0 +1,498 @@
+//! `--estimator importance` and `--estimator subset` (docs/model.md §13):
+//! the study's failure regions (every segment's contact loss, over-force
+//! and under-force) as margins of the engine's outcomes, the estimators
+//! of [`crate::stats::rare`] run on the engine, and the results written
+//! as `estimates.parquet` and `design_points.parquet`.
+//!
+//! The variants are integrated unchanged by either engine: the estimators
+//! choose points of the inputs' standard normal space, and the weights
+//! (importance sampling) or levels (subset simulation) stay on the host.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use super::RunError;
+use crate::engine::{BackendInfo, Control, Engine};
+use crate::model::{SegmentMetrics, VariantOutcome};
+use crate::output::checksums::{forget_in_manifest, record_in_manifest};
+use crate::output::description::RunDescription;
+use crate::output::estimates::{write_estimates, DesignPointRow, EstimateRow, RareTables};
+use crate::output::files::{DESIGN_POINTS_FILE, ESTIMATES_FILE};
+use crate::output::path_segments::PathSegments;
+use crate::sampling::sample_from_normals;
+use crate::stats::rare::importance::{importance_sampling, ImportanceSettings};
+use crate::stats::rare::subset::{subset_simulation, SubsetSettings};
+use crate::stats::rare::{Event, LimitStates, Margins, RareEstimate, Status};
+use crate::stats::verdict::{judge, sequential_z, Verdict};
+use crate::stats::Z95;
+use crate::study::{Estimator, Study};
+
+/// The three ways a segment can fail, as `segments.parquet` names their shares.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Share {
+    Loss,
+    Over,
+    Under,
+}
+
+impl Share {
+    pub fn column(self) -> &'static str {
+        match self {
+            Share::Loss => "p_loss",
+            Share::Over => "p_over",
+            Share::Under => "p_under",
+        }
+    }
+}
+
+/// One failure region: a segment and a way to fail there.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Region {
+    pub segment: usize,
+    pub share: Share,
+}
+
+/// The part's shares, as `part.parquet` names them: unions of regions.
+pub const PART_SHARES: [&str; 4] = ["p_part_loss", "p_part_over", "p_part_under", "p_scrap"];
+
+/// What is estimated: the regions (one per segment and share the study
+/// publishes) and the events, each a region or one of the part's unions.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RareEvents {
+    pub regions: Vec<Region>,
+    pub events: Vec<Event>,
+    /// Per event: its segment (`None` for the part's) and share column.
+    pub labels: Vec<(Option<usize>, &'static str)>,
+    /// The part's scrap share: the union subset simulation drives on.
+    pub scrap: Event,
+}
+
+impl RareEvents {
+    /// Every segment's p_loss, and p_over and p_under where it has the
+    /// limit; then the part's four unions, those that have a region.
+    pub fn of(path: &PathSegments) -> RareEvents {
+        let mut regions = Vec::new();
+        for j in 0..path.names.len() {
+            regions.push(Region {
+                segment: j,
+                share: Share::Loss,
+            });
+            if path.fn_max_limit[j].is_some() {
+                regions.push(Region {
+                    segment: j,
+                    share: Share::Over,
+                });
+            }
+            if path.fn_min_limit[j].is_some() {
+                regions.push(Region {
+                    segment: j,
+                    share: Share::Under,
+                });
+            }
+        }
+        let mut events: Vec<Event> = (0..regions.len()).map(Event::region).collect();
+        let mut labels: Vec<(Option<usize>, &'static str)> =
+            regions.iter().map(|r| (Some(r.segment), r.share.column())).collect();
+        let member = |keep: &dyn Fn(&Region) -> bool| -> Vec<usize> {
+            regions
+                .iter()
+                .enumerate()
+                .filter(|(_, r)| keep(r))
+                .map(|(i, _)| i)
+                .collect()
+        };
+        let part_loss = member(&|r| r.share == Share::Loss && path.expect_contact[r.segment]);
+        let part_over = member(&|r| r.share == Share::Over);
+        let part_under = member(&|r| r.share == Share::Under);
+        let mut scrap: Vec<usize> = [part_loss.clone(), part_over.clone(), part_under.clone()].concat();
+        scrap.sort_unstable();
+        for (name, members) in PART_SHARES
+            .iter()
+            .zip([part_loss, part_over, part_under, scrap.clone()])
+        {
+            if !members.is_empty() {
+                events.push(Event { regions: members });
+                labels.push((None, name));
+            }
+        }
+        RareEvents {
+            regions,
+            events,
+            labels,
+            scrap: Event { regions: scrap },
+        }
+    }
+}
+
+/// A region's margin on one segment's metrics, N: below 0 exactly where
+/// the variant fails there as the plain Monte Carlo statistics count it.
+/// Contact loss: `fn_min` while contact holds, minus the time without
+/// contact (s, as N: only its sign matters) once it is lost; over-force
+/// `fn_max_limit − fn_max`; under-force `fn_min − fn_min_limit`.
+pub fn margin(share: Share, path: &PathSegments, segment: usize, m: &SegmentMetrics) -> f64 {
+    match share {
+        Share::Loss if m.lost => -m.loss_time.max(f64::MIN_POSITIVE),
+        Share::Loss => m.fn_min.max(0.0),
+        Share::Over => path.fn_max_limit[segment].map_or(f64::INFINITY, |limit| limit - m.fn_max),
+        Share::Under => path.fn_min_limit[segment].map_or(f64::INFINITY, |limit| {
+            if m.fn_min < limit {
+                (m.fn_min - limit).min(-f64::MIN_POSITIVE)
+            } else {
+                m.fn_min - limit
+            }
+        }),
+    }
+}
+
+/// The engine as the estimators see it; it also keeps, per region, the
+/// failing point of least |z| seen (the design point's estimate).
+struct EngineStates<'a> {
+    study: &'a Study,
+    engine: &'a dyn Engine,
+    path: &'a PathSegments,
+    regions: &'a [Region],
+    next_index: u64,
+    failed: u64,
+    design: Vec<Option<(f64, Vec<f64>)>>,
+}
+
+impl EngineStates<'_> {
+    fn margins(&self, outcome: &VariantOutcome) -> Margins {
+        if outcome.failure.is_some() {
+            return None;
+        }
+        Some(
+            self.regions
+                .iter()
+                .map(|r| margin(r.share, self.path, r.segment, &outcome.segments[r.segment]))
+                .collect(),
+        )
+    }
+
+    fn remember_design_points(&mut self, z: &[f64], margins: &[f64]) {
+        let norm2: f64 = z.iter().map(|x| x * x).sum();
+        for (best, &g) in self.design.iter_mut().zip(margins) {
+            if g < 0.0 && best.as_ref().is_none_or(|(b, _)| norm2 < *b) {
+                *best = Some((norm2, z.to_vec()));
+            }
+        }
+    }
+}
+
+impl LimitStates for EngineStates<'_> {
+    type Error = RunError;
+
+    fn dimension(&self) -> usize {
+        self.study.inputs.len()
+    }
+
+    fn regions(&self) -> usize {
+        self.regions.len()
+    }
+
+    fn evaluate(&mut self, points: &[Vec<f64>]) -> Result<Vec<Margins>, RunError> {
+        let first = self.next_index;
+        self.next_index += points.len() as u64;
+        let samples: Vec<_> = points
+            .iter()
+            .enumerate()
+            .map(|(i, z)| sample_from_normals(self.study, first + i as u64, z))
+            .collect();
+        let control = Control {
+            progress: &|_| {},
+            stop: crate::interrupt::flag(),
+        };
+        let outcomes = self.engine.integrate(self.study, &samples, control)?;
+        let margins: Vec<Margins> = outcomes.iter().map(|o| self.margins(o)).collect();
+        for (z, m) in points.iter().zip(&margins) {
+            match m {
+                Some(m) => self.remember_design_points(z, m),
+                None => self.failed += 1,
+            }
+        }
+        Ok(margins)
+    }
+}
+
+/// How a rare-event run is asked for.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RareOptions {
+    pub estimator: Estimator,
+    pub seed: u64,
+    /// Engine variants at most, the stages' or levels' included.
+    pub variants: u64,
+    /// `--rel-error`: stop once every share's relative half-width is below it.
+    pub rel_error: Option<f64>,
+    /// `--until-decided`: stop once every target is decided.
+    pub until_decided: bool,
+}
+
+/// A failure region's most likely failing input combination: the failing
+/// point of least distance β from the origin of the normal space that the
+/// run saw, its inputs in SI units, and each input's importance factor
+/// αᵢ² = zᵢ²/β² (the share of β² it carries; they sum to 1).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DesignPoint {
+    pub region: Region,
+    pub beta: f64,
+    pub normals: Vec<f64>,
+    pub values: Vec<f64>,
+}
+
+impl DesignPoint {
+    pub fn importance(&self) -> Vec<f64> {
+        let b2 = self.beta * self.beta;
+        self.normals
+            .iter()
+            .map(|z| if b2 > 0.0 { z * z / b2 } else { 0.0 })
+            .collect()
+    }
+}
+
+/// What a rare-event run found.
+#[derive(Clone, Debug)]
+pub struct RareReport {
+    pub estimator: Estimator,
+    pub events: RareEvents,
+    /// One per event, in the order of `events.events`.
+    pub estimates: Vec<RareEstimate>,
+    pub design_points: Vec<DesignPoint>,
+    /// Engine variants integrated, and of them failed numerically.
+    pub evaluations: u64,
+    pub failed: u64,
+    /// What the stages or levels did, one line.
+    pub method: String,
+    pub info: BackendInfo,
+    pub seconds: f64,
+}
+
+impl RareReport {
+    /// The estimate of `share` on `segment` (`None`: the part's).
+    pub fn estimate(&self, segment: Option<usize>, share: &str) -> Option<&RareEstimate> {
+        self.events
+            .labels
+            .iter()
+            .position(|&(s, name)| s == segment && name == share)
+            .map(|i| &self.estimates[i])
+    }
+}
+
+/// The target the study sets for event `label`, if any.
+pub fn target_of(study: &Study, label: (Option<usize>, &str)) -> Option<f64> {
+    match label {
+        (None, "p_scrap") => study.part_scrap_target,
+        (None, _) => None,
+        (Some(j), share) => {
+            let t = &study.segments[j].targets;
+            match share {
+                "p_loss" => t.p_loss,
+                "p_over" => t.p_over,
+                "p_under" => t.p_under,
+                _ => None,
+            }
+        }
+    }
+}
+
+/// The verdict on one estimate against its target: its interval as for
+/// plain Monte Carlo (pass at or below, fail above); a bound passes when it
+/// is at or below the target; an untrusted estimate is never decided.
+pub fn verdict(estimate: &RareEstimate, target: Option<f64>) -> Option<Verdict> {
+    let target = target?;
+    match estimate.status {
+        Status::Untrusted(_) => Some(Verdict::Undecided),
+        _ => judge(Some(estimate.lo), Some(estimate.hi), Some(target)),
+    }
+}
+
+/// The widest number of looks `--until-decided` may take with importance
+/// sampling (one per batch); its z is widened for them as for plain Monte
+/// Carlo ([`sequential_z`]).
+fn decided_rule<'a>(study: &'a Study, events: &'a RareEvents, looks: u64) -> impl Fn(&[RareEstimate]) -> bool + 'a {
+    let widen = sequential_z(looks) / Z95;
+    move |estimates: &[RareEstimate]| {
+        events.labels.iter().zip(estimates).all(|(&label, e)| {
+            let Some(target) = target_of(study, label) else {
+                return true;
+            };
+            if matches!(e.status, Status::Untrusted(_)) {
+                return false;
+            }
+            let lo = (e.p - (e.p - e.lo) * widen).max(0.0);
+            let hi = e.p + (e.hi - e.p) * widen;
+            hi <= target || lo > target
+        })
+    }
+}
+
+/// Runs `study` with a rare-event estimator on `engine`.
+pub fn run_rare(study: &Study, engine: &dyn Engine, opts: &RareOptions) -> Result<RareReport, RunError> {
+    let path = PathSegments::of(study);
+    let events = RareEvents::of(&path);
+    let mut states = EngineStates {
+        study,
+        engine,
+        path: &path,
+        regions: &events.regions,
+        next_index: 0,
+        failed: 0,
+        design: vec![None; events.regions.len()],
+    };
+    let started = Instant::now();
+    let (estimates, method) = match opts.estimator {
+        Estimator::Importance => {
+            let settings = ImportanceSettings::for_budget(opts.variants, opts.rel_error);
+            let looks = (opts.variants / settings.batch_size as u64).max(1);
+            let rule = decided_rule(study, &events, looks);
+            let never = |_: &[RareEstimate]| false;
+            let decided: &dyn Fn(&[RareEstimate]) -> bool = if opts.until_decided { &rule } else { &never };
+            let r = importance_sampling(&mut states, &events.events, &settings, opts.seed, decided)?;
+            let reached = r.fit.reached.iter().filter(|&&x| x).count();
+            let method = format!(
+                "importance sampling: {} cross-entropy stages of {} ({} of {} failure regions reached), {} mixture components with defensive share {}, then {} weighted draws",
+                r.fit.stages,
+                settings.stage_size,
+                reached,
+                events.regions.len(),
+                r.fit.proposal.shifts.len(),
+                r.fit.proposal.defensive,
+                r.draws
+            );
+            (r.estimates, method)
+        }
+        Estimator::Subset => subset_run(&mut states, &events, opts)?,
+        Estimator::Mc => unreachable!("plain Monte Carlo runs through the durable batches"),
+    };
+    let seconds = started.elapsed().as_secs_f64();
+    let design_points = design_points(study, &events, &states.design);
+    Ok(RareReport {
+        estimator: opts.estimator,
+        evaluations: states.next_index,
+        failed: states.failed,
+        events,
+        estimates,
+        design_points,
+        method,
+        info: engine.info(),
+        seconds,
+    })
+}
+
+/// Subset simulation on the part's scrap union at N an eighth of
+/// `--variants` a level; with `--rel-error` not met and variants left,
+/// once more afresh at the N its coefficient of variation asks for
+/// (δ ∝ 1/√N), within the variants left.
+fn subset_run(
+    states: &mut EngineStates<'_>,
+    events: &RareEvents,
+    opts: &RareOptions,
+) -> Result<(Vec<RareEstimate>, String), RunError> {
+    let mut settings = SubsetSettings::for_budget(opts.variants);
+    let mut r = subset_simulation(states, &events.scrap, &events.events, &settings, opts.seed)?;
+    if let Some(target) = opts.rel_error {
+        let worst = r
+            .estimates
+            .iter()
+            .filter(|e| e.status == Status::Resolved)
+            .map(RareEstimate::relative_half_width)
+            .fold(0.0f64, f64::max);
+        let left = opts.variants.saturating_sub(states.next_index);
+        if worst > target && left > r.evaluations {
+            let scale = (worst / target).powi(2);
+            let n = (settings.level_size as f64 * scale)
+                .min(settings.level_size as f64 * left as f64 / r.evaluations as f64);
+            settings.level_size = n as usize;
+            settings.budget = left as usize;
+            r = subset_simulation(states, &events.scrap, &events.events, &settings, opts.seed ^ 1)?;
+        }
+    }
+    let method = format!(
+        "subset simulation on the part's scrap margin: {} levels of {} (p0 = {}), least acceptance {:.2}, least share of distinct seeds {:.2}",
+        r.thresholds.len() + 1,
+        settings.level_size,
+        settings.p0,
+        r.min_acceptance,
+        r.min_distinct_seeds
+    );
+    Ok((r.estimates, method))
+}
+
+fn design_points(study: &Study, events: &RareEvents, seen: &[Option<(f64, Vec<f64>)>]) -> Vec<DesignPoint> {
+    events
+        .regions
+        .iter()
+        .zip(seen)
+        .filter_map(|(region, best)| {
+            let (norm2, z) = best.as_ref()?;
+            Some(DesignPoint {
+                region: *region,
+                beta: norm2.sqrt(),
+                values: sample_from_normals(study, 0, z).values,
+                normals: z.clone(),
+            })
+        })
+        .collect()
+}
+
+/// Writes `estimates.parquet` and `design_points.parquet` into `out` and
+/// records them in the results manifest; returns their paths.
+pub fn write_rare_results(study: &Study, report: &RareReport, seed: u64, out: &Path) -> Result<Vec<PathBuf>, RunError> {
+    let rows: Vec<EstimateRow> = report
+        .events
+        .labels
+        .iter()
+        .zip(&report.estimates)
+        .map(|(&(segment, share), e)| {
+            let target = target_of(study, (segment, share));
+            EstimateRow {
+                segment: segment.map(|j| study.segments[j].name.clone()),
+                share,
+                estimate: e.clone(),
+                target,
+                verdict: verdict(e, target),
+            }
+        })
+        .collect();
+    let points: Vec<DesignPointRow> = report
+        .design_points
+        .iter()
+        .flat_map(|d| {
+            let importance = d.importance();
+            study.inputs.iter().enumerate().map(move |(i, input)| DesignPointRow {
+                segment: study.segments[d.region.segment].name.clone(),
+                share: d.region.share.column(),
+                beta: d.beta,
+                input: input.key.clone(),
+                unit: input.unit,
+                normal: d.normals[i],
+                value: d.values[i],
+                importance: importance[i],
+            })
+        })
+        .collect();
+    let mut description = RunDescription::new(
+        study,
+        seed,
+        report.evaluations,
+        &report.info.backend,
+        &report.info.device,
+        report.seconds,
+    );
+    description.estimator = Some(report.estimator.name().into());
+    let meta = description.to_metadata();
+    std::fs::create_dir_all(out).map_err(|source| RunError::CreateDir {
+        path: out.to_path_buf(),
+        source,
+    })?;
+    let files = [ESTIMATES_FILE, DESIGN_POINTS_FILE];
+    forget_in_manifest(out, &files)?;
+    let tables = RareTables {
+        rows: &rows,
+        points: &points,
+        estimator: report.estimator.name(),
+        method: &report.method,
+    };
+    let paths = write_estimates(out, &tables, &meta)?;
+    record_in_manifest(out, &files)?;
+    Ok(paths)
+}

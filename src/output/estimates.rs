@@ -1,0 +1,194 @@
+//! `estimates.parquet` and `design_points.parquet` of a rare-event run
+//! (`--estimator importance` or `subset`, docs/model.md §13): one row per
+//! share estimated (each segment's p_loss, p_over, p_under and the part's
+//! shares) with the estimator's own interval and diagnostics, and one row
+//! per failure region and input for the design points.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
+use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
+
+use super::columns::{f64_field, field};
+use super::files::{DESIGN_POINTS_FILE, ESTIMATES_FILE};
+use super::metadata::RunMetadata;
+use super::parquet::write_built;
+use super::OutputError;
+use crate::stats::rare::RareEstimate;
+use crate::stats::verdict::Verdict;
+
+/// One share as a rare-event estimator found it.
+#[derive(Clone, Debug)]
+pub struct EstimateRow {
+    /// The segment's name; `None` for the part's shares.
+    pub segment: Option<String>,
+    pub share: &'static str,
+    pub estimate: RareEstimate,
+    pub target: Option<f64>,
+    pub verdict: Option<Verdict>,
+}
+
+/// One input of one failure region's design point.
+#[derive(Clone, Debug)]
+pub struct DesignPointRow {
+    pub segment: String,
+    pub share: &'static str,
+    pub beta: f64,
+    pub input: String,
+    pub unit: &'static str,
+    pub normal: f64,
+    pub value: f64,
+    pub importance: f64,
+}
+
+/// Schema of `estimates.parquet`.
+pub(crate) fn estimates_schema() -> SchemaRef {
+    Arc::new(Schema::new(vec![
+        field("segment", DataType::Utf8, true, "", "the segment's name; null for the part's shares"),
+        field(
+            "share",
+            DataType::Utf8,
+            false,
+            "",
+            "p_loss, p_over, p_under (a segment's) or p_part_loss, p_part_over, p_part_under, p_scrap (the part's)",
+        ),
+        field("estimator", DataType::Utf8, false, "", "importance or subset"),
+        f64_field("estimate", "1", "the share; 0 where status is bound"),
+        f64_field(
+            "ci_lo",
+            "1",
+            "95 % interval, lower end: importance sampling's weighted CLT interval, subset simulation's log-normal one",
+        ),
+        f64_field("ci_hi", "1", "95 % interval, upper end; where status is bound, the share is below it"),
+        f64_field("cov", "1", "the estimator's coefficient of variation (standard error over the estimate)"),
+        field("hits", DataType::UInt64, false, "", "failing variants behind the estimate"),
+        f64_field(
+            "effective_hits",
+            "1",
+            "effective failing samples: (Σw)²/Σw² of the failing weights, or the last level's failing samples over 1 + γ",
+        ),
+        field(
+            "status",
+            DataType::Utf8,
+            false,
+            "",
+            "resolved (the interval's diagnostics hold), bound (no failing variant: only ci_hi is known) or untrusted",
+        ),
+        field("note", DataType::Utf8, false, "", "why an untrusted estimate is not trusted; empty otherwise"),
+        f64_field("target", "1", "the study's target for this share (null if none)"),
+        field(
+            "verdict",
+            DataType::Utf8,
+            true,
+            "",
+            "pass (ci_hi at or below the target), fail (ci_lo above it) or undecided (an untrusted estimate always); null without a target",
+        ),
+        field("method", DataType::Utf8, false, "", "what the estimator's stages or levels did"),
+    ]))
+}
+
+/// Schema of `design_points.parquet`.
+pub(crate) fn design_points_schema() -> SchemaRef {
+    Arc::new(Schema::new(vec![
+        field("segment", DataType::Utf8, false, "", "the failure region's segment"),
+        field("share", DataType::Utf8, false, "", "the failure region's share: p_loss, p_over or p_under"),
+        f64_field(
+            "beta",
+            "1",
+            "distance of the design point from the nominal in the inputs' standard normal space (the reliability index)",
+        ),
+        field("input", DataType::Utf8, false, "", "the sampled input, as samples.parquet names it"),
+        field("unit", DataType::Utf8, false, "", "the input's SI unit"),
+        f64_field("normal", "1", "the input's coordinate of the design point in standard normal space"),
+        f64_field("value", "", "the input's value at the design point, in the unit of column unit"),
+        f64_field(
+            "importance",
+            "1",
+            "importance factor αᵢ² = zᵢ²/β²: the share of β² this input carries (the region's sum to 1)",
+        ),
+    ]))
+}
+
+fn estimates_batch(rows: &[EstimateRow], estimator: &str, method: &str) -> Result<RecordBatch, ArrowError> {
+    let f = |get: fn(&RareEstimate) -> f64| -> ArrayRef {
+        Arc::new(Float64Array::from(
+            rows.iter().map(|r| get(&r.estimate)).collect::<Vec<_>>(),
+        ))
+    };
+    let s = |values: Vec<String>| -> ArrayRef { Arc::new(StringArray::from(values)) };
+    let columns: Vec<ArrayRef> = vec![
+        Arc::new(StringArray::from(
+            rows.iter().map(|r| r.segment.clone()).collect::<Vec<_>>(),
+        )),
+        s(rows.iter().map(|r| r.share.to_string()).collect()),
+        s(vec![estimator.to_string(); rows.len()]),
+        f(|e| e.p),
+        f(|e| e.lo),
+        f(|e| e.hi),
+        Arc::new(Float64Array::from(
+            rows.iter()
+                .map(|r| r.estimate.cov.is_finite().then_some(r.estimate.cov))
+                .collect::<Vec<_>>(),
+        )),
+        Arc::new(UInt64Array::from(
+            rows.iter().map(|r| r.estimate.hits).collect::<Vec<_>>(),
+        )),
+        f(|e| e.ess),
+        s(rows.iter().map(|r| r.estimate.status.name().to_string()).collect()),
+        s(rows.iter().map(|r| r.estimate.status.reason().to_string()).collect()),
+        Arc::new(Float64Array::from(rows.iter().map(|r| r.target).collect::<Vec<_>>())),
+        Arc::new(StringArray::from(
+            rows.iter().map(|r| r.verdict.map(Verdict::name)).collect::<Vec<_>>(),
+        )),
+        s(vec![method.to_string(); rows.len()]),
+    ];
+    RecordBatch::try_new(estimates_schema(), columns)
+}
+
+fn design_points_batch(rows: &[DesignPointRow]) -> Result<RecordBatch, ArrowError> {
+    let s = |get: fn(&DesignPointRow) -> String| -> ArrayRef {
+        Arc::new(StringArray::from(rows.iter().map(get).collect::<Vec<_>>()))
+    };
+    let f = |get: fn(&DesignPointRow) -> f64| -> ArrayRef {
+        Arc::new(Float64Array::from(rows.iter().map(get).collect::<Vec<_>>()))
+    };
+    let columns: Vec<ArrayRef> = vec![
+        s(|r| r.segment.clone()),
+        s(|r| r.share.to_string()),
+        f(|r| r.beta),
+        s(|r| r.input.clone()),
+        s(|r| r.unit.to_string()),
+        f(|r| r.normal),
+        f(|r| r.value),
+        f(|r| r.importance),
+    ];
+    RecordBatch::try_new(design_points_schema(), columns)
+}
+
+/// What a rare-event run writes: its estimates, design points, the
+/// estimator's name and what its stages or levels did.
+pub struct RareTables<'a> {
+    pub rows: &'a [EstimateRow],
+    pub points: &'a [DesignPointRow],
+    pub estimator: &'a str,
+    pub method: &'a str,
+}
+
+/// Writes both files into `dir`.
+pub(crate) fn write_estimates(
+    dir: &Path,
+    tables: &RareTables<'_>,
+    meta: &RunMetadata,
+) -> Result<Vec<PathBuf>, OutputError> {
+    let RareTables {
+        rows,
+        points,
+        estimator,
+        method,
+    } = *tables;
+    Ok(vec![
+        write_built(dir, ESTIMATES_FILE, estimates_batch(rows, estimator, method), meta)?,
+        write_built(dir, DESIGN_POINTS_FILE, design_points_batch(points), meta)?,
+    ])
+}

@@ -1,0 +1,310 @@
+//! The rare-event estimators on the engine (docs/model.md §13), against
+//! known answers: the onset of contact loss under a uniform eccentricity
+//! (§11 case 2), static forces linear in one Gaussian input (one
+//! segment, and two failing for opposite signs of it), and the part's
+//! union against plain Monte Carlo.
+
+use std::f64::consts::TAU;
+
+use grindmc::app::rare::{run_rare, RareOptions, RareReport};
+use grindmc::app::simulate;
+use grindmc::engine::cpu::CpuEngine;
+use grindmc::engine::{Control, Engine};
+use grindmc::model::linearise;
+use grindmc::sampling::sample_variant;
+use grindmc::stats::rare::{RareEstimate, Status};
+use grindmc::study::{normal_cdf, Estimator, Study};
+
+use crate::common::study_path;
+
+fn parse(text: &str) -> Study {
+    Study::parse(&study_path("validation/case2-onset.toml"), text, "edited".into()).expect("test study is valid")
+}
+
+/// The onset study of §11 case 2 with the eccentricity uniform on
+/// `[0, e_max]`, a warm-up of 2 s and a segment of 0.1 s (four wheel
+/// revolutions).
+fn onset_study(e_max: f64) -> Study {
+    let text = std::fs::read_to_string(study_path("validation/case2-onset.toml")).expect("study file readable");
+    let text = text
+        .replace(
+            "eccentricity = { dist = \"uniform\", min = 0.0, max = 1.5e-4 }",
+            &format!("eccentricity = {{ dist = \"uniform\", min = 0.0, max = {e_max:e} }}"),
+        )
+        .replace("warmup = 3.0", "warmup = 2.0")
+        .replace("duration = 0.5", "duration = 0.1");
+    parse(&text)
+}
+
+/// The engine's own onset eccentricity at each phase: the smallest e that
+/// loses contact, by bisection to 1e-17 m. It varies with the phase (the
+/// start transient and where the step ends fall on the force's peak).
+fn engine_onset(phases: &[f64]) -> Vec<f64> {
+    let study = onset_study(1.5e-4);
+    let column = |key: &str| study.inputs.iter().position(|i| i.key == key).expect("sampled input");
+    let (e, phase) = (column("machine.eccentricity"), column("machine.eccentricity_phase"));
+    let (mut lo, mut hi) = (vec![70e-6; phases.len()], vec![85e-6; phases.len()]);
+    for _ in 0..40 {
+        let samples: Vec<_> = phases
+            .iter()
+            .enumerate()
+            .map(|(k, &ph)| {
+                let mut s = sample_variant(&study, 1, k as u64);
+                s.values[e] = 0.5 * (lo[k] + hi[k]);
+                s.values[phase] = ph;
+                s
+            })
+            .collect();
+        let outcomes = CpuEngine::default()
+            .integrate(&study, &samples, Control::unattended())
+            .expect("CPU run");
+        for (k, o) in outcomes.iter().enumerate() {
+            let mid = 0.5 * (lo[k] + hi[k]);
+            if o.segments[0].lost {
+                hi[k] = mid;
+            } else {
+                lo[k] = mid;
+            }
+        }
+    }
+    hi
+}
+
+/// p_loss = (1/2π)∫ (e_max − e_crit(φ))⁺ dφ / e_max for e uniform on
+/// [0, e_max] and the phase uniform: the trapezoidal rule over `onsets` at
+/// equally spaced phases (docs/model.md §11 case 2, with the engine's onset).
+fn onset_probability(onsets: &[f64], e_max: f64) -> f64 {
+    onsets.iter().map(|&c| (e_max - c).max(0.0)).sum::<f64>() / onsets.len() as f64 / e_max
+}
+
+fn rare(study: &Study, estimator: Estimator, variants: u64) -> RareReport {
+    let opts = RareOptions {
+        estimator,
+        seed: 11,
+        variants,
+        rel_error: None,
+        until_decided: false,
+    };
+    run_rare(study, &CpuEngine::default(), &opts).expect("rare-event run")
+}
+
+/// Resolved, and the 99.9 % interval (z = 3.29 on the estimator's own
+/// standard error, normal or log-normal as the estimator's interval is)
+/// meets `[lo, hi]`, the known answer with its own uncertainty.
+fn assert_consistent(e: &RareEstimate, lo: f64, hi: f64, what: &str) {
+    assert_eq!(e.status, Status::Resolved, "{what}: {e:?}");
+    let z = 3.290_527;
+    let log_normal = e.lo > 0.0 && ((e.hi / e.p).ln() - (e.p / e.lo).ln()).abs() < 1e-9;
+    let (a, b) = if log_normal {
+        let s = z * (1.0 + e.cov * e.cov).ln().sqrt();
+        (e.p * (-s).exp(), e.p * s.exp())
+    } else {
+        (e.p - z * e.cov * e.p, e.p + z * e.cov * e.p)
+    };
+    assert!(
+        a <= hi && lo <= b,
+        "{what}: [{lo:e}, {hi:e}] outside the 99.9 % interval [{a:e}, {b:e}] of {e:?}"
+    );
+}
+
+/// §11 case 2 at p = 1e-4, 1e-6 and 1e-8: e_max = ē/(1 − p) for the
+/// engine's mean onset ē, and the known answer by the trapezoidal rule over
+/// 64 phases (its error taken as its difference from 32 phases). Importance
+/// sampling at every level; subset simulation at 1e-6.
+#[test]
+fn both_estimators_find_the_onset_probability_down_to_1e_8() {
+    let phases: Vec<f64> = (0..64).map(|k| k as f64 * TAU / 64.0).collect();
+    let onsets = engine_onset(&phases);
+    let mean = onsets.iter().sum::<f64>() / onsets.len() as f64;
+    assert!(
+        (mean - 77.064e-6).abs() < 0.01e-6,
+        "the engine's onset {mean:e} is §11's 77.064 µm"
+    );
+    for (p, estimators) in [
+        (1e-4, vec![Estimator::Importance]),
+        (1e-6, vec![Estimator::Importance, Estimator::Subset]),
+        (1e-8, vec![Estimator::Importance]),
+    ] {
+        let e_max = mean / (1.0 - p);
+        let fine = onset_probability(&onsets, e_max);
+        let coarse = onset_probability(&onsets.iter().step_by(2).copied().collect::<Vec<_>>(), e_max);
+        let err = (fine - coarse).abs() + 1e-3 * fine;
+        let study = onset_study(e_max);
+        for estimator in estimators {
+            let report = rare(&study, estimator, 8000);
+            let e = report.estimate(Some(0), "p_loss").expect("p_loss estimated");
+            assert_consistent(e, fine - err, fine + err, &format!("{} at p = {p:e}", estimator.name()));
+            assert!(report.evaluations <= 8000, "{} variants", report.evaluations);
+        }
+    }
+}
+
+/// A static segment (docs/model.md §12's worked example, no excitation)
+/// whose infeed is shifted by the part's placement c ~ N(0, sd): the force
+/// is K·(δ + c) with K the §12 static force over δ (the model's statics,
+/// not the engine), so p_under = Φ((L/K − δ)/sd) and p_over =
+/// Φ(−(U/K − δ)/sd) in closed form. One segment with an under-force limit
+/// at β = 4.75 (p = 1e-6); two with opposite limits at 1e-5 each for the
+/// part's union.
+fn static_study(segments: &[(f64, Option<f64>, Option<f64>)], sd: f64) -> Study {
+    let mut text = String::from(
+        r#"[study]
+name = "static-placement"
+seed = 3
+variants = 1000
+
+[solver]
+time_step = 1.0e-4
+warmup = 0.0
+
+[robot]
+m1 = 60.0
+m2 = 20.0
+k1 = 1.2e6
+k2 = 8.0e5
+d1 = 900.0
+d2 = 500.0
+
+[machine]
+ms = 8.0
+ks = 3.0e5
+ds = 600.0
+kt = 8.0e4
+dt = 80.0
+mu = 0.4
+s0 = 0.0
+eccentricity = 0.0
+kappa = 1.0
+
+[path]
+alpha = 15.0
+theta1 = 80.0
+theta2 = -10.0
+wheel_speed = 40.0
+"#,
+    );
+    text += &format!("\n[tolerances]\nplacement = {{ dist = \"normal\", mean = 0.0, sd = {sd:e} }}\n");
+    for (k, (delta, min, max)) in segments.iter().enumerate() {
+        text += &format!(
+            "\n[[path.segment]]\nname = \"hold-{k}\"\nduration = 0.01\ndelta_start = {delta:e}\ndelta_end = {delta:e}\n"
+        );
+        if let Some(l) = min {
+            text += &format!("fn_min_limit = {l}\n");
+        }
+        if let Some(u) = max {
+            text += &format!("fn_max_limit = {u}\n");
+        }
+    }
+    parse(&text)
+}
+
+/// K: the static force per metre of infeed from the model's statics.
+fn static_stiffness(study: &Study) -> f64 {
+    let nominal = study.nominal_sample();
+    let machine = study.machine(&nominal);
+    let robot = study.robot(0, &nominal);
+    let geo = study.geometry(0, &nominal);
+    linearise(&machine, &robot, &geo, 3.0e-4).fn_static / 3.0e-4
+}
+
+#[test]
+fn both_estimators_find_a_static_under_force_share_in_closed_form() {
+    let (delta, sd, beta) = (3.0e-4, 2.0e-5, 4.753_424_308_822_899);
+    let probe = static_study(&[(delta, None, None)], sd);
+    let k = static_stiffness(&probe);
+    let limit = k * (delta - beta * sd);
+    let study = static_study(&[(delta, Some(limit), None)], sd);
+    let p = normal_cdf(-beta);
+    assert!((p - 1e-6).abs() < 1e-12);
+    for estimator in [Estimator::Importance, Estimator::Subset] {
+        let report = rare(&study, estimator, 10_000);
+        let e = report.estimate(Some(0), "p_under").expect("p_under estimated");
+        assert_consistent(e, p, p, &format!("{} p_under", estimator.name()));
+        let scrap = report.estimate(None, "p_scrap").expect("p_scrap estimated");
+        assert_consistent(scrap, p, p, &format!("{} p_scrap", estimator.name()));
+    }
+}
+
+/// Two segments failing for opposite signs of the placement: over-force in
+/// the first when c > β·sd, under-force in the second when c < −β·sd. The
+/// part's scrap share is 2Φ(−β); each segment's is Φ(−β). Importance
+/// sampling (a component per region) resolves all three; subset
+/// simulation, driven by the union, resolves the union, and a segment's
+/// share (its chains stay on one side) either agrees or is flagged
+/// untrusted. The design point of each region lies on its own side, at
+/// distance β, carried wholly by the placement (importance factor 1).
+#[test]
+fn two_regions_of_opposite_sign_make_the_part_share_and_have_their_design_points() {
+    let (delta, sd, beta) = (3.0e-4, 2.0e-5, 4.264_890_793_922_825);
+    let k = static_stiffness(&static_study(&[(delta, None, None)], sd));
+    let over = k * (delta + beta * sd);
+    let under = k * (delta - beta * sd);
+    let study = static_study(&[(delta, None, Some(over)), (delta, Some(under), None)], sd);
+    let p = normal_cdf(-beta);
+    assert!((p - 1e-5).abs() < 1e-11);
+    for estimator in [Estimator::Importance, Estimator::Subset] {
+        let report = rare(&study, estimator, 20_000);
+        let name = estimator.name();
+        for (segment, share) in [(0, "p_over"), (1, "p_under")] {
+            let e = report.estimate(Some(segment), share).expect("segment share");
+            if estimator == Estimator::Importance || e.status == Status::Resolved {
+                assert_consistent(e, p, p, &format!("{name} {share}"));
+            }
+        }
+        let scrap = report.estimate(None, "p_scrap").expect("p_scrap");
+        assert_consistent(scrap, 2.0 * p, 2.0 * p, &format!("{name} p_scrap"));
+        for d in &report.design_points {
+            let placement = study
+                .inputs
+                .iter()
+                .position(|i| i.key == "tolerances.placement")
+                .expect("sampled");
+            let side = if d.region.segment == 0 { 1.0 } else { -1.0 };
+            assert!(
+                d.normals[placement] * side > 0.0,
+                "{name}: design point on the wrong side: {d:?}"
+            );
+            assert!((d.beta - beta).abs() < 0.3, "{name}: β {} vs {beta}", d.beta);
+            assert!(d.importance()[placement] > 0.5, "{name}: {d:?}");
+        }
+    }
+}
+
+/// The part's union at p ≈ 2e-3 (where plain Monte Carlo resolves it):
+/// importance sampling and subset simulation agree with plain Monte Carlo
+/// on 1e6 variants, the two 95 % intervals overlapping, and both contain
+/// the closed form 2Φ(−β).
+#[test]
+fn the_part_share_agrees_with_plain_monte_carlo_on_a_million_variants() {
+    let (delta, sd, beta) = (3.0e-4, 2.0e-5, 3.090_232_306_167_813);
+    let k = static_stiffness(&static_study(&[(delta, None, None)], sd));
+    let study = static_study(
+        &[
+            (delta, None, Some(k * (delta + beta * sd))),
+            (delta, Some(k * (delta - beta * sd)), None),
+        ],
+        sd,
+    );
+    let mc = simulate(&study, &CpuEngine::default(), 5, 1_000_000, false).expect("MC run");
+    let (mc_lo, mc_hi) = (
+        mc.part.p_scrap_lo.expect("MC interval"),
+        mc.part.p_scrap_hi.expect("MC interval"),
+    );
+    let exact = 2.0 * normal_cdf(-beta);
+    assert!(
+        mc_lo <= exact && exact <= mc_hi,
+        "MC [{mc_lo:e}, {mc_hi:e}] vs {exact:e}"
+    );
+    for estimator in [Estimator::Importance, Estimator::Subset] {
+        let report = rare(&study, estimator, 10_000);
+        let scrap = report.estimate(None, "p_scrap").expect("p_scrap");
+        assert!(
+            scrap.lo <= mc_hi && mc_lo <= scrap.hi,
+            "{}: [{:e}, {:e}] vs MC [{mc_lo:e}, {mc_hi:e}]",
+            estimator.name(),
+            scrap.lo,
+            scrap.hi
+        );
+        assert_consistent(scrap, exact, exact, estimator.name());
+    }
+}
