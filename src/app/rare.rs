@@ -305,23 +305,51 @@ pub fn verdict(estimate: &RareEstimate, target: Option<f64>) -> Option<Verdict> 
     }
 }
 
-/// The widest number of looks `--until-decided` may take with importance
-/// sampling (one per batch); its z is widened for them as for plain Monte
-/// Carlo ([`sequential_z`]).
-fn decided_rule<'a>(study: &'a Study, events: &'a RareEvents, looks: u64) -> impl Fn(&[RareEstimate]) -> bool + 'a {
+/// The shares `--rel-error` is about: those the study sets a target for,
+/// or without targets the part's scrap share.
+pub fn named_shares(study: &Study, events: &RareEvents) -> Vec<usize> {
+    let targeted: Vec<usize> = (0..events.labels.len())
+        .filter(|&i| target_of(study, events.labels[i]).is_some())
+        .collect();
+    if !targeted.is_empty() {
+        return targeted;
+    }
+    events
+        .labels
+        .iter()
+        .position(|l| *l == (None, "p_scrap"))
+        .into_iter()
+        .collect()
+}
+
+/// The stop rule after each batch of importance sampling: every named
+/// share within `--rel-error`, or (`--until-decided`) every target decided
+/// on its interval widened for `looks` looks as for plain Monte Carlo
+/// ([`sequential_z`]; the CLT interval's half-width scales with z).
+fn stop_rule<'a>(
+    study: &'a Study,
+    events: &'a RareEvents,
+    opts: &RareOptions,
+    looks: u64,
+) -> impl Fn(&[RareEstimate]) -> bool + 'a {
+    let named = named_shares(study, events);
+    let (rel_error, until_decided) = (opts.rel_error, opts.until_decided);
     let widen = sequential_z(looks) / Z95;
     move |estimates: &[RareEstimate]| {
-        events.labels.iter().zip(estimates).all(|(&label, e)| {
-            let Some(target) = target_of(study, label) else {
-                return true;
-            };
-            if matches!(e.status, Status::Untrusted(_)) {
-                return false;
-            }
-            let lo = (e.p - (e.p - e.lo) * widen).max(0.0);
-            let hi = e.p + (e.hi - e.p) * widen;
-            hi <= target || lo > target
-        })
+        let precise = rel_error.is_some_and(|limit| named.iter().all(|&i| estimates[i].meets(limit)));
+        let decided = until_decided
+            && events.labels.iter().zip(estimates).all(|(&label, e)| {
+                let Some(target) = target_of(study, label) else {
+                    return true;
+                };
+                if matches!(e.status, Status::Untrusted(_)) {
+                    return false;
+                }
+                let lo = (e.p - (e.p - e.lo) * widen).max(0.0);
+                let hi = e.p + (e.hi - e.p) * widen;
+                hi <= target || lo > target
+            });
+        precise || decided
     }
 }
 
@@ -341,12 +369,10 @@ pub fn run_rare(study: &Study, engine: &dyn Engine, opts: &RareOptions) -> Resul
     let started = Instant::now();
     let (estimates, method) = match opts.estimator {
         Estimator::Importance => {
-            let settings = ImportanceSettings::for_budget(opts.variants, opts.rel_error);
+            let settings = ImportanceSettings::for_budget(opts.variants);
             let looks = (opts.variants / settings.batch_size as u64).max(1);
-            let rule = decided_rule(study, &events, looks);
-            let never = |_: &[RareEstimate]| false;
-            let decided: &dyn Fn(&[RareEstimate]) -> bool = if opts.until_decided { &rule } else { &never };
-            let r = importance_sampling(&mut states, &events.events, &settings, opts.seed, decided)?;
+            let stop = stop_rule(study, &events, opts, looks);
+            let r = importance_sampling(&mut states, &events.events, &settings, opts.seed, &stop)?;
             let reached = r.fit.reached.iter().filter(|&&x| x).count();
             let method = format!(
                 "importance sampling: {} cross-entropy stages of {} ({} of {} failure regions reached), {} mixture components with defensive share {}, then {} weighted draws",
@@ -390,9 +416,9 @@ fn subset_run(
     let mut settings = SubsetSettings::for_budget(opts.variants);
     let mut r = subset_simulation(states, &events.scrap, &events.events, &settings, opts.seed)?;
     if let Some(target) = opts.rel_error {
-        let worst = r
-            .estimates
-            .iter()
+        let worst = named_shares(states.study, events)
+            .into_iter()
+            .map(|i| &r.estimates[i])
             .filter(|e| e.status == Status::Resolved)
             .map(RareEstimate::relative_half_width)
             .fold(0.0f64, f64::max);

@@ -19,6 +19,7 @@ mod check;
 mod compare;
 mod devices;
 mod merge;
+mod rare;
 mod report;
 mod run;
 mod sweep;
@@ -244,6 +245,27 @@ impl From<SamplingArg> for crate::study::Design {
             SamplingArg::Mc => crate::study::Design::Mc,
             SamplingArg::Lhs => crate::study::Design::Lhs,
             SamplingArg::Sobol => crate::study::Design::Sobol,
+        }
+    }
+}
+
+/// `run --estimator`: how the shares are estimated (docs/model.md §13).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum EstimatorArg {
+    /// Plain Monte Carlo: counts with Wilson intervals, durable batches.
+    Mc,
+    /// Importance sampling from a cross-entropy mixture proposal.
+    Importance,
+    /// Subset simulation (modified Metropolis, p0 = 0.1).
+    Subset,
+}
+
+impl From<EstimatorArg> for crate::study::Estimator {
+    fn from(e: EstimatorArg) -> Self {
+        match e {
+            EstimatorArg::Mc => crate::study::Estimator::Mc,
+            EstimatorArg::Importance => crate::study::Estimator::Importance,
+            EstimatorArg::Subset => crate::study::Estimator::Subset,
         }
     }
 }

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use super::{
     at_least_one, check_targets, check_work, durable_error, load, open_unit_interval, unit_interval, CliError,
-    EngineArgs, KeepArg, SamplingArg, StepArgs, VerdictArgs, VerdictExit,
+    EngineArgs, EstimatorArg, KeepArg, SamplingArg, StepArgs, VerdictArgs, VerdictExit,
 };
 use crate::app::auto_step::PilotPlan;
 use crate::app::durable::read_finished;
@@ -20,7 +20,7 @@ use crate::present::summary::{
 };
 use crate::stats::sensitivity::Sensitivity;
 use crate::stats::{PartStats, SegmentStats};
-use crate::study::{Design, Study};
+use crate::study::{Design, Estimator, Study};
 
 /// The arguments of `grindmc run`.
 #[derive(Debug, clap::Args)]
@@ -65,12 +65,23 @@ pub struct RunArgs {
     /// hypercube over --variants, or Owen-scrambled Sobol' points.
     #[arg(long, value_enum)]
     pub sampling: Option<SamplingArg>,
-    /// Which variants' rows variants.parquet keeps: all, flagged (variants
-    /// that lost contact, left a force window or failed, every segment of
-    /// them) or none. Every statistic and sensitivity is computed over all
-    /// variants whatever is kept; `merge` needs shards run with all.
-    #[arg(long, value_enum, default_value = "all")]
-    pub keep: KeepArg,
+    /// Which variants' rows variants.parquet keeps: all (the default), flagged
+    /// (variants that lost contact, left a force window or failed, every
+    /// segment of them) or none. Every statistic and sensitivity is computed
+    /// over all variants whatever is kept; `merge` needs shards run with all.
+    #[arg(long, value_enum)]
+    pub keep: Option<KeepArg>,
+    /// How the shares are estimated (default: study.estimator, else mc): plain
+    /// Monte Carlo, or for small probabilities importance sampling or subset
+    /// simulation (docs/model.md §13), which write estimates.parquet and
+    /// design_points.parquet; --variants is then their budget.
+    #[arg(long, value_enum)]
+    pub estimator: Option<EstimatorArg>,
+    /// With --estimator importance or subset: stop once every share the study
+    /// targets (without targets, the part's scrap share) has a 95 % interval
+    /// at most this far from its estimate, relative to it (or --variants is used).
+    #[arg(long, value_name = "R", value_parser = open_unit_interval)]
+    pub rel_error: Option<f64>,
     /// Replace another study's results or unfinished run in the output folder.
     #[arg(long)]
     pub force: bool,
@@ -94,6 +105,15 @@ const GPU_BATCH: u64 = 131_072;
 
 pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
     let study = load(&args.study)?;
+    let estimator = args.estimator.map(Estimator::from).unwrap_or(study.estimator);
+    if estimator != Estimator::Mc {
+        return super::rare::run_rare_estimator(&args, study, estimator);
+    }
+    if args.rel_error.is_some() {
+        return Err(CliError::Usage(
+            "--rel-error is the stop rule of --estimator importance or subset; plain Monte Carlo stops on --target-ci W (an absolute width of p_loss) or --until-decided".into(),
+        ));
+    }
     let variants = args.variants.unwrap_or(study.variants);
     let design = args.sampling.map(Design::from).unwrap_or(study.sampling);
     check_stop_rule(&args, design, &study)?;
@@ -125,7 +145,7 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
         target_ci: args.target_ci,
         until_decided: args.until_decided,
         design,
-        keep: args.keep.into(),
+        keep: args.keep.unwrap_or(KeepArg::All).into(),
         force: args.force,
         progress: if std::io::stderr().is_terminal() {
             ProgressMode::Bar
@@ -261,11 +281,15 @@ fn check_stop_rule(args: &RunArgs, design: Design, study: &Study) -> Result<(), 
 /// Exit code 4 when more variants failed than `--max-failed-fraction` allows.
 fn check_failed_share(report: &RunReport, limit: f64) -> Result<(), CliError> {
     let failed: u64 = report.failures.values().sum();
-    let fraction = failed as f64 / report.variants_done.max(1) as f64;
+    check_failed_count(failed, report.variants_done, limit)
+}
+
+/// Exit code 4 when `failed` of `done` variants is more than `limit` allows.
+pub(super) fn check_failed_count(failed: u64, done: u64, limit: f64) -> Result<(), CliError> {
+    let fraction = failed as f64 / done.max(1) as f64;
     if fraction > limit {
         return Err(CliError::TooManyFailed(format!(
-            "{failed} of {} variants failed ({:.3} %), more than --max-failed-fraction {limit}; the results are written",
-            report.variants_done,
+            "{failed} of {done} variants failed ({:.3} %), more than --max-failed-fraction {limit}; the results are written",
             100.0 * fraction
         )));
     }

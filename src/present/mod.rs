@@ -10,6 +10,7 @@
 pub mod accuracy;
 pub mod check;
 pub mod drivers;
+pub mod rare;
 pub mod run;
 pub mod summary;
 pub mod sweep;

@@ -25,15 +25,13 @@ pub struct ImportanceSettings {
     /// Variants in all, the stages' and the estimate's; the estimate gets
     /// at least one batch whatever the stages used.
     pub budget: usize,
-    /// Stop once every estimate meets this relative half-width (`--rel-error`).
-    pub rel_error: Option<f64>,
 }
 
 impl ImportanceSettings {
     /// The settings for `variants` variants in all: stages of 1000 draws
     /// (about 100 elite per region: enough for a mean shift in tens of
     /// dimensions), ten stages at most (ρ¹⁰ = 1e-10), the estimate the rest.
-    pub fn for_budget(variants: u64, rel_error: Option<f64>) -> ImportanceSettings {
+    pub fn for_budget(variants: u64) -> ImportanceSettings {
         let stage_size = 1000;
         ImportanceSettings {
             stage_size,
@@ -41,7 +39,6 @@ impl ImportanceSettings {
             max_stages: 10,
             batch_size: 4 * stage_size,
             budget: variants as usize,
-            rel_error,
         }
     }
 }
@@ -108,7 +105,9 @@ fn cross_entropy_update(stage: &Weighted, r: usize, elite_share: f64) -> Option<
     ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
     let elite = ((elite_share * stage.points.len() as f64).ceil() as usize).clamp(1, ranked.len());
     let failing = ranked.iter().take_while(|(g, _)| *g < 0.0).count();
-    let reached = failing >= elite;
+    // Reached once ρ·n fail, or once enough do for a mean shift: with
+    // many components a region's share of the pool is small.
+    let reached = failing >= elite.min(REACHED_HITS);
     let chosen = if reached { &ranked[..failing] } else { &ranked[..elite] };
     let top = chosen
         .iter()
@@ -127,6 +126,9 @@ fn cross_entropy_update(stage: &Weighted, r: usize, elite_share: f64) -> Option<
     mean.iter_mut().for_each(|m| *m /= total);
     Some((mean, reached))
 }
+
+/// Failing draws of a stage that make a region reached.
+const REACHED_HITS: usize = 50;
 
 /// Shifts closer than this (in the normal space's units) share one component.
 const SAME_COMPONENT: f64 = 0.25;
@@ -244,9 +246,8 @@ pub fn estimates(draws: &Weighted, events: &[Event], defensive: f64) -> Vec<Rare
 }
 
 /// Importance sampling of `events`: the proposal fitted by cross-entropy,
-/// then batches of fresh draws from it until every estimate meets
-/// `rel_error` or `max_draws` are used; `decided` may end it earlier (the
-/// targets' stop rule). A region the stages did not reach is estimated all
+/// then batches of fresh draws from it until `stop` says so after a batch
+/// (`--rel-error`, `--until-decided`) or the budget is used. A region the stages did not reach is estimated all
 /// the same (its failures may still come from the mixture), but its
 /// estimate is marked untrusted if no stage reached it and it has hits.
 pub fn importance_sampling<L: LimitStates>(
@@ -254,7 +255,7 @@ pub fn importance_sampling<L: LimitStates>(
     events: &[Event],
     settings: &ImportanceSettings,
     seed: u64,
-    decided: &dyn Fn(&[RareEstimate]) -> bool,
+    stop: &dyn Fn(&[RareEstimate]) -> bool,
 ) -> Result<ImportanceResult, L::Error> {
     let mut rng = estimator_stream(seed, 1);
     let fit = fit_proposal(model, settings, &mut rng)?;
@@ -271,8 +272,7 @@ pub fn importance_sampling<L: LimitStates>(
         draws.log_weights.extend(batch.log_weights);
         draws.margins.extend(batch.margins);
         current = estimates(&draws, events, fit.proposal.defensive);
-        let met = settings.rel_error.is_some_and(|e| current.iter().all(|s| s.meets(e)));
-        if met || decided(&current) || draws.points.len() >= max_draws {
+        if stop(&current) || draws.points.len() >= max_draws {
             break;
         }
     }

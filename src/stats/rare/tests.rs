@@ -69,7 +69,7 @@ fn beta_for(p: f64) -> f64 {
 }
 
 fn importance(model: &mut Linear, events: &[Event], variants: u64, seed: u64) -> Vec<RareEstimate> {
-    let settings = ImportanceSettings::for_budget(variants, None);
+    let settings = ImportanceSettings::for_budget(variants);
     let Ok(result) = importance_sampling(model, events, &settings, seed, &|_| false);
     result.estimates
 }
@@ -241,7 +241,7 @@ fn both_intervals_cover_at_their_stated_rate() {
     let small_importance = ImportanceSettings {
         stage_size: 500,
         batch_size: 1500,
-        ..ImportanceSettings::for_budget(3000, None)
+        ..ImportanceSettings::for_budget(3000)
     };
     let small_subset = SubsetSettings {
         level_size: 500,
