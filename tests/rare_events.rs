@@ -120,10 +120,10 @@ fn both_estimators_find_the_onset_probability_down_to_1e_8() {
         (mean - 77.064e-6).abs() < 0.01e-6,
         "the engine's onset {mean:e} is §11's 77.064 µm"
     );
-    for (p, estimators) in [
-        (1e-4, vec![Estimator::Importance]),
-        (1e-6, vec![Estimator::Importance, Estimator::Subset]),
-        (1e-8, vec![Estimator::Importance]),
+    for (p, estimators, variants) in [
+        (1e-4, vec![Estimator::Importance], 8000),
+        (1e-6, vec![Estimator::Importance, Estimator::Subset], 8000),
+        (1e-8, vec![Estimator::Importance], 12_000),
     ] {
         let e_max = mean / (1.0 - p);
         let fine = onset_probability(&onsets, e_max);
@@ -131,10 +131,10 @@ fn both_estimators_find_the_onset_probability_down_to_1e_8() {
         let err = (fine - coarse).abs() + 1e-3 * fine;
         let study = onset_study(e_max);
         for estimator in estimators {
-            let report = rare(&study, estimator, 8000);
+            let report = rare(&study, estimator, variants);
             let e = report.estimate(Some(0), "p_loss").expect("p_loss estimated");
             assert_consistent(e, fine - err, fine + err, &format!("{} at p = {p:e}", estimator.name()));
-            assert!(report.evaluations <= 8000, "{} variants", report.evaluations);
+            assert!(report.evaluations <= variants, "{} variants", report.evaluations);
         }
     }
 }
@@ -307,4 +307,103 @@ fn the_part_share_agrees_with_plain_monte_carlo_on_a_million_variants() {
         );
         assert_consistent(scrap, exact, exact, estimator.name());
     }
+}
+
+/// `grindmc run --estimator …` on case 5 (p_under = 1 ppm in closed form):
+/// both estimators write `estimates.parquet` whose p_under interval holds
+/// it, `design_points.parquet` with the placement carrying the failure,
+/// a manifest that verifies, and exit 0 (the 10 ppm target passes).
+#[test]
+fn the_command_line_writes_estimates_that_hold_the_closed_form() {
+    use arrow_array::{Array, Float64Array, StringArray};
+    let exact = normal_cdf((13.0761 / (19.1422 / 3.0e-4) - 3.0e-4) / 2.0e-5);
+    for estimator in ["importance", "subset"] {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let out = dir.path().join("r");
+        let o = crate::common::run_cli(&[
+            "run",
+            crate::common::path_arg(&study_path("validation/case5-rare-static.toml")),
+            "--estimator",
+            estimator,
+            "--out",
+            crate::common::path_arg(&out),
+        ]);
+        let text = crate::common::output_text(&o);
+        assert_eq!(o.status.code(), Some(0), "{estimator}: {text}");
+        assert!(text.contains("pass      hold p_under"), "{text}");
+        let batch = crate::common::read_batch(&out.join("estimates.parquet"));
+        let col = |name: &str| {
+            batch
+                .column_by_name(name)
+                .unwrap_or_else(|| panic!("column {name}"))
+                .clone()
+        };
+        let share = col("share");
+        let share = share.as_any().downcast_ref::<StringArray>().expect("strings");
+        let row = (0..batch.num_rows())
+            .find(|&i| share.value(i) == "p_under")
+            .expect("a p_under row");
+        let f = |name: &str| {
+            col(name)
+                .as_any()
+                .downcast_ref::<Float64Array>()
+                .expect("f64")
+                .value(row)
+        };
+        assert!(
+            f("ci_lo") <= exact && exact <= f("ci_hi"),
+            "{estimator}: {exact:e} outside [{}, {}]",
+            f("ci_lo"),
+            f("ci_hi")
+        );
+        let status = col("status");
+        let status = status.as_any().downcast_ref::<StringArray>().expect("strings");
+        assert_eq!(status.value(row), "resolved");
+        let points = crate::common::read_batch(&out.join("design_points.parquet"));
+        assert!(points.num_rows() >= 1);
+        grindmc::output::checksums::verify_results(&out, &["estimates.parquet", "design_points.parquet"])
+            .expect("the manifest verifies");
+    }
+}
+
+/// What a rare-event run has no use for is refused with what to do
+/// instead, before any work; `--rel-error` without an estimator names the
+/// plain Monte Carlo stop rules.
+#[test]
+fn options_of_the_durable_batches_are_refused_with_what_to_do_instead() {
+    let study = study_path("validation/case5-rare-static.toml");
+    let study = crate::common::path_arg(&study);
+    let dir = tempfile::tempdir().expect("temp dir");
+    let out = dir.path().join("never");
+    let out_arg = crate::common::path_arg(&out);
+    for (args, says) in [
+        (vec!["--shard", "0/2"], "--shard"),
+        (vec!["--target-ci", "0.01"], "--rel-error"),
+        (vec!["--keep", "none"], "--keep"),
+        (vec!["--sampling", "sobol"], "sampling design"),
+        (
+            vec!["--estimator", "subset", "--until-decided"],
+            "--estimator importance",
+        ),
+    ] {
+        let mut all = vec!["run", study, "--out", out_arg];
+        all.extend(&args);
+        let o = crate::common::run_cli(&all);
+        let text = crate::common::output_text(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {text}");
+        assert!(text.contains(says), "{args:?}: {text}");
+        assert!(!out.exists(), "{args:?} wrote {}", out.display());
+    }
+    let o = crate::common::run_cli(&[
+        "run",
+        study,
+        "--estimator",
+        "mc",
+        "--rel-error",
+        "0.1",
+        "--out",
+        out_arg,
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(crate::common::output_text(&o).contains("--target-ci"));
 }

@@ -22,6 +22,7 @@ mod merge;
 mod rare;
 mod report;
 mod run;
+mod run_args;
 mod sweep;
 mod trace;
 mod tune;
@@ -203,7 +204,7 @@ pub enum Command {
     /// natural frequencies, the step-size margin and friction-chatter warnings.
     Check(check::CheckArgs),
     /// Run a study: sample variants, integrate them, write Parquet results and print a summary.
-    Run(run::RunArgs),
+    Run(run_args::RunArgs),
     /// Write DIR/report.html: one self-contained HTML file (inline SVG, opens offline) with
     /// contact-loss probability and force envelope along the path, fn_min histograms of the
     /// riskiest segments, input drivers, the nominal trace, the sweep's process window and
@@ -632,6 +633,18 @@ impl VerdictArgs {
     fn exit(&self) -> VerdictExit {
         VerdictExit(!self.no_verdict_exit)
     }
+}
+
+/// Exit code 4 when `failed` of `done` variants is more than `limit` allows.
+fn check_failed_count(failed: u64, done: u64, limit: f64) -> Result<(), CliError> {
+    let fraction = failed as f64 / done.max(1) as f64;
+    if fraction > limit {
+        return Err(CliError::TooManyFailed(format!(
+            "{failed} of {done} variants failed ({:.3} %), more than --max-failed-fraction {limit}; the results are written",
+            100.0 * fraction
+        )));
+    }
+    Ok(())
 }
 
 #[cfg(test)]

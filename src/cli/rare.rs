@@ -2,8 +2,8 @@
 //! memory (docs/model.md §13), its tables and verdicts, and its files
 //! `estimates.parquet` and `design_points.parquet`.
 
-use super::run::{check_failed_count, RunArgs};
-use super::{check_targets, check_work, durable_error, engine_error, CliError};
+use super::run_args::RunArgs;
+use super::{check_failed_count, check_targets, check_work, durable_error, engine_error, CliError};
 use crate::app::auto_step::PilotPlan;
 use crate::app::folder::lock_results_folder;
 use crate::app::rare::{run_rare, write_rare_results, RareOptions};

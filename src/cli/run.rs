@@ -1,12 +1,9 @@
 //! `grindmc run`: run a study: sample variants, integrate them, write Parquet results and print a summary.
 
 use std::io::IsTerminal;
-use std::path::PathBuf;
 
-use super::{
-    at_least_one, check_targets, check_work, durable_error, load, open_unit_interval, unit_interval, CliError,
-    EngineArgs, EstimatorArg, KeepArg, SamplingArg, StepArgs, VerdictArgs, VerdictExit,
-};
+use super::run_args::RunArgs;
+use super::{check_failed_count, check_targets, check_work, durable_error, load, CliError, KeepArg, VerdictExit};
 use crate::app::auto_step::PilotPlan;
 use crate::app::durable::read_finished;
 use crate::app::{run_durable, shard_range, DurableError, ProgressMode, RunOptions, RunReport};
@@ -21,82 +18,6 @@ use crate::present::summary::{
 use crate::stats::sensitivity::Sensitivity;
 use crate::stats::{PartStats, SegmentStats};
 use crate::study::{Design, Estimator, Study};
-
-/// The arguments of `grindmc run`.
-#[derive(Debug, clap::Args)]
-pub struct RunArgs {
-    /// Study file (TOML), for example studies/basin-mixer.toml.
-    pub study: PathBuf,
-    /// Number of variants (default: study.variants in the file).
-    #[arg(long, value_parser = at_least_one::<u64>)]
-    pub variants: Option<u64>,
-    /// Random seed (default: study.seed in the file). Variant i depends only on the seed and i.
-    #[arg(long)]
-    pub seed: Option<u64>,
-    /// Output folder for segments.parquet, part.parquet, variants.parquet, samples.parquet,
-    /// sensitivity.parquet and results.sha256 (default: results/<study name>).
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    #[command(flatten)]
-    pub engine: EngineArgs,
-    #[command(flatten)]
-    pub step: StepArgs,
-    /// Compute only shard K of N (K from 0), a contiguous share of the variant indices;
-    /// `grindmc merge` joins the shards. For Slurm arrays and Kubernetes Indexed Jobs.
-    #[arg(long, value_name = "K/N", value_parser = Shard::parse, default_value = "0/1")]
-    pub shard: Shard,
-    /// Variants per durable batch (default 16384 on the CPU, 131072 on a GPU).
-    #[arg(long, value_parser = at_least_one::<u64>)]
-    pub batch_size: Option<u64>,
-    /// Stop adding batches once the 95 % interval of p_loss of every expect_contact
-    /// segment is at most this wide (or --variants is reached).
-    #[arg(long, value_name = "W", value_parser = open_unit_interval)]
-    pub target_ci: Option<f64>,
-    /// Add batches until every target of the study's [targets] is decided (pass or fail)
-    /// or --variants is reached; each look uses a widened interval so that a wrong
-    /// verdict stays below 2.5 % per target however many looks are taken.
-    #[arg(long)]
-    pub until_decided: bool,
-    /// Fail (exit code 4, results still written) when a larger share of variants fails
-    /// numerically (leaves the model's range); 1 accepts any share.
-    #[arg(long, value_name = "F", value_parser = unit_interval, default_value_t = DEFAULT_MAX_FAILED_FRACTION)]
-    pub max_failed_fraction: f64,
-    /// Sampling design (default: study.sampling, else mc): plain Monte Carlo, Latin
-    /// hypercube over --variants, or Owen-scrambled Sobol' points.
-    #[arg(long, value_enum)]
-    pub sampling: Option<SamplingArg>,
-    /// Which variants' rows variants.parquet keeps: all (the default), flagged
-    /// (variants that lost contact, left a force window or failed, every
-    /// segment of them) or none. Every statistic and sensitivity is computed
-    /// over all variants whatever is kept; `merge` needs shards run with all.
-    #[arg(long, value_enum)]
-    pub keep: Option<KeepArg>,
-    /// How the shares are estimated (default: study.estimator, else mc): plain
-    /// Monte Carlo, or for small probabilities importance sampling or subset
-    /// simulation (docs/model.md §13), which write estimates.parquet and
-    /// design_points.parquet; --variants is then their budget.
-    #[arg(long, value_enum)]
-    pub estimator: Option<EstimatorArg>,
-    /// With --estimator importance or subset: stop once every share the study
-    /// targets (without targets, the part's scrap share) has a 95 % interval
-    /// at most this far from its estimate, relative to it (or --variants is used).
-    #[arg(long, value_name = "R", value_parser = open_unit_interval)]
-    pub rel_error: Option<f64>,
-    /// Replace another study's results or unfinished run in the output folder.
-    #[arg(long)]
-    pub force: bool,
-    /// Run even when the work estimate printed before the start exceeds 24 h
-    /// on this machine or 200 GB of disk.
-    #[arg(long)]
-    pub yes: bool,
-    #[command(flatten)]
-    pub verdict: VerdictArgs,
-}
-
-/// `--max-failed-fraction` by default: statistics over the variants that did
-/// not fail describe a population that is no longer the study's once more
-/// than 1 % of it is missing.
-const DEFAULT_MAX_FAILED_FRACTION: f64 = 0.01;
 
 /// Batch size when `--batch-size` is not given: the CPU engine checkpoints
 /// more often, a GPU needs large batches to fill the device.
@@ -282,16 +203,4 @@ fn check_stop_rule(args: &RunArgs, design: Design, study: &Study) -> Result<(), 
 fn check_failed_share(report: &RunReport, limit: f64) -> Result<(), CliError> {
     let failed: u64 = report.failures.values().sum();
     check_failed_count(failed, report.variants_done, limit)
-}
-
-/// Exit code 4 when `failed` of `done` variants is more than `limit` allows.
-pub(super) fn check_failed_count(failed: u64, done: u64, limit: f64) -> Result<(), CliError> {
-    let fraction = failed as f64 / done.max(1) as f64;
-    if fraction > limit {
-        return Err(CliError::TooManyFailed(format!(
-            "{failed} of {done} variants failed ({:.3} %), more than --max-failed-fraction {limit}; the results are written",
-            100.0 * fraction
-        )));
-    }
-    Ok(())
 }

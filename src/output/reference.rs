@@ -7,8 +7,8 @@ use arrow_schema::{DataType, SchemaRef};
 
 use super::description::{RESULTS_REVISION, RESULTS_SCHEMA_VERSION};
 use super::files::{
-    COMPARE_FILE, PART_FILE, SAMPLES_FILE, SEGMENTS_FILE, SENSITIVITY_FILE, SWEEP_FILE, TUNE_CURVES_FILE, TUNE_FILE,
-    VARIANTS_FILE,
+    COMPARE_FILE, DESIGN_POINTS_FILE, ESTIMATES_FILE, PART_FILE, SAMPLES_FILE, SEGMENTS_FILE, SENSITIVITY_FILE,
+    SWEEP_FILE, TUNE_CURVES_FILE, TUNE_FILE, VARIANTS_FILE,
 };
 
 /// One table of the reference: its file, what a row is, and its columns.
@@ -61,6 +61,17 @@ fn tables() -> Vec<TableReference> {
             file: TUNE_CURVES_FILE,
             row: "One row per candidate `grindmc tune` evaluated",
             schema: super::tune::curve_schema(),
+        },
+        TableReference {
+            file: ESTIMATES_FILE,
+            row: "One row per share of a rare-event run (`--estimator importance` or `subset`): each segment's \
+                  p_loss, p_over and p_under, then the part's",
+            schema: super::estimates::estimates_schema(),
+        },
+        TableReference {
+            file: DESIGN_POINTS_FILE,
+            row: "One row per failure region and input of a rare-event run: the design point",
+            schema: super::estimates::design_points_schema(),
         },
         TableReference {
             file: COMPARE_FILE,

@@ -30,13 +30,14 @@ pub struct ImportanceSettings {
 impl ImportanceSettings {
     /// The settings for `variants` variants in all: stages of 1000 draws
     /// (about 100 elite per region: enough for a mean shift in tens of
-    /// dimensions), ten stages at most (ρ¹⁰ = 1e-10), the estimate the rest.
+    /// dimensions), ten stages at most (ρ¹⁰ = 1e-10) and at most half the
+    /// budget, the estimate the rest.
     pub fn for_budget(variants: u64) -> ImportanceSettings {
         let stage_size = 1000;
         ImportanceSettings {
             stage_size,
             elite_share: 0.1,
-            max_stages: 10,
+            max_stages: (variants as usize / (2 * stage_size)).clamp(1, 10),
             batch_size: 4 * stage_size,
             budget: variants as usize,
         }
@@ -259,10 +260,7 @@ pub fn importance_sampling<L: LimitStates>(
 ) -> Result<ImportanceResult, L::Error> {
     let mut rng = estimator_stream(seed, 1);
     let fit = fit_proposal(model, settings, &mut rng)?;
-    let max_draws = settings
-        .budget
-        .saturating_sub(fit.evaluations as usize)
-        .max(settings.batch_size.min(settings.budget));
+    let max_draws = settings.budget.saturating_sub(fit.evaluations as usize).max(1);
     let mut draws = Weighted::default();
     let mut current;
     loop {
