@@ -1,4 +1,4 @@
-//! The rare-event estimators on the engine (docs/model.md §13), against
+//! The rare-event estimators on the engine (docs/model.md §15), against
 //! known answers: the onset of contact loss under a uniform eccentricity
 //! (§11 case 2), static forces linear in one Gaussian input (one
 //! segment, and two failing for opposite signs of it), and the part's

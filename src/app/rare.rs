@@ -1,4 +1,4 @@
-//! `--estimator importance` and `--estimator subset` (docs/model.md §13):
+//! `--estimator importance` and `--estimator subset` (docs/model.md §15):
 //! the study's failure regions (every segment's contact loss, over-force
 //! and under-force) as margins of the engine's outcomes, the estimators
 //! of [`crate::stats::rare`] run on the engine, and the results written

@@ -250,7 +250,7 @@ impl From<SamplingArg> for crate::study::Design {
     }
 }
 
-/// `run --estimator`: how the shares are estimated (docs/model.md §13).
+/// `run --estimator`: how the shares are estimated (docs/model.md §15).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
 pub enum EstimatorArg {
     /// Plain Monte Carlo: counts with Wilson intervals, durable batches.

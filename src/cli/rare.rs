@@ -1,5 +1,5 @@
 //! `grindmc run --estimator importance|subset`: a rare-event run in
-//! memory (docs/model.md §13), its tables and verdicts, and its files
+//! memory (docs/model.md §15), its tables and verdicts, and its files
 //! `estimates.parquet` and `design_points.parquet`.
 
 use super::run_args::RunArgs;

@@ -60,7 +60,7 @@ pub struct RunArgs {
     pub keep: Option<KeepArg>,
     /// How the shares are estimated (default: study.estimator, else mc): plain
     /// Monte Carlo, or for small probabilities importance sampling or subset
-    /// simulation (docs/model.md §13), which write estimates.parquet and
+    /// simulation (docs/model.md §15), which write estimates.parquet and
     /// design_points.parquet; --variants is then their budget.
     #[arg(long, value_enum)]
     pub estimator: Option<EstimatorArg>,

@@ -1,5 +1,5 @@
 //! `estimates.parquet` and `design_points.parquet` of a rare-event run
-//! (`--estimator importance` or `subset`, docs/model.md §13): one row per
+//! (`--estimator importance` or `subset`, docs/model.md §15): one row per
 //! share estimated (each segment's p_loss, p_over, p_under and the part's
 //! shares) with the estimator's own interval and diagnostics, and one row
 //! per failure region and input for the design points.

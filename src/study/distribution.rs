@@ -177,7 +177,7 @@ impl Distribution {
     }
 }
 
-/// Which estimator turns the variants into shares (docs/model.md §13).
+/// Which estimator turns the variants into shares (docs/model.md §15).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Estimator {

@@ -1,5 +1,5 @@
 //! Importance sampling with a proposal found by cross-entropy
-//! (docs/model.md §13.1): one shifted normal per failure region, fitted by
+//! (docs/model.md §15.1): one shifted normal per failure region, fitted by
 //! multilevel cross-entropy on a shared pool of draws (Rubinstein &
 //! Kroese 2004; Kurtz & Song 2013 for mixtures), then a defensive mixture
 //! of them ([`Proposal`]) sampled afresh for the estimate.

@@ -1,4 +1,4 @@
-//! Small probabilities (docs/model.md §13): importance sampling with a
+//! Small probabilities (docs/model.md §15): importance sampling with a
 //! cross-entropy mixture proposal ([`importance`]) and subset simulation
 //! ([`subset`]), both in the standard normal space of the inputs
 //! ([`crate::sampling::sample_from_normals`] maps a point to a variant).

@@ -1,4 +1,4 @@
-//! Subset simulation (Au & Beck 2001; docs/model.md §13.2): the failure
+//! Subset simulation (Au & Beck 2001; docs/model.md §15.2): the failure
 //! probability as a product of conditional probabilities of nested events
 //! {m ≤ b₁} ⊃ {m ≤ b₂} ⊃ … ⊃ {m < 0}, each level's thresholds placed so
 //! that a share p₀ of its samples lies below, and the next level's samples
@@ -299,7 +299,7 @@ fn grow_chains<L: LimitStates>(
 /// one's samples), and Au & Beck (2001, eq. 30) bound the coefficient of
 /// variation between √Σδₗ² (uncorrelated levels) and Σδₗ (fully
 /// correlated); the upper bound is used: by simulation the lower one
-/// covers in 92 % of runs where 95 % is stated (TESTING.md). The interval is
+/// covers in 92 % of runs where 95 % is stated (docs/model.md §15.2). The interval is
 /// log-normal, p̂·exp(±z·√ln(1 + δ²)): the estimate is a product, and its
 /// logarithm a sum. Without a failing sample in the last level, the bound
 /// counts the last level's chains as its only independent samples (the

@@ -103,7 +103,7 @@ fn assert_covers(e: &RareEstimate, p: f64, what: &str) {
 }
 
 /// p = 1e-4, 1e-6 and 1e-8 in ten dimensions: each estimator's interval
-/// contains Φ(−β), within the budgets of docs/model.md §13.
+/// contains Φ(−β), within the budgets of docs/model.md §15.
 #[test]
 fn both_estimators_find_a_linear_failure_probability_down_to_1e_8() {
     for p in [1e-4, 1e-6, 1e-8] {
