@@ -93,7 +93,7 @@ fn draw_and_evaluate<L: LimitStates>(
 /// Region `r`'s next shift from one stage: the likelihood-ratio weighted
 /// mean of its elite draws (its failures, once at least ρ·n fail; else the
 /// ρ·n draws of least margin), and whether it reached failure.
-fn cross_entropy_update(stage: &Weighted, r: usize, elite_share: f64) -> Option<(Vec<f64>, bool)> {
+fn cross_entropy_update(stage: &Weighted, r: usize, elite_share: f64, components: usize) -> Option<(Vec<f64>, bool)> {
     let mut ranked: Vec<(f64, usize)> = stage
         .margins
         .iter()
@@ -104,7 +104,12 @@ fn cross_entropy_update(stage: &Weighted, r: usize, elite_share: f64) -> Option<
         return None;
     }
     ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let elite = ((elite_share * stage.points.len() as f64).ceil() as usize).clamp(1, ranked.len());
+    // ρ of the draws a region's own component contributes (the pool is
+    // shared by `components`), at least MIN_ELITE for a stable mean.
+    let own = stage.points.len() as f64 / components.max(1) as f64;
+    let elite = ((elite_share * own).ceil() as usize)
+        .max(MIN_ELITE)
+        .clamp(1, ranked.len());
     let failing = ranked.iter().take_while(|(g, _)| *g < 0.0).count();
     // Reached once ρ·n fail, or once enough do for a mean shift: with
     // many components a region's share of the pool is small.
@@ -127,6 +132,9 @@ fn cross_entropy_update(stage: &Weighted, r: usize, elite_share: f64) -> Option<
     mean.iter_mut().for_each(|m| *m /= total);
     Some((mean, reached))
 }
+
+/// The fewest elite draws a region's shift is the mean of.
+const MIN_ELITE: usize = 50;
 
 /// Failing draws of a stage that make a region reached.
 const REACHED_HITS: usize = 50;
@@ -154,7 +162,9 @@ fn components(shifts: &[Option<Vec<f64>>]) -> Vec<Vec<f64>> {
 /// Multilevel cross-entropy on a shared pool: each stage draws from the
 /// mixture of the shifts so far, and every region not yet reached moves its
 /// shift to the weighted mean of its elite draws, until every region fails
-/// in at least ρ of a stage or the stages run out.
+/// in at least ρ of a stage (or 50 draws) or the stages run out. A region
+/// reached in the first stage (drawn from the nominal density: it fails in
+/// 5 % or more) gets no component of its own.
 pub fn fit_proposal<L: LimitStates>(
     model: &mut L,
     settings: &ImportanceSettings,
@@ -171,9 +181,13 @@ pub fn fit_proposal<L: LimitStates>(
         evaluations += stage.points.len() as u64;
         stages += 1;
         let open: Vec<usize> = (0..regions).filter(|&r| !reached[r]).collect();
+        let active = proposal.shifts.len();
         for r in open {
-            if let Some((mu, got_there)) = cross_entropy_update(&stage, r, settings.elite_share) {
-                shifts[r] = Some(mu);
+            if let Some((mu, got_there)) = cross_entropy_update(&stage, r, settings.elite_share, active) {
+                // A region that fails often under the nominal density needs no
+                // component: the defensive share samples it.
+                let frequent = got_there && stages == 1;
+                shifts[r] = (!frequent).then_some(mu);
                 reached[r] = got_there;
             }
         }
@@ -208,8 +222,11 @@ pub fn weighted_estimate(terms: &[(f64, bool)], defensive: f64) -> RareEstimate 
     }
     let sum: f64 = hits.iter().sum();
     let sum_sq: f64 = hits.iter().map(|w| w * w).sum();
-    let p = sum / n;
-    let variance = ((sum_sq / n - p * p) * n / (n - 1.0)).max(0.0);
+    let mean = sum / n;
+    let variance = ((sum_sq / n - mean * mean) * n / (n - 1.0)).max(0.0);
+    // A weighted mean can pass 1 for a share near 1 (its weights are not
+    // normalised); the share cannot.
+    let p = mean.min(1.0);
     let se = (variance / n).sqrt();
     let ess = sum * sum / sum_sq;
     let status = if ess < MIN_EFFECTIVE_HITS {
