@@ -253,7 +253,15 @@ fn two_regions_of_opposite_sign_make_the_part_share_and_have_their_design_points
         }
         let scrap = report.estimate(None, "p_scrap").expect("p_scrap");
         assert_consistent(scrap, 2.0 * p, 2.0 * p, &format!("{name} p_scrap"));
-        for d in &report.design_points {
+        let force_regions = report.design_points.iter().filter(|d| {
+            matches!(
+                (d.region.segment, d.region.share),
+                (0, grindmc::app::rare::Share::Over) | (1, grindmc::app::rare::Share::Under)
+            )
+        });
+        let mut seen = 0;
+        for d in force_regions {
+            seen += 1;
             let placement = study
                 .inputs
                 .iter()
@@ -267,6 +275,7 @@ fn two_regions_of_opposite_sign_make_the_part_share_and_have_their_design_points
             assert!((d.beta - beta).abs() < 0.3, "{name}: β {} vs {beta}", d.beta);
             assert!(d.importance()[placement] > 0.5, "{name}: {d:?}");
         }
+        assert_eq!(seen, 2, "{name}: both force regions have a design point");
     }
 }
 
