@@ -321,7 +321,8 @@ fn the_part_share_agrees_with_plain_monte_carlo_on_a_million_variants() {
 /// `grindmc run --estimator …` on case 5 (p_under = 1 ppm in closed form):
 /// both estimators write `estimates.parquet` whose p_under interval holds
 /// it, `design_points.parquet` with the placement carrying the failure,
-/// a manifest that verifies, and exit 0 (the 10 ppm target passes).
+/// a manifest that verifies, and exit 0 (the 10 ppm target passes);
+/// `report` says it does not draw such a folder and where to read it.
 #[test]
 fn the_command_line_writes_estimates_that_hold_the_closed_form() {
     use arrow_array::{Array, Float64Array, StringArray};
@@ -372,6 +373,10 @@ fn the_command_line_writes_estimates_that_hold_the_closed_form() {
         assert!(points.num_rows() >= 1);
         grindmc::output::checksums::verify_results(&out, &["estimates.parquet", "design_points.parquet"])
             .expect("the manifest verifies");
+        let o = crate::common::run_cli(&["report", crate::common::path_arg(&out)]);
+        let text = crate::common::output_text(&o);
+        assert_eq!(o.status.code(), Some(2), "{text}");
+        assert!(text.contains("rare-event run") && text.contains("docs/output.md"), "{text}");
     }
 }
 

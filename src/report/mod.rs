@@ -13,8 +13,8 @@ use std::path::{Path, PathBuf};
 use crate::output::checksums::{verify_results, VerifyError};
 use crate::output::description::{RunDescription, VariantRows};
 use crate::output::files::{
-    PART_FILE, REPORT_FILE, RESULT_FILES, SAMPLES_FILE, SEGMENTS_FILE, SENSITIVITY_FILE, SWEEP_FILE, TUNE_CURVES_FILE,
-    TUNE_FILE, VARIANTS_FILE,
+    DESIGN_POINTS_FILE, ESTIMATES_FILE, PART_FILE, REPORT_FILE, RESULT_FILES, SAMPLES_FILE, SEGMENTS_FILE,
+    SENSITIVITY_FILE, SWEEP_FILE, TUNE_CURVES_FILE, TUNE_FILE, VARIANTS_FILE,
 };
 use crate::output::part::read_part;
 use crate::output::path_segments::PathSegments;
@@ -39,6 +39,11 @@ pub(crate) enum ReportError {
         "{dir}: no results to report: none of {SEGMENTS_FILE} (grindmc run), {SWEEP_FILE} (grindmc sweep) or {TUNE_FILE} (grindmc tune) is there"
     )]
     NoResults { dir: PathBuf },
+    /// The folder holds only a rare-event run, which the report does not draw.
+    #[error(
+        "{dir}: holds a rare-event run ({ESTIMATES_FILE}), which the report does not draw yet: `grindmc run` printed its table, and {ESTIMATES_FILE} and {DESIGN_POINTS_FILE} read with DuckDB, polars or pandas (docs/output.md)"
+    )]
+    RareOnly { dir: PathBuf },
     #[error(transparent)]
     Output(#[from] OutputError),
     #[error("{path}: {message}")]
@@ -120,6 +125,9 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
     let sweep_path = dir.join(SWEEP_FILE);
     let tune_path = dir.join(TUNE_FILE);
     if !segments_path.exists() && !sweep_path.exists() && !tune_path.exists() {
+        if dir.join(ESTIMATES_FILE).exists() {
+            return Err(ReportError::RareOnly { dir: dir.to_path_buf() });
+        }
         return Err(ReportError::NoResults { dir: dir.to_path_buf() });
     }
     if verify {
