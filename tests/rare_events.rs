@@ -376,7 +376,10 @@ fn the_command_line_writes_estimates_that_hold_the_closed_form() {
         let o = crate::common::run_cli(&["report", crate::common::path_arg(&out)]);
         let text = crate::common::output_text(&o);
         assert_eq!(o.status.code(), Some(2), "{text}");
-        assert!(text.contains("rare-event run") && text.contains("docs/output.md"), "{text}");
+        assert!(
+            text.contains("rare-event run") && text.contains("docs/output.md"),
+            "{text}"
+        );
     }
 }
 

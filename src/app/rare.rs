@@ -322,6 +322,19 @@ pub fn named_shares(study: &Study, events: &RareEvents) -> Vec<usize> {
         .collect()
 }
 
+/// The regions of the shares a stop rule names ([`named_shares`]; under
+/// `--until-decided` every targeted share): the estimate's mixture keeps
+/// only their components.
+fn focus_regions(study: &Study, events: &RareEvents) -> Vec<usize> {
+    let mut regions: Vec<usize> = named_shares(study, events)
+        .into_iter()
+        .flat_map(|i| events.events[i].regions.clone())
+        .collect();
+    regions.sort_unstable();
+    regions.dedup();
+    regions
+}
+
 /// The stop rule after each batch of importance sampling: every named
 /// share within `--rel-error`, or (`--until-decided`) every target decided
 /// on its interval widened for `looks` looks as for plain Monte Carlo
@@ -369,13 +382,16 @@ pub fn run_rare(study: &Study, engine: &dyn Engine, opts: &RareOptions) -> Resul
     let started = Instant::now();
     let (estimates, method) = match opts.estimator {
         Estimator::Importance => {
-            let settings = ImportanceSettings::for_budget(opts.variants);
+            let mut settings = ImportanceSettings::for_budget(opts.variants);
+            if opts.rel_error.is_some() || opts.until_decided {
+                settings.focus = Some(focus_regions(study, &events));
+            }
             let looks = (opts.variants / settings.batch_size as u64).max(1);
             let stop = stop_rule(study, &events, opts, looks);
             let r = importance_sampling(&mut states, &events.events, &settings, opts.seed, &stop)?;
             let reached = r.fit.reached.iter().filter(|&&x| x).count();
             let method = format!(
-                "importance sampling: {} cross-entropy stages of {} ({} of {} failure regions reached), {} mixture components with defensive share {}, then {} weighted draws",
+                "importance sampling: {} cross-entropy stages of {} ({} of {} failure regions reached), {} shifted mixture component(s) with defensive share {}, then {} weighted draws",
                 r.fit.stages,
                 settings.stage_size,
                 reached,

@@ -12,7 +12,7 @@ use super::{estimator_stream, Event, LimitStates, Margins, RareEstimate, Status,
 use crate::stats::Z95;
 
 /// How the importance sampler spends its variants.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct ImportanceSettings {
     /// Draws per cross-entropy stage.
     pub stage_size: usize,
@@ -22,9 +22,12 @@ pub struct ImportanceSettings {
     pub max_stages: usize,
     /// Draws per batch of the estimate (the stop rule looks after each).
     pub batch_size: usize,
-    /// Variants in all, the stages' and the estimate's; the estimate gets
-    /// at least one batch whatever the stages used.
+    /// Variants in all, the stages' and the estimate's.
     pub budget: usize,
+    /// The regions whose components the estimate's mixture keeps (`None`:
+    /// every region's): the regions of the shares a stop rule names, so
+    /// that the draws go where the answer is asked for.
+    pub focus: Option<Vec<usize>>,
 }
 
 impl ImportanceSettings {
@@ -40,6 +43,7 @@ impl ImportanceSettings {
             max_stages: (variants as usize / (2 * stage_size)).clamp(1, 10),
             batch_size: 4 * stage_size,
             budget: variants as usize,
+            focus: None,
         }
     }
 }
@@ -48,6 +52,9 @@ impl ImportanceSettings {
 #[derive(Clone, Debug, PartialEq)]
 pub struct Fit {
     pub proposal: Proposal,
+    /// Per region: its fitted shift (`None`: no component, the region
+    /// fails often under the nominal density or no stage saw it).
+    pub shifts: Vec<Option<Vec<f64>>>,
     /// Per region: its stages reached failure.
     pub reached: Vec<bool>,
     pub stages: usize,
@@ -195,6 +202,7 @@ pub fn fit_proposal<L: LimitStates>(
     }
     Ok(Fit {
         proposal,
+        shifts,
         reached,
         stages,
         evaluations,
@@ -276,7 +284,19 @@ pub fn importance_sampling<L: LimitStates>(
     stop: &dyn Fn(&[RareEstimate]) -> bool,
 ) -> Result<ImportanceResult, L::Error> {
     let mut rng = estimator_stream(seed, 1);
-    let fit = fit_proposal(model, settings, &mut rng)?;
+    let mut fit = fit_proposal(model, settings, &mut rng)?;
+    if let Some(focus) = &settings.focus {
+        let kept: Vec<Option<Vec<f64>>> = (0..fit.shifts.len())
+            .map(|r| {
+                if focus.contains(&r) {
+                    fit.shifts[r].clone()
+                } else {
+                    None
+                }
+            })
+            .collect();
+        fit.proposal = Proposal::defensive_mixture(fit.proposal.dimension, components(&kept));
+    }
     let max_draws = settings.budget.saturating_sub(fit.evaluations as usize).max(1);
     let mut draws = Weighted::default();
     let mut current;
