@@ -147,6 +147,11 @@ fn both_estimators_find_the_onset_probability_down_to_1e_8() {
 /// at β = 4.75 (p = 1e-6); two with opposite limits at 1e-5 each for the
 /// part's union.
 fn static_study(segments: &[(f64, Option<f64>, Option<f64>)], sd: f64) -> Study {
+    static_study_with(segments, sd, "")
+}
+
+/// [`static_study`] with `extra` TOML (a `[targets]` table) added.
+fn static_study_with(segments: &[(f64, Option<f64>, Option<f64>)], sd: f64, extra: &str) -> Study {
     let mut text = String::from(
         r#"[study]
 name = "static-placement"
@@ -195,6 +200,7 @@ wheel_speed = 40.0
             text += &format!("fn_max_limit = {u}\n");
         }
     }
+    text += extra;
     parse(&text)
 }
 
@@ -423,4 +429,48 @@ fn options_of_the_durable_batches_are_refused_with_what_to_do_instead() {
     ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(crate::common::output_text(&o).contains("--target-ci"));
+}
+
+/// The stop rules with importance sampling on the two-region study, the
+/// first segment's p_over = Φ(−β) = 1e-5 targeted: `--rel-error 0.1`
+/// stops before the budget with that share resolved within 10 % (and
+/// consistent with the closed form); `--until-decided` against a 1e-4
+/// target stops early with the target passed, against a 1e-5·(1 ± 0) one
+/// (the share itself) it never decides and uses the whole budget.
+#[test]
+fn the_stop_rules_stop_importance_sampling_when_the_named_share_is_known() {
+    let (delta, sd, beta) = (3.0e-4, 2.0e-5, 4.264_890_793_922_825);
+    let k = static_stiffness(&static_study(&[(delta, None, None)], sd));
+    let p = normal_cdf(-beta);
+    let segments = [
+        (delta, None, Some(k * (delta + beta * sd))),
+        (delta, Some(k * (delta - beta * sd)), None),
+    ];
+    let run = |target: f64, rel_error: Option<f64>, until_decided: bool| {
+        let study = static_study_with(&segments, sd, &format!("\n[targets]\nsegment_p_over = {target:e}\n"));
+        let opts = RareOptions {
+            estimator: Estimator::Importance,
+            seed: 2,
+            variants: 100_000,
+            rel_error,
+            until_decided,
+        };
+        let report = run_rare(&study, &CpuEngine::default(), &opts).expect("rare-event run");
+        let e = report.estimate(Some(0), "p_over").expect("p_over").clone();
+        (report.evaluations, e)
+    };
+    let (used, e) = run(1e-4, Some(0.1), false);
+    assert!(used < 100_000, "--rel-error used the whole budget: {e:?}");
+    assert!(e.meets(0.1), "{e:?}");
+    assert_consistent(&e, p, p, "--rel-error");
+
+    let (used, e) = run(1e-4, None, true);
+    assert!(used < 100_000, "--until-decided used the whole budget: {e:?}");
+    assert_eq!(
+        grindmc::app::rare::verdict(&e, Some(1e-4)),
+        Some(grindmc::stats::verdict::Verdict::Pass)
+    );
+
+    let (used, _) = run(p, None, true);
+    assert_eq!(used, 100_000, "a share on its target is never decided");
 }
