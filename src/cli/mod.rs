@@ -635,6 +635,18 @@ impl VerdictArgs {
     }
 }
 
+/// Says on stderr that `command` estimates by plain Monte Carlo when the
+/// study asks for a rare-event estimator (which only `run` uses so far).
+fn note_plain_estimator(study: &Study, command: &str) {
+    if study.estimator != crate::study::Estimator::Mc {
+        eprintln!(
+            "note: {}: study.estimator = \"{}\" applies to `grindmc run`; {command} estimates every share by plain Monte Carlo",
+            study.file.display(),
+            study.estimator.name()
+        );
+    }
+}
+
 /// Exit code 4 when `failed` of `done` variants is more than `limit` allows.
 fn check_failed_count(failed: u64, done: u64, limit: f64) -> Result<(), CliError> {
     let fraction = failed as f64 / done.max(1) as f64;

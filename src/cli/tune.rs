@@ -129,6 +129,7 @@ fn estimated_runs(study: &Study, max_rounds: u32) -> u64 {
 
 pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
     let mut study = load(&args.study)?;
+    super::note_plain_estimator(&study, "tune");
     override_targets(&mut study, &args);
     let segments = super::segment_indices(&study, &args.segments)?;
     if let Some(path) = &args.write_study {
