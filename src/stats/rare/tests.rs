@@ -289,3 +289,13 @@ fn the_chain_correlation_factor_has_its_limits() {
 fn the_normal_tail_helper_is_phi() {
     assert!((normal_cdf(-beta_for(1e-6)) - 1e-6).abs() < 1e-15);
 }
+
+/// The exact binomial bound without hits: P(no hit in n) = (1 − p)ⁿ =
+/// 0.025 at p = 1 − 0.025^(1/n): one draw bounds p by 0.975, none by 1.
+#[test]
+fn the_zero_hit_bound_is_the_exact_binomial_one() {
+    assert_eq!(zero_hit_bound(0.0), 1.0);
+    assert!((zero_hit_bound(1.0) - 0.975).abs() < 1e-15);
+    let p = zero_hit_bound(100.0);
+    assert!(((1.0 - p).powi(100) - 0.025).abs() < 1e-12, "{p}");
+}
