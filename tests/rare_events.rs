@@ -150,44 +150,17 @@ fn static_study(segments: &[(f64, Option<f64>, Option<f64>)], sd: f64) -> Study 
     static_study_with(segments, sd, "")
 }
 
-/// [`static_study`] with `extra` TOML (a `[targets]` table) added.
+/// [`static_study`] with `extra` TOML (a `[targets]` table) added: §11
+/// case 3's study file up to its segments, at a step of 1e-4 s (the force
+/// is static), then the placement and the segments.
 fn static_study_with(segments: &[(f64, Option<f64>, Option<f64>)], sd: f64, extra: &str) -> Study {
-    let mut text = String::from(
-        r#"[study]
-name = "static-placement"
-seed = 3
-variants = 1000
-
-[solver]
-time_step = 1.0e-4
-warmup = 0.0
-
-[robot]
-m1 = 60.0
-m2 = 20.0
-k1 = 1.2e6
-k2 = 8.0e5
-d1 = 900.0
-d2 = 500.0
-
-[machine]
-ms = 8.0
-ks = 3.0e5
-ds = 600.0
-kt = 8.0e4
-dt = 80.0
-mu = 0.4
-s0 = 0.0
-eccentricity = 0.0
-kappa = 1.0
-
-[path]
-alpha = 15.0
-theta1 = 80.0
-theta2 = -10.0
-wheel_speed = 40.0
-"#,
-    );
+    let case3 = std::fs::read_to_string(study_path("validation/case3-static.toml")).expect("study file readable");
+    let head = case3
+        .split("[[path.segment]]")
+        .next()
+        .expect("text before the segments");
+    assert!(head.contains("time_step = 2.0e-5"), "case 3's time step changed");
+    let mut text = head.replace("time_step = 2.0e-5", "time_step = 1.0e-4");
     text += &format!("\n[tolerances]\nplacement = {{ dist = \"normal\", mean = 0.0, sd = {sd:e} }}\n");
     for (k, (delta, min, max)) in segments.iter().enumerate() {
         text += &format!(

@@ -18,7 +18,7 @@ use crate::output::checksums::{forget_in_manifest, record_in_manifest};
 use crate::output::description::RunDescription;
 use crate::output::estimates::{write_estimates, DesignPointRow, EstimateRow, RareTables};
 use crate::output::files::{DESIGN_POINTS_FILE, ESTIMATES_FILE};
-use crate::output::path_segments::PathSegments;
+use crate::output::path_segments::{PathSegments, TARGETED_SHARES};
 use crate::sampling::sample_from_normals;
 use crate::stats::rare::importance::{importance_sampling, ImportanceSettings};
 use crate::stats::rare::subset::{subset_simulation, SubsetSettings};
@@ -277,20 +277,15 @@ impl RareReport {
     }
 }
 
-/// The target the study sets for event `label`, if any.
+/// The target the study sets for event `label`, if any: a segment's from
+/// [`TARGETED_SHARES`], the part's scrap target.
 pub fn target_of(study: &Study, label: (Option<usize>, &str)) -> Option<f64> {
     match label {
-        (None, "p_scrap") => study.part_scrap_target,
-        (None, _) => None,
-        (Some(j), share) => {
-            let t = &study.segments[j].targets;
-            match share {
-                "p_loss" => t.p_loss,
-                "p_over" => t.p_over,
-                "p_under" => t.p_under,
-                _ => None,
-            }
-        }
+        (None, share) => (share == "p_scrap").then_some(study.part_scrap_target).flatten(),
+        (Some(j), share) => TARGETED_SHARES
+            .iter()
+            .find(|t| t.share == share)
+            .and_then(|t| (t.target)(&study.segments[j].targets)),
     }
 }
 
@@ -360,7 +355,7 @@ fn stop_rule<'a>(
                 }
                 let lo = (e.p - (e.p - e.lo) * widen).max(0.0);
                 let hi = e.p + (e.hi - e.p) * widen;
-                hi <= target || lo > target
+                judge(Some(lo), Some(hi), Some(target)) != Some(Verdict::Undecided)
             });
         precise || decided
     }

@@ -21,9 +21,13 @@ pub(super) fn run_rare_estimator(args: &RunArgs, study: Study, estimator: Estima
     let seed = args.seed.unwrap_or(study.seed);
     crate::interrupt::install();
     let out = args.out.clone().unwrap_or_else(|| default_results_dir(&study.name));
-    for file in [ESTIMATES_FILE, SEGMENTS_FILE] {
-        super::refuse_other_results(&out, file, &study, seed, args.force)?;
-    }
+    // A rare-event run's files, or a plain run's, of another study or seed.
+    let refuse_other = |study: &Study| {
+        [ESTIMATES_FILE, SEGMENTS_FILE]
+            .into_iter()
+            .try_for_each(|file| super::refuse_other_results(&out, file, study, seed, args.force))
+    };
+    refuse_other(&study)?;
     let plan = PilotPlan {
         seed,
         run_variants: variants,
@@ -40,9 +44,7 @@ pub(super) fn run_rare_estimator(args: &RunArgs, study: Study, estimator: Estima
     );
     check_work(&study, engine.as_ref(), seed, variants, true, args.yes)?;
     let _lock = lock_results_folder(&out).map_err(durable_error)?;
-    for file in [ESTIMATES_FILE, SEGMENTS_FILE] {
-        super::refuse_other_results(&out, file, &study, seed, args.force)?;
-    }
+    refuse_other(&study)?;
     let opts = RareOptions {
         estimator,
         seed,

@@ -211,7 +211,7 @@ pub(crate) fn rare_judgements(study: &Study, report: &RareReport) -> Vec<Judgeme
             let target = target_of(study, (j, share))?;
             Some(Judgement {
                 subject: subject(study, j),
-                share: static_share(share),
+                share,
                 value: [Some(e.p), Some(e.lo), Some(e.hi)],
                 target,
                 verdict: verdict(e, Some(target))?,
@@ -219,13 +219,6 @@ pub(crate) fn rare_judgements(study: &Study, report: &RareReport) -> Vec<Judgeme
             })
         })
         .collect()
-}
-
-fn static_share(share: &str) -> &'static str {
-    ["p_loss", "p_over", "p_under", "p_scrap"]
-        .into_iter()
-        .find(|s| *s == share)
-        .unwrap_or("p_scrap")
 }
 
 /// The verdict lines: every target with its estimate and verdict.

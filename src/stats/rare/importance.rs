@@ -209,66 +209,80 @@ pub fn fit_proposal<L: LimitStates>(
     })
 }
 
-/// The weighted estimate p̂ = (1/n)·Σ wᵢ·1ᵢ over the `n` draws that did not
-/// fail numerically, with its CLT interval p̂ ± z·s/√n (s the sample sd of
-/// w·1), the failing weights' effective sample size, and a bound where no
-/// draw failed: q ≥ α·φ, so p ≤ P_q(fail)/α, and P_q(fail) < the exact
-/// binomial bound of n draws without a hit.
-pub fn weighted_estimate(terms: &[(f64, bool)], defensive: f64) -> RareEstimate {
-    let n = terms.len() as f64;
-    let hits: Vec<f64> = terms.iter().filter(|t| t.1).map(|t| t.0).collect();
-    if hits.is_empty() || n < 2.0 {
-        return RareEstimate {
-            p: 0.0,
-            lo: 0.0,
-            hi: (zero_hit_bound(n) / defensive).min(1.0),
-            cov: f64::INFINITY,
-            hits: 0,
-            ess: 0.0,
-            status: Status::Bound,
-        };
+/// What the weighted estimate of one event needs of the draws so far: the
+/// draws that did not fail numerically, and the failing weights' sum, sum
+/// of squares and count; kept as the batches come.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct WeightedSums {
+    pub n: f64,
+    pub sum: f64,
+    pub sum_sq: f64,
+    pub hits: u64,
+}
+
+impl WeightedSums {
+    /// One draw of weight `w` that fails the event or not.
+    pub fn push(&mut self, w: f64, fails: bool) {
+        self.n += 1.0;
+        if fails {
+            self.sum += w;
+            self.sum_sq += w * w;
+            self.hits += 1;
+        }
     }
-    let sum: f64 = hits.iter().sum();
-    let sum_sq: f64 = hits.iter().map(|w| w * w).sum();
-    let mean = sum / n;
-    let variance = ((sum_sq / n - mean * mean) * n / (n - 1.0)).max(0.0);
-    // A weighted mean can pass 1 for a share near 1 (its weights are not
-    // normalised); the share cannot.
-    let p = mean.min(1.0);
-    let se = (variance / n).sqrt();
-    let ess = sum * sum / sum_sq;
-    let status = if ess < MIN_EFFECTIVE_HITS {
-        Status::Untrusted(format!(
-            "effective sample size {ess:.1} of the failing weights is below {MIN_EFFECTIVE_HITS}"
-        ))
-    } else {
-        Status::Resolved
-    };
-    RareEstimate {
-        p,
-        lo: (p - Z95 * se).max(0.0),
-        hi: (p + Z95 * se).min(1.0),
-        cov: se / p,
-        hits: hits.len() as u64,
-        ess,
-        status,
+
+    /// The weighted estimate p̂ = (1/n)·Σ wᵢ·1ᵢ over the `n` draws that did
+    /// not fail numerically, with its CLT interval p̂ ± z·s/√n (s the sample
+    /// sd of w·1), the failing weights' effective sample size, and a bound
+    /// where no draw failed: q ≥ α·φ, so p ≤ P_q(fail)/α, and P_q(fail) <
+    /// the exact binomial bound of n draws without a hit.
+    pub fn estimate(&self, defensive: f64) -> RareEstimate {
+        let WeightedSums { n, sum, sum_sq, hits } = *self;
+        if hits == 0 || n < 2.0 {
+            return RareEstimate {
+                p: 0.0,
+                lo: 0.0,
+                hi: (zero_hit_bound(n) / defensive).min(1.0),
+                cov: f64::INFINITY,
+                hits: 0,
+                ess: 0.0,
+                status: Status::Bound,
+            };
+        }
+        let mean = sum / n;
+        let variance = ((sum_sq / n - mean * mean) * n / (n - 1.0)).max(0.0);
+        // A weighted mean can pass 1 for a share near 1 (its weights are not
+        // normalised); the share cannot.
+        let p = mean.min(1.0);
+        let se = (variance / n).sqrt();
+        let ess = sum * sum / sum_sq;
+        let status = if ess < MIN_EFFECTIVE_HITS {
+            Status::Untrusted(format!(
+                "effective sample size {ess:.1} of the failing weights is below {MIN_EFFECTIVE_HITS}"
+            ))
+        } else {
+            Status::Resolved
+        };
+        RareEstimate {
+            p,
+            lo: (p - Z95 * se).max(0.0),
+            hi: (p + Z95 * se).min(1.0),
+            cov: se / p,
+            hits,
+            ess,
+            status,
+        }
     }
 }
 
-/// Every event's estimate from the draws so far.
-pub fn estimates(draws: &Weighted, events: &[Event], defensive: f64) -> Vec<RareEstimate> {
-    events
-        .iter()
-        .map(|event| {
-            let terms: Vec<(f64, bool)> = draws
-                .margins
-                .iter()
-                .zip(&draws.log_weights)
-                .filter_map(|(m, lw)| m.as_ref().map(|m| (lw.exp(), event.fails(m))))
-                .collect();
-            weighted_estimate(&terms, defensive)
-        })
-        .collect()
+/// The weighted estimate of draws given as (weight, fails) pairs
+/// ([`WeightedSums::estimate`]).
+pub fn weighted_estimate(terms: &[(f64, bool)], defensive: f64) -> RareEstimate {
+    let mut sums = WeightedSums::default();
+    for &(w, fails) in terms {
+        sums.push(w, fails);
+    }
+    sums.estimate(defensive)
 }
 
 /// Importance sampling of `events`: the proposal fitted by cross-entropy,
@@ -298,25 +312,36 @@ pub fn importance_sampling<L: LimitStates>(
         fit.proposal = Proposal::defensive_mixture(fit.proposal.dimension, components(&kept));
     }
     let max_draws = settings.budget.saturating_sub(fit.evaluations as usize).max(1);
-    let mut draws = Weighted::default();
+    let mut sums = vec![WeightedSums::default(); events.len()];
+    let (mut drawn, mut failed) = (0usize, 0u64);
     let mut current;
     loop {
-        let n = settings.batch_size.min(max_draws - draws.points.len()).max(1);
+        let n = settings.batch_size.min(max_draws - drawn).max(1);
         let batch = draw_and_evaluate(model, &fit.proposal, n, &mut rng)?;
-        draws.points.extend(batch.points);
-        draws.log_weights.extend(batch.log_weights);
-        draws.margins.extend(batch.margins);
-        current = estimates(&draws, events, fit.proposal.defensive);
-        if stop(&current) || draws.points.len() >= max_draws {
+        drawn += n;
+        for (margins, lw) in batch.margins.iter().zip(&batch.log_weights) {
+            let Some(m) = margins else {
+                failed += 1;
+                continue;
+            };
+            let w = lw.exp();
+            for (s, event) in sums.iter_mut().zip(events) {
+                s.push(w, event.fails(m));
+            }
+        }
+        current = sums
+            .iter()
+            .map(|s| s.estimate(fit.proposal.defensive))
+            .collect::<Vec<_>>();
+        if stop(&current) || drawn >= max_draws {
             break;
         }
     }
     flag_unreached(&mut current, events, &fit.reached);
-    let failed = draws.margins.iter().filter(|m| m.is_none()).count() as u64;
     Ok(ImportanceResult {
         fit,
         estimates: current,
-        draws: draws.points.len() as u64,
+        draws: drawn as u64,
         failed,
     })
 }
