@@ -15,6 +15,7 @@ mod fuzz_study;
 mod golden;
 mod gpu;
 mod hardening;
+mod hostile_folder;
 mod known_answers;
 mod lanes;
 mod layers;

@@ -374,7 +374,7 @@ enum BatchRows<'a> {
 }
 
 /// Batch `b`'s file on disk, if it is readable and described; `b` is one of
-/// the batches [`complete_batches`] found.
+/// the batches [`complete_batches`] found (checksums verified, this run's).
 fn resume_batch(store: &Store, b: u64) -> Option<(Batch, Vec<VariantRow>)> {
     let (meta, rows) = read_rows(&store.variants_path(b)).ok()?;
     let description = RunDescription::from_metadata(&meta).ok()?;
@@ -383,6 +383,59 @@ fn resume_batch(store: &Store, b: u64) -> Option<(Batch, Vec<VariantRow>)> {
         resumed: true,
     };
     Some((batch, rows))
+}
+
+/// What differs between batch `b` on disk (the descriptions in both its
+/// files' footers) and batch `b` of this run; `None` when a footer cannot
+/// be read. Its checksums say the files are whole, not whose they are.
+fn foreign_batch(store: &Store, study: &Study, b: u64) -> Option<Vec<String>> {
+    let variants = RunDescription::read(&store.variants_path(b)).ok()?;
+    let samples = RunDescription::read(&store.samples_path(b)).ok()?;
+    let mut diff = batch_differences(&variants, study, &store.manifest, b);
+    for d in batch_differences(&samples, study, &store.manifest, b) {
+        if !diff.contains(&d) {
+            diff.push(d);
+        }
+    }
+    Some(diff)
+}
+
+/// What differs between the run that integrated a batch (its file's
+/// description) and batch `b` of the run `manifest` describes: the study's
+/// content, seed, results revision, time step, sampling design and the
+/// batch's variant range, the whole identity a shard is checked against at
+/// merge. Empty: the batch is this run's.
+fn batch_differences(d: &RunDescription, study: &Study, manifest: &Manifest, b: u64) -> Vec<String> {
+    let mut diff = Vec::new();
+    let mut cmp = |what: &str, there: String, now: String| {
+        if there != now {
+            diff.push(format!("{what} {there} (batch) vs {now} (run)"));
+        }
+    };
+    let identity = ResultsIdentity::of(study, manifest.seed);
+    if !identity.matches(d) {
+        cmp(
+            "study and seed",
+            d.identity(),
+            format!("{} with seed {}", study.name, manifest.seed),
+        );
+    }
+    cmp(
+        "results revision",
+        results_revision_of(d.results_revision).to_string(),
+        RESULTS_REVISION.to_string(),
+    );
+    let step = manifest.time_step_s.unwrap_or(study.solver.time_step);
+    cmp("time step", format!("{:e} s", d.time_step_s), format!("{step:e} s"));
+    let or_none = |x: Option<String>| x.unwrap_or_else(|| "(not recorded)".into());
+    cmp("sampling", or_none(d.sampling.clone()), manifest.sampling.clone());
+    let range = manifest.batch_range(b);
+    cmp(
+        "variant range",
+        or_none(d.variant_range.map(|(a, z)| format!("{a}..{z}"))),
+        format!("{}..{}", range.start, range.end),
+    );
+    diff
 }
 
 /// What the batch loop needs besides the batch index.
@@ -423,7 +476,7 @@ impl BatchContext<'_> {
                 e => DurableError::from(e),
             })?;
         let info = self.engine.info();
-        let description = RunDescription::new(
+        let mut description = RunDescription::new(
             self.study,
             self.sampler.seed,
             range.end - range.start,
@@ -431,6 +484,9 @@ impl BatchContext<'_> {
             &info.device,
             started.elapsed().as_secs_f64(),
         );
+        // What a resume checks the batch against (batch_differences).
+        description.sampling = Some(manifest.sampling.clone());
+        description.variant_range = Some((range.start, range.end));
         let write = BatchWrite {
             b,
             meta: description.to_metadata(),
@@ -539,10 +595,28 @@ fn batch_loop(
 }
 
 /// Which batches are complete on disk (their checksums verified once,
-/// here), and the variants they hold: a resumed run's done work.
-fn complete_batches(store: &Store) -> (Vec<bool>, u64) {
+/// here) and integrated by this run, and the variants they hold: a resumed
+/// run's done work. A batch of another run (copied in, or left by an
+/// older grindmc) is said on stderr and integrated again, its files replaced.
+fn complete_batches(store: &Store, study: &Study, say: bool) -> (Vec<bool>, u64) {
     let manifest = &store.manifest;
-    let complete: Vec<bool> = (0..manifest.batch_count()).map(|b| store.is_complete(b)).collect();
+    let this_runs = |b: u64| match foreign_batch(store, study, b) {
+        Some(diff) if diff.is_empty() => true,
+        Some(diff) => {
+            if say {
+                eprintln!(
+                    "{}: batch {b} is not this run's ({}): integrating it again",
+                    store.dir.display(),
+                    diff.join("; ")
+                );
+            }
+            false
+        }
+        None => false,
+    };
+    let complete: Vec<bool> = (0..manifest.batch_count())
+        .map(|b| store.is_complete(b) && this_runs(b))
+        .collect();
     let variants = (0..manifest.batch_count())
         .filter(|&b| complete[b as usize])
         .map(|b| {
@@ -567,7 +641,7 @@ pub fn run_durable(
     let manifest = &store.manifest;
     let total = manifest.range_end - manifest.range_start;
     let progress = Progress::new(opts.progress, &study.name, total);
-    let (complete, on_disk) = complete_batches(&store);
+    let (complete, on_disk) = complete_batches(&store, study, opts.progress != ProgressMode::Hidden);
     if on_disk > 0 {
         if opts.progress != ProgressMode::Hidden {
             eprintln!(
