@@ -78,3 +78,181 @@ fn a_batch_of_another_seed_is_integrated_again_not_resumed() {
     }
     assert!(mine.join(RESULTS_MANIFEST).exists());
 }
+
+/// `grindmc args…`, killed and failed after `seconds` (a hang is a failure,
+/// not a stuck test).
+fn run_within(args: &[&str], seconds: u64) -> std::process::Output {
+    use std::time::{Duration, Instant};
+    let mut child = crate::common::grindmc_cpu(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(seconds);
+    while child.try_wait().unwrap().is_none() {
+        if Instant::now() > deadline {
+            child.kill().unwrap();
+            panic!("grindmc {args:?} did not end within {seconds} s");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+/// A finished run of 200 variants in `dir/NAME`.
+fn finished(dir: &Path, name: &str) -> std::path::PathBuf {
+    let out = dir.join(name);
+    let o = run_200(&out, "1");
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    out
+}
+
+#[cfg(unix)]
+#[test]
+fn a_link_at_the_lock_or_the_working_folder_is_refused_and_nothing_outside_is_written() {
+    use grindmc::output::files::LOCK_FILE;
+    use std::os::unix::fs::symlink;
+    let dir = tempfile::tempdir().unwrap();
+    let outside_file = dir.path().join("precious.txt");
+    std::fs::write(&outside_file, "keep me").unwrap();
+    let outside_dir = dir.path().join("elsewhere");
+    std::fs::create_dir(&outside_dir).unwrap();
+
+    let locked = dir.path().join("a");
+    std::fs::create_dir(&locked).unwrap();
+    symlink(&outside_file, locked.join(LOCK_FILE)).unwrap();
+    let o = run_200(&locked, "1");
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains(LOCK_FILE) && text(&o).contains("symbolic link"),
+        "{}",
+        text(&o)
+    );
+    assert_eq!(std::fs::read_to_string(&outside_file).unwrap(), "keep me");
+
+    let working = dir.path().join("b");
+    std::fs::create_dir(&working).unwrap();
+    symlink(&outside_dir, working.join(WORK_DIR)).unwrap();
+    let o = run_200(&working, "1");
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains(WORK_DIR) && text(&o).contains("symbolic link"),
+        "{}",
+        text(&o)
+    );
+    assert_eq!(
+        std::fs::read_dir(&outside_dir).unwrap().count(),
+        0,
+        "nothing written outside"
+    );
+
+    // A results file linked out of the folder: the run does not write through it.
+    let results = dir.path().join("c");
+    std::fs::create_dir(&results).unwrap();
+    symlink(&outside_file, results.join(grindmc::output::files::SEGMENTS_FILE)).unwrap();
+    let o = run_200(&results, "1");
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert_eq!(std::fs::read_to_string(&outside_file).unwrap(), "keep me");
+}
+
+#[cfg(unix)]
+#[test]
+fn a_manifest_of_dev_zero_a_fifo_or_a_linked_file_ends_at_once_with_bad_input() {
+    use grindmc::output::files::SEGMENTS_FILE;
+    use std::os::unix::fs::symlink;
+    let dir = tempfile::tempdir().unwrap();
+    let a = finished(dir.path(), "a");
+    let b = finished(dir.path(), "b");
+    let manifest = a.join(RESULTS_MANIFEST);
+    let original = std::fs::read_to_string(&manifest).unwrap();
+    let commands = |folder: &Path| -> Vec<Vec<String>> {
+        let f = s(folder).to_string();
+        vec![
+            vec!["report".into(), f.clone()],
+            vec![
+                "compare".into(),
+                f,
+                s(&b).into(),
+                "--out".into(),
+                s(&dir.path().join("cmp.parquet")).into(),
+            ],
+        ]
+    };
+    // 1: the manifest is a link to /dev/zero.
+    std::fs::remove_file(&manifest).unwrap();
+    symlink("/dev/zero", &manifest).unwrap();
+    for args in commands(&a) {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = run_within(&args, 60);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o));
+        assert!(text(&o).contains(RESULTS_MANIFEST), "{}", text(&o));
+    }
+    // 2: a listed file is a FIFO (opening and reading it would block for ever).
+    std::fs::remove_file(&manifest).unwrap();
+    std::fs::write(&manifest, &original).unwrap();
+    std::fs::rename(a.join(SEGMENTS_FILE), dir.path().join("segments.moved")).unwrap();
+    let status = std::process::Command::new("mkfifo")
+        .arg(a.join(SEGMENTS_FILE))
+        .status()
+        .unwrap();
+    assert!(status.success());
+    for args in commands(&a) {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = run_within(&args, 60);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o));
+        assert!(text(&o).contains("not a regular file"), "{}", text(&o));
+    }
+    // 3: a listed file is a link to /dev/zero.
+    std::fs::remove_file(a.join(SEGMENTS_FILE)).unwrap();
+    symlink("/dev/zero", a.join(SEGMENTS_FILE)).unwrap();
+    for args in commands(&a) {
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = run_within(&args, 60);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o));
+        assert!(text(&o).contains("symbolic link"), "{}", text(&o));
+    }
+}
+
+#[test]
+fn the_manifest_is_rewritten_from_grindmcs_own_lines_and_reads_as_sha256sum_writes_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = finished(dir.path(), "a");
+    let manifest = a.join(RESULTS_MANIFEST);
+    let original = std::fs::read_to_string(&manifest).unwrap();
+    // sha256sum's binary mode (`*`) and upper-case digests are the same checksums.
+    let binary: String = original
+        .lines()
+        .map(|l| {
+            let (sum, name) = l.split_once("  ").unwrap();
+            format!("{} *{name}\n", sum.to_uppercase())
+        })
+        .collect();
+    std::fs::write(&manifest, &binary).unwrap();
+    let o = run(&["report", s(&a)]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    // Lines grindmc did not write are not carried into the manifest it rewrites.
+    let forged = format!("{original}{}  notes.txt\nnot a checksum line\n", "0".repeat(64));
+    std::fs::write(&manifest, forged).unwrap();
+    let path = study();
+    let o = run(&[
+        "run",
+        &path,
+        "--variants",
+        "100",
+        "--batch-size",
+        "50",
+        "--keep",
+        "all",
+        "--force",
+        "--out",
+        s(&a),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let rewritten = std::fs::read_to_string(&manifest).unwrap();
+    assert!(
+        !rewritten.contains("notes.txt") && !rewritten.contains("not a checksum"),
+        "{rewritten}"
+    );
+    let o = run(&["report", s(&a)]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+}

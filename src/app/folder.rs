@@ -6,7 +6,8 @@ use std::path::Path;
 
 use super::DurableError;
 use crate::output::description::RunDescription;
-use crate::output::files::LOCK_FILE;
+use crate::output::files::{LOCK_FILE, MANIFESTED_FILES, RESULTS_MANIFEST, WORK_DIR};
+use crate::output::safe_file::{check_folder, check_regular, no_follow, MAX_STATE_BYTES};
 
 /// Which study and seed results are of: the study's content hash where
 /// both sides have one (a comment edited since does not matter), else the
@@ -66,6 +67,7 @@ pub(crate) fn existing_results(dir: &Path, file: &str) -> Result<Option<RunDescr
 /// Refuses when `dir/file` exists and holds results of another study or
 /// seed than `identity`, or cannot be read as grindmc results at all.
 pub(crate) fn check_results_folder(dir: &Path, file: &str, identity: ResultsIdentity<'_>) -> Result<(), DurableError> {
+    refuse_what_grindmc_did_not_make(dir)?;
     let what = match existing_results(dir, file) {
         Ok(None) => return Ok(()),
         Ok(Some(d)) if identity.matches(&d) => return Ok(()),
@@ -93,16 +95,12 @@ pub struct FolderLock {
 /// another process holds the lock (naming it).
 pub fn lock_results_folder(dir: &Path) -> Result<FolderLock, DurableError> {
     use std::io::{Read, Seek, Write};
-    if dir.exists() && !dir.is_dir() {
-        return Err(DurableError::BadFolder {
-            path: dir.to_path_buf(),
-            why: "is a file, not a folder; give --out a folder (it is created if missing)".into(),
-        });
-    }
+    refuse_a_file_for_the_folder(dir)?;
     std::fs::create_dir_all(dir).map_err(|source| crate::app::RunError::CreateDir {
         path: dir.to_path_buf(),
         source,
     })?;
+    refuse_what_grindmc_did_not_make(dir)?;
     let path = dir.join(LOCK_FILE);
     let io = |source| {
         crate::app::RunError::Output(crate::output::OutputError::Io {
@@ -110,18 +108,25 @@ pub fn lock_results_folder(dir: &Path) -> Result<FolderLock, DurableError> {
             source,
         })
     };
-    let mut file = std::fs::OpenOptions::new()
-        .read(true)
-        .write(true)
-        .create(true)
-        .truncate(false)
-        .open(&path)
-        .map_err(io)?;
+    let mut file = no_follow(
+        std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false),
+    )
+    .open(&path)
+    .map_err(io)?;
+    if !file.metadata().map_err(io)?.is_file() {
+        return Err(bad_name(&path, "is not a regular file".into()));
+    }
     match file.try_lock() {
         Ok(()) => {}
         Err(std::fs::TryLockError::WouldBlock) => {
             let mut holder = String::new();
-            let _ = file.read_to_string(&mut holder);
+            let _ = Read::by_ref(&mut file)
+                .take(MAX_STATE_BYTES)
+                .read_to_string(&mut holder);
             let holder = holder.trim();
             return Err(DurableError::Locked {
                 dir: dir.to_path_buf(),
@@ -139,4 +144,42 @@ pub fn lock_results_folder(dir: &Path) -> Result<FolderLock, DurableError> {
     file.rewind().map_err(io)?;
     file.write_all(holder.as_bytes()).map_err(io)?;
     Ok(FolderLock { _file: file })
+}
+
+/// A refusal of `path`, a name grindmc owns in a results folder, as bad input.
+fn bad_name(path: &Path, why: String) -> DurableError {
+    DurableError::BadFolder {
+        path: path.to_path_buf(),
+        why,
+    }
+}
+
+/// Refuses a results folder where one of the names grindmc writes is a
+/// symbolic link, or a FIFO, device or socket, or where its working folder
+/// is not a folder: grindmc would otherwise write through it, outside the
+/// folder, or hang reading it. (A folder in a file's place is harmless:
+/// reading it fails, and so does the rename over it, each naming it.)
+fn refuse_what_grindmc_did_not_make(dir: &Path) -> Result<(), DurableError> {
+    refuse_a_file_for_the_folder(dir)?;
+    let files = MANIFESTED_FILES.iter().chain([&LOCK_FILE, &RESULTS_MANIFEST]);
+    for name in files {
+        let path = dir.join(name);
+        if path.symlink_metadata().is_ok_and(|m| m.is_dir()) {
+            continue;
+        }
+        check_regular(&path).map_err(|e| bad_name(&path, e.to_string()))?;
+    }
+    let work = dir.join(WORK_DIR);
+    check_folder(&work).map_err(|e| bad_name(&work, e.to_string()))
+}
+
+/// Refuses a results folder that exists and is not a folder (bad input).
+fn refuse_a_file_for_the_folder(dir: &Path) -> Result<(), DurableError> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(DurableError::BadFolder {
+            path: dir.to_path_buf(),
+            why: "is a file, not a folder; give --out a folder (it is created if missing)".into(),
+        });
+    }
+    Ok(())
 }

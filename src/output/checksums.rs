@@ -11,12 +11,14 @@ use std::path::Path;
 use sha2::{Digest, Sha256};
 
 use super::atomic::write_text_atomic;
-use super::files::RESULTS_MANIFEST;
+use super::files::{MANIFESTED_FILES, RESULTS_MANIFEST};
+use super::safe_file::{open_regular, read_text_limited, MAX_MANIFEST_BYTES};
 use super::OutputError;
 
-/// The SHA-256 of a file's contents, lower-case hex.
+/// The SHA-256 of a regular file's contents, lower-case hex (a link, FIFO
+/// or device is refused: reading one may never end).
 pub(crate) fn sha256_file(path: &Path) -> std::io::Result<String> {
-    let mut file = File::open(path)?;
+    let mut file: File = open_regular(path)?;
     let mut hasher = Sha256::new();
     let mut buf = vec![0u8; 1 << 16];
     loop {
@@ -29,15 +31,30 @@ pub(crate) fn sha256_file(path: &Path) -> std::io::Result<String> {
     Ok(format!("{:x}", hasher.finalize()))
 }
 
-/// The manifest's entries (file name, SHA-256), empty when there is none or
-/// it cannot be read (it is then rewritten from the files).
+/// One line of a manifest in `sha256sum`'s format: 64 hex digits, a
+/// space, then a space (text mode) or `*` (binary mode), then the name.
+/// The digest is returned in lower case, as [`sha256_file`] gives it.
+fn parse_line(line: &str) -> Option<(String, &str)> {
+    let (sum, rest) = line.split_at_checked(64)?;
+    let name = rest.strip_prefix("  ").or_else(|| rest.strip_prefix(" *"))?;
+    sum.bytes()
+        .all(|b| b.is_ascii_hexdigit())
+        .then(|| (sum.to_ascii_lowercase(), name))
+}
+
+/// The entries (file name, SHA-256) of the manifest grindmc wrote: only
+/// well-formed lines naming one of grindmc's files, once each. Lines it
+/// did not write (or a manifest it cannot read, a link among them) are
+/// dropped: the rewritten manifest lists what grindmc wrote.
 fn entries(dir: &Path) -> Vec<(String, String)> {
-    std::fs::read_to_string(dir.join(RESULTS_MANIFEST))
-        .unwrap_or_default()
-        .lines()
-        .filter_map(|l| l.split_once("  "))
-        .map(|(sum, name)| (name.to_string(), sum.to_string()))
-        .collect()
+    let text = read_text_limited(&dir.join(RESULTS_MANIFEST), MAX_MANIFEST_BYTES).unwrap_or_default();
+    let mut entries: Vec<(String, String)> = Vec::new();
+    for (sum, name) in text.lines().filter_map(parse_line) {
+        if MANIFESTED_FILES.contains(&name) && !entries.iter().any(|(n, _)| n == name) {
+            entries.push((name.to_string(), sum));
+        }
+    }
+    entries
 }
 
 fn write_entries(dir: &Path, entries: &[(String, String)]) -> Result<(), OutputError> {
@@ -104,7 +121,7 @@ pub enum VerifyError {
 /// `required` is listed.
 pub fn verify_results(dir: &Path, required: &[&str]) -> Result<(), VerifyError> {
     let manifest = dir.join(RESULTS_MANIFEST);
-    let text = match std::fs::read_to_string(&manifest) {
+    let text = match read_text_limited(&manifest, MAX_MANIFEST_BYTES) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Err(VerifyError::Missing(dir.to_path_buf())),
         Err(e) => {
@@ -120,8 +137,11 @@ pub fn verify_results(dir: &Path, required: &[&str]) -> Result<(), VerifyError> 
     };
     let mut listed = Vec::new();
     for (k, line) in text.lines().enumerate() {
-        let Some((sum, name)) = line.split_once("  ") else {
-            return Err(unreadable(format!("line {}: not `SHA256  FILE`", k + 1)));
+        let Some((sum, name)) = parse_line(line) else {
+            return Err(unreadable(format!(
+                "line {}: not `SHA256  FILE` (64 hex digits, two spaces or a space and `*`, a file name)",
+                k + 1
+            )));
         };
         if name.contains('/') || name.contains('\\') || name.starts_with('.') {
             return Err(unreadable(format!(

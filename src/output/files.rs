@@ -46,6 +46,24 @@ pub const WORK_DIR: &str = ".grindmc-run";
 /// The final files of a run or merge, as the results manifest lists them.
 pub const RESULT_FILES: [&str; 5] = [SEGMENTS_FILE, PART_FILE, VARIANTS_FILE, SAMPLES_FILE, SENSITIVITY_FILE];
 
+/// Every file a results manifest may list: what `run`, `merge`, `sweep`,
+/// `tune` and the rare-event estimators record in it. A line of an
+/// existing manifest naming anything else is not grindmc's and is dropped
+/// when the manifest is rewritten.
+pub const MANIFESTED_FILES: [&str; 11] = [
+    SEGMENTS_FILE,
+    PART_FILE,
+    VARIANTS_FILE,
+    SAMPLES_FILE,
+    SENSITIVITY_FILE,
+    ESTIMATES_FILE,
+    DESIGN_POINTS_FILE,
+    SWEEP_FILE,
+    TUNE_FILE,
+    TUNE_CURVES_FILE,
+    TUNED_STUDY_FILE,
+];
+
 /// The default results folder of a study: `results/NAME`.
 pub fn default_results_dir(study_name: &str) -> PathBuf {
     Path::new(DEFAULT_RESULTS_DIR).join(study_name)

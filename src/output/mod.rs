@@ -30,6 +30,7 @@ pub mod parquet;
 pub mod part;
 pub mod path_segments;
 pub mod reference;
+pub mod safe_file;
 pub mod samples;
 pub mod segments;
 pub mod sensitivity;

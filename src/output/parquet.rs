@@ -102,9 +102,10 @@ pub(crate) fn parquet_error(path: &Path) -> impl Fn(ParquetError) -> OutputError
     }
 }
 
-/// Opens `path` for reading; the error names it.
-fn open_file(path: &Path) -> Result<File, OutputError> {
-    File::open(path).map_err(|source| OutputError::Io {
+/// Opens `path` for reading, when it is a regular file and not a link
+/// ([`super::safe_file`]); the error names it.
+pub(crate) fn open_file(path: &Path) -> Result<File, OutputError> {
+    super::safe_file::open_regular(path).map_err(|source| OutputError::Io {
         path: path.to_path_buf(),
         source,
     })

@@ -14,6 +14,7 @@ use super::description::results_revision_of;
 use super::files::WORK_DIR;
 use super::metadata::RunMetadata;
 use super::parquet::write_atomic;
+use super::safe_file::{check_folder, read_text_limited, MAX_STATE_BYTES};
 use super::samples::samples_batch;
 use super::variants::{variants_batch, write_variants_atomic};
 use super::OutputError;
@@ -140,7 +141,7 @@ impl Store {
     /// An error names the manifest and says why it cannot be read.
     pub(crate) fn existing_manifest(out: &Path) -> Result<Option<Manifest>, (PathBuf, String)> {
         let path = out.join(WORK_DIR).join(MANIFEST);
-        match std::fs::read_to_string(&path) {
+        match read_text_limited(&path, MAX_STATE_BYTES) {
             Ok(text) => toml::from_str(&text)
                 .map(Some)
                 .map_err(|e| (path.clone(), format!("unreadable run manifest: {e}"))),
@@ -153,6 +154,7 @@ impl Store {
     /// one of another run) as needed. The caller has checked for conflicts.
     pub fn open(out: &Path, manifest: Manifest) -> Result<Store, OutputError> {
         let dir = out.join(WORK_DIR);
+        check_folder(&dir).map_err(io_err(&dir))?;
         if let Ok(Some(existing)) = Self::existing_manifest(out) {
             if !existing.differences(&manifest).is_empty() {
                 std::fs::remove_dir_all(&dir).map_err(io_err(&dir))?;
@@ -183,7 +185,7 @@ impl Store {
     /// True when batch `k` is complete and both files match their checksums.
     pub(crate) fn is_complete(&self, k: u64) -> bool {
         let (_, _, sums) = Self::names(k);
-        let Ok(text) = std::fs::read_to_string(self.dir.join(sums)) else {
+        let Ok(text) = read_text_limited(&self.dir.join(sums), MAX_STATE_BYTES) else {
             return false;
         };
         let mut lines = text.lines();

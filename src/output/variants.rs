@@ -24,7 +24,7 @@ use super::description::VariantRows;
 use super::files::VARIANTS_FILE;
 use super::metadata::RunMetadata;
 use super::parquet::{
-    open_reader, parquet_error, projected_builder, read_footer, schema_with_run_metadata, write_file_atomic,
+    open_file, open_reader, parquet_error, projected_builder, read_footer, schema_with_run_metadata, write_file_atomic,
     writer_properties, BatchReader, Footer, RowGroupSink,
 };
 use super::OutputError;
@@ -474,10 +474,7 @@ struct SegmentGroups {
 impl SegmentGroups {
     fn open(path: &Path) -> Result<Self, OutputError> {
         use parquet::file::metadata::{PageIndexPolicy, ParquetMetaDataReader};
-        let file = File::open(path).map_err(|source| OutputError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let file = open_file(path)?;
         let metadata = ParquetMetaDataReader::new()
             .with_page_index_policy(PageIndexPolicy::Optional)
             .parse_and_finish(&file)
@@ -510,10 +507,7 @@ impl SegmentGroups {
         let Some(groups) = groups.filter(|g| !g.is_empty()) else {
             return Ok(());
         };
-        let file = File::open(&self.path).map_err(|source| OutputError::Io {
-            path: self.path.clone(),
-            source,
-        })?;
+        let file = open_file(&self.path)?;
         let page_index = self.metadata.page_index();
         for &k in groups {
             let rg = self.metadata.row_group(k);
