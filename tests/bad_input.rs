@@ -296,6 +296,30 @@ fn names_and_segment_counts_are_bounded() {
 }
 
 #[test]
+fn names_that_would_act_on_a_terminal_are_refused_and_shown_escaped() {
+    // TOML escapes: ESC clearing the screen, CR/LF forging a verdict line,
+    // RIGHT-TO-LEFT OVERRIDE reordering what follows it.
+    for (escape, shown) in [
+        ("\\u001b[2J", "\\u{1b}[2J"),
+        ("ok\\rPASS", "ok\\u{d}PASS"),
+        ("a\\nverdict: passes", "a\\u{a}verdict: passes"),
+        ("\\u202Eevil", "\\u{202e}evil"),
+    ] {
+        let text = edited("name = \"hold\"", &format!("name = \"{escape}\""));
+        rejects(&text, &["path.segment[0].name", shown, "control characters"]);
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("bad.toml");
+        std::fs::write(&file, &text).unwrap();
+        let run = grindmc(&["check", file.to_str().unwrap()]);
+        assert!(
+            !run.stderr.contains('\u{1b}') && !run.stderr.contains('\u{202E}'),
+            "{:?}",
+            run.stderr
+        );
+    }
+}
+
+#[test]
 fn distribution_checks() {
     rejects(
         &edited("kt = 8.0e4", "kt = { dist = \"normal\", mean = 8.0e4, sd = 4.0e3 }"),

@@ -473,3 +473,42 @@ fn refusals_come_before_the_pilot_and_the_estimate() {
     .concat());
     before_work(&tune, 2, "--p-over-target");
 }
+
+#[test]
+fn a_batch_larger_than_memory_is_refused_before_anything_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("res");
+    for yes in [false, true] {
+        let mut extra = vec!["--batch-size", "1e12"];
+        if yes {
+            extra.push("--yes");
+        }
+        let o = complete_run(&out, "1e12", &extra);
+        assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+        let said = text(&o);
+        assert!(
+            said.contains("--batch-size 1000000000000") && said.contains("of memory"),
+            "{said}"
+        );
+        assert!(said.contains("use --batch-size"), "{said}");
+        assert!(!said.contains("work:"), "refused before the estimate: {said}");
+        assert!(!out.join(WORK_DIR).exists());
+    }
+}
+
+#[test]
+fn the_last_shard_of_the_largest_variant_count_ends_where_the_range_ends() {
+    // 2^64 − 1 variants in 2^64 − 1 shards: the last shard is the one
+    // variant 2^64 − 2; its batch must not wrap past u64::MAX.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("res");
+    let max = u64::MAX.to_string();
+    let last = format!("{}/{max}", u64::MAX - 1);
+    let o = complete_run(&out, &max, &["--shard", &last, "--batch-size", "4"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let table = grindmc::output::parquet::read_table(&out.join(SEGMENTS_FILE)).unwrap();
+    let meta = |key: &str| table.metadata.get(key).map(str::to_string);
+    assert_eq!(meta("grindmc.variant_start"), Some((u64::MAX - 1).to_string()));
+    assert_eq!(meta("grindmc.variant_end"), Some(max.clone()));
+    assert_eq!(meta("grindmc.variants"), Some("1".into()));
+}

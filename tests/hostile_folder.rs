@@ -256,3 +256,32 @@ fn the_manifest_is_rewritten_from_grindmcs_own_lines_and_reads_as_sha256sum_writ
     let o = run(&["report", s(&a)]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
 }
+
+#[test]
+fn compare_never_writes_over_results_nor_both_outputs_into_one_file() {
+    use grindmc::output::files::SEGMENTS_FILE;
+    let dir = tempfile::tempdir().unwrap();
+    let a = finished(dir.path(), "a");
+    let b = a.clone();
+    let before = std::fs::read(a.join(SEGMENTS_FILE)).unwrap();
+    let refused = |out: &Path, says: &str| {
+        let o = run(&["compare", s(&a), s(&b), "--out", s(out)]);
+        assert_eq!(o.status.code(), Some(2), "--out {}: {}", out.display(), text(&o));
+        assert!(text(&o).contains(says), "--out {}: {}", out.display(), text(&o));
+    };
+    refused(&a.join(SEGMENTS_FILE), "never writes over results");
+    refused(&a.join("report.parquet"), "never writes over results"); // its page: report.html
+    refused(&dir.path().join("x.html"), "must end in .parquet");
+    refused(dir.path(), "is a folder");
+    assert_eq!(
+        std::fs::read(a.join(SEGMENTS_FILE)).unwrap(),
+        before,
+        "A's results are left alone"
+    );
+    let o = run(&["report", s(&a)]);
+    assert_eq!(o.status.code(), Some(0), "A still verifies: {}", text(&o));
+    let fine = dir.path().join("a-vs-a.parquet");
+    let o = run(&["compare", s(&a), s(&b), "--out", s(&fine)]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(fine.exists() && fine.with_extension("html").exists());
+}

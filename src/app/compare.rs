@@ -29,6 +29,42 @@ pub enum CompareError {
     Verify(#[from] VerifyError),
     #[error("{path}: {message}")]
     Content { path: PathBuf, message: String },
+    /// `--out` cannot be the comparison's file (bad input).
+    #[error("--out {}: {why}", path.display())]
+    BadOut { path: PathBuf, why: String },
+}
+
+/// Refuses an `--out` that is not a Parquet file name the comparison may
+/// take: a folder, a name without `.parquet` (its page, `.html` beside it,
+/// would be the same file or an odd one), or a name grindmc writes in a
+/// results folder (the comparison never replaces results).
+fn check_out(out: &Path) -> Result<(), CompareError> {
+    use crate::output::files::{compare_page, LOCK_FILE, MANIFESTED_FILES, REPORT_FILE, RESULTS_MANIFEST};
+    let bad = |why: &str| {
+        Err(CompareError::BadOut {
+            path: out.to_path_buf(),
+            why: why.to_string(),
+        })
+    };
+    if out.is_dir() {
+        return bad("is a folder; give the comparison's Parquet file (its page goes beside it as .html)");
+    }
+    if out.extension().and_then(|e| e.to_str()) != Some("parquet") {
+        return bad("must end in .parquet (the page is written beside it, with .html)");
+    }
+    let results_names = MANIFESTED_FILES
+        .iter()
+        .chain([&RESULTS_MANIFEST, &LOCK_FILE, &REPORT_FILE]);
+    let page = compare_page(out);
+    for path in [out, page.as_path()] {
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+        if results_names.clone().any(|r| *r == name) {
+            return bad(&format!(
+                "{name} is a file of grindmc's results; compare never writes over results: give another name (e.g. compare.parquet)"
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// One run as `compare` reads it.
@@ -169,6 +205,7 @@ fn pair_segments(a: &PathSegments, b: &PathSegments, by_name: bool) -> Result<Pa
 /// results manifest unless `verify` is false) and writes the rows to `out`
 /// (Parquet).
 pub fn compare(a: &Path, b: &Path, by_name: bool, verify: bool, out: &Path) -> Result<Comparison, CompareError> {
+    check_out(out)?;
     let (a, b) = (read_run(a, verify)?, read_run(b, verify)?);
     let (pairs, unpaired) = pair_segments(&a.path, &b.path, by_name)?;
     let mut rows = Vec::new();

@@ -8,6 +8,8 @@ use std::time::Instant;
 use super::progress::format_duration;
 use super::{simulate, RunError};
 use crate::engine::Engine;
+use crate::model::{SegmentMetrics, VariantOutcome};
+use crate::sampling::Sample;
 use crate::study::Study;
 
 /// Steps of each calibration variant: long enough to time, short enough to
@@ -111,7 +113,59 @@ pub fn estimate_work(study: &Study, engine: &dyn Engine, seed: u64, variants: u6
     })
 }
 
-fn bytes_text(bytes: f64) -> String {
+/// Bytes a run holds in memory at the peak for batches of `batch`
+/// variants: three batches alive at once (one integrating, one queued for
+/// the writer, one being written), each as its samples and outcomes and as
+/// the Arrow columns they are encoded into.
+pub fn batch_memory(study: &Study, batch: u64) -> f64 {
+    use std::mem::size_of;
+    let outcome = size_of::<VariantOutcome>() + study.segments.len() * size_of::<SegmentMetrics>();
+    let sample = size_of::<Sample>() + study.inputs.len() * size_of::<f64>();
+    3.0 * batch as f64 * ((outcome + sample) as f64 + bytes_per_variant(study))
+}
+
+/// The memory this machine has available for a new process, bytes
+/// (Linux's `MemAvailable`); `None` where it cannot be read.
+pub fn available_memory() -> Option<f64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024.0)
+}
+
+/// Free bytes for an unprivileged writer on the file system that holds
+/// `path` (or the nearest folder above it that exists); `None` where it
+/// cannot be asked.
+pub fn free_disk(path: &std::path::Path) -> Option<f64> {
+    let existing = path
+        .ancestors()
+        .find(|p| p.exists() && !p.as_os_str().is_empty())
+        .unwrap_or(std::path::Path::new("."));
+    free_disk_of(existing)
+}
+
+#[cfg(unix)]
+fn free_disk_of(path: &std::path::Path) -> Option<f64> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(path.as_os_str().as_bytes()).ok()?;
+    let mut stat = std::mem::MaybeUninit::<libc::statvfs>::zeroed();
+    // SAFETY: `c` is a NUL-terminated path and `stat` a buffer of the
+    // struct statvfs fills; it is read only when the call succeeded.
+    let stat = unsafe {
+        if libc::statvfs(c.as_ptr(), stat.as_mut_ptr()) != 0 {
+            return None;
+        }
+        stat.assume_init()
+    };
+    Some(stat.f_bavail as f64 * stat.f_frsize as f64)
+}
+
+#[cfg(not(unix))]
+fn free_disk_of(_: &std::path::Path) -> Option<f64> {
+    None
+}
+
+pub(crate) fn bytes_text(bytes: f64) -> String {
     match bytes {
         b if b < 1e6 => format!("{:.0} kB", b / 1e3),
         b if b < 1e9 => format!("{:.0} MB", b / 1e6),

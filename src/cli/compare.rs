@@ -26,9 +26,10 @@ pub struct CompareArgs {
 
 pub(super) fn compare(args: CompareArgs) -> Result<(), CliError> {
     let cmp = compare_runs(&args.a, &args.b, args.by_name, !args.no_verify, &args.out).map_err(|e| match e {
-        e @ (CompareError::Mismatch(_) | CompareError::Verify(_) | CompareError::Content { .. }) => {
-            CliError::Usage(e.to_string())
-        }
+        e @ (CompareError::Mismatch(_)
+        | CompareError::Verify(_)
+        | CompareError::Content { .. }
+        | CompareError::BadOut { .. }) => CliError::Usage(e.to_string()),
         e => runtime(e),
     })?;
     let page = crate::report::compare::write_compare_page(&cmp, &args.out).map_err(runtime)?;

@@ -441,7 +441,7 @@ fn check_work(
     variants: u64,
     in_memory: bool,
     yes: bool,
-) -> Result<(), CliError> {
+) -> Result<crate::app::estimate::WorkEstimate, CliError> {
     let estimate = crate::app::estimate::estimate_work(study, engine, seed, variants).map_err(|e| match e {
         RunError::Engine(EngineError::Interrupted) => {
             CliError::Interrupted("interrupted during the work estimate: nothing written".into())
@@ -454,7 +454,7 @@ fn check_work(
         Some(why) if !yes => Err(CliError::Usage(format!(
             "this run needs {why}: pass --yes to start it anyway, or use fewer --variants, a larger solver.time_step or --shard"
         ))),
-        _ => Ok(()),
+        _ => Ok(estimate),
     }
 }
 
@@ -526,10 +526,25 @@ fn capped_threads(requested: usize) -> usize {
 /// clap value parser: a whole number of at least 1.
 fn at_least_one<T: std::str::FromStr + Default + PartialEq>(text: &str) -> Result<T, String> {
     let whole = "must be a whole number of at least 1 (1000000, 1_000_000 and 1e6 are the same)";
-    match whole_number_text(text).ok_or(whole)?.parse::<T>() {
+    let digits = whole_number_text(text).ok_or(whole)?;
+    match digits.parse::<T>() {
         Ok(n) if n == T::default() => Err("must be at least 1".into()),
         Ok(n) => Ok(n),
+        // Digits that do not parse are too many for the option's type.
+        Err(_) if digits.bytes().all(|b| b.is_ascii_digit()) => Err(format!(
+            "is too large: at most {} (of the option's {}-bit range)",
+            u64_max_of::<T>(),
+            8 * std::mem::size_of::<T>()
+        )),
         Err(_) => Err(whole.into()),
+    }
+}
+
+/// The largest value of an unsigned integer type of `T`'s size.
+fn u64_max_of<T>() -> u64 {
+    match std::mem::size_of::<T>() {
+        n @ 1..=7 => (1u64 << (8 * n)) - 1,
+        _ => u64::MAX,
     }
 }
 
@@ -667,6 +682,14 @@ mod tests {
     fn counts_must_be_whole_and_positive() {
         assert_eq!(at_least_one::<u64>("1"), Ok(1));
         assert_eq!(at_least_one::<u64>("262144"), Ok(262_144));
+        let too_large = at_least_one::<u64>("18446744073709551616").unwrap_err();
+        assert!(
+            too_large.contains("too large: at most 18446744073709551615"),
+            "{too_large}"
+        );
+        let too_large = at_least_one::<u32>("4294967296").unwrap_err();
+        assert!(too_large.contains("at most 4294967295"), "{too_large}");
+        assert_eq!(at_least_one::<u32>("4294967295"), Ok(u32::MAX));
         assert!(at_least_one::<u64>("0").is_err());
         assert!(at_least_one::<u64>("-3").is_err());
         assert!(at_least_one::<u64>("2.5").is_err());

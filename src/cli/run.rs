@@ -51,6 +51,9 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
         .unwrap_or_else(|| crate::output::files::default_results_dir(&study.name));
     // Before the pilot and the estimate; the run checks again under the lock.
     super::refuse_other_results(&out, crate::output::files::SEGMENTS_FILE, &study, seed, args.force)?;
+    if let Some(b) = args.batch_size {
+        check_batch_memory(&study, b)?;
+    }
     let study = args.step.apply(study, &args.engine, plan)?;
     let engine = args.engine.engine()?;
     let batch_size = args.batch_size.unwrap_or(if engine.info().backend == "cpu" {
@@ -74,9 +77,10 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
             ProgressMode::Lines
         },
     };
+    check_batch_memory(&study, batch_size)?;
     eprintln!("{}", start_line(&study, &opts, &engine.info().device));
     let range = shard_range(opts.variants, opts.shard);
-    check_work(
+    let estimate = check_work(
         &study,
         engine.as_ref(),
         opts.seed,
@@ -84,6 +88,7 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
         false,
         args.yes,
     )?;
+    check_free_disk(&out, estimate.bytes, args.yes)?;
     let report = match run_durable(&study, engine.as_ref(), &out, &opts) {
         Ok(r) => r,
         Err(DurableError::Interrupted { done, total }) => {
@@ -203,4 +208,44 @@ fn check_stop_rule(args: &RunArgs, design: Design, study: &Study) -> Result<(), 
 fn check_failed_share(report: &RunReport, limit: f64) -> Result<(), CliError> {
     let failed: u64 = report.failures.values().sum();
     check_failed_count(failed, report.variants_done, limit)
+}
+
+/// Refuses (bad input, `--yes` or not: the allocation would abort the
+/// process) a batch size whose batches do not fit in this machine's
+/// available memory, naming the size that does.
+fn check_batch_memory(study: &Study, batch_size: u64) -> Result<(), CliError> {
+    use crate::app::estimate::{available_memory, batch_memory, bytes_text};
+    let Some(available) = available_memory() else {
+        return Ok(());
+    };
+    let needed = batch_memory(study, batch_size);
+    // Half of what is available: the engine's own buffers and the reader's come on top.
+    let budget = available / 2.0;
+    if needed <= budget {
+        return Ok(());
+    }
+    let fits = (budget / batch_memory(study, 1)).floor().max(1.0) as u64;
+    Err(CliError::Usage(format!(
+        "--batch-size {batch_size}: batches of {batch_size} variants of {} hold about {} of memory, more than half the {} this machine has available; use --batch-size {} or less",
+        study.name,
+        bytes_text(needed),
+        bytes_text(available),
+        fits
+    )))
+}
+
+/// Refuses a run whose results need more disk than the results folder's
+/// file system has free, unless `yes` (the estimate is an upper bound: the
+/// files uncompressed).
+fn check_free_disk(out: &std::path::Path, needed: f64, yes: bool) -> Result<(), CliError> {
+    use crate::app::estimate::{bytes_text, free_disk};
+    match free_disk(out) {
+        Some(free) if needed > free && !yes => Err(CliError::Usage(format!(
+            "{}: this run needs up to {} of disk at the peak, and {} is free there; free space, use another --out, fewer --variants or --shard, or pass --yes (the estimate is an upper bound: the files uncompressed)",
+            out.display(),
+            bytes_text(needed),
+            bytes_text(free)
+        ))),
+        _ => Ok(()),
+    }
 }

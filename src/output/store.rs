@@ -68,8 +68,9 @@ impl Manifest {
 
     /// Variant indices of batch `k`.
     pub(crate) fn batch_range(&self, k: u64) -> std::ops::Range<u64> {
-        let start = self.range_start + k * self.batch_size;
-        start..(start + self.batch_size).min(self.range_end)
+        // Saturating: the last batch of a range ending near u64::MAX.
+        let start = self.range_start.saturating_add(k.saturating_mul(self.batch_size));
+        start..start.saturating_add(self.batch_size).min(self.range_end)
     }
 
     /// What differs from `other`, for messages; empty when they match.

@@ -17,14 +17,32 @@ use super::{
     SegmentTargets, Solver, StepRule, Study, StudyError, DEFAULT_ACCURACY,
 };
 
-/// A name as the error message shows it: quoted, and cut after 40 characters.
+/// True for a character a name may not hold: a control character (ESC,
+/// CR, LF, … would act on the terminal that prints the name, or forge a
+/// line of grindmc's output) or a bidirectional formatting character
+/// (U+202A–U+202E, U+2066–U+2069, the marks U+200E, U+200F, U+061C: they
+/// reorder the text shown around them).
+fn is_unprintable(c: char) -> bool {
+    c.is_control()
+        || matches!(c, '\u{202A}'..='\u{202E}' | '\u{2066}'..='\u{2069}' | '\u{200E}' | '\u{200F}' | '\u{061C}')
+}
+
+/// A name as the error message shows it: quoted, cut after 40 characters,
+/// and each unprintable character written as its escape (`\u{1b}`).
 fn quoted_name(name: &str) -> String {
     const SHOWN: usize = 40;
+    let shown = |c: char| {
+        if is_unprintable(c) {
+            c.escape_unicode().to_string()
+        } else {
+            c.to_string()
+        }
+    };
     let count = name.chars().count();
+    let head: String = name.chars().take(SHOWN).map(shown).collect();
     if count <= SHOWN {
-        format!("\"{name}\"")
+        format!("\"{head}\"")
     } else {
-        let head: String = name.chars().take(SHOWN).collect();
         format!("\"{head}…\" ({} bytes)", name.len())
     }
 }
@@ -617,6 +635,13 @@ fn segment_spec(
             &key("name"),
             quoted_name(&s.name),
             format!("must be a non-empty name of at most {MAX_NAME_BYTES} bytes"),
+        ));
+    }
+    if s.name.chars().any(is_unprintable) {
+        return Err(b.invalid(
+            &key("name"),
+            quoted_name(&s.name),
+            "must not hold control characters (escape, carriage return, line feed, tab, …) or bidirectional formatting characters (U+202A–U+202E, U+2066–U+2069, U+200E, U+200F, U+061C): names are printed on terminals and in reports".into(),
         ));
     }
     if !(s.duration > 0.0 && s.duration <= MAX_SEGMENT_DURATION) {
