@@ -246,11 +246,66 @@ fn sweep_reproduces_the_plain_run_at_the_study_value_and_reports_the_window() {
 }
 
 #[test]
+fn a_swept_time_step_is_the_step_each_point_integrates_at() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sweep");
+    let file = study_path("bench/basin-mixer-short.toml");
+    let study = load("bench/basin-mixer-short.toml");
+    let o = grindmc(&[
+        "sweep",
+        s(&file),
+        "--param",
+        "solver.time_step=1e-4:2e-4:2",
+        "--variants",
+        "100",
+        "--backend",
+        "cpu",
+        "--out",
+        s(&out),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let table = read_sweep(&out.join(SWEEP_FILE)).expect("sweep.parquet readable");
+    assert_eq!(table.axis(0), [1e-4, 2e-4], "the step of each point, in its column");
+    for point in &table.points {
+        let dt = point.values[0];
+        let at_dt = study.with_fixed_time_step(dt).unwrap();
+        let plain = simulate(
+            &at_dt,
+            &grindmc::engine::cpu::CpuEngine::default(),
+            study.seed,
+            100,
+            false,
+        )
+        .unwrap();
+        let ratio = plain
+            .stats
+            .iter()
+            .filter_map(|st| Some(st.fn_max_p99? / st.fn_max_limit?))
+            .fold(None, |w: Option<f64>, r| Some(w.map_or(r, |w| w.max(r))));
+        assert_eq!(
+            point.worst_force_ratio, ratio,
+            "point at {dt} s = a plain run at {dt} s"
+        );
+    }
+    assert_ne!(
+        table.points[0].worst_force_ratio, table.points[1].worst_force_ratio,
+        "the step changes the integration, so the force quantile"
+    );
+}
+
+#[test]
 fn sweep_and_report_refuse_bad_input() {
     let dir = tempfile::tempdir().unwrap();
     let file = study_path("bench/basin-mixer-short.toml");
     let out = dir.path().join("x");
-    let cases: [(&[&str], &str); 4] = [
+    let cases: [(&[&str], &str); 8] = [
+        (
+            &["--param", "solver.time_step=1e-4:2e-4:2", "--time-step", "5e-5"],
+            "drop --time-step",
+        ),
+        (&["--param", "study.seed=1:2:2"], "cannot be swept"),
+        (&["--param", "sampling.design=1:2:2"], "plain Monte Carlo"),
+        (&["--param", "solver.warmup_steps=10:20:2"], "only solver.time_step"),
         (&["--param", "machine.nope=1:2:2"], "machine.nope"),
         (&["--param", "path.segment[40].duration=0.1:0.2:2"], "index 0 to"),
         (&["--param", "path.wheel_speed=1:2"], "KEY=START:STOP:COUNT"),

@@ -82,6 +82,36 @@ impl FromStr for ParamSpec {
     }
 }
 
+/// The swept key that sets each grid point's own time step (recorded per
+/// point in its column of sweep.parquet) instead of the command's one.
+pub const TIME_STEP_KEY: &str = "solver.time_step";
+
+/// Keys a sweep cannot vary, with what to use instead: the run-level
+/// settings every grid point shares (the sweep's own options).
+const FIXED_PREFIXES: [(&str, &str); 3] = [
+    ("study.", "the study's name, seed, variant count and estimator are the sweep's own (--seed, --variants); a sweep is plain Monte Carlo"),
+    ("sampling.", "every grid point samples by plain Monte Carlo with the same seed"),
+    ("solver.", "of the solver, only solver.time_step can be swept"),
+];
+
+/// Refuses a `--param` key the sweep would accept and then not apply.
+fn check_sweepable(key: &str) -> Result<(), String> {
+    if key == TIME_STEP_KEY {
+        return Ok(());
+    }
+    match FIXED_PREFIXES.iter().find(|(prefix, _)| key.starts_with(prefix)) {
+        Some((_, why)) => Err(format!(
+            "cannot be swept: {why}. A sweep varies a number of the robot, machine, path, tolerances or targets tables (docs/study-keys.md lists them), or solver.time_step"
+        )),
+        None => Ok(()),
+    }
+}
+
+/// True when the sweep varies the time step itself.
+pub fn sweeps_time_step(params: &[ParamSpec]) -> bool {
+    params.iter().any(|p| p.key == TIME_STEP_KEY)
+}
+
 /// A sweep failed.
 #[derive(Debug, thiserror::Error)]
 pub(crate) enum SweepError {
@@ -207,6 +237,13 @@ pub(crate) fn point_studies(file: &Path, params: &[ParamSpec]) -> Result<(Study,
         file: file.to_path_buf(),
         message: e.to_string(),
     })?;
+    for p in params {
+        check_sweepable(&p.key).map_err(|message| SweepError::Key {
+            file: file.to_path_buf(),
+            key: p.key.clone(),
+            message,
+        })?;
+    }
     let mut studies = Vec::new();
     for (point, values) in grid(params).into_iter().enumerate() {
         let mut edited = doc.clone();
@@ -263,8 +300,13 @@ pub(crate) fn run_sweep(
     show_progress: bool,
 ) -> Result<SweepResult, SweepError> {
     let (mut base, studies) = points;
-    // Every point at the step the command chose for the study as written.
+    // Every point at the step the command chose for the study as written,
+    // unless the step is what is swept: then each point keeps its own.
+    let own_step = sweeps_time_step(params);
     let stepped = |study: &Study| -> Result<Study, SweepError> {
+        if own_step {
+            return Ok(study.clone());
+        }
         let mut s = study
             .at_time_step(solver.time_step)
             .map_err(|e| SweepError::Run(e.into()))?;

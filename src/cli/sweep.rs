@@ -80,6 +80,12 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         seed.unwrap_or(base.seed),
         force,
     )?;
+    if crate::app::sweep::sweeps_time_step(&params) && (step.time_step.is_some() || step.accuracy.is_some()) {
+        return Err(CliError::Usage(format!(
+            "--param {}: the swept step is each grid point's own; drop --time-step and --accuracy",
+            crate::app::sweep::TIME_STEP_KEY
+        )));
+    }
     // One step for every grid point, chosen on the study as written.
     crate::interrupt::install();
     let plan = PilotPlan {
@@ -90,8 +96,19 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
     let base = step.apply(base, &engine, plan)?;
     let engine = engine.engine()?;
     let points = grid_studies.1.len() as u64;
+    // A swept time step: the work is that of the finest point's.
+    let heaviest = if crate::app::sweep::sweeps_time_step(&params) {
+        grid_studies
+            .1
+            .iter()
+            .map(|(_, s)| s)
+            .max_by_key(|s| s.steps_per_variant())
+            .unwrap_or(&base)
+    } else {
+        &base
+    };
     check_work(
-        &base,
+        heaviest,
         engine.as_ref(),
         seed.unwrap_or(base.seed),
         variants.saturating_mul(points),
