@@ -512,3 +512,128 @@ fn the_last_shard_of_the_largest_variant_count_ends_where_the_range_ends() {
     assert_eq!(meta("grindmc.variant_end"), Some(max.clone()));
     assert_eq!(meta("grindmc.variants"), Some("1".into()));
 }
+
+/// Runs `args` until `ready` holds, then sends SIGTERM; returns the output.
+fn sigterm_when(args: &[&str], ready: impl Fn() -> bool) -> Output {
+    let mut child = grindmc(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !ready() {
+        assert!(Instant::now() < deadline, "never ready: {args:?}");
+        if child.try_wait().unwrap().is_some() {
+            let o = child.wait_with_output().unwrap();
+            panic!("ended before the signal: {}", text(&o));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let status = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    child.wait_with_output().unwrap()
+}
+
+/// A run of the short study at a coarse step, long in assembly: 200 batches.
+fn long_assembly(out: &Path, shard: Option<&str>) -> Vec<String> {
+    let study = study_path("bench/basin-mixer-short.toml");
+    let mut args: Vec<String> = [
+        "run",
+        s(&study),
+        "--variants",
+        "400000",
+        "--batch-size",
+        "2000",
+        "--time-step",
+        "1e-3",
+        "--out",
+        s(out),
+        "--yes",
+    ]
+    .iter()
+    .map(|a| a.to_string())
+    .collect();
+    if let Some(k) = shard {
+        args.extend(["--shard".to_string(), k.to_string()]);
+    }
+    args
+}
+
+#[test]
+fn sigterm_during_assembly_publishes_nothing_exits_130_and_the_next_run_assembles() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("res");
+    let args = long_assembly(&out, None);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    // The last of the 200 batches is on disk: the run is assembling.
+    let last = out.join(WORK_DIR).join("batch-000199.sha256");
+    let o = sigterm_when(&args, || last.exists());
+    assert_eq!(o.status.code(), Some(130), "{}", text(&o));
+    assert!(text(&o).contains("interrupted"), "{}", text(&o));
+    assert!(!out.join(RESULTS_MANIFEST).exists(), "nothing published: {}", text(&o));
+    assert!(last.exists(), "the batches are kept");
+    let temporary = |dir: &Path| {
+        std::fs::read_dir(dir)
+            .unwrap()
+            .filter_map(Result::ok)
+            .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+            .count()
+    };
+    assert_eq!(temporary(&out), 0, "no temporary file left");
+    let o = run(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(text(&o).contains("resumed: 200 completed batches"), "{}", text(&o));
+    assert!(out.join(RESULTS_MANIFEST).exists());
+}
+
+#[test]
+fn merge_answers_sigterm_with_130_and_leaves_no_partial_results() {
+    let dir = tempfile::tempdir().unwrap();
+    let shards: Vec<PathBuf> = (0..2).map(|k| dir.path().join(format!("shard{k}"))).collect();
+    for (k, shard) in shards.iter().enumerate() {
+        let args = long_assembly(shard, Some(&format!("{k}/2")));
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = run(&args);
+        assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    }
+    let out = dir.path().join("merged");
+    let args = ["merge", s(&out), s(&shards[0]), s(&shards[1])];
+    // The lock is taken after the handler is installed, before the assembly.
+    let o = sigterm_when(&args, || {
+        !std::fs::read_to_string(out.join(LOCK_FILE))
+            .unwrap_or_default()
+            .is_empty()
+    });
+    assert_eq!(o.status.code(), Some(130), "{}", text(&o));
+    assert!(!out.join(RESULTS_MANIFEST).exists(), "{}", text(&o));
+    let o = run(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(out.join(RESULTS_MANIFEST).exists());
+}
+
+#[test]
+fn temporary_files_of_a_killed_command_are_removed_by_the_next_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("res");
+    std::fs::create_dir_all(out.join(WORK_DIR)).unwrap();
+    let old = std::time::SystemTime::now() - Duration::from_secs(600);
+    let stale = [
+        out.join(".grindmc-a1b2c3.tmp"),
+        out.join(WORK_DIR).join(".grindmc-d4e5f6.tmp"),
+    ];
+    for file in &stale {
+        let f = std::fs::File::create(file).unwrap();
+        f.set_modified(old).unwrap();
+    }
+    // One being written right now by a command that takes no lock (report).
+    let fresh = out.join(".grindmc-g7h8i9.tmp");
+    std::fs::write(&fresh, "in progress").unwrap();
+    let o = complete_run(&out, "100", &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(text(&o).contains("removed 2 temporary file(s)"), "{}", text(&o));
+    assert!(stale.iter().all(|f| !f.exists()));
+    assert!(fresh.exists(), "a file written a moment ago is left alone");
+}

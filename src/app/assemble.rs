@@ -168,6 +168,7 @@ fn scan_parts(
     let mut part = PartColumns::new(rules.to_vec());
     let (mut flagged, mut variants, mut failed) = (Vec::new(), Vec::new(), Vec::<bool>::new());
     for files in variant_files.chunks(PART_SCAN_FILES) {
+        stop_point()?;
         let wanted = sensitivity_variants - variants.len();
         let per_file: Vec<FileScan> = files
             .par_iter()
@@ -270,6 +271,7 @@ pub(crate) fn assemble(
     keep: VariantRows,
 ) -> Result<Assembled, DurableError> {
     let (variant_files, sample_files) = (files.variants, files.samples);
+    stop_point()?;
     // The files are about to be replaced: the manifest must not vouch for them.
     forget_in_manifest(out, &RESULT_FILES)?;
     let n_seg = path.names.len();
@@ -299,10 +301,19 @@ pub(crate) fn assemble(
                     (0..n_seg)
                         .into_par_iter()
                         .map(|j| {
+                            stop_point()?;
                             let rule = rules[j];
-                            analyse_segment(path, j, rule, files, &inputs, sensitivity_variants, out)
+                            Ok(analyse_segment(
+                                path,
+                                j,
+                                rule,
+                                files,
+                                &inputs,
+                                sensitivity_variants,
+                                out,
+                            )?)
                         })
-                        .collect::<Result<Vec<_>, OutputError>>()
+                        .collect::<Result<Vec<_>, DurableError>>()
                 },
             );
             written?;
@@ -314,8 +325,11 @@ pub(crate) fn assemble(
     let n_kept = scan.failed.iter().filter(|f| !**f).count();
     let (stats, per_segment): (Vec<SegmentStats>, Vec<SegmentSensitivity>) = analysed.into_iter().unzip();
     let sensitivity = with_part_sensitivity(per_segment, &inputs, n_kept);
+    stop_point()?;
     write_part(out, &scan.part, path.part_scrap_target, meta)?;
+    stop_point()?;
     write_sensitivity(out, &path.names, &sensitivity, meta)?;
+    stop_point()?;
     // segments.parquet last: its presence marks a complete set.
     write_segments(out, path, &stats, meta)?;
     Ok(Assembled {
@@ -323,6 +337,16 @@ pub(crate) fn assemble(
         part: scan.part,
         sensitivity,
     })
+}
+
+/// A safe point of the assembly: after an interrupt (Ctrl-C, SIGTERM) it
+/// stops before the next step, leaving every file it wrote whole and
+/// nothing published; the batches or shards stay for the next try.
+fn stop_point() -> Result<(), DurableError> {
+    if crate::interrupt::requested() {
+        return Err(DurableError::InterruptedAssembly);
+    }
+    Ok(())
 }
 
 /// The per-batch (or per-shard) files [`assemble`] reads, pairwise of the
@@ -353,6 +377,7 @@ fn corrupt(file: &Path, why: &str) -> DurableError {
 /// manifest over the final files (written last: its presence marks
 /// complete, verified results).
 pub(crate) fn publish(out: &Path) -> Result<(), DurableError> {
+    stop_point()?;
     record_in_manifest(out, &RESULT_FILES)?;
     Ok(())
 }

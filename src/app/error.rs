@@ -62,6 +62,10 @@ pub enum DurableError {
     /// Interrupted by Ctrl-C or SIGTERM; completed batches are kept.
     #[error("interrupted after {done} of {total} variants; run the same command again to resume")]
     Interrupted { done: u64, total: u64 },
+    /// Interrupted while the final files were assembled: nothing was
+    /// published (no results manifest); the batches or shards are kept.
+    #[error("interrupted while assembling the final files: no results were published, the batches or shards they come from are kept; run the same command again to assemble them")]
+    InterruptedAssembly,
 }
 
 /// `A: ` or `A and B: ` before a message about folders.

@@ -143,6 +143,13 @@ pub fn lock_results_folder(dir: &Path) -> Result<FolderLock, DurableError> {
     file.set_len(0).map_err(io)?;
     file.rewind().map_err(io)?;
     file.write_all(holder.as_bytes()).map_err(io)?;
+    let removed = remove_leftovers(dir) + remove_leftovers(&dir.join(WORK_DIR));
+    if removed > 0 {
+        eprintln!(
+            "{}: removed {removed} temporary file(s) left by an interrupted or killed command",
+            dir.display()
+        );
+    }
     Ok(FolderLock { _file: file })
 }
 
@@ -182,4 +189,37 @@ fn refuse_a_file_for_the_folder(dir: &Path) -> Result<(), DurableError> {
         });
     }
     Ok(())
+}
+
+/// How long a temporary file goes unwritten before it counts as left by a
+/// command that was killed: a write in progress touches its file far more
+/// often (commands that do not lock, such as `report`, may be writing one).
+const LEFTOVER_AGE: std::time::Duration = std::time::Duration::from_secs(60);
+
+/// Removes the temporary files ([`crate::output::atomic`]'s
+/// `.grindmc-*.tmp`) that a killed command left in `dir`, when they have
+/// not been written for [`LEFTOVER_AGE`]; returns how many. Called under
+/// the folder's lock; a link of that name is removed, never followed.
+fn remove_leftovers(dir: &Path) -> usize {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return 0;
+    };
+    let (prefix, suffix) = crate::output::atomic::TEMPORARY_NAME;
+    let now = std::time::SystemTime::now();
+    entries
+        .filter_map(Result::ok)
+        .filter(|e| {
+            let name = e.file_name();
+            let name = name.to_string_lossy();
+            name.starts_with(prefix) && name.ends_with(suffix)
+        })
+        .filter(|e| {
+            e.metadata()
+                .ok()
+                .and_then(|m| m.modified().ok())
+                .and_then(|t| now.duration_since(t).ok())
+                .is_some_and(|age| age >= LEFTOVER_AGE)
+        })
+        .filter(|e| std::fs::remove_file(e.path()).is_ok())
+        .count()
 }

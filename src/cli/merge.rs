@@ -40,6 +40,7 @@ pub(super) fn merge(args: MergeArgs) -> Result<(), CliError> {
         verdict,
     } = args;
 
+    crate::interrupt::install();
     let report = crate::app::merge(&out, &shards, force, !no_verify, keep.into()).map_err(durable_error)?;
     print!("{}", summary_table(&report.path, &report.stats));
     print!("{}", part_summary(&report.part));
@@ -52,5 +53,6 @@ pub(super) fn merge(args: MergeArgs) -> Result<(), CliError> {
         report.variants,
         out.display()
     );
+    super::interrupted_after_publishing(&out)?;
     check_targets(&judged, verdict.exit())
 }

@@ -375,6 +375,19 @@ enum CliError {
     Targets(Verdict),
 }
 
+/// Exit 130 when an interrupt came after the last safe point of `run` or
+/// `merge`: every phase answers a signal the same way, though here the
+/// results in `out` were already complete (a re-run gives their verdict).
+fn interrupted_after_publishing(out: &std::path::Path) -> Result<(), CliError> {
+    if crate::interrupt::requested() {
+        return Err(CliError::Interrupted(format!(
+            "interrupted as the results were published: those in {} are complete and verified; run the same command again for their verdict and exit status",
+            out.display()
+        )));
+    }
+    Ok(())
+}
+
 /// Maps a batched run's error to its exit code.
 fn durable_error(e: DurableError) -> CliError {
     match e {
@@ -384,7 +397,9 @@ fn durable_error(e: DurableError) -> CliError {
             CliError::Usage(e.to_string())
         }
         e @ DurableError::CorruptResults { .. } => runtime(anyhow::anyhow!(e.to_string())),
-        e @ DurableError::Interrupted { .. } => CliError::Interrupted(e.to_string()),
+        e @ (DurableError::Interrupted { .. } | DurableError::InterruptedAssembly) => {
+            CliError::Interrupted(e.to_string())
+        }
         DurableError::AlreadyComplete(d) => {
             CliError::Conflict(format!("the folder already holds these results ({})", d.identity()))
         }

@@ -129,6 +129,7 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
             &out,
         )
     );
+    super::interrupted_after_publishing(&out)?;
     check_failed_share(&report, args.max_failed_fraction)?;
     judge(&judged, args.shard, args.verdict.exit())
 }

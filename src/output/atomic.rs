@@ -9,6 +9,9 @@ use std::path::{Path, PathBuf};
 
 use super::OutputError;
 
+/// The prefix and suffix of a temporary file's name (`.grindmc-XXXXXX.tmp`).
+pub(crate) const TEMPORARY_NAME: (&str, &str) = (".grindmc-", ".tmp");
+
 /// Writes `path` atomically with `write`, which fills the open file.
 pub(crate) fn write_atomically<T>(
     path: &Path,
@@ -20,7 +23,7 @@ pub(crate) fn write_atomically<T>(
         move |source| OutputError::Io { path, source }
     };
     let mut builder = tempfile::Builder::new();
-    builder.prefix(".grindmc-").suffix(".tmp");
+    builder.prefix(TEMPORARY_NAME.0).suffix(TEMPORARY_NAME.1);
     // Created as any file the user makes (0666 less the umask: 0644 by
     // default), so that colleagues on a shared drive can read the results;
     // tempfile's own default, 0600, would keep them to their owner.
