@@ -637,3 +637,52 @@ fn temporary_files_of_a_killed_command_are_removed_by_the_next_run() {
     assert!(stale.iter().all(|f| !f.exists()));
     assert!(fresh.exists(), "a file written a moment ago is left alone");
 }
+
+#[test]
+fn a_run_of_a_trillion_variants_starts_at_once_and_answers_sigterm() {
+    // 6.1e7 batches: nothing may look at each of them before the work starts.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("res");
+    let path = study();
+    let args = [
+        "run",
+        &path,
+        "--variants",
+        "1e12",
+        "--batch-size",
+        "16384",
+        "--backend",
+        "cpu",
+        "--yes",
+        "--out",
+        s(&out),
+    ];
+    let started = out.join(WORK_DIR).join("manifest.toml");
+    let mut child = grindmc(&args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !started.exists() {
+        assert!(Instant::now() < deadline, "the run never opened its working folder");
+        assert!(child.try_wait().unwrap().is_none(), "the run ended early");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    let sent = Instant::now();
+    assert!(Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
+    while child.try_wait().unwrap().is_none() {
+        if sent.elapsed() > Duration::from_secs(10) {
+            child.kill().unwrap();
+            panic!("SIGTERM still pending after 10 s");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let o = child.wait_with_output().unwrap();
+    assert_eq!(o.status.code(), Some(130), "{}", String::from_utf8_lossy(&o.stderr));
+}

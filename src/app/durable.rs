@@ -2,7 +2,7 @@
 //! output folder, the batch loop with resume, the `--target-ci` stop rule,
 //! then the assembly of the final files.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -559,7 +559,7 @@ impl Tally {
 /// the writer, and applies the stop rules after each.
 fn batch_loop(
     context: &BatchContext<'_>,
-    complete: &[bool],
+    complete: &BTreeSet<u64>,
     opts: &RunOptions,
     tally: &mut Tally,
     writer: &std::sync::mpsc::SyncSender<BatchWrite>,
@@ -569,7 +569,7 @@ fn batch_loop(
     // --until-decided's widened interval, for as many looks as batches.
     let sequential_z = crate::stats::verdict::sequential_z(manifest.batch_count());
     for b in 0..manifest.batch_count() {
-        match complete[b as usize].then(|| resume_batch(store, b)).flatten() {
+        match complete.contains(&b).then(|| resume_batch(store, b)).flatten() {
             Some((batch, rows)) => tally.add(study, &batch, BatchRows::Read(&rows)),
             None => {
                 let (batch, write) = context.integrate(b)?;
@@ -596,9 +596,12 @@ fn batch_loop(
 
 /// Which batches are complete on disk (their checksums verified once,
 /// here) and integrated by this run, and the variants they hold: a resumed
-/// run's done work. A batch of another run (copied in, or left by an
-/// older grindmc) is said on stderr and integrated again, its files replaced.
-fn complete_batches(store: &Store, study: &Study, say: bool) -> (Vec<bool>, u64) {
+/// run's done work. Only the batches whose checksum files are in the
+/// working folder are looked at (not every batch of the range: a run of
+/// 1e12 variants starts at once). A batch of another run (copied in, or
+/// left by an older grindmc) is said on stderr and integrated again, its
+/// files replaced.
+fn complete_batches(store: &Store, study: &Study, say: bool) -> (BTreeSet<u64>, u64) {
     let manifest = &store.manifest;
     let this_runs = |b: u64| match foreign_batch(store, study, b) {
         Some(diff) if diff.is_empty() => true,
@@ -614,12 +617,15 @@ fn complete_batches(store: &Store, study: &Study, say: bool) -> (Vec<bool>, u64)
         }
         None => false,
     };
-    let complete: Vec<bool> = (0..manifest.batch_count())
-        .map(|b| store.is_complete(b) && this_runs(b))
+    let complete: BTreeSet<u64> = store
+        .batches_on_disk()
+        .into_iter()
+        .filter(|&b| b < manifest.batch_count())
+        .filter(|&b| !crate::interrupt::requested() && store.is_complete(b) && this_runs(b))
         .collect();
-    let variants = (0..manifest.batch_count())
-        .filter(|&b| complete[b as usize])
-        .map(|b| {
+    let variants = complete
+        .iter()
+        .map(|&b| {
             let r = manifest.batch_range(b);
             r.end - r.start
         })

@@ -167,6 +167,24 @@ impl Store {
         Ok(Store { dir, manifest })
     }
 
+    /// The batches whose checksum files are in the working folder (complete
+    /// or not: [`Store::is_complete`] says), in no particular order.
+    pub(crate) fn batches_on_disk(&self) -> Vec<u64> {
+        let Ok(entries) = std::fs::read_dir(&self.dir) else {
+            return Vec::new();
+        };
+        entries
+            .filter_map(Result::ok)
+            .filter_map(|e| {
+                let name = e.file_name();
+                let k = name.to_str()?.strip_prefix("batch-")?.strip_suffix(".sha256")?;
+                // Exactly the name `names` gives batch k (no sign, no extra zeros).
+                let b: u64 = k.parse().ok()?;
+                (Self::names(b).2 == name.to_str()?).then_some(b)
+            })
+            .collect()
+    }
+
     fn names(k: u64) -> (String, String, String) {
         (
             format!("batch-{k:06}.variants.parquet"),
