@@ -686,3 +686,50 @@ fn a_run_of_a_trillion_variants_starts_at_once_and_answers_sigterm() {
     let o = child.wait_with_output().unwrap();
     assert_eq!(o.status.code(), Some(130), "{}", String::from_utf8_lossy(&o.stderr));
 }
+
+#[test]
+fn a_long_time_step_pilot_says_its_bound_before_it_runs_and_answers_sigterm() {
+    let dir = tempfile::tempdir().unwrap();
+    let study = study_path(STUDY);
+    let log = dir.path().join("stderr.txt");
+    let out = dir.path().join("res");
+    let args = [
+        "run",
+        s(&study),
+        "--time-step",
+        "auto",
+        "--accuracy",
+        "1e-300",
+        "--variants",
+        "300",
+        "--backend",
+        "cpu",
+        "--out",
+        s(&out),
+    ];
+    let mut child = grindmc(&args)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let said = || std::fs::read_to_string(&log).unwrap_or_default();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while !said().contains("pilot takes at most") {
+        assert!(Instant::now() < deadline, "no bound said: {}", said());
+        assert!(child.try_wait().unwrap().is_none(), "ended early: {}", said());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{}", said());
+    assert!(
+        said().contains("accuracy 1e-300"),
+        "as written, not 300 digits: {}",
+        said()
+    );
+    assert!(!said().contains("0.00000000000"), "{}", said());
+}

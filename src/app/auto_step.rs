@@ -114,6 +114,18 @@ pub fn errors_at_own_step(study: &Study, engine: &CpuEngine, plan: &PilotPlan) -
     })
 }
 
+/// The most variant-steps the pilot of `study` integrates for `plan`: its
+/// variants at the ladder's top step and at the half of every step of the
+/// ladder (when no step meets the accuracy sooner). Known before it runs.
+pub fn pilot_worst_case(study: &Study, plan: &PilotPlan) -> f64 {
+    let ladder = study.auto_ladder();
+    let path_time = study.solver.warmup + study.segments.iter().map(|s| s.duration).sum::<f64>();
+    let steps = |dt: f64| (path_time / dt).ceil();
+    let top = ladder.first().map_or(0.0, |&dt| steps(dt));
+    let halves: f64 = ladder.iter().map(|&dt| steps(dt / 2.0)).sum();
+    plan.pilot_variants() as f64 * (top + halves)
+}
+
 /// The study at the time step a `time_step = "auto"` pilot chooses for
 /// `plan`, with what it measured in `solver.step_rule`; a study with a
 /// fixed or an already chosen step is returned as it is. Along with it,

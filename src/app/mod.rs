@@ -24,6 +24,7 @@ pub mod estimate;
 pub mod folder;
 pub mod merge;
 mod progress;
+pub(crate) use progress::format_duration;
 pub mod rare;
 pub mod sensitivity;
 pub mod simulate;

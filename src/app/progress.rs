@@ -144,7 +144,7 @@ impl Progress {
 
 /// A duration as people read it: 42s, 3m07s, 2h05m, 3d04h (a run's ETA or
 /// work estimate).
-pub(super) fn format_duration(seconds: f64) -> String {
+pub(crate) fn format_duration(seconds: f64) -> String {
     let s = seconds.round() as u64;
     if s >= 86_400 {
         format!("{}d{:02}h", s / 86_400, (s % 86_400) / 3600)

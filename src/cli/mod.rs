@@ -185,6 +185,7 @@ fn choose_step(study: Study, threads: Option<usize>, kernel: CpuKernel, plan: Pi
         return Ok(study);
     }
     let cpu = cpu_engine(threads, kernel)?;
+    say_pilot_cost(&study, &cpu, &plan)?;
     let (chosen, _) = choose_time_step(&study, &cpu, &plan).map_err(|e| match e {
         RunError::Engine(EngineError::Interrupted) => {
             CliError::Interrupted("interrupted during the time-step pilot: nothing written".into())
@@ -196,6 +197,58 @@ fn choose_step(study: Study, threads: Option<usize>, kernel: CpuKernel, plan: Pi
         eprintln!("{line}");
     }
     Ok(chosen)
+}
+
+/// Pilots above this many seconds (at their worst) are announced before
+/// they run, with their bound: a pilot is otherwise silent.
+const ANNOUNCED_PILOT_SECONDS: f64 = 10.0;
+
+/// Says on stderr, before a long pilot runs, the most it can take on this
+/// machine (measured on the ladder's top step); refuses one beyond
+/// [`crate::app::estimate::MAX_HOURS`] at its worst.
+fn say_pilot_cost(study: &Study, cpu: &CpuEngine, plan: &PilotPlan) -> Result<(), CliError> {
+    let worst = crate::app::auto_step::pilot_worst_case(study, plan);
+    let top = study.at_time_step(study.auto_top()?)?;
+    let rate = crate::app::estimate::estimate_work(&top, cpu, plan.seed, plan.pilot_variants())
+        .map_err(|e| match e {
+            RunError::Engine(EngineError::Interrupted) => {
+                CliError::Interrupted("interrupted before the time-step pilot: nothing written".into())
+            }
+            e => engine_error(e),
+        })?
+        .rate;
+    let seconds = worst / rate.max(1e-9);
+    let StepRule::Auto { accuracy, .. } = study.solver.step_rule else {
+        return Ok(());
+    };
+    let bound = format!(
+        "the time-step pilot takes at most {} on this machine ({:.3e} variant-steps, when no step of the ladder meets accuracy {} sooner)",
+        crate::app::format_duration(seconds),
+        worst,
+        crate::study::format_number(accuracy)
+    );
+    if seconds > crate::app::estimate::MAX_HOURS * 3600.0 {
+        return Err(CliError::Usage(format!(
+            "{}: {bound}: more than {} h; use a larger --accuracy or a fixed --time-step",
+            study.file.display(),
+            crate::app::estimate::MAX_HOURS
+        )));
+    }
+    // The run after it integrates at the top step or a finer one: at least this.
+    let run_at_least = plan.run_variants as f64 * top.steps_per_variant() as f64 / rate.max(1e-9);
+    let run_note = if run_at_least > crate::app::estimate::MAX_HOURS * 3600.0 {
+        format!(
+            "; the run after it needs at least {} (at the coarsest step), more than {} h: it will need --yes",
+            crate::app::format_duration(run_at_least),
+            crate::app::estimate::MAX_HOURS
+        )
+    } else {
+        String::new()
+    };
+    if seconds > ANNOUNCED_PILOT_SECONDS || !run_note.is_empty() {
+        eprintln!("note: {bound}{run_note}; Ctrl-C stops it");
+    }
+    Ok(())
 }
 
 #[derive(Debug, Subcommand)]

@@ -50,6 +50,7 @@ pub(super) fn trace(args: TraceArgs) -> Result<(), CliError> {
         design: study.sampling,
     };
     let study = step.apply_with(study, None, CpuKernel::Auto, plan)?;
+    check_trace_memory(&study)?;
     let (label, values) = match variant {
         Some(k) if !nominal => (
             format!("variant-{k}"),
@@ -82,4 +83,21 @@ pub(super) fn trace(args: TraceArgs) -> Result<(), CliError> {
         );
     }
     Ok(())
+}
+
+/// Refuses a trace whose step ends do not fit in half this machine's
+/// available memory (the allocation would abort the process).
+fn check_trace_memory(study: &crate::study::Study) -> Result<(), CliError> {
+    use crate::app::estimate::{available_memory, bytes_text};
+    let needed = crate::app::trace::trace_memory(study);
+    match available_memory() {
+        Some(available) if needed > available / 2.0 => Err(CliError::Usage(format!(
+            "{}: a trace of its {} steps holds about {} of memory, more than half the {} this machine has available; trace it at a larger step (--time-step) or shorten the path",
+            study.file.display(),
+            study.recorded_steps(),
+            bytes_text(needed),
+            bytes_text(available)
+        ))),
+        _ => Ok(()),
+    }
 }

@@ -2,6 +2,7 @@
 //! chose, and `grindmc check --accuracy`'s table of every statistic's
 //! estimated discretisation error.
 
+use crate::study::format_number;
 use std::fmt::Write;
 
 use crate::app::auto_step::{LevelErrors, PilotPlan, StepAccuracy};
@@ -37,10 +38,14 @@ pub fn choice_line(study: &Study) -> Option<String> {
         100.0 * c.pilot_variant_steps as f64 / run_steps.max(1.0)
     );
     Some(if c.reached {
-        format!("time step auto: {dt:e} s (accuracy {accuracy}): {worst}; {cost}")
+        format!(
+            "time step auto: {dt:e} s (accuracy {}): {worst}; {cost}",
+            format_number(*accuracy)
+        )
     } else {
         format!(
-            "warning: time step auto: no step of the ladder met accuracy {accuracy} down to {:e} s; using {dt:e} s, the finest the pilot integrated ({worst}); {cost}",
+            "warning: time step auto: no step of the ladder met accuracy {} down to {:e} s; using {dt:e} s, the finest the pilot integrated ({worst}); {cost}",
+            format_number(*accuracy),
             c.levels.last().map_or(dt, |l| l.time_step)
         )
     })
@@ -116,7 +121,8 @@ pub fn accuracy_text(study: &Study, measured: &StepAccuracy, plan: &PilotPlan) -
     let speedup = study.steps_per_variant() as f64 / chosen.steps_per_variant() as f64;
     let _ = writeln!(
         out,
-        "time_step = \"auto\" (accuracy {accuracy}) would take {:e} s: {speedup:.2} x {} steps than the study's {:e} s",
+        "time_step = \"auto\" (accuracy {}) would take {:e} s: {speedup:.2} x {} steps than the study's {:e} s",
+        format_number(accuracy),
         chosen.solver.time_step,
         if speedup >= 1.0 { "fewer" } else { "more" },
         study.solver.time_step

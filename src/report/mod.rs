@@ -591,7 +591,7 @@ fn trace_section(
     let mut notes = Vec::new();
     let notes = &mut notes;
     let draw = |sample: &[f64], id: &str, who: &str| -> Result<Markup, ReportError> {
-        let trace = crate::app::trace::trace_variant(study, sample);
+        let trace = crate::app::trace::trace_envelope(study, sample);
         let times: Vec<f64> = trace.steps.iter().map(|s| s.t).collect();
         let forces: Vec<f64> = trace.steps.iter().map(|s| s.fn_).collect();
         let boundaries: Vec<f64> = trace.model.segments.iter().map(|seg| seg.t_start).collect();

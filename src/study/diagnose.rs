@@ -9,7 +9,7 @@ use super::StudyError;
 
 /// A value as the study file could have written it: plain, or in
 /// scientific notation where plain would be long (1e308, 5e-324).
-pub(super) fn format_number(x: f64) -> String {
+pub(crate) fn format_number(x: f64) -> String {
     let plain = format!("{x}");
     if plain.len() <= 12 {
         plain
