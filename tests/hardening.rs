@@ -347,6 +347,14 @@ fn report_reads_no_device_or_foreign_file_as_the_study() {
             text(&o)
         );
     }
+    // The digest of the file read is not handed out (its name may come
+    // from a forged results file: any file grindmc can read).
+    let digest = format!(
+        "{:x}",
+        <sha2::Sha256 as sha2::Digest>::digest(std::fs::read(&other).unwrap())
+    );
+    let o = run(&["report", s(&out), "--study", s(&other)]);
+    assert!(!text(&o).contains(&digest), "{}", text(&o));
 }
 
 /// A run assembled from more batch files than the process may hold open

@@ -285,3 +285,19 @@ fn compare_never_writes_over_results_nor_both_outputs_into_one_file() {
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
     assert!(fine.exists() && fine.with_extension("html").exists());
 }
+
+#[test]
+fn report_of_a_corrupted_file_read_without_verification_is_bad_input() {
+    use grindmc::output::files::SEGMENTS_FILE;
+    let dir = tempfile::tempdir().unwrap();
+    let a = finished(dir.path(), "a");
+    // Not Parquet any more: the footer's magic overwritten.
+    let file = a.join(SEGMENTS_FILE);
+    let mut bytes = std::fs::read(&file).unwrap();
+    let n = bytes.len();
+    bytes[n - 4..].copy_from_slice(b"XXXX");
+    std::fs::write(&file, bytes).unwrap();
+    let o = run(&["report", s(&a), "--no-verify"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(text(&o).contains(SEGMENTS_FILE), "{}", text(&o));
+}

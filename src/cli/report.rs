@@ -27,6 +27,11 @@ pub(super) fn report(args: ReportArgs) -> Result<(), CliError> {
         | crate::report::ReportError::RareOnly { .. }
         | crate::report::ReportError::Content { .. }
         | crate::report::ReportError::Verify(_)) => CliError::Usage(e.to_string()),
+        // A results file that is not valid Parquet or not grindmc's layout
+        // (read with --no-verify) is bad input, as when it fails its checksum.
+        e @ crate::report::ReportError::Output(
+            crate::output::OutputError::Parquet { .. } | crate::output::OutputError::Invalid { .. },
+        ) => CliError::Usage(e.to_string()),
         e => runtime(e),
     })?;
     for note in &report.notes {

@@ -13,12 +13,11 @@ pub enum StudyError {
         #[source]
         source: std::io::Error,
     },
-    #[error("{file}: changed since the run (SHA-256 {now} now, {recorded} in the results): not read")]
-    Changed {
-        file: PathBuf,
-        now: String,
-        recorded: String,
-    },
+    /// Not the file the results were made from. Its own SHA-256 is not
+    /// said: the name may come from a results file, not from the user, and
+    /// the message would hand out a digest of any file grindmc can read.
+    #[error("{file}: changed since the run (its SHA-256 is not the {recorded} the results record): not read")]
+    Changed { file: PathBuf, recorded: String },
     #[error("{file}:{line}:{column}: {message}")]
     Syntax {
         file: PathBuf,

@@ -299,7 +299,6 @@ fn recorded_hash(file: &Path, bytes: &[u8], recorded: &str) -> Result<String, St
     if hash != recorded {
         return Err(StudyError::Changed {
             file: file.to_path_buf(),
-            now: hash,
             recorded: recorded.to_string(),
         });
     }
