@@ -18,7 +18,7 @@ use crate::output::path_segments::PathSegments;
 use crate::output::samples::{self, SampleCursor, SamplesSchema};
 use crate::output::segments::write_segments;
 use crate::output::sensitivity::write_sensitivity;
-use crate::output::variants::{for_each_segment_row, rows_in_variant_order, write_variants};
+use crate::output::variants::{for_each_segment_row, rows_in_variant_order, write_variants, Footers};
 use crate::output::OutputError;
 use crate::stats::sensitivity::{RankedInput, Sensitivity};
 use crate::stats::{PartColumns, PartStats, SegmentRule, SegmentStats};
@@ -215,17 +215,18 @@ fn analyse_segment(
     path: &PathSegments,
     j: usize,
     rule: SegmentRule,
-    files: &ResultFiles<'_>,
+    read: &SegmentReads<'_>,
     inputs: &[RankedInput],
     sensitivity_variants: usize,
     out: &Path,
 ) -> Result<(SegmentStats, SegmentSensitivity), OutputError> {
+    let (files, footers) = (read.files, read.footers);
     let mut columns = crate::stats::SegmentColumns::new(path.window(j), quantile_budget());
     let mut outcomes = SegmentOutcomes::new(rule, sensitivity_variants);
     let duration = path.durations[j];
-    for (file, samples_file) in files.variants.iter().zip(files.samples) {
+    for (k, (file, samples_file)) in files.variants.iter().zip(files.samples).enumerate() {
         let mut rates = RemovalRates::open(files.machine, &files.samples_schema, samples_file)?;
-        for_each_segment_row(file, j, |row| {
+        for_each_segment_row(footers.get(k), file, j, |row| {
             let metrics = match row.metrics {
                 Some(m) => Some(m.with_derived_from_impulse(duration, rates.of(row.variant)?)),
                 None => None,
@@ -238,8 +239,8 @@ fn analyse_segment(
     // Past the quantile budget: the quantiles' columns (`lost`, `fn_min`,
     // `fn_max`) again, as stored.
     let mut reread = |visit: &mut dyn FnMut(&crate::model::SegmentMetrics)| {
-        files.variants.iter().try_for_each(|file| {
-            for_each_segment_row(file, j, |row| {
+        files.variants.iter().enumerate().try_for_each(|(k, file)| {
+            for_each_segment_row(footers.get(k), file, j, |row| {
                 if let Some(m) = &row.metrics {
                     visit(m);
                 }
@@ -298,6 +299,7 @@ pub(crate) fn assemble(
                     _ => write_variants(out, meta, variant_files, n_seg, keep, &scan.flagged),
                 },
                 || {
+                    let footers = Footers::of(variant_files);
                     (0..n_seg)
                         .into_par_iter()
                         .map(|j| {
@@ -307,7 +309,10 @@ pub(crate) fn assemble(
                                 path,
                                 j,
                                 rule,
-                                files,
+                                &SegmentReads {
+                                    files,
+                                    footers: &footers,
+                                },
                                 &inputs,
                                 sensitivity_variants,
                                 out,
@@ -337,6 +342,13 @@ pub(crate) fn assemble(
         part: scan.part,
         sensitivity,
     })
+}
+
+/// What each segment's analysis reads: the files, and their footers where
+/// they were read once for all segments.
+struct SegmentReads<'a> {
+    files: &'a ResultFiles<'a>,
+    footers: &'a Footers,
 }
 
 /// A safe point of the assembly: after an interrupt (Ctrl-C, SIGTERM) it

@@ -570,13 +570,19 @@ fn decode_rows_with(
 /// file), reading only the row groups that hold it and only the named
 /// columns (`None`: all), each batch cut to that segment's rows (in
 /// variant order).
-pub(crate) fn for_each_segment_batch(
+/// Over `path`'s footer when it was read already (`Some`), else reading it.
+fn for_each_segment_batch(
+    footer: Option<&Footer>,
     path: &Path,
     j: usize,
     columns: Option<&[&str]>,
     mut visit: impl FnMut(RecordBatch) -> Result<(), OutputError>,
 ) -> Result<(), OutputError> {
-    for batch in segment_columns_reader(path, j, 65_536, columns)? {
+    let reader = match footer {
+        Some(footer) => segment_columns_reader_with(footer, path, j, 65_536, columns)?,
+        None => segment_columns_reader(path, j, 65_536, columns)?,
+    };
+    for batch in reader {
         let batch = batch.map_err(|source| OutputError::Arrow {
             path: path.to_path_buf(),
             source,
@@ -592,13 +598,14 @@ pub(crate) fn for_each_segment_batch(
 
 /// Streams segment `j`'s rows of a `variants.parquet`, in variant order,
 /// with what its statistics and sensitivity read only
-/// ([`statistics_rows`]).
+/// ([`statistics_rows`]); over `footer` when it was read already.
 pub(crate) fn for_each_segment_row(
+    footer: Option<&Footer>,
     path: &Path,
     j: usize,
     mut visit: impl FnMut(&VariantRow) -> Result<(), OutputError>,
 ) -> Result<(), OutputError> {
-    for_each_segment_batch(path, j, Some(&STATISTICS_COLUMNS), |batch| {
+    for_each_segment_batch(footer, path, j, Some(&STATISTICS_COLUMNS), |batch| {
         decode_rows_with(path, Ok(batch), statistics_rows)?
             .iter()
             .try_for_each(&mut visit)
@@ -692,10 +699,11 @@ pub(crate) fn write_variants(
     if keep == VariantRows::All && concatenate_variants_atomic(out, VARIANTS_FILE, meta, variant_files, n_seg)? {
         return Ok(());
     }
+    let footers = Footers::of(variant_files);
     write_variants_atomic(out, VARIANTS_FILE, meta, |sink| {
         for j in 0..n_seg {
-            for file in variant_files {
-                for_each_segment_batch(file, j, None, |batch| {
+            for (k, file) in variant_files.iter().enumerate() {
+                for_each_segment_batch(footers.get(k), file, j, None, |batch| {
                     let rows = match keep {
                         VariantRows::All => batch,
                         VariantRows::None => return Ok(()),
@@ -715,6 +723,50 @@ pub(crate) fn write_variants(
         }
         Ok(())
     })
+}
+
+/// The most bytes of stored footers the segment analysis keeps parsed for
+/// all its files together; past it, each segment's pass reads them again.
+const FOOTER_BUDGET: u64 = 32 << 20;
+
+/// The batch (or shard) files' footers, read once for passes that go
+/// segment by segment over every file (the segments' analysis, the
+/// `--keep` rewrite of variants.parquet) when they are small enough
+/// together ([`FOOTER_BUDGET`]): a study of many segments would otherwise
+/// parse each file's footer (one row group per segment) once per segment,
+/// quadratic in the segments.
+pub(crate) struct Footers(Vec<Footer>);
+
+impl Footers {
+    pub(crate) fn of(files: &[PathBuf]) -> Self {
+        let stored: u64 = files
+            .iter()
+            .map(|f| stored_footer_len(f).unwrap_or(u64::MAX / 2))
+            .fold(0, u64::saturating_add);
+        if stored > FOOTER_BUDGET {
+            return Footers(Vec::new());
+        }
+        // A footer that cannot be read is read again (and its error reported) by the pass itself.
+        match files.iter().map(|f| read_footer(f)).collect::<Result<Vec<_>, _>>() {
+            Ok(footers) => Footers(footers),
+            Err(_) => Footers(Vec::new()),
+        }
+    }
+
+    pub(crate) fn get(&self, k: usize) -> Option<&Footer> {
+        self.0.get(k)
+    }
+}
+
+/// The stored length of a Parquet file's footer: the 4-byte length before
+/// the closing magic.
+fn stored_footer_len(path: &Path) -> std::io::Result<u64> {
+    use std::io::{Read, Seek, SeekFrom};
+    let mut file = super::safe_file::open_regular(path)?;
+    file.seek(SeekFrom::End(-8))?;
+    let mut tail = [0u8; 8];
+    file.read_exact(&mut tail)?;
+    Ok(u64::from(u32::from_le_bytes([tail[0], tail[1], tail[2], tail[3]])))
 }
 
 #[cfg(test)]

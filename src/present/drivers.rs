@@ -3,12 +3,13 @@
 //! the largest first-order contributions.
 
 use crate::output::path_segments::PathSegments;
-use crate::stats::sensitivity::{largest_contributions, top_driver, Sensitivity};
+use crate::stats::sensitivity::{largest_contributions, top_driver, Groups, Sensitivity};
 
 /// The top input driver per `expect_contact` segment for `lost` and
 /// `fn_min` (largest significant |Spearman ρ|); all of them are in sensitivity.parquet.
 pub fn drivers_text(path: &PathSegments, rows: &[Sensitivity]) -> String {
     use std::fmt::Write;
+    let rows = &Groups::of(rows);
     let mut out = String::from("top input drivers (Spearman rho, significant at 5 %; all in sensitivity.parquet):\n");
     for (j, name) in path.names.iter().enumerate().filter(|(j, _)| path.expect_contact[*j]) {
         let show = |outcome: &str| match top_driver(rows, outcome, j) {

@@ -27,7 +27,7 @@ use crate::output::OutputError;
 use crate::present::summary::{
     judgements, overall, part_lines, share_cell, share_text, summary_rows, verdict_headline, verdict_lines,
 };
-use crate::stats::sensitivity::{largest_contributions, strongest};
+use crate::stats::sensitivity::{largest_contributions, strongest, Groups};
 use crate::stats::verdict::Verdict;
 use crate::stats::{PartStats, SegmentStats};
 use crate::study::Study;
@@ -431,6 +431,7 @@ fn drivers_section(
         return Ok(html! { section #drivers { h2 { "Input drivers" } p { "No sensitivity results." } } });
     }
     let drivers = read_sensitivity(&sens_path)?;
+    let drivers = Groups::of(&drivers);
     let top = |j: usize, outcome: &str, count: usize| {
         let mut rows = strongest(&drivers, Some(j), outcome, false);
         rows.truncate(count);

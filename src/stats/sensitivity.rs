@@ -7,6 +7,7 @@
 //! [`SENSITIVITY_VARIANTS`] variants estimates them from its first ones.
 
 use statrs::distribution::{ContinuousCDF, StudentsT};
+use std::collections::HashMap;
 
 /// The variants a run's (or shard's) sensitivity is estimated from by
 /// default: its first 1 048 576. The estimates' sampling error is then
@@ -358,17 +359,51 @@ pub(crate) fn segment_sensitivity(
         .collect()
 }
 
+/// Sensitivity rows grouped by (segment, outcome), each group in the rows'
+/// order: built in one pass, so that looking up every segment's drivers
+/// (the run's text, the report) is linear in the rows, not quadratic (a
+/// study of 1000 segments and 1000 inputs has millions of rows).
+pub(crate) struct Groups<'a> {
+    /// By outcome, then segment.
+    groups: HashMap<&'a str, HashMap<Option<usize>, Vec<&'a Sensitivity>>>,
+}
+
+impl<'a> Groups<'a> {
+    pub(crate) fn of(rows: &'a [Sensitivity]) -> Self {
+        let mut groups: HashMap<&'a str, HashMap<Option<usize>, Vec<&'a Sensitivity>>> = HashMap::new();
+        for r in rows {
+            groups
+                .entry(r.outcome.as_str())
+                .or_default()
+                .entry(r.segment)
+                .or_default()
+                .push(r);
+        }
+        Groups { groups }
+    }
+
+    /// The rows of `segment` (`None`: the part) and `outcome`, in order.
+    fn rows(&self, segment: Option<usize>, outcome: &str) -> &[&'a Sensitivity] {
+        self.groups
+            .get(outcome)
+            .and_then(|by_segment| by_segment.get(&segment))
+            .map_or(&[], Vec::as_slice)
+    }
+}
+
 /// The rows of `segment` and `outcome` with a correlation, strongest |ρ|
 /// first (the first of equals kept first); only significant ones if asked.
 pub(crate) fn strongest<'a>(
-    rows: &'a [Sensitivity],
+    groups: &Groups<'a>,
     segment: Option<usize>,
     outcome: &str,
     significant_only: bool,
 ) -> Vec<&'a Sensitivity> {
-    let mut out: Vec<&Sensitivity> = rows
+    let mut out: Vec<&Sensitivity> = groups
+        .rows(segment, outcome)
         .iter()
-        .filter(|r| r.segment == segment && r.outcome == outcome && r.rho.is_some())
+        .copied()
+        .filter(|r| r.rho.is_some())
         .filter(|r| r.significant || !significant_only)
         .collect();
     out.sort_by(|a, b| b.rho.unwrap_or(0.0).abs().total_cmp(&a.rho.unwrap_or(0.0).abs()));
@@ -376,20 +411,22 @@ pub(crate) fn strongest<'a>(
 }
 
 /// The input with the largest significant |ρ| with `outcome` on `segment`.
-pub(crate) fn top_driver<'a>(rows: &'a [Sensitivity], outcome: &str, segment: usize) -> Option<&'a Sensitivity> {
-    strongest(rows, Some(segment), outcome, true).into_iter().next()
+pub(crate) fn top_driver<'a>(groups: &Groups<'a>, outcome: &str, segment: usize) -> Option<&'a Sensitivity> {
+    strongest(groups, Some(segment), outcome, true).into_iter().next()
 }
 
 /// The rows of `segment` (`None`: the part) and `outcome` with a
 /// first-order index, largest first: the Pareto of contributions.
 pub(crate) fn largest_contributions<'a>(
-    rows: &'a [Sensitivity],
+    groups: &Groups<'a>,
     segment: Option<usize>,
     outcome: &str,
 ) -> Vec<&'a Sensitivity> {
-    let mut out: Vec<&Sensitivity> = rows
+    let mut out: Vec<&Sensitivity> = groups
+        .rows(segment, outcome)
         .iter()
-        .filter(|r| r.segment == segment && r.outcome == outcome && r.first_order.is_some())
+        .copied()
+        .filter(|r| r.first_order.is_some())
         .collect();
     let index = |r: &Sensitivity| r.first_order.map_or(0.0, |f| f.index);
     out.sort_by(|a, b| index(b).total_cmp(&index(a)));
@@ -448,6 +485,7 @@ mod tests {
     #[test]
     fn strongest_orders_by_absolute_correlation_within_one_segment_and_outcome() {
         let rows = rows();
+        let rows = Groups::of(&rows);
         assert_eq!(inputs(strongest(&rows, Some(1), "lost", false)), ["c", "b", "a", "g"]);
         assert_eq!(inputs(strongest(&rows, Some(1), "lost", true)), ["b", "a", "g"]);
         assert_eq!(inputs(strongest(&rows, None, "lost", false)), ["part"]);
@@ -465,6 +503,7 @@ mod tests {
     #[test]
     fn largest_contributions_orders_by_first_order_index() {
         let rows = rows();
+        let rows = Groups::of(&rows);
         assert_eq!(
             inputs(largest_contributions(&rows, Some(1), "lost")),
             ["no rho", "b", "a", "g"]
