@@ -639,11 +639,21 @@ fn temporary_files_of_a_killed_command_are_removed_by_the_next_run() {
     // One being written right now by a command that takes no lock (report).
     let fresh = out.join(".grindmc-g7h8i9.tmp");
     std::fs::write(&fresh, "in progress").unwrap();
+    // Old files that are not grindmc's temporary files: the user's.
+    let users = [out.join("notes.tmp"), out.join(".grindmc-notes.txt")];
+    for file in &users {
+        let f = std::fs::File::create(file).unwrap();
+        f.set_modified(old).unwrap();
+    }
     let o = complete_run(&out, "100", &[]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
     assert!(text(&o).contains("removed 2 temporary file(s)"), "{}", text(&o));
     assert!(stale.iter().all(|f| !f.exists()));
     assert!(fresh.exists(), "a file written a moment ago is left alone");
+    assert!(
+        users.iter().all(|f| f.exists()),
+        "only grindmc's temporary files are removed"
+    );
 }
 
 #[test]

@@ -230,10 +230,34 @@ fn the_manifest_is_rewritten_from_grindmcs_own_lines_and_reads_as_sha256sum_writ
     std::fs::write(&manifest, &binary).unwrap();
     let o = run(&["report", s(&a)]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
-    // Lines grindmc did not write are not carried into the manifest it rewrites.
-    let forged = format!("{original}{}  notes.txt\nnot a checksum line\n", "0".repeat(64));
-    std::fs::write(&manifest, forged).unwrap();
+    // A sweep beside the run: its entry must survive the run's rewrite.
     let path = study();
+    let o = run(&[
+        "sweep",
+        &path,
+        "--param",
+        "path.wheel_speed=30:31:2",
+        "--variants",
+        "20",
+        "--seed",
+        "1",
+        "--out",
+        s(&a),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let with_sweep = std::fs::read_to_string(&manifest).unwrap();
+    let sweep_line = with_sweep
+        .lines()
+        .find(|l| l.ends_with("  sweep.parquet"))
+        .expect("the sweep's entry")
+        .to_string();
+    // Lines grindmc did not write are not carried into the manifest it
+    // rewrites: a foreign file, garbage, a grindmc name with no file there
+    // and a second line for the sweep's file.
+    let zeros = "0".repeat(64);
+    let forged =
+        format!("{with_sweep}{zeros}  notes.txt\nnot a checksum line\n{zeros}  tune.parquet\n{zeros}  sweep.parquet\n");
+    std::fs::write(&manifest, forged).unwrap();
     let o = run(&[
         "run",
         &path,
@@ -252,6 +276,13 @@ fn the_manifest_is_rewritten_from_grindmcs_own_lines_and_reads_as_sha256sum_writ
     assert!(
         !rewritten.contains("notes.txt") && !rewritten.contains("not a checksum"),
         "{rewritten}"
+    );
+    assert!(!rewritten.contains("tune.parquet"), "{rewritten}");
+    let sweeps: Vec<&str> = rewritten.lines().filter(|l| l.ends_with("sweep.parquet")).collect();
+    assert_eq!(
+        sweeps,
+        [sweep_line.as_str()],
+        "the sweep's own entry, once: {rewritten}"
     );
     let o = run(&["report", s(&a)]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));

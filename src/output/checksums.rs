@@ -12,7 +12,7 @@ use sha2::{Digest, Sha256};
 
 use super::atomic::write_text_atomic;
 use super::files::{MANIFESTED_FILES, RESULTS_MANIFEST};
-use super::safe_file::{open_regular, read_text_limited, MAX_MANIFEST_BYTES};
+use super::safe_file::{check_regular, open_regular, read_text_limited, MAX_MANIFEST_BYTES};
 use super::OutputError;
 
 /// The SHA-256 of a regular file's contents, lower-case hex (a link, FIFO
@@ -43,14 +43,17 @@ fn parse_line(line: &str) -> Option<(String, &str)> {
 }
 
 /// The entries (file name, SHA-256) of the manifest grindmc wrote: only
-/// well-formed lines naming one of grindmc's files, once each. Lines it
-/// did not write (or a manifest it cannot read, a link among them) are
-/// dropped: the rewritten manifest lists what grindmc wrote.
+/// well-formed lines naming one of grindmc's files that is there (a
+/// regular file), the first line of each name. Lines it did not write (or
+/// a manifest it cannot read, a link among them) are dropped: the
+/// rewritten manifest lists what grindmc wrote.
 fn entries(dir: &Path) -> Vec<(String, String)> {
     let text = read_text_limited(&dir.join(RESULTS_MANIFEST), MAX_MANIFEST_BYTES).unwrap_or_default();
     let mut entries: Vec<(String, String)> = Vec::new();
     for (sum, name) in text.lines().filter_map(parse_line) {
-        if MANIFESTED_FILES.contains(&name) && !entries.iter().any(|(n, _)| n == name) {
+        let listed = entries.iter().any(|(n, _)| n == name);
+        let present = || check_regular(&dir.join(name)).unwrap_or(false);
+        if MANIFESTED_FILES.contains(&name) && !listed && present() {
             entries.push((name.to_string(), sum));
         }
     }

@@ -128,5 +128,7 @@ mod tests {
                 .contains("not a regular file"));
         }
         assert!(!check_regular(&dir.path().join("missing")).unwrap());
+        // Not "missing": a path through a file is an error, not an absent file.
+        assert!(check_regular(&file.join("x")).is_err());
     }
 }
