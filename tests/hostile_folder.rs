@@ -118,40 +118,29 @@ fn a_link_at_the_lock_or_the_working_folder_is_refused_and_nothing_outside_is_wr
     let outside_dir = dir.path().join("elsewhere");
     std::fs::create_dir(&outside_dir).unwrap();
 
-    let locked = dir.path().join("a");
-    std::fs::create_dir(&locked).unwrap();
-    symlink(&outside_file, locked.join(LOCK_FILE)).unwrap();
-    let o = run_200(&locked, "1");
-    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    assert!(
-        text(&o).contains(LOCK_FILE) && text(&o).contains("symbolic link"),
-        "{}",
-        text(&o)
-    );
+    // A folder holding a link at `name` to `target`: the run refuses it as bad input, naming it.
+    let refused_with_a_link = |folder: &str, name: &str, target: &Path| {
+        let out = dir.path().join(folder);
+        std::fs::create_dir(&out).unwrap();
+        symlink(target, out.join(name)).unwrap();
+        let o = run_200(&out, "1");
+        assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+        assert!(
+            text(&o).contains(name) && text(&o).contains("symbolic link"),
+            "{}",
+            text(&o)
+        );
+    };
+    refused_with_a_link("a", LOCK_FILE, &outside_file);
     assert_eq!(std::fs::read_to_string(&outside_file).unwrap(), "keep me");
-
-    let working = dir.path().join("b");
-    std::fs::create_dir(&working).unwrap();
-    symlink(&outside_dir, working.join(WORK_DIR)).unwrap();
-    let o = run_200(&working, "1");
-    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
-    assert!(
-        text(&o).contains(WORK_DIR) && text(&o).contains("symbolic link"),
-        "{}",
-        text(&o)
-    );
+    refused_with_a_link("b", WORK_DIR, &outside_dir);
     assert_eq!(
         std::fs::read_dir(&outside_dir).unwrap().count(),
         0,
         "nothing written outside"
     );
-
     // A results file linked out of the folder: the run does not write through it.
-    let results = dir.path().join("c");
-    std::fs::create_dir(&results).unwrap();
-    symlink(&outside_file, results.join(grindmc::output::files::SEGMENTS_FILE)).unwrap();
-    let o = run_200(&results, "1");
-    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    refused_with_a_link("c", grindmc::output::files::SEGMENTS_FILE, &outside_file);
     assert_eq!(std::fs::read_to_string(&outside_file).unwrap(), "keep me");
 }
 
@@ -165,28 +154,20 @@ fn a_manifest_of_dev_zero_a_fifo_or_a_linked_file_ends_at_once_with_bad_input() 
     let b = finished(dir.path(), "b");
     let manifest = a.join(RESULTS_MANIFEST);
     let original = std::fs::read_to_string(&manifest).unwrap();
-    let commands = |folder: &Path| -> Vec<Vec<String>> {
-        let f = s(folder).to_string();
-        vec![
-            vec!["report".into(), f.clone()],
-            vec![
-                "compare".into(),
-                f,
-                s(&b).into(),
-                "--out".into(),
-                s(&dir.path().join("cmp.parquet")).into(),
-            ],
-        ]
+    // `report A` and `compare A B` each end within 60 s as bad input, saying `says`.
+    let compare_out = dir.path().join("cmp.parquet");
+    let each_refuses = |says: &str| {
+        let commands: [&[&str]; 2] = [&["report", s(&a)], &["compare", s(&a), s(&b), "--out", s(&compare_out)]];
+        for args in commands {
+            let o = run_within(args, 60);
+            assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o));
+            assert!(text(&o).contains(says), "{}", text(&o));
+        }
     };
     // 1: the manifest is a link to /dev/zero.
     std::fs::remove_file(&manifest).unwrap();
     symlink("/dev/zero", &manifest).unwrap();
-    for args in commands(&a) {
-        let args: Vec<&str> = args.iter().map(String::as_str).collect();
-        let o = run_within(&args, 60);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o));
-        assert!(text(&o).contains(RESULTS_MANIFEST), "{}", text(&o));
-    }
+    each_refuses(RESULTS_MANIFEST);
     // 2: a listed file is a FIFO (opening and reading it would block for ever).
     std::fs::remove_file(&manifest).unwrap();
     std::fs::write(&manifest, &original).unwrap();
@@ -196,21 +177,11 @@ fn a_manifest_of_dev_zero_a_fifo_or_a_linked_file_ends_at_once_with_bad_input() 
         .status()
         .unwrap();
     assert!(status.success());
-    for args in commands(&a) {
-        let args: Vec<&str> = args.iter().map(String::as_str).collect();
-        let o = run_within(&args, 60);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o));
-        assert!(text(&o).contains("not a regular file"), "{}", text(&o));
-    }
+    each_refuses("not a regular file");
     // 3: a listed file is a link to /dev/zero.
     std::fs::remove_file(a.join(SEGMENTS_FILE)).unwrap();
     symlink("/dev/zero", a.join(SEGMENTS_FILE)).unwrap();
-    for args in commands(&a) {
-        let args: Vec<&str> = args.iter().map(String::as_str).collect();
-        let o = run_within(&args, 60);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", text(&o));
-        assert!(text(&o).contains("symbolic link"), "{}", text(&o));
-    }
+    each_refuses("symbolic link");
 }
 
 #[test]

@@ -133,6 +133,13 @@ pub fn available_memory() -> Option<f64> {
     Some(kib * 1024.0)
 }
 
+/// The available memory when `needed` bytes are more than half of it
+/// (the engine's, the reader's and the system's own buffers come on top):
+/// the one rule for sizes that would otherwise abort the process.
+pub fn beyond_memory(needed: f64) -> Option<f64> {
+    available_memory().filter(|&available| needed > available / 2.0)
+}
+
 /// Free bytes for an unprivileged writer on the file system that holds
 /// `path` (or the nearest folder above it that exists); `None` where it
 /// cannot be asked.

@@ -215,17 +215,12 @@ fn check_failed_share(report: &RunReport, limit: f64) -> Result<(), CliError> {
 /// process) a batch size whose batches do not fit in this machine's
 /// available memory, naming the size that does.
 fn check_batch_memory(study: &Study, batch_size: u64) -> Result<(), CliError> {
-    use crate::app::estimate::{available_memory, batch_memory, bytes_text};
-    let Some(available) = available_memory() else {
+    use crate::app::estimate::{batch_memory, beyond_memory, bytes_text};
+    let needed = batch_memory(study, batch_size);
+    let Some(available) = beyond_memory(needed) else {
         return Ok(());
     };
-    let needed = batch_memory(study, batch_size);
-    // Half of what is available: the engine's own buffers and the reader's come on top.
-    let budget = available / 2.0;
-    if needed <= budget {
-        return Ok(());
-    }
-    let fits = (budget / batch_memory(study, 1)).floor().max(1.0) as u64;
+    let fits = (available / 2.0 / batch_memory(study, 1)).floor().max(1.0) as u64;
     Err(CliError::Usage(format!(
         "--batch-size {batch_size}: batches of {batch_size} variants of {} hold about {} of memory, more than half the {} this machine has available; use --batch-size {} or less",
         study.name,

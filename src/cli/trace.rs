@@ -88,16 +88,16 @@ pub(super) fn trace(args: TraceArgs) -> Result<(), CliError> {
 /// Refuses a trace whose step ends do not fit in half this machine's
 /// available memory (the allocation would abort the process).
 fn check_trace_memory(study: &crate::study::Study) -> Result<(), CliError> {
-    use crate::app::estimate::{available_memory, bytes_text};
+    use crate::app::estimate::{beyond_memory, bytes_text};
     let needed = crate::app::trace::trace_memory(study);
-    match available_memory() {
-        Some(available) if needed > available / 2.0 => Err(CliError::Usage(format!(
+    match beyond_memory(needed) {
+        Some(available) => Err(CliError::Usage(format!(
             "{}: a trace of its {} steps holds about {} of memory, more than half the {} this machine has available; trace it at a larger step (--time-step) or shorten the path",
             study.file.display(),
             study.recorded_steps(),
             bytes_text(needed),
             bytes_text(available)
         ))),
-        _ => Ok(()),
+        None => Ok(()),
     }
 }

@@ -3,6 +3,7 @@
 //! into the [`VariantModel`] the engines integrate.
 
 mod diagnose;
+mod names;
 pub(crate) use diagnose::format_number;
 mod distribution;
 pub mod edit;

@@ -7,6 +7,7 @@ use std::path::Path;
 
 use super::diagnose::{deserialize_error, format_bound, format_number, line_column, nearest, unit_suffix_hint};
 use super::keys::{self, Fallback, Quantity, Rule};
+use super::names::{self, quoted_name};
 use super::raw::{RawCorrelation, RawDist, RawParam, RawSegment, RawStudy, RawTimeStep};
 use super::time_step::{
     auto_top, check_step_count, check_step_size, check_time_step_range, restep, MAX_TIME_STEP, MIN_TIME_STEP,
@@ -16,36 +17,6 @@ use super::{
     CastingSpec, HarmonicSpec, Input, InputCopula, InputKind, MachineSpec, Param, RobotSpec, SegmentSpec,
     SegmentTargets, Solver, StepRule, Study, StudyError, DEFAULT_ACCURACY,
 };
-
-/// True for a character a name may not hold: a control character (ESC,
-/// CR, LF, … would act on the terminal that prints the name, or forge a
-/// line of grindmc's output) or a bidirectional formatting character
-/// (U+202A–U+202E, U+2066–U+2069, the marks U+200E, U+200F, U+061C: they
-/// reorder the text shown around them).
-fn is_unprintable(c: char) -> bool {
-    c.is_control()
-        || matches!(c, '\u{202A}'..='\u{202E}' | '\u{2066}'..='\u{2069}' | '\u{200E}' | '\u{200F}' | '\u{061C}')
-}
-
-/// A name as the error message shows it: quoted, cut after 40 characters,
-/// and each unprintable character written as its escape (`\u{1b}`).
-fn quoted_name(name: &str) -> String {
-    const SHOWN: usize = 40;
-    let shown = |c: char| {
-        if is_unprintable(c) {
-            c.escape_unicode().to_string()
-        } else {
-            c.to_string()
-        }
-    };
-    let count = name.chars().count();
-    let head: String = name.chars().take(SHOWN).map(shown).collect();
-    if count <= SHOWN {
-        format!("\"{head}\"")
-    } else {
-        format!("\"{head}…\" ({} bytes)", name.len())
-    }
-}
 
 fn format_raw(raw: &RawParam) -> String {
     match raw {
@@ -372,16 +343,8 @@ fn build(file: &Path, raw: RawStudy, hash: String, content_hash: String, text: &
 /// `[study]`: the name (it names the default output folder) and the variant count.
 fn study_table(b: &Builder<'_>, raw: &RawStudy) -> Result<(String, u64), StudyError> {
     let name = raw.study.name.trim().to_string();
-    if name.is_empty()
-        || name.len() > MAX_NAME_BYTES
-        || !name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c))
-        || name.starts_with('.')
-    {
-        return Err(b.invalid(
-            "study.name",
-            quoted_name(&raw.study.name),
-            format!("must be a non-empty name of at most {MAX_NAME_BYTES} letters, digits, '-', '_' or '.' (it names the default output folder)"),
-        ));
+    if let Some(allowed) = names::study_name_problem(&name) {
+        return Err(b.invalid("study.name", quoted_name(&raw.study.name), allowed));
     }
     let variants = raw.study.variants.unwrap_or(10_000);
     if variants == 0 {
@@ -394,9 +357,6 @@ fn study_table(b: &Builder<'_>, raw: &RawStudy) -> Result<(String, u64), StudyEr
 /// The longest warm-up and segment, s.
 const MAX_WARMUP: f64 = 600.0;
 const MAX_SEGMENT_DURATION: f64 = 3600.0;
-/// The longest segment and study name, bytes: names are table cells, folder
-/// names and Parquet values.
-const MAX_NAME_BYTES: usize = 64;
 /// The most segments of one path: memory and the result tables grow with
 /// the segment count (one row per variant and segment).
 const MAX_SEGMENTS: usize = 1000;
@@ -630,19 +590,8 @@ fn segment_spec(
 ) -> Result<SegmentSpec, StudyError> {
     let file = b.file;
     let key = |field: &str| format!("path.segment[{j}].{field}");
-    if s.name.trim().is_empty() || s.name.len() > MAX_NAME_BYTES {
-        return Err(b.invalid(
-            &key("name"),
-            quoted_name(&s.name),
-            format!("must be a non-empty name of at most {MAX_NAME_BYTES} bytes"),
-        ));
-    }
-    if s.name.chars().any(is_unprintable) {
-        return Err(b.invalid(
-            &key("name"),
-            quoted_name(&s.name),
-            "must not hold control characters (escape, carriage return, line feed, tab, …) or bidirectional formatting characters (U+202A–U+202E, U+2066–U+2069, U+200E, U+200F, U+061C): names are printed on terminals and in reports".into(),
-        ));
+    if let Some(allowed) = names::segment_name_problem(&s.name) {
+        return Err(b.invalid(&key("name"), quoted_name(&s.name), allowed));
     }
     if !(s.duration > 0.0 && s.duration <= MAX_SEGMENT_DURATION) {
         return Err(b.invalid(
