@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use arrow_array::cast::AsArray;
 use arrow_array::types::Float64Type;
 
-use grindmc::stats::compare::{quantile_difference, quantile_interval, share_difference};
+use grindmc::stats::compare::{quantile_difference, quantile_interval, share_difference, BetterWhen, Change};
 
 use crate::common::{binomial_probabilities, output_text, path_arg, read_batch, run_cli, study_path};
 
@@ -37,6 +37,29 @@ fn share_differences_match_hand_values() {
     let values: Vec<f64> = (1..=100).map(f64::from).collect();
     let (lo, q, hi) = quantile_interval(&values, 0.5).unwrap();
     assert_eq!((lo, q, hi), (40.0, 50.5, 61.0));
+}
+
+/// Better and worse by the risk's side: a significant fall of a share
+/// (lower is better) is better, a rise worse; for the low force quantile
+/// (higher is better) the other way round; not significant is unchanged
+/// whatever the sign.
+#[test]
+fn a_change_is_better_or_worse_by_the_side_of_the_risk() {
+    let fell = share_difference(35, 100, 20, 100).unwrap();
+    let rose = share_difference(20, 100, 35, 100).unwrap();
+    let noise = share_difference(20, 100, 22, 100).unwrap();
+    assert!(fell.significant && rose.significant && !noise.significant);
+    assert_eq!(Change::of(&fell, BetterWhen::Lower), Change::Better);
+    assert_eq!(Change::of(&rose, BetterWhen::Lower), Change::Worse);
+    assert_eq!(Change::of(&fell, BetterWhen::Higher), Change::Worse);
+    assert_eq!(Change::of(&rose, BetterWhen::Higher), Change::Better);
+    for side in [BetterWhen::Lower, BetterWhen::Higher] {
+        assert_eq!(Change::of(&noise, side), Change::Unchanged);
+    }
+    assert_eq!(
+        [Change::Better, Change::Worse, Change::Unchanged].map(Change::words),
+        ["better", "worse", "no significant change"]
+    );
 }
 
 /// Two runs with no lossy variant, or every variant lossy: the pooled
@@ -195,11 +218,11 @@ fn run_study(dir: &Path, name: &str, text: &str) -> PathBuf {
     out
 }
 
-/// (segment name, statistic) → (difference, significant).
-fn rows(path: &Path) -> Vec<(String, String, f64, bool)> {
+/// (segment name, statistic, difference, significant, change).
+fn rows(path: &Path) -> Vec<(String, String, f64, bool, String)> {
     let b = read_batch(path);
     let s = |n: &str| b.column_by_name(n).unwrap().as_string::<i32>().clone();
-    let (name, stat) = (s("segment_name"), s("statistic"));
+    let (name, stat, change) = (s("segment_name"), s("statistic"), s("change"));
     let diff = b
         .column_by_name("difference")
         .unwrap()
@@ -213,6 +236,7 @@ fn rows(path: &Path) -> Vec<(String, String, f64, bool)> {
                 stat.value(r).to_string(),
                 diff.value(r),
                 sig.value(r),
+                change.value(r).to_string(),
             )
         })
         .collect()
@@ -244,8 +268,19 @@ fn more_infeed_loses_contact_less_and_presses_harder() {
         "{same_rows:?}"
     );
     for r in &same_rows {
-        assert_eq!((r.2, r.3), (0.0, false), "{r:?}");
+        // An air move's contact loss and low force quantile are no risk
+        // either way: not judged; every other statistic is unchanged.
+        let air_only =
+            matches!(r.0.as_str(), "approach" | "retract") && matches!(r.1.as_str(), "p_loss" | "fn_min_p01");
+        let want = if air_only { "not_judged" } else { "unchanged" };
+        assert_eq!((r.2, r.3, r.4.as_str()), (0.0, false, want), "{r:?}");
     }
+    assert_eq!(same_rows[0].0, "part", "the part comes first: {same_rows:?}");
+    assert!(
+        output_text(&o).contains("no significant difference between A and B"),
+        "{}",
+        output_text(&o)
+    );
     assert!(dir.path().join("same.html").exists());
 
     let changed = dir.path().join("changed.parquet");
@@ -261,19 +296,89 @@ fn more_infeed_loses_contact_less_and_presses_harder() {
     };
     let loss = find("part", "p_part_loss");
     assert!(loss.2 < 0.0 && loss.3, "the part loses contact less often: {loss:?}");
+    assert_eq!(loss.4, "better", "{loss:?}");
     let entry = find("entry", "p_loss");
     assert!(entry.2 < 0.0 && entry.3, "{entry:?}");
+    assert_eq!(entry.4, "better", "{entry:?}");
     let over = find("part", "p_part_over");
     assert!(over.2 > 0.0 && over.3, "pressed too hard more often: {over:?}");
-    // Every force quantile that moved significantly moved up, and some did.
+    assert_eq!(over.4, "worse", "{over:?}");
+    // Every force quantile that moved significantly moved up, and some did:
+    // the low quantile away from contact loss (better), the high one
+    // towards over-force (worse).
     let moved: Vec<_> = changed_rows.iter().filter(|r| r.1.starts_with("fn_") && r.3).collect();
     assert!(!moved.is_empty(), "{changed_rows:?}");
     assert!(moved.iter().all(|r| r.2 > 0.0), "{moved:?}");
+    for r in &moved {
+        let want = if r.1 == "fn_min_p01" { "better" } else { "worse" };
+        assert_eq!(r.4, want, "{r:?}");
+    }
+    for r in changed_rows.iter().filter(|r| !r.3 && r.4 != "not_judged") {
+        assert_eq!(r.4, "unchanged", "{r:?}");
+    }
+    let count = |c: &str| changed_rows.iter().filter(|r| r.4 == c).count();
+    let text = output_text(&o);
+    let headline = format!(
+        "mixed: B is better than A in {} and worse in {} of {} statistics ({} without significant change at 5 %, {} not judged: air moves' contact loss)",
+        count("better"),
+        count("worse"),
+        changed_rows.len(),
+        count("unchanged"),
+        count("not_judged"),
+    );
+    assert!(text.contains(&headline), "{headline} in\n{text}");
+    assert!(text.contains("part p_scrap "), "{text}");
     let page = std::fs::read_to_string(dir.path().join("changed.html")).unwrap();
     assert!(
         page.contains("fig-differences") && page.contains("<svg"),
         "the page has its figure"
     );
+    assert!(page.contains(&headline), "the page has the headline");
+    assert!(
+        page.contains("part p_part_loss (better)") && page.contains("part p_part_over (worse)"),
+        "the figure's rows say better and worse in words"
+    );
+
+    // The same output again: refused (exit 5) without --force, naming it;
+    // replaced with it.
+    let before = std::fs::read(&changed).unwrap();
+    let o = run_cli(&["compare", path_arg(&a), path_arg(&a), "--out", path_arg(&changed)]);
+    assert_eq!(o.status.code(), Some(5), "{}", output_text(&o));
+    assert!(
+        output_text(&o).contains("changed.parquet exists") && output_text(&o).contains("--force"),
+        "{}",
+        output_text(&o)
+    );
+    assert_eq!(std::fs::read(&changed).unwrap(), before, "left as it was");
+    let o = run_cli(&[
+        "compare",
+        path_arg(&a),
+        path_arg(&a),
+        "--out",
+        path_arg(&changed),
+        "--force",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", output_text(&o));
+    assert!(
+        rows(&changed).iter().all(|r| r.4 != "better" && r.4 != "worse"),
+        "replaced"
+    );
+}
+
+/// The page alone, left by an earlier comparison, is not replaced either.
+#[test]
+fn an_earlier_page_is_not_replaced_without_force() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = std::fs::read_to_string(study_path("validation/case2-onset.toml")).unwrap();
+    let a = run_study(dir.path(), "a", &base);
+    let page = dir.path().join("c.html");
+    std::fs::write(&page, "mine").unwrap();
+    let out = dir.path().join("c.parquet");
+    let o = run_cli(&["compare", path_arg(&a), path_arg(&a), "--out", path_arg(&out)]);
+    assert_eq!(o.status.code(), Some(5), "{}", output_text(&o));
+    assert!(output_text(&o).contains("c.html exists"), "{}", output_text(&o));
+    assert_eq!(std::fs::read_to_string(&page).unwrap(), "mine");
+    assert!(!out.exists(), "nothing written");
 }
 
 #[test]

@@ -14,7 +14,7 @@ use crate::output::path_segments::PathSegments;
 use crate::output::segments::{read_segments, SegmentsTable};
 use crate::output::variants::for_each_row;
 use crate::output::OutputError;
-use crate::stats::compare::{quantile_difference, share_difference, Difference};
+use crate::stats::compare::{quantile_difference, share_difference, BetterWhen, Difference};
 use crate::stats::{PartStats, SegmentStats};
 
 /// Comparing failed.
@@ -32,13 +32,16 @@ pub enum CompareError {
     /// `--out` cannot be the comparison's file (bad input).
     #[error("--out {}: {why}", path.display())]
     BadOut { path: PathBuf, why: String },
+    /// The comparison's file or page is there already and `--force` was not given.
+    #[error("{} exists (an earlier comparison?); compare does not replace it: give --out with another name, or --force to replace it", path.display())]
+    Exists { path: PathBuf },
 }
 
 /// Refuses an `--out` that is not a Parquet file name the comparison may
 /// take: a folder, a name without `.parquet` (its page, `.html` beside it,
 /// would be the same file or an odd one), or a name grindmc writes in a
 /// results folder (the comparison never replaces results).
-fn check_out(out: &Path) -> Result<(), CompareError> {
+fn check_out(out: &Path, force: bool) -> Result<(), CompareError> {
     use crate::output::files::{compare_page, LOCK_FILE, MANIFESTED_FILES, REPORT_FILE, RESULTS_MANIFEST};
     let bad = |why: &str| {
         Err(CompareError::BadOut {
@@ -62,6 +65,11 @@ fn check_out(out: &Path) -> Result<(), CompareError> {
             return bad(&format!(
                 "{name} is a file of grindmc's results; compare never writes over results: give another name (e.g. compare.parquet)"
             ));
+        }
+        if !force && std::fs::symlink_metadata(path).is_ok() {
+            return Err(CompareError::Exists {
+                path: path.to_path_buf(),
+            });
         }
     }
     Ok(())
@@ -201,67 +209,113 @@ fn pair_segments(a: &PathSegments, b: &PathSegments, by_name: bool) -> Result<Pa
     Ok((pairs, unpaired))
 }
 
+/// A segment's share compared: its name, how to read it, and whether it
+/// is a risk on an air move (contact loss is not: the move is meant to be
+/// free of the wheel).
+type Share = (&'static str, fn(&SegmentStats) -> Option<f64>, bool);
+/// The segment shares compared; each is better lower where it is a risk.
+const SHARES: [Share; 3] = [
+    ("p_loss", |s| s.p_loss, false),
+    ("p_over", |s| s.p_over, true),
+    ("p_under", |s| s.p_under, true),
+];
+/// A force quantile compared: its name, level, the force per segment it is
+/// of, and the side away from that force's limit.
+type Quantile = (&'static str, f64, fn(&ComparedRun) -> &[Vec<f64>], BetterWhen);
+/// fn_min's low quantile is better higher (away from contact loss),
+/// fn_max's high one lower (away from over-force).
+const QUANTILES: [Quantile; 2] = [
+    ("fn_min_p01", 0.01, |r| &r.fn_min, BetterWhen::Higher),
+    ("fn_max_p99", 0.99, |r| &r.fn_max, BetterWhen::Lower),
+];
+/// The part's shares compared; each is better lower.
+type PartShare = (&'static str, fn(&PartStats) -> Option<f64>);
+const PART_SHARES: [PartShare; 4] = [
+    ("p_part_loss", |p| p.p_part_loss),
+    ("p_part_over", |p| p.p_part_over),
+    ("p_part_under", |p| p.p_part_under),
+    ("p_scrap", |p| p.p_scrap),
+];
+
+/// The part's compared shares (the rows that come first).
+fn part_rows(a: &ComparedRun, b: &ComparedRun) -> Vec<ComparedStatistic> {
+    let (na, nb) = (a.part.n_variants - a.part.n_failed, b.part.n_variants - b.part.n_failed);
+    PART_SHARES
+        .iter()
+        .filter_map(|&(statistic, get)| {
+            let (pa, pb) = (get(&a.part)?, get(&b.part)?);
+            Some(ComparedStatistic {
+                segment: None,
+                segment_name: "part".into(),
+                statistic,
+                difference: share_difference(count(pa, na), na, count(pb, nb), nb)?,
+                better_when: BetterWhen::Lower,
+                method: SHARE_METHOD,
+            })
+        })
+        .collect()
+}
+
+/// An air move's force quantile: the high one is judged (the touch-down
+/// hits the wheel), the low one is not (no contact is the plan).
+fn air_quantile(better_when: BetterWhen) -> BetterWhen {
+    match better_when {
+        BetterWhen::Higher => BetterWhen::Neither,
+        other => other,
+    }
+}
+
+/// The compared statistics of segment `ja` of A paired with `jb` of B.
+fn segment_rows(a: &ComparedRun, b: &ComparedRun, ja: usize, jb: usize) -> Vec<ComparedStatistic> {
+    let row = |statistic, difference: Option<Difference>, better_when, method| {
+        Some(ComparedStatistic {
+            segment: Some(ja),
+            segment_name: a.path.names[ja].clone(),
+            statistic,
+            difference: difference?,
+            better_when,
+            method,
+        })
+    };
+    let contact = a.path.expect_contact[ja];
+    let shares = SHARES.iter().map(|&(statistic, get, risk_in_air)| {
+        let better_when = if contact || risk_in_air {
+            BetterWhen::Lower
+        } else {
+            BetterWhen::Neither
+        };
+        row(statistic, segment_share(a, b, ja, jb, get), better_when, SHARE_METHOD)
+    });
+    let quantiles = QUANTILES.iter().map(|&(statistic, q, force, better_when)| {
+        let difference = quantile_difference(&force(a)[ja], &force(b)[jb], q);
+        let better_when = if contact {
+            better_when
+        } else {
+            air_quantile(better_when)
+        };
+        row(statistic, difference, better_when, QUANTILE_METHOD)
+    });
+    shares.chain(quantiles).flatten().collect()
+}
+
 /// Compares the runs in folders `a` and `b` (each verified against its
 /// results manifest unless `verify` is false) and writes the rows to `out`
-/// (Parquet).
-pub fn compare(a: &Path, b: &Path, by_name: bool, verify: bool, out: &Path) -> Result<Comparison, CompareError> {
-    check_out(out)?;
+/// (Parquet), the part's first; an `out` or its page that is there already
+/// is replaced only with `force`.
+pub fn compare(
+    a: &Path,
+    b: &Path,
+    by_name: bool,
+    verify: bool,
+    out: &Path,
+    force: bool,
+) -> Result<Comparison, CompareError> {
+    check_out(out, force)?;
     let (a, b) = (read_run(a, verify)?, read_run(b, verify)?);
     let (pairs, unpaired) = pair_segments(&a.path, &b.path, by_name)?;
-    let mut rows = Vec::new();
-    type Share = (&'static str, fn(&SegmentStats) -> Option<f64>);
-    const SHARES: [Share; 3] = [
-        ("p_loss", |s| s.p_loss),
-        ("p_over", |s| s.p_over),
-        ("p_under", |s| s.p_under),
-    ];
+    let mut rows = part_rows(&a, &b);
     for &(ja, jb) in &pairs {
-        let name = &a.path.names[ja];
-        let mut push = |statistic, difference: Option<Difference>, method| {
-            if let Some(difference) = difference {
-                rows.push(ComparedStatistic {
-                    segment: Some(ja),
-                    segment_name: name.clone(),
-                    statistic,
-                    difference,
-                    method,
-                });
-            }
-        };
-        for (statistic, get) in SHARES {
-            push(statistic, segment_share(&a, &b, ja, jb, get), SHARE_METHOD);
-        }
-        push(
-            "fn_min_p01",
-            quantile_difference(&a.fn_min[ja], &b.fn_min[jb], 0.01),
-            QUANTILE_METHOD,
-        );
-        push(
-            "fn_max_p99",
-            quantile_difference(&a.fn_max[ja], &b.fn_max[jb], 0.99),
-            QUANTILE_METHOD,
-        );
-    }
-    type PartShare = (&'static str, fn(&PartStats) -> Option<f64>);
-    const PART_SHARES: [PartShare; 4] = [
-        ("p_part_loss", |p| p.p_part_loss),
-        ("p_part_over", |p| p.p_part_over),
-        ("p_part_under", |p| p.p_part_under),
-        ("p_scrap", |p| p.p_scrap),
-    ];
-    let (na, nb) = (a.part.n_variants - a.part.n_failed, b.part.n_variants - b.part.n_failed);
-    for (statistic, get) in PART_SHARES {
-        if let (Some(pa), Some(pb)) = (get(&a.part), get(&b.part)) {
-            if let Some(difference) = share_difference(count(pa, na), na, count(pb, nb), nb) {
-                rows.push(ComparedStatistic {
-                    segment: None,
-                    segment_name: "part".into(),
-                    statistic,
-                    difference,
-                    method: SHARE_METHOD,
-                });
-            }
-        }
+        rows.extend(segment_rows(&a, &b, ja, jb));
     }
     let meta = compare_metadata((&a.dir, &a.description), (&b.dir, &b.description));
     let dir = out

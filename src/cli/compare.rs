@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use super::{runtime, CliError};
 use crate::app::compare::{compare as compare_runs, CompareError};
-use crate::present::summary::compare_table;
+use crate::present::compare::{compare_headlines, compare_table};
 
 /// The arguments of `grindmc compare`.
 #[derive(Debug, clap::Args)]
@@ -22,27 +22,29 @@ pub struct CompareArgs {
     /// Read the results even where their files no longer match their results.sha256.
     #[arg(long)]
     pub no_verify: bool,
+    /// Replace the comparison's file and page where they are there already.
+    #[arg(long)]
+    pub force: bool,
 }
 
 pub(super) fn compare(args: CompareArgs) -> Result<(), CliError> {
-    let cmp = compare_runs(&args.a, &args.b, args.by_name, !args.no_verify, &args.out).map_err(|e| match e {
-        e @ (CompareError::Mismatch(_)
-        | CompareError::Verify(_)
-        | CompareError::Content { .. }
-        | CompareError::BadOut { .. }) => CliError::Usage(e.to_string()),
-        e => runtime(e),
-    })?;
+    let cmp =
+        compare_runs(&args.a, &args.b, args.by_name, !args.no_verify, &args.out, args.force).map_err(|e| match e {
+            e @ (CompareError::Mismatch(_)
+            | CompareError::Verify(_)
+            | CompareError::Content { .. }
+            | CompareError::BadOut { .. }) => CliError::Usage(e.to_string()),
+            e @ CompareError::Exists { .. } => CliError::Conflict(e.to_string()),
+            e => runtime(e),
+        })?;
     let page = crate::report::compare::write_compare_page(&cmp, &args.out).map_err(runtime)?;
     print!("{}", compare_table(&cmp.rows));
     if !cmp.unpaired.is_empty() {
         println!("not compared (in one run only): {}", cmp.unpaired.join(", "));
     }
-    let significant = cmp.rows.iter().filter(|r| r.difference.significant).count();
-    println!(
-        "{significant} of {} statistics differ significantly at 5 % (B − A); wrote {} and {}",
-        cmp.rows.len(),
-        args.out.display(),
-        page.display()
-    );
+    for line in compare_headlines(&cmp) {
+        println!("{line}");
+    }
+    println!("wrote {} and {}", args.out.display(), page.display());
     Ok(())
 }

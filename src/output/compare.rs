@@ -11,7 +11,7 @@ use super::columns::field;
 use super::metadata::RunMetadata;
 use super::parquet::write_built;
 use super::OutputError;
-use crate::stats::compare::Difference;
+use crate::stats::compare::{BetterWhen, Change, Difference};
 
 /// One compared statistic: where, what, both estimates and the difference.
 #[derive(Clone, Debug, PartialEq)]
@@ -24,8 +24,17 @@ pub struct ComparedStatistic {
     /// part's `p_part_loss`, `p_part_over`, `p_part_under`, `p_scrap`.
     pub statistic: &'static str,
     pub difference: Difference,
+    /// The side where the risk is smaller.
+    pub better_when: BetterWhen,
     /// The interval and test used.
     pub method: &'static str,
+}
+
+impl ComparedStatistic {
+    /// Better, worse or no significant change, for the risk.
+    pub fn change(&self) -> Change {
+        Change::of(&self.difference, self.better_when)
+    }
 }
 
 pub(crate) fn compare_schema() -> SchemaRef {
@@ -61,6 +70,20 @@ pub(crate) fn compare_schema() -> SchemaRef {
             "",
             "different at 5 %: p_value < 0.05 for shares, the interval excludes 0 for quantiles",
         ),
+        field(
+            "better_when",
+            DataType::Utf8,
+            false,
+            "",
+            "lower (shares, fn_max_p99: less risk), higher (fn_min_p01: further from contact loss) or neither (an air move's p_loss and fn_min_p01: no risk either way)",
+        ),
+        field(
+            "change",
+            DataType::Utf8,
+            false,
+            "",
+            "better or worse (significant at 5 %, towards less or more risk), unchanged (not significant) or not_judged (better_when neither)",
+        ),
         field("method", DataType::Utf8, false, "", "the interval and test used"),
     ]))
 }
@@ -90,6 +113,8 @@ fn compare_batch(rows: &[ComparedStatistic]) -> Result<RecordBatch, ArrowError> 
         Arc::new(BooleanArray::from(
             rows.iter().map(|r| r.difference.significant).collect::<Vec<_>>(),
         )),
+        Arc::new(rows.iter().map(|r| Some(r.better_when.name())).collect::<StringArray>()),
+        Arc::new(rows.iter().map(|r| Some(r.change().name())).collect::<StringArray>()),
         Arc::new(rows.iter().map(|r| Some(r.method)).collect::<StringArray>()),
     ];
     RecordBatch::try_new(compare_schema(), columns)

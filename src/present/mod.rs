@@ -1,5 +1,5 @@
 //! Terminal text, in one place: the run summary and verdicts, the part's
-//! shares, the comparison table ([`summary`]), the input drivers
+//! shares ([`summary`]), the comparison's headline and table ([`compare`]), the input drivers
 //! ([`drivers`]), the sweep's grid ([`sweep`]), the tune's summary
 //! ([`tune`]) and the time-step pilot's choice and accuracy table
 //! ([`accuracy`]), `grindmc check`'s table ([`check`]) and the lines around a run's
@@ -9,6 +9,7 @@
 
 pub mod accuracy;
 pub mod check;
+pub mod compare;
 pub mod drivers;
 pub mod rare;
 pub mod run;

@@ -3,7 +3,6 @@
 
 use std::fmt::Write;
 
-use crate::output::compare::ComparedStatistic;
 use crate::output::part::scrap_verdict;
 use crate::output::path_segments::{PathSegments, TARGETED_SHARES};
 use crate::stats::verdict::{variants_to_decide, Verdict};
@@ -127,13 +126,13 @@ pub(crate) fn summary_table(path: &PathSegments, stats: &[SegmentStats]) -> Stri
 /// The unit a probability and its interval are printed in: percent from
 /// 1 % up, parts per million below (where percent would read 0.00 %).
 #[derive(Clone, Copy, Debug, PartialEq)]
-enum ProbabilityUnit {
+pub(crate) enum ProbabilityUnit {
     Percent,
     Ppm,
 }
 
 impl ProbabilityUnit {
-    fn of(p: f64) -> Self {
+    pub(crate) fn of(p: f64) -> Self {
         if p >= 0.01 {
             ProbabilityUnit::Percent
         } else {
@@ -142,7 +141,7 @@ impl ProbabilityUnit {
     }
 }
 
-fn probability_in(p: f64, unit: ProbabilityUnit) -> String {
+pub(crate) fn probability_in(p: f64, unit: ProbabilityUnit) -> String {
     match unit {
         _ if p == 0.0 => "0".to_string(),
         ProbabilityUnit::Percent => format!("{:.2} %", 100.0 * p),
@@ -356,81 +355,4 @@ pub(crate) fn verdict_lines(judgements: &[Judgement]) -> Vec<String> {
         .filter(|j| j.verdict != Verdict::Pass)
         .map(line)
         .collect()
-}
-
-/// One compared statistic's cells: shares in percent (ppm below 1 %, the
-/// unit of the larger estimate for all of them), forces in N.
-pub(crate) struct ComparedCells {
-    pub a: String,
-    pub b: String,
-    pub difference: String,
-    pub interval: String,
-    pub p_value: String,
-}
-
-pub(crate) fn compared_cells(r: &ComparedStatistic, missing: &str) -> ComparedCells {
-    let d = &r.difference;
-    let text: Box<dyn Fn(f64) -> String> = if r.statistic.starts_with("p_") {
-        let unit = ProbabilityUnit::of(d.a.max(d.b));
-        Box::new(move |x: f64| {
-            if x < 0.0 {
-                format!("-{}", probability_in(-x, unit))
-            } else {
-                probability_in(x, unit)
-            }
-        })
-    } else {
-        Box::new(|x: f64| format!("{x:.2} N"))
-    };
-    ComparedCells {
-        a: text(d.a),
-        b: text(d.b),
-        difference: text(d.difference),
-        interval: format!("[{}, {}]", text(d.lo), text(d.hi)),
-        p_value: d.p_value.map_or(missing.to_string(), |p| format!("{p:.3}")),
-    }
-}
-
-/// The terminal table of a comparison.
-pub(crate) fn compare_table(rows: &[ComparedStatistic]) -> String {
-    let name_width = rows.iter().map(|r| r.segment_name.len()).max().unwrap_or(7).max(7);
-    let mut out = String::new();
-    let line = |out: &mut String, c: [&str; 8]| {
-        let [seg, stat, a, b, d, i, p, s] = c;
-        let _ = writeln!(
-            out,
-            "{seg:<name_width$}  {stat:<12}  {a:>12}  {b:>12}  {d:>12}  {i:>27}  {p:>7}  {s:>11}"
-        );
-    };
-    line(
-        &mut out,
-        [
-            "segment",
-            "statistic",
-            "A",
-            "B",
-            "B - A",
-            "95 % interval",
-            "p",
-            "significant",
-        ],
-    );
-    for r in rows {
-        let c = compared_cells(r, "-");
-        let sig = if r.difference.significant { "yes" } else { "no" };
-        line(
-            &mut out,
-            [
-                &r.segment_name,
-                r.statistic,
-                &c.a,
-                &c.b,
-                &c.difference,
-                &c.interval,
-                &c.p_value,
-                sig,
-            ],
-        );
-    }
-    out
 }

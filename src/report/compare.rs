@@ -8,7 +8,8 @@ use maud::{html, PreEscaped, DOCTYPE};
 
 use super::{figure, plots, ReportError, STYLE};
 use crate::app::compare::{ComparedRun, Comparison};
-use crate::present::summary::compared_cells;
+use crate::present::compare::{compare_headlines, compared_cells};
+use crate::stats::compare::Change;
 
 fn run_table(label: &str, run: &ComparedRun) -> maud::Markup {
     let d = &run.description;
@@ -20,36 +21,46 @@ fn run_table(label: &str, run: &ComparedRun) -> maud::Markup {
     }
 }
 
+/// The table row's class: red for worse, green for better.
+fn change_class(change: Change) -> Option<&'static str> {
+    match change {
+        Change::Better => Some("better"),
+        Change::Worse => Some("risk"),
+        Change::Unchanged | Change::NotJudged => None,
+    }
+}
+
 /// Writes the page next to `parquet_out` (same name, `.html`).
 pub(crate) fn write_compare_page(cmp: &Comparison, parquet_out: &Path) -> Result<PathBuf, ReportError> {
-    let shares: Vec<(String, f64, f64, f64, bool)> = cmp
+    let shares: Vec<(String, f64, f64, f64, Change)> = cmp
         .rows
         .iter()
         .filter(|r| r.statistic.starts_with("p_"))
         .map(|r| {
             let d = &r.difference;
-            (
-                format!("{} {}", r.segment_name, r.statistic),
-                d.difference,
-                d.lo,
-                d.hi,
-                d.significant,
-            )
+            let change = r.change();
+            let label = match change {
+                Change::Unchanged | Change::NotJudged => format!("{} {}", r.segment_name, r.statistic),
+                c => format!("{} {} ({})", r.segment_name, r.statistic, c.name()),
+            };
+            (label, d.difference, d.lo, d.hi, change)
         })
         .collect();
     let svg = plots::differences(
-        "Shares: run B − run A with 95 % intervals (red: significant at 5 %)",
+        "Shares: run B − run A with 95 % intervals (green: better, red: worse, grey: no significant change)",
         "difference of the share  [1]",
         &shares,
     )?;
-    let significant = cmp.rows.iter().filter(|r| r.difference.significant).count();
+    let headlines = compare_headlines(cmp);
     let page = html! {
         (DOCTYPE)
         html lang="en" {
             head { meta charset="utf-8"; title { "grindmc compare" } style { (PreEscaped(STYLE)) } }
             body {
                 h1 { "grindmc compare" }
-                p.verdict { (significant) " of " (cmp.rows.len()) " compared statistics differ significantly at 5 % (B − A)" }
+                @for (k, line) in headlines.iter().enumerate() {
+                    p class=(if k == 0 { "verdict" } else { "note" }) { (line) }
+                }
                 @if !cmp.unpaired.is_empty() {
                     p.note { "Segments in one run only, not compared: " (cmp.unpaired.join(", ")) }
                 }
@@ -63,18 +74,19 @@ pub(crate) fn write_compare_page(cmp: &Comparison, parquet_out: &Path) -> Result
                 }
                 section #differences {
                     h2 { "Differences" }
-                    (figure("fig-differences", &svg, "Each share of run B minus run A with its 95 % interval (Newcombe's hybrid score interval); a filled red dot is significant at 5 % (two-proportion z-test)."))
+                    (figure("fig-differences", &svg, "Each share of run B minus run A with its 95 % interval (Newcombe's hybrid score interval); a filled dot is significant at 5 % (two-proportion z-test): green and labelled (better) where the share fell, red and labelled (worse) where it rose."))
                     table {
-                        tr { th.l { "segment" } th.l { "statistic" } th { "A" } th { "B" } th { "B − A" } th { "95 % interval" } th { "p-value" } th { "significant" } }
+                        tr { th.l { "segment" } th.l { "statistic" } th { "A" } th { "B" } th { "B − A" } th { "95 % interval" } th { "p-value" } th.l { "change" } th.l { "better when" } }
                         @for r in &cmp.rows {
                             @let c = compared_cells(r, "–");
-                            tr class=[r.difference.significant.then_some("risk")] {
+                            @let change = r.change();
+                            tr class=[change_class(change)] {
                                 td.l { (r.segment_name) } td.l { (r.statistic) } td { (c.a) } td { (c.b) } td { (c.difference) }
-                                td { (c.interval) } td { (c.p_value) } td { (if r.difference.significant { "yes" } else { "no" }) }
+                                td { (c.interval) } td { (c.p_value) } td.l { (change.words()) } td.l { (r.better_when.name()) }
                             }
                         }
                     }
-                    p { "Shares: two-proportion z-test with pooled variance and Newcombe's hybrid score interval, for independent runs. Runs with the same seed share their sampled inputs (common random numbers); the test then overstates the uncertainty of the difference (it is conservative). Quantiles: distribution-free order-statistic intervals of each run combined by MOVER; significant when the interval excludes 0." }
+                    p { "Shares: two-proportion z-test with pooled variance and Newcombe's hybrid score interval, for independent runs. Runs with the same seed share their sampled inputs (common random numbers); the test then overstates the uncertainty of the difference (it is conservative). Quantiles: distribution-free order-statistic intervals of each run combined by MOVER; significant when the interval excludes 0. Better or worse is judged against the risk: a share is better lower; fn_min_p01 better higher (further from contact loss), fn_max_p99 better lower (further from over-force)." }
                 }
             }
         }

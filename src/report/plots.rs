@@ -7,6 +7,7 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::output::path_segments::PathSegments;
+use crate::stats::compare::Change;
 use crate::stats::SegmentStats;
 
 /// A figure failed to draw (plotters' error, as text).
@@ -31,12 +32,27 @@ const AIR: RGBColor = RGBColor(150, 150, 150);
 const LIMIT: RGBColor = RGBColor(200, 30, 30);
 /// The lower force limit: orange, told apart from the upper one.
 const LOWER: RGBColor = RGBColor(230, 140, 0);
+/// A significant change towards less risk.
+const BETTER: RGBColor = RGBColor(30, 140, 60);
 const FONT: &str = "sans-serif";
 
 fn svg(draw: impl FnOnce(&DrawingArea<SVGBackend<'_>, Shift>) -> Result<(), PlotError>) -> Result<String, PlotError> {
+    svg_of_height(HEIGHT, draw)
+}
+
+/// The height of a chart of `rows` labelled rows: the standard height, or
+/// 18 px a row where that is more (labels of 13 px never overlap).
+fn rows_height(rows: usize) -> u32 {
+    HEIGHT.max(100 + 18 * rows as u32)
+}
+
+fn svg_of_height(
+    height: u32,
+    draw: impl FnOnce(&DrawingArea<SVGBackend<'_>, Shift>) -> Result<(), PlotError>,
+) -> Result<String, PlotError> {
     let mut out = String::new();
     {
-        let root = SVGBackend::with_string(&mut out, (WIDTH, HEIGHT)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut out, (WIDTH, height)).into_drawing_area();
         root.fill(&WHITE).map_err(err("background"))?;
         draw(&root)?;
         root.present().map_err(err("output"))?;
@@ -633,22 +649,25 @@ fn probability_tick_text(p: f64) -> String {
     }
 }
 
-/// Differences b − a with their 95 % intervals, one row each, labelled:
-/// a dot and whiskers, filled where significant, a line at 0.
+/// The differences of two runs, one row each (label, difference, 95 %
+/// interval, change for the risk): a dot and whiskers, filled where
+/// significant, green where better, red where worse, grey where unchanged;
+/// a line at 0.
 pub(crate) fn differences(
     title: &str,
     x_desc: &str,
-    rows: &[(String, f64, f64, f64, bool)],
+    rows: &[(String, f64, f64, f64, Change)],
 ) -> Result<String, PlotError> {
     const FIG: &str = "differences";
     let n = rows.len().max(1);
     let reach = rows
         .iter()
         .flat_map(|r| [r.2.abs(), r.3.abs()])
+        .filter(|x| x.is_finite())
         .fold(0.0f64, f64::max)
         .max(1e-9)
         * 1.1;
-    svg(|root| {
+    svg_of_height(rows_height(rows.len()), |root| {
         let names: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
         let mut chart = row_chart(root, title, -reach..reach, &names, x_desc, &|x: &f64| format!("{x:.1}"))?;
         chart
@@ -657,19 +676,22 @@ pub(crate) fn differences(
                 BLACK.stroke_width(1),
             )))
             .map_err(err(FIG))?;
-        for (k, (_, d, lo, hi, significant)) in rows.iter().enumerate() {
+        for (k, (_, d, lo, hi, change)) in rows.iter().enumerate() {
             let y = (rows.len() - 1 - k) as f64;
-            let color = if *significant { LIMIT } else { AIR };
+            let color = match change {
+                Change::Better => BETTER,
+                Change::Worse => LIMIT,
+                Change::Unchanged | Change::NotJudged => AIR,
+            };
             chart
                 .draw_series(std::iter::once(PathElement::new(
-                    vec![(*lo, y), (*hi, y)],
+                    vec![(lo.max(-reach), y), (hi.min(reach), y)],
                     color.stroke_width(2),
                 )))
                 .map_err(err(FIG))?;
-            let dot = if *significant {
-                Circle::new((*d, y), 5, color.filled())
-            } else {
-                Circle::new((*d, y), 5, color.stroke_width(2))
+            let dot = match change {
+                Change::Unchanged | Change::NotJudged => Circle::new((*d, y), 5, color.stroke_width(2)),
+                _ => Circle::new((*d, y), 5, color.filled()),
             };
             chart.draw_series(std::iter::once(dot)).map_err(err(FIG))?;
         }

@@ -121,3 +121,72 @@ pub fn quantile_difference(a: &[f64], b: &[f64], q: f64) -> Option<Difference> {
         significant: lo > 0.0 || hi < 0.0,
     })
 }
+
+/// The side of a statistic where the risk is smaller: a share of scrap,
+/// contact loss or force outside its limits is better lower; the low force
+/// quantile is better higher (away from contact loss), the high one lower
+/// (away from over-force). An air move's contact loss and low force are
+/// neither: it is meant to be free of the wheel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BetterWhen {
+    Lower,
+    Higher,
+    Neither,
+}
+
+impl BetterWhen {
+    pub fn name(self) -> &'static str {
+        match self {
+            BetterWhen::Lower => "lower",
+            BetterWhen::Higher => "higher",
+            BetterWhen::Neither => "neither",
+        }
+    }
+}
+
+/// What a difference `b − a` means for the risk: better or worse where it
+/// is significant at 5 %, otherwise no significant change; not judged for a
+/// statistic that is not a risk either way.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Change {
+    Better,
+    Worse,
+    Unchanged,
+    NotJudged,
+}
+
+impl Change {
+    /// The change of `d` for a statistic that is better on side `better`.
+    pub fn of(d: &Difference, better: BetterWhen) -> Change {
+        let towards_better = match better {
+            BetterWhen::Lower => d.difference < 0.0,
+            BetterWhen::Higher => d.difference > 0.0,
+            BetterWhen::Neither => return Change::NotJudged,
+        };
+        match (d.significant, d.difference == 0.0, towards_better) {
+            (false, _, _) | (true, true, _) => Change::Unchanged,
+            (true, false, true) => Change::Better,
+            (true, false, false) => Change::Worse,
+        }
+    }
+
+    /// The value of `compare.parquet`'s `change` column.
+    pub fn name(self) -> &'static str {
+        match self {
+            Change::Better => "better",
+            Change::Worse => "worse",
+            Change::Unchanged => "unchanged",
+            Change::NotJudged => "not_judged",
+        }
+    }
+
+    /// The words of the tables: `better`, `worse`, `no significant change`,
+    /// `not judged`.
+    pub fn words(self) -> &'static str {
+        match self {
+            Change::Unchanged => "no significant change",
+            Change::NotJudged => "not judged",
+            c => c.name(),
+        }
+    }
+}
