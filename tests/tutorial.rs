@@ -96,8 +96,16 @@ fn readme_tutorial_runs_as_written_and_prints_what_it_shows() {
         let o = grindmc(dir.path(), line);
         assert_eq!(o.status.code(), Some(0), "{line}: {}", text(&o));
         if line.starts_with("grindmc sweep") {
-            let inside = stdout(&o).lines().filter(|l| l.contains("  in  ")).count();
-            let claim = format!("marks {inside} of the 21 points `in`");
+            let class = |word: &str| {
+                let cell = format!("  {word:<9}  ");
+                stdout(&o).lines().filter(|l| l.contains(&cell)).count()
+            };
+            let claim = format!(
+                "marks {} of the 21 points `in`, {} `out` and {} `undecided`",
+                class("in"),
+                class("out"),
+                class("undecided")
+            );
             assert!(
                 tutorial.contains(&claim),
                 "the tutorial's count of window points: want `{claim}`"
@@ -124,4 +132,169 @@ fn readme_tutorial_runs_as_written_and_prints_what_it_shows() {
     // Over the first program's folder, the edited program is refused.
     let o = grindmc(dir.path(), "grindmc run lever.toml");
     assert_eq!(o.status.code(), Some(5), "{}", text(&o));
+}
+
+/// The tutorial's sweep judges each grid point by the targets' 95 % rule,
+/// recomputed here from sweep.parquet's own intervals and targets: in
+/// when every target's interval lies at or below it, out when one lies
+/// above, undecided otherwise. The targets are the study's (lever-top
+/// `p_loss` 1 %, part scrap 5 %), else 1 % where the share applies
+/// (`p_under` on the lever top, `p_over` wherever there is a limit), none
+/// on an air move's contact; `--segment` judges only that segment, not the
+/// part, and `--p-under-target` replaces the share's target.
+/// The printed window words, the classes recomputed from the file, and
+/// point 0's (segment, share, target) triples.
+type Judged = (Vec<String>, Vec<&'static str>, Vec<(String, String, Option<f64>)>);
+
+#[test]
+fn the_tutorial_sweep_judges_every_target_on_its_interval() {
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::Float64Type;
+    use arrow_array::Array;
+
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("lever.toml"), block(&tutorial(), "study")).unwrap();
+    let sweep = "grindmc sweep lever.toml --param tolerances.placement=0:6e-4:7 --param path.wheel_speed=25:35:3";
+    // (point, window word) from the printed table; per point the classes
+    // recomputed from the file; (segment, share) → target per row.
+    let judge_file = |options: &str, out: &str| -> Judged {
+        let o = grindmc(dir.path(), &format!("{sweep} {options} --out {out}"));
+        assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+        let printed: Vec<String> = stdout(&o)
+            .lines()
+            .skip(1)
+            .take(21)
+            .map(|l| {
+                let words: Vec<&str> = l.split_whitespace().collect();
+                // The window word, and `scrap` where the part's scrap alone decides.
+                match l.ends_with("  part p_scrap") {
+                    true => format!("{} scrap", words[3]),
+                    false => words[3].to_string(),
+                }
+            })
+            .collect();
+        let b = crate::common::read_batch(&dir.path().join(out).join("sweep.parquet"));
+        let num = |c: &str| {
+            b.column_by_name(c)
+                .unwrap_or_else(|| panic!("{c}"))
+                .as_primitive::<Float64Type>()
+                .clone()
+        };
+        let at = |c: &arrow_array::PrimitiveArray<Float64Type>, r: usize| (!c.is_null(r)).then(|| c.value(r));
+        let point = b
+            .column_by_name("point")
+            .unwrap()
+            .as_primitive::<arrow_array::types::UInt32Type>()
+            .clone();
+        let names = b.column_by_name("segment_name").unwrap().as_string::<i32>().clone();
+        // Per point: any fail, any undecided, any target.
+        let mut state = [(false, false, false); 21];
+        let mut targets = Vec::new();
+        let mut judge = |k: usize, lo: Option<f64>, hi: Option<f64>, t: Option<f64>| {
+            if let Some(t) = t {
+                let s = &mut state[k];
+                s.2 = true;
+                match (lo, hi) {
+                    (_, Some(hi)) if hi <= t => {}
+                    (Some(lo), _) if lo > t => s.0 = true,
+                    _ => s.1 = true,
+                }
+            }
+        };
+        for share in ["p_loss", "p_over", "p_under"] {
+            let (lo, hi, t) = (
+                num(&format!("{share}_lo")),
+                num(&format!("{share}_hi")),
+                num(&format!("target_{share}")),
+            );
+            for r in 0..b.num_rows() {
+                judge(point.value(r) as usize, at(&lo, r), at(&hi, r), at(&t, r));
+                if point.value(r) == 0 {
+                    targets.push((names.value(r).to_string(), share.to_string(), at(&t, r)));
+                }
+            }
+        }
+        let (lo, hi, t) = (num("p_scrap_lo"), num("p_scrap_hi"), num("target_scrap"));
+        let mut seen = [false; 21];
+        for r in 0..b.num_rows() {
+            let k = point.value(r) as usize;
+            if !std::mem::replace(&mut seen[k], true) {
+                judge(k, at(&lo, r), at(&hi, r), at(&t, r));
+                if k == 0 {
+                    targets.push(("part".into(), "p_scrap".into(), at(&t, r)));
+                }
+            }
+        }
+        let classes = state
+            .iter()
+            .map(|&(fail, undecided, _)| match (fail, undecided) {
+                (true, _) => "out",
+                (false, true) => "undecided",
+                (false, false) => "in",
+            })
+            .collect();
+        (printed, classes, targets)
+    };
+
+    let window = |printed: &[String]| {
+        printed
+            .iter()
+            .map(|w| w.split(' ').next().unwrap().to_string())
+            .collect::<Vec<_>>()
+    };
+    let (printed, classes, targets) = judge_file("", "all");
+    assert_eq!(window(&printed), classes, "the printed window against the 95 % rule");
+    let want = |seg: &str, share: &str| {
+        targets
+            .iter()
+            .find(|(s, h, _)| s == seg && h == share)
+            .unwrap_or_else(|| panic!("{seg} {share}"))
+            .2
+    };
+    assert_eq!(want("lever-top", "p_loss"), Some(0.01), "the study's");
+    assert_eq!(want("lever-top", "p_under"), Some(0.01), "1 % where the study has none");
+    assert_eq!(want("part", "p_scrap"), Some(0.05), "the study's part target");
+    assert_eq!(want("approach", "p_loss"), None, "an air move's contact is not judged");
+    assert!(classes.contains(&"undecided") && classes.contains(&"in") && classes.contains(&"out"));
+
+    // Every segment target lenient: the part's scrap target alone decides
+    // some points, and they are out.
+    let (printed, classes, _) = judge_file(
+        "--p-loss-target 0.5 --p-under-target 0.5 --p-over-target 0.5",
+        "lenient",
+    );
+    assert_eq!(window(&printed), classes, "the printed window against the 95 % rule");
+    assert!(printed.iter().any(|w| w == "out scrap"), "{printed:?}");
+
+    // One segment, with its own p_under target: the part is not judged.
+    let o = grindmc(
+        dir.path(),
+        &format!("{sweep} --segment lever-top --p-under-target 0.5 --out one"),
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let b = crate::common::read_batch(&dir.path().join("one/sweep.parquet"));
+    let names = b.column_by_name("segment_name").unwrap().as_string::<i32>().clone();
+    let under = b
+        .column_by_name("target_p_under")
+        .unwrap()
+        .as_primitive::<Float64Type>()
+        .clone();
+    let scrap = b
+        .column_by_name("target_scrap")
+        .unwrap()
+        .as_primitive::<Float64Type>()
+        .clone();
+    let over = b
+        .column_by_name("target_p_over")
+        .unwrap()
+        .as_primitive::<Float64Type>()
+        .clone();
+    for r in 0..b.num_rows() {
+        assert!(scrap.is_null(r), "the part is not judged with --segment");
+        if names.value(r) == "lever-top" {
+            assert_eq!(under.value(r), 0.5);
+        } else {
+            assert!(under.is_null(r) && over.is_null(r), "{} is not judged", names.value(r));
+        }
+    }
 }

@@ -13,10 +13,9 @@ use crate::engine::Engine;
 use crate::output::checksums::{forget_in_manifest, record_in_manifest};
 use crate::output::description::{RunDescription, SweepDescription};
 use crate::output::files::SWEEP_FILE;
-use crate::output::sweep::{read_sweep, write_sweep, SweepTable};
+use crate::output::sweep::{read_sweep, write_sweep, SweepRow, SweepTable};
 use crate::output::OutputError;
-use crate::stats::SegmentStats;
-use crate::study::{Design, Solver, Study, StudyError};
+use crate::study::{Design, SegmentTargets, Solver, Study, StudyError};
 
 /// One swept parameter: `KEY=START:STOP:COUNT`, COUNT values evenly spaced
 /// from START to STOP inclusive, in the study file's units.
@@ -277,6 +276,67 @@ fn describe(params: &[ParamSpec], values: &[f64]) -> String {
         .join(", ")
 }
 
+/// The share target of a judged segment that has none of its own and none
+/// from the command line: 1 % (`p_over` at 1 % is `fn_max_p99` at the
+/// limit).
+pub const DEFAULT_WINDOW_TARGET: f64 = 0.01;
+
+/// The targets a sweep's window is judged by: a grid point is inside when
+/// every one is demonstrated at 95 %, outside when one fails, undecided
+/// otherwise (docs/commands.md).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct WindowRule {
+    /// `--p-loss-target`, `--p-over-target`, `--p-under-target`: each
+    /// replaces the study's target of that share on every judged segment it
+    /// applies to (`p_loss` on contact segments, `p_over` where there is
+    /// an `fn_max_limit`, `p_under` on contact segments with an
+    /// `fn_min_limit`).
+    pub p_loss: Option<f64>,
+    pub p_over: Option<f64>,
+    pub p_under: Option<f64>,
+    /// `--segment`: only these segments are judged (and not the part);
+    /// empty: every segment and the part.
+    pub segments: Vec<String>,
+}
+
+impl WindowRule {
+    /// The `p_loss` target of a contact segment without its own.
+    pub fn p_loss_default(&self) -> f64 {
+        self.p_loss.unwrap_or(DEFAULT_WINDOW_TARGET)
+    }
+
+    /// The targets of every segment of `study` and the part's scrap target
+    /// as the window judges them: the command line's, else the study's,
+    /// else [`DEFAULT_WINDOW_TARGET`] wherever the share applies; none on
+    /// a segment that is not judged.
+    pub(crate) fn targets(&self, study: &Study) -> (Vec<SegmentTargets>, Option<f64>) {
+        let judged = |name: &String| self.segments.is_empty() || self.segments.contains(name);
+        let pick = |cli: Option<f64>, own: Option<f64>, applies: bool| {
+            cli.filter(|_| applies)
+                .or(own)
+                .or(applies.then_some(DEFAULT_WINDOW_TARGET))
+        };
+        let targets = study
+            .segments
+            .iter()
+            .map(|s| match judged(&s.name) {
+                false => SegmentTargets::default(),
+                true => SegmentTargets {
+                    p_loss: pick(self.p_loss, s.targets.p_loss, s.expect_contact),
+                    p_over: pick(self.p_over, s.targets.p_over, s.fn_max_limit.is_some()),
+                    p_under: pick(
+                        self.p_under,
+                        s.targets.p_under,
+                        s.expect_contact && s.fn_min_limit.is_some(),
+                    ),
+                },
+            })
+            .collect();
+        let scrap = study.part_scrap_target.filter(|_| self.segments.is_empty());
+        (targets, scrap)
+    }
+}
+
 /// What a sweep produced.
 pub(crate) struct SweepResult {
     pub path: PathBuf,
@@ -292,8 +352,7 @@ pub(crate) fn run_sweep(
     params: &[ParamSpec],
     variants: u64,
     seed: Option<u64>,
-    p_loss_target: f64,
-    window_segments: &[String],
+    rule: &WindowRule,
     engine: &dyn Engine,
     solver: &Solver,
     out: &Path,
@@ -319,7 +378,7 @@ pub(crate) fn run_sweep(
         .map(|(values, study)| Ok((values, stepped(&study)?)))
         .collect::<Result<PointStudies, SweepError>>()?;
     let seed = seed.unwrap_or(base.seed);
-    let mut rows: Vec<(u32, Vec<f64>, usize, SegmentStats)> = Vec::new();
+    let mut rows: Vec<SweepRow> = Vec::new();
     let mut seconds = 0.0;
     let total = studies.len();
     let started = std::time::Instant::now();
@@ -348,8 +407,17 @@ pub(crate) fn run_sweep(
                 .filter_map(|(st, _)| st.p_loss)
                 .fold(0.0f64, f64::max)
         );
-        for (j, st) in results.stats.into_iter().enumerate() {
-            rows.push((point as u32, values.clone(), j, st));
+        let (targets, scrap_target) = rule.targets(study);
+        for ((j, stats), targets) in results.stats.into_iter().enumerate().zip(targets) {
+            rows.push(SweepRow {
+                point: point as u32,
+                values: values.clone(),
+                segment: j,
+                stats,
+                targets,
+                part: results.part.clone(),
+                scrap_target,
+            });
         }
     }
     let info = engine.info();
@@ -362,8 +430,8 @@ pub(crate) fn run_sweep(
             .map(|p| format!("{}={}:{}:{}", p.key, p.start, p.stop, p.count))
             .collect::<Vec<_>>()
             .join(" "),
-        p_loss_target,
-        window_segments: window_segments.to_vec(),
+        p_loss_target: rule.p_loss_default(),
+        window_segments: rule.segments.clone(),
     });
     let meta = description.to_metadata();
     std::fs::create_dir_all(out).map_err(|source| {

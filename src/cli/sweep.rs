@@ -24,10 +24,16 @@ pub struct SweepArgs {
     /// Random seed (default: study.seed).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// The process window keeps p_loss of every contact segment at most this.
-    #[arg(long, default_value_t = 0.01, value_parser = unit_interval)]
-    pub p_loss_target: f64,
-    /// Judge the process window on these segments only (by name; repeatable; default: every contact segment).
+    /// The p_loss target of every contact segment, in place of the study's (default: the study's, else 0.01).
+    #[arg(long, value_parser = unit_interval)]
+    pub p_loss_target: Option<f64>,
+    /// The p_over target of every segment with an fn_max_limit, in place of the study's (default: the study's, else 0.01).
+    #[arg(long, value_parser = unit_interval)]
+    pub p_over_target: Option<f64>,
+    /// The p_under target of every contact segment with an fn_min_limit, in place of the study's (default: the study's, else 0.01).
+    #[arg(long, value_parser = unit_interval)]
+    pub p_under_target: Option<f64>,
+    /// Judge the process window on these segments only, and not the part's scrap (by name; repeatable; default: every segment and the part).
     #[arg(long = "segment", value_name = "NAME")]
     pub segments: Vec<String>,
     /// Output folder (default: results/<study name>).
@@ -53,6 +59,8 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         variants,
         seed,
         p_loss_target,
+        p_over_target,
+        p_under_target,
         segments,
         out,
         engine,
@@ -131,8 +139,12 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         &params,
         variants,
         seed,
-        p_loss_target,
-        &segments,
+        &crate::app::sweep::WindowRule {
+            p_loss: p_loss_target,
+            p_over: p_over_target,
+            p_under: p_under_target,
+            segments,
+        },
         engine.as_ref(),
         &base.solver,
         &out,
@@ -140,6 +152,10 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
     )
     .map_err(sweep_error)?;
     print!("{}", crate::present::sweep::sweep_table(&result.table));
+    println!(
+        "window: {} (each target judged on its 95 % interval)",
+        crate::present::sweep::window_counts(&result.table)
+    );
     println!(
         "wrote {} (grindmc report {} draws the process window)",
         result.path.display(),

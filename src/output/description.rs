@@ -196,8 +196,9 @@ pub struct SweepDescription {
     pub params: Vec<String>,
     /// The grid as given: `KEY=START:STOP:COUNT` per parameter, space-separated.
     pub grid: String,
+    /// The p_loss target of a contact segment without its own.
     pub p_loss_target: f64,
-    /// Segments the window is judged on (empty: every contact segment).
+    /// Segments the window is judged on (empty: every segment and the part).
     pub window_segments: Vec<String>,
 }
 

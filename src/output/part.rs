@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use arrow_array::{Array, ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
-use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
+use arrow_schema::{ArrowError, DataType, Field, Schema, SchemaRef};
 
 use super::columns::{self, stat_columns, StatColumn};
 use super::files::PART_FILE;
@@ -57,25 +57,46 @@ pub(crate) fn part_schema() -> SchemaRef {
         ),
     ];
     fields.extend(PART_COLUMNS.iter().map(StatColumn::field));
-    fields.push(columns::field(
-        TARGET_COLUMN,
-        DataType::Float64,
-        true,
-        "1",
-        "the study's targets.part_scrap (null if none)",
-    ));
-    fields.push(columns::field(
-        VERDICT_COLUMN,
-        DataType::Utf8,
-        true,
-        "",
-        "pass (p_scrap's 95 % interval at or below the target), fail (above it) or undecided; null without a target",
-    ));
+    fields.extend(scrap_verdict_fields());
     Arc::new(Schema::new(fields))
 }
 
-const TARGET_COLUMN: &str = "target_scrap";
-const VERDICT_COLUMN: &str = "verdict_scrap";
+/// The scrap target's and its verdict's fields (of `part.parquet`, and of
+/// every row of `sweep.parquet`).
+pub(crate) fn scrap_verdict_fields() -> [Field; 2] {
+    [
+        columns::field(
+            TARGET_COLUMN,
+            DataType::Float64,
+            true,
+            "1",
+            "the study's targets.part_scrap (null if none)",
+        ),
+        columns::field(
+            VERDICT_COLUMN,
+            DataType::Utf8,
+            true,
+            "",
+            "pass (p_scrap's 95 % interval at or below the target), fail (above it) or undecided; null without a target",
+        ),
+    ]
+}
+
+/// Reads one statistic of the part.
+pub(crate) type PartGetter = fn(&PartStats) -> Option<f64>;
+
+/// The scrap share with its interval: fields and getters (for the tables
+/// that carry the part's scrap beside other rows, like `sweep.parquet`).
+pub(crate) fn scrap_stat_columns() -> Vec<(Field, PartGetter)> {
+    PART_COLUMNS
+        .iter()
+        .filter(|c| c.name.starts_with("p_scrap"))
+        .map(|c| (c.field(), c.get))
+        .collect()
+}
+
+pub(crate) const TARGET_COLUMN: &str = "target_scrap";
+pub(crate) const VERDICT_COLUMN: &str = "verdict_scrap";
 
 /// The verdict on the part's scrap share against `target`.
 pub(crate) fn scrap_verdict(part: &PartStats, target: Option<f64>) -> Option<Verdict> {

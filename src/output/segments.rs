@@ -157,7 +157,7 @@ fn segments_batch(path: &PathSegments, stats: &[SegmentStats]) -> Result<RecordB
     RecordBatch::try_new(segments_schema(), columns)
 }
 
-fn target_field(share: &TargetedShare) -> Field {
+pub(crate) fn target_field(share: &TargetedShare) -> Field {
     f64_field(
         &format!("target_{}", share.share),
         "1",
@@ -165,7 +165,7 @@ fn target_field(share: &TargetedShare) -> Field {
     )
 }
 
-fn verdict_field(share: &TargetedShare) -> Field {
+pub(crate) fn verdict_field(share: &TargetedShare) -> Field {
     field(
         &format!("verdict_{}", share.share),
         DataType::Utf8,

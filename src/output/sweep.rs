@@ -1,7 +1,10 @@
 //! `sweep.parquet`: one row per grid point of `grindmc sweep` and segment,
-//! the swept values and the segment's main statistics (a subset of
-//! `segments.parquet`'s columns, [`SWEEP_STATS`]); its writer, and its
-//! reader, which reduces the rows per grid point ([`SweepTable`]).
+//! the swept values, the segment's main statistics (a subset of
+//! `segments.parquet`'s columns, [`SWEEP_STATS`]), the targets the window
+//! judges there with their verdicts, and the part's scrap share (the same on
+//! each of a point's rows); its writer, and its reader, which reduces the
+//! rows per grid point ([`SweepTable`]) and judges each point by the
+//! targets' 95 % rule.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -14,18 +17,31 @@ use super::description::RunDescription;
 use super::files::SWEEP_FILE;
 use super::metadata::RunMetadata;
 use super::parquet::{read_table, write_built};
-use super::path_segments::PathSegments;
-use super::segments::segment_stat_columns;
+use super::part::{scrap_stat_columns, scrap_verdict, scrap_verdict_fields, TARGET_COLUMN};
+use super::path_segments::{PathSegments, TARGETED_SHARES};
+use super::segments::{segment_stat_columns, target_field, verdict_field};
 use super::OutputError;
-use crate::stats::SegmentStats;
-use crate::study::Study;
+use crate::stats::verdict::{judge, Verdict};
+use crate::stats::{PartStats, SegmentStats};
+use crate::study::{SegmentTargets, Study};
 
-/// One row of a sweep: the grid point, its parameter values, the segment
-/// and the segment's statistics there.
-pub(crate) type SweepRow = (u32, Vec<f64>, usize, SegmentStats);
+/// One row of a sweep: the grid point, its parameter values, the segment,
+/// the segment's statistics and the targets the window judges it by, and
+/// the part's statistics and scrap target at the point.
+#[derive(Clone, Debug)]
+pub(crate) struct SweepRow {
+    pub point: u32,
+    pub values: Vec<f64>,
+    pub segment: usize,
+    pub stats: SegmentStats,
+    pub targets: SegmentTargets,
+    pub part: PartStats,
+    pub scrap_target: Option<f64>,
+}
 
-/// The `segments.parquet` statistics a sweep keeps per grid point and segment.
-const SWEEP_STATS: [&str; 9] = [
+/// The `segments.parquet` statistics a sweep keeps per grid point and
+/// segment: every share a target judges, with its interval.
+const SWEEP_STATS: [&str; 15] = [
     "p_loss",
     "p_loss_lo",
     "p_loss_hi",
@@ -34,7 +50,13 @@ const SWEEP_STATS: [&str; 9] = [
     "fn_mean_mean",
     "fn_max_limit",
     "p_over",
+    "p_over_lo",
     "p_over_hi",
+    "fn_min_limit",
+    "p_under",
+    "p_under_lo",
+    "p_under_hi",
+    "fn_mean_sd",
 ];
 
 /// Schema of `sweep.parquet` over the swept parameters `keys`.
@@ -63,31 +85,56 @@ pub(crate) fn sweep_schema(keys: &[String]) -> SchemaRef {
         ),
     ]);
     fields.extend(segment_stat_columns(&SWEEP_STATS).into_iter().map(|(f, _)| f));
+    for t in &TARGETED_SHARES {
+        fields.push(target_field(t));
+        fields.push(verdict_field(t));
+    }
+    fields.extend(scrap_stat_columns().into_iter().map(|(f, _)| f));
+    fields.extend(scrap_verdict_fields());
     Arc::new(Schema::new(fields))
 }
 
 /// The `sweep.parquet` batch, in [`sweep_schema`]'s column order.
 fn sweep_batch(keys: &[String], path: &PathSegments, rows: &[SweepRow]) -> Result<RecordBatch, ArrowError> {
-    let mut columns: Vec<ArrayRef> = vec![Arc::new(UInt32Array::from_iter_values(rows.iter().map(|r| r.0)))];
+    let mut columns: Vec<ArrayRef> = vec![Arc::new(UInt32Array::from_iter_values(rows.iter().map(|r| r.point)))];
     for k in 0..keys.len() {
-        columns.push(Arc::new(Float64Array::from_iter_values(rows.iter().map(|r| r.1[k]))));
+        columns.push(Arc::new(Float64Array::from_iter_values(
+            rows.iter().map(|r| r.values[k]),
+        )));
     }
-    columns.push(Arc::new(UInt32Array::from_iter_values(rows.iter().map(|r| r.2 as u32))));
+    columns.push(Arc::new(UInt32Array::from_iter_values(
+        rows.iter().map(|r| r.segment as u32),
+    )));
     columns.push(Arc::new(StringArray::from_iter_values(
-        rows.iter().map(|r| path.names[r.2].clone()),
+        rows.iter().map(|r| path.names[r.segment].clone()),
     )));
     columns.push(Arc::new(BooleanArray::from_iter(
-        rows.iter().map(|r| Some(path.expect_contact[r.2])),
+        rows.iter().map(|r| Some(path.expect_contact[r.segment])),
     )));
     columns.push(Arc::new(UInt64Array::from_iter_values(
-        rows.iter().map(|r| r.3.n_variants),
+        rows.iter().map(|r| r.stats.n_variants),
     )));
     columns.push(Arc::new(UInt64Array::from_iter_values(
-        rows.iter().map(|r| r.3.n_failed),
+        rows.iter().map(|r| r.stats.n_failed),
     )));
     for (_, get) in segment_stat_columns(&SWEEP_STATS) {
-        columns.push(Arc::new(Float64Array::from_iter(rows.iter().map(|r| get(&r.3)))));
+        columns.push(Arc::new(Float64Array::from_iter(rows.iter().map(|r| get(&r.stats)))));
     }
+    for t in &TARGETED_SHARES {
+        columns.push(Arc::new(Float64Array::from_iter(
+            rows.iter().map(|r| (t.target)(&r.targets)),
+        )));
+        let verdicts = rows.iter().map(|r| t.verdict(&r.targets, &r.stats).map(Verdict::name));
+        columns.push(Arc::new(verdicts.collect::<StringArray>()));
+    }
+    for (_, get) in scrap_stat_columns() {
+        columns.push(Arc::new(Float64Array::from_iter(rows.iter().map(|r| get(&r.part)))));
+    }
+    columns.push(Arc::new(Float64Array::from_iter(rows.iter().map(|r| r.scrap_target))));
+    let verdicts = rows
+        .iter()
+        .map(|r| scrap_verdict(&r.part, r.scrap_target).map(Verdict::name));
+    columns.push(Arc::new(verdicts.collect::<StringArray>()));
     RecordBatch::try_new(sweep_schema(keys), columns)
 }
 
@@ -100,8 +147,53 @@ pub struct SweepPoint {
     pub worst_segment: Option<String>,
     /// Largest fn_max_p99 / fn_max_limit over segments with a limit.
     pub worst_force_ratio: Option<f64>,
-    /// Every judged segment has p_loss ≤ the target and fn_max_p99 ≤ its limit.
-    pub inside: bool,
+    /// Every target judged at the point, by the targets' 95 % rule: pass
+    /// (inside the window: every target demonstrated), fail (outside: some
+    /// target fails), undecided (none fails, some is not demonstrated);
+    /// `None` where no target is judged.
+    pub verdict: Option<Verdict>,
+    /// What decides the verdict: the failing targets (`segment share`), or
+    /// where none fails the undecided ones; empty for a pass.
+    pub deciding: Vec<String>,
+}
+
+impl SweepPoint {
+    /// Inside the window: every target demonstrated at 95 %.
+    pub fn inside(&self) -> bool {
+        self.verdict == Some(Verdict::Pass)
+    }
+}
+
+/// The targets judged at one grid point, gathered row by row.
+#[derive(Default)]
+struct PointJudgement {
+    failed: Vec<String>,
+    undecided: Vec<String>,
+    judged: bool,
+}
+
+impl PointJudgement {
+    fn add(&mut self, what: impl FnOnce() -> String, verdict: Option<Verdict>, has_target: bool) {
+        if !has_target {
+            return;
+        }
+        self.judged = true;
+        match verdict {
+            Some(Verdict::Pass) => {}
+            Some(Verdict::Fail) => self.failed.push(what()),
+            // A target without an interval (no variant succeeded) is not demonstrated.
+            Some(Verdict::Undecided) | None => self.undecided.push(what()),
+        }
+    }
+
+    fn verdict(self) -> (Option<Verdict>, Vec<String>) {
+        match (self.failed.is_empty(), self.undecided.is_empty(), self.judged) {
+            (false, _, _) => (Some(Verdict::Fail), self.failed),
+            (true, false, _) => (Some(Verdict::Undecided), self.undecided),
+            (true, true, true) => (Some(Verdict::Pass), Vec::new()),
+            (true, true, false) => (None, Vec::new()),
+        }
+    }
 }
 
 /// `sweep.parquet` read back and reduced per grid point.
@@ -129,7 +221,10 @@ impl SweepTable {
     }
 }
 
-/// Reads `sweep.parquet` and reduces it per grid point.
+/// Reads `sweep.parquet` and reduces it per grid point: the largest p_loss
+/// and force ratio over the judged segments, and the point's verdict from
+/// every row's targets (recomputed from the intervals and targets, as the
+/// runs judge them) and the part's scrap target.
 pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
     let table = read_table(path)?;
     let bad = |message: String| OutputError::Invalid {
@@ -142,9 +237,10 @@ pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
         .clone()
         .ok_or_else(|| bad("no sweep parameters in the metadata: not written by grindmc sweep".into()))?;
     let (params, target, variants) = (sweep.params, sweep.p_loss_target, description.variants);
-    // Segments the window is judged on; empty: every contact segment.
+    // Segments the largest p_loss is taken over; empty: every contact segment.
     let window = sweep.window_segments;
     let mut points: Vec<SweepPoint> = Vec::new();
+    let mut judgements: Vec<PointJudgement> = Vec::new();
     for batch in &table.batches {
         let point = column::<UInt32Array>(batch, "point").map_err(bad)?;
         let values: Vec<&Float64Array> = params
@@ -156,6 +252,20 @@ pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
         let contact = column::<BooleanArray>(batch, "expect_contact").map_err(bad)?;
         let f = |n: &str| column::<Float64Array>(batch, n).map_err(bad);
         let (p_loss, p99, limit) = (f("p_loss")?, f("fn_max_p99")?, f("fn_max_limit")?);
+        // Per targeted share: its interval's ends and its target.
+        let shares = TARGETED_SHARES
+            .iter()
+            .map(|t| {
+                let share = t.share;
+                Ok((
+                    share,
+                    f(&format!("{share}_lo"))?,
+                    f(&format!("{share}_hi"))?,
+                    f(&format!("target_{share}"))?,
+                ))
+            })
+            .collect::<Result<Vec<_>, OutputError>>()?;
+        let (scrap_lo, scrap_hi, scrap_target) = (f("p_scrap_lo")?, f("p_scrap_hi")?, f(TARGET_COLUMN)?);
         let get = |c: &Float64Array, r: usize| (!c.is_null(r)).then(|| c.value(r));
         for r in 0..batch.num_rows() {
             let k = point.value(r) as usize;
@@ -165,11 +275,24 @@ pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
                     worst_p_loss: None,
                     worst_segment: None,
                     worst_force_ratio: None,
-                    inside: true,
+                    verdict: None,
+                    deciding: Vec::new(),
                 });
+                judgements.push(PointJudgement::default());
             }
-            let pt = &mut points[k];
+            let (pt, judgement) = (&mut points[k], &mut judgements[k]);
+            if pt.values.is_empty() {
+                // The part's scrap, once per point (each of its rows has it).
+                let t = get(scrap_target, r);
+                let verdict = judge(get(scrap_lo, r), get(scrap_hi, r), t);
+                judgement.add(|| "part p_scrap".into(), verdict, t.is_some());
+            }
             pt.values = values.iter().map(|c| c.value(r)).collect();
+            for (share, lo, hi, t) in &shares {
+                let t = get(t, r);
+                let verdict = judge(get(lo, r), get(hi, r), t);
+                judgement.add(|| format!("{} {share}", name.value(r)), verdict, t.is_some());
+            }
             let judged = if window.is_empty() {
                 contact.value(r)
             } else {
@@ -178,28 +301,20 @@ pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
             if !judged {
                 continue;
             }
-            {
-                match get(p_loss, r) {
-                    Some(p) => {
-                        if pt.worst_p_loss.is_none_or(|w| p > w) {
-                            pt.worst_p_loss = Some(p);
-                            pt.worst_segment = Some(name.value(r).to_string());
-                        }
-                        if p > target {
-                            pt.inside = false;
-                        }
-                    }
-                    None => pt.inside = false,
+            if let Some(p) = get(p_loss, r) {
+                if pt.worst_p_loss.is_none_or(|w| p > w) {
+                    pt.worst_p_loss = Some(p);
+                    pt.worst_segment = Some(name.value(r).to_string());
                 }
             }
             if let (Some(p99), Some(limit)) = (get(p99, r), get(limit, r)) {
                 let ratio = p99 / limit;
                 pt.worst_force_ratio = Some(pt.worst_force_ratio.map_or(ratio, |w| w.max(ratio)));
-                if p99 > limit {
-                    pt.inside = false;
-                }
             }
         }
+    }
+    for (pt, judgement) in points.iter_mut().zip(judgements) {
+        (pt.verdict, pt.deciding) = judgement.verdict();
     }
     Ok(SweepTable {
         params,

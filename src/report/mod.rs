@@ -27,6 +27,7 @@ use crate::output::OutputError;
 use crate::present::summary::{
     judgements, overall, part_lines, share_cell, share_text, summary_rows, verdict_headline, verdict_lines,
 };
+use crate::present::sweep::{deciding_text, window_counts, window_word};
 use crate::stats::sensitivity::{largest_contributions, strongest, Groups};
 use crate::stats::verdict::Verdict;
 use crate::stats::{PartStats, SegmentStats};
@@ -665,14 +666,9 @@ fn worst_variant(dir: &Path, j: usize, study: &Study) -> Result<Option<(u64, f64
 fn sweep_section(sweep: &SweepTable, study: Option<&Study>) -> Result<Markup, ReportError> {
     let target = sweep.p_loss_target;
     let judged = if sweep.window_segments.is_empty() {
-        "every contact segment".to_string()
+        "every segment's targets and the part's scrap target".to_string()
     } else {
-        format!("segment {}", sweep.window_segments.join(", "))
-    };
-    let keeps = if sweep.window_segments.len() > 1 {
-        "keep"
-    } else {
-        "keeps"
+        format!("the targets of segment {}", sweep.window_segments.join(", "))
     };
     let xs = sweep.axis(0);
     let ys = if sweep.params.len() > 1 {
@@ -687,7 +683,7 @@ fn sweep_section(sweep: &SweepTable, study: Option<&Study>) -> Result<Markup, Re
             x: p.values[0],
             y: p.values.get(1).copied().unwrap_or(0.0),
             p_loss: p.worst_p_loss,
-            inside: p.inside,
+            verdict: p.verdict,
         })
         .collect();
     let with_unit = |key: &str| match study.and_then(|s| s.unit_of(key)) {
@@ -703,26 +699,28 @@ fn sweep_section(sweep: &SweepTable, study: Option<&Study>) -> Result<Markup, Re
     let window = figure(
         "fig-process-window",
         &plots::process_window("process window", &x_label, &y_label, &xs, &ys, &cells, target)?,
-        "Each cell is one grid point of grindmc sweep, labelled with its largest p_loss; green inside the window, red outside, darker the further from the target (log scale, two decades); the black line is the window's contour. Values per segment are in sweep.parquet.",
+        "Each cell is one grid point of grindmc sweep, labelled with its largest p_loss. Green: inside the window, every target demonstrated at 95 % (darker the further p_loss is below its target); red: some target fails (darker the further above); amber: undecided, none fails but some is not demonstrated (more variants per point would decide it). The black line surrounds the green cells. Values per segment, with each target and verdict, are in sweep.parquet.",
     );
     Ok(html! {
         section #sweep {
             h2 { "Process window" }
             p {
                 (sweep.points.len()) " grid points of " (sweep.params.join(" × ")) "; " (sweep.variants)
-                " variants each. Green: " (judged) " " (keeps) " p_loss ≤ " (target)
-                " and fn_max_p99 under the force limit; red: not. Cells show the largest p_loss over " (judged) "."
+                " variants each, judged on " (judged) " (" (format!("{} %", 100.0 * target))
+                " where a contact segment's p_loss has no target of its own), each on its 95 % interval as a run's targets are: "
+                (window_counts(sweep)) "."
             }
             (window)
             table {
                 tr {
                     @for p in &sweep.params { th { (p) } }
-                    th { "in window" } th { "largest p_loss" } th.l { "at segment" } th { "largest fn_max p99 / limit" }
+                    th { "window" } th.l { "decided by" } th { "largest p_loss" } th.l { "at segment" } th { "largest fn_max p99 / limit" }
                 }
                 @for p in &sweep.points {
-                    tr {
+                    tr class=[(p.verdict == Some(Verdict::Fail)).then_some("risk")] {
                         @for v in &p.values { td { (v) } }
-                        td { (if p.inside { "yes" } else { "no" }) }
+                        td { (window_word(p.verdict)) }
+                        td.l { (deciding_text(p)) }
                         td { (cell(p.worst_p_loss, 4)) }
                         td.l { (p.worst_segment.as_deref().unwrap_or(MISSING)) }
                         td { (cell(p.worst_force_ratio, 3)) }

@@ -8,6 +8,7 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use crate::output::path_segments::PathSegments;
 use crate::stats::compare::Change;
+use crate::stats::verdict::Verdict;
 use crate::stats::SegmentStats;
 
 /// A figure failed to draw (plotters' error, as text).
@@ -529,12 +530,17 @@ pub(crate) struct WindowCell {
     pub x: f64,
     pub y: f64,
     pub p_loss: Option<f64>,
-    pub inside: bool,
+    /// The point's verdict over its targets (pass: inside the window).
+    pub verdict: Option<Verdict>,
 }
 
-/// The process window over a one- or two-parameter grid: green cells keep
-/// p_loss under the target and fn_max_p99 under the limit, red cells do not;
-/// each cell shows its p_loss.
+/// Undecided grid points: amber, between green and red.
+const UNDECIDED: RGBColor = RGBColor(230, 170, 40);
+
+/// The process window over a one- or two-parameter grid: green cells
+/// demonstrate every target at 95 %, red cells fail one, amber cells are
+/// undecided (grey: nothing judged); each cell shows its largest p_loss,
+/// and a black contour surrounds the green cells.
 pub(crate) fn process_window(
     title: &str,
     x_label: &str,
@@ -575,9 +581,11 @@ pub(crate) fn process_window(
             .map_err(err(FIG))?;
         for c in cells {
             let (i, k) = (cell_of(c.x, xs), cell_of(c.y, ys));
-            let color = match (c.inside, c.p_loss) {
-                (inside, Some(p)) => window_colour(inside, p, target),
-                (_, None) => AIR,
+            let color = match (c.verdict, c.p_loss) {
+                (Some(Verdict::Undecided), _) => UNDECIDED,
+                (Some(v), Some(p)) => window_colour(v == Verdict::Pass, p, target),
+                (Some(Verdict::Fail), None) => LIMIT,
+                _ => AIR,
             };
             chart
                 .draw_series([
@@ -600,7 +608,7 @@ pub(crate) fn process_window(
             cells
                 .iter()
                 .find(|c| cell_of(c.x, xs) == i && cell_of(c.y, ys) == k)
-                .map(|c| c.inside)
+                .map(|c| c.verdict == Some(Verdict::Pass))
         };
         let mut contour = Vec::new();
         for i in 0..xs.len() {
