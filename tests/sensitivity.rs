@@ -520,3 +520,102 @@ fn first_order_index_of_a_tied_input_and_of_an_outcome_in_other_units() {
     let f = first_order_index(&rank, &paired).expect("an index of a zero-mean outcome");
     assert!((f.index - index).abs() < 1e-12, "zero mean: {} vs {index}", f.index);
 }
+
+/// Casting node k sits at the start of segment k (the end of segment
+/// k − 1; node 0 at the path's start, the last at its end), at the sum of
+/// the earlier segments' durations (segments.parquet's `duration`): that
+/// place is in samples.parquet's field metadata (`location`), in
+/// sensitivity.parquet's `input_location` (null for other inputs), under
+/// the run's drivers and in the report, whose charts label a node by the
+/// segments it bounds.
+#[test]
+fn every_casting_node_is_located_on_the_path() {
+    use crate::common::{output_text, path_arg, read_batch, run_cli};
+    use arrow_array::cast::AsArray;
+    use arrow_array::types::Float64Type;
+    use arrow_array::Array;
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("res");
+    let study = study_path("kitchen-spout.toml");
+    let o = run_cli(&["run", path_arg(&study), "--variants", "200", "--out", path_arg(&out)]);
+    assert_eq!(o.status.code(), Some(0), "{}", output_text(&o));
+    let segments = read_batch(&out.join("segments.parquet"));
+    let names: Vec<String> = (0..segments.num_rows())
+        .map(|r| {
+            segments
+                .column_by_name("segment_name")
+                .unwrap()
+                .as_string::<i32>()
+                .value(r)
+                .to_string()
+        })
+        .collect();
+    let durations = segments
+        .column_by_name("duration")
+        .unwrap()
+        .as_primitive::<Float64Type>()
+        .clone();
+    let last = names.len() - 1;
+    let expected = |k: usize| {
+        let t: f64 = (0..k).map(|j| durations.value(j)).fold(0.0, |a, d| a + d);
+        let place = match k {
+            0 => format!("start of '{}' (the path's start)", names[0]),
+            k if k == names.len() => format!("end of '{}' (the path's end)", names[last]),
+            k => format!("between '{}' and '{}'", names[k - 1], names[k]),
+        };
+        format!("{place}, t = {t:.3} s")
+    };
+    let samples = read_batch(&out.join("samples.parquet"));
+    let mut located = 0;
+    for field in samples.schema().fields() {
+        let node = field
+            .name()
+            .strip_prefix("tolerances.casting.node[")
+            .and_then(|r| r.strip_suffix(']'));
+        let location = field.metadata().get("location");
+        match node {
+            Some(k) => {
+                let k: usize = k.parse().unwrap();
+                assert_eq!(location, Some(&expected(k)), "{}", field.name());
+                located += 1;
+            }
+            None => assert_eq!(location, None, "{}", field.name()),
+        }
+    }
+    assert_eq!(located, names.len() + 1, "one node per segment boundary");
+    let sensitivity = read_batch(&out.join("sensitivity.parquet"));
+    let inputs = sensitivity.column_by_name("input").unwrap().as_string::<i32>().clone();
+    let places = sensitivity
+        .column_by_name("input_location")
+        .unwrap()
+        .as_string::<i32>()
+        .clone();
+    for r in 0..sensitivity.num_rows() {
+        let node = inputs
+            .value(r)
+            .strip_prefix("tolerances.casting.node[")
+            .and_then(|r| r.strip_suffix(']'));
+        match node {
+            Some(k) => assert_eq!(places.value(r), expected(k.parse().unwrap())),
+            None => assert!(places.is_null(r), "{}", inputs.value(r)),
+        }
+    }
+    let text = output_text(&o);
+    assert!(
+        text.contains("where the casting nodes named above sit on the path:"),
+        "{text}"
+    );
+    assert!(
+        text.contains(&format!("tolerances.casting.node[1]: {}", expected(1))),
+        "{text}"
+    );
+    let report = run_cli(&["report", path_arg(&out)]);
+    assert_eq!(report.status.code(), Some(0), "{}", output_text(&report));
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("Where the casting nodes sit"));
+    assert!(html.contains(&expected(names.len()).replace('\'', "&#39;")) || html.contains(&expected(names.len())));
+    assert!(
+        html.contains(&format!("node[1] {}/{}", names[0], names[1])),
+        "a chart label names the segments"
+    );
+}

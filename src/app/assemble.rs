@@ -333,7 +333,7 @@ pub(crate) fn assemble(
     stop_point()?;
     write_part(out, &scan.part, path.part_scrap_target, meta)?;
     stop_point()?;
-    write_sensitivity(out, &path.names, &sensitivity, meta)?;
+    write_sensitivity(out, path, &sensitivity, meta)?;
     stop_point()?;
     // segments.parquet last: its presence marks a complete set.
     write_segments(out, path, &stats, meta)?;

@@ -6,7 +6,7 @@
 
 use crate::stats::verdict::{judge, Verdict};
 use crate::stats::{ForceWindow, SegmentRule, SegmentStats};
-use crate::study::{SegmentTargets, Study};
+use crate::study::{casting_node_of, SegmentTargets, Study};
 
 /// A share of `segments.parquet` that a target can bound: its column, the
 /// target in [`SegmentTargets`] and the share with its interval in
@@ -96,6 +96,38 @@ impl PathSegments {
     /// Every segment's force window, in path order.
     pub fn windows(&self) -> Vec<ForceWindow> {
         (0..self.names.len()).map(|j| self.window(j)).collect()
+    }
+
+    /// Where on the path a sampled input acts, for a casting node (`None`
+    /// for every other input): the segments it bounds and its time from
+    /// the path's start, `between 'entry' and 'tip', t = 0.350 s`.
+    pub fn input_location(&self, input: &str) -> Option<String> {
+        let k = casting_node_of(input)?;
+        let name = |j: usize| Some(format!("'{}'", self.names.get(j)?));
+        let t = self.durations.iter().take(k).fold(0.0, |t, d| t + d);
+        let place = match (k.checked_sub(1).and_then(name), name(k)) {
+            (Some(before), Some(after)) => format!("between {before} and {after}"),
+            (None, Some(first)) => format!("start of {first} (the path's start)"),
+            (Some(last), None) => format!("end of {last} (the path's end)"),
+            (None, None) => return None,
+        };
+        Some(format!("{place}, t = {t:.3} s"))
+    }
+
+    /// An input's name for a chart's narrow label column: a casting node
+    /// by its index and the segments it bounds (`node[8] tip/outer-arc-1`),
+    /// every other input by its key.
+    pub fn input_label(&self, input: &str) -> String {
+        let Some(k) = casting_node_of(input) else {
+            return input.to_string();
+        };
+        let name = |j: usize| self.names.get(j).map(String::as_str);
+        match (k.checked_sub(1).and_then(name), name(k)) {
+            (Some(before), Some(after)) => format!("node[{k}] {before}/{after}"),
+            (None, Some(first)) => format!("node[{k}] start/{first}"),
+            (Some(last), None) => format!("node[{k}] {last}/end"),
+            (None, None) => input.to_string(),
+        }
     }
 
     /// What judging a part needs of every segment, in path order.

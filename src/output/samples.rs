@@ -16,15 +16,33 @@ use super::columns::{column, field};
 use super::files::SAMPLES_FILE;
 use super::metadata::RunMetadata;
 use super::parquet::{columns_reader, open_reader, stream_files, write_stream_atomic, BatchReader};
+use super::path_segments::PathSegments;
 use super::OutputError;
 use crate::sampling::Sample;
 use crate::study::Study;
 
 /// Schema of `samples.parquet` for a study's inputs.
 fn samples_schema(study: &Study) -> SchemaRef {
+    let path = PathSegments::of(study);
     let mut fields = vec![variant_field()];
-    fields.extend(study.inputs.iter().map(|input| input_field(&input.key, input.unit)));
+    fields.extend(study.inputs.iter().map(|input| {
+        let field = input_field(&input.key, input.unit);
+        match path.input_location(&input.key) {
+            Some(location) => located(field, location),
+            None => field,
+        }
+    }));
     Arc::new(Schema::new(fields))
+}
+
+/// The field metadata key of a casting node's place on the path.
+pub const LOCATION_KEY: &str = "location";
+
+/// `field` with its place on the path (a casting node's) in its metadata.
+fn located(field: Field, location: String) -> Field {
+    let mut meta = field.metadata().clone();
+    meta.insert(LOCATION_KEY.to_string(), location);
+    field.with_metadata(meta)
 }
 
 /// The first column of a samples file.

@@ -10,6 +10,7 @@ use super::columns;
 use super::files::SENSITIVITY_FILE;
 use super::metadata::RunMetadata;
 use super::parquet::{read_table, write_built};
+use super::path_segments::PathSegments;
 use super::OutputError;
 use crate::stats::sensitivity::{FirstOrder, Sensitivity};
 
@@ -33,6 +34,13 @@ pub(crate) fn sensitivity_schema() -> SchemaRef {
             false,
             "",
             "the sampled input, by its study key (samples.parquet column)",
+        ),
+        columns::field(
+            "input_location",
+            DataType::Utf8,
+            true,
+            "",
+            "where a casting node sits on the path: the segments it bounds and its time from the path's start; null for other inputs",
         ),
         columns::field(
             "outcome",
@@ -97,8 +105,10 @@ pub(crate) fn sensitivity_schema() -> SchemaRef {
     ]))
 }
 
-/// The rows as one record batch; `names` are the segments' names.
-pub(crate) fn sensitivity_batch(names: &[String], rows: &[Sensitivity]) -> Result<RecordBatch, ArrowError> {
+/// The rows as one record batch; `path` names the segments and places the
+/// casting nodes.
+pub(crate) fn sensitivity_batch(path: &PathSegments, rows: &[Sensitivity]) -> Result<RecordBatch, ArrowError> {
+    let names = &path.names;
     let columns: Vec<ArrayRef> = vec![
         Arc::new(
             rows.iter()
@@ -111,6 +121,11 @@ pub(crate) fn sensitivity_batch(names: &[String], rows: &[Sensitivity]) -> Resul
                 .collect::<StringArray>(),
         ),
         Arc::new(rows.iter().map(|r| Some(r.input.as_str())).collect::<StringArray>()),
+        Arc::new(
+            rows.iter()
+                .map(|r| path.input_location(&r.input))
+                .collect::<StringArray>(),
+        ),
         Arc::new(rows.iter().map(|r| Some(r.outcome.as_str())).collect::<StringArray>()),
         Arc::new(rows.iter().map(|r| r.rho).collect::<Float64Array>()),
         Arc::new(rows.iter().map(|r| r.p_value).collect::<Float64Array>()),
@@ -177,13 +192,13 @@ pub(crate) fn read_sensitivity(path: &Path) -> Result<Vec<Sensitivity>, OutputEr
     Ok(out)
 }
 
-/// Writes `dir/sensitivity.parquet` atomically; `segment_names` name the
-/// segments the rows' indices refer to.
+/// Writes `dir/sensitivity.parquet` atomically; `path` names the segments
+/// the rows' indices refer to and places the casting nodes.
 pub(crate) fn write_sensitivity(
     dir: &Path,
-    segment_names: &[String],
+    path: &PathSegments,
     rows: &[Sensitivity],
     meta: &RunMetadata,
 ) -> Result<PathBuf, OutputError> {
-    write_built(dir, SENSITIVITY_FILE, sensitivity_batch(segment_names, rows), meta)
+    write_built(dir, SENSITIVITY_FILE, sensitivity_batch(path, rows), meta)
 }

@@ -10,10 +10,22 @@ use crate::stats::sensitivity::{largest_contributions, top_driver, Groups, Sensi
 pub fn drivers_text(path: &PathSegments, rows: &[Sensitivity]) -> String {
     use std::fmt::Write;
     let rows = &Groups::of(rows);
+    // The inputs named, in order of first mention, to say where each
+    // casting node among them sits.
+    let named = std::cell::RefCell::new(Vec::<String>::new());
+    let name_input = |input: &str| {
+        let mut named = named.borrow_mut();
+        if !named.iter().any(|n| n == input) {
+            named.push(input.to_string());
+        }
+    };
     let mut out = String::from("top input drivers (Spearman rho, significant at 5 %; all in sensitivity.parquet):\n");
     for (j, name) in path.names.iter().enumerate().filter(|(j, _)| path.expect_contact[*j]) {
         let show = |outcome: &str| match top_driver(rows, outcome, j) {
-            Some(r) => format!("{outcome}: {} ({:+.2})", r.input, r.rho.unwrap_or(0.0)),
+            Some(r) => {
+                name_input(&r.input);
+                format!("{outcome}: {} ({:+.2})", r.input, r.rho.unwrap_or(0.0))
+            }
             None => format!("{outcome}: none significant"),
         };
         let _ = writeln!(out, "  {j:>2} {name}: {}; {}", show("lost"), show("fn_min"));
@@ -27,8 +39,9 @@ pub fn drivers_text(path: &PathSegments, rows: &[Sensitivity]) -> String {
             .iter()
             .take(3)
             .filter_map(|r| {
-                r.first_order
-                    .map(|f| format!("{} {:.0} %", r.input, 100.0 * f.index.max(0.0)))
+                let f = r.first_order?;
+                name_input(&r.input);
+                Some(format!("{} {:.0} %", r.input, 100.0 * f.index.max(0.0)))
             })
             .collect();
         let sum: f64 = all.iter().filter_map(|r| r.first_order).map(|f| f.index.max(0.0)).sum();
@@ -42,5 +55,17 @@ pub fn drivers_text(path: &PathSegments, rows: &[Sensitivity]) -> String {
         let _ = writeln!(out, "  {j:>2} {name}: fn_min: {}", top_three(Some(j), "fn_min"));
     }
     let _ = writeln!(out, "     part: scrap: {}", top_three(None, "scrap"));
+    let mut named = named.into_inner();
+    named.sort_by_key(|input| crate::study::casting_node_of(input));
+    let places: Vec<String> = named
+        .iter()
+        .filter_map(|input| Some(format!("  {input}: {}", path.input_location(input)?)))
+        .collect();
+    if !places.is_empty() {
+        out.push_str("where the casting nodes named above sit on the path:\n");
+        for line in places {
+            let _ = writeln!(out, "{line}");
+        }
+    }
     out
 }

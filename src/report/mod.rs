@@ -431,8 +431,8 @@ fn drivers_section(
         notes.push(format!("{} is missing: no input drivers", sens_path.display()));
         return Ok(html! { section #drivers { h2 { "Input drivers" } p { "No sensitivity results." } } });
     }
-    let drivers = read_sensitivity(&sens_path)?;
-    let drivers = Groups::of(&drivers);
+    let all = read_sensitivity(&sens_path)?;
+    let drivers = Groups::of(&all);
     let top = |j: usize, outcome: &str, count: usize| {
         let mut rows = strongest(&drivers, Some(j), outcome, false);
         rows.truncate(count);
@@ -449,11 +449,18 @@ fn drivers_section(
             }
         }
     };
+    // Every casting node among the inputs, with its place on the path.
+    let mut seen = std::collections::HashSet::new();
+    let nodes: Vec<(String, String)> = all
+        .iter()
+        .filter(|r| seen.insert(r.input.as_str()))
+        .filter_map(|r| Some((r.input.clone(), path.input_location(&r.input)?)))
+        .collect();
     let mut chart = None;
     if let Some(&j) = risky.first() {
         let rows: Vec<(String, f64, bool)> = top(j, "fn_min", 8)
             .iter()
-            .map(|d| (d.input.clone(), d.rho.unwrap_or(0.0), d.significant))
+            .map(|d| (path.input_label(&d.input), d.rho.unwrap_or(0.0), d.significant))
             .collect();
         if !rows.is_empty() {
             let title = format!("segment {j} {}: what drives fn_min", path.names[j]);
@@ -469,7 +476,7 @@ fn drivers_section(
         largest_contributions(&drivers, segment, outcome)
             .iter()
             .take(10)
-            .filter_map(|r| r.first_order.map(|f| (r.input.clone(), f.index, f.lo, f.hi)))
+            .filter_map(|r| r.first_order.map(|f| (path.input_label(&r.input), f.index, f.lo, f.hi)))
             .collect()
     };
     let subjects = risky
@@ -511,6 +518,14 @@ fn drivers_section(
             @if let Some(c) = &chart { (c) }
             h2 { "Contributions" }
             @for p in &paretos { (p) }
+            @if !nodes.is_empty() {
+                h2 { "Where the casting nodes sit" }
+                p { "Each casting node is the casting's offset at a segment boundary (linear between nodes along the path); the charts label it by the segments it bounds." }
+                table {
+                    tr { th.l { "input" } th.l { "on the path" } }
+                    @for (input, place) in &nodes { tr { td.l { (input) } td.l { (place) } } }
+                }
+            }
         }
     })
 }

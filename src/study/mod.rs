@@ -227,8 +227,22 @@ pub struct SegmentTargets {
     pub p_under: Option<f64>,
 }
 
+/// The sampled input key of casting node `k`: `tolerances.casting.node[k]`.
+pub fn casting_node_key(k: usize) -> String {
+    format!("{CASTING_NODE_PREFIX}{k}]")
+}
+
+/// The casting node a sampled input key names (the inverse of
+/// [`casting_node_key`]); `None` for every other input.
+pub fn casting_node_of(key: &str) -> Option<usize> {
+    key.strip_prefix(CASTING_NODE_PREFIX)?.strip_suffix(']')?.parse().ok()
+}
+
+const CASTING_NODE_PREFIX: &str = "tolerances.casting.node[";
+
 /// The casting offset field: one parameter per segment-boundary node (m),
-/// plus the global placement offset (m).
+/// plus the global placement offset (m). Node `k` sits at the start of
+/// segment `k` (the end of segment `k − 1`); the last at the path's end.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CastingSpec {
     pub nodes: Vec<Param>,

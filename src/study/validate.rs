@@ -855,7 +855,7 @@ fn tolerances_table(b: &mut Builder<'_>, raw: &RawStudy, n_segments: usize) -> R
                 let nodes = dists
                     .into_iter()
                     .enumerate()
-                    .map(|(k, d)| b.push(&format!("tolerances.casting.node[{k}]"), "m", InputKind::CastingNode(d)))
+                    .map(|(k, d)| b.push(&super::casting_node_key(k), "m", InputKind::CastingNode(d)))
                     .collect();
                 (nodes, correlation)
             }
