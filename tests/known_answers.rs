@@ -309,3 +309,69 @@ fn a_bound_below_the_static_deflection_fails_every_variant_at_the_first_step() {
         assert!(outcome.segments.is_empty(), "a failed variant has no metrics");
     }
 }
+
+/// The nonlinear static start (docs/model.md §7) across the allowed cover
+/// laws, against an independent root. With F = kt·pⁿ the balance
+/// K q = s·F·h + S0·e3 gives q = K⁻¹(s·F·h + S0·e3), so the penetration
+/// p = δ0 − g·q solves the scalar equation
+/// φ(p) = p + s·(gᵀK⁻¹h)·kt·pⁿ − (δ0 − S0·gᵀK⁻¹e3) = 0, increasing in p
+/// when s·gᵀK⁻¹h > 0: bisection on [0, δ0 − S0·gᵀK⁻¹e3] finds it to the
+/// last bits. The static force of `linearise` must be kt·pⁿ of that root,
+/// for covers from soft to the stiff end (kt up to 1e12 N/mⁿ, n from 1 to
+/// 3; kt = 1.2e7 at δ = 0.6 mm and 3e7 at 0.3 mm among them, where a wrong
+/// Newton tangent fails to converge) and intersections from 10 µm to 10 mm.
+#[test]
+fn the_nonlinear_static_start_is_the_root_of_the_balance_everywhere() {
+    let study = load("validation/case3-static-nonlinear.toml");
+    let sample = study.nominal_sample();
+    let robot = study.robot(0, &sample);
+    let geo = study.geometry(0, &sample);
+    let base = study.machine(&sample);
+    let k = model::stiffness_matrix(&robot, base.ks);
+    let k_inv = k.try_inverse().expect("K is regular");
+    let (g, h) = (nalgebra::Vector3::from(geo.g), nalgebra::Vector3::from(geo.h));
+    let c1 = geo.s * g.dot(&(k_inv * h));
+    let c0 = base.s0 * g.dot(&(k_inv * nalgebra::Vector3::new(0.0, 0.0, 1.0)));
+    assert!(c1 > 0.0, "φ increases with p");
+    let mut checked = 0;
+    let mut failures = Vec::new();
+    for kt in [1e3, 1e5, 2e6, 1.2e7, 3e7, 1e9, 1e12] {
+        for n in [1.0, 1.2, 1.5, 2.0, 2.5, 3.0] {
+            for delta0 in [1e-5, 1e-4, 3e-4, 6e-4, 2e-3, 1e-2] {
+                let reach = delta0 - c0;
+                if reach <= 0.0 {
+                    continue; // out of contact: the free balance, tested elsewhere
+                }
+                let phi = |p: f64| p + c1 * kt * p.powf(n) - reach;
+                let (mut lo, mut hi) = (0.0f64, reach);
+                for _ in 0..200 {
+                    let mid = 0.5 * (lo + hi);
+                    if phi(mid) > 0.0 {
+                        hi = mid;
+                    } else {
+                        lo = mid;
+                    }
+                }
+                let root = 0.5 * (lo + hi);
+                let want = kt * root.powf(n);
+                let mut machine = base.clone();
+                machine.kt = kt;
+                machine.exponent = n;
+                let got = linearise(&machine, &robot, &geo, delta0).fn_static;
+                // The engine's penetration is δ0 − g·q, a difference known to
+                // a few hundred ulps of δ0 (1e-13·δ0); that much of p, through
+                // the tangent n·kt·pⁿ⁻¹, bounds the force's rounding on top
+                // of 1e-9 of it.
+                let rounding = n * kt * root.powf(n - 1.0) * 1e-13 * delta0;
+                if (got - want).abs() > 1e-9 * want + rounding {
+                    failures.push(format!(
+                        "kt = {kt:e}, n = {n}, δ0 = {delta0:e}: static force {got} N, root of the balance {want} N"
+                    ));
+                }
+                checked += 1;
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    assert!(checked > 200, "{checked} cover laws checked");
+}
