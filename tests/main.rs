@@ -28,6 +28,7 @@ mod rare_events;
 mod report;
 mod sampling;
 mod sensitivity;
+mod sequential;
 mod statistics;
 mod targets;
 mod trace;

@@ -41,9 +41,10 @@ pub fn judge(lo: Option<f64>, hi: Option<f64>, target: Option<f64>) -> Option<Ve
 /// The z of the sequential rule (`--until-decided`) for at most `looks`
 /// looks: Φ⁻¹(1 − 0.05/(2·looks)). Each look judges every target on its
 /// Wilson interval at this z and the run stops once all are decided; by
-/// the union bound over the looks, the chance that a target ends in a
+/// the union bound over the looks, the chance that a target stops in a
 /// wrong pass (or a wrong fail) is at most 2.5 %, however many looks are
-/// taken. A decided interval at this z is decided at 95 % as well (the 95 %
+/// taken (a run that ends undecided is then judged at 95 %, which can add
+/// as much again: docs/model.md §10). A decided interval at this z is decided at 95 % as well (the 95 %
 /// interval lies inside it), so the published verdicts agree with the stop.
 pub fn sequential_z(looks: u64) -> f64 {
     let alpha = 0.05 / (2.0 * looks.max(1) as f64);
