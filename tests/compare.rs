@@ -418,3 +418,53 @@ fn different_segment_lists_need_by_name() {
     // Only the part is left to compare.
     assert!(rows(&out).iter().all(|r| r.0 == "part"));
 }
+
+/// The exact error rates of the comparison's share methods, by summing
+/// over every pair of counts (ka of na, kb of nb) with its binomial
+/// probability: the coverage of Newcombe's interval of pb − pa and the
+/// type-I error of the pooled two-proportion z-test (pa = pb), at shares
+/// near 0, near a plant's target and mid-range, and unequal run sizes.
+/// Both are approximate methods: the stated 95 % and 5 % hold to within a
+/// few points, as Newcombe (1998) reports for his method 10 (mean coverage
+/// 95.6 %, minimum about 93 %); here 95.0 % to 96.6 % and 4.3 % to
+/// 5.0 %. An interval at 90 % (coverage near 0.90) or a test at 10 %
+/// (type-I error near 0.10) falls outside these bands.
+#[test]
+fn share_differences_have_their_stated_error_rates_exactly() {
+    use crate::common::binomial_probabilities;
+    let cases = [
+        (0.01, 0.01, 500, 500),
+        (0.002, 0.004, 2000, 1000),
+        (0.05, 0.05, 400, 400),
+        (0.05, 0.08, 400, 300),
+        (0.3, 0.3, 200, 200),
+        (0.3, 0.4, 150, 250),
+    ];
+    for (pa, pb, na, nb) in cases {
+        let (fa, fb) = (binomial_probabilities(na, pa), binomial_probabilities(nb, pb));
+        let (mut covered, mut rejected) = (0.0, 0.0);
+        for (ka, wa) in fa.iter().enumerate().filter(|(_, w)| **w > 1e-15) {
+            for (kb, wb) in fb.iter().enumerate().filter(|(_, w)| **w > 1e-15) {
+                let d = share_difference(ka as u64, na as u64, kb as u64, nb as u64).unwrap();
+                if d.lo <= pb - pa && pb - pa <= d.hi {
+                    covered += wa * wb;
+                }
+                if d.significant {
+                    rejected += wa * wb;
+                }
+            }
+        }
+        assert!(
+            (0.93..=0.985).contains(&covered),
+            "pa = {pa}, pb = {pb}, na = {na}, nb = {nb}: Newcombe coverage {covered:.4}"
+        );
+        if pa == pb {
+            assert!(
+                (0.03..=0.07).contains(&rejected),
+                "pa = pb = {pa}, na = {na}, nb = {nb}: type-I error {rejected:.4}"
+            );
+        } else {
+            assert!(rejected > 0.05, "pa = {pa}, pb = {pb}: some power, {rejected:.4}");
+        }
+    }
+}
