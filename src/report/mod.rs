@@ -111,7 +111,7 @@ pub(crate) const STYLE: &str =
 h1{font-size:1.6em;margin-bottom:0}h2{margin-top:1.8em;border-bottom:1px solid #ccc}\
 table{border-collapse:collapse;font-size:0.9em}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}\
 td.l,th.l{text-align:left}td:not(.l){white-space:nowrap}tr.risk td{background:#fde2df}tr.better td{background:#dff3e3}tr.air td{color:#888}\
-figure{margin:12px 0}figcaption{font-size:0.9em;color:#444}.note{color:#8a4b00}\
+figure{margin:12px 0 28px}figcaption{font-size:0.9em;color:#444}.note{color:#8a4b00}\
 ul.legend{list-style:none;padding:0;display:flex;flex-wrap:wrap;gap:6px 18px;font-size:0.9em}\
 span.swatch{display:inline-block;width:18px;height:10px;margin-right:6px;border:1px solid #999}\
 p.verdict{font-size:1.25em;font-weight:bold;padding:8px 12px;border-left:6px solid #888}\

@@ -757,6 +757,7 @@ pub(crate) const TUNE_COLORS: [RGBColor; 3] = [CONTACT, LOWER, LIMIT];
 /// each share's points and its target (dashed), the feasible window
 /// (green band) and the chosen shift (black line).
 pub(crate) fn tune_curves(
+    title: &str,
     curves: &[ShareCurve],
     window: Option<(f64, f64)>,
     chosen: f64,
@@ -772,6 +773,7 @@ pub(crate) fn tune_curves(
     svg(|root| {
         let mut chart = ChartBuilder::on(root)
             .margin(12)
+            .caption(title, (FONT, 18))
             .x_label_area_size(42)
             .y_label_area_size(64)
             .build_cartesian_2d(range.0..range.1, 0.0..top)

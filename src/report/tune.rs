@@ -27,15 +27,19 @@ fn curves_of(points: &[CurvePoint], row: &TuneRow) -> Vec<ShareCurve> {
     let mut chosen: Vec<&CurvePoint> = mine.into_iter().filter(|p| p.round == last).collect();
     chosen.sort_by(|a, b| a.delta_shift.total_cmp(&b.delta_shift));
     let share = |k: u64, n: u64| if n == 0 { 1.0 } else { k as f64 / n as f64 };
+    // A share is drawn where it has a target or the search saw it: p_under
+    // of a segment without a p_under target still shows where the force
+    // window's lower side begins to bite.
     let curve = |label, color, target: Option<f64>, count: fn(&CurvePoint) -> u64| {
-        target.map(|t| ShareCurve {
+        let points: Vec<(f64, f64)> = chosen
+            .iter()
+            .map(|p| (p.delta_shift * 1e6, share(count(p), p.n)))
+            .collect();
+        (target.is_some() || points.iter().any(|&(_, y)| y > 0.0)).then_some(ShareCurve {
             label,
             color,
-            points: chosen
-                .iter()
-                .map(|p| (p.delta_shift * 1e6, share(count(p), p.n)))
-                .collect(),
-            target: Some(t),
+            points,
+            target,
         })
     };
     [
@@ -48,6 +52,20 @@ fn curves_of(points: &[CurvePoint], row: &TuneRow) -> Vec<ShareCurve> {
     .collect()
 }
 
+/// The x axis of a tune plot (µm): every candidate, the whole feasible
+/// window and the chosen shift inside it, with a margin of 5 % a side (50
+/// µm a side around a single shift).
+fn shift_axis(curves: &[ShareCurve], window: Option<(f64, f64)>, chosen: f64) -> (f64, f64) {
+    let xs = curves
+        .iter()
+        .flat_map(|c| c.points.iter().map(|p| p.0))
+        .chain(window.into_iter().flat_map(|(a, b)| [a, b]))
+        .chain(std::iter::once(chosen));
+    let (lo, hi) = xs.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| (lo.min(x), hi.max(x)));
+    let margin = if hi - lo < 1.0 { 50.0 } else { 0.05 * (hi - lo) };
+    (lo - margin, hi + margin)
+}
+
 /// The tune section, when `dir` holds `tune.parquet`.
 pub(crate) fn tune_section(dir: &Path, tune_path: &Path) -> Result<(Markup, RunDescription), ReportError> {
     let (rows, meta) = read_tune(tune_path)?;
@@ -57,25 +75,26 @@ pub(crate) fn tune_section(dir: &Path, tune_path: &Path) -> Result<(Markup, RunD
     let mut figures = Vec::new();
     for row in rows.iter().filter(|r| r.tuned) {
         let curves = curves_of(&points, row);
-        let xs: Vec<f64> = curves.iter().flat_map(|c| c.points.iter().map(|p| p.0)).collect();
-        if xs.is_empty() {
+        if curves.iter().all(|c| c.points.is_empty()) {
             continue;
         }
-        let range = (
-            xs.iter().copied().fold(f64::INFINITY, f64::min),
-            xs.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-        );
         let window = row
             .delta_shift_lo
             .zip(row.delta_shift_hi)
             .map(|(a, b)| (a * 1e6, b * 1e6));
-        let svg = plots::tune_curves(&curves, window, row.delta_shift.unwrap_or(0.0) * 1e6, range)?;
+        let chosen = row.delta_shift.unwrap_or(0.0) * 1e6;
+        let range = shift_axis(&curves, window, chosen);
+        let title = format!(
+            "segment {} '{}': shares against its infeed shift",
+            row.segment, row.segment_name
+        );
+        let svg = plots::tune_curves(&title, &curves, window, chosen, range)?;
         let legend: Vec<String> = curves.iter().map(|c| c.label.to_string()).collect();
         figures.push(figure(
             &format!("tune-{}", row.segment),
             &svg,
             &format!(
-                "Segment {} '{}': {} against the infeed shift on the search's variants (last round; blue p_loss, orange p_under, red p_over), each target dashed in its colour; the dots are the candidates the bisection evaluated, joined by straight lines, shares above the axis drawn on its top edge; the green band is the feasible window (Wilson bounds widened for the number of window edges claimed), the black line the chosen shift.",
+                "Above: segment {} '{}': {} against the infeed shift on the search's variants (last round; blue p_loss, orange p_under, red p_over; a share is drawn where it has a target or is ever above 0), each target dashed in its colour; the dots are the candidates the bisection evaluated, joined by straight lines, shares above the axis drawn on its top edge; the green band is the feasible window (Wilson bounds widened for the number of window edges claimed), the black line the chosen shift; the axis spans every candidate, the window and the chosen shift.",
                 row.segment,
                 row.segment_name,
                 legend.join(", ")
@@ -144,4 +163,92 @@ pub(crate) fn tune_section(dir: &Path, tune_path: &Path) -> Result<(Markup, RunD
         }
     };
     Ok((markup, description))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn point(round: u32, shift_um: f64, lost: u64, over: u64, under: u64) -> CurvePoint {
+        CurvePoint {
+            round,
+            segment: 1,
+            segment_name: "entry".into(),
+            spread: None,
+            factor: None,
+            delta_shift: shift_um * 1e-6,
+            n: 100,
+            lost,
+            over,
+            under,
+        }
+    }
+
+    /// `a` and `b` within 1e-9 µm, pair by pair.
+    fn close(a: &[(f64, f64)], b: &[(f64, f64)]) -> bool {
+        a.len() == b.len()
+            && a.iter()
+                .zip(b)
+                .all(|(x, y)| (x.0 - y.0).abs() < 1e-9 && (x.1 - y.1).abs() < 1e-9)
+    }
+
+    fn row(p_loss: Option<f64>, p_over: Option<f64>, p_under: Option<f64>) -> TuneRow {
+        TuneRow {
+            segment: 1,
+            segment_name: "entry".into(),
+            tuned: true,
+            target_p_loss: p_loss,
+            target_p_over: p_over,
+            target_p_under: p_under,
+            ..TuneRow::default()
+        }
+    }
+
+    /// Every share the search saw above 0 is drawn, with or without a
+    /// target (p_under here), one that is always 0 and has no target is
+    /// not; only the last round's candidates, in shift order.
+    #[test]
+    fn every_share_seen_is_drawn_from_the_last_round() {
+        let points = [
+            point(1, 900.0, 9, 9, 9),
+            point(2, 300.0, 1, 4, 0),
+            point(2, -200.0, 5, 0, 2),
+        ];
+        let curves = curves_of(&points, &row(Some(0.01), Some(0.01), None));
+        let labels: Vec<&str> = curves.iter().map(|c| c.label).collect();
+        assert_eq!(labels, ["p_loss", "p_under", "p_over"]);
+        assert_eq!(curves[1].target, None);
+        assert!(
+            close(&curves[1].points, &[(-200.0, 0.02), (300.0, 0.0)]),
+            "{:?}",
+            curves[1].points
+        );
+        let quiet = [point(1, 0.0, 1, 0, 0)];
+        let labels: Vec<&str> = curves_of(&quiet, &row(Some(0.01), Some(0.01), None))
+            .iter()
+            .map(|c| c.label)
+            .collect();
+        assert_eq!(
+            labels,
+            ["p_loss", "p_over"],
+            "an unseen share without a target is left out"
+        );
+    }
+
+    /// The axis holds the candidates, the whole window and the chosen shift
+    /// (a window or shift past the last candidate included), 5 % a side; a
+    /// single candidate gets 50 µm a side.
+    #[test]
+    fn the_shift_axis_spans_candidates_window_and_choice() {
+        let curves = curves_of(
+            &[point(1, -100.0, 1, 0, 0), point(1, 200.0, 0, 1, 0)],
+            &row(Some(0.01), Some(0.01), None),
+        );
+        let axis = |w, chosen| [shift_axis(&curves, w, chosen)];
+        assert!(close(&axis(None, 0.0), &[(-115.0, 215.0)]), "{:?}", axis(None, 0.0));
+        assert!(close(&axis(Some((-50.0, 400.0)), 345.0), &[(-125.0, 425.0)]));
+        assert!(close(&axis(None, 500.0), &[(-130.0, 530.0)]));
+        let one = curves_of(&[point(1, 20.0, 1, 1, 0)], &row(Some(0.01), Some(0.01), None));
+        assert!(close(&[shift_axis(&one, None, 20.0)], &[(-30.0, 70.0)]));
+    }
 }
