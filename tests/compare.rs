@@ -300,6 +300,20 @@ fn more_infeed_loses_contact_less_and_presses_harder() {
     let entry = find("entry", "p_loss");
     assert!(entry.2 < 0.0 && entry.3, "{entry:?}");
     assert_eq!(entry.4, "better", "{entry:?}");
+    // Which side is better, per statistic, as compare.parquet says it.
+    let b = read_batch(&changed);
+    let col = |n: &str| b.column_by_name(n).unwrap().as_string::<i32>().clone();
+    let (names, stats, sides) = (col("segment_name"), col("statistic"), col("better_when"));
+    let side = |seg: &str, stat: &str| {
+        (0..b.num_rows())
+            .find(|&r| names.value(r) == seg && stats.value(r) == stat)
+            .map(|r| sides.value(r).to_string())
+    };
+    assert_eq!(side("part", "p_scrap").as_deref(), Some("lower"));
+    assert_eq!(side("entry", "fn_min_p01").as_deref(), Some("higher"));
+    assert_eq!(side("entry", "fn_max_p99").as_deref(), Some("lower"));
+    assert_eq!(side("approach", "p_loss").as_deref(), Some("neither"));
+    assert_eq!(side("approach", "fn_max_p99").as_deref(), Some("lower"));
     let over = find("part", "p_part_over");
     assert!(over.2 > 0.0 && over.3, "pressed too hard more often: {over:?}");
     assert_eq!(over.4, "worse", "{over:?}");

@@ -255,6 +255,21 @@ fn the_tutorial_sweep_judges_every_target_on_its_interval() {
     assert_eq!(want("lever-top", "p_under"), Some(0.01), "1 % where the study has none");
     assert_eq!(want("part", "p_scrap"), Some(0.05), "the study's part target");
     assert_eq!(want("approach", "p_loss"), None, "an air move's contact is not judged");
+    assert_eq!(
+        want("approach", "p_under"),
+        None,
+        "nor its under-force, though it has the path's fn_min_limit"
+    );
+    assert_eq!(
+        want("approach", "p_over"),
+        Some(0.01),
+        "its over-force is: the touch-down"
+    );
+    let default = grindmc::output::sweep::read_sweep(&dir.path().join("all/sweep.parquet")).unwrap();
+    assert_eq!(
+        default.p_loss_target, 0.01,
+        "the p_loss target of a segment without its own"
+    );
     assert!(classes.contains(&"undecided") && classes.contains(&"in") && classes.contains(&"out"));
 
     // Every segment target lenient: the part's scrap target alone decides
@@ -265,6 +280,8 @@ fn the_tutorial_sweep_judges_every_target_on_its_interval() {
     );
     assert_eq!(window(&printed), classes, "the printed window against the 95 % rule");
     assert!(printed.iter().any(|w| w == "out scrap"), "{printed:?}");
+    let lenient = grindmc::output::sweep::read_sweep(&dir.path().join("lenient/sweep.parquet")).unwrap();
+    assert_eq!(lenient.p_loss_target, 0.5, "--p-loss-target");
 
     // One segment, with its own p_under target: the part is not judged.
     let o = grindmc(

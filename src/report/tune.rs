@@ -209,10 +209,21 @@ mod tests {
     /// not; only the last round's candidates, in shift order.
     #[test]
     fn every_share_seen_is_drawn_from_the_last_round() {
+        let other_segment = CurvePoint {
+            segment: 2,
+            ..point(2, 0.0, 9, 9, 9)
+        };
+        let tolerance_search = CurvePoint {
+            spread: Some("casting".into()),
+            factor: Some(0.5),
+            ..point(2, 100.0, 9, 9, 9)
+        };
         let points = [
             point(1, 900.0, 9, 9, 9),
             point(2, 300.0, 1, 4, 0),
             point(2, -200.0, 5, 0, 2),
+            other_segment,
+            tolerance_search,
         ];
         let curves = curves_of(&points, &row(Some(0.01), Some(0.01), None));
         let labels: Vec<&str> = curves.iter().map(|c| c.label).collect();
@@ -250,5 +261,11 @@ mod tests {
         assert!(close(&axis(None, 500.0), &[(-130.0, 530.0)]));
         let one = curves_of(&[point(1, 20.0, 1, 1, 0)], &row(Some(0.01), Some(0.01), None));
         assert!(close(&[shift_axis(&one, None, 20.0)], &[(-30.0, 70.0)]));
+        // 1 µm wide is wide enough for 5 % margins.
+        let narrow = curves_of(
+            &[point(1, 0.0, 1, 1, 0), point(1, 1.0, 1, 1, 0)],
+            &row(Some(0.01), Some(0.01), None),
+        );
+        assert!(close(&[shift_axis(&narrow, None, 0.0)], &[(-0.05, 1.05)]));
     }
 }
