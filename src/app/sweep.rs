@@ -447,3 +447,36 @@ pub(crate) fn run_sweep(
     let table = read_sweep(&path)?;
     Ok(SweepResult { path, table })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A contact segment without force limits is judged on its contact
+    /// loss only: no `p_over` or `p_under` target where the share cannot
+    /// be measured (it would stay undecided for ever); the command line's
+    /// `p_loss` target replaces the default.
+    #[test]
+    fn a_share_without_its_limit_gets_no_target() {
+        let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/validation/case3-static.toml");
+        let study = Study::load(&file).unwrap();
+        assert!(study.segments[0].expect_contact && study.segments[0].fn_min_limit.is_none());
+        let (targets, scrap) = WindowRule::default().targets(&study);
+        assert_eq!(
+            targets,
+            [SegmentTargets {
+                p_loss: Some(DEFAULT_WINDOW_TARGET),
+                p_over: None,
+                p_under: None,
+            }]
+        );
+        assert_eq!(scrap, None);
+        let rule = WindowRule {
+            p_loss: Some(0.2),
+            p_under: Some(0.3),
+            ..WindowRule::default()
+        };
+        assert_eq!(rule.targets(&study).0[0].p_loss, Some(0.2));
+        assert_eq!(rule.targets(&study).0[0].p_under, None, "no fn_min_limit: not applied");
+    }
+}
