@@ -138,3 +138,17 @@ pub fn binomial_probabilities(n: usize, q: f64) -> Vec<f64> {
     }
     out
 }
+
+/// The root of `f`, rising on [lo, hi] with f(lo) < 0 < f(hi), by 200
+/// bisections (to the last bits of an f64).
+pub fn rising_root(f: impl Fn(f64) -> f64, mut lo: f64, mut hi: f64) -> f64 {
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if f(mid) > 0.0 {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}

@@ -342,17 +342,7 @@ fn the_nonlinear_static_start_is_the_root_of_the_balance_everywhere() {
                 if reach <= 0.0 {
                     continue; // out of contact: the free balance, tested elsewhere
                 }
-                let phi = |p: f64| p + c1 * kt * p.powf(n) - reach;
-                let (mut lo, mut hi) = (0.0f64, reach);
-                for _ in 0..200 {
-                    let mid = 0.5 * (lo + hi);
-                    if phi(mid) > 0.0 {
-                        hi = mid;
-                    } else {
-                        lo = mid;
-                    }
-                }
-                let root = 0.5 * (lo + hi);
+                let root = crate::common::rising_root(|p| p + c1 * kt * p.powf(n) - reach, 0.0, reach);
                 let want = kt * root.powf(n);
                 let mut machine = base.clone();
                 machine.kt = kt;

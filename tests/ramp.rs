@@ -304,17 +304,9 @@ fn the_static_start_of_a_nonlinear_cover_is_the_root_of_its_balance() {
         let q = q_of(p);
         p - delta + g[0] * q[0] + g[1] * q[1] + g[2] * q[2]
     };
-    let (mut lo, mut hi) = (0.0, delta.max(1e-3));
+    let (lo, hi) = (0.0, delta.max(1e-3));
     assert!(balance(lo) < 0.0 && balance(hi) > 0.0);
-    for _ in 0..200 {
-        let mid = 0.5 * (lo + hi);
-        if balance(mid) > 0.0 {
-            hi = mid;
-        } else {
-            lo = mid;
-        }
-    }
-    let p_static = 0.5 * (lo + hi);
+    let p_static = crate::common::rising_root(balance, lo, hi);
     let q_static = q_of(p_static);
     let fn_static = kt * p_static.powf(n);
     assert!(fn_static > 10.0, "in contact: {fn_static} N");

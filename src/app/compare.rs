@@ -209,24 +209,56 @@ fn pair_segments(a: &PathSegments, b: &PathSegments, by_name: bool) -> Result<Pa
     Ok((pairs, unpaired))
 }
 
-/// A segment's share compared: its name, how to read it, and whether it
-/// is a risk on an air move (contact loss is not: the move is meant to be
-/// free of the wheel).
-type Share = (&'static str, fn(&SegmentStats) -> Option<f64>, bool);
+/// The side where a statistic's risk is smaller, on a contact segment and
+/// on an air move. An air move is meant to be free of the wheel: its
+/// contact loss and low force are no risk either way, its over-force is
+/// (the touch-down hits the wheel).
+#[derive(Clone, Copy)]
+struct Sides {
+    contact: BetterWhen,
+    air: BetterWhen,
+}
+
+impl Sides {
+    fn on(self, contact: bool) -> BetterWhen {
+        if contact {
+            self.contact
+        } else {
+            self.air
+        }
+    }
+}
+
+const LOWER: Sides = Sides {
+    contact: BetterWhen::Lower,
+    air: BetterWhen::Lower,
+};
+/// Contact loss and the low force: judged on contact segments only.
+const CONTACT_ONLY_LOWER: Sides = Sides {
+    contact: BetterWhen::Lower,
+    air: BetterWhen::Neither,
+};
+const CONTACT_ONLY_HIGHER: Sides = Sides {
+    contact: BetterWhen::Higher,
+    air: BetterWhen::Neither,
+};
+
+/// A segment's share compared: its name, how to read it, its sides.
+type Share = (&'static str, fn(&SegmentStats) -> Option<f64>, Sides);
 /// The segment shares compared; each is better lower where it is a risk.
 const SHARES: [Share; 3] = [
-    ("p_loss", |s| s.p_loss, false),
-    ("p_over", |s| s.p_over, true),
-    ("p_under", |s| s.p_under, true),
+    ("p_loss", |s| s.p_loss, CONTACT_ONLY_LOWER),
+    ("p_over", |s| s.p_over, LOWER),
+    ("p_under", |s| s.p_under, LOWER),
 ];
 /// A force quantile compared: its name, level, the force per segment it is
-/// of, and the side away from that force's limit.
-type Quantile = (&'static str, f64, fn(&ComparedRun) -> &[Vec<f64>], BetterWhen);
+/// of, and its sides.
+type Quantile = (&'static str, f64, fn(&ComparedRun) -> &[Vec<f64>], Sides);
 /// fn_min's low quantile is better higher (away from contact loss),
 /// fn_max's high one lower (away from over-force).
 const QUANTILES: [Quantile; 2] = [
-    ("fn_min_p01", 0.01, |r| &r.fn_min, BetterWhen::Higher),
-    ("fn_max_p99", 0.99, |r| &r.fn_max, BetterWhen::Lower),
+    ("fn_min_p01", 0.01, |r| &r.fn_min, CONTACT_ONLY_HIGHER),
+    ("fn_max_p99", 0.99, |r| &r.fn_max, LOWER),
 ];
 /// The part's shares compared; each is better lower.
 type PartShare = (&'static str, fn(&PartStats) -> Option<f64>);
@@ -256,15 +288,6 @@ fn part_rows(a: &ComparedRun, b: &ComparedRun) -> Vec<ComparedStatistic> {
         .collect()
 }
 
-/// An air move's force quantile: the high one is judged (the touch-down
-/// hits the wheel), the low one is not (no contact is the plan).
-fn air_quantile(better_when: BetterWhen) -> BetterWhen {
-    match better_when {
-        BetterWhen::Higher => BetterWhen::Neither,
-        other => other,
-    }
-}
-
 /// The compared statistics of segment `ja` of A paired with `jb` of B.
 fn segment_rows(a: &ComparedRun, b: &ComparedRun, ja: usize, jb: usize) -> Vec<ComparedStatistic> {
     let row = |statistic, difference: Option<Difference>, better_when, method| {
@@ -278,22 +301,17 @@ fn segment_rows(a: &ComparedRun, b: &ComparedRun, ja: usize, jb: usize) -> Vec<C
         })
     };
     let contact = a.path.expect_contact[ja];
-    let shares = SHARES.iter().map(|&(statistic, get, risk_in_air)| {
-        let better_when = if contact || risk_in_air {
-            BetterWhen::Lower
-        } else {
-            BetterWhen::Neither
-        };
-        row(statistic, segment_share(a, b, ja, jb, get), better_when, SHARE_METHOD)
+    let shares = SHARES.iter().map(|&(statistic, get, sides)| {
+        row(
+            statistic,
+            segment_share(a, b, ja, jb, get),
+            sides.on(contact),
+            SHARE_METHOD,
+        )
     });
-    let quantiles = QUANTILES.iter().map(|&(statistic, q, force, better_when)| {
+    let quantiles = QUANTILES.iter().map(|&(statistic, q, force, sides)| {
         let difference = quantile_difference(&force(a)[ja], &force(b)[jb], q);
-        let better_when = if contact {
-            better_when
-        } else {
-            air_quantile(better_when)
-        };
-        row(statistic, difference, better_when, QUANTILE_METHOD)
+        row(statistic, difference, sides.on(contact), QUANTILE_METHOD)
     });
     shares.chain(quantiles).flatten().collect()
 }

@@ -49,6 +49,19 @@ impl TargetedShare {
     }
 }
 
+/// Where each casting node of a path sits (node k at index k), from
+/// [`PathSegments::node_locations`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct NodeLocations(Vec<String>);
+
+impl NodeLocations {
+    /// Where a sampled input acts, for a casting node (`None` for every
+    /// other input): `between 'entry' and 'tip', t = 0.350 s`.
+    pub fn of(&self, input: &str) -> Option<&str> {
+        self.0.get(casting_node_of(input)?).map(String::as_str)
+    }
+}
+
 /// Names, `expect_contact` and force limits of a path's segments: all that
 /// the segment and part tables need besides the variants (a merge has no
 /// study file).
@@ -98,20 +111,25 @@ impl PathSegments {
         (0..self.names.len()).map(|j| self.window(j)).collect()
     }
 
-    /// Where on the path a sampled input acts, for a casting node (`None`
-    /// for every other input): the segments it bounds and its time from
-    /// the path's start, `between 'entry' and 'tip', t = 0.350 s`.
-    pub fn input_location(&self, input: &str) -> Option<String> {
-        let k = casting_node_of(input)?;
-        let name = |j: usize| Some(format!("'{}'", self.names.get(j)?));
-        let t = self.durations.iter().take(k).fold(0.0, |t, d| t + d);
-        let place = match (k.checked_sub(1).and_then(name), name(k)) {
-            (Some(before), Some(after)) => format!("between {before} and {after}"),
-            (None, Some(first)) => format!("start of {first} (the path's start)"),
-            (Some(last), None) => format!("end of {last} (the path's end)"),
-            (None, None) => return None,
-        };
-        Some(format!("{place}, t = {t:.3} s"))
+    /// Where each casting node sits on the path, in one pass over the
+    /// segments: the segments it bounds and its time from the path's start.
+    pub fn node_locations(&self) -> NodeLocations {
+        let last = self.names.len();
+        let mut t = 0.0;
+        let places = (0..=last)
+            .filter(|_| last > 0)
+            .map(|k| {
+                let place = match k {
+                    0 => format!("start of '{}' (the path's start)", self.names[0]),
+                    k if k == last => format!("end of '{}' (the path's end)", self.names[last - 1]),
+                    k => format!("between '{}' and '{}'", self.names[k - 1], self.names[k]),
+                };
+                let text = format!("{place}, t = {t:.3} s");
+                t += self.durations.get(k).copied().unwrap_or(0.0);
+                text
+            })
+            .collect();
+        NodeLocations(places)
     }
 
     /// An input's name for a chart's narrow label column: a casting node

@@ -23,11 +23,11 @@ use crate::study::Study;
 
 /// Schema of `samples.parquet` for a study's inputs.
 fn samples_schema(study: &Study) -> SchemaRef {
-    let path = PathSegments::of(study);
+    let locations = PathSegments::of(study).node_locations();
     let mut fields = vec![variant_field()];
     fields.extend(study.inputs.iter().map(|input| {
         let field = input_field(&input.key, input.unit);
-        match path.input_location(&input.key) {
+        match locations.of(&input.key) {
             Some(location) => located(field, location),
             None => field,
         }
@@ -39,9 +39,9 @@ fn samples_schema(study: &Study) -> SchemaRef {
 pub const LOCATION_KEY: &str = "location";
 
 /// `field` with its place on the path (a casting node's) in its metadata.
-fn located(field: Field, location: String) -> Field {
+fn located(field: Field, location: &str) -> Field {
     let mut meta = field.metadata().clone();
-    meta.insert(LOCATION_KEY.to_string(), location);
+    meta.insert(LOCATION_KEY.to_string(), location.to_string());
     field.with_metadata(meta)
 }
 

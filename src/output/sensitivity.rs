@@ -109,6 +109,7 @@ pub(crate) fn sensitivity_schema() -> SchemaRef {
 /// casting nodes.
 pub(crate) fn sensitivity_batch(path: &PathSegments, rows: &[Sensitivity]) -> Result<RecordBatch, ArrowError> {
     let names = &path.names;
+    let locations = path.node_locations();
     let columns: Vec<ArrayRef> = vec![
         Arc::new(
             rows.iter()
@@ -121,11 +122,7 @@ pub(crate) fn sensitivity_batch(path: &PathSegments, rows: &[Sensitivity]) -> Re
                 .collect::<StringArray>(),
         ),
         Arc::new(rows.iter().map(|r| Some(r.input.as_str())).collect::<StringArray>()),
-        Arc::new(
-            rows.iter()
-                .map(|r| path.input_location(&r.input))
-                .collect::<StringArray>(),
-        ),
+        Arc::new(rows.iter().map(|r| locations.of(&r.input)).collect::<StringArray>()),
         Arc::new(rows.iter().map(|r| Some(r.outcome.as_str())).collect::<StringArray>()),
         Arc::new(rows.iter().map(|r| r.rho).collect::<Float64Array>()),
         Arc::new(rows.iter().map(|r| r.p_value).collect::<Float64Array>()),

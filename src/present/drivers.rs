@@ -57,9 +57,10 @@ pub fn drivers_text(path: &PathSegments, rows: &[Sensitivity]) -> String {
     let _ = writeln!(out, "     part: scrap: {}", top_three(None, "scrap"));
     let mut named = named.into_inner();
     named.sort_by_key(|input| crate::study::casting_node_of(input));
+    let locations = path.node_locations();
     let places: Vec<String> = named
         .iter()
-        .filter_map(|input| Some(format!("  {input}: {}", path.input_location(input)?)))
+        .filter_map(|input| Some(format!("  {input}: {}", locations.of(input)?)))
         .collect();
     if !places.is_empty() {
         out.push_str("where the casting nodes named above sit on the path:\n");

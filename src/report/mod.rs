@@ -450,11 +450,12 @@ fn drivers_section(
         }
     };
     // Every casting node among the inputs, with its place on the path.
+    let locations = path.node_locations();
     let mut seen = std::collections::HashSet::new();
     let nodes: Vec<(String, String)> = all
         .iter()
         .filter(|r| seen.insert(r.input.as_str()))
-        .filter_map(|r| Some((r.input.clone(), path.input_location(&r.input)?)))
+        .filter_map(|r| Some((r.input.clone(), locations.of(&r.input)?.to_string())))
         .collect();
     let mut chart = None;
     if let Some(&j) = risky.first() {
