@@ -5,6 +5,8 @@
 use std::path::Path;
 
 use arrow_array::cast::AsArray;
+use arrow_array::Array;
+use arrow_array::types::Float64Type;
 use arrow_array::RecordBatch;
 
 use grindmc::stats::verdict::{judge, variants_to_decide, Verdict};
@@ -127,7 +129,7 @@ fn demonstrated_targets_exit_0_undecided_7_and_failed_6() {
     let (code, stdout, out) = run(
         dir.path(),
         "kitchen-spout.toml",
-        "segment_p_loss = 1e-6\npart_scrap = 0.01",
+        "segment_p_loss = 1e-6\nsegment_p_over = 0.9\npart_scrap = 0.01",
         "100",
     );
     assert_eq!(code, Some(6), "{stdout}");
@@ -139,6 +141,14 @@ fn demonstrated_targets_exit_0_undecided_7_and_failed_6() {
         // Air moves have no p_loss target; contact segments fail or stay undecided.
         assert_eq!(v.is_some(), contact.value(j), "segment {j}: {v:?}");
         assert_ne!(v.as_deref(), Some("pass"), "segment {j}");
+    }
+    // p_over is judged on every segment with a force limit, air moves
+    // included: their touch-down can press the casting onto the wheel.
+    let limits = segments.column_by_name("fn_max_limit").unwrap().as_primitive::<Float64Type>().clone();
+    let over = strings(&segments, "verdict_p_over");
+    assert!((0..over.len()).any(|j| !contact.value(j)), "the spout has air moves");
+    for (j, v) in over.iter().enumerate() {
+        assert_eq!(v.is_some(), limits.is_valid(j), "segment {j}: {v:?}");
     }
     let part = read_batch(&out.join("part.parquet"));
     assert_eq!(strings(&part, "verdict_scrap"), [Some("fail".to_string())]);

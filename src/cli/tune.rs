@@ -103,11 +103,11 @@ fn positive_length(text: &str) -> Result<f64, String> {
     }
 }
 
-/// Applies the command line's targets to every contact segment they can
-/// judge (an air move is not ground: it gets none).
+/// Applies the command line's targets to every segment they can judge (an
+/// air move gets `p_over` only: it loses contact by design).
 fn override_targets(study: &mut Study, args: &TuneArgs) {
-    for s in study.segments.iter_mut().filter(|s| s.expect_contact) {
-        if let Some(t) = args.p_loss_target {
+    for s in study.segments.iter_mut() {
+        if let Some(t) = args.p_loss_target.filter(|_| s.expect_contact) {
             s.targets.p_loss = Some(t);
         }
         if let Some(t) = args.p_over_target.filter(|_| s.fn_max_limit.is_some()) {

@@ -767,10 +767,11 @@ fn segment_targets(
             }
             return Ok(Some(value));
         }
-        // The path's targets hold on contact segments: an air move is
-        // neither pressed nor ground.
+        // The path's targets hold wherever the segment can produce the
+        // share: an air move has no p_loss or p_under, but its touch-down
+        // can press the casting onto the wheel (p_over).
         let path_key = format!("targets.segment_{}", &field["target_".len()..]);
-        Ok(share_target(b, &path_key, path)?.filter(|_| applies && expect_contact))
+        Ok(share_target(b, &path_key, path)?.filter(|_| applies))
     };
     Ok(SegmentTargets {
         p_loss: pick(
