@@ -391,3 +391,112 @@ fn the_gpu_engine_tunes_the_same_program_as_the_cpu_engine() {
     }
     assert_eq!(cpu.meets_targets(), on_gpu.meets_targets());
 }
+
+/// The approach straight onto the face of [`SMALL`], the face needing a
+/// deeper infeed (`fn_min_limit` 40 N) than the touch-down can take: the
+/// approach's own `fn_max_limit` of 100 N against the path's 200 N.
+fn touch_down_study(dir: &Path, name: &str, approach_limit: bool) -> PathBuf {
+    let text = SMALL.replace("CASTING", &casting(1.0e-4));
+    let (ramp, face) = (
+        text.find("[[path.segment]]\nname = \"ramp\"").expect("ramp"),
+        text.find("[[path.segment]]\nname = \"face\"").expect("face"),
+    );
+    let limit = if approach_limit {
+        "\nfn_max_limit = 100.0      # N; the touch-down"
+    } else {
+        ""
+    };
+    let text = format!("{}{}", &text[..ramp], &text[face..])
+        .replace(
+            "delta_end = 0.5e-3\nalpha = 15.0\nexpect_contact = false",
+            &format!("delta_end = 0.9e-3\nalpha = 15.0\nexpect_contact = false{limit}"),
+        )
+        .replace("fn_max_limit = 120.0      # N", "fn_max_limit = 200.0      # N")
+        .replace("fn_min_limit = 5.0        # N", "fn_min_limit = 40.0       # N");
+    let file = dir.join(name);
+    std::fs::write(&file, text).expect("write study");
+    file
+}
+
+#[test]
+fn a_shift_that_over_presses_the_touch_down_is_not_chosen() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let limited = touch_down_study(dir.path(), "limited.toml", true);
+    let free = touch_down_study(dir.path(), "free.toml", false);
+    let out = dir.path().join("limited");
+    let o = tune(&limited, &out, &["--verify-seed", "8", "--verify-variants", "2000"]);
+    assert_eq!(o.status.code(), Some(0), "{}", output_text(&o));
+    let a = read_batch(&out.join("tune.parquet"));
+    // The air move's p_over is a target ([targets] segment_p_over), judged
+    // in the search of the face whose shift moves its end, and verified.
+    assert_eq!(numbers(&a, "target_p_over")[0], Some(0.05));
+    assert_eq!(numbers(&a, "target_p_loss")[0], None, "an air move loses contact by design");
+    assert_eq!(strings(&a, "window_hi_set_by")[1].as_deref(), Some("approach p_over"));
+    assert_eq!(strings(&a, "window_lo_set_by")[1].as_deref(), Some("face p_under"));
+    assert_eq!(strings(&a, "verify_verdict")[0].as_deref(), Some("pass"));
+    let hi = numbers(&a, "delta_shift_hi")[1].expect("a window");
+    let chosen = numbers(&a, "delta_shift")[1].expect("a shift");
+    assert!(chosen <= hi + 1e-12, "{chosen} > {hi}");
+
+    // Without the touch-down's limit the face alone has a window open
+    // upwards, and its choice does not move with the search's bound ...
+    let shifts: Vec<f64> = ["0.4e-3", "1e-3"]
+        .iter()
+        .map(|max| {
+            let out = dir.path().join(format!("free-{max}"));
+            let o = run_cli(&[
+                "tune",
+                path_arg(&free),
+                "--variants",
+                "400",
+                "--resolution",
+                "5e-6",
+                "--max-shift",
+                max,
+                "--verify-variants",
+                "400",
+                "--backend",
+                "cpu",
+                "--out",
+                path_arg(&out),
+            ]);
+            assert_eq!(o.status.code(), Some(0), "{}", output_text(&o));
+            assert!(output_text(&o).contains("the window reaches the end of --max-shift"));
+            let b = read_batch(&out.join("tune.parquet"));
+            assert_eq!(flags(&b, "window_hi_open")[1], Some(true));
+            assert_eq!(flags(&b, "window_lo_open")[1], Some(false));
+            numbers(&b, "delta_shift")[1].unwrap()
+        })
+        .collect();
+    assert_eq!(shifts[0], shifts[1], "the choice depends on --max-shift");
+    // ... and lies above the limited window: that program over-presses the
+    // touch-down, as its run with the approach's limit shows.
+    assert!(shifts[0] > hi, "{} vs {hi}", shifts[0]);
+    let tuned_free = std::fs::read_to_string(dir.path().join("free-0.4e-3/tuned.toml")).unwrap();
+    let judged = dir.path().join("free-judged.toml");
+    std::fs::write(
+        &judged,
+        tuned_free.replacen(
+            "expect_contact = false",
+            "expect_contact = false\nfn_max_limit = 100.0",
+            1,
+        ),
+    )
+    .unwrap();
+    let run_out = dir.path().join("free-run");
+    let r = run_cli(&[
+        "run",
+        path_arg(&judged),
+        "--variants",
+        "2000",
+        "--seed",
+        "8",
+        "--backend",
+        "cpu",
+        "--out",
+        path_arg(&run_out),
+    ]);
+    assert_eq!(r.status.code(), Some(6), "{}", output_text(&r));
+    let seg = read_batch(&run_out.join("segments.parquet"));
+    assert_eq!(strings(&seg, "verdict_p_over")[0].as_deref(), Some("fail"));
+}

@@ -111,6 +111,16 @@ fn readme_tutorial_runs_as_written_and_prints_what_it_shows() {
                 "the tutorial's count of window points: want `{claim}`"
             );
         }
+        if line.starts_with("grindmc tune") {
+            let row = stdout(&o)
+                .lines()
+                .find(|l| l.contains("  lever-top  "))
+                .map(|l| l.split_whitespace().nth(2).unwrap_or("").to_string())
+                .unwrap_or_else(|| panic!("no lever-top row in\n{}", text(&o)));
+            let claim = format!("It chooses {row} µm");
+            assert!(tutorial.contains(&claim), "the tutorial's tuned shift: want `{claim}`");
+            assert!(stdout(&o).contains("TUNED PROGRAM MEETS TARGETS"), "{}", text(&o));
+        }
     }
 
     // "the three `0.4e-3` in the file become `0.8e-3`"

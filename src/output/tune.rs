@@ -28,6 +28,16 @@ pub struct TuneRow {
     pub feasible: Option<bool>,
     pub verify_verdict: Option<String>,
     pub needed_casting_dctg: Option<u32>,
+    /// The window's edge is the end of the search range (null: no window).
+    pub window_lo_open: Option<bool>,
+    pub window_hi_open: Option<bool>,
+    /// The target that sets each window edge, as "segment share".
+    pub window_lo_set_by: Option<String>,
+    pub window_hi_set_by: Option<String>,
+    /// Other segments' targets this segment's shift cannot meet.
+    pub unreachable: Option<String>,
+    /// The study's own program's verdict on the verification's variants.
+    pub verify_verdict_before: Option<String>,
     pub delta_start_before: Option<f64>,
     pub delta_end_before: Option<f64>,
     pub delta_start: Option<f64>,
@@ -60,16 +70,16 @@ pub struct TuneRow {
 }
 
 /// The number columns of `tune.parquet`, in file order, after `segment`,
-/// `segment_name`, `tuned`, `note`, `feasible`, `verify_verdict` and
-/// `needed_casting_dctg`.
+/// `segment_name`, `tuned`, `note`, `feasible`, `verify_verdict`,
+/// `needed_casting_dctg` and the window's flags and names and `verify_verdict_before`.
 const TUNE_COLUMNS: [StatColumn<TuneRow>; 29] = stat_columns![
     delta_start_before("m", "delta_start in the study as written"),
     delta_end_before("m", "delta_end in the study as written"),
     delta_start("m", "delta_start of the tuned program"),
     delta_end("m", "delta_end of the tuned program"),
     delta_shift("m", "the shift chosen for this segment (moves both ends; a continuous joint moves by both neighbours' shifts)"),
-    delta_shift_lo("m", "smallest shift where p_loss and p_under are demonstrated under their targets (95 % Wilson upper bound), the others as tuned; null when the window is empty"),
-    delta_shift_hi("m", "largest shift where p_over is demonstrated under its target; null when the window is empty"),
+    delta_shift_lo("m", "smallest shift where every low-side target of the search (p_loss and p_under of the segment and of the untuned segments its shift moves) is demonstrated at the search's z (grindmc.tune_search_z), the others as tuned; null when the window is empty"),
+    delta_shift_hi("m", "largest shift where every p_over target of the search (the segment's and its untuned neighbours', the air moves' touch-down included) is demonstrated; null when the window is empty"),
     target_p_loss("1", "the segment's p_loss target (null if none)"),
     target_p_over("1", "the segment's p_over target (null if none)"),
     target_p_under("1", "the segment's p_under target (null if none)"),
@@ -116,6 +126,48 @@ pub(crate) fn tune_schema() -> SchemaRef {
             "",
             "the coarsest ISO 8062-3 DCTG grade (nominal dimension 63-100 mm) within the needed casting spread",
         ),
+        field(
+            "window_lo_open",
+            DataType::Boolean,
+            true,
+            "",
+            "the window's lower edge is the end of --max-shift: the true edge may lie lower (null when the window is empty)",
+        ),
+        field(
+            "window_hi_open",
+            DataType::Boolean,
+            true,
+            "",
+            "the window's upper edge is the end of --max-shift: the true edge may lie higher (null when the window is empty)",
+        ),
+        field(
+            "window_lo_set_by",
+            DataType::Utf8,
+            true,
+            "",
+            "the target that sets the lower edge (failing just below it), as 'segment share'; null at the end of the range or without an edge",
+        ),
+        field(
+            "window_hi_set_by",
+            DataType::Utf8,
+            true,
+            "",
+            "the target that sets the upper edge (failing just above it)",
+        ),
+        field(
+            "unreachable",
+            DataType::Utf8,
+            true,
+            "",
+            "targets of other segments this segment's shift moves but cannot meet at any shift in range ('segment share', comma-separated), left out of its search",
+        ),
+        field(
+            "verify_verdict_before",
+            DataType::Utf8,
+            true,
+            "",
+            "the study's own program's worst verdict over the segment's targets on the verification's variants: a pass here and not in verify_verdict is a target tuning lost",
+        ),
     ];
     fields.extend(TUNE_COLUMNS.iter().map(StatColumn::field));
     Arc::new(Schema::new(fields))
@@ -133,6 +185,12 @@ fn tune_batch(rows: &[TuneRow]) -> Result<RecordBatch, ArrowError> {
         Arc::new(BooleanArray::from_iter(rows.iter().map(|r| r.feasible))),
         Arc::new(StringArray::from_iter(rows.iter().map(|r| r.verify_verdict.as_deref()))),
         Arc::new(UInt32Array::from_iter(rows.iter().map(|r| r.needed_casting_dctg))),
+        Arc::new(BooleanArray::from_iter(rows.iter().map(|r| r.window_lo_open))),
+        Arc::new(BooleanArray::from_iter(rows.iter().map(|r| r.window_hi_open))),
+        Arc::new(StringArray::from_iter(rows.iter().map(|r| r.window_lo_set_by.as_deref()))),
+        Arc::new(StringArray::from_iter(rows.iter().map(|r| r.window_hi_set_by.as_deref()))),
+        Arc::new(StringArray::from_iter(rows.iter().map(|r| r.unreachable.as_deref()))),
+        Arc::new(StringArray::from_iter(rows.iter().map(|r| r.verify_verdict_before.as_deref()))),
     ];
     columns.extend(
         TUNE_COLUMNS
@@ -158,6 +216,11 @@ pub fn read_tune(path: &Path) -> Result<(Vec<TuneRow>, RunMetadata), OutputError
         let feasible = columns::column::<BooleanArray>(batch, "feasible").map_err(bad)?;
         let verdict = columns::column::<StringArray>(batch, "verify_verdict").map_err(bad)?;
         let dctg = columns::column::<UInt32Array>(batch, "needed_casting_dctg").map_err(bad)?;
+        let flag = |name: &str| columns::column::<BooleanArray>(batch, name).map_err(bad);
+        let string = |name: &str| columns::column::<StringArray>(batch, name).map_err(bad);
+        let (lo_open, hi_open) = (flag("window_lo_open")?, flag("window_hi_open")?);
+        let (lo_by, hi_by) = (string("window_lo_set_by")?, string("window_hi_set_by")?);
+        let (unreachable, before) = (string("unreachable")?, string("verify_verdict_before")?);
         let numbers: Vec<&Float64Array> = TUNE_COLUMNS
             .iter()
             .map(|c| columns::column::<Float64Array>(batch, c.name))
@@ -165,14 +228,21 @@ pub fn read_tune(path: &Path) -> Result<(Vec<TuneRow>, RunMetadata), OutputError
             .map_err(bad)?;
         for r in 0..batch.num_rows() {
             let text = |c: &StringArray| (!c.is_null(r)).then(|| c.value(r).to_string());
+            let yes = |c: &BooleanArray| (!c.is_null(r)).then(|| c.value(r));
             let mut row = TuneRow {
                 segment: segment.value(r),
                 segment_name: name.value(r).to_string(),
                 tuned: tuned.value(r),
                 note: text(note),
-                feasible: (!feasible.is_null(r)).then(|| feasible.value(r)),
+                feasible: yes(feasible),
                 verify_verdict: text(verdict),
                 needed_casting_dctg: (!dctg.is_null(r)).then(|| dctg.value(r)),
+                window_lo_open: yes(lo_open),
+                window_hi_open: yes(hi_open),
+                window_lo_set_by: text(lo_by),
+                window_hi_set_by: text(hi_by),
+                unreachable: text(unreachable),
+                verify_verdict_before: text(before),
                 ..TuneRow::default()
             };
             for (spec, c) in TUNE_COLUMNS.iter().zip(&numbers) {

@@ -48,7 +48,13 @@ pub fn tune_summary(study: &Study, outcome: &TuneOutcome) -> String {
         let name = &study.segments[j].name;
         let window = match (s.skipped.as_deref(), s.feasible, s.window) {
             (Some(why), _, _) => format!("not tuned: {why}"),
-            (None, _, Some((lo, hi))) => format!("{} … {}", um(lo), um(hi)),
+            (None, _, Some((lo, hi))) => format!(
+                "{}{} … {}{}",
+                if s.lo_open { "≤" } else { "" },
+                um(lo),
+                if s.hi_open { "≥" } else { "" },
+                um(hi)
+            ),
             (None, _, None) => "none: infeasible".to_string(),
         };
         let infeed = outcome.tuned_infeed[j];
@@ -72,6 +78,7 @@ pub fn tune_summary(study: &Study, outcome: &TuneOutcome) -> String {
             s.verify_verdict.map_or("-", Verdict::name)
         );
     }
+    out.push_str(&window_notes(study, outcome));
     for s in outcome.segments.iter().filter(|s| s.feasible == Some(false)) {
         let name = &study.segments[s.segment].name;
         let _ = writeln!(out, "segment '{name}': no infeed meets its targets;");
@@ -89,6 +96,7 @@ pub fn tune_summary(study: &Study, outcome: &TuneOutcome) -> String {
             };
         }
     }
+    out.push_str(&lost_targets(study, outcome));
     let scrap = match (outcome.verify_part.p_scrap, outcome.verify_part_verdict) {
         (Some(p), Some(v)) => format!("; part scrap {} ({})", share_cell(Some(p), "-"), v.name()),
         (Some(p), None) => format!("; part scrap {}", share_cell(Some(p), "-")),
@@ -115,5 +123,68 @@ pub fn tune_summary(study: &Study, outcome: &TuneOutcome) -> String {
             )
         }
     );
+    out
+}
+
+/// What the table's window column cannot say: an edge at the end of
+/// `--max-shift` (marked ≤ or ≥), and other segments' targets a segment's
+/// shift moves but cannot meet.
+fn window_notes(study: &Study, outcome: &TuneOutcome) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let bound = um(outcome.options.max_shift);
+    for s in &outcome.segments {
+        let name = &study.segments[s.segment].name;
+        if s.lo_open || s.hi_open {
+            let _ = writeln!(
+                out,
+                "segment '{name}': the window reaches the end of --max-shift (±{}) on its {} side; the true edge lies beyond, the chosen shift does not depend on it",
+                &bound[1..],
+                match (s.lo_open, s.hi_open) {
+                    (true, true) => "both",
+                    (true, false) => "low",
+                    _ => "high",
+                }
+            );
+        }
+        if !s.unreachable.is_empty() {
+            let names: Vec<String> = s
+                .unreachable
+                .iter()
+                .map(|c| format!("'{}' {}", study.segments[c.segment].name, c.share.name()))
+                .collect();
+            let _ = writeln!(
+                out,
+                "segment '{name}': {} above target at every shift of '{name}' (left out of its search: no shift of it can meet {})",
+                names.join(", "),
+                if names.len() == 1 { "it" } else { "them" }
+            );
+        }
+    }
+    out
+}
+
+/// Targets the study's own program passed on the verification's variants
+/// and the tuned program does not.
+fn lost_targets(study: &Study, outcome: &TuneOutcome) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    for s in outcome.segments.iter().filter(|s| s.regressed()) {
+        let _ = writeln!(
+            out,
+            "target lost by tuning: segment '{}' passed before tuning and is {} after, on the verification's variants",
+            study.segments[s.segment].name,
+            s.verify_verdict.map_or("-", Verdict::name)
+        );
+    }
+    if outcome.verify_part_verdict_before == Some(Verdict::Pass)
+        && outcome.verify_part_verdict.is_some_and(|v| v != Verdict::Pass)
+    {
+        let _ = writeln!(
+            out,
+            "target lost by tuning: the part's scrap share passed before tuning and is {} after",
+            outcome.verify_part_verdict.map_or("-", Verdict::name)
+        );
+    }
     out
 }

@@ -27,7 +27,7 @@ use crate::stats::verdict::{judge, Verdict};
 use crate::stats::{part_statistics, segment_statistics, ForceWindow, PartStats, SegmentStats};
 use crate::study::Study;
 use program::Infeed;
-use search::{Counts, SideTargets};
+use search::{Constraint, Constraints, Counts, SideTargets};
 use tolerance::Spread;
 
 /// How `tune` searches.
@@ -108,8 +108,19 @@ pub struct SegmentTune {
     pub window: Option<(f64, f64)>,
     /// The shift chosen, m (0 for a segment not searched).
     pub shift: f64,
-    /// `Some(true)` when a shift meets every target of the segment in the search.
+    /// `Some(true)` when a shift meets every constraint of the segment's
+    /// search (its own targets and those of the untuned segments it moves).
     pub feasible: Option<bool>,
+    /// The window's lower (upper) edge is the end of the search range: the
+    /// true edge may lie beyond `--max-shift`.
+    pub lo_open: bool,
+    pub hi_open: bool,
+    /// The constraints that set the window's lower and upper edges.
+    pub lo_limit: Option<Constraint>,
+    pub hi_limit: Option<Constraint>,
+    /// Targets of other segments this segment's shift moves but cannot meet
+    /// at any shift in range: left out of its search, said in the summary.
+    pub unreachable: Vec<Constraint>,
     /// For an infeasible segment: the spreads that would make it feasible.
     pub needed: NeededScales,
     /// Statistics of the tuned program on the search's variants (whole path).
@@ -119,6 +130,16 @@ pub struct SegmentTune {
     /// The verification run's verdict over the segment's targets (the worst
     /// of them), `None` without targets.
     pub verify_verdict: Option<Verdict>,
+    /// The same verdict for the study's own program on the verification's
+    /// variants: what tuning changed.
+    pub verify_verdict_before: Option<Verdict>,
+}
+
+impl SegmentTune {
+    /// The segment passed its targets before tuning and does not after.
+    pub fn regressed(&self) -> bool {
+        self.verify_verdict_before == Some(Verdict::Pass) && self.verify_verdict.is_some_and(|v| v != Verdict::Pass)
+    }
 }
 
 /// Everything a tune produced.
@@ -142,6 +163,8 @@ pub struct TuneOutcome {
     pub search_part: PartStats,
     pub verify_part: PartStats,
     pub verify_part_verdict: Option<Verdict>,
+    /// The part's verdict for the study's own program on the verification's variants.
+    pub verify_part_verdict_before: Option<Verdict>,
     pub seconds: f64,
 }
 
@@ -179,15 +202,47 @@ impl TuneOutcome {
     }
 }
 
-/// The segment's targets as the search judges them, at the search's `z`.
-fn side_targets(study: &Study, j: usize, z: f64) -> SideTargets {
+/// What one round's search of a segment found.
+struct Found {
+    window: search::Window,
+    /// The constraints that set the window's lower and upper edges.
+    limits: (Option<Constraint>, Option<Constraint>),
+    /// Neighbours' targets the segment's shift cannot meet.
+    unreachable: Vec<Constraint>,
+    /// The constraints searched.
+    constraints: Constraints,
+}
+
+/// The segment's targets as the search judges them.
+fn side_targets(study: &Study, j: usize) -> SideTargets {
     let t = study.segments[j].targets;
     SideTargets {
         p_loss: t.p_loss,
         p_over: t.p_over,
         p_under: t.p_under,
-        z,
     }
+}
+
+/// The untuned segments whose targets the search of segment `j` keeps:
+/// those whose infeed its shift moves (the air move it touches down from,
+/// a ramp it owns a joint of) and the segment after it (the transient of
+/// its end). A segment that is tuned keeps its own targets in its own search.
+fn neighbours(program: &program::Program, searched: &[usize], j: usize) -> Vec<usize> {
+    let n = program.infeed.len();
+    let mut list: Vec<usize> = program.moved_by(j).into_iter().chain((j + 1 < n).then_some(j + 1)).collect();
+    list.sort_unstable();
+    list.dedup();
+    list.retain(|i| *i != j && !searched.contains(i));
+    list
+}
+
+/// Segment j's own targets and its neighbours', at the search's `z`.
+fn constraints_of(study: &Study, j: usize, neighbours: &[usize], z: f64) -> Constraints {
+    let list = std::iter::once(j)
+        .chain(neighbours.iter().copied())
+        .flat_map(|i| side_targets(study, i).constraints_of(i).collect::<Vec<_>>())
+        .collect();
+    Constraints { list, z }
 }
 
 /// The worst verdict over a segment's targets; `None` without targets.
@@ -348,7 +403,7 @@ fn searched_segments(
             skipped.insert(j, "air move".to_string());
         } else if !moves(j) {
             skipped.insert(j, "ramp between faces".to_string());
-        } else if !side_targets(study, j, crate::stats::Z95).two_sided() {
+        } else if !side_targets(study, j).two_sided() {
             skipped.insert(j, "no two-sided targets".to_string());
         } else {
             searched.push(j);
@@ -368,17 +423,18 @@ fn on_segment<T>(
     spread: Option<(Spread, f64)>,
     round: u32,
     curve: &mut Vec<Evaluation>,
-    search: impl FnOnce(&mut dyn FnMut(i64) -> Counts) -> T,
+    upto: usize,
+    search: impl FnOnce(&mut search::Eval<'_>) -> T,
 ) -> Result<T, RunError> {
     let mut failure: Option<RunError> = None;
     let resolution = ev.resolution;
-    let mut eval = |k: i64| -> Counts {
+    let mut eval = |k: i64| -> Vec<Counts> {
         if failure.is_some() {
-            return Counts::default();
+            return Vec::new();
         }
         let mut candidate = steps.to_vec();
         candidate[j] = k;
-        match ev.counts(&candidate, j, spread) {
+        match ev.counts(&candidate, upto, spread) {
             Ok((c, new)) => {
                 if new {
                     curve.push(Evaluation {
@@ -389,11 +445,11 @@ fn on_segment<T>(
                         counts: c[j],
                     });
                 }
-                c[j]
+                c
             }
             Err(e) => {
                 failure = Some(e);
-                Counts::default()
+                Vec::new()
             }
         }
     };
@@ -436,64 +492,87 @@ pub fn tune(study: &Study, engine: &dyn Engine, options: TuneOptions) -> Result<
     let n = study.segments.len();
     let mut ev = Evaluator::new(study, engine, options.seed, options.variants, options.resolution)?;
     let mut steps = vec![0i64; n];
-    let mut windows: HashMap<usize, search::Window> = HashMap::new();
+    let plan: HashMap<usize, (Constraints, usize)> = searched
+        .iter()
+        .map(|&j| {
+            let near = neighbours(&program, &searched, j);
+            let upto = near.iter().copied().fold(j, usize::max);
+            (j, (constraints_of(study, j, &near, z), upto))
+        })
+        .collect();
+    let mut found: HashMap<usize, Found> = HashMap::new();
     let mut curve = Vec::new();
     let (mut rounds, mut converged) = (0, false);
     while rounds < options.max_rounds && !converged {
         rounds += 1;
         converged = true;
         for &j in &searched {
-            let targets = side_targets(study, j, z);
-            let hint = windows.get(&j).copied();
-            let w = on_segment(&mut ev, &steps, j, None, rounds, &mut curve, |eval| {
-                search::search(eval, &targets, k_max, hint.as_ref())
+            let (all, upto) = &plan[&j];
+            let hint = found.get(&j).map(|f| f.window);
+            let f = on_segment(&mut ev, &steps, j, None, rounds, &mut curve, *upto, |eval| {
+                let (constraints, unreachable) = search::reachable(eval, all, j, k_max);
+                let window = search::search(eval, &constraints, k_max, hint.as_ref());
+                let limits = search::edge_limits(eval, &constraints, &window, k_max);
+                Found {
+                    window,
+                    limits,
+                    unreachable,
+                    constraints,
+                }
             })?;
             eprintln!(
                 "round {rounds}, segment {j} '{}': {}, chosen {:+.1} µm ({} evaluations so far)",
                 study.segments[j].name,
-                describe_window(&w, options.resolution, k_max),
-                w.chosen as f64 * options.resolution * 1e6,
+                describe_window(study, &f, options.resolution, k_max),
+                f.window.chosen as f64 * options.resolution * 1e6,
                 ev.evaluations
             );
-            converged &= w.chosen == steps[j];
-            steps[j] = w.chosen;
-            windows.insert(j, w);
+            converged &= f.window.chosen == steps[j];
+            steps[j] = f.window.chosen;
+            found.insert(j, f);
         }
     }
     let mut needed: HashMap<usize, NeededScales> = HashMap::new();
     if !options.spreads.is_empty() {
-        for &j in searched.iter().filter(|j| !windows[j].feasible()) {
-            needed.insert(
-                j,
-                needed_scales(&mut ev, &steps, j, k_max, z, &options.spreads, &mut curve)?,
-            );
+        for &j in searched.iter().filter(|j| !found[j].window.feasible()) {
+            let c = (&found[&j].constraints, plan[&j].1);
+            needed.insert(j, needed_scales(&mut ev, &steps, j, k_max, c, &options.spreads, &mut curve)?);
         }
     }
     let (search_stats, search_part) = ev.whole_path(&steps)?;
     let tuned_infeed = program.shifted(&steps, options.resolution);
     let tuned = program::with_infeed(study, &tuned_infeed);
     let verify = simulate(&tuned, engine, options.verify_seed, options.verify_variants, false)?;
+    let before = simulate(study, engine, options.verify_seed, options.verify_variants, false)?;
+    let res = options.resolution;
     let segments = (0..n)
         .map(|j| {
-            let w = windows.get(&j);
-            let res = options.resolution;
+            let f = found.get(&j);
+            let w = f.map(|f| f.window);
             SegmentTune {
                 segment: j,
                 skipped: skipped.get(&j).cloned(),
-                targets: side_targets(study, j, z),
+                targets: side_targets(study, j),
                 window: w
                     .filter(|w| w.feasible())
                     .map(|w| (w.lo.unwrap_or(0) as f64 * res, w.hi.unwrap_or(0) as f64 * res)),
                 shift: steps[j] as f64 * res,
-                feasible: w.map(search::Window::feasible),
+                feasible: w.map(|w| w.feasible()),
+                lo_open: w.is_some_and(|w| w.feasible() && w.lo_open(k_max)),
+                hi_open: w.is_some_and(|w| w.feasible() && w.hi_open(k_max)),
+                lo_limit: f.and_then(|f| f.limits.0),
+                hi_limit: f.and_then(|f| f.limits.1),
+                unreachable: f.map(|f| f.unreachable.clone()).unwrap_or_default(),
                 needed: needed.get(&j).copied().unwrap_or_default(),
                 search: search_stats[j].clone(),
                 verify: verify.stats[j].clone(),
                 verify_verdict: segment_verdict(&tuned.segments[j].targets, &verify.stats[j]),
+                verify_verdict_before: segment_verdict(&study.segments[j].targets, &before.stats[j]),
             }
         })
         .collect();
     let verify_part_verdict = judge(verify.part.p_scrap_lo, verify.part.p_scrap_hi, study.part_scrap_target);
+    let verify_part_verdict_before = judge(before.part.p_scrap_lo, before.part.p_scrap_hi, study.part_scrap_target);
     Ok(TuneOutcome {
         options,
         base_infeed: program.infeed.clone(),
@@ -509,26 +588,49 @@ pub fn tune(study: &Study, engine: &dyn Engine, options: TuneOptions) -> Result<
         search_part,
         verify_part: verify.part,
         verify_part_verdict,
+        verify_part_verdict_before,
         seconds: started.elapsed().as_secs_f64(),
     })
 }
 
-/// The window in words, µm.
-fn describe_window(w: &search::Window, resolution: f64, k_max: i64) -> String {
-    let um = |k: i64| {
-        let edge = if k.abs() == k_max { " (end of --max-shift)" } else { "" };
-        format!("{:+.1}{edge}", k as f64 * resolution * 1e6)
+/// A constraint in words: the segment's name and the share.
+fn describe_constraint(study: &Study, c: &Constraint) -> String {
+    format!("'{}' {}", study.segments[c.segment].name, c.share.name())
+}
+
+/// A constraint as `tune.parquet` names it: "segment share".
+pub fn constraint_label(study: &Study, c: &Constraint) -> String {
+    format!("{} {}", study.segments[c.segment].name, c.share.name())
+}
+
+/// The window in words, µm, with what sets each edge and which
+/// neighbours' targets the segment cannot meet.
+fn describe_window(study: &Study, f: &Found, resolution: f64, k_max: i64) -> String {
+    let w = &f.window;
+    let um = |k: i64, limit: Option<Constraint>| {
+        let why = match limit {
+            _ if k.abs() == k_max => " (end of --max-shift)".to_string(),
+            Some(c) => format!(" (set by {})", describe_constraint(study, &c)),
+            None => String::new(),
+        };
+        format!("{:+.1}{why}", k as f64 * resolution * 1e6)
     };
-    match (w.lo, w.hi) {
-        (Some(lo), Some(hi)) if lo <= hi => format!("feasible window {} … {} µm", um(lo), um(hi)),
+    let (lo_limit, hi_limit) = f.limits;
+    let mut text = match (w.lo, w.hi) {
+        (Some(lo), Some(hi)) if lo <= hi => format!("feasible window {} … {} µm", um(lo, lo_limit), um(hi, hi_limit)),
         (Some(lo), Some(hi)) => format!(
             "no feasible shift (the low side holds from {} µm, the high side only up to {} µm)",
-            um(lo),
-            um(hi)
+            um(lo, lo_limit),
+            um(hi, hi_limit)
         ),
         (None, _) => "no feasible shift (contact loss or under-force above target at every shift)".into(),
         (_, None) => "no feasible shift (over-force above target at every shift)".into(),
+    };
+    if !f.unreachable.is_empty() {
+        let names: Vec<String> = f.unreachable.iter().map(|c| describe_constraint(study, c)).collect();
+        text.push_str(&format!("; {} above target at every shift of this segment", names.join(", ")));
     }
+    text
 }
 
 /// The largest factor on each spread at which segment j has a feasible shift.
@@ -537,7 +639,7 @@ fn needed_scales(
     steps: &[i64],
     j: usize,
     k_max: i64,
-    z: f64,
+    (targets, upto): (&Constraints, usize),
     spreads: &[Spread],
     curve: &mut Vec<Evaluation>,
 ) -> Result<NeededScales, RunError> {
@@ -546,15 +648,14 @@ fn needed_scales(
         if spread.inputs(ev.base).is_empty() {
             continue;
         }
-        let targets = side_targets(ev.base, j, z);
         let mut failure = None;
         let mut hint = None;
         let mut feasible = |f: f64| {
             if failure.is_some() {
                 return false;
             }
-            let found = on_segment(ev, steps, j, Some((spread, f)), 0, curve, |eval| {
-                search::feasible(eval, &targets, k_max, hint)
+            let found = on_segment(ev, steps, j, Some((spread, f)), 0, curve, upto, |eval| {
+                search::feasible(eval, targets, k_max, hint)
             });
             match found {
                 Ok((ok, lo)) => {
@@ -626,6 +727,15 @@ pub fn tune_rows(outcome: &TuneOutcome) -> Vec<TuneRow> {
                 feasible: s.feasible,
                 verify_verdict: s.verify_verdict.map(|v| v.name().to_string()),
                 needed_casting_dctg: casting_dctg,
+                window_lo_open: s.window.map(|_| s.lo_open),
+                window_hi_open: s.window.map(|_| s.hi_open),
+                window_lo_set_by: s.lo_limit.map(|c| constraint_label(study, &c)),
+                window_hi_set_by: s.hi_limit.map(|c| constraint_label(study, &c)),
+                unreachable: (!s.unreachable.is_empty()).then(|| {
+                    let names: Vec<String> = s.unreachable.iter().map(|c| constraint_label(study, c)).collect();
+                    names.join(", ")
+                }),
+                verify_verdict_before: s.verify_verdict_before.map(|v| v.name().to_string()),
                 delta_start_before: Some(outcome.base_infeed[j].0),
                 delta_end_before: Some(outcome.base_infeed[j].1),
                 delta_start: Some(outcome.tuned_infeed[j].0),

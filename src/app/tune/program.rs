@@ -142,6 +142,16 @@ impl Program {
     pub fn moves(&self, j: usize) -> bool {
         shift_moves_anything(&self.infeed, &self.roles, &self.joints, j)
     }
+
+    /// The segments whose infeed a shift of segment j changes (j itself
+    /// among them when it moves anything): its joint-following neighbours.
+    pub fn moved_by(&self, j: usize) -> Vec<usize> {
+        let mut steps = vec![0; self.infeed.len()];
+        steps[j] = 1;
+        let moved = self.shifted(&steps, 1e-6);
+        let base = self.shifted(&vec![0; self.infeed.len()], 1e-6);
+        (0..self.infeed.len()).filter(|&i| moved[i] != base[i]).collect()
+    }
 }
 
 /// The study with the given infeed.
