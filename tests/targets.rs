@@ -5,8 +5,8 @@
 use std::path::Path;
 
 use arrow_array::cast::AsArray;
-use arrow_array::Array;
 use arrow_array::types::Float64Type;
+use arrow_array::Array;
 use arrow_array::RecordBatch;
 
 use grindmc::stats::verdict::{judge, variants_to_decide, Verdict};
@@ -144,7 +144,11 @@ fn demonstrated_targets_exit_0_undecided_7_and_failed_6() {
     }
     // p_over is judged on every segment with a force limit, air moves
     // included: their touch-down can press the casting onto the wheel.
-    let limits = segments.column_by_name("fn_max_limit").unwrap().as_primitive::<Float64Type>().clone();
+    let limits = segments
+        .column_by_name("fn_max_limit")
+        .unwrap()
+        .as_primitive::<Float64Type>()
+        .clone();
     let over = strings(&segments, "verdict_p_over");
     assert!((0..over.len()).any(|j| !contact.value(j)), "the spout has air moves");
     for (j, v) in over.iter().enumerate() {

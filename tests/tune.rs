@@ -430,13 +430,26 @@ fn a_shift_that_over_presses_the_touch_down_is_not_chosen() {
     // The air move's p_over is a target ([targets] segment_p_over), judged
     // in the search of the face whose shift moves its end, and verified.
     assert_eq!(numbers(&a, "target_p_over")[0], Some(0.05));
-    assert_eq!(numbers(&a, "target_p_loss")[0], None, "an air move loses contact by design");
+    assert_eq!(
+        numbers(&a, "target_p_loss")[0],
+        None,
+        "an air move loses contact by design"
+    );
     assert_eq!(strings(&a, "window_hi_set_by")[1].as_deref(), Some("approach p_over"));
     assert_eq!(strings(&a, "window_lo_set_by")[1].as_deref(), Some("face p_under"));
     assert_eq!(strings(&a, "verify_verdict")[0].as_deref(), Some("pass"));
     let hi = numbers(&a, "delta_shift_hi")[1].expect("a window");
     let chosen = numbers(&a, "delta_shift")[1].expect("a shift");
     assert!(chosen <= hi + 1e-12, "{chosen} > {hi}");
+    let r = run_cli(&["report", path_arg(&out)]);
+    assert_eq!(r.status.code(), Some(0), "{}", output_text(&r));
+    let html = std::fs::read_to_string(out.join("report.html")).expect("report");
+    assert!(
+        html.contains(
+            "Segment 1 'face': its lower edge is set by face p_under; its upper edge is set by approach p_over."
+        ),
+        "the report says what sets the window"
+    );
 
     // Without the touch-down's limit the face alone has a window open
     // upwards, and its choice does not move with the search's bound ...
@@ -465,6 +478,14 @@ fn a_shift_that_over_presses_the_touch_down_is_not_chosen() {
             let b = read_batch(&out.join("tune.parquet"));
             assert_eq!(flags(&b, "window_hi_open")[1], Some(true));
             assert_eq!(flags(&b, "window_lo_open")[1], Some(false));
+            let r = run_cli(&["report", path_arg(&out)]);
+            assert_eq!(r.status.code(), Some(0), "{}", output_text(&r));
+            let html = std::fs::read_to_string(out.join("report.html")).expect("report");
+            assert!(
+                html.contains("its upper edge is the end of the search range"),
+                "the report says the window is open"
+            );
+            assert!(html.contains("≥ +"), "the window's open edge is marked");
             numbers(&b, "delta_shift")[1].unwrap()
         })
         .collect();

@@ -187,10 +187,16 @@ fn tune_batch(rows: &[TuneRow]) -> Result<RecordBatch, ArrowError> {
         Arc::new(UInt32Array::from_iter(rows.iter().map(|r| r.needed_casting_dctg))),
         Arc::new(BooleanArray::from_iter(rows.iter().map(|r| r.window_lo_open))),
         Arc::new(BooleanArray::from_iter(rows.iter().map(|r| r.window_hi_open))),
-        Arc::new(StringArray::from_iter(rows.iter().map(|r| r.window_lo_set_by.as_deref()))),
-        Arc::new(StringArray::from_iter(rows.iter().map(|r| r.window_hi_set_by.as_deref()))),
+        Arc::new(StringArray::from_iter(
+            rows.iter().map(|r| r.window_lo_set_by.as_deref()),
+        )),
+        Arc::new(StringArray::from_iter(
+            rows.iter().map(|r| r.window_hi_set_by.as_deref()),
+        )),
         Arc::new(StringArray::from_iter(rows.iter().map(|r| r.unreachable.as_deref()))),
-        Arc::new(StringArray::from_iter(rows.iter().map(|r| r.verify_verdict_before.as_deref()))),
+        Arc::new(StringArray::from_iter(
+            rows.iter().map(|r| r.verify_verdict_before.as_deref()),
+        )),
     ];
     columns.extend(
         TUNE_COLUMNS

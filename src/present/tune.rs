@@ -155,7 +155,7 @@ fn window_notes(study: &Study, outcome: &TuneOutcome) -> String {
                 .collect();
             let _ = writeln!(
                 out,
-                "segment '{name}': {} above target at every shift of '{name}' (left out of its search: no shift of it can meet {})",
+                "segment '{name}': {} not demonstrated under target at any shift of '{name}' (left out of its search: no shift of it can meet {})",
                 names.join(", "),
                 if names.len() == 1 { "it" } else { "them" }
             );

@@ -123,7 +123,7 @@ pub(crate) fn tune_section(dir: &Path, tune_path: &Path) -> Result<(Markup, RunD
                 tr {
                     th.l { "segment" } th { "shift µm" } th { "window µm" }
                     th { "delta_start mm" } th { "delta_end mm" }
-                    th { "p_loss" } th { "p_over" } th { "p_under" } th.l { "verified" }
+                    th { "p_loss" } th { "p_over" } th { "p_under" } th.l { "verified" } th.l { "before tuning" }
                 }
                 @for r in &rows {
                     tr {
@@ -132,7 +132,12 @@ pub(crate) fn tune_section(dir: &Path, tune_path: &Path) -> Result<(Markup, RunD
                         td {
                             @if !r.tuned { "–" }
                             @else if r.feasible == Some(false) { "none: infeasible" }
-                            @else { (um(r.delta_shift_lo)) " … " (um(r.delta_shift_hi)) }
+                            @else {
+                                @if r.window_lo_open == Some(true) { "≤ " }
+                                (um(r.delta_shift_lo)) " … "
+                                @if r.window_hi_open == Some(true) { "≥ " }
+                                (um(r.delta_shift_hi))
+                            }
                         }
                         td { (cell(r.delta_start.map(|v| v * 1e3), 4)) }
                         td { (cell(r.delta_end.map(|v| v * 1e3), 4)) }
@@ -140,9 +145,11 @@ pub(crate) fn tune_section(dir: &Path, tune_path: &Path) -> Result<(Markup, RunD
                         td { (crate::present::summary::share_cell(r.p_over, "–")) }
                         td { (crate::present::summary::share_cell(r.p_under, "–")) }
                         td.l { (r.verify_verdict.as_deref().unwrap_or("–")) }
+                        td.l { (r.verify_verdict_before.as_deref().unwrap_or("–")) }
                     }
                 }
             }
+            @for line in window_notes(&rows) { p { (line) } }
             @for f in &figures { (f) }
             @if !infeasible.is_empty() {
                 h3 { "Tolerances that would make an infeasible segment feasible" }
@@ -163,6 +170,54 @@ pub(crate) fn tune_section(dir: &Path, tune_path: &Path) -> Result<(Markup, RunD
         }
     };
     Ok((markup, description))
+}
+
+/// What the table's window column cannot say: which target sets each edge,
+/// an edge at the end of the search range, neighbours' targets no shift of
+/// a segment can meet, and targets tuning lost.
+fn window_notes(rows: &[TuneRow]) -> Vec<String> {
+    let mut notes = Vec::new();
+    for r in rows.iter().filter(|r| r.tuned) {
+        let edge = |open: Option<bool>, by: &Option<String>, side: &str| {
+            match (open, by) {
+            (Some(true), _) => Some(format!(
+                "its {side} edge is the end of the search range (--max-shift): the true edge lies beyond, the chosen shift does not depend on it"
+            )),
+            (_, Some(by)) => Some(format!("its {side} edge is set by {by}")),
+            _ => None,
+        }
+        };
+        let parts: Vec<String> = [
+            edge(r.window_lo_open, &r.window_lo_set_by, "lower"),
+            edge(r.window_hi_open, &r.window_hi_set_by, "upper"),
+            r.unreachable
+                .as_ref()
+                .map(|u| format!("{u} not demonstrated under target at any shift of it (left out of its search)")),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        if !parts.is_empty() {
+            notes.push(format!(
+                "Segment {} '{}': {}.",
+                r.segment,
+                r.segment_name,
+                parts.join("; ")
+            ));
+        }
+    }
+    for r in rows
+        .iter()
+        .filter(|r| r.verify_verdict_before.as_deref() == Some("pass") && r.verify_verdict.as_deref() != Some("pass"))
+    {
+        notes.push(format!(
+            "Target lost by tuning: segment {} '{}' passed before tuning and is {} after, on the verification's variants.",
+            r.segment,
+            r.segment_name,
+            r.verify_verdict.as_deref().unwrap_or("–")
+        ));
+    }
+    notes
 }
 
 #[cfg(test)]

@@ -229,7 +229,11 @@ fn side_targets(study: &Study, j: usize) -> SideTargets {
 /// its end). A segment that is tuned keeps its own targets in its own search.
 fn neighbours(program: &program::Program, searched: &[usize], j: usize) -> Vec<usize> {
     let n = program.infeed.len();
-    let mut list: Vec<usize> = program.moved_by(j).into_iter().chain((j + 1 < n).then_some(j + 1)).collect();
+    let mut list: Vec<usize> = program
+        .moved_by(j)
+        .into_iter()
+        .chain((j + 1 < n).then_some(j + 1))
+        .collect();
     list.sort_unstable();
     list.dedup();
     list.retain(|i| *i != j && !searched.contains(i));
@@ -536,7 +540,10 @@ pub fn tune(study: &Study, engine: &dyn Engine, options: TuneOptions) -> Result<
     if !options.spreads.is_empty() {
         for &j in searched.iter().filter(|j| !found[j].window.feasible()) {
             let c = (&found[&j].constraints, plan[&j].1);
-            needed.insert(j, needed_scales(&mut ev, &steps, j, k_max, c, &options.spreads, &mut curve)?);
+            needed.insert(
+                j,
+                needed_scales(&mut ev, &steps, j, k_max, c, &options.spreads, &mut curve)?,
+            );
         }
     }
     let (search_stats, search_part) = ev.whole_path(&steps)?;
@@ -628,7 +635,10 @@ fn describe_window(study: &Study, f: &Found, resolution: f64, k_max: i64) -> Str
     };
     if !f.unreachable.is_empty() {
         let names: Vec<String> = f.unreachable.iter().map(|c| describe_constraint(study, c)).collect();
-        text.push_str(&format!("; {} above target at every shift of this segment", names.join(", ")));
+        text.push_str(&format!(
+            "; {} not demonstrated under target at any shift of this segment",
+            names.join(", ")
+        ));
     }
     text
 }

@@ -9,7 +9,6 @@
 //! false above it. Each edge is found by bisection in about log2(2K)
 //! evaluations.
 
-
 /// One segment's outcome at one candidate: counts among the variants that
 /// did not fail numerically.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
@@ -54,9 +53,13 @@ impl SideTargets {
 
     /// The targets as constraints on segment `segment`'s counts.
     pub fn constraints_of(&self, segment: usize) -> impl Iterator<Item = Constraint> + '_ {
-        [(Share::Loss, self.p_loss), (Share::Over, self.p_over), (Share::Under, self.p_under)]
-            .into_iter()
-            .filter_map(move |(share, t)| t.map(|target| Constraint { segment, share, target }))
+        [
+            (Share::Loss, self.p_loss),
+            (Share::Over, self.p_over),
+            (Share::Under, self.p_under),
+        ]
+        .into_iter()
+        .filter_map(move |(share, t)| t.map(|target| Constraint { segment, share, target }))
     }
 }
 
@@ -314,15 +317,18 @@ pub fn reachable(eval: &mut Eval<'_>, c: &Constraints, own: usize, k_max: i64) -
 
 /// The constraint that sets a window edge: the one with the smallest margin
 /// on its side just outside the edge (below `lo`, above `hi`).
-pub fn edge_limits(eval: &mut Eval<'_>, c: &Constraints, w: &Window, k_max: i64) -> (Option<Constraint>, Option<Constraint>) {
-    let lo = w
-        .lo
-        .filter(|&k| k > -k_max)
-        .and_then(|k| c.side_margin(Side::Low, &eval(k - 1)).1);
-    let hi = w
-        .hi
-        .filter(|&k| k < k_max)
-        .and_then(|k| c.side_margin(Side::High, &eval(k + 1)).1);
+pub fn edge_limits(
+    eval: &mut Eval<'_>,
+    c: &Constraints,
+    w: &Window,
+    k_max: i64,
+) -> (Option<Constraint>, Option<Constraint>) {
+    let lo =
+        w.lo.filter(|&k| k > -k_max)
+            .and_then(|k| c.side_margin(Side::Low, &eval(k - 1)).1);
+    let hi =
+        w.hi.filter(|&k| k < k_max)
+            .and_then(|k| c.side_margin(Side::High, &eval(k + 1)).1);
     (lo, hi)
 }
 
@@ -514,7 +520,11 @@ mod tests {
             assert_eq!((w.lo, w.hi), (lo, hi), "edges {loss_edge} {over_edge} {spread}");
             assert!(w.feasible());
             let (lo, hi) = (lo.unwrap(), hi.unwrap());
-            assert_eq!(w.chosen, scanned_choice(&t, &f, lo, hi), "{loss_edge} {over_edge} {spread}");
+            assert_eq!(
+                w.chosen,
+                scanned_choice(&t, &f, lo, hi),
+                "{loss_edge} {over_edge} {spread}"
+            );
             // Equal targets and a stretch free of both: the smallest shift
             // without contact loss, where both margins are as large as 1000
             // variants can show.
@@ -565,7 +575,11 @@ mod tests {
         let t = on_segment_0(own(0.5, 0.5), crate::stats::Z95);
         let f = |k| vec![counts(k, -100, -150, 300)];
         let w = search(&mut |k| f(k), &t, 400, None);
-        let (from, to) = if w.feasible() { (w.lo.unwrap(), w.hi.unwrap()) } else { (-400, 400) };
+        let (from, to) = if w.feasible() {
+            (w.lo.unwrap(), w.hi.unwrap())
+        } else {
+            (-400, 400)
+        };
         assert_eq!(w.chosen, scanned_choice(&t, &f, from, to));
     }
 
