@@ -281,7 +281,13 @@ struct Evaluator<'a> {
     scaled: Option<((Spread, u64), Vec<Sample>)>,
     evaluations: u64,
     variant_steps: u64,
+    /// When the search started and when it last said where it is.
+    started: Instant,
+    last_said: Instant,
 }
+
+/// Seconds between the search's progress lines.
+const PROGRESS_EVERY_S: f64 = 5.0;
 
 impl<'a> Evaluator<'a> {
     fn new(
@@ -303,7 +309,32 @@ impl<'a> Evaluator<'a> {
             scaled: None,
             evaluations: 0,
             variant_steps: 0,
+            started: Instant::now(),
+            last_said: Instant::now(),
         })
+    }
+
+    /// A progress line on stderr when the last one is [`PROGRESS_EVERY_S`]
+    /// old: the candidate just evaluated, its counts, the work so far.
+    fn say_progress(&mut self, round: u32, j: usize, shift: f64, c: &Counts) {
+        if self.last_said.elapsed().as_secs_f64() < PROGRESS_EVERY_S {
+            return;
+        }
+        self.last_said = Instant::now();
+        let elapsed = self.started.elapsed().as_secs_f64();
+        eprintln!(
+            "tune: {}segment {j} '{}', candidate {:+.1} µm: {} of {} variants lose contact, {} over-pressed, {} under-pressed; {} evaluations in {:.0} s ({:.1} s each)",
+            if round == 0 { "tolerance search, ".to_string() } else { format!("round {round}, ") },
+            self.base.segments[j].name,
+            shift * 1e6,
+            c.lost,
+            c.n,
+            c.over,
+            c.under,
+            self.evaluations,
+            elapsed,
+            elapsed / self.evaluations.max(1) as f64
+        );
     }
 
     /// The study of a candidate: shifted infeed, the path cut after `upto`.
@@ -448,6 +479,7 @@ fn on_segment<T>(
                         spread,
                         counts: c[j],
                     });
+                    ev.say_progress(round, j, k as f64 * resolution, &c[j]);
                 }
                 c
             }

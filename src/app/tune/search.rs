@@ -635,6 +635,43 @@ mod tests {
     }
 
     #[test]
+    fn the_edge_is_set_by_the_target_failing_just_outside_it_and_an_edge_at_the_bound_is_open() {
+        // Segment 0 loses contact in every variant below -100 steps and in
+        // none from there; segment 1 always loses 3 of 1000 (margin 2.22
+        // against 1 %, demonstrated at 1.96 but smaller than segment 0's
+        // 3.18 at the edge): the edge is segment 0's.
+        let f = |k| {
+            vec![
+                counts(k, -100, 10_000, 1),
+                Counts {
+                    n: N,
+                    lost: 3,
+                    over: 0,
+                    under: 0,
+                },
+            ]
+        };
+        let mut c = targets();
+        c.list.push(Constraint {
+            segment: 1,
+            share: Share::Loss,
+            target: 0.01,
+        });
+        let w = search(&mut |k| f(k), &c, 500, None);
+        assert_eq!(w.lo, Some(-100));
+        let (lo_by, hi_by) = edge_limits(&mut |k| f(k), &c, &w, 500);
+        assert_eq!(lo_by.map(|x| x.segment), Some(0));
+        // No over-force in range: the upper edge is the bound, open, set by nothing.
+        assert_eq!((w.hi, hi_by), (Some(500), None));
+        assert!(w.hi_open(500) && !w.lo_open(500));
+        // No contact loss in range: the lower edge is the bound.
+        let g = |k| vec![counts(k, -10_000, 100, 50)];
+        let w = search(&mut |k| g(k), &targets(), 500, None);
+        assert!(w.lo_open(500) && !w.hi_open(500), "{w:?}");
+        assert_eq!(edge_limits(&mut |k| g(k), &targets(), &w, 500).0, None);
+    }
+
+    #[test]
     fn a_hint_finds_the_same_window_in_fewer_evaluations() {
         use std::collections::HashSet;
         let t = targets();
