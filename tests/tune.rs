@@ -521,3 +521,63 @@ fn a_shift_that_over_presses_the_touch_down_is_not_chosen() {
     let seg = read_batch(&run_out.join("segments.parquet"));
     assert_eq!(strings(&seg, "verdict_p_over")[0].as_deref(), Some("fail"));
 }
+
+/// The part's scrap target as a constraint: after the segments' searches a
+/// pass moves shifts inside their windows to the part's least scrap when
+/// the target is not demonstrated on the search's variants, and never
+/// when it is. The scrap before and after is recomputed here from the
+/// candidates' whole-path statistics.
+#[test]
+fn the_part_scrap_target_moves_shifts_inside_their_windows_only_when_needed() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = write_study(dir.path(), "s.toml", 1.0e-4);
+    let options = grindmc::app::tune::TuneOptions {
+        variants: 400,
+        seed: 7,
+        verify_seed: 8,
+        verify_variants: 400,
+        segments: Vec::new(),
+        max_shift: 0.4e-3,
+        resolution: 5e-6,
+        max_rounds: 4,
+        spreads: Vec::new(),
+    };
+    let engine = CpuEngine::default();
+    let with_target = |t: f64| {
+        let mut study = Study::load(&file).expect("study");
+        study.part_scrap_target = Some(t);
+        let outcome = grindmc::app::tune::tune(&study, &engine, options.clone()).expect("tune");
+        (study, outcome)
+    };
+    let steps_of = |o: &grindmc::app::tune::TuneOutcome| -> Vec<i64> {
+        o.segments.iter().map(|s| (s.shift / 5e-6).round() as i64).collect()
+    };
+    // 5 %: demonstrated by the segments' choices, nothing moves.
+    let (_, easy) = with_target(0.05);
+    assert_eq!(easy.part_pass, None);
+    // 1.5 %: not demonstrable with 400 variants at all (√(400·0.015/0.985)
+    // = 2.47 < z = 2.50), so the pass runs and lowers the scrap it can.
+    let (study, hard) = with_target(0.015);
+    let pass = hard.part_pass.clone().expect("the part's pass ran");
+    assert!(!pass.resolvable && !pass.met);
+    let scrap = |steps: &[i64]| {
+        let (_, part) = evaluate_candidate(&study, &engine, 7, 400, steps, 5e-6).expect("candidate");
+        part.p_scrap.expect("a scrap share")
+    };
+    let after = steps_of(&hard);
+    let mut before = after.clone();
+    for &(j, from, _) in &pass.moved {
+        before[j] = (from / 5e-6).round() as i64;
+    }
+    assert!((scrap(&before) - pass.before).abs() < 1e-12);
+    assert!((scrap(&after) - pass.after).abs() < 1e-12);
+    assert!(pass.after < pass.before, "{pass:?}");
+    for &(j, _, to) in &pass.moved {
+        let (lo, hi) = hard.segments[j].window.expect("a tuned segment's window");
+        assert!(
+            lo - 1e-12 <= to && to <= hi + 1e-12,
+            "segment {j}: {to} outside {lo} … {hi}"
+        );
+    }
+    assert_eq!(easy.segments.len(), hard.segments.len());
+}

@@ -121,10 +121,11 @@ fn override_targets(study: &mut Study, args: &TuneArgs) {
 
 /// Engine evaluations a tune needs at most, in plain runs of the variants
 /// (for the work estimate): about 40 candidates per segment and round, on
-/// half the path on average, and the verification run.
+/// half the path on average, and the two verification runs (the tuned
+/// program and the study's own).
 fn estimated_runs(study: &Study, max_rounds: u32) -> u64 {
     let contact = study.segments.iter().filter(|s| s.expect_contact).count() as u64;
-    (contact * 40 * max_rounds as u64).div_ceil(2) + VERIFY_VARIANTS_PER_SEARCH_VARIANT
+    (contact * 40 * max_rounds as u64).div_ceil(2) + 2 * VERIFY_VARIANTS_PER_SEARCH_VARIANT
 }
 
 pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {

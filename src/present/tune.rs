@@ -96,11 +96,20 @@ pub fn tune_summary(study: &Study, outcome: &TuneOutcome) -> String {
             };
         }
     }
+    out.push_str(&part_pass_note(study, outcome));
     out.push_str(&lost_targets(study, outcome));
-    let scrap = match (outcome.verify_part.p_scrap, outcome.verify_part_verdict) {
-        (Some(p), Some(v)) => format!("; part scrap {} ({})", share_cell(Some(p), "-"), v.name()),
-        (Some(p), None) => format!("; part scrap {}", share_cell(Some(p), "-")),
+    let scrap_of = |p: Option<f64>, verdict: Option<Verdict>| match (p, verdict) {
+        (Some(p), Some(v)) => format!("{} ({})", share_cell(Some(p), "-"), v.name()),
+        (Some(p), None) => share_cell(Some(p), "-"),
         _ => String::new(),
+    };
+    let scrap = match outcome.verify_part.p_scrap {
+        Some(_) => format!(
+            "; part scrap {}, before tuning {}",
+            scrap_of(outcome.verify_part.p_scrap, outcome.verify_part_verdict),
+            scrap_of(outcome.verify_part_before.p_scrap, outcome.verify_part_verdict_before)
+        ),
+        None => String::new(),
     };
     let _ = writeln!(
         out,
@@ -187,4 +196,38 @@ fn lost_targets(study: &Study, outcome: &TuneOutcome) -> String {
         );
     }
     out
+}
+
+/// What the part's pass did, when the segments' choices left the part's
+/// scrap target undemonstrated on the search's variants.
+fn part_pass_note(study: &Study, outcome: &TuneOutcome) -> String {
+    let Some(p) = &outcome.part_pass else {
+        return String::new();
+    };
+    let moved: Vec<String> = p
+        .moved
+        .iter()
+        .map(|&(j, from, to)| format!("'{}' {} → {}", study.segments[j].name, um(from), um(to)))
+        .collect();
+    format!(
+        "part: scrap {} on the search's variants, not demonstrated under its target {} after the segments' search; {}: scrap {}{}\n",
+        share_cell(Some(p.before), "-"),
+        share_cell(study.part_scrap_target, "-"),
+        if moved.is_empty() {
+            "no shift inside the windows scraps fewer parts".to_string()
+        } else {
+            format!("moved inside their windows to the part's least scrap {}", moved.join(", "))
+        },
+        share_cell(Some(p.after), "-"),
+        match (p.met, p.resolvable) {
+            (true, _) => "".to_string(),
+            (false, false) => format!(
+                " (not demonstrable with {} variants at the search's z = {:.2} even with no part scrapped: more --variants would)",
+                outcome.options.variants, outcome.search_z
+            ),
+            (false, true) => {
+                " (still not demonstrated: the windows allow no less; tighter segment targets or tolerances would)".to_string()
+            }
+        }
+    )
 }

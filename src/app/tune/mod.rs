@@ -159,11 +159,16 @@ pub struct TuneOutcome {
     pub evaluations: u64,
     pub variant_steps: u64,
     pub curve: Vec<Evaluation>,
+    /// The part's pass, when the segments' choices left the part's scrap
+    /// target undemonstrated on the search's variants.
+    pub part_pass: Option<PartPass>,
     /// The part on the search's variants and in the verification run.
     pub search_part: PartStats,
     pub verify_part: PartStats,
     pub verify_part_verdict: Option<Verdict>,
-    /// The part's verdict for the study's own program on the verification's variants.
+    /// The part for the study's own program on the verification's variants,
+    /// and its verdict.
+    pub verify_part_before: PartStats,
     pub verify_part_verdict_before: Option<Verdict>,
     pub seconds: f64,
 }
@@ -278,6 +283,8 @@ struct Evaluator<'a> {
     resolution: f64,
     windows: Vec<ForceWindow>,
     cache: HashMap<CacheKey, Vec<Counts>>,
+    /// The part's scrap count and variants, per whole-path candidate.
+    part_cache: HashMap<Vec<i64>, (u64, u64)>,
     scaled: Option<((Spread, u64), Vec<Sample>)>,
     evaluations: u64,
     variant_steps: u64,
@@ -306,6 +313,7 @@ impl<'a> Evaluator<'a> {
             resolution,
             windows: PathSegments::of(base).windows(),
             cache: HashMap::new(),
+            part_cache: HashMap::new(),
             scaled: None,
             evaluations: 0,
             variant_steps: 0,
@@ -382,6 +390,19 @@ impl<'a> Evaluator<'a> {
         let counts: Vec<Counts> = (0..=upto).map(|j| counts_of(&outcomes, j, self.windows[j])).collect();
         self.cache.insert(key, counts.clone());
         Ok((counts, true))
+    }
+
+    /// The part's scrap count and the variants that did not fail, for a
+    /// candidate (the whole path), remembered.
+    fn part_scrap(&mut self, steps: &[i64]) -> Result<(u64, u64), RunError> {
+        if let Some(&c) = self.part_cache.get(steps) {
+            return Ok(c);
+        }
+        let (_, part) = self.whole_path(steps)?;
+        let n = part.n_variants - part.n_failed;
+        let counts = ((part.p_scrap.unwrap_or(0.0) * n as f64).round() as u64, n);
+        self.part_cache.insert(steps.to_vec(), counts);
+        Ok(counts)
     }
 
     /// Statistics of the whole path for a candidate.
@@ -578,6 +599,10 @@ pub fn tune(study: &Study, engine: &dyn Engine, options: TuneOptions) -> Result<
             );
         }
     }
+    let part_pass = match study.part_scrap_target {
+        Some(t) => part_pass(&mut ev, &mut steps, &searched, &found, t, z)?,
+        None => None,
+    };
     let (search_stats, search_part) = ev.whole_path(&steps)?;
     let tuned_infeed = program.shifted(&steps, options.resolution);
     let tuned = program::with_infeed(study, &tuned_infeed);
@@ -624,12 +649,93 @@ pub fn tune(study: &Study, engine: &dyn Engine, options: TuneOptions) -> Result<
         evaluations: ev.evaluations,
         variant_steps: ev.variant_steps,
         curve,
+        part_pass,
         search_part,
         verify_part: verify.part,
         verify_part_verdict,
+        verify_part_before: before.part,
         verify_part_verdict_before,
         seconds: started.elapsed().as_secs_f64(),
     })
+}
+
+/// What the part's pass did: the part's scrap share on the search's
+/// variants before and after it, and the shifts it moved (segment, from,
+/// to, m).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PartPass {
+    pub before: f64,
+    pub after: f64,
+    pub moved: Vec<(usize, f64, f64)>,
+    /// The part's target is demonstrated on the search's variants after it.
+    pub met: bool,
+    /// The search's variants could demonstrate it at all (with no part
+    /// scrapped): `false` means more `--variants`, not another program.
+    pub resolvable: bool,
+}
+
+/// The part's scrap target as a constraint of the search. The segments'
+/// searches each keep their own targets, which together may still scrap
+/// more parts than the part's target allows (a part is scrap when any
+/// segment fails). When the target is not demonstrated on the search's
+/// variants (at the search's z), each tuned segment in path order moves
+/// its shift inside its feasible window to the part's least scrap there,
+/// the others as they are; ties keep the shift it had. `None` when the
+/// target already holds.
+fn part_pass(
+    ev: &mut Evaluator<'_>,
+    steps: &mut [i64],
+    searched: &[usize],
+    found: &HashMap<usize, Found>,
+    target: f64,
+    z: f64,
+) -> Result<Option<PartPass>, RunError> {
+    let share = |(k, n): (u64, u64)| if n == 0 { 1.0 } else { k as f64 / n as f64 };
+    let start = ev.part_scrap(steps)?;
+    if search::score_margin(start.0, start.1, target) >= z {
+        return Ok(None);
+    }
+    let mut moved = Vec::new();
+    for &j in searched {
+        let w = found[&j].window;
+        let (Some(lo), Some(hi)) = (w.lo, w.hi) else { continue };
+        if lo > hi {
+            continue;
+        }
+        let from = steps[j];
+        let mut failure = None;
+        let best = search::least_on_grid(
+            &mut |k| {
+                let mut candidate = steps.to_vec();
+                candidate[j] = k;
+                match ev.part_scrap(&candidate) {
+                    Ok(c) => c.0,
+                    Err(e) => {
+                        failure.get_or_insert(e);
+                        u64::MAX
+                    }
+                }
+            },
+            lo,
+            hi,
+            from,
+        );
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        if best != from {
+            steps[j] = best;
+            moved.push((j, from as f64 * ev.resolution, best as f64 * ev.resolution));
+        }
+    }
+    let end = ev.part_scrap(steps)?;
+    Ok(Some(PartPass {
+        before: share(start),
+        after: share(end),
+        moved,
+        met: search::score_margin(end.0, end.1, target) >= z,
+        resolvable: search::score_margin(0, end.1, target) >= z,
+    }))
 }
 
 /// A constraint in words: the segment's name and the share.

@@ -399,6 +399,35 @@ fn largest_margin(eval: &mut Eval<'_>, c: &Constraints, a: i64, b: i64, hint: Op
     }
 }
 
+/// The k in [a, b] with the least `f(k)`, for `f` falling then rising (a
+/// count of variants failing on either side, as the part's scrap count):
+/// nine evenly spaced shifts, then nine around the best of them, and so
+/// on down to single steps, about 9·log₄((b − a)/8) evaluations. Among
+/// equal values `keep` wins (the shift a segment has), then the smallest.
+pub fn least_on_grid(f: &mut dyn FnMut(i64) -> u64, a: i64, b: i64, keep: i64) -> i64 {
+    let mut best = keep.clamp(a, b);
+    let mut best_value = f(best);
+    let (mut from, mut to) = (a, b);
+    loop {
+        let span = to - from;
+        let step = (span / 8).max(1);
+        let mut k = from;
+        while k <= to {
+            let value = f(k);
+            if value < best_value || (value == best_value && best != keep && k < best) {
+                best = k;
+                best_value = value;
+            }
+            k += step;
+        }
+        if step == 1 {
+            return best;
+        }
+        from = (best - step).max(a);
+        to = (best + step).min(b);
+    }
+}
+
 /// The largest factor in [0, 1] (to 1/2^steps) at which `feasible` holds,
 /// by bisection, assuming a smaller spread is never less feasible; `None`
 /// when it does not hold even at 0 (no spread at all).
@@ -721,6 +750,35 @@ mod tests {
             let (ok, lo) = feasible(&mut |k| g(k), &t, 500, hint);
             assert_eq!(ok, w.feasible(), "{edges:?}");
             assert_eq!(lo, w.lo);
+        }
+    }
+
+    #[test]
+    fn the_least_value_on_the_grid_is_found_with_ties_to_the_kept_shift() {
+        // Falling then rising counts, with a flat bottom over [20, 60].
+        let f = |k: i64| ((20 - k).max(0) * 3 + (k - 60).max(0) * 2) as u64;
+        let mut calls = 0;
+        let at = least_on_grid(
+            &mut |k| {
+                calls += 1;
+                f(k)
+            },
+            -500,
+            500,
+            -400,
+        );
+        assert_eq!(at, 20, "the smallest of the bottom when the kept shift is not on it");
+        assert!(calls <= 60, "{calls} evaluations");
+        assert_eq!(
+            least_on_grid(&mut |k| f(k), -500, 500, 33),
+            33,
+            "a kept shift on the bottom stays"
+        );
+        // A sharp minimum anywhere in range, found exactly (a scan agrees).
+        for m in [-499i64, -123, 0, 7, 311, 500] {
+            let g = |k: i64| (k - m).unsigned_abs();
+            let scan = (-500..=500).min_by_key(|&k| g(k)).unwrap();
+            assert_eq!(least_on_grid(&mut |k| g(k), -500, 500, 0), scan, "minimum at {m}");
         }
     }
 
