@@ -50,7 +50,10 @@ pub(super) fn bench(args: BenchArgs) -> Result<(), CliError> {
         design: Design::Mc,
     };
     let study = step.apply_with(study, threads, cpu_kernel, plan)?;
-    println!("time step        {:e} s", study.solver.time_step);
+    println!(
+        "time step        {}",
+        crate::present::format::seconds(study.solver.time_step)
+    );
     println!("study            {}", study.file.display());
     println!("variants         {variants}");
     println!("steps/variant    {} (warm-up included)", study.steps_per_variant());

@@ -2,6 +2,7 @@
 //! chose, and `grindmc check --accuracy`'s table of every statistic's
 //! estimated discretisation error.
 
+use super::format::seconds;
 use crate::study::format_number;
 use std::fmt::Write;
 
@@ -39,14 +40,16 @@ pub fn choice_line(study: &Study) -> Option<String> {
     );
     Some(if c.reached {
         format!(
-            "time step auto: {dt:e} s (accuracy {}): {worst}; {cost}",
+            "time step auto: {} (accuracy {}): {worst}; {cost}",
+            seconds(dt),
             format_number(*accuracy)
         )
     } else {
         format!(
-            "warning: time step auto: no step of the ladder met accuracy {} down to {:e} s; using {dt:e} s, the finest the pilot integrated ({worst}); {cost}",
+            "warning: time step auto: no step of the ladder met accuracy {} down to {}; using {}, the finest the pilot integrated ({worst}); {cost}",
             format_number(*accuracy),
-            c.levels.last().map_or(dt, |l| l.time_step)
+            seconds(c.levels.last().map_or(dt, |l| l.time_step)),
+            seconds(dt)
         )
     })
 }
@@ -66,8 +69,8 @@ pub fn accuracy_text(study: &Study, measured: &StepAccuracy, plan: &PilotPlan) -
         plan.pilot_variants(),
         plan.seed
     );
-    let own_label = own.as_ref().map(|o| format!("dt = {:e} s", o.time_step));
-    let auto_label = format!("auto: dt = {:e} s", chosen.solver.time_step);
+    let own_label = own.as_ref().map(|o| format!("dt = {}", seconds(o.time_step)));
+    let auto_label = format!("auto: dt = {}", seconds(chosen.solver.time_step));
     let _ = writeln!(
         out,
         "{:<16} {:<13} {:>26}  {:>26}",
@@ -106,8 +109,8 @@ pub fn accuracy_text(study: &Study, measured: &StepAccuracy, plan: &PilotPlan) -
         let worst = own.worst_ratio();
         let _ = writeln!(
             out,
-            "study step {:e} s: worst error {worst:.2} of the half-width ({})",
-            own.time_step,
+            "study step {}: worst error {worst:.2} of the half-width ({})",
+            seconds(own.time_step),
             if worst <= accuracy {
                 "within the accuracy"
             } else {
@@ -121,11 +124,11 @@ pub fn accuracy_text(study: &Study, measured: &StepAccuracy, plan: &PilotPlan) -
     let speedup = study.steps_per_variant() as f64 / chosen.steps_per_variant() as f64;
     let _ = writeln!(
         out,
-        "time_step = \"auto\" (accuracy {}) would take {:e} s: {speedup:.2} x {} steps than the study's {:e} s",
+        "time_step = \"auto\" (accuracy {}) would take {}: {speedup:.2} x {} steps than the study's {}",
         format_number(accuracy),
-        chosen.solver.time_step,
+        seconds(chosen.solver.time_step),
         if speedup >= 1.0 { "fewer" } else { "more" },
-        study.solver.time_step
+        seconds(study.solver.time_step)
     );
     out
 }

@@ -25,8 +25,10 @@ pub fn check_report(study: &Study) -> String {
     );
     let _ = writeln!(
         out,
-        "time step {:e} s; omega_max*dt = {:.4} (limit 1, warning above 0.3), set by the {}",
-        summary.time_step_s, summary.omega_max_dt, summary.omega_max_source
+        "time step {}; omega_max*dt = {:.4} (limit 1, warning above 0.3), set by the {}",
+        super::format::seconds(summary.time_step_s),
+        summary.omega_max_dt,
+        summary.omega_max_source
     );
     let _ = writeln!(
         out,
