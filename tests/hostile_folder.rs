@@ -303,3 +303,53 @@ fn report_of_a_corrupted_file_read_without_verification_is_bad_input() {
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(text(&o).contains(SEGMENTS_FILE), "{}", text(&o));
 }
+
+/// A segment name with an escape sequence in a results file (grindmc's
+/// studies refuse such names, so only a forged file holds one) is refused
+/// as bad input, not printed: `ESC[2J` would clear the terminal of whoever
+/// runs the report.
+#[test]
+fn a_forged_segment_name_with_control_characters_is_refused_not_printed() {
+    use arrow_array::{Array, ArrayRef, RecordBatch, StringArray};
+    use grindmc::output::files::SEGMENTS_FILE;
+    let dir = tempfile::tempdir().unwrap();
+    let a = finished(dir.path(), "a");
+    let file = a.join(SEGMENTS_FILE);
+    let batch = read_batch(&file);
+    let forged: ArrayRef = {
+        let names = batch.column_by_name("segment_name").unwrap();
+        let names = names.as_any().downcast_ref::<StringArray>().unwrap();
+        let mut values: Vec<String> = (0..names.len()).map(|r| names.value(r).to_string()).collect();
+        values[1] = "tip\u{1b}[2J\u{202e}".to_string();
+        std::sync::Arc::new(StringArray::from(values))
+    };
+    let at = batch.schema().index_of("segment_name").unwrap();
+    let mut columns = batch.columns().to_vec();
+    columns[at] = forged;
+    let forged_batch = RecordBatch::try_new(batch.schema(), columns).unwrap();
+    // The file's own metadata kept: only the name is forged.
+    let kv = {
+        use parquet::file::reader::FileReader;
+        let reader = parquet::file::reader::SerializedFileReader::new(std::fs::File::open(&file).unwrap()).unwrap();
+        reader.metadata().file_metadata().key_value_metadata().cloned()
+    };
+    let props = parquet::file::properties::WriterProperties::builder()
+        .set_key_value_metadata(kv)
+        .build();
+    let out = std::fs::File::create(&file).unwrap();
+    let mut writer = parquet::arrow::ArrowWriter::try_new(out, forged_batch.schema(), Some(props)).unwrap();
+    writer.write(&forged_batch).unwrap();
+    writer.close().unwrap();
+    let o = run(&["report", s(&a), "--no-verify"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("segment_name") && text(&o).contains(SEGMENTS_FILE),
+        "{}",
+        text(&o)
+    );
+    assert!(
+        !text(&o).contains('\u{1b}') && !text(&o).contains('\u{202e}'),
+        "printed raw: {:?}",
+        text(&o)
+    );
+}

@@ -85,6 +85,26 @@ pub(crate) fn opt(values: impl Iterator<Item = Option<f64>>) -> ArrayRef {
     Arc::new(values.collect::<Float64Array>())
 }
 
+/// A column of names (segments, inputs), every row: a name with a control or
+/// bidirectional formatting character is refused (a study cannot give one,
+/// so the file was not written by grindmc, and printing the name would act
+/// on the terminal that shows it).
+pub(crate) fn names(batch: &RecordBatch, name: &str) -> Result<Vec<String>, String> {
+    let values = column::<arrow_array::StringArray>(batch, name)?;
+    (0..batch.num_rows())
+        .map(|r| {
+            let value = values.value(r);
+            match crate::study::holds_unprintable(value) {
+                true => Err(format!(
+                    "column `{name}` row {r} holds a control or bidirectional formatting character ({:?}): grindmc never writes one (a study refuses such names)",
+                    value.escape_debug().take(80).collect::<String>()
+                )),
+                false => Ok(value.to_string()),
+            }
+        })
+        .collect()
+}
+
 pub(crate) fn column<'a, T: 'static>(batch: &'a RecordBatch, name: &str) -> Result<&'a T, String> {
     batch
         .column_by_name(name)

@@ -178,7 +178,7 @@ pub(crate) fn verdict_field(share: &TargetedShare) -> Field {
 /// The path's segments read back from a `segments.parquet` batch; the
 /// part's target is in `part.parquet` and left `None` here.
 fn path_segments_from_batch(batch: &RecordBatch) -> Result<PathSegments, String> {
-    let names = column::<StringArray>(batch, "segment_name")?;
+    let names = super::columns::names(batch, "segment_name")?;
     let expect = column::<BooleanArray>(batch, "expect_contact")?;
     let limit = |name: &str| -> Result<Vec<Option<f64>>, String> {
         let c = column::<Float64Array>(batch, name)?;
@@ -193,7 +193,7 @@ fn path_segments_from_batch(batch: &RecordBatch) -> Result<PathSegments, String>
         }
     }
     Ok(PathSegments {
-        names: (0..batch.num_rows()).map(|r| names.value(r).to_string()).collect(),
+        names,
         expect_contact: (0..batch.num_rows()).map(|r| expect.value(r)).collect(),
         fn_max_limit: limit("fn_max_limit")?,
         fn_min_limit: limit("fn_min_limit")?,

@@ -159,8 +159,8 @@ pub(crate) fn read_sensitivity(path: &Path) -> Result<Vec<Sensitivity>, OutputEr
     let mut out = Vec::new();
     for batch in &table.batches {
         let segment = columns::column::<UInt32Array>(batch, "segment").map_err(bad)?;
-        let input = columns::column::<StringArray>(batch, "input").map_err(bad)?;
-        let outcome = columns::column::<StringArray>(batch, "outcome").map_err(bad)?;
+        let input = columns::names(batch, "input").map_err(bad)?;
+        let outcome = columns::names(batch, "outcome").map_err(bad)?;
         let rho = columns::column::<Float64Array>(batch, "rho").map_err(bad)?;
         let p_value = columns::column::<Float64Array>(batch, "p_value").map_err(bad)?;
         let significant = columns::column::<BooleanArray>(batch, "significant").map_err(bad)?;
@@ -173,8 +173,8 @@ pub(crate) fn read_sensitivity(path: &Path) -> Result<Vec<Sensitivity>, OutputEr
         for r in 0..batch.num_rows() {
             out.push(Sensitivity {
                 segment: (!segment.is_null(r)).then(|| segment.value(r) as usize),
-                input: input.value(r).to_string(),
-                outcome: outcome.value(r).to_string(),
+                input: input[r].clone(),
+                outcome: outcome[r].clone(),
                 rho: optional(rho, r),
                 p_value: optional(p_value, r),
                 significant: significant.value(r),

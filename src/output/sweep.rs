@@ -248,7 +248,7 @@ pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
             .map(|p| column::<Float64Array>(batch, p))
             .collect::<Result<_, _>>()
             .map_err(bad)?;
-        let name = column::<StringArray>(batch, "segment_name").map_err(bad)?;
+        let name = super::columns::names(batch, "segment_name").map_err(bad)?;
         let contact = column::<BooleanArray>(batch, "expect_contact").map_err(bad)?;
         let f = |n: &str| column::<Float64Array>(batch, n).map_err(bad);
         let (p_loss, p99, limit) = (f("p_loss")?, f("fn_max_p99")?, f("fn_max_limit")?);
@@ -291,12 +291,12 @@ pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
             for (share, lo, hi, t) in &shares {
                 let t = get(t, r);
                 let verdict = judge(get(lo, r), get(hi, r), t);
-                judgement.add(|| format!("{} {share}", name.value(r)), verdict, t.is_some());
+                judgement.add(|| format!("{} {share}", name[r]), verdict, t.is_some());
             }
             let judged = if window.is_empty() {
                 contact.value(r)
             } else {
-                window.iter().any(|w| w == name.value(r))
+                window.iter().any(|w| *w == name[r])
             };
             if !judged {
                 continue;
@@ -304,7 +304,7 @@ pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
             if let Some(p) = get(p_loss, r) {
                 if pt.worst_p_loss.is_none_or(|w| p > w) {
                     pt.worst_p_loss = Some(p);
-                    pt.worst_segment = Some(name.value(r).to_string());
+                    pt.worst_segment = Some(name[r].clone());
                 }
             }
             if let (Some(p99), Some(limit)) = (get(p99, r), get(limit, r)) {

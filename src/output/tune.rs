@@ -216,7 +216,7 @@ pub fn read_tune(path: &Path) -> Result<(Vec<TuneRow>, RunMetadata), OutputError
     let mut rows = Vec::new();
     for batch in &table.batches {
         let segment = columns::column::<UInt32Array>(batch, "segment").map_err(bad)?;
-        let name = columns::column::<StringArray>(batch, "segment_name").map_err(bad)?;
+        let name = columns::names(batch, "segment_name").map_err(bad)?;
         let tuned = columns::column::<BooleanArray>(batch, "tuned").map_err(bad)?;
         let note = columns::column::<StringArray>(batch, "note").map_err(bad)?;
         let feasible = columns::column::<BooleanArray>(batch, "feasible").map_err(bad)?;
@@ -237,7 +237,7 @@ pub fn read_tune(path: &Path) -> Result<(Vec<TuneRow>, RunMetadata), OutputError
             let yes = |c: &BooleanArray| (!c.is_null(r)).then(|| c.value(r));
             let mut row = TuneRow {
                 segment: segment.value(r),
-                segment_name: name.value(r).to_string(),
+                segment_name: name[r].clone(),
                 tuned: tuned.value(r),
                 note: text(note),
                 feasible: yes(feasible),
@@ -344,7 +344,7 @@ pub fn read_curves(path: &Path) -> Result<Vec<CurvePoint>, OutputError> {
         let u32s = |n: &str| columns::column::<UInt32Array>(batch, n).map_err(bad);
         let u64s = |n: &str| columns::column::<UInt64Array>(batch, n).map_err(bad);
         let (round, segment) = (u32s("round")?, u32s("segment")?);
-        let name = columns::column::<StringArray>(batch, "segment_name").map_err(bad)?;
+        let name = columns::names(batch, "segment_name").map_err(bad)?;
         let spread = columns::column::<StringArray>(batch, "spread").map_err(bad)?;
         let factor = columns::column::<Float64Array>(batch, "factor").map_err(bad)?;
         let shift = columns::column::<Float64Array>(batch, "delta_shift").map_err(bad)?;
@@ -353,7 +353,7 @@ pub fn read_curves(path: &Path) -> Result<Vec<CurvePoint>, OutputError> {
             points.push(CurvePoint {
                 round: round.value(r),
                 segment: segment.value(r),
-                segment_name: name.value(r).to_string(),
+                segment_name: name[r].clone(),
                 spread: (!spread.is_null(r)).then(|| spread.value(r).to_string()),
                 factor: (!factor.is_null(r)).then(|| factor.value(r)),
                 delta_shift: shift.value(r),

@@ -5,6 +5,7 @@
 mod diagnose;
 mod names;
 pub(crate) use diagnose::format_number;
+pub use names::holds_unprintable;
 mod distribution;
 pub mod edit;
 mod error;

@@ -16,6 +16,13 @@ fn is_unprintable(c: char) -> bool {
         || matches!(c, '\u{202A}'..='\u{202E}' | '\u{2066}'..='\u{2069}' | '\u{200E}' | '\u{200F}' | '\u{061C}')
 }
 
+/// True when `name` holds a character no study may give a name (see
+/// [`is_unprintable`]): a results file with such a name was not written by
+/// grindmc, and printing it would act on the terminal.
+pub fn holds_unprintable(name: &str) -> bool {
+    name.chars().any(is_unprintable)
+}
+
 /// What a study name must be, when `name` (trimmed) is not one.
 pub(super) fn study_name_problem(name: &str) -> Option<String> {
     let fine = !name.is_empty()
@@ -32,7 +39,7 @@ pub(super) fn segment_name_problem(name: &str) -> Option<String> {
     if name.trim().is_empty() || name.len() > MAX_NAME_BYTES {
         return Some(format!("must be a non-empty name of at most {MAX_NAME_BYTES} bytes"));
     }
-    name.chars().any(is_unprintable).then(|| {
+    holds_unprintable(name).then(|| {
         "must not hold control characters (escape, carriage return, line feed, tab, …) or bidirectional formatting characters (U+202A–U+202E, U+2066–U+2069, U+200E, U+200F, U+061C): names are printed on terminals and in reports".into()
     })
 }
