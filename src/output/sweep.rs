@@ -267,7 +267,7 @@ pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
             .collect::<Result<Vec<_>, OutputError>>()?;
         let (scrap_lo, scrap_hi, scrap_target) = (f("p_scrap_lo")?, f("p_scrap_hi")?, f(TARGET_COLUMN)?);
         let get = |c: &Float64Array, r: usize| (!c.is_null(r)).then(|| c.value(r));
-        for r in 0..batch.num_rows() {
+        for (r, segment_name) in name.iter().enumerate() {
             let k = point.value(r) as usize;
             while points.len() <= k {
                 points.push(SweepPoint {
@@ -291,12 +291,12 @@ pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
             for (share, lo, hi, t) in &shares {
                 let t = get(t, r);
                 let verdict = judge(get(lo, r), get(hi, r), t);
-                judgement.add(|| format!("{} {share}", name[r]), verdict, t.is_some());
+                judgement.add(|| format!("{} {share}", segment_name), verdict, t.is_some());
             }
             let judged = if window.is_empty() {
                 contact.value(r)
             } else {
-                window.iter().any(|w| *w == name[r])
+                window.iter().any(|w| w == segment_name)
             };
             if !judged {
                 continue;
@@ -304,7 +304,7 @@ pub fn read_sweep(path: &Path) -> Result<SweepTable, OutputError> {
             if let Some(p) = get(p_loss, r) {
                 if pt.worst_p_loss.is_none_or(|w| p > w) {
                     pt.worst_p_loss = Some(p);
-                    pt.worst_segment = Some(name[r].clone());
+                    pt.worst_segment = Some(segment_name.clone());
                 }
             }
             if let (Some(p99), Some(limit)) = (get(p99, r), get(limit, r)) {

@@ -232,12 +232,12 @@ pub fn read_tune(path: &Path) -> Result<(Vec<TuneRow>, RunMetadata), OutputError
             .map(|c| columns::column::<Float64Array>(batch, c.name))
             .collect::<Result<_, _>>()
             .map_err(bad)?;
-        for r in 0..batch.num_rows() {
+        for (r, segment_name) in name.iter().enumerate() {
             let text = |c: &StringArray| (!c.is_null(r)).then(|| c.value(r).to_string());
             let yes = |c: &BooleanArray| (!c.is_null(r)).then(|| c.value(r));
             let mut row = TuneRow {
                 segment: segment.value(r),
-                segment_name: name[r].clone(),
+                segment_name: segment_name.clone(),
                 tuned: tuned.value(r),
                 note: text(note),
                 feasible: yes(feasible),
@@ -349,11 +349,11 @@ pub fn read_curves(path: &Path) -> Result<Vec<CurvePoint>, OutputError> {
         let factor = columns::column::<Float64Array>(batch, "factor").map_err(bad)?;
         let shift = columns::column::<Float64Array>(batch, "delta_shift").map_err(bad)?;
         let (n, lost, over, under) = (u64s("n")?, u64s("lost")?, u64s("over")?, u64s("under")?);
-        for r in 0..batch.num_rows() {
+        for (r, segment_name) in name.iter().enumerate() {
             points.push(CurvePoint {
                 round: round.value(r),
                 segment: segment.value(r),
-                segment_name: name[r].clone(),
+                segment_name: segment_name.clone(),
                 spread: (!spread.is_null(r)).then(|| spread.value(r).to_string()),
                 factor: (!factor.is_null(r)).then(|| factor.value(r)),
                 delta_shift: shift.value(r),
