@@ -844,7 +844,12 @@ impl Worst {
 ///   within the margin makes the whole row ambiguous (then only `lost` is
 ///   checked against the margin).
 fn agreement(file: &str, variants: u64) {
-    let study = load(file);
+    agreement_of(&load(file), file, variants);
+}
+
+/// [`agreement`] on a study already loaded, named `file` in messages.
+fn agreement_of(study: &Study, file: &str, variants: u64) {
+    let study = study.clone();
     let Some(engine) = gpu_support::engine(file) else {
         return;
     };
@@ -939,6 +944,36 @@ fn gpu_agrees_with_cpu_on_basin_mixer() {
 #[test]
 fn gpu_agrees_with_cpu_on_kitchen_spout() {
     agreement("kitchen-spout.toml", 512);
+}
+
+/// Every harmonic register of the kernel runs: the basin mixer with as
+/// many residual harmonics as the kernel holds (`MAX_HARMONICS`; the
+/// faucet studies have one or two), each a few newtons at its own
+/// frequency, so a harmonic the kernel dropped or mixed up would move the
+/// forces by far more than the agreement's 1e-4 of the force scale.
+#[test]
+fn gpu_agrees_with_cpu_with_every_harmonic_register_in_use() {
+    let path = study_path("basin-mixer.toml");
+    let mut text = std::fs::read_to_string(&path).expect("study");
+    let have = text.matches("[[machine.harmonics]]").count() as u32;
+    let at = text.find("[path]").expect("the path table");
+    let extra: String = (have..shared::MAX_HARMONICS)
+        .map(|k| {
+            format!(
+                "[[machine.harmonics]]\namplitude = {:.1}\nfrequency = {:.1}\n\n",
+                1.5 + 0.5 * k as f64,
+                19.0 + 7.3 * k as f64
+            )
+        })
+        .collect();
+    assert!(!extra.is_empty(), "the study already fills every register");
+    text.insert_str(at, &extra);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = dir.path().join("harmonics.toml");
+    std::fs::write(&file, text).expect("write");
+    let study = Study::load(&file).expect("the study with every harmonic");
+    assert_eq!(study.machine.harmonics.len() as u32, shared::MAX_HARMONICS);
+    agreement_of(&study, "basin-mixer.toml with every harmonic", 256);
 }
 
 /// impulse, fn_mean and fn_rms within 1e-4 relative of the f64 engine over a
