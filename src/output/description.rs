@@ -609,9 +609,10 @@ impl RunDescription {
         )
     }
 
-    /// Integration seconds as written, to the microsecond.
+    /// Integration seconds for a reader: to the hundredth (the file's
+    /// metadata keeps the microseconds).
     fn integration_seconds_text(&self) -> String {
-        format!("{:.6}", self.integration_seconds)
+        format!("{:.2}", self.integration_seconds)
     }
 
     /// Label and value of every field a reader of the report wants to see.
