@@ -105,6 +105,11 @@ fn write_study(dir: &Path, name: &str, sd: f64) -> PathBuf {
 }
 
 fn tune(file: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    tune_within(file, out, "0.4e-3", extra)
+}
+
+/// [`tune`] with the search range `--max-shift max_shift`.
+fn tune_within(file: &Path, out: &Path, max_shift: &str, extra: &[&str]) -> std::process::Output {
     let mut args = vec![
         "tune",
         path_arg(file),
@@ -113,7 +118,7 @@ fn tune(file: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
         "--resolution",
         "5e-6",
         "--max-shift",
-        "0.4e-3",
+        max_shift,
         "--backend",
         "cpu",
         "--out",
@@ -121,6 +126,22 @@ fn tune(file: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
     ];
     args.extend_from_slice(extra);
     run_cli(&args)
+}
+
+/// `grindmc run FILE` with `variants` variants of `seed` on the CPU into `out`.
+fn run_seeded(file: &Path, variants: &str, seed: &str, out: &Path) -> std::process::Output {
+    run_cli(&[
+        "run",
+        path_arg(file),
+        "--variants",
+        variants,
+        "--seed",
+        seed,
+        "--backend",
+        "cpu",
+        "--out",
+        path_arg(out),
+    ])
 }
 
 fn strings(batch: &RecordBatch, name: &str) -> Vec<Option<String>> {
@@ -197,18 +218,7 @@ fn a_tuned_program_passes_its_verification_run_and_its_file_changes_only_the_inf
     // The verification run is an ordinary run of the written study with the
     // verification seed: `grindmc run` on it gives the same shares.
     let run_out = dir.path().join("verify");
-    let r = run_cli(&[
-        "run",
-        path_arg(&tuned_file),
-        "--variants",
-        "400",
-        "--seed",
-        "99",
-        "--backend",
-        "cpu",
-        "--out",
-        path_arg(&run_out),
-    ]);
+    let r = run_seeded(&tuned_file, "400", "99", &run_out);
     assert!(
         matches!(r.status.code(), Some(0) | Some(6) | Some(7)),
         "{}",
@@ -457,22 +467,7 @@ fn a_shift_that_over_presses_the_touch_down_is_not_chosen() {
         .iter()
         .map(|max| {
             let out = dir.path().join(format!("free-{max}"));
-            let o = run_cli(&[
-                "tune",
-                path_arg(&free),
-                "--variants",
-                "400",
-                "--resolution",
-                "5e-6",
-                "--max-shift",
-                max,
-                "--verify-variants",
-                "400",
-                "--backend",
-                "cpu",
-                "--out",
-                path_arg(&out),
-            ]);
+            let o = tune_within(&free, &out, max, &["--verify-variants", "400"]);
             assert_eq!(o.status.code(), Some(0), "{}", output_text(&o));
             assert!(output_text(&o).contains("the window reaches the end of --max-shift"));
             let b = read_batch(&out.join("tune.parquet"));
@@ -505,18 +500,7 @@ fn a_shift_that_over_presses_the_touch_down_is_not_chosen() {
     )
     .unwrap();
     let run_out = dir.path().join("free-run");
-    let r = run_cli(&[
-        "run",
-        path_arg(&judged),
-        "--variants",
-        "2000",
-        "--seed",
-        "8",
-        "--backend",
-        "cpu",
-        "--out",
-        path_arg(&run_out),
-    ]);
+    let r = run_seeded(&judged, "2000", "8", &run_out);
     assert_eq!(r.status.code(), Some(6), "{}", output_text(&r));
     let seg = read_batch(&run_out.join("segments.parquet"));
     assert_eq!(strings(&seg, "verdict_p_over")[0].as_deref(), Some("fail"));

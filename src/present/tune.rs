@@ -160,7 +160,7 @@ fn window_notes(study: &Study, outcome: &TuneOutcome) -> String {
             let names: Vec<String> = s
                 .unreachable
                 .iter()
-                .map(|c| format!("'{}' {}", study.segments[c.segment].name, c.share.name()))
+                .map(|c| crate::app::tune::describe_constraint(study, c))
                 .collect();
             let _ = writeln!(
                 out,
