@@ -94,6 +94,27 @@ pub fn grindmc_cpu(args: &[&str]) -> std::process::Command {
     c
 }
 
+/// Runs `command` to the end, killing it and failing the test if it has
+/// not ended within `seconds` (a refusal that went missing must not hang
+/// the suite).
+pub fn output_within(mut command: std::process::Command, seconds: u64) -> std::process::Output {
+    use std::time::{Duration, Instant};
+    let mut child = command
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(seconds);
+    while child.try_wait().unwrap().is_none() {
+        if Instant::now() > deadline {
+            child.kill().unwrap();
+            panic!("{command:?} did not end within {seconds} s");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
 /// Runs [`grindmc_cpu`] to the end.
 pub fn run_cli(args: &[&str]) -> std::process::Output {
     grindmc_cpu(args).output().expect("run grindmc")

@@ -505,6 +505,33 @@ fn a_batch_larger_than_memory_is_refused_before_anything_runs() {
 }
 
 #[test]
+fn an_assembly_larger_than_memory_is_refused_before_anything_runs() {
+    // The sensitivity keeps every input's values over its first variants:
+    // a count the user raised to a trillion does not fit any machine.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("res");
+    let mut trillion = grindmc(&["run", &study(), "--variants", "1e12", "--yes", "--out", s(&out)]);
+    trillion.env("GRINDMC_SENSITIVITY_VARIANTS", "1000000000000");
+    let o = crate::common::output_within(trillion, 60);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    let said = text(&o);
+    assert!(
+        said.contains("assembling the results of 1000000000000 variants"),
+        "{said}"
+    );
+    assert!(
+        said.contains("of memory") && said.contains("GRINDMC_SENSITIVITY_VARIANTS"),
+        "{said}"
+    );
+    assert!(!out.join(WORK_DIR).exists(), "nothing ran: {said}");
+    // At the default count the same run's assembly fits: the refusal is the memory's.
+    let o = grindmc(&["run", &study(), "--variants", "1e12", "--out", s(&out)])
+        .output()
+        .unwrap();
+    assert!(!text(&o).contains("assembling the results"), "{}", text(&o));
+}
+
+#[test]
 fn the_last_shard_of_the_largest_variant_count_ends_where_the_range_ends() {
     // 2^64 − 1 variants in 2^64 − 1 shards: the last shard is the one
     // variant 2^64 − 2; its batch must not wrap past u64::MAX.

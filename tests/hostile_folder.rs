@@ -82,21 +82,7 @@ fn a_batch_of_another_seed_is_integrated_again_not_resumed() {
 /// `grindmc args…`, killed and failed after `seconds` (a hang is a failure,
 /// not a stuck test).
 fn run_within(args: &[&str], seconds: u64) -> std::process::Output {
-    use std::time::{Duration, Instant};
-    let mut child = crate::common::grindmc_cpu(args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(seconds);
-    while child.try_wait().unwrap().is_none() {
-        if Instant::now() > deadline {
-            child.kill().unwrap();
-            panic!("grindmc {args:?} did not end within {seconds} s");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.wait_with_output().unwrap()
+    crate::common::output_within(crate::common::grindmc_cpu(args), seconds)
 }
 
 /// A finished run of 200 variants in `dir/NAME`.

@@ -89,7 +89,7 @@ fn quantile_budget() -> usize {
 /// How many of the first variants the sensitivity is estimated from:
 /// `GRINDMC_SENSITIVITY_VARIANTS` if set (docs/overnight.md),
 /// else [`crate::stats::sensitivity::SENSITIVITY_VARIANTS`].
-fn sensitivity_variants() -> usize {
+pub(crate) fn sensitivity_variants() -> usize {
     count_from_env(
         "GRINDMC_SENSITIVITY_VARIANTS",
         crate::stats::sensitivity::SENSITIVITY_VARIANTS,

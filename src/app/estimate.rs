@@ -9,7 +9,10 @@ use super::progress::format_duration;
 use super::{simulate, RunError};
 use crate::engine::Engine;
 use crate::model::{SegmentMetrics, VariantOutcome};
+use crate::output::path_segments::PathSegments;
+use crate::output::OutputError;
 use crate::sampling::Sample;
+use crate::stats::sensitivity::{segment_sensitivity, RankedInput, Sensitivity};
 use crate::study::Study;
 
 /// Steps of each calibration variant: long enough to time, short enough to
@@ -17,6 +20,14 @@ use crate::study::Study;
 const CALIBRATION_STEPS: usize = 2_000;
 /// Variants of the calibration: enough to fill the CPU engine's lanes and threads.
 const CALIBRATION_VARIANTS: u64 = 256;
+/// Inputs, variants and rows of the assembly's calibration: enough to time,
+/// a few milliseconds to run.
+const ASSEMBLY_CALIBRATION_INPUTS: usize = 32;
+const ASSEMBLY_CALIBRATION_VARIANTS: usize = 8_192;
+const ASSEMBLY_CALIBRATION_ROWS: usize = 32_768;
+/// Outcomes each segment's sensitivity is computed for (lost, loss_time,
+/// fn_min, fn_max: `app::sensitivity`).
+const SENSITIVITY_OUTCOMES: usize = 4;
 /// Above these a run needs `--yes`.
 pub const MAX_HOURS: f64 = 24.0;
 pub const MAX_BYTES: f64 = 200e9;
@@ -28,9 +39,12 @@ pub struct WorkEstimate {
     pub variant_steps: f64,
     /// Measured on the run's engine, variant-steps/s.
     pub rate: f64,
+    /// Integration and assembly together.
     pub seconds: f64,
     /// Peak disk use: the batches and the final files side by side.
     pub bytes: f64,
+    /// What assembling the results costs (zero for work in memory).
+    pub assembly: AssemblyCost,
     /// Seconds the calibration took.
     pub calibration_seconds: f64,
 }
@@ -43,8 +57,18 @@ impl WorkEstimate {
         } else {
             String::new()
         };
+        let assembly = if self.assembly.seconds >= 1.0 {
+            format!(" (assembly about {})", format_duration(self.assembly.seconds))
+        } else {
+            String::new()
+        };
+        let memory = if self.assembly.bytes >= 1e8 {
+            format!(", about {} of memory to assemble", bytes_text(self.assembly.bytes))
+        } else {
+            String::new()
+        };
         format!(
-            "work: {} variants, {:.3e} variant-steps, about {} on this machine ({:.3e} variant-steps/s measured){disk}",
+            "work: {} variants, {:.3e} variant-steps, about {}{assembly} on this machine ({:.3e} variant-steps/s measured){disk}{memory}",
             self.variants,
             self.variant_steps,
             format_duration(self.seconds),
@@ -52,9 +76,15 @@ impl WorkEstimate {
         )
     }
 
-    /// The same work run in memory (`sweep`, `tune`): no batch files on disk.
+    /// The same work run in memory (`sweep`, `tune`): no batch files on
+    /// disk, no assembly of them.
     pub fn in_memory(self) -> Self {
-        WorkEstimate { bytes: 0.0, ..self }
+        WorkEstimate {
+            bytes: 0.0,
+            seconds: self.seconds - self.assembly.seconds,
+            assembly: AssemblyCost::default(),
+            ..self
+        }
     }
 
     /// Why the run needs `--yes`, if it does.
@@ -103,14 +133,103 @@ pub fn estimate_work(study: &Study, engine: &dyn Engine, seed: u64, variants: u6
     let calibration_seconds = started.elapsed().as_secs_f64();
     let rate = results.variant_steps_per_second(&short);
     let variant_steps = variants as f64 * study.steps_per_variant() as f64;
+    let assembly = assembly_cost(study, variants)?;
     Ok(WorkEstimate {
         variants,
         variant_steps,
         rate,
-        seconds: variant_steps / rate.max(1e-9),
+        seconds: variant_steps / rate.max(1e-9) + assembly.seconds,
         bytes: 2.0 * variants as f64 * bytes_per_variant(study),
+        assembly,
         calibration_seconds,
     })
+}
+
+/// What assembling a durable run's results costs beyond reading and
+/// writing its per-variant files: the sensitivity of every input for every
+/// segment and outcome (docs/model.md §10), over the first
+/// [`sensitivity_variants`](super::assemble::sensitivity_variants)
+/// variants, and its rows in memory and in `sensitivity.parquet`. A study
+/// of 1000 segments and 1000 inputs has 4 million rows: the assembly, not
+/// the integration, is then most of the run.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct AssemblyCost {
+    pub seconds: f64,
+    /// Peak memory: the inputs and outcomes kept for the sensitivity, and
+    /// its rows with their Arrow columns.
+    pub bytes: f64,
+}
+
+/// [`AssemblyCost`] of `variants` variants of `study`: the sensitivity of
+/// a few synthetic inputs over synthetic outcomes of the run's variant
+/// count (up to [`ASSEMBLY_CALIBRATION_VARIANTS`]), and the encoding of
+/// their rows, each timed here and scaled to the run's inputs, segments,
+/// variants and rows.
+pub fn assembly_cost(study: &Study, variants: u64) -> Result<AssemblyCost, OutputError> {
+    let n = usize::try_from(variants)
+        .unwrap_or(usize::MAX)
+        .min(super::assemble::sensitivity_variants())
+        .max(1);
+    let n_cal = n.min(ASSEMBLY_CALIBRATION_VARIANTS);
+    let inputs = study.inputs.len().max(1);
+    let k = inputs.min(ASSEMBLY_CALIBRATION_INPUTS);
+    let segments = study.segments.len() + 1; // and the part
+    let rows = (segments * inputs * SENSITIVITY_OUTCOMES) as f64;
+
+    let ranked: Vec<RankedInput> = (0..k)
+        .map(|i| RankedInput::new(format!("input-{i}"), &scatter(n_cal, i as u64 + 1)))
+        .collect();
+    let lost: Vec<f64> = scatter(n_cal, 0).iter().map(|x| (*x < 0.3) as u8 as f64).collect();
+    let outcomes = [
+        ("lost", lost),
+        ("loss_time", scatter(n_cal, 101)),
+        ("fn_min", scatter(n_cal, 102)),
+        ("fn_max", scatter(n_cal, 103)),
+    ];
+    let timed = Instant::now();
+    let calibration_rows = segment_sensitivity(Some(0), &ranked, &outcomes);
+    let per_segment = timed.elapsed().as_secs_f64() * (inputs as f64 / k as f64) * (n as f64 / n_cal as f64);
+
+    let many: Vec<Sensitivity> = calibration_rows
+        .iter()
+        .cycle()
+        .take((rows as usize).clamp(1, ASSEMBLY_CALIBRATION_ROWS))
+        .cloned()
+        .collect();
+    let timed = Instant::now();
+    crate::output::sensitivity::encoded_size(&PathSegments::of(study), &many)?;
+    let per_row = timed.elapsed().as_secs_f64() / many.len() as f64;
+
+    Ok(AssemblyCost {
+        seconds: per_segment * segments as f64 + per_row * rows,
+        bytes: sensitivity_memory(study, n, rows),
+    })
+}
+
+/// Bytes the assembly holds for the sensitivity at its peak: every input's
+/// values and ranks over `n` variants, each segment's outcomes and flags,
+/// and the `rows` rows (each with its input's name) twice, as rows and as
+/// Arrow columns.
+fn sensitivity_memory(study: &Study, n: usize, rows: f64) -> f64 {
+    use std::mem::size_of;
+    let n = n as f64;
+    let inputs = study.inputs.len() as f64 * n * 2.0 * size_of::<f64>() as f64;
+    let outcomes = study.segments.len() as f64 * n * (SENSITIVITY_OUTCOMES * size_of::<f64>() + 2) as f64;
+    // A row's two strings are heap allocations of at least 16 bytes each.
+    let row = size_of::<Sensitivity>() as f64 + 2.0 * 32.0;
+    inputs + outcomes + 2.0 * rows * row
+}
+
+/// `n` numbers spread over [0, 1) in an order that differs for each `seed`
+/// (a multiplicative hash of the index): columns to rank that are neither
+/// sorted nor tied.
+fn scatter(n: usize, seed: u64) -> Vec<f64> {
+    (0..n as u64)
+        .map(|i| {
+            let h = (i ^ seed.wrapping_mul(0x9E37_79B9_7F4A_7C15)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            (h >> 11) as f64 / (1u64 << 53) as f64
+        })
+        .collect()
 }
 
 /// Bytes a run holds in memory at the peak for batches of `batch`

@@ -518,12 +518,33 @@ fn check_work(
     })?;
     let estimate = if in_memory { estimate.in_memory() } else { estimate };
     eprintln!("{}", estimate.describe());
+    check_assembly_memory(study, &estimate)?;
     match estimate.excess() {
         Some(why) if !yes => Err(CliError::Usage(format!(
             "this run needs {why}: pass --yes to start it anyway, or use fewer --variants, a larger solver.time_step or --shard"
         ))),
         _ => Ok(estimate),
     }
+}
+
+/// Refuses (bad input, `--yes` or not: the allocation would abort the
+/// process at the end of the run) a run whose assembly does not fit in
+/// this machine's available memory.
+fn check_assembly_memory(study: &Study, estimate: &crate::app::estimate::WorkEstimate) -> Result<(), CliError> {
+    use crate::app::estimate::{beyond_memory, bytes_text};
+    let needed = estimate.assembly.bytes;
+    let Some(available) = beyond_memory(needed) else {
+        return Ok(());
+    };
+    Err(CliError::Usage(format!(
+        "{}: assembling the results of {} variants holds about {} of memory (the sensitivity of {} inputs for {} segments), more than half the {} this machine has available; set GRINDMC_SENSITIVITY_VARIANTS to fewer variants (docs/overnight.md), or run it on a machine with more memory",
+        study.file.display(),
+        estimate.variants,
+        bytes_text(needed),
+        study.inputs.len(),
+        study.segments.len(),
+        bytes_text(available),
+    )))
 }
 
 /// The indices of the segments named by `--segment` (`sweep`, `tune`); an

@@ -149,6 +149,25 @@ pub(crate) fn sensitivity_batch(path: &PathSegments, rows: &[Sensitivity]) -> Re
     RecordBatch::try_new(sensitivity_schema(), columns)
 }
 
+/// The rows encoded as `sensitivity.parquet` encodes them, into memory
+/// (the work estimate's calibration of the assembly); the encoded bytes.
+pub(crate) fn encoded_size(path: &PathSegments, rows: &[Sensitivity]) -> Result<usize, OutputError> {
+    let name = Path::new(SENSITIVITY_FILE);
+    let batch = sensitivity_batch(path, rows).map_err(|source| OutputError::Arrow {
+        path: name.to_path_buf(),
+        source,
+    })?;
+    let empty = RunMetadata { entries: Vec::new() };
+    let properties = super::parquet::writer_properties(&batch.schema(), &empty, &[]);
+    let mut bytes = Vec::new();
+    let failed = super::parquet::parquet_error(name);
+    let mut writer =
+        parquet::arrow::ArrowWriter::try_new(&mut bytes, batch.schema(), Some(properties)).map_err(&failed)?;
+    writer.write(&batch).map_err(&failed)?;
+    writer.close().map_err(&failed)?;
+    Ok(bytes.len())
+}
+
 /// Every row of a `sensitivity.parquet`, columns read by name.
 pub(crate) fn read_sensitivity(path: &Path) -> Result<Vec<Sensitivity>, OutputError> {
     let table = read_table(path)?;
