@@ -550,13 +550,29 @@ fn the_last_shard_of_the_largest_variant_count_ends_where_the_range_ends() {
 
 /// Runs `args` until `ready` holds, then sends SIGTERM; returns the output.
 fn sigterm_when(args: &[&str], ready: impl Fn() -> bool) -> Output {
+    sigterm_when_pid(args, |_| ready())
+}
+
+/// True once process `pid` catches SIGTERM: its handler is installed
+/// (the `SigCgt` mask of /proc/PID/status).
+fn catches_sigterm(pid: u32) -> bool {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    let mask = status
+        .lines()
+        .find_map(|l| l.strip_prefix("SigCgt:"))
+        .and_then(|m| u64::from_str_radix(m.trim(), 16).ok());
+    mask.is_some_and(|m| m & (1 << (libc::SIGTERM - 1)) != 0)
+}
+
+/// [`sigterm_when`] with a condition on the running process's id.
+fn sigterm_when_pid(args: &[&str], ready: impl Fn(u32) -> bool) -> Output {
     let mut child = grindmc(args)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     let deadline = Instant::now() + Duration::from_secs(120);
-    while !ready() {
+    while !ready(child.id()) {
         assert!(Instant::now() < deadline, "never ready: {args:?}");
         if child.try_wait().unwrap().is_some() {
             let o = child.wait_with_output().unwrap();
@@ -777,4 +793,162 @@ fn a_long_time_step_pilot_says_its_bound_before_it_runs_and_answers_sigterm() {
         said()
     );
     assert!(!said().contains("0.00000000000"), "{}", said());
+}
+
+/// Sweep, tune, compare and report answer the first SIGTERM as `run` does:
+/// they stop at the next safe point, write nothing and exit 130. The signal
+/// comes as soon as each command has installed its handler, so it lands in
+/// the command's first phase (the pilot or the reading of the results).
+#[test]
+fn sweep_tune_compare_and_report_answer_sigterm_with_130_and_write_nothing() {
+    use grindmc::output::files::{REPORT_FILE, SWEEP_FILE, TUNED_STUDY_FILE, TUNE_FILE};
+    let dir = tempfile::tempdir().unwrap();
+    let a = dir.path().join("a");
+    let o = complete_run(&a, "20000", &["--backend", "cpu"]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let path = study();
+    let sweep_out = dir.path().join("sweep");
+    let tune_out = dir.path().join("tune");
+    let compared = dir.path().join("a-vs-a.parquet");
+    let sweep = [
+        "sweep",
+        &path,
+        "--param",
+        "path.wheel_speed=28:36:5",
+        "--variants",
+        "20000",
+        "--backend",
+        "cpu",
+        "--out",
+        s(&sweep_out),
+    ];
+    let tune = [
+        "tune",
+        &path,
+        "--variants",
+        "20000",
+        "--no-tolerances",
+        "--backend",
+        "cpu",
+        "--p-loss-target",
+        "0.01",
+        "--p-over-target",
+        "0.01",
+        "--out",
+        s(&tune_out),
+    ];
+    let compare = ["compare", s(&a), s(&a), "--out", s(&compared)];
+    let report = ["report", s(&a)];
+    let commands: [(&[&str], Vec<PathBuf>); 4] = [
+        (
+            &sweep,
+            vec![sweep_out.join(SWEEP_FILE), sweep_out.join(RESULTS_MANIFEST)],
+        ),
+        (
+            &tune,
+            vec![
+                tune_out.join(TUNE_FILE),
+                tune_out.join(TUNED_STUDY_FILE),
+                tune_out.join(RESULTS_MANIFEST),
+            ],
+        ),
+        (&compare, vec![compared.clone(), compared.with_extension("html")]),
+        (&report, vec![a.join(REPORT_FILE)]),
+    ];
+    for (args, outputs) in commands {
+        let o = sigterm_when_pid(args, catches_sigterm);
+        assert_eq!(o.status.code(), Some(130), "{}: {}", args[0], text(&o));
+        assert!(text(&o).contains("interrupted"), "{}: {}", args[0], text(&o));
+        for written in outputs {
+            assert!(
+                !written.exists(),
+                "{}: {} written: {}",
+                args[0],
+                written.display(),
+                text(&o)
+            );
+        }
+    }
+    let o = run(&report);
+    assert_eq!(o.status.code(), Some(0), "the results are intact: {}", text(&o));
+}
+
+/// `command` with every file it writes bounded to `bytes` (RLIMIT_FSIZE,
+/// SIGXFSZ ignored): a write past the bound fails with EFBIG as on a full
+/// disk, for the files that outgrow it only.
+fn with_file_size_limit(mut command: Command, bytes: u64) -> Command {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: between fork and exec the closure calls only signal(2) and
+    // setrlimit(2), which are async-signal-safe, and allocates nothing.
+    unsafe {
+        command.pre_exec(move || {
+            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+            let limit = libc::rlimit {
+                rlim_cur: bytes as libc::rlim_t,
+                rlim_max: bytes as libc::rlim_t,
+            };
+            if libc::setrlimit(libc::RLIMIT_FSIZE, &limit) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    command
+}
+
+/// A final file that cannot be written whole (the batches fit, the
+/// assembled variants.parquet does not) fails naming the file being
+/// written, publishes nothing, leaves no temporary file, keeps the batches,
+/// and the same command resumes to a clean run's results.
+#[test]
+fn a_final_file_that_does_not_fit_names_itself_and_the_run_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("res");
+    let path = study();
+    let args = [
+        "run",
+        &path,
+        "--variants",
+        "20000",
+        "--batch-size",
+        "2000",
+        "--backend",
+        "cpu",
+        "--out",
+        s(&out),
+    ];
+    // A batch's files are about 0.7 MB; the assembled variants file 6 MB.
+    let o = with_file_size_limit(grindmc(&args), 2 << 20).output().unwrap();
+    let said = text(&o);
+    assert_ne!(o.status.code(), Some(0), "{said}");
+    assert!(said.contains("File too large"), "the system's reason: {said}");
+    let reason_line = said.lines().find(|l| l.contains("File too large")).unwrap();
+    let final_path = out.join(VARIANTS_FILE);
+    assert!(
+        reason_line.starts_with(&format!("error: {}", final_path.display())),
+        "names the file written, not a batch it reads: {said}"
+    );
+    assert!(!out.join(RESULTS_MANIFEST).exists(), "nothing published: {said}");
+    let leftovers: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .filter_map(Result::ok)
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".tmp") || n == VARIANTS_FILE)
+        .collect();
+    assert!(leftovers.is_empty(), "no partial file left: {leftovers:?}");
+    let last = out.join(WORK_DIR).join("batch-000009.sha256");
+    assert!(last.exists(), "the batches are kept: {said}");
+    let o = run(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    assert!(text(&o).contains("resumed: 10 completed batches"), "{}", text(&o));
+    let clean = dir.path().join("clean");
+    let c = complete_run(&clean, "20000", &["--batch-size", "2000", "--backend", "cpu"]);
+    assert_eq!(c.status.code(), Some(0), "{}", text(&c));
+    for file in [SEGMENTS_FILE, VARIANTS_FILE] {
+        let (x, y) = (
+            grindmc::output::parquet::read_table(&out.join(file)).unwrap(),
+            grindmc::output::parquet::read_table(&clean.join(file)).unwrap(),
+        );
+        assert_eq!(x.batches, y.batches, "{file}: the resumed run's rows are a clean run's");
+    }
 }

@@ -35,6 +35,18 @@ pub enum CompareError {
     /// The comparison's file or page is there already and `--force` was not given.
     #[error("{} exists (an earlier comparison?); compare does not replace it: give --out with another name, or --force to replace it", path.display())]
     Exists { path: PathBuf },
+    /// Ctrl-C or SIGTERM came before the comparison was written.
+    #[error("interrupted: nothing written")]
+    Interrupted,
+}
+
+/// A safe point of the comparison: after an interrupt it stops, and writes
+/// nothing.
+fn stop_if_interrupted() -> Result<(), CompareError> {
+    if crate::interrupt::requested() {
+        return Err(CompareError::Interrupted);
+    }
+    Ok(())
 }
 
 /// Refuses an `--out` that is not a Parquet file name the comparison may
@@ -329,7 +341,10 @@ pub fn compare(
     force: bool,
 ) -> Result<Comparison, CompareError> {
     check_out(out, force)?;
-    let (a, b) = (read_run(a, verify)?, read_run(b, verify)?);
+    let a = read_run(a, verify)?;
+    stop_if_interrupted()?;
+    let b = read_run(b, verify)?;
+    stop_if_interrupted()?;
     let (pairs, unpaired) = pair_segments(&a.path, &b.path, by_name)?;
     let mut rows = part_rows(&a, &b);
     for &(ja, jb) in &pairs {
@@ -344,6 +359,7 @@ pub fn compare(
         .file_name()
         .and_then(|n| n.to_str())
         .ok_or_else(|| CompareError::Mismatch(format!("{}: --out must name a file", out.display())))?;
+    stop_if_interrupted()?;
     write_compare(dir, name, &rows, &meta)?;
     Ok(Comparison { a, b, rows, unpaired })
 }

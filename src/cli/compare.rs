@@ -28,6 +28,7 @@ pub struct CompareArgs {
 }
 
 pub(super) fn compare(args: CompareArgs) -> Result<(), CliError> {
+    crate::interrupt::install();
     let cmp =
         compare_runs(&args.a, &args.b, args.by_name, !args.no_verify, &args.out, args.force).map_err(|e| match e {
             e @ (CompareError::Mismatch(_)
@@ -35,6 +36,7 @@ pub(super) fn compare(args: CompareArgs) -> Result<(), CliError> {
             | CompareError::Content { .. }
             | CompareError::BadOut { .. }) => CliError::Usage(e.to_string()),
             e @ CompareError::Exists { .. } => CliError::Conflict(e.to_string()),
+            e @ CompareError::Interrupted => CliError::Interrupted(e.to_string()),
             e => runtime(e),
         })?;
     let page = crate::report::compare::write_compare_page(&cmp, &args.out).map_err(runtime)?;

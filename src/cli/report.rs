@@ -21,6 +21,7 @@ pub struct ReportArgs {
 
 pub(super) fn report(args: ReportArgs) -> Result<(), CliError> {
     let ReportArgs { dir, study, no_verify } = args;
+    crate::interrupt::install();
 
     let report = crate::report::write_report(&dir, study.as_deref(), !no_verify).map_err(|e| match e {
         e @ (crate::report::ReportError::NoResults { .. }
@@ -32,6 +33,7 @@ pub(super) fn report(args: ReportArgs) -> Result<(), CliError> {
         e @ crate::report::ReportError::Output(
             crate::output::OutputError::Parquet { .. } | crate::output::OutputError::Invalid { .. },
         ) => CliError::Usage(e.to_string()),
+        e @ crate::report::ReportError::Interrupted => CliError::Interrupted(e.to_string()),
         e => runtime(e),
     })?;
     for note in &report.notes {

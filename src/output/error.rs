@@ -22,6 +22,15 @@ pub enum OutputError {
         #[source]
         source: ParquetError,
     },
+    /// Copying encoded row groups from `from` into `to` failed: reading
+    /// the one or writing the other.
+    #[error("{to}: while copying the row groups of {from} into it: {source}")]
+    Copy {
+        to: PathBuf,
+        from: PathBuf,
+        #[source]
+        source: ParquetError,
+    },
     #[error("{path}: {message}")]
     Invalid { path: PathBuf, message: String },
     #[error("{path}: {source}")]

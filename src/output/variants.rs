@@ -444,7 +444,7 @@ pub(crate) fn concatenate_variants_atomic(
         }
         for j in 0..n_seg {
             for source in &sources {
-                source.copy_segment(j, &mut writer)?;
+                source.copy_segment(j, &mut writer, &final_path)?;
             }
         }
         writer.close().map_err(parquet_error(&final_path))?;
@@ -500,8 +500,15 @@ impl SegmentGroups {
         })
     }
 
-    /// Appends this file's row groups of segment `j` to `writer`, as encoded.
-    fn copy_segment(&self, j: usize, writer: &mut SerializedFileWriter<&mut File>) -> Result<(), OutputError> {
+    /// Appends this file's row groups of segment `j` to `writer`, as encoded,
+    /// into the file at `to`: a failure to write (a full disk) names `to`, a
+    /// copy that fails names both files.
+    fn copy_segment(
+        &self,
+        j: usize,
+        writer: &mut SerializedFileWriter<&mut File>,
+        to: &Path,
+    ) -> Result<(), OutputError> {
         use parquet::column::writer::ColumnCloseResult;
         let groups = self.by_segment.as_ref().and_then(|m| m.get(&(j as u32)));
         let Some(groups) = groups.filter(|g| !g.is_empty()) else {
@@ -511,7 +518,7 @@ impl SegmentGroups {
         let page_index = self.metadata.page_index();
         for &k in groups {
             let rg = self.metadata.row_group(k);
-            let mut out = writer.next_row_group().map_err(parquet_error(&self.path))?;
+            let mut out = writer.next_row_group().map_err(parquet_error(to))?;
             for (c, column) in rg.columns().iter().enumerate() {
                 let close = ColumnCloseResult {
                     bytes_written: column.compressed_size() as _,
@@ -521,9 +528,13 @@ impl SegmentGroups {
                     column_index: page_index.and_then(|pi| pi.column_index(k, c)).cloned(),
                     offset_index: page_index.and_then(|pi| pi.offset_index(k, c)).cloned(),
                 };
-                out.append_column(&file, close).map_err(parquet_error(&self.path))?;
+                out.append_column(&file, close).map_err(|source| OutputError::Copy {
+                    to: to.to_path_buf(),
+                    from: self.path.clone(),
+                    source,
+                })?;
             }
-            out.close().map_err(parquet_error(&self.path))?;
+            out.close().map_err(parquet_error(to))?;
         }
         Ok(())
     }

@@ -53,6 +53,18 @@ pub(crate) enum ReportError {
     Plot(#[from] plots::PlotError),
     #[error(transparent)]
     Verify(#[from] VerifyError),
+    /// Ctrl-C or SIGTERM came before the page was written.
+    #[error("interrupted: nothing written (report.html, where there was one, is unchanged)")]
+    Interrupted,
+}
+
+/// A safe point of the report: after an interrupt it stops before the next
+/// section, and writes nothing.
+fn stop_if_interrupted() -> Result<(), ReportError> {
+    if crate::interrupt::requested() {
+        return Err(ReportError::Interrupted);
+    }
+    Ok(())
 }
 
 /// What `grindmc report` prints after writing the file.
@@ -144,6 +156,7 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
         }
         verify_results(dir, &required)?;
     }
+    stop_if_interrupted()?;
     let mut notes = Vec::new();
     let mut sections: Vec<Markup> = Vec::new();
     let mut description: Option<RunDescription> = None;
@@ -164,6 +177,7 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
         part = Some(part_stats);
         description = Some(run_description);
         run = Some((path, stats));
+        stop_if_interrupted()?;
     }
     if sweep_path.exists() {
         let sweep = read_sweep(&sweep_path)?;
@@ -172,6 +186,7 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
         }
         let study = recorded_study(&sweep.description, study, &mut notes);
         sections.push(sweep_section(&sweep, study.as_ref())?);
+        stop_if_interrupted()?;
     }
     if tune_path.exists() {
         let (section, tune_description) = tune::tune_section(dir, &tune_path)?;
@@ -200,6 +215,7 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
             }
         }
     };
+    stop_if_interrupted()?;
     let out = dir.join(REPORT_FILE);
     crate::output::atomic::write_text_atomic(&out, &page.into_string())?;
     Ok(Report {
@@ -609,6 +625,7 @@ fn trace_section(
     let mut notes = Vec::new();
     let notes = &mut notes;
     let draw = |sample: &[f64], id: &str, who: &str| -> Result<Markup, ReportError> {
+        stop_if_interrupted()?;
         let trace = crate::app::trace::trace_envelope(study, sample);
         let times: Vec<f64> = trace.steps.iter().map(|s| s.t).collect();
         let forces: Vec<f64> = trace.steps.iter().map(|s| s.fn_).collect();
