@@ -104,8 +104,10 @@ fn check_exit(o: &Output, case: &str) -> Result<(), TestCaseError> {
             o.status
         )));
     };
-    prop_assert!(code != 101 && code != 134, "{case}: exit {code}: {said}");
-    if code != 0 {
+    // docs/commands.md, "Exit codes": 4, 6 and 7 are outcomes with results
+    // written; 1, 2, 3 and 5 are refusals and failures, said on a line.
+    prop_assert!((0..=7).contains(&code), "{case}: exit {code}: {said}");
+    if [1, 2, 3, 5].contains(&code) {
         prop_assert!(
             said.lines().any(|l| l.starts_with("error: ")),
             "{case}: exit {code} without an error line: {said}"
@@ -242,9 +244,17 @@ impl Scene {
     fn apply(&self, d: &Damage) {
         use std::os::unix::fs::symlink;
         let at = |k: usize| self.folder.join(TARGETS[k]);
+        // Damage on damage: whatever stands at a path is replaced; a file
+        // is cut or altered only where it still is a regular file (reading
+        // a FIFO here would block the test itself).
         let clear = |p: &Path| {
-            let _ = std::fs::remove_file(p);
+            if std::fs::symlink_metadata(p).is_ok_and(|m| m.is_dir()) {
+                std::fs::remove_dir_all(p).unwrap();
+            } else {
+                let _ = std::fs::remove_file(p);
+            }
         };
+        let regular = |p: &Path| std::fs::symlink_metadata(p).is_ok_and(|m| m.is_file());
         match d {
             Damage::Link(k, to) => {
                 let target = match to {
@@ -264,36 +274,42 @@ impl Scene {
                 let status = std::process::Command::new("mkfifo").arg(at(*k)).status().unwrap();
                 assert!(status.success());
             }
-            Damage::Truncate(k, m) => {
-                if let Ok(f) = std::fs::OpenOptions::new().write(true).open(at(*k)) {
-                    let len = f.metadata().unwrap().len();
-                    f.set_len(len * u64::from(*m) / 1000).unwrap();
+            Damage::Truncate(k, m) if regular(&at(*k)) => {
+                let f = std::fs::OpenOptions::new().write(true).open(at(*k)).unwrap();
+                let len = f.metadata().unwrap().len();
+                f.set_len(len * u64::from(*m) / 1000).unwrap();
+            }
+            Damage::Flip(k, m) if regular(&at(*k)) => {
+                let mut bytes = std::fs::read(at(*k)).unwrap();
+                if !bytes.is_empty() {
+                    let i = (bytes.len() * usize::from(*m) / 1000).min(bytes.len() - 1);
+                    bytes[i] ^= 0x20;
+                    std::fs::write(at(*k), bytes).unwrap();
                 }
             }
-            Damage::Flip(k, m) => {
-                let mut bytes = std::fs::read(at(*k)).unwrap();
-                let i = bytes.len() * usize::from(*m) / 1000;
-                bytes[i] ^= 0x20;
-                std::fs::write(at(*k), bytes).unwrap();
-            }
+            Damage::Truncate(..) | Damage::Flip(..) => {}
             Damage::Remove(k) => clear(&at(*k)),
-            Damage::OversizedManifest => {
-                let f = std::fs::OpenOptions::new()
-                    .write(true)
-                    .open(self.folder.join(RESULTS_MANIFEST))
-                    .unwrap();
-                f.set_len(8 << 30).unwrap();
+            Damage::OversizedManifest | Damage::ForeignLine(_) => {
+                let manifest = self.folder.join(RESULTS_MANIFEST);
+                if !regular(&manifest) {
+                    return;
+                }
+                let mut f = std::fs::OpenOptions::new().append(true).open(&manifest).unwrap();
+                if let Damage::ForeignLine(line) = d {
+                    use std::io::Write;
+                    writeln!(f, "{line}").unwrap();
+                } else {
+                    f.set_len(8 << 30).unwrap();
+                }
             }
-            Damage::ForeignLine(line) => {
-                use std::io::Write;
-                let mut f = std::fs::OpenOptions::new()
-                    .append(true)
-                    .open(self.folder.join(RESULTS_MANIFEST))
-                    .unwrap();
-                writeln!(f, "{line}").unwrap();
+            Damage::WorkLink => {
+                clear(&self.folder.join(WORK_DIR));
+                symlink(&self.outside_folder, self.folder.join(WORK_DIR)).unwrap();
             }
-            Damage::WorkLink => symlink(&self.outside_folder, self.folder.join(WORK_DIR)).unwrap(),
-            Damage::ForeignBatch => copy_folder(&self.root.path().join("batch"), &self.folder.join(WORK_DIR)),
+            Damage::ForeignBatch => {
+                clear(&self.folder.join(WORK_DIR));
+                copy_folder(&self.root.path().join("batch"), &self.folder.join(WORK_DIR));
+            }
         }
     }
 
@@ -487,17 +503,17 @@ fn sweep_param() -> impl Strategy<Value = String> {
         Just(""),
     ];
     let range = prop_oneof![
-        Just("28:36:3".to_string()),
-        Just("1:1:1".to_string()),
-        Just("0:0:0".to_string()),
-        Just("-1:1:2".to_string()),
-        Just("36:28:2".to_string()),
-        Just("1e-5:2e-5:2".to_string()),
-        Just("nan:1:2".to_string()),
-        Just("1:2:100000000".to_string()),
-        Just("1:2".to_string()),
-        Just("1e308:1e309:2".to_string()),
-        edge_number(),
+        4 => Just("28:36:3".to_string()),
+        1 => Just("1:1:1".to_string()),
+        1 => Just("0:0:0".to_string()),
+        1 => Just("-1:1:2".to_string()),
+        1 => Just("36:28:2".to_string()),
+        1 => Just("1e-5:2e-5:2".to_string()),
+        1 => Just("nan:1:2".to_string()),
+        1 => Just("1:2:100000000".to_string()),
+        1 => Just("1:2".to_string()),
+        1 => Just("1e308:1e309:2".to_string()),
+        1 => edge_number(),
     ];
     (key, range).prop_map(|(k, r)| format!("{k}={r}"))
 }
@@ -521,7 +537,7 @@ enum OptionCase {
 }
 
 fn option_case() -> impl Strategy<Value = OptionCase> {
-    let variants = prop_oneof![Just("10".to_string()), Just("20".to_string()), edge_number()];
+    let variants = prop_oneof![3 => Just("20".to_string()), 1 => edge_number()];
     let tune_option = prop_oneof![
         Just("--p-loss-target"),
         Just("--p-over-target"),
@@ -531,7 +547,7 @@ fn option_case() -> impl Strategy<Value = OptionCase> {
         Just("--seed"),
     ];
     prop_oneof![
-        (prop::collection::vec(sweep_param(), 1..=3), variants.clone())
+        (prop::collection::vec(sweep_param(), 1..=2), variants.clone())
             .prop_map(|(params, variants)| OptionCase::Sweep { params, variants }),
         (tune_option, edge_number(), variants).prop_map(|(option, value, variants)| OptionCase::Tune {
             option,
@@ -551,14 +567,18 @@ fn option_case() -> impl Strategy<Value = OptionCase> {
 fn option_args(case: &OptionCase, a: &Path, b: &Path, scratch: &Path) -> Vec<String> {
     let mut args: Vec<String> = Vec::new();
     let mut push = |v: &[&str]| args.extend(v.iter().map(|x| x.to_string()));
-    let path = study();
+    // The short study at a coarse step: a tune of it takes seconds.
+    let study = study_path("bench/basin-mixer-short.toml");
+    let path = s(&study);
     match case {
         OptionCase::Sweep { params, variants } => {
             push(&[
                 "sweep",
-                &path,
+                path,
                 "--variants",
                 variants,
+                "--time-step",
+                "1e-3",
                 "--backend",
                 "cpu",
                 "--out",
@@ -575,9 +595,11 @@ fn option_args(case: &OptionCase, a: &Path, b: &Path, scratch: &Path) -> Vec<Str
         } => {
             push(&[
                 "tune",
-                &path,
+                path,
                 "--variants",
                 variants,
+                "--time-step",
+                "1e-3",
                 "--no-tolerances",
                 "--backend",
                 "cpu",
@@ -639,6 +661,12 @@ fn edge_values_of_sweep_tune_and_compare_options_end_cleanly() {
         let o = within(&strs(&args));
         let name = format!("{case:?}");
         check_exit(&o, &name)?;
+        if let OptionCase::Compare { out, .. } = case {
+            // A new file in an existing folder is taken; every other --out
+            // of the list is refused as bad input.
+            let expected = if [0, 7].contains(&out) { 0 } else { 2 };
+            prop_assert_eq!(o.status.code(), Some(expected), "{}: {}", name, text(&o));
+        }
         let (mut a_after, mut b_after) = (snapshot(&a), snapshot(&b));
         // compare may add its own files beside a run, never change one.
         a_after.retain(|p, _| results_before.0.contains_key(p));

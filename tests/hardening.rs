@@ -504,6 +504,68 @@ fn a_batch_larger_than_memory_is_refused_before_anything_runs() {
     }
 }
 
+/// Work held in memory whole (a sweep's grid point, a tune's verification,
+/// a rare-event run) is refused before it runs where it does not fit, with
+/// `--yes` too (found by the option fuzzer: `tune --verify-variants 1e12
+/// --yes` aborted after the search, whose estimate of 3 200 variants left
+/// the verification out; `cli::tune`'s unit test checks the count).
+#[test]
+fn work_in_memory_larger_than_memory_is_refused_before_anything_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let short = study_path("bench/basin-mixer-short.toml");
+    let common = ["--time-step", "1e-3", "--backend", "cpu", "--yes"];
+    let tune_out = dir.path().join("tune");
+    let sweep_out = dir.path().join("sweep");
+    let tune = [
+        &[
+            "tune",
+            s(&short),
+            "--variants",
+            "20",
+            "--verify-variants",
+            "1e12",
+            "--no-tolerances",
+        ][..],
+        &[
+            "--p-loss-target",
+            "0.01",
+            "--p-over-target",
+            "0.01",
+            "--out",
+            s(&tune_out),
+        ],
+        &common,
+    ]
+    .concat();
+    let sweep = [
+        &[
+            "sweep",
+            s(&short),
+            "--variants",
+            "1e12",
+            "--param",
+            "path.wheel_speed=30:32:2",
+        ][..],
+        &["--out", s(&sweep_out)],
+        &common,
+    ]
+    .concat();
+    for args in [tune, sweep] {
+        let o = crate::common::output_within(grindmc(&args), 60);
+        let said = text(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {said}");
+        assert!(
+            said.contains("1000000000000 variants in memory") && said.contains("use fewer variants"),
+            "{said}"
+        );
+        assert!(
+            !said.contains("work:") && !said.contains("round 1"),
+            "refused before any work: {said}"
+        );
+    }
+    assert!(!tune_out.exists() && !sweep_out.exists());
+}
+
 #[test]
 fn an_assembly_larger_than_memory_is_refused_before_anything_runs() {
     // The sensitivity keeps every input's values over its first variants:
@@ -795,6 +857,29 @@ fn a_long_time_step_pilot_says_its_bound_before_it_runs_and_answers_sigterm() {
     assert!(!said().contains("0.00000000000"), "{}", said());
 }
 
+/// A run of the short study at a coarse step (cheap variants, files of
+/// the usual shape) into `out`.
+fn short_run(out: &Path, variants: &str, batch: &str) -> Vec<String> {
+    let study = study_path("bench/basin-mixer-short.toml");
+    let args = [
+        "run",
+        s(&study),
+        "--variants",
+        variants,
+        "--batch-size",
+        batch,
+        "--time-step",
+        "1e-3",
+    ];
+    let mut args: Vec<String> = args.iter().map(|a| a.to_string()).collect();
+    args.extend(["--backend", "cpu", "--out", s(out)].map(String::from));
+    args
+}
+
+fn strs(args: &[String]) -> Vec<&str> {
+    args.iter().map(String::as_str).collect()
+}
+
 /// Sweep, tune, compare and report answer the first SIGTERM as `run` does:
 /// they stop at the next safe point, write nothing and exit 130. The signal
 /// comes as soon as each command has installed its handler, so it lands in
@@ -804,7 +889,9 @@ fn sweep_tune_compare_and_report_answer_sigterm_with_130_and_write_nothing() {
     use grindmc::output::files::{REPORT_FILE, SWEEP_FILE, TUNED_STUDY_FILE, TUNE_FILE};
     let dir = tempfile::tempdir().unwrap();
     let a = dir.path().join("a");
-    let o = complete_run(&a, "20000", &["--backend", "cpu"]);
+    // 100 000 variants of the short study (45 MB of results: reading and
+    // verifying them outlasts the signal's delivery), in two seconds.
+    let o = run(&strs(&short_run(&a, "100000", "10000")));
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
     let path = study();
     let sweep_out = dir.path().join("sweep");
@@ -904,21 +991,11 @@ fn with_file_size_limit(mut command: Command, bytes: u64) -> Command {
 fn a_final_file_that_does_not_fit_names_itself_and_the_run_resumes() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("res");
-    let path = study();
-    let args = [
-        "run",
-        &path,
-        "--variants",
-        "20000",
-        "--batch-size",
-        "2000",
-        "--backend",
-        "cpu",
-        "--out",
-        s(&out),
-    ];
-    // A batch's files are about 0.7 MB; the assembled variants file 6 MB.
-    let o = with_file_size_limit(grindmc(&args), 2 << 20).output().unwrap();
+    let args = short_run(&out, "20000", "2000");
+    let args = strs(&args);
+    // A batch's files are about 0.9 MB, the assembled samples file 2.7 MB,
+    // the variants file 5.9 MB.
+    let o = with_file_size_limit(grindmc(&args), 4 << 20).output().unwrap();
     let said = text(&o);
     assert_ne!(o.status.code(), Some(0), "{said}");
     assert!(said.contains("File too large"), "the system's reason: {said}");
@@ -942,7 +1019,7 @@ fn a_final_file_that_does_not_fit_names_itself_and_the_run_resumes() {
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
     assert!(text(&o).contains("resumed: 10 completed batches"), "{}", text(&o));
     let clean = dir.path().join("clean");
-    let c = complete_run(&clean, "20000", &["--batch-size", "2000", "--backend", "cpu"]);
+    let c = run(&strs(&short_run(&clean, "20000", "2000")));
     assert_eq!(c.status.code(), Some(0), "{}", text(&c));
     for file in [SEGMENTS_FILE, VARIANTS_FILE] {
         let (x, y) = (

@@ -261,6 +261,10 @@ fn compare_never_writes_over_results_nor_both_outputs_into_one_file() {
     refused(&a.join("report.parquet"), "never writes over results"); // its page: report.html
     refused(&dir.path().join("x.html"), "must end in .parquet");
     refused(dir.path(), "is a folder");
+    refused(
+        &dir.path().join("no/such/c.parquet"),
+        "does not exist (compare creates no folders)",
+    );
     assert_eq!(
         std::fs::read(a.join(SEGMENTS_FILE)).unwrap(),
         before,
@@ -338,4 +342,43 @@ fn a_forged_segment_name_with_control_characters_is_refused_not_printed() {
         "printed raw: {:?}",
         text(&o)
     );
+}
+
+/// The identical re-run of a finished run says "already complete" only of
+/// results that verify: with a result file cut short (found by the folder
+/// fuzzer) it said so, printed nothing recomputed, and then failed on the
+/// file. Now it refuses as a conflict, naming the file, and `--force`
+/// computes the results again.
+#[test]
+fn a_finished_run_with_a_damaged_file_is_not_already_complete() {
+    use grindmc::output::files::PART_FILE;
+    let dir = tempfile::tempdir().unwrap();
+    let a = finished(dir.path(), "a");
+    let file = std::fs::OpenOptions::new().write(true).open(a.join(PART_FILE)).unwrap();
+    file.set_len(0).unwrap();
+    let o = run_200(&a, "1");
+    let said = text(&o);
+    assert_eq!(o.status.code(), Some(5), "{said}");
+    assert!(!said.contains("already complete"), "{said}");
+    assert!(said.contains(PART_FILE) && said.contains("--force"), "{said}");
+    let path = study();
+    let forced = run(&[
+        "run",
+        &path,
+        "--variants",
+        "200",
+        "--batch-size",
+        "50",
+        "--seed",
+        "1",
+        "--keep",
+        "all",
+        "--force",
+        "--out",
+        s(&a),
+    ]);
+    assert_eq!(forced.status.code(), Some(0), "{}", text(&forced));
+    let again = run_200(&a, "1");
+    assert_eq!(again.status.code(), Some(0), "{}", text(&again));
+    assert!(text(&again).contains("already complete"), "{}", text(&again));
 }

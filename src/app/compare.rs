@@ -67,6 +67,16 @@ fn check_out(out: &Path, force: bool) -> Result<(), CompareError> {
     if out.extension().and_then(|e| e.to_str()) != Some("parquet") {
         return bad("must end in .parquet (the page is written beside it, with .html)");
     }
+    let folder = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if !folder.is_dir() {
+        return bad(&format!(
+            "its folder {} does not exist (compare creates no folders): create it, or give a file in an existing folder",
+            folder.display()
+        ));
+    }
     let results_names = MANIFESTED_FILES
         .iter()
         .chain([&RESULTS_MANIFEST, &LOCK_FILE, &REPORT_FILE]);

@@ -268,7 +268,13 @@ fn check_conflicts(out: &Path, manifest: &Manifest, keep: VariantRows, force: bo
     };
     let diff = finished_differences(&finished, manifest, keep);
     if diff.is_empty() {
-        return Err(DurableError::AlreadyComplete(Box::new(finished)));
+        return match verify_finished(out) {
+            Ok(()) => Err(DurableError::AlreadyComplete(Box::new(finished))),
+            Err(e) => Err(DurableError::Conflict {
+                dir: out.to_path_buf(),
+                why: format!("holds this run's finished results, but they do not verify ({e}); use --force to compute them again"),
+            }),
+        };
     }
     Err(DurableError::Conflict {
         dir: out.to_path_buf(),
@@ -277,6 +283,14 @@ fn check_conflicts(out: &Path, manifest: &Manifest, keep: VariantRows, force: bo
             diff.join("; ")
         ),
     })
+}
+
+/// Checks the finished results in `out` against their manifest: "already
+/// complete" is said, and their tables shown, only of results that are
+/// whole (a truncated or altered file is not this run's answer).
+fn verify_finished(out: &Path) -> Result<(), crate::output::checksums::VerifyError> {
+    use crate::output::files::{PART_FILE, SENSITIVITY_FILE};
+    crate::output::checksums::verify_results(out, &[SEGMENTS_FILE, PART_FILE, SENSITIVITY_FILE])
 }
 
 /// What differs between finished results and the run `manifest` would

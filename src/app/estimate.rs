@@ -237,10 +237,17 @@ fn scatter(n: usize, seed: u64) -> Vec<f64> {
 /// the writer, one being written), each as its samples and outcomes and as
 /// the Arrow columns they are encoded into.
 pub fn batch_memory(study: &Study, batch: u64) -> f64 {
+    3.0 * (run_memory(study, batch) + batch as f64 * bytes_per_variant(study))
+}
+
+/// Bytes that `variants` variants' samples and outcomes hold in memory: a
+/// batch, or the whole of a run kept in memory (`sweep`'s grid points,
+/// `tune`'s evaluations and verification, rare-event runs).
+pub fn run_memory(study: &Study, variants: u64) -> f64 {
     use std::mem::size_of;
     let outcome = size_of::<VariantOutcome>() + study.segments.len() * size_of::<SegmentMetrics>();
     let sample = size_of::<Sample>() + study.inputs.len() * size_of::<f64>();
-    3.0 * batch as f64 * ((outcome + sample) as f64 + bytes_per_variant(study))
+    variants as f64 * (outcome + sample) as f64
 }
 
 /// The memory this machine has available for a new process, bytes

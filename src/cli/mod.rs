@@ -502,21 +502,31 @@ fn runtime(e: impl Into<anyhow::Error>) -> CliError {
 /// (bad input) a run above the limits of [`crate::app::estimate`] unless `yes`.
 /// Estimates the work of `variants` variants and refuses it beyond the
 /// limits without `--yes`; `in_memory` work (sweep, tune) writes no batches.
+/// `variants` is the work's whole count; `in_memory`, for work held in
+/// memory (no batches, no assembly), the variants of its largest single
+/// run, refused before anything runs where they do not fit.
 fn check_work(
     study: &Study,
     engine: &dyn Engine,
     seed: u64,
     variants: u64,
-    in_memory: bool,
+    in_memory: Option<u64>,
     yes: bool,
 ) -> Result<crate::app::estimate::WorkEstimate, CliError> {
+    if let Some(largest) = in_memory {
+        check_run_memory(study, largest)?;
+    }
     let estimate = crate::app::estimate::estimate_work(study, engine, seed, variants).map_err(|e| match e {
         RunError::Engine(EngineError::Interrupted) => {
             CliError::Interrupted("interrupted during the work estimate: nothing written".into())
         }
         e => engine_error(e),
     })?;
-    let estimate = if in_memory { estimate.in_memory() } else { estimate };
+    let estimate = if in_memory.is_some() {
+        estimate.in_memory()
+    } else {
+        estimate
+    };
     eprintln!("{}", estimate.describe());
     check_assembly_memory(study, &estimate)?;
     match estimate.excess() {
@@ -525,6 +535,24 @@ fn check_work(
         ))),
         _ => Ok(estimate),
     }
+}
+
+/// Refuses (bad input, `--yes` or not: the allocation would abort the
+/// process) a run of `variants` variants held in memory whole that does not
+/// fit in this machine's available memory.
+fn check_run_memory(study: &Study, variants: u64) -> Result<(), CliError> {
+    use crate::app::estimate::{beyond_memory, bytes_text, run_memory};
+    let needed = run_memory(study, variants);
+    let Some(available) = beyond_memory(needed) else {
+        return Ok(());
+    };
+    Err(CliError::Usage(format!(
+        "{}: a run of {variants} variants in memory (its samples and outcomes for {} segments) holds about {}, more than half the {} this machine has available; use fewer variants",
+        study.file.display(),
+        study.segments.len(),
+        bytes_text(needed),
+        bytes_text(available),
+    )))
 }
 
 /// Refuses (bad input, `--yes` or not: the allocation would abort the

@@ -42,7 +42,7 @@ pub(super) fn run_rare_estimator(args: &RunArgs, study: Study, estimator: Estima
         variants,
         engine.info().device
     );
-    check_work(&study, engine.as_ref(), seed, variants, true, args.yes)?;
+    check_work(&study, engine.as_ref(), seed, variants, Some(variants), args.yes)?;
     let _lock = lock_results_folder(&out).map_err(durable_error)?;
     refuse_other(&study)?;
     let opts = RareOptions {

@@ -85,7 +85,7 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
         engine.as_ref(),
         opts.seed,
         range.end - range.start,
-        false,
+        None,
         args.yes,
     )?;
     check_free_disk(&out, estimate.bytes, args.yes)?;

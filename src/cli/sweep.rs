@@ -120,7 +120,7 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         engine.as_ref(),
         seed.unwrap_or(base.seed),
         variants.saturating_mul(points),
-        true,
+        Some(variants),
         yes,
     )?;
     // Nothing is written before the estimate: the folder and its lock come

@@ -119,13 +119,22 @@ fn override_targets(study: &mut Study, args: &TuneArgs) {
     }
 }
 
-/// Engine evaluations a tune needs at most, in plain runs of the variants
-/// (for the work estimate): about 40 candidates per segment and round, on
-/// half the path on average, and the two verification runs (the tuned
-/// program and the study's own).
-fn estimated_runs(study: &Study, max_rounds: u32) -> u64 {
+/// Engine evaluations a tune's search needs at most, in plain runs of its
+/// `--variants` (for the work estimate): about 40 candidates per segment and
+/// round, on half the path on average. The two verification runs (the
+/// tuned program and the study's own, `--verify-variants` each) come on top.
+fn estimated_search_runs(study: &Study, max_rounds: u32) -> u64 {
     let contact = study.segments.iter().filter(|s| s.expect_contact).count() as u64;
-    (contact * 40 * max_rounds as u64).div_ceil(2) + 2 * VERIFY_VARIANTS_PER_SEARCH_VARIANT
+    contact.saturating_mul(40).saturating_mul(max_rounds as u64).div_ceil(2)
+}
+
+/// The variants a tune integrates at most: its search's runs and the two
+/// verification runs.
+fn work_variants(study: &Study, options: &TuneOptions) -> u64 {
+    options
+        .variants
+        .saturating_mul(estimated_search_runs(study, options.max_rounds))
+        .saturating_add(options.verify_variants.saturating_mul(2))
 }
 
 pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
@@ -192,8 +201,8 @@ pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
         &study,
         engine.as_ref(),
         seed,
-        args.variants.saturating_mul(estimated_runs(&study, args.max_rounds)),
-        true,
+        work_variants(&study, &options),
+        Some(options.verify_variants.max(options.variants)),
         args.yes,
     )?;
     // Nothing is written before the estimate: the folder and its lock come
@@ -229,5 +238,41 @@ fn tune_error(e: TuneError) -> CliError {
         }
         TuneError::Run(e @ RunError::Engine(_)) => engine_error(e),
         TuneError::Run(e) => runtime(e),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn options(variants: u64, verify_variants: u64, max_rounds: u32) -> TuneOptions {
+        TuneOptions {
+            variants,
+            seed: 1,
+            verify_seed: 2,
+            verify_variants,
+            segments: Vec::new(),
+            max_shift: 5e-4,
+            resolution: 1e-5,
+            max_rounds,
+            spreads: Vec::new(),
+        }
+    }
+
+    /// The kitchen spout has 8 contact segments: 160 search runs of 20 variants a
+    /// round (8 × 40 candidates on half the path), and two verification runs.
+    #[test]
+    fn the_work_of_a_tune_counts_its_search_and_both_verification_runs() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/kitchen-spout.toml");
+        let study = Study::load(&path).unwrap();
+        let contact = study.segments.iter().filter(|s| s.expect_contact).count() as u64;
+        assert_eq!(contact, 8);
+        assert_eq!(work_variants(&study, &options(20, 1000, 1)), 20 * 160 + 2 * 1000);
+        assert_eq!(work_variants(&study, &options(20, 1000, 3)), 20 * 480 + 2 * 1000);
+        assert_eq!(
+            work_variants(&study, &options(20, 1_000_000_000_000, 1)),
+            3200 + 2_000_000_000_000
+        );
+        assert_eq!(work_variants(&study, &options(u64::MAX, u64::MAX, u32::MAX)), u64::MAX);
     }
 }
