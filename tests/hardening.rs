@@ -298,15 +298,16 @@ fn a_run_beyond_a_night_is_refused_before_it_starts() {
         text(&o)
     );
     assert!(!out.exists(), "nothing is written before the refusal");
-    // A sweep's work is every grid point's.
+    // A sweep's work is every grid point's: 1 000 points of a million
+    // variants (each point alone fits in memory and in a night).
     let path = study();
     let o = run(&[
         "sweep",
         &path,
         "--param",
-        "path.wheel_speed=28:36:3",
+        "path.wheel_speed=28:36:1000",
         "--variants",
-        "100000000000000",
+        "1000000",
         "--backend",
         "cpu",
         "--out",
@@ -314,7 +315,7 @@ fn a_run_beyond_a_night_is_refused_before_it_starts() {
     ]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(
-        text(&o).contains("work: 300000000000000 variants") && text(&o).contains("pass --yes"),
+        text(&o).contains("work: 1000000000 variants") && text(&o).contains("pass --yes"),
         "{}",
         text(&o)
     );
