@@ -347,3 +347,29 @@ fn shards_exit_0_the_merge_and_a_rerun_exit_with_the_verdict() {
     let (code, _, all) = run_whole(&["--no-verdict-exit"]);
     assert_eq!(code, Some(0), "{all}");
 }
+
+/// `studies/kitchen-spout-release.toml` is the kitchen spout with the
+/// plant's targets: the same study in every key but its name, description
+/// and `[targets]`, so that a change to one file cannot leave the other
+/// behind unnoticed.
+#[test]
+fn the_released_kitchen_spout_is_the_kitchen_spout_with_targets() {
+    let read = |name: &str| -> toml::Table {
+        let text = std::fs::read_to_string(study_path(name)).unwrap();
+        text.parse().unwrap()
+    };
+    let (mut plain, mut released) = (read("kitchen-spout.toml"), read("kitchen-spout-release.toml"));
+    assert!(plain.get("targets").is_none(), "kitchen-spout.toml has no targets");
+    let targets = released
+        .remove("targets")
+        .expect("kitchen-spout-release.toml has [targets]");
+    assert_eq!(targets.as_table().map(|t| t.len()), Some(3), "{targets}");
+    for study in [&mut plain, &mut released] {
+        let table = study.get_mut("study").and_then(|s| s.as_table_mut()).unwrap();
+        assert!(table.remove("name").is_some() && table.remove("description").is_some());
+    }
+    assert_eq!(
+        plain, released,
+        "the two files differ beyond name, description and [targets]"
+    );
+}
