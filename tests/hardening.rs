@@ -506,10 +506,11 @@ fn a_batch_larger_than_memory_is_refused_before_anything_runs() {
 }
 
 /// Work held in memory whole (a sweep's grid point, a tune's verification,
-/// a rare-event run) is refused before it runs where it does not fit, with
+/// a rare-event run, each engine's run of `bench`) is refused before it runs where it does not fit, with
 /// `--yes` too (found by the option fuzzer: `tune --verify-variants 1e12
 /// --yes` aborted after the search, whose estimate of 3 200 variants left
-/// the verification out; `cli::tune`'s unit test checks the count).
+/// the verification out, and `bench --variants 1e12` aborted at once;
+/// `cli::tune`'s unit test checks the count).
 #[test]
 fn work_in_memory_larger_than_memory_is_refused_before_anything_runs() {
     let dir = tempfile::tempdir().unwrap();
@@ -551,7 +552,17 @@ fn work_in_memory_larger_than_memory_is_refused_before_anything_runs() {
         &common,
     ]
     .concat();
-    for args in [tune, sweep] {
+    let bench = vec![
+        "bench",
+        s(&short),
+        "--variants",
+        "1e12",
+        "--time-step",
+        "1e-3",
+        "--backend",
+        "cpu",
+    ];
+    for args in [tune, sweep, bench] {
         let o = crate::common::output_within(grindmc(&args), 60);
         let said = text(&o);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {said}");

@@ -44,6 +44,8 @@ pub(super) fn bench(args: BenchArgs) -> Result<(), CliError> {
     } = args;
 
     let study = load(&study)?;
+    // Each engine's run is held in memory whole.
+    super::check_run_memory(&study, variants)?;
     let plan = PilotPlan {
         seed: study.seed,
         run_variants: variants,
