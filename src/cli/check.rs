@@ -84,7 +84,7 @@ pub(super) fn check(args: CheckArgs) -> Result<(), CliError> {
     // The accuracy pilot is the time-step pilot: its bound said (and a
     // pilot beyond a night refused) before it runs.
     let auto = study.with_auto_time_step(accuracy).map_err(CliError::Input)?;
-    super::say_pilot_cost(&auto, &cpu, &plan)?;
+    super::say_pilot_cost(&auto, &cpu, &plan, false)?;
     let measured = step_accuracy(&study, &cpu, &plan, accuracy).map_err(pilot_error)?;
     print!("{}", accuracy_text(&study, &measured, &plan));
     Ok(())

@@ -185,7 +185,7 @@ fn choose_step(study: Study, threads: Option<usize>, kernel: CpuKernel, plan: Pi
         return Ok(study);
     }
     let cpu = cpu_engine(threads, kernel)?;
-    say_pilot_cost(&study, &cpu, &plan)?;
+    say_pilot_cost(&study, &cpu, &plan, true)?;
     let (chosen, _) = choose_time_step(&study, &cpu, &plan).map_err(|e| match e {
         RunError::Engine(EngineError::Interrupted) => {
             CliError::Interrupted("interrupted during the time-step pilot: nothing written".into())
@@ -204,9 +204,11 @@ fn choose_step(study: Study, threads: Option<usize>, kernel: CpuKernel, plan: Pi
 const ANNOUNCED_PILOT_SECONDS: f64 = 10.0;
 
 /// Says on stderr, before a long pilot runs, the most it can take on this
-/// machine (measured on the ladder's top step); refuses one beyond
-/// [`crate::app::estimate::MAX_HOURS`] at its worst.
-fn say_pilot_cost(study: &Study, cpu: &CpuEngine, plan: &PilotPlan) -> Result<(), CliError> {
+/// machine (measured on the ladder's top step), and, where a run follows
+/// it (`then_runs`; not after `check --accuracy`), when that run will need
+/// `--yes`; refuses a pilot beyond [`crate::app::estimate::MAX_HOURS`] at
+/// its worst.
+fn say_pilot_cost(study: &Study, cpu: &CpuEngine, plan: &PilotPlan, then_runs: bool) -> Result<(), CliError> {
     let worst = crate::app::auto_step::pilot_worst_case(study, plan);
     let top = study.at_time_step(study.auto_top()?)?;
     let rate = crate::app::estimate::estimate_work(&top, cpu, plan.seed, plan.pilot_variants())
@@ -236,7 +238,7 @@ fn say_pilot_cost(study: &Study, cpu: &CpuEngine, plan: &PilotPlan) -> Result<()
     }
     // The run after it integrates at the top step or a finer one: at least this.
     let run_at_least = plan.run_variants as f64 * top.steps_per_variant() as f64 / rate.max(1e-9);
-    let run_note = if run_at_least > crate::app::estimate::MAX_HOURS * 3600.0 {
+    let run_note = if then_runs && run_at_least > crate::app::estimate::MAX_HOURS * 3600.0 {
         format!(
             "; the run after it needs at least {} (at the coarsest step), more than {} h: it will need --yes",
             crate::app::format_duration(run_at_least),

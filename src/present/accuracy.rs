@@ -121,14 +121,39 @@ pub fn accuracy_text(study: &Study, measured: &StepAccuracy, plan: &PilotPlan) -
     if let Some(line) = choice_line(chosen) {
         let _ = writeln!(out, "{line}");
     }
-    let speedup = study.steps_per_variant() as f64 / chosen.steps_per_variant() as f64;
     let _ = writeln!(
         out,
-        "time_step = \"auto\" (accuracy {}) would take {}: {speedup:.2} x {} steps than the study's {}",
+        "time_step = \"auto\" (accuracy {}) would take {}: {} than the study's {}",
         format_number(accuracy),
         seconds(chosen.solver.time_step),
-        if speedup >= 1.0 { "fewer" } else { "more" },
+        step_ratio_text(study.steps_per_variant(), chosen.steps_per_variant()),
         seconds(study.solver.time_step)
     );
     out
+}
+
+/// How the chosen step's count compares with the study's own, as a factor
+/// of at least 1: "2.50 x fewer steps", "51.20 x more steps".
+fn step_ratio_text(own_steps: u64, chosen_steps: u64) -> String {
+    let ratio = own_steps as f64 / chosen_steps.max(1) as f64;
+    if own_steps == chosen_steps {
+        "as many steps".to_string()
+    } else if ratio > 1.0 {
+        format!("{ratio:.2} x fewer steps")
+    } else {
+        format!("{:.2} x more steps", 1.0 / ratio)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::step_ratio_text;
+
+    #[test]
+    fn the_step_ratio_is_a_factor_of_at_least_one_either_way() {
+        assert_eq!(step_ratio_text(1800, 720), "2.50 x fewer steps");
+        // 1e-4 s against 1.953125e-6 s: 51.2 times the steps (it printed "0.02 x more").
+        assert_eq!(step_ratio_text(1800, 92160), "51.20 x more steps");
+        assert_eq!(step_ratio_text(1800, 1800), "as many steps");
+    }
 }
