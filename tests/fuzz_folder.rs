@@ -8,7 +8,8 @@
 //! outside the folders it was given, and never accept a damaged result as
 //! good. Runs `GRINDMC_FUZZ_FOLDER_CASES` damaged folders (default 48) and
 //! `GRINDMC_FUZZ_OPTION_CASES` option sets (default 48), about a minute
-//! each on two cores.
+//! together on two cores, from a fixed seed (`GRINDMC_FUZZ_RANDOM=1` for
+//! new cases).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -26,8 +27,23 @@ use crate::common::{grindmc_cpu, output_text as text, output_within, path_arg as
 /// folder) takes seconds; this much is a hang.
 const DEADLINE_S: u64 = 90;
 
-fn cases(var: &str, default: u32) -> u32 {
-    std::env::var(var).ok().and_then(|v| v.parse().ok()).unwrap_or(default)
+/// The cases `cases_var` asks for (48 by default), drawn from a fixed seed
+/// so that a CI run checks the same cases each time; `GRINDMC_FUZZ_RANDOM=1`
+/// draws new ones (for long runs that look for new defects).
+fn runner(cases_var: &str) -> TestRunner {
+    let cases = std::env::var(cases_var).ok().and_then(|v| v.parse().ok()).unwrap_or(48);
+    let config = Config {
+        cases,
+        failure_persistence: None,
+        max_shrink_iters: 16,
+        ..Config::default()
+    };
+    if std::env::var("GRINDMC_FUZZ_RANDOM").is_ok_and(|v| v == "1") {
+        TestRunner::new(config)
+    } else {
+        let rng = proptest::test_runner::TestRng::deterministic_rng(config.rng_algorithm);
+        TestRunner::new_with_rng(config, rng)
+    }
 }
 
 fn study() -> String {
@@ -401,12 +417,7 @@ fn args_with_out(args: &[String], out: &Path) -> Vec<String> {
 fn damaged_results_folders_neither_hang_nor_write_outside_nor_pass_as_good() {
     let fixtures_dir = tempfile::tempdir().unwrap();
     let (base, other, batch) = fixtures(fixtures_dir.path());
-    let mut runner = TestRunner::new(Config {
-        cases: cases("GRINDMC_FUZZ_FOLDER_CASES", 48),
-        failure_persistence: None,
-        max_shrink_iters: 16,
-        ..Config::default()
-    });
+    let mut runner = runner("GRINDMC_FUZZ_FOLDER_CASES");
     let reader = prop_oneof![
         Just(Reader::Report),
         Just(Reader::ReportNoVerify),
@@ -643,12 +654,7 @@ fn option_args(case: &OptionCase, a: &Path, b: &Path, scratch: &Path) -> Vec<Str
 fn edge_values_of_sweep_tune_and_compare_options_end_cleanly() {
     let fixtures_dir = tempfile::tempdir().unwrap();
     let (base, other, _) = fixtures(fixtures_dir.path());
-    let mut runner = TestRunner::new(Config {
-        cases: cases("GRINDMC_FUZZ_OPTION_CASES", 48),
-        failure_persistence: None,
-        max_shrink_iters: 16,
-        ..Config::default()
-    });
+    let mut runner = runner("GRINDMC_FUZZ_OPTION_CASES");
     let outcome = runner.run(&option_case(), |case| {
         let root = tempfile::tempdir().unwrap();
         let (a, b) = (root.path().join("a"), root.path().join("b"));
