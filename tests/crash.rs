@@ -8,13 +8,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Stdio};
 use std::time::{Duration, Instant};
 
-use arrow_array::RecordBatch;
-use grindmc::output::files::{
-    LOCK_FILE, PART_FILE, RESULTS_MANIFEST, SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE, WORK_DIR,
-};
-use grindmc::output::parquet::read_table;
+use grindmc::output::files::{LOCK_FILE, RESULTS_MANIFEST, WORK_DIR};
 
-use crate::common::{grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run, study_path};
+use crate::common::{
+    assert_same_results, grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run, study_path,
+};
 
 /// Batches of 2 000 variants: 50 per shard, so that assembly and merge
 /// take long enough to be hit at several moments.
@@ -46,28 +44,6 @@ fn args(out: &Path, shard: Option<&str>) -> Vec<String> {
 
 fn strs(args: &[String]) -> Vec<&str> {
     args.iter().map(String::as_str).collect()
-}
-
-fn table(path: &Path) -> RecordBatch {
-    let t = read_table(path).unwrap_or_else(|e| panic!("{e}"));
-    arrow_select::concat::concat_batches(&t.schema, &t.batches).expect("concat")
-}
-
-/// The four result tables of `a` and `b` hold the same rows (metadata,
-/// which records timings, aside).
-fn assert_same_results(a: &Path, b: &Path, when: &str) {
-    for name in [SEGMENTS_FILE, PART_FILE, VARIANTS_FILE, SAMPLES_FILE] {
-        let (x, y) = (table(&a.join(name)), table(&b.join(name)));
-        assert_eq!(x.schema().fields(), y.schema().fields(), "{when}: {name}: schema");
-        assert_eq!(x.num_rows(), y.num_rows(), "{when}: {name}: rows");
-        for (k, (cx, cy)) in x.columns().iter().zip(y.columns()).enumerate() {
-            assert!(
-                cx.as_ref() == cy.as_ref(),
-                "{when}: {name}: column {} differs",
-                x.schema().field(k).name()
-            );
-        }
-    }
 }
 
 fn durable_batches(out: &Path) -> usize {

@@ -16,8 +16,13 @@ fn study() -> String {
 
 /// A run of 200 variants in batches of 50 into `out` with `seed`.
 fn run_200(out: &Path, seed: &str) -> std::process::Output {
+    run_200_with(out, seed, &[])
+}
+
+/// [`run_200`] with `extra` arguments.
+fn run_200_with(out: &Path, seed: &str, extra: &[&str]) -> std::process::Output {
     let path = study();
-    run(&[
+    let mut args = vec![
         "run",
         &path,
         "--variants",
@@ -30,7 +35,9 @@ fn run_200(out: &Path, seed: &str) -> std::process::Output {
         "all",
         "--out",
         s(out),
-    ])
+    ];
+    args.extend_from_slice(extra);
+    run(&args)
 }
 
 /// A run of seed `seed` whose four batches stay in its working folder
@@ -361,22 +368,7 @@ fn a_finished_run_with_a_damaged_file_is_not_already_complete() {
     assert_eq!(o.status.code(), Some(5), "{said}");
     assert!(!said.contains("already complete"), "{said}");
     assert!(said.contains(PART_FILE) && said.contains("--force"), "{said}");
-    let path = study();
-    let forced = run(&[
-        "run",
-        &path,
-        "--variants",
-        "200",
-        "--batch-size",
-        "50",
-        "--seed",
-        "1",
-        "--keep",
-        "all",
-        "--force",
-        "--out",
-        s(&a),
-    ]);
+    let forced = run_200_with(&a, "1", &["--force"]);
     assert_eq!(forced.status.code(), Some(0), "{}", text(&forced));
     let again = run_200(&a, "1");
     assert_eq!(again.status.code(), Some(0), "{}", text(&again));

@@ -8,12 +8,13 @@ use std::time::{Duration, Instant};
 
 use arrow_array::{Array, Float64Array, RecordBatch};
 use grindmc::output::description::RESULTS_REVISION;
-use grindmc::output::files::PART_FILE;
 use grindmc::output::files::WORK_DIR;
 use grindmc::output::files::{SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
 use grindmc::output::parquet::read_table;
 
-use crate::common::{grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run, study_path};
+use crate::common::{
+    assert_same_results, grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run, study_path,
+};
 
 const STUDY: &str = "kitchen-spout.toml";
 
@@ -25,22 +26,6 @@ fn study() -> String {
 fn table(path: &Path) -> RecordBatch {
     let t = read_table(path).unwrap_or_else(|e| panic!("{e}"));
     arrow_select::concat::concat_batches(&t.schema, &t.batches).expect("concat")
-}
-
-fn assert_same_results(a: &Path, b: &Path) {
-    for name in [SEGMENTS_FILE, PART_FILE, VARIANTS_FILE, SAMPLES_FILE] {
-        let (x, y) = (table(&a.join(name)), table(&b.join(name)));
-        // Fields only: the metadata holds timings, which differ between runs.
-        assert_eq!(x.schema().fields(), y.schema().fields(), "{name}: schema");
-        assert_eq!(x.num_rows(), y.num_rows(), "{name}: rows");
-        for (k, (cx, cy)) in x.columns().iter().zip(y.columns()).enumerate() {
-            assert!(
-                cx.as_ref() == cy.as_ref(),
-                "{name}: column {} differs",
-                x.schema().field(k).name()
-            );
-        }
-    }
 }
 
 fn reference(dir: &Path, variants: &str) -> PathBuf {
@@ -123,7 +108,7 @@ fn killed_run_resumes_to_identical_results() {
         text(&o)
     );
     assert!(!out.join(WORK_DIR).exists(), "the working folder is removed at the end");
-    assert_same_results(&reference, &out);
+    assert_same_results(&reference, &out, "");
 }
 
 #[test]
@@ -165,7 +150,7 @@ fn damaged_batch_is_recomputed_not_used() {
         "{}",
         text(&o)
     );
-    assert_same_results(&reference, &out);
+    assert_same_results(&reference, &out, "");
 }
 
 #[cfg(unix)]
@@ -197,7 +182,7 @@ fn sigterm_stops_cleanly_and_the_run_resumes() {
     assert!(!out.join(SEGMENTS_FILE).exists());
     let o = run(&args);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
-    assert_same_results(&reference, &out);
+    assert_same_results(&reference, &out, "");
 }
 
 #[test]
@@ -363,7 +348,7 @@ fn shards_merge_to_the_single_run() {
     let merged = dir.path().join("merged");
     let o = run(&["merge", s(&merged), s(&parts[2]), s(&parts[0]), s(&parts[1])]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
-    assert_same_results(&reference, &merged);
+    assert_same_results(&reference, &merged, "");
 }
 
 #[test]
