@@ -28,3 +28,13 @@ pub(crate) fn flag() -> &'static AtomicBool {
 pub fn requested() -> bool {
     REQUESTED.load(Ordering::Relaxed)
 }
+
+/// A safe point of a command (assembly, compare, report): once an
+/// interrupt was requested, the command's own `interrupted` error, so that
+/// it stops there and writes nothing more.
+pub(crate) fn stop_point<E>(interrupted: impl FnOnce() -> E) -> Result<(), E> {
+    if requested() {
+        return Err(interrupted());
+    }
+    Ok(())
+}

@@ -193,3 +193,29 @@ pub fn assert_same_results(a: &Path, b: &Path, when: &str) {
         }
     }
 }
+
+/// `grindmc run` of the short study at a coarse step (cheap variants, result
+/// files of the usual shape) into `out`, in batches of `batch`, with
+/// `extra` arguments.
+pub fn short_run(out: &Path, variants: &str, batch: &str, extra: &[&str]) -> Vec<String> {
+    let study = study_path("bench/basin-mixer-short.toml");
+    let args = [
+        "run",
+        path_arg(&study),
+        "--variants",
+        variants,
+        "--batch-size",
+        batch,
+        "--time-step",
+        "1e-3",
+    ];
+    let mut args: Vec<String> = args.iter().map(|a| a.to_string()).collect();
+    args.extend(["--backend", "cpu", "--out", path_arg(out)].map(String::from));
+    args.extend(extra.iter().map(|a| a.to_string()));
+    args
+}
+
+/// Owned arguments as the `&str`s the runners take.
+pub fn strs(args: &[String]) -> Vec<&str> {
+    args.iter().map(String::as_str).collect()
+}

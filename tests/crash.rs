@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use grindmc::output::files::{LOCK_FILE, RESULTS_MANIFEST, WORK_DIR};
 
 use crate::common::{
-    assert_same_results, grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run, study_path,
+    assert_same_results, grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run, short_run, strs,
 };
 
 /// Batches of 2 000 variants: 50 per shard, so that assembly and merge
@@ -21,29 +21,10 @@ const BATCHES_PER_SHARD: usize = 50;
 
 /// The short study at a coarse step: cheap batches, a long assembly.
 fn args(out: &Path, shard: Option<&str>) -> Vec<String> {
-    let study = study_path("bench/basin-mixer-short.toml");
-    let mut args: Vec<String> = [
-        "run",
-        s(&study),
-        "--variants",
-        VARIANTS,
-        "--batch-size",
-        "2000",
-        "--time-step",
-        "1e-3",
-    ]
-    .iter()
-    .map(|a| a.to_string())
-    .collect();
-    args.extend(["--out".to_string(), s(out).to_string()]);
-    if let Some(k) = shard {
-        args.extend(["--shard".to_string(), k.to_string()]);
+    match shard {
+        Some(k) => short_run(out, VARIANTS, "2000", &["--shard", k]),
+        None => short_run(out, VARIANTS, "2000", &[]),
     }
-    args
-}
-
-fn strs(args: &[String]) -> Vec<&str> {
-    args.iter().map(String::as_str).collect()
 }
 
 fn durable_batches(out: &Path) -> usize {

@@ -21,7 +21,7 @@ use grindmc::output::files::{
 use proptest::prelude::*;
 use proptest::test_runner::{Config, TestRunner};
 
-use crate::common::{grindmc_cpu, output_text as text, output_within, path_arg as s, run_cli as run, study_path};
+use crate::common::{grindmc_cpu, output_text as text, output_within, path_arg as s, run_cli as run, strs, study_path};
 
 /// The slowest case (a tiny run with its pilot, or verification of a
 /// folder) takes seconds; this much is a hang.
@@ -68,10 +68,6 @@ fn run_args(out: &Path) -> Vec<String> {
     let mut args: Vec<String> = args.iter().map(|a| a.to_string()).collect();
     args.push(s(out).to_string());
     args
-}
-
-fn strs(args: &[String]) -> Vec<&str> {
-    args.iter().map(String::as_str).collect()
 }
 
 fn within(args: &[&str]) -> Output {

@@ -12,7 +12,9 @@ use grindmc::output::files::RESULTS_MANIFEST;
 use grindmc::output::files::WORK_DIR;
 use grindmc::output::files::{SEGMENTS_FILE, VARIANTS_FILE};
 
-use crate::common::{grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run, study_path};
+use crate::common::{
+    grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run, short_run, strs, study_path,
+};
 
 const STUDY: &str = "kitchen-spout.toml";
 
@@ -664,27 +666,10 @@ fn sigterm_when_pid(args: &[&str], ready: impl Fn(u32) -> bool) -> Output {
 
 /// A run of the short study at a coarse step, long in assembly: 200 batches.
 fn long_assembly(out: &Path, shard: Option<&str>) -> Vec<String> {
-    let study = study_path("bench/basin-mixer-short.toml");
-    let mut args: Vec<String> = [
-        "run",
-        s(&study),
-        "--variants",
-        "400000",
-        "--batch-size",
-        "2000",
-        "--time-step",
-        "1e-3",
-        "--out",
-        s(out),
-        "--yes",
-    ]
-    .iter()
-    .map(|a| a.to_string())
-    .collect();
-    if let Some(k) = shard {
-        args.extend(["--shard".to_string(), k.to_string()]);
+    match shard {
+        Some(k) => short_run(out, "400000", "2000", &["--yes", "--shard", k]),
+        None => short_run(out, "400000", "2000", &["--yes"]),
     }
-    args
 }
 
 #[test]
@@ -869,29 +854,6 @@ fn a_long_time_step_pilot_says_its_bound_before_it_runs_and_answers_sigterm() {
     assert!(!said().contains("0.00000000000"), "{}", said());
 }
 
-/// A run of the short study at a coarse step (cheap variants, files of
-/// the usual shape) into `out`.
-fn short_run(out: &Path, variants: &str, batch: &str) -> Vec<String> {
-    let study = study_path("bench/basin-mixer-short.toml");
-    let args = [
-        "run",
-        s(&study),
-        "--variants",
-        variants,
-        "--batch-size",
-        batch,
-        "--time-step",
-        "1e-3",
-    ];
-    let mut args: Vec<String> = args.iter().map(|a| a.to_string()).collect();
-    args.extend(["--backend", "cpu", "--out", s(out)].map(String::from));
-    args
-}
-
-fn strs(args: &[String]) -> Vec<&str> {
-    args.iter().map(String::as_str).collect()
-}
-
 /// Sweep, tune, compare and report answer the first SIGTERM as `run` does:
 /// they stop at the next safe point, write nothing and exit 130. The signal
 /// comes as soon as each command has installed its handler, so it lands in
@@ -903,7 +865,7 @@ fn sweep_tune_compare_and_report_answer_sigterm_with_130_and_write_nothing() {
     let a = dir.path().join("a");
     // 100 000 variants of the short study (45 MB of results: reading and
     // verifying them outlasts the signal's delivery), in two seconds.
-    let o = run(&strs(&short_run(&a, "100000", "10000")));
+    let o = run(&strs(&short_run(&a, "100000", "10000", &[])));
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
     let path = study();
     let sweep_out = dir.path().join("sweep");
@@ -1003,7 +965,7 @@ fn with_file_size_limit(mut command: Command, bytes: u64) -> Command {
 fn a_final_file_that_does_not_fit_names_itself_and_the_run_resumes() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("res");
-    let args = short_run(&out, "20000", "2000");
+    let args = short_run(&out, "20000", "2000", &[]);
     let args = strs(&args);
     // A batch's files are about 0.9 MB, the assembled samples file 2.7 MB,
     // the variants file 5.9 MB.
@@ -1031,7 +993,7 @@ fn a_final_file_that_does_not_fit_names_itself_and_the_run_resumes() {
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
     assert!(text(&o).contains("resumed: 10 completed batches"), "{}", text(&o));
     let clean = dir.path().join("clean");
-    let c = run(&strs(&short_run(&clean, "20000", "2000")));
+    let c = run(&strs(&short_run(&clean, "20000", "2000", &[])));
     assert_eq!(c.status.code(), Some(0), "{}", text(&c));
     for file in [SEGMENTS_FILE, VARIANTS_FILE] {
         let (x, y) = (

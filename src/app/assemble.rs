@@ -355,10 +355,7 @@ struct SegmentReads<'a> {
 /// stops before the next step, leaving every file it wrote whole and
 /// nothing published; the batches or shards stay for the next try.
 fn stop_point() -> Result<(), DurableError> {
-    if crate::interrupt::requested() {
-        return Err(DurableError::InterruptedAssembly);
-    }
-    Ok(())
+    crate::interrupt::stop_point(|| DurableError::InterruptedAssembly)
 }
 
 /// The per-batch (or per-shard) files [`assemble`] reads, pairwise of the

@@ -43,10 +43,7 @@ pub enum CompareError {
 /// A safe point of the comparison: after an interrupt it stops, and writes
 /// nothing.
 fn stop_if_interrupted() -> Result<(), CompareError> {
-    if crate::interrupt::requested() {
-        return Err(CompareError::Interrupted);
-    }
-    Ok(())
+    crate::interrupt::stop_point(|| CompareError::Interrupted)
 }
 
 /// Refuses an `--out` that is not a Parquet file name the comparison may

@@ -500,13 +500,12 @@ fn runtime(e: impl Into<anyhow::Error>) -> CliError {
     CliError::Runtime(e.into())
 }
 
-/// Prints the work estimate of `variants` variants of `study` and refuses
-/// (bad input) a run above the limits of [`crate::app::estimate`] unless `yes`.
-/// Estimates the work of `variants` variants and refuses it beyond the
-/// limits without `--yes`; `in_memory` work (sweep, tune) writes no batches.
-/// `variants` is the work's whole count; `in_memory`, for work held in
-/// memory (no batches, no assembly), the variants of its largest single
-/// run, refused before anything runs where they do not fit.
+/// Prints the work estimate of `variants` variants of `study` (the work's
+/// whole count) and refuses (bad input) a run above the limits of
+/// [`crate::app::estimate`] unless `yes`. `in_memory`, for work held in
+/// memory (sweep, tune, rare-event runs: no batches, no assembly), is the
+/// variants of its largest single run, refused before anything runs where
+/// they do not fit.
 fn check_work(
     study: &Study,
     engine: &dyn Engine,

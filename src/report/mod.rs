@@ -61,10 +61,7 @@ pub(crate) enum ReportError {
 /// A safe point of the report: after an interrupt it stops before the next
 /// section, and writes nothing.
 fn stop_if_interrupted() -> Result<(), ReportError> {
-    if crate::interrupt::requested() {
-        return Err(ReportError::Interrupted);
-    }
-    Ok(())
+    crate::interrupt::stop_point(|| ReportError::Interrupted)
 }
 
 /// What `grindmc report` prints after writing the file.
