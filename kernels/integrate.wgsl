@@ -45,9 +45,18 @@ struct VariantState {
     fail_record: u32,    // where it failed: record and local step (1-based)
     fail_step: u32,
     steps_done: u32,     // steps integrated so far, warm-up included (the host checks it)
-    _pad1: u32,
-    _pad2: u32,
-    _pad3: u32,
+    probe_next: u32,     // the next surface probe to record (docs/model.md §16)
+    impulse: f32,        // Kahan sum of the impulse over the path so far, N*s, and its compensation
+    impulse_c: f32,
+}
+
+// Where the patch centre passes a surface probe (host: ProbeParams). 4 words.
+// The table ends with a probe at segment NO_SLOT, which is never reached.
+struct Probe {
+    segment: u32,        // segment index
+    step: u32,           // local step (0-based) during which it is passed
+    fraction: f32,       // of that step's advance
+    _pad0: u32,
 }
 
 // Running metrics of one variant on one segment (host: SegmentAccum). 12 words.
@@ -73,6 +82,13 @@ struct SegmentAccum {
 @group(0) @binding(4) var<storage, read_write> states: array<VariantState>;
 @group(0) @binding(5) var<storage, read_write> harmonic_phases: array<vec2<u32>>;
 @group(0) @binding(6) var<storage, read_write> accums: array<SegmentAccum>;
+@group(0) @binding(7) var<storage, read> probes: array<Probe>;
+// Cumulative impulse at each probe, N*s: arrayLength(&probes) slots per variant.
+@group(0) @binding(8) var<storage, read_write> probe_values: array<f32>;
+
+fn passes_probe(p: Probe, slot: u32, k: u32) -> bool {
+    return p.segment == slot && p.step == k;
+}
 
 fn excitation_at(wheel: vec2<u32>, harmonic: f32) -> Excitation {
     let phi = phase_radians(wheel);
@@ -163,6 +179,13 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
     if (recording && params.k_start == 0u) {
         acc.fn_start = normal_force(m, pen0.x, pen0.y);
     }
+    // The surface probes (docs/model.md §16): the impulse so far, the force
+    // at the step's start, and the next probe, held in registers.
+    var impulse = vec2<f32>(st.impulse, st.impulse_c);
+    var f_prev = select(acc.fn_end, acc.fn_start, params.k_start == 0u);
+    var next = st.probe_next;
+    var probe = probes[next];
+    let probe_base = i * arrayLength(&probes);
 
     for (var s = 0u; s < params.n_steps; s++) {
         let k = params.k_start + s;
@@ -220,6 +243,26 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
             acc.fn_max = max(acc.fn_max, f);
             sum = kahan_add(sum, f, params.one);
             sum_sq = kahan_add(sum_sq, f * f, params.one);
+            // Up to MAX_PROBES_PER_STEP probes per step, unrolled (no inner loop).
+            let increment = 0.5 * (f_prev + f) * time_step;
+            let before = impulse.x - impulse.y;
+            if (passes_probe(probe, params.metric_slot, k)) {
+                probe_values[probe_base + next] = before + probe.fraction * increment;
+                next += 1u;
+                probe = probes[next];
+                if (passes_probe(probe, params.metric_slot, k)) {
+                    probe_values[probe_base + next] = before + probe.fraction * increment;
+                    next += 1u;
+                    probe = probes[next];
+                    if (passes_probe(probe, params.metric_slot, k)) {
+                        probe_values[probe_base + next] = before + probe.fraction * increment;
+                        next += 1u;
+                        probe = probes[next];
+                    }
+                }
+            }
+            impulse = kahan_add(impulse, increment, params.one);
+            f_prev = f;
         }
     }
 
@@ -232,6 +275,9 @@ fn integrate(@builtin(global_invocation_id) gid: vec3<u32>) {
     st.wheel_lo = wheel.x;
     st.wheel_hi = wheel.y;
     st.run = runs.run;
+    st.probe_next = next;
+    st.impulse = impulse.x;
+    st.impulse_c = impulse.y;
     states[i] = st;
     store_harmonic(i, 0u, h0);
     store_harmonic(i, 1u, h1);

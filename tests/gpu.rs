@@ -178,11 +178,12 @@ fn host_structs_match_naga_reflection() {
             fail_record,
             fail_step,
             steps_done,
-            _pad1,
-            _pad2,
-            _pad3
+            probe_next,
+            impulse,
+            impulse_c
         ]
     );
+    assert_layout!(r, "Probe", layout::ProbeParams, [segment, step, fraction, _pad0]);
     assert_layout!(
         r,
         "SegmentAccum",

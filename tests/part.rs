@@ -58,6 +58,7 @@ fn outcomes() -> Vec<VariantOutcome> {
         index,
         segments,
         failure: None,
+        probes: Vec::new(),
     };
     vec![
         // 0: good everywhere (the air move's loss of contact does not count).
@@ -77,6 +78,7 @@ fn outcomes() -> Vec<VariantOutcome> {
             index: 6,
             segments: vec![],
             failure: Some(Failure::NonFinite { time: 0.1 }),
+            probes: Vec::new(),
         },
     ]
 }
@@ -114,6 +116,7 @@ fn a_share_no_segment_can_produce_is_null() {
         index: 0,
         segments: vec![m(0.0, 50.0)],
         failure: None,
+        probes: Vec::new(),
     }];
     let p = part_statistics(&outcomes, &contact_only);
     let none = (None, None, None);
@@ -148,6 +151,7 @@ fn a_share_no_segment_can_produce_is_null() {
         index: 0,
         segments: vec![],
         failure: Some(Failure::NonFinite { time: 0.0 }),
+        probes: Vec::new(),
     }];
     let p = part_statistics(&failed, &rules());
     assert_eq!((p.n_variants, p.n_failed, triples(&p)), (1, 1, [none; 4]));

@@ -57,6 +57,7 @@ impl Engine for BernoulliEngine {
                         removal: None,
                     }],
                     failure: None,
+                    probes: Vec::new(),
                 }
             })
             .collect())

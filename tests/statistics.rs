@@ -160,6 +160,7 @@ fn failed_variants_are_excluded_and_counted() {
         index: i,
         segments: vec![metrics(if lost { 0.0 } else { 10.0 + i as f64 }, 50.0 + i as f64, lost)],
         failure: None,
+        probes: Vec::new(),
     };
     let outcomes = vec![
         ok(0, false),
@@ -168,6 +169,7 @@ fn failed_variants_are_excluded_and_counted() {
             index: 2,
             segments: vec![],
             failure: Some(Failure::NonFinite { time: 0.1 }),
+            probes: Vec::new(),
         },
         ok(3, false),
         ok(4, false),

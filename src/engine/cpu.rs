@@ -503,6 +503,8 @@ fn step_end<L: Real>(
 pub struct PackStep<'a, L> {
     /// Segment index.
     pub segment: usize,
+    /// The step's index within the segment (0: its first step).
+    pub step: usize,
     /// Local time of the step end, s.
     pub tau: f64,
     pub q: &'a [L; 3],
@@ -613,6 +615,7 @@ pub(crate) fn walk_pack_until<L: Real>(
             if let Some(segment) = j {
                 visit(&PackStep {
                     segment,
+                    step: k,
                     tau: tau_end,
                     q: &q,
                     v: &v,
@@ -644,26 +647,86 @@ fn integrate_samples<L: Real>(study: &Study, samples: &[Sample], stop: &AtomicBo
     let models: Vec<VariantModel> = samples.iter().map(|s| study.variant_model(&s.values)).collect();
     let refs: Vec<&VariantModel> = models.iter().collect();
     let mut accs: Vec<Accumulator<L>> = study.segments.iter().map(|_| Accumulator::new()).collect();
+    let layout = study.surface_layout();
+    let mut probes = layout.as_ref().map(LaneProbes::<L>::new);
     let failures = walk_pack_until::<L>(study, &refs, stop, |step| {
-        accs[step.segment].record(&step.ends, step.fn_start, step.fn_, step.law, time_step)
+        accs[step.segment].record(&step.ends, step.fn_start, step.fn_, step.law, time_step);
+        if let Some(p) = &mut probes {
+            p.record(step.segment, step.step, step.fn_start, step.fn_, time_step);
+        }
     })?;
     let outcomes = samples
         .iter()
         .zip(failures)
         .enumerate()
-        .map(|(lane, (sample, failure))| VariantOutcome {
-            index: sample.index,
-            segments: match failure {
-                Some(_) => Vec::new(),
-                None => accs
-                    .iter()
-                    .map(|a| a.finish(lane, &models[lane].machine, time_step))
-                    .collect(),
-            },
-            failure,
+        .map(|(lane, (sample, failure))| {
+            if failure.is_some() {
+                return VariantOutcome {
+                    index: sample.index,
+                    failure,
+                    ..VariantOutcome::default()
+                };
+            }
+            let mut segments: Vec<SegmentMetrics> = accs
+                .iter()
+                .map(|a| a.finish(lane, &models[lane].machine, time_step))
+                .collect();
+            let at_probes = match (&layout, &probes) {
+                (Some(layout), Some(p)) => {
+                    let at_probes = p.lane(lane);
+                    study.fill_surface_metrics(layout, &sample.values, &at_probes, &mut segments);
+                    at_probes
+                }
+                _ => Vec::new(),
+            };
+            VariantOutcome {
+                index: sample.index,
+                segments,
+                failure: None,
+                probes: at_probes,
+            }
         })
         .collect();
     Some(outcomes)
+}
+
+/// The cumulative impulse at the surface probes, lane by lane: what
+/// [`crate::model::surface::ProbeRecorder`] does for one variant. Every
+/// lane passes a probe at the same step (the path is the same), so only
+/// the values are per lane.
+struct LaneProbes<'a, L> {
+    probes: &'a [crate::model::surface::Probe],
+    next: usize,
+    impulse: L,
+    at_probes: Vec<L>,
+}
+
+impl<'a, L: Real> LaneProbes<'a, L> {
+    fn new(layout: &'a crate::model::surface::SurfaceLayout) -> Self {
+        LaneProbes {
+            probes: &layout.probes,
+            next: 0,
+            impulse: L::splat(0.0),
+            at_probes: vec![L::splat(0.0); layout.probes.len()],
+        }
+    }
+
+    #[inline(always)]
+    fn record(&mut self, segment: usize, step: usize, fn_start: L, fn_end: L, time_step: f64) {
+        let increment = L::splat(0.5) * (fn_start + fn_end) * L::splat(time_step);
+        while let Some(p) = self.probes.get(self.next) {
+            if (p.segment, p.step) != (segment, step) {
+                break;
+            }
+            self.at_probes[self.next] = self.impulse + L::splat(p.fraction) * increment;
+            self.next += 1;
+        }
+        self.impulse += increment;
+    }
+
+    fn lane(&self, lane: usize) -> Vec<f64> {
+        self.at_probes.iter().map(|v| v.lane(lane)).collect()
+    }
 }
 
 #[cfg(test)]

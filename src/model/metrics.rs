@@ -32,6 +32,11 @@ pub struct SegmentMetrics {
     pub impulse: f64,
     /// Kp·v_belt·impulse, m³ (None without a Preston coefficient).
     pub removal: Option<f64>,
+    /// The smallest and largest finished-surface error over the segment's
+    /// judged stations, m (docs/model.md §16; None without `[surface]`, on
+    /// an air move and on a segment without stations).
+    pub error_min: Option<f64>,
+    pub error_max: Option<f64>,
 }
 
 /// One segment's steps reduced as every engine keeps them: the step count,
@@ -122,12 +127,15 @@ impl Failure {
 }
 
 /// The outcome of one variant: its metrics per segment, or its failure.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct VariantOutcome {
     pub index: u64,
     /// Metrics per segment; empty when the variant failed.
     pub segments: Vec<SegmentMetrics>,
     pub failure: Option<Failure>,
+    /// The cumulative impulse at the surface layout's probes, N·s
+    /// (docs/model.md §16); empty without `[surface]` or when it failed.
+    pub probes: Vec<f64>,
 }
 
 /// The state at one recorded step end, as an engine's step-by-step walk reports it (`grindmc trace`).

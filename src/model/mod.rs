@@ -14,6 +14,7 @@
 pub mod loss;
 pub mod metrics;
 pub mod real;
+pub mod surface;
 
 use nalgebra::{Complex, Matrix3, Matrix6, Vector3};
 

@@ -116,6 +116,19 @@ pub(crate) fn open_file(path: &Path) -> Result<File, OutputError> {
 #[derive(Clone)]
 pub(crate) struct Footer(ArrowReaderMetadata);
 
+impl Footer {
+    /// Whether the file has a column (a leaf) of this exact name.
+    pub(crate) fn has_column(&self, name: &str) -> bool {
+        self.0
+            .metadata()
+            .file_metadata()
+            .schema_descr()
+            .columns()
+            .iter()
+            .any(|c| c.name() == name)
+    }
+}
+
 /// Reads and parses `path`'s footer.
 pub(crate) fn read_footer(path: &Path) -> Result<Footer, OutputError> {
     let file = open_file(path)?;

@@ -69,7 +69,7 @@ macro_rules! metric_column {
 /// The metric columns of `variants.parquet`, in file order, after
 /// `variant`, `segment`, `failed` and `lost`. The metrics derived exactly
 /// from these ([`DERIVED_METRICS`]) are not stored.
-const METRIC_COLUMNS: [MetricColumn; 7] = [
+const METRIC_COLUMNS: [MetricColumn; 9] = [
     metric_column!(loss_time, "s", "time with Fn = 0"),
     metric_column!(longest_loss, "s", "longest run of Fn = 0"),
     metric_column!(
@@ -82,7 +82,23 @@ const METRIC_COLUMNS: [MetricColumn; 7] = [
     metric_column!(fn_max, "N", "maximum normal force"),
     metric_column!(fn_rms, "N", "RMS normal force"),
     metric_column!(impulse, "N*s", "integral of Fn dt (trapezoidal rule)"),
+    metric_column!(
+        error_min,
+        "m",
+        "smallest finished-surface error over the segment's stations (docs/model.md §16; null without [surface] and on air moves)",
+        optional
+    ),
+    metric_column!(
+        error_max,
+        "m",
+        "largest finished-surface error over the segment's stations (null without [surface] and on air moves)",
+        optional
+    ),
 ];
+
+/// The metric columns that files written before `[surface]` existed lack:
+/// a reader takes them as null there.
+const SURFACE_COLUMNS: [&str; 2] = ["error_min", "error_max"];
 
 /// The metrics of [`SegmentMetrics`] that `variants.parquet` does not
 /// store, each with how a reader derives it exactly (bit for bit) from
@@ -199,12 +215,21 @@ pub(crate) struct VariantRow {
 /// The columns of `variants.parquet` that judging a part (and the
 /// `--keep flagged` rule) needs: [`part_rows`] decodes a batch read with
 /// only these.
-pub(crate) const PART_COLUMNS: [&str; 6] = ["variant", "segment", "failed", "lost", "fn_min", "fn_max"];
+pub(crate) const PART_COLUMNS: [&str; 8] = [
+    "variant",
+    "segment",
+    "failed",
+    "lost",
+    "fn_min",
+    "fn_max",
+    "error_min",
+    "error_max",
+];
 
 /// The columns of `variants.parquet` that a segment's statistics
 /// ([`crate::stats::SegmentColumns`]) and sensitivity read: [`statistics_rows`]
 /// decodes a batch read with only these.
-pub(crate) const STATISTICS_COLUMNS: [&str; 9] = [
+pub(crate) const STATISTICS_COLUMNS: [&str; 11] = [
     "variant",
     "segment",
     "failed",
@@ -214,7 +239,18 @@ pub(crate) const STATISTICS_COLUMNS: [&str; 9] = [
     "fn_min",
     "fn_max",
     "impulse",
+    "error_min",
+    "error_max",
 ];
+
+/// `names` without the [`SURFACE_COLUMNS`] that the file of `footer` lacks.
+fn present_in<'a>(footer: &Footer, names: &[&'a str]) -> Vec<&'a str> {
+    names
+        .iter()
+        .copied()
+        .filter(|n| !SURFACE_COLUMNS.contains(n) || footer.has_column(n))
+        .collect()
+}
 
 /// Decodes a batch of the [`PART_COLUMNS`] only: each row's metrics hold
 /// `lost`, `fn_min` and `fn_max` (the other metrics zero), and no failure
@@ -246,9 +282,10 @@ fn rows_of_columns(batch: &RecordBatch, names: &[&str]) -> Result<Vec<VariantRow
     let segment = column::<UInt32Array>(batch, "segment")?;
     let failed = column::<BooleanArray>(batch, "failed")?;
     let lost = column::<BooleanArray>(batch, "lost")?;
+    let in_batch = |name: &str| batch.schema().column_with_name(name).is_some();
     let metrics: Vec<(&MetricColumn, &Float64Array)> = METRIC_COLUMNS
         .iter()
-        .filter(|c| names.contains(&c.name))
+        .filter(|c| names.contains(&c.name) && (in_batch(c.name) || !SURFACE_COLUMNS.contains(&c.name)))
         .map(|c| column::<Float64Array>(batch, c.name).map(|a| (c, a)))
         .collect::<Result<_, _>>()?;
     let get = |c: &Float64Array, row: usize| (!c.is_null(row)).then(|| c.value(row));
@@ -335,16 +372,7 @@ fn segment_bounds(rg: &RowGroupMetaData, segment_column: usize) -> Option<(u32, 
 /// reading only the row groups that may hold it (all of them in files
 /// written before the segment-major order). The batches may still hold
 /// other segments' rows: [`only_segment`] drops them.
-pub(crate) fn segment_columns_reader(
-    path: &Path,
-    j: usize,
-    batch_rows: usize,
-    columns: Option<&[&str]>,
-) -> Result<BatchReader, OutputError> {
-    segment_columns_reader_with(&read_footer(path)?, path, j, batch_rows, columns)
-}
-
-/// [`segment_columns_reader`] over a footer already read ([`read_footer`]):
+/// Over a footer already read ([`read_footer`]):
 /// several readers of one file share it instead of each holding a copy
 /// (a merged shard's footer grows with its row groups).
 pub(crate) fn segment_columns_reader_with(
@@ -589,10 +617,16 @@ fn for_each_segment_batch(
     columns: Option<&[&str]>,
     mut visit: impl FnMut(RecordBatch) -> Result<(), OutputError>,
 ) -> Result<(), OutputError> {
-    let reader = match footer {
-        Some(footer) => segment_columns_reader_with(footer, path, j, 65_536, columns)?,
-        None => segment_columns_reader(path, j, 65_536, columns)?,
+    let read;
+    let footer = match footer {
+        Some(footer) => footer,
+        None => {
+            read = read_footer(path)?;
+            &read
+        }
     };
+    let columns = columns.map(|names| present_in(footer, names));
+    let reader = segment_columns_reader_with(footer, path, j, 65_536, columns.as_deref())?;
     for batch in reader {
         let batch = batch.map_err(|source| OutputError::Arrow {
             path: path.to_path_buf(),
@@ -638,7 +672,7 @@ impl SegmentCursor {
         Ok(SegmentCursor {
             path: path.to_path_buf(),
             j,
-            reader: segment_columns_reader_with(footer, path, j, 8_192, Some(&PART_COLUMNS))?,
+            reader: segment_columns_reader_with(footer, path, j, 8_192, Some(&present_in(footer, &PART_COLUMNS)))?,
             rows: Default::default(),
         })
     }
@@ -797,6 +831,7 @@ mod tests {
                 })
                 .collect(),
             failure: None,
+            probes: Vec::new(),
         };
         variants_batch(&[outcome(0), outcome(1)], 2).expect("batch")
     }

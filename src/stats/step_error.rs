@@ -345,6 +345,7 @@ mod tests {
                 ..Default::default()
             }],
             failure: None,
+            probes: Vec::new(),
         }
     }
 
@@ -455,6 +456,7 @@ mod tests {
             index: 7,
             segments: Vec::new(),
             failure: Some(crate::model::Failure::NonFinite { time: 0.1 }),
+            probes: Vec::new(),
         };
         let errors = step_errors(&coarse, &fine, &rule(), 1000);
         assert!(errors.iter().all(|e| e.error == 0.0), "{errors:?}");
@@ -617,6 +619,7 @@ mod tests {
                     },
                 ],
                 failure: None,
+                probes: Vec::new(),
             })
             .collect();
         let errors = step_errors(&fine, &fine, &rules, 10_000);

@@ -97,6 +97,15 @@ mod range {
     pub const PRESTON: Rule = Rule::Between(0.0, 1e-6);
     /// deg: pose angles, either sign.
     pub const ANGLE: Rule = Rule::Between(-360.0, 360.0);
+    /// m/s: the robot's feed along the part's surface.
+    pub const FEED_SPEED: Rule = Rule::Positive(5.0);
+    /// m: a segment's path length along the part's surface.
+    pub const PATH_LENGTH: Rule = Rule::Between(0.0, 10.0);
+    /// m: the spacing of the surface stations, the contact patch's size.
+    pub const PATCH: Rule = Rule::Positive(0.5);
+    /// m: the machining stock and the tolerance band of the finished surface.
+    pub const STOCK: Rule = Rule::Between(0.0, 0.01);
+    pub const TOLERANCE: Rule = Rule::Positive(0.01);
 }
 
 /// What a key falls back on when the file leaves it out.
@@ -402,8 +411,72 @@ pub(super) const TOLERANCES_PLACEMENT: Quantity = si(
     "the casting's placement offset in the fixture, one per part",
 );
 
+pub(super) const PATH_FEED_SPEED: Quantity = si(
+    "path.feed_speed",
+    "m/s",
+    range::FEED_SPEED,
+    Off("each segment sets its own length or feed speed"),
+    "feed of the part along the wheel for every segment (its length is feed_speed * duration); a number",
+);
+pub(super) const SEGMENT_FEED_SPEED: Quantity = si(
+    "path.segment[].feed_speed",
+    "m/s",
+    range::FEED_SPEED,
+    Key("path.feed_speed"),
+    "the segment's own feed speed; a number",
+);
+pub(super) const SEGMENT_LENGTH: Quantity = si(
+    "path.segment[].length",
+    "m",
+    range::PATH_LENGTH,
+    Key("path.segment[].feed_speed"),
+    "path length along the part's surface (feed_speed * duration where not given; 0 on an air move without either); a number",
+);
+pub(super) const SURFACE_STATION_SPACING: Quantity = si(
+    "surface.station_spacing",
+    "m",
+    range::PATCH,
+    Value(1.0e-3),
+    "spacing of the stations along the path where the finished surface is judged; a number",
+);
+pub(super) const SURFACE_PATCH_WIDTH: Quantity = si(
+    "surface.patch_width",
+    "m",
+    range::PATCH,
+    Required,
+    "width w of the contact patch across the feed (the belt's width in contact); a number",
+);
+pub(super) const SURFACE_PATCH_LENGTH: Quantity = si(
+    "surface.patch_length",
+    "m",
+    range::PATCH,
+    Required,
+    "length of the contact patch along the feed (the cover's contact length at the nominal force); a number",
+);
+pub(super) const SURFACE_STOCK: Quantity = si(
+    "surface.stock",
+    "m",
+    range::STOCK,
+    Required,
+    "machining stock: the material of the nominal casting above the finished dimension; a number",
+);
+pub(super) const SURFACE_TOLERANCE_ABOVE: Quantity = si(
+    "surface.tolerance_above",
+    "m",
+    range::TOLERANCE,
+    Required,
+    "material that may remain above the finished dimension (more: casting skin left, oversize); a number",
+);
+pub(super) const SURFACE_TOLERANCE_BELOW: Quantity = si(
+    "surface.tolerance_below",
+    "m",
+    range::TOLERANCE,
+    Required,
+    "material that may be removed below the finished dimension (more: undersize); a number",
+);
+
 /// Every quantity of the study file, in the order of the reference.
-pub(super) const QUANTITIES: [Quantity; 38] = [
+pub(super) const QUANTITIES: [Quantity; 47] = [
     ROBOT_M1,
     ROBOT_M2,
     ROBOT_K1,
@@ -442,6 +515,15 @@ pub(super) const QUANTITIES: [Quantity; 38] = [
     SEGMENT_D1,
     SEGMENT_D2,
     TOLERANCES_PLACEMENT,
+    PATH_FEED_SPEED,
+    SEGMENT_FEED_SPEED,
+    SEGMENT_LENGTH,
+    SURFACE_STATION_SPACING,
+    SURFACE_PATCH_WIDTH,
+    SURFACE_PATCH_LENGTH,
+    SURFACE_STOCK,
+    SURFACE_TOLERANCE_ABOVE,
+    SURFACE_TOLERANCE_BELOW,
 ];
 
 /// A table cell: `|` escaped.
@@ -513,7 +595,7 @@ mod tests {
     #[test]
     fn every_quantity_is_listed_once_and_validated() {
         let source = include_str!("keys.rs");
-        let validate = include_str!("validate.rs");
+        let validate = [include_str!("validate.rs"), include_str!("surface.rs")].concat();
         let defined: Vec<&str> = source
             .lines()
             .filter_map(|l| {

@@ -12,6 +12,7 @@ mod error;
 pub mod keys;
 mod plausibility;
 mod raw;
+pub mod surface;
 mod time_step;
 mod validate;
 
@@ -390,6 +391,8 @@ pub struct Study {
     pub machine: MachineSpec,
     pub segments: Vec<SegmentSpec>,
     pub casting: CastingSpec,
+    /// `[surface]`: the finished surface along the path (docs/model.md §16).
+    pub surface: Option<surface::SurfaceSpec>,
     /// Every sampled input, in draw order.
     pub inputs: Vec<Input>,
     /// Rank correlations between named scalar inputs (Gaussian copula).

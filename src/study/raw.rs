@@ -69,6 +69,20 @@ pub(crate) struct RawStudy {
     /// `[[correlation]]`: rank correlations between named sampled inputs.
     #[serde(default)]
     pub correlation: Vec<RawCorrelation>,
+    /// `[surface]`: the finished surface along the path (docs/model.md §16).
+    pub surface: Option<RawSurface>,
+}
+
+/// `[surface]`: stations, contact patch, stock and tolerance band, in m.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawSurface {
+    pub station_spacing: Option<f64>,
+    pub patch_width: Option<f64>,
+    pub patch_length: Option<f64>,
+    pub stock: Option<f64>,
+    pub tolerance_above: Option<f64>,
+    pub tolerance_below: Option<f64>,
 }
 
 /// One `[[correlation]]` entry: two sampled inputs and their Spearman rank correlation.
@@ -149,6 +163,7 @@ pub(crate) struct RawPath {
     pub wheel_speed: Option<RawParam>,
     pub fn_max_limit: Option<f64>,
     pub fn_min_limit: Option<f64>,
+    pub feed_speed: Option<f64>,
     #[serde(default)]
     pub segment: Vec<RawSegment>,
 }
@@ -170,6 +185,8 @@ pub(crate) struct RawSegment {
     pub target_p_loss: Option<f64>,
     pub target_p_over: Option<f64>,
     pub target_p_under: Option<f64>,
+    pub length: Option<f64>,
+    pub feed_speed: Option<f64>,
     pub m1: Option<RawParam>,
     pub m2: Option<RawParam>,
     pub k1: Option<RawParam>,

@@ -70,15 +70,15 @@ fn plausible_range(dist: &Distribution) -> (f64, f64) {
     }
 }
 
-struct Builder<'a> {
-    file: &'a Path,
+pub(super) struct Builder<'a> {
+    pub(super) file: &'a Path,
     inputs: Vec<Input>,
     /// Every key read with a unit, and that unit as the file states it.
-    units: Vec<(String, &'static str)>,
+    pub(super) units: Vec<(String, &'static str)>,
 }
 
 impl Builder<'_> {
-    fn invalid(&self, key: &str, value: String, allowed: String) -> StudyError {
+    pub(super) fn invalid(&self, key: &str, value: String, allowed: String) -> StudyError {
         StudyError::Invalid {
             file: self.file.to_path_buf(),
             key: key.to_string(),
@@ -305,6 +305,7 @@ fn build(file: &Path, raw: RawStudy, hash: String, content_hash: String, text: &
     let mut machine = machine_table(&mut b, &raw)?;
     let segments = path_table(&mut b, &raw, solver.time_step, &robot)?;
     let casting = tolerances_table(&mut b, &raw, segments.len())?;
+    let surface = super::surface::surface_table(&mut b, &raw, &machine, &segments)?;
     push_phases(&mut b, &mut machine);
     let mut study = Study {
         file: file.to_path_buf(),
@@ -321,6 +322,7 @@ fn build(file: &Path, raw: RawStudy, hash: String, content_hash: String, text: &
         machine,
         segments,
         casting,
+        surface,
         copula: None,
         inputs: Vec::new(),
         part_scrap_target: share_target(&b, "targets.part_scrap", raw.targets.part_scrap)?,

@@ -80,9 +80,23 @@ pub struct VariantState {
     pub fail_record: u32,
     pub fail_step: u32,
     pub steps_done: u32,
-    pub _pad1: u32,
-    pub _pad2: u32,
-    pub _pad3: u32,
+    /// The next surface probe to record (docs/model.md §16).
+    pub probe_next: u32,
+    /// Kahan sum of the impulse over the path so far and its compensation, N·s.
+    pub impulse: f32,
+    pub impulse_c: f32,
+}
+
+/// `Probe` in kernels/integrate.wgsl: where the patch centre passes a
+/// surface probe (segment, local step, fraction of the step's advance); the
+/// table ends with a probe at segment `NO_SLOT`, which is never reached.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct ProbeParams {
+    pub segment: u32,
+    pub step: u32,
+    pub fraction: f32,
+    pub _pad0: u32,
 }
 
 /// `SegmentAccum` in kernels/integrate.wgsl.

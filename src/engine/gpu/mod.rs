@@ -22,9 +22,11 @@ use std::time::Instant;
 use wgpu::util::DeviceExt;
 
 use self::layout::{
-    fixed_phase, DispatchParams, HarmonicParams, MachineParams, SegmentAccum, SegmentParams, VariantState,
+    fixed_phase, DispatchParams, HarmonicParams, MachineParams, ProbeParams, SegmentAccum, SegmentParams, VariantState,
 };
-use self::shared::{Access, BindingSpec, BINDINGS, FAILED_NON_FINITE, MAX_HARMONICS, NO_SLOT, RUNNING, WORKGROUP};
+use self::shared::{
+    Access, BindingSpec, BINDINGS, FAILED_NON_FINITE, MAX_HARMONICS, MAX_PROBES_PER_STEP, NO_SLOT, RUNNING, WORKGROUP,
+};
 use super::{BackendInfo, Control, Engine, EngineError};
 use crate::model::loss::LossRuns;
 use crate::model::{Failure, StepReduction, VariantOutcome};
@@ -322,15 +324,14 @@ impl GpuEngine {
         let total_steps: u64 = work.iter().map(|w| w.steps as u64).sum();
         let done_steps = self.run_dispatches(&buffers, base, &work, grid_height, control)?;
         debug_assert_eq!(done_steps, total_steps);
-        let (states, accums) = self.read_results(&buffers)?;
+        let (states, accums, probe_values) = self.read_results(&buffers)?;
         check_step_counts(study, &states[..n], &accums[..n * n_seg], total_steps)?;
-        Ok(outcomes(
-            study,
-            samples,
-            &inputs.host,
-            &states[..n],
-            &accums[..n * n_seg],
-        ))
+        let mut done = outcomes(study, samples, &inputs.host, &states[..n], &accums[..n * n_seg]);
+        if let Some(layout) = study.surface_layout() {
+            check_probes(&states[..n], layout.probes.len())?;
+            fill_surface(study, &layout, samples, &probe_values, &mut done);
+        }
+        Ok(done)
     }
 
     /// Uploads one batch's inputs and creates its state, metric and
@@ -357,6 +358,16 @@ impl GpuEngine {
             read_write,
         );
         let accums = init("grindmc accumulators", bytemuck::cast_slice(&inputs.accums), read_write);
+        let probes = init(
+            "grindmc surface probes",
+            bytemuck::cast_slice(&inputs.probes),
+            read_only,
+        );
+        let probe_values = init(
+            "grindmc surface probe values",
+            bytemuck::cast_slice(&vec![0f32; n * inputs.probes.len()]),
+            read_write,
+        );
         let stride = (size_of::<DispatchParams>() as u64)
             .next_multiple_of(self.limits.min_uniform_buffer_offset_alignment.max(16) as u64);
         let uniforms = self.device.create_buffer(&wgpu::BufferDescriptor {
@@ -375,6 +386,7 @@ impl GpuEngine {
         };
         let states_read = readback("grindmc states readback", &states);
         let accums_read = readback("grindmc accumulators readback", &accums);
+        let probe_values_read = readback("grindmc surface probe values readback", &probe_values);
         // In the order of BINDINGS.
         let resources = [
             wgpu::BindingResource::Buffer(wgpu::BufferBinding {
@@ -388,6 +400,8 @@ impl GpuEngine {
             states.as_entire_binding(),
             phases.as_entire_binding(),
             accums.as_entire_binding(),
+            probes.as_entire_binding(),
+            probe_values.as_entire_binding(),
         ];
         let entries: Vec<wgpu::BindGroupEntry> = BINDINGS
             .iter()
@@ -415,8 +429,10 @@ impl GpuEngine {
             accums,
             states_read,
             accums_read,
+            probe_values,
+            probe_values_read,
             bind_group,
-            _inputs: [machines, segments, harmonics, phases],
+            _inputs: [machines, segments, harmonics, phases, probes],
         })
     }
 
@@ -499,18 +515,21 @@ impl GpuEngine {
         self.wait()
     }
 
-    /// Copies the states and metric accumulators back to the host.
-    fn read_results(&self, buffers: &BatchBuffers) -> Result<(Vec<VariantState>, Vec<SegmentAccum>), String> {
+    /// Copies the states, metric accumulators and surface probe values back to the host.
+    fn read_results(&self, buffers: &BatchBuffers) -> Result<ReadBack, String> {
         let mut encoder = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
             label: Some("grindmc readback commands"),
         });
         let (states, accums) = (&buffers.states, &buffers.accums);
         encoder.copy_buffer_to_buffer(states, 0, &buffers.states_read, 0, states.size());
         encoder.copy_buffer_to_buffer(accums, 0, &buffers.accums_read, 0, accums.size());
+        let probe_values = &buffers.probe_values;
+        encoder.copy_buffer_to_buffer(probe_values, 0, &buffers.probe_values_read, 0, probe_values.size());
         self.queue.submit([encoder.finish()]);
         Ok((
             self.read_back(&buffers.states_read)?,
             self.read_back(&buffers.accums_read)?,
+            self.read_back(&buffers.probe_values_read)?,
         ))
     }
 
@@ -541,6 +560,9 @@ impl GpuEngine {
     }
 }
 
+/// What a batch reads back: states, accumulators, surface probe values.
+type ReadBack = (Vec<VariantState>, Vec<SegmentAccum>, Vec<f32>);
+
 /// The device buffers of one batch and the bind group over them.
 struct BatchBuffers {
     uniforms: wgpu::Buffer,
@@ -550,9 +572,11 @@ struct BatchBuffers {
     accums: wgpu::Buffer,
     states_read: wgpu::Buffer,
     accums_read: wgpu::Buffer,
+    probe_values: wgpu::Buffer,
+    probe_values_read: wgpu::Buffer,
     bind_group: wgpu::BindGroup,
-    /// Machines, segments, harmonics and harmonic phases: bound, never read back.
-    _inputs: [wgpu::Buffer; 4],
+    /// Machines, segments, harmonics, harmonic phases and probes: bound, never read back.
+    _inputs: [wgpu::Buffer; 5],
 }
 
 /// One record of the path as the kernel runs it.
@@ -664,10 +688,11 @@ fn check_step_counts(
 }
 
 /// Bytes per variant of each storage buffer (machines, segments, harmonics,
-/// states, harmonic phases, accumulators).
-fn per_variant_bytes(study: &Study) -> [u64; 6] {
+/// states, harmonic phases, accumulators, surface probe values).
+fn per_variant_bytes(study: &Study) -> [u64; 7] {
     let n_seg = study.segments.len() as u64;
     let n_harm = study.machine.harmonics.len().max(1) as u64;
+    let n_probes = probe_table(study).len() as u64;
     [
         size_of::<MachineParams>() as u64,
         (n_seg + 1) * size_of::<SegmentParams>() as u64,
@@ -675,7 +700,60 @@ fn per_variant_bytes(study: &Study) -> [u64; 6] {
         size_of::<VariantState>() as u64,
         n_harm * 8,
         n_seg * size_of::<SegmentAccum>() as u64,
+        n_probes * 4,
     ]
+}
+
+/// The kernel's probe table: the study's surface probes, then the one that
+/// is never reached (which is all a study without `[surface]` has).
+fn probe_table(study: &Study) -> Vec<ProbeParams> {
+    let probes = study.surface_layout().map(|l| l.probes).unwrap_or_default();
+    probes
+        .iter()
+        .map(|p| ProbeParams {
+            segment: p.segment as u32,
+            step: p.step as u32,
+            fraction: p.fraction as f32,
+            _pad0: 0,
+        })
+        .chain(std::iter::once(ProbeParams {
+            segment: NO_SLOT,
+            ..Default::default()
+        }))
+        .collect()
+}
+
+/// Every variant that did not fail recorded every probe.
+fn check_probes(states: &[VariantState], n_probes: usize) -> Result<(), String> {
+    match states
+        .iter()
+        .find(|st| st.failed == RUNNING && st.probe_next as usize != n_probes)
+    {
+        Some(st) => Err(format!(
+            "the GPU recorded {} of {n_probes} surface probes for a variant",
+            st.probe_next
+        )),
+        None => Ok(()),
+    }
+}
+
+/// The surface metrics of the variants that did not fail, from the probe
+/// values read back (f32, `layout.probes.len() + 1` per variant), in f64.
+fn fill_surface(
+    study: &Study,
+    layout: &crate::model::surface::SurfaceLayout,
+    samples: &[Sample],
+    probe_values: &[f32],
+    outcomes: &mut [VariantOutcome],
+) {
+    let stride = layout.probes.len() + 1;
+    for ((o, sample), values) in outcomes.iter_mut().zip(samples).zip(probe_values.chunks(stride)) {
+        if o.failure.is_some() {
+            continue;
+        }
+        o.probes = values[..layout.probes.len()].iter().map(|&v| v as f64).collect();
+        study.fill_surface_metrics(layout, &sample.values, &o.probes, &mut o.segments);
+    }
 }
 
 /// What the host keeps of each variant to finish its metrics in f64:
@@ -695,6 +773,8 @@ pub(crate) struct BatchInputs {
     pub states: Vec<VariantState>,
     pub harmonic_phases: Vec<[u32; 2]>,
     pub accums: Vec<SegmentAccum>,
+    /// The surface probes, the same for every variant ([`probe_table`]).
+    pub probes: Vec<ProbeParams>,
     pub host: Vec<HostVariant>,
 }
 
@@ -758,6 +838,7 @@ impl BatchInputs {
             states: Vec::with_capacity(n),
             harmonic_phases: Vec::with_capacity(n * n_harm.max(1)),
             accums: vec![SegmentAccum::empty(); n * n_seg],
+            probes: probe_table(study),
             host: Vec::with_capacity(n),
         };
         for sample in samples {
@@ -846,8 +927,8 @@ fn outcomes(
                 };
                 return VariantOutcome {
                     index: sample.index,
-                    segments: Vec::new(),
                     failure: Some(failure),
+                    ..VariantOutcome::default()
                 };
             }
             let machine = &host[i];
@@ -876,7 +957,7 @@ fn outcomes(
             VariantOutcome {
                 index: sample.index,
                 segments,
-                failure: None,
+                ..VariantOutcome::default()
             }
         })
         .collect()
@@ -901,6 +982,13 @@ impl Engine for GpuEngine {
                 "the GPU kernel holds at most {MAX_HARMONICS} residual harmonics; the study has {}",
                 study.machine.harmonics.len()
             )));
+        }
+        if let Some(most) = study.surface_layout().map(|l| l.most_probes_per_step()) {
+            if most > MAX_PROBES_PER_STEP as usize {
+                return Err(EngineError::Unsupported(format!(
+                    "the GPU kernel records at most {MAX_PROBES_PER_STEP} surface probes per step; this path passes {most} in one step (use a coarser surface.station_spacing)"
+                )));
+            }
         }
         let batch = self.batch_size(study).min(self.max_batch.unwrap_or(usize::MAX)).max(1);
         let mut done = Vec::with_capacity(samples.len());
