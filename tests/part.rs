@@ -34,6 +34,7 @@ fn rules() -> Vec<SegmentRule> {
                 min: None,
                 max: Some(100.0),
             },
+            band: None,
         },
         SegmentRule {
             expect_contact: true,
@@ -41,6 +42,7 @@ fn rules() -> Vec<SegmentRule> {
                 min: Some(5.0),
                 max: Some(100.0),
             },
+            band: None,
         },
         SegmentRule {
             expect_contact: true,
@@ -48,6 +50,7 @@ fn rules() -> Vec<SegmentRule> {
                 min: None,
                 max: Some(80.0),
             },
+            band: None,
         },
     ]
 }
@@ -111,6 +114,7 @@ fn a_share_no_segment_can_produce_is_null() {
     let contact_only = vec![SegmentRule {
         expect_contact: true,
         window: ForceWindow::default(),
+        band: None,
     }];
     let outcomes = vec![VariantOutcome {
         index: 0,
@@ -126,6 +130,7 @@ fn a_share_no_segment_can_produce_is_null() {
         vec![SegmentRule {
             expect_contact: false,
             window,
+            band: None,
         }]
     };
     let max_only = alone(ForceWindow {

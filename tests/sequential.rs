@@ -55,6 +55,8 @@ impl Engine for BernoulliEngine {
                         ft_max: 4.0,
                         impulse: 0.0,
                         removal: None,
+                        error_min: None,
+                        error_max: None,
                     }],
                     failure: None,
                     probes: Vec::new(),

@@ -138,6 +138,15 @@ fn sample_sd_stays_accurate_far_from_zero() {
     assert!((s.unwrap() - sd).abs() < 1e-6, "{s:?} vs {sd}");
 }
 
+/// A contact segment's rule with the force window `window` and no surface band.
+fn rule(window: ForceWindow) -> grindmc::stats::SegmentRule {
+    grindmc::stats::SegmentRule {
+        expect_contact: true,
+        window,
+        band: None,
+    }
+}
+
 fn metrics(fn_min: f64, fn_max: f64, lost: bool) -> SegmentMetrics {
     SegmentMetrics {
         lost,
@@ -151,6 +160,8 @@ fn metrics(fn_min: f64, fn_max: f64, lost: bool) -> SegmentMetrics {
         ft_max: 0.4 * fn_max,
         impulse: fn_max * 0.1,
         removal: None,
+        error_min: None,
+        error_max: None,
     }
 }
 
@@ -178,7 +189,7 @@ fn failed_variants_are_excluded_and_counted() {
         min: Some(13.0),
         max: Some(52.5),
     };
-    let s = &segment_statistics(&outcomes, &[window])[0];
+    let s = &segment_statistics(&outcomes, &[rule(window)])[0];
     assert_eq!((s.n_variants, s.n_failed), (5, 1));
     assert_eq!(s.p_loss, Some(0.25));
     let (lo, hi) = wilson_interval(1, 4, Z95).unwrap();
@@ -202,7 +213,7 @@ fn failed_variants_are_excluded_and_counted() {
         (s.p_under_lo, s.p_under_hi),
         wilson_interval(2, 4, Z95).map(|(a, b)| (Some(a), Some(b))).unwrap()
     );
-    let none = &segment_statistics(&outcomes, &[ForceWindow::default()])[0];
+    let none = &segment_statistics(&outcomes, &[rule(ForceWindow::default())])[0];
     assert_eq!((none.p_over, none.p_over_lo, none.fn_max_limit), (None, None, None));
     assert_eq!((none.p_under, none.p_under_hi, none.fn_min_limit), (None, None, None));
     // A limit equal to a value keeps that value inside: above 53 N only 54.
@@ -210,7 +221,7 @@ fn failed_variants_are_excluded_and_counted() {
         min: Some(0.0),
         max: Some(53.0),
     };
-    let s = &segment_statistics(&outcomes, &[at])[0];
+    let s = &segment_statistics(&outcomes, &[rule(at)])[0];
     assert_eq!((s.p_over, s.p_under), (Some(0.25), Some(0.0)));
 }
 

@@ -221,7 +221,7 @@ fn analyse_segment(
     out: &Path,
 ) -> Result<(SegmentStats, SegmentSensitivity), OutputError> {
     let (files, footers) = (read.files, read.footers);
-    let mut columns = crate::stats::SegmentColumns::new(path.window(j), quantile_budget());
+    let mut columns = crate::stats::SegmentColumns::new(path.window(j), quantile_budget()).with_band(path.band[j]);
     let mut outcomes = SegmentOutcomes::new(rule, sensitivity_variants);
     let duration = path.durations[j];
     for (k, (file, samples_file)) in files.variants.iter().zip(files.samples).enumerate() {

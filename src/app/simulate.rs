@@ -70,7 +70,7 @@ pub fn simulate(
     let seconds = started.elapsed().as_secs_f64();
     bar.finish_and_clear();
     let path = PathSegments::of(study);
-    let stats = segment_statistics(&outcomes, &path.windows());
+    let stats = segment_statistics(&outcomes, &path.part_rules());
     let part = part_statistics(&outcomes, &path.part_rules());
     Ok(RunResults {
         seed,

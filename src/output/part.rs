@@ -17,7 +17,7 @@ use crate::stats::PartStats;
 
 /// The share columns of `part.parquet`, in file order, after `n_variants`
 /// and `n_failed`.
-const PART_COLUMNS: [StatColumn<PartStats>; 12] = stat_columns![
+const PART_COLUMNS: [StatColumn<PartStats>; 15] = stat_columns![
     share(
         p_part_loss,
         p_part_loss_lo,
@@ -37,12 +37,21 @@ const PART_COLUMNS: [StatColumn<PartStats>; 12] = stat_columns![
         "share of parts whose fn_min falls below fn_min_limit on any segment with one (null if none has)"
     ),
     share(
+        p_part_band,
+        p_part_band_lo,
+        p_part_band_hi,
+        "share of parts whose finished surface leaves the band somewhere on a contact segment (docs/model.md §16; null without [surface])"
+    ),
+    share(
         p_scrap,
         p_scrap_lo,
         p_scrap_hi,
-        "share of parts with any of the three: contact loss, over-force, under-force"
+        "share of parts with any of the four: contact loss, over-force, under-force, finished surface out of band"
     ),
 ];
+
+/// The share columns that files written before `[surface]` existed lack.
+const SURFACE_PART_COLUMNS: [&str; 3] = ["p_part_band", "p_part_band_lo", "p_part_band_hi"];
 
 /// Schema of `part.parquet`.
 pub(crate) fn part_schema() -> SchemaRef {
@@ -141,6 +150,9 @@ pub(crate) fn read_part(path: &Path) -> Result<(PartStats, Option<f64>), OutputE
         ..PartStats::default()
     };
     for spec in &PART_COLUMNS {
+        if SURFACE_PART_COLUMNS.contains(&spec.name) && batch.schema().column_with_name(spec.name).is_none() {
+            continue;
+        }
         let c = columns::column::<Float64Array>(batch, spec.name).map_err(bad)?;
         (spec.set)(&mut part, (!c.is_null(0)).then(|| c.value(0)));
     }

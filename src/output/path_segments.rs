@@ -5,7 +5,7 @@
 //! ([`TARGETED_SHARES`]) with their verdicts.
 
 use crate::stats::verdict::{judge, Verdict};
-use crate::stats::{ForceWindow, SegmentRule, SegmentStats};
+use crate::stats::{ForceWindow, SegmentRule, SegmentStats, SurfaceBand};
 use crate::study::{casting_node_of, SegmentTargets, Study};
 
 /// A share of `segments.parquet` that a target can bound: its column, the
@@ -73,6 +73,9 @@ pub struct PathSegments {
     pub fn_max_limit: Vec<Option<f64>>,
     /// `fn_min_limit` per segment, N.
     pub fn_min_limit: Vec<Option<f64>>,
+    /// The finished surface's band per segment, m (docs/model.md §16):
+    /// on the contact segments with stations of a study with `[surface]`.
+    pub band: Vec<Option<SurfaceBand>>,
     /// The targets of every segment.
     pub targets: Vec<SegmentTargets>,
     /// Every segment's duration as integrated (steps · Δt), s.
@@ -88,6 +91,7 @@ impl PathSegments {
             expect_contact: study.segments.iter().map(|s| s.expect_contact).collect(),
             fn_max_limit: study.segments.iter().map(|s| s.fn_max_limit).collect(),
             fn_min_limit: study.segments.iter().map(|s| s.fn_min_limit).collect(),
+            band: Self::bands_of(study),
             targets: study.segments.iter().map(|s| s.targets).collect(),
             part_scrap_target: study.part_scrap_target,
             durations: study
@@ -96,6 +100,22 @@ impl PathSegments {
                 .map(|s| s.steps as f64 * study.solver.time_step)
                 .collect(),
         }
+    }
+
+    /// Each segment's band: where `[surface]` judges its stations.
+    fn bands_of(study: &Study) -> Vec<Option<SurfaceBand>> {
+        study
+            .segments
+            .iter()
+            .enumerate()
+            .map(|(j, s)| {
+                let spec = study.surface.as_ref()?;
+                (s.expect_contact && spec.lengths[j] > 0.0).then_some(SurfaceBand {
+                    min: -spec.tolerance_below,
+                    max: spec.tolerance_above,
+                })
+            })
+            .collect()
     }
 
     /// Segment `j`'s force window.
@@ -154,6 +174,7 @@ impl PathSegments {
             .map(|j| SegmentRule {
                 expect_contact: self.expect_contact[j],
                 window: self.window(j),
+                band: self.band[j],
             })
             .collect()
     }

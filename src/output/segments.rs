@@ -16,13 +16,13 @@ use super::parquet::{read_table, write_built};
 use super::path_segments::{PathSegments, TargetedShare, TARGETED_SHARES};
 use super::OutputError;
 use crate::stats::verdict::Verdict;
-use crate::stats::SegmentStats;
+use crate::stats::{SegmentStats, SurfaceBand};
 use crate::study::SegmentTargets;
 
 /// The statistic columns of `segments.parquet`, in file order, after
 /// `segment`, `segment_name`, `expect_contact`, `duration`, `n_variants`
 /// and `n_failed`.
-const SEGMENT_STAT_COLUMNS: [StatColumn<SegmentStats>; 27] = stat_columns![
+const SEGMENT_STAT_COLUMNS: [StatColumn<SegmentStats>; 39] = stat_columns![
     share(
         p_loss,
         p_loss_lo,
@@ -59,6 +59,50 @@ const SEGMENT_STAT_COLUMNS: [StatColumn<SegmentStats>; 27] = stat_columns![
         p_under_hi,
         "share of variants whose fn_min falls below fn_min_limit (contact loss included)"
     ),
+    band_min(
+        "m",
+        "the finished surface's band, lower side: -surface.tolerance_below (null without [surface] and on air moves)"
+    ),
+    band_max("m", "the band's upper side: surface.tolerance_above"),
+    error_min_p01(
+        "m",
+        "1 % quantile of error_min, the smallest finished-surface error over the segment's stations"
+    ),
+    error_min_p50("m", "median of error_min"),
+    error_max_p50(
+        "m",
+        "median of error_max, the largest finished-surface error over the segment's stations"
+    ),
+    error_max_p99("m", "99 % quantile of error_max"),
+    share(
+        p_below,
+        p_below_lo,
+        p_below_hi,
+        "share of variants with error_min below band_min: too much removed (undersize) somewhere on the segment"
+    ),
+    share(
+        p_above,
+        p_above_lo,
+        p_above_hi,
+        "share of variants with error_max above band_max: too little removed (casting skin left, oversize) somewhere"
+    ),
+];
+
+/// The statistic columns that files written before `[surface]` existed
+/// lack: read as null there.
+const SURFACE_STAT_COLUMNS: [&str; 12] = [
+    "band_min",
+    "band_max",
+    "error_min_p01",
+    "error_min_p50",
+    "error_max_p50",
+    "error_max_p99",
+    "p_below",
+    "p_below_lo",
+    "p_below_hi",
+    "p_above",
+    "p_above_lo",
+    "p_above_hi",
 ];
 
 /// Reads one statistic of a segment.
@@ -115,9 +159,12 @@ pub(crate) fn segments_schema() -> SchemaRef {
 fn segment_stats_from_batch(batch: &RecordBatch) -> Result<Vec<SegmentStats>, String> {
     let count = |name: &str| column::<UInt64Array>(batch, name);
     let (n_variants, n_failed) = (count("n_variants")?, count("n_failed")?);
-    let columns: Vec<&Float64Array> = SEGMENT_STAT_COLUMNS
+    let columns: Vec<Option<&Float64Array>> = SEGMENT_STAT_COLUMNS
         .iter()
-        .map(|c| column::<Float64Array>(batch, c.name))
+        .map(|c| match batch.schema().column_with_name(c.name) {
+            None if SURFACE_STAT_COLUMNS.contains(&c.name) => Ok(None),
+            _ => column::<Float64Array>(batch, c.name).map(Some),
+        })
         .collect::<Result<_, _>>()?;
     Ok((0..batch.num_rows())
         .map(|r| {
@@ -127,7 +174,7 @@ fn segment_stats_from_batch(batch: &RecordBatch) -> Result<Vec<SegmentStats>, St
                 ..SegmentStats::default()
             };
             for (spec, c) in SEGMENT_STAT_COLUMNS.iter().zip(&columns) {
-                (spec.set)(&mut stats, (!c.is_null(r)).then(|| c.value(r)));
+                (spec.set)(&mut stats, c.and_then(|c| (!c.is_null(r)).then(|| c.value(r))));
             }
             stats
         })
@@ -192,11 +239,22 @@ fn path_segments_from_batch(batch: &RecordBatch) -> Result<PathSegments, String>
             (t.set_target)(&mut targets[row], value);
         }
     }
+    // Files written before [surface] existed have no band columns.
+    let band_side = |name: &str| match batch.schema().column_with_name(name) {
+        Some(_) => limit(name),
+        None => Ok(vec![None; batch.num_rows()]),
+    };
+    let band = band_side("band_min")?
+        .into_iter()
+        .zip(band_side("band_max")?)
+        .map(|(min, max)| Some(SurfaceBand { min: min?, max: max? }))
+        .collect();
     Ok(PathSegments {
         names,
         expect_contact: (0..batch.num_rows()).map(|r| expect.value(r)).collect(),
         fn_max_limit: limit("fn_max_limit")?,
         fn_min_limit: limit("fn_min_limit")?,
+        band,
         targets,
         part_scrap_target: None,
         durations: limit("duration")?.into_iter().map(|d| d.unwrap_or(f64::NAN)).collect(),

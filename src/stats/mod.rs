@@ -117,6 +117,23 @@ pub struct SegmentStats {
     pub p_under: Option<f64>,
     pub p_under_lo: Option<f64>,
     pub p_under_hi: Option<f64>,
+    /// The finished surface's band on the segment, m (docs/model.md §16;
+    /// `None` without `[surface]` and on air moves), the quantiles of the
+    /// smallest and largest error over its stations, and the shares of
+    /// variants below the band (too much removed) and above it (too little:
+    /// casting skin left) somewhere on the segment, with Wilson intervals.
+    pub band_min: Option<f64>,
+    pub band_max: Option<f64>,
+    pub error_min_p01: Option<f64>,
+    pub error_min_p50: Option<f64>,
+    pub error_max_p50: Option<f64>,
+    pub error_max_p99: Option<f64>,
+    pub p_below: Option<f64>,
+    pub p_below_lo: Option<f64>,
+    pub p_below_hi: Option<f64>,
+    pub p_above: Option<f64>,
+    pub p_above_lo: Option<f64>,
+    pub p_above_hi: Option<f64>,
 }
 
 /// A segment's acceptable normal force: above `min` (enough removal) and at
@@ -138,6 +155,32 @@ impl ForceWindow {
     #[inline]
     pub fn under(&self, fn_min: f64) -> bool {
         self.min.is_some_and(|limit| fn_min < limit)
+    }
+}
+
+/// The band of the finished-surface error on a segment's stations, m
+/// (docs/model.md §16): `min = -tolerance_below`, `max = tolerance_above`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SurfaceBand {
+    pub min: f64,
+    pub max: f64,
+}
+
+impl SurfaceBand {
+    /// Too much removed somewhere on the segment: `error_min` below the band.
+    #[inline]
+    pub fn below(&self, m: &crate::model::SegmentMetrics) -> bool {
+        m.error_min.is_some_and(|e| e < self.min)
+    }
+
+    /// Too little removed somewhere: `error_max` above the band.
+    #[inline]
+    pub fn above(&self, m: &crate::model::SegmentMetrics) -> bool {
+        m.error_max.is_some_and(|e| e > self.max)
+    }
+
+    pub fn outside(&self, m: &crate::model::SegmentMetrics) -> bool {
+        self.below(m) || self.above(m)
     }
 }
 
@@ -184,8 +227,9 @@ impl Moments {
 pub const QUANTILE_BUDGET: usize = 4 << 20;
 
 /// The quantiles of `segments.parquet`: (column, p), the columns being
-/// `longest_loss`, `fn_min`, `fn_max` in [`SegmentColumns`]' order.
-const QUANTILES: [(usize, f64); 7] = [
+/// `longest_loss`, `fn_min`, `fn_max`, `error_min`, `error_max` in
+/// [`SegmentColumns`]' order (the last two only on a segment with a band).
+const QUANTILES: [(usize, f64); 11] = [
     (0, 0.95),
     (1, 0.01),
     (1, 0.05),
@@ -193,11 +237,26 @@ const QUANTILES: [(usize, f64); 7] = [
     (2, 0.50),
     (2, 0.95),
     (2, 0.99),
+    (3, 0.01),
+    (3, 0.50),
+    (4, 0.50),
+    (4, 0.99),
 ];
 
-/// The three quantile columns of a segment's successful rows.
-fn quantile_columns(m: &crate::model::SegmentMetrics) -> [f64; 3] {
-    [m.longest_loss, m.fn_min, m.fn_max]
+/// The quantile columns of a segment's successful rows.
+const QUANTILE_COLUMNS: usize = 5;
+
+/// The quantile columns of a segment's successful rows (the errors NaN
+/// where the segment has none).
+fn quantile_columns(m: &crate::model::SegmentMetrics) -> [f64; QUANTILE_COLUMNS] {
+    let nan = f64::NAN;
+    [
+        m.longest_loss,
+        m.fn_min,
+        m.fn_max,
+        m.error_min.unwrap_or(nan),
+        m.error_max.unwrap_or(nan),
+    ]
 }
 
 /// A pass over a segment's successful rows again (the files still hold
@@ -215,6 +274,9 @@ pub(crate) struct SegmentColumns {
     window: ForceWindow,
     over: u64,
     under: u64,
+    band: Option<SurfaceBand>,
+    below: u64,
+    above: u64,
     /// The smallest fn_min and largest fn_max (total order).
     lowest: Option<f64>,
     highest: Option<f64>,
@@ -223,8 +285,9 @@ pub(crate) struct SegmentColumns {
     pub impulse: Moments,
     /// `None` once any variant has no removal (no Preston coefficient).
     pub removal: Option<Moments>,
-    /// `longest_loss`, `fn_min`, `fn_max`; `None` past `budget` values.
-    held: Option<[Vec<f64>; 3]>,
+    /// The [`quantile_columns`] (the errors only with a band); `None` past
+    /// `budget` values.
+    held: Option<[Vec<f64>; QUANTILE_COLUMNS]>,
     budget: usize,
 }
 
@@ -237,6 +300,9 @@ impl SegmentColumns {
             window,
             over: 0,
             under: 0,
+            band: None,
+            below: 0,
+            above: 0,
             lowest: None,
             highest: None,
             loss_time: Moments::default(),
@@ -245,6 +311,21 @@ impl SegmentColumns {
             removal: Some(Moments::default()),
             held: Some(Default::default()),
             budget,
+        }
+    }
+
+    /// The same, judging the finished surface against `band` (docs/model.md §16).
+    pub fn with_band(mut self, band: Option<SurfaceBand>) -> Self {
+        self.band = band;
+        self
+    }
+
+    /// The quantile columns held: the errors' only with a band.
+    fn quantile_columns_used(&self) -> usize {
+        if self.band.is_some() {
+            QUANTILE_COLUMNS
+        } else {
+            3
         }
     }
 
@@ -258,6 +339,10 @@ impl SegmentColumns {
         self.lost += m.lost as u64;
         self.over += self.window.over(m.fn_max) as u64;
         self.under += self.window.under(m.fn_min) as u64;
+        if let Some(band) = self.band {
+            self.below += band.below(m) as u64;
+            self.above += band.above(m) as u64;
+        }
         self.lowest = Some(self.lowest.map_or(m.fn_min, |x| x.min_by_total(m.fn_min)));
         self.highest = Some(self.highest.map_or(m.fn_max, |x| x.max_by_total(m.fn_max)));
         self.loss_time.push(m.loss_time);
@@ -267,9 +352,10 @@ impl SegmentColumns {
             (Some(r), Some(x)) => r.push(x),
             (r, _) => *r = None,
         }
+        let used = self.quantile_columns_used();
         if let Some(held) = &mut self.held {
             if held[0].len() < self.budget {
-                for (column, x) in held.iter_mut().zip(quantile_columns(m)) {
+                for (column, x) in held.iter_mut().zip(quantile_columns(m)).take(used) {
                     column.push(x);
                 }
             } else {
@@ -280,14 +366,15 @@ impl SegmentColumns {
 
     /// The quantiles of [`QUANTILES`] over the successful rows: from the
     /// held columns, or past the budget by passes of `reread`.
-    fn quantiles(&mut self, n_ok: u64, reread: Reread<'_>) -> Result<[Option<f64>; 7], String> {
-        let mut ranks: [Vec<u64>; 3] = Default::default();
-        for (c, p) in QUANTILES {
+    fn quantiles(&mut self, n_ok: u64, reread: Reread<'_>) -> Result<[Option<f64>; QUANTILES.len()], String> {
+        let used = self.quantile_columns_used();
+        let mut ranks: [Vec<u64>; QUANTILE_COLUMNS] = Default::default();
+        for (c, p) in QUANTILES.into_iter().filter(|(c, _)| *c < used) {
             ranks[c].extend(quantile_ranks(n_ok, p));
         }
         let values = match self.held.take() {
             Some(mut held) => {
-                let mut values: [Vec<f64>; 3] = Default::default();
+                let mut values: [Vec<f64>; QUANTILE_COLUMNS] = Default::default();
                 for ((column, ranks), values) in held.iter_mut().zip(&ranks).zip(&mut values) {
                     *values = order::select_ranks(column, ranks);
                 }
@@ -297,8 +384,11 @@ impl SegmentColumns {
                 reread(&mut |m| visit(quantile_columns(m)))
             })?,
         };
-        let mut next = [0usize; 3];
+        let mut next = [0usize; QUANTILE_COLUMNS];
         Ok(QUANTILES.map(|(c, p)| {
+            if c >= used {
+                return None;
+            }
             let [lo, hi] = [values[c][next[c]], values[c][next[c] + 1]];
             next[c] += 2;
             let [rank_lo, _] = quantile_ranks(n_ok, p);
@@ -315,8 +405,11 @@ impl SegmentColumns {
         let over = window.max.map(|_| share(self.over, n_ok));
         let under = window.min.map(|_| share(self.under, n_ok));
         let (p_loss, p_loss_lo, p_loss_hi) = share(self.lost, n_ok);
+        let band = self.band;
+        let below = band.map(|_| share(self.below, n_ok));
+        let above = band.map(|_| share(self.above, n_ok));
         let q = if n_ok == 0 {
-            [None; 7]
+            [None; QUANTILES.len()]
         } else {
             self.quantiles(n_ok, reread)?
         };
@@ -354,6 +447,18 @@ impl SegmentColumns {
             p_under: under.and_then(|u| u.0),
             p_under_lo: under.and_then(|u| u.1),
             p_under_hi: under.and_then(|u| u.2),
+            band_min: band.map(|b| b.min),
+            band_max: band.map(|b| b.max),
+            error_min_p01: q[7],
+            error_min_p50: q[8],
+            error_max_p50: q[9],
+            error_max_p99: q[10],
+            p_below: below.and_then(|s| s.0),
+            p_below_lo: below.and_then(|s| s.1),
+            p_below_hi: below.and_then(|s| s.2),
+            p_above: above.and_then(|s| s.0),
+            p_above_lo: above.and_then(|s| s.1),
+            p_above_hi: above.and_then(|s| s.2),
         })
     }
 }
@@ -382,10 +487,10 @@ impl TotalExtremes for f64 {
     }
 }
 
-/// Per-segment statistics over all outcomes; `windows` holds each
-/// segment's force window, one per segment.
-pub fn segment_statistics(outcomes: &[VariantOutcome], windows: &[ForceWindow]) -> Vec<SegmentStats> {
-    (0..windows.len())
+/// Per-segment statistics over all outcomes; `rules` holds each
+/// segment's force window and surface band, one per segment.
+pub fn segment_statistics(outcomes: &[VariantOutcome], rules: &[SegmentRule]) -> Vec<SegmentStats> {
+    (0..rules.len())
         .map(|j| {
             let successful = || {
                 outcomes
@@ -393,7 +498,7 @@ pub fn segment_statistics(outcomes: &[VariantOutcome], windows: &[ForceWindow]) 
                     .filter(|o| o.failure.is_none())
                     .filter_map(|o| o.segments.get(j))
             };
-            let mut columns = SegmentColumns::new(windows[j], QUANTILE_BUDGET);
+            let mut columns = SegmentColumns::new(rules[j].window, QUANTILE_BUDGET).with_band(rules[j].band);
             for o in outcomes {
                 columns.push(if o.failure.is_some() { None } else { o.segments.get(j) });
             }

@@ -1,10 +1,11 @@
 //! The part (docs/model.md §10): a variant is one part, and a part is scrap
 //! when it loses contact on any contact segment, is pressed above the limit
-//! on any segment with an upper force limit, or stays below the lower limit
-//! on any segment with one. Failed variants are counted and left out, as for
-//! the segments.
+//! on any segment with an upper force limit, stays below the lower limit
+//! on any segment with one, or has its finished surface out of the band
+//! anywhere on a contact segment (docs/model.md §16). Failed variants are
+//! counted and left out, as for the segments.
 
-use super::{share, ForceWindow};
+use super::{share, ForceWindow, SurfaceBand};
 use crate::model::SegmentMetrics;
 
 /// What judging a part needs of one segment.
@@ -13,6 +14,8 @@ pub struct SegmentRule {
     /// Contact loss counts only on segments that expect contact.
     pub expect_contact: bool,
     pub window: ForceWindow,
+    /// The finished surface's band on this segment's stations, if judged.
+    pub band: Option<SurfaceBand>,
 }
 
 impl SegmentRule {
@@ -47,7 +50,11 @@ pub struct PartStats {
     pub p_part_under: Option<f64>,
     pub p_part_under_lo: Option<f64>,
     pub p_part_under_hi: Option<f64>,
-    /// Any of the three.
+    /// The finished surface out of the band on any segment that judges it.
+    pub p_part_band: Option<f64>,
+    pub p_part_band_lo: Option<f64>,
+    pub p_part_band_hi: Option<f64>,
+    /// Any of the four.
     pub p_scrap: Option<f64>,
     pub p_scrap_lo: Option<f64>,
     pub p_scrap_hi: Option<f64>,
@@ -59,6 +66,7 @@ pub(crate) struct Defects {
     pub loss: bool,
     pub over: bool,
     pub under: bool,
+    pub band: bool,
 }
 
 impl Defects {
@@ -75,10 +83,11 @@ impl Defects {
         self.loss |= rule.expect_contact && m.lost;
         self.over |= rule.window.over(m.fn_max);
         self.under |= rule.window.under(m.fn_min);
+        self.band |= rule.band.is_some_and(|b| b.outside(m));
     }
 
     pub(crate) fn scrap(&self) -> bool {
-        self.loss || self.over || self.under
+        self.loss || self.over || self.under || self.band
     }
 }
 
@@ -102,6 +111,7 @@ pub struct PartColumns {
     loss: u64,
     over: u64,
     under: u64,
+    band: u64,
     scrap: u64,
     open: Option<Open>,
 }
@@ -115,6 +125,7 @@ impl PartColumns {
             loss: 0,
             over: 0,
             under: 0,
+            band: 0,
             scrap: 0,
             open: None,
         }
@@ -134,6 +145,7 @@ impl PartColumns {
         self.loss += d.loss as u64;
         self.over += d.over as u64;
         self.under += d.under as u64;
+        self.band += d.band as u64;
         self.scrap += d.scrap() as u64;
     }
 
@@ -221,6 +233,7 @@ impl PartColumns {
         self.loss += later.loss;
         self.over += later.over;
         self.under += later.under;
+        self.band += later.band;
         self.scrap += later.scrap;
         Ok(self)
     }
@@ -251,7 +264,9 @@ impl PartColumns {
         let loss = when(has_contact, self.loss);
         let over = when(has_max, self.over);
         let under = when(has_min, self.under);
-        let scrap = when(has_contact || has_max || has_min, self.scrap);
+        let has_band = self.rules.iter().any(|r| r.band.is_some());
+        let band = when(has_band, self.band);
+        let scrap = when(has_contact || has_max || has_min || has_band, self.scrap);
         PartStats {
             n_variants: self.n_variants,
             n_failed: self.n_failed,
@@ -264,6 +279,9 @@ impl PartColumns {
             p_part_under: under.0,
             p_part_under_lo: under.1,
             p_part_under_hi: under.2,
+            p_part_band: band.0,
+            p_part_band_lo: band.1,
+            p_part_band_hi: band.2,
             p_scrap: scrap.0,
             p_scrap_lo: scrap.1,
             p_scrap_hi: scrap.2,

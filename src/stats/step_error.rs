@@ -356,6 +356,7 @@ mod tests {
                 min: Some(5.0),
                 max: Some(50.0),
             },
+            band: None,
         }]
     }
 
@@ -601,6 +602,7 @@ mod tests {
                     min: None,
                     max: Some(50.0),
                 },
+                band: None,
             };
             2
         ];
@@ -642,6 +644,7 @@ mod tests {
         let rules = vec![SegmentRule {
             expect_contact: false,
             window: ForceWindow { min: None, max: None },
+            band: None,
         }];
         let fine: Vec<_> = (0..10).map(|i| outcome(i, false, 10.0, 40.0, 20.0)).collect();
         let names: Vec<_> = step_errors(&fine, &fine, &rules, 1000)

@@ -418,7 +418,7 @@ impl<'a> Evaluator<'a> {
         self.variant_steps += outcomes.len() as u64 * study.steps_per_variant();
         let path = PathSegments::of(&study);
         Ok((
-            segment_statistics(&outcomes, &path.windows()),
+            segment_statistics(&outcomes, &path.part_rules()),
             part_statistics(&outcomes, &path.part_rules()),
         ))
     }
