@@ -918,6 +918,7 @@ fn agreement_of(study: &Study, file: &str, variants: u64) {
             );
         }
     }
+    let surface = surface_agreement(&study, file, &gpu.outcomes, &cpu.outcomes);
     for (j, (gs, cs)) in gpu.stats.iter().zip(&cpu.stats).enumerate() {
         let (glo, ghi) = (gs.p_loss_lo.unwrap(), gs.p_loss_hi.unwrap());
         let (clo, chi) = (cs.p_loss_lo.unwrap(), cs.p_loss_hi.unwrap());
@@ -932,9 +933,77 @@ fn agreement_of(study: &Study, file: &str, variants: u64) {
         );
     }
     eprintln!(
-        "{file}: {rows} rows ({lossy} with contact loss); worst fn_min/fn_max difference {:.2e} of the force scale, fn_mean/impulse {:.2e}",
+        "{file}: {rows} rows ({lossy} with contact loss); worst fn_min/fn_max difference {:.2e} of the force scale, fn_mean/impulse {:.2e}{surface}",
         force.abs_over_scale, average.abs_over_scale
     );
+}
+
+/// The finished surface on both engines (docs/model.md §16), where the
+/// study has `[surface]`: the impulse at every probe within 2e-5 of the
+/// path's impulse (as the sums above), and each segment's error extremes
+/// within 0.1 µm. Returns what was checked, for the summary line.
+fn surface_agreement(study: &Study, file: &str, gpu: &[VariantOutcome], cpu: &[VariantOutcome]) -> String {
+    let Some(layout) = study.surface_layout() else {
+        return String::new();
+    };
+    let (mut probes, mut worst_error) = (0usize, 0.0f64);
+    for (g, c) in gpu.iter().zip(cpu).filter(|(g, _)| g.failure.is_none()) {
+        assert_eq!(
+            g.probes.len(),
+            layout.probes.len(),
+            "{file}: variant {} probes",
+            g.index
+        );
+        let total = c.probes.last().copied().unwrap_or(0.0).max(1e-9);
+        for (k, (a, b)) in g.probes.iter().zip(&c.probes).enumerate() {
+            assert!(
+                (a - b).abs() <= 2e-5 * total,
+                "{file}: variant {} probe {k}: {a} (GPU) vs {b} (CPU) N*s",
+                g.index
+            );
+        }
+        probes += g.probes.len();
+        for (j, (gm, cm)) in g.segments.iter().zip(&c.segments).enumerate() {
+            for (what, a, b) in [
+                ("error_min", gm.error_min, cm.error_min),
+                ("error_max", gm.error_max, cm.error_max),
+            ] {
+                match (a, b) {
+                    (Some(a), Some(b)) => {
+                        worst_error = worst_error.max((a - b).abs());
+                        assert!(
+                            (a - b).abs() <= 1e-7,
+                            "{file}: variant {} segment {j}: {what} {a} vs {b} m",
+                            g.index
+                        );
+                    }
+                    (None, None) => {}
+                    other => panic!("{file}: variant {} segment {j}: {what} {other:?}", g.index),
+                }
+            }
+        }
+    }
+    assert!(probes > 0, "{file}: no probe compared");
+    format!("; {probes} surface probes, worst error difference {worst_error:.2e} m")
+}
+
+/// The finished surface on the basin mixer (`[surface]` at 1 mm stations,
+/// feed 10 mm/s): probes and error extremes agree between the engines.
+#[test]
+fn gpu_agrees_with_cpu_on_the_finished_surface() {
+    let text = std::fs::read_to_string(study_path("basin-mixer.toml")).expect("study");
+    let at = text.find("[[path.segment]]").expect("a segment");
+    let mut text = text.clone();
+    text.insert_str(at, "feed_speed = 0.01\n\n");
+    text.push_str(
+        "\n[surface]\npatch_width = 0.01\npatch_length = 0.008\nstock = 0.15e-3\ntolerance_above = 0.35e-3\ntolerance_below = 0.35e-3\n",
+    );
+    let dir = tempfile::tempdir().expect("tempdir");
+    let file = dir.path().join("surface.toml");
+    std::fs::write(&file, text).expect("write");
+    let study = Study::load(&file).expect("the basin mixer with [surface]");
+    assert!(study.surface_layout().is_some_and(|l| l.stations.len() > 25));
+    agreement_of(&study, "basin-mixer.toml with [surface]", 256);
 }
 
 #[test]
