@@ -32,6 +32,7 @@ mod sampling;
 mod sensitivity;
 mod sequential;
 mod statistics;
+mod surface;
 mod targets;
 mod trace;
 mod tune;

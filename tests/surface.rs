@@ -1,0 +1,141 @@
+//! The finished surface (docs/model.md §16) on the CPU engine against
+//! answers derived by hand: Preston's uniform depth under a constant force,
+//! and the error's distribution under a casting offset when the force
+//! follows the offset statically.
+
+use grindmc::stats::{wilson_interval, Z95};
+use grindmc::study::Study;
+
+use crate::common::{run_cpu, study_path};
+
+/// The static worked example's normal force, docs/model.md §12 (N).
+const FN_STATIC: f64 = 19.1422;
+
+/// Case 3 (docs/model.md §11: no excitation, the force stays at its static
+/// value) with removal, a feed speed and `[surface]`, and `extra` appended.
+fn static_with_surface(extra: &str) -> Study {
+    let path = study_path("validation/case3-static.toml");
+    let text = std::fs::read_to_string(&path).expect("study");
+    let text = text
+        .replace("kappa = 1.0\n", "kappa = 1.0\nbelt_speed = 30.0\npreston = 1.0e-11\n")
+        .replace("wheel_speed = 40.0\n", "wheel_speed = 40.0\nfeed_speed = 0.02\n");
+    let text = format!(
+        "{text}\n[surface]\nstation_spacing = 1.0e-3\npatch_width = 0.01\npatch_length = 0.004\nstock = 0.05e-3\ntolerance_above = 0.05e-3\ntolerance_below = 0.05e-3\n{extra}"
+    );
+    Study::parse(&path, &text, "surface".into()).expect("case 3 with [surface] is valid")
+}
+
+/// `surface.stock` of [`static_with_surface`], m.
+const STOCK: f64 = 0.05e-3;
+
+/// Kp·v_belt/(w·v_feed) of [`static_with_surface`], m/N: the depth per
+/// newton of a constant force.
+const DEPTH_PER_NEWTON: f64 = 1.0e-11 * 30.0 / (0.01 * 0.02);
+
+/// A constant force F removes `Kp·v_belt·F/(w·v_feed)` at every station
+/// whose window lies inside the path (0.5 s at 20 mm/s: 10 mm, stations
+/// 2 mm from the ends are inside), and the finished-surface error there is
+/// the stock minus it: 50 µm − 28.7 µm.
+#[test]
+fn a_constant_force_removes_prestons_uniform_depth() {
+    let study = static_with_surface("");
+    let layout = study.surface_layout().expect("a layout");
+    assert_eq!(layout.stations.len(), 10);
+    let results = run_cpu(&study, 2, None);
+    let depth = DEPTH_PER_NEWTON * FN_STATIC;
+    for o in &results.outcomes {
+        let sample = grindmc::sampling::sample_variant(&study, study.seed, o.index);
+        let errors = study.surface_errors(&layout, &sample.values, &o.probes);
+        for (s, e) in layout.stations.iter().zip(&errors) {
+            if s.position > 2e-3 && s.position < 8e-3 {
+                let expected = STOCK - depth;
+                assert!(
+                    (e - expected).abs() <= 1e-5 * depth,
+                    "station at {} m: error {e} vs {expected} m",
+                    s.position
+                );
+            }
+        }
+        // The extremes over the segment: the interior error, and the end
+        // stations' (half their window outside the path: half the depth).
+        let m = o.segments[0];
+        let (lo, hi) = (m.error_min.unwrap(), m.error_max.unwrap());
+        assert!((lo - (STOCK - depth)).abs() <= 1e-5 * depth, "error_min {lo}");
+        let end = STOCK - depth * 2.5e-3 / 4e-3;
+        assert!((hi - end).abs() <= 1e-5 * depth, "error_max {hi} vs {end}");
+    }
+}
+
+/// Standard normal CDF (Abramowitz–Stegun 7.1.26 through erf, |error| < 1.5e-7).
+fn phi(x: f64) -> f64 {
+    let z = x.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.327_591_1 * z);
+    let poly =
+        t * (0.254_829_592 + t * (-0.284_496_736 + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    let erf = 1.0 - poly * (-z * z).exp();
+    0.5 * (1.0 + erf.copysign(x))
+}
+
+/// A placement offset c ~ N(0, sd) moves the planned intersection by c; the
+/// static force is linear in it, F = F₀·(δ₀ + c)/δ₀ (docs/model.md §12's
+/// static solution scales with δ), so the error at an interior station is
+/// e = stock + c − A·F = (stock − A·F₀) + (1 − A·F₀/δ₀)·c: normal, with
+/// its shares above and below the band in closed form. The run's shares at
+/// a station must hold them within their 95 % intervals.
+#[test]
+fn a_casting_offset_gives_the_closed_form_error_distribution() {
+    let sd = 0.05e-3;
+    let study = static_with_surface("");
+    let text = format!(
+        "{}\n[tolerances]\nplacement = {{ dist = \"normal\", mean = 0.0, sd = {sd:e} }}\n",
+        study.text
+    );
+    let study = Study::parse(&study.file, &text, "placement".into()).expect("valid");
+    let layout = study.surface_layout().expect("a layout");
+    let station = layout
+        .stations
+        .iter()
+        .position(|s| (s.position - 5.5e-3).abs() < 1e-9)
+        .unwrap();
+    let n = 4000;
+    let results = run_cpu(&study, n, None);
+    let (delta0, a) = (3.0e-4, DEPTH_PER_NEWTON);
+    let mean = STOCK - a * FN_STATIC;
+    let slope = 1.0 - a * FN_STATIC / delta0;
+    let spread = slope.abs() * sd;
+    let (mut above, mut below) = (0u64, 0u64);
+    for o in &results.outcomes {
+        assert!(o.failure.is_none());
+        let sample = grindmc::sampling::sample_variant(&study, study.seed, o.index);
+        let e = study.surface_errors(&layout, &sample.values, &o.probes)[station];
+        above += (e > 0.05e-3) as u64;
+        below += (e < -0.05e-3) as u64;
+    }
+    let p_above = 1.0 - phi((0.05e-3 - mean) / spread);
+    let p_below = phi((-0.05e-3 - mean) / spread);
+    for (what, k, p) in [("above", above, p_above), ("below", below, p_below)] {
+        let (lo, hi) = wilson_interval(k, n, Z95).unwrap();
+        assert!(
+            lo <= p && p <= hi,
+            "share {what} the band: {k} of {n}, interval [{lo}, {hi}], closed form {p}"
+        );
+    }
+    assert!(above > 100 && below > 100, "both sides are exercised: {above}, {below}");
+}
+
+/// Without removal (every probe's impulse zero) the error at a station is
+/// the stock plus the casting offset there, linear between the segment's
+/// two nodes at the station's place along it (docs/model.md §5): with nodes
+/// 0 and 0.1 mm, stations at 0.5, 1.5, … 9.5 mm of 10 mm lie at
+/// 5 %, 15 %, … 95 % of the way.
+#[test]
+fn the_casting_offset_is_interpolated_between_the_nodes_along_the_path() {
+    let study = static_with_surface("\n[tolerances.casting]\nnodes = [0.0, 1.0e-4]\n");
+    let layout = study.surface_layout().expect("a layout");
+    let sample = study.nominal_sample();
+    let errors = study.surface_errors(&layout, &sample, &vec![0.0; layout.probes.len()]);
+    for (k, e) in errors.iter().enumerate() {
+        let expected = STOCK + 1.0e-4 * (k as f64 + 0.5) / 10.0;
+        assert!((e - expected).abs() < 1e-15, "station {k}: {e} vs {expected}");
+    }
+}
