@@ -11,15 +11,17 @@ use super::sensitivity::{with_part_sensitivity, SampledInputs, SegmentOutcomes, 
 use super::DurableError;
 use crate::output::checksums::{forget_in_manifest, record_in_manifest};
 use crate::output::description::VariantRows;
-use crate::output::files::{RESULT_FILES, VARIANTS_FILE};
+use crate::output::files::{RESULT_FILES, SURFACE_FILES, VARIANTS_FILE};
 use crate::output::metadata::RunMetadata;
 use crate::output::part::write_part;
 use crate::output::path_segments::PathSegments;
+use crate::output::profile::{read_station_columns, write_profile, write_stations, StationPlaces};
 use crate::output::samples::{self, SampleCursor, SamplesSchema};
 use crate::output::segments::write_segments;
 use crate::output::sensitivity::write_sensitivity;
 use crate::output::variants::{for_each_segment_row, rows_in_variant_order, write_variants, Footers};
 use crate::output::OutputError;
+use crate::stats::profile::{station_statistics, StationStats};
 use crate::stats::sensitivity::{RankedInput, Sensitivity};
 use crate::stats::{PartColumns, PartStats, SegmentRule, SegmentStats};
 use crate::study::MachineSpec;
@@ -275,6 +277,11 @@ pub(crate) fn assemble(
     stop_point()?;
     // The files are about to be replaced: the manifest must not vouch for them.
     forget_in_manifest(out, &RESULT_FILES)?;
+    forget_in_manifest(out, &SURFACE_FILES)?;
+    for name in SURFACE_FILES {
+        // Another study's, where this one has no [surface] (or keeps no stations).
+        let _ = std::fs::remove_file(out.join(name));
+    }
     let n_seg = path.names.len();
     let rules = path.part_rules();
     let sensitivity_variants = sensitivity_variants();
@@ -334,6 +341,10 @@ pub(crate) fn assemble(
     write_part(out, &scan.part, path.part_scrap_target, meta)?;
     stop_point()?;
     write_sensitivity(out, path, &sensitivity, meta)?;
+    let profile = match &files.surface {
+        Some(surface) => Some(assemble_surface(path, surface, out, meta, keep, n_kept)?),
+        None => None,
+    };
     stop_point()?;
     // segments.parquet last: its presence marks a complete set.
     write_segments(out, path, &stats, meta)?;
@@ -341,6 +352,53 @@ pub(crate) fn assemble(
         stats,
         part: scan.part,
         sensitivity,
+        profile,
+    })
+}
+
+/// Station columns' values held at once while the profile is computed
+/// (4 bytes each, and 8 more per value of the stations in work): the
+/// stations are read in groups that fit.
+const PROFILE_BUDGET: usize = 1 << 24;
+
+/// `profile.parquet` from the per-batch (or per-shard) stations files:
+/// each station's exact statistics, stations read in groups of columns that
+/// fit [`PROFILE_BUDGET`]; `stations.parquet` beside it with `--keep all`.
+fn assemble_surface(
+    path: &PathSegments,
+    surface: &SurfaceFiles<'_>,
+    out: &Path,
+    meta: &RunMetadata,
+    keep: VariantRows,
+    variants: usize,
+) -> Result<Profile, DurableError> {
+    let places = &surface.places;
+    let group = (PROFILE_BUDGET / variants.max(1)).clamp(1, places.len().max(1));
+    let mut stats: Vec<StationStats> = Vec::with_capacity(places.len());
+    for start in (0..places.len()).step_by(group) {
+        stop_point()?;
+        let range = start..(start + group).min(places.len());
+        let columns = read_station_columns(surface.stations, range.clone())?;
+        let band = |i: usize| match places.judged[i] {
+            true => path.band.get(places.segment[i] as usize).copied().flatten(),
+            false => None,
+        };
+        stats.par_extend(
+            columns
+                .par_iter()
+                .zip(range)
+                .map(|(errors, i)| station_statistics(errors, band(i))),
+        );
+    }
+    stop_point()?;
+    write_profile(out, places, &stats, meta)?;
+    if keep == VariantRows::All {
+        stop_point()?;
+        write_stations(out, surface.stations, places.len(), meta)?;
+    }
+    Ok(Profile {
+        places: places.clone(),
+        stats,
     })
 }
 
@@ -366,6 +424,34 @@ pub(crate) struct ResultFiles<'a> {
     pub samples: &'a [PathBuf],
     pub samples_schema: SamplesSchema,
     pub machine: &'a MachineSpec,
+    /// The stations files (pairwise with `variants`) of a study with `[surface]`.
+    pub surface: Option<SurfaceFiles<'a>>,
+}
+
+/// What the finished-surface profile is made of: the per-batch (or
+/// per-shard) stations files and where the stations lie.
+pub(crate) struct SurfaceFiles<'a> {
+    pub stations: &'a [PathBuf],
+    pub places: StationPlaces,
+}
+
+impl<'a> SurfaceFiles<'a> {
+    /// The stations files `stations` of a study with `[surface]`; `None` without.
+    pub(crate) fn of(study: &crate::study::Study, stations: &'a [PathBuf]) -> Option<Self> {
+        let layout = study.surface_layout()?;
+        let names: Vec<String> = study.segments.iter().map(|s| s.name.clone()).collect();
+        Some(SurfaceFiles {
+            stations,
+            places: StationPlaces::of(&layout, &names),
+        })
+    }
+}
+
+/// The finished surface along the path: where each station lies and its statistics.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Profile {
+    pub places: StationPlaces,
+    pub stats: Vec<StationStats>,
 }
 
 /// What [`assemble`] found: each segment's statistics, the part's and the sensitivity.
@@ -373,6 +459,7 @@ pub(crate) struct Assembled {
     pub stats: Vec<SegmentStats>,
     pub part: PartStats,
     pub sensitivity: Vec<Sensitivity>,
+    pub profile: Option<Profile>,
 }
 
 fn corrupt(file: &Path, why: &str) -> DurableError {
@@ -387,6 +474,7 @@ fn corrupt(file: &Path, why: &str) -> DurableError {
 /// complete, verified results).
 pub(crate) fn publish(out: &Path) -> Result<(), DurableError> {
     stop_point()?;
-    record_in_manifest(out, &RESULT_FILES)?;
+    let surface: Vec<&str> = SURFACE_FILES.into_iter().filter(|f| out.join(f).is_file()).collect();
+    record_in_manifest(out, &[RESULT_FILES.as_slice(), &surface].concat())?;
     Ok(())
 }

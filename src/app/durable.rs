@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use super::assemble::{assemble, publish, Assembled, ResultFiles};
+use super::assemble::{assemble, publish, Assembled, Profile, ResultFiles, SurfaceFiles};
 use super::folder::{check_results_folder, existing_results, lock_results_folder, ResultsIdentity};
 use super::progress::{group_thousands, Progress, ProgressMode};
 use super::DurableError;
@@ -75,6 +75,8 @@ pub struct RunReport {
     pub stop: StopReason,
     /// Failed variants by (segment name or "warm-up", reason).
     pub failures: BTreeMap<(String, String), u64>,
+    /// The finished surface along the path (profile.parquet), with `[surface]`.
+    pub profile: Option<Profile>,
 }
 
 /// The variant range of `shard` over `variants` variants: contiguous,
@@ -635,7 +637,7 @@ fn complete_batches(store: &Store, study: &Study, say: bool) -> (BTreeSet<u64>, 
         .batches_on_disk()
         .into_iter()
         .filter(|&b| b < manifest.batch_count())
-        .filter(|&b| !crate::interrupt::requested() && store.is_complete(b) && this_runs(b))
+        .filter(|&b| !crate::interrupt::requested() && store.is_complete(b, study.surface.is_some()) && this_runs(b))
         .collect();
     let variants = complete
         .iter()
@@ -717,11 +719,13 @@ pub fn run_durable(
     description.variant_rows = Some(opts.keep);
     let variant_files: Vec<PathBuf> = (0..tally.batches).map(|b| store.variants_path(b)).collect();
     let sample_files: Vec<PathBuf> = (0..tally.batches).map(|b| store.samples_path(b)).collect();
+    let station_files: Vec<PathBuf> = (0..tally.batches).map(|b| store.stations_path(b)).collect();
     let path = PathSegments::of(study);
     let Assembled {
         stats,
         part,
         sensitivity,
+        profile,
     } = assemble(
         &path,
         &ResultFiles {
@@ -729,6 +733,7 @@ pub fn run_durable(
             samples: &sample_files,
             samples_schema: SamplesSchema::of(study),
             machine: &study.machine,
+            surface: SurfaceFiles::of(study, &station_files),
         },
         out,
         &description.to_metadata(),
@@ -747,6 +752,7 @@ pub fn run_durable(
         seconds: tally.seconds,
         stop,
         failures: tally.counts.failures,
+        profile,
     })
 }
 
@@ -758,6 +764,8 @@ pub struct FinishedResults {
     pub stats: Vec<crate::stats::SegmentStats>,
     pub part: crate::stats::PartStats,
     pub sensitivity: Vec<Sensitivity>,
+    /// `profile.parquet`, where the run had `[surface]`.
+    pub profile: Option<Profile>,
 }
 
 /// Reads the finished results in `out` (for a re-run that finds them
@@ -769,10 +777,22 @@ pub fn read_finished(out: &Path) -> Result<FinishedResults, DurableError> {
     let sensitivity = crate::output::sensitivity::read_sensitivity(&out.join(SENSITIVITY_FILE))?;
     let mut path = segments.path;
     path.part_scrap_target = scrap_target;
+    let profile_file = out.join(crate::output::files::PROFILE_FILE);
+    let profile = match profile_file.is_file() {
+        true => {
+            let table = crate::output::profile::read_profile(&profile_file)?;
+            Some(Profile {
+                places: table.places,
+                stats: table.stats,
+            })
+        }
+        false => None,
+    };
     Ok(FinishedResults {
         path,
         stats: segments.stats,
         part,
         sensitivity,
+        profile,
     })
 }

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::assemble::{assemble, publish, Assembled, ResultFiles};
+use super::assemble::{assemble, publish, Assembled, Profile, ResultFiles, SurfaceFiles};
 use super::durable::shard_range;
 use super::folder::{check_results_folder, lock_results_folder, ResultsIdentity};
 use super::DurableError;
@@ -11,7 +11,7 @@ use crate::output::checksums::verify_results;
 use crate::output::description::{
     results_revision_of, ReadDescriptionError, RunDescription, Shard, VariantRows, RESULTS_REVISION,
 };
-use crate::output::files::{PART_FILE, RESULT_FILES, SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
+use crate::output::files::{PART_FILE, RESULT_FILES, SAMPLES_FILE, SEGMENTS_FILE, STATIONS_FILE, VARIANTS_FILE};
 use crate::output::part::read_part;
 use crate::output::path_segments::PathSegments;
 use crate::output::samples::SamplesSchema;
@@ -163,6 +163,8 @@ pub struct MergeReport {
     pub path: PathSegments,
     pub variants: u64,
     pub shards: usize,
+    /// The finished surface along the path (profile.parquet), with `[surface]`.
+    pub profile: Option<Profile>,
 }
 
 /// Every shard comes from one run: study, seed, variant count, shard
@@ -315,10 +317,27 @@ pub fn merge(
     let variant_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(VARIANTS_FILE)).collect();
     let sample_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(SAMPLES_FILE)).collect();
     let study = recorded_study(first)?;
+    let station_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(STATIONS_FILE)).collect();
+    if study.surface.is_some() {
+        for (shard, file) in shards.iter().zip(&station_files) {
+            if !file.is_file() {
+                return Err(not_shards(
+                    &[&shard.dir],
+                    format!(
+                        "the study has [surface] and the shard has no {STATIONS_FILE}: rerun the shard with --keep all"
+                    ),
+                ));
+            }
+            if verify {
+                verify_results(&shard.dir, &[STATIONS_FILE])?;
+            }
+        }
+    }
     let Assembled {
         stats,
         part,
         sensitivity,
+        profile,
     } = assemble(
         &first.path,
         &ResultFiles {
@@ -326,6 +345,7 @@ pub fn merge(
             samples: &sample_files,
             samples_schema: first.samples_schema.clone(),
             machine: &study.machine,
+            surface: SurfaceFiles::of(&study, &station_files),
         },
         out,
         &description.to_metadata(),
@@ -339,5 +359,6 @@ pub fn merge(
         path: first.path.clone(),
         variants: description.variants,
         shards: shards.len(),
+        profile,
     })
 }

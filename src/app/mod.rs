@@ -34,6 +34,7 @@ pub mod tune;
 
 mod error;
 
+pub use assemble::Profile;
 pub use durable::{run_durable, shard_range, RunOptions, RunReport, StopReason};
 pub use error::{DurableError, RunError};
 pub use merge::{merge, MergeReport};

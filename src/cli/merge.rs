@@ -44,6 +44,10 @@ pub(super) fn merge(args: MergeArgs) -> Result<(), CliError> {
     let report = crate::app::merge(&out, &shards, force, !no_verify, keep.into()).map_err(durable_error)?;
     print!("{}", summary_table(&report.path, &report.stats));
     print!("{}", part_summary(&report.part));
+    print!(
+        "{}",
+        crate::present::surface::surface_summary(&report.path, &report.stats, report.profile.as_ref())
+    );
     let judged = judgements(&report.path, &report.stats, &report.part);
     print!("{}", verdict_summary(&judged));
     print!("{}", drivers_text(&report.path, &report.sensitivity));

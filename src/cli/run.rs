@@ -105,6 +105,7 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
                 stats: &results.stats,
                 part: &results.part,
                 sensitivity: &results.sensitivity,
+                profile: results.profile.as_ref(),
             };
             let judged = print_tables(&tables, args.shard);
             return judge(&judged, args.shard, args.verdict.exit());
@@ -117,6 +118,7 @@ pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
         stats: &report.stats,
         part: &report.part,
         sensitivity: &report.sensitivity,
+        profile: report.profile.as_ref(),
     };
     let judged = print_tables(&tables, args.shard);
     print!(
@@ -142,9 +144,11 @@ fn print_tables(results: &Tables<'_>, shard: Shard) -> Vec<Judgement> {
         stats,
         part,
         sensitivity,
+        profile,
     } = *results;
     print!("{}", summary_table(path, stats));
     print!("{}", part_summary(part));
+    print!("{}", crate::present::surface::surface_summary(path, stats, profile));
     let judged = judgements(path, stats, part);
     match shard.count {
         1 => print!("{}", verdict_summary(&judged)),
@@ -161,6 +165,7 @@ struct Tables<'a> {
     stats: &'a [SegmentStats],
     part: &'a PartStats,
     sensitivity: &'a [Sensitivity],
+    profile: Option<&'a crate::app::Profile>,
 }
 
 /// The exit of a run by its verdict: a shard's is always 0 (the merge

@@ -17,6 +17,10 @@ pub const VARIANTS_FILE: &str = "variants.parquet";
 pub const SAMPLES_FILE: &str = "samples.parquet";
 /// One row: the part's shares over all segments.
 pub const PART_FILE: &str = "part.parquet";
+/// One row per station along the path: the finished-surface error's statistics (`[surface]`).
+pub const PROFILE_FILE: &str = "profile.parquet";
+/// One row per variant: its finished-surface error at every station (`[surface]`, `--keep all`).
+pub const STATIONS_FILE: &str = "stations.parquet";
 /// One row per segment (and the part), input and outcome: Spearman sensitivity.
 pub const SENSITIVITY_FILE: &str = "sensitivity.parquet";
 /// One row per share of a rare-event run (`--estimator importance|subset`).
@@ -46,16 +50,22 @@ pub const WORK_DIR: &str = ".grindmc-run";
 /// The final files of a run or merge, as the results manifest lists them.
 pub const RESULT_FILES: [&str; 5] = [SEGMENTS_FILE, PART_FILE, VARIANTS_FILE, SAMPLES_FILE, SENSITIVITY_FILE];
 
+/// The final files of a run or merge of a study with `[surface]`, besides
+/// [`RESULT_FILES`] (`stations.parquet` only with `--keep all`).
+pub const SURFACE_FILES: [&str; 2] = [PROFILE_FILE, STATIONS_FILE];
+
 /// Every file a results manifest may list: what `run`, `merge`, `sweep`,
 /// `tune` and the rare-event estimators record in it. A line of an
 /// existing manifest naming anything else is not grindmc's and is dropped
 /// when the manifest is rewritten.
-pub const MANIFESTED_FILES: [&str; 11] = [
+pub const MANIFESTED_FILES: [&str; 13] = [
     SEGMENTS_FILE,
     PART_FILE,
     VARIANTS_FILE,
     SAMPLES_FILE,
     SENSITIVITY_FILE,
+    PROFILE_FILE,
+    STATIONS_FILE,
     ESTIMATES_FILE,
     DESIGN_POINTS_FILE,
     SWEEP_FILE,

@@ -29,6 +29,7 @@ pub mod metadata;
 pub mod parquet;
 pub mod part;
 pub mod path_segments;
+pub mod profile;
 pub mod reference;
 pub mod safe_file;
 pub mod samples;

@@ -14,6 +14,7 @@ use super::description::results_revision_of;
 use super::files::WORK_DIR;
 use super::metadata::RunMetadata;
 use super::parquet::write_atomic;
+use super::profile::stations_batch;
 use super::safe_file::{check_folder, read_text_limited, MAX_STATE_BYTES};
 use super::samples::samples_batch;
 use super::variants::{variants_batch, write_variants_atomic};
@@ -193,6 +194,15 @@ impl Store {
         )
     }
 
+    fn stations_name(k: u64) -> String {
+        format!("batch-{k:06}.stations.parquet")
+    }
+
+    /// Batch `k`'s finished-surface errors (a study with `[surface]`).
+    pub(crate) fn stations_path(&self, k: u64) -> PathBuf {
+        self.dir.join(Self::stations_name(k))
+    }
+
     pub(crate) fn variants_path(&self, k: u64) -> PathBuf {
         self.dir.join(Self::names(k).0)
     }
@@ -201,8 +211,9 @@ impl Store {
         self.dir.join(Self::names(k).1)
     }
 
-    /// True when batch `k` is complete and both files match their checksums.
-    pub(crate) fn is_complete(&self, k: u64) -> bool {
+    /// True when batch `k` is complete and its files match their
+    /// checksums: both, and its stations file where the study has `[surface]`.
+    pub(crate) fn is_complete(&self, k: u64, surface: bool) -> bool {
         let (_, _, sums) = Self::names(k);
         let Ok(text) = read_text_limited(&self.dir.join(sums), MAX_STATE_BYTES) else {
             return false;
@@ -211,7 +222,13 @@ impl Store {
         let (Some(v), Some(s)) = (lines.next(), lines.next()) else {
             return false;
         };
-        sha256_file(&self.variants_path(k)).ok().as_deref() == Some(v)
+        let stations = match (surface, lines.next()) {
+            (false, None) => true,
+            (true, Some(t)) => sha256_file(&self.stations_path(k)).ok().as_deref() == Some(t),
+            _ => false,
+        };
+        stations
+            && sha256_file(&self.variants_path(k)).ok().as_deref() == Some(v)
             && sha256_file(&self.samples_path(k)).ok().as_deref() == Some(s)
     }
 
@@ -230,15 +247,25 @@ impl Store {
             move |source| OutputError::Arrow { path, source }
         };
         let variants = variants_batch(outcomes, study.segments.len()).map_err(arrow(&v))?;
+        let stations = stations_of(study, outcomes, samples)
+            .map(|batch| batch.map_err(arrow(&Self::stations_name(k))))
+            .transpose()?;
         let samples = samples_batch(study, samples).map_err(arrow(&s))?;
         let _ = std::fs::remove_file(self.dir.join(&sums));
         write_variants_atomic(&self.dir, &v, meta, |sink| sink.write(&variants))?;
         write_atomic(&self.dir, &s, &samples, meta)?;
-        let text = format!(
+        let mut text = format!(
             "{}\n{}\n",
             sha256_file(&self.variants_path(k)).unwrap_or_default(),
             sha256_file(&self.samples_path(k)).unwrap_or_default()
         );
+        if let Some(stations) = stations {
+            write_atomic(&self.dir, &Self::stations_name(k), &stations, meta)?;
+            text.push_str(&format!(
+                "{}\n",
+                sha256_file(&self.stations_path(k)).unwrap_or_default()
+            ));
+        }
         write_text_atomic(&self.dir.join(sums), &text)
     }
 
@@ -246,4 +273,23 @@ impl Store {
     pub fn finish(self) -> Result<(), OutputError> {
         std::fs::remove_dir_all(&self.dir).map_err(io_err(&self.dir))
     }
+}
+
+/// The finished-surface errors of a batch's variants at every station
+/// (docs/model.md §16), where the study has `[surface]`.
+fn stations_of(
+    study: &Study,
+    outcomes: &[VariantOutcome],
+    samples: &[Sample],
+) -> Option<Result<arrow_array::RecordBatch, arrow_schema::ArrowError>> {
+    let layout = study.surface_layout()?;
+    let errors: Vec<Vec<f64>> = outcomes
+        .iter()
+        .zip(samples)
+        .map(|(o, sample)| match o.failure {
+            Some(_) => Vec::new(),
+            None => study.surface_errors(&layout, &sample.values, &o.probes),
+        })
+        .collect();
+    Some(stations_batch(layout.stations.len(), outcomes, &errors))
 }

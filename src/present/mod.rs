@@ -15,5 +15,6 @@ pub mod format;
 pub mod rare;
 pub mod run;
 pub mod summary;
+pub mod surface;
 pub mod sweep;
 pub mod tune;

@@ -169,7 +169,7 @@ pub(crate) fn share_text(p: Option<f64>, lo: Option<f64>, hi: Option<f64>, missi
 /// The part's lines: a variant is one part.
 pub(crate) fn part_lines(part: &PartStats) -> Vec<(&'static str, String)> {
     let line = |p, lo, hi, why: &str| share_text(p, lo, hi, why);
-    vec![
+    let mut lines = vec![
         (
             "contact loss on any contact segment",
             line(
@@ -197,11 +197,18 @@ pub(crate) fn part_lines(part: &PartStats) -> Vec<(&'static str, String)> {
                 "- (no fn_min_limit)",
             ),
         ),
-        (
-            "scrap (any of these)",
-            line(part.p_scrap, part.p_scrap_lo, part.p_scrap_hi, "-"),
-        ),
-    ]
+    ];
+    if part.p_part_band.is_some() {
+        lines.push((
+            "finished surface out of band anywhere",
+            line(part.p_part_band, part.p_part_band_lo, part.p_part_band_hi, "-"),
+        ));
+    }
+    lines.push((
+        "scrap (any of these)",
+        line(part.p_scrap, part.p_scrap_lo, part.p_scrap_hi, "-"),
+    ));
+    lines
 }
 
 /// The terminal summary of the part, under the segment table.

@@ -5,6 +5,7 @@
 pub mod compare;
 pub mod order;
 pub mod part;
+pub mod profile;
 pub mod rare;
 pub mod sensitivity;
 pub mod step_error;

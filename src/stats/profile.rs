@@ -1,0 +1,110 @@
+//! The finished surface along the path (docs/model.md §16): the statistics
+//! of one station's error across variants, exact (every value held).
+
+use super::{order, quantile_at, quantile_ranks, share, Moments, SurfaceBand};
+
+/// One station's finished-surface error across the variants that did not
+/// fail, m; shares of variants out of the band with Wilson 95 % intervals
+/// (`None` where the station is not judged or no variant succeeded).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StationStats {
+    pub n_variants: u64,
+    pub n_failed: u64,
+    pub error_p01: Option<f64>,
+    pub error_p50: Option<f64>,
+    pub error_p99: Option<f64>,
+    pub error_mean: Option<f64>,
+    pub error_sd: Option<f64>,
+    pub band_min: Option<f64>,
+    pub band_max: Option<f64>,
+    /// Below the band: too much removed (undersize).
+    pub p_below: Option<f64>,
+    pub p_below_lo: Option<f64>,
+    pub p_below_hi: Option<f64>,
+    /// Above the band: too little removed (casting skin left, oversize).
+    pub p_above: Option<f64>,
+    pub p_above_lo: Option<f64>,
+    pub p_above_hi: Option<f64>,
+}
+
+/// The statistics of one station from every variant's error there (NaN:
+/// the variant failed), judged against `band` where the station is judged.
+pub fn station_statistics(errors: &[f32], band: Option<SurfaceBand>) -> StationStats {
+    let mut values: Vec<f64> = errors.iter().filter(|e| !e.is_nan()).map(|&e| e as f64).collect();
+    let n_ok = values.len() as u64;
+    let mut moments = Moments::default();
+    values.iter().for_each(|&e| moments.push(e));
+    let (error_mean, error_sd) = moments.mean_sd();
+    let count = |f: &dyn Fn(f64) -> bool| values.iter().filter(|&&e| f(e)).count() as u64;
+    let below = band.map(|b| share(count(&|e| e < b.min), n_ok));
+    let above = band.map(|b| share(count(&|e| e > b.max), n_ok));
+    let [p01, p50, p99] = match n_ok {
+        0 => [None; 3],
+        n => {
+            let ps = [0.01, 0.50, 0.99];
+            let ranks: Vec<u64> = ps.iter().flat_map(|&p| quantile_ranks(n, p)).collect();
+            let at = order::select_ranks(&mut values, &ranks);
+            let mut k = 0;
+            ps.map(|p| {
+                let (lo, hi) = (at[k], at[k + 1]);
+                let rank_lo = ranks[k];
+                k += 2;
+                quantile_at(n, p, |r| if r == rank_lo { lo } else { hi })
+            })
+        }
+    };
+    StationStats {
+        n_variants: errors.len() as u64,
+        n_failed: errors.len() as u64 - n_ok,
+        error_p01: p01,
+        error_p50: p50,
+        error_p99: p99,
+        error_mean,
+        error_sd,
+        band_min: band.map(|b| b.min),
+        band_max: band.map(|b| b.max),
+        p_below: below.and_then(|s| s.0),
+        p_below_lo: below.and_then(|s| s.1),
+        p_below_hi: below.and_then(|s| s.2),
+        p_above: above.and_then(|s| s.0),
+        p_above_lo: above.and_then(|s| s.1),
+        p_above_hi: above.and_then(|s| s.2),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::stats::{wilson_interval, Z95};
+
+    /// Errors 0, 1, …, 100 µm (and one failed variant): the linear
+    /// quantiles of 101 consecutive values are 1, 50 and 99 µm, the mean
+    /// 50 µm, the sd √(101·102/12) µm; with the band [9.5, 95.5] µm, 10 values
+    /// are below it and 5 above, each with its Wilson interval.
+    #[test]
+    fn consecutive_errors_give_the_statistics_by_hand() {
+        let mut errors: Vec<f32> = (0..=100).rev().map(|k| k as f32 * 1e-6).collect();
+        errors.insert(40, f32::NAN);
+        let band = SurfaceBand {
+            min: 9.5e-6,
+            max: 95.5e-6,
+        };
+        let s = station_statistics(&errors, Some(band));
+        assert_eq!((s.n_variants, s.n_failed), (102, 1));
+        let close = |a: Option<f64>, b: f64| (a.unwrap() - b).abs() < 1e-11;
+        assert!(
+            close(s.error_p01, 1e-6) && close(s.error_p50, 50e-6) && close(s.error_p99, 99e-6),
+            "{s:?}"
+        );
+        assert!(close(s.error_mean, 50e-6));
+        assert!(close(s.error_sd, (101.0f64 * 102.0 / 12.0).sqrt() * 1e-6));
+        let wilson = |k| wilson_interval(k, 101, Z95).unwrap();
+        assert_eq!(s.p_below, Some(10.0 / 101.0));
+        assert_eq!((s.p_below_lo, s.p_below_hi), (Some(wilson(10).0), Some(wilson(10).1)));
+        assert_eq!(s.p_above, Some(5.0 / 101.0));
+        assert_eq!((s.p_above_lo, s.p_above_hi), (Some(wilson(5).0), Some(wilson(5).1)));
+        let unjudged = station_statistics(&errors, None);
+        assert_eq!((unjudged.p_below, unjudged.band_max), (None, None));
+        assert_eq!(station_statistics(&[f32::NAN], Some(band)).error_p50, None);
+    }
+}
