@@ -174,16 +174,24 @@ pub fn rising_root(f: impl Fn(f64) -> f64, mut lo: f64, mut hi: f64) -> f64 {
     0.5 * (lo + hi)
 }
 
-/// The four result tables of folders `a` and `b` hold the same rows, column
+/// The result tables of folders `a` and `b` (the four, and the surface's
+/// where `a` has them) hold the same rows, column
 /// for column; fields only, not the metadata (which records timings).
 /// `when` names the moment in a failure's message.
 pub fn assert_same_results(a: &Path, b: &Path, when: &str) {
-    use grindmc::output::files::{PART_FILE, SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
+    use grindmc::output::files::{PART_FILE, PROFILE_FILE, SAMPLES_FILE, SEGMENTS_FILE, STATIONS_FILE, VARIANTS_FILE};
     let table = |path: &Path| {
         let t = read_table(path).unwrap_or_else(|e| panic!("{e}"));
         arrow_select::concat::concat_batches(&t.schema, &t.batches).expect("concat")
     };
-    for name in [SEGMENTS_FILE, PART_FILE, VARIANTS_FILE, SAMPLES_FILE] {
+    // The finished surface's files where the first folder has them (a study with [surface]).
+    let surface = [PROFILE_FILE, STATIONS_FILE]
+        .into_iter()
+        .filter(|name| a.join(name).is_file());
+    for name in [SEGMENTS_FILE, PART_FILE, VARIANTS_FILE, SAMPLES_FILE]
+        .into_iter()
+        .chain(surface)
+    {
         let (x, y) = (table(&a.join(name)), table(&b.join(name)));
         assert_eq!(x.schema().fields(), y.schema().fields(), "{when}: {name}: schema");
         assert_eq!(x.num_rows(), y.num_rows(), "{when}: {name}: rows");

@@ -939,7 +939,7 @@ fn agreement_of(study: &Study, file: &str, variants: u64) {
 }
 
 /// The finished surface on both engines (docs/model.md §16), where the
-/// study has `[surface]`: the impulse at every probe within 2e-5 of the
+/// study has `[surface]` (both faucet studies): the impulse at every probe within 2e-5 of the
 /// path's impulse (as the sums above), and each segment's error extremes
 /// within 0.1 µm. Returns what was checked, for the summary line.
 fn surface_agreement(study: &Study, file: &str, gpu: &[VariantOutcome], cpu: &[VariantOutcome]) -> String {
@@ -985,25 +985,6 @@ fn surface_agreement(study: &Study, file: &str, gpu: &[VariantOutcome], cpu: &[V
     }
     assert!(probes > 0, "{file}: no probe compared");
     format!("; {probes} surface probes, worst error difference {worst_error:.2e} m")
-}
-
-/// The finished surface on the basin mixer (`[surface]` at 1 mm stations,
-/// feed 10 mm/s): probes and error extremes agree between the engines.
-#[test]
-fn gpu_agrees_with_cpu_on_the_finished_surface() {
-    let text = std::fs::read_to_string(study_path("basin-mixer.toml")).expect("study");
-    let at = text.find("[[path.segment]]").expect("a segment");
-    let mut text = text.clone();
-    text.insert_str(at, "feed_speed = 0.01\n\n");
-    text.push_str(
-        "\n[surface]\npatch_width = 0.01\npatch_length = 0.008\nstock = 0.15e-3\ntolerance_above = 0.35e-3\ntolerance_below = 0.35e-3\n",
-    );
-    let dir = tempfile::tempdir().expect("tempdir");
-    let file = dir.path().join("surface.toml");
-    std::fs::write(&file, text).expect("write");
-    let study = Study::load(&file).expect("the basin mixer with [surface]");
-    assert!(study.surface_layout().is_some_and(|l| l.stations.len() > 25));
-    agreement_of(&study, "basin-mixer.toml with [surface]", 256);
 }
 
 #[test]

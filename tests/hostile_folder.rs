@@ -62,10 +62,14 @@ fn a_batch_of_another_seed_is_integrated_again_not_resumed() {
     unfinished_run(&other, "2");
     unfinished_run(&mine, "1");
     // Batch 1 of the seed-2 run, checksums and all, copied over batch 1 of the seed-1 run.
-    for suffix in ["variants.parquet", "samples.parquet", "sha256"] {
-        let name = format!("batch-000001.{suffix}");
-        std::fs::copy(other.join(WORK_DIR).join(&name), mine.join(WORK_DIR).join(&name)).unwrap();
+    // Every file of the batch: its variants, samples, stations (the study has [surface]) and checksums.
+    for entry in std::fs::read_dir(other.join(WORK_DIR)).unwrap() {
+        let name = entry.unwrap().file_name();
+        if name.to_string_lossy().starts_with("batch-000001.") {
+            std::fs::copy(other.join(WORK_DIR).join(&name), mine.join(WORK_DIR).join(&name)).unwrap();
+        }
     }
+    assert!(other.join(WORK_DIR).join("batch-000001.stations.parquet").exists());
     let resumed = run_200(&mine, "1");
     assert_eq!(resumed.status.code(), Some(0), "{}", text(&resumed));
     let said = text(&resumed);

@@ -7,6 +7,7 @@ use grindmc::output::files::LOCK_FILE;
 use grindmc::output::files::PART_FILE;
 use grindmc::output::files::RESULTS_MANIFEST;
 use grindmc::output::files::SENSITIVITY_FILE;
+use grindmc::output::files::{PROFILE_FILE, STATIONS_FILE};
 use grindmc::output::files::{SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
 use grindmc::output::parquet::read_table;
 use grindmc::study::{Design, Param};
@@ -76,7 +77,7 @@ fn results_round_trip_through_parquet() {
     // the in-memory field it must hold: two columns swapped in the writer, or
     // a name given to the wrong field, fail here.
     type Stat = fn(&grindmc::stats::SegmentStats) -> Option<f64>;
-    let stat_columns: [(&str, Stat); 27] = [
+    let stat_columns: [(&str, Stat); 39] = [
         ("p_loss", |s| s.p_loss),
         ("p_loss_lo", |s| s.p_loss_lo),
         ("p_loss_hi", |s| s.p_loss_hi),
@@ -104,6 +105,18 @@ fn results_round_trip_through_parquet() {
         ("p_under", |s| s.p_under),
         ("p_under_lo", |s| s.p_under_lo),
         ("p_under_hi", |s| s.p_under_hi),
+        ("band_min", |s| s.band_min),
+        ("band_max", |s| s.band_max),
+        ("error_min_p01", |s| s.error_min_p01),
+        ("error_min_p50", |s| s.error_min_p50),
+        ("error_max_p50", |s| s.error_max_p50),
+        ("error_max_p99", |s| s.error_max_p99),
+        ("p_below", |s| s.p_below),
+        ("p_below_lo", |s| s.p_below_lo),
+        ("p_below_hi", |s| s.p_below_hi),
+        ("p_above", |s| s.p_above),
+        ("p_above_lo", |s| s.p_above_lo),
+        ("p_above_hi", |s| s.p_above_hi),
     ];
     // Then a target and a verdict per targeted share: null here, as the
     // basin mixer has no [targets] (tests/targets.rs checks their values).
@@ -146,7 +159,7 @@ fn results_round_trip_through_parquet() {
     assert_eq!(count("n_variants"), results.part.n_variants);
     assert_eq!(count("n_failed"), results.part.n_failed);
     type Part = fn(&grindmc::stats::PartStats) -> Option<f64>;
-    let part_columns: [(&str, Part); 12] = [
+    let part_columns: [(&str, Part); 15] = [
         ("p_part_loss", |p| p.p_part_loss),
         ("p_part_loss_lo", |p| p.p_part_loss_lo),
         ("p_part_loss_hi", |p| p.p_part_loss_hi),
@@ -156,6 +169,9 @@ fn results_round_trip_through_parquet() {
         ("p_part_under", |p| p.p_part_under),
         ("p_part_under_lo", |p| p.p_part_under_lo),
         ("p_part_under_hi", |p| p.p_part_under_hi),
+        ("p_part_band", |p| p.p_part_band),
+        ("p_part_band_lo", |p| p.p_part_band_lo),
+        ("p_part_band_hi", |p| p.p_part_band_hi),
         ("p_scrap", |p| p.p_scrap),
         ("p_scrap_lo", |p| p.p_scrap_lo),
         ("p_scrap_hi", |p| p.p_scrap_hi),
@@ -194,7 +210,7 @@ fn results_round_trip_through_parquet() {
         .downcast_ref::<BooleanArray>()
         .unwrap();
     type Metric = fn(&grindmc::model::SegmentMetrics) -> Option<f64>;
-    let metric_columns: [(&str, Metric); 7] = [
+    let metric_columns: [(&str, Metric); 9] = [
         ("loss_time", |m| Some(m.loss_time)),
         ("longest_loss", |m| Some(m.longest_loss)),
         ("first_loss", |m| m.first_loss),
@@ -202,6 +218,8 @@ fn results_round_trip_through_parquet() {
         ("fn_max", |m| Some(m.fn_max)),
         ("fn_rms", |m| Some(m.fn_rms)),
         ("impulse", |m| Some(m.impulse)),
+        ("error_min", |m| m.error_min),
+        ("error_max", |m| m.error_max),
     ];
     // variant, segment, failed, lost, the metrics, failure, failure_time.
     assert_eq!(
@@ -270,7 +288,45 @@ fn results_round_trip_through_parquet() {
             assert_eq!(column.value(row), sample.values[k]);
         }
     }
-    // Nothing but the five files, their manifest and the folder's lock: no
+    // The finished surface (the basin mixer has [surface]): every variant's
+    // error at every station as the engine's outcome gives it (f32), and
+    // each station's statistics over them.
+    let layout = study.surface_layout().expect("the basin mixer has [surface]");
+    let stations = read_table(&out.join(STATIONS_FILE)).expect("read stations");
+    let stations = arrow_select::concat::concat_batches(&stations.schema, &stations.batches).unwrap();
+    assert_eq!(
+        (stations.num_rows(), stations.num_columns()),
+        (12, 1 + layout.stations.len())
+    );
+    let profile = grindmc::output::profile::read_profile(&out.join(PROFILE_FILE))
+        .expect("read profile")
+        .profile;
+    assert_eq!(profile.stats.len(), layout.stations.len());
+    let bands = grindmc::output::path_segments::PathSegments::of(&study).band;
+    for (i, place) in layout.stations.iter().enumerate() {
+        let column = stations
+            .column_by_name(&grindmc::output::profile::station_column(i))
+            .unwrap()
+            .as_any()
+            .downcast_ref::<arrow_array::Float32Array>()
+            .unwrap();
+        let errors: Vec<f32> = results
+            .outcomes
+            .iter()
+            .zip(&results.samples)
+            .map(|(o, sample)| study.surface_errors(&layout, &sample.values, &o.probes)[i] as f32)
+            .collect();
+        assert_eq!(column.values().to_vec(), errors, "station {i}");
+        let band = bands[place.segment].filter(|_| place.judged);
+        let expected = grindmc::stats::profile::station_statistics(&errors, band);
+        assert_eq!(profile.stats[i], expected, "station {i}");
+        assert_eq!(profile.places.position[i], place.position, "station {i}: position");
+        assert_eq!(
+            profile.places.segment[i] as usize, place.segment,
+            "station {i}: segment"
+        );
+    }
+    // Nothing but the seven files, their manifest and the folder's lock: no
     // temporary leftovers, no working folder.
     let mut names: Vec<String> = std::fs::read_dir(&out)
         .unwrap()
@@ -282,10 +338,12 @@ fn results_round_trip_through_parquet() {
         [
             LOCK_FILE,
             PART_FILE,
+            PROFILE_FILE,
             RESULTS_MANIFEST,
             SAMPLES_FILE,
             SEGMENTS_FILE,
             SENSITIVITY_FILE,
+            STATIONS_FILE,
             VARIANTS_FILE
         ]
     );

@@ -263,22 +263,24 @@ fn optional_f64(batch: &RecordBatch, name: &str, row: usize) -> Option<f64> {
     (!c.is_null(row)).then(|| c.as_primitive::<Float64Type>().value(row))
 }
 
-/// `part.parquet` recounted from `variants.parquet` and the limits and
-/// contact flags of `segments.parquet`: the any-segment rules written out
-/// here, over the raw columns.
-fn recount(dir: &Path) -> (u64, u64, [u64; 4], [bool; 3]) {
+/// `part.parquet` recounted from `variants.parquet` and the limits, bands
+/// and contact flags of `segments.parquet`: the any-segment rules written
+/// out here, over the raw columns (docs/model.md §10, §16).
+fn recount(dir: &Path) -> (u64, u64, [u64; 5], [bool; 4]) {
     let segments = read_batch(&dir.join("segments.parquet"));
     let n_seg = segments.num_rows();
     let contact = segments.column_by_name("expect_contact").unwrap().as_boolean().clone();
     let max: Vec<Option<f64>> = (0..n_seg).map(|j| optional_f64(&segments, "fn_max_limit", j)).collect();
     let min: Vec<Option<f64>> = (0..n_seg).map(|j| optional_f64(&segments, "fn_min_limit", j)).collect();
+    let band_min: Vec<Option<f64>> = (0..n_seg).map(|j| optional_f64(&segments, "band_min", j)).collect();
+    let band_max: Vec<Option<f64>> = (0..n_seg).map(|j| optional_f64(&segments, "band_max", j)).collect();
     let variants = read_batch(&dir.join("variants.parquet"));
     let variant = variants.column_by_name("variant").unwrap().as_primitive::<UInt64Type>();
     let segment = variants.column_by_name("segment").unwrap().as_primitive::<UInt32Type>();
     let failed = variants.column_by_name("failed").unwrap().as_boolean();
     let lost = variants.column_by_name("lost").unwrap().as_boolean();
-    // Per variant: failed, loss, over, under.
-    let mut parts: BTreeMap<u64, [bool; 4]> = BTreeMap::new();
+    // Per variant: failed, loss, over, under, out of the surface band.
+    let mut parts: BTreeMap<u64, [bool; 5]> = BTreeMap::new();
     for r in 0..variants.num_rows() {
         let e = parts.entry(variant.value(r)).or_default();
         if failed.value(r) {
@@ -291,19 +293,28 @@ fn recount(dir: &Path) -> (u64, u64, [u64; 4], [bool; 3]) {
         e[1] |= contact.value(j) && lost.value(r);
         e[2] |= max[j].is_some_and(|l| fn_max > l);
         e[3] |= min[j].is_some_and(|l| fn_min < l);
+        let below = band_min[j]
+            .zip(optional_f64(&variants, "error_min", r))
+            .is_some_and(|(l, e)| e < l);
+        let above = band_max[j]
+            .zip(optional_f64(&variants, "error_max", r))
+            .is_some_and(|(l, e)| e > l);
+        e[4] |= below || above;
     }
-    let ok: Vec<&[bool; 4]> = parts.values().filter(|p| !p[0]).collect();
-    let count = |f: &dyn Fn(&[bool; 4]) -> bool| ok.iter().filter(|p| f(p)).count() as u64;
+    let ok: Vec<&[bool; 5]> = parts.values().filter(|p| !p[0]).collect();
+    let count = |f: &dyn Fn(&[bool; 5]) -> bool| ok.iter().filter(|p| f(p)).count() as u64;
     let counts = [
         count(&|p| p[1]),
         count(&|p| p[2]),
         count(&|p| p[3]),
-        count(&|p| p[1] || p[2] || p[3]),
+        count(&|p| p[4]),
+        count(&|p| p[1] || p[2] || p[3] || p[4]),
     ];
     let applies = [
         (0..n_seg).any(|j| contact.value(j)),
         max.iter().any(Option::is_some),
         min.iter().any(Option::is_some),
+        band_max.iter().any(Option::is_some),
     ];
     (
         parts.len() as u64,
@@ -319,8 +330,14 @@ fn assert_part_file_matches_the_variants(dir: &Path) {
     assert_eq!(part.num_rows(), 1);
     let count = |name: &str| part.column_by_name(name).unwrap().as_primitive::<UInt64Type>().value(0);
     assert_eq!((count("n_variants"), count("n_failed")), (n, failed));
-    let names = ["p_part_loss", "p_part_over", "p_part_under", "p_scrap"];
-    let applies = [applies[0], applies[1], applies[2], applies.iter().any(|&a| a)];
+    let names = ["p_part_loss", "p_part_over", "p_part_under", "p_part_band", "p_scrap"];
+    let applies = [
+        applies[0],
+        applies[1],
+        applies[2],
+        applies[3],
+        applies.iter().any(|&a| a),
+    ];
     for ((name, k), applies) in names.iter().zip(counts).zip(applies) {
         let got = (
             optional_f64(&part, name, 0),

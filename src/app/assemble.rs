@@ -15,6 +15,7 @@ use crate::output::files::{RESULT_FILES, SURFACE_FILES, VARIANTS_FILE};
 use crate::output::metadata::RunMetadata;
 use crate::output::part::write_part;
 use crate::output::path_segments::PathSegments;
+pub use crate::output::profile::Profile;
 use crate::output::profile::{read_station_columns, write_profile, write_stations, StationPlaces};
 use crate::output::samples::{self, SampleCursor, SamplesSchema};
 use crate::output::segments::write_segments;
@@ -445,13 +446,6 @@ impl<'a> SurfaceFiles<'a> {
             places: StationPlaces::of(&layout, &names),
         })
     }
-}
-
-/// The finished surface along the path: where each station lies and its statistics.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Profile {
-    pub places: StationPlaces,
-    pub stats: Vec<StationStats>,
 }
 
 /// What [`assemble`] found: each segment's statistics, the part's and the sensitivity.

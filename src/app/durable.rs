@@ -779,13 +779,7 @@ pub fn read_finished(out: &Path) -> Result<FinishedResults, DurableError> {
     path.part_scrap_target = scrap_target;
     let profile_file = out.join(crate::output::files::PROFILE_FILE);
     let profile = match profile_file.is_file() {
-        true => {
-            let table = crate::output::profile::read_profile(&profile_file)?;
-            Some(Profile {
-                places: table.places,
-                stats: table.stats,
-            })
-        }
+        true => Some(crate::output::profile::read_profile(&profile_file)?.profile),
         false => None,
     };
     Ok(FinishedResults {

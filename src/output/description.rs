@@ -77,8 +77,10 @@ pub const RESULTS_SCHEMA_VERSION: u32 = 3;
 /// whole cell. 2: Latin hypercube strata permuted by a Feistel network.
 /// 3: `fn_mean` defined as `impulse` over the integrated duration (so that
 /// it is derivable from `impulse` exactly; before, the same mean to within
-/// a rounding).
-pub const RESULTS_REVISION: u32 = 3;
+/// a rounding). 4: the faucet studies gained `[surface]` (docs/model.md
+/// §16), so their `p_scrap` counts the finished surface's band; a study
+/// without `[surface]` gives the values of revision 3.
+pub const RESULTS_REVISION: u32 = 4;
 
 /// The revision that wrote numbers recorded with `recorded`: files and
 /// manifests from before the key existed (`None`) are revision 0.

@@ -231,11 +231,17 @@ pub(crate) fn write_profile(
     write_built(dir, PROFILE_FILE, profile_batch(places, stats), meta)
 }
 
+/// The finished surface along the path: where each station lies and its statistics.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Profile {
+    pub places: StationPlaces,
+    pub stats: Vec<StationStats>,
+}
+
 /// `profile.parquet` read back.
 pub struct ProfileTable {
     pub metadata: RunMetadata,
-    pub places: StationPlaces,
-    pub stats: Vec<StationStats>,
+    pub profile: Profile,
 }
 
 /// Reads a `profile.parquet` whole; an error names the file.
@@ -284,7 +290,6 @@ pub fn read_profile(path: &Path) -> Result<ProfileTable, OutputError> {
     let (places, stats) = read().map_err(invalid)?;
     Ok(ProfileTable {
         metadata: table.metadata,
-        places,
-        stats,
+        profile: Profile { places, stats },
     })
 }

@@ -5,8 +5,8 @@
 use std::fmt::Write;
 
 use super::summary::share_text;
-use crate::app::Profile;
 use crate::output::path_segments::PathSegments;
+use crate::output::profile::Profile;
 use crate::stats::SegmentStats;
 
 /// A length in m as millimetres with a sign: `+0.350 mm`.

@@ -297,11 +297,40 @@ fn run_sections(
                 }
             }
         },
+        surface_section(dir, notes)?,
         histograms_section(dir, path, stats, &risky, rows, notes)?,
         drivers_section(dir, path, &risky, notes)?,
         varied_section(study.as_ref()),
         trace_section(dir, path, &risky, rows, study.as_ref())?,
     ])
+}
+
+/// The finished surface along the path, where the folder has `profile.parquet`.
+fn surface_section(dir: &Path, notes: &mut Vec<String>) -> Result<Markup, ReportError> {
+    let file = dir.join(crate::output::files::PROFILE_FILE);
+    if !file.is_file() {
+        return Ok(html! {});
+    }
+    let profile = crate::output::profile::read_profile(&file)?.profile;
+    if profile.places.is_empty() {
+        notes.push(format!("{} has no stations", file.display()));
+        return Ok(html! {});
+    }
+    Ok(html! {
+        section #finished-surface {
+            h2 { "Finished surface along the path" }
+            (figure(
+                "fig-surface-band",
+                &plots::surface_band(&profile)?,
+                "The finished-surface error at every station (stock + casting offset − removal depth, mm; positive: material left above the finished dimension): the band from its 1 % to its 99 % quantile over the variants (blue), its median (blue line), and the tolerance band's sides on the judged stations: red above (too little removed: casting skin left, oversize), orange below (too much removed: undersize). Grey: air moves, not judged.",
+            ))
+            (figure(
+                "fig-surface-shares",
+                &plots::surface_shares(&profile)?,
+                "Share of variants out of the band at every judged station, on a log axis from 1 ppm (a share of 0 sits on the axis): red above the band, orange below it. Each station's Wilson 95 % interval is in profile.parquet.",
+            ))
+        }
+    })
 }
 
 /// The page's first line: the verdict on the study's targets, or without

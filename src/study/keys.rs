@@ -416,7 +416,7 @@ pub(super) const PATH_FEED_SPEED: Quantity = si(
     "m/s",
     range::FEED_SPEED,
     Off("each segment sets its own length or feed speed"),
-    "feed of the part along the wheel for every segment (its length is feed_speed * duration); a number",
+    "feed of the part along the wheel for every contact segment (its length is feed_speed * duration; an air move has none unless it sets its own); a number",
 );
 pub(super) const SEGMENT_FEED_SPEED: Quantity = si(
     "path.segment[].feed_speed",
@@ -430,7 +430,7 @@ pub(super) const SEGMENT_LENGTH: Quantity = si(
     "m",
     range::PATH_LENGTH,
     Key("path.segment[].feed_speed"),
-    "path length along the part's surface (feed_speed * duration where not given; 0 on an air move without either); a number",
+    "path length along the part's surface (feed_speed * duration where not given; 0 on an air move without its own length or feed_speed: it plunges in or lifts off in place); a number",
 );
 pub(super) const SURFACE_STATION_SPACING: Quantity = si(
     "surface.station_spacing",

@@ -5,7 +5,6 @@
 
 use super::keys::{self, Quantity};
 use super::raw::{RawStudy, RawSurface};
-use super::validate::Builder;
 use super::{MachineSpec, SegmentSpec, Study, StudyError};
 use crate::model::surface::{SegmentTrack, SurfaceLayout};
 use crate::model::SegmentMetrics;
@@ -53,9 +52,27 @@ pub enum Band {
     Below,
 }
 
+/// What validating the surface keys needs of the study's validation: the
+/// file (for messages) and the list of keys read with their units.
+pub(super) struct Keys<'a> {
+    pub file: &'a std::path::Path,
+    pub units: &'a mut Vec<(String, &'static str)>,
+}
+
+impl Keys<'_> {
+    fn invalid(&self, key: &str, value: String, allowed: String) -> StudyError {
+        StudyError::Invalid {
+            file: self.file.to_path_buf(),
+            key: key.to_string(),
+            value,
+            allowed,
+        }
+    }
+}
+
 /// A number of the file checked against its quantity's rule (in SI: the
 /// surface keys are lengths and speeds in m and m/s).
-fn number(b: &mut Builder<'_>, q: &Quantity, key: &str, value: f64) -> Result<f64, StudyError> {
+fn number(b: &mut Keys<'_>, q: &Quantity, key: &str, value: f64) -> Result<f64, StudyError> {
     b.units.push((key.to_string(), q.unit));
     if !(value.is_finite() && q.rule.admits((value, value), (value, value))) {
         let hint = q.rule.unit_hint(q.unit, (value, value), (value, value));
@@ -68,7 +85,7 @@ fn number(b: &mut Builder<'_>, q: &Quantity, key: &str, value: f64) -> Result<f6
     Ok(value)
 }
 
-fn required(b: &mut Builder<'_>, q: &Quantity, value: Option<f64>, why: &str) -> Result<f64, StudyError> {
+fn required(b: &mut Keys<'_>, q: &Quantity, value: Option<f64>, why: &str) -> Result<f64, StudyError> {
     match value {
         Some(v) => number(b, q, q.key, v),
         None => Err(StudyError::Missing {
@@ -79,10 +96,11 @@ fn required(b: &mut Builder<'_>, q: &Quantity, value: Option<f64>, why: &str) ->
     }
 }
 
-/// Each segment's path length: its `length`, else its (or the path's)
-/// `feed_speed` times its duration, else 0 on an air move. A contact
+/// Each segment's path length: its `length`, else its own `feed_speed`
+/// (or, on a contact segment, the path's) times its duration, else 0 on an
+/// air move (the part plunges in or lifts off where it is). A contact
 /// segment without either is refused where `[surface]` needs it.
-fn segment_lengths(b: &mut Builder<'_>, raw: &RawStudy, needed: bool) -> Result<Vec<f64>, StudyError> {
+fn segment_lengths(b: &mut Keys<'_>, raw: &RawStudy, needed: bool) -> Result<Vec<f64>, StudyError> {
     let path_feed = raw
         .path
         .feed_speed
@@ -98,15 +116,16 @@ fn segment_lengths(b: &mut Builder<'_>, raw: &RawStudy, needed: bool) -> Result<
                 "give the segment's length or its feed_speed, not both".into(),
             ));
         }
+        let contact = s.expect_contact != Some(false);
         let feed = s
             .feed_speed
             .map(|v| number(b, &keys::SEGMENT_FEED_SPEED, &key("feed_speed"), v))
             .transpose()?
-            .or(path_feed);
+            .or(path_feed.filter(|_| contact));
         let length = match (s.length, feed) {
             (Some(l), _) => number(b, &keys::SEGMENT_LENGTH, &key("length"), l)?,
             (None, Some(v)) => v * s.duration,
-            (None, None) if s.expect_contact == Some(false) || !needed => 0.0,
+            (None, None) if !contact || !needed => 0.0,
             (None, None) => {
                 return Err(StudyError::Missing {
                     file: b.file.to_path_buf(),
@@ -123,7 +142,7 @@ fn segment_lengths(b: &mut Builder<'_>, raw: &RawStudy, needed: bool) -> Result<
 /// `[surface]` with the segments' lengths; `None` without the table (the
 /// lengths and feed speeds are still checked where given).
 pub(super) fn surface_table(
-    b: &mut Builder<'_>,
+    b: &mut Keys<'_>,
     raw: &RawStudy,
     machine: &MachineSpec,
     segments: &[SegmentSpec],

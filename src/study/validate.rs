@@ -70,15 +70,15 @@ fn plausible_range(dist: &Distribution) -> (f64, f64) {
     }
 }
 
-pub(super) struct Builder<'a> {
-    pub(super) file: &'a Path,
+struct Builder<'a> {
+    file: &'a Path,
     inputs: Vec<Input>,
     /// Every key read with a unit, and that unit as the file states it.
-    pub(super) units: Vec<(String, &'static str)>,
+    units: Vec<(String, &'static str)>,
 }
 
 impl Builder<'_> {
-    pub(super) fn invalid(&self, key: &str, value: String, allowed: String) -> StudyError {
+    fn invalid(&self, key: &str, value: String, allowed: String) -> StudyError {
         StudyError::Invalid {
             file: self.file.to_path_buf(),
             key: key.to_string(),
@@ -305,7 +305,11 @@ fn build(file: &Path, raw: RawStudy, hash: String, content_hash: String, text: &
     let mut machine = machine_table(&mut b, &raw)?;
     let segments = path_table(&mut b, &raw, solver.time_step, &robot)?;
     let casting = tolerances_table(&mut b, &raw, segments.len())?;
-    let surface = super::surface::surface_table(&mut b, &raw, &machine, &segments)?;
+    let mut keys = super::surface::Keys {
+        file,
+        units: &mut b.units,
+    };
+    let surface = super::surface::surface_table(&mut keys, &raw, &machine, &segments)?;
     push_phases(&mut b, &mut machine);
     let mut study = Study {
         file: file.to_path_buf(),
