@@ -7,8 +7,8 @@ use arrow_schema::{DataType, SchemaRef};
 
 use super::description::{RESULTS_REVISION, RESULTS_SCHEMA_VERSION};
 use super::files::{
-    COMPARE_FILE, DESIGN_POINTS_FILE, ESTIMATES_FILE, PART_FILE, SAMPLES_FILE, SEGMENTS_FILE, SENSITIVITY_FILE,
-    SWEEP_FILE, TUNE_CURVES_FILE, TUNE_FILE, VARIANTS_FILE,
+    COMPARE_FILE, DESIGN_POINTS_FILE, ESTIMATES_FILE, PART_FILE, PROFILE_FILE, SAMPLES_FILE, SEGMENTS_FILE,
+    SENSITIVITY_FILE, STATIONS_FILE, SWEEP_FILE, TUNE_CURVES_FILE, TUNE_FILE, VARIANTS_FILE,
 };
 
 /// One table of the reference: its file, what a row is, and its columns.
@@ -45,6 +45,17 @@ fn tables() -> Vec<TableReference> {
             file: SENSITIVITY_FILE,
             row: "One row per segment (or the part), input and outcome",
             schema: super::sensitivity::sensitivity_schema(),
+        },
+        TableReference {
+            file: PROFILE_FILE,
+            row: "One row per station along the path: the finished surface (a study with `[surface]`)",
+            schema: super::profile::profile_schema(),
+        },
+        TableReference {
+            file: STATIONS_FILE,
+            row: "One row per variant: its finished-surface error at every station, one column `station_NNNNN` \
+                  per row of profile.parquet (here two stations; `[surface]` and `--keep all`)",
+            schema: super::profile::stations_schema(2),
         },
         TableReference {
             file: SWEEP_FILE,

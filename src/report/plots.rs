@@ -943,6 +943,8 @@ pub(crate) fn surface_band(profile: &crate::output::profile::Profile) -> Result<
             .disable_x_mesh()
             .x_desc("position along the path  [mm]")
             .y_desc("finished-surface error  [mm]  (+: material left)")
+            // Two decimals, and no "-0.00" at zero.
+            .y_label_formatter(&|y: &f64| format!("{:.2}", if y.abs() < 5e-4 { 0.0 } else { *y }))
             .label_style((FONT, 13))
             .draw()
             .map_err(err(FIG))?;
