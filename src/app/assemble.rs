@@ -360,7 +360,7 @@ pub(crate) fn assemble(
 /// Station columns' values held at once while the profile is computed
 /// (4 bytes each, and 8 more per value of the stations in work): the
 /// stations are read in groups that fit.
-const PROFILE_BUDGET: usize = 1 << 24;
+pub(crate) const PROFILE_BUDGET: usize = 1 << 24;
 
 /// `profile.parquet` from the per-batch (or per-shard) stations files:
 /// each station's exact statistics, stations read in groups of columns that

@@ -102,12 +102,18 @@ impl WorkEstimate {
 
 /// Bytes per variant of the result files, uncompressed (an upper bound):
 /// a row of 8-byte values per segment in variants.parquet, one per input in
-/// samples.parquet.
+/// samples.parquet, and with `[surface]` a 4-byte error per station in
+/// the stations files.
 fn bytes_per_variant(study: &Study) -> f64 {
     let columns = crate::output::variants::variants_schema().fields().len() as f64;
     let rows = study.segments.len() as f64 * columns * 8.0;
     let samples = (study.inputs.len() as f64 + 1.0) * 8.0;
-    rows + samples
+    rows + samples + 4.0 * stations(study) as f64
+}
+
+/// The study's finished-surface stations (0 without `[surface]`).
+fn stations(study: &Study) -> usize {
+    study.surface_layout().map_or(0, |l| l.stations.len())
 }
 
 /// The study shortened to about [`CALIBRATION_STEPS`] steps per variant,
@@ -200,9 +206,15 @@ pub fn assembly_cost(study: &Study, variants: u64) -> Result<AssemblyCost, Outpu
     crate::output::sensitivity::encoded_size(&PathSegments::of(study), &many)?;
     let per_row = timed.elapsed().as_secs_f64() / many.len() as f64;
 
+    // The profile's statistics hold a group of stations' errors at a time
+    // (one station at least): 4 bytes a value read, 8 more as they are sorted.
+    let profile = match stations(study) as f64 {
+        0.0 => 0.0,
+        s => 12.0 * (variants as f64).max((s * variants as f64).min(super::assemble::PROFILE_BUDGET as f64)),
+    };
     Ok(AssemblyCost {
         seconds: per_segment * segments as f64 + per_row * rows,
-        bytes: sensitivity_memory(study, n, rows),
+        bytes: sensitivity_memory(study, n, rows).max(profile),
     })
 }
 
@@ -245,7 +257,9 @@ pub fn batch_memory(study: &Study, batch: u64) -> f64 {
 /// `tune`'s evaluations and verification, rare-event runs).
 pub fn run_memory(study: &Study, variants: u64) -> f64 {
     use std::mem::size_of;
-    let outcome = size_of::<VariantOutcome>() + study.segments.len() * size_of::<SegmentMetrics>();
+    // With [surface], two impulses per station (the probes) and an error per station.
+    let surface = 3 * stations(study) * size_of::<f64>();
+    let outcome = size_of::<VariantOutcome>() + study.segments.len() * size_of::<SegmentMetrics>() + surface;
     let sample = size_of::<Sample>() + study.inputs.len() * size_of::<f64>();
     variants as f64 * (outcome + sample) as f64
 }
