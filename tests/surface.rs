@@ -139,3 +139,54 @@ fn the_casting_offset_is_interpolated_between_the_nodes_along_the_path() {
         assert!((e - expected).abs() < 1e-15, "station {k}: {e} vs {expected}");
     }
 }
+
+/// `static_with_surface`'s text written to `dir/name.toml`, for the command line.
+fn surface_study_file(dir: &std::path::Path) -> std::path::PathBuf {
+    let file = dir.join("surface.toml");
+    std::fs::write(&file, &static_with_surface("").text).expect("write");
+    file
+}
+
+/// The report reads `profile.parquet` only where the results manifest
+/// vouches for it: one planted in a folder whose manifest does not list it
+/// (here a run without `[surface]`), or altered after the run, is refused
+/// with the file named, and no report is written.
+#[test]
+fn the_report_refuses_a_profile_the_manifest_does_not_vouch_for() {
+    use crate::common::{output_text, path_arg, run_cli};
+    let dir = tempfile::tempdir().unwrap();
+    let run = |study: &std::path::Path, out: &std::path::Path| {
+        let o = run_cli(&[
+            "run",
+            path_arg(study),
+            "--variants",
+            "8",
+            "--backend",
+            "cpu",
+            "--out",
+            path_arg(out),
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", output_text(&o));
+    };
+    let (with, without) = (dir.path().join("with"), dir.path().join("without"));
+    run(&surface_study_file(dir.path()), &with);
+    run(&study_path("validation/case3-static.toml"), &without);
+    let profile = grindmc::output::files::PROFILE_FILE;
+    std::fs::copy(with.join(profile), without.join(profile)).unwrap();
+    let o = run_cli(&["report", path_arg(&without)]);
+    assert_eq!(o.status.code(), Some(2), "{}", output_text(&o));
+    assert!(output_text(&o).contains(profile), "{}", output_text(&o));
+    assert!(!without.join("report.html").exists());
+    // Altered after the run: one byte of the file's footer length changed.
+    let path = with.join(profile);
+    let mut bytes = std::fs::read(&path).unwrap();
+    let at = bytes.len() - 6;
+    bytes[at] ^= 1;
+    std::fs::write(&path, bytes).unwrap();
+    let o = run_cli(&["report", path_arg(&with)]);
+    assert_eq!(o.status.code(), Some(2), "{}", output_text(&o));
+    assert!(output_text(&o).contains(profile), "{}", output_text(&o));
+    // With --no-verify the folder is taken as it is: the report is written.
+    let o = run_cli(&["report", path_arg(&without), "--no-verify"]);
+    assert_eq!(o.status.code(), Some(0), "--no-verify reads it: {}", output_text(&o));
+}

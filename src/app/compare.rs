@@ -265,10 +265,13 @@ const CONTACT_ONLY_HIGHER: Sides = Sides {
 /// A segment's share compared: its name, how to read it, its sides.
 type Share = (&'static str, fn(&SegmentStats) -> Option<f64>, Sides);
 /// The segment shares compared; each is better lower where it is a risk.
-const SHARES: [Share; 3] = [
+const SHARES: [Share; 5] = [
     ("p_loss", |s| s.p_loss, CONTACT_ONLY_LOWER),
     ("p_over", |s| s.p_over, LOWER),
     ("p_under", |s| s.p_under, LOWER),
+    // The finished surface out of its band (docs/model.md §16), where both runs judge it.
+    ("p_below", |s| s.p_below, CONTACT_ONLY_LOWER),
+    ("p_above", |s| s.p_above, CONTACT_ONLY_LOWER),
 ];
 /// A force quantile compared: its name, level, the force per segment it is
 /// of, and its sides.
@@ -281,10 +284,11 @@ const QUANTILES: [Quantile; 2] = [
 ];
 /// The part's shares compared; each is better lower.
 type PartShare = (&'static str, fn(&PartStats) -> Option<f64>);
-const PART_SHARES: [PartShare; 4] = [
+const PART_SHARES: [PartShare; 5] = [
     ("p_part_loss", |p| p.p_part_loss),
     ("p_part_over", |p| p.p_part_over),
     ("p_part_under", |p| p.p_part_under),
+    ("p_part_band", |p| p.p_part_band),
     ("p_scrap", |p| p.p_scrap),
 ];
 

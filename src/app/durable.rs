@@ -291,8 +291,13 @@ fn check_conflicts(out: &Path, manifest: &Manifest, keep: VariantRows, force: bo
 /// complete" is said, and their tables shown, only of results that are
 /// whole (a truncated or altered file is not this run's answer).
 fn verify_finished(out: &Path) -> Result<(), crate::output::checksums::VerifyError> {
-    use crate::output::files::{PART_FILE, SENSITIVITY_FILE};
-    crate::output::checksums::verify_results(out, &[SEGMENTS_FILE, PART_FILE, SENSITIVITY_FILE])
+    use crate::output::files::{PART_FILE, PROFILE_FILE, SENSITIVITY_FILE};
+    let mut required = vec![SEGMENTS_FILE, PART_FILE, SENSITIVITY_FILE];
+    if out.join(PROFILE_FILE).exists() {
+        // read_finished shows it: the manifest must vouch for it.
+        required.push(PROFILE_FILE);
+    }
+    crate::output::checksums::verify_results(out, &required)
 }
 
 /// What differs between finished results and the run `manifest` would

@@ -144,6 +144,11 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
         let mut required: Vec<&str> = Vec::new();
         if segments_path.exists() {
             required.extend(RESULT_FILES);
+            // The finished surface is read only where the manifest vouches for it.
+            let profile = crate::output::files::PROFILE_FILE;
+            if dir.join(profile).exists() {
+                required.push(profile);
+            }
         }
         if sweep_path.exists() {
             required.push(SWEEP_FILE);
