@@ -5,6 +5,7 @@ mod gpu_support;
 
 mod auto_step;
 mod bad_input;
+mod belt_life;
 mod chatter;
 mod compare;
 mod crash;

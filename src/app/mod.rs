@@ -17,6 +17,7 @@
 
 pub mod assemble;
 pub mod auto_step;
+pub mod belt_life;
 pub mod check;
 pub mod compare;
 pub mod durable;

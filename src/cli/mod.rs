@@ -14,6 +14,7 @@ use crate::engine::{Engine, EngineError, FallbackEngine};
 use crate::present::accuracy::choice_line;
 use crate::study::{StepRule, Study, StudyError};
 
+mod belt_life;
 mod bench;
 mod check;
 mod compare;

@@ -26,6 +26,9 @@ const GPU_BATCH: u64 = 131_072;
 
 pub(super) fn run(args: RunArgs) -> Result<(), CliError> {
     let study = load(&args.study)?;
+    if args.belt_life {
+        return super::belt_life::run_belt_life_stages(&args, study);
+    }
     let estimator = args.estimator.map(Estimator::from).unwrap_or(study.estimator);
     if estimator != Estimator::Mc {
         return super::rare::run_rare_estimator(&args, study, estimator);

@@ -69,6 +69,11 @@ pub struct RunArgs {
     /// at most this far from its estimate, relative to it (or --variants is used).
     #[arg(long, value_name = "R", value_parser = open_unit_interval)]
     pub rel_error: Option<f64>,
+    /// Evaluate the program at every stage of the study's [belt_life] (in
+    /// memory, the same variants at each stage) and say at which part
+    /// count a target is first missed; writes belt_life.parquet
+    #[arg(long)]
+    pub belt_life: bool,
     /// Replace another study's results or unfinished run in the output folder.
     #[arg(long)]
     pub force: bool,

@@ -21,6 +21,8 @@ pub const PART_FILE: &str = "part.parquet";
 pub const PROFILE_FILE: &str = "profile.parquet";
 /// One row per variant: its finished-surface error at every station (`[surface]`, `--keep all`).
 pub const STATIONS_FILE: &str = "stations.parquet";
+/// One row per belt-life stage, segment (or the part) and share (`run --belt-life`).
+pub const BELT_LIFE_FILE: &str = "belt_life.parquet";
 /// One row per segment (and the part), input and outcome: Spearman sensitivity.
 pub const SENSITIVITY_FILE: &str = "sensitivity.parquet";
 /// One row per share of a rare-event run (`--estimator importance|subset`).
@@ -58,7 +60,7 @@ pub const SURFACE_FILES: [&str; 2] = [PROFILE_FILE, STATIONS_FILE];
 /// `tune` and the rare-event estimators record in it. A line of an
 /// existing manifest naming anything else is not grindmc's and is dropped
 /// when the manifest is rewritten.
-pub const MANIFESTED_FILES: [&str; 13] = [
+pub const MANIFESTED_FILES: [&str; 14] = [
     SEGMENTS_FILE,
     PART_FILE,
     VARIANTS_FILE,
@@ -66,6 +68,7 @@ pub const MANIFESTED_FILES: [&str; 13] = [
     SENSITIVITY_FILE,
     PROFILE_FILE,
     STATIONS_FILE,
+    BELT_LIFE_FILE,
     ESTIMATES_FILE,
     DESIGN_POINTS_FILE,
     SWEEP_FILE,

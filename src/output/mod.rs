@@ -18,6 +18,7 @@
 //! * [`error`]: [`OutputError`], the layer's one error.
 
 pub mod atomic;
+pub mod belt_life;
 pub mod checksums;
 pub mod columns;
 pub mod compare;

@@ -7,8 +7,8 @@ use arrow_schema::{DataType, SchemaRef};
 
 use super::description::{RESULTS_REVISION, RESULTS_SCHEMA_VERSION};
 use super::files::{
-    COMPARE_FILE, DESIGN_POINTS_FILE, ESTIMATES_FILE, PART_FILE, PROFILE_FILE, SAMPLES_FILE, SEGMENTS_FILE,
-    SENSITIVITY_FILE, STATIONS_FILE, SWEEP_FILE, TUNE_CURVES_FILE, TUNE_FILE, VARIANTS_FILE,
+    BELT_LIFE_FILE, COMPARE_FILE, DESIGN_POINTS_FILE, ESTIMATES_FILE, PART_FILE, PROFILE_FILE, SAMPLES_FILE,
+    SEGMENTS_FILE, SENSITIVITY_FILE, STATIONS_FILE, SWEEP_FILE, TUNE_CURVES_FILE, TUNE_FILE, VARIANTS_FILE,
 };
 
 /// One table of the reference: its file, what a row is, and its columns.
@@ -50,6 +50,11 @@ fn tables() -> Vec<TableReference> {
             file: PROFILE_FILE,
             row: "One row per station along the path: the finished surface (a study with `[surface]`)",
             schema: super::profile::profile_schema(),
+        },
+        TableReference {
+            file: BELT_LIFE_FILE,
+            row: "One row per stage of the belt's life, segment (or the part) and share (`grindmc run --belt-life`)",
+            schema: super::belt_life::belt_life_schema(),
         },
         TableReference {
             file: STATIONS_FILE,

@@ -8,6 +8,7 @@
 //! here.
 
 pub mod accuracy;
+pub mod belt_life;
 pub mod check;
 pub mod compare;
 pub mod drivers;

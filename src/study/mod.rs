@@ -6,6 +6,7 @@ mod diagnose;
 mod names;
 pub(crate) use diagnose::format_number;
 pub use names::holds_unprintable;
+pub mod belt_life;
 mod distribution;
 pub mod edit;
 mod error;
@@ -393,6 +394,10 @@ pub struct Study {
     pub casting: CastingSpec,
     /// `[surface]`: the finished surface along the path (docs/model.md §16).
     pub surface: Option<surface::SurfaceSpec>,
+    /// `[belt_life]`: the belt's wear with the parts ground (docs/model.md §17).
+    pub belt_life: Option<belt_life::BeltLifeSpec>,
+    /// The wear of the belt-life stage this study is at (none: a new belt).
+    pub wear: belt_life::Wear,
     /// Every sampled input, in draw order.
     pub inputs: Vec<Input>,
     /// Rank correlations between named scalar inputs (Gaussian copula).
@@ -548,7 +553,7 @@ impl Study {
             ms: m.ms.value(sample),
             ks: m.ks.value(sample),
             ds: m.ds.value(sample),
-            kt: m.kt.value(sample),
+            kt: m.kt.value(sample) * self.wear.kt_factor,
             dt: m.dt.value(sample),
             exponent: m.contact_exponent.value(sample),
             s0: m.s0.value(sample),
@@ -564,8 +569,14 @@ impl Study {
                     phase: h.phase.value(sample),
                 })
                 .collect(),
-            removal_rate: m.removal_rate(sample),
+            removal_rate: self.removal_rate(sample),
         }
+    }
+
+    /// Kp·v_belt of one variant at the study's belt-life stage, m³/(N·s)
+    /// (`None` without a Preston coefficient).
+    pub fn removal_rate(&self, sample: &[f64]) -> Option<f64> {
+        self.machine.removal_rate(sample).map(|r| r * self.wear.preston_factor)
     }
 
     /// Contact geometry of segment `j` for one variant.
@@ -589,9 +600,11 @@ impl Study {
         let s = &self.segments[j];
         let f = s.wheel_speed.value(sample);
         let growth = self.machine.radius_growth.value(sample) * f * f;
+        // A worn belt is thinner: the wheel's surface recedes by the shift.
+        let worn = growth - self.wear.delta_shift;
         (
-            s.delta_start.value(sample) + self.casting_offset(j, sample) + growth,
-            s.delta_end.value(sample) + self.casting_offset(j + 1, sample) + growth,
+            s.delta_start.value(sample) + self.casting_offset(j, sample) + worn,
+            s.delta_end.value(sample) + self.casting_offset(j + 1, sample) + worn,
         )
     }
 

@@ -71,6 +71,18 @@ pub(crate) struct RawStudy {
     pub correlation: Vec<RawCorrelation>,
     /// `[surface]`: the finished surface along the path (docs/model.md §16).
     pub surface: Option<RawSurface>,
+    /// `[belt_life]`: the belt's wear with the parts ground (docs/model.md §17).
+    pub belt_life: Option<RawBeltLife>,
+}
+
+/// `[belt_life]`: stage part counts and the changes per part.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(crate) struct RawBeltLife {
+    pub parts: Vec<u64>,
+    pub preston_change: Option<f64>,
+    pub thickness_loss: Option<f64>,
+    pub kt_change: Option<f64>,
 }
 
 /// `[surface]`: stations, contact patch, stock and tolerance band, in m.

@@ -60,7 +60,7 @@ pub(super) struct Keys<'a> {
 }
 
 impl Keys<'_> {
-    fn invalid(&self, key: &str, value: String, allowed: String) -> StudyError {
+    pub(super) fn invalid(&self, key: &str, value: String, allowed: String) -> StudyError {
         StudyError::Invalid {
             file: self.file.to_path_buf(),
             key: key.to_string(),
@@ -253,7 +253,7 @@ impl Study {
     /// stock plus the casting offset there minus the removal depth, from a
     /// variant's `sample` and its impulses at the probes (docs/model.md §16).
     pub fn surface_errors(&self, layout: &SurfaceLayout, sample: &[f64], at_probes: &[f64]) -> Vec<f64> {
-        let (Some(spec), Some(rate)) = (&self.surface, self.machine.removal_rate(sample)) else {
+        let (Some(spec), Some(rate)) = (&self.surface, self.removal_rate(sample)) else {
             return Vec::new();
         };
         let depths = layout.depths(at_probes, rate, spec.patch_width);

@@ -310,6 +310,7 @@ fn build(file: &Path, raw: RawStudy, hash: String, content_hash: String, text: &
         units: &mut b.units,
     };
     let surface = super::surface::surface_table(&mut keys, &raw, &machine, &segments)?;
+    let belt_life = super::belt_life::belt_life_table(&keys, &raw)?;
     push_phases(&mut b, &mut machine);
     let mut study = Study {
         file: file.to_path_buf(),
@@ -327,6 +328,8 @@ fn build(file: &Path, raw: RawStudy, hash: String, content_hash: String, text: &
         segments,
         casting,
         surface,
+        belt_life,
+        wear: Default::default(),
         copula: None,
         inputs: Vec::new(),
         part_scrap_target: share_target(&b, "targets.part_scrap", raw.targets.part_scrap)?,
