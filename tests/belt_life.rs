@@ -137,3 +137,38 @@ fn a_stiffening_cover_presses_as_its_static_solution_says() {
         lin.fn_static
     );
 }
+
+/// The compensation table (docs/model.md §17) on the static case, where
+/// the static force is linear through 0 in δ (no pretension): a belt
+/// thinner by s needs s more infeed; a Preston coefficient at f of a new
+/// belt's needs δ·(1/f − 1), so that Kp·Fn is restored; and the
+/// compensated stages then remove what a new belt removes.
+#[test]
+fn the_compensation_restores_a_new_belts_removal_rate() {
+    use grindmc::app::belt_life::{compensation_table, run_compensated};
+    let thinner = static_over_belt_life(0.05e-3, "parts = [0, 1000]\nthickness_loss = 1.0e-10");
+    let table = compensation_table(&thinner);
+    assert!(
+        table[0].shifts[0].unwrap().abs() < 1e-9,
+        "a new belt needs none: {table:?}"
+    );
+    assert!((table[1].shifts[0].unwrap() - 1.0e-7).abs() < 1e-9, "{table:?}");
+    let duller = static_over_belt_life(0.05e-3, "parts = [0, 500, 1000]\npreston_change = -4.0e-4");
+    let table = compensation_table(&duller);
+    for c in &table {
+        let f = 1.0 - 4.0e-4 * c.parts as f64;
+        let want = 3.0e-4 * (1.0 / f - 1.0);
+        assert!(
+            (c.shifts[0].unwrap() - want).abs() < 1e-9,
+            "{} parts: {:?} vs {want}",
+            c.parts,
+            c.shifts
+        );
+    }
+    let stages = run_compensated(&duller, &CpuEngine::default(), duller.seed, 2, &table).expect("stages");
+    let new = stages[0].stats[0].removal_mean.unwrap();
+    for s in &stages {
+        let got = s.stats[0].removal_mean.unwrap();
+        assert!((got - new).abs() < 1e-5 * new, "{} parts: {got} vs {new}", s.wear.parts);
+    }
+}

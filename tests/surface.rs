@@ -190,3 +190,52 @@ fn the_report_refuses_a_profile_the_manifest_does_not_vouch_for() {
     let o = run_cli(&["report", path_arg(&without), "--no-verify"]);
     assert_eq!(o.status.code(), Some(0), "--no-verify reads it: {}", output_text(&o));
 }
+
+/// The profile of a run whose station columns do not fit the budget
+/// (`GRINDMC_PROFILE_BUDGET` below the variant count: one station at a
+/// time, its quantiles from passes over the batch files) is the profile
+/// of the same run held in memory, bit for bit.
+#[test]
+fn the_profile_past_its_budget_equals_the_held_profile() {
+    use crate::common::{grindmc_cpu, output_text, path_arg};
+    let dir = tempfile::tempdir().unwrap();
+    let study = surface_study_file(dir.path());
+    let text = std::fs::read_to_string(&study).unwrap();
+    std::fs::write(
+        &study,
+        text + "\n[tolerances.casting]\nmarginal = { dist = \"normal\", mean = 0.0, sd = 5.0e-5 }\n",
+    )
+    .unwrap();
+    let run = |out: &std::path::Path, budget: Option<&str>| {
+        let mut c = grindmc_cpu(&[
+            "run",
+            path_arg(&study),
+            "--variants",
+            "300",
+            "--batch-size",
+            "70",
+            "--out",
+            path_arg(out),
+        ]);
+        if let Some(b) = budget {
+            c.env("GRINDMC_PROFILE_BUDGET", b);
+        }
+        let o = c.output().unwrap();
+        assert_eq!(o.status.code(), Some(0), "{}", output_text(&o));
+    };
+    let (held, streamed) = (dir.path().join("held"), dir.path().join("streamed"));
+    run(&held, None);
+    run(&streamed, Some("40"));
+    let profile = |d: &std::path::Path| {
+        grindmc::output::profile::read_profile(&d.join(grindmc::output::files::PROFILE_FILE))
+            .unwrap()
+            .profile
+    };
+    let (a, b) = (profile(&held), profile(&streamed));
+    assert_eq!(a, b);
+    assert!(
+        a.stats.iter().all(|s| s.error_p01 < s.error_p99),
+        "the errors vary: {:?}",
+        a.stats[0]
+    );
+}

@@ -16,13 +16,15 @@ use crate::output::metadata::RunMetadata;
 use crate::output::part::write_part;
 use crate::output::path_segments::PathSegments;
 pub use crate::output::profile::Profile;
-use crate::output::profile::{read_station_columns, write_profile, write_stations, StationPlaces};
+use crate::output::profile::{
+    for_each_station_error, read_station_columns, write_profile, write_stations, StationPlaces,
+};
 use crate::output::samples::{self, SampleCursor, SamplesSchema};
 use crate::output::segments::write_segments;
 use crate::output::sensitivity::write_sensitivity;
 use crate::output::variants::{for_each_segment_row, rows_in_variant_order, write_variants, Footers};
 use crate::output::OutputError;
-use crate::stats::profile::{station_statistics, StationStats};
+use crate::stats::profile::{station_statistics, station_statistics_streamed, StationStats};
 use crate::stats::sensitivity::{RankedInput, Sensitivity};
 use crate::stats::{PartColumns, PartStats, SegmentRule, SegmentStats};
 use crate::study::MachineSpec;
@@ -359,8 +361,14 @@ pub(crate) fn assemble(
 
 /// Station columns' values held at once while the profile is computed
 /// (4 bytes each, and 8 more per value of the stations in work): the
-/// stations are read in groups that fit.
+/// stations are read in groups that fit, or past it one at a time in
+/// passes. `GRINDMC_PROFILE_BUDGET` overrides it ([`profile_budget`]).
 pub(crate) const PROFILE_BUDGET: usize = 1 << 24;
+
+/// [`PROFILE_BUDGET`], or `GRINDMC_PROFILE_BUDGET` where set (docs/overnight.md).
+fn profile_budget() -> usize {
+    count_from_env("GRINDMC_PROFILE_BUDGET", PROFILE_BUDGET)
+}
 
 /// `profile.parquet` from the per-batch (or per-shard) stations files:
 /// each station's exact statistics, stations read in groups of columns that
@@ -374,22 +382,40 @@ fn assemble_surface(
     variants: usize,
 ) -> Result<Profile, DurableError> {
     let places = &surface.places;
-    let group = (PROFILE_BUDGET / variants.max(1)).clamp(1, places.len().max(1));
+    let band = |i: usize| match places.judged[i] {
+        true => path.band.get(places.segment[i] as usize).copied().flatten(),
+        false => None,
+    };
     let mut stats: Vec<StationStats> = Vec::with_capacity(places.len());
-    for start in (0..places.len()).step_by(group) {
-        stop_point()?;
-        let range = start..(start + group).min(places.len());
-        let columns = read_station_columns(surface.stations, range.clone())?;
-        let band = |i: usize| match places.judged[i] {
-            true => path.band.get(places.segment[i] as usize).copied().flatten(),
-            false => None,
-        };
-        stats.par_extend(
-            columns
-                .par_iter()
-                .zip(range)
-                .map(|(errors, i)| station_statistics(errors, band(i))),
-        );
+    let budget = profile_budget();
+    if variants <= budget {
+        // Groups of stations whose columns fit the budget, held.
+        let group = (budget / variants.max(1)).clamp(1, places.len().max(1));
+        for start in (0..places.len()).step_by(group) {
+            stop_point()?;
+            let range = start..(start + group).min(places.len());
+            let columns = read_station_columns(surface.stations, range.clone())?;
+            stats.par_extend(
+                columns
+                    .par_iter()
+                    .zip(range)
+                    .map(|(errors, i)| station_statistics(errors, band(i))),
+            );
+        }
+    } else {
+        // One station at a time, its column streamed: exact order
+        // statistics in passes over the files, at most the budget held.
+        for i in 0..places.len() {
+            stop_point()?;
+            let station = station_statistics_streamed(band(i), budget, &mut |visit| {
+                for_each_station_error(surface.stations, i, visit).map_err(|e| e.to_string())
+            })
+            .map_err(|message| OutputError::Invalid {
+                path: out.join(crate::output::files::PROFILE_FILE),
+                message,
+            })?;
+            stats.push(station);
+        }
     }
     stop_point()?;
     write_profile(out, places, &stats, meta)?;

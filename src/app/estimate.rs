@@ -206,12 +206,10 @@ pub fn assembly_cost(study: &Study, variants: u64) -> Result<AssemblyCost, Outpu
     crate::output::sensitivity::encoded_size(&PathSegments::of(study), &many)?;
     let per_row = timed.elapsed().as_secs_f64() / many.len() as f64;
 
-    // The profile's statistics hold a group of stations' errors at a time
-    // (one station at least): 4 bytes a value read, 8 more as they are sorted.
-    let profile = match stations(study) as f64 {
-        0.0 => 0.0,
-        s => 12.0 * (variants as f64).max((s * variants as f64).min(super::assemble::PROFILE_BUDGET as f64)),
-    };
+    // The profile's statistics hold at most the budget's values at a time
+    // (a group of stations' columns, or one station's streamed): 4 bytes a
+    // value read, 8 more as they are sorted.
+    let profile = 12.0 * (stations(study) as f64 * variants as f64).min(super::assemble::PROFILE_BUDGET as f64);
     Ok(AssemblyCost {
         seconds: per_segment * segments as f64 + per_row * rows,
         bytes: sensitivity_memory(study, n, rows).max(profile),

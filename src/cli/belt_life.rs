@@ -4,13 +4,13 @@
 use super::run_args::RunArgs;
 use super::{check_work, durable_error, engine_error, CliError};
 use crate::app::auto_step::PilotPlan;
-use crate::app::belt_life::{first_failed, run_belt_life, stage_misses};
+use crate::app::belt_life::{compensation_table, first_failed, run_belt_life, run_compensated, stage_misses, Stage};
 use crate::app::folder::lock_results_folder;
 use crate::app::RunError;
 use crate::engine::EngineError;
 use crate::output::files::{default_results_dir, BELT_LIFE_FILE};
 use crate::output::path_segments::PathSegments;
-use crate::present::belt_life::belt_life_summary;
+use crate::present::belt_life::{belt_life_summary, compensation_text};
 use crate::stats::verdict::Verdict;
 use crate::study::{Design, Study};
 
@@ -53,21 +53,91 @@ pub(super) fn run_belt_life_stages(args: &RunArgs, study: Study) -> Result<(), C
         e => engine_error(e),
     })?;
     let path = PathSegments::of(&study);
-    let file = crate::app::belt_life::write_belt_life_results(&study, &results, seed, variants, &engine.info(), &out)
-        .map_err(engine_error)?;
+    let file =
+        crate::app::belt_life::write_belt_life_results(&study, &results, None, seed, variants, &engine.info(), &out)
+            .map_err(engine_error)?;
     print!("{}", belt_life_summary(&path, &results));
     println!("results in {}", file.display());
-    if !args.verdict.exit().0 {
+    verdict_exit(&path, &results, args.verdict.exit().0)
+}
+
+/// The exit of a belt-life run by its stages' verdicts: 6 when a target
+/// fails at a stage, 7 when none fails and one is undecided.
+fn verdict_exit(path: &PathSegments, stages: &[Stage], exit: bool) -> Result<(), CliError> {
+    if !exit {
         return Ok(());
     }
-    let undecided = results
+    let undecided = stages
         .iter()
-        .any(|s| stage_misses(&path, s).iter().any(|m| m.verdict == Verdict::Undecided));
-    match (first_failed(&path, &results), undecided) {
+        .any(|s| stage_misses(path, s).iter().any(|m| m.verdict == Verdict::Undecided));
+    match (first_failed(path, stages), undecided) {
         (Some(_), _) => Err(CliError::Targets(Verdict::Fail)),
         (None, true) => Err(CliError::Targets(Verdict::Undecided)),
         (None, false) => Ok(()),
     }
+}
+
+/// `grindmc tune STUDY --belt-life`: the infeed compensation per stage
+/// (docs/model.md §17), the program as written and compensated at every
+/// stage on the same variants, both in `belt_life.parquet`; the exit is
+/// the compensated program's.
+pub(super) fn tune_belt_life(args: &super::tune::TuneArgs, study: Study) -> Result<(), CliError> {
+    if study.belt_life.is_none() {
+        return Err(CliError::Usage(format!(
+            "{}: --belt-life needs a [belt_life] table (parts = [0, 250, 500], and preston_change, thickness_loss, kt_change per part; docs/study-file.md)",
+            study.file.display()
+        )));
+    }
+    let (variants, seed) = (args.variants, args.seed.unwrap_or(study.seed));
+    crate::interrupt::install();
+    let out = args.out.clone().unwrap_or_else(|| default_results_dir(&study.name));
+    super::refuse_other_results(&out, BELT_LIFE_FILE, &study, seed, args.force)?;
+    let plan = PilotPlan {
+        seed,
+        run_variants: variants,
+        design: Design::Mc,
+    };
+    let study = args.step.apply(study, &args.engine, plan)?;
+    let engine = args.engine.engine()?;
+    let stages = study.belt_life.as_ref().map_or(0, |b| b.parts.len()) as u64;
+    check_work(
+        &study,
+        engine.as_ref(),
+        seed,
+        2 * variants * stages,
+        Some(variants),
+        args.yes,
+    )?;
+    let _lock = lock_results_folder(&out).map_err(durable_error)?;
+    super::refuse_other_results(&out, BELT_LIFE_FILE, &study, seed, args.force)?;
+    let interrupted = |e| match e {
+        RunError::Engine(EngineError::Interrupted) => CliError::Interrupted(format!(
+            "interrupted: nothing written to {} (a belt-life run starts afresh when run again)",
+            out.display()
+        )),
+        e => engine_error(e),
+    };
+    let table = compensation_table(&study);
+    let as_written = run_belt_life(&study, engine.as_ref(), seed, variants).map_err(interrupted)?;
+    let compensated = run_compensated(&study, engine.as_ref(), seed, variants, &table).map_err(interrupted)?;
+    let path = PathSegments::of(&study);
+    let file = crate::app::belt_life::write_belt_life_results(
+        &study,
+        &as_written,
+        Some((&compensated, &table)),
+        seed,
+        variants,
+        &engine.info(),
+        &out,
+    )
+    .map_err(engine_error)?;
+    println!("the program as written:");
+    print!("{}", belt_life_summary(&path, &as_written));
+    print!("{}", compensation_text(&path, &table));
+    println!("the program compensated at every stage:");
+    print!("{}", belt_life_summary(&path, &compensated));
+    println!("results in {}", file.display());
+    verdict_exit(&path, &compensated, args.verdict.exit().0)
 }
 
 /// The options of durable runs, refused: a belt-life run is in memory.

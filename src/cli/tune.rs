@@ -79,6 +79,12 @@ pub struct TuneArgs {
     /// Replace a tune.parquet of another study file or seed in the output folder.
     #[arg(long)]
     pub force: bool,
+    /// Instead of the search: the infeed compensation per stage of the
+    /// study's [belt_life] (a new belt's nominal removal rate at every
+    /// stage), verified at every stage against the program as written;
+    /// writes belt_life.parquet
+    #[arg(long)]
+    pub belt_life: bool,
     /// Run even when the work estimate exceeds 24 h on this machine.
     #[arg(long)]
     pub yes: bool,
@@ -139,6 +145,9 @@ fn work_variants(study: &Study, options: &TuneOptions) -> u64 {
 
 pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
     let mut study = load(&args.study)?;
+    if args.belt_life {
+        return super::belt_life::tune_belt_life(&args, study);
+    }
     super::note_plain_estimator(&study, "tune");
     override_targets(&mut study, &args);
     let segments = super::segment_indices(&study, &args.segments)?;

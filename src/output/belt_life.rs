@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
+use arrow_array::{ArrayRef, BooleanArray, Float64Array, RecordBatch, StringArray, UInt32Array, UInt64Array};
 use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
 use super::columns::field;
@@ -19,10 +19,15 @@ use crate::stats::{PartStats, SegmentStats};
 
 /// One stage's results as the table holds them.
 pub struct StageRows<'a> {
+    /// The stage's index in `[belt_life]`'s `parts`.
+    pub stage: u32,
     pub parts: u64,
     pub preston_factor: f64,
     pub delta_shift: f64,
     pub kt_factor: f64,
+    /// The program's infeed compensation at this stage, m per segment
+    /// (`tune --belt-life`; empty: the program as written).
+    pub infeed: &'a [Option<f64>],
     pub stats: &'a [SegmentStats],
     pub part: &'a PartStats,
 }
@@ -64,6 +69,20 @@ pub(crate) fn belt_life_schema() -> SchemaRef {
             false,
             "1",
             "the cover's stiffness at this stage over a new belt's",
+        ),
+        field(
+            "compensated",
+            DataType::Boolean,
+            false,
+            "",
+            "the program with tune --belt-life's infeed compensation at this stage (false: as written)",
+        ),
+        field(
+            "infeed_shift",
+            DataType::Float64,
+            true,
+            "m",
+            "the compensation added to this segment's planned intersection (null: none, and for the part)",
         ),
         field(
             "segment",
@@ -183,13 +202,28 @@ fn belt_life_batch(path: &PathSegments, stages: &[StageRows<'_>]) -> Result<Reco
     };
     let value = |i: usize| -> ArrayRef { Arc::new(rows.iter().map(|r| r.value[i]).collect::<Float64Array>()) };
     let columns: Vec<ArrayRef> = vec![
-        Arc::new(UInt32Array::from_iter_values(rows.iter().map(|r| r.stage))),
+        Arc::new(UInt32Array::from_iter_values(
+            rows.iter().map(|r| stages[r.stage as usize].stage),
+        )),
         Arc::new(UInt64Array::from_iter_values(
             rows.iter().map(|r| stages[r.stage as usize].parts),
         )),
         of_stage(|s| s.preston_factor),
         of_stage(|s| s.delta_shift),
         of_stage(|s| s.kt_factor),
+        Arc::new(
+            rows.iter()
+                .map(|r| Some(!stages[r.stage as usize].infeed.is_empty()))
+                .collect::<BooleanArray>(),
+        ),
+        Arc::new(
+            rows.iter()
+                .map(|r| {
+                    let infeed = stages[r.stage as usize].infeed;
+                    r.segment.and_then(|j| infeed.get(j as usize).copied().flatten())
+                })
+                .collect::<Float64Array>(),
+        ),
         Arc::new(rows.iter().map(|r| r.segment).collect::<UInt32Array>()),
         Arc::new(StringArray::from_iter_values(rows.iter().map(|r| r.name.as_str()))),
         Arc::new(StringArray::from_iter_values(rows.iter().map(|r| r.statistic))),

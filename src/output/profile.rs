@@ -89,6 +89,30 @@ pub(crate) fn read_station_columns(
     Ok(out)
 }
 
+/// Streams station `i`'s errors of every row of `files`, in file and row
+/// order, to `visit` (NaN: the variant failed).
+pub(crate) fn for_each_station_error(
+    files: &[PathBuf],
+    i: usize,
+    mut visit: impl FnMut(f32),
+) -> Result<(), OutputError> {
+    let name = station_column(i);
+    for path in files {
+        for batch in columns_reader(path, 65_536, &[name.as_str()])? {
+            let batch = batch.map_err(|source| OutputError::Arrow {
+                path: path.clone(),
+                source,
+            })?;
+            let c = column::<Float32Array>(&batch, &name).map_err(|message| OutputError::Invalid {
+                path: path.clone(),
+                message,
+            })?;
+            (0..c.len()).for_each(|r| visit(if c.is_null(r) { f32::NAN } else { c.value(r) }));
+        }
+    }
+    Ok(())
+}
+
 /// Writes the run's `stations.parquet`: the batch (or shard) files' rows, in order.
 pub(crate) fn write_stations(
     dir: &Path,

@@ -97,3 +97,28 @@ pub fn belt_life_summary(path: &PathSegments, stages: &[Stage]) -> String {
     }
     out
 }
+
+/// The compensation table: per stage the infeed shift to add on every
+/// contact segment, µm.
+pub fn compensation_text(path: &PathSegments, table: &[crate::app::belt_life::Compensation]) -> String {
+    let mut out = String::new();
+    let contact: Vec<usize> = (0..path.names.len()).filter(|&j| path.expect_contact[j]).collect();
+    let _ = writeln!(
+        out,
+        "infeed compensation (µm to add to each segment's planned intersection; a new belt's nominal removal rate at every stage):"
+    );
+    let mut header = format!("  {:>7}", "parts");
+    for &j in &contact {
+        let _ = write!(header, "  {:>13}", path.names[j]);
+    }
+    let _ = writeln!(out, "{header}");
+    for c in table {
+        let mut line = format!("  {:>7}", c.parts);
+        for &j in &contact {
+            let cell = c.shifts[j].map_or("-".to_string(), |x| format!("{:+.1}", 1e6 * x));
+            let _ = write!(line, "  {cell:>13}");
+        }
+        let _ = writeln!(out, "{line}");
+    }
+    out
+}

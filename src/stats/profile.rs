@@ -72,6 +72,76 @@ pub fn station_statistics(errors: &[f32], band: Option<SurfaceBand>) -> StationS
     }
 }
 
+/// A pass over one station's errors (NaN: a failed variant), the same
+/// values each time, in any order.
+pub type StationPass<'a> = &'a mut dyn FnMut(&mut dyn FnMut(f32)) -> Result<(), String>;
+
+/// [`station_statistics`] of a column too long to hold: counts and moments
+/// in one pass, the quantiles exact by passes of [`order::order_statistics`]
+/// holding at most about `budget` values.
+pub fn station_statistics_streamed(
+    band: Option<SurfaceBand>,
+    budget: usize,
+    pass: StationPass<'_>,
+) -> Result<StationStats, String> {
+    let (mut n, mut below, mut above) = (0u64, 0u64, 0u64);
+    let mut moments = Moments::default();
+    pass(&mut |e| {
+        n += 1;
+        if e.is_nan() {
+            return;
+        }
+        let e = e as f64;
+        moments.push(e);
+        if let Some(b) = band {
+            below += (e < b.min) as u64;
+            above += (e > b.max) as u64;
+        }
+    })?;
+    let n_ok = moments.n;
+    let (error_mean, error_sd) = moments.mean_sd();
+    let ps = [0.01, 0.50, 0.99];
+    let [p01, p50, p99] = match n_ok {
+        0 => [None; 3],
+        n_ok => {
+            let ranks: Vec<u64> = ps.iter().flat_map(|&p| quantile_ranks(n_ok, p)).collect();
+            let [at] = order::order_statistics::<1>(n_ok, &[ranks.clone()], budget, &mut |visit| {
+                pass(&mut |e| {
+                    if !e.is_nan() {
+                        visit([e as f64])
+                    }
+                })
+            })?;
+            let mut k = 0;
+            ps.map(|p| {
+                let (lo, hi) = (at[k], at[k + 1]);
+                let rank_lo = ranks[k];
+                k += 2;
+                quantile_at(n_ok, p, |r| if r == rank_lo { lo } else { hi })
+            })
+        }
+    };
+    let below = band.map(|_| share(below, n_ok));
+    let above = band.map(|_| share(above, n_ok));
+    Ok(StationStats {
+        n_variants: n,
+        n_failed: n - n_ok,
+        error_p01: p01,
+        error_p50: p50,
+        error_p99: p99,
+        error_mean,
+        error_sd,
+        band_min: band.map(|b| b.min),
+        band_max: band.map(|b| b.max),
+        p_below: below.and_then(|s| s.0),
+        p_below_lo: below.and_then(|s| s.1),
+        p_below_hi: below.and_then(|s| s.2),
+        p_above: above.and_then(|s| s.0),
+        p_above_lo: above.and_then(|s| s.1),
+        p_above_hi: above.and_then(|s| s.2),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -106,5 +176,44 @@ mod tests {
         let unjudged = station_statistics(&errors, None);
         assert_eq!((unjudged.p_below, unjudged.band_max), (None, None));
         assert_eq!(station_statistics(&[f32::NAN], Some(band)).error_p50, None);
+    }
+
+    /// The streamed statistics of a column past the budget equal those of
+    /// the column held, for a budget far below the column's length.
+    #[test]
+    fn streamed_statistics_equal_the_held_ones() {
+        let errors: Vec<f32> = (0..5000u64)
+            .map(|i| match i % 97 {
+                0 => f32::NAN,
+                _ => (((i * 7919) % 1009) as f32 - 500.0) * 1e-6,
+            })
+            .collect();
+        let band = Some(SurfaceBand {
+            min: -400e-6,
+            max: 450e-6,
+        });
+        let held = station_statistics(&errors, band);
+        for budget in [16, 300, 1 << 20] {
+            let mut passes = 0;
+            let streamed = station_statistics_streamed(band, budget, &mut |visit| {
+                passes += 1;
+                errors.iter().for_each(|&e| visit(e));
+                Ok(())
+            })
+            .unwrap();
+            assert_eq!(streamed.error_p01, held.error_p01, "budget {budget}");
+            assert_eq!(streamed.error_p50, held.error_p50, "budget {budget}");
+            assert_eq!(streamed.error_p99, held.error_p99, "budget {budget}");
+            assert_eq!(
+                (streamed.n_variants, streamed.n_failed),
+                (held.n_variants, held.n_failed)
+            );
+            assert_eq!((streamed.p_below, streamed.p_above), (held.p_below, held.p_above));
+            assert!((streamed.error_mean.unwrap() - held.error_mean.unwrap()).abs() < 1e-15);
+            assert!(
+                budget > 5000 || passes > 2,
+                "past the budget the column is read again: {passes}"
+            );
+        }
     }
 }

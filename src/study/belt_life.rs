@@ -23,8 +23,9 @@ pub struct BeltLifeSpec {
     pub kt_change: f64,
 }
 
-/// The wear a stage applies to every variant: factors on Kp and kt, a shift of δ.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// The wear a stage applies to every variant: factors on Kp and kt, a
+/// shift of δ; and the infeed compensation the program adds at the stage.
+#[derive(Clone, Debug, PartialEq)]
 pub struct Wear {
     /// Parts ground before this stage.
     pub parts: u64,
@@ -32,6 +33,9 @@ pub struct Wear {
     /// Subtracted from every segment's planned intersection, m.
     pub delta_shift: f64,
     pub kt_factor: f64,
+    /// Added to each segment's planned intersection, m (`tune
+    /// --belt-life`'s compensation; empty: none).
+    pub infeed: Vec<f64>,
 }
 
 impl Default for Wear {
@@ -41,6 +45,7 @@ impl Default for Wear {
             preston_factor: 1.0,
             delta_shift: 0.0,
             kt_factor: 1.0,
+            infeed: Vec::new(),
         }
     }
 }
@@ -54,6 +59,7 @@ impl BeltLifeSpec {
             preston_factor: 1.0 + self.preston_change * n,
             delta_shift: self.thickness_loss * n,
             kt_factor: 1.0 + self.kt_change * n,
+            infeed: Vec::new(),
         }
     }
 }
@@ -113,6 +119,14 @@ impl Study {
         if let Some(spec) = &self.belt_life {
             stage.wear = spec.wear(parts);
         }
+        stage
+    }
+
+    /// [`Study::at_belt_stage`] with the infeed `shifts` (m, one per
+    /// segment) added to the program's planned intersections.
+    pub fn at_belt_stage_compensated(&self, parts: u64, shifts: &[f64]) -> Study {
+        let mut stage = self.at_belt_stage(parts);
+        stage.wear.infeed = shifts.to_vec();
         stage
     }
 }

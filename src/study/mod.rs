@@ -600,8 +600,10 @@ impl Study {
         let s = &self.segments[j];
         let f = s.wheel_speed.value(sample);
         let growth = self.machine.radius_growth.value(sample) * f * f;
-        // A worn belt is thinner: the wheel's surface recedes by the shift.
-        let worn = growth - self.wear.delta_shift;
+        // A worn belt is thinner: the wheel's surface recedes by the shift;
+        // a compensated program adds its infeed.
+        let infeed = self.wear.infeed.get(j).copied().unwrap_or(0.0);
+        let worn = growth - self.wear.delta_shift + infeed;
         (
             s.delta_start.value(sample) + self.casting_offset(j, sample) + worn,
             s.delta_end.value(sample) + self.casting_offset(j + 1, sample) + worn,
