@@ -115,7 +115,9 @@ pub fn compensation_text(path: &PathSegments, table: &[crate::app::belt_life::Co
     for c in table {
         let mut line = format!("  {:>7}", c.parts);
         for &j in &contact {
-            let cell = c.shifts[j].map_or("-".to_string(), |x| format!("{:+.1}", 1e6 * x));
+            // No "-0.0" for a shift that rounds to nothing.
+            let um = |x: f64| if (1e6 * x).abs() < 0.05 { 0.0 } else { 1e6 * x };
+            let cell = c.shifts[j].map_or("-".to_string(), |x| format!("{:+.1}", um(x)));
             let _ = write!(line, "  {cell:>13}");
         }
         let _ = writeln!(out, "{line}");
