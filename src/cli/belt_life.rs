@@ -77,11 +77,23 @@ fn verdict_exit(path: &PathSegments, stages: &[Stage], exit: bool) -> Result<(),
     }
 }
 
+/// What `tune --belt-life` takes of tune's options.
+pub(super) struct TuneBeltLife<'a> {
+    pub variants: u64,
+    pub seed: Option<u64>,
+    pub out: Option<std::path::PathBuf>,
+    pub force: bool,
+    pub yes: bool,
+    pub verdict: &'a super::VerdictArgs,
+    pub step: &'a super::StepArgs,
+    pub engine: &'a super::EngineArgs,
+}
+
 /// `grindmc tune STUDY --belt-life`: the infeed compensation per stage
 /// (docs/model.md §17), the program as written and compensated at every
 /// stage on the same variants, both in `belt_life.parquet`; the exit is
 /// the compensated program's.
-pub(super) fn tune_belt_life(args: &super::tune::TuneArgs, study: Study) -> Result<(), CliError> {
+pub(super) fn tune_belt_life(args: &TuneBeltLife<'_>, study: Study) -> Result<(), CliError> {
     if study.belt_life.is_none() {
         return Err(CliError::Usage(format!(
             "{}: --belt-life needs a [belt_life] table (parts = [0, 250, 500], and preston_change, thickness_loss, kt_change per part; docs/study-file.md)",

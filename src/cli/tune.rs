@@ -146,7 +146,17 @@ fn work_variants(study: &Study, options: &TuneOptions) -> u64 {
 pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
     let mut study = load(&args.study)?;
     if args.belt_life {
-        return super::belt_life::tune_belt_life(&args, study);
+        let options = super::belt_life::TuneBeltLife {
+            variants: args.variants,
+            seed: args.seed,
+            out: args.out.clone(),
+            force: args.force,
+            yes: args.yes,
+            verdict: &args.verdict,
+            step: &args.step,
+            engine: &args.engine,
+        };
+        return super::belt_life::tune_belt_life(&options, study);
     }
     super::note_plain_estimator(&study, "tune");
     override_targets(&mut study, &args);
