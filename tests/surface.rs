@@ -239,3 +239,43 @@ fn the_profile_past_its_budget_equals_the_held_profile() {
         a.stats[0]
     );
 }
+
+/// `targets.part_band` is judged as the part's other target is: its
+/// verdict in part.parquet (`target_band`, `verdict_band`), in the printed
+/// verdicts, and in the exit (6 when it fails); without `[surface]` it is
+/// refused, naming the key.
+#[test]
+fn the_part_band_target_is_judged_and_needs_a_surface() {
+    use crate::common::{output_text, path_arg, read_batch, run_cli};
+    let dir = tempfile::tempdir().unwrap();
+    let study = dir.path().join("band.toml");
+    let text = static_with_surface("").text
+        + "\n[tolerances]\nplacement = { dist = \"normal\", mean = 0.0, sd = 5.0e-5 }\n\n[targets]\npart_band = 0.01\n";
+    std::fs::write(&study, &text).unwrap();
+    let out = dir.path().join("out");
+    let o = run_cli(&[
+        "run",
+        path_arg(&study),
+        "--variants",
+        "200",
+        "--backend",
+        "cpu",
+        "--out",
+        path_arg(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(6), "{}", output_text(&o));
+    assert!(output_text(&o).contains("p_part_band"), "{}", output_text(&o));
+    let part = read_batch(&out.join("part.parquet"));
+    let target = part.column_by_name("target_band").unwrap();
+    let verdict = part.column_by_name("verdict_band").unwrap();
+    use arrow_array::cast::AsArray;
+    assert_eq!(target.as_primitive::<arrow_array::types::Float64Type>().value(0), 0.01);
+    assert_eq!(verdict.as_string::<i32>().value(0), "fail");
+    let plain = std::fs::read_to_string(study_path("validation/case3-static.toml")).unwrap()
+        + "\n[targets]\npart_band = 0.01\n";
+    let message = Study::parse(&study, &plain, "x".into()).unwrap_err().to_string();
+    assert!(
+        message.contains("targets.part_band") && message.contains("[surface]"),
+        "{message}"
+    );
+}

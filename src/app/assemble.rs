@@ -341,7 +341,11 @@ pub(crate) fn assemble(
     let (stats, per_segment): (Vec<SegmentStats>, Vec<SegmentSensitivity>) = analysed.into_iter().unzip();
     let sensitivity = with_part_sensitivity(per_segment, &inputs, n_kept);
     stop_point()?;
-    write_part(out, &scan.part, path.part_scrap_target, meta)?;
+    let targets = crate::output::part::PartTargets {
+        scrap: path.part_scrap_target,
+        band: path.part_band_target,
+    };
+    write_part(out, &scan.part, targets, meta)?;
     stop_point()?;
     write_sensitivity(out, path, &sensitivity, meta)?;
     let profile = match &files.surface {

@@ -170,19 +170,30 @@ pub fn stage_misses(path: &PathSegments, stage: &Stage) -> Vec<Missed> {
         }
     }
     let p = &stage.part;
-    if let (Some(target), Some(verdict)) = (
-        path.part_scrap_target,
-        judge(p.p_scrap_lo, p.p_scrap_hi, path.part_scrap_target),
-    ) {
-        if verdict != Verdict::Pass {
-            missed.push(Missed {
-                parts,
-                subject: "part".into(),
-                share: "p_scrap",
-                value: [p.p_scrap, p.p_scrap_lo, p.p_scrap_hi],
-                target,
-                verdict,
-            });
+    let part_shares = [
+        (
+            "p_scrap",
+            [p.p_scrap, p.p_scrap_lo, p.p_scrap_hi],
+            path.part_scrap_target,
+        ),
+        (
+            "p_part_band",
+            [p.p_part_band, p.p_part_band_lo, p.p_part_band_hi],
+            path.part_band_target,
+        ),
+    ];
+    for (share, value, target) in part_shares {
+        if let (Some(target), Some(verdict)) = (target, judge(value[1], value[2], target)) {
+            if verdict != Verdict::Pass {
+                missed.push(Missed {
+                    parts,
+                    subject: "part".into(),
+                    share,
+                    value,
+                    target,
+                    verdict,
+                });
+            }
         }
     }
     missed

@@ -140,11 +140,16 @@ impl RunningCounts {
                 }
             }
         }
-        if let Some(target) = study.part_scrap_target {
-            any = true;
-            let (k, n) = self.part.scrap_count();
-            if self.part_broken || !decided(k, n, target) {
-                return false;
+        let part_targets = [
+            (study.part_scrap_target, self.part.scrap_count()),
+            (study.part_band_target, self.part.band_count()),
+        ];
+        for (target, (k, n)) in part_targets {
+            if let Some(target) = target {
+                any = true;
+                if self.part_broken || !decided(k, n, target) {
+                    return false;
+                }
             }
         }
         any
@@ -778,10 +783,10 @@ pub struct FinishedResults {
 pub fn read_finished(out: &Path) -> Result<FinishedResults, DurableError> {
     use crate::output::files::{PART_FILE, SENSITIVITY_FILE};
     let segments = crate::output::segments::read_segments(&out.join(SEGMENTS_FILE))?;
-    let (part, scrap_target) = crate::output::part::read_part(&out.join(PART_FILE))?;
+    let (part, targets) = crate::output::part::read_part(&out.join(PART_FILE))?;
     let sensitivity = crate::output::sensitivity::read_sensitivity(&out.join(SENSITIVITY_FILE))?;
     let mut path = segments.path;
-    path.part_scrap_target = scrap_target;
+    (path.part_scrap_target, path.part_band_target) = (targets.scrap, targets.band);
     let profile_file = out.join(crate::output::files::PROFILE_FILE);
     let profile = match profile_file.is_file() {
         true => Some(crate::output::profile::read_profile(&profile_file)?.profile),

@@ -75,9 +75,10 @@ fn read_shard(dir: &Path) -> Result<ShardInfo, DurableError> {
         .study_variants
         .ok_or_else(|| missing("study variant count"))?;
     let mut path = read_segments(&dir.join(SEGMENTS_FILE)).map_err(incomplete)?.path;
-    path.part_scrap_target = read_part(&dir.join(PART_FILE))
+    let targets = read_part(&dir.join(PART_FILE))
         .map_err(|e| bad(format!("not a complete grindmc result: {e}")))?
         .1;
+    (path.part_scrap_target, path.part_band_target) = (targets.scrap, targets.band);
     for name in [VARIANTS_FILE, SAMPLES_FILE] {
         let other = RunDescription::read(&dir.join(name)).map_err(|e| bad(format!("{name}: {e}")))?;
         if other.study_sha256 != description.study_sha256 || other.variant_range != description.variant_range {

@@ -109,7 +109,7 @@ pub(super) fn tune_belt_life(args: &TuneBeltLife<'_>, study: Study) -> Result<()
         run_variants: variants,
         design: Design::Mc,
     };
-    let study = args.step.apply(study, &args.engine, plan)?;
+    let study = args.step.apply(study, args.engine, plan)?;
     let engine = args.engine.engine()?;
     let stages = study.belt_life.as_ref().map_or(0, |b| b.parts.len()) as u64;
     check_work(

@@ -781,6 +781,18 @@ fn note_plain_estimator(study: &Study, command: &str) {
     }
 }
 
+/// Says that `command` does not judge `targets.part_band` (the part's
+/// share out of the finished surface's band is judged by `run`, `merge`,
+/// `report` and `--belt-life`; `p_scrap` counts the band everywhere).
+fn note_unjudged_band_target(study: &Study, command: &str) {
+    if let Some(t) = study.part_band_target {
+        eprintln!(
+            "note: {}: targets.part_band = {t} is not judged by {command}; its p_scrap counts the finished surface's band (run judges the target itself)",
+            study.file.display()
+        );
+    }
+}
+
 /// Exit code 4 when `failed` of `done` variants is more than `limit` allows.
 fn check_failed_count(failed: u64, done: u64, limit: f64) -> Result<(), CliError> {
     let fraction = failed as f64 / done.max(1) as f64;

@@ -17,6 +17,13 @@ use crate::study::{Design, Estimator, Study};
 /// rare-event run has no use for.
 pub(super) fn run_rare_estimator(args: &RunArgs, study: Study, estimator: Estimator) -> Result<(), CliError> {
     refuse_plain_options(args, &study, estimator)?;
+    if study.surface.is_some() {
+        eprintln!(
+            "note: {}: the estimators judge the forces and contact only: their p_scrap leaves the finished surface ([surface]) out; plain Monte Carlo (`grindmc run` without --estimator) judges it",
+            study.file.display()
+        );
+    }
+    super::note_unjudged_band_target(&study, "--estimator");
     let variants = args.variants.unwrap_or(study.variants);
     let seed = args.seed.unwrap_or(study.seed);
     crate::interrupt::install();

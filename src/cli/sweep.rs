@@ -77,6 +77,7 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
     }
     let base = load(&study)?;
     super::note_plain_estimator(&base, "sweep");
+    super::note_unjudged_band_target(&base, "sweep");
     super::segment_indices(&base, &segments)?;
     // Refusals before any work: every grid point's study, and the folder.
     let grid_studies = crate::app::sweep::point_studies(&study, &params).map_err(sweep_error)?;

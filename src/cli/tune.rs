@@ -159,6 +159,7 @@ pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
         return super::belt_life::tune_belt_life(&options, study);
     }
     super::note_plain_estimator(&study, "tune");
+    super::note_unjudged_band_target(&study, "tune");
     override_targets(&mut study, &args);
     let segments = super::segment_indices(&study, &args.segments)?;
     if let Some(path) = &args.write_study {

@@ -183,7 +183,11 @@ fn belt_life_batch(path: &PathSegments, stages: &[StageRows<'_>]) -> Result<Reco
                 [p.p_scrap, p.p_scrap_lo, p.p_scrap_hi],
                 path.part_scrap_target,
             ),
-            ("p_part_band", [p.p_part_band, p.p_part_band_lo, p.p_part_band_hi], None),
+            (
+                "p_part_band",
+                [p.p_part_band, p.p_part_band_lo, p.p_part_band_hi],
+                path.part_band_target,
+            ),
         ] {
             rows.push(Row {
                 stage: k,

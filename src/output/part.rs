@@ -67,6 +67,7 @@ pub(crate) fn part_schema() -> SchemaRef {
     ];
     fields.extend(PART_COLUMNS.iter().map(StatColumn::field));
     fields.extend(scrap_verdict_fields());
+    fields.extend(band_verdict_fields());
     Arc::new(Schema::new(fields))
 }
 
@@ -91,6 +92,35 @@ pub(crate) fn scrap_verdict_fields() -> [Field; 2] {
     ]
 }
 
+/// The band target's and its verdict's fields (`part.parquet`, after the scrap's).
+fn band_verdict_fields() -> [Field; 2] {
+    [
+        columns::field(
+            BAND_TARGET_COLUMN,
+            DataType::Float64,
+            true,
+            "1",
+            "the study's targets.part_band (null if none)",
+        ),
+        columns::field(
+            BAND_VERDICT_COLUMN,
+            DataType::Utf8,
+            true,
+            "",
+            "pass (p_part_band's 95 % interval at or below the target), fail (above it) or undecided; null without a target",
+        ),
+    ]
+}
+
+/// The part's targets as `part.parquet` records them.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PartTargets {
+    /// `targets.part_scrap`.
+    pub scrap: Option<f64>,
+    /// `targets.part_band` (a study with `[surface]`).
+    pub band: Option<f64>,
+}
+
 /// Reads one statistic of the part.
 pub(crate) type PartGetter = fn(&PartStats) -> Option<f64>;
 
@@ -106,14 +136,22 @@ pub(crate) fn scrap_stat_columns() -> Vec<(Field, PartGetter)> {
 
 pub(crate) const TARGET_COLUMN: &str = "target_scrap";
 pub(crate) const VERDICT_COLUMN: &str = "verdict_scrap";
+const BAND_TARGET_COLUMN: &str = "target_band";
+const BAND_VERDICT_COLUMN: &str = "verdict_band";
 
 /// The verdict on the part's scrap share against `target`.
 pub(crate) fn scrap_verdict(part: &PartStats, target: Option<f64>) -> Option<Verdict> {
     judge(part.p_scrap_lo, part.p_scrap_hi, target)
 }
 
-/// The one-row `part.parquet` batch, with the scrap target and its verdict.
-pub(crate) fn part_batch(part: &PartStats, target: Option<f64>) -> Result<RecordBatch, ArrowError> {
+/// The verdict on the part's share out of the finished surface's band against `target`.
+pub(crate) fn band_verdict(part: &PartStats, target: Option<f64>) -> Option<Verdict> {
+    judge(part.p_part_band_lo, part.p_part_band_hi, target)
+}
+
+/// The one-row `part.parquet` batch, with the targets and their verdicts.
+pub(crate) fn part_batch(part: &PartStats, targets: PartTargets) -> Result<RecordBatch, ArrowError> {
+    let target = targets.scrap;
     let mut columns: Vec<ArrayRef> = vec![
         Arc::new(UInt64Array::from(vec![part.n_variants])),
         Arc::new(UInt64Array::from(vec![part.n_failed])),
@@ -127,12 +165,17 @@ pub(crate) fn part_batch(part: &PartStats, target: Option<f64>) -> Result<Record
     columns.push(Arc::new(StringArray::from(vec![
         scrap_verdict(part, target).map(Verdict::name)
     ])));
+    columns.push(Arc::new(Float64Array::from(vec![targets.band])));
+    columns.push(Arc::new(StringArray::from(vec![
+        band_verdict(part, targets.band).map(Verdict::name)
+    ])));
     RecordBatch::try_new(part_schema(), columns)
 }
 
 /// Reads a `part.parquet` back, every column by name: the part's
-/// statistics and the scrap target.
-pub(crate) fn read_part(path: &Path) -> Result<(PartStats, Option<f64>), OutputError> {
+/// statistics and its targets (a file written before `targets.part_band`
+/// existed has none of it).
+pub(crate) fn read_part(path: &Path) -> Result<(PartStats, PartTargets), OutputError> {
     let table = read_table(path)?;
     let bad = |message: String| OutputError::Invalid {
         path: path.to_path_buf(),
@@ -156,16 +199,29 @@ pub(crate) fn read_part(path: &Path) -> Result<(PartStats, Option<f64>), OutputE
         let c = columns::column::<Float64Array>(batch, spec.name).map_err(bad)?;
         (spec.set)(&mut part, (!c.is_null(0)).then(|| c.value(0)));
     }
-    let target = columns::column::<Float64Array>(batch, TARGET_COLUMN).map_err(bad)?;
-    Ok((part, (!target.is_null(0)).then(|| target.value(0))))
+    let target = |name: &str| -> Result<Option<f64>, OutputError> {
+        let c = columns::column::<Float64Array>(batch, name).map_err(bad)?;
+        Ok((!c.is_null(0)).then(|| c.value(0)))
+    };
+    let band = match batch.schema().column_with_name(BAND_TARGET_COLUMN) {
+        Some(_) => target(BAND_TARGET_COLUMN)?,
+        None => None,
+    };
+    Ok((
+        part,
+        PartTargets {
+            scrap: target(TARGET_COLUMN)?,
+            band,
+        },
+    ))
 }
 
 /// Writes `dir/part.parquet` atomically.
 pub(crate) fn write_part(
     dir: &Path,
     part: &PartStats,
-    target: Option<f64>,
+    targets: PartTargets,
     meta: &RunMetadata,
 ) -> Result<PathBuf, OutputError> {
-    write_built(dir, PART_FILE, part_batch(part, target), meta)
+    write_built(dir, PART_FILE, part_batch(part, targets), meta)
 }

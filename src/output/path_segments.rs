@@ -82,6 +82,8 @@ pub struct PathSegments {
     pub durations: Vec<f64>,
     /// The target of the part's scrap share (`part.parquet`).
     pub part_scrap_target: Option<f64>,
+    /// The target of the part's share out of the finished surface's band.
+    pub part_band_target: Option<f64>,
 }
 
 impl PathSegments {
@@ -94,6 +96,7 @@ impl PathSegments {
             band: Self::bands_of(study),
             targets: study.segments.iter().map(|s| s.targets).collect(),
             part_scrap_target: study.part_scrap_target,
+            part_band_target: study.part_band_target,
             durations: study
                 .segments
                 .iter()

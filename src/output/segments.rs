@@ -257,6 +257,7 @@ fn path_segments_from_batch(batch: &RecordBatch) -> Result<PathSegments, String>
         band,
         targets,
         part_scrap_target: None,
+        part_band_target: None,
         durations: limit("duration")?.into_iter().map(|d| d.unwrap_or(f64::NAN)).collect(),
     })
 }

@@ -294,6 +294,17 @@ pub(crate) fn judgements(path: &PathSegments, stats: &[SegmentStats], part: &Par
             n: part.n_variants - part.n_failed,
         });
     }
+    let band_verdict = crate::output::part::band_verdict(part, path.part_band_target);
+    if let (Some(target), Some(verdict)) = (path.part_band_target, band_verdict) {
+        out.push(Judgement {
+            subject: "part".into(),
+            share: "p_part_band",
+            value: [part.p_part_band, part.p_part_band_lo, part.p_part_band_hi],
+            target,
+            verdict,
+            n: part.n_variants - part.n_failed,
+        });
+    }
     out
 }
 

@@ -170,9 +170,9 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
         let SegmentsTable { metadata, path, stats } = read_segments(&segments_path)?;
         let run_description =
             RunDescription::from_metadata(&metadata).map_err(|e| content(&segments_path)(e.to_string()))?;
-        let (part_stats, scrap_target) = read_part(&dir.join(PART_FILE))?;
+        let (part_stats, targets) = read_part(&dir.join(PART_FILE))?;
         let mut path = path;
-        path.part_scrap_target = scrap_target;
+        (path.part_scrap_target, path.part_band_target) = (targets.scrap, targets.band);
         verdict = Some(verdict_section(&path, &stats, &part_stats));
         sections.push(part_section(&part_stats));
         sections.extend(run_sections(dir, &path, &stats, &run_description, study, &mut notes)?);

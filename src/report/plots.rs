@@ -971,8 +971,8 @@ pub(crate) fn surface_band(profile: &crate::output::profile::Profile) -> Result<
         for (side, colour) in sides {
             // One dash per judged segment's stretch of stations.
             let mut runs: Vec<Vec<(f64, f64)>> = Vec::new();
-            for k in 0..stats.len() {
-                match mm(side(&stats[k])) {
+            for (k, station) in stats.iter().enumerate() {
+                match mm(side(station)) {
                     Some(y) if profile.places.judged[k] => match runs.last_mut() {
                         Some(run) if k > 0 && profile.places.judged[k - 1] => run.push((at(k), y)),
                         _ => runs.push(vec![(at(k), y)]),

@@ -198,6 +198,17 @@ impl PartColumns {
         (k, n)
     }
 
+    /// Parts out of the finished surface's band and parts that did not
+    /// fail, over the rows so far, as [`Self::scrap_count`].
+    pub fn band_count(&self) -> (u64, u64) {
+        let (mut k, mut n) = (self.band, self.n_variants - self.n_failed);
+        if let Some(o) = self.open.filter(|o| o.seen == self.rules.len() && !o.failed) {
+            k += o.defects.band as u64;
+            n += 1;
+        }
+        (k, n)
+    }
+
     fn close(&mut self, open: Open) {
         self.n_variants += 1;
         if open.failed {

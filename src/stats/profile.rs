@@ -105,13 +105,15 @@ pub fn station_statistics_streamed(
         0 => [None; 3],
         n_ok => {
             let ranks: Vec<u64> = ps.iter().flat_map(|&p| quantile_ranks(n_ok, p)).collect();
-            let [at] = order::order_statistics::<1>(n_ok, &[ranks.clone()], budget, &mut |visit| {
+            let wanted = [ranks];
+            let [at] = order::order_statistics::<1>(n_ok, &wanted, budget, &mut |visit| {
                 pass(&mut |e| {
                     if !e.is_nan() {
                         visit([e as f64])
                     }
                 })
             })?;
+            let ranks = &wanted[0];
             let mut k = 0;
             ps.map(|p| {
                 let (lo, hi) = (at[k], at[k + 1]);

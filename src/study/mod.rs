@@ -404,6 +404,8 @@ pub struct Study {
     pub copula: Option<InputCopula>,
     /// The plant's largest acceptable share of scrap parts (`[targets]`).
     pub part_scrap_target: Option<f64>,
+    /// `targets.part_band`: the part's share out of the finished surface's band.
+    pub part_band_target: Option<f64>,
     /// Every key the file gave with a unit, and that unit as the file
     /// states it (deg, Hz, m, s, ...): for axes and tables in those units.
     pub key_units: Vec<(String, &'static str)>,
@@ -459,6 +461,7 @@ impl Study {
     /// True when the study sets any target (`[targets]` or a segment's own).
     pub fn has_targets(&self) -> bool {
         self.part_scrap_target.is_some()
+            || self.part_band_target.is_some()
             || self
                 .segments
                 .iter()

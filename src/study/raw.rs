@@ -214,6 +214,8 @@ pub(crate) struct RawTargets {
     pub segment_p_over: Option<f64>,
     pub segment_p_under: Option<f64>,
     pub part_scrap: Option<f64>,
+    /// The part's share with its finished surface out of the band (`[surface]`).
+    pub part_band: Option<f64>,
 }
 
 #[derive(Clone, Debug, Default, Deserialize)]

@@ -311,6 +311,16 @@ fn build(file: &Path, raw: RawStudy, hash: String, content_hash: String, text: &
     };
     let surface = super::surface::surface_table(&mut keys, &raw, &machine, &segments)?;
     let belt_life = super::belt_life::belt_life_table(&keys, &raw)?;
+    let part_band_target = match (share_target(&b, "targets.part_band", raw.targets.part_band)?, &surface) {
+        (Some(t), None) => {
+            return Err(b.invalid(
+                "targets.part_band",
+                format_number(t),
+                "the finished surface's band is judged only with a [surface] table (docs/study-file.md)".into(),
+            ))
+        }
+        (t, _) => t,
+    };
     push_phases(&mut b, &mut machine);
     let mut study = Study {
         file: file.to_path_buf(),
@@ -333,6 +343,7 @@ fn build(file: &Path, raw: RawStudy, hash: String, content_hash: String, text: &
         copula: None,
         inputs: Vec::new(),
         part_scrap_target: share_target(&b, "targets.part_scrap", raw.targets.part_scrap)?,
+        part_band_target,
         key_units: Vec::new(),
         warnings: Vec::new(),
     };
