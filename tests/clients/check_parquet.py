@@ -17,14 +17,17 @@ SEGMENT_COLUMNS = [
     "fn_min_p50", "fn_max_p50", "fn_max_p95", "fn_max_p99", "fn_mean_mean", "fn_mean_sd", "impulse_mean",
     "impulse_sd", "removal_mean", "removal_sd", "fn_max_limit", "p_over", "p_over_lo", "p_over_hi",
     "fn_min_limit", "p_under", "p_under_lo", "p_under_hi",
+    "band_min", "band_max", "error_min_p01", "error_min_p50", "error_max_p50", "error_max_p99",
+    "p_below", "p_below_lo", "p_below_hi", "p_above", "p_above_lo", "p_above_hi",
     "target_p_loss", "verdict_p_loss", "target_p_over", "verdict_p_over", "target_p_under", "verdict_p_under",
 ]
 PART_COLUMNS = ["n_variants", "n_failed"] + [
-    f"{name}{end}" for name in ["p_part_loss", "p_part_over", "p_part_under", "p_scrap"] for end in ["", "_lo", "_hi"]
-] + ["target_scrap", "verdict_scrap"]
+    f"{name}{end}" for name in ["p_part_loss", "p_part_over", "p_part_under", "p_part_band", "p_scrap"]
+    for end in ["", "_lo", "_hi"]
+] + ["target_scrap", "verdict_scrap", "target_band", "verdict_band"]
 VARIANT_COLUMNS = [
     "variant", "segment", "failed", "lost", "loss_time", "longest_loss", "first_loss", "fn_min", "fn_max",
-    "fn_rms", "impulse", "failure", "failure_time",
+    "fn_rms", "impulse", "error_min", "error_max", "failure", "failure_time",
 ]
 # Left out of variants.parquet, derivable exactly (docs/output.md, "variants.parquet").
 DERIVED_METRICS = ["fn_mean", "ft_max", "removal"]
@@ -142,7 +145,8 @@ def main():
             fail(f"segment {seg}: p_under {p_under} but {share} of fn_min fall below the limit")
         checks += 1
     # The part in SQL: a variant is scrap when any segment loses contact
-    # (contact segments), exceeds fn_max_limit or falls below fn_min_limit.
+    # (contact segments), exceeds fn_max_limit, falls below fn_min_limit or
+    # has its finished surface out of the band (docs/model.md §16).
     part = pq.read_table(out / "part.parquet")
     if part.column_names != PART_COLUMNS or part.num_rows != 1:
         fail(f"part.parquet columns {part.column_names}, {part.num_rows} rows")
@@ -153,11 +157,12 @@ def main():
             SELECT v.variant, bool_or(v.failed) AS failed,
                    bool_or(s.expect_contact AND coalesce(v.lost, false)) AS loss,
                    bool_or(coalesce(v.fn_max > s.fn_max_limit, false)) AS over,
-                   bool_or(coalesce(v.fn_min < s.fn_min_limit, false)) AS under
+                   bool_or(coalesce(v.fn_min < s.fn_min_limit, false)) AS under,
+                   bool_or(coalesce(v.error_min < s.band_min, false) OR coalesce(v.error_max > s.band_max, false)) AS band
             FROM var v JOIN seg s USING (segment) GROUP BY v.variant)
         SELECT count(*), count(*) FILTER (WHERE failed),
                avg(CASE WHEN loss THEN 1.0 ELSE 0.0 END) FILTER (WHERE NOT failed),
-               avg(CASE WHEN loss OR over OR under THEN 1.0 ELSE 0.0 END) FILTER (WHERE NOT failed)
+               avg(CASE WHEN loss OR over OR under OR band THEN 1.0 ELSE 0.0 END) FILTER (WHERE NOT failed)
         FROM per_part
     """).fetchone()
     if got[:2] != want[:2] or not close(got[2], want[2]) or not close(got[3], want[3]):
@@ -208,7 +213,35 @@ def main():
     if len(kept) != want or want == 0:
         fail(f"a filter on segment 3 keeps {len(kept)} row groups, want {want}")
     checks += 4
+    checks += check_profile(con, out)
     print(f"{checks} passed, 0 failed")
+
+
+def check_profile(con, out):
+    """profile.parquet against stations.parquet in DuckDB: every station's
+    median error (quantile_cont, NumPy's rule) and its shares below and
+    above the band (a study with [surface]; none without)."""
+    profile_file, stations_file = out / "profile.parquet", out / "stations.parquet"
+    if not profile_file.exists():
+        return 0
+    profile = pq.read_table(profile_file).to_pylist()
+    units = {f.name: (f.metadata or {}).get(b"unit", b"").decode() for f in pq.read_schema(profile_file)}
+    if units["error_p50"] != "m" or units["position"] != "m":
+        fail(f"profile.parquet units {units}")
+    checks = 1
+    for row in profile:
+        name = f"station_{row['station']:05d}"
+        median, below, above = con.execute(f"""
+            SELECT quantile_cont({name}, 0.5),
+                   avg(CASE WHEN {name} < {row['band_min'] or 0.0} THEN 1.0 ELSE 0.0 END),
+                   avg(CASE WHEN {name} > {row['band_max'] or 0.0} THEN 1.0 ELSE 0.0 END)
+            FROM read_parquet('{stations_file}') WHERE {name} IS NOT NULL""").fetchone()
+        if not close(median, row["error_p50"], 1e-6):
+            fail(f"profile.parquet station {row['station']}: error_p50 {row['error_p50']}, DuckDB {median}")
+        if row["judged"] and not (close(below, row["p_below"]) and close(above, row["p_above"])):
+            fail(f"profile.parquet station {row['station']}: shares {row['p_below']}, {row['p_above']}, DuckDB {below}, {above}")
+        checks += 1
+    return checks
 
 
 if __name__ == "__main__":

@@ -72,11 +72,12 @@ def column(table, name):
     return table.column(name).to_pylist()
 
 
-def expected_segment(rows, limit, min_limit):
+def expected_segment(rows, limit, min_limit, band=(None, None)):
     """The statistics of one segment from its rows (dicts of variants.parquet)."""
     ok = [r for r in rows if not r["failed"]]
     n = len(ok)
     out = {"n_variants": len(rows), "n_failed": len(rows) - n, "fn_max_limit": limit, "fn_min_limit": min_limit}
+    out["band_min"], out["band_max"] = band
     if n == 0:
         return out
     arr = lambda key: np.array([r[key] for r in ok], dtype=float)
@@ -107,7 +108,22 @@ def expected_segment(rows, limit, min_limit):
         under = int(np.sum(fn_min < min_limit))
         out["p_under"] = under / n
         out["p_under_lo"], out["p_under_hi"] = wilson(under, n)
+    if band[0] is not None:
+        # The finished surface (docs/model.md §16): the extremes over the segment's stations.
+        error_min, error_max = arr("error_min"), arr("error_max")
+        out["error_min_p01"], out["error_min_p50"] = (float(np.quantile(error_min, q)) for q in (0.01, 0.5))
+        out["error_max_p50"], out["error_max_p99"] = (float(np.quantile(error_max, q)) for q in (0.5, 0.99))
+        for share, k in [("p_below", int(np.sum(error_min < band[0]))), ("p_above", int(np.sum(error_max > band[1])))]:
+            out[share] = k / n
+            out[f"{share}_lo"], out[f"{share}_hi"] = wilson(k, n)
     return out
+
+
+def out_of_band(s, r):
+    """A row's finished surface out of its segment's band."""
+    if s.get("band_min") is None:
+        return False
+    return r["error_min"] < s["band_min"] or r["error_max"] > s["band_max"]
 
 
 def machine_factor(study, samples, key):
@@ -152,7 +168,7 @@ def check_segments(out):
     checks = 0
     for row in segments.to_pylist():
         j = row["segment"]
-        want = expected_segment(by_segment[j], row["fn_max_limit"], row["fn_min_limit"])
+        want = expected_segment(by_segment[j], row["fn_max_limit"], row["fn_min_limit"], (row["band_min"], row["band_max"]))
         for share in ["p_loss", "p_over", "p_under"]:
             want[f"target_{share}"] = row[f"target_{share}"]
             want[f"verdict_{share}"] = verdict(want.get(f"{share}_lo"), want.get(f"{share}_hi"), row[f"target_{share}"])
@@ -174,7 +190,7 @@ def expected_part(segments, variants):
     seg = {r["segment"]: r for r in segments}
     parts = {}
     for r in variants:
-        p = parts.setdefault(r["variant"], {"failed": False, "loss": False, "over": False, "under": False})
+        p = parts.setdefault(r["variant"], {"failed": False, "loss": False, "over": False, "under": False, "band": False})
         if r["failed"]:
             p["failed"] = True
             continue
@@ -182,19 +198,22 @@ def expected_part(segments, variants):
         p["loss"] |= s["expect_contact"] and r["lost"]
         p["over"] |= s["fn_max_limit"] is not None and r["fn_max"] > s["fn_max_limit"]
         p["under"] |= s["fn_min_limit"] is not None and r["fn_min"] < s["fn_min_limit"]
+        p["band"] |= out_of_band(s, r)
     ok = [p for p in parts.values() if not p["failed"]]
     n = len(ok)
     applies = {
         "p_part_loss": any(s["expect_contact"] for s in segments),
         "p_part_over": any(s["fn_max_limit"] is not None for s in segments),
         "p_part_under": any(s["fn_min_limit"] is not None for s in segments),
+        "p_part_band": any(s.get("band_min") is not None for s in segments),
     }
     applies["p_scrap"] = any(applies.values())
     counts = {
         "p_part_loss": sum(p["loss"] for p in ok),
         "p_part_over": sum(p["over"] for p in ok),
         "p_part_under": sum(p["under"] for p in ok),
-        "p_scrap": sum(p["loss"] or p["over"] or p["under"] for p in ok),
+        "p_part_band": sum(p["band"] for p in ok),
+        "p_scrap": sum(p["loss"] or p["over"] or p["under"] or p["band"] for p in ok),
     }
     out = {"n_variants": len(parts), "n_failed": len(parts) - n}
     for name, k in counts.items():
@@ -213,6 +232,8 @@ def check_part(out):
     want = expected_part(segments, variants)
     want["target_scrap"] = part[0]["target_scrap"]
     want["verdict_scrap"] = verdict(want.get("p_scrap_lo"), want.get("p_scrap_hi"), part[0]["target_scrap"])
+    want["target_band"] = part[0]["target_band"]
+    want["verdict_band"] = verdict(want.get("p_part_band_lo"), want.get("p_part_band_hi"), part[0]["target_band"])
     checks = 0
     for key, value in part[0].items():
         if not close(value, want.get(key)):
@@ -272,7 +293,7 @@ def part_outcomes(segments, variants):
         over = s["fn_max_limit"] is not None and r["fn_max"] > s["fn_max_limit"]
         under = s["fn_min_limit"] is not None and r["fn_min"] < s["fn_min_limit"]
         p["lost"] |= lost
-        p["scrap"] |= lost or over or under
+        p["scrap"] |= lost or over or under or out_of_band(s, r)
     return parts
 
 
@@ -338,7 +359,7 @@ def compare_runs(a, b):
         checks += 1
     pa = pq.read_table(a / "part.parquet").to_pylist()[0]
     pb = pq.read_table(b / "part.parquet").to_pylist()[0]
-    for name in ["p_part_loss", "p_part_over", "p_part_under", "p_scrap"]:
+    for name in ["p_part_loss", "p_part_over", "p_part_under", "p_part_band", "p_scrap"]:
         if (pa[name] is None) != (pb[name] is None):
             fail(f"part: {name} defined in one run only")
         if pa[name] is None:
