@@ -279,3 +279,73 @@ fn the_part_band_target_is_judged_and_needs_a_surface() {
         "{message}"
     );
 }
+
+/// A linear ramp of the planned intersection (0.3 → 0.6 mm over the 10 mm
+/// segment) at constant stiffness: the depth at every station equals the
+/// box window's integral of the force, computed here from the variant's
+/// own step-end forces (`walk_variant`, the engine's arithmetic) without
+/// the probes, to 1e-9; and it follows the closed form of the quasi-static
+/// force F(s) = F₀·δ(s)/δ₀ (linear in the position s): A·F(x) inside,
+/// A/l·∫ F over the covered part of the window at the ends, to 1 % (the
+/// dynamics of the ramp).
+#[test]
+fn a_ramp_removes_the_box_window_of_its_force() {
+    let mut study = static_with_surface("");
+    let text = study
+        .text
+        .replacen("delta_start = 3.0e-4", "delta_start = 3.0e-4\ndelta_end = 6.0e-4", 1);
+    study = Study::parse(&study.file, &text, "ramp".into()).expect("valid");
+    let layout = study.surface_layout().expect("a layout");
+    let sample = study.nominal_sample();
+    let outcome = &run_cpu(&study, 1, None).outcomes[0];
+    let errors = study.surface_errors(&layout, &sample, &outcome.probes);
+    // The impulse against the position, from the traced forces.
+    let vm = study.variant_model(&sample);
+    let (kt, dt) = (vm.machine.kt, vm.machine.dt);
+    let mut forces: Vec<f64> = Vec::new();
+    grindmc::engine::cpu::walk_variant(&study, &vm, |s| {
+        if forces.is_empty() {
+            forces.push((kt * s.p_start + dt * s.p_dot_start).max(0.0));
+        }
+        forces.push(s.fn_);
+    });
+    let (n, length, step) = (study.segments[0].steps, 0.01, study.solver.time_step);
+    assert_eq!(forces.len(), n + 1);
+    let mut cumulative = vec![0.0];
+    for k in 0..n {
+        cumulative.push(cumulative[k] + 0.5 * (forces[k] + forces[k + 1]) * step);
+    }
+    let impulse_to = |s: f64| {
+        let at = (s.clamp(0.0, length) / length) * n as f64;
+        let k = (at.floor() as usize).min(n - 1);
+        cumulative[k] + (at - k as f64) * (cumulative[k + 1] - cumulative[k])
+    };
+    let (rate, w, l) = (1.0e-11 * 30.0, 0.01, 0.004);
+    let f = |s: f64| FN_STATIC * (3.0e-4 + 3.0e-4 * s / length) / 3.0e-4;
+    let integral = |a: f64, b: f64| {
+        let (a, b) = (a.max(0.0), b.min(length));
+        FN_STATIC * ((b - a) + 0.5 * (b * b - a * a) / length)
+    };
+    for (s, e) in layout.stations.iter().zip(&errors) {
+        let x = s.position;
+        let depth = STOCK - e;
+        let traced = rate / (w * l) * (impulse_to(x + l / 2.0) - impulse_to(x - l / 2.0));
+        assert!(
+            (depth - traced).abs() <= 1e-9 * traced,
+            "{x} m: {depth} vs {traced} from the trace"
+        );
+        // The feed is 0.02 m/s: the impulse per unit length is F/v.
+        let closed = rate / (w * l) * integral(x - l / 2.0, x + l / 2.0) / 0.02;
+        assert!(
+            (depth - closed).abs() <= 1e-2 * closed,
+            "{x} m: {depth} vs {closed} in closed form"
+        );
+        if x > l / 2.0 && x < length - l / 2.0 {
+            let centre = rate * f(x) / (w * 0.02);
+            assert!(
+                (closed - centre).abs() <= 1e-12 * centre,
+                "a box of a linear force is its centre value"
+            );
+        }
+    }
+}
