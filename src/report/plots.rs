@@ -933,6 +933,8 @@ pub(crate) fn surface_band(profile: &crate::output::profile::Profile) -> Result<
     svg(|root| {
         let mut chart = ChartBuilder::on(root)
             .margin(12)
+            // Room for the last position tick, which sits on the edge.
+            .margin_right(28)
             .x_label_area_size(42)
             .y_label_area_size(72)
             .build_cartesian_2d(0.0..axis.total, bottom..top)
@@ -1002,6 +1004,8 @@ pub(crate) fn surface_shares(profile: &crate::output::profile::Profile) -> Resul
     svg(|root| {
         let mut chart = ChartBuilder::on(root)
             .margin(12)
+            // Room for the last position tick, which sits on the edge.
+            .margin_right(28)
             .x_label_area_size(42)
             .y_label_area_size(72)
             .build_cartesian_2d(0.0..axis.total, (P_FLOOR..10.0).log_scale())
