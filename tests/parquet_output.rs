@@ -176,8 +176,8 @@ fn results_round_trip_through_parquet() {
         ("p_scrap_lo", |p| p.p_scrap_lo),
         ("p_scrap_hi", |p| p.p_scrap_hi),
     ];
-    assert_eq!(batch.num_columns(), 2 + part_columns.len() + 2, "part.parquet columns");
-    for name in ["target_scrap", "verdict_scrap"] {
+    assert_eq!(batch.num_columns(), 2 + part_columns.len() + 4, "part.parquet columns");
+    for name in ["target_scrap", "verdict_scrap", "target_band", "verdict_band"] {
         let c = batch.column_by_name(name).unwrap_or_else(|| panic!("column {name}"));
         assert_eq!(c.null_count(), 1, "{name}");
     }
