@@ -169,20 +169,7 @@ pub fn stage_misses(path: &PathSegments, stage: &Stage) -> Vec<Missed> {
             }
         }
     }
-    let p = &stage.part;
-    let part_shares = [
-        (
-            "p_scrap",
-            [p.p_scrap, p.p_scrap_lo, p.p_scrap_hi],
-            path.part_scrap_target,
-        ),
-        (
-            "p_part_band",
-            [p.p_part_band, p.p_part_band_lo, p.p_part_band_hi],
-            path.part_band_target,
-        ),
-    ];
-    for (share, value, target) in part_shares {
+    for (share, value, target) in path.part_shares(&stage.part) {
         if let (Some(target), Some(verdict)) = (target, judge(value[1], value[2], target)) {
             if verdict != Verdict::Pass {
                 missed.push(Missed {

@@ -176,19 +176,7 @@ fn belt_life_batch(path: &PathSegments, stages: &[StageRows<'_>]) -> Result<Reco
                 });
             }
         }
-        let p = stage.part;
-        for (statistic, value, target) in [
-            (
-                "p_scrap",
-                [p.p_scrap, p.p_scrap_lo, p.p_scrap_hi],
-                path.part_scrap_target,
-            ),
-            (
-                "p_part_band",
-                [p.p_part_band, p.p_part_band_lo, p.p_part_band_hi],
-                path.part_band_target,
-            ),
-        ] {
+        for (statistic, value, target) in path.part_shares(stage.part) {
             rows.push(Row {
                 stage: k,
                 segment: None,

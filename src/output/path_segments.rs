@@ -49,6 +49,10 @@ impl TargetedShare {
     }
 }
 
+/// A share of the part that a target can bound: its name, the share with
+/// its interval's ends, and the target.
+pub type PartShare = (&'static str, [Option<f64>; 3], Option<f64>);
+
 /// Where each casting node of a path sits (node k at index k), from
 /// [`PathSegments::node_locations`].
 #[derive(Clone, Debug, PartialEq)]
@@ -169,6 +173,23 @@ impl PathSegments {
             (Some(last), None) => format!("node[{k}] {last}/end"),
             (None, None) => input.to_string(),
         }
+    }
+
+    /// The part's targeted shares: name, the share with its interval, and
+    /// the study's target for it (`p_scrap`, `p_part_band`).
+    pub fn part_shares(&self, part: &crate::stats::PartStats) -> [PartShare; 2] {
+        [
+            (
+                "p_scrap",
+                [part.p_scrap, part.p_scrap_lo, part.p_scrap_hi],
+                self.part_scrap_target,
+            ),
+            (
+                "p_part_band",
+                [part.p_part_band, part.p_part_band_lo, part.p_part_band_hi],
+                self.part_band_target,
+            ),
+        ]
     }
 
     /// What judging a part needs of every segment, in path order.

@@ -3,8 +3,8 @@
 
 use std::fmt::Write;
 
-use crate::output::part::scrap_verdict;
 use crate::output::path_segments::{PathSegments, TARGETED_SHARES};
+use crate::stats::verdict::judge;
 use crate::stats::verdict::{variants_to_decide, Verdict};
 use crate::stats::{PartStats, SegmentStats};
 
@@ -284,26 +284,18 @@ pub(crate) fn judgements(path: &PathSegments, stats: &[SegmentStats], part: &Par
             }
         }
     }
-    if let (Some(target), Some(verdict)) = (path.part_scrap_target, scrap_verdict(part, path.part_scrap_target)) {
-        out.push(Judgement {
-            subject: "part".into(),
-            share: "p_scrap",
-            value: [part.p_scrap, part.p_scrap_lo, part.p_scrap_hi],
-            target,
-            verdict,
-            n: part.n_variants - part.n_failed,
-        });
-    }
-    let band_verdict = crate::output::part::band_verdict(part, path.part_band_target);
-    if let (Some(target), Some(verdict)) = (path.part_band_target, band_verdict) {
-        out.push(Judgement {
-            subject: "part".into(),
-            share: "p_part_band",
-            value: [part.p_part_band, part.p_part_band_lo, part.p_part_band_hi],
-            target,
-            verdict,
-            n: part.n_variants - part.n_failed,
-        });
+    // The part's targets, each judged on its interval as the segments' are.
+    for (share, value, target) in path.part_shares(part) {
+        if let (Some(target), Some(verdict)) = (target, judge(value[1], value[2], target)) {
+            out.push(Judgement {
+                subject: "part".into(),
+                share,
+                value,
+                target,
+                verdict,
+                n: part.n_variants - part.n_failed,
+            });
+        }
     }
     out
 }

@@ -30,55 +30,22 @@ pub struct StationStats {
 /// The statistics of one station from every variant's error there (NaN:
 /// the variant failed), judged against `band` where the station is judged.
 pub fn station_statistics(errors: &[f32], band: Option<SurfaceBand>) -> StationStats {
-    let mut values: Vec<f64> = errors.iter().filter(|e| !e.is_nan()).map(|&e| e as f64).collect();
-    let n_ok = values.len() as u64;
-    let mut moments = Moments::default();
-    values.iter().for_each(|&e| moments.push(e));
-    let (error_mean, error_sd) = moments.mean_sd();
-    let count = |f: &dyn Fn(f64) -> bool| values.iter().filter(|&&e| f(e)).count() as u64;
-    let below = band.map(|b| share(count(&|e| e < b.min), n_ok));
-    let above = band.map(|b| share(count(&|e| e > b.max), n_ok));
-    let [p01, p50, p99] = match n_ok {
-        0 => [None; 3],
-        n => {
-            let ps = [0.01, 0.50, 0.99];
-            let ranks: Vec<u64> = ps.iter().flat_map(|&p| quantile_ranks(n, p)).collect();
-            let at = order::select_ranks(&mut values, &ranks);
-            let mut k = 0;
-            ps.map(|p| {
-                let (lo, hi) = (at[k], at[k + 1]);
-                let rank_lo = ranks[k];
-                k += 2;
-                quantile_at(n, p, |r| if r == rank_lo { lo } else { hi })
-            })
-        }
-    };
-    StationStats {
-        n_variants: errors.len() as u64,
-        n_failed: errors.len() as u64 - n_ok,
-        error_p01: p01,
-        error_p50: p50,
-        error_p99: p99,
-        error_mean,
-        error_sd,
-        band_min: band.map(|b| b.min),
-        band_max: band.map(|b| b.max),
-        p_below: below.and_then(|s| s.0),
-        p_below_lo: below.and_then(|s| s.1),
-        p_below_hi: below.and_then(|s| s.2),
-        p_above: above.and_then(|s| s.0),
-        p_above_lo: above.and_then(|s| s.1),
-        p_above_hi: above.and_then(|s| s.2),
-    }
+    // Every value held: one pass counts, one collects and selects the ranks.
+    station_statistics_streamed(band, usize::MAX, &mut |visit| {
+        errors.iter().for_each(|&e| visit(e));
+        Ok(())
+    })
+    .expect("a pass over values in memory cannot fail")
 }
 
 /// A pass over one station's errors (NaN: a failed variant), the same
 /// values each time, in any order.
 pub type StationPass<'a> = &'a mut dyn FnMut(&mut dyn FnMut(f32)) -> Result<(), String>;
 
-/// [`station_statistics`] of a column too long to hold: counts and moments
-/// in one pass, the quantiles exact by passes of [`order::order_statistics`]
-/// holding at most about `budget` values.
+/// The statistics of one station from passes over its errors: counts and
+/// moments in one pass, the quantiles exact by passes of
+/// [`order::order_statistics`] holding at most about `budget` values (all
+/// of them, in one collecting pass, when they fit).
 pub fn station_statistics_streamed(
     band: Option<SurfaceBand>,
     budget: usize,

@@ -15,6 +15,7 @@
 
 pub mod layout;
 pub mod shared;
+mod surface;
 
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -27,6 +28,7 @@ use self::layout::{
 use self::shared::{
     Access, BindingSpec, BINDINGS, FAILED_NON_FINITE, MAX_HARMONICS, MAX_PROBES_PER_STEP, NO_SLOT, RUNNING, WORKGROUP,
 };
+use self::surface::{check_probes, fill_surface, probe_table};
 use super::{BackendInfo, Control, Engine, EngineError};
 use crate::model::loss::LossRuns;
 use crate::model::{Failure, StepReduction, VariantOutcome};
@@ -702,58 +704,6 @@ fn per_variant_bytes(study: &Study) -> [u64; 7] {
         n_seg * size_of::<SegmentAccum>() as u64,
         n_probes * 4,
     ]
-}
-
-/// The kernel's probe table: the study's surface probes, then the one that
-/// is never reached (which is all a study without `[surface]` has).
-fn probe_table(study: &Study) -> Vec<ProbeParams> {
-    let probes = study.surface_layout().map(|l| l.probes).unwrap_or_default();
-    probes
-        .iter()
-        .map(|p| ProbeParams {
-            segment: p.segment as u32,
-            step: p.step as u32,
-            fraction: p.fraction as f32,
-            _pad0: 0,
-        })
-        .chain(std::iter::once(ProbeParams {
-            segment: NO_SLOT,
-            ..Default::default()
-        }))
-        .collect()
-}
-
-/// Every variant that did not fail recorded every probe.
-fn check_probes(states: &[VariantState], n_probes: usize) -> Result<(), String> {
-    match states
-        .iter()
-        .find(|st| st.failed == RUNNING && st.probe_next as usize != n_probes)
-    {
-        Some(st) => Err(format!(
-            "the GPU recorded {} of {n_probes} surface probes for a variant",
-            st.probe_next
-        )),
-        None => Ok(()),
-    }
-}
-
-/// The surface metrics of the variants that did not fail, from the probe
-/// values read back (f32, `layout.probes.len() + 1` per variant), in f64.
-fn fill_surface(
-    study: &Study,
-    layout: &crate::model::surface::SurfaceLayout,
-    samples: &[Sample],
-    probe_values: &[f32],
-    outcomes: &mut [VariantOutcome],
-) {
-    let stride = layout.probes.len() + 1;
-    for ((o, sample), values) in outcomes.iter_mut().zip(samples).zip(probe_values.chunks(stride)) {
-        if o.failure.is_some() {
-            continue;
-        }
-        o.probes = values[..layout.probes.len()].iter().map(|&v| v as f64).collect();
-        study.fill_surface_metrics(layout, &sample.values, &o.probes, &mut o.segments);
-    }
 }
 
 /// What the host keeps of each variant to finish its metrics in f64:
