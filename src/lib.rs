@@ -12,6 +12,7 @@ pub mod cli;
 pub mod engine;
 pub mod interrupt;
 pub mod model;
+pub mod numbers;
 pub mod output;
 pub mod present;
 pub mod report;

@@ -11,9 +11,9 @@ use grindmc::stats::compare::quantile_interval;
 use grindmc::stats::{quantile_sorted, SegmentStats, Z95};
 use grindmc::study::{Design, StepRule, Study};
 
-use crate::common::{load, output_text, read_batch, run_cli, study_path};
+use crate::common::{fixed_step_study, load, output_text, read_batch, run_cli, study_path, FIXED_STEP_LINE};
 
-/// The fine reference step, s: a quarter of the studies' own.
+/// The fine reference step, s: a quarter of the 1e-4 s the faucet studies had at a fixed step.
 const FINE: f64 = 2.5e-5;
 
 fn plan(study: &Study, variants: u64) -> PilotPlan {
@@ -91,8 +91,8 @@ fn differences(
     out
 }
 
-/// Both faucet studies at 400 variants: `auto` takes at least twice their
-/// step of 1e-4 s, and every statistic it judges lies within 0.2 of its
+/// Both faucet studies at 400 variants: `auto` takes at least twice the
+/// fixed step of 1e-4 s they had before they moved to `auto`, and every statistic it judges lies within 0.2 of its
 /// Monte Carlo half-width of a run of the same variants at 2.5e-5 s.
 #[test]
 fn both_faucet_studies_choose_at_least_twice_their_step_and_agree_with_a_fine_reference() {
@@ -100,11 +100,14 @@ fn both_faucet_studies_choose_at_least_twice_their_step_and_agree_with_a_fine_re
     let cpu = CpuEngine::default();
     for file in ["basin-mixer.toml", "kitchen-spout.toml"] {
         let study = load(file);
-        assert_eq!(study.solver.time_step, 1e-4, "{file}: the study's own step");
+        assert!(
+            matches!(study.solver.step_rule, StepRule::Auto { .. }),
+            "{file}: the study is on time_step = \"auto\""
+        );
         let auto = study.with_auto_time_step(None).unwrap();
         let (chosen, levels) = choose_time_step(&auto, &cpu, &plan(&study, variants)).unwrap();
         let dt = chosen.solver.time_step;
-        assert!(dt >= 2.0 * study.solver.time_step, "{file}: auto chose {dt:e} s");
+        assert!(dt >= 2.0 * 1e-4, "{file}: auto chose {dt:e} s");
         let StepRule::Auto {
             chosen: Some(record), ..
         } = &chosen.solver.step_rule
@@ -193,8 +196,8 @@ fn the_pilots_error_estimate_is_at_least_the_true_error_of_the_force_statistics(
 
 #[test]
 fn auto_and_accuracy_are_read_from_the_solver_table_and_checked() {
-    let text = std::fs::read_to_string(study_path("basin-mixer.toml")).unwrap();
-    let fixed = "time_step = 1.0e-4 ";
+    let text = std::fs::read_to_string(fixed_step_study("basin-mixer.toml")).unwrap();
+    let fixed = FIXED_STEP_LINE;
     assert!(text.contains(fixed));
     let with = |replacement: &str| {
         let edited = text.replacen(fixed, &format!("{replacement} #"), 1);
@@ -313,10 +316,6 @@ fn run_with_time_step_auto_records_the_choice_and_bad_options_are_refused() {
             vec!["--accuracy applies only with --time-step auto"],
         ),
         (
-            vec!["--accuracy", "0.1"],
-            vec!["--accuracy applies only", "add --time-step auto"],
-        ),
-        (
             vec!["--time-step", "auto", "--accuracy", "2"],
             vec!["--accuracy", "(0, 1]"],
         ),
@@ -327,5 +326,24 @@ fn run_with_time_step_auto_records_the_choice_and_bad_options_are_refused() {
         for w in words {
             assert!(text.contains(w), "{extra:?}: `{text}` lacks `{w}`");
         }
+    }
+    // `--accuracy` alone on a study at a fixed step: refused, naming the fix.
+    let fixed = fixed_step_study("basin-mixer.toml");
+    let o = run_cli(&[
+        "run",
+        fixed.to_str().unwrap(),
+        "--variants",
+        "300",
+        "--accuracy",
+        "0.1",
+        "--backend",
+        "cpu",
+        "--out",
+        dir.path().join("fixed").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", output_text(&o));
+    let text = output_text(&o);
+    for w in ["--accuracy applies only", "add --time-step auto"] {
+        assert!(text.contains(w), "`{text}` lacks `{w}`");
     }
 }

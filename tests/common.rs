@@ -13,6 +13,38 @@ pub fn study_path(relative: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("studies").join(relative)
 }
 
+/// The step the faucet studies had before they moved to `time_step =
+/// "auto"`, the line [`fixed_step_study`] gives them.
+pub const FIXED_STEP_LINE: &str = "time_step = 1.0e-4        # s; the fixed step of the run-path tests";
+
+/// A study of `studies/` at the fixed step of [`FIXED_STEP_LINE`] instead
+/// of `time_step = "auto"`, written once under the target's temporary
+/// folder: for tests of the run's path (refusals, signals, shards, locks),
+/// which a time-step pilot would only precede and slow down. A study on a
+/// fixed step already is returned as it is.
+pub fn fixed_step_study(relative: &str) -> PathBuf {
+    let original = study_path(relative);
+    let text = std::fs::read_to_string(&original).expect("study file readable");
+    let Some(line) = text
+        .lines()
+        .find(|l| l.trim_start().starts_with("time_step = \"auto\""))
+    else {
+        return original;
+    };
+    let fixed = text.replacen(line, FIXED_STEP_LINE, 1);
+    let path = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join("fixed-step")
+        .join(relative);
+    std::fs::create_dir_all(path.parent().unwrap()).expect("the fixed-step folder");
+    if std::fs::read_to_string(&path).ok().as_deref() != Some(fixed.as_str()) {
+        // Tests run in parallel: each writes its own copy and renames it into place.
+        let tmp = path.with_extension(format!("{}.{:?}.tmp", std::process::id(), std::thread::current().id()));
+        std::fs::write(&tmp, &fixed).expect("the fixed-step copy");
+        std::fs::rename(&tmp, &path).expect("the fixed-step copy in place");
+    }
+    path
+}
+
 pub fn load(relative: &str) -> Study {
     match Study::load(&study_path(relative)) {
         Ok(s) => s,

@@ -13,13 +13,16 @@ use grindmc::output::files::WORK_DIR;
 use grindmc::output::files::{SEGMENTS_FILE, VARIANTS_FILE};
 
 use crate::common::{
-    grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run, short_run, strs, study_path,
+    fixed_step_study, grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run, short_run, strs,
+    study_path, FIXED_STEP_LINE,
 };
 
 const STUDY: &str = "kitchen-spout.toml";
 
+/// The study of the run-path tests, at a fixed step: a time-step pilot
+/// would precede every refusal and signal tested here.
 fn study() -> String {
-    study_path(STUDY).to_string_lossy().into_owned()
+    fixed_step_study(STUDY).to_string_lossy().into_owned()
 }
 
 /// A run of `variants` variants into `out`, with `extra` arguments.
@@ -232,8 +235,8 @@ fn sigterm_ends_a_long_pack(backend: &str) {
     // so the interrupt arrives inside it; it must end the run at once with
     // exit 130 and nothing reported as complete.
     let dir = tempfile::tempdir().unwrap();
-    let text_of = std::fs::read_to_string(study_path(STUDY)).unwrap();
-    let fine = text_of.replacen("time_step = 1.0e-4", "time_step = 1.0e-7", 1);
+    let text_of = std::fs::read_to_string(study()).unwrap();
+    let fine = text_of.replacen(FIXED_STEP_LINE, "time_step = 1.0e-7", 1);
     assert_ne!(fine, text_of, "the study's time step line");
     let file = dir.path().join("fine.toml");
     std::fs::write(&file, fine).unwrap();
@@ -295,7 +298,7 @@ fn a_run_beyond_a_night_is_refused_before_it_starts() {
     let o = complete_run(&out, "18446744073709551615", &["--backend", "cpu"]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(
-        text(&o).contains("work: 18446744073709551615 variants") && text(&o).contains("pass --yes"),
+        text(&o).contains("work: 18 446 744 073 709 551 615 variants") && text(&o).contains("pass --yes"),
         "{}",
         text(&o)
     );
@@ -317,7 +320,7 @@ fn a_run_beyond_a_night_is_refused_before_it_starts() {
     ]);
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(
-        text(&o).contains("work: 1000000000 variants") && text(&o).contains("pass --yes"),
+        text(&o).contains("work: 1 000 000 000 variants") && text(&o).contains("pass --yes"),
         "{}",
         text(&o)
     );
@@ -569,7 +572,7 @@ fn work_in_memory_larger_than_memory_is_refused_before_anything_runs() {
         let said = text(&o);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {said}");
         assert!(
-            said.contains("1000000000000 variants in memory") && said.contains("use fewer variants"),
+            said.contains("1 000 000 000 000 variants in memory") && said.contains("use fewer variants"),
             "{said}"
         );
         assert!(
@@ -592,7 +595,7 @@ fn an_assembly_larger_than_memory_is_refused_before_anything_runs() {
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     let said = text(&o);
     assert!(
-        said.contains("assembling the results of 1000000000000 variants"),
+        said.contains("assembling the results of 1 000 000 000 000 variants"),
         "{said}"
     );
     assert!(

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 /// Top-level modules of `src/` by layer, lowest first (docs/architecture.md).
 const LAYERS: &[&[&str]] = &[
-    &["model"],
+    &["model", "numbers"],
     &["study"],
     &["sampling"],
     &["engine", "stats"],

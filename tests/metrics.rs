@@ -182,11 +182,13 @@ fn assert_cpu_matches(j: usize, got: &SegmentMetrics, want: &SegmentMetrics) {
     }
 }
 
-fn trace_variant(study_file: &str, k: u64, out: &Path) {
+/// Traces variant `k` at `dt`, the step the loaded study integrates at (a
+/// study on `auto` sits at its ladder's top until a pilot chooses).
+fn trace_variant(study_file: &str, k: u64, dt: f64, out: &Path) {
     let o = Command::new(env!("CARGO_BIN_EXE_grindmc"))
         .arg("trace")
         .arg(study_path(study_file))
-        .args(["--variant", &k.to_string(), "--out"])
+        .args(["--variant", &k.to_string(), "--time-step", &format!("{dt:e}"), "--out"])
         .arg(out)
         .output()
         .expect("run grindmc trace");
@@ -227,7 +229,7 @@ fn metrics_from_traces(study_file: &str) {
     let (mut switches, mut compared) = (0, 0);
     for (i, &k) in variants.iter().enumerate() {
         let path = dir.path().join(format!("trace-{k}.parquet"));
-        trace_variant(study_file, k, &path);
+        trace_variant(study_file, k, dt, &path);
         let traces = read_trace(&path, study.segments.len());
         let vm = study.variant_model(&samples[i].values);
         let mut starts = vec![None; study.segments.len()];

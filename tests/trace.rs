@@ -22,6 +22,9 @@ fn trace_values_at_step_ends_match_the_engine_metrics_exactly() {
             study_path("kitchen-spout.toml").to_str().unwrap(),
             "--variant",
             &k.to_string(),
+            // The step the loaded study integrates at (its `auto` ladder's top).
+            "--time-step",
+            &format!("{:e}", study.solver.time_step),
             "--out",
             out.to_str().unwrap(),
         ])

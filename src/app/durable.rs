@@ -10,10 +10,11 @@ use rayon::prelude::*;
 
 use super::assemble::{assemble, publish, Assembled, Profile, ResultFiles, SurfaceFiles};
 use super::folder::{check_results_folder, existing_results, lock_results_folder, ResultsIdentity};
-use super::progress::{group_thousands, Progress, ProgressMode};
+use super::progress::{Progress, ProgressMode};
 use super::DurableError;
 use crate::engine::{Control, Engine, EngineError};
 use crate::model::{SegmentMetrics, VariantOutcome};
+use crate::numbers::count;
 use crate::output::description::{results_revision_of, RunDescription, Shard, VariantRows, RESULTS_REVISION};
 use crate::output::files::SEGMENTS_FILE;
 use crate::output::metadata::RunMetadata;
@@ -679,8 +680,8 @@ pub fn run_durable(
             eprintln!(
                 "{}: resuming: {} of {} variants done",
                 study.name,
-                group_thousands(on_disk),
-                group_thousands(total)
+                count(on_disk),
+                count(total)
             );
         }
         progress.resume(on_disk);

@@ -60,7 +60,7 @@ pub enum DurableError {
     #[error("already complete")]
     AlreadyComplete(Box<crate::output::description::RunDescription>),
     /// Interrupted by Ctrl-C or SIGTERM; completed batches are kept.
-    #[error("interrupted after {done} of {total} variants; run the same command again to resume")]
+    #[error("interrupted after {} of {} variants; run the same command again to resume", crate::numbers::count(*done), crate::numbers::count(*total))]
     Interrupted { done: u64, total: u64 },
     /// Interrupted while the final files were assembled: nothing was
     /// published (no results manifest); the batches or shards are kept.

@@ -9,6 +9,7 @@ use super::progress::format_duration;
 use super::{simulate, RunError};
 use crate::engine::Engine;
 use crate::model::{SegmentMetrics, VariantOutcome};
+use crate::numbers::count;
 use crate::output::path_segments::PathSegments;
 use crate::output::OutputError;
 use crate::sampling::Sample;
@@ -69,7 +70,7 @@ impl WorkEstimate {
         };
         format!(
             "work: {} variants, {:.3e} variant-steps, about {}{assembly} on this machine ({:.3e} variant-steps/s measured){disk}{memory}",
-            self.variants,
+            count(self.variants),
             self.variant_steps,
             format_duration(self.seconds),
             self.rate,

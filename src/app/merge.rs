@@ -7,6 +7,7 @@ use super::assemble::{assemble, publish, Assembled, Profile, ResultFiles, Surfac
 use super::durable::shard_range;
 use super::folder::{check_results_folder, lock_results_folder, ResultsIdentity};
 use super::DurableError;
+use crate::numbers;
 use crate::output::checksums::verify_results;
 use crate::output::description::{
     results_revision_of, ReadDescriptionError, RunDescription, Shard, VariantRows, RESULTS_REVISION,
@@ -228,7 +229,12 @@ fn check_coverage(shards: &[ShardInfo]) -> Result<(), DurableError> {
                 &[&a.dir, &b.dir],
                 format!(
                     "overlap: shard {} (variants {}..{}) and shard {} (variants {}..{})",
-                    a.shard, a.start, a.end, b.shard, b.start, b.end
+                    a.shard,
+                    numbers::count(a.start),
+                    numbers::count(a.end),
+                    b.shard,
+                    numbers::count(b.start),
+                    numbers::count(b.end)
                 ),
             ));
         }
@@ -240,7 +246,11 @@ fn check_coverage(shards: &[ShardInfo]) -> Result<(), DurableError> {
                 &[&s.dir],
                 format!(
                     "shard {} holds variants {}..{}, not all of {}..{}: it is incomplete (stopped by --target-ci?)",
-                    s.shard, s.start, s.end, expected.start, expected.end
+                    s.shard,
+                    numbers::count(s.start),
+                    numbers::count(s.end),
+                    numbers::count(expected.start),
+                    numbers::count(expected.end)
                 ),
             ));
         }

@@ -6,6 +6,8 @@ use std::time::{Duration, Instant};
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
+use crate::numbers::count;
+
 /// A bar over `total` items of `unit` (variants, grid points): position,
 /// whole-number rate, elapsed time and ETA.
 pub(super) fn progress_bar(total: u64, show: bool, unit: &'static str) -> ProgressBar {
@@ -35,23 +37,10 @@ pub(super) fn progress_bar(total: u64, show: bool, unit: &'static str) -> Progre
 /// A rate as people read it: `1 237 variants/s`, `0.42 points/s`.
 pub(super) fn format_rate(per_second: f64, unit: &str) -> String {
     if per_second >= 10.0 {
-        format!("{} {unit}/s", group_thousands(per_second.round() as u64))
+        format!("{} {unit}/s", count(per_second.round() as u64))
     } else {
         format!("{per_second:.2} {unit}/s")
     }
-}
-
-/// A count with thin groups of three digits: `24 576`, `1 000 000`.
-pub(crate) fn group_thousands(n: u64) -> String {
-    let digits = n.to_string();
-    let mut out = String::new();
-    for (k, c) in digits.chars().enumerate() {
-        if k > 0 && (digits.len() - k).is_multiple_of(3) {
-            out.push(' ');
-        }
-        out.push(c);
-    }
-    out
 }
 
 /// How a batched run reports progress on stderr.
@@ -124,8 +113,8 @@ impl Progress {
                     "{} {}: {}/{} variants ({:.1} %), {}, elapsed {}, ETA {}",
                     crate::output::description::utc_now(),
                     self.name,
-                    group_thousands(now),
-                    group_thousands(self.total),
+                    count(now),
+                    count(self.total),
                     100.0 * now as f64 / self.total as f64,
                     format_rate(rate, "variants"),
                     format_duration(elapsed),
@@ -159,15 +148,10 @@ pub(crate) fn format_duration(seconds: f64) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::{format_duration, format_rate, group_thousands};
+    use super::{format_duration, format_rate};
 
     #[test]
-    fn counts_and_rates_read_without_decimals_they_do_not_need() {
-        assert_eq!(group_thousands(0), "0");
-        assert_eq!(group_thousands(999), "999");
-        assert_eq!(group_thousands(1000), "1 000");
-        assert_eq!(group_thousands(24_576), "24 576");
-        assert_eq!(group_thousands(1_000_000), "1 000 000");
+    fn rates_read_without_decimals_they_do_not_need() {
         assert_eq!(format_rate(1236.5703, "variants"), "1 237 variants/s");
         assert_eq!(format_rate(0.4242, "points"), "0.42 points/s");
     }

@@ -52,13 +52,13 @@ pub(super) fn bench(args: BenchArgs) -> Result<(), CliError> {
         design: Design::Mc,
     };
     let study = step.apply_with(study, threads, cpu_kernel, plan)?;
-    println!(
-        "time step        {}",
-        crate::present::format::seconds(study.solver.time_step)
-    );
+    println!("time step        {}", crate::numbers::seconds(study.solver.time_step));
     println!("study            {}", study.file.display());
-    println!("variants         {variants}");
-    println!("steps/variant    {} (warm-up included)", study.steps_per_variant());
+    println!("variants         {}", crate::numbers::count(variants));
+    println!(
+        "steps/variant    {} (warm-up included)",
+        crate::numbers::count(study.steps_per_variant())
+    );
     let mut engines: Vec<Box<dyn Engine>> = Vec::new();
     if backend != BenchBackend::Cpu {
         match GpuEngine::new(AdapterChoice::Any) {

@@ -549,8 +549,9 @@ fn check_run_memory(study: &Study, variants: u64) -> Result<(), CliError> {
         return Ok(());
     };
     Err(CliError::Usage(format!(
-        "{}: a run of {variants} variants in memory (its samples and outcomes for {} segments) holds about {}, more than half the {} this machine has available; use fewer variants",
+        "{}: a run of {} variants in memory (its samples and outcomes for {} segments) holds about {}, more than half the {} this machine has available; use fewer variants",
         study.file.display(),
+        crate::numbers::count(variants),
         study.segments.len(),
         bytes_text(needed),
         bytes_text(available),
@@ -569,7 +570,7 @@ fn check_assembly_memory(study: &Study, estimate: &crate::app::estimate::WorkEst
     Err(CliError::Usage(format!(
         "{}: assembling the results of {} variants holds about {} of memory (the sensitivity of {} inputs for {} segments), more than half the {} this machine has available; set GRINDMC_SENSITIVITY_VARIANTS to fewer variants (docs/overnight.md), or run it on a machine with more memory",
         study.file.display(),
-        estimate.variants,
+        crate::numbers::count(estimate.variants),
         bytes_text(needed),
         study.inputs.len(),
         study.segments.len(),

@@ -131,8 +131,9 @@ impl Engine for FallbackEngine {
             Some((done, why)) => BackendInfo {
                 backend: "gpu+cpu".into(),
                 device: format!(
-                    "{} for {done} variants, then {} ({why})",
+                    "{} for {} variants, then {} ({why})",
                     gpu.device,
+                    crate::numbers::count(done as u64),
                     self.cpu.info().device
                 ),
             },
@@ -156,8 +157,8 @@ impl Engine for FallbackEngine {
         }
         eprintln!(
             "warning: the GPU stopped after {} of {} variants ({why}); the CPU engine finishes the rest",
-            done.len(),
-            samples.len()
+            crate::numbers::count(done.len() as u64),
+            crate::numbers::count(samples.len() as u64)
         );
         if let Ok(mut f) = self.fallback.lock() {
             *f = Some((done.len(), why));

@@ -2,7 +2,7 @@
 //! chose, and `grindmc check --accuracy`'s table of every statistic's
 //! estimated discretisation error.
 
-use super::format::seconds;
+use crate::numbers::{count, seconds};
 use crate::study::format_number;
 use std::fmt::Write;
 
@@ -26,13 +26,15 @@ pub fn choice_line(study: &Study) -> Option<String> {
     let worst = judged.map_or_else(String::new, |l| {
         format!(
             "worst estimated error {:.2} of the 95 % half-width at {} variants ({})",
-            l.worst_ratio, c.run_variants, l.worst
+            l.worst_ratio,
+            count(c.run_variants),
+            l.worst
         )
     });
     let run_steps = c.run_variants as f64 * study.steps_per_variant() as f64;
     let cost = format!(
         "pilot {} variants at {} step{}, {:.1} s, {:.0} % of the run's steps",
-        c.pilot_variants,
+        count(c.pilot_variants),
         c.levels.len() + 1,
         if c.levels.is_empty() { "" } else { "s" },
         c.pilot_seconds,
@@ -65,8 +67,8 @@ pub fn accuracy_text(study: &Study, measured: &StepAccuracy, plan: &PilotPlan) -
     let _ = writeln!(
         out,
         "\ndiscretisation error against the 95 % Monte Carlo half-width at {} variants (pilot: the first {} variants of seed {}, each step against its half; error = 2 x the difference):",
-        plan.run_variants,
-        plan.pilot_variants(),
+        count(plan.run_variants),
+        count(plan.pilot_variants()),
         plan.seed
     );
     let own_label = own.as_ref().map(|o| format!("dt = {}", seconds(o.time_step)));

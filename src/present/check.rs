@@ -26,7 +26,7 @@ pub fn check_report(study: &Study) -> String {
     let _ = writeln!(
         out,
         "time step {}; omega_max*dt = {:.4} (limit 1, warning above 0.3), set by the {}",
-        super::format::seconds(summary.time_step_s),
+        crate::numbers::seconds(summary.time_step_s),
         summary.omega_max_dt,
         summary.omega_max_source
     );

@@ -4,8 +4,9 @@
 
 use std::fmt::Write;
 
-use super::summary::{judgements, probability_in, verdict_headline, ProbabilityUnit};
+use super::summary::{judgements, verdict_headline};
 use crate::app::compare::{ComparedRun, Comparison};
+use crate::numbers::Scale;
 use crate::output::compare::ComparedStatistic;
 use crate::stats::compare::Change;
 
@@ -22,14 +23,8 @@ pub(crate) struct ComparedCells {
 pub(crate) fn compared_cells(r: &ComparedStatistic, missing: &str) -> ComparedCells {
     let d = &r.difference;
     let text: Box<dyn Fn(f64) -> String> = if r.statistic.starts_with("p_") {
-        let unit = ProbabilityUnit::of(d.a.max(d.b));
-        Box::new(move |x: f64| {
-            if x < 0.0 {
-                format!("-{}", probability_in(-x, unit))
-            } else {
-                probability_in(x, unit)
-            }
-        })
+        let scale = Scale::of(d.a.max(d.b));
+        Box::new(move |x: f64| scale.write(x))
     } else {
         Box::new(|x: f64| format!("{x:.2} N"))
     };

@@ -3,7 +3,7 @@
 //! ([`drivers`]), the sweep's grid ([`sweep`]), the tune's summary
 //! ([`tune`]) and the time-step pilot's choice and accuracy table
 //! ([`accuracy`]), `grindmc check`'s table ([`check`]) and the lines around a run's
-//! tables ([`run`]); times in seconds ([`format`]). The CLI prints what these return; the report's tables use
+//! tables ([`run`]); numbers by [`crate::numbers`]' rules. The CLI prints what these return; the report's tables use
 //! the same cells. A change of how a share or a force is printed is made
 //! here.
 
@@ -12,7 +12,6 @@ pub mod belt_life;
 pub mod check;
 pub mod compare;
 pub mod drivers;
-pub mod format;
 pub mod rare;
 pub mod run;
 pub mod summary;

@@ -6,74 +6,11 @@ use std::fmt::Write;
 
 use super::summary::Judgement;
 use crate::app::rare::{target_of, verdict, RareReport};
+use crate::numbers::{count, share as small_probability, share_with_interval};
 use crate::stats::rare::{RareEstimate, Status};
 use crate::study::Study;
 
-/// How a small probability is written: percent from 1 %, ppm from 1 ppm,
-/// scientific notation below.
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum Scale {
-    Percent,
-    Ppm,
-    Scientific,
-}
-
-impl Scale {
-    fn of(p: f64) -> Scale {
-        if p >= 0.01 {
-            Scale::Percent
-        } else if p >= 1e-6 {
-            Scale::Ppm
-        } else {
-            Scale::Scientific
-        }
-    }
-}
-
-/// `p` written in `scale`, three significant digits where the scale is its own.
-fn in_scale(p: f64, scale: Scale) -> String {
-    match scale {
-        _ if p == 0.0 => "0".into(),
-        Scale::Percent => format!("{:.2} %", 100.0 * p),
-        Scale::Ppm => {
-            let ppm = 1e6 * p;
-            let decimals = if ppm >= 100.0 {
-                0
-            } else if ppm >= 10.0 {
-                1
-            } else {
-                2
-            };
-            format!("{ppm:.decimals$} ppm")
-        }
-        Scale::Scientific => format!("{p:.2e}"),
-    }
-}
-
-/// A small probability in its own scale: `12.34 %`, `12.3 ppm`, `1.23e-8`.
-pub(crate) fn small_probability(p: f64) -> String {
-    in_scale(p, Scale::of(p))
-}
-
-/// A share with its interval, all three in the share's scale:
-/// `12.3 ppm [9.80 ppm, 15.1 ppm]` is written `12.3 [9.80, 15.1] ppm`.
-fn share_with_interval(p: f64, lo: f64, hi: f64) -> String {
-    let scale = Scale::of(p);
-    let unit = |s: String| s.trim_end_matches(" ppm").trim_end_matches(" %").to_string();
-    let suffix = match scale {
-        Scale::Percent => " %",
-        Scale::Ppm => " ppm",
-        Scale::Scientific => "",
-    };
-    format!(
-        "{} [{}, {}]{suffix}",
-        unit(in_scale(p, scale)),
-        unit(in_scale(lo, scale)),
-        unit(in_scale(hi, scale))
-    )
-}
-
-/// One estimate as a cell: `12.3 [9.80, 15.1] ppm`, `< 0.40 ppm` for a
+/// One estimate as a cell: `12.3 ppm [9.80 ppm, 15.1 ppm]`, `< 0.40 ppm` for a
 /// bound, with `?` after an untrusted one.
 pub(crate) fn estimate_cell(e: &RareEstimate) -> String {
     match e.status {
@@ -92,19 +29,21 @@ pub(crate) fn rare_summary(study: &Study, report: &RareReport) -> String {
     let _ = writeln!(
         out,
         "estimator: {} ({} variants integrated, {} failed numerically)",
-        report.method, report.evaluations, report.failed
+        report.method,
+        count(report.evaluations),
+        count(report.failed)
     );
     let cell = |j: Option<usize>, share: &str| report.estimate(j, share).map_or("-".to_string(), estimate_cell);
     let width = study.segments.iter().map(|s| s.name.len()).max().unwrap_or(7).max(7);
     let _ = writeln!(
         out,
-        "\n{:<width$}  {:<30}  {:<30}  {:<30}",
+        "\n{:<width$}  {:<34}  {:<34}  {:<34}",
         "segment", "p_loss", "p_over", "p_under"
     );
     for (j, segment) in study.segments.iter().enumerate() {
         let _ = writeln!(
             out,
-            "{:<width$}  {:<30}  {:<30}  {:<30}",
+            "{:<width$}  {:<34}  {:<34}  {:<34}",
             segment.name,
             cell(Some(j), "p_loss"),
             cell(Some(j), "p_over"),
@@ -240,29 +179,4 @@ pub(crate) fn rare_verdicts(judgements: &[Judgement]) -> String {
         );
     }
     out
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn small_probabilities_keep_three_digits_down_to_scientific() {
-        assert_eq!(small_probability(0.1234), "12.34 %");
-        assert_eq!(small_probability(1.234e-3), "1234 ppm");
-        assert_eq!(small_probability(1.234e-5), "12.3 ppm");
-        assert_eq!(small_probability(1.234e-6), "1.23 ppm");
-        assert_eq!(small_probability(1.234e-8), "1.23e-8");
-        assert_eq!(small_probability(0.0), "0");
-    }
-
-    #[test]
-    fn an_interval_is_written_in_its_shares_scale() {
-        assert_eq!(share_with_interval(1.01e-6, 8.89e-7, 1.12e-6), "1.01 [0.89, 1.12] ppm");
-        assert_eq!(share_with_interval(0.5599, 0.5454, 0.5743), "55.99 [54.54, 57.43] %");
-        assert_eq!(
-            share_with_interval(2.2e-8, 1.0e-8, 4.9e-8),
-            "2.20e-8 [1.00e-8, 4.90e-8]"
-        );
-    }
 }

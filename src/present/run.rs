@@ -7,6 +7,7 @@ use std::path::Path;
 
 use crate::app::durable::shard_range;
 use crate::app::{RunOptions, RunReport, StopReason};
+use crate::numbers::count;
 use crate::output::description::RunDescription;
 use crate::study::Study;
 
@@ -17,9 +18,9 @@ pub fn start_line(study: &Study, opts: &RunOptions, device: &str) -> String {
     format!(
         "{}: variants {}..{} of {}{}, seed {}, {} sampling, {} steps each, batches of {}, on {device}",
         study.name,
-        range.start,
-        range.end,
-        opts.variants,
+        count(range.start),
+        count(range.end),
+        count(opts.variants),
         if shard.count > 1 {
             format!(" (shard {shard})")
         } else {
@@ -27,8 +28,8 @@ pub fn start_line(study: &Study, opts: &RunOptions, device: &str) -> String {
         },
         opts.seed,
         opts.design.name(),
-        study.steps_per_variant(),
-        opts.batch_size,
+        count(study.steps_per_variant()),
+        count(opts.batch_size),
     )
 }
 
@@ -36,12 +37,12 @@ pub fn start_line(study: &Study, opts: &RunOptions, device: &str) -> String {
 pub fn already_complete(out: &Path, d: &RunDescription) -> String {
     let range = d
         .variant_range
-        .map(|(a, b)| format!("variants {a}..{b}"))
-        .unwrap_or_else(|| format!("{} variants", d.variants));
+        .map(|(a, b)| format!("variants {}..{}", count(a), count(b)))
+        .unwrap_or_else(|| format!("{} variants", count(d.variants)));
     format!(
         "already complete: {} holds the finished results of this run ({range} of {}, seed {}, written {} on {}); nothing recomputed. `grindmc report {}` shows them; --force recomputes",
         out.display(),
-        d.study_variants.unwrap_or(d.variants),
+        count(d.study_variants.unwrap_or(d.variants)),
         d.seed,
         d.date,
         d.device,
@@ -57,11 +58,12 @@ pub fn outcome_text(study: &Study, report: &RunReport, target_ci: Option<f64>, s
         let list: Vec<String> = report
             .failures
             .iter()
-            .map(|((place, why), c)| format!("{c} in {place} ({why})"))
+            .map(|((place, why), c)| format!("{} in {place} ({why})", count(*c)))
             .collect();
         let _ = writeln!(
             text,
-            "failed variants (excluded from the statistics): {failed}: {}",
+            "failed variants (excluded from the statistics): {}: {}",
+            count(failed),
             list.join(", ")
         );
     }
@@ -89,7 +91,7 @@ pub fn outcome_text(study: &Study, report: &RunReport, target_ci: Option<f64>, s
     let _ = writeln!(
         text,
         "{} variants, {:.2} s of integration ({:.3e} variant-steps/s) on {}; results in {}",
-        report.variants_done,
+        count(report.variants_done),
         report.seconds,
         report.variants_done as f64 * study.steps_per_variant() as f64 / report.seconds.max(1e-9),
         report.device,

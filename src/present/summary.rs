@@ -3,6 +3,7 @@
 
 use std::fmt::Write;
 
+use crate::numbers;
 use crate::output::path_segments::{PathSegments, TARGETED_SHARES};
 use crate::stats::verdict::judge;
 use crate::stats::verdict::{variants_to_decide, Verdict};
@@ -36,10 +37,10 @@ pub(crate) fn cell(x: Option<f64>, digits: usize, missing: &str) -> String {
     x.map_or(missing.to_string(), |v| format!("{v:.digits$}"))
 }
 
-/// A share for a table: percent from 1 % up, ppm below; `missing` where
-/// it is undefined.
+/// A share for a table, by [`numbers::share`]'s rule; `missing` where it
+/// is undefined.
 pub(crate) fn share_cell(p: Option<f64>, missing: &str) -> String {
-    p.map_or(missing.to_string(), |p| probability_in(p, ProbabilityUnit::of(p)))
+    p.map_or(missing.to_string(), numbers::share)
 }
 
 /// The rows of every segment.
@@ -56,8 +57,8 @@ pub(crate) fn summary_rows(path: &PathSegments, stats: &[SegmentStats], missing:
                 p_loss: share_cell(s.p_loss, missing),
                 interval: match (s.p_loss, s.p_loss_lo, s.p_loss_hi) {
                     (Some(p), Some(lo), Some(hi)) => {
-                        let unit = ProbabilityUnit::of(p);
-                        format!("[{}, {}]", probability_in(lo, unit), probability_in(hi, unit))
+                        let scale = numbers::interval_scale(p, hi);
+                        format!("[{}, {}]", scale.write(lo), scale.write(hi))
                     }
                     _ => missing.to_string(),
                 },
@@ -123,45 +124,11 @@ pub(crate) fn summary_table(path: &PathSegments, stats: &[SegmentStats]) -> Stri
     out
 }
 
-/// The unit a probability and its interval are printed in: percent from
-/// 1 % up, parts per million below (where percent would read 0.00 %).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) enum ProbabilityUnit {
-    Percent,
-    Ppm,
-}
-
-impl ProbabilityUnit {
-    pub(crate) fn of(p: f64) -> Self {
-        if p >= 0.01 {
-            ProbabilityUnit::Percent
-        } else {
-            ProbabilityUnit::Ppm
-        }
-    }
-}
-
-pub(crate) fn probability_in(p: f64, unit: ProbabilityUnit) -> String {
-    match unit {
-        _ if p == 0.0 => "0".to_string(),
-        ProbabilityUnit::Percent => format!("{:.2} %", 100.0 * p),
-        ProbabilityUnit::Ppm => format!("{:.0} ppm", 1e6 * p),
-    }
-}
-
 /// A share with its Wilson interval, both in the share's unit:
 /// `41.20 % [40.24 %, 42.17 %]`; `missing` where it is undefined.
 pub(crate) fn share_text(p: Option<f64>, lo: Option<f64>, hi: Option<f64>, missing: &str) -> String {
     match (p, lo, hi) {
-        (Some(p), Some(lo), Some(hi)) => {
-            let unit = ProbabilityUnit::of(p);
-            format!(
-                "{} [{}, {}]",
-                probability_in(p, unit),
-                probability_in(lo, unit),
-                probability_in(hi, unit)
-            )
-        }
+        (Some(p), Some(lo), Some(hi)) => numbers::share_with_interval(p, lo, hi),
         _ => missing.to_string(),
     }
 }
@@ -217,8 +184,10 @@ pub(crate) fn part_summary(part: &PartStats) -> String {
     let n_ok = part.n_variants - part.n_failed;
     let _ = writeln!(
         out,
-        "part (a variant is one part; {n_ok} of {} variants, {} failed), share with its 95 % interval:",
-        part.n_variants, part.n_failed
+        "part (a variant is one part; {} of {} variants, {} failed), share with its 95 % interval:",
+        numbers::count(n_ok),
+        numbers::count(part.n_variants),
+        numbers::count(part.n_failed)
     );
     let lines = part_lines(part);
     let width = lines.iter().map(|(label, _)| label.len()).max().unwrap_or(0);
@@ -253,14 +222,14 @@ impl Judgement {
             self.subject,
             self.share,
             share_text(p, lo, hi, "-"),
-            probability_in(self.target, ProbabilityUnit::of(self.target))
+            numbers::share(self.target)
         )
     }
 
     /// For an undecided target: roughly how many variants would decide it.
     fn to_decide(&self) -> String {
         match self.value[0].and_then(|p| variants_to_decide(p, self.n, self.target)) {
-            Some(m) => format!("about {m} variants would decide it at this share"),
+            Some(m) => format!("about {} variants would decide it at this share", numbers::count(m)),
             None => "the share sits on the target: no variant count decides it".into(),
         }
     }

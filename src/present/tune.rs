@@ -4,6 +4,7 @@
 
 use crate::app::tune::tolerance::describe_needed;
 use crate::app::tune::TuneOutcome;
+use crate::numbers::count;
 use crate::present::summary::share_cell;
 use crate::stats::verdict::Verdict;
 use crate::study::Study;
@@ -23,9 +24,9 @@ pub fn tune_summary(study: &Study, outcome: &TuneOutcome) -> String {
     let _ = writeln!(
         out,
         "tune: {} variants per candidate (seed {}), {} engine evaluations in {} round{}{}, {:.1} s",
-        o.variants,
+        count(o.variants),
         o.seed,
-        outcome.evaluations,
+        count(outcome.evaluations),
         outcome.rounds,
         if outcome.rounds == 1 { "" } else { "s" },
         if outcome.converged {
@@ -114,7 +115,8 @@ pub fn tune_summary(study: &Study, outcome: &TuneOutcome) -> String {
     let _ = writeln!(
         out,
         "verification run: seed {}, {} variants{scrap}",
-        o.verify_seed, o.verify_variants
+        o.verify_seed,
+        count(o.verify_variants)
     );
     let _ = writeln!(
         out,
@@ -223,7 +225,8 @@ fn part_pass_note(study: &Study, outcome: &TuneOutcome) -> String {
             (true, _) => "".to_string(),
             (false, false) => format!(
                 " (not demonstrable with {} variants at the search's z = {:.2} even with no part scrapped: more --variants would)",
-                outcome.options.variants, outcome.search_z
+                count(outcome.options.variants),
+                outcome.search_z
             ),
             (false, true) => {
                 " (still not demonstrated: the windows allow no less; tighter segment targets or tolerances would)".to_string()

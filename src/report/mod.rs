@@ -10,6 +10,7 @@ use maud::{html, Markup, PreEscaped, DOCTYPE};
 
 use std::path::{Path, PathBuf};
 
+use crate::numbers::count;
 use crate::output::checksums::{verify_results, VerifyError};
 use crate::output::description::{RunDescription, VariantRows};
 use crate::output::files::{
@@ -430,7 +431,7 @@ fn histograms_section(
             figures.push(figure(
                 &format!("fig-fn-min-{j}"),
                 &plots::histogram(
-                    &format!("{name}: fn_min over {} variants", fn_min.len()),
+                    &format!("{name}: fn_min over {} variants", count(fn_min.len() as u64)),
                     "fn_min of the segment  [N]  (0 = contact lost; orange: fn_min_limit)",
                     fn_min,
                     &lower,
@@ -444,7 +445,7 @@ fn histograms_section(
             figures.push(figure(
                 &format!("fig-fn-max-{j}"),
                 &plots::histogram(
-                    &format!("{name}: fn_max over {} variants", fn_max.len()),
+                    &format!("{name}: fn_max over {} variants", count(fn_max.len() as u64)),
                     "fn_max of the segment  [N]  (red: fn_max_limit)",
                     fn_max,
                     &upper,

@@ -21,6 +21,7 @@ use std::time::Instant;
 use super::{simulate, RunError};
 use crate::engine::{Control, Engine};
 use crate::model::VariantOutcome;
+use crate::numbers::count;
 use crate::output::path_segments::{PathSegments, TARGETED_SHARES};
 use crate::output::tune::{CurvePoint, TuneRow};
 use crate::sampling::Sample;
@@ -336,11 +337,11 @@ impl<'a> Evaluator<'a> {
             if round == 0 { "tolerance search, ".to_string() } else { format!("round {round}, ") },
             self.base.segments[j].name,
             shift * 1e6,
-            c.lost,
-            c.n,
-            c.over,
-            c.under,
-            self.evaluations,
+            count(c.lost),
+            count(c.n),
+            count(c.over),
+            count(c.under),
+            count(self.evaluations),
             elapsed,
             elapsed / self.evaluations.max(1) as f64
         );
