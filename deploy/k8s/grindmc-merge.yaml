@@ -14,5 +14,7 @@ spec:
       - name: grindmc
         image: registry.example/grindmc:0.1
         command: ["sh", "-c", "grindmc merge /data/results/basin-mixer /data/shards/basin-mixer/*"]
+        resources:
+          requests: {cpu: "4", memory: 8Gi}   # docs/overnight.md, "Sizing a run"
         volumeMounts: [{name: data, mountPath: /data}]
       volumes: [{name: data, persistentVolumeClaim: {claimName: grindmc-results}}]

@@ -1,7 +1,8 @@
 #!/bin/bash
 # The merge of a finished job array's shards into one set of results
 # (docs/overnight.md, "Shards on a cluster"): submit it with --dependency=afterok:<array id>.
-#SBATCH --job-name=grindmc-merge --cpus-per-task=2 --time=01:00:00
+# Sized for 1e8 variants of a study twice the basin mixer's ("Sizing a run").
+#SBATCH --job-name=grindmc-merge --cpus-per-task=4 --mem=8G --time=04:00:00
 #SBATCH --output=grindmc-merge-%j.log
 set -euo pipefail
 STUDY="${STUDY:-studies/basin-mixer.toml}"

@@ -597,7 +597,7 @@ pub(crate) fn process_window(
                     Rectangle::new([(ex[i], ey[k]), (ex[i + 1], ey[k + 1])], WHITE.stroke_width(2)),
                 ])
                 .map_err(err(FIG))?;
-            let label = c.p_loss.map_or("-".to_string(), probability_tick_text);
+            let label = c.p_loss.map_or("-".to_string(), crate::numbers::share);
             chart
                 .draw_series(std::iter::once(Text::new(
                     label,
@@ -649,15 +649,6 @@ fn window_colour(inside: bool, p_loss: f64, target: f64) -> RGBColor {
         shade((150.0, 210.0, 160.0), (20.0, 110.0, 50.0))
     } else {
         shade((240.0, 160.0, 150.0), (160.0, 20.0, 20.0))
-    }
-}
-
-/// A probability as a cell label: percent from 1 %, ppm below.
-fn probability_tick_text(p: f64) -> String {
-    if p >= 0.01 {
-        format!("{:.1} %", 100.0 * p)
-    } else {
-        format!("{:.0} ppm", 1e6 * p)
     }
 }
 
