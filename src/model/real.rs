@@ -283,13 +283,27 @@ impl<const N: usize> Real for Pack<N> {
         }
         Pack(r)
     }
+    // `powf` and `mul_add` are plain loops, not `array::from_fn`: its
+    // closure was not always inlined into the `#[target_feature]` kernels,
+    // so `f64::mul_add` there was compiled without FMA, a library call per
+    // lane (the kitchen spout's nonlinear cover ran 20× slower than a
+    // linear one on the avx512 kernel, slower than the scalar kernel;
+    // BENCHMARKS.md, "The lane kernels' pow").
     #[inline(always)]
     fn powf(self, n: Self) -> Self {
-        Pack(std::array::from_fn(|i| pow_positive(self.0[i], n.0[i])))
+        let mut r = [0.0; N];
+        for i in 0..N {
+            r[i] = pow_positive(self.0[i], n.0[i]);
+        }
+        Pack(r)
     }
     #[inline(always)]
     fn mul_add(self, a: Self, b: Self) -> Self {
-        Pack(std::array::from_fn(|i| self.0[i].mul_add(a.0[i], b.0[i])))
+        let mut r = [0.0; N];
+        for i in 0..N {
+            r[i] = self.0[i].mul_add(a.0[i], b.0[i]);
+        }
+        Pack(r)
     }
 }
 
