@@ -161,7 +161,15 @@ fn merge_refuses_altered_shards_and_its_own_inputs() {
     let parts = shards(dir.path());
     // OUT equal to, inside, or holding an input: refused before anything is written.
     let inside = parts[0].join("merged");
-    for out in [parts[0].clone(), inside.clone(), dir.path().to_path_buf()] {
+    // The same inside a shard reached through a link: refused too.
+    let link = dir.path().join("link-to-shard-0");
+    std::os::unix::fs::symlink(&parts[0], &link).unwrap();
+    for out in [
+        parts[0].clone(),
+        inside.clone(),
+        dir.path().to_path_buf(),
+        link.join("merged"),
+    ] {
         let o = run(&["merge", s(&out), s(&parts[0]), s(&parts[1])]);
         assert_eq!(o.status.code(), Some(2), "merge into {}: {}", out.display(), text(&o));
         assert!(text(&o).contains("shard folder"), "{}", text(&o));
@@ -171,6 +179,32 @@ fn merge_refuses_altered_shards_and_its_own_inputs() {
     let o = run(&["merge", s(&merged), s(&parts[0]), s(&parts[1])]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
     assert!(merged.join(RESULTS_MANIFEST).exists(), "a merge writes its manifest");
+
+    // A shard whose variants.parquet is the other shard's (the same study,
+    // another range), merged without the manifest's check: refused by the
+    // files' own descriptions.
+    let swapped = dir.path().join("swapped");
+    std::fs::create_dir(&swapped).unwrap();
+    for entry in std::fs::read_dir(&parts[0]).unwrap() {
+        let entry = entry.unwrap();
+        if entry.file_type().unwrap().is_file() {
+            std::fs::copy(entry.path(), swapped.join(entry.file_name())).unwrap();
+        }
+    }
+    std::fs::copy(parts[1].join(VARIANTS_FILE), swapped.join(VARIANTS_FILE)).unwrap();
+    let o = run(&[
+        "merge",
+        s(&dir.path().join("merged-swapped")),
+        s(&swapped),
+        s(&parts[1]),
+        "--no-verify",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("variants.parquet belongs to another run than segments.parquet"),
+        "{}",
+        text(&o)
+    );
 
     alter(&parts[1].join(VARIANTS_FILE));
     let again = dir.path().join("merged-again");
