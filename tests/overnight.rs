@@ -237,6 +237,17 @@ fn with_results_revision(path: &Path, revision: Option<&str>) {
     }
     let schema = std::sync::Arc::new(builder.schema().as_ref().clone().with_metadata(schema_meta));
     let batches: Vec<RecordBatch> = builder.build().unwrap().collect::<Result<_, _>>().unwrap();
+    rewrite(path, schema, kv, batches);
+}
+
+/// Writes `batches` (with `schema`'s columns) to `path` under the file
+/// metadata `kv`, as a forger with the arrow crates would.
+fn rewrite(
+    path: &Path,
+    schema: arrow_schema::SchemaRef,
+    kv: Vec<parquet::file::metadata::KeyValue>,
+    batches: Vec<RecordBatch>,
+) {
     let props = parquet::file::properties::WriterProperties::builder()
         .set_key_value_metadata(Some(kv))
         .build();
@@ -247,6 +258,41 @@ fn with_results_revision(path: &Path, revision: Option<&str>) {
             .unwrap();
     }
     w.close().unwrap();
+}
+
+/// `segments.parquet` with its first segment renamed and every metadata
+/// key kept: a forged shard of the same study, seed and variant range.
+fn with_first_segment_renamed(path: &Path) {
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    let builder = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).unwrap()).unwrap();
+    let mut kv = builder
+        .metadata()
+        .file_metadata()
+        .key_value_metadata()
+        .cloned()
+        .unwrap_or_default();
+    kv.retain(|e| e.key != "ARROW:schema");
+    let schema = builder.schema().clone();
+    let column = schema.index_of("segment_name").unwrap();
+    let batches: Vec<RecordBatch> = builder
+        .build()
+        .unwrap()
+        .map(|b| {
+            let b = b.unwrap();
+            let names = b
+                .column(column)
+                .as_any()
+                .downcast_ref::<arrow_array::StringArray>()
+                .unwrap();
+            let renamed: arrow_array::StringArray = (0..names.len())
+                .map(|i| Some(if i == 0 { "forged" } else { names.value(i) }))
+                .collect();
+            let mut columns = b.columns().to_vec();
+            columns[column] = std::sync::Arc::new(renamed);
+            RecordBatch::try_new(schema.clone(), columns).unwrap()
+        })
+        .collect();
+    rewrite(path, schema, kv, batches);
 }
 
 /// Batches integrated by a grindmc whose numbers differ (another results
@@ -396,6 +442,21 @@ fn merge_refuses_bad_shard_sets() {
     refuse(
         vec!["--no-verify", s(&parts[0]), s(&parts[1]), s(&other_revision)],
         &format!("written by results revision 7, this grindmc writes revision {RESULTS_REVISION}"),
+    );
+    // A shard whose segments are named otherwise under the same study's
+    // metadata (forged; the manifest's check skipped).
+    let forged = dir.path().join("forged");
+    std::fs::create_dir_all(&forged).unwrap();
+    for e in std::fs::read_dir(&parts[2]).unwrap() {
+        let e = e.unwrap();
+        if e.file_type().unwrap().is_file() {
+            std::fs::copy(e.path(), forged.join(e.file_name())).unwrap();
+        }
+    }
+    with_first_segment_renamed(&forged.join(SEGMENTS_FILE));
+    refuse(
+        vec!["--no-verify", s(&parts[0]), s(&parts[1]), s(&forged)],
+        "different segments or sampled inputs",
     );
     // A shard split in another way.
     let halves = dir.path().join("half");
