@@ -565,3 +565,158 @@ fn the_part_scrap_target_moves_shifts_inside_their_windows_only_when_needed() {
     }
     assert_eq!(easy.segments.len(), hard.segments.len());
 }
+
+/// The known answer of issue 35: one level contact segment of the worked
+/// example of docs/model.md §12 (linear cover, no eccentricity, no
+/// harmonics, no pretension), whose static normal force is linear in the
+/// infeed, `Fn = K·(δ + s + c)` with `K = 19.1422 N / 0.3 mm` (§12, which
+/// `known_answers::case3_static_equilibrium_holds` checks), and one
+/// Gaussian offset `c ~ N(0, σ²)` (the placement, which moves every casting
+/// node alike). Then `p_under(s) = Φ((Fmin/K − δ − s)/σ)` and
+/// `p_over(s) = Φ((δ + s − Fmax/K)/σ)`.
+const CLOSED_FORM: &str = r#"
+[study]
+name = "closed-form-tune"
+seed = 5
+variants = 2000
+
+[solver]
+time_step = 2.0e-4
+warmup = 0.2
+
+[robot]
+m1 = 60.0
+m2 = 20.0
+k1 = 1.2e6
+k2 = 8.0e5
+d1 = 900.0
+d2 = 500.0
+
+[machine]
+ms = 8.0
+ks = 3.0e5
+ds = 600.0
+kt = 8.0e4
+dt = 80.0
+mu = 0.4
+s0 = 0.0
+eccentricity = 0.0
+kappa = 1.0
+
+[path]
+alpha = 15.0
+theta1 = 80.0
+theta2 = -10.0
+wheel_speed = 40.0
+fn_min_limit = 3.0
+fn_max_limit = 38.2
+
+[[path.segment]]
+name = "hold"
+duration = 0.1
+delta_start = 3.0e-4
+
+[tolerances]
+placement = { dist = "normal", mean = 0.0, sd = 1.0e-4 }
+
+[targets]
+segment_p_under = 0.05
+segment_p_over = 0.01
+"#;
+
+/// The search's window edges and its choice on [`CLOSED_FORM`] against the
+/// closed form. An edge is the shift where the share's score margin
+/// `(t − p̂)·√n/√(t(1 − t))` reaches the search's z (Bonferroni over the
+/// two edges: Φ⁻¹(1 − 0.025/2)), so where `p(s) = t − z·√(t(1 − t)/n)`;
+/// the choice is the shift where the two sides' margins are equal (the
+/// largest smallest margin). Tolerances: the edge's and the choice's
+/// Monte Carlo scatter (the empirical quantile of `c` at the share `p`
+/// has the standard deviation `σ·√(p(1 − p)/n)/φ(Φ⁻¹(p))`), four of it,
+/// plus the search's grid.
+#[test]
+fn the_window_and_the_choice_of_a_linear_static_segment_follow_from_the_normal_quantiles() {
+    use statrs::distribution::{Continuous, ContinuousCDF, Normal};
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("closed-form.toml");
+    std::fs::write(&file, CLOSED_FORM).unwrap();
+    let out = dir.path().join("out");
+    let o = run_cli(&[
+        "tune",
+        path_arg(&file),
+        "--variants",
+        "2000",
+        "--resolution",
+        "2e-6",
+        "--max-shift",
+        "0.4e-3",
+        "--backend",
+        "cpu",
+        "--out",
+        path_arg(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", output_text(&o));
+
+    let normal = Normal::new(0.0, 1.0).unwrap();
+    let (k, sigma, delta, n) = (19.1422 / 3.0e-4, 1.0e-4, 3.0e-4, 2000.0);
+    let (f_min, f_max, t_under, t_over) = (3.0, 38.2, 0.05, 0.01);
+    let z = normal.inverse_cdf(1.0 - 0.025 / 2.0);
+    let critical = |t: f64| t - z * (t * (1.0 - t) / n).sqrt();
+    let lo = f_min / k - delta - sigma * normal.inverse_cdf(critical(t_under));
+    let hi = f_max / k - delta + sigma * normal.inverse_cdf(critical(t_over));
+    let p_under = |s: f64| normal.cdf((f_min / k - delta - s) / sigma);
+    let p_over = |s: f64| normal.cdf((delta + s - f_max / k) / sigma);
+    let margin = |p: f64, t: f64| (t - p) / (t * (1.0 - t)).sqrt();
+    // The margins' difference rises with s: bisection for its root.
+    let (mut a, mut b) = (lo, hi);
+    for _ in 0..200 {
+        let m = 0.5 * (a + b);
+        if margin(p_under(m), t_under) < margin(p_over(m), t_over) {
+            a = m;
+        } else {
+            b = m;
+        }
+    }
+    let chosen = 0.5 * (a + b);
+    let scatter = |p: f64| sigma * (p * (1.0 - p) / n).sqrt() / normal.pdf(normal.inverse_cdf(p));
+    // The choice is the root of margin_lo − margin_hi: its scatter is the
+    // two margins' sampling scatter over the difference's slope.
+    let choice_scatter = {
+        let (pu, po) = (p_under(chosen), p_over(chosen));
+        let (su, so) = ((t_under * (1.0 - t_under)).sqrt(), (t_over * (1.0 - t_over)).sqrt());
+        let noise = ((pu * (1.0 - pu) / n) / (su * su) + (po * (1.0 - po) / n) / (so * so)).sqrt();
+        let density = |p: f64| normal.pdf(normal.inverse_cdf(p)) / sigma;
+        noise / (density(pu) / su + density(po) / so)
+    };
+
+    let tune = read_batch(&out.join("tune.parquet"));
+    let value = |name: &str| numbers(&tune, name)[0].unwrap_or_else(|| panic!("{name} is null"));
+    let resolution = value("delta_shift_resolution");
+    let checks = [
+        (
+            "window's low edge",
+            value("delta_shift_lo"),
+            lo,
+            scatter(critical(t_under)),
+        ),
+        (
+            "window's high edge",
+            value("delta_shift_hi"),
+            hi,
+            scatter(critical(t_over)),
+        ),
+        ("chosen shift", value("delta_shift"), chosen, choice_scatter),
+    ];
+    for (what, got, want, sd) in checks {
+        let allowed = 4.0 * sd + resolution;
+        assert!(
+            (got - want).abs() <= allowed,
+            "{what}: {:+.1} µm, the closed form {:+.1} µm (allowed ±{:.1} µm)",
+            got * 1e6,
+            want * 1e6,
+            allowed * 1e6
+        );
+    }
+    // The asymmetric targets put the choice off the window's middle, by
+    // more than its tolerance: a rule that took the middle would fail above.
+    assert!(((lo + hi) / 2.0 - chosen).abs() > 4.0 * choice_scatter + resolution);
+}
