@@ -290,6 +290,7 @@ impl<const N: usize> Real for Pack<N> {
     // linear one on the avx512 kernel, slower than the scalar kernel;
     // BENCHMARKS.md, "The lane kernels' pow").
     #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // the index loop is the form the kernels vectorise
     fn powf(self, n: Self) -> Self {
         let mut r = [0.0; N];
         for i in 0..N {
@@ -298,6 +299,7 @@ impl<const N: usize> Real for Pack<N> {
         Pack(r)
     }
     #[inline(always)]
+    #[allow(clippy::needless_range_loop)]
     fn mul_add(self, a: Self, b: Self) -> Self {
         let mut r = [0.0; N];
         for i in 0..N {
