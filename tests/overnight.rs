@@ -412,6 +412,8 @@ fn merge_refuses_bad_shard_sets() {
         assert!(!out.join(SEGMENTS_FILE).exists(), "nothing written");
     };
     refuse(vec![s(&parts[0]), s(&parts[1])], "shards missing: 2/3");
+    // A gap in the middle is a missing shard, not an overlap.
+    refuse(vec![s(&parts[0]), s(&parts[2])], "shards missing: 1/3");
     refuse(vec![s(&parts[0]), s(&parts[1]), s(&parts[1]), s(&parts[2])], "overlap");
     // A shard of another seed.
     let foreign_seed = dir.path().join("seed");
