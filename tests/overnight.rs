@@ -219,6 +219,12 @@ const REVISION_KEY: &str = "grindmc.results_revision";
 /// file older than the key), in the key-value and Arrow schema metadata
 /// alike. The values are kept.
 fn with_results_revision(path: &Path, revision: Option<&str>) {
+    with_metadata_value(path, REVISION_KEY, revision)
+}
+
+/// Rewrites `path` with the metadata key `key` set to `value` (removed
+/// for `None`), in the file's and the Arrow schema's metadata alike.
+fn with_metadata_value(path: &Path, key: &str, value: Option<&str>) {
     use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
     use parquet::file::metadata::KeyValue;
     let builder = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).unwrap()).unwrap();
@@ -228,12 +234,12 @@ fn with_results_revision(path: &Path, revision: Option<&str>) {
         .key_value_metadata()
         .cloned()
         .unwrap_or_default();
-    kv.retain(|e| e.key != REVISION_KEY && e.key != "ARROW:schema");
+    kv.retain(|e| e.key != key && e.key != "ARROW:schema");
     let mut schema_meta = builder.schema().metadata().clone();
-    schema_meta.remove(REVISION_KEY);
-    if let Some(r) = revision {
-        kv.push(KeyValue::new(REVISION_KEY.to_string(), r.to_string()));
-        schema_meta.insert(REVISION_KEY.to_string(), r.to_string());
+    schema_meta.remove(key);
+    if let Some(v) = value {
+        kv.push(KeyValue::new(key.to_string(), v.to_string()));
+        schema_meta.insert(key.to_string(), v.to_string());
     }
     let schema = std::sync::Arc::new(builder.schema().as_ref().clone().with_metadata(schema_meta));
     let batches: Vec<RecordBatch> = builder.build().unwrap().collect::<Result<_, _>>().unwrap();
@@ -414,6 +420,23 @@ fn merge_refuses_bad_shard_sets() {
     refuse(vec![s(&parts[0]), s(&parts[1])], "shards missing: 2/3");
     // A gap in the middle is a missing shard, not an overlap.
     refuse(vec![s(&parts[0]), s(&parts[2])], "shards missing: 1/3");
+    // A shard whose files say it ends short of its range (edited: `run`
+    // refuses --target-ci with --shard), the manifest's check skipped.
+    let incomplete = dir.path().join("incomplete");
+    std::fs::create_dir_all(&incomplete).unwrap();
+    for e in std::fs::read_dir(&parts[2]).unwrap() {
+        let e = e.unwrap();
+        if e.file_type().unwrap().is_file() {
+            std::fs::copy(e.path(), incomplete.join(e.file_name())).unwrap();
+        }
+    }
+    for f in [SEGMENTS_FILE, VARIANTS_FILE, SAMPLES_FILE] {
+        with_metadata_value(&incomplete.join(f), "grindmc.variant_end", Some("110"));
+    }
+    refuse(
+        vec!["--no-verify", s(&parts[0]), s(&parts[1]), s(&incomplete)],
+        "it is incomplete",
+    );
     refuse(vec![s(&parts[0]), s(&parts[1]), s(&parts[1]), s(&parts[2])], "overlap");
     // A shard of another seed.
     let foreign_seed = dir.path().join("seed");
