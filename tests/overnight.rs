@@ -401,6 +401,20 @@ fn shards_merge_to_the_single_run() {
     let o = run(&["merge", s(&merged), s(&parts[2]), s(&parts[0]), s(&parts[1])]);
     assert_eq!(o.status.code(), Some(0), "{}", text(&o));
     assert_same_results(&reference, &merged, "");
+    // The merged description names each backend and device once: the
+    // three shards ran on the same CPU as the single run.
+    let meta = |dir: &Path, key: &str| {
+        read_table(&dir.join(SEGMENTS_FILE))
+            .unwrap()
+            .metadata
+            .get(key)
+            .map(str::to_string)
+    };
+    for key in ["grindmc.backend", "grindmc.device"] {
+        let single = meta(&reference, key);
+        assert!(single.as_deref().is_some_and(|v| !v.is_empty()), "{key}: {single:?}");
+        assert_eq!(meta(&merged, key), single, "{key}");
+    }
 }
 
 #[test]
