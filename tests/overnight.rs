@@ -468,6 +468,14 @@ fn merge_refuses_bad_shard_sets() {
     ]);
     assert_eq!(o.status.code(), Some(0));
     refuse(vec![s(&parts[0]), s(&parts[1]), s(&foreign_seed)], "seed");
+    // Into a folder that holds another seed's results: protected (exit 5).
+    let o = run(&["merge", s(&foreign_seed), s(&parts[0]), s(&parts[1]), s(&parts[2])]);
+    assert_eq!(o.status.code(), Some(5), "{}", text(&o));
+    assert!(
+        text(&o).contains("seed") && text(&o).contains("--force"),
+        "{}",
+        text(&o)
+    );
     // A shard computed by a grindmc of another results revision.
     let other_revision = dir.path().join("revision");
     std::fs::create_dir_all(&other_revision).unwrap();
