@@ -432,6 +432,26 @@ fn merge_refuses_bad_shard_sets() {
         assert!(!out.join(SEGMENTS_FILE).exists(), "nothing written");
     };
     refuse(vec![s(&parts[0]), s(&parts[1])], "shards missing: 2/3");
+    // The same shard twice is an overlap, an empty one too (2 variants in
+    // 3 shards: shard 0/3 holds none).
+    let tiny: Vec<PathBuf> = (0..3)
+        .map(|k| {
+            let out = dir.path().join(format!("tiny-{k}"));
+            let o = run(&[
+                "run",
+                &study(),
+                "--variants",
+                "2",
+                "--shard",
+                &format!("{k}/3"),
+                "--out",
+                s(&out),
+            ]);
+            assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+            out
+        })
+        .collect();
+    refuse(vec![s(&tiny[0]), s(&tiny[0]), s(&tiny[1]), s(&tiny[2])], "overlap");
     // A gap in the middle is a missing shard, not an overlap.
     refuse(vec![s(&parts[0]), s(&parts[2])], "shards missing: 1/3");
     // A shard whose files say it ends short of its range (edited: `run`
