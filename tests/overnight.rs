@@ -452,6 +452,18 @@ fn merge_refuses_bad_shard_sets() {
         })
         .collect();
     refuse(vec![s(&tiny[0]), s(&tiny[0]), s(&tiny[1]), s(&tiny[2])], "overlap");
+    // Merged, the empty shard adds no device to the description.
+    let tiny_merged = dir.path().join("tiny-merged");
+    let o = run(&["merge", s(&tiny_merged), s(&tiny[0]), s(&tiny[1]), s(&tiny[2])]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    let device = |d: &Path| {
+        read_table(&d.join(SEGMENTS_FILE))
+            .unwrap()
+            .metadata
+            .get("grindmc.device")
+            .map(str::to_string)
+    };
+    assert_eq!(device(&tiny_merged), device(&tiny[1]), "the devices that integrated");
     // A gap in the middle is a missing shard, not an overlap.
     refuse(vec![s(&parts[0]), s(&parts[2])], "shards missing: 1/3");
     // A shard whose files say it ends short of its range (edited: `run`
