@@ -347,3 +347,42 @@ fn run_with_time_step_auto_records_the_choice_and_bad_options_are_refused() {
         assert!(text.contains(w), "`{text}` lacks `{w}`");
     }
 }
+
+/// At accuracy 0.01 (the error a hundredth of the half-width) the basin
+/// mixer's ladder top (ωmax·Δt ≈ 0.3), which meets 0.1 at 10 000
+/// variants, no longer does and `auto` goes finer. Every level above the
+/// chosen one was judged worse than the accuracy, the chosen one within
+/// it: the choice is the coarsest such step of the recorded levels.
+#[test]
+fn a_strict_accuracy_goes_down_the_ladder_to_the_first_step_within_it() {
+    let study = load("basin-mixer.toml");
+    let cpu = CpuEngine::default();
+    let auto = study.with_auto_time_step(Some(0.01)).unwrap();
+    let top = auto.auto_ladder()[0];
+    let (chosen, _) = choose_time_step(&auto, &cpu, &plan(&study, 10_000)).unwrap();
+    let StepRule::Auto {
+        accuracy,
+        chosen: Some(record),
+    } = &chosen.solver.step_rule
+    else {
+        panic!("the choice is recorded")
+    };
+    let dt = chosen.solver.time_step;
+    assert!(dt < top, "auto stayed at the top {top:e} s at accuracy 0.01");
+    assert!(record.reached, "a step of the ladder meets the accuracy");
+    let at = record
+        .levels
+        .iter()
+        .position(|l| l.time_step == dt)
+        .expect("the chosen step is a judged level");
+    for (k, level) in record.levels.iter().enumerate() {
+        if k < at {
+            assert!(
+                level.worst_ratio > *accuracy,
+                "level {k} ({:e} s) would have passed",
+                level.time_step
+            );
+        }
+    }
+    assert!(record.levels[at].worst_ratio <= *accuracy, "{:?}", record.levels[at]);
+}

@@ -242,3 +242,29 @@ pub fn step_accuracy(
         levels,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 64th of the run, never fewer than 256 (or the run) nor more than 4096.
+    #[test]
+    fn the_pilot_takes_a_64th_of_the_run_between_256_and_4096_variants() {
+        let plan = |run_variants| PilotPlan {
+            seed: 1,
+            run_variants,
+            design: Design::Mc,
+        };
+        for (run, pilot) in [
+            (0, 1),
+            (10, 10),
+            (1_000, 256),
+            (16_384, 256),
+            (100_000, 1_562),
+            (262_144, 4_096),
+            (1_000_000, 4_096),
+        ] {
+            assert_eq!(plan(run).pilot_variants(), pilot, "a run of {run}");
+        }
+    }
+}
