@@ -3,7 +3,7 @@
 //! run of the same variants, the pilot's error estimate against the true
 //! error, and the study keys and command-line options that set it.
 
-use grindmc::app::auto_step::{choose_time_step, errors_at_own_step, PilotPlan};
+use grindmc::app::auto_step::{choose_time_step, errors_at_own_step, pilot_worst_case, PilotPlan};
 use grindmc::app::simulate;
 use grindmc::engine::cpu::CpuEngine;
 use grindmc::model::VariantOutcome;
@@ -385,4 +385,34 @@ fn a_strict_accuracy_goes_down_the_ladder_to_the_first_step_within_it() {
         }
     }
     assert!(record.levels[at].worst_ratio <= *accuracy, "{:?}", record.levels[at]);
+    // Each level names its worst statistic and where it is.
+    let names: Vec<String> = study.segments.iter().map(|s| format!(" of '{}'", s.name)).collect();
+    for level in &record.levels {
+        let (statistic, place) = level
+            .worst
+            .split_at(level.worst.find(" of ").expect("statistic of place"));
+        assert!(
+            statistic.starts_with("p_") || statistic.starts_with("fn_"),
+            "{}",
+            level.worst
+        );
+        assert!(
+            names.iter().any(|n| n == place) || place == " of the part",
+            "{}",
+            level.worst
+        );
+    }
+    // The pilot integrated its variants at the top step and at the half of
+    // every judged level (each level's half is the next level's step), and
+    // its bound said beforehand covers that.
+    let steps: u64 = (0..=record.levels.len() as i32)
+        .map(|k| auto.at_time_step(top / 2f64.powi(k)).unwrap().steps_per_variant())
+        .sum();
+    assert_eq!(record.pilot_variant_steps, record.pilot_variants * steps);
+    let bound = pilot_worst_case(&auto, &plan(&study, 10_000));
+    assert!(
+        bound >= record.pilot_variant_steps as f64,
+        "the pilot's bound {bound:e} below its {} variant-steps",
+        record.pilot_variant_steps
+    );
 }
