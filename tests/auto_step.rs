@@ -415,4 +415,17 @@ fn a_strict_accuracy_goes_down_the_ladder_to_the_first_step_within_it() {
         "the pilot's bound {bound:e} below its {} variant-steps",
         record.pilot_variant_steps
     );
+    // The bound is the pilot that judges every level of the ladder: the top
+    // step and each step's half (to a step per integration, its rounding).
+    let ladder = auto.auto_ladder();
+    let every: u64 = std::iter::once(top)
+        .chain(ladder.iter().map(|dt| dt / 2.0))
+        .map(|dt| auto.at_time_step(dt).unwrap().steps_per_variant())
+        .sum();
+    let slack = record.pilot_variants as f64 * (ladder.len() + 1) as f64;
+    let want = (record.pilot_variants * every) as f64;
+    assert!(
+        (bound - want).abs() <= slack,
+        "the pilot's bound {bound:e}, every level {want:e}"
+    );
 }
