@@ -29,7 +29,7 @@ export STUDY=studies/bench/basin-mixer-short.toml VARIANTS=6000
 export SHARDS="$work/shards" RESULTS="$work/merged"
 # docs/overnight.md, "Shards on a cluster": the array, then the merge once it is done.
 array=$(sbatch --parsable --array=0-3 --cpus-per-task=1 --output="$work/array-%a.log" deploy/slurm/grindmc-array.sbatch)
-merge=$(sbatch --parsable --dependency=afterok:"$array" --cpus-per-task=1 --output="$work/merge.log" deploy/slurm/grindmc-merge.sbatch)
+merge=$(sbatch --parsable --dependency=afterok:"$array" --cpus-per-task=1 --mem=1G --output="$work/merge.log" deploy/slurm/grindmc-merge.sbatch)
 echo "submitted array job $array (4 shards) and merge job $merge"
 
 # Wait for both (squeue lists pending and running jobs; it must answer).
@@ -64,7 +64,7 @@ targets="$work/failing-targets.toml"
 { cat "$STUDY"; printf '\n[targets]\nsegment_p_loss = 1e-6\n'; } > "$targets"
 export STUDY="$targets" SHARDS="$work/shards-targets" RESULTS="$work/merged-targets"
 array=$(sbatch --parsable --array=0-3 --cpus-per-task=1 --output="$work/targets-array-%a.log" deploy/slurm/grindmc-array.sbatch)
-merge=$(sbatch --parsable --dependency=afterok:"$array" --cpus-per-task=1 --output="$work/targets-merge.log" deploy/slurm/grindmc-merge.sbatch)
+merge=$(sbatch --parsable --dependency=afterok:"$array" --cpus-per-task=1 --mem=1G --output="$work/targets-merge.log" deploy/slurm/grindmc-merge.sbatch)
 echo "submitted array job $array and merge job $merge of a study with failing targets"
 wait_for_jobs
 array_states=$(scontrol -o show job "$array" | grep -o 'JobState=[A-Z_]*' | sort | uniq -c)
