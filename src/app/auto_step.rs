@@ -160,20 +160,6 @@ pub fn choose_time_step(
             errors: step_errors(&coarse, &fine, &rules, plan.run_variants),
         };
         let passes = level.worst_ratio() <= accuracy;
-        if std::env::var_os("GRINDMC_DEBUG_PILOT").is_some() {
-            let path = PathSegments::of(study);
-            for e in &level.errors {
-                if e.ratio() > 0.02 {
-                    eprintln!(
-                        "dt {time_step:e} {} err {:e} half {:e} ratio {:.3}",
-                        statistic_label(e, &path),
-                        e.error,
-                        e.half_width,
-                        e.ratio()
-                    );
-                }
-            }
-        }
         levels.push(level);
         if passes {
             reached = true;
