@@ -152,7 +152,7 @@ fn the_cluster_recipe_shows_the_deployment_files_ci_submits() {
         ),
         (
             "sbatch --dependency=afterok:\"$array\" deploy/slurm/grindmc-merge.sbatch",
-            "merge=$(sbatch --parsable --dependency=afterok:\"$array\" --cpus-per-task=1 --output=\"$work/merge.log\" deploy/slurm/grindmc-merge.sbatch)",
+            "merge=$(sbatch --parsable --dependency=afterok:\"$array\" --cpus-per-task=1 --mem=1G --output=\"$work/merge.log\" deploy/slurm/grindmc-merge.sbatch)",
         ),
     ] {
         assert!(readme.contains(readme_line), "docs/overnight.md lacks `{readme_line}`");
