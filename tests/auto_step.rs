@@ -3,7 +3,7 @@
 //! run of the same variants, the pilot's error estimate against the true
 //! error, and the study keys and command-line options that set it.
 
-use grindmc::app::auto_step::{choose_time_step, errors_at_own_step, pilot_worst_case, PilotPlan};
+use grindmc::app::auto_step::{choose_time_step, errors_at_own_step, pilot_worst_case, step_accuracy, PilotPlan};
 use grindmc::app::simulate;
 use grindmc::engine::cpu::CpuEngine;
 use grindmc::model::VariantOutcome;
@@ -428,4 +428,18 @@ fn a_strict_accuracy_goes_down_the_ladder_to_the_first_step_within_it() {
         (bound - want).abs() <= slack,
         "the pilot's bound {bound:e}, every level {want:e}"
     );
+}
+
+/// `check --accuracy`'s measurement: the errors at the step `auto` chose
+/// are the judged level of that step, within the accuracy.
+#[test]
+fn check_accuracy_reports_the_errors_at_the_chosen_step() {
+    let study = load("basin-mixer.toml");
+    let cpu = CpuEngine::default();
+    let measured = step_accuracy(&study, &cpu, &plan(&study, 10_000), Some(0.01)).unwrap();
+    let dt = measured.chosen.solver.time_step;
+    let at = measured.at_chosen().expect("the chosen step was judged");
+    assert_eq!(at.time_step, dt);
+    assert!(at.worst_ratio() <= 0.01, "{}", at.worst_ratio());
+    assert!(measured.own.is_none(), "a study on auto has no step of its own");
 }
