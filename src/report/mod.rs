@@ -786,7 +786,7 @@ fn sweep_section(sweep: &SweepTable, study: Option<&Study>) -> Result<Markup, Re
                         @for v in &p.values { td { (v) } }
                         td { (window_word(p.verdict)) }
                         td.l { (deciding_text(p)) }
-                        td { (cell(p.worst_p_loss, 4)) }
+                        td { (share_cell(p.worst_p_loss, MISSING)) }
                         td.l { (p.worst_segment.as_deref().unwrap_or(MISSING)) }
                         td { (cell(p.worst_force_ratio, 3)) }
                     }
