@@ -599,14 +599,21 @@ impl RunDescription {
             .chosen
             .levels
             .iter()
-            .map(|l| format!("{:e} s: {:.2} ({})", l.time_step, l.worst_ratio, l.worst))
+            .map(|l| {
+                format!(
+                    "{}: {:.2} ({})",
+                    crate::numbers::seconds(l.time_step),
+                    l.worst_ratio,
+                    l.worst
+                )
+            })
             .collect();
         format!(
             "auto, accuracy {}: pilot of {} variants{}; worst error per step as a share of the half-width at {} variants: {}",
             a.accuracy,
-            a.chosen.pilot_variants,
+            crate::numbers::count(a.chosen.pilot_variants),
             if a.chosen.reached { "" } else { " (accuracy not reached)" },
-            a.chosen.run_variants,
+            crate::numbers::count(a.chosen.run_variants),
             levels.join("; ")
         )
     }
@@ -624,7 +631,7 @@ impl RunDescription {
             ("study file", self.study_file.clone()),
             ("study file SHA-256", self.study_sha256.clone()),
             ("seed", self.seed.to_string()),
-            ("variants", self.variants.to_string()),
+            ("variants", crate::numbers::count(self.variants)),
         ];
         if let Some(s) = &self.sampling {
             rows.push(("sampling design", s.clone()));
@@ -635,9 +642,9 @@ impl RunDescription {
         rows.extend([
             ("backend", self.backend.clone()),
             ("device / adapter", self.device.clone()),
-            ("time step (s)", self.time_step_text()),
+            ("time step", crate::numbers::seconds(self.time_step_s)),
             ("time step rule", self.time_step_rule_text()),
-            ("steps per variant", self.steps_per_variant.to_string()),
+            ("steps per variant", crate::numbers::count(self.steps_per_variant)),
             ("integration time (s)", self.integration_seconds_text()),
             ("run date", self.date.clone()),
             ("grindmc version", self.version.clone()),

@@ -373,7 +373,7 @@ fn part_section(part: &PartStats) -> Markup {
                     tr { td.l { (label) } td { (text) } }
                 }
             }
-            p { (part.n_variants - part.n_failed) " of " (part.n_variants) " variants; " (part.n_failed) " failed numerically and are left out." }
+            p { (count(part.n_variants - part.n_failed)) " of " (count(part.n_variants)) " variants; " (count(part.n_failed)) " failed numerically and are left out." }
         }
     }
 }
