@@ -52,12 +52,11 @@ impl Scale {
         }
     }
 
-    /// `p` in this scale without its unit: two decimals of percent; ppm to
-    /// three significant digits (no decimals from 100 ppm); three
-    /// significant digits in scientific notation; a zero as `0`.
+    /// `p` (not zero) in this scale without its unit: two decimals of
+    /// percent; ppm to three significant digits (no decimals from 100 ppm);
+    /// three significant digits in scientific notation.
     fn digits(self, p: f64) -> String {
         match self {
-            _ if p == 0.0 => "0".into(),
             Scale::Percent => format!("{:.2}", 100.0 * p),
             Scale::Ppm => {
                 let ppm = 1e6 * p;
@@ -90,13 +89,19 @@ pub fn share(p: f64) -> String {
 /// in its upper end's) and each with its unit: `41.20 % [40.24 %, 42.17 %]`,
 /// `12.3 ppm [9.80 ppm, 15.1 ppm]`, `0 [0, 370 ppm]`.
 pub fn share_with_interval(p: f64, lo: f64, hi: f64) -> String {
+    format!("{} {}", interval_scale(p, hi).write(p), interval(p, lo, hi))
+}
+
+/// A share's interval alone, in the share's scale: `[40.24 %, 42.17 %]`
+/// (a table's column beside the share's).
+pub fn interval(p: f64, lo: f64, hi: f64) -> String {
     let scale = interval_scale(p, hi);
-    format!("{} [{}, {}]", scale.write(p), scale.write(lo), scale.write(hi))
+    format!("[{}, {}]", scale.write(lo), scale.write(hi))
 }
 
 /// The scale of a share's interval: the share's, or its upper end's where
 /// the share is zero.
-pub fn interval_scale(p: f64, hi: f64) -> Scale {
+fn interval_scale(p: f64, hi: f64) -> Scale {
     Scale::of(if p == 0.0 { hi } else { p })
 }
 

@@ -721,6 +721,12 @@ pub fn run_durable(
     .inspect_err(|_| progress.finish())?;
     progress.finish();
     let done = manifest.batch_range(tally.batches.saturating_sub(1)).end - manifest.range_start;
+    if tally.devices.is_empty() {
+        // An empty range (a shard of more shards than variants): no batch,
+        // so the description names the engine that had nothing to do.
+        let info = engine.info();
+        tally.devices.push((info.backend, info.device));
+    }
     let device = tally.device();
     let mut description = RunDescription::new(study, opts.seed, done, &tally.backend(), &device, tally.seconds);
     description.sampling = Some(opts.design.name().into());

@@ -275,8 +275,7 @@ fn merged_description(shards: &[ShardInfo], keep: VariantRows) -> RunDescription
             (&mut devices, &s.description.device),
             (&mut backends, &s.description.backend),
         ] {
-            // An empty shard (more shards than variants) ran on no device.
-            if !value.is_empty() && !list.contains(value) {
+            if !list.contains(value) {
                 list.push(value.clone());
             }
         }

@@ -94,11 +94,7 @@ pub fn outcome_text(study: &Study, report: &RunReport, target_ci: Option<f64>, s
         count(report.variants_done),
         report.seconds,
         report.variants_done as f64 * study.steps_per_variant() as f64 / report.seconds.max(1e-9),
-        if report.device.is_empty() {
-            "no engine (no variants in this range)"
-        } else {
-            &report.device
-        },
+        report.device,
         out.display()
     );
     text

@@ -56,10 +56,7 @@ pub(crate) fn summary_rows(path: &PathSegments, stats: &[SegmentStats], missing:
                 contact: if contact { "yes" } else { "air" },
                 p_loss: share_cell(s.p_loss, missing),
                 interval: match (s.p_loss, s.p_loss_lo, s.p_loss_hi) {
-                    (Some(p), Some(lo), Some(hi)) => {
-                        let scale = numbers::interval_scale(p, hi);
-                        format!("[{}, {}]", scale.write(lo), scale.write(hi))
-                    }
+                    (Some(p), Some(lo), Some(hi)) => numbers::interval(p, lo, hi),
                     _ => missing.to_string(),
                 },
                 fn_min_p01: cell(s.fn_min_p01, 2, missing),
