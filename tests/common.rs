@@ -45,6 +45,18 @@ pub fn fixed_step_study(relative: &str) -> PathBuf {
     path
 }
 
+/// A copy of the folder `from`'s files (not its folders) in a new folder
+/// `to`: a results folder to damage or forge.
+pub fn copy_files(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).expect("the copy's folder");
+    for entry in std::fs::read_dir(from).expect("the folder to copy") {
+        let entry = entry.unwrap();
+        if entry.file_type().unwrap().is_file() {
+            std::fs::copy(entry.path(), to.join(entry.file_name())).expect("a file copied");
+        }
+    }
+}
+
 pub fn load(relative: &str) -> Study {
     match Study::load(&study_path(relative)) {
         Ok(s) => s,

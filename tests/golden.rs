@@ -29,7 +29,7 @@ use arrow_schema::DataType;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use sha2::{Digest, Sha256};
 
-use crate::common::study_path;
+use crate::common::fixed_step_study;
 
 /// The studies and the variant counts they are recorded at: enough variants
 /// that every segment sees contact loss and the sensitivity has ranks.
@@ -137,26 +137,13 @@ fn digests(dir: &Path) -> BTreeMap<String, String> {
     out
 }
 
-/// The step a study on `time_step = "auto"` is run at here: the fixed
-/// step the faucet studies had when their digests were recorded. The
-/// digests guard the code's numbers; the step `auto` would choose at 48
-/// variants (the ladder's coarsest, the Monte Carlo scatter being wide)
-/// is the pilot's business, tested in `tests/auto_step.rs`.
-const RECORDED_STEP: &str = "1e-4";
-
-/// Whether the study's `[solver]` asks for `time_step = "auto"`.
-fn on_auto_step(study: &str) -> bool {
-    let text = std::fs::read_to_string(study_path(study)).expect("the study file");
-    let doc: toml::Table = text.parse().expect("the study parses");
-    doc.get("solver")
-        .and_then(|s| s.get("time_step"))
-        .and_then(|t| t.as_str())
-        == Some("auto")
-}
-
 fn run_study(study: &str, variants: u64, sampling: &str, out: &Path) {
     let mut command = Command::new(env!("CARGO_BIN_EXE_grindmc"));
-    command.arg("run").arg(study_path(study)).args([
+    // A study on `time_step = "auto"` runs at the fixed step the faucet
+    // studies had when their digests were recorded: the digests guard the
+    // code's numbers; the step `auto` would choose at 48 variants is the
+    // pilot's business (tests/auto_step.rs).
+    command.arg("run").arg(fixed_step_study(study)).args([
         "--variants",
         &variants.to_string(),
         "--seed",
@@ -166,9 +153,6 @@ fn run_study(study: &str, variants: u64, sampling: &str, out: &Path) {
     ]);
     if !sampling.is_empty() {
         command.args(["--sampling", sampling]);
-    }
-    if on_auto_step(study) {
-        command.args(["--time-step", RECORDED_STEP]);
     }
     let o = command
         .arg("--out")

@@ -13,8 +13,8 @@ use grindmc::output::files::WORK_DIR;
 use grindmc::output::files::{SEGMENTS_FILE, VARIANTS_FILE};
 
 use crate::common::{
-    fixed_step_study, grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run, short_run, strs,
-    study_path, FIXED_STEP_LINE,
+    copy_files, fixed_step_study, grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run,
+    short_run, strs, study_path, FIXED_STEP_LINE,
 };
 
 const STUDY: &str = "kitchen-spout.toml";
@@ -184,13 +184,7 @@ fn merge_refuses_altered_shards_and_its_own_inputs() {
     // another range), merged without the manifest's check: refused by the
     // files' own descriptions.
     let swapped = dir.path().join("swapped");
-    std::fs::create_dir(&swapped).unwrap();
-    for entry in std::fs::read_dir(&parts[0]).unwrap() {
-        let entry = entry.unwrap();
-        if entry.file_type().unwrap().is_file() {
-            std::fs::copy(entry.path(), swapped.join(entry.file_name())).unwrap();
-        }
-    }
+    copy_files(&parts[0], &swapped);
     std::fs::copy(parts[1].join(VARIANTS_FILE), swapped.join(VARIANTS_FILE)).unwrap();
     let o = run(&[
         "merge",

@@ -13,7 +13,8 @@ use grindmc::output::files::{SAMPLES_FILE, SEGMENTS_FILE, VARIANTS_FILE};
 use grindmc::output::parquet::read_table;
 
 use crate::common::{
-    assert_same_results, grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run, study_path,
+    assert_same_results, copy_files, grindmc_cpu as grindmc, output_text as text, path_arg as s, run_cli as run,
+    study_path,
 };
 
 const STUDY: &str = "kitchen-spout.toml";
@@ -225,6 +226,33 @@ fn with_results_revision(path: &Path, revision: Option<&str>) {
 /// Rewrites `path` with the metadata key `key` set to `value` (removed
 /// for `None`), in the file's and the Arrow schema's metadata alike.
 fn with_metadata_value(path: &Path, key: &str, value: Option<&str>) {
+    forge(path, Some((key, value)), |batch| batch);
+}
+
+/// `segments.parquet` with its first segment renamed and every metadata
+/// key kept: a forged shard of the same study, seed and variant range.
+fn with_first_segment_renamed(path: &Path) {
+    forge(path, None, |batch| {
+        let column = batch.schema().index_of("segment_name").unwrap();
+        let names = batch
+            .column(column)
+            .as_any()
+            .downcast_ref::<arrow_array::StringArray>()
+            .unwrap();
+        let renamed: arrow_array::StringArray = (0..names.len())
+            .map(|i| Some(if i == 0 { "forged" } else { names.value(i) }))
+            .collect();
+        let mut columns = batch.columns().to_vec();
+        columns[column] = std::sync::Arc::new(renamed);
+        RecordBatch::try_new(batch.schema(), columns).unwrap()
+    });
+}
+
+/// Rewrites the results file `path` as a forger with the arrow crates
+/// would: `set` gives a metadata key its value (`None`: removed), in the
+/// file's and the Arrow schema's metadata alike; `rows` edits each of its
+/// record batches (the same columns).
+fn forge(path: &Path, set: Option<(&str, Option<&str>)>, rows: impl Fn(RecordBatch) -> RecordBatch) {
     use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
     use parquet::file::metadata::KeyValue;
     let builder = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).unwrap()).unwrap();
@@ -234,26 +262,17 @@ fn with_metadata_value(path: &Path, key: &str, value: Option<&str>) {
         .key_value_metadata()
         .cloned()
         .unwrap_or_default();
-    kv.retain(|e| e.key != key && e.key != "ARROW:schema");
+    kv.retain(|e| e.key != "ARROW:schema" && set.is_none_or(|(key, _)| e.key != key));
     let mut schema_meta = builder.schema().metadata().clone();
-    schema_meta.remove(key);
-    if let Some(v) = value {
-        kv.push(KeyValue::new(key.to_string(), v.to_string()));
-        schema_meta.insert(key.to_string(), v.to_string());
+    if let Some((key, value)) = set {
+        schema_meta.remove(key);
+        if let Some(v) = value {
+            kv.push(KeyValue::new(key.to_string(), v.to_string()));
+            schema_meta.insert(key.to_string(), v.to_string());
+        }
     }
     let schema = std::sync::Arc::new(builder.schema().as_ref().clone().with_metadata(schema_meta));
-    let batches: Vec<RecordBatch> = builder.build().unwrap().collect::<Result<_, _>>().unwrap();
-    rewrite(path, schema, kv, batches);
-}
-
-/// Writes `batches` (with `schema`'s columns) to `path` under the file
-/// metadata `kv`, as a forger with the arrow crates would.
-fn rewrite(
-    path: &Path,
-    schema: arrow_schema::SchemaRef,
-    kv: Vec<parquet::file::metadata::KeyValue>,
-    batches: Vec<RecordBatch>,
-) {
+    let batches: Vec<RecordBatch> = builder.build().unwrap().map(|b| rows(b.unwrap())).collect();
     let props = parquet::file::properties::WriterProperties::builder()
         .set_key_value_metadata(Some(kv))
         .build();
@@ -264,41 +283,6 @@ fn rewrite(
             .unwrap();
     }
     w.close().unwrap();
-}
-
-/// `segments.parquet` with its first segment renamed and every metadata
-/// key kept: a forged shard of the same study, seed and variant range.
-fn with_first_segment_renamed(path: &Path) {
-    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
-    let builder = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).unwrap()).unwrap();
-    let mut kv = builder
-        .metadata()
-        .file_metadata()
-        .key_value_metadata()
-        .cloned()
-        .unwrap_or_default();
-    kv.retain(|e| e.key != "ARROW:schema");
-    let schema = builder.schema().clone();
-    let column = schema.index_of("segment_name").unwrap();
-    let batches: Vec<RecordBatch> = builder
-        .build()
-        .unwrap()
-        .map(|b| {
-            let b = b.unwrap();
-            let names = b
-                .column(column)
-                .as_any()
-                .downcast_ref::<arrow_array::StringArray>()
-                .unwrap();
-            let renamed: arrow_array::StringArray = (0..names.len())
-                .map(|i| Some(if i == 0 { "forged" } else { names.value(i) }))
-                .collect();
-            let mut columns = b.columns().to_vec();
-            columns[column] = std::sync::Arc::new(renamed);
-            RecordBatch::try_new(schema.clone(), columns).unwrap()
-        })
-        .collect();
-    rewrite(path, schema, kv, batches);
 }
 
 /// Batches integrated by a grindmc whose numbers differ (another results
@@ -469,13 +453,7 @@ fn merge_refuses_bad_shard_sets() {
     // A shard whose files say it ends short of its range (edited: `run`
     // refuses --target-ci with --shard), the manifest's check skipped.
     let incomplete = dir.path().join("incomplete");
-    std::fs::create_dir_all(&incomplete).unwrap();
-    for e in std::fs::read_dir(&parts[2]).unwrap() {
-        let e = e.unwrap();
-        if e.file_type().unwrap().is_file() {
-            std::fs::copy(e.path(), incomplete.join(e.file_name())).unwrap();
-        }
-    }
+    copy_files(&parts[2], &incomplete);
     for f in [SEGMENTS_FILE, VARIANTS_FILE, SAMPLES_FILE] {
         with_metadata_value(&incomplete.join(f), "grindmc.variant_end", Some("110"));
     }
@@ -510,13 +488,7 @@ fn merge_refuses_bad_shard_sets() {
     );
     // A shard computed by a grindmc of another results revision.
     let other_revision = dir.path().join("revision");
-    std::fs::create_dir_all(&other_revision).unwrap();
-    for e in std::fs::read_dir(&parts[2]).unwrap() {
-        let e = e.unwrap();
-        if e.file_type().unwrap().is_file() {
-            std::fs::copy(e.path(), other_revision.join(e.file_name())).unwrap();
-        }
-    }
+    copy_files(&parts[2], &other_revision);
     with_results_revision(&other_revision.join(SEGMENTS_FILE), Some("7"));
     refuse(
         vec!["--no-verify", s(&parts[0]), s(&parts[1]), s(&other_revision)],
@@ -525,13 +497,7 @@ fn merge_refuses_bad_shard_sets() {
     // A shard whose segments are named otherwise under the same study's
     // metadata (forged; the manifest's check skipped).
     let forged = dir.path().join("forged");
-    std::fs::create_dir_all(&forged).unwrap();
-    for e in std::fs::read_dir(&parts[2]).unwrap() {
-        let e = e.unwrap();
-        if e.file_type().unwrap().is_file() {
-            std::fs::copy(e.path(), forged.join(e.file_name())).unwrap();
-        }
-    }
+    copy_files(&parts[2], &forged);
     with_first_segment_renamed(&forged.join(SEGMENTS_FILE));
     refuse(
         vec!["--no-verify", s(&parts[0]), s(&parts[1]), s(&forged)],

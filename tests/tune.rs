@@ -566,56 +566,28 @@ fn the_part_scrap_target_moves_shifts_inside_their_windows_only_when_needed() {
     assert_eq!(easy.segments.len(), hard.segments.len());
 }
 
-/// The known answer of issue 35: one level contact segment of the worked
-/// example of docs/model.md §12 (linear cover, no eccentricity, no
-/// harmonics, no pretension), whose static normal force is linear in the
-/// infeed, `Fn = K·(δ + s + c)` with `K = 19.1422 N / 0.3 mm` (§12, which
-/// `known_answers::case3_static_equilibrium_holds` checks), and one
-/// Gaussian offset `c ~ N(0, σ²)` (the placement, which moves every casting
-/// node alike). Then `p_under(s) = Φ((Fmin/K − δ − s)/σ)` and
-/// `p_over(s) = Φ((δ + s − Fmax/K)/σ)`.
-const CLOSED_FORM: &str = r#"
-[study]
-name = "closed-form-tune"
-seed = 5
-variants = 2000
-
-[solver]
-time_step = 2.0e-4
-warmup = 0.2
-
-[robot]
-m1 = 60.0
-m2 = 20.0
-k1 = 1.2e6
-k2 = 8.0e5
-d1 = 900.0
-d2 = 500.0
-
-[machine]
-ms = 8.0
-ks = 3.0e5
-ds = 600.0
-kt = 8.0e4
-dt = 80.0
-mu = 0.4
-s0 = 0.0
-eccentricity = 0.0
-kappa = 1.0
-
-[path]
-alpha = 15.0
-theta1 = 80.0
-theta2 = -10.0
-wheel_speed = 40.0
-fn_min_limit = 3.0
-fn_max_limit = 38.2
-
-[[path.segment]]
-name = "hold"
-duration = 0.1
-delta_start = 3.0e-4
-
+/// The known answer of issue 35: the static case of the worked example of
+/// docs/model.md §12 (`studies/validation/case3-static.toml`: linear cover,
+/// no eccentricity, no harmonics, no pretension), whose static normal force
+/// is linear in the infeed, `Fn = K·(δ + s + c)` with `K = 19.1422 N /
+/// 0.3 mm` (§12, which `known_answers::case3_static_equilibrium_holds`
+/// checks), and one Gaussian offset `c ~ N(0, σ²)` (the placement, which
+/// moves every casting node alike). Then `p_under(s) = Φ((Fmin/K − δ −
+/// s)/σ)` and `p_over(s) = Φ((δ + s − Fmax/K)/σ)`. The hold is shortened
+/// and its step coarsened (the static state does not depend on them), and
+/// the force window, the offset and the targets added.
+fn closed_form_study() -> String {
+    use toml_edit::value;
+    let text = std::fs::read_to_string(crate::common::study_path("validation/case3-static.toml")).unwrap();
+    let mut doc: toml_edit::DocumentMut = text.parse().expect("the static case parses");
+    doc["study"]["name"] = value("closed-form-tune");
+    doc["study"]["seed"] = value(5);
+    doc["solver"]["time_step"] = value(2.0e-4);
+    doc["solver"]["warmup"] = value(0.2);
+    doc["path"]["fn_min_limit"] = value(3.0);
+    doc["path"]["fn_max_limit"] = value(38.2);
+    doc["path"]["segment"][0]["duration"] = value(0.1);
+    let added = r#"
 [tolerances]
 placement = { dist = "normal", mean = 0.0, sd = 1.0e-4 }
 
@@ -623,8 +595,10 @@ placement = { dist = "normal", mean = 0.0, sd = 1.0e-4 }
 segment_p_under = 0.05
 segment_p_over = 0.01
 "#;
+    format!("{doc}{added}")
+}
 
-/// The search's window edges and its choice on [`CLOSED_FORM`] against the
+/// The search's window edges and its choice on [`closed_form_study`] against the
 /// closed form. An edge is the shift where the share's score margin
 /// `(t − p̂)·√n/√(t(1 − t))` reaches the search's z (Bonferroni over the
 /// two edges: Φ⁻¹(1 − 0.025/2)), so where `p(s) = t − z·√(t(1 − t)/n)`;
@@ -638,7 +612,7 @@ fn the_window_and_the_choice_of_a_linear_static_segment_follow_from_the_normal_q
     use statrs::distribution::{Continuous, ContinuousCDF, Normal};
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("closed-form.toml");
-    std::fs::write(&file, CLOSED_FORM).unwrap();
+    std::fs::write(&file, closed_form_study()).unwrap();
     let out = dir.path().join("out");
     let o = run_cli(&[
         "tune",
