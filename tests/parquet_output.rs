@@ -524,13 +524,133 @@ fn merge_keep_writes_what_a_single_run_with_that_keep_writes() {
     }
 }
 
+/// Shards run with `--keep flagged` (or `none`) merge to what a single run
+/// with that `--keep` writes: variants.parquet, part.parquet, samples and
+/// sensitivity column for column, segments.parquet's counts, shares and
+/// quantiles bit for bit and its means and standard deviations to
+/// rounding (they are combined from the shards' moments). The shards'
+/// quantiles are computed past a small quantile budget (the streamed
+/// path), the sensitivity from the first 400 variants, which span two of
+/// the three shards. A merge cannot keep rows the shards did not keep.
+#[test]
+fn shards_that_keep_flagged_rows_merge_to_the_single_runs_results() {
+    use crate::common::{grindmc_cpu, output_text, path_arg, read_batch};
+
+    let dir = tempfile::tempdir().expect("temp dir");
+    let study = crate::common::study_path("bench/basin-mixer-short.toml");
+    let cli = |args: &[&str]| {
+        grindmc_cpu(args)
+            .env("GRINDMC_SENSITIVITY_VARIANTS", "400")
+            .env("GRINDMC_QUANTILE_BUDGET", "50")
+            .output()
+            .expect("run grindmc")
+    };
+    let run = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec!["run", path_arg(&study), "--variants", "900", "--batch-size", "128"];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--out", path_arg(&out)]);
+        let o = cli(&args);
+        assert!(o.status.success(), "{name}: {}", output_text(&o));
+        out
+    };
+    let moments = [
+        "loss_time_mean",
+        "fn_mean_mean",
+        "fn_mean_sd",
+        "impulse_mean",
+        "impulse_sd",
+        "removal_mean",
+        "removal_sd",
+    ];
+    for keep in ["flagged", "none"] {
+        let single = run(&format!("single-{keep}"), &["--keep", keep]);
+        let shards: Vec<_> = (0..3)
+            .map(|k| run(&format!("{keep}-{k}"), &["--keep", keep, "--shard", &format!("{k}/3")]))
+            .collect();
+        let merged = dir.path().join(format!("merged-{keep}"));
+        let o = cli(&[
+            "merge",
+            path_arg(&merged),
+            path_arg(&shards[2]),
+            path_arg(&shards[0]),
+            path_arg(&shards[1]),
+        ]);
+        assert!(o.status.success(), "merge of --keep {keep} shards: {}", output_text(&o));
+        let rows = grindmc::output::parquet::read_table(&merged.join(VARIANTS_FILE)).expect("merged variants");
+        assert_eq!(rows.metadata.get("grindmc.variant_rows"), Some(keep));
+        let mut files = vec![PART_FILE, SAMPLES_FILE, SENSITIVITY_FILE];
+        match keep {
+            "flagged" => files.push(VARIANTS_FILE),
+            _ => assert_eq!(
+                rows.batches.iter().map(|b| b.num_rows()).sum::<usize>(),
+                0,
+                "--keep none"
+            ),
+        }
+        for file in files {
+            let (got, want) = (read_batch(&merged.join(file)), read_batch(&single.join(file)));
+            assert_eq!(got.schema().fields(), want.schema().fields(), "--keep {keep}: {file}");
+            assert_eq!(got.columns(), want.columns(), "--keep {keep}: {file}");
+        }
+        let (got, want) = (
+            read_batch(&merged.join(SEGMENTS_FILE)),
+            read_batch(&single.join(SEGMENTS_FILE)),
+        );
+        assert_eq!(got.schema().fields(), want.schema().fields(), "--keep {keep}: segments");
+        let mut quantiles = 0;
+        for (k, field) in want.schema().fields().iter().enumerate() {
+            let (g, w) = (got.column(k), want.column(k));
+            if !moments.contains(&field.name().as_str()) {
+                assert_eq!(g, w, "--keep {keep}: segments.parquet {}", field.name());
+                quantiles += field.name().contains("_p") as usize;
+                continue;
+            }
+            let (g, w) = (
+                g.as_any().downcast_ref::<Float64Array>().unwrap(),
+                w.as_any().downcast_ref::<Float64Array>().unwrap(),
+            );
+            for r in 0..w.len() {
+                assert_eq!(g.is_null(r), w.is_null(r), "{} row {r}", field.name());
+                if !w.is_null(r) {
+                    let (a, b) = (g.value(r), w.value(r));
+                    assert!(
+                        (a - b).abs() <= 1e-12 * b.abs().max(1e-300),
+                        "--keep {keep}: {} row {r}: merged {a} vs single {b}",
+                        field.name()
+                    );
+                }
+            }
+        }
+        assert!(quantiles >= 7, "the quantile columns were compared ({quantiles})");
+        // The merged rows are the shards': all of them can be kept, not more.
+        let more = dir.path().join(format!("more-{keep}"));
+        let o = cli(&[
+            "merge",
+            path_arg(&more),
+            path_arg(&shards[0]),
+            path_arg(&shards[1]),
+            path_arg(&shards[2]),
+            "--keep",
+            "all",
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{}", output_text(&o));
+        assert!(
+            output_text(&o).contains("a merge cannot keep every variant's rows"),
+            "{}",
+            output_text(&o)
+        );
+    }
+}
+
 /// `run --keep`: flagged keeps exactly the rows of the variants that lost
 /// contact on a contact segment, left a force window or failed (all their
 /// segments), none keeps no rows; the statistics, the part, the samples and
 /// the sensitivity are those of `--keep all` value for value. The flagged
 /// set is derived here from the `--keep all` rows and the limits in
-/// segments.parquet. `merge` refuses a shard that did not keep every row,
-/// and a finished run is not taken for one with another `--keep`.
+/// segments.parquet. `merge` refuses a whole run that kept only flagged
+/// rows (no shard, so no summary for a merge), and a finished run is not
+/// taken for one with another `--keep`.
 #[test]
 fn keep_flagged_and_none_write_fewer_rows_and_the_same_statistics() {
     use crate::common::{output_text, path_arg, read_batch, run_cli};
@@ -645,7 +765,7 @@ fn keep_flagged_and_none_write_fewer_rows_and_the_same_statistics() {
     assert_eq!(nothing.schema.fields().len(), rows.num_columns(), "the schema stays");
     assert_eq!(nothing.metadata.get("grindmc.variant_rows"), Some("none"));
 
-    // A merge needs every row.
+    // A whole run that kept only flagged rows left no summary to merge from.
     let merged = dir.path().join("merged");
     let o = run_cli(&["merge", path_arg(&merged), path_arg(&flagged)]);
     assert!(!o.status.success());

@@ -11,7 +11,7 @@ use super::sensitivity::{with_part_sensitivity, SampledInputs, SegmentOutcomes, 
 use super::DurableError;
 use crate::output::checksums::{forget_in_manifest, record_in_manifest};
 use crate::output::description::VariantRows;
-use crate::output::files::{RESULT_FILES, SURFACE_FILES, VARIANTS_FILE};
+use crate::output::files::{RESULT_FILES, SHARD_FILES, SURFACE_FILES, VARIANTS_FILE};
 use crate::output::metadata::RunMetadata;
 use crate::output::part::write_part;
 use crate::output::path_segments::PathSegments;
@@ -22,11 +22,14 @@ use crate::output::profile::{
 use crate::output::samples::{self, SampleCursor, SamplesSchema};
 use crate::output::segments::write_segments;
 use crate::output::sensitivity::write_sensitivity;
-use crate::output::variants::{for_each_segment_row, rows_in_variant_order, write_variants, Footers};
+use crate::output::shard_summary::ShardSummary;
+use crate::output::variants::{
+    for_each_segment_row, rows_in_variant_order, write_first_variants, write_variants, Footers,
+};
 use crate::output::OutputError;
 use crate::stats::profile::{station_statistics, station_statistics_streamed, StationStats};
 use crate::stats::sensitivity::{RankedInput, Sensitivity};
-use crate::stats::{PartColumns, PartStats, SegmentRule, SegmentStats};
+use crate::stats::{PartColumns, PartCounts, PartStats, SegmentRule, SegmentStats, SegmentSummary};
 use crate::study::MachineSpec;
 
 /// Each variant's Preston rate Kp·v_belt (`removal` is it times `impulse`,
@@ -113,6 +116,8 @@ fn count_from_env(name: &str, default: usize) -> usize {
 /// What the part pass finds over every file, in variant order.
 struct PartScan {
     part: PartStats,
+    /// The counts behind `part`, for a shard's summary.
+    counts: PartCounts,
     /// The variants with a flagged row (only for `--keep flagged`), ascending.
     flagged: Vec<u64>,
     /// The first variants (the sensitivity's), and whether each failed.
@@ -189,11 +194,12 @@ fn scan_parts(
     }
     flagged.sort_unstable();
     flagged.dedup();
-    let part = part
-        .statistics()
-        .map_err(|e| corrupt(variant_files.last().map_or(out, PathBuf::as_path), &e))?;
+    let last = |e: String| corrupt(variant_files.last().map_or(out, PathBuf::as_path), &e);
+    let counts = part.clone().counts().map_err(last)?;
+    let part = part.statistics().map_err(last)?;
     Ok(PartScan {
         part,
+        counts,
         flagged,
         variants,
         failed,
@@ -215,7 +221,8 @@ fn write_samples(
 }
 
 /// Segment `j`'s exact statistics and sensitivity, from its rows in every
-/// file (one decode; past the quantile budget, further passes over them).
+/// file (one decode; past the quantile budget, further passes over them),
+/// and where `summarise` is set what a shard keeps of it for a merge.
 fn analyse_segment(
     path: &PathSegments,
     j: usize,
@@ -224,7 +231,7 @@ fn analyse_segment(
     inputs: &[RankedInput],
     sensitivity_variants: usize,
     out: &Path,
-) -> Result<(SegmentStats, SegmentSensitivity), OutputError> {
+) -> Result<AnalysedSegment, OutputError> {
     let (files, footers) = (read.files, read.footers);
     let mut columns = crate::stats::SegmentColumns::new(path.window(j), quantile_budget()).with_band(path.band[j]);
     let mut outcomes = SegmentOutcomes::new(rule, sensitivity_variants);
@@ -254,13 +261,28 @@ fn analyse_segment(
             .map_err(|e| e.to_string())
         })
     };
-    let stats = columns
-        .statistics(&mut reread)
-        .map_err(|message| OutputError::Invalid {
-            path: out.join(VARIANTS_FILE),
-            message,
-        })?;
-    Ok((stats, outcomes.analyse(j, inputs)))
+    let invalid = |message| OutputError::Invalid {
+        path: out.join(VARIANTS_FILE),
+        message,
+    };
+    let summary = match read.summarise {
+        true => Some(columns.summary(&mut reread).map_err(invalid)?),
+        false => None,
+    };
+    let stats = columns.statistics(&mut reread).map_err(invalid)?;
+    Ok(AnalysedSegment {
+        stats,
+        sensitivity: outcomes.analyse(j, inputs),
+        summary,
+    })
+}
+
+/// One segment's statistics, sensitivity and (for a shard's summary) what
+/// a merge needs of it.
+struct AnalysedSegment {
+    stats: SegmentStats,
+    sensitivity: SegmentSensitivity,
+    summary: Option<SegmentSummary>,
 }
 
 /// The final files from per-batch (or per-shard) files: the part's
@@ -268,33 +290,42 @@ fn analyse_segment(
 /// whose inputs the sensitivity keeps; then `variants.parquet` (`keep`
 /// chooses the variants whose rows are written) beside the segments' exact
 /// statistics and sensitivity (over all variants), which read each
-/// segment's row groups once, segments in parallel.
+/// segment's row groups once, segments in parallel. From shards'
+/// summaries ([`ResultFiles::summarised`]) the statistics are merged from
+/// them instead. With `shard`, the summary a merge needs is written too
+/// (a shard that keeps only flagged rows or none).
 pub(crate) fn assemble(
     path: &PathSegments,
     files: &ResultFiles<'_>,
     out: &Path,
     meta: &RunMetadata,
     keep: VariantRows,
+    shard: Option<ShardIdentity<'_>>,
 ) -> Result<Assembled, DurableError> {
     let (variant_files, sample_files) = (files.variants, files.samples);
     stop_point()?;
     // The files are about to be replaced: the manifest must not vouch for them.
     forget_in_manifest(out, &RESULT_FILES)?;
     forget_in_manifest(out, &SURFACE_FILES)?;
-    for name in SURFACE_FILES {
-        // Another study's, where this one has no [surface] (or keeps no stations).
+    forget_in_manifest(out, &SHARD_FILES)?;
+    for name in SURFACE_FILES.into_iter().chain(SHARD_FILES) {
+        // Another study's, where this one has no [surface] (or keeps no
+        // stations), or a shard's, where this run leaves no summary.
         let _ = std::fs::remove_file(out.join(name));
     }
     let n_seg = path.names.len();
     let rules = path.part_rules();
     let sensitivity_variants = sensitivity_variants();
     // With every row kept, variants.parquet is a copy of the files' row
-    // groups: written beside everything else. Otherwise it waits for the
+    // groups: written beside everything else; from shards' summaries, a
+    // copy of the rows the shards kept. Otherwise it waits for the
     // flagged variants and goes beside the segments' analysis.
     let (copied, analysed) = rayon::join(
-        || match keep {
-            VariantRows::All => write_variants(out, meta, variant_files, n_seg, keep, &[]).map(Some),
-            _ => Ok(None),
+        || match (&files.summarised, keep) {
+            (Some(s), VariantRows::None) => write_variants(out, meta, s.kept, n_seg, VariantRows::None, &[]).map(Some),
+            (Some(s), _) => write_variants(out, meta, s.kept, n_seg, VariantRows::All, &[]).map(Some),
+            (None, VariantRows::All) => write_variants(out, meta, variant_files, n_seg, keep, &[]).map(Some),
+            (None, _) => Ok(None),
         },
         || -> Result<_, DurableError> {
             let (scan, samples) = rayon::join(
@@ -304,9 +335,11 @@ pub(crate) fn assemble(
             let scan = scan?;
             let inputs = samples?.ranked(out, &scan.variants, &scan.failed)?;
             let (written, analysed) = rayon::join(
-                || match keep {
-                    VariantRows::All => Ok(()),
-                    _ => write_variants(out, meta, variant_files, n_seg, keep, &scan.flagged),
+                || match (&files.summarised, keep) {
+                    (None, VariantRows::Flagged | VariantRows::None) => {
+                        write_variants(out, meta, variant_files, n_seg, keep, &scan.flagged)
+                    }
+                    _ => Ok(()),
                 },
                 || {
                     let footers = Footers::of(variant_files);
@@ -322,6 +355,7 @@ pub(crate) fn assemble(
                                 &SegmentReads {
                                     files,
                                     footers: &footers,
+                                    summarise: shard.is_some(),
                                 },
                                 &inputs,
                                 sensitivity_variants,
@@ -336,11 +370,32 @@ pub(crate) fn assemble(
         },
     );
     copied?;
-    let (scan, inputs, analysed) = analysed?;
+    let (mut scan, inputs, analysed) = analysed?;
     let n_kept = scan.failed.iter().filter(|f| !**f).count();
-    let (stats, per_segment): (Vec<SegmentStats>, Vec<SegmentSensitivity>) = analysed.into_iter().unzip();
+    let mut stats = Vec::with_capacity(n_seg);
+    let (mut per_segment, mut summaries) = (Vec::with_capacity(n_seg), Vec::with_capacity(n_seg));
+    for segment in analysed {
+        stats.push(segment.stats);
+        per_segment.push(segment.sensitivity);
+        summaries.extend(segment.summary);
+    }
+    if let Some(shards) = &files.summarised {
+        (stats, scan.part) = shards.merged(path).map_err(|why| corrupt(out, &why))?;
+    }
     let sensitivity = with_part_sensitivity(per_segment, &inputs, n_kept);
     stop_point()?;
+    if let Some(shard) = shard {
+        let below = sensitivity_variants as u64;
+        ShardSummary::new(
+            shard.study_sha256.to_string(),
+            shard.variant_range,
+            below,
+            scan.counts,
+            summaries,
+        )
+        .write(out)?;
+        write_first_variants(out, meta, variant_files, n_seg, below)?;
+    }
     let targets = crate::output::part::PartTargets {
         scrap: path.part_scrap_target,
         band: path.part_band_target,
@@ -361,6 +416,41 @@ pub(crate) fn assemble(
         sensitivity,
         profile,
     })
+}
+
+/// The shard a run is, where it leaves a summary for `merge`.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct ShardIdentity<'a> {
+    pub study_sha256: &'a str,
+    pub variant_range: (u64, u64),
+}
+
+/// Shards that kept only flagged rows (or none), as `merge` reads them:
+/// their summaries stand for the rows they did not keep; the
+/// [`ResultFiles::variants`] are then their `shard_rows.parquet` (the rows
+/// the sensitivity is estimated from), `kept` their `variants.parquet`.
+pub(crate) struct Summarised<'a> {
+    pub summaries: &'a [ShardSummary],
+    pub kept: &'a [PathBuf],
+}
+
+impl Summarised<'_> {
+    /// Each segment's statistics and the part's, over every shard's variants.
+    fn merged(&self, path: &PathSegments) -> Result<(Vec<SegmentStats>, PartStats), String> {
+        let stats = (0..path.names.len())
+            .map(|j| {
+                let shards: Vec<&SegmentSummary> = self.summaries.iter().map(|s| &s.segments[j]).collect();
+                SegmentSummary::merged(&shards).map_err(|e| {
+                    format!(
+                        "segment {}: {e}; merge shards that kept every row (--keep all)",
+                        path.names[j]
+                    )
+                })
+            })
+            .collect::<Result<Vec<_>, String>>()?;
+        let counts: Vec<PartCounts> = self.summaries.iter().map(|s| s.part).collect();
+        Ok((stats, PartColumns::of_counts(path.part_rules(), &counts)?))
+    }
 }
 
 /// Station columns' values held at once while the profile is computed
@@ -438,6 +528,8 @@ fn assemble_surface(
 struct SegmentReads<'a> {
     files: &'a ResultFiles<'a>,
     footers: &'a Footers,
+    /// Whether a shard's summary of each segment is wanted.
+    summarise: bool,
 }
 
 /// A safe point of the assembly: after an interrupt (Ctrl-C, SIGTERM) it
@@ -457,6 +549,8 @@ pub(crate) struct ResultFiles<'a> {
     pub machine: &'a MachineSpec,
     /// The stations files (pairwise with `variants`) of a study with `[surface]`.
     pub surface: Option<SurfaceFiles<'a>>,
+    /// Shards' summaries, where the shards kept only flagged rows or none.
+    pub summarised: Option<Summarised<'a>>,
 }
 
 /// What the finished-surface profile is made of: the per-batch (or
@@ -498,7 +592,11 @@ fn corrupt(file: &Path, why: &str) -> DurableError {
 /// complete, verified results).
 pub(crate) fn publish(out: &Path) -> Result<(), DurableError> {
     stop_point()?;
-    let surface: Vec<&str> = SURFACE_FILES.into_iter().filter(|f| out.join(f).is_file()).collect();
+    let surface: Vec<&str> = SURFACE_FILES
+        .into_iter()
+        .chain(SHARD_FILES)
+        .filter(|f| out.join(f).is_file())
+        .collect();
     record_in_manifest(out, &[RESULT_FILES.as_slice(), &surface].concat())?;
     Ok(())
 }

@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use super::assemble::{assemble, publish, Assembled, Profile, ResultFiles, SurfaceFiles};
+use super::assemble::{assemble, publish, Assembled, Profile, ResultFiles, ShardIdentity, SurfaceFiles};
 use super::folder::{check_results_folder, existing_results, lock_results_folder, ResultsIdentity};
 use super::progress::{Progress, ProgressMode};
 use super::DurableError;
@@ -738,6 +738,13 @@ pub fn run_durable(
     let sample_files: Vec<PathBuf> = (0..tally.batches).map(|b| store.samples_path(b)).collect();
     let station_files: Vec<PathBuf> = (0..tally.batches).map(|b| store.stations_path(b)).collect();
     let path = PathSegments::of(study);
+    // A shard that keeps only flagged rows (or none) leaves what a merge
+    // needs of the rows it does not keep.
+    let leaves_summary = opts.shard != Shard::WHOLE && opts.keep != VariantRows::All;
+    let shard = leaves_summary.then(|| ShardIdentity {
+        study_sha256: &description.study_sha256,
+        variant_range: description.variant_range.unwrap_or_default(),
+    });
     let Assembled {
         stats,
         part,
@@ -751,10 +758,12 @@ pub fn run_durable(
             samples_schema: SamplesSchema::of(study),
             machine: &study.machine,
             surface: SurfaceFiles::of(study, &station_files),
+            summarised: None,
         },
         out,
         &description.to_metadata(),
         opts.keep,
+        shard,
     )?;
     publish(out)?;
     // The batches go only once every final file and the manifest are durable.

@@ -3,7 +3,9 @@
 
 use std::path::{Path, PathBuf};
 
-use super::assemble::{assemble, publish, Assembled, Profile, ResultFiles, SurfaceFiles};
+use super::assemble::{
+    assemble, publish, sensitivity_variants, Assembled, Profile, ResultFiles, Summarised, SurfaceFiles,
+};
 use super::durable::shard_range;
 use super::folder::{check_results_folder, lock_results_folder, ResultsIdentity};
 use super::DurableError;
@@ -12,11 +14,14 @@ use crate::output::checksums::verify_results;
 use crate::output::description::{
     results_revision_of, ReadDescriptionError, RunDescription, Shard, VariantRows, RESULTS_REVISION,
 };
-use crate::output::files::{PART_FILE, RESULT_FILES, SAMPLES_FILE, SEGMENTS_FILE, STATIONS_FILE, VARIANTS_FILE};
+use crate::output::files::{
+    PART_FILE, RESULT_FILES, SAMPLES_FILE, SEGMENTS_FILE, SHARD_FILES, SHARD_ROWS_FILE, STATIONS_FILE, VARIANTS_FILE,
+};
 use crate::output::part::read_part;
 use crate::output::path_segments::PathSegments;
 use crate::output::samples::SamplesSchema;
 use crate::output::segments::read_segments;
+use crate::output::shard_summary::ShardSummary;
 use crate::stats::{PartStats, SegmentStats};
 
 /// A shard's result folder as `merge` sees it.
@@ -31,6 +36,10 @@ struct ShardInfo {
     study_variants: u64,
     path: PathSegments,
     samples_schema: SamplesSchema,
+    /// Which variants' rows the shard kept.
+    kept: VariantRows,
+    /// What it left for a merge where it kept only flagged rows or none.
+    summary: Option<ShardSummary>,
 }
 
 /// The refusal of a set of folders as one run's shards; `dirs` are the
@@ -58,12 +67,6 @@ fn read_shard(dir: &Path) -> Result<ShardInfo, DurableError> {
             "segments.parquet has no {what} in its metadata: not written by grindmc run"
         ))
     };
-    if let Some(rows @ (VariantRows::Flagged | VariantRows::None)) = description.variant_rows {
-        return Err(bad(format!(
-            "its variants.parquet holds {}: a merge recomputes the statistics from every row; rerun the shard with --keep all",
-            rows.held()
-        )));
-    }
     let revision = results_revision_of(description.results_revision);
     if revision != RESULTS_REVISION {
         return Err(bad(format!(
@@ -87,6 +90,11 @@ fn read_shard(dir: &Path) -> Result<ShardInfo, DurableError> {
         }
     }
     let samples_schema = SamplesSchema::read(&dir.join(SAMPLES_FILE)).map_err(|e| bad(e.to_string()))?;
+    let kept = description.variant_rows.unwrap_or_default();
+    let summary = match kept {
+        VariantRows::All => None,
+        _ => Some(read_summary(dir, &description, path.names.len(), kept)?),
+    };
     Ok(ShardInfo {
         dir: dir.to_path_buf(),
         description,
@@ -96,7 +104,35 @@ fn read_shard(dir: &Path) -> Result<ShardInfo, DurableError> {
         study_variants,
         path,
         samples_schema,
+        kept,
+        summary,
     })
+}
+
+/// The summary a shard that kept `kept` rows left for a merge, checked to
+/// be of this shard's run and path.
+fn read_summary(
+    dir: &Path,
+    description: &RunDescription,
+    segments: usize,
+    kept: VariantRows,
+) -> Result<ShardSummary, DurableError> {
+    let bad = |what: String| not_shards(&[dir], what);
+    let summary = ShardSummary::read(dir).map_err(|e| {
+        bad(format!(
+            "it kept {} and its summary for a merge cannot be read ({e}); rerun the shard with this grindmc",
+            kept.held()
+        ))
+    })?;
+    if summary.study_sha256 != description.study_sha256
+        || Some(summary.variant_range) != description.variant_range
+        || summary.segments.len() != segments
+    {
+        return Err(bad(
+            "its shard_summary.json belongs to another run than segments.parquet".into(),
+        ));
+    }
+    Ok(summary)
 }
 
 /// The study a shard ran, as its results embed it: the machine's Preston
@@ -196,6 +232,7 @@ fn check_one_run(shards: &[ShardInfo]) -> Result<(), DurableError> {
                 a.sampling.clone().unwrap_or_default(),
                 b.sampling.clone().unwrap_or_default(),
             ),
+            ("kept rows", first.kept.name().to_string(), s.kept.name().to_string()),
         ];
         for (what, x, y) in checks {
             if x != y {
@@ -295,7 +332,9 @@ fn merged_description(shards: &[ShardInfo], keep: VariantRows) -> RunDescription
 
 /// Merges shard result folders into `out`: checks that they belong to one
 /// study and seed, are complete, disjoint and cover every variant, then
-/// writes the same files a single run with `--keep keep` would.
+/// writes the same files a single run with `--keep keep` would (`None`:
+/// the rows the shards kept). Shards that kept only flagged rows (or
+/// none) are merged from the summaries they left (docs/overnight.md).
 /// Unless `verify` is false, every shard's files must match its results
 /// manifest; `out` may not be, contain or lie inside a shard folder.
 pub fn merge(
@@ -303,7 +342,7 @@ pub fn merge(
     dirs: &[PathBuf],
     force: bool,
     verify: bool,
-    keep: VariantRows,
+    keep: Option<VariantRows>,
 ) -> Result<MergeReport, DurableError> {
     if dirs.is_empty() {
         return Err(not_shards(&[], "no shard folders given".into()));
@@ -319,6 +358,16 @@ pub fn merge(
     check_one_run(&shards)?;
     check_coverage(&shards)?;
     let first = &shards[0];
+    let keep = merged_rows(&shards, keep)?;
+    let summarised = first.kept != VariantRows::All;
+    if summarised {
+        check_first_rows(&shards)?;
+        if verify {
+            for shard in &shards {
+                verify_results(&shard.dir, &SHARD_FILES)?;
+            }
+        }
+    }
     let _lock = lock_results_folder(out)?;
     if !force {
         let d = &first.description;
@@ -326,6 +375,7 @@ pub fn merge(
     }
     let description = merged_description(&shards, keep);
     let variant_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(VARIANTS_FILE)).collect();
+    let first_rows: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(SHARD_ROWS_FILE)).collect();
     let sample_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(SAMPLES_FILE)).collect();
     let study = recorded_study(first)?;
     let station_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(STATIONS_FILE)).collect();
@@ -335,7 +385,7 @@ pub fn merge(
                 return Err(not_shards(
                     &[&shard.dir],
                     format!(
-                        "the study has [surface] and the shard has no {STATIONS_FILE}: rerun the shard with --keep all"
+                        "the study has [surface] and the shard has no {STATIONS_FILE}: the profile's merge needs every station's error; rerun the shard with --keep all"
                     ),
                 ));
             }
@@ -344,6 +394,7 @@ pub fn merge(
             }
         }
     }
+    let summaries: Vec<ShardSummary> = shards.iter().filter_map(|s| s.summary.clone()).collect();
     let Assembled {
         stats,
         part,
@@ -352,15 +403,20 @@ pub fn merge(
     } = assemble(
         &first.path,
         &ResultFiles {
-            variants: &variant_files,
+            variants: if summarised { &first_rows } else { &variant_files },
             samples: &sample_files,
             samples_schema: first.samples_schema.clone(),
             machine: &study.machine,
             surface: SurfaceFiles::of(&study, &station_files),
+            summarised: summarised.then_some(Summarised {
+                summaries: &summaries,
+                kept: &variant_files,
+            }),
         },
         out,
         &description.to_metadata(),
         keep,
+        None,
     )?;
     publish(out)?;
     Ok(MergeReport {
@@ -372,4 +428,50 @@ pub fn merge(
         shards: shards.len(),
         profile,
     })
+}
+
+/// The rows the merged variants.parquet keeps: `asked`, or by default the
+/// rows the shards kept; refused where the shards did not keep them.
+fn merged_rows(shards: &[ShardInfo], asked: Option<VariantRows>) -> Result<VariantRows, DurableError> {
+    let kept = shards[0].kept;
+    let keep = asked.unwrap_or(kept);
+    let holds = match kept {
+        VariantRows::All => true,
+        VariantRows::Flagged => keep != VariantRows::All,
+        VariantRows::None => keep == VariantRows::None,
+    };
+    if !holds {
+        let dirs: Vec<&Path> = shards.iter().map(|s| s.dir.as_path()).collect();
+        return Err(not_shards(
+            &dirs,
+            format!(
+                "the shards' variants.parquet hold {}: a merge cannot keep {}; merge with --keep {} (or rerun the shards with --keep {})",
+                kept.held(),
+                keep.held(),
+                kept.name(),
+                keep.name()
+            ),
+        ));
+    }
+    Ok(keep)
+}
+
+/// The shards' rows of the variants this merge's sensitivity is estimated
+/// from (the first [`sensitivity_variants`]) are in their shard_rows.parquet.
+fn check_first_rows(shards: &[ShardInfo]) -> Result<(), DurableError> {
+    let wanted = sensitivity_variants() as u64;
+    for s in shards {
+        let below = s.summary.as_ref().map_or(0, |summary| summary.rows_below);
+        if s.start < wanted && below < s.end.min(wanted) {
+            return Err(not_shards(
+                &[&s.dir],
+                format!(
+                    "the shard kept the rows of its variants below {} for the sensitivity, this merge's sensitivity reads the first {} (GRINDMC_SENSITIVITY_VARIANTS): merge with the value the shards ran with",
+                    numbers::count(below),
+                    numbers::count(wanted)
+                ),
+            ));
+        }
+    }
+    Ok(())
 }

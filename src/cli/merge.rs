@@ -22,10 +22,12 @@ pub struct MergeArgs {
     pub no_verify: bool,
     /// Which variants' rows the merged variants.parquet keeps: all, flagged
     /// (variants that lost contact, left a force window or failed, every
-    /// segment of them) or none. The shards must have kept all; every
-    /// statistic and sensitivity is computed over all variants.
-    #[arg(long, value_enum, default_value = "all")]
-    pub keep: KeepArg,
+    /// segment of them) or none; by default the rows the shards kept. Every
+    /// statistic and sensitivity is computed over all variants, also from
+    /// shards that kept only flagged rows or none (from the summaries they
+    /// leave); a merge cannot keep rows the shards did not.
+    #[arg(long, value_enum)]
+    pub keep: Option<KeepArg>,
     #[command(flatten)]
     pub verdict: VerdictArgs,
 }
@@ -41,7 +43,7 @@ pub(super) fn merge(args: MergeArgs) -> Result<(), CliError> {
     } = args;
 
     crate::interrupt::install();
-    let report = crate::app::merge(&out, &shards, force, !no_verify, keep.into()).map_err(durable_error)?;
+    let report = crate::app::merge(&out, &shards, force, !no_verify, keep.map(Into::into)).map_err(durable_error)?;
     print!("{}", summary_table(&report.path, &report.stats));
     print!("{}", part_summary(&report.part));
     print!(

@@ -41,6 +41,10 @@ pub const TUNED_STUDY_FILE: &str = "tuned.toml";
 pub const REPORT_FILE: &str = "report.html";
 /// `grindmc compare`'s table when no `--out` is given; its page is [`compare_page`].
 pub const COMPARE_FILE: &str = "compare.parquet";
+/// A shard's statistics for a merge without its rows (`--shard` with `--keep flagged|none`).
+pub const SHARD_SUMMARY_FILE: &str = "shard_summary.json";
+/// A shard's rows of the variants the sensitivity is estimated from, beside [`SHARD_SUMMARY_FILE`].
+pub const SHARD_ROWS_FILE: &str = "shard_rows.parquet";
 /// SHA-256 of every final file of a results folder, written last.
 pub const RESULTS_MANIFEST: &str = "results.sha256";
 /// A results folder's lock file; never deleted (the lock is the OS's
@@ -56,11 +60,15 @@ pub const RESULT_FILES: [&str; 5] = [SEGMENTS_FILE, PART_FILE, VARIANTS_FILE, SA
 /// [`RESULT_FILES`] (`stations.parquet` only with `--keep all`).
 pub const SURFACE_FILES: [&str; 2] = [PROFILE_FILE, STATIONS_FILE];
 
+/// What a shard that keeps only flagged rows (or none) writes besides
+/// [`RESULT_FILES`] for `merge`.
+pub const SHARD_FILES: [&str; 2] = [SHARD_SUMMARY_FILE, SHARD_ROWS_FILE];
+
 /// Every file a results manifest may list: what `run`, `merge`, `sweep`,
 /// `tune` and the rare-event estimators record in it. A line of an
 /// existing manifest naming anything else is not grindmc's and is dropped
 /// when the manifest is rewritten.
-pub const MANIFESTED_FILES: [&str; 14] = [
+pub const MANIFESTED_FILES: [&str; 16] = [
     SEGMENTS_FILE,
     PART_FILE,
     VARIANTS_FILE,
@@ -68,6 +76,8 @@ pub const MANIFESTED_FILES: [&str; 14] = [
     SENSITIVITY_FILE,
     PROFILE_FILE,
     STATIONS_FILE,
+    SHARD_SUMMARY_FILE,
+    SHARD_ROWS_FILE,
     BELT_LIFE_FILE,
     ESTIMATES_FILE,
     DESIGN_POINTS_FILE,

@@ -36,6 +36,7 @@ pub mod safe_file;
 pub mod samples;
 pub mod segments;
 pub mod sensitivity;
+pub mod shard_summary;
 pub mod store;
 pub mod sweep;
 pub mod trace;

@@ -21,7 +21,7 @@ use parquet::file::writer::SerializedFileWriter;
 use super::atomic::write_atomically;
 use super::columns::{column, f64_field, field};
 use super::description::VariantRows;
-use super::files::VARIANTS_FILE;
+use super::files::{SHARD_ROWS_FILE, VARIANTS_FILE};
 use super::metadata::RunMetadata;
 use super::parquet::{
     open_file, open_reader, parquet_error, projected_builder, read_footer, schema_with_run_metadata, write_file_atomic,
@@ -744,25 +744,67 @@ pub(crate) fn write_variants(
     if keep == VariantRows::All && concatenate_variants_atomic(out, VARIANTS_FILE, meta, variant_files, n_seg)? {
         return Ok(());
     }
+    write_selected_rows(
+        out,
+        VARIANTS_FILE,
+        meta,
+        variant_files,
+        n_seg,
+        |batch, file| match keep {
+            VariantRows::All => Ok(Some(batch)),
+            VariantRows::None => Ok(None),
+            VariantRows::Flagged => only_variants(&batch, flagged)
+                .map(Some)
+                .map_err(|message| OutputError::Invalid {
+                    path: file.to_path_buf(),
+                    message,
+                }),
+        },
+    )
+}
+
+/// Writes `DIR/shard_rows.parquet` (the variants.parquet schema): the rows
+/// of `files` of the variants below `below`, those the sensitivity of a
+/// merge is estimated from.
+pub(crate) fn write_first_variants(
+    out: &Path,
+    meta: &RunMetadata,
+    variant_files: &[PathBuf],
+    n_seg: usize,
+    below: u64,
+) -> Result<(), OutputError> {
+    write_selected_rows(out, SHARD_ROWS_FILE, meta, variant_files, n_seg, |batch, file| {
+        let variant = column::<UInt64Array>(&batch, "variant").map_err(|message| OutputError::Invalid {
+            path: file.to_path_buf(),
+            message,
+        })?;
+        let keep: BooleanArray = variant.values().iter().map(|&v| Some(v < below)).collect();
+        arrow_select::filter::filter_record_batch(&batch, &keep)
+            .map(Some)
+            .map_err(|e| OutputError::Invalid {
+                path: file.to_path_buf(),
+                message: e.to_string(),
+            })
+    })
+}
+
+/// Writes `DIR/NAME` in the variants.parquet layout (segment-major) from
+/// the rows of `files` that `select` keeps of each batch (`None`: none).
+fn write_selected_rows(
+    out: &Path,
+    name: &str,
+    meta: &RunMetadata,
+    variant_files: &[PathBuf],
+    n_seg: usize,
+    select: impl Fn(RecordBatch, &Path) -> Result<Option<RecordBatch>, OutputError>,
+) -> Result<(), OutputError> {
     let footers = Footers::of(variant_files);
-    write_variants_atomic(out, VARIANTS_FILE, meta, |sink| {
+    write_variants_atomic(out, name, meta, |sink| {
         for j in 0..n_seg {
             for (k, file) in variant_files.iter().enumerate() {
-                for_each_segment_batch(footers.get(k), file, j, None, |batch| {
-                    let rows = match keep {
-                        VariantRows::All => batch,
-                        VariantRows::None => return Ok(()),
-                        VariantRows::Flagged => {
-                            only_variants(&batch, flagged).map_err(|message| OutputError::Invalid {
-                                path: file.clone(),
-                                message,
-                            })?
-                        }
-                    };
-                    match rows.num_rows() {
-                        0 => Ok(()),
-                        _ => sink.write(&rows),
-                    }
+                for_each_segment_batch(footers.get(k), file, j, None, |batch| match select(batch, file)? {
+                    Some(rows) if rows.num_rows() > 0 => sink.write(&rows),
+                    _ => Ok(()),
                 })?;
             }
         }

@@ -10,9 +10,13 @@ pub mod rare;
 pub mod sensitivity;
 pub mod step_error;
 pub mod verdict;
+pub mod windows;
+
+use serde::{Deserialize, Serialize};
 
 use crate::model::VariantOutcome;
-pub use part::{PartColumns, PartStats, SegmentRule};
+pub use part::{PartColumns, PartCounts, PartStats, SegmentRule};
+use windows::{merged_rank, window_ranks, RankWindow, WindowBuilder};
 
 /// z for a two-sided 95 % interval.
 pub const Z95: f64 = 1.959964;
@@ -139,7 +143,7 @@ pub struct SegmentStats {
 
 /// A segment's acceptable normal force: above `min` (enough removal) and at
 /// most `max` (not pressed too hard), N; either end may be absent.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct ForceWindow {
     pub min: Option<f64>,
     pub max: Option<f64>,
@@ -161,7 +165,7 @@ impl ForceWindow {
 
 /// The band of the finished-surface error on a segment's stations, m
 /// (docs/model.md §16): `min = -tolerance_below`, `max = tolerance_above`.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct SurfaceBand {
     pub min: f64,
     pub max: f64,
@@ -197,7 +201,7 @@ fn share(k: u64, n: u64) -> (Option<f64>, Option<f64>, Option<f64>) {
 
 /// Running mean and sum of squared deviations (Welford), so that means and
 /// standard deviations need no stored column.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct Moments {
     pub n: u64,
     pub mean: f64,
@@ -210,6 +214,25 @@ impl Moments {
         let delta = x - self.mean;
         self.mean += delta / self.n as f64;
         self.m2 += delta * (x - self.mean);
+    }
+
+    /// The moments of `self`'s values and `other`'s together (Chan,
+    /// Golub and LeVeque's pairwise update): equal to pushing both to
+    /// rounding.
+    pub fn combine(self, other: Moments) -> Moments {
+        if other.n == 0 {
+            return self;
+        }
+        if self.n == 0 {
+            return other;
+        }
+        let n = self.n + other.n;
+        let delta = other.mean - self.mean;
+        Moments {
+            n,
+            mean: self.mean + delta * (other.n as f64 / n as f64),
+            m2: self.m2 + other.m2 + delta * delta * (self.n as f64 * (other.n as f64 / n as f64)),
+        }
     }
 
     /// Mean and sample standard deviation (n − 1), as [`mean_sd`].
@@ -267,7 +290,7 @@ pub(crate) type Reread<'a> = &'a mut dyn FnMut(&mut dyn FnMut(&crate::model::Seg
 /// One segment's metrics across variants, failed variants left out:
 /// counts, extremes and running moments, and the three columns its exact
 /// quantiles need while they fit the budget (8 bytes per variant each).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub(crate) struct SegmentColumns {
     pub n_variants: u64,
     pub n_failed: u64,
@@ -287,7 +310,8 @@ pub(crate) struct SegmentColumns {
     /// `None` once any variant has no removal (no Preston coefficient).
     pub removal: Option<Moments>,
     /// The [`quantile_columns`] (the errors only with a band); `None` past
-    /// `budget` values.
+    /// `budget` values. Never part of a [`SegmentSummary`].
+    #[serde(skip)]
     held: Option<[Vec<f64>; QUANTILE_COLUMNS]>,
     budget: usize,
 }
@@ -402,6 +426,92 @@ impl SegmentColumns {
     /// past the budget.
     pub fn statistics(mut self, reread: Reread<'_>) -> Result<SegmentStats, String> {
         let n_ok = self.n_variants - self.n_failed;
+        let q = if n_ok == 0 {
+            [None; QUANTILES.len()]
+        } else {
+            self.quantiles(n_ok, reread)?
+        };
+        Ok(self.statistics_with(q))
+    }
+
+    /// What a shard keeps of this segment for a merge without its rows:
+    /// these counts and moments, and a window around each of
+    /// [`QUANTILES`]' ranks ([`windows`]). `reread` is called only past the budget.
+    pub fn summary(&mut self, reread: Reread<'_>) -> Result<SegmentSummary, String> {
+        let n_ok = self.n_variants - self.n_failed;
+        let used = self.quantile_columns_used();
+        let mut windows = vec![RankWindow::default(); QUANTILES.len()];
+        let wanted: Vec<usize> = (0..QUANTILES.len()).filter(|&i| QUANTILES[i].0 < used).collect();
+        if n_ok > 0 {
+            let ranks = |i: usize| window_ranks(n_ok, QUANTILES[i].1);
+            match &mut self.held {
+                Some(held) => {
+                    for &i in &wanted {
+                        windows[i] = RankWindow::of_values(&mut held[QUANTILES[i].0], ranks(i));
+                    }
+                }
+                None => {
+                    let mut end_ranks: [Vec<u64>; QUANTILE_COLUMNS] = Default::default();
+                    for &i in &wanted {
+                        end_ranks[QUANTILES[i].0].extend(ranks(i));
+                    }
+                    let ends = order::order_statistics(n_ok, &end_ranks, self.budget, &mut |visit| {
+                        reread(&mut |m| visit(quantile_columns(m)))
+                    })?;
+                    let mut next = [0usize; QUANTILE_COLUMNS];
+                    let mut builders: Vec<(usize, usize, WindowBuilder)> = Vec::new();
+                    for &i in &wanted {
+                        let c = QUANTILES[i].0;
+                        builders.push((i, c, WindowBuilder::new(ends[c][next[c]], ends[c][next[c] + 1])));
+                        next[c] += 2;
+                    }
+                    reread(&mut |m| {
+                        let row = quantile_columns(m);
+                        builders.iter_mut().for_each(|(_, c, b)| b.visit(row[*c]));
+                    })?;
+                    for (i, _, builder) in builders {
+                        windows[i] = builder.finish(n_ok);
+                    }
+                }
+            }
+        }
+        let mut columns = self.clone();
+        columns.held = None;
+        Ok(SegmentSummary { columns, windows })
+    }
+
+    /// The counts, extremes and moments of `self`'s variants and `other`'s
+    /// together (the quantile columns are not combined: `held` goes).
+    fn combine(mut self, other: &SegmentColumns) -> SegmentColumns {
+        self.n_variants += other.n_variants;
+        self.n_failed += other.n_failed;
+        self.lost += other.lost;
+        self.over += other.over;
+        self.under += other.under;
+        self.below += other.below;
+        self.above += other.above;
+        self.lowest = match (self.lowest, other.lowest) {
+            (Some(a), Some(b)) => Some(a.min_by_total(b)),
+            (a, b) => a.or(b),
+        };
+        self.highest = match (self.highest, other.highest) {
+            (Some(a), Some(b)) => Some(a.max_by_total(b)),
+            (a, b) => a.or(b),
+        };
+        self.loss_time = self.loss_time.combine(other.loss_time);
+        self.fn_mean = self.fn_mean.combine(other.fn_mean);
+        self.impulse = self.impulse.combine(other.impulse);
+        self.removal = match (self.removal, other.removal) {
+            (Some(a), Some(b)) => Some(a.combine(b)),
+            _ => None,
+        };
+        self.held = None;
+        self
+    }
+
+    /// [`Self::statistics`] with the quantiles `q` (of [`QUANTILES`]) given.
+    fn statistics_with(self, q: [Option<f64>; QUANTILES.len()]) -> SegmentStats {
+        let n_ok = self.n_variants - self.n_failed;
         let window = self.window;
         let over = window.max.map(|_| share(self.over, n_ok));
         let under = window.min.map(|_| share(self.under, n_ok));
@@ -409,16 +519,11 @@ impl SegmentColumns {
         let band = self.band;
         let below = band.map(|_| share(self.below, n_ok));
         let above = band.map(|_| share(self.above, n_ok));
-        let q = if n_ok == 0 {
-            [None; QUANTILES.len()]
-        } else {
-            self.quantiles(n_ok, reread)?
-        };
         let (loss_time_mean, _) = self.loss_time.mean_sd();
         let (fn_mean_mean, fn_mean_sd) = self.fn_mean.mean_sd();
         let (impulse_mean, impulse_sd) = self.impulse.mean_sd();
         let (removal_mean, removal_sd) = self.removal.map_or((None, None), |r| r.mean_sd());
-        Ok(SegmentStats {
+        SegmentStats {
             n_variants: self.n_variants,
             n_failed: self.n_failed,
             p_loss,
@@ -460,7 +565,72 @@ impl SegmentColumns {
             p_above: above.and_then(|s| s.0),
             p_above_lo: above.and_then(|s| s.1),
             p_above_hi: above.and_then(|s| s.2),
-        })
+        }
+    }
+}
+
+/// What a shard keeps of one segment so that `merge` computes the merged
+/// run's statistics without the shard's rows: the segment's counts,
+/// extremes and moments, and a window of the quantile column around each
+/// of [`QUANTILES`]' ranks (empty where the segment has no such column).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub(crate) struct SegmentSummary {
+    columns: SegmentColumns,
+    windows: Vec<RankWindow>,
+}
+
+impl SegmentSummary {
+    /// The statistics of the shards' variants together, shards in variant
+    /// order: counts, extremes and shares exactly a single run's, the
+    /// quantiles too (bit for bit; an error where the windows do not reach
+    /// a rank), means and standard deviations to rounding.
+    pub(crate) fn merged(shards: &[&SegmentSummary]) -> Result<SegmentStats, String> {
+        let (first, rest) = shards.split_first().ok_or("no shards to merge")?;
+        for s in shards {
+            s.check()?;
+        }
+        let columns = rest
+            .iter()
+            .fold(first.columns.clone(), |all, s| all.combine(&s.columns));
+        let n_ok = columns.n_variants - columns.n_failed;
+        let used = columns.quantile_columns_used();
+        let mut q = [None; QUANTILES.len()];
+        for (i, &(c, p)) in QUANTILES.iter().enumerate() {
+            if c >= used || n_ok == 0 {
+                continue;
+            }
+            let windows: Vec<&RankWindow> = shards.iter().map(|s| &s.windows[i]).collect();
+            let at = |rank: u64| merged_rank(&windows, rank);
+            let [lo, hi] = quantile_ranks(n_ok, p);
+            let (v_lo, v_hi) = (at(lo)?, at(hi)?);
+            q[i] = quantile_at(n_ok, p, |rank| if rank == lo { v_lo } else { v_hi });
+        }
+        Ok(columns.statistics_with(q))
+    }
+
+    /// One window per quantile, each as many values as the segment's
+    /// successful variants (or none), each well formed.
+    fn check(&self) -> Result<(), String> {
+        let n_ok = self.columns.n_variants.checked_sub(self.columns.n_failed);
+        let used = self.columns.quantile_columns_used();
+        if self.windows.len() != QUANTILES.len() || n_ok.is_none() {
+            return Err(format!(
+                "a segment summary with {} order-statistic windows (expected {}) or more failed variants than variants",
+                self.windows.len(),
+                QUANTILES.len()
+            ));
+        }
+        for (w, (c, _)) in self.windows.iter().zip(QUANTILES) {
+            w.check()?;
+            let expected = if c < used { n_ok.unwrap_or(0) } else { 0 };
+            if w.n != expected {
+                return Err(format!(
+                    "an order-statistic window of {} values on a segment of {expected} successful variants",
+                    w.n
+                ));
+            }
+        }
+        Ok(())
     }
 }
 

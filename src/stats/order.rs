@@ -17,7 +17,7 @@ pub(crate) fn key(x: f64) -> u64 {
     }
 }
 
-fn from_key(k: u64) -> f64 {
+pub(crate) fn from_key(k: u64) -> f64 {
     f64::from_bits(if k >> 63 == 1 { k & !(1 << 63) } else { !k })
 }
 

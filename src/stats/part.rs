@@ -101,6 +101,18 @@ struct Open {
     defects: Defects,
 }
 
+/// What [`PartColumns`] counted, as a shard keeps it for a merge without its rows.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct PartCounts {
+    pub n_variants: u64,
+    pub n_failed: u64,
+    pub loss: u64,
+    pub over: u64,
+    pub under: u64,
+    pub band: u64,
+    pub scrap: u64,
+}
+
 /// Counts parts, one variant at a time (whole, or row by row in the order
 /// of `variants.parquet`: by variant, then segment).
 #[derive(Clone, Debug)]
@@ -247,6 +259,41 @@ impl PartColumns {
         self.band += later.band;
         self.scrap += later.scrap;
         Ok(self)
+    }
+
+    /// The counts after the last row, for a merge without the rows; an
+    /// error if the last variant's rows were incomplete.
+    pub fn counts(mut self) -> Result<PartCounts, String> {
+        self.close_last()?;
+        Ok(PartCounts {
+            n_variants: self.n_variants,
+            n_failed: self.n_failed,
+            loss: self.loss,
+            over: self.over,
+            under: self.under,
+            band: self.band,
+            scrap: self.scrap,
+        })
+    }
+
+    /// The part's statistics from the counts of shards, judged by `rules`.
+    pub fn of_counts(rules: Vec<SegmentRule>, shards: &[PartCounts]) -> Result<PartStats, String> {
+        let mut columns = PartColumns::new(rules);
+        for c in shards {
+            let parts = [c.loss, c.over, c.under, c.band, c.scrap];
+            let n_ok = c.n_variants.checked_sub(c.n_failed);
+            if n_ok.is_none_or(|n| parts.iter().any(|&k| k > n)) {
+                return Err(format!("a shard's part counts are inconsistent: {c:?}"));
+            }
+            columns.n_variants += c.n_variants;
+            columns.n_failed += c.n_failed;
+            columns.loss += c.loss;
+            columns.over += c.over;
+            columns.under += c.under;
+            columns.band += c.band;
+            columns.scrap += c.scrap;
+        }
+        Ok(columns.shares())
     }
 
     /// The part's statistics after the last row; an error if the last

@@ -1,0 +1,317 @@
+//! Order-statistic windows: what a shard keeps of a quantile column so
+//! that `merge` finds the merged run's order statistics exactly without
+//! the shard's rows (docs/overnight.md, "Shards that keep flagged rows").
+//!
+//! Around the ranks a quantile of the shard's own values interpolates
+//! between, a window keeps every distinct value (as its order key) with
+//! how often it occurs, and how many values lie below the first. Within
+//! the span of its keys a window therefore knows exactly how many of the
+//! shard's values lie below or at any value. The merged run's value at
+//! rank r is the one value v with fewer than r + 1 values below it and at
+//! least r + 1 at or below it, over all shards: found among the windows'
+//! keys where every shard's count is known there, and otherwise refused.
+//! Shards of one run are samples of one distribution, so a shard's rank of
+//! the merged quantile lies within a few standard deviations of binomial
+//! rank noise (√(n·p·(1 − p))) of its own: a window of
+//! [`WINDOW_SIGMAS`] of them on each side misses with a probability far
+//! below any other risk of a run.
+
+use serde::{Deserialize, Serialize};
+
+use super::order::{from_key, key};
+
+/// Ranks a window reaches beyond its quantile's ranks on each side, in
+/// standard deviations of the shard's rank of that quantile.
+pub(crate) const WINDOW_SIGMAS: f64 = 6.0;
+
+/// Ranks added to each side besides [`WINDOW_SIGMAS`], for short shards
+/// and quantiles near 0 or 1, where the binomial spread is under a rank.
+pub(crate) const WINDOW_SLACK: u64 = 16;
+
+/// A shard's values of one column around one quantile's ranks.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct RankWindow {
+    /// Values of the column in the shard.
+    pub n: u64,
+    /// Values below the first key's.
+    pub below: u64,
+    /// Ascending distinct order keys ([`super::order::key`]): every value of
+    /// the shard between the first and the last is one of them.
+    pub keys: Vec<u64>,
+    /// How many of the shard's values have each key.
+    pub counts: Vec<u64>,
+}
+
+/// The ranks (from 0) a window of quantile `p` of `n ≥ 1` values spans:
+/// the quantile's two interpolation ranks widened by
+/// [`WINDOW_SIGMAS`]·√(n·p·(1 − p)) + [`WINDOW_SLACK`] on each side.
+pub(crate) fn window_ranks(n: u64, p: f64) -> [u64; 2] {
+    let [lo, hi] = super::quantile_ranks(n, p);
+    let p = p.clamp(0.0, 1.0);
+    let spread = (WINDOW_SIGMAS * (n as f64 * p * (1.0 - p)).sqrt()).ceil() as u64 + WINDOW_SLACK;
+    [lo.saturating_sub(spread), (hi + spread).min(n - 1)]
+}
+
+/// Gathers one window in a pass over the column, once the values at its
+/// two end ranks are known: the values strictly between them are held
+/// (at most the ranks between), the ends' ties and the values below only
+/// counted.
+#[derive(Clone, Debug)]
+pub(crate) struct WindowBuilder {
+    lo: u64,
+    hi: u64,
+    below: u64,
+    at_lo: u64,
+    at_hi: u64,
+    inside: Vec<u64>,
+}
+
+impl WindowBuilder {
+    /// A window from the value `first` at its lowest rank to `last` at its highest.
+    pub(crate) fn new(first: f64, last: f64) -> Self {
+        WindowBuilder {
+            lo: key(first),
+            hi: key(last),
+            below: 0,
+            at_lo: 0,
+            at_hi: 0,
+            inside: Vec::new(),
+        }
+    }
+
+    pub(crate) fn visit(&mut self, x: f64) {
+        let k = key(x);
+        if k < self.lo {
+            self.below += 1;
+        } else if k == self.lo {
+            self.at_lo += 1;
+        } else if k == self.hi {
+            self.at_hi += 1;
+        } else if k < self.hi {
+            self.inside.push(k);
+        }
+    }
+
+    /// The window over the `n` values the pass visited.
+    pub(crate) fn finish(mut self, n: u64) -> RankWindow {
+        self.inside.sort_unstable();
+        let mut keys = vec![self.lo];
+        let mut counts = vec![self.at_lo];
+        for k in self.inside {
+            match keys.last() {
+                Some(&last) if last == k => *counts.last_mut().expect("a key has a count") += 1,
+                _ => {
+                    keys.push(k);
+                    counts.push(1);
+                }
+            }
+        }
+        if self.hi != self.lo {
+            keys.push(self.hi);
+            counts.push(self.at_hi);
+        }
+        RankWindow {
+            n,
+            below: self.below,
+            keys,
+            counts,
+        }
+    }
+}
+
+impl RankWindow {
+    /// The window of ranks `ranks` of `values` (the ends found by
+    /// selection, then one pass); `values` is left reordered.
+    pub(crate) fn of_values(values: &mut [f64], ranks: [u64; 2]) -> RankWindow {
+        let ends = super::order::select_ranks(values, &ranks);
+        let mut builder = WindowBuilder::new(ends[0], ends[1]);
+        values.iter().for_each(|&x| builder.visit(x));
+        builder.finish(values.len() as u64)
+    }
+
+    /// Whether the shard's counts below and at `k` are known: `k` within
+    /// the keys' span, or beyond an end past which no value lies.
+    fn knows(&self, k: u64) -> bool {
+        let total: u64 = self.below + self.counts.iter().sum::<u64>();
+        let (Some(&first), Some(&last)) = (self.keys.first(), self.keys.last()) else {
+            return self.n == 0;
+        };
+        (k >= first || self.below == 0) && (k <= last || total == self.n)
+    }
+
+    /// The shard's values with keys below `k` and at or below `k`, where [`Self::knows`] it.
+    fn counts_at(&self, k: u64) -> (u64, u64) {
+        let less = self.keys.partition_point(|&x| x < k);
+        let at_most = self.keys.partition_point(|&x| x <= k);
+        let sum = |upto: usize| self.below + self.counts[..upto].iter().sum::<u64>();
+        (sum(less), sum(at_most))
+    }
+
+    /// The keys are ascending and distinct, one count each, and the counts
+    /// no more than the values: what a window read from a file must be.
+    pub(crate) fn check(&self) -> Result<(), String> {
+        let ascending = self.keys.windows(2).all(|w| w[0] < w[1]);
+        let counted = self.counts.iter().try_fold(self.below, |s, &c| s.checked_add(c));
+        if !ascending || self.keys.len() != self.counts.len() || counted.is_none_or(|c| c > self.n) {
+            return Err(format!(
+                "an order-statistic window of {} values is malformed ({} keys, {} counts, ascending: {ascending})",
+                self.n,
+                self.keys.len(),
+                self.counts.len()
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The value at rank `rank` (from 0) of the union of the shards' columns
+/// whose windows are `windows`, exactly as a sort of all of their values
+/// would place it; an error where the windows do not reach it.
+pub(crate) fn merged_rank(windows: &[&RankWindow], rank: u64) -> Result<f64, String> {
+    let n: u64 = windows.iter().map(|w| w.n).sum();
+    if rank >= n {
+        return Err(format!("rank {rank} of {n} values"));
+    }
+    let mut candidates: Vec<u64> = windows
+        .iter()
+        .flat_map(|w| w.keys.iter().copied())
+        .filter(|&k| windows.iter().all(|w| w.knows(k)))
+        .collect();
+    candidates.sort_unstable();
+    candidates.dedup();
+    let counts = |k: u64| {
+        windows.iter().fold((0u64, 0u64), |(less, at_most), w| {
+            let (l, a) = w.counts_at(k);
+            (less + l, at_most + a)
+        })
+    };
+    // The first candidate with more than `rank` values at or below it.
+    let first = candidates.partition_point(|&k| counts(k).1 <= rank);
+    match candidates.get(first) {
+        Some(&k) if counts(k).0 <= rank => Ok(from_key(k)),
+        _ => Err(format!(
+            "the shards' order-statistic windows do not reach rank {rank} of the merged {n} values"
+        )),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The value at `rank` of all `columns` together, by a full sort.
+    fn sorted_rank(columns: &[Vec<f64>], rank: u64) -> f64 {
+        let mut all: Vec<f64> = columns.concat();
+        all.sort_by(f64::total_cmp);
+        all[rank as usize]
+    }
+
+    /// Each column's window of quantile `p`.
+    fn windows_of(columns: &[Vec<f64>], p: f64) -> Vec<RankWindow> {
+        columns
+            .iter()
+            .filter(|c| !c.is_empty())
+            .map(|c| RankWindow::of_values(&mut c.clone(), window_ranks(c.len() as u64, p)))
+            .collect()
+    }
+
+    /// Columns of one distribution split unevenly into shards: the merged
+    /// run's value at each quantile's two ranks, from the windows alone,
+    /// is the full sort's, bit for bit, whatever the ties (a mass of exact
+    /// zeros as `fn_min` has where contact is lost, a discrete column, a
+    /// continuous one, negative values and -0.0).
+    #[test]
+    fn the_merged_ranks_are_the_full_sorts_whatever_the_split_and_ties() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let draws: [Box<dyn Fn(&mut rand_chacha::ChaCha8Rng) -> f64>; 4] = [
+            Box::new(|r| {
+                if r.random::<f64>() < 0.3 {
+                    0.0
+                } else {
+                    r.random::<f64>() * 50.0
+                }
+            }),
+            Box::new(|r| (r.random::<f64>() * 5.0).floor()),
+            Box::new(|r| r.random::<f64>() - 0.5),
+            Box::new(|r| if r.random::<bool>() { -0.0 } else { 0.0 }),
+        ];
+        for draw in &draws {
+            for sizes in [vec![1, 2, 3], vec![5_000, 17, 12_000, 0, 800], vec![40_000, 40_000]] {
+                let columns: Vec<Vec<f64>> = sizes
+                    .iter()
+                    .map(|&m| (0..m).map(|_| draw(&mut rng)).collect())
+                    .collect();
+                let n: u64 = sizes.iter().sum::<usize>() as u64;
+                for p in [0.01, 0.05, 0.5, 0.95, 0.99] {
+                    let windows = windows_of(&columns, p);
+                    let refs: Vec<&RankWindow> = windows.iter().collect();
+                    for rank in super::super::quantile_ranks(n, p) {
+                        let merged = merged_rank(&refs, rank).unwrap();
+                        let expected = sorted_rank(&columns, rank);
+                        assert_eq!(
+                            merged.to_bits(),
+                            expected.to_bits(),
+                            "p {p} rank {rank} sizes {sizes:?}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// Shards whose values do not overlap (one far above the other) place
+    /// the merged median outside what either window kept: refused, never
+    /// answered with a neighbouring value.
+    #[test]
+    fn windows_that_do_not_reach_the_rank_are_refused() {
+        let low: Vec<f64> = (0..10_000).map(|i| i as f64).collect();
+        let high: Vec<f64> = (0..10_000).map(|i| 1e6 + i as f64).collect();
+        let columns = [low, high];
+        let windows = windows_of(&columns, 0.25);
+        let refs: Vec<&RankWindow> = windows.iter().collect();
+        // The merged 25 % rank is the low shard's median: far outside its 25 % window.
+        let rank = super::super::quantile_ranks(20_000, 0.25)[0];
+        assert_eq!(sorted_rank(&columns, rank), 4_999.0);
+        let err = merged_rank(&refs, rank).unwrap_err();
+        assert!(err.contains("do not reach rank 4999"), "{err}");
+    }
+
+    /// A window keeps the ties at its ends as counts, not values: a column
+    /// of a million zeros and a few ones is a window of two keys.
+    #[test]
+    fn ties_at_a_windows_ends_are_counted_not_held() {
+        let mut values = vec![0.0; 1_000_000];
+        values.extend([1.0; 10]);
+        let w = RankWindow::of_values(&mut values, window_ranks(1_000_010, 0.95));
+        assert_eq!((w.below, w.keys.len(), w.counts.clone()), (0, 1, vec![1_000_000]));
+        let w = RankWindow::of_values(&mut values, [999_990, 1_000_009]);
+        assert_eq!((w.below, w.counts.clone()), (0, vec![1_000_000, 10]));
+        w.check().unwrap();
+    }
+
+    /// A window read from a file is checked: keys out of order, a count
+    /// missing, or more values counted than the column has.
+    #[test]
+    fn malformed_windows_are_refused() {
+        let good = RankWindow {
+            n: 10,
+            below: 2,
+            keys: vec![key(1.0), key(2.0)],
+            counts: vec![3, 4],
+        };
+        good.check().unwrap();
+        let unordered = RankWindow {
+            keys: vec![key(2.0), key(1.0)],
+            ..good.clone()
+        };
+        let short = RankWindow {
+            counts: vec![3],
+            ..good.clone()
+        };
+        let too_many = RankWindow { n: 8, ..good.clone() };
+        for bad in [unordered, short, too_many] {
+            assert!(bad.check().is_err(), "{bad:?}");
+        }
+    }
+}
