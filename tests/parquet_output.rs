@@ -526,121 +526,128 @@ fn merge_keep_writes_what_a_single_run_with_that_keep_writes() {
 
 /// Shards run with `--keep flagged` (or `none`) merge to what a single run
 /// with that `--keep` writes: variants.parquet, part.parquet, samples and
-/// sensitivity column for column, segments.parquet's counts, shares and
-/// quantiles bit for bit and its means and standard deviations to
-/// rounding (they are combined from the shards' moments). The shards'
-/// quantiles are computed past a small quantile budget (the streamed
-/// path), the sensitivity from the first 400 variants, which span two of
-/// the three shards. A merge cannot keep rows the shards did not keep.
+/// sensitivity column for column, segments.parquet's and profile.parquet's
+/// counts, shares and quantiles bit for bit and their means and standard
+/// deviations to rounding (they are combined from the shards' moments).
+/// Both studies: the short one, its quantiles computed past a small
+/// quantile budget (the streamed path), and the basin mixer with its
+/// finished-surface stations, past a small profile budget. The
+/// sensitivity comes from the first 400 variants, which span two of the
+/// three shards. A merge cannot keep rows the shards did not keep.
 #[test]
 fn shards_that_keep_flagged_rows_merge_to_the_single_runs_results() {
     use crate::common::{grindmc_cpu, output_text, path_arg, read_batch};
 
     let dir = tempfile::tempdir().expect("temp dir");
-    let study = crate::common::study_path("bench/basin-mixer-short.toml");
     let cli = |args: &[&str]| {
         grindmc_cpu(args)
             .env("GRINDMC_SENSITIVITY_VARIANTS", "400")
             .env("GRINDMC_QUANTILE_BUDGET", "50")
+            .env("GRINDMC_PROFILE_BUDGET", "200")
             .output()
             .expect("run grindmc")
     };
-    let run = |name: &str, extra: &[&str]| {
-        let out = dir.path().join(name);
-        let mut args = vec!["run", path_arg(&study), "--variants", "900", "--batch-size", "128"];
-        args.extend_from_slice(extra);
-        args.extend_from_slice(&["--out", path_arg(&out)]);
-        let o = cli(&args);
-        assert!(o.status.success(), "{name}: {}", output_text(&o));
-        out
-    };
-    let moments = [
-        "loss_time_mean",
-        "fn_mean_mean",
-        "fn_mean_sd",
-        "impulse_mean",
-        "impulse_sd",
-        "removal_mean",
-        "removal_sd",
+    let studies = [
+        ("short", crate::common::study_path("bench/basin-mixer-short.toml")),
+        ("surface", crate::common::study_path("basin-mixer.toml")),
     ];
-    for keep in ["flagged", "none"] {
-        let single = run(&format!("single-{keep}"), &["--keep", keep]);
-        let shards: Vec<_> = (0..3)
-            .map(|k| run(&format!("{keep}-{k}"), &["--keep", keep, "--shard", &format!("{k}/3")]))
-            .collect();
-        let merged = dir.path().join(format!("merged-{keep}"));
-        let o = cli(&[
-            "merge",
-            path_arg(&merged),
-            path_arg(&shards[2]),
-            path_arg(&shards[0]),
-            path_arg(&shards[1]),
-        ]);
-        assert!(o.status.success(), "merge of --keep {keep} shards: {}", output_text(&o));
-        let rows = grindmc::output::parquet::read_table(&merged.join(VARIANTS_FILE)).expect("merged variants");
-        assert_eq!(rows.metadata.get("grindmc.variant_rows"), Some(keep));
-        let mut files = vec![PART_FILE, SAMPLES_FILE, SENSITIVITY_FILE];
-        match keep {
-            "flagged" => files.push(VARIANTS_FILE),
-            _ => assert_eq!(
-                rows.batches.iter().map(|b| b.num_rows()).sum::<usize>(),
-                0,
-                "--keep none"
-            ),
-        }
-        for file in files {
-            let (got, want) = (read_batch(&merged.join(file)), read_batch(&single.join(file)));
-            assert_eq!(got.schema().fields(), want.schema().fields(), "--keep {keep}: {file}");
-            assert_eq!(got.columns(), want.columns(), "--keep {keep}: {file}");
-        }
-        let (got, want) = (
-            read_batch(&merged.join(SEGMENTS_FILE)),
-            read_batch(&single.join(SEGMENTS_FILE)),
-        );
-        assert_eq!(got.schema().fields(), want.schema().fields(), "--keep {keep}: segments");
-        let mut quantiles = 0;
-        for (k, field) in want.schema().fields().iter().enumerate() {
-            let (g, w) = (got.column(k), want.column(k));
-            if !moments.contains(&field.name().as_str()) {
-                assert_eq!(g, w, "--keep {keep}: segments.parquet {}", field.name());
-                quantiles += field.name().contains("_p") as usize;
-                continue;
+    for (label, study) in &studies {
+        let run = |name: &str, extra: &[&str]| {
+            let out = dir.path().join(format!("{label}-{name}"));
+            let mut args = vec!["run", path_arg(study), "--variants", "900", "--batch-size", "128"];
+            args.extend_from_slice(&["--time-step", "1e-3"]);
+            args.extend_from_slice(extra);
+            args.extend_from_slice(&["--out", path_arg(&out)]);
+            let o = cli(&args);
+            assert!(o.status.success(), "{name}: {}", output_text(&o));
+            out
+        };
+        for keep in ["flagged", "none"] {
+            let single = run(&format!("single-{keep}"), &["--keep", keep]);
+            let shards: Vec<_> = (0..3)
+                .map(|k| run(&format!("{keep}-{k}"), &["--keep", keep, "--shard", &format!("{k}/3")]))
+                .collect();
+            let merged = dir.path().join(format!("{label}-merged-{keep}"));
+            let o = cli(&[
+                "merge",
+                path_arg(&merged),
+                path_arg(&shards[2]),
+                path_arg(&shards[0]),
+                path_arg(&shards[1]),
+            ]);
+            let when = format!("{label}, --keep {keep}");
+            assert!(o.status.success(), "merge of {when} shards: {}", output_text(&o));
+            let rows = grindmc::output::parquet::read_table(&merged.join(VARIANTS_FILE)).expect("merged variants");
+            assert_eq!(rows.metadata.get("grindmc.variant_rows"), Some(keep));
+            let mut files = vec![PART_FILE, SAMPLES_FILE, SENSITIVITY_FILE];
+            match keep {
+                "flagged" => files.push(VARIANTS_FILE),
+                _ => assert_eq!(rows.batches.iter().map(|b| b.num_rows()).sum::<usize>(), 0, "{when}"),
             }
-            let (g, w) = (
-                g.as_any().downcast_ref::<Float64Array>().unwrap(),
-                w.as_any().downcast_ref::<Float64Array>().unwrap(),
+            for file in files {
+                let (got, want) = (read_batch(&merged.join(file)), read_batch(&single.join(file)));
+                assert_eq!(got.schema().fields(), want.schema().fields(), "{when}: {file}");
+                assert_eq!(got.columns(), want.columns(), "{when}: {file}");
+            }
+            let quantiles = assert_same_but_moments_rounding(&merged, &single, SEGMENTS_FILE, &when);
+            assert!(
+                quantiles >= 7,
+                "{when}: the quantile columns were compared ({quantiles})"
             );
-            for r in 0..w.len() {
-                assert_eq!(g.is_null(r), w.is_null(r), "{} row {r}", field.name());
-                if !w.is_null(r) {
-                    let (a, b) = (g.value(r), w.value(r));
-                    assert!(
-                        (a - b).abs() <= 1e-12 * b.abs().max(1e-300),
-                        "--keep {keep}: {} row {r}: merged {a} vs single {b}",
-                        field.name()
-                    );
-                }
+            assert_eq!(merged.join(PROFILE_FILE).is_file(), *label == "surface", "{when}");
+            if *label == "surface" {
+                let quantiles = assert_same_but_moments_rounding(&merged, &single, PROFILE_FILE, &when);
+                assert_eq!(quantiles, 3, "{when}: the profile's quantiles");
+            }
+            // The merged rows are the shards': no more can be kept.
+            let more = dir.path().join(format!("{label}-more-{keep}"));
+            let all = [&shards[0], &shards[1], &shards[2]].map(|s| path_arg(s));
+            let o = cli(&["merge", path_arg(&more), all[0], all[1], all[2], "--keep", "all"]);
+            assert_eq!(o.status.code(), Some(2), "{}", output_text(&o));
+            assert!(
+                output_text(&o).contains("a merge cannot keep every variant's rows"),
+                "{}",
+                output_text(&o)
+            );
+        }
+    }
+}
+
+/// `file` of results `a` and `b` holds the same columns, equal value for
+/// value except the means and standard deviations, equal to 1e-12
+/// relative; returns how many quantile columns (`…_pNN`) it compared.
+fn assert_same_but_moments_rounding(a: &std::path::Path, b: &std::path::Path, file: &str, when: &str) -> usize {
+    use crate::common::read_batch;
+    let (got, want) = (read_batch(&a.join(file)), read_batch(&b.join(file)));
+    assert_eq!(got.schema().fields(), want.schema().fields(), "{when}: {file}");
+    let mut quantiles = 0;
+    for (k, field) in want.schema().fields().iter().enumerate() {
+        let name = field.name().as_str();
+        let (g, w) = (got.column(k), want.column(k));
+        if !(name.ends_with("_mean") || name.ends_with("_sd")) {
+            assert_eq!(g, w, "{when}: {file} {name}");
+            quantiles += name
+                .rsplit('_')
+                .next()
+                .is_some_and(|p| p.starts_with('p') && p[1..].parse::<u32>().is_ok()) as usize;
+            continue;
+        }
+        let (g, w) = (
+            g.as_any().downcast_ref::<Float64Array>().unwrap(),
+            w.as_any().downcast_ref::<Float64Array>().unwrap(),
+        );
+        for r in 0..w.len() {
+            assert_eq!(g.is_null(r), w.is_null(r), "{when}: {file} {name} row {r}");
+            if !w.is_null(r) {
+                let (x, y) = (g.value(r), w.value(r));
+                assert!(
+                    (x - y).abs() <= 1e-12 * y.abs().max(1e-300),
+                    "{when}: {file} {name} row {r}: merged {x} vs single {y}"
+                );
             }
         }
-        assert!(quantiles >= 7, "the quantile columns were compared ({quantiles})");
-        // The merged rows are the shards': all of them can be kept, not more.
-        let more = dir.path().join(format!("more-{keep}"));
-        let o = cli(&[
-            "merge",
-            path_arg(&more),
-            path_arg(&shards[0]),
-            path_arg(&shards[1]),
-            path_arg(&shards[2]),
-            "--keep",
-            "all",
-        ]);
-        assert_eq!(o.status.code(), Some(2), "{}", output_text(&o));
-        assert!(
-            output_text(&o).contains("a merge cannot keep every variant's rows"),
-            "{}",
-            output_text(&o)
-        );
     }
+    quantiles
 }
 
 /// `run --keep`: flagged keeps exactly the rows of the variants that lost

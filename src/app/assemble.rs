@@ -22,12 +22,12 @@ use crate::output::profile::{
 use crate::output::samples::{self, SampleCursor, SamplesSchema};
 use crate::output::segments::write_segments;
 use crate::output::sensitivity::write_sensitivity;
-use crate::output::shard_summary::ShardSummary;
+use crate::output::shard_summary::{ShardSummary, SHARD_SUMMARY_FORMAT};
 use crate::output::variants::{
     for_each_segment_row, rows_in_variant_order, write_first_variants, write_variants, Footers,
 };
 use crate::output::OutputError;
-use crate::stats::profile::{station_statistics, station_statistics_streamed, StationStats};
+use crate::stats::profile::{station_statistics, station_statistics_streamed, StationStats, StationSummary};
 use crate::stats::sensitivity::{RankedInput, Sensitivity};
 use crate::stats::{PartColumns, PartCounts, PartStats, SegmentRule, SegmentStats, SegmentSummary};
 use crate::study::MachineSpec;
@@ -384,18 +384,6 @@ pub(crate) fn assemble(
     }
     let sensitivity = with_part_sensitivity(per_segment, &inputs, n_kept);
     stop_point()?;
-    if let Some(shard) = shard {
-        let below = sensitivity_variants as u64;
-        ShardSummary::new(
-            shard.study_sha256.to_string(),
-            shard.variant_range,
-            below,
-            scan.counts,
-            summaries,
-        )
-        .write(out)?;
-        write_first_variants(out, meta, variant_files, n_seg, below)?;
-    }
     let targets = crate::output::part::PartTargets {
         scrap: path.part_scrap_target,
         band: path.part_band_target,
@@ -403,10 +391,34 @@ pub(crate) fn assemble(
     write_part(out, &scan.part, targets, meta)?;
     stop_point()?;
     write_sensitivity(out, path, &sensitivity, meta)?;
-    let profile = match &files.surface {
-        Some(surface) => Some(assemble_surface(path, surface, out, meta, keep, n_kept)?),
-        None => None,
+    let (profile, stations) = match &files.surface {
+        Some(surface) => {
+            let write = SurfaceWrite {
+                keep,
+                variants: n_kept,
+                summarise: shard.is_some(),
+                merged_from: files.summarised.as_ref().map(|s| s.summaries),
+            };
+            let (profile, stations) = assemble_surface(path, surface, out, meta, write)?;
+            (Some(profile), stations)
+        }
+        None => (None, Vec::new()),
     };
+    if let Some(shard) = shard {
+        stop_point()?;
+        let below = sensitivity_variants as u64;
+        ShardSummary {
+            format: SHARD_SUMMARY_FORMAT,
+            study_sha256: shard.study_sha256.to_string(),
+            variant_range: shard.variant_range,
+            rows_below: below,
+            part: scan.counts,
+            segments: summaries,
+            stations,
+        }
+        .write(out)?;
+        write_first_variants(out, meta, variant_files, n_seg, below)?;
+    }
     stop_point()?;
     // segments.parquet last: its presence marks a complete set.
     write_segments(out, path, &stats, meta)?;
@@ -472,19 +484,42 @@ fn assemble_surface(
     surface: &SurfaceFiles<'_>,
     out: &Path,
     meta: &RunMetadata,
-    keep: VariantRows,
-    variants: usize,
-) -> Result<Profile, DurableError> {
+    write: SurfaceWrite<'_>,
+) -> Result<(Profile, Vec<StationSummary>), DurableError> {
     let places = &surface.places;
     let band = |i: usize| match places.judged[i] {
         true => path.band.get(places.segment[i] as usize).copied().flatten(),
         false => None,
     };
+    let invalid = |message: String| OutputError::Invalid {
+        path: out.join(crate::output::files::PROFILE_FILE),
+        message,
+    };
     let mut stats: Vec<StationStats> = Vec::with_capacity(places.len());
+    let mut summaries: Vec<StationSummary> = Vec::new();
     let budget = profile_budget();
-    if variants <= budget {
+    if let Some(shards) = write.merged_from {
+        // From the shards' summaries: no station's errors are read.
+        if let Some(other) = shards.iter().find(|s| s.stations.len() != places.len()) {
+            return Err(invalid(format!(
+                "a shard's summary has {} stations, the study {}",
+                other.stations.len(),
+                places.len()
+            ))
+            .into());
+        }
+        for i in 0..places.len() {
+            let station: Vec<&StationSummary> = shards.iter().map(|s| &s.stations[i]).collect();
+            let merged = StationSummary::merged(&station, band(i)).map_err(|e| {
+                invalid(format!(
+                    "station {i}: {e}; merge shards that kept every row (--keep all)"
+                ))
+            })?;
+            stats.push(merged);
+        }
+    } else if write.variants <= budget {
         // Groups of stations whose columns fit the budget, held.
-        let group = (budget / variants.max(1)).clamp(1, places.len().max(1));
+        let group = (budget / write.variants.max(1)).clamp(1, places.len().max(1));
         for start in (0..places.len()).step_by(group) {
             stop_point()?;
             let range = start..(start + group).min(places.len());
@@ -492,35 +527,55 @@ fn assemble_surface(
             stats.par_extend(
                 columns
                     .par_iter()
-                    .zip(range)
+                    .zip(range.clone())
                     .map(|(errors, i)| station_statistics(errors, band(i))),
             );
+            if write.summarise {
+                let held = columns.par_iter().zip(range).map(|(errors, i)| {
+                    StationSummary::streamed(band(i), usize::MAX, &mut |visit| {
+                        errors.iter().for_each(|&e| visit(e));
+                        Ok(())
+                    })
+                });
+                summaries.extend(held.collect::<Result<Vec<_>, String>>().map_err(invalid)?);
+            }
         }
     } else {
         // One station at a time, its column streamed: exact order
         // statistics in passes over the files, at most the budget held.
         for i in 0..places.len() {
             stop_point()?;
-            let station = station_statistics_streamed(band(i), budget, &mut |visit| {
+            let mut pass = |visit: &mut dyn FnMut(f32)| {
                 for_each_station_error(surface.stations, i, visit).map_err(|e| e.to_string())
-            })
-            .map_err(|message| OutputError::Invalid {
-                path: out.join(crate::output::files::PROFILE_FILE),
-                message,
-            })?;
-            stats.push(station);
+            };
+            stats.push(station_statistics_streamed(band(i), budget, &mut pass).map_err(invalid)?);
+            if write.summarise {
+                summaries.push(StationSummary::streamed(band(i), budget, &mut pass).map_err(invalid)?);
+            }
         }
     }
     stop_point()?;
     write_profile(out, places, &stats, meta)?;
-    if keep == VariantRows::All {
+    if write.keep == VariantRows::All && write.merged_from.is_none() {
         stop_point()?;
         write_stations(out, surface.stations, places.len(), meta)?;
     }
-    Ok(Profile {
+    let profile = Profile {
         places: places.clone(),
         stats,
-    })
+    };
+    Ok((profile, summaries))
+}
+
+/// What [`assemble_surface`] writes and from what.
+struct SurfaceWrite<'a> {
+    keep: VariantRows,
+    /// The variants that did not fail.
+    variants: usize,
+    /// Whether a shard's summary of each station is wanted.
+    summarise: bool,
+    /// Shards' summaries to merge the profile from, instead of the stations files.
+    merged_from: Option<&'a [ShardSummary]>,
 }
 
 /// What each segment's analysis reads: the files, and their footers where

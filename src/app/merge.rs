@@ -379,13 +379,15 @@ pub fn merge(
     let sample_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(SAMPLES_FILE)).collect();
     let study = recorded_study(first)?;
     let station_files: Vec<PathBuf> = shards.iter().map(|s| s.dir.join(STATIONS_FILE)).collect();
-    if study.surface.is_some() {
+    // Shards that kept every row merge the profile from their stations'
+    // errors (the others from their summaries).
+    if study.surface.is_some() && !summarised {
         for (shard, file) in shards.iter().zip(&station_files) {
             if !file.is_file() {
                 return Err(not_shards(
                     &[&shard.dir],
                     format!(
-                        "the study has [surface] and the shard has no {STATIONS_FILE}: the profile's merge needs every station's error; rerun the shard with --keep all"
+                        "the study has [surface] and the shard has no {STATIONS_FILE}: rerun the shard with --keep all"
                     ),
                 ));
             }

@@ -15,6 +15,7 @@ use super::atomic::write_text_atomic;
 use super::files::SHARD_SUMMARY_FILE;
 use super::safe_file::read_text_limited;
 use super::OutputError;
+use crate::stats::profile::StationSummary;
 use crate::stats::{PartCounts, SegmentSummary};
 
 /// The most bytes a shard summary may have when read: windows grow with
@@ -23,11 +24,13 @@ use crate::stats::{PartCounts, SegmentSummary};
 pub(crate) const MAX_SHARD_SUMMARY_BYTES: u64 = 1 << 30;
 
 /// The layout of [`ShardSummary`]; a summary of another is refused.
-const SHARD_SUMMARY_FORMAT: u32 = 1;
+pub(crate) const SHARD_SUMMARY_FORMAT: u32 = 1;
 
 /// One shard's summary.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub(crate) struct ShardSummary {
+    /// [`SHARD_SUMMARY_FORMAT`].
+    #[serde(default)]
     pub format: u32,
     /// The study the shard ran (as its results record it).
     pub study_sha256: String,
@@ -38,26 +41,11 @@ pub(crate) struct ShardSummary {
     pub part: PartCounts,
     /// One per segment, in path order.
     pub segments: Vec<SegmentSummary>,
+    /// One per finished-surface station, in path order (none without `[surface]`).
+    pub stations: Vec<StationSummary>,
 }
 
 impl ShardSummary {
-    pub(crate) fn new(
-        study_sha256: String,
-        variant_range: (u64, u64),
-        rows_below: u64,
-        part: PartCounts,
-        segments: Vec<SegmentSummary>,
-    ) -> Self {
-        ShardSummary {
-            format: SHARD_SUMMARY_FORMAT,
-            study_sha256,
-            variant_range,
-            rows_below,
-            part,
-            segments,
-        }
-    }
-
     /// Writes `DIR/shard_summary.json` atomically.
     pub(crate) fn write(&self, dir: &Path) -> Result<(), OutputError> {
         let path = dir.join(SHARD_SUMMARY_FILE);

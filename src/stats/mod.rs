@@ -698,6 +698,36 @@ mod tests {
     use super::*;
     use crate::model::SegmentMetrics;
 
+    /// Moments combined from uneven parts (one of them empty) equal those
+    /// of every value pushed at once, and the two-pass mean and sample sd
+    /// of the values: 1, 2, …, 1000 shifted by 1e6 (where a naive sum of
+    /// squares loses digits) have mean 1e6 + 500.5 and sd √(1000·1001/12).
+    #[test]
+    fn combined_moments_are_those_of_all_values() {
+        let values: Vec<f64> = (1..=1000).map(|i| 1e6 + i as f64).collect();
+        let of = |xs: &[f64]| {
+            let mut m = Moments::default();
+            xs.iter().for_each(|&x| m.push(x));
+            m
+        };
+        let all = of(&values);
+        for cuts in [[0, 0, 1000], [1, 500, 999], [300, 300, 1000]] {
+            let parts = [
+                &values[..cuts[0]],
+                &values[cuts[0]..cuts[1]],
+                &values[cuts[1]..cuts[2]],
+                &values[cuts[2]..],
+            ];
+            let combined = parts.iter().fold(Moments::default(), |m, p| m.combine(of(p)));
+            assert_eq!(combined.n, 1000);
+            let (mean, sd) = combined.mean_sd();
+            assert!((mean.unwrap() - (1e6 + 500.5)).abs() < 1e-9, "{cuts:?}: {mean:?}");
+            let exact_sd = (1000.0f64 * 1001.0 / 12.0).sqrt();
+            assert!((sd.unwrap() - exact_sd).abs() < 1e-9 * exact_sd, "{cuts:?}: {sd:?}");
+            assert!((combined.m2 - all.m2).abs() < 1e-12 * all.m2, "{cuts:?}");
+        }
+    }
+
     /// A row whose quantile columns are `x`, `10 + x` and `20 + x`, whose
     /// removal is `x` (`None`: no Preston coefficient) and which keeps
     /// contact.

@@ -1,6 +1,9 @@
 //! The finished surface along the path (docs/model.md §16): the statistics
 //! of one station's error across variants, exact (every value held).
 
+use serde::{Deserialize, Serialize};
+
+use super::windows::{merged_rank, window_ranks, RankWindow, WindowBuilder};
 use super::{order, quantile_at, quantile_ranks, share, Moments, SurfaceBand};
 
 /// One station's finished-surface error across the variants that did not
@@ -51,38 +54,20 @@ pub fn station_statistics_streamed(
     budget: usize,
     pass: StationPass<'_>,
 ) -> Result<StationStats, String> {
-    let (mut n, mut below, mut above) = (0u64, 0u64, 0u64);
-    let mut moments = Moments::default();
-    pass(&mut |e| {
-        n += 1;
-        if e.is_nan() {
-            return;
-        }
-        let e = e as f64;
-        moments.push(e);
-        if let Some(b) = band {
-            below += (e < b.min) as u64;
-            above += (e > b.max) as u64;
-        }
-    })?;
-    let n_ok = moments.n;
-    let (error_mean, error_sd) = moments.mean_sd();
-    let ps = [0.01, 0.50, 0.99];
-    let [p01, p50, p99] = match n_ok {
+    let counts = StationCounts::of(band, pass)?;
+    let n_ok = counts.moments.n;
+    let q = match n_ok {
         0 => [None; 3],
         n_ok => {
-            let ranks: Vec<u64> = ps.iter().flat_map(|&p| quantile_ranks(n_ok, p)).collect();
+            let ranks: Vec<u64> = STATION_QUANTILES
+                .iter()
+                .flat_map(|&p| quantile_ranks(n_ok, p))
+                .collect();
             let wanted = [ranks];
-            let [at] = order::order_statistics::<1>(n_ok, &wanted, budget, &mut |visit| {
-                pass(&mut |e| {
-                    if !e.is_nan() {
-                        visit([e as f64])
-                    }
-                })
-            })?;
+            let [at] = order::order_statistics::<1>(n_ok, &wanted, budget, &mut successful(&mut *pass))?;
             let ranks = &wanted[0];
             let mut k = 0;
-            ps.map(|p| {
+            STATION_QUANTILES.map(|p| {
                 let (lo, hi) = (at[k], at[k + 1]);
                 let rank_lo = ranks[k];
                 k += 2;
@@ -90,25 +75,148 @@ pub fn station_statistics_streamed(
             })
         }
     };
-    let below = band.map(|_| share(below, n_ok));
-    let above = band.map(|_| share(above, n_ok));
-    Ok(StationStats {
-        n_variants: n,
-        n_failed: n - n_ok,
-        error_p01: p01,
-        error_p50: p50,
-        error_p99: p99,
-        error_mean,
-        error_sd,
-        band_min: band.map(|b| b.min),
-        band_max: band.map(|b| b.max),
-        p_below: below.and_then(|s| s.0),
-        p_below_lo: below.and_then(|s| s.1),
-        p_below_hi: below.and_then(|s| s.2),
-        p_above: above.and_then(|s| s.0),
-        p_above_lo: above.and_then(|s| s.1),
-        p_above_hi: above.and_then(|s| s.2),
-    })
+    Ok(counts.statistics(band, q))
+}
+
+/// The quantiles of a station's error in profile.parquet.
+const STATION_QUANTILES: [f64; 3] = [0.01, 0.50, 0.99];
+
+/// A pass over the successful variants' errors of `pass`, as f64.
+fn successful<'a>(pass: StationPass<'a>) -> impl FnMut(&mut dyn FnMut([f64; 1])) -> Result<(), String> + 'a {
+    move |visit| {
+        pass(&mut |e| {
+            if !e.is_nan() {
+                visit([e as f64])
+            }
+        })
+    }
+}
+
+/// One station's counts and moments (the moments' `n`: the variants that
+/// did not fail).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+struct StationCounts {
+    n: u64,
+    moments: Moments,
+    below: u64,
+    above: u64,
+}
+
+impl StationCounts {
+    fn of(band: Option<SurfaceBand>, pass: StationPass<'_>) -> Result<StationCounts, String> {
+        let mut c = StationCounts::default();
+        pass(&mut |e| {
+            c.n += 1;
+            if e.is_nan() {
+                return;
+            }
+            let e = e as f64;
+            c.moments.push(e);
+            if let Some(b) = band {
+                c.below += (e < b.min) as u64;
+                c.above += (e > b.max) as u64;
+            }
+        })?;
+        Ok(c)
+    }
+
+    fn combine(self, other: StationCounts) -> StationCounts {
+        StationCounts {
+            n: self.n + other.n,
+            moments: self.moments.combine(other.moments),
+            below: self.below + other.below,
+            above: self.above + other.above,
+        }
+    }
+
+    /// The station's statistics, its quantiles `q` (of [`STATION_QUANTILES`]) given.
+    fn statistics(self, band: Option<SurfaceBand>, q: [Option<f64>; 3]) -> StationStats {
+        let n_ok = self.moments.n;
+        let (error_mean, error_sd) = self.moments.mean_sd();
+        let below = band.map(|_| share(self.below, n_ok));
+        let above = band.map(|_| share(self.above, n_ok));
+        StationStats {
+            n_variants: self.n,
+            n_failed: self.n - n_ok,
+            error_p01: q[0],
+            error_p50: q[1],
+            error_p99: q[2],
+            error_mean,
+            error_sd,
+            band_min: band.map(|b| b.min),
+            band_max: band.map(|b| b.max),
+            p_below: below.and_then(|s| s.0),
+            p_below_lo: below.and_then(|s| s.1),
+            p_below_hi: below.and_then(|s| s.2),
+            p_above: above.and_then(|s| s.0),
+            p_above_lo: above.and_then(|s| s.1),
+            p_above_hi: above.and_then(|s| s.2),
+        }
+    }
+}
+
+/// What a shard keeps of one station for a merge without its errors: the
+/// counts and moments, and a window around each quantile's ranks
+/// ([`super::windows`]).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub(crate) struct StationSummary {
+    counts: StationCounts,
+    windows: Vec<RankWindow>,
+}
+
+impl StationSummary {
+    /// One station's summary from passes over its errors (`budget` as in
+    /// [`station_statistics_streamed`]).
+    pub(crate) fn streamed(
+        band: Option<SurfaceBand>,
+        budget: usize,
+        pass: StationPass<'_>,
+    ) -> Result<StationSummary, String> {
+        let counts = StationCounts::of(band, pass)?;
+        let n_ok = counts.moments.n;
+        if n_ok == 0 {
+            let windows = vec![RankWindow::default(); STATION_QUANTILES.len()];
+            return Ok(StationSummary { counts, windows });
+        }
+        let ends = [STATION_QUANTILES.iter().flat_map(|&p| window_ranks(n_ok, p)).collect()];
+        let [at] = order::order_statistics::<1>(n_ok, &ends, budget, &mut successful(&mut *pass))?;
+        let mut builders: Vec<WindowBuilder> = at.chunks(2).map(|e| WindowBuilder::new(e[0], e[1])).collect();
+        successful(pass)(&mut |[e]| builders.iter_mut().for_each(|b| b.visit(e)))?;
+        let windows = builders.into_iter().map(|b| b.finish(n_ok)).collect();
+        Ok(StationSummary { counts, windows })
+    }
+
+    /// The station's statistics over the shards' variants together, as
+    /// [`super::SegmentSummary::merged`]: exact but for the moments'
+    /// rounding; an error where the windows do not reach a rank.
+    pub(crate) fn merged(shards: &[&StationSummary], band: Option<SurfaceBand>) -> Result<StationStats, String> {
+        for s in shards {
+            let n_ok = s.counts.moments.n;
+            if s.windows.len() != STATION_QUANTILES.len() || s.counts.n < n_ok {
+                return Err("a station summary of another layout".into());
+            }
+            for w in &s.windows {
+                w.check()?;
+                if w.n != n_ok {
+                    return Err(format!("a station window of {} values for {n_ok} errors", w.n));
+                }
+            }
+        }
+        let counts = shards
+            .iter()
+            .fold(StationCounts::default(), |all, s| all.combine(s.counts));
+        let n_ok = counts.moments.n;
+        let mut q = [None; 3];
+        if n_ok > 0 {
+            for (i, &p) in STATION_QUANTILES.iter().enumerate() {
+                let windows: Vec<&RankWindow> = shards.iter().map(|s| &s.windows[i]).collect();
+                let [lo, hi] = quantile_ranks(n_ok, p);
+                let (v_lo, v_hi) = (merged_rank(&windows, lo)?, merged_rank(&windows, hi)?);
+                q[i] = quantile_at(n_ok, p, |r| if r == lo { v_lo } else { v_hi });
+            }
+        }
+        Ok(counts.statistics(band, q))
+    }
 }
 
 #[cfg(test)]

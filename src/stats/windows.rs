@@ -129,22 +129,17 @@ impl RankWindow {
         builder.finish(values.len() as u64)
     }
 
-    /// Whether the shard's counts below and at `k` are known: `k` within
-    /// the keys' span, or beyond an end past which no value lies.
-    fn knows(&self, k: u64) -> bool {
-        let total: u64 = self.below + self.counts.iter().sum::<u64>();
+    /// The span of keys over which the shard's counts below and at a key
+    /// are known: the keys' span, open below where no value lies below the
+    /// first key, open above where none lies above the last.
+    fn known_span(&self) -> (u64, u64) {
         let (Some(&first), Some(&last)) = (self.keys.first(), self.keys.last()) else {
-            return self.n == 0;
+            return (0, u64::MAX);
         };
-        (k >= first || self.below == 0) && (k <= last || total == self.n)
-    }
-
-    /// The shard's values with keys below `k` and at or below `k`, where [`Self::knows`] it.
-    fn counts_at(&self, k: u64) -> (u64, u64) {
-        let less = self.keys.partition_point(|&x| x < k);
-        let at_most = self.keys.partition_point(|&x| x <= k);
-        let sum = |upto: usize| self.below + self.counts[..upto].iter().sum::<u64>();
-        (sum(less), sum(at_most))
+        let total: u64 = self.below + self.counts.iter().sum::<u64>();
+        let lo = if self.below == 0 { 0 } else { first };
+        let hi = if total == self.n { u64::MAX } else { last };
+        (lo, hi)
     }
 
     /// The keys are ascending and distinct, one count each, and the counts
@@ -172,18 +167,40 @@ pub(crate) fn merged_rank(windows: &[&RankWindow], rank: u64) -> Result<f64, Str
     if rank >= n {
         return Err(format!("rank {rank} of {n} values"));
     }
+    // Where every shard's counts are known.
+    let (lo, hi) = windows
+        .iter()
+        .map(|w| w.known_span())
+        .fold((0, u64::MAX), |(lo, hi), (a, b)| (lo.max(a), hi.min(b)));
     let mut candidates: Vec<u64> = windows
         .iter()
         .flat_map(|w| w.keys.iter().copied())
-        .filter(|&k| windows.iter().all(|w| w.knows(k)))
+        .filter(|&k| lo <= k && k <= hi)
         .collect();
     candidates.sort_unstable();
     candidates.dedup();
-    let counts = |k: u64| {
-        windows.iter().fold((0u64, 0u64), |(less, at_most), w| {
-            let (l, a) = w.counts_at(k);
-            (less + l, at_most + a)
+    // Each window's values below each of its keys (and in all).
+    let cumulative: Vec<Vec<u64>> = windows
+        .iter()
+        .map(|w| {
+            std::iter::once(w.below)
+                .chain(w.counts.iter().scan(w.below, |sum, &c| {
+                    *sum += c;
+                    Some(*sum)
+                }))
+                .collect()
         })
+        .collect();
+    // The values of all shards below `k`, and at or below it.
+    let counts = |k: u64| {
+        windows
+            .iter()
+            .zip(&cumulative)
+            .fold((0u64, 0u64), |(less, at_most), (w, c)| {
+                let below_k = w.keys.partition_point(|&x| x < k);
+                let at_most_k = w.keys.partition_point(|&x| x <= k);
+                (less + c[below_k], at_most + c[at_most_k])
+            })
     };
     // The first candidate with more than `rank` values at or below it.
     let first = candidates.partition_point(|&k| counts(k).1 <= rank);
