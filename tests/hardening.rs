@@ -212,6 +212,78 @@ fn merge_refuses_altered_shards_and_its_own_inputs() {
     assert!(!again.join(SEGMENTS_FILE).exists());
 }
 
+/// The summary a shard that kept only flagged rows leaves is checked like
+/// its other files: altered, it fails the shard's manifest; merged without
+/// that check, a summary that is not grindmc's, one of another range, one
+/// whose windows are malformed, or none at all is refused by name, with
+/// nothing written.
+#[test]
+fn merge_refuses_altered_or_missing_shard_summaries() {
+    use grindmc::output::files::SHARD_SUMMARY_FILE;
+    let dir = tempfile::tempdir().unwrap();
+    let parts: Vec<PathBuf> = (0..2)
+        .map(|k| {
+            let out = dir.path().join(format!("flagged-{k}"));
+            let shard = format!("{k}/2");
+            let o = complete_run(&out, "120", &["--shard", &shard, "--keep", "flagged"]);
+            assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+            out
+        })
+        .collect();
+    let summary = parts[1].join(SHARD_SUMMARY_FILE);
+    let original = std::fs::read_to_string(&summary).unwrap();
+    let merge = |name: &str, extra: &[&str]| {
+        let out = dir.path().join(name);
+        let mut args = vec!["merge", s(&out), s(&parts[0]), s(&parts[1])];
+        args.extend_from_slice(extra);
+        let o = run(&args);
+        let written = out.join(SEGMENTS_FILE).exists();
+        assert_eq!(
+            written,
+            o.status.success(),
+            "{name}: written only by a merge that succeeds"
+        );
+        o
+    };
+    let o = merge("intact", &[]);
+    assert_eq!(o.status.code(), Some(0), "{}", text(&o));
+    std::fs::remove_dir_all(dir.path().join("intact")).unwrap();
+
+    alter(&summary);
+    let o = merge("altered", &[]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("shard_summary.json") && text(&o).contains("changed after grindmc wrote it"),
+        "{}",
+        text(&o)
+    );
+    let edits = [
+        ("not json", "not a grindmc shard summary"),
+        (
+            &*original.replacen("\"variant_range\":[60,120]", "\"variant_range\":[0,60]", 1),
+            "belongs to another run than segments.parquet",
+        ),
+        (&*original.replacen("\"format\":1", "\"format\":9", 1), "format 9"),
+        (&*original.replacen("\"counts\":[", "\"counts\":[1,", 1), "malformed"),
+    ];
+    for (edited, needle) in edits {
+        assert_ne!(edited, original, "the edit for `{needle}` applies");
+        std::fs::write(&summary, edited).unwrap();
+        let o = merge("edited", &["--no-verify"]);
+        assert_eq!(o.status.code(), Some(2), "{needle}: {}", text(&o));
+        assert!(text(&o).contains(needle), "expected `{needle}`: {}", text(&o));
+        assert!(!text(&o).contains("panicked"), "{}", text(&o));
+    }
+    std::fs::remove_file(&summary).unwrap();
+    let o = merge("missing", &["--no-verify"]);
+    assert_eq!(o.status.code(), Some(2), "{}", text(&o));
+    assert!(
+        text(&o).contains("its summary for a merge cannot be read"),
+        "{}",
+        text(&o)
+    );
+}
+
 #[test]
 fn an_output_that_is_a_file_is_bad_input() {
     let dir = tempfile::tempdir().unwrap();

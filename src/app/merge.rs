@@ -118,6 +118,12 @@ fn read_summary(
     kept: VariantRows,
 ) -> Result<ShardSummary, DurableError> {
     let bad = |what: String| not_shards(&[dir], what);
+    if description.shard == Some(Shard::WHOLE) {
+        return Err(bad(format!(
+            "a run of every variant that kept {} leaves no summary for a merge (only shards, --shard K/N, do)",
+            kept.held()
+        )));
+    }
     let summary = ShardSummary::read(dir).map_err(|e| {
         bad(format!(
             "it kept {} and its summary for a merge cannot be read ({e}); rerun the shard with this grindmc",

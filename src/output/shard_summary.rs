@@ -75,6 +75,18 @@ impl ShardSummary {
                 summary.format
             )));
         }
+        summary.check().map_err(invalid)?;
         Ok(summary)
+    }
+
+    /// Every segment's and station's windows well formed and of its counts.
+    fn check(&self) -> Result<(), String> {
+        for (j, segment) in self.segments.iter().enumerate() {
+            segment.check().map_err(|e| format!("segment {j}: {e}"))?;
+        }
+        for (i, station) in self.stations.iter().enumerate() {
+            station.check().map_err(|e| format!("station {i}: {e}"))?;
+        }
+        Ok(())
     }
 }

@@ -610,7 +610,7 @@ impl SegmentSummary {
 
     /// One window per quantile, each as many values as the segment's
     /// successful variants (or none), each well formed.
-    fn check(&self) -> Result<(), String> {
+    pub(crate) fn check(&self) -> Result<(), String> {
         let n_ok = self.columns.n_variants.checked_sub(self.columns.n_failed);
         let used = self.columns.quantile_columns_used();
         if self.windows.len() != QUANTILES.len() || n_ok.is_none() {

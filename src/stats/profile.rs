@@ -186,21 +186,27 @@ impl StationSummary {
         Ok(StationSummary { counts, windows })
     }
 
+    /// One well-formed window per quantile, each of the station's successful errors.
+    pub(crate) fn check(&self) -> Result<(), String> {
+        let n_ok = self.counts.moments.n;
+        if self.windows.len() != STATION_QUANTILES.len() || self.counts.n < n_ok {
+            return Err("a station summary of another layout".into());
+        }
+        for w in &self.windows {
+            w.check()?;
+            if w.n != n_ok {
+                return Err(format!("a station window of {} values for {n_ok} errors", w.n));
+            }
+        }
+        Ok(())
+    }
+
     /// The station's statistics over the shards' variants together, as
     /// [`super::SegmentSummary::merged`]: exact but for the moments'
     /// rounding; an error where the windows do not reach a rank.
     pub(crate) fn merged(shards: &[&StationSummary], band: Option<SurfaceBand>) -> Result<StationStats, String> {
         for s in shards {
-            let n_ok = s.counts.moments.n;
-            if s.windows.len() != STATION_QUANTILES.len() || s.counts.n < n_ok {
-                return Err("a station summary of another layout".into());
-            }
-            for w in &s.windows {
-                w.check()?;
-                if w.n != n_ok {
-                    return Err(format!("a station window of {} values for {n_ok} errors", w.n));
-                }
-            }
+            s.check()?;
         }
         let counts = shards
             .iter()
