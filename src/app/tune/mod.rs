@@ -18,6 +18,7 @@ pub mod tolerance;
 use std::collections::HashMap;
 use std::time::Instant;
 
+use super::rare::{run_rare, verdict as rare_verdict, RareOptions, RareReport};
 use super::{simulate, RunError};
 use crate::engine::{Control, Engine};
 use crate::model::VariantOutcome;
@@ -40,8 +41,14 @@ pub struct TuneOptions {
     pub seed: u64,
     /// Seed of the verification run (independent of `seed`).
     pub verify_seed: u64,
-    /// Variants of the verification run.
+    /// Variants of the verification run (with a rare-event estimator: its
+    /// budget, stages or levels included).
     pub verify_variants: u64,
+    /// How the verification's verdicts are reached: plain Monte Carlo's
+    /// Wilson intervals, or a rare-event estimator's intervals (targets of
+    /// 1e-4 and below, which plain Monte Carlo cannot demonstrate at a
+    /// verification's size).
+    pub verify_estimator: crate::study::Estimator,
     /// Segments to tune (indices); empty: every contact segment with targets on both sides.
     pub segments: Vec<usize>,
     /// The search range of each shift: ±max_shift, m.
@@ -172,6 +179,9 @@ pub struct TuneOutcome {
     /// and its verdict.
     pub verify_part_before: PartStats,
     pub verify_part_verdict_before: Option<Verdict>,
+    /// The verification by a rare-event estimator (`--verify-estimator`),
+    /// whose intervals then give every verification verdict.
+    pub rare: Option<RareVerification>,
     pub seconds: f64,
 }
 
@@ -610,6 +620,17 @@ pub fn tune(study: &Study, engine: &dyn Engine, options: TuneOptions) -> Result<
     let tuned = program::with_infeed(study, &tuned_infeed);
     let verify = simulate(&tuned, engine, options.verify_seed, options.verify_variants, false)?;
     let before = simulate(study, engine, options.verify_seed, options.verify_variants, false)?;
+    let rare = rare_verification(study, &tuned, engine, &options)?;
+    let segment_verdicts = |s: &Study, stats: &[SegmentStats], report: Option<&RareReport>| {
+        (0..n)
+            .map(|j| match report {
+                Some(r) => rare_segment_verdict(s, r, j),
+                None => segment_verdict(&s.segments[j].targets, &stats[j]),
+            })
+            .collect::<Vec<_>>()
+    };
+    let verdicts = segment_verdicts(&tuned, &verify.stats, rare.as_ref().map(|r| &r.tuned));
+    let verdicts_before = segment_verdicts(study, &before.stats, rare.as_ref().map(|r| &r.before));
     let res = options.resolution;
     let segments = (0..n)
         .map(|j| {
@@ -632,13 +653,17 @@ pub fn tune(study: &Study, engine: &dyn Engine, options: TuneOptions) -> Result<
                 needed: needed.get(&j).copied().unwrap_or_default(),
                 search: search_stats[j].clone(),
                 verify: verify.stats[j].clone(),
-                verify_verdict: segment_verdict(&tuned.segments[j].targets, &verify.stats[j]),
-                verify_verdict_before: segment_verdict(&study.segments[j].targets, &before.stats[j]),
+                verify_verdict: verdicts[j],
+                verify_verdict_before: verdicts_before[j],
             }
         })
         .collect();
-    let verify_part_verdict = judge(verify.part.p_scrap_lo, verify.part.p_scrap_hi, study.part_scrap_target);
-    let verify_part_verdict_before = judge(before.part.p_scrap_lo, before.part.p_scrap_hi, study.part_scrap_target);
+    let part_verdict = |part: &PartStats, report: Option<&RareReport>| match report {
+        Some(r) => rare_part_verdict(study, r),
+        None => judge(part.p_scrap_lo, part.p_scrap_hi, study.part_scrap_target),
+    };
+    let verify_part_verdict = part_verdict(&verify.part, rare.as_ref().map(|r| &r.tuned));
+    let verify_part_verdict_before = part_verdict(&before.part, rare.as_ref().map(|r| &r.before));
     Ok(TuneOutcome {
         options,
         base_infeed: program.infeed.clone(),
@@ -657,8 +682,68 @@ pub fn tune(study: &Study, engine: &dyn Engine, options: TuneOptions) -> Result<
         verify_part_verdict,
         verify_part_before: before.part,
         verify_part_verdict_before,
+        rare,
         seconds: started.elapsed().as_secs_f64(),
     })
+}
+
+/// The verification by a rare-event estimator: the tuned program and the
+/// study's own, on the verification's seed and budget.
+pub struct RareVerification {
+    pub tuned: RareReport,
+    pub before: RareReport,
+}
+
+/// [`RareVerification`] where `options.verify_estimator` is one; `None` for plain Monte Carlo.
+fn rare_verification(
+    study: &Study,
+    tuned: &Study,
+    engine: &dyn Engine,
+    options: &TuneOptions,
+) -> Result<Option<RareVerification>, TuneError> {
+    if options.verify_estimator == crate::study::Estimator::Mc {
+        return Ok(None);
+    }
+    let rare = RareOptions {
+        estimator: options.verify_estimator,
+        seed: options.verify_seed,
+        variants: options.verify_variants,
+        rel_error: None,
+        until_decided: false,
+    };
+    Ok(Some(RareVerification {
+        tuned: run_rare(tuned, engine, &rare)?,
+        before: run_rare(study, engine, &rare)?,
+    }))
+}
+
+/// Segment `j`'s verdict over its targets from a rare-event run's
+/// estimates (the worst; a target whose share was not estimated is
+/// undecided), `None` without targets.
+fn rare_segment_verdict(study: &Study, report: &RareReport, j: usize) -> Option<Verdict> {
+    TARGETED_SHARES
+        .iter()
+        .filter_map(|t| {
+            let target = (t.target)(&study.segments[j].targets)?;
+            Some(
+                report
+                    .estimate(Some(j), t.share)
+                    .and_then(|e| rare_verdict(e, Some(target)))
+                    .unwrap_or(Verdict::Undecided),
+            )
+        })
+        .max()
+}
+
+/// The part's scrap verdict from a rare-event run's estimate of `p_scrap`.
+fn rare_part_verdict(study: &Study, report: &RareReport) -> Option<Verdict> {
+    let target = study.part_scrap_target?;
+    Some(
+        report
+            .estimate(None, "p_scrap")
+            .and_then(|e| rare_verdict(e, Some(target)))
+            .unwrap_or(Verdict::Undecided),
+    )
 }
 
 /// A constraint in words: the segment's name quoted, and the share.
