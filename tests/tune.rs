@@ -377,6 +377,7 @@ fn the_gpu_engine_tunes_the_same_program_as_the_cpu_engine() {
         seed: 3,
         verify_seed: 4,
         verify_variants: 300,
+        verify_estimator: grindmc::study::Estimator::Mc,
         segments: Vec::new(),
         max_shift: 0.4e-3,
         resolution: 5e-6,
@@ -520,6 +521,7 @@ fn the_part_scrap_target_moves_shifts_inside_their_windows_only_when_needed() {
         seed: 7,
         verify_seed: 8,
         verify_variants: 400,
+        verify_estimator: grindmc::study::Estimator::Mc,
         segments: Vec::new(),
         max_shift: 0.4e-3,
         resolution: 5e-6,
@@ -693,4 +695,79 @@ fn the_window_and_the_choice_of_a_linear_static_segment_follow_from_the_normal_q
     // The asymmetric targets put the choice off the window's middle, by
     // more than its tolerance: a rule that took the middle would fail above.
     assert!(((lo + hi) / 2.0 - chosen).abs() > 4.0 * choice_scatter + resolution);
+}
+
+/// `--verify-estimator importance` on [`closed_form_study`]: the
+/// verification's shares in tune.parquet are importance sampling's
+/// estimates for the tuned program, and they are the closed form's at the
+/// chosen shift, `Φ((f_min/K − δ − s)/σ)` and `Φ((δ + s − f_max/K)/σ)`,
+/// within four of the estimator's standard errors (its 95 % half-width
+/// over 1.96); the closed form lies below each upper bound; the verdicts
+/// are the estimator's (the summary says so) and the metadata names it.
+#[test]
+fn a_verification_by_importance_sampling_estimates_the_closed_form_shares_at_the_chosen_shift() {
+    use statrs::distribution::{ContinuousCDF, Normal};
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("closed-form.toml");
+    std::fs::write(&file, closed_form_study()).unwrap();
+    let out = dir.path().join("out");
+    let o = run_cli(&[
+        "tune",
+        path_arg(&file),
+        "--variants",
+        "2000",
+        "--resolution",
+        "2e-6",
+        "--max-shift",
+        "0.4e-3",
+        "--verify-estimator",
+        "importance",
+        "--verify-variants",
+        "20000",
+        "--backend",
+        "cpu",
+        "--out",
+        path_arg(&out),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", output_text(&o));
+    assert!(
+        output_text(&o).contains("verification's verdicts by importance sampling"),
+        "{}",
+        output_text(&o)
+    );
+    let table = grindmc::output::parquet::read_table(&out.join("tune.parquet")).unwrap();
+    assert_eq!(table.metadata.get("grindmc.estimator"), Some("importance"));
+    let tune = read_batch(&out.join("tune.parquet"));
+    let value = |name: &str| numbers(&tune, name)[0].unwrap_or_else(|| panic!("{name} is null"));
+    let normal = Normal::new(0.0, 1.0).unwrap();
+    let (k, sigma, delta) = (19.1422 / 3.0e-4, 1.0e-4, 3.0e-4);
+    let (f_min, f_max) = (3.0, 38.2);
+    let s = value("delta_shift");
+    let closed = [
+        ("p_under", normal.cdf((f_min / k - delta - s) / sigma)),
+        ("p_over", normal.cdf((delta + s - f_max / k) / sigma)),
+    ];
+    for (share, p) in closed {
+        let (estimate, hi) = (value(&format!("verify_{share}")), value(&format!("verify_{share}_hi")));
+        let standard_error = (hi - estimate) / 1.96;
+        assert!(
+            (estimate - p).abs() <= 4.0 * standard_error && p <= hi * 1.05,
+            "{share} at {:+.1} µm: importance sampling {estimate:.3e} (upper {hi:.3e}), the closed form {p:.3e}",
+            s * 1e6
+        );
+        assert!(
+            p > 1e-5,
+            "{share}: the case exercises a share the estimator resolves ({p:.2e})"
+        );
+    }
+    assert_eq!(
+        table.batches[0]
+            .column_by_name("verify_verdict")
+            .unwrap()
+            .as_any()
+            .downcast_ref::<arrow_array::StringArray>()
+            .unwrap()
+            .value(0),
+        "pass"
+    );
 }

@@ -4,8 +4,8 @@
 use std::path::PathBuf;
 
 use super::{
-    at_least_one, check_work, engine_error, load, open_unit_interval, runtime, CliError, EngineArgs, StepArgs,
-    VerdictArgs,
+    at_least_one, check_work, engine_error, load, open_unit_interval, runtime, CliError, EngineArgs, EstimatorArg,
+    StepArgs, VerdictArgs,
 };
 use crate::app::auto_step::PilotPlan;
 use crate::app::tune::tolerance::Spread;
@@ -36,6 +36,13 @@ pub struct TuneArgs {
     /// costs a fraction of the search, and a share near its target needs many to decide).
     #[arg(long, value_parser = at_least_one::<u64>)]
     pub verify_variants: Option<u64>,
+    /// How the verification decides: plain Monte Carlo (mc), or a rare-event
+    /// estimator (importance, subset) for plant-level targets of 1e-4 and
+    /// below, which a plain verification of --verify-variants cannot
+    /// demonstrate; its intervals then give every verification verdict, and
+    /// --verify-variants is its budget.
+    #[arg(long, value_enum, default_value = "mc")]
+    pub verify_estimator: EstimatorArg,
     /// Tune only these segments (by name; repeatable; default: every contact segment with targets).
     #[arg(long = "segment", value_name = "NAME")]
     pub segments: Vec<String>,
@@ -135,12 +142,17 @@ fn estimated_search_runs(study: &Study, max_rounds: u32) -> u64 {
 }
 
 /// The variants a tune integrates at most: its search's runs and the two
-/// verification runs.
+/// verification runs (four with a rare-event estimator: the plain runs give
+/// the tables' statistics, the estimator's the verdicts).
 fn work_variants(study: &Study, options: &TuneOptions) -> u64 {
+    let verifications = match options.verify_estimator {
+        crate::study::Estimator::Mc => 2,
+        _ => 4,
+    };
     options
         .variants
         .saturating_mul(estimated_search_runs(study, options.max_rounds))
-        .saturating_add(options.verify_variants.saturating_mul(2))
+        .saturating_add(options.verify_variants.saturating_mul(verifications))
 }
 
 pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
@@ -179,6 +191,7 @@ pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
         verify_variants: args
             .verify_variants
             .unwrap_or(args.variants.saturating_mul(VERIFY_VARIANTS_PER_SEARCH_VARIANT)),
+        verify_estimator: args.verify_estimator.into(),
         segments,
         max_shift: args.max_shift,
         resolution: args.resolution,
@@ -271,6 +284,7 @@ mod tests {
             seed: 1,
             verify_seed: 2,
             verify_variants,
+            verify_estimator: crate::study::Estimator::Mc,
             segments: Vec::new(),
             max_shift: 5e-4,
             resolution: 1e-5,
@@ -294,5 +308,10 @@ mod tests {
             3200 + 2_000_000_000_000
         );
         assert_eq!(work_variants(&study, &options(u64::MAX, u64::MAX, u32::MAX)), u64::MAX);
+        let rare = TuneOptions {
+            verify_estimator: crate::study::Estimator::Importance,
+            ..options(20, 1000, 1)
+        };
+        assert_eq!(work_variants(&study, &rare), 20 * 160 + 4 * 1000);
     }
 }

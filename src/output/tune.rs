@@ -89,12 +89,12 @@ const TUNE_COLUMNS: [StatColumn<TuneRow>; 29] = stat_columns![
     needed_casting_scale("1", "infeasible segment: largest factor on the casting-offset spread with a feasible shift (null if feasible, fixed, or none in [0, 1])"),
     needed_placement_scale("1", "infeasible segment: largest factor on the placement spread with a feasible shift"),
     needed_eccentricity_scale("1", "infeasible segment: largest factor on the wheel eccentricity with a feasible shift"),
-    verify_p_loss("1", "p_loss in the verification run (independent seed)"),
-    verify_p_loss_hi("1", "its Wilson 95 % upper bound"),
+    verify_p_loss("1", "p_loss in the verification run (independent seed; with --verify-estimator importance or subset, that estimator's estimate: grindmc.estimator in the metadata)"),
+    verify_p_loss_hi("1", "its 95 % upper bound (Wilson's, or the estimator's)"),
     verify_p_over("1", "p_over in the verification run"),
-    verify_p_over_hi("1", "its Wilson 95 % upper bound"),
+    verify_p_over_hi("1", "its 95 % upper bound"),
     verify_p_under("1", "p_under in the verification run"),
-    verify_p_under_hi("1", "its Wilson 95 % upper bound"),
+    verify_p_under_hi("1", "its 95 % upper bound"),
     delta_shift_resolution("m", "the grid of the search's shifts"),
 ];
 

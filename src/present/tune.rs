@@ -104,11 +104,16 @@ pub fn tune_summary(study: &Study, outcome: &TuneOutcome) -> String {
         (Some(p), None) => share_cell(Some(p), "-"),
         _ => String::new(),
     };
+    // With a rare-event estimator its block below gives the verdicts.
+    let plain = |v: Option<Verdict>| v.filter(|_| outcome.rare.is_none());
     let scrap = match outcome.verify_part.p_scrap {
         Some(_) => format!(
             "; part scrap {}, before tuning {}",
-            scrap_of(outcome.verify_part.p_scrap, outcome.verify_part_verdict),
-            scrap_of(outcome.verify_part_before.p_scrap, outcome.verify_part_verdict_before)
+            scrap_of(outcome.verify_part.p_scrap, plain(outcome.verify_part_verdict)),
+            scrap_of(
+                outcome.verify_part_before.p_scrap,
+                plain(outcome.verify_part_verdict_before)
+            )
         ),
         None => String::new(),
     };
@@ -118,6 +123,7 @@ pub fn tune_summary(study: &Study, outcome: &TuneOutcome) -> String {
         o.verify_seed,
         count(o.verify_variants)
     );
+    out.push_str(&rare_verification(study, outcome));
     let _ = writeln!(
         out,
         "{}",
@@ -233,4 +239,48 @@ fn part_pass_note(study: &Study, outcome: &TuneOutcome) -> String {
             }
         }
     )
+}
+
+/// The verification by a rare-event estimator (`--verify-estimator`): each
+/// targeted share's estimate and interval for the tuned program and the
+/// study's own, and its verdict, which is the verification's.
+fn rare_verification(study: &Study, outcome: &TuneOutcome) -> String {
+    use crate::app::rare::{target_of, verdict};
+    use crate::numbers::share_with_interval;
+    use std::fmt::Write;
+    let Some(rare) = &outcome.rare else {
+        return String::new();
+    };
+    let (tuned, before) = (&rare.tuned, &rare.before);
+    let mut out = format!(
+        "verification's verdicts by {} (seed {}, {} of {} variants integrated for the tuned program, {} for the study's own):\n",
+        tuned.method,
+        outcome.options.verify_seed,
+        count(tuned.evaluations),
+        count(outcome.options.verify_variants),
+        count(before.evaluations)
+    );
+    for (i, &label) in tuned.events.labels.iter().enumerate() {
+        let Some(target) = target_of(study, label) else {
+            continue;
+        };
+        let place = match label.0 {
+            Some(j) => format!("'{}'", study.segments[j].name),
+            None => "part".to_string(),
+        };
+        let of = |r: &crate::app::rare::RareReport| {
+            let e = &r.estimates[i];
+            let v = verdict(e, Some(target)).map_or("-", Verdict::name);
+            format!("{} {v}", share_with_interval(e.p, e.lo, e.hi))
+        };
+        let _ = writeln!(
+            out,
+            "  {place:<18} {:<8} target {:>9}: tuned {}; before tuning {}",
+            label.1,
+            crate::numbers::share(target),
+            of(tuned),
+            of(before)
+        );
+    }
+    out
 }

@@ -861,6 +861,26 @@ pub struct TuneFiles {
 }
 
 /// The rows of `tune.parquet`.
+/// Segment `j`'s shares in the verification as tune.parquet gives them:
+/// the plain run's, or with a rare-event estimator that estimator's
+/// (estimate and upper bound; `None` where it estimated no such share).
+fn verify_shares(outcome: &TuneOutcome, j: usize, plain: &SegmentStats) -> SegmentStats {
+    let Some(rare) = &outcome.rare else {
+        return plain.clone();
+    };
+    let of = |share: &str| rare.tuned.estimate(Some(j), share).map(|e| (e.p, e.hi));
+    let (loss, over, under) = (of("p_loss"), of("p_over"), of("p_under"));
+    SegmentStats {
+        p_loss: loss.map(|e| e.0),
+        p_loss_hi: loss.map(|e| e.1),
+        p_over: over.map(|e| e.0),
+        p_over_hi: over.map(|e| e.1),
+        p_under: under.map(|e| e.0),
+        p_under_hi: under.map(|e| e.1),
+        ..SegmentStats::default()
+    }
+}
+
 pub fn tune_rows(outcome: &TuneOutcome) -> Vec<TuneRow> {
     let study = &outcome.tuned;
     outcome
@@ -874,7 +894,7 @@ pub fn tune_rows(outcome: &TuneOutcome) -> Vec<TuneRow> {
                 .and_then(|f| tolerance::casting_total(study, f))
                 .and_then(|t| tolerance::dctg_grade(t * 1e3))
                 .map(u32::from);
-            let (v, st) = (&s.verify, &s.search);
+            let (v, st) = (verify_shares(outcome, j, &s.verify), &s.search);
             TuneRow {
                 segment: j as u32,
                 segment_name: study.segments[j].name.clone(),
@@ -995,9 +1015,13 @@ pub fn write_results(
         converged: outcome.converged,
         meets_targets: outcome.meets_targets(),
         search_z: outcome.search_z,
-        verify_p_scrap: outcome.verify_part.p_scrap,
+        verify_p_scrap: match &outcome.rare {
+            Some(r) => r.tuned.estimate(None, "p_scrap").map(|e| e.p),
+            None => outcome.verify_part.p_scrap,
+        },
         part_scrap_target: study.part_scrap_target,
     });
+    description.estimator = outcome.rare.as_ref().map(|r| r.tuned.estimator.name().to_string());
     let meta = description.to_metadata();
     let files = [TUNE_FILE, TUNE_CURVES_FILE, TUNED_STUDY_FILE];
     forget_in_manifest(out, &files).map_err(output)?;
