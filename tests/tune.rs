@@ -697,35 +697,33 @@ fn the_window_and_the_choice_of_a_linear_static_segment_follow_from_the_normal_q
     assert!(((lo + hi) / 2.0 - chosen).abs() > 4.0 * choice_scatter + resolution);
 }
 
-/// `--verify-estimator importance` on [`closed_form_study`]: the
-/// verification's shares in tune.parquet are importance sampling's
-/// estimates for the tuned program, and they are the closed form's at the
-/// chosen shift, `Φ((f_min/K − δ − s)/σ)` and `Φ((δ + s − f_max/K)/σ)`,
-/// within four of the estimator's standard errors (its 95 % half-width
-/// over 1.96); the closed form lies below each upper bound; the verdicts
-/// are the estimator's (the summary says so) and the metadata names it.
+/// `--verify-estimator importance` at plant level, in closed form
+/// (`studies/validation/case6-plant-level-tune.toml`: a static force
+/// K·(δ + s + c), c normal, targets of 1e-4 on both sides): the tuned
+/// program passes, the study's own fails p_under (5.7e-3), and the
+/// verification's shares in tune.parquet are importance sampling's for the
+/// tuned program: the closed form's at the chosen shift,
+/// `Φ((f_min/K − δ − s)/σ)` and `Φ((δ + s − f_max/K)/σ)`, within four of
+/// the estimator's standard errors (its 95 % half-width over 1.96), and
+/// below the targets. The summary and the metadata name the estimator.
 #[test]
-fn a_verification_by_importance_sampling_estimates_the_closed_form_shares_at_the_chosen_shift() {
+fn a_plant_level_tune_verified_by_importance_sampling_meets_the_closed_form() {
     use statrs::distribution::{ContinuousCDF, Normal};
     let dir = tempfile::tempdir().unwrap();
-    let file = dir.path().join("closed-form.toml");
-    std::fs::write(&file, closed_form_study()).unwrap();
     let out = dir.path().join("out");
+    let study = crate::common::study_path("validation/case6-plant-level-tune.toml");
     let o = run_cli(&[
         "tune",
-        path_arg(&file),
+        path_arg(&study),
         "--variants",
-        "2000",
-        "--resolution",
-        "2e-6",
-        "--max-shift",
-        "0.4e-3",
+        "52000",
         "--verify-estimator",
         "importance",
         "--verify-variants",
         "20000",
         "--backend",
         "cpu",
+        "--yes",
         "--out",
         path_arg(&out),
     ]);
@@ -739,9 +737,19 @@ fn a_verification_by_importance_sampling_estimates_the_closed_form_shares_at_the
     assert_eq!(table.metadata.get("grindmc.estimator"), Some("importance"));
     let tune = read_batch(&out.join("tune.parquet"));
     let value = |name: &str| numbers(&tune, name)[0].unwrap_or_else(|| panic!("{name} is null"));
+    let verdict = |name: &str| {
+        tune.column_by_name(name)
+            .unwrap()
+            .as_any()
+            .downcast_ref::<arrow_array::StringArray>()
+            .unwrap()
+            .value(0)
+            .to_string()
+    };
+    assert_eq!((verdict("verify_verdict"), verdict("verify_verdict_before")), ("pass".into(), "fail".into()));
     let normal = Normal::new(0.0, 1.0).unwrap();
     let (k, sigma, delta) = (19.1422 / 3.0e-4, 1.0e-4, 3.0e-4);
-    let (f_min, f_max) = (3.0, 38.2);
+    let (f_min, f_max, target) = (3.0, 60.0, 1.0e-4);
     let s = value("delta_shift");
     let closed = [
         ("p_under", normal.cdf((f_min / k - delta - s) / sigma)),
@@ -751,23 +759,10 @@ fn a_verification_by_importance_sampling_estimates_the_closed_form_shares_at_the
         let (estimate, hi) = (value(&format!("verify_{share}")), value(&format!("verify_{share}_hi")));
         let standard_error = (hi - estimate) / 1.96;
         assert!(
-            (estimate - p).abs() <= 4.0 * standard_error && p <= hi * 1.05,
+            (estimate - p).abs() <= 4.0 * standard_error && hi < target,
             "{share} at {:+.1} µm: importance sampling {estimate:.3e} (upper {hi:.3e}), the closed form {p:.3e}",
             s * 1e6
         );
-        assert!(
-            p > 1e-5,
-            "{share}: the case exercises a share the estimator resolves ({p:.2e})"
-        );
+        assert!(p > 1e-8, "{share}: the case exercises a share the estimator resolves ({p:.2e})");
     }
-    assert_eq!(
-        table.batches[0]
-            .column_by_name("verify_verdict")
-            .unwrap()
-            .as_any()
-            .downcast_ref::<arrow_array::StringArray>()
-            .unwrap()
-            .value(0),
-        "pass"
-    );
 }
