@@ -746,7 +746,10 @@ fn a_plant_level_tune_verified_by_importance_sampling_meets_the_closed_form() {
             .value(0)
             .to_string()
     };
-    assert_eq!((verdict("verify_verdict"), verdict("verify_verdict_before")), ("pass".into(), "fail".into()));
+    assert_eq!(
+        (verdict("verify_verdict"), verdict("verify_verdict_before")),
+        ("pass".into(), "fail".into())
+    );
     let normal = Normal::new(0.0, 1.0).unwrap();
     let (k, sigma, delta) = (19.1422 / 3.0e-4, 1.0e-4, 3.0e-4);
     let (f_min, f_max, target) = (3.0, 60.0, 1.0e-4);
@@ -763,6 +766,9 @@ fn a_plant_level_tune_verified_by_importance_sampling_meets_the_closed_form() {
             "{share} at {:+.1} µm: importance sampling {estimate:.3e} (upper {hi:.3e}), the closed form {p:.3e}",
             s * 1e6
         );
-        assert!(p > 1e-8, "{share}: the case exercises a share the estimator resolves ({p:.2e})");
+        assert!(
+            p > 1e-8,
+            "{share}: the case exercises a share the estimator resolves ({p:.2e})"
+        );
     }
 }

@@ -217,6 +217,9 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
+    /// One value of a test column from the generator.
+    type Draw = dyn Fn(&mut rand_chacha::ChaCha8Rng) -> f64;
+
     /// The value at `rank` of all `columns` together, by a full sort.
     fn sorted_rank(columns: &[Vec<f64>], rank: u64) -> f64 {
         let mut all: Vec<f64> = columns.concat();
@@ -241,7 +244,7 @@ mod tests {
     #[test]
     fn the_merged_ranks_are_the_full_sorts_whatever_the_split_and_ties() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-        let draws: [Box<dyn Fn(&mut rand_chacha::ChaCha8Rng) -> f64>; 4] = [
+        let draws: [Box<Draw>; 4] = [
             Box::new(|r| {
                 if r.random::<f64>() < 0.3 {
                     0.0
