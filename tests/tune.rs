@@ -363,6 +363,26 @@ fn tune_refuses_what_it_cannot_tune() {
     let o = tune(&file, &out, &["--segment", "nose"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(output_text(&o).contains("--segment nose"), "{}", output_text(&o));
+    // The search's and the verification's options with --belt-life, which
+    // uses none of them: refused, not ignored.
+    let belt = crate::common::study_path("basin-mixer.toml");
+    for option in [
+        &["--verify-variants", "10"][..],
+        &["--verify-estimator", "importance"],
+        &["--max-shift", "1e-4"],
+        &["--segment", "front-face"],
+    ] {
+        let mut args = vec!["tune", path_arg(&belt), "--belt-life", "--out", path_arg(&out)];
+        args.extend_from_slice(option);
+        let o = run_cli(&args);
+        assert_eq!(o.status.code(), Some(2), "{option:?}: {}", output_text(&o));
+        assert!(
+            output_text(&o).contains(&format!("'--belt-life' cannot be used with '{}", option[0])),
+            "{}",
+            output_text(&o)
+        );
+    }
+    assert!(!out.join("belt_life.parquet").exists());
 }
 
 #[test]

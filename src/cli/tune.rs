@@ -41,8 +41,9 @@ pub struct TuneArgs {
     /// below, which a plain verification of --verify-variants cannot
     /// demonstrate; its intervals then give every verification verdict, and
     /// --verify-variants is its budget.
-    #[arg(long, value_enum, default_value = "mc")]
-    pub verify_estimator: EstimatorArg,
+    /// [default: mc]
+    #[arg(long, value_enum)]
+    pub verify_estimator: Option<EstimatorArg>,
     /// Tune only these segments (by name; repeatable; default: every contact segment with targets).
     #[arg(long = "segment", value_name = "NAME")]
     pub segments: Vec<String>,
@@ -89,8 +90,9 @@ pub struct TuneArgs {
     /// Instead of the search: the infeed compensation per stage of the
     /// study's [belt_life] (a new belt's nominal removal rate at every
     /// stage), verified at every stage against the program as written;
-    /// writes belt_life.parquet
-    #[arg(long)]
+    /// writes belt_life.parquet. The search's and the verification's
+    /// options do not apply and are refused with it.
+    #[arg(long, conflicts_with_all = BELT_LIFE_CONFLICTS)]
     pub belt_life: bool,
     /// Run even when the work estimate exceeds 24 h on this machine.
     #[arg(long)]
@@ -98,6 +100,24 @@ pub struct TuneArgs {
     #[command(flatten)]
     pub verdict: VerdictArgs,
 }
+
+/// The options of the search and its verification, which `--belt-life`
+/// (a compensation per stage, verified at every stage) has no use for.
+const BELT_LIFE_CONFLICTS: [&str; 13] = [
+    "verify_seed",
+    "verify_variants",
+    "verify_estimator",
+    "segments",
+    "max_shift",
+    "resolution",
+    "max_rounds",
+    "p_loss_target",
+    "p_over_target",
+    "p_under_target",
+    "spreads",
+    "no_tolerances",
+    "write_study",
+];
 
 /// The verification run's variants per variant of the search, by default.
 const VERIFY_VARIANTS_PER_SEARCH_VARIANT: u64 = 10;
@@ -191,7 +211,7 @@ pub(super) fn tune(args: TuneArgs) -> Result<(), CliError> {
         verify_variants: args
             .verify_variants
             .unwrap_or(args.variants.saturating_mul(VERIFY_VARIANTS_PER_SEARCH_VARIANT)),
-        verify_estimator: args.verify_estimator.into(),
+        verify_estimator: args.verify_estimator.map_or(crate::study::Estimator::Mc, Into::into),
         segments,
         max_shift: args.max_shift,
         resolution: args.resolution,
