@@ -297,6 +297,21 @@ mod tests {
         assert!(err.contains("do not reach rank 4999"), "{err}");
     }
 
+    /// The window's span is the documented one (docs/overnight.md): the
+    /// quantile's interpolation ranks widened by ⌈6·√(n·p·(1 − p))⌉ + 16
+    /// on each side, clamped to the column. By hand: n = 10 000, p = 0.5:
+    /// ranks 4 999 and 5 000, ⌈6·50⌉ + 16 = 316; n = 100, p = 0.99: ranks
+    /// 98 and 99, ⌈6·0.995⌉ + 16 = 22; n = 400, p = 0.05: ranks 19 and
+    /// 20, ⌈6·√19⌉ + 16 = 43.
+    #[test]
+    fn a_windows_span_is_six_binomial_deviations_and_sixteen_ranks() {
+        assert_eq!(window_ranks(10_000, 0.5), [4_999 - 316, 5_000 + 316]);
+        assert_eq!(window_ranks(100, 0.99), [98 - 22, 99]);
+        assert_eq!(window_ranks(400, 0.05), [0, 20 + 43]);
+        assert_eq!(window_ranks(1_000_000, 0.01), [9_999 - 613, 10_000 + 613]);
+        assert_eq!(window_ranks(1, 0.5), [0, 0]);
+    }
+
     /// A window keeps the ties at its ends as counts, not values: a column
     /// of a million zeros and a few ones is a window of two keys.
     #[test]
