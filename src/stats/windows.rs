@@ -312,6 +312,32 @@ mod tests {
         assert_eq!(window_ranks(1, 0.5), [0, 0]);
     }
 
+    /// Windows whose inside has ties (short discrete columns: the window is
+    /// the whole column, each value many times): one key per distinct
+    /// value with its count, well formed, and every rank of the merged
+    /// columns, not only the quantiles', is the full sort's.
+    #[test]
+    fn ties_inside_a_window_are_one_key_counted_and_every_merged_rank_is_exact() {
+        let columns: Vec<Vec<f64>> = [(50u64, 3u64), (80, 7), (64, 9)]
+            .iter()
+            .map(|&(m, step)| (0..m).map(|i| ((i * step) % 10) as f64).collect())
+            .collect();
+        let windows = windows_of(&columns, 0.5);
+        for (w, c) in windows.iter().zip(&columns) {
+            w.check().unwrap();
+            assert_eq!(w.keys.len(), 10, "one key per distinct value: {w:?}");
+            assert_eq!(w.counts.iter().sum::<u64>(), c.len() as u64, "every value counted");
+        }
+        let refs: Vec<&RankWindow> = windows.iter().collect();
+        for rank in 0..194 {
+            assert_eq!(
+                merged_rank(&refs, rank).unwrap(),
+                sorted_rank(&columns, rank),
+                "rank {rank}"
+            );
+        }
+    }
+
     /// A window keeps the ties at its ends as counts, not values: a column
     /// of a million zeros and a few ones is a window of two keys.
     #[test]
