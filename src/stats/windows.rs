@@ -351,8 +351,8 @@ mod tests {
         w.check().unwrap();
     }
 
-    /// A window read from a file is checked: keys out of order, a count
-    /// missing, or more values counted than the column has.
+    /// A window read from a file is checked: keys out of order or
+    /// repeated, a count missing, or more values counted than the column has.
     #[test]
     fn malformed_windows_are_refused() {
         let good = RankWindow {
@@ -370,8 +370,12 @@ mod tests {
             counts: vec![3],
             ..good.clone()
         };
+        let repeated = RankWindow {
+            keys: vec![key(1.0), key(1.0)],
+            ..good.clone()
+        };
         let too_many = RankWindow { n: 8, ..good.clone() };
-        for bad in [unordered, short, too_many] {
+        for bad in [unordered, repeated, short, too_many] {
             assert!(bad.check().is_err(), "{bad:?}");
         }
     }
