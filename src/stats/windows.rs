@@ -295,6 +295,25 @@ mod tests {
         assert_eq!(sorted_rank(&columns, rank), 4_999.0);
         let err = merged_rank(&refs, rank).unwrap_err();
         assert!(err.contains("do not reach rank 4999"), "{err}");
+        // A candidate the windows know, but not the rank's value: shard A
+        // holds 0, 1, …, 9 and kept only its value 5 (5 values below it);
+        // shard B all of 100, …, 109. The merged rank 3 is A's 3, which no
+        // window kept: the first candidate with more than 3 values at or
+        // below it, 5, has 5 below it, so it is not the answer.
+        let a = RankWindow {
+            n: 10,
+            below: 5,
+            keys: vec![key(5.0)],
+            counts: vec![1],
+        };
+        let b = RankWindow {
+            n: 10,
+            below: 0,
+            keys: (100..110).map(|v| key(v as f64)).collect(),
+            counts: vec![1; 10],
+        };
+        assert_eq!(merged_rank(&[&a, &b], 5), Ok(5.0));
+        assert!(merged_rank(&[&a, &b], 3).is_err());
     }
 
     /// The window's span is the documented one (docs/overnight.md): the
