@@ -99,47 +99,7 @@ pub fn tune_summary(study: &Study, outcome: &TuneOutcome) -> String {
     }
     out.push_str(&part_pass_note(study, outcome));
     out.push_str(&lost_targets(study, outcome));
-    let scrap_of = |p: Option<f64>, verdict: Option<Verdict>| match (p, verdict) {
-        (Some(p), Some(v)) => format!("{} ({})", share_cell(Some(p), "-"), v.name()),
-        (Some(p), None) => share_cell(Some(p), "-"),
-        _ => String::new(),
-    };
-    // With a rare-event estimator its block below gives the verdicts.
-    let plain = |v: Option<Verdict>| v.filter(|_| outcome.rare.is_none());
-    let scrap = match outcome.verify_part.p_scrap {
-        Some(_) => format!(
-            "; part scrap {}, before tuning {}",
-            scrap_of(outcome.verify_part.p_scrap, plain(outcome.verify_part_verdict)),
-            scrap_of(
-                outcome.verify_part_before.p_scrap,
-                plain(outcome.verify_part_verdict_before)
-            )
-        ),
-        None => String::new(),
-    };
-    let _ = writeln!(
-        out,
-        "verification run: seed {}, {} variants{scrap}",
-        o.verify_seed,
-        count(o.verify_variants)
-    );
-    out.push_str(&rare_verification(study, outcome));
-    let _ = writeln!(
-        out,
-        "{}",
-        if outcome.meets_targets() {
-            "TUNED PROGRAM MEETS TARGETS: every tuned segment feasible, every target passes in the verification run"
-                .to_string()
-        } else {
-            format!(
-                "TUNED PROGRAM DOES NOT MEET TARGETS: {}",
-                match outcome.verdict() {
-                    Verdict::Fail => "a segment is infeasible or a target fails in the verification run",
-                    _ => "some target is undecided in the verification run (more --verify-variants would decide it)",
-                }
-            )
-        }
-    );
+    out.push_str(&verification_summary(study, outcome));
     out
 }
 
@@ -282,5 +242,56 @@ fn rare_verification(study: &Study, outcome: &TuneOutcome) -> String {
             of(before)
         );
     }
+    out
+}
+
+/// The verification's lines: its run (and the part's scrap share before
+/// and after), the rare-event estimator's block, and the tuned program's
+/// verdict.
+fn verification_summary(study: &Study, outcome: &TuneOutcome) -> String {
+    use std::fmt::Write;
+    let o = &outcome.options;
+    let mut out = String::new();
+    let scrap_of = |p: Option<f64>, verdict: Option<Verdict>| match (p, verdict) {
+        (Some(p), Some(v)) => format!("{} ({})", share_cell(Some(p), "-"), v.name()),
+        (Some(p), None) => share_cell(Some(p), "-"),
+        _ => String::new(),
+    };
+    // With a rare-event estimator its block below gives the verdicts.
+    let plain = |v: Option<Verdict>| v.filter(|_| outcome.rare.is_none());
+    let scrap = match outcome.verify_part.p_scrap {
+        Some(_) => format!(
+            "; part scrap {}, before tuning {}",
+            scrap_of(outcome.verify_part.p_scrap, plain(outcome.verify_part_verdict)),
+            scrap_of(
+                outcome.verify_part_before.p_scrap,
+                plain(outcome.verify_part_verdict_before)
+            )
+        ),
+        None => String::new(),
+    };
+    let _ = writeln!(
+        out,
+        "verification run: seed {}, {} variants{scrap}",
+        o.verify_seed,
+        count(o.verify_variants)
+    );
+    out.push_str(&rare_verification(study, outcome));
+    let _ = writeln!(
+        out,
+        "{}",
+        if outcome.meets_targets() {
+            "TUNED PROGRAM MEETS TARGETS: every tuned segment feasible, every target passes in the verification run"
+                .to_string()
+        } else {
+            format!(
+                "TUNED PROGRAM DOES NOT MEET TARGETS: {}",
+                match outcome.verdict() {
+                    Verdict::Fail => "a segment is infeasible or a target fails in the verification run",
+                    _ => "some target is undecided in the verification run (more --verify-variants would decide it)",
+                }
+            )
+        }
+    );
     out
 }

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::model::VariantOutcome;
 pub use part::{PartColumns, PartCounts, PartStats, SegmentRule};
-use windows::{merged_rank, window_ranks, RankWindow, WindowBuilder};
+use windows::{merged_quantile, window_ranks, RankWindow, WindowBuilder};
 
 /// z for a two-sided 95 % interval.
 pub const Z95: f64 = 1.959964;
@@ -600,10 +600,7 @@ impl SegmentSummary {
                 continue;
             }
             let windows: Vec<&RankWindow> = shards.iter().map(|s| &s.windows[i]).collect();
-            let at = |rank: u64| merged_rank(&windows, rank);
-            let [lo, hi] = quantile_ranks(n_ok, p);
-            let (v_lo, v_hi) = (at(lo)?, at(hi)?);
-            q[i] = quantile_at(n_ok, p, |rank| if rank == lo { v_lo } else { v_hi });
+            q[i] = merged_quantile(&windows, n_ok, p)?;
         }
         Ok(columns.statistics_with(q))
     }

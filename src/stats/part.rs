@@ -248,17 +248,21 @@ impl PartColumns {
 
     /// The counts of `self` and of `later`, which read the rows after
     /// `self`'s (another batch or shard file, counted in parallel).
-    pub fn combine(mut self, mut later: PartColumns) -> Result<PartColumns, String> {
+    pub fn combine(mut self, later: PartColumns) -> Result<PartColumns, String> {
         self.close_last()?;
-        later.close_last()?;
-        self.n_variants += later.n_variants;
-        self.n_failed += later.n_failed;
-        self.loss += later.loss;
-        self.over += later.over;
-        self.under += later.under;
-        self.band += later.band;
-        self.scrap += later.scrap;
+        self.add(later.counts()?);
         Ok(self)
+    }
+
+    /// Adds another stretch's (or shard's) counts to these.
+    fn add(&mut self, c: PartCounts) {
+        self.n_variants += c.n_variants;
+        self.n_failed += c.n_failed;
+        self.loss += c.loss;
+        self.over += c.over;
+        self.under += c.under;
+        self.band += c.band;
+        self.scrap += c.scrap;
     }
 
     /// The counts after the last row, for a merge without the rows; an
@@ -285,13 +289,7 @@ impl PartColumns {
             if n_ok.is_none_or(|n| parts.iter().any(|&k| k > n)) {
                 return Err(format!("a shard's part counts are inconsistent: {c:?}"));
             }
-            columns.n_variants += c.n_variants;
-            columns.n_failed += c.n_failed;
-            columns.loss += c.loss;
-            columns.over += c.over;
-            columns.under += c.under;
-            columns.band += c.band;
-            columns.scrap += c.scrap;
+            columns.add(*c);
         }
         Ok(columns.shares())
     }

@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::windows::{merged_rank, window_ranks, RankWindow, WindowBuilder};
+use super::windows::{merged_quantile, window_ranks, RankWindow, WindowBuilder};
 use super::{order, quantile_at, quantile_ranks, share, Moments, SurfaceBand};
 
 /// One station's finished-surface error across the variants that did not
@@ -216,9 +216,7 @@ impl StationSummary {
         if n_ok > 0 {
             for (i, &p) in STATION_QUANTILES.iter().enumerate() {
                 let windows: Vec<&RankWindow> = shards.iter().map(|s| &s.windows[i]).collect();
-                let [lo, hi] = quantile_ranks(n_ok, p);
-                let (v_lo, v_hi) = (merged_rank(&windows, lo)?, merged_rank(&windows, hi)?);
-                q[i] = quantile_at(n_ok, p, |r| if r == lo { v_lo } else { v_hi });
+                q[i] = merged_quantile(&windows, n_ok, p)?;
             }
         }
         Ok(counts.statistics(band, q))

@@ -212,6 +212,14 @@ pub(crate) fn merged_rank(windows: &[&RankWindow], rank: u64) -> Result<f64, Str
     }
 }
 
+/// Quantile `p` (interpolated as [`super::quantile_sorted`]) of the union
+/// of the shards' `n ≥ 1` values whose windows of `p` are `windows`.
+pub(crate) fn merged_quantile(windows: &[&RankWindow], n: u64, p: f64) -> Result<Option<f64>, String> {
+    let [lo, hi] = super::quantile_ranks(n, p);
+    let (v_lo, v_hi) = (merged_rank(windows, lo)?, merged_rank(windows, hi)?);
+    Ok(super::quantile_at(n, p, |rank| if rank == lo { v_lo } else { v_hi }))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

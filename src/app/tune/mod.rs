@@ -14,19 +14,19 @@ pub mod part;
 pub mod program;
 pub mod search;
 pub mod tolerance;
+pub mod verify;
 
 use std::collections::HashMap;
 use std::time::Instant;
 
-use super::rare::{run_rare, verdict as rare_verdict, RareOptions, RareReport};
-use super::{simulate, RunError};
+use super::RunError;
 use crate::engine::{Control, Engine};
 use crate::model::VariantOutcome;
 use crate::numbers::count;
-use crate::output::path_segments::{PathSegments, TARGETED_SHARES};
+use crate::output::path_segments::PathSegments;
 use crate::output::tune::{CurvePoint, TuneRow};
 use crate::sampling::Sample;
-use crate::stats::verdict::{judge, Verdict};
+use crate::stats::verdict::Verdict;
 use crate::stats::{part_statistics, segment_statistics, ForceWindow, PartStats, SegmentStats};
 use crate::study::Study;
 use program::Infeed;
@@ -181,7 +181,7 @@ pub struct TuneOutcome {
     pub verify_part_verdict_before: Option<Verdict>,
     /// The verification by a rare-event estimator (`--verify-estimator`),
     /// whose intervals then give every verification verdict.
-    pub rare: Option<RareVerification>,
+    pub rare: Option<verify::RareVerification>,
     pub seconds: f64,
 }
 
@@ -264,11 +264,6 @@ fn constraints_of(study: &Study, j: usize, neighbours: &[usize], z: f64) -> Cons
         .flat_map(|i| side_targets(study, i).constraints_of(i).collect::<Vec<_>>())
         .collect();
     Constraints { list, z }
-}
-
-/// The worst verdict over a segment's targets; `None` without targets.
-fn segment_verdict(targets: &crate::study::SegmentTargets, stats: &SegmentStats) -> Option<Verdict> {
-    TARGETED_SHARES.iter().filter_map(|s| s.verdict(targets, stats)).max()
 }
 
 /// Counts of segment j over outcomes (failed variants left out).
@@ -618,19 +613,7 @@ pub fn tune(study: &Study, engine: &dyn Engine, options: TuneOptions) -> Result<
     let (search_stats, search_part) = ev.whole_path(&steps)?;
     let tuned_infeed = program.shifted(&steps, options.resolution);
     let tuned = program::with_infeed(study, &tuned_infeed);
-    let verify = simulate(&tuned, engine, options.verify_seed, options.verify_variants, false)?;
-    let before = simulate(study, engine, options.verify_seed, options.verify_variants, false)?;
-    let rare = rare_verification(study, &tuned, engine, &options)?;
-    let segment_verdicts = |s: &Study, stats: &[SegmentStats], report: Option<&RareReport>| {
-        (0..n)
-            .map(|j| match report {
-                Some(r) => rare_segment_verdict(s, r, j),
-                None => segment_verdict(&s.segments[j].targets, &stats[j]),
-            })
-            .collect::<Vec<_>>()
-    };
-    let verdicts = segment_verdicts(&tuned, &verify.stats, rare.as_ref().map(|r| &r.tuned));
-    let verdicts_before = segment_verdicts(study, &before.stats, rare.as_ref().map(|r| &r.before));
+    let verification = verify::verify(study, &tuned, engine, &options)?;
     let res = options.resolution;
     let segments = (0..n)
         .map(|j| {
@@ -652,18 +635,12 @@ pub fn tune(study: &Study, engine: &dyn Engine, options: TuneOptions) -> Result<
                 unreachable: f.map(|f| f.unreachable.clone()).unwrap_or_default(),
                 needed: needed.get(&j).copied().unwrap_or_default(),
                 search: search_stats[j].clone(),
-                verify: verify.stats[j].clone(),
-                verify_verdict: verdicts[j],
-                verify_verdict_before: verdicts_before[j],
+                verify: verification.stats[j].clone(),
+                verify_verdict: verification.verdicts[j],
+                verify_verdict_before: verification.verdicts_before[j],
             }
         })
         .collect();
-    let part_verdict = |part: &PartStats, report: Option<&RareReport>| match report {
-        Some(r) => rare_part_verdict(study, r),
-        None => judge(part.p_scrap_lo, part.p_scrap_hi, study.part_scrap_target),
-    };
-    let verify_part_verdict = part_verdict(&verify.part, rare.as_ref().map(|r| &r.tuned));
-    let verify_part_verdict_before = part_verdict(&before.part, rare.as_ref().map(|r| &r.before));
     Ok(TuneOutcome {
         options,
         base_infeed: program.infeed.clone(),
@@ -678,72 +655,13 @@ pub fn tune(study: &Study, engine: &dyn Engine, options: TuneOptions) -> Result<
         curve,
         part_pass,
         search_part,
-        verify_part: verify.part,
-        verify_part_verdict,
-        verify_part_before: before.part,
-        verify_part_verdict_before,
-        rare,
+        verify_part: verification.part,
+        verify_part_verdict: verification.part_verdict,
+        verify_part_before: verification.part_before,
+        verify_part_verdict_before: verification.part_verdict_before,
+        rare: verification.rare,
         seconds: started.elapsed().as_secs_f64(),
     })
-}
-
-/// The verification by a rare-event estimator: the tuned program and the
-/// study's own, on the verification's seed and budget.
-pub struct RareVerification {
-    pub tuned: RareReport,
-    pub before: RareReport,
-}
-
-/// [`RareVerification`] where `options.verify_estimator` is one; `None` for plain Monte Carlo.
-fn rare_verification(
-    study: &Study,
-    tuned: &Study,
-    engine: &dyn Engine,
-    options: &TuneOptions,
-) -> Result<Option<RareVerification>, TuneError> {
-    if options.verify_estimator == crate::study::Estimator::Mc {
-        return Ok(None);
-    }
-    let rare = RareOptions {
-        estimator: options.verify_estimator,
-        seed: options.verify_seed,
-        variants: options.verify_variants,
-        rel_error: None,
-        until_decided: false,
-    };
-    Ok(Some(RareVerification {
-        tuned: run_rare(tuned, engine, &rare)?,
-        before: run_rare(study, engine, &rare)?,
-    }))
-}
-
-/// Segment `j`'s verdict over its targets from a rare-event run's
-/// estimates (the worst; a target whose share was not estimated is
-/// undecided), `None` without targets.
-fn rare_segment_verdict(study: &Study, report: &RareReport, j: usize) -> Option<Verdict> {
-    TARGETED_SHARES
-        .iter()
-        .filter_map(|t| {
-            let target = (t.target)(&study.segments[j].targets)?;
-            Some(
-                report
-                    .estimate(Some(j), t.share)
-                    .and_then(|e| rare_verdict(e, Some(target)))
-                    .unwrap_or(Verdict::Undecided),
-            )
-        })
-        .max()
-}
-
-/// The part's scrap verdict from a rare-event run's estimate of `p_scrap`.
-fn rare_part_verdict(study: &Study, report: &RareReport) -> Option<Verdict> {
-    let target = study.part_scrap_target?;
-    Some(
-        report
-            .estimate(None, "p_scrap")
-            .and_then(|e| rare_verdict(e, Some(target)))
-            .unwrap_or(Verdict::Undecided),
-    )
 }
 
 /// A constraint in words: the segment's name quoted, and the share.
