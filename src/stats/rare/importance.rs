@@ -7,6 +7,7 @@
 use rand_chacha::ChaCha12Rng;
 
 use super::proposal::Proposal;
+use super::tails::{lower_quantile, TailQuantile};
 use super::zero_hit_bound;
 use super::{estimator_stream, Event, LimitStates, Margins, RareEstimate, Status, MIN_EFFECTIVE_HITS};
 use crate::stats::Z95;
@@ -71,6 +72,18 @@ pub struct ImportanceResult {
     pub draws: u64,
     /// Of them, failed numerically (left out).
     pub failed: u64,
+    /// The estimate's draws that did not fail numerically: their margins
+    /// (one per region) and weights, for the tails' quantiles.
+    pub kept: Vec<(Vec<f64>, f64)>,
+}
+
+impl ImportanceResult {
+    /// Region `r`'s margin at its lower `level`-quantile, from the
+    /// estimate's weighted draws ([`lower_quantile`]).
+    pub fn margin_quantile(&self, r: usize, level: f64) -> TailQuantile {
+        let draws: Vec<(f64, f64)> = self.kept.iter().map(|(m, w)| (m[r], *w)).collect();
+        lower_quantile(&draws, level)
+    }
 }
 
 /// Draws with their log weights and margins.
@@ -314,6 +327,7 @@ pub fn importance_sampling<L: LimitStates>(
     let max_draws = settings.budget.saturating_sub(fit.evaluations as usize).max(1);
     let mut sums = vec![WeightedSums::default(); events.len()];
     let (mut drawn, mut failed) = (0usize, 0u64);
+    let mut kept = Vec::new();
     let mut current;
     loop {
         let n = settings.batch_size.min(max_draws - drawn).max(1);
@@ -328,6 +342,7 @@ pub fn importance_sampling<L: LimitStates>(
             for (s, event) in sums.iter_mut().zip(events) {
                 s.push(w, event.fails(m));
             }
+            kept.push((m.clone(), w));
         }
         current = sums
             .iter()
@@ -343,6 +358,7 @@ pub fn importance_sampling<L: LimitStates>(
         estimates: current,
         draws: drawn as u64,
         failed,
+        kept,
     })
 }
 

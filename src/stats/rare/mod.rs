@@ -13,6 +13,7 @@
 pub mod importance;
 pub mod proposal;
 pub mod subset;
+pub mod tails;
 
 use rand_chacha::ChaCha12Rng;
 

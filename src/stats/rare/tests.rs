@@ -299,3 +299,42 @@ fn the_zero_hit_bound_is_the_exact_binomial_one() {
     let p = zero_hit_bound(100.0);
     assert!(((1.0 - p).powi(100) - 0.025).abs() < 1e-12, "{p}");
 }
+
+/// The far-tail quantiles of the margin β − a·z (a unit vector): its
+/// lower p-quantile is β + Φ⁻¹(p) exactly. Over 1000 repetitions at a
+/// failure probability of 1e-3, the 95 % interval of the quantile at the
+/// failure level (margin 0) and ten times further out (p = 1e-4) covers
+/// it at the stated rate, within the binomial(1000, 0.95) count's ±3 sd as
+/// for the shares above; every repetition resolves both.
+#[test]
+fn the_tail_quantiles_cover_at_their_stated_rate() {
+    let beta = beta_for(1e-3);
+    let reps = 1000u64;
+    let sd = (reps as f64 * 0.95 * 0.05).sqrt();
+    let floor = (reps as f64 * 0.95 - 3.0 * sd).floor() as u64;
+    let ceiling = (reps as f64 * 0.95 + 3.0 * sd).ceil() as u64;
+    // Stages of 500 until the region is reached, then 3000 weighted draws.
+    let settings = ImportanceSettings {
+        stage_size: 500,
+        max_stages: 5,
+        batch_size: 3000,
+        budget: 5500,
+        ..ImportanceSettings::for_budget(3000)
+    };
+    for level in [1e-3, 1e-4] {
+        let exact = beta + crate::study::normal_quantile(level);
+        let mut covered = 0;
+        for rep in 0..reps {
+            let mut model = Linear::single(6, beta);
+            let Ok(r) = importance_sampling(&mut model, &[Event::region(0)], &settings, 2000 + rep, &|_| false);
+            let q = r.margin_quantile(0, level);
+            assert_eq!(q.status, Status::Resolved, "level {level:e}, rep {rep}: {q:?}");
+            assert!(q.lo <= q.value && q.value <= q.hi, "{q:?}");
+            covered += u64::from(q.lo <= exact && exact <= q.hi);
+        }
+        assert!(
+            (floor..=ceiling).contains(&covered),
+            "level {level:e}: covers {exact} in {covered} of {reps}, outside {floor}..={ceiling}"
+        );
+    }
+}
