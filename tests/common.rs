@@ -182,12 +182,11 @@ pub fn path_arg(p: &Path) -> &str {
 /// directly (not with grindmc's own reader).
 pub fn read_batch(path: &Path) -> arrow_array::RecordBatch {
     let file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
-        .expect("a Parquet file")
-        .build()
-        .expect("reader");
+    let builder = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file).expect("a Parquet file");
+    let schema = builder.schema().clone();
+    let reader = builder.build().expect("reader");
     let batches: Vec<arrow_array::RecordBatch> = reader.map(|b| b.expect("batch")).collect();
-    arrow_select::concat::concat_batches(&batches[0].schema(), &batches).expect("concat")
+    arrow_select::concat::concat_batches(&schema, &batches).expect("concat")
 }
 
 /// The binomial probabilities P(B = k), k = 0..=n, of B ~ Binomial(n, q), by

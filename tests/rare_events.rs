@@ -13,7 +13,7 @@ use grindmc::engine::{Control, Engine};
 use grindmc::model::linearise;
 use grindmc::sampling::sample_variant;
 use grindmc::stats::rare::{RareEstimate, Status};
-use grindmc::study::{normal_cdf, Estimator, Study};
+use grindmc::study::{normal_cdf, normal_quantile, Estimator, Study};
 
 use crate::common::study_path;
 
@@ -350,8 +350,12 @@ fn the_command_line_writes_estimates_that_hold_the_closed_form() {
         assert_eq!(status.value(row), "resolved");
         let points = crate::common::read_batch(&out.join("design_points.parquet"));
         assert!(points.num_rows() >= 1);
-        grindmc::output::checksums::verify_results(&out, &["estimates.parquet", "design_points.parquet"])
-            .expect("the manifest verifies");
+        assert_force_tails_hold_the_closed_form(&out.join("force_tails.parquet"), estimator);
+        grindmc::output::checksums::verify_results(
+            &out,
+            &["estimates.parquet", "design_points.parquet", "force_tails.parquet"],
+        )
+        .expect("the manifest verifies");
         let o = crate::common::run_cli(&["report", crate::common::path_arg(&out)]);
         let text = crate::common::output_text(&o);
         assert_eq!(o.status.code(), Some(2), "{text}");
@@ -360,6 +364,56 @@ fn the_command_line_writes_estimates_that_hold_the_closed_form() {
             "{text}"
         );
     }
+}
+
+/// Case 5's fn_min is K·(δ + c) with c ~ N(0, sd²), so its lower
+/// p-quantile is K·(δ + sd·Φ⁻¹(p)) (K = 19.1422 N / δ, δ = 0.3 mm, sd =
+/// 20 µm): importance sampling's intervals of fn_min_p01, fn_min_p0001
+/// and fn_min_p000001 hold it, every one resolved; subset simulation
+/// writes the file without rows (it estimates shares only).
+fn assert_force_tails_hold_the_closed_form(file: &std::path::Path, estimator: &str) {
+    use arrow_array::{Array, Float64Array, StringArray};
+    let batch = crate::common::read_batch(file);
+    if estimator == "subset" {
+        assert_eq!(batch.num_rows(), 0);
+        return;
+    }
+    let strings = |name: &str| {
+        batch
+            .column_by_name(name)
+            .unwrap_or_else(|| panic!("column {name}"))
+            .as_any()
+            .downcast_ref::<StringArray>()
+            .expect("strings")
+            .clone()
+    };
+    let numbers = |name: &str| {
+        batch
+            .column_by_name(name)
+            .unwrap_or_else(|| panic!("column {name}"))
+            .as_any()
+            .downcast_ref::<Float64Array>()
+            .expect("f64")
+            .clone()
+    };
+    let (quantile, status) = (strings("quantile"), strings("status"));
+    let (level, lo, hi) = (numbers("level"), numbers("ci_lo"), numbers("ci_hi"));
+    let (delta, sd) = (3.0e-4, 2.0e-5);
+    let k = 19.1422 / delta;
+    let mut names = Vec::new();
+    for i in 0..batch.num_rows() {
+        let exact = k * (delta + sd * normal_quantile(level.value(i)));
+        assert_eq!(status.value(i), "resolved", "{}", quantile.value(i));
+        assert!(
+            lo.value(i) <= exact && exact <= hi.value(i),
+            "{}: {exact} outside [{}, {}]",
+            quantile.value(i),
+            lo.value(i),
+            hi.value(i)
+        );
+        names.push(quantile.value(i).to_string());
+    }
+    assert_eq!(names, ["fn_min_p01", "fn_min_p0001", "fn_min_p000001"]);
 }
 
 /// What a rare-event run has no use for is refused with what to do

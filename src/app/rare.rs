@@ -16,12 +16,13 @@ use crate::engine::{BackendInfo, Control, Engine};
 use crate::model::{SegmentMetrics, VariantOutcome};
 use crate::output::checksums::{forget_in_manifest, record_in_manifest};
 use crate::output::description::RunDescription;
-use crate::output::estimates::{write_estimates, DesignPointRow, EstimateRow, RareTables};
-use crate::output::files::{DESIGN_POINTS_FILE, ESTIMATES_FILE};
+use crate::output::estimates::{write_estimates, DesignPointRow, EstimateRow, ForceTailRow, RareTables};
+use crate::output::files::{DESIGN_POINTS_FILE, ESTIMATES_FILE, FORCE_TAILS_FILE};
 use crate::output::path_segments::{PathSegments, TARGETED_SHARES};
 use crate::sampling::sample_from_normals;
-use crate::stats::rare::importance::{importance_sampling, ImportanceSettings};
+use crate::stats::rare::importance::{importance_sampling, ImportanceResult, ImportanceSettings};
 use crate::stats::rare::subset::{subset_simulation, SubsetSettings};
+use crate::stats::rare::tails::TailQuantile;
 use crate::stats::rare::{Event, LimitStates, Margins, RareEstimate, Status};
 use crate::stats::verdict::{judge, sequential_z, Verdict};
 use crate::stats::Z95;
@@ -249,6 +250,61 @@ impl DesignPoint {
     }
 }
 
+/// The far-tail levels of the force envelope: the share of parts beyond
+/// the quantile, and the quantile's suffix for fn_max (above) and fn_min
+/// (below), as `segments.parquet` names `fn_max_p99` and `fn_min_p01`.
+pub const TAIL_LEVELS: [(f64, &str, &str); 3] = [
+    (1e-2, "p99", "p01"),
+    (1e-4, "p9999", "p0001"),
+    (1e-6, "p999999", "p000001"),
+];
+
+/// One far-tail quantile of a segment's force, N.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ForceTail {
+    pub segment: usize,
+    /// `fn_max_p9999` and the like.
+    pub quantile: String,
+    pub tail: TailQuantile,
+}
+
+/// The force envelope's far tails from importance sampling's weighted
+/// draws (docs/model.md §15.1): fn_max where a segment has an over-force
+/// region (`fn_max = fn_max_limit − margin`, so its upper quantile is the
+/// limit minus the margin's lower one), fn_min where it has an under-force
+/// region (`fn_min = fn_min_limit + margin`), at every [`TAIL_LEVELS`].
+fn force_tails(path: &PathSegments, regions: &[Region], result: &ImportanceResult) -> Vec<ForceTail> {
+    let mut tails = Vec::new();
+    for (r, region) in regions.iter().enumerate() {
+        let (limit, name, sign) = match region.share {
+            Share::Over => (path.fn_max_limit[region.segment], "fn_max", -1.0),
+            Share::Under => (path.fn_min_limit[region.segment], "fn_min", 1.0),
+            Share::Loss => continue,
+        };
+        let Some(limit) = limit else { continue };
+        for (level, above, below) in TAIL_LEVELS {
+            let q = result.margin_quantile(r, level);
+            let force = |m: f64| limit + sign * m;
+            let (lo, hi) = if sign > 0.0 {
+                (force(q.lo), force(q.hi))
+            } else {
+                (force(q.hi), force(q.lo))
+            };
+            tails.push(ForceTail {
+                segment: region.segment,
+                quantile: format!("{name}_{}", if sign > 0.0 { below } else { above }),
+                tail: TailQuantile {
+                    value: force(q.value),
+                    lo,
+                    hi,
+                    ..q
+                },
+            });
+        }
+    }
+    tails
+}
+
 /// What a rare-event run found.
 #[derive(Clone, Debug)]
 pub struct RareReport {
@@ -257,6 +313,8 @@ pub struct RareReport {
     /// One per event, in the order of `events.events`.
     pub estimates: Vec<RareEstimate>,
     pub design_points: Vec<DesignPoint>,
+    /// The force envelope's far tails (importance sampling only).
+    pub tails: Vec<ForceTail>,
     /// Engine variants integrated, and of them failed numerically.
     pub evaluations: u64,
     pub failed: u64,
@@ -375,6 +433,7 @@ pub fn run_rare(study: &Study, engine: &dyn Engine, opts: &RareOptions) -> Resul
         design: vec![None; events.regions.len()],
     };
     let started = Instant::now();
+    let mut tails = Vec::new();
     let (estimates, method) = match opts.estimator {
         Estimator::Importance => {
             let mut settings = ImportanceSettings::for_budget(opts.variants);
@@ -395,6 +454,7 @@ pub fn run_rare(study: &Study, engine: &dyn Engine, opts: &RareOptions) -> Resul
                 r.fit.proposal.defensive,
                 r.draws
             );
+            tails = force_tails(&path, &events.regions, &r);
             (r.estimates, method)
         }
         Estimator::Subset => subset_run(&mut states, &events, opts)?,
@@ -409,6 +469,7 @@ pub fn run_rare(study: &Study, engine: &dyn Engine, opts: &RareOptions) -> Resul
         events,
         estimates,
         design_points,
+        tails,
         method,
         info: engine.info(),
         seconds,
@@ -471,7 +532,8 @@ fn design_points(study: &Study, events: &RareEvents, seen: &[Option<(f64, Vec<f6
         .collect()
 }
 
-/// Writes `estimates.parquet` and `design_points.parquet` into `out` and
+/// Writes `estimates.parquet`, `design_points.parquet` and
+/// `force_tails.parquet` into `out` and
 /// records them in the results manifest; returns their paths.
 pub fn write_rare_results(study: &Study, report: &RareReport, seed: u64, out: &Path) -> Result<Vec<PathBuf>, RunError> {
     let rows: Vec<EstimateRow> = report
@@ -507,6 +569,15 @@ pub fn write_rare_results(study: &Study, report: &RareReport, seed: u64, out: &P
             })
         })
         .collect();
+    let tails: Vec<ForceTailRow> = report
+        .tails
+        .iter()
+        .map(|t| ForceTailRow {
+            segment: study.segments[t.segment].name.clone(),
+            quantile: t.quantile.clone(),
+            tail: t.tail.clone(),
+        })
+        .collect();
     let mut description = RunDescription::new(
         study,
         seed,
@@ -521,11 +592,12 @@ pub fn write_rare_results(study: &Study, report: &RareReport, seed: u64, out: &P
         path: out.to_path_buf(),
         source,
     })?;
-    let files = [ESTIMATES_FILE, DESIGN_POINTS_FILE];
+    let files = [ESTIMATES_FILE, DESIGN_POINTS_FILE, FORCE_TAILS_FILE];
     forget_in_manifest(out, &files)?;
     let tables = RareTables {
         rows: &rows,
         points: &points,
+        tails: &tails,
         estimator: report.estimator.name(),
         method: &report.method,
     };

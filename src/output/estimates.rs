@@ -2,7 +2,9 @@
 //! (`--estimator importance` or `subset`, docs/model.md §15): one row per
 //! share estimated (each segment's p_loss, p_over, p_under and the part's
 //! shares) with the estimator's own interval and diagnostics, and one row
-//! per failure region and input for the design points.
+//! per failure region and input for the design points, and (importance
+//! sampling) the force envelope's far-tail quantiles in
+//! `force_tails.parquet`.
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -11,10 +13,11 @@ use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array}
 use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
 use super::columns::{f64_field, field};
-use super::files::{DESIGN_POINTS_FILE, ESTIMATES_FILE};
+use super::files::{DESIGN_POINTS_FILE, ESTIMATES_FILE, FORCE_TAILS_FILE};
 use super::metadata::RunMetadata;
 use super::parquet::write_built;
 use super::OutputError;
+use crate::stats::rare::tails::TailQuantile;
 use crate::stats::rare::RareEstimate;
 use crate::stats::verdict::Verdict;
 
@@ -86,6 +89,76 @@ pub(crate) fn estimates_schema() -> SchemaRef {
         ),
         field("method", DataType::Utf8, false, "", "what the estimator's stages or levels did"),
     ]))
+}
+
+/// One far-tail quantile of a segment's force, N.
+#[derive(Clone, Debug)]
+pub struct ForceTailRow {
+    pub segment: String,
+    /// `fn_max_p9999` and the like, as `segments.parquet` names quantiles.
+    pub quantile: String,
+    /// The quantile in N: its estimate, interval, effective draws and status.
+    pub tail: TailQuantile,
+}
+
+/// Schema of `force_tails.parquet`.
+pub(crate) fn force_tails_schema() -> SchemaRef {
+    Arc::new(Schema::new(vec![
+        field("segment", DataType::Utf8, false, "", "the segment's name"),
+        field(
+            "quantile",
+            DataType::Utf8,
+            false,
+            "",
+            "fn_max_p99, fn_max_p9999, fn_max_p999999 (the share of parts above is 1e-2, 1e-4, 1e-6) or fn_min_p01, fn_min_p0001, fn_min_p000001 (the share below)",
+        ),
+        f64_field("level", "1", "the share of parts beyond the quantile: above it for fn_max, below it for fn_min"),
+        f64_field("value", "N", "the quantile's estimate; null where the draws do not reach the level"),
+        f64_field(
+            "ci_lo",
+            "N",
+            "95 % interval, lower end: the forces at which the weighted share's 95 % interval holds the level",
+        ),
+        f64_field("ci_hi", "N", "95 % interval, upper end"),
+        f64_field(
+            "effective_draws",
+            "1",
+            "effective weighted draws beyond the estimate, (Σw)²/Σw² of their weights",
+        ),
+        field(
+            "status",
+            DataType::Utf8,
+            false,
+            "",
+            "resolved (at least 30 effective draws beyond the estimate) or untrusted",
+        ),
+        field("note", DataType::Utf8, false, "", "why an untrusted quantile is not trusted; empty otherwise"),
+    ]))
+}
+
+fn force_tails_batch(rows: &[ForceTailRow]) -> Result<RecordBatch, ArrowError> {
+    let f = |get: fn(&TailQuantile) -> f64| -> ArrayRef {
+        Arc::new(Float64Array::from(
+            rows.iter()
+                .map(|r| Some(get(&r.tail)).filter(|v| v.is_finite()))
+                .collect::<Vec<_>>(),
+        ))
+    };
+    let s = |get: fn(&ForceTailRow) -> String| -> ArrayRef {
+        Arc::new(StringArray::from(rows.iter().map(get).collect::<Vec<_>>()))
+    };
+    let columns: Vec<ArrayRef> = vec![
+        s(|r| r.segment.clone()),
+        s(|r| r.quantile.clone()),
+        f(|t| t.level),
+        f(|t| t.value),
+        f(|t| t.lo),
+        f(|t| t.hi),
+        f(|t| t.ess),
+        s(|r| r.tail.status.name().to_string()),
+        s(|r| r.tail.status.reason().to_string()),
+    ];
+    RecordBatch::try_new(force_tails_schema(), columns)
 }
 
 /// Schema of `design_points.parquet`.
@@ -171,11 +244,13 @@ fn design_points_batch(rows: &[DesignPointRow]) -> Result<RecordBatch, ArrowErro
 pub struct RareTables<'a> {
     pub rows: &'a [EstimateRow],
     pub points: &'a [DesignPointRow],
+    /// The force envelope's far tails (importance sampling; none for subset simulation).
+    pub tails: &'a [ForceTailRow],
     pub estimator: &'a str,
     pub method: &'a str,
 }
 
-/// Writes both files into `dir`.
+/// Writes the three files into `dir`.
 pub(crate) fn write_estimates(
     dir: &Path,
     tables: &RareTables<'_>,
@@ -184,11 +259,13 @@ pub(crate) fn write_estimates(
     let RareTables {
         rows,
         points,
+        tails,
         estimator,
         method,
     } = *tables;
     Ok(vec![
         write_built(dir, ESTIMATES_FILE, estimates_batch(rows, estimator, method), meta)?,
         write_built(dir, DESIGN_POINTS_FILE, design_points_batch(points), meta)?,
+        write_built(dir, FORCE_TAILS_FILE, force_tails_batch(tails), meta)?,
     ])
 }

@@ -29,6 +29,8 @@ pub const SENSITIVITY_FILE: &str = "sensitivity.parquet";
 pub const ESTIMATES_FILE: &str = "estimates.parquet";
 /// One row per failure region and input of a rare-event run: the design points.
 pub const DESIGN_POINTS_FILE: &str = "design_points.parquet";
+/// One row per segment and far-tail quantile of a force of an importance-sampled run.
+pub const FORCE_TAILS_FILE: &str = "force_tails.parquet";
 /// One row per grid point and segment of `grindmc sweep`.
 pub const SWEEP_FILE: &str = "sweep.parquet";
 /// One row per segment of `grindmc tune`: the tuned infeed and its window.
@@ -68,7 +70,7 @@ pub const SHARD_FILES: [&str; 2] = [SHARD_SUMMARY_FILE, SHARD_ROWS_FILE];
 /// `tune` and the rare-event estimators record in it. A line of an
 /// existing manifest naming anything else is not grindmc's and is dropped
 /// when the manifest is rewritten.
-pub const MANIFESTED_FILES: [&str; 16] = [
+pub const MANIFESTED_FILES: [&str; 17] = [
     SEGMENTS_FILE,
     PART_FILE,
     VARIANTS_FILE,
@@ -81,6 +83,7 @@ pub const MANIFESTED_FILES: [&str; 16] = [
     BELT_LIFE_FILE,
     ESTIMATES_FILE,
     DESIGN_POINTS_FILE,
+    FORCE_TAILS_FILE,
     SWEEP_FILE,
     TUNE_FILE,
     TUNE_CURVES_FILE,

@@ -7,8 +7,9 @@ use arrow_schema::{DataType, SchemaRef};
 
 use super::description::{RESULTS_REVISION, RESULTS_SCHEMA_VERSION};
 use super::files::{
-    BELT_LIFE_FILE, COMPARE_FILE, DESIGN_POINTS_FILE, ESTIMATES_FILE, PART_FILE, PROFILE_FILE, SAMPLES_FILE,
-    SEGMENTS_FILE, SENSITIVITY_FILE, STATIONS_FILE, SWEEP_FILE, TUNE_CURVES_FILE, TUNE_FILE, VARIANTS_FILE,
+    BELT_LIFE_FILE, COMPARE_FILE, DESIGN_POINTS_FILE, ESTIMATES_FILE, FORCE_TAILS_FILE, PART_FILE, PROFILE_FILE,
+    SAMPLES_FILE, SEGMENTS_FILE, SENSITIVITY_FILE, STATIONS_FILE, SWEEP_FILE, TUNE_CURVES_FILE, TUNE_FILE,
+    VARIANTS_FILE,
 };
 
 /// One table of the reference: its file, what a row is, and its columns.
@@ -88,6 +89,13 @@ fn tables() -> Vec<TableReference> {
             file: DESIGN_POINTS_FILE,
             row: "One row per failure region and input of a rare-event run: the design point",
             schema: super::estimates::design_points_schema(),
+        },
+        TableReference {
+            file: FORCE_TAILS_FILE,
+            row: "One row per segment and far-tail quantile of its force of an importance-sampled run \
+                  (`--estimator importance`; no rows after subset simulation): fn_max of the segments with an \
+                  fn_max_limit, fn_min of those with an fn_min_limit",
+            schema: super::estimates::force_tails_schema(),
         },
         TableReference {
             file: COMPARE_FILE,

@@ -75,6 +75,42 @@ pub(crate) fn rare_summary(study: &Study, report: &RareReport) -> String {
         "\n< p: no failing variant; the share is below p at 97.5 % (a bound, not 0)."
     );
     out += &design_point_text(study, report);
+    out += &force_tail_text(study, report);
+    out
+}
+
+/// The force envelope's far tails, one line per segment and force: each
+/// quantile with its interval, `?` and why where the draws do not resolve it.
+fn force_tail_text(study: &Study, report: &RareReport) -> String {
+    if report.tails.is_empty() {
+        return String::new();
+    }
+    let mut out = String::from(
+        "
+the force envelope's far tails (N, 95 % interval; all in force_tails.parquet):
+",
+    );
+    let mut why: Vec<String> = Vec::new();
+    for t in &report.tails {
+        let name = &study.segments[t.segment].name;
+        let q = &t.tail;
+        let cell = if q.value.is_finite() {
+            let mark = if q.status == Status::Resolved { "" } else { " ?" };
+            format!("{:.2} [{:.2}, {:.2}]{mark}", q.value, q.lo, q.hi)
+        } else {
+            "- ?".to_string()
+        };
+        let _ = writeln!(out, "  {name} {}: {cell}", t.quantile);
+        if let Status::Untrusted(reason) = &q.status {
+            why.push(format!("  {name} {}: {reason}", t.quantile));
+        }
+    }
+    if !why.is_empty() {
+        let _ = writeln!(out, "not resolved by the draws (marked ?):");
+        for line in why {
+            let _ = writeln!(out, "{line}");
+        }
+    }
     out
 }
 
