@@ -79,39 +79,51 @@ pub(crate) fn rare_summary(study: &Study, report: &RareReport) -> String {
     out
 }
 
-/// The force envelope's far tails, one line per segment and force: each
-/// quantile with its interval, `?` and why where the draws do not resolve it.
+/// The force envelope's far tails: a table per force (fn_max above its
+/// limit, fn_min below), a row per segment, each quantile with its
+/// interval and `?` where the draws do not resolve it.
 fn force_tail_text(study: &Study, report: &RareReport) -> String {
     if report.tails.is_empty() {
         return String::new();
     }
     let mut out = String::from(
-        "
-the force envelope's far tails (N, 95 % interval; all in force_tails.parquet):
-",
+        "\nthe force envelope's far tails (N, 95 % interval; ? not resolved: fewer than 30 effective draws beyond it; all in force_tails.parquet):\n",
     );
-    let mut why: Vec<String> = Vec::new();
-    for t in &report.tails {
-        let name = &study.segments[t.segment].name;
-        let q = &t.tail;
-        let cell = if q.value.is_finite() {
-            let mark = if q.status == Status::Resolved { "" } else { " ?" };
-            format!("{:.2} [{:.2}, {:.2}]{mark}", q.value, q.lo, q.hi)
-        } else {
-            "- ?".to_string()
-        };
-        let _ = writeln!(out, "  {name} {}: {cell}", t.quantile);
-        if let Status::Untrusted(reason) = &q.status {
-            why.push(format!("  {name} {}: {reason}", t.quantile));
+    let width = study.segments.iter().map(|s| s.name.len()).max().unwrap_or(7).max(7);
+    for force in ["fn_max", "fn_min"] {
+        let ours: Vec<_> = report.tails.iter().filter(|t| t.quantile.starts_with(force)).collect();
+        let Some(first) = ours.first() else { continue };
+        let names: Vec<&str> = ours
+            .iter()
+            .filter(|t| t.segment == first.segment)
+            .map(|t| t.quantile.as_str())
+            .collect();
+        let _ = write!(out, "{:<width$}", "segment");
+        for name in &names {
+            let _ = write!(out, "  {name:<24}");
         }
-    }
-    if !why.is_empty() {
-        let _ = writeln!(out, "not resolved by the draws (marked ?):");
-        for line in why {
-            let _ = writeln!(out, "{line}");
+        out.push('\n');
+        let mut segments: Vec<usize> = ours.iter().map(|t| t.segment).collect();
+        segments.dedup();
+        for j in segments {
+            let _ = write!(out, "{:<width$}", study.segments[j].name);
+            for t in ours.iter().filter(|t| t.segment == j) {
+                let _ = write!(out, "  {:<24}", tail_cell(&t.tail));
+            }
+            out.push('\n');
         }
     }
     out
+}
+
+/// One quantile as a cell: `130.6 [129.3, 132.0]`, `?` after an untrusted
+/// one, `-` where the draws do not reach its level.
+fn tail_cell(q: &crate::stats::rare::tails::TailQuantile) -> String {
+    if !q.value.is_finite() {
+        return "- ?".to_string();
+    }
+    let mark = if q.status == Status::Resolved { "" } else { " ?" };
+    format!("{:.1} [{:.1}, {:.1}]{mark}", q.value, q.lo, q.hi)
 }
 
 fn subject(study: &Study, segment: Option<usize>) -> String {

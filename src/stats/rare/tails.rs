@@ -50,7 +50,7 @@ pub fn lower_quantile(draws: &[(f64, f64)], level: f64) -> TailQuantile {
         return untrusted("fewer than two draws".into());
     }
     let (mut sum, mut sum_sq) = (0.0, 0.0);
-    let (mut value, mut lo, mut hi, mut ess) = (None, None, None, 0.0);
+    let (mut value, mut lo, mut hi) = (None, None, None);
     for &(m, w) in &sorted {
         sum += w;
         sum_sq += w * w;
@@ -62,7 +62,6 @@ pub fn lower_quantile(draws: &[(f64, f64)], level: f64) -> TailQuantile {
         }
         if value.is_none() && s >= level {
             value = Some(m);
-            ess = sum * sum / sum_sq;
         }
         if s - half > level {
             hi = Some(m);
@@ -75,9 +74,10 @@ pub fn lower_quantile(draws: &[(f64, f64)], level: f64) -> TailQuantile {
             sum / n
         ));
     };
+    let ess = effective_draws(sorted.iter().take_while(|(m, _)| *m <= value).map(|(_, w)| *w));
     let status = if ess < MIN_EFFECTIVE_HITS {
         Status::Untrusted(format!(
-            "effective sample size {ess:.1} of the draws below the quantile is below {MIN_EFFECTIVE_HITS}"
+            "effective sample size {ess:.1} of the draws beyond the quantile is below {MIN_EFFECTIVE_HITS}"
         ))
     } else {
         Status::Resolved
@@ -89,6 +89,16 @@ pub fn lower_quantile(draws: &[(f64, f64)], level: f64) -> TailQuantile {
         hi: hi.unwrap_or(sorted[sorted.len() - 1].0),
         ess,
         status,
+    }
+}
+
+/// (Σw)²/Σw² of the weights.
+fn effective_draws(weights: impl Iterator<Item = f64>) -> f64 {
+    let (sum, sum_sq) = weights.fold((0.0, 0.0), |(s, q), w| (s + w, q + w * w));
+    if sum_sq > 0.0 {
+        sum * sum / sum_sq
+    } else {
+        0.0
     }
 }
 
@@ -113,6 +123,19 @@ mod tests {
         // k = 120: 0.120 − 0.0201 = 0.0999 ≤ 0.1; k = 121: 0.1008 > 0.1.
         assert_eq!(q.hi, 120.0);
         assert!((q.ess - 100.0).abs() < 1e-9);
+        assert_eq!(q.status, Status::Resolved);
+    }
+
+    /// Draws tied at the quantile (an atom: fn_min is 0 wherever contact
+    /// is lost) all count as beyond it: a quantile inside the atom is
+    /// resolved with an interval of the atom alone.
+    #[test]
+    fn an_atom_at_the_quantile_resolves_it() {
+        let mut draws: Vec<(f64, f64)> = (0..50).map(|_| (0.0, 1.0)).collect();
+        draws.extend((1..=950).map(|i| (i as f64, 1.0)));
+        let q = lower_quantile(&draws, 1e-3);
+        assert_eq!((q.value, q.lo, q.hi), (0.0, 0.0, 0.0), "{q:?}");
+        assert!((q.ess - 50.0).abs() < 1e-9, "{q:?}");
         assert_eq!(q.status, Status::Resolved);
     }
 
