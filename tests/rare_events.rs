@@ -301,7 +301,7 @@ fn the_part_share_agrees_with_plain_monte_carlo_on_a_million_variants() {
 /// both estimators write `estimates.parquet` whose p_under interval holds
 /// it, `design_points.parquet` with the placement carrying the failure,
 /// a manifest that verifies, and exit 0 (the 10 ppm target passes);
-/// `report` says it does not draw such a folder and where to read it.
+/// `report` draws the folder.
 #[test]
 fn the_command_line_writes_estimates_that_hold_the_closed_form() {
     use arrow_array::{Array, Float64Array, StringArray};
@@ -356,14 +356,46 @@ fn the_command_line_writes_estimates_that_hold_the_closed_form() {
             &["estimates.parquet", "design_points.parquet", "force_tails.parquet"],
         )
         .expect("the manifest verifies");
-        let o = crate::common::run_cli(&["report", crate::common::path_arg(&out)]);
-        let text = crate::common::output_text(&o);
-        assert_eq!(o.status.code(), Some(2), "{text}");
-        assert!(
-            text.contains("rare-event run") && text.contains("docs/output.md"),
-            "{text}"
-        );
+        assert_the_report_shows_the_run(&out, &text, estimator);
     }
+}
+
+/// The report of a rare-event folder: the verdict the run printed, the
+/// p_under cell exactly as the run's table printed it (read back from
+/// estimates.parquet), the estimator, the design point's input and (for
+/// importance sampling) the far-tail quantiles; an altered estimates file
+/// is refused by the manifest.
+fn assert_the_report_shows_the_run(out: &std::path::Path, run_text: &str, estimator: &str) {
+    let o = crate::common::run_cli(&["report", crate::common::path_arg(out)]);
+    let text = crate::common::output_text(&o);
+    assert_eq!(o.status.code(), Some(0), "{text}");
+    let page = std::fs::read_to_string(out.join("report.html")).expect("report.html");
+    let cell = run_text
+        .lines()
+        .find(|l| l.starts_with("hold "))
+        .and_then(|l| l.split("  ").map(str::trim).filter(|c| !c.is_empty()).last())
+        .expect("the run's row of hold");
+    assert!(cell.contains("ppm ["), "{cell}");
+    assert!(
+        page.contains(cell),
+        "{estimator}: the page lacks the run's p_under cell {cell}"
+    );
+    assert!(page.contains("program meets all 1 targets"), "{estimator}");
+    assert!(page.contains(&format!("Shares estimated by {estimator}")));
+    assert!(
+        page.contains("tolerances.placement 100 %"),
+        "{estimator}: the design point"
+    );
+    assert_eq!(page.contains("fn_min_p0001"), estimator == "importance");
+    let estimates = out.join("estimates.parquet");
+    let mut bytes = std::fs::read(&estimates).expect("estimates");
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0x55;
+    std::fs::write(&estimates, bytes).expect("altered");
+    let o = crate::common::run_cli(&["report", crate::common::path_arg(out)]);
+    let text = crate::common::output_text(&o);
+    assert_eq!(o.status.code(), Some(2), "{text}");
+    assert!(text.contains("estimates.parquet"), "{text}");
 }
 
 /// Case 5's fn_min is K·(δ + c) with c ~ N(0, sd²), so its lower

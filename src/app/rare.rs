@@ -53,8 +53,7 @@ pub struct Region {
     pub share: Share,
 }
 
-/// The part's shares, as `part.parquet` names them: unions of regions.
-pub const PART_SHARES: [&str; 4] = ["p_part_loss", "p_part_over", "p_part_under", "p_scrap"];
+pub use crate::output::estimates::PART_SHARES;
 
 /// What is estimated: the regions (one per segment and share the study
 /// publishes) and the events, each a region or one of the part's unions.
@@ -562,7 +561,7 @@ pub fn write_rare_results(study: &Study, report: &RareReport, seed: u64, out: &P
                 share: d.region.share.column(),
                 beta: d.beta,
                 input: input.key.clone(),
-                unit: input.unit,
+                unit: input.unit.to_string(),
                 normal: d.normals[i],
                 value: d.values[i],
                 importance: importance[i],

@@ -25,7 +25,6 @@ pub(super) fn report(args: ReportArgs) -> Result<(), CliError> {
 
     let report = crate::report::write_report(&dir, study.as_deref(), !no_verify).map_err(|e| match e {
         e @ (crate::report::ReportError::NoResults { .. }
-        | crate::report::ReportError::RareOnly { .. }
         | crate::report::ReportError::Content { .. }
         | crate::report::ReportError::Verify(_)) => CliError::Usage(e.to_string()),
         // A results file that is not valid Parquet or not grindmc's layout

@@ -9,16 +9,17 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
+use arrow_array::{Array, ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
 use arrow_schema::{ArrowError, DataType, Schema, SchemaRef};
 
-use super::columns::{f64_field, field};
+use super::columns::{column, f64_field, field};
 use super::files::{DESIGN_POINTS_FILE, ESTIMATES_FILE, FORCE_TAILS_FILE};
 use super::metadata::RunMetadata;
-use super::parquet::write_built;
+use super::parquet::{read_table, write_built};
+use super::path_segments::TARGETED_SHARES;
 use super::OutputError;
 use crate::stats::rare::tails::TailQuantile;
-use crate::stats::rare::RareEstimate;
+use crate::stats::rare::{RareEstimate, Status};
 use crate::stats::verdict::Verdict;
 
 /// One share as a rare-event estimator found it.
@@ -39,7 +40,7 @@ pub struct DesignPointRow {
     pub share: &'static str,
     pub beta: f64,
     pub input: String,
-    pub unit: &'static str,
+    pub unit: String,
     pub normal: f64,
     pub value: f64,
     pub importance: f64,
@@ -231,7 +232,7 @@ fn design_points_batch(rows: &[DesignPointRow]) -> Result<RecordBatch, ArrowErro
         s(|r| r.share.to_string()),
         f(|r| r.beta),
         s(|r| r.input.clone()),
-        s(|r| r.unit.to_string()),
+        s(|r| r.unit.clone()),
         f(|r| r.normal),
         f(|r| r.value),
         f(|r| r.importance),
@@ -268,4 +269,219 @@ pub(crate) fn write_estimates(
         write_built(dir, DESIGN_POINTS_FILE, design_points_batch(points), meta)?,
         write_built(dir, FORCE_TAILS_FILE, force_tails_batch(tails), meta)?,
     ])
+}
+
+/// The part's shares as `estimates.parquet` (and `part.parquet`) name
+/// them: unions of the segments' failure regions.
+pub const PART_SHARES: [&str; 4] = ["p_part_loss", "p_part_over", "p_part_under", "p_scrap"];
+
+/// A rare-event run's files read back: the run's description (the
+/// metadata), its estimates, design points and far-tail forces.
+pub(crate) struct RareRead {
+    pub metadata: RunMetadata,
+    pub estimator: String,
+    pub method: String,
+    pub rows: Vec<EstimateRow>,
+    pub points: Vec<DesignPointRow>,
+    /// Empty where the folder has no `force_tails.parquet`.
+    pub tails: Vec<ForceTailRow>,
+}
+
+/// One file's rows as one batch.
+fn whole(path: &Path) -> Result<(RunMetadata, RecordBatch), OutputError> {
+    let table = read_table(path)?;
+    let batch =
+        arrow_select::concat::concat_batches(&table.schema, &table.batches).map_err(|source| OutputError::Arrow {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    Ok((table.metadata, batch))
+}
+
+/// Typed access to a batch's columns, errors naming the file.
+struct Columns<'a> {
+    path: &'a Path,
+    batch: &'a RecordBatch,
+}
+
+impl Columns<'_> {
+    fn bad(&self, message: String) -> OutputError {
+        OutputError::Invalid {
+            path: self.path.to_path_buf(),
+            message,
+        }
+    }
+
+    fn strings(&self, name: &str) -> Result<Vec<Option<String>>, OutputError> {
+        let c = column::<StringArray>(self.batch, name).map_err(|m| self.bad(m))?;
+        Ok((0..c.len())
+            .map(|i| c.is_valid(i).then(|| c.value(i).to_string()))
+            .collect())
+    }
+
+    fn required(&self, name: &str) -> Result<Vec<String>, OutputError> {
+        self.strings(name)?
+            .into_iter()
+            .enumerate()
+            .map(|(i, v)| v.ok_or_else(|| self.bad(format!("row {i}: column `{name}` is null"))))
+            .collect()
+    }
+
+    fn numbers(&self, name: &str) -> Result<Vec<Option<f64>>, OutputError> {
+        let c = column::<Float64Array>(self.batch, name).map_err(|m| self.bad(m))?;
+        Ok((0..c.len()).map(|i| c.is_valid(i).then(|| c.value(i))).collect())
+    }
+
+    fn counts(&self, name: &str) -> Result<Vec<u64>, OutputError> {
+        let c = column::<UInt64Array>(self.batch, name).map_err(|m| self.bad(m))?;
+        Ok((0..c.len()).map(|i| c.value(i)).collect())
+    }
+
+    fn share(&self, name: &str, row: usize) -> Result<&'static str, OutputError> {
+        let shares = || TARGETED_SHARES.iter().map(|t| t.share).chain(PART_SHARES);
+        shares().find(|s| *s == name).ok_or_else(|| {
+            let all: Vec<&str> = shares().collect();
+            self.bad(format!("row {row}: share `{name}` is not one of {}", all.join(", ")))
+        })
+    }
+
+    fn status(&self, name: &str, note: &str, row: usize) -> Result<Status, OutputError> {
+        match name {
+            "resolved" => Ok(Status::Resolved),
+            "bound" => Ok(Status::Bound),
+            "untrusted" => Ok(Status::Untrusted(note.to_string())),
+            other => Err(self.bad(format!(
+                "row {row}: status `{other}` is not one of resolved, bound, untrusted"
+            ))),
+        }
+    }
+}
+
+fn verdict_named(name: &str) -> Option<Verdict> {
+    [Verdict::Pass, Verdict::Fail, Verdict::Undecided]
+        .into_iter()
+        .find(|v| v.name() == name)
+}
+
+/// Reads `estimates.parquet`, `design_points.parquet` and (where it is
+/// there) `force_tails.parquet` of a rare-event run in `dir`.
+pub(crate) fn read_rare(dir: &Path) -> Result<RareRead, OutputError> {
+    let path = dir.join(ESTIMATES_FILE);
+    let (metadata, batch) = whole(&path)?;
+    let c = Columns {
+        path: &path,
+        batch: &batch,
+    };
+    let (segment, share, status, note) = (
+        c.strings("segment")?,
+        c.required("share")?,
+        c.required("status")?,
+        c.required("note")?,
+    );
+    let (p, lo, hi, cov, ess, target) = (
+        c.numbers("estimate")?,
+        c.numbers("ci_lo")?,
+        c.numbers("ci_hi")?,
+        c.numbers("cov")?,
+        c.numbers("effective_hits")?,
+        c.numbers("target")?,
+    );
+    let (hits, verdict) = (c.counts("hits")?, c.strings("verdict")?);
+    let (estimator, method) = (c.required("estimator")?, c.required("method")?);
+    let mut rows = Vec::new();
+    for i in 0..batch.num_rows() {
+        let number = |v: &[Option<f64>], name: &str| v[i].ok_or_else(|| c.bad(format!("row {i}: `{name}` is null")));
+        rows.push(EstimateRow {
+            segment: segment[i].clone(),
+            share: c.share(&share[i], i)?,
+            estimate: RareEstimate {
+                p: number(&p, "estimate")?,
+                lo: number(&lo, "ci_lo")?,
+                hi: number(&hi, "ci_hi")?,
+                cov: cov[i].unwrap_or(f64::INFINITY),
+                hits: hits[i],
+                ess: ess[i].unwrap_or(0.0),
+                status: c.status(&status[i], &note[i], i)?,
+            },
+            target: target[i],
+            verdict: verdict[i].as_deref().and_then(verdict_named),
+        });
+    }
+    Ok(RareRead {
+        metadata,
+        estimator: estimator.first().cloned().unwrap_or_default(),
+        method: method.first().cloned().unwrap_or_default(),
+        rows,
+        points: read_design_points(&dir.join(DESIGN_POINTS_FILE))?,
+        tails: match dir.join(FORCE_TAILS_FILE) {
+            tails if tails.exists() => read_force_tails(&tails)?,
+            _ => Vec::new(),
+        },
+    })
+}
+
+fn read_design_points(path: &Path) -> Result<Vec<DesignPointRow>, OutputError> {
+    let (_, batch) = whole(path)?;
+    let c = Columns { path, batch: &batch };
+    let (segment, share, input, unit) = (
+        c.required("segment")?,
+        c.required("share")?,
+        c.required("input")?,
+        c.required("unit")?,
+    );
+    let (beta, normal, value, importance) = (
+        c.numbers("beta")?,
+        c.numbers("normal")?,
+        c.numbers("value")?,
+        c.numbers("importance")?,
+    );
+    (0..batch.num_rows())
+        .map(|i| {
+            Ok(DesignPointRow {
+                segment: segment[i].clone(),
+                share: c.share(&share[i], i)?,
+                beta: beta[i].unwrap_or(f64::NAN),
+                input: input[i].clone(),
+                unit: unit[i].clone(),
+                normal: normal[i].unwrap_or(f64::NAN),
+                value: value[i].unwrap_or(f64::NAN),
+                importance: importance[i].unwrap_or(f64::NAN),
+            })
+        })
+        .collect()
+}
+
+fn read_force_tails(path: &Path) -> Result<Vec<ForceTailRow>, OutputError> {
+    let (_, batch) = whole(path)?;
+    let c = Columns { path, batch: &batch };
+    let (segment, quantile, status, note) = (
+        c.required("segment")?,
+        c.required("quantile")?,
+        c.required("status")?,
+        c.required("note")?,
+    );
+    let (level, value, lo, hi, ess) = (
+        c.numbers("level")?,
+        c.numbers("value")?,
+        c.numbers("ci_lo")?,
+        c.numbers("ci_hi")?,
+        c.numbers("effective_draws")?,
+    );
+    let nan = |v: Option<f64>| v.unwrap_or(f64::NAN);
+    (0..batch.num_rows())
+        .map(|i| {
+            Ok(ForceTailRow {
+                segment: segment[i].clone(),
+                quantile: quantile[i].clone(),
+                tail: TailQuantile {
+                    level: nan(level[i]),
+                    value: nan(value[i]),
+                    lo: nan(lo[i]),
+                    hi: nan(hi[i]),
+                    ess: ess[i].unwrap_or(0.0),
+                    status: c.status(&status[i], &note[i], i)?,
+                },
+            })
+        })
+        .collect()
 }

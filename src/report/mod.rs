@@ -4,6 +4,7 @@
 
 pub(crate) mod compare;
 pub mod plots;
+mod rare;
 mod tune;
 
 use maud::{html, Markup, PreEscaped, DOCTYPE};
@@ -14,8 +15,8 @@ use crate::numbers::count;
 use crate::output::checksums::{verify_results, VerifyError};
 use crate::output::description::{RunDescription, VariantRows};
 use crate::output::files::{
-    DESIGN_POINTS_FILE, ESTIMATES_FILE, PART_FILE, REPORT_FILE, RESULT_FILES, SAMPLES_FILE, SEGMENTS_FILE,
-    SENSITIVITY_FILE, SWEEP_FILE, TUNE_CURVES_FILE, TUNE_FILE, VARIANTS_FILE,
+    DESIGN_POINTS_FILE, ESTIMATES_FILE, FORCE_TAILS_FILE, PART_FILE, REPORT_FILE, RESULT_FILES, SAMPLES_FILE,
+    SEGMENTS_FILE, SENSITIVITY_FILE, SWEEP_FILE, TUNE_CURVES_FILE, TUNE_FILE, VARIANTS_FILE,
 };
 use crate::output::part::read_part;
 use crate::output::path_segments::PathSegments;
@@ -38,14 +39,9 @@ use crate::study::Study;
 #[derive(Debug, thiserror::Error)]
 pub(crate) enum ReportError {
     #[error(
-        "{dir}: no results to report: none of {SEGMENTS_FILE} (grindmc run), {SWEEP_FILE} (grindmc sweep) or {TUNE_FILE} (grindmc tune) is there"
+        "{dir}: no results to report: none of {SEGMENTS_FILE} (grindmc run), {ESTIMATES_FILE} (grindmc run --estimator), {SWEEP_FILE} (grindmc sweep) or {TUNE_FILE} (grindmc tune) is there"
     )]
     NoResults { dir: PathBuf },
-    /// The folder holds only a rare-event run, which the report does not draw.
-    #[error(
-        "{dir}: holds a rare-event run ({ESTIMATES_FILE}), which the report does not draw yet: `grindmc run` printed its table, and {ESTIMATES_FILE} and {DESIGN_POINTS_FILE} read with DuckDB, polars or pandas (docs/output.md)"
-    )]
-    RareOnly { dir: PathBuf },
     #[error(transparent)]
     Output(#[from] OutputError),
     #[error("{path}: {message}")]
@@ -120,7 +116,7 @@ pub(crate) const STYLE: &str =
     "body{font-family:sans-serif;max-width:1060px;margin:24px auto;color:#222;line-height:1.4}\
 h1{font-size:1.6em;margin-bottom:0}h2{margin-top:1.8em;border-bottom:1px solid #ccc}\
 table{border-collapse:collapse;font-size:0.9em}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}\
-td.l,th.l{text-align:left}td:not(.l){white-space:nowrap}tr.risk td{background:#fde2df}tr.better td{background:#dff3e3}tr.air td{color:#888}\
+td.l,th.l{text-align:left}td:not(.l){white-space:nowrap}tr.risk td{background:#fde2df}td.fail{background:#fde2df}td.undecided{background:#fff3cd}tr.better td{background:#dff3e3}tr.air td{color:#888}\
 figure{margin:12px 0 28px}figcaption{font-size:0.9em;color:#444}.note{color:#8a4b00}\
 ul.legend{list-style:none;padding:0;display:flex;flex-wrap:wrap;gap:6px 18px;font-size:0.9em}\
 span.swatch{display:inline-block;width:18px;height:10px;margin-right:6px;border:1px solid #999}\
@@ -135,10 +131,8 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
     let segments_path = dir.join(SEGMENTS_FILE);
     let sweep_path = dir.join(SWEEP_FILE);
     let tune_path = dir.join(TUNE_FILE);
-    if !segments_path.exists() && !sweep_path.exists() && !tune_path.exists() {
-        if dir.join(ESTIMATES_FILE).exists() {
-            return Err(ReportError::RareOnly { dir: dir.to_path_buf() });
-        }
+    let rare_path = dir.join(ESTIMATES_FILE);
+    if !segments_path.exists() && !sweep_path.exists() && !tune_path.exists() && !rare_path.exists() {
         return Err(ReportError::NoResults { dir: dir.to_path_buf() });
     }
     if verify {
@@ -156,6 +150,12 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
         }
         if tune_path.exists() {
             required.extend([TUNE_FILE, TUNE_CURVES_FILE]);
+        }
+        if rare_path.exists() {
+            required.extend([ESTIMATES_FILE, DESIGN_POINTS_FILE]);
+            if dir.join(FORCE_TAILS_FILE).exists() {
+                required.push(FORCE_TAILS_FILE);
+            }
         }
         verify_results(dir, &required)?;
     }
@@ -180,6 +180,17 @@ pub(crate) fn write_report(dir: &Path, study: Option<&Path>, verify: bool) -> Re
         part = Some(part_stats);
         description = Some(run_description);
         run = Some((path, stats));
+        stop_if_interrupted()?;
+    }
+    if rare_path.exists() {
+        let rare = rare::rare_sections(dir)?;
+        if verdict.is_none() {
+            verdict = Some(rare.verdict);
+        }
+        if description.is_none() {
+            description = Some(rare.description);
+        }
+        sections.extend(rare.sections);
         stop_if_interrupted()?;
     }
     if sweep_path.exists() {
