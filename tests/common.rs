@@ -186,6 +186,9 @@ pub fn read_batch(path: &Path) -> arrow_array::RecordBatch {
     let schema = builder.schema().clone();
     let reader = builder.build().expect("reader");
     let batches: Vec<arrow_array::RecordBatch> = reader.map(|b| b.expect("batch")).collect();
+    // The batches' schema (without the file's key-value metadata); the
+    // file's own where it has no rows.
+    let schema = batches.first().map_or(schema, |b| b.schema());
     arrow_select::concat::concat_batches(&schema, &batches).expect("concat")
 }
 

@@ -11,6 +11,7 @@ use grindmc::app::simulate;
 use grindmc::engine::cpu::CpuEngine;
 use grindmc::engine::{Control, Engine};
 use grindmc::model::linearise;
+use grindmc::output::description::VariantRows;
 use grindmc::sampling::sample_variant;
 use grindmc::stats::rare::{RareEstimate, Status};
 use grindmc::study::{normal_cdf, normal_quantile, Estimator, Study};
@@ -84,6 +85,7 @@ fn rare(study: &Study, estimator: Estimator, variants: u64) -> RareReport {
         variants,
         rel_error: None,
         until_decided: false,
+        keep: VariantRows::None,
     };
     run_rare(study, &CpuEngine::default(), &opts).expect("rare-event run")
 }
@@ -448,6 +450,84 @@ fn assert_force_tails_hold_the_closed_form(file: &std::path::Path, estimator: &s
     assert_eq!(names, ["fn_min_p01", "fn_min_p0001", "fn_min_p000001"]);
 }
 
+/// The per-variant files of an importance-sampled run hold its estimate:
+/// p_under recomputed from `samples.parquet` (each estimate draw's
+/// log_weight) and `variants.parquet` (its fn_min against the limit) as
+/// Σ exp(log_weight)·1{fn_min < limit} over the estimate draws, divided by
+/// their number, is estimates.parquet's share; the stage rows carry no
+/// weight. `--keep flagged` keeps only the failing variants' rows (and
+/// still every sample), `--keep none` none.
+#[test]
+fn the_per_variant_files_reproduce_the_weighted_estimate() {
+    use arrow_array::{Array, Float64Array, StringArray, UInt64Array};
+    let limit = 13.0761;
+    let study = study_path("validation/case5-rare-static.toml");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let mut rows_kept = Vec::new();
+    for keep in ["all", "flagged", "none"] {
+        let out = dir.path().join(keep);
+        let o = crate::common::run_cli(&[
+            "run",
+            crate::common::path_arg(&study),
+            "--estimator",
+            "importance",
+            "--keep",
+            keep,
+            "--out",
+            crate::common::path_arg(&out),
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", crate::common::output_text(&o));
+        let samples = crate::common::read_batch(&out.join("samples.parquet"));
+        let column = |b: &arrow_array::RecordBatch, name: &str| b.column_by_name(name).expect(name).clone();
+        let phase = column(&samples, "phase");
+        let phase = phase.as_any().downcast_ref::<StringArray>().expect("phase");
+        let log_weight = column(&samples, "log_weight");
+        let log_weight = log_weight.as_any().downcast_ref::<Float64Array>().expect("log_weight");
+        let variants = crate::common::read_batch(&out.join("variants.parquet"));
+        rows_kept.push(variants.num_rows());
+        let index = column(&variants, "variant");
+        let index = index.as_any().downcast_ref::<UInt64Array>().expect("variant");
+        let fn_min = column(&variants, "fn_min");
+        let fn_min = fn_min.as_any().downcast_ref::<Float64Array>().expect("fn_min");
+        let failing: std::collections::HashSet<u64> = (0..variants.num_rows())
+            .filter(|&i| fn_min.is_valid(i) && fn_min.value(i) < limit)
+            .map(|i| index.value(i))
+            .collect();
+        let (mut sum, mut draws) = (0.0, 0usize);
+        for i in 0..samples.num_rows() {
+            match phase.value(i) {
+                "estimate" => {
+                    draws += 1;
+                    if failing.contains(&(i as u64)) {
+                        sum += log_weight.value(i).exp();
+                    }
+                }
+                "stage" => assert!(log_weight.is_null(i)),
+                other => panic!("phase {other}"),
+            }
+        }
+        assert!(draws > 0 && draws < samples.num_rows());
+        let estimates = crate::common::read_batch(&out.join("estimates.parquet"));
+        let share = column(&estimates, "share");
+        let share = share.as_any().downcast_ref::<StringArray>().expect("share");
+        let row = (0..estimates.num_rows())
+            .find(|&i| share.value(i) == "p_under")
+            .expect("p_under");
+        let p = column(&estimates, "estimate");
+        let p = p.as_any().downcast_ref::<Float64Array>().expect("estimate").value(row);
+        match keep {
+            "none" => assert!(failing.is_empty()),
+            _ => assert!(
+                (sum / draws as f64 - p).abs() <= 1e-12 * p,
+                "{keep}: {} from the files vs {p}",
+                sum / draws as f64
+            ),
+        }
+    }
+    assert_eq!(rows_kept[2], 0, "--keep none");
+    assert!(0 < rows_kept[1] && rows_kept[1] < rows_kept[0], "{rows_kept:?}");
+}
+
 /// What a rare-event run has no use for is refused with what to do
 /// instead, before any work; `--rel-error` without an estimator names the
 /// plain Monte Carlo stop rules.
@@ -461,7 +541,6 @@ fn options_of_the_durable_batches_are_refused_with_what_to_do_instead() {
     for (args, says) in [
         (vec!["--shard", "0/2"], "--shard"),
         (vec!["--target-ci", "0.01"], "--rel-error"),
-        (vec!["--keep", "none"], "--keep"),
         (vec!["--sampling", "sobol"], "sampling design"),
         (
             vec!["--estimator", "subset", "--until-decided"],
@@ -513,6 +592,7 @@ fn the_stop_rules_stop_importance_sampling_when_the_named_share_is_known() {
             variants: 100_000,
             rel_error,
             until_decided,
+            keep: VariantRows::None,
         };
         let report = run_rare(&study, &CpuEngine::default(), &opts).expect("rare-event run");
         let e = report.estimate(Some(0), "p_over").expect("p_over").clone();

@@ -16,10 +16,14 @@ use crate::engine::{BackendInfo, Control, Engine};
 use crate::model::{SegmentMetrics, VariantOutcome};
 use crate::output::checksums::{forget_in_manifest, record_in_manifest};
 use crate::output::description::RunDescription;
+use crate::output::description::VariantRows;
 use crate::output::estimates::{write_estimates, DesignPointRow, EstimateRow, ForceTailRow, RareTables};
-use crate::output::files::{DESIGN_POINTS_FILE, ESTIMATES_FILE, FORCE_TAILS_FILE};
+use crate::output::files::{DESIGN_POINTS_FILE, ESTIMATES_FILE, FORCE_TAILS_FILE, SAMPLES_FILE, VARIANTS_FILE};
+use crate::output::parquet::write_built;
 use crate::output::path_segments::{PathSegments, TARGETED_SHARES};
-use crate::sampling::sample_from_normals;
+use crate::output::samples::weighted_samples_batch;
+use crate::output::variants::variants_batch;
+use crate::sampling::{sample_from_normals, Sample};
 use crate::stats::rare::importance::{importance_sampling, ImportanceResult, ImportanceSettings};
 use crate::stats::rare::subset::{subset_simulation, SubsetSettings};
 use crate::stats::rare::tails::TailQuantile;
@@ -144,8 +148,32 @@ pub fn margin(share: Share, path: &PathSegments, segment: usize, m: &SegmentMetr
     }
 }
 
+/// How a rare-event run used a variant, as `samples.parquet`'s `phase` names it.
+pub const PHASE_STAGE: &str = "stage";
+pub const PHASE_ESTIMATE: &str = "estimate";
+pub const PHASE_LEVEL: &str = "level";
+
+/// Every variant a rare-event run integrated, in order: its sampled
+/// inputs, how the estimator used it and (importance sampling's estimate
+/// draws) its log likelihood ratio, and the rows `--keep` keeps of its
+/// metrics, for `samples.parquet` and `variants.parquet`.
+#[derive(Clone, Debug, Default)]
+pub struct RareVariants {
+    pub samples: Vec<Sample>,
+    /// `PHASE_STAGE` (a cross-entropy stage), `PHASE_ESTIMATE` (a draw of
+    /// importance sampling's estimate) or `PHASE_LEVEL` (subset simulation).
+    pub phases: Vec<&'static str>,
+    /// log(φ(z)/q(z)) of an estimate draw; `None` elsewhere (a stage's
+    /// draws are not weighted in any estimate, subset simulation's are
+    /// chained, not weighted).
+    pub log_weights: Vec<Option<f64>>,
+    /// The kept variants' outcomes (their surface probes dropped).
+    pub outcomes: Vec<VariantOutcome>,
+}
+
 /// The engine as the estimators see it; it also keeps, per region, the
-/// failing point of least |z| seen (the design point's estimate).
+/// failing point of least |z| seen (the design point's estimate), and
+/// every variant's inputs and the outcomes `keep` keeps.
 struct EngineStates<'a> {
     study: &'a Study,
     engine: &'a dyn Engine,
@@ -154,6 +182,9 @@ struct EngineStates<'a> {
     next_index: u64,
     failed: u64,
     design: Vec<Option<(f64, Vec<f64>)>>,
+    keep: VariantRows,
+    points: Vec<Vec<f64>>,
+    variants: RareVariants,
 }
 
 impl EngineStates<'_> {
@@ -210,6 +241,20 @@ impl LimitStates for EngineStates<'_> {
                 None => self.failed += 1,
             }
         }
+        for (mut outcome, m) in outcomes.into_iter().zip(&margins) {
+            let flagged = m.as_ref().is_none_or(|m| m.iter().any(|&g| g < 0.0));
+            let kept = match self.keep {
+                VariantRows::All => true,
+                VariantRows::Flagged => flagged,
+                VariantRows::None => false,
+            };
+            if kept {
+                outcome.probes = Vec::new();
+                self.variants.outcomes.push(outcome);
+            }
+        }
+        self.points.extend(points.iter().cloned());
+        self.variants.samples.extend(samples);
         Ok(margins)
     }
 }
@@ -225,6 +270,8 @@ pub struct RareOptions {
     pub rel_error: Option<f64>,
     /// `--until-decided`: stop once every target is decided.
     pub until_decided: bool,
+    /// `--keep`: the variants whose metrics `variants.parquet` keeps.
+    pub keep: VariantRows,
 }
 
 /// A failure region's most likely failing input combination: the failing
@@ -314,6 +361,8 @@ pub struct RareReport {
     pub design_points: Vec<DesignPoint>,
     /// The force envelope's far tails (importance sampling only).
     pub tails: Vec<ForceTail>,
+    /// Every variant integrated, for the per-variant files.
+    pub variants: RareVariants,
     /// Engine variants integrated, and of them failed numerically.
     pub evaluations: u64,
     pub failed: u64,
@@ -430,6 +479,9 @@ pub fn run_rare(study: &Study, engine: &dyn Engine, opts: &RareOptions) -> Resul
         next_index: 0,
         failed: 0,
         design: vec![None; events.regions.len()],
+        keep: opts.keep,
+        points: Vec::new(),
+        variants: RareVariants::default(),
     };
     let started = Instant::now();
     let mut tails = Vec::new();
@@ -454,21 +506,36 @@ pub fn run_rare(study: &Study, engine: &dyn Engine, opts: &RareOptions) -> Resul
                 r.draws
             );
             tails = force_tails(&path, &events.regions, &r);
+            let stages = r.fit.evaluations as usize;
+            let v = &mut states.variants;
+            for (i, z) in states.points.iter().enumerate() {
+                let estimate = i >= stages;
+                v.phases.push(if estimate { PHASE_ESTIMATE } else { PHASE_STAGE });
+                v.log_weights.push(estimate.then(|| r.fit.proposal.log_weight(z)));
+            }
             (r.estimates, method)
         }
-        Estimator::Subset => subset_run(&mut states, &events, opts)?,
+        Estimator::Subset => {
+            let run = subset_run(&mut states, &events, opts)?;
+            let n = states.points.len();
+            states.variants.phases = vec![PHASE_LEVEL; n];
+            states.variants.log_weights = vec![None; n];
+            run
+        }
         Estimator::Mc => unreachable!("plain Monte Carlo runs through the durable batches"),
     };
     let seconds = started.elapsed().as_secs_f64();
     let design_points = design_points(study, &events, &states.design);
+    let (evaluations, failed, variants) = (states.next_index, states.failed, states.variants);
     Ok(RareReport {
         estimator: opts.estimator,
-        evaluations: states.next_index,
-        failed: states.failed,
+        evaluations,
+        failed,
         events,
         estimates,
         design_points,
         tails,
+        variants,
         method,
         info: engine.info(),
         seconds,
@@ -531,10 +598,17 @@ fn design_points(study: &Study, events: &RareEvents, seen: &[Option<(f64, Vec<f6
         .collect()
 }
 
-/// Writes `estimates.parquet`, `design_points.parquet` and
-/// `force_tails.parquet` into `out` and
+/// Writes `estimates.parquet`, `design_points.parquet`,
+/// `force_tails.parquet`, `samples.parquet` and `variants.parquet` (the
+/// rows of `keep`) into `out` and
 /// records them in the results manifest; returns their paths.
-pub fn write_rare_results(study: &Study, report: &RareReport, seed: u64, out: &Path) -> Result<Vec<PathBuf>, RunError> {
+pub fn write_rare_results(
+    study: &Study,
+    report: &RareReport,
+    seed: u64,
+    keep: VariantRows,
+    out: &Path,
+) -> Result<Vec<PathBuf>, RunError> {
     let rows: Vec<EstimateRow> = report
         .events
         .labels
@@ -586,12 +660,19 @@ pub fn write_rare_results(study: &Study, report: &RareReport, seed: u64, out: &P
         report.seconds,
     );
     description.estimator = Some(report.estimator.name().into());
+    description.variant_rows = Some(keep);
     let meta = description.to_metadata();
     std::fs::create_dir_all(out).map_err(|source| RunError::CreateDir {
         path: out.to_path_buf(),
         source,
     })?;
-    let files = [ESTIMATES_FILE, DESIGN_POINTS_FILE, FORCE_TAILS_FILE];
+    let files = [
+        ESTIMATES_FILE,
+        DESIGN_POINTS_FILE,
+        FORCE_TAILS_FILE,
+        SAMPLES_FILE,
+        VARIANTS_FILE,
+    ];
     forget_in_manifest(out, &files)?;
     let tables = RareTables {
         rows: &rows,
@@ -600,7 +681,20 @@ pub fn write_rare_results(study: &Study, report: &RareReport, seed: u64, out: &P
         estimator: report.estimator.name(),
         method: &report.method,
     };
-    let paths = write_estimates(out, &tables, &meta)?;
+    let mut paths = write_estimates(out, &tables, &meta)?;
+    let v = &report.variants;
+    paths.push(write_built(
+        out,
+        SAMPLES_FILE,
+        weighted_samples_batch(study, &v.samples, &v.phases, &v.log_weights),
+        &meta,
+    )?);
+    paths.push(write_built(
+        out,
+        VARIANTS_FILE,
+        variants_batch(&v.outcomes, study.segments.len()),
+        &meta,
+    )?);
     record_in_manifest(out, &files)?;
     Ok(paths)
 }

@@ -1,6 +1,8 @@
 //! `grindmc run --estimator importance|subset`: a rare-event run in
 //! memory (docs/model.md §15), its tables and verdicts, and its files
-//! `estimates.parquet` and `design_points.parquet`.
+//! `estimates.parquet`, `design_points.parquet`, `force_tails.parquet`,
+//! `samples.parquet` (with each variant's phase and log weight) and
+//! `variants.parquet` (the rows `--keep` keeps).
 
 use super::run_args::RunArgs;
 use super::{check_failed_count, check_targets, check_work, durable_error, engine_error, CliError};
@@ -9,6 +11,7 @@ use crate::app::folder::lock_results_folder;
 use crate::app::rare::{run_rare, write_rare_results, RareOptions};
 use crate::app::RunError;
 use crate::engine::EngineError;
+use crate::output::description::VariantRows;
 use crate::output::files::{default_results_dir, ESTIMATES_FILE, SEGMENTS_FILE};
 use crate::present::rare::{rare_judgements, rare_summary, rare_verdicts};
 use crate::study::{Design, Estimator, Study};
@@ -52,12 +55,14 @@ pub(super) fn run_rare_estimator(args: &RunArgs, study: Study, estimator: Estima
     check_work(&study, engine.as_ref(), seed, variants, Some(variants), args.yes)?;
     let _lock = lock_results_folder(&out).map_err(durable_error)?;
     refuse_other(&study)?;
+    let keep: VariantRows = args.keep.map(Into::into).unwrap_or_default();
     let opts = RareOptions {
         estimator,
         seed,
         variants,
         rel_error: args.rel_error,
         until_decided: args.until_decided,
+        keep,
     };
     let report = run_rare(&study, engine.as_ref(), &opts).map_err(|e| match e {
         RunError::Engine(EngineError::Interrupted) => CliError::Interrupted(format!(
@@ -66,7 +71,7 @@ pub(super) fn run_rare_estimator(args: &RunArgs, study: Study, estimator: Estima
         )),
         e => engine_error(e),
     })?;
-    let paths = write_rare_results(&study, &report, seed, &out).map_err(engine_error)?;
+    let paths = write_rare_results(&study, &report, seed, keep, &out).map_err(engine_error)?;
     print!("{}", rare_summary(&study, &report));
     let judged = rare_judgements(&study, &report);
     print!("{}", rare_verdicts(&judged));
@@ -92,9 +97,6 @@ fn refuse_plain_options(args: &RunArgs, study: &Study, estimator: Estimator) -> 
     }
     if args.batch_size.is_some() {
         return refuse("--batch-size sets plain Monte Carlo's durable batches; a rare-event run has none");
-    }
-    if args.keep.is_some() {
-        return refuse("--keep chooses the rows of variants.parquet, which a rare-event run does not write");
     }
     let design = args.sampling.map(Design::from).unwrap_or(study.sampling);
     if design != Design::Mc {

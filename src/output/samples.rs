@@ -9,7 +9,7 @@ use std::sync::Arc;
 
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float64Type, UInt64Type};
-use arrow_array::{ArrayRef, Float64Array, RecordBatch, UInt64Array};
+use arrow_array::{ArrayRef, Float64Array, RecordBatch, StringArray, UInt64Array};
 use arrow_schema::{ArrowError, DataType, Field, Schema, SchemaRef};
 
 use super::columns::{column, field};
@@ -70,6 +70,36 @@ pub(crate) fn samples_batch(study: &Study, samples: &[Sample]) -> Result<RecordB
         )));
     }
     RecordBatch::try_new(samples_schema(study), columns)
+}
+
+/// The `samples.parquet` batch of a rare-event run: the plain layout, then
+/// each variant's `phase` and `log_weight` (docs/output.md).
+pub(crate) fn weighted_samples_batch(
+    study: &Study,
+    samples: &[Sample],
+    phases: &[&str],
+    log_weights: &[Option<f64>],
+) -> Result<RecordBatch, ArrowError> {
+    let plain = samples_batch(study, samples)?;
+    let mut fields: Vec<Field> = plain.schema().fields().iter().map(|f| f.as_ref().clone()).collect();
+    fields.push(field(
+        "phase",
+        DataType::Utf8,
+        false,
+        "",
+        "how the estimator used the variant: stage (a cross-entropy stage fitting the proposal), estimate (a draw of importance sampling's estimate) or level (subset simulation)",
+    ));
+    fields.push(field(
+        "log_weight",
+        DataType::Float64,
+        true,
+        "1",
+        "log of the likelihood ratio φ(z)/q(z) of an estimate draw: a share is the mean of exp(log_weight) over the failing estimate draws, divided by the estimate draws; null for stage and level rows",
+    ));
+    let mut columns = plain.columns().to_vec();
+    columns.push(Arc::new(StringArray::from(phases.to_vec())));
+    columns.push(Arc::new(Float64Array::from(log_weights.to_vec())));
+    RecordBatch::try_new(Arc::new(Schema::new(fields)), columns)
 }
 
 /// A samples file's named input columns, advanced in variant order.

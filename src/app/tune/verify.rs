@@ -90,6 +90,7 @@ fn rare_verification(
         variants: options.verify_variants,
         rel_error: None,
         until_decided: false,
+        keep: crate::output::description::VariantRows::None,
     };
     Ok(Some(RareVerification {
         tuned: run_rare(tuned, engine, &rare)?,
