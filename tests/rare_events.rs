@@ -613,3 +613,89 @@ fn the_stop_rules_stop_importance_sampling_when_the_named_share_is_known() {
     let (used, _) = run(p, None, true);
     assert_eq!(used, 100_000, "a share on its target is never decided");
 }
+
+/// `sweep --estimator importance` over case 5's fn_min_limit: at each
+/// limit L, p_under = Φ((L/K − δ)/sd) in closed form (K = 19.1422 N / δ),
+/// 9.7e-8, 2.0e-6 and 2.8e-5 at 12.5, 13.25 and 14 N; each point's
+/// interval in sweep.parquet holds it, the 10 ppm target passes at the
+/// first two points and fails at the third (plain Monte Carlo's 10 000
+/// variants per point, with no failing variant, decide none of them), and
+/// every row names its estimator.
+#[test]
+fn a_sweep_with_importance_sampling_decides_a_ppm_window() {
+    use arrow_array::{Array, Float64Array, StringArray, UInt32Array};
+    let (delta, sd) = (3.0e-4, 2.0e-5);
+    let k = 19.1422 / delta;
+    let study = study_path("validation/case5-rare-static.toml");
+    let dir = tempfile::tempdir().expect("temp dir");
+    let sweep = |estimator: &str| {
+        let out = dir.path().join(estimator);
+        let o = crate::common::run_cli(&[
+            "sweep",
+            crate::common::path_arg(&study),
+            "--param",
+            "path.fn_min_limit=12.5:14:3",
+            "--variants",
+            "10000",
+            "--estimator",
+            estimator,
+            "--out",
+            crate::common::path_arg(&out),
+        ]);
+        let text = crate::common::output_text(&o);
+        assert_eq!(o.status.code(), Some(0), "{estimator}: {text}");
+        crate::common::read_batch(&out.join("sweep.parquet"))
+    };
+    let batch = sweep("importance");
+    let f = |name: &str| {
+        batch
+            .column_by_name(name)
+            .unwrap_or_else(|| panic!("{name}"))
+            .as_any()
+            .downcast_ref::<Float64Array>()
+            .expect("f64")
+            .clone()
+    };
+    let s = |name: &str| {
+        batch
+            .column_by_name(name)
+            .unwrap_or_else(|| panic!("{name}"))
+            .as_any()
+            .downcast_ref::<StringArray>()
+            .expect("strings")
+            .clone()
+    };
+    let point = batch
+        .column_by_name("point")
+        .expect("point")
+        .as_any()
+        .downcast_ref::<UInt32Array>()
+        .expect("u32")
+        .clone();
+    let (limit, lo, hi) = (f("path.fn_min_limit"), f("p_under_lo"), f("p_under_hi"));
+    let (verdict, estimator) = (s("verdict_p_under"), s("estimator"));
+    let mut verdicts = Vec::new();
+    for r in 0..batch.num_rows() {
+        let exact = normal_cdf((limit.value(r) / k - delta) / sd);
+        assert!(
+            lo.value(r) <= exact && exact <= hi.value(r),
+            "point {}: {exact:e} outside [{:e}, {:e}]",
+            point.value(r),
+            lo.value(r),
+            hi.value(r)
+        );
+        assert_eq!(estimator.value(r), "importance");
+        verdicts.push(verdict.value(r).to_string());
+    }
+    assert_eq!(verdicts, ["pass", "pass", "fail"]);
+    let plain = sweep("mc");
+    let verdict = plain
+        .column_by_name("verdict_p_under")
+        .expect("verdicts")
+        .as_any()
+        .downcast_ref::<StringArray>()
+        .expect("strings")
+        .clone();
+    let plain_verdicts: Vec<&str> = (0..plain.num_rows()).map(|r| verdict.value(r)).collect();
+    assert_eq!(plain_verdicts, ["undecided", "undecided", "undecided"]);
+}

@@ -17,12 +17,11 @@ use crate::model::{SegmentMetrics, VariantOutcome};
 use crate::output::checksums::{forget_in_manifest, record_in_manifest};
 use crate::output::description::RunDescription;
 use crate::output::description::VariantRows;
-use crate::output::estimates::{write_estimates, DesignPointRow, EstimateRow, ForceTailRow, RareTables};
+use crate::output::estimates::{
+    write_estimates, write_rare_variants, DesignPointRow, EstimateRow, ForceTailRow, RareTables, RareVariantTables,
+};
 use crate::output::files::{DESIGN_POINTS_FILE, ESTIMATES_FILE, FORCE_TAILS_FILE, SAMPLES_FILE, VARIANTS_FILE};
-use crate::output::parquet::write_built;
 use crate::output::path_segments::{PathSegments, TARGETED_SHARES};
-use crate::output::samples::weighted_samples_batch;
-use crate::output::variants::variants_batch;
 use crate::sampling::{sample_from_normals, Sample};
 use crate::stats::rare::importance::{importance_sampling, ImportanceResult, ImportanceSettings};
 use crate::stats::rare::subset::{subset_simulation, SubsetSettings};
@@ -683,18 +682,13 @@ pub fn write_rare_results(
     };
     let mut paths = write_estimates(out, &tables, &meta)?;
     let v = &report.variants;
-    paths.push(write_built(
-        out,
-        SAMPLES_FILE,
-        weighted_samples_batch(study, &v.samples, &v.phases, &v.log_weights),
-        &meta,
-    )?);
-    paths.push(write_built(
-        out,
-        VARIANTS_FILE,
-        variants_batch(&v.outcomes, study.segments.len()),
-        &meta,
-    )?);
+    let per_variant = RareVariantTables {
+        samples: &v.samples,
+        phases: &v.phases,
+        log_weights: &v.log_weights,
+        outcomes: &v.outcomes,
+    };
+    paths.extend(write_rare_variants(out, study, &per_variant, &meta)?);
     record_in_manifest(out, &files)?;
     Ok(paths)
 }

@@ -8,14 +8,19 @@ use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 use super::progress::format_duration;
+use super::rare::{run_rare, RareOptions, RareReport};
 use super::{simulate, RunError};
 use crate::engine::Engine;
 use crate::output::checksums::{forget_in_manifest, record_in_manifest};
+use crate::output::description::VariantRows;
 use crate::output::description::{RunDescription, SweepDescription};
 use crate::output::files::SWEEP_FILE;
+use crate::output::path_segments::PathSegments;
 use crate::output::sweep::{read_sweep, write_sweep, SweepRow, SweepTable};
 use crate::output::OutputError;
-use crate::study::{Design, SegmentTargets, Solver, Study, StudyError};
+use crate::stats::rare::Status;
+use crate::stats::{PartStats, SegmentStats};
+use crate::study::{Design, Estimator, SegmentTargets, Solver, Study, StudyError};
 
 /// One swept parameter: `KEY=START:STOP:COUNT`, COUNT values evenly spaced
 /// from START to STOP inclusive, in the study file's units.
@@ -88,8 +93,14 @@ pub const TIME_STEP_KEY: &str = "solver.time_step";
 /// Keys a sweep cannot vary, with what to use instead: the run-level
 /// settings every grid point shares (the sweep's own options).
 const FIXED_PREFIXES: [(&str, &str); 3] = [
-    ("study.", "the study's name, seed, variant count and estimator are the sweep's own (--seed, --variants); a sweep is plain Monte Carlo"),
-    ("sampling.", "every grid point samples by plain Monte Carlo with the same seed"),
+    (
+        "study.",
+        "the study's name, seed, variant count and estimator are the sweep's own (--seed, --variants, --estimator)",
+    ),
+    (
+        "sampling.",
+        "every grid point samples by plain Monte Carlo (or by --estimator's draws) with the same seed",
+    ),
     ("solver.", "of the solver, only solver.time_step can be swept"),
 ];
 
@@ -337,6 +348,128 @@ impl WindowRule {
     }
 }
 
+/// A grid point's statistics: the segments', the part's, and per
+/// segment what the estimator could not resolve (empty for plain Monte
+/// Carlo), from the run of the estimator the sweep uses.
+struct PointResults {
+    stats: Vec<SegmentStats>,
+    part: PartStats,
+    notes: Vec<String>,
+    seconds: f64,
+}
+
+/// A grid point by plain Monte Carlo, or by `estimator` with `variants`
+/// as its budget (docs/model.md §15).
+fn run_point(
+    study: &Study,
+    engine: &dyn Engine,
+    seed: u64,
+    variants: u64,
+    estimator: Estimator,
+    show_progress: bool,
+) -> Result<PointResults, RunError> {
+    if estimator == Estimator::Mc {
+        let results = simulate(study, engine, seed, variants, show_progress)?;
+        return Ok(PointResults {
+            notes: vec![String::new(); results.stats.len()],
+            stats: results.stats,
+            part: results.part,
+            seconds: results.seconds,
+        });
+    }
+    let opts = RareOptions {
+        estimator,
+        seed,
+        variants,
+        rel_error: None,
+        until_decided: false,
+        keep: VariantRows::None,
+    };
+    let report = run_rare(study, engine, &opts)?;
+    let (stats, part, notes) = rare_statistics(study, &report);
+    Ok(PointResults {
+        stats,
+        part,
+        notes,
+        seconds: report.seconds,
+    })
+}
+
+/// A rare-event run's shares as a sweep's rows hold them: each share with
+/// the estimator's interval (a bound as `[0, bound]`), the interval left
+/// out (null: the target undecided) where the diagnostics distrust it and
+/// why in the segment's note; `fn_max_p99` and `fn_min_p01` from the far
+/// tails where importance sampling resolves them.
+fn rare_statistics(study: &Study, report: &RareReport) -> (Vec<SegmentStats>, PartStats, Vec<String>) {
+    let path = PathSegments::of(study);
+    let (n, failed) = (report.evaluations, report.failed);
+    let share = |segment: Option<usize>, name: &str, notes: &mut Vec<String>| -> [Option<f64>; 3] {
+        let Some(e) = report.estimate(segment, name) else {
+            return [None; 3];
+        };
+        if let Status::Untrusted(why) = &e.status {
+            notes.push(format!("{name}: {why}"));
+            return [Some(e.p), None, None];
+        }
+        [Some(e.p), Some(e.lo), Some(e.hi)]
+    };
+    let tail = |j: usize, name: &str| {
+        report
+            .tails
+            .iter()
+            .find(|t| t.segment == j && t.quantile == name && t.tail.status == Status::Resolved)
+            .map(|t| t.tail.value)
+    };
+    let mut stats = Vec::new();
+    let mut notes = Vec::new();
+    for j in 0..study.segments.len() {
+        let mut why = Vec::new();
+        let [p_loss, p_loss_lo, p_loss_hi] = share(Some(j), "p_loss", &mut why);
+        let [p_over, p_over_lo, p_over_hi] = share(Some(j), "p_over", &mut why);
+        let [p_under, p_under_lo, p_under_hi] = share(Some(j), "p_under", &mut why);
+        stats.push(SegmentStats {
+            n_variants: n,
+            n_failed: failed,
+            p_loss,
+            p_loss_lo,
+            p_loss_hi,
+            p_over,
+            p_over_lo,
+            p_over_hi,
+            p_under,
+            p_under_lo,
+            p_under_hi,
+            fn_max_limit: path.fn_max_limit[j],
+            fn_min_limit: path.fn_min_limit[j],
+            fn_max_p99: tail(j, "fn_max_p99"),
+            fn_min_p01: tail(j, "fn_min_p01"),
+            ..SegmentStats::default()
+        });
+        notes.push(why.join("; "));
+    }
+    let mut why = Vec::new();
+    let [p_scrap, p_scrap_lo, p_scrap_hi] = share(None, "p_scrap", &mut why);
+    if !why.is_empty() {
+        for note in notes.iter_mut() {
+            let part = format!("part {}", why.join("; "));
+            *note = if note.is_empty() {
+                part
+            } else {
+                format!("{note}; {part}")
+            };
+        }
+    }
+    let part = PartStats {
+        n_variants: n,
+        n_failed: failed,
+        p_scrap,
+        p_scrap_lo,
+        p_scrap_hi,
+        ..PartStats::default()
+    };
+    (stats, part, notes)
+}
+
 /// What a sweep produced.
 pub(crate) struct SweepResult {
     pub path: PathBuf,
@@ -345,13 +478,15 @@ pub(crate) struct SweepResult {
 
 /// Runs every grid point of `points` ([`point_studies`]) with `variants`
 /// variants (plain Monte Carlo, the same seed, so the points differ only
-/// in the swept values) and writes `out/sweep.parquet`.
+/// in the swept values; or `estimator` with `variants` as each point's
+/// budget) and writes `out/sweep.parquet`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn run_sweep(
     points: (Study, PointStudies),
     params: &[ParamSpec],
     variants: u64,
     seed: Option<u64>,
+    estimator: Estimator,
     rule: &WindowRule,
     engine: &dyn Engine,
     solver: &Solver,
@@ -383,7 +518,7 @@ pub(crate) fn run_sweep(
     let total = studies.len();
     let started = std::time::Instant::now();
     for (point, (values, study)) in studies.iter().enumerate() {
-        let results = simulate(study, engine, seed, variants, show_progress)?;
+        let results = run_point(study, engine, seed, variants, estimator, show_progress)?;
         seconds += results.seconds;
         let elapsed = started.elapsed().as_secs_f64();
         let eta = elapsed / (point + 1) as f64 * (total - point - 1) as f64;
@@ -408,7 +543,7 @@ pub(crate) fn run_sweep(
                 .fold(0.0f64, f64::max)
         );
         let (targets, scrap_target) = rule.targets(study);
-        for ((j, stats), targets) in results.stats.into_iter().enumerate().zip(targets) {
+        for (((j, stats), targets), note) in results.stats.into_iter().enumerate().zip(targets).zip(results.notes) {
             rows.push(SweepRow {
                 point: point as u32,
                 values: values.clone(),
@@ -417,12 +552,15 @@ pub(crate) fn run_sweep(
                 targets,
                 part: results.part.clone(),
                 scrap_target,
+                estimator: estimator.name(),
+                note,
             });
         }
     }
     let info = engine.info();
     let mut description = RunDescription::new(&base, seed, variants, &info.backend, &info.device, seconds);
     description.sampling = Some(Design::Mc.name().into());
+    description.estimator = (estimator != Estimator::Mc).then(|| estimator.name().into());
     description.sweep = Some(SweepDescription {
         params: params.iter().map(|p| p.key.clone()).collect(),
         grid: params
@@ -451,6 +589,71 @@ pub(crate) fn run_sweep(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::app::rare::RareEvents;
+    use crate::stats::rare::RareEstimate;
+
+    /// A rare-event point's rows: a resolved share keeps its interval, a
+    /// bound is `[0, bound]`, an untrusted share keeps its estimate without
+    /// an interval (so its target is undecided) and says why in the note;
+    /// the part's untrusted scrap share is named on every row.
+    #[test]
+    fn untrusted_estimates_lose_their_interval_and_say_why() {
+        let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/validation/case5-rare-static.toml");
+        let study = Study::load(&file).unwrap();
+        let events = RareEvents::of(&PathSegments::of(&study));
+        let estimate = |p: f64, status: Status| RareEstimate {
+            p,
+            lo: p / 2.0,
+            hi: 2.0 * p,
+            cov: 0.3,
+            hits: 5,
+            ess: 5.0,
+            status,
+        };
+        let estimates: Vec<RareEstimate> = events
+            .labels
+            .iter()
+            .map(|&(_, share)| match share {
+                "p_loss" | "p_part_loss" => RareEstimate {
+                    p: 0.0,
+                    lo: 0.0,
+                    hi: 1e-3,
+                    ..estimate(0.0, Status::Bound)
+                },
+                "p_under" => estimate(1e-6, Status::Untrusted("too few".into())),
+                "p_scrap" => estimate(2e-6, Status::Untrusted("few".into())),
+                _ => estimate(3e-6, Status::Resolved),
+            })
+            .collect();
+        let report = RareReport {
+            estimator: Estimator::Importance,
+            events,
+            estimates,
+            design_points: Vec::new(),
+            tails: Vec::new(),
+            variants: Default::default(),
+            evaluations: 100,
+            failed: 1,
+            method: String::new(),
+            info: crate::engine::BackendInfo {
+                backend: "cpu".into(),
+                device: "test".into(),
+            },
+            seconds: 0.0,
+        };
+        let (stats, part, notes) = rare_statistics(&study, &report);
+        let s = &stats[0];
+        assert_eq!((s.p_loss, s.p_loss_lo, s.p_loss_hi), (Some(0.0), Some(0.0), Some(1e-3)));
+        assert_eq!((s.p_under, s.p_under_lo, s.p_under_hi), (Some(1e-6), None, None));
+        assert_eq!(s.p_over, None, "case 5 has no fn_max_limit");
+        assert_eq!((s.n_variants, s.n_failed), (100, 1));
+        assert_eq!(s.fn_min_limit, Some(13.0761));
+        assert_eq!(
+            (part.p_scrap, part.p_scrap_lo, part.p_scrap_hi),
+            (Some(2e-6), None, None)
+        );
+        assert_eq!(notes, ["p_under: too few; part p_scrap: few"]);
+    }
 
     /// A contact segment without force limits is judged on its contact
     /// loss only: no `p_over` or `p_under` target where the share cannot

@@ -3,7 +3,9 @@
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
-use super::{at_least_one, check_work, engine_error, load, runtime, unit_interval, CliError, EngineArgs, StepArgs};
+use super::{
+    at_least_one, check_work, engine_error, load, runtime, unit_interval, CliError, EngineArgs, EstimatorArg, StepArgs,
+};
 use crate::app::auto_step::PilotPlan;
 use crate::app::RunError;
 use crate::engine::EngineError;
@@ -18,9 +20,15 @@ pub struct SweepArgs {
     /// path.wheel_speed=25:35:5 or path.segment[3].duration=0.3:0.6:4 (study units). Once or twice.
     #[arg(long = "param", required = true, value_parser = clap::value_parser!(crate::app::sweep::ParamSpec))]
     pub params: Vec<crate::app::sweep::ParamSpec>,
-    /// Variants per grid point (plain Monte Carlo, the same seed at every point).
+    /// Variants per grid point (the same seed at every point; with a
+    /// rare-event estimator, each point's budget).
     #[arg(long, default_value_t = 1000, value_parser = at_least_one::<u64>)]
     pub variants: u64,
+    /// How each point's shares are estimated (default: study.estimator):
+    /// plain Monte Carlo, or importance sampling or subset simulation for
+    /// targets below 1e-3 (docs/model.md §15).
+    #[arg(long, value_enum)]
+    pub estimator: Option<EstimatorArg>,
     /// Random seed (default: study.seed).
     #[arg(long)]
     pub seed: Option<u64>,
@@ -57,6 +65,7 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         study,
         params,
         variants,
+        estimator,
         seed,
         p_loss_target,
         p_over_target,
@@ -76,7 +85,7 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         )));
     }
     let base = load(&study)?;
-    super::note_plain_estimator(&base, "sweep");
+    let estimator = estimator.map_or(base.estimator, Into::into);
     super::note_unjudged_band_target(&base, "sweep");
     super::segment_indices(&base, &segments)?;
     // Refusals before any work: every grid point's study, and the folder.
@@ -140,6 +149,7 @@ pub(super) fn sweep(args: SweepArgs) -> Result<(), CliError> {
         &params,
         variants,
         seed,
+        estimator,
         &crate::app::sweep::WindowRule {
             p_loss: p_loss_target,
             p_over: p_over_target,

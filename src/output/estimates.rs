@@ -271,6 +271,31 @@ pub(crate) fn write_estimates(
     ])
 }
 
+/// What a rare-event run writes of every variant it integrated:
+/// `samples.parquet` with each one's phase and log weight, and
+/// `variants.parquet` with the outcomes kept.
+pub struct RareVariantTables<'a> {
+    pub samples: &'a [crate::sampling::Sample],
+    pub phases: &'a [&'a str],
+    pub log_weights: &'a [Option<f64>],
+    pub outcomes: &'a [crate::model::VariantOutcome],
+}
+
+/// Writes the two per-variant files of a rare-event run into `dir`.
+pub(crate) fn write_rare_variants(
+    dir: &Path,
+    study: &crate::study::Study,
+    tables: &RareVariantTables<'_>,
+    meta: &RunMetadata,
+) -> Result<Vec<PathBuf>, OutputError> {
+    let samples = super::samples::weighted_samples_batch(study, tables.samples, tables.phases, tables.log_weights);
+    let variants = super::variants::variants_batch(tables.outcomes, study.segments.len());
+    Ok(vec![
+        write_built(dir, super::files::SAMPLES_FILE, samples, meta)?,
+        write_built(dir, super::files::VARIANTS_FILE, variants, meta)?,
+    ])
+}
+
 /// The part's shares as `estimates.parquet` (and `part.parquet`) name
 /// them: unions of the segments' failure regions.
 pub const PART_SHARES: [&str; 4] = ["p_part_loss", "p_part_over", "p_part_under", "p_scrap"];

@@ -37,6 +37,11 @@ pub(crate) struct SweepRow {
     pub targets: SegmentTargets,
     pub part: PartStats,
     pub scrap_target: Option<f64>,
+    /// `mc`, `importance` or `subset`: what estimated the row's shares.
+    pub estimator: &'static str,
+    /// Why an estimate of the row is not trusted (its interval left out);
+    /// empty otherwise.
+    pub note: String,
 }
 
 /// The `segments.parquet` statistics a sweep keeps per grid point and
@@ -91,6 +96,20 @@ pub(crate) fn sweep_schema(keys: &[String]) -> SchemaRef {
     }
     fields.extend(scrap_stat_columns().into_iter().map(|(f, _)| f));
     fields.extend(scrap_verdict_fields());
+    fields.push(field(
+        "estimator",
+        DataType::Utf8,
+        false,
+        "",
+        "what estimated the row's shares: mc (plain Monte Carlo, Wilson intervals), importance or subset (sweep --estimator; docs/model.md §15)",
+    ));
+    fields.push(field(
+        "note",
+        DataType::Utf8,
+        false,
+        "",
+        "the estimates the estimator's diagnostics distrust, and why: their intervals are null and their targets undecided; empty otherwise",
+    ));
     Arc::new(Schema::new(fields))
 }
 
@@ -135,6 +154,12 @@ fn sweep_batch(keys: &[String], path: &PathSegments, rows: &[SweepRow]) -> Resul
         .iter()
         .map(|r| scrap_verdict(&r.part, r.scrap_target).map(Verdict::name));
     columns.push(Arc::new(verdicts.collect::<StringArray>()));
+    columns.push(Arc::new(StringArray::from_iter_values(
+        rows.iter().map(|r| r.estimator),
+    )));
+    columns.push(Arc::new(StringArray::from_iter_values(
+        rows.iter().map(|r| r.note.as_str()),
+    )));
     RecordBatch::try_new(sweep_schema(keys), columns)
 }
 
