@@ -9,7 +9,9 @@ use std::path::{Path, PathBuf};
 use arrow_array::cast::AsArray;
 use arrow_array::types::Float64Type;
 
-use grindmc::stats::compare::{quantile_difference, quantile_interval, share_difference, BetterWhen, Change};
+use grindmc::stats::compare::{
+    interval_difference, quantile_difference, quantile_interval, share_difference, BetterWhen, Change,
+};
 
 use crate::common::{binomial_probabilities, output_text, path_arg, read_batch, run_cli, study_path};
 
@@ -481,4 +483,107 @@ fn share_differences_have_their_stated_error_rates_exactly() {
             assert!(rejected > 0.05, "pa = {pa}, pb = {pb}: some power, {rejected:.4}");
         }
     }
+}
+
+/// The MOVER difference of two estimates with their own intervals: with
+/// the two Wilson intervals it is Newcombe's hybrid interval (the same
+/// ends as `share_difference`); by hand for two asymmetric intervals,
+/// 2e-6 [1e-6, 4e-6] against 5e-6 [4e-6, 7e-6]: d = 3e-6, lower end
+/// 3e-6 − √(1e-12 + 4e-12) = 7.64e-7, upper 3e-6 + √(4e-12 + 1e-12) =
+/// 5.236e-6, significant; and a bound [0, 1e-5] against 2e-6 [1e-6,
+/// 3e-6] is not.
+#[test]
+fn interval_differences_are_mover_of_the_runs_own_intervals() {
+    let wilson = |k: u64, n: u64| {
+        let (lo, hi) = grindmc::stats::wilson_interval(k, n, grindmc::stats::Z95).unwrap();
+        (k as f64 / n as f64, lo, hi)
+    };
+    let newcombe = share_difference(48, 80, 56, 70).unwrap();
+    let mover = interval_difference(wilson(48, 80), wilson(56, 70));
+    assert!((mover.lo - newcombe.lo).abs() < 1e-15 && (mover.hi - newcombe.hi).abs() < 1e-15);
+    assert!(mover.significant && mover.p_value.is_none());
+    let d = interval_difference((2e-6, 1e-6, 4e-6), (5e-6, 4e-6, 7e-6));
+    assert!((d.difference - 3e-6).abs() < 1e-18);
+    assert!((d.lo - (3e-6 - 5e-12f64.sqrt())).abs() < 1e-18, "{d:?}");
+    assert!((d.hi - (3e-6 + 5e-12f64.sqrt())).abs() < 1e-18, "{d:?}");
+    assert!(d.significant);
+    let bound = interval_difference((0.0, 0.0, 1e-5), (2e-6, 1e-6, 3e-6));
+    assert!(!bound.significant && bound.lo < 0.0 && bound.hi > 0.0, "{bound:?}");
+}
+
+/// Two rare-event runs of case 5 (p_under = Φ((L/K − δ)/sd) in closed
+/// form): importance sampling and subset simulation of the same study
+/// differ by nothing significant; the study with fn_min_limit 13.5 N
+/// (4.9e-6) against 13.0761 N (1.0e-6) is significantly worse, its
+/// interval holding the closed-form difference; each row says its method.
+#[test]
+fn rare_event_runs_compare_on_their_estimators_intervals() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = std::fs::read_to_string(study_path("validation/case5-rare-static.toml")).unwrap();
+    let run = |name: &str, text: &str, estimator: &str| {
+        let file = dir.path().join(format!("{name}.toml"));
+        std::fs::write(&file, text).unwrap();
+        let out = dir.path().join(name);
+        let o = run_cli(&[
+            "run",
+            path_arg(&file),
+            "--estimator",
+            estimator,
+            "--out",
+            path_arg(&out),
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", output_text(&o));
+        out
+    };
+    let a = run("a", &base, "importance");
+    let same = run("same", &base, "subset");
+    let harder = base.replace("fn_min_limit = 13.0761", "fn_min_limit = 13.5");
+    assert_ne!(harder, base);
+    let b = run("b", &harder, "importance");
+    let compare = |b: &Path, name: &str| {
+        let out = dir.path().join(format!("{name}.parquet"));
+        let o = run_cli(&["compare", path_arg(&a), path_arg(b), "--out", path_arg(&out)]);
+        assert_eq!(o.status.code(), Some(0), "{}", output_text(&o));
+        (read_batch(&out), rows(&out), output_text(&o))
+    };
+    let under = |rows: &[(String, String, f64, bool, String)]| {
+        rows.iter()
+            .find(|r| r.0 == "hold" && r.1 == "p_under")
+            .cloned()
+            .expect("hold p_under")
+    };
+    let (_, same_rows, _) = compare(&same, "same");
+    assert!(!under(&same_rows).3, "{:?}", under(&same_rows));
+    let (batch, rows, text) = compare(&b, "harder");
+    let (delta, sd) = (3.0e-4, 2.0e-5);
+    let k = 19.1422 / delta;
+    let p = |limit: f64| grindmc::study::normal_cdf((limit / k - delta) / sd);
+    let exact = p(13.5) - p(13.0761);
+    let row = under(&rows);
+    assert!(row.3 && row.4 == "worse", "{row:?}: {text}");
+    let r = (0..batch.num_rows())
+        .find(|&r| {
+            batch
+                .column_by_name("segment_name")
+                .unwrap()
+                .as_string::<i32>()
+                .value(r)
+                == "hold"
+                && batch.column_by_name("statistic").unwrap().as_string::<i32>().value(r) == "p_under"
+        })
+        .unwrap();
+    let f = |n: &str| batch.column_by_name(n).unwrap().as_primitive::<Float64Type>().value(r);
+    assert!(
+        f("difference_lo") <= exact && exact <= f("difference_hi"),
+        "{exact:e} outside [{:e}, {:e}]",
+        f("difference_lo"),
+        f("difference_hi")
+    );
+    let method = batch
+        .column_by_name("method")
+        .unwrap()
+        .as_string::<i32>()
+        .value(r)
+        .to_string();
+    assert!(method.contains("MOVER"), "{method}");
 }

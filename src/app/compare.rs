@@ -8,13 +8,14 @@ use std::path::{Path, PathBuf};
 use crate::output::checksums::{verify_results, VerifyError};
 use crate::output::compare::{write_compare, ComparedStatistic};
 use crate::output::description::{compare_metadata, RunDescription, VariantRows};
-use crate::output::files::{PART_FILE, RESULT_FILES, SEGMENTS_FILE, VARIANTS_FILE};
+use crate::output::estimates::read_rare;
+use crate::output::files::{ESTIMATES_FILE, PART_FILE, RESULT_FILES, SEGMENTS_FILE, VARIANTS_FILE};
 use crate::output::part::read_part;
 use crate::output::path_segments::PathSegments;
 use crate::output::segments::{read_segments, SegmentsTable};
 use crate::output::variants::for_each_row;
 use crate::output::OutputError;
-use crate::stats::compare::{quantile_difference, share_difference, BetterWhen, Difference};
+use crate::stats::compare::{interval_difference, quantile_difference, share_difference, BetterWhen, Difference};
 use crate::stats::{PartStats, SegmentStats};
 
 /// Comparing failed.
@@ -101,9 +102,16 @@ pub struct ComparedRun {
     pub path: PathSegments,
     pub stats: Vec<SegmentStats>,
     pub part: PartStats,
-    /// fn_min and fn_max of every successful variant, per segment, ascending.
+    /// fn_min and fn_max of every successful variant, per segment, ascending
+    /// (none for a rare-event run: its variants are weighted).
     fn_min: Vec<Vec<f64>>,
     fn_max: Vec<Vec<f64>>,
+    /// The rare-event estimator of the run (`importance`, `subset`);
+    /// `None` for plain Monte Carlo.
+    pub estimator: Option<String>,
+    /// Per segment (and the part, last), the shares the estimator's
+    /// diagnostics distrust: not compared.
+    untrusted: Vec<Vec<&'static str>>,
 }
 
 /// The comparison: the rows of `compare.parquet`, and the segments of
@@ -116,9 +124,14 @@ pub struct Comparison {
 }
 
 const SHARE_METHOD: &str = "two-proportion z-test (pooled); Newcombe hybrid score interval";
+const ESTIMATOR_METHOD: &str =
+    "MOVER interval from each run's own 95 % interval (a rare-event estimator's); significant when it excludes 0";
 const QUANTILE_METHOD: &str = "order-statistic intervals combined by MOVER; significant when the interval excludes 0";
 
 fn read_run(dir: &Path, verify: bool) -> Result<ComparedRun, CompareError> {
+    if !dir.join(SEGMENTS_FILE).exists() && dir.join(ESTIMATES_FILE).exists() {
+        return read_rare_run(dir, verify);
+    }
     if verify {
         verify_results(dir, &RESULT_FILES)?;
     }
@@ -163,12 +176,116 @@ fn read_run(dir: &Path, verify: bool) -> Result<ComparedRun, CompareError> {
     Ok(ComparedRun {
         dir: dir.to_path_buf(),
         description,
+        untrusted: vec![Vec::new(); n_seg + 1],
         path,
         stats,
         part,
         fn_min,
         fn_max,
+        estimator: None,
     })
+}
+
+/// A rare-event run's folder (`estimates.parquet`) as `compare` reads it:
+/// each share with the estimator's interval (the path from the study it
+/// recorded), the distrusted ones kept aside.
+fn read_rare_run(dir: &Path, verify: bool) -> Result<ComparedRun, CompareError> {
+    if verify {
+        verify_results(dir, &[ESTIMATES_FILE])?;
+    }
+    let rare = read_rare(dir)?;
+    let file = dir.join(ESTIMATES_FILE);
+    let content = |message: String| CompareError::Content {
+        path: file.clone(),
+        message,
+    };
+    let description = RunDescription::from_metadata(&rare.metadata).map_err(|e| content(e.to_string()))?;
+    let text = description
+        .study_toml
+        .as_deref()
+        .ok_or_else(|| content("its metadata does not hold the study it ran".into()))?;
+    let study = crate::study::Study::from_recorded_text(&file, text, &description.study_sha256)
+        .map_err(|e| content(format!("the study it embeds: {e}")))?;
+    let path = PathSegments::of(&study);
+    let n_seg = path.names.len();
+    let mut stats = vec![SegmentStats::default(); n_seg];
+    let mut part = PartStats::default();
+    let mut untrusted = vec![Vec::new(); n_seg + 1];
+    for row in &rare.rows {
+        let j = match &row.segment {
+            Some(name) => Some(
+                path.names
+                    .iter()
+                    .position(|n| n == name)
+                    .ok_or_else(|| content(format!("segment `{name}` is not in the study it embeds")))?,
+            ),
+            None => None,
+        };
+        let e = &row.estimate;
+        if matches!(e.status, crate::stats::rare::Status::Untrusted(_)) {
+            untrusted[j.unwrap_or(n_seg)].push(row.share);
+            continue;
+        }
+        let value = [Some(e.p), Some(e.lo), Some(e.hi)];
+        match j {
+            Some(j) => set_share(&mut stats[j], row.share, value),
+            None => set_part_share(&mut part, row.share, value),
+        }
+    }
+    for s in stats.iter_mut() {
+        (s.n_variants, s.n_failed) = (description.variants, 0);
+    }
+    (part.n_variants, part.n_failed) = (description.variants, 0);
+    Ok(ComparedRun {
+        dir: dir.to_path_buf(),
+        estimator: Some(rare.estimator),
+        description,
+        fn_min: vec![Vec::new(); n_seg],
+        fn_max: vec![Vec::new(); n_seg],
+        path,
+        stats,
+        part,
+        untrusted,
+    })
+}
+
+fn set_share(s: &mut SegmentStats, share: &str, [p, lo, hi]: [Option<f64>; 3]) {
+    match share {
+        "p_loss" => (s.p_loss, s.p_loss_lo, s.p_loss_hi) = (p, lo, hi),
+        "p_over" => (s.p_over, s.p_over_lo, s.p_over_hi) = (p, lo, hi),
+        "p_under" => (s.p_under, s.p_under_lo, s.p_under_hi) = (p, lo, hi),
+        _ => {}
+    }
+}
+
+fn set_part_share(s: &mut PartStats, share: &str, [p, lo, hi]: [Option<f64>; 3]) {
+    match share {
+        "p_part_loss" => (s.p_part_loss, s.p_part_loss_lo, s.p_part_loss_hi) = (p, lo, hi),
+        "p_part_over" => (s.p_part_over, s.p_part_over_lo, s.p_part_over_hi) = (p, lo, hi),
+        "p_part_under" => (s.p_part_under, s.p_part_under_lo, s.p_part_under_hi) = (p, lo, hi),
+        "p_scrap" => (s.p_scrap, s.p_scrap_lo, s.p_scrap_hi) = (p, lo, hi),
+        _ => {}
+    }
+}
+
+/// The difference of a share with its interval in each run: the counts'
+/// Newcombe interval and z-test where both runs are plain Monte Carlo
+/// (the share is k/n exactly), else the MOVER interval of the two runs'
+/// own intervals; `None` where either run lacks the share or its interval.
+fn difference_of(
+    a: &ComparedRun,
+    b: &ComparedRun,
+    (va, na): ([Option<f64>; 3], u64),
+    (vb, nb): ([Option<f64>; 3], u64),
+) -> Option<(Difference, &'static str)> {
+    if a.estimator.is_none() && b.estimator.is_none() {
+        return Some((
+            share_difference(count(va[0]?, na), na, count(vb[0]?, nb), nb)?,
+            SHARE_METHOD,
+        ));
+    }
+    let ends = |v: [Option<f64>; 3]| Some((v[0]?, v[1]?, v[2]?));
+    Some((interval_difference(ends(va)?, ends(vb)?), ESTIMATOR_METHOD))
 }
 
 /// Successes behind a share `p` of `n` (the share is k/n exactly).
@@ -183,11 +300,11 @@ fn segment_share(
     b: &ComparedRun,
     ja: usize,
     jb: usize,
-    get: fn(&SegmentStats) -> Option<f64>,
-) -> Option<Difference> {
+    get: fn(&SegmentStats) -> [Option<f64>; 3],
+) -> Option<(Difference, &'static str)> {
     let (sa, sb) = (&a.stats[ja], &b.stats[jb]);
     let (na, nb) = (sa.n_variants - sa.n_failed, sb.n_variants - sb.n_failed);
-    share_difference(count(get(sa)?, na), na, count(get(sb)?, nb), nb)
+    difference_of(a, b, (get(sa), na), (get(sb), nb))
 }
 
 /// Pairs of segment indices (in A, in B), and the names found in one run only.
@@ -262,16 +379,25 @@ const CONTACT_ONLY_HIGHER: Sides = Sides {
     air: BetterWhen::Neither,
 };
 
-/// A segment's share compared: its name, how to read it, its sides.
-type Share = (&'static str, fn(&SegmentStats) -> Option<f64>, Sides);
+/// A segment's share compared: its name, how to read it with its
+/// interval, its sides.
+type Share = (&'static str, fn(&SegmentStats) -> [Option<f64>; 3], Sides);
 /// The segment shares compared; each is better lower where it is a risk.
 const SHARES: [Share; 5] = [
-    ("p_loss", |s| s.p_loss, CONTACT_ONLY_LOWER),
-    ("p_over", |s| s.p_over, LOWER),
-    ("p_under", |s| s.p_under, LOWER),
+    ("p_loss", |s| [s.p_loss, s.p_loss_lo, s.p_loss_hi], CONTACT_ONLY_LOWER),
+    ("p_over", |s| [s.p_over, s.p_over_lo, s.p_over_hi], LOWER),
+    ("p_under", |s| [s.p_under, s.p_under_lo, s.p_under_hi], LOWER),
     // The finished surface out of its band (docs/model.md §16), where both runs judge it.
-    ("p_below", |s| s.p_below, CONTACT_ONLY_LOWER),
-    ("p_above", |s| s.p_above, CONTACT_ONLY_LOWER),
+    (
+        "p_below",
+        |s| [s.p_below, s.p_below_lo, s.p_below_hi],
+        CONTACT_ONLY_LOWER,
+    ),
+    (
+        "p_above",
+        |s| [s.p_above, s.p_above_lo, s.p_above_hi],
+        CONTACT_ONLY_LOWER,
+    ),
 ];
 /// A force quantile compared: its name, level, the force per segment it is
 /// of, and its sides.
@@ -282,14 +408,16 @@ const QUANTILES: [Quantile; 2] = [
     ("fn_min_p01", 0.01, |r| &r.fn_min, CONTACT_ONLY_HIGHER),
     ("fn_max_p99", 0.99, |r| &r.fn_max, LOWER),
 ];
-/// The part's shares compared; each is better lower.
-type PartShare = (&'static str, fn(&PartStats) -> Option<f64>);
+/// The part's shares compared, with their intervals; each is better lower.
+type PartShare = (&'static str, fn(&PartStats) -> [Option<f64>; 3]);
 const PART_SHARES: [PartShare; 5] = [
-    ("p_part_loss", |p| p.p_part_loss),
-    ("p_part_over", |p| p.p_part_over),
-    ("p_part_under", |p| p.p_part_under),
-    ("p_part_band", |p| p.p_part_band),
-    ("p_scrap", |p| p.p_scrap),
+    ("p_part_loss", |p| [p.p_part_loss, p.p_part_loss_lo, p.p_part_loss_hi]),
+    ("p_part_over", |p| [p.p_part_over, p.p_part_over_lo, p.p_part_over_hi]),
+    ("p_part_under", |p| {
+        [p.p_part_under, p.p_part_under_lo, p.p_part_under_hi]
+    }),
+    ("p_part_band", |p| [p.p_part_band, p.p_part_band_lo, p.p_part_band_hi]),
+    ("p_scrap", |p| [p.p_scrap, p.p_scrap_lo, p.p_scrap_hi]),
 ];
 
 /// The part's compared shares (the rows that come first).
@@ -298,43 +426,56 @@ fn part_rows(a: &ComparedRun, b: &ComparedRun) -> Vec<ComparedStatistic> {
     PART_SHARES
         .iter()
         .filter_map(|&(statistic, get)| {
-            let (pa, pb) = (get(&a.part)?, get(&b.part)?);
+            let (difference, method) = difference_of(a, b, (get(&a.part), na), (get(&b.part), nb))?;
             Some(ComparedStatistic {
                 segment: None,
                 segment_name: "part".into(),
                 statistic,
-                difference: share_difference(count(pa, na), na, count(pb, nb), nb)?,
+                difference,
                 better_when: BetterWhen::Lower,
-                method: SHARE_METHOD,
+                method,
             })
         })
         .collect()
 }
 
+/// The shares not compared because a run's estimator distrusts them:
+/// `B exit-ramp p_over`, `A part p_scrap`.
+fn distrusted(a: &ComparedRun, b: &ComparedRun) -> Vec<String> {
+    let mut out = Vec::new();
+    for (label, run) in [("A", a), ("B", b)] {
+        for (j, shares) in run.untrusted.iter().enumerate() {
+            let at = run.path.names.get(j).map_or("part", String::as_str);
+            out.extend(
+                shares
+                    .iter()
+                    .map(|s| format!("{label} {at} {s} (untrusted by its estimator)")),
+            );
+        }
+    }
+    out
+}
+
 /// The compared statistics of segment `ja` of A paired with `jb` of B.
 fn segment_rows(a: &ComparedRun, b: &ComparedRun, ja: usize, jb: usize) -> Vec<ComparedStatistic> {
-    let row = |statistic, difference: Option<Difference>, better_when, method| {
+    let row = |statistic, difference: Option<(Difference, &'static str)>, better_when| {
+        let (difference, method) = difference?;
         Some(ComparedStatistic {
             segment: Some(ja),
             segment_name: a.path.names[ja].clone(),
             statistic,
-            difference: difference?,
+            difference,
             better_when,
             method,
         })
     };
     let contact = a.path.expect_contact[ja];
-    let shares = SHARES.iter().map(|&(statistic, get, sides)| {
-        row(
-            statistic,
-            segment_share(a, b, ja, jb, get),
-            sides.on(contact),
-            SHARE_METHOD,
-        )
-    });
+    let shares = SHARES
+        .iter()
+        .map(|&(statistic, get, sides)| row(statistic, segment_share(a, b, ja, jb, get), sides.on(contact)));
     let quantiles = QUANTILES.iter().map(|&(statistic, q, force, sides)| {
-        let difference = quantile_difference(&force(a)[ja], &force(b)[jb], q);
-        row(statistic, difference, sides.on(contact), QUANTILE_METHOD)
+        let difference = quantile_difference(&force(a)[ja], &force(b)[jb], q).map(|d| (d, QUANTILE_METHOD));
+        row(statistic, difference, sides.on(contact))
     });
     shares.chain(quantiles).flatten().collect()
 }
@@ -356,7 +497,8 @@ pub fn compare(
     stop_if_interrupted()?;
     let b = read_run(b, verify)?;
     stop_if_interrupted()?;
-    let (pairs, unpaired) = pair_segments(&a.path, &b.path, by_name)?;
+    let (pairs, mut unpaired) = pair_segments(&a.path, &b.path, by_name)?;
+    unpaired.extend(distrusted(&a, &b));
     let mut rows = part_rows(&a, &b);
     for &(ja, jb) in &pairs {
         rows.extend(segment_rows(&a, &b, ja, jb));

@@ -41,8 +41,15 @@ pub(super) fn compare(args: CompareArgs) -> Result<(), CliError> {
         })?;
     let page = crate::report::compare::write_compare_page(&cmp, &args.out).map_err(runtime)?;
     print!("{}", compare_table(&cmp.rows));
+    for (label, run) in [("A", &cmp.a), ("B", &cmp.b)] {
+        if let Some(estimator) = &run.estimator {
+            println!(
+                "{label}'s shares are estimated by {estimator} (docs/model.md §15): compared on its intervals (MOVER)"
+            );
+        }
+    }
     if !cmp.unpaired.is_empty() {
-        println!("not compared (in one run only): {}", cmp.unpaired.join(", "));
+        println!("not compared: {}", cmp.unpaired.join(", "));
     }
     for line in compare_headlines(&cmp) {
         println!("{line}");

@@ -61,14 +61,14 @@ pub(crate) fn compare_schema() -> SchemaRef {
         f(
             "p_value",
             "1",
-            "two-sided p-value of the two-proportion z-test (null for quantiles)",
+            "two-sided p-value of the two-proportion z-test (null for quantiles and for a rare-event run's shares)",
         ),
         field(
             "significant",
             DataType::Boolean,
             false,
             "",
-            "different at 5 %: p_value < 0.05 for shares, the interval excludes 0 for quantiles",
+            "different at 5 %: p_value < 0.05 for shares of two plain runs, the interval excludes 0 for quantiles and for a rare-event run's shares",
         ),
         field(
             "better_when",

@@ -51,6 +51,29 @@ pub fn share_difference(ka: u64, na: u64, kb: u64, nb: u64) -> Option<Difference
     })
 }
 
+/// Two independent estimates `a` and `b`, each `(estimate, lo, hi)` with
+/// its own 95 % interval (a rare-event estimator's, a bound as `[0, hi]`,
+/// or a Wilson interval): the difference `b − a` with the MOVER interval
+/// of Zou & Donner (2008), `d − √((b − l_b)² + (u_a − a)²)` to
+/// `d + √((u_b − b)² + (a − l_a)²)` (Newcombe's hybrid interval is the
+/// case of two Wilson intervals), significant when it excludes 0. No
+/// p-value: the intervals are not all of one test's kind.
+pub fn interval_difference(a: (f64, f64, f64), b: (f64, f64, f64)) -> Difference {
+    let ((pa, la, ua), (pb, lb, ub)) = (a, b);
+    let d = pb - pa;
+    let lo = d - ((pb - lb).powi(2) + (ua - pa).powi(2)).sqrt();
+    let hi = d + ((ub - pb).powi(2) + (pa - la).powi(2)).sqrt();
+    Difference {
+        a: pa,
+        b: pb,
+        difference: d,
+        lo,
+        hi,
+        p_value: None,
+        significant: lo > 0.0 || hi < 0.0,
+    }
+}
+
 /// The share of the interval's miss on each side: 2.5 %, for 95 %.
 const TAIL: f64 = 0.025;
 
