@@ -792,3 +792,52 @@ fn a_plant_level_tune_verified_by_importance_sampling_meets_the_closed_form() {
         );
     }
 }
+
+/// A target the search's variants cannot demonstrate even where no
+/// variant fails (`√(n·t/(1 − t)) < z`) is refused before any work, with
+/// the variants it needs: z = Φ⁻¹(1 − 0.025/2) = 2.2414 for one tuned
+/// segment, so 1e-4 needs ⌈2.2414²·0.9999/1e-4⌉ = 50 234; with 50 234
+/// variants `check_tunable` (what the command checks before the pilot)
+/// accepts the same study.
+#[test]
+fn targets_the_search_cannot_demonstrate_are_refused_with_the_variants_they_need() {
+    let study = crate::common::study_path("validation/case6-plant-level-tune.toml");
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("never");
+    let o = run_cli(&["tune", path_arg(&study), "--variants", "50233", "--out", path_arg(&out)]);
+    let text = output_text(&o);
+    assert_eq!(o.status.code(), Some(2), "{text}");
+    assert!(
+        text.contains("cannot demonstrate hold p_over ≤ 1e-4, hold p_under ≤ 1e-4")
+            && text.contains("--variants 50234"),
+        "{text}"
+    );
+    assert!(
+        !text.contains("time step") && !text.contains("work:"),
+        "refused before the pilot: {text}"
+    );
+    assert!(!out.exists());
+    let z = 2.241_402_727_604_945_f64;
+    assert_eq!((z * z * (1.0 - 1e-4) / 1e-4).ceil(), 50_234.0);
+    let refusal = |variants: u64| {
+        let file = std::fs::read_to_string(&study).unwrap();
+        let s = grindmc::study::Study::parse(&study, &file, String::new()).unwrap();
+        let options = grindmc::app::tune::TuneOptions {
+            variants,
+            seed: 1,
+            verify_seed: 2,
+            verify_variants: 10,
+            verify_estimator: grindmc::study::Estimator::Mc,
+            segments: Vec::new(),
+            max_shift: 0.5e-3,
+            resolution: 2e-6,
+            max_rounds: 1,
+            spreads: Vec::new(),
+        };
+        grindmc::app::tune::check_tunable(&s, &options)
+            .err()
+            .map(|e| e.to_string())
+    };
+    assert!(refusal(50_233).is_some_and(|e| e.contains("50 234")));
+    assert_eq!(refusal(50_234), None);
+}
