@@ -627,8 +627,10 @@ fn work_in_memory_larger_than_memory_is_refused_before_anything_runs() {
         &[
             "tune",
             s(&short),
+            // Enough for the search to demonstrate its 1 % targets (813 at
+            // z = 2.87): fewer are refused first, for that.
             "--variants",
-            "20",
+            "1000",
             "--verify-variants",
             "1e12",
             "--no-tolerances",

@@ -16,10 +16,14 @@ fn run_table(label: &str, run: &ComparedRun) -> maud::Markup {
     html! {
         tr {
             th.l { (label) } td.l { (run.dir.display()) } td.l { (d.study_name) } td.l { (d.study_sha256.get(..12).unwrap_or(&d.study_sha256)) }
-            td { (d.seed) } td { (d.variants) } td.l { (d.backend) }
+            td { (d.seed) } td { (d.variants) } td.l { (run.estimator.as_deref().unwrap_or("mc")) } td.l { (d.backend) }
         }
     }
 }
+
+const PLAIN_CAPTION: &str = "Each share of run B minus run A with its 95 % interval (Newcombe's hybrid score interval); a filled dot is significant at 5 % (two-proportion z-test): green and labelled (better) where the share fell, red and labelled (worse) where it rose.";
+const RARE_CAPTION: &str = "Each share of run B minus run A with its 95 % interval (MOVER of the two runs' own intervals: a run's shares come from a rare-event estimator); a filled dot is significant at 5 % (the interval excludes 0): green and labelled (better) where the share fell, red and labelled (worse) where it rose.";
+const RARE_METHOD: &str = "A run with a rare-event estimator (the runs table's estimator): each share's difference has the MOVER interval of the two runs' own 95 % intervals (the estimator's, a bound as [0, bound], or Wilson's), significant when it excludes 0; no p-value. A share its estimator distrusts is not compared, and the force quantiles are not (its variants are weighted).";
 
 /// The table row's class: red for worse, green for better.
 fn change_class(change: Change) -> Option<&'static str> {
@@ -52,6 +56,7 @@ pub(crate) fn write_compare_page(cmp: &Comparison, parquet_out: &Path) -> Result
         &shares,
     )?;
     let headlines = compare_headlines(cmp);
+    let rare = cmp.a.estimator.is_some() || cmp.b.estimator.is_some();
     let page = html! {
         (DOCTYPE)
         html lang="en" {
@@ -62,19 +67,19 @@ pub(crate) fn write_compare_page(cmp: &Comparison, parquet_out: &Path) -> Result
                     p class=(if k == 0 { "verdict" } else { "note" }) { (line) }
                 }
                 @if !cmp.unpaired.is_empty() {
-                    p.note { "Segments in one run only, not compared: " (cmp.unpaired.join(", ")) }
+                    p.note { "Not compared: " (cmp.unpaired.join(", ")) }
                 }
                 section #runs {
                     h2 { "Runs" }
                     table {
-                        tr { th.l { "" } th.l { "folder" } th.l { "study" } th.l { "SHA-256" } th { "seed" } th { "variants" } th.l { "backend" } }
+                        tr { th.l { "" } th.l { "folder" } th.l { "study" } th.l { "SHA-256" } th { "seed" } th { "variants" } th.l { "estimator" } th.l { "backend" } }
                         (run_table("A", &cmp.a))
                         (run_table("B", &cmp.b))
                     }
                 }
                 section #differences {
                     h2 { "Differences" }
-                    (figure("fig-differences", &svg, "Each share of run B minus run A with its 95 % interval (Newcombe's hybrid score interval); a filled dot is significant at 5 % (two-proportion z-test): green and labelled (better) where the share fell, red and labelled (worse) where it rose."))
+                    (figure("fig-differences", &svg, if rare { RARE_CAPTION } else { PLAIN_CAPTION }))
                     table {
                         tr { th.l { "segment" } th.l { "statistic" } th { "A" } th { "B" } th { "B − A" } th { "95 % interval" } th { "p-value" } th.l { "change" } th.l { "better when" } }
                         @for r in &cmp.rows {
@@ -86,7 +91,8 @@ pub(crate) fn write_compare_page(cmp: &Comparison, parquet_out: &Path) -> Result
                             }
                         }
                     }
-                    p { "Shares: two-proportion z-test with pooled variance and Newcombe's hybrid score interval, for independent runs. Runs with the same seed share their sampled inputs (common random numbers); the test then overstates the uncertainty of the difference (it is conservative). Quantiles: distribution-free order-statistic intervals of each run combined by MOVER; significant when the interval excludes 0. Better or worse is judged against the risk: a share is better lower; fn_min_p01 better higher (further from contact loss), fn_max_p99 better lower (further from over-force)." }
+                    @if rare { p { (RARE_METHOD) } }
+                    p { "Shares of two plain runs: two-proportion z-test with pooled variance and Newcombe's hybrid score interval, for independent runs. Runs with the same seed share their sampled inputs (common random numbers); the test then overstates the uncertainty of the difference (it is conservative). Quantiles: distribution-free order-statistic intervals of each run combined by MOVER; significant when the interval excludes 0. Better or worse is judged against the risk: a share is better lower; fn_min_p01 better higher (further from contact loss), fn_max_p99 better lower (further from over-force)." }
                 }
             }
         }

@@ -672,7 +672,12 @@ pub(crate) fn differences(
         * 1.1;
     svg_of_height(rows_height(rows.len()), |root| {
         let names: Vec<String> = rows.iter().map(|r| r.0.clone()).collect();
-        let mut chart = row_chart(root, title, -reach..reach, &names, x_desc, &|x: &f64| format!("{x:.1}"))?;
+        // Enough decimals for two significant digits at the axis's reach:
+        // a ppm difference is not a row of "0.0".
+        let decimals = ((-reach.log10()).floor() as i64 + 1).clamp(1, 12) as usize;
+        let mut chart = row_chart(root, title, -reach..reach, &names, x_desc, &|x: &f64| {
+            format!("{x:.decimals$}")
+        })?;
         chart
             .draw_series(std::iter::once(PathElement::new(
                 vec![(0.0, -0.5), (0.0, n as f64 - 0.5)],

@@ -139,6 +139,18 @@ mod tests {
         assert_eq!(q.status, Status::Resolved);
     }
 
+    /// Two draws are enough for an estimate; one or none give none, said so.
+    #[test]
+    fn two_draws_give_an_estimate_and_fewer_say_why_not() {
+        let q = lower_quantile(&[(1.0, 1.0), (2.0, 1.0)], 0.5);
+        assert_eq!(q.value, 1.0, "{q:?}");
+        for draws in [&[][..], &[(1.0, 1.0)][..]] {
+            let q = lower_quantile(draws, 0.5);
+            assert!(q.value.is_nan(), "{q:?}");
+            assert_eq!(q.status, Status::Untrusted("fewer than two draws".into()));
+        }
+    }
+
     /// Too few draws below the level is untrusted, and weights that do not
     /// reach the level give no estimate, said so.
     #[test]
