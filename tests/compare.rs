@@ -586,4 +586,35 @@ fn rare_event_runs_compare_on_their_estimators_intervals() {
         .value(r)
         .to_string();
     assert!(method.contains("MOVER"), "{method}");
+    // hold's p_loss has no failing draw in either run: a bound, said so in
+    // a_below and b_below (the estimates' ci_hi) and as "< …" in the table,
+    // never as a share of 0; p_under is no bound.
+    let named = |r: usize, statistic: &str| {
+        let col = |n: &str| batch.column_by_name(n).unwrap().as_string::<i32>().value(r).to_string();
+        col("segment_name") == "hold" && col("statistic") == statistic
+    };
+    let loss = (0..batch.num_rows()).find(|&r| named(r, "p_loss")).unwrap();
+    let below = |n: &str, r: usize| {
+        let c = batch.column_by_name(n).unwrap().as_primitive::<Float64Type>();
+        (!arrow_array::Array::is_null(c, r)).then(|| c.value(r))
+    };
+    let hi_of = |dir: &Path| {
+        let e = read_batch(&dir.join("estimates.parquet"));
+        let share = e.column_by_name("share").unwrap().as_string::<i32>().clone();
+        let row = (0..e.num_rows()).find(|&i| share.value(i) == "p_loss").unwrap();
+        e.column_by_name("ci_hi")
+            .unwrap()
+            .as_primitive::<Float64Type>()
+            .value(row)
+    };
+    assert_eq!(
+        (below("a_below", loss), below("b_below", loss)),
+        (Some(hi_of(&a)), Some(hi_of(&b)))
+    );
+    assert_eq!((below("a_below", r), below("b_below", r)), (None, None));
+    let table_row = text
+        .lines()
+        .find(|l| l.starts_with("hold") && l.contains("p_loss"))
+        .unwrap();
+    assert_eq!(table_row.matches("< ").count(), 2, "{table_row}");
 }

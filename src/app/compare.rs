@@ -112,6 +112,22 @@ pub struct ComparedRun {
     /// Per segment (and the part, last), the shares the estimator's
     /// diagnostics distrust: not compared.
     untrusted: Vec<Vec<&'static str>>,
+    /// Per segment (and the part, last), the shares that are a bound (no
+    /// failing variant), with the bound.
+    bounds: Vec<Vec<(&'static str, f64)>>,
+}
+
+impl ComparedRun {
+    /// The bound of share `statistic` at segment `j` (`None`: the part's),
+    /// where the run's estimator found no failing variant.
+    fn bound(&self, j: Option<usize>, statistic: &str) -> Option<f64> {
+        let k = j.unwrap_or(self.path.names.len());
+        self.bounds
+            .get(k)?
+            .iter()
+            .find(|(s, _)| *s == statistic)
+            .map(|(_, b)| *b)
+    }
 }
 
 /// The comparison: the rows of `compare.parquet`, and the segments of
@@ -177,6 +193,7 @@ fn read_run(dir: &Path, verify: bool) -> Result<ComparedRun, CompareError> {
         dir: dir.to_path_buf(),
         description,
         untrusted: vec![Vec::new(); n_seg + 1],
+        bounds: vec![Vec::new(); n_seg + 1],
         path,
         stats,
         part,
@@ -211,6 +228,7 @@ fn read_rare_run(dir: &Path, verify: bool) -> Result<ComparedRun, CompareError> 
     let mut stats = vec![SegmentStats::default(); n_seg];
     let mut part = PartStats::default();
     let mut untrusted = vec![Vec::new(); n_seg + 1];
+    let mut bounds = vec![Vec::new(); n_seg + 1];
     for row in &rare.rows {
         let j = match &row.segment {
             Some(name) => Some(
@@ -225,6 +243,9 @@ fn read_rare_run(dir: &Path, verify: bool) -> Result<ComparedRun, CompareError> 
         if matches!(e.status, crate::stats::rare::Status::Untrusted(_)) {
             untrusted[j.unwrap_or(n_seg)].push(row.share);
             continue;
+        }
+        if e.status == crate::stats::rare::Status::Bound {
+            bounds[j.unwrap_or(n_seg)].push((row.share, e.hi));
         }
         let value = [Some(e.p), Some(e.lo), Some(e.hi)];
         match j {
@@ -246,6 +267,7 @@ fn read_rare_run(dir: &Path, verify: bool) -> Result<ComparedRun, CompareError> 
         stats,
         part,
         untrusted,
+        bounds,
     })
 }
 
@@ -434,6 +456,7 @@ fn part_rows(a: &ComparedRun, b: &ComparedRun) -> Vec<ComparedStatistic> {
                 difference,
                 better_when: BetterWhen::Lower,
                 method,
+                bounds: (a.bound(None, statistic), b.bound(None, statistic)),
             })
         })
         .collect()
@@ -467,6 +490,7 @@ fn segment_rows(a: &ComparedRun, b: &ComparedRun, ja: usize, jb: usize) -> Vec<C
             difference,
             better_when,
             method,
+            bounds: (a.bound(Some(ja), statistic), b.bound(Some(jb), statistic)),
         })
     };
     let contact = a.path.expect_contact[ja];

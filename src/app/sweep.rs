@@ -396,9 +396,10 @@ fn run_point(
 }
 
 /// A rare-event run's shares as a sweep's rows hold them: each share with
-/// the estimator's interval (a bound as `[0, bound]`), the interval left
-/// out (null: the target undecided) where the diagnostics distrust it and
-/// why in the segment's note; `fn_max_p99` and `fn_min_p01` from the far
+/// the estimator's interval; a bound (no failing draw) without an
+/// estimate, its interval `[0, bound]`; the interval left out (null: the
+/// target undecided) where the diagnostics distrust it; both said in the
+/// segment's note; `fn_max_p99` and `fn_min_p01` from the far
 /// tails where importance sampling resolves them.
 fn rare_statistics(study: &Study, report: &RareReport) -> (Vec<SegmentStats>, PartStats, Vec<String>) {
     let path = PathSegments::of(study);
@@ -407,11 +408,17 @@ fn rare_statistics(study: &Study, report: &RareReport) -> (Vec<SegmentStats>, Pa
         let Some(e) = report.estimate(segment, name) else {
             return [None; 3];
         };
-        if let Status::Untrusted(why) = &e.status {
-            notes.push(format!("{name}: {why}"));
-            return [Some(e.p), None, None];
+        match &e.status {
+            Status::Untrusted(why) => {
+                notes.push(format!("{name}: {why}"));
+                [Some(e.p), None, None]
+            }
+            Status::Bound => {
+                notes.push(format!("{name}: below {:.3e} (no failing draw: a bound)", e.hi));
+                [None, Some(0.0), Some(e.hi)]
+            }
+            Status::Resolved => [Some(e.p), Some(e.lo), Some(e.hi)],
         }
-        [Some(e.p), Some(e.lo), Some(e.hi)]
     };
     let tail = |j: usize, name: &str| {
         report
@@ -593,7 +600,7 @@ mod tests {
     use crate::stats::rare::RareEstimate;
 
     /// A rare-event point's rows: a resolved share keeps its interval, a
-    /// bound is `[0, bound]`, an untrusted share keeps its estimate without
+    /// bound has no estimate and the interval `[0, bound]`, an untrusted share keeps its estimate without
     /// an interval (so its target is undecided) and says why in the note;
     /// the part's untrusted scrap share is named on every row.
     #[test]
@@ -643,7 +650,7 @@ mod tests {
         };
         let (stats, part, notes) = rare_statistics(&study, &report);
         let s = &stats[0];
-        assert_eq!((s.p_loss, s.p_loss_lo, s.p_loss_hi), (Some(0.0), Some(0.0), Some(1e-3)));
+        assert_eq!((s.p_loss, s.p_loss_lo, s.p_loss_hi), (None, Some(0.0), Some(1e-3)));
         assert_eq!((s.p_under, s.p_under_lo, s.p_under_hi), (Some(1e-6), None, None));
         assert_eq!(s.p_over, None, "case 5 has no fn_max_limit");
         assert_eq!((s.n_variants, s.n_failed), (100, 1));
@@ -652,7 +659,10 @@ mod tests {
             (part.p_scrap, part.p_scrap_lo, part.p_scrap_hi),
             (Some(2e-6), None, None)
         );
-        assert_eq!(notes, ["p_under: too few; part p_scrap: few"]);
+        assert_eq!(
+            notes,
+            ["p_loss: below 1.000e-3 (no failing draw: a bound); p_under: too few; part p_scrap: few"]
+        );
     }
 
     /// A contact segment without force limits is judged on its contact

@@ -28,6 +28,10 @@ pub struct ComparedStatistic {
     pub better_when: BetterWhen,
     /// The interval and test used.
     pub method: &'static str,
+    /// Where a run's share is a rare-event estimator's bound (no failing
+    /// variant): the share is below it at 97.5 %, and `a` or `b` is 0 only
+    /// as a placeholder.
+    pub bounds: (Option<f64>, Option<f64>),
 }
 
 impl ComparedStatistic {
@@ -85,6 +89,12 @@ pub(crate) fn compare_schema() -> SchemaRef {
             "better or worse (significant at 5 %, towards less or more risk), unchanged (not significant) or not_judged (better_when neither)",
         ),
         field("method", DataType::Utf8, false, "", "the interval and test used"),
+        f(
+            "a_below",
+            "1",
+            "where run A's share is a rare-event estimator's bound (no failing variant): the share is below it at 97.5 % and a is 0 only as a placeholder; null otherwise",
+        ),
+        f("b_below", "1", "the same for run B"),
     ]))
 }
 
@@ -116,6 +126,8 @@ fn compare_batch(rows: &[ComparedStatistic]) -> Result<RecordBatch, ArrowError> 
         Arc::new(rows.iter().map(|r| Some(r.better_when.name())).collect::<StringArray>()),
         Arc::new(rows.iter().map(|r| Some(r.change().name())).collect::<StringArray>()),
         Arc::new(rows.iter().map(|r| Some(r.method)).collect::<StringArray>()),
+        Arc::new(rows.iter().map(|r| r.bounds.0).collect::<Float64Array>()),
+        Arc::new(rows.iter().map(|r| r.bounds.1).collect::<Float64Array>()),
     ];
     RecordBatch::try_new(compare_schema(), columns)
 }

@@ -108,7 +108,7 @@ pub(crate) fn sweep_schema(keys: &[String]) -> SchemaRef {
         DataType::Utf8,
         false,
         "",
-        "the estimates the estimator's diagnostics distrust, and why: their intervals are null and their targets undecided; empty otherwise",
+        "a rare-event estimator's shares that are a bound (no failing draw: the share null, below its interval's upper end) or that its diagnostics distrust (the interval null, the target undecided), and why; empty otherwise",
     ));
     Arc::new(Schema::new(fields))
 }

@@ -28,9 +28,10 @@ pub(crate) fn compared_cells(r: &ComparedStatistic, missing: &str) -> ComparedCe
     } else {
         Box::new(|x: f64| format!("{x:.2} N"))
     };
+    let value = |x: f64, bound: Option<f64>| bound.map_or_else(|| text(x), |b| format!("< {}", text(b)));
     ComparedCells {
-        a: text(d.a),
-        b: text(d.b),
+        a: value(d.a, r.bounds.0),
+        b: value(d.b, r.bounds.1),
         difference: text(d.difference),
         interval: format!("[{}, {}]", text(d.lo), text(d.hi)),
         p_value: d.p_value.map_or(missing.to_string(), |p| format!("{p:.3}")),
