@@ -139,6 +139,21 @@ mod tests {
         assert_eq!(q.status, Status::Resolved);
     }
 
+    /// The share's variance has Bessel's n/(n − 1): ten unit draws, level
+    /// 0.29. At the first draw Ŝ = 0.1 with half-width 1.96·√(0.09·10/9/10)
+    /// = 0.196, so 0.296 ≥ 0.29 reaches the level and the lower end is the
+    /// first margin (with n/(n + 1) the half-width is 0.177 and it would
+    /// be the second); the upper end is the seventh, 0.7 − 0.299 = 0.401
+    /// > 0.29 where the sixth's 0.6 − 0.320 = 0.280 is not; the estimate
+    /// the third (Ŝ = 0.3), untrusted with three effective draws.
+    #[test]
+    fn a_small_sample_interval_has_the_bessel_corrected_variance() {
+        let draws: Vec<(f64, f64)> = (1..=10).map(|i| (i as f64, 1.0)).collect();
+        let q = lower_quantile(&draws, 0.29);
+        assert_eq!((q.lo, q.value, q.hi), (1.0, 3.0, 7.0), "{q:?}");
+        assert!(matches!(q.status, Status::Untrusted(_)));
+    }
+
     /// Two draws are enough for an estimate; one or none give none, said so.
     #[test]
     fn two_draws_give_an_estimate_and_fewer_say_why_not() {
