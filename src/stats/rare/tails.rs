@@ -143,9 +143,9 @@ mod tests {
     /// 0.29. At the first draw Ŝ = 0.1 with half-width 1.96·√(0.09·10/9/10)
     /// = 0.196, so 0.296 ≥ 0.29 reaches the level and the lower end is the
     /// first margin (with n/(n + 1) the half-width is 0.177 and it would
-    /// be the second); the upper end is the seventh, 0.7 − 0.299 = 0.401
-    /// > 0.29 where the sixth's 0.6 − 0.320 = 0.280 is not; the estimate
-    /// the third (Ŝ = 0.3), untrusted with three effective draws.
+    /// be the second); the upper end is the seventh, where 0.7 − 0.299 =
+    /// 0.401 passes the level and the sixth's 0.6 − 0.320 = 0.280 does not;
+    /// the estimate the third (Ŝ = 0.3), untrusted with three effective draws.
     #[test]
     fn a_small_sample_interval_has_the_bessel_corrected_variance() {
         let draws: Vec<(f64, f64)> = (1..=10).map(|i| (i as f64, 1.0)).collect();
