@@ -154,6 +154,16 @@ mod tests {
         assert!(matches!(q.status, Status::Untrusted(_)));
     }
 
+    /// Exactly 30 effective draws at or below the estimate resolve it (the
+    /// threshold is "fewer than 30" untrusted): 300 unit draws at 0.1.
+    #[test]
+    fn thirty_effective_draws_resolve_the_quantile() {
+        let draws: Vec<(f64, f64)> = (0..300).map(|i| (i as f64, 1.0)).collect();
+        let q = lower_quantile(&draws, 0.1);
+        assert_eq!((q.value, q.ess), (29.0, 30.0), "{q:?}");
+        assert_eq!(q.status, Status::Resolved);
+    }
+
     /// Two draws are enough for an estimate; one or none give none, said so.
     #[test]
     fn two_draws_give_an_estimate_and_fewer_say_why_not() {
