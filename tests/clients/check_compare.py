@@ -1,6 +1,6 @@
 """Reads a `grindmc compare` of a study's CPU and GPU runs (same seed) with
 pyarrow and DuckDB, and recomputes it independently: every column is there,
-both estimates are the two runs' own values, every share's difference,
+both estimates are the two runs' own values (none a bound), every share's difference,
 Newcombe interval, z-test p-value and significance follow from the runs'
 counts (SciPy), every row's `better_when` and `change` follow from the
 statistic, the segment's kind and the difference, and no statistic differs
@@ -19,7 +19,7 @@ from scipy.stats import norm
 
 COLUMNS = [
     "segment", "segment_name", "statistic", "a", "b", "difference", "difference_lo", "difference_hi",
-    "p_value", "significant", "better_when", "change", "method",
+    "p_value", "significant", "better_when", "change", "method", "a_below", "b_below",
 ]
 Z = norm.ppf(0.975)
 
@@ -105,6 +105,8 @@ def main():
         for side, (value, _) in zip("ab", sources):
             if value is None or abs(r[side] - value) > 1e-9 * max(1.0, abs(value)):
                 fail(f"{r['segment_name']} {r['statistic']}: {side} = {r[side]}, the run has {value}")
+        if r["a_below"] is not None or r["b_below"] is not None:
+            fail(f"{r['segment_name']} {r['statistic']}: a bound in a plain run's comparison")
         if r["statistic"].startswith("p_"):
             check_share(r, *sources)
         if r["better_when"] != better_when(r["statistic"], contact):
