@@ -108,7 +108,7 @@ fn force_tail_text(study: &Study, report: &RareReport) -> String {
         for j in segments {
             let _ = write!(out, "{:<width$}", study.segments[j].name);
             for t in ours.iter().filter(|t| t.segment == j) {
-                let _ = write!(out, "  {:<24}", tail_cell(&t.tail));
+                let _ = write!(out, "  {:<24}", tail_cell(&t.tail, "-"));
             }
             out.push('\n');
         }
@@ -117,10 +117,10 @@ fn force_tail_text(study: &Study, report: &RareReport) -> String {
 }
 
 /// One quantile as a cell: `130.6 [129.3, 132.0]`, `?` after an untrusted
-/// one, `-` where the draws do not reach its level.
-fn tail_cell(q: &crate::stats::rare::tails::TailQuantile) -> String {
+/// one, `missing ?` where the draws do not reach its level.
+pub(crate) fn tail_cell(q: &crate::stats::rare::tails::TailQuantile, missing: &str) -> String {
     if !q.value.is_finite() {
-        return "- ?".to_string();
+        return format!("{missing} ?");
     }
     let mark = if q.status == Status::Resolved { "" } else { " ?" };
     format!("{:.1} [{:.1}, {:.1}]{mark}", q.value, q.lo, q.hi)

@@ -13,7 +13,7 @@ use super::{ReportError, MISSING};
 use crate::output::description::RunDescription;
 use crate::output::estimates::{read_rare, DesignPointRow, EstimateRow, RareRead, PART_SHARES};
 use crate::output::path_segments::TARGETED_SHARES;
-use crate::present::rare::estimate_cell;
+use crate::present::rare::{estimate_cell, tail_cell};
 use crate::present::summary::{overall, verdict_headline, Judgement};
 use crate::stats::rare::Status;
 use crate::stats::verdict::Verdict;
@@ -275,14 +275,7 @@ fn tails_section(read: &RareRead) -> Markup {
         read.tails
             .iter()
             .find(|t| t.segment == segment && t.quantile == name)
-            .map_or(MISSING.to_string(), |t| {
-                let q = &t.tail;
-                if !q.value.is_finite() {
-                    return format!("{MISSING} ?");
-                }
-                let mark = if q.status == Status::Resolved { "" } else { " ?" };
-                format!("{:.1} [{:.1}, {:.1}]{mark}", q.value, q.lo, q.hi)
-            })
+            .map_or(MISSING.to_string(), |t| tail_cell(&t.tail, MISSING))
     };
     html! {
         section #far-tails {

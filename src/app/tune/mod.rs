@@ -10,6 +10,7 @@
 //! transients and shared joints, so the segments are searched in path
 //! order, round after round, until no chosen shift changes (docs/model.md §14).
 
+mod demonstrable;
 pub mod part;
 pub mod program;
 pub mod search;
@@ -538,46 +539,8 @@ fn tunable(study: &Study, options: &TuneOptions) -> Result<Tunable, TuneError> {
             "no segment to tune: a contact segment needs targets on both sides (segment_p_loss or segment_p_under, and segment_p_over, in [targets] or on the segment, or --p-loss-target or --p-under-target with --p-over-target) and the force limits they judge".into(),
         ));
     }
-    refuse_undemonstrable(study, &program, &searched, options.variants)?;
+    demonstrable::refuse_undemonstrable(study, &program, &searched, options.variants)?;
     Ok((program, searched, skipped))
-}
-
-/// Refuses targets the search cannot demonstrate on its `variants` per
-/// candidate even where no variant fails: the largest score margin `n`
-/// variants can show for a target `t` is `√(n·t/(1 − t))` (§14), below
-/// the search's z for `n < z²·(1 − t)/t` (5·10⁴ for 1e-4 on one segment).
-/// Such a search could only call every segment infeasible; the message
-/// says how many variants it needs.
-fn refuse_undemonstrable(
-    study: &Study,
-    program: &program::Program,
-    searched: &[usize],
-    variants: u64,
-) -> Result<(), TuneError> {
-    let z = search::search_z(2 * searched.len() as u64);
-    let mut short: Vec<(String, f64)> = Vec::new();
-    for &j in searched {
-        for c in constraints_of(study, j, &neighbours(program, searched, j), z).list {
-            let label = constraint_label(study, &c);
-            if search::score_margin(0, variants, c.target) < z && !short.iter().any(|(l, _)| *l == label) {
-                short.push((label, c.target));
-            }
-        }
-    }
-    let Some(smallest) = short.iter().map(|(_, t)| *t).reduce(f64::min) else {
-        return Ok(());
-    };
-    let needed = (z * z * (1.0 - smallest) / smallest).ceil() as u64;
-    let listed: Vec<String> = short.iter().map(|(l, t)| format!("{l} ≤ {t:e}")).collect();
-    Err(TuneError::Study(format!(
-        "{}: the search's {} variants per candidate (--variants) cannot demonstrate {} at z = {z:.2} even where no variant fails: a target t needs at least z²·(1 − t)/t variants, {} for {smallest:e}; give --variants {} or more (docs/commands.md, \"Plant-level targets\"), or targets of at least {:.2e}",
-        study.file.display(),
-        crate::numbers::count(variants),
-        listed.join(", "),
-        crate::numbers::count(needed),
-        needed,
-        z * z / (variants as f64 + z * z)
-    )))
 }
 
 /// Refuses, before any work, a study `tune` has nothing to tune in (its
