@@ -192,6 +192,18 @@ pub fn read_batch(path: &Path) -> arrow_array::RecordBatch {
     arrow_select::concat::concat_batches(&schema, &batches).expect("concat")
 }
 
+/// Column `name` of `batch` as the Arrow array type `T` (panics naming it
+/// when it is missing or of another type).
+pub fn typed_column<T: Clone + 'static>(batch: &arrow_array::RecordBatch, name: &str) -> T {
+    batch
+        .column_by_name(name)
+        .unwrap_or_else(|| panic!("column {name}"))
+        .as_any()
+        .downcast_ref::<T>()
+        .unwrap_or_else(|| panic!("column {name} has another type"))
+        .clone()
+}
+
 /// The binomial probabilities P(B = k), k = 0..=n, of B ~ Binomial(n, q), by
 /// the ratio P(k + 1)/P(k) = (n − k)/(k + 1) · q/(1 − q) in logarithms (so
 /// that 0.01²⁰⁰ does not underflow), for 0 < q < 1.

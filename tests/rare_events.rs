@@ -406,30 +406,14 @@ fn assert_the_report_shows_the_run(out: &std::path::Path, run_text: &str, estima
 /// and fn_min_p000001 hold it, every one resolved; subset simulation
 /// writes the file without rows (it estimates shares only).
 fn assert_force_tails_hold_the_closed_form(file: &std::path::Path, estimator: &str) {
-    use arrow_array::{Array, Float64Array, StringArray};
+    use arrow_array::{Float64Array, StringArray};
     let batch = crate::common::read_batch(file);
     if estimator == "subset" {
         assert_eq!(batch.num_rows(), 0);
         return;
     }
-    let strings = |name: &str| {
-        batch
-            .column_by_name(name)
-            .unwrap_or_else(|| panic!("column {name}"))
-            .as_any()
-            .downcast_ref::<StringArray>()
-            .expect("strings")
-            .clone()
-    };
-    let numbers = |name: &str| {
-        batch
-            .column_by_name(name)
-            .unwrap_or_else(|| panic!("column {name}"))
-            .as_any()
-            .downcast_ref::<Float64Array>()
-            .expect("f64")
-            .clone()
-    };
+    let strings = |name: &str| crate::common::typed_column::<StringArray>(&batch, name);
+    let numbers = |name: &str| crate::common::typed_column::<Float64Array>(&batch, name);
     let (quantile, status) = (strings("quantile"), strings("status"));
     let (level, lo, hi) = (numbers("level"), numbers("ci_lo"), numbers("ci_hi"));
     let (delta, sd) = (3.0e-4, 2.0e-5);
@@ -647,24 +631,8 @@ fn a_sweep_with_importance_sampling_decides_a_ppm_window() {
         crate::common::read_batch(&out.join("sweep.parquet"))
     };
     let batch = sweep("importance");
-    let f = |name: &str| {
-        batch
-            .column_by_name(name)
-            .unwrap_or_else(|| panic!("{name}"))
-            .as_any()
-            .downcast_ref::<Float64Array>()
-            .expect("f64")
-            .clone()
-    };
-    let s = |name: &str| {
-        batch
-            .column_by_name(name)
-            .unwrap_or_else(|| panic!("{name}"))
-            .as_any()
-            .downcast_ref::<StringArray>()
-            .expect("strings")
-            .clone()
-    };
+    let f = |name: &str| crate::common::typed_column::<Float64Array>(&batch, name);
+    let s = |name: &str| crate::common::typed_column::<StringArray>(&batch, name);
     let point = batch
         .column_by_name("point")
         .expect("point")
